@@ -1,0 +1,340 @@
+/* FMI 3.0 co-simulation glue, written once and compiled with each model. */
+#include "fmi3Functions.h"
+#include "model_common.c"
+
+typedef struct {
+    fmi3InstanceEnvironment env;
+    fmi3LogMessageCallback log;
+} Fmi3Env;
+
+static void fmi3_logger(ModelInstance *m, int status, const char *category, const char *message) {
+    Fmi3Env *e = (Fmi3Env *)m->env;
+    if (e && e->log) e->log(e->env, (fmi3Status)status, category, message);
+}
+
+#define M ((ModelInstance *)instance)
+#define UNSUPPORTED(call)                                                      \
+    do {                                                                       \
+        if (instance) model_error(M, "%s is not supported by this FMU", call); \
+        return fmi3Error;                                                      \
+    } while (0)
+
+const char *fmi3GetVersion(void) { return fmi3Version; }
+
+fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, size_t nCategories, const fmi3String categories[]) {
+    (void)nCategories; (void)categories;
+    if (!instance) return fmi3Error;
+    M->logging_on = loggingOn ? 1 : 0;
+    return fmi3OK;
+}
+
+fmi3Instance fmi3InstantiateModelExchange(fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+                                          fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                          fmi3LogMessageCallback logMessage) {
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
+    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", "this FMU supports co-simulation only");
+    return NULL;
+}
+
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+                                         fmi3Boolean visible, fmi3Boolean loggingOn, fmi3Boolean eventModeUsed,
+                                         fmi3Boolean earlyReturnAllowed, const fmi3ValueReference requiredIntermediateVariables[],
+                                         size_t nRequiredIntermediateVariables, fmi3InstanceEnvironment instanceEnvironment,
+                                         fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback intermediateUpdate) {
+    ModelInstance *m;
+    Fmi3Env *e;
+    (void)resourcePath; (void)visible; (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
+    (void)intermediateUpdate; (void)earlyReturnAllowed;
+    if (eventModeUsed) {
+        if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", "event mode is not supported by this FMU");
+        return NULL;
+    }
+    if (!instantiationToken || strcmp(instantiationToken, MODEL_TOKEN) != 0) {
+        if (logMessage)
+            logMessage(instanceEnvironment, fmi3Error, "logStatusError",
+                       "wrong instantiation token: this FMU was not built from the modelDescription.xml given");
+        return NULL;
+    }
+    e = (Fmi3Env *)calloc(1, sizeof *e);
+    if (!e) return NULL;
+    e->env = instanceEnvironment;
+    e->log = logMessage;
+    m = instance_new(instanceName, instantiationToken, fmi3_logger, e, loggingOn);
+    if (!m) free(e);
+    return m;
+}
+
+fmi3Instance fmi3InstantiateScheduledExecution(fmi3String instanceName, fmi3String instantiationToken, fmi3String resourcePath,
+                                               fmi3Boolean visible, fmi3Boolean loggingOn, fmi3InstanceEnvironment instanceEnvironment,
+                                               fmi3LogMessageCallback logMessage, fmi3ClockUpdateCallback clockUpdate,
+                                               fmi3LockPreemptionCallback lockPreemption, fmi3UnlockPreemptionCallback unlockPreemption) {
+    (void)instanceName; (void)instantiationToken; (void)resourcePath; (void)visible; (void)loggingOn;
+    (void)clockUpdate; (void)lockPreemption; (void)unlockPreemption;
+    if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", "this FMU supports co-simulation only");
+    return NULL;
+}
+
+void fmi3FreeInstance(fmi3Instance instance) {
+    if (!instance) return;
+    free(M->env);
+    free(M);
+}
+
+fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean toleranceDefined, fmi3Float64 tolerance,
+                                       fmi3Float64 startTime, fmi3Boolean stopTimeDefined, fmi3Float64 stopTime) {
+    (void)toleranceDefined; (void)tolerance; (void)stopTimeDefined; (void)stopTime;
+    if (!allowed(M, "fmi3EnterInitializationMode", STATE_INSTANTIATED)) return fmi3Error;
+    M->time = startTime;
+    M->lifecycle = STATE_INITIALIZATION;
+    return fmi3OK;
+}
+
+fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    if (!allowed(M, "fmi3ExitInitializationMode", STATE_INITIALIZATION)) return fmi3Error;
+    return (fmi3Status)exit_initialization(M);
+}
+
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) { UNSUPPORTED("fmi3EnterEventMode"); }
+
+fmi3Status fmi3Terminate(fmi3Instance instance) {
+    if (!allowed(M, "fmi3Terminate", STATE_STEP | STATE_ERROR | STATE_INITIALIZATION)) return fmi3Error;
+    M->lifecycle = STATE_TERMINATED;
+    return fmi3OK;
+}
+
+fmi3Status fmi3Reset(fmi3Instance instance) {
+    if (!instance) return fmi3Error;
+    instance_reset(M);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                          fmi3Float64 values[], size_t nValues) {
+    if (!allowed(M, "fmi3GetFloat64", STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_TERMINATED | STATE_ERROR))
+        return fmi3Error;
+    if (nValues != nValueReferences) {
+        model_error(M, "fmi3GetFloat64: nValues %zu != nValueReferences %zu (all variables are scalars)", nValues, nValueReferences);
+        return fmi3Error;
+    }
+    return (fmi3Status)get_reals(M, "fmi3GetFloat64", valueReferences, nValueReferences, values);
+}
+
+fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                          const fmi3Float64 values[], size_t nValues) {
+    if (!allowed(M, "fmi3SetFloat64", STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP)) return fmi3Error;
+    if (nValues != nValueReferences) {
+        model_error(M, "fmi3SetFloat64: nValues %zu != nValueReferences %zu (all variables are scalars)", nValues, nValueReferences);
+        return fmi3Error;
+    }
+    return (fmi3Status)set_reals(M, "fmi3SetFloat64", valueReferences, nValueReferences, values);
+}
+
+/* This FMU has float64 variables only: any other type names no variable. */
+#define NO_VARIABLES_OF_TYPE(name, ctype)                                                              \
+    fmi3Status name(fmi3Instance instance, const fmi3ValueReference valueReferences[],              \
+                    size_t nValueReferences, ctype values[], size_t nValues) {                       \
+        (void)valueReferences; (void)values; (void)nValues;                                          \
+        if (instance && nValueReferences == 0) return fmi3OK;                                        \
+        UNSUPPORTED(#name);                                                                          \
+    }
+NO_VARIABLES_OF_TYPE(fmi3GetFloat32, fmi3Float32)
+NO_VARIABLES_OF_TYPE(fmi3GetInt8, fmi3Int8)
+NO_VARIABLES_OF_TYPE(fmi3GetUInt8, fmi3UInt8)
+NO_VARIABLES_OF_TYPE(fmi3GetInt16, fmi3Int16)
+NO_VARIABLES_OF_TYPE(fmi3GetUInt16, fmi3UInt16)
+NO_VARIABLES_OF_TYPE(fmi3GetInt32, fmi3Int32)
+NO_VARIABLES_OF_TYPE(fmi3GetUInt32, fmi3UInt32)
+NO_VARIABLES_OF_TYPE(fmi3GetInt64, fmi3Int64)
+NO_VARIABLES_OF_TYPE(fmi3GetUInt64, fmi3UInt64)
+NO_VARIABLES_OF_TYPE(fmi3GetBoolean, fmi3Boolean)
+NO_VARIABLES_OF_TYPE(fmi3GetString, fmi3String)
+NO_VARIABLES_OF_TYPE(fmi3SetFloat32, const fmi3Float32)
+NO_VARIABLES_OF_TYPE(fmi3SetInt8, const fmi3Int8)
+NO_VARIABLES_OF_TYPE(fmi3SetUInt8, const fmi3UInt8)
+NO_VARIABLES_OF_TYPE(fmi3SetInt16, const fmi3Int16)
+NO_VARIABLES_OF_TYPE(fmi3SetUInt16, const fmi3UInt16)
+NO_VARIABLES_OF_TYPE(fmi3SetInt32, const fmi3Int32)
+NO_VARIABLES_OF_TYPE(fmi3SetUInt32, const fmi3UInt32)
+NO_VARIABLES_OF_TYPE(fmi3SetInt64, const fmi3Int64)
+NO_VARIABLES_OF_TYPE(fmi3SetUInt64, const fmi3UInt64)
+NO_VARIABLES_OF_TYPE(fmi3SetBoolean, const fmi3Boolean)
+NO_VARIABLES_OF_TYPE(fmi3SetString, const fmi3String)
+
+fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                         size_t valueSizes[], fmi3Binary values[], size_t nValues) {
+    (void)valueReferences; (void)valueSizes; (void)values; (void)nValues;
+    if (instance && nValueReferences == 0) return fmi3OK;
+    UNSUPPORTED("fmi3GetBinary");
+}
+fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                         const size_t valueSizes[], const fmi3Binary values[], size_t nValues) {
+    (void)valueReferences; (void)valueSizes; (void)values; (void)nValues;
+    if (instance && nValueReferences == 0) return fmi3OK;
+    UNSUPPORTED("fmi3SetBinary");
+}
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Clock values[]) {
+    (void)valueReferences; (void)nValueReferences; (void)values; UNSUPPORTED("fmi3GetClock");
+}
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Clock values[]) {
+    (void)valueReferences; (void)nValueReferences; (void)values; UNSUPPORTED("fmi3SetClock");
+}
+
+fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies) {
+    (void)valueReference; (void)nDependencies; UNSUPPORTED("fmi3GetNumberOfVariableDependencies");
+}
+fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference dependent, size_t elementIndicesOfDependent[],
+                                       fmi3ValueReference independents[], size_t elementIndicesOfIndependents[],
+                                       fmi3DependencyKind dependencyKinds[], size_t nDependencies) {
+    (void)dependent; (void)elementIndicesOfDependent; (void)independents; (void)elementIndicesOfIndependents;
+    (void)dependencyKinds; (void)nDependencies; UNSUPPORTED("fmi3GetVariableDependencies");
+}
+
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    if (!instance || !FMUState) return fmi3Error;
+    *FMUState = state_get(M, *FMUState);
+    return *FMUState ? fmi3OK : fmi3Error;
+}
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
+    if (!instance || !FMUState) return fmi3Error;
+    state_set(M, FMUState);
+    return fmi3OK;
+}
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
+    (void)instance;
+    if (FMUState) { free(*FMUState); *FMUState = NULL; }
+    return fmi3OK;
+}
+fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
+    (void)instance; (void)FMUState;
+    *size = sizeof(FmuStateBlob);
+    return fmi3OK;
+}
+fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size) {
+    if (size != sizeof(FmuStateBlob) || !FMUState) { if (instance) model_error(M, "fmi3SerializeFMUState: wrong size"); return fmi3Error; }
+    memcpy(serializedState, FMUState, size);
+    return fmi3OK;
+}
+fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState *FMUState) {
+    if (size != sizeof(FmuStateBlob)) { if (instance) model_error(M, "fmi3DeserializeFMUState: wrong size"); return fmi3Error; }
+    *FMUState = malloc(size);
+    if (!*FMUState) return fmi3Error;
+    memcpy(*FMUState, serializedState, size);
+    return fmi3OK;
+}
+
+fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                        const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                        size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed; (void)sensitivity; (void)nSensitivity;
+    UNSUPPORTED("fmi3GetDirectionalDerivative");
+}
+fmi3Status fmi3GetAdjointDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,
+                                    const fmi3ValueReference knowns[], size_t nKnowns, const fmi3Float64 seed[],
+                                    size_t nSeed, fmi3Float64 sensitivity[], size_t nSensitivity) {
+    (void)unknowns; (void)nUnknowns; (void)knowns; (void)nKnowns; (void)seed; (void)nSeed; (void)sensitivity; (void)nSensitivity;
+    UNSUPPORTED("fmi3GetAdjointDerivative");
+}
+
+fmi3Status fmi3EnterConfigurationMode(fmi3Instance instance) { UNSUPPORTED("fmi3EnterConfigurationMode"); }
+fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) { UNSUPPORTED("fmi3ExitConfigurationMode"); }
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                  fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers; UNSUPPORTED("fmi3GetIntervalDecimal");
+}
+fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                   fmi3UInt64 counters[], fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; (void)qualifiers; UNSUPPORTED("fmi3GetIntervalFraction");
+}
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Float64 shifts[]) {
+    (void)valueReferences; (void)nValueReferences; (void)shifts; UNSUPPORTED("fmi3GetShiftDecimal");
+}
+fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; UNSUPPORTED("fmi3GetShiftFraction");
+}
+fmi3Status fmi3SetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                  const fmi3Float64 intervals[]) {
+    (void)valueReferences; (void)nValueReferences; (void)intervals; UNSUPPORTED("fmi3SetIntervalDecimal");
+}
+fmi3Status fmi3SetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                   const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; UNSUPPORTED("fmi3SetIntervalFraction");
+}
+fmi3Status fmi3SetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                               const fmi3Float64 shifts[]) {
+    (void)valueReferences; (void)nValueReferences; (void)shifts; UNSUPPORTED("fmi3SetShiftDecimal");
+}
+fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                const fmi3UInt64 counters[], const fmi3UInt64 resolutions[]) {
+    (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; UNSUPPORTED("fmi3SetShiftFraction");
+}
+fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) { UNSUPPORTED("fmi3EvaluateDiscreteStates"); }
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate, fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged, fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    (void)discreteStatesNeedUpdate; (void)terminateSimulation; (void)nominalsOfContinuousStatesChanged;
+    (void)valuesOfContinuousStatesChanged; (void)nextEventTimeDefined; (void)nextEventTime;
+    UNSUPPORTED("fmi3UpdateDiscreteStates");
+}
+
+/* Model exchange: not offered. */
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) { UNSUPPORTED("fmi3EnterContinuousTimeMode"); }
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance instance, fmi3Boolean noSetFMUStatePriorToCurrentPoint,
+                                       fmi3Boolean *enterEventMode, fmi3Boolean *terminateSimulation) {
+    (void)noSetFMUStatePriorToCurrentPoint; (void)enterEventMode; (void)terminateSimulation;
+    UNSUPPORTED("fmi3CompletedIntegratorStep");
+}
+fmi3Status fmi3SetTime(fmi3Instance instance, fmi3Float64 time) { (void)time; UNSUPPORTED("fmi3SetTime"); }
+fmi3Status fmi3SetContinuousStates(fmi3Instance instance, const fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates; UNSUPPORTED("fmi3SetContinuousStates");
+}
+fmi3Status fmi3GetContinuousStateDerivatives(fmi3Instance instance, fmi3Float64 derivatives[], size_t nContinuousStates) {
+    (void)derivatives; (void)nContinuousStates; UNSUPPORTED("fmi3GetContinuousStateDerivatives");
+}
+fmi3Status fmi3GetEventIndicators(fmi3Instance instance, fmi3Float64 eventIndicators[], size_t nEventIndicators) {
+    (void)eventIndicators; (void)nEventIndicators; UNSUPPORTED("fmi3GetEventIndicators");
+}
+fmi3Status fmi3GetContinuousStates(fmi3Instance instance, fmi3Float64 continuousStates[], size_t nContinuousStates) {
+    (void)continuousStates; (void)nContinuousStates; UNSUPPORTED("fmi3GetContinuousStates");
+}
+fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance instance, fmi3Float64 nominals[], size_t nContinuousStates) {
+    (void)nominals; (void)nContinuousStates; UNSUPPORTED("fmi3GetNominalsOfContinuousStates");
+}
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance instance, size_t *nEventIndicators) {
+    if (!instance) return fmi3Error;
+    *nEventIndicators = 0;
+    return fmi3OK;
+}
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nContinuousStates) {
+    if (!instance) return fmi3Error;
+    *nContinuousStates = 0;
+    return fmi3OK;
+}
+
+/* Co-simulation. */
+fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
+    if (!allowed(M, "fmi3EnterStepMode", STATE_STEP)) return fmi3Error;
+    return fmi3OK;
+}
+fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                    const fmi3Int32 orders[], fmi3Float64 values[], size_t nValues) {
+    (void)valueReferences; (void)nValueReferences; (void)orders; (void)values; (void)nValues;
+    UNSUPPORTED("fmi3GetOutputDerivatives");
+}
+fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoint, fmi3Float64 communicationStepSize,
+                      fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
+                      fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
+    fmi3Status s;
+    (void)noSetFMUStatePriorToCurrentPoint;
+    if (!allowed(M, "fmi3DoStep", STATE_STEP)) return fmi3Error;
+    s = (fmi3Status)do_step(M, currentCommunicationPoint, communicationStepSize);
+    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (earlyReturn) *earlyReturn = fmi3False;
+    if (lastSuccessfulTime) *lastSuccessfulTime = M->time;
+    return s;
+}
+
+fmi3Status fmi3ActivateModelPartition(fmi3Instance instance, fmi3ValueReference clockReference, fmi3Float64 activationTime) {
+    (void)clockReference; (void)activationTime; UNSUPPORTED("fmi3ActivateModelPartition");
+}

@@ -1,0 +1,55 @@
+/* The interface between the shared FMI glue (fmi2_glue.c, fmi3_glue.c) and one
+ * controller model (fmus/<model>/model.c).
+ *
+ * Every model variable is a float64 scalar stored in the flat array r[]; its
+ * value reference is its index in r[].  The layout (N_REALS, VR_* offsets,
+ * causality and start tables) is generated per model and joint count into
+ * "variables.h" by testbench.fmus from fmus/<model>/model.toml, so the C code
+ * and modelDescription.xml cannot disagree. */
+#ifndef TESTBENCH_MODEL_H
+#define TESTBENCH_MODEL_H
+
+#include <stdarg.h>
+#include <stddef.h>
+
+enum { CAUSALITY_PARAMETER = 0, CAUSALITY_INPUT = 1, CAUSALITY_OUTPUT = 2, CAUSALITY_LOCAL = 3 };
+
+#include "variables.h"  /* generated: NJ, N_REALS, VR_*, VAR_CAUSALITY, VAR_START, MODEL_TOKEN */
+#include "config.h"     /* per model: ModelState, the model's private state */
+
+typedef enum { MODEL_OK = 0, MODEL_WARNING = 1, MODEL_ERROR = 3 } ModelStatus;
+
+typedef enum {
+    STATE_INSTANTIATED = 1,
+    STATE_INITIALIZATION = 2,
+    STATE_STEP = 4,
+    STATE_TERMINATED = 8,
+    STATE_ERROR = 16
+} ModelLifecycle;
+
+typedef struct ModelInstance ModelInstance;
+typedef void (*ModelLogger)(ModelInstance *m, int status, const char *category, const char *message);
+
+struct ModelInstance {
+    double r[N_REALS];     /* all variables, indexed by value reference */
+    double time;           /* s, the current communication point */
+    ModelState state;      /* model-private (planned trajectory, counters, ...) */
+    /* glue bookkeeping below: not part of the FMU state copied by get/set FMU state */
+    int lifecycle;
+    int logging_on;
+    char instance_name[128];
+    ModelLogger logger;
+    void *env;             /* glue-specific: callbacks of the importer */
+};
+
+/* Implemented by each model. */
+void model_reset(ModelInstance *m);                 /* start values are already in r[]; reset ModelState */
+ModelStatus model_initialize(ModelInstance *m);     /* on exit from initialization mode */
+ModelStatus model_calculate(ModelInstance *m);      /* outputs from the inputs at m->time */
+ModelStatus model_do_step(ModelInstance *m, double t, double h);  /* advance [t, t+h] */
+
+/* Provided by the glue. */
+void model_log(ModelInstance *m, int status, const char *category, const char *fmt, ...);
+#define model_error(m, ...) model_log((m), MODEL_ERROR, "logStatusError", __VA_ARGS__)
+
+#endif

@@ -1,0 +1,156 @@
+/* Glue shared by both FMI versions: instance lifecycle checks, variable access
+ * by value reference, logging.  Included by fmi2_glue.c and fmi3_glue.c (one
+ * translation unit per FMU binary, so nothing here is exported). */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include "model.h"
+
+void model_log(ModelInstance *m, int status, const char *category, const char *fmt, ...) {
+    char message[1024];
+    va_list ap;
+    if (!m->logger) return;
+    if (status == MODEL_OK && !m->logging_on) return;
+    va_start(ap, fmt);
+    vsnprintf(message, sizeof message, fmt, ap);
+    va_end(ap);
+    m->logger(m, status, category, message);
+}
+
+static ModelInstance *instance_new(const char *name, const char *token, ModelLogger logger, void *env, int logging_on) {
+    ModelInstance *m;
+    if (!token || strcmp(token, MODEL_TOKEN) != 0) {
+        /* Cannot log through the instance yet; the importer sees NULL. */
+        return NULL;
+    }
+    m = (ModelInstance *)calloc(1, sizeof *m);
+    if (!m) return NULL;
+    snprintf(m->instance_name, sizeof m->instance_name, "%s", name ? name : "");
+    m->logger = logger;
+    m->env = env;
+    m->logging_on = logging_on;
+    memcpy(m->r, VAR_START, sizeof m->r);
+    m->time = 0.0;
+    m->lifecycle = STATE_INSTANTIATED;
+    model_reset(m);
+    return m;
+}
+
+static void instance_reset(ModelInstance *m) {
+    memcpy(m->r, VAR_START, sizeof m->r);
+    m->time = 0.0;
+    m->lifecycle = STATE_INSTANTIATED;
+    model_reset(m);
+}
+
+/* Checks that a call is allowed in the current lifecycle state; logs the reason if not. */
+static int allowed(ModelInstance *m, const char *call, int states) {
+    if (!m) return 0;
+    if (m->lifecycle & states) return 1;
+    model_error(m, "%s is not allowed in lifecycle state %d", call, m->lifecycle);
+    return 0;
+}
+
+/* Set: parameters only before the end of initialization, inputs until terminated, outputs never. */
+static ModelStatus set_reals(ModelInstance *m, const char *call, const unsigned int vr[], size_t nvr, const double value[]) {
+    size_t i;
+    for (i = 0; i < nvr; i++) {
+        unsigned int k = vr[i];
+        if (k >= N_REALS) {
+            model_error(m, "%s: unknown value reference %u", call, k);
+            return MODEL_ERROR;
+        }
+        switch (VAR_CAUSALITY[k]) {
+        case CAUSALITY_PARAMETER:
+            if (!(m->lifecycle & (STATE_INSTANTIATED | STATE_INITIALIZATION))) {
+                model_error(m, "%s: parameter (value reference %u) is fixed after initialization", call, k);
+                return MODEL_ERROR;
+            }
+            break;
+        case CAUSALITY_INPUT:
+            break;
+        default:
+            model_error(m, "%s: value reference %u is not an input or parameter", call, k);
+            return MODEL_ERROR;
+        }
+        m->r[k] = value[i];
+    }
+    return MODEL_OK;
+}
+
+static ModelStatus get_reals(ModelInstance *m, const char *call, const unsigned int vr[], size_t nvr, double value[]) {
+    size_t i;
+    if (m->lifecycle & (STATE_INITIALIZATION | STATE_STEP)) {
+        ModelStatus s = model_calculate(m);
+        if (s > MODEL_WARNING) return s;
+    }
+    for (i = 0; i < nvr; i++) {
+        unsigned int k = vr[i];
+        if (k == VR_TIME) {
+            value[i] = m->time;
+            continue;
+        }
+        if (k >= N_REALS) {
+            model_error(m, "%s: unknown value reference %u", call, k);
+            return MODEL_ERROR;
+        }
+        value[i] = m->r[k];
+    }
+    return MODEL_OK;
+}
+
+static ModelStatus exit_initialization(ModelInstance *m) {
+    ModelStatus s = model_initialize(m);
+    if (s > MODEL_WARNING) {
+        m->lifecycle = STATE_ERROR;
+        return s;
+    }
+    m->lifecycle = STATE_STEP;
+    return s;
+}
+
+static ModelStatus do_step(ModelInstance *m, double t, double h) {
+    ModelStatus s;
+    if (!(h > 0.0)) {
+        model_error(m, "doStep: communication step size must be > 0, got %g", h);
+        return MODEL_ERROR;
+    }
+    if (fabs(t - m->time) > 1e-9 * (1.0 + fabs(t))) {
+        model_error(m, "doStep: current communication point %.17g differs from the FMU time %.17g", t, m->time);
+        return MODEL_ERROR;
+    }
+    s = model_do_step(m, t, h);
+    if (s > MODEL_WARNING) {
+        m->lifecycle = STATE_ERROR;
+        return s;
+    }
+    m->time = t + h;
+    return s;
+}
+
+/* FMU state: the model part of the instance (values, time, private state). */
+typedef struct {
+    double r[N_REALS];
+    double time;
+    ModelState state;
+    int lifecycle;
+} FmuStateBlob;
+
+static void *state_get(ModelInstance *m, void *previous) {
+    FmuStateBlob *s = previous ? (FmuStateBlob *)previous : (FmuStateBlob *)malloc(sizeof *s);
+    if (!s) return NULL;
+    memcpy(s->r, m->r, sizeof s->r);
+    s->time = m->time;
+    s->state = m->state;
+    s->lifecycle = m->lifecycle;
+    return s;
+}
+
+static void state_set(ModelInstance *m, const void *blob) {
+    const FmuStateBlob *s = (const FmuStateBlob *)blob;
+    memcpy(m->r, s->r, sizeof m->r);
+    m->time = s->time;
+    m->state = s->state;
+    m->lifecycle = s->lifecycle;
+}

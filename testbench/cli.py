@@ -1,0 +1,150 @@
+"""The ``testbench`` command line (DESIGN.md, command line contract).
+
+Exit codes: 0 ok; 1 the run or a check failed (the log is still written and marked); 2 bad input
+(a one-line message naming the file, field or line, and what was expected; no traceback).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from .errors import BadInput, RunFailed
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors are bad input too: exit 2
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"testbench: error: {message}\n")
+
+
+def _fmt(x: float, width: int = 10, prec: int = 5) -> str:
+    return f"{x:{width}.{prec}f}" if isinstance(x, float) and math.isfinite(x) else f"{'-':>{width}}"
+
+
+def print_table(result, out=sys.stdout) -> None:
+    errs = result.errors
+    single = bool(errs.rows) and len(errs.rows[0].q) == 1
+    if not errs.rows:
+        print("no targets reached", file=out)
+    else:
+        head = f"{'target':>6} {'t [s]':>8}"
+        if single:
+            head += f" {'q_target':>10} {'q':>10} {'v_target':>10} {'v':>10}"
+        head += f" {'|dq| [rad]':>11} {'|dv| [rad/s]':>13}"
+        print(head, file=out)
+        for r, qe, ve, scored in zip(errs.rows, errs.q_err, errs.v_err, errs.scored):
+            line = f"{r.index:>6} {r.t_ns * 1e-9:8.3f}"
+            if single:
+                line += f" {_fmt(r.q_target[0])} {_fmt(r.q[0])} {_fmt(r.v_target[0])} {_fmt(r.v[0])}"
+            line += f" {_fmt(qe, 11)} {_fmt(ve, 13)}" + ("" if scored else "   (initial state: not in the mean)")
+            print(line, file=out)
+        n = sum(errs.scored)
+        pad = 6 + 1 + 8 + (44 if single else 0)
+        print(f"{'mean over ' + str(n) + ' targets':<{pad}} {_fmt(errs.mean_q, 11)} {_fmt(errs.mean_v, 13)}", file=out)
+        if not single:
+            print("(errors per target: the largest over the joints)", file=out)
+    s = result.status
+    rtf = result.real_time_factor
+    print(
+        f"{result.steps} steps, {result.sim_s:.3f} s simulated in {s.wall_s:.3f} s wall ({rtf:.0f}x real time)"
+        + (f"; log {result.log_path}" if result.log_path else ""),
+        file=out,
+    )
+    if not s.ok:
+        print(f"run {s.status}: {s.reason}", file=out)
+
+
+def _progress_printer():
+    if not sys.stderr.isatty():
+        return None
+
+    def progress(k: int, n: int) -> None:
+        print(f"\r{100 * k // max(n, 1):3d} %", end="", file=sys.stderr, flush=True)
+        if k >= n:
+            print("\r", end="", file=sys.stderr)
+
+    return progress
+
+
+def cmd_run(args) -> int:
+    from . import scenario
+    from .run import run
+
+    loaded = scenario.load(args.scenario, args.set or [])
+    log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
+    result = run(loaded, log, progress=None if args.json else _progress_printer())
+    if args.json:
+        print(json.dumps(result.as_dict(), allow_nan=False, default=str))
+    else:
+        print_table(result)
+    if not result.status.ok:
+        if not args.json:
+            print(f"testbench: run {result.status.status}: {result.status.reason}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def cmd_fmus(args) -> int:
+    from . import fmus
+
+    if args.action == "list":
+        for spec in fmus.models():
+            print(f"{spec.name:<12} joints {','.join(map(str, spec.joints)):<8} FMI 2.0, 3.0   {spec.description}")
+        return EXIT_OK
+    out = Path(args.output) if args.output else None
+    for p in fmus.build_all(out, force=args.force, progress=lambda p: print(p)):
+        pass
+    return EXIT_OK
+
+
+def make_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    p = _Parser(prog="testbench", description="Co-simulation testbench for robot-arm controllers.")
+    p.add_argument("--version", action="version", version=f"testbench {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    r = sub.add_parser("run", help="run a scenario and print its target errors",
+                       description="Run a scenario: plant, controller FMU, targets and impulses from the YAML file; "
+                                   "write the MCAP log; print each target's position and velocity error and their means.")
+    r.add_argument("scenario", help="scenario YAML file")
+    r.add_argument("-o", "--output", metavar="LOG.mcap", help="MCAP log to write (default: runs/<scenario name>.mcap)")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE",
+                   help="override a scenario value, e.g. --set controller.params.kp=400 or --set dt=0.001 (repeatable)")
+    r.add_argument("--json", action="store_true",
+                   help="print one JSON object: per-target errors, means, steps, wall time, real-time factor")
+    r.set_defaults(func=cmd_run)
+
+    f = sub.add_parser("fmus", help="list or build the project's controller FMUs",
+                       description="The built-in controllers are built from fmus/ on first use; this builds them all now.")
+    f.add_argument("action", choices=["list", "build"])
+    f.add_argument("-o", "--output", metavar="DIR", help="build into DIR (default: build/fmus, or $TESTBENCH_BUILD_DIR)")
+    f.add_argument("--force", action="store_true", help="rebuild even if the sources did not change")
+    f.set_defaults(func=cmd_fmus)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from .fmus import BuildError
+
+    args = make_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except BadInput as e:
+        print(f"testbench: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except (RunFailed, BuildError) as e:
+        print(f"testbench: failed: {e}", file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("testbench: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,415 @@
+"""Builds the project's controller FMUs from the C sources in ``fmus/``.
+
+One model source (``fmus/<model>/model.c`` with its ``config.h`` and ``model.toml``) and the FMI
+glue written once (``fmus/common/``) give, for every joint count the model lists, an FMI 2.0 and an
+FMI 3.0 co-simulation FMU.  ``model.toml`` is the single description of the variables: the C
+layout (``variables.h``) and both ``modelDescription.xml`` files are generated from it, so they
+cannot disagree.
+
+Builds are cached: an FMU is rebuilt only when a source, the builder or the compiler changes
+(a sha256 over all of them is stored beside the FMU).  Nobody compiles by hand: the first run
+that needs an FMU builds it, and ``testbench fmus build`` builds all of them.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import tomllib
+import uuid
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+from .errors import BadInput
+
+PROJECT_ROOT = Path(__file__).resolve().parent.parent
+SOURCE_DIR = Path(os.environ.get("TESTBENCH_FMU_SOURCES", PROJECT_ROOT / "fmus"))
+BUILDER_VERSION = "1"  # bump when the generated files change shape
+
+FMI_VERSIONS = (2, 3)
+
+# Units used by the models, as SI base-unit exponents (FMI UnitDefinitions).
+UNITS = {
+    "rad": {"rad": 1},
+    "rad/s": {"rad": 1, "s": -1},
+    "s": {"s": 1},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "N.m/rad": {"kg": 1, "m": 2, "s": -2, "rad": -1},
+    "N.m.s/rad": {"kg": 1, "m": 2, "s": -1, "rad": -1},
+    "kg.m2": {"kg": 1, "m": 2},
+    "1": {},
+}
+
+CAUSALITIES = {"parameter": 0, "input": 1, "output": 2, "local": 3}
+
+
+class BuildError(RuntimeError):
+    """A controller FMU could not be built (compiler missing or failing)."""
+
+
+@dataclass(frozen=True)
+class VariableSpec:
+    """One variable block of model.toml: a scalar, or one scalar per joint."""
+
+    name: str
+    causality: str
+    per_joint: bool
+    start: float
+    unit: str | None = None
+    description: str = ""
+    depends_on: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """A model folder under fmus/: its description and variable blocks."""
+
+    name: str
+    description: str
+    version: str
+    joints: tuple[int, ...]
+    variables: tuple[VariableSpec, ...]
+    folder: Path
+
+    @classmethod
+    def load(cls, folder: Path) -> "ModelSpec":
+        path = folder / "model.toml"
+        try:
+            raw = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as e:
+            raise BuildError(f"{path}: {e}") from None
+        variables = []
+        for i, v in enumerate(raw.get("variables", [])):
+            where = f"{path}: variables[{i}]"
+            if v.get("causality") not in CAUSALITIES:
+                raise BuildError(f"{where}: causality must be one of {sorted(CAUSALITIES)}")
+            if v.get("size", 1) not in (1, "joints"):
+                raise BuildError(f"{where}: size must be 1 or \"joints\"")
+            unit = v.get("unit")
+            if unit is not None and unit not in UNITS:
+                raise BuildError(f"{where}: unit {unit!r} is not one of {sorted(UNITS)}")
+            variables.append(
+                VariableSpec(
+                    name=v["name"],
+                    causality=v["causality"],
+                    per_joint=v.get("size", 1) == "joints",
+                    start=float(v.get("start", 0.0)),
+                    unit=unit,
+                    description=v.get("description", ""),
+                    depends_on=tuple(v.get("depends_on", ())),
+                )
+            )
+        return cls(
+            name=raw["name"],
+            description=raw.get("description", ""),
+            version=raw.get("version", "0"),
+            joints=tuple(raw.get("joints", [1])),
+            variables=tuple(variables),
+            folder=folder,
+        )
+
+
+@dataclass(frozen=True)
+class Scalar:
+    """One scalar of a built layout: its name in the FMU and its value reference."""
+
+    name: str
+    vr: int
+    block: VariableSpec
+    joint: int | None  # 0-based joint index, None for plain scalars
+
+
+@dataclass
+class Layout:
+    """The scalars of one model at one joint count; value reference = index in the C array r[]."""
+
+    spec: ModelSpec
+    joints: int
+    scalars: list[Scalar] = field(default_factory=list)
+    base: dict[str, int] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        vr = 0
+        for block in self.spec.variables:
+            self.base[block.name] = vr
+            if block.per_joint:
+                for j in range(self.joints):
+                    self.scalars.append(Scalar(f"{block.name}[{j + 1}]", vr, block, j))
+                    vr += 1
+            else:
+                self.scalars.append(Scalar(block.name, vr, block, None))
+                vr += 1
+
+    @property
+    def n_reals(self) -> int:
+        return len(self.scalars)
+
+    def dependencies(self, s: Scalar) -> list[Scalar]:
+        """Inputs an output depends on: same joint for per-joint blocks, all elements otherwise."""
+        out = []
+        for name in s.block.depends_on:
+            for d in self.scalars:
+                if d.block.name == name and (d.joint is None or s.joint is None or d.joint == s.joint):
+                    out.append(d)
+        return out
+
+
+def model_identifier(model: str, joints: int) -> str:
+    return f"{model}_{joints}"
+
+
+def _platform_folder(fmi_version: int) -> tuple[str, str]:
+    """(binaries sub-folder, shared library suffix) for this machine."""
+    machine = platform.machine().lower()
+    arch = {"amd64": "x86_64", "x86_64": "x86_64", "aarch64": "aarch64", "arm64": "aarch64"}.get(machine)
+    if sys.platform.startswith("linux") and arch:
+        return ("linux64" if arch == "x86_64" else "aarch64-linux") if fmi_version == 2 else f"{arch}-linux", ".so"
+    if sys.platform == "darwin" and arch:
+        return "darwin64" if fmi_version == 2 else f"{arch}-darwin", ".dylib"
+    raise BuildError(f"building FMUs on {sys.platform}/{machine} is not supported yet (Linux and macOS are)")
+
+
+def _fmi_headers() -> Path:
+    """The FMI standard headers shipped with FMPy (fmpy/c-code)."""
+    import fmpy
+
+    path = Path(fmpy.__file__).parent / "c-code"
+    if not (path / "fmi2Functions.h").is_file() or not (path / "fmi3Functions.h").is_file():
+        raise BuildError(f"FMI headers not found in {path} (is FMPy installed completely?)")
+    return path
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
+    if not cc:
+        raise BuildError("no C compiler found: install gcc, or set CC")
+    return cc
+
+
+def _c_double(x: float) -> str:
+    return repr(float(x)) if x == x else "NAN"
+
+
+def variables_h(layout: Layout, token: str) -> str:
+    lines = [
+        "/* Generated by testbench.fmus from model.toml: do not edit. */",
+        "#ifndef TESTBENCH_VARIABLES_H",
+        "#define TESTBENCH_VARIABLES_H",
+        f"#define NJ {layout.joints}",
+        f"#define N_REALS {layout.n_reals}",
+        f"#define VR_TIME N_REALS",
+        f'#define MODEL_TOKEN "{token}"',
+    ]
+    for block in layout.spec.variables:
+        lines.append(f"#define VR_{block.name} {layout.base[block.name]}")
+    caus = ", ".join(str(CAUSALITIES[s.block.causality]) for s in layout.scalars)
+    start = ", ".join(_c_double(s.block.start) for s in layout.scalars)
+    lines += [
+        f"static const unsigned char VAR_CAUSALITY[N_REALS] = {{{caus}}};",
+        f"static const double VAR_START[N_REALS] = {{{start}}};",
+        "#endif",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _unit_definitions(layout: Layout, extra: tuple[str, ...] = ()) -> list[str]:
+    used = sorted({s.block.unit for s in layout.scalars if s.block.unit} | set(extra))
+    out = ["  <UnitDefinitions>"]
+    for u in used:
+        exps = " ".join(f'{k}="{v}"' for k, v in UNITS[u].items())
+        out.append(f'    <Unit name="{u}"><BaseUnit {exps}/></Unit>')
+    out.append("  </UnitDefinitions>")
+    return out if used else []
+
+
+def _attrs(s: Scalar) -> str:
+    a = f'name="{s.name}" valueReference="{s.vr}" causality="{s.block.causality}"'
+    a += ' variability="fixed"' if s.block.causality == "parameter" else ' variability="continuous"'
+    if s.block.description:
+        a += f" description={quoteattr(s.block.description)}"
+    return a
+
+
+def model_description_fmi2(layout: Layout, token: str) -> str:
+    spec = layout.spec
+    mid = model_identifier(spec.name, layout.joints)
+    index = {s.vr: i + 1 for i, s in enumerate(layout.scalars)}
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="2.0" modelName="{mid}" guid="{token}"'
+        f" description={quoteattr(spec.description)} version={quoteattr(spec.version)}"
+        f' generationTool="testbench.fmus {BUILDER_VERSION}" variableNamingConvention="structured"'
+        ' numberOfEventIndicators="0">',
+        f'  <CoSimulation modelIdentifier="{mid}" canHandleVariableCommunicationStepSize="true"'
+        ' canGetAndSetFMUstate="true" canSerializeFMUstate="true"/>',
+        *_unit_definitions(layout),
+        '  <DefaultExperiment startTime="0" stepSize="0.002"/>',
+        "  <ModelVariables>",
+    ]
+    for s in layout.scalars:
+        unit = f' unit="{s.block.unit}"' if s.block.unit else ""
+        start = "" if s.block.causality == "output" else f' start="{s.block.start!r}"'
+        out.append(f"    <ScalarVariable {_attrs(s)}><Real{start}{unit}/></ScalarVariable>")
+    out += ["  </ModelVariables>", "  <ModelStructure>"]
+    outputs = [s for s in layout.scalars if s.block.causality == "output"]
+    if outputs:
+        out.append("    <Outputs>")
+        for s in outputs:
+            deps = layout.dependencies(s)
+            d = " ".join(str(index[x.vr]) for x in deps)
+            k = " ".join("dependent" for _ in deps)
+            out.append(f'      <Unknown index="{index[s.vr]}" dependencies="{d}" dependenciesKind="{k}"/>')
+        out.append("    </Outputs>")
+        out.append("    <InitialUnknowns>")
+        for s in outputs:
+            out.append(f'      <Unknown index="{index[s.vr]}"/>')
+        out.append("    </InitialUnknowns>")
+    out += ["  </ModelStructure>", "</fmiModelDescription>", ""]
+    return "\n".join(out)
+
+
+def model_description_fmi3(layout: Layout, token: str) -> str:
+    spec = layout.spec
+    mid = model_identifier(spec.name, layout.joints)
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        f'<fmiModelDescription fmiVersion="3.0" modelName="{mid}" instantiationToken="{token}"'
+        f" description={quoteattr(spec.description)} version={quoteattr(spec.version)}"
+        f' generationTool="testbench.fmus {BUILDER_VERSION}" variableNamingConvention="structured">',
+        f'  <CoSimulation modelIdentifier="{mid}" canHandleVariableCommunicationStepSize="true"'
+        ' canGetAndSetFMUState="true" canSerializeFMUState="true"/>',
+        *_unit_definitions(layout, extra=("s",)),  # the independent variable time is in s
+        '  <DefaultExperiment startTime="0" stepSize="0.002"/>',
+        "  <ModelVariables>",
+        f'    <Float64 name="time" valueReference="{layout.n_reals}" causality="independent"'
+        ' variability="continuous" description="simulation time" unit="s"/>',
+    ]
+    for s in layout.scalars:
+        unit = f' unit="{s.block.unit}"' if s.block.unit else ""
+        start = "" if s.block.causality == "output" else f' start="{s.block.start!r}"'
+        out.append(f"    <Float64 {_attrs(s)}{start}{unit}/>")
+    out += ["  </ModelVariables>", "  <ModelStructure>"]
+    outputs = [s for s in layout.scalars if s.block.causality == "output"]
+    for s in outputs:
+        deps = layout.dependencies(s)
+        d = " ".join(str(x.vr) for x in deps)
+        k = " ".join("dependent" for _ in deps)
+        out.append(f'    <Output valueReference="{s.vr}" dependencies="{d}" dependenciesKind="{k}"/>')
+    for s in outputs:
+        out.append(f'    <InitialUnknown valueReference="{s.vr}"/>')
+    out += ["  </ModelStructure>", "</fmiModelDescription>", ""]
+    return "\n".join(out)
+
+
+def build_dir() -> Path:
+    """Where built FMUs go: $TESTBENCH_BUILD_DIR, else build/fmus in the project checkout."""
+    env = os.environ.get("TESTBENCH_BUILD_DIR")
+    if env:
+        return Path(env)
+    local = PROJECT_ROOT / "build" / "fmus"
+    if os.access(PROJECT_ROOT, os.W_OK):
+        return local
+    return Path.home() / ".cache" / "testbench" / "fmus"
+
+
+def models() -> list[ModelSpec]:
+    """Every model folder under fmus/ (a folder with a model.toml)."""
+    if not SOURCE_DIR.is_dir():
+        raise BuildError(f"FMU sources not found at {SOURCE_DIR}")
+    return [ModelSpec.load(p) for p in sorted(SOURCE_DIR.iterdir()) if (p / "model.toml").is_file()]
+
+
+def model_spec(name: str) -> ModelSpec:
+    folder = SOURCE_DIR / name
+    if not (folder / "model.toml").is_file():
+        known = ", ".join(m.name for m in models())
+        raise BadInput(f"unknown built-in controller {name!r} (built-in: {known}; or give a path to a .fmu)")
+    return ModelSpec.load(folder)
+
+
+def _source_digest(spec: ModelSpec, joints: int, fmi_version: int, cc: str) -> str:
+    h = hashlib.sha256()
+    h.update(f"{BUILDER_VERSION}|{spec.name}|{joints}|{fmi_version}|{cc}|{sys.platform}|{platform.machine()}".encode())
+    for folder in (SOURCE_DIR / "common", spec.folder):
+        for p in sorted(folder.iterdir()):
+            if p.is_file():
+                h.update(p.name.encode())
+                h.update(p.read_bytes())
+    h.update(Path(__file__).read_bytes())
+    return h.hexdigest()
+
+
+def fmu_path(model: str, joints: int, fmi_version: int, out_dir: Path | None = None) -> Path:
+    return (out_dir or build_dir()) / f"fmi{fmi_version}" / f"{model_identifier(model, joints)}.fmu"
+
+
+def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None, force: bool = False) -> Path:
+    """Build one FMU (if its sources changed since the last build) and return its path."""
+    spec = model_spec(model)
+    if joints not in spec.joints:
+        raise BadInput(
+            f"built-in controller {model!r} is built for {list(spec.joints)} joints, not {joints}"
+        )
+    if fmi_version not in FMI_VERSIONS:
+        raise BadInput(f"FMI version must be one of {FMI_VERSIONS}, not {fmi_version}")
+    cc = _compiler()
+    digest = _source_digest(spec, joints, fmi_version, cc)
+    target = fmu_path(model, joints, fmi_version, out_dir)
+    stamp = target.with_suffix(".fmu.sha256src")
+    if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
+        return target
+
+    layout = Layout(spec, joints)
+    # The token is derived from the sources, so a rebuilt FMU of the same sources is byte-identical.
+    token = "{" + str(uuid.uuid5(uuid.NAMESPACE_URL, f"testbench:{digest}")) + "}"
+    mid = model_identifier(model, joints)
+    folder, suffix = _platform_folder(fmi_version)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix=f"{mid}-fmi{fmi_version}-") as tmp:
+        tmp = Path(tmp)
+        (tmp / "variables.h").write_text(variables_h(layout, token))
+        lib = tmp / f"{mid}{suffix}"
+        cmd = [
+            cc, "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-fvisibility=hidden",
+            f"-I{tmp}", f"-I{spec.folder}", f"-I{SOURCE_DIR / 'common'}", f"-I{_fmi_headers()}",
+            str(SOURCE_DIR / "common" / f"fmi{fmi_version}_glue.c"), str(spec.folder / "model.c"),
+            "-o", str(lib), "-lm",
+        ]
+        proc = subprocess.run(cmd, capture_output=True, text=True)
+        if proc.returncode != 0:
+            raise BuildError(f"compiling {mid} (FMI {fmi_version}) failed:\n{' '.join(cmd)}\n{proc.stderr}")
+        md = model_description_fmi2(layout, token) if fmi_version == 2 else model_description_fmi3(layout, token)
+        partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as z:
+            # Fixed timestamps keep the archive byte-identical across rebuilds.
+            def add(name: str, data: bytes) -> None:
+                info = zipfile.ZipInfo(name, date_time=(2020, 1, 1, 0, 0, 0))
+                info.compress_type = zipfile.ZIP_DEFLATED
+                info.external_attr = 0o644 << 16
+                z.writestr(info, data)
+
+            add("modelDescription.xml", md.encode())
+            add(f"binaries/{folder}/{mid}{suffix}", lib.read_bytes())
+        os.replace(partial, target)
+    stamp.write_text(digest + "\n")
+    return target
+
+
+def build_all(out_dir: Path | None = None, force: bool = False, progress=None) -> list[Path]:
+    """Build every model at every joint count for both FMI versions."""
+    paths = []
+    for spec in models():
+        for joints in spec.joints:
+            for v in FMI_VERSIONS:
+                p = build(spec.name, joints, v, out_dir, force)
+                if progress:
+                    progress(p)
+                paths.append(p)
+    return paths

@@ -1,0 +1,179 @@
+"""The MCAP run log (DESIGN.md, log contract, version 1).
+
+JSON messages with jsonschema schemas, ``log_time`` = simulated time in integer nanoseconds.
+Topics: ``/plant/joint_state`` (every step), ``/targets`` (at each target time), ``/events``
+(when they happen).  Metadata: ``testbench.start`` (written first: scenario, versions,
+components) and ``testbench`` (written last, with the same content plus the ``complete`` flag
+and how the run ended).  A log without the ``testbench`` record was not finished (the writer was
+killed): readers treat it as incomplete.
+
+``McapLogger`` is a master observer.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+from mcap.writer import CompressionType, Writer
+
+CONTRACT_VERSION = "1"
+PROFILE = ""  # plain JSON messages: no ROS profile
+
+SCHEMAS = {
+    "/plant/joint_state": (
+        "testbench.JointState",
+        {
+            "type": "object",
+            "title": "testbench.JointState",
+            "description": "Plant joint state at t; tau is the torque applied over the step that ended at t (impulses included).",
+            "properties": {
+                "t": {"type": "number", "description": "simulated time, s"},
+                "q": {"type": "array", "items": {"type": ["number", "null"]}, "description": "joint positions, rad"},
+                "v": {"type": "array", "items": {"type": ["number", "null"]}, "description": "joint velocities, rad/s"},
+                "tau": {"type": "array", "items": {"type": ["number", "null"]}, "description": "applied joint torques, N m"},
+            },
+            "required": ["t", "q", "v", "tau"],
+        },
+    ),
+    "/targets": (
+        "testbench.Target",
+        {
+            "type": "object",
+            "title": "testbench.Target",
+            "description": "The plant state at a target's time beside the target state.",
+            "properties": {
+                "t": {"type": "number", "description": "target time, s"},
+                "index": {"type": "integer", "description": "0-based index in the scenario's targets"},
+                "q_target": {"type": "array", "items": {"type": "number"}, "description": "rad"},
+                "v_target": {"type": "array", "items": {"type": "number"}, "description": "rad/s"},
+                "q": {"type": "array", "items": {"type": ["number", "null"]}, "description": "rad"},
+                "v": {"type": "array", "items": {"type": ["number", "null"]}, "description": "rad/s"},
+            },
+            "required": ["t", "index", "q_target", "v_target", "q", "v"],
+        },
+    ),
+    "/events": (
+        "testbench.Event",
+        {
+            "type": "object",
+            "title": "testbench.Event",
+            "description": "Something that happened in the run: impulse, nonfinite, failure, fmu_log, ...",
+            "properties": {
+                "t": {"type": "number", "description": "simulated time, s"},
+                "kind": {"type": "string"},
+                "detail": {"type": "object"},
+            },
+            "required": ["t", "kind", "detail"],
+        },
+    ),
+}
+
+
+def _json_value(x):
+    """JSON has no NaN or infinity: they are written as null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: _json_value(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_value(v) for v in x]
+    return x
+
+
+def dumps(obj) -> bytes:
+    return json.dumps(_json_value(obj), separators=(",", ":"), allow_nan=False).encode()
+
+
+def _floats(values) -> str:
+    # repr of a finite float never contains "n"; "nan" and "inf" do: the cheap test keeps the
+    # hot path to one join and leaves JSON valid.
+    text = ",".join(map(repr, values))
+    if "n" in text:
+        text = ",".join(repr(x) if math.isfinite(x) else "null" for x in values)
+    return text
+
+
+class McapLogger:
+    """Observer writing one MCAP file per run.
+
+    run_info: JSON-able facts for the metadata (scenario file and text, resolved scenario,
+    versions, components); monitor: the TargetMonitor whose rows become /targets messages.
+    """
+
+    def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
+                 compression: str = "zstd") -> None:
+        self.path = Path(path)
+        self.run_info = run_info
+        self.monitor = monitor
+        self.plant_name = plant_name
+        self.compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
+        self.counts = {topic: 0 for topic in SCHEMAS}
+        self._file = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self, master) -> None:
+        from . import __version__
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        self._writer = w = Writer(self._file, compression=self.compression)
+        w.start(profile=PROFILE, library=f"testbench {__version__}")
+        self._channels = {}
+        for topic, (name, schema) in SCHEMAS.items():
+            sid = w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            self._channels[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        w.add_metadata("testbench.start", self._metadata())
+        self._js_channel = self._channels["/plant/joint_state"]
+        self._q = master.signal(f"{self.plant_name}.q")
+        self._v = master.signal(f"{self.plant_name}.v")
+        self._tau = master.signal(f"{self.plant_name}.tau_applied")
+        self._targets_written = 0
+
+    def _metadata(self, **extra) -> dict[str, str]:
+        meta = {"contract_version": CONTRACT_VERSION}
+        for k, v in self.run_info.items():
+            meta[k] = v if isinstance(v, str) else dumps(v).decode()
+        for k, v in extra.items():
+            meta[k] = v if isinstance(v, str) else dumps(v).decode()
+        return meta
+
+    def sample(self, t_ns: int) -> None:
+        data = '{"t":%r,"q":[%s],"v":[%s],"tau":[%s]}' % (
+            t_ns * 1e-9, _floats(self._q.tolist()), _floats(self._v.tolist()), _floats(self._tau.tolist()))
+        self._writer.add_message(self._js_channel, t_ns, data.encode(), t_ns)
+        self.counts["/plant/joint_state"] += 1
+        if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
+            for row in self.monitor.rows[self._targets_written :]:
+                msg = {"t": row.t_ns * 1e-9, "index": row.index, "q_target": row.q_target,
+                       "v_target": row.v_target, "q": row.q, "v": row.v}
+                self._writer.add_message(self._channels["/targets"], row.t_ns, dumps(msg), row.t_ns)
+                self.counts["/targets"] += 1
+            self._targets_written = len(self.monitor.rows)
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        if self._file is None:
+            return
+        msg = {"t": t_ns * 1e-9, "kind": kind, "detail": detail}
+        self._writer.add_message(self._channels["/events"], t_ns, dumps(msg), t_ns)
+        self.counts["/events"] += 1
+
+    def finish(self, status) -> None:
+        if self._file is None:
+            return
+        w = self._writer
+        w.add_metadata(
+            "testbench",
+            self._metadata(
+                status=status.status,
+                reason=status.reason,
+                steps=str(status.steps),
+                t_end=repr(status.t_end_ns * 1e-9),
+                wall_time_s=f"{status.wall_s:.6f}",
+                message_counts=self.counts,
+                complete="true",  # last: everything above was written
+            ),
+        )
+        w.finish()
+        self._file.close()
+        self._file = None

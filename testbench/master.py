@@ -1,0 +1,258 @@
+"""The fixed-step co-simulation master on an integer-nanosecond clock.
+
+The master owns the signal buffers, resolves the wiring once, and steps the components in their
+declared order (Gauss-Seidel: a component sees the outputs its predecessors produced this step).
+It does not log, parse or know about CAN: observers watch it, manipulators (scenario events)
+act on it, and both are attached from outside.
+
+Signals: all component outputs live in one float64 array ``values``; each component's outputs are
+one contiguous slice of it (an FMU writes them there directly).  Each component's inputs are one
+contiguous array, gathered before its step with a single ``numpy.take`` over precomputed indices.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from .components import Component, total_size
+from .errors import BadInput, RunFailed
+
+
+class Observer(Protocol):
+    def start(self, master: "Master") -> None: ...
+    def sample(self, t_ns: int) -> None: ...
+    def event(self, t_ns: int, kind: str, detail: dict) -> None: ...
+    def finish(self, status: "RunStatus") -> None: ...
+
+
+class Manipulator(Protocol):
+    def attach(self, master: "Master") -> None: ...
+    def before_step(self, t_ns: int, h_ns: int) -> None: ...
+
+
+@dataclass
+class RunStatus:
+    """How a run ended.  status: ok | failed | interrupted | error; times in ns."""
+
+    status: str = "ok"
+    reason: str = ""
+    steps: int = 0
+    t_end_ns: int = 0
+    wall_s: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        return self.status == "ok"
+
+
+@dataclass
+class _Plan:
+    component: Component
+    gather: np.ndarray | None  # indices into values, one per input element
+    inputs: np.ndarray
+
+
+@dataclass
+class Master:
+    """components: stepped in this order; wiring: "component.input" -> "component.output" or None
+    (None leaves the input at its start value).  Inputs not named in wiring are connected to the
+    one output of another component with the same port name."""
+
+    components: list[Component]
+    h_ns: int
+    t0_ns: int = 0
+    wiring: dict[str, str | None] = field(default_factory=dict)
+    observers: list = field(default_factory=list)
+    manipulators: list = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if self.h_ns <= 0:
+            raise BadInput(f"step size must be > 0 ns, got {self.h_ns}")
+        names = [c.name for c in self.components]
+        if len(set(names)) != len(names):
+            raise BadInput(f"component names must be unique, got {names}")
+        self.by_name = {c.name: c for c in self.components}
+        self.t_ns = self.t0_ns
+        self.connections: dict[str, str | None] = {}
+        self._plan: list[_Plan] = []
+        self._ready = False
+
+    # -- wiring ----------------------------------------------------------------------------
+    def _split(self, ref: str, kind: str, where: str):
+        comp_name, dot, port_name = ref.partition(".")
+        comp = self.by_name.get(comp_name)
+        if not dot or comp is None:
+            raise BadInput(f"{where}: {ref!r} must be component.port with component one of {sorted(self.by_name)}")
+        try:
+            return comp, comp.port(port_name, kind)
+        except KeyError:
+            ports = [p.name for p in (comp.inputs if kind == "input" else comp.outputs)]
+            raise BadInput(f"{where}: {comp_name} has no {kind} {port_name!r} ({kind}s: {', '.join(ports) or 'none'})") from None
+
+    def resolve_wiring(self) -> dict[str, str | None]:
+        """Every input of every component mapped to its source output (or None); BadInput otherwise."""
+        for dst, src in self.wiring.items():
+            self._split(dst, "input", "wiring")
+            if src is not None:
+                self._split(src, "output", f"wiring[{dst}]")
+        conn: dict[str, str | None] = {}
+        for c in self.components:
+            for p in c.inputs:
+                key = f"{c.name}.{p.name}"
+                if key in self.wiring:
+                    conn[key] = self.wiring[key]
+                    continue
+                sources = [f"{o.name}.{q.name}" for o in self.components if o is not c for q in o.outputs if q.name == p.name]
+                if len(sources) != 1:
+                    outs = [f"{o.name}.{q.name}" for o in self.components if o is not c for q in o.outputs]
+                    why = "no output of that name" if not sources else f"several outputs of that name ({', '.join(sources)})"
+                    raise BadInput(
+                        f"input {key} is not wired: {why}; name its source under wiring: "
+                        f"(outputs: {', '.join(outs)}), or null to leave it at its start value"
+                    )
+                conn[key] = sources[0]
+        for dst, src in conn.items():
+            if src is None:
+                continue
+            dc, dp = self._split(dst, "input", "wiring")
+            sc, sp = self._split(src, "output", "wiring")
+            if dp.size != sp.size:
+                raise BadInput(f"wiring: {src} has {sp.size} element(s) but {dst} takes {dp.size}")
+        self.connections = conn
+        return conn
+
+    def setup(self) -> None:
+        """Allocate the buffers, bind the components and precompute the input gathers."""
+        conn = self.resolve_wiring()
+        out_offset: dict[str, int] = {}
+        offset = 0
+        for c in self.components:
+            for p in c.outputs:
+                out_offset[f"{c.name}.{p.name}"] = offset
+                offset += p.size
+        n_out = offset
+        unwired = sum(p.size for c in self.components for p in c.inputs if conn[f"{c.name}.{p.name}"] is None)
+        self.values = np.zeros(n_out + unwired)
+        self._zeros = np.zeros_like(self.values)
+        self._inputs = {}
+        offset = 0
+        for c in self.components:
+            n_out_c = total_size(c.outputs)
+            inputs = np.zeros(total_size(c.inputs))
+            c.bind(inputs, self.values[offset : offset + n_out_c])
+            offset += n_out_c
+        const = n_out
+        for c in self.components:
+            idx = []
+            k = 0
+            for p in c.inputs:
+                src = conn[f"{c.name}.{p.name}"]
+                if src is None:
+                    # An unwired input reads a constant slot holding its start value.
+                    self.values[const : const + p.size] = c.input_buffer[k : k + p.size]
+                    idx.extend(range(const, const + p.size))
+                    const += p.size
+                else:
+                    base = out_offset[src]
+                    idx.extend(range(base, base + p.size))
+                k += p.size
+            gather = np.array(idx, dtype=np.intp) if idx else None
+            self._plan.append(_Plan(c, gather, c.input_buffer))
+        self._ready = True
+
+    def signal(self, ref: str) -> np.ndarray:
+        """A live view of one output, e.g. "plant.q"."""
+        comp, port = self._split(ref, "output", "signal")
+        return comp.view(port.name)
+
+    # -- events ----------------------------------------------------------------------------
+    def emit(self, kind: str, detail: dict | None = None, t_ns: int | None = None) -> None:
+        t = self.t_ns if t_ns is None else t_ns
+        for o in self.observers:
+            o.event(t, kind, detail or {})
+
+    # -- running ---------------------------------------------------------------------------
+    def run(self, n_steps: int, progress=None) -> RunStatus:
+        """Initialize, take n_steps steps (stopping at the first non-finite signal or failure),
+        terminate.  Observers see every sample and are finished whatever happens."""
+        if n_steps < 0:
+            raise BadInput(f"number of steps must be >= 0, got {n_steps}")
+        if not self._ready:
+            self.setup()
+        status = RunStatus()
+        wall0 = time.perf_counter()
+        started = []
+        take, values, zeros, h = np.take, self.values, self._zeros, self.h_ns
+        plan = [(p.component.step, p.gather, p.inputs) for p in self._plan]
+        manipulators = [m.before_step for m in self.manipulators]
+        samplers = [o.sample for o in self.observers]
+        k = 0
+        try:
+            for o in self.observers:
+                o.start(self)
+                started.append(o)
+            for m in self.manipulators:
+                m.attach(self)
+            self.t_ns = t = self.t0_ns
+            for p in self._plan:
+                if p.gather is not None:
+                    take(values, p.gather, out=p.inputs)
+                p.component.initialize(t)
+            for s in samplers:
+                s(t)
+            report_every = max(1, n_steps // 100)
+            for k in range(n_steps):
+                for m in manipulators:
+                    m(t, h)
+                for step, gather, inputs in plan:
+                    if gather is not None:
+                        take(values, gather, out=inputs)
+                    step(t, h)
+                t += h
+                self.t_ns = t
+                for s in samplers:
+                    s(t)
+                # 0*x is 0 for every finite x and NaN for inf or NaN: one dot product checks all signals.
+                if not math.isfinite(values.dot(zeros)):
+                    bad = self._nonfinite()
+                    self.emit("nonfinite", {"signals": bad}, t)
+                    status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
+                    k += 1
+                    break
+                if progress is not None and k % report_every == 0:
+                    progress(k + 1, n_steps)
+            else:
+                k = n_steps
+        except RunFailed as e:
+            status.status, status.reason = "failed", str(e)
+            self.emit("failure", {"reason": str(e)})
+        except KeyboardInterrupt:
+            status.status, status.reason = "interrupted", "interrupted by the user"
+            self.emit("interrupted", {})
+        except BaseException as e:
+            status.status, status.reason = "error", f"{type(e).__name__}: {e}"
+            raise
+        finally:
+            status.steps = k
+            status.t_end_ns = self.t_ns
+            for c in self.components:
+                try:
+                    c.terminate()
+                except Exception as e:  # a component failing to clean up must not lose the log
+                    self.emit("terminate_failed", {"component": c.name, "reason": str(e)})
+            status.wall_s = time.perf_counter() - wall0
+            for o in started:
+                o.finish(status)
+        return status
+
+    def _nonfinite(self) -> list[str]:
+        bad = []
+        for c in self.components:
+            for p in c.outputs:
+                if not np.isfinite(c.view(p.name)).all():
+                    bad.append(f"{c.name}.{p.name}")
+        return bad

@@ -1,0 +1,210 @@
+"""One run: a validated scenario in, a log and metrics out (a pure function, no global state).
+
+``run(loaded, log_path)`` builds the plant, the controller FMU and the target source, wires them,
+attaches the impulses and observers, steps the master and returns a ``RunResult``.  Bad input
+found while building raises ``BadInput`` before any log is opened.
+"""
+from __future__ import annotations
+
+import platform
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+import plant as plants
+
+from . import __version__
+from . import fmus as builtin_fmus
+from .components.fmu import FMUComponent
+from .components.plant import PlantComponent
+from .components.targets import TargetSource
+from .errors import BadInput
+from .log import McapLogger
+from .manipulators import Impulse, Impulses
+from .master import Master, RunStatus
+from .metrics import TargetErrors, TargetMonitor, target_errors
+from .scenario import LoadedScenario
+
+
+@dataclass
+class RunResult:
+    status: RunStatus
+    errors: TargetErrors
+    steps: int
+    sim_s: float
+    log_path: Path | None
+    events: list[dict] = field(default_factory=list)
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.sim_s / self.status.wall_s if self.status.wall_s > 0 else float("inf")
+
+    def as_dict(self) -> dict:
+        return {
+            "status": self.status.status,
+            "reason": self.status.reason,
+            **self.errors.as_dict(),
+            "steps": self.steps,
+            "sim_time_s": self.sim_s,
+            "wall_time_s": self.status.wall_s,
+            "real_time_factor": self.real_time_factor,
+            "events": self.events,
+            "log": str(self.log_path) if self.log_path else None,
+        }
+
+
+class _EventList:
+    """Observer keeping the run's events for the summary."""
+
+    def __init__(self) -> None:
+        self.events: list[dict] = []
+
+    def start(self, master) -> None:
+        self.events = []
+
+    def sample(self, t_ns: int) -> None:
+        pass
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        self.events.append({"t": t_ns * 1e-9, "kind": kind, "detail": detail})
+
+    def finish(self, status) -> None:
+        pass
+
+
+def _vector(loaded: LoadedScenario, loc: tuple, value, n: int, default: float = 0.0) -> np.ndarray:
+    if value is None:
+        return np.full(n, default)
+    arr = np.atleast_1d(np.asarray(value, dtype=float))
+    if arr.size == 1 and n == 1:
+        return arr
+    if arr.size != n:
+        raise loaded.error(loc, f"expected {n} value(s), one per joint, got {arr.size}")
+    if not np.isfinite(arr).all():
+        raise loaded.error(loc, "values must be finite")
+    return arr
+
+
+def controller_path(loaded: LoadedScenario, joints: int) -> Path:
+    """The controller's FMU: a built-in one (built if needed) or a path relative to the scenario."""
+    c = loaded.spec.controller
+    if c.fmu.endswith(".fmu") or "/" in c.fmu or "\\" in c.fmu:
+        p = Path(c.fmu).expanduser()
+        if not p.is_absolute():
+            beside = loaded.path.parent / p
+            p = beside if beside.exists() or not p.exists() else p
+        return p
+    try:
+        return builtin_fmus.build(c.fmu, joints, c.fmi)
+    except BadInput as e:
+        raise loaded.error(("controller", "fmu"), str(e)) from None
+
+
+def versions() -> dict:
+    import fmpy
+    import mcap
+    import pinocchio
+
+    return {
+        "testbench": __version__,
+        "python": platform.python_version(),
+        "pinocchio": pinocchio.__version__,
+        "fmpy": fmpy.__version__,
+        "mcap": getattr(mcap, "__version__", "unknown"),
+        "numpy": np.__version__,
+        "platform": f"{sys.platform}-{platform.machine()}",
+    }
+
+
+def build_master(loaded: LoadedScenario):
+    """The components, master and monitor for a scenario; BadInput on anything inconsistent."""
+    spec = loaded.spec
+    try:
+        model = plants.load(spec.plant.model, **spec.plant.params)
+    except ValueError as e:
+        loc = ("plant", "model") if "unknown plant" in str(e) else ("plant", "params")
+        raise loaded.error(loc, str(e)) from None
+    except TypeError as e:
+        raise loaded.error(("plant", "params"), f"{spec.plant.model}: {e}") from None
+    nq, nv = model.nq, model.nv
+    q0 = _vector(loaded, ("plant", "q0"), spec.plant.q0, nq)
+    v0 = _vector(loaded, ("plant", "v0"), spec.plant.v0, nv)
+    plant_c = PlantComponent("plant", model, q0, v0)
+
+    components = []
+    monitor = None
+    if spec.targets:
+        times = [loaded.time_ns(("targets", i, "t"), t.t, allow_zero=False) for i, t in enumerate(spec.targets)]
+        q = np.array([_vector(loaded, ("targets", i, "q"), t.q, nq) for i, t in enumerate(spec.targets)])
+        v = np.array([_vector(loaded, ("targets", i, "v"), t.v, nv) for i, t in enumerate(spec.targets)])
+        components.append(TargetSource("targets", times, q, v))
+        monitor = TargetMonitor(times, q, v)
+
+    path = controller_path(loaded, nv)
+    try:
+        controller = FMUComponent("controller", path, spec.controller.params, logging_on=spec.controller.logging)
+    except BadInput as e:
+        raise loaded.error(("controller",), str(e)) from None
+    components += [controller, plant_c]
+
+    impulses = []
+    for i, imp in enumerate(spec.impulses):
+        if imp.joint > nv:
+            raise loaded.error(("impulses", i, "joint"), f"the plant {spec.plant.model} has {nv} joint(s), got joint {imp.joint}")
+        impulses.append(Impulse(loaded.time_ns(("impulses", i, "t"), imp.t), imp.joint, float(imp.torque)))
+
+    master = Master(components, h_ns=loaded.dt_ns, wiring=dict(spec.wiring))
+    try:
+        master.setup()
+    except BadInput as e:
+        raise loaded.error(("wiring",), f"{e} [controller {path.name}]") from None
+    if impulses:
+        master.manipulators.append(Impulses("plant", impulses))
+
+    def forward(status: int, category: str, message: str) -> None:
+        if status >= 1 or spec.controller.logging:
+            master.emit("fmu_log", {"component": controller.name, "status": status, "category": category, "message": message})
+
+    controller.on_message = forward
+    return master, monitor, controller
+
+
+def run_info(loaded: LoadedScenario, master: Master) -> dict:
+    resolved = loaded.spec.model_dump(mode="json")
+    resolved["resolved"] = {
+        "dt_ns": loaded.dt_ns,
+        "steps": loaded.n_steps,
+        "connections": master.connections,
+        "overrides": loaded.overrides,
+    }
+    return {
+        "scenario_file": str(loaded.path),
+        "scenario_text": loaded.text,
+        "scenario_resolved": resolved,
+        "versions": versions(),
+        "components": [c.info() for c in master.components],
+    }
+
+
+def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=None) -> RunResult:
+    """Run a scenario; the log (if a path is given) is complete whatever the outcome."""
+    master, monitor, controller = build_master(loaded)
+    events = _EventList()
+    if monitor is not None:
+        master.observers.append(monitor)
+    master.observers.append(events)
+    if log_path is not None:
+        master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor))
+    status = master.run(loaded.n_steps, progress=progress)
+    rows = monitor.rows if monitor is not None else []
+    return RunResult(
+        status=status,
+        errors=target_errors(rows),
+        steps=status.steps,
+        sim_s=status.steps * loaded.dt_ns * 1e-9,
+        log_path=Path(log_path) if log_path is not None else None,
+        events=events.events,
+    )

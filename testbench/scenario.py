@@ -1,0 +1,272 @@
+"""Scenario files: YAML validated against a schema, with errors that name the file and line.
+
+``load(path, overrides)`` reads the YAML (keeping the line of every node), applies ``--set
+key=value`` overrides, validates against the pydantic schema below, and checks the time grid.
+Seconds appear only here: ``Scenario.to_ns`` turns them into integer nanoseconds, and every time
+must lie on the step grid (a 0.002 s step is exactly 2,000,000 ns).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any, Literal, Union
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from .errors import BadInput
+
+Number = Union[float, int]
+Vector = Union[Number, list[Number]]
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+
+
+class PlantSpec(_Strict):
+    model: str = "arm1dof"
+    params: dict[str, Number] = Field(default_factory=dict)
+    q0: Vector | None = None  # rad; default zeros
+    v0: Vector | None = None  # rad/s; default zeros
+
+
+class ControllerSpec(_Strict):
+    fmu: str  # a built-in controller name (see `testbench fmus list`) or a path to a .fmu file
+    fmi: Literal[2, 3] = 3  # FMI version of a built-in controller
+    params: dict[str, Vector] = Field(default_factory=dict)
+    logging: bool = False  # the FMU's debug logging
+
+
+class TargetSpec(_Strict):
+    t: Number  # s, absolute
+    q: Vector  # rad
+    v: Vector = 0.0  # rad/s
+
+
+class ImpulseSpec(_Strict):
+    t: Number  # s: start of the step the torque acts in
+    joint: Annotated[int, Field(ge=1)] = 1  # 1-based
+    torque: Number  # N m, acting for exactly one step
+
+
+class Scenario(_Strict):
+    name: str = ""
+    description: str = ""
+    dt: Annotated[Number, Field(gt=0)] = 0.002  # s
+    duration: Annotated[Number, Field(gt=0)]  # s
+    plant: PlantSpec = Field(default_factory=PlantSpec)
+    controller: ControllerSpec
+    targets: list[TargetSpec] = Field(default_factory=list)
+    impulses: list[ImpulseSpec] = Field(default_factory=list)
+    wiring: dict[str, str | None] = Field(default_factory=dict)
+
+
+# -- YAML with line numbers -----------------------------------------------------------------
+def _construct(node: yaml.Node, path: tuple, lines: dict, source: str) -> Any:
+    lines[path] = node.start_mark.line + 1
+    if isinstance(node, yaml.MappingNode):
+        out = {}
+        for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise BadInput(f"{source}:{key_node.start_mark.line + 1}: mapping keys must be scalars")
+            key = _scalar(key_node)
+            if key in out:
+                raise BadInput(f"{source}:{key_node.start_mark.line + 1}: duplicate key {key!r}")
+            out[key] = _construct(value_node, path + (key,), lines, source)
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        return [_construct(n, path + (i,), lines, source) for i, n in enumerate(node.value)]
+    return _scalar(node)
+
+
+def _scalar(node: yaml.ScalarNode) -> Any:
+    """The Python value of one scalar node, resolved as yaml.safe_load would."""
+    loader = yaml.SafeLoader("")
+    try:
+        return loader.construct_object(node, deep=True)
+    finally:
+        loader.dispose()
+
+
+def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
+    """The YAML document as Python data and a map from key path to line number."""
+    try:
+        node = yaml.compose(text, Loader=yaml.SafeLoader)
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
+        raise BadInput(f"{where}: malformed YAML: {e.problem or e.context}") from None
+    except yaml.YAMLError as e:
+        raise BadInput(f"{source}: malformed YAML: {e}") from None
+    lines: dict = {}
+    if node is None:
+        return None, lines
+    return _construct(node, (), lines, source), lines
+
+
+# -- overrides ------------------------------------------------------------------------------
+def apply_override(data: dict, assignment: str) -> tuple:
+    """Apply one "a.b.c=value" (value parsed as YAML) to data; returns the key path."""
+    key, eq, raw = assignment.partition("=")
+    if not eq or not key.strip():
+        raise BadInput(f"--set {assignment}: expected key=value, e.g. --set controller.params.kp=400")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError as e:
+        raise BadInput(f"--set {assignment}: the value is not valid YAML: {e}") from None
+    parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    node = data
+    for i, p in enumerate(parts[:-1]):
+        if isinstance(node, dict):
+            node = node.setdefault(p, {})
+        elif isinstance(node, list) and isinstance(p, int) and p < len(node):
+            node = node[p]
+        else:
+            raise BadInput(f"--set {assignment}: {'.'.join(map(str, parts[: i + 1]))} does not exist")
+    last = parts[-1]
+    if isinstance(node, dict):
+        node[last] = value
+    elif isinstance(node, list) and isinstance(last, int) and last < len(node):
+        node[last] = value
+    else:
+        raise BadInput(f"--set {assignment}: {key} does not exist")
+    return tuple(parts)
+
+
+# -- time -----------------------------------------------------------------------------------
+def seconds_to_ns(x: float) -> int:
+    """Seconds to integer nanoseconds; raises ValueError for non-finite or sub-nanosecond values."""
+    if not math.isfinite(x):
+        raise ValueError(f"{x} is not a finite time")
+    ns = round(x * 1e9)
+    if abs(ns - x * 1e9) > 1e-3 * max(1.0, abs(x)):
+        raise ValueError(f"{x} s is finer than 1 ns")
+    return ns
+
+
+@dataclass
+class LoadedScenario:
+    """A validated scenario with where it came from: the file, its text, line numbers."""
+
+    path: Path
+    text: str
+    spec: Scenario
+    lines: dict = field(repr=False, default_factory=dict)
+    overrides: list[str] = field(default_factory=list)
+
+    def where(self, *loc) -> str:
+        """'file:line' for the deepest known part of a key path (lines of the YAML source)."""
+        for n in range(len(loc), -1, -1):
+            line = self.lines.get(tuple(loc[:n]))
+            if line is not None:
+                return f"{self.path}:{line}"
+        return str(self.path)
+
+    def error(self, loc: tuple, message: str) -> BadInput:
+        return BadInput(f"{self.where(*loc)}: {_loc_str(loc)}: {message}")
+
+    @property
+    def dt_ns(self) -> int:
+        return seconds_to_ns(self.spec.dt)
+
+    @property
+    def n_steps(self) -> int:
+        return seconds_to_ns(self.spec.duration) // self.dt_ns
+
+    def time_ns(self, loc: tuple, seconds: float, allow_zero: bool = True) -> int:
+        """A time of the scenario in ns, checked against the step grid."""
+        try:
+            ns = seconds_to_ns(seconds)
+        except ValueError as e:
+            raise self.error(loc, str(e)) from None
+        dt = self.dt_ns
+        if ns % dt:
+            raise self.error(loc, f"{seconds} s is not a multiple of dt = {self.spec.dt} s")
+        if ns < 0 or (ns == 0 and not allow_zero):
+            raise self.error(loc, f"must be {'>= 0' if allow_zero else '> 0'} s, got {seconds}")
+        end = seconds_to_ns(self.spec.duration)
+        if ns > end:
+            raise self.error(loc, f"{seconds} s is after the end of the run (duration {self.spec.duration} s)")
+        return ns
+
+
+def _loc_str(loc: tuple) -> str:
+    out = ""
+    for p in loc:
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+    return out or "scenario"
+
+
+def _check_times(s: LoadedScenario) -> None:
+    spec = s.spec
+    try:
+        dt_ns = seconds_to_ns(spec.dt)
+    except ValueError as e:
+        raise s.error(("dt",), str(e)) from None
+    if dt_ns <= 0:
+        raise s.error(("dt",), f"must be at least 1 ns, got {spec.dt}")
+    try:
+        end = seconds_to_ns(spec.duration)
+    except ValueError as e:
+        raise s.error(("duration",), str(e)) from None
+    if end % dt_ns:
+        raise s.error(("duration",), f"{spec.duration} s is not a multiple of dt = {spec.dt} s")
+    previous = None
+    for i, t in enumerate(spec.targets):
+        ns = s.time_ns(("targets", i, "t"), t.t, allow_zero=False)
+        if previous is not None and ns <= previous:
+            raise s.error(("targets", i, "t"), f"target times must increase: {t.t} s follows {spec.targets[i - 1].t} s")
+        previous = ns
+    for i, imp in enumerate(spec.impulses):
+        ns = s.time_ns(("impulses", i, "t"), imp.t)
+        if ns >= end:
+            raise s.error(("impulses", i, "t"), f"{imp.t} s is not before the end of the run ({spec.duration} s)")
+        if not math.isfinite(imp.torque):
+            raise s.error(("impulses", i, "torque"), f"must be finite, got {imp.torque}")
+
+
+def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> LoadedScenario:
+    """Read, override, validate.  Raises BadInput naming the file, line and field."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise BadInput(f"{path}: scenario file not found") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise BadInput(f"{path}: cannot read: {e}") from None
+    return loads(text, path, overrides)
+
+
+def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tuple[str, ...] = ()) -> LoadedScenario:
+    path = Path(path)
+    data, lines = parse_yaml(text, str(path))
+    if not isinstance(data, dict):
+        raise BadInput(f"{path}: a scenario is a YAML mapping (keys dt, duration, plant, controller, ...), got {type(data).__name__}")
+    overridden = {}
+    for a in overrides:
+        overridden[apply_override(data, a)] = a
+    try:
+        spec = Scenario.model_validate(data)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p in _UNION_TAGS))
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown key"
+        elif err["type"] == "missing":
+            msg = "required key is missing"
+        elif "input" in err and err["type"] not in ("missing",):
+            msg += f", got {err['input']!r}"
+        more = f" (and {e.error_count() - 1} more problem(s))" if e.error_count() > 1 else ""
+        via = next((f" (from --set {a})" for k, a in overridden.items() if loc[: len(k)] == k), "")
+        s = LoadedScenario(path, text, None, lines)  # type: ignore[arg-type]
+        raise BadInput(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}{via}{more}") from None
+    loaded = LoadedScenario(path, text, spec, lines, list(overrides))
+    _check_times(loaded)
+    return loaded
+
+
+# pydantic puts the name of the union member tried into error locations; drop those.
+_UNION_TAGS = {"float", "int", "list[union[float,int]]", "list[float]", "list[int]", "str", "none", "bool"}
