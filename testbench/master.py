@@ -54,6 +54,7 @@ class _Plan:
     component: Component
     gather: np.ndarray | None  # indices into values, one per input element
     inputs: np.ndarray
+    source: np.ndarray | None = None  # when the inputs read one contiguous slice of values: that slice
 
 
 @dataclass
@@ -161,7 +162,10 @@ class Master:
                     idx.extend(range(base, base + p.size))
                 k += p.size
             gather = np.array(idx, dtype=np.intp) if idx else None
-            self._plan.append(_Plan(c, gather, c.input_buffer))
+            source = None
+            if idx and idx == list(range(idx[0], idx[0] + len(idx))):
+                source = self.values[idx[0] : idx[0] + len(idx)]
+            self._plan.append(_Plan(c, gather, c.input_buffer, source))
         self._ready = True
 
     def signal(self, ref: str) -> np.ndarray:
@@ -186,47 +190,23 @@ class Master:
         status = RunStatus()
         wall0 = time.perf_counter()
         started = []
-        take, values, zeros, h = np.take, self.values, self._zeros, self.h_ns
-        plan = [(p.component.step, p.gather, p.inputs) for p in self._plan]
-        manipulators = [m.before_step for m in self.manipulators]
-        samplers = [o.sample for o in self.observers]
-        k = 0
+        self.steps_done = 0
         try:
             for o in self.observers:
                 o.start(self)
                 started.append(o)
             for m in self.manipulators:
                 m.attach(self)
-            self.t_ns = t = self.t0_ns
+            self.t_ns = self.t0_ns
             for p in self._plan:
                 if p.gather is not None:
-                    take(values, p.gather, out=p.inputs)
-                p.component.initialize(t)
-            for s in samplers:
-                s(t)
-            report_every = max(1, n_steps // 100)
-            for k in range(n_steps):
-                for m in manipulators:
-                    m(t, h)
-                for step, gather, inputs in plan:
-                    if gather is not None:
-                        take(values, gather, out=inputs)
-                    step(t, h)
-                t += h
-                self.t_ns = t
-                for s in samplers:
-                    s(t)
-                # 0*x is 0 for every finite x and NaN for inf or NaN: one dot product checks all signals.
-                if not math.isfinite(values.dot(zeros)):
-                    bad = self._nonfinite()
-                    self.emit("nonfinite", {"signals": bad}, t)
-                    status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
-                    k += 1
-                    break
-                if progress is not None and k % report_every == 0:
-                    progress(k + 1, n_steps)
-            else:
-                k = n_steps
+                    self.values.take(p.gather, out=p.inputs)
+                p.component.initialize(self.t_ns)
+            for o in self.observers:
+                o.sample(self.t_ns)
+            # Overflow and NaN are caught by the finite check of the loop, not by numpy warnings.
+            with np.errstate(over="ignore", invalid="ignore"):
+                self._loop(n_steps, status, progress)
         except RunFailed as e:
             status.status, status.reason = "failed", str(e)
             self.emit("failure", {"reason": str(e)})
@@ -237,7 +217,7 @@ class Master:
             status.status, status.reason = "error", f"{type(e).__name__}: {e}"
             raise
         finally:
-            status.steps = k
+            status.steps = self.steps_done
             status.t_end_ns = self.t_ns
             for c in self.components:
                 try:
@@ -248,6 +228,40 @@ class Master:
             for o in started:
                 o.finish(status)
         return status
+
+    def _loop(self, n_steps: int, status: RunStatus, progress) -> None:
+        """The hot loop: locals only, no allocation beyond what the components do."""
+        take, values, zeros, h = self.values.take, self.values, self._zeros, self.h_ns
+        # Per component: (step, gather indices or None, input buffer, contiguous source or None).
+        plan = [(p.component.step, p.gather, p.inputs, p.source) for p in self._plan]
+        manipulators = [m.before_step for m in self.manipulators]
+        samplers = [o.sample for o in self.observers]
+        report_every = max(1, n_steps // 100)
+        t = self.t_ns
+        for k in range(n_steps):
+            for m in manipulators:
+                m(t, h)
+            for step, gather, inputs, source in plan:
+                if source is not None:
+                    inputs[:] = source  # one contiguous slice: cheaper than take
+                elif gather is not None:
+                    take(gather, out=inputs)
+                step(t, h)
+            t += h
+            self.t_ns = t
+            self.steps_done = k + 1
+            for s in samplers:
+                s(t)
+            # 0*x is 0 for every finite x and NaN for inf or NaN: one dot product checks all signals.
+            if not math.isfinite(values.dot(zeros)):
+                bad = self._nonfinite()
+                self.emit("nonfinite", {"signals": bad}, t)
+                status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
+                return
+            if progress is not None and k % report_every == 0:
+                progress(k + 1, n_steps)
+        if progress is not None:
+            progress(n_steps, n_steps)
 
     def _nonfinite(self) -> list[str]:
         bad = []

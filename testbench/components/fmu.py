@@ -69,7 +69,7 @@ def read_model_description(path: Path):
     if not path.is_file():
         raise BadInput(f"{path}: FMU file not found")
     if not zipfile.is_zipfile(path):
-        raise BadInput(f"{path}: not an FMU (an FMU is a zip archive; this file is not one)")
+        raise BadInput(f"{path}: not an FMU: not a zip archive")
     try:
         md = fmpy_read(str(path), validate=False)
     except Exception as e:  # FMPy raises plain exceptions for every kind of broken archive
@@ -275,15 +275,25 @@ class FMUComponent(Component):
         self._last_time = c_double(0.0)
         self._flag_refs = [byref(f) for f in self._flags] + [byref(self._last_time)]
 
-    def _set_inputs(self) -> int:
-        if self.fmi_version == 2:
-            return self._fn_set(self._c_instance, self._in_vr, self._n_in_vr, self._in_ptr)
-        return self._fn_set(self._c_instance, self._in_vr, self._n_in_vr, self._in_ptr, self._n_in_val)
+        # The three hot-path calls with every argument bound once (functools.partial runs in C).
+        from functools import partial
 
-    def _get_outputs(self) -> int:
-        if self.fmi_version == 2:
-            return self._fn_get(self._c_instance, self._out_vr, self._n_out_vr, self._out_ptr)
-        return self._fn_get(self._c_instance, self._out_vr, self._n_out_vr, self._out_ptr, self._n_out_val)
+        c = self._c_instance
+        if v == 2:
+            self._set_inputs = partial(self._fn_set, c, self._in_vr, self._n_in_vr, self._in_ptr)
+            self._get_outputs = partial(self._fn_get, c, self._out_vr, self._n_out_vr, self._out_ptr)
+        else:
+            self._set_inputs = partial(self._fn_set, c, self._in_vr, self._n_in_vr, self._in_ptr, self._n_in_val)
+            self._get_outputs = partial(self._fn_get, c, self._out_vr, self._n_out_vr, self._out_ptr, self._n_out_val)
+        # _t and _h are passed by object: the call reads their current .value.
+        if v == 2:
+            self._do_step = partial(self._fn_step, c, self._t, self._h, self._true)
+        else:
+            self._do_step = partial(self._fn_step, c, self._t, self._h, self._true, *self._flag_refs)
+        self._has_inputs = bool(in_vrs)
+        self._has_outputs = bool(out_vrs)
+        self._set_name = "fmi2SetReal" if v == 2 else "fmi3SetFloat64"
+        self._get_name = "fmi2GetReal" if v == 2 else "fmi3GetFloat64"
 
     # -- lifecycle -------------------------------------------------------------------------
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
@@ -315,32 +325,30 @@ class FMUComponent(Component):
             self._lifecycle("fmi2EnterInitializationMode", fmu.enterInitializationMode)
         else:
             self._lifecycle("fmi3EnterInitializationMode", fmu.enterInitializationMode, None, t0)
-        if self._n_in_vr.value:
-            self._check("set inputs", self._set_inputs())
+        if self._has_inputs:
+            self._check(self._set_name, self._set_inputs())
         if self.fmi_version == 2:
             self._lifecycle("fmi2ExitInitializationMode", fmu.exitInitializationMode)
         else:
             self._lifecycle("fmi3ExitInitializationMode", fmu.exitInitializationMode)
-        if self._n_out_vr.value:
-            self._check("get outputs", self._get_outputs())
+        if self._has_outputs:
+            self._check(self._get_name, self._get_outputs())
 
     def step(self, t_ns: int, h_ns: int) -> None:
-        self._t.value = t_ns * 1e-9
+        t = self._t
+        t.value = t_ns * 1e-9
         self._h.value = h_ns * 1e-9
-        if self._n_in_vr.value:
+        if self._has_inputs:
             s = self._set_inputs()
             if s > 1:
-                self._check("fmi%dSet%s" % (self.fmi_version, "Real" if self.fmi_version == 2 else "Float64"), s)
-        if self.fmi_version == 2:
-            s = self._fn_step(self._c_instance, self._t, self._h, self._true)
-        else:
-            s = self._fn_step(self._c_instance, self._t, self._h, self._true, *self._flag_refs)
+                self._check(self._set_name, s)
+        s = self._do_step()
         if s > 1:
-            self._check(f"fmi{self.fmi_version}DoStep at t={self._t.value:.9g} s", s)
-        if self._n_out_vr.value:
+            self._check(f"fmi{self.fmi_version}DoStep at t={t.value:.9g} s", s)
+        if self._has_outputs:
             s = self._get_outputs()
             if s > 1:
-                self._check("fmi%dGet%s" % (self.fmi_version, "Real" if self.fmi_version == 2 else "Float64"), s)
+                self._check(self._get_name, s)
 
     def terminate(self) -> None:
         fmu, self._fmu = self._fmu, None

@@ -1,0 +1,62 @@
+"""Session fixtures: the project's FMUs built once, and hand-made FMUs of other layouts."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from testbench import fmus
+
+ROOT = Path(__file__).resolve().parent.parent
+DATA = Path(__file__).resolve().parent / "data"
+TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
+
+
+@pytest.fixture(scope="session")
+def built_fmus() -> list[Path]:
+    """Every built-in controller at every joint count, FMI 2.0 and 3.0 (cached builds)."""
+    return fmus.build_all()
+
+
+@pytest.fixture(scope="session")
+def damper_fmu(tmp_path_factory) -> Path:
+    """A third-party style FMI 2.0 FMU (tests/data/damper): y = -c u, variables u, y, c."""
+    out = tmp_path_factory.mktemp("damper")
+    folder, suffix = fmus._platform_folder(2)
+    lib = out / f"damper{suffix}"
+    subprocess.run(
+        [fmus._compiler(), "-shared", "-fPIC", "-O2", f"-I{fmus._fmi_headers()}", str(DATA / "damper" / "damper.c"),
+         "-o", str(lib)],
+        check=True,
+    )
+    path = out / "damper.fmu"
+    with zipfile.ZipFile(path, "w") as z:
+        z.write(DATA / "damper" / "modelDescription.xml", "modelDescription.xml")
+        z.write(lib, f"binaries/{folder}/damper{suffix}")
+    return path
+
+
+@pytest.fixture(scope="session")
+def me_only_fmu(tmp_path_factory) -> Path:
+    """An FMU archive that offers model exchange only."""
+    path = tmp_path_factory.mktemp("me") / "me_only.fmu"
+    md = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="2.0" modelName="me" guid="{00000000-0000-0000-0000-000000000001}" numberOfEventIndicators="0">
+  <ModelExchange modelIdentifier="me"/>
+  <ModelVariables>
+    <ScalarVariable name="x" valueReference="0" causality="output" variability="continuous"><Real/></ScalarVariable>
+  </ModelVariables>
+  <ModelStructure><Outputs><Unknown index="1"/></Outputs></ModelStructure>
+</fmiModelDescription>
+"""
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", md)
+    return path
+
+
+def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    """The real command line, in a subprocess."""
+    return subprocess.run([sys.executable, "-m", "testbench", *args], capture_output=True, text=True, cwd=cwd)
