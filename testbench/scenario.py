@@ -8,6 +8,7 @@ must lie on the step grid (a 0.002 s step is exactly 2,000,000 ns).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -64,6 +65,18 @@ class Scenario(_Strict):
 
 
 # -- YAML with line numbers -----------------------------------------------------------------
+class _Loader(yaml.SafeLoader):
+    """yaml.SafeLoader that also reads 1e3 and 1e-9 as floats (YAML 1.2 does; PyYAML's 1.1 rules
+    would make them strings, a trap for gains and tolerances)."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
 def _construct(node: yaml.Node, path: tuple, lines: dict, source: str) -> Any:
     lines[path] = node.start_mark.line + 1
     if isinstance(node, yaml.MappingNode):
@@ -83,7 +96,7 @@ def _construct(node: yaml.Node, path: tuple, lines: dict, source: str) -> Any:
 
 def _scalar(node: yaml.ScalarNode) -> Any:
     """The Python value of one scalar node, resolved as yaml.safe_load would."""
-    loader = yaml.SafeLoader("")
+    loader = _Loader("")
     try:
         return loader.construct_object(node, deep=True)
     finally:
@@ -93,7 +106,7 @@ def _scalar(node: yaml.ScalarNode) -> Any:
 def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     """The YAML document as Python data and a map from key path to line number."""
     try:
-        node = yaml.compose(text, Loader=yaml.SafeLoader)
+        node = yaml.compose(text, Loader=_Loader)
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
@@ -113,7 +126,7 @@ def apply_override(data: dict, assignment: str) -> tuple:
     if not eq or not key.strip():
         raise BadInput(f"--set {assignment}: expected key=value, e.g. --set controller.params.kp=400")
     try:
-        value = yaml.safe_load(raw)
+        value = yaml.load(raw, Loader=_Loader)
     except yaml.YAMLError as e:
         raise BadInput(f"--set {assignment}: the value is not valid YAML: {e}") from None
     parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]

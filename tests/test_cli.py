@@ -1,0 +1,160 @@
+"""The command line, run as a user runs it: exit codes, the table, --json, bad input."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from conftest import TABLE1, run_cli
+from test_log import read_log
+
+
+def scenario_file(tmp_path, text: str, name: str = "s.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+BASE = """\
+dt: 0.002
+duration: 1.0
+controller:
+  fmu: pd
+  params: {kp: 400.0, kd: 60.0}
+targets:
+  - {t: 0.5, q: [0.5], v: [0.0]}
+  - {t: 1.0, q: [1.0], v: [0.0]}
+"""
+
+
+def test_table1_json_prints_the_figures(tmp_path, built_fmus):
+    log = tmp_path / "t1.mcap"
+    r = run_cli("run", str(TABLE1), "-o", str(log), "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["status"] == "ok" and out["steps"] == 4250
+    assert len(out["targets"]) == 11 and out["targets"][0]["scored"] is False
+    scored = [t["q_error"] for t in out["targets"] if t["scored"]]
+    assert out["mean_q_error"] == pytest.approx(sum(scored) / len(scored))
+    assert out["wall_time_s"] > 0 and out["real_time_factor"] > 1
+    assert out["log"] == str(log) and log.is_file()
+
+
+def test_table_output_lists_every_target_and_the_means(tmp_path, built_fmus):
+    r = run_cli("run", str(TABLE1), "-o", str(tmp_path / "x.mcap"), "--set", "controller.fmi=2")
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0].split()[:2] == ["target", "t"]
+    assert [line.split()[0] for line in lines[1:12]] == [str(i) for i in range(11)]
+    assert any(line.startswith("mean over 10 targets") for line in lines)
+    assert "4250 steps" in r.stdout
+
+
+def test_default_log_goes_to_runs(tmp_path, built_fmus):
+    s = scenario_file(tmp_path, BASE, "mine.yaml")
+    r = run_cli("run", str(s), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "runs" / "mine.mcap").is_file()
+
+
+def _assert_bad_input(r, *fragments):
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    for f in fragments:
+        assert f in lines[0], lines[0]
+
+
+@pytest.mark.parametrize(
+    "text,fragments",
+    [
+        ("dt: 0.002\nduration: [1\n", ["s.yaml:3:1", "malformed YAML"]),
+        (BASE + "colour: red\n", ["s.yaml:9", "colour: unknown key"]),
+        (BASE.replace("dt: 0.002", "dt: soon"), ["s.yaml:1", "dt: Input should be a valid number"]),
+        (BASE.replace("dt: 0.002", "dt: 0"), ["dt: Input should be greater than 0"]),
+        (BASE.replace("dt: 0.002", "dt: -0.001"), ["dt: Input should be greater than 0"]),
+        (BASE.replace("t: 1.0", "t: 0.4"), ["s.yaml:8", "target times must increase"]),
+        (BASE.replace("q: [1.0]", "q: [1.0, 2.0]"), ["s.yaml:8", "targets[1].q", "expected 1 value(s)"]),
+        (BASE.replace("kp: 400.0", "kq: 400.0"), ["controller", "no real parameter named 'kq'"]),
+        (BASE.replace("fmu: pd", "fmu: pid2000"), ["controller.fmu", "unknown built-in controller 'pid2000'"]),
+        (BASE + "plant: {model: arm1dof, params: {mass: -1}}\n", ["plant.params", "mass must be"]),
+    ],
+)
+def test_bad_scenarios_exit_2_with_one_line(tmp_path, text, fragments, built_fmus):
+    s = scenario_file(tmp_path, text)
+    _assert_bad_input(run_cli("run", str(s), "-o", str(tmp_path / "x.mcap")), *fragments)
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_missing_scenario_and_bad_set_exit_2(tmp_path):
+    _assert_bad_input(run_cli("run", str(tmp_path / "none.yaml")), "scenario file not found")
+    s = scenario_file(tmp_path, BASE)
+    _assert_bad_input(run_cli("run", str(s), "--set", "nonsense"), "--set nonsense: expected key=value")
+
+
+def test_bad_fmu_files_exit_2(tmp_path, me_only_fmu, damper_fmu):
+    missing = scenario_file(tmp_path, BASE.replace("fmu: pd", "fmu: ./nope.fmu"), "a.yaml")
+    _assert_bad_input(run_cli("run", str(missing)), "nope.fmu: FMU file not found")
+    (tmp_path / "text.fmu").write_text("not a zip")
+    not_zip = scenario_file(tmp_path, BASE.replace("fmu: pd", "fmu: text.fmu"), "b.yaml")
+    _assert_bad_input(run_cli("run", str(not_zip)), "text.fmu: not an FMU: not a zip archive")
+    shutil.copy(me_only_fmu, tmp_path / "me.fmu")
+    me = scenario_file(tmp_path, BASE.replace("fmu: pd", "fmu: me.fmu"), "c.yaml")
+    _assert_bad_input(run_cli("run", str(me)), "model-exchange-only FMU")
+    # The damper's variables (u, y, c) do not match the default wiring.
+    shutil.copy(damper_fmu, tmp_path / "damper.fmu")
+    text = BASE.replace("fmu: pd", "fmu: damper.fmu").replace("params: {kp: 400.0, kd: 60.0}", "params: {c: 2.0}")
+    mismatch = scenario_file(tmp_path, text, "d.yaml")
+    _assert_bad_input(run_cli("run", str(mismatch)), "wiring", "input controller.u is not wired", "damper.fmu")
+
+
+def test_third_party_fmu_runs_from_a_scenario_with_explicit_wiring(tmp_path, damper_fmu):
+    shutil.copy(damper_fmu, tmp_path / "damper.fmu")
+    text = """\
+duration: 0.2
+plant: {v0: [1.0]}
+controller: {fmu: damper.fmu, params: {c: 2.0}}
+wiring: {controller.u: plant.v, plant.tau: controller.y}
+"""
+    s = scenario_file(tmp_path, text)
+    r = run_cli("run", str(s), "-o", str(tmp_path / "d.mcap"), "--json")
+    assert r.returncode == 0, r.stderr
+    *_, msgs, _ = read_log(tmp_path / "d.mcap")
+    v_end = msgs["/plant/joint_state"][-1][1]["v"][0]
+    assert v_end == pytest.approx((1 - 2.0 * 0.002 / (10 / 3)) ** 100, rel=1e-12)
+
+
+def test_a_non_finite_run_exits_1_with_a_complete_readable_log(tmp_path, built_fmus):
+    s = scenario_file(tmp_path, BASE)
+    log = tmp_path / "nan.mcap"
+    r = run_cli("run", str(s), "-o", str(log), "--set", "controller.params.kp=1e308")
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert "Traceback" not in r.stderr and "non-finite" in r.stderr
+    summary, meta, msgs, _ = read_log(log)
+    assert meta["testbench"]["complete"] == "true"
+    assert meta["testbench"]["status"] == "failed"
+    assert "non-finite" in meta["testbench"]["reason"]
+    assert [m["kind"] for _, m in msgs["/events"]] == ["nonfinite"]
+    states = msgs["/plant/joint_state"]
+    assert len(states) == int(meta["testbench"]["steps"]) + 1 < 10  # stopped at once
+    assert states[-1][1]["tau"] == [None]  # inf written as null: still JSON
+    assert all(None not in m["q"] for _, m in states[:-1])
+
+
+def test_help_lists_the_commands():
+    r = run_cli("--help")
+    assert r.returncode == 0 and "run" in r.stdout and "fmus" in r.stdout
+    r = run_cli("run", "--help")
+    assert "--set" in r.stdout and "--json" in r.stdout and "-o" in r.stdout
+    r = run_cli("frobnicate")
+    assert r.returncode == 2
+
+
+def test_fmus_list_and_build(tmp_path):
+    r = run_cli("fmus", "list")
+    assert r.returncode == 0 and r.stdout.startswith("pd")
+    r = run_cli("fmus", "build", "-o", str(tmp_path))
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "fmi2" / "pd_6.fmu").is_file() and (tmp_path / "fmi3" / "pd_1.fmu").is_file()

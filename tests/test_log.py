@@ -1,0 +1,106 @@
+"""The MCAP log, read back with the mcap library, against DESIGN.md's log contract."""
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import defaultdict
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from conftest import TABLE1
+from testbench import scenario
+from testbench.metrics import TargetRow, target_errors
+from testbench.run import run
+
+
+def read_log(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        messages = defaultdict(list)
+        schemas = {}
+        for schema, channel, message in reader.iter_messages():
+            schemas[channel.topic] = (schema.name, schema.encoding, json.loads(schema.data), channel.message_encoding)
+            messages[channel.topic].append((message.log_time, json.loads(message.data)))
+    return summary, metadata, messages, schemas
+
+
+@pytest.fixture(scope="module")
+def table1_log(tmp_path_factory, built_fmus):
+    path = tmp_path_factory.mktemp("log") / "table1.mcap"
+    loaded = scenario.load(TABLE1, ["impulses=[{t: 2.0, torque: 500.0}]"])
+    result = run(loaded, path)
+    return loaded, result, path, read_log(path)
+
+
+def test_one_joint_state_per_step_plus_the_initial_one(table1_log):
+    loaded, result, path, (summary, meta, msgs, schemas) = table1_log
+    states = msgs["/plant/joint_state"]
+    assert result.steps == loaded.n_steps == 4250
+    assert len(states) == result.steps + 1
+    assert summary.statistics.channel_message_counts  # indexed, with statistics
+    # log_time is the simulated time in integer ns, on the step grid
+    assert [t for t, _ in states[:3]] == [0, 2_000_000, 4_000_000]
+    assert states[-1][0] == 8_500_000_000
+    assert all(m["t"] == pytest.approx(t * 1e-9, abs=1e-12) for t, m in states[::97])
+    assert set(states[0][1]) == {"t", "q", "v", "tau"}
+
+
+def test_one_target_message_per_target(table1_log):
+    loaded, result, path, (summary, meta, msgs, schemas) = table1_log
+    targets = msgs["/targets"]
+    assert [m["index"] for _, m in targets] == list(range(11))
+    assert [t for t, _ in targets] == [scenario.seconds_to_ns(t.t) for t in loaded.spec.targets]
+    # the same figures the run printed, recomputed from the log alone
+    rows = [TargetRow(m["index"], t, m["q_target"], m["v_target"], m["q"], m["v"]) for t, m in targets]
+    assert target_errors(rows).mean_q == result.errors.mean_q
+    assert target_errors(rows).mean_v == result.errors.mean_v
+
+
+def test_events_record_the_impulse(table1_log):
+    *_, (summary, meta, msgs, schemas) = table1_log
+    events = msgs["/events"]
+    assert [(t, m["kind"]) for t, m in events] == [(2_000_000_000, "impulse")]
+    assert events[0][1]["detail"] == {"joint": 1, "torque": 500.0, "duration": 0.002}
+    # the torque shows in the joint state of the step it acted in, and only there
+    states = dict(msgs["/plant/joint_state"])
+    applied = states[2_002_000_000]["tau"][0] - states[2_004_000_000]["tau"][0]
+    assert applied == pytest.approx(500.0, abs=50.0)
+
+
+def test_schemas_are_valid_jsonschema_and_every_message_conforms(table1_log):
+    *_, (summary, meta, msgs, schemas) = table1_log
+    assert set(schemas) == {"/plant/joint_state", "/targets", "/events"}
+    for topic, (name, encoding, schema, message_encoding) in schemas.items():
+        assert encoding == "jsonschema" and message_encoding == "json"
+        jsonschema.Draft202012Validator.check_schema(schema)
+        validator = jsonschema.Draft202012Validator(schema)
+        for _, m in msgs[topic]:
+            validator.validate(m)
+
+
+def test_metadata_holds_scenario_versions_fmu_hash_and_complete_flag(table1_log):
+    loaded, result, path, (summary, meta, msgs, schemas) = table1_log
+    tb = meta["testbench"]
+    assert tb["complete"] == "true" and tb["status"] == "ok" and tb["contract_version"] == "1"
+    assert tb["scenario_text"] == TABLE1.read_text()
+    resolved = json.loads(tb["scenario_resolved"])
+    assert resolved["impulses"] == [{"t": 2.0, "joint": 1, "torque": 500.0}]
+    assert resolved["resolved"]["dt_ns"] == 2_000_000
+    versions = json.loads(tb["versions"])
+    assert {"testbench", "pinocchio", "fmpy", "mcap", "python"} <= set(versions)
+    (fmu,) = [c for c in json.loads(tb["components"]) if c["kind"] == "FMUComponent"]
+    assert fmu["sha256"] == hashlib.sha256(open(fmu["path"], "rb").read()).hexdigest()
+    assert fmu["fmiVersion"] == "3.0"
+    assert json.loads(tb["message_counts"]) == {"/plant/joint_state": 4251, "/targets": 11, "/events": 1}
+    assert "testbench.start" in meta and "complete" not in meta["testbench.start"]
+
+
+def test_counts_match_the_summary(table1_log):
+    *_, (summary, meta, msgs, schemas) = table1_log
+    by_topic = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    assert by_topic == {t: len(m) for t, m in msgs.items()} | {t: 0 for t in by_topic if t not in msgs}
+    assert by_topic["/plant/joint_state"] == 4251

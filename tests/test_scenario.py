@@ -1,0 +1,100 @@
+"""Scenario files: schema, time grid, overrides, and errors that name the file, line and field."""
+from __future__ import annotations
+
+import pytest
+
+from testbench import scenario
+from testbench.errors import BadInput
+
+BASE = """\
+dt: 0.002
+duration: 1.0
+controller: {fmu: pd}
+targets:
+  - {t: 0.5, q: [0.0], v: [0.0]}
+  - {t: 1.0, q: [1.0]}
+"""
+
+
+def bad(text: str, match: str, overrides=()):
+    with pytest.raises(BadInput, match=match):
+        scenario.loads(text, "s.yaml", overrides)
+
+
+def test_table1_loads_with_integer_nanosecond_times():
+    from conftest import TABLE1
+
+    s = scenario.load(TABLE1)
+    assert s.dt_ns == 2_000_000
+    assert s.n_steps == 4250
+    assert [s.time_ns(("targets", i, "t"), t.t) for i, t in enumerate(s.spec.targets)][:3] == [
+        500_000_000, 1_250_000_000, 3_000_000_000]
+    assert len(s.spec.targets) == 11
+    assert s.spec.targets[9].v == [5.39]
+
+
+def test_defaults():
+    s = scenario.loads("duration: 1\ncontroller: {fmu: pd}\n")
+    assert s.spec.dt == 0.002 and s.spec.plant.model == "arm1dof" and s.spec.controller.fmi == 3
+
+
+def test_malformed_yaml_names_file_and_line():
+    bad("dt: 0.002\nduration: [1\n", r"s\.yaml:3:1: malformed YAML")
+
+
+def test_unknown_keys_are_refused_with_their_line():
+    bad(BASE + "contoller: {fmu: pd}\n", r"s\.yaml:7: contoller: unknown key")
+    bad(BASE.replace("{fmu: pd}", "{fmu: pd, gain: 1}"), r"s\.yaml:3: controller\.gain: unknown key")
+
+
+def test_wrong_types_are_refused():
+    bad(BASE.replace("dt: 0.002", "dt: fast"), r"s\.yaml:1: dt: Input should be a valid number, got 'fast'")
+    bad(BASE.replace("q: [1.0]", "q: [one]"), r"s\.yaml:6: targets\[1\]\.q")
+    bad(BASE.replace("{fmu: pd}", "{fmu: pd, fmi: 4}"), r"controller\.fmi")
+
+
+@pytest.mark.parametrize("dt", ["0", "-0.002"])
+def test_zero_or_negative_dt_is_refused(dt):
+    bad(BASE.replace("dt: 0.002", f"dt: {dt}"), r"s\.yaml:1: dt: Input should be greater than 0")
+
+
+def test_targets_must_increase_in_time():
+    bad(BASE.replace("t: 1.0", "t: 0.5"), r"s\.yaml:6: targets\[1\]\.t: target times must increase")
+
+
+def test_times_must_lie_on_the_step_grid_and_inside_the_run():
+    bad(BASE.replace("t: 0.5", "t: 0.5001"), r"targets\[0\]\.t: 0\.5001 s is not a multiple of dt")
+    bad(BASE.replace("duration: 1.0", "duration: 1.001"), r"duration: 1\.001 s is not a multiple of dt")
+    bad(BASE.replace("t: 1.0", "t: 2.0"), r"targets\[1\]\.t: 2\.0 s is after the end of the run")
+    bad(BASE + "impulses:\n  - {t: 1.0, torque: 5}\n", r"impulses\[0\]\.t: 1\.0 s is not before the end")
+    bad(BASE + "impulses:\n  - {t: 0.3, joint: 0, torque: 5}\n", r"impulses\[0\]\.joint")
+
+
+def test_duplicate_keys_and_non_mappings_are_refused():
+    bad("duration: 1\nduration: 2\ncontroller: {fmu: pd}\n", r"s\.yaml:2: duplicate key 'duration'")
+    bad("- 1\n- 2\n", "a scenario is a YAML mapping")
+    bad("", "a scenario is a YAML mapping")
+
+
+def test_missing_file_is_bad_input(tmp_path):
+    with pytest.raises(BadInput, match="scenario file not found"):
+        scenario.load(tmp_path / "nope.yaml")
+
+
+def test_overrides_set_nested_values_parsed_as_yaml():
+    s = scenario.loads(BASE, "s.yaml", ["controller.params.kp=400", "dt=0.001", "targets.1.q=[2.0]"])
+    assert s.spec.controller.params == {"kp": 400}
+    assert s.dt_ns == 1_000_000
+    assert s.spec.targets[1].q == [2.0]
+
+
+def test_bad_overrides_name_the_option():
+    bad(BASE, r"--set dt: expected key=value", ["dt"])
+    bad(BASE, r"--set targets\.5\.q=1: targets\.5 does not exist", ["targets.5.q=1"])
+    bad(BASE, r"dt: Input should be greater than 0, got -1 \(from --set dt=-1\)", ["dt=-1"])
+
+
+def test_exponent_floats_are_numbers_in_files_and_overrides():
+    s = scenario.loads(BASE.replace("{fmu: pd}", "{fmu: pd, params: {kp: 1e3, kd: 2.5E-1}}"), "s.yaml", ["dt=1e-3"])
+    assert s.spec.controller.params == {"kp": 1000.0, "kd": 0.25}
+    assert s.dt_ns == 1_000_000
