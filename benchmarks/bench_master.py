@@ -118,7 +118,7 @@ def fmpy_by_hand(loaded, fmu_path: Path) -> float:
     set_([vr["kp[1]"], vr["kd[1]"]], [float(loaded.spec.controller.params["kp"]), float(loaded.spec.controller.params["kd"])])
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
-    inputs = [vr["q[1]"], vr["v[1]"], vr["q_ref[1]"], vr["v_ref[1]"]]
+    inputs = [vr["q[1]"], vr["v[1]"], vr["q_target[1]"], vr["v_target[1]"]]
     out = [vr["tau[1]"]]
     model = plant.load("arm1dof", **loaded.spec.plant.params)
     data = model.createData()

@@ -161,6 +161,7 @@ def build_master(loaded: LoadedScenario):
         master.setup()
     except BadInput as e:
         raise loaded.error(("wiring",), f"{e} [controller {path.name}]") from None
+    plant_c.track_inertia = "plant.m" in master.connections.values()
     if impulses:
         master.manipulators.append(Impulses("plant", impulses))
 

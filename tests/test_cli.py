@@ -154,7 +154,7 @@ def test_help_lists_the_commands():
 
 def test_fmus_list_and_build(tmp_path):
     r = run_cli("fmus", "list")
-    assert r.returncode == 0 and r.stdout.startswith("pd")
+    assert r.returncode == 0 and {"pd", "analytic_pd"} <= {line.split()[0] for line in r.stdout.splitlines()}
     r = run_cli("fmus", "build", "-o", str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "fmi2" / "pd_6.fmu").is_file() and (tmp_path / "fmi3" / "pd_1.fmu").is_file()

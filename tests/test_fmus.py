@@ -29,16 +29,16 @@ def test_every_built_fmu_passes_fmpy_validation(built_fmus):
 def test_pd_computes_kp_error_plus_kd_rate_error(fmi, joints, built_fmus):
     path = fmus.fmu_path("pd", joints, fmi)
     rng = np.random.default_rng(joints * 10 + fmi)
-    q, v, q_ref, v_ref = (rng.normal(size=joints) for _ in range(4))
+    q, v, q_target, v_target = (rng.normal(size=joints) for _ in range(4))
     kp, kd = rng.uniform(1, 100, size=joints), rng.uniform(0, 10, size=joints)
     start = {}
     for i in range(joints):
-        for name, arr in (("q", q), ("v", v), ("q_ref", q_ref), ("v_ref", v_ref), ("kp", kp), ("kd", kd)):
+        for name, arr in (("q", q), ("v", v), ("q_target", q_target), ("v_target", v_target), ("kp", kp), ("kd", kd)):
             start[f"{name}[{i + 1}]"] = float(arr[i])
     res = simulate_fmu(str(path), start_values=start, stop_time=0.004, output_interval=0.002,
                        output=[f"tau[{i + 1}]" for i in range(joints)])
     tau = np.array([res[f"tau[{i + 1}]"][-1] for i in range(joints)])
-    np.testing.assert_allclose(tau, kp * (q_ref - q) + kd * (v_ref - v), rtol=1e-14, atol=1e-14)
+    np.testing.assert_allclose(tau, kp * (q_target - q) + kd * (v_target - v), rtol=1e-14, atol=1e-14)
 
 
 def test_an_unchanged_fmu_is_not_rebuilt_and_a_forced_rebuild_is_byte_identical(built_fmus, tmp_path):

@@ -91,11 +91,11 @@ def test_an_input_wired_to_none_keeps_its_start_value(built_fmus):
     pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 3), {"kp": 2.0, "kd": 0.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.5], [0.0])
-    m = Master([pd, p], h_ns=H, wiring={"controller.q_ref": None, "controller.v_ref": None})
+    m = Master([pd, p], h_ns=H, wiring={"controller.q_target": None, "controller.v_target": None})
     s = Samples("plant.tau_applied")
     m.observers.append(s)
     assert m.run(1).ok
-    assert s.rows[1][1][0] == pytest.approx(2.0 * (0.0 - 0.5))  # q_ref start value 0
+    assert s.rows[1][1][0] == pytest.approx(2.0 * (0.0 - 0.5))  # q_target start value 0
 
 
 def test_components_step_in_declared_order_gauss_seidel(built_fmus):
@@ -103,21 +103,21 @@ def test_components_step_in_declared_order_gauss_seidel(built_fmus):
     pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 2), {"kp": 10.0, "kd": 1.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.0], [0.0])
-    ref = Source("ref", "q_ref", [1.0])
-    vref = Source("vref", "v_ref", [0.0])
+    ref = Source("ref", "q_target", [1.0])
+    vref = Source("vref", "v_target", [0.0])
     m = Master([ref, vref, pd, p], h_ns=H)
     s = Samples("plant.tau_applied")
     m.observers.append(s)
     assert m.run(3).ok
     assert len(s.rows) == 4
-    assert s.rows[1][1][0] == pytest.approx(10.0)  # tau at t=0 from q=0, q_ref=1
+    assert s.rows[1][1][0] == pytest.approx(10.0)  # tau at t=0 from q=0, q_target=1
 
 
 def test_impulse_adds_its_torque_for_exactly_one_step(built_fmus):
     pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 3), {"kp": 0.0, "kd": 0.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.0], [0.0])
-    m = Master([pd, p], h_ns=H, wiring={"controller.q_ref": None, "controller.v_ref": None})
+    m = Master([pd, p], h_ns=H, wiring={"controller.q_target": None, "controller.v_target": None})
     m.manipulators.append(Impulses("plant", [Impulse(3 * H, 1, 5000.0)]))
     tau, v = Samples("plant.tau_applied"), Samples("plant.v")
     m.observers += [tau, v]
@@ -133,8 +133,8 @@ def test_a_non_finite_signal_stops_the_run_with_an_event(built_fmus):
     pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 3), {"kp": 1e308, "kd": 0.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.0], [0.0])
-    ref = Source("ref", "q_ref", [10.0])
-    m = Master([ref, pd, p], h_ns=H, wiring={"controller.v_ref": None})
+    ref = Source("ref", "q_target", [10.0])
+    m = Master([ref, pd, p], h_ns=H, wiring={"controller.v_target": None})
     s = Samples("plant.q")
     m.observers.append(s)
     status = m.run(100)

@@ -70,7 +70,7 @@ def test_plant_component_matches_the_free_function_step():
     model = plant.load("arm1dof", gravity=9.81)
     data = model.createData()
     comp = PlantComponent("plant", model, [0.2], [0.5])
-    comp.bind(np.zeros(1), np.zeros(3))
+    comp.bind(np.zeros(1), np.zeros(4))
     q, v = np.array([0.2]), np.array([0.5])
     rng = np.random.default_rng(1)
     for k in range(200):
@@ -86,7 +86,7 @@ def test_plant_component_matches_the_free_function_step():
 def test_external_torque_acts_for_exactly_one_step():
     model = plant.load("arm1dof")
     comp = PlantComponent("plant", model, [0.0], [0.0])
-    comp.bind(np.zeros(1), np.zeros(3))
+    comp.bind(np.zeros(1), np.zeros(4))
     comp.add_external_torque(0, 5000.0)
     comp.step(0, 2_000_000)
     assert comp.view("tau_applied")[0] == 5000.0

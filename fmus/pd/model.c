@@ -1,4 +1,4 @@
-/* pd: tau = kp*(q_ref - q) + kd*(v_ref - v), independent per joint (NJ joints).
+/* pd: tau = kp*(q_target - q) + kd*(v_target - v), independent per joint (NJ joints).
  * Direct feedthrough: tau is recomputed from the current inputs whenever it is read. */
 #include <math.h>
 #include "model.h"
@@ -18,11 +18,11 @@ ModelStatus model_initialize(ModelInstance *m) {
 
 ModelStatus model_calculate(ModelInstance *m) {
     const double *q = &m->r[VR_q], *v = &m->r[VR_v];
-    const double *q_ref = &m->r[VR_q_ref], *v_ref = &m->r[VR_v_ref];
+    const double *q_target = &m->r[VR_q_target], *v_target = &m->r[VR_v_target];
     const double *kp = &m->r[VR_kp], *kd = &m->r[VR_kd];
     double *tau = &m->r[VR_tau];
     int i;
-    for (i = 0; i < NJ; i++) tau[i] = kp[i] * (q_ref[i] - q[i]) + kd[i] * (v_ref[i] - v[i]);
+    for (i = 0; i < NJ; i++) tau[i] = kp[i] * (q_target[i] - q[i]) + kd[i] * (v_target[i] - v[i]);
     return MODEL_OK;
 }
 

@@ -1,26 +1,23 @@
 # Seed 000 (Allen, Neff & Faloutsos, "Analytic PD control"), section VI and Table I:
-# the 1-DOF 10 kg arm interpolating eleven target states, integrated at dt = 0.002 s.
+# the 1-DOF 10 kg arm interpolating eleven target states, integrated at dt = 0.002 s, unperturbed.
 #
-# Controller for now: the plain joint-space PD (fmus/pd) steering to the active target state
-# (the next target in time).  The analytic critically damped PD of seed 000 replaces it as the
-# default when its issue lands; then this file reproduces the seed's 0.0037 rad / 0.0195 rad/s.
+#   testbench run scenarios/allen2011/table1.yaml                                # analytic PD
+#   testbench run scenarios/allen2011/table1.yaml --set controller.fmu=hermite_pd
+#   testbench compare scenarios/allen2011/table1.yaml scenarios/allen2011/impulses.yaml
 name: allen2011-table1
 description: Table I of seed 000, unperturbed
 dt: 0.002          # s
 duration: 8.5      # s: the last target's time
 
 plant:
-  model: arm1dof   # uniform rod, I = m L^2 / 3
+  model: arm1dof   # uniform rod, I = m L^2 / 3 = 3.333 kg m^2
   params: {mass: 10.0, length: 1.0, gravity: 0.0}
   q0: [0.0]        # rad
   v0: [0.0]        # rad/s
 
 controller:
-  fmu: pd          # built-in: fmus/pd, built for the plant's joint count
+  fmu: analytic_pd # built-in (fmus/analytic_pd); its defaults are documented in docs/ANALYTIC_PD.md
   fmi: 3
-  params:
-    kp: 500.0      # N m/rad
-    kd: 81.65      # N m s/rad: 2 sqrt(kp I), critically damped about the setpoint
 
 targets:           # t [s], q [rad], v [rad/s]  (Table I)
   - {t: 0.5,  q: [0.0],   v: [0.0]}

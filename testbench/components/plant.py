@@ -1,7 +1,10 @@
 """The plant component: a Pinocchio model stepped with semi-implicit Euler.
 
-Inputs ``tau`` (nv, N m).  Outputs ``q`` (nq, rad), ``v`` (nv, rad/s) and ``tau_applied``
-(nv, N m): the torque applied over the step that just ended, impulses included.
+Inputs ``tau`` (nv, N m).  Outputs ``q`` (nq, rad), ``v`` (nv, rad/s), ``tau_applied``
+(nv, N m): the torque applied over the step that just ended, impulses included, and ``m`` (nv,
+kg m^2): the diagonal of the joint-space inertia matrix M(q), armature included, the moment a
+per-joint controller sees (seed 000 III-B); computed only while ``track_inertia`` is set (the
+runner sets it when something is wired to it), since crba costs a microsecond a step.
 External torques (impulses) added with ``add_external_torque`` act for exactly one step.
 """
 from __future__ import annotations
@@ -26,7 +29,9 @@ class PlantComponent(Component):
             Port("q", model.nq, "rad"),
             Port("v", model.nv, "rad/s"),
             Port("tau_applied", model.nv, "N m"),
+            Port("m", model.nv, "kg m^2"),
         )
+        self.track_inertia = False
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         super().bind(inputs, outputs)
@@ -34,10 +39,12 @@ class PlantComponent(Component):
         # The state lives in the output buffer itself: no copy after each step.
         self._out_q = outputs[:nq]
         self._out_v = outputs[nq : nq + nv]
-        self._out_tau = outputs[nq + nv :]
+        self._out_tau = outputs[nq + nv : nq + 2 * nv]
+        self._out_m = outputs[nq + 2 * nv :]
         self._out_q[:] = self.q
         self._out_v[:] = self.v
         self._out_tau[:] = 0.0
+        self._update_inertia()
         self.q, self.v = self._out_q, self._out_v
         # Semi-implicit Euler as one matrix product: [v'; v' h] = E(h) [v; a] with
         # E = [[I, h I], [h I, h^2 I]].  On short vectors one BLAS call is cheaper than the
@@ -47,6 +54,9 @@ class PlantComponent(Component):
         self._next = np.zeros(2 * nv)
         self._next_v, self._next_dq = self._next[:nv], self._next[nv:]
         self._euler_h_ns = None
+
+    def _update_inertia(self) -> None:
+        self._out_m[:] = pin.crba(self.model, self.data, self._out_q).diagonal()
 
     def add_external_torque(self, joint_index: int, torque: float) -> None:
         """Add torque (N m) on velocity index joint_index for the next step only."""
@@ -73,6 +83,8 @@ class PlantComponent(Component):
         np.dot(euler, self._va, out=self._next)
         v[:] = self._next_v
         self._out_q[:] = pin.integrate(self.model, self._out_q, self._next_dq)
+        if self.track_inertia:
+            self._update_inertia()
 
     def info(self) -> dict:
         return {**super().info(), "model": self.model.name, "nq": self.model.nq, "nv": self.model.nv}

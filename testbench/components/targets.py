@@ -1,6 +1,6 @@
 """The target source: publishes the active target state of a scenario's target series.
 
-Outputs ``q_ref`` (n, rad), ``v_ref`` (n, rad/s) and ``t_target`` (1, s, absolute).  During
+Outputs ``q_target`` (n, rad), ``v_target`` (n, rad/s) and ``t_target`` (1, s, absolute).  During
 ``[t, t+h)`` the active target is the first with target time > t: at a target's own time the
 state is recorded against it and the controller already heads for the next one.  After the
 last target it stays active.
@@ -21,7 +21,7 @@ class TargetSource(Component):
         self.q = np.asarray(q, dtype=float)
         self.v = np.asarray(v, dtype=float)
         n = self.q.shape[1]
-        self.outputs = (Port("q_ref", n, "rad"), Port("v_ref", n, "rad/s"), Port("t_target", 1, "s"))
+        self.outputs = (Port("q_target", n, "rad"), Port("v_target", n, "rad/s"), Port("t_target", 1, "s"))
         self._index = -1
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
