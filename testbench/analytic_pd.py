@@ -22,13 +22,15 @@ SCAN = 40
 def q_series(u: float) -> tuple[float, float]:
     """Q(u) = (1 - (1 + u) e^{-u}) / u^2 and Q'(u), accurate near u = 0."""
     if abs(u) < 1.0:
-        s, ds, term = 0.0, 0.0, 0.5
+        # term = (-1)^n u^(n-2) / n!, dterm = (-1)^n u^(n-3) / n!
+        s, ds, term, dterm = 0.0, 0.0, 0.5, -1.0 / 6.0
         for n in range(2, 26):
             s += (n - 1) * term
-            if n >= 3:
-                ds += (n - 1) * (n - 2) * term / u
             term *= -u / (n + 1)
-        return s, (-1.0 / 3.0 if u == 0.0 else ds)
+        for n in range(3, 27):
+            ds += (n - 1) * (n - 2) * dterm
+            dterm *= -u / (n + 1)
+        return s, ds
     e = math.exp(-u)
     p = 1.0 - (1.0 + u) * e
     return p / u**2, (u * u * e - 2.0 * p) / u**3
@@ -186,6 +188,8 @@ def gamma_eq3(theta0_hat: float, theta_d_hat: float, omega0: float, td: float, b
         arg = -(theta_d_hat / theta0_hat) * math.exp(-1.0 - td * omega0 / theta0_hat)
     except (OverflowError, ZeroDivisionError):
         return math.nan
+    if abs(arg + math.exp(-1.0)) < 1e-16:
+        return -(2.0 * m / (td * theta0_hat)) * td * omega0  # at the branch point (within rounding) W = -1
     w = lambertw(arg, branch)
     if abs(w.imag) > 1e-12 * max(1.0, abs(w.real)):
         return math.nan

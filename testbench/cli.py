@@ -89,6 +89,55 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
+# Seed 000's published figures (mean absolute error over the Table I targets after the first).
+SEED_000 = {
+    ("allen2011-table1", "analytic_pd"): (0.0037, 0.0195),
+    ("allen2011-impulses", "analytic_pd"): (0.0029, 0.0335),
+    ("allen2011-table1", "hermite_pd"): (0.0493, 1.0448),
+    ("allen2011-impulses", "hermite_pd"): (0.0493, 1.0448),
+}
+
+
+def cmd_compare(args) -> int:
+    from . import scenario
+    from .run import run
+
+    rows = []
+    out_dir = Path(args.output)
+    for path in args.scenarios:
+        for controller in args.controllers:
+            loaded = scenario.load(path, [f"controller.fmu={controller}", "controller.params={}"] + (args.set or []))
+            log = out_dir / f"{Path(path).stem}-{controller}.mcap"
+            result = run(loaded, log)
+            name = loaded.spec.name or Path(path).stem
+            seed = SEED_000.get((name, controller))
+            rows.append({
+                "scenario": name, "controller": controller, "status": result.status.status,
+                "mean_q_error": result.errors.mean_q, "mean_v_error": result.errors.mean_v,
+                "seed_mean_q_error": seed[0] if seed else None, "seed_mean_v_error": seed[1] if seed else None,
+                "log": str(log),
+            })
+    if args.json:
+        print(json.dumps(rows, allow_nan=False, default=lambda x: None))
+    else:
+        print(f"{'scenario':<22} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13} {'seed |dq|':>10} {'seed |dv|':>10}  status")
+        for r in rows:
+            seed_q = f"{r['seed_mean_q_error']:10.4f}" if r["seed_mean_q_error"] is not None else f"{'':>10}"
+            seed_v = f"{r['seed_mean_v_error']:10.4f}" if r["seed_mean_v_error"] is not None else f"{'':>10}"
+            print(f"{r['scenario']:<22} {r['controller']:<12} {_fmt(r['mean_q_error'], 11)} {_fmt(r['mean_v_error'], 13)} "
+                  f"{seed_q} {seed_v}  {r['status']}")
+        print(f"(means over the targets after the first; logs in {out_dir}/)")
+    return EXIT_OK if all(r["status"] == "ok" for r in rows) else EXIT_FAILED
+
+
+def cmd_report(args) -> int:
+    from .report import report
+
+    for p in report([Path(p) for p in args.logs], Path(args.output)):
+        print(p)
+    return EXIT_OK
+
+
 def cmd_fmus(args) -> int:
     from . import fmus
 
@@ -119,6 +168,24 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true",
                    help="print one JSON object: per-target errors, means, steps, wall time, real-time factor")
     r.set_defaults(func=cmd_run)
+
+    c = sub.add_parser("compare", help="run scenarios with several controllers and print their errors side by side",
+                       description="Run every scenario with every controller (controller.fmu set, its params "
+                                   "cleared to the FMU's defaults) and print the mean target errors beside seed 000's.")
+    c.add_argument("scenarios", nargs="+", help="scenario YAML files")
+    c.add_argument("--controllers", nargs="+", default=["analytic_pd", "hermite_pd"], metavar="FMU",
+                   help="built-in names or .fmu paths (default: analytic_pd hermite_pd)")
+    c.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every run (repeatable)")
+    c.add_argument("-o", "--output", default="runs", metavar="DIR", help="where the logs go (default: runs)")
+    c.add_argument("--json", action="store_true", help="print the rows as one JSON array")
+    c.set_defaults(func=cmd_compare)
+
+    rp = sub.add_parser("report", help="plot run logs (position, velocity, targets, impulses) to PNG files",
+                        description="Write one PNG per log like seed 000's Figs. 7-8 (position with targets as circles "
+                                    "and impulse times as bars, velocity below) and a trajectory family like Fig. 1.")
+    rp.add_argument("logs", nargs="+", metavar="LOG.mcap")
+    rp.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the PNG files")
+    rp.set_defaults(func=cmd_report)
 
     f = sub.add_parser("fmus", help="list or build the project's controller FMUs",
                        description="The built-in controllers are built from fmus/ on first use; this builds them all now.")

@@ -56,6 +56,41 @@ class RunResult:
         }
 
 
+class CounterEvents:
+    """Observer turning increments of a component's counter outputs into events, e.g. the
+    analytic PD's per-joint ``replans`` and ``unreachable`` counts into ``replan`` and
+    ``unreachable`` events.  Counters absent from the component are ignored."""
+
+    def __init__(self, component, counters: dict[str, str], extra: tuple[str, ...] = ()) -> None:
+        self.component = component
+        self.counters = {port: kind for port, kind in counters.items() if any(p.name == port for p in component.outputs)}
+        self.extra = [p for p in extra if any(o.name == p for o in component.outputs)]
+
+    def start(self, master) -> None:
+        self.master = master
+        self.views = {port: self.component.view(port) for port in self.counters}
+        self.last = {port: v.copy() for port, v in self.views.items()}
+
+    def sample(self, t_ns: int) -> None:
+        for port, view in self.views.items():
+            last = self.last[port]
+            if (view != last).any():
+                for j in range(view.size):
+                    if view[j] != last[j]:
+                        detail = {"component": self.component.name, "joint": j + 1, "count": float(view[j])}
+                        for name in self.extra:
+                            detail[name] = float(self.component.view(name)[j])
+                        # the plan was made at the start of the step that just ended
+                        self.master.emit(self.counters[port], detail, t_ns - self.master.h_ns)
+                last[:] = view
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        pass
+
+    def finish(self, status) -> None:
+        pass
+
+
 class _EventList:
     """Observer keeping the run's events for the summary."""
 
@@ -196,6 +231,8 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     events = _EventList()
     if monitor is not None:
         master.observers.append(monitor)
+    master.observers.append(CounterEvents(controller, {"replans": "replan", "unreachable": "unreachable"},
+                                          extra=("k", "gamma", "f", "u", "branch")))
     master.observers.append(events)
     if log_path is not None:
         master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor))

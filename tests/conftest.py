@@ -1,6 +1,7 @@
 """Session fixtures: the project's FMUs built once, and hand-made FMUs of other layouts."""
 from __future__ import annotations
 
+import ctypes
 import subprocess
 import sys
 import zipfile
@@ -60,3 +61,27 @@ def me_only_fmu(tmp_path_factory) -> Path:
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """The real command line, in a subprocess."""
     return subprocess.run([sys.executable, "-m", "testbench", *args], capture_output=True, text=True, cwd=cwd)
+
+
+class CPlan(ctypes.Structure):
+    """Mirror of Plan in fmus/analytic_pd/planner.c."""
+
+    _fields_ = [(n, ctypes.c_double) for n in
+                "t0 td theta0 omega0 theta_d omega_d u lam kappa f rs omega_end gamma_eq3_per_m".split()] + [
+        ("branch", ctypes.c_int), ("reachable", ctypes.c_int), ("iterations", ctypes.c_int)]
+
+
+@pytest.fixture(scope="session")
+def planner_lib(tmp_path_factory):
+    """The analytic PD's C planner and Lambert W, the very sources the FMU is built from, as a library."""
+    out = tmp_path_factory.mktemp("planner") / "planner.so"
+    subprocess.run([fmus._compiler(), "-shared", "-fPIC", "-O2", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
+                    str(DATA / "planner_api.c"), "-o", str(out), "-lm"], check=True)
+    lib = ctypes.CDLL(str(out))
+    lib.api_lambert_w.restype = ctypes.c_double
+    lib.api_lambert_w.argtypes = [ctypes.c_int, ctypes.c_double]
+    lib.api_plan.restype = ctypes.c_int
+    lib.api_plan.argtypes = [ctypes.POINTER(CPlan)] + [ctypes.c_double] * 9
+    lib.api_plan_state.argtypes = [ctypes.POINTER(CPlan), ctypes.c_double, ctypes.POINTER(ctypes.c_double),
+                                   ctypes.POINTER(ctypes.c_double)]
+    return lib

@@ -31,7 +31,9 @@ def read_log(path):
 @pytest.fixture(scope="module")
 def table1_log(tmp_path_factory, built_fmus):
     path = tmp_path_factory.mktemp("log") / "table1.mcap"
-    loaded = scenario.load(TABLE1, ["impulses=[{t: 2.0, torque: 500.0}]"])
+    # the plain PD: its only events are the impulse's (the analytic PD adds replan events)
+    loaded = scenario.load(TABLE1, ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}",
+                                    "impulses=[{t: 2.0, torque: 500.0}]"])
     result = run(loaded, path)
     return loaded, result, path, read_log(path)
 

@@ -57,14 +57,17 @@ typedef struct {
 static void tb_q(long double u, long double *q, long double *dq) {
     if (fabsl(u) < 1.0L) {
         /* Q = sum_{n>=2} (-1)^n (n-1) u^{n-2} / n!,  Q' = sum_{n>=3} (-1)^n (n-1)(n-2) u^{n-3} / n! */
-        long double s = 0.0L, ds = 0.0L, term = 0.5L; /* term = (-1)^n u^{n-2} / n!, n = 2 */
+        /* term = (-1)^n u^{n-2} / n! from n = 2, dterm = (-1)^n u^{n-3} / n! from n = 3 */
+        long double s = 0.0L, ds = 0.0L, term = 0.5L, dterm = -1.0L / 6.0L;
         int n;
         for (n = 2; n < 26; n++) {
             s += (n - 1) * term;
-            if (n >= 3) ds += (n - 1) * (n - 2) * term / u;
             term *= -u / (n + 1);
         }
-        if (u == 0.0L) ds = -1.0L / 3.0L;
+        for (n = 3; n < 27; n++) {
+            ds += (n - 1) * (n - 2) * dterm;
+            dterm *= -u / (n + 1);
+        }
         *q = s;
         *dq = ds;
     } else {

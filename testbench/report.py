@@ -1,0 +1,140 @@
+"""Figures from run logs: ``testbench report LOG... -o DIR``.
+
+Per log, like seed 000's Figs. 7-8: position over time with the targets as circles and the
+impulse times as vertical bars, velocity below.  And once, like Fig. 1: a family of critically
+damped trajectories that all meet theta(td) = theta_d, for several initial velocities (eq. 3).
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BadInput
+
+
+def read_run(path: Path) -> dict:
+    """The signals of a testbench log, as numpy arrays (SI units)."""
+    from mcap.exceptions import McapError
+    from mcap.reader import make_reader
+
+    if not path.is_file():
+        raise BadInput(f"{path}: log file not found")
+    states, targets, impulses, meta = [], [], [], {}
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            for schema, channel, message in reader.iter_messages(topics=["/plant/joint_state", "/targets", "/events"]):
+                msg = json.loads(message.data)
+                if channel.topic == "/plant/joint_state":
+                    states.append((msg["t"], msg["q"], msg["v"]))
+                elif channel.topic == "/targets":
+                    targets.append(msg)
+                elif msg["kind"] == "impulse":
+                    impulses.append(msg["t"])
+            for m in reader.iter_metadata():
+                if m.name in ("testbench", "testbench.start"):
+                    meta = dict(m.metadata) if m.name == "testbench" or not meta else meta
+    except (McapError, ValueError, KeyError, OSError) as e:
+        raise BadInput(f"{path}: not a readable testbench log: {e}") from None
+    if not states:
+        raise BadInput(f"{path}: no /plant/joint_state messages: not a testbench log")
+
+    def arr(rows):
+        return np.array([[np.nan if x is None else x for x in r] for r in rows], dtype=float)
+
+    return {
+        "t": np.array([s[0] for s in states]),
+        "q": arr([s[1] for s in states]),
+        "v": arr([s[2] for s in states]),
+        "targets": targets,
+        "impulses": impulses,
+        "meta": meta,
+    }
+
+
+def _title(run: dict, path: Path) -> str:
+    meta = run["meta"]
+    name = ""
+    try:
+        resolved = json.loads(meta.get("scenario_resolved", "{}"))
+        name = resolved.get("name") or ""
+        controller = resolved.get("controller", {}).get("fmu", "")
+    except ValueError:
+        controller = ""
+    return f"{name or path.stem}: {controller}" if controller else (name or path.stem)
+
+
+def plot_run(run: dict, out: Path, title: str) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_q, ax_v) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+    joints = run["q"].shape[1]
+    for j in range(joints):
+        label = f"joint {j + 1}" if joints > 1 else None
+        ax_q.plot(run["t"], run["q"][:, j], lw=1.2, label=label)
+        ax_v.plot(run["t"], run["v"][:, j], lw=1.2)
+    for tg in run["targets"]:
+        ax_q.plot([tg["t"]] * joints, tg["q_target"], "o", mfc="none", mec="k", ms=7)
+        ax_v.plot([tg["t"]] * joints, tg["v_target"], "o", mfc="none", mec="k", ms=7)
+    for t in run["impulses"]:
+        for ax in (ax_q, ax_v):
+            ax.axvline(t, color="tab:red", lw=1.0, alpha=0.7)
+    ax_q.set_ylabel("position [rad]")
+    ax_v.set_ylabel("velocity [rad/s]")
+    ax_v.set_xlabel("time [s]")
+    ax_q.set_title(title)
+    if joints > 1:
+        ax_q.legend(loc="best", fontsize=8)
+    for ax in (ax_q, ax_v):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def plot_trajectory_family(out: Path) -> Path:
+    """Fig. 1: trajectories from theta0 = 2 rad (positions measured from the setpoint, as in eqs.
+    2-3) that all pass theta(10) = 1 rad, for several initial velocities; each positive-damping
+    solution of eq. (3) on either Lambert W branch is drawn."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .analytic_pd import position_only_gamma, simulate_pd
+
+    td, theta_d, theta0 = 10.0, 1.0, 2.0  # setpoint 0, measured from it (eq. 2-3 frame)
+    t = np.linspace(0.0, 12.0, 600)
+    fig, ax = plt.subplots(figsize=(8, 4.5))
+    for w0 in (-0.4, -0.2, 0.0, 0.2, 0.4, 0.8):
+        for branch in (0, -1):
+            g = position_only_gamma(theta0, w0, theta_d, td, 1.0, branch)
+            if np.isfinite(g) and g > 0:
+                ax.plot(t, simulate_pd(theta0, w0, g, 0.0, t), lw=1.2,
+                        label=f"omega0 = {w0:+.1f} rad/s (W{branch if branch else '0'}, gamma/m = {g:.3f})")
+    ax.plot([td], [theta_d], "ko", mfc="none", ms=9)
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("position [rad]")
+    ax.set_title("Critically damped trajectories meeting theta(10) = 1 (seed 000, Fig. 1)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def report(logs: list[Path], out_dir: Path) -> list[Path]:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for path in logs:
+        run = read_run(path)
+        written.append(plot_run(run, out_dir / f"{path.stem}.png", _title(run, path)))
+    written.append(plot_trajectory_family(out_dir / "trajectory_family.png"))
+    return written
