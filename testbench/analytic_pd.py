@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import lambertw
 
-SCAN = 40
+SCAN = 24  # scan points, as planner.c
 
 
 def q_series(u: float) -> tuple[float, float]:
@@ -116,11 +116,19 @@ def _newton_bracketed(a: float, b: float, D0: float, w0: float, T: float, wd: fl
 
 
 def _closest(a: float, b: float, D0: float, w0: float, T: float, wd: float) -> float:
-    from scipy.optimize import minimize_scalar
+    """The u in [a, b] whose end velocity is closest to omega_d: an interior extremum of omega(td; u)
+    (a root of its derivative) if there is one, else the better end."""
+    from scipy.optimize import brentq
 
-    res = minimize_scalar(lambda u: abs(end_velocity(u, D0, w0, T)[0] - wd), bounds=(a, b), method="bounded",
-                          options={"xatol": 1e-14})
-    return float(res.x)
+    def g(u):
+        return abs(end_velocity(u, D0, w0, T)[0] - wd)
+
+    best = a if g(a) < g(b) else b
+    da, db = end_velocity(a, D0, w0, T)[1], end_velocity(b, D0, w0, T)[1]
+    if (da < 0) == (db < 0):
+        return best
+    c = brentq(lambda u: end_velocity(u, D0, w0, T)[1], a, b, xtol=1e-15, rtol=1e-15)
+    return c if g(c) < g(best) else best
 
 
 def plan(t0: float, theta0: float, omega0: float, td: float, theta_d: float, omega_d: float,
@@ -188,8 +196,9 @@ def gamma_eq3(theta0_hat: float, theta_d_hat: float, omega0: float, td: float, b
         arg = -(theta_d_hat / theta0_hat) * math.exp(-1.0 - td * omega0 / theta0_hat)
     except (OverflowError, ZeroDivisionError):
         return math.nan
-    if abs(arg + math.exp(-1.0)) < 1e-16:
-        return -(2.0 * m / (td * theta0_hat)) * td * omega0  # at the branch point (within rounding) W = -1
+    if abs(arg + math.exp(-1.0)) < 1e-13:
+        # within the rounding of arg (a few ulps of exp and the divisions) of the branch point: W = -1
+        return -(2.0 * m / (td * theta0_hat)) * td * omega0
     w = lambertw(arg, branch)
     if abs(w.imag) > 1e-12 * max(1.0, abs(w.real)):
         return math.nan

@@ -60,13 +60,12 @@ static void tb_q(long double u, long double *q, long double *dq) {
         /* term = (-1)^n u^{n-2} / n! from n = 2, dterm = (-1)^n u^{n-3} / n! from n = 3 */
         long double s = 0.0L, ds = 0.0L, term = 0.5L, dterm = -1.0L / 6.0L;
         int n;
-        for (n = 2; n < 26; n++) {
+        for (n = 2; n < 28; n++) { /* |u| < 1: the terms fall at least like 1/n! */
             s += (n - 1) * term;
+            ds += n * (n - 1) * dterm; /* dterm pairs with n + 1 here: (n)(n-1) u^{n-2} / (n+1)! */
             term *= -u / (n + 1);
-        }
-        for (n = 3; n < 27; n++) {
-            ds += (n - 1) * (n - 2) * dterm;
-            dterm *= -u / (n + 1);
+            dterm *= -u / (n + 2);
+            if (fabsl(term) * n < 1e-21L * fabsl(s)) break;
         }
         *q = s;
         *dq = ds;
@@ -120,20 +119,31 @@ static long double tb_rtsafe(long double a, long double b, long double D0, long 
     return u;
 }
 
-/* Minimize |omega(td; u) - omega_d| on [a, b] (golden section): the closest end velocity. */
+/* The u in [a, b] whose end velocity is closest to omega_d: a root of d omega(td)/du inside
+ * (regula falsi, Illinois variant, on the analytic derivative) if there is one, else the better end. */
 static long double tb_closest(long double a, long double b, long double D0, long double w0, long double T, long double wd) {
-    const long double r = 0.6180339887498948482L;
-    long double c = b - r * (b - a), d = a + r * (b - a);
-    long double fc = fabsl(tb_end_velocity(c, D0, w0, T, 0) - wd), fd = fabsl(tb_end_velocity(d, D0, w0, T, 0) - wd);
-    int i;
-    for (i = 0; i < 90 && fabsl(b - a) > 1e-15L * (1.0L + fabsl(a)); i++) {
-        if (fc < fd) { b = d; d = c; fd = fc; c = b - r * (b - a); fc = fabsl(tb_end_velocity(c, D0, w0, T, 0) - wd); }
-        else { a = c; c = d; fc = fd; d = a + r * (b - a); fd = fabsl(tb_end_velocity(d, D0, w0, T, 0) - wd); }
+    long double da, db, ga = tb_end_velocity(a, D0, w0, T, &da) - wd, gb = tb_end_velocity(b, D0, w0, T, &db) - wd;
+    long double best = fabsl(ga) < fabsl(gb) ? a : b;
+    int i, side = 0;
+    /* d omega/du carries a factor e^{-u}: without it the derivative is tame for regula falsi */
+    da *= expl(a);
+    db *= expl(b);
+    if ((da < 0.0L) == (db < 0.0L)) return best;
+    for (i = 0; i < 100; i++) {
+        long double c = (a * db - b * da) / (db - da), dc;
+        tb_end_velocity(c, D0, w0, T, &dc);
+        dc *= expl(c);
+        if (dc == 0.0L || fabsl(b - a) <= 1e-15L * (1.0L + fabsl(c))) { a = b = c; break; }
+        if ((dc < 0.0L) == (db < 0.0L)) { b = c; db = dc; if (side == -1) da *= 0.5L; side = -1; }
+        else { a = c; da = dc; if (side == 1) db *= 0.5L; side = 1; }
     }
-    return 0.5L * (a + b);
+    {
+        long double c = 0.5L * (a + b), gc = tb_end_velocity(c, D0, w0, T, 0) - wd;
+        return fabsl(gc) < fabsl(tb_end_velocity(best, D0, w0, T, 0) - wd) ? c : best;
+    }
 }
 
-#define TB_SCAN 40
+#define TB_SCAN 24
 
 /* Plan from (theta0, omega0) at t0 to (theta_d, omega_d) at td.  Returns 0, or -1 if td <= t0
  * or an input is not finite (the caller reports it). */

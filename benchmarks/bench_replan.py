@@ -1,0 +1,70 @@
+"""One replan of the analytic PD inside the FMU: median time (issue: analytic PD, Speed).
+
+Compiles benchmarks/replan_timing.c against fmus/analytic_pd/planner.c with the FMU's own flags
+and times tb_plan on random boundary-value problems (reachable and not), then times a doStep that
+plans (a new target every step) through the FMI C functions for comparison.  Run:
+    python benchmarks/bench_replan.py [--problems N]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from testbench import fmus  # noqa: E402
+
+
+def planner_alone(problems: int) -> dict:
+    with tempfile.TemporaryDirectory() as tmp:
+        exe = Path(tmp) / "replan_timing"
+        subprocess.run([fmus._compiler(), "-O2", "-std=c99", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
+                        str(ROOT / "benchmarks" / "replan_timing.c"), "-o", str(exe), "-lm"], check=True)
+        runs = [json.loads(subprocess.run([str(exe), str(problems)], capture_output=True, text=True, check=True).stdout)
+                for _ in range(3)]
+    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+
+
+def fmu_do_step_with_plan(steps: int = 5000) -> dict:
+    """A doStep that plans (the target moves every step) against one that does not, FMI 3."""
+    import numpy as np
+
+    from testbench.components.fmu import FMUComponent
+
+    path = fmus.build("analytic_pd", 1, 3)
+    out = {}
+    for label, moving in (("do_step_with_plan_us", True), ("do_step_without_plan_us", False)):
+        c = FMUComponent("c", path, {"replan_q_tol": 1e9, "replan_v_tol": 1e9})
+        c.bind(np.zeros(6), np.zeros(c.output_buffer.size or sum(p.size for p in c.outputs)))
+        c.input_buffer[:] = [0.0, 0.0, 10.0, 1.0, 0.0, 3.0]  # q, v, t_target, q_target, v_target, m
+        c.initialize(0)
+        h = 2_000_000
+        t0 = time.perf_counter()
+        for k in range(steps):
+            if moving:
+                c.input_buffer[3] = 1.0 + 1e-3 * (k % 7)
+            c.step(k * h, h)
+        out[label] = 1e6 * (time.perf_counter() - t0) / steps
+        c.terminate()
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--problems", type=int, default=20000)
+    args = ap.parse_args()
+    result = {"planner": planner_alone(args.problems), "fmu": fmu_do_step_with_plan()}
+    result["target_median_below_20us"] = result["planner"]["median_us"] < 20.0
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
