@@ -34,6 +34,8 @@ from testbench.log import McapLogger  # noqa: E402
 from testbench.run import build_master, run_info  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
+# table1's targets with the plain PD, so that (a) and (d) can write the same law by hand
+PD = ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}"]
 
 
 def _targets(loaded):
@@ -150,7 +152,7 @@ def main() -> int:
     ap.add_argument("--fmi", type=int, choices=(2, 3), default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    loaded = scenario.load(SCENARIO, [f"controller.fmi={args.fmi}"])
+    loaded = scenario.load(SCENARIO, PD + [f"controller.fmi={args.fmi}"])
     fmu_path = fmus.build("pd", 1, args.fmi)
     cases = {"a_bare_python": [], "b_master_no_log": [], "c_master_mcap": [], "d_fmpy_high_level": []}
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,0 +1,25 @@
+"""The benchmark scripts still run (one quick repetition; their timings are not asserted)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+from conftest import ROOT
+
+
+def test_bench_master_runs_and_reports_the_four_cases(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_master.py"), "--repeats", "1", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert set(out["median_us_per_step"]) == {"a_bare_python", "b_master_no_log", "c_master_mcap", "d_fmpy_high_level"}
+    assert all(v > 0 for v in out["median_us_per_step"].values())
+
+
+def test_bench_replan_runs(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_replan.py"), "--problems", "500"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["planner"]["problems"] == 500 and out["planner"]["median_us"] > 0
