@@ -145,9 +145,7 @@ def cmd_fmus(args) -> int:
         for spec in fmus.models():
             print(f"{spec.name:<12} joints {','.join(map(str, spec.joints)):<8} FMI 2.0, 3.0   {spec.description}")
         return EXIT_OK
-    out = Path(args.output) if args.output else None
-    for p in fmus.build_all(out, force=args.force, progress=lambda p: print(p)):
-        pass
+    fmus.build_all(Path(args.output) if args.output else None, force=args.force, progress=print)
     return EXIT_OK
 
 

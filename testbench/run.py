@@ -128,10 +128,11 @@ def controller_path(loaded: LoadedScenario, joints: int) -> Path:
     c = loaded.spec.controller
     if c.fmu.endswith(".fmu") or "/" in c.fmu or "\\" in c.fmu:
         p = Path(c.fmu).expanduser()
-        if not p.is_absolute():
-            beside = loaded.path.parent / p
-            p = beside if beside.exists() or not p.exists() else p
-        return p
+        if p.is_absolute():
+            return p
+        beside = loaded.path.parent / p
+        # relative to the scenario file; else (a --set from the shell) to the working directory
+        return beside if beside.exists() or not p.exists() else p
     try:
         return builtin_fmus.build(c.fmu, joints, c.fmi)
     except BadInput as e:

@@ -112,9 +112,7 @@ class FMUComponent(Component):
             if v.causality not in ("input", "output", "parameter"):
                 continue
             if v.type != real:
-                if v.causality in ("input", "output"):
-                    continue  # only real signals are wired; others keep their start values
-                continue
+                continue  # only real signals are wired or set; others keep their start values
             unit = v.unit or ""
             dims = getattr(v, "dimensions", None) or []
             if dims:
