@@ -9,12 +9,14 @@ from typing import Callable
 
 import pinocchio as pin
 
-from . import arm1dof
+from . import arm1dof, puma560
 from .dynamics import step_semi_implicit_euler
 
-# name -> builder(**params) -> pin.Model; the PUMA models come with their issue.
+# name -> builder(**params) -> pin.Model
 PLANTS: dict[str, Callable[..., pin.Model]] = {
     "arm1dof": arm1dof.build,
+    "puma560": puma560.build,
+    "puma560_planar3": puma560.build_planar3,
 }
 
 
