@@ -42,14 +42,16 @@ def fmu_do_step_with_plan(steps: int = 5000) -> dict:
     out = {}
     for label, moving in (("do_step_with_plan_us", True), ("do_step_without_plan_us", False)):
         c = FMUComponent("c", path, {"replan_q_tol": 1e9, "replan_v_tol": 1e9})
-        c.bind(np.zeros(6), np.zeros(c.output_buffer.size or sum(p.size for p in c.outputs)))
-        c.input_buffer[:] = [0.0, 0.0, 10.0, 1.0, 0.0, 3.0]  # q, v, t_target, q_target, v_target, m
+        c.bind(np.zeros(sum(p.size for p in c.inputs)), np.zeros(sum(p.size for p in c.outputs)))
+        for name, value in (("t_target", 10.0), ("q_target", 1.0), ("m", 3.0)):
+            c.view(name)[:] = value
+        q_target = c.view("q_target")
         c.initialize(0)
         h = 2_000_000
         t0 = time.perf_counter()
         for k in range(steps):
             if moving:
-                c.input_buffer[3] = 1.0 + 1e-3 * (k % 7)
+                q_target[0] = 1.0 + 1e-3 * (k % 7)
             c.step(k * h, h)
         out[label] = 1e6 * (time.perf_counter() - t0) / steps
         c.terminate()

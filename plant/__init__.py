@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Callable
 
+import numpy as np
 import pinocchio as pin
 
 from . import arm1dof, puma560
@@ -25,12 +26,28 @@ def names() -> list[str]:
 
 
 def load(name: str, **params) -> pin.Model:
-    """Build the named plant; unknown names or parameters raise ValueError/TypeError naming them."""
+    """Build the named plant, or load a URDF file (a name ending in .urdf; params: gravity, m/s^2
+    along -z).  Unknown names or parameters raise ValueError/TypeError naming them."""
+    if name.endswith(".urdf"):
+        return load_urdf(name, **params)
     try:
         builder = PLANTS[name]
     except KeyError:
-        raise ValueError(f"unknown plant {name!r} (known: {', '.join(names())})") from None
+        raise ValueError(f"unknown plant {name!r} (known: {', '.join(names())}, or a .urdf file)") from None
     return builder(**params)
+
+
+def load_urdf(path: str, gravity: float = 9.81) -> pin.Model:
+    import os
+
+    if not os.path.isfile(path):
+        raise ValueError(f"{path}: URDF file not found")
+    try:
+        model = pin.buildModelFromUrdf(path)
+    except Exception as e:  # Pinocchio raises plain exceptions for unreadable or invalid files
+        raise ValueError(f"{path}: cannot load the URDF model: {e}") from None
+    model.gravity.linear = np.array([0.0, 0.0, -gravity])
+    return model
 
 
 __all__ = ["PLANTS", "load", "names", "step_semi_implicit_euler"]

@@ -81,6 +81,7 @@ class Master:
         self.connections: dict[str, str | None] = {}
         self._plan: list[_Plan] = []
         self._ready = False
+        self._stop_reason: str | None = None
 
     # -- wiring ----------------------------------------------------------------------------
     def _split(self, ref: str, kind: str, where: str):
@@ -179,6 +180,11 @@ class Master:
         for o in self.observers:
             o.event(t, kind, detail or {})
 
+    def request_stop(self, reason: str) -> None:
+        """Stop after the current step; the run ends as failed with this reason (an observer that
+        detects a fault calls it, after emitting the event that says what happened)."""
+        self._stop_reason = reason
+
     # -- running ---------------------------------------------------------------------------
     def run(self, n_steps: int, progress=None) -> RunStatus:
         """Initialize, take n_steps steps (stopping at the first non-finite signal or failure),
@@ -257,6 +263,9 @@ class Master:
                 bad = self._nonfinite()
                 self.emit("nonfinite", {"signals": bad}, t)
                 status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
+                return
+            if self._stop_reason is not None:
+                status.status, status.reason = "failed", self._stop_reason
                 return
             if progress is not None and k % report_every == 0:
                 progress(k + 1, n_steps)

@@ -99,12 +99,14 @@ def _json_float(x: float):
     return x if np.isfinite(x) else None
 
 
-def target_errors(rows: list[TargetRow], skip_first: bool = True) -> TargetErrors:
-    """Per-target errors; with skip_first the first target (seed 000 Table I: equal to the initial
-    state) is listed but not part of the means."""
+def target_errors(rows: list[TargetRow], initial_state: tuple | None = None) -> TargetErrors:
+    """Per-target errors.  A first target equal to the initial state (q0, v0) is listed but not part
+    of the means (seed 000 Table I starts so); every other target is scored."""
     q_err, v_err, scored = [], [], []
     for i, r in enumerate(rows):
         q_err.append(float(np.max(np.abs(np.subtract(r.q, r.q_target)))))
         v_err.append(float(np.max(np.abs(np.subtract(r.v, r.v_target)))))
-        scored.append(not (skip_first and i == 0 and r.index == 0))
+        is_initial = (i == 0 and r.index == 0 and initial_state is not None
+                      and np.array_equal(r.q_target, initial_state[0]) and np.array_equal(r.v_target, initial_state[1]))
+        scored.append(not is_initial)
     return TargetErrors(rows, q_err, v_err, scored)

@@ -1,8 +1,10 @@
 """Figures from run logs: ``testbench report LOG... -o DIR``.
 
 Per log, like seed 000's Figs. 7-8: position over time with the targets as circles and the
-impulse times as vertical bars, velocity below.  And once, like Fig. 1: a family of critically
-damped trajectories that all meet theta(td) = theta_d, for several initial velocities (eq. 3).
+impulse times as vertical bars, velocity below.  With several logs, like seed 001's Figs. 1-3:
+joint 1's angle of every log on one plot, with the desired trajectory where the scenario has one.
+And once, like seed 000's Fig. 1: a family of critically damped trajectories that all meet
+theta(td) = theta_d, for several initial velocities (eq. 3).
 """
 from __future__ import annotations
 
@@ -130,11 +132,61 @@ def plot_trajectory_family(out: Path) -> Path:
     return out
 
 
+def desired_trajectory(run: dict) -> np.ndarray | None:
+    """The scenario's desired trajectory (seed 001 eq. 4.1) at the log's times, if it has one."""
+    from .components.trajectory import exp_square
+
+    try:
+        tr = json.loads(run["meta"].get("scenario_resolved", "{}")).get("trajectory")
+    except ValueError:
+        return None
+    if not tr:
+        return None
+    q_i = np.atleast_1d(np.asarray(tr["q_initial"] if tr.get("q_initial") is not None else run["q"][0], dtype=float))
+    q_f = np.atleast_1d(np.asarray(tr["q_final"], dtype=float))
+    return np.array([exp_square(max(0.0, t - tr.get("t_start", 0.0)), q_i, q_f, tr["alpha"])[0] for t in run["t"]])
+
+
+def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0) -> Path:
+    """Joint `joint` of every run, and below it each run's tracking error against the desired
+    trajectory (the errors are what the gains change; at milliradians the angles look alike)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5))
+    desired_drawn = False
+    for path, run in runs:
+        step = max(1, len(run["t"]) // 5000)  # enough points for the eye, not millions
+        t = run["t"][::step]
+        line, = ax.plot(t, run["q"][::step, joint], lw=1.2, label=_title(run, path))
+        qd = desired_trajectory(run)
+        if qd is not None:
+            ax_e.plot(t, (run["q"][:, joint] - qd[:, joint])[::step], lw=1.2, color=line.get_color())
+            if not desired_drawn:
+                ax.plot(t, qd[::step, joint], "k--", lw=1.0, label="desired (eq. 4.1)")
+                desired_drawn = True
+    ax.set_ylabel(f"joint {joint + 1} angle [rad]")
+    ax_e.set_ylabel("tracking error [rad]")
+    ax_e.set_xlabel("time [s]")
+    for a in (ax, ax_e):
+        a.grid(alpha=0.3)
+    ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
 def report(logs: list[Path], out_dir: Path) -> list[Path]:
     out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
+    written, runs = [], []
     for path in logs:
         run = read_run(path)
+        runs.append((path, run))
         written.append(plot_run(run, out_dir / f"{path.stem}.png", _title(run, path)))
+    if len(runs) > 1:
+        written.append(plot_overlay(runs, out_dir / "overlay_joint1.png"))
     written.append(plot_trajectory_family(out_dir / "trajectory_family.png"))
     return written

@@ -18,14 +18,20 @@ import plant as plants
 from . import __version__
 from . import fmus as builtin_fmus
 from .components.fmu import FMUComponent
+from .components.gravity import GravityCompensation
 from .components.plant import PlantComponent
 from .components.targets import TargetSource
+from .components.trajectory import ExpSquareTrajectory
 from .errors import BadInput
 from .log import McapLogger
 from .manipulators import Impulse, Impulses
 from .master import Master, RunStatus
 from .metrics import TargetErrors, TargetMonitor, target_errors
+from .monitors import OscillationMonitor
 from .scenario import LoadedScenario
+
+# Controller inputs that stay at their start value when no component provides them.
+OPTIONAL_INPUTS = ("tau_ff",)
 
 
 @dataclass
@@ -158,8 +164,12 @@ def versions() -> dict:
 def build_master(loaded: LoadedScenario):
     """The components, master and monitor for a scenario; BadInput on anything inconsistent."""
     spec = loaded.spec
+    model_name = spec.plant.model
+    if model_name.endswith(".urdf") and not Path(model_name).is_absolute():
+        beside = loaded.path.parent / model_name
+        model_name = str(beside if beside.exists() or not Path(model_name).exists() else model_name)
     try:
-        model = plants.load(spec.plant.model, **spec.plant.params)
+        model = plants.load(model_name, **spec.plant.params)
     except ValueError as e:
         loc = ("plant", "model") if "unknown plant" in str(e) else ("plant", "params")
         raise loaded.error(loc, str(e)) from None
@@ -172,16 +182,31 @@ def build_master(loaded: LoadedScenario):
 
     components = []
     monitor = None
+    if spec.trajectory is not None:
+        tr = spec.trajectory
+        q_initial = q0 if tr.q_initial is None else _vector(loaded, ("trajectory", "q_initial"), tr.q_initial, nq)
+        q_final = _vector(loaded, ("trajectory", "q_final"), tr.q_final, nq)
+        start = loaded.time_ns(("trajectory", "t_start"), tr.t_start)
+        components.append(ExpSquareTrajectory("trajectory", q_initial, q_final, tr.alpha, start))
     if spec.targets:
         times = [loaded.time_ns(("targets", i, "t"), t.t, allow_zero=False) for i, t in enumerate(spec.targets)]
         q = np.array([_vector(loaded, ("targets", i, "q"), t.q, nq) for i, t in enumerate(spec.targets)])
         v = np.array([_vector(loaded, ("targets", i, "v"), t.v, nv) for i, t in enumerate(spec.targets)])
-        components.append(TargetSource("targets", times, q, v))
+        if spec.trajectory is None:  # with a trajectory the targets only score the run
+            components.append(TargetSource("targets", times, q, v))
         monitor = TargetMonitor(times, q, v)
+    if spec.gravity_compensation is not False:
+        scale = 1.0 if spec.gravity_compensation is True else float(spec.gravity_compensation)
+        components.append(GravityCompensation("gravity", model, scale))
 
     path = controller_path(loaded, nv)
     try:
-        controller = FMUComponent("controller", path, spec.controller.params, logging_on=spec.controller.logging)
+        controller = FMUComponent("controller", path, None, logging_on=spec.controller.logging)
+        for port in controller.inputs:  # a joint-count mismatch, said as such before any size check
+            if port.name in ("q", "v") and port.size != nv:
+                raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
+                               f"the plant {spec.plant.model} has {nv}")
+        controller.set_params(spec.controller.params)
     except BadInput as e:
         raise loaded.error(("controller",), str(e)) from None
     components += [controller, plant_c]
@@ -192,7 +217,12 @@ def build_master(loaded: LoadedScenario):
             raise loaded.error(("impulses", i, "joint"), f"the plant {spec.plant.model} has {nv} joint(s), got joint {imp.joint}")
         impulses.append(Impulse(loaded.time_ns(("impulses", i, "t"), imp.t), imp.joint, float(imp.torque)))
 
-    master = Master(components, h_ns=loaded.dt_ns, wiring=dict(spec.wiring))
+    wiring = dict(spec.wiring)
+    provided = {p.name for c in components + [plant_c] for p in c.outputs}
+    for port in controller.inputs:
+        if port.name in OPTIONAL_INPUTS and port.name not in provided:
+            wiring.setdefault(f"controller.{port.name}", None)
+    master = Master(components, h_ns=loaded.dt_ns, wiring=wiring)
     try:
         master.setup()
     except BadInput as e:
@@ -206,6 +236,10 @@ def build_master(loaded: LoadedScenario):
             master.emit("fmu_log", {"component": controller.name, "status": status, "category": category, "message": message})
 
     controller.on_message = forward
+    if spec.trajectory is not None and spec.monitor.oscillation:
+        mon = spec.monitor
+        master.observers.append(OscillationMonitor(peaks=mon.peaks, growth=mon.growth, floor=mon.floor,
+                                                   max_tracking_error=mon.max_tracking_error))
     return master, monitor, controller
 
 
@@ -239,9 +273,10 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
         master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor))
     status = master.run(loaded.n_steps, progress=progress)
     rows = monitor.rows if monitor is not None else []
+    plant_c = master.by_name["plant"]
     return RunResult(
         status=status,
-        errors=target_errors(rows),
+        errors=target_errors(rows, initial_state=(plant_c.initial_q, plant_c.initial_v)),
         steps=status.steps,
         sim_s=status.steps * loaded.dt_ns * 1e-9,
         log_path=Path(log_path) if log_path is not None else None,

@@ -52,6 +52,26 @@ class ImpulseSpec(_Strict):
     torque: Number  # N m, acting for exactly one step
 
 
+class TrajectorySpec(_Strict):
+    """A desired trajectory for controllers that track one (q_target, v_target at every step)."""
+
+    kind: Literal["exp_square"] = "exp_square"  # seed 001 eq. 4.1: q_f - (q_f - q_i) exp(-alpha t^2)
+    q_initial: Vector | None = None  # rad; default: the plant's q0
+    q_final: Vector  # rad
+    alpha: Annotated[Number, Field(gt=0)]  # 1/s^2
+    t_start: Annotated[Number, Field(ge=0)] = 0.0  # s
+
+
+class MonitorSpec(_Strict):
+    """Stop a run whose tracking error oscillates with growing amplitude (needs a trajectory)."""
+
+    oscillation: bool = True
+    peaks: Annotated[int, Field(ge=3)] = 6  # successive alternating extrema that must each grow
+    growth: Annotated[Number, Field(gt=1)] = 1.05  # by at least this factor
+    floor: Annotated[Number, Field(ge=0)] = 1e-3  # rad: and the last above this
+    max_tracking_error: Annotated[Number, Field(gt=0)] | None = None  # rad: stop beyond this
+
+
 class Scenario(_Strict):
     name: str = ""
     description: str = ""
@@ -61,6 +81,9 @@ class Scenario(_Strict):
     controller: ControllerSpec
     targets: list[TargetSpec] = Field(default_factory=list)
     impulses: list[ImpulseSpec] = Field(default_factory=list)
+    trajectory: TrajectorySpec | None = None
+    gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False  # true, or a scale of g(q)
+    monitor: MonitorSpec = Field(default_factory=MonitorSpec)
     wiring: dict[str, str | None] = Field(default_factory=dict)
 
 
@@ -78,7 +101,7 @@ _Loader.add_implicit_resolver(
 
 
 def _construct(node: yaml.Node, path: tuple, lines: dict, source: str) -> Any:
-    lines[path] = node.start_mark.line + 1
+    lines[path] = (source, node.start_mark.line + 1)
     if isinstance(node, yaml.MappingNode):
         out = {}
         for key_node, value_node in node.value:
@@ -170,11 +193,12 @@ class LoadedScenario:
     overrides: list[str] = field(default_factory=list)
 
     def where(self, *loc) -> str:
-        """'file:line' for the deepest known part of a key path (lines of the YAML source)."""
+        """'file:line' for the deepest known part of a key path (the file that set it: the
+        scenario, or a base it extends)."""
         for n in range(len(loc), -1, -1):
-            line = self.lines.get(tuple(loc[:n]))
-            if line is not None:
-                return f"{self.path}:{line}"
+            found = self.lines.get(tuple(loc[:n]))
+            if found is not None:
+                return f"{found[0]}:{found[1]}"
         return str(self.path)
 
     def error(self, loc: tuple, message: str) -> BadInput:
@@ -252,11 +276,39 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Loade
     return loads(text, path, overrides)
 
 
-def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tuple[str, ...] = ()) -> LoadedScenario:
-    path = Path(path)
+def _merge(base: dict, over: dict) -> dict:
+    """over on top of base: mappings merge key by key, anything else is replaced."""
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_with_bases(text: str, path: Path, seen: tuple = ()) -> tuple[dict, dict]:
+    """The scenario's data with any ``base:`` file it extends merged under it, and the lines."""
     data, lines = parse_yaml(text, str(path))
     if not isinstance(data, dict):
         raise BadInput(f"{path}: a scenario is a YAML mapping (keys dt, duration, plant, controller, ...), got {type(data).__name__}")
+    base = data.pop("base", None)
+    if base is None:
+        return data, lines
+    if not isinstance(base, str):
+        raise BadInput(f"{lines[('base',)][0]}:{lines[('base',)][1]}: base: expected the path of a scenario file to extend")
+    base_path = (path.parent / base).resolve()
+    if base_path in seen:
+        raise BadInput(f"{path}: base: {base} extends itself")
+    try:
+        base_text = base_path.read_text()
+    except OSError as e:
+        raise BadInput(f"{lines[('base',)][0]}:{lines[('base',)][1]}: base: cannot read {base}: {e.strerror or e}") from None
+    base_data, base_lines = _read_with_bases(base_text, base_path, seen + (base_path,))
+    lines = {k: v for k, v in base_lines.items()} | {k: v for k, v in lines.items() if k != ("base",)}
+    return _merge(base_data, data), lines
+
+
+def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tuple[str, ...] = ()) -> LoadedScenario:
+    path = Path(path)
+    data, lines = _read_with_bases(text, path)
     overridden = {}
     for a in overrides:
         overridden[apply_override(data, a)] = a

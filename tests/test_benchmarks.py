@@ -23,3 +23,11 @@ def test_bench_replan_runs(built_fmus):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["planner"]["problems"] == 500 and out["planner"]["median_us"] > 0
+
+
+def test_bench_puma_runs(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_puma.py"), "--repeats", "1", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["plant_step_median_us"] > 0 and out["scenario_real_time_factor_no_log"] > 0

@@ -58,8 +58,10 @@ def test_one_target_message_per_target(table1_log):
     assert [t for t, _ in targets] == [scenario.seconds_to_ns(t.t) for t in loaded.spec.targets]
     # the same figures the run printed, recomputed from the log alone
     rows = [TargetRow(m["index"], t, m["q_target"], m["v_target"], m["q"], m["v"]) for t, m in targets]
-    assert target_errors(rows).mean_q == result.errors.mean_q
-    assert target_errors(rows).mean_v == result.errors.mean_v
+    first = msgs["/plant/joint_state"][0][1]
+    from_log = target_errors(rows, initial_state=(first["q"], first["v"]))
+    assert from_log.mean_q == result.errors.mean_q and from_log.mean_v == result.errors.mean_v
+    assert from_log.scored == [False] + [True] * 10  # Table I's first target is the initial state
 
 
 def test_events_record_the_impulse(table1_log):

@@ -65,7 +65,8 @@ static ModelStatus plan_joint(ModelInstance *m, int j, double t, int divergence)
     if (divergence) m->r[VR_replans + j] += 1.0;
     if (!p->reachable) {
         m->r[VR_unreachable + j] += 1.0;
-        model_log(m, MODEL_WARNING, "logStatusWarning",
+        /* debug level: the unreachable counter already becomes an event in the importer's log */
+        model_log(m, MODEL_OK, "logEvents",
                   "joint %d: target velocity %.6g rad/s at t=%.9g s is not reachable; planned %.6g rad/s (the closest)",
                   j + 1, p->omega_d, p->td, p->omega_end);
     }
@@ -139,10 +140,11 @@ ModelStatus model_calculate(ModelInstance *m) {
         const Plan *p = &m->state.plan[j];
         const double inertia = m->r[VR_m + j], e = m->r[VR_q + j] - p->theta_d, v = m->r[VR_v + j];
         if (!m->state.has_plan[j]) {
-            m->r[VR_tau + j] = 0.0;
+            m->r[VR_tau + j] = m->r[VR_tau_ff + j];
             continue;
         }
-        m->r[VR_tau + j] = inertia * pd_accel(p->lambda, m->state.holding[j] ? 0.0 : p->kappa, e, v, m->state.h, sampled);
+        m->r[VR_tau + j] = inertia * pd_accel(p->lambda, m->state.holding[j] ? 0.0 : p->kappa, e, v, m->state.h, sampled) +
+                           m->r[VR_tau_ff + j];
     }
     return MODEL_OK;
 }

@@ -99,7 +99,8 @@ class FMUComponent(Component):
         self._params = {g.name: g for g in groups.values() if g.causality == "parameter"}
         self.inputs = tuple(Port(g.name, g.size, g.unit) for g in self._inputs)
         self.outputs = tuple(Port(g.name, g.size, g.unit) for g in self._outputs)
-        self._param_values = self._resolve_params(params or {})
+        self._param_values = []
+        self.set_params(params or {})
         self._fmu = None
         self._unzip: str | None = None
         self._instantiated = False
@@ -165,6 +166,10 @@ class FMUComponent(Component):
                 raise BadInput(f"{self.path}: parameter {key!r} takes {g.size} values, got {arr.size}")
             out.append((g.vrs, arr, key))
         return out
+
+    def set_params(self, params: dict) -> None:
+        """Parameter values to set before initialization (BadInput for unknown names or sizes)."""
+        self._param_values = self._resolve_params(params)
 
     def parameter_names(self) -> list[str]:
         return sorted(self._params)

@@ -22,6 +22,7 @@ class PlantComponent(Component):
         self.data = model.createData()
         self.q = np.array(q0, dtype=float).reshape(model.nq)
         self.v = np.array(v0, dtype=float).reshape(model.nv)
+        self.initial_q, self.initial_v = self.q.copy(), self.v.copy()
         self._external = np.zeros(model.nv)
         self._has_external = False
         self.inputs = (Port("tau", model.nv, "N m"),)

@@ -1,0 +1,6 @@
+# Seed 001, Fig. 2: Kp x10 with Ki x1.
+base: base.yaml
+name: wen1990-fig2_ki1
+controller:
+  params: {kp: 10.0, ki: 0.1}
+

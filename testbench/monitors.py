@@ -1,0 +1,77 @@
+"""Run monitors: observers that stop a run when it goes wrong, with an event saying why.
+
+``OscillationMonitor``: per joint, the tracking error e = q - q_target; its successive extrema
+(where e' = v - v_target changes sign, looked at every ``interval_ns``: a millisecond resolves
+oscillations far faster than a controlled arm's and keeps the monitor off the per-step cost).
+When ``peaks`` successive extrema alternate in sign and
+each is at least ``growth`` times the one before, above ``floor``, the oscillation is growing:
+event ``instability`` and the run stops (exit 1).  Optionally a hard bound on |e|
+(event ``tracking_limit``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class OscillationMonitor:
+    def __init__(self, plant: str = "plant", reference: str = "trajectory", peaks: int = 6, growth: float = 1.05,
+                 floor: float = 1e-3, max_tracking_error: float | None = None, interval_ns: int = 1_000_000) -> None:
+        self.plant, self.reference = plant, reference
+        self.interval_ns = interval_ns
+        self.peaks, self.growth, self.floor = peaks, growth, floor
+        self.max_tracking_error = max_tracking_error
+
+    def start(self, master) -> None:
+        self.master = master
+        self.q = master.signal(f"{self.plant}.q")
+        self.v = master.signal(f"{self.plant}.v")
+        self.q_ref = master.signal(f"{self.reference}.q_target")
+        self.v_ref = master.signal(f"{self.reference}.v_target")
+        n = self.q.size
+        self._last_rate_sign = np.zeros(n)
+        self._extrema: list[list[float]] = [[] for _ in range(n)]
+        self.tripped = False
+        self._next_ns = 0
+
+    def sample(self, t_ns: int) -> None:
+        if t_ns < self._next_ns or self.tripped:
+            return
+        self._next_ns = t_ns + self.interval_ns
+        e = self.q - self.q_ref
+        rate = self.v - self.v_ref
+        sign = np.sign(rate)
+        turned = (sign != self._last_rate_sign) & (sign != 0) & (self._last_rate_sign != 0)
+        if turned.any():
+            for j in np.flatnonzero(turned):
+                peaks = self._extrema[j]
+                peaks.append(float(e[j]))
+                del peaks[: -self.peaks]
+                if len(peaks) == self.peaks and self._growing(peaks):
+                    self._trip(t_ns, "instability", {
+                        "joint": int(j) + 1, "extrema": peaks,
+                        "growth": abs(peaks[-1] / peaks[-2]),
+                        "reason": f"oscillation of joint {j + 1} grows: tracking-error extrema {', '.join(f'{p:.3g}' for p in peaks)} rad"})
+                    return
+        np.copyto(self._last_rate_sign, sign, where=sign != 0)
+        if self.max_tracking_error is not None:
+            worst = int(np.argmax(np.abs(e)))
+            if abs(e[worst]) > self.max_tracking_error:
+                self._trip(t_ns, "tracking_limit", {
+                    "joint": worst + 1, "error": float(e[worst]),
+                    "reason": f"tracking error of joint {worst + 1} is {e[worst]:.3g} rad, beyond {self.max_tracking_error} rad"})
+
+    def _growing(self, peaks: list[float]) -> bool:
+        alternating = all(a * b < 0 for a, b in zip(peaks, peaks[1:]))
+        growing = all(abs(b) >= self.growth * abs(a) for a, b in zip(peaks, peaks[1:]))
+        return alternating and growing and abs(peaks[-1]) > self.floor
+
+    def _trip(self, t_ns: int, kind: str, detail: dict) -> None:
+        self.tripped = True
+        self.master.emit(kind, detail, t_ns)
+        self.master.request_stop(detail["reason"])
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        pass
+
+    def finish(self, status) -> None:
+        pass
