@@ -56,6 +56,23 @@ def read_run(path: Path) -> dict:
     }
 
 
+def _pyplot():
+    """matplotlib's pyplot on the file-only Agg backend (no screen needed)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig, out: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+    _pyplot().close(fig)
+    return out
+
+
 def _title(run: dict, path: Path) -> str:
     meta = run["meta"]
     name = ""
@@ -69,11 +86,7 @@ def _title(run: dict, path: Path) -> str:
 
 
 def plot_run(run: dict, out: Path, title: str) -> Path:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, (ax_q, ax_v) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
     joints = run["q"].shape[1]
     for j in range(joints):
@@ -94,21 +107,14 @@ def plot_run(run: dict, out: Path, title: str) -> Path:
         ax_q.legend(loc="best", fontsize=8)
     for ax in (ax_q, ax_v):
         ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def plot_trajectory_family(out: Path) -> Path:
     """Fig. 1: trajectories from theta0 = 2 rad (positions measured from the setpoint, as in eqs.
     2-3) that all pass theta(10) = 1 rad, for several initial velocities; each positive-damping
     solution of eq. (3) on either Lambert W branch is drawn."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     from .analytic_pd import position_only_gamma, simulate_pd
 
     td, theta_d, theta0 = 10.0, 1.0, 2.0  # setpoint 0, measured from it (eq. 2-3 frame)
@@ -126,10 +132,7 @@ def plot_trajectory_family(out: Path) -> Path:
     ax.set_title("Critically damped trajectories meeting theta(10) = 1 (seed 000, Fig. 1)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def desired_trajectory(run: dict) -> np.ndarray | None:
@@ -150,11 +153,7 @@ def desired_trajectory(run: dict) -> np.ndarray | None:
 def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0) -> Path:
     """Joint `joint` of every run, and below it each run's tracking error against the desired
     trajectory (the errors are what the gains change; at milliradians the angles look alike)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _pyplot()
     fig, (ax, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5))
     desired_drawn = False
     for path, run in runs:
@@ -173,10 +172,7 @@ def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0) -> Pa
     for a in (ax, ax_e):
         a.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    fig.tight_layout()
-    fig.savefig(out, dpi=110)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def report(logs: list[Path], out_dir: Path) -> list[Path]:

@@ -158,3 +158,20 @@ def test_fmus_list_and_build(tmp_path):
     r = run_cli("fmus", "build", "-o", str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "fmi2" / "pd_6.fmu").is_file() and (tmp_path / "fmi3" / "pd_1.fmu").is_file()
+
+
+def test_report_writes_figures_and_refuses_what_is_not_a_log(tmp_path, built_fmus):
+    logs = []
+    for name, overrides in (("a", []), ("b", ["--set", "impulses=[{t: 0.7, torque: 200.0}]"])):
+        log = tmp_path / f"{name}.mcap"
+        assert run_cli("run", str(TABLE1), "-o", str(log), *overrides).returncode == 0
+        logs.append(str(log))
+    out = tmp_path / "figs"
+    r = run_cli("report", *logs, "-o", str(out))
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["a.png", "b.png", "overlay_joint1.png", "trajectory_family.png"]
+    assert all((out / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / n).stat().st_size > 10_000 for n in names)
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    _assert_bad_input(run_cli("report", str(tmp_path / "junk.mcap"), "-o", str(out)), "junk.mcap", "not a readable testbench log")
+    _assert_bad_input(run_cli("report", str(tmp_path / "none.mcap"), "-o", str(out)), "log file not found")
