@@ -130,6 +130,18 @@ def cmd_compare(args) -> int:
     return EXIT_OK if all(r["status"] == "ok" for r in rows) else EXIT_FAILED
 
 
+def cmd_verify(args) -> int:
+    from .verify import print_checks, verify
+
+    checks = verify(Path(args.log), Path(args.expect) if args.expect else None, partial=args.partial)
+    if args.json:
+        print(json.dumps({"passed": all(c.ok for c in checks),
+                          "checks": [{"name": c.name, "ok": c.ok, "value": c.value, "expected": c.expected} for c in checks]}))
+    else:
+        print_checks(checks, sys.stdout)
+    return EXIT_OK if all(c.ok for c in checks) else EXIT_FAILED
+
+
 def cmd_report(args) -> int:
     from .report import report
 
@@ -177,6 +189,16 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", default="runs", metavar="DIR", help="where the logs go (default: runs)")
     c.add_argument("--json", action="store_true", help="print the rows as one JSON array")
     c.set_defaults(func=cmd_compare)
+
+    v = sub.add_parser("verify", help="check a recorded log and the run's expectations",
+                       description="Check a log (testbench log of this contract version, CRCs, complete flag, run status) "
+                                   "and the expectations of the scenario's expect: block or of --expect FILE. "
+                                   "Exit 0 all pass, 1 a check failed, 2 unreadable or not a testbench log.")
+    v.add_argument("log", metavar="LOG.mcap")
+    v.add_argument("--expect", metavar="FILE", help="YAML file of expectations (instead of the scenario's expect:)")
+    v.add_argument("--partial", action="store_true", help="verify what a truncated log holds")
+    v.add_argument("--json", action="store_true", help="print the checks as one JSON object")
+    v.set_defaults(func=cmd_verify)
 
     rp = sub.add_parser("report", help="plot run logs (position, velocity, targets, impulses) to PNG files",
                         description="Write one PNG per log like seed 000's Figs. 7-8 (position with targets as circles "

@@ -162,6 +162,7 @@ class McapLogger:
         if self._file is None:
             return
         w = self._writer
+        w.flush()  # every message is in the file before the record that says the log is complete
         w.add_metadata(
             "testbench",
             self._metadata(
@@ -169,7 +170,7 @@ class McapLogger:
                 reason=status.reason,
                 steps=str(status.steps),
                 t_end=repr(status.t_end_ns * 1e-9),
-                wall_time_s=f"{status.wall_s:.6f}",
+                wall_time_s=f"{status.wall_s:015.6f}",  # fixed width: a rerun differs in these bytes only
                 message_counts=self.counts,
                 complete="true",  # last: everything above was written
             ),

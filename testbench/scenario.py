@@ -85,6 +85,7 @@ class Scenario(_Strict):
     gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False  # true, or a scale of g(q)
     monitor: MonitorSpec = Field(default_factory=MonitorSpec)
     wiring: dict[str, str | None] = Field(default_factory=dict)
+    expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/verify.py)
 
 
 # -- YAML with line numbers -----------------------------------------------------------------
@@ -330,6 +331,13 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         raise BadInput(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}{via}{more}") from None
     loaded = LoadedScenario(path, text, spec, lines, list(overrides))
     _check_times(loaded)
+    if spec.expect:
+        from .verify import validate_expectations
+
+        try:
+            validate_expectations(spec.expect, "expect")
+        except BadInput as e:
+            raise BadInput(f"{loaded.where('expect')}: {e}") from None
     return loaded
 
 

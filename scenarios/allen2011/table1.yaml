@@ -31,3 +31,7 @@ targets:           # t [s], q [rad], v [rad/s]  (Table I)
   - {t: 6.76, q: [-1.37], v: [-0.07]}
   - {t: 7.26, q: [-0.34], v: [5.39]}
   - {t: 8.5,  q: [-0.7],  v: [-1.91]}
+
+expect:            # testbench verify LOG: the issue's aim for this run
+  mean_q_error: {max: 0.0015}   # rad
+  mean_v_error: {max: 0.010}    # rad/s

@@ -1,0 +1,223 @@
+"""Verification of a recorded run: ``testbench verify LOG.mcap [--expect FILE] [--partial]``.
+
+Checks the log itself (a testbench log of this contract version, CRCs, the ``complete`` flag, how
+the run ended) and the expectations written in the scenario's ``expect:`` block (carried in the
+log's metadata) or given in a separate YAML file.  Reads only the topics a check needs, through the
+MCAP index.
+
+Expectations, each metric with bounds ``{max: x}`` and/or ``{min: x}`` (SI units):
+
+    expect:
+      mean_q_error: {max: 0.0015}      # rad, over the scored targets
+      mean_v_error: {max: 0.010}       # rad/s
+      target_q_error: {max: 0.01}      # rad, the worst target
+      target_v_error: {max: 0.1}       # rad/s
+      max_torque: {max: 6000}          # N m, |tau| over the whole run, any joint
+      events: {unreachable: {max: 60}, instability: {max: 0}}   # counts by kind
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from .errors import BadInput
+from .log import CONTRACT_VERSION
+from .metrics import TargetRow, target_errors
+
+METRICS = {
+    "mean_q_error": "rad",
+    "mean_v_error": "rad/s",
+    "target_q_error": "rad",
+    "target_v_error": "rad/s",
+    "max_torque": "N m",
+    "events": "count",
+}
+
+
+@dataclass
+class Check:
+    name: str
+    ok: bool
+    value: str
+    expected: str
+
+
+def _bounds(where: str, spec) -> tuple[float | None, float | None]:
+    if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
+        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{min: 0, max: 1}}, got {spec!r}")
+    for k, v in spec.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise BadInput(f"{where}.{k}: expected a finite number, got {v!r}")
+    return spec.get("min"), spec.get("max")
+
+
+def validate_expectations(expect: dict, source: str) -> dict:
+    """The expectations, checked for known metrics and well-formed bounds (BadInput otherwise)."""
+    if not isinstance(expect, dict):
+        raise BadInput(f"{source}: expectations are a mapping of metric names to bounds")
+    for name, spec in expect.items():
+        if name not in METRICS:
+            raise BadInput(f"{source}: unknown metric {name!r} (known: {', '.join(METRICS)})")
+        if name == "events":
+            if not isinstance(spec, dict):
+                raise BadInput(f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}")
+            for kind, b in spec.items():
+                _bounds(f"{source}: events.{kind}", b)
+        else:
+            _bounds(f"{source}: {name}", spec)
+    return expect
+
+
+def _fmt(x) -> str:
+    return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+
+def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
+    lo, hi = bounds
+    ok = math.isfinite(value) and (lo is None or value >= lo) and (hi is None or value <= hi)
+    expected = " and ".join(s for s in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if s)
+    shown = f"{_fmt(value)} {unit}".strip() if math.isfinite(value) else "n/a (nothing in the log to measure it)"
+    return Check(name, ok, shown, expected)
+
+
+def read_log(path: Path, partial: bool):
+    """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log."""
+    from mcap.reader import make_reader
+
+    if not path.is_file():
+        raise BadInput(f"{path}: log file not found")
+    meta, started = None, None
+    states_tau_max, targets, events, first_state = 0.0, [], {}, None
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f, validate_crcs=True)
+            for m in reader.iter_metadata():
+                if m.name == "testbench":
+                    meta = dict(m.metadata)
+                elif m.name == "testbench.start":
+                    started = dict(m.metadata)
+            info = meta or started
+            if info is None:
+                raise BadInput(f"{path}: not a testbench log (no testbench metadata)")
+            if info.get("contract_version") != CONTRACT_VERSION:
+                raise BadInput(f"{path}: a log of contract version {info.get('contract_version')!r}; "
+                               f"this testbench reads version {CONTRACT_VERSION}")
+            for _, channel, message in reader.iter_messages(topics=["/plant/joint_state", "/targets", "/events"]):
+                if channel.topic == "/plant/joint_state":
+                    tau = json.loads(message.data)["tau"]
+                    if first_state is None:
+                        first_state = json.loads(message.data)
+                    for x in tau:
+                        x = math.inf if x is None else abs(x)
+                        if x > states_tau_max:
+                            states_tau_max = x
+                elif channel.topic == "/targets":
+                    targets.append((message.log_time, json.loads(message.data)))
+                else:
+                    kind = json.loads(message.data)["kind"]
+                    events[kind] = events.get(kind, 0) + 1
+    except BadInput:
+        raise
+    except Exception as e:  # mcap, zstd/lz4 and json each raise their own kinds for a damaged file
+        if not partial:
+            raise BadInput(f"{path}: unreadable or truncated MCAP ({type(e).__name__}: {e}); "
+                           "use --partial to verify what it holds") from None
+        return _read_partial(path, e)
+    return {"meta": meta, "started": started, "max_torque": states_tau_max, "targets": targets,
+            "events": events, "first_state": first_state, "truncated": None}
+
+
+def _read_partial(path: Path, error) -> dict:
+    """What a truncated log holds, read record by record until it ends."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Message, Metadata
+
+    channels, meta, started = {}, None, None
+    tau_max, targets, events, first_state = 0.0, [], {}, None
+    try:
+        for record in StreamReader(open(path, "rb"), skip_magic=False, emit_chunks=False).records:
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Metadata):
+                if record.name == "testbench":
+                    meta = dict(record.metadata)
+                elif record.name == "testbench.start":
+                    started = dict(record.metadata)
+            elif isinstance(record, Message):
+                topic = channels.get(record.channel_id)
+                msg = json.loads(record.data)
+                if topic == "/plant/joint_state":
+                    first_state = first_state or msg
+                    tau_max = max([tau_max] + [math.inf if x is None else abs(x) for x in msg["tau"]])
+                elif topic == "/targets":
+                    targets.append((record.log_time, msg))
+                elif topic == "/events":
+                    events[msg["kind"]] = events.get(msg["kind"], 0) + 1
+    except Exception:  # the truncation point: keep what came before it
+        pass
+    if meta is None and started is None:
+        raise BadInput(f"{path}: not a readable testbench log ({error})")
+    return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets, "events": events,
+            "first_state": first_state, "truncated": str(error)}
+
+
+def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -> list[Check]:
+    log = read_log(path, partial)
+    info = log["meta"] or log["started"]
+    checks = [Check("readable, CRCs valid", log["truncated"] is None,
+                    "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
+    meta = log["meta"]
+    if meta is None:
+        checks.append(Check("complete", False, "no final record (the writer was stopped)", "true"))
+    else:
+        checks.append(Check("complete", meta.get("complete") == "true", meta.get("complete", "missing"), "true"))
+        checks.append(Check("run status", meta.get("status") == "ok",
+                            meta.get("status", "?") + (f" ({meta.get('reason')})" if meta.get("reason") else ""), "ok"))
+    if expect_file is not None:
+        from .scenario import _Loader  # YAML 1.2 numbers (1e-3), as in scenario files
+
+        try:
+            expect = yaml.load(expect_file.read_text(), Loader=_Loader)
+        except FileNotFoundError:
+            raise BadInput(f"{expect_file}: expectation file not found") from None
+        except yaml.YAMLError as e:
+            raise BadInput(f"{expect_file}: malformed YAML: {e}") from None
+        source = str(expect_file)
+        expect = (expect or {}).get("expect", expect or {})
+    else:
+        resolved = json.loads(info.get("scenario_resolved", "{}"))
+        expect, source = resolved.get("expect") or {}, f"{path} (scenario expect:)"
+    validate_expectations(expect, source)
+    rows = [TargetRow(m["index"], t, m["q_target"], m["v_target"],
+                      [math.nan if x is None else x for x in m["q"]], [math.nan if x is None else x for x in m["v"]])
+            for t, m in log["targets"]]
+    first = log["first_state"]
+    errors = target_errors(rows, initial_state=(first["q"], first["v"]) if first else None)
+    values = {
+        "mean_q_error": errors.mean_q,
+        "mean_v_error": errors.mean_v,
+        "target_q_error": max((e for e, s in zip(errors.q_err, errors.scored) if s), default=math.nan),
+        "target_v_error": max((e for e, s in zip(errors.v_err, errors.scored) if s), default=math.nan),
+        "max_torque": log["max_torque"],
+    }
+    for name, spec in expect.items():
+        if name == "events":
+            for kind, b in spec.items():
+                checks.append(_compare(f"events: {kind}", float(log["events"].get(kind, 0)), _bounds(kind, b), ""))
+        else:
+            checks.append(_compare(name, float(values[name]), _bounds(name, spec), METRICS[name]))
+    return checks
+
+
+def print_checks(checks: list[Check], out) -> None:
+    width = max(len(c.name) for c in checks)
+    for c in checks:
+        print(f"{'PASS' if c.ok else 'FAIL'}  {c.name:<{width}}  {c.value}" + (f"  (expected {c.expected})" if not c.ok else ""),
+              file=out)
+    failed = sum(not c.ok for c in checks)
+    print(f"{len(checks) - failed} passed, {failed} failed", file=out)

@@ -1,0 +1,138 @@
+"""testbench verify over recorded logs, and the determinism of the logs themselves."""
+from __future__ import annotations
+
+import json
+
+import pytest
+from mcap.writer import Writer
+
+from conftest import TABLE1, run_cli
+
+
+@pytest.fixture(scope="module")
+def table1_log(tmp_path_factory, built_fmus):
+    log = tmp_path_factory.mktemp("verify") / "table1.mcap"
+    r = run_cli("run", str(TABLE1), "-o", str(log))
+    assert r.returncode == 0, r.stderr
+    return log
+
+
+def verify(*args):
+    return run_cli("verify", *map(str, args))
+
+
+def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
+    r = verify(table1_log, "--json")
+    assert r.returncode == 0, r.stdout
+    out = json.loads(r.stdout)
+    names = [c["name"] for c in out["checks"]]
+    assert names == ["readable, CRCs valid", "complete", "run status", "mean_q_error", "mean_v_error"]
+    assert out["passed"] and all(c["ok"] for c in out["checks"])
+    table = verify(table1_log).stdout
+    assert table.splitlines()[-1] == "5 passed, 0 failed"
+
+
+def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
+    expect = tmp_path / "tight.yaml"
+    expect.write_text("expect:\n  mean_q_error: {max: 1.0e-6}\n  max_torque: {max: 1.0e6}\n"
+                      "  events: {replan: {min: 1}, impulse: {max: 0}}\n  target_v_error: {max: 1.0}\n")
+    r = verify(table1_log, "--expect", expect)
+    assert r.returncode == 1, r.stdout
+    lines = {line.split()[1]: line for line in r.stdout.splitlines()[:-1]}
+    assert lines["mean_q_error"].startswith("FAIL") and "(expected <= 1e-06)" in lines["mean_q_error"]
+    assert lines["max_torque"].startswith("PASS")
+    assert r.stdout.splitlines()[-1] == "7 passed, 1 failed"
+
+
+def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
+    log = tmp_path / "kick.mcap"
+    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
+                   "--set", "controller.params={kp: 500.0, kd: 81.65}",
+                   "--set", "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]").returncode == 0
+    expect = tmp_path / "e.yaml"
+    expect.write_text("max_torque: {min: 4000.0, max: 5000.0}\nevents: {impulse: {min: 2, max: 2}, replan: {max: 0}}\n")
+    r = verify(log, "--expect", expect, "--json")
+    assert r.returncode == 0, r.stdout
+    checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
+    assert checks["max_torque"]["value"].startswith("431")  # 4321 less the PD's own torque at that step
+    assert checks["events: impulse"]["value"] == "2"
+
+
+def test_a_failed_run_fails_verification(tmp_path, built_fmus):
+    log = tmp_path / "nan.mcap"
+    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
+                   "--set", "controller.params={kp: 1e308, kd: 0.0}").returncode == 1
+    r = verify(log)
+    assert r.returncode == 1
+    assert any(line.startswith("FAIL  run status") and "failed (non-finite" in line for line in r.stdout.splitlines())
+
+
+def _bad(r, fragment):
+    assert r.returncode == 2 and "Traceback" not in r.stderr, (r.stdout, r.stderr)
+    assert fragment in r.stderr, r.stderr
+
+
+def test_truncated_logs_are_bad_input_unless_partial(tmp_path, built_fmus):
+    log = tmp_path / "long.mcap"
+    # a log longer than one 1 MB chunk, so that a cut leaves whole chunks behind
+    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "dt=0.0005").returncode == 0
+    data = log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.7)])
+    _bad(verify(cut), "use --partial")
+    r = verify(cut, "--partial", "--json")
+    assert r.returncode == 1
+    checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
+    assert not checks["readable, CRCs valid"]["ok"] and not checks["complete"]["ok"]
+    assert checks["mean_q_error"]["value"] != "n/a (nothing in the log to measure it)"  # the early targets are there
+
+
+def test_corrupted_chunks_fail_their_crc(table1_log, tmp_path):
+    data = bytearray(table1_log.read_bytes())
+    data[len(data) // 2] ^= 0xFF  # inside the (single, compressed) chunk
+    bad = tmp_path / "flipped.mcap"
+    bad.write_bytes(bytes(data))
+    _bad(verify(bad), "flipped.mcap: unreadable or truncated MCAP")
+
+
+def test_other_files_and_contract_versions_are_bad_input(tmp_path):
+    (tmp_path / "text.mcap").write_text("hello")
+    _bad(verify(tmp_path / "text.mcap"), "text.mcap")
+    _bad(verify(tmp_path / "none.mcap"), "log file not found")
+    for name, meta in (("other-tool.mcap", None), ("v0.mcap", {"contract_version": "0"})):
+        with open(tmp_path / name, "wb") as f:
+            w = Writer(f)
+            w.start()
+            if meta:
+                w.add_metadata("testbench", meta)
+            w.finish()
+    _bad(verify(tmp_path / "other-tool.mcap"), "not a testbench log")
+    _bad(verify(tmp_path / "v0.mcap"), "contract version '0'")
+
+
+def test_unknown_metrics_are_bad_input(table1_log, tmp_path):
+    e = tmp_path / "e.yaml"
+    e.write_text("mean_speed: {max: 1}\n")
+    _bad(verify(table1_log, "--expect", e), "unknown metric 'mean_speed'")
+    e.write_text("max_torque: {below: 1}\n")
+    _bad(verify(table1_log, "--expect", e), "expected bounds like")
+    s = tmp_path / "s.yaml"
+    s.write_text(TABLE1.read_text().replace("expect:", "expect:\n  wobble: {max: 1}", 1))
+    r = run_cli("run", str(s))
+    _bad(r, "unknown metric 'wobble'")
+
+
+def test_the_same_scenario_gives_a_byte_identical_log_but_for_the_wall_clock(tmp_path, built_fmus):
+    from conftest import ROOT
+
+    logs = []
+    for name in ("a", "b"):
+        log = tmp_path / f"{name}.mcap"
+        assert run_cli("run", str(ROOT / "scenarios" / "allen2011" / "impulses.yaml"), "-o", str(log)).returncode == 0
+        logs.append(log.read_bytes())
+    a, b = logs
+    assert len(a) == len(b)
+    differing = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    field = a.index(b"wall_time_s")
+    # the value follows its key: a 4-byte length, then 15 fixed-width characters
+    assert all(field + len(b"wall_time_s") + 4 <= i < field + len(b"wall_time_s") + 4 + 15 for i in differing), differing
