@@ -142,6 +142,25 @@ def cmd_verify(args) -> int:
     return EXIT_OK if all(c.ok for c in checks) else EXIT_FAILED
 
 
+def cmd_replay(args) -> int:
+    from .replay import parse_params, replay
+
+    result = replay(Path(args.log), Path(args.fmu) if args.fmu else None, args.tol, parse_params(args.param))
+    d = result.divergence
+    if args.json:
+        print(json.dumps({"steps": result.steps, "fmu": result.fmu, "compared": result.compared,
+                          "max_abs_difference": result.max_abs_difference if d is None else None,
+                          "divergence": None if d is None else {"t": d.t, "signal": d.signal, "recorded": d.recorded,
+                                                               "replayed": d.replayed}}))
+    elif d is None:
+        same = "identical" if result.max_abs_difference == 0 else f"within {args.tol} (largest difference {result.max_abs_difference:.3g})"
+        print(f"replayed {result.steps} steps through {result.fmu}: {', '.join(result.compared)} {same}")
+    else:
+        print(f"diverged at t={d.t:.6f} s on {d.signal}: recorded {d.recorded!r}, replayed {d.replayed!r} "
+              f"(after {result.steps} steps; tolerance {args.tol})")
+    return EXIT_OK if d is None else EXIT_FAILED
+
+
 def cmd_report(args) -> int:
     from .report import report
 
@@ -199,6 +218,17 @@ def make_parser() -> argparse.ArgumentParser:
     v.add_argument("--partial", action="store_true", help="verify what a truncated log holds")
     v.add_argument("--json", action="store_true", help="print the checks as one JSON object")
     v.set_defaults(func=cmd_verify)
+
+    rr = sub.add_parser("replay", help="feed a log's recorded controller inputs to an FMU and compare its commands",
+                        description="Open loop, step by step: the recorded controller inputs (/controller/io) into the "
+                                    "recorded FMU or --fmu OTHER.fmu; its commands against the recorded ones. "
+                                    "Exit 0 identical (or within --tol), 1 diverged (first divergence reported), 2 bad input.")
+    rr.add_argument("log", metavar="LOG.mcap")
+    rr.add_argument("--fmu", metavar="OTHER.fmu", help="another build of the controller, with the same ports")
+    rr.add_argument("--tol", type=float, default=0.0, help="largest allowed absolute difference (default 0: exact)")
+    rr.add_argument("--param", action="append", metavar="NAME=VALUE", help="override an FMU parameter of the run")
+    rr.add_argument("--json", action="store_true")
+    rr.set_defaults(func=cmd_replay)
 
     rp = sub.add_parser("report", help="plot run logs (position, velocity, targets, impulses) to PNG files",
                         description="Write one PNG per log like seed 000's Figs. 7-8 (position with targets as circles "

@@ -2,7 +2,9 @@
 
 JSON messages with jsonschema schemas, ``log_time`` = simulated time in integer nanoseconds.
 Topics: ``/plant/joint_state`` (every step), ``/targets`` (at each target time), ``/events``
-(when they happen).  Metadata: ``testbench.start`` (written first: scenario, versions,
+(when they happen), ``/controller/io`` (every step: the controller's input vector and its output
+vector, in the port order the metadata's ``components`` lists; what ``testbench replay`` feeds
+and compares).  Metadata: ``testbench.start`` (written first: scenario, versions,
 components) and ``testbench`` (written last, with the same content plus the ``complete`` flag
 and how the run ended).  A log without the ``testbench`` record was not finished (the writer was
 killed): readers treat it as incomplete.
@@ -51,6 +53,21 @@ SCHEMAS = {
                 "v": {"type": "array", "items": {"type": ["number", "null"]}, "description": "rad/s"},
             },
             "required": ["t", "index", "q_target", "v_target", "q", "v"],
+        },
+    ),
+    "/controller/io": (
+        "testbench.ControllerIO",
+        {
+            "type": "object",
+            "title": "testbench.ControllerIO",
+            "description": "The controller's inputs u at the step starting at t and its outputs y after it (the "
+                           "command over [t, t+h)); port order and sizes: metadata testbench/components.",
+            "properties": {
+                "t": {"type": "number", "description": "start of the step, s"},
+                "u": {"type": "array", "items": {"type": ["number", "null"]}},
+                "y": {"type": "array", "items": {"type": ["number", "null"]}},
+            },
+            "required": ["t", "u", "y"],
         },
     ),
     "/events": (
@@ -102,10 +119,11 @@ class McapLogger:
     """
 
     def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
-                 compression: str = "zstd") -> None:
+                 compression: str = "zstd", controller=None) -> None:
         self.path = Path(path)
         self.run_info = run_info
         self.monitor = monitor
+        self.controller = controller  # the component whose I/O goes to /controller/io
         self.plant_name = plant_name
         self.compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self.counts = {topic: 0 for topic in SCHEMAS}
@@ -129,6 +147,9 @@ class McapLogger:
         self._v = master.signal(f"{self.plant_name}.v")
         self._tau = master.signal(f"{self.plant_name}.tau_applied")
         self._targets_written = 0
+        self._io_channel = self._channels["/controller/io"]
+        self._h_ns = master.h_ns
+        self._t0_ns = master.t0_ns
 
     def _metadata(self, **extra) -> dict[str, str]:
         meta = {"contract_version": CONTRACT_VERSION}
@@ -143,6 +164,13 @@ class McapLogger:
             t_ns * 1e-9, _floats(self._q.tolist()), _floats(self._v.tolist()), _floats(self._tau.tolist()))
         self._writer.add_message(self._js_channel, t_ns, data.encode(), t_ns)
         self.counts["/plant/joint_state"] += 1
+        if self.controller is not None and t_ns > self._t0_ns:
+            # the step that just ended started at t - h: its inputs are still in the input buffer
+            t_step = t_ns - self._h_ns
+            io = '{"t":%r,"u":[%s],"y":[%s]}' % (t_step * 1e-9, _floats(self.controller.input_buffer.tolist()),
+                                                _floats(self.controller.output_buffer.tolist()))
+            self._writer.add_message(self._io_channel, t_step, io.encode(), t_step)
+            self.counts["/controller/io"] += 1
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
             for row in self.monitor.rows[self._targets_written :]:
                 msg = {"t": row.t_ns * 1e-9, "index": row.index, "q_target": row.q_target,

@@ -270,7 +270,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
                                           extra=("k", "gamma", "f", "u", "branch")))
     master.observers.append(events)
     if log_path is not None:
-        master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor))
+        master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor, controller=controller))
     status = master.run(loaded.n_steps, progress=progress)
     rows = monitor.rows if monitor is not None else []
     plant_c = master.by_name["plant"]

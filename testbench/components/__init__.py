@@ -70,8 +70,9 @@ class Component:
         pass
 
     def info(self) -> dict:
-        """What the log's metadata records about this component."""
-        return {"name": self.name, "kind": type(self).__name__}
+        """What the log's metadata records about this component: its kind and port layout."""
+        return {"name": self.name, "kind": type(self).__name__,
+                "inputs": [[p.name, p.size] for p in self.inputs], "outputs": [[p.name, p.size] for p in self.outputs]}
 
 
 def total_size(ports: tuple[Port, ...]) -> int:
