@@ -1,0 +1,81 @@
+"""Golden-log regression: rerun each canonical scenario and compare every logged signal with the
+reference in tests/golden/ (regenerated only on purpose: python tests/golden/regenerate.py).
+
+Tolerances: 1e-9 relative and 1e-12 absolute on every number (the runs are deterministic; the
+slack only admits a different compiler's or libm's last bits); event kinds and times exactly."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from conftest import ROOT
+
+sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
+from regenerate import CASES, GOLDEN  # noqa: E402
+
+from testbench import scenario  # noqa: E402
+from testbench.run import run  # noqa: E402
+
+TOPICS = ("/plant/joint_state", "/targets", "/events", "/controller/io")
+
+
+def signals(path: Path) -> dict:
+    out = {t: [] for t in TOPICS}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(topics=list(TOPICS)):
+            out[channel.topic].append((message.log_time, json.loads(message.data)))
+    return out
+
+
+def _numbers(x, prefix=""):
+    """Flatten a message into (field, number) pairs and (field, other) pairs."""
+    if isinstance(x, dict):
+        for k in sorted(x):
+            yield from _numbers(x[k], f"{prefix}.{k}" if prefix else k)
+    elif isinstance(x, list):
+        for i, v in enumerate(x):
+            yield from _numbers(v, f"{prefix}[{i}]")
+    else:
+        yield prefix, x
+
+
+def test_golden_logs_fit_in_two_megabytes():
+    sizes = [(GOLDEN / f"{name}.mcap").stat().st_size for name in CASES]
+    assert len(sizes) == len(CASES) and sum(sizes) <= 2_000_000
+
+
+def assert_matches(got: dict, want: dict) -> None:
+    for topic in TOPICS:
+        assert len(got[topic]) == len(want[topic]), (topic, len(got[topic]), len(want[topic]))
+        for (t1, m1), (t2, m2) in zip(got[topic], want[topic]):
+            assert t1 == t2, (topic, t1, t2)
+            fields1, fields2 = dict(_numbers(m1)), dict(_numbers(m2))
+            assert fields1.keys() == fields2.keys(), (topic, t1)
+            for k, a in fields1.items():
+                b = fields2[k]
+                if isinstance(a, float) or isinstance(b, float):
+                    ok = (a is None and b is None) or np.isclose(a, b, rtol=1e-9, atol=1e-12)
+                    assert ok, f"{topic} at t={t1 * 1e-9:.6f} s, {k}: {a!r} against golden {b!r}"
+                else:
+                    assert a == b, f"{topic} at t={t1 * 1e-9:.6f} s, {k}: {a!r} against golden {b!r}"
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_a_rerun_matches_its_golden_log(name, tmp_path, built_fmus):
+    path, overrides = CASES[name]
+    log = tmp_path / f"{name}.mcap"
+    assert run(scenario.load(ROOT / path, overrides), log).status.ok
+    assert_matches(signals(log), signals(GOLDEN / f"{name}.mcap"))
+
+
+def test_a_changed_run_does_not_match(tmp_path, built_fmus):
+    path, overrides = CASES["table1_analytic_pd"]
+    log = tmp_path / "changed.mcap"
+    assert run(scenario.load(ROOT / path, overrides + ["controller.params.lock_steps=19"]), log).status.ok
+    with pytest.raises(AssertionError, match="against golden|/events"):
+        assert_matches(signals(log), signals(GOLDEN / "table1_analytic_pd.mcap"))
