@@ -1,0 +1,110 @@
+"""A recorded run, read back from its MCAP log: what user tests and the pytest fixture work with.
+
+``RecordedRun(path)`` reads lazily, topic by topic through the index: ``meta``, ``complete``,
+``status``, ``scenario`` (the resolved scenario), ``joint_states()`` (t, q, v, tau arrays, SI),
+``targets`` and ``target_errors`` (per-target and mean errors, scored as the run scored them),
+``events(kind)``, ``max_torque``, and ``check(expect)`` (testbench verify's checks on it).
+"""
+from __future__ import annotations
+
+import json
+import math
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BadInput
+from .metrics import TargetErrors, TargetRow, target_errors
+
+
+class RecordedRun:
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise BadInput(f"{self.path}: log file not found")
+
+    def __repr__(self) -> str:
+        return f"RecordedRun({str(self.path)!r})"
+
+    def _messages(self, topic: str):
+        from mcap.reader import make_reader
+
+        with open(self.path, "rb") as f:
+            for _, _, message in make_reader(f).iter_messages(topics=[topic]):
+                yield message.log_time, json.loads(message.data)
+
+    @cached_property
+    def meta(self) -> dict:
+        """The ``testbench`` metadata (or ``testbench.start`` of a log cut off), values as strings."""
+        from mcap.reader import make_reader
+
+        with open(self.path, "rb") as f:
+            records = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+        if "testbench" not in records and "testbench.start" not in records:
+            raise BadInput(f"{self.path}: not a testbench log")
+        return records.get("testbench", records.get("testbench.start"))
+
+    @property
+    def complete(self) -> bool:
+        return self.meta.get("complete") == "true"
+
+    @property
+    def status(self) -> str:
+        return self.meta.get("status", "unknown")
+
+    @cached_property
+    def scenario(self) -> dict:
+        return json.loads(self.meta.get("scenario_resolved", "{}"))
+
+    def joint_states(self) -> dict[str, np.ndarray]:
+        """t (s), q (rad), v (rad/s), tau (N m): one row per step, nulls as NaN."""
+        rows = [m for _, m in self._messages("/plant/joint_state")]
+
+        def arr(key):
+            return np.array([[np.nan if x is None else x for x in r[key]] for r in rows], dtype=float)
+
+        return {"t": np.array([r["t"] for r in rows]), "q": arr("q"), "v": arr("v"), "tau": arr("tau")}
+
+    @cached_property
+    def targets(self) -> list[TargetRow]:
+        return [TargetRow(m["index"], t, m["q_target"], m["v_target"],
+                          [np.nan if x is None else x for x in m["q"]], [np.nan if x is None else x for x in m["v"]])
+                for t, m in self._messages("/targets")]
+
+    @cached_property
+    def target_errors(self) -> TargetErrors:
+        first = next(self._messages("/plant/joint_state"), (0, None))[1]
+        return target_errors(self.targets, initial_state=(first["q"], first["v"]) if first else None)
+
+    @cached_property
+    def _events(self) -> list[dict]:
+        return [m for _, m in self._messages("/events")]
+
+    def events(self, kind: str | None = None) -> list[dict]:
+        """The run's events (``t``, ``kind``, ``detail``), all or of one kind."""
+        return [e for e in self._events if kind is None or e["kind"] == kind]
+
+    @cached_property
+    def max_torque(self) -> float:
+        """Largest |tau| of any joint over the run, N m (inf if a torque was not finite)."""
+        worst = 0.0
+        for _, m in self._messages("/plant/joint_state"):
+            for x in m["tau"]:
+                worst = max(worst, math.inf if x is None else abs(x))
+        return worst
+
+    def check(self, expect: dict) -> list:
+        """testbench verify's checks of this log against expectations like {"mean_q_error": {"max": 1e-3}}."""
+        import tempfile
+
+        import yaml
+
+        from .verify import verify
+
+        with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+            yaml.safe_dump({"expect": expect}, f)
+        try:
+            return verify(self.path, Path(f.name))
+        finally:
+            Path(f.name).unlink(missing_ok=True)
