@@ -135,7 +135,8 @@ class McapLogger:
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        self._writer = w = Writer(self._file, compression=self.compression)
+        # data CRCs on: verify then checks every byte of the file, not only the chunks
+        self._writer = w = Writer(self._file, compression=self.compression, enable_data_crcs=True)
         w.start(profile=PROFILE, library=f"testbench {__version__}")
         self._channels = {}
         for topic, (name, schema) in SCHEMAS.items():

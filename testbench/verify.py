@@ -85,51 +85,60 @@ def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
     return Check(name, ok, shown, expected)
 
 
-def read_log(path: Path, partial: bool):
-    """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log."""
-    from mcap.reader import make_reader
+def read_log(path: Path, partial: bool, need_states: bool = True):
+    """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log.
+    Joint states are decoded only when need_states (max_torque); the first one always."""
+    from .mcapindex import CorruptChunk, Unindexed, read_topics
 
     if not path.is_file():
         raise BadInput(f"{path}: log file not found")
-    meta, started = None, None
-    states_tau_max, targets, events, first_state = 0.0, [], {}, None
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f, validate_crcs=True)
-            for m in reader.iter_metadata():
-                if m.name == "testbench":
-                    meta = dict(m.metadata)
-                elif m.name == "testbench.start":
-                    started = dict(m.metadata)
-            info = meta or started
-            if info is None:
-                raise BadInput(f"{path}: not a testbench log (no testbench metadata)")
-            if info.get("contract_version") != CONTRACT_VERSION:
-                raise BadInput(f"{path}: a log of contract version {info.get('contract_version')!r}; "
-                               f"this testbench reads version {CONTRACT_VERSION}")
-            for _, channel, message in reader.iter_messages(topics=["/plant/joint_state", "/targets", "/events"]):
-                if channel.topic == "/plant/joint_state":
-                    tau = json.loads(message.data)["tau"]
-                    if first_state is None:
-                        first_state = json.loads(message.data)
-                    for x in tau:
-                        x = math.inf if x is None else abs(x)
-                        if x > states_tau_max:
-                            states_tau_max = x
-                elif channel.topic == "/targets":
-                    targets.append((message.log_time, json.loads(message.data)))
-                else:
-                    kind = json.loads(message.data)["kind"]
-                    events[kind] = events.get(kind, 0) + 1
-    except BadInput:
-        raise
-    except Exception as e:  # mcap, zstd/lz4 and json each raise their own kinds for a damaged file
+        records, msgs = read_topics(path, ["/plant/joint_state", "/targets", "/events"])
+    except Unindexed as e:
         if not partial:
-            raise BadInput(f"{path}: unreadable or truncated MCAP ({type(e).__name__}: {e}); "
-                           "use --partial to verify what it holds") from None
+            raise BadInput(f"{path}: truncated MCAP ({e}: the writer did not finish); use --partial to verify what it holds") from None
         return _read_partial(path, e)
-    return {"meta": meta, "started": started, "max_torque": states_tau_max, "targets": targets,
+    except Exception as e:  # mcap, zstd/lz4, CRC: each their own kind of damage
+        if not partial or isinstance(e, CorruptChunk):
+            what = "corrupt" if isinstance(e, CorruptChunk) else "unreadable or truncated"
+            raise BadInput(f"{path}: {what} MCAP ({type(e).__name__}: {e})"
+                           + ("" if isinstance(e, CorruptChunk) else "; use --partial to verify what it holds")) from None
+        return _read_partial(path, e)
+    meta, started = records.get("testbench"), records.get("testbench.start")
+    info = meta or started
+    if info is None:
+        raise BadInput(f"{path}: not a testbench log (no testbench metadata)")
+    if info.get("contract_version") != CONTRACT_VERSION:
+        raise BadInput(f"{path}: a log of contract version {info.get('contract_version')!r}; "
+                       f"this testbench reads version {CONTRACT_VERSION}")
+    states = msgs["/plant/joint_state"]
+    first_state = json.loads(states[0][1]) if states else None
+    tau_max = _max_abs_tau(states) if need_states else 0.0
+    events: dict[str, int] = {}
+    for _, data in msgs["/events"]:
+        kind = json.loads(data)["kind"]
+        events[kind] = events.get(kind, 0) + 1
+    targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
+    return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets,
             "events": events, "first_state": first_state, "truncated": None}
+
+
+def _max_abs_tau(states: list[tuple[int, bytes]]) -> float:
+    """Largest |tau| over the joint states.  Our writer puts tau last ('...,"tau":[a,b]}'), so the
+    array is cut out of the bytes without a JSON parse; any other layout is parsed as JSON."""
+    worst = 0.0
+    for _, data in states:
+        at = data.rfind(b'"tau":[')
+        if at < 0 or data.find(b"]", at) != len(data) - 2 or not data.endswith(b"]}"):
+            values = json.loads(data)["tau"]
+            values = [math.inf if x is None else x for x in values]
+        else:
+            values = [math.inf if x == b"null" else float(x) for x in data[at + 7 : -2].split(b",") if x]
+        for x in values:
+            x = abs(x)
+            if x > worst:
+                worst = x
+    return worst
 
 
 def _read_partial(path: Path, error) -> dict:
@@ -167,7 +176,13 @@ def _read_partial(path: Path, error) -> dict:
 
 
 def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -> list[Check]:
-    log = read_log(path, partial)
+    # max_torque is the one check that needs every joint state; decode them only when asked
+    # (an expectation file says so directly; a scenario's expect: mentions it in its text)
+    if expect_file is not None:
+        need_states = expect_file.is_file() and "max_torque" in expect_file.read_text()
+    else:
+        need_states = _scenario_mentions(path, "max_torque")
+    log = read_log(path, partial, need_states)
     info = log["meta"] or log["started"]
     checks = [Check("readable, CRCs valid", log["truncated"] is None,
                     "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
@@ -212,6 +227,20 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
         else:
             checks.append(_compare(name, float(values[name]), _bounds(name, spec), METRICS[name]))
     return checks
+
+
+def _scenario_mentions(path: Path, word: str) -> bool:
+    """Whether the log's resolved scenario names `word` (read from the metadata index only)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            for m in make_reader(f).iter_metadata():
+                if m.name in ("testbench", "testbench.start") and word in m.metadata.get("scenario_resolved", ""):
+                    return True
+    except Exception:
+        return True  # let the full read say what is wrong
+    return False
 
 
 def print_checks(checks: list[Check], out) -> None:

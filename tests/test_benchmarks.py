@@ -31,3 +31,11 @@ def test_bench_puma_runs(built_fmus):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["plant_step_median_us"] > 0 and out["scenario_real_time_factor_no_log"] > 0
+
+
+def test_bench_verify_runs(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_verify.py"), "--minutes", "0.125", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["verify_s"] > 0 and out["verify_with_max_torque_s"] > 0

@@ -77,7 +77,7 @@ def test_events_record_the_impulse(table1_log):
 
 def test_schemas_are_valid_jsonschema_and_every_message_conforms(table1_log):
     *_, (summary, meta, msgs, schemas) = table1_log
-    assert set(schemas) == {"/plant/joint_state", "/targets", "/events"}
+    assert set(schemas) == {"/plant/joint_state", "/targets", "/events", "/controller/io"}
     for topic, (name, encoding, schema, message_encoding) in schemas.items():
         assert encoding == "jsonschema" and message_encoding == "json"
         jsonschema.Draft202012Validator.check_schema(schema)
@@ -99,7 +99,8 @@ def test_metadata_holds_scenario_versions_fmu_hash_and_complete_flag(table1_log)
     (fmu,) = [c for c in json.loads(tb["components"]) if c["kind"] == "FMUComponent"]
     assert fmu["sha256"] == hashlib.sha256(open(fmu["path"], "rb").read()).hexdigest()
     assert fmu["fmiVersion"] == "3.0"
-    assert json.loads(tb["message_counts"]) == {"/plant/joint_state": 4251, "/targets": 11, "/events": 1}
+    assert json.loads(tb["message_counts"]) == {"/plant/joint_state": 4251, "/targets": 11, "/events": 1,
+                                                "/controller/io": 4250}
     assert "testbench.start" in meta and "complete" not in meta["testbench.start"]
 
 

@@ -44,6 +44,16 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
     assert r.stdout.splitlines()[-1] == "7 passed, 1 failed"
 
 
+def test_max_torque_reads_the_bytes_as_json_would():
+    from testbench.verify import _max_abs_tau
+
+    states = [(0, b'{"t":0.0,"q":[1.0,2.0],"v":[0.0,0.0],"tau":[-3.5,2.0]}'),
+              (1, b'{"t":0.002,"q":[1.0],"v":[0.0],"tau":[1e3,-4000.25]}'),
+              (2, b'{"tau":[12.0],"t":0.004,"q":[1.0],"v":[0.0]}')]  # another layout: parsed as JSON
+    assert _max_abs_tau(states) == 4000.25
+    assert _max_abs_tau([(0, b'{"t":0.0,"q":[0.0],"v":[0.0],"tau":[null]}')]) == float("inf")
+
+
 def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
     log = tmp_path / "kick.mcap"
     assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
@@ -92,7 +102,7 @@ def test_corrupted_chunks_fail_their_crc(table1_log, tmp_path):
     data[len(data) // 2] ^= 0xFF  # inside the (single, compressed) chunk
     bad = tmp_path / "flipped.mcap"
     bad.write_bytes(bytes(data))
-    _bad(verify(bad), "flipped.mcap: unreadable or truncated MCAP")
+    _bad(verify(bad), "flipped.mcap: corrupt MCAP")
 
 
 def test_other_files_and_contract_versions_are_bad_input(tmp_path):
@@ -134,5 +144,10 @@ def test_the_same_scenario_gives_a_byte_identical_log_but_for_the_wall_clock(tmp
     assert len(a) == len(b)
     differing = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
     field = a.index(b"wall_time_s")
-    # the value follows its key: a 4-byte length, then 15 fixed-width characters
-    assert all(field + len(b"wall_time_s") + 4 <= i < field + len(b"wall_time_s") + 4 + 15 for i in differing), differing
+    wall = range(field + len(b"wall_time_s") + 4, field + len(b"wall_time_s") + 4 + 15)  # after its 4-byte length
+    # and the data-section CRC, which covers those bytes: 4 bytes at the end of the DataEnd record
+    import struct
+
+    summary_start = struct.unpack_from("<Q", a, len(a) - 8 - 29 + 9)[0]
+    crc = range(summary_start - 4, summary_start)
+    assert differing and all(i in wall or i in crc for i in differing), differing
