@@ -90,13 +90,14 @@ class _Clock:
 
 def master_run(loaded, log_dir: str | None) -> float:
     """(b) without log_dir, (c) with it: seconds per step."""
-    master, monitor, _ = build_master(loaded)
+    master, monitor, controller = build_master(loaded)
     clock = _Clock()
     master.observers.append(clock)
     if monitor is not None:
         master.observers.append(monitor)
     if log_dir is not None:
-        master.observers.append(McapLogger(os.path.join(log_dir, "bench.mcap"), run_info(loaded, master), monitor))
+        master.observers.append(McapLogger(os.path.join(log_dir, "bench.mcap"), run_info(loaded, master), monitor,
+                                           controller=controller))  # every topic a real run logs
     status = master.run(loaded.n_steps)
     assert status.ok, status.reason
     return clock.seconds / clock.steps
