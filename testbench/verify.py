@@ -14,6 +14,7 @@ Expectations, each metric with bounds ``{max: x}`` and/or ``{min: x}`` (SI units
       target_v_error: {max: 0.1}       # rad/s
       max_torque: {max: 6000}          # N m, |tau| over the whole run, any joint
       events: {unreachable: {max: 60}, instability: {max: 0}}   # counts by kind
+      can_frame_period: {"0x101": {period: 0.002, tol: 0.0002}}  # s, every interval of that frame ID
 """
 from __future__ import annotations
 
@@ -36,6 +37,7 @@ METRICS = {
     "target_v_error": "rad/s",
     "max_torque": "N m",
     "events": "count",
+    "can_frame_period": "s",
 }
 
 
@@ -68,9 +70,40 @@ def validate_expectations(expect: dict, source: str) -> dict:
                 raise BadInput(f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}")
             for kind, b in spec.items():
                 _bounds(f"{source}: events.{kind}", b)
+        elif name == "can_frame_period":
+            if not isinstance(spec, dict) or not spec:
+                raise BadInput(f"{source}: can_frame_period: expected frame IDs mapped to {{period: s, tol: s}}")
+            for frame, b in spec.items():
+                _frame_id(f"{source}: can_frame_period", frame)
+                if not isinstance(b, dict) or set(b) != {"period", "tol"} or not all(
+                        isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values()):
+                    raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {b!r}")
         else:
             _bounds(f"{source}: {name}", spec)
     return expect
+
+
+def _frame_id(where: str, frame) -> int:
+    """A CAN frame ID given as an integer or a string like "0x101"."""
+    try:
+        return frame if isinstance(frame, int) and not isinstance(frame, bool) else int(str(frame), 0)
+    except ValueError:
+        raise BadInput(f"{where}: {frame!r} is not a frame ID (an integer or a string like \"0x101\")") from None
+
+
+def _frame_periods(frames: list[tuple[int, bytes]], frame_id: int) -> np.ndarray:
+    """Intervals (s) between consecutive frames of one ID on each bus."""
+    last: dict[str, int] = {}
+    intervals = []
+    for t, data in frames:
+        msg = json.loads(data)
+        if int(msg["id"]) != frame_id:
+            continue
+        bus = str(msg.get("bus", ""))
+        if bus in last:
+            intervals.append((t - last[bus]) * 1e-9)
+        last[bus] = t
+    return np.array(intervals)
 
 
 def _fmt(x) -> str:
@@ -85,7 +118,7 @@ def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
     return Check(name, ok, shown, expected)
 
 
-def read_log(path: Path, partial: bool, need_states: bool = True):
+def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: bool = False):
     """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log.
     Joint states are decoded only when need_states (max_torque); the first one always."""
     from .mcapindex import CorruptChunk, Unindexed, read_topics
@@ -93,7 +126,7 @@ def read_log(path: Path, partial: bool, need_states: bool = True):
     if not path.is_file():
         raise BadInput(f"{path}: log file not found")
     try:
-        records, msgs = read_topics(path, ["/plant/joint_state", "/targets", "/events"])
+        records, msgs = read_topics(path, ["/plant/joint_state", "/targets", "/events"] + (["/can/frames"] if need_frames else []))
     except Unindexed as e:
         if not partial:
             raise BadInput(f"{path}: truncated MCAP ({e}: the writer did not finish); use --partial to verify what it holds") from None
@@ -120,7 +153,7 @@ def read_log(path: Path, partial: bool, need_states: bool = True):
         events[kind] = events.get(kind, 0) + 1
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
     return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets,
-            "events": events, "first_state": first_state, "truncated": None}
+            "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", [])}
 
 
 def _max_abs_tau(states: list[tuple[int, bytes]]) -> float:
@@ -179,10 +212,11 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
     # max_torque is the one check that needs every joint state; decode them only when asked
     # (an expectation file says so directly; a scenario's expect: mentions it in its text)
     if expect_file is not None:
-        need_states = expect_file.is_file() and "max_torque" in expect_file.read_text()
+        text = expect_file.read_text() if expect_file.is_file() else ""
+        need_states, need_frames = "max_torque" in text, "can_frame_period" in text
     else:
-        need_states = _scenario_mentions(path, "max_torque")
-    log = read_log(path, partial, need_states)
+        need_states, need_frames = _scenario_mentions(path, "max_torque"), _scenario_mentions(path, "can_frame_period")
+    log = read_log(path, partial, need_states, need_frames)
     info = log["meta"] or log["started"]
     checks = [Check("readable, CRCs valid", log["truncated"] is None,
                     "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
@@ -224,6 +258,18 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
         if name == "events":
             for kind, b in spec.items():
                 checks.append(_compare(f"events: {kind}", float(log["events"].get(kind, 0)), _bounds(kind, b), ""))
+        elif name == "can_frame_period":
+            for frame, b in spec.items():
+                fid = _frame_id("can_frame_period", frame)
+                intervals = _frame_periods(log.get("frames", []), fid)
+                label = f"can_frame_period {frame}"
+                if intervals.size == 0:
+                    checks.append(Check(label, False, "no two frames of that ID in /can/frames", f"{b['period']} s"))
+                    continue
+                worst = float(intervals[np.argmax(np.abs(intervals - b["period"]))])
+                checks.append(Check(label, bool(np.all(np.abs(intervals - b["period"]) <= b["tol"])),
+                                    f"{intervals.size} intervals, worst {worst:.6g} s",
+                                    f"{b['period']} ± {b['tol']} s"))
         else:
             checks.append(_compare(name, float(values[name]), _bounds(name, spec), METRICS[name]))
     return checks

@@ -151,3 +151,43 @@ def test_the_same_scenario_gives_a_byte_identical_log_but_for_the_wall_clock(tmp
     summary_start = struct.unpack_from("<Q", a, len(a) - 8 - 29 + 9)[0]
     crc = range(summary_start - 4, summary_start)
     assert differing and all(i in wall or i in crc for i in differing), differing
+
+
+def _log_with_frames(path, frames):
+    """A log of this contract carrying /can/frames messages as the contract defines them."""
+    from testbench.log import CONTRACT_VERSION
+
+    with open(path, "wb") as f:
+        w = Writer(f, enable_data_crcs=True)
+        w.start()
+        w.add_metadata("testbench.start", {"contract_version": CONTRACT_VERSION, "scenario_resolved": "{}"})
+        sid = w.register_schema("testbench.CanFrame", "jsonschema", b"{}")
+        cid = w.register_channel("/can/frames", "json", sid)
+        for t_ns, frame_id in frames:
+            msg = {"t": t_ns * 1e-9, "bus": "can0", "id": frame_id, "dlc": 8, "data": "00" * 8, "sender": "plant"}
+            w.add_message(cid, t_ns, json.dumps(msg).encode(), t_ns)
+        w.flush()
+        w.add_metadata("testbench", {"contract_version": CONTRACT_VERSION, "complete": "true", "status": "ok",
+                                     "scenario_resolved": "{}"})
+        w.finish()
+
+
+def test_can_frame_periods_are_checked_per_frame_id(tmp_path):
+    frames = [(k * 2_000_000, 0x101) for k in range(100)] + [(k * 10_000_000 + 1000, 0x201) for k in range(20)]
+    frames[50] = (frames[50][0] + 700_000, 0x101)  # one frame 0.7 ms late: two intervals off by 0.7 ms
+    log = tmp_path / "frames.mcap"
+    _log_with_frames(log, sorted(frames))
+    expect = tmp_path / "e.yaml"
+    expect.write_text('can_frame_period:\n  "0x101": {period: 0.002, tol: 0.001}\n  0x201: {period: 0.01, tol: 0.0001}\n')
+    r = verify(log, "--expect", expect, "--json")
+    assert r.returncode == 0, r.stdout
+    checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
+    assert checks["can_frame_period 0x101"]["value"].startswith("99 intervals, worst 0.0027")
+    expect.write_text('can_frame_period:\n  "0x101": {period: 0.002, tol: 0.0005}\n  "0x301": {period: 0.002, tol: 0.001}\n')
+    r = verify(log, "--expect", expect, "--json")
+    assert r.returncode == 1
+    checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
+    assert not checks["can_frame_period 0x101"]["ok"]
+    assert checks["can_frame_period 0x301"]["value"] == "no two frames of that ID in /can/frames"
+    expect.write_text('can_frame_period:\n  "zz": {period: 0.002, tol: 0.001}\n')
+    _bad(verify(log, "--expect", expect), "is not a frame ID")
