@@ -17,7 +17,7 @@ import json
 import math
 from pathlib import Path
 
-from mcap.writer import CompressionType, Writer
+from .mcapwrite import McapWriter
 
 CONTRACT_VERSION = "1"
 PROFILE = ""  # plain JSON messages: no ROS profile
@@ -119,13 +119,12 @@ class McapLogger:
     """
 
     def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
-                 compression: str = "zstd", controller=None) -> None:
+                 controller=None) -> None:
         self.path = Path(path)
         self.run_info = run_info
         self.monitor = monitor
         self.controller = controller  # the component whose I/O goes to /controller/io
         self.plant_name = plant_name
-        self.compression = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[compression]
         self.counts = {topic: 0 for topic in SCHEMAS}
         self._file = None
 
@@ -135,8 +134,8 @@ class McapLogger:
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
-        # data CRCs on: verify then checks every byte of the file, not only the chunks
-        self._writer = w = Writer(self._file, compression=self.compression, enable_data_crcs=True)
+        # our own writer (testbench/mcapwrite.py): zstd chunks, chunk, data-section and summary CRCs
+        self._writer = w = McapWriter(self._file)
         w.start(profile=PROFILE, library=f"testbench {__version__}")
         self._channels = {}
         for topic, (name, schema) in SCHEMAS.items():

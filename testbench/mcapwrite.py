@@ -1,0 +1,187 @@
+"""A lean MCAP writer for the run log's hot path, written from the MCAP specification.
+
+The records the run log needs, with the file laid out as the specification's indexed form:
+magic, Header, Schemas and Channels, Metadata and Chunks (each chunk followed by its Message
+Index records) in the data section, Data End with the data-section CRC, then the summary
+(Schemas, Channels, Statistics, Chunk Indexes, Metadata Indexes), Summary Offsets, Footer with the
+summary CRC, magic.  Chunks are zstd-compressed, with their CRCs.  All times are integer
+nanoseconds.  Lifecycle: ``start``, ``register_schema``/``register_channel``, ``add_message``,
+``add_metadata``, ``flush``, ``finish``.
+
+Why not the mcap library's writer: its add_message costs about 10 us a message here (Python-level
+record building per call); this one packs one header with struct and appends to the chunk buffer,
+about 1 us.  The mcap library still reads everything this writes (the tests do).
+"""
+from __future__ import annotations
+
+import struct
+import zlib
+from typing import BinaryIO
+
+MAGIC = b"\x89MCAP0\r\n"
+OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA = 0x07, 0x08, 0x0B, 0x0C
+OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0D, 0x0E, 0x0F
+
+_MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+
+
+def _string(s: str) -> bytes:
+    b = s.encode()
+    return struct.pack("<I", len(b)) + b
+
+
+def _string_map(m: dict[str, str]) -> bytes:
+    body = b"".join(_string(k) + _string(v) for k, v in sorted(m.items()))
+    return struct.pack("<I", len(body)) + body
+
+
+def _record(opcode: int, content: bytes) -> bytes:
+    return struct.pack("<BQ", opcode, len(content)) + content
+
+
+class McapWriter:
+    """Writes one MCAP file to a binary stream; call finish() to close the file properly."""
+
+    def __init__(self, stream: BinaryIO, chunk_size: int = 1 << 20, compression_level: int = 3) -> None:
+        import zstandard
+
+        self._out = stream
+        self._chunk_size = chunk_size
+        self._compressor = zstandard.ZstdCompressor(level=compression_level)
+        self._crc = 0  # of the data section so far
+        self._pos = 0
+        self._schemas: list[bytes] = []
+        self._channels: list[bytes] = []
+        self._chunk_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self._channel_counts: dict[int, int] = {}
+        self._counts = {"messages": 0, "metadata": 0, "chunks": 0}
+        self._start_time: int | None = None
+        self._end_time = 0
+        self._reset_chunk()
+
+    # -- low level -------------------------------------------------------------------------
+    def _write(self, data: bytes) -> None:
+        self._out.write(data)
+        self._crc = zlib.crc32(data, self._crc)
+        self._pos += len(data)
+
+    def _reset_chunk(self) -> None:
+        self._buf = bytearray()
+        self._index: dict[int, list[int]] = {}  # channel id -> flat [log_time, offset, ...]
+        self._chunk_start: int | None = None
+        self._chunk_end = 0
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def start(self, profile: str = "", library: str = "") -> None:
+        self._write(MAGIC)
+        self._write(_record(OP_HEADER, _string(profile) + _string(library)))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = len(self._schemas) + 1
+        rec = _record(OP_SCHEMA, struct.pack("<H", sid) + _string(name) + _string(encoding)
+                      + struct.pack("<I", len(data)) + data)
+        self._schemas.append(rec)
+        self._write(rec)
+        return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict | None = None) -> int:
+        cid = len(self._channels)
+        rec = _record(OP_CHANNEL, struct.pack("<HH", cid, schema_id) + _string(topic) + _string(message_encoding)
+                      + _string_map(metadata or {}))
+        self._channels.append(rec)
+        self._channel_counts[cid] = 0
+        self._write(rec)
+        return cid
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        """Append a message (times in ns) to the chunk in progress."""
+        buf = self._buf
+        offset = len(buf)
+        buf += _MESSAGE.pack(OP_MESSAGE, 22 + len(data), channel_id, sequence, log_time, publish_time)
+        buf += data
+        idx = self._index.get(channel_id)
+        if idx is None:
+            idx = self._index[channel_id] = []
+        idx.append(log_time)
+        idx.append(offset)
+        self._channel_counts[channel_id] += 1
+        if self._chunk_start is None or log_time < self._chunk_start:
+            self._chunk_start = log_time
+        if log_time > self._chunk_end:
+            self._chunk_end = log_time
+        if len(buf) >= self._chunk_size:
+            self._finish_chunk()
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        rec = _record(OP_METADATA, _string(name) + _string_map(data))
+        self._metadata_indexes.append(_record(OP_METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + _string(name)))
+        self._counts["metadata"] += 1
+        self._write(rec)
+
+    def _finish_chunk(self) -> None:
+        if not self._buf:
+            return
+        raw = bytes(self._buf)
+        compressed = self._compressor.compress(raw)
+        start, end = self._chunk_start or 0, self._chunk_end
+        content = (struct.pack("<QQQI", start, end, len(raw), zlib.crc32(raw)) + _string("zstd")
+                   + struct.pack("<Q", len(compressed)) + compressed)
+        chunk_start = self._pos
+        self._write(_record(OP_CHUNK, content))
+        chunk_length = self._pos - chunk_start
+        index_start = self._pos
+        offsets = []
+        for cid in sorted(self._index):
+            entries = self._index[cid]
+            offsets.append((cid, self._pos))
+            body = struct.pack(f"<{len(entries)}Q", *entries)
+            self._write(_record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(body)) + body))
+        offset_map = b"".join(struct.pack("<HQ", cid, off) for cid, off in offsets)
+        self._chunk_indexes.append(_record(
+            OP_CHUNK_INDEX,
+            struct.pack("<QQQQ", start, end, chunk_start, chunk_length) + struct.pack("<I", len(offset_map)) + offset_map
+            + struct.pack("<Q", self._pos - index_start) + _string("zstd") + struct.pack("<QQ", len(compressed), len(raw))))
+        self._counts["chunks"] += 1
+        self._counts["messages"] += sum(len(e) // 2 for e in self._index.values())
+        self._start_time = start if self._start_time is None else min(self._start_time, start)
+        self._end_time = max(self._end_time, end)
+        self._reset_chunk()
+
+    def flush(self) -> None:
+        """Finish the chunk in progress and push everything to the stream."""
+        self._finish_chunk()
+        self._out.flush()
+
+    def finish(self) -> None:
+        self._finish_chunk()
+        data_crc = self._crc  # every byte before the Data End record
+        self._write(struct.pack("<BQI", OP_DATA_END, 4, data_crc))
+        summary_start = self._pos
+        summary = bytearray()
+        groups = []
+
+        def group(opcode: int, records: list[bytes]) -> None:
+            if records:
+                groups.append((opcode, summary_start + len(summary), sum(len(r) for r in records)))
+                for r in records:
+                    summary.extend(r)
+
+        counts = b"".join(struct.pack("<HQ", cid, n) for cid, n in sorted(self._channel_counts.items()))
+        stats = _record(OP_STATISTICS, struct.pack(
+            "<QHIIIIQQ", self._counts["messages"], len(self._schemas), len(self._channels), 0,
+            self._counts["metadata"], self._counts["chunks"], self._start_time or 0, self._end_time)
+            + struct.pack("<I", len(counts)) + counts)
+        group(OP_SCHEMA, self._schemas)
+        group(OP_CHANNEL, self._channels)
+        group(OP_STATISTICS, [stats])
+        group(OP_CHUNK_INDEX, self._chunk_indexes)
+        group(OP_METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + len(summary)
+        for opcode, start, length in groups:
+            summary.extend(_record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", opcode, start, length)))
+        footer_head = struct.pack("<BQQQ", OP_FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
+        summary_crc = zlib.crc32(bytes(summary) + footer_head)
+        self._out.write(bytes(summary) + footer_head + struct.pack("<I", summary_crc) + MAGIC)
+        self._out.flush()
