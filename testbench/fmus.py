@@ -204,7 +204,7 @@ def variables_h(layout: Layout, token: str) -> str:
         "#define TESTBENCH_VARIABLES_H",
         f"#define NJ {layout.joints}",
         f"#define N_REALS {layout.n_reals}",
-        f"#define VR_TIME N_REALS",
+        "#define VR_TIME N_REALS",
         f'#define MODEL_TOKEN "{token}"',
     ]
     for block in layout.spec.variables:

@@ -17,43 +17,22 @@ from .errors import BadInput
 
 
 def read_run(path: Path) -> dict:
-    """The signals of a testbench log, as numpy arrays (SI units)."""
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+    """The signals of a testbench log, as numpy arrays (SI units), read through RecordedRun."""
+    from .recorded import RecordedRun
 
-    if not path.is_file():
-        raise BadInput(f"{path}: log file not found")
-    states, targets, impulses, meta = [], [], [], {}
+    run = RecordedRun(path)  # BadInput if the file is missing
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            for schema, channel, message in reader.iter_messages(topics=["/plant/joint_state", "/targets", "/events"]):
-                msg = json.loads(message.data)
-                if channel.topic == "/plant/joint_state":
-                    states.append((msg["t"], msg["q"], msg["v"]))
-                elif channel.topic == "/targets":
-                    targets.append(msg)
-                elif msg["kind"] == "impulse":
-                    impulses.append(msg["t"])
-            for m in reader.iter_metadata():
-                if m.name in ("testbench", "testbench.start"):
-                    meta = dict(m.metadata) if m.name == "testbench" or not meta else meta
-    except (McapError, ValueError, KeyError, OSError) as e:
+        states = run.joint_states()
+        targets = [{"t": r.t_ns * 1e-9, "q_target": r.q_target, "v_target": r.v_target} for r in run.targets]
+        impulses = [e["t"] for e in run.events("impulse")]
+        meta = run.meta
+    except BadInput:
+        raise
+    except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
         raise BadInput(f"{path}: not a readable testbench log: {e}") from None
-    if not states:
+    if not len(states["t"]):
         raise BadInput(f"{path}: no /plant/joint_state messages: not a testbench log")
-
-    def arr(rows):
-        return np.array([[np.nan if x is None else x for x in r] for r in rows], dtype=float)
-
-    return {
-        "t": np.array([s[0] for s in states]),
-        "q": arr([s[1] for s in states]),
-        "v": arr([s[2] for s in states]),
-        "targets": targets,
-        "impulses": impulses,
-        "meta": meta,
-    }
+    return {"t": states["t"], "q": states["q"], "v": states["v"], "targets": targets, "impulses": impulses, "meta": meta}
 
 
 def _pyplot():
