@@ -38,21 +38,19 @@ class ReplayResult:
 
 
 def _read(path: Path):
-    from mcap.reader import make_reader
+    """The final metadata and the /controller/io rows, read through RecordedRun."""
+    from .recorded import RecordedRun
 
-    if not path.is_file():
-        raise BadInput(f"{path}: log file not found")
+    run = RecordedRun(path)  # BadInput if the file is missing
     try:
-        with open(path, "rb") as f:
-            reader = make_reader(f)
-            meta = next((dict(m.metadata) for m in reader.iter_metadata() if m.name == "testbench"), None)
-            if meta is None:
-                raise BadInput(f"{path}: not a complete testbench log (no testbench metadata)")
-            rows = [(message.log_time, json.loads(message.data)) for _, _, message in reader.iter_messages(topics=["/controller/io"])]
+        meta = run.meta
+        rows = list(run._messages("/controller/io"))
     except BadInput:
         raise
-    except Exception as e:
+    except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
         raise BadInput(f"{path}: unreadable MCAP ({type(e).__name__}: {e})") from None
+    if not run.complete:
+        raise BadInput(f"{path}: not a complete testbench log (no final testbench metadata)")
     if not rows:
         raise BadInput(f"{path}: the log has no /controller/io messages to replay")
     return meta, rows

@@ -26,8 +26,9 @@ static void spline(const ModelState *s, int j, double t, double *p, double *dp) 
     const double span = s->t1 - s->t0;
     double u, u2, u3;
     if (!(span > 0.0) || t >= s->t1) {
+        /* at the knot: its state; past it (the last target's time gone): hold it at rest */
         *p = s->q1[j];
-        *dp = t >= s->t1 && span > 0.0 && t > s->t1 ? 0.0 : s->v1[j];
+        *dp = (span > 0.0 && t > s->t1) ? 0.0 : s->v1[j];
         return;
     }
     u = (t - s->t0) / span;
