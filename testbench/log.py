@@ -70,6 +70,23 @@ SCHEMAS = {
             "required": ["t", "u", "y"],
         },
     ),
+    "/can/frames": (
+        "testbench.CanFrame",
+        {
+            "type": "object",
+            "title": "testbench.CanFrame",
+            "description": "One frame put on a CAN bus: t is the end of the bus cycle (master step) it was exchanged in.",
+            "properties": {
+                "t": {"type": "number", "description": "simulated time, s"},
+                "bus": {"type": "string", "description": "bus name from the scenario (can.buses)"},
+                "id": {"type": "integer", "description": "arbitration ID"},
+                "dlc": {"type": "integer", "description": "data length code"},
+                "data": {"type": "string", "description": "payload, hex"},
+                "sender": {"type": "string", "description": "the sending node (component name)"},
+            },
+            "required": ["t", "bus", "id", "dlc", "data", "sender"],
+        },
+    ),
     "/events": (
         "testbench.Event",
         {
@@ -111,6 +128,13 @@ def _floats(values) -> str:
     return text
 
 
+def _seconds(t_ns: int) -> str:
+    """Integer ns as exact decimal seconds (cheaper than formatting a float)."""
+    sign = "-" if t_ns < 0 else ""
+    s, ns = divmod(abs(t_ns), 1_000_000_000)
+    return f"{sign}{s}.{ns:09d}"
+
+
 class McapLogger:
     """Observer writing one MCAP file per run.
 
@@ -150,6 +174,9 @@ class McapLogger:
         self._io_channel = self._channels["/controller/io"]
         self._h_ns = master.h_ns
         self._t0_ns = master.t0_ns
+        self._network = master.transport if hasattr(master.transport, "take_frames") else None
+        self._frames_channel = self._channels["/can/frames"]
+        self._frame_templates: dict = {}
 
     def _metadata(self, **extra) -> dict[str, str]:
         meta = {"contract_version": CONTRACT_VERSION}
@@ -159,7 +186,27 @@ class McapLogger:
             meta[k] = v if isinstance(v, str) else dumps(v).decode()
         return meta
 
+    def _write_frames(self) -> None:
+        """The frames the network put on its buses since the last sample, in bus order."""
+        frames = self._network.take_frames()
+        if not frames:
+            return
+        templates = self._frame_templates
+        add, channel = self._writer.add_message, self._frames_channel
+        for msg, bus, sender in frames:
+            key = (bus, msg.arbitration_id, msg.dlc, sender)
+            template = templates.get(key)
+            if template is None:
+                # everything but the time and the payload is fixed per (bus, id, dlc, sender)
+                template = templates[key] = ('{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s}'
+                                             % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender)))
+            t_ns = round(msg.timestamp * 1e9)
+            add(channel, t_ns, (template % (_seconds(t_ns), msg.data.hex())).encode(), t_ns)
+        self.counts["/can/frames"] += len(frames)
+
     def sample(self, t_ns: int) -> None:
+        if self._network is not None:
+            self._write_frames()
         data = '{"t":%r,"q":[%s],"v":[%s],"tau":[%s]}' % (
             t_ns * 1e-9, _floats(self._q.tolist()), _floats(self._v.tolist()), _floats(self._tau.tolist()))
         self._writer.add_message(self._js_channel, t_ns, data.encode(), t_ns)
@@ -189,6 +236,8 @@ class McapLogger:
     def finish(self, status) -> None:
         if self._file is None:
             return
+        if self._network is not None:
+            self._write_frames()
         w = self._writer
         w.flush()  # every message is in the file before the record that says the log is complete
         w.add_metadata(

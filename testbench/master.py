@@ -3,7 +3,9 @@
 The master owns the signal buffers, resolves the wiring once, and steps the components in their
 declared order (Gauss-Seidel: a component sees the outputs its predecessors produced this step).
 It does not log, parse or know about CAN: observers watch it, manipulators (scenario events)
-act on it, and both are attached from outside.
+act on it, and both are attached from outside.  A transport (the CAN network) may take over the
+passing of signals: then the master gathers no input itself; the transport's per-component
+``receive`` runs before a component steps and its ``transmit`` after.
 
 Signals: all component outputs live in one float64 array ``values``; each component's outputs are
 one contiguous slice of it (an FMU writes them there directly).  Each component's inputs are one
@@ -34,6 +36,15 @@ class Manipulator(Protocol):
     def before_step(self, t_ns: int, h_ns: int) -> None: ...
 
 
+class Transport(Protocol):
+    """Carries every signal between components (testbench/can/network.py)."""
+
+    def bind(self, master: "Master") -> list[tuple]: ...  # per component: (receive(t) | None, node | None)
+    def open(self) -> None: ...
+    def begin_step(self, t_ns: int, h_ns: int) -> None: ...
+    def close(self) -> None: ...
+
+
 @dataclass
 class RunStatus:
     """How a run ended.  status: ok | failed | interrupted | error; times in ns."""
@@ -55,6 +66,8 @@ class _Plan:
     gather: np.ndarray | None  # indices into values, one per input element
     inputs: np.ndarray
     source: np.ndarray | None = None  # when the inputs read one contiguous slice of values: that slice
+    receive: object = None  # with a transport: fills the inputs before the step
+    node: object = None  # with a transport: node.transmit(t) after the step, transmit_initial() after init
 
 
 @dataclass
@@ -69,6 +82,7 @@ class Master:
     wiring: dict[str, str | None] = field(default_factory=dict)
     observers: list = field(default_factory=list)
     manipulators: list = field(default_factory=list)
+    transport: object = None  # a Transport, or None: the master copies outputs to inputs itself
 
     def __post_init__(self) -> None:
         if self.h_ns <= 0:
@@ -167,6 +181,10 @@ class Master:
             if idx and idx == list(range(idx[0], idx[0] + len(idx))):
                 source = self.values[idx[0] : idx[0] + len(idx)]
             self._plan.append(_Plan(c, gather, c.input_buffer, source))
+        if self.transport is not None:
+            # The transport carries every wired signal: no gather, no shared slice.
+            for p, (receive, node) in zip(self._plan, self.transport.bind(self)):
+                p.gather, p.source, p.receive, p.node = None, None, receive, node
         self._ready = True
 
     def signal(self, ref: str) -> np.ndarray:
@@ -197,7 +215,10 @@ class Master:
         wall0 = time.perf_counter()
         started = []
         self.steps_done = 0
+        transport = self.transport
         try:
+            if transport is not None:
+                transport.open()
             for o in self.observers:
                 o.start(self)
                 started.append(o)
@@ -205,9 +226,13 @@ class Master:
                 m.attach(self)
             self.t_ns = self.t0_ns
             for p in self._plan:
-                if p.gather is not None:
+                if p.receive is not None:
+                    p.receive(self.t_ns)
+                elif p.gather is not None:
                     self.values.take(p.gather, out=p.inputs)
                 p.component.initialize(self.t_ns)
+                if p.node is not None:
+                    p.node.transmit_initial()
             for o in self.observers:
                 o.sample(self.t_ns)
             # Overflow and NaN are caught by the finite check of the loop, not by numpy warnings.
@@ -230,6 +255,8 @@ class Master:
                     c.terminate()
                 except Exception as e:  # a component failing to clean up must not lose the log
                     self.emit("terminate_failed", {"component": c.name, "reason": str(e)})
+            if transport is not None:
+                transport.close()  # emits its summary while the observers still listen
             status.wall_s = time.perf_counter() - wall0
             for o in started:
                 o.finish(status)
@@ -238,21 +265,29 @@ class Master:
     def _loop(self, n_steps: int, status: RunStatus, progress) -> None:
         """The hot loop: locals only, no allocation beyond what the components do."""
         take, values, zeros, h = self.values.take, self.values, self._zeros, self.h_ns
-        # Per component: (step, gather indices or None, input buffer, contiguous source or None).
-        plan = [(p.component.step, p.gather, p.inputs, p.source) for p in self._plan]
+        # Per component: (step, gather indices | None, input buffer, contiguous source | None,
+        # transport receive | None, transport transmit | None).
+        plan = [(p.component.step, p.gather, p.inputs, p.source, p.receive,
+                 p.node.transmit if p.node is not None else None) for p in self._plan]
         manipulators = [m.before_step for m in self.manipulators]
+        if self.transport is not None:
+            manipulators.insert(0, self.transport.begin_step)
         samplers = [o.sample for o in self.observers]
         report_every = max(1, n_steps // 100)
         t = self.t_ns
         for k in range(n_steps):
             for m in manipulators:
                 m(t, h)
-            for step, gather, inputs, source in plan:
-                if source is not None:
+            for step, gather, inputs, source, receive, transmit in plan:
+                if receive is not None:
+                    receive(t)
+                elif source is not None:
                     inputs[:] = source  # one contiguous slice: cheaper than take
                 elif gather is not None:
                     take(gather, out=inputs)
                 step(t, h)
+                if transmit is not None:
+                    transmit(t)
             t += h
             self.t_ns = t
             self.steps_done = k + 1

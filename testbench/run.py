@@ -22,13 +22,14 @@ from .components.gravity import GravityCompensation
 from .components.plant import PlantComponent
 from .components.targets import TargetSource
 from .components.trajectory import ExpSquareTrajectory
+from .can.network import CanConfig, CanNetwork, Fault, load_dbc
 from .errors import BadInput
 from .log import McapLogger
 from .manipulators import Impulse, Impulses
 from .master import Master, RunStatus
 from .metrics import TargetErrors, TargetMonitor, target_errors
 from .monitors import OscillationMonitor
-from .scenario import LoadedScenario
+from .scenario import LoadedScenario, seconds_to_ns
 
 # Controller inputs that stay at their start value when no component provides them.
 OPTIONAL_INPUTS = ("tau_ff",)
@@ -222,11 +223,17 @@ def build_master(loaded: LoadedScenario):
     for port in controller.inputs:
         if port.name in OPTIONAL_INPUTS and port.name not in provided:
             wiring.setdefault(f"controller.{port.name}", None)
+    network = can_network(loaded) if spec.bus != "none" else None
     master = Master(components, h_ns=loaded.dt_ns, wiring=wiring)
+    try:
+        master.resolve_wiring()
+    except BadInput as e:
+        raise loaded.error(("wiring",), f"{e} [controller {path.name}]") from None
+    master.transport = network
     try:
         master.setup()
     except BadInput as e:
-        raise loaded.error(("wiring",), f"{e} [controller {path.name}]") from None
+        raise loaded.error(("can",), str(e)) from None
     plant_c.track_inertia = "plant.m" in master.connections.values()
     if impulses:
         master.manipulators.append(Impulses("plant", impulses))
@@ -241,6 +248,40 @@ def build_master(loaded: LoadedScenario):
         master.observers.append(OscillationMonitor(peaks=mon.peaks, growth=mon.growth, floor=mon.floor,
                                                    max_tracking_error=mon.max_tracking_error))
     return master, monitor, controller
+
+
+def can_config(loaded: LoadedScenario) -> CanConfig:
+    """The scenario's CAN network settings, times in ns and the DBC path resolved."""
+    spec = loaded.spec
+    c = spec.can
+    dbc = CanConfig.dbc
+    if c.dbc is not None:
+        p = Path(c.dbc).expanduser()
+        dbc = p if p.is_absolute() else (loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p)
+    end = seconds_to_ns(spec.duration)
+    faults = [Fault(f.kind, loaded.time_ns(("can", "faults", i, "t"), f.t),
+                    end + 1 if f.until is None else loaded.time_ns(("can", "faults", i, "until"), f.until),
+                    f.node, f.id, f.frames_per_step, f.bus)
+              for i, f in enumerate(c.faults)]
+    for i, f in enumerate(c.faults):
+        if f.bus is not None and f.bus not in c.buses:
+            raise loaded.error(("can", "faults", i, "bus"), f"no bus {f.bus!r} (buses: {', '.join(c.buses)})")
+    return CanConfig(
+        interface=spec.bus, dbc=Path(dbc), signals=dict(c.signals), buses={k: list(v) for k, v in c.buses.items()},
+        bitrate=c.bitrate, latency_steps=c.latency_steps, drop=float(c.drop), corrupt=float(c.corrupt), seed=c.seed,
+        watchdog_node="plant" if c.watchdog is not None else None,
+        watchdog_periods=c.watchdog.periods if c.watchdog is not None else 0,
+        watchdog_action=c.watchdog.action if c.watchdog is not None else "continue",
+        faults=faults)
+
+
+def can_network(loaded: LoadedScenario) -> CanNetwork:
+    config = can_config(loaded)
+    try:
+        db = load_dbc(config.dbc)
+    except BadInput as e:
+        raise loaded.error(("can", "dbc"), str(e)) from None
+    return CanNetwork(config, db)
 
 
 def run_info(loaded: LoadedScenario, master: Master) -> dict:

@@ -72,6 +72,38 @@ class MonitorSpec(_Strict):
     max_tracking_error: Annotated[Number, Field(gt=0)] | None = None  # rad: stop beyond this
 
 
+class WatchdogSpec(_Strict):
+    """The plant's watchdog: no valid command frame for ``periods`` cycle times -> safe torque off."""
+
+    periods: Annotated[int, Field(ge=1)] = 5
+    action: Literal["continue", "stop"] = "continue"  # after safe torque off: run on, or end the run as failed
+
+
+class CanFaultSpec(_Strict):
+    kind: Literal["silence", "babble"]
+    t: Annotated[Number, Field(ge=0)]  # s: from
+    until: Number | None = None  # s: to (default: the end of the run)
+    node: str | None = None  # silence: the component whose node stops sending
+    id: Annotated[int, Field(ge=0, le=0x1FFFFFFF)] = 0  # babble: the frame ID flooded (0 wins every arbitration)
+    frames_per_step: Annotated[int, Field(ge=0)] = 0  # babble: 0 = enough to fill the bus
+    bus: str | None = None  # babble: which bus (default: the first)
+
+
+class CanSpec(_Strict):
+    """The CAN network (testbench/can); used unless ``bus: none``."""
+
+    dbc: str | None = None  # default: the bench DBC, testbench/can/bench.dbc; a path is relative to the scenario
+    signals: dict[str, str] = Field(default_factory=dict)  # "component.port[k]": "FRAME.SIGNAL" (or "SIGNAL")
+    buses: dict[str, list[str]] = Field(default_factory=lambda: {"can0": ["*"]})  # bus name: frame-name globs
+    bitrate: Annotated[int, Field(gt=0)] = 1_000_000  # bit/s
+    latency_steps: Annotated[int, Field(ge=0)] = 0  # every frame arrives this many steps late
+    drop: Annotated[Number, Field(ge=0, le=1)] = 0.0  # probability a frame is lost
+    corrupt: Annotated[Number, Field(ge=0, le=1)] = 0.0  # probability a frame gets one bit flipped
+    seed: int = 0  # of the link model's random numbers
+    watchdog: WatchdogSpec | None = Field(default_factory=WatchdogSpec)  # null: no watchdog
+    faults: list[CanFaultSpec] = Field(default_factory=list)
+
+
 class Scenario(_Strict):
     name: str = ""
     description: str = ""
@@ -85,6 +117,8 @@ class Scenario(_Strict):
     gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False  # true, or a scale of g(q)
     monitor: MonitorSpec = Field(default_factory=MonitorSpec)
     wiring: dict[str, str | None] = Field(default_factory=dict)
+    bus: Literal["lockstep", "virtual", "none"] = "lockstep"  # the python-can interface in simulation, or none: direct wiring
+    can: CanSpec = Field(default_factory=CanSpec)
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/verify.py)
 
 
@@ -257,6 +291,12 @@ def _check_times(s: LoadedScenario) -> None:
         if previous is not None and ns <= previous:
             raise s.error(("targets", i, "t"), f"target times must increase: {t.t} s follows {spec.targets[i - 1].t} s")
         previous = ns
+    for i, f in enumerate(spec.can.faults):
+        t0 = s.time_ns(("can", "faults", i, "t"), f.t)
+        if f.until is not None and s.time_ns(("can", "faults", i, "until"), f.until) <= t0:
+            raise s.error(("can", "faults", i, "until"), f"must be after t = {f.t} s, got {f.until}")
+        if f.kind == "silence" and not f.node:
+            raise s.error(("can", "faults", i, "node"), "a silence fault names the node (component) that goes silent")
     for i, imp in enumerate(spec.impulses):
         ns = s.time_ns(("impulses", i, "t"), imp.t)
         if ns >= end:

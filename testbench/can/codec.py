@@ -1,0 +1,192 @@
+"""Frame codecs laid out from the DBC once and compiled to straight-line Python.
+
+A ``FrameCodec`` is made from a cantools message: for every signal its bit position in the
+payload read as one little-endian integer (Motorola signals are placed through a byte reversal),
+its raw integer limits (the bit length intersected with the DBC's minimum/maximum) and its scale
+and offset.  ``compile_encoder``/``compile_decoder`` then write a function with every constant
+inlined (the way ``collections.namedtuple`` builds its class), so that the hot path does a few
+integer operations a signal and no lookups: measured against cantools' ``encode_message`` /
+``decode_message`` in ``benchmarks/bench_can.py``, and checked bit for bit against them in
+tests/test_can.py.
+
+Encoding rounds to the nearest raw step and saturates at the raw limits (reported, never
+raised); decoding reports a value outside the DBC range.  Frames with a ``counter`` signal and an
+8-bit byte-aligned ``checksum`` signal get end-to-end protection (e2e.py).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .e2e import CRC8_TABLE, id_seed
+
+COUNTER, CHECKSUM = "counter", "checksum"
+
+# encoder flags (bits of the second value an encoder returns)
+SATURATED = 1
+
+
+@dataclass(frozen=True)
+class SignalLayout:
+    """Where one signal sits: shift and mask in the payload as a little-endian integer."""
+
+    name: str
+    shift: int
+    length: int
+    signed: bool
+    scale: float
+    offset: float
+    raw_min: int
+    raw_max: int
+    minimum: float | None  # physical range from the DBC, for the receiver's check
+    maximum: float | None
+    big_endian: bool
+    unit: str = ""
+
+    @property
+    def mask(self) -> int:
+        return (1 << self.length) - 1
+
+
+class FrameCodec:
+    """One frame of the DBC: its ID, length, data signals and end-to-end signals."""
+
+    def __init__(self, message, counter: str = COUNTER, checksum: str = CHECKSUM) -> None:
+        self.name: str = message.name
+        self.frame_id: int = message.frame_id
+        self.is_extended_id: bool = bool(message.is_extended_frame)
+        self.dlc: int = message.length
+        self.cycle_time_ms: int | None = message.cycle_time or None
+        send = (message.send_type or "Cyclic").lower()
+        # on change as well as cyclically: the DBC says spontaneous / event / on change
+        self.on_change: bool = any(k in send for k in ("spontaneous", "event", "change", "write"))
+        self.senders: list[str] = list(message.senders or [])
+        layouts = {s.name: self._layout(s) for s in message.signals}
+        self.counter = layouts.pop(counter, None)
+        crc = layouts.pop(checksum, None)
+        if crc is not None and (crc.length != 8 or crc.shift % 8):
+            layouts[checksum] = crc  # not a checksum byte: an ordinary signal
+            crc = None
+        if (self.counter is None) != (crc is None):
+            # protection needs both; a lone counter or checksum stays an ordinary signal
+            for s in (self.counter, crc):
+                if s is not None:
+                    layouts[s.name] = s
+            self.counter, crc = None, None
+        self.checksum_byte: int | None = None if crc is None else crc.shift // 8
+        self.protected: bool = crc is not None
+        self.signals: list[SignalLayout] = list(layouts.values())
+        self.crc_seed: int = id_seed(self.frame_id)
+
+    def _layout(self, s) -> SignalLayout:
+        n = self.dlc if hasattr(self, "dlc") else 8
+        if s.byte_order == "big_endian":
+            # cantools' start bit of a Motorola signal is its most significant bit, numbered
+            # byte * 8 + bit-in-byte; in the payload read big-endian that bit sits at this position:
+            msb = (n - 1 - s.start // 8) * 8 + s.start % 8
+            shift = msb - s.length + 1
+        else:
+            shift = s.start
+        lo_raw = -(1 << (s.length - 1)) if s.is_signed else 0
+        hi_raw = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+        scale = float(s.scale or 1)
+        offset = float(s.offset or 0)
+        # the DBC's physical range narrows the raw range the sender may use
+        lo_phys, hi_phys = s.minimum, s.maximum
+        if lo_phys is not None and hi_phys is not None and lo_phys < hi_phys:
+            a = (lo_phys - offset) / scale
+            b = (hi_phys - offset) / scale
+            lo_raw = max(lo_raw, math.ceil(min(a, b) - 1e-9))
+            hi_raw = min(hi_raw, math.floor(max(a, b) + 1e-9))
+        else:
+            lo_phys = hi_phys = None
+        return SignalLayout(s.name, shift, s.length, bool(s.is_signed), scale, offset, lo_raw, hi_raw,
+                            lo_phys, hi_phys, s.byte_order == "big_endian", s.unit or "")
+
+    def signal(self, name: str) -> SignalLayout:
+        for s in self.signals:
+            if s.name == name:
+                return s
+        raise KeyError(name)
+
+    # -- compiled hot path -----------------------------------------------------------------
+    def _crc_lines(self, indent: str, target: str) -> list[str]:
+        body = [f"{indent}c = {self.crc_seed}"]
+        for i in range(self.dlc):
+            if i != self.checksum_byte:
+                body.append(f"{indent}c = T[c ^ d[{i}]]")
+        body.append(f"{indent}{target} = c ^ 255")
+        return body
+
+    def compile_encoder(self, sources: dict[str, int]):
+        """``encode(vals, counter) -> (bytearray, flags)``: the payload with each mapped signal
+        read from ``vals[sources[name]]``; signals not in ``sources`` send raw 0 (clamped into range).
+        Raises ValueError or OverflowError for a NaN or infinite value."""
+        n = self.dlc
+        lines = ["def encode(vals, counter):", "    flags = 0", "    word = 0", "    wbe = 0"]
+        for s in self.signals:
+            target = "wbe" if s.big_endian else "word"
+            if s.name in sources:
+                expr = f"vals[{sources[s.name]}]"
+                if s.offset:
+                    expr = f"({expr} - {s.offset!r})"
+                lines += [f"    r = round({expr} / {s.scale!r})",
+                          f"    if r < {s.raw_min}:", f"        r = {s.raw_min}", f"        flags |= {SATURATED}",
+                          f"    elif r > {s.raw_max}:", f"        r = {s.raw_max}", f"        flags |= {SATURATED}"]
+                lines.append(f"    {target} |= (r & {s.mask}) << {s.shift}")
+            else:
+                const = min(max(0, s.raw_min), s.raw_max)
+                if const:
+                    lines.append(f"    {target} |= {const & s.mask} << {s.shift}")
+        if self.counter is not None:
+            c = self.counter
+            lines.append(f"    {'wbe' if c.big_endian else 'word'} |= (counter & {c.mask}) << {c.shift}")
+        if any(s.big_endian for s in self.signals) or (self.counter is not None and self.counter.big_endian):
+            lines.append(f"    word |= int.from_bytes(wbe.to_bytes({n}, 'big'), 'little')")
+        lines.append(f"    d = bytearray(word.to_bytes({n}, 'little'))")
+        if self.protected:
+            lines += self._crc_lines("    ", f"d[{self.checksum_byte}]")
+        lines.append("    return d, flags")
+        return self._compile("\n".join(lines), "encode")
+
+    def compile_decoder(self, names: list[str]):
+        """``decode(data) -> (values, counter, crc_ok, in_range)``: the physical values of the
+        named signals in that order; counter -1 and crc_ok True for an unprotected frame."""
+        n = self.dlc
+        lines = ["def decode(d):", f"    word = int.from_bytes(d, 'little')"]
+        if any(self.signal(x).big_endian for x in names) or (self.counter is not None and self.counter.big_endian):
+            lines.append(f"    wbe = int.from_bytes(d, 'big')")
+        checks, outs = [], []
+        for k, name in enumerate(names):
+            s = self.signal(name)
+            src = "wbe" if s.big_endian else "word"
+            lines.append(f"    r = ({src} >> {s.shift}) & {s.mask}")
+            if s.signed:
+                lines.append(f"    if r & {1 << (s.length - 1)}:")
+                lines.append(f"        r -= {1 << s.length}")
+            expr = f"r * {s.scale!r}" if s.scale != 1 else "r"
+            if s.offset:
+                expr += f" + {s.offset!r}"
+            lines.append(f"    x{k} = {expr}")
+            outs.append(f"x{k}")
+            if s.minimum is not None:
+                checks.append(f"{s.minimum!r} <= x{k} <= {s.maximum!r}")
+        if self.counter is not None:
+            c = self.counter
+            lines.append(f"    cnt = ({'wbe' if c.big_endian else 'word'} >> {c.shift}) & {c.mask}")
+        else:
+            lines.append("    cnt = -1")
+        if self.protected:
+            lines += self._crc_lines("    ", "c")
+            lines.append(f"    ok = c == d[{self.checksum_byte}]")
+        else:
+            lines.append("    ok = True")
+        lines.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''}), cnt, ok, {' and '.join(checks) or 'True'}")
+        return self._compile("\n".join(lines), "decode")
+
+    def _compile(self, source: str, name: str):
+        namespace = {"T": CRC8_TABLE}
+        exec(compile(source, f"<{self.name} {name}>", "exec"), namespace)
+        fn = namespace[name]
+        fn.source = source
+        return fn

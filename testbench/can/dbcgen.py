@@ -1,0 +1,116 @@
+"""Writes the bench DBC (``bench.dbc`` beside this file): the frames plant and controllers exchange.
+
+Per joint j = 1..6 (frame IDs: lower wins arbitration, so commands go first):
+
+====================  ======  ==========  ====================================================
+frame                 ID      sender      signals (Intel byte order, scaled integers)
+====================  ======  ==========  ====================================================
+``COMMAND_j``         0x100+  CONTROLLER  ``tau_j`` int32, 1 mN m (+-2.1e6 N m)
+``SENSOR_j``          0x110+  PLANT       ``q_j`` int24, 1 urad (+-8.39 rad); ``v_j`` int24,
+                                          10 urad/s (+-83.9 rad/s)
+``FEEDFORWARD_j``     0x120+  GRAVITY     ``tau_ff_j`` int32, 1 mN m
+``INERTIA_j``         0x130+  PLANT       ``m_j`` uint32, 1e-6 kg m^2 (to 4295 kg m^2)
+``TARGET_j``          0x140+  TARGETS     ``q_target_j`` int24, 1 urad; ``v_target_j`` int24,
+                                          10 urad/s
+``TARGET_TIME``       0x14F   TARGETS     ``t_target`` uint32, 1 us (to 4295 s)
+====================  ======  ==========  ====================================================
+
+Every frame is 8 bytes and carries end-to-end protection: ``counter`` (4 bits at bit 48) and
+``checksum`` (8 bits at bit 56, CRC-8/SAE-J1850 over the frame ID and bytes 0-6; see e2e.py).
+Quantization (half a step) sits well below the errors of interest: 0.5 urad against the 1e-4 rad
+the bus may cost table1, 5 urad/s, 0.5 mN m.
+
+Cycle times: sensor, command and feed-forward frames every 2 ms (``Cyclic``: the 500 Hz of the
+seed's dt); inertia and target frames when a value changes and at least every 100 ms
+(``CyclicAndSpontaneous``).  Run ``python -m testbench.can.dbcgen`` to rewrite the file; a test
+checks the file is what this writes.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+JOINTS = 6
+BENCH_DBC = Path(__file__).with_name("bench.dbc")
+
+# name, base id, sender, receivers, cycle ms, send type, signals (name, start, length, signed, scale, unit)
+_FRAMES = [
+    ("COMMAND", 0x100, "CONTROLLER", "PLANT", 2, "Cyclic", [("tau", 0, 32, True, 0.001, "N m")]),
+    ("SENSOR", 0x110, "PLANT", "CONTROLLER", 2, "Cyclic", [("q", 0, 24, True, 1e-06, "rad"), ("v", 24, 24, True, 1e-05, "rad/s")]),
+    ("FEEDFORWARD", 0x120, "GRAVITY", "CONTROLLER", 2, "Cyclic", [("tau_ff", 0, 32, True, 0.001, "N m")]),
+    ("INERTIA", 0x130, "PLANT", "CONTROLLER", 100, "CyclicAndSpontaneous", [("m", 0, 32, False, 1e-06, "kg m^2")]),
+    ("TARGET", 0x140, "TARGETS", "CONTROLLER", 100, "CyclicAndSpontaneous",
+     [("q_target", 0, 24, True, 1e-06, "rad"), ("v_target", 24, 24, True, 1e-05, "rad/s")]),
+]
+_SEND_TYPES = ["Cyclic", "CyclicAndSpontaneous", "Spontaneous"]
+_COMMENTS = {
+    "COMMAND": "joint torque command, N m",
+    "SENSOR": "measured joint position and velocity",
+    "FEEDFORWARD": "gravity feed-forward torque g(q), N m",
+    "INERTIA": "diagonal of the joint-space inertia matrix M(q), armature included",
+    "TARGET": "active target state of joint",
+}
+
+
+def _fmt(x: float) -> str:
+    return f"{x:.12g}"
+
+
+def _signal(name: str, start: int, length: int, signed: bool, scale: float, unit: str, receivers: str) -> str:
+    if signed:
+        lo, hi = -(1 << (length - 1)) * scale, ((1 << (length - 1)) - 1) * scale
+    else:
+        lo, hi = 0.0, ((1 << length) - 1) * scale
+    sign = "-" if signed else "+"
+    return (f' SG_ {name} : {start}|{length}@1{sign} ({_fmt(scale)},0) [{_fmt(lo)}|{_fmt(hi)}] "{unit}" {receivers}')
+
+
+def _e2e(receivers: str) -> list[str]:
+    return [_signal("counter", 48, 4, False, 1, "", receivers), _signal("checksum", 56, 8, False, 1, "", receivers)]
+
+
+def dbc_text(joints: int = JOINTS) -> str:
+    frames, comments, attrs = [], [], []
+
+    def frame(fid: int, name: str, sender: str, receivers: str, cycle: int, send: str, sigs: list[str], comment: str) -> None:
+        frames.append("\n".join([f"BO_ {fid} {name}: 8 {sender}", *sigs, *_e2e(receivers)]))
+        comments.append(f'CM_ BO_ {fid} "{comment}";')
+        attrs.append(f'BA_ "GenMsgCycleTime" BO_ {fid} {cycle};')
+        attrs.append(f'BA_ "GenMsgSendType" BO_ {fid} {_SEND_TYPES.index(send)};')
+
+    for name, base, sender, receivers, cycle, send, sigs in _FRAMES:
+        for j in range(1, joints + 1):
+            lines = [_signal(f"{s}_{j}", start, length, signed, scale, unit, receivers)
+                     for s, start, length, signed, scale, unit in sigs]
+            frame(base + j - 1, f"{name}_{j}", sender, receivers, cycle, send, lines, f"{_COMMENTS[name]} {j}")
+    frame(0x14F, "TARGET_TIME", "TARGETS", "CONTROLLER", 100, "CyclicAndSpontaneous",
+          [_signal("t_target", 0, 32, False, 1e-06, "s", "CONTROLLER")], "time of the active target, s (absolute)")
+    send_enum = ",".join(f'"{s}"' for s in _SEND_TYPES)
+    return "\n".join([
+        'VERSION "testbench bench 1"',
+        "",
+        "NS_ :",
+        "    CM_",
+        "    BA_DEF_",
+        "    BA_",
+        "",
+        "BS_:",
+        "",
+        "BU_: CONTROLLER PLANT GRAVITY TARGETS",
+        "",
+        "\n\n".join(frames),
+        "",
+        'CM_ "Robot-arm controller testbench: plant, controller, gravity feed-forward and target frames. '
+        'Generated by python -m testbench.can.dbcgen.";',
+        *comments,
+        'BA_DEF_ BO_ "GenMsgCycleTime" INT 0 65535;',
+        f'BA_DEF_ BO_ "GenMsgSendType" ENUM {send_enum};',
+        'BA_DEF_DEF_ "GenMsgCycleTime" 0;',
+        'BA_DEF_DEF_ "GenMsgSendType" "Cyclic";',
+        *attrs,
+        "",
+    ])
+
+
+if __name__ == "__main__":
+    BENCH_DBC.write_text(dbc_text())
+    print(f"wrote {BENCH_DBC}")

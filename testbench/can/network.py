@@ -1,0 +1,631 @@
+"""The CAN network between components: the master's transport when a scenario has a bus.
+
+``CanNetwork`` turns every wired connection into a route through DBC frames: the sending
+component's node encodes its outputs into frames (codec.py) and sends them on a python-can bus;
+each receiving node drains its bus before its component steps and decodes the frames into the
+component's input buffer.  The master passes no value between components itself.  Between the
+nodes sits the link model (latency in steps, drop and corruption probabilities, the bus's bit
+budget per step, faults: a silenced node, a babbling node); receivers check the end-to-end
+protection and hold the last good value; the watchdog node (the plant) applies safe torque off
+when its command frames stay silent.
+
+Time: a frame sent after a step over [t, t+h) carries timestamp t+h (seconds, as python-can
+wants), after initialization t0: the end of the bus cycle it was exchanged in.  Every frame put
+on a bus is kept in ``frames`` until the logger takes it (``take_frames``).
+
+Events (through the master, so they reach the log): ``can_error`` (detail ``error``: dlc,
+checksum, counter, repeated, range, unknown_id, saturated, nonfinite; the first 20 of each
+node/frame/error are logged, all are counted), ``watchdog`` / ``watchdog_cleared``,
+``bus_overload`` and, at the end, ``can_summary`` with every count and the bus load.
+"""
+from __future__ import annotations
+
+import fnmatch
+import math
+import random
+import re
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from ..errors import BadInput
+from .codec import SATURATED, FrameCodec
+from .dbcgen import BENCH_DBC
+
+EVENTS_PER_KEY = 20  # events logged per (node, frame, error); the rest are counted
+
+
+def load_dbc(path: str | Path):
+    """A cantools database; BadInput naming the file and what is wrong."""
+    import cantools
+
+    path = Path(path)
+    if not path.is_file():
+        raise BadInput(f"{path}: DBC file not found")
+    try:
+        return cantools.database.load_file(str(path), database_format="dbc", strict=True)
+    except Exception as e:  # cantools raises several types; all mean "this is not a DBC we can use"
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise BadInput(f"{path}: not a valid DBC file: {first}") from None
+
+
+def frame_bits(dlc: int, extended: bool = False) -> int:
+    """Bits a data frame occupies on the wire, worst-case bit stuffing and the 3-bit
+    interframe space included (Davis et al., 2007): 135 for 8 bytes with an 11-bit ID."""
+    if extended:
+        return 8 * dlc + 67 + (54 + 8 * dlc - 1) // 4
+    return 8 * dlc + 47 + (34 + 8 * dlc - 1) // 4
+
+
+@dataclass
+class Fault:
+    """A network fault over [t0_ns, t1_ns): ``silence`` a node, or ``babble`` (frames of ``frame_id``
+    flooding a bus, ``frames_per_step`` each step; 0 = enough to fill the bus)."""
+
+    kind: str
+    t0_ns: int
+    t1_ns: int
+    node: str | None = None
+    frame_id: int = 0
+    frames_per_step: int = 0
+    bus: str | None = None
+
+
+@dataclass
+class CanConfig:
+    interface: str = "lockstep"  # any python-can interface that runs in process: lockstep, virtual
+    dbc: Path = BENCH_DBC
+    signals: dict[str, str] = field(default_factory=dict)  # "comp.port[k]" -> "FRAME.SIGNAL" | "SIGNAL"
+    buses: dict[str, list[str]] = field(default_factory=lambda: {"can0": ["*"]})  # bus -> frame-name globs
+    bitrate: int = 1_000_000  # bit/s
+    latency_steps: int = 0
+    drop: float = 0.0  # probability a frame is lost
+    corrupt: float = 0.0  # probability a frame's payload has one bit flipped
+    seed: int = 0
+    watchdog_node: str | None = "plant"
+    watchdog_periods: int = 5
+    watchdog_action: str = "continue"  # continue | stop
+    tx_queue: int = 64  # frames a bus holds back when its bit budget is spent; beyond, they are lost
+    faults: list[Fault] = field(default_factory=list)
+    channel_prefix: str = ""  # default: a fresh unique name per run, so runs never share a channel
+
+
+class _Bus:
+    """One named CAN bus of the network: its bit budget and statistics."""
+
+    def __init__(self, name: str, channel: str, bits_per_step: float) -> None:
+        self.name, self.channel = name, channel
+        self.bits_per_step = bits_per_step
+        self.bits_left = bits_per_step
+        self.bits_total = 0
+        self.bits_max = 0
+        self.steps = 0
+        self.deferred: list = []  # (msg, sender) waiting for the next step's budget
+        self.frames = 0
+        self.deferred_total = 0
+        self.overflow = 0
+        self.babbler: can.BusABC | None = None  # the handle a babbling fault sends through
+
+    def load(self) -> dict:
+        steps = max(self.steps, 1)
+        return {"frames": self.frames, "mean_load": self.bits_total / steps / self.bits_per_step,
+                "max_load": self.bits_max / self.bits_per_step, "deferred": self.deferred_total,
+                "overflow": self.overflow, "bitrate": None}
+
+
+class _Tx:
+    """A frame a node sends: its compiled encoder and its state."""
+
+    def __init__(self, codec: FrameCodec, sources: dict[str, int], bus: _Bus, period: int) -> None:
+        self.codec = codec
+        self.encode = codec.compile_encoder(sources)
+        self.src = sorted(set(sources.values()))
+        self.bus = bus
+        self.period = period
+        self.on_change = codec.on_change
+        self.last: list | None = None
+        self.counter = 0
+        self.counter_mask = codec.counter.mask if codec.counter is not None else 0
+        self.handle: can.BusABC | None = None  # the sending node's handle on that bus
+
+
+class _Rx:
+    """A frame a node receives: compiled decoder, where the values go, and E2E state."""
+
+    def __init__(self, codec: FrameCodec, names: list[str], dst: list[int], period: int, bus: _Bus) -> None:
+        self.codec = codec
+        self.bus = bus
+        self.decode = codec.compile_decoder(names)
+        self.dst = dst
+        self.dlc = codec.dlc
+        self.period = period
+        self.last_counter = -1
+        self.last_valid = -1  # step index of the last good frame
+        self.received = 0
+        self.lost = 0
+
+
+class CanNode:
+    """A component's CAN node: ``receive`` before the component steps, ``transmit`` after."""
+
+    def __init__(self, network: "CanNetwork", component, tx: list[_Tx], rx: dict[int, _Rx], buses: list[_Bus]) -> None:
+        self.network = network
+        self.component = component
+        self.name = component.name
+        self.tx = tx
+        self.rx = rx
+        self.rx_list = list(rx.values())
+        self.buses = buses
+        self.handles: dict[str, can.BusABC] = {}  # bus name -> this node's handle on it
+        self.rx_handles: list[can.BusABC] = []
+        self._cyclic_tx = [f for f in tx if not f.on_change]
+        self._last_vals: list | None = None
+        self.delayed: list = []  # (release emission index, bus, msg) under link latency
+        self.silenced = False
+        self.watchdog = False
+        self.tripped = False
+        self._limit = 0
+
+    # -- receiving ---------------------------------------------------------------------------
+    def receive(self, t_ns: int) -> None:
+        net = self.network
+        k = (t_ns - net.t0_ns) // net.h_ns
+        inputs = self.component.input_buffer
+        rx = self.rx
+        for handle in self.rx_handles:
+            recv = handle.recv
+            msg = recv(0)
+            while msg is not None:
+                r = rx.get(msg.arbitration_id)
+                if r is None:
+                    net.foreign(msg, self)
+                else:
+                    data = msg.data
+                    if len(data) != r.dlc:
+                        net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
+                    else:
+                        values, cnt, ok, in_range = r.decode(data)
+                        if not ok:
+                            net.error(self, r.codec.name, "checksum", {"data": data.hex()})
+                        else:
+                            fresh = True
+                            if cnt >= 0:
+                                last = r.last_counter
+                                if last >= 0:
+                                    gap = (cnt - last) & r.codec.counter.mask
+                                    if gap == 0:
+                                        fresh = False
+                                        net.error(self, r.codec.name, "repeated", {"counter": cnt})
+                                    elif gap > 1:
+                                        r.lost += gap - 1
+                                        net.error(self, r.codec.name, "counter", {"lost": gap - 1, "counter": cnt})
+                                r.last_counter = cnt
+                            if fresh:
+                                if not in_range:
+                                    net.error(self, r.codec.name, "range", {"values": list(values)})
+                                else:
+                                    for i, x in zip(r.dst, values):
+                                        inputs[i] = x
+                                    r.last_valid = k
+                                    r.received += 1
+                msg = recv(0)
+        if self.watchdog:
+            self._check_watchdog(k)
+
+    def _check_watchdog(self, k: int) -> None:
+        silent = [r for r in self.rx_list if k - r.last_valid > self._limit * r.period]
+        if silent and not self.tripped:
+            self.tripped = True
+            net = self.network
+            detail = {"node": self.name, "frames": [r.codec.name for r in silent], "periods": self._limit,
+                      "action": net.config.watchdog_action,
+                      "silent_s": min((k - r.last_valid) for r in silent) * net.h_ns * 1e-9}
+            net.watchdog_trips += 1
+            net.master.emit("watchdog", detail)
+            if net.config.watchdog_action == "stop":
+                net.master.request_stop(f"watchdog: {self.name} had no valid command for "
+                                        f"{self._limit} periods ({', '.join(detail['frames'])}); safe torque off")
+        elif self.tripped and not silent:
+            self.tripped = False
+            self.network.master.emit("watchdog_cleared", {"node": self.name})
+        if self.tripped:  # safe torque off: every input fed by the bus held at zero
+            inputs = self.component.input_buffer
+            for r in self.rx_list:
+                for i in r.dst:
+                    inputs[i] = 0.0
+
+    # -- sending -----------------------------------------------------------------------------
+    def transmit(self, t_ns: int) -> None:
+        """Send what is due after the step that started at t_ns (timestamp t + h)."""
+        net = self.network
+        e = (t_ns - net.t0_ns) // net.h_ns + 1  # frames after step k: emission index k + 1
+        self._send_due(e, net.t0_ns + e * net.h_ns)
+
+    def transmit_initial(self) -> None:
+        self._send_due(0, self.network.t0_ns)
+
+    def _send_due(self, e: int, stamp_ns: int) -> None:
+        net = self.network
+        if self.delayed:
+            self._release(e)
+        if self.silenced:
+            return
+        vals = self.component.output_buffer.tolist()
+        if vals == self._last_vals and not any(e % f.period == 0 for f in self._cyclic_tx) \
+                and not any(e % f.period == 0 for f in self.tx if f.on_change):
+            return
+        self._last_vals = vals
+        stamp = stamp_ns * 1e-9
+        for f in self.tx:
+            due = e % f.period == 0
+            if not due:
+                if not f.on_change:
+                    continue
+                cur = [vals[i] for i in f.src]
+                if cur == f.last:
+                    continue
+                f.last = cur
+            elif f.on_change:
+                f.last = [vals[i] for i in f.src]
+            try:
+                data, flags = f.encode(vals, f.counter)
+            except (ValueError, OverflowError):
+                net.error(self, f.codec.name, "nonfinite", {})
+                continue
+            if flags & SATURATED:
+                net.error(self, f.codec.name, "saturated", {"values": [vals[i] for i in f.src]})
+            f.counter = (f.counter + 1) & f.counter_mask
+            msg = can.Message(timestamp=stamp, arbitration_id=f.codec.frame_id, is_extended_id=f.codec.is_extended_id,
+                              data=data, dlc=f.codec.dlc, channel=f.bus.name, is_rx=False)
+            if net.link_active:
+                msg = net.link(msg, self, f.bus, e)
+                if msg is None:
+                    continue
+            net.put(f.bus, msg, f.handle, self.name)
+
+    def _release(self, e: int) -> None:
+        keep = []
+        for due, bus, msg in self.delayed:
+            if due <= e:
+                msg.timestamp = (self.network.t0_ns + due * self.network.h_ns) * 1e-9
+                self.network.put(bus, msg, self.handles[bus.name], self.name)
+            else:
+                keep.append((due, bus, msg))
+        self.delayed = keep
+
+
+_REF = re.compile(r"^(?P<comp>[A-Za-z_][\w-]*)\.(?P<port>\w+)(?:\[(?P<index>\d+)\])?$")
+
+
+class CanNetwork:
+    """The transport: built from the master's resolved connections and the DBC."""
+
+    def __init__(self, config: CanConfig, db=None) -> None:
+        self.config = config
+        self.db = db if db is not None else load_dbc(config.dbc)
+        self.frames: list = []  # (msg, bus name, sender) in bus order, until taken by the logger
+        self.counts: dict[tuple, int] = {}
+        self.watchdog_trips = 0
+        self.nodes: dict[str, CanNode] = {}
+        self.link_active = bool(config.latency_steps or config.drop or config.corrupt)
+        self._rng = random.Random(config.seed)
+        self.dropped = 0
+        self.corrupted = 0
+        self._overload_steps = 0
+        self.master = None
+        self._opened = False
+        self._known_ids = {m.frame_id for m in self.db.messages}
+
+    # -- signal map ----------------------------------------------------------------------------
+    def _signals_by_name(self) -> dict[str, list]:
+        by_name: dict[str, list] = {}
+        for m in self.db.messages:
+            for s in m.signals:
+                by_name.setdefault(s.name, []).append(m)
+        return by_name
+
+    def _explicit_map(self, master) -> dict[tuple[str, str, int], tuple[str, str]]:
+        out = {}
+        by_name = self._signals_by_name()
+        for key, target in self.config.signals.items():
+            m = _REF.match(key)
+            where = f"can.signals[{key!r}]"
+            if m is None:
+                raise BadInput(f"{where}: expected component.port[index], e.g. plant.q[0]")
+            comp = master.by_name.get(m["comp"])
+            if comp is None:
+                raise BadInput(f"{where}: no component {m['comp']!r} (components: {', '.join(master.by_name)})")
+            try:
+                port = comp.port(m["port"])
+            except KeyError:
+                raise BadInput(f"{where}: {comp.name} has no port {m['port']!r}") from None
+            index = int(m["index"] or 0)
+            if index >= port.size:
+                raise BadInput(f"{where}: {comp.name}.{port.name} has {port.size} element(s), index {index} is outside")
+            frame_name, dot, signal = target.rpartition(".")
+            if dot:
+                try:
+                    msg = self.db.get_message_by_name(frame_name)
+                except KeyError:
+                    raise BadInput(f"{where}: the DBC {self.config.dbc} has no frame {frame_name!r}") from None
+                if signal not in [s.name for s in msg.signals]:
+                    raise BadInput(f"{where}: frame {frame_name} of {self.config.dbc} has no signal {signal!r} "
+                                   f"(signals: {', '.join(s.name for s in msg.signals)})")
+            else:
+                frames = by_name.get(signal, [])
+                if not frames:
+                    raise BadInput(f"{where}: the DBC {self.config.dbc} has no signal {signal!r}")
+                if len(frames) > 1:
+                    raise BadInput(f"{where}: signal {signal!r} is in several frames "
+                                   f"({', '.join(f.name for f in frames)}); write FRAME.SIGNAL")
+                frame_name = frames[0].name
+            out[(comp.name, port.name, index)] = (frame_name, signal)
+        return out
+
+    def signal_for(self, comp_name: str, port, index: int, explicit, by_name) -> tuple[str, str]:
+        """The (frame, signal) carrying output element comp.port[index]: the scenario's map, else
+        the signal named port_<index+1> (or port, for a one-element port) in exactly one frame."""
+        key = (comp_name, port.name, index)
+        if key in explicit:
+            return explicit[key]
+        names = [f"{port.name}_{index + 1}"] + ([port.name] if port.size == 1 else [])
+        for name in names:
+            frames = by_name.get(name, [])
+            if len(frames) == 1:
+                return frames[0].name, name
+            if len(frames) > 1:
+                raise BadInput(f"{comp_name}.{port.name}[{index}]: signal {name!r} is in several frames of "
+                               f"{self.config.dbc} ({', '.join(f.name for f in frames)}); map it under can.signals")
+        raise BadInput(f"{comp_name}.{port.name}[{index}] is wired but no frame of {self.config.dbc} carries it "
+                       f"(looked for signal {' or '.join(map(repr, names))}); map it under can.signals as "
+                       f"\"{comp_name}.{port.name}[{index}]\": FRAME.SIGNAL")
+
+    # -- building ----------------------------------------------------------------------------
+    def bind(self, master) -> list[tuple]:
+        """Nodes for the master's components; returns (receive, transmit) per component."""
+        cfg = self.config
+        self.master = master
+        self.h_ns, self.t0_ns = master.h_ns, master.t0_ns
+        explicit = self._explicit_map(master)
+        by_name = self._signals_by_name()
+        codecs: dict[str, FrameCodec] = {}
+
+        def codec(name: str) -> FrameCodec:
+            if name not in codecs:
+                codecs[name] = FrameCodec(self.db.get_message_by_name(name))
+            return codecs[name]
+
+        # which bus each frame is on
+        bus_of: dict[str, str] = {}
+        for m in self.db.messages:
+            for bus_name, patterns in cfg.buses.items():
+                if any(fnmatch.fnmatchcase(m.name, p) for p in patterns):
+                    bus_of[m.name] = bus_name
+                    break
+        prefix = cfg.channel_prefix or f"testbench-{uuid.uuid4().hex[:12]}"
+        bits = cfg.bitrate * master.h_ns * 1e-9
+        self.buses = {name: _Bus(name, f"{prefix}-{name}", bits) for name in cfg.buses}
+
+        def period(c: FrameCodec) -> int:
+            return max(1, round(c.cycle_time_ms * 1_000_000 / master.h_ns)) if c.cycle_time_ms else 1
+
+        # routes: each wired input element -> the (frame, signal) carrying its source element
+        tx_sources: dict[str, dict[str, dict[str, int]]] = {}  # comp -> frame -> signal -> output index
+        rx_routes: dict[str, dict[str, list[tuple[str, int]]]] = {}  # comp -> frame -> [(signal, input index)]
+        frame_sender: dict[str, str] = {}
+        out_offsets = {c.name: _offsets(c.outputs) for c in master.components}
+        in_offsets = {c.name: _offsets(c.inputs) for c in master.components}
+        for dst, src in master.connections.items():
+            if src is None:
+                continue
+            dc_name, dp_name = dst.split(".", 1)
+            sc_name, sp_name = src.split(".", 1)
+            sc = master.by_name[sc_name]
+            sp = sc.port(sp_name, "output")
+            for k in range(sp.size):
+                frame_name, signal = self.signal_for(sc_name, sp, k, explicit, by_name)
+                if frame_name not in bus_of:
+                    raise BadInput(f"frame {frame_name} (carrying {src}[{k}]) is on no bus: add it to can.buses")
+                sender = frame_sender.setdefault(frame_name, sc_name)
+                if sender != sc_name:
+                    raise BadInput(f"frame {frame_name} would be sent by both {sender} and {sc_name}; "
+                                   f"map their signals to different frames under can.signals")
+                tx_sources.setdefault(sc_name, {}).setdefault(frame_name, {})[signal] = out_offsets[sc_name][sp_name] + k
+                rx_routes.setdefault(dc_name, {}).setdefault(frame_name, []).append(
+                    (signal, in_offsets[dc_name][dp_name] + k))
+
+        hooks = []
+        for c in master.components:
+            tx = [_Tx(codec(f), sources, self.buses[bus_of[f]], period(codec(f)))
+                  for f, sources in sorted(tx_sources.get(c.name, {}).items(), key=lambda kv: codec(kv[0]).frame_id)]
+            rx = {}
+            for f, routes in rx_routes.get(c.name, {}).items():
+                cd = codec(f)
+                rx[cd.frame_id] = _Rx(cd, [s for s, _ in routes], [i for _, i in routes], period(cd),
+                                      self.buses[bus_of[f]])
+            if not tx and not rx:
+                hooks.append((None, None))
+                continue
+            used = sorted({f.bus.name for f in tx} | {r.bus.name for r in rx.values()})
+            node = CanNode(self, c, tx, rx, [self.buses[b] for b in used])
+            if c.name == cfg.watchdog_node and rx:
+                node.watchdog = True
+                node._limit = cfg.watchdog_periods
+            self.nodes[c.name] = node
+            hooks.append((node.receive if rx else None, node))
+        return hooks
+
+    def open(self) -> None:
+        """Open the python-can handles: one per node and bus it is on, with acceptance filters for
+        the frames it receives, and one per bus a babbling fault floods."""
+        cfg = self.config
+        try:
+            for node in self.nodes.values():
+                for b in node.buses:
+                    wanted = sorted(r.codec.frame_id for r in node.rx_list if r.bus is b)
+                    handle = self._open(b.channel, [_exact(i) for i in wanted] if wanted else [_exact(0x7FF)])
+                    node.handles[b.name] = handle
+                    if wanted:
+                        node.rx_handles.append(handle)
+                for f in node.tx:
+                    f.handle = node.handles[f.bus.name]
+            for f in cfg.faults:
+                if f.kind == "babble":
+                    b = self.buses[f.bus or next(iter(self.buses))]
+                    if b.babbler is None:
+                        b.babbler = self._open(b.channel, [_exact(f.frame_id)])
+            if cfg.interface != "lockstep":
+                # software-filtered interfaces queue every frame for every handle: drain them all
+                for node in self.nodes.values():
+                    node.rx_handles = list(node.handles.values())
+        except (can.CanError, ValueError, OSError, ImportError) as e:
+            self.close()
+            raise BadInput(f"bus interface {cfg.interface!r}: cannot open: {e}") from None
+        self._opened = True
+
+    def _open(self, channel: str, filters):
+        kwargs = {"preserve_timestamps": True} if self.config.interface == "virtual" else {}
+        return can.Bus(interface=self.config.interface, channel=channel, can_filters=filters, **kwargs)
+
+    def close(self) -> None:
+        """Emit the summary (once, while the observers still listen) and shut every handle."""
+        if self.master is not None and self._opened:
+            self._opened = False
+            self.master.emit("can_summary", self.summary())
+        for node in self.nodes.values():
+            for h in node.handles.values():
+                h.shutdown()
+            node.handles, node.rx_handles = {}, []
+        for b in getattr(self, "buses", {}).values():
+            if b.babbler is not None:
+                b.babbler.shutdown()
+                b.babbler = None
+
+    # -- the link and the buses ------------------------------------------------------------------
+    def link(self, msg, node: CanNode, bus: _Bus, e: int):
+        """Drop, corrupt or delay a frame per the link model; None when it is gone or held."""
+        cfg = self.config
+        rng = self._rng
+        if cfg.drop and rng.random() < cfg.drop:
+            self.dropped += 1
+            return None
+        if cfg.corrupt and rng.random() < cfg.corrupt:
+            bit = rng.randrange(len(msg.data) * 8)
+            msg.data[bit // 8] ^= 1 << (bit % 8)
+            self.corrupted += 1
+        if cfg.latency_steps:
+            node.delayed.append((e + cfg.latency_steps, bus, msg))
+            return None
+        return msg
+
+    def put(self, bus: _Bus, msg, handle, sender: str) -> None:
+        """A frame onto a bus, within this step's bit budget; else it waits for the next step."""
+        cost = frame_bits(msg.dlc, msg.is_extended_id)
+        if bus.bits_left < cost:
+            if len(bus.deferred) >= self.config.tx_queue:
+                bus.overflow += 1
+                self.error_key(("bus", bus.name, "overflow"), "bus_overload",
+                               {"bus": bus.name, "lost": msg.arbitration_id})
+                return
+            bus.deferred.append((msg, handle, sender))
+            bus.deferred_total += 1
+            return
+        bus.bits_left -= cost
+        handle.send(msg)
+        bus.frames += 1
+        self.frames.append((msg, bus.name, sender))
+
+    def begin_step(self, t_ns: int, h_ns: int) -> None:
+        """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
+        for b in self.buses.values():
+            used = b.bits_per_step - b.bits_left
+            b.bits_total += used
+            b.steps += 1
+            if used > b.bits_max:
+                b.bits_max = used
+            b.bits_left = b.bits_per_step
+        for f in self.config.faults:
+            active = f.t0_ns <= t_ns < f.t1_ns
+            if f.kind == "silence":
+                node = self.nodes.get(f.node)
+                if node is not None and node.silenced != active:
+                    node.silenced = active
+                    self.master.emit("fault", {"kind": "silence", "node": f.node, "active": active})
+            elif f.kind == "babble" and active:
+                bus = self.buses[f.bus or next(iter(self.buses))]
+                n = f.frames_per_step or int(bus.bits_per_step // frame_bits(8)) + 1
+                stamp = t_ns * 1e-9
+                for _ in range(n):
+                    bus.deferred.append((can.Message(timestamp=stamp, arbitration_id=f.frame_id, data=b"\xff" * 8,
+                                                     is_extended_id=f.frame_id > 0x7FF, is_rx=False),
+                                         bus.babbler, "babbler"))
+        for b in self.buses.values():
+            if b.babbler is not None:
+                while b.babbler.recv(0) is not None:  # what others send is not the babbler's business
+                    pass
+            if b.deferred:
+                waiting = sorted(b.deferred, key=lambda x: x[0].arbitration_id)
+                b.deferred = []
+                for msg, handle, sender in waiting:
+                    msg.timestamp = t_ns * 1e-9  # on the wire only now
+                    self.put(b, msg, handle, sender)
+                if b.deferred:
+                    self._overload_steps += 1
+                    self.error_key(("bus", b.name, "overload"), "bus_overload",
+                                   {"bus": b.name, "waiting": len(b.deferred)})
+
+    # -- bookkeeping ---------------------------------------------------------------------------
+    def take_frames(self) -> list:
+        frames, self.frames = self.frames, []
+        for msg, _, _ in frames:
+            if msg.arbitration_id not in self._known_ids:
+                self.error_key(("bus", "", "unknown_id", msg.arbitration_id), "can_error",
+                               {"error": "unknown_id", "id": msg.arbitration_id})
+        return frames
+
+    def foreign(self, msg, node: CanNode) -> None:
+        """A frame a node did not ask for (a bus without hardware filters)."""
+        if msg.arbitration_id not in self._known_ids:
+            self.error(node, "", "unknown_id", {"id": msg.arbitration_id})
+
+    def error(self, node: CanNode, frame: str, error: str, detail: dict) -> None:
+        self.error_key((node.name, frame, error), "can_error", {"error": error, "node": node.name, "frame": frame, **detail})
+
+    def error_key(self, key: tuple, kind: str, detail: dict) -> None:
+        n = self.counts.get(key, 0) + 1
+        self.counts[key] = n
+        if n <= EVENTS_PER_KEY and self.master is not None:
+            if n == EVENTS_PER_KEY:
+                detail = {**detail, "note": f"further {kind} events of this kind are counted, not logged"}
+            self.master.emit(kind, detail)
+
+    def summary(self) -> dict:
+        errors: dict[str, int] = {}
+        for key, n in self.counts.items():
+            label = "/".join(str(x) for x in key if x != "")
+            errors[label] = n
+        nodes = {}
+        for name, node in self.nodes.items():
+            nodes[name] = {r.codec.name: {"received": r.received, "lost": r.lost} for r in node.rx_list}
+        buses = {}
+        for name, b in self.buses.items():
+            d = b.load()
+            d["bitrate"] = self.config.bitrate
+            buses[name] = d
+        return {"interface": self.config.interface, "dbc": str(self.config.dbc), "buses": buses,
+                "dropped": self.dropped, "corrupted": self.corrupted, "watchdog_trips": self.watchdog_trips,
+                "errors": errors, "received": nodes}
+
+
+def _exact(frame_id: int) -> dict:
+    return {"can_id": frame_id, "can_mask": 0x7FF if frame_id <= 0x7FF else 0x1FFFFFFF, "extended": frame_id > 0x7FF}
+
+
+def _offsets(ports) -> dict[str, int]:
+    out, k = {}, 0
+    for p in ports:
+        out[p.name] = k
+        k += p.size
+    return out
