@@ -142,6 +142,14 @@ def cmd_verify(args) -> int:
     return EXIT_OK if all(c.ok for c in checks) else EXIT_FAILED
 
 
+def cmd_export(args) -> int:
+    from .can.export import export
+
+    n = export(Path(args.log), args.format, Path(args.output))
+    print(f"wrote {n} frames to {args.output} ({args.format})")
+    return EXIT_OK
+
+
 def cmd_replay(args) -> int:
     from .replay import parse_params, replay
 
@@ -229,6 +237,15 @@ def make_parser() -> argparse.ArgumentParser:
     rr.add_argument("--param", action="append", metavar="NAME=VALUE", help="override an FMU parameter of the run")
     rr.add_argument("--json", action="store_true")
     rr.set_defaults(func=cmd_replay)
+
+    ex = sub.add_parser("export", help="write a log's CAN frames as ASC, BLF, candump or CSV",
+                        description="Write the frames of a run log's /can/frames topic with python-can's writers: asc and "
+                                    "blf (Vector CANoe/CANalyzer), candump (can-utils candump -l format), csv (SavvyCAN, "
+                                    "spreadsheets).  Timestamps: simulated seconds.  Exit 0 written, 2 bad input.")
+    ex.add_argument("log", metavar="LOG.mcap")
+    ex.add_argument("--format", required=True, choices=["asc", "blf", "candump", "csv"])
+    ex.add_argument("-o", "--output", required=True, metavar="FILE")
+    ex.set_defaults(func=cmd_export)
 
     rp = sub.add_parser("report", help="plot run logs (position, velocity, targets, impulses) to PNG files",
                         description="Write one PNG per log like seed 000's Figs. 7-8 (position with targets as circles "

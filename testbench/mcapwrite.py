@@ -114,6 +114,29 @@ class McapWriter:
         if len(buf) >= self._chunk_size:
             self._finish_chunk()
 
+    def add_messages(self, channel_id: int, messages: list[tuple[int, bytes]]) -> None:
+        """Append several messages of one channel, each (log_time ns = publish_time, data): the
+        bookkeeping of add_message done once per batch."""
+        idx = self._index.get(channel_id)
+        if idx is None:
+            idx = self._index[channel_id] = []
+        pack, head = _MESSAGE.pack, OP_MESSAGE
+        for log_time, data in messages:
+            buf = self._buf
+            offset = len(buf)
+            buf += pack(head, 22 + len(data), channel_id, 0, log_time, log_time)
+            buf += data
+            idx.append(log_time)
+            idx.append(offset)
+            if self._chunk_start is None or log_time < self._chunk_start:
+                self._chunk_start = log_time
+            if log_time > self._chunk_end:
+                self._chunk_end = log_time
+            if len(buf) >= self._chunk_size:
+                self._finish_chunk()
+                idx = self._index[channel_id] = []
+        self._channel_counts[channel_id] += len(messages)
+
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         rec = _record(OP_METADATA, _string(name) + _string_map(data))
         self._metadata_indexes.append(_record(OP_METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + _string(name)))

@@ -76,20 +76,22 @@ class CounterEvents:
     def start(self, master) -> None:
         self.master = master
         self.views = {port: self.component.view(port) for port in self.counters}
-        self.last = {port: v.copy() for port, v in self.views.items()}
+        self.last = {port: v.tolist() for port, v in self.views.items()}
+        # Counters change rarely: compare Python lists (one tolist a port), not numpy arrays.
+        self._watch = [(port, view, self.last[port]) for port, view in self.views.items()]
 
     def sample(self, t_ns: int) -> None:
-        for port, view in self.views.items():
-            last = self.last[port]
-            if (view != last).any():
-                for j in range(view.size):
-                    if view[j] != last[j]:
-                        detail = {"component": self.component.name, "joint": j + 1, "count": float(view[j])}
+        for port, view, last in self._watch:
+            now = view.tolist()
+            if now != last:
+                for j in range(len(now)):
+                    if now[j] != last[j]:
+                        detail = {"component": self.component.name, "joint": j + 1, "count": float(now[j])}
                         for name in self.extra:
                             detail[name] = float(self.component.view(name)[j])
                         # the plan was made at the start of the step that just ended
                         self.master.emit(self.counters[port], detail, t_ns - self.master.h_ns)
-                last[:] = view
+                last[:] = now
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         pass
@@ -233,7 +235,9 @@ def build_master(loaded: LoadedScenario):
     try:
         master.setup()
     except BadInput as e:
-        raise loaded.error(("can",), str(e)) from None
+        if ("can",) in loaded.lines:
+            raise loaded.error(("can",), str(e)) from None
+        raise BadInput(f"{loaded.path}: bus {spec.bus}: {e}") from None
     plant_c.track_inertia = "plant.m" in master.connections.values()
     if impulses:
         master.manipulators.append(Impulses("plant", impulses))

@@ -309,7 +309,7 @@ def test_zero_inertia_is_an_fmu_error_exit_1_with_a_complete_log(built_fmus, tmp
 
     log = tmp_path / "m0.mcap"
     # m wired to the applied torque, which is 0 at the first step: an inertia of 0
-    r = run_cli("run", str(TABLE1), "-o", str(log), "--set", "wiring={controller.m: plant.tau_applied}")
+    r = run_cli("run", str(TABLE1), "-o", str(log), "--set", "wiring={controller.m: plant.tau_applied}", "--set", "bus=none")
     assert r.returncode == 1, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and "moment of inertia m must be > 0" in r.stderr
     _, meta, msgs, _ = read_log(log)
@@ -318,7 +318,9 @@ def test_zero_inertia_is_an_fmu_error_exit_1_with_a_complete_log(built_fmus, tmp
 
 
 @pytest.mark.parametrize("case", ["past", "now", "nan"])
-def test_bad_targets_and_inputs_return_fmi_error_with_a_message(case, built_fmus):
+def test_stale_targets_are_a_warning_and_bad_inputs_an_fmi_error(case, built_fmus):
+    """A target whose time is not ahead (over a bus: its frames are late or lost) keeps the
+    current plan with a warning; a non-finite input is an error."""
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi3 import FMU3Slave
@@ -337,8 +339,20 @@ def test_bad_targets_and_inputs_return_fmi_error_with_a_message(case, built_fmus
     values = {"past": [0.0, 0.0, 0.25, 2.0, 0.0, 1.0], "now": [0.0, 0.0, 0.5, 2.0, 0.0, 1.0],
               "nan": [math.nan, 0.0, 1.0, 1.0, 0.0, 1.0]}[case]
     fmu.setFloat64(names, values)
-    with pytest.raises(FMICallException):
-        fmu.doStep(0.5, 0.002)
-    assert messages and ("not after the current time" in messages[-1] or "non-finite" in messages[-1])
+    if case == "nan":
+        with pytest.raises(FMICallException):
+            fmu.doStep(0.5, 0.002)
+        assert messages and "non-finite" in messages[-1]
+    else:
+        fmu.doStep(0.5, 0.002)  # status warning: no exception
+        assert "not after the current time" in messages[-1] and "kept the current plan" in messages[-1]
+        tau = fmu.getFloat64([vr["tau[1]"]])[0]
+        assert math.isfinite(tau) and tau > 0  # still driving towards the old target q = 1
+        n = len(messages)
+        fmu.doStep(0.502, 0.002)
+        assert len(messages) == n  # warned once per stale time
+        fmu.setFloat64(names, [0.0, 0.0, 1.5, 2.0, 0.0, 1.0])  # the complete new target
+        fmu.doStep(0.504, 0.002)
+        assert len(messages) == n
     fmu.terminate()
     fmu.freeInstance()

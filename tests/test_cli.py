@@ -118,18 +118,29 @@ plant: {v0: [1.0]}
 controller: {fmu: damper.fmu, params: {c: 2.0}}
 wiring: {controller.u: plant.v, plant.tau: controller.y}
 """
-    s = scenario_file(tmp_path, text)
+    s = scenario_file(tmp_path, text + "bus: none\n")
     r = run_cli("run", str(s), "-o", str(tmp_path / "d.mcap"), "--json")
     assert r.returncode == 0, r.stderr
     *_, msgs, _ = read_log(tmp_path / "d.mcap")
     v_end = msgs["/plant/joint_state"][-1][1]["v"][0]
-    assert v_end == pytest.approx((1 - 2.0 * 0.002 / (10 / 3)) ** 100, rel=1e-12)
+    exact = (1 - 2.0 * 0.002 / (10 / 3)) ** 100
+    assert v_end == pytest.approx(exact, rel=1e-12)
+    # Over the bus its output y has no signal of the bench DBC's naming: the scenario maps it.
+    s = scenario_file(tmp_path, text, "bus.yaml")
+    _assert_bad_input(run_cli("run", str(s)), "controller.y[0] is wired but no frame", "can.signals")
+    s = scenario_file(tmp_path, text + "can: {signals: {'controller.y[0]': COMMAND_1.tau_1}}\n", "mapped.yaml")
+    r = run_cli("run", str(s), "-o", str(tmp_path / "b.mcap"), "--json")
+    assert r.returncode == 0, r.stderr
+    *_, msgs, _ = read_log(tmp_path / "b.mcap")
+    assert {m["id"] for _, m in msgs["/can/frames"]} == {0x100, 0x110}  # COMMAND_1 and SENSOR_1
+    # quantized: v to 10 urad/s, tau to 1 mN m
+    assert msgs["/plant/joint_state"][-1][1]["v"][0] == pytest.approx(exact, abs=2e-4)
 
 
 def test_a_non_finite_run_exits_1_with_a_complete_readable_log(tmp_path, built_fmus):
     s = scenario_file(tmp_path, BASE)
     log = tmp_path / "nan.mcap"
-    r = run_cli("run", str(s), "-o", str(log), "--set", "controller.params.kp=1e308")
+    r = run_cli("run", str(s), "-o", str(log), "--set", "controller.params.kp=1e308", "--set", "bus=none")
     assert r.returncode == 1, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and "non-finite" in r.stderr
     summary, meta, msgs, _ = read_log(log)

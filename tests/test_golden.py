@@ -44,9 +44,9 @@ def _numbers(x, prefix=""):
         yield prefix, x
 
 
-def test_golden_logs_fit_in_two_megabytes():
+def test_golden_logs_fit_in_two_and_a_half_megabytes():
     sizes = [(GOLDEN / f"{name}.mcap").stat().st_size for name in CASES]
-    assert len(sizes) == len(CASES) and sum(sizes) <= 2_000_000
+    assert len(sizes) == len(CASES) and sum(sizes) <= 2_500_000
 
 
 def assert_matches(got: dict, want: dict) -> None:

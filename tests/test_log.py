@@ -67,7 +67,11 @@ def test_one_target_message_per_target(table1_log):
 def test_events_record_the_impulse(table1_log):
     *_, (summary, meta, msgs, schemas) = table1_log
     events = msgs["/events"]
-    assert [(t, m["kind"]) for t, m in events] == [(2_000_000_000, "impulse")]
+    # the impulse, and the CAN network's summary at the end: no frame lost, corrupt or late
+    assert [(t, m["kind"]) for t, m in events] == [(2_000_000_000, "impulse"), (8_500_000_000, "can_summary")]
+    can = events[1][1]["detail"]
+    assert can["errors"] == {} and can["dropped"] == 0 and can["watchdog_trips"] == 0
+    assert can["buses"]["can0"]["deferred"] == 0 and 0 < can["buses"]["can0"]["max_load"] < 1
     assert events[0][1]["detail"] == {"joint": 1, "torque": 500.0, "duration": 0.002}
     # the torque shows in the joint state of the step it acted in, and only there
     states = dict(msgs["/plant/joint_state"])
@@ -77,7 +81,7 @@ def test_events_record_the_impulse(table1_log):
 
 def test_schemas_are_valid_jsonschema_and_every_message_conforms(table1_log):
     *_, (summary, meta, msgs, schemas) = table1_log
-    assert set(schemas) == {"/plant/joint_state", "/targets", "/events", "/controller/io"}
+    assert set(schemas) == {"/plant/joint_state", "/targets", "/events", "/controller/io", "/can/frames"}
     for topic, (name, encoding, schema, message_encoding) in schemas.items():
         assert encoding == "jsonschema" and message_encoding == "json"
         jsonschema.Draft202012Validator.check_schema(schema)
@@ -99,8 +103,11 @@ def test_metadata_holds_scenario_versions_fmu_hash_and_complete_flag(table1_log)
     (fmu,) = [c for c in json.loads(tb["components"]) if c["kind"] == "FMUComponent"]
     assert fmu["sha256"] == hashlib.sha256(open(fmu["path"], "rb").read()).hexdigest()
     assert fmu["fmiVersion"] == "3.0"
-    assert json.loads(tb["message_counts"]) == {"/plant/joint_state": 4251, "/targets": 11, "/events": 1,
-                                                "/controller/io": 4250}
+    counts = json.loads(tb["message_counts"])
+    frames = counts.pop("/can/frames")
+    assert counts == {"/plant/joint_state": 4251, "/targets": 11, "/events": 2, "/controller/io": 4250}
+    # SENSOR_1 and COMMAND_1 every step and after initialization, the rest on change
+    assert 2 * 4251 < frames == len(msgs["/can/frames"]) < 2 * 4251 + 300
     assert "testbench.start" in meta and "complete" not in meta["testbench.start"]
 
 

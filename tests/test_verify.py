@@ -71,7 +71,7 @@ def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
 def test_a_failed_run_fails_verification(tmp_path, built_fmus):
     log = tmp_path / "nan.mcap"
     assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
-                   "--set", "controller.params={kp: 1e308, kd: 0.0}").returncode == 1
+                   "--set", "controller.params={kp: 1e308, kd: 0.0}", "--set", "bus=none").returncode == 1
     r = verify(log)
     assert r.returncode == 1
     assert any(line.startswith("FAIL  run status") and "failed (non-finite" in line for line in r.stdout.splitlines())

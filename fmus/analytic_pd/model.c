@@ -95,8 +95,25 @@ static ModelStatus update_plans(ModelInstance *m, double t, double h) {
         is_new = !m->state.has_plan[j] || p->td != td || p->theta_d != qd || p->omega_d != vd;
         if (is_new) {
             if (!(td > t + 0.5 * h)) {
-                if (m->state.has_plan[j] || td < t - 0.5 * h) {
-                    model_error(m, "joint %d: new target at t=%.9g s is not after the current time %.9g s", j + 1, td, t);
+                if (m->state.has_plan[j]) {
+                    /* Over a bus a target's parts arrive in separate frames, and a frame can be
+                     * late or lost: a target state whose time is not ahead is not yet a complete
+                     * new target.  Keep the current plan (or hold) until it is; warn once. */
+                    if (m->state.stale_td[j] != td) {
+                        m->state.stale_td[j] = td;
+                        model_log(m, MODEL_WARNING, "logStatusWarning",
+                                  "joint %d: target at t=%.9g s is not after the current time %.9g s: "
+                                  "kept the current plan until a complete new target arrives", j + 1, td, t);
+                    }
+                    if (!m->state.holding[j] && t >= p->td - 0.5 * h) {
+                        m->state.holding[j] = 1;
+                        p->lambda = m->r[VR_lambda_rest];
+                        p->kappa = 0.0;
+                    }
+                    continue;
+                }
+                if (td < t - 0.5 * h) {
+                    model_error(m, "joint %d: the first target at t=%.9g s is before the current time %.9g s", j + 1, td, t);
                     return MODEL_ERROR;
                 }
             }

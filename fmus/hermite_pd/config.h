@@ -7,5 +7,6 @@ typedef struct {
     double t0, t1;               /* s: knot times */
     double q0[HP_MAX_JOINTS], v0[HP_MAX_JOINTS];
     double q1[HP_MAX_JOINTS], v1[HP_MAX_JOINTS];
+    double stale_td;             /* s: the stale target time last warned about */
 } ModelState;
 #endif

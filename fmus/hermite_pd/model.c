@@ -68,6 +68,10 @@ ModelStatus model_do_step(ModelInstance *m, double t, double h) {
             return MODEL_ERROR;
         }
     if (!s->started) {
+        if (!(td > t + 0.5 * h)) {
+            model_error(m, "the first target at t=%.9g s is not after the current time %.9g s", td, t);
+            return MODEL_ERROR;
+        }
         s->started = 1;
         s->t0 = t;
         for (j = 0; j < NJ; j++) { s->q0[j] = m->r[VR_q + j]; s->v0[j] = m->r[VR_v + j]; }
@@ -76,6 +80,19 @@ ModelStatus model_do_step(ModelInstance *m, double t, double h) {
         changed = td != s->t1;
         for (j = 0; j < NJ; j++)
             changed |= m->r[VR_q_target + j] != s->q1[j] || m->r[VR_v_target + j] != s->v1[j];
+        if (changed && !(td > t + 0.5 * h)) {
+            /* Over a bus a target's parts arrive in separate frames, and a frame can be late or
+             * lost: a target whose time is not ahead is not complete yet.  Keep the current
+             * segment (its end holds once passed) until it is; warn once per stale time. */
+            if (s->stale_td != td) {
+                s->stale_td = td;
+                model_log(m, MODEL_WARNING, "logStatusWarning",
+                          "target at t=%.9g s is not after the current time %.9g s: kept the current "
+                          "segment until a complete new target arrives", td, t);
+            }
+            changed = 0;
+            return model_calculate(m);
+        }
         if (changed) {
             s->t0 = s->t1;
             memcpy(s->q0, s->q1, sizeof s->q0);
@@ -83,10 +100,6 @@ ModelStatus model_do_step(ModelInstance *m, double t, double h) {
         }
     }
     if (changed) {
-        if (!(td > t + 0.5 * h)) {
-            model_error(m, "new target at t=%.9g s is not after the current time %.9g s", td, t);
-            return MODEL_ERROR;
-        }
         s->t1 = td;
         for (j = 0; j < NJ; j++) { s->q1[j] = m->r[VR_q_target + j]; s->v1[j] = m->r[VR_v_target + j]; }
     }

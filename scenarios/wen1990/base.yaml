@@ -12,6 +12,10 @@
 name: wen1990
 dt: 0.00005        # s
 duration: 10.0     # s
+# Direct wiring: one 8-byte frame takes 135 bit times, 135 us on a 1 Mbit/s CAN bus, so a bus
+# cannot carry even one frame per joint each 50 us step (docs/CAN.md).  The seed's experiments are
+# of the continuous-time law; a CAN-rate rehearsal of them runs at dt = 2 ms with a slower Kv.
+bus: none
 
 plant:
   model: puma560_planar3

@@ -96,8 +96,9 @@ class FrameCodec:
         if lo_phys is not None and hi_phys is not None and lo_phys < hi_phys:
             a = (lo_phys - offset) / scale
             b = (hi_phys - offset) / scale
-            lo_raw = max(lo_raw, math.ceil(min(a, b) - 1e-9))
-            hi_raw = min(hi_raw, math.floor(max(a, b) + 1e-9))
+            # (the DBC's decimal limits divided by the scale land a rounding error off the integer)
+            lo_raw = max(lo_raw, math.ceil(min(a, b) - 1e-6))
+            hi_raw = min(hi_raw, math.floor(max(a, b) + 1e-6))
         else:
             lo_phys = hi_phys = None
         return SignalLayout(s.name, shift, s.length, bool(s.is_signed), scale, offset, lo_raw, hi_raw,
@@ -184,8 +185,25 @@ class FrameCodec:
         lines.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''}), cnt, ok, {' and '.join(checks) or 'True'}")
         return self._compile("\n".join(lines), "decode")
 
-    def _compile(self, source: str, name: str):
-        namespace = {"T": CRC8_TABLE}
+    def compile_receiver(self, names: list[str], dst: list[int], inputs, state: list):
+        """``accept(d) -> code``: decode, check, and on success write the named signals' values
+        into ``inputs[dst[i]]``.  Codes: 0 ok, 1 bad checksum, 2 repeated counter, 3 a value out
+        of the DBC range (nothing written for 1-3).  ``state`` = [last counter (-1 before the
+        first frame), frames lost by the counter's count], updated in place."""
+        decode = self.compile_decoder(names)
+        lines = ["def accept(d):", "    values, cnt, ok, in_range = decode(d)", "    if not ok:", "        return 1"]
+        if self.counter is not None:
+            lines += ["    last = state[0]", "    state[0] = cnt", "    if last >= 0:",
+                      f"        gap = (cnt - last) & {self.counter.mask}", "        if gap != 1:",
+                      "            if gap == 0:", "                return 2", "            state[1] += gap - 1"]
+        lines += ["    if not in_range:", "        return 3"]
+        for k, i in enumerate(dst):
+            lines.append(f"    inputs[{i}] = values[{k}]")
+        lines.append("    return 0")
+        return self._compile("\n".join(lines), "accept", decode=decode, inputs=inputs, state=state)
+
+    def _compile(self, source: str, name: str, **env):
+        namespace = {"T": CRC8_TABLE, **env}
         exec(compile(source, f"<{self.name} {name}>", "exec"), namespace)
         fn = namespace[name]
         fn.source = source

@@ -67,6 +67,23 @@ class LockstepBus(BusABC):
             return self._queue.popleft(), self._hardware_filtered
         return None, True
 
+    def drain(self) -> list:
+        """Every message waiting (and accepted), oldest first, in one call: what a simulation
+        node reads once a step; ``recv`` stays available and equivalent."""
+        q = self._queue
+        if not q:
+            return ()
+        if self._hardware_filtered:
+            out = list(q)
+            q.clear()
+            return out
+        out = []
+        while q:
+            msg = q.popleft()
+            if self._matches_filters(msg):
+                out.append(msg)
+        return out
+
     def pending(self) -> int:
         """Messages waiting in this node's receive queue."""
         return len(self._queue)

@@ -129,6 +129,10 @@ class _Tx:
         self.counter = 0
         self.counter_mask = codec.counter.mask if codec.counter is not None else 0
         self.handle: can.BusABC | None = None  # the sending node's handle on that bus
+        self.frame_id, self.extended, self.dlc = codec.frame_id, codec.is_extended_id, codec.dlc
+        self.bus_name = bus.name
+        self.send = None  # the handle's send, bound at open
+        self.bits = frame_bits(codec.dlc, codec.is_extended_id)
 
 
 class _Rx:
@@ -137,14 +141,17 @@ class _Rx:
     def __init__(self, codec: FrameCodec, names: list[str], dst: list[int], period: int, bus: _Bus) -> None:
         self.codec = codec
         self.bus = bus
+        self.names = names
         self.decode = codec.compile_decoder(names)
+        self.state = [-1, 0]  # last counter, frames lost
+        self.accept = None  # compiled by CanNode.compile against the component's input buffer
         self.dst = dst
         self.dlc = codec.dlc
         self.period = period
         self.last_counter = -1
         self.last_valid = -1  # step index of the last good frame
+        self.counter_mask = codec.counter.mask if codec.counter is not None else 0
         self.received = 0
-        self.lost = 0
 
 
 class CanNode:
@@ -160,76 +167,78 @@ class CanNode:
         self.buses = buses
         self.handles: dict[str, can.BusABC] = {}  # bus name -> this node's handle on it
         self.rx_handles: list[can.BusABC] = []
-        self._cyclic_tx = [f for f in tx if not f.on_change]
+        self._drains: list = []  # set by CanNetwork.open: one callable per receiving handle
+        # what is due when: every step, every n steps, or on change (with a heartbeat)
+        self._every = [f for f in tx if f.period == 1 and not f.on_change]
+        self._periodic = [f for f in tx if f.period > 1 and not f.on_change]
+        self._on_change = [f for f in tx if f.on_change]
         self._last_vals: list | None = None
         self.delayed: list = []  # (release emission index, bus, msg) under link latency
         self.silenced = False
         self.watchdog = False
         self.tripped = False
         self._limit = 0
+        self._deadline = 0  # watchdog: the first step index at which some command may be overdue
+
+    def compile(self) -> None:
+        """Bind each receiver to the component's input buffer (known once the master bound it)."""
+        for r in self.rx_list:
+            r.accept = r.codec.compile_receiver(r.names, r.dst, self.component.input_buffer, r.state)
 
     # -- receiving ---------------------------------------------------------------------------
     def receive(self, t_ns: int) -> None:
         net = self.network
         k = (t_ns - net.t0_ns) // net.h_ns
-        inputs = self.component.input_buffer
         rx = self.rx
-        for handle in self.rx_handles:
-            recv = handle.recv
-            msg = recv(0)
-            while msg is not None:
+        for drain in self._drains:
+            for msg in drain():
                 r = rx.get(msg.arbitration_id)
                 if r is None:
                     net.foreign(msg, self)
-                else:
-                    data = msg.data
-                    if len(data) != r.dlc:
-                        net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
-                    else:
-                        values, cnt, ok, in_range = r.decode(data)
-                        if not ok:
-                            net.error(self, r.codec.name, "checksum", {"data": data.hex()})
-                        else:
-                            fresh = True
-                            if cnt >= 0:
-                                last = r.last_counter
-                                if last >= 0:
-                                    gap = (cnt - last) & r.codec.counter.mask
-                                    if gap == 0:
-                                        fresh = False
-                                        net.error(self, r.codec.name, "repeated", {"counter": cnt})
-                                    elif gap > 1:
-                                        r.lost += gap - 1
-                                        net.error(self, r.codec.name, "counter", {"lost": gap - 1, "counter": cnt})
-                                r.last_counter = cnt
-                            if fresh:
-                                if not in_range:
-                                    net.error(self, r.codec.name, "range", {"values": list(values)})
-                                else:
-                                    for i, x in zip(r.dst, values):
-                                        inputs[i] = x
-                                    r.last_valid = k
-                                    r.received += 1
-                msg = recv(0)
-        if self.watchdog:
+                    continue
+                data = msg.data
+                if len(data) != r.dlc:
+                    net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
+                    continue
+                lost = r.state[1]
+                code = r.accept(data)
+                if r.state[1] != lost:
+                    net.error(self, r.codec.name, "counter", {"lost": r.state[1] - lost, "counter": r.state[0]})
+                if code:
+                    self._rejected(r, code, data)
+                    continue
+                r.last_valid = k
+                r.received += 1
+        if self.watchdog and (k > self._deadline or self.tripped):
             self._check_watchdog(k)
 
+    def _rejected(self, r: _Rx, code: int, data) -> None:
+        net = self.network
+        if code == 1:
+            net.error(self, r.codec.name, "checksum", {"data": data.hex()})
+        elif code == 2:
+            net.error(self, r.codec.name, "repeated", {"counter": r.state[0]})
+        else:
+            net.error(self, r.codec.name, "range", {"values": list(r.decode(data)[0])})
+
     def _check_watchdog(self, k: int) -> None:
-        silent = [r for r in self.rx_list if k - r.last_valid > self._limit * r.period]
+        limit = self._limit
+        silent = [r for r in self.rx_list if k - r.last_valid > limit * r.period]
+        self._deadline = min(r.last_valid + limit * r.period for r in self.rx_list)
+        net = self.network
         if silent and not self.tripped:
             self.tripped = True
-            net = self.network
-            detail = {"node": self.name, "frames": [r.codec.name for r in silent], "periods": self._limit,
+            detail = {"node": self.name, "frames": [r.codec.name for r in silent], "periods": limit,
                       "action": net.config.watchdog_action,
                       "silent_s": min((k - r.last_valid) for r in silent) * net.h_ns * 1e-9}
             net.watchdog_trips += 1
             net.master.emit("watchdog", detail)
             if net.config.watchdog_action == "stop":
                 net.master.request_stop(f"watchdog: {self.name} had no valid command for "
-                                        f"{self._limit} periods ({', '.join(detail['frames'])}); safe torque off")
+                                        f"{limit} periods ({', '.join(detail['frames'])}); safe torque off")
         elif self.tripped and not silent:
             self.tripped = False
-            self.network.master.emit("watchdog_cleared", {"node": self.name})
+            net.master.emit("watchdog_cleared", {"node": self.name})
         if self.tripped:  # safe torque off: every input fed by the bus held at zero
             inputs = self.component.input_buffer
             for r in self.rx_list:
@@ -247,50 +256,71 @@ class CanNode:
         self._send_due(0, self.network.t0_ns)
 
     def _send_due(self, e: int, stamp_ns: int) -> None:
-        net = self.network
         if self.delayed:
             self._release(e)
         if self.silenced:
             return
         vals = self.component.output_buffer.tolist()
-        if vals == self._last_vals and not any(e % f.period == 0 for f in self._cyclic_tx) \
-                and not any(e % f.period == 0 for f in self.tx if f.on_change):
-            return
-        self._last_vals = vals
+        due = self._every
+        if self._periodic or self._on_change:
+            due = due + self._due_extra(e, vals)
+        net = self.network
         stamp = stamp_ns * 1e-9
-        for f in self.tx:
-            due = e % f.period == 0
-            if not due:
-                if not f.on_change:
-                    continue
-                cur = [vals[i] for i in f.src]
-                if cur == f.last:
-                    continue
-                f.last = cur
-            elif f.on_change:
-                f.last = [vals[i] for i in f.src]
+        message = can.Message
+        frames = net.frames
+        link = net.link_active
+        name = self.name
+        for f in due:
             try:
                 data, flags = f.encode(vals, f.counter)
             except (ValueError, OverflowError):
                 net.error(self, f.codec.name, "nonfinite", {})
                 continue
-            if flags & SATURATED:
+            if flags:
                 net.error(self, f.codec.name, "saturated", {"values": [vals[i] for i in f.src]})
             f.counter = (f.counter + 1) & f.counter_mask
-            msg = can.Message(timestamp=stamp, arbitration_id=f.codec.frame_id, is_extended_id=f.codec.is_extended_id,
-                              data=data, dlc=f.codec.dlc, channel=f.bus.name, is_rx=False)
-            if net.link_active:
+            msg = message(timestamp=stamp, arbitration_id=f.frame_id, is_extended_id=f.extended,
+                          data=data, dlc=f.dlc, channel=f.bus_name, is_rx=False)
+            if link:
                 msg = net.link(msg, self, f.bus, e)
                 if msg is None:
                     continue
-            net.put(f.bus, msg, f.handle, self.name)
+            bus = f.bus
+            if bus.bits_left >= f.bits:  # the common case of put(), inline
+                bus.bits_left -= f.bits
+                f.send(msg)
+                bus.frames += 1
+                frames.append((msg, f.bus_name, name))
+            else:
+                net.put(bus, msg, f.handle, name, f.bits)
+
+    def _due_extra(self, e: int, vals: list) -> list:
+        """The periodic frames due at emission e, and the on-change frames whose values changed
+        (or whose heartbeat is due)."""
+        due = [f for f in self._periodic if e % f.period == 0]
+        if self._on_change:
+            changed = vals != self._last_vals
+            self._last_vals = vals
+            for f in self._on_change:
+                if e % f.period == 0:
+                    f.last = [vals[i] for i in f.src]
+                elif changed:
+                    cur = [vals[i] for i in f.src]
+                    if cur == f.last:
+                        continue
+                    f.last = cur
+                else:
+                    continue
+                due.append(f)
+        return due
 
     def _release(self, e: int) -> None:
         keep = []
+        net = self.network
         for due, bus, msg in self.delayed:
             if due <= e:
-                msg.timestamp = (self.network.t0_ns + due * self.network.h_ns) * 1e-9
-                self.network.put(bus, msg, self.handles[bus.name], self.name)
+                msg.timestamp = (net.t0_ns + due * net.h_ns) * 1e-9
+                net.put(bus, msg, self.handles[bus.name], self.name, frame_bits(msg.dlc, msg.is_extended_id))
             else:
                 keep.append((due, bus, msg))
         self.delayed = keep
@@ -454,7 +484,8 @@ class CanNetwork:
                 node.watchdog = True
                 node._limit = cfg.watchdog_periods
             self.nodes[c.name] = node
-            hooks.append((node.receive if rx else None, node))
+            # (a node that only sends still drains its handle on interfaces that queue everything)
+            hooks.append((node.receive if rx or cfg.interface != "lockstep" else None, node))
         return hooks
 
     def open(self) -> None:
@@ -462,24 +493,33 @@ class CanNetwork:
         the frames it receives, and one per bus a babbling fault floods."""
         cfg = self.config
         try:
+            hardware = cfg.interface == "lockstep"
             for node in self.nodes.values():
                 for b in node.buses:
                     wanted = sorted(r.codec.frame_id for r in node.rx_list if r.bus is b)
-                    handle = self._open(b.channel, [_exact(i) for i in wanted] if wanted else [_exact(0x7FF)])
+                    # Only the lockstep bus filters in "hardware".  python-can's software filters
+                    # make recv(0) give up at the first frame they reject, so other interfaces get
+                    # no filters and the node skips what it does not receive.
+                    filters = ([_exact(i) for i in wanted] if wanted else [_exact(0x7FF)]) if hardware else None
+                    handle = self._open(b.channel, filters)
                     node.handles[b.name] = handle
                     if wanted:
                         node.rx_handles.append(handle)
                 for f in node.tx:
                     f.handle = node.handles[f.bus.name]
+                    f.send = f.handle.send
+                node.compile()
             for f in cfg.faults:
                 if f.kind == "babble":
                     b = self.buses[f.bus or next(iter(self.buses))]
                     if b.babbler is None:
-                        b.babbler = self._open(b.channel, [_exact(f.frame_id)])
+                        b.babbler = self._open(b.channel, [_exact(f.frame_id)] if hardware else None)
             if cfg.interface != "lockstep":
                 # software-filtered interfaces queue every frame for every handle: drain them all
                 for node in self.nodes.values():
                     node.rx_handles = list(node.handles.values())
+            for node in self.nodes.values():
+                node._drains = [_drainer(h) for h in node.rx_handles]
         except (can.CanError, ValueError, OSError, ImportError) as e:
             self.close()
             raise BadInput(f"bus interface {cfg.interface!r}: cannot open: {e}") from None
@@ -520,9 +560,9 @@ class CanNetwork:
             return None
         return msg
 
-    def put(self, bus: _Bus, msg, handle, sender: str) -> None:
-        """A frame onto a bus, within this step's bit budget; else it waits for the next step."""
-        cost = frame_bits(msg.dlc, msg.is_extended_id)
+    def put(self, bus: _Bus, msg, handle, sender: str, cost: int) -> None:
+        """A frame onto a bus (cost: its bits), within this step's bit budget; else it waits for
+        the next step."""
         if bus.bits_left < cost:
             if len(bus.deferred) >= self.config.tx_queue:
                 bus.overflow += 1
@@ -570,7 +610,7 @@ class CanNetwork:
                 b.deferred = []
                 for msg, handle, sender in waiting:
                     msg.timestamp = t_ns * 1e-9  # on the wire only now
-                    self.put(b, msg, handle, sender)
+                    self.put(b, msg, handle, sender, frame_bits(msg.dlc, msg.is_extended_id))
                 if b.deferred:
                     self._overload_steps += 1
                     self.error_key(("bus", b.name, "overload"), "bus_overload",
@@ -608,7 +648,7 @@ class CanNetwork:
             errors[label] = n
         nodes = {}
         for name, node in self.nodes.items():
-            nodes[name] = {r.codec.name: {"received": r.received, "lost": r.lost} for r in node.rx_list}
+            nodes[name] = {r.codec.name: {"received": r.received, "lost": r.state[1]} for r in node.rx_list}
         buses = {}
         for name, b in self.buses.items():
             d = b.load()
@@ -617,6 +657,23 @@ class CanNetwork:
         return {"interface": self.config.interface, "dbc": str(self.config.dbc), "buses": buses,
                 "dropped": self.dropped, "corrupted": self.corrupted, "watchdog_trips": self.watchdog_trips,
                 "errors": errors, "received": nodes}
+
+
+def _drainer(handle):
+    """What a node calls each step to take every frame waiting on a handle: the lockstep bus
+    hands its queue over in one call; any other python-can bus is read until recv(0) is None."""
+    if hasattr(handle, "drain"):
+        return handle.drain
+
+    def drain():
+        out = []
+        msg = handle.recv(0)
+        while msg is not None:
+            out.append(msg)
+            msg = handle.recv(0)
+        return out
+
+    return drain
 
 
 def _exact(frame_id: int) -> dict:

@@ -16,7 +16,7 @@ from testbench import scenario  # noqa: E402
 from testbench.run import run  # noqa: E402
 
 GOLDEN = Path(__file__).resolve().parent
-# name -> (scenario, overrides): small, canonical runs (2 MB in all at most)
+# name -> (scenario, overrides): small, canonical runs (2.5 MB in all at most; with the bus, /can/frames is most of it)
 CASES = {
     "table1_analytic_pd": ("scenarios/allen2011/table1.yaml", []),
     "impulses_analytic_pd": ("scenarios/allen2011/impulses.yaml", []),

@@ -1,0 +1,354 @@
+"""The CAN network: bench DBC, codecs against cantools, E2E, the lockstep bus, link faults,
+the watchdog, bad input, and the export of frames (testbench/can)."""
+from __future__ import annotations
+
+import json
+import random
+import subprocess
+import sys
+
+import can
+import cantools
+import pytest
+
+from testbench import scenario
+from testbench.can import dbcgen
+from testbench.can.codec import FrameCodec
+from testbench.can.e2e import crc8
+from testbench.run import build_master, run
+
+from conftest import ROOT, TABLE1
+from test_log import read_log
+
+IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
+
+
+@pytest.fixture(scope="module")
+def short(tmp_path_factory):
+    """table1's first three targets, 3 s: for the runs that need a bus but not the whole table."""
+    path = tmp_path_factory.mktemp("short") / "short.yaml"
+    path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
+                    "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n")
+    return path
+
+
+def run_cli(*args):
+    return subprocess.run([sys.executable, "-m", "testbench", *map(str, args)], capture_output=True, text=True, cwd=ROOT)
+
+
+def events(result, kind):
+    return [e for e in result.events if e["kind"] == kind]
+
+
+def summary(result):
+    (s,) = events(result, "can_summary")
+    return s["detail"]
+
+
+@pytest.fixture(scope="module")
+def bench_db():
+    return cantools.database.load_file(str(dbcgen.BENCH_DBC))
+
+
+# -- DBC and codec ----------------------------------------------------------------------------
+def test_the_bench_dbc_is_what_the_generator_writes_and_cantools_reads_it(bench_db):
+    assert dbcgen.BENCH_DBC.read_text() == dbcgen.dbc_text()
+    names = {m.name for m in bench_db.messages}
+    assert {"COMMAND_1", "SENSOR_6", "INERTIA_3", "FEEDFORWARD_2", "TARGET_4", "TARGET_TIME"} <= names
+    for m in bench_db.messages:
+        codec = FrameCodec(m)
+        assert codec.protected and codec.dlc == 8 and codec.checksum_byte == 7
+        assert m.senders and m.cycle_time in (2, 100)
+    sensor = bench_db.get_message_by_name("SENSOR_1")
+    assert sensor.get_signal_by_name("q_1").scale == 1e-6 and sensor.get_signal_by_name("v_1").scale == 1e-5
+    assert bench_db.get_message_by_name("COMMAND_1").frame_id < sensor.frame_id  # commands win arbitration
+
+
+def test_crc8_sae_j1850_check_value():
+    assert crc8(b"123456789") == 0x4B
+
+
+MOTOROLA_DBC = """VERSION ""
+NS_ :
+BS_:
+BU_: A B
+BO_ 1280 MIXED: 8 A
+ SG_ temp : 7|12@0- (0.5,-40) [-1064|983.5] "degC" B
+ SG_ speed : 16|16@1+ (0.01,0) [0|655.35] "rad/s" B
+ SG_ flag : 39|3@0+ (1,0) [0|7] "" B
+ SG_ counter : 52|4@1+ (1,0) [0|15] "" B
+ SG_ checksum : 56|8@1+ (1,0) [0|255] "" B
+"""
+
+
+@pytest.mark.parametrize("frame", ["SENSOR_1", "COMMAND_2", "INERTIA_1", "TARGET_3", "TARGET_TIME", "MIXED"])
+def test_compiled_codecs_agree_with_cantools_bit_for_bit(bench_db, frame):
+    db = cantools.database.load_string(MOTOROLA_DBC) if frame == "MIXED" else bench_db
+    m = db.get_message_by_name(frame)
+    codec = FrameCodec(m)
+    names = [s.name for s in codec.signals]
+    enc = codec.compile_encoder({n: i for i, n in enumerate(names)})
+    dec = codec.compile_decoder(names)
+    rng = random.Random(frame)
+    for trial in range(300):
+        phys = []
+        for s in codec.signals:
+            raw = rng.randint(s.raw_min, s.raw_max)
+            phys.append(raw * s.scale + s.offset + rng.uniform(-0.4, 0.4) * s.scale)
+        counter = trial % 16
+        data, flags = enc(phys, counter)
+        assert flags == 0
+        values = dict(cantools_decode := db.decode_message(m.frame_id, bytes(data), decode_choices=False))
+        ours, cnt, ok, in_range = dec(data)
+        assert ok and in_range and cnt == counter == cantools_decode["counter"]
+        for n, x in zip(names, ours):
+            assert x == pytest.approx(values[n], abs=1e-9)
+        # and cantools, given the same values and our counter and checksum, writes the same bytes
+        expected = db.encode_message(m.frame_id, {**{n: values[n] for n in names}, "counter": counter,
+                                                  "checksum": data[7]}, strict=False)
+        assert expected == bytes(data)
+
+
+def test_encoding_saturates_at_the_range_and_rejects_nan(bench_db):
+    codec = FrameCodec(bench_db.get_message_by_name("SENSOR_1"))
+    enc = codec.compile_encoder({"q_1": 0, "v_1": 1})
+    data, flags = enc([100.0, 0.0], 0)  # 100 rad: beyond the 24-bit, 1 urad range
+    assert flags == 1 and codec.compile_decoder(["q_1"])(data)[0][0] == pytest.approx(8.388607)
+    with pytest.raises(ValueError):
+        enc([float("nan"), 0.0], 0)
+
+
+# -- the lockstep bus -------------------------------------------------------------------------
+def test_lockstep_is_a_python_can_interface_with_exact_id_filters():
+    a = can.Bus(interface="lockstep", channel="t-lockstep")
+    b = can.Bus(interface="lockstep", channel="t-lockstep", can_filters=[{"can_id": 0x110, "can_mask": 0x7FF}])
+    c = can.Bus(interface="lockstep", channel="t-lockstep", receive_own_messages=True)
+    try:
+        for ident in (0x100, 0x110):
+            a.send(can.Message(arbitration_id=ident, data=b"\x01\x02", is_extended_id=False, timestamp=0.5))
+        assert a.recv(0) is None  # not its own
+        got = b.recv(0)
+        assert got.arbitration_id == 0x110 and got.timestamp == 0.5 and b.recv(0) is None  # filtered in "hardware"
+        assert [m.arbitration_id for m in c.drain()] == [0x100, 0x110]
+        c.send(can.Message(arbitration_id=0x7, data=b""))
+        assert c.recv(0).arbitration_id == 0x7 and a.recv(0).arbitration_id == 0x7
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()
+
+
+# -- runs over the bus ------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def table1_runs(built_fmus):
+    direct = run(scenario.load(TABLE1, ["bus=none"]), None)
+    bus = run(scenario.load(TABLE1), None)
+    return direct, bus
+
+
+def test_table1_over_the_bus_costs_less_than_1e4_rad_of_quantization(table1_runs):
+    direct, bus = table1_runs
+    assert direct.status.ok and bus.status.ok
+    assert abs(bus.errors.mean_q - direct.errors.mean_q) < 1e-4
+    assert bus.errors.mean_q < 0.0015  # still the issue's aim for table1
+    s = summary(bus)
+    assert s["errors"] == {} and s["dropped"] == 0 and s["watchdog_trips"] == 0
+    assert s["received"]["plant"]["COMMAND_1"]["received"] == 4251  # after init and every step
+    assert 0.1 < s["buses"]["can0"]["mean_load"] < 0.2  # two 135-bit frames a 2 ms step at 1 Mbit/s
+
+
+def test_python_cans_virtual_bus_gives_the_same_run_as_lockstep(built_fmus, short, tmp_path):
+    a, b = tmp_path / "lockstep.mcap", tmp_path / "virtual.mcap"
+    run(scenario.load(short, ["impulses=[{t: 2.0, torque: 300.0}]"]), a)
+    run(scenario.load(short, ["impulses=[{t: 2.0, torque: 300.0}]", "bus=virtual"]), b)
+    sa, sb = read_log(a)[2], read_log(b)[2]
+    assert sa["/plant/joint_state"] == sb["/plant/joint_state"]
+    assert [m for _, m in sa["/can/frames"]] == [m for _, m in sb["/can/frames"]]
+
+
+def test_several_buses_carry_the_frames_the_scenario_puts_on_them(built_fmus, short, tmp_path):
+    log = tmp_path / "two.mcap"
+    r = run(scenario.load(short, ["can.buses={drive: ['COMMAND_*', 'SENSOR_*'], aux: ['*']}"]), log)
+    assert r.status.ok
+    frames = [m for _, m in read_log(log)[2]["/can/frames"]]
+    assert {f["bus"] for f in frames if f["id"] in (0x100, 0x110)} == {"drive"}
+    assert {f["bus"] for f in frames if f["id"] >= 0x130} == {"aux"}
+    single = run(scenario.load(short), None)
+    assert r.errors.mean_q == single.errors.mean_q
+
+
+def test_one_step_of_latency_and_five_percent_drop_are_measured(built_fmus, table1_runs):
+    _, bus = table1_runs
+    late = run(scenario.load(TABLE1, ["can.latency_steps=1"]), None)
+    lossy = run(scenario.load(TABLE1, ["can.drop=0.05", "can.seed=7"]), None)
+    assert late.status.ok and lossy.status.ok
+    # a step late each way: worse than no latency, still a controlled arm
+    assert bus.errors.mean_q < late.errors.mean_q < 0.05
+    s = summary(lossy)
+    assert 0.04 * 8700 < s["dropped"] < 0.06 * 8700
+    lost = sum(f["lost"] for node in s["received"].values() for f in node.values())
+    assert s["dropped"] - 5 <= lost <= s["dropped"]  # the receivers' counters see (nearly) every loss
+    assert lossy.errors.mean_q < 0.05
+    assert events(lossy, "can_error") and all(e["detail"]["error"] == "counter" for e in events(lossy, "can_error"))
+
+
+def test_corrupted_frames_fail_the_checksum_and_are_held_over(built_fmus, short):
+    r = run(scenario.load(short, ["can.corrupt=0.02", "can.seed=3"]), None)
+    s = summary(r)
+    assert s["corrupted"] > 50
+    checksum = sum(n for k, n in s["errors"].items() if k.endswith("/checksum"))
+    assert checksum == s["corrupted"]  # one flipped bit: CRC-8 catches every one
+    assert r.status.ok
+
+
+def test_the_watchdog_fires_within_n_plus_1_periods_of_controller_silence(built_fmus):
+    r = run(scenario.load(TABLE1, ["can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]",
+                                   "can.watchdog.periods=5"]), None)
+    (trip,) = events(r, "watchdog")
+    period = 0.002  # COMMAND_1's cycle time
+    assert 2.0 < trip["t"] <= 2.0 + 6 * period + 1e-9
+    assert trip["detail"]["frames"] == ["COMMAND_1"] and trip["detail"]["action"] == "continue"
+    (cleared,) = events(r, "watchdog_cleared")
+    assert 2.5 <= cleared["t"] <= 2.5 + 2 * period
+    assert r.status.ok and summary(r)["watchdog_trips"] == 1
+
+
+def test_safe_torque_off_zeroes_the_torque_and_can_stop_the_run(built_fmus, tmp_path):
+    log = tmp_path / "sto.mcap"
+    r = run_cli("run", TABLE1, "-o", log, "--set", "can.faults=[{kind: silence, node: controller, t: 2.0}]",
+                "--set", "can.watchdog={periods: 3, action: stop}")
+    assert r.returncode == 1 and "watchdog" in r.stderr and "Traceback" not in r.stderr
+    _, meta, msgs, _ = read_log(log)
+    assert meta["testbench"]["complete"] == "true" and "safe torque off" in meta["testbench"]["reason"]
+    (trip,) = [(t, m) for t, m in msgs["/events"] if m["kind"] == "watchdog"]
+    assert msgs["/plant/joint_state"][-1][1]["tau"] == [0.0]
+    assert msgs["/plant/joint_state"][-1][0] <= trip[0] + 2_000_000
+
+
+def test_a_babbling_node_overloads_the_bus_starves_the_commands_and_trips_the_watchdog(built_fmus):
+    r = run(scenario.load(TABLE1, ["can.faults=[{kind: babble, id: 0, t: 3.0, until: 3.1}]"]), None)
+    s = summary(r)
+    assert s["buses"]["can0"]["max_load"] == pytest.approx(1.0, abs=0.07)
+    assert s["buses"]["can0"]["overflow"] > 0 and events(r, "bus_overload")
+    (trip,) = events(r, "watchdog")
+    assert 3.0 < trip["t"] < 3.1 and events(r, "watchdog_cleared")[0]["t"] > 3.1
+    assert r.status.ok  # the run goes on: the scenario said continue
+
+
+def test_bus_errors_are_counted_and_logged_never_a_crash(built_fmus, short):
+    loaded = scenario.load(short)
+    master, _, _ = build_master(loaded)
+    seen = []
+
+    class Events:
+        def event(self, t, kind, detail):
+            seen.append((kind, detail))
+
+    master.observers.append(Events())
+    net = master.transport
+    net.open()
+    try:
+        plant = net.nodes["plant"]
+        intruder = can.Bus(interface="lockstep", channel=net.buses["can0"].channel)
+        good = FrameCodec(net.db.get_message_by_name("COMMAND_1")).compile_encoder({"tau_1": 0})
+        data, _ = good([1.5], 0)
+        intruder.send(can.Message(arbitration_id=0x100, data=data, is_extended_id=False))
+        plant.receive(0)
+        assert plant.component.input_buffer[0] == pytest.approx(1.5)
+        bad_crc = bytearray(good([2.5], 1)[0])
+        bad_crc[0] ^= 0x10
+        wrong_dlc = good([3.5], 2)[0][:6]
+        huge = FrameCodec(net.db.get_message_by_name("COMMAND_1"))
+        for d in (bad_crc, wrong_dlc):
+            intruder.send(can.Message(arbitration_id=0x100, data=d, is_extended_id=False))
+        repeated = good([4.5], 0)[0]  # counter 0 again
+        intruder.send(can.Message(arbitration_id=0x100, data=repeated, is_extended_id=False))
+        plant.receive(2_000_000)
+        assert plant.component.input_buffer[0] == pytest.approx(1.5)  # the last good value held
+        kinds = [d["error"] for k, d in seen if k == "can_error"]
+        assert kinds == ["checksum", "dlc", "repeated"]
+        assert (huge.signals[0].raw_min, huge.signals[0].raw_max) == (-2**31, 2**31 - 1)
+        # a frame ID the DBC does not know, on the bus
+        intruder.send(can.Message(arbitration_id=0x7AB, data=b"\x00", is_extended_id=False))
+        net.frames.append((can.Message(arbitration_id=0x7AB, data=b"\x00"), "can0", "intruder"))
+        net.take_frames()
+        assert [d["error"] for k, d in seen if k == "can_error"][-1] == "unknown_id"
+        intruder.shutdown()
+    finally:
+        net.close()
+
+
+def test_a_received_value_outside_the_dbc_range_is_rejected(built_fmus, short, tmp_path):
+    dbc = dbcgen.BENCH_DBC.read_text().replace('SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]',
+                                               'SG_ tau_1 : 0|32@1- (0.001,0) [-100|100]')
+    (tmp_path / "narrow.dbc").write_text(dbc)
+    r = run(scenario.load(short, [f"can.dbc={tmp_path / 'narrow.dbc'}"]), None)
+    errs = summary(r)["errors"]
+    # the sender saturates at the DBC range and says so; nothing out of range reaches the plant
+    assert errs.get("controller/COMMAND_1/saturated", 0) > 0
+
+
+# -- bad input ----------------------------------------------------------------------------------
+def test_a_dbc_that_does_not_parse_is_exit_2_naming_it(tmp_path):
+    (tmp_path / "bad.dbc").write_text("BO_ 12 BROKEN 8 X\n SG_ nope\n")
+    s = tmp_path / "s.yaml"
+    s.write_text(TABLE1.read_text().replace("expect:", "can: {dbc: bad.dbc}\nexpect:"))
+    r = run_cli("run", s)
+    assert r.returncode == 2 and "bad.dbc: not a valid DBC file" in r.stderr and "Traceback" not in r.stderr
+    assert "can.dbc" in r.stderr
+    r = run_cli("run", s, "--set", "can.dbc=missing.dbc")
+    assert r.returncode == 2 and "missing.dbc: DBC file not found" in r.stderr
+
+
+@pytest.mark.parametrize("mapping, fragment", [
+    ("{'controller.tau[0]': NOFRAME.tau_1}", "no frame 'NOFRAME'"),
+    ("{'controller.tau[0]': COMMAND_1.nosignal}", "frame COMMAND_1 of"),
+    ("{'controller.tau[0]': nosignal}", "has no signal 'nosignal'"),
+    ("{'controller.tau[3]': COMMAND_1.tau_1}", "index 3 is outside"),
+    ("{'nobody.tau[0]': COMMAND_1.tau_1}", "no component 'nobody'"),
+    ("{'controller.tau[0]': counter}", "is in several frames"),
+])
+def test_a_signal_map_naming_what_the_dbc_lacks_is_exit_2(mapping, fragment):
+    r = run_cli("run", TABLE1, "--set", f"can.signals={mapping}")
+    assert r.returncode == 2 and fragment in r.stderr and "can.signals" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_an_unknown_bus_interface_is_exit_2():
+    r = run_cli("run", TABLE1, "--set", "bus=socketcan")
+    assert r.returncode == 2 and "bus" in r.stderr and "Traceback" not in r.stderr
+
+
+# -- export ---------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def frames_log(built_fmus, short, tmp_path_factory):
+    log = tmp_path_factory.mktemp("export") / "frames.mcap"
+    run(scenario.load(short, ["can.buses={drive: ['COMMAND_*', 'SENSOR_*'], aux: ['*']}"]), log)
+    return log
+
+
+@pytest.mark.parametrize("fmt", ["asc", "blf", "candump", "csv"])
+def test_export_writes_frames_python_can_reads_back_the_same(frames_log, tmp_path, fmt):
+    out = tmp_path / f"frames.{fmt}"
+    r = run_cli("export", frames_log, "--format", fmt, "-o", out)
+    assert r.returncode == 0, r.stderr
+    logged = [m for _, m in read_log(frames_log)[2]["/can/frames"]]
+    reader = can.CanutilsLogReader(out) if fmt == "candump" else can.LogReader(out)
+    back = list(reader)
+    assert len(back) == len(logged) > 1000
+    buses: dict[str, int] = {}
+    for a in logged:  # ASC and BLF number the buses in the order they first appear
+        buses.setdefault(a["bus"], len(buses))
+    for a, b in zip(logged, back):
+        assert b.arbitration_id == a["id"] and b.dlc == a["dlc"] and bytes(b.data).hex() == a["data"]
+        assert b.timestamp == pytest.approx(a["t"], abs=1e-6)
+        if fmt in ("asc", "blf"):
+            assert b.channel == buses[a["bus"]]
+        elif fmt == "candump":
+            assert b.channel == a["bus"]
+
+
+def test_export_of_a_log_without_frames_is_exit_2(built_fmus, short, tmp_path):
+    log = tmp_path / "direct.mcap"
+    run(scenario.load(short, ["bus=none"]), log)
+    r = run_cli("export", log, "--format", "asc", "-o", tmp_path / "x.asc")
+    assert r.returncode == 2 and "no /can/frames" in r.stderr
