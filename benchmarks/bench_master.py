@@ -35,7 +35,7 @@ from testbench.run import build_master, run_info  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 # table1's targets with the plain PD, so that (a) and (d) can write the same law by hand
-PD = ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}"]
+PD = ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}", "bus=none"]  # the master alone: bench_can.py has the bus
 
 
 def _targets(loaded):

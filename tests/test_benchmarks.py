@@ -39,3 +39,12 @@ def test_bench_verify_runs(built_fmus):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["verify_s"] > 0 and out["verify_with_max_torque_s"] > 0
+
+
+def test_bench_can_runs_and_reports_bus_against_no_bus(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_can.py"), "--repeats", "1", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert set(out["median_us_per_step"]) == {"none", "lockstep", "virtual", "none_log", "lockstep_log", "virtual_log"}
+    assert out["frames_per_step"] > 2 and all(v > 0 for v in out["per_frame"].values())

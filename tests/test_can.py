@@ -2,7 +2,6 @@
 the watchdog, bad input, and the export of frames (testbench/can)."""
 from __future__ import annotations
 
-import json
 import random
 import subprocess
 import sys

@@ -153,10 +153,9 @@ class FrameCodec:
     def compile_decoder(self, names: list[str]):
         """``decode(data) -> (values, counter, crc_ok, in_range)``: the physical values of the
         named signals in that order; counter -1 and crc_ok True for an unprotected frame."""
-        n = self.dlc
-        lines = ["def decode(d):", f"    word = int.from_bytes(d, 'little')"]
+        lines = ["def decode(d):", "    word = int.from_bytes(d, 'little')"]
         if any(self.signal(x).big_endian for x in names) or (self.counter is not None and self.counter.big_endian):
-            lines.append(f"    wbe = int.from_bytes(d, 'big')")
+            lines.append("    wbe = int.from_bytes(d, 'big')")
         checks, outs = [], []
         for k, name in enumerate(names):
             s = self.signal(name)

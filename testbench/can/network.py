@@ -21,7 +21,6 @@ node/frame/error are logged, all are counted), ``watchdog`` / ``watchdog_cleared
 from __future__ import annotations
 
 import fnmatch
-import math
 import random
 import re
 import uuid
@@ -31,7 +30,7 @@ from pathlib import Path
 import can
 
 from ..errors import BadInput
-from .codec import SATURATED, FrameCodec
+from .codec import FrameCodec
 from .dbcgen import BENCH_DBC
 
 EVENTS_PER_KEY = 20  # events logged per (node, frame, error); the rest are counted

@@ -1,0 +1,171 @@
+"""The cost of the CAN network, side by side in one process (issue: virtual CAN, Speed).
+
+Runs table1 (analytic PD, 4250 steps of 2 ms) as ``testbench run`` does it, interleaved:
+  none      direct wiring (bus: none)
+  lockstep  every signal as DBC frames on the lockstep python-can bus (the default)
+  virtual   the same on python-can's own virtual bus
+each without a log and with full logging (every topic, /can/frames included), and reports the
+median us per step of the stepping alone, the ratios to ``none`` and the real-time factors.
+
+Breakdown, per frame (medians of timeit repeats): the compiled codec (encode + decode with E2E)
+against cantools' encode_message/decode_message (strict and not); a send and a drain on the
+lockstep bus against send and recv(0) on python-can's virtual bus; and the formatting and writing
+of one /can/frames log message.  Run:
+    python benchmarks/bench_can.py [--repeats N] [--json]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+import timeit
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+import can  # noqa: E402
+import cantools  # noqa: E402
+
+from testbench import scenario  # noqa: E402
+from testbench.can.codec import FrameCodec  # noqa: E402
+from testbench.can.dbcgen import BENCH_DBC  # noqa: E402
+from testbench.log import McapLogger  # noqa: E402
+from testbench.run import CounterEvents, build_master, run_info  # noqa: E402
+
+SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
+
+
+class _Clock:
+    """Observer timing the stepping alone: from the first sample to the end."""
+
+    def start(self, master):
+        self.n = 0
+
+    def sample(self, t_ns):
+        if self.n == 0:
+            self.t0 = time.perf_counter()
+        self.n += 1
+
+    def event(self, *a):
+        pass
+
+    def finish(self, status):
+        self.seconds = time.perf_counter() - self.t0
+        self.steps = status.steps
+
+
+def table1(bus: str, log_dir: str | None) -> tuple[float, int]:
+    """Seconds per step and frames logged, with the observers testbench run attaches."""
+    loaded = scenario.load(SCENARIO, [f"bus={bus}"])
+    master, monitor, controller = build_master(loaded)
+    clock = _Clock()
+    master.observers += [clock, monitor, CounterEvents(controller, {"replans": "replan", "unreachable": "unreachable"},
+                                                       extra=("k", "gamma", "f", "u", "branch"))]
+    logger = None
+    if log_dir is not None:
+        logger = McapLogger(os.path.join(log_dir, f"{bus}.mcap"), run_info(loaded, master), monitor, controller=controller)
+        master.observers.append(logger)
+    status = master.run(loaded.n_steps)
+    assert status.ok, status.reason
+    return clock.seconds / clock.steps, (logger.counts["/can/frames"] if logger else 0)
+
+
+def _median_us(fn, number: int = 20000, repeats: int = 5) -> float:
+    return statistics.median(timeit.repeat(fn, number=number, repeat=repeats)) / number * 1e6
+
+
+def breakdown() -> dict:
+    db = cantools.database.load_file(str(BENCH_DBC))
+    m = db.get_message_by_name("SENSOR_1")
+    codec = FrameCodec(m)
+    enc = codec.compile_encoder({"q_1": 0, "v_1": 1})
+    dec = codec.compile_decoder(["q_1", "v_1"])
+    vals = [1.2345678, -0.4321]
+    data, _ = enc(vals, 3)
+    payload = bytes(data)
+    signals = {"q_1": vals[0], "v_1": vals[1], "counter": 3, "checksum": data[7]}
+    out = {
+        "codec_encode_decode_us": _median_us(lambda: dec(enc(vals, 3)[0])),
+        "cantools_strict_us": _median_us(lambda: db.decode_message(m.frame_id, db.encode_message(m.frame_id, signals)),
+                                         number=5000),
+        "cantools_not_strict_us": _median_us(lambda: db.decode_message(
+            m.frame_id, db.encode_message(m.frame_id, signals, strict=False), decode_choices=False), number=5000),
+    }
+    msg = can.Message(arbitration_id=m.frame_id, data=payload, is_extended_id=False, timestamp=1.0)
+    for interface in ("lockstep", "virtual"):
+        kwargs = {"preserve_timestamps": True} if interface == "virtual" else {}
+        a = can.Bus(interface=interface, channel=f"bench-{interface}", **kwargs)
+        b = can.Bus(interface=interface, channel=f"bench-{interface}", **kwargs)
+        if interface == "lockstep":
+            def once():
+                a.send(msg)
+                b.drain()
+        else:
+            def once():
+                a.send(msg)
+                b.recv(0)
+        out[f"{interface}_send_receive_us"] = _median_us(once)
+        a.shutdown()
+        b.shutdown()
+    # one /can/frames message: what McapLogger does per frame (template, time, hex, write)
+    from testbench.mcapwrite import McapWriter
+    import io
+
+    w = McapWriter(io.BytesIO())
+    w.start()
+    cid = w.register_channel("/can/frames", "json", w.register_schema("f", "jsonschema", b"{}"))
+    template = b'{"t":%s,"bus":"can0","id":272,"dlc":8,"data":"%s","sender":"plant"}'
+    from binascii import hexlify
+
+    out["frame_log_us"] = _median_us(lambda: w.add_messages(cid, [(1_000_000, template % (b"0.001000000", hexlify(payload)))]))
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    cases = [(bus, log) for log in (False, True) for bus in ("none", "lockstep", "virtual")]
+    times = {c: [] for c in cases}
+    frames = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        table1("lockstep", None)  # warm up: FMU build, imports
+        for _ in range(args.repeats):
+            for bus, log in cases:
+                sec, n = table1(bus, tmp if log else None)
+                times[(bus, log)].append(sec)
+                frames = max(frames, n)
+    med = {f"{bus}{'_log' if log else ''}": statistics.median(v) * 1e6 for (bus, log), v in times.items()}
+    dt = 0.002
+    out = {
+        "median_us_per_step": med,
+        "ratio_to_none": {k: med[k] / med["none" + ("_log" if k.endswith("_log") else "")] for k in med},
+        "real_time_factor": {k: dt / (v * 1e-6) for k, v in med.items()},
+        "frames_per_step": frames / 4250,
+        "per_frame": breakdown(),
+        "repeats": args.repeats,
+    }
+    if args.json:
+        print(json.dumps(out))
+        return 0
+    print(f"table1, {args.repeats} interleaved repeats, median us per step (ratio to none; real-time factor):")
+    for k, v in med.items():
+        print(f"  {k:<14} {v:8.1f}   ({out['ratio_to_none'][k]:.2f}x; {out['real_time_factor'][k]:.0f}x real time)")
+    print(f"  frames per step: {out['frames_per_step']:.2f}")
+    print("per frame, median us:")
+    for k, v in out["per_frame"].items():
+        print(f"  {k:<26} {v:6.2f}")
+    print(f"  target lockstep_log / none_log <= 2.5: {'met' if out['ratio_to_none']['lockstep_log'] <= 2.5 else 'NOT met'}")
+    rtf = out["real_time_factor"]["lockstep_log"]
+    print(f"  target >= 50x real time with bus and full logging: {'met' if rtf >= 50 else 'NOT met'} ({rtf:.0f}x)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
