@@ -25,10 +25,14 @@ ModelStatus model_initialize(ModelInstance *m) {
 static void spline(const ModelState *s, int j, double t, double *p, double *dp) {
     const double span = s->t1 - s->t0;
     double u, u2, u3;
-    if (!(span > 0.0) || t >= s->t1) {
+    /* Times within a nanosecond (the bench's clock resolution) are the same time: t + h summed
+     * in floating point lands an ulp either side of a knot's time, and the knot must not be
+     * mistaken for the end of the last segment. */
+    const double eps = 1e-9;
+    if (!(span > 0.0) || t >= s->t1 - eps) {
         /* at the knot: its state; past it (the last target's time gone): hold it at rest */
         *p = s->q1[j];
-        *dp = (span > 0.0 && t > s->t1) ? 0.0 : s->v1[j];
+        *dp = (span > 0.0 && t > s->t1 + eps) ? 0.0 : s->v1[j];
         return;
     }
     u = (t - s->t0) / span;

@@ -164,7 +164,15 @@ class FrameCodec:
             if s.signed:
                 lines.append(f"    if r & {1 << (s.length - 1)}:")
                 lines.append(f"        r -= {1 << s.length}")
-            expr = f"r * {s.scale!r}" if s.scale != 1 else "r"
+            inv = 1.0 / s.scale
+            if s.scale == 1:
+                expr = "r"
+            elif abs(inv - round(inv)) < 1e-9 * inv:
+                # a decimal step (0.001, 1e-6): dividing by its integer reciprocal gives the double
+                # nearest the decimal value (r * 1e-6 can land one ulp off: 7260000 -> 7.260000000000001)
+                expr = f"r / {round(inv)}"
+            else:
+                expr = f"r * {s.scale!r}"
             if s.offset:
                 expr += f" + {s.offset!r}"
             lines.append(f"    x{k} = {expr}")
