@@ -150,6 +150,75 @@ def cmd_export(args) -> int:
     return EXIT_OK
 
 
+def _print_rehearsal(result, as_json: bool) -> None:
+    d = result.as_dict()
+    if as_json:
+        print(json.dumps(d, allow_nan=False, default=lambda x: None))
+        return
+    j, late = d["jitter_us"], d["late_us"]
+    print(f"{d['steps']} steps paced at {d.get('period_us', 0):.0f} us: period jitter p50 {j['p50']:.0f} us, "
+          f"p99 {j['p99']:.0f} us, max {j['max']:.0f} us; lateness max {late['max']:.0f} us; "
+          f"{d['deadline_misses']} deadline misses")
+    f = d["frames"]
+    print(f"commands: {f['commands_received']} received, {f['lost']} lost, {f['late']} late; "
+          f"{f['watchdog_trips']} watchdog trips; {f['overloaded_steps']} overloaded steps")
+    print(f"targets: mean |dq| {d['mean_q_error']:.5f} rad, mean |dv| {d['mean_v_error']:.5f} rad/s")
+    print(f"status {d['status']}{': ' + d['reason'] if d['reason'] else ''}; log {d['log']}")
+
+
+def cmd_node(args) -> int:
+    from .hil.node import ControllerNode
+    from .replay import parse_params
+    from .can.dbcgen import BENCH_DBC
+
+    signals = {}
+    for a in args.signal or []:
+        key, eq, value = a.partition("=")
+        if not eq:
+            raise BadInput(f"--signal {a}: expected PORT[k]=FRAME.SIGNAL")
+        signals[key] = value
+    fmu = Path(args.fmu)
+    if not fmu.is_file():
+        from . import fmus as builtin
+
+        fmu = builtin.build(args.fmu, args.joints, args.fmi)
+    node = ControllerNode(fmu, args.bus, Path(args.dbc) if args.dbc else BENCH_DBC, args.period,
+                          parse_params(args.param), signals, Path(args.log) if args.log else None)
+    result = node.run(args.duration, ready=lambda: print(f"testbench node: ready on {args.bus}", file=sys.stderr, flush=True))
+    print(json.dumps({"status": result.status, "reason": result.reason, "steps": result.steps,
+                      "received": result.received, "sent": result.sent, "lost": result.lost, "errors": result.errors}))
+    return EXIT_OK if result.status == "ok" else EXIT_FAILED
+
+
+def cmd_hil(args) -> int:
+    from .hil.hil import run_hil
+
+    from . import scenario
+
+    loaded = scenario.load(args.scenario, args.set or [])
+    log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-hil.mcap"
+    result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime)
+    _print_rehearsal(result, args.json)
+    return _hil_exit(result)
+
+
+def cmd_rehearse(args) -> int:
+    from .hil.rehearse import rehearse
+
+    from . import scenario
+
+    loaded = scenario.load(args.scenario, args.set or [])
+    log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
+    result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None)
+    _print_rehearsal(result, args.json)
+    return _hil_exit(result)
+
+
+def _hil_exit(result) -> int:
+    """0 ran to the end, 130 stopped by Ctrl-C or SIGTERM (the log finished all the same), 1 failed."""
+    return {"ok": EXIT_OK, "interrupted": 130}.get(result.status.status, EXIT_FAILED)
+
+
 def cmd_replay(args) -> int:
     from .replay import parse_params, replay
 
@@ -237,6 +306,43 @@ def make_parser() -> argparse.ArgumentParser:
     rr.add_argument("--param", action="append", metavar="NAME=VALUE", help="override an FMU parameter of the run")
     rr.add_argument("--json", action="store_true")
     rr.set_defaults(func=cmd_replay)
+
+    nd = sub.add_parser("node", help="run a controller FMU as a CAN node on the wall clock (hardware in the loop)",
+                        description="Open the bus, map the FMU's inputs and outputs onto the DBC by signal name, and step "
+                                    "the FMU on every SYNC frame (the end of the plant side's cycle), sending its command "
+                                    "frames with end-to-end protection.  SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
+                                    "summary; exit 0 ok, 1 the FMU failed, 2 bad input (e.g. a bus that cannot be opened).")
+    nd.add_argument("fmu", metavar="FMU", help="an .fmu file, or a built-in controller name (then --joints)")
+    nd.add_argument("--bus", required=True, metavar="SPEC", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
+    nd.add_argument("--dbc", metavar="FILE", help="default: the bench DBC")
+    nd.add_argument("--period", type=float, default=0.002, metavar="S", help="the FMU's step, s (default 0.002)")
+    nd.add_argument("--param", action="append", metavar="NAME=VALUE", help="an FMU parameter (value read as YAML)")
+    nd.add_argument("--signal", action="append", metavar="PORT[k]=FRAME.SIGNAL", help="map an input or output element")
+    nd.add_argument("--log", metavar="LOG.mcap", help="write what the node saw and sent")
+    nd.add_argument("--duration", type=float, metavar="S", help="stop after S wall-clock seconds (default: until stopped)")
+    nd.add_argument("--joints", type=int, default=1, help="joints of a built-in controller (default 1)")
+    nd.add_argument("--fmi", type=int, choices=[2, 3], default=3, help="FMI version of a built-in controller")
+    nd.set_defaults(func=cmd_node)
+
+    for name, func, text in (
+        ("hil", cmd_hil, "run a scenario's plant, events and log paced to the wall clock against the nodes on a bus"),
+        ("rehearse", cmd_rehearse, "start the scenario's controller as a node and a hil run against it over loopback"),
+    ):
+        h = sub.add_parser(name, help=text, description=text + ".  Reports period jitter (p50/p99/max), deadline misses, "
+                           "command frames lost and late, and the target errors.  Ctrl-C or SIGTERM ends the run and finishes the "
+                           "log (complete, status interrupted).  Exit 0 ok, 1 the run failed, 2 bad input, 130 interrupted.")
+        h.add_argument("scenario", metavar="SCENARIO.yaml")
+        if name == "hil":
+            h.add_argument("--bus", required=True, metavar="SPEC", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
+            h.add_argument("--cpu", type=int, metavar="N", help="pin the loop to CPU N where permitted")
+            h.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO where permitted")
+        else:
+            h.add_argument("--node-log", metavar="LOG.mcap", help="the node's own log")
+        h.add_argument("--duration", type=float, metavar="S", help="wall-clock seconds to run (default: the scenario's duration)")
+        h.add_argument("-o", "--output", metavar="LOG.mcap", help=f"default: runs/<scenario>-{'hil' if name == 'hil' else 'rehearsal'}.mcap")
+        h.add_argument("--set", action="append", default=[], metavar="key=value", help="override a scenario value")
+        h.add_argument("--json", action="store_true")
+        h.set_defaults(func=func)
 
     ex = sub.add_parser("export", help="write a log's CAN frames as ASC, BLF, candump or CSV",
                         description="Write the frames of a run log's /can/frames topic with python-can's writers: asc and "

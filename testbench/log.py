@@ -143,12 +143,13 @@ class McapLogger:
     """
 
     def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
-                 controller=None) -> None:
+                 controller=None, background: bool = False) -> None:
         self.path = Path(path)
         self.run_info = run_info
         self.monitor = monitor
         self.controller = controller  # the component whose I/O goes to /controller/io
         self.plant_name = plant_name
+        self.background = background  # chunks compressed on a worker thread (real-time runs)
         self.counts = {topic: 0 for topic in SCHEMAS}
         self._file = None
 
@@ -159,7 +160,7 @@ class McapLogger:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
         # our own writer (testbench/mcapwrite.py): zstd chunks, chunk, data-section and summary CRCs
-        self._writer = w = McapWriter(self._file)
+        self._writer = w = McapWriter(self._file, background=self.background)
         w.start(profile=PROFILE, library=f"testbench {__version__}")
         self._channels = {}
         for topic, (name, schema) in SCHEMAS.items():

@@ -241,9 +241,9 @@ class Master:
         except RunFailed as e:
             status.status, status.reason = "failed", str(e)
             self.emit("failure", {"reason": str(e)})
-        except KeyboardInterrupt:
-            status.status, status.reason = "interrupted", "interrupted by the user"
-            self.emit("interrupted", {})
+        except KeyboardInterrupt as e:
+            status.status, status.reason = "interrupted", str(e) or "interrupted by the user"
+            self.emit("interrupted", {"reason": status.reason})
         except BaseException as e:
             status.status, status.reason = "error", f"{type(e).__name__}: {e}"
             raise

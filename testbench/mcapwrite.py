@@ -43,10 +43,22 @@ def _record(opcode: int, content: bytes) -> bytes:
 class McapWriter:
     """Writes one MCAP file to a binary stream; call finish() to close the file properly."""
 
-    def __init__(self, stream: BinaryIO, chunk_size: int = 1 << 20, compression_level: int = 3) -> None:
+    def __init__(self, stream: BinaryIO, chunk_size: int = 1 << 20, compression_level: int = 3,
+                 background: bool = False) -> None:
+        """background: compress and write finished chunks on a worker thread (zstd releases the
+        GIL), so that a real-time loop never waits the few ms a 1 MB chunk takes; records keep
+        their order, and flush()/finish() wait for the worker."""
         import zstandard
 
         self._out = stream
+        self._jobs = None
+        if background:
+            import queue
+            import threading
+
+            self._jobs = queue.Queue()
+            self._worker = threading.Thread(target=self._work, name="mcap-writer", daemon=True)
+            self._worker.start()
         self._chunk_size = chunk_size
         self._compressor = zstandard.ZstdCompressor(level=compression_level)
         self._crc = 0  # of the data section so far
@@ -138,17 +150,39 @@ class McapWriter:
         self._channel_counts[channel_id] += len(messages)
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._wait()  # after every chunk already finished (rare: the start and the end of a log)
         rec = _record(OP_METADATA, _string(name) + _string_map(data))
         self._metadata_indexes.append(_record(OP_METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + _string(name)))
         self._counts["metadata"] += 1
         self._write(rec)
 
+    def _work(self) -> None:
+        while True:
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                self._write_chunk(*job)
+            finally:
+                self._jobs.task_done()
+
+    def _wait(self) -> None:
+        """Every chunk handed to the worker is in the stream."""
+        if self._jobs is not None:
+            self._jobs.join()
+
     def _finish_chunk(self) -> None:
         if not self._buf:
             return
-        raw = bytes(self._buf)
+        job = (bytes(self._buf), self._index, self._chunk_start or 0, self._chunk_end)
+        self._reset_chunk()
+        if self._jobs is not None:
+            self._jobs.put(job)
+        else:
+            self._write_chunk(*job)
+
+    def _write_chunk(self, raw: bytes, index: dict, start: int, end: int) -> None:
         compressed = self._compressor.compress(raw)
-        start, end = self._chunk_start or 0, self._chunk_end
         content = (struct.pack("<QQQI", start, end, len(raw), zlib.crc32(raw)) + _string("zstd")
                    + struct.pack("<Q", len(compressed)) + compressed)
         chunk_start = self._pos
@@ -156,8 +190,8 @@ class McapWriter:
         chunk_length = self._pos - chunk_start
         index_start = self._pos
         offsets = []
-        for cid in sorted(self._index):
-            entries = self._index[cid]
+        for cid in sorted(index):
+            entries = index[cid]
             offsets.append((cid, self._pos))
             body = struct.pack(f"<{len(entries)}Q", *entries)
             self._write(_record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(body)) + body))
@@ -167,18 +201,23 @@ class McapWriter:
             struct.pack("<QQQQ", start, end, chunk_start, chunk_length) + struct.pack("<I", len(offset_map)) + offset_map
             + struct.pack("<Q", self._pos - index_start) + _string("zstd") + struct.pack("<QQ", len(compressed), len(raw))))
         self._counts["chunks"] += 1
-        self._counts["messages"] += sum(len(e) // 2 for e in self._index.values())
+        self._counts["messages"] += sum(len(e) // 2 for e in index.values())
         self._start_time = start if self._start_time is None else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
-        self._reset_chunk()
 
     def flush(self) -> None:
         """Finish the chunk in progress and push everything to the stream."""
         self._finish_chunk()
+        self._wait()
         self._out.flush()
 
     def finish(self) -> None:
         self._finish_chunk()
+        if self._jobs is not None:
+            self._wait()
+            self._jobs.put(None)
+            self._worker.join()
+            self._jobs = None
         data_crc = self._crc  # every byte before the Data End record
         self._write(struct.pack("<BQI", OP_DATA_END, 4, data_crc))
         summary_start = self._pos

@@ -164,8 +164,11 @@ def versions() -> dict:
     }
 
 
-def build_master(loaded: LoadedScenario):
-    """The components, master and monitor for a scenario; BadInput on anything inconsistent."""
+def build_master(loaded: LoadedScenario, with_controller: bool = True, network: CanNetwork | None = None):
+    """The components, master and monitor for a scenario; BadInput on anything inconsistent.
+
+    with_controller=False leaves the controller out (hardware in the loop: it is a node elsewhere
+    on the bus, and ``network`` is the transport that reaches it; plant.tau comes from the bus)."""
     spec = loaded.spec
     model_name = spec.plant.model
     if model_name.endswith(".urdf") and not Path(model_name).is_absolute():
@@ -202,17 +205,19 @@ def build_master(loaded: LoadedScenario):
         scale = 1.0 if spec.gravity_compensation is True else float(spec.gravity_compensation)
         components.append(GravityCompensation("gravity", model, scale))
 
-    path = controller_path(loaded, nv)
-    try:
-        controller = FMUComponent("controller", path, None, logging_on=spec.controller.logging)
-        for port in controller.inputs:  # a joint-count mismatch, said as such before any size check
-            if port.name in ("q", "v") and port.size != nv:
-                raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
-                               f"the plant {spec.plant.model} has {nv}")
-        controller.set_params(spec.controller.params)
-    except BadInput as e:
-        raise loaded.error(("controller",), str(e)) from None
-    components += [controller, plant_c]
+    controller = None
+    if with_controller:
+        path = controller_path(loaded, nv)
+        try:
+            controller = FMUComponent("controller", path, None, logging_on=spec.controller.logging)
+            for port in controller.inputs:  # a joint-count mismatch, said as such before any size check
+                if port.name in ("q", "v") and port.size != nv:
+                    raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
+                                   f"the plant {spec.plant.model} has {nv}")
+            controller.set_params(spec.controller.params)
+        except BadInput as e:
+            raise loaded.error(("controller",), str(e)) from None
+    components += [controller, plant_c] if controller is not None else [plant_c]
 
     impulses = []
     for i, imp in enumerate(spec.impulses):
@@ -222,15 +227,21 @@ def build_master(loaded: LoadedScenario):
 
     wiring = dict(spec.wiring)
     provided = {p.name for c in components + [plant_c] for p in c.outputs}
-    for port in controller.inputs:
-        if port.name in OPTIONAL_INPUTS and port.name not in provided:
-            wiring.setdefault(f"controller.{port.name}", None)
-    network = can_network(loaded) if spec.bus != "none" else None
+    if controller is not None:
+        for port in controller.inputs:
+            if port.name in OPTIONAL_INPUTS and port.name not in provided:
+                wiring.setdefault(f"controller.{port.name}", None)
+    else:
+        wiring = {k: v for k, v in wiring.items() if not k.startswith("controller.") and not (v or "").startswith("controller.")}
+        wiring["plant.tau"] = None  # from the bus
+    if network is None and spec.bus != "none":
+        network = can_network(loaded)
     master = Master(components, h_ns=loaded.dt_ns, wiring=wiring)
     try:
         master.resolve_wiring()
     except BadInput as e:
-        raise loaded.error(("wiring",), f"{e} [controller {path.name}]") from None
+        where = f" [controller {path.name}]" if controller is not None else ""
+        raise loaded.error(("wiring",), f"{e}{where}") from None
     master.transport = network
     try:
         master.setup()
@@ -246,7 +257,8 @@ def build_master(loaded: LoadedScenario):
         if status >= 1 or spec.controller.logging:
             master.emit("fmu_log", {"component": controller.name, "status": status, "category": category, "message": message})
 
-    controller.on_message = forward
+    if controller is not None:
+        controller.on_message = forward
     if spec.trajectory is not None and spec.monitor.oscillation:
         mon = spec.monitor
         master.observers.append(OscillationMonitor(peaks=mon.peaks, growth=mon.growth, floor=mon.floor,

@@ -13,6 +13,8 @@ frame                 ID      sender      signals (Intel byte order, scaled inte
 ``TARGET_j``          0x140+  TARGETS     ``q_target_j`` int24, 1 urad; ``v_target_j`` int24,
                                           10 urad/s
 ``TARGET_TIME``       0x14F   TARGETS     ``t_target`` uint32, 1 us (to 4295 s)
+``SYNC``              0x080   PLANT       ``t_sync`` uint32, 1 us: the simulated time of the
+                                          sensor frames just sent (hardware in the loop only)
 ====================  ======  ==========  ====================================================
 
 Every frame is 8 bytes and carries end-to-end protection: ``counter`` (4 bits at bit 48) and
@@ -20,7 +22,10 @@ Every frame is 8 bytes and carries end-to-end protection: ``counter`` (4 bits at
 Quantization (half a step) sits well below the errors of interest: 0.5 urad against the 1e-4 rad
 the bus may cost table1, 5 urad/s, 0.5 mN m.
 
-Cycle times: sensor, command and feed-forward frames every 2 ms (``Cyclic``: the 500 Hz of the
+``SYNC`` (ID 0x80, as CANopen's SYNC) closes each cycle of a hardware-in-the-loop run: a
+controller node steps on it, with the time it carries (bus timestamps are wall-clock).
+
+Cycle times: sync, sensor, command and feed-forward frames every 2 ms (``Cyclic``: the 500 Hz of the
 seed's dt); inertia and target frames when a value changes and at least every 100 ms
 (``CyclicAndSpontaneous``).  Run ``python -m testbench.can.dbcgen`` to rewrite the file; a test
 checks the file is what this writes.
@@ -82,6 +87,9 @@ def dbc_text(joints: int = JOINTS) -> str:
             lines = [_signal(f"{s}_{j}", start, length, signed, scale, unit, receivers)
                      for s, start, length, signed, scale, unit in sigs]
             frame(base + j - 1, f"{name}_{j}", sender, receivers, cycle, send, lines, f"{_COMMENTS[name]} {j}")
+    frame(0x080, "SYNC", "PLANT", "CONTROLLER", 2, "Cyclic",
+          [_signal("t_sync", 0, 32, False, 1e-06, "s", "CONTROLLER")],
+          "end of a bus cycle: the simulated time of the sensor frames sent before it, s")
     frame(0x14F, "TARGET_TIME", "TARGETS", "CONTROLLER", 100, "CyclicAndSpontaneous",
           [_signal("t_target", 0, 32, False, 1e-06, "s", "CONTROLLER")], "time of the active target, s (absolute)")
     send_enum = ",".join(f'"{s}"' for s in _SEND_TYPES)

@@ -24,6 +24,7 @@ import fnmatch
 import random
 import re
 import uuid
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -89,6 +90,10 @@ class CanConfig:
     tx_queue: int = 64  # frames a bus holds back when its bit budget is spent; beyond, they are lost
     faults: list[Fault] = field(default_factory=list)
     channel_prefix: str = ""  # default: a fresh unique name per run, so runs never share a channel
+    # Hardware in the loop (testbench/hil): the components on the other side of a real bus
+    remote_inputs: list[str] = field(default_factory=list)  # "comp.port": fed from the bus by signal name
+    publish: list[str] = field(default_factory=list)  # "comp.port": sent whether or not a local component reads it
+    shared_handle: object = None  # one python-can bus for every node of the process (not closed here)
 
 
 class _Bus:
@@ -344,6 +349,8 @@ class CanNetwork:
         self.corrupted = 0
         self._overload_steps = 0
         self.master = None
+        self.shared = None  # hardware in the loop: the process's one handle (_SharedBus)
+        self.now_ns = 0
         self._opened = False
         self._known_ids = {m.frame_id for m in self.db.messages}
 
@@ -465,6 +472,28 @@ class CanNetwork:
                 rx_routes.setdefault(dc_name, {}).setdefault(frame_name, []).append(
                     (signal, in_offsets[dc_name][dp_name] + k))
 
+        publish = [f"{c.name}.{p.name}" for c in master.components for p in c.outputs] if "*" in cfg.publish else cfg.publish
+        for ref in publish:  # outputs for nodes elsewhere on the bus: those with a DBC signal
+            comp_name, _, port_name = ref.partition(".")
+            port = master.by_name[comp_name].port(port_name, "output")
+            for k in range(port.size):
+                try:
+                    frame_name, signal = self.signal_for(comp_name, port, k, explicit, by_name)
+                except BadInput:
+                    continue  # e.g. plant.tau_applied: nothing on the bus carries it
+                if frame_sender.setdefault(frame_name, comp_name) == comp_name:
+                    tx_sources.setdefault(comp_name, {}).setdefault(frame_name, {})[signal] = out_offsets[comp_name][port_name] + k
+        for ref in cfg.remote_inputs:  # inputs sent by nodes elsewhere: the signal of the input's name
+            comp_name, _, port_name = ref.partition(".")
+            port = master.by_name[comp_name].port(port_name, "input")
+            for k in range(port.size):
+                frame_name, signal = self.signal_for(comp_name, port, k, explicit, by_name)
+                rx_routes.setdefault(comp_name, {}).setdefault(frame_name, []).append(
+                    (signal, in_offsets[comp_name][port_name] + k))
+        if cfg.shared_handle is not None:  # a real bus arbitrates itself: no bit budget per step
+            for b in self.buses.values():
+                b.bits_per_step = b.bits_left = float("inf")
+
         hooks = []
         for c in master.components:
             tx = [_Tx(codec(f), sources, self.buses[bus_of[f]], period(codec(f)))
@@ -491,6 +520,13 @@ class CanNetwork:
         """Open the python-can handles: one per node and bus it is on, with acceptance filters for
         the frames it receives, and one per bus a babbling fault floods."""
         cfg = self.config
+        if cfg.shared_handle is not None:
+            shared = self.shared = _SharedBus(cfg.shared_handle, self)
+            for node in self.nodes.values():
+                shared.attach(node)
+                node.compile()
+            self._opened = True
+            return
         try:
             hardware = cfg.interface == "lockstep"
             for node in self.nodes.values():
@@ -529,10 +565,15 @@ class CanNetwork:
         return can.Bus(interface=self.config.interface, channel=channel, can_filters=filters, **kwargs)
 
     def close(self) -> None:
-        """Emit the summary (once, while the observers still listen) and shut every handle."""
+        """Emit the summary (once, while the observers still listen) and shut every handle (but a
+        shared one: its owner closes it)."""
         if self.master is not None and self._opened:
             self._opened = False
             self.master.emit("can_summary", self.summary())
+        if self.config.shared_handle is not None:
+            for node in self.nodes.values():
+                node.handles, node.rx_handles, node._drains = {}, [], []
+            return
         for node in self.nodes.values():
             for h in node.handles.values():
                 h.shutdown()
@@ -578,6 +619,7 @@ class CanNetwork:
 
     def begin_step(self, t_ns: int, h_ns: int) -> None:
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
+        self.now_ns = t_ns
         for b in self.buses.values():
             used = b.bits_per_step - b.bits_left
             b.bits_total += used
@@ -653,9 +695,73 @@ class CanNetwork:
             d = b.load()
             d["bitrate"] = self.config.bitrate
             buses[name] = d
-        return {"interface": self.config.interface, "dbc": str(self.config.dbc), "buses": buses,
+        # the built-in DBC by name: a log must not depend on where the package is installed
+        dbc = "bench (built in)" if Path(self.config.dbc).resolve() == BENCH_DBC.resolve() else str(self.config.dbc)
+        return {"interface": self.config.interface, "dbc": dbc, "buses": buses,
                 "dropped": self.dropped, "corrupted": self.corrupted, "watchdog_trips": self.watchdog_trips,
                 "errors": errors, "received": nodes}
+
+
+class _SharedBus:
+    """Hardware in the loop: one python-can handle for every node of this process.  What a local
+    node sends goes on the bus and, in process, to the local nodes that receive it (a bus does
+    not echo a handle's own frames); what arrives from the bus is routed to the nodes that
+    receive its ID, stamped with the simulated time of the step it arrived before, and recorded
+    for the log with the DBC's sender of that frame."""
+
+    def __init__(self, handle, network: "CanNetwork") -> None:
+        self.handle = handle
+        self.network = network
+        self.routes: dict[int, list] = {}
+        self.queues: dict[str, deque] = {}
+        self.senders = {m.frame_id: (m.senders[0] if m.senders else "remote") for m in network.db.messages}
+        self.received = 0
+        self.sent = 0
+
+    def attach(self, node: CanNode) -> None:
+        q = self.queues[node.name] = deque()
+        for r in node.rx_list:
+            self.routes.setdefault(r.codec.frame_id, []).append(q)
+        for b in node.buses:
+            node.handles[b.name] = self.handle
+        for f in node.tx:
+            f.handle = self.handle
+            f.send = self._sender(q)
+        node.rx_handles = [self.handle]
+        node._drains = [lambda q=q: self._drain(q)]
+
+    def _sender(self, own: deque):
+        send, routes = self.handle.send, self.routes
+
+        def send_and_loop_back(msg) -> None:
+            send(msg)
+            self.sent += 1
+            for q in routes.get(msg.arbitration_id, ()):
+                if q is not own:
+                    q.append(msg)
+
+        return send_and_loop_back
+
+    def pump(self) -> None:
+        """Take everything the bus delivered since the last call."""
+        net = self.network
+        recv, routes = self.handle.recv, self.routes
+        stamp = net.now_ns * 1e-9
+        msg = recv(0)
+        while msg is not None:
+            self.received += 1
+            msg.timestamp = stamp  # the bus stamped wall-clock time; the log keeps simulated time
+            ident = msg.arbitration_id
+            net.frames.append((msg, "can0" if msg.channel is None else str(msg.channel), self.senders.get(ident, "unknown")))
+            for q in routes.get(ident, ()):
+                q.append(msg)
+            msg = recv(0)
+
+    def _drain(self, q: deque) -> list:
+        self.pump()
+        out = list(q)
+        q.clear()
+        return out
 
 
 def _drainer(handle):

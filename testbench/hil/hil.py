@@ -1,0 +1,219 @@
+"""``testbench hil``: the plant, the scenario's events and the logging, paced to the wall clock.
+
+The scenario's components but the controller (plant, targets or trajectory, gravity
+feed-forward) run in this process as CAN nodes on one python-can bus opened from a SPEC; the
+controller is whatever node answers on that bus (``testbench node``).  Each step starts at its
+absolute deadline (pacing.py); after it the plant's sensor frames go out, then a ``SYNC`` frame
+with their simulated time, which the controller node steps on.  The plant's watchdog, the E2E
+checks and the log are the simulation's own (testbench/can/network.py, testbench/log.py);
+frames received from the bus are logged with the simulated time of the step they arrived before.
+
+Reported: period jitter (|interval - period|) p50/p99/max, lateness against the deadlines,
+deadline misses (a step starting later than half a period; each one a ``deadline_miss`` event),
+command frames lost (counter gaps) and late (a step with no new command), the bus load the
+frames received make at the DBC's bit rate, and the target errors.  Ctrl-C and SIGTERM end the
+run between steps: the log is finished, ``complete`` with status ``interrupted`` and the reason.
+"""
+from __future__ import annotations
+
+import signal
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import can
+
+from ..can.codec import FrameCodec
+from ..can.network import CanNetwork, frame_bits, load_dbc
+from ..errors import BadInput, RunFailed
+from ..log import McapLogger
+from ..master import RunStatus
+from ..metrics import TargetErrors, target_errors
+from ..run import _EventList, build_master, can_config, run_info
+from ..scenario import LoadedScenario
+from . import pacing
+from .busspec import open_bus
+
+
+@dataclass
+class HilResult:
+    status: RunStatus
+    errors: TargetErrors
+    timing: dict
+    frames: dict
+    log_path: Path | None
+    applied: dict = field(default_factory=dict)
+    events: list = field(default_factory=list)
+
+    def as_dict(self) -> dict:
+        return {"status": self.status.status, "reason": self.status.reason, "steps": self.status.steps,
+                **self.errors.as_dict(), **self.timing, "frames": self.frames, "realtime": self.applied,
+                "log": str(self.log_path) if self.log_path else None,
+                "events": {k: sum(1 for e in self.events if e["kind"] == k) for k in sorted({e["kind"] for e in self.events})}}
+
+
+class PaceToWallClock:
+    """Manipulator: each step waits for its absolute deadline; a late start is a deadline_miss event.
+
+    Before the first step it waits (up to ``startup_s``) for the controller: it repeats the
+    initial frames and SYNC(t0) every 20 ms until a valid command arrives, as a bench waits for
+    its nodes to be operational, so that a node still loading its FMU is not taken for a dead one."""
+
+    def __init__(self, pacer: pacing.Pacer, network: CanNetwork, sync: "SyncSender", startup_s: float = 15.0) -> None:
+        self.pacer = pacer
+        self.network = network
+        self.sync = sync
+        self.startup_s = startup_s
+        self.misses = 0
+
+    def attach(self, master) -> None:
+        self.master = master
+
+    def _wait_for_controller(self, t0_ns: int) -> None:
+        import time
+
+        plant = self.network.nodes.get("plant")
+        if plant is None or not plant.rx_list:
+            return
+        start = time.monotonic()
+        while sum(r.received for r in plant.rx_list) == 0:
+            if time.monotonic() - start > self.startup_s:
+                raise RunFailed(f"no controller node answered on the bus within {self.startup_s:.0f} s "
+                               f"(no valid {', '.join(r.codec.name for r in plant.rx_list)})")
+            for node in self.network.nodes.values():
+                node.transmit_initial()
+            self.sync.send(t0_ns)
+            time.sleep(0.02)
+            plant.receive(t0_ns)
+        self.master.emit("controller_ready", {"waited_s": round(time.monotonic() - start, 3)}, t0_ns)
+
+    def before_step(self, t_ns: int, h_ns: int) -> None:
+        k = (t_ns - self.master.t0_ns) // h_ns
+        if k == 0:
+            self._wait_for_controller(t_ns)
+            self.pacer.start()
+        late = self.pacer.wait(k)
+        if late > self.pacer.miss_ns:
+            self.misses += 1
+            self.master.emit("deadline_miss", {"step": k, "late_us": late / 1e3})
+
+
+class SyncSender:
+    """Observer: after every step (and after initialization) sends SYNC with the simulated time
+    of the sensor frames just sent, and counts the steps no new command arrived in."""
+
+    def __init__(self, network: CanNetwork, handle, bitrate: int) -> None:
+        self.network = network
+        self.handle = handle
+        self.codec = FrameCodec(network.db.get_message_by_name("SYNC"))
+        self.encode = self.codec.compile_encoder({"t_sync": 0})
+        self.counter = 0
+        self.late = 0
+        self.bitrate = bitrate
+        self.overloads = 0
+        self.frames_seen = 0
+
+    def start(self, master) -> None:
+        self.master = master
+        plant = self.network.nodes.get("plant")
+        self.commands = plant.rx_list if plant is not None else []
+        self.last_received = 0
+        self.commanded = False
+
+    def sample(self, t_ns: int) -> None:
+        # what the bus carried this step, at the DBC's bit rate: a flooding node shows here
+        shared = self.network.shared
+        seen = shared.received + shared.sent
+        bits = (seen - self.frames_seen) * frame_bits(8)
+        self.frames_seen = seen
+        if bits > self.bitrate * self.master.h_ns * 1e-9:
+            self.overloads += 1
+            self.network.error_key(("bus", "can0", "overload"), "bus_overload",
+                                   {"bus": "can0", "load": bits / (self.bitrate * self.master.h_ns * 1e-9)})
+        received = sum(r.received for r in self.commands)
+        if received == self.last_received:
+            if self.commanded and t_ns > self.master.t0_ns:
+                self.late += 1
+        else:
+            self.commanded = True
+        self.last_received = received
+        self.send(t_ns)
+
+    def send(self, t_ns: int) -> None:
+        data, _ = self.encode([t_ns * 1e-9], self.counter)
+        self.counter = (self.counter + 1) & 15
+        msg = can.Message(arbitration_id=self.codec.frame_id, data=data, is_extended_id=False, dlc=8,
+                          timestamp=t_ns * 1e-9, is_rx=False)
+        self.handle.send(msg)
+        self.network.frames.append((msg, "can0", "plant"))
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        pass
+
+    def finish(self, status) -> None:
+        pass
+
+
+def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = None, log_path: Path | None = None,
+            cpu: int | None = None, priority: bool = False, on_step=None) -> HilResult:
+    spec = loaded.spec
+    if spec.bus == "none":
+        raise BadInput(f"{loaded.path}: bus: none: hardware in the loop needs the CAN bus (remove bus: none)")
+    config = can_config(loaded)
+    try:
+        db = load_dbc(config.dbc)
+    except BadInput as e:
+        raise loaded.error(("can", "dbc"), str(e)) from None
+    handle = open_bus(bus_spec)
+    try:
+        config.interface = bus_spec.partition(":")[0]
+        config.shared_handle = handle
+        config.latency_steps = 0  # the real bus has its own latency, drops and corruption
+        config.drop = config.corrupt = 0.0
+        config.remote_inputs = ["plant.tau"]
+        config.publish = ["*"]  # every output a DBC signal carries, for the nodes on the bus
+        network = CanNetwork(config, db)
+        master, monitor, _ = build_master(loaded, with_controller=False, network=network)
+        master.by_name["plant"].track_inertia = True  # the controller node reads m
+        n_steps = loaded.n_steps if duration_s is None else min(loaded.n_steps, round(duration_s * 1e9) // loaded.dt_ns)
+        pacer = pacing.Pacer(loaded.dt_ns)
+        sync = SyncSender(network, handle, config.bitrate)
+        pace = PaceToWallClock(pacer, network, sync)
+        master.manipulators.append(pace)
+        events = _EventList()
+        master.observers += [o for o in (monitor,) if o is not None] + [sync, events]
+        if log_path is not None:
+            info = run_info(loaded, master)
+            info["hil"] = {"bus": bus_spec, "duration": duration_s}
+            master.observers.append(McapLogger(log_path, info, monitor, background=True))
+
+        def on_term(signum, frame):
+            raise KeyboardInterrupt("stopped by SIGTERM")
+
+        old = signal.signal(signal.SIGTERM, on_term)
+        applied = pacing.realtime(cpu, priority)
+        try:
+            status = master.run(n_steps)
+        finally:
+            pacing.end_realtime()
+            signal.signal(signal.SIGTERM, old)
+    finally:
+        handle.shutdown()
+    timing = pacer.report()
+    timing["deadline_misses"] = pace.misses
+    timing["period_us"] = loaded.dt_ns / 1e3
+    rows = monitor.rows if monitor is not None else []
+    plant_c = master.by_name["plant"]
+    summary = network.summary()
+    commands = summary["received"].get("plant", {})
+    frames = {
+        "commands_received": sum(v["received"] for v in commands.values()),
+        "lost": sum(v["lost"] for v in commands.values()),
+        "late": sync.late,
+        "errors": summary["errors"],
+        "watchdog_trips": summary["watchdog_trips"],
+        "bus_received": network.shared.received,
+        "bus_sent": network.shared.sent,
+        "overloaded_steps": sync.overloads,
+    }
+    return HilResult(status=status, errors=target_errors(rows, initial_state=(plant_c.initial_q, plant_c.initial_v)),
+                     timing=timing, frames=frames, log_path=log_path, applied=applied, events=events.events)

@@ -1,0 +1,326 @@
+"""``testbench node``: a controller FMU as a CAN node of its own, on the wall clock.
+
+The node opens the bus (busspec.py), maps the FMU's inputs and outputs onto the DBC by signal
+name (input ``q[k]`` <- ``q_<k+1>``, output ``tau[k]`` -> ``tau_<k+1>``; ``--signal`` maps others)
+and then runs on the bus's cycle: the plant side ends every cycle with a ``SYNC`` frame carrying
+the simulated time of the sensor frames sent before it (like CANopen's SYNC).  On each SYNC the
+node steps the FMU from that time (``doStep(t, period)``; after a gap it first catches up), and
+sends its command frames at once, with the same end-to-end protection as in simulation.  It
+starts controlling only once it holds a valid frame of every input it reads (a node started
+mid-run waits for the next target frames), and logs a ``sync_timeout`` when the SYNCs stop.
+
+``--log`` writes the node's own MCAP: every frame it received and sent (``/can/frames``), its
+FMU inputs and outputs each step (``/controller/io``) and its events, with the ``testbench``
+metadata record and ``complete`` flag written last.  SIGINT and SIGTERM stop it cleanly: the FMU
+is terminated, the bus shut down and the log finished.
+"""
+from __future__ import annotations
+
+import json
+import signal
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import orjson
+
+from ..can.codec import FrameCodec
+from ..can.network import load_dbc
+from ..components import total_size
+from ..components.fmu import FMUComponent
+from ..errors import BadInput, RunFailed
+from ..log import SCHEMAS, _seconds
+from ..run import OPTIONAL_INPUTS
+from ..mcapwrite import McapWriter
+from .busspec import open_bus
+
+SYNC = "SYNC"
+
+
+@dataclass
+class NodeResult:
+    status: str = "ok"
+    reason: str = ""
+    steps: int = 0
+    received: int = 0
+    sent: int = 0
+    errors: dict = field(default_factory=dict)
+    lost: int = 0
+
+
+class NodeLog:
+    """The node's MCAP: /can/frames, /controller/io, /events; metadata last with ``complete``."""
+
+    def __init__(self, path: Path, info: dict) -> None:
+        from .. import __version__
+
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.file = open(path, "wb")
+        self.w = McapWriter(self.file, background=True)
+        self.w.start(library=f"testbench {__version__} node")
+        self.channels = {}
+        for topic in ("/can/frames", "/controller/io", "/events"):
+            name, schema = SCHEMAS[topic]
+            sid = self.w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            self.channels[topic] = self.w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        self.info = {k: v if isinstance(v, str) else json.dumps(v) for k, v in info.items()}
+        self.w.add_metadata("testbench.start", {"contract_version": "1", **self.info})
+        self.counts = {t: 0 for t in self.channels}
+
+    def frame(self, t_ns: int, msg, sender: str) -> None:
+        data = ('{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"}'
+                % (_seconds(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender)).encode()
+        self.w.add_message(self.channels["/can/frames"], t_ns, data, t_ns)
+        self.counts["/can/frames"] += 1
+
+    def io(self, t_ns: int, u: np.ndarray, y: np.ndarray) -> None:
+        self.w.add_message(self.channels["/controller/io"], t_ns,
+                           orjson.dumps({"t": t_ns * 1e-9, "u": u, "y": y}, option=orjson.OPT_SERIALIZE_NUMPY), t_ns)
+        self.counts["/controller/io"] += 1
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        self.w.add_message(self.channels["/events"], t_ns,
+                           orjson.dumps({"t": t_ns * 1e-9, "kind": kind, "detail": detail}), t_ns)
+        self.counts["/events"] += 1
+
+    def finish(self, result: NodeResult) -> None:
+        self.w.flush()
+        self.w.add_metadata("testbench", {"contract_version": "1", **self.info, "status": result.status,
+                                          "reason": result.reason, "steps": str(result.steps),
+                                          "message_counts": json.dumps(self.counts), "complete": "true"})
+        self.w.finish()
+        self.file.close()
+
+
+class _Stop(Exception):
+    pass
+
+
+class ControllerNode:
+    def __init__(self, fmu_path: Path, bus_spec: str, dbc: Path, period_s: float, params: dict,
+                 signals: dict[str, str] | None = None, log: Path | None = None) -> None:
+        if not period_s > 0:
+            raise BadInput(f"--period must be > 0 s, got {period_s}")
+        self.period_ns = round(period_s * 1e9)
+        self.db = load_dbc(dbc)
+        self.bus_spec = bus_spec
+        self.fmu = FMUComponent("controller", fmu_path, None)
+        self.fmu.set_params(params)
+        self.inputs = np.zeros(total_size(self.fmu.inputs))
+        self.outputs = np.zeros(total_size(self.fmu.outputs))
+        self.fmu.bind(self.inputs, self.outputs)
+        self._map(signals or {})
+        self.log = NodeLog(log, {"node": str(fmu_path), "bus": bus_spec, "dbc": str(dbc), "period": repr(period_s),
+                                 "components": [self.fmu.info()]}) if log is not None else None
+        self.result = NodeResult()
+        self.events: list[tuple[int, str, dict]] = []
+        self.fmu.on_message = lambda status, cat, msg: self._event("fmu_log", {"status": status, "category": cat,
+                                                                               "message": msg})
+
+    # -- the DBC map -------------------------------------------------------------------------
+    def _find(self, name: str, explicit: dict[str, str]):
+        if name in explicit:
+            frame, _, sig = explicit[name].rpartition(".")
+            try:
+                m = self.db.get_message_by_name(frame)
+            except KeyError:
+                raise BadInput(f"--signal {name}={explicit[name]}: no frame {frame!r} in the DBC") from None
+            if sig not in [s.name for s in m.signals]:
+                raise BadInput(f"--signal {name}={explicit[name]}: frame {frame} has no signal {sig!r}")
+            return m, sig
+        for m in self.db.messages:
+            for s in m.signals:
+                if s.name == name:
+                    return m, name
+        return None, None
+
+    def _map(self, explicit: dict[str, str]) -> None:
+        self.rx: dict[int, tuple] = {}  # frame id -> (codec, accept, state)
+        self.unfed: list[str] = []
+        routes: dict[str, list] = {}
+        k = 0
+        for p in self.fmu.inputs:
+            for j in range(p.size):
+                candidates = [f"{p.name}_{j + 1}"] + ([p.name] if p.size == 1 else [])
+                found = None
+                for c in candidates:
+                    m, sig = self._find(f"{p.name}[{j}]" if f"{p.name}[{j}]" in explicit else c, explicit)
+                    if m is not None:
+                        found = (m, sig)
+                        break
+                if found is None:
+                    self.unfed.append(f"{p.name}[{j}]")  # keeps its start value
+                else:
+                    routes.setdefault(found[0].name, []).append((found[1], k))
+                k += 1
+        optional = {k for k, name in enumerate(self._element_names()) if name.split("[")[0] in OPTIONAL_INPUTS}
+        self.required: set[int] = set()  # the frames the node must have heard before it controls
+        for frame, pairs in routes.items():
+            codec = FrameCodec(self.db.get_message_by_name(frame))
+            state = [-1, 0]
+            accept = codec.compile_receiver([s for s, _ in pairs], [i for _, i in pairs], self.inputs, state)
+            self.rx[codec.frame_id] = (codec, accept, state)
+            if any(i not in optional for _, i in pairs):
+                self.required.add(codec.frame_id)
+        self.tx = []
+        k = 0
+        for p in self.fmu.outputs:
+            for j in range(p.size):
+                m, sig = self._find(f"{p.name}_{j + 1}", explicit)
+                if m is None and p.size == 1:
+                    m, sig = self._find(p.name, explicit)
+                if m is not None:
+                    self.tx.append((m.name, sig, k))
+                k += 1
+        by_frame: dict[str, dict[str, int]] = {}
+        for frame, sig, idx in self.tx:
+            by_frame.setdefault(frame, {})[sig] = idx
+        self.tx_frames = []
+        for frame, sources in by_frame.items():
+            codec = FrameCodec(self.db.get_message_by_name(frame))
+            self.tx_frames.append([codec, codec.compile_encoder(sources), 0])
+        if not self.tx_frames:
+            raise BadInput(f"{self.fmu.path.name}: none of its outputs is a signal of the DBC (looked for "
+                           f"{', '.join(p.name + '_1' for p in self.fmu.outputs)})")
+        try:
+            sync = self.db.get_message_by_name(SYNC)
+        except KeyError:
+            raise BadInput(f"the DBC has no {SYNC} frame: the node steps on it") from None
+        self.sync_codec = FrameCodec(sync)
+        self.sync_decode = self.sync_codec.compile_decoder(["t_sync"])
+        self.sync_state = -1
+
+    def _element_names(self) -> list[str]:
+        return [f"{p.name}[{j}]" for p in self.fmu.inputs for j in range(p.size)]
+
+    # -- running ----------------------------------------------------------------------------
+    def _event(self, kind: str, detail: dict, t_ns: int | None = None) -> None:
+        t = self.t_ns if t_ns is None else t_ns
+        self.events.append((t, kind, detail))
+        if self.log is not None:
+            self.log.event(t, kind, detail)
+
+    def _error(self, frame: str, error: str, **detail) -> None:
+        key = f"{frame}/{error}"
+        n = self.result.errors.get(key, 0) + 1
+        self.result.errors[key] = n
+        if n <= 20:
+            self._event("can_error", {"error": error, "frame": frame, **detail})
+
+    def run(self, duration_s: float | None = None, ready=None) -> NodeResult:
+        import can
+
+        self.t_ns = 0
+        stop = {"why": None}
+
+        def on_signal(signum, frame):
+            stop["why"] = f"stopped by {signal.Signals(signum).name}"
+            raise _Stop()
+
+        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        bus = None
+        started = False
+        fmu_t = None
+        last_sync_wall = time.monotonic()
+        timeout_logged = False
+        try:
+            bus = open_bus(self.bus_spec)
+            if ready is not None:
+                ready()
+            end = None if duration_s is None else time.monotonic() + duration_s
+            valid = set()
+            need = self.required  # (tau_ff may have no sender: it then stays at its start value)
+            message = can.Message
+            while True:
+                now = time.monotonic()
+                if end is not None and now >= end:
+                    stop["why"] = "duration reached"
+                    break
+                msg = bus.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - now)))
+                if msg is None:
+                    if started and not timeout_logged and time.monotonic() - last_sync_wall > 5 * self.period_ns * 1e-9:
+                        self._event("sync_timeout", {"periods": 5})
+                        timeout_logged = True
+                    continue
+                ident = msg.arbitration_id
+                self.result.received += 1
+                if self.log is not None:
+                    self.log.frame(self.t_ns, msg, "bus")
+                if ident == self.sync_codec.frame_id:
+                    (t_sync,), cnt, ok, _ = self.sync_decode(msg.data)
+                    if not ok or len(msg.data) != self.sync_codec.dlc:
+                        self._error(SYNC, "checksum")
+                        continue
+                    last_sync_wall = time.monotonic()
+                    timeout_logged = False
+                    t_ns = round(t_sync * 1e9)
+                    self.t_ns = t_ns
+                    if not started:
+                        if not need <= valid:
+                            continue  # not every input heard from yet
+                        self.fmu.initialize(t_ns)
+                        fmu_t = t_ns
+                        started = True
+                        self._event("started", {"t": t_sync, "unfed_inputs": self.unfed})
+                    if t_ns < fmu_t:
+                        continue  # a SYNC from the past (a restarted plant side): ignore
+                    if t_ns > fmu_t:  # a gap: catch up with the inputs held
+                        self.fmu.step(fmu_t, t_ns - fmu_t)
+                    self.fmu.step(t_ns, self.period_ns)
+                    fmu_t = t_ns + self.period_ns
+                    self.result.steps += 1
+                    vals = self.outputs.tolist()
+                    for entry in self.tx_frames:
+                        codec, encode, counter = entry
+                        try:
+                            data, _ = encode(vals, counter)
+                        except (ValueError, OverflowError):
+                            self._error(codec.name, "nonfinite")
+                            continue
+                        entry[2] = (counter + 1) & (codec.counter.mask if codec.counter else 0)
+                        out = message(arbitration_id=codec.frame_id, data=data, is_extended_id=codec.is_extended_id,
+                                      dlc=codec.dlc, timestamp=t_ns * 1e-9)
+                        bus.send(out)
+                        self.result.sent += 1
+                        if self.log is not None:
+                            self.log.frame(t_ns, out, "controller")
+                    if self.log is not None:
+                        self.log.io(t_ns, self.inputs, self.outputs)
+                    continue
+                entry = self.rx.get(ident)
+                if entry is None:
+                    continue
+                codec, accept, state = entry
+                if len(msg.data) != codec.dlc:
+                    self._error(codec.name, "dlc", dlc=len(msg.data))
+                    continue
+                lost = state[1]
+                code = accept(msg.data)
+                if state[1] != lost:
+                    self.result.lost += state[1] - lost
+                    self._error(codec.name, "counter", lost=state[1] - lost)
+                if code:
+                    self._error(codec.name, {1: "checksum", 2: "repeated", 3: "range"}[code])
+                    continue
+                valid.add(ident)
+        except _Stop:
+            pass
+        except RunFailed as e:
+            self.result.status, self.result.reason = "failed", str(e)
+            self._event("failure", {"reason": str(e)})
+        except KeyboardInterrupt:
+            stop["why"] = "interrupted"
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            try:
+                self.fmu.terminate()
+            finally:
+                if bus is not None:
+                    bus.shutdown()
+                if self.result.status == "ok":
+                    self.result.reason = stop["why"] or ""
+                if self.log is not None:
+                    self.log.finish(self.result)
+        return self.result

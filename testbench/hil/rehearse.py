@@ -1,0 +1,140 @@
+"""``testbench rehearse``: the common case in one command.
+
+Starts a python-can-remote server on 127.0.0.1 (a free port; ``--host 127.0.0.1`` always, so
+nothing listens beyond loopback), the scenario's controller as a ``testbench node`` process on
+it, and the ``hil`` run against that node; then stops the node and the server and returns the
+rehearsal report.  Why python-can-remote: it is a python-can interface plugin installed with
+pip, carries frames between processes over a TCP websocket on loopback, and measured here 10,000
+frames at 500 Hz each way with none lost or reordered, 0.34 ms round trip p50 (DESIGN.md).
+can-cannelloni and python-can-hub need C daemons and vcan that this machine lacks; python-can's
+udp_multicast uses multicast, which must not be used here.
+"""
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from ..errors import BadInput, RunFailed
+from ..run import controller_path
+from ..scenario import LoadedScenario
+from .busspec import LOOPBACK
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((LOOPBACK, 0))
+        return s.getsockname()[1]
+
+
+class RemoteServer:
+    """A python-can-remote server on loopback, over python-can's virtual bus, as a child process."""
+
+    def __init__(self, port: int | None = None) -> None:
+        self.port = port or free_port()
+        self.proc: subprocess.Popen | None = None
+
+    @property
+    def spec(self) -> str:
+        return f"remote:{LOOPBACK}:{self.port}"
+
+    def __enter__(self) -> "RemoteServer":
+        self.proc = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual", "--channel=0",
+                                      "--host", LOOPBACK, "--port", str(self.port)],
+                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                raise RunFailed(f"python-can-remote server exited: {self.proc.stderr.read().decode().strip()[-300:]}")
+            try:
+                with socket.create_connection((LOOPBACK, self.port), timeout=0.2):
+                    return self
+            except OSError:
+                time.sleep(0.05)
+        self.__exit__(None, None, None)
+        raise RunFailed(f"python-can-remote server did not listen on {LOOPBACK}:{self.port} within 15 s")
+
+    def __exit__(self, *exc) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(5)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+        self.proc = None
+
+
+def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None) -> list[str]:
+    """The ``testbench node`` command line for the scenario's controller."""
+    spec = loaded.spec
+    fmu = controller_path(loaded, _joints(loaded))
+    cmd = [sys.executable, "-m", "testbench", "node", str(fmu), "--bus", bus, "--period", repr(spec.dt)]
+    for name, value in spec.controller.params.items():
+        cmd += ["--param", f"{name}={json.dumps(value)}"]  # JSON is YAML: what --param reads
+    if log is not None:
+        cmd += ["--log", str(log)]
+    return cmd
+
+
+def _joints(loaded: LoadedScenario) -> int:
+    import plant as plants
+
+    return plants.load(loaded.spec.plant.model, **loaded.spec.plant.params).nv
+
+
+class NodeProcess:
+    """A ``testbench node`` child process; started, it has opened the bus ("ready" on stderr)."""
+
+    def __init__(self, cmd: list[str]) -> None:
+        self.cmd = cmd
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout: float = 30.0) -> "NodeProcess":
+        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            line = self.proc.stderr.readline()
+            if "ready" in line:
+                return self
+            if not line and self.proc.poll() is not None:
+                raise RunFailed(f"testbench node exited with {self.proc.returncode} before it was ready: "
+                                f"{self.proc.stderr.read().strip()[-400:]}")
+        self.stop()
+        raise RunFailed(f"testbench node was not ready within {timeout:.0f} s")
+
+    def kill(self) -> None:
+        if self.proc is not None:
+            self.proc.kill()
+            self.proc.wait()
+
+    def stop(self) -> int | None:
+        if self.proc is None:
+            return None
+        if self.proc.poll() is None:
+            self.proc.terminate()
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        return self.proc.returncode
+
+
+def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_log: Path | None = None):
+    from .hil import run_hil
+
+    if loaded.spec.bus == "none":
+        raise BadInput(f"{loaded.path}: bus: none: a rehearsal needs the CAN bus (remove bus: none)")
+    with RemoteServer() as server:
+        node = NodeProcess(node_command(loaded, server.spec, node_log)).start()
+        try:
+            result = run_hil(loaded, server.spec, duration_s, log)
+        finally:
+            node_rc = node.stop()
+    result.node_exit = node_rc
+    return result
