@@ -151,7 +151,9 @@ def cmd_export(args) -> int:
 
 
 def _print_rehearsal(result, as_json: bool) -> None:
-    d = result.as_dict()
+    from .log import _json_value
+
+    d = _json_value(result.as_dict())  # NaN (no target reached yet) as null
     if as_json:
         print(json.dumps(d, allow_nan=False, default=lambda x: None))
         return
@@ -162,7 +164,10 @@ def _print_rehearsal(result, as_json: bool) -> None:
     f = d["frames"]
     print(f"commands: {f['commands_received']} received, {f['lost']} lost, {f['late']} late; "
           f"{f['watchdog_trips']} watchdog trips; {f['overloaded_steps']} overloaded steps")
-    print(f"targets: mean |dq| {d['mean_q_error']:.5f} rad, mean |dv| {d['mean_v_error']:.5f} rad/s")
+    if d.get("mean_q_error") is None or (isinstance(d["mean_q_error"], float) and math.isnan(d["mean_q_error"])):
+        print("targets: none reached in the time run")
+    else:
+        print(f"targets: mean |dq| {d['mean_q_error']:.5f} rad, mean |dv| {d['mean_v_error']:.5f} rad/s")
     print(f"status {d['status']}{': ' + d['reason'] if d['reason'] else ''}; log {d['log']}")
 
 
@@ -184,7 +189,8 @@ def cmd_node(args) -> int:
         fmu = builtin.build(args.fmu, args.joints, args.fmi)
     node = ControllerNode(fmu, args.bus, Path(args.dbc) if args.dbc else BENCH_DBC, args.period,
                           parse_params(args.param), signals, Path(args.log) if args.log else None)
-    result = node.run(args.duration, ready=lambda: print(f"testbench node: ready on {args.bus}", file=sys.stderr, flush=True))
+    result = node.run(args.duration, ready=lambda: print(f"testbench node: ready on {args.bus}", file=sys.stderr, flush=True),
+                      priority=args.realtime)
     print(json.dumps({"status": result.status, "reason": result.reason, "steps": result.steps,
                       "received": result.received, "sent": result.sent, "lost": result.lost, "errors": result.errors}))
     return EXIT_OK if result.status == "ok" else EXIT_FAILED
@@ -209,7 +215,8 @@ def cmd_rehearse(args) -> int:
 
     loaded = scenario.load(args.scenario, args.set or [])
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
-    result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None)
+    result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None,
+                      realtime=args.realtime, cpu=args.cpu)
     _print_rehearsal(result, args.json)
     return _hil_exit(result)
 
@@ -322,6 +329,7 @@ def make_parser() -> argparse.ArgumentParser:
     nd.add_argument("--duration", type=float, metavar="S", help="stop after S wall-clock seconds (default: until stopped)")
     nd.add_argument("--joints", type=int, default=1, help="joints of a built-in controller (default 1)")
     nd.add_argument("--fmi", type=int, choices=[2, 3], default=3, help="FMI version of a built-in controller")
+    nd.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO where permitted")
     nd.set_defaults(func=cmd_node)
 
     for name, func, text in (
@@ -334,10 +342,10 @@ def make_parser() -> argparse.ArgumentParser:
         h.add_argument("scenario", metavar="SCENARIO.yaml")
         if name == "hil":
             h.add_argument("--bus", required=True, metavar="SPEC", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
-            h.add_argument("--cpu", type=int, metavar="N", help="pin the loop to CPU N where permitted")
-            h.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO where permitted")
         else:
             h.add_argument("--node-log", metavar="LOG.mcap", help="the node's own log")
+        h.add_argument("--cpu", type=int, metavar="N", help="pin the loop to CPU N where permitted")
+        h.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO where permitted (the node too, with rehearse)")
         h.add_argument("--duration", type=float, metavar="S", help="wall-clock seconds to run (default: the scenario's duration)")
         h.add_argument("-o", "--output", metavar="LOG.mcap", help=f"default: runs/<scenario>-{'hil' if name == 'hil' else 'rehearsal'}.mcap")
         h.add_argument("--set", action="append", default=[], metavar="key=value", help="override a scenario value")

@@ -48,3 +48,11 @@ def test_bench_can_runs_and_reports_bus_against_no_bus(built_fmus):
     out = json.loads(r.stdout)
     assert set(out["median_us_per_step"]) == {"none", "lockstep", "virtual", "none_log", "lockstep_log", "virtual_log"}
     assert out["frames_per_step"] > 2 and all(v > 0 for v in out["per_frame"].values())
+
+
+def test_bench_hil_runs_a_short_rehearsal(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--repeats-of-table", "1", "--json"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["steps"] == 4250 and out["frames"]["lost"] == 0 and out["jitter_us"]["p99"] > 0

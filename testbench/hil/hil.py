@@ -94,7 +94,8 @@ class PaceToWallClock:
         late = self.pacer.wait(k)
         if late > self.pacer.miss_ns:
             self.misses += 1
-            self.master.emit("deadline_miss", {"step": k, "late_us": late / 1e3})
+            self.master.emit("deadline_miss", {"step": k, "late_us": late / 1e3,
+                                               "cause": "overrun" if self.pacer.overran else "late wake-up"})
 
 
 class SyncSender:

@@ -208,7 +208,7 @@ class ControllerNode:
         if n <= 20:
             self._event("can_error", {"error": error, "frame": frame, **detail})
 
-    def run(self, duration_s: float | None = None, ready=None) -> NodeResult:
+    def run(self, duration_s: float | None = None, ready=None, priority: bool = False) -> NodeResult:
         import can
 
         self.t_ns = 0
@@ -219,6 +219,9 @@ class ControllerNode:
             raise _Stop()
 
         old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+        from .pacing import end_realtime, realtime
+
+        self.realtime = realtime(priority=priority)  # no GC pauses, a short switch interval for the log writer
         bus = None
         started = False
         fmu_t = None
@@ -312,6 +315,7 @@ class ControllerNode:
         except KeyboardInterrupt:
             stop["why"] = "interrupted"
         finally:
+            end_realtime()
             for s, h in old.items():
                 signal.signal(s, h)
             try:

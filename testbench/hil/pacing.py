@@ -5,17 +5,24 @@ plus period", so lateness does not accumulate into drift.  ``wait(k)`` sleeps un
 before the deadline (the kernel's sleep overshoots by tens of microseconds on a loaded machine),
 then spins on the clock to the deadline itself.  ``realtime()`` keeps the garbage collector off
 the hot loop (objects allocated before it are frozen out of its generations; a loop that only
-makes acyclic garbage needs no collection) and applies CPU affinity and a real-time priority
-where the system permits, saying what it got.
+makes acyclic garbage needs no collection), shortens the interpreter's thread switch interval
+from 5 ms to 0.2 ms (the log's chunk writer thread must not hold the GIL across a deadline:
+measured, 2.4 ms stalls before), and applies CPU affinity and a real-time priority where the
+system permits, saying what it got.
 """
 from __future__ import annotations
 
 import gc
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
+
+
+SWITCH_INTERVAL = 0.0002  # s
+_switch: float | None = None
 
 
 @dataclass
@@ -25,6 +32,7 @@ class Pacer:
     miss_ns: int = 0  # a step starting this late is a deadline miss (default: half a period)
     t0_ns: int = 0
     starts: list = field(default_factory=list)  # wall-clock start of each step, ns after t0
+    overran: bool = False
 
     def __post_init__(self) -> None:
         if self.miss_ns <= 0:
@@ -39,6 +47,7 @@ class Pacer:
         deadline = self.t0_ns + k * self.period_ns
         clock = time.perf_counter_ns
         now = clock()
+        self.overran = now > deadline  # the last step's work ran past this deadline (else: slept too long)
         ahead = deadline - now - self.spin_ns
         if ahead > 0:
             time.sleep(ahead * 1e-9)
@@ -68,7 +77,10 @@ class Pacer:
 
 def realtime(cpu: int | None = None, priority: bool = False) -> dict:
     """Prepare this process for a real-time loop; returns what was applied."""
-    applied = {"gc": "frozen and disabled"}
+    global _switch
+    applied = {"gc": "frozen and disabled", "switch_interval_s": SWITCH_INTERVAL}
+    _switch = sys.getswitchinterval()
+    sys.setswitchinterval(SWITCH_INTERVAL)
     gc.collect()
     gc.freeze()
     gc.disable()
@@ -90,3 +102,5 @@ def realtime(cpu: int | None = None, priority: bool = False) -> dict:
 def end_realtime() -> None:
     gc.enable()
     gc.unfreeze()
+    if _switch is not None:
+        sys.setswitchinterval(_switch)

@@ -68,7 +68,7 @@ class RemoteServer:
         self.proc = None
 
 
-def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None) -> list[str]:
+def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None, realtime: bool = False) -> list[str]:
     """The ``testbench node`` command line for the scenario's controller."""
     spec = loaded.spec
     fmu = controller_path(loaded, _joints(loaded))
@@ -77,6 +77,8 @@ def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None) -> l
         cmd += ["--param", f"{name}={json.dumps(value)}"]  # JSON is YAML: what --param reads
     if log is not None:
         cmd += ["--log", str(log)]
+    if realtime:
+        cmd.append("--realtime")
     return cmd
 
 
@@ -125,15 +127,17 @@ class NodeProcess:
         return self.proc.returncode
 
 
-def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_log: Path | None = None):
+def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_log: Path | None = None,
+             realtime: bool = False, cpu: int | None = None):
+    """realtime: SCHED_FIFO for the hil loop and the node, where permitted; cpu: pin the hil loop."""
     from .hil import run_hil
 
     if loaded.spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: a rehearsal needs the CAN bus (remove bus: none)")
     with RemoteServer() as server:
-        node = NodeProcess(node_command(loaded, server.spec, node_log)).start()
+        node = NodeProcess(node_command(loaded, server.spec, node_log, realtime)).start()
         try:
-            result = run_hil(loaded, server.spec, duration_s, log)
+            result = run_hil(loaded, server.spec, duration_s, log, cpu=cpu, priority=realtime)
         finally:
             node_rc = node.stop()
     result.node_exit = node_rc
