@@ -3,7 +3,6 @@ each other over python-can-remote on 127.0.0.1, bounded in time; faults; bad bus
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
