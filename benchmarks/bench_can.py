@@ -21,7 +21,6 @@ import os
 import statistics
 import sys
 import tempfile
-import time
 import timeit
 from pathlib import Path
 
@@ -37,26 +36,10 @@ from testbench.can.dbcgen import BENCH_DBC  # noqa: E402
 from testbench.log import McapLogger  # noqa: E402
 from testbench.run import CounterEvents, build_master, run_info  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+from bench_master import _Clock  # noqa: E402  (times the stepping alone)
+
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
-
-
-class _Clock:
-    """Observer timing the stepping alone: from the first sample to the end."""
-
-    def start(self, master):
-        self.n = 0
-
-    def sample(self, t_ns):
-        if self.n == 0:
-            self.t0 = time.perf_counter()
-        self.n += 1
-
-    def event(self, *a):
-        pass
-
-    def finish(self, status):
-        self.seconds = time.perf_counter() - self.t0
-        self.steps = status.steps
 
 
 def table1(bus: str, log_dir: str | None) -> tuple[float, int]:

@@ -58,9 +58,10 @@ def me_only_fmu(tmp_path_factory) -> Path:
     return path
 
 
-def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    """The real command line, in a subprocess."""
-    return subprocess.run([sys.executable, "-m", "testbench", *args], capture_output=True, text=True, cwd=cwd)
+def run_cli(*args, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:
+    """The real command line, in a subprocess (arguments may be paths)."""
+    return subprocess.run([sys.executable, "-m", "testbench", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=timeout)
 
 
 class CPlan(ctypes.Structure):

@@ -3,8 +3,6 @@ the watchdog, bad input, and the export of frames (testbench/can)."""
 from __future__ import annotations
 
 import random
-import subprocess
-import sys
 
 import can
 import cantools
@@ -16,7 +14,7 @@ from testbench.can.codec import FrameCodec
 from testbench.can.e2e import crc8
 from testbench.run import build_master, run
 
-from conftest import ROOT, TABLE1
+from conftest import ROOT, TABLE1, run_cli
 from test_log import read_log
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
@@ -29,10 +27,6 @@ def short(tmp_path_factory):
     path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
                     "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n")
     return path
-
-
-def run_cli(*args):
-    return subprocess.run([sys.executable, "-m", "testbench", *map(str, args)], capture_output=True, text=True, cwd=ROOT)
 
 
 def events(result, kind):

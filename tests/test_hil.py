@@ -16,16 +16,11 @@ from testbench.hil.pacing import Pacer
 from testbench.hil.rehearse import NodeProcess, RemoteServer, node_command
 from testbench.run import run
 
-from conftest import ROOT, TABLE1
+from conftest import ROOT, TABLE1, run_cli
 from test_log import read_log
 
 WATCHDOG_PERIODS = 5
 PERIOD = 0.002
-
-
-def tb_cli(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "testbench", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +59,7 @@ def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmu
     loaded = scenario.load(short)
     node = NodeProcess(node_command(loaded, server.spec, tmp_path / "node.mcap")).start()
     try:
-        r = tb_cli("hil", short, "--bus", server.spec, "-o", tmp_path / "hil.mcap", "--json", timeout=120)
+        r = run_cli("hil", short, "--bus", server.spec, "-o", tmp_path / "hil.mcap", "--json", timeout=120)
     finally:
         node_rc = node.stop()
     assert r.returncode == 0, r.stderr
@@ -88,13 +83,13 @@ def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmu
 
 
 def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, tmp_path):
-    r = tb_cli("rehearse", short, "--duration", "1.5", "-o", tmp_path / "r.mcap", "--json", timeout=120)
+    r = run_cli("rehearse", short, "--duration", "1.5", "-o", tmp_path / "r.mcap", "--json", timeout=120)
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     for key in ("jitter_us", "late_us", "deadline_misses", "frames", "mean_q_error", "mean_v_error"):
         assert key in d
     assert d["steps"] == 750 and d["frames"]["lost"] == 0
-    text = tb_cli("rehearse", short, "--duration", "0.5", "-o", tmp_path / "t.mcap", timeout=120)
+    text = run_cli("rehearse", short, "--duration", "0.5", "-o", tmp_path / "t.mcap", timeout=120)
     assert text.returncode == 0 and "period jitter p50" in text.stdout and "deadline misses" in text.stdout
 
 
@@ -188,12 +183,12 @@ def test_a_bus_spec_that_cannot_be_opened_is_exit_2_naming_interface_and_reason(
 
     closed = f"remote:127.0.0.1:{free_port()}"
     for cmd in (("hil", short, "--bus", closed, "--duration", "0.1"), ("node", "pd", "--bus", closed, "--duration", "0.1")):
-        r = tb_cli(*cmd, timeout=60)
+        r = run_cli(*cmd, timeout=60)
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert "cannot open interface 'remote'" in r.stderr
-    r = tb_cli("hil", short, "--bus", "nonsense", timeout=60)
+    r = run_cli("hil", short, "--bus", "nonsense", timeout=60)
     assert r.returncode == 2 and "expected INTERFACE:CHANNEL" in r.stderr
-    r = tb_cli("hil", short, "--bus", "nosuchinterface:x", timeout=60)
+    r = run_cli("hil", short, "--bus", "nosuchinterface:x", timeout=60)
     assert r.returncode == 2 and "nosuchinterface" in r.stderr
 
 
@@ -202,7 +197,7 @@ def test_a_bus_spec_that_cannot_be_opened_is_exit_2_naming_interface_and_reason(
 def test_node_and_hil_over_socketcan_vcan0(built_fmus, short, tmp_path):
     node = NodeProcess(node_command(scenario.load(short), "socketcan:vcan0")).start()
     try:
-        r = tb_cli("hil", short, "--bus", "socketcan:vcan0", "--duration", "1.0", "--json", "-o", tmp_path / "v.mcap",
+        r = run_cli("hil", short, "--bus", "socketcan:vcan0", "--duration", "1.0", "--json", "-o", tmp_path / "v.mcap",
                       timeout=60)
     finally:
         node.stop()
@@ -213,5 +208,5 @@ def test_node_and_hil_over_socketcan_vcan0(built_fmus, short, tmp_path):
 def test_socketcan_without_vcan_is_exit_2(built_fmus, short):
     if Path("/sys/class/net/vcan0").exists():
         pytest.skip("vcan0 exists here: the socketcan run is tested above")
-    r = tb_cli("hil", short, "--bus", "socketcan:vcan0", "--duration", "0.1", timeout=60)
+    r = run_cli("hil", short, "--bus", "socketcan:vcan0", "--duration", "0.1", timeout=60)
     assert r.returncode == 2 and "socketcan" in r.stderr and "Traceback" not in r.stderr

@@ -192,12 +192,12 @@ class FrameCodec:
         lines.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''}), cnt, ok, {' and '.join(checks) or 'True'}")
         return self._compile("\n".join(lines), "decode")
 
-    def compile_receiver(self, names: list[str], dst: list[int], inputs, state: list):
+    def compile_receiver(self, names: list[str], dst: list[int], inputs, state: list, decode=None):
         """``accept(d) -> code``: decode, check, and on success write the named signals' values
         into ``inputs[dst[i]]``.  Codes: 0 ok, 1 bad checksum, 2 repeated counter, 3 a value out
         of the DBC range (nothing written for 1-3).  ``state`` = [last counter (-1 before the
         first frame), frames lost by the counter's count], updated in place."""
-        decode = self.compile_decoder(names)
+        decode = decode or self.compile_decoder(names)  # (one the caller compiled for the same names)
         lines = ["def accept(d):", "    values, cnt, ok, in_range = decode(d)", "    if not ok:", "        return 1"]
         if self.counter is not None:
             lines += ["    last = state[0]", "    state[0] = cnt", "    if last >= 0:",

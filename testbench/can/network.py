@@ -112,11 +112,11 @@ class _Bus:
         self.overflow = 0
         self.babbler: can.BusABC | None = None  # the handle a babbling fault sends through
 
-    def load(self) -> dict:
+    def load(self, bitrate: int) -> dict:
         steps = max(self.steps, 1)
         return {"frames": self.frames, "mean_load": self.bits_total / steps / self.bits_per_step,
                 "max_load": self.bits_max / self.bits_per_step, "deferred": self.deferred_total,
-                "overflow": self.overflow, "bitrate": None}
+                "overflow": self.overflow, "bitrate": bitrate}
 
 
 class _Tx:
@@ -187,7 +187,7 @@ class CanNode:
     def compile(self) -> None:
         """Bind each receiver to the component's input buffer (known once the master bound it)."""
         for r in self.rx_list:
-            r.accept = r.codec.compile_receiver(r.names, r.dst, self.component.input_buffer, r.state)
+            r.accept = r.codec.compile_receiver(r.names, r.dst, self.component.input_buffer, r.state, r.decode)
 
     # -- receiving ---------------------------------------------------------------------------
     def receive(self, t_ns: int) -> None:
@@ -692,9 +692,7 @@ class CanNetwork:
             nodes[name] = {r.codec.name: {"received": r.received, "lost": r.state[1]} for r in node.rx_list}
         buses = {}
         for name, b in self.buses.items():
-            d = b.load()
-            d["bitrate"] = self.config.bitrate
-            buses[name] = d
+            buses[name] = b.load(self.config.bitrate)
         # the built-in DBC by name: a log must not depend on where the package is installed
         dbc = "bench (built in)" if Path(self.config.dbc).resolve() == BENCH_DBC.resolve() else str(self.config.dbc)
         return {"interface": self.config.interface, "dbc": dbc, "buses": buses,

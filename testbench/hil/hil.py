@@ -43,6 +43,7 @@ class HilResult:
     log_path: Path | None
     applied: dict = field(default_factory=dict)
     events: list = field(default_factory=list)
+    node_exit: int | None = None  # rehearse: the node process's exit code
 
     def as_dict(self) -> dict:
         return {"status": self.status.status, "reason": self.status.reason, "steps": self.status.steps,
