@@ -21,6 +21,7 @@ from pathlib import Path
 import orjson
 
 from .mcapwrite import McapWriter
+from .speedups import speedups
 
 CONTRACT_VERSION = "1"
 PROFILE = ""  # plain JSON messages: no ROS profile
@@ -128,6 +129,39 @@ def dumps(obj) -> bytes:
 _NUMPY = orjson.OPT_SERIALIZE_NUMPY
 
 
+# Per-step messages reach the chunk BATCH_STEPS steps at a time, in one add_messages call a topic
+# (a record packed in C costs less than the Python call that would add it alone); events, targets
+# and metadata are written when they happen.  Readers see the same messages: each topic keeps its
+# order, and readers order by log time.
+BATCH_STEPS = 50
+
+
+class StepLog:
+    """One per-step message, {"t": s, key: [...], ...} from the given buffers, batched:
+    ``log(t_ns)`` formats it (log time and "t" = t + offset_ns) and returns how many are held;
+    ``take()`` hands them over.  (orjson formats the numbers; a C formatter built on Python's
+    repr was slower: 0.3 us a number against orjson's whole message in 1.2 us.)"""
+
+    def __init__(self, fields: list, offset_ns: int = 0) -> None:
+        self.fields, self.offset_ns, self.batch = fields, offset_ns, []
+
+    def __call__(self, t_ns: int) -> int:
+        t = t_ns + self.offset_ns
+        msg = {"t": t * 1e-9}
+        for key, buf in self.fields:
+            msg[key] = buf
+        self.batch.append((t, orjson.dumps(msg, option=_NUMPY)))
+        return len(self.batch)
+
+    def take(self) -> list:
+        out, self.batch = self.batch, []
+        return out
+
+
+def _quote(name: str) -> bytes:
+    return json.dumps(name).encode()
+
+
 def _seconds(t_ns: int) -> str:
     """Integer ns as exact decimal seconds (cheaper than formatting a float)."""
     sign = "-" if t_ns < 0 else ""
@@ -178,6 +212,11 @@ class McapLogger:
         self._network = master.transport if hasattr(master.transport, "take_frames") else None
         self._frames_channel = self._channels["/can/frames"]
         self._frame_templates: dict = {}
+        self._quoted: dict = {}  # name -> its JSON text, for the C formatter
+        self._js = StepLog([("q", self._q), ("v", self._v), ("tau", self._tau)])
+        # /controller/io after a step started at t - h: its inputs are still in the input buffer
+        self._io = None if self.controller is None else StepLog(
+            [("u", self.controller.input_buffer), ("y", self.controller.output_buffer)], -self._h_ns)
 
     def _metadata(self, **extra) -> dict[str, str]:
         meta = {"contract_version": CONTRACT_VERSION}
@@ -191,6 +230,10 @@ class McapLogger:
         """The frames the network put on its buses since the last sample, in bus order."""
         frames = self._network.take_frames()
         if not frames:
+            return
+        if speedups is not None:  # the same JSON, formatted in C
+            self._writer.add_messages(self._frames_channel, speedups.format_frames(frames, self._quoted, _quote))
+            self.counts["/can/frames"] += len(frames)
             return
         templates = self._frame_templates
         batch = []
@@ -211,18 +254,14 @@ class McapLogger:
         self.counts["/can/frames"] += len(frames)
 
     def sample(self, t_ns: int) -> None:
-        if self._network is not None:
-            self._write_frames()
-        data = orjson.dumps({"t": t_ns * 1e-9, "q": self._q, "v": self._v, "tau": self._tau}, option=_NUMPY)
-        self._writer.add_message(self._js_channel, t_ns, data, t_ns)
-        self.counts["/plant/joint_state"] += 1
-        if self.controller is not None and t_ns > self._t0_ns:
-            # the step that just ended started at t - h: its inputs are still in the input buffer
-            t_step = t_ns - self._h_ns
-            io = orjson.dumps({"t": t_step * 1e-9, "u": self.controller.input_buffer,
-                               "y": self.controller.output_buffer}, option=_NUMPY)
-            self._writer.add_message(self._io_channel, t_step, io, t_step)
-            self.counts["/controller/io"] += 1
+        net = self._network
+        if net is not None and net.frames_unchecked:
+            self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
+        held = self._js(t_ns)
+        if self._io is not None and t_ns > self._t0_ns:
+            self._io(t_ns)
+        if held >= BATCH_STEPS:
+            self._write_batches()
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
             for row in self.monitor.rows[self._targets_written :]:
                 msg = {"t": row.t_ns * 1e-9, "index": row.index, "q_target": row.q_target,
@@ -231,18 +270,35 @@ class McapLogger:
                 self.counts["/targets"] += 1
             self._targets_written = len(self.monitor.rows)
 
+    def _write_batches(self) -> None:
+        """The per-step messages held since the last batch (frames, joint states, controller I/O)."""
+        if self._network is not None:
+            self._write_frames()
+        w = self._writer
+        batch = self._js.take()
+        if batch:
+            w.add_messages(self._js_channel, batch)
+            self.counts["/plant/joint_state"] += len(batch)
+        batch = self._io.take() if self._io is not None else None
+        if batch:
+            w.add_messages(self._io_channel, batch)
+            self.counts["/controller/io"] += len(batch)
+
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         if self._file is None:
             return
         msg = {"t": t_ns * 1e-9, "kind": kind, "detail": detail}
-        self._writer.add_message(self._channels["/events"], t_ns, dumps(msg), t_ns)
+        try:  # orjson writes NaN and infinity as null, as dumps() does, at a tenth of its cost
+            data = orjson.dumps(msg)
+        except TypeError:  # what orjson does not take (e.g. a non-string key): as the metadata
+            data = dumps(msg)
+        self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
         self.counts["/events"] += 1
 
     def finish(self, status) -> None:
         if self._file is None:
             return
-        if self._network is not None:
-            self._write_frames()
+        self._write_batches()
         w = self._writer
         w.flush()  # every message is in the file before the record that says the log is complete
         w.add_metadata(

@@ -18,6 +18,8 @@ import struct
 import zlib
 from typing import BinaryIO
 
+from .speedups import speedups
+
 MAGIC = b"\x89MCAP0\r\n"
 OP_HEADER, OP_FOOTER, OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
 OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA = 0x07, 0x08, 0x0B, 0x0C
@@ -132,6 +134,20 @@ class McapWriter:
         idx = self._index.get(channel_id)
         if idx is None:
             idx = self._index[channel_id] = []
+        if speedups is not None:  # the same records, packed in C
+            start, n, pack_c = 0, len(messages), speedups.pack_messages
+            while start < n:
+                start, lo, hi = pack_c(self._buf, idx, channel_id, messages, start, self._chunk_size)
+                if lo is not None:
+                    if self._chunk_start is None or lo < self._chunk_start:
+                        self._chunk_start = lo
+                    if hi > self._chunk_end:
+                        self._chunk_end = hi
+                if len(self._buf) >= self._chunk_size:
+                    self._finish_chunk()
+                    idx = self._index[channel_id] = []
+            self._channel_counts[channel_id] += n
+            return
         pack, head = _MESSAGE.pack, OP_MESSAGE
         for log_time, data in messages:
             buf = self._buf

@@ -76,6 +76,7 @@ class CounterEvents:
     def start(self, master) -> None:
         self.master = master
         self.views = {port: self.component.view(port) for port in self.counters}
+        self.extra_views = [(name, self.component.view(name)) for name in self.extra]
         self.last = {port: v.tolist() for port, v in self.views.items()}
         # Counters change rarely: compare Python lists (one tolist a port), not numpy arrays.
         self._watch = [(port, view, self.last[port]) for port, view in self.views.items()]
@@ -87,8 +88,8 @@ class CounterEvents:
                 for j in range(len(now)):
                     if now[j] != last[j]:
                         detail = {"component": self.component.name, "joint": j + 1, "count": float(now[j])}
-                        for name in self.extra:
-                            detail[name] = float(self.component.view(name)[j])
+                        for name, view in self.extra_views:
+                            detail[name] = float(view[j])
                         # the plan was made at the start of the step that just ended
                         self.master.emit(self.counters[port], detail, t_ns - self.master.h_ns)
                 last[:] = now

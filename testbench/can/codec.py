@@ -26,6 +26,17 @@ COUNTER, CHECKSUM = "counter", "checksum"
 SATURATED = 1
 
 
+class ReceiverState:
+    """What a receiver knows of its frame: the last counter (-1 before the first frame), frames
+    lost by the counter's count, the step of the last good frame, good frames.  (The C receiver,
+    testbench/_speedups.c RxFrame, has the same attributes.)"""
+
+    __slots__ = ("last_counter", "lost", "last_valid", "received")
+
+    def __init__(self) -> None:
+        self.last_counter, self.lost, self.last_valid, self.received = -1, 0, -1, 0
+
+
 @dataclass(frozen=True)
 class SignalLayout:
     """Where one signal sits: shift and mask in the payload as a little-endian integer."""
@@ -192,22 +203,54 @@ class FrameCodec:
         lines.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''}), cnt, ok, {' and '.join(checks) or 'True'}")
         return self._compile("\n".join(lines), "decode")
 
-    def compile_receiver(self, names: list[str], dst: list[int], inputs, state: list, decode=None):
+    def compile_receiver(self, names: list[str], dst: list[int], inputs, state: ReceiverState, decode=None):
         """``accept(d) -> code``: decode, check, and on success write the named signals' values
         into ``inputs[dst[i]]``.  Codes: 0 ok, 1 bad checksum, 2 repeated counter, 3 a value out
-        of the DBC range (nothing written for 1-3).  ``state`` = [last counter (-1 before the
-        first frame), frames lost by the counter's count], updated in place."""
+        of the DBC range (nothing written for 1-3).  ``state.last_counter`` and ``state.lost``
+        are updated in place."""
         decode = decode or self.compile_decoder(names)  # (one the caller compiled for the same names)
         lines = ["def accept(d):", "    values, cnt, ok, in_range = decode(d)", "    if not ok:", "        return 1"]
         if self.counter is not None:
-            lines += ["    last = state[0]", "    state[0] = cnt", "    if last >= 0:",
+            lines += ["    last = state.last_counter", "    state.last_counter = cnt", "    if last >= 0:",
                       f"        gap = (cnt - last) & {self.counter.mask}", "        if gap != 1:",
-                      "            if gap == 0:", "                return 2", "            state[1] += gap - 1"]
+                      "            if gap == 0:", "                return 2", "            state.lost += gap - 1"]
         lines += ["    if not in_range:", "        return 3"]
         for k, i in enumerate(dst):
             lines.append(f"    inputs[{i}] = values[{k}]")
         lines.append("    return 0")
         return self._compile("\n".join(lines), "accept", decode=decode, inputs=inputs, state=state)
+
+    # -- the same layouts for the C hot path (testbench/_speedups.c) -------------------------
+    def c_layout(self) -> tuple:
+        """(dlc, counter (shift, length, big_endian) | None, checksum byte | -1, CRC seed)"""
+        c = self.counter
+        return (self.dlc, None if c is None else (c.shift, c.length, c.big_endian),
+                -1 if self.checksum_byte is None else self.checksum_byte, self.crc_seed)
+
+    def c_tx_signals(self, sources: dict[str, int]) -> list[tuple]:
+        """Per signal, as TxFrame takes it: (source index | -1 for raw 0 clamped into range, shift,
+        length, signed, scale, offset, raw min, raw max, big endian)."""
+        return [(sources.get(s.name, -1), s.shift, s.length, s.signed, s.scale, s.offset, s.raw_min, s.raw_max,
+                 s.big_endian) for s in self.signals]
+
+    def c_rx_signals(self, names: list[str], dst: list[int]) -> list[tuple]:
+        """Per named signal, as RxFrame takes it: (input index, shift, length, signed, mode,
+        divisor, scale, offset, has range, minimum, maximum, big endian); mode as compile_decoder
+        decides: 0 the raw integer, 1 raw / divisor (a decimal step), 2 raw * scale."""
+        out = []
+        for name, i in zip(names, dst):
+            s = self.signal(name)
+            inv = 1.0 / s.scale
+            if s.scale == 1:
+                mode, divisor = 0, 1.0
+            elif abs(inv - round(inv)) < 1e-9 * inv:
+                mode, divisor = 1, float(round(inv))
+            else:
+                mode, divisor = 2, 1.0
+            ranged = s.minimum is not None
+            out.append((i, s.shift, s.length, s.signed, mode, divisor, s.scale, s.offset, ranged,
+                        s.minimum if ranged else 0.0, s.maximum if ranged else 0.0, s.big_endian))
+        return out
 
     def _compile(self, source: str, name: str, **env):
         namespace = {"T": CRC8_TABLE, **env}

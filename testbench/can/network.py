@@ -31,10 +31,13 @@ from pathlib import Path
 import can
 
 from ..errors import BadInput
-from .codec import FrameCodec
+from ..speedups import speedups
+from .codec import FrameCodec, ReceiverState
 from .dbcgen import BENCH_DBC
+from .lockstep import LockstepBus
 
 EVENTS_PER_KEY = 20  # events logged per (node, frame, error); the rest are counted
+_TX_NONFINITE, _TX_SATURATED, _TX_DEFER = 1, 2, 3  # what the C transmit hands back
 
 
 def load_dbc(path: str | Path):
@@ -137,6 +140,18 @@ class _Tx:
         self.bus_name = bus.name
         self.send = None  # the handle's send, bound at open
         self.bits = frame_bits(codec.dlc, codec.is_extended_id)
+        self.sources = sources
+
+    def c_frame(self):
+        """The same frame for the C hot path (a TxFrame), or None where it cannot take it (more
+        than 8 bytes, a signal wider than 53 bits)."""
+        c = self.codec
+        dlc, counter, checksum, seed = c.c_layout()
+        try:
+            return speedups.TxFrame(dlc, c.c_tx_signals(self.sources), counter, checksum, seed, self.frame_id,
+                                    self.extended, self.period, self.on_change, self.bits, self.bus, self.bus_name)
+        except ValueError:
+            return None
 
 
 class _Rx:
@@ -147,15 +162,12 @@ class _Rx:
         self.bus = bus
         self.names = names
         self.decode = codec.compile_decoder(names)
-        self.state = [-1, 0]  # last counter, frames lost
+        self.state = ReceiverState()  # or the C receiver, which has the same attributes
         self.accept = None  # compiled by CanNode.compile against the component's input buffer
         self.dst = dst
         self.dlc = codec.dlc
         self.period = period
-        self.last_counter = -1
-        self.last_valid = -1  # step index of the last good frame
         self.counter_mask = codec.counter.mask if codec.counter is not None else 0
-        self.received = 0
 
 
 class CanNode:
@@ -183,14 +195,51 @@ class CanNode:
         self.tripped = False
         self._limit = 0
         self._deadline = 0  # watchdog: the first step index at which some command may be overdue
+        self._fast_tx: tuple | None = None  # C TxFrames, in the order frames are considered
+        self._fast_tx_py: list[_Tx] = []  # the _Tx of each
+        self._fast_rx: dict | None = None  # frame id -> C RxFrame
 
     def compile(self) -> None:
-        """Bind each receiver to the component's input buffer (known once the master bound it)."""
+        """Bind each receiver to the component's input buffer (known once the master bound it),
+        and, with the C hot path, every frame to its buffers and bus handle."""
+        inputs = self.component.input_buffer
+        fast_rx = {} if speedups is not None else None
         for r in self.rx_list:
-            r.accept = r.codec.compile_receiver(r.names, r.dst, self.component.input_buffer, r.state, r.decode)
+            if fast_rx is not None:
+                dlc, counter, checksum, seed = r.codec.c_layout()
+                try:
+                    r.state = speedups.RxFrame(dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs)
+                except (ValueError, TypeError, BufferError, IndexError):
+                    fast_rx = None  # a frame the C receiver cannot take: this node receives in Python
+                    r.state = ReceiverState()
+            if isinstance(r.state, ReceiverState):
+                r.accept = r.codec.compile_receiver(r.names, r.dst, inputs, r.state, r.decode)
+            else:
+                r.accept = r.state.accept
+        self._fast_rx = None
+        if fast_rx is not None and self.rx_list:
+            self._fast_rx = {r.codec.frame_id: r.state for r in self.rx_list}
+        # The link model (drop, corruption, latency) stays in Python: those nodes send in Python.
+        if speedups is not None and not self.network.link_active and self.tx:
+            order = self._every + self._periodic + self._on_change  # as _send_due considers them
+            frames = [f.c_frame() for f in order]
+            if all(c is not None for c in frames):
+                outputs = self.component.output_buffer
+                try:
+                    for f, c in zip(order, frames):
+                        # straight into the lockstep queues; through the handle's send otherwise
+                        direct = isinstance(f.handle, LockstepBus) and f.send == f.handle.send
+                        c.bind(outputs, f.handle._routes if direct else None, f.handle if direct else None,
+                               None if direct else f.send)
+                except (ValueError, TypeError, BufferError):
+                    return  # a buffer C cannot take: this node sends in Python
+                self._fast_tx, self._fast_tx_py = tuple(frames), order
+                self._send_due = self._send_due_fast
 
     # -- receiving ---------------------------------------------------------------------------
     def receive(self, t_ns: int) -> None:
+        if self._fast_rx is not None:
+            return self._receive_fast(t_ns)
         net = self.network
         k = (t_ns - net.t0_ns) // net.h_ns
         rx = self.rx
@@ -204,15 +253,56 @@ class CanNode:
                 if len(data) != r.dlc:
                     net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
                     continue
-                lost = r.state[1]
+                st = r.state
+                lost = st.lost
                 code = r.accept(data)
-                if r.state[1] != lost:
-                    net.error(self, r.codec.name, "counter", {"lost": r.state[1] - lost, "counter": r.state[0]})
+                if st.lost != lost:
+                    net.error(self, r.codec.name, "counter", {"lost": st.lost - lost, "counter": st.last_counter})
                 if code:
                     self._rejected(r, code, data)
                     continue
-                r.last_valid = k
-                r.received += 1
+                st.last_valid = k
+                st.received += 1
+        if self.watchdog and (k > self._deadline or self.tripped):
+            self._check_watchdog(k)
+
+    def _receive_fast(self, t_ns: int) -> None:
+        """receive() with the good frames decoded in C; whatever C hands back (an unknown ID, a
+        wrong DLC, a checksum, counter or range error) is finished here as receive() would."""
+        net = self.network
+        k = (t_ns - net.t0_ns) // net.h_ns
+        fast, rx = self._fast_rx, self.rx
+        accept = speedups.receive
+        for drain in self._drains:
+            msgs = drain()
+            if not msgs:
+                continue
+            res = accept(msgs, 0, fast, k)
+            while res is not None:
+                i, code, lost = res
+                msg = msgs[i]
+                r = rx.get(msg.arbitration_id)
+                if code == -1:  # C did nothing with it
+                    if r is None:
+                        net.foreign(msg, self)
+                        res = accept(msgs, i + 1, fast, k)
+                        continue
+                    data = msg.data
+                    if len(data) != r.dlc:
+                        net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
+                        res = accept(msgs, i + 1, fast, k)
+                        continue
+                    lost = r.state.lost
+                    code = r.accept(data)
+                    if code == 0:
+                        r.state.last_valid = k
+                        r.state.received += 1
+                st = r.state
+                if st.lost != lost:
+                    net.error(self, r.codec.name, "counter", {"lost": st.lost - lost, "counter": st.last_counter})
+                if code:
+                    self._rejected(r, code, msg.data)
+                res = accept(msgs, i + 1, fast, k)
         if self.watchdog and (k > self._deadline or self.tripped):
             self._check_watchdog(k)
 
@@ -221,20 +311,20 @@ class CanNode:
         if code == 1:
             net.error(self, r.codec.name, "checksum", {"data": data.hex()})
         elif code == 2:
-            net.error(self, r.codec.name, "repeated", {"counter": r.state[0]})
+            net.error(self, r.codec.name, "repeated", {"counter": r.state.last_counter})
         else:
             net.error(self, r.codec.name, "range", {"values": list(r.decode(data)[0])})
 
     def _check_watchdog(self, k: int) -> None:
         limit = self._limit
-        silent = [r for r in self.rx_list if k - r.last_valid > limit * r.period]
-        self._deadline = min(r.last_valid + limit * r.period for r in self.rx_list)
+        silent = [r for r in self.rx_list if k - r.state.last_valid > limit * r.period]
+        self._deadline = min(r.state.last_valid + limit * r.period for r in self.rx_list)
         net = self.network
         if silent and not self.tripped:
             self.tripped = True
             detail = {"node": self.name, "frames": [r.codec.name for r in silent], "periods": limit,
                       "action": net.config.watchdog_action,
-                      "silent_s": min((k - r.last_valid) for r in silent) * net.h_ns * 1e-9}
+                      "silent_s": min((k - r.state.last_valid) for r in silent) * net.h_ns * 1e-9}
             net.watchdog_trips += 1
             net.master.emit("watchdog", detail)
             if net.config.watchdog_action == "stop":
@@ -298,6 +388,28 @@ class CanNode:
             else:
                 net.put(bus, msg, f.handle, name, f.bits)
 
+    def _send_due_fast(self, e: int, stamp_ns: int) -> None:
+        """_send_due with the frames encoded and sent in C; what C hands back (a non-finite or
+        saturated value, a spent bit budget) is finished here as _send_due would."""
+        if self.delayed:
+            self._release(e)
+        if self.silenced:
+            return
+        net = self.network
+        stamp = stamp_ns * 1e-9
+        frames, name, transmit = self._fast_tx, self.name, speedups.transmit
+        res = transmit(frames, 0, e, stamp, net.frames, name)
+        while res is not None:
+            i, code, msg = res
+            f = self._fast_tx_py[i]
+            if code == _TX_NONFINITE:
+                net.error(self, f.codec.name, "nonfinite", {})
+            elif code == _TX_SATURATED:
+                net.error(self, f.codec.name, "saturated", {"values": self.component.output_buffer[f.src].tolist()})
+            else:  # over the bit budget: queued for the next step
+                net.put(f.bus, msg, f.handle, name, f.bits)
+            res = transmit(frames, i + 1, e, stamp, net.frames, name)
+
     def _due_extra(self, e: int, vals: list) -> list:
         """The periodic frames due at emission e, and the on-change frames whose values changed
         (or whose heartbeat is due)."""
@@ -353,6 +465,7 @@ class CanNetwork:
         self.now_ns = 0
         self._opened = False
         self._known_ids = {m.frame_id for m in self.db.messages}
+        self.frames_unchecked = False  # frames holds one whose ID may be unknown (see take_frames)
 
     # -- signal map ----------------------------------------------------------------------------
     def _signals_by_name(self) -> dict[str, list]:
@@ -616,6 +729,8 @@ class CanNetwork:
         handle.send(msg)
         bus.frames += 1
         self.frames.append((msg, bus.name, sender))
+        if msg.arbitration_id not in self._known_ids:
+            self.frames_unchecked = True
 
     def begin_step(self, t_ns: int, h_ns: int) -> None:
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
@@ -659,11 +774,16 @@ class CanNetwork:
 
     # -- bookkeeping ---------------------------------------------------------------------------
     def take_frames(self) -> list:
+        """The frames put on the buses since the last call; an ID the DBC does not know is an
+        event.  (Only frames that came another way than a node's encoder can have one: then
+        ``frames_unchecked`` is set, and the logger takes the frames in that step.)"""
         frames, self.frames = self.frames, []
-        for msg, _, _ in frames:
-            if msg.arbitration_id not in self._known_ids:
-                self.error_key(("bus", "", "unknown_id", msg.arbitration_id), "can_error",
-                               {"error": "unknown_id", "id": msg.arbitration_id})
+        if self.frames_unchecked:
+            self.frames_unchecked = False
+            for msg, _, _ in frames:
+                if msg.arbitration_id not in self._known_ids:
+                    self.error_key(("bus", "", "unknown_id", msg.arbitration_id), "can_error",
+                                   {"error": "unknown_id", "id": msg.arbitration_id})
         return frames
 
     def foreign(self, msg, node: CanNode) -> None:
@@ -689,7 +809,7 @@ class CanNetwork:
             errors[label] = n
         nodes = {}
         for name, node in self.nodes.items():
-            nodes[name] = {r.codec.name: {"received": r.received, "lost": r.state[1]} for r in node.rx_list}
+            nodes[name] = {r.codec.name: {"received": r.state.received, "lost": r.state.lost} for r in node.rx_list}
         buses = {}
         for name, b in self.buses.items():
             buses[name] = b.load(self.config.bitrate)
@@ -751,6 +871,7 @@ class _SharedBus:
             msg.timestamp = stamp  # the bus stamped wall-clock time; the log keeps simulated time
             ident = msg.arbitration_id
             net.frames.append((msg, "can0" if msg.channel is None else str(msg.channel), self.senders.get(ident, "unknown")))
+            net.frames_unchecked = True
             for q in routes.get(ident, ()):
                 q.append(msg)
             msg = recv(0)

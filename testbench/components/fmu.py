@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInput, RunFailed
+from ..speedups import speedups
 from . import Component, Port
 
 _ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
@@ -297,6 +298,17 @@ class FMUComponent(Component):
         self._has_outputs = bool(out_vrs)
         self._set_name = "fmi2SetReal" if v == 2 else "fmi3SetFloat64"
         self._get_name = "fmi2GetReal" if v == 2 else "fmi3GetFloat64"
+        # The same three calls in one call from C (testbench/_speedups.c FmiStepper).
+        self._stepper = None
+        if speedups is not None:
+            def addr(obj) -> int:
+                return ctypes.cast(obj, c_void_p).value or 0
+
+            self._stepper = speedups.FmiStepper(
+                v, addr(self._fn_set), addr(self._fn_step), addr(self._fn_get), c.value or 0,
+                addr(self._in_vr), len(in_vrs), self.input_buffer.ctypes.data, self.input_buffer.size,
+                addr(self._out_vr), len(out_vrs), self.output_buffer.ctypes.data, self.output_buffer.size,
+                (self._in_vr, self._out_vr, self.input_buffer, self.output_buffer, self._fmu))
 
     # -- lifecycle -------------------------------------------------------------------------
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
@@ -338,6 +350,14 @@ class FMUComponent(Component):
             self._check(self._get_name, self._get_outputs())
 
     def step(self, t_ns: int, h_ns: int) -> None:
+        stepper = self._stepper
+        if stepper is not None:
+            s = stepper(t_ns * 1e-9, h_ns * 1e-9)
+            if s:
+                stage, status = divmod(s, 16)
+                call = (self._set_name, f"fmi{self.fmi_version}DoStep at t={t_ns * 1e-9:.9g} s", self._get_name)[stage - 1]
+                self._check(call, status)
+            return
         t = self._t
         t.value = t_ns * 1e-9
         self._h.value = h_ns * 1e-9

@@ -4,7 +4,9 @@ Inputs ``tau`` (nv, N m).  Outputs ``q`` (nq, rad), ``v`` (nv, rad/s), ``tau_app
 (nv, N m): the torque applied over the step that just ended, impulses included, and ``m`` (nv,
 kg m^2): the diagonal of the joint-space inertia matrix M(q), armature included, the moment a
 per-joint controller sees (seed 000 III-B); computed only while ``track_inertia`` is set (the
-runner sets it when something is wired to it), since crba costs a microsecond a step.
+runner sets it when something is wired to it), since crba costs a microsecond a step, and
+never again after bind for a one-joint model, whose M does not depend on q (the subtree turns
+with the joint: its inertia about the axis stays what it is).
 External torques (impulses) added with ``add_external_torque`` act for exactly one step.
 """
 from __future__ import annotations
@@ -33,6 +35,7 @@ class PlantComponent(Component):
             Port("m", model.nv, "kg m^2"),
         )
         self.track_inertia = False
+        self._inertia_varies = model.nv > 1
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         super().bind(inputs, outputs)
@@ -84,7 +87,7 @@ class PlantComponent(Component):
         np.dot(euler, self._va, out=self._next)
         v[:] = self._next_v
         self._out_q[:] = pin.integrate(self.model, self._out_q, self._next_dq)
-        if self.track_inertia:
+        if self.track_inertia and self._inertia_varies:
             self._update_inertia()
 
     def info(self) -> dict:

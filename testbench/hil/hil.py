@@ -76,7 +76,7 @@ class PaceToWallClock:
         if plant is None or not plant.rx_list:
             return
         start = time.monotonic()
-        while sum(r.received for r in plant.rx_list) == 0:
+        while sum(r.state.received for r in plant.rx_list) == 0:
             if time.monotonic() - start > self.startup_s:
                 raise RunFailed(f"no controller node answered on the bus within {self.startup_s:.0f} s "
                                f"(no valid {', '.join(r.codec.name for r in plant.rx_list)})")
@@ -131,7 +131,7 @@ class SyncSender:
             self.overloads += 1
             self.network.error_key(("bus", "can0", "overload"), "bus_overload",
                                    {"bus": "can0", "load": bits / (self.bitrate * self.master.h_ns * 1e-9)})
-        received = sum(r.received for r in self.commands)
+        received = sum(r.state.received for r in self.commands)
         if received == self.last_received:
             if self.commanded and t_ns > self.master.t0_ns:
                 self.late += 1

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import orjson
 
-from ..can.codec import FrameCodec
+from ..can.codec import FrameCodec, ReceiverState
 from ..can.network import load_dbc
 from ..components import total_size
 from ..components.fmu import FMUComponent
@@ -158,7 +158,7 @@ class ControllerNode:
         self.required: set[int] = set()  # the frames the node must have heard before it controls
         for frame, pairs in routes.items():
             codec = FrameCodec(self.db.get_message_by_name(frame))
-            state = [-1, 0]
+            state = ReceiverState()
             accept = codec.compile_receiver([s for s, _ in pairs], [i for _, i in pairs], self.inputs, state)
             self.rx[codec.frame_id] = (codec, accept, state)
             if any(i not in optional for _, i in pairs):
@@ -298,11 +298,11 @@ class ControllerNode:
                 if len(msg.data) != codec.dlc:
                     self._error(codec.name, "dlc", dlc=len(msg.data))
                     continue
-                lost = state[1]
+                lost = state.lost
                 code = accept(msg.data)
-                if state[1] != lost:
-                    self.result.lost += state[1] - lost
-                    self._error(codec.name, "counter", lost=state[1] - lost)
+                if state.lost != lost:
+                    self.result.lost += state.lost - lost
+                    self._error(codec.name, "counter", lost=state.lost - lost)
                 if code:
                     self._error(codec.name, {1: "checksum", 2: "repeated", 3: "range"}[code])
                     continue

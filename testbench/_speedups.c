@@ -1,0 +1,953 @@
+/* testbench._speedups: the per-step hot paths of a run, in C.
+
+Each function here has a Python twin that stays the reference (testbench/can/network.py,
+codec.py, mcapwrite.py, log.py, components/fmu.py); tests/test_speedups.py checks that the two give
+the same bytes, and TESTBENCH_PURE_PYTHON=1 runs the twins instead.  What lives here:
+
+  TxFrame       a frame a CAN node sends: its layout from the DBC, counter, on-change state;
+                transmit() encodes the node's due frames straight from its output buffer, makes the
+                python-can Message and puts it on the lockstep bus (or calls the handle's send)
+  RxFrame       a frame a node receives: decode, end-to-end checks, write into the input buffer;
+                receive() runs a drained list of messages through them
+  format_frames the /can/frames JSON of a batch of frames
+  pack_messages MCAP Message records appended to a chunk buffer, with the message index
+  FmiStepper    set inputs, do step, get outputs of an FMU in one call (FMI 2 and 3)
+
+Anything unusual (a non-finite or saturated value, a spent bit budget, an unknown ID, a bad DLC,
+checksum or counter) is handed back to the Python code, which does what it always did.  Times are
+integer nanoseconds except python-can timestamps (seconds, as python-can has them).
+*/
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <structmember.h>
+#include <math.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <string.h>
+
+static uint8_t crc_table[256];
+static int configured = 0;
+static PyTypeObject *message_type = NULL;
+/* offsets of can.Message's slots */
+enum { M_TIMESTAMP, M_ID, M_EXT, M_REMOTE, M_ERROR, M_CHANNEL, M_DLC, M_DATA, M_FD, M_RX, M_BRS, M_ESI, M_N };
+static const char *message_slots[M_N] = {"timestamp", "arbitration_id", "is_extended_id", "is_remote_frame",
+                                         "is_error_frame", "channel", "dlc", "data", "is_fd", "is_rx",
+                                         "bitrate_switch", "error_state_indicator"};
+static Py_ssize_t slot_offset[M_N];
+static PyObject *str_bits_left, *str_frames, *str_route;
+
+#define SLOT(obj, k) (*(PyObject **)((char *)(obj) + slot_offset[k]))
+
+static PyObject *configure(PyObject *self, PyObject *args) {
+    PyObject *table, *mtype;
+    if (!PyArg_ParseTuple(args, "OO!", &table, &PyType_Type, &mtype)) return NULL;
+    PyObject *seq = PySequence_Fast(table, "CRC table must be a sequence");
+    if (!seq) return NULL;
+    if (PySequence_Fast_GET_SIZE(seq) != 256) {
+        Py_DECREF(seq);
+        PyErr_SetString(PyExc_ValueError, "CRC table must have 256 entries");
+        return NULL;
+    }
+    for (int i = 0; i < 256; i++) {
+        long v = PyLong_AsLong(PySequence_Fast_GET_ITEM(seq, i));
+        if (v == -1 && PyErr_Occurred()) { Py_DECREF(seq); return NULL; }
+        crc_table[i] = (uint8_t)v;
+    }
+    Py_DECREF(seq);
+    for (int k = 0; k < M_N; k++) {
+        PyObject *d = PyObject_GetAttrString(mtype, message_slots[k]);
+        if (!d) return NULL;
+        if (!Py_IS_TYPE(d, &PyMemberDescr_Type)) {
+            Py_DECREF(d);
+            PyErr_Format(PyExc_TypeError, "can.Message.%s is not a slot", message_slots[k]);
+            return NULL;
+        }
+        PyMemberDef *m = ((PyMemberDescrObject *)d)->d_member;
+        if (m->type != T_OBJECT_EX) {
+            Py_DECREF(d);
+            PyErr_Format(PyExc_TypeError, "can.Message.%s: unexpected slot type", message_slots[k]);
+            return NULL;
+        }
+        slot_offset[k] = m->offset;
+        Py_DECREF(d);
+    }
+    Py_XDECREF(message_type);
+    Py_INCREF(mtype);
+    message_type = (PyTypeObject *)mtype;
+    configured = 1;
+    Py_RETURN_NONE;
+}
+
+static inline void set_slot(PyObject *obj, int k, PyObject *value) {
+    PyObject **p = (PyObject **)((char *)obj + slot_offset[k]);
+    PyObject *old = *p;
+    Py_INCREF(value);
+    *p = value;
+    Py_XDECREF(old);
+}
+
+/* A can.Message as Message(timestamp=, arbitration_id=, is_extended_id=, data=, dlc=, channel=,
+   is_rx=False) makes it (steals data). */
+static PyObject *new_message(PyObject *stamp, PyObject *ident, int extended, PyObject *data, PyObject *dlc,
+                             PyObject *channel) {
+    PyObject *m = message_type->tp_alloc(message_type, 0);
+    if (!m) { Py_DECREF(data); return NULL; }
+    set_slot(m, M_TIMESTAMP, stamp);
+    set_slot(m, M_ID, ident);
+    set_slot(m, M_EXT, extended ? Py_True : Py_False);
+    set_slot(m, M_REMOTE, Py_False);
+    set_slot(m, M_ERROR, Py_False);
+    set_slot(m, M_CHANNEL, channel);
+    set_slot(m, M_DLC, dlc);
+    SLOT(m, M_DATA) = data; /* stolen */
+    set_slot(m, M_FD, Py_False);
+    set_slot(m, M_RX, Py_False);
+    set_slot(m, M_BRS, Py_False);
+    set_slot(m, M_ESI, Py_False);
+    return m;
+}
+
+static PyObject *make_message(PyObject *self, PyObject *args) {
+    /* (timestamp, arbitration_id, is_extended_id, data, dlc, channel): for the tests */
+    PyObject *stamp, *ident, *data, *dlc, *channel;
+    int ext;
+    if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return NULL; }
+    if (!PyArg_ParseTuple(args, "OOpOOO", &stamp, &ident, &ext, &data, &dlc, &channel)) return NULL;
+    PyObject *ba = PyByteArray_FromObject(data);
+    if (!ba) return NULL;
+    return new_message(stamp, ident, ext, ba, dlc, channel);
+}
+
+/* ---------------------------------------------------------------------------------------------
+   Layouts.  The payload (at most 8 bytes here; longer frames stay in Python) is one little-endian
+   64-bit word; Motorola signals are placed in a big-endian word and byte-reversed in, as codec.py
+   does. */
+typedef struct {
+    int src;  /* TxFrame: index into the output buffer, -1: a constant; RxFrame: index into inputs */
+    int shift, length, big_endian, is_signed;
+    uint64_t mask;
+    double scale, offset;
+    long long raw_min, raw_max;  /* TxFrame */
+    uint64_t const_bits;         /* TxFrame constant, already shifted */
+    int mode;                    /* RxFrame: 0 raw, 1 raw / divisor, 2 raw * scale */
+    double divisor;
+    int has_range;
+    double minimum, maximum;
+} Signal;
+
+typedef struct {
+    int dlc;
+    int has_counter, counter_shift, counter_be;
+    uint64_t counter_mask;
+    int protected_, checksum_byte;
+    int crc_seed;
+} Layout;
+
+static int parse_layout(Layout *L, int dlc, PyObject *counter, int checksum_byte, int crc_seed) {
+    if (dlc < 0 || dlc > 8) { PyErr_SetString(PyExc_ValueError, "only frames of at most 8 bytes"); return -1; }
+    L->dlc = dlc;
+    L->has_counter = 0;
+    L->counter_mask = 0;
+    if (counter != Py_None) {
+        int len;
+        if (!PyArg_ParseTuple(counter, "iip", &L->counter_shift, &len, &L->counter_be)) return -1;
+        if (len < 1 || len > 32) { PyErr_SetString(PyExc_ValueError, "counter length"); return -1; }
+        L->has_counter = 1;
+        L->counter_mask = (1ull << len) - 1;
+    }
+    L->protected_ = checksum_byte >= 0;
+    L->checksum_byte = checksum_byte;
+    if (L->protected_ && checksum_byte >= dlc) { PyErr_SetString(PyExc_ValueError, "checksum byte"); return -1; }
+    L->crc_seed = crc_seed;
+    return 0;
+}
+
+static inline uint64_t reverse_bytes(uint64_t w, int n) {
+    uint64_t out = 0;
+    for (int i = 0; i < n; i++) out |= ((w >> (8 * (n - 1 - i))) & 0xFF) << (8 * i);
+    return out;
+}
+
+static inline uint8_t crc_of(const Layout *L, const uint8_t *d) {
+    uint8_t c = (uint8_t)L->crc_seed;
+    for (int i = 0; i < L->dlc; i++)
+        if (i != L->checksum_byte) c = crc_table[c ^ d[i]];
+    return c ^ 0xFF;
+}
+
+/* ---------------------------------------------------------------------------------------------
+   TxFrame */
+typedef struct {
+    PyObject_HEAD
+    Layout L;
+    int nsig;
+    Signal *sig;
+    int nsrc;
+    int *src;        /* the distinct source indices, for on-change */
+    double *last;    /* their values when last sent */
+    int have_last;
+    long long counter;
+    long long period;
+    int on_change;
+    long long bits;
+    int extended;
+    PyObject *frame_id;  /* int */
+    PyObject *dlc_obj;   /* int */
+    PyObject *bus;       /* the network's _Bus: bits_left, frames */
+    PyObject *bus_name;  /* str: Message.channel and the frames entry */
+    PyObject *routes;    /* lockstep: the sending handle's {id: (queue, ...)} cache, or NULL */
+    PyObject *handle;    /* lockstep: the sending handle (its _route fills the cache) */
+    PyObject *send;      /* other interfaces: the handle's send */
+    Py_buffer values;    /* the component's output buffer */
+    int have_values;
+} TxFrame;
+
+static int parse_signals(PyObject *signals, Signal **out, int *n, int rx) {
+    PyObject *seq = PySequence_Fast(signals, "signals must be a sequence");
+    if (!seq) return -1;
+    Py_ssize_t count = PySequence_Fast_GET_SIZE(seq);
+    Signal *s = PyMem_Calloc(count ? count : 1, sizeof(Signal));
+    if (!s) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
+    for (Py_ssize_t i = 0; i < count; i++) {
+        PyObject *t = PySequence_Fast_GET_ITEM(seq, i);
+        Signal *g = &s[i];
+        int ok;
+        if (rx)  /* (dst, shift, length, signed, mode, divisor, scale, offset, has_range, min, max, big_endian) */
+            ok = PyArg_ParseTuple(t, "iiipidddpddp", &g->src, &g->shift, &g->length, &g->is_signed, &g->mode,
+                                  &g->divisor, &g->scale, &g->offset, &g->has_range, &g->minimum, &g->maximum,
+                                  &g->big_endian);
+        else     /* (src, shift, length, signed, scale, offset, raw_min, raw_max, big_endian) */
+            ok = PyArg_ParseTuple(t, "iiipddLLp", &g->src, &g->shift, &g->length, &g->is_signed, &g->scale,
+                                  &g->offset, &g->raw_min, &g->raw_max, &g->big_endian);
+        if (!ok) { PyMem_Free(s); Py_DECREF(seq); return -1; }
+        if (g->length < 1 || g->length > 53 || g->shift < 0 || g->shift + g->length > 64) {
+            PyMem_Free(s);
+            Py_DECREF(seq);
+            PyErr_SetString(PyExc_ValueError, "only signals of 1 to 53 bits within 8 bytes");
+            return -1;
+        }
+        g->mask = (1ull << g->length) - 1;
+        if (!rx && g->src < 0) {
+            long long c = 0;
+            if (c < g->raw_min) c = g->raw_min;
+            if (c > g->raw_max) c = g->raw_max;
+            g->const_bits = ((uint64_t)c & g->mask) << g->shift;
+        }
+    }
+    Py_DECREF(seq);
+    *out = s;
+    *n = (int)count;
+    return 0;
+}
+
+static void TxFrame_dealloc(TxFrame *self) {
+    PyMem_Free(self->sig);
+    PyMem_Free(self->src);
+    PyMem_Free(self->last);
+    Py_XDECREF(self->frame_id);
+    Py_XDECREF(self->dlc_obj);
+    Py_XDECREF(self->bus);
+    Py_XDECREF(self->bus_name);
+    Py_XDECREF(self->routes);
+    Py_XDECREF(self->handle);
+    Py_XDECREF(self->send);
+    if (self->have_values) PyBuffer_Release(&self->values);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
+    /* (dlc, signals, counter | None, checksum_byte | -1, crc_seed, frame_id, extended, period,
+        on_change, bits, bus, bus_name) */
+    int dlc, checksum_byte, crc_seed, extended, on_change;
+    long long period, bits;
+    PyObject *signals, *counter, *frame_id, *bus, *bus_name;
+    if (!PyArg_ParseTuple(args, "iOOiiO!pLpLOU", &dlc, &signals, &counter, &checksum_byte, &crc_seed,
+                          &PyLong_Type, &frame_id, &extended, &period, &on_change, &bits, &bus, &bus_name))
+        return -1;
+    if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return -1; }
+    if (parse_layout(&self->L, dlc, counter, checksum_byte, crc_seed) < 0) return -1;
+    if (parse_signals(signals, &self->sig, &self->nsig, 0) < 0) return -1;
+    /* distinct sources, sorted, as network._Tx.src */
+    self->src = PyMem_Calloc(self->nsig ? self->nsig : 1, sizeof(int));
+    self->last = PyMem_Calloc(self->nsig ? self->nsig : 1, sizeof(double));
+    if (!self->src || !self->last) { PyErr_NoMemory(); return -1; }
+    self->nsrc = 0;
+    for (int i = 0; i < self->nsig; i++) {
+        int v = self->sig[i].src, seen = 0;
+        if (v < 0) continue;
+        for (int j = 0; j < self->nsrc; j++) seen |= self->src[j] == v;
+        if (!seen) self->src[self->nsrc++] = v;
+    }
+    for (int i = 1; i < self->nsrc; i++)
+        for (int j = i; j > 0 && self->src[j - 1] > self->src[j]; j--) {
+            int t = self->src[j]; self->src[j] = self->src[j - 1]; self->src[j - 1] = t;
+        }
+    self->period = period > 0 ? period : 1;
+    self->on_change = on_change;
+    self->bits = bits;
+    self->extended = extended;
+    Py_INCREF(frame_id); self->frame_id = frame_id;
+    self->dlc_obj = PyLong_FromLong(dlc);
+    Py_INCREF(bus); self->bus = bus;
+    Py_INCREF(bus_name); self->bus_name = bus_name;
+    return 0;
+}
+
+/* the payload from values; -1 for a non-finite value (nothing written), else the saturation flag */
+static int encode_core(TxFrame *f, const double *vals, Py_ssize_t nvals, uint64_t counter, uint8_t *out) {
+    uint64_t word = 0, wbe = 0;
+    int flags = 0, any_be = 0;
+    const Layout *L = &f->L;
+    for (int i = 0; i < f->nsig; i++) {
+        const Signal *s = &f->sig[i];
+        uint64_t bits;
+        if (s->src < 0) {
+            bits = s->const_bits;
+        } else {
+            if (s->src >= nvals) return -2;
+            double x = vals[s->src];
+            if (s->offset != 0.0) x = x - s->offset;
+            double y = x / s->scale;
+            if (!isfinite(y)) return -1;
+            double r = nearbyint(y); /* round half to even, as Python's round() */
+            long long ri;
+            if (r < (double)s->raw_min) { ri = s->raw_min; flags = 1; }
+            else if (r > (double)s->raw_max) { ri = s->raw_max; flags = 1; }
+            else ri = (long long)r;
+            bits = ((uint64_t)ri & s->mask) << s->shift;
+        }
+        if (s->big_endian) { wbe |= bits; any_be = 1; } else word |= bits;
+    }
+    if (L->has_counter) {
+        uint64_t c = (counter & L->counter_mask) << L->counter_shift;
+        if (L->counter_be) { wbe |= c; any_be = 1; } else word |= c;
+    }
+    if (any_be) word |= reverse_bytes(wbe, L->dlc);
+    for (int i = 0; i < L->dlc; i++) out[i] = (uint8_t)(word >> (8 * i));
+    if (L->protected_) out[L->checksum_byte] = crc_of(L, out);
+    return flags;
+}
+
+static PyObject *TxFrame_encode(TxFrame *self, PyObject *args) {
+    /* encode(values, counter) -> (bytearray, flags), as codec.FrameCodec.compile_encoder's */
+    PyObject *values;
+    long long counter;
+    if (!PyArg_ParseTuple(args, "OL", &values, &counter)) return NULL;
+    PyObject *seq = PySequence_Fast(values, "values must be a sequence");
+    if (!seq) return NULL;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    double *v = PyMem_Malloc((n ? n : 1) * sizeof(double));
+    if (!v) { Py_DECREF(seq); return PyErr_NoMemory(); }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        v[i] = PyFloat_AsDouble(PySequence_Fast_GET_ITEM(seq, i));
+        if (v[i] == -1.0 && PyErr_Occurred()) { PyMem_Free(v); Py_DECREF(seq); return NULL; }
+    }
+    Py_DECREF(seq);
+    uint8_t out[8];
+    int flags = encode_core(self, v, n, (uint64_t)counter, out);
+    PyMem_Free(v);
+    if (flags == -2) { PyErr_SetString(PyExc_IndexError, "values too short"); return NULL; }
+    if (flags < 0) { PyErr_SetString(PyExc_ValueError, "cannot encode a NaN or infinite value"); return NULL; }
+    PyObject *ba = PyByteArray_FromStringAndSize((const char *)out, self->L.dlc);
+    if (!ba) return NULL;
+    return Py_BuildValue("(Ni)", ba, flags);
+}
+
+static PyObject *TxFrame_bind(TxFrame *self, PyObject *args) {
+    /* bind(values, routes, handle, send): the output buffer (float64, contiguous), and either the
+       lockstep handle's route cache and the handle, or None, None and a send callable */
+    PyObject *values, *routes, *handle, *send;
+    if (!PyArg_ParseTuple(args, "OOOO", &values, &routes, &handle, &send)) return NULL;
+    Py_buffer view;
+    if (PyObject_GetBuffer(values, &view, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return NULL;
+    if (view.itemsize != 8 || !view.format || strcmp(view.format, "d") != 0) {
+        PyBuffer_Release(&view);
+        PyErr_SetString(PyExc_TypeError, "the output buffer must be float64");
+        return NULL;
+    }
+    if (self->have_values) PyBuffer_Release(&self->values);
+    self->values = view;
+    self->have_values = 1;
+    Py_CLEAR(self->routes);
+    Py_CLEAR(self->handle);
+    Py_CLEAR(self->send);
+    if (routes != Py_None) {
+        if (!PyDict_Check(routes)) { PyErr_SetString(PyExc_TypeError, "routes must be a dict"); return NULL; }
+        Py_INCREF(routes); self->routes = routes;
+        Py_INCREF(handle); self->handle = handle;
+    } else {
+        Py_INCREF(send); self->send = send;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyMemberDef TxFrame_members[] = {
+    {"counter", T_LONGLONG, offsetof(TxFrame, counter), 0, "the rolling counter the next frame carries"},
+    {"period", T_LONGLONG, offsetof(TxFrame, period), READONLY, "steps between cyclic sends"},
+    {"bits", T_LONGLONG, offsetof(TxFrame, bits), READONLY, "bits on the wire"},
+    {NULL}};
+
+static PyMethodDef TxFrame_methods[] = {
+    {"encode", (PyCFunction)TxFrame_encode, METH_VARARGS, "encode(values, counter) -> (bytearray, flags)"},
+    {"bind", (PyCFunction)TxFrame_bind, METH_VARARGS, "bind(values, routes, handle, send)"},
+    {NULL}};
+
+static PyTypeObject TxFrameType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TxFrame",
+    .tp_basicsize = sizeof(TxFrame),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "A frame a CAN node sends (see the module docstring).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)TxFrame_init,
+    .tp_dealloc = (destructor)TxFrame_dealloc,
+    .tp_members = TxFrame_members,
+    .tp_methods = TxFrame_methods,
+};
+
+/* Put a message on the lockstep bus: append it to every queue the sending handle's route for
+   its ID names (the handle computes a missing route). */
+static int deliver(TxFrame *f, PyObject *msg) {
+    if (f->routes == NULL) {
+        PyObject *r = PyObject_CallOneArg(f->send, msg);
+        if (!r) return -1;
+        Py_DECREF(r);
+        return 0;
+    }
+    PyObject *route = PyDict_GetItemWithError(f->routes, f->frame_id); /* borrowed */
+    PyObject *owned = NULL;
+    if (route == NULL) {
+        if (PyErr_Occurred()) return -1;
+        owned = route = PyObject_CallMethodOneArg(f->handle, str_route, f->frame_id);
+        if (!route) return -1;
+    }
+    if (!PyTuple_Check(route)) { Py_XDECREF(owned); PyErr_SetString(PyExc_TypeError, "route must be a tuple"); return -1; }
+    for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(route); i++) {
+        PyObject *q = PyTuple_GET_ITEM(route, i);
+        if (PyList_Append(q, msg) < 0) { Py_XDECREF(owned); return -1; }
+    }
+    Py_XDECREF(owned);
+    return 0;
+}
+
+static PyObject *add_to_attr(PyObject *obj, PyObject *name, double delta, int as_int) {
+    PyObject *v = PyObject_GetAttr(obj, name);
+    if (!v) return NULL;
+    PyObject *nv;
+    if (as_int && PyLong_CheckExact(v)) {
+        long long x = PyLong_AsLongLong(v);
+        nv = PyLong_FromLongLong(x + (long long)delta);
+    } else {
+        double x = PyFloat_AsDouble(v);
+        if (x == -1.0 && PyErr_Occurred()) { Py_DECREF(v); return NULL; }
+        nv = PyFloat_FromDouble(x + delta);
+    }
+    Py_DECREF(v);
+    if (!nv) return NULL;
+    if (PyObject_SetAttr(obj, name, nv) < 0) { Py_DECREF(nv); return NULL; }
+    return nv;
+}
+
+enum { TX_NONFINITE = 1, TX_SATURATED = 2, TX_DEFER = 3 };
+
+static PyObject *transmit(PyObject *self, PyObject *args) {
+    /* transmit(frames, start, e, stamp, sent, sender) -> None | (index, code, msg | None)
+       The frames of one node from index start, in the node's order, for emission e (frames after
+       step e - 1) with timestamp stamp (s).  Sent frames are appended to list sent as
+       (msg, bus name, sender).  Stops at a frame Python must finish: TX_NONFINITE (not sent, its
+       counter unchanged), TX_SATURATED (sent), TX_DEFER (made, counted, not sent: over this step's
+       bit budget; Python queues it). */
+    PyObject *frames, *stamp, *sent, *sender;
+    Py_ssize_t start;
+    long long e;
+    if (!PyArg_ParseTuple(args, "O!nLO!O!O", &PyTuple_Type, &frames, &start, &e, &PyFloat_Type, &stamp,
+                          &PyList_Type, &sent, &sender))
+        return NULL;
+    Py_ssize_t n = PyTuple_GET_SIZE(frames);
+    for (Py_ssize_t i = start; i < n; i++) {
+        TxFrame *f = (TxFrame *)PyTuple_GET_ITEM(frames, i);
+        if (!Py_IS_TYPE(f, &TxFrameType) || !f->have_values) {
+            PyErr_SetString(PyExc_TypeError, "transmit: bound TxFrame objects expected");
+            return NULL;
+        }
+        const double *vals = (const double *)f->values.buf;
+        Py_ssize_t nvals = f->values.len / 8;
+        int due;
+        if (!f->on_change) {
+            due = f->period == 1 || e % f->period == 0;
+        } else if (e % f->period == 0) {
+            due = 1;
+        } else {
+            due = !f->have_last;
+            for (int j = 0; j < f->nsrc && !due; j++) due = vals[f->src[j]] != f->last[j];
+        }
+        if (!due) continue;
+        if (f->on_change) {
+            for (int j = 0; j < f->nsrc; j++) f->last[j] = vals[f->src[j]];
+            f->have_last = 1;
+        }
+        uint8_t payload[8];
+        int flags = encode_core(f, vals, nvals, (uint64_t)f->counter, payload);
+        if (flags == -2) { PyErr_SetString(PyExc_IndexError, "transmit: output buffer too short"); return NULL; }
+        if (flags < 0) return Py_BuildValue("(niO)", i, TX_NONFINITE, Py_None);
+        f->counter = (f->counter + 1) & (long long)f->L.counter_mask;
+        PyObject *data = PyByteArray_FromStringAndSize((const char *)payload, f->L.dlc);
+        if (!data) return NULL;
+        PyObject *msg = new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, f->bus_name);
+        if (!msg) return NULL;
+        PyObject *left = PyObject_GetAttr(f->bus, str_bits_left);
+        if (!left) { Py_DECREF(msg); return NULL; }
+        double bits_left = PyFloat_AsDouble(left);
+        Py_DECREF(left);
+        if (bits_left == -1.0 && PyErr_Occurred()) { Py_DECREF(msg); return NULL; }
+        if (!(bits_left >= (double)f->bits)) return Py_BuildValue("(niN)", i, TX_DEFER, msg);
+        PyObject *nv = add_to_attr(f->bus, str_bits_left, -(double)f->bits, 0);
+        if (!nv) { Py_DECREF(msg); return NULL; }
+        Py_DECREF(nv);
+        if (deliver(f, msg) < 0) { Py_DECREF(msg); return NULL; }
+        nv = add_to_attr(f->bus, str_frames, 1, 1);
+        if (!nv) { Py_DECREF(msg); return NULL; }
+        Py_DECREF(nv);
+        PyObject *entry = PyTuple_Pack(3, msg, f->bus_name, sender);
+        Py_DECREF(msg);
+        if (!entry) return NULL;
+        int rc = PyList_Append(sent, entry);
+        Py_DECREF(entry);
+        if (rc < 0) return NULL;
+        if (flags) return Py_BuildValue("(niO)", i, TX_SATURATED, Py_None);
+    }
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------------------------------------
+   RxFrame */
+typedef struct {
+    PyObject_HEAD
+    Layout L;
+    int nsig;
+    Signal *sig;
+    long long last_counter, lost, last_valid, received;
+    Py_buffer inputs;
+    int have_inputs;
+} RxFrame;
+
+static void RxFrame_dealloc(RxFrame *self) {
+    PyMem_Free(self->sig);
+    if (self->have_inputs) PyBuffer_Release(&self->inputs);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int RxFrame_init(RxFrame *self, PyObject *args, PyObject *kw) {
+    /* (dlc, signals, counter | None, checksum_byte | -1, crc_seed, inputs) */
+    int dlc, checksum_byte, crc_seed;
+    PyObject *signals, *counter, *inputs;
+    if (!PyArg_ParseTuple(args, "iOOiiO", &dlc, &signals, &counter, &checksum_byte, &crc_seed, &inputs)) return -1;
+    if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return -1; }
+    if (parse_layout(&self->L, dlc, counter, checksum_byte, crc_seed) < 0) return -1;
+    if (parse_signals(signals, &self->sig, &self->nsig, 1) < 0) return -1;
+    if (self->nsig > 64) { PyErr_SetString(PyExc_ValueError, "at most 64 signals a frame"); return -1; }
+    if (PyObject_GetBuffer(inputs, &self->inputs, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
+    self->have_inputs = 1;
+    if (self->inputs.itemsize != 8 || !self->inputs.format || strcmp(self->inputs.format, "d") != 0) {
+        PyErr_SetString(PyExc_TypeError, "the input buffer must be float64");
+        return -1;
+    }
+    for (int i = 0; i < self->nsig; i++)
+        if (self->sig[i].src < 0 || self->sig[i].src >= self->inputs.len / 8) {
+            PyErr_SetString(PyExc_IndexError, "destination outside the input buffer");
+            return -1;
+        }
+    self->last_counter = -1;
+    return 0;
+}
+
+/* 0 ok (values written), 1 bad checksum, 2 repeated counter, 3 out of range, as
+   codec.FrameCodec.compile_receiver's accept */
+static int accept_core(RxFrame *r, const uint8_t *d, Py_ssize_t n) {
+    const Layout *L = &r->L;
+    uint64_t word = 0, wbe = 0;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        word |= (uint64_t)d[i] << (8 * i);
+        wbe = (wbe << 8) | d[i];
+    }
+    double x[64];
+    int in_range = 1;
+    for (int i = 0; i < r->nsig && i < 64; i++) {
+        const Signal *s = &r->sig[i];
+        uint64_t raw = ((s->big_endian ? wbe : word) >> s->shift) & s->mask;
+        long long v = (long long)raw;
+        if (s->is_signed && (raw >> (s->length - 1)) & 1) v -= (long long)(1ull << s->length);
+        double y = s->mode == 0 ? (double)v : s->mode == 1 ? (double)v / s->divisor : (double)v * s->scale;
+        if (s->offset != 0.0) y = y + s->offset;
+        x[i] = y;
+        if (s->has_range && !(s->minimum <= y && y <= s->maximum)) in_range = 0;
+    }
+    long long cnt = -1;
+    if (L->has_counter) cnt = (long long)(((L->counter_be ? wbe : word) >> L->counter_shift) & L->counter_mask);
+    if (L->protected_ && crc_of(L, d) != d[L->checksum_byte]) return 1;
+    if (L->has_counter) {
+        long long last = r->last_counter;
+        r->last_counter = cnt;
+        if (last >= 0) {
+            long long gap = (cnt - last) & (long long)L->counter_mask;
+            if (gap != 1) {
+                if (gap == 0) return 2;
+                r->lost += gap - 1;
+            }
+        }
+    }
+    if (!in_range) return 3;
+    double *inputs = (double *)r->inputs.buf;
+    for (int i = 0; i < r->nsig && i < 64; i++) inputs[r->sig[i].src] = x[i];
+    return 0;
+}
+
+static PyObject *RxFrame_accept(RxFrame *self, PyObject *arg) {
+    Py_buffer b;
+    if (PyObject_GetBuffer(arg, &b, PyBUF_SIMPLE) < 0) return NULL;
+    int code = accept_core(self, (const uint8_t *)b.buf, b.len);
+    PyBuffer_Release(&b);
+    return PyLong_FromLong(code);
+}
+
+static PyMemberDef RxFrame_members[] = {
+    {"last_counter", T_LONGLONG, offsetof(RxFrame, last_counter), 0, "the last counter seen (-1: none yet)"},
+    {"lost", T_LONGLONG, offsetof(RxFrame, lost), 0, "frames lost, by the counter's count"},
+    {"last_valid", T_LONGLONG, offsetof(RxFrame, last_valid), 0, "step index of the last good frame"},
+    {"received", T_LONGLONG, offsetof(RxFrame, received), 0, "good frames"},
+    {NULL}};
+
+static PyMethodDef RxFrame_methods[] = {
+    {"accept", (PyCFunction)RxFrame_accept, METH_O, "accept(data) -> code"},
+    {NULL}};
+
+static PyTypeObject RxFrameType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RxFrame",
+    .tp_basicsize = sizeof(RxFrame),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "A frame a CAN node receives (see the module docstring).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)RxFrame_init,
+    .tp_dealloc = (destructor)RxFrame_dealloc,
+    .tp_members = RxFrame_members,
+    .tp_methods = RxFrame_methods,
+};
+
+static PyObject *receive(PyObject *self, PyObject *args) {
+    /* receive(msgs, start, rx, k) -> None | (index, code, lost_before)
+       Runs messages msgs[start:] through the node's receivers (rx: {id: RxFrame}); a good frame
+       marks its receiver valid at step k.  Stops at a frame Python must finish: code -1 for an ID
+       with no receiver or a wrong DLC (nothing done), else the receiver's code with the frame
+       accepted (0 when only the counter showed a gap: lost_before tells how many were lost). */
+    PyObject *msgs, *rx;
+    Py_ssize_t start;
+    long long k;
+    if (!PyArg_ParseTuple(args, "OnO!L", &msgs, &start, &PyDict_Type, &rx, &k)) return NULL;
+    PyObject *seq = PySequence_Fast(msgs, "messages must be a sequence");
+    if (!seq) return NULL;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    for (Py_ssize_t i = start; i < n; i++) {
+        PyObject *m = PySequence_Fast_GET_ITEM(seq, i);
+        if (!Py_IS_TYPE(m, message_type)) { Py_DECREF(seq); return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0); }
+        PyObject *ident = SLOT(m, M_ID), *data = SLOT(m, M_DATA);
+        if (!ident || !data) { Py_DECREF(seq); return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0); }
+        PyObject *r = PyDict_GetItemWithError(rx, ident);
+        if (r == NULL) {
+            Py_DECREF(seq);
+            if (PyErr_Occurred()) return NULL;
+            return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0);
+        }
+        if (!Py_IS_TYPE(r, &RxFrameType)) { Py_DECREF(seq); PyErr_SetString(PyExc_TypeError, "RxFrame expected"); return NULL; }
+        RxFrame *f = (RxFrame *)r;
+        const uint8_t *d;
+        Py_ssize_t len;
+        if (PyByteArray_CheckExact(data)) {
+            d = (const uint8_t *)PyByteArray_AS_STRING(data);
+            len = PyByteArray_GET_SIZE(data);
+        } else if (PyBytes_CheckExact(data)) {
+            d = (const uint8_t *)PyBytes_AS_STRING(data);
+            len = PyBytes_GET_SIZE(data);
+        } else {
+            Py_DECREF(seq);
+            return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0);
+        }
+        if (len != f->L.dlc) { Py_DECREF(seq); return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0); }
+        long long lost = f->lost;
+        int code = accept_core(f, d, len);
+        if (code == 0) {
+            f->last_valid = k;
+            f->received += 1;
+        }
+        if (code || f->lost != lost) { Py_DECREF(seq); return Py_BuildValue("(niL)", i, code, lost); }
+    }
+    Py_DECREF(seq);
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------------------------------------
+   Logging */
+static const char hexdigits[] = "0123456789abcdef";
+
+static int seconds_text(char *out, long long t_ns) {
+    /* exact decimal seconds of integer ns, as log._seconds */
+    unsigned long long a = t_ns < 0 ? (unsigned long long)(-(t_ns + 1)) + 1 : (unsigned long long)t_ns;
+    return sprintf(out, "%s%llu.%09llu", t_ns < 0 ? "-" : "", a / 1000000000ull, a % 1000000000ull);
+}
+
+static PyObject *quoted_of(PyObject *cache, PyObject *quote, PyObject *s) {
+    PyObject *q = PyDict_GetItemWithError(cache, s); /* borrowed */
+    if (q) return q;
+    if (PyErr_Occurred()) return NULL;
+    q = PyObject_CallOneArg(quote, s);
+    if (!q) return NULL;
+    if (!PyBytes_Check(q)) { Py_DECREF(q); PyErr_SetString(PyExc_TypeError, "quote must return bytes"); return NULL; }
+    int rc = PyDict_SetItem(cache, s, q);
+    Py_DECREF(q);
+    return rc < 0 ? NULL : q; /* the cache holds it */
+}
+
+static PyObject *format_frames(PyObject *self, PyObject *args) {
+    /* format_frames(frames, cache, quote) -> [(t_ns, json bytes), ...]
+       frames: (msg, bus name, sender) as the network records them; each becomes the /can/frames
+       message {"t":..,"bus":..,"id":..,"dlc":..,"data":"hex","sender":..} with t exact to the ns.
+       quote(str) -> the JSON text of a name (bytes), kept in dict cache. */
+    PyObject *frames, *cache, *quote;
+    if (!PyArg_ParseTuple(args, "O!O!O", &PyList_Type, &frames, &PyDict_Type, &cache, &quote)) return NULL;
+    Py_ssize_t n = PyList_GET_SIZE(frames);
+    PyObject *out = PyList_New(n);
+    if (!out) return NULL;
+    char buf[1024];
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *entry = PyList_GET_ITEM(frames, i);
+        if (!PyTuple_Check(entry) || PyTuple_GET_SIZE(entry) != 3) goto bad;
+        PyObject *msg = PyTuple_GET_ITEM(entry, 0);
+        PyObject *bus = quoted_of(cache, quote, PyTuple_GET_ITEM(entry, 1));
+        if (!bus) goto fail;
+        PyObject *sender = quoted_of(cache, quote, PyTuple_GET_ITEM(entry, 2));
+        if (!sender) goto fail;
+        int fast = Py_IS_TYPE(msg, message_type);
+        PyObject *ts = fast ? SLOT(msg, M_TIMESTAMP) : PyObject_GetAttrString(msg, "timestamp");
+        PyObject *ido = fast ? SLOT(msg, M_ID) : PyObject_GetAttrString(msg, "arbitration_id");
+        PyObject *dlco = fast ? SLOT(msg, M_DLC) : PyObject_GetAttrString(msg, "dlc");
+        PyObject *data = fast ? SLOT(msg, M_DATA) : PyObject_GetAttrString(msg, "data");
+        if (fast) { Py_XINCREF(ts); Py_XINCREF(ido); Py_XINCREF(dlco); Py_XINCREF(data); }
+        if (!ts || !ido || !dlco || !data) {
+            Py_XDECREF(ts); Py_XDECREF(ido); Py_XDECREF(dlco); Py_XDECREF(data);
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_AttributeError, "incomplete can.Message");
+            goto fail;
+        }
+        double stamp = PyFloat_AsDouble(ts);
+        long long ident = PyLong_AsLongLong(ido);
+        long long dlc = PyLong_AsLongLong(dlco);
+        Py_DECREF(ts); Py_DECREF(ido); Py_DECREF(dlco);
+        if (PyErr_Occurred()) { Py_DECREF(data); goto fail; }
+        long long t_ns = (long long)nearbyint(stamp * 1e9); /* round(), half to even */
+        Py_buffer b;
+        if (PyObject_GetBuffer(data, &b, PyBUF_SIMPLE) < 0) { Py_DECREF(data); goto fail; }
+        Py_DECREF(data);
+        Py_ssize_t need = 160 + PyBytes_GET_SIZE(bus) + PyBytes_GET_SIZE(sender) + 2 * b.len;
+        char *p = need <= (Py_ssize_t)sizeof(buf) ? buf : PyMem_Malloc(need);
+        if (!p) { PyBuffer_Release(&b); PyErr_NoMemory(); goto fail; }
+        char *w = p;
+        memcpy(w, "{\"t\":", 5); w += 5;
+        w += seconds_text(w, t_ns);
+        memcpy(w, ",\"bus\":", 7); w += 7;
+        memcpy(w, PyBytes_AS_STRING(bus), PyBytes_GET_SIZE(bus)); w += PyBytes_GET_SIZE(bus);
+        w += sprintf(w, ",\"id\":%lld,\"dlc\":%lld,\"data\":\"", ident, dlc);
+        const uint8_t *d = b.buf;
+        for (Py_ssize_t j = 0; j < b.len; j++) { *w++ = hexdigits[d[j] >> 4]; *w++ = hexdigits[d[j] & 15]; }
+        PyBuffer_Release(&b);
+        memcpy(w, "\",\"sender\":", 11); w += 11;
+        memcpy(w, PyBytes_AS_STRING(sender), PyBytes_GET_SIZE(sender)); w += PyBytes_GET_SIZE(sender);
+        *w++ = '}';
+        PyObject *text = PyBytes_FromStringAndSize(p, w - p);
+        if (p != buf) PyMem_Free(p);
+        if (!text) goto fail;
+        PyObject *item = Py_BuildValue("(LN)", t_ns, text);
+        if (!item) goto fail;
+        PyList_SET_ITEM(out, i, item);
+    }
+    return out;
+bad:
+    PyErr_SetString(PyExc_TypeError, "frames: (msg, bus, sender) tuples expected");
+fail:
+    Py_DECREF(out);
+    return NULL;
+}
+
+static PyObject *pack_messages(PyObject *self, PyObject *args) {
+    /* pack_messages(buf, index, channel_id, messages, start, limit) -> (next, t_min, t_max)
+       MCAP Message records (opcode 0x05: length, channel id, sequence 0, log time, publish time =
+       log time, data) for messages[start:] ((log_time ns, data) pairs) appended to bytearray buf,
+       each record's (log_time, offset) appended to list index; stops after the record that takes
+       buf to limit bytes or more.  t_min/t_max: of the records packed (None if none). */
+    PyObject *buf, *index, *messages;
+    unsigned int channel;
+    Py_ssize_t start, limit;
+    if (!PyArg_ParseTuple(args, "O!O!IOnn", &PyByteArray_Type, &buf, &PyList_Type, &index, &channel, &messages,
+                          &start, &limit))
+        return NULL;
+    PyObject *seq = PySequence_Fast(messages, "messages must be a sequence");
+    if (!seq) return NULL;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq), i = start;
+    long long tmin = 0, tmax = 0;
+    int any = 0;
+    for (; i < n; i++) {
+        PyObject *item = PySequence_Fast_GET_ITEM(seq, i);
+        PyObject *to, *data;
+        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 2) {
+            Py_DECREF(seq);
+            PyErr_SetString(PyExc_TypeError, "messages: (log_time, bytes) pairs expected");
+            return NULL;
+        }
+        to = PyTuple_GET_ITEM(item, 0);
+        data = PyTuple_GET_ITEM(item, 1);
+        unsigned long long t = PyLong_AsUnsignedLongLong(to);
+        if (t == (unsigned long long)-1 && PyErr_Occurred()) { Py_DECREF(seq); return NULL; }
+        if (!PyBytes_Check(data)) { Py_DECREF(seq); PyErr_SetString(PyExc_TypeError, "message data must be bytes"); return NULL; }
+        Py_ssize_t len = PyBytes_GET_SIZE(data);
+        Py_ssize_t offset = PyByteArray_GET_SIZE(buf);
+        if (PyByteArray_Resize(buf, offset + 31 + len) < 0) { Py_DECREF(seq); return NULL; }
+        uint8_t *p = (uint8_t *)PyByteArray_AS_STRING(buf) + offset;
+        uint64_t reclen = 22 + (uint64_t)len;
+        p[0] = 0x05;
+        for (int b = 0; b < 8; b++) p[1 + b] = (uint8_t)(reclen >> (8 * b));
+        p[9] = (uint8_t)channel;
+        p[10] = (uint8_t)(channel >> 8);
+        memset(p + 11, 0, 4);
+        for (int b = 0; b < 8; b++) p[15 + b] = p[23 + b] = (uint8_t)(t >> (8 * b));
+        memcpy(p + 31, PyBytes_AS_STRING(data), len);
+        PyObject *off = PyLong_FromSsize_t(offset);
+        if (!off) { Py_DECREF(seq); return NULL; }
+        if (PyList_Append(index, to) < 0 || PyList_Append(index, off) < 0) { Py_DECREF(off); Py_DECREF(seq); return NULL; }
+        Py_DECREF(off);
+        if (!any || (long long)t < tmin) tmin = (long long)t;
+        if (!any || (long long)t > tmax) tmax = (long long)t;
+        any = 1;
+        if (PyByteArray_GET_SIZE(buf) >= limit) { i++; break; }
+    }
+    Py_DECREF(seq);
+    if (!any) return Py_BuildValue("(nOO)", i, Py_None, Py_None);
+    return Py_BuildValue("(nLL)", i, tmin, tmax);
+}
+
+/* ---------------------------------------------------------------------------------------------
+   FmiStepper: the three calls of a co-simulation step through the FMU's own functions (resolved
+   by FMPy).  Returns 0, or stage * 16 + status for the first call that returned worse than
+   warning (stage 1 set inputs, 2 do step, 3 get outputs). */
+typedef int (*fmi2_set_t)(void *, const unsigned int *, size_t, const double *);
+typedef int (*fmi2_step_t)(void *, double, double, int);
+typedef int (*fmi3_set_t)(void *, const unsigned int *, size_t, const double *, size_t);
+typedef int (*fmi3_step_t)(void *, double, double, bool, bool *, bool *, bool *, double *);
+
+typedef struct {
+    PyObject_HEAD
+    int version;
+    void *set, *step, *get, *instance;
+    const unsigned int *in_vr, *out_vr;
+    size_t n_in_vr, n_out_vr, n_in, n_out;
+    double *in, *out;
+    bool event, terminate, early;
+    double last_time;
+    PyObject *keep; /* whatever owns the memory the pointers point into */
+} FmiStepper;
+
+static void FmiStepper_dealloc(FmiStepper *self) {
+    Py_XDECREF(self->keep);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int FmiStepper_init(FmiStepper *self, PyObject *args, PyObject *kw) {
+    /* (version, set, step, get, instance, in_vr, n_in_vr, in, n_in, out_vr, n_out_vr, out, n_out,
+        keep): addresses as ints; n_in_vr 0 / n_out_vr 0 skip the set / get call */
+    unsigned long long set, step, get, inst, in_vr, in, out_vr, out;
+    unsigned long long n_in_vr, n_in, n_out_vr, n_out;
+    PyObject *keep;
+    if (!PyArg_ParseTuple(args, "iKKKKKKKKKKKKO", &self->version, &set, &step, &get, &inst, &in_vr, &n_in_vr, &in,
+                          &n_in, &out_vr, &n_out_vr, &out, &n_out, &keep))
+        return -1;
+    if (self->version != 2 && self->version != 3) { PyErr_SetString(PyExc_ValueError, "FMI version 2 or 3"); return -1; }
+    if (!set || !step || !get || !inst) { PyErr_SetString(PyExc_ValueError, "null FMI pointer"); return -1; }
+    self->set = (void *)(uintptr_t)set;
+    self->step = (void *)(uintptr_t)step;
+    self->get = (void *)(uintptr_t)get;
+    self->instance = (void *)(uintptr_t)inst;
+    self->in_vr = (const unsigned int *)(uintptr_t)in_vr;
+    self->out_vr = (const unsigned int *)(uintptr_t)out_vr;
+    self->in = (double *)(uintptr_t)in;
+    self->out = (double *)(uintptr_t)out;
+    self->n_in_vr = n_in_vr;
+    self->n_out_vr = n_out_vr;
+    self->n_in = n_in;
+    self->n_out = n_out;
+    Py_XDECREF(self->keep);
+    Py_INCREF(keep);
+    self->keep = keep;
+    return 0;
+}
+
+static PyObject *FmiStepper_call(FmiStepper *self, PyObject *args, PyObject *kw) {
+    double t, h;
+    if (!PyArg_ParseTuple(args, "dd", &t, &h)) return NULL;
+    int s;
+    if (self->version == 2) {
+        if (self->n_in_vr && (s = ((fmi2_set_t)self->set)(self->instance, self->in_vr, self->n_in_vr, self->in)) > 1)
+            return PyLong_FromLong(16 + s);
+        if ((s = ((fmi2_step_t)self->step)(self->instance, t, h, 1)) > 1) return PyLong_FromLong(32 + s);
+        if (self->n_out_vr && (s = ((fmi2_set_t)self->get)(self->instance, self->out_vr, self->n_out_vr, self->out)) > 1)
+            return PyLong_FromLong(48 + s);
+    } else {
+        if (self->n_in_vr &&
+            (s = ((fmi3_set_t)self->set)(self->instance, self->in_vr, self->n_in_vr, self->in, self->n_in)) > 1)
+            return PyLong_FromLong(16 + s);
+        if ((s = ((fmi3_step_t)self->step)(self->instance, t, h, true, &self->event, &self->terminate, &self->early,
+                                           &self->last_time)) > 1)
+            return PyLong_FromLong(32 + s);
+        if (self->n_out_vr &&
+            (s = ((fmi3_set_t)self->get)(self->instance, self->out_vr, self->n_out_vr, self->out, self->n_out)) > 1)
+            return PyLong_FromLong(48 + s);
+    }
+    return PyLong_FromLong(0);
+}
+
+static PyTypeObject FmiStepperType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.FmiStepper",
+    .tp_basicsize = sizeof(FmiStepper),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "stepper(t, h) -> 0 | stage * 16 + status: set inputs, do step, get outputs.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)FmiStepper_init,
+    .tp_dealloc = (destructor)FmiStepper_dealloc,
+    .tp_call = (ternaryfunc)FmiStepper_call,
+};
+
+/* --------------------------------------------------------------------------------------------- */
+static PyMethodDef module_methods[] = {
+    {"configure", configure, METH_VARARGS, "configure(crc8_table, can.Message): once, before anything else"},
+    {"make_message", make_message, METH_VARARGS, "make_message(timestamp, id, extended, data, dlc, channel)"},
+    {"transmit", transmit, METH_VARARGS, "transmit(frames, start, e, stamp, sent, sender)"},
+    {"receive", receive, METH_VARARGS, "receive(msgs, start, rx, k)"},
+    {"format_frames", format_frames, METH_VARARGS, "format_frames(frames, cache, quote)"},
+    {"pack_messages", pack_messages, METH_VARARGS, "pack_messages(buf, index, channel_id, messages, start, limit)"},
+    {NULL}};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "testbench._speedups",
+                                    "The per-step hot paths of a run in C (see the source's header).", -1,
+                                    module_methods};
+
+PyMODINIT_FUNC PyInit__speedups(void) {
+    if (PyType_Ready(&TxFrameType) < 0 || PyType_Ready(&RxFrameType) < 0 || PyType_Ready(&FmiStepperType) < 0)
+        return NULL;
+    str_bits_left = PyUnicode_InternFromString("bits_left");
+    str_frames = PyUnicode_InternFromString("frames");
+    str_route = PyUnicode_InternFromString("_route");
+    PyObject *m = PyModule_Create(&module);
+    if (!m) return NULL;
+    Py_INCREF(&TxFrameType);
+    Py_INCREF(&RxFrameType);
+    Py_INCREF(&FmiStepperType);
+
+    PyModule_AddObject(m, "TxFrame", (PyObject *)&TxFrameType);
+    PyModule_AddObject(m, "RxFrame", (PyObject *)&RxFrameType);
+    PyModule_AddObject(m, "FmiStepper", (PyObject *)&FmiStepperType);
+    return m;
+}
