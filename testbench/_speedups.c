@@ -4,11 +4,13 @@ Each function here has a Python twin that stays the reference (testbench/can/net
 codec.py, mcapwrite.py, log.py, components/fmu.py); tests/test_speedups.py checks that the two give
 the same bytes, and TESTBENCH_PURE_PYTHON=1 runs the twins instead.  What lives here:
 
-  TxFrame       a frame a CAN node sends: its layout from the DBC, counter, on-change state;
-                transmit() encodes the node's due frames straight from its output buffer, makes the
-                python-can Message and puts it on the lockstep bus (or calls the handle's send)
-  RxFrame       a frame a node receives: decode, end-to-end checks, write into the input buffer;
-                receive() runs a drained list of messages through them
+  BusBudget     the base of a network bus: its bit budget per step and counts
+  TxFrame       a frame a CAN node sends: its layout from the DBC, counter, on-change state
+  TxNode        a node's transmit hook: encodes its due frames straight from its output buffer,
+                makes the python-can Messages and puts them on the lockstep bus (or calls the
+                handle's send)
+  RxFrame       a frame a node receives: decode, end-to-end checks, write into the input buffer
+  RxNode        a node's receive hook: drains its handles through its RxFrames, then the watchdog
   format_frames the /can/frames JSON of a batch of frames
   pack_messages MCAP Message records appended to a chunk buffer, with the message index
   FmiStepper    set inputs, do step, get outputs of an FMU in one call (FMI 2 and 3)
@@ -176,6 +178,48 @@ static inline uint8_t crc_of(const Layout *L, const uint8_t *d) {
 }
 
 /* ---------------------------------------------------------------------------------------------
+   BusBudget: the base of network._Bus, so that C reads and spends the bit budget directly. */
+typedef struct {
+    PyObject_HEAD
+    double bits_per_step, bits_left, bits_total, bits_max;
+    long long steps, frames;
+} BusBudget;
+
+static PyMemberDef BusBudget_members[] = {
+    {"bits_per_step", T_DOUBLE, offsetof(BusBudget, bits_per_step), 0, "bits the bus carries a step"},
+    {"bits_left", T_DOUBLE, offsetof(BusBudget, bits_left), 0, "bits left in this step"},
+    {"bits_total", T_DOUBLE, offsetof(BusBudget, bits_total), 0, "bits carried in the closed steps"},
+    {"bits_max", T_DOUBLE, offsetof(BusBudget, bits_max), 0, "most bits carried in one step"},
+    {"steps", T_LONGLONG, offsetof(BusBudget, steps), 0, "steps closed"},
+    {"frames", T_LONGLONG, offsetof(BusBudget, frames), 0, "frames put on the bus"},
+    {NULL}};
+
+static PyTypeObject BusBudgetType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.BusBudget",
+    .tp_basicsize = sizeof(BusBudget),
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
+    .tp_doc = "A bus's bit budget and counts (the base of testbench.can.network._Bus).",
+    .tp_new = PyType_GenericNew,
+    .tp_members = BusBudget_members,
+};
+
+static PyObject *close_budgets(PyObject *self, PyObject *buses) {
+    /* close_budgets(buses): the step's accounting, as CanNetwork.begin_step does it */
+    if (!PyTuple_Check(buses)) { PyErr_SetString(PyExc_TypeError, "a tuple of buses"); return NULL; }
+    for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(buses); i++) {
+        PyObject *o = PyTuple_GET_ITEM(buses, i);
+        if (!PyObject_TypeCheck(o, &BusBudgetType)) { PyErr_SetString(PyExc_TypeError, "BusBudget expected"); return NULL; }
+        BusBudget *b = (BusBudget *)o;
+        double used = b->bits_per_step - b->bits_left;
+        b->bits_total += used;
+        b->steps += 1;
+        if (used > b->bits_max) b->bits_max = used;
+        b->bits_left = b->bits_per_step;
+    }
+    Py_RETURN_NONE;
+}
+
+/* ---------------------------------------------------------------------------------------------
    TxFrame */
 typedef struct {
     PyObject_HEAD
@@ -288,6 +332,7 @@ static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
     self->extended = extended;
     Py_INCREF(frame_id); self->frame_id = frame_id;
     self->dlc_obj = PyLong_FromLong(dlc);
+    if (!PyObject_TypeCheck(bus, &BusBudgetType)) { PyErr_SetString(PyExc_TypeError, "bus must be a BusBudget"); return -1; }
     Py_INCREF(bus); self->bus = bus;
     Py_INCREF(bus_name); self->bus_name = bus_name;
     return 0;
@@ -429,45 +474,22 @@ static int deliver(TxFrame *f, PyObject *msg) {
     return 0;
 }
 
-static PyObject *add_to_attr(PyObject *obj, PyObject *name, double delta, int as_int) {
-    PyObject *v = PyObject_GetAttr(obj, name);
-    if (!v) return NULL;
-    PyObject *nv;
-    if (as_int && PyLong_CheckExact(v)) {
-        long long x = PyLong_AsLongLong(v);
-        nv = PyLong_FromLongLong(x + (long long)delta);
-    } else {
-        double x = PyFloat_AsDouble(v);
-        if (x == -1.0 && PyErr_Occurred()) { Py_DECREF(v); return NULL; }
-        nv = PyFloat_FromDouble(x + delta);
-    }
-    Py_DECREF(v);
-    if (!nv) return NULL;
-    if (PyObject_SetAttr(obj, name, nv) < 0) { Py_DECREF(nv); return NULL; }
-    return nv;
-}
-
 enum { TX_NONFINITE = 1, TX_SATURATED = 2, TX_DEFER = 3 };
 
-static PyObject *transmit(PyObject *self, PyObject *args) {
-    /* transmit(frames, start, e, stamp, sent, sender) -> None | (index, code, msg | None)
-       The frames of one node from index start, in the node's order, for emission e (frames after
-       step e - 1) with timestamp stamp (s).  Sent frames are appended to list sent as
-       (msg, bus name, sender).  Stops at a frame Python must finish: TX_NONFINITE (not sent, its
-       counter unchanged), TX_SATURATED (sent), TX_DEFER (made, counted, not sent: over this step's
-       bit budget; Python queues it). */
-    PyObject *frames, *stamp, *sent, *sender;
-    Py_ssize_t start;
-    long long e;
-    if (!PyArg_ParseTuple(args, "O!nLO!O!O", &PyTuple_Type, &frames, &start, &e, &PyFloat_Type, &stamp,
-                          &PyList_Type, &sent, &sender))
-        return NULL;
+/* The frames of one node from index start, in the node's order, for emission e (frames after
+   step e - 1) with timestamp stamp (s).  Sent frames are appended to list sent as
+   (msg, bus name, sender).  Returns 0 when done, 1 at a frame Python must finish (*index, *code,
+   *msg set: TX_NONFINITE not sent and its counter unchanged; TX_SATURATED sent; TX_DEFER made and
+   counted but over this step's bit budget: Python queues it), -1 on error. */
+static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObject *stamp, PyObject *sent,
+                         PyObject *sender, Py_ssize_t *index, int *code, PyObject **out_msg) {
     Py_ssize_t n = PyTuple_GET_SIZE(frames);
+    *out_msg = NULL;
     for (Py_ssize_t i = start; i < n; i++) {
         TxFrame *f = (TxFrame *)PyTuple_GET_ITEM(frames, i);
         if (!Py_IS_TYPE(f, &TxFrameType) || !f->have_values) {
             PyErr_SetString(PyExc_TypeError, "transmit: bound TxFrame objects expected");
-            return NULL;
+            return -1;
         }
         const double *vals = (const double *)f->values.buf;
         Py_ssize_t nvals = f->values.len / 8;
@@ -487,36 +509,137 @@ static PyObject *transmit(PyObject *self, PyObject *args) {
         }
         uint8_t payload[8];
         int flags = encode_core(f, vals, nvals, (uint64_t)f->counter, payload);
-        if (flags == -2) { PyErr_SetString(PyExc_IndexError, "transmit: output buffer too short"); return NULL; }
-        if (flags < 0) return Py_BuildValue("(niO)", i, TX_NONFINITE, Py_None);
+        if (flags == -2) { PyErr_SetString(PyExc_IndexError, "transmit: output buffer too short"); return -1; }
+        if (flags < 0) { *index = i; *code = TX_NONFINITE; return 1; }
         f->counter = (f->counter + 1) & (long long)f->L.counter_mask;
         PyObject *data = PyByteArray_FromStringAndSize((const char *)payload, f->L.dlc);
-        if (!data) return NULL;
+        if (!data) return -1;
         PyObject *msg = new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, f->bus_name);
-        if (!msg) return NULL;
-        PyObject *left = PyObject_GetAttr(f->bus, str_bits_left);
-        if (!left) { Py_DECREF(msg); return NULL; }
-        double bits_left = PyFloat_AsDouble(left);
-        Py_DECREF(left);
-        if (bits_left == -1.0 && PyErr_Occurred()) { Py_DECREF(msg); return NULL; }
-        if (!(bits_left >= (double)f->bits)) return Py_BuildValue("(niN)", i, TX_DEFER, msg);
-        PyObject *nv = add_to_attr(f->bus, str_bits_left, -(double)f->bits, 0);
-        if (!nv) { Py_DECREF(msg); return NULL; }
-        Py_DECREF(nv);
-        if (deliver(f, msg) < 0) { Py_DECREF(msg); return NULL; }
-        nv = add_to_attr(f->bus, str_frames, 1, 1);
-        if (!nv) { Py_DECREF(msg); return NULL; }
-        Py_DECREF(nv);
+        if (!msg) return -1;
+        BusBudget *bus = (BusBudget *)f->bus;
+        if (!(bus->bits_left >= (double)f->bits)) { *index = i; *code = TX_DEFER; *out_msg = msg; return 1; }
+        bus->bits_left -= (double)f->bits;
+        if (deliver(f, msg) < 0) { Py_DECREF(msg); return -1; }
+        bus->frames += 1;
         PyObject *entry = PyTuple_Pack(3, msg, f->bus_name, sender);
         Py_DECREF(msg);
-        if (!entry) return NULL;
+        if (!entry) return -1;
         int rc = PyList_Append(sent, entry);
         Py_DECREF(entry);
-        if (rc < 0) return NULL;
-        if (flags) return Py_BuildValue("(niO)", i, TX_SATURATED, Py_None);
+        if (rc < 0) return -1;
+        if (flags) { *index = i; *code = TX_SATURATED; return 1; }
     }
-    Py_RETURN_NONE;
+    return 0;
 }
+
+static PyObject *transmit(PyObject *self, PyObject *args) {
+    /* transmit(frames, start, e, stamp, sent, sender) -> None | (index, code, msg | None):
+       transmit_core for Python (the tests) */
+    PyObject *frames, *stamp, *sent, *sender, *msg;
+    Py_ssize_t start, index;
+    long long e;
+    int code;
+    if (!PyArg_ParseTuple(args, "O!nLO!O!O", &PyTuple_Type, &frames, &start, &e, &PyFloat_Type, &stamp,
+                          &PyList_Type, &sent, &sender))
+        return NULL;
+    int rc = transmit_core(frames, start, e, stamp, sent, sender, &index, &code, &msg);
+    if (rc < 0) return NULL;
+    if (rc == 0) Py_RETURN_NONE;
+    return Py_BuildValue("(niN)", index, code, msg ? msg : Py_NewRef(Py_None));
+}
+
+/* TxNode: a node's transmit hook.  node(t_ns) after the step that started at t_ns sends what is
+   due (emission e = (t - t0) / h + 1, timestamp t0 + e h); emit(e) for an explicit emission.
+   What C cannot finish goes to on_anomaly(index, code, msg | None); nothing is sent while
+   silenced. */
+typedef struct {
+    PyObject_HEAD
+    PyObject *frames, *sent, *sender, *on_anomaly;
+    long long t0, h;
+    int silenced;
+} TxNode;
+
+static void TxNode_dealloc(TxNode *self) {
+    Py_XDECREF(self->frames);
+    Py_XDECREF(self->sent);
+    Py_XDECREF(self->sender);
+    Py_XDECREF(self->on_anomaly);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int TxNode_init(TxNode *self, PyObject *args, PyObject *kw) {
+    /* TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly) */
+    PyObject *frames, *sent, *sender, *cb;
+    if (!PyArg_ParseTuple(args, "O!O!OLLO", &PyTuple_Type, &frames, &PyList_Type, &sent, &sender, &self->t0, &self->h,
+                          &cb))
+        return -1;
+    if (self->h <= 0) { PyErr_SetString(PyExc_ValueError, "h must be positive"); return -1; }
+    Py_XSETREF(self->frames, Py_NewRef(frames));
+    Py_XSETREF(self->sent, Py_NewRef(sent));
+    Py_XSETREF(self->sender, Py_NewRef(sender));
+    Py_XSETREF(self->on_anomaly, Py_NewRef(cb));
+    return 0;
+}
+
+static PyObject *txnode_emit(TxNode *self, long long e) {
+    if (self->silenced) Py_RETURN_NONE;
+    PyObject *stamp = PyFloat_FromDouble((double)(self->t0 + e * self->h) * 1e-9);
+    if (!stamp) return NULL;
+    Py_ssize_t start = 0, index;
+    int code;
+    PyObject *msg;
+    for (;;) {
+        int rc = transmit_core(self->frames, start, e, stamp, self->sent, self->sender, &index, &code, &msg);
+        if (rc <= 0) {
+            Py_DECREF(stamp);
+            if (rc < 0) return NULL;
+            Py_RETURN_NONE;
+        }
+        PyObject *r = PyObject_CallFunction(self->on_anomaly, "niO", index, code, msg ? msg : Py_None);
+        Py_XDECREF(msg);
+        if (!r) { Py_DECREF(stamp); return NULL; }
+        Py_DECREF(r);
+        start = index + 1;
+    }
+}
+
+static inline long long floor_div(long long a, long long b) {
+    long long q = a / b;
+    return (a % b != 0 && (a < 0) != (b < 0)) ? q - 1 : q;
+}
+
+static PyObject *TxNode_call(TxNode *self, PyObject *args, PyObject *kw) {
+    long long t;
+    if (!PyArg_ParseTuple(args, "L", &t)) return NULL;
+    return txnode_emit(self, floor_div(t - self->t0, self->h) + 1);
+}
+
+static PyObject *TxNode_emit(TxNode *self, PyObject *args) {
+    long long e;
+    if (!PyArg_ParseTuple(args, "L", &e)) return NULL;
+    return txnode_emit(self, e);
+}
+
+static PyMemberDef TxNode_members[] = {
+    {"silenced", T_INT, offsetof(TxNode, silenced), 0, "a fault keeps the node quiet"},
+    {NULL}};
+
+static PyMethodDef TxNode_methods[] = {
+    {"emit", (PyCFunction)TxNode_emit, METH_VARARGS, "emit(e): send what is due at emission e"},
+    {NULL}};
+
+static PyTypeObject TxNodeType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TxNode",
+    .tp_basicsize = sizeof(TxNode),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly): node(t_ns) sends what is due.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)TxNode_init,
+    .tp_dealloc = (destructor)TxNode_dealloc,
+    .tp_call = (ternaryfunc)TxNode_call,
+    .tp_members = TxNode_members,
+    .tp_methods = TxNode_methods,
+};
 
 /* ---------------------------------------------------------------------------------------------
    RxFrame */
@@ -632,31 +755,26 @@ static PyTypeObject RxFrameType = {
     .tp_methods = RxFrame_methods,
 };
 
-static PyObject *receive(PyObject *self, PyObject *args) {
-    /* receive(msgs, start, rx, k) -> None | (index, code, lost_before)
-       Runs messages msgs[start:] through the node's receivers (rx: {id: RxFrame}); a good frame
-       marks its receiver valid at step k.  Stops at a frame Python must finish: code -1 for an ID
-       with no receiver or a wrong DLC (nothing done), else the receiver's code with the frame
-       accepted (0 when only the counter showed a gap: lost_before tells how many were lost). */
-    PyObject *msgs, *rx;
-    Py_ssize_t start;
-    long long k;
-    if (!PyArg_ParseTuple(args, "OnO!L", &msgs, &start, &PyDict_Type, &rx, &k)) return NULL;
-    PyObject *seq = PySequence_Fast(msgs, "messages must be a sequence");
-    if (!seq) return NULL;
+/* Messages msgs[start:] through the node's receivers (rx: {id: RxFrame}); a good frame marks
+   its receiver valid at step k.  Returns 0 when done, 1 at a frame Python must finish (*index,
+   *code, *lost set: code -1 for an ID with no receiver or a wrong DLC, nothing done; else the
+   receiver's code with the frame accepted, 0 when only the counter showed a gap, lost being the
+   count before), -1 on error.  seq: from PySequence_Fast. */
+static int receive_core(PyObject *seq, Py_ssize_t start, PyObject *rx, long long k, Py_ssize_t *index, int *code,
+                        long long *lost_before) {
     Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    PyObject **items = PySequence_Fast_ITEMS(seq);
     for (Py_ssize_t i = start; i < n; i++) {
-        PyObject *m = PySequence_Fast_GET_ITEM(seq, i);
-        if (!Py_IS_TYPE(m, message_type)) { Py_DECREF(seq); return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0); }
+        PyObject *m = items[i];
+        *index = i;
+        *code = -1;
+        *lost_before = 0;
+        if (!Py_IS_TYPE(m, message_type)) return 1;
         PyObject *ident = SLOT(m, M_ID), *data = SLOT(m, M_DATA);
-        if (!ident || !data) { Py_DECREF(seq); return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0); }
+        if (!ident || !data) return 1;
         PyObject *r = PyDict_GetItemWithError(rx, ident);
-        if (r == NULL) {
-            Py_DECREF(seq);
-            if (PyErr_Occurred()) return NULL;
-            return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0);
-        }
-        if (!Py_IS_TYPE(r, &RxFrameType)) { Py_DECREF(seq); PyErr_SetString(PyExc_TypeError, "RxFrame expected"); return NULL; }
+        if (r == NULL) return PyErr_Occurred() ? -1 : 1;
+        if (!Py_IS_TYPE(r, &RxFrameType)) { PyErr_SetString(PyExc_TypeError, "RxFrame expected"); return -1; }
         RxFrame *f = (RxFrame *)r;
         const uint8_t *d;
         Py_ssize_t len;
@@ -667,21 +785,126 @@ static PyObject *receive(PyObject *self, PyObject *args) {
             d = (const uint8_t *)PyBytes_AS_STRING(data);
             len = PyBytes_GET_SIZE(data);
         } else {
-            Py_DECREF(seq);
-            return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0);
+            return 1;
         }
-        if (len != f->L.dlc) { Py_DECREF(seq); return Py_BuildValue("(nin)", i, -1, (Py_ssize_t)0); }
+        if (len != f->L.dlc) return 1;
         long long lost = f->lost;
-        int code = accept_core(f, d, len);
-        if (code == 0) {
+        int c = accept_core(f, d, len);
+        if (c == 0) {
             f->last_valid = k;
             f->received += 1;
         }
-        if (code || f->lost != lost) { Py_DECREF(seq); return Py_BuildValue("(niL)", i, code, lost); }
+        if (c || f->lost != lost) { *code = c; *lost_before = lost; return 1; }
     }
+    return 0;
+}
+
+static PyObject *receive(PyObject *self, PyObject *args) {
+    /* receive(msgs, start, rx, k) -> None | (index, code, lost_before): receive_core for Python */
+    PyObject *msgs, *rx;
+    Py_ssize_t start, index;
+    long long k, lost;
+    int code;
+    if (!PyArg_ParseTuple(args, "OnO!L", &msgs, &start, &PyDict_Type, &rx, &k)) return NULL;
+    PyObject *seq = PySequence_Fast(msgs, "messages must be a sequence");
+    if (!seq) return NULL;
+    int rc = receive_core(seq, start, rx, k, &index, &code, &lost);
     Py_DECREF(seq);
+    if (rc < 0) return NULL;
+    if (rc == 0) Py_RETURN_NONE;
+    return Py_BuildValue("(niL)", index, code, lost);
+}
+
+/* RxNode: a node's receive hook.  node(t_ns) before the step that starts at t_ns (step index
+   k = (t - t0) / h) takes every message waiting on each source (a lockstep handle's queue list,
+   emptied; or a callable returning the messages) through receive_core; what C cannot finish
+   goes to on_anomaly(msg, code, lost_before, k).  Then, for the watchdog node, on_watchdog(k)
+   when k is past deadline or the watchdog is tripped (Python keeps both up to date). */
+typedef struct {
+    PyObject_HEAD
+    PyObject *sources, *rx, *on_anomaly, *on_watchdog;
+    long long t0, h, deadline;
+    int watchdog, tripped;
+} RxNode;
+
+static void RxNode_dealloc(RxNode *self) {
+    Py_XDECREF(self->sources);
+    Py_XDECREF(self->rx);
+    Py_XDECREF(self->on_anomaly);
+    Py_XDECREF(self->on_watchdog);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int RxNode_init(RxNode *self, PyObject *args, PyObject *kw) {
+    /* RxNode(sources, rx, t0_ns, h_ns, on_anomaly, watchdog, on_watchdog) */
+    PyObject *sources, *rx, *cb, *wcb;
+    if (!PyArg_ParseTuple(args, "O!O!LLOpO", &PyTuple_Type, &sources, &PyDict_Type, &rx, &self->t0, &self->h, &cb,
+                          &self->watchdog, &wcb))
+        return -1;
+    if (self->h <= 0) { PyErr_SetString(PyExc_ValueError, "h must be positive"); return -1; }
+    Py_XSETREF(self->sources, Py_NewRef(sources));
+    Py_XSETREF(self->rx, Py_NewRef(rx));
+    Py_XSETREF(self->on_anomaly, Py_NewRef(cb));
+    Py_XSETREF(self->on_watchdog, Py_NewRef(wcb));
+    return 0;
+}
+
+static PyObject *RxNode_call(RxNode *self, PyObject *args, PyObject *kw) {
+    long long t;
+    if (!PyArg_ParseTuple(args, "L", &t)) return NULL;
+    long long k = floor_div(t - self->t0, self->h);
+    for (Py_ssize_t s = 0; s < PyTuple_GET_SIZE(self->sources); s++) {
+        PyObject *src = PyTuple_GET_ITEM(self->sources, s), *msgs;
+        if (PyList_CheckExact(src)) {
+            if (PyList_GET_SIZE(src) == 0) continue;
+            msgs = PyList_GetSlice(src, 0, PyList_GET_SIZE(src));
+            if (!msgs || PyList_SetSlice(src, 0, PyList_GET_SIZE(src), NULL) < 0) { Py_XDECREF(msgs); return NULL; }
+        } else {
+            PyObject *got = PyObject_CallNoArgs(src);
+            if (!got) return NULL;
+            msgs = PySequence_Fast(got, "a drain must return a sequence");
+            Py_DECREF(got);
+            if (!msgs) return NULL;
+        }
+        Py_ssize_t start = 0, index;
+        int code;
+        long long lost;
+        for (;;) {
+            int rc = receive_core(msgs, start, self->rx, k, &index, &code, &lost);
+            if (rc < 0) { Py_DECREF(msgs); return NULL; }
+            if (rc == 0) break;
+            PyObject *r = PyObject_CallFunction(self->on_anomaly, "OiLL", PySequence_Fast_ITEMS(msgs)[index], code,
+                                                lost, k);
+            if (!r) { Py_DECREF(msgs); return NULL; }
+            Py_DECREF(r);
+            start = index + 1;
+        }
+        Py_DECREF(msgs);
+    }
+    if (self->watchdog && (k > self->deadline || self->tripped)) {
+        PyObject *r = PyObject_CallFunction(self->on_watchdog, "L", k);
+        if (!r) return NULL;
+        Py_DECREF(r);
+    }
     Py_RETURN_NONE;
 }
+
+static PyMemberDef RxNode_members[] = {
+    {"deadline", T_LONGLONG, offsetof(RxNode, deadline), 0, "watchdog: the first step some command may be overdue"},
+    {"tripped", T_INT, offsetof(RxNode, tripped), 0, "watchdog: safe torque off is on"},
+    {NULL}};
+
+static PyTypeObject RxNodeType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RxNode",
+    .tp_basicsize = sizeof(RxNode),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "RxNode(sources, rx, t0_ns, h_ns, on_anomaly, watchdog, on_watchdog): node(t_ns) receives.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)RxNode_init,
+    .tp_dealloc = (destructor)RxNode_dealloc,
+    .tp_call = (ternaryfunc)RxNode_call,
+    .tp_members = RxNode_members,
+};
 
 /* ---------------------------------------------------------------------------------------------
    Logging */
@@ -926,6 +1149,7 @@ static PyMethodDef module_methods[] = {
     {"make_message", make_message, METH_VARARGS, "make_message(timestamp, id, extended, data, dlc, channel)"},
     {"transmit", transmit, METH_VARARGS, "transmit(frames, start, e, stamp, sent, sender)"},
     {"receive", receive, METH_VARARGS, "receive(msgs, start, rx, k)"},
+    {"close_budgets", close_budgets, METH_O, "close_budgets(buses): close the step's bit budgets"},
     {"format_frames", format_frames, METH_VARARGS, "format_frames(frames, cache, quote)"},
     {"pack_messages", pack_messages, METH_VARARGS, "pack_messages(buf, index, channel_id, messages, start, limit)"},
     {NULL}};
@@ -935,19 +1159,17 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "testbench._speedups"
                                     module_methods};
 
 PyMODINIT_FUNC PyInit__speedups(void) {
-    if (PyType_Ready(&TxFrameType) < 0 || PyType_Ready(&RxFrameType) < 0 || PyType_Ready(&FmiStepperType) < 0)
-        return NULL;
+    PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType};
+    for (size_t i = 0; i < sizeof types / sizeof *types; i++)
+        if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");
     str_frames = PyUnicode_InternFromString("frames");
     str_route = PyUnicode_InternFromString("_route");
     PyObject *m = PyModule_Create(&module);
     if (!m) return NULL;
-    Py_INCREF(&TxFrameType);
-    Py_INCREF(&RxFrameType);
-    Py_INCREF(&FmiStepperType);
-
-    PyModule_AddObject(m, "TxFrame", (PyObject *)&TxFrameType);
-    PyModule_AddObject(m, "RxFrame", (PyObject *)&RxFrameType);
-    PyModule_AddObject(m, "FmiStepper", (PyObject *)&FmiStepperType);
+    for (size_t i = 0; i < sizeof types / sizeof *types; i++) {
+        Py_INCREF(types[i]);
+        PyModule_AddObject(m, strrchr(types[i]->tp_name, '.') + 1, (PyObject *)types[i]);
+    }
     return m;
 }

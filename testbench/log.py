@@ -136,28 +136,6 @@ _NUMPY = orjson.OPT_SERIALIZE_NUMPY
 BATCH_STEPS = 50
 
 
-class StepLog:
-    """One per-step message, {"t": s, key: [...], ...} from the given buffers, batched:
-    ``log(t_ns)`` formats it (log time and "t" = t + offset_ns) and returns how many are held;
-    ``take()`` hands them over.  (orjson formats the numbers; a C formatter built on Python's
-    repr was slower: 0.3 us a number against orjson's whole message in 1.2 us.)"""
-
-    def __init__(self, fields: list, offset_ns: int = 0) -> None:
-        self.fields, self.offset_ns, self.batch = fields, offset_ns, []
-
-    def __call__(self, t_ns: int) -> int:
-        t = t_ns + self.offset_ns
-        msg = {"t": t * 1e-9}
-        for key, buf in self.fields:
-            msg[key] = buf
-        self.batch.append((t, orjson.dumps(msg, option=_NUMPY)))
-        return len(self.batch)
-
-    def take(self) -> list:
-        out, self.batch = self.batch, []
-        return out
-
-
 def _quote(name: str) -> bytes:
     return json.dumps(name).encode()
 
@@ -213,10 +191,12 @@ class McapLogger:
         self._frames_channel = self._channels["/can/frames"]
         self._frame_templates: dict = {}
         self._quoted: dict = {}  # name -> its JSON text, for the C formatter
-        self._js = StepLog([("q", self._q), ("v", self._v), ("tau", self._tau)])
-        # /controller/io after a step started at t - h: its inputs are still in the input buffer
-        self._io = None if self.controller is None else StepLog(
-            [("u", self.controller.input_buffer), ("y", self.controller.output_buffer)], -self._h_ns)
+        # the per-step messages, and what they hold since the last batch: [(t ns, JSON)]
+        self._js = {"t": 0.0, "q": self._q, "v": self._v, "tau": self._tau}
+        self._io = None if self.controller is None else {
+            "t": 0.0, "u": self.controller.input_buffer, "y": self.controller.output_buffer}
+        self._js_batch: list = []
+        self._io_batch: list = []
 
     def _metadata(self, **extra) -> dict[str, str]:
         meta = {"contract_version": CONTRACT_VERSION}
@@ -257,10 +237,17 @@ class McapLogger:
         net = self._network
         if net is not None and net.frames_unchecked:
             self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
-        held = self._js(t_ns)
+        js = self._js  # (one dict a topic, its "t" updated: orjson reads the buffers as they are now)
+        js["t"] = t_ns * 1e-9
+        batch = self._js_batch
+        batch.append((t_ns, orjson.dumps(js, option=_NUMPY)))
         if self._io is not None and t_ns > self._t0_ns:
-            self._io(t_ns)
-        if held >= BATCH_STEPS:
+            # the step that just ended started at t - h: its inputs are still in the input buffer
+            t_step = t_ns - self._h_ns
+            io = self._io
+            io["t"] = t_step * 1e-9
+            self._io_batch.append((t_step, orjson.dumps(io, option=_NUMPY)))
+        if len(batch) >= BATCH_STEPS:
             self._write_batches()
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
             for row in self.monitor.rows[self._targets_written :]:
@@ -275,14 +262,12 @@ class McapLogger:
         if self._network is not None:
             self._write_frames()
         w = self._writer
-        batch = self._js.take()
-        if batch:
-            w.add_messages(self._js_channel, batch)
-            self.counts["/plant/joint_state"] += len(batch)
-        batch = self._io.take() if self._io is not None else None
-        if batch:
-            w.add_messages(self._io_channel, batch)
-            self.counts["/controller/io"] += len(batch)
+        for channel, topic, batch in ((self._js_channel, "/plant/joint_state", self._js_batch),
+                                      (self._io_channel, "/controller/io", self._io_batch)):
+            if batch:
+                w.add_messages(channel, batch)
+                self.counts[topic] += len(batch)
+                batch.clear()
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         if self._file is None:

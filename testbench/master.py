@@ -39,7 +39,9 @@ class Manipulator(Protocol):
 class Transport(Protocol):
     """Carries every signal between components (testbench/can/network.py)."""
 
-    def bind(self, master: "Master") -> list[tuple]: ...  # per component: (receive(t) | None, node | None)
+    # per component: (receive(t) | None, node | None); from open() on, the loop calls the node's
+    # receive (where bind gave one) and transmit as they are then (a transport may swap in its own)
+    def bind(self, master: "Master") -> list[tuple]: ...
     def open(self) -> None: ...
     def begin_step(self, t_ns: int, h_ns: int) -> None: ...
     def close(self) -> None: ...
@@ -267,7 +269,8 @@ class Master:
         take, values, zeros, h = self.values.take, self.values, self._zeros, self.h_ns
         # Per component: (step, gather indices | None, input buffer, contiguous source | None,
         # transport receive | None, transport transmit | None).
-        plan = [(p.component.step, p.gather, p.inputs, p.source, p.receive,
+        plan = [(p.component.step, p.gather, p.inputs, p.source,
+                 p.node.receive if p.node is not None and p.receive is not None else p.receive,
                  p.node.transmit if p.node is not None else None) for p in self._plan]
         manipulators = [m.before_step for m in self.manipulators]
         if self.transport is not None:

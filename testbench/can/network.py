@@ -99,8 +99,9 @@ class CanConfig:
     shared_handle: object = None  # one python-can bus for every node of the process (not closed here)
 
 
-class _Bus:
-    """One named CAN bus of the network: its bit budget and statistics."""
+class _Bus(speedups.BusBudget if speedups is not None else object):
+    """One named CAN bus of the network: its bit budget and statistics (the budget and counts in
+    the C base BusBudget with the hot path, which spends it directly)."""
 
     def __init__(self, name: str, channel: str, bits_per_step: float) -> None:
         self.name, self.channel = name, channel
@@ -190,7 +191,9 @@ class CanNode:
         self._on_change = [f for f in tx if f.on_change]
         self._last_vals: list | None = None
         self.delayed: list = []  # (release emission index, bus, msg) under link latency
-        self.silenced = False
+        self._silenced = False
+        self._txnode = None  # the C hooks, with the hot path (attach_fast)
+        self._rxnode = None
         self.watchdog = False
         self.tripped = False
         self._limit = 0
@@ -234,12 +237,36 @@ class CanNode:
                 except (ValueError, TypeError, BufferError):
                     return  # a buffer C cannot take: this node sends in Python
                 self._fast_tx, self._fast_tx_py = tuple(frames), order
-                self._send_due = self._send_due_fast
+
+    def attach_fast(self) -> None:
+        """With the C hot path: the node's receive and transmit become C hooks (RxNode, TxNode)
+        over the same receivers, frames and handles; the loop calls them directly.  (After open:
+        the drains are known then.)"""
+        net = self.network
+        if self._fast_rx is not None:
+            sources = tuple(h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
+                            for h, d in zip(self.rx_handles, self._drains))
+            self._rxnode = speedups.RxNode(sources, self._fast_rx, net.t0_ns, net.h_ns, self._rx_anomaly,
+                                           self.watchdog, self._check_watchdog)
+            self.receive = self._rxnode
+        if self._fast_tx is not None:
+            self._txnode = speedups.TxNode(self._fast_tx, net.frames, self.name, net.t0_ns, net.h_ns, self._tx_anomaly)
+            self._txnode.silenced = self._silenced
+            self.transmit = self._txnode
+            self.transmit_initial = lambda: self._txnode.emit(0)
+
+    @property
+    def silenced(self) -> bool:
+        return self._silenced
+
+    @silenced.setter
+    def silenced(self, value: bool) -> None:
+        self._silenced = value
+        if self._txnode is not None:
+            self._txnode.silenced = value
 
     # -- receiving ---------------------------------------------------------------------------
     def receive(self, t_ns: int) -> None:
-        if self._fast_rx is not None:
-            return self._receive_fast(t_ns)
         net = self.network
         k = (t_ns - net.t0_ns) // net.h_ns
         rx = self.rx
@@ -266,45 +293,30 @@ class CanNode:
         if self.watchdog and (k > self._deadline or self.tripped):
             self._check_watchdog(k)
 
-    def _receive_fast(self, t_ns: int) -> None:
-        """receive() with the good frames decoded in C; whatever C hands back (an unknown ID, a
-        wrong DLC, a checksum, counter or range error) is finished here as receive() would."""
+    def _rx_anomaly(self, msg, code: int, lost: int, k: int) -> None:
+        """What the C receiver hands back, finished as receive() does: code -1, C did nothing
+        (an unknown ID, a wrong DLC, or a message it does not read); else the frame was accepted
+        with that code, the counter having counted lost frames before."""
         net = self.network
-        k = (t_ns - net.t0_ns) // net.h_ns
-        fast, rx = self._fast_rx, self.rx
-        accept = speedups.receive
-        for drain in self._drains:
-            msgs = drain()
-            if not msgs:
-                continue
-            res = accept(msgs, 0, fast, k)
-            while res is not None:
-                i, code, lost = res
-                msg = msgs[i]
-                r = rx.get(msg.arbitration_id)
-                if code == -1:  # C did nothing with it
-                    if r is None:
-                        net.foreign(msg, self)
-                        res = accept(msgs, i + 1, fast, k)
-                        continue
-                    data = msg.data
-                    if len(data) != r.dlc:
-                        net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
-                        res = accept(msgs, i + 1, fast, k)
-                        continue
-                    lost = r.state.lost
-                    code = r.accept(data)
-                    if code == 0:
-                        r.state.last_valid = k
-                        r.state.received += 1
-                st = r.state
-                if st.lost != lost:
-                    net.error(self, r.codec.name, "counter", {"lost": st.lost - lost, "counter": st.last_counter})
-                if code:
-                    self._rejected(r, code, msg.data)
-                res = accept(msgs, i + 1, fast, k)
-        if self.watchdog and (k > self._deadline or self.tripped):
-            self._check_watchdog(k)
+        r = self.rx.get(msg.arbitration_id)
+        if code == -1:
+            if r is None:
+                net.foreign(msg, self)
+                return
+            data = msg.data
+            if len(data) != r.dlc:
+                net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
+                return
+            lost = r.state.lost
+            code = r.accept(data)
+            if code == 0:
+                r.state.last_valid = k
+                r.state.received += 1
+        st = r.state
+        if st.lost != lost:
+            net.error(self, r.codec.name, "counter", {"lost": st.lost - lost, "counter": st.last_counter})
+        if code:
+            self._rejected(r, code, msg.data)
 
     def _rejected(self, r: _Rx, code: int, data) -> None:
         net = self.network
@@ -319,6 +331,8 @@ class CanNode:
         limit = self._limit
         silent = [r for r in self.rx_list if k - r.state.last_valid > limit * r.period]
         self._deadline = min(r.state.last_valid + limit * r.period for r in self.rx_list)
+        if self._rxnode is not None:
+            self._rxnode.deadline = self._deadline
         net = self.network
         if silent and not self.tripped:
             self.tripped = True
@@ -333,6 +347,8 @@ class CanNode:
         elif self.tripped and not silent:
             self.tripped = False
             net.master.emit("watchdog_cleared", {"node": self.name})
+        if self._rxnode is not None:
+            self._rxnode.tripped = self.tripped
         if self.tripped:  # safe torque off: every input fed by the bus held at zero
             inputs = self.component.input_buffer
             for r in self.rx_list:
@@ -388,27 +404,16 @@ class CanNode:
             else:
                 net.put(bus, msg, f.handle, name, f.bits)
 
-    def _send_due_fast(self, e: int, stamp_ns: int) -> None:
-        """_send_due with the frames encoded and sent in C; what C hands back (a non-finite or
-        saturated value, a spent bit budget) is finished here as _send_due would."""
-        if self.delayed:
-            self._release(e)
-        if self.silenced:
-            return
+    def _tx_anomaly(self, i: int, code: int, msg) -> None:
+        """What the C transmit hands back, finished as _send_due does."""
         net = self.network
-        stamp = stamp_ns * 1e-9
-        frames, name, transmit = self._fast_tx, self.name, speedups.transmit
-        res = transmit(frames, 0, e, stamp, net.frames, name)
-        while res is not None:
-            i, code, msg = res
-            f = self._fast_tx_py[i]
-            if code == _TX_NONFINITE:
-                net.error(self, f.codec.name, "nonfinite", {})
-            elif code == _TX_SATURATED:
-                net.error(self, f.codec.name, "saturated", {"values": self.component.output_buffer[f.src].tolist()})
-            else:  # over the bit budget: queued for the next step
-                net.put(f.bus, msg, f.handle, name, f.bits)
-            res = transmit(frames, i + 1, e, stamp, net.frames, name)
+        f = self._fast_tx_py[i]
+        if code == _TX_NONFINITE:
+            net.error(self, f.codec.name, "nonfinite", {})
+        elif code == _TX_SATURATED:
+            net.error(self, f.codec.name, "saturated", {"values": self.component.output_buffer[f.src].tolist()})
+        else:  # over the bit budget: queued for the next step
+            net.put(f.bus, msg, f.handle, self.name, f.bits)
 
     def _due_extra(self, e: int, vals: list) -> list:
         """The periodic frames due at emission e, and the on-change frames whose values changed
@@ -556,6 +561,7 @@ class CanNetwork:
         prefix = cfg.channel_prefix or f"testbench-{uuid.uuid4().hex[:12]}"
         bits = cfg.bitrate * master.h_ns * 1e-9
         self.buses = {name: _Bus(name, f"{prefix}-{name}", bits) for name in cfg.buses}
+        self._bus_tuple = tuple(self.buses.values())
 
         def period(c: FrameCodec) -> int:
             return max(1, round(c.cycle_time_ms * 1_000_000 / master.h_ns)) if c.cycle_time_ms else 1
@@ -638,6 +644,8 @@ class CanNetwork:
             for node in self.nodes.values():
                 shared.attach(node)
                 node.compile()
+                if speedups is not None:
+                    node.attach_fast()
             self._opened = True
             return
         try:
@@ -668,6 +676,8 @@ class CanNetwork:
                     node.rx_handles = list(node.handles.values())
             for node in self.nodes.values():
                 node._drains = [_drainer(h) for h in node.rx_handles]
+                if speedups is not None:
+                    node.attach_fast()
         except (can.CanError, ValueError, OSError, ImportError) as e:
             self.close()
             raise BadInput(f"bus interface {cfg.interface!r}: cannot open: {e}") from None
@@ -735,13 +745,16 @@ class CanNetwork:
     def begin_step(self, t_ns: int, h_ns: int) -> None:
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
         self.now_ns = t_ns
-        for b in self.buses.values():
-            used = b.bits_per_step - b.bits_left
-            b.bits_total += used
-            b.steps += 1
-            if used > b.bits_max:
-                b.bits_max = used
-            b.bits_left = b.bits_per_step
+        if speedups is not None:
+            speedups.close_budgets(self._bus_tuple)
+        else:
+            for b in self._bus_tuple:
+                used = b.bits_per_step - b.bits_left
+                b.bits_total += used
+                b.steps += 1
+                if used > b.bits_max:
+                    b.bits_max = used
+                b.bits_left = b.bits_per_step
         for f in self.config.faults:
             active = f.t0_ns <= t_ns < f.t1_ns
             if f.kind == "silence":
@@ -757,7 +770,7 @@ class CanNetwork:
                     bus.deferred.append((can.Message(timestamp=stamp, arbitration_id=f.frame_id, data=b"\xff" * 8,
                                                      is_extended_id=f.frame_id > 0x7FF, is_rx=False),
                                          bus.babbler, "babbler"))
-        for b in self.buses.values():
+        for b in self._bus_tuple:
             if b.babbler is not None:
                 while b.babbler.recv(0) is not None:  # what others send is not the babbler's business
                     pass
@@ -775,15 +788,17 @@ class CanNetwork:
     # -- bookkeeping ---------------------------------------------------------------------------
     def take_frames(self) -> list:
         """The frames put on the buses since the last call; an ID the DBC does not know is an
-        event.  (Only frames that came another way than a node's encoder can have one: then
-        ``frames_unchecked`` is set, and the logger takes the frames in that step.)"""
-        frames, self.frames = self.frames, []
-        if self.frames_unchecked:
-            self.frames_unchecked = False
-            for msg, _, _ in frames:
-                if msg.arbitration_id not in self._known_ids:
-                    self.error_key(("bus", "", "unknown_id", msg.arbitration_id), "can_error",
-                                   {"error": "unknown_id", "id": msg.arbitration_id})
+        event.  (Only frames that came another way than a node's encoder can have one, and then
+        ``frames_unchecked`` is set: the logger, which otherwise takes frames in batches, takes
+        them in that step, so that the event has the step's time.)"""
+        frames = self.frames[:]  # (the list itself stays: the C nodes append to it)
+        self.frames.clear()
+        self.frames_unchecked = False
+        known = self._known_ids
+        for msg, _, _ in frames:
+            if msg.arbitration_id not in known:
+                self.error_key(("bus", "", "unknown_id", msg.arbitration_id), "can_error",
+                               {"error": "unknown_id", "id": msg.arbitration_id})
         return frames
 
     def foreign(self, msg, node: CanNode) -> None:
