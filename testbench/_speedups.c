@@ -474,13 +474,14 @@ static int deliver(TxFrame *f, PyObject *msg) {
     return 0;
 }
 
-enum { TX_NONFINITE = 1, TX_SATURATED = 2, TX_DEFER = 3 };
+enum { TX_NONFINITE = 1, TX_SATURATED = 2, TX_DEFER = 3, TX_DEFER_SATURATED = 4 /* or-ed into TX_DEFER */ };
 
 /* The frames of one node from index start, in the node's order, for emission e (frames after
    step e - 1) with timestamp stamp (s).  Sent frames are appended to list sent as
    (msg, bus name, sender).  Returns 0 when done, 1 at a frame Python must finish (*index, *code,
    *msg set: TX_NONFINITE not sent and its counter unchanged; TX_SATURATED sent; TX_DEFER made and
-   counted but over this step's bit budget: Python queues it), -1 on error. */
+   counted but over this step's bit budget: Python queues it, with TX_DEFER_SATURATED or-ed in
+   when it saturated too), -1 on error. */
 static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObject *stamp, PyObject *sent,
                          PyObject *sender, Py_ssize_t *index, int *code, PyObject **out_msg) {
     Py_ssize_t n = PyTuple_GET_SIZE(frames);
@@ -517,7 +518,12 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
         PyObject *msg = new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, f->bus_name);
         if (!msg) return -1;
         BusBudget *bus = (BusBudget *)f->bus;
-        if (!(bus->bits_left >= (double)f->bits)) { *index = i; *code = TX_DEFER; *out_msg = msg; return 1; }
+        if (!(bus->bits_left >= (double)f->bits)) {
+            *index = i;
+            *code = TX_DEFER | (flags ? TX_DEFER_SATURATED : 0);
+            *out_msg = msg;
+            return 1;
+        }
         bus->bits_left -= (double)f->bits;
         if (deliver(f, msg) < 0) { Py_DECREF(msg); return -1; }
         bus->frames += 1;

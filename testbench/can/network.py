@@ -37,7 +37,7 @@ from .dbcgen import BENCH_DBC
 from .lockstep import LockstepBus
 
 EVENTS_PER_KEY = 20  # events logged per (node, frame, error); the rest are counted
-_TX_NONFINITE, _TX_SATURATED, _TX_DEFER = 1, 2, 3  # what the C transmit hands back
+_TX_NONFINITE, _TX_SATURATED, _TX_DEFER, _TX_DEFER_SATURATED = 1, 2, 3, 4  # what the C transmit hands back
 
 
 def load_dbc(path: str | Path):
@@ -410,9 +410,11 @@ class CanNode:
         f = self._fast_tx_py[i]
         if code == _TX_NONFINITE:
             net.error(self, f.codec.name, "nonfinite", {})
-        elif code == _TX_SATURATED:
+            return
+        deferred = code & ~_TX_DEFER_SATURATED == _TX_DEFER
+        if code == _TX_SATURATED or (deferred and code & _TX_DEFER_SATURATED):
             net.error(self, f.codec.name, "saturated", {"values": self.component.output_buffer[f.src].tolist()})
-        else:  # over the bit budget: queued for the next step
+        if deferred:  # over the bit budget: queued for the next step
             net.put(f.bus, msg, f.handle, self.name, f.bits)
 
     def _due_extra(self, e: int, vals: list) -> list:

@@ -1,0 +1,229 @@
+"""The C hot paths (testbench/_speedups.c) against their Python twins: codecs and receivers bit
+for bit, MCAP records byte for byte, python-can messages attribute for attribute, and whole runs
+(the default bus, the link model, faults) message for message with TESTBENCH_PURE_PYTHON=1."""
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import random
+import subprocess
+import sys
+from binascii import hexlify
+
+import can
+import cantools
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from testbench import speedups as sp
+from testbench.can import dbcgen
+from testbench.can.codec import FrameCodec, ReceiverState
+from testbench.log import _seconds
+from testbench.mcapwrite import McapWriter
+
+from conftest import ROOT, TABLE1
+from test_can import MOTOROLA_DBC
+
+C = sp.speedups
+pytestmark = pytest.mark.skipif(C is None, reason="the extension is not built (or TESTBENCH_PURE_PYTHON is set)")
+
+FRAMES = ["SENSOR_1", "COMMAND_2", "INERTIA_1", "TARGET_3", "TARGET_TIME", "MIXED"]
+
+
+def test_the_installed_package_runs_the_c_hot_paths():
+    """pip install builds the extension: a run here is not silently the slow one."""
+    assert os.environ.get("TESTBENCH_PURE_PYTHON") or sp.active()
+
+
+@pytest.fixture(scope="module")
+def dbs():
+    return cantools.database.load_file(str(dbcgen.BENCH_DBC)), cantools.database.load_string(MOTOROLA_DBC)
+
+
+def _message(dbs, frame):
+    bench, mixed = dbs
+    return (mixed if frame == "MIXED" else bench).get_message_by_name(frame)
+
+
+class _Budget(C.BusBudget if C is not None else object):
+    pass
+
+
+def _values(codec, rng, n):
+    """Values across and beyond each signal's range, with exact half steps (rounding ties) and
+    the non-finite ones."""
+    out = []
+    for _ in range(n):
+        row = []
+        for s in codec.signals:
+            lo, hi = s.raw_min * s.scale + s.offset, s.raw_max * s.scale + s.offset
+            pick = rng.random()
+            if pick < 0.1:
+                x = (rng.randint(s.raw_min, s.raw_max) + 0.5) * s.scale + s.offset
+            elif pick < 0.15:
+                x = rng.choice([lo - 1e3 * abs(s.scale), hi + 1e3 * abs(s.scale), 1e300, -1e300])
+            else:
+                x = rng.uniform(lo, hi)
+            row.append(x)
+        out.append(row)
+    return out
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_the_c_encoder_gives_the_python_encoders_bytes(dbs, frame):
+    codec = FrameCodec(_message(dbs, frame))
+    sources = {s.name: i for i, s in enumerate(codec.signals)}
+    py = codec.compile_encoder(sources)
+    dlc, counter, checksum, seed = codec.c_layout()
+    c = C.TxFrame(dlc, codec.c_tx_signals(sources), counter, checksum, seed, codec.frame_id, False, 1, False, 135,
+                  _Budget(), "can0")
+    rng = random.Random(7)
+    saturated = 0
+    for k, vals in enumerate(_values(codec, rng, 3000)):
+        want = py(vals, k & 15)
+        assert c.encode(vals, k & 15) == want, (frame, vals)
+        saturated += want[1]
+    assert saturated > 0  # the saturation flag was exercised, not only equal payloads
+    for bad in (math.nan, math.inf, -math.inf):
+        vals = [bad] * len(codec.signals)
+        with pytest.raises((ValueError, OverflowError)):
+            py(vals, 0)
+        with pytest.raises(ValueError):
+            c.encode(vals, 0)
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_the_c_receiver_gives_the_python_receivers_codes_values_and_counts(dbs, frame):
+    codec = FrameCodec(_message(dbs, frame))
+    names = [s.name for s in codec.signals]
+    dst = list(range(len(names)))[::-1]
+    sources = {s.name: i for i, s in enumerate(codec.signals)}
+    encode = codec.compile_encoder(sources)
+    inputs_py, inputs_c = np.zeros(len(names)), np.zeros(len(names))
+    state = ReceiverState()
+    py = codec.compile_receiver(names, dst, inputs_py, state)
+    dlc, counter, checksum, seed = codec.c_layout()
+    c = C.RxFrame(dlc, codec.c_rx_signals(names, dst), counter, checksum, seed, inputs_c)
+    rng = random.Random(11)
+    codes = set()
+    counter_value = 0
+    for vals in _values(codec, rng, 3000):
+        if not all(math.isfinite(x) and abs(x) < 1e200 for x in vals):
+            continue
+        data, _ = encode(vals, counter_value)
+        pick = rng.random()
+        if pick < 0.1:  # corruption
+            data[rng.randrange(dlc)] ^= 1 << rng.randrange(8)
+        elif pick < 0.2:  # a random payload: range errors, repeats, gaps
+            data = bytearray(rng.getrandbits(8) for _ in range(dlc))
+        counter_value = (counter_value + rng.choice([1, 1, 1, 0, 2, 5])) & 15
+        code_py, code_c = py(bytes(data)), c.accept(bytes(data))
+        codes.add(code_py)
+        assert code_c == code_py, (frame, data.hex())
+        assert (c.last_counter, c.lost) == (state.last_counter, state.lost)
+        assert inputs_c.tobytes() == inputs_py.tobytes()
+    assert codes >= ({0, 1, 2} if codec.protected else {0})
+
+
+def test_a_c_made_message_is_an_ordinary_python_can_message():
+    made = C.make_message(1.25, 0x110, False, b"\x01\x02\x03\x04\x05\x06\x07\x08", 8, "can0")
+    plain = can.Message(timestamp=1.25, arbitration_id=0x110, is_extended_id=False, data=b"\x01\x02\x03\x04\x05\x06\x07\x08",
+                        dlc=8, channel="can0", is_rx=False)
+    assert type(made) is can.Message and made.equals(plain, timestamp_delta=None)
+    for slot in can.Message.__slots__:
+        if slot != "__weakref__":
+            assert getattr(made, slot) == getattr(plain, slot), slot
+    assert isinstance(made.data, bytearray) and str(made) == str(plain)
+
+
+def test_the_c_frame_formatter_writes_the_python_formatters_json():
+    rng = random.Random(3)
+    frames = []
+    for k in range(500):
+        stamp = rng.choice([0.0, 0.002, 7.26, 1e-9, 123.456789012, rng.uniform(0, 1e4)])
+        msg = can.Message(timestamp=stamp, arbitration_id=rng.randrange(0x800), is_extended_id=False,
+                          data=bytes(rng.getrandbits(8) for _ in range(rng.randrange(9))))
+        frames.append((msg, rng.choice(["can0", "drive", "bus \"ü\""]), rng.choice(["plant", "controller", "bäbbler"])))
+    got = C.format_frames(frames, {}, lambda s: json.dumps(s).encode())
+    for (msg, bus, sender), (t_ns, text) in zip(frames, got):
+        want_t = round(msg.timestamp * 1e9)
+        want = ('{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}' % (
+            _seconds(want_t), json.dumps(bus), msg.arbitration_id, msg.dlc, hexlify(msg.data).decode(),
+            json.dumps(sender))).encode()
+        assert (t_ns, text) == (want_t, want)
+        assert json.loads(text)["data"] == msg.data.hex()
+
+
+def _records(pure: bool, messages, chunk_size, monkeypatch) -> bytes:
+    import testbench.mcapwrite as mcapwrite
+
+    monkeypatch.setattr(mcapwrite, "speedups", None if pure else C)
+    out = io.BytesIO()
+    w = McapWriter(out, chunk_size=chunk_size)
+    w.start()
+    cid = w.register_channel("/x", "json", w.register_schema("x", "jsonschema", b"{}"))
+    for k in range(0, len(messages), 37):
+        w.add_messages(cid, messages[k : k + 37])
+    w.finish()
+    return out.getvalue()
+
+
+def test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries(monkeypatch):
+    rng = random.Random(5)
+    messages = [(k * 2_000_000 + rng.randrange(3), bytes(rng.getrandbits(8) for _ in range(rng.randrange(1, 90))))
+                for k in range(2000)]
+    for chunk_size in (1 << 20, 4096, 100):
+        c, py = _records(False, messages, chunk_size, monkeypatch), _records(True, messages, chunk_size, monkeypatch)
+        assert c == py, chunk_size
+        with io.BytesIO(c) as f:
+            got = [(m.log_time, m.data) for _, _, m in make_reader(f).iter_messages(log_time_order=False)]
+        assert got == messages
+
+
+def _messages(path):
+    out, meta = [], {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for _, channel, m in reader.iter_messages(log_time_order=False):
+            out.append((channel.topic, m.log_time, m.data))
+        for md in reader.iter_metadata():
+            meta[md.name] = {k: v for k, v in md.metadata.items() if k != "wall_time_s"}
+    return out, meta
+
+
+NARROW = ('SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]', 'SG_ tau_1 : 0|32@1- (0.001,0) [-100|100]')
+
+
+@pytest.mark.parametrize("overrides", [
+    [],
+    ["can.drop=0.05", "can.corrupt=0.02", "can.latency_steps=1"],
+    # a babbling node (frames over the bit budget wait), a silenced controller (the watchdog),
+    # commands saturating at a narrowed DBC range
+    ["can.faults=[{kind: babble, id: 0, t: 1.0, until: 1.1}, {kind: silence, node: controller, t: 2.0, until: 2.2}]",
+     "can.dbc={narrow}"],
+    ["bus=virtual"],
+    ["bus=none"],
+], ids=["lockstep", "link-model", "faults", "virtual", "no-bus"])
+def test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log(built_fmus, tmp_path, overrides):
+    narrow = tmp_path / "narrow.dbc"
+    narrow.write_text(dbcgen.BENCH_DBC.read_text().replace(*NARROW))
+    logs = {}
+    for mode in ("c", "python"):
+        env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
+        log = tmp_path / f"{mode}.mcap"
+        args = [sys.executable, "-m", "testbench", "run", str(TABLE1), "-o", str(log)]
+        for o in overrides:
+            args += ["--set", o.replace("{narrow}", str(narrow))]
+        r = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode in (0, 1), r.stderr
+        logs[mode] = _messages(log)
+    (c_msgs, c_meta), (py_msgs, py_meta) = logs["c"], logs["python"]
+    assert len(c_msgs) > 3000
+    assert c_msgs == py_msgs
+    assert c_meta == py_meta
+    if "faults" in str(overrides):
+        kinds = {json.loads(d)["detail"].get("error") or json.loads(d)["kind"] for t, _, d in c_msgs if t == "/events"}
+        assert {"watchdog", "watchdog_cleared", "bus_overload", "saturated"} <= kinds
