@@ -7,10 +7,12 @@ Runs table1 (analytic PD, 4250 steps of 2 ms) as ``testbench run`` does it, inte
 each without a log and with full logging (every topic, /can/frames included), and reports the
 median us per step of the stepping alone, the ratios to ``none`` and the real-time factors.
 
-Breakdown, per frame (medians of timeit repeats): the compiled codec (encode + decode with E2E)
-against cantools' encode_message/decode_message (strict and not); a send and a drain on the
-lockstep bus against send and recv(0) on python-can's virtual bus; and the formatting and writing
-of one /can/frames log message.  Run:
+Breakdown, per frame (medians of timeit repeats): the C codec of testbench/_speedups.c (encode
++ accept with E2E) and the compiled Python one, against cantools' encode_message/decode_message
+(strict and not); a send and a drain on the lockstep bus against send and recv(0) on
+python-can's virtual bus; and the formatting and writing of one /can/frames log message (C and
+Python).  The runs use the C hot paths when the extension is built, as ``testbench run`` does;
+``TESTBENCH_PURE_PYTHON=1`` measures the Python twins.  Run:
     python benchmarks/bench_can.py [--repeats N] [--json]
 """
 from __future__ import annotations
@@ -33,8 +35,9 @@ import cantools  # noqa: E402
 from testbench import scenario  # noqa: E402
 from testbench.can.codec import FrameCodec  # noqa: E402
 from testbench.can.dbcgen import BENCH_DBC  # noqa: E402
-from testbench.log import McapLogger  # noqa: E402
+from testbench.log import McapLogger, _quote  # noqa: E402
 from testbench.run import CounterEvents, build_master, run_info  # noqa: E402
+from testbench.speedups import speedups  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
 from bench_master import _Clock  # noqa: E402  (times the stepping alone)
@@ -72,13 +75,25 @@ def breakdown() -> dict:
     data, _ = enc(vals, 3)
     payload = bytes(data)
     signals = {"q_1": vals[0], "v_1": vals[1], "counter": 3, "checksum": data[7]}
-    out = {
+    out = {}
+    if speedups is not None:
+        import numpy as np
+
+        class Budget(speedups.BusBudget):
+            pass
+
+        dlc, counter, checksum, seed = codec.c_layout()
+        c_enc = speedups.TxFrame(dlc, codec.c_tx_signals({"q_1": 0, "v_1": 1}), counter, checksum, seed,
+                                 m.frame_id, False, 1, False, 135, Budget(), "can0")
+        c_rx = speedups.RxFrame(dlc, codec.c_rx_signals(["q_1", "v_1"], [0, 1]), counter, checksum, seed, np.zeros(2))
+        out["c_codec_encode_accept_us"] = _median_us(lambda: c_rx.accept(c_enc.encode(vals, 3)[0]))
+    out.update({
         "codec_encode_decode_us": _median_us(lambda: dec(enc(vals, 3)[0])),
         "cantools_strict_us": _median_us(lambda: db.decode_message(m.frame_id, db.encode_message(m.frame_id, signals)),
                                          number=5000),
         "cantools_not_strict_us": _median_us(lambda: db.decode_message(
             m.frame_id, db.encode_message(m.frame_id, signals, strict=False), decode_choices=False), number=5000),
-    }
+    })
     msg = can.Message(arbitration_id=m.frame_id, data=payload, is_extended_id=False, timestamp=1.0)
     for interface in ("lockstep", "virtual"):
         kwargs = {"preserve_timestamps": True} if interface == "virtual" else {}
@@ -106,6 +121,11 @@ def breakdown() -> dict:
     from binascii import hexlify
 
     out["frame_log_us"] = _median_us(lambda: w.add_messages(cid, [(1_000_000, template % (b"0.001000000", hexlify(payload)))]))
+    if speedups is not None:  # 50 frames a batch, as the logger takes them
+        batch = [(msg, "can0", "plant")] * 50
+        quoted = {}
+        out["c_frame_log_us"] = _median_us(lambda: w.add_messages(cid, speedups.format_frames(batch, quoted, _quote)),
+                                           number=400) / 50
     return out
 
 
@@ -132,12 +152,14 @@ def main() -> int:
         "real_time_factor": {k: dt / (v * 1e-6) for k, v in med.items()},
         "frames_per_step": frames / 4250,
         "per_frame": breakdown(),
+        "c_hot_paths": speedups is not None,
         "repeats": args.repeats,
     }
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"table1, {args.repeats} interleaved repeats, median us per step (ratio to none; real-time factor):")
+    print(f"table1, {args.repeats} interleaved repeats, {'C hot paths' if speedups else 'pure Python'}, "
+          "median us per step (ratio to none; real-time factor):")
     for k, v in med.items():
         print(f"  {k:<14} {v:8.1f}   ({out['ratio_to_none'][k]:.2f}x; {out['real_time_factor'][k]:.0f}x real time)")
     print(f"  frames per step: {out['frames_per_step']:.2f}")
