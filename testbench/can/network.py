@@ -246,7 +246,7 @@ class CanNode:
         if self._fast_rx is not None:
             sources = tuple(h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
                             for h, d in zip(self.rx_handles, self._drains))
-            self._rxnode = speedups.RxNode(sources, self._fast_rx, net.t0_ns, net.h_ns, self._rx_anomaly,
+            self._rxnode = speedups.RxNode(sources, self._fast_rx, net.t0_ns, net.h_ns, self._take,
                                            self.watchdog, self._check_watchdog)
             self.receive = self._rxnode
         if self._fast_tx is not None:
@@ -269,34 +269,18 @@ class CanNode:
     def receive(self, t_ns: int) -> None:
         net = self.network
         k = (t_ns - net.t0_ns) // net.h_ns
-        rx = self.rx
+        take = self._take
         for drain in self._drains:
             for msg in drain():
-                r = rx.get(msg.arbitration_id)
-                if r is None:
-                    net.foreign(msg, self)
-                    continue
-                data = msg.data
-                if len(data) != r.dlc:
-                    net.error(self, r.codec.name, "dlc", {"dlc": len(data), "expected": r.dlc})
-                    continue
-                st = r.state
-                lost = st.lost
-                code = r.accept(data)
-                if st.lost != lost:
-                    net.error(self, r.codec.name, "counter", {"lost": st.lost - lost, "counter": st.last_counter})
-                if code:
-                    self._rejected(r, code, data)
-                    continue
-                st.last_valid = k
-                st.received += 1
+                take(msg, -1, 0, k)
         if self.watchdog and (k > self._deadline or self.tripped):
             self._check_watchdog(k)
 
-    def _rx_anomaly(self, msg, code: int, lost: int, k: int) -> None:
-        """What the C receiver hands back, finished as receive() does: code -1, C did nothing
-        (an unknown ID, a wrong DLC, or a message it does not read); else the frame was accepted
-        with that code, the counter having counted lost frames before."""
+    def _take(self, msg, code: int, lost: int, k: int) -> None:
+        """One received message at step k.  code -1: not looked at yet (every message of
+        receive(), and what the C receiver left: an unknown ID, a wrong DLC, a message it does not
+        read); else the C receiver accepted it with that code, its counter having counted
+        ``lost`` frames before."""
         net = self.network
         r = self.rx.get(msg.arbitration_id)
         if code == -1:
