@@ -474,14 +474,14 @@ static int deliver(TxFrame *f, PyObject *msg) {
     return 0;
 }
 
-enum { TX_NONFINITE = 1, TX_SATURATED = 2, TX_DEFER = 3, TX_DEFER_SATURATED = 4 /* or-ed into TX_DEFER */ };
+enum { TX_NONFINITE = 1, TX_SATURATED = 2, TX_DEFER = 3, TX_DEFER_SATURATED = 4 };
 
 /* The frames of one node from index start, in the node's order, for emission e (frames after
    step e - 1) with timestamp stamp (s).  Sent frames are appended to list sent as
    (msg, bus name, sender).  Returns 0 when done, 1 at a frame Python must finish (*index, *code,
    *msg set: TX_NONFINITE not sent and its counter unchanged; TX_SATURATED sent; TX_DEFER made and
-   counted but over this step's bit budget: Python queues it, with TX_DEFER_SATURATED or-ed in
-   when it saturated too), -1 on error. */
+   counted but over this step's bit budget: Python queues it; TX_DEFER_SATURATED the same for a
+   frame that saturated too), -1 on error. */
 static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObject *stamp, PyObject *sent,
                          PyObject *sender, Py_ssize_t *index, int *code, PyObject **out_msg) {
     Py_ssize_t n = PyTuple_GET_SIZE(frames);
@@ -520,7 +520,7 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
         BusBudget *bus = (BusBudget *)f->bus;
         if (!(bus->bits_left >= (double)f->bits)) {
             *index = i;
-            *code = TX_DEFER | (flags ? TX_DEFER_SATURATED : 0);
+            *code = flags ? TX_DEFER_SATURATED : TX_DEFER;
             *out_msg = msg;
             return 1;
         }
@@ -536,22 +536,6 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
         if (flags) { *index = i; *code = TX_SATURATED; return 1; }
     }
     return 0;
-}
-
-static PyObject *transmit(PyObject *self, PyObject *args) {
-    /* transmit(frames, start, e, stamp, sent, sender) -> None | (index, code, msg | None):
-       transmit_core for Python (the tests) */
-    PyObject *frames, *stamp, *sent, *sender, *msg;
-    Py_ssize_t start, index;
-    long long e;
-    int code;
-    if (!PyArg_ParseTuple(args, "O!nLO!O!O", &PyTuple_Type, &frames, &start, &e, &PyFloat_Type, &stamp,
-                          &PyList_Type, &sent, &sender))
-        return NULL;
-    int rc = transmit_core(frames, start, e, stamp, sent, sender, &index, &code, &msg);
-    if (rc < 0) return NULL;
-    if (rc == 0) Py_RETURN_NONE;
-    return Py_BuildValue("(niN)", index, code, msg ? msg : Py_NewRef(Py_None));
 }
 
 /* TxNode: a node's transmit hook.  node(t_ns) after the step that started at t_ns sends what is
@@ -803,22 +787,6 @@ static int receive_core(PyObject *seq, Py_ssize_t start, PyObject *rx, long long
         if (c || f->lost != lost) { *code = c; *lost_before = lost; return 1; }
     }
     return 0;
-}
-
-static PyObject *receive(PyObject *self, PyObject *args) {
-    /* receive(msgs, start, rx, k) -> None | (index, code, lost_before): receive_core for Python */
-    PyObject *msgs, *rx;
-    Py_ssize_t start, index;
-    long long k, lost;
-    int code;
-    if (!PyArg_ParseTuple(args, "OnO!L", &msgs, &start, &PyDict_Type, &rx, &k)) return NULL;
-    PyObject *seq = PySequence_Fast(msgs, "messages must be a sequence");
-    if (!seq) return NULL;
-    int rc = receive_core(seq, start, rx, k, &index, &code, &lost);
-    Py_DECREF(seq);
-    if (rc < 0) return NULL;
-    if (rc == 0) Py_RETURN_NONE;
-    return Py_BuildValue("(niL)", index, code, lost);
 }
 
 /* RxNode: a node's receive hook.  node(t_ns) before the step that starts at t_ns (step index
@@ -1153,8 +1121,6 @@ static PyTypeObject FmiStepperType = {
 static PyMethodDef module_methods[] = {
     {"configure", configure, METH_VARARGS, "configure(crc8_table, can.Message): once, before anything else"},
     {"make_message", make_message, METH_VARARGS, "make_message(timestamp, id, extended, data, dlc, channel)"},
-    {"transmit", transmit, METH_VARARGS, "transmit(frames, start, e, stamp, sent, sender)"},
-    {"receive", receive, METH_VARARGS, "receive(msgs, start, rx, k)"},
     {"close_budgets", close_budgets, METH_O, "close_budgets(buses): close the step's bit budgets"},
     {"format_frames", format_frames, METH_VARARGS, "format_frames(frames, cache, quote)"},
     {"pack_messages", pack_messages, METH_VARARGS, "pack_messages(buf, index, channel_id, messages, start, limit)"},

@@ -121,12 +121,16 @@ class McapWriter:
         idx.append(log_time)
         idx.append(offset)
         self._channel_counts[channel_id] += 1
-        if self._chunk_start is None or log_time < self._chunk_start:
-            self._chunk_start = log_time
-        if log_time > self._chunk_end:
-            self._chunk_end = log_time
+        self._cover(log_time, log_time)
         if len(buf) >= self._chunk_size:
             self._finish_chunk()
+
+    def _cover(self, lo: int, hi: int) -> None:
+        """Widen the chunk in progress's time range to [lo, hi] ns."""
+        if self._chunk_start is None or lo < self._chunk_start:
+            self._chunk_start = lo
+        if hi > self._chunk_end:
+            self._chunk_end = hi
 
     def add_messages(self, channel_id: int, messages: list[tuple[int, bytes]]) -> None:
         """Append several messages of one channel, each (log_time ns = publish_time, data): the
@@ -139,10 +143,7 @@ class McapWriter:
             while start < n:
                 start, lo, hi = pack_c(self._buf, idx, channel_id, messages, start, self._chunk_size)
                 if lo is not None:
-                    if self._chunk_start is None or lo < self._chunk_start:
-                        self._chunk_start = lo
-                    if hi > self._chunk_end:
-                        self._chunk_end = hi
+                    self._cover(lo, hi)
                 if len(self._buf) >= self._chunk_size:
                     self._finish_chunk()
                     idx = self._index[channel_id] = []
@@ -156,10 +157,7 @@ class McapWriter:
             buf += data
             idx.append(log_time)
             idx.append(offset)
-            if self._chunk_start is None or log_time < self._chunk_start:
-                self._chunk_start = log_time
-            if log_time > self._chunk_end:
-                self._chunk_end = log_time
+            self._cover(log_time, log_time)
             if len(buf) >= self._chunk_size:
                 self._finish_chunk()
                 idx = self._index[channel_id] = []

@@ -239,9 +239,9 @@ class CanNode:
                 self._fast_tx, self._fast_tx_py = tuple(frames), order
 
     def attach_fast(self) -> None:
-        """With the C hot path: the node's receive and transmit become C hooks (RxNode, TxNode)
-        over the same receivers, frames and handles; the loop calls them directly.  (After open:
-        the drains are known then.)"""
+        """With the C hot path (compile made C frames): the node's receive and transmit become C
+        hooks (RxNode, TxNode) over the same receivers, frames and handles; the loop calls them
+        directly.  (After open: the drains are known then.)  Without it, nothing to do."""
         net = self.network
         if self._fast_rx is not None:
             sources = tuple(h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
@@ -395,10 +395,9 @@ class CanNode:
         if code == _TX_NONFINITE:
             net.error(self, f.codec.name, "nonfinite", {})
             return
-        deferred = code & ~_TX_DEFER_SATURATED == _TX_DEFER
-        if code == _TX_SATURATED or (deferred and code & _TX_DEFER_SATURATED):
+        if code in (_TX_SATURATED, _TX_DEFER_SATURATED):
             net.error(self, f.codec.name, "saturated", {"values": self.component.output_buffer[f.src].tolist()})
-        if deferred:  # over the bit budget: queued for the next step
+        if code in (_TX_DEFER, _TX_DEFER_SATURATED):  # over the bit budget: queued for the next step
             net.put(f.bus, msg, f.handle, self.name, f.bits)
 
     def _due_extra(self, e: int, vals: list) -> list:
@@ -630,8 +629,7 @@ class CanNetwork:
             for node in self.nodes.values():
                 shared.attach(node)
                 node.compile()
-                if speedups is not None:
-                    node.attach_fast()
+                node.attach_fast()
             self._opened = True
             return
         try:
@@ -662,8 +660,7 @@ class CanNetwork:
                     node.rx_handles = list(node.handles.values())
             for node in self.nodes.values():
                 node._drains = [_drainer(h) for h in node.rx_handles]
-                if speedups is not None:
-                    node.attach_fast()
+                node.attach_fast()
         except (can.CanError, ValueError, OSError, ImportError) as e:
             self.close()
             raise BadInput(f"bus interface {cfg.interface!r}: cannot open: {e}") from None
