@@ -338,6 +338,9 @@ static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
     return 0;
 }
 
+/* how close to a half raw step a value counts as the half step (in raw steps): codec.TIE */
+#define TB_TIE 1e-6
+
 /* the payload from values; -1 for a non-finite value (nothing written), else the saturation flag */
 static int encode_core(TxFrame *f, const double *vals, Py_ssize_t nvals, uint64_t counter, uint8_t *out) {
     uint64_t word = 0, wbe = 0;
@@ -354,7 +357,12 @@ static int encode_core(TxFrame *f, const double *vals, Py_ssize_t nvals, uint64_
             if (s->offset != 0.0) x = x - s->offset;
             double y = x / s->scale;
             if (!isfinite(y)) return -1;
-            double r = nearbyint(y); /* round half to even, as Python's round() */
+            double r = nearbyint(y), d = y - r; /* round half to even, as Python's round() */
+            if (d >= 0.5 - TB_TIE || d <= TB_TIE - 0.5) {
+                /* tie-safe, as codec.py: near a half step, the half step, rounded half to even */
+                double lo = d > 0.0 ? r : r - 1.0;
+                r = fmod(lo, 2.0) == 0.0 ? lo : lo + 1.0;
+            }
             long long ri;
             if (r < (double)s->raw_min) { ri = s->raw_min; flags = 1; }
             else if (r > (double)s->raw_max) { ri = s->raw_max; flags = 1; }

@@ -17,6 +17,7 @@ import numpy as np
 from scipy.special import lambertw
 
 SCAN = 24  # scan points, as planner.c
+BRANCH_TIE = 1e-9  # as planner.c: within it of the branch point the branch is reported as 0
 
 
 def q_series(u: float) -> tuple[float, float]:
@@ -179,7 +180,7 @@ def plan(t0: float, theta0: float, omega0: float, td: float, theta_d: float, ome
     C = T * w0 + D0
     f = e * (C + D0 * u) / (q * u * u)
     x0 = D0 + f
-    branch = -1 if u + T * w0 / x0 > 0 else 0
+    branch = -1 if u + T * w0 / x0 > BRANCH_TIE * (1.0 + abs(u)) else 0  # 0 at the branch point (W0 = W-1 = -1)
     return Plan(
         t0=t0, td=td, theta0=theta0, omega0=omega0, theta_d=theta_d, omega_d=omega_d, u=u, lam=u / T,
         kappa=e * (C + D0 * u) / (q * T * T), f=f, rs=(D0 + T * w0 * e) / q,

@@ -229,19 +229,24 @@ def _hil_exit(result) -> int:
 def cmd_replay(args) -> int:
     from .replay import parse_params, replay
 
-    result = replay(Path(args.log), Path(args.fmu) if args.fmu else None, args.tol, parse_params(args.param))
+    from .replay import DEFAULT_RTOL
+
+    rtol = 0.0 if args.exact else (DEFAULT_RTOL if args.rtol is None else args.rtol)
+    tol = 0.0 if args.exact else args.tol
+    result = replay(Path(args.log), Path(args.fmu) if args.fmu else None, tol, parse_params(args.param), rtol=rtol)
     d = result.divergence
     if args.json:
-        print(json.dumps({"steps": result.steps, "fmu": result.fmu, "compared": result.compared,
+        print(json.dumps({"steps": result.steps, "fmu": result.fmu, "compared": result.compared, "rtol": rtol, "tol": tol,
                           "max_abs_difference": result.max_abs_difference if d is None else None,
                           "divergence": None if d is None else {"t": d.t, "signal": d.signal, "recorded": d.recorded,
                                                                "replayed": d.replayed}}))
     elif d is None:
-        same = "identical" if result.max_abs_difference == 0 else f"within {args.tol} (largest difference {result.max_abs_difference:.3g})"
+        same = ("identical" if result.max_abs_difference == 0 else
+                f"within the tolerance (largest difference {result.max_abs_difference:.3g}; rtol {rtol:g}, tol {tol:g})")
         print(f"replayed {result.steps} steps through {result.fmu}: {', '.join(result.compared)} {same}")
     else:
         print(f"diverged at t={d.t:.6f} s on {d.signal}: recorded {d.recorded!r}, replayed {d.replayed!r} "
-              f"(after {result.steps} steps; tolerance {args.tol})")
+              f"(after {result.steps} steps; rtol {rtol:g}, tol {tol:g})")
     return EXIT_OK if d is None else EXIT_FAILED
 
 
@@ -305,11 +310,16 @@ def make_parser() -> argparse.ArgumentParser:
 
     rr = sub.add_parser("replay", help="feed a log's recorded controller inputs to an FMU and compare its commands",
                         description="Open loop, step by step: the recorded controller inputs (/controller/io) into the "
-                                    "recorded FMU or --fmu OTHER.fmu; its commands against the recorded ones. "
-                                    "Exit 0 identical (or within --tol), 1 diverged (first divergence reported), 2 bad input.")
+                                    "recorded FMU or --fmu OTHER.fmu; its commands against the recorded ones, within "
+                                    "tol + rtol * (the signal's largest recorded magnitude). "
+                                    "Exit 0 within it, 1 diverged (first divergence reported), 2 bad input.")
     rr.add_argument("log", metavar="LOG.mcap")
     rr.add_argument("--fmu", metavar="OTHER.fmu", help="another build of the controller, with the same ports")
-    rr.add_argument("--tol", type=float, default=0.0, help="largest allowed absolute difference (default 0: exact)")
+    rr.add_argument("--rtol", type=float, metavar="R",
+                    help="allowed difference relative to each command's largest recorded magnitude (default 1e-9: "
+                         "another CPU's or compiler's last bits)")
+    rr.add_argument("--tol", type=float, default=0.0, metavar="X", help="allowed absolute difference, added (default 0)")
+    rr.add_argument("--exact", action="store_true", help="require the recorded bits (rtol and tol 0)")
     rr.add_argument("--param", action="append", metavar="NAME=VALUE", help="override an FMU parameter of the run")
     rr.add_argument("--json", action="store_true")
     rr.set_defaults(func=cmd_replay)

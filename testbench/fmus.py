@@ -335,9 +335,21 @@ def model_spec(name: str) -> ModelSpec:
     return ModelSpec.load(folder)
 
 
+# -ffp-contract=off: no fused multiply-add unless the source asks for one, so the same source
+# rounds the same on every x86-64 CPU (gcc's default outside ISO C modes is to fuse).
+CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-fvisibility=hidden")
+
+
+def extra_cflags() -> list[str]:
+    """$TESTBENCH_FMU_CFLAGS, appended after CFLAGS (a later -O wins): how the tests build the
+    controllers with other flags on purpose, to prove that runs do not hang on last bits."""
+    return os.environ.get("TESTBENCH_FMU_CFLAGS", "").split()
+
+
 def _source_digest(spec: ModelSpec, joints: int, fmi_version: int, cc: str) -> str:
     h = hashlib.sha256()
-    h.update(f"{BUILDER_VERSION}|{spec.name}|{joints}|{fmi_version}|{cc}|{sys.platform}|{platform.machine()}".encode())
+    flags = " ".join(CFLAGS + tuple(extra_cflags()))
+    h.update(f"{BUILDER_VERSION}|{spec.name}|{joints}|{fmi_version}|{cc}|{flags}|{sys.platform}|{platform.machine()}".encode())
     for folder in (SOURCE_DIR / "common", spec.folder):
         for p in sorted(folder.iterdir()):
             if p.is_file():
@@ -378,7 +390,7 @@ def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None
         (tmp / "variables.h").write_text(variables_h(layout, token))
         lib = tmp / f"{mid}{suffix}"
         cmd = [
-            cc, "-shared", "-fPIC", "-O2", "-std=c99", "-Wall", "-Wextra", "-fvisibility=hidden",
+            cc, "-shared", "-fPIC", *CFLAGS, *extra_cflags(),
             f"-I{tmp}", f"-I{spec.folder}", f"-I{SOURCE_DIR / 'common'}", f"-I{_fmi_headers()}",
             str(SOURCE_DIR / "common" / f"fmi{fmi_version}_glue.c"), str(spec.folder / "model.c"),
             "-o", str(lib), "-lm",

@@ -1,8 +1,11 @@
-"""Replay: ``testbench replay LOG.mcap [--fmu OTHER.fmu] [--tol X] [--param NAME=VALUE]``.
+"""Replay: ``testbench replay LOG.mcap [--fmu OTHER.fmu] [--rtol R] [--tol X] [--exact] [--param NAME=VALUE]``.
 
 Feeds the controller inputs recorded in a log (``/controller/io``) to a controller FMU open loop,
 step by step at the recorded times, and compares its commands (the outputs the run wired to other
-components, e.g. ``tau``) to the recorded ones, exactly (``--tol 0``) or within a tolerance.
+components, e.g. ``tau``) to the recorded ones.  A command matches when it is within
+``tol + rtol * scale`` of the recording, ``scale`` being the largest recorded magnitude of that
+signal: by default ``rtol = 1e-9``, ``tol = 0``, which admits another CPU's, compiler's or libm's
+last bits (docs/DECISIONS.md, "Reproducible across machines"); ``--exact`` asks for the same bits.
 The FMU is the recorded one unless ``--fmu`` names another build with the same ports; parameters
 are the run's, unless ``--param`` overrides one.
 """
@@ -19,6 +22,9 @@ from .components.fmu import FMUComponent
 from .errors import BadInput
 
 
+DEFAULT_RTOL = 1e-9  # of each command signal's largest recorded magnitude
+
+
 @dataclass
 class Divergence:
     t: float  # s
@@ -33,6 +39,8 @@ class ReplayResult:
     fmu: str
     compared: list[str]
     max_abs_difference: float
+    rtol: float = DEFAULT_RTOL
+    tol: float = 0.0
     divergence: Divergence | None = None
     messages: list[str] = field(default_factory=list)
 
@@ -49,6 +57,9 @@ def _read(path: Path):
         raise
     except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
         raise BadInput(f"{path}: unreadable MCAP ({type(e).__name__}: {e})") from None
+    if "scenario_resolved" not in meta:
+        raise BadInput(f"{path}: a testbench node log (what a node saw and sent); replay takes the log of a run "
+                       f"(testbench run, hil or rehearse)")
     if not run.complete:
         raise BadInput(f"{path}: not a complete testbench log (no final testbench metadata)")
     if not rows:
@@ -56,7 +67,11 @@ def _read(path: Path):
     return meta, rows
 
 
-def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | None = None) -> ReplayResult:
+def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | None = None,
+           rtol: float = DEFAULT_RTOL) -> ReplayResult:
+    """Replay a run's controller; a command diverges where |replayed - recorded| > tol + rtol * scale."""
+    if not (tol >= 0 and rtol >= 0):
+        raise BadInput(f"tolerances must be >= 0, got --tol {tol} --rtol {rtol}")
     meta, rows = _read(log)
     components = json.loads(meta["components"])
     recorded = next((c for c in components if c["name"] == "controller"), None)
@@ -76,6 +91,8 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
     recorded_out = {name: (sum(s for _, s in recorded["outputs"][:i]), size)
                     for i, (name, size) in enumerate(recorded["outputs"])}
     replay_out = {name: (sum(s for _, s in layout_out[:i]), size) for i, (name, size) in enumerate(layout_out)}
+    if not commands:
+        raise BadInput(f"{log}: the run wired no controller output to another component: nothing to compare")
     missing = [c for c in commands if c not in replay_out or replay_out[c][1] != recorded_out[c][1]]
     if missing:
         raise BadInput(f"{path}: has no output {', '.join(missing)} of the recorded size to compare")
@@ -85,7 +102,15 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
     controller.bind(u, y)
     messages: list[str] = []
     controller.on_message = lambda status, category, message: messages.append(message)
-    result = ReplayResult(steps=0, fmu=str(path), compared=commands, max_abs_difference=0.0, messages=messages)
+    result = ReplayResult(steps=0, fmu=str(path), compared=commands, max_abs_difference=0.0, rtol=rtol, tol=tol,
+                          messages=messages)
+    # the allowed difference per compared element: tol + rtol * its largest recorded magnitude
+    allowed = {}
+    for name in commands:
+        a, n = recorded_out[name]
+        for i in range(n):
+            recorded_values = [abs(r["y"][a + i]) for _, r in rows if r["y"][a + i] is not None]
+            allowed[name, i] = tol + rtol * max(recorded_values, default=0.0)
     try:
         u[:] = [np.nan if x is None else x for x in rows[0][1]["u"]]
         controller.initialize(rows[0][0])
@@ -103,7 +128,7 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
                     diff = abs(got - want)
                     if diff > result.max_abs_difference or np.isnan(diff):
                         result.max_abs_difference = diff
-                    if not diff <= tol:
+                    if not diff <= allowed[name, i]:
                         result.divergence = Divergence(t_ns * 1e-9, f"{name}[{i + 1}]", want, got)
                         return result
     finally:

@@ -186,7 +186,7 @@ def test_positive_damping_near_omega_star_lies_on_the_side_of_sign_T_w0_plus_D0(
         C = T * w0 + q0 - qd
         r = ref.plan(0.0, q0, w0, T, qd, float(rng.uniform(-3, 3)))
         x0 = q0 - qd + r.f
-        assert r.branch == (-1 if r.u + T * w0 / x0 > 0 else 0)
+        assert r.branch == (-1 if r.u + T * w0 / x0 > ref.BRANCH_TIE * (1 + abs(r.u)) else 0)
         xi = lambertw(-(r.f / x0) * math.exp(-1 - T * w0 / x0), r.branch)
         if abs(r.u) > 1e-2 and abs(xi.imag) < 1e-12 and abs(xi.real + 1) > 1e-3:  # away from the branch point
             assert xi.real == pytest.approx(-(r.u + 1 + T * w0 / x0), rel=1e-9, abs=1e-9)

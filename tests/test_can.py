@@ -2,6 +2,7 @@
 the watchdog, bad input, and the export of frames (testbench/can)."""
 from __future__ import annotations
 
+import math
 import random
 
 import can
@@ -112,6 +113,27 @@ def test_encoding_saturates_at_the_range_and_rejects_nan(bench_db):
 
 
 # -- the lockstep bus -------------------------------------------------------------------------
+def test_encoding_is_tie_safe_a_half_step_a_few_ulps_off_rounds_as_the_half_step(bench_db):
+    """A plant state that lands on a half step in exact arithmetic reaches the encoder a few ulps
+    either side of it, by the last bits of whichever CPU computed it: both sides give one raw value,
+    the half step's rounded half to even.  Farther than the window, plain rounding holds."""
+    codec = FrameCodec(bench_db.get_message_by_name("SENSOR_1"))
+    encode = codec.compile_encoder({"q_1": 0, "v_1": 1})
+    q = codec.signal("q_1")
+    for k in (-7, -4, 0, 3, 8, 268237, -268238):
+        half = (k + 0.5) * q.scale
+        even = k if k % 2 == 0 else k + 1
+        raws = set()
+        for x in (half, math.nextafter(half, math.inf), math.nextafter(half, -math.inf),
+                  half * (1 + 4e-16), half * (1 - 4e-16), (k + 0.5 + 5e-7) * q.scale, (k + 0.5 - 5e-7) * q.scale):
+            payload, _ = encode([x, 0.0], 0)
+            raws.add((int.from_bytes(payload, "little") >> q.shift) & q.mask)
+        assert raws == {even & q.mask}, (k, raws)
+        for x, want in (((k + 0.5 + 1e-4) * q.scale, k + 1), ((k + 0.5 - 1e-4) * q.scale, k)):
+            payload, _ = encode([x, 0.0], 0)
+            assert (int.from_bytes(payload, "little") >> q.shift) & q.mask == want & q.mask
+
+
 def test_lockstep_is_a_python_can_interface_with_exact_id_filters():
     a = can.Bus(interface="lockstep", channel="t-lockstep")
     b = can.Bus(interface="lockstep", channel="t-lockstep", can_filters=[{"can_id": 0x110, "can_mask": 0x7FF}])

@@ -1,8 +1,10 @@
 """Golden-log regression: rerun each canonical scenario and compare every logged signal with the
 reference in tests/golden/ (regenerated only on purpose: python tests/golden/regenerate.py).
 
-Tolerances: 1e-9 relative and 1e-12 absolute on every number (the runs are deterministic; the
-slack only admits a different compiler's or libm's last bits); event kinds and times exactly."""
+Tolerances (docs/DECISIONS.md, "Reproducible across machines"): every number within 1e-9 of its
+field's largest magnitude over the golden run, plus 1e-12; times, event kinds and every other
+discrete value exactly.  The runs are deterministic on one machine; the slack admits another CPU's,
+compiler's or libm's last bits, and tests/test_reproducible.py proves it by changing them."""
 from __future__ import annotations
 
 import json
@@ -49,7 +51,26 @@ def test_golden_logs_fit_in_two_and_a_half_megabytes():
     assert len(sizes) == len(CASES) and sum(sizes) <= 2_500_000
 
 
+RTOL, ATOL = 1e-9, 1e-12
+
+
+def _scales(log: dict) -> dict:
+    """The largest magnitude of every numeric field over a log: (topic, event kind, field) -> max |x|."""
+    scale: dict = {}
+    for topic, messages in log.items():
+        for _, m in messages:
+            for k, x in _numbers(m):
+                if isinstance(x, float):
+                    key = (topic, m.get("kind"), k)
+                    scale[key] = max(scale.get(key, 0.0), abs(x))
+    return scale
+
+
 def assert_matches(got: dict, want: dict) -> None:
+    """Every message of ``want`` in ``got``: same times, kinds and other discrete values exactly;
+    each number within RTOL of its field's largest magnitude over the golden run plus ATOL (a
+    signal that crosses zero is compared at its own scale, not its value's)."""
+    scale = _scales(want)
     for topic in TOPICS:
         assert len(got[topic]) == len(want[topic]), (topic, len(got[topic]), len(want[topic]))
         for (t1, m1), (t2, m2) in zip(got[topic], want[topic]):
@@ -59,7 +80,8 @@ def assert_matches(got: dict, want: dict) -> None:
             for k, a in fields1.items():
                 b = fields2[k]
                 if isinstance(a, float) or isinstance(b, float):
-                    ok = (a is None and b is None) or np.isclose(a, b, rtol=1e-9, atol=1e-12)
+                    tol = RTOL * scale.get((topic, m2.get("kind"), k), 0.0) + ATOL
+                    ok = (a is None and b is None) or (a is not None and b is not None and abs(a - b) <= tol)
                     assert ok, f"{topic} at t={t1 * 1e-9:.6f} s, {k}: {a!r} against golden {b!r}"
                 else:
                     assert a == b, f"{topic} at t={t1 * 1e-9:.6f} s, {k}: {a!r} against golden {b!r}"

@@ -39,7 +39,7 @@ def test_a_different_controller_diverges_and_the_first_divergence_is_reported(im
     assert d["signal"] == "tau[1]" and d["recorded"] != d["replayed"]
     assert 1.2 < d["t"] < 1.25  # inside the last 20 steps before the 1.25 s target, not the last 10
     text = run_cli("replay", str(impulses_log), "--param", "lock_steps=10").stdout
-    assert text.startswith("diverged at t=1.224000 s on tau[1]")
+    assert text.startswith(f"diverged at t={d['t']:.6f} s on tau[1]: recorded ")
 
 
 def test_a_tolerance_admits_small_differences(tmp_path, built_fmus):

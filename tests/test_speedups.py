@@ -53,8 +53,8 @@ class _Budget(C.BusBudget if C is not None else object):
 
 
 def _values(codec, rng, n):
-    """Values across and beyond each signal's range, with exact half steps (rounding ties) and
-    the non-finite ones."""
+    """Values across and beyond each signal's range, with exact half steps (rounding ties), half
+    steps a few ulps off and near them (the tie-safe window), and the non-finite ones."""
     out = []
     for _ in range(n):
         row = []
@@ -63,7 +63,13 @@ def _values(codec, rng, n):
             pick = rng.random()
             if pick < 0.1:
                 x = (rng.randint(s.raw_min, s.raw_max) + 0.5) * s.scale + s.offset
-            elif pick < 0.15:
+            elif pick < 0.15:  # near half steps, inside and outside the tie window
+                x = (rng.randint(s.raw_min, s.raw_max) + 0.5 + rng.uniform(-2e-6, 2e-6)) * s.scale + s.offset
+            elif pick < 0.2:  # half steps a few ulps off
+                x = (rng.randint(s.raw_min, s.raw_max) + 0.5) * s.scale + s.offset
+                for _ in range(rng.randint(1, 4)):
+                    x = math.nextafter(x, rng.choice([-math.inf, math.inf]))
+            elif pick < 0.25:
                 x = rng.choice([lo - 1e3 * abs(s.scale), hi + 1e3 * abs(s.scale), 1e300, -1e300])
             else:
                 x = rng.uniform(lo, hi)

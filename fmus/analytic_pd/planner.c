@@ -15,7 +15,8 @@
  * derivative d omega(td)/du, safeguarded by a bracket found by a scan (see DECISIONS.md for why
  * the chart u and not f).  f, the setpoint, k and gamma follow; gamma is also recomputed from f
  * through eq. (3) and the Lambert W map as a check, on the branch
- *   W_{-1}  iff  u + T omega0 / x0 > 0   (xi = W(arg) = -(u + 1 + T omega0 / x0)).
+ *   W_{-1}  iff  u + T omega0 / x0 > 0   (xi = W(arg) = -(u + 1 + T omega0 / x0)),
+ * reported as 0 within 1e-9 of the branch point, where both branches give W = -1.
  *
  * The torque is evaluated in the well-conditioned form
  *   tau = -m (lambda^2 (theta - theta_d) + kappa + 2 lambda omega),  kappa = lambda^2 f = R E (C + D0 u) / T^2
@@ -144,6 +145,7 @@ static long double tb_closest(long double a, long double b, long double D0, long
 }
 
 #define TB_SCAN 24
+#define TB_BRANCH_TIE 1e-9L /* relative: far above the planner's rounding (~1e-15), far below any plan's distance from the branch point */
 
 /* Plan from (theta0, omega0) at t0 to (theta_d, omega_d) at td.  Returns 0, or -1 if td <= t0
  * or an input is not finite (the caller reports it). */
@@ -211,7 +213,11 @@ static int tb_plan(Plan *pl, double t0, double theta0, double omega0, double td,
     f = e * (C + D0 * u) / (q * u * u);
     pl->f = isfinite((double)f) ? (double)f : copysign(DBL_MAX, (double)f);
     x0 = D0 + f;
-    pl->branch = (u + T * w0 / x0 > 0.0L) ? -1 : 0;
+    /* At the branch point (u + T omega0 / x0 = 0, xi = -1) W0 and W-1 coincide, and the closest plan
+     * to an unreachable velocity lies exactly there (d omega(td)/du = 0).  A plain sign test would
+     * report its last bits, which differ between CPUs and libms; within TB_BRANCH_TIE of the
+     * branch point the branch is 0 by convention. */
+    pl->branch = (u + T * w0 / x0 > TB_BRANCH_TIE * (1.0L + fabsl(u))) ? -1 : 0;
     {
         /* eq. (3): gamma = -(2 m / (td x0)) (td omega0 + x0 (1 + W(-(f / x0) e^{-1 - td omega0 / x0}))) */
         long double arg = -(f / x0) * expl(-1.0L - T * w0 / x0);

@@ -10,7 +10,11 @@ integer operations a signal and no lookups: measured against cantools' ``encode_
 tests/test_can.py.
 
 Encoding rounds to the nearest raw step and saturates at the raw limits (reported, never
-raised); decoding reports a value outside the DBC range.  Frames with a ``counter`` signal and an
+raised).  Rounding is tie-safe: a value within ``TIE`` (1e-6) of a raw step from a half step counts
+as the half step and rounds half to even, so that the last bits of the value (which differ between
+CPUs and libms) cannot decide which way it goes.  Plant states do land on half steps: on the 1-DOF
+arm of seed 000, the quantized torques times h / I put the velocity on a lattice that meets the
+half steps of its signal (docs/DECISIONS.md, "Reproducible across machines"); decoding reports a value outside the DBC range.  Frames with a ``counter`` signal and an
 8-bit byte-aligned ``checksum`` signal get end-to-end protection (e2e.py).
 """
 from __future__ import annotations
@@ -21,6 +25,9 @@ from dataclasses import dataclass
 from .e2e import CRC8_TABLE, id_seed
 
 COUNTER, CHECKSUM = "counter", "checksum"
+
+# how close to a half raw step a value counts as the half step (in raw steps), as _speedups.c's
+TIE = 1e-6
 
 # encoder flags (bits of the second value an encoder returns)
 SATURATED = 1
@@ -142,7 +149,10 @@ class FrameCodec:
                 expr = f"vals[{sources[s.name]}]"
                 if s.offset:
                     expr = f"({expr} - {s.offset!r})"
-                lines += [f"    r = round({expr} / {s.scale!r})",
+                lines += [f"    y = {expr} / {s.scale!r}", "    r = round(y)", "    d = y - r",
+                          # tie-safe: near a half step, the half step, rounded half to even
+                          f"    if d >= {0.5 - TIE!r} or d <= {TIE - 0.5!r}:",
+                          "        r = r if d > 0 else r - 1", "        r += r & 1",
                           f"    if r < {s.raw_min}:", f"        r = {s.raw_min}", f"        flags |= {SATURATED}",
                           f"    elif r > {s.raw_max}:", f"        r = {s.raw_max}", f"        flags |= {SATURATED}"]
                 lines.append(f"    {target} |= (r & {s.mask}) << {s.shift}")
