@@ -48,6 +48,9 @@ def print_table(result, out=sys.stdout) -> None:
         print(f"{'mean over ' + str(n) + ' targets':<{pad}} {_fmt(errs.mean_q, 11)} {_fmt(errs.mean_v, 13)}", file=out)
         if not single:
             print("(errors per target: the largest over the joints)", file=out)
+    print_tracking(result.tracking, out)
+    print_events(result.event_counts, result.events, out)
+    print_can(result.can, out)
     s = result.status
     rtf = result.real_time_factor
     print(
@@ -57,16 +60,85 @@ def print_table(result, out=sys.stdout) -> None:
     )
     if not s.ok:
         print(f"run {s.status}: {s.reason}", file=out)
+    print_verdict(result.checks, out)
+
+
+def print_tracking(tracking: dict | None, out=sys.stdout) -> None:
+    """Per joint, the tracking metrics against the trajectory (rad, s)."""
+    if not tracking:
+        return
+    print(f"tracking  {'joint':>5} {'max |e| [rad]':>14} {'RMS e [rad]':>12} {'final e [rad]':>14} {'settled [s]':>12}"
+          f"  (band)", file=out)
+    for j in range(len(tracking["max_tracking_error"])):
+        settle = tracking["settling_time"][j]
+        print(f"{'':8}  {j + 1:>5} {tracking['max_tracking_error'][j]:14.6f} {tracking['rms_tracking_error'][j]:12.6f} "
+              f"{tracking['final_tracking_error'][j]:14.6f} {'never' if settle is None else f'{settle:.3f}':>12}"
+              f"  ({tracking['band'][j]:.4g} rad)", file=out)
+
+
+# the safety reactions and faults a run reports with their times
+_SAFETY = ("watchdog", "watchdog_cleared", "bus_overload", "instability", "tracking_limit", "nonfinite", "failure",
+           "fault", "deadline_miss")
+
+
+def print_events(counts: dict, events: list, out=sys.stdout) -> None:
+    """Events by kind, then the safety reactions and faults with their times."""
+    shown = {k: n for k, n in sorted(counts.items()) if k != "can_summary"}
+    print("events: " + (", ".join(f"{k} {n}" for k, n in shown.items()) or "none"), file=out)
+    timed = [e for e in events if e["kind"] in _SAFETY]
+    for e in timed[:12]:
+        d = e["detail"]
+        what = d.get("reason") or d.get("node") or d.get("bus") or ", ".join(d.get("signals", [])) or ""
+        extra = f" ({d['kind']}{' on' if d.get('active') else ' off'})" if e["kind"] == "fault" and "kind" in d else ""
+        print(f"  {e['t']:9.3f} s  {e['kind']}{extra}" + (f": {what}" if what else ""), file=out)
+    if len(timed) > 12:
+        print(f"  ... {len(timed) - 12} more (the log has them all)", file=out)
+
+
+def print_can(can: dict | None, out=sys.stdout) -> None:
+    """Per bus: frames sent, lost, corrupted, rejected; measured load; the analysis' worst case."""
+    if not can or not can.get("summary"):
+        return
+    summary = can["summary"]
+    rejected = sum(n for k, n in summary.get("errors", {}).items() if not k.startswith("bus/"))
+    schedule = {b["bus"]: b for b in can.get("schedule", [])}
+    for name, b in summary["buses"].items():
+        sched = schedule.get(name)
+        worst = sched["worst"] if sched else None
+        analysis = ""
+        if sched:
+            analysis = f"; analysis: needs {100 * sched['load']:.0f} %"
+            if worst and worst.get("response_s") is not None:
+                analysis += f", slowest frame {worst['frame']} {1e3 * worst['response_s']:.3f} of {1e3 * worst['period_s']:.3f} ms"
+        print(f"CAN {name}: {b['frames']} frames sent, {b['overflow']} lost to overload, {b['deferred']} deferred; "
+              f"load mean {100 * b['mean_load']:.0f} %, peak {100 * b['max_load']:.0f} %{analysis}", file=out)
+    print(f"CAN links: {summary['dropped']} dropped, {summary['corrupted']} corrupted, {rejected} rejected by receivers, "
+          f"{summary['watchdog_trips']} watchdog trips", file=out)
+
+
+def print_verdict(checks: list, out=sys.stdout) -> None:
+    from .verify import print_checks
+
+    failed = [c for c in checks if not c.ok]
+    print(f"verdict: {'PASS' if not failed else 'FAIL'}", file=out)
+    print_checks(checks, out)
 
 
 def _progress_printer():
+    """A progress bar on a terminal (tqdm, on stderr); None when stderr is not one."""
     if not sys.stderr.isatty():
         return None
+    from tqdm import tqdm
+
+    bar = None
 
     def progress(k: int, n: int) -> None:
-        print(f"\r{100 * k // max(n, 1):3d} %", end="", file=sys.stderr, flush=True)
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=n, unit="step", unit_scale=True, file=sys.stderr, leave=False, dynamic_ncols=True)
+        bar.update(k - bar.n)
         if k >= n:
-            print("\r", end="", file=sys.stderr)
+            bar.close()
 
     return progress
 
@@ -79,12 +151,17 @@ def cmd_run(args) -> int:
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
     result = run(loaded, log, progress=None if args.json else _progress_printer())
     if args.json:
-        print(json.dumps(result.as_dict(), allow_nan=False, default=str))
+        from .log import _json_value
+
+        print(json.dumps(_json_value(result.as_dict()), allow_nan=False, default=str))
     else:
         print_table(result)
-    if not result.status.ok:
+    if not result.passed:
         if not args.json:
-            print(f"testbench: run {result.status.status}: {result.status.reason}", file=sys.stderr)
+            if not result.status.ok:
+                print(f"testbench: run {result.status.status}: {result.status.reason}", file=sys.stderr)
+            failed = ", ".join(c.name for c in result.checks if not c.ok)
+            print(f"testbench: verdict FAIL ({failed})", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
 

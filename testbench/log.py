@@ -155,8 +155,9 @@ class McapLogger:
     """
 
     def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
-                 controller=None, background: bool = False) -> None:
+                 controller=None, background: bool = False, metrics=None) -> None:
         self.path = Path(path)
+        self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
         self.run_info = run_info
         self.monitor = monitor
         self.controller = controller  # the component whose I/O goes to /controller/io
@@ -295,6 +296,7 @@ class McapLogger:
                 t_end=repr(status.t_end_ns * 1e-9),
                 wall_time_s=f"{status.wall_s:015.6f}",  # fixed width: a rerun differs in these bytes only
                 message_counts=self.counts,
+                **({"metrics": self.metrics()} if self.metrics is not None else {}),
                 complete="true",  # last: everything above was written
             ),
         )

@@ -110,3 +110,74 @@ def target_errors(rows: list[TargetRow], initial_state: tuple | None = None) -> 
                       and np.array_equal(r.q_target, initial_state[0]) and np.array_equal(r.v_target, initial_state[1]))
         scored.append(not is_initial)
     return TargetErrors(rows, q_err, v_err, scored)
+
+
+TRACKING_METRICS = ("max_tracking_error", "rms_tracking_error", "final_tracking_error", "settling_time")
+
+
+class TrackingMonitor:
+    """Observer: per joint, the tracking error e = q - q_target against a trajectory, in constant
+    memory: max |e| (rad), RMS e over the run (rad), the final e (rad, signed) and the settling
+    time (s: after it |e| stays within ``band``; 0 if it never left it, NaN if it never settled).
+
+    band: rad per joint, default 2 % of the trajectory's move (the usual settling criterion), at
+    least ``min_band``."""
+
+    def __init__(self, plant: str = "plant", reference: str = "trajectory", band=None, fraction: float = 0.02,
+                 min_band: float = 1e-3) -> None:
+        self.plant, self.reference = plant, reference
+        self.band, self.fraction, self.min_band = band, fraction, min_band
+
+    def start(self, master) -> None:
+        self.q = master.signal(f"{self.plant}.q")
+        self.q_ref = master.signal(f"{self.reference}.q_target")
+        ref = master.by_name[self.reference]
+        n = self.q.size
+        if self.band is None:
+            move = np.abs(np.asarray(ref.q_final, dtype=float) - np.asarray(ref.q_initial, dtype=float))
+            self.band_rad = np.maximum(self.fraction * move, self.min_band)
+        else:
+            self.band_rad = np.broadcast_to(np.asarray(self.band, dtype=float), (n,)).copy()
+        self.t0_ns, self.h_ns = master.t0_ns, master.h_ns
+        self._max = np.zeros(n)
+        self._sq = np.zeros(n)
+        self._e = np.zeros(n)
+        self._abs = np.zeros(n)
+        self._last_out_ns = np.full(n, -1, dtype=np.int64)  # the last sample outside the band
+        self.samples = 0
+        self.t_ns = master.t0_ns
+
+    def sample(self, t_ns: int) -> None:
+        e, a = self._e, self._abs
+        np.subtract(self.q, self.q_ref, out=e)
+        np.abs(e, out=a)
+        np.maximum(self._max, a, out=self._max)
+        self._sq += e * e
+        self.samples += 1
+        self.t_ns = t_ns
+        out = a > self.band_rad
+        if out.any():
+            self._last_out_ns[out] = t_ns
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        pass
+
+    def finish(self, status) -> None:
+        pass
+
+    def as_dict(self) -> dict:
+        """Per-joint lists (joint 1 first); JSON-able, NaN as None."""
+        n = self._e.size
+        settle = []
+        for j in range(n):
+            last = int(self._last_out_ns[j])
+            if last < 0:
+                settle.append(0.0)
+            elif last >= self.t_ns:
+                settle.append(None)  # outside the band at the end: never settled
+            else:
+                settle.append((last + self.h_ns - self.t0_ns) * 1e-9)
+        rms = np.sqrt(self._sq / max(self.samples, 1))
+        return {"max_tracking_error": self._max.tolist(), "rms_tracking_error": rms.tolist(),
+                "final_tracking_error": self._e.tolist(), "settling_time": settle,
+                "band": self.band_rad.tolist(), "samples": self.samples}

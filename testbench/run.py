@@ -22,12 +22,13 @@ from .components.gravity import GravityCompensation
 from .components.plant import PlantComponent
 from .components.targets import TargetSource
 from .components.trajectory import ExpSquareTrajectory
+from .can import schedule
 from .can.network import CanConfig, CanNetwork, Fault, load_dbc
 from .errors import BadInput
 from .log import McapLogger
 from .manipulators import Impulse, Impulses
 from .master import Master, RunStatus
-from .metrics import TargetErrors, TargetMonitor, target_errors
+from .metrics import TargetErrors, TargetMonitor, TrackingMonitor, target_errors
 from .monitors import OscillationMonitor
 from .scenario import LoadedScenario, seconds_to_ns
 
@@ -37,12 +38,23 @@ OPTIONAL_INPUTS = ("tau_ff",)
 
 @dataclass
 class RunResult:
+    """What a run measured and its verdict: ``checks`` (testbench.verify.Check) all pass."""
+
     status: RunStatus
     errors: TargetErrors
     steps: int
     sim_s: float
     log_path: Path | None
-    events: list[dict] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)  # the first 20 of each kind
+    event_counts: dict[str, int] = field(default_factory=dict)
+    tracking: dict | None = None  # TrackingMonitor.as_dict() for a run with a trajectory
+    can: dict | None = None  # the network's summary (can_summary event) and its schedulability analysis
+    checks: list = field(default_factory=list)
+
+    @property
+    def passed(self) -> bool:
+        """The verdict: the run ended as expected and every expectation holds."""
+        return all(c.ok for c in self.checks)
 
     @property
     def real_time_factor(self) -> float:
@@ -51,9 +63,14 @@ class RunResult:
 
     def as_dict(self) -> dict:
         return {
+            "verdict": "pass" if self.passed else "fail",
+            "checks": [{"name": c.name, "ok": c.ok, "value": c.value, "expected": c.expected} for c in self.checks],
             "status": self.status.status,
             "reason": self.status.reason,
             **self.errors.as_dict(),
+            "tracking": self.tracking,
+            "event_counts": self.event_counts,
+            "can": self.can,
             "steps": self.steps,
             "sim_time_s": self.sim_s,
             "wall_time_s": self.status.wall_s,
@@ -102,22 +119,54 @@ class CounterEvents:
 
 
 class _EventList:
-    """Observer keeping the run's events for the summary."""
+    """Observer keeping the run's events for the summary, in constant memory: every kind counted,
+    the first ``KEEP`` of each kind kept (with their times), and the last ``can_summary``."""
+
+    KEEP = 20
 
     def __init__(self) -> None:
         self.events: list[dict] = []
+        self.counts: dict[str, int] = {}
+        self.can_summary: dict | None = None
 
     def start(self, master) -> None:
-        self.events = []
+        self.events, self.counts, self.can_summary = [], {}, None
 
     def sample(self, t_ns: int) -> None:
         pass
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
-        self.events.append({"t": t_ns * 1e-9, "kind": kind, "detail": detail})
+        n = self.counts.get(kind, 0) + 1
+        self.counts[kind] = n
+        if kind == "can_summary":
+            self.can_summary = detail
+        if n <= self.KEEP:
+            self.events.append({"t": t_ns * 1e-9, "kind": kind, "detail": detail})
 
     def finish(self, status) -> None:
         pass
+
+
+class _FrameSink:
+    """Observer for a run without a log: takes the network's frames every 50 steps (their IDs are
+    checked there), so that memory does not grow with the run."""
+
+    def __init__(self, network) -> None:
+        self.network = network
+
+    def start(self, master) -> None:
+        self.k = 0
+
+    def sample(self, t_ns: int) -> None:
+        self.k += 1
+        if self.k % 50 == 0 or self.network.frames_unchecked:
+            self.network.take_frames()
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        pass
+
+    def finish(self, status) -> None:
+        self.network.take_frames()
 
 
 def _vector(loaded: LoadedScenario, loc: tuple, value, n: int, default: float = 0.0) -> np.ndarray:
@@ -250,6 +299,10 @@ def build_master(loaded: LoadedScenario, with_controller: bool = True, network: 
         if ("can",) in loaded.lines:
             raise loaded.error(("can",), str(e)) from None
         raise BadInput(f"{loaded.path}: bus {spec.bus}: {e}") from None
+    if network is not None and spec.bus != "none":
+        allowed = spec.can.allow_overload or any(f.kind == "babble" for f in spec.can.faults)
+        if not allowed:
+            schedule.check(network.schedules, str(loaded.path))
     plant_c.track_inertia = "plant.m" in master.connections.values()
     if impulses:
         master.manipulators.append(Impulses("plant", impulses))
@@ -319,24 +372,55 @@ def run_info(loaded: LoadedScenario, master: Master) -> dict:
 
 
 def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=None) -> RunResult:
-    """Run a scenario; the log (if a path is given) is complete whatever the outcome."""
+    """Run a scenario and judge it; the log (if a path is given) is complete whatever the outcome.
+    The verdict (``RunResult.checks``) is testbench verify's on the log, or, without a log, the
+    same checks on what the run measured (those that need the log, can_frame_period and
+    max_torque, then fail as not measured)."""
+    from .verify import evaluate, verify
+
     master, monitor, controller = build_master(loaded)
     events = _EventList()
     if monitor is not None:
         master.observers.append(monitor)
     master.observers.append(CounterEvents(controller, {"replans": "replan", "unreachable": "unreachable"},
                                           extra=("k", "gamma", "f", "u", "branch")))
+    tracker = None
+    if loaded.spec.trajectory is not None:
+        tracker = TrackingMonitor(band=loaded.spec.monitor.settle_band)
+        master.observers.append(tracker)
     master.observers.append(events)
+    network = master.transport
     if log_path is not None:
-        master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor, controller=controller))
+        def metrics() -> dict:
+            return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts}
+
+        master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor, controller=controller,
+                                           metrics=metrics))
+    elif network is not None:
+        master.observers.append(_FrameSink(network))
     status = master.run(loaded.n_steps, progress=progress)
     rows = monitor.rows if monitor is not None else []
     plant_c = master.by_name["plant"]
+    errors = target_errors(rows, initial_state=(plant_c.initial_q, plant_c.initial_v))
+    tracking = tracker.as_dict() if tracker is not None else None
+    if log_path is not None:
+        checks = verify(Path(log_path))
+    else:
+        checks = evaluate(loaded.spec.expect, {"status": status.status, "reason": status.reason, "errors": errors,
+                                               "max_torque": None, "events": events.counts, "tracking": tracking,
+                                               "frames": None})
+    can = None
+    if network is not None:
+        can = {"summary": events.can_summary, "schedule": [b.as_dict() for b in network.schedules]}
     return RunResult(
         status=status,
-        errors=target_errors(rows, initial_state=(plant_c.initial_q, plant_c.initial_v)),
+        errors=errors,
         steps=status.steps,
         sim_s=status.steps * loaded.dt_ns * 1e-9,
         log_path=Path(log_path) if log_path is not None else None,
         events=events.events,
+        event_counts=dict(events.counts),
+        tracking=tracking,
+        can=can,
+        checks=checks,
     )

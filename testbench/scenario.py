@@ -70,6 +70,8 @@ class MonitorSpec(_Strict):
     growth: Annotated[Number, Field(gt=1)] = 1.05  # by at least this factor
     floor: Annotated[Number, Field(ge=0)] = 1e-3  # rad: and the last above this
     max_tracking_error: Annotated[Number, Field(gt=0)] | None = None  # rad: stop beyond this
+    # rad, per joint or one for all: the band of the settling time (default 2 % of the move, >= 1 mrad)
+    settle_band: Annotated[Number, Field(gt=0)] | list[Annotated[Number, Field(gt=0)]] | None = None
 
 
 class WatchdogSpec(_Strict):
@@ -102,6 +104,8 @@ class CanSpec(_Strict):
     seed: int = 0  # of the link model's random numbers
     watchdog: WatchdogSpec | None = Field(default_factory=WatchdogSpec)  # null: no watchdog
     faults: list[CanFaultSpec] = Field(default_factory=list)
+    # the buses may be over capacity or miss deadlines (a study of overload); a babble fault implies it
+    allow_overload: bool = False
 
 
 class Scenario(_Strict):

@@ -15,6 +15,17 @@ Expectations, each metric with bounds ``{max: x}`` and/or ``{min: x}`` (SI units
       max_torque: {max: 6000}          # N m, |tau| over the whole run, any joint
       events: {unreachable: {max: 60}, instability: {max: 0}}   # counts by kind
       can_frame_period: {"0x101": {period: 0.002, tol: 0.0002}}  # s, every interval of that frame ID
+      status: failed                   # how the run must end (default ok), e.g. an instability stop
+      max_tracking_error: {max: 0.05}  # rad, per joint against a trajectory: a number bounds every
+      rms_tracking_error: {max: 0.01}  #   joint, a list bounds each (null: that joint unbounded)
+      final_tracking_error: {min: [-1e-3, -2e-3, -1e-3], max: [0, 0, 0]}   # rad, signed
+      settling_time: {max: 3.0}        # s, into 2 % of the move
+
+The verdict: every check passes.  Besides the expectations, a run must end as ``status`` says (ok
+by default), and an unplanned safety reaction (a ``SAFETY_EVENTS`` kind that ``events:`` does not
+name) fails it: a scenario that plans one says so, e.g. ``events: {watchdog: {min: 1, max: 1}}``.
+``evaluate`` is the one place the checks are made: ``testbench run`` calls it on what the run
+measured, ``verify`` on what a log holds.
 """
 from __future__ import annotations
 
@@ -28,9 +39,18 @@ import yaml
 
 from .errors import BadInput
 from .log import CONTRACT_VERSION
-from .metrics import TargetRow, target_errors
+from .metrics import TRACKING_METRICS, TargetRow, target_errors
+
+# safety reactions: a run with one of these fails its verdict unless expect: events names the kind
+SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
+STATUSES = ("ok", "failed", "interrupted")
 
 METRICS = {
+    "status": "",
+    "max_tracking_error": "rad",
+    "rms_tracking_error": "rad",
+    "final_tracking_error": "rad",
+    "settling_time": "s",
     "mean_q_error": "rad",
     "mean_v_error": "rad/s",
     "target_q_error": "rad",
@@ -70,6 +90,11 @@ def validate_expectations(expect: dict, source: str) -> dict:
                 raise BadInput(f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}")
             for kind, b in spec.items():
                 _bounds(f"{source}: events.{kind}", b)
+        elif name == "status":
+            if spec not in STATUSES:
+                raise BadInput(f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}")
+        elif name in TRACKING_METRICS:
+            _joint_bounds(f"{source}: {name}", spec)
         elif name == "can_frame_period":
             if not isinstance(spec, dict) or not spec:
                 raise BadInput(f"{source}: can_frame_period: expected frame IDs mapped to {{period: s, tol: s}}")
@@ -81,6 +106,17 @@ def validate_expectations(expect: dict, source: str) -> dict:
         else:
             _bounds(f"{source}: {name}", spec)
     return expect
+
+
+def _joint_bounds(where: str, spec) -> tuple:
+    """Bounds whose min and max are each a number (every joint) or a list (one per joint, null: none)."""
+    if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
+        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{max: [0.01, 0.02, 0.01]}}, got {spec!r}")
+    for k, v in spec.items():
+        for x in v if isinstance(v, list) else [v]:
+            if x is not None and (not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x)):
+                raise BadInput(f"{where}.{k}: expected a finite number or a list of them (one per joint), got {v!r}")
+    return spec.get("min"), spec.get("max")
 
 
 def _frame_id(where: str, frame) -> int:
@@ -225,8 +261,6 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
         checks.append(Check("complete", False, "no final record (the writer was stopped)", "true"))
     else:
         checks.append(Check("complete", meta.get("complete") == "true", meta.get("complete", "missing"), "true"))
-        checks.append(Check("run status", meta.get("status") == "ok",
-                            meta.get("status", "?") + (f" ({meta.get('reason')})" if meta.get("reason") else ""), "ok"))
     if expect_file is not None:
         from .scenario import _Loader  # YAML 1.2 numbers (1e-3), as in scenario files
 
@@ -237,7 +271,7 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
         except yaml.YAMLError as e:
             raise BadInput(f"{expect_file}: malformed YAML: {e}") from None
         source = str(expect_file)
-        expect = (expect or {}).get("expect", expect or {})
+        expect = (expect or {}).get("expect", expect or {}) if isinstance(expect, dict) else expect
     else:
         resolved = json.loads(info.get("scenario_resolved", "{}"))
         expect, source = resolved.get("expect") or {}, f"{path} (scenario expect:)"
@@ -246,23 +280,62 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
                       [math.nan if x is None else x for x in m["q"]], [math.nan if x is None else x for x in m["v"]])
             for t, m in log["targets"]]
     first = log["first_state"]
-    errors = target_errors(rows, initial_state=(first["q"], first["v"]) if first else None)
+    metrics = json.loads(meta.get("metrics", "{}")) if meta is not None else {}
+    facts = {
+        "status": None if meta is None else meta.get("status", "?"),
+        "reason": None if meta is None else meta.get("reason", ""),
+        "errors": target_errors(rows, initial_state=(first["q"], first["v"]) if first else None),
+        "max_torque": log["max_torque"] if need_states else None,
+        "events": log["events"],
+        "tracking": metrics.get("tracking"),
+        "frames": log.get("frames", []) if need_frames else None,
+    }
+    return checks + evaluate(expect, facts)
+
+
+def evaluate(expect: dict, facts: dict) -> list[Check]:
+    """The verdict's checks of a run against its expectations (validated): how it ended, its
+    unplanned safety reactions, then every expectation.  facts: ``status``, ``reason`` (None: not
+    known, e.g. a log cut off), ``errors`` (TargetErrors), ``max_torque`` (N m, or None: not
+    measured), ``events`` (counts by kind), ``tracking`` (TrackingMonitor.as_dict() or None) and
+    ``frames`` (/can/frames as (t ns, JSON) pairs, or None: not at hand)."""
+    checks = []
+    status = facts.get("status")
+    if status is not None:
+        want = expect.get("status", "ok")
+        reason = facts.get("reason") or ""
+        checks.append(Check("run status", status == want, status + (f" ({reason})" if reason else ""), want))
+    counts = facts.get("events", {})
+    planned = set(expect.get("events", {}))
+    unplanned = {k: counts[k] for k in SAFETY_EVENTS if counts.get(k) and k not in planned}
+    checks.append(Check("no unplanned safety reaction", not unplanned,
+                        ", ".join(f"{k} x{n}" for k, n in unplanned.items()) or "none",
+                        "none (a planned one is named under expect: events)"))
+    errors = facts["errors"]
     values = {
         "mean_q_error": errors.mean_q,
         "mean_v_error": errors.mean_v,
         "target_q_error": max((e for e, s in zip(errors.q_err, errors.scored) if s), default=math.nan),
         "target_v_error": max((e for e, s in zip(errors.v_err, errors.scored) if s), default=math.nan),
-        "max_torque": log["max_torque"],
+        "max_torque": math.nan if facts.get("max_torque") is None else facts["max_torque"],
     }
     for name, spec in expect.items():
+        if name == "status":
+            continue
         if name == "events":
             for kind, b in spec.items():
-                checks.append(_compare(f"events: {kind}", float(log["events"].get(kind, 0)), _bounds(kind, b), ""))
+                checks.append(_compare(f"events: {kind}", float(counts.get(kind, 0)), _bounds(kind, b), ""))
+        elif name in TRACKING_METRICS:
+            checks.append(_compare_joints(name, (facts.get("tracking") or {}).get(name), _joint_bounds(name, spec),
+                                          METRICS[name]))
         elif name == "can_frame_period":
             for frame, b in spec.items():
                 fid = _frame_id("can_frame_period", frame)
-                intervals = _frame_periods(log.get("frames", []), fid)
                 label = f"can_frame_period {frame}"
+                if facts.get("frames") is None:
+                    checks.append(Check(label, False, "n/a (needs the run's log)", f"{b['period']} s"))
+                    continue
+                intervals = _frame_periods(facts["frames"], fid)
                 if intervals.size == 0:
                     checks.append(Check(label, False, "no two frames of that ID in /can/frames", f"{b['period']} s"))
                     continue
@@ -273,6 +346,34 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
         else:
             checks.append(_compare(name, float(values[name]), _bounds(name, spec), METRICS[name]))
     return checks
+
+
+def _compare_joints(name: str, values: list | None, bounds: tuple, unit: str) -> Check:
+    """Per-joint values against bounds that are numbers (every joint) or lists (one per joint)."""
+    lo, hi = bounds
+    expected = " and ".join(x for x in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if x)
+    if not values:
+        return Check(name, False, "n/a (no trajectory to track in this run)", expected)
+    n = len(values)
+
+    def per_joint(b):
+        if b is None:
+            return [None] * n
+        return list(b) + [None] * (n - len(b)) if isinstance(b, list) else [b] * n
+
+    ok = True
+    for v, a, b in zip(values, per_joint(lo), per_joint(hi)):
+        if v is None:  # a settling time that never came: later than any bound
+            v = math.inf
+        if math.isnan(v):
+            ok = False
+            continue
+        ok = ok and (a is None or v >= a) and (b is None or v <= b)
+    if isinstance(lo, list) and len(lo) != n or isinstance(hi, list) and len(hi) != n:
+        ok = False
+        expected += f" (bounds for {len(lo if isinstance(lo, list) else hi)} joints, the run has {n})"
+    shown = "[" + ", ".join("never settled" if v is None else _fmt(float(v)) for v in values) + f"] {unit}"
+    return Check(name, ok, shown.strip(), expected)
 
 
 def _scenario_mentions(path: Path, word: str) -> bool:

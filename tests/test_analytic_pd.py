@@ -269,7 +269,9 @@ def test_hermite_spline_passes_through_the_targets(built_fmus, tmp_path):
     from test_log import read_log
 
     log = tmp_path / "h.mcap"
-    assert run_cli("run", str(TABLE1), "--set", "controller.fmu=hermite_pd", "-o", str(log)).returncode == 0
+    r = run_cli("run", str(TABLE1), "--set", "controller.fmu=hermite_pd", "-o", str(log))
+    assert r.returncode == 1 and "verdict FAIL (mean_q_error, mean_v_error)" in r.stderr  # not Table I's aim
+    assert "run status" not in r.stderr  # the run itself ended ok
     *_, msgs, _ = read_log(log)
     rows = [m for _, m in msgs["/targets"]]
     assert len(rows) == 11 and all(abs(r["q"][0] - r["q_target"][0]) < 0.02 for r in rows)

@@ -27,7 +27,7 @@ def test_its_expectations(testbench_log):
 @pytest.fixture(scope="module")
 def two_logs(tmp_path_factory, built_fmus):
     out = tmp_path_factory.mktemp("plugin")
-    for name, extra in (("good", []), ("worse", ["--set", "controller.fmu=hermite_pd"])):
+    for name, extra in (("good", []), ("worse", ["--set", "controller.fmu=hermite_pd", "--set", "expect={}"])):
         assert run_cli("run", str(TABLE1), "-o", str(out / f"{name}.mcap"), *extra).returncode == 0
     return out
 

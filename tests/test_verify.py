@@ -26,10 +26,11 @@ def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
     assert r.returncode == 0, r.stdout
     out = json.loads(r.stdout)
     names = [c["name"] for c in out["checks"]]
-    assert names == ["readable, CRCs valid", "complete", "run status", "mean_q_error", "mean_v_error"]
+    assert names == ["readable, CRCs valid", "complete", "run status", "no unplanned safety reaction",
+                     "mean_q_error", "mean_v_error"]
     assert out["passed"] and all(c["ok"] for c in out["checks"])
     table = verify(table1_log).stdout
-    assert table.splitlines()[-1] == "5 passed, 0 failed"
+    assert table.splitlines()[-1] == "6 passed, 0 failed"
 
 
 def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
@@ -41,7 +42,7 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
     lines = {line.split()[1]: line for line in r.stdout.splitlines()[:-1]}
     assert lines["mean_q_error"].startswith("FAIL") and "(expected <= 1e-06)" in lines["mean_q_error"]
     assert lines["max_torque"].startswith("PASS")
-    assert r.stdout.splitlines()[-1] == "7 passed, 1 failed"
+    assert r.stdout.splitlines()[-1] == "8 passed, 1 failed"
 
 
 def test_max_torque_reads_the_bytes_as_json_would():
@@ -58,7 +59,7 @@ def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
     log = tmp_path / "kick.mcap"
     assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
                    "--set", "controller.params={kp: 500.0, kd: 81.65}",
-                   "--set", "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]").returncode == 0
+                   "--set", "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]", "--set", "expect={}").returncode == 0
     expect = tmp_path / "e.yaml"
     expect.write_text("max_torque: {min: 4000.0, max: 5000.0}\nevents: {impulse: {min: 2, max: 2}, replan: {max: 0}}\n")
     r = verify(log, "--expect", expect, "--json")
@@ -85,7 +86,7 @@ def _bad(r, fragment):
 def test_truncated_logs_are_bad_input_unless_partial(tmp_path, built_fmus):
     log = tmp_path / "long.mcap"
     # a log longer than one 1 MB chunk, so that a cut leaves whole chunks behind
-    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "dt=0.0005").returncode == 0
+    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "dt=0.0005", "--set", "expect={mean_q_error: {max: 1.0}}").returncode == 0
     data = log.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * 0.7)])

@@ -46,3 +46,8 @@ impulses:          # t [s] (start of the step it acts in), joint, torque [N m]
   - {t: 4.676, joint: 1, torque: 5000.0}
   - {t: 6.13,  joint: 1, torque: 5000.0}
   - {t: 7.88,  joint: 1, torque: 5000.0}
+
+expect:            # the seed: 0.0029 rad, 0.0335 rad/s; the aim of this bench as for Table I
+  mean_q_error: {max: 0.0015}   # rad
+  mean_v_error: {max: 0.010}    # rad/s
+  events: {impulse: {min: 5, max: 5}}

@@ -5,7 +5,11 @@
 # scenarios/wen1990/pid_targets.yaml --controllers analytic_pd pid` is not the comparison: the PID
 # needs its own gains and trajectory; run both files and compare their target tables.
 name: wen1990-analytic-pd-targets
-dt: 0.001          # s: the analytic PD's stiffness stays below lambda_max = 150 1/s
+# dt = 2 ms, the bench DBC's cycle of the sensor and command frames: at 1 ms the three joints'
+# frames (inertia every step, the rest every other step) need 102 % of the 1 Mbit/s bus, and the
+# controller would see a new state only every other step anyway.  Without a bus, at 1 ms, the mean
+# position error is 2.4e-4 rad; at this 2 ms step it is 7.0e-4 rad, with the bus or without.
+dt: 0.002          # s: the analytic PD's stiffness stays below lambda_max = 150 1/s (lambda h <= 0.3)
 duration: 4.0
 plant:
   model: puma560_planar3
@@ -22,3 +26,7 @@ targets:
   - {t: 2.0, q: [1.542030, 0.771015, 0.385507], v: [0.115081, 0.057540, 0.028770]}
   - {t: 3.0, q: [1.570606, 0.785303, 0.392652], v: [0.001163, 0.000582, 0.000291]}
   - {t: 4.0, q: [1.570800, 0.785400, 0.392700], v: [0.000001, 0.000001, 0.000000]}
+
+expect:
+  mean_q_error: {max: 0.001}    # rad (this bench: 7.1e-4)
+  mean_v_error: {max: 0.06}     # rad/s (0.047: 1074 plans are unreachable in velocity, the inertia varies)

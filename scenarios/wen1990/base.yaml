@@ -35,3 +35,11 @@ trajectory:
   q_initial: [0.0, 0.0, 0.0]
   q_final: [1.5708, 0.7854, 0.3927]
   alpha: 1.0       # 1/s^2
+
+monitor:
+  settle_band: 1.0e-4   # rad: the fine-motion accuracy the settling times of Fig. 2 are read at
+
+# What every experiment of the seed states (each file adds its own): the run ends ok, with no
+# safety reaction, and the nominal gains' transient error is the largest of the Kp family.
+expect:
+  max_tracking_error: {max: [0.0054, 0.0065, 0.00061]}   # rad, per joint: Fig. 1's Kp x1 run

@@ -7,3 +7,8 @@ name: wen1990-unstable
 controller:
   params: {kp: 1.0, ki: 1500.0}
 
+# The seed's unstable set: the oscillation monitor must detect it and stop the run (1 event),
+# which is this scenario's pass.
+expect:
+  status: failed
+  events: {instability: {min: 1, max: 1}}

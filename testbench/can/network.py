@@ -35,6 +35,7 @@ from ..speedups import speedups
 from .codec import FrameCodec, ReceiverState
 from .dbcgen import BENCH_DBC
 from .lockstep import LockstepBus
+from .schedule import BusSchedule, Stream, analyse, frame_bits
 
 EVENTS_PER_KEY = 20  # events logged per (node, frame, error); the rest are counted
 _TX_NONFINITE, _TX_SATURATED, _TX_DEFER, _TX_DEFER_SATURATED = 1, 2, 3, 4  # what the C transmit hands back
@@ -52,14 +53,6 @@ def load_dbc(path: str | Path):
     except Exception as e:  # cantools raises several types; all mean "this is not a DBC we can use"
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise BadInput(f"{path}: not a valid DBC file: {first}") from None
-
-
-def frame_bits(dlc: int, extended: bool = False) -> int:
-    """Bits a data frame occupies on the wire, worst-case bit stuffing and the 3-bit
-    interframe space included (Davis et al., 2007): 135 for 8 bytes with an 11-bit ID."""
-    if extended:
-        return 8 * dlc + 67 + (54 + 8 * dlc - 1) // 4
-    return 8 * dlc + 47 + (34 + 8 * dlc - 1) // 4
 
 
 @dataclass
@@ -618,7 +611,41 @@ class CanNetwork:
             self.nodes[c.name] = node
             # (a node that only sends still drains its handle on interfaces that queue everything)
             hooks.append((node.receive if rx or cfg.interface != "lockstep" else None, node))
+        self.schedules = self._schedules(master)
         return hooks
+
+    def _schedules(self, master) -> list[BusSchedule]:
+        """The schedulability analysis of every bus (schedule.py): each frame sent here at its
+        period, an on-change frame also at the rate its sender's outputs can change; a frame only
+        received here (sent by a node elsewhere) at its DBC period, on change every step."""
+        h = master.h_ns
+        streams: dict[str, list[Stream]] = {b: [] for b in self.buses}
+        sent = set()
+        for node in self.nodes.values():
+            names = {off: p.name for p, off in _port_at(node.component.outputs)}
+            for f in node.tx:
+                c = f.codec
+                sent.add(c.frame_id)
+                base = dict(name=c.name, frame_id=c.frame_id, extended=c.is_extended_id, dlc=c.dlc)
+                if not f.on_change:
+                    streams[f.bus_name].append(Stream(**base, period_ns=f.period * h))
+                    continue
+                intervals = [node.component.change_interval_ns(names[i]) for i in f.src]
+                if any(i is None for i in intervals):  # at most once a step: the heartbeat is one of them
+                    streams[f.bus_name].append(Stream(**base, period_ns=h, kind="on change"))
+                    continue
+                streams[f.bus_name].append(Stream(**base, period_ns=f.period * h, kind="heartbeat"))
+                change = min((i for i in intervals if i > 0), default=0)
+                if change:
+                    streams[f.bus_name].append(Stream(**base, period_ns=max(h, -(-change // h) * h), kind="on change"))
+        for node in self.nodes.values():
+            for r in node.rx_list:
+                c = r.codec
+                if c.frame_id not in sent:
+                    sent.add(c.frame_id)
+                    streams[r.bus.name].append(Stream(c.name, c.frame_id, c.is_extended_id, c.dlc,
+                                                      h if c.on_change else r.period * h, "remote"))
+        return [analyse(b, self.config.bitrate, s) for b, s in streams.items()]
 
     def open(self) -> None:
         """Open the python-can handles: one per node and bus it is on, with acceptance filters for
@@ -900,6 +927,15 @@ def _drainer(handle):
 
 def _exact(frame_id: int) -> dict:
     return {"can_id": frame_id, "can_mask": 0x7FF if frame_id <= 0x7FF else 0x1FFFFFFF, "extended": frame_id > 0x7FF}
+
+
+def _port_at(ports):
+    """(port, offset) of every element of a port list: one pair per element."""
+    offset = 0
+    for p in ports:
+        for _ in range(p.size):
+            yield p, offset
+            offset += 1
 
 
 def _offsets(ports) -> dict[str, int]:

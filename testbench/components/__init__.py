@@ -69,6 +69,12 @@ class Component:
     def terminate(self) -> None:
         pass
 
+    def change_interval_ns(self, port_name: str) -> int | None:
+        """The shortest time between changes of an output port, in ns; None: it may change every
+        step, 0: never after initialization.  The CAN schedulability analysis sends on-change
+        frames no more often than this (testbench/can/schedule.py)."""
+        return None
+
     def info(self) -> dict:
         """What the log's metadata records about this component: its kind and port layout."""
         return {"name": self.name, "kind": type(self).__name__,

@@ -37,6 +37,10 @@ class PlantComponent(Component):
         self.track_inertia = False
         self._inertia_varies = model.nv > 1
 
+    def change_interval_ns(self, port_name: str) -> int | None:
+        """M(q) of a single joint does not depend on q: ``m`` never changes then."""
+        return 0 if port_name == "m" and not self._inertia_varies else None
+
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         super().bind(inputs, outputs)
         nq, nv = self.model.nq, self.model.nv

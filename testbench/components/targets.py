@@ -51,3 +51,9 @@ class TargetSource(Component):
         # Cheap on the hot path: one comparison unless a target time has passed.
         if self.times_ns[self._index] <= t_ns:
             self._advance(t_ns)
+
+    def change_interval_ns(self, port_name: str) -> int | None:
+        """Outputs change only at target times: the shortest spacing between them (from t = 0)."""
+        times = [0] + self.times_ns
+        gaps = [b - a for a, b in zip(times, times[1:]) if b > a]
+        return min(gaps) if gaps else 0

@@ -1,0 +1,29 @@
+"""Every shipped scenario states what it expects, and meets it: its run's verdict passes.
+
+A scenario under scenarios/ is what a user copies and what the README points at: a run that went
+wrong must never look like one that went right, so each carries an ``expect:`` block stating what
+its seed or its physics says, and ``testbench run`` judges it (docs/DECISIONS.md, "Verdicts")."""
+from __future__ import annotations
+
+import pytest
+
+from conftest import ROOT
+
+from testbench import scenario
+from testbench.run import run
+
+SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
+
+
+def test_there_are_shipped_scenarios():
+    assert len(SCENARIOS) >= 16
+
+
+@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: str(p.relative_to(ROOT / "scenarios")))
+def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path, built_fmus):
+    loaded = scenario.load(path)
+    assert loaded.spec.expect, f"{path.name} has no expect: block"
+    assert set(loaded.spec.expect) - {"status", "events"}, "it expects no measured quantity"
+    result = run(loaded, tmp_path / "run.mcap")
+    failed = [(c.name, c.value, c.expected) for c in result.checks if not c.ok]
+    assert result.passed and not failed, failed

@@ -1,0 +1,86 @@
+"""A run's verdict (testbench/verify.py ``evaluate``, called by ``testbench run``): its exit code
+says whether it met its scenario's expectations, and an unplanned safety reaction fails it."""
+from __future__ import annotations
+
+import json
+
+from conftest import ROOT, TABLE1, run_cli
+
+from testbench import scenario
+from testbench.run import _FrameSink, build_master, run
+
+WEN = ROOT / "scenarios" / "wen1990"
+SILENCE = "can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]"
+
+
+def test_an_unplanned_watchdog_fails_the_verdict_and_is_shown_with_its_time(built_fmus, tmp_path):
+    r = run_cli("run", TABLE1, "-o", tmp_path / "w.mcap", "--set", SILENCE)
+    assert r.returncode == 1 and "verdict FAIL" in r.stderr and "Traceback" not in r.stderr
+    out = r.stdout
+    assert "FAIL  no unplanned safety reaction  watchdog x1" in out
+    assert "verdict: FAIL" in out
+    times = [line.split() for line in out.splitlines() if line.strip().endswith("watchdog: plant")]
+    assert times and 2.0 < float(times[0][0]) < 2.02  # N = 5 periods of 2 ms after the silence began
+    assert any("fault (silence on)" in line for line in out.splitlines())
+    assert any(line.startswith("events:") and "watchdog 1" in line and "fault 2" in line for line in out.splitlines())
+
+
+def test_a_planned_watchdog_is_named_under_expect_events(built_fmus, tmp_path):
+    r = run_cli("run", TABLE1, "-o", tmp_path / "w.mcap", "--set", SILENCE,
+                "--set", "expect={events: {watchdog: {min: 1, max: 1}}, mean_q_error: {max: 0.05}}", "--json")
+    assert r.returncode == 0, r.stdout
+    out = json.loads(r.stdout)
+    assert out["verdict"] == "pass" and out["event_counts"]["watchdog"] == 1
+    assert {c["name"] for c in out["checks"]} >= {"no unplanned safety reaction", "events: watchdog", "mean_q_error"}
+
+
+def test_a_run_without_a_log_is_judged_by_the_same_checks(built_fmus, tmp_path):
+    loaded = scenario.load(TABLE1)
+    with_log = run(loaded, tmp_path / "t.mcap")
+    without = run(loaded, None)
+    assert with_log.passed and without.passed
+    strip = {"readable, CRCs valid", "complete"}
+    assert [(c.name, c.ok, c.value) for c in with_log.checks if c.name not in strip] == \
+        [(c.name, c.ok, c.value) for c in without.checks]
+    failing = run(scenario.load(TABLE1, ["expect={mean_q_error: {max: 1.0e-6}}"]), None)
+    assert not failing.passed and [c.name for c in failing.checks if not c.ok] == ["mean_q_error"]
+
+
+def test_events_are_counted_in_constant_memory(built_fmus):
+    result = run(scenario.load(TABLE1), None)
+    assert result.event_counts["replan"] > 400
+    assert sum(e["kind"] == "replan" for e in result.events) == 20  # the first 20 kept, all counted
+
+
+def test_without_a_log_the_frames_are_not_kept(built_fmus):
+    master, _, _ = build_master(scenario.load(TABLE1, ["duration=1.0", "targets=[{t: 0.5, q: [0.0]}, {t: 1.0, q: [1.0]}]"]))
+    master.observers.append(_FrameSink(master.transport))
+    master.run(500)
+    assert master.transport.frames == []
+
+
+def test_tracking_metrics_per_joint_in_the_text_the_json_and_expect(built_fmus, tmp_path):
+    args = ["run", WEN / "fig3_kp20_ki50.yaml", "-o", tmp_path / "f.mcap", "--set", "duration=0.5"]
+    r = run_cli(*args, "--set", "expect={max_tracking_error: {max: [0.001, 0.001, 0.0001]}, settling_time: {max: 0.1}}")
+    assert r.returncode == 1, r.stdout  # in half a second joint 1 has not settled into 0.1 mrad
+    lines = r.stdout.splitlines()
+    head = next(i for i, x in enumerate(lines) if x.startswith("tracking"))
+    joint1 = lines[head + 1].split()
+    assert "max |e| [rad]" in lines[head] and joint1[0] == "1" and joint1[4] == "never"
+    assert float(joint1[1]) >= float(joint1[2]) > 0  # max |e| >= RMS e
+    assert any(x.startswith("PASS  max_tracking_error") for x in lines)
+    assert any(x.startswith("FAIL  settling_time") and "never settled" in x for x in lines)
+    out = json.loads(run_cli(*args, "--json", "--set", "expect={rms_tracking_error: {max: 1.0}}").stdout)
+    t = out["tracking"]
+    assert len(t["max_tracking_error"]) == 3 and t["band"] == [1e-4] * 3
+    assert all(0 < r <= m for r, m in zip(t["rms_tracking_error"], t["max_tracking_error"]))
+    r = run_cli(*args, "--set", "expect={max_tracking_error: {max: [0.1, 0.1]}}")
+    assert r.returncode == 1 and "(bounds for 2 joints, the run has 3)" in r.stdout
+
+
+def test_expectations_that_cannot_be_checked_are_bad_input(built_fmus):
+    for override, fragment in (("expect={status: broken}", "status: expected one of ok, failed, interrupted"),
+                               ("expect={settling_time: {max: [1, x]}}", "settling_time.max: expected a finite number"),
+                               ("expect={mean_q_eror: {max: 1}}", "unknown metric 'mean_q_eror'")):
+        r = run_cli("run", TABLE1, "--set", override)
+        assert r.returncode == 2 and fragment in r.stderr and "Traceback" not in r.stderr, (override, r.stderr)
