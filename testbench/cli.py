@@ -143,11 +143,20 @@ def _progress_printer():
     return progress
 
 
-def cmd_run(args) -> int:
+def _load(path, overrides):
+    """A scenario, its warnings on stderr."""
     from . import scenario
+
+    loaded = scenario.load(path, overrides or [])
+    for w in loaded.warnings:
+        print(f"testbench: warning: {w}", file=sys.stderr)
+    return loaded
+
+
+def cmd_run(args) -> int:
     from .run import run
 
-    loaded = scenario.load(args.scenario, args.set or [])
+    loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
     result = run(loaded, log, progress=None if args.json else _progress_printer())
     if args.json:
@@ -175,36 +184,68 @@ SEED_000 = {
 }
 
 
+def _worst(values) -> float | None:
+    vals = [abs(v) for v in values or [] if v is not None]
+    return max(vals) if vals else None
+
+
 def cmd_compare(args) -> int:
+    """Every scenario with every controller; a pairing that cannot run is a row of its own."""
     from . import scenario
     from .run import run
 
     rows = []
     out_dir = Path(args.output)
     for path in args.scenarios:
-        for controller in args.controllers:
-            loaded = scenario.load(path, [f"controller.fmu={controller}", "controller.params={}"] + (args.set or []))
-            log = out_dir / f"{Path(path).stem}-{controller}.mcap"
-            result = run(loaded, log)
-            name = loaded.spec.name or Path(path).stem
-            seed = SEED_000.get((name, controller))
-            rows.append({
-                "scenario": name, "controller": controller, "status": result.status.status,
-                "mean_q_error": result.errors.mean_q, "mean_v_error": result.errors.mean_v,
-                "seed_mean_q_error": seed[0] if seed else None, "seed_mean_v_error": seed[1] if seed else None,
-                "log": str(log),
-            })
+        own = _load(path, args.set)  # bad input in the scenario itself: exit 2 at once
+        for controller in args.controllers or [own.spec.controller.fmu]:
+            name = own.spec.name or Path(path).stem
+            row = {"scenario": name, "controller": controller, "status": "error", "verdict": "fail",
+                   "mean_q_error": None, "mean_v_error": None, "max_tracking_error": None,
+                   "final_tracking_error": None}
+            seed = SEED_000.get((name, Path(controller).stem))
+            row["seed_mean_q_error"], row["seed_mean_v_error"] = seed if seed else (None, None)
+            # the scenario's own controller keeps its parameters and expectations; another one runs
+            # with its defaults, judged by how the run ends and its safety reactions only
+            foreign = controller != own.spec.controller.fmu
+            overrides = [f"controller.fmu={controller}"] + (["controller.params={}", "expect={}"] if foreign else [])
+            log = out_dir / f"{Path(path).stem}-{Path(controller).stem}.mcap"
+            try:
+                result = run(scenario.load(path, overrides + (args.set or [])), log)
+            except (BadInput, RunFailed) as e:
+                row["reason"] = str(e)
+                rows.append(row)
+                continue
+            t = result.tracking or {}
+            row.update({"status": result.status.status, "verdict": "pass" if result.passed else "fail",
+                        "mean_q_error": result.errors.mean_q, "mean_v_error": result.errors.mean_v,
+                        "max_tracking_error": _worst(t.get("max_tracking_error")),
+                        "final_tracking_error": _worst(t.get("final_tracking_error")),
+                        "expectations": "own" if not foreign else "none (another controller)", "log": str(log)})
+            rows.append(row)
     if args.json:
-        print(json.dumps(rows, allow_nan=False, default=lambda x: None))
+        from .log import _json_value
+
+        print(json.dumps(_json_value(rows), allow_nan=False, default=lambda x: None))
     else:
-        print(f"{'scenario':<22} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13} {'seed |dq|':>10} {'seed |dv|':>10}  status")
+        tracking = any(r["max_tracking_error"] is not None for r in rows)
+        head = f"{'scenario':<26} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13} {'seed |dq|':>10} {'seed |dv|':>10}"
+        if tracking:
+            head += f" {'max |e| [rad]':>14} {'final |e|':>10}"
+        print(head + "  verdict", file=sys.stdout)
         for r in rows:
             seed_q = f"{r['seed_mean_q_error']:10.4f}" if r["seed_mean_q_error"] is not None else f"{'':>10}"
             seed_v = f"{r['seed_mean_v_error']:10.4f}" if r["seed_mean_v_error"] is not None else f"{'':>10}"
-            print(f"{r['scenario']:<22} {r['controller']:<12} {_fmt(r['mean_q_error'], 11)} {_fmt(r['mean_v_error'], 13)} "
-                  f"{seed_q} {seed_v}  {r['status']}")
-        print(f"(means over the targets after the first; logs in {out_dir}/)")
-    return EXIT_OK if all(r["status"] == "ok" for r in rows) else EXIT_FAILED
+            line = (f"{r['scenario']:<26} {r['controller']:<12} {_fmt(r['mean_q_error'], 11)} {_fmt(r['mean_v_error'], 13)} "
+                    f"{seed_q} {seed_v}")
+            if tracking:
+                line += f" {_fmt(r['max_tracking_error'], 14, 6)} {_fmt(r['final_tracking_error'], 10, 6)}"
+            verdict = r["verdict"].upper() + ("" if r["status"] in ("ok", "error") else f" (run {r['status']})")
+            if r["status"] == "error":
+                verdict = f"ERROR: {r['reason']}"
+            print(f"{line}  {verdict}")
+        print(f"(means over the targets after the first; tracking: the worst joint; logs in {out_dir}/)")
+    return EXIT_OK if all(r["verdict"] == "pass" for r in rows) else EXIT_FAILED
 
 
 def cmd_verify(args) -> int:
@@ -257,7 +298,7 @@ def cmd_node(args) -> int:
     for a in args.signal or []:
         key, eq, value = a.partition("=")
         if not eq:
-            raise BadInput(f"--signal {a}: expected PORT[k]=FRAME.SIGNAL")
+            raise BadInput(f"--signal {a}: expected PORT[k]=FRAME.SIGNAL (k from 1), e.g. q[1]=SENSOR_1.q_1")
         signals[key] = value
     fmu = Path(args.fmu)
     if not fmu.is_file():
@@ -276,9 +317,7 @@ def cmd_node(args) -> int:
 def cmd_hil(args) -> int:
     from .hil.hil import run_hil
 
-    from . import scenario
-
-    loaded = scenario.load(args.scenario, args.set or [])
+    loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-hil.mcap"
     result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime)
     _print_rehearsal(result, args.json)
@@ -288,9 +327,7 @@ def cmd_hil(args) -> int:
 def cmd_rehearse(args) -> int:
     from .hil.rehearse import rehearse
 
-    from . import scenario
-
-    loaded = scenario.load(args.scenario, args.set or [])
+    loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
     result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None,
                       realtime=args.realtime, cpu=args.cpu)
@@ -365,11 +402,15 @@ def make_parser() -> argparse.ArgumentParser:
     r.set_defaults(func=cmd_run)
 
     c = sub.add_parser("compare", help="run scenarios with several controllers and print their errors side by side",
-                       description="Run every scenario with every controller (controller.fmu set, its params "
-                                   "cleared to the FMU's defaults) and print the mean target errors beside seed 000's.")
+                       description="Run every scenario with each controller and print the mean target errors beside "
+                                   "seed 000's, the tracking errors and each run's verdict.  The scenario's own "
+                                   "controller keeps its parameters and expectations; another controller runs with its "
+                                   "defaults and is judged by how its run ends and its safety reactions.  A pairing "
+                                   "that cannot run is reported in its row.  Exit 0 every verdict passed, 1 otherwise, "
+                                   "2 bad input in a scenario.")
     c.add_argument("scenarios", nargs="+", help="scenario YAML files")
-    c.add_argument("--controllers", nargs="+", default=["analytic_pd", "hermite_pd"], metavar="FMU",
-                   help="built-in names or .fmu paths (default: analytic_pd hermite_pd)")
+    c.add_argument("--controllers", nargs="+", metavar="FMU",
+                   help="built-in names or .fmu paths (default: each scenario's own controller)")
     c.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every run (repeatable)")
     c.add_argument("-o", "--output", default="runs", metavar="DIR", help="where the logs go (default: runs)")
     c.add_argument("--json", action="store_true", help="print the rows as one JSON array")
@@ -411,7 +452,8 @@ def make_parser() -> argparse.ArgumentParser:
     nd.add_argument("--dbc", metavar="FILE", help="default: the bench DBC")
     nd.add_argument("--period", type=float, default=0.002, metavar="S", help="the FMU's step, s (default 0.002)")
     nd.add_argument("--param", action="append", metavar="NAME=VALUE", help="an FMU parameter (value read as YAML)")
-    nd.add_argument("--signal", action="append", metavar="PORT[k]=FRAME.SIGNAL", help="map an input or output element")
+    nd.add_argument("--signal", action="append", metavar="PORT[k]=FRAME.SIGNAL",
+                    help="map an input element (k from 1), e.g. --signal q[1]=SENSOR_1.q_1")
     nd.add_argument("--log", metavar="LOG.mcap", help="write what the node saw and sent")
     nd.add_argument("--duration", type=float, metavar="S", help="stop after S wall-clock seconds (default: until stopped)")
     nd.add_argument("--joints", type=int, default=1, help="joints of a built-in controller (default 1)")

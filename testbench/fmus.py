@@ -29,7 +29,10 @@ from xml.sax.saxutils import quoteattr
 from .errors import BadInput
 
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
-SOURCE_DIR = Path(os.environ.get("TESTBENCH_FMU_SOURCES", PROJECT_ROOT / "fmus"))
+# A checkout has fmus/ beside the package; an installed wheel carries it as testbench/fmu_sources/.
+CHECKOUT = (PROJECT_ROOT / "fmus" / "common").is_dir()
+SOURCE_DIR = Path(os.environ.get("TESTBENCH_FMU_SOURCES") or
+                  (PROJECT_ROOT / "fmus" if CHECKOUT else Path(__file__).resolve().parent / "fmu_sources"))
 BUILDER_VERSION = "1"  # bump when the generated files change shape
 
 FMI_VERSIONS = (2, 3)
@@ -310,14 +313,17 @@ def model_description_fmi3(layout: Layout, token: str) -> str:
 
 
 def build_dir() -> Path:
-    """Where built FMUs go: $TESTBENCH_BUILD_DIR, else build/fmus in the project checkout."""
+    """Where built FMUs go: $TESTBENCH_BUILD_DIR, else build/fmus in the project checkout, else
+    (an installed package) $XDG_CACHE_HOME/testbench/fmus or ~/.cache/testbench/fmus."""
     env = os.environ.get("TESTBENCH_BUILD_DIR")
     if env:
         return Path(env)
     local = PROJECT_ROOT / "build" / "fmus"
-    if os.access(PROJECT_ROOT, os.W_OK):
+    if CHECKOUT and os.access(PROJECT_ROOT, os.W_OK):
         return local
-    return Path.home() / ".cache" / "testbench" / "fmus"
+    # installed (or a read-only checkout): the user's cache, never site-packages
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return cache / "testbench" / "fmus"
 
 
 def models() -> list[ModelSpec]:

@@ -7,6 +7,7 @@ must lie on the step grid (a 0.002 s step is exactly 2,000,000 ns).
 """
 from __future__ import annotations
 
+import difflib
 import math
 import re
 from dataclasses import dataclass, field
@@ -230,10 +231,15 @@ class LoadedScenario:
     spec: Scenario
     lines: dict = field(repr=False, default_factory=dict)
     overrides: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)  # what the user should know (printed on stderr)
 
     def where(self, *loc) -> str:
         """'file:line' for the deepest known part of a key path (the file that set it: the
-        scenario, or a base it extends)."""
+        scenario, or a base it extends), or '--set KEY=VALUE' where an override set it."""
+        for a in reversed(self.overrides):
+            key = tuple(int(p) if p.isdigit() else p for p in a.partition("=")[0].strip().split("."))
+            if tuple(loc[: len(key)]) == key or (key[: len(loc)] == tuple(loc) and tuple(loc) not in self.lines):
+                return f"--set {a}"
         for n in range(len(loc), -1, -1):
             found = self.lines.get(tuple(loc[:n]))
             if found is not None:
@@ -354,26 +360,38 @@ def _read_with_bases(text: str, path: Path, seen: tuple = ()) -> tuple[dict, dic
 def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tuple[str, ...] = ()) -> LoadedScenario:
     path = Path(path)
     data, lines = _read_with_bases(text, path)
-    overridden = {}
     for a in overrides:
-        overridden[apply_override(data, a)] = a
+        apply_override(data, a)
     try:
         spec = Scenario.model_validate(data)
     except ValidationError as e:
-        err = e.errors()[0]
-        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p in _UNION_TAGS))
-        msg = err["msg"]
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key"
-        elif err["type"] == "missing":
-            msg = "required key is missing"
-        elif "input" in err and err["type"] not in ("missing",):
-            msg += f", got {err['input']!r}"
-        more = f" (and {e.error_count() - 1} more problem(s))" if e.error_count() > 1 else ""
-        via = next((f" (from --set {a})" for k, a in overridden.items() if loc[: len(k)] == k), "")
-        s = LoadedScenario(path, text, None, lines)  # type: ignore[arg-type]
-        raise BadInput(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}{via}{more}") from None
+        s = LoadedScenario(path, text, None, lines, list(overrides))  # type: ignore[arg-type]
+        problems, seen = [], set()
+        for err in e.errors():
+            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p in _UNION_TAGS))
+            if loc in seen:  # a union (float or int) fails once per member: say it once
+                continue
+            seen.add(loc)
+            msg = err["msg"]
+            if err["type"] == "extra_forbidden":
+                close = difflib.get_close_matches(str(loc[-1]), _fields_at(loc), n=1)
+                msg = "unknown key" + (f" (did you mean {close[0]!r}?)" if close else
+                                       f" (known here: {', '.join(_fields_at(loc))})" if _fields_at(loc) else "")
+            elif err["type"] == "missing":
+                msg = "required key is missing"
+            elif "input" in err:
+                msg = msg.replace("Input should be a valid integer", "Input should be a valid number")
+                msg += f", got {err['input']!r}"
+            problems.append(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}")
+        # an unknown key first: it is most often the cause of a "missing" one (a typo)
+        problems.sort(key=lambda x: "unknown key" not in x)
+        shown = problems[:MAX_PROBLEMS]
+        if len(problems) > MAX_PROBLEMS:
+            shown.append(f"{path}: ... and {len(problems) - MAX_PROBLEMS} more problem(s)")
+        raise BadInput("\n".join(shown)) from None
     loaded = LoadedScenario(path, text, spec, lines, list(overrides))
+    if spec.bus == "none" and "can" in data:
+        loaded.warnings.append(f"{loaded.where('can')}: can: ignored: bus is none (direct wiring, no frames)")
     _check_times(loaded)
     if spec.expect:
         from .verify import validate_expectations
@@ -383,6 +401,32 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         except BadInput as e:
             raise BadInput(f"{loaded.where('expect')}: {e}") from None
     return loaded
+
+
+MAX_PROBLEMS = 10  # of a scenario that does not validate, shown at once
+
+
+def _fields_at(loc: tuple) -> list[str]:
+    """The keys the schema allows beside the last key of loc (for a did-you-mean)."""
+    model: type[BaseModel] | None = Scenario
+    for p in loc[:-1]:
+        if isinstance(p, int):
+            continue
+        field_info = model.model_fields.get(p) if model is not None else None
+        model = _model_in(field_info.annotation) if field_info is not None else None
+        if model is None:
+            return []
+    return list(model.model_fields) if model is not None else []
+
+
+def _model_in(annotation) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in getattr(annotation, "__args__", ()) or ():
+        found = _model_in(arg)
+        if found is not None:
+            return found
+    return None
 
 
 # pydantic puts the name of the union member tried into error locations; drop those.

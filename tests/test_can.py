@@ -315,12 +315,12 @@ def test_a_dbc_that_does_not_parse_is_exit_2_naming_it(tmp_path):
 
 
 @pytest.mark.parametrize("mapping, fragment", [
-    ("{'controller.tau[0]': NOFRAME.tau_1}", "no frame 'NOFRAME'"),
-    ("{'controller.tau[0]': COMMAND_1.nosignal}", "frame COMMAND_1 of"),
-    ("{'controller.tau[0]': nosignal}", "has no signal 'nosignal'"),
-    ("{'controller.tau[3]': COMMAND_1.tau_1}", "index 3 is outside"),
-    ("{'nobody.tau[0]': COMMAND_1.tau_1}", "no component 'nobody'"),
-    ("{'controller.tau[0]': counter}", "is in several frames"),
+    ("{'controller.tau[1]': NOFRAME.tau_1}", "no frame 'NOFRAME'"),
+    ("{'controller.tau[1]': COMMAND_1.nosignal}", "frame COMMAND_1 of"),
+    ("{'controller.tau[1]': nosignal}", "has no signal 'nosignal'"),
+    ("{'controller.tau[2]': COMMAND_1.tau_1}", "[1] to [1]; [2] is outside"),
+    ("{'nobody.tau[1]': COMMAND_1.tau_1}", "no component 'nobody'"),
+    ("{'controller.tau[1]': counter}", "is in several frames"),
 ])
 def test_a_signal_map_naming_what_the_dbc_lacks_is_exit_2(mapping, fragment):
     r = run_cli("run", TABLE1, "--set", f"can.signals={mapping}")

@@ -127,8 +127,8 @@ wiring: {controller.u: plant.v, plant.tau: controller.y}
     assert v_end == pytest.approx(exact, rel=1e-12)
     # Over the bus its output y has no signal of the bench DBC's naming: the scenario maps it.
     s = scenario_file(tmp_path, text, "bus.yaml")
-    _assert_bad_input(run_cli("run", str(s)), "controller.y[0] is wired but no frame", "can.signals")
-    s = scenario_file(tmp_path, text + "can: {signals: {'controller.y[0]': COMMAND_1.tau_1}}\n", "mapped.yaml")
+    _assert_bad_input(run_cli("run", str(s)), "controller.y[1] is wired but no frame", "can.signals")
+    s = scenario_file(tmp_path, text + "can: {signals: {'controller.y[1]': COMMAND_1.tau_1}}\n", "mapped.yaml")
     r = run_cli("run", str(s), "-o", str(tmp_path / "b.mcap"), "--json")
     assert r.returncode == 0, r.stderr
     *_, msgs, _ = read_log(tmp_path / "b.mcap")

@@ -91,7 +91,33 @@ def test_overrides_set_nested_values_parsed_as_yaml():
 def test_bad_overrides_name_the_option():
     bad(BASE, r"--set dt: expected key=value", ["dt"])
     bad(BASE, r"--set targets\.5\.q=1: targets\.5 does not exist", ["targets.5.q=1"])
-    bad(BASE, r"dt: Input should be greater than 0, got -1 \(from --set dt=-1\)", ["dt=-1"])
+    bad(BASE, r"^--set dt=-1: dt: Input should be greater than 0, got -1$", ["dt=-1"])
+    # a later check (the time grid) names the option too, not the file line it replaced
+    bad(BASE, r"^--set targets=\[\{t: 0.501, q: 0\}\]: targets\[0\]\.t: 0.501 s is not a multiple of dt",
+        ["targets=[{t: 0.501, q: 0}]"])
+
+
+def test_every_problem_is_shown_with_a_did_you_mean_for_a_misspelled_key():
+    text = BASE.replace("controller:", "contoller:").replace("dt: 0.002", 'dt: "0.002"')
+    with pytest.raises(BadInput) as e:
+        scenario.loads(text, "typo.yaml")
+    lines = str(e.value).splitlines()
+    assert lines[0].startswith("typo.yaml:") and "contoller: unknown key (did you mean 'controller'?)" in lines[0]
+    assert any("dt: Input should be a valid number, got '0.002'" in x for x in lines)
+    assert any("controller: required key is missing" in x for x in lines)
+    assert len(lines) == 3  # a float-or-int field says it once
+    with pytest.raises(BadInput, match=r"plant\.parms: unknown key \(did you mean 'params'\?\)"):
+        scenario.loads(BASE, "s.yaml", ["plant.parms={}"])
+    many = BASE.rstrip("\n") + "\n" + "\n".join(f"extra{i}: 1" for i in range(14)) + "\n"
+    with pytest.raises(BadInput) as e:
+        scenario.loads(many, "many.yaml")
+    lines = str(e.value).splitlines()
+    assert len(lines) == 11 and lines[-1] == "many.yaml: ... and 4 more problem(s)"
+
+
+def test_a_can_block_without_a_bus_is_a_warning(built_fmus):
+    s = scenario.loads(BASE + "bus: none\ncan: {drop: 0.1}\n", "s.yaml")
+    assert s.warnings == ["s.yaml:8: can: ignored: bus is none (direct wiring, no frames)"]
 
 
 def test_exponent_floats_are_numbers_in_files_and_overrides():

@@ -84,3 +84,21 @@ def test_expectations_that_cannot_be_checked_are_bad_input(built_fmus):
                                ("expect={mean_q_eror: {max: 1}}", "unknown metric 'mean_q_eror'")):
         r = run_cli("run", TABLE1, "--set", override)
         assert r.returncode == 2 and fragment in r.stderr and "Traceback" not in r.stderr, (override, r.stderr)
+
+
+def test_compare_keeps_each_scenarios_gains_shows_tracking_and_survives_a_bad_pairing(built_fmus, tmp_path):
+    short = ["--set", "duration=0.5"]
+    r = run_cli("compare", WEN / "fig1_kp1.yaml", WEN / "fig1_kp10.yaml", "-o", tmp_path, "--json", *short,
+                "--set", "expect={}")
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)
+    assert [x["controller"] for x in rows] == ["pid", "pid"]  # each scenario's own controller
+    kp1, kp10 = (x["max_tracking_error"] for x in rows)
+    assert kp10 < 0.5 * kp1  # the gains of each file were used: Fig. 1's tenfold Kp
+    # a pairing that cannot run (a 1-joint FMU on the 3-joint arm) is a row of its own; the others stay
+    r = run_cli("compare", WEN / "fig1_kp1.yaml", "-o", tmp_path, *short, "--set", "expect={}",
+                "--controllers", "pid", ROOT / "build" / "fmus" / "fmi3" / "pd_1.fmu")
+    assert r.returncode == 1
+    lines = r.stdout.splitlines()
+    assert "max |e| [rad]" in lines[0] and lines[1].split()[1] == "pid" and lines[1].endswith("PASS")
+    assert "ERROR:" in lines[2] and "built for 1 joint(s)" in lines[2]

@@ -73,7 +73,7 @@ class Fault:
 class CanConfig:
     interface: str = "lockstep"  # any python-can interface that runs in process: lockstep, virtual
     dbc: Path = BENCH_DBC
-    signals: dict[str, str] = field(default_factory=dict)  # "comp.port[k]" -> "FRAME.SIGNAL" | "SIGNAL"
+    signals: dict[str, str] = field(default_factory=dict)  # "comp.port[k]" (k from 1) -> "FRAME.SIGNAL" | "SIGNAL"
     buses: dict[str, list[str]] = field(default_factory=lambda: {"can0": ["*"]})  # bus -> frame-name globs
     bitrate: int = 1_000_000  # bit/s
     latency_steps: int = 0
@@ -465,7 +465,7 @@ class CanNetwork:
             m = _REF.match(key)
             where = f"can.signals[{key!r}]"
             if m is None:
-                raise BadInput(f"{where}: expected component.port[index], e.g. plant.q[0]")
+                raise BadInput(f"{where}: expected component.port[k] (k from 1: the first element), e.g. plant.q[1]")
             comp = master.by_name.get(m["comp"])
             if comp is None:
                 raise BadInput(f"{where}: no component {m['comp']!r} (components: {', '.join(master.by_name)})")
@@ -473,9 +473,14 @@ class CanNetwork:
                 port = comp.port(m["port"])
             except KeyError:
                 raise BadInput(f"{where}: {comp.name} has no port {m['port']!r}") from None
-            index = int(m["index"] or 0)
-            if index >= port.size:
-                raise BadInput(f"{where}: {comp.name}.{port.name} has {port.size} element(s), index {index} is outside")
+            if m["index"] is None and port.size > 1:
+                raise BadInput(f"{where}: {comp.name}.{port.name} has {port.size} elements: name one, "
+                               f"{comp.name}.{port.name}[1] to [{port.size}]")
+            number = int(m["index"] or 1)  # elements count from 1, as joints do everywhere a user writes them
+            if not 1 <= number <= port.size:
+                raise BadInput(f"{where}: {comp.name}.{port.name} has {port.size} element(s), [1] to [{port.size}]; "
+                               f"[{number}] is outside")
+            index = number - 1
             frame_name, dot, signal = target.rpartition(".")
             if dot:
                 try:
@@ -508,11 +513,11 @@ class CanNetwork:
             if len(frames) == 1:
                 return frames[0].name, name
             if len(frames) > 1:
-                raise BadInput(f"{comp_name}.{port.name}[{index}]: signal {name!r} is in several frames of "
+                raise BadInput(f"{comp_name}.{port.name}[{index + 1}]: signal {name!r} is in several frames of "
                                f"{self.config.dbc} ({', '.join(f.name for f in frames)}); map it under can.signals")
-        raise BadInput(f"{comp_name}.{port.name}[{index}] is wired but no frame of {self.config.dbc} carries it "
+        raise BadInput(f"{comp_name}.{port.name}[{index + 1}] is wired but no frame of {self.config.dbc} carries it "
                        f"(looked for signal {' or '.join(map(repr, names))}); map it under can.signals as "
-                       f"\"{comp_name}.{port.name}[{index}]\": FRAME.SIGNAL")
+                       f"\"{comp_name}.{port.name}[{index + 1}]\": FRAME.SIGNAL")
 
     # -- building ----------------------------------------------------------------------------
     def bind(self, master) -> list[tuple]:
@@ -560,7 +565,7 @@ class CanNetwork:
             for k in range(sp.size):
                 frame_name, signal = self.signal_for(sc_name, sp, k, explicit, by_name)
                 if frame_name not in bus_of:
-                    raise BadInput(f"frame {frame_name} (carrying {src}[{k}]) is on no bus: add it to can.buses")
+                    raise BadInput(f"frame {frame_name} (carrying {src}[{k + 1}]) is on no bus: add it to can.buses")
                 sender = frame_sender.setdefault(frame_name, sc_name)
                 if sender != sc_name:
                     raise BadInput(f"frame {frame_name} would be sent by both {sender} and {sc_name}; "

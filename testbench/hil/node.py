@@ -145,12 +145,12 @@ class ControllerNode:
                 candidates = [f"{p.name}_{j + 1}"] + ([p.name] if p.size == 1 else [])
                 found = None
                 for c in candidates:
-                    m, sig = self._find(f"{p.name}[{j}]" if f"{p.name}[{j}]" in explicit else c, explicit)
+                    m, sig = self._find(f"{p.name}[{j + 1}]" if f"{p.name}[{j + 1}]" in explicit else c, explicit)
                     if m is not None:
                         found = (m, sig)
                         break
                 if found is None:
-                    self.unfed.append(f"{p.name}[{j}]")  # keeps its start value
+                    self.unfed.append(f"{p.name}[{j + 1}]")  # keeps its start value
                 else:
                     routes.setdefault(found[0].name, []).append((found[1], k))
                 k += 1
@@ -192,7 +192,7 @@ class ControllerNode:
         self.sync_state = -1
 
     def _element_names(self) -> list[str]:
-        return [f"{p.name}[{j}]" for p in self.fmu.inputs for j in range(p.size)]
+        return [f"{p.name}[{j + 1}]" for p in self.fmu.inputs for j in range(p.size)]
 
     # -- running ----------------------------------------------------------------------------
     def _event(self, kind: str, detail: dict, t_ns: int | None = None) -> None:
