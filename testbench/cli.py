@@ -6,14 +6,31 @@ Exit codes: 0 ok; 1 the run or a check failed (the log is still written and mark
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
+import signal
 import sys
 from pathlib import Path
 
 from .errors import BadInput, RunFailed
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+@contextlib.contextmanager
+def _interruptible():
+    """SIGTERM and SIGHUP end a run as Ctrl-C does: the master stops, the log is finished and
+    marked interrupted, and the command exits 130 (DESIGN.md, command line contract)."""
+    def stop(signum, frame):
+        raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -158,13 +175,18 @@ def cmd_run(args) -> int:
 
     loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
-    result = run(loaded, log, progress=None if args.json else _progress_printer())
+    with _interruptible():
+        result = run(loaded, log, progress=None if args.json else _progress_printer())
     if args.json:
         from .log import _json_value
 
         print(json.dumps(_json_value(result.as_dict()), allow_nan=False, default=str))
     else:
         print_table(result)
+    if result.status.status == "interrupted":
+        if not args.json:
+            print(f"testbench: interrupted ({result.status.reason}); the log is finished and marked", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if not result.passed:
         if not args.json:
             if not result.status.ok:
@@ -268,10 +290,10 @@ def cmd_export(args) -> int:
     return EXIT_OK
 
 
-def _print_rehearsal(result, as_json: bool) -> None:
+def _print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
     from .log import _json_value
 
-    d = _json_value(result.as_dict())  # NaN (no target reached yet) as null
+    d = _json_value({**result.as_dict(), **(extra or {})})  # NaN (no target reached yet) as null
     if as_json:
         print(json.dumps(d, allow_nan=False, default=lambda x: None))
         return
@@ -320,8 +342,7 @@ def cmd_hil(args) -> int:
     loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-hil.mcap"
     result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime)
-    _print_rehearsal(result, args.json)
-    return _hil_exit(result)
+    return _hil_verdict(result, loaded, args)
 
 
 def cmd_rehearse(args) -> int:
@@ -331,13 +352,50 @@ def cmd_rehearse(args) -> int:
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
     result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None,
                       realtime=args.realtime, cpu=args.cpu)
-    _print_rehearsal(result, args.json)
-    return _hil_exit(result)
+    return _hil_verdict(result, loaded, args)
 
 
-def _hil_exit(result) -> int:
-    """0 ran to the end, 130 stopped by Ctrl-C or SIGTERM (the log finished all the same), 1 failed."""
-    return {"ok": EXIT_OK, "interrupted": 130}.get(result.status.status, EXIT_FAILED)
+def _hil_verdict(result, loaded, args) -> int:
+    """The rehearsal's report and verdict (verify's checks on its log, as testbench run's).  A run cut
+    short by --duration is judged by how it ended and its safety reactions only: the scenario's
+    expectations speak of the whole run.  Exit 0 pass, 1 fail, 130 stopped by Ctrl-C or SIGTERM."""
+    import tempfile
+
+    from .verify import verify
+
+    checks, note = [], ""
+    if result.log_path is not None and result.log_path.is_file():
+        short = args.duration is not None and round(args.duration * 1e9) < loaded.n_steps * loaded.dt_ns
+        if short and loaded.spec.expect:
+            note = (f"expectations not checked: --duration {args.duration:g} s ends the run before the scenario's "
+                    f"{loaded.spec.duration:g} s")
+            with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
+                f.write("{}\n")
+            try:
+                checks = verify(result.log_path, Path(f.name))
+            finally:
+                Path(f.name).unlink(missing_ok=True)
+        else:
+            checks = verify(result.log_path)
+    passed = all(c.ok for c in checks)
+    if args.json:
+        _print_rehearsal(result, True, extra={"verdict": "pass" if passed else "fail", "note": note or None,
+                                              "checks": [{"name": c.name, "ok": c.ok, "value": c.value,
+                                                          "expected": c.expected} for c in checks]})
+    else:
+        _print_rehearsal(result, False)
+        if note:
+            print(note)
+        if checks:
+            print_verdict(checks)
+    if result.status.status == "interrupted":
+        return EXIT_INTERRUPTED
+    if not passed or result.status.status != "ok":
+        if not args.json:
+            print(f"testbench: verdict FAIL ({', '.join(c.name for c in checks if not c.ok) or result.status.status})",
+                  file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
 
 
 def cmd_replay(args) -> int:
@@ -510,17 +568,21 @@ def main(argv: list[str] | None = None) -> int:
     from .fmus import BuildError
 
     args = make_parser().parse_args(argv)
+
+    def said(kind: str, e, code: int) -> int:
+        print(f"testbench: {kind}: {e}", file=sys.stderr)
+        if getattr(args, "json", False):  # a --json caller reads stdout: the error as JSON there too
+            print(json.dumps({"error": kind, "message": str(e), "exit_code": code}))
+        return code
+
     try:
         return args.func(args)
     except BadInput as e:
-        print(f"testbench: error: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        return said("error", e, EXIT_BAD_INPUT)
     except (RunFailed, BuildError) as e:
-        print(f"testbench: failed: {e}", file=sys.stderr)
-        return EXIT_FAILED
+        return said("failed", e, EXIT_FAILED)
     except KeyboardInterrupt:
-        print("testbench: interrupted", file=sys.stderr)
-        return 130
+        return said("interrupted", "interrupted by the user", EXIT_INTERRUPTED)
 
 
 if __name__ == "__main__":

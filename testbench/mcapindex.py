@@ -56,6 +56,19 @@ def _crc(f, start: int, end: int) -> int:
     return crc
 
 
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def require_mcap(path) -> None:
+    """BadInput unless the file starts with the MCAP magic (a text file, an image ... is not a log)."""
+    from .errors import BadInput
+
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise BadInput(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+
+
 def check_file_crcs(f, size: int) -> None:
     """The data-section and summary CRCs, where recorded (0 means not recorded)."""
     if size < _MAGIC + _FOOTER + _MAGIC:

@@ -23,6 +23,9 @@ class RecordedRun:
         self.path = Path(path)
         if not self.path.is_file():
             raise BadInput(f"{self.path}: log file not found")
+        from .mcapindex import require_mcap
+
+        require_mcap(self.path)
 
     def __repr__(self) -> str:
         return f"RecordedRun({str(self.path)!r})"

@@ -31,6 +31,9 @@ def read_run(path: Path) -> dict:
     except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
         raise BadInput(f"{path}: not a readable testbench log: {e}") from None
     if not len(states["t"]):
+        if "node" in meta and "scenario_resolved" not in meta:
+            raise BadInput(f"{path}: a testbench node log (what a node saw and sent, no plant states); report takes "
+                           f"the log of a run (testbench run, hil or rehearse)")
         raise BadInput(f"{path}: no /plant/joint_state messages: not a testbench log")
     return {"t": states["t"], "q": states["q"], "v": states["v"], "targets": targets, "impulses": impulses, "meta": meta}
 

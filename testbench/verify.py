@@ -42,7 +42,7 @@ from .log import CONTRACT_VERSION
 from .metrics import TRACKING_METRICS, TargetRow, target_errors
 
 # safety reactions: a run with one of these fails its verdict unless expect: events names the kind
-SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
+SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite")
 STATUSES = ("ok", "failed", "interrupted")
 
 METRICS = {
@@ -161,6 +161,9 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
 
     if not path.is_file():
         raise BadInput(f"{path}: log file not found")
+    from .mcapindex import require_mcap
+
+    require_mcap(path)
     try:
         records, msgs = read_topics(path, ["/plant/joint_state", "/targets", "/events"] + (["/can/frames"] if need_frames else []))
     except Unindexed as e:

@@ -3,10 +3,12 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 
 import pytest
 
-from conftest import TABLE1, run_cli
+from conftest import ROOT, TABLE1, run_cli
 from test_log import read_log
 
 
@@ -186,3 +188,45 @@ def test_report_writes_figures_and_refuses_what_is_not_a_log(tmp_path, built_fmu
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
     _assert_bad_input(run_cli("report", str(tmp_path / "junk.mcap"), "-o", str(out)), "junk.mcap", "not a readable testbench log")
     _assert_bad_input(run_cli("report", str(tmp_path / "none.mcap"), "-o", str(out)), "log file not found")
+
+
+def test_interrupting_a_run_exits_130_with_its_log_finished_and_marked(tmp_path, built_fmus):
+    import signal
+    import time
+
+    long = ROOT / "scenarios" / "wen1990" / "fig1_kp1.yaml"  # 10 s simulated, a few seconds of wall time
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        log = tmp_path / f"{sig.name}.mcap"
+        p = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(long), "-o", str(log)],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        time.sleep(1.5)
+        p.send_signal(sig)
+        out, err = p.communicate(timeout=60)
+        assert p.returncode == 130, (sig, out, err)
+        assert "Traceback" not in err and "the log is finished and marked" in err
+        _, meta, _, _ = read_log(log)
+        assert meta["testbench"]["complete"] == "true" and meta["testbench"]["status"] == "interrupted"
+
+
+def test_with_json_an_error_is_json_too(tmp_path):
+    r = run_cli("run", tmp_path / "missing.yaml", "--json")
+    assert r.returncode == 2 and "scenario file not found" in r.stderr
+    out = json.loads(r.stdout)
+    assert out["error"] == "error" and out["exit_code"] == 2 and "scenario file not found" in out["message"]
+    r = run_cli("verify", ROOT / "README.md", "--json")
+    assert r.returncode == 2 and json.loads(r.stdout)["message"].endswith("not an MCAP file (it does not start with "
+                                                                          "the MCAP magic bytes)")
+
+
+def test_a_text_file_is_not_an_mcap_file_for_any_command():
+    for cmd in (["verify"], ["replay"], ["report", "-o", "/tmp"]):
+        r = run_cli(cmd[0], ROOT / "README.md", *cmd[1:])
+        assert r.returncode == 2 and "README.md: not an MCAP file" in r.stderr, (cmd, r.stderr)
+
+
+def test_replay_with_nothing_to_compare_is_bad_input(tmp_path, built_fmus):
+    log = tmp_path / "open.mcap"
+    assert run_cli("run", TABLE1, "-o", log, "--set", "bus=none", "--set", "wiring={plant.tau: null}",
+                   "--set", "expect={}").returncode == 0  # the arm never moves, and nothing was expected of it
+    r = run_cli("replay", log)
+    assert r.returncode == 2 and "wired no controller output to another component: nothing to compare" in r.stderr

@@ -110,7 +110,9 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
         node.stop()
         if hil.poll() is None:
             hil.kill()
-    assert hil.returncode == 0, err
+    assert hil.returncode == 1, err  # the watchdog is an unplanned safety reaction: the verdict fails
+    (safety,) = [c for c in json.loads(out)["checks"] if c["name"] == "no unplanned safety reaction"]
+    assert not safety["ok"] and "watchdog x1" in safety["value"]
     _, meta, msgs, _ = read_log(tmp_path / "k.mcap")
     events = [(t, m) for t, m in msgs["/events"]]
     (trip,) = [(t, m) for t, m in events if m["kind"] == "watchdog"]
@@ -169,8 +171,9 @@ def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logge
     finally:
         node.stop()
     assert flood.returncode == 0 and int(flood.stdout) > 1000, flood.stderr
-    assert hil.returncode == 0, err
+    assert hil.returncode == 1, err  # an unplanned overload fails the verdict (cut short: no expectations)
     d = json.loads(out)
+    assert d["verdict"] == "fail" and d["note"].startswith("expectations not checked: --duration 2.5 s")
     assert d["frames"]["overloaded_steps"] > 0
     _, meta, msgs, _ = read_log(tmp_path / "f.mcap")
     k = kinds(msgs)
@@ -210,3 +213,12 @@ def test_socketcan_without_vcan_is_exit_2(built_fmus, short):
         pytest.skip("vcan0 exists here: the socketcan run is tested above")
     r = run_cli("hil", short, "--bus", "socketcan:vcan0", "--duration", "0.1", timeout=60)
     assert r.returncode == 2 and "socketcan" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_a_node_log_is_named_as_such_by_replay_and_report(built_fmus, short, tmp_path):
+    node_log = tmp_path / "node.mcap"
+    r = run_cli("rehearse", short, "--duration", "0.3", "-o", tmp_path / "r.mcap", "--node-log", node_log, timeout=120)
+    assert r.returncode == 0, r.stderr
+    for cmd in (("replay", node_log), ("report", node_log, "-o", tmp_path)):
+        r = run_cli(*cmd)
+        assert r.returncode == 2 and "a testbench node log" in r.stderr and "Traceback" not in r.stderr, r.stderr
