@@ -1,0 +1,118 @@
+"""The README tells the truth: every command of its shell blocks runs as written and exits as its
+comment says (``# exit 1: ...``; 0 otherwise), every YAML block is a scenario that runs and
+passes, and its Python block is a pytest file that passes over the logs the commands wrote.
+
+Synopses (``testbench run SCENARIO.yaml [-o LOG.mcap]``) are not commands.  The Quick start's
+``pip install -e '.[test]' && ...`` lines are what CI and a fresh clone run: here only their
+``testbench`` half runs (pytest inside pytest would recurse).  The commands run in order, in a
+scratch folder that sees the checkout's scenarios/ and build/, so the logs one writes are there
+for the next."""
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+README = ROOT / "README.md"
+
+
+def blocks(text: str) -> list[tuple[str, str]]:
+    """(language, body) of every fenced block."""
+    return [(m.group(1), m.group(2)) for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)]
+
+
+def _split_comment(line: str) -> tuple[str, str]:
+    """The command and its trailing comment (a # outside quotes, after white space)."""
+    quote = None
+    for i, ch in enumerate(line):
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#" and (i == 0 or line[i - 1].isspace()):
+            return line[:i].rstrip(), line[i + 1:].strip()
+    return line.rstrip(), ""
+
+
+def commands(body: str) -> list[tuple[str, str]]:
+    """(command, comment) per command of a shell block: continuation lines joined."""
+    out, pending, notes = [], "", []
+    for raw in body.splitlines():
+        cmd, note = _split_comment(raw)
+        if note:
+            notes.append(note)
+        if cmd.endswith("\\"):
+            pending += cmd[:-1] + " "
+            continue
+        cmd = (pending + cmd).strip()
+        pending = ""
+        if cmd:
+            out.append((cmd, " ".join(notes)))
+        notes = []
+    return out
+
+
+def is_synopsis(cmd: str) -> bool:
+    return "[" in cmd.split(" ", 2)[-1] and "]" in cmd and ("..." in cmd or re.search(r"\b[A-Z]{3,}", cmd) is not None) \
+        or re.search(r"\b(SCENARIO|LOG|FILE|DIR|FMU)\b", cmd) is not None
+
+
+def test_the_readme_has_what_this_test_reads():
+    kinds = [k for k, _ in blocks(README.read_text())]
+    assert kinds.count("sh") >= 8 and kinds.count("yaml") >= 1 and kinds.count("python") == 1
+
+
+@pytest.fixture(scope="module")
+def scratch(tmp_path_factory, built_fmus):
+    d = tmp_path_factory.mktemp("readme")
+    (d / "scenarios").symlink_to(ROOT / "scenarios")
+    (d / "build").symlink_to(ROOT / "build")
+    return d
+
+
+def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    tool = {"testbench": [sys.executable, "-m", "testbench"], "pytest": [sys.executable, "-m", "pytest", "-p", "no:cacheprovider"]}
+    return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def test_every_command_and_block_of_the_readme_runs_as_it_says(scratch):
+    text = README.read_text()
+    failures, ran, skipped = [], 0, []
+    vcan = Path("/sys/class/net/vcan0").exists()
+    for n, (lang, body) in enumerate(blocks(text)):
+        if lang == "yaml":
+            path = scratch / f"readme_block_{n}.yaml"
+            path.write_text(body)
+            r = _run(["testbench", "run", path.name, "-o", f"runs/readme_block_{n}.mcap"], scratch)
+            ran += 1
+            if r.returncode != 0:
+                failures.append(f"YAML block {n}: exit {r.returncode}\n{r.stdout[-800:]}{r.stderr}")
+        elif lang == "python":
+            (scratch / "test_my_runs.py").write_text(body)
+        elif lang == "sh":
+            for cmd, note in commands(body):
+                if cmd.startswith("pip install") and "&&" in cmd:
+                    cmd = cmd.split("&&", 1)[1].strip()  # the install is CI's and the fresh clone's
+                    if cmd == "pytest":
+                        continue
+                if is_synopsis(cmd):
+                    continue
+                argv = shlex.split(cmd)
+                if "socketcan:vcan0" in argv and not vcan:
+                    skipped.append(cmd)  # this kernel has no vcan (tests/test_hil.py says the same)
+                    continue
+                want = int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
+                r = _run(argv, scratch)
+                ran += 1
+                if r.returncode != want:
+                    failures.append(f"{cmd}\n  exit {r.returncode}, the README says {want}\n{r.stdout[-800:]}{r.stderr}")
+                elif want != 0 and "Traceback" in r.stderr:
+                    failures.append(f"{cmd}\n  a traceback\n{r.stderr}")
+    assert ran >= 15 and not failures, "\n\n".join(failures)
+    assert all("vcan0" in c for c in skipped)
