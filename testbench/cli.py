@@ -1,7 +1,9 @@
 """The ``testbench`` command line (DESIGN.md, command line contract).
 
-Exit codes: 0 ok; 1 the run or a check failed (the log is still written and marked); 2 bad input
-(a one-line message naming the file, field or line, and what was expected; no traceback).
+Exit codes: 0 ok (a run: its verdict passed); 1 the run or a check failed (the log is still
+written and marked); 2 bad input (a line per problem naming the file, field or line, or the
+``--set`` option, and what was expected; no traceback); 130 interrupted (SIGINT, SIGTERM, SIGHUP:
+the log finished and marked).  With ``--json`` an error is also one JSON object on stdout.
 """
 from __future__ import annotations
 
@@ -448,15 +450,21 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"testbench {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    r = sub.add_parser("run", help="run a scenario and print its target errors",
-                       description="Run a scenario: plant, controller FMU, targets and impulses from the YAML file; "
-                                   "write the MCAP log; print each target's position and velocity error and their means.")
+    r = sub.add_parser("run", help="run a scenario, print its errors and its verdict",
+                       description="Run a scenario: plant, controller FMU, targets, trajectory, impulses and faults "
+                                   "from the YAML file; write the MCAP log; print each target's position and velocity "
+                                   "error and their means, the tracking errors per joint, the events, the CAN buses' "
+                                   "load and losses, and the verdict: the checks of the scenario's expect: block and "
+                                   "of unplanned safety reactions (testbench verify's, on the log).  Exit 0 the verdict "
+                                   "passed, 1 it failed (the log is written and marked), 2 bad input, 130 interrupted.")
     r.add_argument("scenario", help="scenario YAML file")
     r.add_argument("-o", "--output", metavar="LOG.mcap", help="MCAP log to write (default: runs/<scenario name>.mcap)")
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
-                   help="override a scenario value, e.g. --set controller.params.kp=400 or --set dt=0.001 (repeatable)")
+                   help="override a scenario value, e.g. --set controller.params.lock_steps=10 or --set dt=0.001 "
+                        "(value parsed as YAML; repeatable)")
     r.add_argument("--json", action="store_true",
-                   help="print one JSON object: per-target errors, means, steps, wall time, real-time factor")
+                   help="print one JSON object: verdict and checks, per-target errors, means, tracking, event counts, "
+                        "CAN summary and schedule, steps, wall time, real-time factor (errors too are JSON)")
     r.set_defaults(func=cmd_run)
 
     c = sub.add_parser("compare", help="run scenarios with several controllers and print their errors side by side",
@@ -475,8 +483,9 @@ def make_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_compare)
 
     v = sub.add_parser("verify", help="check a recorded log and the run's expectations",
-                       description="Check a log (testbench log of this contract version, CRCs, complete flag, run status) "
-                                   "and the expectations of the scenario's expect: block or of --expect FILE. "
+                       description="Check a log (testbench log of this contract version, CRCs, complete flag, the run "
+                                   "ended as expected, no unplanned safety reaction) and the expectations of the "
+                                   "scenario's expect: block or of --expect FILE. "
                                    "Exit 0 all pass, 1 a check failed, 2 unreadable or not a testbench log.")
     v.add_argument("log", metavar="LOG.mcap")
     v.add_argument("--expect", metavar="FILE", help="YAML file of expectations (instead of the scenario's expect:)")
@@ -524,8 +533,10 @@ def make_parser() -> argparse.ArgumentParser:
         ("rehearse", cmd_rehearse, "start the scenario's controller as a node and a hil run against it over loopback"),
     ):
         h = sub.add_parser(name, help=text, description=text + ".  Reports period jitter (p50/p99/max), deadline misses, "
-                           "command frames lost and late, and the target errors.  Ctrl-C or SIGTERM ends the run and finishes the "
-                           "log (complete, status interrupted).  Exit 0 ok, 1 the run failed, 2 bad input, 130 interrupted.")
+                           "command frames lost and late, the target errors and the verdict (as testbench run's; a run cut "
+                           "short by --duration by how it ended and its safety reactions only).  Ctrl-C or SIGTERM ends the "
+                           "run and finishes the log (complete, status interrupted).  Exit 0 the verdict passed, 1 it failed, "
+                           "2 bad input, 130 interrupted.")
         h.add_argument("scenario", metavar="SCENARIO.yaml")
         if name == "hil":
             h.add_argument("--bus", required=True, metavar="SPEC", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
