@@ -186,7 +186,7 @@ def test_report_writes_figures_and_refuses_what_is_not_a_log(tmp_path, built_fmu
     assert names == ["a.png", "b.png", "overlay_joint1.png", "trajectory_family.png"]
     assert all((out / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / n).stat().st_size > 10_000 for n in names)
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
-    _assert_bad_input(run_cli("report", str(tmp_path / "junk.mcap"), "-o", str(out)), "junk.mcap", "not a readable testbench log")
+    _assert_bad_input(run_cli("report", str(tmp_path / "junk.mcap"), "-o", str(out)), "junk.mcap", "not an MCAP file")
     _assert_bad_input(run_cli("report", str(tmp_path / "none.mcap"), "-o", str(out)), "log file not found")
 
 
@@ -230,3 +230,43 @@ def test_replay_with_nothing_to_compare_is_bad_input(tmp_path, built_fmus):
                    "--set", "expect={}").returncode == 0  # the arm never moves, and nothing was expected of it
     r = run_cli("replay", log)
     assert r.returncode == 2 and "wired no controller output to another component: nothing to compare" in r.stderr
+
+
+def test_a_long_run_shows_a_progress_bar_on_a_terminal_only(tmp_path, built_fmus):
+    import os
+    import pty
+
+    long = ROOT / "scenarios" / "wen1990" / "fig1_kp1.yaml"
+    import fcntl
+    import struct
+    import termios
+
+    master, slave = pty.openpty()  # stderr a terminal (80 columns), stdout a pipe
+    fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
+    p = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(long), "-o", str(tmp_path / "p.mcap"),
+                          "--set", "duration=2.0"], stdout=subprocess.PIPE, stderr=slave, text=True)
+    os.close(slave)
+    seen = bytearray()
+
+    def drain():  # the terminal side, read while the run writes to it
+        while True:
+            try:
+                chunk = os.read(master, 65536)
+            except OSError:  # EIO: the run closed its end
+                return
+            if not chunk:
+                return
+            seen.extend(chunk)
+
+    import threading
+
+    reader = threading.Thread(target=drain)
+    reader.start()
+    out, _ = p.communicate(timeout=120)
+    reader.join(timeout=10)
+    os.close(master)
+    assert p.returncode == 0, out
+    assert b"step" in seen and b"%" in seen and b"40.0k" in seen  # tqdm's bar over the 40,000 steps
+    assert "step/s" not in out  # nothing of it on stdout
+    r = run_cli("run", long, "-o", tmp_path / "q.mcap", "--set", "duration=2.0")  # stderr a pipe: no bar
+    assert r.returncode == 0 and "step/s" not in r.stderr and "%|" not in r.stderr

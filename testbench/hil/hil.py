@@ -42,14 +42,15 @@ class HilResult:
     frames: dict
     log_path: Path | None
     applied: dict = field(default_factory=dict)
-    events: list = field(default_factory=list)
+    events: list = field(default_factory=list)  # the first 20 of each kind
     node_exit: int | None = None  # rehearse: the node process's exit code
+    event_counts: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"status": self.status.status, "reason": self.status.reason, "steps": self.status.steps,
                 **self.errors.as_dict(), **self.timing, "frames": self.frames, "realtime": self.applied,
                 "log": str(self.log_path) if self.log_path else None,
-                "events": {k: sum(1 for e in self.events if e["kind"] == k) for k in sorted({e["kind"] for e in self.events})}}
+                "events": dict(sorted(self.event_counts.items()))}
 
 
 class PaceToWallClock:
@@ -218,4 +219,5 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         "overloaded_steps": sync.overloads,
     }
     return HilResult(status=status, errors=target_errors(rows, initial_state=(plant_c.initial_q, plant_c.initial_v)),
-                     timing=timing, frames=frames, log_path=log_path, applied=applied, events=events.events)
+                     timing=timing, frames=frames, log_path=log_path, applied=applied, events=events.events,
+                     event_counts=dict(events.counts))
