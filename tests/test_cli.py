@@ -197,9 +197,16 @@ def test_interrupting_a_run_exits_130_with_its_log_finished_and_marked(tmp_path,
     long = ROOT / "scenarios" / "wen1990" / "fig1_kp1.yaml"  # 10 s simulated, a few seconds of wall time
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         log = tmp_path / f"{sig.name}.mcap"
+        # (SIGINT back to its default in the child: a shell's background job starts with it ignored,
+        # and Python then keeps ignoring it, as any program would)
         p = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(long), "-o", str(log)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        time.sleep(1.5)
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        deadline = time.monotonic() + 30
+        while not (log.exists() and log.stat().st_size > 0) and time.monotonic() < deadline:
+            time.sleep(0.05)  # the run has started: its log is open
+        time.sleep(0.3)
+        assert p.poll() is None, "the run ended before it could be interrupted"
         p.send_signal(sig)
         out, err = p.communicate(timeout=60)
         assert p.returncode == 130, (sig, out, err)
