@@ -54,6 +54,8 @@ def scenario_rtf(log_dir: str | None) -> float:
     loaded = scenario.load(SCENARIO)
     result = run(loaded, os.path.join(log_dir, "puma.mcap") if log_dir else None)
     assert result.status.ok, result.status.reason
+    # a benchmark of a run that went wrong measures nothing: the scenario's verdict must pass
+    assert result.passed, [(c.name, c.value) for c in result.checks if not c.ok]
     return result.real_time_factor
 
 
