@@ -272,6 +272,67 @@ def cmd_compare(args) -> int:
     return EXIT_OK if all(r["verdict"] == "pass" for r in rows) else EXIT_FAILED
 
 
+def cmd_sweep(args) -> int:
+    """Every run of every scenario (its sweep: block, or the scenario once) on a pool of workers."""
+    import os
+
+    from .sweep import expand, run_sweep, scenario_files
+
+    runs = []
+    for path in scenario_files(args.scenarios):
+        runs += expand(path, args.set or [])
+    ids = [r.id for r in runs]
+    if len(set(ids)) != len(ids):
+        dup = sorted({i for i in ids if ids.count(i) > 1})
+        raise BadInput(f"two scenarios give runs of the same id ({', '.join(dup[:3])}): their files share a name; "
+                       f"sweep them into separate -o folders")
+    if args.run_timeout is not None and not args.run_timeout > 0:
+        raise BadInput(f"--run-timeout: expected seconds > 0, got {args.run_timeout}")
+    workers = args.workers or os.cpu_count() or 1
+    if workers < 1:
+        raise BadInput(f"--workers: expected at least 1, got {workers}")
+    out_dir = Path(args.output)
+    bar = None
+    if not args.json and sys.stderr.isatty():
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(runs), unit="run", file=sys.stderr, dynamic_ncols=True)
+    failed = 0
+
+    def on_row(row: dict) -> None:
+        nonlocal failed
+        failed += row["verdict"] != "pass"
+        if bar is not None:
+            bar.set_postfix_str(f"{failed} failed", refresh=False)
+            bar.update(1)
+
+    try:
+        with _interruptible():
+            result = run_sweep(runs, out_dir, workers=workers, run_timeout=args.run_timeout,
+                               junit=Path(args.junit) if args.junit else None, resume=not args.no_resume,
+                               on_row=on_row, executor="dask" if args.dask else "local", dask_address=args.dask)
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = result.rows
+    n_pass = sum(r["verdict"] == "pass" for r in rows)
+    if args.json:
+        from .log import _json_value
+
+        print(json.dumps(_json_value({"runs": len(rows), "passed": n_pass, "failed": len(rows) - n_pass,
+                                      "resumed": result.resumed, "files": {k: str(v) for k, v in result.files.items()},
+                                      "rows": rows}), allow_nan=False, default=lambda x: None))
+    else:
+        for r in rows:
+            if r["verdict"] != "pass":
+                print(f"FAIL  {r['id']}  {'; '.join(r['failures'])[:300]}")
+        print(f"{len(rows)} runs: {n_pass} passed, {len(rows) - n_pass} failed"
+              + (f" ({result.resumed} resumed from their logs)" if result.resumed else ""))
+        print(f"summary: {result.files['summary_csv']}, {result.files['summary_json']}"
+              + (f"; JUnit: {result.files['junit']}" if "junit" in result.files else "") + f"; logs in {out_dir / 'runs'}/")
+    return EXIT_OK if result.passed else EXIT_FAILED
+
+
 def cmd_verify(args) -> int:
     from .verify import print_checks, verify
 
@@ -481,6 +542,26 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("-o", "--output", default="runs", metavar="DIR", help="where the logs go (default: runs)")
     c.add_argument("--json", action="store_true", help="print the rows as one JSON array")
     c.set_defaults(func=cmd_compare)
+
+    sw = sub.add_parser("sweep", help="run scenarios and their sweep: blocks on a pool of workers; CSV, JSON, JUnit",
+                        description="Run every run of every scenario (a folder: every *.yaml below it): the grid x zip x "
+                                    "random runs of its sweep: block, or the scenario once.  Writes DIR/runs/<id>.mcap, "
+                                    "DIR/summary.csv (one row a run: id, the varied values, verdict, metrics), "
+                                    "DIR/summary.json and with --junit a JUnit XML report (one testcase a run).  A run "
+                                    "whose complete log of the same resolved scenario is in DIR/runs is not run again.  "
+                                    "A failing, crashing or timed-out run is recorded and the sweep goes on.  Exit 0 "
+                                    "every run passed its verdict, 1 some did not, 2 bad input (a bad sweep block).")
+    sw.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files or folders")
+    sw.add_argument("-o", "--output", default="runs/sweep", metavar="DIR", help="output folder (default: runs/sweep)")
+    sw.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: the CPU count)")
+    sw.add_argument("--dask", metavar="ADDRESS", help="run on a Dask cluster: tcp://HOST:PORT, or local to start a "
+                                                      "LocalCluster (pip install '.[dask]')")
+    sw.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
+    sw.add_argument("--run-timeout", type=float, metavar="S", help="a run past S wall-clock seconds is stopped and failed")
+    sw.add_argument("--no-resume", action="store_true", help="run every run, even those whose logs are complete")
+    sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every scenario (repeatable)")
+    sw.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    sw.set_defaults(func=cmd_sweep)
 
     v = sub.add_parser("verify", help="check a recorded log and the run's expectations",
                        description="Check a log (testbench log of this contract version, CRCs, complete flag, the run "

@@ -109,6 +109,29 @@ class CanSpec(_Strict):
     allow_overload: bool = False
 
 
+class DistSpec(_Strict):
+    """One varied value of a Monte-Carlo sweep: exactly one of uniform, normal, choice."""
+
+    uniform: Annotated[list[Number], Field(min_length=2, max_length=2)] | None = None  # [low, high]
+    normal: Annotated[list[Number], Field(min_length=2, max_length=2)] | None = None  # [mean, standard deviation]
+    choice: Annotated[list[Any], Field(min_length=1)] | None = None  # one of these, equally likely
+    grid: Literal["dt"] | Annotated[Number, Field(gt=0)] | None = None  # snap to multiples of dt (or of this)
+
+
+class RandomSpec(_Strict):
+    n: Annotated[int, Field(ge=1, le=1_000_000)]  # runs
+    seed: int = 0
+    vary: dict[str, DistSpec] = Field(min_length=1)  # --set path: distribution
+
+
+class SweepSpec(_Strict):
+    """Runs derived from the scenario (testbench sweep): grid x zip x random, keys are --set paths."""
+
+    grid: dict[str, Annotated[list[Any], Field(min_length=1)]] = Field(default_factory=dict)  # cartesian product
+    zip: dict[str, Annotated[list[Any], Field(min_length=1)]] = Field(default_factory=dict)  # paired lists
+    random: RandomSpec | None = None  # Monte-Carlo: n draws, reproducible from the seed
+
+
 class Scenario(_Strict):
     name: str = ""
     description: str = ""
@@ -125,6 +148,7 @@ class Scenario(_Strict):
     bus: Literal["lockstep", "virtual", "none"] = "lockstep"  # the python-can interface in simulation, or none: direct wiring
     can: CanSpec = Field(default_factory=CanSpec)
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/verify.py)
+    sweep: SweepSpec | None = None  # for testbench sweep (testbench/sweep): the runs derived from this one
 
 
 # -- YAML with line numbers -----------------------------------------------------------------

@@ -22,15 +22,13 @@ def built_fmus() -> list[Path]:
     return fmus.build_all()
 
 
-@pytest.fixture(scope="session")
-def damper_fmu(tmp_path_factory) -> Path:
-    """A third-party style FMI 2.0 FMU (tests/data/damper): y = -c u, variables u, y, c."""
-    out = tmp_path_factory.mktemp("damper")
+def build_damper(out: Path, defines: tuple[str, ...] = ()) -> Path:
+    """tests/data/damper as an FMU in out/; defines (-D...) make misbehaving builds of it."""
     folder, suffix = fmus._platform_folder(2)
     lib = out / f"damper{suffix}"
     subprocess.run(
-        [fmus._compiler(), "-shared", "-fPIC", "-O2", f"-I{fmus._fmi_headers()}", str(DATA / "damper" / "damper.c"),
-         "-o", str(lib)],
+        [fmus._compiler(), "-shared", "-fPIC", "-O2", *defines, f"-I{fmus._fmi_headers()}",
+         str(DATA / "damper" / "damper.c"), "-o", str(lib)],
         check=True,
     )
     path = out / "damper.fmu"
@@ -38,6 +36,12 @@ def damper_fmu(tmp_path_factory) -> Path:
         z.write(DATA / "damper" / "modelDescription.xml", "modelDescription.xml")
         z.write(lib, f"binaries/{folder}/damper{suffix}")
     return path
+
+
+@pytest.fixture(scope="session")
+def damper_fmu(tmp_path_factory) -> Path:
+    """A third-party style FMI 2.0 FMU (tests/data/damper): y = -c u, variables u, y, c."""
+    return build_damper(tmp_path_factory.mktemp("damper"))
 
 
 @pytest.fixture(scope="session")

@@ -1,7 +1,9 @@
 /* A third-party style FMI 2.0 co-simulation FMU, deliberately not in the project's layout (no
  * shared glue, no model.toml): a viscous damper y = -c * u with scalar variables named u, y, c.
  * The tests build it and run it through the testbench as a controller. */
+#include <signal.h>
 #include <stdio.h>
+#include <unistd.h>
 #include <stdlib.h>
 #include <string.h>
 #include "fmi2Functions.h"
@@ -66,6 +68,12 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t n,
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean x) {
     Damper *d = (Damper *)c;
     (void)x;
+#ifdef DAMPER_CRASH_AT /* a misbehaving build for the tests of failures: dies of SIGSEGV */
+    if (t >= DAMPER_CRASH_AT) raise(SIGSEGV);
+#endif
+#ifdef DAMPER_HANG_AT /* ... or never returns */
+    while (t >= DAMPER_HANG_AT) pause();
+#endif
     update(d);
     d->time = t + h;
     return fmi2OK;

@@ -1,0 +1,171 @@
+"""testbench sweep: sweep blocks expanded deterministically, runs on a local pool of workers,
+failures (failed verdicts, crashes, hangs) recorded as data, summaries, JUnit, resume."""
+from __future__ import annotations
+
+import csv
+import json
+from xml.etree import ElementTree as ET
+
+import pytest
+
+from conftest import ROOT, TABLE1, build_damper, run_cli
+
+from testbench.errors import BadInput
+from testbench.recorded import RecordedRun
+from testbench.sweep import expand, run_sweep
+
+SWEEP = f"""base: {TABLE1}
+name: swept
+sweep:
+  grid: {{controller.params.lock_steps: [10, 20]}}
+  zip: {{controller.params.replan_q_tol: [1.0e-4, 2.0e-4], controller.params.replan_v_tol: [1.0e-3, 2.0e-3]}}
+  random:
+    n: 3
+    seed: 7
+    vary:
+      impulses: {{choice: [[], [{{t: 2.126, torque: 5000.0}}]]}}
+      plant.params.mass: {{normal: [10.0, 0.2]}}
+      duration: {{uniform: [8.5, 9.0], grid: dt}}
+"""
+
+
+def write(tmp_path, text, name="swept.yaml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_a_sweep_block_expands_into_the_same_runs_every_time(tmp_path):
+    p = write(tmp_path, SWEEP)
+    runs = expand(p)
+    assert len(runs) == 2 * 2 * 3
+    assert [r.id for r in runs] == [f"swept-{i:04d}" for i in range(12)]
+    again = expand(p)
+    assert [r.overrides for r in runs] == [r.overrides for r in again]  # same file, same runs
+    assert runs[0].values["controller.params.lock_steps"] == 10 and runs[-1].values["controller.params.lock_steps"] == 20
+    assert {r.values["controller.params.replan_q_tol"] * 10 for r in runs} == {r.values["controller.params.replan_v_tol"]
+                                                                             for r in runs}  # zipped, not crossed
+    for r in runs:  # snapped to the 2 ms grid, within the range
+        d = r.values["duration"]
+        assert 8.5 <= d <= 9.0 and round(d * 1e9) % 2_000_000 == 0
+    masses = [r.values["plant.params.mass"] for r in runs[:3]]
+    assert len(set(masses)) == 3 and masses == [r.values["plant.params.mass"] for r in runs[3:6]]  # one draw set
+    assert runs[0].overrides[-1] == "sweep=null"
+
+
+@pytest.mark.parametrize("bad, fragment", [
+    ("sweep: {zip: {dt: [0.001, 0.002], controller.params.lock_steps: [1]}}", "paired lists must have one length"),
+    ("sweep: {grid: {controller.parms.kp: [1, 2]}}", "sweep: its first run does not load"),
+    ("sweep: {random: {n: 2, vary: {dt: {uniform: [1, 2], choice: [1]}}}}", "give exactly one of uniform"),
+    ("sweep: {random: {n: 2, vary: {dt: {uniform: [2, 1]}}}}", "with low <= high"),
+    ("sweep: {grid: {dt: [0.002]}, zip: {dt: [0.002]}}", "dt is varied twice"),
+    ("sweep: {grid: {dt: []}}", "sweep.grid.dt"),
+    ("sweep: {random: {n: 0, vary: {dt: {uniform: [1, 2]}}}}", "sweep.random.n"),
+])
+def test_a_bad_sweep_block_is_exit_2_naming_the_key(tmp_path, bad, fragment):
+    p = write(tmp_path, f"base: {TABLE1}\n{bad}\n", "bad.yaml")
+    with pytest.raises(BadInput, match=fragment.replace(".", r"\.").replace("[", r"\[")):
+        expand(p)
+    r = run_cli("sweep", p, "-o", tmp_path / "out")
+    assert r.returncode == 2 and fragment in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+@pytest.fixture(scope="module")
+def swept(tmp_path_factory, built_fmus):
+    d = tmp_path_factory.mktemp("sweep")
+    p = write(d, SWEEP.replace("n: 3", "n: 2") + "expect: {mean_q_error: {max: 0.0015}, mean_v_error: {max: 0.0075}}\n")
+    r = run_cli("sweep", p, "-o", d / "out", "--workers", "2", "--junit", d / "out" / "junit.xml", "--json")
+    return p, d / "out", r
+
+
+def test_a_sweep_runs_every_run_and_writes_its_summaries(swept):
+    path, out, r = swept
+    assert r.returncode == 1, r.stderr  # some combinations miss the velocity aim: the exit code says so
+    summary = json.loads(r.stdout)
+    assert summary["runs"] == 8 and 0 < summary["passed"] < 8
+    rows = list(csv.DictReader(open(out / "summary.csv")))
+    assert [x["id"] for x in rows] == [f"swept-{i:04d}" for i in range(8)]
+    assert {"controller.params.lock_steps", "plant.params.mass", "duration", "verdict", "mean_q_error",
+            "target_v_error", "events.replan"} <= set(rows[0])
+    assert all(x["verdict"] in ("pass", "fail") for x in rows)
+    # each run's resolved scenario, in its log, is that run's
+    for x in rows:
+        rec = RecordedRun(out / "runs" / f"{x['id']}.mcap")
+        assert rec.complete and rec.scenario["plant"]["params"]["mass"] == float(x["plant.params.mass"])
+        assert rec.scenario["controller"]["params"]["lock_steps"] == int(x["controller.params.lock_steps"])
+        assert rec.scenario["sweep"] is None
+    failed = [x for x in rows if x["verdict"] == "fail"]
+    assert all(float(x["mean_v_error"]) > 0.0075 or float(x["mean_q_error"]) > 0.0015 for x in failed)
+
+
+def test_the_junit_report_has_a_testcase_a_run_and_failures_with_their_checks(swept):
+    _, out, r = swept
+    root = ET.parse(out / "junit.xml").getroot()
+    cases = root.findall("./testsuite/testcase")
+    assert len(cases) == 8 and root.get("tests") == "8"
+    failures = [c for c in cases if c.find("failure") is not None]
+    assert len(failures) == json.loads(r.stdout)["failed"] == int(root.get("failures"))
+    assert all("mean_" in c.find("failure").get("message") for c in failures)
+    assert "lock_steps=10" in cases[0].get("name")
+
+
+def test_a_second_sweep_resumes_what_is_done_and_reruns_what_changed(swept, tmp_path):
+    path, out, first = swept
+    r = run_cli("sweep", path, "-o", out, "--json")
+    assert json.loads(r.stdout)["resumed"] == 8
+    keys = ("id", "values", "verdict", "status", "failures", "mean_q_error", "mean_v_error", "target_q_error",
+            "target_v_error", "event_counts")
+    again, before = json.loads(r.stdout)["rows"], json.loads(first.stdout)["rows"]
+    assert [{k: x[k] for k in keys} for x in again] == [{k: x[k] for k in keys} for x in before]
+    assert all(x["resumed"] for x in again)
+    # one value changed: only the runs it touches run again
+    changed = write(tmp_path, path.read_text().replace("lock_steps: [10, 20]", "lock_steps: [10, 30]"))
+    r = run_cli("sweep", changed, "-o", out, "--json")
+    assert json.loads(r.stdout)["resumed"] == 4
+
+
+def test_crashes_and_hangs_are_recorded_and_the_sweep_goes_on(tmp_path, built_fmus):
+    fmus = {}
+    for name, defines in (("good", ()), ("crash", ("-DDAMPER_CRASH_AT=0.1",)), ("hang", ("-DDAMPER_HANG_AT=0.1",))):
+        (tmp_path / name).mkdir()
+        fmus[name] = build_damper(tmp_path / name, defines)
+    text = f"""name: dampers
+duration: 1.0
+bus: none
+controller: {{fmu: {fmus['good']}, params: {{c: 2.0}}}}
+plant: {{v0: [1.0]}}
+wiring: {{controller.u: plant.v, plant.tau: controller.y}}
+sweep:
+  grid: {{controller.fmu: [{fmus['good']}, {fmus['crash']}, {fmus['hang']}, {fmus['good']}]}}
+"""
+    p = write(tmp_path, text, "dampers.yaml")
+    r = run_cli("sweep", p, "-o", tmp_path / "out", "--workers", "2", "--run-timeout", "5", "--json", timeout=120)
+    assert r.returncode == 1, r.stderr
+    rows = json.loads(r.stdout)["rows"]
+    assert [x["status"] for x in rows] == ["ok", "crashed", "timeout", "ok"]
+    assert [x["verdict"] for x in rows] == ["pass", "fail", "fail", "pass"]
+    assert "signal SIGSEGV" in rows[1]["reason"] and "--run-timeout" in rows[2]["reason"]
+
+
+def test_a_folder_of_scenarios_is_one_sweep_and_run_ignores_the_block(tmp_path, built_fmus):
+    write(tmp_path, f"base: {TABLE1}\nduration: 3.0\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 3.0, q: [1.0]}}]\n"
+                    "sweep: {grid: {controller.params.lock_steps: [10, 20]}}\n", "a.yaml")
+    write(tmp_path, f"base: {TABLE1}\n", "b.yaml")
+    r = run_cli("sweep", tmp_path, "-o", tmp_path / "out", "--workers", "1")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "3 runs: 3 passed, 0 failed" in r.stdout
+    assert sorted(p.name for p in (tmp_path / "out" / "runs").iterdir()) == ["a-0000.mcap", "a-0001.mcap", "b.mcap"]
+    r = run_cli("run", tmp_path / "a.yaml", "-o", tmp_path / "a.mcap")
+    assert r.returncode == 0 and RecordedRun(tmp_path / "a.mcap").scenario["controller"]["params"] == {}
+
+
+def test_the_local_pool_and_a_direct_run_give_the_same_metrics(tmp_path, built_fmus):
+    from testbench import scenario
+    from testbench.run import run
+
+    p = write(tmp_path, SWEEP.replace("n: 3", "n: 1"))
+    runs = expand(p)[:2]
+    result = run_sweep(runs, tmp_path / "out", workers=2)
+    for r, row in zip(runs, result.rows):
+        direct = run(scenario.load(r.scenario, r.overrides), None)
+        assert row["mean_q_error"] == direct.errors.mean_q and row["mean_v_error"] == direct.errors.mean_v
