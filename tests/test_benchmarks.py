@@ -56,3 +56,11 @@ def test_bench_hil_runs_a_short_rehearsal(built_fmus):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["steps"] == 4250 and out["frames"]["lost"] == 0 and out["jitter_us"]["p99"] > 0
+
+
+def test_bench_sweep_runs_the_three_cases(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_sweep.py"), "--repeats", "1", "--runs", "4",
+                        "--json"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["runs"] == 4 and all(out[k] > 0 for k in ("baseline_s", "pool_1_worker_s", "pool_2_workers_s"))
