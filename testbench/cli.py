@@ -288,6 +288,9 @@ def cmd_sweep(args) -> int:
                        f"sweep them into separate -o folders")
     if args.run_timeout is not None and not args.run_timeout > 0:
         raise BadInput(f"--run-timeout: expected seconds > 0, got {args.run_timeout}")
+    if args.run_timeout is not None and args.dask:
+        raise BadInput("--run-timeout is the local pool's (a Dask worker cannot stop a run in its thread); "
+                       "leave it out with --dask")
     workers = args.workers or os.cpu_count() or 1
     if workers < 1:
         raise BadInput(f"--workers: expected at least 1, got {workers}")
