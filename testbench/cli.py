@@ -643,10 +643,13 @@ def make_parser() -> argparse.ArgumentParser:
     ex.add_argument("-o", "--output", required=True, metavar="FILE")
     ex.set_defaults(func=cmd_export)
 
-    rp = sub.add_parser("report", help="plot run logs (position, velocity, targets, impulses) to PNG files",
+    rp = sub.add_parser("report", help="plot run logs or a sweep's folder to PNG files",
                         description="Write one PNG per log like seed 000's Figs. 7-8 (position with targets as circles "
-                                    "and impulse times as bars, velocity below) and a trajectory family like Fig. 1.")
-    rp.add_argument("logs", nargs="+", metavar="LOG.mcap")
+                                    "and impulse times as bars, velocity below), an overlay of several logs and a "
+                                    "trajectory family like Fig. 1.  A folder written by testbench sweep is drawn as a "
+                                    "sweep: an overlay of the varied runs, every metric against each numeric varied "
+                                    "value, and for a Monte-Carlo sweep the distribution of the errors (CDF, per target).")
+    rp.add_argument("logs", nargs="+", metavar="LOG.mcap|SWEEP_DIR")
     rp.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the PNG files")
     rp.set_defaults(func=cmd_report)
 

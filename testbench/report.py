@@ -158,8 +158,17 @@ def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0) -> Pa
 
 
 def report(logs: list[Path], out_dir: Path) -> list[Path]:
+    """Figures of logs; a folder that testbench sweep wrote is drawn as a sweep (sweep/figures.py)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     written, runs = [], []
+    folders = [p for p in logs if p.is_dir()]
+    for folder in folders:
+        from .sweep.figures import report_sweep
+
+        written += report_sweep(folder, out_dir)
+    logs = [p for p in logs if not p.is_dir()]
+    if folders and not logs:
+        return written
     for path in logs:
         run = read_run(path)
         runs.append((path, run))

@@ -169,3 +169,30 @@ def test_the_local_pool_and_a_direct_run_give_the_same_metrics(tmp_path, built_f
     for r, row in zip(runs, result.rows):
         direct = run(scenario.load(r.scenario, r.overrides), None)
         assert row["mean_q_error"] == direct.errors.mean_q and row["mean_v_error"] == direct.errors.mean_v
+
+
+def test_report_draws_a_sweep_folder(swept, tmp_path):
+    _, out, _ = swept
+    r = run_cli("report", out, "-o", tmp_path / "fig")
+    assert r.returncode == 0, r.stderr
+    names = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert {"sweep_overlay.png", "sweep_controller.params.lock_steps.png", "sweep_plant.params.mass.png",
+            "sweep_duration.png"} <= set(names)
+    assert all((tmp_path / "fig" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
+    rows = json.loads((out / "summary.json").read_text())["rows"]
+    assert all(len(x["targets"]["q_error"]) == 11 for x in rows)  # per target, for the distributions
+    r = run_cli("report", tmp_path, "-o", tmp_path / "fig2")
+    assert r.returncode == 2 and "not a sweep folder (no summary.json" in r.stderr
+
+
+def test_a_monte_carlo_sweep_draws_its_distribution(tmp_path, built_fmus):
+    p = write(tmp_path, f"base: {ROOT / 'scenarios' / 'allen2011' / 'impulses.yaml'}\nduration: 3.0\n"
+                        "targets: [{t: 0.5, q: [0.0]}, {t: 1.25, q: [1.37], v: [0.35]}, {t: 3.0, q: [-1.18], v: [-0.48]}]\n"
+                        "impulses: [{t: 2.0, torque: 5000.0}]\n"
+                        "sweep: {grid: {controller.fmu: [analytic_pd, hermite_pd]}, random: {n: 12, seed: 1, vary: "
+                        "{impulses.0.t: {uniform: [1.252, 2.998], grid: dt}}}}\n"
+                        "expect: {events: {impulse: {min: 1, max: 1}}}\n", "mc.yaml")
+    r = run_cli("sweep", p, "-o", tmp_path / "out", "--workers", "2")
+    assert r.returncode == 0, r.stdout + r.stderr
+    r = run_cli("report", tmp_path / "out", "-o", tmp_path / "fig")
+    assert r.returncode == 0 and (tmp_path / "fig" / "sweep_distribution.png").stat().st_size > 20_000

@@ -29,7 +29,10 @@ def _target_metrics(errors) -> dict:
     scored_v = [e for e, s in zip(errors.v_err, errors.scored) if s]
     return {"mean_q_error": _finite(errors.mean_q), "mean_v_error": _finite(errors.mean_v),
             "target_q_error": _finite(max(scored_q)) if scored_q else None,
-            "target_v_error": _finite(max(scored_v)) if scored_v else None}
+            "target_v_error": _finite(max(scored_v)) if scored_v else None,
+            # per target, in the run's order (the largest over the joints), scored or not
+            "targets": {"index": [r.index for r in errors.rows], "q_error": [_finite(e) for e in errors.q_err],
+                        "v_error": [_finite(e) for e in errors.v_err], "scored": list(errors.scored)}}
 
 
 def _tracking_metrics(tracking: dict | None) -> dict:
@@ -81,7 +84,7 @@ def error_row(task: dict, status: str, reason: str) -> dict:
     """A run that produced no verdict of its own: it failed to load, crashed or timed out."""
     return {"id": task["id"], "scenario": task["scenario"], "values": task["values"], "log": task["log"],
             "verdict": "fail", "status": status, "reason": reason, "failures": [f"{status}: {reason}"],
-            **{k: None for k in METRICS}, "tracking": None, "event_counts": {}}
+            **{k: None for k in METRICS}, "targets": None, "tracking": None, "event_counts": {}}
 
 
 def row_from_log(task: dict, resolved: dict) -> dict | None:
