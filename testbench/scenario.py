@@ -218,7 +218,13 @@ def apply_override(data: dict, assignment: str) -> tuple:
         raise BadInput(f"--set {assignment}: the value is not valid YAML: {e}") from None
     parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
     node = data
-    for i, p in enumerate(parts[:-1]):
+    for i, p in enumerate(parts):
+        if isinstance(p, int) and not (isinstance(node, list) and p < len(node)):
+            where = ".".join(map(str, parts[:i])) or "the scenario"
+            raise BadInput(f"--set {assignment}: {'.'.join(map(str, parts[: i + 1]))} does not exist "
+                           f"({where} has no element {p}" + ("" if isinstance(node, list) else ": it is not a list") + ")")
+        if i == len(parts) - 1:
+            break
         if isinstance(node, dict):
             node = node.setdefault(p, {})
         elif isinstance(node, list) and isinstance(p, int) and p < len(node):

@@ -194,7 +194,7 @@ def test_interrupting_a_run_exits_130_with_its_log_finished_and_marked(tmp_path,
     import signal
     import time
 
-    long = ROOT / "scenarios" / "wen1990" / "fig1_kp1.yaml"  # 10 s simulated, a few seconds of wall time
+    long = ROOT / "scenarios" / "wen1990" / "base.yaml"  # 10 s simulated, a few seconds of wall time
     for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
         log = tmp_path / f"{sig.name}.mcap"
         # (SIGINT back to its default in the child: a shell's background job starts with it ignored,
@@ -243,7 +243,7 @@ def test_a_long_run_shows_a_progress_bar_on_a_terminal_only(tmp_path, built_fmus
     import os
     import pty
 
-    long = ROOT / "scenarios" / "wen1990" / "fig1_kp1.yaml"
+    long = ROOT / "scenarios" / "wen1990" / "base.yaml"
     import fcntl
     import struct
     import termios

@@ -1,6 +1,7 @@
 """The README tells the truth: every command of its shell blocks runs as written and exits as its
 comment says (``# exit 1: ...``; 0 otherwise), every YAML block is a scenario that runs and
-passes, and its Python block is a pytest file that passes over the logs the commands wrote.
+passes (a fragment, such as a sweep: block, is valid on top of Table I and its runs derive), and
+its Python block is a pytest file that passes over the logs the commands wrote.
 
 Synopses (``testbench run SCENARIO.yaml [-o LOG.mcap]``) are not commands.  The Quick start's
 ``pip install -e '.[test]' && ...`` lines are what CI and a fresh clone run: here only their
@@ -65,7 +66,7 @@ def is_synopsis(cmd: str) -> bool:
 
 def test_the_readme_has_what_this_test_reads():
     kinds = [k for k, _ in blocks(README.read_text())]
-    assert kinds.count("sh") >= 8 and kinds.count("yaml") >= 1 and kinds.count("python") == 1
+    assert kinds.count("sh") >= 8 and kinds.count("yaml") >= 2 and kinds.count("python") == 1
 
 
 @pytest.fixture(scope="module")
@@ -86,7 +87,21 @@ def test_every_command_and_block_of_the_readme_runs_as_it_says(scratch):
     failures, ran, skipped = [], 0, []
     vcan = Path("/sys/class/net/vcan0").exists()
     for n, (lang, body) in enumerate(blocks(text)):
-        if lang == "yaml":
+        if lang == "yaml" and not re.search(r"^controller:", body, re.M):
+            # a fragment (a sweep: block, ...): valid on top of Table I, and its runs derive
+            from testbench import scenario
+            from testbench.errors import BadInput
+            from testbench.sweep import expand
+
+            path = scratch / f"readme_fragment_{n}.yaml"
+            path.write_text(f"base: {ROOT / 'scenarios' / 'allen2011' / 'table1.yaml'}\n{body}")
+            try:
+                if scenario.load(path).spec.sweep is not None:
+                    expand(path)
+            except BadInput as e:
+                failures.append(f"YAML fragment {n}: {e}")
+            ran += 1
+        elif lang == "yaml":
             path = scratch / f"readme_block_{n}.yaml"
             path.write_text(body)
             r = _run(["testbench", "run", path.name, "-o", f"runs/readme_block_{n}.mcap"], scratch)

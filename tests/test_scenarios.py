@@ -11,12 +11,17 @@ from conftest import ROOT
 
 from testbench import scenario
 from testbench.run import run
+from testbench.sweep import expand, run_sweep
 
 SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
 
 
 def test_there_are_shipped_scenarios():
-    assert len(SCENARIOS) >= 16
+    assert len(SCENARIOS) >= 11
+
+
+# A Monte-Carlo file's first runs stand for it here (the README's command runs all of them).
+MONTE_CARLO_RUNS = 40
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: str(p.relative_to(ROOT / "scenarios")))
@@ -24,6 +29,13 @@ def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path
     loaded = scenario.load(path)
     assert loaded.spec.expect, f"{path.name} has no expect: block"
     assert set(loaded.spec.expect) - {"status", "events"}, "it expects no measured quantity"
-    result = run(loaded, tmp_path / "run.mcap")
+    result = run(loaded, tmp_path / "run.mcap")  # the scenario as written (a sweep block aside)
     failed = [(c.name, c.value, c.expected) for c in result.checks if not c.ok]
     assert result.passed and not failed, failed
+    if loaded.spec.sweep is not None:  # and every run of its sweep
+        runs = expand(path)
+        if loaded.spec.sweep.random is not None:
+            runs = runs[:MONTE_CARLO_RUNS] + runs[len(runs) // 2:len(runs) // 2 + MONTE_CARLO_RUNS]
+        swept = run_sweep(runs, tmp_path / "sweep", workers=2)
+        bad = [(r["id"], r["failures"]) for r in swept.rows if r["verdict"] != "pass"]
+        assert swept.passed and not bad, bad

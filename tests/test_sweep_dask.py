@@ -79,7 +79,7 @@ def test_runs_on_a_dask_cluster_give_the_local_pools_metrics(cluster, tmp_path):
 def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
     address, procs = cluster
     sweep = tmp_path / "k.yaml"  # 4 runs of a few seconds each: the kill lands in the middle
-    sweep.write_text(f"base: {WEN / 'fig1_kp1.yaml'}\nduration: 6.0\n"
+    sweep.write_text(f"base: {WEN / 'base.yaml'}\nduration: 6.0\n"
                      "sweep: {grid: {controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}\n")
     p = subprocess.Popen([sys.executable, "-m", "testbench", "sweep", str(sweep), "-o", str(tmp_path / "out"),
                           "--dask", address, "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -88,15 +88,16 @@ def test_expectations_that_cannot_be_checked_are_bad_input(built_fmus):
 
 def test_compare_keeps_each_scenarios_gains_shows_tracking_and_survives_a_bad_pairing(built_fmus, tmp_path):
     short = ["--set", "duration=0.5"]
-    r = run_cli("compare", WEN / "fig1_kp1.yaml", WEN / "fig1_kp10.yaml", "-o", tmp_path, "--json", *short,
-                "--set", "expect={}")
+    kp10 = tmp_path / "kp10.yaml"
+    kp10.write_text(f"base: {WEN / 'base.yaml'}\ncontroller: {{params: {{kp: 10.0}}}}\n")
+    r = run_cli("compare", WEN / "base.yaml", kp10, "-o", tmp_path, "--json", *short, "--set", "expect={}")
     assert r.returncode == 0, r.stderr
     rows = json.loads(r.stdout)
     assert [x["controller"] for x in rows] == ["pid", "pid"]  # each scenario's own controller
     kp1, kp10 = (x["max_tracking_error"] for x in rows)
     assert kp10 < 0.5 * kp1  # the gains of each file were used: Fig. 1's tenfold Kp
     # a pairing that cannot run (a 1-joint FMU on the 3-joint arm) is a row of its own; the others stay
-    r = run_cli("compare", WEN / "fig1_kp1.yaml", "-o", tmp_path, *short, "--set", "expect={}",
+    r = run_cli("compare", WEN / "base.yaml", "-o", tmp_path, *short, "--set", "expect={}",
                 "--controllers", "pid", ROOT / "build" / "fmus" / "fmi3" / "pd_1.fmu")
     assert r.returncode == 1
     lines = r.stdout.splitlines()

@@ -13,6 +13,7 @@ from conftest import ROOT, run_cli
 from testbench import scenario
 from testbench.report import desired_trajectory, read_run
 from testbench.run import run
+from testbench.sweep import SweepRun, expand
 
 WEN = ROOT / "scenarios" / "wen1990"
 GEAR = np.array([107.815, 53.7063, 71.923])
@@ -23,11 +24,16 @@ Q_FINAL = np.array([1.5708, 0.7854, 0.3927])
 def logs(tmp_path_factory, built_fmus):
     out = tmp_path_factory.mktemp("wen1990")
     runs = {}
-    for name, duration in [("fig1_kp1", 2.5), ("fig1_kp2", 2.5), ("fig1_kp5", 2.5), ("fig1_kp10", 2.5),
-                           ("fig2_pd", 5.0), ("fig2_ki1", 5.0), ("fig2_ki5", 5.0), ("fig2_ki10", 5.0),
-                           ("fig3_kp20_ki50", 5.0)]:
+    # the runs of the Fig. 1 and Fig. 2 sweeps, named by their gains, and Fig. 3's one run
+    fig1 = {f"fig1_kp{r.values['controller.params.kp']:g}": r for r in expand(WEN / "fig1.yaml", ["duration=2.5"])}
+    fig2 = {("fig2_pd" if r.values["controller.params.ki"] == 0 else f"fig2_ki{10 * r.values['controller.params.ki']:g}"): r
+            for r in expand(WEN / "fig2.yaml", ["duration=5.0"])}
+    fig3 = {"fig3_kp20_ki50": SweepRun("fig3", str(WEN / "fig3_kp20_ki50.yaml"), ("duration=5.0",))}
+    assert sorted(fig1) == ["fig1_kp1", "fig1_kp10", "fig1_kp2", "fig1_kp5"]
+    assert sorted(fig2) == ["fig2_ki1", "fig2_ki10", "fig2_ki5", "fig2_pd"]
+    for name, r in {**fig1, **fig2, **fig3}.items():
         path = out / f"{name}.mcap"
-        result = run(scenario.load(WEN / f"{name}.yaml", [f"duration={duration}"]), path)
+        result = run(scenario.load(r.scenario, r.overrides), path)
         assert result.status.ok, (name, result.status.reason)
         data = read_run(path)
         data["error"] = data["q"] - desired_trajectory(data)
@@ -36,7 +42,8 @@ def logs(tmp_path_factory, built_fmus):
 
 
 def test_the_experiments_extend_one_base_scenario():
-    s = scenario.load(WEN / "fig2_ki5.yaml")
+    run_ = expand(WEN / "fig2.yaml")[2]  # Ki x5
+    s = scenario.load(run_.scenario, run_.overrides)
     assert s.spec.plant.model == "puma560_planar3" and s.spec.trajectory.alpha == 1.0
     assert s.spec.controller.params == {"kp": 10.0, "kv": 0.5, "ki": 0.5, "gear": [107.815, 53.7063, 71.923]}
 
@@ -131,7 +138,7 @@ def test_the_analytic_pd_runs_on_the_planar_puma_beside_the_pid(built_fmus):
 
 def test_bad_input_joint_counts_gains_and_models(tmp_path, built_fmus):
     def bad(*overrides):
-        r = run_cli("run", str(WEN / "fig1_kp1.yaml"), "-o", str(tmp_path / "x.mcap"), *overrides)
+        r = run_cli("run", str(WEN / "base.yaml"), "-o", str(tmp_path / "x.mcap"), *overrides)
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         return r.stderr.strip()
 

@@ -66,7 +66,8 @@ def write_junit(rows: list[dict], path: Path) -> None:
         suite = ET.SubElement(suites, "testsuite", name=Path(scenario).stem, file=scenario)
         counts = {"tests": 0, "failures": 0, "errors": 0, "time": 0.0}
         for r in runs:
-            values = ", ".join(f"{k}={json.dumps(v)}" for k, v in r["values"].items())
+            # the varied values name the case (the expectations varied with them are not names)
+            values = ", ".join(f"{k}={json.dumps(v)}" for k, v in r["values"].items() if not k.startswith("expect."))
             case = ET.SubElement(suite, "testcase", classname=Path(scenario).stem,
                                  name=r["id"] + (f" [{values}]" if values else ""), time=f"{r.get('wall_s') or 0:.3f}")
             counts["tests"] += 1
