@@ -54,6 +54,8 @@ class _Slot:
 
 def run_local(tasks: list[dict], workers: int, run_timeout: float | None = None, on_row=None) -> list[dict]:
     """Every task's row, in the order of ``tasks``; ``on_row(row)`` as each finishes."""
+    if not tasks:
+        return []
     ctx = mp.get_context("fork")
     slots = [_Slot(ctx) for _ in range(max(1, min(workers, len(tasks))))]
     pending = list(enumerate(tasks))[::-1]  # popped from the end: the first task first
