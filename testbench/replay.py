@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from .components.fmu import FMUComponent
 from .errors import BadInput
@@ -142,7 +141,7 @@ def parse_params(assignments: list[str]) -> dict:
         key, eq, raw = a.partition("=")
         if not eq or not key:
             raise BadInput(f"--param {a}: expected NAME=VALUE, e.g. --param kp=400")
-        from .scenario import _Loader
+        from .scenario import parse_yaml
 
-        out[key] = yaml.load(raw, Loader=_Loader)
+        out[key] = parse_yaml(raw, f"--param {a}")[0]
     return out

@@ -173,11 +173,9 @@ def _vector(loaded: LoadedScenario, loc: tuple, value, n: int, default: float = 
     if value is None:
         return np.full(n, default)
     arr = np.atleast_1d(np.asarray(value, dtype=float))
-    if arr.size == 1 and n == 1:
-        return arr
     if arr.size != n:
         raise loaded.error(loc, f"expected {n} value(s), one per joint, got {arr.size}")
-    if not np.isfinite(arr).all():
+    if not np.isfinite(arr).all():  # (a one-joint value too: it used to skip this check)
         raise loaded.error(loc, "values must be finite")
     return arr
 
@@ -286,6 +284,11 @@ def build_master(loaded: LoadedScenario, with_controller: bool = True, network: 
         wiring["plant.tau"] = None  # from the bus
     if network is None and spec.bus != "none":
         network = can_network(loaded)
+    names = {c.name for c in components + [plant_c]}
+    for i, f in enumerate(spec.can.faults):
+        if f.kind == "silence" and f.node not in names:
+            raise loaded.error(("can", "faults", i, "node"), f"no component {f.node!r} to silence "
+                                                           f"(components: {', '.join(sorted(names))})")
     master = Master(components, h_ns=loaded.dt_ns, wiring=wiring)
     try:
         master.resolve_wiring()

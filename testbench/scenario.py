@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
 import re
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -18,6 +20,9 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import BadInput
+
+MAX_TIME_S = 9.2e9  # s: int64 nanoseconds (2**63 ns is 292 years)
+MAX_STEPS = 100_000_000  # a longer run is refused unless max_steps says so (1e8 steps: hours of wall time)
 
 Number = Union[float, int]
 Vector = Union[Number, list[Number]]
@@ -78,7 +83,7 @@ class MonitorSpec(_Strict):
 class WatchdogSpec(_Strict):
     """The plant's watchdog: no valid command frame for ``periods`` cycle times -> safe torque off."""
 
-    periods: Annotated[int, Field(ge=1)] = 5
+    periods: Annotated[int, Field(ge=1, le=1_000_000)] = 5
     action: Literal["continue", "stop"] = "continue"  # after safe torque off: run on, or end the run as failed
 
 
@@ -88,7 +93,7 @@ class CanFaultSpec(_Strict):
     until: Number | None = None  # s: to (default: the end of the run)
     node: str | None = None  # silence: the component whose node stops sending
     id: Annotated[int, Field(ge=0, le=0x1FFFFFFF)] = 0  # babble: the frame ID flooded (0 wins every arbitration)
-    frames_per_step: Annotated[int, Field(ge=0)] = 0  # babble: 0 = enough to fill the bus
+    frames_per_step: Annotated[int, Field(ge=0, le=10_000)] = 0  # babble: 0 = enough to fill the bus
     bus: str | None = None  # babble: which bus (default: the first)
 
 
@@ -99,7 +104,7 @@ class CanSpec(_Strict):
     signals: dict[str, str] = Field(default_factory=dict)  # "component.port[k]": "FRAME.SIGNAL" (or "SIGNAL")
     buses: dict[str, list[str]] = Field(default_factory=lambda: {"can0": ["*"]})  # bus name: frame-name globs
     bitrate: Annotated[int, Field(gt=0)] = 1_000_000  # bit/s
-    latency_steps: Annotated[int, Field(ge=0)] = 0  # every frame arrives this many steps late
+    latency_steps: Annotated[int, Field(ge=0, le=10_000)] = 0  # every frame arrives this many steps late
     drop: Annotated[Number, Field(ge=0, le=1)] = 0.0  # probability a frame is lost
     corrupt: Annotated[Number, Field(ge=0, le=1)] = 0.0  # probability a frame gets one bit flipped
     seed: int = 0  # of the link model's random numbers
@@ -149,6 +154,7 @@ class Scenario(_Strict):
     can: CanSpec = Field(default_factory=CanSpec)
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/verify.py)
     sweep: SweepSpec | None = None  # for testbench sweep (testbench/sweep): the runs derived from this one
+    max_steps: Annotated[int, Field(ge=1)] = MAX_STEPS  # a guard against a duration typed in the wrong unit
 
 
 # -- YAML with line numbers -----------------------------------------------------------------
@@ -164,36 +170,83 @@ _Loader.add_implicit_resolver(
 )
 
 
-def _construct(node: yaml.Node, path: tuple, lines: dict, source: str) -> Any:
-    lines[path] = (source, node.start_mark.line + 1)
+MAX_DEPTH = 64  # nesting of a scenario document
+MAX_NODES = 1_000_000  # YAML nodes after alias expansion (an alias bomb is refused, not expanded)
+MAX_FILE_BYTES = 16 * 1024 * 1024
+
+
+class _Budget:
+    def __init__(self, source: str) -> None:
+        self.source, self.nodes, self.active = source, 0, set()
+        self.loader = _Loader("")  # one loader for every scalar (one a scalar made 1e5-element lists slow)
+
+
+def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: "_Budget | None" = None) -> Any:
+    if budget is None:
+        budget = _Budget(source)
+    budget.nodes += 1
+    where = f"{budget.source}:{node.start_mark.line + 1}"
+    if budget.nodes > MAX_NODES:
+        raise BadInput(f"{where}: the document expands to more than {MAX_NODES:,} YAML nodes (aliases included): "
+                       f"too large for a scenario")
+    if len(path) > MAX_DEPTH:
+        raise BadInput(f"{where}: nested deeper than {MAX_DEPTH} levels: not a scenario")
+    if id(node) in budget.active:
+        raise BadInput(f"{where}: an alias refers to a node that contains it (a recursive YAML structure)")
+    lines.setdefault(path, (budget.source, node.start_mark.line + 1))
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        budget.active.add(id(node))
+        try:
+            return _construct_collection(node, path, lines, budget)
+        finally:
+            budget.active.discard(id(node))
+    return _scalar(node, budget)
+
+
+def _construct_collection(node, path: tuple, lines: dict, budget: "_Budget") -> Any:
+    source = budget.source
     if isinstance(node, yaml.MappingNode):
         out = {}
         for key_node, value_node in node.value:
             if not isinstance(key_node, yaml.ScalarNode):
                 raise BadInput(f"{source}:{key_node.start_mark.line + 1}: mapping keys must be scalars")
-            key = _scalar(key_node)
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                raise BadInput(f"{source}:{key_node.start_mark.line + 1}: YAML merge keys (<<) are not supported "
+                               f"in scenarios: use base: FILE to extend another scenario")
+            key = _scalar(key_node, budget)
             if key in out:
                 raise BadInput(f"{source}:{key_node.start_mark.line + 1}: duplicate key {key!r}")
-            out[key] = _construct(value_node, path + (key,), lines, source)
+            out[key] = _construct(value_node, path + (key,), lines, source, budget)
         return out
-    if isinstance(node, yaml.SequenceNode):
-        return [_construct(n, path + (i,), lines, source) for i, n in enumerate(node.value)]
-    return _scalar(node)
+    return [_construct(n, path + (i,), lines, source, budget) for i, n in enumerate(node.value)]
 
 
-def _scalar(node: yaml.ScalarNode) -> Any:
+def _scalar(node: yaml.ScalarNode, budget: "_Budget | None" = None) -> Any:
     """The Python value of one scalar node, resolved as yaml.safe_load would."""
-    loader = _Loader("")
+    loader = budget.loader if budget is not None else _Loader("")
     try:
-        return loader.construct_object(node, deep=True)
+        value = loader.construct_object(node, deep=True)
+    except (yaml.YAMLError, ValueError) as e:  # a bad !!binary, a 5,000-digit integer, ...
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: "
+                       f"not a value a scenario takes: {first}") from None
     finally:
-        loader.dispose()
+        loader.constructed_objects.clear()
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**63:
+        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: the integer "
+                       f"{str(value)[:20]}... is too large (at most 2**63)")
+    if not isinstance(value, (str, int, float, bool, type(None))):
+        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: a "
+                       f"{type(value).__name__} value (tag {node.tag}) is not a value a scenario takes")
+    return value
 
 
 def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     """The YAML document as Python data and a map from key path to line number."""
     try:
         node = yaml.compose(text, Loader=_Loader)
+    except RecursionError:
+        raise BadInput(f"{source}: nested too deeply to be a scenario") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
@@ -212,10 +265,7 @@ def apply_override(data: dict, assignment: str) -> tuple:
     key, eq, raw = assignment.partition("=")
     if not eq or not key.strip():
         raise BadInput(f"--set {assignment}: expected key=value, e.g. --set controller.params.kp=400")
-    try:
-        value = yaml.load(raw, Loader=_Loader)
-    except yaml.YAMLError as e:
-        raise BadInput(f"--set {assignment}: the value is not valid YAML: {e}") from None
+    value, _ = parse_yaml(raw, f"--set {assignment}")  # with the document's limits (depth, aliases, sizes)
     parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
     node = data
     for i, p in enumerate(parts):
@@ -242,10 +292,13 @@ def apply_override(data: dict, assignment: str) -> tuple:
 
 
 # -- time -----------------------------------------------------------------------------------
+
 def seconds_to_ns(x: float) -> int:
     """Seconds to integer nanoseconds; raises ValueError for non-finite or sub-nanosecond values."""
     if not math.isfinite(x):
         raise ValueError(f"{x} is not a finite time")
+    if abs(x) > MAX_TIME_S:
+        raise ValueError(f"{x} s does not fit the integer-nanosecond clock (at most {MAX_TIME_S:g} s)")
     ns = round(x * 1e9)
     if abs(ns - x * 1e9) > 1e-3 * max(1.0, abs(x)):
         raise ValueError(f"{x} s is finer than 1 ns")
@@ -325,6 +378,10 @@ def _check_times(s: LoadedScenario) -> None:
         raise s.error(("duration",), str(e)) from None
     if end % dt_ns:
         raise s.error(("duration",), f"{spec.duration} s is not a multiple of dt = {spec.dt} s")
+    if end // dt_ns > spec.max_steps:
+        raise s.error(("duration",), f"{spec.duration} s at dt = {spec.dt} s is {end // dt_ns:,} steps, more than "
+                                     f"max_steps = {spec.max_steps:,} (hours of wall time and a log to match); set "
+                                     f"max_steps if that is meant")
     previous = None
     for i, t in enumerate(spec.targets):
         ns = s.time_ns(("targets", i, "t"), t.t, allow_zero=False)
@@ -345,16 +402,34 @@ def _check_times(s: LoadedScenario) -> None:
             raise s.error(("impulses", i, "torque"), f"must be finite, got {imp.torque}")
 
 
+def read_text(path: Path, what: str = "scenario file") -> str:
+    """A scenario (or base) file's text: a regular file of at most MAX_FILE_BYTES in UTF-8, or
+    BadInput (a FIFO would block, /dev/zero never end)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise BadInput(f"{path}: {what} not found") from None
+    except (OSError, ValueError) as e:  # ValueError: a NUL byte in the path
+        raise BadInput(f"{path!r}: cannot read the {what}: {e}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise BadInput(f"{path}: not a regular file (a FIFO, device or folder): a {what} is a YAML file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise BadInput(f"{path}: {st.st_size:,} bytes: larger than a {what} can be ({MAX_FILE_BYTES:,})")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadInput(f"{path}: not UTF-8 text (byte {e.start}: {data[e.start:e.start + 1]!r}); save the {what} "
+                       f"as UTF-8") from None
+    except OSError as e:
+        raise BadInput(f"{path}: cannot read the {what}: {e.strerror or e}") from None
+
+
 def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> LoadedScenario:
     """Read, override, validate.  Raises BadInput naming the file, line and field."""
     path = Path(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise BadInput(f"{path}: scenario file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise BadInput(f"{path}: cannot read: {e}") from None
-    return loads(text, path, overrides)
+    return loads(read_text(path), path, overrides)
 
 
 def _merge(base: dict, over: dict) -> dict:
@@ -375,13 +450,18 @@ def _read_with_bases(text: str, path: Path, seen: tuple = ()) -> tuple[dict, dic
         return data, lines
     if not isinstance(base, str):
         raise BadInput(f"{lines[('base',)][0]}:{lines[('base',)][1]}: base: expected the path of a scenario file to extend")
+    where = f"{lines[('base',)][0]}:{lines[('base',)][1]}"
+    if "\0" in base:
+        raise BadInput(f"{where}: base: a path with a NUL byte")
     base_path = (path.parent / base).resolve()
     if base_path in seen:
         raise BadInput(f"{path}: base: {base} extends itself")
+    if len(seen) >= 16:
+        raise BadInput(f"{where}: base: more than 16 scenarios extend each other")
     try:
-        base_text = base_path.read_text()
-    except OSError as e:
-        raise BadInput(f"{lines[('base',)][0]}:{lines[('base',)][1]}: base: cannot read {base}: {e.strerror or e}") from None
+        base_text = read_text(base_path, "base scenario")
+    except BadInput as e:
+        raise BadInput(f"{where}: base: {e}") from None
     base_data, base_lines = _read_with_bases(base_text, base_path, seen + (base_path,))
     lines = {k: v for k, v in base_lines.items()} | {k: v for k, v in lines.items() if k != ("base",)}
     return _merge(base_data, data), lines
@@ -410,7 +490,6 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             elif err["type"] == "missing":
                 msg = "required key is missing"
             elif "input" in err:
-                msg = msg.replace("Input should be a valid integer", "Input should be a valid number")
                 msg += f", got {err['input']!r}"
             problems.append(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}")
         # an unknown key first: it is most often the cause of a "missing" one (a typo)

@@ -1,0 +1,92 @@
+"""Hostile scenario documents are bad input (exit 2, one line naming the file and line), never a
+traceback, a hang or memory without end (issue: robustness, the scenario loader)."""
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from conftest import TABLE1, run_cli
+
+from testbench import scenario
+from testbench.errors import BadInput
+
+BOMB = "a: &a [1,1,1,1,1,1,1,1,1,1]\n" + "".join(
+    f"{x}: &{x} [{', '.join([f'*{p}'] * 10)}]\n" for p, x in zip("abcde", "bcdef")) + "g: [" + ", ".join(["*f"] * 10) + "]\n"
+
+CASES = {
+    "nested 600 deep": ("[" * 600 + "]" * 600, "nested too deeply"),
+    "a recursive alias": ("a: &a [*a]\n", "an alias refers to a node that contains it"),
+    "an alias bomb": (BOMB, "more than 1,000,000 YAML nodes"),
+    "a merge key": (f"base: {TABLE1}\nplant: &p {{model: arm1dof}}\ncontroller: {{<<: *p}}\n", "merge keys (<<)"),
+    "bad !!binary": (f"base: {TABLE1}\nname: !!binary 'xx!'\n", "not a value a scenario takes"),
+    "a 5,000-digit integer": (f"base: {TABLE1}\ncan: {{seed: {'9' * 5000}}}\n", "not a value a scenario takes"),
+    "a 310-digit integer": (f"base: {TABLE1}\ncan: {{watchdog: {{periods: {'9' * 310}}}}}\n", "too large (at most 2**63)"),
+    "a date": (f"base: {TABLE1}\nname: 2020-01-01\n", "a date value"),
+    "duration 1e308": (f"base: {TABLE1}\nduration: 1e308\n", "does not fit the integer-nanosecond clock"),
+    "an impulse at 1e300 s": (f"base: {TABLE1}\nimpulses: [{{t: 1e300, torque: 1}}]\n", "integer-nanosecond clock"),
+    "180 years": (f"base: {TABLE1}\nduration: 5.0e9\n", "more than max_steps = 100,000,000"),
+    "NaN in a one-joint q0": (f"base: {TABLE1}\nplant: {{q0: [.nan]}}\n", "plant.q0: values must be finite"),
+    "inf in a one-joint target": (f"base: {TABLE1}\ntargets: [{{t: 0.5, q: [.inf]}}]\n", "values must be finite"),
+    "silence of no node": (f"base: {TABLE1}\ncan: {{faults: [{{kind: silence, node: nosuch, t: 1.0}}]}}\n",
+                           "no component 'nosuch' to silence"),
+    "a billion babble frames a step": (f"base: {TABLE1}\ncan: {{faults: [{{kind: babble, t: 1.0, frames_per_step: "
+                                       f"1000000000}}]}}\n", "frames_per_step: Input should be less than or equal to 10000"),
+    "a latency of a million steps": (f"base: {TABLE1}\ncan: {{latency_steps: 1000000}}\n", "less than or equal to 10000"),
+    "watchdog 1e20 periods": (f"base: {TABLE1}\ncan: {{watchdog: {{periods: 1e20}}}}\n", "a valid integer"),
+    "watchdog 1e7 periods": (f"base: {TABLE1}\ncan: {{watchdog: {{periods: 10000000}}}}\n",
+                             "less than or equal to 1000000"),
+    "base /dev/zero": ("base: /dev/zero\n", "not a regular file"),
+    "a NUL byte in base": ('base: "a\\0b"\n', "a path with a NUL byte"),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_a_hostile_document_is_one_line_of_bad_input(name, tmp_path, built_fmus):
+    text, fragment = CASES[name]
+    path = tmp_path / "hostile.yaml"
+    path.write_text(text)
+    r = run_cli("run", path, "-o", tmp_path / "h.mcap", timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    (line,) = r.stderr.strip().splitlines()
+    assert fragment in line and "hostile.yaml" in line, line
+    assert not (tmp_path / "h.mcap").exists()  # caught before a log was opened
+
+
+def test_special_and_undecodable_files_are_refused_without_blocking(tmp_path):
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    with pytest.raises(BadInput, match="not a regular file"):
+        scenario.load(fifo)  # would block forever on read
+    latin = tmp_path / "latin.yaml"
+    latin.write_bytes(b"name: caf\xe9\n")
+    with pytest.raises(BadInput, match=r"not UTF-8 text \(byte 9"):
+        scenario.load(latin)
+    big = tmp_path / "big.yaml"
+    with open(big, "wb") as f:
+        f.truncate(scenario.MAX_FILE_BYTES + 1)
+    with pytest.raises(BadInput, match="larger than a scenario file can be"):
+        scenario.load(big)
+
+
+FLOW_BOMB = "[&a [1,1,1,1,1,1,1,1,1,1], " + ", ".join(
+    f"&{x} [{', '.join([f'*{p}'] * 10)}]" for p, x in zip("abcde", "bcdef")) + ", [" + ", ".join(["*f"] * 10) + "]]"
+
+
+def test_set_values_have_the_documents_limits():
+    with pytest.raises(BadInput, match=r"^--set impulses=\[&a .*:1: the document expands to more than 1,000,000"):
+        scenario.load(TABLE1, ["impulses=" + FLOW_BOMB])
+    with pytest.raises(BadInput, match=r"--set name=&a \[\*a\].*recursive"):
+        scenario.load(TABLE1, ["name=&a [*a]"])
+
+
+def test_a_long_list_loads(tmp_path):
+    """A 100,000-element list is a document, not a denial of service (one loader for its scalars)."""
+    data, _ = scenario.parse_yaml("[" + ", ".join(["1.5"] * 100_000) + "]", "long.yaml")
+    assert len(data) == 100_000 and data[-1] == 1.5
+
+
+def test_max_steps_is_a_guard_the_scenario_can_raise(built_fmus):
+    with pytest.raises(BadInput, match="more than max_steps = 1,000"):
+        scenario.load(TABLE1, ["max_steps=1000"])
+    assert scenario.load(TABLE1, ["max_steps=4250"]).n_steps == 4250
