@@ -18,6 +18,14 @@ from .errors import BadInput
 from .metrics import TargetErrors, TargetRow, target_errors
 
 
+def meta_json(meta: dict, key: str, path, default="{}"):
+    """A JSON value of a log's metadata; BadInput naming the log and the key when it is not JSON."""
+    try:
+        return json.loads(meta.get(key, default))
+    except (ValueError, TypeError) as e:
+        raise BadInput(f"{path}: malformed metadata: {key} is not JSON ({e})") from None
+
+
 class RecordedRun:
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -30,23 +38,42 @@ class RecordedRun:
     def __repr__(self) -> str:
         return f"RecordedRun({str(self.path)!r})"
 
-    def _messages(self, topic: str):
-        from mcap.reader import make_reader
+    def _read(self, topics: list[str]):
+        """Metadata and messages, through the index with every CRC checked: a log is untrusted
+        input, and a damaged one is BadInput (exit 2), never data."""
+        from .mcapindex import CorruptChunk, Unindexed, read_topics
 
-        with open(self.path, "rb") as f:
-            for _, _, message in make_reader(f).iter_messages(topics=[topic]):
-                yield message.log_time, json.loads(message.data)
+        try:
+            return read_topics(self.path, topics)
+        except Unindexed as e:
+            raise BadInput(f"{self.path}: truncated MCAP ({e}: the writer did not finish); "
+                           f"testbench verify --partial reads what it holds") from None
+        except CorruptChunk as e:
+            raise BadInput(f"{self.path}: corrupt MCAP ({e})") from None
+        except Exception as e:  # mcap, zstd: each their own kind of damage
+            raise BadInput(f"{self.path}: unreadable MCAP ({type(e).__name__}: {e})") from None
+
+    def _messages(self, topic: str):
+        for t, data in self._read([topic])[1][topic]:
+            try:
+                yield t, json.loads(data)
+            except ValueError as e:
+                raise BadInput(f"{self.path}: a {topic} message at {t} ns is not JSON ({e})") from None
 
     @cached_property
     def meta(self) -> dict:
-        """The ``testbench`` metadata (or ``testbench.start`` of a log cut off), values as strings."""
-        from mcap.reader import make_reader
+        """The ``testbench`` metadata (or ``testbench.start`` of a log cut off), values as strings;
+        BadInput unless it is a testbench log of this contract version."""
+        from .log import CONTRACT_VERSION
 
-        with open(self.path, "rb") as f:
-            records = {m.name: dict(m.metadata) for m in make_reader(f).iter_metadata()}
+        records = self._read([])[0]
         if "testbench" not in records and "testbench.start" not in records:
             raise BadInput(f"{self.path}: not a testbench log")
-        return records.get("testbench", records.get("testbench.start"))
+        meta = records.get("testbench", records.get("testbench.start"))
+        if meta.get("contract_version") != CONTRACT_VERSION:
+            raise BadInput(f"{self.path}: a log of contract version {meta.get('contract_version')!r}; this testbench "
+                           f"reads version {CONTRACT_VERSION}")
+        return meta
 
     @property
     def complete(self) -> bool:
@@ -58,7 +85,7 @@ class RecordedRun:
 
     @cached_property
     def scenario(self) -> dict:
-        return json.loads(self.meta.get("scenario_resolved", "{}"))
+        return meta_json(self.meta, "scenario_resolved", self.path)
 
     def joint_states(self) -> dict[str, np.ndarray]:
         """t (s), q (rad), v (rad/s), tau (N m): one row per step, nulls as NaN."""

@@ -19,6 +19,7 @@ import numpy as np
 
 from .components.fmu import FMUComponent
 from .errors import BadInput
+from .recorded import meta_json
 
 
 DEFAULT_RTOL = 1e-9  # of each command signal's largest recorded magnitude
@@ -72,14 +73,25 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
     if not (tol >= 0 and rtol >= 0):
         raise BadInput(f"tolerances must be >= 0, got --tol {tol} --rtol {rtol}")
     meta, rows = _read(log)
-    components = json.loads(meta["components"])
+    components = meta_json(meta, "components", log, "[]")
     recorded = next((c for c in components if c["name"] == "controller"), None)
     if recorded is None or "inputs" not in recorded:
         raise BadInput(f"{log}: no controller port layout in the metadata")
-    resolved = json.loads(meta["scenario_resolved"])
+    resolved = meta_json(meta, "scenario_resolved", log)
     run_params = dict(resolved.get("controller", {}).get("params", {}))
     run_params.update(params or {})
-    path = Path(fmu) if fmu is not None else Path(recorded["path"])
+    if fmu is not None:
+        path = Path(fmu)
+    else:
+        # a log is untrusted input: run the FMU it names only if it is the one it recorded
+        path = Path(recorded.get("path", ""))
+        from .components.fmu import _sha256
+
+        if not path.is_file():
+            raise BadInput(f"{log}: the recorded FMU {path} is not there; give the FMU with --fmu")
+        if not recorded.get("sha256") or _sha256(path) != recorded["sha256"]:
+            raise BadInput(f"{log}: the FMU at {path} is not the one the log recorded (sha256 differs); "
+                           f"give --fmu FILE to replay another build")
     controller = FMUComponent("replay", path, run_params)
     layout_in = [[p.name, p.size] for p in controller.inputs]
     layout_out = [[p.name, p.size] for p in controller.outputs]

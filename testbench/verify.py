@@ -40,6 +40,7 @@ import yaml
 from .errors import BadInput
 from .log import CONTRACT_VERSION
 from .metrics import TRACKING_METRICS, TargetRow, target_errors
+from .recorded import meta_json
 
 # safety reactions: a run with one of these fails its verdict unless expect: events names the kind
 SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite")
@@ -192,7 +193,8 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
         events[kind] = events.get(kind, 0) + 1
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
     return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets,
-            "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", [])}
+            "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", []),
+            "counts": {t: len(m) for t, m in msgs.items()}}
 
 
 def _max_abs_tau(states: list[tuple[int, bytes]]) -> float:
@@ -276,14 +278,26 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
         source = str(expect_file)
         expect = (expect or {}).get("expect", expect or {}) if isinstance(expect, dict) else expect
     else:
-        resolved = json.loads(info.get("scenario_resolved", "{}"))
+        resolved = meta_json(info, "scenario_resolved", path)
         expect, source = resolved.get("expect") or {}, f"{path} (scenario expect:)"
     validate_expectations(expect, source)
     rows = [TargetRow(m["index"], t, m["q_target"], m["v_target"],
                       [math.nan if x is None else x for x in m["q"]], [math.nan if x is None else x for x in m["v"]])
             for t, m in log["targets"]]
     first = log["first_state"]
-    metrics = json.loads(meta.get("metrics", "{}")) if meta is not None else {}
+    metrics = meta_json(meta, "metrics", path) if meta is not None else {}
+    if meta is not None and log.get("counts") is not None:
+        # the final record says how many messages the run wrote: a log without them is not that run
+        recorded = meta_json(meta, "message_counts", path, "null")
+        read = log["counts"]
+        if not isinstance(recorded, dict):
+            checks.append(Check("messages as recorded", False, "the final record has no message counts",
+                                "the counts of a run's log"))
+        else:
+            wrong = {t: (n, recorded.get(t)) for t, n in read.items() if recorded.get(t) != n}
+            checks.append(Check("messages as recorded", not wrong,
+                                ", ".join(f"{t}: {n} read, {m} recorded" for t, (n, m) in wrong.items()) or
+                                ", ".join(f"{t} {n}" for t, n in read.items()), "the final record's counts"))
     facts = {
         "status": None if meta is None else meta.get("status", "?"),
         "reason": None if meta is None else meta.get("reason", ""),

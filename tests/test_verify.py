@@ -2,11 +2,14 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 from mcap.writer import Writer
 
 from conftest import TABLE1, run_cli
+
+from testbench.log import CONTRACT_VERSION
 
 
 @pytest.fixture(scope="module")
@@ -26,11 +29,11 @@ def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
     assert r.returncode == 0, r.stdout
     out = json.loads(r.stdout)
     names = [c["name"] for c in out["checks"]]
-    assert names == ["readable, CRCs valid", "complete", "run status", "no unplanned safety reaction",
-                     "mean_q_error", "mean_v_error"]
+    assert names == ["readable, CRCs valid", "complete", "messages as recorded", "run status",
+                     "no unplanned safety reaction", "mean_q_error", "mean_v_error"]
     assert out["passed"] and all(c["ok"] for c in out["checks"])
     table = verify(table1_log).stdout
-    assert table.splitlines()[-1] == "6 passed, 0 failed"
+    assert table.splitlines()[-1] == "7 passed, 0 failed"
 
 
 def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
@@ -42,7 +45,7 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
     lines = {line.split()[1]: line for line in r.stdout.splitlines()[:-1]}
     assert lines["mean_q_error"].startswith("FAIL") and "(expected <= 1e-06)" in lines["mean_q_error"]
     assert lines["max_torque"].startswith("PASS")
-    assert r.stdout.splitlines()[-1] == "8 passed, 1 failed"
+    assert r.stdout.splitlines()[-1] == "9 passed, 1 failed"
 
 
 def test_max_torque_reads_the_bytes_as_json_would():
@@ -104,6 +107,54 @@ def test_corrupted_chunks_fail_their_crc(table1_log, tmp_path):
     bad = tmp_path / "flipped.mcap"
     bad.write_bytes(bytes(data))
     _bad(verify(bad), "flipped.mcap: corrupt MCAP")
+    # every command that reads a log checks it first: no "identical" replay, no partial export
+    for cmd in (["replay", bad], ["export", bad, "--format", "csv", "-o", tmp_path / "f.csv"],
+                ["report", bad, "-o", tmp_path / "fig"]):
+        _bad(run_cli(*map(str, cmd)), "flipped.mcap: corrupt MCAP")
+    assert not (tmp_path / "f.csv").exists()
+
+
+def test_a_log_that_claims_a_run_it_does_not_hold_fails(tmp_path):
+    """Only a final record saying complete and ok: not the log of a run."""
+    path = tmp_path / "claims.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, enable_data_crcs=True)
+        w.start()
+        w.add_metadata("testbench", {"contract_version": CONTRACT_VERSION, "complete": "true", "status": "ok"})
+        w.finish()
+    r = verify(path, "--json")
+    assert r.returncode == 1
+    (check,) = [c for c in json.loads(r.stdout)["checks"] if c["name"] == "messages as recorded"]
+    assert not check["ok"] and check["value"] == "the final record has no message counts"
+
+
+def test_malformed_metadata_is_bad_input(table1_log, tmp_path):
+    path = tmp_path / "malformed.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, enable_data_crcs=True)
+        w.start()
+        w.add_metadata("testbench", {"contract_version": CONTRACT_VERSION, "complete": "true", "status": "ok",
+                                     "scenario_resolved": "{not json", "message_counts": "{}"})
+        w.finish()
+    _bad(verify(path), "malformed metadata: scenario_resolved is not JSON")
+    _bad(run_cli("replay", path), "malformed.mcap")  # (it has no /controller/io either: said first)
+
+
+def test_replay_runs_only_the_fmu_the_log_recorded(table1_log, tmp_path, built_fmus):
+    import shutil
+
+    from testbench.recorded import RecordedRun
+
+    fmu = next(c for c in json.loads(RecordedRun(table1_log).meta["components"]) if c["name"] == "controller")
+    swapped = tmp_path / "swapped.mcap"
+    shutil.copy(table1_log, swapped)
+    original = Path(fmu["path"]).read_bytes()
+    try:
+        Path(fmu["path"]).write_bytes(original + b"\0")  # another file at the recorded path
+        _bad(run_cli("replay", swapped), "is not the one the log recorded (sha256 differs)")
+    finally:
+        Path(fmu["path"]).write_bytes(original)
+    assert run_cli("replay", swapped).returncode == 0
 
 
 def test_other_files_and_contract_versions_are_bad_input(tmp_path):
@@ -168,8 +219,9 @@ def _log_with_frames(path, frames):
             msg = {"t": t_ns * 1e-9, "bus": "can0", "id": frame_id, "dlc": 8, "data": "00" * 8, "sender": "plant"}
             w.add_message(cid, t_ns, json.dumps(msg).encode(), t_ns)
         w.flush()
+        counts = {"/plant/joint_state": 0, "/targets": 0, "/events": 0, "/can/frames": len(frames)}
         w.add_metadata("testbench", {"contract_version": CONTRACT_VERSION, "complete": "true", "status": "ok",
-                                     "scenario_resolved": "{}"})
+                                     "scenario_resolved": "{}", "message_counts": json.dumps(counts)})
         w.finish()
 
 

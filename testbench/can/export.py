@@ -19,18 +19,11 @@ FORMATS = {"asc": ".asc", "blf": ".blf", "candump": ".log", "csv": ".csv"}
 
 def read_frames(log: Path) -> list[dict]:
     """The /can/frames messages of a log, in log-time order; BadInput when it has none."""
-    from mcap.reader import make_reader
+    from ..recorded import RecordedRun
 
-    if not log.is_file():
-        raise BadInput(f"{log}: log file not found")
-    try:
-        with open(log, "rb") as f:
-            reader = make_reader(f)
-            frames = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/can/frames"], log_time_order=True)]
-    except BadInput:
-        raise
-    except Exception as e:
-        raise BadInput(f"{log}: not a readable MCAP log: {e}") from None
+    run = RecordedRun(log)  # BadInput: missing, not MCAP, damaged (every CRC checked), not a testbench log
+    run.meta
+    frames = [m for _, m in run._messages("/can/frames")]
     if not frames:
         raise BadInput(f"{log}: has no /can/frames messages (was the run made with bus: none?)")
     return frames

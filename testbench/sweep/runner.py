@@ -90,7 +90,7 @@ def error_row(task: dict, status: str, reason: str) -> dict:
 def row_from_log(task: dict, resolved: dict) -> dict | None:
     """The row of a run whose complete log is already there, if its resolved scenario is
     ``resolved`` (the scenario the run would run now); else None: run it again."""
-    from ..recorded import RecordedRun
+    from ..recorded import RecordedRun, meta_json
     from ..verify import verify
 
     try:
@@ -98,12 +98,12 @@ def row_from_log(task: dict, resolved: dict) -> dict | None:
         meta = rec.meta
         if not rec.complete:
             return None
-        logged = json.loads(meta.get("scenario_resolved", "{}"))
+        logged = meta_json(meta, "scenario_resolved", task["log"])
         logged.pop("resolved", None)
         if logged != resolved:
             return None
         checks = verify(Path(task["log"]))
-        metrics = json.loads(meta.get("metrics", "{}"))
+        metrics = meta_json(meta, "metrics", task["log"])
         row = _row(task, checks, meta.get("status", "?"), meta.get("reason", ""), rec.target_errors,
                    metrics.get("tracking"), metrics.get("event_counts", {}))
     except BadInput:
