@@ -39,7 +39,7 @@ def test_a_run_without_a_log_is_judged_by_the_same_checks(built_fmus, tmp_path):
     with_log = run(loaded, tmp_path / "t.mcap")
     without = run(loaded, None)
     assert with_log.passed and without.passed
-    strip = {"readable, CRCs valid", "complete"}
+    strip = {"readable, CRCs valid", "complete", "messages as recorded"}  # the checks of a log as a file
     assert [(c.name, c.ok, c.value) for c in with_log.checks if c.name not in strip] == \
         [(c.name, c.ok, c.value) for c in without.checks]
     failing = run(scenario.load(TABLE1, ["expect={mean_q_error: {max: 1.0e-6}}"]), None)
