@@ -17,6 +17,7 @@ run between steps: the log is finished, ``complete`` with status ``interrupted``
 from __future__ import annotations
 
 import signal
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -104,6 +105,8 @@ class SyncSender:
     """Observer: after every step (and after initialization) sends SYNC with the simulated time
     of the sensor frames just sent, and counts the steps no new command arrived in."""
 
+    WINDOW = 10  # steps over which the measured bus load is compared with the bit rate
+
     def __init__(self, network: CanNetwork, handle, bitrate: int) -> None:
         self.network = network
         self.handle = handle
@@ -114,6 +117,8 @@ class SyncSender:
         self.bitrate = bitrate
         self.overloads = 0
         self.frames_seen = 0
+        self.window: deque = deque()  # bits seen in each of the last WINDOW steps
+        self.window_bits = 0
 
     def start(self, master) -> None:
         self.master = master
@@ -123,15 +128,21 @@ class SyncSender:
         self.commanded = False
 
     def sample(self, t_ns: int) -> None:
-        # what the bus carried this step, at the DBC's bit rate: a flooding node shows here
+        # what the bus carried, at the DBC's bit rate, over the last WINDOW steps: a flooding node
+        # shows here; frames that a stall of this process (or the node's) let pile up and then
+        # arrive in one step do not (a real bus would have carried them over the steps they waited)
         shared = self.network.shared
         seen = shared.received + shared.sent
         bits = (seen - self.frames_seen) * frame_bits(8)
         self.frames_seen = seen
-        if bits > self.bitrate * self.master.h_ns * 1e-9:
+        window = self.window
+        window.append(bits)
+        self.window_bits += bits - (window.popleft() if len(window) > self.WINDOW else 0)
+        capacity = self.bitrate * self.master.h_ns * 1e-9 * len(window)
+        if self.window_bits > capacity:
             self.overloads += 1
             self.network.error_key(("bus", "can0", "overload"), "bus_overload",
-                                   {"bus": "can0", "load": bits / (self.bitrate * self.master.h_ns * 1e-9)})
+                                   {"bus": "can0", "load": self.window_bits / capacity, "steps": len(window)})
         received = sum(r.state.received for r in self.commands)
         if received == self.last_received:
             if self.commanded and t_ns > self.master.t0_ns:
