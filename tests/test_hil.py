@@ -19,7 +19,10 @@ from testbench.run import run
 from conftest import ROOT, TABLE1, run_cli
 from test_log import read_log
 
-WATCHDOG_PERIODS = 5
+# 50 ms: this shared 2-core machine stalls processes for up to ~12 ms now and then (seen in a HIL
+# log: deadline misses of 10-12 ms, a 5-period watchdog tripped); a test of the rehearsal must not
+# fail on that, and a dead node still trips it (the real-time issue is where stalls are fixed)
+WATCHDOG_PERIODS = 25
 PERIOD = 0.002
 
 
@@ -28,7 +31,8 @@ def short(tmp_path_factory):
     """table1's first three targets (3 s)."""
     path = tmp_path_factory.mktemp("hil") / "short.yaml"
     path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
-                    "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n")
+                    "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
+                    f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n")
     return path
 
 
