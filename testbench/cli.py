@@ -425,8 +425,6 @@ def _hil_verdict(result, loaded, args) -> int:
     """The rehearsal's report and verdict (verify's checks on its log, as testbench run's).  A run cut
     short by --duration is judged by how it ended and its safety reactions only: the scenario's
     expectations speak of the whole run.  Exit 0 pass, 1 fail, 130 stopped by Ctrl-C or SIGTERM."""
-    import tempfile
-
     from .verify import verify
 
     checks, note = [], ""
@@ -435,12 +433,7 @@ def _hil_verdict(result, loaded, args) -> int:
         if short and loaded.spec.expect:
             note = (f"expectations not checked: --duration {args.duration:g} s ends the run before the scenario's "
                     f"{loaded.spec.duration:g} s")
-            with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-                f.write("{}\n")
-            try:
-                checks = verify(result.log_path, Path(f.name))
-            finally:
-                Path(f.name).unlink(missing_ok=True)
+            checks = verify(result.log_path, expect={})
         else:
             checks = verify(result.log_path)
     passed = all(c.ok for c in checks)

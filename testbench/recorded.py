@@ -126,15 +126,6 @@ class RecordedRun:
 
     def check(self, expect: dict) -> list:
         """testbench verify's checks of this log against expectations like {"mean_q_error": {"max": 1e-3}}."""
-        import tempfile
-
-        import yaml
-
         from .verify import verify
 
-        with tempfile.NamedTemporaryFile("w", suffix=".yaml", delete=False) as f:
-            yaml.safe_dump({"expect": expect}, f)
-        try:
-            return verify(self.path, Path(f.name))
-        finally:
-            Path(f.name).unlink(missing_ok=True)
+        return verify(self.path, expect=expect)

@@ -249,10 +249,15 @@ def _read_partial(path: Path, error) -> dict:
             "first_state": first_state, "truncated": str(error)}
 
 
-def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -> list[Check]:
+def verify(path: Path, expect_file: Path | None = None, partial: bool = False,
+           expect: dict | None = None) -> list[Check]:
+    """The checks of a log against the scenario's expect: block, an expectation file, or ``expect``
+    (a mapping given by the caller: {} judges how the run ended and its safety reactions only)."""
     # max_torque is the one check that needs every joint state; decode them only when asked
     # (an expectation file says so directly; a scenario's expect: mentions it in its text)
-    if expect_file is not None:
+    if expect is not None:
+        need_states, need_frames = "max_torque" in expect, "can_frame_period" in expect
+    elif expect_file is not None:
         text = expect_file.read_text() if expect_file.is_file() else ""
         need_states, need_frames = "max_torque" in text, "can_frame_period" in text
     else:
@@ -266,7 +271,9 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False) -
         checks.append(Check("complete", False, "no final record (the writer was stopped)", "true"))
     else:
         checks.append(Check("complete", meta.get("complete") == "true", meta.get("complete", "missing"), "true"))
-    if expect_file is not None:
+    if expect is not None:
+        source = "expectations given"
+    elif expect_file is not None:
         from .scenario import _Loader  # YAML 1.2 numbers (1e-3), as in scenario files
 
         try:
