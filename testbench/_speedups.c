@@ -26,6 +26,8 @@ integer nanoseconds except python-can timestamps (seconds, as python-can has the
 #include <stdbool.h>
 #include <stdint.h>
 #include <string.h>
+#include <signal.h>
+#include <unistd.h>
 
 static uint8_t crc_table[256];
 static int configured = 0;
@@ -1126,7 +1128,47 @@ static PyTypeObject FmiStepperType = {
 };
 
 /* --------------------------------------------------------------------------------------------- */
+/* A process killed by a fatal signal (an FMU's segfault, abort, stack overflow) says so in one
+   line before it dies, instead of nothing: async-signal-safe write(2) of a message fixed
+   beforehand, then the default action (the exit status still names the signal). */
+static char crash_text[1024];
+static size_t crash_len;
+static char crash_stack[1 << 16];  /* the handler's own stack: a stack overflow left none */
+
+static void crash_handler(int sig) {
+    static const char *names[] = {[SIGSEGV] = "SIGSEGV", [SIGBUS] = "SIGBUS", [SIGFPE] = "SIGFPE",
+                                  [SIGILL] = "SIGILL", [SIGABRT] = "SIGABRT"};
+    const char *name = (sig > 0 && sig < (int)(sizeof names / sizeof *names) && names[sig]) ? names[sig] : "a signal";
+    ssize_t w = write(2, "testbench: killed by ", 21);
+    w = write(2, name, strlen(name));
+    w = write(2, crash_text, crash_len);
+    (void)w;
+    signal(sig, SIG_DFL);
+    raise(sig);
+}
+
+static PyObject *install_crash_message(PyObject *self, PyObject *arg) {
+    Py_ssize_t n;
+    const char *text = PyUnicode_AsUTF8AndSize(arg, &n);
+    if (!text) return NULL;
+    if ((size_t)n >= sizeof crash_text) n = sizeof crash_text - 1;
+    memcpy(crash_text, text, n);
+    crash_len = (size_t)n;
+    stack_t ss = {.ss_sp = crash_stack, .ss_size = sizeof crash_stack, .ss_flags = 0};
+    sigaltstack(&ss, NULL);
+    struct sigaction sa;
+    memset(&sa, 0, sizeof sa);
+    sa.sa_handler = crash_handler;
+    sa.sa_flags = SA_ONSTACK | SA_RESETHAND;
+    sigemptyset(&sa.sa_mask);
+    int sigs[] = {SIGSEGV, SIGBUS, SIGFPE, SIGILL, SIGABRT};
+    for (size_t i = 0; i < sizeof sigs / sizeof *sigs; i++) sigaction(sigs[i], &sa, NULL);
+    Py_RETURN_NONE;
+}
+
 static PyMethodDef module_methods[] = {
+    {"install_crash_message", install_crash_message, METH_O,
+     "install_crash_message(text): on a fatal signal, write 'testbench: killed by SIG...' + text to stderr"},
     {"configure", configure, METH_VARARGS, "configure(crc8_table, can.Message): once, before anything else"},
     {"make_message", make_message, METH_VARARGS, "make_message(timestamp, id, extended, data, dlc, channel)"},
     {"close_budgets", close_budgets, METH_O, "close_budgets(buses): close the step's bit budgets"},

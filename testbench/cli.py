@@ -172,11 +172,47 @@ def _load(path, overrides):
     return loaded
 
 
+def _isolation_options(p) -> None:
+    p.add_argument("--isolate", action="store_true",
+                   help="step the controller FMU in a child process, so that its crash (segfault, abort, exit) or "
+                        "hang is a failed run with the reason, and the log complete (= --set controller.isolate=true; "
+                        "costs a few us a step, docs/ROBUSTNESS.md)")
+    p.add_argument("--step-timeout", type=float, metavar="S",
+                   help="with --isolate: a doStep longer than S wall-clock seconds is a hang (default 10; "
+                        "= --set controller.step_timeout=S)")
+
+
+def _isolation_overrides(args) -> list[str]:
+    extra = []
+    if args.isolate:
+        extra.append("controller.isolate=true")
+    if args.step_timeout is not None:
+        if not args.isolate:
+            raise BadInput("--step-timeout: only with --isolate (an FMU in this process cannot be stopped mid-step)")
+        extra.append(f"controller.step_timeout={args.step_timeout!r}")
+    return extra
+
+
+def _say_crash(log: Path) -> None:
+    """A fatal signal (an FMU's segfault in this process) is said in one line, not in silence."""
+    from .speedups import speedups
+
+    text = (f" (an FMU crashed in this process?); {log} holds what was written before: testbench verify --partial "
+            f"{log}; --isolate makes a crashing FMU a failed run\n")
+    if speedups is not None:
+        speedups.install_crash_message(text)
+    else:
+        import faulthandler
+
+        faulthandler.enable()
+
+
 def cmd_run(args) -> int:
     from .run import run
 
-    loaded = _load(args.scenario, args.set)
+    loaded = _load(args.scenario, (args.set or []) + _isolation_overrides(args))
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
+    _say_crash(log)
     with _interruptible():
         result = run(loaded, log, progress=None if args.json else _progress_printer())
     if args.json:
@@ -280,7 +316,7 @@ def cmd_sweep(args) -> int:
 
     runs = []
     for path in scenario_files(args.scenarios):
-        runs += expand(path, args.set or [])
+        runs += expand(path, (args.set or []) + _isolation_overrides(args))
     ids = [r.id for r in runs]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
@@ -519,6 +555,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE",
                    help="override a scenario value, e.g. --set controller.params.lock_steps=10 or --set dt=0.001 "
                         "(value parsed as YAML; repeatable)")
+    _isolation_options(r)
     r.add_argument("--json", action="store_true",
                    help="print one JSON object: verdict and checks, per-target errors, means, tracking, event counts, "
                         "CAN summary and schedule, steps, wall time, real-time factor (errors too are JSON)")
@@ -556,6 +593,7 @@ def make_parser() -> argparse.ArgumentParser:
     sw.add_argument("--run-timeout", type=float, metavar="S", help="a run past S wall-clock seconds is stopped and failed")
     sw.add_argument("--no-resume", action="store_true", help="run every run, even those whose logs are complete")
     sw.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every scenario (repeatable)")
+    _isolation_options(sw)
     sw.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     sw.set_defaults(func=cmd_sweep)
 

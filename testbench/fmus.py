@@ -333,8 +333,10 @@ def models() -> list[ModelSpec]:
     return [ModelSpec.load(p) for p in sorted(SOURCE_DIR.iterdir()) if (p / "model.toml").is_file()]
 
 
-def model_spec(name: str) -> ModelSpec:
-    folder = SOURCE_DIR / name
+def model_spec(name: str, models_dir: Path | None = None) -> ModelSpec:
+    folder = (models_dir or SOURCE_DIR) / name
+    if models_dir is not None and not (folder / "model.toml").is_file():
+        raise BadInput(f"{folder}: no model.toml")
     if not (folder / "model.toml").is_file():
         known = ", ".join(m.name for m in models())
         raise BadInput(f"unknown built-in controller {name!r} (built-in: {known}; or give a path to a .fmu)")
@@ -369,9 +371,12 @@ def fmu_path(model: str, joints: int, fmi_version: int, out_dir: Path | None = N
     return (out_dir or build_dir()) / f"fmi{fmi_version}" / f"{model_identifier(model, joints)}.fmu"
 
 
-def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None, force: bool = False) -> Path:
-    """Build one FMU (if its sources changed since the last build) and return its path."""
-    spec = model_spec(model)
+def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None, force: bool = False,
+          models_dir: Path | None = None) -> Path:
+    """Build one FMU (if its sources changed since the last build) and return its path.
+    models_dir: where the model's folder is, if not fmus/ (the tests' misbehaving FMUs); the
+    FMI glue is always fmus/common/."""
+    spec = model_spec(model, models_dir)
     if joints not in spec.joints:
         raise BadInput(
             f"built-in controller {model!r} is built for {list(spec.joints)} joints, not {joints}"

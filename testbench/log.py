@@ -135,6 +135,10 @@ _NUMPY = orjson.OPT_SERIALIZE_NUMPY
 # order, and readers order by log time.
 BATCH_STEPS = 50
 
+# A chunk holds at most this much log time (and 1 MiB): what a writer killed outright can lose.
+# Measured by benchmarks/bench_robustness.py against 1 MiB chunks alone.
+CHUNK_DURATION_NS = 1_000_000_000
+
 
 def _quote(name: str) -> bytes:
     return json.dumps(name).encode()
@@ -165,15 +169,40 @@ class McapLogger:
         self.background = background  # chunks compressed on a worker thread (real-time runs)
         self.counts = {topic: 0 for topic in SCHEMAS}
         self._file = None
+        self.write_error: str | None = None  # why the log could not be written (a full disk), if so
+        self._master = None
 
     # -- lifecycle -------------------------------------------------------------------------
+    def _failed(self, e: OSError) -> None:
+        """The file cannot take more (ENOSPC, EIO, a quota): stop writing, keep what is on disk
+        (readable with verify --partial) and end the run as failed, saying why, in one line."""
+        self.write_error = f"log {self.path}: write failed: {e.strerror or e}"
+        f, self._file = self._file, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError:
+                pass  # the buffered rest cannot be written either
+        if self._master is not None:
+            self._master.request_stop(self.write_error)
+
     def start(self, master) -> None:
+        from .errors import RunFailed
+
+        self._master = master
+        try:
+            self._start(master)
+        except OSError as e:
+            self._failed(e)
+            raise RunFailed(self.write_error) from None
+
+    def _start(self, master) -> None:
         from . import __version__
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
         # our own writer (testbench/mcapwrite.py): zstd chunks, chunk, data-section and summary CRCs
-        self._writer = w = McapWriter(self._file, background=self.background)
+        self._writer = w = McapWriter(self._file, background=self.background, chunk_duration_ns=CHUNK_DURATION_NS)
         w.start(profile=PROFILE, library=f"testbench {__version__}")
         self._channels = {}
         for topic, (name, schema) in SCHEMAS.items():
@@ -235,6 +264,14 @@ class McapLogger:
         self.counts["/can/frames"] += len(frames)
 
     def sample(self, t_ns: int) -> None:
+        if self._file is None:
+            return
+        try:
+            self._sample(t_ns)
+        except OSError as e:
+            self._failed(e)
+
+    def _sample(self, t_ns: int) -> None:
         net = self._network
         if net is not None and net.frames_unchecked:
             self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
@@ -278,12 +315,22 @@ class McapLogger:
             data = orjson.dumps(msg)
         except TypeError:  # what orjson does not take (e.g. a non-string key): as the metadata
             data = dumps(msg)
-        self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
+        try:
+            self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
+        except OSError as e:
+            self._failed(e)
+            return
         self.counts["/events"] += 1
 
     def finish(self, status) -> None:
         if self._file is None:
             return
+        try:
+            self._finish(status)
+        except OSError as e:
+            self._failed(e)
+
+    def _finish(self, status) -> None:
         self._write_batches()
         w = self._writer
         w.flush()  # every message is in the file before the record that says the log is complete

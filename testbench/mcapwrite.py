@@ -46,14 +46,17 @@ class McapWriter:
     """Writes one MCAP file to a binary stream; call finish() to close the file properly."""
 
     def __init__(self, stream: BinaryIO, chunk_size: int = 1 << 20, compression_level: int = 3,
-                 background: bool = False) -> None:
-        """background: compress and write finished chunks on a worker thread (zstd releases the
+                 background: bool = False, chunk_duration_ns: int = 1_000_000_000) -> None:
+        """chunk_size (bytes, uncompressed) and chunk_duration_ns (log time): a chunk is finished
+        when it reaches either, and handed to the stream with a flush, so that a writer killed
+        outright (SIGKILL, power) loses at most that much.  background: compress and write finished chunks on a worker thread (zstd releases the
         GIL), so that a real-time loop never waits the few ms a 1 MB chunk takes; records keep
         their order, and flush()/finish() wait for the worker."""
         import zstandard
 
         self._out = stream
         self._jobs = None
+        self._worker_error: OSError | None = None
         if background:
             import queue
             import threading
@@ -62,6 +65,7 @@ class McapWriter:
             self._worker = threading.Thread(target=self._work, name="mcap-writer", daemon=True)
             self._worker.start()
         self._chunk_size = chunk_size
+        self._chunk_ns = chunk_duration_ns
         self._compressor = zstandard.ZstdCompressor(level=compression_level)
         self._crc = 0  # of the data section so far
         self._pos = 0
@@ -122,7 +126,7 @@ class McapWriter:
         idx.append(offset)
         self._channel_counts[channel_id] += 1
         self._cover(log_time, log_time)
-        if len(buf) >= self._chunk_size:
+        if len(buf) >= self._chunk_size or self._chunk_end - self._chunk_start >= self._chunk_ns:
             self._finish_chunk()
 
     def _cover(self, lo: int, hi: int) -> None:
@@ -148,6 +152,7 @@ class McapWriter:
                     self._finish_chunk()
                     idx = self._index[channel_id] = []
             self._channel_counts[channel_id] += n
+            self._finish_if_long()
             return
         pack, head = _MESSAGE.pack, OP_MESSAGE
         for log_time, data in messages:
@@ -162,6 +167,13 @@ class McapWriter:
                 self._finish_chunk()
                 idx = self._index[channel_id] = []
         self._channel_counts[channel_id] += len(messages)
+        self._finish_if_long()
+
+    def _finish_if_long(self) -> None:
+        """A batch's chunk is finished once it spans chunk_duration_ns (checked after the batch, in
+        both packers alike, so that the C and the Python writer cut chunks at the same places)."""
+        if self._chunk_start is not None and self._chunk_end - self._chunk_start >= self._chunk_ns:
+            self._finish_chunk()
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._wait()  # after every chunk already finished (rare: the start and the end of a log)
@@ -169,6 +181,7 @@ class McapWriter:
         self._metadata_indexes.append(_record(OP_METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + _string(name)))
         self._counts["metadata"] += 1
         self._write(rec)
+        self._out.flush()  # the run's description is on disk before its first message
 
     def _work(self) -> None:
         while True:
@@ -176,14 +189,22 @@ class McapWriter:
             try:
                 if job is None:
                     return
-                self._write_chunk(*job)
+                if self._worker_error is None:
+                    self._write_chunk(*job)
+            except OSError as e:  # a full disk: said by the next call of the writing thread
+                self._worker_error = e
             finally:
                 self._jobs.task_done()
+
+    def _raise_worker_error(self) -> None:
+        if self._worker_error is not None:
+            raise self._worker_error
 
     def _wait(self) -> None:
         """Every chunk handed to the worker is in the stream."""
         if self._jobs is not None:
             self._jobs.join()
+            self._raise_worker_error()
 
     def _finish_chunk(self) -> None:
         if not self._buf:
@@ -191,6 +212,7 @@ class McapWriter:
         job = (bytes(self._buf), self._index, self._chunk_start or 0, self._chunk_end)
         self._reset_chunk()
         if self._jobs is not None:
+            self._raise_worker_error()
             self._jobs.put(job)
         else:
             self._write_chunk(*job)
@@ -218,6 +240,7 @@ class McapWriter:
         self._counts["messages"] += sum(len(e) // 2 for e in index.values())
         self._start_time = start if self._start_time is None else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
+        self._out.flush()  # to the OS: a writer killed now loses no finished chunk
 
     def flush(self) -> None:
         """Finish the chunk in progress and push everything to the stream."""

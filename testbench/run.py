@@ -18,6 +18,7 @@ import plant as plants
 from . import __version__
 from . import fmus as builtin_fmus
 from .components.fmu import FMUComponent
+from .components.isolated import IsolatedFMU
 from .components.gravity import GravityCompensation
 from .components.plant import PlantComponent
 from .components.targets import TargetSource
@@ -257,7 +258,11 @@ def build_master(loaded: LoadedScenario, with_controller: bool = True, network: 
     if with_controller:
         path = controller_path(loaded, nv)
         try:
-            controller = FMUComponent("controller", path, None, logging_on=spec.controller.logging)
+            if spec.controller.isolate:
+                controller = IsolatedFMU("controller", path, None, logging_on=spec.controller.logging,
+                                         step_timeout_s=spec.controller.step_timeout)
+            else:
+                controller = FMUComponent("controller", path, None, logging_on=spec.controller.logging)
             for port in controller.inputs:  # a joint-count mismatch, said as such before any size check
                 if port.name in ("q", "v") and port.size != nv:
                     raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
@@ -310,17 +315,45 @@ def build_master(loaded: LoadedScenario, with_controller: bool = True, network: 
     if impulses:
         master.manipulators.append(Impulses("plant", impulses))
 
-    def forward(status: int, category: str, message: str) -> None:
-        if status >= 1 or spec.controller.logging:
-            master.emit("fmu_log", {"component": controller.name, "status": status, "category": category, "message": message})
-
     if controller is not None:
-        controller.on_message = forward
+        controller.on_message = FmuLogForwarder(master, controller.name, spec.controller.logging)
     if spec.trajectory is not None and spec.monitor.oscillation:
         mon = spec.monitor
         master.observers.append(OscillationMonitor(peaks=mon.peaks, growth=mon.growth, floor=mon.floor,
                                                    max_tracking_error=mon.max_tracking_error))
     return master, monitor, controller
+
+
+class FmuLogForwarder:
+    """An FMU's log lines as ``fmu_log`` events (warnings and worse; every line with the FMU's
+    logging on), at most ``PER_STEP`` a step and ``PER_RUN`` a run: an FMU that writes thousands
+    of lines a step must not fill the disk.  Lines beyond are counted (``dropped``, in the final
+    metadata's metrics) and the last line kept says so."""
+
+    PER_STEP = 20
+    PER_RUN = 10_000
+
+    def __init__(self, master: Master, component: str, everything: bool) -> None:
+        self.master, self.component, self.everything = master, component, everything
+        self.logged = self.dropped = self.in_step = 0
+        self.step_t: int | None = None
+
+    def __call__(self, status: int, category: str, message: str) -> None:
+        if status < 1 and not self.everything:
+            return
+        t = self.master.t_ns
+        if t != self.step_t:
+            self.step_t, self.in_step = t, 0
+        self.in_step += 1
+        if self.in_step > self.PER_STEP or self.logged >= self.PER_RUN:
+            self.dropped += 1
+            return
+        detail = {"component": self.component, "status": status, "category": category, "message": message[:4096]}
+        if self.in_step == self.PER_STEP or self.logged + 1 == self.PER_RUN:
+            limit = f"{self.PER_STEP} a step" if self.in_step == self.PER_STEP else f"{self.PER_RUN} a run"
+            detail["note"] = f"the FMU's log is kept to {limit}: further lines are counted, not logged"
+        self.logged += 1
+        self.master.emit("fmu_log", detail)
 
 
 def can_config(loaded: LoadedScenario) -> CanConfig:
@@ -379,7 +412,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     The verdict (``RunResult.checks``) is testbench verify's on the log, or, without a log, the
     same checks on what the run measured (those that need the log, can_frame_period and
     max_torque, then fail as not measured)."""
-    from .verify import evaluate, verify
+    from .verify import Check, evaluate, verify
 
     master, monitor, controller = build_master(loaded)
     events = _EventList()
@@ -387,7 +420,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
         master.observers.append(monitor)
     master.observers.append(CounterEvents(controller, {"replans": "replan", "unreachable": "unreachable"},
                                           extra=("k", "gamma", "f", "u", "branch")))
-    tracker = None
+    tracker = logger = None
     if loaded.spec.trajectory is not None:
         tracker = TrackingMonitor(band=loaded.spec.monitor.settle_band)
         master.observers.append(tracker)
@@ -395,23 +428,29 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     network = master.transport
     if log_path is not None:
         def metrics() -> dict:
-            return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts}
+            dropped = getattr(controller.on_message, "dropped", 0)
+            return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts,
+                    "fmu_log_dropped": dropped}
 
-        master.observers.append(McapLogger(log_path, run_info(loaded, master), monitor, controller=controller,
-                                           metrics=metrics))
+        logger = McapLogger(log_path, run_info(loaded, master), monitor, controller=controller, metrics=metrics)
+        master.observers.append(logger)
     elif network is not None:
         master.observers.append(_FrameSink(network))
+    # the binary is loaded (or its process started) before the log opens: a broken one is bad input
+    controller.load()
     status = master.run(loaded.n_steps, progress=progress)
     rows = monitor.rows if monitor is not None else []
     plant_c = master.by_name["plant"]
     errors = target_errors(rows, initial_state=(plant_c.initial_q, plant_c.initial_v))
     tracking = tracker.as_dict() if tracker is not None else None
-    if log_path is not None:
+    if logger is not None and logger.write_error is None:
         checks = verify(Path(log_path))
-    else:
+    else:  # no log, or one that could not be written whole (a full disk): what the run measured
         checks = evaluate(loaded.spec.expect, {"status": status.status, "reason": status.reason, "errors": errors,
                                                "max_torque": None, "events": events.counts, "tracking": tracking,
                                                "frames": None})
+        if logger is not None:
+            checks.insert(0, Check("log written", False, logger.write_error, "the whole log"))
     can = None
     if network is not None:
         can = {"summary": events.can_summary, "schedule": [b.as_dict() for b in network.schedules]}

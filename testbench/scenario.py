@@ -44,6 +44,8 @@ class ControllerSpec(_Strict):
     fmi: Literal[2, 3] = 3  # FMI version of a built-in controller
     params: dict[str, Vector] = Field(default_factory=dict)
     logging: bool = False  # the FMU's debug logging
+    isolate: bool = False  # step the FMU in a child process: its crash or hang is a failed run
+    step_timeout: Annotated[float, Field(gt=0, le=86400)] = 10.0  # s; with isolate: a longer doStep is a hang
 
 
 class TargetSpec(_Strict):
@@ -260,18 +262,25 @@ def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
 
 
 # -- overrides ------------------------------------------------------------------------------
+def _shown(option: str) -> str:
+    """An option as a message shows it: as typed, or quoted with escapes if it holds a line break
+    or another control character (a message stays one line a problem); cut at 200 characters."""
+    text = option if option.isprintable() else repr(option)
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
 def apply_override(data: dict, assignment: str) -> tuple:
     """Apply one "a.b.c=value" (value parsed as YAML) to data; returns the key path."""
     key, eq, raw = assignment.partition("=")
     if not eq or not key.strip():
-        raise BadInput(f"--set {assignment}: expected key=value, e.g. --set controller.params.kp=400")
-    value, _ = parse_yaml(raw, f"--set {assignment}")  # with the document's limits (depth, aliases, sizes)
+        raise BadInput(f"--set {_shown(assignment)}: expected key=value, e.g. --set controller.params.kp=400")
+    value, _ = parse_yaml(raw, f"--set {_shown(assignment)}")  # with the document's limits (depth, aliases, sizes)
     parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
     node = data
     for i, p in enumerate(parts):
         if isinstance(p, int) and not (isinstance(node, list) and p < len(node)):
             where = ".".join(map(str, parts[:i])) or "the scenario"
-            raise BadInput(f"--set {assignment}: {'.'.join(map(str, parts[: i + 1]))} does not exist "
+            raise BadInput(f"--set {_shown(assignment)}: {'.'.join(map(str, parts[: i + 1]))} does not exist "
                            f"({where} has no element {p}" + ("" if isinstance(node, list) else ": it is not a list") + ")")
         if i == len(parts) - 1:
             break
@@ -280,14 +289,14 @@ def apply_override(data: dict, assignment: str) -> tuple:
         elif isinstance(node, list) and isinstance(p, int) and p < len(node):
             node = node[p]
         else:
-            raise BadInput(f"--set {assignment}: {'.'.join(map(str, parts[: i + 1]))} does not exist")
+            raise BadInput(f"--set {_shown(assignment)}: {'.'.join(map(str, parts[: i + 1]))} does not exist")
     last = parts[-1]
     if isinstance(node, dict):
         node[last] = value
     elif isinstance(node, list) and isinstance(last, int) and last < len(node):
         node[last] = value
     else:
-        raise BadInput(f"--set {assignment}: {key} does not exist")
+        raise BadInput(f"--set {_shown(assignment)}: {key} does not exist")
     return tuple(parts)
 
 
@@ -322,7 +331,7 @@ class LoadedScenario:
         for a in reversed(self.overrides):
             key = tuple(int(p) if p.isdigit() else p for p in a.partition("=")[0].strip().split("."))
             if tuple(loc[: len(key)]) == key or (key[: len(loc)] == tuple(loc) and tuple(loc) not in self.lines):
-                return f"--set {a}"
+                return f"--set {_shown(a)}"
         for n in range(len(loc), -1, -1):
             found = self.lines.get(tuple(loc[:n]))
             if found is not None:
@@ -360,7 +369,11 @@ class LoadedScenario:
 def _loc_str(loc: tuple) -> str:
     out = ""
     for p in loc:
-        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else str(p))
+        if not isinstance(p, int):
+            p = str(p)
+            if not p or not p.isprintable() or len(p) > 100:  # an empty or odd key, quoted: one line a problem
+                p = repr(p) if len(p) <= 100 else repr(p[:97]) + "..."
+        out += f"[{p}]" if isinstance(p, int) else (f".{p}" if out else p)
     return out or "scenario"
 
 

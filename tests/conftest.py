@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import ctypes
+import os
 import subprocess
 import sys
 import zipfile
@@ -62,10 +63,20 @@ def me_only_fmu(tmp_path_factory) -> Path:
     return path
 
 
-def run_cli(*args, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:
-    """The real command line, in a subprocess (arguments may be paths)."""
+def run_cli(*args, cwd: Path | None = None, timeout: float | None = None, env: dict | None = None,
+            preexec_fn=None) -> subprocess.CompletedProcess:
+    """The real command line, in a subprocess (arguments may be paths; env: variables to add)."""
     return subprocess.run([sys.executable, "-m", "testbench", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=timeout)
+                          cwd=cwd, timeout=timeout, env={**os.environ, **env} if env else None,
+                          preexec_fn=preexec_fn)
+
+
+@pytest.fixture(scope="session")
+def hostile_fmus(tmp_path_factory) -> dict[int, Path]:
+    """tests/data/fmus/hostile (a PD that crashes, hangs or floods its log as its mode parameter
+    says) built from source like the built-in controllers: {FMI version: path}."""
+    out = tmp_path_factory.mktemp("hostile")
+    return {v: fmus.build("hostile", 1, v, out_dir=out, models_dir=DATA / "fmus") for v in (2, 3)}
 
 
 class CPlan(ctypes.Structure):
@@ -90,3 +101,13 @@ def planner_lib(tmp_path_factory):
     lib.api_plan_state.argtypes = [ctypes.POINTER(CPlan), ctypes.c_double, ctypes.POINTER(ctypes.c_double),
                                    ctypes.POINTER(ctypes.c_double)]
     return lib
+
+
+def pytest_collection_modifyitems(config, items):
+    """Tests marked fuzz (the nightly fuzzing budget) run only when asked: pytest -m fuzz."""
+    if "fuzz" in (config.getoption("markexpr") or ""):
+        return
+    nightly = [i for i in items if i.get_closest_marker("fuzz")]
+    if nightly:
+        config.hook.pytest_deselected(items=nightly)
+        items[:] = [i for i in items if not i.get_closest_marker("fuzz")]

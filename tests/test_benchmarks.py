@@ -64,3 +64,12 @@ def test_bench_sweep_runs_the_three_cases(built_fmus):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["runs"] == 4 and all(out[k] > 0 for k in ("baseline_s", "pool_1_worker_s", "pool_2_workers_s"))
+
+
+def test_bench_robustness_runs(built_fmus):
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_robustness.py"), "--repeats", "1", "--json"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert set(out["loop_us_per_step"]) == {"in_process", "isolated"}
+    assert all(v > 0 for v in out["fmu_call_us_per_step"].values()) and out["log_bytes"]["1s_chunks"] > 0

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import fmuarchive
 from ..errors import BadInput, RunFailed
 from ..speedups import speedups
 from . import Component, Port
@@ -71,6 +72,8 @@ def read_model_description(path: Path):
         raise BadInput(f"{path}: FMU file not found")
     if not zipfile.is_zipfile(path):
         raise BadInput(f"{path}: not an FMU: not a zip archive")
+    with fmuarchive.open_archive(path) as z:  # before FMPy reads a member: it reads it whole
+        fmuarchive.check_entries(path, z)
     try:
         md = fmpy_read(str(path), validate=False)
     except Exception as e:  # FMPy raises plain exceptions for every kind of broken archive
@@ -79,6 +82,7 @@ def read_model_description(path: Path):
         raise BadInput(f"{path}: FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)")
     if md.coSimulation is None:
         raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
+    fmuarchive.check(path, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
     return md
 
 
@@ -104,6 +108,7 @@ class FMUComponent(Component):
         self.set_params(params or {})
         self._fmu = None
         self._unzip: str | None = None
+        self._owns_unzip = True
         self._instantiated = False
 
     # -- variables -------------------------------------------------------------------------
@@ -171,6 +176,7 @@ class FMUComponent(Component):
     def set_params(self, params: dict) -> None:
         """Parameter values to set before initialization (BadInput for unknown names or sizes)."""
         self._param_values = self._resolve_params(params)
+        self.params = dict(params)
 
     def parameter_names(self) -> list[str]:
         return sorted(self._params)
@@ -193,12 +199,18 @@ class FMUComponent(Component):
         except FMICallException as e:
             raise FMUError(self.name, call, e.status, list(self.messages)) from None
 
-    def _load(self) -> None:
-        from fmpy import extract
+    def load(self, unzip_dir: str | None = None) -> None:
+        """Extract the archive (checked, testbench/fmuarchive.py) and load its binary; BadInput if
+        either fails, with nothing left behind.  Runs call it before the log is opened; initialize
+        calls it if nobody did.  unzip_dir: an extraction someone else made and removes (the
+        parent of an isolated FMU's process)."""
+        if self._fmu is not None:
+            return
         from fmpy.fmi2 import FMU2Slave
         from fmpy.fmi3 import FMU3Slave
 
-        self._unzip = extract(str(self.path))
+        self._owns_unzip = unzip_dir is None
+        self._unzip = fmuarchive.extract(self.path) if unzip_dir is None else unzip_dir
         cls = FMU2Slave if self.fmi_version == 2 else FMU3Slave
         token = self.md.guid
         try:
@@ -208,7 +220,10 @@ class FMUComponent(Component):
                 modelIdentifier=self.md.coSimulation.modelIdentifier,
                 instanceName=self.name,
             )
-        except Exception as e:  # missing binary for this platform, missing symbols, ...
+        except Exception as e:  # not a shared library, missing symbols, another architecture, ...
+            if self._owns_unzip:
+                shutil.rmtree(self._unzip, ignore_errors=True)
+            self._unzip = None
             raise BadInput(f"{self.path}: cannot load the FMU's binary: {e}") from None
 
     def _instantiate(self) -> None:
@@ -326,7 +341,7 @@ class FMUComponent(Component):
             offset += g.size
 
     def initialize(self, t0_ns: int) -> None:
-        self._load()
+        self.load()
         self._instantiate()
         fmu = self._fmu
         t0 = t0_ns * 1e-9
@@ -385,9 +400,9 @@ class FMUComponent(Component):
             elif fmu is not None:
                 fmu.freeLibrary()
         finally:
-            if self._unzip:
+            if self._unzip and self._owns_unzip:
                 shutil.rmtree(self._unzip, ignore_errors=True)
-                self._unzip = None
+            self._unzip = None
 
     def info(self) -> dict:
         md = self.md

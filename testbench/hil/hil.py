@@ -168,7 +168,8 @@ class SyncSender:
 
 
 def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = None, log_path: Path | None = None,
-            cpu: int | None = None, priority: bool = False, on_step=None) -> HilResult:
+            cpu: int | None = None, priority: bool = False, observers=()) -> HilResult:
+    """observers: more master observers (the rehearsal's watch on its controller node)."""
     spec = loaded.spec
     if spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: hardware in the loop needs the CAN bus (remove bus: none)")
@@ -194,7 +195,7 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         pace = PaceToWallClock(pacer, network, sync)
         master.manipulators.append(pace)
         events = _EventList()
-        master.observers += [o for o in (monitor,) if o is not None] + [sync, events]
+        master.observers += [o for o in (monitor,) if o is not None] + [sync, events] + list(observers)
         if log_path is not None:
             info = run_info(loaded, master)
             info["hil"] = {"bus": bus_spec, "duration": duration_s}

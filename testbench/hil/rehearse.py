@@ -13,10 +13,13 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
+from collections import deque
 from pathlib import Path
 
 from ..errors import BadInput, RunFailed
@@ -89,11 +92,35 @@ def _joints(loaded: LoadedScenario) -> int:
 
 
 class NodeProcess:
-    """A ``testbench node`` child process; started, it has opened the bus ("ready" on stderr)."""
+    """A ``testbench node`` child process; started, it has opened the bus ("ready" on stderr).
+    Its stderr is drained by a thread into ``last_lines`` (a full pipe would block the node)."""
 
     def __init__(self, cmd: list[str]) -> None:
         self.cmd = cmd
         self.proc: subprocess.Popen | None = None
+        self.last_lines: deque[str] = deque(maxlen=20)
+        self.stopping = False
+
+    def _drain(self) -> None:
+        for line in self.proc.stderr:
+            if line.strip():
+                self.last_lines.append(line.rstrip())
+
+    def died(self) -> str | None:
+        """How the node ended, if it ended without being asked to (None: it runs, or was stopped)."""
+        if self.proc is None or self.stopping:
+            return None
+        rc = self.proc.poll()
+        if rc is None:
+            return None
+        if rc < 0:
+            try:
+                how = f"killed by {signal.Signals(-rc).name}"
+            except ValueError:
+                how = f"killed by signal {-rc}"
+        else:
+            how = f"exited with code {rc}"
+        return how
 
     def start(self, timeout: float = 30.0) -> "NodeProcess":
         self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -102,6 +129,7 @@ class NodeProcess:
         while time.monotonic() < deadline:
             line = self.proc.stderr.readline()
             if "ready" in line:
+                threading.Thread(target=self._drain, name="node-stderr", daemon=True).start()
                 return self
             if not line and self.proc.poll() is not None:
                 raise RunFailed(f"testbench node exited with {self.proc.returncode} before it was ready: "
@@ -117,6 +145,7 @@ class NodeProcess:
     def stop(self) -> int | None:
         if self.proc is None:
             return None
+        self.stopping = True
         if self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -125,6 +154,44 @@ class NodeProcess:
                 self.proc.kill()
                 self.proc.wait()
         return self.proc.returncode
+
+
+class NodeWatch:
+    """Observer: every WATCH_S of simulated time, whether the controller node still runs.  A node
+    that died (crashed FMU, killed) ends the run as failed, with a ``node_died`` event that says
+    how (signal or exit code) and the node's last lines; without it the plant's watchdog would
+    only have made safe torque off and the run could still look fine."""
+
+    WATCH_S = 0.05
+
+    def __init__(self, node: NodeProcess) -> None:
+        self.node = node
+
+    def start(self, master) -> None:
+        self.master = master
+        self.every = max(1, round(self.WATCH_S * 1e9 / master.h_ns))
+        self.k = 0
+
+    def sample(self, t_ns: int) -> None:
+        self.k += 1
+        if self.k % self.every:
+            return
+        how = self.node.died()
+        if how is not None:
+            time.sleep(0.05)  # its last words through the stderr thread
+            last = list(self.node.last_lines)[-3:]
+            self.master.emit("node_died", {"node": "controller", "how": how, "last_lines": last})
+            reason = f"the controller node {how} at t={t_ns * 1e-9:.6g} s"
+            if last:
+                reason += "; its last lines: " + " | ".join(s.strip()[:200] for s in last)
+            self.master.request_stop(reason)
+            self.node.stopping = True  # said once
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        pass
+
+    def finish(self, status) -> None:
+        pass
 
 
 def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_log: Path | None = None,
@@ -137,7 +204,8 @@ def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_l
     with RemoteServer() as server:
         node = NodeProcess(node_command(loaded, server.spec, node_log, realtime)).start()
         try:
-            result = run_hil(loaded, server.spec, duration_s, log, cpu=cpu, priority=realtime)
+            result = run_hil(loaded, server.spec, duration_s, log, cpu=cpu, priority=realtime,
+                             observers=[NodeWatch(node)])
         finally:
             node_rc = node.stop()
     result.node_exit = node_rc

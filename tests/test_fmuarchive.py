@@ -1,0 +1,122 @@
+"""Hostile FMU archives (built here from a real FMU): each is refused before extraction or
+before the log opens, through the command line: exit 2, one line, no log, nothing left in $TMPDIR."""
+from __future__ import annotations
+
+import os
+import shutil
+import stat
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from testbench import fmuarchive, fmus
+
+from conftest import TABLE1, run_cli
+
+
+@pytest.fixture(scope="module")
+def good_fmu(built_fmus) -> Path:
+    return fmus.fmu_path("pd", 1, 3)
+
+
+def members(fmu: Path) -> list[tuple[zipfile.ZipInfo, bytes]]:
+    with zipfile.ZipFile(fmu) as z:
+        return [(i, z.read(i)) for i in z.infolist()]
+
+
+def rebuild(fmu: Path, out: Path, extra=(), replace=None, drop=()) -> Path:
+    """A copy of fmu with entries dropped, replaced ({name: bytes}) or added ((ZipInfo | name, bytes))."""
+    with zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as z:
+        for info, data in members(fmu):
+            if info.filename in drop:
+                continue
+            z.writestr(info, (replace or {}).get(info.filename, data))
+        for info, data in extra:
+            z.writestr(info, data)
+    return out
+
+
+def symlink_entry(name: str, target: str) -> tuple[zipfile.ZipInfo, bytes]:
+    info = zipfile.ZipInfo(name)
+    info.create_system = 3
+    info.external_attr = (stat.S_IFLNK | 0o777) << 16
+    return info, target.encode()
+
+
+def binary_name(fmu: Path) -> str:
+    return next(i.filename for i, _ in members(fmu) if i.filename.startswith("binaries/"))
+
+
+def corrupt_member(fmu: Path, out: Path) -> Path:
+    """One byte of the binary's compressed data flipped: its CRC (or inflate) fails on extraction."""
+    shutil.copy(fmu, out)
+    with zipfile.ZipFile(out) as z:
+        info = z.getinfo(binary_name(fmu))
+    raw = bytearray(out.read_bytes())
+    # local header: 30 bytes + name + extra; flip a byte in the middle of the data
+    name_len = int.from_bytes(raw[info.header_offset + 26: info.header_offset + 28], "little")
+    extra_len = int.from_bytes(raw[info.header_offset + 28: info.header_offset + 30], "little")
+    at = info.header_offset + 30 + name_len + extra_len + info.compress_size // 2
+    raw[at] ^= 0xFF
+    out.write_bytes(bytes(raw))
+    return out
+
+
+CASES = {
+    "absolute path": (lambda f, o: rebuild(f, o, extra=[("/tmp/testbench-evil", b"x")]), "an absolute path"),
+    "dot-dot": (lambda f, o: rebuild(f, o, extra=[("resources/../../evil", b"x")]), "a '..' component"),
+    "drive letter": (lambda f, o: rebuild(f, o, extra=[("C:\\evil.txt", b"x")]), "an absolute path"),
+    "symlink": (lambda f, o: rebuild(f, o, extra=[symlink_entry("resources/etc", "/etc")]), "a symbolic link"),
+    "ratio bomb": (lambda f, o: rebuild(f, o, extra=[("resources/zeros.bin", bytes(40 << 20))]), "zip bomb"),
+    "no binary": (lambda f, o: rebuild(f, o, drop=(binary_name(f),)), "no binary for this platform"),
+    "not a library": (lambda f, o: rebuild(f, o, replace={binary_name(f): b"\x7fELF but not really"}),
+                      "cannot load the FMU's binary"),
+    "bad CRC": (corrupt_member, "damaged FMU archive"),
+    "truncated": (lambda f, o: (o.write_bytes(f.read_bytes()[: f.stat().st_size // 2]), o)[1], "not a zip archive"),
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_a_hostile_archive_is_refused_before_any_log_or_extraction_remains(good_fmu, tmp_path, case):
+    make, expected = CASES[case]
+    fmu = make(good_fmu, tmp_path / "hostile.fmu")
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    log = tmp_path / "run.mcap"
+    r = run_cli("run", TABLE1, "--set", f"controller.fmu={fmu}", "-o", log, env={"TMPDIR": str(tmp)}, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert expected in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert not log.exists()  # bad input is caught before the log is opened
+    assert os.listdir(tmp) == []  # nothing extracted, or the extraction removed
+    assert not Path("/tmp/testbench-evil").exists()
+
+
+def test_the_total_size_limit_refuses_a_bomb_and_can_be_raised(good_fmu, tmp_path, monkeypatch):
+    big = rebuild(good_fmu, tmp_path / "big.fmu", extra=[("resources/table.bin", os.urandom(3 << 20))])
+    monkeypatch.setenv("TESTBENCH_FMU_MAX_BYTES", str(2 << 20))
+    with pytest.raises(fmuarchive.BadInput, match="expands to more than 2097152 bytes"):
+        fmuarchive.check(big, 3, "pd_1")
+    monkeypatch.setenv("TESTBENCH_FMU_MAX_BYTES", str(8 << 20))
+    fmuarchive.check(big, 3, "pd_1")
+    folder = fmuarchive.extract(big)
+    try:
+        assert (Path(folder) / "resources" / "table.bin").stat().st_size == 3 << 20
+    finally:
+        shutil.rmtree(folder)
+
+
+def test_stale_extractions_of_ended_processes_are_removed(tmp_path):
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    pid = int(dead.stdout)
+    stale = tmp_path / f"{fmuarchive.PREFIX}{pid}-abc"
+    stale.mkdir()
+    (stale / "binaries").mkdir()
+    mine = tmp_path / f"{fmuarchive.PREFIX}{os.getpid()}-def"  # a live process's: kept
+    mine.mkdir()
+    assert fmuarchive.remove_stale(str(tmp_path)) == 1
+    assert not stale.exists() and mine.exists()

@@ -1,0 +1,206 @@
+"""FMUs that crash, hang or flood their log (tests/data/fmus/hostile, built from source): with
+``--isolate`` a failed run with the reason and a complete log; without, a one-line last word and
+a log that ``verify --partial`` reads; in a rehearsal, a dead node fails the verdict."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from testbench import scenario
+from testbench.run import run
+
+from conftest import run_cli
+from test_log import read_log as _read_log
+
+
+def read_log(path):
+    """(messages by topic, the final testbench record)"""
+    _, metadata, messages, _ = _read_log(path)
+    return messages, metadata["testbench"]
+
+MODES = {"segfault": 1, "abort": 2, "stack_overflow": 3, "exit": 4, "hang": 5, "flood": 6, "error": 7}
+
+
+def hostile_scenario(tmp_path: Path, fmu: Path, mode: int, at: float = 0.5, duration: float = 2.0,
+                     extra: str = "") -> Path:
+    path = tmp_path / f"hostile_{mode}.yaml"
+    path.write_text(f"""name: hostile
+dt: 0.002
+duration: {duration}
+plant:
+  model: arm1dof
+  params: {{mass: 10.0, length: 1.0, gravity: 0.0}}
+controller:
+  fmu: {fmu}
+  params: {{mode: {mode}, at: {at}}}
+targets:
+  - {{t: {duration / 2}, q: [0.5]}}
+  - {{t: {duration}, q: [0.5]}}
+{extra}""")
+    return path
+
+
+def leftover_extractions(tmp: Path) -> list[str]:
+    return [p.name for p in tmp.iterdir() if p.name.startswith("testbench-fmu-")]
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("kind, reason", [
+    ("segfault", "killed by SIGSEGV"), ("abort", "killed by SIGABRT"), ("stack_overflow", "killed by SIGSEGV"),
+    ("exit", "exited with code 3"), ("hang", "did not return within 1 s"),
+])
+def test_an_isolated_fmu_that_dies_or_hangs_is_a_failed_run_with_a_complete_log(hostile_fmus, tmp_path, fmi, kind, reason):
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    path = hostile_scenario(tmp_path, hostile_fmus[fmi], MODES[kind])
+    log = tmp_path / "run.mcap"
+    r = run_cli("run", path, "--isolate", "--step-timeout", "1", "-o", log, timeout=120, env={"TMPDIR": str(tmp)})
+    assert r.returncode == 1, r.stderr
+    assert reason in r.stderr and "step 250" in r.stderr and f"fmi{fmi}DoStep" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    msgs, meta = read_log(log)  # complete, every CRC checked
+    assert meta["status"] == "failed" and reason in meta["reason"] and meta["complete"] == "true"
+    assert len(msgs["/plant/joint_state"]) == 251  # the initial state and the 250 steps before the crash
+    assert "failure" in [m["kind"] for _, m in msgs["/events"]]
+    assert leftover_extractions(tmp) == []  # the parent removed the extraction, whatever the child did
+
+
+def test_an_isolated_fmu_error_status_keeps_the_fmus_own_message(hostile_fmus, tmp_path):
+    path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["error"])
+    r = run_cli("run", path, "--isolate", "-o", tmp_path / "e.mcap", timeout=120)
+    assert r.returncode == 1
+    assert "fmi3DoStep at t=0.5 s returned error (hostile: failing on purpose at t=0.5)" in r.stderr
+
+
+def test_isolation_gives_the_same_run_bit_for_bit(hostile_fmus, tmp_path):
+    path = hostile_scenario(tmp_path, hostile_fmus[3], 0)
+    plain = run(scenario.load(path), tmp_path / "plain.mcap")
+    isolated = run(scenario.load(path, ["controller.isolate=true"]), tmp_path / "isolated.mcap")
+    assert plain.passed and isolated.passed
+    a, _ = read_log(tmp_path / "plain.mcap")
+    b, meta = read_log(tmp_path / "isolated.mcap")
+    for topic in ("/plant/joint_state", "/controller/io", "/can/frames"):
+        assert a[topic] == b[topic], topic
+    components = json.loads(meta["components"])
+    assert [c.get("isolated") for c in components if c["name"] == "controller"] == [True]
+
+
+def test_step_timeout_needs_isolate(hostile_fmus, tmp_path):
+    r = run_cli("run", hostile_scenario(tmp_path, hostile_fmus[3], 0), "--step-timeout", "1", "-o", tmp_path / "x.mcap")
+    assert r.returncode == 2 and "--step-timeout: only with --isolate" in r.stderr
+
+
+@pytest.mark.parametrize("isolate", [False, True])
+def test_an_fmu_flooding_its_log_is_capped_and_counted(hostile_fmus, tmp_path, isolate):
+    path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["flood"], at=1.0)
+    log = tmp_path / "flood.mcap"
+    r = run_cli("run", path, "-o", log, *(["--isolate"] if isolate else []), timeout=180)
+    assert r.returncode == 0, r.stderr  # warnings are not failures
+    msgs, meta = read_log(log)
+    lines = [m for _, m in msgs["/events"] if m["kind"] == "fmu_log"]
+    # 2000 lines a step over 500 steps: 20 a step kept, the run's cap 10,000, the rest counted
+    assert len(lines) == 10_000
+    assert json.loads(meta["metrics"])["fmu_log_dropped"] == 500 * 2000 - 10_000
+    assert "further lines are counted" in lines[19]["detail"]["note"]
+    assert log.stat().st_size < 3_000_000  # the unbounded log was 67 MB
+
+
+def test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log(hostile_fmus, tmp_path):
+    """Without --isolate a segfault kills the run; what was written before is on disk (chunks of at
+    most 1 s are flushed), and the process says what happened instead of nothing."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["segfault"], at=5.0, duration=8.0)
+    log = tmp_path / "crash.mcap"
+    r = run_cli("run", path, "-o", log, timeout=120, env={"TMPDIR": str(tmp)})
+    assert r.returncode == -signal.SIGSEGV
+    assert "testbench: killed by SIGSEGV" in r.stderr and "verify --partial" in r.stderr and "--isolate" in r.stderr
+    v = run_cli("verify", "--partial", log, "--json")
+    assert v.returncode == 1  # readable (not 2), and failed: incomplete
+    checks = {c["name"]: c for c in json.loads(v.stdout)["checks"]}
+    assert checks["complete"]["ok"] is False
+    from testbench.verify import _read_partial
+
+    part = _read_partial(log, "test")
+    assert part["started"]["scenario_text"] == path.read_text()
+    # the leftover extraction of the crashed run is removed by the next run
+    assert leftover_extractions(tmp) != []
+    ok = run_cli("run", hostile_scenario(tmp_path, hostile_fmus[3], 0), "-o", tmp_path / "ok.mcap",
+                 env={"TMPDIR": str(tmp)}, timeout=120)
+    assert ok.returncode == 0, ok.stderr
+    assert leftover_extractions(tmp) == []
+
+
+def _last_state_time(log: Path) -> float:
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    channels, last = {}, -1.0
+    try:
+        for rec in StreamReader(open(log, "rb"), skip_magic=False, emit_chunks=False).records:
+            if isinstance(rec, Channel):
+                channels[rec.id] = rec.topic
+            elif isinstance(rec, Message) and channels.get(rec.channel_id) == "/plant/joint_state":
+                last = max(last, rec.log_time * 1e-9)
+    except Exception:
+        pass
+    return last
+
+
+def test_a_crash_loses_at_most_a_second_of_the_run(hostile_fmus, tmp_path):
+    path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["segfault"], at=6.5, duration=8.0)
+    log = tmp_path / "crash.mcap"
+    run_cli("run", path, "-o", log, timeout=120)
+    assert 5.5 <= _last_state_time(log) < 6.5
+
+
+def test_a_crash_before_the_first_chunk_leaves_header_and_scenario(hostile_fmus, tmp_path):
+    path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["segfault"], at=0.01)
+    log = tmp_path / "early.mcap"
+    r = run_cli("run", path, "-o", log, timeout=120)
+    assert r.returncode == -signal.SIGSEGV
+    from testbench.verify import _read_partial
+
+    part = _read_partial(log, "test")
+    assert part["started"]["scenario_text"] == path.read_text()
+
+
+def test_sigkill_leaves_a_log_verify_partial_reads(tmp_path):
+    """A real SIGKILL mid-run: the chunks written so far are readable, the header and scenario too."""
+    from conftest import TABLE1
+
+    log = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(TABLE1), "--set", "duration=600",
+                             "--set", "controller.fmu=pd",
+                             "--set", "targets=[{t: 600, q: [0.5]}]", "-o", str(log)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 200_000):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert _last_state_time(log) > 1.0
+    v = run_cli("verify", "--partial", log)
+    assert v.returncode == 1 and "no final record" in v.stdout
+
+
+def test_a_rehearsal_whose_node_crashes_fails_naming_the_signal(hostile_fmus, tmp_path):
+    from test_hil import WATCHDOG_PERIODS
+
+    path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["segfault"], at=0.4, duration=1.5,
+                            extra=f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n")
+    log = tmp_path / "r.mcap"
+    r = run_cli("rehearse", path, "-o", log, timeout=120)
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert "the controller node killed by SIGSEGV" in r.stdout + r.stderr
+    msgs, meta = read_log(log)
+    died = [m for _, m in msgs["/events"] if m["kind"] == "node_died"]
+    assert died and died[0]["detail"]["how"] == "killed by SIGSEGV"
+    assert meta["status"] == "failed"
