@@ -120,3 +120,14 @@ def test_stale_extractions_of_ended_processes_are_removed(tmp_path):
     mine.mkdir()
     assert fmuarchive.remove_stale(str(tmp_path)) == 1
     assert not stale.exists() and mine.exists()
+
+
+def test_an_isolated_fmu_whose_binary_does_not_load_is_bad_input_too(good_fmu, tmp_path):
+    fmu = rebuild(good_fmu, tmp_path / "broken.fmu", replace={binary_name(good_fmu): b"\x7fELF but not really"})
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    log = tmp_path / "run.mcap"
+    r = run_cli("run", TABLE1, "--set", f"controller.fmu={fmu}", "--isolate", "-o", log, env={"TMPDIR": str(tmp)},
+                timeout=120)
+    assert r.returncode == 2 and "cannot load the FMU's binary" in r.stderr, r.stderr
+    assert not log.exists() and os.listdir(tmp) == []
