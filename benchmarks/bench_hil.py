@@ -4,8 +4,10 @@ Table I of seed 000 seven times over (59.5 s) at 500 Hz: the analytic PD as a ``
 process, the plant as a ``hil`` run paced to the wall clock, python-can-remote on 127.0.0.1
 between them (``testbench rehearse``).  Reports period jitter p50/p99/max, lateness, deadline
 misses, command frames lost and late, and the target errors beside the same scenario in
-lockstep simulation.  Run:
-    python benchmarks/bench_hil.py [--repeats-of-table 7] [--json]
+lockstep simulation.  With --live, the rehearsal runs twice, side by side: without a live view,
+then serving it over the Foxglove WebSocket protocol to a client subscribed to every topic, and
+reports both jitters and their ratio (the Foxglove issue's target: p99 within 2x).  Run:
+    python benchmarks/bench_hil.py [--repeats-of-table 7] [--live] [--json]
 """
 from __future__ import annotations
 
@@ -41,22 +43,86 @@ def repeated_table1(path: Path, times: int) -> Path:
     return out
 
 
+class _Viewer:
+    """A Foxglove WebSocket client on a thread, subscribed to every channel, counting messages."""
+
+    def __init__(self, url: str) -> None:
+        import threading
+
+        self.url, self.messages, self.stop = url, 0, False
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        import time
+
+        from websockets.sync.client import connect
+
+        for _ in range(100):
+            try:
+                ws = connect(self.url, subprotocols=["foxglove.sdk.v1"])
+                break
+            except OSError:
+                time.sleep(0.05)
+        else:
+            return
+        with ws:
+            subscribed = set()
+            while not self.stop:
+                try:
+                    m = ws.recv(timeout=0.5)
+                except TimeoutError:
+                    continue
+                except Exception:
+                    return
+                if isinstance(m, bytes):
+                    self.messages += 1
+                    continue
+                msg = json.loads(m)
+                if msg.get("op") == "advertise":
+                    new = [c["id"] for c in msg["channels"] if c["id"] not in subscribed]
+                    subscribed.update(new)
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": c, "channelId": c} for c in new]}))
+
+
+def _rehearse(loaded, tmp: Path, realtime: bool, live: bool):
+    from mcap.reader import make_reader
+
+    from testbench.viz.live import LiveServer
+
+    log = tmp / f"rehearsal{'-live' if live else ''}.mcap"
+    viewer = None
+    if live:
+        with LiveServer("127.0.0.1", 0) as server:
+            viewer = _Viewer(f"ws://127.0.0.1:{server.port}")
+            result = rehearse(loaded, None, log, realtime=realtime, live=server)
+            viewer.stop = True
+    else:
+        result = rehearse(loaded, None, log, realtime=realtime)
+    with open(log, "rb") as f:
+        misses = [json.loads(m.data)["detail"] for _, ch, m in make_reader(f).iter_messages(topics=["/events"])
+                  if json.loads(m.data)["kind"] == "deadline_miss"]
+    return result, misses, (viewer.messages if viewer else None)
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats-of-table", type=int, default=7, help="Table I blocks of 8.5 s (default 7: 59.5 s)")
     ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO for the hil loop and the node")
+    ap.add_argument("--live", action="store_true", help="also rehearse with a live Foxglove view and compare")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         path = repeated_table1(Path(tmp), args.repeats_of_table)
         loaded = scenario.load(path)
         lockstep = run(loaded, None)
-        result = rehearse(loaded, None, Path(tmp) / "rehearsal.mcap", realtime=args.realtime)
-        from mcap.reader import make_reader
-
-        with open(Path(tmp) / "rehearsal.mcap", "rb") as f:
-            misses = [json.loads(m.data)["detail"] for _, ch, m in make_reader(f).iter_messages(topics=["/events"])
-                      if json.loads(m.data)["kind"] == "deadline_miss"]
+        result, misses, _ = _rehearse(loaded, Path(tmp), args.realtime, live=False)
+        live = None
+        if args.live:
+            lr, lmisses, received = _rehearse(loaded, Path(tmp), args.realtime, live=True)
+            ld = lr.as_dict()
+            live = {"jitter_us": ld["jitter_us"], "late_us": ld["late_us"], "deadline_misses": ld["deadline_misses"],
+                    "messages_received_by_viewer": received, "status": ld["status"]}
     d = result.as_dict()
     out = {
         "duration_s": loaded.spec.duration, "steps": d["steps"], "status": d["status"],
@@ -66,7 +132,10 @@ def main() -> int:
                    "lockstep": {"mean_q": lockstep.errors.mean_q, "mean_v": lockstep.errors.mean_v}},
         "realtime": d["realtime"],
         "misses": misses,
+        "live": live,
     }
+    if live is not None:
+        live["p99_ratio_to_without"] = live["jitter_us"]["p99"] / max(out["jitter_us"]["p99"], 1e-9)
     if args.json:
         print(json.dumps(out, default=lambda x: None))
         return 0
@@ -82,6 +151,12 @@ def main() -> int:
     ok = (j["p99"] <= 200 and late["max"] <= 1000 and out["frames"]["lost"] == 0
           and e["hil"]["mean_q"] <= 2 * e["lockstep"]["mean_q"] and e["hil"]["mean_v"] <= 2 * e["lockstep"]["mean_v"])
     print(f"  targets (p99 <= 200 us, no miss beyond 1 ms, none lost, errors within 2x lockstep): {'met' if ok else 'NOT met'}")
+    if live is not None:
+        lj = live["jitter_us"]
+        print(f"  with --live and a viewer ({live['messages_received_by_viewer']} messages received): jitter p50 "
+              f"{lj['p50']:.1f} us  p99 {lj['p99']:.1f} us  max {lj['max']:.1f} us; misses {live['deadline_misses']}; "
+              f"p99 {live['p99_ratio_to_without']:.2f}x without (target <= 2x: "
+              f"{'met' if live['p99_ratio_to_without'] <= 2 else 'NOT met'})")
     return 0
 
 

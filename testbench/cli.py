@@ -207,14 +207,64 @@ def _say_crash(log: Path) -> None:
         faulthandler.enable()
 
 
+def _live_option(p) -> None:
+    p.add_argument("--live", nargs="?", const="", metavar="HOST:PORT",
+                   help="serve the run over the Foxglove WebSocket protocol while it runs, the same topics as the "
+                        "log (default 127.0.0.1:8765; port 0: any free one); open it in Foxglove with "
+                        "Open connection > Foxglove WebSocket")
+
+
+@contextlib.contextmanager
+def _live_server(args):
+    """The --live server, said on stderr, stopped at the end (None without --live)."""
+    if getattr(args, "live", None) is None:
+        yield None
+        return
+    from .viz.live import LiveServer, parse_address
+
+    host, port = parse_address(args.live)
+    server = LiveServer(host, port)
+    print(f"testbench: live on ws://{server.host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)",
+          file=sys.stderr, flush=True)
+    try:
+        yield server
+    finally:
+        server.stop()
+
+
+def cmd_foxglove_layout(args) -> int:
+    """A Foxglove layout for a scenario's runs (or a log's run, or a one-joint run)."""
+    from .viz import layout
+
+    if args.source is None:
+        shape = layout.RunShape(["joint1"])
+    elif args.source.endswith(".mcap"):
+        from .recorded import RecordedRun
+
+        rec = RecordedRun(args.source)
+        shape = layout.shape_of_resolved(rec.scenario, Path(args.source).stem)
+    else:
+        shape = layout.shape_of(_load(args.source, args.set))
+    text = layout.build(shape).to_json()
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text + "\n")
+    print(f"testbench: wrote {out} ({len(shape.joints)} joint(s): {', '.join(shape.joints)}; "
+          f"buses: {', '.join(shape.buses) or 'none'}); in Foxglove: Layouts > Import from file", file=sys.stderr)
+    return EXIT_OK
+
+
 def cmd_run(args) -> int:
     from .run import run
 
     loaded = _load(args.scenario, (args.set or []) + _isolation_overrides(args))
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
+    if args.realtime_factor is not None and not args.realtime_factor > 0:
+        raise BadInput(f"--realtime-factor: expected a number > 0, got {args.realtime_factor}")
     _say_crash(log)
-    with _interruptible():
-        result = run(loaded, log, progress=None if args.json else _progress_printer())
+    with _interruptible(), _live_server(args) as live:
+        result = run(loaded, log, progress=None if args.json else _progress_printer(), live=live,
+                     realtime_factor=args.realtime_factor)
     if args.json:
         from .log import _json_value
 
@@ -443,7 +493,8 @@ def cmd_hil(args) -> int:
 
     loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-hil.mcap"
-    result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime)
+    with _live_server(args) as live:
+        result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime, live=live)
     return _hil_verdict(result, loaded, args)
 
 
@@ -452,8 +503,9 @@ def cmd_rehearse(args) -> int:
 
     loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
-    result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None,
-                      realtime=args.realtime, cpu=args.cpu)
+    with _live_server(args) as live:
+        result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None,
+                          realtime=args.realtime, cpu=args.cpu, live=live)
     return _hil_verdict(result, loaded, args)
 
 
@@ -520,7 +572,14 @@ def cmd_replay(args) -> int:
 def cmd_report(args) -> int:
     from .report import report
 
-    for p in report([Path(p) for p in args.logs], Path(args.output)):
+    joints = None
+    if args.joints:
+        try:
+            joints = [int(x) for x in args.joints.split(",")]
+        except ValueError:
+            raise BadInput(f"--joints {args.joints}: expected joint numbers from 1, e.g. --joints 1,3") from None
+    formats = tuple(f.strip() for f in args.format.split(",") if f.strip())
+    for p in report([Path(p) for p in args.logs], Path(args.output), joints, formats, args.family):
         print(p)
     return EXIT_OK
 
@@ -556,6 +615,9 @@ def make_parser() -> argparse.ArgumentParser:
                    help="override a scenario value, e.g. --set controller.params.lock_steps=10 or --set dt=0.001 "
                         "(value parsed as YAML; repeatable)")
     _isolation_options(r)
+    _live_option(r)
+    r.add_argument("--realtime-factor", type=float, metavar="X",
+                   help="hold the run to X times real time (1: real time), e.g. to watch it with --live")
     r.add_argument("--json", action="store_true",
                    help="print one JSON object: verdict and checks, per-target errors, means, tracking, event counts, "
                         "CAN summary and schedule, steps, wall time, real-time factor (errors too are JSON)")
@@ -662,8 +724,19 @@ def make_parser() -> argparse.ArgumentParser:
         h.add_argument("--duration", type=float, metavar="S", help="wall-clock seconds to run (default: the scenario's duration)")
         h.add_argument("-o", "--output", metavar="LOG.mcap", help=f"default: runs/<scenario>-{'hil' if name == 'hil' else 'rehearsal'}.mcap")
         h.add_argument("--set", action="append", default=[], metavar="key=value", help="override a scenario value")
+        _live_option(h)
         h.add_argument("--json", action="store_true")
         h.set_defaults(func=func)
+
+    fl = sub.add_parser("foxglove-layout", help="write a Foxglove layout for a scenario's runs",
+                        description="Write a Foxglove layout (JSON; Foxglove: Layouts > Import from file): per joint q "
+                                    "and v against the controller's reference, torque commanded and applied, CAN load per "
+                                    "bus, the 3D arm (/robot on /tf) and the Log panel (/log).  SOURCE: a scenario, a run "
+                                    "log (.mcap), or nothing (a one-joint arm).  Exit 0 written, 2 bad input.")
+    fl.add_argument("source", nargs="?", metavar="SCENARIO|LOG.mcap")
+    fl.add_argument("-o", "--output", required=True, metavar="layout.json")
+    fl.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario value")
+    fl.set_defaults(func=cmd_foxglove_layout)
 
     ex = sub.add_parser("export", help="write a log's CAN frames as ASC, BLF, candump or CSV",
                         description="Write the frames of a run log's /can/frames topic with python-can's writers: asc and "
@@ -674,14 +747,20 @@ def make_parser() -> argparse.ArgumentParser:
     ex.add_argument("-o", "--output", required=True, metavar="FILE")
     ex.set_defaults(func=cmd_export)
 
-    rp = sub.add_parser("report", help="plot run logs or a sweep's folder to PNG files",
-                        description="Write one PNG per log like seed 000's Figs. 7-8 (position with targets as circles "
-                                    "and impulse times as bars, velocity below), an overlay of several logs and a "
-                                    "trajectory family like Fig. 1.  A folder written by testbench sweep is drawn as a "
+    rp = sub.add_parser("report", help="plot run logs or a sweep's folder (PNG, SVG, PDF)",
+                        description="Write one figure per log like seed 000's Figs. 7-8 and more: position with the "
+                                    "targets as circles in their joint's colour (the desired trajectory dashed), velocity, "
+                                    "applied torque, the error at each target or the tracking error; impulses with their "
+                                    "size, watchdog windows, faults and safety stops marked; a title naming scenario, "
+                                    "controller and bus.  Several logs: an overlay of one joint and each run's error.  "
+                                    "--family: the trajectory family of Fig. 1.  A folder written by testbench sweep is drawn as a "
                                     "sweep: an overlay of the varied runs, every metric against each numeric varied "
                                     "value, and for a Monte-Carlo sweep the distribution of the errors (CDF, per target).")
     rp.add_argument("logs", nargs="+", metavar="LOG.mcap|SWEEP_DIR")
-    rp.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the PNG files")
+    rp.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the figures")
+    rp.add_argument("--joints", metavar="J[,J...]", help="joints to draw, from 1 (default: all; the overlay: the first)")
+    rp.add_argument("--format", default="png", metavar="FMT[,FMT...]", help="png, svg, pdf (default png)")
+    rp.add_argument("--family", action="store_true", help="also seed 000's Fig. 1, the trajectory family")
     rp.set_defaults(func=cmd_report)
 
     f = sub.add_parser("fmus", help="list or build the project's controller FMUs",

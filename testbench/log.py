@@ -159,7 +159,8 @@ class McapLogger:
     """
 
     def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
-                 controller=None, background: bool = False, metrics=None) -> None:
+                 controller=None, background: bool = False, metrics=None, viz_rate_hz: float | None = None,
+                 foxglove: bool = True, live=None) -> None:
         self.path = Path(path)
         self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
         self.run_info = run_info
@@ -168,6 +169,10 @@ class McapLogger:
         self.plant_name = plant_name
         self.background = background  # chunks compressed on a worker thread (real-time runs)
         self.counts = {topic: 0 for topic in SCHEMAS}
+        self.viz_rate_hz = viz_rate_hz  # /tf and /joint_states for Foxglove (testbench/viz/topics.py)
+        self.foxglove = foxglove  # False: the contract's topics only
+        self.live = live  # a testbench.viz.live.LiveServer: every record goes there too
+        self._viz = None
         self._file = None
         self.write_error: str | None = None  # why the log could not be written (a full disk), if so
         self._master = None
@@ -195,6 +200,11 @@ class McapLogger:
         except OSError as e:
             self._failed(e)
             raise RunFailed(self.write_error) from None
+        except BaseException:
+            f, self._file = self._file, None  # half started: the events that follow are not written
+            if f is not None:
+                f.close()
+            raise
 
     def _start(self, master) -> None:
         from . import __version__
@@ -203,6 +213,8 @@ class McapLogger:
         self._file = open(self.path, "wb")
         # our own writer (testbench/mcapwrite.py): zstd chunks, chunk, data-section and summary CRCs
         self._writer = w = McapWriter(self._file, background=self.background, chunk_duration_ns=CHUNK_DURATION_NS)
+        if self.live is not None:
+            w = self._writer = self.live.tee(w)
         w.start(profile=PROFILE, library=f"testbench {__version__}")
         self._channels = {}
         for topic, (name, schema) in SCHEMAS.items():
@@ -227,6 +239,12 @@ class McapLogger:
             "t": 0.0, "u": self.controller.input_buffer, "y": self.controller.output_buffer}
         self._js_batch: list = []
         self._io_batch: list = []
+        self._last_t = master.t0_ns
+        from .viz.topics import FoxgloveTopics, NoTopics
+
+        self._viz = NoTopics() if not self.foxglove else FoxgloveTopics(
+            w, master.by_name[self.plant_name], [self.controller], self._network, self.viz_rate_hz,
+            str(self.run_info.get("scenario_file", "")))
 
     def _metadata(self, **extra) -> dict[str, str]:
         meta = {"contract_version": CONTRACT_VERSION}
@@ -241,6 +259,7 @@ class McapLogger:
         frames = self._network.take_frames()
         if not frames:
             return
+        self._viz.frames(frames)
         if speedups is not None:  # the same JSON, formatted in C
             self._writer.add_messages(self._frames_channel, speedups.format_frames(frames, self._quoted, _quote))
             self.counts["/can/frames"] += len(frames)
@@ -275,6 +294,7 @@ class McapLogger:
         net = self._network
         if net is not None and net.frames_unchecked:
             self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
+        self._last_t = t_ns
         js = self._js  # (one dict a topic, its "t" updated: orjson reads the buffers as they are now)
         js["t"] = t_ns * 1e-9
         batch = self._js_batch
@@ -285,6 +305,7 @@ class McapLogger:
             io = self._io
             io["t"] = t_step * 1e-9
             self._io_batch.append((t_step, orjson.dumps(io, option=_NUMPY)))
+        self._viz.sample(t_ns, t_ns - self._h_ns if t_ns > self._t0_ns else None)
         if len(batch) >= BATCH_STEPS:
             self._write_batches()
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
@@ -306,6 +327,7 @@ class McapLogger:
                 w.add_messages(channel, batch)
                 self.counts[topic] += len(batch)
                 batch.clear()
+        self._viz.flush(self._last_t)
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         if self._file is None:
@@ -317,6 +339,8 @@ class McapLogger:
             data = dumps(msg)
         try:
             self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
+            if self._viz is not None:
+                self._viz.event(t_ns, kind, detail)
         except OSError as e:
             self._failed(e)
             return
@@ -342,7 +366,7 @@ class McapLogger:
                 steps=str(status.steps),
                 t_end=repr(status.t_end_ns * 1e-9),
                 wall_time_s=f"{status.wall_s:015.6f}",  # fixed width: a rerun differs in these bytes only
-                message_counts=self.counts,
+                message_counts={**self.counts, **self._viz.counts},
                 **({"metrics": self.metrics()} if self.metrics is not None else {}),
                 complete="true",  # last: everything above was written
             ),

@@ -1,10 +1,12 @@
 """Figures from run logs: ``testbench report LOG... -o DIR``.
 
-Per log, like seed 000's Figs. 7-8: position over time with the targets as circles and the
-impulse times as vertical bars, velocity below.  With several logs, like seed 001's Figs. 1-3:
-joint 1's angle of every log on one plot, with the desired trajectory where the scenario has one.
-And once, like seed 000's Fig. 1: a family of critically damped trajectories that all meet
-theta(td) = theta_d, for several initial velocities (eq. 3).
+Per log, like seed 000's Figs. 7-8 and more: position with the targets as circles in their
+joint's colour (and the desired trajectory where the scenario has one), velocity, the applied
+torque, and the error at each target or the tracking error; impulses with their size, watchdog
+windows, faults and safety stops marked and in the legend; the title says scenario, controller
+and bus.  With several logs, like seed 001's Figs. 1-3: one joint of every log on one plot and
+each run's error below.  With ``--family``, seed 000's Fig. 1: a family of critically damped
+trajectories that all meet theta(td) = theta_d (eq. 3).  PNG, SVG or PDF; a choice of joints.
 """
 from __future__ import annotations
 
@@ -16,6 +18,10 @@ import numpy as np
 from .errors import BadInput
 
 
+SAFETY_STOPS = ("instability", "tracking_limit", "nonfinite", "failure", "node_died")
+FORMATS = ("png", "svg", "pdf")
+
+
 def read_run(path: Path) -> dict:
     """The signals of a testbench log, as numpy arrays (SI units), read through RecordedRun."""
     from .recorded import RecordedRun
@@ -23,8 +29,10 @@ def read_run(path: Path) -> dict:
     run = RecordedRun(path)  # BadInput if the file is missing
     try:
         states = run.joint_states()
-        targets = [{"t": r.t_ns * 1e-9, "q_target": r.q_target, "v_target": r.v_target} for r in run.targets]
-        impulses = [e["t"] for e in run.events("impulse")]
+        targets = [{"t": r.t_ns * 1e-9, "q_target": r.q_target, "v_target": r.v_target, "q": r.q, "v": r.v}
+                   for r in run.targets]
+        impulses = [(e["t"], e["detail"].get("joint", 1), e["detail"].get("torque")) for e in run.events("impulse")]
+        events = run.events()
         meta = run.meta
     except BadInput:
         raise
@@ -35,7 +43,8 @@ def read_run(path: Path) -> dict:
             raise BadInput(f"{path}: a testbench node log (what a node saw and sent, no plant states); report takes "
                            f"the log of a run (testbench run, hil or rehearse)")
         raise BadInput(f"{path}: no /plant/joint_state messages: not a testbench log")
-    return {"t": states["t"], "q": states["q"], "v": states["v"], "targets": targets, "impulses": impulses, "meta": meta}
+    return {"t": states["t"], "q": states["q"], "v": states["v"], "tau": states["tau"], "targets": targets,
+            "impulses": impulses, "events": events, "meta": meta}
 
 
 def _pyplot():
@@ -43,56 +52,156 @@ def _pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
+    matplotlib.rcParams["svg.fonttype"] = "none"  # SVG text stays text: searchable, editable in a review
     import matplotlib.pyplot as plt
 
     return plt
 
 
-def _save(fig, out: Path) -> Path:
+def _save(fig, out: Path, formats=("png",)) -> list[Path]:
+    """The figure in each format (out's suffix replaced), closed."""
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    written = []
+    for fmt in formats:
+        path = out.with_suffix(f".{fmt}")
+        fig.savefig(path, dpi=110)
+        written.append(path)
     _pyplot().close(fig)
-    return out
+    return written
+
+
+def _resolved(run: dict) -> dict:
+    try:
+        return json.loads(run["meta"].get("scenario_resolved", "{}")) or {}
+    except ValueError:
+        return {}
 
 
 def _title(run: dict, path: Path) -> str:
-    meta = run["meta"]
-    name = ""
-    try:
-        resolved = json.loads(meta.get("scenario_resolved", "{}"))
-        name = resolved.get("name") or ""
-        controller = resolved.get("controller", {}).get("fmu", "")
-    except ValueError:
-        controller = ""
-    return f"{name or path.stem}: {controller}" if controller else (name or path.stem)
+    """Scenario, controller and bus: what a reader of the figure needs to know it."""
+    resolved = _resolved(run)
+    name = resolved.get("name") or path.stem
+    controller = (resolved.get("controller") or {}).get("fmu", "")
+    bus = resolved.get("bus", "")
+    if "hil" in run["meta"]:
+        bus = f"hil {json.loads(run['meta']['hil']).get('bus', '')}".strip()
+    parts = [p for p in (controller, f"bus {bus}" if bus else "") if p]
+    return f"{name}: {', '.join(parts)}" if parts else name
 
 
-def plot_run(run: dict, out: Path, title: str) -> Path:
+def _joint_names(run: dict) -> list[str]:
+    return [f"joint {j + 1}" for j in range(run["q"].shape[1])]
+
+
+def _select(run: dict, joints) -> list[int]:
+    """0-based joint indexes from 1-based ``joints`` (None: all); BadInput for one the run lacks."""
+    n = run["q"].shape[1]
+    if not joints:
+        return list(range(n))
+    bad = [j for j in joints if not 1 <= j <= n]
+    if bad:
+        raise BadInput(f"--joints {','.join(map(str, joints))}: the run has joints 1..{n}")
+    return [j - 1 for j in joints]
+
+
+def _watchdog_windows(run: dict) -> list[tuple[float, float]]:
+    """(start, end) s of each time safe torque off was on (a watchdog until its clearing)."""
+    windows, start = [], None
+    for e in run["events"]:
+        if e["kind"] == "watchdog" and start is None:
+            start = e["t"]
+        elif e["kind"] == "watchdog_cleared" and start is not None:
+            windows.append((start, e["t"]))
+            start = None
+    if start is not None:
+        windows.append((start, float(run["t"][-1])))
+    return windows
+
+
+def _mark_events(axes, run: dict) -> None:
+    """Impulses (with their size), watchdog windows, faults and safety stops on every axis;
+    a legend entry once each."""
+    seen = set()
+
+    def once(label):
+        if label in seen:
+            return None
+        seen.add(label)
+        return label
+
+    for t, joint, torque in run["impulses"]:
+        label = once(f"impulse ({torque:+g} N m, joint {joint})" if torque is not None else "impulse")
+        for k, ax in enumerate(axes):
+            ax.axvline(t, color="tab:red", lw=1.0, alpha=0.7, label=label if k == 0 else None)
+    for a, b in _watchdog_windows(run):
+        label = once("watchdog: safe torque off")
+        for k, ax in enumerate(axes):
+            ax.axvspan(a, b, color="tab:orange", alpha=0.15, label=label if k == 0 else None)
+    for e in run["events"]:
+        if e["kind"] == "fault":
+            label = once(f"fault: {e['detail'].get('kind', '')}".strip())
+            for k, ax in enumerate(axes):
+                ax.axvline(e["t"], color="tab:orange", lw=1.0, ls="--", label=label if k == 0 else None)
+        elif e["kind"] in SAFETY_STOPS:
+            label = once(f"stop: {e['kind']}")
+            for k, ax in enumerate(axes):
+                ax.axvline(e["t"], color="black", lw=1.5, ls=":", label=label if k == 0 else None)
+
+
+def plot_run(run: dict, out: Path, title: str, joints=None, formats=("png",)) -> list[Path]:
+    """Position (targets as circles in their joint's colour, the desired trajectory dashed),
+    velocity, applied torque, and the per-target position error or the tracking error; impulses,
+    watchdog windows, faults and stops marked."""
     plt = _pyplot()
-    fig, (ax_q, ax_v) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
-    joints = run["q"].shape[1]
-    for j in range(joints):
-        label = f"joint {j + 1}" if joints > 1 else None
-        ax_q.plot(run["t"], run["q"][:, j], lw=1.2, label=label)
-        ax_v.plot(run["t"], run["v"][:, j], lw=1.2)
-    for tg in run["targets"]:
-        ax_q.plot([tg["t"]] * joints, tg["q_target"], "o", mfc="none", mec="k", ms=7)
-        ax_v.plot([tg["t"]] * joints, tg["v_target"], "o", mfc="none", mec="k", ms=7)
-    for t in run["impulses"]:
-        for ax in (ax_q, ax_v):
-            ax.axvline(t, color="tab:red", lw=1.0, alpha=0.7)
+    sel = _select(run, joints)
+    names = _joint_names(run)
+    qd = desired_trajectory(run)
+    has_error = bool(run["targets"]) or qd is not None
+    rows = 4 if has_error else 3
+    fig, axes = plt.subplots(rows, 1, sharex=True, figsize=(9, 2.3 * rows + 0.6))
+    ax_q, ax_v, ax_tau = axes[:3]
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for j in sel:
+        c = colors[j % len(colors)]
+        ax_q.plot(run["t"], run["q"][:, j], lw=1.2, color=c, label=names[j])
+        ax_v.plot(run["t"], run["v"][:, j], lw=1.2, color=c)
+        ax_tau.plot(run["t"], run["tau"][:, j], lw=1.0, color=c)
+        if qd is not None:
+            ax_q.plot(run["t"], qd[:, j], "--", lw=1.0, color=c, alpha=0.8,
+                      label="desired (eq. 4.1)" if j == sel[0] else None)
+    for k, tg in enumerate(run["targets"]):
+        for j in sel:
+            c = colors[j % len(colors)]
+            ax_q.plot([tg["t"]], [tg["q_target"][j]], "o", mfc="none", mec=c, ms=7,
+                      label="targets" if k == 0 and j == sel[0] else None)
+            ax_v.plot([tg["t"]], [tg["v_target"][j]], "o", mfc="none", mec=c, ms=7)
+    if has_error:
+        ax_e = axes[3]
+        if run["targets"]:
+            for j in sel:
+                c = colors[j % len(colors)]
+                t = [tg["t"] for tg in run["targets"]]
+                e = [abs(tg["q"][j] - tg["q_target"][j]) for tg in run["targets"]]
+                ax_e.plot(t, e, "o-", color=c, lw=0.8, ms=5)
+            ax_e.set_ylabel("|q - q target| [rad]")
+            ax_e.set_yscale("symlog", linthresh=1e-5)
+        else:
+            for j in sel:
+                ax_e.plot(run["t"], run["q"][:, j] - qd[:, j], lw=1.0, color=colors[j % len(colors)])
+            ax_e.set_ylabel("tracking error [rad]")
+    _mark_events(axes, run)
     ax_q.set_ylabel("position [rad]")
     ax_v.set_ylabel("velocity [rad/s]")
-    ax_v.set_xlabel("time [s]")
+    ax_tau.set_ylabel("torque applied [N m]")
+    axes[-1].set_xlabel("time [s]")
     ax_q.set_title(title)
-    if joints > 1:
-        ax_q.legend(loc="best", fontsize=8)
-    for ax in (ax_q, ax_v):
+    ax_q.legend(loc="best", fontsize=7, ncol=2)
+    for ax in axes:
         ax.grid(alpha=0.3)
-    return _save(fig, out)
+    return _save(fig, out, formats)
 
 
-def plot_trajectory_family(out: Path) -> Path:
+def plot_trajectory_family(out: Path, formats=("png",)) -> list[Path]:
     """Fig. 1: trajectories from theta0 = 2 rad (positions measured from the setpoint, as in eqs.
     2-3) that all pass theta(10) = 1 rad, for several initial velocities; each positive-damping
     solution of eq. (3) on either Lambert W branch is drawn."""
@@ -114,7 +223,7 @@ def plot_trajectory_family(out: Path) -> Path:
     ax.set_title("Critically damped trajectories meeting theta(10) = 1 (seed 000, Fig. 1)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    return _save(fig, out)
+    return _save(fig, out, formats)
 
 
 def desired_trajectory(run: dict) -> np.ndarray | None:
@@ -122,7 +231,7 @@ def desired_trajectory(run: dict) -> np.ndarray | None:
     from .components.trajectory import exp_square
 
     try:
-        tr = json.loads(run["meta"].get("scenario_resolved", "{}")).get("trajectory")
+        tr = _resolved(run).get("trajectory")
     except ValueError:
         return None
     if not tr:
@@ -132,33 +241,52 @@ def desired_trajectory(run: dict) -> np.ndarray | None:
     return np.array([exp_square(max(0.0, t - tr.get("t_start", 0.0)), q_i, q_f, tr["alpha"])[0] for t in run["t"]])
 
 
-def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0) -> Path:
-    """Joint `joint` of every run, and below it each run's tracking error against the desired
-    trajectory (the errors are what the gains change; at milliradians the angles look alike)."""
+def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0, formats=("png",)) -> list[Path]:
+    """Joint `joint` of every run, and below it each run's error: against the desired trajectory
+    (the errors are what the gains change; at milliradians the angles look alike), or at its
+    targets.  Runs whose titles coincide (a sweep's) are labelled by their file names."""
     plt = _pyplot()
     fig, (ax, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5))
-    desired_drawn = False
-    for path, run in runs:
+    titles = [_title(run, path) for path, run in runs]
+    labels = [t if titles.count(t) == 1 else f"{path.stem} ({t})" for t, (path, _) in zip(titles, runs)]
+    desired_drawn, targets_drawn, error_kind = False, False, None
+    for label, (path, run) in zip(labels, runs):
         step = max(1, len(run["t"]) // 5000)  # enough points for the eye, not millions
         t = run["t"][::step]
-        line, = ax.plot(t, run["q"][::step, joint], lw=1.2, label=_title(run, path))
+        line, = ax.plot(t, run["q"][::step, joint], lw=1.2, label=label)
         qd = desired_trajectory(run)
         if qd is not None:
             ax_e.plot(t, (run["q"][:, joint] - qd[:, joint])[::step], lw=1.2, color=line.get_color())
+            error_kind = error_kind or "tracking error [rad]"
             if not desired_drawn:
                 ax.plot(t, qd[::step, joint], "k--", lw=1.0, label="desired (eq. 4.1)")
                 desired_drawn = True
+        elif run["targets"]:
+            tt = [tg["t"] for tg in run["targets"]]
+            ax_e.plot(tt, [abs(tg["q"][joint] - tg["q_target"][joint]) for tg in run["targets"]], "o-",
+                      lw=0.8, ms=4, color=line.get_color())
+            error_kind = error_kind or "|q - q target| [rad]"
+            if not targets_drawn:
+                ax.plot(tt, [tg["q_target"][joint] for tg in run["targets"]], "ko", mfc="none", ms=7, label="targets")
+                targets_drawn = True
     ax.set_ylabel(f"joint {joint + 1} angle [rad]")
-    ax_e.set_ylabel("tracking error [rad]")
+    ax_e.set_ylabel(error_kind or "error [rad]")
+    if error_kind and error_kind.startswith("|"):
+        ax_e.set_yscale("symlog", linthresh=1e-5)
     ax_e.set_xlabel("time [s]")
     for a in (ax, ax_e):
         a.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
-    return _save(fig, out)
+    return _save(fig, out, formats)
 
 
-def report(logs: list[Path], out_dir: Path) -> list[Path]:
-    """Figures of logs; a folder that testbench sweep wrote is drawn as a sweep (sweep/figures.py)."""
+def report(logs: list[Path], out_dir: Path, joints=None, formats=("png",), family: bool = False) -> list[Path]:
+    """Figures of logs; a folder that testbench sweep wrote is drawn as a sweep (sweep/figures.py).
+    joints: 1-based joints to draw (None: all; the overlay draws the first of them); formats:
+    of every figure (png, svg, pdf); family: also seed 000's Fig. 1 (the trajectory family)."""
+    bad = [f for f in formats if f not in FORMATS]
+    if bad or not formats:
+        raise BadInput(f"--format {','.join(formats)}: expected some of {', '.join(FORMATS)}")
     out_dir.mkdir(parents=True, exist_ok=True)
     written, runs = [], []
     folders = [p for p in logs if p.is_dir()]
@@ -167,13 +295,15 @@ def report(logs: list[Path], out_dir: Path) -> list[Path]:
 
         written += report_sweep(folder, out_dir)
     logs = [p for p in logs if not p.is_dir()]
-    if folders and not logs:
-        return written
     for path in logs:
         run = read_run(path)
+        _select(run, joints)  # a joint the run lacks is bad input before anything is drawn
         runs.append((path, run))
-        written.append(plot_run(run, out_dir / f"{path.stem}.png", _title(run, path)))
+    for path, run in runs:
+        written += plot_run(run, out_dir / f"{path.stem}.png", _title(run, path), joints, formats)
     if len(runs) > 1:
-        written.append(plot_overlay(runs, out_dir / "overlay_joint1.png"))
-    written.append(plot_trajectory_family(out_dir / "trajectory_family.png"))
+        joint = (joints[0] - 1) if joints else 0
+        written += plot_overlay(runs, out_dir / f"overlay_joint{joint + 1}.png", joint, formats)
+    if family:
+        written += plot_trajectory_family(out_dir / "trajectory_family.png", formats)
     return written

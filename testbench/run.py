@@ -407,8 +407,11 @@ def run_info(loaded: LoadedScenario, master: Master) -> dict:
     }
 
 
-def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=None) -> RunResult:
+def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=None, live=None,
+        realtime_factor: float | None = None) -> RunResult:
     """Run a scenario and judge it; the log (if a path is given) is complete whatever the outcome.
+    live: a testbench.viz.live.LiveServer that serves the log's records while the run goes;
+    realtime_factor: hold the run to that many times real time (for watching it live).
     The verdict (``RunResult.checks``) is testbench verify's on the log, or, without a log, the
     same checks on what the run measured (those that need the log, can_frame_period and
     max_torque, then fail as not measured)."""
@@ -432,10 +435,16 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
             return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts,
                     "fmu_log_dropped": dropped}
 
-        logger = McapLogger(log_path, run_info(loaded, master), monitor, controller=controller, metrics=metrics)
+        fox = loaded.spec.foxglove
+        logger = McapLogger(log_path, run_info(loaded, master), monitor, controller=controller, metrics=metrics,
+                            viz_rate_hz=fox.rate, foxglove=fox.topics, live=live)
         master.observers.append(logger)
     elif network is not None:
         master.observers.append(_FrameSink(network))
+    if realtime_factor is not None:
+        from .viz.live import WallClockPacer
+
+        master.manipulators.append(WallClockPacer(realtime_factor))
     # the binary is loaded (or its process started) before the log opens: a broken one is bad input
     controller.load()
     status = master.run(loaded.n_steps, progress=progress)

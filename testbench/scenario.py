@@ -139,6 +139,13 @@ class SweepSpec(_Strict):
     random: RandomSpec | None = None  # Monte-Carlo: n draws, reproducible from the seed
 
 
+class FoxgloveSpec(_Strict):
+    """The log's topics for Foxglove (testbench/viz/topics.py)."""
+
+    topics: bool = True  # /log, /tf, /robot, /joint_states, /<component>/signals, /can/signals
+    rate: Annotated[float, Field(gt=0, le=10000)] = 60.0  # Hz: /tf and /joint_states
+
+
 class Scenario(_Strict):
     name: str = ""
     description: str = ""
@@ -157,6 +164,7 @@ class Scenario(_Strict):
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/verify.py)
     sweep: SweepSpec | None = None  # for testbench sweep (testbench/sweep): the runs derived from this one
     max_steps: Annotated[int, Field(ge=1)] = MAX_STEPS  # a guard against a duration typed in the wrong unit
+    foxglove: FoxgloveSpec = Field(default_factory=FoxgloveSpec)
 
 
 # -- YAML with line numbers -----------------------------------------------------------------

@@ -233,6 +233,8 @@ def _read_partial(path: Path, error) -> dict:
                     started = dict(record.metadata)
             elif isinstance(record, Message):
                 topic = channels.get(record.channel_id)
+                if topic not in ("/plant/joint_state", "/targets", "/events"):
+                    continue  # (the Foxglove topics are protobuf, and not what verify reads)
                 msg = json.loads(record.data)
                 if topic == "/plant/joint_state":
                     first_state = first_state or msg

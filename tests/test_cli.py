@@ -183,8 +183,18 @@ def test_report_writes_figures_and_refuses_what_is_not_a_log(tmp_path, built_fmu
     r = run_cli("report", *logs, "-o", str(out))
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["a.png", "b.png", "overlay_joint1.png", "trajectory_family.png"]
+    assert names == ["a.png", "b.png", "overlay_joint1.png"]  # the trajectory family only when asked
     assert all((out / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and (out / n).stat().st_size > 10_000 for n in names)
+    vec = tmp_path / "vec"
+    r = run_cli("report", logs[1], "-o", str(vec), "--format", "svg,pdf", "--family", "--joints", "1")
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in vec.iterdir()) == ["b.pdf", "b.svg", "trajectory_family.pdf", "trajectory_family.svg"]
+    svg = (vec / "b.svg").read_text()
+    # the legend names the impulse with its size, the title scenario, controller and bus
+    assert "impulse (+200 N m, joint 1)" in svg and "allen2011-table1: analytic_pd, bus lockstep" in svg
+    assert (vec / "b.pdf").read_bytes()[:5] == b"%PDF-"
+    _assert_bad_input(run_cli("report", logs[0], "-o", str(vec), "--joints", "2"), "--joints 2", "joints 1..1")
+    _assert_bad_input(run_cli("report", logs[0], "-o", str(vec), "--format", "gif"), "--format gif")
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
     _assert_bad_input(run_cli("report", str(tmp_path / "junk.mcap"), "-o", str(out)), "junk.mcap", "not an MCAP file")
     _assert_bad_input(run_cli("report", str(tmp_path / "none.mcap"), "-o", str(out)), "log file not found")

@@ -23,8 +23,11 @@ def read_log(path):
         messages = defaultdict(list)
         schemas = {}
         for schema, channel, message in reader.iter_messages():
-            schemas[channel.topic] = (schema.name, schema.encoding, json.loads(schema.data), channel.message_encoding)
-            messages[channel.topic].append((message.log_time, json.loads(message.data)))
+            # JSON topics decoded; the Foxglove SDK's protobuf ones (tests/test_foxglove.py) kept as bytes
+            is_json = channel.message_encoding == "json"
+            schemas[channel.topic] = (schema.name, schema.encoding, json.loads(schema.data) if is_json else schema.data,
+                                      channel.message_encoding)
+            messages[channel.topic].append((message.log_time, json.loads(message.data) if is_json else message.data))
     return summary, metadata, messages, schemas
 
 
@@ -81,8 +84,11 @@ def test_events_record_the_impulse(table1_log):
 
 def test_schemas_are_valid_jsonschema_and_every_message_conforms(table1_log):
     *_, (summary, meta, msgs, schemas) = table1_log
-    assert set(schemas) == {"/plant/joint_state", "/targets", "/events", "/controller/io", "/can/frames"}
+    contract = {"/plant/joint_state", "/targets", "/events", "/controller/io", "/can/frames"}
+    assert contract <= set(schemas)  # and the Foxglove topics beside them (tests/test_foxglove.py)
     for topic, (name, encoding, schema, message_encoding) in schemas.items():
+        if message_encoding == "protobuf":
+            continue  # the Foxglove SDK's types: decoded with the SDK's schemas in test_foxglove.py
         assert encoding == "jsonschema" and message_encoding == "json"
         jsonschema.Draft202012Validator.check_schema(schema)
         validator = jsonschema.Draft202012Validator(schema)
@@ -105,7 +111,9 @@ def test_metadata_holds_scenario_versions_fmu_hash_and_complete_flag(table1_log)
     assert fmu["fmiVersion"] == "3.0"
     counts = json.loads(tb["message_counts"])
     frames = counts.pop("/can/frames")
-    assert counts == {"/plant/joint_state": 4251, "/targets": 11, "/events": 2, "/controller/io": 4250}
+    contract = {t: counts[t] for t in ("/plant/joint_state", "/targets", "/events", "/controller/io")}
+    assert contract == {"/plant/joint_state": 4251, "/targets": 11, "/events": 2, "/controller/io": 4250}
+    assert counts["/log"] == 2 and counts["/controller/signals"] == 4250  # the Foxglove topics are counted too
     # SENSOR_1 and COMMAND_1 every step and after initialization, the rest on change
     assert 2 * 4251 < frames == len(msgs["/can/frames"]) < 2 * 4251 + 300
     assert "testbench.start" in meta and "complete" not in meta["testbench.start"]

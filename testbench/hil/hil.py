@@ -168,8 +168,9 @@ class SyncSender:
 
 
 def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = None, log_path: Path | None = None,
-            cpu: int | None = None, priority: bool = False, observers=()) -> HilResult:
-    """observers: more master observers (the rehearsal's watch on its controller node)."""
+            cpu: int | None = None, priority: bool = False, observers=(), live=None) -> HilResult:
+    """observers: more master observers (the rehearsal's watch on its controller node); live: a
+    testbench.viz.live.LiveServer serving the log's records while the run goes."""
     spec = loaded.spec
     if spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: hardware in the loop needs the CAN bus (remove bus: none)")
@@ -199,7 +200,9 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         if log_path is not None:
             info = run_info(loaded, master)
             info["hil"] = {"bus": bus_spec, "duration": duration_s}
-            master.observers.append(McapLogger(log_path, info, monitor, background=True))
+            fox = loaded.spec.foxglove
+            master.observers.append(McapLogger(log_path, info, monitor, background=True, viz_rate_hz=fox.rate,
+                                               foxglove=fox.topics, live=live))
 
         def on_term(signum, frame):
             raise KeyboardInterrupt("stopped by SIGTERM")

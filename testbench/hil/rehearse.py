@@ -195,7 +195,7 @@ class NodeWatch:
 
 
 def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_log: Path | None = None,
-             realtime: bool = False, cpu: int | None = None):
+             realtime: bool = False, cpu: int | None = None, live=None):
     """realtime: SCHED_FIFO for the hil loop and the node, where permitted; cpu: pin the hil loop."""
     from .hil import run_hil
 
@@ -205,7 +205,7 @@ def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_l
         node = NodeProcess(node_command(loaded, server.spec, node_log, realtime)).start()
         try:
             result = run_hil(loaded, server.spec, duration_s, log, cpu=cpu, priority=realtime,
-                             observers=[NodeWatch(node)])
+                             observers=[NodeWatch(node)], live=live)
         finally:
             node_rc = node.stop()
     result.node_exit = node_rc

@@ -1,0 +1,95 @@
+"""A Foxglove layout for a scenario's runs (``testbench foxglove-layout``), built with the Foxglove
+SDK's ``foxglove.layouts``: per joint, q and v against the controller's reference; the torque
+commanded and applied; the CAN load; the 3D arm (/robot on /tf); the Log panel (/log).  Paths
+are those of testbench/viz/topics.py and the log contract (``/plant/joint_state.q[0]``)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b"]
+
+
+@dataclass
+class RunShape:
+    """What a layout needs to know of a run: joint names, the controller's name, the buses."""
+
+    joints: list[str]
+    controller: str | None = "controller"
+    buses: tuple[str, ...] = ("can0",)
+    title: str = ""
+
+
+def shape_of(loaded) -> RunShape:
+    """The RunShape of a loaded scenario (its plant model is built to name the joints)."""
+    import plant as plants
+
+    spec = loaded.spec
+    model = plants.load(spec.plant.model, **spec.plant.params)
+    joints = [model.names[j] for j in range(1, model.njoints)]
+    buses = () if spec.bus == "none" else tuple(spec.can.buses) or ("can0",)
+    return RunShape(joints, "controller", buses, spec.name or loaded.path.stem)
+
+
+def shape_of_resolved(resolved: dict, title: str = "") -> RunShape:
+    """The RunShape of a run from its log's resolved scenario (metadata scenario_resolved)."""
+    import plant as plants
+
+    p = resolved.get("plant") or {}
+    try:
+        model = plants.load(p.get("model", "arm1dof"), **(p.get("params") or {}))
+    except (ValueError, TypeError) as e:
+        from ..errors import BadInput
+
+        raise BadInput(f"the log's plant {p.get('model')!r} cannot be built here: {e}") from None
+    joints = [model.names[j] for j in range(1, model.njoints)]
+    bus = resolved.get("bus", "lockstep")
+    buses = () if bus == "none" else tuple((resolved.get("can") or {}).get("buses") or {}) or ("can0",)
+    return RunShape(joints, "controller", buses, title or resolved.get("name", ""))
+
+
+def _series(path: str, label: str, color: str, dashed: bool = False):
+    import foxglove.layouts as fl
+
+    return fl.PlotSeries(value=path, label=label, color=color, line_style="dashed" if dashed else None,
+                         timestamp_method="receiveTime")
+
+
+def build(shape: RunShape):
+    """The layout (a foxglove.layouts.Layout)."""
+    import foxglove.layouts as fl
+
+    ctrl = shape.controller
+    tabs = []
+    for j, name in enumerate(shape.joints):
+        c = COLORS[j % len(COLORS)]
+        q = [_series(f"/plant/joint_state.q[{j}]", f"{name} q [rad]", c)]
+        v = [_series(f"/plant/joint_state.v[{j}]", f"{name} v [rad/s]", c)]
+        if ctrl:
+            q.append(_series(f"/{ctrl}/signals.inputs.q_target[{j}]", f"{name} q target", "#555555", True))
+            v.append(_series(f"/{ctrl}/signals.inputs.v_target[{j}]", f"{name} v target", "#555555", True))
+        tabs.append(fl.TabItem(title=name, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(content=fl.PlotPanel(title=f"{name}: position", config=fl.PlotConfig(paths=q, show_legend=True))),
+            fl.SplitItem(content=fl.PlotPanel(title=f"{name}: velocity", config=fl.PlotConfig(paths=v, show_legend=True))),
+        ])))
+    torque = []
+    for j, name in enumerate(shape.joints):
+        c = COLORS[j % len(COLORS)]
+        torque.append(_series(f"/plant/joint_state.tau[{j}]", f"{name} tau applied [N m]", c))
+        if ctrl:
+            torque.append(_series(f"/{ctrl}/signals.outputs.tau[{j}]", f"{name} tau commanded", c, True))
+    right = [fl.SplitItem(content=fl.PlotPanel(title="torque", config=fl.PlotConfig(paths=torque, show_legend=True)))]
+    if shape.buses:
+        load = [_series(f'/can/load{{bus=="{b}"}}.load', f"{b} load", COLORS[k % len(COLORS)])
+                for k, b in enumerate(shape.buses)]
+        right.append(fl.SplitItem(content=fl.PlotPanel(title="CAN load (share of the bit rate)",
+                                                       config=fl.PlotConfig(paths=load, show_legend=True))))
+    three_d = fl.ThreeDeePanel(title="arm", config=fl.ThreeDeeConfig(
+        fixed_frame="world", topics={"/robot": fl.BaseRendererSceneUpdateTopicSettings(visible=True)}))
+    log = fl.LogPanel(title="events", config=fl.LogConfig(topic_to_render="/log", min_log_level=1))
+    content = fl.SplitContainer(direction="row", items=[
+        fl.SplitItem(proportion=2, content=fl.TabContainer(tabs=tabs)),
+        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=right)),
+        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2, content=log)])),
+    ])
+    return fl.Layout(content=content)

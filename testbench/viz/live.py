@@ -1,0 +1,132 @@
+"""The live view: a run served over the Foxglove WebSocket protocol while it runs.
+
+``LiveServer(host, port)`` starts the Foxglove SDK's server (``foxglove.start_server``, its own
+``foxglove.Context``, bound to 127.0.0.1 unless told otherwise); ``tee(writer)`` wraps the run's
+MCAP writer so that every schema, channel and message the log gets is also advertised and sent
+on the server: the same topics, the same bytes, ``log_time`` the simulated time in ns.  A channel
+nobody subscribed to costs one ``has_sinks()`` call a batch.  The per-step topics reach the server
+in the logger's batches (50 steps: 0.1 s at 2 ms), which a viewer does not notice.
+
+``WallClockPacer(factor)``: a manipulator holding a lockstep run to ``factor`` × real time, so
+that a live view can be watched (a lockstep run otherwise goes as fast as it can).
+"""
+from __future__ import annotations
+
+import time
+
+from ..errors import BadInput
+from ..hil.busspec import LOOPBACK
+
+DEFAULT_PORT = 8765
+
+
+def parse_address(text: str | None) -> tuple[str, int]:
+    """'HOST:PORT', ':PORT', 'PORT' or None (127.0.0.1:8765) -> (host, port); BadInput otherwise."""
+    if text is None or text == "":
+        return LOOPBACK, DEFAULT_PORT
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = "", text
+    try:
+        number = int(port)
+    except ValueError:
+        raise BadInput(f"--live {text}: expected HOST:PORT or PORT, e.g. 127.0.0.1:8765") from None
+    if not 0 <= number <= 65535:
+        raise BadInput(f"--live {text}: port must be 0..65535 (0: any free port)")
+    return host or LOOPBACK, number
+
+
+class _Tee:
+    """An MCAP writer's interface: each call goes to the writer, and the records to the server."""
+
+    def __init__(self, writer, server: "LiveServer") -> None:
+        self.writer, self.server = writer, server
+        self.schemas: dict[int, tuple[str, str, bytes]] = {}
+        self.channels: dict = {}
+
+    def start(self, profile: str = "", library: str = "") -> None:
+        self.writer.start(profile=profile, library=library)
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = self.writer.register_schema(name=name, encoding=encoding, data=data)
+        self.schemas[sid] = (name, encoding, data)
+        return sid
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict | None = None) -> int:
+        import foxglove
+
+        cid = self.writer.register_channel(topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                                           metadata=metadata)
+        name, encoding, data = self.schemas[schema_id]
+        self.channels[cid] = foxglove.Channel(topic, schema=foxglove.Schema(name=name, encoding=encoding, data=data),
+                                              message_encoding=message_encoding, context=self.server.context,
+                                              metadata=metadata)
+        return cid
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        self.writer.add_message(channel_id, log_time, data, publish_time, sequence)
+        ch = self.channels[channel_id]
+        if ch.has_sinks():
+            ch.log(bytes(data), log_time=log_time)
+
+    def add_messages(self, channel_id: int, messages: list) -> None:
+        self.writer.add_messages(channel_id, messages)
+        ch = self.channels[channel_id]
+        if ch.has_sinks():
+            log = ch.log
+            for log_time, data in messages:
+                log(data, log_time=log_time)
+
+    def add_metadata(self, name: str, data: dict) -> None:
+        self.writer.add_metadata(name, data)
+
+    def flush(self) -> None:
+        self.writer.flush()
+
+    def finish(self) -> None:
+        self.writer.finish()
+
+
+class LiveServer:
+    """The Foxglove SDK's WebSocket server for one run (``port`` is the one bound: 0 picks one)."""
+
+    def __init__(self, host: str = LOOPBACK, port: int = DEFAULT_PORT, name: str = "testbench") -> None:
+        import foxglove
+
+        self.context = foxglove.Context()
+        try:
+            self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
+        except Exception as e:  # the port is taken, the host is not ours
+            raise BadInput(f"--live {host}:{port}: cannot serve there ({e})") from None
+        self.host, self.port = host, self.server.port
+
+    def tee(self, writer) -> _Tee:
+        return _Tee(writer, self)
+
+    def stop(self) -> None:
+        self.server.stop()
+
+    def __enter__(self) -> "LiveServer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+class WallClockPacer:
+    """Manipulator: a step starts no earlier than (its sim time - t0) / factor after the first."""
+
+    def __init__(self, factor: float) -> None:
+        if not factor > 0:
+            raise BadInput(f"--realtime-factor: expected a number > 0, got {factor}")
+        self.factor = factor
+
+    def attach(self, master) -> None:
+        self.t0_ns = master.t0_ns
+        self.wall0 = time.perf_counter()
+
+    def before_step(self, t_ns: int, h_ns: int) -> None:
+        due = self.wall0 + (t_ns - self.t0_ns) * 1e-9 / self.factor
+        ahead = due - time.perf_counter()
+        if ahead > 0:
+            time.sleep(ahead)

@@ -1,0 +1,328 @@
+"""The log's topics for Foxglove, beside the log contract's (which stay as they are).
+
+Well-known types (Foxglove SDK ``foxglove.messages``, protobuf, schema from ``get_schema()``):
+
+- ``/log`` (``foxglove.Log``): every event, its level by meaning (``LEVELS``: a replan is debug,
+  an unreachable target a warning, a watchdog an error, a dead node fatal), ``name`` the component
+  it concerns, ``message`` the kind and its detail, ``file`` the scenario file.
+- ``/tf`` (``foxglove.FrameTransforms``): Pinocchio's forward kinematics of the plant, one
+  transform per joint frame from its parent (``world`` -> ``joint1`` -> ...), at ``rate_hz``.
+- ``/robot`` (``foxglove.SceneUpdate``): the links drawn as cylinders (from each joint to its
+  child joint, or to twice the link's centre of mass for the last link) and spheres (joints),
+  locked to the joint frames, so that only ``/tf`` moves them; sent at t0 and every second.
+- ``/joint_states`` (``foxglove.JointStates``): joint names from the model, q, v, tau, at ``rate_hz``.
+
+JSON topics with named fields (plottable by name, every step or frame):
+
+- ``/<component>/signals``: each FMU component's ports by name, ``{t, inputs: {q: [...]},
+  outputs: {tau: [...]}}`` (a Plot path ``/controller/signals.outputs.tau[0]``).
+- ``/can/signals``: every frame put on a bus decoded to its DBC signals in physical units,
+  ``{t, bus, id, frame, sender, signals: {name: value}}`` (frames failing their CRC are left out:
+  their values mean nothing; ``/can/frames`` keeps them raw).
+- ``/can/load``: per bus, the share of its bit rate used over the last batch of steps (0.1 s at
+  2 ms), ``{t, bus, load, frames}``.
+
+Times are integer nanoseconds of simulated time (``log_time``), as every other topic.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import orjson
+
+LEVELS = {  # foxglove.LogLevel: 1 debug, 2 info, 3 warning, 4 error, 5 fatal
+    "replan": 1, "can_summary": 2, "impulse": 2, "watchdog_cleared": 2, "fault": 3, "unreachable": 3,
+    "can_error": 3, "deadline_miss": 3, "interrupted": 3, "terminate_failed": 3, "watchdog": 4,
+    "bus_overload": 4, "instability": 4, "tracking_limit": 4, "failure": 4, "nonfinite": 5, "node_died": 5,
+}
+FMU_LOG_LEVELS = {0: 2, 1: 3, 2: 3, 3: 4, 4: 5}  # FMI status -> level (ok info, warning/discard, error, fatal)
+DEFAULT_RATE_HZ = 60.0  # what a viewer needs of /tf and /joint_states
+ROBOT_EVERY_NS = 1_000_000_000
+
+
+def _message_types():
+    import foxglove.messages as fm
+
+    return fm
+
+
+def _summary(kind: str, detail: dict) -> str:
+    """One readable line for an event: its kind, then its detail as key=value."""
+    parts = []
+    for k, v in detail.items():
+        if isinstance(v, float):
+            v = f"{v:.6g}"
+        elif isinstance(v, (dict, list)):
+            v = json.dumps(v, separators=(",", ":"), default=str)
+        parts.append(f"{k}={v}")
+    text = f"{kind}: {' '.join(parts)}" if parts else kind
+    return text if len(text) <= 2000 else text[:1997] + "..."
+
+
+def _quaternion_z_to(d: np.ndarray):
+    """The rotation (x, y, z, w) taking the z axis to the direction of d."""
+    n = float(np.linalg.norm(d))
+    z = np.array([0.0, 0.0, 1.0])
+    u = d / n
+    c = float(np.dot(z, u))
+    if c > 1 - 1e-12:
+        return (0.0, 0.0, 0.0, 1.0)
+    if c < -1 + 1e-12:
+        return (1.0, 0.0, 0.0, 0.0)
+    axis = np.cross(z, u)
+    s = math.sqrt((1 + c) * 2)
+    return (axis[0] / s, axis[1] / s, axis[2] / s, s / 2)
+
+
+class FoxgloveTopics:
+    """Writes the topics above through an MCAP writer (testbench/mcapwrite.py, or the live tee).
+
+    plant: the PlantComponent (model, its q/v/tau views); fmus: the FMU components whose ports
+    go to ``/<name>/signals``; network: the CAN network, or None; rate_hz: of /tf and
+    /joint_states (None: DEFAULT_RATE_HZ); source: the scenario file, for /log's ``file``."""
+
+    def __init__(self, writer, plant, fmus=(), network=None, rate_hz: float | None = None, source: str = "") -> None:
+        import pinocchio as pin
+
+        self.fm = fm = _message_types()
+        L = fm.LogLevel
+        self.levels = {1: L.Debug, 2: L.Info, 3: L.Warning, 4: L.Error, 5: L.Fatal}
+        self.pin = pin
+        self.writer = writer
+        self.plant = plant
+        self.model = plant.model
+        self.data = self.model.createData()
+        self.source = source
+        self.counts: dict[str, int] = {}
+        rate = DEFAULT_RATE_HZ if rate_hz is None else float(rate_hz)
+        self.every_ns = max(1, round(1e9 / rate))
+        self.next_viz = 0
+        self.next_robot = 0
+        self.channels = {}
+        for topic, cls in (("/log", fm.Log), ("/tf", fm.FrameTransforms), ("/robot", fm.SceneUpdate),
+                           ("/joint_states", fm.JointStates)):
+            schema = cls.get_schema()
+            sid = writer.register_schema(name=schema.name, encoding=schema.encoding, data=bytes(schema.data))
+            self.channels[topic] = writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=sid)
+        self.fmus = []
+        for c in fmus:
+            if c is None:
+                continue
+            topic = f"/{c.name}/signals"
+            schema = {"type": "object", "title": f"testbench.{c.name}.signals",
+                      "description": f"{c.name}'s ports by name: inputs for the step starting at t, outputs after it",
+                      "properties": {"t": {"type": "number", "description": "start of the step, s"},
+                                     "inputs": {"type": "object", "properties": {p.name: {"type": "array", "items": {"type": ["number", "null"]}, "description": p.unit} for p in c.inputs}},
+                                     "outputs": {"type": "object", "properties": {p.name: {"type": "array", "items": {"type": ["number", "null"]}, "description": p.unit} for p in c.outputs}}},
+                      "required": ["t", "inputs", "outputs"]}
+            sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
+            cid = writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+            msg = {"t": 0.0, "inputs": {p.name: c.view(p.name) for p in c.inputs},
+                   "outputs": {p.name: c.view(p.name) for p in c.outputs}}
+            self.fmus.append((topic, cid, msg, []))
+        self.network = network
+        self.decoders: dict = {}
+        if network is not None:
+            schema = {"type": "object", "title": "testbench.CanSignals",
+                      "description": "A frame put on a CAN bus, decoded to its DBC signals (physical units)",
+                      "properties": {"t": {"type": "number", "description": "simulated time, s"},
+                                     "bus": {"type": "string"}, "id": {"type": "integer"},
+                                     "frame": {"type": "string", "description": "DBC message name"},
+                                     "sender": {"type": "string"},
+                                     "signals": {"type": "object", "description": "signal name -> physical value"}},
+                      "required": ["t", "bus", "id", "frame", "sender", "signals"]}
+            sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
+            self.channels["/can/signals"] = writer.register_channel(topic="/can/signals", message_encoding="json", schema_id=sid)
+            schema = {"type": "object", "title": "testbench.CanLoad",
+                      "description": "Share of a bus's bit rate used since the previous message",
+                      "properties": {"t": {"type": "number", "description": "simulated time, s"},
+                                     "bus": {"type": "string"}, "load": {"type": "number", "description": "0..1"},
+                                     "frames": {"type": "integer", "description": "frames carried since the previous message"}},
+                      "required": ["t", "bus", "load", "frames"]}
+            sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
+            self.channels["/can/load"] = writer.register_channel(topic="/can/load", message_encoding="json", schema_id=sid)
+        self.buses = [(name, b, [b.bits_total, b.steps, b.frames]) for name, b in getattr(network, "buses", {}).items()]
+        self.last_t = 0
+        self.names = [self.model.names[j] for j in range(1, self.model.njoints)]
+        self.parents = ["world" if self.model.parents[j] == 0 else self.model.names[self.model.parents[j]]
+                        for j in range(1, self.model.njoints)]
+
+    def _count(self, topic: str, n: int = 1) -> None:
+        self.counts[topic] = self.counts.get(topic, 0) + n
+
+    def _timestamp(self, t_ns: int):
+        s, ns = divmod(t_ns, 1_000_000_000)
+        return self.fm.Timestamp(sec=s, nsec=ns)
+
+    # -- /log --------------------------------------------------------------------------------
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        level = LEVELS.get(kind, 2)
+        if kind == "fmu_log":
+            level = FMU_LOG_LEVELS.get(int(detail.get("status", 0)), 3)
+        name = str(detail.get("component") or detail.get("node") or "testbench")
+        msg = self.fm.Log(timestamp=self._timestamp(t_ns), level=self.levels[level],
+                          message=_summary(kind, detail), name=name, file=self.source, line=0)
+        self.writer.add_message(self.channels["/log"], t_ns, msg.encode(), t_ns)
+        self._count("/log")
+
+    # -- per step ----------------------------------------------------------------------------
+    def sample(self, t_ns: int, step_start_ns: int | None) -> None:
+        """After a step (or at t0): the FMUs' named signals of the step that started at
+        step_start_ns (None at t0), and the viewer's topics when they are due."""
+        if step_start_ns is not None:
+            for topic, cid, msg, batch in self.fmus:
+                msg["t"] = step_start_ns * 1e-9
+                batch.append((step_start_ns, orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY)))
+        if t_ns >= self.next_viz:  # on an absolute schedule: 60 Hz on average, whatever the step
+            self.next_viz += self.every_ns * (1 + (t_ns - self.next_viz) // self.every_ns)
+            self._kinematics(t_ns)
+        if t_ns >= self.next_robot:
+            self.next_robot += ROBOT_EVERY_NS * (1 + (t_ns - self.next_robot) // ROBOT_EVERY_NS)
+            self._robot(t_ns)
+
+    def flush(self, t_ns: int | None = None) -> None:
+        for topic, cid, msg, batch in self.fmus:
+            if batch:
+                self.writer.add_messages(cid, batch)
+                self._count(topic, len(batch))
+                batch.clear()
+        if t_ns is not None and self.buses:
+            for name, b, last in self.buses:
+                steps = b.steps - last[1]
+                if steps <= 0:
+                    continue
+                load = (b.bits_total - last[0]) / steps / b.bits_per_step if b.bits_per_step else 0.0
+                data = orjson.dumps({"t": t_ns * 1e-9, "bus": name, "load": load, "frames": b.frames - last[2]})
+                self.writer.add_message(self.channels["/can/load"], t_ns, data, t_ns)
+                self._count("/can/load")
+                last[:] = [b.bits_total, b.steps, b.frames]
+
+    def _kinematics(self, t_ns: int) -> None:
+        fm, pin = self.fm, self.pin
+        q = np.asarray(self.plant.view("q"), dtype=float)
+        if not np.isfinite(q).all():
+            return  # a diverged run: no transform to draw
+        pin.forwardKinematics(self.model, self.data, q)
+        stamp = self._timestamp(t_ns)
+        transforms = []
+        for j in range(1, self.model.njoints):
+            m = self.data.liMi[j]
+            x, y, z, w = pin.Quaternion(m.rotation).coeffs()  # Pinocchio's coeffs are (x, y, z, w)
+            transforms.append(fm.FrameTransform(
+                timestamp=stamp, parent_frame_id=self.parents[j - 1], child_frame_id=self.names[j - 1],
+                translation=fm.Vector3(x=float(m.translation[0]), y=float(m.translation[1]), z=float(m.translation[2])),
+                rotation=fm.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))))
+        self.writer.add_message(self.channels["/tf"], t_ns, fm.FrameTransforms(transforms=transforms).encode(), t_ns)
+        self._count("/tf")
+        v = self.plant.view("v")
+        tau = self.plant.view("tau_applied")
+        joints = [fm.JointState(name=self.names[j], position=float(q[j]), velocity=float(v[j]), effort=float(tau[j]))
+                  for j in range(len(self.names))]
+        self.writer.add_message(self.channels["/joint_states"], t_ns,
+                                fm.JointStates(timestamp=stamp, joints=joints).encode(), t_ns)
+        self._count("/joint_states")
+
+    def _robot(self, t_ns: int) -> None:
+        fm = self.fm
+        model = self.model
+        children: dict[int, list[int]] = {}
+        for j in range(1, model.njoints):
+            children.setdefault(model.parents[j], []).append(j)
+        reach = max([float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(1, model.njoints)]
+                    + [2 * float(np.linalg.norm(model.inertias[j].lever)) for j in range(1, model.njoints)] + [0.1])
+        radius = 0.04 * reach
+        link = fm.Color(r=0.55, g=0.62, b=0.72, a=1.0)
+        joint = fm.Color(r=0.95, g=0.55, b=0.15, a=1.0)
+        stamp = self._timestamp(t_ns)
+        entities = []
+        for j in range(1, model.njoints):
+            ends = [np.array(model.jointPlacements[c].translation) for c in children.get(j, [])]
+            if not ends:
+                lever = np.array(model.inertias[j].lever)
+                if np.linalg.norm(lever) > 1e-9:
+                    ends = [2 * lever]  # a uniform link: its far end
+            cylinders = []
+            for d in ends:
+                n = float(np.linalg.norm(d))
+                if n < 1e-9:
+                    continue
+                qx, qy, qz, qw = _quaternion_z_to(d)
+                cylinders.append(fm.CylinderPrimitive(
+                    pose=fm.Pose(position=fm.Vector3(x=float(d[0]) / 2, y=float(d[1]) / 2, z=float(d[2]) / 2),
+                                 orientation=fm.Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw))),
+                    size=fm.Vector3(x=2 * radius, y=2 * radius, z=n), bottom_scale=1.0, top_scale=1.0, color=link))
+            spheres = [fm.SpherePrimitive(pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0),
+                                                       orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
+                                          size=fm.Vector3(x=3 * radius, y=3 * radius, z=3 * radius), color=joint)]
+            entities.append(fm.SceneEntity(timestamp=stamp, frame_id=self.names[j - 1], id=f"link:{self.names[j - 1]}",
+                                           frame_locked=True, cylinders=cylinders, spheres=spheres))
+        self.writer.add_message(self.channels["/robot"], t_ns, fm.SceneUpdate(entities=entities).encode(), t_ns)
+        self._count("/robot")
+
+    # -- /can/signals --------------------------------------------------------------------------
+    def _decoder(self, frame_id: int):
+        """(name, signal names, decode, JSON heads) of a DBC frame, decoded by the compiled
+        decoder the receivers use (testbench/can/codec.py), or None if the DBC lacks it."""
+        from ..can.codec import FrameCodec
+
+        try:
+            m = self.network.db.get_message_by_frame_id(frame_id)
+        except KeyError:
+            return None
+        codec = FrameCodec(m)
+        names = [x.name for x in codec.signals]
+        return m.name, names, codec.compile_decoder(names), {}
+
+    def frames(self, frames) -> None:
+        """The frames the network put on its buses (python-can Message, bus, sender), decoded."""
+        if not frames or self.network is None:
+            return
+        decoders = self.decoders
+        batch = []
+        for msg, bus, sender in frames:
+            key = msg.arbitration_id
+            dec = decoders.get(key)
+            if dec is None:
+                dec = decoders[key] = self._decoder(key)
+            if dec is None:
+                continue  # not in the DBC (a babbler's frames): /can/frames has them raw
+            name, names, decode, prefix = dec
+            try:
+                values, counter, crc_ok, _ = decode(msg.data)
+            except Exception:
+                continue  # a short frame (fault injection): /can/frames has it raw
+            if not crc_ok:
+                continue  # a corrupted frame: its values mean nothing; /can/frames has it raw
+            t_ns = round(msg.timestamp * 1e9)
+            # the fixed part of the JSON is formatted once per (frame, bus, sender)
+            head = prefix.get((bus, sender))
+            if head is None:
+                head = prefix[(bus, sender)] = (f'"bus":{json.dumps(bus)},"id":{key},"frame":{json.dumps(name)},'
+                                                f'"sender":{json.dumps(sender)},"signals":').encode()
+            sig = dict(zip(names, values))
+            if counter >= 0:
+                sig["counter"] = counter
+            batch.append((t_ns, b'{"t":' + repr(t_ns * 1e-9).encode() + b"," + head + orjson.dumps(sig) + b"}"))
+        if batch:
+            self.writer.add_messages(self.channels["/can/signals"], batch)
+            self._count("/can/signals", len(batch))
+
+
+class NoTopics:
+    """What the logger calls when the Foxglove topics are off (scenario ``foxglove: {topics: false}``)."""
+
+    counts: dict = {}
+
+    def event(self, t_ns, kind, detail) -> None:
+        pass
+
+    def sample(self, t_ns, step_start_ns) -> None:
+        pass
+
+    def flush(self, t_ns=None) -> None:
+        pass
+
+    def frames(self, frames) -> None:
+        pass

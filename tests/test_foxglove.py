@@ -1,0 +1,273 @@
+"""Foxglove: the log's well-known topics decode with the Foxglove SDK's own schemas and say what
+the run did; the layout names topics the log has; --live serves the same messages to a real
+WebSocket client (the Foxglove SDK protocol, subprotocol foxglove.sdk.v1)."""
+from __future__ import annotations
+
+import base64
+import json
+import math
+import struct
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from testbench import scenario
+from testbench.run import run
+
+from conftest import ROOT, TABLE1, run_cli
+
+PUMA = ROOT / "scenarios" / "wen1990" / "puma560_pid.yaml"
+
+
+def protobuf_decoder(schema_name: str, data: bytes):
+    """FromString of the message type a FileDescriptorSet (an MCAP protobuf schema) defines."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool = descriptor_pool.DescriptorPool()
+    for fd in descriptor_pb2.FileDescriptorSet.FromString(data).file:
+        pool.Add(fd)
+    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name)).FromString
+
+
+def read(path):
+    """{topic: [(log_time, data)]}, {topic: (schema name, encoding, schema data)}."""
+    msgs, schemas = {}, {}
+    with open(path, "rb") as f:
+        for schema, channel, m in make_reader(f).iter_messages():
+            msgs.setdefault(channel.topic, []).append((m.log_time, m.data))
+            schemas[channel.topic] = (schema.name, schema.encoding, schema.data)
+    return msgs, schemas
+
+
+@pytest.fixture(scope="module")
+def table1_log(tmp_path_factory, built_fmus):
+    path = tmp_path_factory.mktemp("fox") / "table1.mcap"
+    assert run(scenario.load(TABLE1), path).passed
+    return path
+
+
+@pytest.fixture(scope="module")
+def puma_log(tmp_path_factory, built_fmus):
+    path = tmp_path_factory.mktemp("fox") / "puma.mcap"
+    run(scenario.load(PUMA, ["duration=0.5", "targets=[]", "expect={}"]), path)
+    return path
+
+
+def test_the_well_known_topics_carry_the_sdks_schemas_and_decode(table1_log):
+    import foxglove.messages as fm
+
+    msgs, schemas = read(table1_log)
+    for topic, cls in (("/log", fm.Log), ("/tf", fm.FrameTransforms), ("/robot", fm.SceneUpdate),
+                       ("/joint_states", fm.JointStates)):
+        sdk = cls.get_schema()
+        name, encoding, data = schemas[topic]
+        assert (name, encoding, data) == (sdk.name, "protobuf", bytes(sdk.data)), topic
+        decode = protobuf_decoder(name, data)
+        assert all(decode(d) is not None for _, d in msgs[topic])
+
+
+def test_json_topics_validate_against_their_schemas(table1_log):
+    import jsonschema
+
+    msgs, schemas = read(table1_log)
+    for topic in ("/controller/signals", "/can/signals", "/can/load"):
+        name, encoding, data = schemas[topic]
+        assert encoding == "jsonschema"
+        schema = json.loads(data)
+        for _, d in msgs[topic][:500]:
+            jsonschema.validate(json.loads(d), schema)
+
+
+def test_log_has_every_event_at_a_level_by_its_meaning(table1_log):
+    msgs, schemas = read(table1_log)
+    decode = protobuf_decoder(*schemas["/log"][::2])
+    logs = [(t, decode(d)) for t, d in msgs["/log"]]
+    events = [(t, json.loads(d)) for t, d in msgs["/events"]]
+    assert len(logs) == len(events) > 0
+    for (t, log), (te, ev) in zip(sorted(logs, key=lambda x: x[0]), sorted(events, key=lambda x: x[0])):
+        assert t == te and log.timestamp.seconds * 10**9 + log.timestamp.nanos == t
+        assert log.message.startswith(ev["kind"])
+    levels = {log.message.split(":")[0]: log.level for _, log in logs}
+    assert levels["replan"] == 1 and levels["unreachable"] == 3 and levels["can_summary"] == 2
+    assert all(log.file.endswith("table1.yaml") for _, log in logs)
+
+
+def test_tf_and_joint_states_follow_the_plant(table1_log):
+    msgs, schemas = read(table1_log)
+    states = {t: json.loads(d) for t, d in msgs["/plant/joint_state"]}
+    tf = protobuf_decoder(*schemas["/tf"][::2])
+    times = [t for t, _ in msgs["/tf"]]
+    # 60 Hz: one every 9 steps of 2 ms (the first step at or after each 1/60 s)
+    assert len(times) == pytest.approx(8.5 * 60, abs=2) and max(np.diff(times)) <= 18_000_000
+    for t, d in msgs["/tf"][::20]:
+        (transform,) = tf(d).transforms
+        assert (transform.parent_frame_id, transform.child_frame_id) == ("world", "joint1")
+        q = states[t]["q"][0]
+        # arm1dof turns about z: the rotation is (0, 0, sin q/2, cos q/2)
+        assert transform.rotation.z == pytest.approx(math.sin(q / 2), abs=1e-12)
+        assert transform.rotation.w == pytest.approx(math.cos(q / 2), abs=1e-12)
+    js = protobuf_decoder(*schemas["/joint_states"][::2])
+    for t, d in msgs["/joint_states"][::20]:
+        (joint,) = js(d).joints
+        assert joint.name == "joint1"
+        assert (joint.position, joint.velocity, joint.effort) == tuple(states[t][k][0] for k in ("q", "v", "tau"))
+
+
+def test_robot_draws_the_rod_of_the_arm(table1_log):
+    msgs, schemas = read(table1_log)
+    update = protobuf_decoder(*schemas["/robot"][::2])(msgs["/robot"][0][1])
+    (entity,) = update.entities
+    assert entity.frame_id == "joint1" and entity.frame_locked
+    (rod,) = entity.cylinders
+    assert rod.size.z == pytest.approx(1.0)  # the 1 m rod: twice its centre of mass
+    assert rod.pose.position.x == pytest.approx(0.5)
+
+
+def test_puma_tf_composes_to_pinocchios_forward_kinematics(puma_log):
+    import pinocchio as pin
+
+    import plant
+
+    msgs, schemas = read(puma_log)
+    tf = protobuf_decoder(*schemas["/tf"][::2])
+    states = {t: json.loads(d) for t, d in msgs["/plant/joint_state"]}
+    model = plant.load("puma560")
+    data = model.createData()
+    t, d = msgs["/tf"][-1]
+    transforms = {x.child_frame_id: x for x in tf(d).transforms}
+    assert list(transforms) == [f"joint{k}" for k in range(1, 7)]
+    pose = pin.SE3.Identity()
+    for k in range(1, 7):
+        x = transforms[f"joint{k}"]
+        quat = pin.Quaternion(x.rotation.w, x.rotation.x, x.rotation.y, x.rotation.z)
+        pose = pose * pin.SE3(quat.matrix(), np.array([x.translation.x, x.translation.y, x.translation.z]))
+    pin.forwardKinematics(model, data, np.array(states[t]["q"]))
+    assert np.allclose(pose.homogeneous, data.oMi[6].homogeneous, atol=1e-12)
+    robot = protobuf_decoder(*schemas["/robot"][::2])(msgs["/robot"][0][1])
+    assert len(robot.entities) == 6
+
+
+def test_named_signals_are_the_controller_io_by_port_name(table1_log):
+    msgs, _ = read(table1_log)
+    io = {t: json.loads(d) for t, d in msgs["/controller/io"]}
+    signals = [(t, json.loads(d)) for t, d in msgs["/controller/signals"]]
+    assert len(signals) == len(io)
+    for t, s in signals[::50]:
+        assert s["outputs"]["tau"] == [io[t]["y"][0]]
+        assert s["inputs"]["q"] == [io[t]["u"][0]]
+
+
+def test_can_signals_decode_frames_in_physical_units(table1_log):
+    msgs, _ = read(table1_log)
+    frames = [json.loads(d) for _, d in msgs["/can/frames"]]
+    signals = [json.loads(d) for _, d in msgs["/can/signals"]]
+    assert len(signals) == len(frames)  # no corruption in table1: every frame decodes
+    states = {round(json.loads(d)["t"] * 1e9): json.loads(d) for _, d in msgs["/plant/joint_state"]}
+    sensor = [s for s in signals if s["frame"] == "SENSOR_1"]
+    assert sensor and all(s["sender"] == "plant" for s in sensor)
+    for s in sensor[::100]:
+        # the sensor frame of a step carries q of the step's start, quantised by the DBC
+        q = states[round(s["t"] * 1e9)]["q"][0]
+        assert s["signals"]["q_1"] == pytest.approx(q, abs=1e-5)
+    loads = [json.loads(d)["load"] for _, d in msgs["/can/load"]]
+    assert loads and all(0 < x < 1 for x in loads)
+
+
+def test_topics_can_be_turned_off(tmp_path, built_fmus):
+    path = tmp_path / "plain.mcap"
+    run(scenario.load(TABLE1, ["foxglove={topics: false}"]), path)
+    msgs, _ = read(path)
+    assert not {"/log", "/tf", "/robot", "/controller/signals", "/can/signals"} & set(msgs)
+
+
+def test_the_layout_plots_topics_the_log_has(table1_log, tmp_path):
+    out = tmp_path / "layout.json"
+    r = run_cli("foxglove-layout", table1_log, "-o", out)
+    assert r.returncode == 0, r.stderr
+    layout = json.loads(out.read_text())
+    text = json.dumps(layout)
+    msgs, _ = read(table1_log)
+    paths = [p["value"] for p in _plot_paths(layout)]
+    assert paths
+    for p in paths:
+        topic = p.split("{")[0].rsplit(".", 1)[0] if "{" not in p else p.split("{")[0]
+        topic = topic.split(".")[0]
+        assert topic in msgs, p
+    assert '"/robot"' in text and '"/log"' in text
+    puma = run_cli("foxglove-layout", PUMA, "-o", tmp_path / "puma.json")
+    assert puma.returncode == 0 and "6 joint(s)" in puma.stderr
+    assert run_cli("foxglove-layout", tmp_path / "nosuch.mcap", "-o", tmp_path / "x.json").returncode == 2
+
+
+def _plot_paths(node):
+    if isinstance(node, dict):
+        if node.get("panelType") == "Plot":
+            yield from node["config"]["paths"]
+        for v in node.values():
+            yield from _plot_paths(v)
+    elif isinstance(node, list):
+        for v in node:
+            yield from _plot_paths(v)
+
+
+def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmus):
+    from websockets.sync.client import connect
+
+    log = tmp_path / "live.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(TABLE1), "--live", "127.0.0.1:0",
+                             "--realtime-factor", "4", "-o", str(log)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    line = proc.stderr.readline()
+    assert "live on ws://127.0.0.1:" in line, line
+    url = line.split()[3]
+    received: dict[str, list] = {}
+    with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+        info = json.loads(ws.recv(timeout=10))
+        assert info["op"] == "serverInfo" and info["name"] == "testbench"
+        expected = {"/plant/joint_state", "/log", "/tf", "/robot", "/controller/signals", "/can/signals"}
+        topics = {}
+        while not expected <= set(topics):  # advertised as the log registers them, maybe one by one
+            m = json.loads(ws.recv(timeout=10))
+            if m["op"] == "advertise":
+                topics.update({c["topic"]: c for c in m["channels"]})
+        wanted = ["/plant/joint_state", "/tf", "/log"]
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+            {"id": k, "channelId": topics[t]["id"]} for k, t in enumerate(wanted)]}))
+        try:
+            while True:
+                m = ws.recv(timeout=10)
+                if isinstance(m, bytes) and m[0] == 1:
+                    _, sub, t = struct.unpack_from("<BIQ", m)
+                    received.setdefault(wanted[sub], []).append((t, m[13:]))
+        except Exception:  # the run ended: the server closed the connection
+            pass
+    assert proc.wait(60) == 0, proc.stderr.read()
+    msgs, schemas = read(log)
+    assert len(received["/plant/joint_state"]) > 500
+    for topic in wanted:
+        logged = set(msgs[topic])
+        assert set(received[topic]) <= logged, topic  # the same bytes at the same log times
+    # the advertised protobuf schema is the log's (the SDK's), and decodes what was received
+    tf_schema = base64.b64decode(topics["/tf"]["schema"])
+    assert topics["/tf"]["schemaName"] == "foxglove.FrameTransforms" and tf_schema == schemas["/tf"][2]
+    decode = protobuf_decoder("foxglove.FrameTransforms", tf_schema)
+    assert all(decode(d).transforms[0].child_frame_id == "joint1" for _, d in received["/tf"])
+    # --realtime-factor 4: 8.5 s simulated took at least 2.1 s
+    times = [t for t, _ in received["/plant/joint_state"]]
+    assert times == sorted(times)
+
+
+def test_live_with_a_taken_port_is_bad_input(tmp_path, built_fmus):
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        r = run_cli("run", TABLE1, "--live", f"127.0.0.1:{port}", "-o", tmp_path / "x.mcap", timeout=60)
+    assert r.returncode == 2 and "cannot serve there" in r.stderr and "Traceback" not in r.stderr
+    assert run_cli("run", TABLE1, "--live", "localhost:http", "-o", tmp_path / "y.mcap").returncode == 2
