@@ -88,6 +88,9 @@ class _Viewer:
 def _rehearse(loaded, tmp: Path, realtime: bool, live: bool):
     from mcap.reader import make_reader
 
+    from testbench.hil import pacing
+
+    pacing.GIL_SPANS.clear()
     from testbench.viz.live import LiveServer
 
     log = tmp / f"rehearsal{'-live' if live else ''}.mcap"
@@ -102,6 +105,9 @@ def _rehearse(loaded, tmp: Path, realtime: bool, live: bool):
     with open(log, "rb") as f:
         misses = [json.loads(m.data)["detail"] for _, ch, m in make_reader(f).iter_messages(topics=["/events"])
                   if json.loads(m.data)["kind"] == "deadline_miss"]
+    spans = sorted((b - a) / 1e3 for a, b in pacing.GIL_SPANS if b > a)
+    result.gil_spans_us = {"count": len(spans), "max": spans[-1] if spans else 0.0,
+                           "p50": spans[len(spans) // 2] if spans else 0.0}
     return result, misses, (viewer.messages if viewer else None)
 
 
@@ -122,7 +128,8 @@ def main() -> int:
             lr, lmisses, received = _rehearse(loaded, Path(tmp), args.realtime, live=True)
             ld = lr.as_dict()
             live = {"jitter_us": ld["jitter_us"], "late_us": ld["late_us"], "deadline_misses": ld["deadline_misses"],
-                    "messages_received_by_viewer": received, "status": ld["status"]}
+                    "miss_causes": ld.get("miss_causes"), "messages_received_by_viewer": received,
+                    "status": ld["status"], "writer_gil_spans_us": lr.gil_spans_us}
     d = result.as_dict()
     out = {
         "duration_s": loaded.spec.duration, "steps": d["steps"], "status": d["status"],
@@ -132,6 +139,8 @@ def main() -> int:
                    "lockstep": {"mean_q": lockstep.errors.mean_q, "mean_v": lockstep.errors.mean_v}},
         "realtime": d["realtime"],
         "misses": misses,
+        "miss_causes": d.get("miss_causes"),
+        "writer_gil_spans_us": result.gil_spans_us,
         "live": live,
     }
     if live is not None:
@@ -143,8 +152,10 @@ def main() -> int:
     print(f"{out['duration_s']:.1f} s at 500 Hz, {out['steps']} steps, status {out['status']}")
     print(f"  period jitter  p50 {j['p50']:.1f} us  p99 {j['p99']:.1f} us  max {j['max']:.1f} us")
     print(f"  lateness       p50 {late['p50']:.1f} us  p99 {late['p99']:.1f} us  max {late['max']:.1f} us")
-    print(f"  deadline misses {out['deadline_misses']} {[(m['late_us'], m['cause']) for m in misses]}; "
+    print(f"  deadline misses {out['deadline_misses']}, by cause {out['miss_causes']}; "
           f"commands lost {out['frames']['lost']}, late {out['frames']['late']}")
+    g = out["writer_gil_spans_us"]
+    print(f"  log writer's GIL spans: {g['count']}, median {g['p50']:.0f} us, longest {g['max']:.0f} us")
     e = out["errors"]
     print(f"  targets: hil |dq| {e['hil']['mean_q']:.5f} rad |dv| {e['hil']['mean_v']:.5f} rad/s; "
           f"lockstep |dq| {e['lockstep']['mean_q']:.5f} |dv| {e['lockstep']['mean_v']:.5f}")
@@ -154,7 +165,8 @@ def main() -> int:
     if live is not None:
         lj = live["jitter_us"]
         print(f"  with --live and a viewer ({live['messages_received_by_viewer']} messages received): jitter p50 "
-              f"{lj['p50']:.1f} us  p99 {lj['p99']:.1f} us  max {lj['max']:.1f} us; misses {live['deadline_misses']}; "
+              f"{lj['p50']:.1f} us  p99 {lj['p99']:.1f} us  max {lj['max']:.1f} us; misses {live['deadline_misses']} "
+              f"{live['miss_causes']}; "
               f"p99 {live['p99_ratio_to_without']:.2f}x without (target <= 2x: "
               f"{'met' if live['p99_ratio_to_without'] <= 2 else 'NOT met'})")
     return 0

@@ -27,25 +27,11 @@ from testbench import log as runlog  # noqa: E402
 from testbench import scenario  # noqa: E402
 from testbench.run import build_master, run  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_master import _Clock  # noqa: E402  (times the stepping alone)
+
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 PD = ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}", "bus=none"]
-
-
-class _Clock:
-    def start(self, master):
-        self.n = 0
-
-    def sample(self, t_ns):
-        if self.n == 0:
-            self.t0 = time.perf_counter()
-        self.n += 1
-
-    def event(self, *a):
-        pass
-
-    def finish(self, status):
-        self.seconds = time.perf_counter() - self.t0
-        self.steps = status.steps
 
 
 class _TimedStep:

@@ -34,7 +34,10 @@ def build(mass: float = MASS, length: float = LENGTH, gravity: float = 0.0, arma
     model.name = "arm1dof"
     joint = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "joint1")
     # Thin rod: inertia m L^2/12 about the y and z axes through its centre, none about its own axis.
-    i_c = mass * length**2 / 12.0
+    i_c = float(mass) * float(length) * float(length) / 12.0  # (a float product overflows to inf, not an error)
+    if not np.isfinite(i_c) or i_c <= 0:
+        raise ValueError(f"arm1dof: mass {mass} and length {length} give an inertia of {i_c} kg m^2: "
+                         "a rod's inertia must be finite and > 0")
     inertia = pin.Inertia(mass, np.array([length / 2.0, 0.0, 0.0]), np.diag([0.0, i_c, i_c]))
     model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
     model.addBodyFrame("rod", joint, pin.SE3.Identity(), 0)
@@ -47,4 +50,4 @@ def build(mass: float = MASS, length: float = LENGTH, gravity: float = 0.0, arma
 
 def joint_inertia(mass: float = MASS, length: float = LENGTH) -> float:
     """I = m L^2 / 3, kg m^2: the rod's moment of inertia about the joint."""
-    return mass * length**2 / 3.0
+    return mass * length * length / 3.0

@@ -453,6 +453,9 @@ def _print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
     print(f"{d['steps']} steps paced at {d.get('period_us', 0):.0f} us: period jitter p50 {j['p50']:.0f} us, "
           f"p99 {j['p99']:.0f} us, max {j['max']:.0f} us; lateness max {late['max']:.0f} us; "
           f"{d['deadline_misses']} deadline misses")
+    if d.get("miss_causes"):
+        print("deadline misses by measured cause: " + "; ".join(
+            f"{n} {cause}" for cause, n in sorted(d["miss_causes"].items(), key=lambda x: -x[1])))
     f = d["frames"]
     print(f"commands: {f['commands_received']} received, {f['lost']} lost, {f['late']} late; "
           f"{f['watchdog_trips']} watchdog trips; {f['overloaded_steps']} overloaded steps")
@@ -511,9 +514,9 @@ def cmd_rehearse(args) -> int:
 
 def _hil_verdict(result, loaded, args) -> int:
     """The rehearsal's report and verdict (verify's checks on its log, as testbench run's).  A run cut
-    short by --duration is judged by how it ended and its safety reactions only: the scenario's
-    expectations speak of the whole run.  Exit 0 pass, 1 fail, 130 stopped by Ctrl-C or SIGTERM."""
-    from .verify import verify
+    short by --duration is judged by how it ended and its safety reactions only (within the budgets
+    the scenario gives them): the scenario's other expectations speak of the whole run.  Exit 0 pass, 1 fail, 130 stopped by Ctrl-C or SIGTERM."""
+    from .verify import SAFETY_EVENTS, verify
 
     checks, note = [], ""
     if result.log_path is not None and result.log_path.is_file():
@@ -521,7 +524,10 @@ def _hil_verdict(result, loaded, args) -> int:
         if short and loaded.spec.expect:
             note = (f"expectations not checked: --duration {args.duration:g} s ends the run before the scenario's "
                     f"{loaded.spec.duration:g} s")
-            checks = verify(result.log_path, expect={})
+            # what still holds of a part of the run: the budgets (max) of its safety reactions
+            budgets = {k: {"max": b["max"]} for k, b in (loaded.spec.expect.get("events") or {}).items()
+                       if k in SAFETY_EVENTS and isinstance(b, dict) and b.get("max") is not None}
+            checks = verify(result.log_path, expect={"events": budgets} if budgets else {})
         else:
             checks = verify(result.log_path)
     passed = all(c.ok for c in checks)
@@ -709,9 +715,10 @@ def make_parser() -> argparse.ArgumentParser:
         ("hil", cmd_hil, "run a scenario's plant, events and log paced to the wall clock against the nodes on a bus"),
         ("rehearse", cmd_rehearse, "start the scenario's controller as a node and a hil run against it over loopback"),
     ):
-        h = sub.add_parser(name, help=text, description=text + ".  Reports period jitter (p50/p99/max), deadline misses, "
-                           "command frames lost and late, the target errors and the verdict (as testbench run's; a run cut "
-                           "short by --duration by how it ended and its safety reactions only).  Ctrl-C or SIGTERM ends the "
+        h = sub.add_parser(name, help=text, description=text + ".  Reports period jitter (p50/p99/max), deadline misses "
+                           "with their measured causes, command frames lost and late, the target errors and the verdict (as "
+                           "testbench run's: a deadline miss fails it unless the scenario's expect: events: deadline_miss "
+                           "allows it; a run cut short by --duration by how it ended and its safety reactions only).  Ctrl-C or SIGTERM ends the "
                            "run and finishes the log (complete, status interrupted).  Exit 0 the verdict passed, 1 it failed, "
                            "2 bad input, 130 interrupted.")
         h.add_argument("scenario", metavar="SCENARIO.yaml")

@@ -15,6 +15,7 @@ about 1 us.  The mcap library still reads everything this writes (the tests do).
 from __future__ import annotations
 
 import struct
+import time
 import zlib
 from typing import BinaryIO
 
@@ -61,6 +62,9 @@ class McapWriter:
             import queue
             import threading
 
+            from .hil.pacing import GIL_SPANS
+
+            self._gil_spans = GIL_SPANS  # what this thread holds the GIL for, for a real-time loop's accounting
             self._jobs = queue.Queue()
             self._worker = threading.Thread(target=self._work, name="mcap-writer", daemon=True)
             self._worker.start()
@@ -190,7 +194,7 @@ class McapWriter:
                 if job is None:
                     return
                 if self._worker_error is None:
-                    self._write_chunk(*job)
+                    self._write_chunk(*job, spans=self._gil_spans)
             except OSError as e:  # a full disk: said by the next call of the writing thread
                 self._worker_error = e
             finally:
@@ -217,20 +221,35 @@ class McapWriter:
         else:
             self._write_chunk(*job)
 
-    def _write_chunk(self, raw: bytes, index: dict, start: int, end: int) -> None:
+    def _write_chunk(self, raw: bytes, index: dict, start: int, end: int, spans=None) -> None:
+        """spans: where to record (perf_counter_ns) the spans this call holds the GIL, piece by
+        piece (zstd, zlib.crc32 of large buffers and the file writes release it); a background
+        writer does, for the real-time loop it runs beside.  No large buffer is concatenated:
+        the compressed data is written as it is, after its record's header."""
+        clock = time.perf_counter_ns
         compressed = self._compressor.compress(raw)
-        content = (struct.pack("<QQQI", start, end, len(raw), zlib.crc32(raw)) + _string("zstd")
-                   + struct.pack("<Q", len(compressed)) + compressed)
+        crc = zlib.crc32(raw)
+        a = clock()
+        head = (struct.pack("<QQQI", start, end, len(raw), crc) + _string("zstd") + struct.pack("<Q", len(compressed)))
         chunk_start = self._pos
-        self._write(_record(OP_CHUNK, content))
+        record_head = struct.pack("<BQ", OP_CHUNK, len(head) + len(compressed)) + head
+        if spans is not None:
+            spans.append((a, clock()))
+        self._write(record_head)
+        self._write(compressed)
         chunk_length = self._pos - chunk_start
         index_start = self._pos
         offsets = []
         for cid in sorted(index):
+            a = clock()
             entries = index[cid]
             offsets.append((cid, self._pos))
             body = struct.pack(f"<{len(entries)}Q", *entries)
-            self._write(_record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(body)) + body))
+            rec = _record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(body)) + body)
+            if spans is not None:
+                spans.append((a, clock()))
+            self._write(rec)
+        a = clock()
         offset_map = b"".join(struct.pack("<HQ", cid, off) for cid, off in offsets)
         self._chunk_indexes.append(_record(
             OP_CHUNK_INDEX,
@@ -240,6 +259,8 @@ class McapWriter:
         self._counts["messages"] += sum(len(e) // 2 for e in index.values())
         self._start_time = start if self._start_time is None else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
+        if spans is not None:
+            spans.append((a, clock()))
         self._out.flush()  # to the OS: a writer killed now loses no finished chunk
 
     def flush(self) -> None:

@@ -43,7 +43,9 @@ from .metrics import TRACKING_METRICS, TargetRow, target_errors
 from .recorded import meta_json
 
 # safety reactions: a run with one of these fails its verdict unless expect: events names the kind
-SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite")
+# (deadline_miss: a hil step that started more than half a period late; a scenario states its budget
+# as expect: events: {deadline_miss: {max: N}})
+SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
 STATUSES = ("ok", "failed", "interrupted")
 
 METRICS = {

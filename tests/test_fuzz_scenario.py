@@ -110,15 +110,17 @@ OVERRIDE_KEYS = ["dt", "duration", "plant.q0", "plant.params.mass", "controller.
                  "targets.0.t", "plant.q0.5"]
 
 
-def _check(where: str, call):
+def _check(where, call):
     """call() succeeds or raises BadInput: one line a problem (at most MAX_PROBLEMS and a line
-    saying how many more), each naming where."""
+    saying how many more), the first naming where (a string, or any of a tuple: an override's
+    consequence is said at the file line it breaks, e.g. --set max_steps=1 at duration:)."""
     try:
         return call()
     except BadInput as e:
         lines = str(e).strip().splitlines()
         assert len(lines) <= scenario.MAX_PROBLEMS + 1, lines
-        assert where in lines[0], (where, lines)
+        names = where if isinstance(where, tuple) else (where,)
+        assert any(n in lines[0] for n in names), (where, lines)
         return None
 
 
@@ -151,7 +153,7 @@ def _override(key, value):
     base = ROOT / "scenarios" / "allen2011" / "table1.yaml"
     rendered = yaml.safe_dump(value, default_flow_style=True, width=math.inf).strip().removesuffix("...").strip()
     option = f"{key}={rendered}"
-    _check("--set", lambda: scenario.load(base, [option]))
+    _check(("--set", str(base)), lambda: scenario.load(base, [option]))
 
 
 @_settings(FUZZ_CI["mutated"])

@@ -23,6 +23,9 @@ from test_log import read_log
 # log: deadline misses of 10-12 ms, a 5-period watchdog tripped); a test of the rehearsal must not
 # fail on that, and a dead node still trips it (the real-time issue is where stalls are fixed)
 WATCHDOG_PERIODS = 25
+# the same stalls miss deadlines (a step more than 1 ms late): the tests of other things allow them;
+# test_a_miss_beyond_its_budget_fails_the_verdict checks the budget itself
+MISS_BUDGET = 500
 PERIOD = 0.002
 
 
@@ -32,7 +35,8 @@ def short(tmp_path_factory):
     path = tmp_path_factory.mktemp("hil") / "short.yaml"
     path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
                     "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
-                    f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n")
+                    f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n"
+                    f"expect: {{events: {{deadline_miss: {{max: {MISS_BUDGET}}}}}}}\n")
     return path
 
 
@@ -226,3 +230,76 @@ def test_a_node_log_is_named_as_such_by_replay_and_report(built_fmus, short, tmp
     for cmd in (("replay", node_log), ("report", node_log, "-o", tmp_path)):
         r = run_cli(*cmd)
         assert r.returncode == 2 and "a testbench node log" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_pacer_measures_why_a_step_was_late_and_keeps_constant_memory():
+    from testbench.hil.pacing import cause_of
+
+    p = Pacer(period_ns=2_000_000)
+    p.start()
+    causes = []
+    for k in range(1200):
+        p.wait(k)
+        if k == 100:  # the step's own work runs 5 ms: the next start is an overrun
+            t = time.perf_counter()
+            while time.perf_counter() - t < 0.005:
+                pass
+        if k == 101:
+            account = dict(p.last_account)
+            causes.append(cause_of(0, 2000, account))
+    assert causes[0].startswith("overrun") and account["compute_us"] > 4000
+    assert account["cpu_us"] > 4000  # it ran: its CPU time, not a stall
+    r = p.report()
+    assert r["steps"] == 1200 and r["deadline_misses"] >= 1
+    assert len(p.starts) == 1000  # only the first starts are kept; statistics are histograms
+    assert r["late_us"]["max"] > 3000 and r["jitter_us"]["p50"] < 1000
+
+
+def test_histogram_percentiles_match_numpys_to_a_microsecond():
+    import numpy as np
+
+    from testbench.hil.pacing import _Histogram
+
+    rng = np.random.default_rng(1)
+    values = np.concatenate([rng.exponential(30.0, 20_000), [25_000.0, 1_500.5]])
+    h = _Histogram()
+    for v in values:
+        h.add(float(v))
+    for q in (50, 99):
+        assert abs(h.percentile(q) - np.percentile(values, q)) <= 1.0
+    assert h.max == 25_000.0 and h.percentile(100) == 25_000.0
+
+
+def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmus, tmp_path):
+    """SIGSTOP the plant's process three times for 40 ms mid-rehearsal: its steps start late; with a
+    budget of no miss the verdict fails, and each miss says it was blocked (not running, not
+    waiting for a CPU), measured from the thread's own accounting."""
+    path = tmp_path / "strict.yaml"
+    path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n  - {{t: 3.0, q: [0.5]}}\n"
+                    "can: {watchdog: {periods: 1000}}\nexpect: {events: {deadline_miss: {max: 0}}}\n")
+    proc = subprocess.Popen([sys.executable, "-m", "testbench", "rehearse", str(path), "--duration", "2.5",
+                             "-o", str(tmp_path / "r.mcap"), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, cwd=ROOT)
+    log = tmp_path / "r.mcap"
+    deadline = time.monotonic() + 60
+    while not log.exists() and time.monotonic() < deadline:  # the run opens its log when it starts
+        time.sleep(0.05)
+    time.sleep(0.8)  # the controller answered, the steps paced
+    for _ in range(3):
+        proc.send_signal(signal.SIGSTOP)
+        time.sleep(0.04)
+        proc.send_signal(signal.SIGCONT)
+        time.sleep(0.3)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    d = json.loads(out)
+    assert d["verdict"] == "fail" and d["deadline_misses"] >= 3
+    failed = {c["name"] for c in d["checks"] if not c["ok"]}
+    assert "events: deadline_miss" in failed, d["checks"]
+    assert sum(d["miss_causes"].values()) == d["deadline_misses"]
+    _, meta, msgs, _ = read_log(tmp_path / "r.mcap")
+    misses = [m["detail"] for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
+    worst = max(misses, key=lambda m: m["late_us"])
+    assert worst["late_us"] > 20_000 and worst["blocked_us"] > 20_000  # stopped: neither running nor runnable
+    assert worst["cause"].startswith(("blocked", "hypervisor steal"))
+    assert {"cpu_us", "run_delay_us", "compute_us", "gil_held_us", "minor_faults", "major_faults"} <= set(worst)

@@ -18,7 +18,7 @@ lines: the master records it as a failed run and the log is finished as usual.
 The parent extracts the archive (and removes the folder, whatever the child did); the child
 loads the binary from it.  The child ignores SIGINT (the parent decides when it ends) and is
 killed by the kernel if the parent dies (PR_SET_PDEATHSIG).  Cost: two context switches a step
-(benchmarks/bench_isolate.py); worth it for an FMU one does not trust, not for the built-in ones.
+(benchmarks/bench_robustness.py); worth it for an FMU one does not trust, not for the built-in ones.
 """
 from __future__ import annotations
 
@@ -47,6 +47,9 @@ from .fmu import FMUComponent, FMUError
 _CALL = struct.Struct("<cqq")  # opcode, t_ns, h_ns
 _LOG = struct.Struct("<ci")  # 'L', status; then category NUL message (UTF-8)
 DEFAULT_STEP_TIMEOUT_S = 10.0
+# Both sides poll this long for the other's message before blocking: waking a process on an idle
+# vCPU costs 50-100 us here, polling costs one core while a run goes (measured: bench_robustness).
+SPIN_S = 200e-6
 READY_TIMEOUT_S = 60.0
 _MAX_MESSAGE = 1 << 16
 
@@ -152,15 +155,22 @@ class IsolatedFMU(Component):
 
     def _wait(self, call: str, timeout: float, t_ns: int | None = None) -> str | None:
         """Wait for the child's answer to one call: None when done, the error text of ``E``;
-        FMUCrashed if the child dies or does not answer within ``timeout`` s."""
+        FMUCrashed if the child dies or does not answer within ``timeout`` s.  Polls for SPIN_S
+        first (an idle vCPU takes ~50-100 us to wake; a step's answer comes in a few), then
+        blocks in select."""
         sock = self._sock
+        spin_until = time.perf_counter() + SPIN_S
         deadline = time.monotonic() + timeout
         while True:
-            ready = select.select([sock], [], [], max(0.0, deadline - time.monotonic()))[0]
-            if not ready:
-                self._crashed(call, t_ns, timeout)
             try:
-                msg = sock.recv(_MAX_MESSAGE)
+                msg = sock.recv(_MAX_MESSAGE, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                if time.perf_counter() < spin_until:
+                    continue
+                ready = select.select([sock], [], [], max(0.0, deadline - time.monotonic()))[0]
+                if not ready:
+                    self._crashed(call, t_ns, timeout)
+                continue
             except ConnectionResetError:
                 msg = b""
             if not msg:
@@ -294,8 +304,17 @@ def _child(config: dict) -> int:
         return 0
     sock.send(b"D")
     unpack = _CALL.unpack
+    clock = time.perf_counter
     while True:
-        msg = sock.recv(_CALL.size)
+        spin_until = clock() + SPIN_S
+        while True:
+            try:
+                msg = sock.recv(_CALL.size, socket.MSG_DONTWAIT)
+                break
+            except BlockingIOError:
+                if clock() >= spin_until:
+                    msg = sock.recv(_CALL.size)
+                    break
         if not msg:
             return 0  # the parent went away
         op, t_ns, h_ns = unpack(msg)

@@ -67,6 +67,7 @@ class PaceToWallClock:
         self.sync = sync
         self.startup_s = startup_s
         self.misses = 0
+        self.causes: dict[str, int] = {}  # deadline misses by measured cause
 
     def attach(self, master) -> None:
         self.master = master
@@ -97,8 +98,12 @@ class PaceToWallClock:
         late = self.pacer.wait(k)
         if late > self.pacer.miss_ns:
             self.misses += 1
-            self.master.emit("deadline_miss", {"step": k, "late_us": late / 1e3,
-                                               "cause": "overrun" if self.pacer.overran else "late wake-up"})
+            account = self.pacer.last_account
+            cause = pacing.cause_of(late / 1e3, h_ns / 1e3, account)
+            self.causes[cause] = self.causes.get(cause, 0) + 1
+            self.master.emit("deadline_miss", {"step": k, "late_us": late / 1e3, "cause": cause,
+                                               **{key: round(v, 1) if isinstance(v, float) else v
+                                                  for key, v in account.items()}})
 
 
 class SyncSender:
@@ -218,6 +223,7 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         handle.shutdown()
     timing = pacer.report()
     timing["deadline_misses"] = pace.misses
+    timing["miss_causes"] = dict(pace.causes)
     timing["period_us"] = loaded.dt_ns / 1e3
     rows = monitor.rows if monitor is not None else []
     plant_c = master.by_name["plant"]

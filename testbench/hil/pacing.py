@@ -7,8 +7,10 @@ then spins on the clock to the deadline itself.  ``realtime()`` keeps the garbag
 the hot loop (objects allocated before it are frozen out of its generations; a loop that only
 makes acyclic garbage needs no collection), shortens the interpreter's thread switch interval
 from 5 ms to 0.2 ms (the log's chunk writer thread must not hold the GIL across a deadline:
-measured, 2.4 ms stalls before), and applies CPU affinity and a real-time priority where the
-system permits, saying what it got.
+measured, 2.4 ms stalls before), and applies CPU affinity, a real-time priority and
+``mlockall`` where the system permits, saying what it got.  ``Pacer`` keeps its statistics in
+histograms (constant memory however long the run) and measures each step (``StepAccount``) so
+that a late one says why (``cause_of``).
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ import gc
 import os
 import sys
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,14 +28,115 @@ SWITCH_INTERVAL = 0.0002  # s
 _switch: float | None = None
 
 
+class _Histogram:
+    """Counts of values in 1 us bins up to ``limit_us`` (the rest counted above it) and the
+    largest value: percentiles in constant memory, however long the run."""
+
+    def __init__(self, limit_us: int = 20_000) -> None:
+        self.bins = np.zeros(limit_us + 1, dtype=np.int64)
+        self.limit = limit_us
+        self.max = 0.0
+        self.n = 0
+
+    def add(self, us: float) -> None:
+        self.n += 1
+        if us > self.max:
+            self.max = us
+        self.bins[min(int(us), self.limit)] += 1
+
+    def percentile(self, q: float) -> float:
+        if self.n == 0:
+            return 0.0
+        rank = q / 100 * (self.n - 1)
+        k = int(np.searchsorted(np.cumsum(self.bins), rank, side="right"))
+        return float(min(k, self.limit)) if k < self.limit else self.max
+
+
+class StepAccount:
+    """What the loop thread did between two step starts, measured, to say why a step was late:
+    its run delay (runnable but not running: /proc/thread-self/schedstat), its CPU time, its
+    page faults (getrusage RUSAGE_THREAD), and the previous step's own compute time.  The
+    time it was neither running nor waiting for a CPU it was blocked: its sleep overshooting, or
+    waiting for the GIL another thread of ours held (``gil_held_us`` counts what the log writer's
+    thread says it held: testbench/mcapwrite.py records its GIL-holding spans)."""
+
+    def __init__(self) -> None:
+        import resource
+
+        self._resource = resource
+        try:
+            self._fd = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
+        except OSError:
+            self._fd = None
+        self.last = self._read()
+
+    def _read(self) -> tuple[int, int, int, int]:
+        exec_ns = delay_ns = 0
+        if self._fd is not None:
+            try:
+                fields = os.pread(self._fd, 128, 0).split()
+                exec_ns, delay_ns = int(fields[0]), int(fields[1])
+            except (OSError, ValueError, IndexError):
+                pass
+        ru = self._resource.getrusage(self._resource.RUSAGE_THREAD)
+        return exec_ns, delay_ns, ru.ru_minflt, ru.ru_majflt
+
+    def step(self) -> tuple[int, int, int, int]:
+        """(cpu ns, run delay ns, minor faults, major faults) since the last call."""
+        now = self._read()
+        d = tuple(a - b for a, b in zip(now, self.last))
+        self.last = now
+        return d
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+
+
+def steal_ticks() -> int:
+    """The machine's hypervisor steal time so far, in USER_HZ ticks (/proc/stat; 0 if unknown):
+    time a vCPU was runnable but the host ran something else, invisible to the thread's own
+    accounting (it reads as ``blocked``)."""
+    try:
+        with open("/proc/stat", "rb") as f:
+            fields = f.readline().split()
+        return int(fields[8])
+    except (OSError, ValueError, IndexError):
+        return 0
+
+
+# GIL-holding spans of our own threads (perf_counter_ns start, end): the background log writer
+# appends to these while a real-time loop runs (testbench/mcapwrite.py), the pacer reads them.
+GIL_SPANS: deque = deque(maxlen=4096)
+
+
+def gil_held_ns(start_ns: int, end_ns: int) -> int:
+    """How long, within [start, end] (perf_counter_ns), another thread of ours said it held the GIL."""
+    held = 0
+    for a, b in list(GIL_SPANS):
+        lo, hi = max(a, start_ns), min(b, end_ns)
+        if hi > lo:
+            held += hi - lo
+    return held
+
+
+STEAL_EVERY = 50  # steps between two readings of /proc/stat's steal time (it costs ~20 us)
+
+
 @dataclass
 class Pacer:
+    """Absolute deadlines; statistics in constant memory (histograms), and per step what the
+    loop thread did, so that a late step can say why (``last_account``)."""
+
     period_ns: int
     spin_ns: int = 300_000
     miss_ns: int = 0  # a step starting this late is a deadline miss (default: half a period)
     t0_ns: int = 0
-    starts: list = field(default_factory=list)  # wall-clock start of each step, ns after t0
     overran: bool = False
+    steps: int = 0
+    last_account: dict = field(default_factory=dict)
+    first_starts: list = field(default_factory=list)  # the first 1000 starts (ns after t0), for tests and checks
 
     def __post_init__(self) -> None:
         if self.miss_ns <= 0:
@@ -40,13 +144,25 @@ class Pacer:
 
     def start(self) -> None:
         self.t0_ns = time.perf_counter_ns()
-        self.starts = []
+        self.steps = 0
+        self.first_starts = []
+        self._jitter = _Histogram()
+        self._late = _Histogram()
+        self._misses = 0
+        self._last_start: int | None = None
+        self._account = StepAccount()
+        self._steal = (steal_ticks(), 0)  # (ticks, step) read every STEAL_EVERY steps
+        self._tick_ms = 1000 / os.sysconf("SC_CLK_TCK")
+
+    @property
+    def starts(self) -> list:
+        return self.first_starts
 
     def wait(self, k: int) -> int:
         """Block until deadline k; returns how late the caller now is (ns, >= 0)."""
         deadline = self.t0_ns + k * self.period_ns
         clock = time.perf_counter_ns
-        now = clock()
+        entered = now = clock()
         self.overran = now > deadline  # the last step's work ran past this deadline (else: slept too long)
         ahead = deadline - now - self.spin_ns
         if ahead > 0:
@@ -54,25 +170,61 @@ class Pacer:
         now = clock()
         while now < deadline:
             now = clock()
-        self.starts.append(now - self.t0_ns)
-        return now - deadline
+        late = now - deadline
+        cpu, delay, minflt, majflt = self._account.step()
+        last = self._last_start
+        if last is not None:
+            self._jitter.add(abs(now - last - self.period_ns) / 1e3)
+        self._late.add(late / 1e3)
+        if k % STEAL_EVERY == 0:
+            self._steal = (steal_ticks(), k)
+        if late > self.miss_ns:
+            self._misses += 1
+            stolen = steal_ticks() - self._steal[0]  # over the last STEAL_EVERY steps at most
+            interval = now - (last if last is not None else deadline)
+            compute = entered - last if last is not None else 0
+            blocked = max(0, interval - cpu - delay)
+            self.last_account = {
+                "compute_us": compute / 1e3, "cpu_us": cpu / 1e3, "run_delay_us": delay / 1e3,
+                "blocked_us": blocked / 1e3, "gil_held_us": gil_held_ns(deadline - self.period_ns, now) / 1e3,
+                "minor_faults": minflt, "major_faults": majflt,
+                "steal_ms": stolen * self._tick_ms, "steal_window_steps": k - self._steal[1]}
+        if len(self.first_starts) < 1000:
+            self.first_starts.append(now - self.t0_ns)
+        self._last_start = now
+        self.steps += 1
+        return late
 
     def report(self) -> dict:
         """Period jitter (|interval - period|) and lateness against the deadlines, in us."""
-        starts = np.asarray(self.starts, dtype=np.int64)
-        if starts.size < 2:
-            return {"steps": int(starts.size), "jitter_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
+        if self.steps < 2:
+            return {"steps": int(self.steps), "jitter_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
                     "late_us": {"p50": 0.0, "p99": 0.0, "max": 0.0}, "deadline_misses": 0}
-        jitter = np.abs(np.diff(starts) - self.period_ns) / 1e3
-        late = (starts - np.arange(starts.size) * self.period_ns) / 1e3
+        j, lt = self._jitter, self._late
         return {
-            "steps": int(starts.size),
-            "jitter_us": {"p50": float(np.percentile(jitter, 50)), "p99": float(np.percentile(jitter, 99)),
-                          "max": float(jitter.max())},
-            "late_us": {"p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
-                        "max": float(late.max())},
-            "deadline_misses": int((late * 1e3 > self.miss_ns).sum()),
+            "steps": int(self.steps),
+            "jitter_us": {"p50": j.percentile(50), "p99": j.percentile(99), "max": j.max},
+            "late_us": {"p50": lt.percentile(50), "p99": lt.percentile(99), "max": lt.max},
+            "deadline_misses": self._misses,
         }
+
+
+def cause_of(late_us: float, period_us: float, account: dict) -> str:
+    """The measured cause of a late step, from its StepAccount (the largest share wins)."""
+    compute, cpu = account.get("compute_us", 0), account.get("cpu_us", 0)
+    if compute > period_us and cpu >= 0.5 * compute:
+        return "overrun: the step's own work took longer than a period"
+    if account.get("major_faults", 0):
+        return "page fault"
+    gil = account.get("gil_held_us", 0)
+    shares = {"run delay (runnable, no CPU: another process or thread on it)": account.get("run_delay_us", 0),
+              "GIL held by the log writer": gil,
+              "blocked (sleep overshoot, the GIL, or stopped)": account.get("blocked_us", 0) - gil}
+    cause = max(shares, key=shares.get)
+    if cause.startswith("blocked") and account.get("steal_ms", 0) > 0:
+        # /proc/stat counts steal in 10 ms ticks over the last 50 steps: evidence, not a measure
+        return "hypervisor steal (blocked, with steal time in the window)"
+    return cause
 
 
 def realtime(cpu: int | None = None, priority: bool = False) -> dict:
@@ -96,10 +248,36 @@ def realtime(cpu: int | None = None, priority: bool = False) -> dict:
             applied["priority"] = "SCHED_FIFO 10"
         except (OSError, AttributeError) as e:
             applied["priority"] = f"not set: {e}"
+        applied["memory"] = _lock_memory()
     return applied
 
 
+_locked = False
+
+
+def _lock_memory() -> str:
+    """mlockall(MCL_CURRENT | MCL_FUTURE): no page of the loop's process is paged out or faulted
+    in from disk mid-run (what real-time Linux practice does first); where permitted."""
+    global _locked
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        if libc.mlockall(1 | 2) != 0:
+            return f"not locked: {os.strerror(ctypes.get_errno())}"
+    except (OSError, AttributeError) as e:
+        return f"not locked: {e}"
+    _locked = True
+    return "locked (mlockall)"
+
+
 def end_realtime() -> None:
+    global _locked
+    if _locked:
+        import ctypes
+
+        ctypes.CDLL(None).munlockall()
+        _locked = False
     gc.enable()
     gc.unfreeze()
     if _switch is not None:

@@ -156,6 +156,25 @@ class NodeProcess:
         return self.proc.returncode
 
 
+def _keep_off(cpu: int | None, realtime: bool, *pids: int) -> None:
+    """The node and the transport server off the plant loop's CPU (with --cpu), and with --realtime
+    a real-time priority below the loop's, where permitted: they must not compete with it."""
+    if cpu is not None:
+        others = set(os.sched_getaffinity(0)) - {cpu}
+        for pid in pids:
+            if others:
+                try:
+                    os.sched_setaffinity(pid, others)
+                except OSError:
+                    pass
+    if realtime:
+        for pid in pids[1:]:  # the node sets its own; the server is ours to set
+            try:
+                os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(5))
+            except (OSError, AttributeError):
+                pass
+
+
 class NodeWatch:
     """Observer: every WATCH_S of simulated time, whether the controller node still runs.  A node
     that died (crashed FMU, killed) ends the run as failed, with a ``node_died`` event that says
@@ -203,6 +222,7 @@ def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_l
         raise BadInput(f"{loaded.path}: bus: none: a rehearsal needs the CAN bus (remove bus: none)")
     with RemoteServer() as server:
         node = NodeProcess(node_command(loaded, server.spec, node_log, realtime)).start()
+        _keep_off(cpu, realtime, node.proc.pid, server.proc.pid)
         try:
             result = run_hil(loaded, server.spec, duration_s, log, cpu=cpu, priority=realtime,
                              observers=[NodeWatch(node)], live=live)
