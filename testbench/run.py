@@ -299,7 +299,8 @@ def build_master(loaded: LoadedScenario, with_controller: bool = True, network: 
         master.resolve_wiring()
     except BadInput as e:
         where = f" [controller {path.name}]" if controller is not None else ""
-        raise loaded.error(("wiring",), f"{e}{where}") from None
+        text = str(e).removeprefix("wiring: ")  # (loaded.error names wiring: itself)
+        raise loaded.error(("wiring",), f"{text}{where}") from None
     master.transport = network
     try:
         master.setup()

@@ -284,6 +284,12 @@ def apply_override(data: dict, assignment: str) -> tuple:
         raise BadInput(f"--set {_shown(assignment)}: expected key=value, e.g. --set controller.params.kp=400")
     value, _ = parse_yaml(raw, f"--set {_shown(assignment)}")  # with the document's limits (depth, aliases, sizes)
     parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    # the keys of wiring and can.signals hold dots themselves ("controller.m", "controller.tau[1]"):
+    # what follows them is one key, e.g. --set wiring.controller.m=plant.m
+    for prefix in (("wiring",), ("can", "signals")):
+        n = len(prefix)
+        if tuple(parts[:n]) == prefix and len(parts) > n + 1:
+            parts = list(prefix) + [".".join(map(str, parts[n:]))]
     node = data
     for i, p in enumerate(parts):
         if isinstance(p, int) and not (isinstance(node, list) and p < len(node)):
@@ -522,6 +528,12 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     loaded = LoadedScenario(path, text, spec, lines, list(overrides))
     if spec.bus == "none" and "can" in data:
         loaded.warnings.append(f"{loaded.where('can')}: can: ignored: bus is none (direct wiring, no frames)")
+    fmu = spec.controller.fmu
+    if (fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu) and ("controller", "fmi") in lines \
+            and not any(o.partition("=")[0].strip() == "controller.fmu" for o in overrides):
+        # (a --set controller.fmu=FILE over a file's built-in and its fmi: the fmi was for the built-in)
+        loaded.warnings.append(f"{loaded.where('controller', 'fmi')}: controller.fmi is ignored for an .fmu file "
+                               "(its modelDescription.xml says its FMI version)")
     _check_times(loaded)
     if spec.expect:
         from .verify import validate_expectations

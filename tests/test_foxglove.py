@@ -9,7 +9,6 @@ import math
 import struct
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -256,9 +255,8 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
     assert topics["/tf"]["schemaName"] == "foxglove.FrameTransforms" and tf_schema == schemas["/tf"][2]
     decode = protobuf_decoder("foxglove.FrameTransforms", tf_schema)
     assert all(decode(d).transforms[0].child_frame_id == "joint1" for _, d in received["/tf"])
-    # --realtime-factor 4: 8.5 s simulated took at least 2.1 s
     times = [t for t, _ in received["/plant/joint_state"]]
-    assert times == sorted(times)
+    assert times == sorted(times)  # served in the order of simulated time
 
 
 def test_live_with_a_taken_port_is_bad_input(tmp_path, built_fmus):
@@ -271,3 +269,12 @@ def test_live_with_a_taken_port_is_bad_input(tmp_path, built_fmus):
         r = run_cli("run", TABLE1, "--live", f"127.0.0.1:{port}", "-o", tmp_path / "x.mcap", timeout=60)
     assert r.returncode == 2 and "cannot serve there" in r.stderr and "Traceback" not in r.stderr
     assert run_cli("run", TABLE1, "--live", "localhost:http", "-o", tmp_path / "y.mcap").returncode == 2
+
+
+def test_realtime_factor_holds_a_lockstep_run_to_the_wall_clock(tmp_path, built_fmus):
+    r = run_cli("run", TABLE1, "--set", "duration=1.0", "--set", "targets=[{t: 0.5, q: [0.0]}, {t: 1.0, q: [0.2]}]",
+                "--set", "expect={}", "--realtime-factor", "2", "-o", tmp_path / "p.mcap", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert 0.49 <= d["wall_time_s"] < 1.5 and d["real_time_factor"] <= 2.05
+    assert run_cli("run", TABLE1, "--realtime-factor", "0", "-o", tmp_path / "q.mcap").returncode == 2

@@ -5,7 +5,6 @@ docs/ROBUSTNESS.md); ``pytest -m fuzz`` runs FUZZ_NIGHTLY more."""
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 import yaml

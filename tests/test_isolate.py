@@ -4,7 +4,6 @@ a log that ``verify --partial`` reads; in a rehearsal, a dead node fails the ver
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys

@@ -1,6 +1,8 @@
 """The master: wiring by name, stepping order, impulses, non-finite stops, third-party FMUs."""
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -188,3 +190,47 @@ def test_unknown_and_misshapen_parameters_are_bad_input(built_fmus):
         FMUComponent("c", fmus.fmu_path("pd", 3, 2), {"kx": 1.0})
     with pytest.raises(BadInput, match="'kp' takes 3 values, got 2"):
         FMUComponent("c", fmus.fmu_path("pd", 3, 2), {"kp": [1.0, 2.0]})
+
+
+def test_the_log_records_the_fmus_absolute_path_so_replay_works_from_anywhere(built_fmus, tmp_path, monkeypatch):
+    import shutil
+
+    from testbench import scenario
+    from testbench.run import run
+
+    from conftest import TABLE1, run_cli
+
+    local = tmp_path / "here"
+    local.mkdir()
+    shutil.copy(fmus.fmu_path("pd", 1, 3), local / "pd.fmu")
+    monkeypatch.chdir(local)
+    log = tmp_path / "r.mcap"
+    run(scenario.load(TABLE1, ["controller.fmu=pd.fmu", "expect={}"]), log)
+    from testbench.recorded import RecordedRun
+
+    (info,) = [c for c in json.loads(RecordedRun(log).meta["components"]) if c["name"] == "controller"]
+    assert info["path"] == str(local / "pd.fmu") and info["path_given"] == "pd.fmu"
+    monkeypatch.chdir(tmp_path)  # elsewhere: replay finds the recorded FMU by its absolute path
+    r = run_cli("replay", log)
+    assert r.returncode == 0, r.stderr
+
+
+def test_a_scheduled_execution_fmu_is_refused_for_what_it_is(tmp_path):
+    import zipfile
+
+    from testbench.errors import BadInput
+
+    md = """<?xml version="1.0" encoding="UTF-8"?>
+<fmiModelDescription fmiVersion="3.0" modelName="clocks" instantiationToken="{00000000-0000-0000-0000-000000000002}">
+  <ScheduledExecution modelIdentifier="clocks"/>
+  <ModelVariables>
+    <Float64 name="x" valueReference="1" causality="output" variability="continuous"/>
+  </ModelVariables>
+  <ModelStructure><Output valueReference="1"/></ModelStructure>
+</fmiModelDescription>
+"""
+    path = tmp_path / "clocks.fmu"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", md)
+    with pytest.raises(BadInput, match="scheduled-execution FMU"):
+        FMUComponent("c", path)

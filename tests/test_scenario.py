@@ -6,6 +6,8 @@ import pytest
 from testbench import scenario
 from testbench.errors import BadInput
 
+from conftest import TABLE1
+
 BASE = """\
 dt: 0.002
 duration: 1.0
@@ -124,3 +126,18 @@ def test_exponent_floats_are_numbers_in_files_and_overrides():
     s = scenario.loads(BASE.replace("{fmu: pd}", "{fmu: pd, params: {kp: 1e3, kd: 2.5E-1}}"), "s.yaml", ["dt=1e-3"])
     assert s.spec.controller.params == {"kp": 1000.0, "kd": 0.25}
     assert s.dt_ns == 1_000_000
+
+
+def test_set_addresses_wiring_and_can_signal_keys_whose_names_hold_dots():
+    loaded = scenario.load(TABLE1, ["wiring.controller.m=plant.m", 'can.signals.controller.tau[1]=COMMAND_1.tau_1'])
+    assert loaded.spec.wiring["controller.m"] == "plant.m"
+    assert loaded.spec.can.signals["controller.tau[1]"] == "COMMAND_1.tau_1"
+
+
+def test_fmi_beside_an_fmu_file_is_said_to_be_ignored(tmp_path):
+    path = tmp_path / "s.yaml"
+    path.write_text(f"base: {TABLE1}\ncontroller: {{fmu: some/controller.fmu, fmi: 2}}\n")
+    loaded = scenario.load(path)
+    assert any("controller.fmi is ignored for an .fmu file" in w and f"{path}:2" in w for w in loaded.warnings)
+    # a --set of the fmu over a built-in's file: its fmi was for the built-in, nothing to say
+    assert not any("controller.fmi" in w for w in scenario.load(TABLE1, ["controller.fmu=x/y.fmu"]).warnings)

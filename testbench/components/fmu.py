@@ -81,6 +81,9 @@ def read_model_description(path: Path):
     if md.fmiVersion not in ("2.0", "3.0"):
         raise BadInput(f"{path}: FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)")
     if md.coSimulation is None:
+        if getattr(md, "scheduledExecution", None) is not None:
+            raise BadInput(f"{path}: a scheduled-execution FMU (FMI 3 clocked partitions) without co-simulation; "
+                           "the testbench steps co-simulation FMUs (clocks are not supported)")
         raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
     fmuarchive.check(path, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
     return md
@@ -408,7 +411,8 @@ class FMUComponent(Component):
         md = self.md
         return {
             **super().info(),
-            "path": str(self.path),
+            "path": str(self.path.resolve()),  # absolute: replay finds it from any directory (sha256 checked)
+            "path_given": str(self.path),
             "sha256": self.sha256,
             "fmiVersion": md.fmiVersion,
             "modelName": md.modelName,
