@@ -105,6 +105,11 @@ def check(path: Path, fmi_version: int, model_identifier: str) -> None:
     """The archive is safe to extract and holds this platform's binary; BadInput otherwise."""
     with open_archive(path) as z:
         names = {i.filename for i in check_entries(path, z)}
+    check_binary(path, names, fmi_version, model_identifier)
+
+
+def check_binary(path: Path, names: set[str], fmi_version: int, model_identifier: str) -> None:
+    """BadInput unless the entry names hold this platform's co-simulation binary."""
     entry = binary_entry(fmi_version, model_identifier)
     if entry not in names:
         folders = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})

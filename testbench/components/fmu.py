@@ -73,7 +73,7 @@ def read_model_description(path: Path):
     if not zipfile.is_zipfile(path):
         raise BadInput(f"{path}: not an FMU: not a zip archive")
     with fmuarchive.open_archive(path) as z:  # before FMPy reads a member: it reads it whole
-        fmuarchive.check_entries(path, z)
+        names = {i.filename for i in fmuarchive.check_entries(path, z)}
     try:
         md = fmpy_read(str(path), validate=False)
     except Exception as e:  # FMPy raises plain exceptions for every kind of broken archive
@@ -85,7 +85,7 @@ def read_model_description(path: Path):
             raise BadInput(f"{path}: a scheduled-execution FMU (FMI 3 clocked partitions) without co-simulation; "
                            "the testbench steps co-simulation FMUs (clocks are not supported)")
         raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
-    fmuarchive.check(path, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
+    fmuarchive.check_binary(path, names, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
     return md
 
 

@@ -144,7 +144,6 @@ class FoxgloveTopics:
             sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
             self.channels["/can/load"] = writer.register_channel(topic="/can/load", message_encoding="json", schema_id=sid)
         self.buses = [(name, b, [b.bits_total, b.steps, b.frames]) for name, b in getattr(network, "buses", {}).items()]
-        self.last_t = 0
         self.names = [self.model.names[j] for j in range(1, self.model.njoints)]
         self.parents = ["world" if self.model.parents[j] == 0 else self.model.names[self.model.parents[j]]
                         for j in range(1, self.model.njoints)]
