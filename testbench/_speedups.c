@@ -13,9 +13,15 @@ the same bytes, and TESTBENCH_PURE_PYTHON=1 runs the twins instead.  What lives 
   RxNode        a node's receive hook: drains its handles through its RxFrames, then the watchdog
   format_frames the /can/frames JSON of a batch of frames
   pack_messages MCAP Message records appended to a chunk buffer, with the message index
-  FmiStepper    set inputs, do step, get outputs of an FMU in one call (FMI 2 and 3)
+  snapshot,     the per-step JSON topics (joint states, FMU I/O, named signals) batched: a step's
+  format_rows   values copied into a row, orjson's text of the rows cut into messages
+  FmiStepper    set inputs, do step, get outputs of an FMU in one call (FMI 2 and 3), the other
+                port types' calls too
+  StepPlan      one master step: each due component's receive, input copies, step, transmit
   RateWatch     the joints whose tracking-error rate v - v_target changed sign (the oscillation
                 monitor's per-sample test, testbench/monitors.py)
+  TrackingErrors the tracking monitor's per-sample arithmetic (testbench/metrics.py)
+  exp_square    the exp-square trajectory's outputs (testbench/components/trajectory.py)
 
 Anything unusual (a non-finite or saturated value, a spent bit budget, an unknown ID, a bad DLC,
 checksum or counter) is handed back to the Python code, which does what it always did.  Times are
@@ -93,9 +99,9 @@ static inline void set_slot(PyObject *obj, int k, PyObject *value) {
 }
 
 /* A can.Message as Message(timestamp=, arbitration_id=, is_extended_id=, data=, dlc=, channel=,
-   is_rx=False) makes it (steals data). */
+   is_rx=False, is_fd=fd, bitrate_switch=fd) makes it (steals data). */
 static PyObject *new_message(PyObject *stamp, PyObject *ident, int extended, PyObject *data, PyObject *dlc,
-                             PyObject *channel) {
+                             PyObject *channel, int fd) {
     PyObject *m = message_type->tp_alloc(message_type, 0);
     if (!m) { Py_DECREF(data); return NULL; }
     set_slot(m, M_TIMESTAMP, stamp);
@@ -106,35 +112,83 @@ static PyObject *new_message(PyObject *stamp, PyObject *ident, int extended, PyO
     set_slot(m, M_CHANNEL, channel);
     set_slot(m, M_DLC, dlc);
     SLOT(m, M_DATA) = data; /* stolen */
-    set_slot(m, M_FD, Py_False);
+    set_slot(m, M_FD, fd ? Py_True : Py_False);
     set_slot(m, M_RX, Py_False);
-    set_slot(m, M_BRS, Py_False);
+    set_slot(m, M_BRS, fd ? Py_True : Py_False); /* an FD frame switches to the data bit rate */
     set_slot(m, M_ESI, Py_False);
     return m;
 }
 
 static PyObject *make_message(PyObject *self, PyObject *args) {
-    /* (timestamp, arbitration_id, is_extended_id, data, dlc, channel): for the tests */
+    /* (timestamp, arbitration_id, is_extended_id, data, dlc, channel[, is_fd]): for the tests */
     PyObject *stamp, *ident, *data, *dlc, *channel;
-    int ext;
+    int ext, fd = 0;
     if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return NULL; }
-    if (!PyArg_ParseTuple(args, "OOpOOO", &stamp, &ident, &ext, &data, &dlc, &channel)) return NULL;
+    if (!PyArg_ParseTuple(args, "OOpOOO|p", &stamp, &ident, &ext, &data, &dlc, &channel, &fd)) return NULL;
     PyObject *ba = PyByteArray_FromObject(data);
     if (!ba) return NULL;
-    return new_message(stamp, ident, ext, ba, dlc, channel);
+    return new_message(stamp, ident, ext, ba, dlc, channel, fd);
 }
 
 /* ---------------------------------------------------------------------------------------------
-   Layouts.  The payload (at most 8 bytes here; longer frames stay in Python) is one little-endian
-   64-bit word; Motorola signals are placed in a big-endian word and byte-reversed in, as codec.py
-   does. */
+   Layouts.  codec.py reads the payload (classic CAN's 8 bytes or CAN FD's 64) as one integer,
+   little-endian for Intel signals and big-endian for Motorola ones, a signal at its shift in it.
+   Here each signal (of at most 53 bits) is read and written through a window of at most 8 bytes
+   of the payload that holds it, as one 64-bit word in the signal's byte order: the same bits.
+   A frame of at most 8 bytes is one window, the whole payload. */
+#define MAX_DLC 64
+
+typedef struct {
+    int byte, width, shift;  /* the window: bytes [byte, byte + width); the bits at shift in its word */
+    int big_endian;
+} Place;
+
+/* where the bits [shift, shift + length) of the dlc-byte payload read as one integer (big-endian
+   if big_endian) lie: the window of min(8, dlc) bytes that starts (little-endian) or ends
+   (big-endian) at the byte of the lowest bit; -1 if they are not within the payload */
+static int place(Place *p, int dlc, int shift, int length, int big_endian) {
+    if (shift < 0 || length < 1 || length > 64 || shift + length > 8 * dlc) return -1;
+    int width = dlc < 8 ? dlc : 8;
+    p->width = width;
+    p->big_endian = big_endian;
+    if (!big_endian) {
+        int b = shift / 8;
+        if (b > dlc - width) b = dlc - width;
+        p->byte = b;
+        p->shift = shift - 8 * b;
+    } else {  /* bit i of the big-endian integer is in byte dlc - 1 - i / 8 */
+        int end = dlc - shift / 8;  /* one past the byte of the lowest bit */
+        if (end < width) end = width;
+        p->byte = end - width;
+        p->shift = shift - 8 * (dlc - end);
+    }
+    return p->shift + length <= 64 ? 0 : -1;
+}
+
+static inline uint64_t window_get(const uint8_t *d, const Place *p) {
+    uint64_t w = 0;
+    if (p->big_endian)
+        for (int i = 0; i < p->width; i++) w = (w << 8) | d[p->byte + i];
+    else
+        for (int i = p->width - 1; i >= 0; i--) w = (w << 8) | d[p->byte + i];
+    return w;
+}
+
+static inline void window_or(uint8_t *d, const Place *p, uint64_t bits) {
+    if (p->big_endian)
+        for (int i = p->width - 1; i >= 0; i--, bits >>= 8) d[p->byte + i] |= (uint8_t)bits;
+    else
+        for (int i = 0; i < p->width; i++, bits >>= 8) d[p->byte + i] |= (uint8_t)bits;
+}
+
 typedef struct {
     int src;  /* TxFrame: index into the output buffer, -1: a constant; RxFrame: index into inputs */
     int shift, length, big_endian, is_signed;
+    Place at;
     uint64_t mask;
     double scale, offset;
     long long raw_min, raw_max;  /* TxFrame */
-    uint64_t const_bits;         /* TxFrame constant, already shifted */
+    uint64_t const_bits;         /* TxFrame constant, already shifted within its window */
     int mode;                    /* RxFrame: 0 raw, 1 raw / divisor, 2 raw * scale */
     double divisor;
     int has_range;
@@ -144,13 +198,14 @@ typedef struct {
 typedef struct {
     int dlc;
     int has_counter, counter_shift, counter_be;
+    Place counter_at;
     uint64_t counter_mask;
     int protected_, checksum_byte;
     int crc_seed;
 } Layout;
 
 static int parse_layout(Layout *L, int dlc, PyObject *counter, int checksum_byte, int crc_seed) {
-    if (dlc < 0 || dlc > 8) { PyErr_SetString(PyExc_ValueError, "only frames of at most 8 bytes"); return -1; }
+    if (dlc < 0 || dlc > MAX_DLC) { PyErr_SetString(PyExc_ValueError, "only frames of at most 64 bytes"); return -1; }
     L->dlc = dlc;
     L->has_counter = 0;
     L->counter_mask = 0;
@@ -158,6 +213,10 @@ static int parse_layout(Layout *L, int dlc, PyObject *counter, int checksum_byte
         int len;
         if (!PyArg_ParseTuple(counter, "iip", &L->counter_shift, &len, &L->counter_be)) return -1;
         if (len < 1 || len > 32) { PyErr_SetString(PyExc_ValueError, "counter length"); return -1; }
+        if (place(&L->counter_at, dlc, L->counter_shift, len, L->counter_be) < 0) {
+            PyErr_SetString(PyExc_ValueError, "counter outside the payload");
+            return -1;
+        }
         L->has_counter = 1;
         L->counter_mask = (1ull << len) - 1;
     }
@@ -166,12 +225,6 @@ static int parse_layout(Layout *L, int dlc, PyObject *counter, int checksum_byte
     if (L->protected_ && checksum_byte >= dlc) { PyErr_SetString(PyExc_ValueError, "checksum byte"); return -1; }
     L->crc_seed = crc_seed;
     return 0;
-}
-
-static inline uint64_t reverse_bytes(uint64_t w, int n) {
-    uint64_t out = 0;
-    for (int i = 0; i < n; i++) out |= ((w >> (8 * (n - 1 - i))) & 0xFF) << (8 * i);
-    return out;
 }
 
 static inline uint8_t crc_of(const Layout *L, const uint8_t *d) {
@@ -237,8 +290,8 @@ typedef struct {
     long long counter;
     long long period;
     int on_change;
-    long long bits;
-    int extended;
+    double bits;         /* on the wire, the data phase's at its bit rate (fractional for CAN FD) */
+    int extended, fd;    /* fd: a CAN FD frame, sent with the data phase's bit rate */
     PyObject *frame_id;  /* int */
     PyObject *dlc_obj;   /* int */
     PyObject *bus;       /* the network's _Bus: bits_left, frames */
@@ -250,7 +303,7 @@ typedef struct {
     int have_values;
 } TxFrame;
 
-static int parse_signals(PyObject *signals, Signal **out, int *n, int rx) {
+static int parse_signals(PyObject *signals, Signal **out, int *n, int rx, int dlc) {
     PyObject *seq = PySequence_Fast(signals, "signals must be a sequence");
     if (!seq) return -1;
     Py_ssize_t count = PySequence_Fast_GET_SIZE(seq);
@@ -268,10 +321,10 @@ static int parse_signals(PyObject *signals, Signal **out, int *n, int rx) {
             ok = PyArg_ParseTuple(t, "iiipddLLp", &g->src, &g->shift, &g->length, &g->is_signed, &g->scale,
                                   &g->offset, &g->raw_min, &g->raw_max, &g->big_endian);
         if (!ok) { PyMem_Free(s); Py_DECREF(seq); return -1; }
-        if (g->length < 1 || g->length > 53 || g->shift < 0 || g->shift + g->length > 64) {
+        if (g->length < 1 || g->length > 53 || place(&g->at, dlc, g->shift, g->length, g->big_endian) < 0) {
             PyMem_Free(s);
             Py_DECREF(seq);
-            PyErr_SetString(PyExc_ValueError, "only signals of 1 to 53 bits within 8 bytes");
+            PyErr_SetString(PyExc_ValueError, "only signals of 1 to 53 bits within the payload");
             return -1;
         }
         g->mask = (1ull << g->length) - 1;
@@ -279,7 +332,7 @@ static int parse_signals(PyObject *signals, Signal **out, int *n, int rx) {
             long long c = 0;
             if (c < g->raw_min) c = g->raw_min;
             if (c > g->raw_max) c = g->raw_max;
-            g->const_bits = ((uint64_t)c & g->mask) << g->shift;
+            g->const_bits = ((uint64_t)c & g->mask) << g->at.shift;
         }
     }
     Py_DECREF(seq);
@@ -305,16 +358,18 @@ static void TxFrame_dealloc(TxFrame *self) {
 
 static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
     /* (dlc, signals, counter | None, checksum_byte | -1, crc_seed, frame_id, extended, period,
-        on_change, bits, bus, bus_name) */
-    int dlc, checksum_byte, crc_seed, extended, on_change;
-    long long period, bits;
+        on_change, bits, bus, bus_name[, fd]) */
+    int dlc, checksum_byte, crc_seed, extended, on_change, fd = 0;
+    long long period;
+    double bits;
     PyObject *signals, *counter, *frame_id, *bus, *bus_name;
-    if (!PyArg_ParseTuple(args, "iOOiiO!pLpLOU", &dlc, &signals, &counter, &checksum_byte, &crc_seed,
-                          &PyLong_Type, &frame_id, &extended, &period, &on_change, &bits, &bus, &bus_name))
+    if (!PyArg_ParseTuple(args, "iOOiiO!pLpdOU|p", &dlc, &signals, &counter, &checksum_byte, &crc_seed,
+                          &PyLong_Type, &frame_id, &extended, &period, &on_change, &bits, &bus, &bus_name, &fd))
         return -1;
+    self->fd = fd;
     if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return -1; }
     if (parse_layout(&self->L, dlc, counter, checksum_byte, crc_seed) < 0) return -1;
-    if (parse_signals(signals, &self->sig, &self->nsig, 0) < 0) return -1;
+    if (parse_signals(signals, &self->sig, &self->nsig, 0, dlc) < 0) return -1;
     /* distinct sources, sorted, as network._Tx.src */
     self->src = PyMem_Calloc(self->nsig ? self->nsig : 1, sizeof(int));
     self->last = PyMem_Calloc(self->nsig ? self->nsig : 1, sizeof(double));
@@ -347,9 +402,9 @@ static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
 
 /* the payload from values; -1 for a non-finite value (nothing written), else the saturation flag */
 static int encode_core(TxFrame *f, const double *vals, Py_ssize_t nvals, uint64_t counter, uint8_t *out) {
-    uint64_t word = 0, wbe = 0;
-    int flags = 0, any_be = 0;
+    int flags = 0;
     const Layout *L = &f->L;
+    memset(out, 0, L->dlc);
     for (int i = 0; i < f->nsig; i++) {
         const Signal *s = &f->sig[i];
         uint64_t bits;
@@ -371,16 +426,11 @@ static int encode_core(TxFrame *f, const double *vals, Py_ssize_t nvals, uint64_
             if (r < (double)s->raw_min) { ri = s->raw_min; flags = 1; }
             else if (r > (double)s->raw_max) { ri = s->raw_max; flags = 1; }
             else ri = (long long)r;
-            bits = ((uint64_t)ri & s->mask) << s->shift;
+            bits = ((uint64_t)ri & s->mask) << s->at.shift;
         }
-        if (s->big_endian) { wbe |= bits; any_be = 1; } else word |= bits;
+        if (bits) window_or(out, &s->at, bits);
     }
-    if (L->has_counter) {
-        uint64_t c = (counter & L->counter_mask) << L->counter_shift;
-        if (L->counter_be) { wbe |= c; any_be = 1; } else word |= c;
-    }
-    if (any_be) word |= reverse_bytes(wbe, L->dlc);
-    for (int i = 0; i < L->dlc; i++) out[i] = (uint8_t)(word >> (8 * i));
+    if (L->has_counter) window_or(out, &L->counter_at, (counter & L->counter_mask) << L->counter_at.shift);
     if (L->protected_) out[L->checksum_byte] = crc_of(L, out);
     return flags;
 }
@@ -400,7 +450,7 @@ static PyObject *TxFrame_encode(TxFrame *self, PyObject *args) {
         if (v[i] == -1.0 && PyErr_Occurred()) { PyMem_Free(v); Py_DECREF(seq); return NULL; }
     }
     Py_DECREF(seq);
-    uint8_t out[8];
+    uint8_t out[MAX_DLC];
     int flags = encode_core(self, v, n, (uint64_t)counter, out);
     PyMem_Free(v);
     if (flags == -2) { PyErr_SetString(PyExc_IndexError, "values too short"); return NULL; }
@@ -441,7 +491,7 @@ static PyObject *TxFrame_bind(TxFrame *self, PyObject *args) {
 static PyMemberDef TxFrame_members[] = {
     {"counter", T_LONGLONG, offsetof(TxFrame, counter), 0, "the rolling counter the next frame carries"},
     {"period", T_LONGLONG, offsetof(TxFrame, period), READONLY, "steps between cyclic sends"},
-    {"bits", T_LONGLONG, offsetof(TxFrame, bits), READONLY, "bits on the wire"},
+    {"bits", T_DOUBLE, offsetof(TxFrame, bits), READONLY, "bits on the wire (arbitration-phase bit times)"},
     {NULL}};
 
 static PyMethodDef TxFrame_methods[] = {
@@ -520,23 +570,23 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
             for (int j = 0; j < f->nsrc; j++) f->last[j] = vals[f->src[j]];
             f->have_last = 1;
         }
-        uint8_t payload[8];
+        uint8_t payload[MAX_DLC];
         int flags = encode_core(f, vals, nvals, (uint64_t)f->counter, payload);
         if (flags == -2) { PyErr_SetString(PyExc_IndexError, "transmit: output buffer too short"); return -1; }
         if (flags < 0) { *index = i; *code = TX_NONFINITE; return 1; }
         f->counter = (f->counter + 1) & (long long)f->L.counter_mask;
         PyObject *data = PyByteArray_FromStringAndSize((const char *)payload, f->L.dlc);
         if (!data) return -1;
-        PyObject *msg = new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, f->bus_name);
+        PyObject *msg = new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, f->bus_name, f->fd);
         if (!msg) return -1;
         BusBudget *bus = (BusBudget *)f->bus;
-        if (!(bus->bits_left >= (double)f->bits)) {
+        if (!(bus->bits_left >= f->bits)) {
             *index = i;
             *code = flags ? TX_DEFER_SATURATED : TX_DEFER;
             *out_msg = msg;
             return 1;
         }
-        bus->bits_left -= (double)f->bits;
+        bus->bits_left -= f->bits;
         if (deliver(f, msg) < 0) { Py_DECREF(msg); return -1; }
         bus->frames += 1;
         PyObject *entry = PyTuple_Pack(3, msg, f->bus_name, sender);
@@ -553,11 +603,13 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
 /* TxNode: a node's transmit hook.  node(t_ns) after the step that started at t_ns sends what is
    due (emission e = (t - t0) / h + 1, timestamp t0 + e h); emit(e) for an explicit emission.
    What C cannot finish goes to on_anomaly(index, code, msg | None); nothing is sent while
-   silenced. */
+   silenced.  The node of a component stepping every `every` master steps from step `phase`
+   counts its frames' periods in its own steps, as CanNode._send_due: emission e is its own
+   emission (e - 1 - phase) / every + 1 (0 at e = 0). */
 typedef struct {
     PyObject_HEAD
     PyObject *frames, *sent, *sender, *on_anomaly;
-    long long t0, h;
+    long long t0, h, every, phase;
     int silenced;
 } TxNode;
 
@@ -570,12 +622,18 @@ static void TxNode_dealloc(TxNode *self) {
 }
 
 static int TxNode_init(TxNode *self, PyObject *args, PyObject *kw) {
-    /* TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly) */
+    /* TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly[, every, phase]) */
     PyObject *frames, *sent, *sender, *cb;
-    if (!PyArg_ParseTuple(args, "O!O!OLLO", &PyTuple_Type, &frames, &PyList_Type, &sent, &sender, &self->t0, &self->h,
-                          &cb))
+    self->every = 1;
+    self->phase = 0;
+    if (!PyArg_ParseTuple(args, "O!O!OLLO|LL", &PyTuple_Type, &frames, &PyList_Type, &sent, &sender, &self->t0,
+                          &self->h, &cb, &self->every, &self->phase))
         return -1;
     if (self->h <= 0) { PyErr_SetString(PyExc_ValueError, "h must be positive"); return -1; }
+    if (self->every < 1 || self->phase < 0 || self->phase >= self->every) {
+        PyErr_SetString(PyExc_ValueError, "every must be >= 1 and 0 <= phase < every");
+        return -1;
+    }
     Py_XSETREF(self->frames, Py_NewRef(frames));
     Py_XSETREF(self->sent, Py_NewRef(sent));
     Py_XSETREF(self->sender, Py_NewRef(sender));
@@ -583,15 +641,21 @@ static int TxNode_init(TxNode *self, PyObject *args, PyObject *kw) {
     return 0;
 }
 
+static inline long long floor_div(long long a, long long b) {
+    long long q = a / b;
+    return (a % b != 0 && (a < 0) != (b < 0)) ? q - 1 : q;
+}
+
 static PyObject *txnode_emit(TxNode *self, long long e) {
     if (self->silenced) Py_RETURN_NONE;
+    long long own = self->every == 1 && self->phase == 0 ? e : e == 0 ? 0 : floor_div(e - 1 - self->phase, self->every) + 1;
     PyObject *stamp = PyFloat_FromDouble((double)(self->t0 + e * self->h) * 1e-9);
     if (!stamp) return NULL;
     Py_ssize_t start = 0, index;
     int code;
     PyObject *msg;
     for (;;) {
-        int rc = transmit_core(self->frames, start, e, stamp, self->sent, self->sender, &index, &code, &msg);
+        int rc = transmit_core(self->frames, start, own, stamp, self->sent, self->sender, &index, &code, &msg);
         if (rc <= 0) {
             Py_DECREF(stamp);
             if (rc < 0) return NULL;
@@ -603,11 +667,6 @@ static PyObject *txnode_emit(TxNode *self, long long e) {
         Py_DECREF(r);
         start = index + 1;
     }
-}
-
-static inline long long floor_div(long long a, long long b) {
-    long long q = a / b;
-    return (a % b != 0 && (a < 0) != (b < 0)) ? q - 1 : q;
 }
 
 static PyObject *TxNode_call(TxNode *self, PyObject *args, PyObject *kw) {
@@ -634,7 +693,7 @@ static PyTypeObject TxNodeType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TxNode",
     .tp_basicsize = sizeof(TxNode),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly): node(t_ns) sends what is due.",
+    .tp_doc = "TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly[, every, phase]): node(t_ns) sends what is due.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)TxNode_init,
     .tp_dealloc = (destructor)TxNode_dealloc,
@@ -668,7 +727,7 @@ static int RxFrame_init(RxFrame *self, PyObject *args, PyObject *kw) {
     if (!PyArg_ParseTuple(args, "iOOiiO", &dlc, &signals, &counter, &checksum_byte, &crc_seed, &inputs)) return -1;
     if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return -1; }
     if (parse_layout(&self->L, dlc, counter, checksum_byte, crc_seed) < 0) return -1;
-    if (parse_signals(signals, &self->sig, &self->nsig, 1) < 0) return -1;
+    if (parse_signals(signals, &self->sig, &self->nsig, 1, dlc) < 0) return -1;
     if (self->nsig > 64) { PyErr_SetString(PyExc_ValueError, "at most 64 signals a frame"); return -1; }
     if (PyObject_GetBuffer(inputs, &self->inputs, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
     self->have_inputs = 1;
@@ -685,29 +744,43 @@ static int RxFrame_init(RxFrame *self, PyObject *args, PyObject *kw) {
     return 0;
 }
 
+/* a message's payload (bytearray or bytes) and its length, or NULL for anything else */
+static inline const uint8_t *payload_of(PyObject *data, Py_ssize_t *len) {
+    if (PyByteArray_CheckExact(data)) {
+        *len = PyByteArray_GET_SIZE(data);
+        return (const uint8_t *)PyByteArray_AS_STRING(data);
+    }
+    if (PyBytes_CheckExact(data)) {
+        *len = PyBytes_GET_SIZE(data);
+        return (const uint8_t *)PyBytes_AS_STRING(data);
+    }
+    return NULL;
+}
+
+/* a received signal's physical value, as compile_decoder computes it */
+static inline double signal_value(const Signal *s, const uint8_t *d) {
+    uint64_t raw = (window_get(d, &s->at) >> s->at.shift) & s->mask;
+    long long v = (long long)raw;
+    if (s->is_signed && (raw >> (s->length - 1)) & 1) v -= (long long)(1ull << s->length);
+    double y = s->mode == 0 ? (double)v : s->mode == 1 ? (double)v / s->divisor : (double)v * s->scale;
+    if (s->offset != 0.0) y = y + s->offset;
+    return y;
+}
+
 /* 0 ok (values written), 1 bad checksum, 2 repeated counter, 3 out of range, as
    codec.FrameCodec.compile_receiver's accept */
-static int accept_core(RxFrame *r, const uint8_t *d, Py_ssize_t n) {
+static int accept_core(RxFrame *r, const uint8_t *d) { /* d: the frame's dlc bytes */
     const Layout *L = &r->L;
-    uint64_t word = 0, wbe = 0;
-    for (Py_ssize_t i = 0; i < n; i++) {
-        word |= (uint64_t)d[i] << (8 * i);
-        wbe = (wbe << 8) | d[i];
-    }
     double x[64];
     int in_range = 1;
     for (int i = 0; i < r->nsig && i < 64; i++) {
         const Signal *s = &r->sig[i];
-        uint64_t raw = ((s->big_endian ? wbe : word) >> s->shift) & s->mask;
-        long long v = (long long)raw;
-        if (s->is_signed && (raw >> (s->length - 1)) & 1) v -= (long long)(1ull << s->length);
-        double y = s->mode == 0 ? (double)v : s->mode == 1 ? (double)v / s->divisor : (double)v * s->scale;
-        if (s->offset != 0.0) y = y + s->offset;
+        double y = signal_value(s, d);
         x[i] = y;
         if (s->has_range && !(s->minimum <= y && y <= s->maximum)) in_range = 0;
     }
     long long cnt = -1;
-    if (L->has_counter) cnt = (long long)(((L->counter_be ? wbe : word) >> L->counter_shift) & L->counter_mask);
+    if (L->has_counter) cnt = (long long)((window_get(d, &L->counter_at) >> L->counter_at.shift) & L->counter_mask);
     if (L->protected_ && crc_of(L, d) != d[L->checksum_byte]) return 1;
     if (L->has_counter) {
         long long last = r->last_counter;
@@ -729,7 +802,12 @@ static int accept_core(RxFrame *r, const uint8_t *d, Py_ssize_t n) {
 static PyObject *RxFrame_accept(RxFrame *self, PyObject *arg) {
     Py_buffer b;
     if (PyObject_GetBuffer(arg, &b, PyBUF_SIMPLE) < 0) return NULL;
-    int code = accept_core(self, (const uint8_t *)b.buf, b.len);
+    if (b.len != self->L.dlc) {
+        PyBuffer_Release(&b);
+        PyErr_Format(PyExc_ValueError, "accept: %zd bytes, the frame has %d", b.len, self->L.dlc);
+        return NULL;
+    }
+    int code = accept_core(self, (const uint8_t *)b.buf);
     PyBuffer_Release(&b);
     return PyLong_FromLong(code);
 }
@@ -741,8 +819,60 @@ static PyMemberDef RxFrame_members[] = {
     {"received", T_LONGLONG, offsetof(RxFrame, received), 0, "good frames"},
     {NULL}};
 
+/* A frame's row for /can/signals (viz/topics.py): [t (s), counter, ...] with each signal's
+   physical value at its destination column (within width); no end-to-end state is touched.
+   Returns t_ns, -1 for a frame failing its checksum, -2 for one this cannot read (not a
+   python-can Message of the frame's length: the caller decodes it), -3 for a destination
+   outside the row. */
+static long long decode_row_core(RxFrame *self, PyObject *msg, double *out, Py_ssize_t width) {
+    if (!Py_IS_TYPE(msg, message_type)) return -2;
+    PyObject *data = SLOT(msg, M_DATA), *ts = SLOT(msg, M_TIMESTAMP);
+    if (!data || !ts || !PyFloat_CheckExact(ts)) return -2;
+    Py_ssize_t len;
+    const uint8_t *d = payload_of(data, &len);
+    if (!d || len != self->L.dlc) return -2;
+    const Layout *L = &self->L;
+    if (L->protected_ && crc_of(L, d) != d[L->checksum_byte]) return -1;
+    for (int i = 0; i < self->nsig; i++)
+        if (self->sig[i].src < 2 || self->sig[i].src >= width) return -3;
+    long long t_ns = (long long)nearbyint(PyFloat_AS_DOUBLE(ts) * 1e9); /* round(), half to even */
+    out[0] = (double)t_ns * 1e-9;
+    out[1] = L->has_counter ? (double)((window_get(d, &L->counter_at) >> L->counter_at.shift) & L->counter_mask) : -1.0;
+    for (int i = 0; i < self->nsig; i++) out[self->sig[i].src] = signal_value(&self->sig[i], d);
+    return t_ns;
+}
+
+static int block_rows(PyObject *block, Py_buffer *b, const char *who) {
+    if (PyObject_GetBuffer(block, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE | PyBUF_ND) < 0) return -1;
+    if (b->ndim != 2 || b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0) {
+        PyBuffer_Release(b);
+        PyErr_Format(PyExc_ValueError, "%s: a 2-D float64 block", who);
+        return -1;
+    }
+    return 0;
+}
+
+static PyObject *RxFrame_decode_row(RxFrame *self, PyObject *args) {
+    /* decode_row(msg, block, row) -> t_ns | -1 | -2, as decode_row_core */
+    PyObject *msg, *block;
+    Py_ssize_t row;
+    if (!PyArg_ParseTuple(args, "OOn", &msg, &block, &row)) return NULL;
+    Py_buffer b;
+    if (block_rows(block, &b, "decode_row") < 0) return NULL;
+    if (row < 0 || row >= b.shape[0]) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_IndexError, "decode_row: a row outside the block");
+        return NULL;
+    }
+    long long t = decode_row_core(self, msg, (double *)b.buf + row * b.shape[1], b.shape[1]);
+    PyBuffer_Release(&b);
+    if (t == -3) { PyErr_SetString(PyExc_IndexError, "decode_row: a destination outside the row"); return NULL; }
+    return PyLong_FromLongLong(t);
+}
+
 static PyMethodDef RxFrame_methods[] = {
     {"accept", (PyCFunction)RxFrame_accept, METH_O, "accept(data) -> code"},
+    {"decode_row", (PyCFunction)RxFrame_decode_row, METH_VARARGS, "decode_row(msg, block, row) -> t_ns | -1 | -2"},
     {NULL}};
 
 static PyTypeObject RxFrameType = {
@@ -778,20 +908,11 @@ static int receive_core(PyObject *seq, Py_ssize_t start, PyObject *rx, long long
         if (r == NULL) return PyErr_Occurred() ? -1 : 1;
         if (!Py_IS_TYPE(r, &RxFrameType)) { PyErr_SetString(PyExc_TypeError, "RxFrame expected"); return -1; }
         RxFrame *f = (RxFrame *)r;
-        const uint8_t *d;
         Py_ssize_t len;
-        if (PyByteArray_CheckExact(data)) {
-            d = (const uint8_t *)PyByteArray_AS_STRING(data);
-            len = PyByteArray_GET_SIZE(data);
-        } else if (PyBytes_CheckExact(data)) {
-            d = (const uint8_t *)PyBytes_AS_STRING(data);
-            len = PyBytes_GET_SIZE(data);
-        } else {
-            return 1;
-        }
-        if (len != f->L.dlc) return 1;
+        const uint8_t *d = payload_of(data, &len);
+        if (!d || len != f->L.dlc) return 1;
         long long lost = f->lost;
-        int c = accept_core(f, d, len);
+        int c = accept_core(f, d);
         if (c == 0) {
             f->last_valid = k;
             f->received += 1;
@@ -835,9 +956,15 @@ static int RxNode_init(RxNode *self, PyObject *args, PyObject *kw) {
     return 0;
 }
 
+static PyObject *rxnode_receive(RxNode *self, long long t);
+
 static PyObject *RxNode_call(RxNode *self, PyObject *args, PyObject *kw) {
     long long t;
     if (!PyArg_ParseTuple(args, "L", &t)) return NULL;
+    return rxnode_receive(self, t);
+}
+
+static PyObject *rxnode_receive(RxNode *self, long long t) {
     long long k = floor_div(t - self->t0, self->h);
     for (Py_ssize_t s = 0; s < PyTuple_GET_SIZE(self->sources); s++) {
         PyObject *src = PyTuple_GET_ITEM(self->sources, s), *msgs;
@@ -1040,18 +1167,348 @@ static PyObject *pack_messages(PyObject *self, PyObject *args) {
 }
 
 /* ---------------------------------------------------------------------------------------------
+   Per-step JSON topics, batched (log._JsonRows).  Each step, snapshot() copies the signals the
+   topics log into one row of a float64 block: [t (s), t - h (s), k, then each source buffer
+   whole].  Every batch, orjson writes the block's rows in one call ("[[..],[..]]", numbers as it
+   writes them one message at a time) and format_rows() cuts that text into each topic's messages
+   by its template: literal JSON pieces and runs of cells. */
+static PyObject *snapshot(PyObject *self, PyObject *args) {
+    /* snapshot(block, row, t_ns, h_ns, k, sources): block a C-contiguous 2-D float64 array, sources a
+       tuple of C-contiguous float64 buffers whose sizes add up to its width less 3 */
+    PyObject *block, *sources;
+    Py_ssize_t row;
+    long long t_ns, h_ns, k;
+    if (!PyArg_ParseTuple(args, "OnLLLO!", &block, &row, &t_ns, &h_ns, &k, &PyTuple_Type, &sources)) return NULL;
+    Py_buffer b;
+    if (PyObject_GetBuffer(block, &b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE | PyBUF_ND) < 0) return NULL;
+    if (b.ndim != 2 || b.itemsize != 8 || !b.format || strcmp(b.format, "d") != 0 || row < 0 || row >= b.shape[0]) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "snapshot: a 2-D float64 block and a row inside it");
+        return NULL;
+    }
+    Py_ssize_t width = b.shape[1];
+    double *out = (double *)b.buf + row * width;
+    out[0] = (double)t_ns * 1e-9; /* as Python's t_ns * 1e-9 (an int below 2**53 converts exactly) */
+    out[1] = (double)(t_ns - h_ns) * 1e-9;
+    out[2] = (double)k;
+    Py_ssize_t at = 3;
+    for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(sources); i++) {
+        Py_buffer v;
+        if (PyObject_GetBuffer(PyTuple_GET_ITEM(sources, i), &v, PyBUF_C_CONTIGUOUS) < 0) { PyBuffer_Release(&b); return NULL; }
+        Py_ssize_t n = v.len / 8;
+        if (at + n > width) {
+            PyBuffer_Release(&v);
+            PyBuffer_Release(&b);
+            PyErr_SetString(PyExc_ValueError, "snapshot: the sources are wider than the block");
+            return NULL;
+        }
+        memcpy(out + at, v.buf, n * 8);
+        at += n;
+        PyBuffer_Release(&v);
+    }
+    PyBuffer_Release(&b);
+    if (at != width) { PyErr_SetString(PyExc_ValueError, "snapshot: the sources do not fill the row"); return NULL; }
+    Py_RETURN_NONE;
+}
+
+/* RowTemplate(pieces): a message's template for format_rows, read once: bytes written as they
+   are, and (first, end, kind) runs of a row's cells, joined by commas (kind 1: in [], 0: bare;
+   2: one cell holding an integer, written without orjson's ".0") */
+typedef struct { const char *text; Py_ssize_t len, first, end; int kind; } Piece;
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *pieces; /* the tuple (it owns the bytes the pieces point into) */
+    Piece *piece;
+    Py_ssize_t n, width; /* width: the cells it needs a row to have */
+} RowTemplate;
+
+static void RowTemplate_dealloc(RowTemplate *self) {
+    PyMem_Free(self->piece);
+    Py_XDECREF(self->pieces);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int RowTemplate_init(RowTemplate *self, PyObject *args, PyObject *kw) {
+    PyObject *pieces;
+    if (!PyArg_ParseTuple(args, "O!", &PyTuple_Type, &pieces)) return -1;
+    Py_ssize_t n = PyTuple_GET_SIZE(pieces);
+    Piece *p = PyMem_Calloc(n ? n : 1, sizeof(Piece));
+    if (!p) { PyErr_NoMemory(); return -1; }
+    Py_ssize_t width = 0;
+    for (Py_ssize_t j = 0; j < n; j++) {
+        PyObject *o = PyTuple_GET_ITEM(pieces, j);
+        if (PyBytes_Check(o)) {
+            p[j].text = PyBytes_AS_STRING(o);
+            p[j].len = PyBytes_GET_SIZE(o);
+            continue;
+        }
+        if (!PyArg_ParseTuple(o, "nni", &p[j].first, &p[j].end, &p[j].kind) || p[j].first < 0 || p[j].first > p[j].end ||
+            p[j].kind < 0 || p[j].kind > 2 || (p[j].kind == 2 && p[j].end != p[j].first + 1)) {
+            PyMem_Free(p);
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "RowTemplate: (first, end, kind) runs of cells");
+            return -1;
+        }
+        if (p[j].end > width) width = p[j].end;
+    }
+    PyMem_Free(self->piece);
+    self->piece = p;
+    self->n = n;
+    self->width = width;
+    Py_XSETREF(self->pieces, Py_NewRef(pieces));
+    return 0;
+}
+
+static PyTypeObject RowTemplateType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowTemplate",
+    .tp_basicsize = sizeof(RowTemplate),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "RowTemplate(pieces): a message template for format_rows (see the source).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)RowTemplate_init,
+    .tp_dealloc = (destructor)RowTemplate_dealloc,
+};
+
+static PyObject *format_rows(PyObject *self, PyObject *args) {
+    /* format_rows(text, width, topics) -> [[(log_time, json bytes), ...] per topic]
+       text: orjson's text of a (rows x width) array; topics: (RowTemplate, rows, log_times) each,
+       rows the row of each message and log_times its time */
+    const char *text;
+    Py_ssize_t len, width;
+    PyObject *topics;
+    if (!PyArg_ParseTuple(args, "y#nO!", &text, &len, &width, &PyList_Type, &topics)) return NULL;
+    if (width < 1) { PyErr_SetString(PyExc_ValueError, "format_rows: width"); return NULL; }
+    /* the cells: start and end offsets, row by row */
+    Py_ssize_t cap = 0, ncell = 0;
+    Py_ssize_t *cell = NULL;
+    Py_ssize_t i = 0;
+    if (len < 2 || text[0] != '[') goto malformed;
+    i = 1;
+    if (text[i] != ']') {
+        for (;;) {
+            if (i >= len || text[i] != '[') goto malformed;
+            i++;
+            for (Py_ssize_t c = 0; c < width; c++) {
+                Py_ssize_t a = i;
+                i += (Py_ssize_t)strcspn(text + i, ",]"); /* (bytes end in a NUL) */
+                if (i >= len || i == a) goto malformed;
+                if (ncell + 1 > cap) {
+                    cap = cap ? 2 * cap : 1024;
+                    Py_ssize_t *grown = PyMem_Realloc(cell, cap * 2 * sizeof(Py_ssize_t));
+                    if (!grown) { PyMem_Free(cell); return PyErr_NoMemory(); }
+                    cell = grown;
+                }
+                cell[2 * ncell] = a;
+                cell[2 * ncell + 1] = i;
+                ncell++;
+                if (c + 1 < width) {
+                    if (text[i] != ',') goto malformed;
+                    i++;
+                }
+            }
+            if (i >= len || text[i] != ']') goto malformed;
+            i++;
+            if (i < len && text[i] == ',') { i++; continue; }
+            break;
+        }
+    }
+    if (i >= len || text[i] != ']') goto malformed;
+    Py_ssize_t nrows = ncell / width;
+    PyObject *result = PyList_New(PyList_GET_SIZE(topics));
+    if (!result) { PyMem_Free(cell); return NULL; }
+    char *buf = NULL;
+    Py_ssize_t bufcap = 0;
+    for (Py_ssize_t t = 0; t < PyList_GET_SIZE(topics); t++) {
+        PyObject *topic = PyList_GET_ITEM(topics, t), *rows, *times;
+        RowTemplate *tmpl;
+        if (!PyTuple_Check(topic) || PyTuple_GET_SIZE(topic) != 3 ||
+            !Py_IS_TYPE(PyTuple_GET_ITEM(topic, 0), &RowTemplateType)) {
+            PyErr_SetString(PyExc_TypeError, "format_rows: (RowTemplate, rows, log_times) topics");
+            goto fail;
+        }
+        tmpl = (RowTemplate *)PyTuple_GET_ITEM(topic, 0);
+        rows = PyTuple_GET_ITEM(topic, 1);
+        times = PyTuple_GET_ITEM(topic, 2);
+        if (tmpl->width > width) {
+            PyErr_SetString(PyExc_IndexError, "format_rows: a template's cells outside the row");
+            goto fail;
+        }
+        const Piece *piece = tmpl->piece;
+        Py_ssize_t npiece = tmpl->n;
+        PyObject *rs = PySequence_Fast(rows, "rows must be a sequence");
+        if (!rs) goto fail;
+        PyObject *ts = PySequence_Fast(times, "log_times must be a sequence");
+        if (!ts) { Py_DECREF(rs); goto fail; }
+        Py_ssize_t n = PySequence_Fast_GET_SIZE(rs);
+        if (PySequence_Fast_GET_SIZE(ts) != n) {
+            Py_DECREF(rs); Py_DECREF(ts);
+            PyErr_SetString(PyExc_ValueError, "format_rows: one log time a row");
+            goto fail;
+        }
+        PyObject *msgs = PyList_New(n);
+        if (!msgs) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
+        PyList_SET_ITEM(result, t, msgs);
+        for (Py_ssize_t m = 0; m < n; m++) {
+            Py_ssize_t r = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(rs, m));
+            if (r == -1 && PyErr_Occurred()) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
+            if (r < 0 || r >= nrows) {
+                Py_DECREF(rs); Py_DECREF(ts);
+                PyErr_SetString(PyExc_IndexError, "format_rows: a row outside the block");
+                goto fail;
+            }
+            const Py_ssize_t *rc = cell + 2 * r * width;
+            Py_ssize_t used = 0;
+            for (Py_ssize_t j = 0; j < npiece; j++) {
+                const Piece *pc = &piece[j];
+                const char *src = pc->text;
+                Py_ssize_t need, first = pc->first, end = pc->end;
+                int bracketed = pc->kind;
+                if (src)
+                    need = pc->len;
+                else
+                    need = 2 + (end > first ? rc[2 * (end - 1) + 1] - rc[2 * first] : 0);
+                if (used + need > bufcap) {
+                    bufcap = 2 * (used + need) + 256;
+                    char *grown = PyMem_Realloc(buf, bufcap);
+                    if (!grown) { Py_DECREF(rs); Py_DECREF(ts); PyErr_NoMemory(); goto fail; }
+                    buf = grown;
+                }
+                if (src) {
+                    memcpy(buf + used, src, need);
+                    used += need;
+                } else {
+                    if (bracketed == 1) buf[used++] = '[';
+                    if (end > first) {  /* the cells and the commas between them, as orjson wrote them */
+                        Py_ssize_t a = rc[2 * first], b = rc[2 * (end - 1) + 1];
+                        /* an integer below 2**53 is written "N.0" by orjson (exponents start at 1e16) */
+                        if (bracketed == 2 && b - a >= 3 && text[b - 2] == '.' && text[b - 1] == '0') b -= 2;
+                        memcpy(buf + used, text + a, b - a);
+                        used += b - a;
+                    }
+                    if (bracketed == 1) buf[used++] = ']';
+                }
+            }
+            PyObject *data = PyBytes_FromStringAndSize(buf, used);
+            if (!data) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
+            PyObject *item = PyTuple_Pack(2, PySequence_Fast_GET_ITEM(ts, m), data);
+            Py_DECREF(data);
+            if (!item) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
+            PyList_SET_ITEM(msgs, m, item);
+        }
+        Py_DECREF(rs);
+        Py_DECREF(ts);
+    }
+    PyMem_Free(buf);
+    PyMem_Free(cell);
+    return result;
+fail:
+    PyMem_Free(buf);
+    PyMem_Free(cell);
+    Py_DECREF(result);
+    return NULL;
+malformed:
+    PyMem_Free(cell);
+    PyErr_Format(PyExc_ValueError, "format_rows: not a %zd-column array's JSON at offset %zd", width, i);
+    return NULL;
+}
+
+/* decode_frames(frames, decoders, templates, block) -> [job | frame index, ...]: the frames
+   (msg, bus, sender) the network put on its buses, each decoded into the next row of block by
+   its RxFrame (decoders: {id: RxFrame}) as (RowTemplate, [row], [t_ns]) with the template of
+   templates[(id, bus, sender)] (format_rows makes the /can/signals messages of those jobs); a
+   frame failing its checksum is left out; a frame this cannot finish (no decoder or template
+   yet, not a plain message of its length) is its index in frames, for the Python twin.  The
+   block has a row a frame at least. */
+static PyObject *decode_frames(PyObject *self, PyObject *args) {
+    PyObject *frames, *decoders, *templates, *block;
+    if (!PyArg_ParseTuple(args, "O!O!O!O", &PyList_Type, &frames, &PyDict_Type, &decoders, &PyDict_Type, &templates,
+                          &block))
+        return NULL;
+    Py_buffer b;
+    if (block_rows(block, &b, "decode_frames") < 0) return NULL;
+    Py_ssize_t n = PyList_GET_SIZE(frames), row = 0;
+    if (b.shape[0] < n) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "decode_frames: a block with a row a frame");
+        return NULL;
+    }
+    PyObject *out = PyList_New(0);
+    if (!out) { PyBuffer_Release(&b); return NULL; }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *entry = PyList_GET_ITEM(frames, i), *item = NULL;
+        if (!PyTuple_Check(entry) || PyTuple_GET_SIZE(entry) != 3 || !Py_IS_TYPE(PyTuple_GET_ITEM(entry, 0), message_type))
+            goto python;
+        PyObject *msg = PyTuple_GET_ITEM(entry, 0), *ident = SLOT(msg, M_ID);
+        if (!ident) goto python;
+        PyObject *rx = PyDict_GetItemWithError(decoders, ident);
+        if (!rx) { if (PyErr_Occurred()) goto fail; goto python; }
+        if (!Py_IS_TYPE(rx, &RxFrameType)) goto python;
+        PyObject *key = PyTuple_Pack(3, ident, PyTuple_GET_ITEM(entry, 1), PyTuple_GET_ITEM(entry, 2));
+        if (!key) goto fail;
+        PyObject *tmpl = PyDict_GetItemWithError(templates, key);
+        Py_DECREF(key);
+        if (!tmpl) { if (PyErr_Occurred()) goto fail; goto python; }
+        if (!Py_IS_TYPE(tmpl, &RowTemplateType)) goto python;
+        long long t = decode_row_core((RxFrame *)rx, msg, (double *)b.buf + row * b.shape[1], b.shape[1]);
+        if (t == -1) continue;
+        if (t < 0) goto python;
+        item = Py_BuildValue("(O[n][L])", tmpl, row, t);
+        if (!item) goto fail;
+        row++;
+        goto append;
+    python:
+        item = PyLong_FromSsize_t(i);
+        if (!item) goto fail;
+    append:
+        if (PyList_Append(out, item) < 0) { Py_DECREF(item); goto fail; }
+        Py_DECREF(item);
+    }
+    PyBuffer_Release(&b);
+    return out;
+fail:
+    PyBuffer_Release(&b);
+    Py_DECREF(out);
+    return NULL;
+}
+
+/* ---------------------------------------------------------------------------------------------
    FmiStepper: the three calls of a co-simulation step through the FMU's own functions (resolved
-   by FMPy).  Returns 0, or stage * 16 + status for the first call that returned worse than
-   warning (stage 1 set inputs, 2 do step, 3 get outputs). */
+   by FMPy), and the ports of other types (typed()): those inputs converted from the float64
+   input buffer and set first when they changed, those outputs got last and written to the
+   output buffer as float64.  Returns 0, or stage * 16 + status for the first call that returned
+   worse than warning (stage 1 set inputs, 2 do step, 3 get outputs, 4 set and 5 get typed values,
+   with the typed call's index times 256 added), or stage 6 (+ index * 256) for a typed input
+   that does not fit its type: nothing set, the Python twin (FMUComponent._set_typed) says why. */
 typedef int (*fmi2_set_t)(void *, const unsigned int *, size_t, const double *);
 typedef int (*fmi2_step_t)(void *, double, double, int);
 typedef int (*fmi3_set_t)(void *, const unsigned int *, size_t, const double *, size_t);
 typedef int (*fmi3_step_t)(void *, double, double, bool, bool *, bool *, bool *, double *);
 
+/* a typed call: its type (TYPED_*), FMI function, value references and values, where its
+   ports sit in the float64 buffer, and for an input what was last set */
+enum { TYPED_FLOAT32, TYPED_INT8, TYPED_UINT8, TYPED_INT16, TYPED_UINT16, TYPED_INT32, TYPED_UINT32, TYPED_INT64,
+       TYPED_UINT64, TYPED_BOOL, TYPED_INT, TYPED_INT_BOOL, TYPED_N };
+typedef struct {
+    int type;
+    void *fn;
+    const unsigned int *vr;
+    size_t nvr, n;
+    void *values;
+    Py_ssize_t start;
+    double *last;
+    int have_last;
+    double lo, hi_excl;  /* an integer type's range: lo <= r < hi_excl (both exact in a double) */
+} Typed;
+
+typedef int (*fmi2_typed_t)(void *, const unsigned int *, size_t, void *);
+typedef int (*fmi3_typed_t)(void *, const unsigned int *, size_t, void *, size_t);
+
 typedef struct {
     PyObject_HEAD
     int version;
     void *set, *step, *get, *instance;
+    Typed *tin, *tout;
+    int ntin, ntout;
     const unsigned int *in_vr, *out_vr;
     size_t n_in_vr, n_out_vr, n_in, n_out;
     double *in, *out;
@@ -1060,7 +1517,14 @@ typedef struct {
     PyObject *keep; /* whatever owns the memory the pointers point into */
 } FmiStepper;
 
+static void typed_free(Typed *t, int n) {
+    for (int i = 0; i < n && t; i++) PyMem_Free(t[i].last);
+    PyMem_Free(t);
+}
+
 static void FmiStepper_dealloc(FmiStepper *self) {
+    typed_free(self->tin, self->ntin);
+    typed_free(self->tout, self->ntout);
     Py_XDECREF(self->keep);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -1094,29 +1558,171 @@ static int FmiStepper_init(FmiStepper *self, PyObject *args, PyObject *kw) {
     return 0;
 }
 
+static int parse_typed(PyObject *seq_in, Typed **out, int *n, int input) {
+    /* ((type, fn, vr, nvr, values, n, start), ...): addresses as ints */
+    PyObject *seq = PySequence_Fast(seq_in, "typed calls must be a sequence");
+    if (!seq) return -1;
+    Py_ssize_t count = PySequence_Fast_GET_SIZE(seq);
+    Typed *t = PyMem_Calloc(count ? count : 1, sizeof(Typed));
+    if (!t) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
+    static const double lo[TYPED_N] = {0, -128.0, 0, -32768.0, 0, -2147483648.0, 0, -9223372036854775808.0, 0, 0,
+                                       -2147483648.0, 0};
+    static const double hi[TYPED_N] = {0, 128.0, 256.0, 32768.0, 65536.0, 2147483648.0, 4294967296.0,
+                                       9223372036854775808.0, 18446744073709551616.0, 0, 2147483648.0, 0};
+    for (Py_ssize_t i = 0; i < count; i++) {
+        Typed *g = &t[i];
+        unsigned long long fn, vr, nvr, values, nv;
+        if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, i), "iKKKKKn", &g->type, &fn, &vr, &nvr, &values, &nv,
+                              &g->start) ||
+            g->type < 0 || g->type >= TYPED_N || !fn || !vr || !values || g->start < 0) {
+            if (!PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "typed: a bad call");
+            typed_free(t, (int)count);
+            Py_DECREF(seq);
+            return -1;
+        }
+        g->fn = (void *)(uintptr_t)fn;
+        g->vr = (const unsigned int *)(uintptr_t)vr;
+        g->nvr = nvr;
+        g->values = (void *)(uintptr_t)values;
+        g->n = nv;
+        g->lo = lo[g->type];
+        g->hi_excl = hi[g->type];
+        if (input && !(g->last = PyMem_Calloc(nv ? nv : 1, sizeof(double)))) {
+            typed_free(t, (int)count);
+            Py_DECREF(seq);
+            PyErr_NoMemory();
+            return -1;
+        }
+    }
+    Py_DECREF(seq);
+    *out = t;
+    *n = (int)count;
+    return 0;
+}
+
+static PyObject *FmiStepper_typed(FmiStepper *self, PyObject *args) {
+    /* typed(inputs, outputs): the typed calls, each (type, fn, vr, nvr, values, n, start); the
+       memory stays owned by the keep of the constructor or of a later call (pass it as third) */
+    PyObject *ins, *outs, *keep = NULL;
+    if (!PyArg_ParseTuple(args, "OO|O", &ins, &outs, &keep)) return NULL;
+    Typed *tin = NULL, *tout = NULL;
+    int nin = 0, nout = 0;
+    if (parse_typed(ins, &tin, &nin, 1) < 0) return NULL;
+    if (parse_typed(outs, &tout, &nout, 0) < 0) { typed_free(tin, nin); return NULL; }
+    typed_free(self->tin, self->ntin);
+    typed_free(self->tout, self->ntout);
+    self->tin = tin, self->ntin = nin, self->tout = tout, self->ntout = nout;
+    if (keep) {
+        PyObject *both = PyTuple_Pack(2, self->keep ? self->keep : Py_None, keep);
+        if (!both) return NULL;
+        Py_XSETREF(self->keep, both);
+    }
+    Py_RETURN_NONE;
+}
+
+static inline int typed_call(int version, const Typed *g, void *instance) {
+    return version == 2 ? ((fmi2_typed_t)g->fn)(instance, g->vr, g->nvr, g->values)
+                        : ((fmi3_typed_t)g->fn)(instance, g->vr, g->nvr, g->values, g->n);
+}
+
+/* the typed inputs that changed, converted as _set_typed converts them: 0, stage-4 or -6 codes */
+static int set_typed(FmiStepper *self) {
+    const double *buf = self->in;
+    for (int i = 0; i < self->ntin; i++) {
+        Typed *g = &self->tin[i];
+        const double *src = buf + g->start;
+        int same = g->have_last;
+        for (size_t j = 0; j < g->n && same; j++) same = src[j] == g->last[j];
+        if (same) continue;
+        for (size_t j = 0; j < g->n; j++) {
+            double x = src[j];
+            if (g->type == TYPED_FLOAT32) { ((float *)g->values)[j] = (float)x; continue; }
+            if (!isfinite(x)) return 6 * 16 + 256 * i;
+            if (g->type == TYPED_BOOL) { ((bool *)g->values)[j] = x != 0.0; continue; }
+            if (g->type == TYPED_INT_BOOL) { ((int *)g->values)[j] = x != 0.0; continue; }
+            double r = nearbyint(x); /* round half to even, as Python's round() */
+            if (r < g->lo || r >= g->hi_excl) return 6 * 16 + 256 * i;
+            switch (g->type) {
+            case TYPED_INT8: ((int8_t *)g->values)[j] = (int8_t)r; break;
+            case TYPED_UINT8: ((uint8_t *)g->values)[j] = (uint8_t)r; break;
+            case TYPED_INT16: ((int16_t *)g->values)[j] = (int16_t)r; break;
+            case TYPED_UINT16: ((uint16_t *)g->values)[j] = (uint16_t)r; break;
+            case TYPED_INT32: ((int32_t *)g->values)[j] = (int32_t)r; break;
+            case TYPED_UINT32: ((uint32_t *)g->values)[j] = (uint32_t)r; break;
+            case TYPED_INT64: ((int64_t *)g->values)[j] = (int64_t)r; break;
+            case TYPED_UINT64: ((uint64_t *)g->values)[j] = (uint64_t)r; break;
+            default: ((int *)g->values)[j] = (int)r; break;
+            }
+        }
+        int s = typed_call(self->version, g, self->instance);
+        if (s > 1) return 4 * 16 + s + 256 * i;
+        memcpy(g->last, src, g->n * sizeof(double));
+        g->have_last = 1;
+    }
+    return 0;
+}
+
+static int get_typed(FmiStepper *self) {
+    double *buf = self->out;
+    for (int i = 0; i < self->ntout; i++) {
+        const Typed *g = &self->tout[i];
+        int s = typed_call(self->version, g, self->instance);
+        if (s > 1) return 5 * 16 + s + 256 * i;
+        double *dst = buf + g->start;
+        for (size_t j = 0; j < g->n; j++) {
+            switch (g->type) {
+            case TYPED_FLOAT32: dst[j] = ((float *)g->values)[j]; break;
+            case TYPED_INT8: dst[j] = ((int8_t *)g->values)[j]; break;
+            case TYPED_UINT8: dst[j] = ((uint8_t *)g->values)[j]; break;
+            case TYPED_INT16: dst[j] = ((int16_t *)g->values)[j]; break;
+            case TYPED_UINT16: dst[j] = ((uint16_t *)g->values)[j]; break;
+            case TYPED_INT32: dst[j] = ((int32_t *)g->values)[j]; break;
+            case TYPED_UINT32: dst[j] = ((uint32_t *)g->values)[j]; break;
+            case TYPED_INT64: dst[j] = (double)((int64_t *)g->values)[j]; break;
+            case TYPED_UINT64: dst[j] = (double)((uint64_t *)g->values)[j]; break;
+            case TYPED_BOOL: dst[j] = ((bool *)g->values)[j] ? 1.0 : 0.0; break;
+            default: dst[j] = ((int *)g->values)[j]; break; /* fmi2 Integer: the int; fmi2 Boolean: as ctypes reads it */
+            }
+        }
+    }
+    return 0;
+}
+
+static int fmistepper_step(FmiStepper *self, double t, double h);
+
 static PyObject *FmiStepper_call(FmiStepper *self, PyObject *args, PyObject *kw) {
     double t, h;
     if (!PyArg_ParseTuple(args, "dd", &t, &h)) return NULL;
+    return PyLong_FromLong(fmistepper_step(self, t, h));
+}
+
+static int fmistepper_step(FmiStepper *self, double t, double h) {
     int s;
+    if (self->ntin && (s = set_typed(self))) return s;
     if (self->version == 2) {
         if (self->n_in_vr && (s = ((fmi2_set_t)self->set)(self->instance, self->in_vr, self->n_in_vr, self->in)) > 1)
-            return PyLong_FromLong(16 + s);
-        if ((s = ((fmi2_step_t)self->step)(self->instance, t, h, 1)) > 1) return PyLong_FromLong(32 + s);
+            return 16 + s;
+        if ((s = ((fmi2_step_t)self->step)(self->instance, t, h, 1)) > 1) return 32 + s;
         if (self->n_out_vr && (s = ((fmi2_set_t)self->get)(self->instance, self->out_vr, self->n_out_vr, self->out)) > 1)
-            return PyLong_FromLong(48 + s);
+            return 48 + s;
     } else {
         if (self->n_in_vr &&
             (s = ((fmi3_set_t)self->set)(self->instance, self->in_vr, self->n_in_vr, self->in, self->n_in)) > 1)
-            return PyLong_FromLong(16 + s);
+            return 16 + s;
         if ((s = ((fmi3_step_t)self->step)(self->instance, t, h, true, &self->event, &self->terminate, &self->early,
                                            &self->last_time)) > 1)
-            return PyLong_FromLong(32 + s);
+            return 32 + s;
         if (self->n_out_vr &&
             (s = ((fmi3_set_t)self->get)(self->instance, self->out_vr, self->n_out_vr, self->out, self->n_out)) > 1)
-            return PyLong_FromLong(48 + s);
+            return 48 + s;
     }
-    return PyLong_FromLong(0);
+    if (self->ntout && (s = get_typed(self))) return s;
+    return 0;
 }
+
+static PyMethodDef FmiStepper_methods[] = {
+    {"typed", (PyCFunction)FmiStepper_typed, METH_VARARGS, "typed(inputs, outputs[, keep]): the calls of the other port types"},
+    {NULL}};
 
 static PyTypeObject FmiStepperType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.FmiStepper",
@@ -1127,7 +1733,291 @@ static PyTypeObject FmiStepperType = {
     .tp_init = (initproc)FmiStepper_init,
     .tp_dealloc = (destructor)FmiStepper_dealloc,
     .tp_call = (ternaryfunc)FmiStepper_call,
+    .tp_methods = FmiStepper_methods,
 };
+
+/* ---------------------------------------------------------------------------------------------
+   StepPlan: one master step of Master's loop (master.py _loop and _loop_multirate, its Python
+   twins).  plan(k, t_ns) runs, in order, each entry due at step k (a component stepping every
+   `every` steps from step `phase`): the transport's receive (an RxNode called directly), the
+   input copies inputs[pos] = values[idx], the step (an FmiStepper called directly, its nonzero
+   code handed to on_stopped(code, t_ns, span_ns); else step(t_ns, span_ns)), the transmit (a
+   TxNode called directly).  Entries: (receive | None, inputs | None, pos, idx, stepper | None,
+   step, on_stopped, every, phase, transmit | None), pos and idx sequences of ints. */
+typedef struct {
+    PyObject *receive, *inputs, *stepper, *step, *on_stopped, *transmit;
+    Py_buffer in;
+    int have_in;
+    Py_ssize_t n_copy, *pos, *idx;
+    long long every, phase;
+} PlanEntry;
+
+typedef struct {
+    PyObject_HEAD
+    Py_buffer values;
+    int have_values;
+    long long h;
+    Py_ssize_t n;
+    PlanEntry *e;
+} StepPlan;
+
+static void StepPlan_clear(StepPlan *self) {
+    for (Py_ssize_t i = 0; i < self->n && self->e; i++) {
+        PlanEntry *e = &self->e[i];
+        Py_XDECREF(e->receive); Py_XDECREF(e->inputs); Py_XDECREF(e->stepper);
+        Py_XDECREF(e->step); Py_XDECREF(e->on_stopped); Py_XDECREF(e->transmit);
+        if (e->have_in) PyBuffer_Release(&e->in);
+        PyMem_Free(e->pos);
+        PyMem_Free(e->idx);
+    }
+    PyMem_Free(self->e);
+    self->e = NULL;
+    self->n = 0;
+    if (self->have_values) PyBuffer_Release(&self->values);
+    self->have_values = 0;
+}
+
+static void StepPlan_dealloc(StepPlan *self) {
+    StepPlan_clear(self);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int float64_buffer(PyObject *o, Py_buffer *b, const char *what) {
+    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
+    if (b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0) {
+        PyBuffer_Release(b);
+        PyErr_Format(PyExc_TypeError, "StepPlan: %s must be a float64 array", what);
+        return -1;
+    }
+    return 0;
+}
+
+static int int_list(PyObject *o, Py_ssize_t **out, Py_ssize_t *n, Py_ssize_t limit) {
+    PyObject *seq = PySequence_Fast(o, "StepPlan: positions must be a sequence");
+    if (!seq) return -1;
+    *n = PySequence_Fast_GET_SIZE(seq);
+    *out = PyMem_Calloc(*n ? *n : 1, sizeof(Py_ssize_t));
+    if (!*out) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
+    for (Py_ssize_t i = 0; i < *n; i++) {
+        Py_ssize_t v = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(seq, i));
+        if (v == -1 && PyErr_Occurred()) { Py_DECREF(seq); return -1; }
+        if (v < 0 || v >= limit) { Py_DECREF(seq); PyErr_SetString(PyExc_IndexError, "StepPlan: a position outside its buffer"); return -1; }
+        (*out)[i] = v;
+    }
+    Py_DECREF(seq);
+    return 0;
+}
+
+static int StepPlan_init(StepPlan *self, PyObject *args, PyObject *kw) {
+    /* StepPlan(values, h_ns, entries) */
+    PyObject *values, *entries;
+    long long h;
+    if (!PyArg_ParseTuple(args, "OLO!", &values, &h, &PyTuple_Type, &entries)) return -1;
+    StepPlan_clear(self);
+    if (h <= 0) { PyErr_SetString(PyExc_ValueError, "StepPlan: h must be positive"); return -1; }
+    self->h = h;
+    if (float64_buffer(values, &self->values, "values") < 0) return -1;
+    self->have_values = 1;
+    Py_ssize_t n = PyTuple_GET_SIZE(entries);
+    self->e = PyMem_Calloc(n ? n : 1, sizeof(PlanEntry));
+    if (!self->e) { PyErr_NoMemory(); return -1; }
+    self->n = n;
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PlanEntry *e = &self->e[i];
+        PyObject *receive, *inputs, *pos, *idx, *stepper, *step, *stopped, *transmit;
+        if (!PyArg_ParseTuple(PyTuple_GET_ITEM(entries, i), "OOOOOOOLLO", &receive, &inputs, &pos, &idx, &stepper,
+                              &step, &stopped, &e->every, &e->phase, &transmit))
+            return -1;
+        if (e->every < 1 || e->phase < 0 || e->phase >= e->every) {
+            PyErr_SetString(PyExc_ValueError, "StepPlan: every >= 1, 0 <= phase < every");
+            return -1;
+        }
+        if (receive != Py_None) e->receive = Py_NewRef(receive);
+        if (transmit != Py_None) e->transmit = Py_NewRef(transmit);
+        if (stepper != Py_None) {
+            if (!Py_IS_TYPE(stepper, &FmiStepperType)) { PyErr_SetString(PyExc_TypeError, "StepPlan: an FmiStepper"); return -1; }
+            e->stepper = Py_NewRef(stepper);
+        }
+        e->step = Py_NewRef(step);
+        e->on_stopped = Py_NewRef(stopped);
+        if (inputs != Py_None) {
+            e->inputs = Py_NewRef(inputs);
+            if (float64_buffer(inputs, &e->in, "inputs") < 0) return -1;
+            e->have_in = 1;
+            Py_ssize_t n_idx;
+            if (int_list(pos, &e->pos, &e->n_copy, e->in.len / 8) < 0) return -1;
+            if (int_list(idx, &e->idx, &n_idx, self->values.len / 8) < 0) return -1;
+            if (n_idx != e->n_copy) { PyErr_SetString(PyExc_ValueError, "StepPlan: one index a position"); return -1; }
+        }
+    }
+    return 0;
+}
+
+static inline int call_void(PyObject *r) {
+    if (!r) return -1;
+    Py_DECREF(r);
+    return 0;
+}
+
+static PyObject *StepPlan_call(StepPlan *self, PyObject *args, PyObject *kw) {
+    long long k, t;
+    if (!PyArg_ParseTuple(args, "LL", &k, &t)) return NULL;
+    const double *values = (const double *)self->values.buf;
+    PyObject *t_obj = NULL;  /* made when a Python call needs it */
+    for (Py_ssize_t i = 0; i < self->n; i++) {
+        PlanEntry *e = &self->e[i];
+        if (e->every != 1 && (k < e->phase || (k - e->phase) % e->every != 0)) continue;
+        long long span = e->every * self->h;
+        if (e->receive) {
+            if (Py_IS_TYPE(e->receive, &RxNodeType)) {
+                if (call_void(rxnode_receive((RxNode *)e->receive, t)) < 0) goto fail;
+            } else {
+                if (!t_obj && !(t_obj = PyLong_FromLongLong(t))) goto fail;
+                if (call_void(PyObject_CallOneArg(e->receive, t_obj)) < 0) goto fail;
+            }
+        }
+        if (e->have_in) {
+            double *in = (double *)e->in.buf;
+            for (Py_ssize_t j = 0; j < e->n_copy; j++) in[e->pos[j]] = values[e->idx[j]];
+        }
+        if (e->stepper) {
+            int s = fmistepper_step((FmiStepper *)e->stepper, (double)t * 1e-9, (double)span * 1e-9);
+            if (s && call_void(PyObject_CallFunction(e->on_stopped, "iLL", s, t, span)) < 0) goto fail;
+        } else if (call_void(PyObject_CallFunction(e->step, "LL", t, span)) < 0) {
+            goto fail;
+        }
+        if (e->transmit) {
+            if (Py_IS_TYPE(e->transmit, &TxNodeType)) {
+                TxNode *tx = (TxNode *)e->transmit;
+                if (call_void(txnode_emit(tx, floor_div(t - tx->t0, tx->h) + 1)) < 0) goto fail;
+            } else {
+                if (!t_obj && !(t_obj = PyLong_FromLongLong(t))) goto fail;
+                if (call_void(PyObject_CallOneArg(e->transmit, t_obj)) < 0) goto fail;
+            }
+        }
+    }
+    Py_XDECREF(t_obj);
+    Py_RETURN_NONE;
+fail:
+    Py_XDECREF(t_obj);
+    return NULL;
+}
+
+static PyTypeObject StepPlanType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.StepPlan",
+    .tp_basicsize = sizeof(StepPlan),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "StepPlan(values, h_ns, entries): plan(k, t_ns) runs master step k (see the source).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)StepPlan_init,
+    .tp_dealloc = (destructor)StepPlan_dealloc,
+    .tp_call = (ternaryfunc)StepPlan_call,
+};
+
+/* ---------------------------------------------------------------------------------------------
+   TrackingErrors(q, q_ref, e, max, sq, band, last_out): over float64 vectors bound once (last_out
+   int64), errors(t_ns) does metrics.TrackingMonitor.sample's arithmetic (its Python twin):
+   e = q - q_ref, max = maximum(max, |e|) (NaN sticks, as numpy's), sq += e * e, and last_out = t_ns
+   where |e| > band. */
+typedef struct {
+    PyObject_HEAD
+    Py_buffer b[7];
+    int have;
+    Py_ssize_t n;
+} TrackingErrors;
+
+static void TrackingErrors_dealloc(TrackingErrors *self) {
+    for (int i = 0; i < self->have; i++) PyBuffer_Release(&self->b[i]);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int TrackingErrors_init(TrackingErrors *self, PyObject *args, PyObject *kw) {
+    PyObject *o[7];
+    if (self->have) { PyErr_SetString(PyExc_RuntimeError, "TrackingErrors: bound once"); return -1; }
+    if (!PyArg_ParseTuple(args, "OOOOOOO", &o[0], &o[1], &o[2], &o[3], &o[4], &o[5], &o[6])) return -1;
+    for (int i = 0; i < 7; i++) {
+        int writable = i >= 2 && i != 5;
+        if (PyObject_GetBuffer(o[i], &self->b[i], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (writable ? PyBUF_WRITABLE : 0)) < 0)
+            return -1;
+        self->have = i + 1;
+        const char *want = i == 6 ? "q" : "d";
+        const char *f = self->b[i].format;
+        if (self->b[i].itemsize != 8 || !f || !(strcmp(f, want) == 0 || (i == 6 && strcmp(f, "l") == 0))) {
+            PyErr_SetString(PyExc_TypeError, "TrackingErrors: float64 vectors and an int64 one");
+            return -1;
+        }
+        if (i == 0) self->n = self->b[0].len / 8;
+        else if (self->b[i].len / 8 != self->n) { PyErr_SetString(PyExc_ValueError, "TrackingErrors: one length"); return -1; }
+    }
+    return 0;
+}
+
+static PyObject *TrackingErrors_call(TrackingErrors *self, PyObject *args, PyObject *kw) {
+    long long t;
+    if (!PyArg_ParseTuple(args, "L", &t)) return NULL;
+    if (self->have != 7) { PyErr_SetString(PyExc_RuntimeError, "TrackingErrors: not bound"); return NULL; }
+    const double *q = self->b[0].buf, *qr = self->b[1].buf, *band = self->b[5].buf;
+    double *e = self->b[2].buf, *mx = self->b[3].buf, *sq = self->b[4].buf;
+    long long *last = self->b[6].buf;
+    for (Py_ssize_t j = 0; j < self->n; j++) {
+        double ej = q[j] - qr[j], a = fabs(ej);
+        e[j] = ej;
+        if (isnan(a) || a > mx[j]) mx[j] = a; /* (a NaN max stays: nothing is greater) */
+        double s = ej * ej;
+        sq[j] = sq[j] + s;
+        if (a > band[j]) last[j] = t;
+    }
+    Py_RETURN_NONE;
+}
+
+static PyTypeObject TrackingErrorsType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TrackingErrors",
+    .tp_basicsize = sizeof(TrackingErrors),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "TrackingErrors(q, q_ref, e, max, sq, band, last_out): errors(t_ns) (see the source).",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)TrackingErrors_init,
+    .tp_dealloc = (destructor)TrackingErrors_dealloc,
+    .tp_call = (ternaryfunc)TrackingErrors_call,
+};
+
+static PyObject *exp_square(PyObject *self, PyObject *args) {
+    /* exp_square(out, final, span, alpha, t): out = [final - span e^(-alpha t^2),
+       2 alpha t span e^(-alpha t^2)], as components/trajectory.py's _set (its twin) computes them */
+    PyObject *o[3];
+    double alpha, t;
+    if (!PyArg_ParseTuple(args, "OOOdd", &o[0], &o[1], &o[2], &alpha, &t)) return NULL;
+    Py_buffer b[3];
+    int got = 0;
+    for (; got < 3; got++) {
+        if (PyObject_GetBuffer(o[got], &b[got], PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | (got == 0 ? PyBUF_WRITABLE : 0)) < 0)
+            break;
+        if (b[got].itemsize != 8 || !b[got].format || strcmp(b[got].format, "d") != 0) {
+            PyErr_SetString(PyExc_TypeError, "exp_square: float64 vectors");
+            got++;
+            break;
+        }
+    }
+    PyObject *result = NULL;
+    if (got == 3 && !PyErr_Occurred()) {
+        Py_ssize_t n = b[1].len / 8;
+        if (b[2].len / 8 != n || b[0].len / 8 != 2 * n) {
+            PyErr_SetString(PyExc_ValueError, "exp_square: out has two values a joint");
+        } else {
+            double decay = exp(-alpha * t * t), rate = 2.0 * alpha * t * decay;
+            double *out = b[0].buf;
+            const double *f = b[1].buf, *s = b[2].buf;
+            for (Py_ssize_t j = 0; j < n; j++) {
+                double x = s[j] * decay;
+                out[j] = f[j] - x;
+                out[n + j] = s[j] * rate;
+            }
+            result = Py_NewRef(Py_None);
+        }
+    }
+    for (int i = 0; i < got && i < 3; i++) PyBuffer_Release(&b[i]);
+    return result;
+}
 
 /* ---------------------------------------------------------------------------------------------
    RateWatch: over two float64 vectors v and v_ref bound once, watch() returns the bitmask of the
@@ -1261,6 +2151,10 @@ static PyMethodDef module_methods[] = {
     {"close_budgets", close_budgets, METH_O, "close_budgets(buses): close the step's bit budgets"},
     {"format_frames", format_frames, METH_VARARGS, "format_frames(frames, cache, quote)"},
     {"pack_messages", pack_messages, METH_VARARGS, "pack_messages(buf, index, channel_id, messages, start, limit)"},
+    {"snapshot", snapshot, METH_VARARGS, "snapshot(block, row, t_ns, h_ns, k, sources): one step's row of JSON topics"},
+    {"format_rows", format_rows, METH_VARARGS, "format_rows(text, width, topics): the rows' text cut into messages"},
+    {"decode_frames", decode_frames, METH_VARARGS, "decode_frames(frames, decoders, templates, block): /can/signals rows"},
+    {"exp_square", exp_square, METH_VARARGS, "exp_square(out, final, span, alpha, t): the trajectory's outputs"},
     {NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "testbench._speedups",
@@ -1269,7 +2163,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "testbench._speedups"
 
 PyMODINIT_FUNC PyInit__speedups(void) {
     PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType,
-                             &RateWatchType};
+                             &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType};
     for (size_t i = 0; i < sizeof types / sizeof *types; i++)
         if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");

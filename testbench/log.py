@@ -165,6 +165,146 @@ BATCH_STEPS = 50
 CHUNK_DURATION_NS = 1_000_000_000
 
 
+class JsonRows:
+    """The per-step JSON topics with the C hot path: each step one C call copies the signals they
+    log into a row of a block; each batch, orjson writes the block in one call and C cuts its
+    text into the topics' messages (_speedups.snapshot, format_rows).  The bytes are those of
+    orjson.dumps(message) a message, the Python twin (orjson writes a number alike in an array
+    and alone; tests/test_speedups.py compares whole logs).
+
+    A topic is the message dict the twin dumps: "t" (the step's end or start, s) and numpy
+    views of the buffers (any nesting of dicts), with the master steps it is logged after.
+    Rows are [t, t - h, k, then the stretches of the buffers the topics' views cover]: k is the
+    master step that just ended (-1 at t0)."""
+
+    def __init__(self, h_ns: int, t0_ns: int, capacity: int) -> None:
+        import numpy as np
+
+        self.h_ns, self.t0_ns, self.capacity = h_ns, t0_ns, capacity
+        self._np = np
+        self._topics: list = []  # [message, "end" | "start", (every, phase) | None, at t0, batch, template]
+        self._block = None
+        self._rows = 0
+
+    def add(self, message: dict, time: str, rate: tuple[int, int] | None, at_t0: bool, batch: list) -> None:
+        """A topic: message as the twin dumps it, its "t" the step's "end" or "start"; rate: the
+        (every, phase) of a component that does not step each master step; at_t0: also logged at
+        t0 (k = -1); its messages go to list batch, as (log time, JSON)."""
+        self._topics.append([message, time, rate, at_t0, batch, None])
+        self._block = None
+
+    @staticmethod
+    def _views(obj: dict, top: bool = True):
+        for key, value in obj.items():
+            if isinstance(value, dict):
+                yield from JsonRows._views(value, False)
+            elif not (top and key == "t"):
+                yield value
+
+    def _root(self, view) -> tuple:
+        """(the buffer a view is a stretch of, the view's first element in it)."""
+        np = self._np
+        if not (isinstance(view, np.ndarray) and view.dtype == np.float64 and view.ndim == 1 and view.flags.c_contiguous):
+            raise TypeError(f"a JSON row topic logs contiguous float64 arrays, got {type(view).__name__}")
+        root = view
+        while isinstance(root.base, np.ndarray):
+            root = root.base
+        if not (root.ndim == 1 and root.dtype == np.float64 and root.flags.c_contiguous):
+            root = view
+        return root, (view.__array_interface__["data"][0] - root.__array_interface__["data"][0]) // 8
+
+    def _layout(self) -> None:
+        """The stretches the rows copy (views of one buffer that touch or overlap merged), each
+        topic's template, and the block."""
+        np = self._np
+        spans: dict[int, list] = {}  # id(root buffer) -> [root, [(first, end) elements]]
+        for topic in self._topics:
+            for view in self._views(topic[0]):
+                root, first = self._root(view)
+                spans.setdefault(id(root), [root, []])[1].append((first, first + view.size))
+        self._sources, self._where = [], {}  # where: (id(root), first element) -> its column
+        width = 3
+        for key, (root, ranges) in spans.items():
+            merged: list[list[int]] = []
+            for first, end in sorted(ranges):
+                if merged and first <= merged[-1][1]:
+                    merged[-1][1] = max(merged[-1][1], end)
+                else:
+                    merged.append([first, end])
+            for first, end in merged:
+                self._sources.append(root[first:end])
+                self._where[(key, first)] = (width, first, end)
+                width += end - first
+        self._width = width
+
+        def cells(view) -> tuple[int, int]:
+            root, first = self._root(view)
+            for (key, _), (col, a, b) in self._where.items():
+                if key == id(root) and a <= first and first + view.size <= b:
+                    return col + first - a, col + first - a + view.size
+            raise AssertionError("a view outside the rows")  # (_layout placed every view)
+
+        for topic in self._topics:
+            pieces: list = []
+
+            def literal(text: bytes) -> None:
+                if pieces and isinstance(pieces[-1], bytes):
+                    pieces[-1] += text
+                else:
+                    pieces.append(text)
+
+            def walk(obj: dict, top: bool) -> None:
+                literal(b"{")
+                for i, (key, value) in enumerate(obj.items()):
+                    literal((b"," if i else b"") + orjson.dumps(key) + b":")
+                    if top and key == "t":
+                        col = 0 if topic[1] == "end" else 1
+                        pieces.append((col, col + 1, 0))
+                    elif isinstance(value, dict):
+                        walk(value, False)
+                    else:
+                        pieces.append((*cells(value), 1))
+                literal(b"}")
+
+            walk(topic[0], True)
+            topic[5] = speedups.RowTemplate(tuple(pieces))
+        self._block = np.zeros((self.capacity, self._width))
+        self._sources_t = tuple(self._sources)
+
+    def sample(self, t_ns: int) -> None:
+        """After the master step that ended at t_ns (or at t0)."""
+        if self._block is None:
+            self._layout()
+        if self._rows == self.capacity:
+            self.take()
+        k = (t_ns - self.t0_ns) // self.h_ns - 1
+        speedups.snapshot(self._block, self._rows, t_ns, self.h_ns, k, self._sources_t)
+        self._rows += 1
+
+    def take(self) -> None:
+        """The rows so far, formatted into each topic's batch."""
+        n, self._rows = self._rows, 0
+        if not n or not self._topics:
+            return
+        np = self._np
+        block = self._block[:n]
+        k = block[:, 2].astype(np.int64)
+        text = orjson.dumps(block, option=_NUMPY)
+        jobs, chosen = [], {}  # (time, rate, at t0) -> (rows, log times): topics share them
+        for _, time, rate, at_t0, _, template in self._topics:
+            key = (time, rate, at_t0)
+            if key not in chosen:
+                keep = np.ones(n, dtype=bool) if at_t0 else k >= 0
+                if rate is not None:
+                    keep &= (k < 0) | ((k - rate[1]) % rate[0] == 0)
+                rows = np.flatnonzero(keep)
+                times = self.t0_ns + (k[rows] + (1 if time == "end" else 0)) * self.h_ns
+                chosen[key] = (rows.tolist(), times.tolist())
+            jobs.append((template, *chosen[key]))
+        for topic, messages in zip(self._topics, speedups.format_rows(text, self._width, jobs)):
+            topic[4].extend(messages)
+
+
 def _quote(name: str) -> bytes:
     return json.dumps(name).encode()
 
@@ -288,13 +428,20 @@ class McapLogger:
             rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
             self._io_steps.append((rate, self._channels[topic], topic,
                                    {"t": 0.0, "u": c.input_buffer, "y": c.output_buffer}, []))
+        # with the C hot path, the same messages batched as rows (JsonRows); else one dump a message
+        self._rows = JsonRows(master.h_ns, master.t0_ns, BATCH_STEPS) if speedups is not None else None
+        if self._rows is not None:
+            for rate, _, _, msg, batch in self._per_step:
+                self._rows.add(msg, "end", rate, True, batch)
+            for rate, _, _, msg, batch in self._io_steps:
+                self._rows.add(msg, "start", rate, False, batch)
         self._last_t = master.t0_ns
         self._since_batch = 0
         from .viz.topics import FoxgloveTopics, NoTopics
 
         self._viz = NoTopics() if not self.foxglove else FoxgloveTopics(
             w, master.by_name[self.plant_name], self.io, self._network, self.viz_rate_hz,
-            str(self.run_info.get("scenario_file", "")), h_ns=master.h_ns, t0_ns=master.t0_ns)
+            str(self.run_info.get("scenario_file", "")), h_ns=master.h_ns, t0_ns=master.t0_ns, rows=self._rows)
 
     def _metadata(self, **extra) -> dict[str, str]:
         meta = {"contract_version": CONTRACT_VERSION}
@@ -345,6 +492,19 @@ class McapLogger:
         if net is not None and net.frames_unchecked:
             self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
         self._last_t = t_ns
+        if self._rows is not None:
+            self._rows.sample(t_ns)  # (the joint states, the I/O and Foxglove's named signals)
+        else:
+            self._dump_per_step(t_ns)
+        self._viz.sample(t_ns, t_ns - self._h_ns if t_ns > self._t0_ns else None)
+        self._since_batch += 1
+        if self._since_batch >= BATCH_STEPS:
+            self._write_batches()
+        if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
+            self._write_targets()
+
+    def _dump_per_step(self, t_ns: int) -> None:
+        """The per-step messages, one orjson dump each (JsonRows's twin)."""
         # (one dict a topic, its "t" updated: orjson reads the buffers as they are now); a
         # component with a rate logs after the master steps it took (Master.stepped, inline)
         k = (t_ns - self._t0_ns) // self._h_ns - 1  # the master step that just ended
@@ -359,22 +519,21 @@ class McapLogger:
                 if rate is None or (k - rate[1]) % rate[0] == 0:
                     io["t"] = t_step * 1e-9
                     batch.append((t_step, orjson.dumps(io, option=_NUMPY)))
-        self._viz.sample(t_ns, t_ns - self._h_ns if t_ns > self._t0_ns else None)
-        self._since_batch += 1
-        if self._since_batch >= BATCH_STEPS:
-            self._write_batches()
-        if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
-            for row in self.monitor.rows[self._targets_written :]:
-                msg = {"t": row.t_ns * 1e-9, "index": row.index, "q_target": row.q_target,
-                       "v_target": row.v_target, "q": row.q, "v": row.v}
-                self._writer.add_message(self._channels["/targets"], row.t_ns, dumps(msg), row.t_ns)
-                self.counts["/targets"] += 1
-            self._targets_written = len(self.monitor.rows)
+
+    def _write_targets(self) -> None:
+        for row in self.monitor.rows[self._targets_written :]:
+            msg = {"t": row.t_ns * 1e-9, "index": row.index, "q_target": row.q_target,
+                   "v_target": row.v_target, "q": row.q, "v": row.v}
+            self._writer.add_message(self._channels["/targets"], row.t_ns, dumps(msg), row.t_ns)
+            self.counts["/targets"] += 1
+        self._targets_written = len(self.monitor.rows)
 
     def _write_batches(self) -> None:
         """The per-step messages held since the last batch (frames, joint states, controller I/O)."""
         if self._network is not None:
             self._write_frames()
+        if self._rows is not None:
+            self._rows.take()
         w = self._writer
         self._since_batch = 0
         for _, channel, topic, _, batch in self._per_step + self._io_steps:

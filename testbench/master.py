@@ -13,6 +13,7 @@ contiguous array, gathered before its step with a single ``numpy.take`` over pre
 """
 from __future__ import annotations
 
+import gc
 import math
 import re
 import time
@@ -27,6 +28,7 @@ from .speedups import speedups
 
 
 class Observer(Protocol):
+    # (an observer with a class attribute ``samples = False`` is not sampled each step)
     def start(self, master: "Master") -> None: ...
     def sample(self, t_ns: int) -> None: ...
     def event(self, t_ns: int, kind: str, detail: dict) -> None: ...
@@ -74,6 +76,7 @@ class _Plan:
     receive: object = None  # with a transport: fills the inputs before the step
     node: object = None  # with a transport: node.transmit(t) after the step, transmit_initial() after init
     direct: tuple | None = None  # with a transport: (input positions, value indices) it does not carry
+    copy: tuple | None = None  # what the C step plan copies: (input positions, value indices) | None
 
 
 def _copier(dst: np.ndarray, positions: np.ndarray, src: np.ndarray, indices: np.ndarray):
@@ -268,7 +271,8 @@ class Master:
             source = None
             if idx and idx == list(range(idx[0], idx[0] + len(idx))):
                 source = self.values[idx[0] : idx[0] + len(idx)]
-            self._plan.append(_Plan(c, gather, c.input_buffer, source, one=idx[0] if len(idx) == 1 else -1))
+            self._plan.append(_Plan(c, gather, c.input_buffer, source, one=idx[0] if len(idx) == 1 else -1,
+                                    copy=(list(range(len(idx))), idx) if idx else None))
         if self.transport is not None:
             # The transport carries every wired signal (no gather, no shared slice) but those it
             # says are direct: those are gathered as without it, after it delivered the rest.
@@ -280,9 +284,11 @@ class Master:
                     if f"{p.component.name}.{port.name}" in direct:
                         positions.extend(range(k, k + port.size))
                     k += port.size
+                p.copy = None
                 if positions:
                     p.direct = _copier(p.inputs, np.array(positions, dtype=np.intp), self.values,
                                        p.gather[positions])
+                    p.copy = (positions, p.gather[positions].tolist())
                 p.gather, p.source, p.one, p.receive, p.node = None, None, -1, receive, node
         self._ready = True
 
@@ -359,8 +365,12 @@ class Master:
             for o in self.observers:
                 o.sample(self.t_ns)
             # Overflow and NaN are caught by the finite check of the loop, not by numpy warnings.
+            # Everything made so far lives as long as the run: frozen, the collector's full passes
+            # (a few ms each, every few hundred steps with a full log) no longer walk it.
+            gc.freeze()
             with np.errstate(over="ignore", invalid="ignore"):
-                (self._loop_multirate if self.multirate else self._loop)(n_steps, status, progress)
+                loop = self._loop_c if speedups is not None else self._loop_multirate if self.multirate else self._loop
+                loop(n_steps, status, progress)
         except RunFailed as e:
             status.status, status.reason = "failed", str(e)
             self.emit("failure", {"reason": str(e)})
@@ -371,6 +381,7 @@ class Master:
             status.status, status.reason = "error", f"{type(e).__name__}: {e}"
             raise
         finally:
+            gc.unfreeze()
             status.steps = self.steps_done
             status.t_end_ns = self.t_ns
             for c in self.components:
@@ -385,25 +396,101 @@ class Master:
                 o.finish(status)
         return status
 
-    def _loop(self, n_steps: int, status: RunStatus, progress) -> None:
-        """The hot loop: locals only, no allocation beyond what the components do."""
-        take, values, zeros, h, copyto = self.values.take, self.values, self._zeros, self.h_ns, np.copyto
-        finite = speedups.all_finite if speedups is not None else None  # (C; else its Python twin, inline)
-        # Per component: (step, gather indices | None, input buffer, contiguous source | None,
-        # one element's index | -1, transport receive | None, transport transmit | None, direct | None).
-        plan = [(p.component.step, p.gather, p.inputs, p.source, p.one,
-                 p.node.receive if p.node is not None and p.receive is not None else p.receive,
-                 p.node.transmit if p.node is not None else None, p.direct) for p in self._plan]
+    def _hooks(self) -> tuple[list, list]:
+        """(what runs before each step: the transport's begin_step, then the manipulators; the
+        observers sampled after each step), as the loops call them."""
         manipulators = [m.before_step for m in self.manipulators]
         if self.transport is not None:
             manipulators.insert(0, self.transport.begin_step)
-        samplers = [o.sample for o in self.observers]
+        return manipulators, [o.sample for o in self.observers if getattr(o, "samples", True)]
+
+    def _ended(self, k: int, t: int, status: RunStatus, finite: bool) -> bool:
+        """After step k (ending at t): whether the run stops, status set (a non-finite signal, a
+        stop request)."""
+        self.t_ns = t
+        self.steps_done = k + 1
+        if not finite:
+            bad = self._nonfinite()
+            self.emit("nonfinite", {"signals": bad}, t)
+            status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
+            return True
+        if self._stop_reason is not None:
+            status.status, status.reason = "failed", self._stop_reason
+            return True
+        return False
+
+    def _loop_c(self, n_steps: int, status: RunStatus, progress) -> None:
+        """The loop with the C hot path: each master step's components (receive, input copies,
+        step, transmit) in one call of a _speedups.StepPlan; its twins are _loop and
+        _loop_multirate.  The end-of-step bookkeeping is inline where nothing happened (a call
+        a step for it costs more than the master's whole share of a step)."""
+        values, h, finite = self.values, self.h_ns, speedups.all_finite
+        entries = []
+        for p in self._plan:
+            c = p.component
+            fast = c.c_step() if hasattr(c, "c_step") else None
+            receive = p.node.receive if p.node is not None and p.receive is not None else p.receive
+            pos, idx = p.copy if p.copy is not None else ((), ())
+            entries.append((receive, p.inputs if p.copy is not None else None, pos, idx,
+                            fast[0] if fast else None, c.step, fast[1] if fast else None, c.every, c.phase,
+                            p.node.transmit if p.node is not None else None))
+        plan = speedups.StepPlan(values, h, tuple(entries))
+        manipulators, samplers = self._hooks()
         report_every = max(1, n_steps // 100)
         t = self.t_ns
         for k in range(n_steps):
             for m in manipulators:
                 m(t, h)
-            for step, gather, inputs, source, one, receive, transmit, direct in plan:
+            plan(k, t)
+            t += h
+            self.t_ns = t
+            self.steps_done = k + 1
+            for s in samplers:
+                s(t)
+            if not finite(values) or self._stop_reason is not None:
+                self._ended(k, t, status, finite(values))
+                return
+            if progress is not None and k % report_every == 0:
+                progress(k + 1, n_steps)
+        if progress is not None:
+            progress(n_steps, n_steps)
+
+    def _loop(self, n_steps: int, status: RunStatus, progress) -> None:
+        """The loop without the C hot path (_loop_c's twin): locals only, no allocation beyond
+        what the components do."""
+        self._loop_python(n_steps, status, progress, multirate=False)
+
+    def _loop_multirate(self, n_steps: int, status: RunStatus, progress) -> None:
+        """The loop of a system whose components step at their own periods: at step k a component
+        with (every, phase) steps over every*h when (k - phase) % every == 0 (k >= phase follows,
+        phase < every); in between its inputs are not gathered and its outputs hold."""
+        self._loop_python(n_steps, status, progress, multirate=True)
+
+    def _loop_python(self, n_steps: int, status: RunStatus, progress, multirate: bool) -> None:
+        take, values, zeros, h, copyto = self.values.take, self.values, self._zeros, self.h_ns, np.copyto
+        # Per component: (step, gather indices | None, input buffer, contiguous source | None,
+        # one element's index | -1, transport receive | None, transport transmit | None, its
+        # step's span, direct | None).
+        plan = [(p.component.step, p.gather, p.inputs, p.source, p.one,
+                 p.node.receive if p.node is not None and p.receive is not None else p.receive,
+                 p.node.transmit if p.node is not None else None, p.component.every * h, p.direct)
+                for p in self._plan]
+        # Who steps at step k depends on k modulo the periods' least common multiple only: the
+        # entries of each residue, listed once (in order), so the loop tests no period per component.
+        rates = [(p.component.every, p.component.phase) for p in self._plan]
+        # (Periods whose common multiple is over 10,000 steps, e.g. 997 and 1009 ms: found each step.)
+        cycle = math.lcm(*(every for every, _ in rates)) if multirate else 1
+        schedule = [tuple(e for e, (every, phase) in zip(plan, rates) if (r - phase) % every == 0)
+                    for r in range(cycle)] if cycle <= 10_000 else None
+        manipulators, samplers = self._hooks()
+        report_every = max(1, n_steps // 100)
+        t = self.t_ns
+        for k in range(n_steps):
+            for m in manipulators:
+                m(t, h)
+            entries = schedule[k % cycle] if schedule is not None else \
+                [e for e, (every, phase) in zip(plan, rates) if (k - phase) % every == 0]
+            for step, gather, inputs, source, one, receive, transmit, span, direct in entries:
                 if receive is not None:
                     receive(t)
                     if direct is not None:  # (inputs wired around the bus)
@@ -416,71 +503,6 @@ class Master:
                     copyto(inputs, source)  # one contiguous slice: cheaper than take
                 elif gather is not None:
                     take(gather, out=inputs)
-                step(t, h)
-                if transmit is not None:
-                    transmit(t)
-            t += h
-            self.t_ns = t
-            self.steps_done = k + 1
-            for s in samplers:
-                s(t)
-            # 0*x is 0 for every finite x and NaN for inf or NaN: one dot product checks all signals.
-            if not (finite(values) if finite is not None else math.isfinite(values.dot(zeros))):
-                bad = self._nonfinite()
-                self.emit("nonfinite", {"signals": bad}, t)
-                status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
-                return
-            if self._stop_reason is not None:
-                status.status, status.reason = "failed", self._stop_reason
-                return
-            if progress is not None and k % report_every == 0:
-                progress(k + 1, n_steps)
-        if progress is not None:
-            progress(n_steps, n_steps)
-
-    def _loop_multirate(self, n_steps: int, status: RunStatus, progress) -> None:
-        """The loop of a system whose components step at their own periods: at step k a component
-        with (every, phase) steps over every*h when (k - phase) % every == 0 (k >= phase follows,
-        phase < every); in between its inputs are not gathered and its outputs hold.  (It repeats
-        _loop's end-of-step checks inline, as _loop does: a call a step for them costs more than
-        the master's whole share of a step.)"""
-        take, values, zeros, h, copyto = self.values.take, self.values, self._zeros, self.h_ns, np.copyto
-        finite = speedups.all_finite if speedups is not None else None  # (C; else its Python twin, inline)
-        plan = [(p.component.step, p.gather, p.inputs, p.source, p.one,
-                 p.node.receive if p.node is not None and p.receive is not None else p.receive,
-                 p.node.transmit if p.node is not None else None, p.component.every * h, p.direct)
-                for p in self._plan]
-        # Who steps at step k depends on k modulo the periods' least common multiple only: the
-        # entries of each residue, listed once (in order), so the loop tests no period per component.
-        rates = [(p.component.every, p.component.phase) for p in self._plan]
-        # (Periods whose common multiple is over 10,000 steps, e.g. 997 and 1009 ms: found each step.)
-        cycle = math.lcm(*(every for every, _ in rates))
-        schedule = [tuple(e for e, (every, phase) in zip(plan, rates) if (r - phase) % every == 0)
-                    for r in range(cycle)] if cycle <= 10_000 else None
-        manipulators = [m.before_step for m in self.manipulators]
-        if self.transport is not None:
-            manipulators.insert(0, self.transport.begin_step)
-        samplers = [o.sample for o in self.observers]
-        report_every = max(1, n_steps // 100)
-        t = self.t_ns
-        for k in range(n_steps):
-            for m in manipulators:
-                m(t, h)
-            entries = schedule[k % cycle] if schedule is not None else \
-                [e for e, (every, phase) in zip(plan, rates) if (k - phase) % every == 0]
-            for step, gather, inputs, source, one, receive, transmit, span, direct in entries:
-                if receive is not None:
-                    receive(t)
-                    if direct is not None:
-                        direct()
-                elif direct is not None:
-                    direct()
-                elif one >= 0:
-                    inputs[0] = values[one]
-                elif source is not None:
-                    copyto(inputs, source)
-                elif gather is not None:
-                    take(gather, out=inputs)
                 step(t, span)
                 if transmit is not None:
                     transmit(t)
@@ -489,13 +511,8 @@ class Master:
             self.steps_done = k + 1
             for s in samplers:
                 s(t)
-            if not (finite(values) if finite is not None else math.isfinite(values.dot(zeros))):
-                bad = self._nonfinite()
-                self.emit("nonfinite", {"signals": bad}, t)
-                status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
-                return
-            if self._stop_reason is not None:
-                status.status, status.reason = "failed", self._stop_reason
+            # 0*x is 0 for every finite x and NaN for inf or NaN: one dot product checks all signals.
+            if self._ended(k, t, status, math.isfinite(values.dot(zeros))):
                 return
             if progress is not None and k % report_every == 0:
                 progress(k + 1, n_steps)

@@ -40,7 +40,7 @@ class McapWriterProcess(McapWriter):
     stream: the open (binary, empty) file the log goes to; the child writes to its descriptor.
     Times are integer nanoseconds, as McapWriter's."""
 
-    def __init__(self, stream, chunk_size: int = 1 << 20, compression_level: int = 3,
+    def __init__(self, stream, chunk_size: int = 1 << 20, compression_level: int = 1,
                  chunk_duration_ns: int = 1_000_000_000) -> None:
         super().__init__(stream, chunk_size=chunk_size, compression_level=compression_level,
                          chunk_duration_ns=chunk_duration_ns)

@@ -46,7 +46,7 @@ def _record(opcode: int, content: bytes) -> bytes:
 class McapWriter:
     """Writes one MCAP file to a binary stream; call finish() to close the file properly."""
 
-    def __init__(self, stream: BinaryIO, chunk_size: int = 1 << 20, compression_level: int = 3,
+    def __init__(self, stream: BinaryIO, chunk_size: int = 1 << 20, compression_level: int = 1,
                  background: bool = False, chunk_duration_ns: int = 1_000_000_000) -> None:
         """chunk_size (bytes, uncompressed) and chunk_duration_ns (log time): a chunk is finished
         when it reaches either, and handed to the stream with a flush, so that a writer killed

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .speedups import speedups
+
 
 @dataclass
 class TargetRow:
@@ -149,8 +151,18 @@ class TrackingMonitor:
         self._last_out_ns = np.full(n, -1, dtype=np.int64)  # the last sample outside the band
         self.samples = 0
         self.t_ns = master.t0_ns
+        self._c = None  # the same arithmetic in C, over the same arrays
+        if speedups is not None:
+            self.band_rad = np.ascontiguousarray(self.band_rad, dtype=float)
+            self._c = speedups.TrackingErrors(self.q, self.q_ref, self._e, self._max, self._sq, self.band_rad,
+                                              self._last_out_ns)
 
     def sample(self, t_ns: int) -> None:
+        if self._c is not None:
+            self._c(t_ns)
+            self.samples += 1
+            self.t_ns = t_ns
+            return
         e, a = self._e, self._abs
         np.subtract(self.q, self.q_ref, out=e)
         np.abs(e, out=a)

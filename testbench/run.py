@@ -119,6 +119,7 @@ class _EventList:
     the first ``KEEP`` of each kind kept (with their times), and the last ``can_summary``."""
 
     KEEP = 20
+    samples = False  # (sample does nothing: the master does not call it each step)
 
     def __init__(self) -> None:
         self.events: list[dict] = []
@@ -404,8 +405,10 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     if monitor is not None:
         master.observers.append(monitor)
     for f in fmus:
-        master.observers.append(CounterEvents(f, {"replans": "replan", "unreachable": "unreachable"},
-                                              extra=("k", "gamma", "f", "u", "branch")))
+        counters = CounterEvents(f, {"replans": "replan", "unreachable": "unreachable"},
+                                 extra=("k", "gamma", "f", "u", "branch"))
+        if counters.counters:  # (an FMU without those outputs has nothing to watch each step)
+            master.observers.append(counters)
     tracker = logger = None
     if loaded.spec.trajectory is not None:
         tracker = TrackingMonitor(plant=arm, band=loaded.spec.monitor.settle_band)

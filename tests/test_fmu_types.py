@@ -10,7 +10,7 @@ import pytest
 
 from testbench import fmus, scenario
 from testbench.components.fmu import FMUComponent
-from testbench.errors import BadInput, RunFailed
+from testbench.errors import BadInput
 from testbench.master import Master
 from testbench.run import run
 
@@ -244,3 +244,44 @@ def test_a_string_or_binary_that_is_not_a_scalar_parameter_is_refused_by_the_bui
                                       'type = "String"\nstart = ""\n')
     with pytest.raises(fmus.BuildError, match="a String variable is a scalar parameter here"):
         fmus.ModelSpec.load(model)
+
+
+def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, tmp_path):
+    """The typed calls inside the C stepper (_speedups FmiStepper.typed) against the Python
+    conversions (FMUComponent._set_typed/_get_typed), over CAN and wired directly, run for run;
+    and an input that does not fit fails both alike."""
+    import os
+    import subprocess
+    import sys
+
+    from test_speedups import _messages
+
+    from conftest import ROOT
+
+    a = FMUComponent("a", typed_fmu)
+    over_can = ["i8", "flag", "mode", "u16", "x64"]
+    wiring = [f"b.{n}: a.{n}_out" for n in over_can] + [f"b.{p.name}: a.{p.name}_out" for p in a.inputs
+                                                          if p.name not in over_can]
+    wiring += [f"a.{p.name}: null" for p in a.inputs]
+    (tmp_path / "typed.dbc").write_text(TYPED_DBC.replace("SCALE", "0.001"))
+    text = SYSTEM.replace("TYPED", str(typed_fmu)).replace("WIRING", ", ".join(wiring)).replace(
+        "bus: none", f"bus: lockstep\ncan: {{dbc: {tmp_path / 'typed.dbc'}, watchdog: null, direct: "
+                     f"[{', '.join(f'b.{p.name}' for p in a.inputs if p.name not in over_can)}]}}")
+    path = tmp_path / "typed.yaml"
+    path.write_text(text.replace("duration: 0.01", "duration: 0.05"))
+    direct = [f"b.{p.name}: a.{p.name}_out" for p in a.inputs if p.name != "i8"] + ["b.i8: a.steps"]
+    bad_path = tmp_path / "bad.yaml"  # a's step count into an Int8: too big at step 128, in the stepper
+    bad_path.write_text(SYSTEM.replace("TYPED", str(typed_fmu)).replace("duration: 0.01", "duration: 0.2").replace(
+        "WIRING", ", ".join(direct + [f"a.{p.name}: null" for p in a.inputs])))
+    out = {}
+    for mode in ("c", "python"):
+        env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
+        log = tmp_path / f"{mode}.mcap"
+        r = subprocess.run([sys.executable, "-m", "testbench", "run", str(path), "-o", str(log)], cwd=ROOT, env=env,
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 0, r.stderr
+        bad = subprocess.run([sys.executable, "-m", "testbench", "run", str(bad_path)], cwd=ROOT, env=env,
+                             capture_output=True, text=True, timeout=120)
+        out[mode] = (_messages(log), bad.returncode, [line for line in bad.stdout.splitlines() if "failure" in line])
+    assert out["c"][0][0] and out["c"] == out["python"]
+    assert out["c"][1] == 1 and any("FMU b: Int8 input i8 got [128.0] at t=0.127 s: outside -128..127" in line for line in out["c"][2])

@@ -30,7 +30,28 @@ from test_can import MOTOROLA_DBC
 C = sp.speedups
 pytestmark = pytest.mark.skipif(C is None, reason="the extension is not built (or TESTBENCH_PURE_PYTHON is set)")
 
-FRAMES = ["SENSOR_1", "COMMAND_2", "INERTIA_1", "TARGET_3", "TARGET_TIME", "MIXED"]
+# CAN FD frames (over 8 bytes): Intel and Motorola signals across 8-byte boundaries, a 53-bit
+# signal, a Motorola counter and the checksum in the last byte, and 12 bytes, an FD length
+FD_DBC = """VERSION ""
+NS_ :
+BS_:
+BU_: A B
+BO_ 1536 FD_MIXED: 64 A
+ SG_ a : 0|32@1- (0.001,0) [-2147483.648|2147483.647] "" B
+ SG_ b : 60|20@1+ (0.5,-100) [-100|524187.5] "" B
+ SG_ c : 95|16@0- (0.01,0) [-327.68|327.67] "" B
+ SG_ d : 200|53@1- (1e-09,0) [-4503599.627370496|4503599.627370495] "" B
+ SG_ counter : 487|4@0+ (1,0) [0|15] "" B
+ SG_ e : 495|12@0+ (1,0) [0|4095] "" B
+ SG_ checksum : 504|8@1+ (1,0) [0|255] "" B
+BO_ 1537 FD_TWELVE: 12 A
+ SG_ x : 40|24@1- (0.1,0) [-838860.8|838860.7] "" B
+ SG_ y : 71|16@0+ (1,0) [0|65535] "" B
+ SG_ z : 80|16@1+ (1,5) [5|65540] "" B
+"""
+DRIVES_DBC = ROOT / "scenarios" / "systems" / "puma560_drives.dbc"
+FRAMES = ["SENSOR_1", "COMMAND_2", "INERTIA_1", "TARGET_3", "TARGET_TIME", "MIXED", "FD_MIXED", "FD_TWELVE",
+          "DRIVE_COMMAND", "TRAJECTORY", "ENCODER_3"]
 
 
 def test_the_installed_package_runs_the_c_hot_paths():
@@ -40,12 +61,17 @@ def test_the_installed_package_runs_the_c_hot_paths():
 
 @pytest.fixture(scope="module")
 def dbs():
-    return cantools.database.load_file(str(dbcgen.BENCH_DBC)), cantools.database.load_string(MOTOROLA_DBC)
+    return [cantools.database.load_file(str(dbcgen.BENCH_DBC)), cantools.database.load_string(MOTOROLA_DBC),
+            cantools.database.load_string(FD_DBC), cantools.database.load_file(str(DRIVES_DBC))]
 
 
 def _message(dbs, frame):
-    bench, mixed = dbs
-    return (mixed if frame == "MIXED" else bench).get_message_by_name(frame)
+    for db in dbs:
+        try:
+            return db.get_message_by_name(frame)
+        except KeyError:
+            pass
+    raise KeyError(frame)
 
 
 class _Budget(C.BusBudget if C is not None else object):
@@ -89,7 +115,12 @@ def test_the_c_encoder_gives_the_python_encoders_bytes(dbs, frame):
     rng = random.Random(7)
     saturated = 0
     for k, vals in enumerate(_values(codec, rng, 3000)):
-        want = py(vals, k & 15)
+        try:
+            want = py(vals, k & 15)
+        except (ValueError, OverflowError):  # a value beyond a double once scaled (1e300 / 1e-9): both refuse it
+            with pytest.raises(ValueError):
+                c.encode(vals, k & 15)
+            continue
         assert c.encode(vals, k & 15) == want, (frame, vals)
         saturated += want[1]
     assert saturated > 0  # the saturation flag was exercised, not only equal payloads
@@ -134,10 +165,12 @@ def test_the_c_receiver_gives_the_python_receivers_codes_values_and_counts(dbs, 
     assert codes >= ({0, 1, 2} if codec.protected else {0})
 
 
-def test_a_c_made_message_is_an_ordinary_python_can_message():
-    made = C.make_message(1.25, 0x110, False, b"\x01\x02\x03\x04\x05\x06\x07\x08", 8, "can0")
-    plain = can.Message(timestamp=1.25, arbitration_id=0x110, is_extended_id=False, data=b"\x01\x02\x03\x04\x05\x06\x07\x08",
-                        dlc=8, channel="can0", is_rx=False)
+@pytest.mark.parametrize("fd", [False, True])
+def test_a_c_made_message_is_an_ordinary_python_can_message(fd):
+    data = bytes(range(1, 33)) if fd else b"\x01\x02\x03\x04\x05\x06\x07\x08"
+    made = C.make_message(1.25, 0x110, False, data, len(data), "can0", fd)
+    plain = can.Message(timestamp=1.25, arbitration_id=0x110, is_extended_id=False, data=data,
+                        dlc=len(data), channel="can0", is_rx=False, is_fd=fd, bitrate_switch=fd)
     assert type(made) is can.Message and made.equals(plain, timestamp_delta=None)
     for slot in can.Message.__slots__:
         if slot != "__weakref__":
@@ -269,3 +302,114 @@ def test_the_c_finite_check_is_its_python_twin():
             assert C.all_finite(v) is twin, v
     with pytest.raises(TypeError, match="float64"):
         C.all_finite(np.zeros(3, dtype=np.float32))
+
+
+DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
+
+
+def test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log(tmp_path):
+    """The PUMA drives: CAN FD frames sent and received in C, multi-rate nodes, typed FMU ports
+    (the drives' Boolean enable), the master's step plan, the JSON rows and /can/signals in C."""
+    logs = {}
+    for mode in ("c", "python"):
+        env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
+        log = tmp_path / f"{mode}.mcap"
+        r = subprocess.run([sys.executable, "-m", "testbench", "run", str(DRIVES), "-o", str(log), "--set", "duration=0.3",
+                            "--set", "targets=[]", "--set", "expect={}"], cwd=ROOT, env=env, capture_output=True,
+                           text=True, timeout=300)
+        assert r.returncode == 0, r.stderr
+        logs[mode] = _messages(log)
+    (c_msgs, c_meta), (py_msgs, py_meta) = logs["c"], logs["python"]
+    topics = {t for t, _, _ in c_msgs}
+    assert {"/can/signals", "/drive3/io", "/ctrl/signals", "/arm/joint_state", "/can/frames"} <= topics
+    assert len(c_msgs) > 10_000
+    assert c_msgs == py_msgs
+    assert c_meta == py_meta
+
+
+def _json_rows_case(rng, n_steps: int):
+    """Buffers, messages (nested, one multi-rate) and the values each step puts in them."""
+    a, b = np.zeros(7), np.zeros(4)
+    messages = [({"t": 0.0, "q": a[0:3], "v": a[3:6]}, "end", None, True),
+                ({"t": 0.0, "u": b, "y": a[5:7]}, "start", None, False),
+                ({"t": 0.0, "inputs": {"x": b[1:2], "w": b[0:4]}, "outputs": {"z": a[6:7]}}, "start", (3, 1), False)]
+    specials = [np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-5, 1.5e-7, 1e16, 1e15, 5e-324, 1e308, 123456789012345678.0, 0.1]
+    steps = []
+    for _ in range(n_steps):
+        va = rng.normal(size=7) * 10.0 ** rng.integers(-8, 18, size=7)
+        vb = rng.normal(size=4)
+        for arr in (va, vb):
+            k = int(rng.integers(0, 3))
+            arr[rng.integers(0, arr.size, size=k)] = rng.choice(specials, size=k)
+        steps.append((va, vb))
+    return a, b, messages, steps
+
+
+def test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time():
+    import orjson
+
+    from testbench.log import JsonRows
+
+    rng = np.random.default_rng(11)
+    h, t0 = 500_000, 1_000_000_000
+    a, b, messages, steps = _json_rows_case(rng, 173)
+    rows = JsonRows(h, t0, capacity=20)
+    batches = [[] for _ in messages]
+    for (msg, time, rate, at_t0), batch in zip(messages, batches):
+        rows.add(msg, time, rate, at_t0, batch)
+    want = [[] for _ in messages]
+    for i, (va, vb) in enumerate(steps):
+        a[:], b[:] = va, vb
+        t_ns = t0 + i * h  # i = 0: the sample at t0
+        k = i - 1
+        rows.sample(t_ns)
+        for (msg, time, rate, at_t0), w in zip(messages, want):  # the twin's rule (log.McapLogger._sample)
+            if (k < 0 and not at_t0) or (rate is not None and k >= 0 and (k - rate[1]) % rate[0]):
+                continue
+            stamp = t_ns if time == "end" else t_ns - h
+            msg["t"] = stamp * 1e-9
+            w.append((stamp, orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY)))
+        if i % 7 == 6:
+            rows.take()
+    rows.take()
+    assert [len(w) for w in want] == [173, 172, 57]
+    assert batches == want
+
+
+def test_the_c_tracking_errors_and_trajectory_are_their_python_twins():
+    from testbench.components.trajectory import ExpSquareTrajectory
+    from testbench.metrics import TrackingMonitor
+
+    rng = np.random.default_rng(5)
+    for n in (1, 3, 6):
+        q, q_ref = np.zeros(n), np.zeros(n)
+        c_mon, py_mon = TrackingMonitor(), TrackingMonitor()
+        for mon, use_c in ((c_mon, True), (py_mon, False)):
+            mon.q, mon.q_ref, mon.band_rad = q, q_ref, np.full(n, 0.01)
+            mon.t0_ns, mon.h_ns = 0, 1000
+            mon._max, mon._sq, mon._e, mon._abs = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
+            mon._last_out_ns = np.full(n, -1, dtype=np.int64)
+            mon.samples, mon.t_ns = 0, 0
+            mon._c = C.TrackingErrors(q, q_ref, mon._e, mon._max, mon._sq, mon.band_rad, mon._last_out_ns) if use_c else None
+        for k in range(400):
+            q[:] = rng.normal(size=n) * 10.0 ** rng.integers(-6, 3, size=n)
+            q_ref[:] = rng.normal(size=n) * 0.01
+            if k in (50, 300):
+                q[int(rng.integers(0, n))] = rng.choice([np.nan, np.inf])
+            c_mon.sample(k * 1000)
+            py_mon.sample(k * 1000)
+            for x, y in ((c_mon._e, py_mon._e), (c_mon._max, py_mon._max), (c_mon._sq, py_mon._sq)):
+                assert x.tobytes() == y.tobytes()
+            assert (c_mon._last_out_ns == py_mon._last_out_ns).all()
+        assert json.dumps(c_mon.as_dict()) == json.dumps(py_mon.as_dict())
+    traj = ExpSquareTrajectory("trajectory", rng.normal(size=6), rng.normal(size=6), 2.0, t_start_ns=3_000_000)
+    out = np.zeros(12)
+    traj.bind(np.zeros(0), out)
+    for t_ns in list(range(0, 5_000_000_000, 37_000_001)) + [2**40]:
+        traj._set(t_ns)  # (C)
+        got = out.copy()
+        t = max(0, t_ns - traj.t_start_ns) * 1e-9
+        decay = math.exp(-traj.alpha * t * t)
+        rate = 2.0 * traj.alpha * t * decay
+        want = [f - s * decay for f, s in zip(traj._final, traj._span)] + [s * rate for s in traj._span]
+        assert got.tolist() == want

@@ -39,16 +39,14 @@ class _Tx:
         self.bits = frame_bits(codec.dlc, codec.is_extended_id, codec.is_fd, data_ratio)
         self.sources = sources
 
-    def c_frame(self):
-        """The same frame for the C hot path (a TxFrame), or None where it cannot take it (more
-        than 8 bytes, a signal wider than 53 bits)."""
+    def c_frame(self, period: int):
+        """The same frame for the C hot path (a TxFrame, sent every ``period`` of its node's
+        emissions), or None where it cannot take it (a signal wider than 53 bits)."""
         c = self.codec
-        if self.fd:
-            return None  # (the C frames are classic CAN: an FD frame is sent from Python)
         dlc, counter, checksum, seed = c.c_layout()
         try:
             return speedups.TxFrame(dlc, c.c_tx_signals(self.sources), counter, checksum, seed, self.frame_id,
-                                    self.extended, self.period, self.on_change, self.bits, self.bus, self.bus_name)
+                                    self.extended, period, self.on_change, self.bits, self.bus, self.bus_name, self.fd)
         except ValueError:
             return None
 
@@ -124,12 +122,11 @@ class CanNode:
         self._fast_rx = None
         if fast_rx is not None and self.rx_list:
             self._fast_rx = {r.codec.frame_id: r.state for r in self.rx_list}
-        # The link model (drop, corruption, latency) stays in Python: those nodes send in Python,
-        # as do the nodes of multi-rate components (the C frames count emissions in master steps).
-        multirate = (self._steps_every, self._steps_phase) != (1, 0)
-        if speedups is not None and not self.network.link_active and self.tx and not multirate:
+        # The link model (drop, corruption, latency) stays in Python: those nodes send in Python.
+        # (A multi-rate component's frames count its own steps: TxNode is told its rate.)
+        if speedups is not None and not self.network.link_active and self.tx:
             order = self._every + self._periodic + self._on_change  # as _send_due considers them
-            frames = [f.c_frame() for f in order]
+            frames = [f.c_frame(f.local_period) for f in order]
             if all(c is not None for c in frames):
                 outputs = self.component.output_buffer
                 try:
@@ -154,7 +151,8 @@ class CanNode:
                                            self.watchdog, self._check_watchdog)
             self.receive = self._rxnode
         if self._fast_tx is not None:
-            self._txnode = speedups.TxNode(self._fast_tx, net.frames, self.name, net.t0_ns, net.h_ns, self._tx_anomaly)
+            self._txnode = speedups.TxNode(self._fast_tx, net.frames, self.name, net.t0_ns, net.h_ns, self._tx_anomaly,
+                                           self._steps_every, self._steps_phase)
             self._txnode.silenced = self._silenced
             self.transmit = self._txnode
             self.transmit_initial = lambda: self._txnode.emit(0)

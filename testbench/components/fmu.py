@@ -48,6 +48,12 @@ _INT_RANGES = {"Int8": (-2**7, 2**7 - 1), "UInt8": (0, 2**8 - 1), "Int16": (-2**
                "Int64": (-2**63, 2**63 - 1), "UInt64": (0, 2**64 - 1)}
 
 
+# the type codes of _speedups.c's typed calls (TYPED_*), by port type
+_FMI3_TYPED = {"Float32": 0, "Int8": 1, "UInt8": 2, "Int16": 3, "UInt16": 4, "Int32": 5, "UInt32": 6, "Int64": 7,
+               "UInt64": 8, "Enumeration": 7, "Boolean": 9}
+_FMI2_TYPED = {"Int32": 10, "Enumeration": 10, "Boolean": 11}
+
+
 def _c_type(fmi_version: int, t: str) -> tuple[str, type]:
     """(the FMI function's type suffix, the ctypes type of its values) of a port type."""
     if fmi_version == 2:
@@ -476,6 +482,10 @@ class FMUComponent(Component):
                 addr(self._in_vr), len(in_vrs), self.input_buffer.ctypes.data, n_in,
                 addr(self._out_vr), len(out_vrs), self.output_buffer.ctypes.data, n_out,
                 (self._in_vr, self._out_vr, self.input_buffer, self.output_buffer, self._fmu))
+            # the other port types' calls too (set when changed, then got), converted in C as
+            # _set_typed and _get_typed convert them (tests/test_fmu_types.py runs both)
+            self._stepper.typed([self._c_typed(e) for e in self._typed_in], [self._c_typed(e) for e in self._typed_out],
+                                (self._typed_in, self._typed_out))
 
     def _typed_calls(self, groups: list[_Group], kind: str, buffer: np.ndarray) -> list[tuple]:
         """Per port type other than Float64: (the bound FMI call, its value array, the buffer's
@@ -504,6 +514,15 @@ class FMUComponent(Component):
             calls.append([partial(fn, *args), values, starts[t], starts[t] + n, t, name, [g.name for g in gs], None,
                           vr_arr])
         return calls
+
+    def _c_typed(self, entry: list) -> tuple:
+        """A _typed_calls entry as FmiStepper.typed takes it: (type code, function, value
+        references, their count, values, their count, the ports' start in the buffer)."""
+        call, values, a, b, t = entry[:5]
+        fn, vr_arr = call.func, entry[8]
+        code = (_FMI2_TYPED if self.fmi_version == 2 else _FMI3_TYPED)[t]
+        return (code, ctypes.cast(fn, c_void_p).value, ctypes.addressof(vr_arr), len(vr_arr),
+                ctypes.addressof(values), b - a, a)
 
     def _set_typed(self, t_ns: int) -> None:
         """The typed inputs from the float64 buffer: rounded and range-checked integers, Booleans
@@ -607,32 +626,47 @@ class FMUComponent(Component):
         return getattr(fmu, "setInt64" if g.type == "Enumeration" else f"set{g.type}")
 
     def step(self, t_ns: int, h_ns: int) -> None:
-        if self._typed_in:
-            self._set_typed(t_ns)
         stepper = self._stepper
-        if stepper is not None:
+        if stepper is not None:  # (the typed ports too)
             s = stepper(t_ns * 1e-9, h_ns * 1e-9)
             if s:
-                stage, status = divmod(s, 16)
-                call = (self._set_name, f"fmi{self.fmi_version}DoStep at t={t_ns * 1e-9:.9g} s", self._get_name)[stage - 1]
-                self._check(call, status)
-            if self._typed_out:
-                self._get_typed()
+                self._stepper_stopped(s, t_ns, h_ns)
             return
+        if self._typed_in:
+            self._set_typed(t_ns)
+        self._step_python(t_ns, h_ns)
+
+    def c_step(self):
+        """(FmiStepper, on_stopped(code, t_ns, h_ns)) when a step is exactly the C stepper's call,
+        for the master's C step plan to call directly (from initialize on), else None."""
+        if self._stepper is None or type(self).step is not FMUComponent.step or "step" in vars(self):
+            return None  # (a subclass's step, or one wrapped on the instance, is called as it is)
+        return self._stepper, self._stepper_stopped
+
+    def _stepper_stopped(self, s: int, t_ns: int, h_ns: int) -> None:
+        """What the C stepper handed back: a call that failed (raised here), or a typed input
+        that does not fit its type, which the Python twin explains (and, should it fit after
+        all, sets, finishing the step the Python way)."""
+        index, code = divmod(s, 256)
+        stage, status = divmod(code, 16)
+        if stage == 6:
+            self._set_typed(t_ns)  # raises, naming the port and the value
+            self._step_python(t_ns, h_ns)
+            return
+        call = (self._set_name, f"fmi{self.fmi_version}DoStep at t={t_ns * 1e-9:.9g} s", self._get_name,
+                self._typed_in[index][5] if stage == 4 else "", self._typed_out[index][5] if stage == 5 else "")[stage - 1]
+        self._check(call, status)
+
+    def _step_python(self, t_ns: int, h_ns: int) -> None:
+        """The step after the typed inputs, through the ctypes calls (the C stepper's twin)."""
         t = self._t
         t.value = t_ns * 1e-9
         self._h.value = h_ns * 1e-9
-        if self._has_inputs:
-            s = self._set_inputs()
-            if s > 1:
-                self._check(self._set_name, s)
-        s = self._do_step()
-        if s > 1:
-            self._check(f"fmi{self.fmi_version}DoStep at t={t.value:.9g} s", s)
-        if self._has_outputs:
-            s = self._get_outputs()
-            if s > 1:
-                self._check(self._get_name, s)
+        for name, call, has in ((self._set_name, self._set_inputs, self._has_inputs),
+                                (f"fmi{self.fmi_version}DoStep at t={t.value:.9g} s", self._do_step, True),
+                                (self._get_name, self._get_outputs, self._has_outputs)):
+            if has:
+                self._check(name, call())
         if self._typed_out:
             self._get_typed()
 

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from ..speedups import speedups
 from . import Component, Port
 
 
@@ -32,13 +33,17 @@ class ExpSquareTrajectory(Component):
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
         super().bind(inputs, outputs)
-        self._final = self.q_final.tolist()
-        self._span = (self.q_final - self.q_initial).tolist()
+        self._final_a = np.ascontiguousarray(self.q_final, dtype=float)
+        self._span_a = self._final_a - np.asarray(self.q_initial, dtype=float)
+        self._final, self._span = self._final_a.tolist(), self._span_a.tolist()
         self._set(0)
 
     def _set(self, t_ns: int) -> None:
-        # Python floats: for a handful of joints cheaper than numpy's per-call overhead.
         t = max(0, t_ns - self.t_start_ns) * 1e-9
+        if speedups is not None:  # the same arithmetic in C
+            speedups.exp_square(self.output_buffer, self._final_a, self._span_a, self.alpha, t)
+            return
+        # Python floats: for a handful of joints cheaper than numpy's per-call overhead.
         decay = math.exp(-self.alpha * t * t)
         rate = 2.0 * self.alpha * t * decay
         self.output_buffer[:] = [f - s * decay for f, s in zip(self._final, self._span)] + [s * rate for s in self._span]

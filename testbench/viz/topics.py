@@ -84,7 +84,7 @@ class FoxgloveTopics:
     /joint_states (None: DEFAULT_RATE_HZ); source: the scenario file, for /log's ``file``."""
 
     def __init__(self, writer, plant, fmus=(), network=None, rate_hz: float | None = None, source: str = "",
-                 h_ns: int = 1, t0_ns: int = 0) -> None:
+                 h_ns: int = 1, t0_ns: int = 0, rows=None) -> None:
         import pinocchio as pin
 
         self.fm = fm = _message_types()
@@ -124,6 +124,14 @@ class FoxgloveTopics:
             msg = {"t": 0.0, "inputs": {p.name: c.view(p.name) for p in c.inputs},
                    "outputs": {p.name: c.view(p.name) for p in c.outputs}}
             self.fmus.append((topic, cid, msg, [], c))
+            if rows is not None:  # the C hot path batches them as rows (log.JsonRows)
+                rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
+                rows.add(msg, "start", rate, False, self.fmus[-1][3])
+        self._rows = rows
+        self._signal_block = None  # the C path's rows of decoded frames (_decoder)
+        self._c_decoders: dict = {}  # frame id -> its C decoder (an RxFrame), for decode_frames
+        self._c_templates: dict = {}  # (frame id, bus, sender) -> its RowTemplate, for decode_frames
+        self._templates: dict = {}  # (frame, bus, sender) -> the pieces of its C-formatted JSON
         self.network = network
         self.decoders: dict = {}
         if network is not None:
@@ -172,7 +180,7 @@ class FoxgloveTopics:
     def sample(self, t_ns: int, step_start_ns: int | None) -> None:
         """After a step (or at t0): the FMUs' named signals of the step that started at
         step_start_ns (None at t0), and the viewer's topics when they are due."""
-        if step_start_ns is not None:
+        if step_start_ns is not None and self._rows is None:
             for topic, cid, msg, batch, c in self.fmus:
                 if c.every != 1 and ((step_start_ns - self.t0_ns) // self.h_ns - c.phase) % c.every:
                     continue  # a component of a multi-rate system: its own steps only
@@ -210,13 +218,13 @@ class FoxgloveTopics:
         pin.forwardKinematics(self.model, self.data, q)
         stamp = self._timestamp(t_ns)
         transforms = []
+        liMi = self.data.liMi
         for j in range(1, self.model.njoints):
-            m = self.data.liMi[j]
-            x, y, z, w = pin.Quaternion(m.rotation).coeffs()  # Pinocchio's coeffs are (x, y, z, w)
+            # (translation, then the quaternion as Pinocchio's coeffs, (x, y, z, w)), in one call
+            tx, ty, tz, x, y, z, w = pin.SE3ToXYZQUAT(liMi[j]).tolist()
             transforms.append(fm.FrameTransform(
                 timestamp=stamp, parent_frame_id=self.parents[j - 1], child_frame_id=self.names[j - 1],
-                translation=fm.Vector3(x=float(m.translation[0]), y=float(m.translation[1]), z=float(m.translation[2])),
-                rotation=fm.Quaternion(x=float(x), y=float(y), z=float(z), w=float(w))))
+                translation=fm.Vector3(x=tx, y=ty, z=tz), rotation=fm.Quaternion(x=x, y=y, z=z, w=w)))
         self.writer.add_message(self.channels["/tf"], t_ns, fm.FrameTransforms(transforms=transforms).encode(), t_ns)
         self._count("/tf")
         v = self.plant.view("v")
@@ -266,8 +274,10 @@ class FoxgloveTopics:
 
     # -- /can/signals --------------------------------------------------------------------------
     def _decoder(self, frame_id: int):
-        """(name, signal names, decode, JSON heads) of a DBC frame, decoded by the compiled
-        decoder the receivers use (testbench/can/codec.py), or None if the DBC lacks it."""
+        """(name, signal names, decode, JSON heads, C decoder | None, integer signals) of a DBC
+        frame, decoded by the compiled decoder the receivers use (testbench/can/codec.py), or
+        None if the DBC lacks it.  The C decoder (with the C hot path, where it takes the frame)
+        writes a row [t, counter, signals...] of self._signal_block."""
         from ..can.codec import FrameCodec
 
         try:
@@ -276,38 +286,124 @@ class FoxgloveTopics:
             return None
         codec = FrameCodec(m)
         names = [x.name for x in codec.signals]
-        return m.name, names, codec.compile_decoder(names), {}
+        # the signals the Python decoder gives as int (raw, no scale or offset): JSON integers
+        ints = [x.scale == 1 and not x.offset for x in codec.signals]
+        rx = None
+        if self._rows is not None:
+            from ..speedups import speedups
+
+            dlc, counter, checksum, seed = codec.c_layout()
+            width = 2 + len(names)
+            if self._signal_block is None or self._signal_block.shape[1] < width:
+                self._signal_block = np.zeros((max(64, len(self._signal_block) if self._signal_block is not None else 0),
+                                               max(width, self._signal_block.shape[1] if self._signal_block is not None else 0)))
+            try:
+                rx = speedups.RxFrame(dlc, codec.c_rx_signals(names, list(range(2, width))), counter, checksum, seed,
+                                      np.zeros(width))
+            except (ValueError, TypeError):
+                rx = None  # (a signal wider than 53 bits: decoded in Python)
+        return m.name, names, codec.compile_decoder(names), {}, rx, ints, codec.counter is not None
+
+    def _head(self, dec, bus: str, sender: str) -> bytes:
+        """The fixed part of a frame's JSON, formatted once per (frame, bus, sender)."""
+        name, prefix = dec[0], dec[3]
+        head = prefix.get((bus, sender))
+        if head is None:
+            head = prefix[(bus, sender)] = (f'"bus":{json.dumps(bus)},"id":{self._frame_id(dec)},'
+                                            f'"frame":{json.dumps(name)},"sender":{json.dumps(sender)},'
+                                            f'"signals":').encode()
+        return head
+
+    def _frame_id(self, dec) -> int:
+        return self.network.db.get_message_by_name(dec[0]).frame_id
+
+    def _template(self, dec, bus: str, sender: str) -> tuple:
+        """The message of a C-decoded row, as the Python decoder's message is made (JsonRows
+        pieces: "t", then each signal, then the counter)."""
+        templates = self._templates
+        key = (dec[0], bus, sender)
+        t = templates.get(key)
+        if t is None:
+            _, names, _, _, _, ints, has_counter = dec
+            pieces = [b'{"t":', (0, 1, 0), b"," + self._head(dec, bus, sender) + b"{"]
+            for i, (n, is_int) in enumerate(zip(names, ints)):
+                pieces += [(b"," if i else b"") + orjson.dumps(n) + b":", (2 + i, 3 + i, 2 if is_int else 0)]
+            if has_counter:
+                pieces += [(b"," if names else b"") + b'"counter":', (1, 2, 2)]
+            pieces.append(b"}}")
+            from ..speedups import speedups
+
+            t = templates[key] = speedups.RowTemplate(tuple(pieces))
+        return t
+
+    def _frame_py(self, msg, bus: str, sender: str):
+        """(log time, JSON) of one frame, or None: not in the DBC (a babbler's frames) or not
+        decodable; /can/frames has those raw."""
+        key = msg.arbitration_id
+        dec = self.decoders.get(key)
+        if dec is None:
+            dec = self.decoders[key] = self._decoder(key)
+        return None if dec is None else self._decode_py(dec, msg, bus, sender)
+
+    def _frames_c(self, frames) -> list:
+        from itertools import chain
+
+        from ..speedups import speedups
+
+        block = self._signal_block
+        if block is None or len(block) < len(frames):
+            block = self._signal_block = np.zeros((max(64, len(frames)), block.shape[1] if block is not None else 2))
+        items = speedups.decode_frames(frames, self._c_decoders, self._c_templates, block)
+        jobs = [j for j in items if type(j) is tuple]
+        made = []
+        if jobs:
+            text = orjson.dumps(block[: len(jobs)], option=orjson.OPT_SERIALIZE_NUMPY)
+            made = list(chain.from_iterable(speedups.format_rows(text, block.shape[1], jobs)))
+        if len(jobs) == len(items):
+            return made
+        # frames C left: the twin's message for each (and their decoders and templates made,
+        # so that the next batch decodes them in C), in frame order
+        out, it = [], iter(made)
+        for j in items:
+            if type(j) is tuple:
+                out.append(next(it))
+                continue
+            msg, bus, sender = frames[j]
+            m = self._frame_py(msg, bus, sender)
+            dec = self.decoders.get(msg.arbitration_id)
+            if dec is not None and dec[4] is not None:
+                self._c_decoders[msg.arbitration_id] = dec[4]
+                self._c_templates[(msg.arbitration_id, bus, sender)] = self._template(dec, bus, sender)
+            if m is not None:
+                out.append(m)
+        return out
+
+    def _decode_py(self, dec, msg, bus: str, sender: str):
+        """(log time, JSON) of one frame by the Python decoder, or None (the twin of the C rows)."""
+        names, decode = dec[1], dec[2]
+        try:
+            values, counter, crc_ok, _ = decode(msg.data)
+        except Exception:
+            return None  # a short frame (fault injection): /can/frames has it raw
+        if not crc_ok:
+            return None  # a corrupted frame: its values mean nothing; /can/frames has it raw
+        t_ns = round(msg.timestamp * 1e9)
+        sig = dict(zip(names, values))
+        if counter >= 0:
+            sig["counter"] = counter
+        return t_ns, b'{"t":' + orjson.dumps(t_ns * 1e-9) + b"," + self._head(dec, bus, sender) + orjson.dumps(sig) + b"}"
 
     def frames(self, frames) -> None:
-        """The frames the network put on its buses (python-can Message, bus, sender), decoded."""
+        """The frames the network put on its buses (python-can Message, bus, sender), decoded:
+        with the C hot path into rows of a block (_speedups.decode_frames) that format_rows
+        makes the messages of, as JsonRows does; the frames C cannot finish, and all of them
+        without it, by the compiled Python decoder (_decode_py, the twin)."""
         if not frames or self.network is None:
             return
-        decoders = self.decoders
-        batch = []
-        for msg, bus, sender in frames:
-            key = msg.arbitration_id
-            dec = decoders.get(key)
-            if dec is None:
-                dec = decoders[key] = self._decoder(key)
-            if dec is None:
-                continue  # not in the DBC (a babbler's frames): /can/frames has them raw
-            name, names, decode, prefix = dec
-            try:
-                values, counter, crc_ok, _ = decode(msg.data)
-            except Exception:
-                continue  # a short frame (fault injection): /can/frames has it raw
-            if not crc_ok:
-                continue  # a corrupted frame: its values mean nothing; /can/frames has it raw
-            t_ns = round(msg.timestamp * 1e9)
-            # the fixed part of the JSON is formatted once per (frame, bus, sender)
-            head = prefix.get((bus, sender))
-            if head is None:
-                head = prefix[(bus, sender)] = (f'"bus":{json.dumps(bus)},"id":{key},"frame":{json.dumps(name)},'
-                                                f'"sender":{json.dumps(sender)},"signals":').encode()
-            sig = dict(zip(names, values))
-            if counter >= 0:
-                sig["counter"] = counter
-            batch.append((t_ns, b'{"t":' + repr(t_ns * 1e-9).encode() + b"," + head + orjson.dumps(sig) + b"}"))
+        if self._rows is None:
+            batch = [m for m in (self._frame_py(*f) for f in frames) if m is not None]
+        else:
+            batch = self._frames_c(frames)
         if batch:
             self.writer.add_messages(self.channels["/can/signals"], batch)
             self._count("/can/signals", len(batch))
