@@ -14,7 +14,8 @@ the same bytes, and TESTBENCH_PURE_PYTHON=1 runs the twins instead.  What lives 
   format_frames the /can/frames JSON of a batch of frames
   pack_messages MCAP Message records appended to a chunk buffer, with the message index
   snapshot,     the per-step JSON topics (joint states, FMU I/O, named signals) batched: a step's
-  format_rows   values copied into a row, orjson's text of the rows cut into messages
+  RowBatch      values copied into a row, orjson's text of the rows cut into messages by templates
+                (RowTemplate, RowCells), written straight into the chunk by pack_messages
   FmiStepper    set inputs, do step, get outputs of an FMU in one call (FMI 2 and 3), the other
                 port types' calls too
   StepPlan      one master step: each due component's receive, input copies, step, transmit
@@ -1110,68 +1111,13 @@ fail:
     return NULL;
 }
 
-static PyObject *pack_messages(PyObject *self, PyObject *args) {
-    /* pack_messages(buf, index, channel_id, messages, start, limit) -> (next, t_min, t_max)
-       MCAP Message records (opcode 0x05: length, channel id, sequence 0, log time, publish time =
-       log time, data) for messages[start:] ((log_time ns, data) pairs) appended to bytearray buf,
-       each record's (log_time, offset) appended to list index; stops after the record that takes
-       buf to limit bytes or more.  t_min/t_max: of the records packed (None if none). */
-    PyObject *buf, *index, *messages;
-    unsigned int channel;
-    Py_ssize_t start, limit;
-    if (!PyArg_ParseTuple(args, "O!O!IOnn", &PyByteArray_Type, &buf, &PyList_Type, &index, &channel, &messages,
-                          &start, &limit))
-        return NULL;
-    PyObject *seq = PySequence_Fast(messages, "messages must be a sequence");
-    if (!seq) return NULL;
-    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq), i = start;
-    long long tmin = 0, tmax = 0;
-    int any = 0;
-    for (; i < n; i++) {
-        PyObject *item = PySequence_Fast_GET_ITEM(seq, i);
-        PyObject *to, *data;
-        if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 2) {
-            Py_DECREF(seq);
-            PyErr_SetString(PyExc_TypeError, "messages: (log_time, bytes) pairs expected");
-            return NULL;
-        }
-        to = PyTuple_GET_ITEM(item, 0);
-        data = PyTuple_GET_ITEM(item, 1);
-        unsigned long long t = PyLong_AsUnsignedLongLong(to);
-        if (t == (unsigned long long)-1 && PyErr_Occurred()) { Py_DECREF(seq); return NULL; }
-        if (!PyBytes_Check(data)) { Py_DECREF(seq); PyErr_SetString(PyExc_TypeError, "message data must be bytes"); return NULL; }
-        Py_ssize_t len = PyBytes_GET_SIZE(data);
-        Py_ssize_t offset = PyByteArray_GET_SIZE(buf);
-        if (PyByteArray_Resize(buf, offset + 31 + len) < 0) { Py_DECREF(seq); return NULL; }
-        uint8_t *p = (uint8_t *)PyByteArray_AS_STRING(buf) + offset;
-        uint64_t reclen = 22 + (uint64_t)len;
-        p[0] = 0x05;
-        for (int b = 0; b < 8; b++) p[1 + b] = (uint8_t)(reclen >> (8 * b));
-        p[9] = (uint8_t)channel;
-        p[10] = (uint8_t)(channel >> 8);
-        memset(p + 11, 0, 4);
-        for (int b = 0; b < 8; b++) p[15 + b] = p[23 + b] = (uint8_t)(t >> (8 * b));
-        memcpy(p + 31, PyBytes_AS_STRING(data), len);
-        PyObject *off = PyLong_FromSsize_t(offset);
-        if (!off) { Py_DECREF(seq); return NULL; }
-        if (PyList_Append(index, to) < 0 || PyList_Append(index, off) < 0) { Py_DECREF(off); Py_DECREF(seq); return NULL; }
-        Py_DECREF(off);
-        if (!any || (long long)t < tmin) tmin = (long long)t;
-        if (!any || (long long)t > tmax) tmax = (long long)t;
-        any = 1;
-        if (PyByteArray_GET_SIZE(buf) >= limit) { i++; break; }
-    }
-    Py_DECREF(seq);
-    if (!any) return Py_BuildValue("(nOO)", i, Py_None, Py_None);
-    return Py_BuildValue("(nLL)", i, tmin, tmax);
-}
-
 /* ---------------------------------------------------------------------------------------------
    Per-step JSON topics, batched (log._JsonRows).  Each step, snapshot() copies the signals the
    topics log into one row of a float64 block: [t (s), t - h (s), k, then each source buffer
    whole].  Every batch, orjson writes the block's rows in one call ("[[..],[..]]", numbers as it
-   writes them one message at a time) and format_rows() cuts that text into each topic's messages
-   by its template: literal JSON pieces and runs of cells. */
+   writes them one message at a time), RowCells finds its cells, and a RowBatch a topic fills them
+   into its template (literal JSON pieces and runs of cells): pack_messages writes those messages
+   straight into the chunk. */
 static PyObject *snapshot(PyObject *self, PyObject *args) {
     /* snapshot(block, row, t_ns, h_ns, k, sources): block a C-contiguous 2-D float64 array, sources a
        tuple of C-contiguous float64 buffers whose sizes add up to its width less 3 */
@@ -1211,7 +1157,7 @@ static PyObject *snapshot(PyObject *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-/* RowTemplate(pieces): a message's template for format_rows, read once: bytes written as they
+/* RowTemplate(pieces): a message's template for RowBatch, read once: bytes written as they
    are, and (first, end, kind) runs of a row's cells, joined by commas (kind 1: in [], 0: bare;
    2: one cell holding an integer, written without orjson's ".0") */
 typedef struct { const char *text; Py_ssize_t len, first, end; int kind; } Piece;
@@ -1263,26 +1209,18 @@ static PyTypeObject RowTemplateType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowTemplate",
     .tp_basicsize = sizeof(RowTemplate),
     .tp_flags = Py_TPFLAGS_DEFAULT,
-    .tp_doc = "RowTemplate(pieces): a message template for format_rows (see the source).",
+    .tp_doc = "RowTemplate(pieces): a message template for RowBatch (see the source).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)RowTemplate_init,
     .tp_dealloc = (destructor)RowTemplate_dealloc,
 };
 
-static PyObject *format_rows(PyObject *self, PyObject *args) {
-    /* format_rows(text, width, topics) -> [[(log_time, json bytes), ...] per topic]
-       text: orjson's text of a (rows x width) array; topics: (RowTemplate, rows, log_times) each,
-       rows the row of each message and log_times its time */
-    const char *text;
-    Py_ssize_t len, width;
-    PyObject *topics;
-    if (!PyArg_ParseTuple(args, "y#nO!", &text, &len, &width, &PyList_Type, &topics)) return NULL;
-    if (width < 1) { PyErr_SetString(PyExc_ValueError, "format_rows: width"); return NULL; }
-    /* the cells: start and end offsets, row by row */
-    Py_ssize_t cap = 0, ncell = 0;
+/* The cells of orjson's text of a (rows x width) array: *cell gets each cell's start and end
+   offsets, row by row (PyMem_Malloc'd), *nrows the rows; -1 with ValueError if it is not that. */
+static int scan_cells(const char *text, Py_ssize_t len, Py_ssize_t width, Py_ssize_t **cell_out, Py_ssize_t *nrows) {
+    Py_ssize_t cap = 0, ncell = 0, i = 0;
     Py_ssize_t *cell = NULL;
-    Py_ssize_t i = 0;
-    if (len < 2 || text[0] != '[') goto malformed;
+    if (width < 1 || len < 2 || text[0] != '[') goto malformed;
     i = 1;
     if (text[i] != ']') {
         for (;;) {
@@ -1295,7 +1233,7 @@ static PyObject *format_rows(PyObject *self, PyObject *args) {
                 if (ncell + 1 > cap) {
                     cap = cap ? 2 * cap : 1024;
                     Py_ssize_t *grown = PyMem_Realloc(cell, cap * 2 * sizeof(Py_ssize_t));
-                    if (!grown) { PyMem_Free(cell); return PyErr_NoMemory(); }
+                    if (!grown) { PyMem_Free(cell); PyErr_NoMemory(); return -1; }
                     cell = grown;
                 }
                 cell[2 * ncell] = a;
@@ -1313,112 +1251,283 @@ static PyObject *format_rows(PyObject *self, PyObject *args) {
         }
     }
     if (i >= len || text[i] != ']') goto malformed;
-    Py_ssize_t nrows = ncell / width;
-    PyObject *result = PyList_New(PyList_GET_SIZE(topics));
-    if (!result) { PyMem_Free(cell); return NULL; }
-    char *buf = NULL;
-    Py_ssize_t bufcap = 0;
-    for (Py_ssize_t t = 0; t < PyList_GET_SIZE(topics); t++) {
-        PyObject *topic = PyList_GET_ITEM(topics, t), *rows, *times;
-        RowTemplate *tmpl;
-        if (!PyTuple_Check(topic) || PyTuple_GET_SIZE(topic) != 3 ||
-            !Py_IS_TYPE(PyTuple_GET_ITEM(topic, 0), &RowTemplateType)) {
-            PyErr_SetString(PyExc_TypeError, "format_rows: (RowTemplate, rows, log_times) topics");
-            goto fail;
-        }
-        tmpl = (RowTemplate *)PyTuple_GET_ITEM(topic, 0);
-        rows = PyTuple_GET_ITEM(topic, 1);
-        times = PyTuple_GET_ITEM(topic, 2);
-        if (tmpl->width > width) {
-            PyErr_SetString(PyExc_IndexError, "format_rows: a template's cells outside the row");
-            goto fail;
-        }
-        const Piece *piece = tmpl->piece;
-        Py_ssize_t npiece = tmpl->n;
-        PyObject *rs = PySequence_Fast(rows, "rows must be a sequence");
-        if (!rs) goto fail;
-        PyObject *ts = PySequence_Fast(times, "log_times must be a sequence");
-        if (!ts) { Py_DECREF(rs); goto fail; }
-        Py_ssize_t n = PySequence_Fast_GET_SIZE(rs);
-        if (PySequence_Fast_GET_SIZE(ts) != n) {
-            Py_DECREF(rs); Py_DECREF(ts);
-            PyErr_SetString(PyExc_ValueError, "format_rows: one log time a row");
-            goto fail;
-        }
-        PyObject *msgs = PyList_New(n);
-        if (!msgs) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
-        PyList_SET_ITEM(result, t, msgs);
-        for (Py_ssize_t m = 0; m < n; m++) {
-            Py_ssize_t r = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(rs, m));
-            if (r == -1 && PyErr_Occurred()) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
-            if (r < 0 || r >= nrows) {
-                Py_DECREF(rs); Py_DECREF(ts);
-                PyErr_SetString(PyExc_IndexError, "format_rows: a row outside the block");
-                goto fail;
-            }
-            const Py_ssize_t *rc = cell + 2 * r * width;
-            Py_ssize_t used = 0;
-            for (Py_ssize_t j = 0; j < npiece; j++) {
-                const Piece *pc = &piece[j];
-                const char *src = pc->text;
-                Py_ssize_t need, first = pc->first, end = pc->end;
-                int bracketed = pc->kind;
-                if (src)
-                    need = pc->len;
-                else
-                    need = 2 + (end > first ? rc[2 * (end - 1) + 1] - rc[2 * first] : 0);
-                if (used + need > bufcap) {
-                    bufcap = 2 * (used + need) + 256;
-                    char *grown = PyMem_Realloc(buf, bufcap);
-                    if (!grown) { Py_DECREF(rs); Py_DECREF(ts); PyErr_NoMemory(); goto fail; }
-                    buf = grown;
-                }
-                if (src) {
-                    memcpy(buf + used, src, need);
-                    used += need;
-                } else {
-                    if (bracketed == 1) buf[used++] = '[';
-                    if (end > first) {  /* the cells and the commas between them, as orjson wrote them */
-                        Py_ssize_t a = rc[2 * first], b = rc[2 * (end - 1) + 1];
-                        /* an integer below 2**53 is written "N.0" by orjson (exponents start at 1e16) */
-                        if (bracketed == 2 && b - a >= 3 && text[b - 2] == '.' && text[b - 1] == '0') b -= 2;
-                        memcpy(buf + used, text + a, b - a);
-                        used += b - a;
-                    }
-                    if (bracketed == 1) buf[used++] = ']';
-                }
-            }
-            PyObject *data = PyBytes_FromStringAndSize(buf, used);
-            if (!data) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
-            PyObject *item = PyTuple_Pack(2, PySequence_Fast_GET_ITEM(ts, m), data);
-            Py_DECREF(data);
-            if (!item) { Py_DECREF(rs); Py_DECREF(ts); goto fail; }
-            PyList_SET_ITEM(msgs, m, item);
-        }
-        Py_DECREF(rs);
-        Py_DECREF(ts);
-    }
-    PyMem_Free(buf);
-    PyMem_Free(cell);
-    return result;
-fail:
-    PyMem_Free(buf);
-    PyMem_Free(cell);
-    Py_DECREF(result);
-    return NULL;
+    *cell_out = cell;
+    *nrows = ncell / width;
+    return 0;
 malformed:
     PyMem_Free(cell);
-    PyErr_Format(PyExc_ValueError, "format_rows: not a %zd-column array's JSON at offset %zd", width, i);
+    PyErr_Format(PyExc_ValueError, "RowCells: not a %zd-column array's JSON at offset %zd", width, i);
+    return -1;
+}
+
+/* One message: the template filled from one row's cells rc (start, end pairs) of text, written to
+   *buf (of *cap bytes, grown as needed); its length, or -1 (no memory). */
+static Py_ssize_t assemble(const RowTemplate *tmpl, const Py_ssize_t *rc, const char *text, char **buf, Py_ssize_t *cap) {
+    Py_ssize_t used = 0;
+    for (Py_ssize_t j = 0; j < tmpl->n; j++) {
+        const Piece *pc = &tmpl->piece[j];
+        Py_ssize_t first = pc->first, end = pc->end;
+        Py_ssize_t need = pc->text ? pc->len : 2 + (end > first ? rc[2 * (end - 1) + 1] - rc[2 * first] : 0);
+        if (used + need > *cap) {
+            Py_ssize_t grown_cap = 2 * (used + need) + 256;
+            char *grown = PyMem_Realloc(*buf, grown_cap);
+            if (!grown) { PyErr_NoMemory(); return -1; }
+            *buf = grown;
+            *cap = grown_cap;
+        }
+        char *w = *buf;
+        if (pc->text) {
+            memcpy(w + used, pc->text, need);
+            used += need;
+            continue;
+        }
+        if (pc->kind == 1) w[used++] = '[';
+        if (end > first) {  /* the cells and the commas between them, as orjson wrote them */
+            Py_ssize_t a = rc[2 * first], b = rc[2 * (end - 1) + 1];
+            /* an integer below 2**53 is written "N.0" by orjson (exponents start at 1e16) */
+            if (pc->kind == 2 && b - a >= 3 && text[b - 2] == '.' && text[b - 1] == '0') b -= 2;
+            memcpy(w + used, text + a, b - a);
+            used += b - a;
+        }
+        if (pc->kind == 1) w[used++] = ']';
+    }
+    return used;
+}
+
+/* RowCells(text, width): orjson's text of a (rows x width) array, its cells found once. */
+typedef struct {
+    PyObject_HEAD
+    PyObject *text; /* bytes */
+    Py_ssize_t *cell, nrows, width;
+} RowCells;
+
+static void RowCells_dealloc(RowCells *self) {
+    PyMem_Free(self->cell);
+    Py_XDECREF(self->text);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int RowCells_init(RowCells *self, PyObject *args, PyObject *kw) {
+    PyObject *text;
+    Py_ssize_t width;
+    if (!PyArg_ParseTuple(args, "O!n", &PyBytes_Type, &text, &width)) return -1;
+    Py_ssize_t *cell = NULL, nrows;
+    if (scan_cells(PyBytes_AS_STRING(text), PyBytes_GET_SIZE(text), width, &cell, &nrows) < 0) return -1;
+    PyMem_Free(self->cell);
+    self->cell = cell;
+    self->nrows = nrows;
+    self->width = width;
+    Py_XSETREF(self->text, Py_NewRef(text));
+    return 0;
+}
+
+static PyTypeObject RowCellsType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowCells",
+    .tp_basicsize = sizeof(RowCells),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "RowCells(text, width): orjson's text of a 2-D array, cut into its cells.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)RowCells_init,
+    .tp_dealloc = (destructor)RowCells_dealloc,
+};
+
+/* RowBatch(cells, template, rows, log_times): a sequence of messages (log_time, json bytes), message
+   i being row rows[i] of cells filled into template; or RowBatch(cells, [template a row], None,
+   log_times): row i by templates[i].  Made on demand: McapWriter.add_messages hands a RowBatch to
+   pack_messages, which writes each message straight into the chunk. */
+typedef struct {
+    PyObject_HEAD
+    RowCells *cells;
+    PyObject *tmpl;   /* a RowTemplate, or a list of them (one a row) */
+    Py_ssize_t *rows; /* NULL: row i */
+    PyObject *times;  /* list of int */
+    Py_ssize_t n;
+} RowBatch;
+
+static void RowBatch_dealloc(RowBatch *self) {
+    Py_XDECREF(self->cells);
+    Py_XDECREF(self->tmpl);
+    Py_XDECREF(self->times);
+    PyMem_Free(self->rows);
+    Py_TYPE(self)->tp_free((PyObject *)self);
+}
+
+static int RowBatch_init(RowBatch *self, PyObject *args, PyObject *kw) {
+    PyObject *cells, *tmpl, *rows, *times;
+    if (!PyArg_ParseTuple(args, "O!OOO!", &RowCellsType, &cells, &tmpl, &rows, &PyList_Type, &times)) return -1;
+    RowCells *c = (RowCells *)cells;
+    Py_ssize_t n = PyList_GET_SIZE(times);
+    Py_ssize_t *rs = NULL;
+    if (rows == Py_None) {
+        if (!PyList_Check(tmpl) || PyList_GET_SIZE(tmpl) != n) {
+            PyErr_SetString(PyExc_ValueError, "RowBatch: a template and a log time a row");
+            return -1;
+        }
+        if (n > c->nrows) { PyErr_SetString(PyExc_IndexError, "RowBatch: more messages than rows"); return -1; }
+        for (Py_ssize_t i = 0; i < n; i++)
+            if (!Py_IS_TYPE(PyList_GET_ITEM(tmpl, i), &RowTemplateType) ||
+                ((RowTemplate *)PyList_GET_ITEM(tmpl, i))->width > c->width) {
+                PyErr_SetString(PyExc_TypeError, "RowBatch: RowTemplates within the row");
+                return -1;
+            }
+    } else {
+        if (!Py_IS_TYPE(tmpl, &RowTemplateType) || ((RowTemplate *)tmpl)->width > c->width) {
+            PyErr_SetString(PyExc_TypeError, "RowBatch: a RowTemplate within the row");
+            return -1;
+        }
+        PyObject *seq = PySequence_Fast(rows, "RowBatch: rows must be a sequence");
+        if (!seq) return -1;
+        if (PySequence_Fast_GET_SIZE(seq) != n) {
+            Py_DECREF(seq);
+            PyErr_SetString(PyExc_ValueError, "RowBatch: a log time a row");
+            return -1;
+        }
+        rs = PyMem_Calloc(n ? n : 1, sizeof(Py_ssize_t));
+        if (!rs) { Py_DECREF(seq); PyErr_NoMemory(); return -1; }
+        for (Py_ssize_t i = 0; i < n; i++) {
+            rs[i] = PyLong_AsSsize_t(PySequence_Fast_GET_ITEM(seq, i));
+            if ((rs[i] == -1 && PyErr_Occurred()) || rs[i] < 0 || rs[i] >= c->nrows) {
+                if (!PyErr_Occurred()) PyErr_SetString(PyExc_IndexError, "RowBatch: a row outside the block");
+                PyMem_Free(rs);
+                Py_DECREF(seq);
+                return -1;
+            }
+        }
+        Py_DECREF(seq);
+    }
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (!PyLong_Check(PyList_GET_ITEM(times, i))) {
+            PyMem_Free(rs);
+            PyErr_SetString(PyExc_TypeError, "RowBatch: integer log times");
+            return -1;
+        }
+    PyMem_Free(self->rows);
+    self->rows = rs;
+    self->n = n;
+    Py_XSETREF(self->cells, (RowCells *)Py_NewRef(cells));
+    Py_XSETREF(self->tmpl, Py_NewRef(tmpl));
+    Py_XSETREF(self->times, Py_NewRef(times));
+    return 0;
+}
+
+/* message i's JSON, assembled into *buf (grown as needed); its length, or -1 */
+static Py_ssize_t rowbatch_text(RowBatch *self, Py_ssize_t i, char **buf, Py_ssize_t *cap) {
+    const RowCells *c = self->cells;
+    Py_ssize_t r = self->rows ? self->rows[i] : i;
+    const RowTemplate *tmpl = (const RowTemplate *)(self->rows ? self->tmpl : PyList_GET_ITEM(self->tmpl, i));
+    return assemble(tmpl, c->cell + 2 * r * c->width, PyBytes_AS_STRING(c->text), buf, cap);
+}
+
+static Py_ssize_t RowBatch_len(RowBatch *self) { return self->n; }
+
+static PyObject *RowBatch_item(RowBatch *self, Py_ssize_t i) {
+    if (i < 0 || i >= self->n) { PyErr_SetString(PyExc_IndexError, "RowBatch index out of range"); return NULL; }
+    char *buf = NULL;
+    Py_ssize_t cap = 0, len = rowbatch_text(self, i, &buf, &cap);
+    PyObject *data = len < 0 ? NULL : PyBytes_FromStringAndSize(buf, len);
+    PyMem_Free(buf);
+    if (!data) return NULL;
+    PyObject *item = PyTuple_Pack(2, PyList_GET_ITEM(self->times, i), data);
+    Py_DECREF(data);
+    return item;
+}
+
+static PySequenceMethods RowBatch_as_sequence = {.sq_length = (lenfunc)RowBatch_len, .sq_item = (ssizeargfunc)RowBatch_item};
+
+static PyTypeObject RowBatchType = {
+    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowBatch",
+    .tp_basicsize = sizeof(RowBatch),
+    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_doc = "RowBatch(cells, template, rows, log_times): messages (log_time, json) made from rows on demand.",
+    .tp_new = PyType_GenericNew,
+    .tp_init = (initproc)RowBatch_init,
+    .tp_dealloc = (destructor)RowBatch_dealloc,
+    .tp_as_sequence = &RowBatch_as_sequence,
+};
+
+static PyObject *pack_messages(PyObject *self, PyObject *args) {
+    /* pack_messages(buf, index, channel_id, messages, start, limit) -> (next, t_min, t_max)
+       MCAP Message records (opcode 0x05: length, channel id, sequence 0, log time, publish time =
+       log time, data) for messages[start:] ((log_time ns, data) pairs, or a RowBatch, whose
+       messages are assembled straight into buf) appended to bytearray buf, each record's
+       (log_time, offset) appended to bytearray index as <QQ; stops after the record that takes buf
+       to limit bytes or more.  t_min/t_max: of the records packed (None if none). */
+    PyObject *buf, *index, *messages;
+    unsigned int channel;
+    Py_ssize_t start, limit;
+    if (!PyArg_ParseTuple(args, "O!O!IOnn", &PyByteArray_Type, &buf, &PyByteArray_Type, &index, &channel, &messages,
+                          &start, &limit))
+        return NULL;
+    RowBatch *rb = Py_IS_TYPE(messages, &RowBatchType) ? (RowBatch *)messages : NULL;
+    PyObject *seq = rb ? Py_NewRef(messages) : PySequence_Fast(messages, "messages must be a sequence");
+    if (!seq) return NULL;
+    Py_ssize_t n = rb ? rb->n : PySequence_Fast_GET_SIZE(seq), i = start;
+    long long tmin = 0, tmax = 0;
+    int any = 0;
+    char *scratch = NULL;
+    Py_ssize_t cap = 0;
+    for (; i < n; i++) {
+        PyObject *to;
+        const char *data;
+        Py_ssize_t len;
+        if (rb) {
+            to = PyList_GET_ITEM(rb->times, i);
+            if ((len = rowbatch_text(rb, i, &scratch, &cap)) < 0) goto fail;
+            data = scratch;
+        } else {
+            PyObject *item = PySequence_Fast_GET_ITEM(seq, i);
+            if (!PyTuple_Check(item) || PyTuple_GET_SIZE(item) != 2) {
+                PyErr_SetString(PyExc_TypeError, "messages: (log_time, bytes) pairs expected");
+                goto fail;
+            }
+            to = PyTuple_GET_ITEM(item, 0);
+            PyObject *d = PyTuple_GET_ITEM(item, 1);
+            if (!PyBytes_Check(d)) { PyErr_SetString(PyExc_TypeError, "message data must be bytes"); goto fail; }
+            data = PyBytes_AS_STRING(d);
+            len = PyBytes_GET_SIZE(d);
+        }
+        unsigned long long t = PyLong_AsUnsignedLongLong(to);
+        if (t == (unsigned long long)-1 && PyErr_Occurred()) goto fail;
+        Py_ssize_t offset = PyByteArray_GET_SIZE(buf);
+        if (PyByteArray_Resize(buf, offset + 31 + len) < 0) goto fail;
+        uint8_t *p = (uint8_t *)PyByteArray_AS_STRING(buf) + offset;
+        uint64_t reclen = 22 + (uint64_t)len;
+        p[0] = 0x05;
+        for (int b = 0; b < 8; b++) p[1 + b] = (uint8_t)(reclen >> (8 * b));
+        p[9] = (uint8_t)channel;
+        p[10] = (uint8_t)(channel >> 8);
+        memset(p + 11, 0, 4);
+        for (int b = 0; b < 8; b++) p[15 + b] = p[23 + b] = (uint8_t)(t >> (8 * b));
+        memcpy(p + 31, data, len);
+        Py_ssize_t at = PyByteArray_GET_SIZE(index);
+        if (PyByteArray_Resize(index, at + 16) < 0) goto fail;
+        uint8_t *e = (uint8_t *)PyByteArray_AS_STRING(index) + at;
+        for (int b = 0; b < 8; b++) {
+            e[b] = (uint8_t)(t >> (8 * b));
+            e[8 + b] = (uint8_t)((uint64_t)offset >> (8 * b));
+        }
+        if (!any || (long long)t < tmin) tmin = (long long)t;
+        if (!any || (long long)t > tmax) tmax = (long long)t;
+        any = 1;
+        if (PyByteArray_GET_SIZE(buf) >= limit) { i++; break; }
+    }
+    PyMem_Free(scratch);
+    Py_DECREF(seq);
+    if (!any) return Py_BuildValue("(nOO)", i, Py_None, Py_None);
+    return Py_BuildValue("(nLL)", i, tmin, tmax);
+fail:
+    PyMem_Free(scratch);
+    Py_DECREF(seq);
     return NULL;
 }
 
-/* decode_frames(frames, decoders, templates, block) -> [job | frame index, ...]: the frames
+/* decode_frames(frames, decoders, templates, block) -> (templates, log_times, left): the frames
    (msg, bus, sender) the network put on its buses, each decoded into the next row of block by
-   its RxFrame (decoders: {id: RxFrame}) as (RowTemplate, [row], [t_ns]) with the template of
-   templates[(id, bus, sender)] (format_rows makes the /can/signals messages of those jobs); a
-   frame failing its checksum is left out; a frame this cannot finish (no decoder or template
-   yet, not a plain message of its length) is its index in frames, for the Python twin.  The
-   block has a row a frame at least. */
+   its RxFrame (decoders: {id: RxFrame}), the row's template that of templates[(id, bus, sender)]
+   and its log time the frame's (a RowBatch of those makes the /can/signals messages); a frame failing
+   its checksum is left out; a frame this cannot finish (no decoder or template yet, not a plain
+   message of its length) is in left as (its index in frames, the rows before it), for the
+   Python twin.  The block has a row a frame at least. */
 static PyObject *decode_frames(PyObject *self, PyObject *args) {
     PyObject *frames, *decoders, *templates, *block;
     if (!PyArg_ParseTuple(args, "O!O!O!O", &PyList_Type, &frames, &PyDict_Type, &decoders, &PyDict_Type, &templates,
@@ -1432,10 +1541,10 @@ static PyObject *decode_frames(PyObject *self, PyObject *args) {
         PyErr_SetString(PyExc_ValueError, "decode_frames: a block with a row a frame");
         return NULL;
     }
-    PyObject *out = PyList_New(0);
-    if (!out) { PyBuffer_Release(&b); return NULL; }
+    PyObject *tmpls = PyList_New(0), *times = PyList_New(0), *left = PyList_New(0);
+    if (!tmpls || !times || !left) goto fail;
     for (Py_ssize_t i = 0; i < n; i++) {
-        PyObject *entry = PyList_GET_ITEM(frames, i), *item = NULL;
+        PyObject *entry = PyList_GET_ITEM(frames, i);
         if (!PyTuple_Check(entry) || PyTuple_GET_SIZE(entry) != 3 || !Py_IS_TYPE(PyTuple_GET_ITEM(entry, 0), message_type))
             goto python;
         PyObject *msg = PyTuple_GET_ITEM(entry, 0), *ident = SLOT(msg, M_ID);
@@ -1452,22 +1561,26 @@ static PyObject *decode_frames(PyObject *self, PyObject *args) {
         long long t = decode_row_core((RxFrame *)rx, msg, (double *)b.buf + row * b.shape[1], b.shape[1]);
         if (t == -1) continue;
         if (t < 0) goto python;
-        item = Py_BuildValue("(O[n][L])", tmpl, row, t);
-        if (!item) goto fail;
+        PyObject *t_obj = PyLong_FromLongLong(t);
+        if (!t_obj) goto fail;
+        int rc = PyList_Append(times, t_obj);
+        Py_DECREF(t_obj);
+        if (rc < 0 || PyList_Append(tmpls, tmpl) < 0) goto fail;
         row++;
-        goto append;
-    python:
-        item = PyLong_FromSsize_t(i);
+        continue;
+    python:;
+        PyObject *item = Py_BuildValue("(nn)", i, row);
         if (!item) goto fail;
-    append:
-        if (PyList_Append(out, item) < 0) { Py_DECREF(item); goto fail; }
+        if (PyList_Append(left, item) < 0) { Py_DECREF(item); goto fail; }
         Py_DECREF(item);
     }
     PyBuffer_Release(&b);
-    return out;
+    return Py_BuildValue("(NNN)", tmpls, times, left);
 fail:
     PyBuffer_Release(&b);
-    Py_DECREF(out);
+    Py_XDECREF(tmpls);
+    Py_XDECREF(times);
+    Py_XDECREF(left);
     return NULL;
 }
 
@@ -2152,7 +2265,6 @@ static PyMethodDef module_methods[] = {
     {"format_frames", format_frames, METH_VARARGS, "format_frames(frames, cache, quote)"},
     {"pack_messages", pack_messages, METH_VARARGS, "pack_messages(buf, index, channel_id, messages, start, limit)"},
     {"snapshot", snapshot, METH_VARARGS, "snapshot(block, row, t_ns, h_ns, k, sources): one step's row of JSON topics"},
-    {"format_rows", format_rows, METH_VARARGS, "format_rows(text, width, topics): the rows' text cut into messages"},
     {"decode_frames", decode_frames, METH_VARARGS, "decode_frames(frames, decoders, templates, block): /can/signals rows"},
     {"exp_square", exp_square, METH_VARARGS, "exp_square(out, final, span, alpha, t): the trajectory's outputs"},
     {NULL}};
@@ -2163,7 +2275,8 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "testbench._speedups"
 
 PyMODINIT_FUNC PyInit__speedups(void) {
     PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType,
-                             &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType};
+                             &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType, &RowCellsType,
+                             &RowBatchType};
     for (size_t i = 0; i < sizeof types / sizeof *types; i++)
         if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");

@@ -167,30 +167,33 @@ CHUNK_DURATION_NS = 1_000_000_000
 
 class JsonRows:
     """The per-step JSON topics with the C hot path: each step one C call copies the signals they
-    log into a row of a block; each batch, orjson writes the block in one call and C cuts its
-    text into the topics' messages (_speedups.snapshot, format_rows).  The bytes are those of
-    orjson.dumps(message) a message, the Python twin (orjson writes a number alike in an array
-    and alone; tests/test_speedups.py compares whole logs).
+    log into a row of a block; each batch, orjson writes the block in one call, C finds its cells
+    and writes each topic's messages straight into the chunk (_speedups.snapshot, RowCells,
+    RowBatch, pack_messages).  The bytes are those of orjson.dumps(message) a message, the Python
+    twin (orjson writes a number alike in an array and alone; tests/test_speedups.py compares
+    whole logs).
 
     A topic is the message dict the twin dumps: "t" (the step's end or start, s) and numpy
     views of the buffers (any nesting of dicts), with the master steps it is logged after.
     Rows are [t, t - h, k, then the stretches of the buffers the topics' views cover]: k is the
     master step that just ended (-1 at t0)."""
 
-    def __init__(self, h_ns: int, t0_ns: int, capacity: int) -> None:
+    def __init__(self, writer, h_ns: int, t0_ns: int, capacity: int) -> None:
         import numpy as np
 
+        self.writer = writer  # an MCAP writer (mcapwrite.McapWriter, or what has its add_messages)
         self.h_ns, self.t0_ns, self.capacity = h_ns, t0_ns, capacity
         self._np = np
-        self._topics: list = []  # [message, "end" | "start", (every, phase) | None, at t0, batch, template]
+        # [message, "end" | "start", (every, phase) | None, at t0, channel, count(n), template]
+        self._topics: list = []
         self._block = None
         self._rows = 0
 
-    def add(self, message: dict, time: str, rate: tuple[int, int] | None, at_t0: bool, batch: list) -> None:
+    def add(self, message: dict, time: str, rate: tuple[int, int] | None, at_t0: bool, channel: int, count) -> None:
         """A topic: message as the twin dumps it, its "t" the step's "end" or "start"; rate: the
         (every, phase) of a component that does not step each master step; at_t0: also logged at
-        t0 (k = -1); its messages go to list batch, as (log time, JSON)."""
-        self._topics.append([message, time, rate, at_t0, batch, None])
+        t0 (k = -1); its messages go to the writer's channel, and count(n) is told how many."""
+        self._topics.append([message, time, rate, at_t0, channel, count, None])
         self._block = None
 
     @staticmethod
@@ -267,7 +270,7 @@ class JsonRows:
                 literal(b"}")
 
             walk(topic[0], True)
-            topic[5] = speedups.RowTemplate(tuple(pieces))
+            topic[6] = speedups.RowTemplate(tuple(pieces))
         self._block = np.zeros((self.capacity, self._width))
         self._sources_t = tuple(self._sources)
 
@@ -276,22 +279,22 @@ class JsonRows:
         if self._block is None:
             self._layout()
         if self._rows == self.capacity:
-            self.take()
+            self.flush()
         k = (t_ns - self.t0_ns) // self.h_ns - 1
         speedups.snapshot(self._block, self._rows, t_ns, self.h_ns, k, self._sources_t)
         self._rows += 1
 
-    def take(self) -> None:
-        """The rows so far, formatted into each topic's batch."""
+    def flush(self) -> None:
+        """The rows so far, each topic's messages written (in the order the topics were added)."""
         n, self._rows = self._rows, 0
         if not n or not self._topics:
             return
         np = self._np
         block = self._block[:n]
         k = block[:, 2].astype(np.int64)
-        text = orjson.dumps(block, option=_NUMPY)
-        jobs, chosen = [], {}  # (time, rate, at t0) -> (rows, log times): topics share them
-        for _, time, rate, at_t0, _, template in self._topics:
+        cells = speedups.RowCells(orjson.dumps(block, option=_NUMPY), self._width)
+        chosen = {}  # (time, rate, at t0) -> (rows, log times): topics share them
+        for _, time, rate, at_t0, channel, count, template in self._topics:
             key = (time, rate, at_t0)
             if key not in chosen:
                 keep = np.ones(n, dtype=bool) if at_t0 else k >= 0
@@ -300,9 +303,10 @@ class JsonRows:
                 rows = np.flatnonzero(keep)
                 times = self.t0_ns + (k[rows] + (1 if time == "end" else 0)) * self.h_ns
                 chosen[key] = (rows.tolist(), times.tolist())
-            jobs.append((template, *chosen[key]))
-        for topic, messages in zip(self._topics, speedups.format_rows(text, self._width, jobs)):
-            topic[4].extend(messages)
+            rows, times = chosen[key]
+            if rows:
+                self.writer.add_messages(channel, speedups.RowBatch(cells, template, rows, times))
+                count(len(rows))
 
 
 def _quote(name: str) -> bytes:
@@ -429,12 +433,12 @@ class McapLogger:
             self._io_steps.append((rate, self._channels[topic], topic,
                                    {"t": 0.0, "u": c.input_buffer, "y": c.output_buffer}, []))
         # with the C hot path, the same messages batched as rows (JsonRows); else one dump a message
-        self._rows = JsonRows(master.h_ns, master.t0_ns, BATCH_STEPS) if speedups is not None else None
+        self._rows = JsonRows(w, master.h_ns, master.t0_ns, BATCH_STEPS) if speedups is not None else None
         if self._rows is not None:
-            for rate, _, _, msg, batch in self._per_step:
-                self._rows.add(msg, "end", rate, True, batch)
-            for rate, _, _, msg, batch in self._io_steps:
-                self._rows.add(msg, "start", rate, False, batch)
+            for rate, channel, topic, msg, _ in self._per_step:
+                self._rows.add(msg, "end", rate, True, channel, self._counter(topic))
+            for rate, channel, topic, msg, _ in self._io_steps:
+                self._rows.add(msg, "start", rate, False, channel, self._counter(topic))
         self._last_t = master.t0_ns
         self._since_batch = 0
         from .viz.topics import FoxgloveTopics, NoTopics
@@ -442,6 +446,12 @@ class McapLogger:
         self._viz = NoTopics() if not self.foxglove else FoxgloveTopics(
             w, master.by_name[self.plant_name], self.io, self._network, self.viz_rate_hz,
             str(self.run_info.get("scenario_file", "")), h_ns=master.h_ns, t0_ns=master.t0_ns, rows=self._rows)
+
+    def _counter(self, topic: str):
+        def count(n: int) -> None:
+            self.counts[topic] += n
+
+        return count
 
     def _metadata(self, **extra) -> dict[str, str]:
         meta = {"contract_version": CONTRACT_VERSION}
@@ -533,7 +543,7 @@ class McapLogger:
         if self._network is not None:
             self._write_frames()
         if self._rows is not None:
-            self._rows.take()
+            self._rows.flush()  # (the joint states, the I/O and Foxglove's named signals)
         w = self._writer
         self._since_batch = 0
         for _, channel, topic, _, batch in self._per_step + self._io_steps:

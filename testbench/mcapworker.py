@@ -25,7 +25,6 @@ import signal
 import struct
 import subprocess
 import sys
-from array import array
 
 from .mcapwrite import McapWriter
 
@@ -131,7 +130,7 @@ class McapWriterProcess(McapWriter):
     def _finish_chunk(self) -> None:
         if not self._buf:
             return
-        index = {cid: array("Q", entries) for cid, entries in self._index.items()}
+        index = {cid: bytes(entries) for cid, entries in self._index.items()}
         self._send(("chunk", index, self._chunk_start or 0, self._chunk_end), self._buf)
         self._reset_chunk()
 

@@ -27,6 +27,7 @@ OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_STATISTICS, OP_METADATA = 0x07, 0x08, 0x0B,
 OP_METADATA_INDEX, OP_SUMMARY_OFFSET, OP_DATA_END = 0x0D, 0x0E, 0x0F
 
 _MESSAGE = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log time, publish time
+_ENTRY = struct.Struct("<QQ")  # a message index entry: log time, offset in the chunk
 
 
 def _string(s: str) -> bytes:
@@ -91,7 +92,8 @@ class McapWriter:
 
     def _reset_chunk(self) -> None:
         self._buf = bytearray()
-        self._index: dict[int, list[int]] = {}  # channel id -> flat [log_time, offset, ...]
+        # channel id -> its message index entries as written: (log_time, offset) as <QQ, packed
+        self._index: dict[int, bytearray] = {}
         self._chunk_start: int | None = None
         self._chunk_end = 0
 
@@ -125,9 +127,8 @@ class McapWriter:
         buf += data
         idx = self._index.get(channel_id)
         if idx is None:
-            idx = self._index[channel_id] = []
-        idx.append(log_time)
-        idx.append(offset)
+            idx = self._index[channel_id] = bytearray()
+        idx += _ENTRY.pack(log_time, offset)
         self._channel_counts[channel_id] += 1
         self._cover(log_time, log_time)
         if len(buf) >= self._chunk_size or self._chunk_end - self._chunk_start >= self._chunk_ns:
@@ -145,7 +146,7 @@ class McapWriter:
         bookkeeping of add_message done once per batch."""
         idx = self._index.get(channel_id)
         if idx is None:
-            idx = self._index[channel_id] = []
+            idx = self._index[channel_id] = bytearray()
         if speedups is not None:  # the same records, packed in C
             start, n, pack_c = 0, len(messages), speedups.pack_messages
             while start < n:
@@ -154,22 +155,21 @@ class McapWriter:
                     self._cover(lo, hi)
                 if len(self._buf) >= self._chunk_size:
                     self._finish_chunk()
-                    idx = self._index[channel_id] = []
+                    idx = self._index[channel_id] = bytearray()
             self._channel_counts[channel_id] += n
             self._finish_if_long()
             return
-        pack, head = _MESSAGE.pack, OP_MESSAGE
+        pack, head, entry = _MESSAGE.pack, OP_MESSAGE, _ENTRY.pack
         for log_time, data in messages:
             buf = self._buf
             offset = len(buf)
             buf += pack(head, 22 + len(data), channel_id, 0, log_time, log_time)
             buf += data
-            idx.append(log_time)
-            idx.append(offset)
+            idx += entry(log_time, offset)
             self._cover(log_time, log_time)
             if len(buf) >= self._chunk_size:
                 self._finish_chunk()
-                idx = self._index[channel_id] = []
+                idx = self._index[channel_id] = bytearray()
         self._channel_counts[channel_id] += len(messages)
         self._finish_if_long()
 
@@ -242,9 +242,8 @@ class McapWriter:
         offsets = []
         for cid in sorted(index):
             a = clock()
-            entries = index[cid]
+            body = bytes(index[cid])  # (log_time, offset) pairs, <QQ each, as the record holds them
             offsets.append((cid, self._pos))
-            body = struct.pack(f"<{len(entries)}Q", *entries)
             rec = _record(OP_MESSAGE_INDEX, struct.pack("<HI", cid, len(body)) + body)
             if spans is not None:
                 spans.append((a, clock()))
@@ -256,7 +255,7 @@ class McapWriter:
             struct.pack("<QQQQ", start, end, chunk_start, chunk_length) + struct.pack("<I", len(offset_map)) + offset_map
             + struct.pack("<Q", self._pos - index_start) + _string("zstd") + struct.pack("<QQ", len(compressed), len(raw))))
         self._counts["chunks"] += 1
-        self._counts["messages"] += sum(len(e) // 2 for e in index.values())
+        self._counts["messages"] += sum(len(e) // 16 for e in index.values())
         self._start_time = start if self._start_time is None else min(self._start_time, start)
         self._end_time = max(self._end_time, end)
         if spans is not None:

@@ -353,10 +353,17 @@ def test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time():
     rng = np.random.default_rng(11)
     h, t0 = 500_000, 1_000_000_000
     a, b, messages, steps = _json_rows_case(rng, 173)
-    rows = JsonRows(h, t0, capacity=20)
     batches = [[] for _ in messages]
-    for (msg, time, rate, at_t0), batch in zip(messages, batches):
-        rows.add(msg, time, rate, at_t0, batch)
+    counts = [0 for _ in messages]
+
+    class Writer:  # what JsonRows asks of an MCAP writer: add_messages (here: the messages kept)
+        def add_messages(self, channel, batch):
+            assert type(batch) is C.RowBatch
+            batches[channel] += list(batch)  # (the sequence protocol: made on demand)
+
+    rows = JsonRows(Writer(), h, t0, capacity=20)
+    for i, (msg, time, rate, at_t0) in enumerate(messages):
+        rows.add(msg, time, rate, at_t0, i, lambda n, i=i: counts.__setitem__(i, counts[i] + n))
     want = [[] for _ in messages]
     for i, (va, vb) in enumerate(steps):
         a[:], b[:] = va, vb
@@ -370,9 +377,9 @@ def test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time():
             msg["t"] = stamp * 1e-9
             w.append((stamp, orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY)))
         if i % 7 == 6:
-            rows.take()
-    rows.take()
-    assert [len(w) for w in want] == [173, 172, 57]
+            rows.flush()
+    rows.flush()  # (and at 20 rows, full, it flushes itself)
+    assert [len(w) for w in want] == [173, 172, 57] == counts
     assert batches == want
 
 

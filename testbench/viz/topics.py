@@ -126,7 +126,7 @@ class FoxgloveTopics:
             self.fmus.append((topic, cid, msg, [], c))
             if rows is not None:  # the C hot path batches them as rows (log.JsonRows)
                 rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
-                rows.add(msg, "start", rate, False, self.fmus[-1][3])
+                rows.add(msg, "start", rate, False, cid, lambda n, topic=topic: self._count(topic, n))
         self._rows = rows
         self._signal_block = None  # the C path's rows of decoded frames (_decoder)
         self._c_decoders: dict = {}  # frame id -> its C decoder (an RxFrame), for decode_frames
@@ -345,29 +345,28 @@ class FoxgloveTopics:
             dec = self.decoders[key] = self._decoder(key)
         return None if dec is None else self._decode_py(dec, msg, bus, sender)
 
-    def _frames_c(self, frames) -> list:
-        from itertools import chain
-
+    def _frames_c(self, frames):
+        """The /can/signals messages of the frames: a RowBatch, or a list where the twin made some."""
         from ..speedups import speedups
 
         block = self._signal_block
         if block is None or len(block) < len(frames):
             block = self._signal_block = np.zeros((max(64, len(frames)), block.shape[1] if block is not None else 2))
-        items = speedups.decode_frames(frames, self._c_decoders, self._c_templates, block)
-        jobs = [j for j in items if type(j) is tuple]
+        templates, times, left = speedups.decode_frames(frames, self._c_decoders, self._c_templates, block)
         made = []
-        if jobs:
-            text = orjson.dumps(block[: len(jobs)], option=orjson.OPT_SERIALIZE_NUMPY)
-            made = list(chain.from_iterable(speedups.format_rows(text, block.shape[1], jobs)))
-        if len(jobs) == len(items):
+        if templates:
+            cells = speedups.RowCells(orjson.dumps(block[: len(templates)], option=orjson.OPT_SERIALIZE_NUMPY),
+                                      block.shape[1])
+            made = speedups.RowBatch(cells, templates, None, times)  # (written straight into the chunk)
+        if not left:
             return made
-        # frames C left: the twin's message for each (and their decoders and templates made,
-        # so that the next batch decodes them in C), in frame order
-        out, it = [], iter(made)
-        for j in items:
-            if type(j) is tuple:
-                out.append(next(it))
-                continue
+        made = list(made)
+        # frames C left: the twin's message for each, in frame order (and their decoders and
+        # templates made, so that the next batch decodes them in C)
+        out, done = [], 0
+        for j, rows_before in left:
+            out += made[done:rows_before]
+            done = rows_before
             msg, bus, sender = frames[j]
             m = self._frame_py(msg, bus, sender)
             dec = self.decoders.get(msg.arbitration_id)
@@ -376,7 +375,7 @@ class FoxgloveTopics:
                 self._c_templates[(msg.arbitration_id, bus, sender)] = self._template(dec, bus, sender)
             if m is not None:
                 out.append(m)
-        return out
+        return out + made[done:]
 
     def _decode_py(self, dec, msg, bus: str, sender: str):
         """(log time, JSON) of one frame by the Python decoder, or None (the twin of the C rows)."""
