@@ -289,20 +289,19 @@ class JsonRows:
         n, self._rows = self._rows, 0
         if not n or not self._topics:
             return
-        np = self._np
         block = self._block[:n]
-        k = block[:, 2].astype(np.int64)
+        k0 = int(block[0, 2])  # (the rows' k are consecutive: a row a master step, -1 the sample at t0)
         cells = speedups.RowCells(orjson.dumps(block, option=_NUMPY), self._width)
         chosen = {}  # (time, rate, at t0) -> (rows, log times): topics share them
         for _, time, rate, at_t0, channel, count, template in self._topics:
             key = (time, rate, at_t0)
             if key not in chosen:
-                keep = np.ones(n, dtype=bool) if at_t0 else k >= 0
-                if rate is not None:
-                    keep &= (k < 0) | ((k - rate[1]) % rate[0] == 0)
-                rows = np.flatnonzero(keep)
-                times = self.t0_ns + (k[rows] + (1 if time == "end" else 0)) * self.h_ns
-                chosen[key] = (rows.tolist(), times.tolist())
+                every, phase = rate if rate is not None else (1, 0)
+                first = 0 if k0 >= 0 else 1  # the row of k = 0
+                rows = ([0] if k0 < 0 and at_t0 else []) + \
+                    list(range(first + (phase - (k0 + first)) % every, n, every))
+                end = 1 if time == "end" else 0
+                chosen[key] = (rows, [self.t0_ns + (k0 + i + end) * self.h_ns for i in rows])
             rows, times = chosen[key]
             if rows:
                 self.writer.add_messages(channel, speedups.RowBatch(cells, template, rows, times))
@@ -348,6 +347,10 @@ class McapLogger:
         self.counts = {topic: 0 for topic in self.topics}  # topic -> its schema's topic in SCHEMAS
         self.viz_rate_hz = viz_rate_hz  # /tf and /joint_states for Foxglove (testbench/viz/topics.py)
         self.foxglove = foxglove  # False: the contract's topics only
+        if foxglove:  # (loaded now, not in the run's first step: the SDK takes a few ms to import)
+            from .viz.topics import _message_types
+
+            _message_types()
         self.live = live  # a testbench.viz.live.LiveServer: every record goes there too
         self._viz = None
         self._file = None

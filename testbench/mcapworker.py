@@ -59,7 +59,8 @@ class McapWriterProcess(McapWriter):
         self._error: OSError | None = None
 
     # -- the pipe ------------------------------------------------------------------------------
-    def _send(self, command: tuple, raw=b"") -> None:
+    def _send(self, command: tuple, raw=b"", answered: bool = False) -> None:
+        """answered: the child answers this command (the caller reads the answer)."""
         self._raise_error()
         meta = pickle.dumps(command, protocol=5)
         parts = [_FRAME.pack(len(meta), len(raw)), meta, raw]
@@ -78,7 +79,9 @@ class McapWriterProcess(McapWriter):
             self._fail(OSError(f"the log's writer process ended (exit {self._proc.poll()})"))
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-        if select.select([self._answers], [], [], 0)[0]:  # an error said since the last command
+        # an error said since the last command (not for a command the child answers: its answer,
+        # which may be there already, is the caller's to read)
+        if not answered and select.select([self._answers], [], [], 0)[0]:
             self._read_answer()
 
     def _read_answer(self) -> None:
@@ -105,7 +108,7 @@ class McapWriterProcess(McapWriter):
 
     def _ask(self, command: tuple) -> None:
         """Send a command the child answers; wait for its answer."""
-        self._send(command)
+        self._send(command, answered=True)
         self._read_answer()
 
     # -- McapWriter's records, forwarded -------------------------------------------------------

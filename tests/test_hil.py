@@ -86,7 +86,7 @@ def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmu
     assert {0x080, 0x100, 0x110, 0x130, 0x140, 0x14F} <= ids  # SYNC, the node's commands, the plant side's frames
     assert {m["sender"] for _, m in msgs["/can/frames"] if m["id"] == 0x100} == {"CONTROLLER"}
     # the node: stopped by SIGTERM, its own log complete
-    assert node_rc == 0, (node.proc.stdout.read(), list(node.last_lines))
+    assert node_rc == 0, node.proc.stdout.read() + "\n".join(node.last_lines)
     _, nmeta, nmsgs, _ = read_log(tmp_path / "node.mcap")
     assert nmeta["testbench"]["complete"] == "true" and "SIGTERM" in nmeta["testbench"]["reason"]
     assert len(nmsgs["/controller/io"]) >= 1490 and "started" in kinds(nmsgs)

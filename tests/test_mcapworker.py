@@ -45,6 +45,32 @@ def test_the_child_writes_the_same_file_byte_for_byte(tmp_path):
         assert sum(1 for _ in reader.iter_messages()) == 5250
 
 
+def test_an_answer_already_there_is_left_to_the_one_who_asked(tmp_path, monkeypatch):
+    """The child answers flush and finish; a quick child's answer can be in the pipe before the
+    parent looks for error answers after writing the command: it must stay for the caller (the
+    rehearsal's node lost its log's finish to this race). Here every look waits for the answer."""
+    import select as select_module
+
+    import testbench.mcapworker as mcapworker
+
+    real = select_module.select
+
+    def patient(r, w, x, timeout=None):  # as if the child had always answered already
+        return real(r, w, x, 1.0)
+
+    monkeypatch.setattr(mcapworker.select, "select", patient)
+    path = tmp_path / "quick.mcap"
+    import threading
+
+    with open(path, "wb") as f:  # (in a thread: the race lost, flush waits for an answer already read)
+        writer = threading.Thread(target=_fill, args=(McapWriterProcess(f, chunk_size=4096), 300), daemon=True)
+        writer.start()
+        writer.join(60)
+        assert not writer.is_alive(), "the writer waits for an answer it read already"
+    with open(path, "rb") as f:
+        assert make_reader(f, validate_crcs=True).get_summary().statistics.message_count == 300
+
+
 def test_a_full_disk_is_said_by_the_writing_process():
     with open("/dev/full", "wb") as f:
         w = McapWriterProcess(f)

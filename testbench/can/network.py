@@ -36,6 +36,7 @@ from ..errors import BadInput
 from ..speedups import speedups
 from .budget import _Bus
 from .codec import FrameCodec
+from .lockstep import LockstepBus
 from .config import CanConfig, Fault, load_dbc  # (the network's settings, imported from here as before)
 from .dbcgen import BENCH_DBC
 from .node import CanNode, _Rx, _Tx
@@ -388,6 +389,8 @@ class CanNetwork:
         kwargs = {"preserve_timestamps": True} if self.config.interface == "virtual" else {}
         if self.config.data_bitrate is not None:
             kwargs["fd"] = True
+        if self.config.interface == "lockstep":  # (can.Bus would look for python-can config files each time)
+            return LockstepBus(channel=channel, can_filters=filters, **kwargs)
         return can.Bus(interface=self.config.interface, channel=channel, can_filters=filters, **kwargs)
 
     def close(self) -> None:
