@@ -90,6 +90,7 @@ class VariableSpec:
     type: str = "Float64"  # one of TYPES
     items: tuple[str, ...] = ()  # an Enumeration's item names, values 1, 2, ...
     dim: str | None = None  # size = "<a structural parameter>": an FMI 3 array of that many elements
+    dim2: str | None = None  # size = ["<rows>", "<columns>"]: a matrix, row-major, of their product
     max: int | None = None  # a structural parameter's largest value (the C layout reserves it); a String's or Binary's bytes
     text: bytes = b""  # a String's or Binary's start value
 
@@ -126,8 +127,11 @@ class ModelSpec:
             where = f"{path}: variables[{i}]"
             if v.get("causality") not in CAUSALITIES:
                 raise BuildError(f"{where}: causality must be one of {sorted(CAUSALITIES)}")
-            if v.get("size", 1) not in (1, "joints") and v.get("size") not in structural:
-                raise BuildError(f"{where}: size must be 1, \"joints\" or the name of a structural parameter")
+            size = v.get("size", 1)
+            dims = size if isinstance(size, list) else [size] if size in structural else []
+            if size not in (1, "joints") and not (1 <= len(dims) <= 2 and all(d in structural for d in dims)):
+                raise BuildError(f"{where}: size must be 1, \"joints\", the name of a structural parameter or a "
+                                 f"list of two (rows, columns)")
             if v.get("causality") == "structuralParameter" and (v.get("type") not in ("UInt64",) or
                                                                 not isinstance(v.get("max"), int) or v.get("size", 1) != 1):
                 raise BuildError(f"{where}: a structural parameter is a UInt64 scalar with a max")
@@ -164,7 +168,8 @@ class ModelSpec:
                     depends_on=tuple(v.get("depends_on", ())),
                     type=vtype,
                     items=items,
-                    dim=v.get("size") if v.get("size") in structural else None,
+                    dim=dims[0] if dims else None,
+                    dim2=dims[1] if len(dims) == 2 else None,
                     max=v.get("max"),
                     text=text,
                 )
@@ -183,13 +188,15 @@ class ModelSpec:
 @dataclass(frozen=True)
 class Scalar:
     """One variable of a built layout: its name in the FMU and its value reference (the index
-    of its first element in r[]); an array's ``dim`` is its structural parameter's block."""
+    of its first element in r[]); an array's ``dim`` is its structural parameter's block (a
+    matrix's ``dim2`` its columns')."""
 
     name: str
     vr: int
     block: VariableSpec
     joint: int | None  # 0-based joint index, None for plain scalars
     dim: VariableSpec | None = None
+    dim2: VariableSpec | None = None
 
 
 @dataclass
@@ -207,11 +214,12 @@ class Layout:
         blocks = {b.name: b for b in self.spec.variables}
         for block in self.spec.variables:
             self.base[block.name] = vr
-            if block.dim is not None:  # an array: as many slots as its structural parameter's max
-                dim = blocks[block.dim]
-                self.scalars.append(Scalar(block.name, vr, block, None, dim))
-                self.slots += [(block, e) for e in range(dim.max)]
-                vr += dim.max
+            if block.dim is not None:  # an array: as many slots as its structural parameters' max
+                dim, dim2 = blocks[block.dim], blocks.get(block.dim2)
+                self.scalars.append(Scalar(block.name, vr, block, None, dim, dim2))
+                slots = dim.max * (dim2.max if dim2 is not None else 1)
+                self.slots += [(block, e) for e in range(slots)]
+                vr += slots
             elif block.per_joint:
                 for j in range(self.joints):
                     self.scalars.append(Scalar(f"{block.name}[{j + 1}]", vr, block, j))
@@ -290,6 +298,7 @@ def variables_h(layout: Layout, token: str) -> str:
     # per slot: -1 a scalar, -2 inside an array (no value reference), else (an array's first
     # element) the slot of the structural parameter that says how many elements it has
     dims = ", ".join(str(-1 if b.dim is None else (layout.base[b.dim] if e == 0 else -2)) for b, e in layout.slots)
+    dims2 = ", ".join(str(layout.base[b.dim2] if b.dim2 is not None and e == 0 else -1) for b, e in layout.slots)
     maxima = ", ".join(_c_double(b.max if b.causality == "structuralParameter" else 0) for b, _ in layout.slots)
     for block in layout.spec.variables:
         if block.causality == "structuralParameter":
@@ -313,6 +322,7 @@ def variables_h(layout: Layout, token: str) -> str:
         f"static const double VAR_START[N_REALS] = {{{start}}};",
         f"static const unsigned char VAR_TYPE[N_REALS] = {{{types}}};",
         f"static const int VAR_DIM[N_REALS] = {{{dims}}};",
+        f"static const int VAR_DIM2[N_REALS] = {{{dims2}}};",
         f"static const double VAR_MAX[N_REALS] = {{{maxima}}};",
         "#endif",
         "",
@@ -348,7 +358,7 @@ def _start_text(s: Scalar) -> str:
         one = str(int(s.block.start))
     else:
         one = repr(s.block.start)
-    n = int(s.dim.start) if s.dim is not None else 1
+    n = (int(s.dim.start) * (int(s.dim2.start) if s.dim2 is not None else 1)) if s.dim is not None else 1
     return f' start="{" ".join([one] * n)}"'
 
 
@@ -451,8 +461,8 @@ def model_description_fmi3(layout: Layout, token: str) -> str:
             size = f' maxSize="{s.block.max}"' if t == "Binary" else ""
             out.append(f"    <{t} {_attrs(s)}{size}><Start value={quoteattr(value)}/></{t}>")
         elif s.dim is not None:
-            out.append(f"    <{t} {_attrs(s)}{declared}{_start_text(s)}{unit}>"
-                       f'<Dimension valueReference="{layout.base[s.dim.name]}"/></{t}>')
+            dims = "".join(f'<Dimension valueReference="{layout.base[d.name]}"/>' for d in (s.dim, s.dim2) if d is not None)
+            out.append(f"    <{t} {_attrs(s)}{declared}{_start_text(s)}{unit}>{dims}</{t}>")
         else:
             out.append(f"    <{t} {_attrs(s)}{declared}{_start_text(s)}{unit}{limits}/>")
     out += ["  </ModelVariables>", "  <ModelStructure>"]

@@ -285,3 +285,65 @@ def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, t
         out[mode] = (_messages(log), bad.returncode, [line for line in bad.stdout.splitlines() if "failure" in line])
     assert out["c"][0][0] and out["c"] == out["python"]
     assert out["c"][1] == 1 and any("FMU b: Int8 input i8 got [128.0] at t=0.127 s: outside -128..127" in line for line in out["c"][2])
+
+
+@pytest.fixture(scope="session")
+def lti_fmu(tmp_path_factory):
+    """The variables of the Reference-FMUs' StateSpace (m, n, r structural; A, B, C, D matrices
+    sized by two of them), in a model written here (tests/data/fmus/lti)."""
+    return fmus.build("lti", 1, 3, models_dir=DATA, out_dir=tmp_path_factory.mktemp("lti"))
+
+
+def test_matrices_sized_by_two_structural_parameters_are_set_in_configuration_mode(lti_fmu):
+    import zipfile
+
+    md = zipfile.ZipFile(lti_fmu).read("modelDescription.xml").decode()
+    assert md.count("<Dimension") == 12  # A, B, C, D two each; x0, u, y, x one
+    A = np.array([[-1.0, 0.5], [-0.25, -2.0]])
+    B = np.array([[1.0, 0.0], [0.5, 2.0]])
+    C = np.array([[1.0, -1.0]])
+    D = np.array([[0.1, 0.2]])
+    x0 = np.array([1.0, -0.5])
+    # a source of u = (1, 2): the same model with no state, y = D u0 ... here C x with x constant
+    src = FMUComponent("src", lti_fmu, {"m": 1, "n": 1, "r": 2, "A": [0.0], "B": [0.0], "C": [1.0, 2.0], "D": [0.0, 0.0],
+                                        "x0": [1.0]})
+    ss = FMUComponent("ss", lti_fmu, {"m": 2, "n": 2, "r": 1, "A": A.ravel().tolist(), "B": B.ravel().tolist(),
+                                      "C": C.ravel().tolist(), "D": D.ravel().tolist(), "x0": x0.tolist()})
+    assert [(p.name, p.size) for p in ss.inputs + ss.outputs] == [("u", 2), ("y", 1)]
+    m = Master([src, ss], h_ns=1_000_000, wiring={"src.u": None, "ss.u": "src.y"})
+    assert m.run(200).ok
+    x, u = x0.copy(), np.array([1.0, 2.0])
+    for _ in range(200):  # explicit Euler, as the model integrates each step
+        x = x + 1e-3 * (A @ x + B @ u)
+    np.testing.assert_allclose(ss.view("y"), C @ x + D @ u, rtol=1e-12)
+    with pytest.raises(BadInput, match="parameter 'A' takes 4 values, got 3"):
+        FMUComponent("ss", lti_fmu, {"n": 2, "A": [1.0, 2.0, 3.0]})
+
+
+def test_the_state_space_model_runs_as_a_controller_sized_by_params(lti_fmu, tmp_path):
+    """As the issue asks of Reference-FMUs' StateSpace (params: {m: 1, n: 1, r: 1, ...}): the arm
+    held at 0 from q0 = 0.5 rad by a state-space PD with a filtered derivative (x: q low-passed at
+    p = 100 rad/s; tau = -kp q - kd p (q - x)), against gravity compensation."""
+    from testbench.recorded import RecordedRun
+
+    kp, kd, p = 400.0, 60.0, 100.0
+    path = tmp_path / "lti.yaml"
+    path.write_text(f"""
+dt: 0.001
+duration: 3.0
+bus: none
+components:
+  - {{name: arm, model: arm1dof, q0: [0.5]}}
+  - {{name: ctrl, fmu: {lti_fmu}, params: {{m: 1, n: 1, r: 1, A: [{-p}], B: [{p}], C: [{kd * p}], D: [{-(kp + kd * p)}],
+      x0: [0.5]}}}}
+wiring: {{ctrl.u: arm.q, arm.tau: ctrl.y}}
+""")
+    log = tmp_path / "lti.mcap"
+    result = run(scenario.load(path), log)
+    assert result.status.ok, result.status.reason
+    q = [m["q"][0] for _, m in RecordedRun(log)._messages("/arm/joint_state")]
+    assert q[0] == 0.5 and abs(q[-1]) < 0.25 * 0.5  # pulled towards 0 (gravity leaves a P offset)
+    io = [m for _, m in RecordedRun(log)._messages("/ctrl/io")]
+    u0 = io[0]["u"][0]  # (the arm steps first: its q after the first step)
+    x1 = 0.5 + 1e-3 * (-p * 0.5 + p * u0)  # the state after the controller's first step, then y = C x + D u
+    assert io[0]["y"][0] == pytest.approx(kd * p * x1 - (kp + kd * p) * u0, rel=1e-12)

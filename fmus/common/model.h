@@ -5,7 +5,9 @@
  * its FMI type: VAR_TYPE); its value reference is the index of its first
  * element in r[].  An FMI 3 array sized by a structural parameter reserves
  * that parameter's maximum (MAX_<name>) of slots; VAR_DIM says how many are
- * in use (the parameter's current value).  The layout (N_REALS, VR_* offsets,
+ * in use (the parameter's current value); a matrix sized by two (rows, columns:
+ * VAR_DIM, VAR_DIM2) reserves the product of their maxima and holds its
+ * current rows x columns elements row-major from its first slot.  The layout (N_REALS, VR_* offsets,
  * causality and start tables) is generated per model and joint count into
  * "variables.h" by testbench.fmus from fmus/<model>/model.toml, so the C code
  * and modelDescription.xml cannot disagree. */

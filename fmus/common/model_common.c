@@ -73,10 +73,10 @@ static int allowed(ModelInstance *m, const char *call, int states) {
 }
 
 /* How many values a value reference stands for: 1 for a scalar, for an array the current value
- * of its structural parameter. */
+ * of its structural parameter (of both, a matrix's rows and columns). */
 static size_t count_of(const ModelInstance *m, unsigned int k) {
     if (k == VR_TIME || VAR_DIM[k] < 0) return 1;
-    return (size_t)m->r[VAR_DIM[k]];
+    return (size_t)m->r[VAR_DIM[k]] * (VAR_DIM2[k] < 0 ? 1 : (size_t)m->r[VAR_DIM2[k]]);
 }
 
 /* Every value reference names a variable of one of the types in mask (time is a Float64), and
