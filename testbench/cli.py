@@ -23,11 +23,17 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 @contextlib.contextmanager
 def _interruptible():
     """SIGTERM and SIGHUP end a run as Ctrl-C does: the master stops, the log is finished and
-    marked interrupted, and the command exits 130 (DESIGN.md, command line contract)."""
-    def stop(signum, frame):
-        raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+    marked interrupted, and the command exits 130 (DESIGN.md, command line contract).  The
+    running master stops after the step it is in (master.interrupt); a second signal, or one
+    outside the loop, raises KeyboardInterrupt where it lands."""
+    from .master import interrupt
 
-    old = {s: signal.signal(s, stop) for s in (signal.SIGTERM, signal.SIGHUP)}
+    def stop(signum, frame):
+        why = "" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
+        if not interrupt(why or "interrupted by the user"):
+            raise KeyboardInterrupt(why)
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
         yield
     finally:

@@ -51,6 +51,20 @@ class Transport(Protocol):
     def close(self) -> None: ...
 
 
+_RUNNING: list = []  # the masters whose loop runs now (innermost last): what interrupt() stops
+
+
+def interrupt(reason: str) -> bool:
+    """Ask the running master to stop after the step it is in, as interrupted (a signal
+    handler's way to stop a run: an exception raised between any two bytecodes could cut a log
+    record in two).  False when no loop runs, or one was already asked: the caller raises
+    KeyboardInterrupt itself."""
+    if not _RUNNING or _RUNNING[-1]._interrupt is not None:
+        return False
+    _RUNNING[-1]._interrupt = reason
+    return True
+
+
 @dataclass
 class RunStatus:
     """How a run ended.  status: ok | failed | interrupted | error; times in ns."""
@@ -145,6 +159,7 @@ class Master:
         self._plan: list[_Plan] = []
         self._ready = False
         self._stop_reason: str | None = None
+        self._interrupt: str | None = None  # interrupt(): stop after this step, as interrupted
 
     # -- wiring ----------------------------------------------------------------------------
     def _split(self, ref: str, kind: str, where: str):
@@ -368,9 +383,14 @@ class Master:
             # Everything made so far lives as long as the run: frozen, the collector's full passes
             # (a few ms each, every few hundred steps with a full log) no longer walk it.
             gc.freeze()
-            with np.errstate(over="ignore", invalid="ignore"):
-                loop = self._loop_c if speedups is not None else self._loop_multirate if self.multirate else self._loop
-                loop(n_steps, status, progress)
+            self._interrupt = None
+            _RUNNING.append(self)
+            try:
+                with np.errstate(over="ignore", invalid="ignore"):
+                    loop = self._loop_c if speedups is not None else self._loop_multirate if self.multirate else self._loop
+                    loop(n_steps, status, progress)
+            finally:
+                _RUNNING.remove(self)
         except RunFailed as e:
             status.status, status.reason = "failed", str(e)
             self.emit("failure", {"reason": str(e)})
@@ -409,6 +429,8 @@ class Master:
         stop request)."""
         self.t_ns = t
         self.steps_done = k + 1
+        if self._interrupt is not None:
+            raise KeyboardInterrupt(self._interrupt)
         if not finite:
             bad = self._nonfinite()
             self.emit("nonfinite", {"signals": bad}, t)
@@ -447,7 +469,7 @@ class Master:
             self.steps_done = k + 1
             for s in samplers:
                 s(t)
-            if not finite(values) or self._stop_reason is not None:
+            if not finite(values) or self._stop_reason is not None or self._interrupt is not None:
                 self._ended(k, t, status, finite(values))
                 return
             if progress is not None and k % report_every == 0:
