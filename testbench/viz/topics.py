@@ -294,9 +294,7 @@ class FoxgloveTopics:
 
             dlc, counter, checksum, seed = codec.c_layout()
             width = 2 + len(names)
-            if self._signal_block is None or self._signal_block.shape[1] < width:
-                self._signal_block = np.zeros((max(64, len(self._signal_block) if self._signal_block is not None else 0),
-                                               max(width, self._signal_block.shape[1] if self._signal_block is not None else 0)))
+            self._block_for(0, width)
             try:
                 rx = speedups.RxFrame(dlc, codec.c_rx_signals(names, list(range(2, width))), counter, checksum, seed,
                                       np.zeros(width))
@@ -345,13 +343,20 @@ class FoxgloveTopics:
             dec = self.decoders[key] = self._decoder(key)
         return None if dec is None else self._decode_py(dec, msg, bus, sender)
 
+    def _block_for(self, rows: int, width: int) -> np.ndarray:
+        """The decoded frames' block, grown to at least rows (64) x width (the widest frame's
+        signals and two)."""
+        old = self._signal_block
+        if old is None or len(old) < rows or old.shape[1] < width:
+            self._signal_block = np.zeros((max(64, rows, len(old) if old is not None else 0),
+                                           max(width, old.shape[1] if old is not None else 0)))
+        return self._signal_block
+
     def _frames_c(self, frames):
         """The /can/signals messages of the frames: a RowBatch, or a list where the twin made some."""
         from ..speedups import speedups
 
-        block = self._signal_block
-        if block is None or len(block) < len(frames):
-            block = self._signal_block = np.zeros((max(64, len(frames)), block.shape[1] if block is not None else 2))
+        block = self._block_for(len(frames), 2)
         templates, times, left = speedups.decode_frames(frames, self._c_decoders, self._c_templates, block)
         made = []
         if templates:
@@ -394,7 +399,7 @@ class FoxgloveTopics:
 
     def frames(self, frames) -> None:
         """The frames the network put on its buses (python-can Message, bus, sender), decoded:
-        with the C hot path into rows of a block (_speedups.decode_frames) that format_rows
+        with the C hot path into rows of a block (_speedups.decode_frames) that a RowBatch
         makes the messages of, as JsonRows does; the frames C cannot finish, and all of them
         without it, by the compiled Python decoder (_decode_py, the twin)."""
         if not frames or self.network is None:
