@@ -342,18 +342,40 @@ static int parse_signals(PyObject *signals, Signal **out, int *n, int rx, int dl
     return 0;
 }
 
+/* The cycle collector's view (every GC type below does the same): traverse visits each object
+   held, a bound buffer's exporter included; clear drops them, leaving the object inert (its calls
+   raise or do nothing), as the collector may clear one member of a cycle before the others. */
+static int TxFrame_traverse(TxFrame *self, visitproc visit, void *arg) {
+    Py_VISIT(self->frame_id);
+    Py_VISIT(self->dlc_obj);
+    Py_VISIT(self->bus);
+    Py_VISIT(self->bus_name);
+    Py_VISIT(self->routes);
+    Py_VISIT(self->handle);
+    Py_VISIT(self->send);
+    if (self->have_values) Py_VISIT(self->values.obj);
+    return 0;
+}
+
+static int TxFrame_clear(TxFrame *self) {
+    Py_CLEAR(self->frame_id);
+    Py_CLEAR(self->dlc_obj);
+    Py_CLEAR(self->bus);
+    Py_CLEAR(self->bus_name);
+    Py_CLEAR(self->routes);
+    Py_CLEAR(self->handle);
+    Py_CLEAR(self->send);
+    if (self->have_values) PyBuffer_Release(&self->values);
+    self->have_values = 0;
+    return 0;
+}
+
 static void TxFrame_dealloc(TxFrame *self) {
+    PyObject_GC_UnTrack(self);
+    TxFrame_clear(self);
     PyMem_Free(self->sig);
     PyMem_Free(self->src);
     PyMem_Free(self->last);
-    Py_XDECREF(self->frame_id);
-    Py_XDECREF(self->dlc_obj);
-    Py_XDECREF(self->bus);
-    Py_XDECREF(self->bus_name);
-    Py_XDECREF(self->routes);
-    Py_XDECREF(self->handle);
-    Py_XDECREF(self->send);
-    if (self->have_values) PyBuffer_Release(&self->values);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -503,7 +525,9 @@ static PyMethodDef TxFrame_methods[] = {
 static PyTypeObject TxFrameType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TxFrame",
     .tp_basicsize = sizeof(TxFrame),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)TxFrame_traverse,
+    .tp_clear = (inquiry)TxFrame_clear,
     .tp_doc = "A frame a CAN node sends (see the module docstring).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)TxFrame_init,
@@ -614,11 +638,25 @@ typedef struct {
     int silenced;
 } TxNode;
 
+static int TxNode_traverse(TxNode *self, visitproc visit, void *arg) {
+    Py_VISIT(self->frames);
+    Py_VISIT(self->sent);
+    Py_VISIT(self->sender);
+    Py_VISIT(self->on_anomaly);
+    return 0;
+}
+
+static int TxNode_clear(TxNode *self) {
+    Py_CLEAR(self->frames);
+    Py_CLEAR(self->sent);
+    Py_CLEAR(self->sender);
+    Py_CLEAR(self->on_anomaly);
+    return 0;
+}
+
 static void TxNode_dealloc(TxNode *self) {
-    Py_XDECREF(self->frames);
-    Py_XDECREF(self->sent);
-    Py_XDECREF(self->sender);
-    Py_XDECREF(self->on_anomaly);
+    PyObject_GC_UnTrack(self);
+    TxNode_clear(self);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -649,6 +687,7 @@ static inline long long floor_div(long long a, long long b) {
 
 static PyObject *txnode_emit(TxNode *self, long long e) {
     if (self->silenced) Py_RETURN_NONE;
+    if (!self->frames) { PyErr_SetString(PyExc_RuntimeError, "TxNode: not initialised or cleared"); return NULL; }
     long long own = self->every == 1 && self->phase == 0 ? e : e == 0 ? 0 : floor_div(e - 1 - self->phase, self->every) + 1;
     PyObject *stamp = PyFloat_FromDouble((double)(self->t0 + e * self->h) * 1e-9);
     if (!stamp) return NULL;
@@ -693,7 +732,9 @@ static PyMethodDef TxNode_methods[] = {
 static PyTypeObject TxNodeType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TxNode",
     .tp_basicsize = sizeof(TxNode),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)TxNode_traverse,
+    .tp_clear = (inquiry)TxNode_clear,
     .tp_doc = "TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly[, every, phase]): node(t_ns) sends what is due.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)TxNode_init,
@@ -715,9 +756,21 @@ typedef struct {
     int have_inputs;
 } RxFrame;
 
-static void RxFrame_dealloc(RxFrame *self) {
-    PyMem_Free(self->sig);
+static int RxFrame_traverse(RxFrame *self, visitproc visit, void *arg) {
+    if (self->have_inputs) Py_VISIT(self->inputs.obj);
+    return 0;
+}
+
+static int RxFrame_clear(RxFrame *self) {
     if (self->have_inputs) PyBuffer_Release(&self->inputs);
+    self->have_inputs = 0;
+    return 0;
+}
+
+static void RxFrame_dealloc(RxFrame *self) {
+    PyObject_GC_UnTrack(self);
+    RxFrame_clear(self);
+    PyMem_Free(self->sig);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -795,6 +848,7 @@ static int accept_core(RxFrame *r, const uint8_t *d) { /* d: the frame's dlc byt
         }
     }
     if (!in_range) return 3;
+    if (!r->have_inputs) return 0; /* cleared by the collector: nothing left to write into */
     double *inputs = (double *)r->inputs.buf;
     for (int i = 0; i < r->nsig && i < 64; i++) inputs[r->sig[i].src] = x[i];
     return 0;
@@ -879,7 +933,9 @@ static PyMethodDef RxFrame_methods[] = {
 static PyTypeObject RxFrameType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RxFrame",
     .tp_basicsize = sizeof(RxFrame),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)RxFrame_traverse,
+    .tp_clear = (inquiry)RxFrame_clear,
     .tp_doc = "A frame a CAN node receives (see the module docstring).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)RxFrame_init,
@@ -935,11 +991,25 @@ typedef struct {
     int watchdog, tripped;
 } RxNode;
 
+static int RxNode_traverse(RxNode *self, visitproc visit, void *arg) {
+    Py_VISIT(self->sources);
+    Py_VISIT(self->rx);
+    Py_VISIT(self->on_anomaly);
+    Py_VISIT(self->on_watchdog);
+    return 0;
+}
+
+static int RxNode_clear(RxNode *self) {
+    Py_CLEAR(self->sources);
+    Py_CLEAR(self->rx);
+    Py_CLEAR(self->on_anomaly);
+    Py_CLEAR(self->on_watchdog);
+    return 0;
+}
+
 static void RxNode_dealloc(RxNode *self) {
-    Py_XDECREF(self->sources);
-    Py_XDECREF(self->rx);
-    Py_XDECREF(self->on_anomaly);
-    Py_XDECREF(self->on_watchdog);
+    PyObject_GC_UnTrack(self);
+    RxNode_clear(self);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -966,6 +1036,7 @@ static PyObject *RxNode_call(RxNode *self, PyObject *args, PyObject *kw) {
 }
 
 static PyObject *rxnode_receive(RxNode *self, long long t) {
+    if (!self->sources) { PyErr_SetString(PyExc_RuntimeError, "RxNode: not initialised or cleared"); return NULL; }
     long long k = floor_div(t - self->t0, self->h);
     for (Py_ssize_t s = 0; s < PyTuple_GET_SIZE(self->sources); s++) {
         PyObject *src = PyTuple_GET_ITEM(self->sources, s), *msgs;
@@ -1011,7 +1082,9 @@ static PyMemberDef RxNode_members[] = {
 static PyTypeObject RxNodeType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RxNode",
     .tp_basicsize = sizeof(RxNode),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)RxNode_traverse,
+    .tp_clear = (inquiry)RxNode_clear,
     .tp_doc = "RxNode(sources, rx, t0_ns, h_ns, on_anomaly, watchdog, on_watchdog): node(t_ns) receives.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)RxNode_init,
@@ -1169,9 +1242,21 @@ typedef struct {
     Py_ssize_t n, width; /* width: the cells it needs a row to have */
 } RowTemplate;
 
+static int RowTemplate_traverse(RowTemplate *self, visitproc visit, void *arg) {
+    Py_VISIT(self->pieces);
+    return 0;
+}
+
+static int RowTemplate_clear(RowTemplate *self) {
+    self->n = 0; /* the pieces point into the tuple's bytes: none are left to write */
+    Py_CLEAR(self->pieces);
+    return 0;
+}
+
 static void RowTemplate_dealloc(RowTemplate *self) {
+    PyObject_GC_UnTrack(self);
+    RowTemplate_clear(self);
     PyMem_Free(self->piece);
-    Py_XDECREF(self->pieces);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -1208,7 +1293,9 @@ static int RowTemplate_init(RowTemplate *self, PyObject *args, PyObject *kw) {
 static PyTypeObject RowTemplateType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowTemplate",
     .tp_basicsize = sizeof(RowTemplate),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)RowTemplate_traverse,
+    .tp_clear = (inquiry)RowTemplate_clear,
     .tp_doc = "RowTemplate(pieces): a message template for RowBatch (see the source).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)RowTemplate_init,
@@ -1301,9 +1388,21 @@ typedef struct {
     Py_ssize_t *cell, nrows, width;
 } RowCells;
 
+static int RowCells_traverse(RowCells *self, visitproc visit, void *arg) {
+    Py_VISIT(self->text);
+    return 0;
+}
+
+static int RowCells_clear(RowCells *self) {
+    self->nrows = 0; /* the cells are offsets into the text */
+    Py_CLEAR(self->text);
+    return 0;
+}
+
 static void RowCells_dealloc(RowCells *self) {
+    PyObject_GC_UnTrack(self);
+    RowCells_clear(self);
     PyMem_Free(self->cell);
-    Py_XDECREF(self->text);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -1324,7 +1423,9 @@ static int RowCells_init(RowCells *self, PyObject *args, PyObject *kw) {
 static PyTypeObject RowCellsType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowCells",
     .tp_basicsize = sizeof(RowCells),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)RowCells_traverse,
+    .tp_clear = (inquiry)RowCells_clear,
     .tp_doc = "RowCells(text, width): orjson's text of a 2-D array, cut into its cells.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)RowCells_init,
@@ -1344,10 +1445,24 @@ typedef struct {
     Py_ssize_t n;
 } RowBatch;
 
+static int RowBatch_traverse(RowBatch *self, visitproc visit, void *arg) {
+    Py_VISIT(self->cells);
+    Py_VISIT(self->tmpl);
+    Py_VISIT(self->times);
+    return 0;
+}
+
+static int RowBatch_clear(RowBatch *self) {
+    self->n = 0; /* an empty sequence from now on */
+    Py_CLEAR(self->cells);
+    Py_CLEAR(self->tmpl);
+    Py_CLEAR(self->times);
+    return 0;
+}
+
 static void RowBatch_dealloc(RowBatch *self) {
-    Py_XDECREF(self->cells);
-    Py_XDECREF(self->tmpl);
-    Py_XDECREF(self->times);
+    PyObject_GC_UnTrack(self);
+    RowBatch_clear(self);
     PyMem_Free(self->rows);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -1437,7 +1552,9 @@ static PySequenceMethods RowBatch_as_sequence = {.sq_length = (lenfunc)RowBatch_
 static PyTypeObject RowBatchType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowBatch",
     .tp_basicsize = sizeof(RowBatch),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)RowBatch_traverse,
+    .tp_clear = (inquiry)RowBatch_clear,
     .tp_doc = "RowBatch(cells, template, rows, log_times): messages (log_time, json) made from rows on demand.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)RowBatch_init,
@@ -1635,10 +1752,22 @@ static void typed_free(Typed *t, int n) {
     PyMem_Free(t);
 }
 
+static int FmiStepper_traverse(FmiStepper *self, visitproc visit, void *arg) {
+    Py_VISIT(self->keep);
+    return 0;
+}
+
+static int FmiStepper_clear(FmiStepper *self) {
+    self->instance = NULL; /* every pointer points into what keep owns: no step from now on */
+    Py_CLEAR(self->keep);
+    return 0;
+}
+
 static void FmiStepper_dealloc(FmiStepper *self) {
+    PyObject_GC_UnTrack(self);
+    FmiStepper_clear(self);
     typed_free(self->tin, self->ntin);
     typed_free(self->tout, self->ntout);
-    Py_XDECREF(self->keep);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -1806,6 +1935,7 @@ static int fmistepper_step(FmiStepper *self, double t, double h);
 static PyObject *FmiStepper_call(FmiStepper *self, PyObject *args, PyObject *kw) {
     double t, h;
     if (!PyArg_ParseTuple(args, "dd", &t, &h)) return NULL;
+    if (!self->instance) { PyErr_SetString(PyExc_RuntimeError, "FmiStepper: not initialised or cleared"); return NULL; }
     return PyLong_FromLong(fmistepper_step(self, t, h));
 }
 
@@ -1840,7 +1970,9 @@ static PyMethodDef FmiStepper_methods[] = {
 static PyTypeObject FmiStepperType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.FmiStepper",
     .tp_basicsize = sizeof(FmiStepper),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)FmiStepper_traverse,
+    .tp_clear = (inquiry)FmiStepper_clear,
     .tp_doc = "stepper(t, h) -> 0 | stage * 16 + status: set inputs, do step, get outputs.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)FmiStepper_init,
@@ -1890,7 +2022,28 @@ static void StepPlan_clear(StepPlan *self) {
     self->have_values = 0;
 }
 
+static int StepPlan_traverse(StepPlan *self, visitproc visit, void *arg) {
+    if (self->have_values) Py_VISIT(self->values.obj);
+    for (Py_ssize_t i = 0; i < self->n && self->e; i++) {
+        PlanEntry *e = &self->e[i];
+        Py_VISIT(e->receive);
+        Py_VISIT(e->inputs);
+        Py_VISIT(e->stepper);
+        Py_VISIT(e->step);
+        Py_VISIT(e->on_stopped);
+        Py_VISIT(e->transmit);
+        if (e->have_in) Py_VISIT(e->in.obj);
+    }
+    return 0;
+}
+
+static int StepPlan_tp_clear(StepPlan *self) {
+    StepPlan_clear(self); /* no entries left: a call steps nothing */
+    return 0;
+}
+
 static void StepPlan_dealloc(StepPlan *self) {
+    PyObject_GC_UnTrack(self);
     StepPlan_clear(self);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -2019,7 +2172,9 @@ fail:
 static PyTypeObject StepPlanType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.StepPlan",
     .tp_basicsize = sizeof(StepPlan),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)StepPlan_traverse,
+    .tp_clear = (inquiry)StepPlan_tp_clear,
     .tp_doc = "StepPlan(values, h_ns, entries): plan(k, t_ns) runs master step k (see the source).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)StepPlan_init,
@@ -2039,8 +2194,20 @@ typedef struct {
     Py_ssize_t n;
 } TrackingErrors;
 
-static void TrackingErrors_dealloc(TrackingErrors *self) {
+static int TrackingErrors_traverse(TrackingErrors *self, visitproc visit, void *arg) {
+    for (int i = 0; i < self->have; i++) Py_VISIT(self->b[i].obj);
+    return 0;
+}
+
+static int TrackingErrors_clear(TrackingErrors *self) {
     for (int i = 0; i < self->have; i++) PyBuffer_Release(&self->b[i]);
+    self->have = 0; /* "not bound" from now on */
+    return 0;
+}
+
+static void TrackingErrors_dealloc(TrackingErrors *self) {
+    PyObject_GC_UnTrack(self);
+    TrackingErrors_clear(self);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -2086,7 +2253,9 @@ static PyObject *TrackingErrors_call(TrackingErrors *self, PyObject *args, PyObj
 static PyTypeObject TrackingErrorsType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TrackingErrors",
     .tp_basicsize = sizeof(TrackingErrors),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)TrackingErrors_traverse,
+    .tp_clear = (inquiry)TrackingErrors_clear,
     .tp_doc = "TrackingErrors(q, q_ref, e, max, sq, band, last_out): errors(t_ns) (see the source).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)TrackingErrors_init,
@@ -2145,9 +2314,21 @@ typedef struct {
     PyObject *keep;
 } RateWatch;
 
+static int RateWatch_traverse(RateWatch *self, visitproc visit, void *arg) {
+    Py_VISIT(self->keep);
+    return 0;
+}
+
+static int RateWatch_clear(RateWatch *self) {
+    self->n = 0; /* v and ref point into what keep owns: no joint is read from now on */
+    Py_CLEAR(self->keep);
+    return 0;
+}
+
 static void RateWatch_dealloc(RateWatch *self) {
+    PyObject_GC_UnTrack(self);
+    RateWatch_clear(self);
     PyMem_Free(self->last);
-    Py_XDECREF(self->keep);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
 
@@ -2185,7 +2366,9 @@ static PyObject *RateWatch_call(RateWatch *self, PyObject *args, PyObject *kw) {
 static PyTypeObject RateWatchType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RateWatch",
     .tp_basicsize = sizeof(RateWatch),
-    .tp_flags = Py_TPFLAGS_DEFAULT,
+    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
+    .tp_traverse = (traverseproc)RateWatch_traverse,
+    .tp_clear = (inquiry)RateWatch_clear,
     .tp_doc = "watch() -> bitmask of the joints whose sign(v - v_ref) changed since its last non-zero value.",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)RateWatch_init,

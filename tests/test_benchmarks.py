@@ -55,7 +55,9 @@ def test_bench_hil_runs_a_short_rehearsal(built_fmus):
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["steps"] == 4250 and out["frames"]["lost"] == 0 and out["jitter_us"]["p99"] > 0
+    # (a p99 of 0: below the histogram's resolution, which a quiet machine reaches; not negative)
+    assert out["steps"] == 4250 and out["frames"]["lost"] == 0 and out["jitter_us"]["p99"] >= 0
+    assert out["jitter_us"]["max"] >= out["jitter_us"]["p99"]
 
 
 def test_the_machines_floor_loop_builds_and_counts_its_steps(tmp_path):
@@ -116,3 +118,14 @@ def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
     assert len(out["runs"]) == 2 and out["rate_hz"] == 500
     s = out["summary"]["p99_us"]
     assert 0 < s["min"] <= s["median"] <= s["max"]
+
+
+def test_bench_memory_finds_the_rss_flat_over_runs_in_one_process(built_fmus):
+    # (a run used to leave 0.9 MiB behind: 18 MiB over these 20 runs; the benchmark's target is
+    # at most 2 MiB after its warm-up, over 500 runs)
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_memory.py"), "--runs", "30", "--warmup", "10",
+                        "--json"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["runs"] == 30 and out["rss_last_mib"] > 0
+    assert out["growth_mib"] <= out["target_mib"], out

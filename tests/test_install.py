@@ -1,49 +1,113 @@
-"""The installed package works, not only the checkout: a wheel built from this tree carries the
-controllers' C sources (fmus/, as testbench/fmu_sources) and builds them into the user's cache."""
+"""The installed package works, not only the checkout: a wheel built from this tree (not editable),
+installed into a fresh venv, runs from a folder outside the checkout.  It carries every package
+(found by setuptools, not listed by hand) and the controllers' C sources (fmus/, as
+testbench/fmu_sources), and builds them into the user's cache.
+
+The fresh venv borrows this venv's dependencies by one path entry (a .pth line naming this venv's
+site-packages, appended after the venv's own) and copies of their .pth files, so that the suite
+needs no download; this venv's editable finder, which maps ``testbench`` back to the checkout and
+once hid a module missing from the wheel, is not copied, so it is not active there.  The wheel itself is installed before that line exists, so pip never sees this checkout's
+editable install."""
 from __future__ import annotations
 
+import json
 import os
+import shutil
 import subprocess
 import sys
+import sysconfig
+import venv
 import zipfile
+from pathlib import Path
 
 import pytest
 
 from conftest import ROOT, TABLE1
 
+DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
+
 
 @pytest.fixture(scope="module")
-def installed(tmp_path_factory):
-    """The wheel of this tree, unpacked as pip installs it, without its dependencies (this venv has them)."""
+def wheel_venv(tmp_path_factory):
+    """(wheel, venv folder): the wheel of this tree installed into a fresh venv."""
     out = tmp_path_factory.mktemp("wheel")
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out / "dist"), str(ROOT)],
+    # from a copy of the sources alone, as a fresh clone has them: a build/ folder left in the
+    # checkout would put a stale copy of every package it once held into the wheel
+    tree = out / "tree"
+    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", ".venv", "build", "runs", "*.egg-info",
+                                                              "__pycache__", "*.so", ".pytest_cache"))
+    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out / "dist"), str(tree)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     (wheel,) = (out / "dist").glob("*.whl")
-    r = subprocess.run([sys.executable, "-m", "pip", "install", "--no-deps", "-q", "--target", str(out / "site"), str(wheel)],
+    env_dir = out / "venv"
+    venv.create(env_dir, with_pip=False)
+    python = env_dir / "bin" / "python"
+    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                               capture_output=True, text=True, check=True).stdout.strip())
+    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
-    return wheel, out
+    borrowed = Path(sysconfig.get_paths()["purelib"])
+    # (.pth files run in name order: the path first, then the borrowed dependencies' own .pth
+    # files, cmeel's among them, which puts Pinocchio on the path; never the editable finder's)
+    (site / "00-borrowed-dependencies.pth").write_text(f"{borrowed}\n")
+    for pth in borrowed.glob("*.pth"):
+        if not pth.name.startswith("__editable__"):
+            (site / pth.name).write_text(pth.read_text())
+    return wheel, env_dir
 
 
-def test_the_wheel_carries_the_fmu_sources_and_the_dbc(installed):
-    wheel, _ = installed
+def _fresh_env(tmp_path: Path) -> dict:
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "TESTBENCH_BUILD_DIR", "VIRTUAL_ENV")}
+    return {**env, "XDG_CACHE_HOME": str(tmp_path / "cache")}
+
+
+def _testbench(env_dir: Path, *args, cwd: Path, env: dict) -> subprocess.CompletedProcess:
+    return subprocess.run([str(env_dir / "bin" / "testbench"), *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env=env, timeout=600)
+
+
+def test_the_wheel_carries_every_package_the_fmu_sources_and_the_dbc(wheel_venv):
+    wheel, _ = wheel_venv
     names = set(zipfile.ZipFile(wheel).namelist())
-    for model in ("analytic_pd", "hermite_pd", "pd", "pid"):
+    for model in ("analytic_pd", "hermite_pd", "pd", "pid", "drive", "arm1dof_plant"):
         assert {f"testbench/fmu_sources/{model}/model.c", f"testbench/fmu_sources/{model}/model.toml"} <= names
     assert "testbench/fmu_sources/common/fmi3_glue.c" in names and "testbench/can/bench.dbc" in names
+    # every package of the checkout is in the wheel
+    packages = {str(p.parent.relative_to(ROOT)) for p in ROOT.glob("testbench/**/__init__.py")} | {"plant"}
+    in_wheel = {n.rsplit("/", 1)[0] for n in names if n.endswith("/__init__.py")}
+    assert packages <= in_wheel, f"packages missing from the wheel: {sorted(packages - in_wheel)}"
 
 
-def test_a_scenario_runs_from_the_installed_package(installed, tmp_path):
-    _, out = installed
-    env = {**os.environ, "PYTHONPATH": str(out / "site"), "XDG_CACHE_HOME": str(tmp_path / "cache")}
-    env.pop("TESTBENCH_BUILD_DIR", None)
-    where = subprocess.run([sys.executable, "-c", "import testbench.fmus as f; print(f.SOURCE_DIR); print(f.build_dir())"],
-                           capture_output=True, text=True, env=env, cwd=tmp_path)
-    source, build = where.stdout.split()
-    assert source.startswith(str(out / "site")) and build == str(tmp_path / "cache" / "testbench" / "fmus")
-    r = subprocess.run([sys.executable, "-m", "testbench", "run", str(TABLE1), "-o", str(tmp_path / "t.mcap")],
-                       capture_output=True, text=True, env=env, cwd=tmp_path)
+def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv, tmp_path):
+    _, env_dir = wheel_venv
+    code = ("import json, testbench, testbench.viz, testbench.fmus as f; "
+            "print(json.dumps([testbench.__file__, str(f.SOURCE_DIR), str(f.build_dir())]))")
+    r = subprocess.run([str(env_dir / "bin" / "python"), "-c", code], capture_output=True, text=True,
+                       cwd=tmp_path, env=_fresh_env(tmp_path))
     assert r.returncode == 0, r.stderr
+    package, source, build = json.loads(r.stdout)
+    assert package.startswith(str(env_dir)) and source.startswith(str(env_dir)), (package, source)
+    assert build == str(tmp_path / "cache" / "testbench" / "fmus")
+
+
+def test_table1_a_system_and_a_layout_run_from_the_wheel_outside_the_checkout(wheel_venv, tmp_path):
+    _, env_dir = wheel_venv
+    env = _fresh_env(tmp_path)
+    r = _testbench(env_dir, "run", TABLE1, "-o", tmp_path / "t.mcap", cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
     assert "verdict: PASS" in r.stdout
     assert (tmp_path / "cache" / "testbench" / "fmus" / "fmi3" / "analytic_pd_1.fmu").is_file()
+    # a system: six drive FMUs and a PID on a CAN FD bus, shortened (the full run is tested elsewhere)
+    r = _testbench(env_dir, "run", DRIVES, "-o", tmp_path / "drives.mcap", "--set", "duration=0.5",
+                   "--set", "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
+                   "--set", "expect={}", cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "verdict: PASS" in r.stdout
+    r = _testbench(env_dir, "foxglove-layout", TABLE1, "-o", tmp_path / "layout.json", cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr
+    layout = json.loads((tmp_path / "layout.json").read_text())
+    assert layout["version"] == 1 and "joint1" in json.dumps(layout["content"]), layout
+    r = _testbench(env_dir, "verify", tmp_path / "t.mcap", cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr

@@ -20,9 +20,11 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import itertools
 import math
 import re
 import shutil
+import weakref
 import zipfile
 from collections import deque
 from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
@@ -35,6 +37,36 @@ from .. import fmuarchive
 from ..errors import BadInput, RunFailed
 from ..speedups import speedups
 from . import Component, Port
+
+# FMI 2 log messages.  FMPy's C proxy (fmpy.logging.addLoggerProxy), which formats the printf-style
+# messages the standard allows, forwards every FMI 2 instance's messages to one global logger:
+# the last one given to it.  A logger per component would be taken by every other FMU while its
+# component lives, and left dangling (a crash at the next message) once the collector frees it.
+# So there is one logger for the process, never freed, and the componentEnvironment pointer each
+# instance is given says whose message it is (a key of _FMI2_LOGGERS: a weak reference to that
+# component's _log); a message of anyone else (FMPy's own default callbacks) goes to FMPy's printer.
+_FMI2_KEYS = itertools.count(1)
+_FMI2_LOGGERS: dict[int, weakref.WeakMethod] = {}
+_fmi2_thunk = None
+
+
+def _fmi2_logger(logger_type):
+    """The process's one FMI 2 logger callback (see _FMI2_LOGGERS)."""
+    global _fmi2_thunk
+    if _fmi2_thunk is None:
+        def dispatch(env, instance, status, category, message):
+            ref = _FMI2_LOGGERS.get(env or 0)
+            log = ref() if ref is not None else None
+            if log is None:
+                from fmpy.fmi2 import printLogMessage
+
+                printLogMessage(env, instance, status, category, message)
+                return
+            log(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
+
+        _fmi2_thunk = logger_type(dispatch)
+    return _fmi2_thunk
+
 
 _ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 
@@ -391,14 +423,14 @@ class FMUComponent(Component):
                 fmi2StepFinishedTYPE,
             )
 
-            def logger(env, instance, status, category, message):
-                self._log(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
-
             cb = fmi2CallbackFunctions()
-            cb.logger = fmi2CallbackLoggerTYPE(logger)
+            cb.logger = _fmi2_logger(fmi2CallbackLoggerTYPE)
             cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
             cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
             cb.stepFinished = fmi2StepFinishedTYPE()
+            self._log_key = next(_FMI2_KEYS)
+            _FMI2_LOGGERS[self._log_key] = weakref.WeakMethod(self._log)
+            cb.componentEnvironment = c_void_p(self._log_key)  # whose messages they are
             try:  # FMPy's C proxy formats the printf-style messages of third-party FMUs
                 from fmpy.logging import addLoggerProxy
 
@@ -672,6 +704,7 @@ class FMUComponent(Component):
 
     def terminate(self) -> None:
         fmu, self._fmu = self._fmu, None
+        _FMI2_LOGGERS.pop(getattr(self, "_log_key", None), None)
         try:
             if fmu is not None and self._instantiated:
                 try:
