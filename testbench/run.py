@@ -21,12 +21,11 @@ from .can import schedule
 from .can.network import CanConfig, CanNetwork, Fault, load_dbc
 from .errors import BadInput
 from .log import McapLogger
-from .manipulators import Impulse, Impulses
 from .master import Master, RunStatus
 from .metrics import TargetErrors, TrackingMonitor, target_errors
 from .monitors import OscillationMonitor
 from .scenario import LoadedScenario, arm_name, seconds_to_ns
-from .system import fmu_path, load_model, scenario_sources, setup, vector
+from .system import build_system, fmu_path
 
 # Controller inputs that stay at their start value when no component provides them.
 OPTIONAL_INPUTS = ("tau_ff",)
@@ -189,103 +188,22 @@ def versions() -> dict:
 
 
 def build_master(loaded: LoadedScenario, with_controller: bool = True, network: CanNetwork | None = None):
-    """The components, master and monitor for a scenario; BadInput on anything inconsistent.
+    """The components, master and monitor of any bench (testbench.system.build_system, the one
+    builder: a components: list and the plant: + controller: shorthand alike); BadInput on
+    anything inconsistent.  Returns (master, monitor, controller): controller is the shorthand's
+    controller component (None for a components: list, whose FMUs are ``fmu_components(master)``).
 
-    with_controller=False leaves the controller out (hardware in the loop: it is a node elsewhere
-    on the bus, and ``network`` is the transport that reaches it; plant.tau comes from the bus).
-    A scenario with a ``components:`` list is built by testbench.system; its controller is None
-    (every FMU is in ``fmu_components(master)``)."""
+    with_controller=False leaves the shorthand's controller out (hardware in the loop: it is a
+    node elsewhere on the bus, and ``network`` is the transport that reaches it; plant.tau comes
+    from the bus)."""
     spec = loaded.spec
-    if spec.components is not None:
-        return _build_system(loaded, with_controller, network)
-    model = load_model(loaded, ("plant",), spec.plant.model, spec.plant.params)
-    nq, nv = model.nq, model.nv
-    q0 = vector(loaded, ("plant", "q0"), spec.plant.q0, nq)
-    v0 = vector(loaded, ("plant", "v0"), spec.plant.v0, nv)
-    plant_c = PlantComponent("plant", model, q0, v0)
-    components, monitor = scenario_sources(loaded, "plant", nq, nv, q0, model)
-
-    controller = None
-    if with_controller:
-        path = controller_path(loaded, nv)
-        try:
-            if spec.controller.isolate:
-                controller = IsolatedFMU("controller", path, None, logging_on=spec.controller.logging,
-                                         step_timeout_s=spec.controller.step_timeout)
-            else:
-                controller = FMUComponent("controller", path, None, logging_on=spec.controller.logging)
-            for port in controller.inputs:  # a joint-count mismatch, said as such before any size check
-                if port.name in ("q", "v") and port.size != nv:
-                    raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
-                                   f"the plant {spec.plant.model} has {nv}")
-            controller.set_params(spec.controller.params)
-        except BadInput as e:
-            raise loaded.error(("controller",), str(e)) from None
-    components += [controller, plant_c] if controller is not None else [plant_c]
-
-    impulses = []
-    for i, imp in enumerate(spec.impulses):
-        if imp.joint > nv:
-            raise loaded.error(("impulses", i, "joint"), f"the plant {spec.plant.model} has {nv} joint(s), got joint {imp.joint}")
-        impulses.append(Impulse(loaded.time_ns(("impulses", i, "t"), imp.t), imp.joint, float(imp.torque)))
-
-    wiring = dict(spec.wiring)
-    provided = {p.name for c in components + [plant_c] for p in c.outputs}
-    if controller is not None:
-        for port in controller.inputs:
-            if port.name in OPTIONAL_INPUTS and port.name not in provided:
-                wiring.setdefault(f"controller.{port.name}", None)
-    else:
-        wiring = {k: v for k, v in wiring.items() if not k.startswith("controller.") and not (v or "").startswith("controller.")}
-        wiring["plant.tau"] = None  # from the bus
-    if network is None and spec.bus != "none":
-        network = can_network(loaded)
-    names = {c.name for c in components + [plant_c]}
-    for i, f in enumerate(spec.can.faults):
-        if f.kind == "silence" and f.node not in names:
-            raise loaded.error(("can", "faults", i, "node"), f"no component {f.node!r} to silence "
-                                                           f"(components: {', '.join(sorted(names))})")
-    master = Master(components, h_ns=loaded.dt_ns, wiring=wiring)
-    try:
-        master.resolve_wiring()
-    except BadInput as e:
-        where = f" [controller {path.name}]" if controller is not None else ""
-        text = str(e).removeprefix("wiring: ")  # (loaded.error names wiring: itself)
-        raise loaded.error(("wiring",), f"{text}{where}") from None
-    setup(loaded, master, network)
-    _check_schedule(loaded, network)
-    plant_c.track_inertia = "plant.m" in master.source_ports()
-    if impulses:
-        master.manipulators.append(Impulses("plant", impulses))
-
-    if controller is not None:
-        controller.on_message = FmuLogForwarder(master, controller.name, spec.controller.logging)
-    if spec.trajectory is not None and spec.monitor.oscillation:
-        mon = spec.monitor
-        master.observers.append(OscillationMonitor(peaks=mon.peaks, growth=mon.growth, floor=mon.floor,
-                                                   max_tracking_error=mon.max_tracking_error))
-    return master, monitor, controller
-
-
-def _check_schedule(loaded: LoadedScenario, network) -> None:
-    spec = loaded.spec
-    if network is not None and spec.bus != "none":
-        allowed = spec.can.allow_overload or any(f.kind == "babble" for f in spec.can.faults)
-        if not allowed:
-            schedule.check(network.schedules, str(loaded.path))
-
-
-def _build_system(loaded: LoadedScenario, with_controller: bool, network):
-    from .system import build_system
-
-    spec = loaded.spec
-    if not with_controller:
+    if not with_controller and not loaded.shorthand:
         raise BadInput(f"{loaded.where('components')}: components: a system runs with testbench run and sweep; "
                        f"hil and rehearse take the plant: + controller: shorthand (a system's nodes on a real "
                        f"bus are not built yet)")
     if network is None and spec.bus != "none":
         network = can_network(loaded)
-    system = build_system(loaded, network, OPTIONAL_INPUTS)
+    system = build_system(loaded, network, OPTIONAL_INPUTS, remote=() if with_controller else ("controller",))
     master = system.master
     _check_schedule(loaded, network)
     for f in system.fmus:
@@ -294,7 +212,16 @@ def _build_system(loaded: LoadedScenario, with_controller: bool, network):
         mon = spec.monitor
         master.observers.append(OscillationMonitor(plant=system.arm.name, peaks=mon.peaks, growth=mon.growth,
                                                    floor=mon.floor, max_tracking_error=mon.max_tracking_error))
-    return master, system.monitor, None
+    controller = master.by_name.get("controller") if loaded.shorthand else None
+    return master, system.monitor, controller
+
+
+def _check_schedule(loaded: LoadedScenario, network) -> None:
+    spec = loaded.spec
+    if network is not None and spec.bus != "none":
+        allowed = spec.can.allow_overload or any(f.kind == "babble" for f in spec.can.faults)
+        if not allowed:
+            schedule.check(network.schedules, str(loaded.path))
 
 
 def fmu_components(master: Master) -> list:

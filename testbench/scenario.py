@@ -12,6 +12,7 @@ import math
 import os
 import re
 import stat
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal, Union
@@ -364,6 +365,19 @@ class LoadedScenario:
     lines: dict = field(repr=False, default_factory=dict)
     overrides: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # what the user should know (printed on stderr)
+    # The bench as one system, whichever way it was written: the components: list, or the
+    # shorthand's two entries (controller, then plant: the order the shorthand always stepped in).
+    # The one builder (testbench.system.build_system) builds from this; spec keeps what the user
+    # wrote, and so does the log's resolved scenario.
+    components: list[ComponentSpec] = field(default_factory=list)
+    shorthand: bool = False  # written as plant: + controller:
+
+    def component_loc(self, i: int, *rest) -> tuple:
+        """The key path of components[i] (and of its key rest) as the user wrote it: a
+        shorthand entry is its own top-level key, plant: or controller: (its name)."""
+        if self.shorthand:
+            return (self.components[i].name, *rest)
+        return ("components", i, *rest)
 
     def where(self, *loc) -> str:
         """'file:line' for the deepest known part of a key path (the file that set it: the
@@ -519,6 +533,18 @@ def _check_system(s: LoadedScenario, data: dict) -> None:
                                            f"steps); the arm {arm} is an FMU: name a plant under component:")
 
 
+def shorthand_components(spec: Scenario) -> list[ComponentSpec]:
+    """The plant: + controller: shorthand as the components: system it stands for: an FMU named
+    controller, then a Pinocchio plant named plant (so its topics, /controller/io and
+    /plant/joint_state, are the shorthand's)."""
+    c, p = spec.controller, spec.plant
+    return [
+        ComponentSpec(name="controller", fmu=c.fmu, fmi=c.fmi, params=dict(c.params), logging=c.logging,
+                      isolate=c.isolate, step_timeout=c.step_timeout),
+        ComponentSpec(name="plant", model=p.model, params=dict(p.params), q0=p.q0, v0=p.v0),
+    ]
+
+
 def arm_name(spec: Scenario) -> str | None:
     """The component whose joints the targets, trajectory, impulses and gravity address: the
     shorthand's plant, the scenario's arm:, or a system's one Pinocchio plant."""
@@ -606,6 +632,52 @@ def _with_system(data: dict, path: Path, lines: dict) -> dict:
         raise BadInput(f"{where}: system: {e}") from None
 
 
+def _admits_none(annotation) -> bool:
+    """Whether a schema field's type takes null as a value of its own (None, Any, X | None)."""
+    if annotation is None or annotation is type(None) or annotation is Any:
+        return True
+    return any(_admits_none(a) for a in typing.get_args(annotation) if not isinstance(a, (str, int, float)))
+
+
+def _value_type(annotation):
+    """The value type of a dict[str, X] field (through Annotated and unions), else None."""
+    origin = typing.get_origin(annotation)
+    if origin is dict:
+        return typing.get_args(annotation)[1]
+    for a in typing.get_args(annotation):
+        found = _value_type(a) if not isinstance(a, (str, int, float)) else None
+        if found is not None:
+            return found
+    return None
+
+
+def _drop_unset(data, model: type[BaseModel]) -> None:
+    """null unsets a key (in place): where the schema gives a key no meaning for null (controller.fmi,
+    a parameter of controller.params), a null written over an inherited value (in a file extending
+    a base, or by --set KEY=null) removes it, so that the default (or nothing) applies.  Where null
+    is a value of its own (can.watchdog: null, wiring: {x: null}), it stays."""
+    if not isinstance(data, dict):
+        return
+    for key in list(data):
+        info = model.model_fields.get(key) if isinstance(key, str) else None
+        if info is None:
+            continue  # an unknown key: the schema says so
+        value = data[key]
+        if value is None:
+            if not _admits_none(info.annotation):
+                del data[key]
+            continue
+        sub = _model_in(info.annotation)
+        if sub is not None:
+            for item in value if isinstance(value, list) else [value]:
+                _drop_unset(item, sub)
+        elif isinstance(value, dict):
+            inner = _value_type(info.annotation)
+            if inner is not None and not _admits_none(inner):
+                for k in [k for k, v in value.items() if v is None]:
+                    del value[k]
+
+
 def _merge(base: dict, over: dict) -> dict:
     """over on top of base: mappings merge key by key, anything else is replaced."""
     out = dict(base)
@@ -648,6 +720,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         apply_override(data, a)
     if isinstance(data.get("system"), str):
         data = _with_system(data, path, lines)
+    _drop_unset(data, Scenario)
     try:
         spec = Scenario.model_validate(data)
     except ValidationError as e:
@@ -682,13 +755,15 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     if spec.bus == "none" and "can" in data:
         loaded.warnings.append(f"{loaded.where('can')}: can: ignored: bus is none (direct wiring, no frames)")
     fmu = spec.controller.fmu if spec.controller is not None else ""
-    if (fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu) and ("controller", "fmi") in lines \
+    if (fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu) and "fmi" in (data.get("controller") or {}) \
             and not any(o.partition("=")[0].strip() == "controller.fmu" for o in overrides):
         # (a --set controller.fmu=FILE over a file's built-in and its fmi: the fmi was for the built-in)
         loaded.warnings.append(f"{loaded.where('controller', 'fmi')}: controller.fmi is ignored for an .fmu file "
                                "(its modelDescription.xml says its FMI version)")
     _check_times(loaded)
     _check_system(loaded, data)
+    loaded.shorthand = spec.components is None
+    loaded.components = shorthand_components(spec) if loaded.shorthand else list(spec.components)
     if spec.expect:
         from .verify import validate_expectations
 

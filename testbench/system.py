@@ -3,9 +3,10 @@
 ``build_system(loaded, network)`` resolves every entry (a Pinocchio plant from ``model:``, an
 FMU from ``fmu:``), adds what the scenario's own keys ask for (``targets``, ``trajectory``,
 ``gravity``, addressed to the arm), wires them (explicit ``wiring:`` first, then by port name),
-and gives the master each component's period and offset.  The two-component shorthand
-(``plant:`` + ``controller:``) is built by testbench.run.build_master; both end in the same master,
-log and verdict.
+and gives the master each component's period and offset.  It is the one builder: the
+two-component shorthand (``plant:`` + ``controller:``) reaches it as the system it stands for
+(``LoadedScenario.components``, made when the scenario loads), so both ways of writing a bench
+end in the same master, log and verdict.
 """
 from __future__ import annotations
 
@@ -132,21 +133,32 @@ def setup(loaded: LoadedScenario, master: Master, network) -> None:
         raise BadInput(f"{loaded.path}: bus {loaded.spec.bus}: {e}") from None
 
 
-def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[str, ...] = ("tau_ff",)) -> System:
-    """The master of a components: scenario (BadInput on anything inconsistent, before any log)."""
+def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[str, ...] = ("tau_ff",),
+                 remote: tuple[str, ...] = ()) -> System:
+    """The master of any bench, a components: list or the plant: + controller: shorthand
+    (``loaded.components``); BadInput on anything inconsistent, before any log, naming the key
+    the user wrote (``controller.fmu`` for the shorthand, ``components[1].fmu`` for a list).
+
+    remote: components left out, as they run elsewhere on the bus (hardware in the loop): the
+    wiring that names them is dropped, and an input no local component provides comes from the
+    bus."""
     spec = loaded.spec
     arm = arm_name(spec)
-    entries = spec.components
+    entries = loaded.components
+    where = loaded.component_loc
     # plants first: a built-in FMU takes the arm's joint count
     models = {}
     for i, c in enumerate(entries):
-        if c.model is not None:
-            models[c.name] = load_model(loaded, ("components", i), c.model, c.params)
+        if c.model is not None and c.name not in remote:
+            models[c.name] = load_model(loaded, where(i), c.model, c.params)
     arm_model = models.get(arm)
     listed: list[Component] = []
     fmus_, plants_ = [], []
+    paths: dict[str, Path] = {}
     for i, c in enumerate(entries):
-        loc = ("components", i)
+        loc = where(i)
+        if c.name in remote:
+            continue
         if c.model is not None:
             m = models[c.name]
             p = PlantComponent(c.name, m, vector(loaded, loc + ("q0",), c.q0, m.nq),
@@ -155,17 +167,28 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
             plants_.append(p)
             continue
         joints = c.joints or _default_joints(c.fmu, arm_model.nv if arm_model is not None else 1)
-        path = fmu_path(loaded, loc + ("fmu",), c.fmu, joints, c.fmi)
+        path = paths[c.name] = fmu_path(loaded, loc + ("fmu",), c.fmu, joints, c.fmi)
         try:
             if c.isolate:
                 comp = IsolatedFMU(c.name, path, None, logging_on=c.logging, step_timeout_s=c.step_timeout)
             else:
                 comp = FMUComponent(c.name, path, None, logging_on=c.logging)
-            comp.set_params(c.params)
         except BadInput as e:
             raise loaded.error(loc, str(e)) from None
         listed.append(comp)
         fmus_.append(comp)
+    # then their parameters, once every port is known: a joint-count mismatch is said as such
+    # before a parameter's size is
+    for i, c in enumerate(entries):
+        comp = next((f for f in fmus_ if f.name == c.name), None)
+        if comp is None:
+            continue
+        try:
+            if arm_model is not None:
+                _check_joint_count(comp, paths[c.name], spec.wiring, listed, arm, entries, arm_model)
+            comp.set_params(c.params)
+        except BadInput as e:
+            raise loaded.error(where(i), str(e)) from None
     by_name = {c.name: c for c in listed}
     arm_c = by_name.get(arm) if arm is not None else None
     if arm_c is not None:
@@ -182,9 +205,9 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
     rates = {}
     dt = loaded.dt_ns
     for i, c in enumerate(entries):
-        period = dt if c.period is None else loaded.time_ns(("components", i, "period"), c.period)
-        offset = loaded.time_ns(("components", i, "offset"), c.offset)
-        if (period, offset) != (dt, 0):
+        period = dt if c.period is None else loaded.time_ns(where(i, "period"), c.period)
+        offset = loaded.time_ns(where(i, "offset"), c.offset)
+        if (period, offset) != (dt, 0) and c.name not in remote:
             rates[c.name] = (period, offset)
 
     impulses: dict[str, list[Impulse]] = {}
@@ -192,7 +215,8 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         target = imp.component or arm
         p = by_name[target]
         if imp.joint > p.model.nv:
-            raise loaded.error(("impulses", i, "joint"), f"{target} has {p.model.nv} joint(s), got joint {imp.joint}")
+            raise loaded.error(("impulses", i, "joint"), f"{target} ({entries_model(entries, target)}) has "
+                                                         f"{p.model.nv} joint(s), got joint {imp.joint}")
         t = loaded.time_ns(("impulses", i, "t"), imp.t)
         period, offset = rates.get(target, (dt, 0))
         if (t - offset) % period:
@@ -207,18 +231,59 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         for port in f.inputs:
             if port.name in optional_inputs and port.name not in provided:
                 wiring.setdefault(f"{f.name}.{port.name}", None)
+    if remote:
+        wiring = _without_remote(wiring, components, remote)
+    names = {c.name for c in components} | set(remote)
     for i, fault in enumerate(spec.can.faults):
-        if fault.kind == "silence" and fault.node not in by_name and fault.node not in {c.name for c in sources}:
+        if fault.kind == "silence" and fault.node not in names:
             raise loaded.error(("can", "faults", i, "node"), f"no component {fault.node!r} to silence "
-                                                            f"(components: {', '.join(c.name for c in components)})")
+                                                            f"(components: {', '.join(sorted(names))})")
     try:
         master = Master(components, h_ns=dt, wiring=wiring, rates=rates)
         master.resolve_wiring()
     except BadInput as e:
-        raise loaded.error(("wiring",), str(e).removeprefix("wiring: ")) from None
+        text = str(e).removeprefix("wiring: ")  # (loaded.error names wiring: itself)
+        if loaded.shorthand and "controller" in paths:  # which FMU's ports these are
+            text += f" [controller {paths['controller'].name}]"
+        raise loaded.error(("wiring",), text) from None
     setup(loaded, master, network)
     for p in plants_:
         p.track_inertia = f"{p.name}.m" in master.source_ports()
     for target, imps in impulses.items():
         master.manipulators.append(Impulses(target, imps))
     return System(master, arm_c, fmus_, plants_, monitor)
+
+
+def entries_model(entries, name: str) -> str:
+    """The model: of the plant entry called name."""
+    return next((c.model for c in entries if c.name == name), "?")
+
+
+def _check_joint_count(fmu, path: Path, wiring: dict, components: list, arm: str, entries, arm_model) -> None:
+    """An FMU whose q or v input is wired to the arm by port name (no wiring: entry for it) must
+    take the arm's joint count: a mismatch is said as such, before any size check of the wiring."""
+    for port in fmu.inputs:
+        if port.name not in ("q", "v") or f"{fmu.name}.{port.name}" in wiring:
+            continue
+        sources = [c.name for c in components if c.name != fmu.name and any(o.name == port.name for o in c.outputs)]
+        n = arm_model.nq if port.name == "q" else arm_model.nv
+        if sources == [arm] and port.size != n:
+            raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
+                           f"the plant {entries_model(entries, arm)} has {n}")
+
+
+def _without_remote(wiring: dict, components: list, remote: tuple[str, ...]) -> dict:
+    """The wiring of the local components when those in remote run elsewhere: entries naming a
+    remote component are dropped (an input they fed comes from the bus), and every local input
+    that no local output provides by name is left to the bus too (None)."""
+    def is_remote(ref: str | None) -> bool:
+        return ref is not None and ref.split(".", 1)[0].split("[", 1)[0] in remote
+
+    out = {k: (None if is_remote(v) else v) for k, v in wiring.items() if not is_remote(k)}
+    provided = {p.name for c in components for p in c.outputs}
+    for c in components:
+        for port in c.inputs:
+            key = f"{c.name}.{port.name}"
+            if port.name not in provided and key not in out and not any(k.startswith(key + "[") for k in out):
+                out[key] = None
+    return out

@@ -141,3 +141,23 @@ def test_fmi_beside_an_fmu_file_is_said_to_be_ignored(tmp_path):
     assert any("controller.fmi is ignored for an .fmu file" in w and f"{path}:2" in w for w in loaded.warnings)
     # a --set of the fmu over a built-in's file: its fmi was for the built-in, nothing to say
     assert not any("controller.fmi" in w for w in scenario.load(TABLE1, ["controller.fmu=x/y.fmu"]).warnings)
+
+
+def test_null_unsets_an_inherited_key_where_null_means_nothing_else(tmp_path):
+    """A null over an inherited value removes it (the default applies, an inherited warning goes);
+    where null is a value of its own (no watchdog, an input left unwired) it stays one."""
+    from testbench import scenario as sc
+
+    base = tmp_path / "base.yaml"
+    base.write_text("duration: 1.0\ncontroller: {fmu: pd, fmi: 2, params: {kp: 100.0}}\n")
+    child = tmp_path / "child.yaml"
+    child.write_text(f"base: {base.name}\ncontroller: {{fmu: mine.fmu}}\n")
+    assert any("controller.fmi is ignored" in w for w in sc.load(child).warnings)
+    child.write_text(f"base: {base.name}\ncontroller: {{fmu: mine.fmu, fmi: null, params: {{kp: null}}}}\n")
+    loaded = sc.load(child)
+    assert loaded.warnings == [] and loaded.spec.controller.fmi == 3 and loaded.spec.controller.params == {}
+    assert sc.load(base, ["controller.fmi=null"]).spec.controller.fmi == 3
+    assert sc.load(base, ["can.watchdog=null"]).spec.can.watchdog is None  # null: no watchdog
+    assert sc.load(base, ["wiring.controller.tau_ff=null"]).spec.wiring == {"controller.tau_ff": None}
+    with pytest.raises(BadInput, match="duration: required key is missing"):
+        sc.load(base, ["duration=null"])  # (a required key unset is missing)
