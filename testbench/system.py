@@ -215,7 +215,7 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         target = imp.component or arm
         p = by_name[target]
         if imp.joint > p.model.nv:
-            raise loaded.error(("impulses", i, "joint"), f"{target} ({entries_model(entries, target)}) has "
+            raise loaded.error(("impulses", i, "joint"), f"{target} ({_model_of(entries, target)}) has "
                                                          f"{p.model.nv} joint(s), got joint {imp.joint}")
         t = loaded.time_ns(("impulses", i, "t"), imp.t)
         period, offset = rates.get(target, (dt, 0))
@@ -254,7 +254,7 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
     return System(master, arm_c, fmus_, plants_, monitor)
 
 
-def entries_model(entries, name: str) -> str:
+def _model_of(entries, name: str) -> str:
     """The model: of the plant entry called name."""
     return next((c.model for c in entries if c.name == name), "?")
 
@@ -269,7 +269,7 @@ def _check_joint_count(fmu, path: Path, wiring: dict, components: list, arm: str
         n = arm_model.nq if port.name == "q" else arm_model.nv
         if sources == [arm] and port.size != n:
             raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
-                           f"the plant {entries_model(entries, arm)} has {n}")
+                           f"the plant {_model_of(entries, arm)} has {n}")
 
 
 def _without_remote(wiring: dict, components: list, remote: tuple[str, ...]) -> dict:
