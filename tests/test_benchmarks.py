@@ -117,7 +117,8 @@ def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
     out = json.loads(r.stdout)
     assert len(out["runs"]) == 2 and out["rate_hz"] == 500
     s = out["summary"]["p99_us"]
-    assert 0 < s["min"] <= s["median"] <= s["max"]
+    # (0: below the histogram's resolution, which a quiet machine reaches)
+    assert 0 <= s["min"] <= s["median"] <= s["max"]
 
 
 def test_bench_memory_finds_the_rss_flat_over_runs_in_one_process(built_fmus):
