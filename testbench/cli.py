@@ -626,7 +626,32 @@ def cmd_fmus(args) -> int:
             print(f"{spec.name:<14} {spec.kind:<10} joints {','.join(map(str, spec.joints)):<8} FMI {versions:<8}  "
                   f"{spec.description}")
         return EXIT_OK
-    fmus.build_all(Path(args.output) if args.output else None, force=args.force, progress=print)
+    out = Path(args.output) if args.output else None
+    if not args.models:
+        fmus.build_all(out, force=args.force, progress=print)
+        return EXIT_OK
+    for model in args.models:  # a built-in name, or a model folder anywhere (model.toml + model.c)
+        if (fmus.SOURCE_DIR / model / "model.toml").is_file() and not Path(model).is_dir():
+            fmus.build_every(fmus.model_spec(model), out, force=args.force, progress=print)
+        elif Path(model).is_dir():
+            if out is not None:
+                raise BadInput(f"-o: a model folder ({model}) is built into its own corner of the build cache; "
+                               f"-o is for the built-in controllers")
+            fmus.build_every(fmus.folder_spec(Path(model)), force=args.force, progress=print, folder=True)
+        else:
+            known = ", ".join(m.name for m in fmus.models())
+            raise BadInput(f"{model}: neither a built-in model ({known}) nor a model folder (model.toml + model.c)")
+    return EXIT_OK
+
+
+def cmd_new(args) -> int:
+    from .scaffold import new_controller
+
+    written = new_controller(Path(args.folder))
+    for p in written:
+        print(p)
+    print(f"testbench: wrote a PD controller to edit ({written[0].parent}) and a scenario that runs it: "
+          f"testbench run {written[-1]}", file=sys.stderr)
     return EXIT_OK
 
 
@@ -804,12 +829,26 @@ def make_parser() -> argparse.ArgumentParser:
     rp.add_argument("--family", action="store_true", help="also seed 000's Fig. 1, the trajectory family")
     rp.set_defaults(func=cmd_report)
 
-    f = sub.add_parser("fmus", help="list or build the project's controller FMUs",
-                       description="The built-in controllers are built from fmus/ on first use; this builds them all now.")
+    f = sub.add_parser("fmus", help="list the built-in FMUs, or build them or model folders of your own",
+                       description="The built-in controllers are built from fmus/ on first use, and a model folder "
+                                   "(model.toml + model.c, as fmus/pd) that a scenario names the same way; "
+                                   "build builds what it is given now (every built-in without arguments), at "
+                                   "every joint count and FMI version the model lists.  Exit 0 built, 1 a build "
+                                   "failed, 2 bad input.")
     f.add_argument("action", choices=["list", "build"])
+    f.add_argument("models", nargs="*", metavar="NAME|DIR", help="build: built-in names or model folders")
     f.add_argument("-o", "--output", metavar="DIR", help="build into DIR (default: build/fmus, or $TESTBENCH_BUILD_DIR)")
     f.add_argument("--force", action="store_true", help="rebuild even if the sources did not change")
     f.set_defaults(func=cmd_fmus)
+
+    nw = sub.add_parser("new", help="write a controller to edit and a scenario that runs it",
+                        description="testbench new controller DIR: a minimal PD model folder (DIR/<name>/model.toml, "
+                                    "model.c; <name> is DIR's name) and DIR/scenario.yaml, which runs it on the "
+                                    "1-DOF arm over CAN (testbench run DIR/scenario.yaml builds it on first use).  "
+                                    "Exit 0 written, 2 bad input (a file already there).")
+    nw.add_argument("what", choices=["controller"])
+    nw.add_argument("folder", metavar="DIR")
+    nw.set_defaults(func=cmd_new)
     return p
 
 

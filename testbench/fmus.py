@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -544,9 +545,8 @@ def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None
     FMI glue is always fmus/common/."""
     spec = model_spec(model, models_dir)
     if joints not in spec.joints:
-        raise BadInput(
-            f"built-in controller {model!r} is built for {list(spec.joints)} joints, not {joints}"
-        )
+        what = f"built-in controller {model!r}" if models_dir is None else f"the model in {spec.folder}"
+        raise BadInput(f"{what} is built for {list(spec.joints)} joints, not {joints} (model.toml: joints)")
     if fmi_version not in FMI_VERSIONS:
         raise BadInput(f"FMI version must be one of {FMI_VERSIONS}, not {fmi_version}")
     if fmi_version not in spec.fmi_versions:
@@ -568,6 +568,8 @@ def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None
     with tempfile.TemporaryDirectory(prefix=f"{mid}-fmi{fmi_version}-") as tmp:
         tmp = Path(tmp)
         (tmp / "variables.h").write_text(variables_h(layout, token))
+        if not (spec.folder / "config.h").is_file():  # a model without private state need not say so
+            (tmp / "config.h").write_text(DEFAULT_CONFIG_H)
         lib = tmp / f"{mid}{suffix}"
         cmd = [
             cc, "-shared", "-fPIC", *CFLAGS, *extra_cflags(),
@@ -595,14 +597,62 @@ def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None
     return target
 
 
+# config.h of a model folder that has none: no private state
+DEFAULT_CONFIG_H = "#ifndef TB_DEFAULT_CONFIG_H\n#define TB_DEFAULT_CONFIG_H\ntypedef struct { int unused; } ModelState;\n#endif\n"
+_IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+
+
+def folder_spec(folder: Path) -> ModelSpec:
+    """The model of a model folder anywhere (model.toml and model.c, config.h optional, as
+    fmus/pd), or BadInput naming the folder and what it lacks."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise BadInput(f"{folder}: not a folder (a model folder holds model.toml and model.c, as fmus/pd)")
+    for name in ("model.toml", "model.c"):
+        if not (folder / name).is_file():
+            raise BadInput(f"{folder}: no {name} (a model folder holds model.toml and model.c, as fmus/pd)")
+    if not _IDENTIFIER.match(folder.resolve().name):
+        raise BadInput(f"{folder}: the folder's name is the FMU's model identifier: letters, digits and _, "
+                       f"not starting with a digit")
+    try:
+        return ModelSpec.load(folder)
+    except BuildError as e:
+        raise BadInput(str(e)) from None
+
+
+def folder_build_dir(folder: Path) -> Path:
+    """Where a model folder outside fmus/ is built: a corner of the build cache of its own, named by
+    the folder's absolute path, so that two folders of one name (or one named like a built-in)
+    never share an FMU."""
+    folder = Path(folder).resolve()
+    return build_dir() / "models" / f"{folder.name}-{hashlib.sha256(str(folder).encode()).hexdigest()[:12]}"
+
+
+def build_folder(folder: Path, joints: int, fmi_version: int, force: bool = False) -> Path:
+    """Build a model folder anywhere (as build, again only when its sources change); its path."""
+    folder = Path(folder).resolve()
+    folder_spec(folder)
+    return build(folder.name, joints, fmi_version, out_dir=folder_build_dir(folder), force=force,
+                 models_dir=folder.parent)
+
+
+def build_every(spec: ModelSpec, out_dir: Path | None = None, force: bool = False, progress=None,
+                folder: bool = False) -> list[Path]:
+    """One model at every joint count it lists, for every FMI version that describes it (folder:
+    a model folder outside fmus/, built into its own corner of the cache)."""
+    paths = []
+    for joints in spec.joints:
+        for v in spec.fmi_versions:
+            if folder:
+                p = build_folder(spec.folder, joints, v, force)
+            else:
+                p = build(spec.name, joints, v, out_dir, force)
+            if progress:
+                progress(p)
+            paths.append(p)
+    return paths
+
+
 def build_all(out_dir: Path | None = None, force: bool = False, progress=None) -> list[Path]:
     """Build every model at every joint count for both FMI versions."""
-    paths = []
-    for spec in models():
-        for joints in spec.joints:
-            for v in spec.fmi_versions:
-                p = build(spec.name, joints, v, out_dir, force)
-                if progress:
-                    progress(p)
-                paths.append(p)
-    return paths
+    return [p for spec in models() for p in build_every(spec, out_dir, force, progress)]

@@ -755,7 +755,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     if spec.bus == "none" and "can" in data:
         loaded.warnings.append(f"{loaded.where('can')}: can: ignored: bus is none (direct wiring, no frames)")
     fmu = spec.controller.fmu if spec.controller is not None else ""
-    if (fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu) and "fmi" in (data.get("controller") or {}) \
+    if fmu.endswith(".fmu") and "fmi" in (data.get("controller") or {}) \
             and not any(o.partition("=")[0].strip() == "controller.fmu" for o in overrides):
         # (a --set controller.fmu=FILE over a file's built-in and its fmi: the fmi was for the built-in)
         loaded.warnings.append(f"{loaded.where('controller', 'fmi')}: controller.fmi is ignored for an .fmu file "

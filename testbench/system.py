@@ -43,30 +43,65 @@ class System:
     monitor: TargetMonitor | None = None
 
 
+def _is_path(fmu: str) -> bool:
+    return fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu or fmu.startswith(".")
+
+
+def _beside(loaded: LoadedScenario, fmu: str) -> Path:
+    """A path the scenario names: relative to the scenario file (else, for a --set from the
+    shell, to the working directory)."""
+    p = Path(fmu).expanduser()
+    if p.is_absolute():
+        return p
+    beside = loaded.path.parent / p
+    return beside if beside.exists() or not p.exists() else p
+
+
+def model_folder(loaded: LoadedScenario, fmu: str) -> Path | None:
+    """The model source folder an fmu: names (model.toml + model.c, as fmus/pd), or None: a path
+    to a folder, or a name that is no built-in but a folder beside the scenario."""
+    if fmu.endswith(".fmu"):
+        return None
+    if _is_path(fmu):
+        p = _beside(loaded, fmu)
+        return p if p.is_dir() else None
+    if (builtin_fmus.SOURCE_DIR / fmu / "model.toml").is_file():
+        return None
+    p = loaded.path.parent / fmu
+    return p if (p / "model.toml").is_file() else None
+
+
 def fmu_path(loaded: LoadedScenario, loc: tuple, fmu: str, joints: int, fmi: int) -> Path:
-    """An FMU of the scenario: a built-in one (built if needed) or a path relative to the scenario
-    file (else, for a --set from the shell, to the working directory)."""
-    if fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu:
-        p = Path(fmu).expanduser()
-        if p.is_absolute():
-            return p
-        beside = loaded.path.parent / p
-        return beside if beside.exists() or not p.exists() else p
+    """An FMU of the scenario: a built-in one, or a model folder anywhere (each built into the
+    build cache on first use, and again when its sources change), or a .fmu path as it is;
+    paths are relative to the scenario file (else, for a --set from the shell, to the working
+    directory)."""
     try:
+        folder = model_folder(loaded, fmu)
+        if folder is not None:
+            return builtin_fmus.build_folder(folder, joints, fmi)
+        if _is_path(fmu):
+            return _beside(loaded, fmu)
         return builtin_fmus.build(fmu, joints, fmi)
     except BadInput as e:
         raise loaded.error(loc, str(e)) from None
 
 
-def _default_joints(fmu: str, arm_joints: int) -> int:
-    """A built-in FMU's joint count: the arm's, unless the model is built for one count only
-    (a drive, a plant FMU: one joint each)."""
-    if fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu:
+def _default_joints(loaded: LoadedScenario, fmu: str, arm_joints: int) -> int:
+    """A built-in FMU's (or model folder's) joint count: the arm's, unless the model is built for
+    one count only (a drive, a plant FMU: one joint each)."""
+    if fmu.endswith(".fmu"):
         return arm_joints
     try:
-        counts = builtin_fmus.model_spec(fmu).joints
+        folder = model_folder(loaded, fmu)
+        if folder is not None:
+            counts = builtin_fmus.folder_spec(folder).joints
+        elif _is_path(fmu):
+            return arm_joints
+        else:
+            counts = builtin_fmus.model_spec(fmu).joints
     except BadInput:
-        return arm_joints  # (an unknown name: said by fmu_path, where the entry is)
+        return arm_joints  # (said by fmu_path, where the entry is)
     return counts[0] if len(counts) == 1 else arm_joints
 
 
@@ -166,7 +201,7 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
             listed.append(p)
             plants_.append(p)
             continue
-        joints = c.joints or _default_joints(c.fmu, arm_model.nv if arm_model is not None else 1)
+        joints = c.joints or _default_joints(loaded, c.fmu, arm_model.nv if arm_model is not None else 1)
         path = paths[c.name] = fmu_path(loaded, loc + ("fmu",), c.fmu, joints, c.fmi)
         try:
             if c.isolate:

@@ -111,3 +111,51 @@ def test_table1_a_system_and_a_layout_run_from_the_wheel_outside_the_checkout(wh
     assert layout["version"] == 1 and "joint1" in json.dumps(layout["content"]), layout
     r = _testbench(env_dir, "verify", tmp_path / "t.mcap", cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+ROD_URDF = """<?xml version="1.0"?>
+<robot name="rod">
+  <link name="base"/>
+  <link name="rod">
+    <inertial>
+      <origin xyz="0.5 0 0"/>
+      <mass value="10.0"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.8333333333" iyz="0" izz="0.8333333333"/>
+    </inertial>
+  </link>
+  <joint name="joint1" type="revolute">
+    <parent link="base"/>
+    <child link="rod"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-10" upper="10" effort="1000" velocity="100"/>
+  </joint>
+</robot>
+"""
+
+
+def test_a_users_own_bench_outside_the_checkout_runs_from_the_wheel(wheel_venv, tmp_path):
+    """Its own scenario, DBC, URDF and model folder, in a folder of its own, from that folder."""
+    _, env_dir = wheel_venv
+    env = _fresh_env(tmp_path)
+    bench = tmp_path / "my_bench"
+    r = _testbench(env_dir, "new", "controller", bench, cwd=tmp_path, env=env)
+    assert r.returncode == 0, r.stderr
+    (bench / "rod.urdf").write_text(ROD_URDF)  # the 1-DOF arm as a URDF: I = m L^2 / 3 about the joint
+    (bench / "my.dbc").write_bytes((ROOT / "testbench" / "can" / "bench.dbc").read_bytes())
+    scenario = bench / "scenario.yaml"
+    text = scenario.read_text()
+    text = text.replace("  model: arm1dof\n  params: {mass: 10.0, length: 1.0, gravity: 0.0}\n",
+                        "  model: rod.urdf\n  params: {gravity: 0.0}\n")
+    scenario.write_text(text + "can:\n  dbc: my.dbc\n")
+    r = _testbench(env_dir, "run", "scenario.yaml", "-o", "run.mcap", "--json", cwd=bench, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    out = json.loads(r.stdout)
+    assert out["verdict"] == "pass" and out["mean_q_error"] < 0.005
+    built = list((tmp_path / "cache" / "testbench" / "fmus" / "models").glob("my_bench-*/fmi3/my_bench_1.fmu"))
+    assert len(built) == 1, list((tmp_path / "cache").rglob("*.fmu"))
+    meta = subprocess.run([str(env_dir / "bin" / "python"), "-c",
+                           "import json, sys; from testbench.recorded import RecordedRun; "
+                           "r = RecordedRun(sys.argv[1]); print(json.dumps(r.scenario['can']['dbc']))",
+                           str(bench / "run.mcap")], capture_output=True, text=True, cwd=bench, env=env)
+    assert meta.returncode == 0, meta.stderr
+    assert json.loads(meta.stdout) == "my.dbc"
