@@ -36,7 +36,7 @@ from testbench import scenario  # noqa: E402
 from testbench.can.codec import FrameCodec  # noqa: E402
 from testbench.can.dbcgen import BENCH_DBC  # noqa: E402
 from testbench.log import McapLogger, _quote  # noqa: E402
-from testbench.run import CounterEvents, build_master, run_info  # noqa: E402
+from testbench.execution import CounterEvents, build_master, run_info  # noqa: E402
 from testbench.speedups import speedups  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))

@@ -31,7 +31,7 @@ import yaml  # noqa: E402
 
 from testbench import scenario  # noqa: E402
 from testbench.hil.rehearse import rehearse  # noqa: E402
-from testbench.run import run  # noqa: E402
+from testbench.execution import run  # noqa: E402
 
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 

@@ -31,7 +31,7 @@ sys.path.insert(0, str(ROOT))
 import plant  # noqa: E402
 from testbench import fmus, scenario  # noqa: E402
 from testbench.log import McapLogger  # noqa: E402
-from testbench.run import build_master, run_info  # noqa: E402
+from testbench.execution import build_master, run_info  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 # table1's targets with the plain PD, so that (a) and (d) can write the same law by hand

@@ -24,7 +24,7 @@ import plant  # noqa: E402
 from plant import puma560  # noqa: E402
 from testbench import scenario  # noqa: E402
 from testbench.components.plant import PlantComponent  # noqa: E402
-from testbench.run import run  # noqa: E402
+from testbench.execution import run  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "wen1990" / "puma560_pid.yaml"
 

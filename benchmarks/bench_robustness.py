@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from testbench import log as runlog  # noqa: E402
 from testbench import scenario  # noqa: E402
-from testbench.run import build_master, run  # noqa: E402
+from testbench.execution import build_master, run  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_master import _Clock  # noqa: E402  (times the stepping alone)

@@ -24,8 +24,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from testbench import fmus, scenario  # noqa: E402
-from testbench.run import run  # noqa: E402
-from testbench.sweep import expand, run_sweep  # noqa: E402
+from testbench.execution import run  # noqa: E402
+from testbench.campaign import expand, run_sweep  # noqa: E402
 
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 

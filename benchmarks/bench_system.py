@@ -33,7 +33,7 @@ from testbench import scenario  # noqa: E402
 from testbench.components import Component, Port  # noqa: E402
 from testbench.components.plant import PlantComponent  # noqa: E402
 from testbench.master import Master  # noqa: E402
-from testbench.run import run  # noqa: E402
+from testbench.execution import run  # noqa: E402
 
 STEPS = 20_000
 H_NS = 1_000_000

@@ -19,7 +19,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from testbench import scenario  # noqa: E402
-from testbench.run import run  # noqa: E402
+from testbench.execution import run  # noqa: E402
 from testbench.verify import verify  # noqa: E402
 
 def record(minutes: float) -> Path:

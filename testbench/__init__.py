@@ -8,3 +8,25 @@ import os
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"
+
+# The documented Python API (testbench/api.py, docs/API.md).  The heavy modules load on first
+# use, so that `import testbench` stays cheap.
+from .api import open_log, run, sweep  # noqa: E402
+from .errors import BadInput, RunFailed  # noqa: E402
+
+
+def __getattr__(name: str):
+    # the API's result types, by name, without importing the engine at package import
+    if name == "Result":
+        from .execution import RunResult
+
+        return RunResult
+    if name in ("RecordedRun", "JointStates"):
+        from . import recorded
+
+        return getattr(recorded, name)
+    raise AttributeError(f"module 'testbench' has no attribute {name!r}")
+
+
+__all__ = ["run", "sweep", "open_log", "Result", "RecordedRun", "JointStates", "BadInput", "RunFailed",
+           "__version__"]

@@ -265,8 +265,11 @@ def cmd_foxglove_layout(args) -> int:
     elif args.source.endswith(".mcap"):
         from .recorded import RecordedRun
 
+        from .recorded import meta_json
+
         rec = RecordedRun(args.source)
-        shape = layout.shape_of_resolved(rec.scenario, Path(args.source).stem)
+        shape = layout.shape_of_resolved(rec.scenario, Path(args.source).stem,
+                                         meta_json(rec.meta, "components", rec.path, "[]"))
     else:
         shape = layout.shape_of(_load(args.source, args.set))
     text = layout.build(shape).to_json()
@@ -279,7 +282,7 @@ def cmd_foxglove_layout(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from .run import run
+    from .execution import run
 
     loaded = _load(args.scenario, (args.set or []) + _isolation_overrides(args, args.scenario))
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
@@ -323,30 +326,74 @@ def _worst(values) -> float | None:
     return max(vals) if vals else None
 
 
+def _compare_plan(path, own, args) -> list[tuple[str, str, str]]:
+    """The pairings of one scenario, as (row label, component, FMU): --controllers swap the
+    shorthand's controller (the scenario's own by default); each --swap NAME=FMU swaps one FMU
+    component of any system, after a row of the scenario as it is.  A --swap is checked before
+    any run: NAME an FMU component, the new FMU's ports fitting the wiring (BadInput naming it)."""
+    fmu_names = [c.name for c in own.components if c.fmu is not None]
+    if not args.swap:
+        if not own.shorthand:
+            raise BadInput(f"{path}: --controllers swaps the controller of a plant: + controller: scenario; this one is "
+                           f"a components: system: --swap NAME=FMU swaps one of its FMUs ({', '.join(fmu_names)})")
+        return [(c, "controller", c) for c in (args.controllers or [own.spec.controller.fmu])]
+    plan = [("own", fmu_names[0] if fmu_names else "", next((c.fmu for c in own.components if c.fmu), ""))]
+    if not fmu_names:
+        raise BadInput(f"{path}: --swap: the scenario has no FMU component to swap")
+    for swap in args.swap:
+        name, eq, fmu = swap.partition("=")
+        name, fmu = name.strip(), fmu.strip()
+        if not eq or not name or not fmu:
+            raise BadInput(f"--swap {swap}: expected NAME=FMU (an FMU component's name, a built-in or a path)")
+        if name not in fmu_names:
+            raise BadInput(f"--swap {swap}: {path} has no FMU component {name!r} (its FMU components: "
+                           f"{', '.join(fmu_names)})")
+        _check_swap(path, own, name, fmu, swap, args.set or [])
+        plan.append((f"{name}={Path(fmu).stem if fmu.endswith('.fmu') else fmu}", name, fmu))
+    return plan
+
+
+def _check_swap(path, own, name: str, fmu: str, swap: str, sets: list) -> None:
+    """The swapped bench built, not run: the new FMU found and its ports wired, or BadInput."""
+    from . import scenario
+    from .execution import build_master
+
+    i = next(k for k, c in enumerate(own.components) if c.name == name)
+    key = ".".join(map(str, own.component_loc(i)))
+    try:
+        loaded = scenario.load(path, [f"{key}.fmu={fmu}", f"{key}.params={{}}", "expect={}"] + sets)
+        build_master(loaded)
+    except BadInput as e:
+        raise BadInput(f"--swap {swap}: {e}") from None
+
+
 def cmd_compare(args) -> int:
     """Every scenario with every controller; a pairing that cannot run is a row of its own."""
     from . import scenario
-    from .run import run
+    from .execution import run
 
     rows = []
     out_dir = Path(args.output)
-    for path in args.scenarios:
-        own = _load(path, args.set)  # bad input in the scenario itself: exit 2 at once
-        if own.spec.components is not None:
-            raise BadInput(f"{path}: compare swaps the controller of a plant: + controller: scenario; this one is a "
-                           f"components: system (swap an FMU with --set components.N.fmu=... and testbench run)")
-        for controller in args.controllers or [own.spec.controller.fmu]:
+    if args.swap and args.controllers:
+        raise BadInput("--swap and --controllers: give one (--controllers A is --swap controller=A)")
+    owns = {path: _load(path, args.set) for path in args.scenarios}  # bad input in a scenario: exit 2 at once
+    plans = {path: _compare_plan(path, own, args) for path, own in owns.items()}  # and in a --swap, before any run
+    for path, own in owns.items():
+        for label, component, fmu in plans[path]:
             name = own.spec.name or Path(path).stem
-            row = {"scenario": name, "controller": controller, "status": "error", "verdict": "fail",
+            row = {"scenario": name, "controller": label, "status": "error", "verdict": "fail",
                    "mean_q_error": None, "mean_v_error": None, "max_tracking_error": None,
                    "final_tracking_error": None}
-            seed = SEED_000.get((name, Path(controller).stem))
+            seed = SEED_000.get((name, Path(fmu).stem)) if component == "controller" else None
             row["seed_mean_q_error"], row["seed_mean_v_error"] = seed if seed else (None, None)
-            # the scenario's own controller keeps its parameters and expectations; another one runs
-            # with its defaults, judged by how the run ends and its safety reactions only
-            foreign = controller != own.spec.controller.fmu
-            overrides = [f"controller.fmu={controller}"] + (["controller.params={}", "expect={}"] if foreign else [])
-            log = out_dir / f"{Path(path).stem}-{Path(controller).stem}.mcap"
+            # the scenario's own FMU keeps its parameters and expectations; another one runs with
+            # its defaults, judged by how the run ends and its safety reactions only
+            key = own.component_loc(next(i for i, c in enumerate(own.components) if c.name == component))
+            key = ".".join(map(str, key))
+            foreign = fmu != next(c.fmu for c in own.components if c.name == component)
+            overrides = [f"{key}.fmu={fmu}"] + ([f"{key}.params={{}}", "expect={}"] if foreign else [])
+            stem = Path(fmu).stem if component == "controller" else f"{component}-{Path(fmu).stem}"
+            log = out_dir / f"{Path(path).stem}-{stem}.mcap"
             try:
                 result = run(scenario.load(path, overrides + (args.set or [])), log)
             except (BadInput, RunFailed) as e:
@@ -389,7 +436,7 @@ def cmd_sweep(args) -> int:
     """Every run of every scenario (its sweep: block, or the scenario once) on a pool of workers."""
     import os
 
-    from .sweep import expand, run_sweep, scenario_files
+    from .campaign import expand, run_sweep, scenario_files
 
     runs = []
     for path in scenario_files(args.scenarios):
@@ -477,9 +524,16 @@ def _print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
         print(json.dumps(d, allow_nan=False, default=lambda x: None))
         return
     j, late = d["jitter_us"], d["late_us"]
-    print(f"{d['steps']} steps paced at {d.get('period_us', 0):.0f} us: period jitter p50 {j['p50']:.0f} us, "
-          f"p99 {j['p99']:.0f} us, max {j['max']:.0f} us; lateness max {late['max']:.0f} us; "
+
+    def us(x) -> str:  # the percentiles come from 1 us bins: below the first bin's edge is "< 1 us"
+        return "< 1 us" if x < 1 else f"{x:.0f} us"
+
+    print(f"{d['steps']} steps paced at {d.get('period_us', 0):.0f} us: period jitter p50 {us(j['p50'])}, "
+          f"p99 {us(j['p99'])}, max {j['max']:.0f} us; lateness max {late['max']:.0f} us; "
           f"{d['deadline_misses']} deadline misses")
+    rt = d.get("realtime") or {}
+    if "priority" in rt or "memory" in rt or "cpu" in rt:  # what --realtime (and --cpu) obtained
+        print("realtime: " + "; ".join(f"{k} {rt[k]}" for k in ("priority", "memory", "cpu", "gc") if k in rt))
     if d.get("miss_causes"):
         print("deadline misses by measured cause: " + "; ".join(
             f"{n} {cause}" for cause, n in sorted(d["miss_causes"].items(), key=lambda x: -x[1])))
@@ -504,13 +558,28 @@ def cmd_node(args) -> int:
         if not eq:
             raise BadInput(f"--signal {a}: expected PORT[k]=FRAME.SIGNAL (k from 1), e.g. q[1]=SENSOR_1.q_1")
         signals[key] = value
-    fmu = Path(args.fmu)
-    if not fmu.is_file():
-        from . import fmus as builtin
+    if args.component is not None or args.fmu.endswith((".yaml", ".yml")):
+        # one FMU component of a scenario's bench, as the scenario gives it; options add to it
+        from .hil.node import component_node
 
-        fmu = builtin.build(args.fmu, args.joints, args.fmi)
-    node = ControllerNode(fmu, args.bus, Path(args.dbc) if args.dbc else BENCH_DBC, args.period,
-                          parse_params(args.param), signals, Path(args.log) if args.log else None)
+        if args.component is None:
+            raise BadInput(f"{args.fmu}: a scenario: --component NAME says which of its FMU components to run")
+        c = component_node(_load(args.fmu, args.set), args.component)
+        params = {**c.params, **parse_params(args.param)}
+        node = ControllerNode(c.fmu, args.bus, Path(args.dbc) if args.dbc else c.dbc,
+                              args.period if args.period is not None else c.period_s, params, {**c.signals, **signals},
+                              Path(args.log) if args.log else None, name=c.name)
+    else:
+        if args.set:
+            raise BadInput("--set: with a scenario (testbench node SCENARIO --component NAME --set KEY=VALUE)")
+        fmu = Path(args.fmu)
+        if not fmu.is_file():
+            from . import fmus as builtin
+
+            fmu = builtin.build(args.fmu, args.joints, args.fmi)
+        node = ControllerNode(fmu, args.bus, Path(args.dbc) if args.dbc else BENCH_DBC,
+                              args.period if args.period is not None else 0.002,
+                              parse_params(args.param), signals, Path(args.log) if args.log else None)
     result = node.run(args.duration, ready=lambda: print(f"testbench node: ready on {args.bus}", file=sys.stderr, flush=True),
                       priority=args.realtime)
     print(json.dumps({"status": result.status, "reason": result.reason, "steps": result.steps,
@@ -585,7 +654,8 @@ def cmd_replay(args) -> int:
 
     rtol = 0.0 if args.exact else (DEFAULT_RTOL if args.rtol is None else args.rtol)
     tol = 0.0 if args.exact else args.tol
-    result = replay(Path(args.log), Path(args.fmu) if args.fmu else None, tol, parse_params(args.param), rtol=rtol)
+    result = replay(Path(args.log), Path(args.fmu) if args.fmu else None, tol, parse_params(args.param), rtol=rtol,
+                    component=args.component)
     d = result.divergence
     if args.json:
         print(json.dumps({"steps": result.steps, "fmu": result.fmu, "compared": result.compared, "rtol": rtol, "tol": tol,
@@ -691,10 +761,14 @@ def make_parser() -> argparse.ArgumentParser:
                                    "controller keeps its parameters and expectations; another controller runs with its "
                                    "defaults and is judged by how its run ends and its safety reactions.  A pairing "
                                    "that cannot run is reported in its row.  Exit 0 every verdict passed, 1 otherwise, "
-                                   "2 bad input in a scenario.")
+                                   "2 bad input in a scenario or a --swap.")
     c.add_argument("scenarios", nargs="+", help="scenario YAML files")
     c.add_argument("--controllers", nargs="+", metavar="FMU",
                    help="built-in names or .fmu paths (default: each scenario's own controller)")
+    c.add_argument("--swap", action="append", metavar="NAME=FMU",
+                   help="a row with the FMU component NAME of any system swapped for FMU (a built-in, a model folder "
+                        "or a .fmu path), after the scenario's own row; its ports are checked against the wiring "
+                        "before any run (repeatable; --controllers A is --swap controller=A)")
     c.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every run (repeatable)")
     c.add_argument("-o", "--output", default="runs", metavar="DIR", help="where the logs go (default: runs)")
     c.add_argument("--json", action="store_true", help="print the rows as one JSON array")
@@ -733,11 +807,14 @@ def make_parser() -> argparse.ArgumentParser:
     v.set_defaults(func=cmd_verify)
 
     rr = sub.add_parser("replay", help="feed a log's recorded controller inputs to an FMU and compare its commands",
-                        description="Open loop, step by step: the recorded controller inputs (/controller/io) into the "
+                        description="Open loop, step by step: the recorded inputs of an FMU component (/controller/io, "
+                                    "or /NAME/io with --component NAME) into the "
                                     "recorded FMU or --fmu OTHER.fmu; its commands against the recorded ones, within "
                                     "tol + rtol * (the signal's largest recorded magnitude). "
                                     "Exit 0 within it, 1 diverged (first divergence reported), 2 bad input.")
     rr.add_argument("log", metavar="LOG.mcap")
+    rr.add_argument("--component", default="controller", metavar="NAME",
+                    help="the FMU component of a system's log to replay, from /NAME/io (default: controller)")
     rr.add_argument("--fmu", metavar="OTHER.fmu", help="another build of the controller, with the same ports")
     rr.add_argument("--rtol", type=float, metavar="R",
                     help="allowed difference relative to each command's largest recorded magnitude (default 1e-9: "
@@ -753,10 +830,16 @@ def make_parser() -> argparse.ArgumentParser:
                                     "the FMU on every SYNC frame (the end of the plant side's cycle), sending its command "
                                     "frames with end-to-end protection.  SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
                                     "summary; exit 0 ok, 1 the FMU failed, 2 bad input (e.g. a bus that cannot be opened).")
-    nd.add_argument("fmu", metavar="FMU", help="an .fmu file, or a built-in controller name (then --joints)")
+    nd.add_argument("fmu", metavar="FMU|SCENARIO", help="an .fmu file, or a built-in controller name (then --joints); "
+                                                        "or a scenario with --component NAME")
+    nd.add_argument("--component", metavar="NAME",
+                    help="run the scenario's FMU component NAME as it gives it: its FMU, parameters, period, DBC and "
+                         "can.signals (--param, --signal, --period and --dbc override)")
+    nd.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value of the scenario")
     nd.add_argument("--bus", required=True, metavar="SPEC", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
     nd.add_argument("--dbc", metavar="FILE", help="default: the bench DBC")
-    nd.add_argument("--period", type=float, default=0.002, metavar="S", help="the FMU's step, s (default 0.002)")
+    nd.add_argument("--period", type=float, metavar="S",
+                    help="the FMU's step, s (default 0.002, or the component's period in its scenario)")
     nd.add_argument("--param", action="append", metavar="NAME=VALUE", help="an FMU parameter (value read as YAML)")
     nd.add_argument("--signal", action="append", metavar="PORT[k]=FRAME.SIGNAL",
                     help="map an input element (k from 1), e.g. --signal q[1]=SENSOR_1.q_1")

@@ -1,7 +1,7 @@
 """A recorded run, read back from its MCAP log: what user tests and the pytest fixture work with.
 
 ``RecordedRun(path)`` reads lazily, topic by topic through the index: ``meta``, ``complete``,
-``status``, ``scenario`` (the resolved scenario), ``joint_states()`` (t, q, v, tau arrays, SI),
+``status``, ``scenario`` (the resolved scenario), ``joint_states()`` (JointStates: t, q, v, tau, SI),
 ``targets`` and ``target_errors`` (per-target and mean errors, scored as the run scored them),
 ``events(kind)``, ``max_torque``, and ``check(expect)`` (testbench verify's checks on it).
 """
@@ -11,6 +11,7 @@ import json
 import math
 from functools import cached_property
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -26,7 +27,24 @@ def meta_json(meta: dict, key: str, path, default="{}"):
         raise BadInput(f"{path}: malformed metadata: {key} is not JSON ({e})") from None
 
 
+class JointStates(NamedTuple):
+    """A log's joint states, one row per step: ``t`` (s, shape (steps,)), ``q`` (rad), ``v``
+    (rad/s) and ``tau`` (N m, the applied joint torque, impulses included), each of shape (steps,
+    joints).  It unpacks as ``t, q, v, tau = ...``; ``states["q"]`` is ``states.q``, as when it
+    was a dict."""
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    tau: np.ndarray
+
+    def __getitem__(self, key):  # (a name as well as a position)
+        return getattr(self, key) if isinstance(key, str) else tuple.__getitem__(self, key)
+
+
 class RecordedRun:
+    """A run's log, read lazily (see the module docstring)."""
+
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         if not self.path.is_file():
@@ -98,14 +116,15 @@ class RecordedRun:
             raise BadInput(f"{self.path}: a system without an arm: no joint state (its components log /<name>/io)")
         return f"/{arm}/joint_state"
 
-    def joint_states(self) -> dict[str, np.ndarray]:
-        """t (s), q (rad), v (rad/s), tau (N m): one row per step, nulls as NaN."""
+    def joint_states(self) -> "JointStates":
+        """The arm's joint state at every step: ``t, q, v, tau = run.joint_states()`` (see
+        JointStates), nulls as NaN."""
         rows = [m for _, m in self._messages(self.joint_state_topic)]
 
         def arr(key):
             return np.array([[np.nan if x is None else x for x in r[key]] for r in rows], dtype=float)
 
-        return {"t": np.array([r["t"] for r in rows]), "q": arr("q"), "v": arr("v"), "tau": arr("tau")}
+        return JointStates(np.array([r["t"] for r in rows], dtype=float), arr("q"), arr("v"), arr("tau"))
 
     @cached_property
     def targets(self) -> list[TargetRow]:

@@ -1,6 +1,7 @@
-"""Replay: ``testbench replay LOG.mcap [--fmu OTHER.fmu] [--rtol R] [--tol X] [--exact] [--param NAME=VALUE]``.
+"""Replay: ``testbench replay LOG.mcap [--component NAME] [--fmu OTHER.fmu] [--rtol R] [--tol X] [--exact] [--param NAME=VALUE]``.
 
-Feeds the controller inputs recorded in a log (``/controller/io``) to a controller FMU open loop,
+Feeds the inputs of one FMU component recorded in a log (``/<name>/io``; default the one named
+controller, ``/controller/io``) to that FMU open loop,
 step by step at the recorded times, and compares its commands (the outputs the run wired to other
 components, e.g. ``tau``) to the recorded ones.  A command matches when it is within
 ``tol + rtol * scale`` of the recording, ``scale`` being the largest recorded magnitude of that
@@ -45,14 +46,14 @@ class ReplayResult:
     messages: list[str] = field(default_factory=list)
 
 
-def _read(path: Path):
-    """The final metadata and the /controller/io rows, read through RecordedRun."""
+def _read(path: Path, name: str = "controller"):
+    """The final metadata and the /<name>/io rows, read through RecordedRun."""
     from .recorded import RecordedRun
 
     run = RecordedRun(path)  # BadInput if the file is missing
     try:
         meta = run.meta
-        rows = list(run._messages("/controller/io"))
+        rows = list(run._messages(f"/{name}/io"))
     except BadInput:
         raise
     except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
@@ -62,26 +63,27 @@ def _read(path: Path):
                        f"(testbench run, hil or rehearse)")
     if not run.complete:
         raise BadInput(f"{path}: not a complete testbench log (no final testbench metadata)")
-    if not rows:
-        raise BadInput(f"{path}: the log has no /controller/io messages to replay")
     return meta, rows
 
 
 def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | None = None,
-           rtol: float = DEFAULT_RTOL) -> ReplayResult:
-    """Replay a run's controller; a command diverges where |replayed - recorded| > tol + rtol * scale."""
+           rtol: float = DEFAULT_RTOL, component: str = "controller") -> ReplayResult:
+    """Replay one FMU component of a run (default: the one named controller, the shorthand's);
+    a command diverges where |replayed - recorded| > tol + rtol * scale."""
     if not (tol >= 0 and rtol >= 0):
         raise BadInput(f"tolerances must be >= 0, got --tol {tol} --rtol {rtol}")
-    meta, rows = _read(log)
+    meta, rows = _read(log, component)
     components = meta_json(meta, "components", log, "[]")
-    recorded = next((c for c in components if c["name"] == "controller"), None)
+    fmus = [c["name"] for c in components if c.get("path") and "inputs" in c]
+    recorded = next((c for c in components if c["name"] == component), None)
     resolved = meta_json(meta, "scenario_resolved", log)
-    if recorded is None or "inputs" not in recorded:
-        if resolved.get("components"):
-            raise BadInput(f"{log}: a system's log: replay replays the component named controller, and this "
-                           f"system has none")
-        raise BadInput(f"{log}: no controller port layout in the metadata")
-    entry = next((c for c in resolved.get("components") or [] if c.get("name") == "controller"), None)
+    if recorded is None or component not in fmus:
+        what = "has no component" if recorded is None else "has a component, not an FMU, named"
+        raise BadInput(f"{log}: the run {what} {component!r}: replay steps an FMU component again "
+                       f"(this run's FMUs: {', '.join(fmus) or 'none'}; --component NAME)")
+    if not rows:
+        raise BadInput(f"{log}: the log has no /{component}/io messages to replay")
+    entry = next((c for c in resolved.get("components") or [] if c.get("name") == component), None)
     run_params = dict((entry if entry is not None else resolved.get("controller") or {}).get("params") or {})
     run_params.update(params or {})
     if fmu is not None:
@@ -103,18 +105,18 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
         raise BadInput(f"{path}: inputs {layout_in} differ from the recorded controller's {recorded['inputs']}")
     connections = resolved.get("resolved", {}).get("connections", {})
     sources = [ref for src in connections.values() for ref in (src if isinstance(src, list) else [src]) if ref]
-    commands = sorted({ref.split(".", 1)[1].split("[", 1)[0] for ref in sources if ref.startswith("controller.")})
+    commands = sorted({ref.split(".", 1)[1].split("[", 1)[0] for ref in sources if ref.startswith(f"{component}.")})
     recorded_out = {name: (sum(s for _, s in recorded["outputs"][:i]), size)
                     for i, (name, size) in enumerate(recorded["outputs"])}
     replay_out = {name: (sum(s for _, s in layout_out[:i]), size) for i, (name, size) in enumerate(layout_out)}
     if not commands:
-        raise BadInput(f"{log}: the run wired no controller output to another component: nothing to compare")
+        raise BadInput(f"{log}: the run wired no output of {component} to another component: nothing to compare")
     missing = [c for c in commands if c not in replay_out or replay_out[c][1] != recorded_out[c][1]]
     if missing:
         raise BadInput(f"{path}: has no output {', '.join(missing)} of the recorded size to compare")
     dt_ns = resolved["resolved"]["dt_ns"]
-    rate = (resolved["resolved"].get("rates") or {}).get("controller")
-    if rate is not None:  # a controller of a multi-rate system stepped over its own period
+    rate = (resolved["resolved"].get("rates") or {}).get(component)
+    if rate is not None:  # a component of a multi-rate system stepped over its own period
         dt_ns = rate["period_ns"]
     u = np.zeros(sum(s for _, s in layout_in))
     y = np.zeros(sum(s for _, s in layout_out))

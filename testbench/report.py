@@ -294,7 +294,7 @@ def report(logs: list[Path], out_dir: Path, joints=None, formats=("png",), famil
     written, runs = [], []
     folders = [p for p in logs if p.is_dir()]
     for folder in folders:
-        from .sweep.figures import report_sweep
+        from .campaign.figures import report_sweep
 
         written += report_sweep(folder, out_dir)
     logs = [p for p in logs if not p.is_dir()]

@@ -189,7 +189,7 @@ class Scenario(_Strict):
     bus: Literal["lockstep", "virtual", "none"] = "lockstep"  # the python-can interface in simulation, or none: direct wiring
     can: CanSpec = Field(default_factory=CanSpec)
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/verify.py)
-    sweep: SweepSpec | None = None  # for testbench sweep (testbench/sweep): the runs derived from this one
+    sweep: SweepSpec | None = None  # for testbench sweep (testbench/campaign): the runs derived from this one
     max_steps: Annotated[int, Field(ge=1)] = MAX_STEPS  # a guard against a duration typed in the wrong unit
     foxglove: FoxgloveSpec = Field(default_factory=FoxgloveSpec)
 

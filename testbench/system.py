@@ -87,7 +87,7 @@ def fmu_path(loaded: LoadedScenario, loc: tuple, fmu: str, joints: int, fmi: int
         raise loaded.error(loc, str(e)) from None
 
 
-def _default_joints(loaded: LoadedScenario, fmu: str, arm_joints: int) -> int:
+def default_joints(loaded: LoadedScenario, fmu: str, arm_joints: int) -> int:
     """A built-in FMU's (or model folder's) joint count: the arm's, unless the model is built for
     one count only (a drive, a plant FMU: one joint each)."""
     if fmu.endswith(".fmu"):
@@ -201,7 +201,7 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
             listed.append(p)
             plants_.append(p)
             continue
-        joints = c.joints or _default_joints(loaded, c.fmu, arm_model.nv if arm_model is not None else 1)
+        joints = c.joints or default_joints(loaded, c.fmu, arm_model.nv if arm_model is not None else 1)
         path = paths[c.name] = fmu_path(loaded, loc + ("fmu",), c.fmu, joints, c.fmi)
         try:
             if c.isolate:

@@ -14,7 +14,7 @@ from scipy.special import lambertw
 from conftest import TABLE1, ROOT, CPlan, run_cli
 from testbench import analytic_pd as ref
 from testbench import fmus, scenario
-from testbench.run import run
+from testbench.execution import run
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
 INV_E = float(1 / mpmath.e)

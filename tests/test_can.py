@@ -13,7 +13,7 @@ from testbench import scenario
 from testbench.can import dbcgen
 from testbench.can.codec import FrameCodec
 from testbench.can.e2e import crc8
-from testbench.run import build_master, run
+from testbench.execution import build_master, run
 
 from conftest import ROOT, TABLE1, run_cli
 from test_log import read_log

@@ -16,12 +16,12 @@ from conftest import ROOT, TABLE1
 
 DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
 
-# Runs each case through testbench.run.run, keeping weak references to what build_master made,
+# Runs each case through testbench.execution.run, keeping weak references to what build_master made,
 # then reports which are still alive after gc.collect() and which _speedups objects remain.
 PROBE = r"""
 import gc, json, sys, weakref
 from testbench import scenario
-from testbench import run as run_mod
+from testbench import execution as run_mod
 
 refs = []
 built = run_mod.build_master

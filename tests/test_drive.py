@@ -11,7 +11,7 @@ from testbench import fmus, scenario
 from testbench.components import Component, Port
 from testbench.components.fmu import FMUComponent
 from testbench.master import Master
-from testbench.run import run
+from testbench.execution import run
 
 ROOT = Path(__file__).resolve().parent.parent
 H = 500_000  # ns

@@ -12,7 +12,7 @@ from testbench import fmus, scenario
 from testbench.components.fmu import FMUComponent
 from testbench.errors import BadInput
 from testbench.master import Master
-from testbench.run import run
+from testbench.execution import run
 
 DATA = Path(__file__).resolve().parent / "data" / "fmus"
 INTS = ("i8", "u8", "i16", "u16", "i32", "u32", "i64", "u64")

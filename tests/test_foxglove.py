@@ -6,6 +6,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -15,7 +16,7 @@ import pytest
 from mcap.reader import make_reader
 
 from testbench import scenario
-from testbench.run import run
+from testbench.execution import run
 
 from conftest import ROOT, TABLE1, run_cli
 
@@ -278,3 +279,27 @@ def test_realtime_factor_holds_a_lockstep_run_to_the_wall_clock(tmp_path, built_
     d = json.loads(r.stdout)
     assert 0.49 <= d["wall_time_s"] < 1.5 and d["real_time_factor"] <= 2.05
     assert run_cli("run", TABLE1, "--realtime-factor", "0", "-o", tmp_path / "q.mcap").returncode == 2
+
+
+def test_a_layout_for_a_system_whose_arm_is_an_fmu(tmp_path, built_fmus):
+    """The arm as a plant FMU (arm1dof_plant): the layout plots its /arm/joint_state, from the
+    scenario and from its log alike, and only topics the log has (such a run logs the contract's
+    topics: no /robot, /log or /<controller>/signals)."""
+    from test_system import FMU_ARM
+
+    path = tmp_path / "fmu_arm.yaml"
+    path.write_text(FMU_ARM.replace("ARM", "fmu: arm1dof_plant").replace("impulses: [{t: 2.0, torque: 50.0}]\n", ""))
+    log = tmp_path / "fmu_arm.mcap"
+    assert run(scenario.load(path, ["duration=1.5", "targets=[{t: 1.25, q: [1.37], v: [0.35]}]"]), log).status.ok
+    texts = []
+    for source in (path, log):
+        r = run_cli("foxglove-layout", source, "-o", tmp_path / "layout.json")
+        assert r.returncode == 0, r.stderr
+        assert "1 joint(s): joint1" in r.stderr
+        texts.append((tmp_path / "layout.json").read_text())
+    assert texts[0] == texts[1]
+    paths = set(re.findall(r'"value": ?"([^"]+)"', texts[0]))
+    assert paths == {"/arm/joint_state.q[0]", "/arm/joint_state.v[0]", "/arm/joint_state.tau[0]"}, paths
+    topics = {c.topic for c in make_reader(open(log, "rb")).get_summary().channels.values()}
+    assert {p.split(".")[0] for p in paths} <= topics
+    assert "ThreeDee" not in texts[0] and '"/robot"' not in texts[0]

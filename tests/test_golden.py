@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
 from regenerate import CASES, GOLDEN  # noqa: E402
 
 from testbench import scenario  # noqa: E402
-from testbench.run import run  # noqa: E402
+from testbench.execution import run  # noqa: E402
 
 TOPICS = ("/plant/joint_state", "/targets", "/events", "/controller/io")
 

@@ -16,7 +16,7 @@ import pytest
 from testbench import scenario
 from testbench.hil.pacing import Pacer
 from testbench.hil.rehearse import NodeProcess, RemoteServer, node_command
-from testbench.run import run
+from testbench.execution import run
 
 from conftest import ROOT, TABLE1, run_cli
 from test_log import read_log
@@ -319,3 +319,29 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
     # the GIL is what the loop waited for, and the cause says so)
     assert worst["cause"].startswith(("blocked", "hypervisor steal", "GIL held by the log writer"))
     assert {"cpu_us", "run_delay_us", "compute_us", "gil_held_us", "minor_faults", "major_faults"} <= set(worst)
+
+
+def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tmp_path, built_fmus):
+    """node SCENARIO --component NAME: the FMU, its parameters and period, the DBC from the
+    scenario (no --param by hand); a name that is no FMU component is bad input."""
+    from testbench.hil.node import component_node
+    from testbench.hil.rehearse import free_port
+
+    multirate = ROOT / "scenarios" / "systems" / "table1_multirate.yaml"
+    loaded = scenario.load(multirate, ["components.1.params={lock_steps: 7}"])
+    node = component_node(loaded, "ctrl")
+    assert node.fmu.name == "analytic_pd_1.fmu" and node.params == {"lock_steps": 7} and node.period_s == 0.002
+    a, b = free_port(2), free_port(2)  # (SOCK_DGRAM)
+    log = tmp_path / "node.mcap"
+    r = run_cli("node", multirate, "--component", "ctrl", "--set", "components.1.params={lock_steps: 7}",
+                "--bus", f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}", "--duration", "0.3", "--log", log, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["status"] == "ok"
+    _, nmeta, _, _ = read_log(log)
+    meta = next(iter(nmeta.values()))
+    assert meta["period"] == "0.002" and meta["node"].endswith("analytic_pd_1.fmu"), meta
+    assert [c["name"] for c in json.loads(meta["components"])] == ["ctrl"]
+    for argv, said in ((["--component", "arm"], "no FMU component 'arm' (its FMU components: ctrl)"),
+                       ([], "--component NAME says which")):
+        r = run_cli("node", multirate, *argv, "--bus", f"udp:127.0.0.1:{a}")
+        assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr

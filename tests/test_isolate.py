@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from testbench import scenario
-from testbench.run import run
+from testbench.execution import run
 
 from conftest import run_cli
 from test_log import read_log as _read_log

@@ -12,7 +12,7 @@ from mcap.reader import make_reader
 from conftest import TABLE1
 from testbench import scenario
 from testbench.metrics import TargetRow, target_errors
-from testbench.run import run
+from testbench.execution import run
 
 
 def read_log(path):

@@ -196,7 +196,7 @@ def test_the_log_records_the_fmus_absolute_path_so_replay_works_from_anywhere(bu
     import shutil
 
     from testbench import scenario
-    from testbench.run import run
+    from testbench.execution import run
 
     from conftest import TABLE1, run_cli
 

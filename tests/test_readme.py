@@ -91,7 +91,7 @@ def test_every_command_and_block_of_the_readme_runs_as_it_says(scratch):
             # a fragment (a sweep: block, ...): valid on top of Table I, and its runs derive
             from testbench import scenario
             from testbench.errors import BadInput
-            from testbench.sweep import expand
+            from testbench.campaign import expand
 
             path = scratch / f"readme_fragment_{n}.yaml"
             path.write_text(f"base: {ROOT / 'scenarios' / 'allen2011' / 'table1.yaml'}\n{body}")

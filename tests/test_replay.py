@@ -60,3 +60,23 @@ def test_bad_input_is_exit_2(impulses_log, tmp_path):
     assert r.returncode == 2 and "expected NAME=VALUE" in r.stderr
     r = run_cli("replay", str(impulses_log), "--param", "nonsense=1")
     assert r.returncode == 2 and "no parameter named 'nonsense'" in r.stderr
+
+
+def test_any_fmu_component_of_a_system_log_replays(tmp_path, built_fmus):
+    """--component NAME: the PUMA drives system's PID and one of its drives, each stepped again
+    against its own recorded inputs (/ctrl/io, /drive3/io; the PID at its own 1 kHz)."""
+    log = tmp_path / "drives.mcap"
+    r = run_cli("run", ROOT / "scenarios" / "systems" / "puma560_drives.yaml", "-o", log, "--set", "duration=0.5",
+                "--set", "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]", "--set", "expect={}")
+    assert r.returncode == 0, r.stderr
+    for name, steps, compared in (("ctrl", 500, ["tau"]), ("drive3", 1000, ["q_enc", "tau"])):
+        r = run_cli("replay", log, "--component", name, "--exact", "--json")
+        assert r.returncode == 0, r.stderr
+        out = json.loads(r.stdout)
+        assert out["steps"] == steps and out["compared"] == compared and out["max_abs_difference"] == 0.0
+    r = run_cli("replay", log, "--component", "drive3", "--param", "i_max=0.001")  # a current limit it now hits
+    assert r.returncode == 1 and "diverged at" in r.stdout
+    for name, said in (("arm", "not an FMU, named 'arm'"), ("controller", "no component 'controller'")):
+        r = run_cli("replay", log, "--component", name)
+        assert r.returncode == 2 and said in r.stderr and "drive1" in r.stderr, r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1

@@ -26,7 +26,7 @@ from regenerate import CASES, GOLDEN  # noqa: E402
 from test_golden import assert_matches, signals  # noqa: E402
 
 from testbench import fmus, scenario  # noqa: E402
-from testbench.run import run  # noqa: E402
+from testbench.execution import run  # noqa: E402
 
 OTHER_FLAGS = {"O0": "-O0", "O3-native-fast-contract": "-O3 -march=native -ffp-contract=fast"}
 ONE_ULP_HEAVIER = f"plant.params.mass={math.nextafter(10.0, 11.0)!r}"

@@ -10,8 +10,8 @@ import pytest
 from conftest import ROOT
 
 from testbench import scenario
-from testbench.run import run
-from testbench.sweep import expand, run_sweep
+from testbench.execution import run
+from testbench.campaign import expand, run_sweep
 
 SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
 

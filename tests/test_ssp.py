@@ -14,7 +14,7 @@ import pytest
 from testbench import fmus, scenario, ssp
 from testbench.errors import BadInput
 from testbench.recorded import RecordedRun
-from testbench.run import run
+from testbench.execution import run
 
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -151,7 +151,7 @@ print(json.dumps(obs.last_real_values(arm, [vr])[0]))
 
 
 def _final_q(loaded) -> float:
-    from testbench.run import build_master
+    from testbench.execution import build_master
 
     master, _, _ = build_master(loaded)
     for c in master.components:
@@ -255,7 +255,7 @@ def ssd_dir(tmp_path_factory):
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(mutated_ssd())
 def test_a_mutated_ssd_loads_and_builds_or_is_one_line_of_bad_input(ssd_dir, text):
-    from testbench.run import build_master
+    from testbench.execution import build_master
 
     path = ssd_dir / "fuzz.ssd"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")

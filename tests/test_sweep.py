@@ -12,7 +12,7 @@ from conftest import ROOT, TABLE1, build_damper, run_cli
 
 from testbench.errors import BadInput
 from testbench.recorded import RecordedRun
-from testbench.sweep import expand, run_sweep
+from testbench.campaign import expand, run_sweep
 
 SWEEP = f"""base: {TABLE1}
 name: swept
@@ -161,7 +161,7 @@ def test_a_folder_of_scenarios_is_one_sweep_and_run_ignores_the_block(tmp_path, 
 
 def test_the_local_pool_and_a_direct_run_give_the_same_metrics(tmp_path, built_fmus):
     from testbench import scenario
-    from testbench.run import run
+    from testbench.execution import run
 
     p = write(tmp_path, SWEEP.replace("n: 3", "n: 1"))
     runs = expand(p)[:2]

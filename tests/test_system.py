@@ -15,7 +15,7 @@ from testbench.components import Component, Port
 from testbench.errors import BadInput
 from testbench.master import Master
 from testbench.recorded import RecordedRun
-from testbench.run import run
+from testbench.execution import run
 
 ROOT = Path(__file__).resolve().parent.parent
 MULTIRATE = ROOT / "scenarios" / "systems" / "table1_multirate.yaml"

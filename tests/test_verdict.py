@@ -7,7 +7,7 @@ import json
 from conftest import ROOT, TABLE1, run_cli
 
 from testbench import scenario
-from testbench.run import _FrameSink, build_master, run
+from testbench.execution import _FrameSink, build_master, run
 
 WEN = ROOT / "scenarios" / "wen1990"
 SILENCE = "can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]"
@@ -103,3 +103,32 @@ def test_compare_keeps_each_scenarios_gains_shows_tracking_and_survives_a_bad_pa
     lines = r.stdout.splitlines()
     assert "max |e| [rad]" in lines[0] and lines[1].split()[1] == "pid" and lines[1].endswith("PASS")
     assert "ERROR:" in lines[2] and "built for 1 joint(s)" in lines[2]
+
+
+def test_compare_swaps_any_fmu_of_a_system_and_checks_its_ports_before_any_run(tmp_path, capsys, built_fmus):
+    from testbench import cli
+
+    multirate = ROOT / "scenarios" / "systems" / "table1_multirate.yaml"
+    short = ["--set", "duration=3.0", "--set", "targets=[{t: 1.25, q: [1.37], v: [0.35]}, {t: 3.0, q: [-1.18], v: [-0.48]}]"]
+    code = cli.main(["compare", str(multirate), "--swap", "ctrl=hermite_pd", "-o", str(tmp_path / "ok"), *short, "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert [r["controller"] for r in rows] == ["own", "ctrl=hermite_pd"]
+    assert all(r["status"] == "ok" for r in rows)
+    assert rows[1]["mean_q_error"] > rows[0]["mean_q_error"]  # the stiff tracker, not the analytic PD
+    assert (tmp_path / "ok" / "table1_multirate-ctrl-hermite_pd.mcap").is_file()
+    # a swap whose ports do not fit the wiring, or a name that is no FMU component: exit 2, one
+    # line, before anything runs (no log written)
+    for swap, said in (("ctrl=drive", "wiring: ctrl has no input 'v'"), ("arm=pd", "no FMU component 'arm'"),
+                       ("ctrl", "expected NAME=FMU")):
+        code = cli.main(["compare", str(multirate), "--swap", swap, "-o", str(tmp_path / "bad"), *short])
+        err = capsys.readouterr().err
+        assert code == 2 and said in err and f"--swap {swap}" in err and len(err.strip().splitlines()) == 1, err
+        assert not (tmp_path / "bad").exists()
+    # --controllers is the shorthand's --swap controller=...; on a system it says what to use
+    code = cli.main(["compare", str(multirate), "--controllers", "pd", "-o", str(tmp_path / "bad")])
+    assert code == 2 and "--swap NAME=FMU" in capsys.readouterr().err
+    code = cli.main(["compare", str(TABLE1), "--swap", "controller=hermite_pd", "-o", str(tmp_path / "t1"), "--json"])
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["controller"] for r in rows] == ["own", "controller=hermite_pd"] and code == 0
+    assert rows[0]["seed_mean_q_error"] == 0.0037  # the shorthand's own controller: seed 000's figures beside it

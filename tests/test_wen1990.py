@@ -12,8 +12,8 @@ import plant
 from conftest import ROOT, run_cli
 from testbench import scenario
 from testbench.report import desired_trajectory, read_run
-from testbench.run import run
-from testbench.sweep import SweepRun, expand
+from testbench.execution import run
+from testbench.campaign import SweepRun, expand
 
 WEN = ROOT / "scenarios" / "wen1990"
 GEAR = np.array([107.815, 53.7063, 71.923])

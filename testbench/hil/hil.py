@@ -29,7 +29,7 @@ from ..errors import BadInput, RunFailed
 from ..log import McapLogger
 from ..master import RunStatus
 from ..metrics import TargetErrors, target_errors
-from ..run import _EventList, build_master, can_config, run_info
+from ..execution import _EventList, build_master, can_config, run_info
 from ..scenario import LoadedScenario
 from . import pacing
 from .busspec import open_bus

@@ -31,8 +31,10 @@ from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, RunFailed
 from ..log import SCHEMAS, _seconds
-from ..run import OPTIONAL_INPUTS
+from ..execution import OPTIONAL_INPUTS, can_config
 from ..mcapworker import McapWriterProcess
+from ..scenario import arm_name
+from ..system import default_joints, fmu_path
 from .busspec import open_bus
 
 SYNC = "SYNC"
@@ -99,13 +101,13 @@ class _Stop(Exception):
 
 class ControllerNode:
     def __init__(self, fmu_path: Path, bus_spec: str, dbc: Path, period_s: float, params: dict,
-                 signals: dict[str, str] | None = None, log: Path | None = None) -> None:
+                 signals: dict[str, str] | None = None, log: Path | None = None, name: str = "controller") -> None:
         if not period_s > 0:
             raise BadInput(f"--period must be > 0 s, got {period_s}")
         self.period_ns = round(period_s * 1e9)
         self.db = load_dbc(dbc)
         self.bus_spec = bus_spec
-        self.fmu = FMUComponent("controller", fmu_path, None)
+        self.fmu = FMUComponent(name, fmu_path, None)
         self.fmu.set_params(params)
         self.inputs = np.zeros(total_size(self.fmu.inputs))
         self.outputs = np.zeros(total_size(self.fmu.outputs))
@@ -328,3 +330,37 @@ class ControllerNode:
                 if self.log is not None:
                     self.log.finish(self.result)
         return self.result
+
+
+@dataclass
+class ComponentNode:
+    """What ``testbench node SCENARIO --component NAME`` runs: one FMU component of a scenario's
+    bench, as the scenario gives it (its FMU built if it is a built-in or a model folder, its
+    parameters, its period, the scenario's DBC and the can.signals entries of its ports)."""
+
+    name: str
+    fmu: Path
+    params: dict
+    period_s: float
+    dbc: Path
+    signals: dict[str, str]
+
+
+def component_node(loaded, name: str) -> ComponentNode:
+    """The node of the FMU component ``name`` of a loaded scenario, or BadInput naming it."""
+    import plant as plants
+
+    fmus = [c.name for c in loaded.components if c.fmu is not None]
+    if name not in fmus:
+        raise BadInput(f"--component {name}: {loaded.path} has no FMU component {name!r} "
+                       f"(its FMU components: {', '.join(fmus) or 'none'})")
+    i = next(k for k, c in enumerate(loaded.components) if c.name == name)
+    c = loaded.components[i]
+    arm = next((a for a in loaded.components if a.name == arm_name(loaded.spec) and a.model is not None), None)
+    arm_joints = plants.load(arm.model, **arm.params).nv if arm is not None else 1
+    path = fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, c.joints or default_joints(loaded, c.fmu, arm_joints),
+                    c.fmi)
+    prefix = f"{name}."
+    signals = {k[len(prefix):]: v for k, v in loaded.spec.can.signals.items() if k.startswith(prefix)}
+    period = float(c.period) if c.period is not None else float(loaded.spec.dt)
+    return ComponentNode(name, path, dict(c.params), period, can_config(loaded).dbc, signals)

@@ -16,7 +16,6 @@ python-can's udp_multicast uses multicast, which must not be used here.
 """
 from __future__ import annotations
 
-import json
 import os
 import signal
 import socket
@@ -28,7 +27,6 @@ from collections import deque
 from pathlib import Path
 
 from ..errors import BadInput, RunFailed
-from ..run import controller_path
 from ..scenario import LoadedScenario
 from .busspec import LOOPBACK
 
@@ -105,23 +103,17 @@ class RemoteServer:
 
 
 def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None, realtime: bool = False) -> list[str]:
-    """The ``testbench node`` command line for the scenario's controller."""
-    spec = loaded.spec
-    fmu = controller_path(loaded, _joints(loaded))
-    cmd = [sys.executable, "-m", "testbench", "node", str(fmu), "--bus", bus, "--period", repr(spec.dt)]
-    for name, value in spec.controller.params.items():
-        cmd += ["--param", f"{name}={json.dumps(value)}"]  # JSON is YAML: what --param reads
+    """The ``testbench node`` command line for the scenario's controller: the scenario itself and
+    its overrides, so the node takes the FMU, parameters and period the scenario gives it."""
+    cmd = [sys.executable, "-m", "testbench", "node", str(Path(loaded.path).resolve()), "--component", "controller",
+           "--bus", bus, "--period", repr(loaded.spec.dt)]
+    for override in loaded.overrides:
+        cmd += ["--set", override]
     if log is not None:
         cmd += ["--log", str(log)]
     if realtime:
         cmd.append("--realtime")
     return cmd
-
-
-def _joints(loaded: LoadedScenario) -> int:
-    import plant as plants
-
-    return plants.load(loaded.spec.plant.model, **loaded.spec.plant.params).nv
 
 
 class NodeProcess:

@@ -18,14 +18,26 @@ class RunShape:
     buses: tuple[str, ...] = ("can0",)
     title: str = ""
     arm: str = "plant"  # whose /<arm>/joint_state the plots read
+    robot: bool = True  # a Pinocchio arm: /robot and /tf for the 3D panel (an FMU arm has none)
 
 
 def shape_of(loaded) -> RunShape:
-    """The RunShape of a loaded scenario (its plant model is built to name the joints)."""
-    import plant as plants
-
+    """The RunShape of a loaded scenario (its plant model is built to name the joints; an FMU
+    arm's model description is read for its joint count)."""
     spec = loaded.spec
-    return shape_of_resolved(spec.model_dump(mode="json"), spec.name or loaded.path.stem)
+    resolved = spec.model_dump(mode="json")
+    components = None
+    entry, _, arm = _system(resolved)
+    if entry.get("fmu"):
+        from ..components.fmu import FMUComponent
+        from ..system import default_joints, fmu_path
+
+        i = next(k for k, c in enumerate(loaded.components) if c.name == arm)
+        c = loaded.components[i]
+        path = fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, c.joints or default_joints(loaded, c.fmu, 1), c.fmi)
+        fmu = FMUComponent(arm, path, None)
+        components = [{"name": arm, "outputs": [[p.name, p.size] for p in fmu.outputs]}]
+    return shape_of_resolved(resolved, spec.name or loaded.path.stem, components)
 
 
 def _system(resolved: dict) -> tuple[dict, str | None, str]:
@@ -36,20 +48,34 @@ def _system(resolved: dict) -> tuple[dict, str | None, str]:
     comps = resolved["components"]
     plants_ = [c for c in comps if c.get("model")]
     arm = resolved.get("arm") or (plants_[0]["name"] if len(plants_) == 1 else None)
-    entry = next((c for c in plants_ if c["name"] == arm), None)
+    entry = next((c for c in comps if c["name"] == arm), None)
     if entry is None:
         from ..errors import BadInput
 
-        raise BadInput(f"a layout shows a Pinocchio arm; this system's arm {arm!r} is not one")
-    fmus = [c["name"] for c in comps if c.get("fmu")]
+        raise BadInput(f"a layout shows an arm; this system names none (arm: {arm!r})")
+    fmus = [c["name"] for c in comps if c.get("fmu") and c["name"] != arm]
     return entry, (fmus[0] if fmus else None), arm
 
 
-def shape_of_resolved(resolved: dict, title: str = "") -> RunShape:
-    """The RunShape of a run from its log's resolved scenario (metadata scenario_resolved)."""
+def shape_of_resolved(resolved: dict, title: str = "", components: list | None = None) -> RunShape:
+    """The RunShape of a run from its log's resolved scenario (metadata scenario_resolved); an FMU
+    arm's joints are counted from its q output in components (the log's metadata components)."""
     import plant as plants
 
     p, controller, arm = _system(resolved)
+    bus = resolved.get("bus", "lockstep")
+    buses = () if bus == "none" else tuple((resolved.get("can") or {}).get("buses") or {}) or ("can0",)
+    if p.get("fmu"):
+        from ..errors import BadInput
+
+        info = next((c for c in components or [] if c.get("name") == arm), None)
+        size = next((n for name, n in (info or {}).get("outputs", []) if name == "q"), None)
+        if size is None:
+            raise BadInput(f"the arm {arm!r} is an FMU whose q output is not known here (give its log or scenario)")
+        # (a run whose arm is an FMU logs the contract's topics only, no Foxglove topics: no
+        # /<controller>/signals, /can/load, /log or /robot to plot; its joint state it has)
+        return RunShape([f"joint{j + 1}" for j in range(int(size))], None, (), title or resolved.get("name", ""),
+                        arm, robot=False)
     try:
         model = plants.load(p.get("model", "arm1dof"), **(p.get("params") or {}))
     except (ValueError, TypeError) as e:
@@ -57,8 +83,6 @@ def shape_of_resolved(resolved: dict, title: str = "") -> RunShape:
 
         raise BadInput(f"the log's plant {p.get('model')!r} cannot be built here: {e}") from None
     joints = [model.names[j] for j in range(1, model.njoints)]
-    bus = resolved.get("bus", "lockstep")
-    buses = () if bus == "none" else tuple((resolved.get("can") or {}).get("buses") or {}) or ("can0",)
     return RunShape(joints, controller, buses, title or resolved.get("name", ""), arm)
 
 
@@ -101,10 +125,10 @@ def build(shape: RunShape):
     three_d = fl.ThreeDeePanel(title="arm", config=fl.ThreeDeeConfig(
         fixed_frame="world", topics={"/robot": fl.BaseRendererSceneUpdateTopicSettings(visible=True)}))
     log = fl.LogPanel(title="events", config=fl.LogConfig(topic_to_render="/log", min_log_level=1))
-    content = fl.SplitContainer(direction="row", items=[
-        fl.SplitItem(proportion=2, content=fl.TabContainer(tabs=tabs)),
-        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=right)),
-        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
-            fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2, content=log)])),
-    ])
+    items = [fl.SplitItem(proportion=2, content=fl.TabContainer(tabs=tabs)),
+             fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=right))]
+    if shape.robot:  # the 3D arm and the events: the Foxglove topics of a Pinocchio arm's run
+        items.append(fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
+            fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2, content=log)])))
+    content = fl.SplitContainer(direction="row", items=items)
     return fl.Layout(content=content)

@@ -13,7 +13,7 @@ ROOT = Path(__file__).resolve().parent.parent.parent
 sys.path.insert(0, str(ROOT))
 
 from testbench import scenario  # noqa: E402
-from testbench.run import run  # noqa: E402
+from testbench.execution import run  # noqa: E402
 
 GOLDEN = Path(__file__).resolve().parent
 # name -> (scenario, overrides): small, canonical runs (2.5 MB in all at most; with the bus, /can/frames is most of it)

@@ -1,4 +1,5 @@
-"""One run: a validated scenario in, a log and metrics out (a pure function, no global state).
+"""One execution of a scenario: a validated scenario in, a log and metrics out (a pure function, no
+global state).  The package top level (testbench.run, testbench/api.py) is its documented entry point.
 
 ``run(loaded, log_path)`` builds the plant, the controller FMU and the target source, wires them,
 attaches the impulses and observers, steps the master and returns a ``RunResult``.  Bad input
@@ -25,7 +26,7 @@ from .master import Master, RunStatus
 from .metrics import TargetErrors, TrackingMonitor, target_errors
 from .monitors import OscillationMonitor
 from .scenario import LoadedScenario, arm_name, seconds_to_ns
-from .system import build_system, fmu_path
+from .system import build_system
 
 # Controller inputs that stay at their start value when no component provides them.
 OPTIONAL_INPUTS = ("tau_ff",)
@@ -52,6 +53,22 @@ class RunResult:
         return all(c.ok for c in self.checks)
 
     @property
+    def verdict(self) -> str:
+        """"pass" or "fail", as testbench run prints it (its exit code: 0 or 1)."""
+        return "pass" if self.passed else "fail"
+
+    @property
+    def metrics(self) -> dict:
+        """The run's figures by name: mean_q_error (rad) and mean_v_error (rad/s) over the scored
+        targets (None without targets), and with a trajectory the per-joint tracking lists
+        (max_tracking_error, rms_tracking_error, final_tracking_error in rad, settling_time in s)."""
+        out = {"mean_q_error": _finite_or_none(self.errors.mean_q), "mean_v_error": _finite_or_none(self.errors.mean_v)}
+        for key in ("max_tracking_error", "rms_tracking_error", "final_tracking_error", "settling_time"):
+            if self.tracking is not None and key in self.tracking:
+                out[key] = self.tracking[key]
+        return out
+
+    @property
     def real_time_factor(self) -> float:
         """Simulated seconds per wall-clock second."""
         return self.sim_s / self.status.wall_s if self.status.wall_s > 0 else float("inf")
@@ -73,6 +90,10 @@ class RunResult:
             "events": self.events,
             "log": str(self.log_path) if self.log_path else None,
         }
+
+
+def _finite_or_none(x: float):
+    return float(x) if np.isfinite(x) else None
 
 
 class CounterEvents:
@@ -163,12 +184,6 @@ class _FrameSink:
 
     def finish(self, status) -> None:
         self.network.take_frames()
-
-
-def controller_path(loaded: LoadedScenario, joints: int) -> Path:
-    """The controller's FMU: a built-in one (built if needed) or a path relative to the scenario."""
-    c = loaded.spec.controller
-    return fmu_path(loaded, ("controller", "fmu"), c.fmu, joints, c.fmi)
 
 
 def versions() -> dict:

@@ -62,7 +62,7 @@ def _row(task: dict, checks, status: str, reason: str, errors, tracking, counts:
 def run_one(task: dict) -> dict:
     """Run one task (SweepRun.task()) and summarise it; never raises for the run's own faults."""
     from .. import scenario
-    from ..run import run
+    from ..execution import run
 
     t0 = time.perf_counter()
     try:
