@@ -345,3 +345,24 @@ def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tm
                        ([], "--component NAME says which")):
         r = run_cli("node", multirate, *argv, "--bus", f"udp:127.0.0.1:{a}")
         assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_first_step_is_the_warm_up_off_the_clock(built_fmus, short, tmp_path):
+    """Step 0 (every first call, frame and page touch) runs before the clock starts, so the clock's
+    first deadline is step 1's and step 1 does not pay for step 0's first-time work.  What the
+    code guarantees, whatever the machine's load: the pacer started at step 1 counts step 0 as done
+    and keeps its deadlines from there, and no deadline_miss event is about step 0.  (How often
+    step 1 missed before and after: the closing note of the issue, measured side by side.)"""
+    p = Pacer(period_ns=2_000_000)
+    time.sleep(0.01)  # (a slow step 0, before the clock)
+    p.start(first_step=1)
+    for k in range(1, 20):
+        p.wait(k)
+    assert p.report()["steps"] == 20 and abs(p.starts[-1] - 19 * 2_000_000) < 1_000_000  # (ns after deadline 0)
+    log = tmp_path / "rehearsal.mcap"
+    r = run_cli("rehearse", short, "--duration", "1", "-o", log, "--json", timeout=120)
+    assert r.returncode in (0, 1), r.stderr  # (a loaded machine may miss deadlines: judged elsewhere)
+    _, meta, msgs, _ = read_log(log)
+    misses = [m for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
+    assert not any(m["detail"]["step"] == 0 for m in misses), misses
+    assert json.loads(r.stdout)["steps"] == 500

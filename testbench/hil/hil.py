@@ -94,8 +94,14 @@ class PaceToWallClock:
     def before_step(self, t_ns: int, h_ns: int) -> None:
         k = (t_ns - self.master.t0_ns) // h_ns
         if k == 0:
+            # Step 0 runs off the clock, once the controller answers: it is the warm-up. Its work
+            # is every first time (the FMU's and Pinocchio's first calls, the first frames and log
+            # rows, the first touch of their pages): 2.8 ms here, more than a period, so a clock
+            # started before it made step 1 late in every rehearsal.  The clock starts at step 1.
             self._wait_for_controller(t_ns)
-            self.pacer.start()
+            return
+        if k == 1:
+            self.pacer.start(first_step=1)
         late = self.pacer.wait(k)
         if late > self.pacer.miss_ns:
             self.misses += 1

@@ -145,9 +145,10 @@ class Pacer:
         if self.miss_ns <= 0:
             self.miss_ns = self.period_ns // 2
 
-    def start(self) -> None:
-        self.t0_ns = time.perf_counter_ns()
-        self.steps = 0
+    def start(self, first_step: int = 0) -> None:
+        """The clock starts now, as deadline first_step: the steps before it ran off the clock
+        (a warm-up) and count as done, unpaced."""
+        self.steps = first_step
         self.first_starts = []
         self._jitter = _Histogram()
         self._late = _Histogram()
@@ -156,6 +157,7 @@ class Pacer:
         self._account = StepAccount()
         self._steal = (steal_ticks(), 0)  # (ticks, step) read every STEAL_EVERY steps
         self._tick_ms = 1000 / os.sysconf("SC_CLK_TCK")
+        self.t0_ns = time.perf_counter_ns() - first_step * self.period_ns  # last: the set-up is off the clock
 
     @property
     def starts(self) -> list:
