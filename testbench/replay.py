@@ -110,7 +110,7 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
                     for i, (name, size) in enumerate(recorded["outputs"])}
     replay_out = {name: (sum(s for _, s in layout_out[:i]), size) for i, (name, size) in enumerate(layout_out)}
     if not commands:
-        raise BadInput(f"{log}: the run wired no output of {component} to another component: nothing to compare")
+        raise BadInput(f"{log}: the run wired no {component} output to another component: nothing to compare")
     missing = [c for c in commands if c not in replay_out or replay_out[c][1] != recorded_out[c][1]]
     if missing:
         raise BadInput(f"{path}: has no output {', '.join(missing)} of the recorded size to compare")
