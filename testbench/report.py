@@ -284,7 +284,7 @@ def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0, forma
 
 
 def report(logs: list[Path], out_dir: Path, joints=None, formats=("png",), family: bool = False) -> list[Path]:
-    """Figures of logs; a folder that testbench sweep wrote is drawn as a sweep (sweep/figures.py).
+    """Figures of logs; a folder that testbench sweep wrote is drawn as a sweep (campaign/figures.py).
     joints: 1-based joints to draw (None: all; the overlay draws the first of them); formats:
     of every figure (png, svg, pdf); family: also seed 000's Fig. 1 (the trajectory family)."""
     bad = [f for f in formats if f not in FORMATS]
