@@ -105,6 +105,15 @@ def default_joints(loaded: LoadedScenario, fmu: str, arm_joints: int) -> int:
     return counts[0] if len(counts) == 1 else arm_joints
 
 
+def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int) -> Path:
+    """The FMU of entry i of the bench (``loaded.components[i]``): its joints: or the built-in's
+    default for an arm of arm_joints, built if it is a built-in or a model folder; BadInput at the
+    key the user wrote."""
+    c = loaded.components[i]
+    joints = c.joints or default_joints(loaded, c.fmu, arm_joints)
+    return fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, joints, c.fmi)
+
+
 def load_model(loaded: LoadedScenario, loc: tuple, name: str, params: dict):
     """A Pinocchio model by name or URDF path (relative to the scenario), or BadInput at loc."""
     if name.endswith(".urdf") and not Path(name).is_absolute():
@@ -201,8 +210,7 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
             listed.append(p)
             plants_.append(p)
             continue
-        joints = c.joints or default_joints(loaded, c.fmu, arm_model.nv if arm_model is not None else 1)
-        path = paths[c.name] = fmu_path(loaded, loc + ("fmu",), c.fmu, joints, c.fmi)
+        path = paths[c.name] = component_fmu(loaded, i, arm_model.nv if arm_model is not None else 1)
         try:
             if c.isolate:
                 comp = IsolatedFMU(c.name, path, None, logging_on=c.logging, step_timeout_s=c.step_timeout)

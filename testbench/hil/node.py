@@ -34,7 +34,7 @@ from ..log import SCHEMAS, _seconds
 from ..execution import OPTIONAL_INPUTS, can_config
 from ..mcapworker import McapWriterProcess
 from ..scenario import arm_name
-from ..system import default_joints, fmu_path
+from ..system import component_fmu, load_model
 from .busspec import open_bus
 
 SYNC = "SYNC"
@@ -348,18 +348,17 @@ class ComponentNode:
 
 def component_node(loaded, name: str) -> ComponentNode:
     """The node of the FMU component ``name`` of a loaded scenario, or BadInput naming it."""
-    import plant as plants
-
     fmus = [c.name for c in loaded.components if c.fmu is not None]
     if name not in fmus:
         raise BadInput(f"--component {name}: {loaded.path} has no FMU component {name!r} "
                        f"(its FMU components: {', '.join(fmus) or 'none'})")
     i = next(k for k, c in enumerate(loaded.components) if c.name == name)
     c = loaded.components[i]
-    arm = next((a for a in loaded.components if a.name == arm_name(loaded.spec) and a.model is not None), None)
-    arm_joints = plants.load(arm.model, **arm.params).nv if arm is not None else 1
-    path = fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, c.joints or default_joints(loaded, c.fmu, arm_joints),
-                    c.fmi)
+    # (the arm's joint count, for a built-in FMU's default; a URDF path is the scenario's, as in a run)
+    k = next((k for k, a in enumerate(loaded.components) if a.name == arm_name(loaded.spec) and a.model), None)
+    arm = loaded.components[k] if k is not None else None
+    arm_joints = load_model(loaded, loaded.component_loc(k), arm.model, arm.params).nv if arm is not None else 1
+    path = component_fmu(loaded, i, arm_joints)
     prefix = f"{name}."
     signals = {k[len(prefix):]: v for k, v in loaded.spec.can.signals.items() if k.startswith(prefix)}
     period = float(c.period) if c.period is not None else float(loaded.spec.dt)

@@ -30,12 +30,10 @@ def shape_of(loaded) -> RunShape:
     entry, _, arm = _system(resolved)
     if entry.get("fmu"):
         from ..components.fmu import FMUComponent
-        from ..system import default_joints, fmu_path
+        from ..system import component_fmu
 
         i = next(k for k, c in enumerate(loaded.components) if c.name == arm)
-        c = loaded.components[i]
-        path = fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, c.joints or default_joints(loaded, c.fmu, 1), c.fmi)
-        fmu = FMUComponent(arm, path, None)
+        fmu = FMUComponent(arm, component_fmu(loaded, i, 1), None)
         components = [{"name": arm, "outputs": [[p.name, p.size] for p in fmu.outputs]}]
     return shape_of_resolved(resolved, spec.name or loaded.path.stem, components)
 
