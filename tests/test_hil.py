@@ -106,18 +106,29 @@ def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, tmp_pa
 
 
 def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(built_fmus, short, server, tmp_path):
-    loaded = scenario.load(short)
+    # Keyed on what the processes say, not on sleeps: the node is killed once hil says the run is
+    # paced, and the run lasts long enough for a new node to start on a loaded machine (its start-up
+    # took more than the 1 s a 3 s run left it in one CI run of the whole suite).
+    longer = tmp_path / "longer.yaml"
+    longer.write_text(f"base: {short}\nduration: 10.0\n")
+    loaded = scenario.load(longer)
     cmd = node_command(loaded, server.spec)
     node = NodeProcess(cmd).start()
-    hil = subprocess.Popen([sys.executable, "-m", "testbench", "hil", str(short), "--bus", server.spec,
+    hil = subprocess.Popen([sys.executable, "-m", "testbench", "hil", str(longer), "--bus", server.spec,
                             "-o", str(tmp_path / "k.mcap"), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, cwd=ROOT)
+    said = []
     try:
-        time.sleep(2.0)  # past the start-up handshake, into the run
+        for line in hil.stderr:
+            said.append(line)
+            if "controller ready" in line:
+                break
+        assert any("controller ready" in line for line in said), "".join(said)
+        time.sleep(0.2)  # into the run
         node.kill()
-        time.sleep(0.5)
         node = NodeProcess(cmd).start()
-        out, err = hil.communicate(timeout=120)
+        out, rest = hil.communicate(timeout=120)
+        err = "".join(said) + rest
     finally:
         node.stop()
         if hil.poll() is None:

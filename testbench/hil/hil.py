@@ -17,6 +17,7 @@ run between steps: the log is finished, ``complete`` with status ``interrupted``
 from __future__ import annotations
 
 import signal
+import sys
 from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,7 +90,10 @@ class PaceToWallClock:
             self.sync.send(t0_ns)
             time.sleep(0.02)
             plant.receive(t0_ns)
-        self.master.emit("controller_ready", {"waited_s": round(time.monotonic() - start, 3)}, t0_ns)
+        waited = time.monotonic() - start
+        self.master.emit("controller_ready", {"waited_s": round(waited, 3)}, t0_ns)
+        # progress for the one watching (and the signal a script can wait on): the run is now paced
+        print(f"testbench: controller ready after {waited:.2f} s; running in real time", file=sys.stderr, flush=True)
 
     def before_step(self, t_ns: int, h_ns: int) -> None:
         k = (t_ns - self.master.t0_ns) // h_ns
