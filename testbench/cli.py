@@ -208,15 +208,6 @@ def _isolation_overrides(args, path) -> list[str]:
     return extra
 
 
-def _require_shorthand(loaded, command: str):
-    """hil and rehearse take the plant: + controller: shorthand (a system's nodes are not built yet)."""
-    if loaded.spec.components is not None:
-        raise BadInput(f"{loaded.where('components')}: components: testbench {command} takes a plant: + controller: "
-                       f"scenario; a components: system runs with testbench run and sweep (its nodes on a real bus "
-                       f"are not built yet)")
-    return loaded
-
-
 def _say_crash(log: Path) -> None:
     """A fatal signal (an FMU's segfault in this process) is said in one line, not in silence."""
     from .speedups import speedups
@@ -544,6 +535,8 @@ def _print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
         print("targets: none reached in the time run")
     else:
         print(f"targets: mean |dq| {d['mean_q_error']:.5f} rad, mean |dv| {d['mean_v_error']:.5f} rad/s")
+    if d.get("nodes"):
+        print("nodes: " + ", ".join(f"{name} (exit {code})" for name, code in d["nodes"].items()))
     print(f"status {d['status']}{': ' + d['reason'] if d['reason'] else ''}; bus {d['bus']}; log {d['log']}")
 
 
@@ -558,13 +551,29 @@ def cmd_node(args) -> int:
         if not eq:
             raise BadInput(f"--signal {a}: expected PORT[k]=FRAME.SIGNAL (k from 1), e.g. q[1]=SENSOR_1.q_1")
         signals[key] = value
+    ready = lambda: print(f"testbench node: ready on {args.bus}", file=sys.stderr, flush=True)  # noqa: E731
     if args.component is not None or args.fmu.endswith((".yaml", ".yml")):
-        # one FMU component of a scenario's bench, as the scenario gives it; options add to it
+        # FMU components of a scenario's bench, as the scenario gives them; options add to it
         from .hil.node import component_node
 
         if args.component is None:
             raise BadInput(f"{args.fmu}: a scenario: --component NAME says which of its FMU components to run")
-        c = component_node(_load(args.fmu, args.set), args.component)
+        loaded = _load(args.fmu, args.set)
+        if not loaded.shorthand:  # a system's components: a master of theirs, stepped on SYNC
+            from .hil.groups import remote_groups
+            from .hil.node import run_system_node
+
+            for option in ("param", "signal", "dbc", "period"):
+                if getattr(args, option):
+                    raise BadInput(f"--{option}: a system's node takes it from the scenario (--set changes it there)")
+            (names,) = remote_groups(loaded, args.component.replace(",", "+"), option="--component")
+            result = run_system_node(loaded, names, args.bus, Path(args.log) if args.log else None, ready=ready,
+                                     priority=args.realtime, duration_s=args.duration)
+            print(json.dumps({"status": result.status, "reason": result.reason, "steps": result.steps,
+                              "received": result.received, "sent": result.sent, "lost": result.lost,
+                              "errors": result.errors}))
+            return EXIT_OK if result.status == "ok" else EXIT_FAILED
+        c = component_node(loaded, args.component)
         params = {**c.params, **parse_params(args.param)}
         node = ControllerNode(c.fmu, args.bus, Path(args.dbc) if args.dbc else c.dbc,
                               args.period if args.period is not None else c.period_s, params, {**c.signals, **signals},
@@ -580,8 +589,7 @@ def cmd_node(args) -> int:
         node = ControllerNode(fmu, args.bus, Path(args.dbc) if args.dbc else BENCH_DBC,
                               args.period if args.period is not None else 0.002,
                               parse_params(args.param), signals, Path(args.log) if args.log else None)
-    result = node.run(args.duration, ready=lambda: print(f"testbench node: ready on {args.bus}", file=sys.stderr, flush=True),
-                      priority=args.realtime)
+    result = node.run(args.duration, ready=ready, priority=args.realtime)
     print(json.dumps({"status": result.status, "reason": result.reason, "steps": result.steps,
                       "received": result.received, "sent": result.sent, "lost": result.lost, "errors": result.errors}))
     return EXIT_OK if result.status == "ok" else EXIT_FAILED
@@ -590,21 +598,25 @@ def cmd_node(args) -> int:
 def cmd_hil(args) -> int:
     from .hil.hil import run_hil
 
-    loaded = _require_shorthand(_load(args.scenario, args.set), "hil")
+    from .hil.groups import remote_groups
+
+    loaded = _load(args.scenario, args.set)
+    remote = tuple(n for g in remote_groups(loaded, args.remote) for n in g)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-hil.mcap"
     with _live_server(args) as live:
-        result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime, live=live)
+        result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime, live=live,
+                         remote=remote)
     return _hil_verdict(result, loaded, args)
 
 
 def cmd_rehearse(args) -> int:
     from .hil.rehearse import rehearse
 
-    loaded = _require_shorthand(_load(args.scenario, args.set), "rehearse")
+    loaded = _load(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
     with _live_server(args) as live:
         result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None,
-                          realtime=args.realtime, cpu=args.cpu, live=live, transport=args.transport)
+                          realtime=args.realtime, cpu=args.cpu, live=live, transport=args.transport, remote=args.remote)
     return _hil_verdict(result, loaded, args)
 
 
@@ -825,16 +837,20 @@ def make_parser() -> argparse.ArgumentParser:
     rr.add_argument("--json", action="store_true")
     rr.set_defaults(func=cmd_replay)
 
-    nd = sub.add_parser("node", help="run a controller FMU as a CAN node on the wall clock (hardware in the loop)",
+    nd = sub.add_parser("node", help="run a controller FMU (or a system's FMU components) as a CAN node on the wall clock",
                         description="Open the bus, map the FMU's inputs and outputs onto the DBC by signal name, and step "
                                     "the FMU on every SYNC frame (the end of the plant side's cycle), sending its command "
-                                    "frames with end-to-end protection.  SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
+                                    "frames with end-to-end protection.  A system's components (SCENARIO --component "
+                                    "NAME[+NAME...]) run as their scenario routes them (its wiring, DBC and can.signals; "
+                                    "physical links as the rig's I/O frames), from the scenario's start to its end.  "
+                                    "SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
                                     "summary; exit 0 ok, 1 the FMU failed, 2 bad input (e.g. a bus that cannot be opened).")
     nd.add_argument("fmu", metavar="FMU|SCENARIO", help="an .fmu file, or a built-in controller name (then --joints); "
                                                         "or a scenario with --component NAME")
-    nd.add_argument("--component", metavar="NAME",
+    nd.add_argument("--component", metavar="NAME[+NAME...]",
                     help="run the scenario's FMU component NAME as it gives it: its FMU, parameters, period, DBC and "
-                         "can.signals (--param, --signal, --period and --dbc override)")
+                         "can.signals (--param, --signal, --period and --dbc override, for the shorthand's controller); "
+                         "a system's components joined by + run in one process")
     nd.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value of the scenario")
     nd.add_argument("--bus", required=True, metavar="SPEC", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
     nd.add_argument("--dbc", metavar="FILE", help="default: the bench DBC")
@@ -852,7 +868,8 @@ def make_parser() -> argparse.ArgumentParser:
 
     for name, func, text in (
         ("hil", cmd_hil, "run a scenario's plant, events and log paced to the wall clock against the nodes on a bus"),
-        ("rehearse", cmd_rehearse, "start the scenario's controller as a node and a hil run against it over loopback"),
+        ("rehearse", cmd_rehearse, "start the scenario's remote components as node processes and a hil run against "
+                                   "them over loopback"),
     ):
         h = sub.add_parser(name, help=text, description=text + ".  Reports period jitter (p50/p99/max), deadline misses "
                            "with their measured causes, command frames lost and late, the target errors and the verdict (as "
@@ -861,10 +878,14 @@ def make_parser() -> argparse.ArgumentParser:
                            "run and finishes the log (complete, status interrupted).  Exit 0 the verdict passed, 1 it failed, "
                            "2 bad input, 130 interrupted.")
         h.add_argument("scenario", metavar="SCENARIO.yaml")
+        h.add_argument("--remote", action="append", metavar="NAME[+NAME...][,...]",
+                       help="the FMU components that run as nodes on the bus: a comma between node processes, + between "
+                            "the components of one (globs allowed: 'ctrl,drive*'); default: the components with the same "
+                            "ecu: share one, else the controller")
         if name == "hil":
             h.add_argument("--bus", required=True, metavar="SPEC", help="INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
         else:
-            h.add_argument("--node-log", metavar="LOG.mcap", help="the node's own log")
+            h.add_argument("--node-log", metavar="LOG.mcap", help="the node's own log (several nodes: LOG-<node>.mcap)")
             h.add_argument("--transport", choices=["udp", "remote"], default="udp",
                            help="between the plant and the node on 127.0.0.1: udp (a datagram a frame, no server; "
                                 "default) or remote (python-can-remote's WebSocket server)")

@@ -202,28 +202,26 @@ def versions() -> dict:
     }
 
 
-def build_master(loaded: LoadedScenario, with_controller: bool = True, network: CanNetwork | None = None):
+def build_master(loaded: LoadedScenario, network: CanNetwork | None = None, remote: tuple[str, ...] = (),
+                 only: tuple[str, ...] | None = None):
     """The components, master and monitor of any bench (testbench.system.build_system, the one
     builder: a components: list and the plant: + controller: shorthand alike); BadInput on
     anything inconsistent.  Returns (master, monitor, controller): controller is the shorthand's
-    controller component (None for a components: list, whose FMUs are ``fmu_components(master)``).
+    controller component when it runs here (None for a components: list, whose FMUs are
+    ``fmu_components(master)``).
 
-    with_controller=False leaves the shorthand's controller out (hardware in the loop: it is a
-    node elsewhere on the bus, and ``network`` is the transport that reaches it; plant.tau comes
-    from the bus)."""
+    remote: components that run elsewhere on the bus (hardware in the loop: nodes on the bus
+    ``network`` opens); only: the components that run here (a node process)."""
     spec = loaded.spec
-    if not with_controller and not loaded.shorthand:
-        raise BadInput(f"{loaded.where('components')}: components: a system runs with testbench run and sweep; "
-                       f"hil and rehearse take the plant: + controller: shorthand (a system's nodes on a real "
-                       f"bus are not built yet)")
     if network is None and spec.bus != "none":
         network = can_network(loaded)
-    system = build_system(loaded, network, OPTIONAL_INPUTS, remote=() if with_controller else ("controller",))
+    system = build_system(loaded, network, OPTIONAL_INPUTS, remote=tuple(remote), only=only)
     master = system.master
-    _check_schedule(loaded, network)
+    if only is None:  # (a node process: the plant side and the run check the bus's schedule)
+        _check_schedule(loaded, network)
     for f in system.fmus:
         f.on_message = FmuLogForwarder(master, f.name, f.logging_on)
-    if spec.trajectory is not None and spec.monitor.oscillation:
+    if spec.trajectory is not None and spec.monitor.oscillation and system.arm is not None:
         mon = spec.monitor
         master.observers.append(OscillationMonitor(plant=system.arm.name, peaks=mon.peaks, growth=mon.growth,
                                                    floor=mon.floor, max_tracking_error=mon.max_tracking_error))
@@ -330,6 +328,23 @@ def run_info(loaded: LoadedScenario, master: Master) -> dict:
     }
 
 
+def run_logger(loaded: LoadedScenario, master: Master, monitor, log_path: Path, live=None, metrics=None,
+               background: bool | str = False, info: dict | None = None) -> McapLogger:
+    """The run's log: the arm's joint state first (an FMU arm's too: its q, v and torque), every
+    other plant's, every FMU's I/O, Foxglove's topics for a Pinocchio arm as the scenario asks."""
+    arm = arm_name(loaded.spec)
+    fox = loaded.spec.foxglove
+    plants_ = [c.name for c in master.components if isinstance(c, PlantComponent)]
+    if arm in plants_:  # (what readers of one plant take)
+        plants_.remove(arm)
+    if arm in master.by_name:
+        plants_.insert(0, arm)
+    return McapLogger(log_path, info if info is not None else run_info(loaded, master), monitor, plant_name=arm,
+                      metrics=metrics, viz_rate_hz=fox.rate,
+                      foxglove=fox.topics and isinstance(master.by_name.get(arm), PlantComponent),
+                      live=live, plants=plants_, io=fmu_components(master), background=background)
+
+
 def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=None, live=None,
         realtime_factor: float | None = None) -> RunResult:
     """Run a scenario and judge it; the log (if a path is given) is complete whatever the outcome.
@@ -363,15 +378,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
             return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts,
                     "fmu_log_dropped": dropped}
 
-        fox = loaded.spec.foxglove
-        plants_ = [c.name for c in master.components if isinstance(c, PlantComponent)]
-        if arm in plants_:  # the arm's joint state first: what readers of one plant take
-            plants_.remove(arm)
-        if arm is not None:  # (an FMU arm too: its q, v and torque)
-            plants_.insert(0, arm)
-        logger = McapLogger(log_path, run_info(loaded, master), monitor, plant_name=arm, metrics=metrics,
-                            viz_rate_hz=fox.rate, foxglove=fox.topics and isinstance(master.by_name.get(arm), PlantComponent),
-                            live=live, plants=plants_, io=fmus)
+        logger = run_logger(loaded, master, monitor, log_path, live=live, metrics=metrics)
         master.observers.append(logger)
     elif network is not None:
         master.observers.append(_FrameSink(network))

@@ -66,6 +66,9 @@ class ComponentSpec(_Strict):
     step_timeout: Annotated[float, Field(gt=0, le=86400)] = 10.0  # s; with isolate
     period: Annotated[Number, Field(gt=0)] | None = None  # s: a multiple of dt (default dt)
     offset: Annotated[Number, Field(ge=0)] = 0.0  # s: a multiple of dt, below the period
+    # the node process an FMU runs in when the bench is rehearsed (testbench rehearse and hil,
+    # without --remote): components with the same ecu share one process, as axes share a drive unit
+    ecu: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*$")] | None = None
 
 
 class TargetSpec(_Strict):

@@ -177,23 +177,43 @@ def setup(loaded: LoadedScenario, master: Master, network) -> None:
         raise BadInput(f"{loaded.path}: bus {loaded.spec.bus}: {e}") from None
 
 
+@dataclass
+class RemoteSide:
+    """What a process needs to know of the components that run elsewhere on the bus (hardware in
+    the loop: the other processes of a rehearsal, or real ECUs): their ports (the components are
+    described, never loaded), which local input elements they feed and which local output
+    elements feed them, each as (input component, port, element, source component, port,
+    element, direct), elements 0-based; direct: a physical link (can.direct), carried across
+    the process boundary by the rig's I/O frames (testbench/can/iolink.py), not by the DBC."""
+
+    components: dict[str, Component]
+    feeds: list[tuple[str, str, int, str, str, int, bool]]  # remote output -> local input
+    sends: list[tuple[str, str, int, str, str, int, bool]]  # local output -> remote input
+
+
 def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[str, ...] = ("tau_ff",),
-                 remote: tuple[str, ...] = ()) -> System:
+                 remote: tuple[str, ...] = (), only: tuple[str, ...] | None = None) -> System:
     """The master of any bench, a components: list or the plant: + controller: shorthand
     (``loaded.components``); BadInput on anything inconsistent, before any log, naming the key
     the user wrote (``controller.fmu`` for the shorthand, ``components[1].fmu`` for a list).
 
-    remote: components left out, as they run elsewhere on the bus (hardware in the loop): the
-    wiring that names them is dropped, and an input no local component provides comes from the
-    bus."""
+    remote: components that run elsewhere on the bus (hardware in the loop); only: the
+    components that run here (a node process: every other one is remote, the scenario's own
+    sources too).  The whole bench is described and wired as in a run, so each side of the bus
+    finds the same routes; the master holds the local components, and ``network.remote`` (a
+    RemoteSide) says which of their inputs and outputs cross the bus."""
     spec = loaded.spec
     arm = arm_name(spec)
     entries = loaded.components
     where = loaded.component_loc
-    # plants first: a built-in FMU takes the arm's joint count
+
+    def is_local(name: str) -> bool:
+        return name in only if only is not None else name not in remote
+
+    # plants first: a built-in FMU takes the arm's joint count (a remote arm is described too)
     models = {}
     for i, c in enumerate(entries):
-        if c.model is not None and c.name not in remote:
+        if c.model is not None:
             models[c.name] = load_model(loaded, where(i), c.model, c.params)
     arm_model = models.get(arm)
     listed: list[Component] = []
@@ -201,20 +221,19 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
     paths: dict[str, Path] = {}
     for i, c in enumerate(entries):
         loc = where(i)
-        if c.name in remote:
-            continue
         if c.model is not None:
             m = models[c.name]
             p = PlantComponent(c.name, m, vector(loaded, loc + ("q0",), c.q0, m.nq),
                                vector(loaded, loc + ("v0",), c.v0, m.nv))
             listed.append(p)
-            plants_.append(p)
+            if is_local(c.name):
+                plants_.append(p)
             continue
         path = paths[c.name] = component_fmu(loaded, i, arm_model.nv if arm_model is not None else 1)
         try:
-            if c.isolate:
+            if c.isolate and is_local(c.name):
                 comp = IsolatedFMU(c.name, path, None, logging_on=c.logging, step_timeout_s=c.step_timeout)
-            else:
+            else:  # (a remote FMU is only described: its ports, from its model description)
                 comp = FMUComponent(c.name, path, None, logging_on=c.logging)
         except BadInput as e:
             raise loaded.error(loc, str(e)) from None
@@ -244,13 +263,16 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
     q_start = arm_c.initial_q if isinstance(arm_c, PlantComponent) else np.zeros(nq) if arm_c is not None else None
     sources, monitor = scenario_sources(loaded, arm, nq if arm_c is not None else 0,
                                         nv if arm_c is not None else 0, q_start, arm_model)
+    if only is None and arm is not None and not is_local(arm):
+        raise BadInput(f"{loaded.path}: the arm {arm} runs on this side of the bus (the targets, the trajectory "
+                       f"and the verdict are scored on it); a remote component is an FMU")
 
     rates = {}
     dt = loaded.dt_ns
     for i, c in enumerate(entries):
         period = dt if c.period is None else loaded.time_ns(where(i, "period"), c.period)
         offset = loaded.time_ns(where(i, "offset"), c.offset)
-        if (period, offset) != (dt, 0) and c.name not in remote:
+        if (period, offset) != (dt, 0):
             rates[c.name] = (period, offset)
 
     impulses: dict[str, list[Impulse]] = {}
@@ -274,9 +296,7 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         for port in f.inputs:
             if port.name in optional_inputs and port.name not in provided:
                 wiring.setdefault(f"{f.name}.{port.name}", None)
-    if remote:
-        wiring = _without_remote(wiring, components, remote)
-    names = {c.name for c in components} | set(remote)
+    names = {c.name for c in components}
     for i, fault in enumerate(spec.can.faults):
         if fault.kind == "silence" and fault.node not in names:
             raise loaded.error(("can", "faults", i, "node"), f"no component {fault.node!r} to silence "
@@ -289,12 +309,49 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         if loaded.shorthand and "controller" in paths:  # which FMU's ports these are
             text += f" [controller {paths['controller'].name}]"
         raise loaded.error(("wiring",), text) from None
+    if any(not is_local(c.name) for c in components):
+        master = _local_master(loaded, master, network, is_local)
     setup(loaded, master, network)
     for p in plants_:
         p.track_inertia = f"{p.name}.m" in master.source_ports()
     for target, imps in impulses.items():
-        master.manipulators.append(Impulses(target, imps))
-    return System(master, arm_c, fmus_, plants_, monitor)
+        if target in master.by_name:
+            master.manipulators.append(Impulses(target, imps))
+    local_fmus = [f for f in fmus_ if f.name in master.by_name]
+    return System(master, arm_c if arm_c is not None and arm_c.name in master.by_name else None, local_fmus,
+                  plants_, monitor if arm_c is not None and arm_c.name in master.by_name else None)
+
+
+def _local_master(loaded: LoadedScenario, whole: Master, network, is_local) -> Master:
+    """The master of this side of the bus, from the master of the whole bench (wired): the local
+    components, each input wired as in the whole (an input fed from the other side reads the bus:
+    None here), and the RemoteSide the network builds its remote routes from."""
+    local = [c for c in whole.components if is_local(c.name)]
+    if not local:
+        raise BadInput(f"{loaded.path}: nothing runs on this side of the bus")
+    wiring: dict[str, str | None] = {}
+    for c in local:
+        for port in c.inputs:
+            key = f"{c.name}.{port.name}"
+            src = whole.connections[key]
+            if isinstance(src, list):
+                for e, ref in enumerate(src):
+                    wiring[f"{key}[{e + 1}]"] = ref if ref is not None and is_local(ref.split(".", 1)[0]) else None
+            else:
+                wiring[key] = src if src is not None and is_local(src.split(".", 1)[0]) else None
+    direct = set(network.direct_patterns_match(whole)) if network is not None else set()
+    feeds, sends = [], []
+    for dc, dp, k, sc, sp, j in whole.element_routes():
+        route = (dc, dp, k, sc, sp, j, f"{dc}.{dp}" in direct)
+        if is_local(dc) and not is_local(sc):
+            feeds.append(route)
+        elif is_local(sc) and not is_local(dc):
+            sends.append(route)
+    rates = {c.name: (c.every * whole.h_ns, c.phase * whole.h_ns) for c in local if (c.every, c.phase) != (1, 0)}
+    master = Master(local, h_ns=whole.h_ns, wiring=wiring, rates=rates)
+    if network is not None:
+        network.remote = RemoteSide({c.name: c for c in whole.components if not is_local(c.name)}, feeds, sends)
+    return master
 
 
 def _model_of(entries, name: str) -> str:
@@ -313,20 +370,3 @@ def _check_joint_count(fmu, path: Path, wiring: dict, components: list, arm: str
         if sources == [arm] and port.size != n:
             raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
                            f"the plant {_model_of(entries, arm)} has {n}")
-
-
-def _without_remote(wiring: dict, components: list, remote: tuple[str, ...]) -> dict:
-    """The wiring of the local components when those in remote run elsewhere: entries naming a
-    remote component are dropped (an input they fed comes from the bus), and every local input
-    that no local output provides by name is left to the bus too (None)."""
-    def is_remote(ref: str | None) -> bool:
-        return ref is not None and ref.split(".", 1)[0].split("[", 1)[0] in remote
-
-    out = {k: (None if is_remote(v) else v) for k, v in wiring.items() if not is_remote(k)}
-    provided = {p.name for c in components for p in c.outputs}
-    for c in components:
-        for port in c.inputs:
-            key = f"{c.name}.{port.name}"
-            if port.name not in provided and key not in out and not any(k.startswith(key + "[") for k in out):
-                out[key] = None
-    return out

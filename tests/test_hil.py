@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from testbench import scenario
@@ -347,11 +348,14 @@ def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tm
     r = run_cli("node", multirate, "--component", "ctrl", "--set", "components.1.params={lock_steps: 7}",
                 "--bus", f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}", "--duration", "0.3", "--log", log, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert json.loads(r.stdout)["status"] == "ok"
+    assert json.loads(r.stdout)["status"] == "ok" and json.loads(r.stdout)["reason"] == "duration reached"
     _, nmeta, _, _ = read_log(log)
-    meta = next(iter(nmeta.values()))
-    assert meta["period"] == "0.002" and meta["node"].endswith("analytic_pd_1.fmu"), meta
-    assert [c["name"] for c in json.loads(meta["components"])] == ["ctrl"]
+    meta = nmeta["testbench"]
+    assert meta["complete"] == "true" and json.loads(meta["node"])["components"] == ["ctrl"], meta
+    (ctrl,) = json.loads(meta["components"])  # the node's master holds the component alone, as the scenario gives it
+    assert ctrl["name"] == "ctrl" and ctrl["path"].endswith("analytic_pd_1.fmu"), ctrl
+    resolved = json.loads(meta["scenario_resolved"])["resolved"]
+    assert resolved["rates"]["ctrl"]["period_ns"] == 2_000_000
     for argv, said in ((["--component", "arm"], "no FMU component 'arm' (its FMU components: ctrl)"),
                        ([], "--component NAME says which")):
         r = run_cli("node", multirate, *argv, "--bus", f"udp:127.0.0.1:{a}")
@@ -377,3 +381,39 @@ def test_the_first_step_is_the_warm_up_off_the_clock(built_fmus, short, tmp_path
     misses = [m for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
     assert not any(m["detail"]["step"] == 0 for m in misses), misses
     assert json.loads(r.stdout)["steps"] == 500
+
+
+DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
+
+
+def test_a_system_rehearses_with_its_controller_and_its_drives_as_node_processes(built_fmus, tmp_path):
+    """puma560_drives.yaml rehearsed as its ecu: keys say: the PID controller and the drive unit (the
+    six drive FMUs) as two node processes over udp, stepped on SYNC; the arm, the trajectory, the
+    gravity feed-forward and the verdict paced on the plant side.  The drives' torques and the
+    shafts their encoders read are physical links: they cross as the rig's I/O frames.  Verdict
+    PASS on the scenario's own expectations (target errors, tracking) and the joint errors at the
+    target within 1e-3 rad of the lockstep run's.  This 2-CPU machine cannot hold 2 kHz deadlines
+    with three processes (the closing note gives the counts): the misses and the bus loads that
+    stalls pile up are given budgets here, as the other rehearsal tests give theirs."""
+    from testbench import open_log
+
+    log = tmp_path / "drives.mcap"
+    budgets = "expect.events={deadline_miss: {max: 20000}, bus_overload: {max: 20000}}"
+    r = run_cli("rehearse", DRIVES, "--set", budgets, "-o", log, "--json", timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    d = json.loads(r.stdout)
+    assert d["verdict"] == "pass" and d["status"] == "ok" and d["steps"] == 10000
+    assert d["nodes"] == {"ctrl": 0, "drive1+drive2+drive3+drive4+drive5+drive6": 0}
+    assert {c["name"] for c in d["checks"] if c["ok"]} >= {"target_q_error", "target_v_error", "max_tracking_error"}
+    lockstep = run(scenario.load(DRIVES), tmp_path / "lockstep.mcap")
+    assert lockstep.passed
+    rehearsed, reference = open_log(log).joint_states(), open_log(tmp_path / "lockstep.mcap").joint_states()
+    assert len(rehearsed.t) == len(reference.t) == 10001
+    assert np.abs(rehearsed.q[-1] - reference.q[-1]).max() <= 1e-3  # rad, at the target (t = 5 s)
+    assert abs(d["mean_q_error"] - lockstep.errors.mean_q) <= 1e-3
+    _, meta, msgs, _ = read_log(log)
+    senders = {m["sender"] for _, m in msgs["/can/frames"]}
+    ids = {m["id"] for _, m in msgs["/can/frames"]}
+    assert {0x100, 0x110, 0x115} <= ids  # the controller's command and the drives' encoders, from the nodes
+    assert any(i >= 0x1E000000 for i in ids)  # the rig's I/O frames
+    assert "node_died" not in kinds(msgs) and {"ctrl", "drive1"} & senders

@@ -179,15 +179,22 @@ def test_bad_system_errors_found_while_building():
                                   "{name: ctrl, fmu: pd}]"])
 
 
-def test_cli_says_a_bad_system_in_one_line_and_hil_refuses_a_system(tmp_path):
+def test_cli_says_a_bad_system_in_one_line_and_rehearse_asks_which_components_are_nodes(tmp_path):
     p = subprocess.run([sys.executable, "-m", "testbench", "run", str(MULTIRATE), "--set", "components.1.offset=0.01",
                         "-o", str(tmp_path / "x.mcap")], capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "components[1].offset" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not (tmp_path / "x.mcap").exists()
-    p = subprocess.run([sys.executable, "-m", "testbench", "rehearse", str(MULTIRATE), "--duration", "0.1"],
-                       capture_output=True, text=True)
-    assert p.returncode == 2 and "a components: system runs with testbench run" in p.stderr, p.stderr
+    # a system that marks no ecu: and has no FMU called controller: which are the nodes?  And a
+    # --remote that is no FMU component: exit 2, one line, nothing written
+    for extra, said in (([], "say which components run as nodes: --remote NAME"),
+                        (["--remote", "arm"], "has no FMU component 'arm' (its FMU components: ctrl); it is the arm"),
+                        (["--remote", "ctrl,nope*"], "has no FMU component 'nope*'"),
+                        (["--remote", "ctrl,ctrl"], "ctrl is named twice")):
+        p = subprocess.run([sys.executable, "-m", "testbench", "rehearse", str(MULTIRATE), "--duration", "0.1",
+                            "-o", str(tmp_path / "r.mcap"), *extra], capture_output=True, text=True)
+        assert p.returncode == 2 and said in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
+        assert not (tmp_path / "r.mcap").exists()
 
 
 FMU_ARM = """

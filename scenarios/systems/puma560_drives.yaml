@@ -7,6 +7,7 @@
 #
 #   testbench run scenarios/systems/puma560_drives.yaml
 #   testbench report runs/puma560_drives.mcap
+#   testbench rehearse scenarios/systems/puma560_drives.yaml   # the controller and the drive unit (ecu:) as processes
 #
 # Gear ratios G (signed, as the Robotics Toolbox gives them) are seed 001's table's; the torque
 # constants km are those reported for the PUMA 560's motors (Corke & Armstrong-Helouvry 1995, as
@@ -33,17 +34,18 @@ components:
     model: puma560
   - name: ctrl
     fmu: pid
+    ecu: controller   # testbench rehearse: its own node process
     period: 0.001  # s: 1 kHz
     params:
       kp: [1464.0, 1765.0, 375.0, 77.0, 68.0, 78.0]   # N m/rad (as scenarios/wen1990/puma560_pid.yaml)
       kv: [146.0, 176.0, 38.0, 7.7, 6.8, 7.8]          # N m s/rad
       ki: [1464.0, 1765.0, 375.0, 77.0, 68.0, 78.0]   # N m/(rad s)
-  - {name: drive1, fmu: drive, params: {gear: -62.6111, km: 0.189, i_max: 4.0, cpr: 1000, t_current: 0.0005}}
-  - {name: drive2, fmu: drive, params: {gear: 107.815, km: 0.219, i_max: 4.0, cpr: 1000, t_current: 0.0005}}
-  - {name: drive3, fmu: drive, params: {gear: -53.7063, km: 0.202, i_max: 4.0, cpr: 1000, t_current: 0.0005}}
-  - {name: drive4, fmu: drive, params: {gear: 76.0364, km: 0.075, i_max: 2.0, cpr: 1000, t_current: 0.0005}}
-  - {name: drive5, fmu: drive, params: {gear: 71.923, km: 0.066, i_max: 2.0, cpr: 1000, t_current: 0.0005}}
-  - {name: drive6, fmu: drive, params: {gear: 76.686, km: 0.066, i_max: 2.0, cpr: 1000, t_current: 0.0005}}
+  - {name: drive1, fmu: drive, ecu: drives, params: {gear: -62.6111, km: 0.189, i_max: 4.0, cpr: 1000, t_current: 0.0005}}
+  - {name: drive2, fmu: drive, ecu: drives, params: {gear: 107.815, km: 0.219, i_max: 4.0, cpr: 1000, t_current: 0.0005}}
+  - {name: drive3, fmu: drive, ecu: drives, params: {gear: -53.7063, km: 0.202, i_max: 4.0, cpr: 1000, t_current: 0.0005}}
+  - {name: drive4, fmu: drive, ecu: drives, params: {gear: 76.0364, km: 0.075, i_max: 2.0, cpr: 1000, t_current: 0.0005}}
+  - {name: drive5, fmu: drive, ecu: drives, params: {gear: 71.923, km: 0.066, i_max: 2.0, cpr: 1000, t_current: 0.0005}}
+  - {name: drive6, fmu: drive, ecu: drives, params: {gear: 76.686, km: 0.066, i_max: 2.0, cpr: 1000, t_current: 0.0005}}
 
 wiring:
   drive1.tau_cmd: "ctrl.tau[1]"

@@ -130,15 +130,20 @@ def drives_dbc_text(joints: int = JOINTS) -> str:
     feed-forward and the trajectory."""
     frames, comments, attrs = [], [], []
 
-    def frame(fid: int, name: str, length: int, sender: str, receivers: str, sigs: list[str], comment: str) -> None:
+    def frame(fid: int, name: str, length: int, sender: str, receivers: str, sigs: list[str], comment: str,
+              fd: bool = True) -> None:
         e2e = [_signal("counter", 8 * (length - 2), 4, False, 1, "", receivers),
                _signal("checksum", 8 * (length - 1), 8, False, 1, "", receivers)]
         frames.append("\n".join([f"BO_ {fid} {name}: {length} {sender}", *sigs, *e2e]))
         comments.append(f'CM_ BO_ {fid} "{comment}";')
         attrs.append(f'BA_ "GenMsgCycleTime" BO_ {fid} 1;')
-        attrs.append(f'BA_ "VFrameFormat" BO_ {fid} 14;')  # StandardCAN_FD (with bit-rate switch)
+        if fd:
+            attrs.append(f'BA_ "VFrameFormat" BO_ {fid} 14;')  # StandardCAN_FD (with bit-rate switch)
 
     drives = ",".join(f"DRIVE{j}" for j in range(1, joints + 1))
+    # the rehearsal's cycle (testbench rehearse: the plant side's SYNC, a classic frame as the bench's)
+    frame(0x080, "SYNC", 8, "ARM", f"CTRL,{drives}", [_signal("t_sync", 0, 32, False, 1e-06, "s", f"CTRL,{drives}")],
+          "end of a bus cycle: the simulated time of the plant side's frames sent before it, s", fd=False)
     frame(0x100, "DRIVE_COMMAND", 32, "CTRL", drives,
           [_signal(f"tau_{j}", 32 * (j - 1), 32, True, 0.001, "N m", drives) for j in range(1, joints + 1)],
           "joint torque commands of the six drives, N m")

@@ -39,6 +39,7 @@ from .codec import FrameCodec
 from .lockstep import LockstepBus
 from .config import CanConfig, Fault, load_dbc  # (the network's settings, imported from here as before)
 from .dbcgen import BENCH_DBC
+from .iolink import IO_BUS, io_messages
 from .node import CanNode, _Rx, _Tx
 from .schedule import FD_LENGTHS, BusSchedule, Stream, analyse, frame_bits
 from .shared import _SharedBus, _drainer
@@ -72,6 +73,8 @@ class CanNetwork:
         self._known_ids = {m.frame_id for m in self.db.messages}
         self.frames_unchecked = False  # frames holds one whose ID may be unknown (see take_frames)
         self.direct: set[str] = set()  # the inputs wired directly (can.direct), known at bind
+        self.remote = None  # system.RemoteSide: the components on the other side of a real bus
+        self.io_frames: set[int] = set()  # IDs of the rig's I/O frames (iolink.py): not CAN traffic
 
     # -- signal map ----------------------------------------------------------------------------
     def _signals_by_name(self) -> dict[str, list]:
@@ -84,14 +87,16 @@ class CanNetwork:
     def _explicit_map(self, master) -> dict[tuple[str, str, int], tuple[str, str]]:
         out = {}
         by_name = self._signals_by_name()
+        # (the components on the other side of the bus are mapped too: their frames are received here)
+        components = {**master.by_name, **(self.remote.components if self.remote is not None else {})}
         for key, target in self.config.signals.items():
             m = _REF.match(key)
             where = f"can.signals[{key!r}]"
             if m is None:
                 raise BadInput(f"{where}: expected component.port[k] (k from 1: the first element), e.g. plant.q[1]")
-            comp = master.by_name.get(m["comp"])
+            comp = components.get(m["comp"])
             if comp is None:
-                raise BadInput(f"{where}: no component {m['comp']!r} (components: {', '.join(master.by_name)})")
+                raise BadInput(f"{where}: no component {m['comp']!r} (components: {', '.join(components)})")
             try:
                 port = comp.port(m["port"])
             except KeyError:
@@ -123,6 +128,45 @@ class CanNetwork:
                 frame_name = frames[0].name
             out[(comp.name, port.name, index)] = (frame_name, signal)
         return out
+
+    def frame_bits_by_id(self) -> dict[int, tuple[str, float]]:
+        """Each DBC frame's bus and bits on it at the nominal rate (its data phase at the data bit
+        rate); the rig's I/O frames are not CAN traffic and are left out."""
+        out = {}
+        bus_of = getattr(self, "bus_of", {})
+        for m in self.db.messages:
+            if m.frame_id in self.io_frames:
+                out[m.frame_id] = None
+                continue
+            c = FrameCodec(m)
+            out[m.frame_id] = (bus_of.get(m.name) or next(iter(self.config.buses)),
+                               frame_bits(c.dlc, c.is_extended_id, c.is_fd, self.data_ratio if c.is_fd else 1.0))
+        return out
+
+    def _add_io_frames(self) -> dict[tuple[str, str, int], tuple[str, str]]:
+        """The rig's I/O frames of the physical links that cross to the other side of the bus
+        (iolink.py), added to this network's DBC; (component, port, element) -> (frame, signal)."""
+        remote = self.remote
+        if remote is None:
+            return {}
+        ports = {}
+        for routes, side in ((remote.feeds, remote.components), (remote.sends, self.master.by_name)):
+            for _, _, _, sc, sp, _, direct in routes:
+                if direct:
+                    ports[(sc, sp)] = side[sc].port(sp, "output").size
+        if not ports:
+            return {}
+        messages, where = io_messages(ports, fd=self.config.data_bitrate is not None)
+        taken = {m.frame_id for m in self.db.messages}
+        for m in messages:
+            if m.frame_id in taken:
+                raise BadInput(f"the DBC {self.config.dbc} uses ID 0x{m.frame_id:X}, which the I/O frame of a physical "
+                               f"link across processes ({m.name}) needs")
+            self.db.messages.append(m)
+        self.db.refresh()
+        self._known_ids |= {m.frame_id for m in messages}
+        self.io_frames = {m.frame_id for m in messages}
+        return where
 
     def signal_for(self, comp_name: str, port, index: int, explicit, by_name) -> tuple[str, str]:
         """The (frame, signal) carrying output element comp.port[index]: the scenario's map, else
@@ -170,7 +214,19 @@ class CanNetwork:
                                f"{{{node}: {component}}}")
 
     def direct_inputs(self, master) -> set[str]:
-        """The inputs ("comp.port") can.direct names: wired directly, not carried by frames."""
+        """The inputs ("comp.port") of this side that can.direct names and that are wired directly
+        here, not carried by frames (an input fed from the other side of a real bus reads the
+        rig's I/O frames instead)."""
+        if self.remote is None:
+            return self.direct_patterns_match(master)
+        fed = {f"{dc}.{dp}" for dc, dp, *_ in self.remote.feeds}
+        return {ref for c in master.components for p in c.inputs
+                if (ref := f"{c.name}.{p.name}") not in fed and any(
+                    fnmatch.fnmatchcase(ref, pattern) for pattern in self.config.direct)}
+
+    def direct_patterns_match(self, master) -> set[str]:
+        """Every input ("comp.port") of the master's components that can.direct names; BadInput
+        for a pattern that names none."""
         out = set()
         for pattern in self.config.direct:
             matched = [f"{c.name}.{p.name}" for c in master.components for p in c.inputs
@@ -208,16 +264,22 @@ class CanNetwork:
                 codecs[name] = FrameCodec(self.db.get_message_by_name(name))
             return codecs[name]
 
+        io = self._add_io_frames()
         # which bus each frame is on
-        bus_of: dict[str, str] = {}
+        bus_of: dict[str, str] = {m: IO_BUS for m in {f for f, _ in io.values()}}
         for m in self.db.messages:
+            if m.name in bus_of:
+                continue
             for bus_name, patterns in cfg.buses.items():
                 if any(fnmatch.fnmatchcase(m.name, p) for p in patterns):
                     bus_of[m.name] = bus_name
                     break
+        self.bus_of = bus_of
         prefix = cfg.channel_prefix or f"testbench-{uuid.uuid4().hex[:12]}"
         bits = cfg.bitrate * master.h_ns * 1e-9
         self.buses = {name: _Bus(name, f"{prefix}-{name}", bits) for name in cfg.buses}
+        if io:
+            self.buses[IO_BUS] = _Bus(IO_BUS, f"{prefix}-{IO_BUS}", float("inf"))
         self._bus_tuple = tuple(self.buses.values())
 
         every = getattr(master, "every", {})
@@ -266,13 +328,26 @@ class CanNetwork:
                     continue  # e.g. plant.tau_applied: nothing on the bus carries it
                 if frame_sender.setdefault(frame_name, comp_name) == comp_name:
                     tx_sources.setdefault(comp_name, {}).setdefault(frame_name, {})[signal] = out_offsets[comp_name][port_name] + k
-        for ref in cfg.remote_inputs:  # inputs sent by nodes elsewhere: the signal of the input's name
-            comp_name, _, port_name = ref.partition(".")
-            port = master.by_name[comp_name].port(port_name, "input")
-            for k in range(port.size):
-                frame_name, signal = self.signal_for(comp_name, port, k, explicit, by_name)
-                rx_routes.setdefault(comp_name, {}).setdefault(frame_name, []).append(
-                    (signal, in_offsets[comp_name][port_name] + k))
+        remote = self.remote
+        for dc, dp, k, sc, sp, j, direct in remote.feeds if remote is not None else ():
+            # an input fed from the other side of the bus: the frame its source sends (a physical
+            # link: the source port's I/O frame)
+            sport = remote.components[sc].port(sp, "output")
+            frame_name, signal = io[(sc, sp, j)] if direct else self.signal_for(sc, sport, j, explicit, by_name)
+            if not direct:
+                self.check_signal_type(f"{dc}.{dp}[{k + 1}]", master.by_name[dc].port(dp, "input"), frame_name, signal)
+            rx_routes.setdefault(dc, {}).setdefault(frame_name, []).append((signal, in_offsets[dc][dp] + k))
+        for dc, dp, k, sc, sp, j, direct in remote.sends if remote is not None else ():
+            # an output the other side reads: sent whether or not a local component reads it
+            port = master.by_name[sc].port(sp, "output")
+            frame_name, signal = io[(sc, sp, j)] if direct else self.signal_for(sc, port, j, explicit, by_name)
+            if frame_name not in bus_of:
+                raise BadInput(f"frame {frame_name} (carrying {sc}.{sp}[{j + 1}]) is on no bus: add it to can.buses")
+            sender = frame_sender.setdefault(frame_name, sc)
+            if sender != sc:
+                raise BadInput(f"frame {frame_name} would be sent by both {sender} and {sc}; "
+                               f"map their signals to different frames under can.signals")
+            tx_sources.setdefault(sc, {}).setdefault(frame_name, {})[signal] = out_offsets[sc][sp] + j
         if cfg.shared_handle is not None:  # a real bus arbitrates itself: no bit budget per step
             for b in self.buses.values():
                 b.bits_per_step = b.bits_left = float("inf")
@@ -337,7 +412,7 @@ class CanNetwork:
                     streams[r.bus.name].append(Stream(c.name, c.frame_id, c.is_extended_id, c.dlc,
                                                       h if c.on_change else r.period * h, "remote", c.is_fd,
                                                       self.data_ratio))
-        return [analyse(b, self.config.bitrate, s) for b, s in streams.items()]
+        return [analyse(b, self.config.bitrate, s) for b, s in streams.items() if b != IO_BUS]
 
     def open(self) -> None:
         """Open the python-can handles: one per node and bus it is on, with acceptance filters for

@@ -25,6 +25,12 @@ class _SharedBus:
         self.senders = {m.frame_id: (m.senders[0] if m.senders else "remote") for m in network.db.messages}
         self.received = 0
         self.sent = 0
+        # each frame's bus and bits on it (the DBC's frames; the rig's I/O frames are no CAN
+        # traffic): what the bus carried, for the load the plant side measures
+        self.bits_of = network.frame_bits_by_id()  # (an I/O frame: None)
+        self.bits: dict[str, float] = {b: 0.0 for b in network.config.buses}
+        self.heard: set[int] = set()  # every ID received (who is on the bus)
+        self.extra: dict[int, deque] = {}  # frames no node receives but someone waits for (SYNC)
 
     def attach(self, node: CanNode) -> None:
         q = self.queues[node.name] = deque()
@@ -41,30 +47,87 @@ class _SharedBus:
     def _sender(self, own: deque):
         send, routes = self.handle.send, self.routes
 
+        bits_of, bits = self.bits_of, self.bits
+
         def send_and_loop_back(msg) -> None:
             send(msg)
             self.sent += 1
+            b = bits_of.get(msg.arbitration_id)
+            if b is not None:
+                bits[b[0]] += b[1]
             for q in routes.get(msg.arbitration_id, ()):
                 if q is not own:
                     q.append(msg)
 
         return send_and_loop_back
 
-    def pump(self) -> None:
-        """Take everything the bus delivered since the last call."""
+    def pump(self, timeout: float = 0.0) -> bool:
+        """Take everything the bus delivered since the last call (waiting up to timeout s for the
+        first frame); whether anything came."""
         net = self.network
-        recv, routes = self.handle.recv, self.routes
+        recv, routes, extra = self.handle.recv, self.routes, self.extra
+        bits_of, bits, heard = self.bits_of, self.bits, self.heard
         stamp = net.now_ns * 1e-9
-        msg = recv(0)
+        batch = getattr(self.handle, "recv_batch", None)
+        if batch is not None:  # (testbench's udp bus: the frames waiting in one call)
+            waiting = batch(timeout)
+            for msg in waiting:
+                self._take(msg, stamp, routes, extra, bits_of, bits, heard)
+            return bool(waiting)
+        msg = recv(timeout)
+        came = msg is not None
         while msg is not None:
             self.received += 1
             msg.timestamp = stamp  # the bus stamped wall-clock time; the log keeps simulated time
             ident = msg.arbitration_id
+            heard.add(ident)
+            b = bits_of.get(ident, self)
+            if b is self:  # a frame of no DBC: it took the (first) bus all the same
+                b = self.unknown_bits(msg)
+            if b is not None:
+                bits[b[0]] += b[1]
             net.frames.append((msg, "can0" if msg.channel is None else str(msg.channel), self.senders.get(ident, "unknown")))
             net.frames_unchecked = True
             for q in routes.get(ident, ()):
                 q.append(msg)
+            q = extra.get(ident)
+            if q is not None:
+                q.append(msg)
             msg = recv(0)
+        return came
+
+    def _take(self, msg, stamp, routes, extra, bits_of, bits, heard) -> None:
+        net = self.network
+        self.received += 1
+        msg.timestamp = stamp  # the bus stamped wall-clock time; the log keeps simulated time
+        ident = msg.arbitration_id
+        heard.add(ident)
+        b = bits_of.get(ident, self)
+        if b is self:  # a frame of no DBC: it took the (first) bus all the same
+            b = self.unknown_bits(msg)
+        if b is not None:
+            bits[b[0]] += b[1]
+        net.frames.append((msg, "can0" if msg.channel is None else str(msg.channel), self.senders.get(ident, "unknown")))
+        net.frames_unchecked = True
+        for q in routes.get(ident, ()):
+            q.append(msg)
+        q = extra.get(ident)
+        if q is not None:
+            q.append(msg)
+
+    def unknown_bits(self, msg) -> tuple[str, float]:
+        from .schedule import frame_bits
+
+        net = self.network
+        return next(iter(self.bits)), frame_bits(len(msg.data), msg.is_extended_id, msg.is_fd,
+                                                 net.data_ratio if msg.is_fd else 1.0)
+
+    def accept_only_routed(self) -> None:
+        """Where the handle can filter (testbench's udp bus): only the frames a local node receives
+        or someone waits for (a node process, which logs what it receives, not the whole bus)."""
+        accept = getattr(self.handle, "accept_only", None)
+        if accept is not None:
+            accept(set(self.routes) | set(self.extra))
 
     def _drain(self, q: deque) -> list:
         self.pump()

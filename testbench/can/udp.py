@@ -58,6 +58,7 @@ class UdpBus(BusABC):
         self.receive_own_messages = receive_own_messages
         self.malformed = 0
         self._own: list[Message] = []
+        self._accept: frozenset | None = None
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
 
@@ -96,6 +97,36 @@ class UdpBus(BusABC):
             msg = self._decode(packet)
             if msg is not None:
                 return msg, False
+
+    def accept_only(self, ids) -> None:
+        """Keep only frames of these IDs (None: every frame): tested on the datagram's header, before
+        a Message is made, as a controller's acceptance filter drops a frame before software sees it."""
+        self._accept = None if ids is None else frozenset(ids)
+
+    def recv_batch(self, timeout: float = 0.0) -> list[Message]:
+        """Every frame waiting (waiting up to timeout s for the first), past the acceptance filter:
+        one call for what recv(0) would take one call each for (the shared pump's fast path)."""
+        out = []
+        sock, head, accept = self._sock, _HEAD, self._accept
+        if self._own:
+            out, self._own = self._own, []
+        while True:
+            try:
+                packet = sock.recv(head.size + 64)
+            except BlockingIOError:
+                if out or not timeout:
+                    return out
+                if not select.select([sock], [], [], timeout)[0]:
+                    return out
+                timeout = 0
+                continue
+            except ConnectionRefusedError:
+                continue
+            if accept is not None and len(packet) >= head.size and head.unpack_from(packet)[1] not in accept:
+                continue
+            msg = self._decode(packet)
+            if msg is not None:
+                out.append(msg)
 
     def _decode(self, packet: bytes) -> Message | None:
         if len(packet) < _HEAD.size:

@@ -1,8 +1,10 @@
 """``testbench hil``: the plant, the scenario's events and the logging, paced to the wall clock.
 
-The scenario's components but the controller (plant, targets or trajectory, gravity
-feed-forward) run in this process as CAN nodes on one python-can bus opened from a SPEC; the
-controller is whatever node answers on that bus (``testbench node``).  Each step starts at its
+The scenario's components but the remote ones (the shorthand's controller; a system's FMUs that
+``--remote`` or their ``ecu:`` names) run in this process as CAN nodes on one python-can bus
+opened from a SPEC, with the arm, the targets or trajectory and the gravity feed-forward; the
+remote components are whatever nodes answer on that bus (``testbench node``).  A physical link
+to a remote component (``can.direct``) crosses as the rig's I/O frames (testbench/can/iolink.py).  Each step starts at its
 absolute deadline (pacing.py); after it the plant's sensor frames go out, then a ``SYNC`` frame
 with their simulated time, which the controller node steps on.  The plant's watchdog, the E2E
 checks and the log are the simulation's own (testbench/can/network.py, testbench/log.py);
@@ -25,13 +27,12 @@ from pathlib import Path
 import can
 
 from ..can.codec import FrameCodec
-from ..can.network import CanNetwork, frame_bits, load_dbc
+from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
-from ..log import McapLogger
 from ..master import RunStatus
-from ..metrics import TargetErrors, target_errors
-from ..execution import _EventList, build_master, can_config, run_info
-from ..scenario import LoadedScenario
+from ..metrics import TargetErrors, TrackingMonitor, target_errors
+from ..execution import _EventList, build_master, can_config, run_info, run_logger
+from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus
 
@@ -45,7 +46,8 @@ class HilResult:
     log_path: Path | None
     applied: dict = field(default_factory=dict)
     events: list = field(default_factory=list)  # the first 20 of each kind
-    node_exit: int | None = None  # rehearse: the node process's exit code
+    node_exit: int | None = None  # rehearse: the first nonzero exit code of its node processes (else 0)
+    nodes: dict = field(default_factory=dict)  # rehearse: node process ("ctrl", "drive1+drive2") -> exit code
     event_counts: dict = field(default_factory=dict)
     bus: str = ""  # the bus SPEC the plant's side opened
 
@@ -53,7 +55,7 @@ class HilResult:
         return {"status": self.status.status, "reason": self.status.reason, "steps": self.status.steps,
                 **self.errors.as_dict(), **self.timing, "frames": self.frames, "realtime": self.applied,
                 "bus": self.bus, "log": str(self.log_path) if self.log_path else None,
-                "events": dict(sorted(self.event_counts.items()))}
+                "events": dict(sorted(self.event_counts.items())), **({"nodes": self.nodes} if self.nodes else {})}
 
 
 class PaceToWallClock:
@@ -63,11 +65,13 @@ class PaceToWallClock:
     initial frames and SYNC(t0) every 20 ms until a valid command arrives, as a bench waits for
     its nodes to be operational, so that a node still loading its FMU is not taken for a dead one."""
 
-    def __init__(self, pacer: pacing.Pacer, network: CanNetwork, sync: "SyncSender", startup_s: float = 15.0) -> None:
+    def __init__(self, pacer: pacing.Pacer, network: CanNetwork, sync: "SyncSender", startup_s: float = 15.0,
+                 remote_ids: dict[str, set[int]] | None = None) -> None:
         self.pacer = pacer
         self.network = network
         self.sync = sync
         self.startup_s = startup_s
+        self.remote_ids = remote_ids or {}  # remote component -> the IDs it sends
         self.misses = 0
         self.causes: dict[str, int] = {}  # deadline misses by measured cause
 
@@ -75,21 +79,33 @@ class PaceToWallClock:
         self.master = master
 
     def _wait_for_controller(self, t0_ns: int) -> None:
+        """Until the remote side answers: every frame the local nodes receive from it heard valid
+        once, and a frame from every remote component that sends one the DBC names."""
         import time
 
-        plant = self.network.nodes.get("plant")
-        if plant is None or not plant.rx_list:
-            return
+        nodes = [n for n in self.network.nodes.values() if n.rx_list]
+        shared = self.network.shared
         start = time.monotonic()
-        while sum(r.state.received for r in plant.rx_list) == 0:
+        while True:
+            silent = [r.codec.name for n in nodes for r in n.rx_list if r.state.received == 0]
+            unheard = [name for name, ids in self.remote_ids.items() if ids and not ids & shared.heard]
+            if not silent and not unheard:
+                break
             if time.monotonic() - start > self.startup_s:
+                what = ", ".join(silent[:6]) if silent else f"frame of {', '.join(unheard)}"
                 raise RunFailed(f"no controller node answered on the bus within {self.startup_s:.0f} s "
-                               f"(no valid {', '.join(r.codec.name for r in plant.rx_list)})")
+                               f"(no valid {what})")
+            for o in self.master.observers:  # (a node process that died while starting says so now)
+                check = getattr(o, "startup_check", None)
+                if check is not None:
+                    check()
             for node in self.network.nodes.values():
                 node.transmit_initial()
             self.sync.send(t0_ns)
             time.sleep(0.02)
-            plant.receive(t0_ns)
+            shared.pump()
+            for n in nodes:
+                n.receive(t0_ns)
         waited = time.monotonic() - start
         self.master.emit("controller_ready", {"waited_s": round(waited, 3)}, t0_ns)
         # progress for the one watching (and the signal a script can wait on): the run is now paced
@@ -132,33 +148,33 @@ class SyncSender:
         self.late = 0
         self.bitrate = bitrate
         self.overloads = 0
-        self.frames_seen = 0
-        self.window: deque = deque()  # bits seen in each of the last WINDOW steps
-        self.window_bits = 0
 
     def start(self, master) -> None:
         self.master = master
-        plant = self.network.nodes.get("plant")
-        self.commands = plant.rx_list if plant is not None else []
+        self.commands = [r for n in self.network.nodes.values() for r in n.rx_list]
         self.last_received = 0
         self.commanded = False
+        shared = self.network.shared
+        self.seen = dict(shared.bits)
+        self.windows = {b: (deque(), [0.0]) for b in shared.bits}
 
     def sample(self, t_ns: int) -> None:
-        # what the bus carried, at the DBC's bit rate, over the last WINDOW steps: a flooding node
-        # shows here; frames that a stall of this process (or the node's) let pile up and then
-        # arrive in one step do not (a real bus would have carried them over the steps they waited)
+        # what each bus carried (every frame's bits, CAN FD's data phase at its rate) over the
+        # last WINDOW steps: a flooding node shows here; frames that a stall of this process (or
+        # a node's) let pile up and then arrive in one step do not (a real bus would have carried
+        # them over the steps they waited)
         shared = self.network.shared
-        seen = shared.received + shared.sent
-        bits = (seen - self.frames_seen) * frame_bits(8)
-        self.frames_seen = seen
-        window = self.window
-        window.append(bits)
-        self.window_bits += bits - (window.popleft() if len(window) > self.WINDOW else 0)
-        capacity = self.bitrate * self.master.h_ns * 1e-9 * len(window)
-        if self.window_bits > capacity:
-            self.overloads += 1
-            self.network.error_key(("bus", "can0", "overload"), "bus_overload",
-                                   {"bus": "can0", "load": self.window_bits / capacity, "steps": len(window)})
+        for bus, (window, total) in self.windows.items():
+            now = shared.bits[bus]
+            bits = now - self.seen[bus]
+            self.seen[bus] = now
+            window.append(bits)
+            total[0] += bits - (window.popleft() if len(window) > self.WINDOW else 0)
+            capacity = self.bitrate * self.master.h_ns * 1e-9 * len(window)
+            if total[0] > capacity:
+                self.overloads += 1
+                self.network.error_key(("bus", bus, "overload"), "bus_overload",
+                                       {"bus": bus, "load": total[0] / capacity, "steps": len(window)})
         received = sum(r.state.received for r in self.commands)
         if received == self.last_received:
             if self.commanded and t_ns > self.master.t0_ns:
@@ -184,9 +200,16 @@ class SyncSender:
 
 
 def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = None, log_path: Path | None = None,
-            cpu: int | None = None, priority: bool = False, observers=(), live=None) -> HilResult:
-    """observers: more master observers (the rehearsal's watch on its controller node); live: a
-    testbench.viz.live.LiveServer serving the log's records while the run goes."""
+            cpu: int | None = None, priority: bool = False, observers=(), live=None,
+            remote: tuple[str, ...] | None = None) -> HilResult:
+    """remote: the components the nodes on the bus run (default: remote_groups' default: the
+    shorthand's controller, a system's ecu: components); observers: more master observers (the
+    rehearsal's watch on its nodes); live: a testbench.viz.live.LiveServer serving the log's
+    records while the run goes."""
+    from .groups import remote_groups
+
+    if remote is None:
+        remote = tuple(n for g in remote_groups(loaded, None) for n in g)
     spec = loaded.spec
     if spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: hardware in the loop needs the CAN bus (remove bus: none)")
@@ -201,24 +224,31 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         config.shared_handle = handle
         config.latency_steps = 0  # the real bus has its own latency, drops and corruption
         config.drop = config.corrupt = 0.0
-        config.remote_inputs = ["plant.tau"]
-        config.publish = ["*"]  # every output a DBC signal carries, for the nodes on the bus
+        if loaded.shorthand:  # every output a DBC signal carries, for whatever controller is on the bus
+            config.publish = ["*"]
         network = CanNetwork(config, db)
-        master, monitor, _ = build_master(loaded, with_controller=False, network=network)
-        master.by_name["plant"].track_inertia = True  # the controller node reads m
+        master, monitor, _ = build_master(loaded, network=network, remote=remote)
+        if loaded.shorthand:
+            master.by_name["plant"].track_inertia = True  # a controller node may read m
         n_steps = loaded.n_steps if duration_s is None else min(loaded.n_steps, round(duration_s * 1e9) // loaded.dt_ns)
-        pacer = pacing.Pacer(loaded.dt_ns, spin_ns=pacing.SPIN_NS)
+        pacer = pacing.Pacer(loaded.dt_ns, spin_ns=pacing.spin_for(loaded.dt_ns))
         sync = SyncSender(network, handle, config.bitrate)
-        pace = PaceToWallClock(pacer, network, sync)
+        pace = PaceToWallClock(pacer, network, sync, remote_ids=_ids_sent_by(network, remote))
         master.manipulators.append(pace)
         events = _EventList()
-        master.observers += [o for o in (monitor,) if o is not None] + [sync, events] + list(observers)
+        tracker = None
+        if loaded.spec.trajectory is not None:  # (the tracking metrics, as testbench run measures them)
+            tracker = TrackingMonitor(plant=arm_name(loaded.spec), band=loaded.spec.monitor.settle_band)
+        master.observers += [o for o in (monitor, tracker) if o is not None] + [sync, events] + list(observers)
         if log_path is not None:
             info = run_info(loaded, master)
             info["hil"] = {"bus": bus_spec, "duration": duration_s}
-            fox = loaded.spec.foxglove
-            master.observers.append(McapLogger(log_path, info, monitor, background="process", viz_rate_hz=fox.rate,
-                                               foxglove=fox.topics, live=live))
+
+            def metrics() -> dict:
+                return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts}
+
+            master.observers.append(run_logger(loaded, master, monitor, log_path, live=live, background="process",
+                                               info=info, metrics=metrics))
 
         def on_term(signum, frame):
             raise KeyboardInterrupt("stopped by SIGTERM")
@@ -237,9 +267,9 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
     timing["miss_causes"] = dict(pace.causes)
     timing["period_us"] = loaded.dt_ns / 1e3
     rows = monitor.rows if monitor is not None else []
-    plant_c = master.by_name["plant"]
+    arm = master.by_name[arm_name(loaded.spec)]
     summary = network.summary()
-    commands = summary["received"].get("plant", {})
+    commands = {f: v for node in summary["received"].values() for f, v in node.items()}
     frames = {
         "commands_received": sum(v["received"] for v in commands.values()),
         "lost": sum(v["lost"] for v in commands.values()),
@@ -250,6 +280,20 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         "bus_sent": network.shared.sent,
         "overloaded_steps": sync.overloads,
     }
-    return HilResult(status=status, errors=target_errors(rows, initial_state=(plant_c.initial_q, plant_c.initial_v)),
+    return HilResult(status=status, errors=target_errors(rows, initial_state=(getattr(arm, "initial_q", None),
+                                                                             getattr(arm, "initial_v", None))),
                      timing=timing, frames=frames, log_path=log_path, applied=applied, events=events.events,
                      event_counts=dict(events.counts), bus=bus_spec)
+
+
+def _ids_sent_by(network: CanNetwork, remote: tuple[str, ...]) -> dict[str, set[int]]:
+    """The frame IDs each remote component sends, by the DBC's transmitter (a node name mapped by
+    can.nodes, else by name, case aside) and its I/O frames."""
+    names = {n.lower(): n for n in remote}
+    out: dict[str, set[int]] = {n: set() for n in remote}
+    for m in network.db.messages:
+        for node in m.senders or ():
+            comp = network.config.nodes.get(node) or names.get(node.lower())
+            if comp in out:
+                out[comp].add(m.frame_id)
+    return out

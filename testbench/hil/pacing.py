@@ -127,6 +127,14 @@ STEAL_EVERY = 50  # steps between two readings of /proc/stat's steal time (it co
 SPIN_NS = 300_000  # what testbench hil spins before each deadline (bench_hil.py --spin-us varies it)
 
 
+def spin_for(period_ns: int) -> int:
+    """The spin before each deadline: SPIN_NS, but at most 15 % of the period.  At the 2 ms of
+    the seed's dt that is all of SPIN_NS; at a drive system's 0.5 ms a 300 us spin would burn 60 %
+    of a CPU the node processes need (measured: the three processes of the PUMA drives rehearsal
+    then saturate this 2-CPU machine)."""
+    return min(SPIN_NS, period_ns * 15 // 100)
+
+
 @dataclass
 class Pacer:
     """Absolute deadlines; statistics in constant memory (histograms), and per step what the

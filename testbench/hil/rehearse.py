@@ -40,27 +40,32 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
 TRANSPORTS = ("udp", "remote")
 
 
-class UdpPair:
-    """The ``udp`` bus between the plant and the node: two loopback ports, each side sending to
-    the other's (testbench/can/udp.py); no server process."""
+class UdpMesh:
+    """The ``udp`` bus between the plant side and n nodes: a loopback port each, every one sending
+    to all the others (testbench/can/udp.py), as every node of a CAN bus hears every frame; no
+    server process."""
 
-    def __init__(self) -> None:
-        self.plant_port, self.node_port = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
+    def __init__(self, nodes: int = 1) -> None:
+        self.ports = [free_port(socket.SOCK_DGRAM) for _ in range(nodes + 1)]
         self.proc = None  # no process of its own
+
+    def _spec(self, i: int) -> str:
+        peers = "+".join(f"{LOOPBACK}:{p}" for k, p in enumerate(self.ports) if k != i)
+        return f"udp:{LOOPBACK}:{self.ports[i]},peers={peers}"
 
     @property
     def spec(self) -> str:  # the plant's side
-        return f"udp:{LOOPBACK}:{self.plant_port},peers={LOOPBACK}:{self.node_port}"
+        return self._spec(0)
 
-    @property
-    def node_spec(self) -> str:
-        return f"udp:{LOOPBACK}:{self.node_port},peers={LOOPBACK}:{self.plant_port}"
+    def node_spec(self, i: int = 0) -> str:
+        return self._spec(i + 1)
 
-    def __enter__(self) -> "UdpPair":
+    def __enter__(self) -> "UdpMesh":
         return self
 
     def __exit__(self, *exc) -> None:
         pass
+
 
 
 class RemoteServer:
@@ -74,7 +79,8 @@ class RemoteServer:
     def spec(self) -> str:
         return f"remote:{LOOPBACK}:{self.port}"
 
-    node_spec = spec
+    def node_spec(self, i: int = 0) -> str:  # (the server relays every frame to every client)
+        return self.spec
 
     def __enter__(self) -> "RemoteServer":
         self.proc = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual", "--channel=0",
@@ -102,11 +108,15 @@ class RemoteServer:
         self.proc = None
 
 
-def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None, realtime: bool = False) -> list[str]:
-    """The ``testbench node`` command line for the scenario's controller: the scenario itself and
-    its overrides, so the node takes the FMU, parameters and period the scenario gives it."""
-    cmd = [sys.executable, "-m", "testbench", "node", str(Path(loaded.path).resolve()), "--component", "controller",
-           "--bus", bus, "--period", repr(loaded.spec.dt)]
+def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None, realtime: bool = False,
+                 components: tuple[str, ...] = ("controller",)) -> list[str]:
+    """The ``testbench node`` command line for components of the scenario (the shorthand's
+    controller by default): the scenario itself and its overrides, so the node takes the FMUs,
+    parameters and periods the scenario gives them."""
+    cmd = [sys.executable, "-m", "testbench", "node", str(Path(loaded.path).resolve()), "--component",
+           "+".join(components), "--bus", bus]
+    if loaded.shorthand:
+        cmd += ["--period", repr(loaded.spec.dt)]
     for override in loaded.overrides:
         cmd += ["--set", override]
     if log is not None:
@@ -148,8 +158,15 @@ class NodeProcess:
         return how
 
     def start(self, timeout: float = 30.0) -> "NodeProcess":
+        return self.launch().wait_ready(timeout)
+
+    def launch(self) -> "NodeProcess":
+        """Start the process (wait_ready waits for it: several nodes start side by side)."""
         self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                                      env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        return self
+
+    def wait_ready(self, timeout: float = 30.0) -> "NodeProcess":
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             line = self.proc.stderr.readline()
@@ -181,19 +198,20 @@ class NodeProcess:
         return self.proc.returncode
 
 
-def _keep_off(cpu: int | None, realtime: bool, *pids: int) -> None:
-    """The node and the transport server off the plant loop's CPU (with --cpu), and with --realtime
-    a real-time priority below the loop's, where permitted: they must not compete with it."""
+def _keep_off(cpu: int | None, realtime: bool, nodes: list[int], servers: list[int]) -> None:
+    """The nodes and the transport server off the plant loop's CPU (with --cpu), and with
+    --realtime the server at a real-time priority below the loop's, where permitted (the nodes
+    set their own): they must not compete with it."""
     if cpu is not None:
         others = set(os.sched_getaffinity(0)) - {cpu}
-        for pid in pids:
+        for pid in nodes + servers:
             if others:
                 try:
                     os.sched_setaffinity(pid, others)
                 except OSError:
                     pass
     if realtime:
-        for pid in pids[1:]:  # the node sets its own; the server is ours to set
+        for pid in servers:
             try:
                 os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(5))
             except (OSError, AttributeError):
@@ -201,15 +219,18 @@ def _keep_off(cpu: int | None, realtime: bool, *pids: int) -> None:
 
 
 class NodeWatch:
-    """Observer: every WATCH_S of simulated time, whether the controller node still runs.  A node
+    """Observer: every WATCH_S of simulated time, whether the node processes still run.  A node
     that died (crashed FMU, killed) ends the run as failed, with a ``node_died`` event that says
-    how (signal or exit code) and the node's last lines; without it the plant's watchdog would
+    which, how (signal or exit code) and its last lines; without it the plant's watchdog would
     only have made safe torque off and the run could still look fine."""
 
     WATCH_S = 0.05
 
-    def __init__(self, node: NodeProcess) -> None:
-        self.node = node
+    def __init__(self, nodes: "NodeProcess | list[NodeProcess]", names: list[str] | None = None,
+                 end_ns: int | None = None) -> None:
+        self.nodes = nodes if isinstance(nodes, list) else [nodes]
+        self.names = names or ["controller"] * len(self.nodes)
+        self.end_ns = end_ns  # a system's node ends by itself (exit 0) after the scenario's last step
 
     def start(self, master) -> None:
         self.master = master
@@ -220,16 +241,31 @@ class NodeWatch:
         self.k += 1
         if self.k % self.every:
             return
-        how = self.node.died()
-        if how is not None:
+        for node, name in zip(self.nodes, self.names):
+            how = node.died()
+            if how is None:
+                continue
+            if how == "exited with code 0" and self.end_ns is not None and t_ns >= self.end_ns - 2 * self.master.h_ns:
+                continue  # its last step done: it ended as it should
             time.sleep(0.05)  # its last words through the stderr thread
-            last = list(self.node.last_lines)[-3:]
-            self.master.emit("node_died", {"node": "controller", "how": how, "last_lines": last})
-            reason = f"the controller node {how} at t={t_ns * 1e-9:.6g} s"
+            last = list(node.last_lines)[-3:]
+            self.master.emit("node_died", {"node": name, "how": how, "last_lines": last})
+            reason = f"the {name} node {how} at t={t_ns * 1e-9:.6g} s"
             if last:
                 reason += "; its last lines: " + " | ".join(s.strip()[:200] for s in last)
             self.master.request_stop(reason)
-            self.node.stopping = True  # said once
+            node.stopping = True  # said once
+            return
+
+    def startup_check(self) -> None:
+        """Before the first step: a node that died starting ends the run now, saying how."""
+        for node, name in zip(self.nodes, self.names):
+            how = node.died()
+            if how is not None:
+                time.sleep(0.05)
+                last = " | ".join(s.strip()[:200] for s in list(node.last_lines)[-3:])
+                node.stopping = True
+                raise RunFailed(f"the {name} node {how} before the run started" + (f"; its last lines: {last}" if last else ""))
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         pass
@@ -239,23 +275,43 @@ class NodeWatch:
 
 
 def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_log: Path | None = None,
-             realtime: bool = False, cpu: int | None = None, live=None, transport: str = "udp"):
-    """realtime: SCHED_FIFO for the hil loop and the node, where permitted; cpu: pin the hil loop;
-    transport: ``udp`` (a datagram per frame, straight to the other process) or ``remote``
-    (python-can-remote: a WebSocket server process relaying every frame)."""
+             realtime: bool = False, cpu: int | None = None, live=None, transport: str = "udp",
+             remote: list[str] | None = None):
+    """remote: the --remote items (remote_groups: node processes and their components; default the
+    scenario's); realtime: SCHED_FIFO for the hil loop and the nodes, where permitted; cpu: pin the
+    hil loop; transport: ``udp`` (a datagram per frame, straight to every other process) or
+    ``remote`` (python-can-remote: a WebSocket server process relaying every frame)."""
+    from .groups import remote_groups
     from .hil import run_hil
 
     if loaded.spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: a rehearsal needs the CAN bus (remove bus: none)")
     if transport not in TRANSPORTS:
         raise BadInput(f"--transport {transport}: expected one of {', '.join(TRANSPORTS)}")
-    with (UdpPair() if transport == "udp" else RemoteServer()) as server:
-        node = NodeProcess(node_command(loaded, server.node_spec, node_log, realtime)).start()
-        _keep_off(cpu, realtime, node.proc.pid, *([server.proc.pid] if server.proc is not None else []))
+    groups = remote_groups(loaded, remote)
+    names = ["controller" if g == ("controller",) else "+".join(g) for g in groups]
+    with (UdpMesh(len(groups)) if transport == "udp" else RemoteServer()) as server:
+        nodes = []
         try:
+            for i, g in enumerate(groups):
+                own_log = None if node_log is None else node_log if len(groups) == 1 else \
+                    node_log.with_name(f"{node_log.stem}-{names[i].replace('+', '-')}{node_log.suffix}")
+                nodes.append(NodeProcess(node_command(loaded, server.node_spec(i), own_log, realtime, g)).launch())
+            for node in nodes:
+                node.wait_ready()
+            _keep_off(cpu, realtime, [n.proc.pid for n in nodes], [server.proc.pid] if server.proc is not None else [])
             result = run_hil(loaded, server.spec, duration_s, log, cpu=cpu, priority=realtime,
-                             observers=[NodeWatch(node)], live=live)
+                             observers=[NodeWatch(nodes, names, None if loaded.shorthand else
+                                                  loaded.n_steps * loaded.dt_ns)], live=live,
+                             remote=tuple(n for g in groups for n in g))
+            if not loaded.shorthand and result.status.status == "ok" and result.status.steps == loaded.n_steps:
+                for node in nodes:  # a system's nodes end with the scenario's last step: let them
+                    try:
+                        node.proc.wait(5)
+                    except subprocess.TimeoutExpired:
+                        pass
         finally:
-            node_rc = node.stop()
-    result.node_exit = node_rc
+            codes = [node.stop() for node in nodes]
+    result.node_exit = next((c for c in codes if c), codes[0] if codes else None)
+    result.nodes = dict(zip(names, codes))
     return result
