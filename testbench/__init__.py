@@ -7,7 +7,7 @@ import os
 # is kept.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-__version__ = "0.1.0"
+from .version import __version__  # noqa: E402
 
 # The documented Python API (testbench/api.py, docs/API.md).  The heavy modules load on first
 # use, so that `import testbench` stays cheap.

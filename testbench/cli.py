@@ -284,9 +284,9 @@ def cmd_run(args) -> int:
         result = run(loaded, log, progress=None if args.json else _progress_printer(), live=live,
                      realtime_factor=args.realtime_factor)
     if args.json:
-        from .log import _json_value
+        from .log import json_value
 
-        print(json.dumps(_json_value(result.as_dict()), allow_nan=False, default=str))
+        print(json.dumps(json_value(result.as_dict()), allow_nan=False, default=str))
     else:
         print_table(result)
     if result.status.status == "interrupted":
@@ -399,9 +399,9 @@ def cmd_compare(args) -> int:
                         "expectations": "own" if not foreign else "none (another controller)", "log": str(log)})
             rows.append(row)
     if args.json:
-        from .log import _json_value
+        from .log import json_value
 
-        print(json.dumps(_json_value(rows), allow_nan=False, default=lambda x: None))
+        print(json.dumps(json_value(rows), allow_nan=False, default=lambda x: None))
     else:
         tracking = any(r["max_tracking_error"] is not None for r in rows)
         head = f"{'scenario':<26} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13} {'seed |dq|':>10} {'seed |dv|':>10}"
@@ -471,9 +471,9 @@ def cmd_sweep(args) -> int:
     rows = result.rows
     n_pass = sum(r["verdict"] == "pass" for r in rows)
     if args.json:
-        from .log import _json_value
+        from .log import json_value
 
-        print(json.dumps(_json_value({"runs": len(rows), "passed": n_pass, "failed": len(rows) - n_pass,
+        print(json.dumps(json_value({"runs": len(rows), "passed": n_pass, "failed": len(rows) - n_pass,
                                       "resumed": result.resumed, "files": {k: str(v) for k, v in result.files.items()},
                                       "rows": rows}), allow_nan=False, default=lambda x: None))
     else:
@@ -508,9 +508,9 @@ def cmd_export(args) -> int:
 
 
 def _print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
-    from .log import _json_value
+    from .log import json_value
 
-    d = _json_value({**result.as_dict(), **(extra or {})})  # NaN (no target reached yet) as null
+    d = json_value({**result.as_dict(), **(extra or {})})  # NaN (no target reached yet) as null
     if as_json:
         print(json.dumps(d, allow_nan=False, default=lambda x: None))
         return
@@ -738,7 +738,7 @@ def cmd_new(args) -> int:
 
 
 def make_parser() -> argparse.ArgumentParser:
-    from . import __version__
+    from .version import __version__
 
     p = _Parser(prog="testbench", description="Co-simulation testbench for robot-arm controllers.")
     p.add_argument("--version", action="version", version=f"testbench {__version__}")

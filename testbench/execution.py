@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from .version import __version__
 from .components.fmu import FMUComponent
 from .components.isolated import IsolatedFMU
 from .components.plant import PlantComponent
@@ -134,7 +134,7 @@ class CounterEvents:
         pass
 
 
-class _EventList:
+class EventList:
     """Observer keeping the run's events for the summary, in constant memory: every kind counted,
     the first ``KEEP`` of each kind kept (with their times), and the last ``can_summary``."""
 
@@ -164,7 +164,7 @@ class _EventList:
         pass
 
 
-class _FrameSink:
+class FrameSink:
     """Observer for a run without a log: takes the network's frames every 50 steps (their IDs are
     checked there), so that memory does not grow with the run."""
 
@@ -358,7 +358,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     master, monitor, controller = build_master(loaded)
     fmus = fmu_components(master)
     arm = arm_name(loaded.spec)
-    events = _EventList()
+    events = EventList()
     if monitor is not None:
         master.observers.append(monitor)
     for f in fmus:
@@ -381,7 +381,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
         logger = run_logger(loaded, master, monitor, log_path, live=live, metrics=metrics)
         master.observers.append(logger)
     elif network is not None:
-        master.observers.append(_FrameSink(network))
+        master.observers.append(FrameSink(network))
     if realtime_factor is not None:
         from .viz.live import WallClockPacer
 

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import orjson
 
+from .errors import BadInput
 from .mcapwrite import McapWriter
 from .speedups import speedups
 
@@ -113,6 +114,14 @@ SCHEMAS = {
 }
 
 
+def meta_json(meta: dict, key: str, path, default="{}"):
+    """A JSON value of a log's metadata; BadInput naming the log and the key when it is not JSON."""
+    try:
+        return json.loads(meta.get(key, default))
+    except (ValueError, TypeError) as e:
+        raise BadInput(f"{path}: malformed metadata: {key} is not JSON ({e})") from None
+
+
 def arm_of(info: dict | None) -> str | None:
     """The arm's name in a log's metadata record (testbench or testbench.start): the component
     whose ``/<arm>/joint_state`` is the run's joint state; "plant" in the shorthand and in logs
@@ -133,19 +142,19 @@ def joint_state_topic(metadata: dict) -> list[str]:
     return [] if arm is None else [f"/{arm}/joint_state"]
 
 
-def _json_value(x):
+def json_value(x):
     """JSON has no NaN or infinity: they are written as null."""
     if isinstance(x, float) and not math.isfinite(x):
         return None
     if isinstance(x, dict):
-        return {k: _json_value(v) for k, v in x.items()}
+        return {k: json_value(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_json_value(v) for v in x]
+        return [json_value(v) for v in x]
     return x
 
 
 def dumps(obj) -> bytes:
-    return json.dumps(_json_value(obj), separators=(",", ":"), allow_nan=False).encode()
+    return json.dumps(json_value(obj), separators=(",", ":"), allow_nan=False).encode()
 
 
 # The per-step messages are formatted by orjson straight from the numpy buffers: shortest
@@ -312,7 +321,7 @@ def _quote(name: str) -> bytes:
     return json.dumps(name).encode()
 
 
-def _seconds(t_ns: int) -> str:
+def seconds_json(t_ns: int) -> str:
     """Integer ns as exact decimal seconds (cheaper than formatting a float)."""
     sign = "-" if t_ns < 0 else ""
     s, ns = divmod(abs(t_ns), 1_000_000_000)
@@ -348,9 +357,9 @@ class McapLogger:
         self.viz_rate_hz = viz_rate_hz  # /tf and /joint_states for Foxglove (testbench/viz/topics.py)
         self.foxglove = foxglove  # False: the contract's topics only
         if foxglove:  # (loaded now, not in the run's first step: the SDK takes a few ms to import)
-            from .viz.topics import _message_types
+            from .viz.topics import message_types
 
-            _message_types()
+            message_types()
         self.live = live  # a testbench.viz.live.LiveServer: every record goes there too
         self._viz = None
         self._file = None
@@ -387,7 +396,7 @@ class McapLogger:
             raise
 
     def _start(self, master) -> None:
-        from . import __version__
+        from .version import __version__
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "wb")
@@ -487,7 +496,7 @@ class McapLogger:
             if msg.timestamp != last_stamp:  # the frames of one step share their time
                 last_stamp = msg.timestamp
                 t_ns = round(last_stamp * 1e9)
-                t_text = _seconds(t_ns).encode()
+                t_text = seconds_json(t_ns).encode()
             batch.append((t_ns, template % (t_text, hexlify(msg.data))))
         self._writer.add_messages(self._frames_channel, batch)
         self.counts["/can/frames"] += len(frames)

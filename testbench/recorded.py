@@ -16,15 +16,8 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import BadInput
+from .log import meta_json  # (the log contract's; read here, and imported from here by the readers)
 from .metrics import TargetErrors, TargetRow, target_errors
-
-
-def meta_json(meta: dict, key: str, path, default="{}"):
-    """A JSON value of a log's metadata; BadInput naming the log and the key when it is not JSON."""
-    try:
-        return json.loads(meta.get(key, default))
-    except (ValueError, TypeError) as e:
-        raise BadInput(f"{path}: malformed metadata: {key} is not JSON ({e})") from None
 
 
 class JointStates(NamedTuple):

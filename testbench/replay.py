@@ -12,7 +12,6 @@ are the run's, unless ``--param`` overrides one.
 """
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -91,11 +90,11 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
     else:
         # a log is untrusted input: run the FMU it names only if it is the one it recorded
         path = Path(recorded.get("path", ""))
-        from .components.fmu import _sha256
+        from .components.fmu import sha256_of
 
         if not path.is_file():
             raise BadInput(f"{log}: the recorded FMU {path} is not there; give the FMU with --fmu")
-        if not recorded.get("sha256") or _sha256(path) != recorded["sha256"]:
+        if not recorded.get("sha256") or sha256_of(path) != recorded["sha256"]:
             raise BadInput(f"{log}: the FMU at {path} is not the one the log recorded (sha256 differs); "
                            f"give --fmu FILE to replay another build")
     controller = FMUComponent("replay", path, run_params)

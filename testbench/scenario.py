@@ -21,6 +21,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from .errors import BadInput
+from .expectations import validate_expectations
 
 MAX_TIME_S = 9.2e9  # s: int64 nanoseconds (2**63 ns is 292 years)
 MAX_STEPS = 100_000_000  # a longer run is refused unless max_steps says so (1e8 steps: hours of wall time)
@@ -198,12 +199,12 @@ class Scenario(_Strict):
 
 
 # -- YAML with line numbers -----------------------------------------------------------------
-class _Loader(yaml.SafeLoader):
+class Yaml12Loader(yaml.SafeLoader):
     """yaml.SafeLoader that also reads 1e3 and 1e-9 as floats (YAML 1.2 does; PyYAML's 1.1 rules
     would make them strings, a trap for gains and tolerances)."""
 
 
-_Loader.add_implicit_resolver(
+Yaml12Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
     re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
     list("-+0123456789"),
@@ -218,7 +219,7 @@ MAX_FILE_BYTES = 16 * 1024 * 1024
 class _Budget:
     def __init__(self, source: str) -> None:
         self.source, self.nodes, self.active = source, 0, set()
-        self.loader = _Loader("")  # one loader for every scalar (one a scalar made 1e5-element lists slow)
+        self.loader = Yaml12Loader("")  # one loader for every scalar (one a scalar made 1e5-element lists slow)
 
 
 def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: "_Budget | None" = None) -> Any:
@@ -263,7 +264,7 @@ def _construct_collection(node, path: tuple, lines: dict, budget: "_Budget") -> 
 
 def _scalar(node: yaml.ScalarNode, budget: "_Budget | None" = None) -> Any:
     """The Python value of one scalar node, resolved as yaml.safe_load would."""
-    loader = budget.loader if budget is not None else _Loader("")
+    loader = budget.loader if budget is not None else Yaml12Loader("")
     try:
         value = loader.construct_object(node, deep=True)
     except (yaml.YAMLError, ValueError) as e:  # a bad !!binary, a 5,000-digit integer, ...
@@ -284,7 +285,7 @@ def _scalar(node: yaml.ScalarNode, budget: "_Budget | None" = None) -> Any:
 def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     """The YAML document as Python data and a map from key path to line number."""
     try:
-        node = yaml.compose(text, Loader=_Loader)
+        node = yaml.compose(text, Loader=Yaml12Loader)
     except RecursionError:
         raise BadInput(f"{source}: nested too deeply to be a scenario") from None
     except yaml.MarkedYAMLError as e:
@@ -768,7 +769,6 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     loaded.shorthand = spec.components is None
     loaded.components = shorthand_components(spec) if loaded.shorthand else list(spec.components)
     if spec.expect:
-        from .verify import validate_expectations
 
         try:
             validate_expectations(spec.expect, "expect")

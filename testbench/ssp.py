@@ -262,18 +262,18 @@ def read(path: str | Path) -> System:
             raise BadInput(f"{at}: {key} already has a source ({wiring[key]}): an input takes one connection")
         wiring[key] = f"{a}.{ac}"
     exp = _child(root, "DefaultExperiment")
-    start = _seconds(exp, "startTime", where) if exp is not None else None
-    stop = _seconds(exp, "stopTime", where) if exp is not None else None
+    start = seconds_json(exp, "startTime", where) if exp is not None else None
+    stop = seconds_json(exp, "stopTime", where) if exp is not None else None
     step = None
     for ann in root.iter():
         if _local(ann.tag) == "FixedStepAlgorithm" and ann.get("baseStepSize") is not None:
-            step = _seconds(ann, "baseStepSize", where)
+            step = seconds_json(ann, "baseStepSize", where)
             if not step > 0:
                 raise BadInput(f"{where}: FixedStepAlgorithm baseStepSize must be > 0 s, got {step}")
     return System(sname, components, wiring, 0.0 if start is None else start, stop, step)
 
 
-def _seconds(el: ET.Element, attr: str, where: str) -> float | None:
+def seconds_json(el: ET.Element, attr: str, where: str) -> float | None:
     """A time attribute in s (None if absent), or BadInput naming it."""
     import math
 

@@ -38,31 +38,12 @@ import numpy as np
 import yaml
 
 from .errors import BadInput
-from .log import CONTRACT_VERSION, arm_of, joint_state_topic
+from .log import CONTRACT_VERSION, arm_of, joint_state_topic, meta_json
+from .expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
 from .metrics import TRACKING_METRICS, TargetRow, target_errors
-from .recorded import meta_json
 
-# safety reactions: a run with one of these fails its verdict unless expect: events names the kind
-# (deadline_miss: a hil step that started more than half a period late; a scenario states its budget
-# as expect: events: {deadline_miss: {max: N}})
-SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
-STATUSES = ("ok", "failed", "interrupted")
-
-METRICS = {
-    "status": "",
-    "max_tracking_error": "rad",
-    "rms_tracking_error": "rad",
-    "final_tracking_error": "rad",
-    "settling_time": "s",
-    "mean_q_error": "rad",
-    "mean_v_error": "rad/s",
-    "target_q_error": "rad",
-    "target_v_error": "rad/s",
-    "max_torque": "N m",
-    "events": "count",
-    "can_frame_period": "s",
-}
-
+__all__ = ["METRICS", "SAFETY_EVENTS", "STATUSES", "Check", "evaluate", "print_checks", "validate_expectations",
+           "verify"]
 
 @dataclass
 class Check:
@@ -70,64 +51,6 @@ class Check:
     ok: bool
     value: str
     expected: str
-
-
-def _bounds(where: str, spec) -> tuple[float | None, float | None]:
-    if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
-        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{min: 0, max: 1}}, got {spec!r}")
-    for k, v in spec.items():
-        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-            raise BadInput(f"{where}.{k}: expected a finite number, got {v!r}")
-    return spec.get("min"), spec.get("max")
-
-
-def validate_expectations(expect: dict, source: str) -> dict:
-    """The expectations, checked for known metrics and well-formed bounds (BadInput otherwise)."""
-    if not isinstance(expect, dict):
-        raise BadInput(f"{source}: expectations are a mapping of metric names to bounds")
-    for name, spec in expect.items():
-        if name not in METRICS:
-            raise BadInput(f"{source}: unknown metric {name!r} (known: {', '.join(METRICS)})")
-        if name == "events":
-            if not isinstance(spec, dict):
-                raise BadInput(f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}")
-            for kind, b in spec.items():
-                _bounds(f"{source}: events.{kind}", b)
-        elif name == "status":
-            if spec not in STATUSES:
-                raise BadInput(f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}")
-        elif name in TRACKING_METRICS:
-            _joint_bounds(f"{source}: {name}", spec)
-        elif name == "can_frame_period":
-            if not isinstance(spec, dict) or not spec:
-                raise BadInput(f"{source}: can_frame_period: expected frame IDs mapped to {{period: s, tol: s}}")
-            for frame, b in spec.items():
-                _frame_id(f"{source}: can_frame_period", frame)
-                if not isinstance(b, dict) or set(b) != {"period", "tol"} or not all(
-                        isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values()):
-                    raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {b!r}")
-        else:
-            _bounds(f"{source}: {name}", spec)
-    return expect
-
-
-def _joint_bounds(where: str, spec) -> tuple:
-    """Bounds whose min and max are each a number (every joint) or a list (one per joint, null: none)."""
-    if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
-        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{max: [0.01, 0.02, 0.01]}}, got {spec!r}")
-    for k, v in spec.items():
-        for x in v if isinstance(v, list) else [v]:
-            if x is not None and (not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x)):
-                raise BadInput(f"{where}.{k}: expected a finite number or a list of them (one per joint), got {v!r}")
-    return spec.get("min"), spec.get("max")
-
-
-def _frame_id(where: str, frame) -> int:
-    """A CAN frame ID given as an integer or a string like "0x101"."""
-    try:
-        return frame if isinstance(frame, int) and not isinstance(frame, bool) else int(str(frame), 0)
-    except ValueError:
-        raise BadInput(f"{where}: {frame!r} is not a frame ID (an integer or a string like \"0x101\")") from None
 
 
 def _frame_periods(frames: list[tuple[int, bytes]], frame_id: int) -> np.ndarray:
@@ -281,10 +204,10 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False,
     if expect is not None:
         source = "expectations given"
     elif expect_file is not None:
-        from .scenario import _Loader  # YAML 1.2 numbers (1e-3), as in scenario files
+        from .scenario import Yaml12Loader  # YAML 1.2 numbers (1e-3), as in scenario files
 
         try:
-            expect = yaml.load(expect_file.read_text(), Loader=_Loader)
+            expect = yaml.load(expect_file.read_text(), Loader=Yaml12Loader)
         except FileNotFoundError:
             raise BadInput(f"{expect_file}: expectation file not found") from None
         except yaml.YAMLError as e:
@@ -355,13 +278,13 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
             continue
         if name == "events":
             for kind, b in spec.items():
-                checks.append(_compare(f"events: {kind}", float(counts.get(kind, 0)), _bounds(kind, b), ""))
+                checks.append(_compare(f"events: {kind}", float(counts.get(kind, 0)), bounds(kind, b), ""))
         elif name in TRACKING_METRICS:
-            checks.append(_compare_joints(name, (facts.get("tracking") or {}).get(name), _joint_bounds(name, spec),
+            checks.append(_compare_joints(name, (facts.get("tracking") or {}).get(name), joint_bounds(name, spec),
                                           METRICS[name]))
         elif name == "can_frame_period":
             for frame, b in spec.items():
-                fid = _frame_id("can_frame_period", frame)
+                fid = frame_id("can_frame_period", frame)
                 label = f"can_frame_period {frame}"
                 if facts.get("frames") is None:
                     checks.append(Check(label, False, "n/a (needs the run's log)", f"{b['period']} s"))
@@ -375,7 +298,7 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
                                     f"{intervals.size} intervals, worst {worst:.6g} s",
                                     f"{b['period']} ± {b['tol']} s"))
         else:
-            checks.append(_compare(name, float(values[name]), _bounds(name, spec), METRICS[name]))
+            checks.append(_compare(name, float(values[name]), bounds(name, spec), METRICS[name]))
     return checks
 
 

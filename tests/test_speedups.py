@@ -21,7 +21,7 @@ from mcap.reader import make_reader
 from testbench import speedups as sp
 from testbench.can import dbcgen
 from testbench.can.codec import FrameCodec, ReceiverState
-from testbench.log import _seconds
+from testbench.log import seconds_json
 from testbench.mcapwrite import McapWriter
 
 from conftest import ROOT, TABLE1
@@ -190,7 +190,7 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
     for (msg, bus, sender), (t_ns, text) in zip(frames, got):
         want_t = round(msg.timestamp * 1e9)
         want = ('{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}' % (
-            _seconds(want_t), json.dumps(bus), msg.arbitration_id, msg.dlc, hexlify(msg.data).decode(),
+            seconds_json(want_t), json.dumps(bus), msg.arbitration_id, msg.dlc, hexlify(msg.data).decode(),
             json.dumps(sender))).encode()
         assert (t_ns, text) == (want_t, want)
         assert json.loads(text)["data"] == msg.data.hex()

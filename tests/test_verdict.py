@@ -7,7 +7,7 @@ import json
 from conftest import ROOT, TABLE1, run_cli
 
 from testbench import scenario
-from testbench.execution import _FrameSink, build_master, run
+from testbench.execution import FrameSink, build_master, run
 
 WEN = ROOT / "scenarios" / "wen1990"
 SILENCE = "can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]"
@@ -54,7 +54,7 @@ def test_events_are_counted_in_constant_memory(built_fmus):
 
 def test_without_a_log_the_frames_are_not_kept(built_fmus):
     master, _, _ = build_master(scenario.load(TABLE1, ["duration=1.0", "targets=[{t: 0.5, q: [0.0]}, {t: 1.0, q: [1.0]}]"]))
-    master.observers.append(_FrameSink(master.transport))
+    master.observers.append(FrameSink(master.transport))
     master.run(500)
     assert master.transport.frames == []
 

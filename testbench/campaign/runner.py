@@ -8,7 +8,6 @@ row from a finished log, for a resumed sweep.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from pathlib import Path

@@ -6,7 +6,7 @@ import can
 from ..speedups import speedups
 
 
-class _Bus(speedups.BusBudget if speedups is not None else object):
+class BitBudget(speedups.BusBudget if speedups is not None else object):
     """One named CAN bus of the network: its bit budget and statistics (the budget and counts in
     the C base BusBudget with the hot path, which spends it directly)."""
 

@@ -34,15 +34,15 @@ import can
 
 from ..errors import BadInput
 from ..speedups import speedups
-from .budget import _Bus
+from .budget import BitBudget
 from .codec import FrameCodec
 from .lockstep import LockstepBus
 from .config import CanConfig, Fault, load_dbc  # (the network's settings, imported from here as before)
 from .dbcgen import BENCH_DBC
 from .iolink import IO_BUS, io_messages
-from .node import CanNode, _Rx, _Tx
+from .node import CanNode, ReceivedFrame, SentFrame
 from .schedule import FD_LENGTHS, BusSchedule, Stream, analyse, frame_bits
-from .shared import _SharedBus, _drainer
+from .shared import SharedBus, drainer
 
 __all__ = ["CanConfig", "CanNetwork", "Fault", "load_dbc", "frame_bits"]
 
@@ -67,7 +67,7 @@ class CanNetwork:
         self.corrupted = 0
         self._overload_steps = 0
         self.master = None
-        self.shared = None  # hardware in the loop: the process's one handle (_SharedBus)
+        self.shared = None  # hardware in the loop: the process's one handle (SharedBus)
         self.now_ns = 0
         self._opened = False
         self._known_ids = {m.frame_id for m in self.db.messages}
@@ -277,9 +277,9 @@ class CanNetwork:
         self.bus_of = bus_of
         prefix = cfg.channel_prefix or f"testbench-{uuid.uuid4().hex[:12]}"
         bits = cfg.bitrate * master.h_ns * 1e-9
-        self.buses = {name: _Bus(name, f"{prefix}-{name}", bits) for name in cfg.buses}
+        self.buses = {name: BitBudget(name, f"{prefix}-{name}", bits) for name in cfg.buses}
         if io:
-            self.buses[IO_BUS] = _Bus(IO_BUS, f"{prefix}-{IO_BUS}", float("inf"))
+            self.buses[IO_BUS] = BitBudget(IO_BUS, f"{prefix}-{IO_BUS}", float("inf"))
         self._bus_tuple = tuple(self.buses.values())
 
         every = getattr(master, "every", {})
@@ -357,13 +357,13 @@ class CanNetwork:
             for f in tx_sources.get(c.name, {}):
                 self._check_fd(codec(f))
                 self._check_sender(codec(f), c.name)
-            tx = [_Tx(codec(f), sources, self.buses[bus_of[f]], period(codec(f), c.name), self.data_ratio)
+            tx = [SentFrame(codec(f), sources, self.buses[bus_of[f]], period(codec(f), c.name), self.data_ratio)
                   for f, sources in sorted(tx_sources.get(c.name, {}).items(), key=lambda kv: codec(kv[0]).frame_id)]
             rx = {}
             for f, routes in rx_routes.get(c.name, {}).items():
                 cd = codec(f)
                 self._check_fd(cd)
-                rx[cd.frame_id] = _Rx(cd, [s for s, _ in routes], [i for _, i in routes],
+                rx[cd.frame_id] = ReceivedFrame(cd, [s for s, _ in routes], [i for _, i in routes],
                                       period(cd, frame_sender.get(f)), self.buses[bus_of[f]])
             if not tx and not rx:
                 hooks.append((None, None))
@@ -419,7 +419,7 @@ class CanNetwork:
         the frames it receives, and one per bus a babbling fault floods."""
         cfg = self.config
         if cfg.shared_handle is not None:
-            shared = self.shared = _SharedBus(cfg.shared_handle, self)
+            shared = self.shared = SharedBus(cfg.shared_handle, self)
             for node in self.nodes.values():
                 shared.attach(node)
                 node.compile()
@@ -453,7 +453,7 @@ class CanNetwork:
                 for node in self.nodes.values():
                     node.rx_handles = list(node.handles.values())
             for node in self.nodes.values():
-                node._drains = [_drainer(h) for h in node.rx_handles]
+                node._drains = [drainer(h) for h in node.rx_handles]
                 node.attach_fast()
         except (can.CanError, ValueError, OSError, ImportError) as e:
             self.close()
@@ -488,7 +488,7 @@ class CanNetwork:
                 b.babbler = None
 
     # -- the link and the buses ------------------------------------------------------------------
-    def link(self, msg, node: CanNode, bus: _Bus, e: int):
+    def link(self, msg, node: CanNode, bus: BitBudget, e: int):
         """Drop, corrupt or delay a frame per the link model; None when it is gone or held."""
         cfg = self.config
         rng = self._rng
@@ -504,7 +504,7 @@ class CanNetwork:
             return None
         return msg
 
-    def put(self, bus: _Bus, msg, handle, sender: str, cost: int) -> None:
+    def put(self, bus: BitBudget, msg, handle, sender: str, cost: int) -> None:
         """A frame onto a bus (cost: its bits), within this step's bit budget; else it waits for
         the next step."""
         if bus.bits_left < cost:

@@ -1,4 +1,4 @@
-"""A component's CAN node: the frames it sends (_Tx) and receives (_Rx), its receive before the
+"""A component's CAN node: the frames it sends (SentFrame) and receives (ReceivedFrame), its receive before the
 component steps and its transmit after, end-to-end checks, the watchdog (CanNode)."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from typing import TYPE_CHECKING
 import can
 
 from ..speedups import speedups
-from .budget import _Bus
+from .budget import BitBudget
 from .codec import FrameCodec, ReceiverState
 from .lockstep import LockstepBus
 from .schedule import frame_bits
@@ -17,10 +17,10 @@ if TYPE_CHECKING:
 _TX_NONFINITE, _TX_SATURATED, _TX_DEFER, _TX_DEFER_SATURATED = 1, 2, 3, 4  # what the C transmit hands back
 
 
-class _Tx:
+class SentFrame:
     """A frame a node sends: its compiled encoder and its state."""
 
-    def __init__(self, codec: FrameCodec, sources: dict[str, int], bus: _Bus, period: int,
+    def __init__(self, codec: FrameCodec, sources: dict[str, int], bus: BitBudget, period: int,
                  data_ratio: float = 1.0) -> None:
         self.codec = codec
         self.encode = codec.compile_encoder(sources)
@@ -51,10 +51,10 @@ class _Tx:
             return None
 
 
-class _Rx:
+class ReceivedFrame:
     """A frame a node receives: compiled decoder, where the values go, and E2E state."""
 
-    def __init__(self, codec: FrameCodec, names: list[str], dst: list[int], period: int, bus: _Bus) -> None:
+    def __init__(self, codec: FrameCodec, names: list[str], dst: list[int], period: int, bus: BitBudget) -> None:
         self.codec = codec
         self.bus = bus
         self.names = names
@@ -70,7 +70,7 @@ class _Rx:
 class CanNode:
     """A component's CAN node: ``receive`` before the component steps, ``transmit`` after."""
 
-    def __init__(self, network: "CanNetwork", component, tx: list[_Tx], rx: dict[int, _Rx], buses: list[_Bus]) -> None:
+    def __init__(self, network: "CanNetwork", component, tx: list[SentFrame], rx: dict[int, ReceivedFrame], buses: list[BitBudget]) -> None:
         self.network = network
         self.component = component
         self.name = component.name
@@ -99,7 +99,7 @@ class CanNode:
         self._limit = 0
         self._deadline = 0  # watchdog: the first step index at which some command may be overdue
         self._fast_tx: tuple | None = None  # C TxFrames, in the order frames are considered
-        self._fast_tx_py: list[_Tx] = []  # the _Tx of each
+        self._fast_tx_py: list[SentFrame] = []  # the SentFrame of each
         self._fast_rx: dict | None = None  # frame id -> C RxFrame
 
     def compile(self) -> None:
@@ -204,7 +204,7 @@ class CanNode:
         if code:
             self._rejected(r, code, msg.data)
 
-    def _rejected(self, r: _Rx, code: int, data) -> None:
+    def _rejected(self, r: ReceivedFrame, code: int, data) -> None:
         net = self.network
         if code == 1:
             net.error(self, r.codec.name, "checksum", {"data": data.hex()})

@@ -1,5 +1,5 @@
 """The pump of a bus shared with other processes (hardware in the loop): one handle for every
-node of this process, frames sent by one node looped back to the others (_SharedBus)."""
+node of this process, frames sent by one node looped back to the others (SharedBus)."""
 from __future__ import annotations
 
 from collections import deque
@@ -10,7 +10,7 @@ if TYPE_CHECKING:
     from .node import CanNode
 
 
-class _SharedBus:
+class SharedBus:
     """Hardware in the loop: one python-can handle for every node of this process.  What a local
     node sends goes on the bus and, in process, to the local nodes that receive it (a bus does
     not echo a handle's own frames); what arrives from the bus is routed to the nodes that
@@ -136,7 +136,7 @@ class _SharedBus:
         return out
 
 
-def _drainer(handle):
+def drainer(handle):
     """What a node calls each step to take every frame waiting on a handle: the lockstep bus
     hands its queue over in one call; any other python-can bus is read until recv(0) is None."""
     if hasattr(handle, "drain"):

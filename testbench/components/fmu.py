@@ -128,7 +128,7 @@ class _Group:
     max: float | None = None  # its max attribute, if it has one
 
 
-def _sha256(path: Path) -> str:
+def sha256_of(path: Path) -> str:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 16), b""):
@@ -178,7 +178,7 @@ class FMUComponent(Component):
         self.path = Path(path)
         self.md = read_model_description(self.path)
         self.fmi_version = 2 if self.md.fmiVersion == "2.0" else 3
-        self.sha256 = _sha256(self.path)
+        self.sha256 = sha256_of(self.path)
         self.logging_on = logging_on
         self.messages: deque[str] = deque(maxlen=50)
         self.on_message = None  # callable(status:int, category:str, message:str), set by the runner

@@ -31,7 +31,7 @@ from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..master import RunStatus
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
-from ..execution import _EventList, build_master, can_config, run_info, run_logger
+from ..execution import EventList, build_master, can_config, run_info, run_logger
 from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus
@@ -235,7 +235,7 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         sync = SyncSender(network, handle, config.bitrate)
         pace = PaceToWallClock(pacer, network, sync, remote_ids=_ids_sent_by(network, remote))
         master.manipulators.append(pace)
-        events = _EventList()
+        events = EventList()
         tracker = None
         if loaded.spec.trajectory is not None:  # (the tracking metrics, as testbench run measures them)
             tracker = TrackingMonitor(plant=arm_name(loaded.spec), band=loaded.spec.monitor.settle_band)

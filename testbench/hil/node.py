@@ -30,7 +30,7 @@ from ..can.network import load_dbc
 from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, RunFailed
-from ..log import SCHEMAS, _seconds
+from ..log import SCHEMAS, seconds_json
 from ..execution import OPTIONAL_INPUTS, can_config
 from ..mcapworker import McapWriterProcess
 from ..scenario import arm_name
@@ -55,7 +55,7 @@ class NodeLog:
     """The node's MCAP: /can/frames, /controller/io, /events; metadata last with ``complete``."""
 
     def __init__(self, path: Path, info: dict) -> None:
-        from .. import __version__
+        from ..version import __version__
 
         path.parent.mkdir(parents=True, exist_ok=True)
         self.file = open(path, "wb")
@@ -72,7 +72,7 @@ class NodeLog:
 
     def frame(self, t_ns: int, msg, sender: str) -> None:
         data = ('{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"}'
-                % (_seconds(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender)).encode()
+                % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender)).encode()
         self.w.add_message(self.channels["/can/frames"], t_ns, data, t_ns)
         self.counts["/can/frames"] += 1
 
@@ -451,7 +451,7 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
     the scenario's last step, SIGINT/SIGTERM or duration_s of wall-clock time.  Returns what
     ``testbench node`` prints."""
     from ..can.network import CanNetwork
-    from ..execution import _EventList, _FrameSink, build_master, run_info
+    from ..execution import EventList, FrameSink, build_master, run_info
     from ..log import McapLogger
     from .pacing import end_realtime, realtime
 
@@ -475,7 +475,7 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
         network = CanNetwork(config, db)
         master, _, _ = build_master(loaded, network=network, only=tuple(names))
         master.manipulators.append(StepOnSync(network, sync, duration_s))
-        events = _EventList()
+        events = EventList()
         master.observers.append(events)
         if log is not None:
             fmus = [c for c in master.components if c.name in names]
@@ -484,7 +484,7 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
             master.observers.append(McapLogger(log, info, None, plants=[], io=fmus, background="process",
                                                foxglove=False))
         else:
-            master.observers.append(_FrameSink(network))  # (memory flat without a log)
+            master.observers.append(FrameSink(network))  # (memory flat without a log)
 
         def on_term(signum, frame):
             raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")

@@ -42,7 +42,7 @@ DEFAULT_RATE_HZ = 60.0  # what a viewer needs of /tf and /joint_states
 ROBOT_EVERY_NS = 1_000_000_000
 
 
-def _message_types():
+def message_types():
     import foxglove.messages as fm
 
     return fm
@@ -87,7 +87,7 @@ class FoxgloveTopics:
                  h_ns: int = 1, t0_ns: int = 0, rows=None) -> None:
         import pinocchio as pin
 
-        self.fm = fm = _message_types()
+        self.fm = fm = message_types()
         L = fm.LogLevel
         self.levels = {1: L.Debug, 2: L.Info, 3: L.Warning, 4: L.Error, 5: L.Fatal}
         self.pin = pin

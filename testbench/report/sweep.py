@@ -16,8 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..campaign.runner import METRICS
 from ..errors import BadInput
-from .runner import METRICS
+from .plot import plot_overlay, pyplot, read_run, save
 
 OVERLAY_RUNS = 40
 
@@ -47,9 +48,8 @@ def _groups(rows: list[dict], numeric_keys: set[str]) -> dict[str, list[dict]]:
 
 
 def plot_metrics_against(rows: list[dict], key: str, numeric: set[str], out: Path) -> Path:
-    from ..report import _pyplot, _save
 
-    plt = _pyplot()
+    plt = pyplot()
     metrics = [m for m in METRICS if any(r.get(m) is not None for r in rows)]
     cols = 2
     fig, axes = plt.subplots(math.ceil(len(metrics) / cols), cols, figsize=(10, 2.6 * math.ceil(len(metrics) / cols)),
@@ -71,13 +71,12 @@ def plot_metrics_against(rows: list[dict], key: str, numeric: set[str], out: Pat
         ax.axis("off")
     axes.flat[0].legend(fontsize=7)
     fig.suptitle(f"metrics against {key} (x: failed verdict)", fontsize=10)
-    return _save(fig, out)
+    return save(fig, out)
 
 
 def plot_distribution(rows: list[dict], numeric: set[str], out: Path) -> Path:
-    from ..report import _pyplot, _save
 
-    plt = _pyplot()
+    plt = pyplot()
     groups = _groups(rows, numeric)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
     for label, group in groups.items():
@@ -112,11 +111,10 @@ def plot_distribution(rows: list[dict], numeric: set[str], out: Path) -> Path:
     axes[2].set_ylabel("|q - q_target| at the target [rad]")
     axes[2].grid(alpha=0.3, which="both")
     axes[0].set_title(f"{len(rows)} runs", fontsize=9)
-    return _save(fig, out)
+    return save(fig, out)
 
 
 def report_sweep(folder: Path, out_dir: Path) -> list[Path]:
-    from ..report import plot_overlay, read_run
 
     summary = read_summary(folder)
     rows = [r for r in summary["rows"] if r.get("values") is not None]

@@ -1,0 +1,89 @@
+"""What ``expect:`` takes (a scenario's block, or a file given to ``testbench verify --expect``): the
+metrics with their units, the safety events, the end states; and the check that an expectation
+is well formed (``validate_expectations``), which the scenario's loader runs when it loads and
+verify when it reads.  The checks themselves are verify's (``evaluate``)."""
+from __future__ import annotations
+
+import math
+
+from .errors import BadInput
+from .metrics import TRACKING_METRICS
+
+# safety reactions: a run with one of these fails its verdict unless expect: events names the kind
+# (deadline_miss: a hil step that started more than half a period late; a scenario states its budget
+# as expect: events: {deadline_miss: {max: N}})
+SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
+STATUSES = ("ok", "failed", "interrupted")
+
+METRICS = {
+    "status": "",
+    "max_tracking_error": "rad",
+    "rms_tracking_error": "rad",
+    "final_tracking_error": "rad",
+    "settling_time": "s",
+    "mean_q_error": "rad",
+    "mean_v_error": "rad/s",
+    "target_q_error": "rad",
+    "target_v_error": "rad/s",
+    "max_torque": "N m",
+    "events": "count",
+    "can_frame_period": "s",
+}
+
+
+def bounds(where: str, spec) -> tuple[float | None, float | None]:
+    if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
+        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{min: 0, max: 1}}, got {spec!r}")
+    for k, v in spec.items():
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise BadInput(f"{where}.{k}: expected a finite number, got {v!r}")
+    return spec.get("min"), spec.get("max")
+
+
+def validate_expectations(expect: dict, source: str) -> dict:
+    """The expectations, checked for known metrics and well-formed bounds (BadInput otherwise)."""
+    if not isinstance(expect, dict):
+        raise BadInput(f"{source}: expectations are a mapping of metric names to bounds")
+    for name, spec in expect.items():
+        if name not in METRICS:
+            raise BadInput(f"{source}: unknown metric {name!r} (known: {', '.join(METRICS)})")
+        if name == "events":
+            if not isinstance(spec, dict):
+                raise BadInput(f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}")
+            for kind, b in spec.items():
+                bounds(f"{source}: events.{kind}", b)
+        elif name == "status":
+            if spec not in STATUSES:
+                raise BadInput(f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}")
+        elif name in TRACKING_METRICS:
+            joint_bounds(f"{source}: {name}", spec)
+        elif name == "can_frame_period":
+            if not isinstance(spec, dict) or not spec:
+                raise BadInput(f"{source}: can_frame_period: expected frame IDs mapped to {{period: s, tol: s}}")
+            for frame, b in spec.items():
+                frame_id(f"{source}: can_frame_period", frame)
+                if not isinstance(b, dict) or set(b) != {"period", "tol"} or not all(
+                        isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values()):
+                    raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {b!r}")
+        else:
+            bounds(f"{source}: {name}", spec)
+    return expect
+
+
+def joint_bounds(where: str, spec) -> tuple:
+    """Bounds whose min and max are each a number (every joint) or a list (one per joint, null: none)."""
+    if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
+        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{max: [0.01, 0.02, 0.01]}}, got {spec!r}")
+    for k, v in spec.items():
+        for x in v if isinstance(v, list) else [v]:
+            if x is not None and (not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x)):
+                raise BadInput(f"{where}.{k}: expected a finite number or a list of them (one per joint), got {v!r}")
+    return spec.get("min"), spec.get("max")
+
+
+def frame_id(where: str, frame) -> int:
+    """A CAN frame ID given as an integer or a string like "0x101"."""
+    try:
+        return frame if isinstance(frame, int) and not isinstance(frame, bool) else int(str(frame), 0)
+    except ValueError:
+        raise BadInput(f"{where}: {frame!r} is not a frame ID (an integer or a string like \"0x101\")") from None
