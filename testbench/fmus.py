@@ -35,6 +35,7 @@ CHECKOUT = (PROJECT_ROOT / "fmus" / "common").is_dir()
 SOURCE_DIR = Path(os.environ.get("TESTBENCH_FMU_SOURCES") or
                   (PROJECT_ROOT / "fmus" if CHECKOUT else Path(__file__).resolve().parent / "fmu_sources"))
 BUILDER_VERSION = "1"  # bump when the generated files change shape
+SOURCE_SUFFIXES = (".c", ".h", ".toml")  # what an FMU is built from
 
 FMI_VERSIONS = (2, 3)
 
@@ -527,7 +528,7 @@ def _source_digest(spec: ModelSpec, joints: int, fmi_version: int, cc: str) -> s
     h.update(f"{BUILDER_VERSION}|{spec.name}|{joints}|{fmi_version}|{cc}|{flags}|{sys.platform}|{platform.machine()}".encode())
     for folder in (SOURCE_DIR / "common", spec.folder):
         for p in sorted(folder.iterdir()):
-            if p.is_file():
+            if p.is_file() and p.suffix in SOURCE_SUFFIXES:  # (a readme or a reference result builds nothing)
                 h.update(p.name.encode())
                 h.update(p.read_bytes())
     h.update(Path(__file__).read_bytes())

@@ -95,3 +95,97 @@ def test_build_dir_follows_the_environment(tmp_path, monkeypatch):
     monkeypatch.setenv("TESTBENCH_BUILD_DIR", str(tmp_path))
     assert fmus.build_dir() == tmp_path
     assert fmus.fmu_path("pd", 3, 2) == tmp_path / "fmi2" / "pd_3.fmu"
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+def test_the_fmu_state_is_saved_serialized_and_restored(fmi, built_fmus):
+    """The FMU-state block (written once for both versions, fmus/common/model_common.c): pid's
+    integral is state; a state got, serialized and read back restores it, in place for FMI 2
+    (fmi2DeSerializeFMUstate may be given a state to overwrite), as a new one for FMI 3."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi3 import FMU3Slave
+
+    path = str(fmus.fmu_path("pid", 1, fmi))
+    md = read_model_description(path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = (FMU2Slave if fmi == 2 else FMU3Slave)(guid=md.guid, unzipDirectory=extract(path),
+                                                 modelIdentifier=md.coSimulation.modelIdentifier)
+    set_, get = (fmu.setReal, fmu.getReal) if fmi == 2 else (fmu.setFloat64, fmu.getFloat64)
+    fmu.instantiate()
+    if fmi == 2:
+        fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    set_([vr["ki[1]"]], [10.0])
+    fmu.exitInitializationMode()
+    set_([vr["q[1]"]], [0.1])  # an error of 0.1 rad: the integral grows each step
+    t = 0.0
+    for _ in range(5):
+        fmu.doStep(t, 0.01)
+        t += 0.01
+    saved = fmu.getFMUstate() if fmi == 2 else fmu.getFMUState()
+    blob = fmu.serializeFMUstate(saved) if fmi == 2 else fmu.serializeFMUState(saved)
+    fmu.doStep(t, 0.01)
+    at_save = get([vr["tau[1]"]])[0]
+    for k in range(20):
+        fmu.doStep(t + 0.01 * (k + 1), 0.01)
+    assert get([vr["tau[1]"]])[0] != at_save  # the integral moved on
+    if fmi == 2:
+        restored = fmu.deSerializeFMUstate(blob, saved)  # into the state given
+        fmu.setFMUstate(restored)
+    else:
+        restored = fmu.deserializeFMUState(blob)
+        fmu.setFMUState(restored)
+    fmu.doStep(t, 0.01)
+    assert get([vr["tau[1]"]])[0] == at_save  # (the same binary on the same machine: bit for bit)
+    # a blob of the wrong size is an error (FMPy raises on the status), not a read past its end
+    with pytest.raises(FMICallException):
+        (fmu.deSerializeFMUstate if fmi == 2 else fmu.deserializeFMUState)(blob[:8])
+    (fmu.freeFMUstate if fmi == 2 else fmu.freeFMUState)(restored)
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+def test_every_model_compiles_without_a_warning(tmp_path, monkeypatch):
+    """-Wall -Wextra (the builder's flags) and -Wshadow, as errors: every model, both versions."""
+    monkeypatch.setenv("TESTBENCH_FMU_CFLAGS", "-Werror -Wshadow")
+    for spec in fmus.models():
+        name = spec.name
+        for fmi in spec.fmi_versions:
+            fmus.build(name, spec.joints[0], fmi, out_dir=tmp_path, force=True)  # BuildError on a warning
+
+
+def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):
+    from testbench.components.fmu import FMUComponent
+    from testbench.errors import RunFailed
+
+    import numpy as np_
+
+    c = FMUComponent("c", fmus.fmu_path("pid", 3, 3), {"kv": [1.0, float("nan"), 1.0]})
+    c.bind(np_.zeros(sum(p.size for p in c.inputs)), np_.zeros(sum(p.size for p in c.outputs)))
+    with pytest.raises(RunFailed, match=r"parameter kv\[2\] is nan: it must be finite"):
+        c.initialize(0)
+    c.terminate()
+
+
+@pytest.mark.parametrize("fmi", [2, 3])
+@pytest.mark.parametrize("model", [m.name for m in fmus.models()])
+def test_every_model_reproduces_the_reference_result_beside_it(model, fmi, built_fmus):
+    """fmus/<model>/reference.csv (testbench/fmu_reference.py wrote it from the FMI 3 FMU): both
+    versions' 1-joint FMUs, stepped alone with the reference inputs, give its outputs.  Within
+    1e-9 relative (another compiler or libm may differ in the last bits; a changed model differs
+    far more: then its reference is rewritten and the change reviewed)."""
+    from testbench import fmu_reference
+
+    names, expected = fmu_reference.read(model)
+    got_names, got = fmu_reference.reference_rows(fmus.build(model, 1, fmi))
+    assert got_names == names and got.shape == expected.shape == (fmu_reference.STEPS + 1, len(names))
+    np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(expected).max())))
+
+
+def test_every_model_has_a_readme_and_a_reference_result():
+    for spec in fmus.models():
+        readme = (spec.folder / "readme.md").read_text()
+        assert readme.startswith(f"# {spec.name}") and "reference.csv" in readme, spec.folder
+        assert (spec.folder / "reference.csv").stat().st_size > 1000

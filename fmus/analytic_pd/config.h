@@ -1,7 +1,7 @@
 /* analytic_pd: per joint, the current plan and its bookkeeping. */
 #ifndef ANALYTIC_PD_CONFIG_H
 #define ANALYTIC_PD_CONFIG_H
-#include "planner.c"
+#include "planner.h"
 
 #define AP_MAX_JOINTS 16
 typedef struct {

@@ -14,6 +14,7 @@
 #include <math.h>
 #include <string.h>
 #include "model.h"
+#include "planner.c"
 
 #if NJ > AP_MAX_JOINTS
 #error "analytic_pd: too many joints"

@@ -8,10 +8,12 @@
 void model_reset(ModelInstance *m) { m->state.inertia = 0.0; }
 
 ModelStatus model_initialize(ModelInstance *m) {
+    static const unsigned int FINITE[] = {VR_mass, VR_length, VR_gravity, VR_armature};
+    static const char *const NAMES[] = {"mass", "length", "gravity", "armature"};
     double mass = m->r[VR_mass], length = m->r[VR_length];
     double g = m->r[VR_gravity], armature = m->r[VR_armature];
-    if (!(isfinite(mass) && mass > 0) || !(isfinite(length) && length > 0) || !(isfinite(g) && g >= 0)
-        || !(isfinite(armature) && armature >= 0)) {
+    if (!model_parameters_finite(m, 0, 4, FINITE, NAMES)) return MODEL_ERROR;
+    if (!(mass > 0) || !(length > 0) || !(g >= 0) || !(armature >= 0)) {
         model_error(m, "mass and length must be finite and > 0, gravity and armature finite and >= 0");
         return MODEL_ERROR;
     }

@@ -175,25 +175,23 @@ fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
 }
 fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     (void)c;
-    if (FMUstate) { free(*FMUstate); *FMUstate = NULL; }
+    state_free(FMUstate);
     return fmi2OK;
 }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
     (void)c; (void)FMUstate;
-    *size = sizeof(FmuStateBlob);
+    if (!size) return fmi2Error;
+    *size = state_size();
     return fmi2OK;
 }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
-    if (size != sizeof(FmuStateBlob) || !FMUstate) { if (c) model_error(M, "fmi2SerializeFMUstate: wrong size"); return fmi2Error; }
-    memcpy(serializedState, FMUstate, size);
-    return fmi2OK;
+    return state_serialize(c ? M : NULL, FMUstate, (unsigned char *)serializedState, size, "fmi2SerializeFMUstate")
+        == MODEL_OK ? fmi2OK : fmi2Error;
 }
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte serializedState[], size_t size, fmi2FMUstate *FMUstate) {
-    if (size != sizeof(FmuStateBlob)) { if (c) model_error(M, "fmi2DeSerializeFMUstate: wrong size"); return fmi2Error; }
-    if (!*FMUstate) *FMUstate = malloc(size);
-    if (!*FMUstate) return fmi2Error;
-    memcpy(*FMUstate, serializedState, size);
-    return fmi2OK;
+    /* FMI 2: a state given in *FMUstate is overwritten */
+    return state_deserialize(c ? M : NULL, (const unsigned char *)serializedState, size, FMUstate, 1,
+                             "fmi2DeSerializeFMUstate") == MODEL_OK ? fmi2OK : fmi2Error;
 }
 
 fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown_ref[], size_t nUnknown,

@@ -222,25 +222,23 @@ fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
 }
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     (void)instance;
-    if (FMUState) { free(*FMUState); *FMUState = NULL; }
+    state_free(FMUState);
     return fmi3OK;
 }
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
     (void)instance; (void)FMUState;
-    *size = sizeof(FmuStateBlob);
+    if (!size) return fmi3Error;
+    *size = state_size();
     return fmi3OK;
 }
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size) {
-    if (size != sizeof(FmuStateBlob) || !FMUState) { if (instance) model_error(M, "fmi3SerializeFMUState: wrong size"); return fmi3Error; }
-    memcpy(serializedState, FMUState, size);
-    return fmi3OK;
+    return state_serialize(instance ? M : NULL, FMUState, (unsigned char *)serializedState, size,
+                           "fmi3SerializeFMUState") == MODEL_OK ? fmi3OK : fmi3Error;
 }
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size, fmi3FMUState *FMUState) {
-    if (size != sizeof(FmuStateBlob)) { if (instance) model_error(M, "fmi3DeserializeFMUState: wrong size"); return fmi3Error; }
-    *FMUState = malloc(size);
-    if (!*FMUState) return fmi3Error;
-    memcpy(*FMUState, serializedState, size);
-    return fmi3OK;
+    /* FMI 3: always a new state */
+    return state_deserialize(instance ? M : NULL, (const unsigned char *)serializedState, size, FMUState, 0,
+                             "fmi3DeserializeFMUState") == MODEL_OK ? fmi3OK : fmi3Error;
 }
 
 fmi3Status fmi3GetDirectionalDerivative(fmi3Instance instance, const fmi3ValueReference unknowns[], size_t nUnknowns,

@@ -68,6 +68,9 @@ ModelStatus model_do_step(ModelInstance *m, double t, double h);  /* advance [t,
 /* A String or Binary parameter's bytes (NUL-terminated) and their number; NULL if vr is not one. */
 const unsigned char *model_bytes(const ModelInstance *m, unsigned int vr, size_t *len);
 void model_log(ModelInstance *m, int status, const char *category, const char *fmt, ...);
+/* Whether every element of n parameters (value references vrs, names for the message; NJ elements
+ * each when per_joint, else one) is finite; if one is not, says which, by name and element. */
+int model_parameters_finite(ModelInstance *m, int per_joint, int n, const unsigned int vrs[], const char *const names[]);
 #define model_error(m, ...) model_log((m), MODEL_ERROR, "logStatusError", __VA_ARGS__)
 
 #endif

@@ -266,7 +266,10 @@ static ModelStatus do_step(ModelInstance *m, double t, double h) {
     return s;
 }
 
-/* FMU state: the model part of the instance (values, time, private state). */
+/* FMU state: the model part of the instance (values, time, private state), written once for both
+ * FMI versions; the glue's Get/Set/Free/Serialize calls are thin wrappers of these.  The one
+ * difference the standards make: FMI 2's fmi2DeSerializeFMUstate may be handed a state to overwrite
+ * (reuse_given), FMI 3's fmi3DeserializeFMUState always returns a new one. */
 typedef struct {
     double r[N_REALS];
     double time;
@@ -274,6 +277,7 @@ typedef struct {
     int lifecycle;
 } FmuStateBlob;
 
+/* A copy of the instance's state: into previous if given (an earlier copy to overwrite), else new. */
 static void *state_get(ModelInstance *m, void *previous) {
     FmuStateBlob *s = previous ? (FmuStateBlob *)previous : (FmuStateBlob *)malloc(sizeof *s);
     if (!s) return NULL;
@@ -290,4 +294,47 @@ static void state_set(ModelInstance *m, const void *blob) {
     m->time = s->time;
     m->state = s->state;
     m->lifecycle = s->lifecycle;
+}
+
+static void state_free(void **state) {
+    if (state) { free(*state); *state = NULL; }
+}
+
+static size_t state_size(void) { return sizeof(FmuStateBlob); }
+
+/* The state's bytes into out (size must be state_size()); fn names the FMI call for the message. */
+static ModelStatus state_serialize(ModelInstance *m, const void *state, unsigned char *out, size_t size, const char *fn) {
+    if (size != sizeof(FmuStateBlob) || !state || !out) {
+        if (m) model_error(m, "%s: expected %zu bytes and a state, got %zu", fn, sizeof(FmuStateBlob), size);
+        return MODEL_ERROR;
+    }
+    memcpy(out, state, size);
+    return MODEL_OK;
+}
+
+/* A state from bytes: into *state when reuse_given and *state is not NULL (FMI 2), else a new one. */
+static ModelStatus state_deserialize(ModelInstance *m, const unsigned char *in, size_t size, void **state,
+                                     int reuse_given, const char *fn) {
+    if (size != sizeof(FmuStateBlob) || !in || !state) {
+        if (m) model_error(m, "%s: expected %zu bytes, got %zu", fn, sizeof(FmuStateBlob), size);
+        return MODEL_ERROR;
+    }
+    if (!(reuse_given && *state)) *state = malloc(size);
+    if (!*state) return MODEL_ERROR;
+    memcpy(*state, in, size);
+    return MODEL_OK;
+}
+
+int model_parameters_finite(ModelInstance *m, int per_joint, int n, const unsigned int vrs[], const char *const names[]) {
+    int i, j, count = per_joint ? NJ : 1;
+    for (i = 0; i < n; i++)
+        for (j = 0; j < count; j++) {
+            double x = m->r[vrs[i] + j];
+            if (!isfinite(x)) {
+                if (per_joint) model_error(m, "parameter %s[%d] is %g: it must be finite", names[i], j + 1, x);
+                else model_error(m, "parameter %s is %g: it must be finite", names[i], x);
+                return 0;
+            }
+        }
+    return 1;
 }

@@ -7,8 +7,10 @@
 void model_reset(ModelInstance *m) { m->state.unused = 0; }
 
 ModelStatus model_initialize(ModelInstance *m) {
-    if (!(isfinite(m->r[VR_km]) && m->r[VR_km] > 0) || !(isfinite(m->r[VR_gear]) && m->r[VR_gear] != 0)
-        || !(isfinite(m->r[VR_i_max]) && m->r[VR_i_max] >= 0) || !(isfinite(m->r[VR_t_current]) && m->r[VR_t_current] >= 0)
+    static const unsigned int FINITE[] = {VR_km, VR_gear, VR_i_max, VR_t_current};
+    static const char *const NAMES[] = {"km", "gear", "i_max", "t_current"};
+    if (!model_parameters_finite(m, 0, 4, FINITE, NAMES)) return MODEL_ERROR;
+    if (!(m->r[VR_km] > 0) || !(m->r[VR_gear] != 0) || !(m->r[VR_i_max] >= 0) || !(m->r[VR_t_current] >= 0)
         || !(m->r[VR_cpr] > 0)) {
         model_error(m, "km > 0, gear != 0, i_max >= 0, t_current >= 0 and cpr > 0 are required");
         return MODEL_ERROR;

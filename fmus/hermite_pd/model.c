@@ -13,13 +13,9 @@
 void model_reset(ModelInstance *m) { memset(&m->state, 0, sizeof m->state); }
 
 ModelStatus model_initialize(ModelInstance *m) {
-    int j;
-    for (j = 0; j < NJ; j++)
-        if (!isfinite(m->r[VR_kp + j]) || !isfinite(m->r[VR_kd + j])) {
-            model_error(m, "kp[%d] and kd[%d] must be finite", j + 1, j + 1);
-            return MODEL_ERROR;
-        }
-    return MODEL_OK;
+    static const unsigned int GAINS[] = {VR_kp, VR_kd};
+    static const char *const NAMES[] = {"kp", "kd"};
+    return model_parameters_finite(m, 1, 2, GAINS, NAMES) ? MODEL_OK : MODEL_ERROR;
 }
 
 static void spline(const ModelState *s, int j, double t, double *p, double *dp) {

@@ -6,13 +6,9 @@
 void model_reset(ModelInstance *m) { m->state.unused = 0; }
 
 ModelStatus model_initialize(ModelInstance *m) {
-    int i;
-    for (i = 0; i < NJ; i++) {
-        if (!isfinite(m->r[VR_kp + i]) || !isfinite(m->r[VR_kd + i])) {
-            model_error(m, "kp[%d] and kd[%d] must be finite", i + 1, i + 1);
-            return MODEL_ERROR;
-        }
-    }
+    static const unsigned int GAINS[] = {VR_kp, VR_kd};
+    static const char *const NAMES[] = {"kp", "kd"};
+    if (!model_parameters_finite(m, 1, 2, GAINS, NAMES)) return MODEL_ERROR;
     return model_calculate(m);
 }
 

@@ -12,11 +12,13 @@
 void model_reset(ModelInstance *m) { memset(&m->state, 0, sizeof m->state); }
 
 ModelStatus model_initialize(ModelInstance *m) {
+    static const unsigned int FINITE[] = {VR_kp, VR_kv, VR_ki, VR_gear};
+    static const char *const NAMES[] = {"kp", "kv", "ki", "gear"};
     int j;
+    if (!model_parameters_finite(m, 1, 4, FINITE, NAMES)) return MODEL_ERROR;
     for (j = 0; j < NJ; j++) {
-        if (!isfinite(m->r[VR_kp + j]) || !isfinite(m->r[VR_kv + j]) || !isfinite(m->r[VR_ki + j]) ||
-            !isfinite(m->r[VR_gear + j]) || !(m->r[VR_i_max + j] >= 0.0)) {
-            model_error(m, "joint %d: gains and gear must be finite, i_max >= 0", j + 1);
+        if (!(m->r[VR_i_max + j] >= 0.0)) {  /* (inf: no clamp) */
+            model_error(m, "parameter i_max[%d] is %g: it must be >= 0", j + 1, m->r[VR_i_max + j]);
             return MODEL_ERROR;
         }
     }
