@@ -77,6 +77,19 @@ def scratch(tmp_path_factory, built_fmus):
     return d
 
 
+# Commands the test runs shorter than the README writes them: the same campaign, fewer runs.  The
+# 1000-run Monte-Carlo study took 91 s of this test's 158; its full length is the campaign's own
+# measurement (the figures the README quotes), not a check that the command runs as written.
+SHORTENED = {"testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=25"]}
+
+
+def _shortened(cmd: str, argv: list[str]) -> list[str]:
+    for prefix, extra in SHORTENED.items():
+        if cmd.startswith(prefix):
+            return argv + extra
+    return argv
+
+
 def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
     tool = {"testbench": [sys.executable, "-m", "testbench"], "pytest": [sys.executable, "-m", "pytest", "-p", "no:cacheprovider"]}
     return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
@@ -123,7 +136,7 @@ def test_every_command_and_block_of_the_readme_runs_as_it_says(scratch):
                     skipped.append(cmd)  # this kernel has no vcan (tests/test_hil.py says the same)
                     continue
                 want = int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
-                r = _run(argv, scratch)
+                r = _run(_shortened(cmd, argv), scratch)
                 ran += 1
                 if r.returncode == 1 and want == 0 and "--realtime" in argv \
                         and r.stderr.strip().endswith("verdict FAIL (events: deadline_miss)"):
@@ -136,4 +149,5 @@ def test_every_command_and_block_of_the_readme_runs_as_it_says(scratch):
                 elif want != 0 and "Traceback" in r.stderr:
                     failures.append(f"{cmd}\n  a traceback\n{r.stderr}")
     assert ran >= 15 and not failures, "\n\n".join(failures)
+    assert all(any(line.startswith(p) for line in text.splitlines()) for p in SHORTENED)  # (still the README's)
     assert all("vcan0" in c for c in skipped)
