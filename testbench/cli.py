@@ -51,7 +51,8 @@ def _fmt(x: float, width: int = 10, prec: int = 5) -> str:
     return f"{x:{width}.{prec}f}" if isinstance(x, float) and math.isfinite(x) else f"{'-':>{width}}"
 
 
-def print_table(result, out=sys.stdout) -> None:
+def print_table(result, out=None) -> None:
+    out = sys.stdout if out is None else out  # (the stdout of the call, not of the import)
     errs = result.errors
     single = bool(errs.rows) and len(errs.rows[0].q) == 1
     if not errs.rows:
@@ -88,8 +89,9 @@ def print_table(result, out=sys.stdout) -> None:
     print_verdict(result.checks, out)
 
 
-def print_tracking(tracking: dict | None, out=sys.stdout) -> None:
+def print_tracking(tracking: dict | None, out=None) -> None:
     """Per joint, the tracking metrics against the trajectory (rad, s)."""
+    out = sys.stdout if out is None else out  # (the stdout of the call, not of the import)
     if not tracking:
         return
     print(f"tracking  {'joint':>5} {'max |e| [rad]':>14} {'RMS e [rad]':>12} {'final e [rad]':>14} {'settled [s]':>12}"
@@ -106,8 +108,9 @@ _SAFETY = ("watchdog", "watchdog_cleared", "bus_overload", "instability", "track
            "fault", "deadline_miss")
 
 
-def print_events(counts: dict, events: list, out=sys.stdout) -> None:
+def print_events(counts: dict, events: list, out=None) -> None:
     """Events by kind, then the safety reactions and faults with their times."""
+    out = sys.stdout if out is None else out  # (the stdout of the call, not of the import)
     shown = {k: n for k, n in sorted(counts.items()) if k != "can_summary"}
     print("events: " + (", ".join(f"{k} {n}" for k, n in shown.items()) or "none"), file=out)
     timed = [e for e in events if e["kind"] in _SAFETY]
@@ -120,8 +123,9 @@ def print_events(counts: dict, events: list, out=sys.stdout) -> None:
         print(f"  ... {len(timed) - 12} more (the log has them all)", file=out)
 
 
-def print_can(can: dict | None, out=sys.stdout) -> None:
+def print_can(can: dict | None, out=None) -> None:
     """Per bus: frames sent, lost, corrupted, rejected; measured load; the analysis' worst case."""
+    out = sys.stdout if out is None else out  # (the stdout of the call, not of the import)
     if not can or not can.get("summary"):
         return
     summary = can["summary"]
@@ -141,7 +145,8 @@ def print_can(can: dict | None, out=sys.stdout) -> None:
           f"{summary['watchdog_trips']} watchdog trips", file=out)
 
 
-def print_verdict(checks: list, out=sys.stdout) -> None:
+def print_verdict(checks: list, out=None) -> None:
+    out = sys.stdout if out is None else out  # (the stdout of the call, not of the import)
     from .verify import print_checks
 
     failed = [c for c in checks if not c.ok]

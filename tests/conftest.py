@@ -65,10 +65,38 @@ def me_only_fmu(tmp_path_factory) -> Path:
 
 def run_cli(*args, cwd: Path | None = None, timeout: float | None = None, env: dict | None = None,
             preexec_fn=None) -> subprocess.CompletedProcess:
-    """The real command line, in a subprocess (arguments may be paths; env: variables to add)."""
+    """The real command line, in a subprocess (arguments may be paths; env: variables to add):
+    for what needs a process boundary (signals, crashes, real time, installs, exit codes of the
+    interpreter itself)."""
     return subprocess.run([sys.executable, "-m", "testbench", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, timeout=timeout, env={**os.environ, **env} if env else None,
                           preexec_fn=preexec_fn)
+
+
+def run_cli_here(*args, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:
+    """The same command line in this process, through testbench.cli.main (its stdout, stderr and
+    exit code as run_cli gives them; argparse's exit too): for commands where no process boundary
+    is under test, without an interpreter start and the imports each (a second or more here).
+    timeout: accepted for run_cli's signature, not enforced (a command that hangs hangs the test)."""
+    import contextlib
+    import io
+
+    from testbench import cli
+
+    out, err = io.StringIO(), io.StringIO()
+    argv = list(map(str, args))
+    old = os.getcwd()
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = cli.main(argv)
+            except SystemExit as e:  # argparse: usage errors (2), --help and --version (0)
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+    finally:
+        os.chdir(old)
+    return subprocess.CompletedProcess(["testbench", *argv], code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture(scope="session")

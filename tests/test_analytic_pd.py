@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from scipy.special import lambertw
 
-from conftest import TABLE1, ROOT, CPlan, run_cli
+from conftest import TABLE1, ROOT, CPlan
+from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from testbench import analytic_pd as ref
 from testbench import fmus, scenario
 from testbench.execution import run

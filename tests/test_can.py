@@ -15,7 +15,8 @@ from testbench.can.codec import FrameCodec
 from testbench.can.e2e import crc8
 from testbench.execution import build_master, run
 
-from conftest import ROOT, TABLE1, run_cli
+from conftest import ROOT, TABLE1
+from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from test_log import read_log
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"

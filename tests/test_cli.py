@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from conftest import ROOT, TABLE1, run_cli
+from conftest import ROOT, TABLE1
+from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from test_log import read_log
 
 

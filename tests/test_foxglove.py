@@ -18,7 +18,8 @@ from mcap.reader import make_reader
 from testbench import scenario
 from testbench.execution import run
 
-from conftest import ROOT, TABLE1, run_cli
+from conftest import ROOT, TABLE1
+from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 
 PUMA = ROOT / "scenarios" / "wen1990" / "puma560_pid.yaml"
 

@@ -5,7 +5,8 @@ import json
 
 import pytest
 
-from conftest import ROOT, TABLE1, run_cli
+from conftest import ROOT, TABLE1
+from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import json
 
-from conftest import ROOT, TABLE1, run_cli
+from conftest import ROOT, TABLE1
+from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 from testbench import scenario
 from testbench.execution import FrameSink, build_master, run

@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 from mcap.writer import Writer
 
-from conftest import TABLE1, run_cli
+from conftest import TABLE1
+from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 from testbench.log import CONTRACT_VERSION
 

@@ -9,7 +9,8 @@ import pinocchio as pin
 import pytest
 
 import plant
-from conftest import ROOT, run_cli
+from conftest import ROOT
+from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from testbench import scenario
 from testbench.report import desired_trajectory, read_run
 from testbench.execution import run
