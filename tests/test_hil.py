@@ -306,17 +306,19 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
     proc = subprocess.Popen([sys.executable, "-m", "testbench", "rehearse", str(path), "--duration", "2.5",
                              "-o", str(tmp_path / "r.mcap"), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, cwd=ROOT)
-    log = tmp_path / "r.mcap"
-    deadline = time.monotonic() + 60
-    while not log.exists() and time.monotonic() < deadline:  # the run opens its log when it starts
-        time.sleep(0.05)
-    time.sleep(0.8)  # the controller answered, the steps paced
+    said = []
+    for line in proc.stderr:  # (keyed on what hil says, not on sleeps: a loaded machine starts late)
+        said.append(line)
+        if "controller ready" in line:
+            break
+    time.sleep(0.2)  # into the paced steps
     for _ in range(3):
         proc.send_signal(signal.SIGSTOP)
         time.sleep(0.04)
         proc.send_signal(signal.SIGCONT)
         time.sleep(0.3)
-    out, err = proc.communicate(timeout=120)
+    out, rest = proc.communicate(timeout=120)
+    err = "".join(said) + rest
     assert proc.returncode == 1, err
     d = json.loads(out)
     assert d["verdict"] == "fail" and d["deadline_misses"] >= 3
@@ -325,8 +327,10 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
     assert sum(d["miss_causes"].values()) == d["deadline_misses"]
     _, meta, msgs, _ = read_log(tmp_path / "r.mcap")
     misses = [m["detail"] for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
-    worst = max(misses, key=lambda m: m["late_us"])
-    assert worst["late_us"] > 20_000 and worst["blocked_us"] > 20_000  # stopped: neither running nor runnable
+    # the stops' misses: late by a stop and blocked through it (stopped: neither running nor
+    # runnable); a load stall may make another miss later still, so the stopped one is looked for
+    worst = max(misses, key=lambda m: m["blocked_us"])
+    assert worst["late_us"] > 20_000 and worst["blocked_us"] > 20_000, misses
     # (a stop that catches the log writer holding the GIL makes that span as long as the stop: then
     # the GIL is what the loop waited for, and the cause says so)
     assert worst["cause"].startswith(("blocked", "hypervisor steal", "GIL held by the log writer"))

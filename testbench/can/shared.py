@@ -77,22 +77,7 @@ class SharedBus:
         msg = recv(timeout)
         came = msg is not None
         while msg is not None:
-            self.received += 1
-            msg.timestamp = stamp  # the bus stamped wall-clock time; the log keeps simulated time
-            ident = msg.arbitration_id
-            heard.add(ident)
-            b = bits_of.get(ident, self)
-            if b is self:  # a frame of no DBC: it took the (first) bus all the same
-                b = self.unknown_bits(msg)
-            if b is not None:
-                bits[b[0]] += b[1]
-            net.frames.append((msg, "can0" if msg.channel is None else str(msg.channel), self.senders.get(ident, "unknown")))
-            net.frames_unchecked = True
-            for q in routes.get(ident, ()):
-                q.append(msg)
-            q = extra.get(ident)
-            if q is not None:
-                q.append(msg)
+            self._take(msg, stamp, routes, extra, bits_of, bits, heard)
             msg = recv(0)
         return came
 
