@@ -7,7 +7,7 @@ Runs table1 (analytic PD, 4250 steps of 2 ms) as ``testbench run`` does it, inte
 each without a log and with full logging (every topic, /can/frames included), and reports the
 median us per step of the stepping alone, the ratios to ``none`` and the real-time factors.
 
-Breakdown, per frame (medians of timeit repeats): the C codec of testbench/_speedups.c (encode
+Breakdown, per frame (medians of timeit repeats): the C codec of testbench/_speedups/ (encode
 + accept with E2E) and the compiled Python one, against cantools' encode_message/decode_message
 (strict and not); a send and a drain on the lockstep bus against send and recv(0) on
 python-can's virtual bus; and the formatting and writing of one /can/frames log message (C and
@@ -35,8 +35,10 @@ import cantools  # noqa: E402
 from testbench import scenario  # noqa: E402
 from testbench.can.codec import FrameCodec  # noqa: E402
 from testbench.can.dbcgen import BENCH_DBC  # noqa: E402
-from testbench.log import McapLogger, _quote  # noqa: E402
-from testbench.execution import CounterEvents, build_master, run_info  # noqa: E402
+from testbench.log.logger import McapLogger
+from testbench.log.rows import quoted_json  # noqa: E402
+from testbench.execution import CounterEvents, run_info
+from testbench.build import build_master  # noqa: E402
 from testbench.speedups import speedups  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -111,7 +113,7 @@ def breakdown() -> dict:
         a.shutdown()
         b.shutdown()
     # one /can/frames message: what McapLogger does per frame (template, time, hex, write)
-    from testbench.mcapwrite import McapWriter
+    from testbench.log.writer import McapWriter
     import io
 
     w = McapWriter(io.BytesIO())
@@ -124,7 +126,7 @@ def breakdown() -> dict:
     if speedups is not None:  # 50 frames a batch, as the logger takes them
         batch = [(msg, "can0", "plant")] * 50
         quoted = {}
-        out["c_frame_log_us"] = _median_us(lambda: w.add_messages(cid, speedups.format_frames(batch, quoted, _quote)),
+        out["c_frame_log_us"] = _median_us(lambda: w.add_messages(cid, speedups.format_frames(batch, quoted, quoted_json)),
                                            number=400) / 50
     return out
 

@@ -29,9 +29,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import plant  # noqa: E402
-from testbench import fmus, scenario  # noqa: E402
-from testbench.log import McapLogger  # noqa: E402
-from testbench.execution import build_master, run_info  # noqa: E402
+from testbench import fmubuild, scenario  # noqa: E402
+from testbench.log.logger import McapLogger  # noqa: E402
+from testbench.build import build_master
+from testbench.execution import run_info  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 # table1's targets with the plain PD, so that (a) and (d) can write the same law by hand
@@ -154,7 +155,7 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     loaded = scenario.load(SCENARIO, PD + [f"controller.fmi={args.fmi}"])
-    fmu_path = fmus.build("pd", 1, args.fmi)
+    fmu_path = fmubuild.build("pd", 1, args.fmi)
     cases = {"a_bare_python": [], "b_master_no_log": [], "c_master_mcap": [], "d_fmpy_high_level": []}
     with tempfile.TemporaryDirectory() as tmp:
         for r in range(args.repeats):  # interleaved, so drift on a noisy machine hits all alike

@@ -41,9 +41,9 @@ CASES = ("master", "libcosim", "libcosim_pinned", "fmpy", "ctypes", "c_floor")
 
 
 def _fmus() -> tuple[Path, Path]:
-    from testbench import fmus
+    from testbench import fmubuild
 
-    return fmus.build("arm1dof_plant", 1, 2), fmus.build("pd", 1, 2)
+    return fmubuild.build("arm1dof_plant", 1, 2), fmubuild.build("pd", 1, 2)
 
 
 def _vr(path: Path) -> dict[str, int]:
@@ -117,7 +117,7 @@ def _libcosim_real(ex, slave: int, vr: int) -> float:
 def _slaves():
     from fmpy.fmi2 import FMU2Slave
 
-    from testbench import fmuarchive
+    from testbench.components.fmu import archive as fmuarchive
 
     out = []
     for path, name in zip(_fmus(), ("arm", "pd")):
@@ -270,7 +270,7 @@ int main(int argc, char **argv) {
 def case_c_floor(steps: int) -> tuple[float, float]:
     from fmpy import read_model_description
 
-    from testbench.fmus import _compiler, _fmi_headers
+    from testbench.fmubuild import compiler, fmi_headers
 
     arm_path, pd_path = _fmus()
     va, vp = _vr(arm_path), _vr(pd_path)
@@ -278,7 +278,7 @@ def case_c_floor(steps: int) -> tuple[float, float]:
         tmp = Path(tmp)
         (tmp / "floor.c").write_text(C_FLOOR)
         exe = tmp / "floor"
-        subprocess.run([_compiler(), "-O2", f"-I{_fmi_headers()}", str(tmp / "floor.c"), "-o", str(exe), "-ldl"],
+        subprocess.run([compiler(), "-O2", f"-I{fmi_headers()}", str(tmp / "floor.c"), "-o", str(exe), "-ldl"],
                        check=True, capture_output=True, text=True)
         libs = []
         for p in (arm_path, pd_path):

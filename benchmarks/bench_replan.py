@@ -19,13 +19,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import fmus  # noqa: E402
+from testbench import fmubuild  # noqa: E402
 
 
 def planner_alone(problems: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / "replan_timing"
-        subprocess.run([fmus._compiler(), "-O2", "-std=c99", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
+        subprocess.run([fmubuild.compiler(), "-O2", "-std=c99", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
                         str(ROOT / "benchmarks" / "replan_timing.c"), "-o", str(exe), "-lm"], check=True)
         runs = [json.loads(subprocess.run([str(exe), str(problems)], capture_output=True, text=True, check=True).stdout)
                 for _ in range(3)]
@@ -38,7 +38,7 @@ def fmu_do_step_with_plan(steps: int = 5000) -> dict:
 
     from testbench.components.fmu import FMUComponent
 
-    path = fmus.build("analytic_pd", 1, 3)
+    path = fmubuild.build("analytic_pd", 1, 3)
     out = {}
     for label, moving in (("do_step_with_plan_us", True), ("do_step_without_plan_us", False)):
         c = FMUComponent("c", path, {"replan_q_tol": 1e9, "replan_v_tol": 1e9})

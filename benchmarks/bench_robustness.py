@@ -23,9 +23,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import log as runlog  # noqa: E402
+from testbench.log import logger as runlog  # noqa: E402  (CHUNK_DURATION_NS is read there)
 from testbench import scenario  # noqa: E402
-from testbench.execution import build_master, run  # noqa: E402
+from testbench.build import build_master
+from testbench.execution import run  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_master import _Clock  # noqa: E402  (times the stepping alone)

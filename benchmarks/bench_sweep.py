@@ -23,7 +23,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import fmus, scenario  # noqa: E402
+from testbench import fmubuild, scenario  # noqa: E402
 from testbench.execution import run  # noqa: E402
 from testbench.campaign import expand, run_sweep  # noqa: E402
 
@@ -59,7 +59,7 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=20)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    fmus.build("analytic_pd", 1, 3)
+    fmubuild.build("analytic_pd", 1, 3)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         runs = expand(sweep_file(tmp, args.runs))

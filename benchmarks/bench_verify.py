@@ -20,7 +20,7 @@ sys.path.insert(0, str(ROOT))
 
 from testbench import scenario  # noqa: E402
 from testbench.execution import run  # noqa: E402
-from testbench.verify import verify  # noqa: E402
+from testbench.check.verify import verify  # noqa: E402
 
 def record(minutes: float) -> Path:
     """The log, recorded once per length into build/bench/ (minutes of 500 Hz steps)."""

@@ -22,7 +22,7 @@ def __getattr__(name: str):
 
         return RunResult
     if name in ("RecordedRun", "JointStates"):
-        from . import recorded
+        from .log import recorded
 
         return getattr(recorded, name)
     raise AttributeError(f"module 'testbench' has no attribute {name!r}")

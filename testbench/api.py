@@ -55,7 +55,7 @@ def open_log(path: str | Path):
     s, q in rad, v in rad/s and tau in N m; ``t, q, v, tau = log.joint_states()``), ``targets``,
     ``target_errors``, ``events(kind)``, ``max_torque`` (N m), ``scenario`` (the resolved
     scenario), ``status``, ``complete`` and ``check(expect)``; BadInput when it is not a log."""
-    from .recorded import RecordedRun
+    from .log.recorded import RecordedRun
 
     return RecordedRun(path)
 

@@ -14,27 +14,18 @@ from pathlib import Path
 
 import numpy as np
 
-from .version import __version__
-from .components.fmu import FMUComponent
-from .components.isolated import IsolatedFMU
+from .build import build_master, fmu_components
 from .components.plant import PlantComponent
-from .can import schedule
-from .can.network import CanConfig, CanNetwork, Fault, load_dbc
-from .errors import BadInput
-from .log import McapLogger
+from .log.logger import McapLogger
 from .master import Master, RunStatus
 from .metrics import TargetErrors, TrackingMonitor, target_errors
-from .monitors import OscillationMonitor
-from .scenario import LoadedScenario, arm_name, seconds_to_ns
-from .system import build_system
-
-# Controller inputs that stay at their start value when no component provides them.
-OPTIONAL_INPUTS = ("tau_ff",)
+from .scenario import LoadedScenario, arm_name
+from .version import __version__
 
 
 @dataclass
 class RunResult:
-    """What a run measured and its verdict: ``checks`` (testbench.verify.Check) all pass."""
+    """What a run measured and its verdict: ``checks`` (testbench.check.verify.Check) all pass."""
 
     status: RunStatus
     errors: TargetErrors
@@ -202,113 +193,6 @@ def versions() -> dict:
     }
 
 
-def build_master(loaded: LoadedScenario, network: CanNetwork | None = None, remote: tuple[str, ...] = (),
-                 only: tuple[str, ...] | None = None):
-    """The components, master and monitor of any bench (testbench.system.build_system, the one
-    builder: a components: list and the plant: + controller: shorthand alike); BadInput on
-    anything inconsistent.  Returns (master, monitor, controller): controller is the shorthand's
-    controller component when it runs here (None for a components: list, whose FMUs are
-    ``fmu_components(master)``).
-
-    remote: components that run elsewhere on the bus (hardware in the loop: nodes on the bus
-    ``network`` opens); only: the components that run here (a node process)."""
-    spec = loaded.spec
-    if network is None and spec.bus != "none":
-        network = can_network(loaded)
-    system = build_system(loaded, network, OPTIONAL_INPUTS, remote=tuple(remote), only=only)
-    master = system.master
-    if only is None:  # (a node process: the plant side and the run check the bus's schedule)
-        _check_schedule(loaded, network)
-    for f in system.fmus:
-        f.on_message = FmuLogForwarder(master, f.name, f.logging_on)
-    if spec.trajectory is not None and spec.monitor.oscillation and system.arm is not None:
-        mon = spec.monitor
-        master.observers.append(OscillationMonitor(plant=system.arm.name, peaks=mon.peaks, growth=mon.growth,
-                                                   floor=mon.floor, max_tracking_error=mon.max_tracking_error))
-    controller = master.by_name.get("controller") if loaded.shorthand else None
-    return master, system.monitor, controller
-
-
-def _check_schedule(loaded: LoadedScenario, network) -> None:
-    spec = loaded.spec
-    if network is not None and spec.bus != "none":
-        allowed = spec.can.allow_overload or any(f.kind == "babble" for f in spec.can.faults)
-        if not allowed:
-            schedule.check(network.schedules, str(loaded.path))
-
-
-def fmu_components(master: Master) -> list:
-    """The master's FMU components (in-process or isolated), in stepping order."""
-    return [c for c in master.components if isinstance(c, (FMUComponent, IsolatedFMU))]
-
-
-class FmuLogForwarder:
-    """An FMU's log lines as ``fmu_log`` events (warnings and worse; every line with the FMU's
-    logging on), at most ``PER_STEP`` a step and ``PER_RUN`` a run: an FMU that writes thousands
-    of lines a step must not fill the disk.  Lines beyond are counted (``dropped``, in the final
-    metadata's metrics) and the last line kept says so."""
-
-    PER_STEP = 20
-    PER_RUN = 10_000
-
-    def __init__(self, master: Master, component: str, everything: bool) -> None:
-        self.master, self.component, self.everything = master, component, everything
-        self.logged = self.dropped = self.in_step = 0
-        self.step_t: int | None = None
-
-    def __call__(self, status: int, category: str, message: str) -> None:
-        if status < 1 and not self.everything:
-            return
-        t = self.master.t_ns
-        if t != self.step_t:
-            self.step_t, self.in_step = t, 0
-        self.in_step += 1
-        if self.in_step > self.PER_STEP or self.logged >= self.PER_RUN:
-            self.dropped += 1
-            return
-        detail = {"component": self.component, "status": status, "category": category, "message": message[:4096]}
-        if self.in_step == self.PER_STEP or self.logged + 1 == self.PER_RUN:
-            limit = f"{self.PER_STEP} a step" if self.in_step == self.PER_STEP else f"{self.PER_RUN} a run"
-            detail["note"] = f"the FMU's log is kept to {limit}: further lines are counted, not logged"
-        self.logged += 1
-        self.master.emit("fmu_log", detail)
-
-
-def can_config(loaded: LoadedScenario) -> CanConfig:
-    """The scenario's CAN network settings, times in ns and the DBC path resolved."""
-    spec = loaded.spec
-    c = spec.can
-    dbc = CanConfig.dbc
-    if c.dbc is not None:
-        p = Path(c.dbc).expanduser()
-        dbc = p if p.is_absolute() else (loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p)
-    end = seconds_to_ns(spec.duration)
-    faults = [Fault(f.kind, loaded.time_ns(("can", "faults", i, "t"), f.t),
-                    end + 1 if f.until is None else loaded.time_ns(("can", "faults", i, "until"), f.until),
-                    f.node, f.id, f.frames_per_step, f.bus)
-              for i, f in enumerate(c.faults)]
-    for i, f in enumerate(c.faults):
-        if f.bus is not None and f.bus not in c.buses:
-            raise loaded.error(("can", "faults", i, "bus"), f"no bus {f.bus!r} (buses: {', '.join(c.buses)})")
-    return CanConfig(
-        interface=spec.bus, dbc=Path(dbc), signals=dict(c.signals), buses={k: list(v) for k, v in c.buses.items()},
-        bitrate=c.bitrate, data_bitrate=c.data_bitrate, direct=list(c.direct), nodes=dict(c.nodes),
-        latency_steps=c.latency_steps, drop=float(c.drop), corrupt=float(c.corrupt), seed=c.seed,
-        watchdog_node=arm_name(spec) if c.watchdog is not None else None,
-        watchdog_periods=c.watchdog.periods if c.watchdog is not None else 0,
-        watchdog_action=c.watchdog.action if c.watchdog is not None else "continue",
-        faults=faults)
-
-
-def can_network(loaded: LoadedScenario) -> CanNetwork:
-    config = can_config(loaded)
-    try:
-        db = load_dbc(config.dbc)
-    except BadInput as e:
-        raise loaded.error(("can", "dbc"), str(e)) from None
-    return CanNetwork(config, db)
-
-
 def run_info(loaded: LoadedScenario, master: Master) -> dict:
     resolved = loaded.spec.model_dump(mode="json")
     resolved["resolved"] = {
@@ -353,7 +237,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     The verdict (``RunResult.checks``) is testbench verify's on the log, or, without a log, the
     same checks on what the run measured (those that need the log, can_frame_period and
     max_torque, then fail as not measured)."""
-    from .verify import Check, evaluate, verify
+    from .check.verify import Check, evaluate, verify
 
     master, monitor, controller = build_master(loaded)
     fmus = fmu_components(master)

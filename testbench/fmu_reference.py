@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import fmus
+from . import fmubuild
 
 STEP_NS = 1_000_000  # 1 ms
 STEPS = 1000  # 1 s
@@ -72,11 +72,11 @@ def reference_rows(path: Path) -> tuple[list[str], np.ndarray]:
 
 
 def reference_file(model: str) -> Path:
-    return fmus.SOURCE_DIR / model / "reference.csv"
+    return fmubuild.SOURCE_DIR / model / "reference.csv"
 
 
 def write(model: str) -> Path:
-    names, rows = reference_rows(fmus.build(model, 1, 3))
+    names, rows = reference_rows(fmubuild.build(model, 1, 3))
     out = reference_file(model)
     with open(out, "w", newline="") as f:
         w = csv.writer(f)
@@ -94,5 +94,5 @@ def read(model: str) -> tuple[list[str], np.ndarray]:
 
 
 if __name__ == "__main__":
-    for name in sys.argv[1:] or [m.name for m in fmus.models()]:
+    for name in sys.argv[1:] or [m.name for m in fmubuild.models()]:
         print(f"wrote {write(name)}")

@@ -18,7 +18,7 @@ import math
 import re
 import time
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -91,6 +91,23 @@ class _Plan:
     node: object = None  # with a transport: node.transmit(t) after the step, transmit_initial() after init
     direct: tuple | None = None  # with a transport: (input positions, value indices) it does not carry
     copy: tuple | None = None  # what the C step plan copies: (input positions, value indices) | None
+
+
+class PlanEntry(NamedTuple):
+    """One component's part of a master step, as the C StepPlan takes it (testbench/_speedups/step.c;
+    its Python twins: _loop and _loop_multirate).  Run in this order when the component is due
+    (every ``every`` steps from step ``phase``)."""
+
+    receive: object  # the transport's receive(t_ns) (an RxNode, called directly), or None
+    inputs: np.ndarray | None  # the component's input buffer, when values are copied into it
+    pos: tuple  # input positions ...
+    idx: tuple  # ... and the value indices copied there: inputs[pos] = values[idx]
+    stepper: object  # the FmiStepper called directly, or None: then step(t_ns, span_ns)
+    step: object
+    on_stopped: object  # on_stopped(code, t_ns, span_ns): what the stepper handed back
+    every: int
+    phase: int
+    transmit: object  # the transport's transmit(t_ns) (a TxNode, called directly), or None
 
 
 def _copier(dst: np.ndarray, positions: np.ndarray, src: np.ndarray, indices: np.ndarray):
@@ -453,9 +470,9 @@ class Master:
             fast = c.c_step() if hasattr(c, "c_step") else None
             receive = p.node.receive if p.node is not None and p.receive is not None else p.receive
             pos, idx = p.copy if p.copy is not None else ((), ())
-            entries.append((receive, p.inputs if p.copy is not None else None, pos, idx,
-                            fast[0] if fast else None, c.step, fast[1] if fast else None, c.every, c.phase,
-                            p.node.transmit if p.node is not None else None))
+            entries.append(PlanEntry(receive, p.inputs if p.copy is not None else None, pos, idx,
+                                     fast[0] if fast else None, c.step, fast[1] if fast else None, c.every, c.phase,
+                                     p.node.transmit if p.node is not None else None))
         plan = speedups.StepPlan(values, h, tuple(entries))
         manipulators, samplers = self._hooks()
         report_every = max(1, n_steps // 100)

@@ -15,7 +15,7 @@ import numpy as np
 from .speedups import speedups
 
 
-class _RateWatch:
+class PyRateWatch:
     """The Python twin of _speedups.RateWatch: called, the bitmask of the joints whose sign of
     v - v_ref differs from the last non-zero sign seen (both non-zero); the new signs kept."""
 
@@ -34,7 +34,7 @@ def rate_watch(v: np.ndarray, v_ref: np.ndarray):
     """The C RateWatch over the two views (the Python twin without the extension)."""
     if speedups is not None and v.flags.c_contiguous and v_ref.flags.c_contiguous and v.size <= 63:
         return speedups.RateWatch(v.ctypes.data, v_ref.ctypes.data, v.size, (v, v_ref))
-    return _RateWatch(v, v_ref)
+    return PyRateWatch(v, v_ref)
 
 
 class OscillationMonitor:

@@ -8,7 +8,7 @@
     pytest --testbench-log runs/table1.mcap --testbench-log 'runs/sweep/*.mcap'
 
 Every test that takes ``testbench_log`` runs once per log (a ``RecordedRun``, see
-testbench/recorded.py).  Logs come from ``--testbench-log`` (files, directories, globs;
+testbench/log/recorded.py).  Logs come from ``--testbench-log`` (files, directories, globs;
 repeatable) or the ini option ``testbench_logs``.  A test asking for logs when none are given
 fails with a message saying how to give them (it is not skipped: a missing log is a mistake).
 """
@@ -19,7 +19,7 @@ from pathlib import Path
 
 import pytest
 
-from .recorded import RecordedRun
+from .log.recorded import RecordedRun
 
 
 def pytest_addoption(parser):

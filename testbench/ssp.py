@@ -12,7 +12,7 @@ What a system of this bench cannot be is refused by name, with the file and elem
 systems, components that are not FMUs, connections to the system's own connectors, parameter
 mappings, signal dictionaries, units conversions between connectors.  The XML is untrusted input:
 no DOCTYPE or entities, at most MAX_XML_BYTES a file; FMUs inside an archive are extracted
-through testbench.fmuarchive's checks into a folder named by the archive's sha256.
+through testbench.components.fmu.archive's checks into a folder named by the archive's sha256.
 """
 from __future__ import annotations
 
@@ -133,7 +133,7 @@ class _Source:
             if not zipfile.is_zipfile(path):
                 raise BadInput(f"{path}: not an SSP archive (not a zip file)")
             self.zip = zipfile.ZipFile(path)
-            from .fmuarchive import check_entries
+            from .components.fmu.archive import check_entries
 
             check_entries(path, self.zip)
 
@@ -167,7 +167,7 @@ class _Source:
             info = self.zip.getinfo(rel)
         except KeyError:
             raise BadInput(f"{where}: FMU {rel} is not in {self.path}") from None
-        from .fmus import build_dir
+        from .fmubuild import build_dir
 
         if self.digest is None:  # (once an archive, however many components it has)
             self.digest = hashlib.sha256(self.path.read_bytes()).hexdigest()[:16]

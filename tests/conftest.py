@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from testbench import fmus
+from testbench import fmubuild
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
@@ -20,15 +20,25 @@ TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 @pytest.fixture(scope="session")
 def built_fmus() -> list[Path]:
     """Every built-in controller at every joint count, FMI 2.0 and 3.0 (cached builds)."""
-    return fmus.build_all()
+    return fmubuild.build_all()
+
+
+@pytest.fixture(scope="session")
+def table1_log(tmp_path_factory, built_fmus) -> Path:
+    """One Table I run as it ships (testbench run's log), shared by the tests that only read a
+    log (verify, foxglove, schedule, ...): copy it before changing it."""
+    log = tmp_path_factory.mktemp("table1") / "table1.mcap"
+    r = run_cli_here("run", TABLE1, "-o", log)
+    assert r.returncode == 0, r.stderr
+    return log
 
 
 def build_damper(out: Path, defines: tuple[str, ...] = ()) -> Path:
     """tests/data/damper as an FMU in out/; defines (-D...) make misbehaving builds of it."""
-    folder, suffix = fmus._platform_folder(2)
+    folder, suffix = fmubuild._platform_folder(2)
     lib = out / f"damper{suffix}"
     subprocess.run(
-        [fmus._compiler(), "-shared", "-fPIC", "-O2", *defines, f"-I{fmus._fmi_headers()}",
+        [fmubuild.compiler(), "-shared", "-fPIC", "-O2", *defines, f"-I{fmubuild.fmi_headers()}",
          str(DATA / "damper" / "damper.c"), "-o", str(lib)],
         check=True,
     )
@@ -104,7 +114,7 @@ def hostile_fmus(tmp_path_factory) -> dict[int, Path]:
     """tests/data/fmus/hostile (a PD that crashes, hangs or floods its log as its mode parameter
     says) built from source like the built-in controllers: {FMI version: path}."""
     out = tmp_path_factory.mktemp("hostile")
-    return {v: fmus.build("hostile", 1, v, out_dir=out, models_dir=DATA / "fmus") for v in (2, 3)}
+    return {v: fmubuild.build("hostile", 1, v, out_dir=out, models_dir=DATA / "fmus") for v in (2, 3)}
 
 
 class CPlan(ctypes.Structure):
@@ -119,7 +129,7 @@ class CPlan(ctypes.Structure):
 def planner_lib(tmp_path_factory):
     """The analytic PD's C planner and Lambert W, the very sources the FMU is built from, as a library."""
     out = tmp_path_factory.mktemp("planner") / "planner.so"
-    subprocess.run([fmus._compiler(), "-shared", "-fPIC", "-O2", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
+    subprocess.run([fmubuild.compiler(), "-shared", "-fPIC", "-O2", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
                     str(DATA / "planner_api.c"), "-o", str(out), "-lm"], check=True)
     lib = ctypes.CDLL(str(out))
     lib.api_lambert_w.restype = ctypes.c_double

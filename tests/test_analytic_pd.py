@@ -14,7 +14,7 @@ from scipy.special import lambertw
 from conftest import TABLE1, ROOT, CPlan
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from testbench import analytic_pd as ref
-from testbench import fmus, scenario
+from testbench import fmubuild, scenario
 from testbench.execution import run
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
@@ -205,7 +205,7 @@ def test_the_fmu_plans_like_the_reference(fmi, built_fmus):
     from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Slave
 
-    path = str(fmus.fmu_path("analytic_pd", 1, fmi))
+    path = str(fmubuild.fmu_path("analytic_pd", 1, fmi))
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     unzip = extract(path)
@@ -330,7 +330,7 @@ def test_stale_targets_are_a_warning_and_bad_inputs_an_fmi_error(case, built_fmu
     from fmpy.fmi1 import FMICallException
     from fmpy.fmi3 import FMU3Slave
 
-    path = str(fmus.fmu_path("analytic_pd", 1, 3))
+    path = str(fmubuild.fmu_path("analytic_pd", 1, 3))
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     messages = []

@@ -13,7 +13,8 @@ from testbench import scenario
 from testbench.can import dbcgen
 from testbench.can.codec import FrameCodec
 from testbench.can.e2e import crc8
-from testbench.execution import build_master, run
+from testbench.build import build_master
+from testbench.execution import run
 
 from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)

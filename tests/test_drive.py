@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from testbench import fmus, scenario
+from testbench import fmubuild, scenario
 from testbench.components import Component, Port
 from testbench.components.fmu import FMUComponent
 from testbench.master import Master
@@ -30,7 +30,7 @@ class Command(Component):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_current_loop_limit_enable_and_encoder(fmi):
-    drive = FMUComponent("d", fmus.build("drive", 1, fmi),
+    drive = FMUComponent("d", fmubuild.build("drive", 1, fmi),
                          {"km": 0.2, "gear": -50.0, "i_max": 2.0, "t_current": 0.001, "cpr": 1000})
     cmd = Command()
     m = Master([cmd, drive], h_ns=H)
@@ -44,7 +44,7 @@ def test_current_loop_limit_enable_and_encoder(fmi):
     counts = round(0.1234 * -50.0 * 1000 / (2 * math.pi))
     assert out["counts"] == counts and out["q_enc"] == pytest.approx(counts * 2 * math.pi / (-50.0 * 1000), rel=1e-15)
     # beyond the limit: held at i_max, said saturated; disabled: the current decays to nothing
-    drive2 = FMUComponent("d", fmus.build("drive", 1, fmi), {"km": 0.2, "gear": 50.0, "i_max": 2.0, "t_current": 0.0})
+    drive2 = FMUComponent("d", fmubuild.build("drive", 1, fmi), {"km": 0.2, "gear": 50.0, "i_max": 2.0, "t_current": 0.0})
     cmd2 = Command()
     m2 = Master([cmd2, drive2], h_ns=H)
     m2.setup()
@@ -57,7 +57,7 @@ def test_the_puma_drives_system_tracks_as_its_expectations_say(tmp_path):
     result = run(scenario.load(ROOT / "scenarios" / "systems" / "puma560_drives.yaml",
                                ["foxglove.topics=false"]), tmp_path / "p.mcap")
     assert result.passed, [c for c in result.checks if not c.ok]
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     rec = RecordedRun(tmp_path / "p.mcap")
     assert len(list(rec._messages("/ctrl/io"))) == 5000  # 1 kHz
@@ -68,7 +68,7 @@ def test_can_fd_frames_their_load_and_the_physical_links(tmp_path):
     """The system over CAN FD: frames of 8 to 64 bytes on two buses, the load check counting the
     data phase at the data rate, the drives' torque and the encoders' shafts wired around the bus."""
     from testbench.can.schedule import frame_bits
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     path = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
     result = run(scenario.load(path, ["duration=0.5", "targets=[]", "expect={}", "foxglove.topics=false"]),

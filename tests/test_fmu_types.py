@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbench import fmus, scenario
+from testbench import fmubuild, scenario
 from testbench.components.fmu import FMUComponent
 from testbench.errors import BadInput
 from testbench.master import Master
@@ -20,7 +20,7 @@ INTS = ("i8", "u8", "i16", "u16", "i32", "u32", "i64", "u64")
 
 @pytest.fixture(scope="session")
 def typed_fmu(tmp_path_factory):
-    return fmus.build("typed", 1, 3, models_dir=DATA, out_dir=tmp_path_factory.mktemp("typed"))
+    return fmubuild.build("typed", 1, 3, models_dir=DATA, out_dir=tmp_path_factory.mktemp("typed"))
 
 
 def _values(c) -> dict[str, float]:
@@ -98,7 +98,7 @@ wiring: {WIRING}
 
 
 def test_a_system_of_typed_fmus_runs_from_a_scenario_and_logs_their_ports(typed_fmu, tmp_path):
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     a = FMUComponent("a", typed_fmu)
     wiring = ", ".join([f"b.{p.name}: a.{p.name}_out" for p in a.inputs] + [f"a.{p.name}: null" for p in a.inputs])
@@ -132,7 +132,7 @@ BO_ 512 TYPED_A: 8 A
 
 
 def test_typed_ports_travel_as_dbc_signals_and_a_fractional_scale_is_refused(typed_fmu, tmp_path):
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     over_can = ["i8", "flag", "mode", "u16", "x64"]
     a = FMUComponent("a", typed_fmu)
@@ -161,7 +161,7 @@ def test_typed_ports_travel_as_dbc_signals_and_a_fractional_scale_is_refused(typ
 
 @pytest.fixture(scope="session")
 def statespace_fmu(tmp_path_factory):
-    return fmus.build("statespace", 1, 3, models_dir=DATA, out_dir=tmp_path_factory.mktemp("statespace"))
+    return fmubuild.build("statespace", 1, 3, models_dir=DATA, out_dir=tmp_path_factory.mktemp("statespace"))
 
 
 def test_a_structural_parameter_sizes_array_ports_set_in_configuration_mode(statespace_fmu):
@@ -182,7 +182,7 @@ def test_a_structural_parameter_sizes_array_ports_set_in_configuration_mode(stat
 def test_a_structural_system_runs_from_a_scenario_isolated_too(statespace_fmu, tmp_path):
     """As the issue asks of Reference-FMUs' StateSpace: a controller sized by params, here in a
     child process as well (the child lays out the same ports from the same params)."""
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     for isolate in (False, True):
         path = tmp_path / f"ss{isolate}.yaml"
@@ -203,9 +203,9 @@ wiring: {{ss.u: null}}
 @pytest.fixture(scope="session")
 def text_fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("texts")
-    return {"texts2": fmus.build("texts", 1, 2, models_dir=DATA, out_dir=out),
-            "texts3": fmus.build("texts", 1, 3, models_dir=DATA, out_dir=out),
-            "blobs3": fmus.build("blobs", 1, 3, models_dir=DATA, out_dir=out)}
+    return {"texts2": fmubuild.build("texts", 1, 2, models_dir=DATA, out_dir=out),
+            "texts3": fmubuild.build("texts", 1, 3, models_dir=DATA, out_dir=out),
+            "blobs3": fmubuild.build("blobs", 1, 3, models_dir=DATA, out_dir=out)}
 
 
 def _outputs_after_a_step(c) -> dict[str, float]:
@@ -234,7 +234,7 @@ def test_a_binary_parameter_is_given_as_hex_and_reaches_the_fmu(text_fmus):
     assert _outputs_after_a_step(FMUComponent("b", fmu, {"blob": "0a0b0c0d"})) == {"blob_len": 4.0, "blob_sum": 46.0}
     with pytest.raises(BadInput, match="is Binary: give its bytes as hex text"):
         FMUComponent("b", fmu, {"blob": "xyz"})
-    assert fmus.ModelSpec.load(DATA / "blobs").fmi_versions == (3,)  # FMI 2 has no Binary
+    assert fmubuild.ModelSpec.load(DATA / "blobs").fmi_versions == (3,)  # FMI 2 has no Binary
 
 
 def test_a_string_or_binary_that_is_not_a_scalar_parameter_is_refused_by_the_builder(tmp_path):
@@ -242,8 +242,8 @@ def test_a_string_or_binary_that_is_not_a_scalar_parameter_is_refused_by_the_bui
     model.mkdir()
     (model / "model.toml").write_text('name = "bad"\njoints = [1]\n[[variables]]\nname = "s"\ncausality = "input"\n'
                                       'type = "String"\nstart = ""\n')
-    with pytest.raises(fmus.BuildError, match="a String variable is a scalar parameter here"):
-        fmus.ModelSpec.load(model)
+    with pytest.raises(fmubuild.BuildError, match="a String variable is a scalar parameter here"):
+        fmubuild.ModelSpec.load(model)
 
 
 def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, tmp_path):
@@ -291,7 +291,7 @@ def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, t
 def lti_fmu(tmp_path_factory):
     """The variables of the Reference-FMUs' StateSpace (m, n, r structural; A, B, C, D matrices
     sized by two of them), in a model written here (tests/data/fmus/lti)."""
-    return fmus.build("lti", 1, 3, models_dir=DATA, out_dir=tmp_path_factory.mktemp("lti"))
+    return fmubuild.build("lti", 1, 3, models_dir=DATA, out_dir=tmp_path_factory.mktemp("lti"))
 
 
 def test_matrices_sized_by_two_structural_parameters_are_set_in_configuration_mode(lti_fmu):
@@ -324,7 +324,7 @@ def test_the_state_space_model_runs_as_a_controller_sized_by_params(lti_fmu, tmp
     """As the issue asks of Reference-FMUs' StateSpace (params: {m: 1, n: 1, r: 1, ...}): the arm
     held at 0 from q0 = 0.5 rad by a state-space PD with a filtered derivative (x: q low-passed at
     p = 100 rad/s; tau = -kp q - kd p (q - x)), against gravity compensation."""
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     kp, kd, p = 400.0, 60.0, 100.0
     path = tmp_path / "lti.yaml"

@@ -10,14 +10,15 @@ from pathlib import Path
 
 import pytest
 
-from testbench import fmuarchive, fmus
+from testbench.components.fmu import archive as fmuarchive
+from testbench import fmubuild
 
 from conftest import TABLE1, run_cli
 
 
 @pytest.fixture(scope="module")
 def good_fmu(built_fmus) -> Path:
-    return fmus.fmu_path("pd", 1, 3)
+    return fmubuild.fmu_path("pd", 1, 3)
 
 
 def members(fmu: Path) -> list[tuple[zipfile.ZipInfo, bytes]]:

@@ -7,12 +7,12 @@ import pytest
 from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
-from testbench import fmus
+from testbench import fmubuild
 
 
 def test_every_model_is_built_for_1_3_6_joints_in_both_fmi_versions(built_fmus):
     names = {p.parent.name + "/" + p.name for p in built_fmus}
-    for spec in fmus.models():
+    for spec in fmubuild.models():
         if spec.kind == "controller":
             assert {1, 3, 6} <= set(spec.joints)
         for joints in spec.joints:
@@ -28,7 +28,7 @@ def test_every_built_fmu_passes_fmpy_validation(built_fmus):
 @pytest.mark.parametrize("fmi", [2, 3])
 @pytest.mark.parametrize("joints", [1, 3, 6])
 def test_pd_computes_kp_error_plus_kd_rate_error(fmi, joints, built_fmus):
-    path = fmus.fmu_path("pd", joints, fmi)
+    path = fmubuild.fmu_path("pd", joints, fmi)
     rng = np.random.default_rng(joints * 10 + fmi)
     q, v, q_target, v_target = (rng.normal(size=joints) for _ in range(4))
     kp, kd = rng.uniform(1, 100, size=joints), rng.uniform(0, 10, size=joints)
@@ -43,11 +43,11 @@ def test_pd_computes_kp_error_plus_kd_rate_error(fmi, joints, built_fmus):
 
 
 def test_an_unchanged_fmu_is_not_rebuilt_and_a_forced_rebuild_is_byte_identical(built_fmus, tmp_path):
-    first = fmus.build("pd", 1, 3, out_dir=tmp_path)
+    first = fmubuild.build("pd", 1, 3, out_dir=tmp_path)
     mtime = first.stat().st_mtime_ns
     data = first.read_bytes()
-    assert fmus.build("pd", 1, 3, out_dir=tmp_path).stat().st_mtime_ns == mtime
-    rebuilt = fmus.build("pd", 1, 3, out_dir=tmp_path, force=True)
+    assert fmubuild.build("pd", 1, 3, out_dir=tmp_path).stat().st_mtime_ns == mtime
+    rebuilt = fmubuild.build("pd", 1, 3, out_dir=tmp_path, force=True)
     assert rebuilt.read_bytes() == data  # deterministic: same token, fixed zip timestamps
 
 
@@ -55,9 +55,9 @@ def test_unknown_builtin_and_unbuilt_joint_count_are_bad_input():
     from testbench.errors import BadInput
 
     with pytest.raises(BadInput, match="unknown built-in controller 'nope'"):
-        fmus.build("nope", 1, 3)
+        fmubuild.build("nope", 1, 3)
     with pytest.raises(BadInput, match="not 2"):
-        fmus.build("pd", 2, 3)
+        fmubuild.build("pd", 2, 3)
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -67,7 +67,7 @@ def test_the_glue_refuses_parameters_after_initialization_and_a_wrong_token(fmi,
     from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Slave
 
-    path = str(fmus.fmu_path("pd", 1, fmi))
+    path = str(fmubuild.fmu_path("pd", 1, fmi))
     md = read_model_description(path)
     unzip = extract(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -93,8 +93,8 @@ def test_the_glue_refuses_parameters_after_initialization_and_a_wrong_token(fmi,
 
 def test_build_dir_follows_the_environment(tmp_path, monkeypatch):
     monkeypatch.setenv("TESTBENCH_BUILD_DIR", str(tmp_path))
-    assert fmus.build_dir() == tmp_path
-    assert fmus.fmu_path("pd", 3, 2) == tmp_path / "fmi2" / "pd_3.fmu"
+    assert fmubuild.build_dir() == tmp_path
+    assert fmubuild.fmu_path("pd", 3, 2) == tmp_path / "fmi2" / "pd_3.fmu"
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
@@ -107,7 +107,7 @@ def test_the_fmu_state_is_saved_serialized_and_restored(fmi, built_fmus):
     from fmpy.fmi2 import FMU2Slave
     from fmpy.fmi3 import FMU3Slave
 
-    path = str(fmus.fmu_path("pid", 1, fmi))
+    path = str(fmubuild.fmu_path("pid", 1, fmi))
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
     fmu = (FMU2Slave if fmi == 2 else FMU3Slave)(guid=md.guid, unzipDirectory=extract(path),
@@ -150,10 +150,10 @@ def test_the_fmu_state_is_saved_serialized_and_restored(fmi, built_fmus):
 def test_every_model_compiles_without_a_warning(tmp_path, monkeypatch):
     """-Wall -Wextra (the builder's flags) and -Wshadow, as errors: every model, both versions."""
     monkeypatch.setenv("TESTBENCH_FMU_CFLAGS", "-Werror -Wshadow")
-    for spec in fmus.models():
+    for spec in fmubuild.models():
         name = spec.name
         for fmi in spec.fmi_versions:
-            fmus.build(name, spec.joints[0], fmi, out_dir=tmp_path, force=True)  # BuildError on a warning
+            fmubuild.build(name, spec.joints[0], fmi, out_dir=tmp_path, force=True)  # BuildError on a warning
 
 
 def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):
@@ -162,7 +162,7 @@ def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):
 
     import numpy as np_
 
-    c = FMUComponent("c", fmus.fmu_path("pid", 3, 3), {"kv": [1.0, float("nan"), 1.0]})
+    c = FMUComponent("c", fmubuild.fmu_path("pid", 3, 3), {"kv": [1.0, float("nan"), 1.0]})
     c.bind(np_.zeros(sum(p.size for p in c.inputs)), np_.zeros(sum(p.size for p in c.outputs)))
     with pytest.raises(RunFailed, match=r"parameter kv\[2\] is nan: it must be finite"):
         c.initialize(0)
@@ -170,7 +170,7 @@ def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("model", [m.name for m in fmus.models()])
+@pytest.mark.parametrize("model", [m.name for m in fmubuild.models()])
 def test_every_model_reproduces_the_reference_result_beside_it(model, fmi, built_fmus):
     """fmus/<model>/reference.csv (testbench/fmu_reference.py wrote it from the FMI 3 FMU): both
     versions' 1-joint FMUs, stepped alone with the reference inputs, give its outputs.  Within
@@ -179,13 +179,13 @@ def test_every_model_reproduces_the_reference_result_beside_it(model, fmi, built
     from testbench import fmu_reference
 
     names, expected = fmu_reference.read(model)
-    got_names, got = fmu_reference.reference_rows(fmus.build(model, 1, fmi))
+    got_names, got = fmu_reference.reference_rows(fmubuild.build(model, 1, fmi))
     assert got_names == names and got.shape == expected.shape == (fmu_reference.STEPS + 1, len(names))
     np.testing.assert_allclose(got, expected, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(expected).max())))
 
 
 def test_every_model_has_a_readme_and_a_reference_result():
-    for spec in fmus.models():
+    for spec in fmubuild.models():
         readme = (spec.folder / "readme.md").read_text()
         assert readme.startswith(f"# {spec.name}") and "reference.csv" in readme, spec.folder
         assert (spec.folder / "reference.csv").stat().st_size > 1000

@@ -45,13 +45,6 @@ def read(path):
 
 
 @pytest.fixture(scope="module")
-def table1_log(tmp_path_factory, built_fmus):
-    path = tmp_path_factory.mktemp("fox") / "table1.mcap"
-    assert run(scenario.load(TABLE1), path).passed
-    return path
-
-
-@pytest.fixture(scope="module")
 def puma_log(tmp_path_factory, built_fmus):
     path = tmp_path_factory.mktemp("fox") / "puma.mcap"
     run(scenario.load(PUMA, ["duration=0.5", "targets=[]", "expect={}"]), path)

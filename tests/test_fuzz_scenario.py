@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 
 from testbench import scenario
 from testbench.errors import BadInput
-from testbench.execution import build_master
+from testbench.build import build_master
 
 from conftest import ROOT
 

@@ -1,7 +1,7 @@
 """Golden-log regression: rerun each canonical scenario and compare every logged signal with the
 reference in tests/golden/ (regenerated only on purpose: python tests/golden/regenerate.py).
 
-Tolerances (docs/DECISIONS.md, "Reproducible across machines"): every number within 1e-9 of its
+Tolerances (docs/decisions/0008-reproducible-across-machines.md): every number within 1e-9 of its
 field's largest magnitude over the golden run, plus 1e-12; times, event kinds and every other
 discrete value exactly.  The runs are deterministic on one machine; the slack admits another CPU's,
 compiler's or libm's last bits, and tests/test_reproducible.py proves it by changing them."""

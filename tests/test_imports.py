@@ -52,15 +52,23 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> list[tuple[str, st
             for a in node.names:
                 sub = f"{target}.{a.name}"
                 folder = ROOT.joinpath(*target.split("."))
-                extension = (folder / f"{a.name}.c").is_file() or any(folder.glob(f"{a.name}.*.so"))  # (C: a leaf)
+                extension = any((folder / a.name).glob("*.c")) or any(folder.glob(f"{a.name}.*.so"))  # (C: a leaf)
                 out.append((sub, "", node.lineno) if sub in known or extension else (target, a.name, node.lineno))
     return out
 
 
 def graph() -> dict[str, set[str]]:
+    """Module -> the modules its imports run.  Importing a.b.c runs the package a.b's __init__
+    first, so that is an edge too (a package's re-exports can close a circle)."""
     known = modules()
-    return {name: {m for m, _, _ in imports(name, path, known) if m in known and m != name}
-            for name, path in known.items()}
+    out = {}
+    for name, path in known.items():
+        deps = set()
+        for m, _, _ in imports(name, path, known):
+            parts = m.split(".")
+            deps |= {".".join(parts[:n]) for n in range(2, len(parts) + 1)}
+        out[name] = {m for m in deps if m in known and m != name and not name.startswith(m + ".")}
+    return out
 
 
 def cycles(g: dict[str, set[str]]) -> list[list[str]]:
@@ -115,8 +123,8 @@ def test_the_cycle_finder_finds_a_cycle():
 
 def test_the_package_has_no_import_circle():
     g = graph()
-    assert len(g) > 50 and "testbench.can.network" in g["testbench.execution"] | g["testbench.system"] | {
-        m for deps in g.values() for m in deps}
+    assert len(g) > 50 and "testbench.can.network" in g["testbench.build"]
+    assert "testbench.log" in g["testbench.check.verify"]  # (a submodule runs its package's __init__)
     assert cycles(g) == []
 
 
@@ -125,6 +133,18 @@ def test_no_private_name_is_imported_from_another_module():
     private = []
     for name, path in known.items():
         for module, imported, line in imports(name, path, known):
+            leaf = module.rpartition(".")[2] if not imported else imported
+            if leaf.startswith("_") and not leaf.startswith("__") and leaf != "_speedups":
+                private.append(f"{path.relative_to(ROOT)}:{line}: {imported or module}")
+    assert private == []
+
+
+def test_the_benchmarks_import_no_private_name_of_the_package():
+    """Benchmarks measure the package as users call it: through its public names."""
+    known = modules()
+    private = []
+    for path in sorted((ROOT / "benchmarks").glob("*.py")):
+        for module, imported, line in imports("benchmarks." + path.stem, path, known):
             leaf = module.rpartition(".")[2] if not imported else imported
             if leaf.startswith("_") and not leaf.startswith("__") and leaf != "_speedups":
                 private.append(f"{path.relative_to(ROOT)}:{line}: {imported or module}")

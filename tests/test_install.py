@@ -82,7 +82,7 @@ def test_the_wheel_carries_every_package_the_fmu_sources_and_the_dbc(wheel_venv)
 
 def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv, tmp_path):
     _, env_dir = wheel_venv
-    code = ("import json, testbench, testbench.viz, testbench.fmus as f; "
+    code = ("import json, testbench, testbench.viz, testbench.fmubuild as f; "
             "print(json.dumps([testbench.__file__, str(f.SOURCE_DIR), str(f.build_dir())]))")
     r = subprocess.run([str(env_dir / "bin" / "python"), "-c", code], capture_output=True, text=True,
                        cwd=tmp_path, env=_fresh_env(tmp_path))
@@ -154,7 +154,7 @@ def test_a_users_own_bench_outside_the_checkout_runs_from_the_wheel(wheel_venv, 
     built = list((tmp_path / "cache" / "testbench" / "fmus" / "models").glob("my_bench-*/fmi3/my_bench_1.fmu"))
     assert len(built) == 1, list((tmp_path / "cache").rglob("*.fmu"))
     meta = subprocess.run([str(env_dir / "bin" / "python"), "-c",
-                           "import json, sys; from testbench.recorded import RecordedRun; "
+                           "import json, sys; from testbench.log.recorded import RecordedRun; "
                            "r = RecordedRun(sys.argv[1]); print(json.dumps(r.scenario['can']['dbc']))",
                            str(bench / "run.mcap")], capture_output=True, text=True, cwd=bench, env=env)
     assert meta.returncode == 0, meta.stderr

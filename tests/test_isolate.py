@@ -125,7 +125,7 @@ def test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log(h
     assert v.returncode == 1  # readable (not 2), and failed: incomplete
     checks = {c["name"]: c for c in json.loads(v.stdout)["checks"]}
     assert checks["complete"]["ok"] is False
-    from testbench.verify import _read_partial
+    from testbench.check.verify import _read_partial
 
     part = _read_partial(log, "test")
     assert part["started"]["scenario_text"] == path.read_text()
@@ -165,7 +165,7 @@ def test_a_crash_before_the_first_chunk_leaves_header_and_scenario(hostile_fmus,
     log = tmp_path / "early.mcap"
     r = run_cli("run", path, "-o", log, timeout=120)
     assert r.returncode == -signal.SIGSEGV
-    from testbench.verify import _read_partial
+    from testbench.check.verify import _read_partial
 
     part = _read_partial(log, "test")
     assert part["started"]["scenario_text"] == path.read_text()

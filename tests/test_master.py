@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import plant
-from testbench import fmus
+from testbench import fmubuild
 from testbench.components import Component, Port
 from testbench.components.fmu import FMUComponent, FMUError
 from testbench.components.plant import PlantComponent
@@ -90,7 +90,7 @@ def test_missing_ambiguous_and_mismatched_wiring_is_bad_input():
 
 
 def test_an_input_wired_to_none_keeps_its_start_value(built_fmus):
-    pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 3), {"kp": 2.0, "kd": 0.0})
+    pd = FMUComponent("controller", fmubuild.fmu_path("pd", 1, 3), {"kp": 2.0, "kd": 0.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.5], [0.0])
     m = Master([pd, p], h_ns=H, wiring={"controller.q_target": None, "controller.v_target": None})
@@ -102,7 +102,7 @@ def test_an_input_wired_to_none_keeps_its_start_value(built_fmus):
 
 def test_components_step_in_declared_order_gauss_seidel(built_fmus):
     """The plant integrates with the torque the controller computed in the same step."""
-    pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 2), {"kp": 10.0, "kd": 1.0})
+    pd = FMUComponent("controller", fmubuild.fmu_path("pd", 1, 2), {"kp": 10.0, "kd": 1.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.0], [0.0])
     ref = Source("ref", "q_target", [1.0])
@@ -116,7 +116,7 @@ def test_components_step_in_declared_order_gauss_seidel(built_fmus):
 
 
 def test_impulse_adds_its_torque_for_exactly_one_step(built_fmus):
-    pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 3), {"kp": 0.0, "kd": 0.0})
+    pd = FMUComponent("controller", fmubuild.fmu_path("pd", 1, 3), {"kp": 0.0, "kd": 0.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.0], [0.0])
     m = Master([pd, p], h_ns=H, wiring={"controller.q_target": None, "controller.v_target": None})
@@ -132,7 +132,7 @@ def test_impulse_adds_its_torque_for_exactly_one_step(built_fmus):
 
 
 def test_a_non_finite_signal_stops_the_run_with_an_event(built_fmus):
-    pd = FMUComponent("controller", fmus.fmu_path("pd", 1, 3), {"kp": 1e308, "kd": 0.0})
+    pd = FMUComponent("controller", fmubuild.fmu_path("pd", 1, 3), {"kp": 1e308, "kd": 0.0})
     model = plant.load("arm1dof")
     p = PlantComponent("plant", model, [0.0], [0.0])
     ref = Source("ref", "q_target", [10.0])
@@ -163,7 +163,7 @@ def test_a_third_party_fmu_of_another_layout_runs(damper_fmu):
 
 def test_fmu_errors_name_the_instance_and_the_call(built_fmus):
     """A doStep at the wrong time is refused by the FMU: FMUError, not a crash."""
-    pd = FMUComponent("ctl", fmus.fmu_path("pd", 1, 3))
+    pd = FMUComponent("ctl", fmubuild.fmu_path("pd", 1, 3))
     pd.bind(np.zeros(4), np.zeros(1))
     pd.initialize(0)
     try:
@@ -187,9 +187,9 @@ def test_bad_fmu_files_are_bad_input(tmp_path, me_only_fmu):
 
 def test_unknown_and_misshapen_parameters_are_bad_input(built_fmus):
     with pytest.raises(BadInput, match="no parameter named 'kx' \\(parameters: kd, kp\\)"):
-        FMUComponent("c", fmus.fmu_path("pd", 3, 2), {"kx": 1.0})
+        FMUComponent("c", fmubuild.fmu_path("pd", 3, 2), {"kx": 1.0})
     with pytest.raises(BadInput, match="'kp' takes 3 values, got 2"):
-        FMUComponent("c", fmus.fmu_path("pd", 3, 2), {"kp": [1.0, 2.0]})
+        FMUComponent("c", fmubuild.fmu_path("pd", 3, 2), {"kp": [1.0, 2.0]})
 
 
 def test_the_log_records_the_fmus_absolute_path_so_replay_works_from_anywhere(built_fmus, tmp_path, monkeypatch):
@@ -202,11 +202,11 @@ def test_the_log_records_the_fmus_absolute_path_so_replay_works_from_anywhere(bu
 
     local = tmp_path / "here"
     local.mkdir()
-    shutil.copy(fmus.fmu_path("pd", 1, 3), local / "pd.fmu")
+    shutil.copy(fmubuild.fmu_path("pd", 1, 3), local / "pd.fmu")
     monkeypatch.chdir(local)
     log = tmp_path / "r.mcap"
     run(scenario.load(TABLE1, ["controller.fmu=pd.fmu", "expect={}"]), log)
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     (info,) = [c for c in json.loads(RecordedRun(log).meta["components"]) if c["name"] == "controller"]
     assert info["path"] == str(local / "pd.fmu") and info["path_given"] == "pd.fmu"

@@ -1,4 +1,4 @@
-"""The log written by a child process (testbench/mcapworker.py): the same file as the writer in
+"""The log written by a child process (testbench/log/worker.py): the same file as the writer in
 process, byte for byte; a full disk said by the parent; a parent killed outright leaves every
 chunk it handed over readable."""
 from __future__ import annotations
@@ -13,8 +13,8 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Message
 
-from testbench.mcapwrite import McapWriter
-from testbench.mcapworker import McapWriterProcess
+from testbench.log.writer import McapWriter
+from testbench.log.worker import McapWriterProcess
 
 
 def _fill(w, n=5000):
@@ -51,7 +51,7 @@ def test_an_answer_already_there_is_left_to_the_one_who_asked(tmp_path, monkeypa
     rehearsal's node lost its log's finish to this race). Here every look waits for the answer."""
     import select as select_module
 
-    import testbench.mcapworker as mcapworker
+    import testbench.log.worker as mcapworker
 
     real = select_module.select
 
@@ -85,7 +85,7 @@ def test_a_parent_killed_outright_leaves_what_it_handed_over(tmp_path):
     log = tmp_path / "killed.mcap"
     script = textwrap.dedent(f"""
         import os, signal
-        from testbench.mcapworker import McapWriterProcess
+        from testbench.log.worker import McapWriterProcess
         f = open({str(log)!r}, "wb")
         w = McapWriterProcess(f)
         w.start("", "t")

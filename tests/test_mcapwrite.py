@@ -8,8 +8,8 @@ from mcap.reader import make_reader
 from mcap.records import Chunk, DataEnd, Footer, Message, MessageIndex
 from mcap.stream_reader import StreamReader
 
-from testbench.mcapindex import read_topics
-from testbench.mcapwrite import McapWriter
+from testbench.log.index import read_topics
+from testbench.log.writer import McapWriter
 
 
 def _write(chunk_size=2048):

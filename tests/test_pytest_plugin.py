@@ -4,7 +4,7 @@ from __future__ import annotations
 import pytest
 
 from conftest import TABLE1, run_cli
-from testbench.recorded import RecordedRun
+from testbench.log.recorded import RecordedRun
 
 pytest_plugins = ["pytester"]
 

@@ -1,4 +1,4 @@
-"""Runs do not hang on last bits (docs/DECISIONS.md, "Reproducible across machines").
+"""Runs do not hang on last bits (docs/decisions/0008-reproducible-across-machines.md).
 
 Another CPU, compiler or libm changes the last bits of the controllers' and the plant's
 arithmetic.  These tests change them on purpose and require the golden comparison and
@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
 from regenerate import CASES, GOLDEN  # noqa: E402
 from test_golden import assert_matches, signals  # noqa: E402
 
-from testbench import fmus, scenario  # noqa: E402
+from testbench import fmubuild, scenario  # noqa: E402
 from testbench.execution import run  # noqa: E402
 
 OTHER_FLAGS = {"O0": "-O0", "O3-native-fast-contract": "-O3 -march=native -ffp-contract=fast"}
@@ -48,9 +48,9 @@ def other_build(other_flags, monkeypatch, built_fmus):
 
 
 def test_other_flags_really_build_other_binaries(other_build):
-    path = fmus.build("analytic_pd", 1, 3)
+    path = fmubuild.build("analytic_pd", 1, 3)
     assert path.is_relative_to(other_build)
-    assert path.read_bytes() != fmus.fmu_path("analytic_pd", 1, 3, ROOT / "build" / "fmus").read_bytes()
+    assert path.read_bytes() != fmubuild.fmu_path("analytic_pd", 1, 3, ROOT / "build" / "fmus").read_bytes()
 
 
 @pytest.mark.parametrize("name", sorted(CASES))
@@ -58,14 +58,14 @@ def test_golden_logs_hold_with_controllers_built_otherwise(name, other_build, tm
     path, overrides = CASES[name]
     log = tmp_path / f"{name}.mcap"
     assert run(scenario.load(ROOT / path, overrides), log).status.ok
-    assert fmus.fmu_path("analytic_pd", 1, 3).is_relative_to(other_build)
+    assert fmubuild.fmu_path("analytic_pd", 1, 3).is_relative_to(other_build)
     assert_matches(signals(log), signals(GOLDEN / f"{name}.mcap"))
 
 
 @pytest.mark.parametrize("name", ["table1_analytic_pd", "impulses_analytic_pd", "table1_hermite_pd"])
 def test_replay_of_a_golden_log_through_a_build_with_other_flags_passes(name, other_build):
     model = "hermite_pd" if "hermite" in name else "analytic_pd"
-    fmu = fmus.build(model, 1, 3)
+    fmu = fmubuild.build(model, 1, 3)
     r = run_cli("replay", GOLDEN / f"{name}.mcap", "--fmu", fmu, "--json")
     assert r.returncode == 0, r.stdout + r.stderr
     assert json.loads(r.stdout)["steps"] == 4250

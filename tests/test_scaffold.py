@@ -8,7 +8,7 @@ from __future__ import annotations
 import json
 
 from testbench import cli
-from testbench.fmus import folder_build_dir
+from testbench.fmubuild import folder_build_dir
 
 
 def _run(capsys, *argv):

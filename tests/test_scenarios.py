@@ -2,7 +2,7 @@
 
 A scenario under scenarios/ is what a user copies and what the README points at: a run that went
 wrong must never look like one that went right, so each carries an ``expect:`` block stating what
-its seed or its physics says, and ``testbench run`` judges it (docs/DECISIONS.md, "Verdicts")."""
+its seed or its physics says, and ``testbench run`` judges it (docs/decisions/0009-verdicts.md)."""
 from __future__ import annotations
 
 import pytest
@@ -20,7 +20,7 @@ def test_there_are_shipped_scenarios():
     assert len(SCENARIOS) >= 11
 
 
-# A Monte-Carlo file's first runs stand for it here (the README's command runs all of them).
+# A Monte-Carlo file's first runs stand for it here (docs/CAMPAIGNS.md's command runs all of them).
 MONTE_CARLO_RUNS = 40
 
 

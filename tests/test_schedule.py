@@ -11,7 +11,7 @@ from testbench import scenario
 from testbench.can import schedule
 from testbench.can.schedule import Stream, analyse, frame_bits
 from testbench.errors import BadInput
-from testbench.execution import build_master
+from testbench.build import build_master
 
 WEN = ROOT / "scenarios" / "wen1990"
 

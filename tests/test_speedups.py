@@ -1,4 +1,4 @@
-"""The C hot paths (testbench/_speedups.c) against their Python twins: codecs and receivers bit
+"""The C hot paths (testbench/_speedups/) against their Python twins: codecs and receivers bit
 for bit, MCAP records byte for byte, python-can messages attribute for attribute, and whole runs
 (the default bus, the link model, faults) message for message with TESTBENCH_PURE_PYTHON=1."""
 from __future__ import annotations
@@ -16,16 +16,15 @@ import can
 import cantools
 import numpy as np
 import pytest
+from conftest import ROOT, TABLE1
 from mcap.reader import make_reader
+from test_can import MOTOROLA_DBC
 
 from testbench import speedups as sp
 from testbench.can import dbcgen
 from testbench.can.codec import FrameCodec, ReceiverState
-from testbench.log import seconds_json
-from testbench.mcapwrite import McapWriter
-
-from conftest import ROOT, TABLE1
-from test_can import MOTOROLA_DBC
+from testbench.log.rows import py_format_frames, seconds_json
+from testbench.log.writer import McapWriter
 
 C = sp.speedups
 pytestmark = pytest.mark.skipif(C is None, reason="the extension is not built (or TESTBENCH_PURE_PYTHON is set)")
@@ -186,7 +185,9 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
         msg = can.Message(timestamp=stamp, arbitration_id=rng.randrange(0x800), is_extended_id=False,
                           data=bytes(rng.getrandbits(8) for _ in range(rng.randrange(9))))
         frames.append((msg, rng.choice(["can0", "drive", "bus \"ü\""]), rng.choice(["plant", "controller", "bäbbler"])))
-    got = C.format_frames(frames, {}, lambda s: json.dumps(s).encode())
+    quote = lambda s: json.dumps(s).encode()  # noqa: E731
+    got = C.format_frames(frames, {}, quote)
+    assert got == py_format_frames(frames, {}, quote)  # the twin, byte for byte
     for (msg, bus, sender), (t_ns, text) in zip(frames, got):
         want_t = round(msg.timestamp * 1e9)
         want = ('{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}' % (
@@ -197,7 +198,7 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
 
 
 def _records(pure: bool, messages, chunk_size, monkeypatch) -> bytes:
-    import testbench.mcapwrite as mcapwrite
+    import testbench.log.writer as mcapwrite
 
     monkeypatch.setattr(mcapwrite, "speedups", None if pure else C)
     out = io.BytesIO()
@@ -269,15 +270,15 @@ def test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log(built_fmus, t
 
 
 def test_rate_watch_in_c_is_its_python_twin_nan_and_zero_rates_included():
-    """The oscillation monitor's per-sample test (monitors._RateWatch and _speedups.RateWatch)."""
-    from testbench.monitors import _RateWatch
+    """The oscillation monitor's per-sample test (monitors.PyRateWatch and _speedups.RateWatch)."""
+    from testbench.monitors import PyRateWatch
 
     rng = np.random.default_rng(7)
     for _ in range(300):
         n = int(rng.integers(1, 9))
         v, ref = np.zeros(n), np.zeros(n)
         c = sp.speedups.RateWatch(v.ctypes.data, ref.ctypes.data, n, (v, ref))
-        py = _RateWatch(v, ref)
+        py = PyRateWatch(v, ref)
         for _ in range(40):
             v[:] = rng.choice([-1.0, 0.0, 1.0, np.nan, 2.5, -3e-300], size=n)
             ref[:] = rng.choice([0.0, 1.0, -0.5], size=n)
@@ -348,7 +349,7 @@ def _json_rows_case(rng, n_steps: int):
 def test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time():
     import orjson
 
-    from testbench.log import JsonRows
+    from testbench.log.rows import JsonRows
 
     rng = np.random.default_rng(11)
     h, t0 = 500_000, 1_000_000_000
@@ -415,8 +416,71 @@ def test_the_c_tracking_errors_and_trajectory_are_their_python_twins():
     for t_ns in list(range(0, 5_000_000_000, 37_000_001)) + [2**40]:
         traj._set(t_ns)  # (C)
         got = out.copy()
-        t = max(0, t_ns - traj.t_start_ns) * 1e-9
-        decay = math.exp(-traj.alpha * t * t)
-        rate = 2.0 * traj.alpha * t * decay
-        want = [f - s * decay for f, s in zip(traj._final, traj._span)] + [s * rate for s in traj._span]
-        assert got.tolist() == want
+        traj._set_python(max(0, t_ns - traj.t_start_ns) * 1e-9)  # (its Python twin)
+        assert got.tolist() == out.tolist()
+
+
+def test_the_c_budget_closing_is_its_python_twin():
+    from testbench.can.budget import BitBudget, py_close_budgets
+
+    rng = random.Random(11)
+    c_buses = tuple(BitBudget(f"b{i}", "x", 1000.0 + i) for i in range(4))
+    py_buses = tuple(BitBudget(f"b{i}", "x", 1000.0 + i) for i in range(4))
+    for _ in range(200):
+        for c, p in zip(c_buses, py_buses):
+            spent = rng.choice([0, 47, 130, 1000, 2000])
+            c.bits_left -= spent
+            p.bits_left -= spent
+        C.close_budgets(c_buses)
+        py_close_budgets(py_buses)
+        for c, p in zip(c_buses, py_buses):
+            assert (c.bits_left, c.bits_total, c.bits_max, c.steps) == (p.bits_left, p.bits_total, p.bits_max, p.steps)
+
+
+def _resolve(path: str):
+    import importlib
+
+    module, _, qualname = path.partition(":")
+    obj = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def test_every_c_path_is_registered_with_its_twin_and_an_equality_test():
+    """speedups.REGISTRY names every C path, its Python twin (which exists) and the tests that
+    compare the two (which exist): a C path added without a twin and a test fails here."""
+    import ast
+
+    names = {n for n in dir(C) if not n.startswith("_")}
+    registered = [p.name for p in sp.REGISTRY]
+    assert len(registered) == len(set(registered))
+    assert names == set(registered), f"not registered: {names - set(registered)}; gone: {set(registered) - names}"
+    tests_of: dict[str, set[str]] = {}
+    for p in sp.REGISTRY:
+        assert _resolve(p.twin) is not None, p
+        assert p.tests or p.name == "configure", f"{p.name}: no equality test"
+        for t in p.tests:
+            file, _, name = t.partition("::")
+            if file not in tests_of:
+                tree = ast.parse((ROOT / file).read_text())
+                tests_of[file] = {n.name for n in ast.walk(tree) if isinstance(n, ast.FunctionDef)}
+            assert name in tests_of[file], f"{p.name}: {t} does not exist"
+
+
+def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
+    """-Wall -Wextra -Werror, each file of testbench/_speedups/ alone (setup.py builds them with
+    -Wall -Wextra; a warning there would scroll past in pip's output)."""
+    import sysconfig
+
+    from testbench.fmubuild import compiler
+
+    folder = ROOT / "testbench" / "_speedups"
+    files = sorted(folder.glob("*.c"))
+    assert {f.name for f in files} == {"module.c", "can.c", "rows.c", "fmi.c", "step.c", "monitors.c"}
+    for f in files:
+        r = subprocess.run([compiler(), "-fsyntax-only", "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror",
+                            "-ffp-contract=off", f"-I{sysconfig.get_paths()['include']}", str(f)],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, f"{f.name}:\n{r.stderr}"
+        assert f.read_text().startswith("/* ") and "twin" in f.read_text()[:600], f"{f.name}: its header names its twin"

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from testbench import fmus, scenario, ssp
+from testbench import fmubuild, scenario, ssp
 from testbench.errors import BadInput
-from testbench.recorded import RecordedRun
+from testbench.log.recorded import RecordedRun
 from testbench.execution import run
 
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
@@ -83,7 +83,7 @@ def _ssp(tmp_path: Path, ssd: str = SSD, name: str = "loop.ssp") -> Path:
         z.writestr("SystemStructure.ssd", ssd)
         z.writestr("resources/arm.ssv", SSV)
         for model in ("pd", "arm1dof_plant"):
-            z.write(fmus.build(model, 1, 2), f"resources/{model}_1.fmu")
+            z.write(fmubuild.build(model, 1, 2), f"resources/{model}_1.fmu")
     return path
 
 
@@ -109,8 +109,8 @@ dt: 0.001
 duration: 2.0
 bus: none
 components:
-  - {{name: pd, fmu: {fmus.build('pd', 1, 2)}, params: {{kp: [250.0]}}}}
-  - {{name: arm, fmu: {fmus.build('arm1dof_plant', 1, 2)}, params: {{q0: [1.0], mass: 5.0}}}}
+  - {{name: pd, fmu: {fmubuild.build('pd', 1, 2)}, params: {{kp: [250.0]}}}}
+  - {{name: arm, fmu: {fmubuild.build('arm1dof_plant', 1, 2)}, params: {{q0: [1.0], mass: 5.0}}}}
 wiring: {{"pd.q[1]": "arm.q[1]", "pd.v[1]": "arm.v[1]", "arm.tau[1]": "pd.tau[1]", pd.q_target: null, pd.v_target: null}}
 """
     (tmp_path / "same.yaml").write_text(text)
@@ -151,7 +151,7 @@ print(json.dumps(obs.last_real_values(arm, [vr])[0]))
 
 
 def _final_q(loaded) -> float:
-    from testbench.execution import build_master
+    from testbench.build import build_master
 
     master, _, _ = build_master(loaded)
     for c in master.components:
@@ -164,7 +164,7 @@ def _final_q(loaded) -> float:
 def test_a_bare_ssd_reads_fmus_beside_it_and_the_scenario_refines_components(tmp_path, built_fmus):
     (tmp_path / "resources").mkdir()
     for model in ("pd", "arm1dof_plant"):
-        (tmp_path / "resources" / f"{model}_1.fmu").write_bytes(fmus.build(model, 1, 2).read_bytes())
+        (tmp_path / "resources" / f"{model}_1.fmu").write_bytes(fmubuild.build(model, 1, 2).read_bytes())
     (tmp_path / "resources" / "arm.ssv").write_text(SSV)
     (tmp_path / "loop.ssd").write_text(SSD)
     (tmp_path / "on_top.yaml").write_text("""
@@ -246,7 +246,7 @@ def ssd_dir(tmp_path_factory):
     d = tmp_path_factory.mktemp("fuzz-ssd")
     (d / "resources").mkdir()
     for model in ("pd", "arm1dof_plant"):
-        (d / "resources" / f"{model}_1.fmu").write_bytes(fmus.build(model, 1, 2).read_bytes())
+        (d / "resources" / f"{model}_1.fmu").write_bytes(fmubuild.build(model, 1, 2).read_bytes())
     (d / "resources" / "arm.ssv").write_text(SSV)
     return d
 
@@ -255,7 +255,7 @@ def ssd_dir(tmp_path_factory):
           suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
 @given(mutated_ssd())
 def test_a_mutated_ssd_loads_and_builds_or_is_one_line_of_bad_input(ssd_dir, text):
-    from testbench.execution import build_master
+    from testbench.build import build_master
 
     path = ssd_dir / "fuzz.ssd"
     path.write_text(text, encoding="utf-8", errors="surrogatepass")

@@ -8,10 +8,10 @@ from xml.etree import ElementTree as ET
 
 import pytest
 
-from conftest import ROOT, TABLE1, build_damper, run_cli
+from conftest import ROOT, TABLE1, build_damper, run_cli, run_cli_here  # (here: no process boundary under test)
 
 from testbench.errors import BadInput
-from testbench.recorded import RecordedRun
+from testbench.log.recorded import RecordedRun
 from testbench.campaign import expand, run_sweep
 
 SWEEP = f"""base: {TABLE1}
@@ -66,7 +66,7 @@ def test_a_bad_sweep_block_is_exit_2_naming_the_key(tmp_path, bad, fragment):
     p = write(tmp_path, f"base: {TABLE1}\n{bad}\n", "bad.yaml")
     with pytest.raises(BadInput, match=fragment.replace(".", r"\.").replace("[", r"\[")):
         expand(p)
-    r = run_cli("sweep", p, "-o", tmp_path / "out")
+    r = run_cli_here("sweep", p, "-o", tmp_path / "out")
     assert r.returncode == 2 and fragment in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
@@ -74,7 +74,7 @@ def test_a_bad_sweep_block_is_exit_2_naming_the_key(tmp_path, bad, fragment):
 def swept(tmp_path_factory, built_fmus):
     d = tmp_path_factory.mktemp("sweep")
     p = write(d, SWEEP.replace("n: 3", "n: 2") + "expect: {mean_q_error: {max: 0.0015}, mean_v_error: {max: 0.0075}}\n")
-    r = run_cli("sweep", p, "-o", d / "out", "--workers", "2", "--junit", d / "out" / "junit.xml", "--json")
+    r = run_cli_here("sweep", p, "-o", d / "out", "--workers", "2", "--junit", d / "out" / "junit.xml", "--json")
     return p, d / "out", r
 
 
@@ -111,7 +111,7 @@ def test_the_junit_report_has_a_testcase_a_run_and_failures_with_their_checks(sw
 
 def test_a_second_sweep_resumes_what_is_done_and_reruns_what_changed(swept, tmp_path):
     path, out, first = swept
-    r = run_cli("sweep", path, "-o", out, "--json")
+    r = run_cli_here("sweep", path, "-o", out, "--json")
     assert json.loads(r.stdout)["resumed"] == 8
     keys = ("id", "values", "verdict", "status", "failures", "mean_q_error", "mean_v_error", "target_q_error",
             "target_v_error", "event_counts")
@@ -120,7 +120,7 @@ def test_a_second_sweep_resumes_what_is_done_and_reruns_what_changed(swept, tmp_
     assert all(x["resumed"] for x in again)
     # one value changed: only the runs it touches run again
     changed = write(tmp_path, path.read_text().replace("lock_steps: [10, 20]", "lock_steps: [10, 30]"))
-    r = run_cli("sweep", changed, "-o", out, "--json")
+    r = run_cli_here("sweep", changed, "-o", out, "--json")
     assert json.loads(r.stdout)["resumed"] == 4
 
 
@@ -151,11 +151,11 @@ def test_a_folder_of_scenarios_is_one_sweep_and_run_ignores_the_block(tmp_path, 
     write(tmp_path, f"base: {TABLE1}\nduration: 3.0\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 3.0, q: [1.0]}}]\n"
                     "sweep: {grid: {controller.params.lock_steps: [10, 20]}}\n", "a.yaml")
     write(tmp_path, f"base: {TABLE1}\n", "b.yaml")
-    r = run_cli("sweep", tmp_path, "-o", tmp_path / "out", "--workers", "1")
+    r = run_cli_here("sweep", tmp_path, "-o", tmp_path / "out", "--workers", "1")
     assert r.returncode == 0, r.stdout + r.stderr
     assert "3 runs: 3 passed, 0 failed" in r.stdout
     assert sorted(p.name for p in (tmp_path / "out" / "runs").iterdir()) == ["a-0000.mcap", "a-0001.mcap", "b.mcap"]
-    r = run_cli("run", tmp_path / "a.yaml", "-o", tmp_path / "a.mcap")
+    r = run_cli_here("run", tmp_path / "a.yaml", "-o", tmp_path / "a.mcap")
     assert r.returncode == 0 and RecordedRun(tmp_path / "a.mcap").scenario["controller"]["params"] == {}
 
 
@@ -173,7 +173,7 @@ def test_the_local_pool_and_a_direct_run_give_the_same_metrics(tmp_path, built_f
 
 def test_report_draws_a_sweep_folder(swept, tmp_path):
     _, out, _ = swept
-    r = run_cli("report", out, "-o", tmp_path / "fig")
+    r = run_cli_here("report", out, "-o", tmp_path / "fig")
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in (tmp_path / "fig").iterdir())
     assert {"sweep_overlay.png", "sweep_controller.params.lock_steps.png", "sweep_plant.params.mass.png",
@@ -181,7 +181,7 @@ def test_report_draws_a_sweep_folder(swept, tmp_path):
     assert all((tmp_path / "fig" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
     rows = json.loads((out / "summary.json").read_text())["rows"]
     assert all(len(x["targets"]["q_error"]) == 11 for x in rows)  # per target, for the distributions
-    r = run_cli("report", tmp_path, "-o", tmp_path / "fig2")
+    r = run_cli_here("report", tmp_path, "-o", tmp_path / "fig2")
     assert r.returncode == 2 and "not a sweep folder (no summary.json" in r.stderr
 
 
@@ -192,7 +192,7 @@ def test_a_monte_carlo_sweep_draws_its_distribution(tmp_path, built_fmus):
                         "sweep: {grid: {controller.fmu: [analytic_pd, hermite_pd]}, random: {n: 12, seed: 1, vary: "
                         "{impulses.0.t: {uniform: [1.252, 2.998], grid: dt}}}}\n"
                         "expect: {events: {impulse: {min: 1, max: 1}}}\n", "mc.yaml")
-    r = run_cli("sweep", p, "-o", tmp_path / "out", "--workers", "2")
+    r = run_cli_here("sweep", p, "-o", tmp_path / "out", "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
-    r = run_cli("report", tmp_path / "out", "-o", tmp_path / "fig")
+    r = run_cli_here("report", tmp_path / "out", "-o", tmp_path / "fig")
     assert r.returncode == 0 and (tmp_path / "fig" / "sweep_distribution.png").stat().st_size > 20_000

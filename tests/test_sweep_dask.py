@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, TABLE1, run_cli
+from conftest import ROOT, TABLE1, run_cli, run_cli_here
 
 distributed = pytest.importorskip("distributed", reason="pip install '.[dask]'")
 
@@ -91,8 +91,11 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
     assert [r["status"] for r in rows] == ["ok"] * 4 and all(r["verdict"] == "pass" for r in rows)
 
 
-def test_an_unreachable_scheduler_is_bad_input(tmp_path):
-    r = run_cli("sweep", TABLE1, "-o", tmp_path, "--dask", f"tcp://127.0.0.1:{_free_port()}", timeout=120)
+def test_an_unreachable_scheduler_is_bad_input(tmp_path, monkeypatch):
+    from testbench.campaign import dask as dask_executor
+
+    monkeypatch.setattr(dask_executor, "CONNECT_TIMEOUT_S", 2)  # (its 20 s, shortened: the same refusal)
+    r = run_cli_here("sweep", TABLE1, "-o", tmp_path, "--dask", f"tcp://127.0.0.1:{_free_port()}")
     assert r.returncode == 2 and "cannot reach the scheduler" in r.stderr and "Traceback" not in r.stderr, r.stderr
-    r = run_cli("sweep", TABLE1, "-o", tmp_path, "--dask", "nonsense")
+    r = run_cli_here("sweep", TABLE1, "-o", tmp_path, "--dask", "nonsense")
     assert r.returncode == 2 and "expected a scheduler address" in r.stderr

@@ -14,7 +14,7 @@ from testbench import scenario
 from testbench.components import Component, Port
 from testbench.errors import BadInput
 from testbench.master import Master
-from testbench.recorded import RecordedRun
+from testbench.log.recorded import RecordedRun
 from testbench.execution import run
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -235,7 +235,7 @@ def test_a_plant_fmu_is_the_arm_and_agrees_with_the_pinocchio_plant(tmp_path):
 
 
 def test_replay_of_a_multirate_systems_controller(tmp_path):
-    from testbench.replay import replay
+    from testbench.check.replay import replay
 
     log = tmp_path / "named.mcap"
     loaded = scenario.load(MULTIRATE, ["components.1.name=controller", "duration=2.0", "targets=[{t: 1.25, q: [1.37], v: [0.35]}]",

@@ -1,4 +1,4 @@
-"""A run's verdict (testbench/verify.py ``evaluate``, called by ``testbench run``): its exit code
+"""A run's verdict (testbench/check/verify.py ``evaluate``, called by ``testbench run``): its exit code
 says whether it met its scenario's expectations, and an unplanned safety reaction fails it."""
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 from testbench import scenario
-from testbench.execution import FrameSink, build_master, run
+from testbench.execution import FrameSink, run
+from testbench.build import build_master
 
 WEN = ROOT / "scenarios" / "wen1990"
 SILENCE = "can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]"

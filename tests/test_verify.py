@@ -4,21 +4,12 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import pytest
 from mcap.writer import Writer
 
 from conftest import TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 from testbench.log import CONTRACT_VERSION
-
-
-@pytest.fixture(scope="module")
-def table1_log(tmp_path_factory, built_fmus):
-    log = tmp_path_factory.mktemp("verify") / "table1.mcap"
-    r = run_cli("run", str(TABLE1), "-o", str(log))
-    assert r.returncode == 0, r.stderr
-    return log
 
 
 def verify(*args):
@@ -50,7 +41,7 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
 
 
 def test_max_torque_reads_the_bytes_as_json_would():
-    from testbench.verify import _max_abs_tau
+    from testbench.check.verify import _max_abs_tau
 
     states = [(0, b'{"t":0.0,"q":[1.0,2.0],"v":[0.0,0.0],"tau":[-3.5,2.0]}'),
               (1, b'{"t":0.002,"q":[1.0],"v":[0.0],"tau":[1e3,-4000.25]}'),
@@ -144,7 +135,7 @@ def test_malformed_metadata_is_bad_input(table1_log, tmp_path):
 def test_replay_runs_only_the_fmu_the_log_recorded(table1_log, tmp_path, built_fmus):
     import shutil
 
-    from testbench.recorded import RecordedRun
+    from testbench.log.recorded import RecordedRun
 
     fmu = next(c for c in json.loads(RecordedRun(table1_log).meta["components"]) if c["name"] == "controller")
     swapped = tmp_path / "swapped.mcap"

@@ -12,7 +12,7 @@
  *   omega(td; u) = e^{-u} (omega0 (1 - u) - R(u) S(u) / T),  R = 1/Q,  S = D0 + T omega0 e^{-u}
  * and u -> 0 is the constant-acceleration limit, omega -> omega* = 2 (theta_d - theta0)/T - omega0
  * (eq. 10).  So the end-velocity condition (7) is solved in u, with Newton-Raphson on the analytic
- * derivative d omega(td)/du, safeguarded by a bracket found by a scan (see DECISIONS.md for why
+ * derivative d omega(td)/du, safeguarded by a bracket found by a scan (see docs/decisions/ for why
  * the chart u and not f).  f, the setpoint, k and gamma follow; gamma is also recomputed from f
  * through eq. (3) and the Lambert W map as a check, on the branch
  *   W_{-1}  iff  u + T omega0 / x0 > 0   (xi = W(arg) = -(u + 1 + T omega0 / x0)),

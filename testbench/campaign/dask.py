@@ -15,6 +15,10 @@ from ..errors import BadInput
 from .runner import error_row, run_one
 
 
+# How long a scheduler that does not answer is waited for before the sweep is bad input (exit 2).
+CONNECT_TIMEOUT_S = 20
+
+
 def _client(address: str | None):
     try:
         from dask.distributed import Client, LocalCluster
@@ -27,7 +31,7 @@ def _client(address: str | None):
     if not address.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
         raise BadInput(f"--dask {address}: expected a scheduler address like tcp://127.0.0.1:8786, or local")
     try:
-        return Client(address, timeout="20s"), None
+        return Client(address, timeout=f"{CONNECT_TIMEOUT_S}s"), None
     except (OSError, TimeoutError) as e:
         raise BadInput(f"--dask {address}: cannot reach the scheduler ({e})") from None
 

@@ -2,7 +2,7 @@
 
 ``run_one(task)`` is the pure function the executors call (a local process or a Dask worker): it
 loads the scenario with the run's overrides, runs it with its log, and returns a JSON-able row
-with the verdict, how the run ended and every metric of the run (docs/DECISIONS.md, Verdicts).
+with the verdict, how the run ended and every metric of the run (docs/decisions/0009-verdicts.md).
 A run that cannot load or fails is a row too: failures are data.  ``row_from_log`` makes the same
 row from a finished log, for a resumed sweep.
 """
@@ -89,8 +89,8 @@ def error_row(task: dict, status: str, reason: str) -> dict:
 def row_from_log(task: dict, resolved: dict) -> dict | None:
     """The row of a run whose complete log is already there, if its resolved scenario is
     ``resolved`` (the scenario the run would run now); else None: run it again."""
-    from ..recorded import RecordedRun, meta_json
-    from ..verify import verify
+    from ..log.recorded import RecordedRun, meta_json
+    from ..check.verify import verify
 
     try:
         rec = RecordedRun(task["log"])

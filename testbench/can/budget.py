@@ -6,7 +6,11 @@ import can
 from ..speedups import speedups
 
 
-class BitBudget(speedups.BusBudget if speedups is not None else object):
+# The C base or plain object, chosen once: with the C base, C reads and spends the budget directly.
+_Base = speedups.BusBudget if speedups is not None else object
+
+
+class BitBudget(_Base):
     """One named CAN bus of the network: its bit budget and statistics (the budget and counts in
     the C base BusBudget with the hot path, which spends it directly)."""
 
@@ -28,3 +32,18 @@ class BitBudget(speedups.BusBudget if speedups is not None else object):
         return {"frames": self.frames, "mean_load": self.bits_total / steps / self.bits_per_step,
                 "max_load": self.bits_max / self.bits_per_step, "deferred": self.deferred_total,
                 "overflow": self.overflow, "bitrate": bitrate}
+
+
+def py_close_budgets(buses: tuple) -> None:
+    """Close the step's bit budgets: each bus's bits used are counted and its budget refilled
+    (the C twin: _speedups' close_budgets, testbench/_speedups/can.c)."""
+    for b in buses:
+        used = b.bits_per_step - b.bits_left
+        b.bits_total += used
+        b.steps += 1
+        if used > b.bits_max:
+            b.bits_max = used
+        b.bits_left = b.bits_per_step
+
+
+close_budgets = speedups.close_budgets if speedups is not None else py_close_budgets

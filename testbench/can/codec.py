@@ -14,29 +14,61 @@ raised).  Rounding is tie-safe: a value within ``TIE`` (1e-6) of a raw step from
 as the half step and rounds half to even, so that the last bits of the value (which differ between
 CPUs and libms) cannot decide which way it goes.  Plant states do land on half steps: on the 1-DOF
 arm of seed 000, the quantized torques times h / I put the velocity on a lattice that meets the
-half steps of its signal (docs/DECISIONS.md, "Reproducible across machines"); decoding reports a value outside the DBC range.  Frames with a ``counter`` signal and an
+half steps of its signal (docs/decisions/0008-reproducible-across-machines.md); decoding reports a value outside the DBC range.  Frames with a ``counter`` signal and an
 8-bit byte-aligned ``checksum`` signal get end-to-end protection (e2e.py).
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from .e2e import CRC8_TABLE, id_seed
 
 COUNTER, CHECKSUM = "counter", "checksum"
 
-# how close to a half raw step a value counts as the half step (in raw steps), as _speedups.c's
+# how close to a half raw step a value counts as the half step (in raw steps), as _speedups/can.c's
 TIE = 1e-6
 
 # encoder flags (bits of the second value an encoder returns)
 SATURATED = 1
 
 
+class TxSignal(NamedTuple):
+    """A sent signal as the C TxFrame takes it (testbench/_speedups/can.c parse_signals)."""
+
+    src: int  # index into the sender's output values; -1: raw 0 clamped into range
+    shift: int  # bit position in the payload read as one integer
+    length: int  # bits
+    signed: bool
+    scale: float
+    offset: float
+    raw_min: int
+    raw_max: int
+    big_endian: bool
+
+
+class RxSignal(NamedTuple):
+    """A received signal as the C RxFrame takes it (testbench/_speedups/can.c parse_signals)."""
+
+    dst: int  # index into the receiver's input buffer
+    shift: int
+    length: int
+    signed: bool
+    mode: int  # as compile_decoder decides: 0 the raw integer, 1 raw / divisor (a decimal step), 2 raw * scale
+    divisor: float
+    scale: float
+    offset: float
+    ranged: bool  # minimum and maximum hold (a value outside is a range error)
+    minimum: float
+    maximum: float
+    big_endian: bool
+
+
 class ReceiverState:
     """What a receiver knows of its frame: the last counter (-1 before the first frame), frames
     lost by the counter's count, the step of the last good frame, good frames.  (The C receiver,
-    testbench/_speedups.c RxFrame, has the same attributes.)"""
+    testbench/_speedups/can.c RxFrame, has the same attributes.)"""
 
     __slots__ = ("last_counter", "lost", "last_valid", "received")
 
@@ -232,23 +264,20 @@ class FrameCodec:
         lines.append("    return 0")
         return self._compile("\n".join(lines), "accept", decode=decode, inputs=inputs, state=state)
 
-    # -- the same layouts for the C hot path (testbench/_speedups.c) -------------------------
+    # -- the same layouts for the C hot path (testbench/_speedups/can.c) -------------------------
     def c_layout(self) -> tuple:
         """(dlc, counter (shift, length, big_endian) | None, checksum byte | -1, CRC seed)"""
         c = self.counter
         return (self.dlc, None if c is None else (c.shift, c.length, c.big_endian),
                 -1 if self.checksum_byte is None else self.checksum_byte, self.crc_seed)
 
-    def c_tx_signals(self, sources: dict[str, int]) -> list[tuple]:
-        """Per signal, as TxFrame takes it: (source index | -1 for raw 0 clamped into range, shift,
-        length, signed, scale, offset, raw min, raw max, big endian)."""
-        return [(sources.get(s.name, -1), s.shift, s.length, s.signed, s.scale, s.offset, s.raw_min, s.raw_max,
-                 s.big_endian) for s in self.signals]
+    def c_tx_signals(self, sources: dict[str, int]) -> list[TxSignal]:
+        """Per signal, as TxFrame takes it."""
+        return [TxSignal(sources.get(s.name, -1), s.shift, s.length, s.signed, s.scale, s.offset, s.raw_min,
+                         s.raw_max, s.big_endian) for s in self.signals]
 
-    def c_rx_signals(self, names: list[str], dst: list[int]) -> list[tuple]:
-        """Per named signal, as RxFrame takes it: (input index, shift, length, signed, mode,
-        divisor, scale, offset, has range, minimum, maximum, big endian); mode as compile_decoder
-        decides: 0 the raw integer, 1 raw / divisor (a decimal step), 2 raw * scale."""
+    def c_rx_signals(self, names: list[str], dst: list[int]) -> list[RxSignal]:
+        """Per named signal, as RxFrame takes it."""
         out = []
         for name, i in zip(names, dst):
             s = self.signal(name)
@@ -260,8 +289,8 @@ class FrameCodec:
             else:
                 mode, divisor = 2, 1.0
             ranged = s.minimum is not None
-            out.append((i, s.shift, s.length, s.signed, mode, divisor, s.scale, s.offset, ranged,
-                        s.minimum if ranged else 0.0, s.maximum if ranged else 0.0, s.big_endian))
+            out.append(RxSignal(i, s.shift, s.length, s.signed, mode, divisor, s.scale, s.offset, ranged,
+                                s.minimum if ranged else 0.0, s.maximum if ranged else 0.0, s.big_endian))
         return out
 
     def _compile(self, source: str, name: str, **env):

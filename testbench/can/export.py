@@ -18,7 +18,7 @@ FORMATS = {"asc": ".asc", "blf": ".blf", "candump": ".log", "csv": ".csv"}
 
 def read_frames(log: Path) -> list[dict]:
     """The /can/frames messages of a log, in log-time order; BadInput when it has none."""
-    from ..recorded import RecordedRun
+    from ..log.recorded import RecordedRun
 
     run = RecordedRun(log)  # BadInput: missing, not MCAP, damaged (every CRC checked), not a testbench log
     run.meta

@@ -15,7 +15,7 @@ Receivers must therefore treat messages as read-only, as python-can's own listen
 Each handle keeps a route per ID it has sent: the receive queues (plain lists) that take that ID,
 so a send is a dict look-up and an append a receiver.  The routes of every handle of a channel
 are forgotten whenever a handle joins, leaves or changes its filters.  The network's C hot path
-(testbench/_speedups.c) appends to the same queues through the same routes.
+(testbench/_speedups/can.c) appends to the same queues through the same routes.
 
 Acceptance filters made only of exact IDs (``can_mask`` all ones) are applied at "hardware"
 level: a node is not even handed frames it does not accept.  Other filters fall back to

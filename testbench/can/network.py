@@ -34,12 +34,13 @@ import can
 
 from ..errors import BadInput
 from ..speedups import speedups
-from .budget import BitBudget
+from .budget import BitBudget, close_budgets
 from .codec import FrameCodec
-from .lockstep import LockstepBus
-from .config import CanConfig, Fault, load_dbc  # (the network's settings, imported from here as before)
+# (the network's settings, imported from here as before)
+from .config import CanConfig, Fault, load_dbc
 from .dbcgen import BENCH_DBC
 from .iolink import IO_BUS, io_messages
+from .lockstep import LockstepBus
 from .node import CanNode, ReceivedFrame, SentFrame
 from .schedule import FD_LENGTHS, BusSchedule, Stream, analyse, frame_bits
 from .shared import SharedBus, drainer
@@ -526,16 +527,7 @@ class CanNetwork:
     def begin_step(self, t_ns: int, h_ns: int) -> None:
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
         self.now_ns = t_ns
-        if speedups is not None:
-            speedups.close_budgets(self._bus_tuple)
-        else:
-            for b in self._bus_tuple:
-                used = b.bits_per_step - b.bits_left
-                b.bits_total += used
-                b.steps += 1
-                if used > b.bits_max:
-                    b.bits_max = used
-                b.bits_left = b.bits_per_step
+        close_budgets(self._bus_tuple)
         for f in self.config.faults:
             active = f.t0_ns <= t_ns < f.t1_ns
             if f.kind == "silence":
@@ -586,6 +578,19 @@ class CanNetwork:
         """A frame a node did not ask for (a bus without hardware filters)."""
         if msg.arbitration_id not in self._known_ids:
             self.error(node, "", "unknown_id", {"id": msg.arbitration_id})
+
+    @property
+    def watchdog_action(self) -> str:
+        return self.config.watchdog_action
+
+    def watchdog_tripped(self, node: CanNode, detail: dict, stop: str | None) -> None:
+        self.watchdog_trips += 1
+        self.master.emit("watchdog", detail)
+        if stop is not None:
+            self.master.request_stop(stop)
+
+    def watchdog_cleared(self, node: CanNode) -> None:
+        self.master.emit("watchdog_cleared", {"node": node.name})
 
     def error(self, node: CanNode, frame: str, error: str, detail: dict) -> None:
         self.error_key((node.name, frame, error), "can_error", {"error": error, "node": node.name, "frame": frame, **detail})

@@ -2,7 +2,8 @@
 component steps and its transmit after, end-to-end checks, the watchdog (CanNode)."""
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Protocol
+
 import can
 
 from ..speedups import speedups
@@ -11,8 +12,36 @@ from .codec import FrameCodec, ReceiverState
 from .lockstep import LockstepBus
 from .schedule import frame_bits
 
-if TYPE_CHECKING:
-    from .network import CanNetwork
+
+class NodeHost(Protocol):
+    """What a node is given of the network it sits on (CanNetwork is one): the clock, where its
+    frames go, and where it says what went wrong.  Nothing else: a node does not reach the
+    master, the other nodes or the configuration.  Times are integer nanoseconds."""
+
+    t0_ns: int  # the run's start
+    h_ns: int  # the master step
+    frames: list  # the frames put on the buses this step: (can.Message, bus name, sender)
+    link_active: bool  # a link model (drop, corruption, latency) is on: frames pass through link()
+    shared: object | None  # a real-time run's shared bus (None in lockstep: queues may be read directly)
+    watchdog_action: str  # what a tripped watchdog does: "continue" or "stop"
+
+    def put(self, bus: BitBudget, msg, handle, sender: str, bits: int) -> None:
+        """A frame onto a bus within its bit budget, else deferred to the next step."""
+
+    def link(self, msg, node: CanNode, bus: BitBudget, e: int):
+        """The frame after the link model (dropped, corrupted or delayed: None when not sent now)."""
+
+    def error(self, node: CanNode, frame: str, kind: str, detail: dict) -> None:
+        """A can_error event (counted per node, frame and kind)."""
+
+    def foreign(self, msg, node: CanNode) -> None:
+        """A frame the node did not ask for."""
+
+    def watchdog_tripped(self, node: CanNode, detail: dict, stop: str | None) -> None:
+        """The node's watchdog tripped (detail: the event's); stop: the run's stop reason, if it stops."""
+
+    def watchdog_cleared(self, node: CanNode) -> None:
+        """Valid commands again after a trip."""
 
 _TX_NONFINITE, _TX_SATURATED, _TX_DEFER, _TX_DEFER_SATURATED = 1, 2, 3, 4  # what the C transmit hands back
 
@@ -70,8 +99,9 @@ class ReceivedFrame:
 class CanNode:
     """A component's CAN node: ``receive`` before the component steps, ``transmit`` after."""
 
-    def __init__(self, network: "CanNetwork", component, tx: list[SentFrame], rx: dict[int, ReceivedFrame], buses: list[BitBudget]) -> None:
-        self.network = network
+    def __init__(self, host: NodeHost, component, tx: list[SentFrame], rx: dict[int, ReceivedFrame],
+                 buses: list[BitBudget]) -> None:
+        self.host = host
         self.component = component
         self.name = component.name
         self.tx = tx
@@ -124,7 +154,7 @@ class CanNode:
             self._fast_rx = {r.codec.frame_id: r.state for r in self.rx_list}
         # The link model (drop, corruption, latency) stays in Python: those nodes send in Python.
         # (A multi-rate component's frames count its own steps: TxNode is told its rate.)
-        if speedups is not None and not self.network.link_active and self.tx:
+        if speedups is not None and not self.host.link_active and self.tx:
             order = self._every + self._periodic + self._on_change  # as _send_due considers them
             frames = [f.c_frame(f.local_period) for f in order]
             if all(c is not None for c in frames):
@@ -143,7 +173,7 @@ class CanNode:
         """With the C hot path (compile made C frames): the node's receive and transmit become C
         hooks (RxNode, TxNode) over the same receivers, frames and handles; the loop calls them
         directly.  (After open: the drains are known then.)  Without it, nothing to do."""
-        net = self.network
+        net = self.host
         if self._fast_rx is not None:
             sources = tuple(h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
                             for h, d in zip(self.rx_handles, self._drains))
@@ -169,7 +199,7 @@ class CanNode:
 
     # -- receiving ---------------------------------------------------------------------------
     def receive(self, t_ns: int) -> None:
-        net = self.network
+        net = self.host
         k = (t_ns - net.t0_ns) // net.h_ns
         take = self._take
         for drain in self._drains:
@@ -183,7 +213,7 @@ class CanNode:
         receive(), and what the C receiver left: an unknown ID, a wrong DLC, a message it does not
         read); else the C receiver accepted it with that code, its counter having counted
         ``lost`` frames before."""
-        net = self.network
+        net = self.host
         r = self.rx.get(msg.arbitration_id)
         if code == -1:
             if r is None:
@@ -205,7 +235,7 @@ class CanNode:
             self._rejected(r, code, msg.data)
 
     def _rejected(self, r: ReceivedFrame, code: int, data) -> None:
-        net = self.network
+        net = self.host
         if code == 1:
             net.error(self, r.codec.name, "checksum", {"data": data.hex()})
         elif code == 2:
@@ -219,20 +249,20 @@ class CanNode:
         self._deadline = min(r.state.last_valid + limit * r.period for r in self.rx_list)
         if self._rxnode is not None:
             self._rxnode.deadline = self._deadline
-        net = self.network
+        net = self.host
         if silent and not self.tripped:
             self.tripped = True
             detail = {"node": self.name, "frames": [r.codec.name for r in silent], "periods": limit,
-                      "action": net.config.watchdog_action,
+                      "action": net.watchdog_action,
                       "silent_s": min((k - r.state.last_valid) for r in silent) * net.h_ns * 1e-9}
-            net.watchdog_trips += 1
-            net.master.emit("watchdog", detail)
-            if net.config.watchdog_action == "stop":
-                net.master.request_stop(f"watchdog: {self.name} had no valid command for "
-                                        f"{limit} periods ({', '.join(detail['frames'])}); safe torque off")
+            stop = None
+            if net.watchdog_action == "stop":
+                stop = (f"watchdog: {self.name} had no valid command for {limit} periods "
+                        f"({', '.join(detail['frames'])}); safe torque off")
+            net.watchdog_tripped(self, detail, stop)
         elif self.tripped and not silent:
             self.tripped = False
-            net.master.emit("watchdog_cleared", {"node": self.name})
+            net.watchdog_cleared(self)
         if self._rxnode is not None:
             self._rxnode.tripped = self.tripped
         if self.tripped:  # safe torque off: every input fed by the bus held at zero
@@ -244,12 +274,12 @@ class CanNode:
     # -- sending -----------------------------------------------------------------------------
     def transmit(self, t_ns: int) -> None:
         """Send what is due after the step that started at t_ns (timestamp t + h)."""
-        net = self.network
+        net = self.host
         e = (t_ns - net.t0_ns) // net.h_ns + 1  # frames after step k: emission index k + 1
         self._send_due(e, net.t0_ns + e * net.h_ns)
 
     def transmit_initial(self) -> None:
-        self._send_due(0, self.network.t0_ns)
+        self._send_due(0, self.host.t0_ns)
 
     def _send_due(self, e: int, stamp_ns: int) -> None:
         """Send what is due at emission e (in master steps; in the component's own steps for the
@@ -268,7 +298,7 @@ class CanNode:
             due = due + self._due_extra(local, vals)
         else:
             vals = self.component.output_buffer.tolist()
-        net = self.network
+        net = self.host
         stamp = stamp_ns * 1e-9
         message = can.Message
         frames = net.frames
@@ -300,7 +330,7 @@ class CanNode:
 
     def _tx_anomaly(self, i: int, code: int, msg) -> None:
         """What the C transmit hands back, finished as _send_due does."""
-        net = self.network
+        net = self.host
         f = self._fast_tx_py[i]
         if code == _TX_NONFINITE:
             net.error(self, f.codec.name, "nonfinite", {})
@@ -332,7 +362,7 @@ class CanNode:
 
     def _release(self, e: int) -> None:
         keep = []
-        net = self.network
+        net = self.host
         for due, bus, msg in self.delayed:
             if due <= e:
                 msg.timestamp = (net.t0_ns + due * net.h_ns) * 1e-9

@@ -26,7 +26,6 @@ from dataclasses import dataclass, field
 
 from ..errors import BadInput
 
-
 FD_LENGTHS = (0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 32, 48, 64)  # the payloads a CAN FD DLC can say
 
 

@@ -39,10 +39,10 @@ from collections import deque
 
 import numpy as np
 
-from .. import fmuarchive
 from ..errors import BadInput, RunFailed
 from . import Component
 from .fmu import FMUComponent, FMUError
+from .fmu import archive as fmuarchive
 
 _CALL = struct.Struct("<cqq")  # opcode, t_ns, h_ns
 _LOG = struct.Struct("<ci")  # 'L', status; then category NUL message (UTF-8)

@@ -13,6 +13,8 @@ import numpy as np
 from ..speedups import speedups
 from . import Component, Port
 
+c_exp_square = speedups.exp_square if speedups is not None else None  # (the C path, chosen once)
+
 
 def exp_square(t: float, q_initial: np.ndarray, q_final: np.ndarray, alpha: float) -> tuple[np.ndarray, np.ndarray]:
     """eq. (4.1) at time t (s): (theta_d, theta_d')."""
@@ -40,9 +42,13 @@ class ExpSquareTrajectory(Component):
 
     def _set(self, t_ns: int) -> None:
         t = max(0, t_ns - self.t_start_ns) * 1e-9
-        if speedups is not None:  # the same arithmetic in C
-            speedups.exp_square(self.output_buffer, self._final_a, self._span_a, self.alpha, t)
+        if c_exp_square is not None:  # the same arithmetic in C
+            c_exp_square(self.output_buffer, self._final_a, self._span_a, self.alpha, t)
             return
+        self._set_python(t)
+
+    def _set_python(self, t: float) -> None:
+        """The C exp_square's twin (testbench/_speedups/monitors.c)."""
         # Python floats: for a handful of joints cheaper than numpy's per-call overhead.
         decay = math.exp(-self.alpha * t * t)
         rate = 2.0 * self.alpha * t * decay

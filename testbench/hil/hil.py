@@ -7,7 +7,7 @@ remote components are whatever nodes answer on that bus (``testbench node``).  A
 to a remote component (``can.direct``) crosses as the rig's I/O frames (testbench/can/iolink.py).  Each step starts at its
 absolute deadline (pacing.py); after it the plant's sensor frames go out, then a ``SYNC`` frame
 with their simulated time, which the controller node steps on.  The plant's watchdog, the E2E
-checks and the log are the simulation's own (testbench/can/network.py, testbench/log.py);
+checks and the log are the simulation's own (testbench/can/network.py, testbench/log/);
 frames received from the bus are logged with the simulated time of the step they arrived before.
 
 Reported: period jitter (|interval - period|) p50/p99/max, lateness against the deadlines,
@@ -31,7 +31,8 @@ from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..master import RunStatus
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
-from ..execution import EventList, build_master, can_config, run_info, run_logger
+from ..execution import EventList, run_info, run_logger
+from ..build import build_master, can_config
 from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus

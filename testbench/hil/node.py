@@ -30,11 +30,12 @@ from ..can.network import load_dbc
 from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, RunFailed
-from ..log import SCHEMAS, seconds_json
-from ..execution import OPTIONAL_INPUTS, can_config
-from ..mcapworker import McapWriterProcess
+from ..log import SCHEMAS
+from ..log.rows import seconds_json
+from ..build import OPTIONAL_INPUTS, can_config
+from ..log.worker import McapWriterProcess
 from ..scenario import arm_name
-from ..system import component_fmu, load_model
+from ..build import component_fmu, load_model
 from .busspec import open_bus
 
 SYNC = "SYNC"
@@ -451,8 +452,9 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
     the scenario's last step, SIGINT/SIGTERM or duration_s of wall-clock time.  Returns what
     ``testbench node`` prints."""
     from ..can.network import CanNetwork
-    from ..execution import EventList, FrameSink, build_master, run_info
-    from ..log import McapLogger
+    from ..execution import EventList, FrameSink, run_info
+    from ..build import build_master
+    from ..log.logger import McapLogger
     from .pacing import end_realtime, realtime
 
     config = can_config(loaded)

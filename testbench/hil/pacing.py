@@ -58,7 +58,7 @@ class StepAccount:
     page faults (getrusage RUSAGE_THREAD), and the previous step's own compute time.  The
     time it was neither running nor waiting for a CPU it was blocked: its sleep overshooting, or
     waiting for the GIL another thread of ours held (``gil_held_us`` counts what the log writer's
-    thread says it held: testbench/mcapwrite.py records its GIL-holding spans)."""
+    thread says it held: testbench/log/writer.py records its GIL-holding spans)."""
 
     def __init__(self) -> None:
         import resource
@@ -107,7 +107,7 @@ def steal_ticks() -> int:
 
 
 # GIL-holding spans of our own threads (perf_counter_ns start, end): the background log writer
-# appends to these while a real-time loop runs (testbench/mcapwrite.py), the pacer reads them.
+# appends to these while a real-time loop runs (testbench/log/writer.py), the pacer reads them.
 GIL_SPANS: deque = deque(maxlen=4096)
 
 

@@ -16,7 +16,7 @@ FORMATS = ("png", "svg", "pdf")
 
 def read_run(path: Path) -> dict:
     """The signals of a testbench log, as numpy arrays (SI units), read through RecordedRun."""
-    from ..recorded import RecordedRun
+    from ..log.recorded import RecordedRun
 
     run = RecordedRun(path)  # BadInput if the file is missing
     try:

@@ -30,7 +30,7 @@ def shape_of(loaded) -> RunShape:
     entry, _, arm = _system(resolved)
     if entry.get("fmu"):
         from ..components.fmu import FMUComponent
-        from ..system import component_fmu
+        from ..build import component_fmu
 
         i = next(k for k, c in enumerate(loaded.components) if c.name == arm)
         fmu = FMUComponent(arm, component_fmu(loaded, i, 1), None)

@@ -77,7 +77,7 @@ def _quaternion_z_to(d: np.ndarray):
 
 
 class FoxgloveTopics:
-    """Writes the topics above through an MCAP writer (testbench/mcapwrite.py, or the live tee).
+    """Writes the topics above through an MCAP writer (testbench/log/writer.py, or the live tee).
 
     plant: the PlantComponent (model, its q/v/tau views); fmus: the FMU components whose ports
     go to ``/<name>/signals``; network: the CAN network, or None; rate_hz: of /tf and

@@ -1,0 +1,166 @@
+/* speedups.h: what the accelerator's files share (one extension module, testbench._speedups).
+
+The structures two files use (a CAN node's TxNode and RxNode, which the step plan calls
+directly; the FmiStepper the step plan steps; the RxFrame whose decoder the log rows use), the
+type objects the module registers, and the functions one file calls in another.  Everything
+else stays static in its file.  The layout of can.Message's slots (M_*, SLOT) is read once by
+configure() (can.c).
+*/
+#ifndef TESTBENCH_SPEEDUPS_H
+#define TESTBENCH_SPEEDUPS_H
+
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <structmember.h>
+#include <math.h>
+#include <stdbool.h>
+#include <stdint.h>
+#include <string.h>
+#include <signal.h>
+#include <unistd.h>
+
+enum { M_TIMESTAMP, M_ID, M_EXT, M_REMOTE, M_ERROR, M_CHANNEL, M_DLC, M_DATA, M_FD, M_RX, M_BRS, M_ESI, M_N };
+
+#define SLOT(obj, k) (*(PyObject **)((char *)(obj) + slot_offset[k]))
+
+typedef struct {
+    int byte, width, shift;  /* the window: bytes [byte, byte + width); the bits at shift in its word */
+    int big_endian;
+} Place;
+
+typedef struct {
+    int src;  /* TxFrame: index into the output buffer, -1: a constant; RxFrame: index into inputs */
+    int shift, length, big_endian, is_signed;
+    Place at;
+    uint64_t mask;
+    double scale, offset;
+    long long raw_min, raw_max;  /* TxFrame */
+    uint64_t const_bits;         /* TxFrame constant, already shifted within its window */
+    int mode;                    /* RxFrame: 0 raw, 1 raw / divisor, 2 raw * scale */
+    double divisor;
+    int has_range;
+    double minimum, maximum;
+} Signal;
+
+typedef struct {
+    int dlc;
+    int has_counter, counter_shift, counter_be;
+    Place counter_at;
+    uint64_t counter_mask;
+    int protected_, checksum_byte;
+    int crc_seed;
+} Layout;
+
+typedef struct {
+    PyObject_HEAD
+    Layout L;
+    int nsig;
+    Signal *sig;
+    int nsrc;
+    int *src;        /* the distinct source indices, for on-change */
+    double *last;    /* their values when last sent */
+    int have_last;
+    long long counter;
+    long long period;
+    int on_change;
+    double bits;         /* on the wire, the data phase's at its bit rate (fractional for CAN FD) */
+    int extended, fd;    /* fd: a CAN FD frame, sent with the data phase's bit rate */
+    PyObject *frame_id;  /* int */
+    PyObject *dlc_obj;   /* int */
+    PyObject *bus;       /* the network's _Bus: bits_left, frames */
+    PyObject *bus_name;  /* str: Message.channel and the frames entry */
+    PyObject *routes;    /* lockstep: the sending handle's {id: (queue, ...)} cache, or NULL */
+    PyObject *handle;    /* lockstep: the sending handle (its _route fills the cache) */
+    PyObject *send;      /* other interfaces: the handle's send */
+    Py_buffer values;    /* the component's output buffer */
+    int have_values;
+} TxFrame;
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *frames, *sent, *sender, *on_anomaly;
+    long long t0, h, every, phase;
+    int silenced;
+} TxNode;
+
+static inline long long floor_div(long long a, long long b) {
+    long long q = a / b;
+    return (a % b != 0 && (a < 0) != (b < 0)) ? q - 1 : q;
+}
+
+typedef struct {
+    PyObject_HEAD
+    Layout L;
+    int nsig;
+    Signal *sig;
+    long long last_counter, lost, last_valid, received;
+    Py_buffer inputs;
+    int have_inputs;
+} RxFrame;
+
+typedef struct {
+    PyObject_HEAD
+    PyObject *sources, *rx, *on_anomaly, *on_watchdog;
+    long long t0, h, deadline;
+    int watchdog, tripped;
+} RxNode;
+
+typedef struct {
+    int type;
+    void *fn;
+    const unsigned int *vr;
+    size_t nvr, n;
+    void *values;
+    Py_ssize_t start;
+    double *last;
+    int have_last;
+    double lo, hi_excl;  /* an integer type's range: lo <= r < hi_excl (both exact in a double) */
+} Typed;
+
+typedef struct {
+    PyObject_HEAD
+    int version;
+    void *set, *step, *get, *instance;
+    Typed *tin, *tout;
+    int ntin, ntout;
+    const unsigned int *in_vr, *out_vr;
+    size_t n_in_vr, n_out_vr, n_in, n_out;
+    double *in, *out;
+    bool event, terminate, early;
+    double last_time;
+    PyObject *keep; /* whatever owns the memory the pointers point into */
+} FmiStepper;
+
+extern PyTypeObject *message_type;
+extern PyObject *str_bits_left;
+extern PyObject *str_frames;
+extern PyObject *str_route;
+extern PyTypeObject BusBudgetType;
+extern PyTypeObject TxFrameType;
+extern PyTypeObject TxNodeType;
+extern PyTypeObject RxFrameType;
+extern PyTypeObject RxNodeType;
+extern PyTypeObject RowTemplateType;
+extern PyTypeObject RowCellsType;
+extern PyTypeObject RowBatchType;
+extern PyTypeObject FmiStepperType;
+extern PyTypeObject StepPlanType;
+extern PyTypeObject TrackingErrorsType;
+extern PyTypeObject RateWatchType;
+extern Py_ssize_t slot_offset[M_N];
+
+PyObject *configure(PyObject *self, PyObject *args);
+PyObject *make_message(PyObject *self, PyObject *args);
+PyObject *close_budgets(PyObject *self, PyObject *buses);
+PyObject *txnode_emit(TxNode *self, long long e);
+long long decode_row_core(RxFrame *self, PyObject *msg, double *out, Py_ssize_t width);
+int block_rows(PyObject *block, Py_buffer *b, const char *who);
+PyObject *rxnode_receive(RxNode *self, long long t);
+PyObject *format_frames(PyObject *self, PyObject *args);
+PyObject *snapshot(PyObject *self, PyObject *args);
+PyObject *pack_messages(PyObject *self, PyObject *args);
+PyObject *decode_frames(PyObject *self, PyObject *args);
+int fmistepper_step(FmiStepper *self, double t, double h);
+PyObject *exp_square(PyObject *self, PyObject *args);
+
+#endif

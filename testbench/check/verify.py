@@ -1,0 +1,353 @@
+"""Verification of a recorded run: ``testbench verify LOG.mcap [--expect FILE] [--partial]``.
+
+Checks the log itself (a testbench log of this contract version, CRCs, the ``complete`` flag, how
+the run ended) and the expectations written in the scenario's ``expect:`` block (carried in the
+log's metadata) or given in a separate YAML file.  Reads only the topics a check needs, through the
+MCAP index.
+
+Expectations, each metric with bounds ``{max: x}`` and/or ``{min: x}`` (SI units):
+
+    expect:
+      mean_q_error: {max: 0.0015}      # rad, over the scored targets
+      mean_v_error: {max: 0.010}       # rad/s
+      target_q_error: {max: 0.01}      # rad, the worst target
+      target_v_error: {max: 0.1}       # rad/s
+      max_torque: {max: 6000}          # N m, |tau| over the whole run, any joint
+      events: {unreachable: {max: 60}, instability: {max: 0}}   # counts by kind
+      can_frame_period: {"0x101": {period: 0.002, tol: 0.0002}}  # s, every interval of that frame ID
+      status: failed                   # how the run must end (default ok), e.g. an instability stop
+      max_tracking_error: {max: 0.05}  # rad, per joint against a trajectory: a number bounds every
+      rms_tracking_error: {max: 0.01}  #   joint, a list bounds each (null: that joint unbounded)
+      final_tracking_error: {min: [-1e-3, -2e-3, -1e-3], max: [0, 0, 0]}   # rad, signed
+      settling_time: {max: 3.0}        # s, into 2 % of the move
+
+The verdict: every check passes.  Besides the expectations, a run must end as ``status`` says (ok
+by default), and an unplanned safety reaction (a ``SAFETY_EVENTS`` kind that ``events:`` does not
+name) fails it: a scenario that plans one says so, e.g. ``events: {watchdog: {min: 1, max: 1}}``.
+``evaluate`` is the one place the checks are made: ``testbench run`` calls it on what the run
+measured, ``verify`` on what a log holds.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from ..errors import BadInput
+from ..log import CONTRACT_VERSION, arm_of, joint_state_topic, meta_json
+from ..expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
+from ..metrics import TRACKING_METRICS, TargetRow, target_errors
+
+__all__ = ["METRICS", "SAFETY_EVENTS", "STATUSES", "Check", "evaluate", "print_checks", "validate_expectations",
+           "verify"]
+
+@dataclass
+class Check:
+    name: str
+    ok: bool
+    value: str
+    expected: str
+
+
+def _frame_periods(frames: list[tuple[int, bytes]], frame_id: int) -> np.ndarray:
+    """Intervals (s) between consecutive frames of one ID on each bus."""
+    last: dict[str, int] = {}
+    intervals = []
+    for t, data in frames:
+        msg = json.loads(data)
+        if int(msg["id"]) != frame_id:
+            continue
+        bus = str(msg.get("bus", ""))
+        if bus in last:
+            intervals.append((t - last[bus]) * 1e-9)
+        last[bus] = t
+    return np.array(intervals)
+
+
+def _fmt(x) -> str:
+    return f"{x:.6g}" if isinstance(x, float) else str(x)
+
+
+def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
+    lo, hi = bounds
+    ok = math.isfinite(value) and (lo is None or value >= lo) and (hi is None or value <= hi)
+    expected = " and ".join(s for s in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if s)
+    shown = f"{_fmt(value)} {unit}".strip() if math.isfinite(value) else "n/a (nothing in the log to measure it)"
+    return Check(name, ok, shown, expected)
+
+
+def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: bool = False):
+    """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log.
+    Joint states are decoded only when need_states (max_torque); the first one always."""
+    from ..log.index import CorruptChunk, Unindexed, read_topics
+
+    if not path.is_file():
+        raise BadInput(f"{path}: log file not found")
+    from ..log.index import require_mcap
+
+    require_mcap(path)
+    try:
+        records, msgs = read_topics(path, ["/targets", "/events"] + (["/can/frames"] if need_frames else []),
+                                    more=joint_state_topic)
+    except Unindexed as e:
+        if not partial:
+            raise BadInput(f"{path}: truncated MCAP ({e}: the writer did not finish); use --partial to verify what it holds") from None
+        return _read_partial(path, e)
+    except Exception as e:  # mcap, zstd/lz4, CRC: each their own kind of damage
+        if not partial or isinstance(e, CorruptChunk):
+            what = "corrupt" if isinstance(e, CorruptChunk) else "unreadable or truncated"
+            raise BadInput(f"{path}: {what} MCAP ({type(e).__name__}: {e})"
+                           + ("" if isinstance(e, CorruptChunk) else "; use --partial to verify what it holds")) from None
+        return _read_partial(path, e)
+    meta, started = records.get("testbench"), records.get("testbench.start")
+    info = meta or started
+    if info is None:
+        raise BadInput(f"{path}: not a testbench log (no testbench metadata)")
+    if info.get("contract_version") != CONTRACT_VERSION:
+        raise BadInput(f"{path}: a log of contract version {info.get('contract_version')!r}; "
+                       f"this testbench reads version {CONTRACT_VERSION}")
+    states = [m for topic in joint_state_topic(records) for m in msgs[topic]]
+    first_state = json.loads(states[0][1]) if states else None
+    tau_max = _max_abs_tau(states) if need_states else 0.0
+    events: dict[str, int] = {}
+    for _, data in msgs["/events"]:
+        kind = json.loads(data)["kind"]
+        events[kind] = events.get(kind, 0) + 1
+    targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
+    return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets,
+            "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", []),
+            "counts": {t: len(m) for t, m in msgs.items()}}
+
+
+def _max_abs_tau(states: list[tuple[int, bytes]]) -> float:
+    """Largest |tau| over the joint states.  Our writer puts tau last ('...,"tau":[a,b]}'), so the
+    array is cut out of the bytes without a JSON parse; any other layout is parsed as JSON."""
+    worst = 0.0
+    for _, data in states:
+        at = data.rfind(b'"tau":[')
+        if at < 0 or data.find(b"]", at) != len(data) - 2 or not data.endswith(b"]}"):
+            values = json.loads(data)["tau"]
+            values = [math.inf if x is None else x for x in values]
+        else:
+            values = [math.inf if x == b"null" else float(x) for x in data[at + 7 : -2].split(b",") if x]
+        for x in values:
+            x = abs(x)
+            if x > worst:
+                worst = x
+    return worst
+
+
+def _read_partial(path: Path, error) -> dict:
+    """What a truncated log holds, read record by record until it ends."""
+    from mcap.stream_reader import StreamReader
+    from mcap.records import Channel, Message, Metadata
+
+    channels, meta, started = {}, None, None
+    tau_max, targets, events, first_state = 0.0, [], {}, None
+    try:
+        for record in StreamReader(open(path, "rb"), skip_magic=False, emit_chunks=False).records:
+            if isinstance(record, Channel):
+                channels[record.id] = record.topic
+            elif isinstance(record, Metadata):
+                if record.name == "testbench":
+                    meta = dict(record.metadata)
+                elif record.name == "testbench.start":
+                    started = dict(record.metadata)
+            elif isinstance(record, Message):
+                topic = channels.get(record.channel_id)
+                arm = arm_of(started)
+                states_topic = f"/{arm}/joint_state" if arm is not None else None
+                if topic not in (states_topic, "/targets", "/events"):
+                    continue  # (the Foxglove topics are protobuf, and not what verify reads)
+                msg = json.loads(record.data)
+                if topic == states_topic:
+                    first_state = first_state or msg
+                    tau_max = max([tau_max] + [math.inf if x is None else abs(x) for x in msg["tau"]])
+                elif topic == "/targets":
+                    targets.append((record.log_time, msg))
+                elif topic == "/events":
+                    events[msg["kind"]] = events.get(msg["kind"], 0) + 1
+    except Exception:  # the truncation point: keep what came before it
+        pass
+    if meta is None and started is None:
+        raise BadInput(f"{path}: not a readable testbench log ({error})")
+    return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets, "events": events,
+            "first_state": first_state, "truncated": str(error)}
+
+
+def verify(path: Path, expect_file: Path | None = None, partial: bool = False,
+           expect: dict | None = None) -> list[Check]:
+    """The checks of a log against the scenario's expect: block, an expectation file, or ``expect``
+    (a mapping given by the caller: {} judges how the run ended and its safety reactions only)."""
+    # max_torque is the one check that needs every joint state; decode them only when asked
+    # (an expectation file says so directly; a scenario's expect: mentions it in its text)
+    if expect is not None:
+        need_states, need_frames = "max_torque" in expect, "can_frame_period" in expect
+    elif expect_file is not None:
+        text = expect_file.read_text() if expect_file.is_file() else ""
+        need_states, need_frames = "max_torque" in text, "can_frame_period" in text
+    else:
+        need_states, need_frames = _scenario_mentions(path, "max_torque"), _scenario_mentions(path, "can_frame_period")
+    log = read_log(path, partial, need_states, need_frames)
+    info = log["meta"] or log["started"]
+    checks = [Check("readable, CRCs valid", log["truncated"] is None,
+                    "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
+    meta = log["meta"]
+    if meta is None:
+        checks.append(Check("complete", False, "no final record (the writer was stopped)", "true"))
+    else:
+        checks.append(Check("complete", meta.get("complete") == "true", meta.get("complete", "missing"), "true"))
+    if expect is not None:
+        source = "expectations given"
+    elif expect_file is not None:
+        from ..scenario import Yaml12Loader  # YAML 1.2 numbers (1e-3), as in scenario files
+
+        try:
+            expect = yaml.load(expect_file.read_text(), Loader=Yaml12Loader)
+        except FileNotFoundError:
+            raise BadInput(f"{expect_file}: expectation file not found") from None
+        except yaml.YAMLError as e:
+            raise BadInput(f"{expect_file}: malformed YAML: {e}") from None
+        source = str(expect_file)
+        expect = (expect or {}).get("expect", expect or {}) if isinstance(expect, dict) else expect
+    else:
+        resolved = meta_json(info, "scenario_resolved", path)
+        expect, source = resolved.get("expect") or {}, f"{path} (scenario expect:)"
+    validate_expectations(expect, source)
+    rows = [TargetRow(m["index"], t, m["q_target"], m["v_target"],
+                      [math.nan if x is None else x for x in m["q"]], [math.nan if x is None else x for x in m["v"]])
+            for t, m in log["targets"]]
+    first = log["first_state"]
+    metrics = meta_json(meta, "metrics", path) if meta is not None else {}
+    if meta is not None and log.get("counts") is not None:
+        # the final record says how many messages the run wrote: a log without them is not that run
+        recorded = meta_json(meta, "message_counts", path, "null")
+        read = log["counts"]
+        if not isinstance(recorded, dict):
+            checks.append(Check("messages as recorded", False, "the final record has no message counts",
+                                "the counts of a run's log"))
+        else:
+            wrong = {t: (n, recorded.get(t)) for t, n in read.items() if recorded.get(t) != n}
+            checks.append(Check("messages as recorded", not wrong,
+                                ", ".join(f"{t}: {n} read, {m} recorded" for t, (n, m) in wrong.items()) or
+                                ", ".join(f"{t} {n}" for t, n in read.items()), "the final record's counts"))
+    facts = {
+        "status": None if meta is None else meta.get("status", "?"),
+        "reason": None if meta is None else meta.get("reason", ""),
+        "errors": target_errors(rows, initial_state=(first["q"], first["v"]) if first else None),
+        "max_torque": log["max_torque"] if need_states else None,
+        "events": log["events"],
+        "tracking": metrics.get("tracking"),
+        "frames": log.get("frames", []) if need_frames else None,
+    }
+    return checks + evaluate(expect, facts)
+
+
+def evaluate(expect: dict, facts: dict) -> list[Check]:
+    """The verdict's checks of a run against its expectations (validated): how it ended, its
+    unplanned safety reactions, then every expectation.  facts: ``status``, ``reason`` (None: not
+    known, e.g. a log cut off), ``errors`` (TargetErrors), ``max_torque`` (N m, or None: not
+    measured), ``events`` (counts by kind), ``tracking`` (TrackingMonitor.as_dict() or None) and
+    ``frames`` (/can/frames as (t ns, JSON) pairs, or None: not at hand)."""
+    checks = []
+    status = facts.get("status")
+    if status is not None:
+        want = expect.get("status", "ok")
+        reason = facts.get("reason") or ""
+        checks.append(Check("run status", status == want, status + (f" ({reason})" if reason else ""), want))
+    counts = facts.get("events", {})
+    planned = set(expect.get("events", {}))
+    unplanned = {k: counts[k] for k in SAFETY_EVENTS if counts.get(k) and k not in planned}
+    checks.append(Check("no unplanned safety reaction", not unplanned,
+                        ", ".join(f"{k} x{n}" for k, n in unplanned.items()) or "none",
+                        "none (a planned one is named under expect: events)"))
+    errors = facts["errors"]
+    values = {
+        "mean_q_error": errors.mean_q,
+        "mean_v_error": errors.mean_v,
+        "target_q_error": max((e for e, s in zip(errors.q_err, errors.scored) if s), default=math.nan),
+        "target_v_error": max((e for e, s in zip(errors.v_err, errors.scored) if s), default=math.nan),
+        "max_torque": math.nan if facts.get("max_torque") is None else facts["max_torque"],
+    }
+    for name, spec in expect.items():
+        if name == "status":
+            continue
+        if name == "events":
+            for kind, b in spec.items():
+                checks.append(_compare(f"events: {kind}", float(counts.get(kind, 0)), bounds(kind, b), ""))
+        elif name in TRACKING_METRICS:
+            checks.append(_compare_joints(name, (facts.get("tracking") or {}).get(name), joint_bounds(name, spec),
+                                          METRICS[name]))
+        elif name == "can_frame_period":
+            for frame, b in spec.items():
+                fid = frame_id("can_frame_period", frame)
+                label = f"can_frame_period {frame}"
+                if facts.get("frames") is None:
+                    checks.append(Check(label, False, "n/a (needs the run's log)", f"{b['period']} s"))
+                    continue
+                intervals = _frame_periods(facts["frames"], fid)
+                if intervals.size == 0:
+                    checks.append(Check(label, False, "no two frames of that ID in /can/frames", f"{b['period']} s"))
+                    continue
+                worst = float(intervals[np.argmax(np.abs(intervals - b["period"]))])
+                checks.append(Check(label, bool(np.all(np.abs(intervals - b["period"]) <= b["tol"])),
+                                    f"{intervals.size} intervals, worst {worst:.6g} s",
+                                    f"{b['period']} ± {b['tol']} s"))
+        else:
+            checks.append(_compare(name, float(values[name]), bounds(name, spec), METRICS[name]))
+    return checks
+
+
+def _compare_joints(name: str, values: list | None, bounds: tuple, unit: str) -> Check:
+    """Per-joint values against bounds that are numbers (every joint) or lists (one per joint)."""
+    lo, hi = bounds
+    expected = " and ".join(x for x in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if x)
+    if not values:
+        return Check(name, False, "n/a (no trajectory to track in this run)", expected)
+    n = len(values)
+
+    def per_joint(b):
+        if b is None:
+            return [None] * n
+        return list(b) + [None] * (n - len(b)) if isinstance(b, list) else [b] * n
+
+    ok = True
+    for v, a, b in zip(values, per_joint(lo), per_joint(hi)):
+        if v is None:  # a settling time that never came: later than any bound
+            v = math.inf
+        if math.isnan(v):
+            ok = False
+            continue
+        ok = ok and (a is None or v >= a) and (b is None or v <= b)
+    if isinstance(lo, list) and len(lo) != n or isinstance(hi, list) and len(hi) != n:
+        ok = False
+        expected += f" (bounds for {len(lo if isinstance(lo, list) else hi)} joints, the run has {n})"
+    shown = "[" + ", ".join("never settled" if v is None else _fmt(float(v)) for v in values) + f"] {unit}"
+    return Check(name, ok, shown.strip(), expected)
+
+
+def _scenario_mentions(path: Path, word: str) -> bool:
+    """Whether the log's resolved scenario names `word` (read from the metadata index only)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(path, "rb") as f:
+            for m in make_reader(f).iter_metadata():
+                if m.name in ("testbench", "testbench.start") and word in m.metadata.get("scenario_resolved", ""):
+                    return True
+    except Exception:
+        return True  # let the full read say what is wrong
+    return False
+
+
+def print_checks(checks: list[Check], out) -> None:
+    width = max(len(c.name) for c in checks)
+    for c in checks:
+        print(f"{'PASS' if c.ok else 'FAIL'}  {c.name:<{width}}  {c.value}" + (f"  (expected {c.expected})" if not c.ok else ""),
+              file=out)
+    failed = sum(not c.ok for c in checks)
+    print(f"{len(checks) - failed} passed, {failed} failed", file=out)

@@ -1,0 +1,139 @@
+"""What the commands share: exit codes, signals that end a run as Ctrl-C does, loading a
+scenario with its warnings, the --isolate and --live options, the crash message."""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import sys
+from pathlib import Path
+
+from ..errors import BadInput
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+@contextlib.contextmanager
+def interruptible():
+    """SIGTERM and SIGHUP end a run as Ctrl-C does: the master stops, the log is finished and
+    marked interrupted, and the command exits 130 (DESIGN.md, command line contract).  The
+    running master stops after the step it is in (master.interrupt); a second signal, or one
+    outside the loop, raises KeyboardInterrupt where it lands."""
+    from ..master import interrupt
+
+    def stop(signum, frame):
+        why = "" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
+        if not interrupt(why or "interrupted by the user"):
+            raise KeyboardInterrupt(why)
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own usage errors are bad input too: exit 2
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"testbench: error: {message}\n")
+
+
+def progress_printer():
+    """A progress bar on a terminal (tqdm, on stderr); None when stderr is not one."""
+    if not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    bar = None
+
+    def progress(k: int, n: int) -> None:
+        nonlocal bar
+        if bar is None:
+            bar = tqdm(total=n, unit="step", unit_scale=True, file=sys.stderr, leave=False, dynamic_ncols=True)
+        bar.update(k - bar.n)
+        if k >= n:
+            bar.close()
+
+    return progress
+
+
+def load_scenario(path, overrides):
+    """A scenario, its warnings on stderr."""
+    from .. import scenario
+
+    loaded = scenario.load(path, overrides or [])
+    for w in loaded.warnings:
+        print(f"testbench: warning: {w}", file=sys.stderr)
+    return loaded
+
+
+def isolation_options(p) -> None:
+    p.add_argument("--isolate", action="store_true",
+                   help="step the controller FMU (every FMU of a components: system) in a child process, so that "
+                        "its crash (segfault, abort, exit) or hang is a failed run with the reason, and the log "
+                        "complete (= --set controller.isolate=true; costs a few us a step, docs/ROBUSTNESS.md)")
+    p.add_argument("--step-timeout", type=float, metavar="S",
+                   help="with --isolate: a doStep longer than S wall-clock seconds is a hang (default 10; "
+                        "= --set controller.step_timeout=S)")
+
+
+def isolation_overrides(args, path) -> list[str]:
+    """--isolate and --step-timeout as --set overrides: of the controller, or of every FMU of a
+    components: system."""
+    if args.step_timeout is not None and not args.isolate:
+        raise BadInput("--step-timeout: only with --isolate (an FMU in this process cannot be stopped mid-step)")
+    if not args.isolate:
+        return []
+    from .. import scenario
+
+    spec = scenario.load(path, args.set or []).spec
+    prefixes = ["controller"] if spec.components is None else \
+        [f"components.{i}" for i, c in enumerate(spec.components) if c.fmu is not None]
+    extra = []
+    for prefix in prefixes:
+        extra.append(f"{prefix}.isolate=true")
+        if args.step_timeout is not None:
+            extra.append(f"{prefix}.step_timeout={args.step_timeout!r}")
+    return extra
+
+
+def say_crash(log: Path) -> None:
+    """A fatal signal (an FMU's segfault in this process) is said in one line, not in silence."""
+    from ..speedups import speedups
+
+    text = (f" (an FMU crashed in this process?); {log} holds what was written before: testbench verify --partial "
+            f"{log}; --isolate makes a crashing FMU a failed run\n")
+    if speedups is not None:
+        speedups.install_crash_message(text)
+    else:
+        import faulthandler
+
+        faulthandler.enable()
+
+
+def live_option(p) -> None:
+    p.add_argument("--live", nargs="?", const="", metavar="HOST:PORT",
+                   help="serve the run over the Foxglove WebSocket protocol while it runs, the same topics as the "
+                        "log (default 127.0.0.1:8765; port 0: any free one); open it in Foxglove with "
+                        "Open connection > Foxglove WebSocket")
+
+
+@contextlib.contextmanager
+def live_server(args):
+    """The --live server, said on stderr, stopped at the end (None without --live)."""
+    if getattr(args, "live", None) is None:
+        yield None
+        return
+    from ..viz.live import LiveServer, parse_address
+
+    host, port = parse_address(args.live)
+    server = LiveServer(host, port)
+    print(f"testbench: live on ws://{server.host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)",
+          file=sys.stderr, flush=True)
+    try:
+        yield server
+    finally:
+        server.stop()
+

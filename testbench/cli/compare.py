@@ -1,0 +1,130 @@
+"""``testbench compare``: controllers on one scenario, side by side, each judged as run judges it."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import BadInput, RunFailed
+from .common import EXIT_FAILED, EXIT_OK, load_scenario
+from .output import fmt
+
+# Seed 000's published figures (mean absolute error over the Table I targets after the first).
+SEED_000 = {
+    ("allen2011-table1", "analytic_pd"): (0.0037, 0.0195),
+    ("allen2011-impulses", "analytic_pd"): (0.0029, 0.0335),
+    ("allen2011-table1", "hermite_pd"): (0.0493, 1.0448),
+    ("allen2011-impulses", "hermite_pd"): (0.0493, 1.0448),
+}
+
+
+def worst(values) -> float | None:
+    vals = [abs(v) for v in values or [] if v is not None]
+    return max(vals) if vals else None
+
+
+def compare_plan(path, own, args) -> list[tuple[str, str, str]]:
+    """The pairings of one scenario, as (row label, component, FMU): --controllers swap the
+    shorthand's controller (the scenario's own by default); each --swap NAME=FMU swaps one FMU
+    component of any system, after a row of the scenario as it is.  A --swap is checked before
+    any run: NAME an FMU component, the new FMU's ports fitting the wiring (BadInput naming it)."""
+    fmu_names = [c.name for c in own.components if c.fmu is not None]
+    if not args.swap:
+        if not own.shorthand:
+            raise BadInput(f"{path}: --controllers swaps the controller of a plant: + controller: scenario; this one is "
+                           f"a components: system: --swap NAME=FMU swaps one of its FMUs ({', '.join(fmu_names)})")
+        return [(c, "controller", c) for c in (args.controllers or [own.spec.controller.fmu])]
+    plan = [("own", fmu_names[0] if fmu_names else "", next((c.fmu for c in own.components if c.fmu), ""))]
+    if not fmu_names:
+        raise BadInput(f"{path}: --swap: the scenario has no FMU component to swap")
+    for swap in args.swap:
+        name, eq, fmu = swap.partition("=")
+        name, fmu = name.strip(), fmu.strip()
+        if not eq or not name or not fmu:
+            raise BadInput(f"--swap {swap}: expected NAME=FMU (an FMU component's name, a built-in or a path)")
+        if name not in fmu_names:
+            raise BadInput(f"--swap {swap}: {path} has no FMU component {name!r} (its FMU components: "
+                           f"{', '.join(fmu_names)})")
+        check_swap(path, own, name, fmu, swap, args.set or [])
+        plan.append((f"{name}={Path(fmu).stem if fmu.endswith('.fmu') else fmu}", name, fmu))
+    return plan
+
+
+def check_swap(path, own, name: str, fmu: str, swap: str, sets: list) -> None:
+    """The swapped bench built, not run: the new FMU found and its ports wired, or BadInput."""
+    from .. import scenario
+    from ..build import build_master
+
+    i = next(k for k, c in enumerate(own.components) if c.name == name)
+    key = ".".join(map(str, own.component_loc(i)))
+    try:
+        loaded = scenario.load(path, [f"{key}.fmu={fmu}", f"{key}.params={{}}", "expect={}"] + sets)
+        build_master(loaded)
+    except BadInput as e:
+        raise BadInput(f"--swap {swap}: {e}") from None
+
+
+def cmd_compare(args) -> int:
+    """Every scenario with every controller; a pairing that cannot run is a row of its own."""
+    from .. import scenario
+    from ..execution import run
+
+    rows = []
+    out_dir = Path(args.output)
+    if args.swap and args.controllers:
+        raise BadInput("--swap and --controllers: give one (--controllers A is --swap controller=A)")
+    owns = {path: load_scenario(path, args.set) for path in args.scenarios}  # bad input in a scenario: exit 2 at once
+    plans = {path: compare_plan(path, own, args) for path, own in owns.items()}  # and in a --swap, before any run
+    for path, own in owns.items():
+        for label, component, fmu in plans[path]:
+            name = own.spec.name or Path(path).stem
+            row = {"scenario": name, "controller": label, "status": "error", "verdict": "fail",
+                   "mean_q_error": None, "mean_v_error": None, "max_tracking_error": None,
+                   "final_tracking_error": None}
+            seed = SEED_000.get((name, Path(fmu).stem)) if component == "controller" else None
+            row["seed_mean_q_error"], row["seed_mean_v_error"] = seed if seed else (None, None)
+            # the scenario's own FMU keeps its parameters and expectations; another one runs with
+            # its defaults, judged by how the run ends and its safety reactions only
+            key = own.component_loc(next(i for i, c in enumerate(own.components) if c.name == component))
+            key = ".".join(map(str, key))
+            foreign = fmu != next(c.fmu for c in own.components if c.name == component)
+            overrides = [f"{key}.fmu={fmu}"] + ([f"{key}.params={{}}", "expect={}"] if foreign else [])
+            stem = Path(fmu).stem if component == "controller" else f"{component}-{Path(fmu).stem}"
+            log = out_dir / f"{Path(path).stem}-{stem}.mcap"
+            try:
+                result = run(scenario.load(path, overrides + (args.set or [])), log)
+            except (BadInput, RunFailed) as e:
+                row["reason"] = str(e)
+                rows.append(row)
+                continue
+            t = result.tracking or {}
+            row.update({"status": result.status.status, "verdict": "pass" if result.passed else "fail",
+                        "mean_q_error": result.errors.mean_q, "mean_v_error": result.errors.mean_v,
+                        "max_tracking_error": worst(t.get("max_tracking_error")),
+                        "final_tracking_error": worst(t.get("final_tracking_error")),
+                        "expectations": "own" if not foreign else "none (another controller)", "log": str(log)})
+            rows.append(row)
+    if args.json:
+        from ..log.rows import json_value
+
+        print(json.dumps(json_value(rows), allow_nan=False, default=lambda x: None))
+    else:
+        tracking = any(r["max_tracking_error"] is not None for r in rows)
+        head = f"{'scenario':<26} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13} {'seed |dq|':>10} {'seed |dv|':>10}"
+        if tracking:
+            head += f" {'max |e| [rad]':>14} {'final |e|':>10}"
+        print(head + "  verdict", file=sys.stdout)
+        for r in rows:
+            seed_q = f"{r['seed_mean_q_error']:10.4f}" if r["seed_mean_q_error"] is not None else f"{'':>10}"
+            seed_v = f"{r['seed_mean_v_error']:10.4f}" if r["seed_mean_v_error"] is not None else f"{'':>10}"
+            line = (f"{r['scenario']:<26} {r['controller']:<12} {fmt(r['mean_q_error'], 11)} {fmt(r['mean_v_error'], 13)} "
+                    f"{seed_q} {seed_v}")
+            if tracking:
+                line += f" {fmt(r['max_tracking_error'], 14, 6)} {fmt(r['final_tracking_error'], 10, 6)}"
+            verdict = r["verdict"].upper() + ("" if r["status"] in ("ok", "error") else f" (run {r['status']})")
+            if r["status"] == "error":
+                verdict = f"ERROR: {r['reason']}"
+            print(f"{line}  {verdict}")
+        print(f"(means over the targets after the first; tracking: the worst joint; logs in {out_dir}/)")
+    return EXIT_OK if all(r["verdict"] == "pass" for r in rows) else EXIT_FAILED
+

@@ -1,0 +1,35 @@
+"""``testbench fmus``: the built-in FMUs, listed and built."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import BadInput
+from .common import EXIT_OK
+
+
+def cmd_fmus(args) -> int:
+    from .. import fmubuild
+
+    if args.action == "list":
+        for spec in fmubuild.models():
+            versions = ", ".join(f"{v}.0" for v in spec.fmi_versions)
+            print(f"{spec.name:<14} {spec.kind:<10} joints {','.join(map(str, spec.joints)):<8} FMI {versions:<8}  "
+                  f"{spec.description}")
+        return EXIT_OK
+    out = Path(args.output) if args.output else None
+    if not args.models:
+        fmubuild.build_all(out, force=args.force, progress=print)
+        return EXIT_OK
+    for model in args.models:  # a built-in name, or a model folder anywhere (model.toml + model.c)
+        if (fmubuild.SOURCE_DIR / model / "model.toml").is_file() and not Path(model).is_dir():
+            fmubuild.build_every(fmubuild.model_spec(model), out, force=args.force, progress=print)
+        elif Path(model).is_dir():
+            if out is not None:
+                raise BadInput(f"-o: a model folder ({model}) is built into its own corner of the build cache; "
+                               f"-o is for the built-in controllers")
+            fmubuild.build_every(fmubuild.folder_spec(Path(model)), force=args.force, progress=print, folder=True)
+        else:
+            known = ", ".join(m.name for m in fmubuild.models())
+            raise BadInput(f"{model}: neither a built-in model ({known}) nor a model folder (model.toml + model.c)")
+    return EXIT_OK
+

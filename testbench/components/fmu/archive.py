@@ -1,0 +1,228 @@
+"""FMU archives as untrusted input: checked before anything is extracted, extracted safely.
+
+An FMU is a zip archive from anywhere.  ``check(path, fmi_version, model_identifier)`` reads the
+central directory only and refuses (``BadInput`` naming the archive and the entry):
+
+- entries with an absolute path, a drive letter, a ``..`` component, or a NUL byte;
+- symbolic links (a link to ``/etc`` followed by a file under it writes outside the folder);
+- more than ``MAX_ENTRIES`` entries, more than ``max_bytes()`` uncompressed in all (a zip bomb),
+  or a member that expands more than ``MAX_RATIO`` times while over ``RATIO_FLOOR`` bytes;
+- an archive without the co-simulation binary for this platform (caught here, before any log).
+
+``extract(path)`` then writes the members into a fresh folder named ``testbench-fmu-<pid>-*`` in
+the temporary directory, streaming each with its size counted (the central directory may lie)
+and its CRC checked by ``zipfile``; on any failure the folder is removed.  ``remove_stale()``
+deletes the folders of processes that no longer exist (a crashed or killed run cannot remove its
+own), and ``extract`` calls it first.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import stat
+import tempfile
+import zipfile
+import zlib
+from pathlib import Path, PurePosixPath
+
+from ...errors import BadInput, RunFailed
+
+MAX_ENTRIES = 10_000
+MAX_BYTES = 1 << 30  # 1 GiB uncompressed in all; $TESTBENCH_FMU_MAX_BYTES raises it
+MAX_RATIO = 200  # uncompressed / compressed, for members over RATIO_FLOOR
+RATIO_FLOOR = 16 << 20
+PREFIX = "testbench-fmu-"
+_STALE = re.compile(rf"^{PREFIX}(\d+)-")
+_BLOCK = 1 << 20
+
+
+def max_bytes() -> int:
+    env = os.environ.get("TESTBENCH_FMU_MAX_BYTES")
+    if env:
+        try:
+            return int(env)
+        except ValueError:
+            raise BadInput(f"$TESTBENCH_FMU_MAX_BYTES: expected an integer number of bytes, got {env!r}") from None
+    return MAX_BYTES
+
+
+def binary_entry(fmi_version: int, model_identifier: str) -> str:
+    """The archive path of the co-simulation binary FMPy loads on this platform."""
+    from fmpy import platform, platform_tuple, sharedLibraryExtension
+
+    folder = platform if fmi_version == 2 else platform_tuple
+    return f"binaries/{folder}/{model_identifier}{sharedLibraryExtension}"
+
+
+def _unsafe_name(name: str) -> str | None:
+    """Why an entry name would write outside the extraction folder (None: it would not)."""
+    if "\x00" in name:
+        return "a NUL byte in its name"
+    parts = name.replace("\\", "/")
+    if parts.startswith("/") or re.match(r"^[A-Za-z]:", parts):
+        return "an absolute path"
+    if ".." in PurePosixPath(parts).parts:
+        return "a '..' component"
+    return None
+
+
+def _is_symlink(info: zipfile.ZipInfo) -> bool:
+    return stat.S_ISLNK(info.external_attr >> 16)
+
+
+def open_archive(path: Path) -> zipfile.ZipFile:
+    try:
+        return zipfile.ZipFile(path)
+    except (zipfile.BadZipFile, OSError, ValueError) as e:  # ValueError: a negative offset, a bad header
+        raise BadInput(f"{path}: not an FMU: not a readable zip archive ({e})") from None
+
+
+def check_entries(path: Path, z: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
+    """Every entry of the archive, or BadInput for the first one that is unsafe."""
+    infos = z.infolist()
+    if len(infos) > MAX_ENTRIES:
+        raise BadInput(f"{path}: the FMU archive has {len(infos)} entries, more than the {MAX_ENTRIES} allowed")
+    limit = max_bytes()
+    total = 0
+    for info in infos:
+        why = _unsafe_name(info.filename)
+        if why is not None:
+            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} has {why}; refused before extraction")
+        if _is_symlink(info):
+            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} is a symbolic link; refused before extraction")
+        total += info.file_size
+        if total > limit:
+            raise BadInput(f"{path}: the FMU archive expands to more than {limit} bytes (at entry {info.filename!r}); "
+                           "refused as a zip bomb ($TESTBENCH_FMU_MAX_BYTES raises the limit)")
+        if info.file_size > RATIO_FLOOR and info.file_size > MAX_RATIO * max(1, info.compress_size):
+            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} expands {info.file_size} bytes from "
+                           f"{info.compress_size} (over {MAX_RATIO}x); refused as a zip bomb")
+    return infos
+
+
+def check(path: Path, fmi_version: int, model_identifier: str) -> None:
+    """The archive is safe to extract and holds this platform's binary; BadInput otherwise."""
+    with open_archive(path) as z:
+        names = {i.filename for i in check_entries(path, z)}
+    check_binary(path, names, fmi_version, model_identifier)
+
+
+def check_binary(path: Path, names: set[str], fmi_version: int, model_identifier: str) -> None:
+    """BadInput unless the entry names hold this platform's co-simulation binary."""
+    entry = binary_entry(fmi_version, model_identifier)
+    if entry not in names:
+        folders = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
+        raise BadInput(f"{path}: the FMU has no binary for this platform ({entry} is missing; "
+                       f"binaries for: {', '.join(folders) or 'none'})")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: alive
+        return True
+    return True
+
+
+def remove_stale(tmp: str | None = None) -> int:
+    """Remove the extraction folders of processes that have ended; how many were removed."""
+    tmp = tmp or tempfile.gettempdir()
+    removed = 0
+    try:
+        entries = os.listdir(tmp)
+    except OSError:
+        return 0
+    for name in entries:
+        m = _STALE.match(name)
+        if m is None or _alive(int(m[1])):
+            continue
+        folder = os.path.join(tmp, name)
+        try:
+            if os.stat(folder).st_uid != os.getuid():
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed += 1
+    return removed
+
+
+def extract(path: Path) -> str:
+    """The archive's members in a new folder (its path); BadInput if the archive is unsafe or
+    damaged, with nothing left behind."""
+    remove_stale()
+    with open_archive(path) as z:
+        infos = check_entries(path, z)
+        folder = tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-")
+        try:
+            limit, total = max_bytes(), 0
+            root = Path(folder)
+            for info in infos:
+                target = root / info.filename.replace("\\", "/")
+                if info.is_dir():
+                    target.mkdir(parents=True, exist_ok=True)
+                    continue
+                target.parent.mkdir(parents=True, exist_ok=True)
+                written = 0
+                with z.open(info) as src, open(target, "wb") as dst:
+                    while True:
+                        block = src.read(_BLOCK)
+                        if not block:
+                            break
+                        written += len(block)
+                        total += len(block)
+                        if written > info.file_size or total > limit:
+                            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} expands beyond its "
+                                           "recorded size; refused as a zip bomb")
+                        dst.write(block)
+        except BadInput:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, NotImplementedError, RuntimeError) as e:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise BadInput(f"{path}: damaged FMU archive: {e}") from None
+        except OSError as e:
+            shutil.rmtree(folder, ignore_errors=True)
+            # not the archive's fault (a full disk, a read-only /tmp): a failed run, exit 1
+            raise RunFailed(f"{path}: cannot extract the FMU into {tempfile.gettempdir()}: {e.strerror or e}") from None
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+    return folder
+
+
+def sha256_of(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 16), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def read_model_description(path: Path):
+    """The FMU's model description, or BadInput naming the file and what is wrong."""
+    from fmpy import read_model_description as fmpy_read
+
+    if not path.is_file():
+        raise BadInput(f"{path}: FMU file not found")
+    if not zipfile.is_zipfile(path):
+        raise BadInput(f"{path}: not an FMU: not a zip archive")
+    with open_archive(path) as z:  # before FMPy reads a member: it reads it whole
+        names = {i.filename for i in check_entries(path, z)}
+    try:
+        md = fmpy_read(str(path), validate=False)
+    except Exception as e:  # FMPy raises plain exceptions for every kind of broken archive
+        raise BadInput(f"{path}: cannot read modelDescription.xml: {e}") from None
+    if md.fmiVersion not in ("2.0", "3.0"):
+        raise BadInput(f"{path}: FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)")
+    if md.coSimulation is None:
+        if getattr(md, "scheduledExecution", None) is not None:
+            raise BadInput(f"{path}: a scheduled-execution FMU (FMI 3 clocked partitions) without co-simulation; "
+                           "the testbench steps co-simulation FMUs (clocks are not supported)")
+        raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
+    check_binary(path, names, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
+    return md

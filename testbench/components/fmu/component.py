@@ -1,0 +1,321 @@
+"""The FMU component: any FMI 2.0 or 3.0 co-simulation FMU, loaded and stepped through FMPy.
+
+FMPy does the lifecycle (extract, load, instantiate, initialize, terminate).  The hot path calls
+the FMI C functions directly (fresh ctypes function pointers without argtype conversion) on
+value-reference arrays resolved once and on the master's own buffers, so a step costs three
+foreign calls and no allocation.  An FMI status worse than warning becomes ``FMUError`` naming
+the instance and the call, in one place (``_check``).
+
+Ports: inputs and outputs of every numeric type (FMI 2 Real, Integer, Boolean, Enumeration;
+FMI 3 Float32/64, Int8 .. UInt64, Boolean, Enumeration), grouped by name: ``q[1] .. q[n]`` form
+the port ``q`` of size n; a plain ``x`` is a port of size 1; an FMI 3 array variable is one port
+of the product of its dimensions, fixed or set by structural parameters (given in ``params``,
+set in configuration mode).  The master carries every port as float64: Float64 ports come first
+(the three hot-path calls take them, in C), the others after them, grouped by type, each type
+converted and set or got with one typed FMI call a step (an integer input is rounded to the
+nearest integer and must fit its type; a Boolean is true where non-zero).  String and Binary
+variables are parameters only; an FMU with Clock variables is refused (clocks come with FMI-LS-BUS).
+"""
+from __future__ import annotations
+
+import itertools
+import shutil
+import weakref
+from collections import deque
+from ctypes import byref, c_void_p
+from pathlib import Path
+
+import numpy as np
+
+from ...errors import BadInput, RunFailed
+from .. import Component, Port
+from .archive import extract, read_model_description, sha256_of
+from .params import resolve_params
+from .ports import VariableGroup, group_variables, port_layout, start_value, structural_max
+from .stepper import FmiHotPath
+
+# FMI 2 log messages.  FMPy's C proxy (fmpy.logging.addLoggerProxy), which formats the printf-style
+# messages the standard allows, forwards every FMI 2 instance's messages to one global logger:
+# the last one given to it.  A logger per component would be taken by every other FMU while its
+# component lives, and left dangling (a crash at the next message) once the collector frees it.
+# So there is one logger for the process, never freed, and the componentEnvironment pointer each
+# instance is given says whose message it is (a key of _FMI2_LOGGERS: a weak reference to that
+# component's _log); a message of anyone else (FMPy's own default callbacks) goes to FMPy's printer.
+_FMI2_KEYS = itertools.count(1)
+_FMI2_LOGGERS: dict[int, weakref.WeakMethod] = {}
+_fmi2_thunk = None
+
+
+def _fmi2_logger(logger_type):
+    """The process's one FMI 2 logger callback (see _FMI2_LOGGERS)."""
+    global _fmi2_thunk
+    if _fmi2_thunk is None:
+        def dispatch(env, instance, status, category, message):
+            ref = _FMI2_LOGGERS.get(env or 0)
+            log = ref() if ref is not None else None
+            if log is None:
+                from fmpy.fmi2 import printLogMessage
+
+                printLogMessage(env, instance, status, category, message)
+                return
+            log(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
+
+        _fmi2_thunk = logger_type(dispatch)
+    return _fmi2_thunk
+
+
+class FMUError(RunFailed):
+    """An FMI call returned a status worse than warning (exit 1)."""
+
+    def __init__(self, instance: str, call: str, status: int, messages: list[str]):
+        self.instance, self.call, self.status, self.messages = instance, call, status, messages
+        names = {2: "discard", 3: "error", 4: "fatal", 5: "pending"}
+        text = f"FMU {instance}: {call} returned {names.get(status, status)}"
+        if messages:
+            text += f" ({messages[-1]})"
+        super().__init__(text)
+
+
+class FMUComponent(FmiHotPath, Component):
+    """A co-simulation FMU as a component; ``params`` maps parameter names to values."""
+
+    def __init__(self, name: str, path: str | Path, params: dict | None = None, logging_on: bool = False) -> None:
+        super().__init__(name)
+        self.path = Path(path)
+        self.md = read_model_description(self.path)
+        self.fmi_version = 2 if self.md.fmiVersion == "2.0" else 3
+        self.sha256 = sha256_of(self.path)
+        self.logging_on = logging_on
+        self.messages: deque[str] = deque(maxlen=50)
+        self.on_message = None  # callable(status:int, category:str, message:str), set by the runner
+        clocks = [v.name for v in self.md.modelVariables if v.type == "Clock"]
+        if clocks:
+            raise BadInput(f"{self.path}: a clocked FMU (Clock variables {', '.join(clocks[:3])}): the testbench steps "
+                           "co-simulation FMUs without clocks (clocked and bus FMUs come with FMI-LS-BUS)")
+        self._param_values = []
+        self._layout({})
+        self.set_params(params or {})
+        self._fmu = None
+        self._unzip: str | None = None
+        self._owns_unzip = True
+        self._instantiated = False
+
+    def _layout(self, structural: dict[int, int]) -> None:
+        """Ports and parameters from the model description; structural: vr -> the value of a
+        structural parameter the scenario sets (the others keep their start values)."""
+        if getattr(self, "_maxima", None) is None:
+            self._maxima = structural_max(self.md, self.path)
+        groups = group_variables(self.md, self.path, self.fmi_version, structural, self._maxima)
+        self._inputs, self._outputs, self._params = port_layout(groups)
+        self.inputs = tuple(Port(g.name, g.size, g.unit, g.type) for g in self._inputs)
+        self.outputs = tuple(Port(g.name, g.size, g.unit, g.type) for g in self._outputs)
+
+    def set_params(self, params: dict) -> None:
+        """Parameter values to set before initialization (BadInput for unknown names, sizes or
+        types).  Structural parameters (FMI 3) may change the sizes of array ports: the ports are
+        laid out again from their values."""
+        self._layout({})
+        first = resolve_params(self.path, self._params, {k: v for k, v in params.items() if k in self._params
+                                      and self._params[k].structural})
+        structural = {vr: v for vrs, values, _, g in first for vr, v in zip(vrs, values)}
+        if structural:
+            self._layout(structural)  # the array ports and parameters sized by them
+        self._param_values = resolve_params(self.path, self._params, params)
+        self.params = dict(params)
+
+    def parameter_names(self) -> list[str]:
+        return sorted(self._params)
+
+    def _log(self, status: int, category: str, message: str) -> None:
+        self.messages.append(message)
+        if self.on_message is not None:
+            self.on_message(status, category, message)
+
+    def _check(self, call: str, status: int) -> None:
+        if status > 1:
+            raise FMUError(self.name, call, status, list(self.messages))
+
+    def _lifecycle(self, call: str, fn, *args):
+        from fmpy.fmi1 import FMICallException
+
+        try:
+            return fn(*args)
+        except FMICallException as e:
+            raise FMUError(self.name, call, e.status, list(self.messages)) from None
+
+    def load(self, unzip_dir: str | None = None) -> None:
+        """Extract the archive (checked, testbench/components/fmu/archive.py) and load its binary; BadInput if
+        either fails, with nothing left behind.  Runs call it before the log is opened; initialize
+        calls it if nobody did.  unzip_dir: an extraction someone else made and removes (the
+        parent of an isolated FMU's process)."""
+        if self._fmu is not None:
+            return
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
+
+        self._owns_unzip = unzip_dir is None
+        self._unzip = extract(self.path) if unzip_dir is None else unzip_dir
+        cls = FMU2Slave if self.fmi_version == 2 else FMU3Slave
+        token = self.md.guid
+        try:
+            self._fmu = cls(
+                guid=token,
+                unzipDirectory=self._unzip,
+                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                instanceName=self.name,
+            )
+        except Exception as e:  # not a shared library, missing symbols, another architecture, ...
+            if self._owns_unzip:
+                shutil.rmtree(self._unzip, ignore_errors=True)
+            self._unzip = None
+            raise BadInput(f"{self.path}: cannot load the FMU's binary: {e}") from None
+
+    def _instantiate(self) -> None:
+        fmu = self._fmu
+        if self.fmi_version == 2:
+            from fmpy import calloc, free
+            from fmpy.fmi2 import (
+                fmi2CallbackAllocateMemoryTYPE,
+                fmi2CallbackFreeMemoryTYPE,
+                fmi2CallbackFunctions,
+                fmi2CallbackLoggerTYPE,
+                fmi2StepFinishedTYPE,
+            )
+
+            cb = fmi2CallbackFunctions()
+            cb.logger = _fmi2_logger(fmi2CallbackLoggerTYPE)
+            cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+            cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+            cb.stepFinished = fmi2StepFinishedTYPE()
+            self._log_key = next(_FMI2_KEYS)
+            _FMI2_LOGGERS[self._log_key] = weakref.WeakMethod(self._log)
+            cb.componentEnvironment = c_void_p(self._log_key)  # whose messages they are
+            try:  # FMPy's C proxy formats the printf-style messages of third-party FMUs
+                from fmpy.logging import addLoggerProxy
+
+                addLoggerProxy(byref(cb))
+            except Exception:
+                pass
+            self._callbacks = cb
+            try:
+                fmu.instantiate(callbacks=cb, loggingOn=self.logging_on)
+            except Exception as e:
+                raise FMUError(self.name, "fmi2Instantiate", 3, list(self.messages) or [str(e)]) from None
+        else:
+
+            def log_message(env, status, category, message):
+                self._log(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
+
+            try:
+                fmu.instantiate(loggingOn=self.logging_on, logMessage=log_message)
+            except Exception as e:
+                raise FMUError(self.name, "fmi3InstantiateCoSimulation", 3, list(self.messages) or [str(e)]) from None
+        self._instantiated = True
+
+    def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
+        if not (inputs.flags.c_contiguous and outputs.flags.c_contiguous):
+            raise ValueError("FMU buffers must be contiguous")
+        super().bind(inputs, outputs)
+        # Start values, so that unwired inputs keep what the FMU declares (scalars; arrays start at 0).
+        starts = {v.valueReference: v.start for v in self.md.modelVariables}
+        offset = 0
+        for g in self._inputs:
+            # (an array's start lists its elements; one sized for another structural value is skipped)
+            values = [] if all(starts.get(vr) is not None for vr in g.vrs) else None
+            for vr in g.vrs if values is not None else ():
+                values += str(starts[vr]).split() if g.type != "String" else [starts[vr]]
+            if values is not None and len(values) == g.size:
+                inputs[offset : offset + g.size] = [start_value(x, g) for x in values]
+            offset += g.size
+
+    def initialize(self, t0_ns: int) -> None:
+        self.load()
+        self._instantiate()
+        fmu = self._fmu
+        t0 = t0_ns * 1e-9
+        self._prepare_hot_path()
+        structural = [p for p in self._param_values if p[3].structural]
+        if structural:  # FMI 3: array sizes are set in configuration mode, before initialization
+            self._lifecycle("fmi3EnterConfigurationMode", fmu.enterConfigurationMode)
+            for vrs, values, key, g in structural:
+                self._lifecycle(f"set structural parameter {key}", self._setter(g), vrs, values)
+            self._lifecycle("fmi3ExitConfigurationMode", fmu.exitConfigurationMode)
+        if self.fmi_version == 2:
+            self._lifecycle("fmi2SetupExperiment", fmu.setupExperiment, None, t0)
+        for vrs, values, key, g in self._param_values:
+            if not g.structural:
+                self._lifecycle(f"set parameter {key}", self._setter(g), vrs, values)
+        if self.fmi_version == 2:
+            self._lifecycle("fmi2EnterInitializationMode", fmu.enterInitializationMode)
+        else:
+            self._lifecycle("fmi3EnterInitializationMode", fmu.enterInitializationMode, None, t0)
+        if self._has_inputs:
+            self._check(self._set_name, self._set_inputs())
+        if self._typed_in:
+            self._set_typed(t0_ns)
+        if self.fmi_version == 2:
+            self._lifecycle("fmi2ExitInitializationMode", fmu.exitInitializationMode)
+        else:
+            self._lifecycle("fmi3ExitInitializationMode", fmu.exitInitializationMode)
+        if self._has_outputs:
+            self._check(self._get_name, self._get_outputs())
+        if self._typed_out:
+            self._get_typed()
+
+    def _setter(self, g: VariableGroup):
+        """FMPy's setter of a parameter's type (fmu.setReal, fmu.setInt32, fmu.setString, ...)."""
+        fmu = self._fmu
+        if self.fmi_version == 2:
+            return {"Float64": fmu.setReal, "Int32": fmu.setInteger, "Enumeration": fmu.setInteger,
+                    "Boolean": fmu.setBoolean, "String": fmu.setString}[g.type]
+        return getattr(fmu, "setInt64" if g.type == "Enumeration" else f"set{g.type}")
+
+    def step(self, t_ns: int, h_ns: int) -> None:
+        stepper = self._stepper
+        if stepper is not None:  # (the typed ports too)
+            s = stepper(t_ns * 1e-9, h_ns * 1e-9)
+            if s:
+                self._stepper_stopped(s, t_ns, h_ns)
+            return
+        if self._typed_in:
+            self._set_typed(t_ns)
+        self._step_python(t_ns, h_ns)
+
+    def c_step(self):
+        """(FmiStepper, on_stopped(code, t_ns, h_ns)) when a step is exactly the C stepper's call,
+        for the master's C step plan to call directly (from initialize on), else None."""
+        if self._stepper is None or type(self).step is not FMUComponent.step or "step" in vars(self):
+            return None  # (a subclass's step, or one wrapped on the instance, is called as it is)
+        return self._stepper, self._stepper_stopped
+
+    def terminate(self) -> None:
+        fmu, self._fmu = self._fmu, None
+        _FMI2_LOGGERS.pop(getattr(self, "_log_key", None), None)
+        try:
+            if fmu is not None and self._instantiated:
+                try:
+                    fmu.terminate()
+                except Exception:
+                    pass  # terminating after an error may itself fail; freeing still must happen
+                fmu.freeInstance()
+            elif fmu is not None:
+                fmu.freeLibrary()
+        finally:
+            if self._unzip and self._owns_unzip:
+                shutil.rmtree(self._unzip, ignore_errors=True)
+            self._unzip = None
+
+    def info(self) -> dict:
+        md = self.md
+        return {
+            **super().info(),
+            "path": str(self.path.resolve()),  # absolute: replay finds it from any directory (sha256 checked)
+            "path_given": str(self.path),
+            "sha256": self.sha256,
+            "fmiVersion": md.fmiVersion,
+            "modelName": md.modelName,
+            "modelIdentifier": md.coSimulation.modelIdentifier,
+            "token": md.guid,
+            "generationTool": md.generationTool,
+            "version": getattr(md, "version", None),
+        }

@@ -1,0 +1,137 @@
+"""Fast reading of selected topics of an indexed MCAP file, every chunk's CRC checked.
+
+The data-section CRC (every byte before the summary) and the summary CRC are checked where the
+writer recorded them, and each chunk is decompressed once with its own CRC compared; only the
+messages of the wanted topics are then cut out of it, at the offsets its message-index records
+give, without parsing the other records.  A file without a summary (cut off) raises
+``Unindexed``; callers fall back to a record-by-record read.
+"""
+from __future__ import annotations
+
+import struct
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+_MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, record length, channel id, sequence, log time, publish time
+
+
+class Unindexed(Exception):
+    """The file has no summary section (its writer did not finish)."""
+
+
+class CorruptChunk(Exception):
+    """A chunk does not decompress or its CRC does not match."""
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if compression == "":
+        return data
+    if compression == "zstd":
+        import zstandard
+
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame
+
+        return lz4.frame.decompress(data)
+    raise CorruptChunk(f"unknown chunk compression {compression!r}")
+
+
+_FOOTER = 1 + 8 + 8 + 8 + 4  # opcode, length, summary start, summary offset start, summary CRC
+_MAGIC = 8
+_DATA_END = 1 + 8 + 4  # opcode, length, data section CRC
+
+
+def _crc(f, start: int, end: int) -> int:
+    f.seek(start)
+    crc, left = 0, end - start
+    while left > 0:
+        block = f.read(min(left, 1 << 20))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        left -= len(block)
+    return crc
+
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def require_mcap(path) -> None:
+    """BadInput unless the file starts with the MCAP magic (a text file, an image ... is not a log)."""
+    from ..errors import BadInput
+
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC))
+    if head != MCAP_MAGIC:
+        raise BadInput(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
+
+
+def check_file_crcs(f, size: int) -> None:
+    """The data-section and summary CRCs, where recorded (0 means not recorded)."""
+    if size < _MAGIC + _FOOTER + _MAGIC:
+        raise Unindexed("too short for an MCAP file")
+    f.seek(size - _MAGIC - _FOOTER)
+    footer = f.read(_FOOTER)
+    if footer[0] != 0x02:
+        raise Unindexed("no footer")
+    summary_start, _, summary_crc = struct.unpack_from("<QQI", footer, 9)
+    data_end_at = (summary_start or size - _MAGIC - _FOOTER) - _DATA_END
+    f.seek(data_end_at)
+    record = f.read(_DATA_END)
+    if record[0] != 0x0F:
+        raise CorruptChunk("the data section does not end where the footer says")
+    (data_crc,) = struct.unpack_from("<I", record, 9)
+    if data_crc and _crc(f, 0, data_end_at) != data_crc:
+        raise CorruptChunk("data section CRC mismatch")
+    if summary_start and summary_crc and _crc(f, summary_start, size - _MAGIC - 4) != summary_crc:
+        raise CorruptChunk("summary CRC mismatch")
+
+
+def read_topics(path: str | Path, topics: list[str], more=None) -> tuple[dict[str, dict], dict[str, list[tuple[int, bytes]]]]:
+    """Metadata records by name, and (log_time ns, message data) per wanted topic in log-time order.
+    more: metadata records by name -> further topics wanted (those a log's metadata names)."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import make_reader
+    from mcap.records import Chunk
+
+    with open(path, "rb") as f:
+        check_file_crcs(f, Path(path).stat().st_size)
+        f.seek(0)
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        if summary is None or not summary.chunk_indexes and summary.statistics and summary.statistics.message_count:
+            raise Unindexed("no summary section")
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        if more is not None:
+            topics = list(topics) + [t for t in more(metadata) if t not in topics]
+        wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
+        out: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
+        for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            f.seek(ci.chunk_start_offset + 1 + 8)
+            chunk = Chunk.read(ReadDataStream(f))
+            try:
+                data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+            except CorruptChunk:
+                raise
+            except Exception as e:
+                raise CorruptChunk(f"chunk at byte {ci.chunk_start_offset} does not decompress: {e}") from None
+            if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+                raise CorruptChunk(f"chunk at byte {ci.chunk_start_offset}: CRC mismatch")
+            for cid, topic in wanted.items():
+                index_at = ci.message_index_offsets.get(cid)
+                if index_at is None:
+                    continue
+                f.seek(index_at + 1)
+                (length,) = struct.unpack("<Q", f.read(8))
+                raw = f.read(length)
+                entries = np.frombuffer(raw, dtype="<u8", offset=2 + 4).reshape(-1, 2)  # (log time, offset)
+                sink = out[topic]
+                for log_time, offset in entries.tolist():
+                    (rec_len,) = struct.unpack_from("<Q", data, offset + 1)
+                    sink.append((log_time, data[offset + _MESSAGE_HEADER : offset + 1 + 8 + rec_len]))
+    for topic in out:
+        out[topic].sort(key=lambda m: m[0])
+    return metadata, out

@@ -1,0 +1,276 @@
+"""``McapLogger``: the master observer that writes one MCAP run log (the contract: ``contract``)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import orjson
+
+from ..speedups import speedups
+from .contract import CONTRACT_VERSION, PROFILE, SCHEMAS
+from .rows import BATCH_STEPS, CHUNK_DURATION_NS, NUMPY_OPTION, JsonRows, dumps, format_frames, quoted_json
+from .writer import McapWriter
+
+
+class McapLogger:
+    """Observer writing one MCAP file per run.
+
+    run_info: JSON-able facts for the metadata (scenario file and text, resolved scenario,
+    versions, components); monitor: the TargetMonitor whose rows become /targets messages.
+    """
+
+    def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
+                 controller=None, background: bool | str = False, metrics=None, viz_rate_hz: float | None = None,
+                 foxglove: bool = True, live=None, plants: list[str] | None = None, io: list | None = None) -> None:
+        self.path = Path(path)
+        self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
+        self.run_info = run_info
+        self.monitor = monitor
+        self.controller = controller  # the component whose I/O goes to /controller/io
+        self.plant_name = plant_name  # the arm: what Foxglove shows
+        # a system: the plants logging /<name>/joint_state, the components logging /<name>/io
+        self.plants = [plant_name] if plants is None else list(plants)
+        self.io = ([controller] if controller is not None else []) if io is None else list(io)
+        # chunks compressed and written on a worker thread (True), or by a child process
+        # ("process": real-time runs, whose process no other thread of ours may hold the GIL in)
+        self.background = background
+        self.topics = {f"/{p}/joint_state": "/plant/joint_state" for p in self.plants}
+        self.topics |= {f"/{c.name}/io": "/controller/io" for c in self.io}
+        self.topics |= {t: t for t in SCHEMAS if t not in ("/plant/joint_state", "/controller/io")}
+        self.counts = {topic: 0 for topic in self.topics}  # topic -> its schema's topic in SCHEMAS
+        self.viz_rate_hz = viz_rate_hz  # /tf and /joint_states for Foxglove (testbench/viz/topics.py)
+        self.foxglove = foxglove  # False: the contract's topics only
+        if foxglove:  # (loaded now, not in the run's first step: the SDK takes a few ms to import)
+            from ..viz.topics import message_types
+
+            message_types()
+        self.live = live  # a testbench.viz.live.LiveServer: every record goes there too
+        self._viz = None
+        self._file = None
+        self.write_error: str | None = None  # why the log could not be written (a full disk), if so
+        self._master = None
+
+    # -- lifecycle -------------------------------------------------------------------------
+    def _failed(self, e: OSError) -> None:
+        """The file cannot take more (ENOSPC, EIO, a quota): stop writing, keep what is on disk
+        (readable with verify --partial) and end the run as failed, saying why, in one line."""
+        self.write_error = f"log {self.path}: write failed: {e.strerror or e}"
+        f, self._file = self._file, None
+        if f is not None:
+            try:
+                f.close()
+            except OSError:
+                pass  # the buffered rest cannot be written either
+        if self._master is not None:
+            self._master.request_stop(self.write_error)
+
+    def start(self, master) -> None:
+        from ..errors import RunFailed
+
+        self._master = master
+        try:
+            self._start(master)
+        except OSError as e:
+            self._failed(e)
+            raise RunFailed(self.write_error) from None
+        except BaseException:
+            f, self._file = self._file, None  # half started: the events that follow are not written
+            if f is not None:
+                f.close()
+            raise
+
+    def _start(self, master) -> None:
+        from ..version import __version__
+
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")
+        # our own writer (testbench/log/writer.py): zstd chunks, chunk, data-section and summary CRCs
+        if self.background == "process":
+            from .worker import McapWriterProcess
+
+            self._writer = w = McapWriterProcess(self._file, chunk_duration_ns=CHUNK_DURATION_NS)
+        else:
+            self._writer = w = McapWriter(self._file, background=bool(self.background),
+                                          chunk_duration_ns=CHUNK_DURATION_NS)
+        if self.live is not None:
+            w = self._writer = self.live.tee(w)
+        w.start(profile=PROFILE, library=f"testbench {__version__}")
+        self._channels = {}
+        schema_ids = {}
+        for topic, template in self.topics.items():
+            if template not in schema_ids:
+                name, schema = SCHEMAS[template]
+                schema_ids[template] = w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
+            self._channels[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=schema_ids[template])
+        w.add_metadata("testbench.start", self._metadata())
+        self._targets_written = 0
+        self._h_ns = master.h_ns
+        self._t0_ns = master.t0_ns
+        self._network = master.transport if hasattr(master.transport, "take_frames") else None
+        self._frames_channel = self._channels["/can/frames"]
+        self._quoted: dict = {}  # format_frames' cache (quoted names in C, templates in Python)
+        # the per-step messages, and what they hold since the last batch: [(t ns, JSON)]; per
+        # topic (component | None, channel, topic, message dict, batch); component None: every step
+        self._per_step = []
+        for p in self.plants:
+            comp = master.by_name[p]
+            # (an FMU arm: its q and v outputs, and its tau_applied output, else its tau input)
+            tau = comp.view("tau_applied" if any(o.name == "tau_applied" for o in comp.outputs) else "tau")
+            msg = {"t": 0.0, "q": comp.view("q"), "v": comp.view("v"), "tau": tau}
+            topic = f"/{p}/joint_state"
+            # (every, phase) of a component that does not step every master step, else None
+            rate = (comp.every, comp.phase) if (comp.every, comp.phase) != (1, 0) else None
+            self._per_step.append((rate, self._channels[topic], topic, msg, []))
+        self._io_steps = []
+        for c in self.io:
+            topic = f"/{c.name}/io"
+            rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
+            self._io_steps.append((rate, self._channels[topic], topic,
+                                   {"t": 0.0, "u": c.input_buffer, "y": c.output_buffer}, []))
+        # with the C hot path, the same messages batched as rows (JsonRows); else one dump a message
+        self._rows = JsonRows(w, master.h_ns, master.t0_ns, BATCH_STEPS) if speedups is not None else None
+        if self._rows is not None:
+            for rate, channel, topic, msg, _ in self._per_step:
+                self._rows.add(msg, "end", rate, True, channel, self._counter(topic))
+            for rate, channel, topic, msg, _ in self._io_steps:
+                self._rows.add(msg, "start", rate, False, channel, self._counter(topic))
+        self._last_t = master.t0_ns
+        self._since_batch = 0
+        from ..viz.topics import FoxgloveTopics, NoTopics
+
+        self._viz = NoTopics() if not self.foxglove else FoxgloveTopics(
+            w, master.by_name[self.plant_name], self.io, self._network, self.viz_rate_hz,
+            str(self.run_info.get("scenario_file", "")), h_ns=master.h_ns, t0_ns=master.t0_ns, rows=self._rows)
+
+    def _counter(self, topic: str):
+        def count(n: int) -> None:
+            self.counts[topic] += n
+
+        return count
+
+    def _metadata(self, **extra) -> dict[str, str]:
+        meta = {"contract_version": CONTRACT_VERSION}
+        for k, v in self.run_info.items():
+            meta[k] = v if isinstance(v, str) else dumps(v).decode()
+        for k, v in extra.items():
+            meta[k] = v if isinstance(v, str) else dumps(v).decode()
+        return meta
+
+    def _write_frames(self) -> None:
+        """The frames the network put on its buses since the last sample, in bus order."""
+        frames = self._network.take_frames()
+        if not frames:
+            return
+        self._viz.frames(frames)
+        self._writer.add_messages(self._frames_channel, format_frames(frames, self._quoted, quoted_json))
+        self.counts["/can/frames"] += len(frames)
+
+    def sample(self, t_ns: int) -> None:
+        if self._file is None:
+            return
+        try:
+            self._sample(t_ns)
+        except OSError as e:
+            self._failed(e)
+
+    def _sample(self, t_ns: int) -> None:
+        net = self._network
+        if net is not None and net.frames_unchecked:
+            self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
+        self._last_t = t_ns
+        if self._rows is not None:
+            self._rows.sample(t_ns)  # (the joint states, the I/O and Foxglove's named signals)
+        else:
+            self._dump_per_step(t_ns)
+        self._viz.sample(t_ns, t_ns - self._h_ns if t_ns > self._t0_ns else None)
+        self._since_batch += 1
+        if self._since_batch >= BATCH_STEPS:
+            self._write_batches()
+        if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
+            self._write_targets()
+
+    def _dump_per_step(self, t_ns: int) -> None:
+        """The per-step messages, one orjson dump each (JsonRows's twin)."""
+        # (one dict a topic, its "t" updated: orjson reads the buffers as they are now); a
+        # component with a rate logs after the master steps it took (Master.stepped, inline)
+        k = (t_ns - self._t0_ns) // self._h_ns - 1  # the master step that just ended
+        for rate, _, _, js, batch in self._per_step:
+            if rate is None or k < 0 or (k - rate[1]) % rate[0] == 0:
+                js["t"] = t_ns * 1e-9
+                batch.append((t_ns, orjson.dumps(js, option=NUMPY_OPTION)))
+        if k >= 0:
+            # the step that just ended started at t - h: its inputs are still in the input buffer
+            t_step = t_ns - self._h_ns
+            for rate, _, _, io, batch in self._io_steps:
+                if rate is None or (k - rate[1]) % rate[0] == 0:
+                    io["t"] = t_step * 1e-9
+                    batch.append((t_step, orjson.dumps(io, option=NUMPY_OPTION)))
+
+    def _write_targets(self) -> None:
+        for row in self.monitor.rows[self._targets_written :]:
+            msg = {"t": row.t_ns * 1e-9, "index": row.index, "q_target": row.q_target,
+                   "v_target": row.v_target, "q": row.q, "v": row.v}
+            self._writer.add_message(self._channels["/targets"], row.t_ns, dumps(msg), row.t_ns)
+            self.counts["/targets"] += 1
+        self._targets_written = len(self.monitor.rows)
+
+    def _write_batches(self) -> None:
+        """The per-step messages held since the last batch (frames, joint states, controller I/O)."""
+        if self._network is not None:
+            self._write_frames()
+        if self._rows is not None:
+            self._rows.flush()  # (the joint states, the I/O and Foxglove's named signals)
+        w = self._writer
+        self._since_batch = 0
+        for _, channel, topic, _, batch in self._per_step + self._io_steps:
+            if batch:
+                w.add_messages(channel, batch)
+                self.counts[topic] += len(batch)
+                batch.clear()
+        self._viz.flush(self._last_t)
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        if self._file is None:
+            return
+        msg = {"t": t_ns * 1e-9, "kind": kind, "detail": detail}
+        try:  # orjson writes NaN and infinity as null, as dumps() does, at a tenth of its cost
+            data = orjson.dumps(msg)
+        except TypeError:  # what orjson does not take (e.g. a non-string key): as the metadata
+            data = dumps(msg)
+        try:
+            self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
+            if self._viz is not None:
+                self._viz.event(t_ns, kind, detail)
+        except OSError as e:
+            self._failed(e)
+            return
+        self.counts["/events"] += 1
+
+    def finish(self, status) -> None:
+        if self._file is None:
+            return
+        try:
+            self._finish(status)
+        except OSError as e:
+            self._failed(e)
+
+    def _finish(self, status) -> None:
+        self._write_batches()
+        w = self._writer
+        w.flush()  # every message is in the file before the record that says the log is complete
+        w.add_metadata(
+            "testbench",
+            self._metadata(
+                status=status.status,
+                reason=status.reason,
+                steps=str(status.steps),
+                t_end=repr(status.t_end_ns * 1e-9),
+                wall_time_s=f"{status.wall_s:015.6f}",  # fixed width: a rerun differs in these bytes only
+                message_counts={**self.counts, **self._viz.counts},
+                **({"metrics": self.metrics()} if self.metrics is not None else {}),
+                complete="true",  # last: everything above was written
+            ),
+        )
+        w.finish()
+        self._file.close()
+        self._file = None

@@ -1,0 +1,223 @@
+"""The per-step JSON messages of the run log and their formatting: numbers as JSON takes them
+(NaN and infinity as null), integer nanoseconds as exact decimal seconds, and ``JsonRows``, the
+per-step topics written through the C hot path (its Python twin is ``McapLogger``'s own loop)."""
+from __future__ import annotations
+
+import json
+import math
+from binascii import hexlify
+
+import orjson
+
+from ..speedups import speedups
+
+
+def json_value(x):
+    """JSON has no NaN or infinity: they are written as null."""
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    if isinstance(x, dict):
+        return {k: json_value(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_value(v) for v in x]
+    return x
+
+
+def dumps(obj) -> bytes:
+    return json.dumps(json_value(obj), separators=(",", ":"), allow_nan=False).encode()
+
+
+# The per-step messages are formatted by orjson straight from the numpy buffers: shortest
+# round-trip floats (exact), NaN and infinity as null, about 1.7 us a message where Python's own
+# float formatting took 0.9 us a number on this machine.
+NUMPY_OPTION = orjson.OPT_SERIALIZE_NUMPY
+
+
+# Per-step messages reach the chunk BATCH_STEPS steps at a time, in one add_messages call a topic
+# (a record packed in C costs less than the Python call that would add it alone); events, targets
+# and metadata are written when they happen.  Readers see the same messages: each topic keeps its
+# order, and readers order by log time.
+BATCH_STEPS = 50
+
+# A chunk holds at most this much log time (and 1 MiB): what a writer killed outright can lose.
+# Measured by benchmarks/bench_robustness.py against 1 MiB chunks alone.
+CHUNK_DURATION_NS = 1_000_000_000
+
+
+class JsonRows:
+    """The per-step JSON topics with the C hot path: each step one C call copies the signals they
+    log into a row of a block; each batch, orjson writes the block in one call, C finds its cells
+    and writes each topic's messages straight into the chunk (_speedups.snapshot, RowCells,
+    RowBatch, pack_messages).  The bytes are those of orjson.dumps(message) a message, the Python
+    twin (orjson writes a number alike in an array and alone; tests/test_speedups.py compares
+    whole logs).
+
+    A topic is the message dict the twin dumps: "t" (the step's end or start, s) and numpy
+    views of the buffers (any nesting of dicts), with the master steps it is logged after.
+    Rows are [t, t - h, k, then the stretches of the buffers the topics' views cover]: k is the
+    master step that just ended (-1 at t0)."""
+
+    def __init__(self, writer, h_ns: int, t0_ns: int, capacity: int) -> None:
+        import numpy as np
+
+        self.writer = writer  # an MCAP writer (writer.McapWriter, or what has its add_messages)
+        self.h_ns, self.t0_ns, self.capacity = h_ns, t0_ns, capacity
+        self._np = np
+        # [message, "end" | "start", (every, phase) | None, at t0, channel, count(n), template]
+        self._topics: list = []
+        self._block = None
+        self._rows = 0
+
+    def add(self, message: dict, time: str, rate: tuple[int, int] | None, at_t0: bool, channel: int, count) -> None:
+        """A topic: message as the twin dumps it, its "t" the step's "end" or "start"; rate: the
+        (every, phase) of a component that does not step each master step; at_t0: also logged at
+        t0 (k = -1); its messages go to the writer's channel, and count(n) is told how many."""
+        self._topics.append([message, time, rate, at_t0, channel, count, None])
+        self._block = None
+
+    @staticmethod
+    def _views(obj: dict, top: bool = True):
+        for key, value in obj.items():
+            if isinstance(value, dict):
+                yield from JsonRows._views(value, False)
+            elif not (top and key == "t"):
+                yield value
+
+    def _root(self, view) -> tuple:
+        """(the buffer a view is a stretch of, the view's first element in it)."""
+        np = self._np
+        if not (isinstance(view, np.ndarray) and view.dtype == np.float64 and view.ndim == 1 and view.flags.c_contiguous):
+            raise TypeError(f"a JSON row topic logs contiguous float64 arrays, got {type(view).__name__}")
+        root = view
+        while isinstance(root.base, np.ndarray):
+            root = root.base
+        if not (root.ndim == 1 and root.dtype == np.float64 and root.flags.c_contiguous):
+            root = view
+        return root, (view.__array_interface__["data"][0] - root.__array_interface__["data"][0]) // 8
+
+    def _layout(self) -> None:
+        """The stretches the rows copy (views of one buffer that touch or overlap merged), each
+        topic's template, and the block."""
+        np = self._np
+        spans: dict[int, list] = {}  # id(root buffer) -> [root, [(first, end) elements]]
+        for topic in self._topics:
+            for view in self._views(topic[0]):
+                root, first = self._root(view)
+                spans.setdefault(id(root), [root, []])[1].append((first, first + view.size))
+        self._sources, self._where = [], {}  # where: (id(root), first element) -> its column
+        width = 3
+        for key, (root, ranges) in spans.items():
+            merged: list[list[int]] = []
+            for first, end in sorted(ranges):
+                if merged and first <= merged[-1][1]:
+                    merged[-1][1] = max(merged[-1][1], end)
+                else:
+                    merged.append([first, end])
+            for first, end in merged:
+                self._sources.append(root[first:end])
+                self._where[(key, first)] = (width, first, end)
+                width += end - first
+        self._width = width
+
+        def cells(view) -> tuple[int, int]:
+            root, first = self._root(view)
+            for (key, _), (col, a, b) in self._where.items():
+                if key == id(root) and a <= first and first + view.size <= b:
+                    return col + first - a, col + first - a + view.size
+            raise AssertionError("a view outside the rows")  # (_layout placed every view)
+
+        for topic in self._topics:
+            pieces: list = []
+
+            def literal(text: bytes) -> None:
+                if pieces and isinstance(pieces[-1], bytes):
+                    pieces[-1] += text
+                else:
+                    pieces.append(text)
+
+            def walk(obj: dict, top: bool) -> None:
+                literal(b"{")
+                for i, (key, value) in enumerate(obj.items()):
+                    literal((b"," if i else b"") + orjson.dumps(key) + b":")
+                    if top and key == "t":
+                        col = 0 if topic[1] == "end" else 1
+                        pieces.append((col, col + 1, 0))
+                    elif isinstance(value, dict):
+                        walk(value, False)
+                    else:
+                        pieces.append((*cells(value), 1))
+                literal(b"}")
+
+            walk(topic[0], True)
+            topic[6] = speedups.RowTemplate(tuple(pieces))
+        self._block = np.zeros((self.capacity, self._width))
+        self._sources_t = tuple(self._sources)
+
+    def sample(self, t_ns: int) -> None:
+        """After the master step that ended at t_ns (or at t0)."""
+        if self._block is None:
+            self._layout()
+        if self._rows == self.capacity:
+            self.flush()
+        k = (t_ns - self.t0_ns) // self.h_ns - 1
+        speedups.snapshot(self._block, self._rows, t_ns, self.h_ns, k, self._sources_t)
+        self._rows += 1
+
+    def flush(self) -> None:
+        """The rows so far, each topic's messages written (in the order the topics were added)."""
+        n, self._rows = self._rows, 0
+        if not n or not self._topics:
+            return
+        block = self._block[:n]
+        k0 = int(block[0, 2])  # (the rows' k are consecutive: a row a master step, -1 the sample at t0)
+        cells = speedups.RowCells(orjson.dumps(block, option=NUMPY_OPTION), self._width)
+        chosen = {}  # (time, rate, at t0) -> (rows, log times): topics share them
+        for _, time, rate, at_t0, channel, count, template in self._topics:
+            key = (time, rate, at_t0)
+            if key not in chosen:
+                every, phase = rate if rate is not None else (1, 0)
+                first = 0 if k0 >= 0 else 1  # the row of k = 0
+                rows = ([0] if k0 < 0 and at_t0 else []) + \
+                    list(range(first + (phase - (k0 + first)) % every, n, every))
+                end = 1 if time == "end" else 0
+                chosen[key] = (rows, [self.t0_ns + (k0 + i + end) * self.h_ns for i in rows])
+            rows, times = chosen[key]
+            if rows:
+                self.writer.add_messages(channel, speedups.RowBatch(cells, template, rows, times))
+                count(len(rows))
+
+
+def quoted_json(name: str) -> bytes:
+    return json.dumps(name).encode()
+
+
+def seconds_json(t_ns: int) -> str:
+    """Integer ns as exact decimal seconds (cheaper than formatting a float)."""
+    sign = "-" if t_ns < 0 else ""
+    s, ns = divmod(abs(t_ns), 1_000_000_000)
+    return f"{sign}{s}.{ns:09d}"
+
+
+def py_format_frames(frames: list, cache: dict, quote) -> list[tuple[int, bytes]]:
+    """The /can/frames messages of a batch of frames (msg, bus, sender): (log time ns, JSON).
+    cache keeps a template per (bus, id, dlc, sender) across batches (everything but the time
+    and the payload is fixed per those); quote is the C twin's (unused here).  Its C twin is
+    _speedups' format_frames (testbench/_speedups/rows.c)."""
+    batch = []
+    last_stamp, t_ns, t_text = None, 0, b""
+    for msg, bus, sender in frames:
+        key = (bus, msg.arbitration_id, msg.dlc, sender)
+        template = cache.get(key)
+        if template is None:
+            template = cache[key] = ('{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s}'
+                                     % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender))).encode()
+        if msg.timestamp != last_stamp:  # the frames of one step share their time
+            last_stamp = msg.timestamp
+            t_ns = round(last_stamp * 1e9)
+            t_text = seconds_json(t_ns).encode()
+        batch.append((t_ns, template % (t_text, hexlify(msg.data))))
+    return batch
+
+
+# The C path or its twin, chosen once (as json.decoder chooses c_scanstring or py_scanstring).
+format_frames = speedups.format_frames if speedups is not None else py_format_frames

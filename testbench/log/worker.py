@@ -1,0 +1,238 @@
+"""The run log written by a child process, for real-time loops: ``McapWriterProcess``.
+
+A real-time loop's process must not run another thread of ours that takes the GIL (issue: HIL
+deadlines): a worker thread compressing chunks held it for 0.3-3 ms a second, in pieces, and a
+thread preempted while holding it stalls the loop for as long as it waits for a CPU.  Here the
+loop's process only packs messages into the chunk in progress (as McapWriter does, in C); a
+finished chunk goes, raw, down a pipe to a child process (``python -m testbench.log.worker FD``)
+that owns the file: it compresses, writes the chunk and its indexes, and at the end the summary,
+with the same McapWriter code, so the file is the same one byte for byte.
+
+The pipe carries frames ``<Q meta length><Q raw length>`` + a pickled command + the raw chunk
+bytes.  Commands: start, schema, channel, metadata, chunk, flush (answered), finish (answered).
+The child answers on its stdout: ``ok`` or ``error errno strerror`` (a full disk), which the
+parent raises as OSError at its next call.  If the parent dies, the child sees the end of the
+pipe, writes every chunk it was given and exits without the summary: the log reads with
+``verify --partial``, as any log cut short.  The child runs at normal priority, off the CPUs the
+parent is pinned to, whatever the parent's real-time settings.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import signal
+import struct
+import subprocess
+import sys
+
+from .writer import McapWriter
+
+_FRAME = struct.Struct("<QQ")
+_PIPE_BYTES = 1 << 20  # a chunk or more in flight without the loop's write blocking
+_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+class McapWriterProcess(McapWriter):
+    """McapWriter's interface; chunks packed in this process, compressed and written by a child.
+
+    stream: the open (binary, empty) file the log goes to; the child writes to its descriptor.
+    Times are integer nanoseconds, as McapWriter's."""
+
+    def __init__(self, stream, chunk_size: int = 1 << 20, compression_level: int = 1,
+                 chunk_duration_ns: int = 1_000_000_000) -> None:
+        super().__init__(stream, chunk_size=chunk_size, compression_level=compression_level,
+                         chunk_duration_ns=chunk_duration_ns)
+        stream.flush()
+        fd = stream.fileno()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-m", "testbench.log.worker", str(fd), str(compression_level)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(fd,), close_fds=True)
+        self._pipe = self._proc.stdin.fileno()
+        self._answers = self._proc.stdout.fileno()
+        try:
+            import fcntl
+
+            fcntl.fcntl(self._pipe, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
+        except (ImportError, AttributeError, OSError):
+            pass  # the default 64 KiB: a chunk's write may then wait for the child to read
+        self._error: OSError | None = None
+
+    # -- the pipe ------------------------------------------------------------------------------
+    def _send(self, command: tuple, raw=b"", answered: bool = False) -> None:
+        """answered: the child answers this command (the caller reads the answer)."""
+        self._raise_error()
+        meta = pickle.dumps(command, protocol=5)
+        parts = [_FRAME.pack(len(meta), len(raw)), meta, raw]
+        # a signal's handler (Ctrl-C, SIGTERM) must not cut a frame in two: held until it is written
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        try:
+            views = [memoryview(p) for p in parts if len(p)]
+            while views:
+                n = os.writev(self._pipe, views)
+                while views and n >= len(views[0]):
+                    n -= len(views[0])
+                    views.pop(0)
+                if n:
+                    views[0] = views[0][n:]
+        except BrokenPipeError:
+            self._fail(OSError(f"the log's writer process ended (exit {self._proc.poll()})"))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        # an error said since the last command (not for a command the child answers: its answer,
+        # which may be there already, is the caller's to read)
+        if not answered and select.select([self._answers], [], [], 0)[0]:
+            self._read_answer()
+
+    def _read_answer(self) -> None:
+        line = self._proc.stdout.readline().decode()
+        if not line:
+            self._fail(OSError(f"the log's writer process ended (exit {self._proc.wait()})"))
+        elif line.startswith("error"):
+            _, errno, strerror = line.rstrip("\n").split(" ", 2)
+            self._fail(OSError(int(errno), strerror))
+
+    def _fail(self, error: OSError) -> None:
+        """The log cannot be written on: the child is let go (what it wrote stays) and the
+        writer's next call raises the same error."""
+        self._error = error
+        try:
+            self._proc.stdin.close()
+        except OSError:
+            pass
+        raise error
+
+    def _raise_error(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def _ask(self, command: tuple) -> None:
+        """Send a command the child answers; wait for its answer."""
+        self._send(command, answered=True)
+        self._read_answer()
+
+    # -- McapWriter's records, forwarded -------------------------------------------------------
+    def start(self, profile: str = "", library: str = "") -> None:
+        self._send(("start", profile, library))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self._schemas.append(b"")
+        self._send(("schema", name, encoding, data))
+        return len(self._schemas)
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict | None = None) -> int:
+        cid = len(self._channels)
+        self._channels.append(b"")
+        self._channel_counts[cid] = 0
+        self._send(("channel", topic, message_encoding, schema_id, metadata or {}))
+        return cid
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._send(("metadata", name, data))
+
+    def _finish_chunk(self) -> None:
+        if not self._buf:
+            return
+        index = {cid: bytes(entries) for cid, entries in self._index.items()}
+        self._send(("chunk", index, self._chunk_start or 0, self._chunk_end), self._buf)
+        self._reset_chunk()
+
+    def flush(self) -> None:
+        self._finish_chunk()
+        self._ask(("flush",))
+
+    def finish(self) -> None:
+        self._finish_chunk()
+        self._ask(("finish", dict(self._channel_counts)))
+        self._proc.stdin.close()
+        self._proc.wait()
+
+
+# -- the child ---------------------------------------------------------------------------------
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    parts, left = [], n
+    while left:
+        b = os.read(fd, min(left, 1 << 20))
+        if not b:
+            return None
+        parts.append(b)
+        left -= len(b)
+    return b"".join(parts)
+
+
+def _leave_the_loop_alone() -> None:
+    """Normal priority, and off the CPUs the parent was pinned to (if it was pinned)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+    try:
+        mine, every = os.sched_getaffinity(0), set(range(os.cpu_count() or 1))
+        if mine != every and every - mine:
+            os.sched_setaffinity(0, every - mine)
+    except (OSError, AttributeError):
+        pass
+
+
+def main(argv: list[str]) -> int:
+    fd, level = int(argv[0]), int(argv[1])
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent says when the log ends (Ctrl-C is its)
+    _leave_the_loop_alone()
+    out = os.fdopen(fd, "wb", buffering=1 << 20)
+    w = McapWriter(out, compression_level=level)
+    answers = sys.stdout.buffer
+    inp = sys.stdin.fileno()
+    failed = False
+
+    def answer(text: str) -> None:
+        answers.write(text.encode() + b"\n")
+        answers.flush()
+
+    while True:
+        head = _read_exactly(inp, _FRAME.size)
+        if head is None:  # the parent ended without finishing: keep what was given, no summary
+            break
+        meta_len, raw_len = _FRAME.unpack(head)
+        meta = _read_exactly(inp, meta_len)
+        raw = _read_exactly(inp, raw_len) if raw_len else b""
+        if meta is None or raw is None:
+            break
+        command = pickle.loads(meta)
+        kind = command[0]
+        if failed:  # after an error, read on (the parent must not block) and answer each question
+            if kind in ("flush", "finish"):
+                answer("error 5 the log could not be written")
+            continue
+        try:
+            if kind == "start":
+                w.start(*command[1:])
+            elif kind == "schema":
+                w.register_schema(*command[1:])
+            elif kind == "channel":
+                w.register_channel(*command[1:])
+            elif kind == "metadata":
+                w.add_metadata(*command[1:])
+            elif kind == "chunk":
+                _, index, start, end = command
+                w._write_chunk(raw, index, start, end)
+            elif kind == "flush":
+                out.flush()
+                answer("ok")
+            elif kind == "finish":
+                w._channel_counts = dict(command[1])
+                w.finish()
+                out.close()
+                answer("ok")
+                return 0
+        except OSError as e:
+            failed = True
+            answer(f"error {e.errno or 5} {e.strerror or e}")
+    try:
+        out.flush()
+    except OSError:
+        pass
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -1,0 +1,50 @@
+"""``--set KEY=VALUE``: one assignment applied to a scenario's data before it is validated."""
+from __future__ import annotations
+
+from ..errors import BadInput
+from .yamlio import parse_yaml
+
+def shown(option: str) -> str:
+    """An option as a message shows it: as typed, or quoted with escapes if it holds a line break
+    or another control character (a message stays one line a problem); cut at 200 characters."""
+    text = option if option.isprintable() else repr(option)
+    return text if len(text) <= 200 else text[:197] + "..."
+
+
+def apply_override(data: dict, assignment: str) -> tuple:
+    """Apply one "a.b.c=value" (value parsed as YAML) to data; returns the key path."""
+    key, eq, raw = assignment.partition("=")
+    if not eq or not key.strip():
+        raise BadInput(f"--set {shown(assignment)}: expected key=value, e.g. --set controller.params.kp=400")
+    value, _ = parse_yaml(raw, f"--set {shown(assignment)}")  # with the document's limits (depth, aliases, sizes)
+    parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    # the keys of wiring and can.signals hold dots themselves ("controller.m", "controller.tau[1]"):
+    # what follows them is one key, e.g. --set wiring.controller.m=plant.m
+    for prefix in (("wiring",), ("can", "signals")):
+        n = len(prefix)
+        if tuple(parts[:n]) == prefix and len(parts) > n + 1:
+            parts = list(prefix) + [".".join(map(str, parts[n:]))]
+    node = data
+    for i, p in enumerate(parts):
+        if isinstance(p, int) and not (isinstance(node, list) and p < len(node)):
+            where = ".".join(map(str, parts[:i])) or "the scenario"
+            raise BadInput(f"--set {shown(assignment)}: {'.'.join(map(str, parts[: i + 1]))} does not exist "
+                           f"({where} has no element {p}" + ("" if isinstance(node, list) else ": it is not a list") + ")")
+        if i == len(parts) - 1:
+            break
+        if isinstance(node, dict):
+            node = node.setdefault(p, {})
+        elif isinstance(node, list) and isinstance(p, int) and p < len(node):
+            node = node[p]
+        else:
+            raise BadInput(f"--set {shown(assignment)}: {'.'.join(map(str, parts[: i + 1]))} does not exist")
+    last = parts[-1]
+    if isinstance(node, dict):
+        node[last] = value
+    elif isinstance(node, list) and isinstance(last, int) and last < len(node):
+        node[last] = value
+    else:
+        raise BadInput(f"--set {shown(assignment)}: {key} does not exist")
+    return tuple(parts)
+
+

@@ -1,0 +1,144 @@
+"""YAML as scenarios read it: YAML 1.2 numbers, the line of every node, and limits (depth,
+aliases, size) so that a hostile document is refused rather than expanded."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import stat
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..errors import BadInput
+
+class Yaml12Loader(yaml.SafeLoader):
+    """yaml.SafeLoader that also reads 1e3 and 1e-9 as floats (YAML 1.2 does; PyYAML's 1.1 rules
+    would make them strings, a trap for gains and tolerances)."""
+
+
+Yaml12Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+MAX_DEPTH = 64  # nesting of a scenario document
+MAX_NODES = 1_000_000  # YAML nodes after alias expansion (an alias bomb is refused, not expanded)
+MAX_FILE_BYTES = 16 * 1024 * 1024
+
+
+class _Budget:
+    def __init__(self, source: str) -> None:
+        self.source, self.nodes, self.active = source, 0, set()
+        self.loader = Yaml12Loader("")  # one loader for every scalar (one a scalar made 1e5-element lists slow)
+
+
+def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: "_Budget | None" = None) -> Any:
+    if budget is None:
+        budget = _Budget(source)
+    budget.nodes += 1
+    where = f"{budget.source}:{node.start_mark.line + 1}"
+    if budget.nodes > MAX_NODES:
+        raise BadInput(f"{where}: the document expands to more than {MAX_NODES:,} YAML nodes (aliases included): "
+                       f"too large for a scenario")
+    if len(path) > MAX_DEPTH:
+        raise BadInput(f"{where}: nested deeper than {MAX_DEPTH} levels: not a scenario")
+    if id(node) in budget.active:
+        raise BadInput(f"{where}: an alias refers to a node that contains it (a recursive YAML structure)")
+    lines.setdefault(path, (budget.source, node.start_mark.line + 1))
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        budget.active.add(id(node))
+        try:
+            return _construct_collection(node, path, lines, budget)
+        finally:
+            budget.active.discard(id(node))
+    return _scalar(node, budget)
+
+
+def _construct_collection(node, path: tuple, lines: dict, budget: "_Budget") -> Any:
+    source = budget.source
+    if isinstance(node, yaml.MappingNode):
+        out = {}
+        for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise BadInput(f"{source}:{key_node.start_mark.line + 1}: mapping keys must be scalars")
+            if key_node.tag == "tag:yaml.org,2002:merge":
+                raise BadInput(f"{source}:{key_node.start_mark.line + 1}: YAML merge keys (<<) are not supported "
+                               f"in scenarios: use base: FILE to extend another scenario")
+            key = _scalar(key_node, budget)
+            if key in out:
+                raise BadInput(f"{source}:{key_node.start_mark.line + 1}: duplicate key {key!r}")
+            out[key] = _construct(value_node, path + (key,), lines, source, budget)
+        return out
+    return [_construct(n, path + (i,), lines, source, budget) for i, n in enumerate(node.value)]
+
+
+def _scalar(node: yaml.ScalarNode, budget: "_Budget | None" = None) -> Any:
+    """The Python value of one scalar node, resolved as yaml.safe_load would."""
+    loader = budget.loader if budget is not None else Yaml12Loader("")
+    try:
+        value = loader.construct_object(node, deep=True)
+    except (yaml.YAMLError, ValueError) as e:  # a bad !!binary, a 5,000-digit integer, ...
+        first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: "
+                       f"not a value a scenario takes: {first}") from None
+    finally:
+        loader.constructed_objects.clear()
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**63:
+        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: the integer "
+                       f"{str(value)[:20]}... is too large (at most 2**63)")
+    if not isinstance(value, (str, int, float, bool, type(None))):
+        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: a "
+                       f"{type(value).__name__} value (tag {node.tag}) is not a value a scenario takes")
+    return value
+
+
+def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
+    """The YAML document as Python data and a map from key path to line number."""
+    try:
+        node = yaml.compose(text, Loader=Yaml12Loader)
+    except RecursionError:
+        raise BadInput(f"{source}: nested too deeply to be a scenario") from None
+    except yaml.MarkedYAMLError as e:
+        mark = e.problem_mark or e.context_mark
+        where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
+        raise BadInput(f"{where}: malformed YAML: {e.problem or e.context}") from None
+    except yaml.YAMLError as e:
+        raise BadInput(f"{source}: malformed YAML: {e}") from None
+    lines: dict = {}
+    if node is None:
+        return None, lines
+    return _construct(node, (), lines, source), lines
+
+
+def read_text(path: Path, what: str = "scenario file") -> str:
+    """A scenario (or base) file's text: a regular file of at most MAX_FILE_BYTES in UTF-8, or
+    BadInput (a FIFO would block, /dev/zero never end)."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise BadInput(f"{path}: {what} not found") from None
+    except (OSError, ValueError) as e:  # ValueError: a NUL byte in the path
+        raise BadInput(f"{path!r}: cannot read the {what}: {e}") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise BadInput(f"{path}: not a regular file (a FIFO, device or folder): a {what} is a YAML file")
+    if st.st_size > MAX_FILE_BYTES:
+        raise BadInput(f"{path}: {st.st_size:,} bytes: larger than a {what} can be ({MAX_FILE_BYTES:,})")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(MAX_FILE_BYTES + 1)
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise BadInput(f"{path}: not UTF-8 text (byte {e.start}: {data[e.start:e.start + 1]!r}); save the {what} "
+                       f"as UTF-8") from None
+    except OSError as e:
+        raise BadInput(f"{path}: cannot read the {what}: {e.strerror or e}") from None
+
+
+def json_quote(text: str) -> str:
+    return json.dumps(text)
+
+

@@ -1,0 +1,183 @@
+"""The README and the guides tell the truth: every command of their shell blocks runs as written
+and exits as its comment says (``# exit 1: ...``; 0 otherwise), every YAML block is a scenario
+that runs and passes (a fragment, such as a sweep: block, is valid on top of Table I and its runs
+derive; a block that starts ``# excerpt`` is a part of a larger file, shown only), and a Python
+block is a pytest file that passes over the logs the commands wrote.  Each page runs alone, in its
+own scratch folder (a guide's commands make the logs they read).
+
+Synopses (``testbench run SCENARIO.yaml [-o LOG.mcap]``) are not commands.  The Quick start's
+``pip install -e '.[test]' && ...`` lines are what CI and a fresh clone run: here only their
+``testbench`` half runs (pytest inside pytest would recurse).  The commands run in order, in a
+scratch folder that sees the checkout's scenarios/ and build/, so the logs one writes are there
+for the next."""
+from __future__ import annotations
+
+import re
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT, run_cli_here
+
+README = ROOT / "README.md"
+# the pages whose commands users copy: the README and the guides (docs/API.md's Python blocks are
+# tests/test_api.py's; ANALYTIC_PD.md and WEN1990.md are studies, their commands benchmarks)
+PAGES = ["README.md", "docs/SCENARIOS.md", "docs/CONTROLLERS.md", "docs/CAN.md", "docs/SYSTEMS.md",
+         "docs/CAMPAIGNS.md", "docs/HIL.md", "docs/FOXGLOVE.md", "docs/VERIFICATION.md", "docs/ROBUSTNESS.md",
+         "docs/SPEED.md"]
+
+
+def blocks(text: str) -> list[tuple[str, str]]:
+    """(language, body) of every fenced block."""
+    return [(m.group(1), m.group(2)) for m in re.finditer(r"^```(\w*)\n(.*?)^```", text, re.S | re.M)]
+
+
+def _split_comment(line: str) -> tuple[str, str]:
+    """The command and its trailing comment (a # outside quotes, after white space)."""
+    quote = None
+    for i, ch in enumerate(line):
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch == "#" and (i == 0 or line[i - 1].isspace()):
+            return line[:i].rstrip(), line[i + 1:].strip()
+    return line.rstrip(), ""
+
+
+def commands(body: str) -> list[tuple[str, str]]:
+    """(command, comment) per command of a shell block: continuation lines joined."""
+    out, pending, notes = [], "", []
+    for raw in body.splitlines():
+        cmd, note = _split_comment(raw)
+        if note:
+            notes.append(note)
+        if cmd.endswith("\\"):
+            pending += cmd[:-1] + " "
+            continue
+        cmd = (pending + cmd).strip()
+        pending = ""
+        if cmd:
+            out.append((cmd, " ".join(notes)))
+        notes = []
+    return out
+
+
+def is_synopsis(cmd: str) -> bool:
+    """A usage line, not a command: optional parts in brackets, or a placeholder in capitals."""
+    return " [-" in cmd or " [" in cmd and "..." in cmd or \
+        re.search(r"\b(SCENARIO|LOG|FILE|DIR|FMU|SPEC|NAME|HOST|PORT|KEY|VALUE)\b", cmd) is not None
+
+
+def test_the_pages_have_what_this_test_reads():
+    kinds = [k for page in PAGES for k, _ in blocks((ROOT / page).read_text())]
+    assert kinds.count("sh") >= 12 and kinds.count("yaml") >= 4 and kinds.count("python") == 1
+    assert len(README.read_text().splitlines()) <= 200  # (a newcomer's ten minutes)
+
+
+def test_every_guide_is_run_here_or_said_why_not():
+    guides = {p.name for p in (ROOT / "docs").glob("*.md")}
+    assert guides - {Path(p).name for p in PAGES} == {"API.md", "ANALYTIC_PD.md", "WEN1990.md"}
+
+
+def scratch_folder(tmp_path_factory, name: str) -> Path:
+    d = tmp_path_factory.mktemp(name)
+    (d / "scenarios").symlink_to(ROOT / "scenarios")
+    (d / "build").symlink_to(ROOT / "build")
+    return d
+
+
+# Commands the test runs shorter than the README writes them: the same campaign, fewer runs.  The
+# 1000-run Monte-Carlo study took 91 s of this test's 158; its full length is the campaign's own
+# measurement (the figures the README quotes), not a check that the command runs as written.
+SHORTENED = {"testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=25"]}
+
+
+def _shortened(cmd: str, argv: list[str]) -> list[str]:
+    for prefix, extra in SHORTENED.items():
+        if cmd.startswith(prefix):
+            return argv + extra
+    return argv
+
+
+# Commands whose process boundary is part of what they do run as subprocesses: real time and its
+# node processes, a campaign's worker pool, the live server; pytest inside pytest.  The others run
+# in this process through cli.main (the same exit code and output, without an interpreter start
+# and the imports each).
+OWN_PROCESS = ("rehearse", "hil", "node", "sweep")
+
+
+def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    if argv[0] == "testbench" and argv[1] not in OWN_PROCESS and "--live" not in argv:
+        return run_cli_here(*argv[1:], cwd=cwd)
+    tool = {"testbench": [sys.executable, "-m", "testbench"], "pytest": [sys.executable, "-m", "pytest", "-p", "no:cacheprovider"]}
+    return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factory, built_fmus):
+    scratch = scratch_folder(tmp_path_factory, Path(page).stem.lower())
+    text = (ROOT / page).read_text()
+    failures, ran, skipped = [], 0, []
+    vcan = Path("/sys/class/net/vcan0").exists()
+    for n, (lang, body) in enumerate(blocks(text)):
+        if lang == "yaml" and body.startswith("# excerpt"):
+            continue
+        if lang == "yaml" and not re.search(r"^(controller|components):", body, re.M):
+            # a fragment (a sweep: block, ...): valid on top of Table I, and its runs derive
+            from testbench import scenario
+            from testbench.errors import BadInput
+            from testbench.campaign import expand
+
+            path = scratch / f"readme_fragment_{n}.yaml"
+            path.write_text(f"base: {ROOT / 'scenarios' / 'allen2011' / 'table1.yaml'}\n{body}")
+            try:
+                if scenario.load(path).spec.sweep is not None:
+                    expand(path)
+            except BadInput as e:
+                failures.append(f"YAML fragment {n}: {e}")
+            ran += 1
+        elif lang == "yaml":
+            path = scratch / f"readme_block_{n}.yaml"
+            path.write_text(body)
+            r = _run(["testbench", "run", path.name, "-o", f"runs/readme_block_{n}.mcap"], scratch)
+            ran += 1
+            if r.returncode != 0:
+                failures.append(f"YAML block {n}: exit {r.returncode}\n{r.stdout[-800:]}{r.stderr}")
+        elif lang == "python":
+            (scratch / "test_my_runs.py").write_text(body)
+        elif lang == "sh":
+            for cmd, note in commands(body):
+                if cmd.startswith("pip install") and "&&" in cmd:
+                    cmd = cmd.split("&&", 1)[1].strip()  # the install is CI's and the fresh clone's
+                    if cmd == "pytest":
+                        continue
+                if is_synopsis(cmd):
+                    continue
+                argv = shlex.split(cmd)
+                if "socketcan:vcan0" in argv and not vcan:
+                    skipped.append(cmd)  # this kernel has no vcan (tests/test_hil.py says the same)
+                    continue
+                want = int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
+                r = _run(_shortened(cmd, argv), scratch)
+                ran += 1
+                if r.returncode == 1 and want == 0 and "--realtime" in argv \
+                        and r.stderr.strip().endswith("verdict FAIL (events: deadline_miss)"):
+                    # Wall-clock deadlines are this machine's load, not the code: as the README says,
+                    # the verdict then fails on them and on nothing else.
+                    print(f"{cmd}: missed more deadlines than its budget on this machine")
+                    continue
+                if r.returncode != want:
+                    failures.append(f"{cmd}\n  exit {r.returncode}, the README says {want}\n{r.stdout[-800:]}{r.stderr}")
+                elif want != 0 and "Traceback" in r.stderr:
+                    failures.append(f"{cmd}\n  a traceback\n{r.stderr}")
+    assert not failures, "\n\n".join(failures)
+    assert all("vcan0" in c for c in skipped)
+
+
+def test_the_shortened_commands_are_still_the_pages_own():
+    lines = [line for page in PAGES for line in (ROOT / page).read_text().splitlines()]
+    assert all(any(line.startswith(p) for line in lines) for p in SHORTENED)
