@@ -11,12 +11,14 @@ PACKAGES = find_packages(include=["testbench", "testbench.*", "plant", "plant.*"
 # -ffp-contract=off: no fused multiply-add the source does not ask for (gcc fuses a * b + c by
 # default where the machine has FMA, e.g. on aarch64), so that the C hot paths round as their
 # Python twins do on every machine (as the FMUs are built: testbench/fmubuild.py CFLAGS).
-# One extension module from the files of testbench/_speedups/ (one per domain, speedups.h shared);
-# -fvisibility=hidden: only PyInit__speedups leaves the library (the files' shared functions stay
-# inside it); -Wall -Wextra: clean (tests/test_speedups.py builds it with -Werror too).
-SPEEDUPS = sorted(str(p) for p in Path("testbench/_speedups").glob("*.c"))
+# One extension module from the files of testbench/_speedups/ (one a domain, speedups.h shared),
+# compiled as one translation unit (unity.c includes them: the calls across files inline as they
+# did in one file); -fvisibility=hidden: only PyInit__speedups leaves the library; -Wall -Wextra:
+# clean (tests/test_speedups.py compiles each file alone with -Werror too).
+SPEEDUPS = Path("testbench/_speedups")
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-ffp-contract=off", "-fvisibility=hidden"]
 
 setup(packages=PACKAGES, package_dir={"testbench.fmu_sources": "fmus"},
-      ext_modules=[Extension("testbench._speedups", SPEEDUPS, depends=["testbench/_speedups/speedups.h"],
+      ext_modules=[Extension("testbench._speedups", [str(SPEEDUPS / "unity.c")],
+                             depends=sorted(str(p) for p in SPEEDUPS.glob("*.[ch]") if p.name != "unity.c"),
                              extra_compile_args=CFLAGS)])

@@ -19,8 +19,15 @@ TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
 @pytest.fixture(scope="session")
 def built_fmus() -> list[Path]:
-    """Every built-in controller at every joint count, FMI 2.0 and 3.0 (cached builds)."""
-    return fmubuild.build_all()
+    """Every built-in controller at every joint count, FMI 2.0 and 3.0 (cached builds).  One
+    pytest-xdist worker builds them; the others wait on the lock and find them built."""
+    import fcntl
+
+    folder = fmubuild.build_dir()
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / ".build.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        return fmubuild.build_all()
 
 
 @pytest.fixture(scope="session")

@@ -181,3 +181,18 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
 def test_the_shortened_commands_are_still_the_pages_own():
     lines = [line for page in PAGES for line in (ROOT / page).read_text().splitlines()]
     assert all(any(line.startswith(p) for line in lines) for p in SHORTENED)
+
+
+def test_every_decision_has_a_status_and_is_in_the_index():
+    folder = ROOT / "docs" / "decisions"
+    index = (folder / "README.md").read_text()
+    files = sorted(folder.glob("[0-9][0-9][0-9][0-9]-*.md"))
+    assert len(files) >= 30
+    numbers = [f.name[:4] for f in files]
+    assert numbers == [f"{i:04d}" for i in range(1, len(files) + 1)], "numbered 0001, 0002, ... without gaps"
+    for f in files:
+        text = f.read_text()
+        assert text.startswith("# ") and re.search(r"^- Status: \S", text, re.M), f"{f.name}: a title and a status"
+        assert f"({f.name})" in index, f"{f.name} is not in docs/decisions/README.md"
+        for other in re.findall(r"\((\d{4}-[a-z0-9-]+\.md)\)", text):
+            assert (folder / other).is_file(), f"{f.name} links to {other}, which is not there"

@@ -477,10 +477,11 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
 
     folder = ROOT / "testbench" / "_speedups"
     files = sorted(folder.glob("*.c"))
-    assert {f.name for f in files} == {"module.c", "can.c", "rows.c", "fmi.c", "step.c", "monitors.c"}
+    assert {f.name for f in files} == {"module.c", "can.c", "rows.c", "fmi.c", "step.c", "monitors.c", "unity.c"}
     for f in files:
         r = subprocess.run([compiler(), "-fsyntax-only", "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror",
                             "-ffp-contract=off", f"-I{sysconfig.get_paths()['include']}", str(f)],
                            capture_output=True, text=True)
         assert r.returncode == 0, f"{f.name}:\n{r.stderr}"
-        assert f.read_text().startswith("/* ") and "twin" in f.read_text()[:600], f"{f.name}: its header names its twin"
+        if f.name != "unity.c":  # (the one translation unit: it includes the others)
+            assert f.read_text().startswith("/* ") and "twin" in f.read_text()[:600], f"{f.name}: its header names its twin"

@@ -35,6 +35,7 @@ The source is split by domain, each file's header naming its Python twin:
   step.c      StepPlan
   monitors.c  TrackingErrors, RateWatch, exp_square
   module.c    the crash message, all_finite, the module's table and init
+  unity.c     all of them as the one translation unit setup.py compiles
 */
 #include "speedups.h"
 

@@ -1,0 +1,11 @@
+/* unity.c: the accelerator's files as one translation unit, which setup.py compiles.  The source
+   is split by domain (module.c says which file holds what); the compiler still sees every call
+   across files, as it did when they were one file: the step plan's calls into the nodes and the
+   FMU stepper stay inlinable, so the split costs the hot path nothing.  Each file also compiles
+   alone (tests/test_speedups.py), so none leans on another's static names. */
+#include "can.c"
+#include "rows.c"
+#include "fmi.c"
+#include "step.c"
+#include "monitors.c"
+#include "module.c"
