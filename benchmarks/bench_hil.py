@@ -97,7 +97,8 @@ def protocol(args) -> int:
             result, misses, _ = _rehearse(loaded, Path(tmp), args.realtime, live=args.live, transport=args.transport)
             d = result.as_dict()
             received = max(1, d["frames"].get("commands_received", d["steps"]))
-            runs.append({"status": d["status"], "p99_us": d["jitter_us"]["p99"], "max_us": d["jitter_us"]["max"],
+            runs.append({"status": d["status"], "steps": d["steps"], "commands_lost": d["frames"]["lost"],
+                         "p99_us": d["jitter_us"]["p99"], "max_us": d["jitter_us"]["max"],
                          "misses": d["deadline_misses"],
                          "misses_over_1ms": sum(1 for m in misses if m.get("late_us", 0) > 1000),
                          "late_commands_pct": 100.0 * d["frames"]["late"] / received,

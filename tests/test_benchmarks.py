@@ -50,16 +50,6 @@ def test_bench_can_runs_and_reports_bus_against_no_bus(built_fmus):
     assert out["frames_per_step"] > 2 and all(v > 0 for v in out["per_frame"].values())
 
 
-def test_bench_hil_runs_a_short_rehearsal(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--repeats-of-table", "1", "--json"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
-    # (a p99 of 0: below the histogram's resolution, which a quiet machine reaches; not negative)
-    assert out["steps"] == 4250 and out["frames"]["lost"] == 0 and out["jitter_us"]["p99"] >= 0
-    assert out["jitter_us"]["max"] >= out["jitter_us"]["p99"]
-
-
 def test_the_machines_floor_loop_builds_and_counts_its_steps(tmp_path):
     sys.path.insert(0, str(ROOT / "benchmarks"))
     try:
@@ -116,6 +106,10 @@ def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert len(out["runs"]) == 2 and out["rate_hz"] == 500
+    for run in out["runs"]:  # each a rehearsal of Table I
+        # (a p99 of 0: below the histogram's resolution, which a quiet machine reaches; not negative)
+        assert run["status"] == "ok" and run["steps"] == 4250 and run["commands_lost"] == 0
+        assert run["max_us"] >= run["p99_us"] >= 0
     s = out["summary"]["p99_us"]
     # (0: below the histogram's resolution, which a quiet machine reaches)
     assert 0 <= s["min"] <= s["median"] <= s["max"]

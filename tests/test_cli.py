@@ -169,9 +169,11 @@ def test_help_lists_the_commands():
 def test_fmus_list_and_build(tmp_path):
     r = run_cli("fmus", "list")
     assert r.returncode == 0 and {"pd", "analytic_pd"} <= {line.split()[0] for line in r.stdout.splitlines()}
-    r = run_cli("fmus", "build", "-o", str(tmp_path))
+    # (named models: the command's path; every model built at once is the built_fmus fixture's)
+    r = run_cli("fmus", "build", "pd", "hermite_pd", "-o", str(tmp_path))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "fmi2" / "pd_6.fmu").is_file() and (tmp_path / "fmi3" / "pd_1.fmu").is_file()
+    assert (tmp_path / "fmi3" / "hermite_pd_3.fmu").is_file() and not (tmp_path / "fmi3" / "pid_1.fmu").exists()
 
 
 def test_report_writes_figures_and_refuses_what_is_not_a_log(tmp_path, built_fmus):

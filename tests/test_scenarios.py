@@ -22,6 +22,15 @@ def test_there_are_shipped_scenarios():
 
 # A Monte-Carlo file's first runs stand for it here (docs/CAMPAIGNS.md's command runs all of them).
 MONTE_CARLO_RUNS = 40
+# Sweeps whose every run a guide's command runs at full length, its exit code their verdicts
+# (tests/test_docs.py runs docs/CAMPAIGNS.md): here their file runs as written, once.
+SWEPT_BY_THE_DOCS = {"wen1990/fig1.yaml", "wen1990/fig2.yaml"}
+
+
+def test_the_sweeps_left_to_the_docs_are_run_by_them():
+    text = (ROOT / "docs" / "CAMPAIGNS.md").read_text()
+    line = next(x for x in text.splitlines() if x.startswith("testbench sweep scenarios/wen1990/"))
+    assert all(f"scenarios/{name}" in line for name in SWEPT_BY_THE_DOCS) and "--set" not in line
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: str(p.relative_to(ROOT / "scenarios")))
@@ -32,7 +41,8 @@ def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path
     result = run(loaded, tmp_path / "run.mcap")  # the scenario as written (a sweep block aside)
     failed = [(c.name, c.value, c.expected) for c in result.checks if not c.ok]
     assert result.passed and not failed, failed
-    if loaded.spec.sweep is not None:  # and every run of its sweep
+    if loaded.spec.sweep is not None and str(path.relative_to(ROOT / "scenarios")) not in SWEPT_BY_THE_DOCS:
+        # and every run of its sweep
         runs = expand(path)
         if loaded.spec.sweep.random is not None:
             runs = runs[:MONTE_CARLO_RUNS] + runs[len(runs) // 2:len(runs) // 2 + MONTE_CARLO_RUNS]
