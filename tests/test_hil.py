@@ -107,11 +107,13 @@ def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, tmp_pa
 
 
 def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(built_fmus, short, server, tmp_path):
-    # Keyed on what the processes say, not on sleeps: the node is killed once hil says the run is
-    # paced, and the run lasts long enough for a new node to start on a loaded machine (its start-up
-    # took more than the 1 s a 3 s run left it in one CI run of the whole suite).
+    # Keyed on what the processes say, never on how fast the machine is: the node is killed once hil
+    # says the run is paced; hil says the watchdog's trip, and its clearing once the restarted node's
+    # commands arrive; then the run is stopped (SIGINT: exit 130, the log finished).  The run may
+    # last 60 s: on a loaded machine a node's start-up has taken longer than the whole 3 s and 10 s
+    # runs this test once used.
     longer = tmp_path / "longer.yaml"
-    longer.write_text(f"base: {short}\nduration: 10.0\n")
+    longer.write_text(f"base: {short}\nduration: 60.0\n")
     loaded = scenario.load(longer)
     cmd = node_command(loaded, server.spec)
     node = NodeProcess(cmd).start()
@@ -119,22 +121,28 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
                             "-o", str(tmp_path / "k.mcap"), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, cwd=ROOT)
     said = []
-    try:
+
+    def until(text: str) -> None:
         for line in hil.stderr:
             said.append(line)
-            if "controller ready" in line:
-                break
-        assert any("controller ready" in line for line in said), "".join(said)
-        time.sleep(0.2)  # into the run
+            if text in line:
+                return
+        raise AssertionError(f"hil never said {text!r}:\n{''.join(said)}")
+
+    try:
+        until("controller ready")
         node.kill()
-        node = NodeProcess(cmd).start()
+        until(": watchdog plant; safe torque off")  # (the plant's node: no valid command)
+        node = NodeProcess(cmd).start(timeout=120)
+        until(": watchdog_cleared plant")
+        hil.send_signal(signal.SIGINT)
         out, rest = hil.communicate(timeout=120)
         err = "".join(said) + rest
     finally:
         node.stop()
         if hil.poll() is None:
             hil.kill()
-    assert hil.returncode == 1, err  # the watchdog is an unplanned safety reaction: the verdict fails
+    assert hil.returncode == 130, err  # stopped by the test, the log finished and marked
     (safety,) = [c for c in json.loads(out)["checks"] if c["name"] == "no unplanned safety reaction"]
     assert not safety["ok"] and "watchdog x1" in safety["value"]
     _, meta, msgs, _ = read_log(tmp_path / "k.mcap")
@@ -146,7 +154,8 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
     assert trip[0] - last_before <= (WATCHDOG_PERIODS + 1) * PERIOD * 1e9 + 1
     states = dict(msgs["/plant/joint_state"])
     assert states[trip[0] + 2_000_000]["tau"] == [0.0]  # safe torque off
-    assert cleared[0] > trip[0] and any(t > cleared[0] for t in commands)  # control resumed
+    # control resumed: the cleared watchdog, and commands after the trip (only the restarted node's)
+    assert cleared[0] > trip[0] and any(t > trip[0] for t in commands)
     assert json.loads(out)["frames"]["watchdog_trips"] == 1
 
 
@@ -155,10 +164,16 @@ def test_sigterm_ends_the_hil_run_with_a_complete_log(built_fmus, short, server,
     hil = subprocess.Popen([sys.executable, "-m", "testbench", "hil", str(short), "--bus", server.spec,
                             "-o", str(tmp_path / "s.mcap")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                            text=True, cwd=ROOT)
+    said = []
     try:
-        time.sleep(2.0)
+        for line in hil.stderr:  # (into the paced run: a signal before the handlers is issue material)
+            said.append(line)
+            if "controller ready" in line:
+                break
+        time.sleep(0.5)  # (some steps into it)
         hil.send_signal(signal.SIGTERM)
         out, err = hil.communicate(timeout=60)
+        err = "".join(said) + err
     finally:
         node.stop()
     assert hil.returncode == 130 and "Traceback" not in err, err
@@ -375,9 +390,11 @@ def test_the_first_step_is_the_warm_up_off_the_clock(built_fmus, short, tmp_path
     p = Pacer(period_ns=2_000_000)
     time.sleep(0.01)  # (a slow step 0, before the clock)
     p.start(first_step=1)
-    for k in range(1, 20):
-        p.wait(k)
-    assert p.report()["steps"] == 20 and abs(p.starts[-1] - 19 * 2_000_000) < 1_000_000  # (ns after deadline 0)
+    late = [p.wait(k) for k in range(1, 20)]
+    assert p.report()["steps"] == 20
+    # step k's deadline is k periods after the clock's start (the slow step 0 before it, off the
+    # clock): each start is its deadline plus how late it was, exactly, however late (the load's)
+    assert [s - lt for s, lt in zip(p.starts, late)] == [k * 2_000_000 for k in range(1, 20)]
     log = tmp_path / "rehearsal.mcap"
     r = run_cli("rehearse", short, "--duration", "1", "-o", log, "--json", timeout=120)
     assert r.returncode in (0, 1), r.stderr  # (a loaded machine may miss deadlines: judged elsewhere)

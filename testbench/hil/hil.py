@@ -200,6 +200,38 @@ class SyncSender:
         pass
 
 
+class SafetyAnnouncer:
+    """A paced run's safety reactions said on stderr as they happen, one line each (the operator at
+    the rig learns of a tripped watchdog or a dead node then, not in the report; a script can wait
+    for the line): at most ``LIMIT`` lines a run, so that a flapping watchdog cannot flood the
+    terminal or fill a pipe the loop would then block on."""
+
+    samples = False
+    KINDS = ("watchdog", "watchdog_cleared", "node_died")
+    LIMIT = 20
+
+    def __init__(self) -> None:
+        self.said = 0
+
+    def start(self, master) -> None:
+        pass
+
+    def sample(self, t_ns: int) -> None:
+        pass
+
+    def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        if kind not in self.KINDS or self.said >= self.LIMIT:
+            return
+        self.said += 1
+        who = detail.get("node", "")
+        more = "; safe torque off" if kind == "watchdog" else ""
+        note = " (further safety reactions are in the log only)" if self.said == self.LIMIT else ""
+        print(f"testbench: t={t_ns * 1e-9:.3f} s: {kind} {who}{more}{note}", file=sys.stderr, flush=True)
+
+    def finish(self, status) -> None:
+        pass
+
+
 def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = None, log_path: Path | None = None,
             cpu: int | None = None, priority: bool = False, observers=(), live=None,
             remote: tuple[str, ...] | None = None) -> HilResult:
@@ -240,7 +272,8 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         tracker = None
         if loaded.spec.trajectory is not None:  # (the tracking metrics, as testbench run measures them)
             tracker = TrackingMonitor(plant=arm_name(loaded.spec), band=loaded.spec.monitor.settle_band)
-        master.observers += [o for o in (monitor, tracker) if o is not None] + [sync, events] + list(observers)
+        master.observers += [o for o in (monitor, tracker) if o is not None] + [sync, events, SafetyAnnouncer()] + \
+            list(observers)
         if log_path is not None:
             info = run_info(loaded, master)
             info["hil"] = {"bus": bus_spec, "duration": duration_s}
