@@ -33,7 +33,6 @@ from pathlib import Path
 import can
 
 from ..errors import BadInput
-from ..speedups import speedups
 from .budget import BitBudget, close_budgets
 from .codec import FrameCodec
 # (the network's settings, imported from here as before)
