@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
@@ -196,3 +197,50 @@ def test_a_monte_carlo_sweep_draws_its_distribution(tmp_path, built_fmus):
     assert r.returncode == 0, r.stdout + r.stderr
     r = run_cli_here("report", tmp_path / "out", "-o", tmp_path / "fig")
     assert r.returncode == 0 and (tmp_path / "fig" / "sweep_distribution.png").stat().st_size > 20_000
+
+
+def test_a_resumed_sweep_runs_again_the_runs_whose_fmu_changed(tmp_path):
+    """A run's complete log stands for it only while its FMUs are the ones it recorded (sha256):
+    a controller whose C code was changed is rebuilt and its runs run again, with the new law."""
+    from testbench.campaign import expand, run_sweep
+
+    folder = tmp_path / "bench" / "my_pd"
+    assert run_cli_here("new", "controller", folder).returncode == 0
+    path = folder / "grid.yaml"  # (beside it: the bare name my_pd is a folder beside the scenario)
+    path.write_text("base: scenario.yaml\nsweep:\n  grid: {impulses: [[], [{t: 0.5, torque: 1.0}]]}\n")
+    out = tmp_path / "out"
+    first = run_sweep(expand(path), out, workers=1)
+    assert first.passed and first.resumed == 0
+    again = run_sweep(expand(path), out, workers=1)
+    assert again.resumed == 2 and [r["mean_q_error"] for r in again.rows] == [r["mean_q_error"] for r in first.rows]
+    c = folder / "my_pd" / "model.c"  # no torque at all: the arm stays where it started
+    c.write_text(c.read_text().replace("m->r[VR_tau + i] = m->r[VR_kp + i]", "m->r[VR_tau + i] = 0.0 * m->r[VR_kp + i]"))
+    changed = run_sweep(expand(path), out, workers=1)
+    assert changed.resumed == 0 and not changed.passed
+    assert all(r["mean_q_error"] > 0.1 for r in changed.rows)
+
+
+def test_a_run_that_was_interrupted_is_run_again_on_resume(tmp_path):
+    """A campaign stopped by SIGTERM leaves its run in flight with a complete log marked
+    interrupted: on resume that run is run, not kept as a failure for good."""
+    from testbench import scenario
+    from testbench.campaign import expand, run_sweep
+    from testbench.execution import run
+    from testbench.master import interrupt
+
+    path = tmp_path / "grid.yaml"
+    path.write_text(f"base: {TABLE1}\nsweep:\n  grid: {{impulses: [[], [{{t: 2.0, torque: 100.0}}]]}}\n")
+    runs = expand(path)
+    out = tmp_path / "out"
+    assert run_sweep(runs, out, workers=1).passed
+    log = Path(runs[1].task(out)["log"])
+
+    def stop_midway(k: int, n: int) -> None:
+        if k >= n // 2:
+            interrupt("stopped by SIGTERM")
+
+    cut = run(scenario.load(runs[1].scenario, runs[1].overrides), log, progress=stop_midway)
+    assert cut.status.status == "interrupted"
+    resumed = run_sweep(runs, out, workers=1)
+    assert resumed.resumed == 1 and resumed.passed  # the interrupted one ran again, and passed
+    assert [r.get("resumed", False) for r in resumed.rows] == [True, False]

@@ -53,17 +53,53 @@ def _resolved(run: SweepRun) -> dict:
     return scenario.load(run.scenario, run.overrides).spec.model_dump(mode="json")
 
 
+def fmu_digests(run: SweepRun, cache: dict | None = None) -> dict[str, str]:
+    """Component name -> sha256 of the FMU each FMU component of the run would load now (a
+    built-in or a model folder built again first, if its sources changed).  cache: sha256 by
+    (path, mtime, size), for the runs of one sweep that share their FMUs."""
+    import os
+
+    from .. import scenario
+    from ..build import component_fmu, load_model
+    from ..components.fmu import sha256_of
+
+    loaded = scenario.load(run.scenario, run.overrides)
+    arm = scenario.arm_name(loaded.spec)
+    joints = 1
+    for i, c in enumerate(loaded.components):
+        if c.name == arm and c.model is not None:
+            joints = load_model(loaded, loaded.component_loc(i), c.model, c.params).nv
+    out = {}
+    for i, c in enumerate(loaded.components):
+        if c.fmu is None:
+            continue
+        path = component_fmu(loaded, i, joints)
+        st = os.stat(path)
+        key = (str(path), st.st_mtime_ns, st.st_size)
+        if cache is None or key not in cache:
+            digest = sha256_of(path)
+            if cache is None:
+                out[c.name] = digest
+                continue
+            cache[key] = digest
+        out[c.name] = cache[key]
+    return out
+
+
 def run_sweep(runs: list[SweepRun], out_dir: Path, workers: int = 1, run_timeout: float | None = None,
               junit: Path | None = None, resume: bool = True, on_row=None, executor: str = "local",
               dask_address: str | None = None) -> SweepResult:
-    """Run every run (those with a complete log of the same resolved scenario are taken from it)."""
+    """Run every run (those with a complete log of the same resolved scenario and the same FMUs,
+    byte for byte, are taken from it)."""
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "runs").mkdir(exist_ok=True)
     tasks = [r.task(out_dir) for r in runs]
     rows: list[dict | None] = [None] * len(tasks)
     todo = []
+    digests: dict = {}
     for i, (run, task) in enumerate(zip(runs, tasks)):
-        done = row_from_log(task, _resolved(run)) if resume and Path(task["log"]).is_file() else None
+        done = row_from_log(task, _resolved(run), lambda run=run: fmu_digests(run, digests)) \
+            if resume and Path(task["log"]).is_file() else None
         if done is not None:
             rows[i] = done
             if on_row is not None:

@@ -86,21 +86,32 @@ def error_row(task: dict, status: str, reason: str) -> dict:
             **{k: None for k in METRICS}, "targets": None, "tracking": None, "event_counts": {}}
 
 
-def row_from_log(task: dict, resolved: dict) -> dict | None:
+def row_from_log(task: dict, resolved: dict, fmus=None) -> dict | None:
     """The row of a run whose complete log is already there, if its resolved scenario is
-    ``resolved`` (the scenario the run would run now); else None: run it again."""
+    ``resolved`` (the scenario the run would run now) and, with ``fmus`` (() -> {component:
+    sha256} of the FMUs it would load now), its FMUs are the ones the log recorded; else None: run
+    it again (a changed controller's old results are not its results)."""
     from ..log.recorded import RecordedRun, meta_json
     from ..check.verify import verify
 
     try:
         rec = RecordedRun(task["log"])
         meta = rec.meta
-        if not rec.complete:
-            return None
+        if not rec.complete or meta.get("status") == "interrupted":
+            return None  # (a run cut short by a signal was not run: it runs now, not as a failure for good)
         logged = meta_json(meta, "scenario_resolved", task["log"])
         logged.pop("resolved", None)
         if logged != resolved:
             return None
+        if fmus is not None:
+            recorded = {c["name"]: c.get("sha256") for c in meta_json(meta, "components", task["log"], "[]")
+                        if isinstance(c, dict) and "sha256" in c}
+            try:
+                now = fmus()
+            except Exception:  # (an FMU that does not build now: the run says why when it runs)
+                return None
+            if any(recorded.get(name) != digest for name, digest in now.items()):
+                return None
         checks = verify(Path(task["log"]))
         metrics = meta_json(meta, "metrics", task["log"])
         row = _row(task, checks, meta.get("status", "?"), meta.get("reason", ""), rec.target_errors,

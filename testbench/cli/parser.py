@@ -71,7 +71,8 @@ def make_parser() -> argparse.ArgumentParser:
                                     "random runs of its sweep: block, or the scenario once.  Writes DIR/runs/<id>.mcap, "
                                     "DIR/summary.csv (one row a run: id, the varied values, verdict, metrics), "
                                     "DIR/summary.json and with --junit a JUnit XML report (one testcase a run).  A run "
-                                    "whose complete log of the same resolved scenario is in DIR/runs is not run again.  "
+                                    "whose complete log of the same resolved scenario and the same FMUs (sha256) is in "
+                                    "DIR/runs is not run again.  "
                                     "A failing, crashing or timed-out run is recorded and the sweep goes on.  Exit 0 "
                                     "every run passed its verdict, 1 some did not, 2 bad input (a bad sweep block).")
     sw.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files or folders")
