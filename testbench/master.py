@@ -13,9 +13,11 @@ contiguous array, gathered before its step with a single ``numpy.take`` over pre
 """
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
 import re
+import signal
 import time
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
@@ -63,6 +65,27 @@ def interrupt(reason: str) -> bool:
         return False
     _RUNNING[-1]._interrupt = reason
     return True
+
+
+@contextlib.contextmanager
+def stopped_by_signals():
+    """SIGINT, SIGTERM and SIGHUP end a run as Ctrl-C does: the running master stops after the
+    step it is in (``interrupt``), its log finished and marked interrupted (DESIGN.md, command line
+    contract: exit 130).  A second signal, or one outside the loop, raises KeyboardInterrupt where
+    it lands.  (A KeyboardInterrupt raised inside the loop could fall between two observers of one
+    event, or inside a log record.)"""
+
+    def stop(signum, frame):
+        why = "" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
+        if not interrupt(why or "interrupted by the user"):
+            raise KeyboardInterrupt(why)
+
+    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
 
 
 @dataclass

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import signal
 import sys
 from pathlib import Path
 
@@ -13,25 +12,11 @@ from ..errors import BadInput
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
-@contextlib.contextmanager
 def interruptible():
-    """SIGTERM and SIGHUP end a run as Ctrl-C does: the master stops, the log is finished and
-    marked interrupted, and the command exits 130 (DESIGN.md, command line contract).  The
-    running master stops after the step it is in (master.interrupt); a second signal, or one
-    outside the loop, raises KeyboardInterrupt where it lands."""
-    from ..master import interrupt
+    """SIGTERM and SIGHUP end a command's run as Ctrl-C does (master.stopped_by_signals)."""
+    from ..master import stopped_by_signals
 
-    def stop(signum, frame):
-        why = "" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
-        if not interrupt(why or "interrupted by the user"):
-            raise KeyboardInterrupt(why)
-
-    old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
-    try:
-        yield
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
+    return stopped_by_signals()
 
 
 class Parser(argparse.ArgumentParser):

@@ -18,7 +18,6 @@ run between steps: the log is finished, ``complete`` with status ``interrupted``
 """
 from __future__ import annotations
 
-import signal
 import sys
 from collections import deque
 from dataclasses import dataclass, field
@@ -29,7 +28,7 @@ import can
 from ..can.codec import FrameCodec
 from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
-from ..master import RunStatus, interrupt
+from ..master import RunStatus, stopped_by_signals
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
 from ..execution import EventList, run_info, run_logger
 from ..build import build_master, can_config
@@ -284,23 +283,12 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
             master.observers.append(run_logger(loaded, master, monitor, log_path, live=live, background="process",
                                                info=info, metrics=metrics))
 
-        def on_signal(signum, frame):
-            # As testbench run: the master stops after the step it is in, the log finished and marked
-            # interrupted.  (A KeyboardInterrupt raised where the signal lands could fall between two
-            # observers of one event, or inside a log record: an event said on stderr was once
-            # missing from the log.)  Outside the loop it is raised where it lands.
-            why = "interrupted by the user" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
-            if not interrupt(why):
-                raise KeyboardInterrupt(why)
-
-        old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
         applied = pacing.realtime(cpu, priority)
         try:
-            status = master.run(n_steps)
+            with stopped_by_signals():  # (as testbench run: the master stops after its step)
+                status = master.run(n_steps)
         finally:
             pacing.end_realtime()
-            for s, handler in old.items():
-                signal.signal(s, handler)
     finally:
         handle.shutdown()
     timing = pacer.report()
