@@ -47,43 +47,37 @@ class SweepResult:
         return all(r["verdict"] == "pass" for r in self.rows)
 
 
-def _resolved(run: SweepRun) -> dict:
-    from .. import scenario
-
-    return scenario.load(run.scenario, run.overrides).spec.model_dump(mode="json")
-
-
-def fmu_digests(run: SweepRun, cache: dict | None = None) -> dict[str, str]:
-    """Component name -> sha256 of the FMU each FMU component of the run would load now (a
+def fmu_digests(loaded, cache: dict) -> dict[str, str]:
+    """Component name -> sha256 of the FMU each FMU component of a loaded run would load now (a
     built-in or a model folder built again first, if its sources changed).  cache: sha256 by
-    (path, mtime, size), for the runs of one sweep that share their FMUs."""
+    (path, mtime, size), shared by the runs of one sweep."""
     import os
 
     from .. import scenario
     from ..build import component_fmu, load_model
     from ..components.fmu import sha256_of
 
-    loaded = scenario.load(run.scenario, run.overrides)
     arm = scenario.arm_name(loaded.spec)
-    joints = 1
-    for i, c in enumerate(loaded.components):
-        if c.name == arm and c.model is not None:
-            joints = load_model(loaded, loaded.component_loc(i), c.model, c.params).nv
+    joints = next((load_model(loaded, loaded.component_loc(i), c.model, c.params).nv
+                   for i, c in enumerate(loaded.components) if c.name == arm and c.model is not None), 1)
     out = {}
     for i, c in enumerate(loaded.components):
-        if c.fmu is None:
-            continue
-        path = component_fmu(loaded, i, joints)
-        st = os.stat(path)
-        key = (str(path), st.st_mtime_ns, st.st_size)
-        if cache is None or key not in cache:
-            digest = sha256_of(path)
-            if cache is None:
-                out[c.name] = digest
-                continue
-            cache[key] = digest
-        out[c.name] = cache[key]
+        if c.fmu is not None:
+            path = component_fmu(loaded, i, joints)
+            st = os.stat(path)
+            key = (str(path), st.st_mtime_ns, st.st_size)
+            if key not in cache:
+                cache[key] = sha256_of(path)
+            out[c.name] = cache[key]
     return out
+
+
+def _logged_row(run: SweepRun, task: dict, cache: dict) -> dict | None:
+    """The row of a run already done (its log complete, of the scenario and FMUs it would run now)."""
+    from .. import scenario
+
+    loaded = scenario.load(run.scenario, run.overrides)
+    return row_from_log(task, loaded.spec.model_dump(mode="json"), lambda: fmu_digests(loaded, cache))
 
 
 def run_sweep(runs: list[SweepRun], out_dir: Path, workers: int = 1, run_timeout: float | None = None,
@@ -98,8 +92,7 @@ def run_sweep(runs: list[SweepRun], out_dir: Path, workers: int = 1, run_timeout
     todo = []
     digests: dict = {}
     for i, (run, task) in enumerate(zip(runs, tasks)):
-        done = row_from_log(task, _resolved(run), lambda run=run: fmu_digests(run, digests)) \
-            if resume and Path(task["log"]).is_file() else None
+        done = _logged_row(run, task, digests) if resume and Path(task["log"]).is_file() else None
         if done is not None:
             rows[i] = done
             if on_row is not None:
