@@ -120,11 +120,35 @@ def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int) -> Path:
     return fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, joints, c.fmi)
 
 
+def urdf_file(loaded: LoadedScenario, name: str) -> Path | None:
+    """The URDF file a plant model name stands for (relative to the scenario first); None for a
+    model built into the project."""
+    if not name.endswith(".urdf"):
+        return None
+    if Path(name).is_absolute():
+        return Path(name)
+    beside = loaded.path.parent / name
+    return beside if beside.exists() or not Path(name).exists() else Path(name)
+
+
+def input_files(loaded: LoadedScenario) -> dict[str, Path]:
+    """The files a run reads besides its scenario and its FMUs (which the log's components name
+    with their sha256): the DBC and every URDF plant model, by the key that names them.  A
+    campaign's resume compares their digests (the built-in models and DBC are the testbench's
+    version)."""
+    out = {"can.dbc": can_config(loaded).dbc}
+    for c in loaded.components:
+        urdf = urdf_file(loaded, c.model) if c.model is not None else None
+        if urdf is not None:
+            out[f"{c.name}.model"] = urdf
+    return out
+
+
 def load_model(loaded: LoadedScenario, loc: tuple, name: str, params: dict):
     """A Pinocchio model by name or URDF path (relative to the scenario), or BadInput at loc."""
-    if name.endswith(".urdf") and not Path(name).is_absolute():
-        beside = loaded.path.parent / name
-        name = str(beside if beside.exists() or not Path(name).exists() else name)
+    urdf = urdf_file(loaded, name)
+    if urdf is not None:
+        name = str(urdf)
     try:
         return plants.load(name, **params)
     except ValueError as e:

@@ -7,6 +7,7 @@ found while building raises ``BadInput`` before any log is opened.
 """
 from __future__ import annotations
 
+import os
 import platform
 import sys
 from dataclasses import dataclass, field
@@ -14,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import build_master, fmu_components
+from .build import build_master, fmu_components, input_files
+from .components.fmu import sha256_of
 from .components.plant import PlantComponent
 from .log.logger import McapLogger
 from .master import Master, RunStatus
@@ -37,6 +39,8 @@ class RunResult:
     tracking: dict | None = None  # TrackingMonitor.as_dict() for a run with a trajectory
     can: dict | None = None  # the network's summary (can_summary event) and its schedulability analysis
     checks: list = field(default_factory=list)
+    max_torque: float | None = None  # N m, the largest |tau| applied (impulses too), from the log
+    max_commanded_torque: float | None = None  # N m, the largest |tau| the controller commanded
 
     @property
     def passed(self) -> bool:
@@ -52,8 +56,10 @@ class RunResult:
     def metrics(self) -> dict:
         """The run's figures by name: mean_q_error (rad) and mean_v_error (rad/s) over the scored
         targets (None without targets), and with a trajectory the per-joint tracking lists
-        (max_tracking_error, rms_tracking_error, final_tracking_error in rad, settling_time in s)."""
-        out = {"mean_q_error": _finite_or_none(self.errors.mean_q), "mean_v_error": _finite_or_none(self.errors.mean_v)}
+        (max_tracking_error, rms_tracking_error, final_tracking_error in rad, settling_time in s);
+        max_torque and max_commanded_torque (N m, from the log; None without one)."""
+        out = {"mean_q_error": _finite_or_none(self.errors.mean_q), "mean_v_error": _finite_or_none(self.errors.mean_v),
+               "max_torque": self.max_torque, "max_commanded_torque": self.max_commanded_torque}
         for key in ("max_tracking_error", "rms_tracking_error", "final_tracking_error", "settling_time"):
             if self.tracking is not None and key in self.tracking:
                 out[key] = self.tracking[key]
@@ -72,6 +78,8 @@ class RunResult:
             "reason": self.status.reason,
             **self.errors.as_dict(),
             "tracking": self.tracking,
+            "max_torque": self.max_torque,
+            "max_commanded_torque": self.max_commanded_torque,
             "event_counts": self.event_counts,
             "can": self.can,
             "steps": self.steps,
@@ -83,8 +91,8 @@ class RunResult:
         }
 
 
-def _finite_or_none(x: float):
-    return float(x) if np.isfinite(x) else None
+def _finite_or_none(x: float | None):
+    return float(x) if x is not None and np.isfinite(x) else None
 
 
 class CounterEvents:
@@ -209,7 +217,35 @@ def run_info(loaded: LoadedScenario, master: Master) -> dict:
         "scenario_resolved": resolved,
         "versions": versions(),
         "components": [c.info() for c in master.components],
+        "inputs": input_digests(loaded),
     }
+
+
+def input_digests(loaded: LoadedScenario, cache: dict | None = None) -> dict:
+    """Key -> {path, sha256} of the files the run reads besides its scenario and FMUs
+    (build.input_files).  cache: sha256 by (path, mtime, size), shared by the runs of a campaign."""
+    out = {}
+    for key, path in input_files(loaded).items():
+        out[key] = {"path": str(path), "sha256": file_digest(path, cache)}
+    return out
+
+
+def file_digest(path: Path, cache: dict | None = None) -> str | None:
+    """A file's sha256 (None if it cannot be read), remembered in cache by (path, mtime, size)."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    key = (str(path), st.st_mtime_ns, st.st_size)
+    if cache is None or key not in cache:
+        try:
+            digest = sha256_of(Path(path))
+        except OSError:
+            return None
+        if cache is None:
+            return digest
+        cache[key] = digest
+    return cache[key]
 
 
 def run_logger(loaded: LoadedScenario, master: Master, monitor, log_path: Path, live=None, metrics=None,
@@ -237,7 +273,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     The verdict (``RunResult.checks``) is testbench verify's on the log, or, without a log, the
     same checks on what the run measured (those that need the log, can_frame_period and
     max_torque, then fail as not measured)."""
-    from .check.verify import Check, evaluate, verify
+    from .check.verify import Check, evaluate, judge
 
     master, monitor, controller = build_master(loaded)
     fmus = fmu_components(master)
@@ -280,8 +316,10 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
         (monitor.initial if monitor is not None else None)  # an FMU arm: its state at t0
     errors = target_errors(rows, initial_state=initial)
     tracking = tracker.as_dict() if tracker is not None else None
+    torques: dict = {}
     if logger is not None and logger.write_error is None:
-        checks = verify(Path(log_path))
+        checks, facts = judge(Path(log_path))
+        torques = {k: _finite_or_none(facts.get(k)) for k in ("max_torque", "max_commanded_torque")}
     else:  # no log, or one that could not be written whole (a full disk): what the run measured
         checks = evaluate(loaded.spec.expect, {"status": status.status, "reason": status.reason, "errors": errors,
                                                "max_torque": None, "events": events.counts, "tracking": tracking,
@@ -302,4 +340,5 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
         tracking=tracking,
         can=can,
         checks=checks,
+        **torques,
     )

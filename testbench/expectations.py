@@ -4,6 +4,7 @@ is well formed (``validate_expectations``), which the scenario's loader runs whe
 verify when it reads.  The checks themselves are verify's (``evaluate``)."""
 from __future__ import annotations
 
+import difflib
 import math
 
 from .errors import BadInput
@@ -14,6 +15,11 @@ from .metrics import TRACKING_METRICS
 # as expect: events: {deadline_miss: {max: N}})
 SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
 STATUSES = ("ok", "failed", "interrupted")
+# every kind of /events message the bench writes (docs/reference/log.md); expect: events names these
+EVENT_KINDS = SAFETY_EVENTS + (
+    "impulse", "replan", "unreachable", "fault", "can_error", "can_summary", "fmu_log", "controller_ready",
+    "failure", "interrupted", "node_died", "sync_timeout", "terminate_failed", "watchdog_cleared",
+)
 
 METRICS = {
     "status": "",
@@ -25,7 +31,8 @@ METRICS = {
     "mean_v_error": "rad/s",
     "target_q_error": "rad",
     "target_v_error": "rad/s",
-    "max_torque": "N m",
+    "max_torque": "N m",  # applied: the controller's command plus the impulses
+    "max_commanded_torque": "N m",  # what the controller commanded (an actuator limit)
     "events": "count",
     "can_frame_period": "s",
 }
@@ -40,34 +47,69 @@ def bounds(where: str, spec) -> tuple[float | None, float | None]:
     return spec.get("min"), spec.get("max")
 
 
+class ExpectationError(BadInput):
+    """An expectation that is not well formed; ``key``: where, under expect: (e.g. ("events", "watchdgo"))."""
+
+    def __init__(self, message: str, key: tuple = ()) -> None:
+        super().__init__(message)
+        self.key = key
+
+
+def did_you_mean(word, known) -> str:
+    close = difflib.get_close_matches(str(word), list(known), n=1)
+    return f"did you mean {close[0]!r}? " if close else ""
+
+
 def validate_expectations(expect: dict, source: str) -> dict:
-    """The expectations, checked for known metrics and well-formed bounds (BadInput otherwise)."""
+    """The expectations, checked for known metrics, event kinds and well-formed bounds
+    (ExpectationError otherwise).  A null bound is no bound: it is removed (in place), so that a
+    file extending a base, or --set expect.max_torque=null, takes an inherited bound away."""
     if not isinstance(expect, dict):
-        raise BadInput(f"{source}: expectations are a mapping of metric names to bounds")
+        raise ExpectationError(f"{source}: expectations are a mapping of metric names to bounds")
+    for name in [k for k, v in expect.items() if v is None]:
+        del expect[name]
     for name, spec in expect.items():
         if name not in METRICS:
-            raise BadInput(f"{source}: unknown metric {name!r} (known: {', '.join(METRICS)})")
+            raise ExpectationError(f"{source}: unknown metric {name!r} ({did_you_mean(name, METRICS)}known: "
+                                   f"{', '.join(METRICS)})", (name,))
         if name == "events":
             if not isinstance(spec, dict):
-                raise BadInput(f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}")
+                raise ExpectationError(f"{source}: events: expected event kinds mapped to bounds, e.g. "
+                                       f"{{instability: {{max: 0}}}}", (name,))
+            for kind in [k for k, v in spec.items() if v is None]:
+                del spec[kind]
             for kind, b in spec.items():
-                bounds(f"{source}: events.{kind}", b)
+                if kind not in EVENT_KINDS:
+                    raise ExpectationError(f"{source}: events.{kind}: unknown event kind ({did_you_mean(kind, EVENT_KINDS)}"
+                                           f"kinds: {', '.join(EVENT_KINDS)})", (name, kind))
+                try:
+                    bounds(f"{source}: events.{kind}", b)
+                except BadInput as e:
+                    raise ExpectationError(str(e), (name, kind)) from None
         elif name == "status":
             if spec not in STATUSES:
-                raise BadInput(f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}")
-        elif name in TRACKING_METRICS:
-            joint_bounds(f"{source}: {name}", spec)
-        elif name == "can_frame_period":
-            if not isinstance(spec, dict) or not spec:
-                raise BadInput(f"{source}: can_frame_period: expected frame IDs mapped to {{period: s, tol: s}}")
-            for frame, b in spec.items():
-                frame_id(f"{source}: can_frame_period", frame)
-                if not isinstance(b, dict) or set(b) != {"period", "tol"} or not all(
-                        isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values()):
-                    raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {b!r}")
+                raise ExpectationError(f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}", (name,))
         else:
-            bounds(f"{source}: {name}", spec)
+            try:
+                if name in TRACKING_METRICS:
+                    joint_bounds(f"{source}: {name}", spec)
+                elif name == "can_frame_period":
+                    _frame_periods(source, spec)
+                else:
+                    bounds(f"{source}: {name}", spec)
+            except BadInput as e:
+                raise ExpectationError(str(e), (name,)) from None
     return expect
+
+
+def _frame_periods(source: str, spec) -> None:
+    if not isinstance(spec, dict) or not spec:
+        raise BadInput(f"{source}: can_frame_period: expected frame IDs mapped to {{period: s, tol: s}}")
+    for frame, b in spec.items():
+        frame_id(f"{source}: can_frame_period", frame)
+        if not isinstance(b, dict) or set(b) != {"period", "tol"} or not all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values()):
+            raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {b!r}")
 
 
 def joint_bounds(where: str, spec) -> tuple:

@@ -281,9 +281,12 @@ def test_hermite_spline_passes_through_the_targets(built_fmus, tmp_path):
 def test_either_controller_runs_either_scenario_from_the_command_line(built_fmus, tmp_path):
     r = run_cli("compare", str(TABLE1), str(IMPULSES), "-o", str(tmp_path), "--json",
                 "--controllers", "analytic_pd", "hermite_pd")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 1, r.stderr  # the Hermite PD misses the scenarios' bounds, as run would say
     rows = json.loads(r.stdout)
-    assert [x["expectations"] for x in rows] == ["own", "none (another controller)"] * 2
+    assert [x["expectations"] for x in rows] == ["the scenario's"] * 4
+    assert [x["verdict"] for x in rows] == ["pass", "fail"] * 2
+    assert [x["reason"].split(":")[0] for x in rows] == ["", "mean_q_error"] * 2
+    assert "(expected <= 0.0015)" in rows[1]["reason"]
     assert [(x["scenario"], x["controller"]) for x in rows] == [
         ("allen2011-table1", "analytic_pd"), ("allen2011-table1", "hermite_pd"),
         ("allen2011-impulses", "analytic_pd"), ("allen2011-impulses", "hermite_pd")]

@@ -118,11 +118,13 @@ def test_a_second_sweep_resumes_what_is_done_and_reruns_what_changed(swept, tmp_
             "target_v_error", "event_counts")
     again, before = json.loads(r.stdout)["rows"], json.loads(first.stdout)["rows"]
     assert [{k: x[k] for k in keys} for x in again] == [{k: x[k] for k in keys} for x in before]
-    assert all(x["resumed"] for x in again)
+    assert all(x["resume"] == "resumed" for x in again)
     # one value changed: only the runs it touches run again
     changed = write(tmp_path, path.read_text().replace("lock_steps: [10, 20]", "lock_steps: [10, 30]"))
     r = run_cli_here("sweep", changed, "-o", out, "--json")
     assert json.loads(r.stdout)["resumed"] == 4
+    why = {x["resume"] for x in json.loads(r.stdout)["rows"]}
+    assert why == {"resumed", "rerun: scenario changed (controller.params.lock_steps)"}
 
 
 def test_crashes_and_hangs_are_recorded_and_the_sweep_goes_on(tmp_path, built_fmus):
@@ -140,12 +142,20 @@ sweep:
   grid: {{controller.fmu: [{fmus['good']}, {fmus['crash']}, {fmus['hang']}, {fmus['good']}]}}
 """
     p = write(tmp_path, text, "dampers.yaml")
-    r = run_cli("sweep", p, "-o", tmp_path / "out", "--workers", "2", "--run-timeout", "5", "--json", timeout=120)
+    r = run_cli("sweep", p, "-o", tmp_path / "out", "--workers", "2", "--run-timeout", "5", "--json",
+                "--junit", tmp_path / "junit.xml", timeout=120)
     assert r.returncode == 1, r.stderr
     rows = json.loads(r.stdout)["rows"]
     assert [x["status"] for x in rows] == ["ok", "crashed", "timeout", "ok"]
     assert [x["verdict"] for x in rows] == ["pass", "fail", "fail", "pass"]
     assert "signal SIGSEGV" in rows[1]["reason"] and "--run-timeout" in rows[2]["reason"]
+    # a crash and a timeout are errors (not failed verdicts), each with the time it ran
+    cases = ET.parse(tmp_path / "junit.xml").getroot().findall("./testsuite/testcase")
+    assert [c[0].tag for c in cases] == ["system-out", "error", "error", "system-out"]
+    assert float(cases[2].get("time")) >= 5.0 and rows[2]["wall_s"] >= 5.0
+    # resumed: each run keeps the wall time its log recorded
+    again = json.loads(run_cli("sweep", p, "-o", tmp_path / "out", "--json", "--run-timeout", "5").stdout)["rows"]
+    assert again[0]["resume"] == "resumed" and 0 < again[0]["wall_s"] < rows[0]["wall_s"] + 1
 
 
 def test_a_folder_of_scenarios_is_one_sweep_and_run_ignores_the_block(tmp_path, built_fmus):
@@ -218,6 +228,8 @@ def test_a_resumed_sweep_runs_again_the_runs_whose_fmu_changed(tmp_path):
     changed = run_sweep(expand(path), out, workers=1)
     assert changed.resumed == 0 and not changed.passed
     assert all(r["mean_q_error"] > 0.1 for r in changed.rows)
+    assert changed.reruns == {"rerun: FMU controller changed": ["grid-0000", "grid-0001"]}
+    assert [r["resume"] for r in changed.rows] == ["rerun: FMU controller changed"] * 2
 
 
 def test_a_run_that_was_interrupted_is_run_again_on_resume(tmp_path):
@@ -243,4 +255,106 @@ def test_a_run_that_was_interrupted_is_run_again_on_resume(tmp_path):
     assert cut.status.status == "interrupted"
     resumed = run_sweep(runs, out, workers=1)
     assert resumed.resumed == 1 and resumed.passed  # the interrupted one ran again, and passed
-    assert [r.get("resumed", False) for r in resumed.rows] == [True, False]
+    assert [r["resume"] for r in resumed.rows] == ["resumed", "rerun: its log was interrupted"]
+
+
+def test_a_misspelled_fmu_parameter_is_exit_2_before_any_run(tmp_path, built_fmus):
+    """Every run is checked before the first one runs: its FMU parameters too."""
+    p = write(tmp_path, f"base: {TABLE1}\nsweep:\n  grid: {{controller.params.lock_steps: [10, 20, 30]}}\n"
+                        "  zip: {controller.params.replan_q_tl: [1.0e-4]}\n", "typo.yaml")
+    r = run_cli_here("sweep", p, "-o", tmp_path / "out")
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert r.stderr.count("error") == 1 and "Traceback" not in r.stderr
+    assert "run typo-0000" in r.stderr and "controller.params.replan_q_tl" in r.stderr
+    assert "did you mean 'replan_q_tol'?" in r.stderr
+    assert not (tmp_path / "out" / "runs").exists()  # nothing ran
+
+
+def _sweep_process(tmp_path, text: str, *args):
+    import subprocess
+    import sys
+
+    p = write(tmp_path, text, "signals.yaml")
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "testbench", "sweep", str(p), "-o", str(out), "--workers", "1",
+                             "--junit", str(out / "junit.xml"), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    import time
+
+    deadline = time.monotonic() + 120
+    while not any((out / "runs").glob("*.mcap")):  # the first run has started
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.02)
+    return proc, out
+
+
+def test_a_first_signal_lets_the_running_run_finish_and_writes_the_summaries(tmp_path, built_fmus):
+    """SIGTERM: nothing more is dispatched, the run in flight finishes, the summaries and the
+    JUnit file are written with the rest "not run", exit 130; report draws it; resume runs the rest."""
+    import signal
+
+    text = f"base: {TABLE1}\nsweep: {{grid: {{controller.params.lock_steps: [10, 11, 12, 13, 14]}}}}\n"
+    proc, out = _sweep_process(tmp_path, text)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stdout + stderr
+    assert "interrupted (stopped by SIGTERM)" in stderr and "Traceback" not in stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["complete"] is False and summary["stopped"] == "stopped by SIGTERM"
+    assert summary["passed"] >= 1 and summary["not_run"] >= 1 and summary["interrupted"] == 0
+    assert summary["passed"] + summary["failed"] + summary["not_run"] == 5
+    verdicts = [x["verdict"] for x in csv.DictReader(open(out / "summary.csv"))]
+    assert verdicts.count("not run") == summary["not_run"] and "not run" not in verdicts[:summary["passed"]]
+    junit = ET.parse(out / "junit.xml").getroot()
+    assert junit.get("skipped") == str(summary["not_run"]) and junit.get("failures") == "0"
+    r = run_cli_here("report", out, "-o", tmp_path / "fig")
+    assert r.returncode == 0, r.stderr
+    again = run_cli_here("sweep", tmp_path / "signals.yaml", "-o", out, "--json")
+    assert again.returncode == 0, again.stdout
+    assert json.loads(again.stdout)["resumed"] == summary["passed"], [x["resume"] for x in json.loads(again.stdout)["rows"]]
+
+
+def test_a_second_signal_cuts_the_running_run_with_its_log_finished(tmp_path, built_fmus):
+    import signal
+    import time
+
+    text = f"base: {TABLE1}\nduration: 300.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11]}}}}\n"
+    proc, out = _sweep_process(tmp_path, text)
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stdout + stderr
+    rows = json.loads((out / "summary.json").read_text())["rows"]
+    assert [x["verdict"] for x in rows] == ["interrupted", "not run"]
+    rec = RecordedRun(rows[0]["log"])
+    assert rec.complete and rec.status == "interrupted"
+    assert "cut short" in rec.meta["reason"]
+
+
+def test_a_killed_sweep_leaves_no_worker_behind(tmp_path, built_fmus):
+    """SIGKILL of the parent: its worker gets SIGTERM from the kernel, finishes the run's log as
+    interrupted and exits, instead of running on as an orphan."""
+    import subprocess
+    import time
+
+    text = f"base: {TABLE1}\nduration: 300.0\n"
+    proc, out = _sweep_process(tmp_path, text)
+    children = subprocess.run(["ps", "-o", "pid=", "--ppid", str(proc.pid)], capture_output=True,
+                              text=True).stdout.split()
+    assert children
+    proc.kill()
+    proc.wait(timeout=30)  # (not communicate: the worker holds the pipes until it has gone)
+
+    def alive(pid: str) -> bool:
+        try:
+            return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+        except FileNotFoundError:
+            return False
+
+    deadline = time.monotonic() + 30
+    while any(alive(c) for c in children) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(alive(c) for c in children)
+    rec = RecordedRun(out / "runs" / "signals.mcap")
+    assert rec.complete and rec.status == "interrupted" and "process died" in rec.meta["reason"]

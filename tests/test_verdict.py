@@ -132,5 +132,30 @@ def test_compare_swaps_any_fmu_of_a_system_and_checks_its_ports_before_any_run(t
     assert code == 2 and "--swap NAME=FMU" in capsys.readouterr().err
     code = cli.main(["compare", str(TABLE1), "--swap", "controller=hermite_pd", "-o", str(tmp_path / "t1"), "--json"])
     rows = json.loads(capsys.readouterr().out)
-    assert [r["controller"] for r in rows] == ["own", "controller=hermite_pd"] and code == 0
+    assert [r["controller"] for r in rows] == ["own", "controller=hermite_pd"] and code == 1
+    assert [r["verdict"] for r in rows] == ["pass", "fail"] and rows[1]["reason"].startswith("mean_q_error")
+    # relaxed by name: how the runs ended and their safety reactions only
+    code = cli.main(["compare", str(TABLE1), "--swap", "controller=hermite_pd", "-o", str(tmp_path / "t1"), "--json",
+                     "--only-status-and-safety"])
+    rows = json.loads(capsys.readouterr().out)
+    assert code == 0 and [r["expectations"] for r in rows] == ["status and safety only"] * 2
     assert rows[0]["seed_mean_q_error"] == 0.0037  # the shorthand's own controller: seed 000's figures beside it
+
+
+def test_compare_judges_a_planned_watchdog_as_planned_for_every_controller(tmp_path, built_fmus):
+    """A scenario that plans a watchdog plans it for whichever controller runs it: compare's
+    verdict is run's."""
+    planned = tmp_path / "planned.yaml"
+    planned.write_text(f"base: {TABLE1}\ncan: {{faults: [{{kind: silence, node: controller, t: 2.0, until: 2.5}}]}}\n")
+    plan = ["--set", "expect={mean_q_error: {max: 0.01}, events: {watchdog: {min: 1, max: 1}}}"]
+    r = run_cli("compare", planned, "--controllers", "analytic_pd", "hermite_pd", "-o", tmp_path / "out", "--json", *plan)
+    rows = json.loads(r.stdout)
+    assert [x["verdict"] for x in rows] == ["pass", "pass"], rows
+    r = run_cli("run", planned, "--set", "controller.fmu=hermite_pd", "--set", "controller.params={}",
+                "-o", tmp_path / "run.mcap", *plan)
+    assert r.returncode == 0  # what run says of the same pairing
+    # and without the plan, the watchdog is unplanned for both, said as the reason
+    r = run_cli("compare", planned, "--controllers", "analytic_pd", "hermite_pd", "-o", tmp_path / "out", "--json",
+                "--set", "expect={mean_q_error: {max: 0.01}}")
+    assert [x["reason"] for x in json.loads(r.stdout)] == [
+        "no unplanned safety reaction: watchdog x1 (expected none (a planned one is named under expect: events))"] * 2

@@ -8,6 +8,7 @@ from mcap.writer import Writer
 
 from conftest import TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
+from conftest import run_cli_here
 
 from testbench.log import CONTRACT_VERSION
 
@@ -41,13 +42,15 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
 
 
 def test_max_torque_reads_the_bytes_as_json_would():
-    from testbench.check.verify import _max_abs_tau
+    from testbench.check.verify import _max_abs_torques
 
     states = [(0, b'{"t":0.0,"q":[1.0,2.0],"v":[0.0,0.0],"tau":[-3.5,2.0]}'),
               (1, b'{"t":0.002,"q":[1.0],"v":[0.0],"tau":[1e3,-4000.25]}'),
               (2, b'{"tau":[12.0],"t":0.004,"q":[1.0],"v":[0.0]}')]  # another layout: parsed as JSON
-    assert _max_abs_tau(states) == 4000.25
-    assert _max_abs_tau([(0, b'{"t":0.0,"q":[0.0],"v":[0.0],"tau":[null]}')]) == float("inf")
+    assert _max_abs_torques(states, []) == (4000.25, 4000.25)
+    assert _max_abs_torques([(0, b'{"t":0.0,"q":[0.0],"v":[0.0],"tau":[null]}')], []) == (float("inf"),) * 2
+    # an impulse of -4000 on joint 2 in the step that ends at t=1: the command was -0.25 there
+    assert _max_abs_torques(states, [(0, 1, -4000.0)]) == (4000.25, 1000.0)
 
 
 def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
@@ -56,11 +59,14 @@ def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
                    "--set", "controller.params={kp: 500.0, kd: 81.65}",
                    "--set", "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]", "--set", "expect={}").returncode == 0
     expect = tmp_path / "e.yaml"
-    expect.write_text("max_torque: {min: 4000.0, max: 5000.0}\nevents: {impulse: {min: 2, max: 2}, replan: {max: 0}}\n")
+    expect.write_text("max_torque: {min: 4000.0, max: 5000.0}\nmax_commanded_torque: {max: 2000.0}\n"
+                      "events: {impulse: {min: 2, max: 2}, replan: {max: 0}}\n")
     r = verify(log, "--expect", expect, "--json")
     assert r.returncode == 0, r.stdout
     checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
     assert checks["max_torque"]["value"].startswith("431")  # 4321 less the PD's own torque at that step
+    commanded = float(checks["max_commanded_torque"]["value"].split()[0])
+    assert 0 < commanded < 2000  # the PD's own: the impulses are not the controller's
     assert checks["events: impulse"]["value"] == "2"
 
 
@@ -236,3 +242,24 @@ def test_can_frame_periods_are_checked_per_frame_id(tmp_path):
     assert checks["can_frame_period 0x301"]["value"] == "no two frames of that ID in /can/frames"
     expect.write_text('can_frame_period:\n  "zz": {period: 0.002, tol: 0.001}\n')
     _bad(verify(log, "--expect", expect), "is not a frame ID")
+
+
+def test_expectations_are_checked_like_keys(tmp_path, built_fmus):
+    """An unknown event kind or metric is exit 2 at load with a did-you-mean and the line; null
+    removes an inherited bound."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(f"base: {TABLE1}\nexpect:\n  events: {{watchdgo: {{max: 1}}}}\n")
+    r = run_cli_here("run", bad, "-o", tmp_path / "bad.mcap")
+    assert r.returncode == 2 and f"{bad}:3" in r.stderr and "did you mean 'watchdog'?" in r.stderr, r.stderr
+    assert not (tmp_path / "bad.mcap").exists()
+    r = run_cli_here("run", TABLE1, "-o", tmp_path / "m.mcap", "--set", "expect.max_torqe={max: 1}")
+    assert r.returncode == 2 and "did you mean 'max_torque'?" in r.stderr, r.stderr
+    # a base's bound taken away by null: in a file, and by --set
+    strict = tmp_path / "strict.yaml"
+    strict.write_text(f"base: {TABLE1}\nexpect: {{max_torque: {{max: 1.0}}}}\n")
+    loose = tmp_path / "loose.yaml"
+    loose.write_text("base: strict.yaml\nexpect: {max_torque: null}\n")
+    assert run_cli_here("run", strict, "-o", tmp_path / "s.mcap").returncode == 1
+    r = run_cli_here("run", loose, "-o", tmp_path / "l.mcap", "--json")
+    assert r.returncode == 0 and "max_torque" not in {c["name"] for c in json.loads(r.stdout)["checks"]}
+    assert run_cli_here("run", strict, "-o", tmp_path / "s2.mcap", "--set", "expect.max_torque=null").returncode == 0

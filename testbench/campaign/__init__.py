@@ -1,8 +1,9 @@
 """Campaigns of many runs: ``testbench sweep SCENARIO... [-o DIR] [--workers N] [--junit FILE]``.
 
 ``expand`` turns each scenario (with or without a ``sweep:`` block) into runs, ``run_sweep``
-runs them on an executor (``local``: a pool of reused worker processes) through the same pure
-``run()`` as ``testbench run``, resumes what is already done, and writes ``DIR/runs/<id>.mcap``,
+checks every one (``check``), then runs them on an executor (``local``: a pool of worker
+processes; ``dask``) through the same pure ``run()`` as ``testbench run``, resumes what is already
+done (``resume``: by content), stops as ``stop`` says, and writes ``DIR/runs/<id>.mcap``,
 ``DIR/summary.csv``, ``DIR/summary.json`` and, when asked, a JUnit XML report.
 """
 from __future__ import annotations
@@ -10,18 +11,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..errors import BadInput
+from .check import RunChecker
 from .expand import SweepRun, expand
 from .local import run_local
-from .runner import row_from_log, run_one
+from .resume import NEW, RESUMED, why_rerun
+from .runner import error_row, row_from_log, run_one
+from .stop import Stop
 from .summary import write_csv, write_json, write_junit
 
-__all__ = ["SweepRun", "SweepResult", "expand", "run_sweep", "run_one", "scenario_files"]
+__all__ = ["Stop", "SweepRun", "SweepResult", "expand", "run_sweep", "run_one", "scenario_files"]
 
 
 def scenario_files(paths: list[str]) -> list[Path]:
     """The scenario files named: files as given, folders as every *.yaml below them, sorted."""
-    from ..errors import BadInput
-
     out: list[Path] = []
     for p in map(Path, paths):
         if p.is_dir():
@@ -41,77 +44,87 @@ class SweepResult:
     rows: list[dict]
     resumed: int = 0
     files: dict = field(default_factory=dict)  # what was written: summary_csv, summary_json, junit
+    interrupted: str = ""  # why the campaign stopped early ("": it ran every run)
 
     @property
     def passed(self) -> bool:
         return all(r["verdict"] == "pass" for r in self.rows)
 
-
-def fmu_digests(loaded, cache: dict) -> dict[str, str]:
-    """Component name -> sha256 of the FMU each FMU component of a loaded run would load now (a
-    built-in or a model folder built again first, if its sources changed).  cache: sha256 by
-    (path, mtime, size), shared by the runs of one sweep."""
-    import os
-
-    from .. import scenario
-    from ..build import component_fmu, load_model
-    from ..components.fmu import sha256_of
-
-    arm = scenario.arm_name(loaded.spec)
-    joints = next((load_model(loaded, loaded.component_loc(i), c.model, c.params).nv
-                   for i, c in enumerate(loaded.components) if c.name == arm and c.model is not None), 1)
-    out = {}
-    for i, c in enumerate(loaded.components):
-        if c.fmu is not None:
-            path = component_fmu(loaded, i, joints)
-            st = os.stat(path)
-            key = (str(path), st.st_mtime_ns, st.st_size)
-            if key not in cache:
-                cache[key] = sha256_of(path)
-            out[c.name] = cache[key]
-    return out
+    @property
+    def reruns(self) -> dict[str, list[str]]:
+        """Why runs that had a log ran again: reason -> run ids."""
+        out: dict[str, list[str]] = {}
+        for r in self.rows:
+            why = r.get("resume", "")
+            if why.startswith("rerun"):
+                out.setdefault(why, []).append(r["id"])
+        return out
 
 
-def _logged_row(run: SweepRun, task: dict, cache: dict) -> dict | None:
-    """The row of a run already done (its log complete, of the scenario and FMUs it would run now)."""
-    from .. import scenario
-
-    loaded = scenario.load(run.scenario, run.overrides)
-    return row_from_log(task, loaded.spec.model_dump(mode="json"), lambda: fmu_digests(loaded, cache))
+def not_run_row(task: dict, why: str) -> dict:
+    """A run the campaign did not get to (it was stopped first)."""
+    row = error_row(task, "not run", why)
+    row["verdict"] = "not run"
+    row["wall_s"] = None
+    return row
 
 
 def run_sweep(runs: list[SweepRun], out_dir: Path, workers: int = 1, run_timeout: float | None = None,
               junit: Path | None = None, resume: bool = True, on_row=None, executor: str = "local",
-              dask_address: str | None = None) -> SweepResult:
-    """Run every run (those with a complete log of the same resolved scenario and the same FMUs,
-    byte for byte, are taken from it)."""
+              dask_address: str | None = None, stop: Stop | None = None, on_check=None) -> SweepResult:
+    """Every run, each checked before the first one runs (BadInput naming the run: nothing ran);
+    a run whose complete log has its key (campaign.resume) is taken from it.  stop: the
+    campaign's signals (a Stop); on_check(k, n) as the runs are checked; on_row(row) as each is done.
+    The summaries are written whatever happens, a stopped campaign's too."""
+    checker = RunChecker()
+    keys = []
+    for k, run in enumerate(runs):
+        if stop is not None and stop.level:
+            raise KeyboardInterrupt(stop.reason)
+        keys.append(checker.check(run))
+        if on_check is not None:
+            on_check(k + 1, len(runs))
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "runs").mkdir(exist_ok=True)
     tasks = [r.task(out_dir) for r in runs]
     rows: list[dict | None] = [None] * len(tasks)
+    why: list[str] = [NEW] * len(tasks)
     todo = []
-    digests: dict = {}
-    for i, (run, task) in enumerate(zip(runs, tasks)):
-        done = _logged_row(run, task, digests) if resume and Path(task["log"]).is_file() else None
-        if done is not None:
-            rows[i] = done
-            if on_row is not None:
-                on_row(done)
-        else:
-            todo.append(i)
+    for i, (task, key) in enumerate(zip(tasks, keys)):
+        if resume:
+            rec, why[i] = why_rerun(Path(task["log"]), lambda key=key: key)
+            if rec is not None:
+                try:
+                    rows[i] = row_from_log(task, rec)
+                except BadInput as e:
+                    why[i] = f"rerun: its log is unreadable ({str(e)[:120]})"
+                else:
+                    rows[i]["resume"] = RESUMED  # type: ignore[index]
+                    if on_row is not None:
+                        on_row(rows[i])
+                    continue
+        elif Path(task["log"]).is_file():
+            why[i] = "rerun: --no-resume"
+        todo.append(i)
     if executor == "dask":
         from .dask import run_dask
 
-        fresh = run_dask([tasks[i] for i in todo], dask_address, on_row=on_row)
+        fresh = run_dask([tasks[i] for i in todo], dask_address, on_row=on_row, stop=stop)
     else:
-        fresh = run_local([tasks[i] for i in todo], workers, run_timeout, on_row=on_row)
+        fresh = run_local([tasks[i] for i in todo], workers, run_timeout, on_row=on_row, stop=stop)
+    stopped = stop.reason if stop is not None and stop.level else ""
     for i, row in zip(todo, fresh):
+        if row is None:
+            row = not_run_row(tasks[i], f"the campaign was stopped first ({stopped})")
+        elif stopped and row["status"] == "interrupted" and row["verdict"] != "pass":
+            row["verdict"] = "interrupted"
+        row["resume"] = why[i]
         rows[i] = row
-    result = SweepResult(rows, resumed=len(tasks) - len(todo))  # type: ignore[arg-type]
+    result = SweepResult(rows, resumed=len(tasks) - len(todo), interrupted=stopped)  # type: ignore[arg-type]
     result.files["summary_csv"] = out_dir / "summary.csv"
     result.files["summary_json"] = out_dir / "summary.json"
     write_csv(result.rows, result.files["summary_csv"])
-    write_json(result.rows, result.files["summary_json"])
+    write_json(result.rows, result.files["summary_json"], interrupted=stopped)
     if junit is not None:
         junit.parent.mkdir(parents=True, exist_ok=True)
         write_junit(result.rows, junit)

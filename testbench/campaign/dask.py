@@ -10,6 +10,7 @@ and the project installed on every worker.
 from __future__ import annotations
 
 import os
+import time
 
 from ..errors import BadInput
 from .runner import error_row, run_one
@@ -36,8 +37,9 @@ def _client(address: str | None):
         raise BadInput(f"--dask {address}: cannot reach the scheduler ({e})") from None
 
 
-def run_dask(tasks: list[dict], address: str | None, on_row=None) -> list[dict]:
-    """Every task's row, in the order of ``tasks``."""
+def run_dask(tasks: list[dict], address: str | None, on_row=None, stop=None) -> list[dict | None]:
+    """Every task's row, in the order of ``tasks`` (None: not run).  A ``Stop`` asked once
+    cancels the runs no worker has started; asked twice, every run not finished."""
     if not tasks:
         return []
     from dask.distributed import as_completed
@@ -49,16 +51,33 @@ def run_dask(tasks: list[dict], address: str | None, on_row=None) -> list[dict]:
                              pure=False, retries=2)
         where = {f.key: i for i, f in enumerate(futures)}
         rows: list[dict | None] = [None] * len(tasks)
-        for fut in as_completed(futures):
-            i = where[fut.key]
-            try:
-                row = fut.result()
-            except Exception as e:  # the task itself failed on the cluster (not the run: run_one catches those)
-                row = error_row(tasks[i], "error", f"on the Dask cluster: {type(e).__name__}: {e}")
-            rows[i] = row
-            if on_row is not None:
-                on_row(row)
-        return rows  # type: ignore[return-value]
+        done = as_completed(futures)
+        seen: set = set()
+        level = 0
+        while len(seen) < len(futures):
+            if stop is not None and stop.level > level:
+                level = stop.level
+                running = set() if level >= 2 else {k for keys in client.processing().values() for k in keys}
+                client.cancel([f for f in futures if not f.done() and f.key not in running])
+            batch = [f for f in done.next_batch(block=False) if f.key not in seen]
+            if not batch:
+                if level and all(f.cancelled() for f in futures if f.key not in seen):
+                    break  # (every one left was cancelled: not run)
+                time.sleep(0.05)
+                continue
+            for fut in batch:
+                seen.add(fut.key)
+                i = where[fut.key]
+                if fut.cancelled():
+                    continue  # not run
+                try:
+                    row = fut.result()
+                except Exception as e:  # the task itself failed on the cluster (not the run: run_one catches those)
+                    row = error_row(tasks[i], "error", f"on the Dask cluster: {type(e).__name__}: {e}")
+                rows[i] = row
+                if on_row is not None:
+                    on_row(row)
+        return rows
     finally:
         client.close()
         if cluster is not None:

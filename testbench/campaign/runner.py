@@ -16,7 +16,7 @@ from ..errors import BadInput, RunFailed
 
 # the scalar columns of summary.csv, after id, scenario and the varied values
 METRICS = ("mean_q_error", "mean_v_error", "target_q_error", "target_v_error", "max_tracking_error",
-           "rms_tracking_error", "final_tracking_error", "settling_time")
+           "rms_tracking_error", "final_tracking_error", "settling_time", "max_torque", "max_commanded_torque")
 
 
 def _finite(x):
@@ -36,7 +36,7 @@ def _target_metrics(errors) -> dict:
 
 def _tracking_metrics(tracking: dict | None) -> dict:
     """Worst joint of each tracking metric (|final e|; a settling time that never came: None)."""
-    out = {k: None for k in METRICS[4:]}
+    out = {k: None for k in METRICS[4:8]}
     if not tracking:
         return out
     for k in ("max_tracking_error", "rms_tracking_error"):
@@ -71,6 +71,7 @@ def run_one(task: dict) -> dict:
         row = _row(task, result.checks, result.status.status, result.status.reason, result.errors, result.tracking,
                    result.event_counts)
         row["sim_s"] = result.sim_s
+        row["max_torque"], row["max_commanded_torque"] = result.max_torque, result.max_commanded_torque
     except BadInput as e:
         row = error_row(task, "bad input", str(e))
     except (RunFailed, Exception) as e:  # an FMU that cannot be built or loaded, ...: this run's failure
@@ -86,37 +87,20 @@ def error_row(task: dict, status: str, reason: str) -> dict:
             **{k: None for k in METRICS}, "targets": None, "tracking": None, "event_counts": {}}
 
 
-def row_from_log(task: dict, resolved: dict, fmus=None) -> dict | None:
-    """The row of a run whose complete log is already there, if its resolved scenario is
-    ``resolved`` (the scenario the run would run now) and, with ``fmus`` (() -> {component:
-    sha256} of the FMUs it would load now), its FMUs are the ones the log recorded; else None: run
-    it again (a changed controller's old results are not its results)."""
-    from ..log.recorded import RecordedRun, meta_json
-    from ..check.verify import verify
+def row_from_log(task: dict, rec) -> dict:
+    """The row of a run from its complete log (a RecordedRun): verdict, metrics and the wall time
+    the log recorded (a resumed campaign; campaign.resume decides that the log stands for it)."""
+    from ..check.verify import judge
+    from ..log.recorded import meta_json
 
+    meta = rec.meta
+    checks, facts = judge(Path(task["log"]))
+    metrics = meta_json(meta, "metrics", task["log"])
+    row = _row(task, checks, meta.get("status", "?"), meta.get("reason", ""), rec.target_errors,
+               metrics.get("tracking"), metrics.get("event_counts", {}))
+    row["max_torque"], row["max_commanded_torque"] = _finite(facts["max_torque"]), _finite(facts["max_commanded_torque"])
     try:
-        rec = RecordedRun(task["log"])
-        meta = rec.meta
-        if not rec.complete or meta.get("status") == "interrupted":
-            return None  # (a run cut short by a signal was not run: it runs now, not as a failure for good)
-        logged = meta_json(meta, "scenario_resolved", task["log"])
-        logged.pop("resolved", None)
-        if logged != resolved:
-            return None
-        if fmus is not None:
-            recorded = {c["name"]: c.get("sha256") for c in meta_json(meta, "components", task["log"], "[]")
-                        if isinstance(c, dict) and "sha256" in c}
-            try:
-                now = fmus()
-            except Exception:  # (an FMU that does not build now: the run says why when it runs)
-                return None
-            if any(recorded.get(name) != digest for name, digest in now.items()):
-                return None
-        checks = verify(Path(task["log"]))
-        metrics = meta_json(meta, "metrics", task["log"])
-        row = _row(task, checks, meta.get("status", "?"), meta.get("reason", ""), rec.target_errors,
-                   metrics.get("tracking"), metrics.get("event_counts", {}))
-    except BadInput:
-        return None
-    row["resumed"] = True
+        row["wall_s"] = float(meta.get("wall_time_s", "nan"))
+    except ValueError:
+        row["wall_s"] = None
     return row

@@ -12,7 +12,8 @@ Expectations, each metric with bounds ``{max: x}`` and/or ``{min: x}`` (SI units
       mean_v_error: {max: 0.010}       # rad/s
       target_q_error: {max: 0.01}      # rad, the worst target
       target_v_error: {max: 0.1}       # rad/s
-      max_torque: {max: 6000}          # N m, |tau| over the whole run, any joint
+      max_torque: {max: 6000}          # N m, |tau| applied over the whole run, any joint (impulses too)
+      max_commanded_torque: {max: 900} # N m, |tau| the controller commanded (an actuator limit)
       events: {unreachable: {max: 60}, instability: {max: 0}}   # counts by kind
       can_frame_period: {"0x101": {period: 0.002, tol: 0.0002}}  # s, every interval of that frame ID
       status: failed                   # how the run must end (default ok), e.g. an instability stop
@@ -112,33 +113,56 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
                        f"this testbench reads version {CONTRACT_VERSION}")
     states = [m for topic in joint_state_topic(records) for m in msgs[topic]]
     first_state = json.loads(states[0][1]) if states else None
-    tau_max = _max_abs_tau(states) if need_states else 0.0
     events: dict[str, int] = {}
-    for _, data in msgs["/events"]:
-        kind = json.loads(data)["kind"]
+    impulses = []
+    for t, data in msgs["/events"]:
+        event = json.loads(data)
+        kind = event["kind"]
         events[kind] = events.get(kind, 0) + 1
+        if kind == "impulse":
+            try:
+                impulses.append((t, int(event["detail"]["joint"]) - 1, float(event["detail"]["torque"])))
+            except (KeyError, TypeError, ValueError):
+                raise BadInput(f"{path}: an impulse event at {t} ns without its joint and torque") from None
+    tau_max = _max_abs_torques(states, impulses) if need_states else (0.0, 0.0)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
-    return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets,
-            "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", []),
+    return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
+            "targets": targets, "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", []),
             "counts": {t: len(m) for t, m in msgs.items()}}
 
 
-def _max_abs_tau(states: list[tuple[int, bytes]]) -> float:
-    """Largest |tau| over the joint states.  Our writer puts tau last ('...,"tau":[a,b]}'), so the
-    array is cut out of the bytes without a JSON parse; any other layout is parsed as JSON."""
-    worst = 0.0
-    for _, data in states:
+def _max_abs_torques(states: list[tuple[int, bytes]], impulses: list[tuple[int, int, float]]) -> tuple[float, float]:
+    """(largest |tau| applied, largest |tau| commanded) over the joint states, N m, any joint.  The
+    commanded torque is the applied one less the impulses (t ns, 0-based joint, N m) acting over
+    the step each state ends: what the controller asked for.  Our writer puts tau last
+    ('...,"tau":[a,b]}'), so the array is cut out of the bytes without a JSON parse; any other
+    layout is parsed as JSON."""
+    applied = commanded = 0.0
+    pending = sorted(impulses)
+    k = 0
+    for t, data in states:
         at = data.rfind(b'"tau":[')
         if at < 0 or data.find(b"]", at) != len(data) - 2 or not data.endswith(b"]}"):
             values = json.loads(data)["tau"]
             values = [math.inf if x is None else x for x in values]
         else:
             values = [math.inf if x == b"null" else float(x) for x in data[at + 7 : -2].split(b",") if x]
-        for x in values:
-            x = abs(x)
-            if x > worst:
-                worst = x
-    return worst
+        less = None
+        while k < len(pending) and pending[k][0] < t:  # an impulse at t0 acts in the step that ends at t0 + h
+            if less is None:
+                less = [0.0] * len(values)
+            j = pending[k][1]
+            if 0 <= j < len(values):
+                less[j] += pending[k][2]
+            k += 1
+        for i, x in enumerate(values):
+            a = abs(x)
+            if a > applied:
+                applied = a
+            c = abs(x - less[i]) if less is not None else a
+            if c > commanded:
+                commanded = c
+    return applied, commanded
 
 
 def _read_partial(path: Path, error) -> dict:
@@ -147,7 +171,7 @@ def _read_partial(path: Path, error) -> dict:
     from mcap.records import Channel, Message, Metadata
 
     channels, meta, started = {}, None, None
-    tau_max, targets, events, first_state = 0.0, [], {}, None
+    states, impulses, targets, events, first_state = [], [], [], {}, None
     try:
         for record in StreamReader(open(path, "rb"), skip_magic=False, emit_chunks=False).records:
             if isinstance(record, Channel):
@@ -166,16 +190,21 @@ def _read_partial(path: Path, error) -> dict:
                 msg = json.loads(record.data)
                 if topic == states_topic:
                     first_state = first_state or msg
-                    tau_max = max([tau_max] + [math.inf if x is None else abs(x) for x in msg["tau"]])
+                    states.append((record.log_time, record.data))
                 elif topic == "/targets":
                     targets.append((record.log_time, msg))
                 elif topic == "/events":
                     events[msg["kind"]] = events.get(msg["kind"], 0) + 1
+                    if msg["kind"] == "impulse":
+                        impulses.append((record.log_time, int(msg["detail"]["joint"]) - 1,
+                                         float(msg["detail"]["torque"])))
     except Exception:  # the truncation point: keep what came before it
         pass
     if meta is None and started is None:
         raise BadInput(f"{path}: not a readable testbench log ({error})")
-    return {"meta": meta, "started": started, "max_torque": tau_max, "targets": targets, "events": events,
+    tau_max = _max_abs_torques(states, impulses)
+    return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
+            "targets": targets, "events": events,
             "first_state": first_state, "truncated": str(error)}
 
 
@@ -183,15 +212,23 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False,
            expect: dict | None = None) -> list[Check]:
     """The checks of a log against the scenario's expect: block, an expectation file, or ``expect``
     (a mapping given by the caller: {} judges how the run ended and its safety reactions only)."""
-    # max_torque is the one check that needs every joint state; decode them only when asked
-    # (an expectation file says so directly; a scenario's expect: mentions it in its text)
+    return judge(path, expect_file, partial, expect)[0]
+
+
+def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
+          expect: dict | None = None) -> tuple[list[Check], dict]:
+    """verify's checks and the facts they judged (``evaluate``'s facts: status, errors,
+    max_torque, max_commanded_torque, events, tracking, ...)."""
+    # the joint states are decoded for the torques always (a tenth of the read); the frames only
+    # when a check needs them (an expectation file says so directly; a scenario's expect: in its text)
+    need_states = True
     if expect is not None:
-        need_states, need_frames = "max_torque" in expect, "can_frame_period" in expect
+        need_frames = "can_frame_period" in expect
     elif expect_file is not None:
         text = expect_file.read_text() if expect_file.is_file() else ""
-        need_states, need_frames = "max_torque" in text, "can_frame_period" in text
+        need_frames = "can_frame_period" in text
     else:
-        need_states, need_frames = _scenario_mentions(path, "max_torque"), _scenario_mentions(path, "can_frame_period")
+        need_frames = _scenario_mentions(path, "can_frame_period")
     log = read_log(path, partial, need_states, need_frames)
     info = log["meta"] or log["started"]
     checks = [Check("readable, CRCs valid", log["truncated"] is None,
@@ -239,12 +276,13 @@ def verify(path: Path, expect_file: Path | None = None, partial: bool = False,
         "status": None if meta is None else meta.get("status", "?"),
         "reason": None if meta is None else meta.get("reason", ""),
         "errors": target_errors(rows, initial_state=(first["q"], first["v"]) if first else None),
-        "max_torque": log["max_torque"] if need_states else None,
+        "max_torque": log["max_torque"],
+        "max_commanded_torque": log["max_commanded_torque"],
         "events": log["events"],
         "tracking": metrics.get("tracking"),
         "frames": log.get("frames", []) if need_frames else None,
     }
-    return checks + evaluate(expect, facts)
+    return checks + evaluate(expect, facts), facts
 
 
 def evaluate(expect: dict, facts: dict) -> list[Check]:
@@ -272,6 +310,7 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
         "target_q_error": max((e for e, s in zip(errors.q_err, errors.scored) if s), default=math.nan),
         "target_v_error": max((e for e, s in zip(errors.v_err, errors.scored) if s), default=math.nan),
         "max_torque": math.nan if facts.get("max_torque") is None else facts["max_torque"],
+        "max_commanded_torque": math.nan if facts.get("max_commanded_torque") is None else facts["max_commanded_torque"],
     }
     for name, spec in expect.items():
         if name == "status":

@@ -1,4 +1,5 @@
-"""``testbench compare``: controllers on one scenario, side by side, each judged as run judges it."""
+"""``testbench compare``: controllers on one scenario, side by side, each judged as run judges it:
+the scenario's expectations, all of them, whichever FMU runs; the first failed check is the reason."""
 from __future__ import annotations
 
 import json
@@ -78,17 +79,20 @@ def cmd_compare(args) -> int:
     for path, own in owns.items():
         for label, component, fmu in plans[path]:
             name = own.spec.name or Path(path).stem
-            row = {"scenario": name, "controller": label, "status": "error", "verdict": "fail",
+            row = {"scenario": name, "controller": label, "status": "error", "verdict": "fail", "reason": "",
                    "mean_q_error": None, "mean_v_error": None, "max_tracking_error": None,
                    "final_tracking_error": None}
             seed = SEED_000.get((name, Path(fmu).stem)) if component == "controller" else None
             row["seed_mean_q_error"], row["seed_mean_v_error"] = seed if seed else (None, None)
-            # the scenario's own FMU keeps its parameters and expectations; another one runs with
-            # its defaults, judged by how the run ends and its safety reactions only
+            # every pairing is judged as testbench run of the scenario with that FMU would judge
+            # it: the scenario's expectations, all of them; another FMU runs with its own default
+            # parameters (the scenario's are its own FMU's)
             key = own.component_loc(next(i for i, c in enumerate(own.components) if c.name == component))
             key = ".".join(map(str, key))
             foreign = fmu != next(c.fmu for c in own.components if c.name == component)
-            overrides = [f"{key}.fmu={fmu}"] + ([f"{key}.params={{}}", "expect={}"] if foreign else [])
+            overrides = [f"{key}.fmu={fmu}"] + ([f"{key}.params={{}}"] if foreign else [])
+            if args.only_status_and_safety:
+                overrides.append("expect={}")
             stem = Path(fmu).stem if component == "controller" else f"{component}-{Path(fmu).stem}"
             log = out_dir / f"{Path(path).stem}-{stem}.mcap"
             try:
@@ -98,11 +102,14 @@ def cmd_compare(args) -> int:
                 rows.append(row)
                 continue
             t = result.tracking or {}
+            failed = next((c for c in result.checks if not c.ok), None)
             row.update({"status": result.status.status, "verdict": "pass" if result.passed else "fail",
+                        "reason": f"{failed.name}: {failed.value} (expected {failed.expected})" if failed else "",
                         "mean_q_error": result.errors.mean_q, "mean_v_error": result.errors.mean_v,
                         "max_tracking_error": worst(t.get("max_tracking_error")),
                         "final_tracking_error": worst(t.get("final_tracking_error")),
-                        "expectations": "own" if not foreign else "none (another controller)", "log": str(log)})
+                        "expectations": "status and safety only" if args.only_status_and_safety else "the scenario's",
+                        "log": str(log)})
             rows.append(row)
     if args.json:
         from ..log.rows import json_value
@@ -121,10 +128,13 @@ def cmd_compare(args) -> int:
                     f"{seed_q} {seed_v}")
             if tracking:
                 line += f" {fmt(r['max_tracking_error'], 14, 6)} {fmt(r['final_tracking_error'], 10, 6)}"
-            verdict = r["verdict"].upper() + ("" if r["status"] in ("ok", "error") else f" (run {r['status']})")
+            verdict = r["verdict"].upper() + (f"  {r['reason']}" if r["reason"] else "")
             if r["status"] == "error":
                 verdict = f"ERROR: {r['reason']}"
             print(f"{line}  {verdict}")
-        print(f"(means over the targets after the first; tracking: the worst joint; logs in {out_dir}/)")
+        judged = "how each run ended and its safety reactions only (--only-status-and-safety)" \
+            if args.only_status_and_safety else "each scenario's expectations, as testbench run judges it"
+        print(f"(means over the targets after the first; tracking: the worst joint; verdicts: {judged}; "
+              f"the reason: the first failed check; logs in {out_dir}/)")
     return EXIT_OK if all(r["verdict"] == "pass" for r in rows) else EXIT_FAILED
 

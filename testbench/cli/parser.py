@@ -49,11 +49,13 @@ def make_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("compare", help="run scenarios with several controllers and print their errors side by side",
                        description="Run every scenario with each controller and print the mean target errors beside "
-                                   "seed 000's, the tracking errors and each run's verdict.  The scenario's own "
-                                   "controller keeps its parameters and expectations; another controller runs with its "
-                                   "defaults and is judged by how its run ends and its safety reactions.  A pairing "
-                                   "that cannot run is reported in its row.  Exit 0 every verdict passed, 1 otherwise, "
-                                   "2 bad input in a scenario or a --swap.")
+                                   "seed 000's, the tracking errors and each run's verdict with its reason (the first "
+                                   "failed check).  Every pairing is judged as testbench run of that scenario with "
+                                   "that FMU judges it: by the scenario's expectations, all of them (accuracy bounds "
+                                   "and planned events).  The scenario's own controller keeps its parameters; "
+                                   "another one runs with its defaults.  A pairing that cannot run is reported in "
+                                   "its row.  Exit 0 every verdict passed, 1 otherwise, 2 bad input in a scenario "
+                                   "or a --swap.")
     c.add_argument("scenarios", nargs="+", help="scenario YAML files")
     c.add_argument("--controllers", nargs="+", metavar="FMU",
                    help="built-in names or .fmu paths (default: each scenario's own controller)")
@@ -61,6 +63,9 @@ def make_parser() -> argparse.ArgumentParser:
                    help="a row with the FMU component NAME of any system swapped for FMU (a built-in, a model folder "
                         "or a .fmu path), after the scenario's own row; its ports are checked against the wiring "
                         "before any run (repeatable; --controllers A is --swap controller=A)")
+    c.add_argument("--only-status-and-safety", action="store_true",
+                   help="judge each run only by how it ended and its unplanned safety reactions, not by the "
+                        "scenario's accuracy bounds and planned events (= --set expect={})")
     c.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every run (repeatable)")
     c.add_argument("-o", "--output", default="runs", metavar="DIR", help="where the logs go (default: runs)")
     c.add_argument("--json", action="store_true", help="print the rows as one JSON array")

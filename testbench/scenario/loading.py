@@ -13,7 +13,7 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from ..errors import BadInput
-from ..expectations import validate_expectations
+from ..expectations import ExpectationError, validate_expectations
 from .overrides import apply_override, shown
 from .schema import (UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns)
 from .yamlio import json_quote, parse_yaml, read_text
@@ -352,11 +352,10 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     loaded.shorthand = spec.components is None
     loaded.components = shorthand_components(spec) if loaded.shorthand else list(spec.components)
     if spec.expect:
-
         try:
             validate_expectations(spec.expect, "expect")
-        except BadInput as e:
-            raise BadInput(f"{loaded.where('expect')}: {e}") from None
+        except ExpectationError as e:
+            raise BadInput(f"{loaded.where('expect', *e.key)}: {e}") from None
     return loaded
 
 

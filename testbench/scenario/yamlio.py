@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import re
 import stat
 from pathlib import Path
@@ -96,8 +97,27 @@ def _scalar(node: yaml.ScalarNode, budget: "_Budget | None" = None) -> Any:
     return value
 
 
+# Documents parsed before, as pickles (a fresh copy each time: the loader changes the data).  A
+# campaign loads one file with a thousand override sets; the pure-Python YAML parser was 90 % of it.
+_PARSED: dict[tuple[str, str], bytes] = {}
+_PARSED_MAX = 64
+
+
 def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     """The YAML document as Python data and a map from key path to line number."""
+    key = (text, source)
+    hit = _PARSED.get(key)
+    if hit is not None:
+        return pickle.loads(hit)
+    out = _parse_yaml(text, source)
+    if len(text) > 40:  # (a --set value is parsed once: not worth keeping)
+        if len(_PARSED) >= _PARSED_MAX:
+            _PARSED.pop(next(iter(_PARSED)))
+        _PARSED[key] = pickle.dumps(out, protocol=pickle.HIGHEST_PROTOCOL)
+    return out
+
+
+def _parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     try:
         node = yaml.compose(text, Loader=Yaml12Loader)
     except RecursionError:
