@@ -38,7 +38,9 @@ def sweep(*scenarios: str | Path, set: Sequence[str] = (), out: str | Path | Non
 
     out: the campaign's folder (runs/<id>.mcap, summary.csv, summary.json); None: a new temporary
     folder.  Returns one row per run, in order: a dict with ``id``, ``scenario``, ``verdict``
-    ("pass", "fail" or "error"), the varied values and the metrics, as summary.json holds them.
+    ("pass" or "fail"; a run that crashed, timed out or did not load fails with that ``status``),
+    ``resume`` (``resumed``, ``new`` or why it ran again), the varied values and the metrics, as
+    summary.json holds them.  Every run is checked before the first one runs (BadInput).
     """
     from .campaign import expand, run_sweep
 

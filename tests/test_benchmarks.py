@@ -63,10 +63,11 @@ def test_the_machines_floor_loop_builds_and_counts_its_steps(tmp_path):
 
 def test_bench_sweep_runs_the_three_cases(built_fmus):
     r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_sweep.py"), "--repeats", "1", "--runs", "4",
-                        "--json"], capture_output=True, text=True)
+                        "--memory-runs", "25", "--json"], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["runs"] == 4 and all(out[k] > 0 for k in ("baseline_s", "pool_1_worker_s", "pool_2_workers_s"))
+    assert 0 < out["beyond_stepping"] < 1 and out["rss_mib_after_25"] > 50 and out["memory_runs"] == 25
 
 
 def test_bench_robustness_runs(built_fmus):

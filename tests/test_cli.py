@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -290,3 +291,30 @@ def test_a_long_run_shows_a_progress_bar_on_a_terminal_only(tmp_path, built_fmus
     assert "step/s" not in out  # nothing of it on stdout
     r = run_cli("run", long, "-o", tmp_path / "q.mcap", "--set", "duration=2.0")  # stderr a pipe: no bar
     assert r.returncode == 0 and "step/s" not in r.stderr and "%|" not in r.stderr
+
+
+def test_sigterm_from_the_first_instant_is_an_interrupted_run_not_a_silent_kill(tmp_path, built_fmus):
+    """SIGTERM as soon as the command's Python code has its handler (long before the run starts)
+    is exit 130 with one line, not rc 143 in silence; a log, if one was begun, stays readable."""
+    import signal
+    import subprocess
+    import time
+
+    for attempt in range(3):  # (three moments: at the handler, then a little later each time)
+        log = tmp_path / f"early{attempt}.mcap"
+        proc = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(TABLE1), "-o", str(log),
+                                 "--set", "duration=30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while proc.poll() is None:  # its SIGTERM handler installed: the bit of signal 15 in SigCgt
+            status = Path(f"/proc/{proc.pid}/status").read_text()
+            caught = int(next(x for x in status.splitlines() if x.startswith("SigCgt:")).split()[1], 16)
+            if caught & (1 << (signal.SIGTERM - 1)):
+                break
+        time.sleep(0.1 * attempt)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode == 130, (proc.returncode, err)
+        assert "interrupted" in err and "Traceback" not in err, err
+        if log.exists():
+            from testbench.log.recorded import RecordedRun
+
+            assert RecordedRun(log).status in ("interrupted", "unknown")

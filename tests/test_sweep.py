@@ -186,14 +186,40 @@ def test_report_draws_a_sweep_folder(swept, tmp_path):
     _, out, _ = swept
     r = run_cli_here("report", out, "-o", tmp_path / "fig")
     assert r.returncode == 0, r.stderr
+    assert r.stderr == "" and "PosixPath" not in r.stdout  # no warnings, paths one a line
     names = sorted(p.name for p in (tmp_path / "fig").iterdir())
+    assert sorted(Path(x).name for x in r.stdout.split()) == names  # each figure's path on a line
     assert {"sweep_overlay.png", "sweep_controller.params.lock_steps.png", "sweep_plant.params.mass.png",
-            "sweep_duration.png"} <= set(names)
+            "sweep_duration.png", "sweep_distribution.png"} <= set(names)
     assert all((tmp_path / "fig" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
     rows = json.loads((out / "summary.json").read_text())["rows"]
     assert all(len(x["targets"]["q_error"]) == 11 for x in rows)  # per target, for the distributions
     r = run_cli_here("report", tmp_path, "-o", tmp_path / "fig2")
     assert r.returncode == 2 and "not a sweep folder (no summary.json" in r.stderr
+
+
+def test_a_2d_grid_gets_a_heatmap_and_its_lines_are_grouped(tmp_path, built_fmus):
+    """Metric against one grid value: one labelled line for each value of the other; a heatmap
+    over both; every axis with its unit, the FMU parameters' from their model description."""
+    import warnings
+
+    from testbench.report.sweep import SweepAxes, key_label, param_units, read_summary, report_sweep
+
+    p = write(tmp_path, f"base: {TABLE1}\nduration: 1.3\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 1.25, q: [1.37]}}]\n"
+                        "sweep: {grid: {controller.params.lock_steps: [10, 40], "
+                        "controller.params.replan_q_tol: [1.0e-4, 1.0e-2]}}\nexpect: {}\n", "g2.yaml")
+    assert run_sweep(expand(p), tmp_path / "out", workers=2).passed
+    rows = read_summary(tmp_path / "out")["rows"]
+    axes = SweepAxes(rows)
+    assert axes.levels == ["controller.params.lock_steps", "controller.params.replan_q_tol"] and not axes.drawn
+    units = param_units(rows)
+    assert key_label("controller.params.replan_q_tol", units) == "controller.params.replan_q_tol [rad]"
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # (a tight_layout or offset warning is a figure that does not read)
+        written = report_sweep(tmp_path / "out", tmp_path / "fig")
+    names = {w.name for w in written}
+    assert "sweep_heatmap_controller.params.lock_steps_controller.params.replan_q_tol.png" in names
+    assert all(w.stat().st_size > 10_000 for w in written)
 
 
 def test_a_monte_carlo_sweep_draws_its_distribution(tmp_path, built_fmus):
@@ -358,3 +384,20 @@ def test_a_killed_sweep_leaves_no_worker_behind(tmp_path, built_fmus):
     assert not any(alive(c) for c in children)
     rec = RecordedRun(out / "runs" / "signals.mcap")
     assert rec.complete and rec.status == "interrupted" and "process died" in rec.meta["reason"]
+
+
+def test_a_changed_dbc_runs_again_with_the_reason(tmp_path, built_fmus):
+    """The DBC is part of a run's key, as its FMUs are (and a URDF plant model's file)."""
+    import shutil
+
+    from testbench.can.network import CanConfig
+
+    shutil.copy(CanConfig.dbc, tmp_path / "bench.dbc")
+    p = write(tmp_path, f"base: {TABLE1}\nduration: 1.3\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 1.25, q: [1.37]}}]\n"
+                        "can: {dbc: bench.dbc}\nexpect: {}\n", "keyed.yaml")
+    assert run_sweep(expand(p), tmp_path / "out").passed
+    assert run_sweep(expand(p), tmp_path / "out").resumed == 1
+    with open(tmp_path / "bench.dbc", "a") as f:
+        f.write("\nCM_ \"a comment: the file changed\";\n")
+    again = run_sweep(expand(p), tmp_path / "out")
+    assert again.resumed == 0 and again.rows[0]["resume"] == "rerun: DBC changed"

@@ -1,8 +1,11 @@
 """The local executor of a sweep: a pool of worker processes on this machine.
 
 Workers are forked once and reused (the imports, Pinocchio and the built FMUs stay warm), each
-takes one run at a time over a pipe, and is replaced by a fresh one after ``RECYCLE_RUNS`` runs
-(a long campaign's memory stays what a short one's is, whatever an FMU leaks).  The parent
+takes one run at a time over a pipe.  A run leaves reference cycles behind (its master, nodes and
+FMU wrappers refer to each other) that Python's automatic collector reaches too rarely: without
+help a worker grew 0.55 MiB a run.  So a worker collects every ``COLLECT_EVERY`` runs (0.04 MiB a
+run after that, 45 ms a collection) and is replaced by a fresh one after ``RECYCLE_RUNS`` (what an
+FMU's own C code leaks goes with it).  Each row says the worker's pid and RSS after the run.  The parent
 watches them: a run past ``run_timeout`` has its worker killed, a worker that dies (a
 segfaulting FMU, an abort) is replaced, and either way the run is recorded as failed with the
 reason and the sweep goes on.  A ``Stop`` asked once dispatches nothing more; asked twice, the
@@ -13,6 +16,7 @@ keeps writing.
 from __future__ import annotations
 
 import ctypes
+import gc
 import multiprocessing as mp
 import os
 import signal
@@ -24,6 +28,7 @@ from .runner import error_row, run_one
 from .stop import Stop
 
 RECYCLE_RUNS = 200  # runs a worker takes before a fresh process replaces it
+COLLECT_EVERY = 10  # runs between a worker's full garbage collections
 CUT_GRACE_S = 10.0  # how long a cut run has to finish its log before its worker is killed
 
 
@@ -36,6 +41,17 @@ def _die_with_parent(parent: int) -> None:
             pass
     if os.getppid() != parent:  # (it died before the signal was asked for)
         os._exit(1)
+
+
+def _rss_mib() -> float | None:
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return round(int(line.split()[1]) / 1024, 1)
+    except OSError:
+        pass
+    return None
 
 
 def _worker(conn, parent: int) -> None:
@@ -52,6 +68,7 @@ def _worker(conn, parent: int) -> None:
     signal.signal(signal.SIGTERM, cut)
     signal.signal(signal.SIGHUP, cut)
     _die_with_parent(parent)
+    done = 0
     while True:
         try:
             # (the parent's ends of the pipes, forked into every worker, keep them open: a dead
@@ -65,6 +82,10 @@ def _worker(conn, parent: int) -> None:
         if task is None:
             return
         row = run_one(task)
+        done += 1
+        if done % COLLECT_EVERY == 0:
+            gc.collect()
+        row["worker"] = {"pid": os.getpid(), "rss_mib": _rss_mib()}
         if os.getppid() != parent:
             return
         try:

@@ -71,6 +71,7 @@ def run_one(task: dict) -> dict:
         row = _row(task, result.checks, result.status.status, result.status.reason, result.errors, result.tracking,
                    result.event_counts)
         row["sim_s"] = result.sim_s
+        row["step_s"] = result.status.wall_s  # the stepping alone, of wall_s
         row["max_torque"], row["max_commanded_torque"] = result.max_torque, result.max_commanded_torque
     except BadInput as e:
         row = error_row(task, "bad input", str(e))

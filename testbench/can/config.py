@@ -8,13 +8,33 @@ from ..errors import BadInput
 from .dbcgen import BENCH_DBC
 
 
+# Databases read before, by (path, mtime, size): the bench only reads a database, and a campaign
+# worker would parse the same file for every run (15 ms and some 3,000 objects each time).
+_DBC_CACHE: dict[tuple[str, int, int], object] = {}
+_DBC_CACHE_MAX = 16
+
+
 def load_dbc(path: str | Path):
-    """A cantools database; BadInput naming the file and what is wrong."""
-    import cantools
+    """A cantools database (shared: do not change it); BadInput naming the file and what is wrong."""
+    import os
 
     path = Path(path)
     if not path.is_file():
         raise BadInput(f"{path}: DBC file not found")
+    st = os.stat(path)
+    key = (str(path.resolve()), st.st_mtime_ns, st.st_size)
+    db = _DBC_CACHE.get(key)
+    if db is None:
+        db = _read_dbc(path)
+        if len(_DBC_CACHE) >= _DBC_CACHE_MAX:
+            _DBC_CACHE.pop(next(iter(_DBC_CACHE)))
+        _DBC_CACHE[key] = db
+    return db
+
+
+def _read_dbc(path: Path):
+    import cantools
+
     try:
         return cantools.database.load_file(str(path), database_format="dbc", strict=True)
     except Exception as e:  # cantools raises several types; all mean "this is not a DBC we can use"

@@ -135,34 +135,40 @@ def _max_abs_torques(states: list[tuple[int, bytes]], impulses: list[tuple[int, 
     """(largest |tau| applied, largest |tau| commanded) over the joint states, N m, any joint.  The
     commanded torque is the applied one less the impulses (t ns, 0-based joint, N m) acting over
     the step each state ends: what the controller asked for.  Our writer puts tau last
-    ('...,"tau":[a,b]}'), so the array is cut out of the bytes without a JSON parse; any other
-    layout is parsed as JSON."""
-    applied = commanded = 0.0
-    pending = sorted(impulses)
-    k = 0
-    for t, data in states:
+    ('...,"tau":[a,b]}'), so the arrays are cut out of the bytes and parsed at once; any other
+    layout, or a null, is parsed as JSON."""
+    if not states:
+        return 0.0, 0.0
+    tau = _tau_matrix(states)
+    applied = float(np.max(np.abs(tau))) if tau.size else 0.0
+    if not impulses or not tau.size:
+        return applied, applied
+    times = np.array([t for t, _ in states], dtype=np.int64)
+    commanded = tau.copy()
+    for t, j, torque in impulses:
+        k = int(np.searchsorted(times, t, side="right"))  # the state at the end of the step it acts in
+        if k < len(times) and 0 <= j < commanded.shape[1]:
+            commanded[k, j] -= torque
+    return applied, float(np.max(np.abs(commanded)))
+
+
+def _tau_matrix(states: list[tuple[int, bytes]]) -> np.ndarray:
+    """The joint states' tau as a (states, joints) array (inf for a null)."""
+    slices = []
+    for _, data in states:
         at = data.rfind(b'"tau":[')
-        if at < 0 or data.find(b"]", at) != len(data) - 2 or not data.endswith(b"]}"):
-            values = json.loads(data)["tau"]
-            values = [math.inf if x is None else x for x in values]
-        else:
-            values = [math.inf if x == b"null" else float(x) for x in data[at + 7 : -2].split(b",") if x]
-        less = None
-        while k < len(pending) and pending[k][0] < t:  # an impulse at t0 acts in the step that ends at t0 + h
-            if less is None:
-                less = [0.0] * len(values)
-            j = pending[k][1]
-            if 0 <= j < len(values):
-                less[j] += pending[k][2]
-            k += 1
-        for i, x in enumerate(values):
-            a = abs(x)
-            if a > applied:
-                applied = a
-            c = abs(x - less[i]) if less is not None else a
-            if c > commanded:
-                commanded = c
-    return applied, commanded
+        if at < 0 or not data.endswith(b"]}") or data.find(b"]", at) != len(data) - 2:
+            break
+        slices.append(data[at + 7 : -2])
+    else:
+        joined = b",".join(slices)
+        if b"null" not in joined:
+            flat = np.array(joined.split(b","), dtype=float) if joined else np.zeros(0)
+            if flat.size % len(states) == 0:
+                return flat.reshape(len(states), -1)
+    rows = [[math.inf if x is None else x for x in json.loads(data)["tau"]] for _, data in states]
+    width = max(len(r) for r in rows)
+    return np.array([r + [0.0] * (width - len(r)) for r in rows], dtype=float)
 
 
 def _read_partial(path: Path, error) -> dict:

@@ -3,6 +3,7 @@ interrupted) with one line on stderr, never a traceback."""
 from __future__ import annotations
 
 import json
+import signal
 import sys
 
 from ..errors import BadInput, RunFailed
@@ -10,10 +11,30 @@ from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED
 from .parser import make_parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    from ..fmubuild import BuildError
+def _stop(signum, frame):
+    raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
 
-    args = make_parser().parse_args(argv)
+
+def main(argv: list[str] | None = None) -> int:
+    """The command line; SIGTERM and SIGHUP end it as Ctrl-C does from its first instant (a
+    command that runs something installs its own handlers, which stop the run after its step)."""
+    old = {s: signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGHUP)
+           if signal.getsignal(s) in (signal.SIG_DFL, None)}
+    try:
+        return _main(argv)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _main(argv: list[str] | None) -> int:
+    try:
+        from ..fmubuild import BuildError
+
+        args = make_parser().parse_args(argv)
+    except KeyboardInterrupt as e:
+        print(f"testbench: interrupted: {e or 'interrupted by the user'}", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
     def said(kind: str, e, code: int) -> int:
         print(f"testbench: {kind}: {e}", file=sys.stderr)
@@ -27,6 +48,6 @@ def main(argv: list[str] | None = None) -> int:
         return said("error", e, EXIT_BAD_INPUT)
     except (RunFailed, BuildError) as e:
         return said("failed", e, EXIT_FAILED)
-    except KeyboardInterrupt:
-        return said("interrupted", "interrupted by the user", EXIT_INTERRUPTED)
+    except KeyboardInterrupt as e:
+        return said("interrupted", str(e) or "interrupted by the user", EXIT_INTERRUPTED)
 

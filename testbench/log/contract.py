@@ -5,7 +5,8 @@ Topics: ``/plant/joint_state`` (every step), ``/targets`` (at each target time),
 (when they happen), ``/controller/io`` (every step: the controller's input vector and its output
 vector, in the port order the metadata's ``components`` lists; what ``testbench replay`` feeds
 and compares).  Metadata: ``testbench.start`` (written first: scenario, versions,
-components) and ``testbench`` (written last, with the same content plus the ``complete`` flag
+components with each FMU's sha256, and ``inputs``: the sha256 of the DBC and of URDF plant models)
+and ``testbench`` (written last, with the same content plus the ``complete`` flag
 and how the run ended).  A log without the ``testbench`` record was not finished (the writer was
 killed): readers treat it as incomplete.
 

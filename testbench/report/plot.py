@@ -45,6 +45,7 @@ def pyplot():
 
     matplotlib.use("Agg")
     matplotlib.rcParams["svg.fonttype"] = "none"  # SVG text stays text: searchable, editable in a review
+    matplotlib.rcParams["axes.formatter.useoffset"] = False  # 0.3233 reads; 1e-7+3.23311e-1 does not
     import matplotlib.pyplot as plt
 
     return plt
@@ -52,7 +53,8 @@ def pyplot():
 
 def save(fig, out: Path, formats=("png",)) -> list[Path]:
     """The figure in each format (out's suffix replaced), closed."""
-    fig.tight_layout()
+    if fig.get_layout_engine() is None:
+        fig.tight_layout()
     written = []
     for fmt in formats:
         path = out.with_suffix(f".{fmt}")

@@ -126,6 +126,10 @@ class FMUComponent(FmiHotPath, Component):
     def parameter_names(self) -> list[str]:
         return sorted(self._params)
 
+    def parameter_unit(self, name: str) -> str:
+        """A parameter's unit as its model description gives it ("" if none; KeyError if no such one)."""
+        return self._params[name].unit
+
     def _log(self, status: int, category: str, message: str) -> None:
         self.messages.append(message)
         if self.on_message is not None:
