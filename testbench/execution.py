@@ -19,6 +19,7 @@ from .build import build_master, fmu_components, input_files
 from .components.fmu import sha256_of
 from .components.plant import PlantComponent
 from .log.logger import McapLogger
+from .log.target import check_output
 from .master import Master, RunStatus
 from .metrics import TargetErrors, TrackingMonitor, target_errors
 from .scenario import LoadedScenario, arm_name
@@ -221,6 +222,20 @@ def run_info(loaded: LoadedScenario, master: Master) -> dict:
     }
 
 
+def run_inputs(loaded: LoadedScenario, fmus=()) -> dict[str, Path]:
+    """Every file a run reads, by what a user calls it: the scenario, the files it extends, its
+    FMUs, the DBC and URDF models (what its log must not overwrite)."""
+    out = {"the scenario": loaded.path}
+    for source in sorted({str(where[0]) for where in loaded.lines.values()} - {str(loaded.path)}):
+        if Path(source).is_file():
+            out[f"{Path(source).name}, a scenario it extends"] = Path(source)
+    for f in fmus:
+        out[f"the FMU of {f.name}"] = Path(f.path)
+    for key, path in input_files(loaded).items():
+        out["the DBC" if key == "can.dbc" else f"the model of {key.removesuffix('.model')}"] = path
+    return out
+
+
 def input_digests(loaded: LoadedScenario, cache: dict | None = None) -> dict:
     """Key -> {path, sha256} of the files the run reads besides its scenario and FMUs
     (build.input_files).  cache: sha256 by (path, mtime, size), shared by the runs of a campaign."""
@@ -293,6 +308,8 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     master.observers.append(events)
     network = master.transport
     if log_path is not None:
+        check_output(Path(log_path), run_inputs(loaded, fmus))
+
         def metrics() -> dict:
             dropped = sum(getattr(f.on_message, "dropped", 0) for f in fmus)
             return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts,

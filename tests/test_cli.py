@@ -318,3 +318,34 @@ def test_sigterm_from_the_first_instant_is_an_interrupted_run_not_a_silent_kill(
             from testbench.log.recorded import RecordedRun
 
             assert RecordedRun(log).status in ("interrupted", "unknown")
+
+
+def test_a_log_path_that_would_do_harm_is_exit_2_before_anything_runs(tmp_path, built_fmus):
+    """-o naming an input (directly, by a symlink or a hard link), a folder, a FIFO or a device;
+    a FIFO given to the readers: one line, exit 2, nothing overwritten, nothing hangs."""
+    import os
+
+    scenario = tmp_path / "s.yaml"
+    shutil.copy(TABLE1, scenario)
+    text = scenario.read_text()
+    (tmp_path / "link.yaml").symlink_to(scenario)
+    os.link(scenario, tmp_path / "hard.yaml")
+    base = tmp_path / "ext.yaml"
+    base.write_text("base: s.yaml\nname: extended\n")
+    os.mkfifo(tmp_path / "f.mcap")
+    cases = [(scenario, "s.yaml", "that is the scenario"), (scenario, "link.yaml", "that is the scenario"),
+             (scenario, "hard.yaml", "that is the scenario"), (base, "s.yaml", "a scenario it extends"),
+             (scenario, ".", "a folder"), (scenario, "f.mcap", "a FIFO"), (scenario, "/dev/null", "a device")]
+    for path, out, said in cases:
+        r = run_cli("run", path, "-o", tmp_path / out if not out.startswith("/") else out)
+        assert r.returncode == 2 and said in r.stderr and len(r.stderr.strip().splitlines()) == 1, (out, r.stderr)
+    assert scenario.read_text() == text  # nothing overwritten
+    fmu = ROOT / "build" / "fmus" / "fmi3" / "analytic_pd_1.fmu"
+    copy = tmp_path / "ctrl.fmu"
+    shutil.copy(fmu, copy)
+    r = run_cli("run", scenario, "--set", f"controller.fmu={copy}", "-o", copy)
+    assert r.returncode == 2 and "that is the FMU of controller" in r.stderr, r.stderr
+    for args in (("verify", tmp_path / "f.mcap"), ("verify", tmp_path / "f.mcap", "--partial"),
+                 ("report", tmp_path / "f.mcap", "-o", tmp_path / "fig")):
+        r = run_cli(*args)
+        assert r.returncode == 2 and "a FIFO" in r.stderr, (args, r.stderr)

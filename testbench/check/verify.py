@@ -86,8 +86,6 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
     Joint states are decoded only when need_states (max_torque); the first one always."""
     from ..log.index import CorruptChunk, Unindexed, read_topics
 
-    if not path.is_file():
-        raise BadInput(f"{path}: log file not found")
     from ..log.index import require_mcap
 
     require_mcap(path)
@@ -225,6 +223,9 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
           expect: dict | None = None) -> tuple[list[Check], dict]:
     """verify's checks and the facts they judged (``evaluate``'s facts: status, errors,
     max_torque, max_commanded_torque, events, tracking, ...)."""
+    from ..log.target import check_input
+
+    check_input(path)
     # the joint states are decoded for the torques always (a tenth of the read); the frames only
     # when a check needs them (an expectation file says so directly; a scenario's expect: in its text)
     need_states = True

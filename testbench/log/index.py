@@ -62,7 +62,9 @@ MCAP_MAGIC = b"\x89MCAP0\r\n"
 def require_mcap(path) -> None:
     """BadInput unless the file starts with the MCAP magic (a text file, an image ... is not a log)."""
     from ..errors import BadInput
+    from .target import check_input
 
+    check_input(path)  # (a FIFO would block the open below for ever)
     with open(path, "rb") as f:
         head = f.read(len(MCAP_MAGIC))
     if head != MCAP_MAGIC:

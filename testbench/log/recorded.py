@@ -42,9 +42,7 @@ class RecordedRun:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise BadInput(f"{self.path}: log file not found")
-        from .index import require_mcap
+        from .index import require_mcap  # (a FIFO, a folder or a device: said as such, never opened)
 
         require_mcap(self.path)
 
