@@ -83,9 +83,13 @@ def validate_expectations(expect: dict, source: str) -> dict:
                     raise ExpectationError(f"{source}: events.{kind}: unknown event kind ({did_you_mean(kind, EVENT_KINDS)}"
                                            f"kinds: {', '.join(EVENT_KINDS)})", (name, kind))
                 try:
-                    bounds(f"{source}: events.{kind}", b)
+                    lo, hi = bounds(f"{source}: events.{kind}", b)
                 except BadInput as e:
                     raise ExpectationError(str(e), (name, kind)) from None
+                for k, v in (("min", lo), ("max", hi)):
+                    if v is not None and not (v >= 0 and float(v).is_integer()):
+                        raise ExpectationError(f"{source}: events.{kind}.{k}: a count: expected a whole number >= 0, "
+                                               f"got {v!r}", (name, kind))
         elif name == "status":
             if spec not in STATUSES:
                 raise ExpectationError(f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}", (name,))

@@ -90,3 +90,30 @@ def test_max_steps_is_a_guard_the_scenario_can_raise(built_fmus):
     with pytest.raises(BadInput, match="more than max_steps = 1,000"):
         scenario.load(TABLE1, ["max_steps=1000"])
     assert scenario.load(TABLE1, ["max_steps=4250"]).n_steps == 4250
+
+
+@pytest.mark.parametrize("override, said", [
+    ("monitor.settle_band=-1", "monitor.settle_band: Input should be greater than 0, got -1"),
+    ("max_steps=9223372036854775808", "max_steps: Input should be less than or equal to 9223372036854775807"),
+    ("expect.events={watchdog: {min: -1}}", "events.watchdog.min: a count: expected a whole number >= 0"),
+    ("dt\n=0.001", "a key has no spaces or line breaks in it"),
+    ("name=a\x01", ":1:2: U+0001 (a control character) is not allowed in a scenario"),
+    ("impulses=[{t: 1.0, torque: 1.0, joint: [" + ",".join(["1"] * 20000) + "]}]", "(20,000 elements)"),
+])
+def test_an_error_line_is_one_bounded_line_without_validator_internals(tmp_path, override, said):
+    from conftest import run_cli_here
+
+    r = run_cli_here("run", TABLE1, "--set", override, "-o", tmp_path / "x.mcap")
+    assert r.returncode == 2 and said in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and len(r.stderr) < 600, r.stderr[:300]
+    assert "function-after" not in r.stderr and "0x7f" not in r.stderr
+
+
+def test_a_control_character_in_a_file_is_named_with_its_line_and_column(tmp_path):
+    from conftest import run_cli_here
+
+    p = tmp_path / "nul.yaml"
+    p.write_bytes(b"dt: 0.002\nname: ab\x00c\n")
+    r = run_cli_here("run", p, "-o", tmp_path / "x.mcap")
+    assert r.returncode == 2 and f"{p}:2:9: U+0000 (NUL) is not allowed" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1

@@ -314,7 +314,8 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         s = LoadedScenario(path, text, None, lines, list(overrides))  # type: ignore[arg-type]
         problems, seen = [], set()
         for err in e.errors():
-            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p in UNION_TAGS))
+            # (a union's member tags, "float" or "function-after[...]", are the validator's, not keys)
+            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and (p in UNION_TAGS or "[" in p or "(" in p)))
             if loc in seen:  # a union (float or int) fails once per member: say it once
                 continue
             seen.add(loc)
@@ -326,7 +327,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             elif err["type"] == "missing":
                 msg = "required key is missing"
             elif "input" in err:
-                msg += f", got {err['input']!r}"
+                msg += f", got {echo(err['input'])}"
             problems.append(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}")
         if isinstance(data, dict) and not any(k in data for k in ("controller", "components", "system")):
             # (optional in the schema, since a components: list may stand for it: said as before)
@@ -360,5 +361,16 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
 
 
 MAX_PROBLEMS = 10  # of a scenario that does not validate, shown at once
+MAX_ECHO = 200  # characters of an offending value an error line shows
+
+
+def echo(value) -> str:
+    """A value as an error line shows it: its repr, cut to about MAX_ECHO characters with its size
+    said (a 200,000-element list printed 600 kB of stderr)."""
+    text = repr(value)
+    if len(text) <= MAX_ECHO:
+        return text
+    size = f"{len(value):,} elements" if isinstance(value, (list, dict, tuple)) else f"{len(text):,} characters"
+    return f"{text[:MAX_ECHO]}... ({size})"
 
 

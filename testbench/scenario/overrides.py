@@ -17,7 +17,10 @@ def apply_override(data: dict, assignment: str) -> tuple:
     if not eq or not key.strip():
         raise BadInput(f"--set {shown(assignment)}: expected key=value, e.g. --set controller.params.kp=400")
     value, _ = parse_yaml(raw, f"--set {shown(assignment)}")  # with the document's limits (depth, aliases, sizes)
-    parts = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    if any(c.isspace() for c in key):
+        raise BadInput(f"--set {shown(assignment)}: a key has no spaces or line breaks in it "
+                       f"({key!r}); e.g. --set controller.params.kp=400")
+    parts = [int(p) if p.isdigit() else p for p in key.split(".")]
     # the keys of wiring and can.signals hold dots themselves ("controller.m", "controller.tau[1]"):
     # what follows them is one key, e.g. --set wiring.controller.m=plant.m
     for prefix in (("wiring",), ("can", "signals")):

@@ -184,7 +184,7 @@ class Scenario(_Strict):
     can: CanSpec = Field(default_factory=CanSpec)  # the CAN network (unless bus: none)
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/check/verify.py)
     sweep: SweepSpec | None = None  # for testbench sweep (testbench/campaign): the runs derived from this one
-    max_steps: Annotated[int, Field(ge=1)] = MAX_STEPS  # a guard against a duration typed in the wrong unit
+    max_steps: Annotated[int, Field(ge=1, le=2**63 - 1)] = MAX_STEPS  # a guard against a duration typed in the wrong unit
     foxglove: FoxgloveSpec = Field(default_factory=FoxgloveSpec)  # the log's extra topics for Foxglove
 
 

@@ -7,6 +7,7 @@ import os
 import pickle
 import re
 import stat
+import unicodedata
 from pathlib import Path
 from typing import Any
 
@@ -122,6 +123,13 @@ def _parse_yaml(text: str, source: str) -> tuple[Any, dict]:
         node = yaml.compose(text, Loader=Yaml12Loader)
     except RecursionError:
         raise BadInput(f"{source}: nested too deeply to be a scenario") from None
+    except yaml.reader.ReaderError as e:  # a control character: named, with its line and column, on one line
+        line = text.count("\n", 0, e.position) + 1
+        column = e.position - (text.rfind("\n", 0, e.position) + 1) + 1
+        code = e.character if isinstance(e.character, int) else ord(e.character)
+        name = unicodedata.name(chr(code), "a control character") if code >= 32 else \
+            ("NUL" if code == 0 else "a control character")
+        raise BadInput(f"{source}:{line}:{column}: U+{code:04X} ({name}) is not allowed in a scenario") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
         where = f"{source}:{mark.line + 1}:{mark.column + 1}" if mark else source
