@@ -80,6 +80,18 @@ def me_only_fmu(tmp_path_factory) -> Path:
     return path
 
 
+def log_file(path) -> Path:
+    """The file a run's log is in: its path once the run finished it, else the file the run is
+    writing, or a killed run left, beside it (``<name>.<pid>.partial``, the newest)."""
+    from testbench.log.target import partials_of
+
+    path = Path(path)
+    if path.exists():
+        return path
+    left = partials_of(path)
+    return left[0] if left else path
+
+
 def run_cli(*args, cwd: Path | None = None, timeout: float | None = None, env: dict | None = None,
             preexec_fn=None) -> subprocess.CompletedProcess:
     """The real command line, in a subprocess (arguments may be paths; env: variables to add):

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, TABLE1
+from conftest import ROOT, TABLE1, log_file
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from test_log import read_log
 
@@ -217,7 +217,7 @@ def test_interrupting_a_run_exits_130_with_its_log_finished_and_marked(tmp_path,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         deadline = time.monotonic() + 30
-        while not (log.exists() and log.stat().st_size > 0) and time.monotonic() < deadline:
+        while not (log_file(log).exists() and log_file(log).stat().st_size > 0) and time.monotonic() < deadline:
             time.sleep(0.05)  # the run has started: its log is open
         time.sleep(0.3)
         assert p.poll() is None, "the run ended before it could be interrupted"

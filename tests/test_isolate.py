@@ -15,7 +15,7 @@ import pytest
 from testbench import scenario
 from testbench.execution import run
 
-from conftest import run_cli
+from conftest import log_file, run_cli
 from test_log import read_log as _read_log
 
 
@@ -127,7 +127,8 @@ def test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log(h
     assert checks["complete"]["ok"] is False
     from testbench.check.verify import _read_partial
 
-    part = _read_partial(log, "test")
+    assert not log.exists() and log_file(log).name.endswith(".partial")  # never a half file under its name
+    part = _read_partial(log_file(log), "test")
     assert part["started"]["scenario_text"] == path.read_text()
     # the leftover extraction of the crashed run is removed by the next run
     assert leftover_extractions(tmp) != []
@@ -157,7 +158,7 @@ def test_a_crash_loses_at_most_a_second_of_the_run(hostile_fmus, tmp_path):
     path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["segfault"], at=6.5, duration=8.0)
     log = tmp_path / "crash.mcap"
     run_cli("run", path, "-o", log, timeout=120)
-    assert 5.5 <= _last_state_time(log) < 6.5
+    assert 5.5 <= _last_state_time(log_file(log)) < 6.5
 
 
 def test_a_crash_before_the_first_chunk_leaves_header_and_scenario(hostile_fmus, tmp_path):
@@ -167,7 +168,7 @@ def test_a_crash_before_the_first_chunk_leaves_header_and_scenario(hostile_fmus,
     assert r.returncode == -signal.SIGSEGV
     from testbench.check.verify import _read_partial
 
-    part = _read_partial(log, "test")
+    part = _read_partial(log_file(log), "test")
     assert part["started"]["scenario_text"] == path.read_text()
 
 
@@ -181,13 +182,18 @@ def test_sigkill_leaves_a_log_verify_partial_reads(tmp_path):
                              "--set", "targets=[{t: 600, q: [0.5]}]", "-o", str(log)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline and (not log.exists() or log.stat().st_size < 200_000):
+    while time.monotonic() < deadline and (not log_file(log).exists() or log_file(log).stat().st_size < 200_000):
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert _last_state_time(log) > 1.0
-    v = run_cli("verify", "--partial", log)
+    assert not log.exists() and _last_state_time(log_file(log)) > 1.0
+    v = run_cli("verify", "--partial", log)  # (finds what the killed run left beside the name)
     assert v.returncode == 1 and "no final record" in v.stdout
+    v = run_cli("verify", log)
+    assert v.returncode == 2 and "a run killed while writing it left" in v.stderr
+    # the next run of that name finishes its log in place and removes what the killed one left
+    assert run_cli("run", TABLE1, "-o", log).returncode == 0
+    assert log.exists() and list(tmp_path.glob("killed.mcap.*.partial")) == []
 
 
 def test_a_rehearsal_whose_node_crashes_fails_naming_the_signal(hostile_fmus, tmp_path):

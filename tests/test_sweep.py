@@ -308,7 +308,7 @@ def _sweep_process(tmp_path, text: str, *args):
     import time
 
     deadline = time.monotonic() + 120
-    while not any((out / "runs").glob("*.mcap")):  # the first run has started
+    while not any((out / "runs").glob("*.mcap*")):  # the first run has started (its log being written)
         assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
         time.sleep(0.02)
     return proc, out

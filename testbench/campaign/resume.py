@@ -57,7 +57,9 @@ def why_rerun(log: Path, key) -> tuple[RecordedRun | None, str]:
     (a callable: the FMUs are hashed only for a log worth asking about), else (None, the reason it
     runs: "new" or "rerun: ...")."""
     if not log.is_file():
-        return None, NEW
+        from ..log.target import partials_of
+
+        return None, ("rerun: it was killed while writing its log" if partials_of(log) else NEW)
     try:
         rec = RecordedRun(log)
         meta = rec.meta

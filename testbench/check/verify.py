@@ -223,8 +223,10 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
           expect: dict | None = None) -> tuple[list[Check], dict]:
     """verify's checks and the facts they judged (``evaluate``'s facts: status, errors,
     max_torque, max_commanded_torque, events, tracking, ...)."""
-    from ..log.target import check_input
+    from ..log.target import check_input, partials_of
 
+    if partial and not Path(path).exists() and partials_of(path):
+        path = partials_of(path)[0]  # what a run killed while writing it left beside it
     check_input(path)
     # the joint states are decoded for the torques always (a tenth of the read); the frames only
     # when a check needs them (an expectation file says so directly; a scenario's expect: in its text)

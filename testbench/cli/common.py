@@ -88,8 +88,10 @@ def say_crash(log: Path) -> None:
     """A fatal signal (an FMU's segfault in this process) is said in one line, not in silence."""
     from ..speedups import speedups
 
-    text = (f" (an FMU crashed in this process?); {log} holds what was written before: testbench verify --partial "
-            f"{log}; --isolate makes a crashing FMU a failed run\n")
+    from ..log.target import partial_path
+
+    text = (f" (an FMU crashed in this process?); {partial_path(Path(log))} holds what was written before: "
+            f"testbench verify --partial {log}; --isolate makes a crashing FMU a failed run\n")
     if speedups is not None:
         speedups.install_crash_message(text)
     else:

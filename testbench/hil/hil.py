@@ -30,7 +30,8 @@ from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..master import RunStatus, stopped_by_signals
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
-from ..execution import EventList, run_info, run_logger
+from ..execution import EventList, run_info, run_inputs, run_logger
+from ..log.target import check_output
 from ..build import build_master, can_config
 from ..scenario import LoadedScenario, arm_name
 from . import pacing
@@ -274,6 +275,7 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         master.observers += [o for o in (monitor, tracker) if o is not None] + [sync, events, SafetyAnnouncer()] + \
             list(observers)
         if log_path is not None:
+            check_output(Path(log_path), run_inputs(loaded, [c for c in master.components if hasattr(c, "sha256")]))
             info = run_info(loaded, master)
             info["hil"] = {"bus": bus_spec, "duration": duration_s}
 

@@ -32,6 +32,7 @@ from ..components.fmu import FMUComponent
 from ..errors import BadInput, RunFailed
 from ..log import SCHEMAS
 from ..log.rows import seconds_json
+from ..log.target import check_output
 from ..build import OPTIONAL_INPUTS, can_config
 from ..log.worker import McapWriterProcess
 from ..scenario import arm_name
@@ -114,6 +115,8 @@ class ControllerNode:
         self.outputs = np.zeros(total_size(self.fmu.outputs))
         self.fmu.bind(self.inputs, self.outputs)
         self._map(signals or {})
+        if log is not None:
+            check_output(Path(log), {"the FMU": Path(fmu_path), "the DBC": Path(dbc)}, "--log")
         self.log = NodeLog(log, {"node": str(fmu_path), "bus": bus_spec, "dbc": str(dbc), "period": repr(period_s),
                                  "components": [self.fmu.info()]}) if log is not None else None
         self.result = NodeResult()
@@ -452,7 +455,7 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
     the scenario's last step, SIGINT/SIGTERM or duration_s of wall-clock time.  Returns what
     ``testbench node`` prints."""
     from ..can.network import CanNetwork
-    from ..execution import EventList, FrameSink, run_info
+    from ..execution import EventList, FrameSink, run_info, run_inputs
     from ..build import build_master
     from ..log.logger import McapLogger
     from .pacing import end_realtime, realtime
@@ -481,6 +484,7 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
         master.observers.append(events)
         if log is not None:
             fmus = [c for c in master.components if c.name in names]
+            check_output(Path(log), run_inputs(loaded, [c for c in fmus if hasattr(c, "sha256")]), "--log")
             info = run_info(loaded, master)
             info["node"] = {"components": list(names), "bus": bus_spec}
             master.observers.append(McapLogger(log, info, None, plants=[], io=fmus, background="process",

@@ -2,14 +2,26 @@
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import orjson
 
 from ..speedups import speedups
 from .contract import CONTRACT_VERSION, PROFILE, SCHEMAS
+from .target import partial_path, partials_of
 from .rows import BATCH_STEPS, CHUNK_DURATION_NS, NUMPY_OPTION, JsonRows, dumps, format_frames, quoted_json
 from .writer import McapWriter
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 class McapLogger:
@@ -23,6 +35,7 @@ class McapLogger:
                  controller=None, background: bool | str = False, metrics=None, viz_rate_hz: float | None = None,
                  foxglove: bool = True, live=None, plants: list[str] | None = None, io: list | None = None) -> None:
         self.path = Path(path)
+        self.writing = partial_path(self.path)  # where the log is until finished
         self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
         self.run_info = run_info
         self.monitor = monitor
@@ -54,7 +67,8 @@ class McapLogger:
     def _failed(self, e: OSError) -> None:
         """The file cannot take more (ENOSPC, EIO, a quota): stop writing, keep what is on disk
         (readable with verify --partial) and end the run as failed, saying why, in one line."""
-        self.write_error = f"log {self.path}: write failed: {e.strerror or e}"
+        self.write_error = (f"log {self.path}: write failed: {e.strerror or e}; what was written is in "
+                            f"{self.writing} (testbench verify --partial {self.path})")
         f, self._file = self._file, None
         if f is not None:
             try:
@@ -83,7 +97,9 @@ class McapLogger:
         from ..version import __version__
 
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "wb")
+        # written beside its target until finished, then renamed into place (log/target.py)
+        self.writing = partial_path(self.path)
+        self._file = open(self.writing, "wb")
         # our own writer (testbench/log/writer.py): zstd chunks, chunk, data-section and summary CRCs
         if self.background == "process":
             from .worker import McapWriterProcess
@@ -274,3 +290,11 @@ class McapLogger:
         w.finish()
         self._file.close()
         self._file = None
+        os.replace(self.writing, self.path)
+        for left in partials_of(self.path):  # what killed runs left: superseded (a live writer's is kept)
+            pid = int(left.name[len(self.path.name) + 1:-len(".partial")])
+            if not _alive(pid):
+                try:
+                    left.unlink()
+                except OSError:
+                    pass

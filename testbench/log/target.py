@@ -7,6 +7,10 @@ opens it.
   symlink or a hard link.  Bad input otherwise, before anything runs.
 - ``check_input(path)``: a log to read must be a regular file: a FIFO would block ``open`` for
   ever, a device never end.
+- ``partial_path(path)``: where a log is written until it is finished, beside its target
+  (``run.mcap.<pid>.partial``), then renamed into place: a killed run never leaves a half file
+  under the final name, and two runs writing one ``-o`` never interleave.  ``partials_of(path)``
+  finds what killed runs left (``verify --partial`` reads the newest).
 """
 from __future__ import annotations
 
@@ -29,11 +33,41 @@ def _kind(mode: int) -> str:
     return "not a regular file"
 
 
+PARTIAL = ".partial"
+
+
+def partial_path(path: Path) -> Path:
+    """The file a log is written to until it is finished (this process's)."""
+    return path.with_name(f"{path.name}.{os.getpid()}{PARTIAL}")
+
+
+def partials_of(path: Path) -> list[Path]:
+    """What runs killed while writing ``path`` left beside it, the newest first."""
+    path = Path(path)
+    try:
+        found = [p for p in path.parent.glob(f"{glob_escape(path.name)}.*{PARTIAL}")
+                 if p.name[len(path.name) + 1:-len(PARTIAL)].isdigit()]
+    except OSError:
+        return []
+    return sorted(found, key=lambda p: p.stat().st_mtime_ns, reverse=True)
+
+
+def glob_escape(name: str) -> str:
+    import glob
+
+    return glob.escape(name)
+
+
 def check_input(path: Path, what: str = "log") -> None:
-    """BadInput unless ``path`` is a regular file (it may be missing: the reader says so)."""
+    """BadInput unless ``path`` is a regular file (it may be missing: the reader says so, and
+    where a killed run's partial log is)."""
     try:
         st = os.stat(path)
     except FileNotFoundError:
+        left = partials_of(path) if what == "log" else []
+        if left:
+            raise BadInput(f"{path}: log file not found; a run killed while writing it left {left[0]}: "
+                           f"testbench verify --partial {path} reads what it holds") from None
         raise BadInput(f"{path}: {what} file not found") from None
     except (OSError, ValueError) as e:
         raise BadInput(f"{path!r}: cannot read the {what}: {e}") from None
