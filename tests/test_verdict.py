@@ -3,6 +3,7 @@ says whether it met its scenario's expectations, and an unplanned safety reactio
 from __future__ import annotations
 
 import json
+import re
 
 from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
@@ -19,7 +20,7 @@ def test_an_unplanned_watchdog_fails_the_verdict_and_is_shown_with_its_time(buil
     r = run_cli("run", TABLE1, "-o", tmp_path / "w.mcap", "--set", SILENCE)
     assert r.returncode == 1 and "verdict FAIL" in r.stderr and "Traceback" not in r.stderr
     out = r.stdout
-    assert "FAIL  no unplanned safety reaction  watchdog x1" in out
+    assert re.search(r"FAIL  no unplanned safety reaction +watchdog x1", out), out
     assert "verdict: FAIL" in out
     times = [line.split() for line in out.splitlines() if line.strip().endswith("watchdog: plant")]
     assert times and 2.0 < float(times[0][0]) < 2.02  # N = 5 periods of 2 ms after the silence began
@@ -41,7 +42,8 @@ def test_a_run_without_a_log_is_judged_by_the_same_checks(built_fmus, tmp_path):
     with_log = run(loaded, tmp_path / "t.mcap")
     without = run(loaded, None)
     assert with_log.passed and without.passed
-    strip = {"readable, CRCs valid", "complete", "messages as recorded"}  # the checks of a log as a file
+    strip = {"readable, CRCs valid", "targets agree with the joint states", "complete",
+             "messages as recorded"}  # the checks of a log as a file
     assert [(c.name, c.ok, c.value) for c in with_log.checks if c.name not in strip] == \
         [(c.name, c.ok, c.value) for c in without.checks]
     failing = run(scenario.load(TABLE1, ["expect={mean_q_error: {max: 1.0e-6}}"]), None)

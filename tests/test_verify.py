@@ -22,11 +22,11 @@ def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
     assert r.returncode == 0, r.stdout
     out = json.loads(r.stdout)
     names = [c["name"] for c in out["checks"]]
-    assert names == ["readable, CRCs valid", "complete", "messages as recorded", "run status",
-                     "no unplanned safety reaction", "mean_q_error", "mean_v_error"]
+    assert names == ["readable, CRCs valid", "targets agree with the joint states", "complete",
+                     "messages as recorded", "run status", "no unplanned safety reaction", "mean_q_error", "mean_v_error"]
     assert out["passed"] and all(c["ok"] for c in out["checks"])
     table = verify(table1_log).stdout
-    assert table.splitlines()[-1] == "7 passed, 0 failed"
+    assert table.splitlines()[-1] == "8 passed, 0 failed"
 
 
 def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
@@ -38,7 +38,7 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
     lines = {line.split()[1]: line for line in r.stdout.splitlines()[:-1]}
     assert lines["mean_q_error"].startswith("FAIL") and "(expected <= 1e-06)" in lines["mean_q_error"]
     assert lines["max_torque"].startswith("PASS")
-    assert r.stdout.splitlines()[-1] == "9 passed, 1 failed"
+    assert r.stdout.splitlines()[-1] == "10 passed, 1 failed"
 
 
 def test_max_torque_reads_the_bytes_as_json_would():
@@ -263,3 +263,43 @@ def test_expectations_are_checked_like_keys(tmp_path, built_fmus):
     r = run_cli_here("run", loose, "-o", tmp_path / "l.mcap", "--json")
     assert r.returncode == 0 and "max_torque" not in {c["name"] for c in json.loads(r.stdout)["checks"]}
     assert run_cli_here("run", strict, "-o", tmp_path / "s2.mcap", "--set", "expect.max_torque=null").returncode == 0
+
+
+def forge_shifted_joint_states(src: Path, dst: Path, shift: float = 0.05) -> None:
+    """The issue's forgery: every /plant/joint_state q shifted, everything else as it was, written
+    again with valid CRCs by the mcap library's own writer."""
+    from mcap.reader import make_reader
+
+    with open(src, "rb") as f_in, open(dst, "wb") as f_out:
+        reader = make_reader(f_in)
+        w = Writer(f_out, enable_data_crcs=True)
+        w.start(profile="", library="forger")
+        ids: dict = {}
+        summary = reader.get_summary()
+        for schema in summary.schemas.values():
+            ids[("s", schema.id)] = w.register_schema(schema.name, schema.encoding, schema.data)
+        for ch in summary.channels.values():
+            ids[("c", ch.id)] = w.register_channel(ch.topic, ch.message_encoding, ids[("s", ch.schema_id)])
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            data = message.data
+            if channel.topic == "/plant/joint_state":
+                m = json.loads(data)
+                m["q"] = [x + shift for x in m["q"]]
+                data = json.dumps(m).encode()
+            w.add_message(ids[("c", channel.id)], message.log_time, data, message.publish_time)
+        for meta in reader.iter_metadata():
+            w.add_metadata(meta.name, dict(meta.metadata))
+        w.finish()
+
+
+def test_a_log_with_one_topic_rewritten_fails_verification(table1_log, tmp_path):
+    """Valid CRCs prove nothing about who wrote a log: the judged figures (/targets) are checked
+    against the raw stream they come from (/plant/joint_state)."""
+    forged = tmp_path / "forged.mcap"
+    forge_shifted_joint_states(table1_log, forged)
+    r = verify(forged, "--json")
+    assert r.returncode == 1, r.stdout
+    (check,) = [c for c in json.loads(r.stdout)["checks"] if c["name"] == "targets agree with the joint states"]
+    assert not check["ok"] and "in /targets" in check["value"]
+    r = verify(table1_log, "--json")
+    assert r.returncode == 0

@@ -124,9 +124,30 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
                 raise BadInput(f"{path}: an impulse event at {t} ns without its joint and torque") from None
     tau_max = _max_abs_torques(states, impulses) if need_states else (0.0, 0.0)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
+    disagreement = targets_disagree(targets, states)
     return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
             "targets": targets, "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", []),
+            "disagreement": disagreement,
             "counts": {t: len(m) for t, m in msgs.items()}}
+
+
+def targets_disagree(targets: list[tuple[int, dict]], states: list[tuple[int, bytes]]) -> str | None:
+    """Where the judged figures' source, /targets, disagrees with the raw stream they were taken
+    from: each target's q and v are the arm's joint state logged at that time, exactly (one
+    buffer wrote both).  A log with one topic rewritten is caught here; None: they agree."""
+    if not targets:
+        return None
+    times = np.array([t for t, _ in states], dtype=np.int64)
+    for t, m in targets:
+        k = int(np.searchsorted(times, t))
+        if k >= len(times) or times[k] != t:
+            return f"target {m.get('index')} at {t * 1e-9:.6g} s: no joint state at that time"
+        state = json.loads(states[k][1])
+        for key in ("q", "v"):
+            if state.get(key) != m.get(key):
+                return (f"target {m.get('index')} at {t * 1e-9:.6g} s: {key} {m.get(key)} in /targets, "
+                        f"{state.get(key)} in the joint state")
+    return None
 
 
 def _max_abs_torques(states: list[tuple[int, bytes]], impulses: list[tuple[int, int, float]]) -> tuple[float, float]:
@@ -208,7 +229,7 @@ def _read_partial(path: Path, error) -> dict:
         raise BadInput(f"{path}: not a readable testbench log ({error})")
     tau_max = _max_abs_torques(states, impulses)
     return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
-            "targets": targets, "events": events,
+            "targets": targets, "events": events, "disagreement": targets_disagree(targets, states),
             "first_state": first_state, "truncated": str(error)}
 
 
@@ -242,6 +263,9 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
     info = log["meta"] or log["started"]
     checks = [Check("readable, CRCs valid", log["truncated"] is None,
                     "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
+    checks.append(Check("targets agree with the joint states", log["disagreement"] is None,
+                        log["disagreement"] or f"{len(log['targets'])} targets",
+                        "each /targets state the joint state logged at its time"))
     meta = log["meta"]
     if meta is None:
         checks.append(Check("complete", False, "no final record (the writer was stopped)", "true"))
