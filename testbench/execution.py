@@ -264,7 +264,7 @@ def file_digest(path: Path, cache: dict | None = None) -> str | None:
 
 
 def run_logger(loaded: LoadedScenario, master: Master, monitor, log_path: Path, live=None, metrics=None,
-               background: bool | str = False, info: dict | None = None) -> McapLogger:
+               background: bool | str = False, info: dict | None = None, sign=None) -> McapLogger:
     """The run's log: the arm's joint state first (an FMU arm's too: its q, v and torque), every
     other plant's, every FMU's I/O, Foxglove's topics for a Pinocchio arm as the scenario asks."""
     arm = arm_name(loaded.spec)
@@ -277,14 +277,15 @@ def run_logger(loaded: LoadedScenario, master: Master, monitor, log_path: Path, 
     return McapLogger(log_path, info if info is not None else run_info(loaded, master), monitor, plant_name=arm,
                       metrics=metrics, viz_rate_hz=fox.rate,
                       foxglove=fox.topics and isinstance(master.by_name.get(arm), PlantComponent),
-                      live=live, plants=plants_, io=fmu_components(master), background=background)
+                      live=live, plants=plants_, io=fmu_components(master), background=background, sign=sign)
 
 
 def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=None, live=None,
-        realtime_factor: float | None = None) -> RunResult:
+        realtime_factor: float | None = None, sign=None) -> RunResult:
     """Run a scenario and judge it; the log (if a path is given) is complete whatever the outcome.
     live: a testbench.viz.live.LiveServer that serves the log's records while the run goes;
-    realtime_factor: hold the run to that many times real time (for watching it live).
+    realtime_factor: hold the run to that many times real time (for watching it live);
+    sign: an Ed25519 private key (log.signing.load_private) that signs the log.
     The verdict (``RunResult.checks``) is testbench verify's on the log, or, without a log, the
     same checks on what the run measured (those that need the log, can_frame_period and
     max_torque, then fail as not measured)."""
@@ -315,7 +316,7 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
             return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts,
                     "fmu_log_dropped": dropped}
 
-        logger = run_logger(loaded, master, monitor, log_path, live=live, metrics=metrics)
+        logger = run_logger(loaded, master, monitor, log_path, live=live, metrics=metrics, sign=sign)
         master.observers.append(logger)
     elif network is not None:
         master.observers.append(FrameSink(network))

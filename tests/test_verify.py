@@ -303,3 +303,37 @@ def test_a_log_with_one_topic_rewritten_fails_verification(table1_log, tmp_path)
     assert not check["ok"] and "in /targets" in check["value"]
     r = verify(table1_log, "--json")
     assert r.returncode == 0
+
+
+def test_a_signed_log_is_checked_by_its_key_and_a_forgery_fails_both_ways(tmp_path, built_fmus):
+    """run --sign KEY, verify --key KEY.pub: valid; another key, an unsigned log and the
+    shifted-joint-states forgery of the signed log fail (the forgery on its digest and on its
+    targets); keygen never overwrites a key."""
+    keys = tmp_path / "keys"
+    r = run_cli("keygen", keys / "me")
+    assert r.returncode == 0 and (keys / "me.pub").is_file(), r.stderr
+    assert (keys / "me").stat().st_mode & 0o077 == 0  # the private key: readable by its owner only
+    assert run_cli("keygen", keys / "me").returncode == 2
+    assert run_cli("keygen", keys / "other").returncode == 0
+    log = tmp_path / "signed.mcap"
+    assert run_cli("run", TABLE1, "-o", log, "--sign", keys / "me").returncode == 0
+
+    def signature(*args) -> dict:
+        r = verify(*args, "--json")
+        return next(c for c in json.loads(r.stdout)["checks"] if c["name"] == "signature") | {"rc": r.returncode}
+
+    ok = signature(log, "--key", keys / "me.pub")
+    assert ok["ok"] and ok["value"].startswith("valid, by key") and ok["rc"] == 0
+    other = signature(log, "--key", keys / "other.pub")
+    assert not other["ok"] and "not by" in other["value"] and other["rc"] == 1
+    forged = tmp_path / "forged.mcap"
+    forge_shifted_joint_states(log, forged)
+    r = verify(forged, "--key", keys / "me.pub", "--json")
+    failed = {c["name"]: c["value"] for c in json.loads(r.stdout)["checks"] if not c["ok"]}
+    assert r.returncode == 1 and "not the bytes it signed" in failed["signature"]
+    assert "targets agree with the joint states" in failed
+    plain = tmp_path / "plain.mcap"
+    assert run_cli("run", TABLE1, "-o", plain).returncode == 0
+    assert signature(plain, "--key", keys / "me.pub")["value"] == "the log is not signed"
+    r = run_cli("run", TABLE1, "-o", tmp_path / "x.mcap", "--sign", keys / "me.pub")
+    assert r.returncode == 2 and "not a private key" in r.stderr

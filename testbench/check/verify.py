@@ -234,14 +234,15 @@ def _read_partial(path: Path, error) -> dict:
 
 
 def verify(path: Path, expect_file: Path | None = None, partial: bool = False,
-           expect: dict | None = None) -> list[Check]:
+           expect: dict | None = None, key=None) -> list[Check]:
     """The checks of a log against the scenario's expect: block, an expectation file, or ``expect``
-    (a mapping given by the caller: {} judges how the run ended and its safety reactions only)."""
-    return judge(path, expect_file, partial, expect)[0]
+    (a mapping given by the caller: {} judges how the run ended and its safety reactions only);
+    key: an Ed25519 public key (log.signing.load_public) whose valid signature the log must carry."""
+    return judge(path, expect_file, partial, expect, key)[0]
 
 
 def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
-          expect: dict | None = None) -> tuple[list[Check], dict]:
+          expect: dict | None = None, key=None) -> tuple[list[Check], dict]:
     """verify's checks and the facts they judged (``evaluate``'s facts: status, errors,
     max_torque, max_commanded_torque, events, tracking, ...)."""
     from ..log.target import check_input, partials_of
@@ -263,6 +264,11 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
     info = log["meta"] or log["started"]
     checks = [Check("readable, CRCs valid", log["truncated"] is None,
                     "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
+    if key is not None:
+        from ..log.signing import check_signature, fingerprint
+
+        ok, found = check_signature(Path(path), key)
+        checks.append(Check("signature", ok, found, f"a valid signature by key {fingerprint(key)}"))
     checks.append(Check("targets agree with the joint states", log["disagreement"] is None,
                         log["disagreement"] or f"{len(log['targets'])} targets",
                         "each /targets state the joint state logged at its time"))

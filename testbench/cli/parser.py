@@ -14,7 +14,7 @@ from .replay import cmd_replay
 from .report import cmd_report
 from .run import cmd_run
 from .sweep import cmd_sweep
-from .verify import cmd_verify
+from .verify import cmd_keygen, cmd_verify
 
 
 def make_parser() -> argparse.ArgumentParser:
@@ -42,6 +42,9 @@ def make_parser() -> argparse.ArgumentParser:
     live_option(r)
     r.add_argument("--realtime-factor", type=float, metavar="X",
                    help="hold the run to X times real time (1: real time), e.g. to watch it with --live")
+    r.add_argument("--sign", metavar="KEY",
+                   help="sign the log with this Ed25519 private key (testbench keygen; testbench verify --key "
+                        "KEY.pub checks it; pip install '.[sign]')")
     r.add_argument("--json", action="store_true",
                    help="print one JSON object: verdict and checks, per-target errors, means, tracking, event counts, "
                         "CAN summary and schedule, steps, wall time, real-time factor (errors too are JSON)")
@@ -94,13 +97,18 @@ def make_parser() -> argparse.ArgumentParser:
     sw.set_defaults(func=cmd_sweep)
 
     v = sub.add_parser("verify", help="check a recorded log and the run's expectations",
-                       description="Check a log (testbench log of this contract version, CRCs, complete flag, the run "
-                                   "ended as expected, no unplanned safety reaction) and the expectations of the "
+                       description="Check a log (testbench log of this contract version, CRCs, the judged figures "
+                                   "against the joint states, complete flag, the run "
+                                   "ended as expected, no unplanned safety reaction; with --key its signature) and "
+                                   "the expectations of the "
                                    "scenario's expect: block or of --expect FILE. "
                                    "Exit 0 all pass, 1 a check failed, 2 unreadable or not a testbench log.")
     v.add_argument("log", metavar="LOG.mcap")
     v.add_argument("--expect", metavar="FILE", help="YAML file of expectations (instead of the scenario's expect:)")
-    v.add_argument("--partial", action="store_true", help="verify what a truncated log holds")
+    v.add_argument("--partial", action="store_true",
+                   help="verify what a truncated log holds (also what a killed run left beside LOG: LOG.<pid>.partial)")
+    v.add_argument("--key", metavar="KEY.pub",
+                   help="the log must carry a valid signature by this Ed25519 public key (testbench run --sign)")
     v.add_argument("--json", action="store_true", help="print the checks as one JSON object")
     v.set_defaults(func=cmd_verify)
 
@@ -239,5 +247,14 @@ def make_parser() -> argparse.ArgumentParser:
     nw.add_argument("what", choices=["controller"])
     nw.add_argument("folder", metavar="DIR")
     nw.set_defaults(func=cmd_new)
+
+    kg = sub.add_parser("keygen", help="make an Ed25519 key pair to sign logs with",
+                        description="testbench keygen KEY: KEY (the private key, PEM, readable by you only) and "
+                                    "KEY.pub (the public key, to give to who checks your logs: testbench verify "
+                                    "--key KEY.pub).  A signature proves who wrote a log and that it has not "
+                                    "changed since; not that the run was run right (docs/VERIFICATION.md).  Exit 0 "
+                                    "written, 2 bad input (a key already there, no cryptography library).")
+    kg.add_argument("key", metavar="KEY")
+    kg.set_defaults(func=cmd_keygen)
     return p
 

@@ -18,10 +18,15 @@ def cmd_run(args) -> int:
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
     if args.realtime_factor is not None and not args.realtime_factor > 0:
         raise BadInput(f"--realtime-factor: expected a number > 0, got {args.realtime_factor}")
+    key = None
+    if args.sign:
+        from ..log.signing import load_private
+
+        key = load_private(Path(args.sign))
     say_crash(log)
     with interruptible(), live_server(args) as live:
         result = run(loaded, log, progress=None if args.json else progress_printer(), live=live,
-                     realtime_factor=args.realtime_factor)
+                     realtime_factor=args.realtime_factor, sign=key)
     if args.json:
         from ..log.rows import json_value
 

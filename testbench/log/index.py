@@ -137,3 +137,37 @@ def read_topics(path: str | Path, topics: list[str], more=None) -> tuple[dict[st
     for topic in out:
         out[topic].sort(key=lambda m: m[0])
     return metadata, out
+
+
+def read_metadata_record(record: bytes) -> dict[str, str]:
+    """The key-value map of one MCAP Metadata record, as written (opcode, length, name, map);
+    ValueError when it is not one."""
+    if len(record) < 9 or record[0] != 0x0C:
+        raise ValueError("not a metadata record")
+    body = memoryview(record)[9:]
+    pos = 0
+
+    def string() -> str:
+        nonlocal pos
+        if pos + 4 > len(body):
+            raise ValueError("cut short")
+        n = struct.unpack_from("<I", body, pos)[0]
+        pos += 4
+        if pos + n > len(body):
+            raise ValueError("cut short")
+        text = bytes(body[pos:pos + n]).decode()
+        pos += n
+        return text
+
+    string()  # its name
+    size = struct.unpack_from("<I", body, pos)[0] if pos + 4 <= len(body) else -1
+    if size < 0:
+        raise ValueError("cut short")
+    pos += 4
+    end = pos + size
+    out = {}
+    while pos < end:
+        k = string()
+        out[k] = string()
+    return out
+

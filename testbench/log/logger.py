@@ -33,8 +33,10 @@ class McapLogger:
 
     def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
                  controller=None, background: bool | str = False, metrics=None, viz_rate_hz: float | None = None,
-                 foxglove: bool = True, live=None, plants: list[str] | None = None, io: list | None = None) -> None:
+                 foxglove: bool = True, live=None, plants: list[str] | None = None, io: list | None = None,
+                 sign=None) -> None:
         self.path = Path(path)
+        self.sign = sign  # an Ed25519 private key: the log ends with its signature (log/signing.py)
         self.writing = partial_path(self.path)  # where the log is until finished
         self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
         self.run_info = run_info
@@ -104,10 +106,15 @@ class McapLogger:
         if self.background == "process":
             from .worker import McapWriterProcess
 
+            if self.sign is not None:
+                raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
             self._writer = w = McapWriterProcess(self._file, chunk_duration_ns=CHUNK_DURATION_NS)
         else:
             self._writer = w = McapWriter(self._file, background=bool(self.background),
                                           chunk_duration_ns=CHUNK_DURATION_NS)
+            if self.sign is not None:
+                w.keep_digest()
+        self._base_writer = w
         if self.live is not None:
             w = self._writer = self.live.tee(w)
         w.start(profile=PROFILE, library=f"testbench {__version__}")
@@ -287,6 +294,10 @@ class McapLogger:
                 complete="true",  # last: everything above was written
             ),
         )
+        if self.sign is not None:
+            from .signing import SIGNATURE, signature_record
+
+            w.add_metadata(SIGNATURE, signature_record(self.sign, self._base_writer.digest()))
         w.finish()
         self._file.close()
         self._file = None

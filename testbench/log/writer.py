@@ -73,6 +73,7 @@ class McapWriter:
         self._chunk_ns = chunk_duration_ns
         self._compressor = zstandard.ZstdCompressor(level=compression_level)
         self._crc = 0  # of the data section so far
+        self._sha = None  # of every byte so far, for a signed log (keep_digest)
         self._pos = 0
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
@@ -89,6 +90,20 @@ class McapWriter:
         self._out.write(data)
         self._crc = zlib.crc32(data, self._crc)
         self._pos += len(data)
+        if self._sha is not None:
+            self._sha.update(data)
+
+    def keep_digest(self) -> None:
+        """Keep a SHA-256 of every byte written (before start: a signed log's)."""
+        import hashlib
+
+        self._sha = hashlib.sha256()
+
+    def digest(self) -> bytes:
+        """The SHA-256 of every byte written so far, once every finished chunk is (keep_digest)."""
+        self._finish_chunk()
+        self._wait()
+        return self._sha.copy().digest()
 
     def _reset_chunk(self) -> None:
         self._buf = bytearray()
