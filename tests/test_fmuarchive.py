@@ -64,7 +64,16 @@ def corrupt_member(fmu: Path, out: Path) -> Path:
     return out
 
 
+def nul_in_name(fmu: Path, out: Path) -> Path:
+    """An entry whose name holds a real NUL byte, in its local header and the central directory
+    (zipfile cannot write one: the name is patched in the bytes)."""
+    rebuild(fmu, out, extra=[("resources/evilZ.txt", b"x")])
+    out.write_bytes(out.read_bytes().replace(b"resources/evilZ.txt", b"resources/evil\x00.txt"))
+    return out
+
+
 CASES = {
+    "NUL byte": (nul_in_name, "a NUL byte in its name"),
     "absolute path": (lambda f, o: rebuild(f, o, extra=[("/tmp/testbench-evil", b"x")]), "an absolute path"),
     "dot-dot": (lambda f, o: rebuild(f, o, extra=[("resources/../../evil", b"x")]), "a '..' component"),
     "drive letter": (lambda f, o: rebuild(f, o, extra=[("C:\\evil.txt", b"x")]), "an absolute path"),

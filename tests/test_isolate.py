@@ -209,3 +209,60 @@ def test_a_rehearsal_whose_node_crashes_fails_naming_the_signal(hostile_fmus, tm
     died = [m for _, m in msgs["/events"] if m["kind"] == "node_died"]
     assert died and died[0]["detail"]["how"] == "killed by SIGSEGV"
     assert meta["status"] == "failed"
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return "State:\tZ" not in Path(f"/proc/{pid}/status").read_text()
+    except FileNotFoundError:
+        return False
+
+
+def _sleepers(since: float) -> list[int]:
+    """Processes started since `since` (time.time()) by the hostile FMU's mode 9: a fork of a
+    testbench process, so their command line is testbench's."""
+    import os
+
+    out = []
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            cmd = Path(f"/proc/{name}/cmdline").read_bytes()
+            started = Path(f"/proc/{name}").stat().st_mtime
+        except OSError:
+            continue
+        if b"hostile_9" in cmd and started >= since - 1 and _alive(int(name)):
+            out.append(int(name))
+    return out
+
+
+@pytest.mark.parametrize("how", ["in process", "isolated", "sweep"])
+def test_an_fmus_forked_child_ends_with_the_run_and_never_holds_its_pipes(hostile_fmus, tmp_path, how):
+    """Mode 9 forks a child that sleeps 120 s: the command returns at once all the same (its
+    pipes are not held) and leaves no process behind."""
+    t0 = time.time()
+    path = hostile_scenario(tmp_path, hostile_fmus[3], 9, at=0.1, duration=0.5)
+    args = {"in process": ("run", path, "-o", tmp_path / "r.mcap"),
+            "isolated": ("run", path, "--isolate", "-o", tmp_path / "r.mcap"),
+            "sweep": ("sweep", path, "-o", tmp_path / "sweep", "--workers", "1")}[how]
+    if how == "in process":  # the FMU does fork: a run through the API, in this process, keeps its child
+        import os
+        import signal
+
+        from testbench import processes, scenario
+        from testbench.execution import run
+
+        before = set(processes.children_of(os.getpid()))
+        run(scenario.load(path), None)
+        forked = set(processes.children_of(os.getpid())) - before
+        assert forked
+        for pid in forked:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+    r = run_cli(*args, timeout=60)  # (a held pipe would be a TimeoutExpired here)
+    assert r.returncode == 0, r.stdout + r.stderr
+    deadline = time.monotonic() + 10
+    while _sleepers(t0) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _sleepers(t0) == []

@@ -24,6 +24,7 @@ import sys
 import time
 from multiprocessing.connection import wait
 
+from .. import processes
 from .runner import error_row, run_one
 from .stop import Stop
 
@@ -68,6 +69,7 @@ def _worker(conn, parent: int) -> None:
     signal.signal(signal.SIGTERM, cut)
     signal.signal(signal.SIGHUP, cut)
     _die_with_parent(parent)
+    processes.adopt_orphans()  # (what an isolated FMU's process leaves is this worker's to end)
     done = 0
     while True:
         try:
@@ -82,6 +84,7 @@ def _worker(conn, parent: int) -> None:
         if task is None:
             return
         row = run_one(task)
+        processes.end_leftovers(0.2)  # what the run's FMUs started and left
         done += 1
         if done % COLLECT_EVERY == 0:
             gc.collect()

@@ -17,7 +17,14 @@ def _stop(signum, frame):
 
 def main(argv: list[str] | None = None) -> int:
     """The command line; SIGTERM and SIGHUP end it as Ctrl-C does from its first instant (a
-    command that runs something installs its own handlers, which stop the run after its step)."""
+    command that runs something installs its own handlers, which stop the run after its step).
+    As the process's entry (argv None), it also adopts and ends what its FMUs started
+    (processes.adopt_orphans, processes.end_leftovers)."""
+    from .. import processes
+
+    entry = argv is None
+    if entry:
+        processes.adopt_orphans()
     old = {s: signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGHUP)
            if signal.getsignal(s) in (signal.SIG_DFL, None)}
     try:
@@ -25,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
+        if entry:
+            processes.end_leftovers()
 
 
 def _main(argv: list[str] | None) -> int:

@@ -87,9 +87,12 @@ def check_entries(path: Path, z: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
     limit = max_bytes()
     total = 0
     for info in infos:
-        why = _unsafe_name(info.filename)
+        # orig_filename: the name as the central directory holds it (zipfile cuts filename at a NUL,
+        # so a check of it never saw one)
+        why = _unsafe_name(info.orig_filename)
         if why is not None:
-            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} has {why}; refused before extraction")
+            raise BadInput(f"{path}: the FMU archive's entry {info.orig_filename!r} has {why}; refused before "
+                           f"extraction")
         if _is_symlink(info):
             raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} is a symbolic link; refused before extraction")
         total += info.file_size

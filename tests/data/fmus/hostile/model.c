@@ -4,6 +4,7 @@
 #include <signal.h>
 #include <stdlib.h>
 #include <time.h>
+#include <unistd.h>
 #include "model.h"
 
 void model_reset(ModelInstance *m) { m->state.depth = 0; }
@@ -38,6 +39,12 @@ ModelStatus model_do_step(ModelInstance *m, double t, double h) {
             for (i = 0; i < 2000; i++) model_log(m, MODEL_WARNING, "logStatusWarning", "flood line %d at t=%g", i, t);
             break;
         case 7: model_error(m, "hostile: failing on purpose at t=%g", t); return MODEL_ERROR;
+        case 9:  /* a child that outlives the step (a helper process an FMU starts), once */
+            if (!m->state.depth) {
+                m->state.depth = 1;
+                if (fork() == 0) { struct timespec ts = {120, 0}; nanosleep(&ts, NULL); _exit(0); }
+            }
+            break;
         case 8: {
             double s = m->r[VR_sleep];
             struct timespec ts = {(time_t)s, (long)((s - floor(s)) * 1e9)};
