@@ -6,7 +6,7 @@ from pathlib import Path
 
 from mcap.writer import Writer
 
-from conftest import TABLE1
+from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 from conftest import run_cli_here
 
@@ -337,3 +337,35 @@ def test_a_signed_log_is_checked_by_its_key_and_a_forgery_fails_both_ways(tmp_pa
     assert signature(plain, "--key", keys / "me.pub")["value"] == "the log is not signed"
     r = run_cli("run", TABLE1, "-o", tmp_path / "x.mcap", "--sign", keys / "me.pub")
     assert r.returncode == 2 and "not a private key" in r.stderr
+
+
+def test_tracking_figures_rewritten_in_the_final_record_fail_verification(tmp_path, built_fmus):
+    """The tracking figures of a trajectory run are recomputed from the joint states."""
+    from mcap.reader import make_reader
+
+    log = tmp_path / "w.mcap"
+    assert run_cli("run", ROOT / "scenarios" / "wen1990" / "base.yaml", "-o", log, "--set", "duration=0.5",
+                   "--set", "expect={}").returncode == 0
+    r = verify(log, "--json")
+    assert r.returncode == 0, r.stdout
+    forged = tmp_path / "forged.mcap"
+    with open(log, "rb") as f_in, open(forged, "wb") as f_out:
+        reader = make_reader(f_in)
+        w = Writer(f_out, enable_data_crcs=True)
+        w.start()
+        summary = reader.get_summary()
+        sid = {s.id: w.register_schema(s.name, s.encoding, s.data) for s in summary.schemas.values()}
+        cid = {c.id: w.register_channel(c.topic, c.message_encoding, sid[c.schema_id]) for c in summary.channels.values()}
+        for _, channel, message in reader.iter_messages(log_time_order=False):
+            w.add_message(cid[channel.id], message.log_time, message.data, message.publish_time)
+        for meta in reader.iter_metadata():
+            data = dict(meta.metadata)
+            if meta.name == "testbench":
+                metrics = json.loads(data["metrics"])
+                metrics["tracking"]["max_tracking_error"] = [x / 10 for x in metrics["tracking"]["max_tracking_error"]]
+                data["metrics"] = json.dumps(metrics)
+            w.add_metadata(meta.name, data)
+        w.finish()
+    r = verify(forged, "--json")
+    (check,) = [c for c in json.loads(r.stdout)["checks"] if c["name"] == "tracking figures agree with the joint states"]
+    assert r.returncode == 1 and not check["ok"] and "max_tracking_error" in check["value"]

@@ -127,7 +127,7 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
     disagreement = targets_disagree(targets, states)
     return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
             "targets": targets, "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", []),
-            "disagreement": disagreement,
+            "disagreement": disagreement, "states": states,
             "counts": {t: len(m) for t, m in msgs.items()}}
 
 
@@ -147,6 +147,46 @@ def targets_disagree(targets: list[tuple[int, dict]], states: list[tuple[int, by
             if state.get(key) != m.get(key):
                 return (f"target {m.get('index')} at {t * 1e-9:.6g} s: {key} {m.get(key)} in /targets, "
                         f"{state.get(key)} in the joint state")
+    return None
+
+
+def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], resolved: dict) -> str | None:
+    """Where the tracking figures of the final record disagree with the ones recomputed from the
+    joint states and the scenario's trajectory (the monitor's arithmetic: e = q - q_d(t - dt),
+    every logged state, the band of its settling time as the scenario sets it); None: they
+    agree (to 1e-6 of each figure: the sums run in another order) or there is nothing to check."""
+    tr = resolved.get("trajectory")
+    if not tr or not states or not isinstance(recorded, dict):
+        return None
+    dt = (resolved.get("resolved") or {}).get("dt_ns", 0) * 1e-9
+    rows = [json.loads(data) for _, data in states]
+    t = np.array([time * 1e-9 for time, _ in states])
+    q = np.array([[math.nan if x is None else x for x in r["q"]] for r in rows], dtype=float)
+    q_i = np.atleast_1d(np.asarray(tr["q_initial"] if tr.get("q_initial") is not None else q[0], dtype=float))
+    q_f = np.atleast_1d(np.asarray(tr["q_final"], dtype=float))
+    ts = np.maximum(0.0, t - dt - tr.get("t_start", 0.0))
+    ref = q_f - (q_f - q_i) * np.exp(-tr["alpha"] * ts * ts)[:, None]  # trajectory.exp_square, every sample at once
+    e = q - ref
+    band = (resolved.get("monitor") or {}).get("settle_band")
+    band = np.broadcast_to(np.asarray(band, dtype=float), q_f.shape) if band is not None else \
+        np.maximum(0.02 * np.abs(q_f - q_i), 1e-3)
+    settle = []
+    for j in range(e.shape[1]):
+        out = np.nonzero(np.abs(e[:, j]) > band[j])[0]
+        settle.append(0.0 if not out.size else None if out[-1] == len(t) - 1 else round(t[out[-1]] - t[0] + dt, 9))
+    mine = {"max_tracking_error": np.max(np.abs(e), axis=0), "rms_tracking_error": np.sqrt(np.mean(e * e, axis=0)),
+            "final_tracking_error": e[-1]}
+    for name, values in mine.items():
+        theirs = recorded.get(name)
+        if not isinstance(theirs, list) or len(theirs) != len(values) or not np.allclose(
+                np.asarray([math.nan if x is None else x for x in theirs], dtype=float), values, rtol=1e-6,
+                atol=1e-12, equal_nan=True):
+            return f"{name}: {theirs} in the final record, {[float(f'{x:.6g}') for x in values]} from the joint states"
+    theirs = recorded.get("settling_time")
+    if isinstance(theirs, list) and len(theirs) == len(settle):
+        for j, (a, b) in enumerate(zip(theirs, settle)):
+            if (a is None) != (b is None) or (a is not None and abs(a - b) > 1.5 * dt + 1e-9):
+                return f"settling_time of joint {j + 1}: {a} in the final record, {b} from the joint states"
     return None
 
 
@@ -311,6 +351,13 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
             checks.append(Check("messages as recorded", not wrong,
                                 ", ".join(f"{t}: {n} read, {m} recorded" for t, (n, m) in wrong.items()) or
                                 ", ".join(f"{t} {n}" for t, n in read.items()), "the final record's counts"))
+    resolved_now = meta_json(info, "scenario_resolved", path)
+    if resolved_now.get("trajectory") and metrics.get("tracking") is not None:
+        states = log.get("states") or []
+        wrong = tracking_disagrees(metrics.get("tracking"), states, resolved_now)
+        checks.insert(2, Check("tracking figures agree with the joint states", wrong is None,
+                               wrong or "max, RMS, final error and settling time",
+                               "the final record's figures, recomputed from the joint states"))
     facts = {
         "status": None if meta is None else meta.get("status", "?"),
         "reason": None if meta is None else meta.get("reason", ""),
