@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -315,7 +316,8 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         problems, seen = [], set()
         for err in e.errors():
             # (a union's member tags, "float" or "function-after[...]", are the validator's, not keys)
-            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and (p in UNION_TAGS or "[" in p or "(" in p)))
+            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and (p in UNION_TAGS or _VALIDATOR_TAG.match(p))))
+            loc = loc or tuple(err["loc"])
             if loc in seen:  # a union (float or int) fails once per member: say it once
                 continue
             seen.add(loc)
@@ -361,6 +363,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
 
 
 MAX_PROBLEMS = 10  # of a scenario that does not validate, shown at once
+_VALIDATOR_TAG = re.compile(r"^[a-z][a-z_-]*\[.*\]$", re.S)  # a union member as pydantic names it: function-after[...]
 MAX_ECHO = 200  # characters of an offending value an error line shows
 
 
