@@ -97,6 +97,9 @@ class VariableSpec:
     text: bytes = b""  # a String's or Binary's start value
 
 
+_SPECS: dict[tuple[str, int, int], "ModelSpec"] = {}  # ModelSpec.load's, by (path, mtime, size)
+
+
 @dataclass(frozen=True)
 class ModelSpec:
     """A model folder under fmus/: its description and variable blocks."""
@@ -118,7 +121,25 @@ class ModelSpec:
 
     @classmethod
     def load(cls, folder: Path) -> "ModelSpec":
+        """The model of folder/model.toml (read once while the file stays the same: a campaign
+        builds every run's bench, and the TOML parse was 40 % of a build; do not change it)."""
         path = folder / "model.toml"
+        try:
+            st = os.stat(path)
+            key = (str(path), st.st_mtime_ns, st.st_size)
+        except OSError:
+            key = None
+        if key is not None and key in _SPECS:
+            return _SPECS[key]
+        spec = cls._load(folder, path)
+        if key is not None:
+            if len(_SPECS) >= 64:
+                _SPECS.pop(next(iter(_SPECS)))
+            _SPECS[key] = spec
+        return spec
+
+    @classmethod
+    def _load(cls, folder: Path, path: Path) -> "ModelSpec":
         try:
             raw = tomllib.loads(path.read_text())
         except (OSError, tomllib.TOMLDecodeError) as e:
