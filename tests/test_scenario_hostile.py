@@ -15,7 +15,7 @@ BOMB = "a: &a [1,1,1,1,1,1,1,1,1,1]\n" + "".join(
     f"{x}: &{x} [{', '.join([f'*{p}'] * 10)}]\n" for p, x in zip("abcde", "bcdef")) + "g: [" + ", ".join(["*f"] * 10) + "]\n"
 
 CASES = {
-    "nested 600 deep": ("[" * 600 + "]" * 600, "nested too deeply"),
+    "nested 600 deep": ("[" * 600 + "]" * 600, "nested deeper than 64 levels"),  # (libyaml composes it; the depth limit says so)
     "a recursive alias": ("a: &a [*a]\n", "an alias refers to a node that contains it"),
     "an alias bomb": (BOMB, "more than 1,000,000 YAML nodes"),
     "a merge key": (f"base: {TABLE1}\nplant: &p {{model: arm1dof}}\ncontroller: {{<<: *p}}\n", "merge keys (<<)"),
@@ -117,3 +117,18 @@ def test_a_control_character_in_a_file_is_named_with_its_line_and_column(tmp_pat
     r = run_cli_here("run", p, "-o", tmp_path / "x.mcap")
     assert r.returncode == 2 and f"{p}:2:9: U+0000 (NUL) is not allowed" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_large_alias_list_is_refused_before_it_is_composed():
+    """The issue's 2.6 MB alias list: refused on the event stream, in about a second here (it took
+    9-20 s); the time is said, not asserted (a shared machine)."""
+    import time
+
+    from testbench.errors import BadInput
+    from testbench.scenario.yamlio import parse_yaml
+
+    big = "a: &a [" + ",".join(["1.5"] * 500_000) + "]\nb: [" + ",".join(["*a"] * 200_000) + "]\n"
+    t0 = time.perf_counter()
+    with pytest.raises(BadInput, match=r"x:2: the document expands to more than 1,000,000 YAML nodes"):
+        parse_yaml(big, "x")
+    print(f"refused in {time.perf_counter() - t0:.2f} s")

@@ -20,11 +20,17 @@ class Yaml12Loader(yaml.SafeLoader):
     would make them strings, a trap for gains and tolerances)."""
 
 
-Yaml12Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
+_FLOAT_1_2 = re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
+Yaml12Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_1_2, list("-+0123456789"))
+
+if getattr(yaml, "__with_libyaml__", False):
+    class _Yaml12Composer(yaml.CSafeLoader):
+        """The same resolution over libyaml's parser: a 2.6 MB document composes in a fraction of
+        a second instead of 9-20 s (the limits below then apply to what it composed)."""
+
+    _Yaml12Composer.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_1_2, list("-+0123456789"))
+else:  # (PyYAML built without libyaml: the pure-Python parser)
+    _Yaml12Composer = Yaml12Loader
 
 
 MAX_DEPTH = 64  # nesting of a scenario document
@@ -120,7 +126,8 @@ def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
 
 def _parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     try:
-        node = yaml.compose(text, Loader=Yaml12Loader)
+        _prescan(text, source)
+        node = yaml.compose(text, Loader=_Yaml12Composer)
     except RecursionError:
         raise BadInput(f"{source}: nested too deeply to be a scenario") from None
     except yaml.reader.ReaderError as e:  # a control character: named, with its line and column, on one line
@@ -140,6 +147,42 @@ def _parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     if node is None:
         return None, lines
     return _construct(node, (), lines, source), lines
+
+
+def _prescan(text: str, source: str) -> None:
+    """The node count with aliases expanded, from libyaml's event stream, before anything is
+    composed: an alias bomb is refused as soon as the count passes MAX_NODES (a 2.6 MB alias
+    list in under a second; composing and constructing it first took 9-20 s).  An alias to a
+    collection still open is a recursive structure, refused here too."""
+    stack: list[list] = []  # open collections: [expanded size so far, anchor]
+    anchors: dict[str, int] = {}
+    running = 0
+    for event in yaml.parse(text, Loader=_Yaml12Composer):
+        if isinstance(event, (yaml.ScalarEvent, yaml.AliasEvent, yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+            if isinstance(event, yaml.AliasEvent):
+                if any(anchor == event.anchor for _, anchor in stack):
+                    raise BadInput(f"{source}:{event.start_mark.line + 1}: an alias refers to a node that contains "
+                                   f"it (a recursive YAML structure)")
+                size = anchors.get(event.anchor, 1)
+            else:
+                size = 1
+            running += size
+            if running > MAX_NODES:
+                raise BadInput(f"{source}:{event.start_mark.line + 1}: the document expands to more than "
+                               f"{MAX_NODES:,} YAML nodes (aliases included): too large for a scenario")
+            if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
+                stack.append([1, event.anchor])
+                continue
+            if isinstance(event, yaml.ScalarEvent) and event.anchor is not None:
+                anchors[event.anchor] = 1
+            if stack:
+                stack[-1][0] += size
+        elif isinstance(event, (yaml.SequenceEndEvent, yaml.MappingEndEvent)) and stack:
+            size, anchor = stack.pop()
+            if anchor is not None:
+                anchors[anchor] = size
+            if stack:
+                stack[-1][0] += size
 
 
 def read_text(path: Path, what: str = "scenario file") -> str:
