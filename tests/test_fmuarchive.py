@@ -141,3 +141,23 @@ def test_an_isolated_fmu_whose_binary_does_not_load_is_bad_input_too(good_fmu, t
                 timeout=120)
     assert r.returncode == 2 and "cannot load the FMU's binary" in r.stderr, r.stderr
     assert not log.exists() and os.listdir(tmp) == []
+
+
+def _with_model_description(fmu: Path, out: Path, edit) -> Path:
+    with zipfile.ZipFile(fmu) as z:
+        md = z.read("modelDescription.xml").decode()
+    return rebuild(fmu, out, replace={"modelDescription.xml": edit(md).encode()})
+
+
+@pytest.mark.parametrize("edit, said", [
+    (lambda md: md.replace('name="v[1]" valueReference="1"', 'name="v[1]" valueReference="0"'),
+     "'q[1]' and 'v[1]' share value reference 0: two variables the bench sets (input, input)"),
+    (lambda md: md.replace('name="tau[1]" valueReference="6"', 'name="tau[1]" valueReference="0"'),
+     "'q[1]' and 'tau[1]' share value reference 0: an input cannot be an alias of an output"),
+])
+def test_an_fmi2_model_description_with_conflicting_aliases_is_refused(built_fmus, tmp_path, edit, said):
+    """FMI 2 allows aliases (one value reference, one base type); not two inputs, nor an input
+    and an output (FMI 3 refuses any shared reference)."""
+    fmu = _with_model_description(fmubuild.fmu_path("pd", 1, 2), tmp_path / "alias.fmu", edit)
+    r = run_cli("run", TABLE1, "--set", f"controller.fmu={fmu}", "-o", tmp_path / "run.mcap")
+    assert r.returncode == 2 and said in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

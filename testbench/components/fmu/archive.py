@@ -228,4 +228,36 @@ def read_model_description(path: Path):
                            "the testbench steps co-simulation FMUs (clocks are not supported)")
         raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
     check_binary(path, names, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
+    check_value_references(path, md)
     return md
+
+
+_SETTABLE = ("input", "parameter", "structuralParameter")
+
+
+def check_value_references(path: Path, md) -> None:
+    """One value reference, one variable: FMI 3 requires it of every variable; FMI 2 of every
+    variable of one base type (its get and set functions are per type; an Enumeration's are the
+    Integer ones), except aliases, which share one.  An alias is refused where the bench would
+    set both (inputs, parameters) or one is an input and the other an output: one variable's
+    value would be another's.  BadInput naming both variables."""
+    seen: dict[tuple, object] = {}
+    fmi2 = md.fmiVersion == "2.0"
+    for v in md.modelVariables:
+        if v.type == "Clock":
+            continue
+        key = (("Integer" if v.type == "Enumeration" else v.type) if fmi2 else "", v.valueReference)
+        other = seen.get(key)
+        if other is None:
+            seen[key] = v
+            continue
+        if not fmi2:
+            why = "FMI 3 gives every variable a value reference of its own"
+        elif v.causality in _SETTABLE and other.causality in _SETTABLE:
+            why = f"two variables the bench sets ({other.causality}, {v.causality}) cannot be aliases"
+        elif {v.causality, other.causality} == {"input", "output"}:
+            why = "an input cannot be an alias of an output"
+        else:
+            continue  # a legitimate FMI 2 alias
+        raise BadInput(f"{path}: modelDescription.xml: {other.name!r} and {v.name!r} share value reference "
+                       f"{v.valueReference}: {why}")
