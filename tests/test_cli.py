@@ -345,6 +345,11 @@ def test_a_log_path_that_would_do_harm_is_exit_2_before_anything_runs(tmp_path, 
     shutil.copy(fmu, copy)
     r = run_cli("run", scenario, "--set", f"controller.fmu={copy}", "-o", copy)
     assert r.returncode == 2 and "that is the FMU of controller" in r.stderr, r.stderr
+    log = tmp_path / "ok.mcap"
+    assert run_cli("run", scenario, "-o", log).returncode == 0
+    for out, said in ((tmp_path / "f.mcap", "a FIFO"), (log, "that is the log")):  # export's -o too
+        r = run_cli("export", log, "--format", "csv", "-o", out)
+        assert r.returncode == 2 and said in r.stderr, r.stderr
     for args in (("verify", tmp_path / "f.mcap"), ("verify", tmp_path / "f.mcap", "--partial"),
                  ("report", tmp_path / "f.mcap", "-o", tmp_path / "fig")):
         r = run_cli(*args)

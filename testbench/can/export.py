@@ -49,9 +49,11 @@ def export(log: str | Path, fmt: str, out: str | Path) -> int:
 
     if fmt not in FORMATS:
         raise BadInput(f"--format {fmt}: expected one of {', '.join(FORMATS)}")
-    frames = read_frames(Path(log))
+    from ..log.target import check_output
+
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
+    check_output(out, {"the log": Path(log)}, "-o", "an export")
+    frames = read_frames(Path(log))
     if fmt == "asc":
         writer = can.ASCWriter(out)
     elif fmt == "blf":

@@ -75,7 +75,7 @@ def check_input(path: Path, what: str = "log") -> None:
         raise BadInput(f"{path}: {_kind(st.st_mode)}, not a {what} file")
 
 
-def check_output(path: Path, inputs: dict[str, Path] | None = None, option: str = "-o") -> None:
+def check_output(path: Path, inputs: dict[str, Path] | None = None, option: str = "-o", what: str = "a log") -> None:
     """BadInput unless a log can be written at ``path`` without harm (see the module docstring).
     inputs: what the run reads, by what the user would call it ("the scenario", "FMU controller")."""
     where = f"{option} {path}"
@@ -87,15 +87,16 @@ def check_output(path: Path, inputs: dict[str, Path] | None = None, option: str 
         raise BadInput(f"{where}: cannot write a log there: {e}") from None
     if st is not None:
         if not stat.S_ISREG(st.st_mode):
-            raise BadInput(f"{where}: {_kind(st.st_mode)}; a log is written to a file (give a file name, e.g. "
-                           f"{Path(path) / 'run.mcap' if stat.S_ISDIR(st.st_mode) else 'run.mcap'})")
+            name = "run.mcap" if what == "a log" else "frames" + "".join(Path(path).suffixes[-1:] or [".asc"])
+            raise BadInput(f"{where}: {_kind(st.st_mode)}; {what} is written to a file (give a file name, e.g. "
+                           f"{Path(path) / name if stat.S_ISDIR(st.st_mode) else name})")
         for name, p in (inputs or {}).items():
             try:
                 other = os.stat(p)
             except (OSError, ValueError):
                 continue
             if (other.st_dev, other.st_ino) == (st.st_dev, st.st_ino):
-                raise BadInput(f"{where}: that is {name} ({p}), which the run reads; the log would overwrite it")
+                raise BadInput(f"{where}: that is {name} ({p}), which is read; {what} would overwrite it")
     parent = Path(path).parent
     try:
         parent.mkdir(parents=True, exist_ok=True)  # (the run would make it: made now, or said now)
