@@ -281,14 +281,17 @@ def test_the_pacer_measures_why_a_step_was_late_and_keeps_constant_memory():
                 account = dict(p.last_account)
         return p, account
 
-    # A shared VM may deschedule the 5 ms of work itself (then it is rightly not an overrun):
-    # measure until the work ran on a CPU for most of its time, at most five times.
+    # A shared VM may deschedule the 5 ms of work itself (then it is rightly not an overrun, but
+    # the time it waited for a CPU): measure until the work ran on a CPU for most of its time, at
+    # most five times; either way the cause said is the one the account measured.
     for _ in range(5):
         _, account = paced(110)
         if account["cpu_us"] > 2500 and account["cpu_us"] >= 0.5 * account["compute_us"]:
+            assert cause_of(0, 2000, account).startswith("overrun") and account["compute_us"] > 4000
             break
-    assert account["cpu_us"] > 2500, f"the 5 ms of work never ran for half its time in five tries: {account}"
-    assert cause_of(0, 2000, account).startswith("overrun") and account["compute_us"] > 4000
+    else:  # (a loaded machine: the work itself waited for a CPU more than it ran)
+        assert account["compute_us"] > 4000 and account["run_delay_us"] + account["blocked_us"] > 0, account
+        assert not cause_of(0, 2000, account).startswith("overrun"), account
     p, _ = paced(1200)
     r = p.report()
     assert r["steps"] == 1200 and r["deadline_misses"] >= 1

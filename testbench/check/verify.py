@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import orjson
 import yaml
 
 from ..errors import BadInput
@@ -45,6 +46,15 @@ from ..metrics import TRACKING_METRICS, TargetRow, target_errors
 
 __all__ = ["METRICS", "SAFETY_EVENTS", "STATUSES", "Check", "evaluate", "print_checks", "validate_expectations",
            "verify"]
+
+def _loads(data: bytes):
+    """A log message's JSON: orjson (several times faster: a log holds thousands), or json where
+    orjson refuses what json reads (a NaN literal), so that both read the same logs."""
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return json.loads(data)
+
 
 @dataclass
 class Check:
@@ -114,7 +124,7 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
     events: dict[str, int] = {}
     impulses = []
     for t, data in msgs["/events"]:
-        event = json.loads(data)
+        event = _loads(data)
         kind = event["kind"]
         events[kind] = events.get(kind, 0) + 1
         if kind == "impulse":
@@ -159,7 +169,7 @@ def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], r
     if not tr or not states or not isinstance(recorded, dict):
         return None
     dt = (resolved.get("resolved") or {}).get("dt_ns", 0) * 1e-9
-    rows = [json.loads(data) for _, data in states]
+    rows = [_loads(data) for _, data in states]
     t = np.array([time * 1e-9 for time, _ in states])
     q = np.array([[math.nan if x is None else x for x in r["q"]] for r in rows], dtype=float)
     q_i = np.atleast_1d(np.asarray(tr["q_initial"] if tr.get("q_initial") is not None else q[0], dtype=float))
