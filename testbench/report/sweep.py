@@ -65,12 +65,10 @@ def _short(v) -> str:
     return json.dumps(v) if isinstance(v, (list, dict)) else str(v)
 
 
-_SCENARIOS: set[str] = set()  # the campaign's scenario files (one: no need to name it in labels)
-
-
-def _group_of(row: dict, keys: list[str]) -> str:
-    """(scenario, controller and the other given keys) of a row, as a label."""
-    parts = {"scenario": Path(row["scenario"]).stem} if len(_SCENARIOS) != 1 else {}
+def _group_of(row: dict, keys: list[str], name_file: bool = True) -> str:
+    """(scenario, controller and the other given keys) of a row, as a label (the scenario file
+    only where the campaign has several: name_file)."""
+    parts = {"scenario": Path(row["scenario"]).stem} if name_file else {}
     parts.update({k: row["values"][k] for k in keys if k in row["values"]})
     return _label(parts) or Path(row["scenario"]).stem
 
@@ -95,6 +93,7 @@ class SweepAxes:
             self.drawn = [k for k in self.keys if k in random_keys and len(distinct[k]) > 1]
         self.levels = [k for k in self.numeric if 1 < len(distinct[k]) and k not in self.drawn
                        and (random_keys is not None or len(distinct[k]) <= LEVELS)]
+        self.name_file = len({r["scenario"] for r in rows}) > 1  # (one file: labels need not name it)
 
 
 def _random_keys(files: set[str]) -> set[str] | None:
@@ -272,7 +271,7 @@ def plot_metrics_against(rows: list[dict], key: str, axes: SweepAxes, units: dic
     others = [k for k in (axes.levels + axes.categories) if k != key] if level else axes.categories
     groups: dict[str, list[dict]] = {}
     for r in rows:
-        groups.setdefault(_group_of(r, others), []).append(r)
+        groups.setdefault(_group_of(r, others, axes.name_file), []).append(r)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, m in zip(grid.flat, metrics):
         for g, (label, group) in enumerate(groups.items()):
@@ -354,7 +353,7 @@ def plot_distribution(rows: list[dict], axes: SweepAxes, out: Path, not_run: int
     plt = pyplot()
     groups: dict[str, list[dict]] = {}
     for r in rows:
-        groups.setdefault(_group_of(r, axes.categories), []).append(r)
+        groups.setdefault(_group_of(r, axes.categories, axes.name_file), []).append(r)
     fig, grid = plt.subplots(1, 3, figsize=(14, 4.4), layout="constrained")
     for label, group in groups.items():
         for ax, m in ((grid[0], "mean_q_error"), (grid[1], "mean_v_error")):
@@ -403,8 +402,6 @@ def report_sweep(folder: Path, out_dir: Path) -> list[Path]:
     if not all_rows:
         raise BadInput(f"{folder}: the sweep has no runs")
     rows, not_run = _finished(all_rows)
-    _SCENARIOS.clear()
-    _SCENARIOS.update(r["scenario"] for r in all_rows)
     if not rows:
         raise BadInput(f"{folder}: no run of the sweep finished ({not_run} not run): nothing to draw")
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -413,7 +410,7 @@ def report_sweep(folder: Path, out_dir: Path) -> list[Path]:
     written: list[Path] = []
     by_group: dict[str, list[dict]] = {}
     for r in rows:
-        by_group.setdefault(_group_of(r, axes.categories), []).append(r)
+        by_group.setdefault(_group_of(r, axes.categories, axes.name_file), []).append(r)
     for k, (label, group) in enumerate(by_group.items()):
         name = "sweep_overlay.png" if len(by_group) == 1 else f"sweep_overlay_{k + 1}.png"
         written += plot_overlay(group, out_dir / name, total=len(group), label=label)
