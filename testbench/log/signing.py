@@ -67,30 +67,28 @@ def _read_key(path: Path, what: str) -> bytes:
     return data
 
 
-def load_private(path: Path):
+def _load_key(path: Path, private: bool):
+    """An Ed25519 key from a PEM file: BadInput naming the file when it is not one."""
     serialization, ed25519 = _crypto()
-    data = _read_key(path, "private key")
+    what = "private key" if private else "public key"
+    data = _read_key(path, what)
     try:
-        key = serialization.load_pem_private_key(data, password=None)
+        key = serialization.load_pem_private_key(data, password=None) if private else \
+            serialization.load_pem_public_key(data)
     except (ValueError, TypeError) as e:
-        raise BadInput(f"{path}: not a private key in PEM ({str(e).splitlines()[0][:120]}); testbench keygen "
-                       f"makes one") from None
-    if not isinstance(key, ed25519.Ed25519PrivateKey):
+        raise BadInput(f"{path}: not a {what} in PEM ({str(e).splitlines()[0][:120]}); testbench keygen "
+                       f"{'makes one' if private else 'writes KEY.pub'}") from None
+    if not isinstance(key, ed25519.Ed25519PrivateKey if private else ed25519.Ed25519PublicKey):
         raise BadInput(f"{path}: a {type(key).__name__}; logs are signed with Ed25519 keys (testbench keygen)")
     return key
+
+
+def load_private(path: Path):
+    return _load_key(path, private=True)
 
 
 def load_public(path: Path):
-    serialization, ed25519 = _crypto()
-    data = _read_key(path, "public key")
-    try:
-        key = serialization.load_pem_public_key(data)
-    except (ValueError, TypeError) as e:
-        raise BadInput(f"{path}: not a public key in PEM ({str(e).splitlines()[0][:120]}); testbench keygen "
-                       f"writes KEY.pub") from None
-    if not isinstance(key, ed25519.Ed25519PublicKey):
-        raise BadInput(f"{path}: a {type(key).__name__}; logs are signed with Ed25519 keys (testbench keygen)")
-    return key
+    return _load_key(path, private=False)
 
 
 def _raw_public(key) -> bytes:
