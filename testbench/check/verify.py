@@ -91,9 +91,10 @@ def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
     return Check(name, ok, shown, expected)
 
 
-def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: bool = False):
+def read_log(path: Path, partial: bool, need_frames: bool = False):
     """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log.
-    Joint states are decoded only when need_states (max_torque); the first one always."""
+    The joint states' torques are read always (max_torque, max_commanded_torque); the frames only
+    when need_frames."""
     from ..log.index import CorruptChunk, Unindexed, read_topics
 
     from ..log.index import require_mcap
@@ -132,7 +133,7 @@ def read_log(path: Path, partial: bool, need_states: bool = True, need_frames: b
                 impulses.append((t, int(event["detail"]["joint"]) - 1, float(event["detail"]["torque"])))
             except (KeyError, TypeError, ValueError):
                 raise BadInput(f"{path}: an impulse event at {t} ns without its joint and torque") from None
-    tau_max = _max_abs_torques(states, impulses) if need_states else (0.0, 0.0)
+    tau_max = _max_abs_torques(states, impulses)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
     disagreement = targets_disagree(targets, states)
     return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
@@ -302,7 +303,6 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
     check_input(path)
     # the joint states are decoded for the torques always (a tenth of the read); the frames only
     # when a check needs them (an expectation file says so directly; a scenario's expect: in its text)
-    need_states = True
     if expect is not None:
         need_frames = "can_frame_period" in expect
     elif expect_file is not None:
@@ -310,7 +310,7 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
         need_frames = "can_frame_period" in text
     else:
         need_frames = _scenario_mentions(path, "can_frame_period")
-    log = read_log(path, partial, need_states, need_frames)
+    log = read_log(path, partial, need_frames)
     info = log["meta"] or log["started"]
     checks = [Check("readable, CRCs valid", log["truncated"] is None,
                     "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
