@@ -1,4 +1,5 @@
 """The C extension and the package list: everything else about the package is in pyproject.toml."""
+
 from pathlib import Path
 
 from setuptools import Extension, find_packages, setup
@@ -18,7 +19,15 @@ PACKAGES = find_packages(include=["testbench", "testbench.*", "plant", "plant.*"
 SPEEDUPS = Path("testbench/_speedups")
 CFLAGS = ["-O2", "-Wall", "-Wextra", "-ffp-contract=off", "-fvisibility=hidden"]
 
-setup(packages=PACKAGES, package_dir={"testbench.fmu_sources": "fmus"},
-      ext_modules=[Extension("testbench._speedups", [str(SPEEDUPS / "unity.c")],
-                             depends=sorted(str(p) for p in SPEEDUPS.glob("*.[ch]") if p.name != "unity.c"),
-                             extra_compile_args=CFLAGS)])
+setup(
+    packages=PACKAGES,
+    package_dir={"testbench.fmu_sources": "fmus"},
+    ext_modules=[
+        Extension(
+            "testbench._speedups",
+            [str(SPEEDUPS / "unity.c")],
+            depends=sorted(str(p) for p in SPEEDUPS.glob("*.[ch]") if p.name != "unity.c"),
+            extra_compile_args=CFLAGS,
+        )
+    ],
+)

@@ -15,6 +15,7 @@ Python).  The runs use the C hot paths when the extension is built, as ``testben
 ``TESTBENCH_PURE_PYTHON=1`` measures the Python twins.  Run:
     python benchmarks/bench_can.py [--repeats N] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,12 +34,12 @@ import can  # noqa: E402
 import cantools  # noqa: E402
 
 from testbench import scenario  # noqa: E402
+from testbench.build import build_master  # noqa: E402
 from testbench.can.codec import FrameCodec  # noqa: E402
 from testbench.can.dbcgen import BENCH_DBC  # noqa: E402
+from testbench.execution import CounterEvents, run_info
 from testbench.log.logger import McapLogger
 from testbench.log.rows import quoted_json  # noqa: E402
-from testbench.execution import CounterEvents, run_info
-from testbench.build import build_master  # noqa: E402
 from testbench.speedups import speedups  # noqa: E402
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
@@ -52,11 +53,18 @@ def table1(bus: str, log_dir: str | None) -> tuple[float, int]:
     loaded = scenario.load(SCENARIO, [f"bus={bus}"])
     master, monitor, controller = build_master(loaded)
     clock = _Clock()
-    master.observers += [clock, monitor, CounterEvents(controller, {"replans": "replan", "unreachable": "unreachable"},
-                                                       extra=("k", "gamma", "f", "u", "branch"))]
+    master.observers += [
+        clock,
+        monitor,
+        CounterEvents(
+            controller, {"replans": "replan", "unreachable": "unreachable"}, extra=("k", "gamma", "f", "u", "branch")
+        ),
+    ]
     logger = None
     if log_dir is not None:
-        logger = McapLogger(os.path.join(log_dir, f"{bus}.mcap"), run_info(loaded, master), monitor, controller=controller)
+        logger = McapLogger(
+            os.path.join(log_dir, f"{bus}.mcap"), run_info(loaded, master), monitor, controller=controller
+        )
         master.observers.append(logger)
     status = master.run(loaded.n_steps)
     assert status.ok, status.reason
@@ -85,36 +93,59 @@ def breakdown() -> dict:
             pass
 
         dlc, counter, checksum, seed = codec.c_layout()
-        c_enc = speedups.TxFrame(dlc, codec.c_tx_signals({"q_1": 0, "v_1": 1}), counter, checksum, seed,
-                                 m.frame_id, False, 1, False, 135, Budget(), "can0")
+        c_enc = speedups.TxFrame(
+            dlc,
+            codec.c_tx_signals({"q_1": 0, "v_1": 1}),
+            counter,
+            checksum,
+            seed,
+            m.frame_id,
+            False,
+            1,
+            False,
+            135,
+            Budget(),
+            "can0",
+        )
         c_rx = speedups.RxFrame(dlc, codec.c_rx_signals(["q_1", "v_1"], [0, 1]), counter, checksum, seed, np.zeros(2))
         out["c_codec_encode_accept_us"] = _median_us(lambda: c_rx.accept(c_enc.encode(vals, 3)[0]))
-    out.update({
-        "codec_encode_decode_us": _median_us(lambda: dec(enc(vals, 3)[0])),
-        "cantools_strict_us": _median_us(lambda: db.decode_message(m.frame_id, db.encode_message(m.frame_id, signals)),
-                                         number=5000),
-        "cantools_not_strict_us": _median_us(lambda: db.decode_message(
-            m.frame_id, db.encode_message(m.frame_id, signals, strict=False), decode_choices=False), number=5000),
-    })
+    out.update(
+        {
+            "codec_encode_decode_us": _median_us(lambda: dec(enc(vals, 3)[0])),
+            "cantools_strict_us": _median_us(
+                lambda: db.decode_message(m.frame_id, db.encode_message(m.frame_id, signals)), number=5000
+            ),
+            "cantools_not_strict_us": _median_us(
+                lambda: db.decode_message(
+                    m.frame_id, db.encode_message(m.frame_id, signals, strict=False), decode_choices=False
+                ),
+                number=5000,
+            ),
+        }
+    )
     msg = can.Message(arbitration_id=m.frame_id, data=payload, is_extended_id=False, timestamp=1.0)
     for interface in ("lockstep", "virtual"):
         kwargs = {"preserve_timestamps": True} if interface == "virtual" else {}
         a = can.Bus(interface=interface, channel=f"bench-{interface}", **kwargs)
         b = can.Bus(interface=interface, channel=f"bench-{interface}", **kwargs)
         if interface == "lockstep":
+
             def once():
                 a.send(msg)
                 b.drain()
         else:
+
             def once():
                 a.send(msg)
                 b.recv(0)
+
         out[f"{interface}_send_receive_us"] = _median_us(once)
         a.shutdown()
         b.shutdown()
     # one /can/frames message: what McapLogger does per frame (template, time, hex, write)
-    from testbench.log.writer import McapWriter
     import io
+
+    from testbench.log.writer import McapWriter
 
     w = McapWriter(io.BytesIO())
     w.start()
@@ -122,12 +153,15 @@ def breakdown() -> dict:
     template = b'{"t":%s,"bus":"can0","id":272,"dlc":8,"data":"%s","sender":"plant"}'
     from binascii import hexlify
 
-    out["frame_log_us"] = _median_us(lambda: w.add_messages(cid, [(1_000_000, template % (b"0.001000000", hexlify(payload)))]))
+    out["frame_log_us"] = _median_us(
+        lambda: w.add_messages(cid, [(1_000_000, template % (b"0.001000000", hexlify(payload)))])
+    )
     if speedups is not None:  # 50 frames a batch, as the logger takes them
         batch = [(msg, "can0", "plant")] * 50
         quoted = {}
-        out["c_frame_log_us"] = _median_us(lambda: w.add_messages(cid, speedups.format_frames(batch, quoted, quoted_json)),
-                                           number=400) / 50
+        out["c_frame_log_us"] = (
+            _median_us(lambda: w.add_messages(cid, speedups.format_frames(batch, quoted, quoted_json)), number=400) / 50
+        )
     return out
 
 
@@ -160,15 +194,19 @@ def main() -> int:
     if args.json:
         print(json.dumps(out))
         return 0
-    print(f"table1, {args.repeats} interleaved repeats, {'C hot paths' if speedups else 'pure Python'}, "
-          "median us per step (ratio to none; real-time factor):")
+    print(
+        f"table1, {args.repeats} interleaved repeats, {'C hot paths' if speedups else 'pure Python'}, "
+        "median us per step (ratio to none; real-time factor):"
+    )
     for k, v in med.items():
         print(f"  {k:<14} {v:8.1f}   ({out['ratio_to_none'][k]:.2f}x; {out['real_time_factor'][k]:.0f}x real time)")
     print(f"  frames per step: {out['frames_per_step']:.2f}")
     print("per frame, median us:")
     for k, v in out["per_frame"].items():
         print(f"  {k:<26} {v:6.2f}")
-    print(f"  target lockstep_log / none_log <= 2.5: {'met' if out['ratio_to_none']['lockstep_log'] <= 2.5 else 'NOT met'}")
+    print(
+        f"  target lockstep_log / none_log <= 2.5: {'met' if out['ratio_to_none']['lockstep_log'] <= 2.5 else 'NOT met'}"
+    )
     rtf = out["real_time_factor"]["lockstep_log"]
     print(f"  target >= 50x real time with bus and full logging: {'met' if rtf >= 50 else 'NOT met'} ({rtf:.0f}x)")
     return 0

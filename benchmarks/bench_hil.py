@@ -16,6 +16,7 @@ this machine can hold).  Run:
     python benchmarks/bench_hil.py [--repeats-of-table 7] [--dt 0.002] [--runs 1] [--spin-us 300] [--transport udp|remote] [--floor] [--realtime]
                                    [--live] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,8 +31,8 @@ sys.path.insert(0, str(ROOT))
 import yaml  # noqa: E402
 
 from testbench import scenario  # noqa: E402
-from testbench.hil.rehearse import rehearse  # noqa: E402
 from testbench.execution import run  # noqa: E402
+from testbench.hil.rehearse import rehearse  # noqa: E402
 
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
@@ -58,8 +59,17 @@ def _spread(values: list[float]) -> dict:
     return {"min": min(values), "median": statistics.median(values), "max": max(values)}
 
 
-FIGURES = {"p99_us": "us", "max_us": "us", "misses": "", "misses_over_1ms": "", "late_commands_pct": "%",
-           "writer_gil_max_us": "us", "floor_p99_us": "us", "floor_max_us": "us", "floor_misses_over_1ms": ""}
+FIGURES = {
+    "p99_us": "us",
+    "max_us": "us",
+    "misses": "",
+    "misses_over_1ms": "",
+    "late_commands_pct": "%",
+    "writer_gil_max_us": "us",
+    "floor_p99_us": "us",
+    "floor_max_us": "us",
+    "floor_misses_over_1ms": "",
+}
 
 
 def build_floor(tmp: Path) -> Path:
@@ -80,7 +90,9 @@ def floor_run(exe: Path, period_s: float, seconds: float) -> dict:
     rehearsal, at its period."""
     import subprocess
 
-    r = subprocess.run([str(exe), str(round(period_s * 1e6)), repr(seconds)], capture_output=True, text=True, check=True)
+    r = subprocess.run(
+        [str(exe), str(round(period_s * 1e6)), repr(seconds)], capture_output=True, text=True, check=True
+    )
     return json.loads(r.stdout)
 
 
@@ -97,36 +109,62 @@ def protocol(args) -> int:
             result, misses, _ = _rehearse(loaded, Path(tmp), args.realtime, live=args.live, transport=args.transport)
             d = result.as_dict()
             received = max(1, d["frames"].get("commands_received", d["steps"]))
-            runs.append({"status": d["status"], "steps": d["steps"], "commands_lost": d["frames"]["lost"],
-                         "p99_us": d["jitter_us"]["p99"], "max_us": d["jitter_us"]["max"],
-                         "misses": d["deadline_misses"],
-                         "misses_over_1ms": sum(1 for m in misses if m.get("late_us", 0) > 1000),
-                         "late_commands_pct": 100.0 * d["frames"]["late"] / received,
-                         "causes": d.get("miss_causes"), "writer_gil_max_us": result.gil_spans_us["max"]})
+            runs.append(
+                {
+                    "status": d["status"],
+                    "steps": d["steps"],
+                    "commands_lost": d["frames"]["lost"],
+                    "p99_us": d["jitter_us"]["p99"],
+                    "max_us": d["jitter_us"]["max"],
+                    "misses": d["deadline_misses"],
+                    "misses_over_1ms": sum(1 for m in misses if m.get("late_us", 0) > 1000),
+                    "late_commands_pct": 100.0 * d["frames"]["late"] / received,
+                    "causes": d.get("miss_causes"),
+                    "writer_gil_max_us": result.gil_spans_us["max"],
+                }
+            )
             if floor is not None:
-                runs[-1] |= {"floor_p99_us": floor["p99_us"], "floor_max_us": floor["max_us"],
-                             "floor_misses_over_1ms": floor["misses_over_1ms"], "floor_fifo": floor["fifo"]}
+                runs[-1] |= {
+                    "floor_p99_us": floor["p99_us"],
+                    "floor_max_us": floor["max_us"],
+                    "floor_misses_over_1ms": floor["misses_over_1ms"],
+                    "floor_fifo": floor["fifo"],
+                }
             if not args.json:
                 r = runs[-1]
-                print(f"  run {i + 1}/{args.runs}: p99 {r['p99_us']:.1f} us, max {r['max_us']:.0f} us, misses "
-                      f"{r['misses']} ({r['misses_over_1ms']} over 1 ms), commands late {r['late_commands_pct']:.3f} %, "
-                      f"causes {r['causes']}", flush=True)
+                print(
+                    f"  run {i + 1}/{args.runs}: p99 {r['p99_us']:.1f} us, max {r['max_us']:.0f} us, misses "
+                    f"{r['misses']} ({r['misses_over_1ms']} over 1 ms), commands late {r['late_commands_pct']:.3f} %, "
+                    f"causes {r['causes']}",
+                    flush=True,
+                )
                 if floor is not None:
-                    print(f"    the floor before it: p99 {floor['p99_us']} us, max {floor['max_us']:.0f} us, "
-                          f"{floor['misses_over_1ms']} over 1 ms", flush=True)
+                    print(
+                        f"    the floor before it: p99 {floor['p99_us']} us, max {floor['max_us']:.0f} us, "
+                        f"{floor['misses_over_1ms']} over 1 ms",
+                        flush=True,
+                    )
     rate = round(1 / loaded.spec.dt)
-    out = {"runs": runs, "rate_hz": rate, "duration_s": loaded.spec.duration, "realtime": args.realtime, "live": args.live,
-           "transport": args.transport,
-           "summary": {k: _spread([r[k] for r in runs]) for k in FIGURES if k in runs[0]},
-           "runs_without_miss_over_1ms": sum(1 for r in runs if r["misses_over_1ms"] == 0)}
+    out = {
+        "runs": runs,
+        "rate_hz": rate,
+        "duration_s": loaded.spec.duration,
+        "realtime": args.realtime,
+        "live": args.live,
+        "transport": args.transport,
+        "summary": {k: _spread([r[k] for r in runs]) for k in FIGURES if k in runs[0]},
+        "runs_without_miss_over_1ms": sum(1 for r in runs if r["misses_over_1ms"] == 0),
+    }
     if args.floor:
         out["floor_runs_without_miss_over_1ms"] = sum(1 for r in runs if r["floor_misses_over_1ms"] == 0)
     if args.json:
         print(json.dumps(out, default=lambda x: None))
         return 0
     s = out["summary"]
-    print(f"{args.runs} runs of {out['duration_s']:.1f} s at {rate} Hz over {args.transport}"
-          f"{' --realtime' if args.realtime else ''}{' --live' if args.live else ''}: min / median / max")
+    print(
+        f"{args.runs} runs of {out['duration_s']:.1f} s at {rate} Hz over {args.transport}"
+        f"{' --realtime' if args.realtime else ''}{' --live' if args.live else ''}: min / median / max"
+    )
     for k, unit in FIGURES.items():
         if k in s:
             print(f"  {k:<22} {s[k]['min']:10.3f} {s[k]['median']:10.3f} {s[k]['max']:10.3f} {unit}")
@@ -144,8 +182,9 @@ class _Viewer:
     def __init__(self, url: str) -> None:
         import subprocess
 
-        self.proc = subprocess.Popen([sys.executable, __file__, "--viewer", url], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, __file__, "--viewer", url], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
         self.messages = None
 
     def close(self) -> int:
@@ -211,11 +250,17 @@ def _rehearse(loaded, tmp: Path, realtime: bool, live: bool, transport: str = "u
     else:
         result = rehearse(loaded, None, log, realtime=realtime, transport=transport)
     with open(log, "rb") as f:
-        misses = [json.loads(m.data)["detail"] for _, ch, m in make_reader(f).iter_messages(topics=["/events"])
-                  if json.loads(m.data)["kind"] == "deadline_miss"]
+        misses = [
+            json.loads(m.data)["detail"]
+            for _, ch, m in make_reader(f).iter_messages(topics=["/events"])
+            if json.loads(m.data)["kind"] == "deadline_miss"
+        ]
     spans = sorted((b - a) / 1e3 for a, b in pacing.GIL_SPANS if b > a)
-    result.gil_spans_us = {"count": len(spans), "max": spans[-1] if spans else 0.0,
-                           "p50": spans[len(spans) // 2] if spans else 0.0}
+    result.gil_spans_us = {
+        "count": len(spans),
+        "max": spans[-1] if spans else 0.0,
+        "p50": spans[len(spans) // 2] if spans else 0.0,
+    }
     return result, misses, (viewer.messages if viewer else None)
 
 
@@ -223,17 +268,31 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats-of-table", type=int, default=7, help="Table I blocks of 8.5 s (default 7: 59.5 s)")
     ap.add_argument("--realtime", action="store_true", help="SCHED_FIFO for the hil loop and the node")
-    ap.add_argument("--live", action="store_true", help="also rehearse with a live Foxglove view and compare "
-                    "(with --runs: every run with the live view)")
+    ap.add_argument(
+        "--live",
+        action="store_true",
+        help="also rehearse with a live Foxglove view and compare (with --runs: every run with the live view)",
+    )
     ap.add_argument("--runs", type=int, default=1, help="rehearse this many times and report min / median / max")
     ap.add_argument("--dt", type=float, default=None, help="step in s (default the scenario's 0.002; 0.001: 1 kHz)")
-    ap.add_argument("--spin-us", type=float, default=None,
-                    help="spin this long before each deadline instead of sleeping (default 300; a period: never sleep)")
-    ap.add_argument("--transport", choices=["udp", "remote"], default="udp",
-                    help="between the plant and the node (testbench rehearse --transport; default udp)")
-    ap.add_argument("--floor", action="store_true",
-                    help="with --runs: before each rehearsal, the machine's floor (benchmarks/floor/cyclic.c: a C loop "
-                         "that only sleeps to each deadline, SCHED_FIFO) for as long, at the same period")
+    ap.add_argument(
+        "--spin-us",
+        type=float,
+        default=None,
+        help="spin this long before each deadline instead of sleeping (default 300; a period: never sleep)",
+    )
+    ap.add_argument(
+        "--transport",
+        choices=["udp", "remote"],
+        default="udp",
+        help="between the plant and the node (testbench rehearse --transport; default udp)",
+    )
+    ap.add_argument(
+        "--floor",
+        action="store_true",
+        help="with --runs: before each rehearsal, the machine's floor (benchmarks/floor/cyclic.c: a C loop "
+        "that only sleeps to each deadline, SCHED_FIFO) for as long, at the same period",
+    )
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--viewer", metavar="URL", help=argparse.SUPPRESS)  # the live viewer's own process
     args = ap.parse_args()
@@ -254,16 +313,28 @@ def main() -> int:
         if args.live:
             lr, lmisses, received = _rehearse(loaded, Path(tmp), args.realtime, live=True, transport=args.transport)
             ld = lr.as_dict()
-            live = {"jitter_us": ld["jitter_us"], "late_us": ld["late_us"], "deadline_misses": ld["deadline_misses"],
-                    "miss_causes": ld.get("miss_causes"), "messages_received_by_viewer": received,
-                    "status": ld["status"], "writer_gil_spans_us": lr.gil_spans_us}
+            live = {
+                "jitter_us": ld["jitter_us"],
+                "late_us": ld["late_us"],
+                "deadline_misses": ld["deadline_misses"],
+                "miss_causes": ld.get("miss_causes"),
+                "messages_received_by_viewer": received,
+                "status": ld["status"],
+                "writer_gil_spans_us": lr.gil_spans_us,
+            }
     d = result.as_dict()
     out = {
-        "duration_s": loaded.spec.duration, "steps": d["steps"], "status": d["status"],
-        "jitter_us": d["jitter_us"], "late_us": d["late_us"], "deadline_misses": d["deadline_misses"],
+        "duration_s": loaded.spec.duration,
+        "steps": d["steps"],
+        "status": d["status"],
+        "jitter_us": d["jitter_us"],
+        "late_us": d["late_us"],
+        "deadline_misses": d["deadline_misses"],
         "frames": d["frames"],
-        "errors": {"hil": {"mean_q": d["mean_q_error"], "mean_v": d["mean_v_error"]},
-                   "lockstep": {"mean_q": lockstep.errors.mean_q, "mean_v": lockstep.errors.mean_v}},
+        "errors": {
+            "hil": {"mean_q": d["mean_q_error"], "mean_v": d["mean_v_error"]},
+            "lockstep": {"mean_q": lockstep.errors.mean_q, "mean_v": lockstep.errors.mean_v},
+        },
         "realtime": d["realtime"],
         "misses": misses,
         "miss_causes": d.get("miss_causes"),
@@ -279,23 +350,36 @@ def main() -> int:
     print(f"{out['duration_s']:.1f} s at 500 Hz, {out['steps']} steps, status {out['status']}")
     print(f"  period jitter  p50 {j['p50']:.1f} us  p99 {j['p99']:.1f} us  max {j['max']:.1f} us")
     print(f"  lateness       p50 {late['p50']:.1f} us  p99 {late['p99']:.1f} us  max {late['max']:.1f} us")
-    print(f"  deadline misses {out['deadline_misses']}, by cause {out['miss_causes']}; "
-          f"commands lost {out['frames']['lost']}, late {out['frames']['late']}")
+    print(
+        f"  deadline misses {out['deadline_misses']}, by cause {out['miss_causes']}; "
+        f"commands lost {out['frames']['lost']}, late {out['frames']['late']}"
+    )
     g = out["writer_gil_spans_us"]
     print(f"  log writer's GIL spans: {g['count']}, median {g['p50']:.0f} us, longest {g['max']:.0f} us")
     e = out["errors"]
-    print(f"  targets: hil |dq| {e['hil']['mean_q']:.5f} rad |dv| {e['hil']['mean_v']:.5f} rad/s; "
-          f"lockstep |dq| {e['lockstep']['mean_q']:.5f} |dv| {e['lockstep']['mean_v']:.5f}")
-    ok = (j["p99"] <= 200 and late["max"] <= 1000 and out["frames"]["lost"] == 0
-          and e["hil"]["mean_q"] <= 2 * e["lockstep"]["mean_q"] and e["hil"]["mean_v"] <= 2 * e["lockstep"]["mean_v"])
-    print(f"  targets (p99 <= 200 us, no miss beyond 1 ms, none lost, errors within 2x lockstep): {'met' if ok else 'NOT met'}")
+    print(
+        f"  targets: hil |dq| {e['hil']['mean_q']:.5f} rad |dv| {e['hil']['mean_v']:.5f} rad/s; "
+        f"lockstep |dq| {e['lockstep']['mean_q']:.5f} |dv| {e['lockstep']['mean_v']:.5f}"
+    )
+    ok = (
+        j["p99"] <= 200
+        and late["max"] <= 1000
+        and out["frames"]["lost"] == 0
+        and e["hil"]["mean_q"] <= 2 * e["lockstep"]["mean_q"]
+        and e["hil"]["mean_v"] <= 2 * e["lockstep"]["mean_v"]
+    )
+    print(
+        f"  targets (p99 <= 200 us, no miss beyond 1 ms, none lost, errors within 2x lockstep): {'met' if ok else 'NOT met'}"
+    )
     if live is not None:
         lj = live["jitter_us"]
-        print(f"  with --live and a viewer ({live['messages_received_by_viewer']} messages received): jitter p50 "
-              f"{lj['p50']:.1f} us  p99 {lj['p99']:.1f} us  max {lj['max']:.1f} us; misses {live['deadline_misses']} "
-              f"{live['miss_causes']}; "
-              f"p99 {live['p99_ratio_to_without']:.2f}x without (target <= 2x: "
-              f"{'met' if live['p99_ratio_to_without'] <= 2 else 'NOT met'})")
+        print(
+            f"  with --live and a viewer ({live['messages_received_by_viewer']} messages received): jitter p50 "
+            f"{lj['p50']:.1f} us  p99 {lj['p99']:.1f} us  max {lj['max']:.1f} us; misses {live['deadline_misses']} "
+            f"{live['miss_causes']}; "
+            f"p99 {live['p99_ratio_to_without']:.2f}x without (target <= 2x: "
+            f"{'met' if live['p99_ratio_to_without'] <= 2 else 'NOT met'})"
+        )
     return 0
 
 

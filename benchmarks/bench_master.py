@@ -11,6 +11,7 @@ Each case runs table1 (4250 steps) REPEATS times, interleaved, and reports the m
 step of the stepping alone (FMU loading and log opening excluded).  Run:
     python benchmarks/bench_master.py [--repeats N] [--fmi 2|3] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -30,13 +31,17 @@ sys.path.insert(0, str(ROOT))
 
 import plant  # noqa: E402
 from testbench import fmubuild, scenario  # noqa: E402
-from testbench.log.logger import McapLogger  # noqa: E402
 from testbench.build import build_master
 from testbench.execution import run_info  # noqa: E402
+from testbench.log.logger import McapLogger  # noqa: E402
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 # table1's targets with the plain PD, so that (a) and (d) can write the same law by hand
-PD = ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}", "bus=none"]  # the master alone: bench_can.py has the bus
+PD = [
+    "controller.fmu=pd",
+    "controller.params={kp: 500.0, kd: 81.65}",
+    "bus=none",
+]  # the master alone: bench_can.py has the bus
 
 
 def _targets(loaded):
@@ -97,8 +102,9 @@ def master_run(loaded, log_dir: str | None) -> float:
     if monitor is not None:
         master.observers.append(monitor)
     if log_dir is not None:
-        master.observers.append(McapLogger(os.path.join(log_dir, "bench.mcap"), run_info(loaded, master), monitor,
-                                           controller=controller))  # every topic a real run logs
+        master.observers.append(
+            McapLogger(os.path.join(log_dir, "bench.mcap"), run_info(loaded, master), monitor, controller=controller)
+        )  # every topic a real run logs
     status = master.run(loaded.n_steps)
     assert status.ok, status.reason
     return clock.seconds / clock.steps
@@ -119,7 +125,10 @@ def fmpy_by_hand(loaded, fmu_path: Path) -> float:
     fmu.instantiate()
     if md.fmiVersion == "2.0":
         fmu.setupExperiment(startTime=0.0)
-    set_([vr["kp[1]"], vr["kd[1]"]], [float(loaded.spec.controller.params["kp"]), float(loaded.spec.controller.params["kd"])])
+    set_(
+        [vr["kp[1]"], vr["kd[1]"]],
+        [float(loaded.spec.controller.params["kp"]), float(loaded.spec.controller.params["kd"])],
+    )
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
     inputs = [vr["q[1]"], vr["v[1]"], vr["q_target[1]"], vr["v_target[1]"]]
@@ -178,9 +187,15 @@ def main() -> int:
     if args.json:
         print(json.dumps(result, indent=2))
     else:
-        print(f"table1, {loaded.n_steps} steps, FMI {args.fmi}, median of {args.repeats} interleaved runs, {os.cpu_count()} cores")
-        names = {"a_bare_python": "(a) bare Python loop", "b_master_no_log": "(b) master + PD FMU, no log",
-                 "c_master_mcap": "(c) master + PD FMU + MCAP", "d_fmpy_high_level": "(d) FMPy high-level by hand"}
+        print(
+            f"table1, {loaded.n_steps} steps, FMI {args.fmi}, median of {args.repeats} interleaved runs, {os.cpu_count()} cores"
+        )
+        names = {
+            "a_bare_python": "(a) bare Python loop",
+            "b_master_no_log": "(b) master + PD FMU, no log",
+            "c_master_mcap": "(c) master + PD FMU + MCAP",
+            "d_fmpy_high_level": "(d) FMPy high-level by hand",
+        }
         for k, v in med.items():
             print(f"  {names[k]:<32} {v * 1e6:8.2f} us/step")
         for k, v in result["ratios"].items():

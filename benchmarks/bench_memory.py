@@ -10,6 +10,7 @@ as `testbench run` does; `gc.collect()` follows each run, so what is left is wha
 cannot free.  `TESTBENCH_PURE_PYTHON=1` measures the Python twins.  Exit 1 when the target is
 missed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -85,19 +86,25 @@ def main(argv: list[str] | None = None) -> int:
         "rss_after_warmup_mib": after_warmup / 1024,
         "rss_last_mib": last / 1024,
         "growth_mib": growth,
-        "slope_kib_per_run": slope([float(x) for x in rss[args.warmup:]]),
+        "slope_kib_per_run": slope([float(x) for x in rss[args.warmup :]]),
         "target_mib": TARGET_MIB,
         "wall_s": time.perf_counter() - t0,
     }
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.runs} runs of {args.scenario.name} in one process "
-              f"({'Python twins' if out['pure_python'] else 'C paths'}), {out['wall_s']:.0f} s")
-        print(f"  RSS after run 1 {out['rss_first_mib']:.1f} MiB, after run {args.warmup} "
-              f"{out['rss_after_warmup_mib']:.1f} MiB, after run {args.runs} {out['rss_last_mib']:.1f} MiB")
-        print(f"  growth after the warm-up {growth:+.2f} MiB (target <= {TARGET_MIB:g}), "
-              f"slope {out['slope_kib_per_run']:+.2f} KiB a run")
+        print(
+            f"{args.runs} runs of {args.scenario.name} in one process "
+            f"({'Python twins' if out['pure_python'] else 'C paths'}), {out['wall_s']:.0f} s"
+        )
+        print(
+            f"  RSS after run 1 {out['rss_first_mib']:.1f} MiB, after run {args.warmup} "
+            f"{out['rss_after_warmup_mib']:.1f} MiB, after run {args.runs} {out['rss_last_mib']:.1f} MiB"
+        )
+        print(
+            f"  growth after the warm-up {growth:+.2f} MiB (target <= {TARGET_MIB:g}), "
+            f"slope {out['slope_kib_per_run']:+.2f} KiB a run"
+        )
     return 0 if growth <= TARGET_MIB else 1
 
 

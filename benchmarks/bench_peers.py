@@ -18,6 +18,7 @@ the master's Gauss-Seidel: they differ by a step of delay).  libcosim is optiona
 libcosimpy its rows say "not installed".  Run:
     python benchmarks/bench_peers.py [--steps N] [--repeats N] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -66,14 +67,20 @@ def case_master(steps: int) -> tuple[float, float]:
     timing = {}
 
     class Clock:  # the stepping alone: from the first sample (after initialization) to the last
-        def start(self, master): pass
+        def start(self, master):
+            pass
+
         def sample(self, t_ns):
             if t_ns == 0:
                 timing["t0"] = time.perf_counter()
             elif t_ns == steps * H_NS:
                 timing["t1"] = time.perf_counter()
-        def event(self, *a): pass
-        def finish(self, status): pass
+
+        def event(self, *a):
+            pass
+
+        def finish(self, status):
+            pass
 
     m.observers.append(Clock())
     status = m.run(steps)
@@ -125,8 +132,9 @@ def _slaves():
 
         md = read_model_description(str(path))
         unzip = fmuarchive.extract(path)
-        s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
-                      instanceName=name)
+        s = FMU2Slave(
+            guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name
+        )
         s.instantiate()
         out.append((s, _vr(path), unzip))
     arm, pd = out[0], out[1]
@@ -278,8 +286,12 @@ def case_c_floor(steps: int) -> tuple[float, float]:
         tmp = Path(tmp)
         (tmp / "floor.c").write_text(C_FLOOR)
         exe = tmp / "floor"
-        subprocess.run([compiler(), "-O2", f"-I{fmi_headers()}", str(tmp / "floor.c"), "-o", str(exe), "-ldl"],
-                       check=True, capture_output=True, text=True)
+        subprocess.run(
+            [compiler(), "-O2", f"-I{fmi_headers()}", str(tmp / "floor.c"), "-o", str(exe), "-ldl"],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
         libs = []
         for p in (arm_path, pd_path):
             md = read_model_description(str(p))
@@ -341,9 +353,15 @@ def main() -> int:
             samples[c].append(r["s_per_step"] * 1e6)
             finals[c] = r["q_final"]
     med = {c: statistics.median(v) for c, v in samples.items() if v}
-    out = {"steps": args.steps, "repeats": args.repeats, "cpus": os.cpu_count(),
-           "median_us_per_step": med, "q_final": finals, "errors": errors,
-           "not_installed": [] if have_libcosim() else ["libcosim", "libcosim_pinned"]}
+    out = {
+        "steps": args.steps,
+        "repeats": args.repeats,
+        "cpus": os.cpu_count(),
+        "median_us_per_step": med,
+        "q_final": finals,
+        "errors": errors,
+        "not_installed": [] if have_libcosim() else ["libcosim", "libcosim_pinned"],
+    }
     if "master" in med:
         out["ratios"] = {f"{c}/master": med[c] / med["master"] for c in med if c != "master"}
     if args.json:

@@ -3,6 +3,7 @@ real-time factor of a full six-joint scenario run (scenarios/wen1990/puma560_pid
 without the MCAP log.  Medians of interleaved repeats.  Run:
     python benchmarks/bench_puma.py [--repeats N] [--json]
 """
+
 from __future__ import annotations
 
 import argparse

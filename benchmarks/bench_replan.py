@@ -5,6 +5,7 @@ and times tb_plan on random boundary-value problems (reachable and not), then ti
 plans (a new target every step) through the FMI C functions for comparison.  Run:
     python benchmarks/bench_replan.py [--problems N]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,10 +26,23 @@ from testbench import fmubuild  # noqa: E402
 def planner_alone(problems: int) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         exe = Path(tmp) / "replan_timing"
-        subprocess.run([fmubuild.compiler(), "-O2", "-std=c99", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
-                        str(ROOT / "benchmarks" / "replan_timing.c"), "-o", str(exe), "-lm"], check=True)
-        runs = [json.loads(subprocess.run([str(exe), str(problems)], capture_output=True, text=True, check=True).stdout)
-                for _ in range(3)]
+        subprocess.run(
+            [
+                fmubuild.compiler(),
+                "-O2",
+                "-std=c99",
+                f"-I{ROOT / 'fmus' / 'analytic_pd'}",
+                str(ROOT / "benchmarks" / "replan_timing.c"),
+                "-o",
+                str(exe),
+                "-lm",
+            ],
+            check=True,
+        )
+        runs = [
+            json.loads(subprocess.run([str(exe), str(problems)], capture_output=True, text=True, check=True).stdout)
+            for _ in range(3)
+        ]
     return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
 
 

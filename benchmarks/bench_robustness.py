@@ -9,6 +9,7 @@
 Each case runs REPEATS times, interleaved.  Run:
     python benchmarks/bench_robustness.py [--repeats N] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -23,10 +24,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench.log import logger as runlog  # noqa: E402  (CHUNK_DURATION_NS is read there)
 from testbench import scenario  # noqa: E402
 from testbench.build import build_master
 from testbench.execution import run  # noqa: E402
+from testbench.log import logger as runlog  # noqa: E402  (CHUNK_DURATION_NS is read there)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_master import _Clock  # noqa: E402  (times the stepping alone)
@@ -115,8 +116,10 @@ def main() -> int:
         print(f"table1, median of {args.repeats} interleaved runs, {os.cpu_count()} cores")
         for k in cases:
             print(f"  {k:<12} loop {med[k]:8.2f} us/step   FMU call {med_call[k]:8.2f} us/step")
-        print(f"  isolation costs {result['isolation_overhead_us_per_step']} us a step "
-              f"({result['isolated/in_process']}x the in-process loop)")
+        print(
+            f"  isolation costs {result['isolation_overhead_us_per_step']} us a step "
+            f"({result['isolated/in_process']}x the in-process loop)"
+        )
         for k in logs:
             print(f"  logged run, {k:<12} {med_log[k]:.3f} s wall, {size[k]} bytes")
     return 0

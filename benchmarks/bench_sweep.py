@@ -16,6 +16,7 @@ Reported:
 - the CPU time a run costs, from which a 1000-run Monte-Carlo on a 64-core cluster is estimated
   (runs x cost / 64, ignoring transfer).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,16 +33,18 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from testbench import fmubuild, scenario  # noqa: E402
-from testbench.execution import run  # noqa: E402
 from testbench.campaign import expand, run_sweep  # noqa: E402
+from testbench.execution import run  # noqa: E402
 
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
 
 def sweep_file(folder: Path, n: int) -> Path:
     p = folder / "bench_sweep.yaml"
-    p.write_text(f"base: {TABLE1}\nsweep:\n  random:\n    n: {n}\n    seed: 1\n"
-                 "    vary: {plant.params.mass: {uniform: [9.99, 10.01]}}\n")
+    p.write_text(
+        f"base: {TABLE1}\nsweep:\n  random:\n    n: {n}\n    seed: 1\n"
+        "    vary: {plant.params.mass: {uniform: [9.99, 10.01]}}\n"
+    )
     return p
 
 
@@ -71,8 +74,12 @@ def worker_memory(folder: Path, n: int) -> dict:
     result = run_sweep(runs, folder / "memory", workers=1, resume=False)
     assert result.passed
     rss = [r["worker"]["rss_mib"] for r in result.rows]
-    return {"rss_mib_after_20": rss[19], f"rss_mib_after_{n}": rss[-1], "rss_growth": round(rss[-1] / rss[19], 3),
-            "workers": len({r["worker"]["pid"] for r in result.rows})}
+    return {
+        "rss_mib_after_20": rss[19],
+        f"rss_mib_after_{n}": rss[-1],
+        "rss_growth": round(rss[-1] / rss[19], 3),
+        "workers": len({r["worker"]["pid"] for r in result.rows}),
+    }
 
 
 def main() -> int:
@@ -106,33 +113,52 @@ def main() -> int:
     cpu_run = statistics.median(cpu)
     out = {
         "machine": f"{os.cpu_count()} cores",
-        "runs": args.runs, "repeats": args.repeats,
-        "baseline_s": round(med["baseline"], 3), "pool_1_worker_s": round(med["pool_1"], 3),
+        "runs": args.runs,
+        "repeats": args.repeats,
+        "baseline_s": round(med["baseline"], 3),
+        "pool_1_worker_s": round(med["pool_1"], 3),
         "pool_2_workers_s": round(med["pool_2"], 3),
-        "table1_run_s": round(per_run, 4), "cpu_s_per_run": round(cpu_run, 4),
-        "pool_overhead_per_run": round(overhead, 3), "two_workers_speedup": round(speedup, 2),
-        "target_overhead_le_15pct": overhead <= 0.15, "target_speedup_ge_1_8": speedup >= 1.8,
+        "table1_run_s": round(per_run, 4),
+        "cpu_s_per_run": round(cpu_run, 4),
+        "pool_overhead_per_run": round(overhead, 3),
+        "two_workers_speedup": round(speedup, 2),
+        "target_overhead_le_15pct": overhead <= 0.15,
+        "target_speedup_ge_1_8": speedup >= 1.8,
         "estimate_1000_runs_64_cores_s": round(1000 * cpu_run / 64, 1),
-        "runs_per_s_1_worker": round(args.runs / med["pool_1"], 2), "runs_per_s_2_workers": round(args.runs / med["pool_2"], 2),
-        "beyond_stepping": round(beyond, 3), "target_beyond_stepping_le_25pct": beyond <= 0.25,
-        "memory_runs": args.memory_runs, **memory, "target_rss_growth_le_1_2": memory["rss_growth"] <= 1.2,
+        "runs_per_s_1_worker": round(args.runs / med["pool_1"], 2),
+        "runs_per_s_2_workers": round(args.runs / med["pool_2"], 2),
+        "beyond_stepping": round(beyond, 3),
+        "target_beyond_stepping_le_25pct": beyond <= 0.25,
+        "memory_runs": args.memory_runs,
+        **memory,
+        "target_rss_growth_le_1_2": memory["rss_growth"] <= 1.2,
     }
     if args.json:
         print(json.dumps(out, indent=1))
     else:
         print(f"{args.runs} table1 runs, median of {args.repeats} interleaved repeats, {out['machine']}")
         print(f"  in this process, one after the other  {out['baseline_s']:7.3f} s  ({per_run * 1e3:.0f} ms a run)")
-        print(f"  sweep, 1 worker                       {out['pool_1_worker_s']:7.3f} s  "
-              f"(the pool's own cost: {100 * overhead:+.1f} % a run; target <= 15 %)")
-        print(f"  sweep, 2 workers                      {out['pool_2_workers_s']:7.3f} s  "
-              f"({speedup:.2f}x one worker; target >= 1.8x)")
+        print(
+            f"  sweep, 1 worker                       {out['pool_1_worker_s']:7.3f} s  "
+            f"(the pool's own cost: {100 * overhead:+.1f} % a run; target <= 15 %)"
+        )
+        print(
+            f"  sweep, 2 workers                      {out['pool_2_workers_s']:7.3f} s  "
+            f"({speedup:.2f}x one worker; target >= 1.8x)"
+        )
         print(f"  runs per second: {out['runs_per_s_1_worker']} on 1 worker, {out['runs_per_s_2_workers']} on 2")
-        print(f"  beyond the stepping (process, import, scenario, FMU load, log, verdict): {100 * beyond:.0f} % "
-              f"of a run on one worker (target <= 25 %)")
-        print(f"  a worker's RSS: {memory['rss_mib_after_20']} MiB after 20 runs, "
-              f"{memory[f'rss_mib_after_{args.memory_runs}']} MiB after {args.memory_runs} "
-              f"({memory['rss_growth']}x; target <= 1.2x; {memory['workers']} workers in turn)")
-        print(f"  CPU time a run {cpu_run * 1e3:.0f} ms: 1000 runs on 64 cores ~ {out['estimate_1000_runs_64_cores_s']} s")
+        print(
+            f"  beyond the stepping (process, import, scenario, FMU load, log, verdict): {100 * beyond:.0f} % "
+            f"of a run on one worker (target <= 25 %)"
+        )
+        print(
+            f"  a worker's RSS: {memory['rss_mib_after_20']} MiB after 20 runs, "
+            f"{memory[f'rss_mib_after_{args.memory_runs}']} MiB after {args.memory_runs} "
+            f"({memory['rss_growth']}x; target <= 1.2x; {memory['workers']} workers in turn)"
+        )
+        print(
+            f"  CPU time a run {cpu_run * 1e3:.0f} ms: 1000 runs on 64 cores ~ {out['estimate_1000_runs_64_cores_s']} s"
+        )
     return 0
 
 

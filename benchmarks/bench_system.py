@@ -12,6 +12,7 @@
 Medians of REPEATS interleaved repeats.  Run:
     python benchmarks/bench_system.py [--repeats N] [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,8 @@ import plant  # noqa: E402
 from testbench import scenario  # noqa: E402
 from testbench.components import Component, Port  # noqa: E402
 from testbench.components.plant import PlantComponent  # noqa: E402
-from testbench.master import Master  # noqa: E402
 from testbench.execution import run  # noqa: E402
+from testbench.master import Master  # noqa: E402
 
 STEPS = 20_000
 H_NS = 1_000_000
@@ -105,8 +106,11 @@ def drives_rtf() -> dict[str, float]:
     path = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for name, overrides in (("full_log", []), ("contract_topics", ["foxglove.topics=false"]),
-                                ("no_bus", ["bus=none", "foxglove.topics=false"])):
+        for name, overrides in (
+            ("full_log", []),
+            ("contract_topics", ["foxglove.topics=false"]),
+            ("no_bus", ["bus=none", "foxglove.topics=false"]),
+        ):
             result = run(scenario.load(path, overrides), Path(tmp) / f"{name}.mcap")
             assert result.passed, [c for c in result.checks if not c.ok]
             out[name] = result.real_time_factor
@@ -141,13 +145,21 @@ def main() -> int:
         return 0
     print(f"medians of {args.repeats} (targets from the issue in brackets):")
     for k in (3, 8):
-        print(f"  master's own cost per component step, K={k}: {med[f'master_overhead_us_per_component_step_k{k}']:.3f} us  [<= 0.3]")
+        print(
+            f"  master's own cost per component step, K={k}: {med[f'master_overhead_us_per_component_step_k{k}']:.3f} us  [<= 0.3]"
+        )
     for model in ("arm1dof", "puma560"):
-        print(f"  plant component {model}: {med[f'plant_component_us_{model}']:.2f} us against bare "
-              f"{med[f'plant_bare_aba_euler_us_{model}']:.2f} us: {med[f'plant_ratio_{model}']:.2f}x  [<= 1.5x]")
-    print(f"  oscillation monitor at dt = 1 ms: {med['oscillation_monitor_us_per_step_dt_1ms']:.2f} us a step  [<= 0.5]")
+        print(
+            f"  plant component {model}: {med[f'plant_component_us_{model}']:.2f} us against bare "
+            f"{med[f'plant_bare_aba_euler_us_{model}']:.2f} us: {med[f'plant_ratio_{model}']:.2f}x  [<= 1.5x]"
+        )
+    print(
+        f"  oscillation monitor at dt = 1 ms: {med['oscillation_monitor_us_per_step_dt_1ms']:.2f} us a step  [<= 0.5]"
+    )
     for key in ("full_log", "contract_topics", "no_bus"):
-        print(f"  puma560_drives ({key}): {med[f'puma560_drives_real_time_factor_{key}']:.1f}x real time  [>= 10x, full log]")
+        print(
+            f"  puma560_drives ({key}): {med[f'puma560_drives_real_time_factor_{key}']:.1f}x real time  [>= 10x, full log]"
+        )
     return 0
 
 

@@ -6,6 +6,7 @@ in-process, median of 3, with the default checks plus the expectations of its sc
 max_torque too (which reads every joint state).  Run:
     python benchmarks/bench_verify.py [--json]
 """
+
 from __future__ import annotations
 
 import argparse
@@ -19,8 +20,9 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from testbench import scenario  # noqa: E402
-from testbench.execution import run  # noqa: E402
 from testbench.check.verify import verify  # noqa: E402
+from testbench.execution import run  # noqa: E402
+
 
 def record(minutes: float) -> Path:
     """The log, recorded once per length into build/bench/ (minutes of 500 Hz steps)."""
@@ -30,9 +32,19 @@ def record(minutes: float) -> Path:
     log.parent.mkdir(parents=True, exist_ok=True)
     duration = round(minutes * 60, 3)
     n = max(1, int(duration / 7.5))
-    targets = [{"t": round(7.5 * (k + 1), 3), "q": [0.8 if k % 2 else -0.8], "v": [0.3 if k % 3 else -0.2]} for k in range(n)]
-    text = json.dumps({"name": "verify-bench", "dt": 0.002, "duration": max(duration, 7.5 * n), "controller": {"fmu": "analytic_pd"},
-                       "targets": targets, "expect": {"mean_q_error": {"max": 0.01}, "events": {"instability": {"max": 0}}}})
+    targets = [
+        {"t": round(7.5 * (k + 1), 3), "q": [0.8 if k % 2 else -0.8], "v": [0.3 if k % 3 else -0.2]} for k in range(n)
+    ]
+    text = json.dumps(
+        {
+            "name": "verify-bench",
+            "dt": 0.002,
+            "duration": max(duration, 7.5 * n),
+            "controller": {"fmu": "analytic_pd"},
+            "targets": targets,
+            "expect": {"mean_q_error": {"max": 0.01}, "events": {"instability": {"max": 0}}},
+        }
+    )
     result = run(scenario.loads(text, "verify-bench.yaml"), log)
     assert result.status.ok, result.status.reason
     return log

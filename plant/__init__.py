@@ -3,9 +3,10 @@
 ``plant.load(name, **params)`` builds a ``pinocchio.Model``; build it once and call
 ``model.createData()`` per user.  Free functions below step a model forward in time.
 """
+
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin

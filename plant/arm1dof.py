@@ -7,6 +7,7 @@ is given.  The seed's arm is horizontal: gravity 0 by default.  With gravity g >
 in a vertical plane (gravity along -y): at q = 0 the rod is horizontal and the gravity torque
 is -m g (L/2) cos q.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,15 +30,19 @@ def build(mass: float = MASS, length: float = LENGTH, gravity: float = 0.0, arma
         ("armature", armature, armature >= 0),
     ):
         if not (np.isfinite(value) and ok):
-            raise ValueError(f"arm1dof: {name} must be finite and {'>= 0' if name in ('gravity', 'armature') else '> 0'}, got {value}")
+            raise ValueError(
+                f"arm1dof: {name} must be finite and {'>= 0' if name in ('gravity', 'armature') else '> 0'}, got {value}"
+            )
     model = pin.Model()
     model.name = "arm1dof"
     joint = model.addJoint(0, pin.JointModelRZ(), pin.SE3.Identity(), "joint1")
     # Thin rod: inertia m L^2/12 about the y and z axes through its centre, none about its own axis.
     i_c = float(mass) * float(length) * float(length) / 12.0  # (a float product overflows to inf, not an error)
     if not np.isfinite(i_c) or i_c <= 0:
-        raise ValueError(f"arm1dof: mass {mass} and length {length} give an inertia of {i_c} kg m^2: "
-                         "a rod's inertia must be finite and > 0")
+        raise ValueError(
+            f"arm1dof: mass {mass} and length {length} give an inertia of {i_c} kg m^2: "
+            "a rod's inertia must be finite and > 0"
+        )
     inertia = pin.Inertia(mass, np.array([length / 2.0, 0.0, 0.0]), np.diag([0.0, i_c, i_c]))
     model.appendBodyToJoint(joint, inertia, pin.SE3.Identity())
     model.addBodyFrame("rod", joint, pin.SE3.Identity(), 0)

@@ -1,4 +1,5 @@
 """Co-simulation testbench for robot-arm controllers: Pinocchio plant, FMU controllers, MCAP logs."""
+
 import os
 
 # The bench's matrices are small (the plant's 2n x 2n step matrix, n <= 6): OpenBLAS's worker
@@ -7,12 +8,11 @@ import os
 # is kept.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from .version import __version__  # noqa: E402
-
 # The documented Python API (testbench/api.py, docs/API.md).  The heavy modules load on first
 # use, so that `import testbench` stays cheap.
-from .api import open_log, run, sweep  # noqa: E402
-from .errors import BadInput, RunFailed  # noqa: E402
+from .api import open_log, run, sweep
+from .errors import BadInput, RunFailed
+from .version import __version__
 
 
 def __getattr__(name: str):
@@ -28,5 +28,14 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'testbench' has no attribute {name!r}")
 
 
-__all__ = ["run", "sweep", "open_log", "Result", "RecordedRun", "JointStates", "BadInput", "RunFailed",
-           "__version__"]
+__all__ = [
+    "BadInput",
+    "JointStates",
+    "RecordedRun",
+    "Result",
+    "RunFailed",
+    "__version__",
+    "open_log",
+    "run",
+    "sweep",
+]

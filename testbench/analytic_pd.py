@@ -8,6 +8,7 @@ written, for the tests that check them.
 Notation (see planner.c): T = td - t0, D0 = theta0 - theta_d, u = lambda T, lambda = gamma/(2m);
 the setpoint is theta_d - f (eq. 6).
 """
+
 from __future__ import annotations
 
 import math
@@ -132,8 +133,17 @@ def _closest(a: float, b: float, D0: float, w0: float, T: float, wd: float) -> f
     return c if g(c) < g(best) else best
 
 
-def plan(t0: float, theta0: float, omega0: float, td: float, theta_d: float, omega_d: float,
-         growth_bound: float = 2.0, lambda_max: float = 150.0, lambda_rest: float = 10.0) -> Plan:
+def plan(
+    t0: float,
+    theta0: float,
+    omega0: float,
+    td: float,
+    theta_d: float,
+    omega_d: float,
+    growth_bound: float = 2.0,
+    lambda_max: float = 150.0,
+    lambda_rest: float = 10.0,
+) -> Plan:
     """The planner's choice: the softest positive-damping trajectory meeting omega_d, else the one
     with least bounded growth, else (unreachable) the allowed one whose end velocity is closest."""
     T = td - t0
@@ -182,11 +192,21 @@ def plan(t0: float, theta0: float, omega0: float, td: float, theta_d: float, ome
     x0 = D0 + f
     branch = -1 if u + T * w0 / x0 > BRANCH_TIE * (1.0 + abs(u)) else 0  # 0 at the branch point (W0 = W-1 = -1)
     return Plan(
-        t0=t0, td=td, theta0=theta0, omega0=omega0, theta_d=theta_d, omega_d=omega_d, u=u, lam=u / T,
-        kappa=e * (C + D0 * u) / (q * T * T), f=f, rs=(D0 + T * w0 * e) / q,
+        t0=t0,
+        td=td,
+        theta0=theta0,
+        omega0=omega0,
+        theta_d=theta_d,
+        omega_d=omega_d,
+        u=u,
+        lam=u / T,
+        kappa=e * (C + D0 * u) / (q * T * T),
+        f=f,
+        rs=(D0 + T * w0 * e) / q,
         omega_end=end_velocity(u, D0, w0, T)[0],
         gamma_eq3_per_m=gamma_eq3(theta0 - theta_d + f, f, omega0, T, branch) / 1.0,
-        branch=branch, reachable=reachable,
+        branch=branch,
+        reachable=reachable,
     )
 
 
@@ -216,7 +236,9 @@ def velocity_eq8(theta0: float, omega0: float, theta_d: float, td: float, f: flo
     return -(1.0 / td**2) * (C + (th0 + B) * t * xi) * math.exp(B * t / (td * th0))
 
 
-def velocity_derivative_eq9(theta0: float, omega0: float, theta_d: float, td: float, f: float, branch: int, t: float) -> float:
+def velocity_derivative_eq9(
+    theta0: float, omega0: float, theta_d: float, td: float, f: float, branch: int, t: float
+) -> float:
     """eq. (9): d^2 theta / (dt df)."""
     th0 = theta0 - theta_d + f
     xi = lambertw(-(f / th0) * math.exp(-1.0 - td * omega0 / th0), branch).real

@@ -5,6 +5,7 @@ Each is what the command of the same name does, without the printing: bad input 
 ``testbench.BadInput`` (the message the command prints, naming the file, key or line), a run that
 went wrong is a ``Result`` whose ``verdict`` is "fail".  Nothing here holds state between calls.
 """
+
 from __future__ import annotations
 
 import tempfile
@@ -32,8 +33,13 @@ def run(scenario: str | Path, set: Sequence[str] = (), log: str | Path | None = 
     return run_loaded(loaded, log)
 
 
-def sweep(*scenarios: str | Path, set: Sequence[str] = (), out: str | Path | None = None,  # noqa: A002
-          workers: int = 1, resume: bool = True) -> list[dict]:
+def sweep(
+    *scenarios: str | Path,
+    set: Sequence[str] = (),
+    out: str | Path | None = None,  # noqa: A002
+    workers: int = 1,
+    resume: bool = True,
+) -> list[dict]:
     """Run every run of the scenarios' ``sweep:`` blocks, as ``testbench sweep SCENARIO... -o OUT``.
 
     out: the campaign's folder (runs/<id>.mcap, summary.csv, summary.json); None: a new temporary

@@ -11,6 +11,7 @@ end in the same master, log and verdict.
 ``build_master(loaded)`` is what every command calls: the scenario's CAN network (``can_network``),
 the system, the schedule's check, and the observers every run has.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -221,8 +222,13 @@ class RemoteSide:
     sends: list[tuple[str, str, int, str, str, int, bool]]  # local output -> remote input
 
 
-def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[str, ...] = ("tau_ff",),
-                 remote: tuple[str, ...] = (), only: tuple[str, ...] | None = None) -> System:
+def build_system(
+    loaded: LoadedScenario,
+    network=None,
+    optional_inputs: tuple[str, ...] = ("tau_ff",),
+    remote: tuple[str, ...] = (),
+    only: tuple[str, ...] | None = None,
+) -> System:
     """The master of any bench, a components: list or the plant: + controller: shorthand
     (``loaded.components``); BadInput on anything inconsistent, before any log, naming the key
     the user wrote (``controller.fmu`` for the shorthand, ``components[1].fmu`` for a list).
@@ -253,8 +259,9 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         loc = where(i)
         if c.model is not None:
             m = models[c.name]
-            p = PlantComponent(c.name, m, vector(loaded, loc + ("q0",), c.q0, m.nq),
-                               vector(loaded, loc + ("v0",), c.v0, m.nv))
+            p = PlantComponent(
+                c.name, m, vector(loaded, loc + ("q0",), c.q0, m.nq), vector(loaded, loc + ("v0",), c.v0, m.nv)
+            )
             listed.append(p)
             if is_local(c.name):
                 plants_.append(p)
@@ -291,11 +298,14 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
     if spec.gravity_compensation is not False and arm_model is None:
         raise loaded.error(("gravity_compensation",), f"needs a Pinocchio arm; {arm} is an FMU")
     q_start = arm_c.initial_q if isinstance(arm_c, PlantComponent) else np.zeros(nq) if arm_c is not None else None
-    sources, monitor = scenario_sources(loaded, arm, nq if arm_c is not None else 0,
-                                        nv if arm_c is not None else 0, q_start, arm_model)
+    sources, monitor = scenario_sources(
+        loaded, arm, nq if arm_c is not None else 0, nv if arm_c is not None else 0, q_start, arm_model
+    )
     if only is None and arm is not None and not is_local(arm):
-        raise BadInput(f"{loaded.path}: the arm {arm} runs on this side of the bus (the targets, the trajectory "
-                       f"and the verdict are scored on it); a remote component is an FMU")
+        raise BadInput(
+            f"{loaded.path}: the arm {arm} runs on this side of the bus (the targets, the trajectory "
+            f"and the verdict are scored on it); a remote component is an FMU"
+        )
 
     rates = {}
     dt = loaded.dt_ns
@@ -310,13 +320,18 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         target = imp.component or arm
         p = by_name[target]
         if imp.joint > p.model.nv:
-            raise loaded.error(("impulses", i, "joint"), f"{target} ({_model_of(entries, target)}) has "
-                                                         f"{p.model.nv} joint(s), got joint {imp.joint}")
+            raise loaded.error(
+                ("impulses", i, "joint"),
+                f"{target} ({_model_of(entries, target)}) has {p.model.nv} joint(s), got joint {imp.joint}",
+            )
         t = loaded.time_ns(("impulses", i, "t"), imp.t)
         period, offset = rates.get(target, (dt, 0))
         if (t - offset) % period:
-            raise loaded.error(("impulses", i, "t"), f"{imp.t} s is not an instant of {target} "
-                                                     f"(it steps every {period * 1e-9:g} s from {offset * 1e-9:g} s)")
+            raise loaded.error(
+                ("impulses", i, "t"),
+                f"{imp.t} s is not an instant of {target} "
+                f"(it steps every {period * 1e-9:g} s from {offset * 1e-9:g} s)",
+            )
         impulses.setdefault(target, []).append(Impulse(t, imp.joint, float(imp.torque)))
 
     components = sources + listed
@@ -329,8 +344,10 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
     names = {c.name for c in components}
     for i, fault in enumerate(spec.can.faults):
         if fault.kind == "silence" and fault.node not in names:
-            raise loaded.error(("can", "faults", i, "node"), f"no component {fault.node!r} to silence "
-                                                            f"(components: {', '.join(sorted(names))})")
+            raise loaded.error(
+                ("can", "faults", i, "node"),
+                f"no component {fault.node!r} to silence (components: {', '.join(sorted(names))})",
+            )
     try:
         master = Master(components, h_ns=dt, wiring=wiring, rates=rates)
         master.resolve_wiring()
@@ -348,8 +365,13 @@ def build_system(loaded: LoadedScenario, network=None, optional_inputs: tuple[st
         if target in master.by_name:
             master.manipulators.append(Impulses(target, imps))
     local_fmus = [f for f in fmus_ if f.name in master.by_name]
-    return System(master, arm_c if arm_c is not None and arm_c.name in master.by_name else None, local_fmus,
-                  plants_, monitor if arm_c is not None and arm_c.name in master.by_name else None)
+    return System(
+        master,
+        arm_c if arm_c is not None and arm_c.name in master.by_name else None,
+        local_fmus,
+        plants_,
+        monitor if arm_c is not None and arm_c.name in master.by_name else None,
+    )
 
 
 def _local_master(loaded: LoadedScenario, whole: Master, network, is_local) -> Master:
@@ -398,8 +420,10 @@ def _check_joint_count(fmu, path: Path, wiring: dict, components: list, arm: str
         sources = [c.name for c in components if c.name != fmu.name and any(o.name == port.name for o in c.outputs)]
         n = arm_model.nq if port.name == "q" else arm_model.nv
         if sources == [arm] and port.size != n:
-            raise BadInput(f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
-                           f"the plant {_model_of(entries, arm)} has {n}")
+            raise BadInput(
+                f"{path.name} is built for {port.size} joint(s) ({port.name} takes {port.size}); "
+                f"the plant {_model_of(entries, arm)} has {n}"
+            )
 
 
 # -- the bench of a scenario: its network, its system, its checks -------------------------------
@@ -407,8 +431,12 @@ def _check_joint_count(fmu, path: Path, wiring: dict, components: list, arm: str
 OPTIONAL_INPUTS = ("tau_ff",)
 
 
-def build_master(loaded: LoadedScenario, network: CanNetwork | None = None, remote: tuple[str, ...] = (),
-                 only: tuple[str, ...] | None = None):
+def build_master(
+    loaded: LoadedScenario,
+    network: CanNetwork | None = None,
+    remote: tuple[str, ...] = (),
+    only: tuple[str, ...] | None = None,
+):
     """The components, master and monitor of any bench (testbench.build.build_system, the one
     builder: a components: list and the plant: + controller: shorthand alike); BadInput on
     anything inconsistent.  Returns (master, monitor, controller): controller is the shorthand's
@@ -428,8 +456,15 @@ def build_master(loaded: LoadedScenario, network: CanNetwork | None = None, remo
         f.on_message = FmuLogForwarder(master, f.name, f.logging_on)
     if spec.trajectory is not None and spec.monitor.oscillation and system.arm is not None:
         mon = spec.monitor
-        master.observers.append(OscillationMonitor(plant=system.arm.name, peaks=mon.peaks, growth=mon.growth,
-                                                   floor=mon.floor, max_tracking_error=mon.max_tracking_error))
+        master.observers.append(
+            OscillationMonitor(
+                plant=system.arm.name,
+                peaks=mon.peaks,
+                growth=mon.growth,
+                floor=mon.floor,
+                max_tracking_error=mon.max_tracking_error,
+            )
+        )
     controller = master.by_name.get("controller") if loaded.shorthand else None
     return master, system.monitor, controller
 
@@ -486,23 +521,45 @@ def can_config(loaded: LoadedScenario) -> CanConfig:
     dbc = CanConfig.dbc
     if c.dbc is not None:
         p = Path(c.dbc).expanduser()
-        dbc = p if p.is_absolute() else (loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p)
+        dbc = (
+            p
+            if p.is_absolute()
+            else (loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p)
+        )
     end = seconds_to_ns(spec.duration)
-    faults = [Fault(f.kind, loaded.time_ns(("can", "faults", i, "t"), f.t),
-                    end + 1 if f.until is None else loaded.time_ns(("can", "faults", i, "until"), f.until),
-                    f.node, f.id, f.frames_per_step, f.bus)
-              for i, f in enumerate(c.faults)]
+    faults = [
+        Fault(
+            f.kind,
+            loaded.time_ns(("can", "faults", i, "t"), f.t),
+            end + 1 if f.until is None else loaded.time_ns(("can", "faults", i, "until"), f.until),
+            f.node,
+            f.id,
+            f.frames_per_step,
+            f.bus,
+        )
+        for i, f in enumerate(c.faults)
+    ]
     for i, f in enumerate(c.faults):
         if f.bus is not None and f.bus not in c.buses:
             raise loaded.error(("can", "faults", i, "bus"), f"no bus {f.bus!r} (buses: {', '.join(c.buses)})")
     return CanConfig(
-        interface=spec.bus, dbc=Path(dbc), signals=dict(c.signals), buses={k: list(v) for k, v in c.buses.items()},
-        bitrate=c.bitrate, data_bitrate=c.data_bitrate, direct=list(c.direct), nodes=dict(c.nodes),
-        latency_steps=c.latency_steps, drop=float(c.drop), corrupt=float(c.corrupt), seed=c.seed,
+        interface=spec.bus,
+        dbc=Path(dbc),
+        signals=dict(c.signals),
+        buses={k: list(v) for k, v in c.buses.items()},
+        bitrate=c.bitrate,
+        data_bitrate=c.data_bitrate,
+        direct=list(c.direct),
+        nodes=dict(c.nodes),
+        latency_steps=c.latency_steps,
+        drop=float(c.drop),
+        corrupt=float(c.corrupt),
+        seed=c.seed,
         watchdog_node=arm_name(spec) if c.watchdog is not None else None,
         watchdog_periods=c.watchdog.periods if c.watchdog is not None else 0,
         watchdog_action=c.watchdog.action if c.watchdog is not None else "continue",
-        faults=faults)
+        faults=faults,
+    )
 
 
 def can_network(loaded: LoadedScenario) -> CanNetwork:
@@ -512,4 +569,3 @@ def can_network(loaded: LoadedScenario) -> CanNetwork:
     except BadInput as e:
         raise loaded.error(("can", "dbc"), str(e)) from None
     return CanNetwork(config, db)
-

@@ -5,6 +5,7 @@ global state).  The package top level (testbench.run, testbench/api.py) is its d
 attaches the impulses and observers, steps the master and returns a ``RunResult``.  Bad input
 found while building raises ``BadInput`` before any log is opened.
 """
+
 from __future__ import annotations
 
 import os
@@ -50,7 +51,7 @@ class RunResult:
 
     @property
     def verdict(self) -> str:
-        """"pass" or "fail", as testbench run prints it (its exit code: 0 or 1)."""
+        """ "pass" or "fail", as testbench run prints it (its exit code: 0 or 1)."""
         return "pass" if self.passed else "fail"
 
     @property
@@ -59,8 +60,12 @@ class RunResult:
         targets (None without targets), and with a trajectory the per-joint tracking lists
         (max_tracking_error, rms_tracking_error, final_tracking_error in rad, settling_time in s);
         max_torque and max_commanded_torque (N m, from the log; None without one)."""
-        out = {"mean_q_error": _finite_or_none(self.errors.mean_q), "mean_v_error": _finite_or_none(self.errors.mean_v),
-               "max_torque": self.max_torque, "max_commanded_torque": self.max_commanded_torque}
+        out = {
+            "mean_q_error": _finite_or_none(self.errors.mean_q),
+            "mean_v_error": _finite_or_none(self.errors.mean_v),
+            "max_torque": self.max_torque,
+            "max_commanded_torque": self.max_commanded_torque,
+        }
         for key in ("max_tracking_error", "rms_tracking_error", "final_tracking_error", "settling_time"):
             if self.tracking is not None and key in self.tracking:
                 out[key] = self.tracking[key]
@@ -103,7 +108,9 @@ class CounterEvents:
 
     def __init__(self, component, counters: dict[str, str], extra: tuple[str, ...] = ()) -> None:
         self.component = component
-        self.counters = {port: kind for port, kind in counters.items() if any(p.name == port for p in component.outputs)}
+        self.counters = {
+            port: kind for port, kind in counters.items() if any(p.name == port for p in component.outputs)
+        }
         self.extra = [p for p in extra if any(o.name == p for o in component.outputs)]
 
     def start(self, master) -> None:
@@ -263,8 +270,17 @@ def file_digest(path: Path, cache: dict | None = None) -> str | None:
     return cache[key]
 
 
-def run_logger(loaded: LoadedScenario, master: Master, monitor, log_path: Path, live=None, metrics=None,
-               background: bool | str = False, info: dict | None = None, sign=None) -> McapLogger:
+def run_logger(
+    loaded: LoadedScenario,
+    master: Master,
+    monitor,
+    log_path: Path,
+    live=None,
+    metrics=None,
+    background: bool | str = False,
+    info: dict | None = None,
+    sign=None,
+) -> McapLogger:
     """The run's log: the arm's joint state first (an FMU arm's too: its q, v and torque), every
     other plant's, every FMU's I/O, Foxglove's topics for a Pinocchio arm as the scenario asks."""
     arm = arm_name(loaded.spec)
@@ -274,14 +290,30 @@ def run_logger(loaded: LoadedScenario, master: Master, monitor, log_path: Path, 
         plants_.remove(arm)
     if arm in master.by_name:
         plants_.insert(0, arm)
-    return McapLogger(log_path, info if info is not None else run_info(loaded, master), monitor, plant_name=arm,
-                      metrics=metrics, viz_rate_hz=fox.rate,
-                      foxglove=fox.topics and isinstance(master.by_name.get(arm), PlantComponent),
-                      live=live, plants=plants_, io=fmu_components(master), background=background, sign=sign)
+    return McapLogger(
+        log_path,
+        info if info is not None else run_info(loaded, master),
+        monitor,
+        plant_name=arm,
+        metrics=metrics,
+        viz_rate_hz=fox.rate,
+        foxglove=fox.topics and isinstance(master.by_name.get(arm), PlantComponent),
+        live=live,
+        plants=plants_,
+        io=fmu_components(master),
+        background=background,
+        sign=sign,
+    )
 
 
-def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=None, live=None,
-        realtime_factor: float | None = None, sign=None) -> RunResult:
+def run(
+    loaded: LoadedScenario,
+    log_path: str | Path | None = None,
+    progress=None,
+    live=None,
+    realtime_factor: float | None = None,
+    sign=None,
+) -> RunResult:
     """Run a scenario and judge it; the log (if a path is given) is complete whatever the outcome.
     live: a testbench.viz.live.LiveServer that serves the log's records while the run goes;
     realtime_factor: hold the run to that many times real time (for watching it live);
@@ -298,8 +330,9 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     if monitor is not None:
         master.observers.append(monitor)
     for f in fmus:
-        counters = CounterEvents(f, {"replans": "replan", "unreachable": "unreachable"},
-                                 extra=("k", "gamma", "f", "u", "branch"))
+        counters = CounterEvents(
+            f, {"replans": "replan", "unreachable": "unreachable"}, extra=("k", "gamma", "f", "u", "branch")
+        )
         if counters.counters:  # (an FMU without those outputs has nothing to watch each step)
             master.observers.append(counters)
     tracker = logger = None
@@ -313,8 +346,11 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
 
         def metrics() -> dict:
             dropped = sum(getattr(f.on_message, "dropped", 0) for f in fmus)
-            return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts,
-                    "fmu_log_dropped": dropped}
+            return {
+                "tracking": tracker.as_dict() if tracker is not None else None,
+                "event_counts": events.counts,
+                "fmu_log_dropped": dropped,
+            }
 
         logger = run_logger(loaded, master, monitor, log_path, live=live, metrics=metrics, sign=sign)
         master.observers.append(logger)
@@ -330,8 +366,11 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
     status = master.run(loaded.n_steps, progress=progress)
     rows = monitor.rows if monitor is not None else []
     plant_c = master.by_name.get(arm) if arm is not None else None
-    initial = (plant_c.initial_q, plant_c.initial_v) if isinstance(plant_c, PlantComponent) else \
-        (monitor.initial if monitor is not None else None)  # an FMU arm: its state at t0
+    initial = (
+        (plant_c.initial_q, plant_c.initial_v)
+        if isinstance(plant_c, PlantComponent)
+        else (monitor.initial if monitor is not None else None)
+    )  # an FMU arm: its state at t0
     errors = target_errors(rows, initial_state=initial)
     tracking = tracker.as_dict() if tracker is not None else None
     torques: dict = {}
@@ -339,9 +378,18 @@ def run(loaded: LoadedScenario, log_path: str | Path | None = None, progress=Non
         checks, facts = judge(Path(log_path))
         torques = {k: _finite_or_none(facts.get(k)) for k in ("max_torque", "max_commanded_torque")}
     else:  # no log, or one that could not be written whole (a full disk): what the run measured
-        checks = evaluate(loaded.spec.expect, {"status": status.status, "reason": status.reason, "errors": errors,
-                                               "max_torque": None, "events": events.counts, "tracking": tracking,
-                                               "frames": None})
+        checks = evaluate(
+            loaded.spec.expect,
+            {
+                "status": status.status,
+                "reason": status.reason,
+                "errors": errors,
+                "max_torque": None,
+                "events": events.counts,
+                "tracking": tracking,
+                "frames": None,
+            },
+        )
         if logger is not None:
             checks.insert(0, Check("log written", False, logger.write_error, "the whole log"))
     can = None

@@ -2,6 +2,7 @@
 metrics with their units, the safety events, the end states; and the check that an expectation
 is well formed (``validate_expectations``), which the scenario's loader runs when it loads and
 verify when it reads.  The checks themselves are verify's (``evaluate``)."""
+
 from __future__ import annotations
 
 import difflib
@@ -17,8 +18,20 @@ SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "n
 STATUSES = ("ok", "failed", "interrupted")
 # every kind of /events message the bench writes (docs/reference/log.md); expect: events names these
 EVENT_KINDS = SAFETY_EVENTS + (
-    "impulse", "replan", "unreachable", "fault", "can_error", "can_summary", "fmu_log", "controller_ready",
-    "failure", "interrupted", "node_died", "sync_timeout", "terminate_failed", "watchdog_cleared",
+    "impulse",
+    "replan",
+    "unreachable",
+    "fault",
+    "can_error",
+    "can_summary",
+    "fmu_log",
+    "controller_ready",
+    "failure",
+    "interrupted",
+    "node_died",
+    "sync_timeout",
+    "terminate_failed",
+    "watchdog_cleared",
 )
 
 METRICS = {
@@ -70,29 +83,39 @@ def validate_expectations(expect: dict, source: str) -> dict:
         del expect[name]
     for name, spec in expect.items():
         if name not in METRICS:
-            raise ExpectationError(f"{source}: unknown metric {name!r} ({did_you_mean(name, METRICS)}known: "
-                                   f"{', '.join(METRICS)})", (name,))
+            raise ExpectationError(
+                f"{source}: unknown metric {name!r} ({did_you_mean(name, METRICS)}known: {', '.join(METRICS)})", (name,)
+            )
         if name == "events":
             if not isinstance(spec, dict):
-                raise ExpectationError(f"{source}: events: expected event kinds mapped to bounds, e.g. "
-                                       f"{{instability: {{max: 0}}}}", (name,))
+                raise ExpectationError(
+                    f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}",
+                    (name,),
+                )
             for kind in [k for k, v in spec.items() if v is None]:
                 del spec[kind]
             for kind, b in spec.items():
                 if kind not in EVENT_KINDS:
-                    raise ExpectationError(f"{source}: events.{kind}: unknown event kind ({did_you_mean(kind, EVENT_KINDS)}"
-                                           f"kinds: {', '.join(EVENT_KINDS)})", (name, kind))
+                    raise ExpectationError(
+                        f"{source}: events.{kind}: unknown event kind ({did_you_mean(kind, EVENT_KINDS)}"
+                        f"kinds: {', '.join(EVENT_KINDS)})",
+                        (name, kind),
+                    )
                 try:
                     lo, hi = bounds(f"{source}: events.{kind}", b)
                 except BadInput as e:
                     raise ExpectationError(str(e), (name, kind)) from None
                 for k, v in (("min", lo), ("max", hi)):
                     if v is not None and not (v >= 0 and float(v).is_integer()):
-                        raise ExpectationError(f"{source}: events.{kind}.{k}: a count: expected a whole number >= 0, "
-                                               f"got {v!r}", (name, kind))
+                        raise ExpectationError(
+                            f"{source}: events.{kind}.{k}: a count: expected a whole number >= 0, got {v!r}",
+                            (name, kind),
+                        )
         elif name == "status":
             if spec not in STATUSES:
-                raise ExpectationError(f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}", (name,))
+                raise ExpectationError(
+                    f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}", (name,)
+                )
         else:
             try:
                 if name in TRACKING_METRICS:
@@ -111,8 +134,11 @@ def _frame_periods(source: str, spec) -> None:
         raise BadInput(f"{source}: can_frame_period: expected frame IDs mapped to {{period: s, tol: s}}")
     for frame, b in spec.items():
         frame_id(f"{source}: can_frame_period", frame)
-        if not isinstance(b, dict) or set(b) != {"period", "tol"} or not all(
-                isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values()):
+        if (
+            not isinstance(b, dict)
+            or set(b) != {"period", "tol"}
+            or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values())
+        ):
             raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {b!r}")
 
 
@@ -132,4 +158,4 @@ def frame_id(where: str, frame) -> int:
     try:
         return frame if isinstance(frame, int) and not isinstance(frame, bool) else int(str(frame), 0)
     except ValueError:
-        raise BadInput(f"{where}: {frame!r} is not a frame ID (an integer or a string like \"0x101\")") from None
+        raise BadInput(f'{where}: {frame!r} is not a frame ID (an integer or a string like "0x101")') from None

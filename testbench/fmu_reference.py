@@ -6,6 +6,7 @@ written at every communication point.  ``python -m testbench.fmu_reference [MODE
 them; tests/test_fmus.py steps every model's FMI 2 and FMI 3 FMU the same way and compares, so a
 change of a model's behaviour shows as a change of its reference file, reviewed with the change.
 """
+
 from __future__ import annotations
 
 import csv

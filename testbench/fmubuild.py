@@ -10,6 +10,7 @@ Builds are cached: an FMU is rebuilt only when a source, the builder or the comp
 (a sha256 over all of them is stored beside the FMU).  Nobody compiles by hand: the first run
 that needs an FMU builds it, and ``testbench fmus build`` builds all of them.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -32,8 +33,10 @@ from .errors import BadInput
 PROJECT_ROOT = Path(__file__).resolve().parent.parent
 # A checkout has fmus/ beside the package; an installed wheel carries it as testbench/fmu_sources/.
 CHECKOUT = (PROJECT_ROOT / "fmus" / "common").is_dir()
-SOURCE_DIR = Path(os.environ.get("TESTBENCH_FMU_SOURCES") or
-                  (PROJECT_ROOT / "fmus" if CHECKOUT else Path(__file__).resolve().parent / "fmu_sources"))
+SOURCE_DIR = Path(
+    os.environ.get("TESTBENCH_FMU_SOURCES")
+    or (PROJECT_ROOT / "fmus" if CHECKOUT else Path(__file__).resolve().parent / "fmu_sources")
+)
 BUILDER_VERSION = "2"  # bump when the generated files change shape
 SOURCE_SUFFIXES = (".c", ".h", ".toml")  # what an FMU is built from
 
@@ -64,10 +67,22 @@ CAUSALITIES = {"parameter": 0, "input": 1, "output": 2, "local": 3, "structuralP
 # Integer (32 bits), Boolean and Enumeration only, so a model with a type FMI 2 cannot say
 # (Float32, other integer widths) is built as FMI 3 only.  Every variable is stored in r[] as a
 # double whatever its type; the glue converts at the FMI get and set calls.
-TYPES = {"Float64": (0, "Real"), "Float32": (1, None), "Int8": (2, None), "UInt8": (3, None),
-         "Int16": (4, None), "UInt16": (5, None), "Int32": (6, "Integer"), "UInt32": (7, None),
-         "Int64": (8, None), "UInt64": (9, None), "Boolean": (10, "Boolean"), "Enumeration": (11, "Enumeration"),
-         "String": (12, "String"), "Binary": (13, None)}
+TYPES = {
+    "Float64": (0, "Real"),
+    "Float32": (1, None),
+    "Int8": (2, None),
+    "UInt8": (3, None),
+    "Int16": (4, None),
+    "UInt16": (5, None),
+    "Int32": (6, "Integer"),
+    "UInt32": (7, None),
+    "Int64": (8, None),
+    "UInt64": (9, None),
+    "Boolean": (10, "Boolean"),
+    "Enumeration": (11, "Enumeration"),
+    "String": (12, "String"),
+    "Binary": (13, None),
+}
 # String and Binary variables are scalar parameters here: their bytes are kept beside r[] (which
 # holds their length), at most ``max`` of them (default BYTES_DEFAULT_MAX); a Binary's start is hex.
 BYTES_TYPES = ("String", "Binary")
@@ -93,11 +108,13 @@ class VariableSpec:
     items: tuple[str, ...] = ()  # an Enumeration's item names, values 1, 2, ...
     dim: str | None = None  # size = "<a structural parameter>": an FMI 3 array of that many elements
     dim2: str | None = None  # size = ["<rows>", "<columns>"]: a matrix, row-major, of their product
-    max: int | None = None  # a structural parameter's largest value (the C layout reserves it); a String's or Binary's bytes
+    max: int | None = (
+        None  # a structural parameter's largest value (the C layout reserves it); a String's or Binary's bytes
+    )
     text: bytes = b""  # a String's or Binary's start value
 
 
-_SPECS: dict[tuple[str, int, int], "ModelSpec"] = {}  # ModelSpec.load's, by (path, mtime, size)
+_SPECS: dict[tuple[str, int, int], ModelSpec] = {}  # ModelSpec.load's, by (path, mtime, size)
 
 
 @dataclass(frozen=True)
@@ -120,7 +137,7 @@ class ModelSpec:
         return FMI_VERSIONS if fmi2 else (3,)
 
     @classmethod
-    def load(cls, folder: Path) -> "ModelSpec":
+    def load(cls, folder: Path) -> ModelSpec:
         """The model of folder/model.toml (read once while the file stays the same: a campaign
         builds every run's bench, and the TOML parse was 40 % of a build; do not change it)."""
         path = folder / "model.toml"
@@ -139,7 +156,7 @@ class ModelSpec:
         return spec
 
     @classmethod
-    def _load(cls, folder: Path, path: Path) -> "ModelSpec":
+    def _load(cls, folder: Path, path: Path) -> ModelSpec:
         try:
             raw = tomllib.loads(path.read_text())
         except (OSError, tomllib.TOMLDecodeError) as e:
@@ -153,10 +170,13 @@ class ModelSpec:
             size = v.get("size", 1)
             dims = size if isinstance(size, list) else [size] if size in structural else []
             if size not in (1, "joints") and not (1 <= len(dims) <= 2 and all(d in structural for d in dims)):
-                raise BuildError(f"{where}: size must be 1, \"joints\", the name of a structural parameter or a "
-                                 f"list of two (rows, columns)")
-            if v.get("causality") == "structuralParameter" and (v.get("type") not in ("UInt64",) or
-                                                                not isinstance(v.get("max"), int) or v.get("size", 1) != 1):
+                raise BuildError(
+                    f'{where}: size must be 1, "joints", the name of a structural parameter or a '
+                    f"list of two (rows, columns)"
+                )
+            if v.get("causality") == "structuralParameter" and (
+                v.get("type") not in ("UInt64",) or not isinstance(v.get("max"), int) or v.get("size", 1) != 1
+            ):
                 raise BuildError(f"{where}: a structural parameter is a UInt64 scalar with a max")
             unit = v.get("unit")
             if unit is not None and unit not in UNITS:
@@ -167,15 +187,21 @@ class ModelSpec:
             text = b""
             if vtype in BYTES_TYPES:
                 if v.get("causality") != "parameter" or v.get("size", 1) != 1:
-                    raise BuildError(f"{where}: a {vtype} variable is a scalar parameter here (causality = \"parameter\", size = 1)")
+                    raise BuildError(
+                        f'{where}: a {vtype} variable is a scalar parameter here (causality = "parameter", size = 1)'
+                    )
                 start = v.get("start", "")
                 try:
                     text = start.encode() if vtype == "String" else bytes.fromhex(start)
                 except (AttributeError, ValueError):
-                    raise BuildError(f"{where}: a {vtype}'s start is {'text' if vtype == 'String' else 'hex text'}") from None
+                    raise BuildError(
+                        f"{where}: a {vtype}'s start is {'text' if vtype == 'String' else 'hex text'}"
+                    ) from None
                 cap = v.get("max", BYTES_DEFAULT_MAX)
                 if not isinstance(cap, int) or not 0 < cap <= 65535 or len(text) > cap:
-                    raise BuildError(f"{where}: max (the most bytes it holds) must be 1..65535 and hold the start value")
+                    raise BuildError(
+                        f"{where}: max (the most bytes it holds) must be 1..65535 and hold the start value"
+                    )
                 v = {**v, "start": 0.0, "max": cap}
             items = tuple(v.get("items", ()))
             if (vtype == "Enumeration") != bool(items):
@@ -484,7 +510,9 @@ def model_description_fmi3(layout: Layout, token: str) -> str:
             size = f' maxSize="{s.block.max}"' if t == "Binary" else ""
             out.append(f"    <{t} {_attrs(s)}{size}><Start value={quoteattr(value)}/></{t}>")
         elif s.dim is not None:
-            dims = "".join(f'<Dimension valueReference="{layout.base[d.name]}"/>' for d in (s.dim, s.dim2) if d is not None)
+            dims = "".join(
+                f'<Dimension valueReference="{layout.base[d.name]}"/>' for d in (s.dim, s.dim2) if d is not None
+            )
             out.append(f"    <{t} {_attrs(s)}{declared}{_start_text(s)}{unit}>{dims}</{t}>")
         else:
             out.append(f"    <{t} {_attrs(s)}{declared}{_start_text(s)}{unit}{limits}/>")
@@ -546,7 +574,9 @@ def extra_cflags() -> list[str]:
 def _source_digest(spec: ModelSpec, joints: int, fmi_version: int, cc: str) -> str:
     h = hashlib.sha256()
     flags = " ".join(CFLAGS + tuple(extra_cflags()))
-    h.update(f"{BUILDER_VERSION}|{spec.name}|{joints}|{fmi_version}|{cc}|{flags}|{sys.platform}|{platform.machine()}".encode())
+    h.update(
+        f"{BUILDER_VERSION}|{spec.name}|{joints}|{fmi_version}|{cc}|{flags}|{sys.platform}|{platform.machine()}".encode()
+    )
     for folder in (SOURCE_DIR / "common", spec.folder):
         for p in sorted(folder.iterdir()):
             if p.is_file() and p.suffix in SOURCE_SUFFIXES:  # (a readme or a reference result builds nothing)
@@ -560,8 +590,14 @@ def fmu_path(model: str, joints: int, fmi_version: int, out_dir: Path | None = N
     return (out_dir or build_dir()) / f"fmi{fmi_version}" / f"{model_identifier(model, joints)}.fmu"
 
 
-def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None, force: bool = False,
-          models_dir: Path | None = None) -> Path:
+def build(
+    model: str,
+    joints: int,
+    fmi_version: int,
+    out_dir: Path | None = None,
+    force: bool = False,
+    models_dir: Path | None = None,
+) -> Path:
     """Build one FMU (if its sources changed since the last build) and return its path.
     models_dir: where the model's folder is, if not fmus/ (the tests' misbehaving FMUs); the
     FMI glue is always fmus/common/."""
@@ -572,8 +608,10 @@ def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None
     if fmi_version not in FMI_VERSIONS:
         raise BadInput(f"FMI version must be one of {FMI_VERSIONS}, not {fmi_version}")
     if fmi_version not in spec.fmi_versions:
-        raise BadInput(f"built-in {model!r} has variables FMI {fmi_version} cannot describe "
-                       f"(FMI {', '.join(map(str, spec.fmi_versions))} only)")
+        raise BadInput(
+            f"built-in {model!r} has variables FMI {fmi_version} cannot describe "
+            f"(FMI {', '.join(map(str, spec.fmi_versions))} only)"
+        )
     cc = compiler()
     digest = _source_digest(spec, joints, fmi_version, cc)
     target = fmu_path(model, joints, fmi_version, out_dir)
@@ -594,10 +632,20 @@ def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None
             (tmp / "config.h").write_text(DEFAULT_CONFIG_H)
         lib = tmp / f"{mid}{suffix}"
         cmd = [
-            cc, "-shared", "-fPIC", *CFLAGS, *extra_cflags(),
-            f"-I{tmp}", f"-I{spec.folder}", f"-I{SOURCE_DIR / 'common'}", f"-I{fmi_headers()}",
-            str(SOURCE_DIR / "common" / f"fmi{fmi_version}_glue.c"), str(spec.folder / "model.c"),
-            "-o", str(lib), "-lm",
+            cc,
+            "-shared",
+            "-fPIC",
+            *CFLAGS,
+            *extra_cflags(),
+            f"-I{tmp}",
+            f"-I{spec.folder}",
+            f"-I{SOURCE_DIR / 'common'}",
+            f"-I{fmi_headers()}",
+            str(SOURCE_DIR / "common" / f"fmi{fmi_version}_glue.c"),
+            str(spec.folder / "model.c"),
+            "-o",
+            str(lib),
+            "-lm",
         ]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
@@ -620,7 +668,9 @@ def build(model: str, joints: int, fmi_version: int, out_dir: Path | None = None
 
 
 # config.h of a model folder that has none: no private state
-DEFAULT_CONFIG_H = "#ifndef TB_DEFAULT_CONFIG_H\n#define TB_DEFAULT_CONFIG_H\ntypedef struct { int unused; } ModelState;\n#endif\n"
+DEFAULT_CONFIG_H = (
+    "#ifndef TB_DEFAULT_CONFIG_H\n#define TB_DEFAULT_CONFIG_H\ntypedef struct { int unused; } ModelState;\n#endif\n"
+)
 _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
@@ -634,8 +684,10 @@ def folder_spec(folder: Path) -> ModelSpec:
         if not (folder / name).is_file():
             raise BadInput(f"{folder}: no {name} (a model folder holds model.toml and model.c, as fmus/pd)")
     if not _IDENTIFIER.match(folder.resolve().name):
-        raise BadInput(f"{folder}: the folder's name is the FMU's model identifier: letters, digits and _, "
-                       f"not starting with a digit")
+        raise BadInput(
+            f"{folder}: the folder's name is the FMU's model identifier: letters, digits and _, "
+            f"not starting with a digit"
+        )
     try:
         return ModelSpec.load(folder)
     except BuildError as e:
@@ -654,12 +706,14 @@ def build_folder(folder: Path, joints: int, fmi_version: int, force: bool = Fals
     """Build a model folder anywhere (as build, again only when its sources change); its path."""
     folder = Path(folder).resolve()
     folder_spec(folder)
-    return build(folder.name, joints, fmi_version, out_dir=folder_build_dir(folder), force=force,
-                 models_dir=folder.parent)
+    return build(
+        folder.name, joints, fmi_version, out_dir=folder_build_dir(folder), force=force, models_dir=folder.parent
+    )
 
 
-def build_every(spec: ModelSpec, out_dir: Path | None = None, force: bool = False, progress=None,
-                folder: bool = False) -> list[Path]:
+def build_every(
+    spec: ModelSpec, out_dir: Path | None = None, force: bool = False, progress=None, folder: bool = False
+) -> list[Path]:
     """One model at every joint count it lists, for every FMI version that describes it (folder:
     a model folder outside fmus/, built into its own corner of the cache)."""
     paths = []

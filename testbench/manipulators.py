@@ -2,6 +2,7 @@
 
 ``Impulses``: a joint torque added to the plant for exactly one step at each given time.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass

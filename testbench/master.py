@@ -11,6 +11,7 @@ Signals: all component outputs live in one float64 array ``values``; each compon
 one contiguous slice of it (an FMU writes them there directly).  Each component's inputs are one
 contiguous array, gathered before its step with a single ``numpy.take`` over precomputed indices.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -31,14 +32,14 @@ from .speedups import speedups
 
 class Observer(Protocol):
     # (an observer with a class attribute ``samples = False`` is not sampled each step)
-    def start(self, master: "Master") -> None: ...
+    def start(self, master: Master) -> None: ...
     def sample(self, t_ns: int) -> None: ...
     def event(self, t_ns: int, kind: str, detail: dict) -> None: ...
-    def finish(self, status: "RunStatus") -> None: ...
+    def finish(self, status: RunStatus) -> None: ...
 
 
 class Manipulator(Protocol):
-    def attach(self, master: "Master") -> None: ...
+    def attach(self, master: Master) -> None: ...
     def before_step(self, t_ns: int, h_ns: int) -> None: ...
 
 
@@ -47,7 +48,7 @@ class Transport(Protocol):
 
     # per component: (receive(t) | None, node | None); from open() on, the loop calls the node's
     # receive (where bind gave one) and transmit as they are then (a transport may swap in its own)
-    def bind(self, master: "Master") -> list[tuple]: ...
+    def bind(self, master: Master) -> list[tuple]: ...
     def open(self) -> None: ...
     def begin_step(self, t_ns: int, h_ns: int) -> None: ...
     def close(self) -> None: ...
@@ -186,11 +187,17 @@ class Master:
             if name not in self.by_name:
                 raise BadInput(f"rates: no component {name!r} (components: {', '.join(names)})")
             if period <= 0 or period % self.h_ns or offset % self.h_ns or not 0 <= offset < period:
-                raise BadInput(f"{name}: period {period} ns and offset {offset} ns must be multiples of the step "
-                               f"{self.h_ns} ns, with 0 <= offset < period")
+                raise BadInput(
+                    f"{name}: period {period} ns and offset {offset} ns must be multiples of the step "
+                    f"{self.h_ns} ns, with 0 <= offset < period"
+                )
         # per component, in steps of h_ns: (every, phase); it steps when k >= phase, (k - phase) % every == 0
-        self.every = {c.name: (self.rates[c.name][0] // self.h_ns, self.rates[c.name][1] // self.h_ns)
-                      if c.name in self.rates else (1, 0) for c in self.components}
+        self.every = {
+            c.name: (self.rates[c.name][0] // self.h_ns, self.rates[c.name][1] // self.h_ns)
+            if c.name in self.rates
+            else (1, 0)
+            for c in self.components
+        }
         self.multirate = any(e != (1, 0) for e in self.every.values())
         for c in self.components:
             c.every, c.phase = self.every[c.name]
@@ -211,7 +218,9 @@ class Master:
             return comp, comp.port(port_name, kind)
         except KeyError:
             ports = [p.name for p in (comp.inputs if kind == "input" else comp.outputs)]
-            raise BadInput(f"{where}: {comp_name} has no {kind} {port_name!r} ({kind}s: {', '.join(ports) or 'none'})") from None
+            raise BadInput(
+                f"{where}: {comp_name} has no {kind} {port_name!r} ({kind}s: {', '.join(ports) or 'none'})"
+            ) from None
 
     def _element(self, ref: str, kind: str, where: str) -> tuple:
         """(component, port, 0-based element | None) of "comp.port" or "comp.port[k]"."""
@@ -236,8 +245,9 @@ class Master:
                 if (k is None) != (j is None) and (sp.size if j is None else dp.size) != 1:
                     one, other = (dst, src) if k is not None else (src, dst)
                     n = sp.size if j is None else dp.size
-                    raise BadInput(f"wiring: {one} is one element but {other} has {n}: name one of its elements, "
-                                   f"[1] to [{n}]")
+                    raise BadInput(
+                        f"wiring: {one} is one element but {other} has {n}: name one of its elements, [1] to [{n}]"
+                    )
                 sref = f"{sc.name}.{sp.name}[{1 if j is None else j + 1}]"
             if k is not None or (src is not None and _ELEMENT_REF.match(src)):
                 elements.setdefault(f"{dc.name}.{dp.name}", {})[0 if k is None else k] = sref
@@ -249,18 +259,26 @@ class Master:
                     given = elements[key]
                     missing = [k + 1 for k in range(p.size) if k not in given]
                     if missing:
-                        raise BadInput(f"input {key} is wired element by element but element(s) "
-                                       f"{', '.join(map(str, missing))} of {p.size} are not: wire each, "
-                                       f"e.g. {key}[{missing[0]}]: COMPONENT.OUTPUT (or null)")
+                        raise BadInput(
+                            f"input {key} is wired element by element but element(s) "
+                            f"{', '.join(map(str, missing))} of {p.size} are not: wire each, "
+                            f"e.g. {key}[{missing[0]}]: COMPONENT.OUTPUT (or null)"
+                        )
                     conn[key] = [given[k] for k in range(p.size)]
                     continue
                 if key in self.wiring:
                     conn[key] = self.wiring[key]
                     continue
-                sources = [f"{o.name}.{q.name}" for o in self.components if o is not c for q in o.outputs if q.name == p.name]
+                sources = [
+                    f"{o.name}.{q.name}" for o in self.components if o is not c for q in o.outputs if q.name == p.name
+                ]
                 if len(sources) != 1:
                     outs = [f"{o.name}.{q.name}" for o in self.components if o is not c for q in o.outputs]
-                    why = "no output of that name" if not sources else f"several outputs of that name ({', '.join(sources)})"
+                    why = (
+                        "no output of that name"
+                        if not sources
+                        else f"several outputs of that name ({', '.join(sources)})"
+                    )
                     raise BadInput(
                         f"input {key} is not wired: {why}; name its source under wiring: "
                         f"(outputs: {', '.join(outs)}), or null to leave it at its start value"
@@ -286,9 +304,15 @@ class Master:
                 out_offset[f"{c.name}.{p.name}"] = offset
                 offset += p.size
         n_out = offset
-        unwired = sum(p.size if conn[f"{c.name}.{p.name}"] is None else
-                      sum(e is None for e in conn[f"{c.name}.{p.name}"]) if isinstance(conn[f"{c.name}.{p.name}"], list)
-                      else 0 for c in self.components for p in c.inputs)
+        unwired = sum(
+            p.size
+            if conn[f"{c.name}.{p.name}"] is None
+            else sum(e is None for e in conn[f"{c.name}.{p.name}"])
+            if isinstance(conn[f"{c.name}.{p.name}"], list)
+            else 0
+            for c in self.components
+            for p in c.inputs
+        )
         self.values = np.zeros(n_out + unwired)
         self._zeros = np.zeros_like(self.values)
         self._inputs = {}
@@ -326,8 +350,16 @@ class Master:
             source = None
             if idx and idx == list(range(idx[0], idx[0] + len(idx))):
                 source = self.values[idx[0] : idx[0] + len(idx)]
-            self._plan.append(_Plan(c, gather, c.input_buffer, source, one=idx[0] if len(idx) == 1 else -1,
-                                    copy=(list(range(len(idx))), idx) if idx else None))
+            self._plan.append(
+                _Plan(
+                    c,
+                    gather,
+                    c.input_buffer,
+                    source,
+                    one=idx[0] if len(idx) == 1 else -1,
+                    copy=(list(range(len(idx))), idx) if idx else None,
+                )
+            )
         if self.transport is not None:
             # The transport carries every wired signal (no gather, no shared slice) but those it
             # says are direct: those are gathered as without it, after it delivered the rest.
@@ -341,8 +373,7 @@ class Master:
                     k += port.size
                 p.copy = None
                 if positions:
-                    p.direct = _copier(p.inputs, np.array(positions, dtype=np.intp), self.values,
-                                       p.gather[positions])
+                    p.direct = _copier(p.inputs, np.array(positions, dtype=np.intp), self.values, p.gather[positions])
                     p.copy = (positions, p.gather[positions].tolist())
                 p.gather, p.source, p.one, p.receive, p.node = None, None, -1, receive, node
         self._ready = True
@@ -427,7 +458,9 @@ class Master:
             _RUNNING.append(self)
             try:
                 with np.errstate(over="ignore", invalid="ignore"):
-                    loop = self._loop_c if speedups is not None else self._loop_multirate if self.multirate else self._loop
+                    loop = (
+                        self._loop_c if speedups is not None else self._loop_multirate if self.multirate else self._loop
+                    )
                     loop(n_steps, status, progress)
             finally:
                 _RUNNING.remove(self)
@@ -493,9 +526,20 @@ class Master:
             fast = c.c_step() if hasattr(c, "c_step") else None
             receive = p.node.receive if p.node is not None and p.receive is not None else p.receive
             pos, idx = p.copy if p.copy is not None else ((), ())
-            entries.append(PlanEntry(receive, p.inputs if p.copy is not None else None, pos, idx,
-                                     fast[0] if fast else None, c.step, fast[1] if fast else None, c.every, c.phase,
-                                     p.node.transmit if p.node is not None else None))
+            entries.append(
+                PlanEntry(
+                    receive,
+                    p.inputs if p.copy is not None else None,
+                    pos,
+                    idx,
+                    fast[0] if fast else None,
+                    c.step,
+                    fast[1] if fast else None,
+                    c.every,
+                    c.phase,
+                    p.node.transmit if p.node is not None else None,
+                )
+            )
         plan = speedups.StepPlan(values, h, tuple(entries))
         manipulators, samplers = self._hooks()
         report_every = max(1, n_steps // 100)
@@ -533,25 +577,41 @@ class Master:
         # Per component: (step, gather indices | None, input buffer, contiguous source | None,
         # one element's index | -1, transport receive | None, transport transmit | None, its
         # step's span, direct | None).
-        plan = [(p.component.step, p.gather, p.inputs, p.source, p.one,
-                 p.node.receive if p.node is not None and p.receive is not None else p.receive,
-                 p.node.transmit if p.node is not None else None, p.component.every * h, p.direct)
-                for p in self._plan]
+        plan = [
+            (
+                p.component.step,
+                p.gather,
+                p.inputs,
+                p.source,
+                p.one,
+                p.node.receive if p.node is not None and p.receive is not None else p.receive,
+                p.node.transmit if p.node is not None else None,
+                p.component.every * h,
+                p.direct,
+            )
+            for p in self._plan
+        ]
         # Who steps at step k depends on k modulo the periods' least common multiple only: the
         # entries of each residue, listed once (in order), so the loop tests no period per component.
         rates = [(p.component.every, p.component.phase) for p in self._plan]
         # (Periods whose common multiple is over 10,000 steps, e.g. 997 and 1009 ms: found each step.)
         cycle = math.lcm(*(every for every, _ in rates)) if multirate else 1
-        schedule = [tuple(e for e, (every, phase) in zip(plan, rates) if (r - phase) % every == 0)
-                    for r in range(cycle)] if cycle <= 10_000 else None
+        schedule = (
+            [tuple(e for e, (every, phase) in zip(plan, rates) if (r - phase) % every == 0) for r in range(cycle)]
+            if cycle <= 10_000
+            else None
+        )
         manipulators, samplers = self._hooks()
         report_every = max(1, n_steps // 100)
         t = self.t_ns
         for k in range(n_steps):
             for m in manipulators:
                 m(t, h)
-            entries = schedule[k % cycle] if schedule is not None else \
-                [e for e, (every, phase) in zip(plan, rates) if (k - phase) % every == 0]
+            entries = (
+                schedule[k % cycle]
+                if schedule is not None
+                else [e for e, (every, phase) in zip(plan, rates) if (k - phase) % every == 0]
+            )
             for step, gather, inputs, source, one, receive, transmit, span, direct in entries:
                 if receive is not None:
                     receive(t)

@@ -4,6 +4,7 @@
 ``target_errors`` computes the per-target and mean absolute errors from such rows (from a
 monitor, or read back from a log's ``/targets`` topic).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -49,7 +50,14 @@ class TargetMonitor:
             k = self._next
             if self.times_ns[k] == t_ns:
                 self.rows.append(
-                    TargetRow(k, t_ns, self.q_target[k].tolist(), self.v_target[k].tolist(), self._q.tolist(), self._v.tolist())
+                    TargetRow(
+                        k,
+                        t_ns,
+                        self.q_target[k].tolist(),
+                        self.v_target[k].tolist(),
+                        self._q.tolist(),
+                        self._v.tolist(),
+                    )
                 )
             self._next += 1
 
@@ -111,8 +119,13 @@ def target_errors(rows: list[TargetRow], initial_state: tuple | None = None) -> 
     for i, r in enumerate(rows):
         q_err.append(float(np.max(np.abs(np.subtract(r.q, r.q_target)))))
         v_err.append(float(np.max(np.abs(np.subtract(r.v, r.v_target)))))
-        is_initial = (i == 0 and r.index == 0 and initial_state is not None
-                      and np.array_equal(r.q_target, initial_state[0]) and np.array_equal(r.v_target, initial_state[1]))
+        is_initial = (
+            i == 0
+            and r.index == 0
+            and initial_state is not None
+            and np.array_equal(r.q_target, initial_state[0])
+            and np.array_equal(r.v_target, initial_state[1])
+        )
         scored.append(not is_initial)
     return TargetErrors(rows, q_err, v_err, scored)
 
@@ -128,8 +141,14 @@ class TrackingMonitor:
     band: rad per joint, default 2 % of the trajectory's move (the usual settling criterion), at
     least ``min_band``."""
 
-    def __init__(self, plant: str = "plant", reference: str = "trajectory", band=None, fraction: float = 0.02,
-                 min_band: float = 1e-3) -> None:
+    def __init__(
+        self,
+        plant: str = "plant",
+        reference: str = "trajectory",
+        band=None,
+        fraction: float = 0.02,
+        min_band: float = 1e-3,
+    ) -> None:
         self.plant, self.reference = plant, reference
         self.band, self.fraction, self.min_band = band, fraction, min_band
 
@@ -154,8 +173,9 @@ class TrackingMonitor:
         self._c = None  # the same arithmetic in C, over the same arrays
         if speedups is not None:
             self.band_rad = np.ascontiguousarray(self.band_rad, dtype=float)
-            self._c = speedups.TrackingErrors(self.q, self.q_ref, self._e, self._max, self._sq, self.band_rad,
-                                              self._last_out_ns)
+            self._c = speedups.TrackingErrors(
+                self.q, self.q_ref, self._e, self._max, self._sq, self.band_rad, self._last_out_ns
+            )
 
     def sample(self, t_ns: int) -> None:
         if self._c is not None:
@@ -193,6 +213,11 @@ class TrackingMonitor:
             else:
                 settle.append((last + self.h_ns - self.t0_ns) * 1e-9)
         rms = np.sqrt(self._sq / max(self.samples, 1))
-        return {"max_tracking_error": self._max.tolist(), "rms_tracking_error": rms.tolist(),
-                "final_tracking_error": self._e.tolist(), "settling_time": settle,
-                "band": self.band_rad.tolist(), "samples": self.samples}
+        return {
+            "max_tracking_error": self._max.tolist(),
+            "rms_tracking_error": rms.tolist(),
+            "final_tracking_error": self._e.tolist(),
+            "settling_time": settle,
+            "band": self.band_rad.tolist(),
+            "samples": self.samples,
+        }

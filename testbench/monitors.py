@@ -8,6 +8,7 @@ each is at least ``growth`` times the one before, above ``floor``, the oscillati
 event ``instability`` and the run stops (exit 1).  Optionally a hard bound on |e|
 (event ``tracking_limit``).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -38,8 +39,16 @@ def rate_watch(v: np.ndarray, v_ref: np.ndarray):
 
 
 class OscillationMonitor:
-    def __init__(self, plant: str = "plant", reference: str = "trajectory", peaks: int = 6, growth: float = 1.05,
-                 floor: float = 1e-3, max_tracking_error: float | None = None, interval_ns: int = 1_000_000) -> None:
+    def __init__(
+        self,
+        plant: str = "plant",
+        reference: str = "trajectory",
+        peaks: int = 6,
+        growth: float = 1.05,
+        floor: float = 1e-3,
+        max_tracking_error: float | None = None,
+        interval_ns: int = 1_000_000,
+    ) -> None:
         self.plant, self.reference = plant, reference
         self.interval_ns = interval_ns
         self.peaks, self.growth, self.floor = peaks, growth, floor
@@ -71,18 +80,30 @@ class OscillationMonitor:
                 peaks.append(float(q[j] - q_ref[j]))
                 del peaks[: -self.peaks]
                 if len(peaks) == self.peaks and self._growing(peaks):
-                    self._trip(t_ns, "instability", {
-                        "joint": j + 1, "extrema": peaks,
-                        "growth": abs(peaks[-1] / peaks[-2]),
-                        "reason": f"oscillation of joint {j + 1} grows: tracking-error extrema {', '.join(f'{p:.3g}' for p in peaks)} rad"})
+                    self._trip(
+                        t_ns,
+                        "instability",
+                        {
+                            "joint": j + 1,
+                            "extrema": peaks,
+                            "growth": abs(peaks[-1] / peaks[-2]),
+                            "reason": f"oscillation of joint {j + 1} grows: tracking-error extrema {', '.join(f'{p:.3g}' for p in peaks)} rad",
+                        },
+                    )
                     return
         if self.max_tracking_error is not None:
             e = self.q - self.q_ref
             worst = int(np.argmax(np.abs(e)))
             if abs(e[worst]) > self.max_tracking_error:
-                self._trip(t_ns, "tracking_limit", {
-                    "joint": worst + 1, "error": float(e[worst]),
-                    "reason": f"tracking error of joint {worst + 1} is {e[worst]:.3g} rad, beyond {self.max_tracking_error} rad"})
+                self._trip(
+                    t_ns,
+                    "tracking_limit",
+                    {
+                        "joint": worst + 1,
+                        "error": float(e[worst]),
+                        "reason": f"tracking error of joint {worst + 1} is {e[worst]:.3g} rad, beyond {self.max_tracking_error} rad",
+                    },
+                )
 
     def _growing(self, peaks: list[float]) -> bool:
         alternating = all(a * b < 0 for a, b in zip(peaks, peaks[1:]))

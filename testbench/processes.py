@@ -9,6 +9,7 @@ and, when the command ends, kills every process still below it.  Only the proces
 does this (``cli.main()`` without argv): a program calling the bench in its own process keeps
 its children.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -46,7 +47,7 @@ def children_of(pid: int) -> list[int]:
         except OSError:
             continue
         # pid (comm) state ppid ...: comm may hold spaces and parentheses; the last ')' ends it
-        fields = stat[stat.rfind(b")") + 2:].split()
+        fields = stat[stat.rfind(b")") + 2 :].split()
         if len(fields) > 1 and int(fields[1]) == pid:
             out.append(int(name))
     return out

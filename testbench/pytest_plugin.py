@@ -12,6 +12,7 @@ testbench/log/recorded.py).  Logs come from ``--testbench-log`` (files, director
 repeatable) or the ini option ``testbench_logs``.  A test asking for logs when none are given
 fails with a message saying how to give them (it is not skipped: a missing log is a mistake).
 """
+
 from __future__ import annotations
 
 import glob
@@ -24,8 +25,13 @@ from .log.recorded import RecordedRun
 
 def pytest_addoption(parser):
     group = parser.getgroup("testbench")
-    group.addoption("--testbench-log", action="append", default=[], metavar="PATH",
-                    help="a testbench MCAP log, a directory of them, or a glob (repeatable)")
+    group.addoption(
+        "--testbench-log",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="a testbench MCAP log, a directory of them, or a glob (repeatable)",
+    )
     parser.addini("testbench_logs", type="linelist", default=[], help="testbench logs or globs for testbench_log")
 
 
@@ -45,8 +51,9 @@ def _logs(config) -> list[Path]:
 def pytest_generate_tests(metafunc):
     if "testbench_log" in metafunc.fixturenames:
         logs = _logs(metafunc.config)
-        metafunc.parametrize("testbench_log_path", logs or [None], ids=[p.name for p in logs] or ["no-log-given"],
-                             scope="session")
+        metafunc.parametrize(
+            "testbench_log_path", logs or [None], ids=[p.name for p in logs] or ["no-log-given"], scope="session"
+        )
 
 
 @pytest.fixture(scope="session")
@@ -57,6 +64,9 @@ def testbench_log_path(request):
 @pytest.fixture(scope="session")
 def testbench_log(testbench_log_path) -> RecordedRun:
     if testbench_log_path is None:
-        pytest.fail("this test needs a testbench log: run pytest --testbench-log LOG.mcap "
-                    "(or set testbench_logs in the ini file)", pytrace=False)
+        pytest.fail(
+            "this test needs a testbench log: run pytest --testbench-log LOG.mcap "
+            "(or set testbench_logs in the ini file)",
+            pytrace=False,
+        )
     return RecordedRun(testbench_log_path)

@@ -2,6 +2,7 @@
 the comments beside their fields), the command line (from the parser) and the log contract (from
 its schemas).  ``python -m testbench.reference [DIR]`` writes them (default docs/reference/);
 tests/test_reference.py fails when a committed page is not what the code says now."""
+
 from __future__ import annotations
 
 import argparse
@@ -110,10 +111,16 @@ def scenario_page() -> str:
     from .expectations import METRICS, SAFETY_EVENTS, STATUSES
     from .scenario import schema
 
-    lines = [GENERATED, "", "# Scenario reference", "",
-             "Every key a scenario file takes (`testbench/scenario/schema.py`). Times are seconds in the file and",
-             "integer nanoseconds inside; each must lie on the step grid. Unknown keys are refused with a",
-             "did-you-mean. `null` over an inherited key removes it where null has no meaning of its own.", ""]
+    lines = [
+        GENERATED,
+        "",
+        "# Scenario reference",
+        "",
+        "Every key a scenario file takes (`testbench/scenario/schema.py`). Times are seconds in the file and",
+        "integer nanoseconds inside; each must lie on the step grid. Unknown keys are refused with a",
+        "did-you-mean. `null` over an inherited key removes it where null has no meaning of its own.",
+        "",
+    ]
     for model in models_in(schema.Scenario):
         lines += [f"## {model.__name__}", ""]
         doc = model.__dict__.get("__doc__")  # (its own, not BaseModel's)
@@ -125,17 +132,27 @@ def scenario_page() -> str:
         lines += ["| key | type | default | meaning |", "| --- | --- | --- | --- |"]
         for name, info in model.model_fields.items():
             meaning = comments.get(name, "").replace("|", "\\|")
-            lines.append(f"| `{name}` | {type_text(info.annotation).replace('|', '&#124;')} | {default_text(info)} "
-                         f"| {meaning} |")
+            lines.append(
+                f"| `{name}` | {type_text(info.annotation).replace('|', '&#124;')} | {default_text(info)} | {meaning} |"
+            )
         lines.append("")
-    lines += ["## expect", "",
-              "What `expect:` takes (a scenario's block, or `testbench verify --expect FILE`; "
-              "`testbench/expectations.py`): a metric mapped to bounds `{min: x, max: y}`.", "",
-              "| metric | unit |", "| --- | --- |"]
+    lines += [
+        "## expect",
+        "",
+        "What `expect:` takes (a scenario's block, or `testbench verify --expect FILE`; "
+        "`testbench/expectations.py`): a metric mapped to bounds `{min: x, max: y}`.",
+        "",
+        "| metric | unit |",
+        "| --- | --- |",
+    ]
     lines += [f"| `{name}` | {unit or '-'} |" for name, unit in METRICS.items()]
-    lines += ["", f"`status` is one of {', '.join(f'`{s}`' for s in STATUSES)}. `events` maps an event kind to "
-              f"bounds. A run with a safety event ({', '.join(f'`{e}`' for e in SAFETY_EVENTS)}) fails its "
-              f"verdict unless `expect: events` names the kind.", ""]
+    lines += [
+        "",
+        f"`status` is one of {', '.join(f'`{s}`' for s in STATUSES)}. `events` maps an event kind to "
+        f"bounds. A run with a safety event ({', '.join(f'`{e}`' for e in SAFETY_EVENTS)}) fails its "
+        f"verdict unless `expect: events` names the kind.",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -148,15 +165,30 @@ def cli_page() -> str:
     parser = make_parser()
     sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     helps = {c.dest: c.help for c in sub._choices_actions}
-    lines = [GENERATED, "", "# Command-line reference", "", parser.description or "", "",
-             "Exit codes: 0 the verdict passed, 1 it failed, 2 bad input (one line naming the file, field or",
-             "frame), 130 interrupted (the log finished and marked so). `testbench COMMAND --help` says the same.", "",
-             "| command | what it does |", "| --- | --- |"]
+    lines = [
+        GENERATED,
+        "",
+        "# Command-line reference",
+        "",
+        parser.description or "",
+        "",
+        "Exit codes: 0 the verdict passed, 1 it failed, 2 bad input (one line naming the file, field or",
+        "frame), 130 interrupted (the log finished and marked so). `testbench COMMAND --help` says the same.",
+        "",
+        "| command | what it does |",
+        "| --- | --- |",
+    ]
     lines += [f"| [`{name}`](#testbench-{name}) | {helps.get(name, '')} |" for name in sub.choices]
     lines.append("")
     for name, p in sub.choices.items():
-        lines += [f"## testbench {name}", "", " ".join((p.description or helps.get(name) or "").split()), "",
-                  "| argument | meaning |", "| --- | --- |"]
+        lines += [
+            f"## testbench {name}",
+            "",
+            " ".join((p.description or helps.get(name) or "").split()),
+            "",
+            "| argument | meaning |",
+            "| --- | --- |",
+        ]
         for a in p._actions:
             if isinstance(a, argparse._HelpAction):
                 continue
@@ -178,13 +210,25 @@ def log_page() -> str:
     from .log import contract
 
     doc = (inspect.getdoc(contract) or "").split("\n\n")
-    lines = [GENERATED, "", "# Log contract reference", "",
-             f"Contract version **{contract.CONTRACT_VERSION}** (`testbench/log/contract.py`). One MCAP file a run;",
-             "JSON messages with jsonschema schemas; every log time is simulated time in integer nanoseconds.", ""]
+    lines = [
+        GENERATED,
+        "",
+        "# Log contract reference",
+        "",
+        f"Contract version **{contract.CONTRACT_VERSION}** (`testbench/log/contract.py`). One MCAP file a run;",
+        "JSON messages with jsonschema schemas; every log time is simulated time in integer nanoseconds.",
+        "",
+    ]
     lines += [" ".join(par.replace("``", "`").split()) + "\n" for par in doc[1:] if par.strip()]
     for topic, (name, schema) in contract.SCHEMAS.items():
-        lines += [f"## `{topic}`", "", f"Schema `{name}`. {schema.get('description', '')}".rstrip(), "",
-                  "| field | type | meaning |", "| --- | --- | --- |"]
+        lines += [
+            f"## `{topic}`",
+            "",
+            f"Schema `{name}`. {schema.get('description', '')}".rstrip(),
+            "",
+            "| field | type | meaning |",
+            "| --- | --- | --- |",
+        ]
         required = set(schema.get("required", ()))
         for field, spec in schema.get("properties", {}).items():
             kind = spec.get("type", "any")

@@ -6,6 +6,7 @@ the folder's own name, which is the FMU's model identifier.  The scenario names 
 controller, so that the first ``testbench run`` builds it into the build cache, and a changed
 model.c is built again.
 """
+
 from __future__ import annotations
 
 import re
@@ -153,8 +154,10 @@ def new_controller(folder: Path) -> list[Path]:
     folder = Path(folder)
     name = folder.resolve().name
     if not _IDENTIFIER.match(name):
-        raise BadInput(f"{folder}: the folder's name becomes the controller's (the FMU's model identifier): "
-                       f"letters, digits and _, not starting with a digit")
+        raise BadInput(
+            f"{folder}: the folder's name becomes the controller's (the FMU's model identifier): "
+            f"letters, digits and _, not starting with a digit"
+        )
     model = folder / name
     files = {model / "model.toml": MODEL_TOML, model / "model.c": MODEL_C, folder / "scenario.yaml": SCENARIO}
     there = [p for p in files if p.exists()]

@@ -5,6 +5,7 @@ and python-can's Message, or None: the extension is missing, or ``TESTBENCH_PURE
 for the Python twins every C function has (the reference; tests/test_speedups.py checks that
 both give the same logs).
 """
+
 from __future__ import annotations
 
 import os
@@ -38,8 +39,10 @@ class CPath(NamedTuple):
 
 
 _SPEEDUPS = "tests/test_speedups.py::"
-_RUN = (_SPEEDUPS + "test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log",
-        _SPEEDUPS + "test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log")
+_RUN = (
+    _SPEEDUPS + "test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log",
+    _SPEEDUPS + "test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log",
+)
 
 # Every C path and its twin; tests/test_speedups.py fails for a C name not listed here, a twin
 # that does not exist, or a listed test that is not there.  (Whole-run tests compare the logs of
@@ -48,37 +51,79 @@ REGISTRY: tuple[CPath, ...] = (
     CPath("configure", "testbench.speedups:speedups", ()),  # (set-up: the CRC table and can.Message, no path)
     CPath("make_message", "can:Message", (_SPEEDUPS + "test_a_c_made_message_is_an_ordinary_python_can_message",)),
     CPath("BusBudget", "testbench.can.budget:BitBudget", _RUN),
-    CPath("close_budgets", "testbench.can.budget:py_close_budgets",
-          (_SPEEDUPS + "test_the_c_budget_closing_is_its_python_twin",)),
-    CPath("TxFrame", "testbench.can.codec:FrameCodec.compile_encoder",
-          (_SPEEDUPS + "test_the_c_encoder_gives_the_python_encoders_bytes",)),
+    CPath(
+        "close_budgets",
+        "testbench.can.budget:py_close_budgets",
+        (_SPEEDUPS + "test_the_c_budget_closing_is_its_python_twin",),
+    ),
+    CPath(
+        "TxFrame",
+        "testbench.can.codec:FrameCodec.compile_encoder",
+        (_SPEEDUPS + "test_the_c_encoder_gives_the_python_encoders_bytes",),
+    ),
     CPath("TxNode", "testbench.can.node:CanNode.transmit", _RUN),
-    CPath("RxFrame", "testbench.can.codec:FrameCodec.compile_receiver",
-          (_SPEEDUPS + "test_the_c_receiver_gives_the_python_receivers_codes_values_and_counts",)),
+    CPath(
+        "RxFrame",
+        "testbench.can.codec:FrameCodec.compile_receiver",
+        (_SPEEDUPS + "test_the_c_receiver_gives_the_python_receivers_codes_values_and_counts",),
+    ),
     CPath("RxNode", "testbench.can.node:CanNode.receive", _RUN),
-    CPath("format_frames", "testbench.log.rows:py_format_frames",
-          (_SPEEDUPS + "test_the_c_frame_formatter_writes_the_python_formatters_json",)),
-    CPath("pack_messages", "testbench.log.writer:McapWriter.add_messages",
-          (_SPEEDUPS + "test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries",)),
-    CPath("snapshot", "testbench.log.logger:McapLogger._dump_per_step",
-          (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",) + _RUN),
-    CPath("RowTemplate", "testbench.log.logger:McapLogger._dump_per_step",
-          (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",)),
-    CPath("RowCells", "testbench.log.logger:McapLogger._dump_per_step",
-          (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",)),
-    CPath("RowBatch", "testbench.log.logger:McapLogger._dump_per_step",
-          (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",)),
+    CPath(
+        "format_frames",
+        "testbench.log.rows:py_format_frames",
+        (_SPEEDUPS + "test_the_c_frame_formatter_writes_the_python_formatters_json",),
+    ),
+    CPath(
+        "pack_messages",
+        "testbench.log.writer:McapWriter.add_messages",
+        (_SPEEDUPS + "test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries",),
+    ),
+    CPath(
+        "snapshot",
+        "testbench.log.logger:McapLogger._dump_per_step",
+        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",) + _RUN,
+    ),
+    CPath(
+        "RowTemplate",
+        "testbench.log.logger:McapLogger._dump_per_step",
+        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
+    ),
+    CPath(
+        "RowCells",
+        "testbench.log.logger:McapLogger._dump_per_step",
+        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
+    ),
+    CPath(
+        "RowBatch",
+        "testbench.log.logger:McapLogger._dump_per_step",
+        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
+    ),
     CPath("decode_frames", "testbench.viz.topics:FoxgloveTopics._decode_py", _RUN),
-    CPath("FmiStepper", "testbench.components.fmu.stepper:FmiHotPath._step_python",
-          ("tests/test_fmu_types.py::test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs",) + _RUN),
+    CPath(
+        "FmiStepper",
+        "testbench.components.fmu.stepper:FmiHotPath._step_python",
+        ("tests/test_fmu_types.py::test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs",) + _RUN,
+    ),
     CPath("StepPlan", "testbench.master:Master._loop_python", _RUN),
-    CPath("TrackingErrors", "testbench.metrics:TrackingMonitor.sample",
-          (_SPEEDUPS + "test_the_c_tracking_errors_and_trajectory_are_their_python_twins",)),
-    CPath("exp_square", "testbench.components.trajectory:ExpSquareTrajectory._set_python",
-          (_SPEEDUPS + "test_the_c_tracking_errors_and_trajectory_are_their_python_twins",)),
-    CPath("RateWatch", "testbench.monitors:PyRateWatch",
-          (_SPEEDUPS + "test_rate_watch_in_c_is_its_python_twin_nan_and_zero_rates_included",)),
+    CPath(
+        "TrackingErrors",
+        "testbench.metrics:TrackingMonitor.sample",
+        (_SPEEDUPS + "test_the_c_tracking_errors_and_trajectory_are_their_python_twins",),
+    ),
+    CPath(
+        "exp_square",
+        "testbench.components.trajectory:ExpSquareTrajectory._set_python",
+        (_SPEEDUPS + "test_the_c_tracking_errors_and_trajectory_are_their_python_twins",),
+    ),
+    CPath(
+        "RateWatch",
+        "testbench.monitors:PyRateWatch",
+        (_SPEEDUPS + "test_rate_watch_in_c_is_its_python_twin_nan_and_zero_rates_included",),
+    ),
     CPath("all_finite", "numpy:isfinite", (_SPEEDUPS + "test_the_c_finite_check_is_its_python_twin",)),
-    CPath("install_crash_message", "faulthandler:enable",
-          ("tests/test_isolate.py::test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log",)),
+    CPath(
+        "install_crash_message",
+        "faulthandler:enable",
+        ("tests/test_isolate.py::test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log",),
+    ),
 )

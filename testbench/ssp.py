@@ -14,6 +14,7 @@ mappings, signal dictionaries, units conversions between connectors.  The XML is
 no DOCTYPE or entities, at most MAX_XML_BYTES a file; FMUs inside an archive are extracted
 through testbench.components.fmu.archive's checks into a folder named by the archive's sha256.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -30,8 +31,23 @@ from .errors import BadInput
 MAX_XML_BYTES = 16 * 1024 * 1024
 SSD_NAME = "SystemStructure.ssd"
 _NS_PREFIX = "http://ssp-standard.org/"
-_SSV_TYPES = ("Real", "Float64", "Float32", "Integer", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32",
-              "Int64", "UInt64", "Boolean", "String", "Enumeration")
+_SSV_TYPES = (
+    "Real",
+    "Float64",
+    "Float32",
+    "Integer",
+    "Int8",
+    "UInt8",
+    "Int16",
+    "UInt16",
+    "Int32",
+    "UInt32",
+    "Int64",
+    "UInt64",
+    "Boolean",
+    "String",
+    "Enumeration",
+)
 
 
 @dataclass
@@ -116,7 +132,7 @@ def _parameter_set(root: ET.Element, where: str, prefix: str = "") -> dict[str, 
             if prefix:
                 if not name.startswith(prefix):
                     continue  # (a shared .ssv: the component's parameters carry its prefix)
-                name = name[len(prefix):]
+                name = name[len(prefix) :]
             params[name] = _value(p, where)
     return params
 
@@ -147,7 +163,7 @@ class _Source:
             if info.file_size > MAX_XML_BYTES:
                 raise BadInput(f"{where}: {rel} is {info.file_size:,} bytes: larger than an SSP file this bench reads")
             return self.zip.read(info)
-        p = (self.base / rel)
+        p = self.base / rel
         if not p.is_file():
             raise BadInput(f"{where}: {rel} not found beside {self.path}")
         if p.stat().st_size > MAX_XML_BYTES:
@@ -207,13 +223,15 @@ def read(path: str | Path) -> System:
         if _child(system, unsupported) is not None or _child(root, unsupported) is not None:
             raise BadInput(f"{where}: system {sname}: signal dictionaries are not supported")
     if _child(system, "ParameterBindings") is not None:
-        raise BadInput(f"{where}: system {sname}: parameter bindings of the system itself are not supported "
-                       "(bind parameters to each component)")
+        raise BadInput(
+            f"{where}: system {sname}: parameter bindings of the system itself are not supported "
+            "(bind parameters to each component)"
+        )
     connectors = _child(system, "Connectors")
     system_connectors = {c.get("name") for c in (_children(connectors, "Connector") if connectors is not None else [])}
     components: list[SspComponent] = []
     elements = _child(system, "Elements")
-    for el in (list(elements) if elements is not None else []):
+    for el in list(elements) if elements is not None else []:
         kind, name = _local(el.tag), el.get("name", "")
         at = f"{where}: element {name!r}"
         if kind in ("System", "SignalDictionaryReference"):
@@ -228,7 +246,7 @@ def read(path: str | Path) -> System:
             raise BadInput(f"{at}: no source (the FMU's path)")
         comp = SspComponent(name, src.fmu(source, at))
         bindings = _child(el, "ParameterBindings")
-        for b in (_children(bindings, "ParameterBinding") if bindings is not None else []):
+        for b in _children(bindings, "ParameterBinding") if bindings is not None else []:
             if _child(b, "ParameterMapping") is not None:
                 raise BadInput(f"{at}: parameter mappings are not supported (bind the FMU's own names)")
             prefix = b.get("prefix", "")
@@ -244,7 +262,7 @@ def read(path: str | Path) -> System:
     names = {c.name for c in components}
     wiring: dict[str, str] = {}
     connections = _child(system, "Connections")
-    for c in (_children(connections, "Connection") if connections is not None else []):
+    for c in _children(connections, "Connection") if connections is not None else []:
         a, ac, b, bc = c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector")
         at = f"{where}: connection {a or sname}.{ac} -> {b or sname}.{bc}"
         if not ac or not bc:
@@ -252,8 +270,10 @@ def read(path: str | Path) -> System:
         if a is None or b is None or a not in names or b not in names:
             which = a if a is None or a not in names else b
             if which is None or (ac in system_connectors or bc in system_connectors):
-                raise BadInput(f"{at}: connections to the system's own connectors are not supported "
-                               f"(the scenario drives the system's inputs: wire components to components)")
+                raise BadInput(
+                    f"{at}: connections to the system's own connectors are not supported "
+                    f"(the scenario drives the system's inputs: wire components to components)"
+                )
             raise BadInput(f"{at}: no component {which!r} (components: {', '.join(sorted(names))})")
         if _child(c, "LinearTransformation") is not None or _child(c, "MapTransformation") is not None:
             raise BadInput(f"{at}: connection transformations are not supported")

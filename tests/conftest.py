@@ -1,4 +1,5 @@
 """Session fixtures: the project's FMUs built once, and hand-made FMUs of other layouts."""
+
 from __future__ import annotations
 
 import ctypes
@@ -45,8 +46,17 @@ def build_damper(out: Path, defines: tuple[str, ...] = ()) -> Path:
     folder, suffix = fmubuild._platform_folder(2)
     lib = out / f"damper{suffix}"
     subprocess.run(
-        [fmubuild.compiler(), "-shared", "-fPIC", "-O2", *defines, f"-I{fmubuild.fmi_headers()}",
-         str(DATA / "damper" / "damper.c"), "-o", str(lib)],
+        [
+            fmubuild.compiler(),
+            "-shared",
+            "-fPIC",
+            "-O2",
+            *defines,
+            f"-I{fmubuild.fmi_headers()}",
+            str(DATA / "damper" / "damper.c"),
+            "-o",
+            str(lib),
+        ],
         check=True,
     )
     path = out / "damper.fmu"
@@ -92,14 +102,21 @@ def log_file(path) -> Path:
     return left[0] if left else path
 
 
-def run_cli(*args, cwd: Path | None = None, timeout: float | None = None, env: dict | None = None,
-            preexec_fn=None) -> subprocess.CompletedProcess:
+def run_cli(
+    *args, cwd: Path | None = None, timeout: float | None = None, env: dict | None = None, preexec_fn=None
+) -> subprocess.CompletedProcess:
     """The real command line, in a subprocess (arguments may be paths; env: variables to add):
     for what needs a process boundary (signals, crashes, real time, installs, exit codes of the
     interpreter itself)."""
-    return subprocess.run([sys.executable, "-m", "testbench", *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, timeout=timeout, env={**os.environ, **env} if env else None,
-                          preexec_fn=preexec_fn)
+    return subprocess.run(
+        [sys.executable, "-m", "testbench", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        timeout=timeout,
+        env={**os.environ, **env} if env else None,
+        preexec_fn=preexec_fn,
+    )
 
 
 def run_cli_here(*args, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:
@@ -139,24 +156,41 @@ def hostile_fmus(tmp_path_factory) -> dict[int, Path]:
 class CPlan(ctypes.Structure):
     """Mirror of Plan in fmus/analytic_pd/planner.c."""
 
-    _fields_ = [(n, ctypes.c_double) for n in
-                "t0 td theta0 omega0 theta_d omega_d u lam kappa f rs omega_end gamma_eq3_per_m".split()] + [
-        ("branch", ctypes.c_int), ("reachable", ctypes.c_int), ("iterations", ctypes.c_int)]
+    _fields_ = [
+        (n, ctypes.c_double)
+        for n in "t0 td theta0 omega0 theta_d omega_d u lam kappa f rs omega_end gamma_eq3_per_m".split()
+    ] + [("branch", ctypes.c_int), ("reachable", ctypes.c_int), ("iterations", ctypes.c_int)]
 
 
 @pytest.fixture(scope="session")
 def planner_lib(tmp_path_factory):
     """The analytic PD's C planner and Lambert W, the very sources the FMU is built from, as a library."""
     out = tmp_path_factory.mktemp("planner") / "planner.so"
-    subprocess.run([fmubuild.compiler(), "-shared", "-fPIC", "-O2", f"-I{ROOT / 'fmus' / 'analytic_pd'}",
-                    str(DATA / "planner_api.c"), "-o", str(out), "-lm"], check=True)
+    subprocess.run(
+        [
+            fmubuild.compiler(),
+            "-shared",
+            "-fPIC",
+            "-O2",
+            f"-I{ROOT / 'fmus' / 'analytic_pd'}",
+            str(DATA / "planner_api.c"),
+            "-o",
+            str(out),
+            "-lm",
+        ],
+        check=True,
+    )
     lib = ctypes.CDLL(str(out))
     lib.api_lambert_w.restype = ctypes.c_double
     lib.api_lambert_w.argtypes = [ctypes.c_int, ctypes.c_double]
     lib.api_plan.restype = ctypes.c_int
     lib.api_plan.argtypes = [ctypes.POINTER(CPlan)] + [ctypes.c_double] * 9
-    lib.api_plan_state.argtypes = [ctypes.POINTER(CPlan), ctypes.c_double, ctypes.POINTER(ctypes.c_double),
-                                   ctypes.POINTER(ctypes.c_double)]
+    lib.api_plan_state.argtypes = [
+        ctypes.POINTER(CPlan),
+        ctypes.c_double,
+        ctypes.POINTER(ctypes.c_double),
+        ctypes.POINTER(ctypes.c_double),
+    ]
     return lib
 
 

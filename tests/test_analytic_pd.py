@@ -1,5 +1,6 @@
 """The analytic critically damped PD of seed 000: Lambert W, the planner (C against the Python
 reference), the seed's own formulas and sign conventions, the FMU, and Table I."""
+
 from __future__ import annotations
 
 import ctypes
@@ -9,10 +10,10 @@ import math
 import mpmath
 import numpy as np
 import pytest
+from conftest import ROOT, TABLE1, CPlan
+from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from scipy.special import lambertw
 
-from conftest import TABLE1, ROOT, CPlan
-from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from testbench import analytic_pd as ref
 from testbench import fmubuild, scenario
 from testbench.execution import run
@@ -43,10 +44,15 @@ def _ulps(got: float, exact) -> float:
 def test_lambert_w_is_within_one_ulp_over_the_domain(planner_lib, branch):
     mpmath.mp.prec = 160
     rng = np.random.default_rng(3 - branch)
-    near = [-INV_E + k * np.spacing(INV_E) for k in range(1, 60)] + [-INV_E + 10.0 ** -e for e in np.linspace(1, 16, 60)]
+    near = [-INV_E + k * np.spacing(INV_E) for k in range(1, 60)] + [-INV_E + 10.0**-e for e in np.linspace(1, 16, 60)]
     if branch == 0:
-        xs = near + list(rng.uniform(-INV_E, 2, 400)) + list(10 ** rng.uniform(0, 300, 200)) + list(
-            -(10 ** -rng.uniform(1, 300, 100))) + list(10 ** -rng.uniform(1, 300, 100))
+        xs = (
+            near
+            + list(rng.uniform(-INV_E, 2, 400))
+            + list(10 ** rng.uniform(0, 300, 200))
+            + list(-(10 ** -rng.uniform(1, 300, 100)))
+            + list(10 ** -rng.uniform(1, 300, 100))
+        )
     else:
         xs = near + list(rng.uniform(-INV_E, 0, 400)) + list(-(10 ** -rng.uniform(1, 300, 200)))
     worst = 0.0
@@ -151,7 +157,10 @@ def test_eq8_is_the_end_velocity_and_eq9_its_f_derivative():
             continue
         assert ref.velocity_eq8(q0, w0, qd, T, r.f, r.branch, T) == pytest.approx(wd, rel=1e-7, abs=1e-9)
         h = 1e-6 * max(1.0, abs(r.f))
-        fd = (ref.velocity_eq8(q0, w0, qd, T, r.f + h, r.branch, T) - ref.velocity_eq8(q0, w0, qd, T, r.f - h, r.branch, T)) / (2 * h)
+        fd = (
+            ref.velocity_eq8(q0, w0, qd, T, r.f + h, r.branch, T)
+            - ref.velocity_eq8(q0, w0, qd, T, r.f - h, r.branch, T)
+        ) / (2 * h)
         assert ref.velocity_derivative_eq9(q0, w0, qd, T, r.f, r.branch, T) == pytest.approx(fd, rel=1e-4, abs=1e-7)
         checked += 1
     assert checked > 100
@@ -219,7 +228,10 @@ def test_the_fmu_plans_like_the_reference(fmi, built_fmus):
             fmu.setupExperiment(startTime=0.0)
         fmu.enterInitializationMode()
         fmu.exitInitializationMode()
-        set_([vr[n] for n in ("q[1]", "v[1]", "t_target", "q_target[1]", "v_target[1]", "m[1]")], [q0, w0, T, qd, wd, 3.0])
+        set_(
+            [vr[n] for n in ("q[1]", "v[1]", "t_target", "q_target[1]", "v_target[1]", "m[1]")],
+            [q0, w0, T, qd, wd, 3.0],
+        )
         fmu.doStep(0.0, min(0.002, T / 4))
         gamma, k, f, u, tau, plans = get_([vr[n] for n in ("gamma[1]", "k[1]", "f[1]", "u[1]", "tau[1]", "plans[1]")])
         fmu.terminate()
@@ -253,7 +265,9 @@ def test_table1_with_five_impulses_beats_the_seed(built_fmus):
     result = run(loaded, None)
     e = result.errors
     assert e.mean_q <= 0.0029 and e.mean_v <= 0.0335
-    assert [ev["t"] for ev in result.events if ev["kind"] == "impulse"] == pytest.approx([i.t for i in loaded.spec.impulses])
+    assert [ev["t"] for ev in result.events if ev["kind"] == "impulse"] == pytest.approx(
+        [i.t for i in loaded.spec.impulses]
+    )
     # seed 000 VII: perturbed, the target at 4.35 s cannot be reached at its velocity
     assert any(ev["kind"] == "unreachable" and 3.876 < ev["t"] < 4.35 for ev in result.events)
 
@@ -279,8 +293,17 @@ def test_hermite_spline_passes_through_the_targets(built_fmus, tmp_path):
 
 
 def test_either_controller_runs_either_scenario_from_the_command_line(built_fmus, tmp_path):
-    r = run_cli("compare", str(TABLE1), str(IMPULSES), "-o", str(tmp_path), "--json",
-                "--controllers", "analytic_pd", "hermite_pd")
+    r = run_cli(
+        "compare",
+        str(TABLE1),
+        str(IMPULSES),
+        "-o",
+        str(tmp_path),
+        "--json",
+        "--controllers",
+        "analytic_pd",
+        "hermite_pd",
+    )
     assert r.returncode == 1, r.stderr  # the Hermite PD misses the scenarios' bounds, as run would say
     rows = json.loads(r.stdout)
     assert [x["expectations"] for x in rows] == ["the scenario's"] * 4
@@ -288,8 +311,11 @@ def test_either_controller_runs_either_scenario_from_the_command_line(built_fmus
     assert [x["reason"].split(":")[0] for x in rows] == ["", "mean_q_error"] * 2
     assert "(expected <= 0.0015)" in rows[1]["reason"]
     assert [(x["scenario"], x["controller"]) for x in rows] == [
-        ("allen2011-table1", "analytic_pd"), ("allen2011-table1", "hermite_pd"),
-        ("allen2011-impulses", "analytic_pd"), ("allen2011-impulses", "hermite_pd")]
+        ("allen2011-table1", "analytic_pd"),
+        ("allen2011-table1", "hermite_pd"),
+        ("allen2011-impulses", "analytic_pd"),
+        ("allen2011-impulses", "hermite_pd"),
+    ]
     assert rows[0]["seed_mean_q_error"] == 0.0037 and rows[0]["mean_q_error"] < 0.0037
 
 
@@ -317,7 +343,9 @@ def test_zero_inertia_is_an_fmu_error_exit_1_with_a_complete_log(built_fmus, tmp
 
     log = tmp_path / "m0.mcap"
     # m wired to the applied torque, which is 0 at the first step: an inertia of 0
-    r = run_cli("run", str(TABLE1), "-o", str(log), "--set", "wiring={controller.m: plant.tau_applied}", "--set", "bus=none")
+    r = run_cli(
+        "run", str(TABLE1), "-o", str(log), "--set", "wiring={controller.m: plant.tau_applied}", "--set", "bus=none"
+    )
     assert r.returncode == 1, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and "moment of inertia m must be > 0" in r.stderr
     _, meta, msgs, _ = read_log(log)
@@ -344,8 +372,11 @@ def test_stale_targets_are_a_warning_and_bad_inputs_an_fmi_error(case, built_fmu
     names = [vr[n] for n in ("q[1]", "v[1]", "t_target", "q_target[1]", "v_target[1]", "m[1]")]
     fmu.setFloat64(names, [0.0, 0.0, 1.0, 1.0, 0.0, 1.0])
     fmu.doStep(0.0, 0.5)
-    values = {"past": [0.0, 0.0, 0.25, 2.0, 0.0, 1.0], "now": [0.0, 0.0, 0.5, 2.0, 0.0, 1.0],
-              "nan": [math.nan, 0.0, 1.0, 1.0, 0.0, 1.0]}[case]
+    values = {
+        "past": [0.0, 0.0, 0.25, 2.0, 0.0, 1.0],
+        "now": [0.0, 0.0, 0.5, 2.0, 0.0, 1.0],
+        "nan": [math.nan, 0.0, 1.0, 1.0, 0.0, 1.0],
+    }[case]
     fmu.setFloat64(names, values)
     if case == "nan":
         with pytest.raises(FMICallException):

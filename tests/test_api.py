@@ -1,6 +1,7 @@
 """The documented Python API (testbench/api.py): every Python block of docs/API.md runs as
 written, in order, in a folder that sees the checkout's scenarios/ (as a user's working directory
 in the checkout), and the calls behave as their commands do on bad input."""
+
 from __future__ import annotations
 
 import os
@@ -9,9 +10,9 @@ import subprocess
 import sys
 
 import pytest
+from conftest import ROOT, TABLE1
 
 import testbench
-from conftest import ROOT, TABLE1
 
 API = ROOT / "docs" / "API.md"
 
@@ -25,8 +26,14 @@ def test_every_python_block_of_the_api_page_runs(tmp_path, built_fmus):
     script = tmp_path / "api_page.py"
     script.write_text("\n\n".join(blocks))
     # a process of its own, as a script would be (no pytest around it; the package as installed here)
-    r = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, cwd=tmp_path, timeout=900,
-                       env={**os.environ, "TESTBENCH_BUILD_DIR": str(ROOT / "build" / "fmus")})
+    r = subprocess.run(
+        [sys.executable, str(script)],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=900,
+        env={**os.environ, "TESTBENCH_BUILD_DIR": str(ROOT / "build" / "fmus")},
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "mean_q_error" in r.stdout and (tmp_path / "runs" / "api-mc" / "summary.json").is_file()
 

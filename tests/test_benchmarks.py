@@ -1,4 +1,5 @@
 """The benchmark scripts still run (one quick repetition; their timings are not asserted)."""
+
 from __future__ import annotations
 
 import json
@@ -9,8 +10,11 @@ from conftest import ROOT
 
 
 def test_bench_master_runs_and_reports_the_four_cases(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_master.py"), "--repeats", "1", "--json"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_master.py"), "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out["median_us_per_step"]) == {"a_bare_python", "b_master_no_log", "c_master_mcap", "d_fmpy_high_level"}
@@ -18,32 +22,44 @@ def test_bench_master_runs_and_reports_the_four_cases(built_fmus):
 
 
 def test_bench_replan_runs(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_replan.py"), "--problems", "500"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_replan.py"), "--problems", "500"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["planner"]["problems"] == 500 and out["planner"]["median_us"] > 0
 
 
 def test_bench_puma_runs(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_puma.py"), "--repeats", "1", "--json"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_puma.py"), "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["plant_step_median_us"] > 0 and out["scenario_real_time_factor_no_log"] > 0
 
 
 def test_bench_verify_runs(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_verify.py"), "--minutes", "0.125", "--json"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_verify.py"), "--minutes", "0.125", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["verify_s"] > 0 and out["verify_with_max_torque_s"] > 0
 
 
 def test_bench_can_runs_and_reports_bus_against_no_bus(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_can.py"), "--repeats", "1", "--json"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_can.py"), "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out["median_us_per_step"]) == {"none", "lockstep", "virtual", "none_log", "lockstep_log", "virtual_log"}
@@ -62,8 +78,21 @@ def test_the_machines_floor_loop_builds_and_counts_its_steps(tmp_path):
 
 
 def test_bench_sweep_runs_the_three_cases(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_sweep.py"), "--repeats", "1", "--runs", "4",
-                        "--memory-runs", "25", "--json"], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "bench_sweep.py"),
+            "--repeats",
+            "1",
+            "--runs",
+            "4",
+            "--memory-runs",
+            "25",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["runs"] == 4 and all(out[k] > 0 for k in ("baseline_s", "pool_1_worker_s", "pool_2_workers_s"))
@@ -71,8 +100,11 @@ def test_bench_sweep_runs_the_three_cases(built_fmus):
 
 
 def test_bench_robustness_runs(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_robustness.py"), "--repeats", "1", "--json"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_robustness.py"), "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert set(out["loop_us_per_step"]) == {"in_process", "isolated"}
@@ -80,8 +112,12 @@ def test_bench_robustness_runs(built_fmus):
 
 
 def test_bench_peers_runs_every_peer_side_by_side(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_peers.py"), "--steps", "2000", "--repeats", "1",
-                        "--json"], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_peers.py"), "--steps", "2000", "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert not out["errors"], out["errors"]
@@ -93,8 +129,12 @@ def test_bench_peers_runs_every_peer_side_by_side(built_fmus):
 
 
 def test_bench_system_runs_and_reports_each_figure(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_system.py"), "--repeats", "1", "--json"],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_system.py"), "--repeats", "1", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     med = json.loads(r.stdout)["median"]
     assert med["plant_ratio_puma560"] > 0 and med["puma560_drives_real_time_factor_no_bus"] > 0
@@ -102,8 +142,12 @@ def test_bench_system_runs_and_reports_each_figure(built_fmus):
 
 
 def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--repeats-of-table", "1",
-                        "--runs", "2", "--json"], capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--repeats-of-table", "1", "--runs", "2", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert len(out["runs"]) == 2 and out["rate_hz"] == 500
@@ -119,8 +163,12 @@ def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
 def test_bench_memory_finds_the_rss_flat_over_runs_in_one_process(built_fmus):
     # (a run used to leave 0.9 MiB behind: 18 MiB over these 20 runs; the benchmark's target is
     # at most 2 MiB after its warm-up, over 500 runs)
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "bench_memory.py"), "--runs", "30", "--warmup", "10",
-                        "--json"], capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_memory.py"), "--runs", "30", "--warmup", "10", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["runs"] == 30 and out["rss_last_mib"] > 0

@@ -1,5 +1,6 @@
 """The CAN network: bench DBC, codecs against cantools, E2E, the lockstep bus, link faults,
 the watchdog, bad input, and the export of frames (testbench/can)."""
+
 from __future__ import annotations
 
 import math
@@ -8,17 +9,16 @@ import random
 import can
 import cantools
 import pytest
-
-from testbench import scenario
-from testbench.can import dbcgen
-from testbench.can.codec import FrameCodec
-from testbench.can.e2e import crc8
-from testbench.build import build_master
-from testbench.execution import run
-
 from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from test_log import read_log
+
+from testbench import scenario
+from testbench.build import build_master
+from testbench.can import dbcgen
+from testbench.can.codec import FrameCodec
+from testbench.can.e2e import crc8
+from testbench.execution import run
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
 
@@ -27,8 +27,10 @@ IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
 def short(tmp_path_factory):
     """table1's first three targets, 3 s: for the runs that need a bus but not the whole table."""
     path = tmp_path_factory.mktemp("short") / "short.yaml"
-    path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
-                    "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n")
+    path.write_text(
+        f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
+        "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
+    )
     return path
 
 
@@ -101,8 +103,9 @@ def test_compiled_codecs_agree_with_cantools_bit_for_bit(bench_db, frame):
         for n, x in zip(names, ours):
             assert x == pytest.approx(values[n], abs=1e-9)
         # and cantools, given the same values and our counter and checksum, writes the same bytes
-        expected = db.encode_message(m.frame_id, {**{n: values[n] for n in names}, "counter": counter,
-                                                  "checksum": data[7]}, strict=False)
+        expected = db.encode_message(
+            m.frame_id, {**{n: values[n] for n in names}, "counter": counter, "checksum": data[7]}, strict=False
+        )
         assert expected == bytes(data)
 
 
@@ -127,8 +130,15 @@ def test_encoding_is_tie_safe_a_half_step_a_few_ulps_off_rounds_as_the_half_step
         half = (k + 0.5) * q.scale
         even = k if k % 2 == 0 else k + 1
         raws = set()
-        for x in (half, math.nextafter(half, math.inf), math.nextafter(half, -math.inf),
-                  half * (1 + 4e-16), half * (1 - 4e-16), (k + 0.5 + 5e-7) * q.scale, (k + 0.5 - 5e-7) * q.scale):
+        for x in (
+            half,
+            math.nextafter(half, math.inf),
+            math.nextafter(half, -math.inf),
+            half * (1 + 4e-16),
+            half * (1 - 4e-16),
+            (k + 0.5 + 5e-7) * q.scale,
+            (k + 0.5 - 5e-7) * q.scale,
+        ):
             payload, _ = encode([x, 0.0], 0)
             raws.add((int.from_bytes(payload, "little") >> q.shift) & q.mask)
         assert raws == {even & q.mask}, (k, raws)
@@ -219,8 +229,12 @@ def test_corrupted_frames_fail_the_checksum_and_are_held_over(built_fmus, short)
 
 
 def test_the_watchdog_fires_within_n_plus_1_periods_of_controller_silence(built_fmus):
-    r = run(scenario.load(TABLE1, ["can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]",
-                                   "can.watchdog.periods=5"]), None)
+    r = run(
+        scenario.load(
+            TABLE1, ["can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]", "can.watchdog.periods=5"]
+        ),
+        None,
+    )
     (trip,) = events(r, "watchdog")
     period = 0.002  # COMMAND_1's cycle time
     assert 2.0 < trip["t"] <= 2.0 + 6 * period + 1e-9
@@ -232,8 +246,16 @@ def test_the_watchdog_fires_within_n_plus_1_periods_of_controller_silence(built_
 
 def test_safe_torque_off_zeroes_the_torque_and_can_stop_the_run(built_fmus, tmp_path):
     log = tmp_path / "sto.mcap"
-    r = run_cli("run", TABLE1, "-o", log, "--set", "can.faults=[{kind: silence, node: controller, t: 2.0}]",
-                "--set", "can.watchdog={periods: 3, action: stop}")
+    r = run_cli(
+        "run",
+        TABLE1,
+        "-o",
+        log,
+        "--set",
+        "can.faults=[{kind: silence, node: controller, t: 2.0}]",
+        "--set",
+        "can.watchdog={periods: 3, action: stop}",
+    )
     assert r.returncode == 1 and "watchdog" in r.stderr and "Traceback" not in r.stderr
     _, meta, msgs, _ = read_log(log)
     assert meta["testbench"]["complete"] == "true" and "safe torque off" in meta["testbench"]["reason"]
@@ -284,7 +306,7 @@ def test_bus_errors_are_counted_and_logged_never_a_crash(built_fmus, short):
         assert plant.component.input_buffer[0] == pytest.approx(1.5)  # the last good value held
         kinds = [d["error"] for k, d in seen if k == "can_error"]
         assert kinds == ["checksum", "dlc", "repeated"]
-        assert (huge.signals[0].raw_min, huge.signals[0].raw_max) == (-2**31, 2**31 - 1)
+        assert (huge.signals[0].raw_min, huge.signals[0].raw_max) == (-(2**31), 2**31 - 1)
         # a frame ID the DBC does not know, on the bus
         intruder.send(can.Message(arbitration_id=0x7AB, data=b"\x00", is_extended_id=False))
         net.frames.append((can.Message(arbitration_id=0x7AB, data=b"\x00"), "can0", "intruder"))
@@ -296,8 +318,9 @@ def test_bus_errors_are_counted_and_logged_never_a_crash(built_fmus, short):
 
 
 def test_a_received_value_outside_the_dbc_range_is_rejected(built_fmus, short, tmp_path):
-    dbc = dbcgen.BENCH_DBC.read_text().replace('SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]',
-                                               'SG_ tau_1 : 0|32@1- (0.001,0) [-100|100]')
+    dbc = dbcgen.BENCH_DBC.read_text().replace(
+        "SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]", "SG_ tau_1 : 0|32@1- (0.001,0) [-100|100]"
+    )
     (tmp_path / "narrow.dbc").write_text(dbc)
     r = run(scenario.load(short, [f"can.dbc={tmp_path / 'narrow.dbc'}"]), None)
     errs = summary(r)["errors"]
@@ -317,14 +340,17 @@ def test_a_dbc_that_does_not_parse_is_exit_2_naming_it(tmp_path):
     assert r.returncode == 2 and "missing.dbc: DBC file not found" in r.stderr
 
 
-@pytest.mark.parametrize("mapping, fragment", [
-    ("{'controller.tau[1]': NOFRAME.tau_1}", "no frame 'NOFRAME'"),
-    ("{'controller.tau[1]': COMMAND_1.nosignal}", "frame COMMAND_1 of"),
-    ("{'controller.tau[1]': nosignal}", "has no signal 'nosignal'"),
-    ("{'controller.tau[2]': COMMAND_1.tau_1}", "[1] to [1]; [2] is outside"),
-    ("{'nobody.tau[1]': COMMAND_1.tau_1}", "no component 'nobody'"),
-    ("{'controller.tau[1]': counter}", "is in several frames"),
-])
+@pytest.mark.parametrize(
+    "mapping, fragment",
+    [
+        ("{'controller.tau[1]': NOFRAME.tau_1}", "no frame 'NOFRAME'"),
+        ("{'controller.tau[1]': COMMAND_1.nosignal}", "frame COMMAND_1 of"),
+        ("{'controller.tau[1]': nosignal}", "has no signal 'nosignal'"),
+        ("{'controller.tau[2]': COMMAND_1.tau_1}", "[1] to [1]; [2] is outside"),
+        ("{'nobody.tau[1]': COMMAND_1.tau_1}", "no component 'nobody'"),
+        ("{'controller.tau[1]': counter}", "is in several frames"),
+    ],
+)
 def test_a_signal_map_naming_what_the_dbc_lacks_is_exit_2(mapping, fragment):
     r = run_cli("run", TABLE1, "--set", f"can.signals={mapping}")
     assert r.returncode == 2 and fragment in r.stderr and "can.signals" in r.stderr, r.stderr

@@ -1,4 +1,5 @@
 """The command line, run as a user runs it: exit codes, the table, --json, bad input."""
+
 from __future__ import annotations
 
 import json
@@ -8,7 +9,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, TABLE1, log_file
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from test_log import read_log
@@ -213,9 +213,13 @@ def test_interrupting_a_run_exits_130_with_its_log_finished_and_marked(tmp_path,
         log = tmp_path / f"{sig.name}.mcap"
         # (SIGINT back to its default in the child: a shell's background job starts with it ignored,
         # and Python then keeps ignoring it, as any program would)
-        p = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(long), "-o", str(log)],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+        p = subprocess.Popen(
+            [sys.executable, "-m", "testbench", "run", str(long), "-o", str(log)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+        )
         deadline = time.monotonic() + 30
         while not (log_file(log).exists() and log_file(log).stat().st_size > 0) and time.monotonic() < deadline:
             time.sleep(0.05)  # the run has started: its log is open
@@ -235,8 +239,9 @@ def test_with_json_an_error_is_json_too(tmp_path):
     out = json.loads(r.stdout)
     assert out["error"] == "error" and out["exit_code"] == 2 and "scenario file not found" in out["message"]
     r = run_cli("verify", ROOT / "README.md", "--json")
-    assert r.returncode == 2 and json.loads(r.stdout)["message"].endswith("not an MCAP file (it does not start with "
-                                                                          "the MCAP magic bytes)")
+    assert r.returncode == 2 and json.loads(r.stdout)["message"].endswith(
+        "not an MCAP file (it does not start with the MCAP magic bytes)"
+    )
 
 
 def test_a_text_file_is_not_an_mcap_file_for_any_command():
@@ -247,8 +252,12 @@ def test_a_text_file_is_not_an_mcap_file_for_any_command():
 
 def test_replay_with_nothing_to_compare_is_bad_input(tmp_path, built_fmus):
     log = tmp_path / "open.mcap"
-    assert run_cli("run", TABLE1, "-o", log, "--set", "bus=none", "--set", "wiring={plant.tau: null}",
-                   "--set", "expect={}").returncode == 0  # the arm never moves, and nothing was expected of it
+    assert (
+        run_cli(
+            "run", TABLE1, "-o", log, "--set", "bus=none", "--set", "wiring={plant.tau: null}", "--set", "expect={}"
+        ).returncode
+        == 0
+    )  # the arm never moves, and nothing was expected of it
     r = run_cli("replay", log)
     assert r.returncode == 2 and "wired no controller output to another component: nothing to compare" in r.stderr
 
@@ -264,8 +273,12 @@ def test_a_long_run_shows_a_progress_bar_on_a_terminal_only(tmp_path, built_fmus
 
     master, slave = pty.openpty()  # stderr a terminal (80 columns), stdout a pipe
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))
-    p = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(long), "-o", str(tmp_path / "p.mcap"),
-                          "--set", "duration=2.0"], stdout=subprocess.PIPE, stderr=slave, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-m", "testbench", "run", str(long), "-o", str(tmp_path / "p.mcap"), "--set", "duration=2.0"],
+        stdout=subprocess.PIPE,
+        stderr=slave,
+        text=True,
+    )
     os.close(slave)
     seen = bytearray()
 
@@ -302,8 +315,12 @@ def test_sigterm_from_the_first_instant_is_an_interrupted_run_not_a_silent_kill(
 
     for attempt in range(3):  # (three moments: at the handler, then a little later each time)
         log = tmp_path / f"early{attempt}.mcap"
-        proc = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(TABLE1), "-o", str(log),
-                                 "--set", "duration=30"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "testbench", "run", str(TABLE1), "-o", str(log), "--set", "duration=30"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         while proc.poll() is None:  # its SIGTERM handler installed: the bit of signal 15 in SigCgt
             status = Path(f"/proc/{proc.pid}/status").read_text()
             caught = int(next(x for x in status.splitlines() if x.startswith("SigCgt:")).split()[1], 16)
@@ -333,9 +350,15 @@ def test_a_log_path_that_would_do_harm_is_exit_2_before_anything_runs(tmp_path, 
     base = tmp_path / "ext.yaml"
     base.write_text("base: s.yaml\nname: extended\n")
     os.mkfifo(tmp_path / "f.mcap")
-    cases = [(scenario, "s.yaml", "that is the scenario"), (scenario, "link.yaml", "that is the scenario"),
-             (scenario, "hard.yaml", "that is the scenario"), (base, "s.yaml", "a scenario it extends"),
-             (scenario, ".", "a folder"), (scenario, "f.mcap", "a FIFO"), (scenario, "/dev/null", "a device")]
+    cases = [
+        (scenario, "s.yaml", "that is the scenario"),
+        (scenario, "link.yaml", "that is the scenario"),
+        (scenario, "hard.yaml", "that is the scenario"),
+        (base, "s.yaml", "a scenario it extends"),
+        (scenario, ".", "a folder"),
+        (scenario, "f.mcap", "a FIFO"),
+        (scenario, "/dev/null", "a device"),
+    ]
     for path, out, said in cases:
         r = run_cli("run", path, "-o", tmp_path / out if not out.startswith("/") else out)
         assert r.returncode == 2 and said in r.stderr and len(r.stderr.strip().splitlines()) == 1, (out, r.stderr)
@@ -350,7 +373,10 @@ def test_a_log_path_that_would_do_harm_is_exit_2_before_anything_runs(tmp_path, 
     for out, said in ((tmp_path / "f.mcap", "a FIFO"), (log, "that is the log")):  # export's -o too
         r = run_cli("export", log, "--format", "csv", "-o", out)
         assert r.returncode == 2 and said in r.stderr, r.stderr
-    for args in (("verify", tmp_path / "f.mcap"), ("verify", tmp_path / "f.mcap", "--partial"),
-                 ("report", tmp_path / "f.mcap", "-o", tmp_path / "fig")):
+    for args in (
+        ("verify", tmp_path / "f.mcap"),
+        ("verify", tmp_path / "f.mcap", "--partial"),
+        ("report", tmp_path / "f.mcap", "-o", tmp_path / "fig"),
+    ):
         r = run_cli(*args)
         assert r.returncode == 2 and "a FIFO" in r.stderr, (args, r.stderr)

@@ -3,6 +3,7 @@ by the cycle collector (weak references dead after ``gc.collect()``) and no obje
 accelerator outlives it, with the C paths and with their Python twins (``TESTBENCH_PURE_PYTHON=1``,
 chosen at import, hence a child interpreter a mode).  This is what keeps a sweep worker's memory
 flat over thousands of runs (benchmarks/bench_memory.py measures the RSS)."""
+
 from __future__ import annotations
 
 import json
@@ -11,7 +12,6 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import ROOT, TABLE1
 
 DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
@@ -57,12 +57,21 @@ def test_a_finished_run_is_collected_whole(mode, tmp_path, built_fmus):
     cases = [
         (str(TABLE1), [], str(tmp_path / "table1.mcap")),
         (str(TABLE1), [], None),  # without a log: the frame sink instead of the logger
-        (str(DRIVES), ["duration=0.2", "targets=[{t: 0.2, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]", "expect={}"],
-         str(tmp_path / "drives.mcap")),
+        (
+            str(DRIVES),
+            ["duration=0.2", "targets=[{t: 0.2, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]", "expect={}"],
+            str(tmp_path / "drives.mcap"),
+        ),
     ]
     env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
-    r = subprocess.run([sys.executable, "-c", PROBE, json.dumps(cases)], capture_output=True, text=True,
-                       env=env, cwd=tmp_path, timeout=300)
+    r = subprocess.run(
+        [sys.executable, "-c", PROBE, json.dumps(cases)],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=tmp_path,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["verdicts"][0] and out["verdicts"][2], out

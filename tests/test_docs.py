@@ -10,6 +10,7 @@ Synopses (``testbench run SCENARIO.yaml [-o LOG.mcap]``) are not commands.  The 
 ``testbench`` half runs (pytest inside pytest would recurse).  The commands run in order, in a
 scratch folder that sees the checkout's scenarios/ and build/, so the logs one writes are there
 for the next."""
+
 from __future__ import annotations
 
 import re
@@ -19,15 +20,24 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, run_cli_here
 
 README = ROOT / "README.md"
 # the pages whose commands users copy: the README and the guides (docs/API.md's Python blocks are
 # tests/test_api.py's; ANALYTIC_PD.md and WEN1990.md are studies, their commands benchmarks)
-PAGES = ["README.md", "docs/SCENARIOS.md", "docs/CONTROLLERS.md", "docs/CAN.md", "docs/SYSTEMS.md",
-         "docs/CAMPAIGNS.md", "docs/HIL.md", "docs/FOXGLOVE.md", "docs/VERIFICATION.md", "docs/ROBUSTNESS.md",
-         "docs/SPEED.md"]
+PAGES = [
+    "README.md",
+    "docs/SCENARIOS.md",
+    "docs/CONTROLLERS.md",
+    "docs/CAN.md",
+    "docs/SYSTEMS.md",
+    "docs/CAMPAIGNS.md",
+    "docs/HIL.md",
+    "docs/FOXGLOVE.md",
+    "docs/VERIFICATION.md",
+    "docs/ROBUSTNESS.md",
+    "docs/SPEED.md",
+]
 
 
 def blocks(text: str) -> list[tuple[str, str]]:
@@ -44,7 +54,7 @@ def _split_comment(line: str) -> tuple[str, str]:
         elif ch in "'\"":
             quote = ch
         elif ch == "#" and (i == 0 or line[i - 1].isspace()):
-            return line[:i].rstrip(), line[i + 1:].strip()
+            return line[:i].rstrip(), line[i + 1 :].strip()
     return line.rstrip(), ""
 
 
@@ -68,8 +78,11 @@ def commands(body: str) -> list[tuple[str, str]]:
 
 def is_synopsis(cmd: str) -> bool:
     """A usage line, not a command: optional parts in brackets, or a placeholder in capitals."""
-    return " [-" in cmd or " [" in cmd and "..." in cmd or \
-        re.search(r"\b(SCENARIO|LOG|FILE|DIR|FMU|SPEC|NAME|HOST|PORT|KEY|VALUE)\b", cmd) is not None
+    return (
+        " [-" in cmd
+        or (" [" in cmd and "..." in cmd)
+        or re.search(r"\b(SCENARIO|LOG|FILE|DIR|FMU|SPEC|NAME|HOST|PORT|KEY|VALUE)\b", cmd) is not None
+    )
 
 
 def test_the_pages_have_what_this_test_reads():
@@ -113,7 +126,10 @@ OWN_PROCESS = ("rehearse", "hil", "node", "sweep")
 def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
     if argv[0] == "testbench" and argv[1] not in OWN_PROCESS and "--live" not in argv:
         return run_cli_here(*argv[1:], cwd=cwd)
-    tool = {"testbench": [sys.executable, "-m", "testbench"], "pytest": [sys.executable, "-m", "pytest", "-p", "no:cacheprovider"]}
+    tool = {
+        "testbench": [sys.executable, "-m", "testbench"],
+        "pytest": [sys.executable, "-m", "pytest", "-p", "no:cacheprovider"],
+    }
     return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
@@ -129,8 +145,8 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
         if lang == "yaml" and not re.search(r"^(controller|components):", body, re.M):
             # a fragment (a sweep: block, ...): valid on top of Table I, and its runs derive
             from testbench import scenario
-            from testbench.errors import BadInput
             from testbench.campaign import expand
+            from testbench.errors import BadInput
 
             path = scratch / f"readme_fragment_{n}.yaml"
             path.write_text(f"base: {ROOT / 'scenarios' / 'allen2011' / 'table1.yaml'}\n{body}")
@@ -164,14 +180,20 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
                 want = int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
                 r = _run(_shortened(cmd, argv), scratch)
                 ran += 1
-                if r.returncode == 1 and want == 0 and "--realtime" in argv \
-                        and r.stderr.strip().endswith("verdict FAIL (events: deadline_miss)"):
+                if (
+                    r.returncode == 1
+                    and want == 0
+                    and "--realtime" in argv
+                    and r.stderr.strip().endswith("verdict FAIL (events: deadline_miss)")
+                ):
                     # Wall-clock deadlines are this machine's load, not the code: as the README says,
                     # the verdict then fails on them and on nothing else.
                     print(f"{cmd}: missed more deadlines than its budget on this machine")
                     continue
                 if r.returncode != want:
-                    failures.append(f"{cmd}\n  exit {r.returncode}, the README says {want}\n{r.stdout[-800:]}{r.stderr}")
+                    failures.append(
+                        f"{cmd}\n  exit {r.returncode}, the README says {want}\n{r.stdout[-800:]}{r.stderr}"
+                    )
                 elif want != 0 and "Traceback" in r.stderr:
                     failures.append(f"{cmd}\n  a traceback\n{r.stderr}")
     assert not failures, "\n\n".join(failures)

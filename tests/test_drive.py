@@ -1,5 +1,6 @@
 """The drive FMU (fmus/drive): current loop lag, current limit, enable, encoder quantization,
 for FMI 2 and 3; and the PUMA 560 system built of six of them (scenarios/systems/puma560_drives.yaml)."""
+
 from __future__ import annotations
 
 import math
@@ -10,8 +11,8 @@ import pytest
 from testbench import fmubuild, scenario
 from testbench.components import Component, Port
 from testbench.components.fmu import FMUComponent
-from testbench.master import Master
 from testbench.execution import run
+from testbench.master import Master
 
 ROOT = Path(__file__).resolve().parent.parent
 H = 500_000  # ns
@@ -30,8 +31,9 @@ class Command(Component):
 
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_current_loop_limit_enable_and_encoder(fmi):
-    drive = FMUComponent("d", fmubuild.build("drive", 1, fmi),
-                         {"km": 0.2, "gear": -50.0, "i_max": 2.0, "t_current": 0.001, "cpr": 1000})
+    drive = FMUComponent(
+        "d", fmubuild.build("drive", 1, fmi), {"km": 0.2, "gear": -50.0, "i_max": 2.0, "t_current": 0.001, "cpr": 1000}
+    )
     cmd = Command()
     m = Master([cmd, drive], h_ns=H)
     m.setup()
@@ -44,7 +46,9 @@ def test_current_loop_limit_enable_and_encoder(fmi):
     counts = round(0.1234 * -50.0 * 1000 / (2 * math.pi))
     assert out["counts"] == counts and out["q_enc"] == pytest.approx(counts * 2 * math.pi / (-50.0 * 1000), rel=1e-15)
     # beyond the limit: held at i_max, said saturated; disabled: the current decays to nothing
-    drive2 = FMUComponent("d", fmubuild.build("drive", 1, fmi), {"km": 0.2, "gear": 50.0, "i_max": 2.0, "t_current": 0.0})
+    drive2 = FMUComponent(
+        "d", fmubuild.build("drive", 1, fmi), {"km": 0.2, "gear": 50.0, "i_max": 2.0, "t_current": 0.0}
+    )
     cmd2 = Command()
     m2 = Master([cmd2, drive2], h_ns=H)
     m2.setup()
@@ -54,8 +58,10 @@ def test_current_loop_limit_enable_and_encoder(fmi):
 
 
 def test_the_puma_drives_system_tracks_as_its_expectations_say(tmp_path):
-    result = run(scenario.load(ROOT / "scenarios" / "systems" / "puma560_drives.yaml",
-                               ["foxglove.topics=false"]), tmp_path / "p.mcap")
+    result = run(
+        scenario.load(ROOT / "scenarios" / "systems" / "puma560_drives.yaml", ["foxglove.topics=false"]),
+        tmp_path / "p.mcap",
+    )
     assert result.passed, [c for c in result.checks if not c.ok]
     from testbench.log.recorded import RecordedRun
 
@@ -71,8 +77,9 @@ def test_can_fd_frames_their_load_and_the_physical_links(tmp_path):
     from testbench.log.recorded import RecordedRun
 
     path = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
-    result = run(scenario.load(path, ["duration=0.5", "targets=[]", "expect={}", "foxglove.topics=false"]),
-                 tmp_path / "fd.mcap")
+    result = run(
+        scenario.load(path, ["duration=0.5", "targets=[]", "expect={}", "foxglove.topics=false"]), tmp_path / "fd.mcap"
+    )
     assert result.passed, [c for c in result.checks if not c.ok]
     frames = [m for _, m in RecordedRun(tmp_path / "fd.mcap")._messages("/can/frames")]
     sizes = {f["dlc"] for f in frames}
@@ -95,9 +102,15 @@ def test_fd_frames_need_a_data_bitrate_and_a_frame_is_sent_by_its_dbc_node():
     path = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
     with pytest.raises(BadInput, match="frame TRAJECTORY is a CAN FD frame .64 bytes.: set can.data_bitrate"):
         run(scenario.load(path, ["can.data_bitrate=null"]), None)
-    with pytest.raises(BadInput, match="frame ENCODER_2 is sent by DBC node DRIVE2 .component drive2. but the "
-                                       "wiring has drive1 send it"):
-        run(scenario.load(path, ['can.signals.drive1.q_enc[1]=ENCODER_2.q_enc_2',
-                                 'can.signals.drive2.q_enc[1]=ENCODER_1.q_enc_1']), None)
+    with pytest.raises(
+        BadInput,
+        match="frame ENCODER_2 is sent by DBC node DRIVE2 .component drive2. but the wiring has drive1 send it",
+    ):
+        run(
+            scenario.load(
+                path, ["can.signals.drive1.q_enc[1]=ENCODER_2.q_enc_2", "can.signals.drive2.q_enc[1]=ENCODER_1.q_enc_1"]
+            ),
+            None,
+        )
     with pytest.raises(BadInput, match="can.direct: 'arm.nothing' names no input"):
         run(scenario.load(path, ['can.direct=["arm.nothing"]']), None)

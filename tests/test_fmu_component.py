@@ -2,6 +2,7 @@
 (printf-style arguments filled in by FMPy's C proxy), and a component freed by the collector
 leaves no dangling logger behind: FMPy's proxy forwards to one global logger, which once pointed
 at a freed component's callback and crashed the next FMU that logged."""
+
 from __future__ import annotations
 
 import gc

@@ -1,6 +1,7 @@
 """FMU ports of every FMI type (Float32/64, Int8 .. UInt64, Boolean, Enumeration), typed
 parameters, and structural parameters: built from tests/data/fmus/typed (FMI 3) and the FMI 2
 drive, stepped through the master, carried over CAN with their DBC types."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -11,8 +12,8 @@ import pytest
 from testbench import fmubuild, scenario
 from testbench.components.fmu import FMUComponent
 from testbench.errors import BadInput
-from testbench.master import Master
 from testbench.execution import run
+from testbench.master import Master
 
 DATA = Path(__file__).resolve().parent / "data" / "fmus"
 INTS = ("i8", "u8", "i16", "u16", "i32", "u32", "i64", "u64")
@@ -75,9 +76,15 @@ def test_an_fmi3_fmu_with_clocks_is_refused_as_such(typed_fmu, tmp_path):
     import zipfile
 
     src = zipfile.ZipFile(typed_fmu)
-    md = src.read("modelDescription.xml").decode().replace(
-        "  </ModelVariables>", '    <Clock name="tick" valueReference="99" causality="input" variability="discrete" '
-                               'intervalVariability="triggered"/>\n  </ModelVariables>')
+    md = (
+        src.read("modelDescription.xml")
+        .decode()
+        .replace(
+            "  </ModelVariables>",
+            '    <Clock name="tick" valueReference="99" causality="input" variability="discrete" '
+            'intervalVariability="triggered"/>\n  </ModelVariables>',
+        )
+    )
     out = tmp_path / "clocked.fmu"
     with zipfile.ZipFile(out, "w") as z:
         for info in src.infolist():
@@ -139,8 +146,11 @@ def test_typed_ports_travel_as_dbc_signals_and_a_fractional_scale_is_refused(typ
     wiring = [f"b.{n}: a.{n}_out" for n in over_can]
     wiring += [f"b.{p.name}: null" for p in a.inputs if p.name not in over_can]
     wiring += [f"a.{p.name}: null" for p in a.inputs]
-    text = SYSTEM.replace("TYPED", str(typed_fmu)).replace("WIRING", ", ".join(wiring)).replace(
-        "bus: none", f"bus: lockstep\ncan: {{dbc: {tmp_path / 'typed.dbc'}, watchdog: null}}")
+    text = (
+        SYSTEM.replace("TYPED", str(typed_fmu))
+        .replace("WIRING", ", ".join(wiring))
+        .replace("bus: none", f"bus: lockstep\ncan: {{dbc: {tmp_path / 'typed.dbc'}, watchdog: null}}")
+    )
     path = tmp_path / "typed.yaml"
     path.write_text(text)
     (tmp_path / "typed.dbc").write_text(TYPED_DBC.replace("SCALE", "0.001"))
@@ -153,8 +163,9 @@ def test_typed_ports_travel_as_dbc_signals_and_a_fractional_scale_is_refused(typ
     # b's outputs are its inputs + 1, the inputs a's outputs (start + 3) carried by the frame
     assert (y["i8_out"], y["u16_out"], y["x64_out"], y["flag_out"], y["mode_out"]) == (4.0, 4.0, 5.0, 0.0, 2.0)
     assert len(list(rec._messages("/can/frames"))) >= 10
-    (tmp_path / "typed.dbc").write_text(TYPED_DBC.replace("SCALE", "0.001").replace("u16_out : 16|16@1+ (1,0)",
-                                                                                     "u16_out : 16|16@1+ (0.5,0)"))
+    (tmp_path / "typed.dbc").write_text(
+        TYPED_DBC.replace("SCALE", "0.001").replace("u16_out : 16|16@1+ (1,0)", "u16_out : 16|16@1+ (0.5,0)")
+    )
     with pytest.raises(BadInput, match=r"a.u16_out\[1\] is a UInt16 port but TYPED_A.u16_out has scale 0.5"):
         run(scenario.load(path), None)
 
@@ -203,9 +214,11 @@ wiring: {{ss.u: null}}
 @pytest.fixture(scope="session")
 def text_fmus(tmp_path_factory):
     out = tmp_path_factory.mktemp("texts")
-    return {"texts2": fmubuild.build("texts", 1, 2, models_dir=DATA, out_dir=out),
-            "texts3": fmubuild.build("texts", 1, 3, models_dir=DATA, out_dir=out),
-            "blobs3": fmubuild.build("blobs", 1, 3, models_dir=DATA, out_dir=out)}
+    return {
+        "texts2": fmubuild.build("texts", 1, 2, models_dir=DATA, out_dir=out),
+        "texts3": fmubuild.build("texts", 1, 3, models_dir=DATA, out_dir=out),
+        "blobs3": fmubuild.build("blobs", 1, 3, models_dir=DATA, out_dir=out),
+    }
 
 
 def _outputs_after_a_step(c) -> dict[str, float]:
@@ -217,15 +230,24 @@ def _outputs_after_a_step(c) -> dict[str, float]:
 @pytest.mark.parametrize("version", [2, 3])
 def test_a_string_parameter_reaches_the_fmu_in_both_fmi_versions(text_fmus, version):
     fmu = text_fmus[f"texts{version}"]
-    assert _outputs_after_a_step(FMUComponent("t", fmu)) == {"label_len": 3.0, "label_first": float(ord("a"))}  # its start
-    assert _outputs_after_a_step(FMUComponent("t", fmu, {"label": "Wrist"})) == {"label_len": 5.0,
-                                                                                 "label_first": float(ord("W"))}
+    assert _outputs_after_a_step(FMUComponent("t", fmu)) == {
+        "label_len": 3.0,
+        "label_first": float(ord("a")),
+    }  # its start
+    assert _outputs_after_a_step(FMUComponent("t", fmu, {"label": "Wrist"})) == {
+        "label_len": 5.0,
+        "label_first": float(ord("W")),
+    }
     assert _outputs_after_a_step(FMUComponent("t", fmu, {"label": ""}))["label_len"] == 0.0
     with pytest.raises(BadInput, match="parameter 'label' is a String: give text"):
         FMUComponent("t", fmu, {"label": 3})
     # longer than the variable holds: the FMU's own error fails the run, naming the parameter
     status = Master([FMUComponent("t", fmu, {"label": "x" * 17})], h_ns=1_000_000, wiring={}).run(1)
-    assert status.status == "failed" and "set parameter label" in status.reason and "at most 16 bytes, got 17" in status.reason
+    assert (
+        status.status == "failed"
+        and "set parameter label" in status.reason
+        and "at most 16 bytes, got 17" in status.reason
+    )
 
 
 def test_a_binary_parameter_is_given_as_hex_and_reaches_the_fmu(text_fmus):
@@ -240,8 +262,9 @@ def test_a_binary_parameter_is_given_as_hex_and_reaches_the_fmu(text_fmus):
 def test_a_string_or_binary_that_is_not_a_scalar_parameter_is_refused_by_the_builder(tmp_path):
     model = tmp_path / "bad"
     model.mkdir()
-    (model / "model.toml").write_text('name = "bad"\njoints = [1]\n[[variables]]\nname = "s"\ncausality = "input"\n'
-                                      'type = "String"\nstart = ""\n')
+    (model / "model.toml").write_text(
+        'name = "bad"\njoints = [1]\n[[variables]]\nname = "s"\ncausality = "input"\ntype = "String"\nstart = ""\n'
+    )
     with pytest.raises(fmubuild.BuildError, match="a String variable is a scalar parameter here"):
         fmubuild.ModelSpec.load(model)
 
@@ -254,37 +277,60 @@ def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, t
     import subprocess
     import sys
 
-    from test_speedups import _messages
-
     from conftest import ROOT
+    from test_speedups import _messages
 
     a = FMUComponent("a", typed_fmu)
     over_can = ["i8", "flag", "mode", "u16", "x64"]
-    wiring = [f"b.{n}: a.{n}_out" for n in over_can] + [f"b.{p.name}: a.{p.name}_out" for p in a.inputs
-                                                          if p.name not in over_can]
+    wiring = [f"b.{n}: a.{n}_out" for n in over_can] + [
+        f"b.{p.name}: a.{p.name}_out" for p in a.inputs if p.name not in over_can
+    ]
     wiring += [f"a.{p.name}: null" for p in a.inputs]
     (tmp_path / "typed.dbc").write_text(TYPED_DBC.replace("SCALE", "0.001"))
-    text = SYSTEM.replace("TYPED", str(typed_fmu)).replace("WIRING", ", ".join(wiring)).replace(
-        "bus: none", f"bus: lockstep\ncan: {{dbc: {tmp_path / 'typed.dbc'}, watchdog: null, direct: "
-                     f"[{', '.join(f'b.{p.name}' for p in a.inputs if p.name not in over_can)}]}}")
+    text = (
+        SYSTEM.replace("TYPED", str(typed_fmu))
+        .replace("WIRING", ", ".join(wiring))
+        .replace(
+            "bus: none",
+            f"bus: lockstep\ncan: {{dbc: {tmp_path / 'typed.dbc'}, watchdog: null, direct: "
+            f"[{', '.join(f'b.{p.name}' for p in a.inputs if p.name not in over_can)}]}}",
+        )
+    )
     path = tmp_path / "typed.yaml"
     path.write_text(text.replace("duration: 0.01", "duration: 0.05"))
     direct = [f"b.{p.name}: a.{p.name}_out" for p in a.inputs if p.name != "i8"] + ["b.i8: a.steps"]
     bad_path = tmp_path / "bad.yaml"  # a's step count into an Int8: too big at step 128, in the stepper
-    bad_path.write_text(SYSTEM.replace("TYPED", str(typed_fmu)).replace("duration: 0.01", "duration: 0.2").replace(
-        "WIRING", ", ".join(direct + [f"a.{p.name}: null" for p in a.inputs])))
+    bad_path.write_text(
+        SYSTEM.replace("TYPED", str(typed_fmu))
+        .replace("duration: 0.01", "duration: 0.2")
+        .replace("WIRING", ", ".join(direct + [f"a.{p.name}: null" for p in a.inputs]))
+    )
     out = {}
     for mode in ("c", "python"):
         env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
         log = tmp_path / f"{mode}.mcap"
-        r = subprocess.run([sys.executable, "-m", "testbench", "run", str(path), "-o", str(log)], cwd=ROOT, env=env,
-                           capture_output=True, text=True, timeout=120)
+        r = subprocess.run(
+            [sys.executable, "-m", "testbench", "run", str(path), "-o", str(log)],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert r.returncode == 0, r.stderr
-        bad = subprocess.run([sys.executable, "-m", "testbench", "run", str(bad_path)], cwd=ROOT, env=env,
-                             capture_output=True, text=True, timeout=120)
+        bad = subprocess.run(
+            [sys.executable, "-m", "testbench", "run", str(bad_path)],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         out[mode] = (_messages(log), bad.returncode, [line for line in bad.stdout.splitlines() if "failure" in line])
     assert out["c"][0][0] and out["c"] == out["python"]
-    assert out["c"][1] == 1 and any("FMU b: Int8 input i8 got [128.0] at t=0.127 s: outside -128..127" in line for line in out["c"][2])
+    assert out["c"][1] == 1 and any(
+        "FMU b: Int8 input i8 got [128.0] at t=0.127 s: outside -128..127" in line for line in out["c"][2]
+    )
 
 
 @pytest.fixture(scope="session")
@@ -305,10 +351,23 @@ def test_matrices_sized_by_two_structural_parameters_are_set_in_configuration_mo
     D = np.array([[0.1, 0.2]])
     x0 = np.array([1.0, -0.5])
     # a source of u = (1, 2): the same model with no state, y = D u0 ... here C x with x constant
-    src = FMUComponent("src", lti_fmu, {"m": 1, "n": 1, "r": 2, "A": [0.0], "B": [0.0], "C": [1.0, 2.0], "D": [0.0, 0.0],
-                                        "x0": [1.0]})
-    ss = FMUComponent("ss", lti_fmu, {"m": 2, "n": 2, "r": 1, "A": A.ravel().tolist(), "B": B.ravel().tolist(),
-                                      "C": C.ravel().tolist(), "D": D.ravel().tolist(), "x0": x0.tolist()})
+    src = FMUComponent(
+        "src", lti_fmu, {"m": 1, "n": 1, "r": 2, "A": [0.0], "B": [0.0], "C": [1.0, 2.0], "D": [0.0, 0.0], "x0": [1.0]}
+    )
+    ss = FMUComponent(
+        "ss",
+        lti_fmu,
+        {
+            "m": 2,
+            "n": 2,
+            "r": 1,
+            "A": A.ravel().tolist(),
+            "B": B.ravel().tolist(),
+            "C": C.ravel().tolist(),
+            "D": D.ravel().tolist(),
+            "x0": x0.tolist(),
+        },
+    )
     assert [(p.name, p.size) for p in ss.inputs + ss.outputs] == [("u", 2), ("y", 1)]
     m = Master([src, ss], h_ns=1_000_000, wiring={"src.u": None, "ss.u": "src.y"})
     assert m.run(200).ok

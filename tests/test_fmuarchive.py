@@ -1,5 +1,6 @@
 """Hostile FMU archives (built here from a real FMU): each is refused before extraction or
 before the log opens, through the command line: exit 2, one line, no log, nothing left in $TMPDIR."""
+
 from __future__ import annotations
 
 import os
@@ -9,11 +10,10 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
-from testbench.components.fmu import archive as fmuarchive
-from testbench import fmubuild
-
 from conftest import TABLE1, run_cli
+
+from testbench import fmubuild
+from testbench.components.fmu import archive as fmuarchive
 
 
 @pytest.fixture(scope="module")
@@ -56,8 +56,8 @@ def corrupt_member(fmu: Path, out: Path) -> Path:
         info = z.getinfo(binary_name(fmu))
     raw = bytearray(out.read_bytes())
     # local header: 30 bytes + name + extra; flip a byte in the middle of the data
-    name_len = int.from_bytes(raw[info.header_offset + 26: info.header_offset + 28], "little")
-    extra_len = int.from_bytes(raw[info.header_offset + 28: info.header_offset + 30], "little")
+    name_len = int.from_bytes(raw[info.header_offset + 26 : info.header_offset + 28], "little")
+    extra_len = int.from_bytes(raw[info.header_offset + 28 : info.header_offset + 30], "little")
     at = info.header_offset + 30 + name_len + extra_len + info.compress_size // 2
     raw[at] ^= 0xFF
     out.write_bytes(bytes(raw))
@@ -80,8 +80,10 @@ CASES = {
     "symlink": (lambda f, o: rebuild(f, o, extra=[symlink_entry("resources/etc", "/etc")]), "a symbolic link"),
     "ratio bomb": (lambda f, o: rebuild(f, o, extra=[("resources/zeros.bin", bytes(40 << 20))]), "zip bomb"),
     "no binary": (lambda f, o: rebuild(f, o, drop=(binary_name(f),)), "no binary for this platform"),
-    "not a library": (lambda f, o: rebuild(f, o, replace={binary_name(f): b"\x7fELF but not really"}),
-                      "cannot load the FMU's binary"),
+    "not a library": (
+        lambda f, o: rebuild(f, o, replace={binary_name(f): b"\x7fELF but not really"}),
+        "cannot load the FMU's binary",
+    ),
     "bad CRC": (corrupt_member, "damaged FMU archive"),
     "truncated": (lambda f, o: (o.write_bytes(f.read_bytes()[: f.stat().st_size // 2]), o)[1], "not a zip archive"),
 }
@@ -137,8 +139,9 @@ def test_an_isolated_fmu_whose_binary_does_not_load_is_bad_input_too(good_fmu, t
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     log = tmp_path / "run.mcap"
-    r = run_cli("run", TABLE1, "--set", f"controller.fmu={fmu}", "--isolate", "-o", log, env={"TMPDIR": str(tmp)},
-                timeout=120)
+    r = run_cli(
+        "run", TABLE1, "--set", f"controller.fmu={fmu}", "--isolate", "-o", log, env={"TMPDIR": str(tmp)}, timeout=120
+    )
     assert r.returncode == 2 and "cannot load the FMU's binary" in r.stderr, r.stderr
     assert not log.exists() and os.listdir(tmp) == []
 
@@ -149,12 +152,19 @@ def _with_model_description(fmu: Path, out: Path, edit) -> Path:
     return rebuild(fmu, out, replace={"modelDescription.xml": edit(md).encode()})
 
 
-@pytest.mark.parametrize("edit, said", [
-    (lambda md: md.replace('name="v[1]" valueReference="1"', 'name="v[1]" valueReference="0"'),
-     "'q[1]' and 'v[1]' share value reference 0: two variables the bench sets (input, input)"),
-    (lambda md: md.replace('name="tau[1]" valueReference="6"', 'name="tau[1]" valueReference="0"'),
-     "'q[1]' and 'tau[1]' share value reference 0: an input cannot be an alias of an output"),
-])
+@pytest.mark.parametrize(
+    "edit, said",
+    [
+        (
+            lambda md: md.replace('name="v[1]" valueReference="1"', 'name="v[1]" valueReference="0"'),
+            "'q[1]' and 'v[1]' share value reference 0: two variables the bench sets (input, input)",
+        ),
+        (
+            lambda md: md.replace('name="tau[1]" valueReference="6"', 'name="tau[1]" valueReference="0"'),
+            "'q[1]' and 'tau[1]' share value reference 0: an input cannot be an alias of an output",
+        ),
+    ],
+)
 def test_an_fmi2_model_description_with_conflicting_aliases_is_refused(built_fmus, tmp_path, edit, said):
     """FMI 2 allows aliases (one value reference, one base type); not two inputs, nor an input
     and an output (FMI 3 refuses any shared reference)."""

@@ -1,6 +1,6 @@
 """The project's controller FMUs: built from fmus/, valid, and computing their model's law."""
-from __future__ import annotations
 
+from __future__ import annotations
 
 import numpy as np
 import pytest
@@ -36,8 +36,13 @@ def test_pd_computes_kp_error_plus_kd_rate_error(fmi, joints, built_fmus):
     for i in range(joints):
         for name, arr in (("q", q), ("v", v), ("q_target", q_target), ("v_target", v_target), ("kp", kp), ("kd", kd)):
             start[f"{name}[{i + 1}]"] = float(arr[i])
-    res = simulate_fmu(str(path), start_values=start, stop_time=0.004, output_interval=0.002,
-                       output=[f"tau[{i + 1}]" for i in range(joints)])
+    res = simulate_fmu(
+        str(path),
+        start_values=start,
+        stop_time=0.004,
+        output_interval=0.002,
+        output=[f"tau[{i + 1}]" for i in range(joints)],
+    )
     tau = np.array([res[f"tau[{i + 1}]"][-1] for i in range(joints)])
     np.testing.assert_allclose(tau, kp * (q_target - q) + kd * (v_target - v), rtol=1e-14, atol=1e-14)
 
@@ -110,8 +115,9 @@ def test_the_fmu_state_is_saved_serialized_and_restored(fmi, built_fmus):
     path = str(fmubuild.fmu_path("pid", 1, fmi))
     md = read_model_description(path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = (FMU2Slave if fmi == 2 else FMU3Slave)(guid=md.guid, unzipDirectory=extract(path),
-                                                 modelIdentifier=md.coSimulation.modelIdentifier)
+    fmu = (FMU2Slave if fmi == 2 else FMU3Slave)(
+        guid=md.guid, unzipDirectory=extract(path), modelIdentifier=md.coSimulation.modelIdentifier
+    )
     set_, get = (fmu.setReal, fmu.getReal) if fmi == 2 else (fmu.setFloat64, fmu.getFloat64)
     fmu.instantiate()
     if fmi == 2:
@@ -157,10 +163,10 @@ def test_every_model_compiles_without_a_warning(tmp_path, monkeypatch):
 
 
 def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):
+    import numpy as np_
+
     from testbench.components.fmu import FMUComponent
     from testbench.errors import RunFailed
-
-    import numpy as np_
 
     c = FMUComponent("c", fmubuild.fmu_path("pid", 3, 3), {"kv": [1.0, float("nan"), 1.0]})
     c.bind(np_.zeros(sum(p.size for p in c.inputs)), np_.zeros(sum(p.size for p in c.outputs)))

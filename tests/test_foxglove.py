@@ -1,6 +1,7 @@
 """Foxglove: the log's well-known topics decode with the Foxglove SDK's own schemas and say what
 the run did; the layout names topics the log has; --live serves the same messages to a real
 WebSocket client (the Foxglove SDK protocol, subprotocol foxglove.sdk.v1)."""
+
 from __future__ import annotations
 
 import base64
@@ -13,13 +14,12 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import ROOT, TABLE1
+from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from mcap.reader import make_reader
 
 from testbench import scenario
 from testbench.execution import run
-
-from conftest import ROOT, TABLE1
-from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 
 PUMA = ROOT / "scenarios" / "wen1990" / "puma560_pid.yaml"
 
@@ -55,8 +55,12 @@ def test_the_well_known_topics_carry_the_sdks_schemas_and_decode(table1_log):
     import foxglove.messages as fm
 
     msgs, schemas = read(table1_log)
-    for topic, cls in (("/log", fm.Log), ("/tf", fm.FrameTransforms), ("/robot", fm.SceneUpdate),
-                       ("/joint_states", fm.JointStates)):
+    for topic, cls in (
+        ("/log", fm.Log),
+        ("/tf", fm.FrameTransforms),
+        ("/robot", fm.SceneUpdate),
+        ("/joint_states", fm.JointStates),
+    ):
         sdk = cls.get_schema()
         name, encoding, data = schemas[topic]
         assert (name, encoding, data) == (sdk.name, "protobuf", bytes(sdk.data)), topic
@@ -212,9 +216,24 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
     from websockets.sync.client import connect
 
     log = tmp_path / "live.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(TABLE1), "--live", "127.0.0.1:0",
-                             "--realtime-factor", "4", "-o", str(log)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "run",
+            str(TABLE1),
+            "--live",
+            "127.0.0.1:0",
+            "--realtime-factor",
+            "4",
+            "-o",
+            str(log),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     line = proc.stderr.readline()
     assert "live on ws://127.0.0.1:" in line, line
     url = line.split()[3]
@@ -229,8 +248,14 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
             if m["op"] == "advertise":
                 topics.update({c["topic"]: c for c in m["channels"]})
         wanted = ["/plant/joint_state", "/tf", "/log"]
-        ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-            {"id": k, "channelId": topics[t]["id"]} for k, t in enumerate(wanted)]}))
+        ws.send(
+            json.dumps(
+                {
+                    "op": "subscribe",
+                    "subscriptions": [{"id": k, "channelId": topics[t]["id"]} for k, t in enumerate(wanted)],
+                }
+            )
+        )
         try:
             while True:
                 m = ws.recv(timeout=10)
@@ -267,8 +292,21 @@ def test_live_with_a_taken_port_is_bad_input(tmp_path, built_fmus):
 
 
 def test_realtime_factor_holds_a_lockstep_run_to_the_wall_clock(tmp_path, built_fmus):
-    r = run_cli("run", TABLE1, "--set", "duration=1.0", "--set", "targets=[{t: 0.5, q: [0.0]}, {t: 1.0, q: [0.2]}]",
-                "--set", "expect={}", "--realtime-factor", "2", "-o", tmp_path / "p.mcap", "--json")
+    r = run_cli(
+        "run",
+        TABLE1,
+        "--set",
+        "duration=1.0",
+        "--set",
+        "targets=[{t: 0.5, q: [0.0]}, {t: 1.0, q: [0.2]}]",
+        "--set",
+        "expect={}",
+        "--realtime-factor",
+        "2",
+        "-o",
+        tmp_path / "p.mcap",
+        "--json",
+    )
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert 0.49 <= d["wall_time_s"] < 1.5 and d["real_time_factor"] <= 2.05

@@ -2,37 +2,84 @@
 describes) either succeeds or raises BadInput with one line naming the file or option; never
 another exception, never a hang.  ``pytest`` runs the CI budget (FUZZ_CI documents, counted in
 docs/ROBUSTNESS.md); ``pytest -m fuzz`` runs FUZZ_NIGHTLY more."""
+
 from __future__ import annotations
 
 import math
 
 import pytest
 import yaml
+from conftest import ROOT
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from testbench import scenario
-from testbench.errors import BadInput
 from testbench.build import build_master
-
-from conftest import ROOT
+from testbench.errors import BadInput
 
 SHIPPED = sorted((ROOT / "scenarios").rglob("*.yaml"))
 # per test below: mutations (each that loads is also built), raw text, --set overrides: 2,300 in CI
 FUZZ_CI = {"mutated": 1000, "text": 1000, "override": 300}
 FUZZ_NIGHTLY = 20  # times as many with -m fuzz
 
-HOSTILE_NUMBERS = [0, -1, 1, 0.5, 1e-300, 1e300, 1e308, -1e308, 2**63, 2**64, -(2**63) - 1, 10**400,
-                   math.inf, -math.inf, math.nan, 1e9, 9.3e9, 1e20]
-HOSTILE_STRINGS = ["", " ", "none", "nosuch", "../../../../etc/passwd", "/dev/zero", "\x00", "é", "\u202e",
-                   "a" * 5000, "{", "[", "*a", "&a", "!!binary", "1e3", "0x10", ".inf", "~", "yes", "socketcan:vcan0"]
+HOSTILE_NUMBERS = [
+    0,
+    -1,
+    1,
+    0.5,
+    1e-300,
+    1e300,
+    1e308,
+    -1e308,
+    2**63,
+    2**64,
+    -(2**63) - 1,
+    10**400,
+    math.inf,
+    -math.inf,
+    math.nan,
+    1e9,
+    9.3e9,
+    1e20,
+]
+HOSTILE_STRINGS = [
+    "",
+    " ",
+    "none",
+    "nosuch",
+    "../../../../etc/passwd",
+    "/dev/zero",
+    "\x00",
+    "é",
+    "\u202e",
+    "a" * 5000,
+    "{",
+    "[",
+    "*a",
+    "&a",
+    "!!binary",
+    "1e3",
+    "0x10",
+    ".inf",
+    "~",
+    "yes",
+    "socketcan:vcan0",
+]
 
-scalars = st.one_of(st.sampled_from(HOSTILE_NUMBERS), st.sampled_from(HOSTILE_STRINGS), st.booleans(), st.none(),
-                    st.integers(min_value=-(10**30), max_value=10**30), st.floats(allow_nan=True, allow_infinity=True),
-                    st.text(max_size=30))
-values = st.recursive(scalars, lambda inner: st.one_of(st.lists(inner, max_size=6),
-                                                       st.dictionaries(st.text(max_size=12), inner, max_size=5)),
-                      max_leaves=25)
+scalars = st.one_of(
+    st.sampled_from(HOSTILE_NUMBERS),
+    st.sampled_from(HOSTILE_STRINGS),
+    st.booleans(),
+    st.none(),
+    st.integers(min_value=-(10**30), max_value=10**30),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=30),
+)
+values = st.recursive(
+    scalars,
+    lambda inner: st.one_of(st.lists(inner, max_size=6), st.dictionaries(st.text(max_size=12), inner, max_size=5)),
+    max_leaves=25,
+)
 
 
 def _paths(data, prefix=()):
@@ -84,18 +131,62 @@ def mutated_documents(draw):
             for k in where:
                 node = node[k]
             if isinstance(node, dict):
-                node[draw(st.sampled_from(["t", "dt", "duration", "q", "extra", "periods", "bus", "node", "kind"]))] = draw(values)
+                node[draw(st.sampled_from(["t", "dt", "duration", "q", "extra", "periods", "bus", "node", "kind"]))] = (
+                    draw(values)
+                )
             elif isinstance(node, list):
                 node.append(draw(values))
     text = yaml.safe_dump(data, allow_unicode=True, default_flow_style=None) if not isinstance(data, str) else data
     return path, text
 
 
-TOKENS = ["name: x\n", "dt: ", "duration: ", "plant:\n  model: arm1dof\n", "controller:\n  fmu: pd\n", "targets:\n",
-          "  - {t: 1, q: [0.0]}\n", "[", "]", "{", "}", ",", ": ", "- ", "\n", "  ", "&a ", "*a ", "!!binary ", "!!str ",
-          "<<: ", "? ", "'", '"', "#", "|\n", ">\n", "1e308", "-.inf", ".nan", "0x", "99999999999999999999", "~",
-          "base: ", "base: /dev/zero\n", "can:\n  faults:\n", "  - {kind: silence, node: nosuch, t: 1}\n", "\t", "\x00",
-          "é", "%YAML 1.1\n", "---\n", "...\n", "expect: {status: ok}\n", "sweep:\n  grid: {dt: [0.001, 0.002]}\n"]
+TOKENS = [
+    "name: x\n",
+    "dt: ",
+    "duration: ",
+    "plant:\n  model: arm1dof\n",
+    "controller:\n  fmu: pd\n",
+    "targets:\n",
+    "  - {t: 1, q: [0.0]}\n",
+    "[",
+    "]",
+    "{",
+    "}",
+    ",",
+    ": ",
+    "- ",
+    "\n",
+    "  ",
+    "&a ",
+    "*a ",
+    "!!binary ",
+    "!!str ",
+    "<<: ",
+    "? ",
+    "'",
+    '"',
+    "#",
+    "|\n",
+    ">\n",
+    "1e308",
+    "-.inf",
+    ".nan",
+    "0x",
+    "99999999999999999999",
+    "~",
+    "base: ",
+    "base: /dev/zero\n",
+    "can:\n  faults:\n",
+    "  - {kind: silence, node: nosuch, t: 1}\n",
+    "\t",
+    "\x00",
+    "é",
+    "%YAML 1.1\n",
+    "---\n",
+    "...\n",
+    "expect: {status: ok}\n",
+    "sweep:\n  grid: {dt: [0.001, 0.002]}\n",
+]
 
 
 @st.composite
@@ -103,10 +194,30 @@ def raw_texts(draw):
     return "".join(draw(st.lists(st.sampled_from(TOKENS), max_size=40)))
 
 
-OVERRIDE_KEYS = ["dt", "duration", "plant.q0", "plant.params.mass", "controller.fmu", "controller.params.kp",
-                 "controller.isolate", "controller.step_timeout", "can.watchdog.periods", "can.latency_steps",
-                 "can.faults", "targets", "impulses", "bus", "expect", "sweep", "max_steps", "nosuch.key", "", "a..b",
-                 "targets.0.t", "plant.q0.5"]
+OVERRIDE_KEYS = [
+    "dt",
+    "duration",
+    "plant.q0",
+    "plant.params.mass",
+    "controller.fmu",
+    "controller.params.kp",
+    "controller.isolate",
+    "controller.step_timeout",
+    "can.watchdog.periods",
+    "can.latency_steps",
+    "can.faults",
+    "targets",
+    "impulses",
+    "bus",
+    "expect",
+    "sweep",
+    "max_steps",
+    "nosuch.key",
+    "",
+    "a..b",
+    "targets.0.t",
+    "plant.q0.5",
+]
 
 
 def _check(where, call):
@@ -132,9 +243,13 @@ def _build(loaded):
 
 
 def _settings(n: int):
-    return settings(max_examples=n, deadline=None, database=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large,
-                                           HealthCheck.filter_too_much])
+    return settings(
+        max_examples=n,
+        deadline=None,
+        database=None,
+        derandomize=True,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much],
+    )
 
 
 def _mutated(case):

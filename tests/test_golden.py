@@ -5,6 +5,7 @@ Tolerances (docs/decisions/0008-reproducible-across-machines.md): every number w
 field's largest magnitude over the golden run, plus 1e-12; times, event kinds and every other
 discrete value exactly.  The runs are deterministic on one machine; the slack admits another CPU's,
 compiler's or libm's last bits, and tests/test_reproducible.py proves it by changing them."""
+
 from __future__ import annotations
 
 import json
@@ -12,15 +13,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from conftest import ROOT
 from mcap.reader import make_reader
 
-from conftest import ROOT
-
 sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
-from regenerate import CASES, GOLDEN  # noqa: E402
+from regenerate import CASES, GOLDEN
 
-from testbench import scenario  # noqa: E402
-from testbench.execution import run  # noqa: E402
+from testbench import scenario
+from testbench.execution import run
 
 TOPICS = ("/plant/joint_state", "/targets", "/events", "/controller/io")
 

@@ -2,6 +2,7 @@
 each other on 127.0.0.1 (``rehearse`` over the ``udp`` bus by default, python-can-remote with
 ``--transport remote`` and in the tests that start its server), bounded in time; faults; bad bus
 SPECs."""
+
 from __future__ import annotations
 
 import json
@@ -13,14 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from testbench import scenario
-from testbench.hil.pacing import Pacer
-from testbench.hil.rehearse import NodeProcess, RemoteServer, node_command
-from testbench.execution import run
-
 from conftest import ROOT, TABLE1, run_cli
 from test_log import read_log
+
+from testbench import scenario
+from testbench.execution import run
+from testbench.hil.pacing import Pacer
+from testbench.hil.rehearse import NodeProcess, RemoteServer, node_command
 
 # 50 ms: this shared 2-core machine stalls processes for up to ~12 ms now and then (seen in a HIL
 # log: deadline misses of 10-12 ms, a 5-period watchdog tripped); a test of the rehearsal must not
@@ -36,10 +36,12 @@ PERIOD = 0.002
 def short(tmp_path_factory):
     """table1's first three targets (3 s)."""
     path = tmp_path_factory.mktemp("hil") / "short.yaml"
-    path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
-                    "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
-                    f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n"
-                    f"expect: {{events: {{deadline_miss: {{max: {MISS_BUDGET}}}}}}}\n")
+    path.write_text(
+        f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
+        "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
+        f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n"
+        f"expect: {{events: {{deadline_miss: {{max: {MISS_BUDGET}}}}}}}\n"
+    )
     return path
 
 
@@ -101,7 +103,9 @@ def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, tmp_pa
         assert key in d
     assert d["steps"] == 750 and d["frames"]["lost"] == 0 and d["bus"].startswith("udp:127.0.0.1:")
     # python-can-remote stays a transport
-    text = run_cli("rehearse", short, "--duration", "0.5", "-o", tmp_path / "t.mcap", "--transport", "remote", timeout=120)
+    text = run_cli(
+        "rehearse", short, "--duration", "0.5", "-o", tmp_path / "t.mcap", "--transport", "remote", timeout=120
+    )
     assert text.returncode == 0 and "period jitter p50" in text.stdout and "deadline misses" in text.stdout
     assert "; bus remote:127.0.0.1:" in text.stdout
 
@@ -117,9 +121,24 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
     loaded = scenario.load(longer)
     cmd = node_command(loaded, server.spec)
     node = NodeProcess(cmd).start()
-    hil = subprocess.Popen([sys.executable, "-m", "testbench", "hil", str(longer), "--bus", server.spec,
-                            "-o", str(tmp_path / "k.mcap"), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, cwd=ROOT)
+    hil = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "hil",
+            str(longer),
+            "--bus",
+            server.spec,
+            "-o",
+            str(tmp_path / "k.mcap"),
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     said = []
 
     def until(text: str) -> None:
@@ -161,9 +180,13 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
 
 def test_sigterm_ends_the_hil_run_with_a_complete_log(built_fmus, short, server, tmp_path):
     node = NodeProcess(node_command(scenario.load(short), server.spec)).start()
-    hil = subprocess.Popen([sys.executable, "-m", "testbench", "hil", str(short), "--bus", server.spec,
-                            "-o", str(tmp_path / "s.mcap")], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, cwd=ROOT)
+    hil = subprocess.Popen(
+        [sys.executable, "-m", "testbench", "hil", str(short), "--bus", server.spec, "-o", str(tmp_path / "s.mcap")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     said = []
     try:
         for line in hil.stderr:  # (into the paced run: a signal before the handlers is issue material)
@@ -199,13 +222,34 @@ print(n)
 
 def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logged(built_fmus, short, server, tmp_path):
     node = NodeProcess(node_command(scenario.load(short), server.spec)).start()
-    hil = subprocess.Popen([sys.executable, "-m", "testbench", "hil", str(short), "--bus", server.spec, "--duration", "2.5",
-                            "-o", str(tmp_path / "f.mcap"), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, cwd=ROOT)
+    hil = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "hil",
+            str(short),
+            "--bus",
+            server.spec,
+            "--duration",
+            "2.5",
+            "-o",
+            str(tmp_path / "f.mcap"),
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     try:
         time.sleep(1.0)
-        flood = subprocess.run([sys.executable, "-c", FLOOD, server.spec.partition(":")[2], "1.0"],
-                               capture_output=True, text=True, timeout=60)
+        flood = subprocess.run(
+            [sys.executable, "-c", FLOOD, server.spec.partition(":")[2], "1.0"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
         out, err = hil.communicate(timeout=120)
     finally:
         node.stop()
@@ -224,7 +268,10 @@ def test_a_bus_spec_that_cannot_be_opened_is_exit_2_naming_interface_and_reason(
     from testbench.hil.rehearse import free_port
 
     closed = f"remote:127.0.0.1:{free_port()}"
-    for cmd in (("hil", short, "--bus", closed, "--duration", "0.1"), ("node", "pd", "--bus", closed, "--duration", "0.1")):
+    for cmd in (
+        ("hil", short, "--bus", closed, "--duration", "0.1"),
+        ("node", "pd", "--bus", closed, "--duration", "0.1"),
+    ):
         r = run_cli(*cmd, timeout=60)
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert "cannot open interface 'remote'" in r.stderr
@@ -234,13 +281,25 @@ def test_a_bus_spec_that_cannot_be_opened_is_exit_2_naming_interface_and_reason(
     assert r.returncode == 2 and "nosuchinterface" in r.stderr
 
 
-@pytest.mark.skipif(not Path("/sys/class/net/vcan0").exists(),
-                    reason="no vcan0: this kernel has no vcan module (modprobe vcan; ip link add vcan0 type vcan)")
+@pytest.mark.skipif(
+    not Path("/sys/class/net/vcan0").exists(),
+    reason="no vcan0: this kernel has no vcan module (modprobe vcan; ip link add vcan0 type vcan)",
+)
 def test_node_and_hil_over_socketcan_vcan0(built_fmus, short, tmp_path):
     node = NodeProcess(node_command(scenario.load(short), "socketcan:vcan0")).start()
     try:
-        r = run_cli("hil", short, "--bus", "socketcan:vcan0", "--duration", "1.0", "--json", "-o", tmp_path / "v.mcap",
-                      timeout=60)
+        r = run_cli(
+            "hil",
+            short,
+            "--bus",
+            "socketcan:vcan0",
+            "--duration",
+            "1.0",
+            "--json",
+            "-o",
+            tmp_path / "v.mcap",
+            timeout=60,
+        )
     finally:
         node.stop()
     assert r.returncode == 0, r.stderr
@@ -319,11 +378,28 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
     budget of no miss the verdict fails, and each miss says it was blocked (not running, not
     waiting for a CPU), measured from the thread's own accounting."""
     path = tmp_path / "strict.yaml"
-    path.write_text(f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n  - {{t: 3.0, q: [0.5]}}\n"
-                    "can: {watchdog: {periods: 1000}}\nexpect: {events: {deadline_miss: {max: 0}}}\n")
-    proc = subprocess.Popen([sys.executable, "-m", "testbench", "rehearse", str(path), "--duration", "2.5",
-                             "-o", str(tmp_path / "r.mcap"), "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=ROOT)
+    path.write_text(
+        f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n  - {{t: 3.0, q: [0.5]}}\n"
+        "can: {watchdog: {periods: 1000}}\nexpect: {events: {deadline_miss: {max: 0}}}\n"
+    )
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "rehearse",
+            str(path),
+            "--duration",
+            "2.5",
+            "-o",
+            str(tmp_path / "r.mcap"),
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
     said = []
     for line in proc.stderr:  # (keyed on what hil says, not on sleeps: a loaded machine starts late)
         said.append(line)
@@ -367,8 +443,21 @@ def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tm
     assert node.fmu.name == "analytic_pd_1.fmu" and node.params == {"lock_steps": 7} and node.period_s == 0.002
     a, b = free_port(2), free_port(2)  # (SOCK_DGRAM)
     log = tmp_path / "node.mcap"
-    r = run_cli("node", multirate, "--component", "ctrl", "--set", "components.1.params={lock_steps: 7}",
-                "--bus", f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}", "--duration", "0.3", "--log", log, timeout=120)
+    r = run_cli(
+        "node",
+        multirate,
+        "--component",
+        "ctrl",
+        "--set",
+        "components.1.params={lock_steps: 7}",
+        "--bus",
+        f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}",
+        "--duration",
+        "0.3",
+        "--log",
+        log,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["status"] == "ok" and json.loads(r.stdout)["reason"] == "duration reached"
     _, nmeta, _, _ = read_log(log)
@@ -378,8 +467,10 @@ def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tm
     assert ctrl["name"] == "ctrl" and ctrl["path"].endswith("analytic_pd_1.fmu"), ctrl
     resolved = json.loads(meta["scenario_resolved"])["resolved"]
     assert resolved["rates"]["ctrl"]["period_ns"] == 2_000_000
-    for argv, said in ((["--component", "arm"], "no FMU component 'arm' (its FMU components: ctrl)"),
-                       ([], "--component NAME says which")):
+    for argv, said in (
+        (["--component", "arm"], "no FMU component 'arm' (its FMU components: ctrl)"),
+        ([], "--component NAME says which"),
+    ):
         r = run_cli("node", multirate, *argv, "--bus", f"udp:127.0.0.1:{a}")
         assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
 

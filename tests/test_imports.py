@@ -3,6 +3,7 @@
 Every import counts, at module level or inside a function (an import moved into a function still
 ties the two modules together), but those under ``if TYPE_CHECKING:`` (types only).  The C
 extension ``testbench._speedups`` is a leaf, imported by its own module only (speedups.py)."""
+
 from __future__ import annotations
 
 import ast

@@ -8,6 +8,7 @@ site-packages, appended after the venv's own) and copies of their .pth files, so
 needs no download; this venv's editable finder, which maps ``testbench`` back to the checkout and
 once hid a module missing from the wheel, is not copied, so it is not active there.  The wheel itself is installed before that line exists, so pip never sees this checkout's
 editable install."""
+
 from __future__ import annotations
 
 import json
@@ -21,7 +22,6 @@ import zipfile
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, TABLE1
 
 DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
@@ -34,19 +34,36 @@ def wheel_venv(tmp_path_factory):
     # from a copy of the sources alone, as a fresh clone has them: a build/ folder left in the
     # checkout would put a stale copy of every package it once held into the wheel
     tree = out / "tree"
-    shutil.copytree(ROOT, tree, ignore=shutil.ignore_patterns(".git", ".venv", "build", "runs", "*.egg-info",
-                                                              "__pycache__", "*.so", ".pytest_cache"))
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out / "dist"), str(tree)],
-                       capture_output=True, text=True)
+    shutil.copytree(
+        ROOT,
+        tree,
+        ignore=shutil.ignore_patterns(
+            ".git", ".venv", "build", "runs", "*.egg-info", "__pycache__", "*.so", ".pytest_cache"
+        ),
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(out / "dist"), str(tree)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     (wheel,) = (out / "dist").glob("*.whl")
     env_dir = out / "venv"
     venv.create(env_dir, with_pip=False)
     python = env_dir / "bin" / "python"
-    site = Path(subprocess.run([str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
-                               capture_output=True, text=True, check=True).stdout.strip())
-    r = subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
-                       capture_output=True, text=True)
+    site = Path(
+        subprocess.run(
+            [str(python), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+    )
+    r = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 0, r.stderr
     borrowed = Path(sysconfig.get_paths()["purelib"])
     # (.pth files run in name order: the path first, then the borrowed dependencies' own .pth
@@ -64,8 +81,14 @@ def _fresh_env(tmp_path: Path) -> dict:
 
 
 def _testbench(env_dir: Path, *args, cwd: Path, env: dict) -> subprocess.CompletedProcess:
-    return subprocess.run([str(env_dir / "bin" / "testbench"), *map(str, args)], capture_output=True, text=True,
-                          cwd=cwd, env=env, timeout=600)
+    return subprocess.run(
+        [str(env_dir / "bin" / "testbench"), *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=cwd,
+        env=env,
+        timeout=600,
+    )
 
 
 def test_the_wheel_carries_every_package_the_fmu_sources_and_the_dbc(wheel_venv):
@@ -82,10 +105,17 @@ def test_the_wheel_carries_every_package_the_fmu_sources_and_the_dbc(wheel_venv)
 
 def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv, tmp_path):
     _, env_dir = wheel_venv
-    code = ("import json, testbench, testbench.viz, testbench.fmubuild as f; "
-            "print(json.dumps([testbench.__file__, str(f.SOURCE_DIR), str(f.build_dir())]))")
-    r = subprocess.run([str(env_dir / "bin" / "python"), "-c", code], capture_output=True, text=True,
-                       cwd=tmp_path, env=_fresh_env(tmp_path))
+    code = (
+        "import json, testbench, testbench.viz, testbench.fmubuild as f; "
+        "print(json.dumps([testbench.__file__, str(f.SOURCE_DIR), str(f.build_dir())]))"
+    )
+    r = subprocess.run(
+        [str(env_dir / "bin" / "python"), "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        env=_fresh_env(tmp_path),
+    )
     assert r.returncode == 0, r.stderr
     package, source, build = json.loads(r.stdout)
     assert package.startswith(str(env_dir)) and source.startswith(str(env_dir)), (package, source)
@@ -100,9 +130,21 @@ def test_table1_a_system_and_a_layout_run_from_the_wheel_outside_the_checkout(wh
     assert "verdict: PASS" in r.stdout
     assert (tmp_path / "cache" / "testbench" / "fmus" / "fmi3" / "analytic_pd_1.fmu").is_file()
     # a system: six drive FMUs and a PID on a CAN FD bus, shortened (the full run is tested elsewhere)
-    r = _testbench(env_dir, "run", DRIVES, "-o", tmp_path / "drives.mcap", "--set", "duration=0.5",
-                   "--set", "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
-                   "--set", "expect={}", cwd=tmp_path, env=env)
+    r = _testbench(
+        env_dir,
+        "run",
+        DRIVES,
+        "-o",
+        tmp_path / "drives.mcap",
+        "--set",
+        "duration=0.5",
+        "--set",
+        "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
+        "--set",
+        "expect={}",
+        cwd=tmp_path,
+        env=env,
+    )
     assert r.returncode == 0, r.stdout + r.stderr
     assert "verdict: PASS" in r.stdout
     r = _testbench(env_dir, "foxglove-layout", TABLE1, "-o", tmp_path / "layout.json", cwd=tmp_path, env=env)
@@ -144,8 +186,10 @@ def test_a_users_own_bench_outside_the_checkout_runs_from_the_wheel(wheel_venv, 
     (bench / "my.dbc").write_bytes((ROOT / "testbench" / "can" / "bench.dbc").read_bytes())
     scenario = bench / "scenario.yaml"
     text = scenario.read_text()
-    text = text.replace("  model: arm1dof\n  params: {mass: 10.0, length: 1.0, gravity: 0.0}\n",
-                        "  model: rod.urdf\n  params: {gravity: 0.0}\n")
+    text = text.replace(
+        "  model: arm1dof\n  params: {mass: 10.0, length: 1.0, gravity: 0.0}\n",
+        "  model: rod.urdf\n  params: {gravity: 0.0}\n",
+    )
     scenario.write_text(text + "can:\n  dbc: my.dbc\n")
     r = _testbench(env_dir, "run", "scenario.yaml", "-o", "run.mcap", "--json", cwd=bench, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -153,9 +197,18 @@ def test_a_users_own_bench_outside_the_checkout_runs_from_the_wheel(wheel_venv, 
     assert out["verdict"] == "pass" and out["mean_q_error"] < 0.005
     built = list((tmp_path / "cache" / "testbench" / "fmus" / "models").glob("my_bench-*/fmi3/my_bench_1.fmu"))
     assert len(built) == 1, list((tmp_path / "cache").rglob("*.fmu"))
-    meta = subprocess.run([str(env_dir / "bin" / "python"), "-c",
-                           "import json, sys; from testbench.log.recorded import RecordedRun; "
-                           "r = RecordedRun(sys.argv[1]); print(json.dumps(r.scenario['can']['dbc']))",
-                           str(bench / "run.mcap")], capture_output=True, text=True, cwd=bench, env=env)
+    meta = subprocess.run(
+        [
+            str(env_dir / "bin" / "python"),
+            "-c",
+            "import json, sys; from testbench.log.recorded import RecordedRun; "
+            "r = RecordedRun(sys.argv[1]); print(json.dumps(r.scenario['can']['dbc']))",
+            str(bench / "run.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=bench,
+        env=env,
+    )
     assert meta.returncode == 0, meta.stderr
     assert json.loads(meta.stdout) == "my.dbc"

@@ -1,6 +1,7 @@
 """FMUs that crash, hang or flood their log (tests/data/fmus/hostile, built from source): with
 ``--isolate`` a failed run with the reason and a complete log; without, a one-line last word and
 a log that ``verify --partial`` reads; in a rehearsal, a dead node fails the verdict."""
+
 from __future__ import annotations
 
 import json
@@ -11,12 +12,11 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import log_file, run_cli
+from test_log import read_log as _read_log
 
 from testbench import scenario
 from testbench.execution import run
-
-from conftest import log_file, run_cli
-from test_log import read_log as _read_log
 
 
 def read_log(path):
@@ -24,11 +24,13 @@ def read_log(path):
     _, metadata, messages, _ = _read_log(path)
     return messages, metadata["testbench"]
 
+
 MODES = {"segfault": 1, "abort": 2, "stack_overflow": 3, "exit": 4, "hang": 5, "flood": 6, "error": 7}
 
 
-def hostile_scenario(tmp_path: Path, fmu: Path, mode: int, at: float = 0.5, duration: float = 2.0,
-                     extra: str = "") -> Path:
+def hostile_scenario(
+    tmp_path: Path, fmu: Path, mode: int, at: float = 0.5, duration: float = 2.0, extra: str = ""
+) -> Path:
     path = tmp_path / f"hostile_{mode}.yaml"
     path.write_text(f"""name: hostile
 dt: 0.002
@@ -51,11 +53,19 @@ def leftover_extractions(tmp: Path) -> list[str]:
 
 
 @pytest.mark.parametrize("fmi", [2, 3])
-@pytest.mark.parametrize("kind, reason", [
-    ("segfault", "killed by SIGSEGV"), ("abort", "killed by SIGABRT"), ("stack_overflow", "killed by SIGSEGV"),
-    ("exit", "exited with code 3"), ("hang", "did not return within 1 s"),
-])
-def test_an_isolated_fmu_that_dies_or_hangs_is_a_failed_run_with_a_complete_log(hostile_fmus, tmp_path, fmi, kind, reason):
+@pytest.mark.parametrize(
+    "kind, reason",
+    [
+        ("segfault", "killed by SIGSEGV"),
+        ("abort", "killed by SIGABRT"),
+        ("stack_overflow", "killed by SIGSEGV"),
+        ("exit", "exited with code 3"),
+        ("hang", "did not return within 1 s"),
+    ],
+)
+def test_an_isolated_fmu_that_dies_or_hangs_is_a_failed_run_with_a_complete_log(
+    hostile_fmus, tmp_path, fmi, kind, reason
+):
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     path = hostile_scenario(tmp_path, hostile_fmus[fmi], MODES[kind])
@@ -132,8 +142,14 @@ def test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log(h
     assert part["started"]["scenario_text"] == path.read_text()
     # the leftover extraction of the crashed run is removed by the next run
     assert leftover_extractions(tmp) != []
-    ok = run_cli("run", hostile_scenario(tmp_path, hostile_fmus[3], 0), "-o", tmp_path / "ok.mcap",
-                 env={"TMPDIR": str(tmp)}, timeout=120)
+    ok = run_cli(
+        "run",
+        hostile_scenario(tmp_path, hostile_fmus[3], 0),
+        "-o",
+        tmp_path / "ok.mcap",
+        env={"TMPDIR": str(tmp)},
+        timeout=120,
+    )
     assert ok.returncode == 0, ok.stderr
     assert leftover_extractions(tmp) == []
 
@@ -177,10 +193,25 @@ def test_sigkill_leaves_a_log_verify_partial_reads(tmp_path):
     from conftest import TABLE1
 
     log = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, "-m", "testbench", "run", str(TABLE1), "--set", "duration=600",
-                             "--set", "controller.fmu=pd",
-                             "--set", "targets=[{t: 600, q: [0.5]}]", "-o", str(log)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "run",
+            str(TABLE1),
+            "--set",
+            "duration=600",
+            "--set",
+            "controller.fmu=pd",
+            "--set",
+            "targets=[{t: 600, q: [0.5]}]",
+            "-o",
+            str(log),
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and (not log_file(log).exists() or log_file(log).stat().st_size < 200_000):
         time.sleep(0.05)
@@ -199,8 +230,14 @@ def test_sigkill_leaves_a_log_verify_partial_reads(tmp_path):
 def test_a_rehearsal_whose_node_crashes_fails_naming_the_signal(hostile_fmus, tmp_path):
     from test_hil import WATCHDOG_PERIODS
 
-    path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["segfault"], at=0.4, duration=1.5,
-                            extra=f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n")
+    path = hostile_scenario(
+        tmp_path,
+        hostile_fmus[3],
+        MODES["segfault"],
+        at=0.4,
+        duration=1.5,
+        extra=f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n",
+    )
     log = tmp_path / "r.mcap"
     r = run_cli("rehearse", path, "-o", log, timeout=120)
     assert r.returncode == 1, r.stdout + r.stderr
@@ -243,9 +280,11 @@ def test_an_fmus_forked_child_ends_with_the_run_and_never_holds_its_pipes(hostil
     pipes are not held) and leaves no process behind."""
     t0 = time.time()
     path = hostile_scenario(tmp_path, hostile_fmus[3], 9, at=0.1, duration=0.5)
-    args = {"in process": ("run", path, "-o", tmp_path / "r.mcap"),
-            "isolated": ("run", path, "--isolate", "-o", tmp_path / "r.mcap"),
-            "sweep": ("sweep", path, "-o", tmp_path / "sweep", "--workers", "1")}[how]
+    args = {
+        "in process": ("run", path, "-o", tmp_path / "r.mcap"),
+        "isolated": ("run", path, "--isolate", "-o", tmp_path / "r.mcap"),
+        "sweep": ("sweep", path, "-o", tmp_path / "sweep", "--workers", "1"),
+    }[how]
     if how == "in process":  # the FMU does fork: a run through the API, in this process, keeps its child
         import os
         import signal

@@ -1,4 +1,5 @@
 """The MCAP log, read back with the mcap library, against DESIGN.md's log contract."""
+
 from __future__ import annotations
 
 import hashlib
@@ -7,12 +8,12 @@ from collections import defaultdict
 
 import jsonschema
 import pytest
+from conftest import TABLE1
 from mcap.reader import make_reader
 
-from conftest import TABLE1
 from testbench import scenario
-from testbench.metrics import TargetRow, target_errors
 from testbench.execution import run
+from testbench.metrics import TargetRow, target_errors
 
 
 def read_log(path):
@@ -25,8 +26,12 @@ def read_log(path):
         for schema, channel, message in reader.iter_messages():
             # JSON topics decoded; the Foxglove SDK's protobuf ones (tests/test_foxglove.py) kept as bytes
             is_json = channel.message_encoding == "json"
-            schemas[channel.topic] = (schema.name, schema.encoding, json.loads(schema.data) if is_json else schema.data,
-                                      channel.message_encoding)
+            schemas[channel.topic] = (
+                schema.name,
+                schema.encoding,
+                json.loads(schema.data) if is_json else schema.data,
+                channel.message_encoding,
+            )
             messages[channel.topic].append((message.log_time, json.loads(message.data) if is_json else message.data))
     return summary, metadata, messages, schemas
 
@@ -35,8 +40,9 @@ def read_log(path):
 def table1_log(tmp_path_factory, built_fmus):
     path = tmp_path_factory.mktemp("log") / "table1.mcap"
     # the plain PD: its only events are the impulse's (the analytic PD adds replan events)
-    loaded = scenario.load(TABLE1, ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}",
-                                    "impulses=[{t: 2.0, torque: 500.0}]"])
+    loaded = scenario.load(
+        TABLE1, ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}", "impulses=[{t: 2.0, torque: 500.0}]"]
+    )
     result = run(loaded, path)
     return loaded, result, path, read_log(path)
 

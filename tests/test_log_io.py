@@ -1,5 +1,6 @@
 """A log that cannot be written whole (a full disk, a file size limit): the kernel refuses the
 write, the run ends failed in one line, exit 1, and what reached the disk is readable."""
+
 from __future__ import annotations
 
 import resource
@@ -7,7 +8,6 @@ import signal
 import subprocess
 
 import pytest
-
 from conftest import TABLE1, run_cli
 
 LONG = ["--set", "controller.fmu=pd", "--set", "duration=60", "--set", "targets=[{t: 60, q: [0.5]}]"]

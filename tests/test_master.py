@@ -1,4 +1,5 @@
 """The master: wiring by name, stepping order, impulses, non-finite stops, third-party FMUs."""
+
 from __future__ import annotations
 
 import json
@@ -168,7 +169,9 @@ def test_fmu_errors_name_the_instance_and_the_call(built_fmus):
     pd.initialize(0)
     try:
         pd.step(0, H)
-        with pytest.raises(FMUError, match=r"FMU ctl: fmi3DoStep at t=0 s returned error \(doStep: current communication point"):
+        with pytest.raises(
+            FMUError, match=r"FMU ctl: fmi3DoStep at t=0 s returned error \(doStep: current communication point"
+        ):
             pd.step(0, H)  # the FMU is at t = h now
     finally:
         pd.terminate()
@@ -195,10 +198,10 @@ def test_unknown_and_misshapen_parameters_are_bad_input(built_fmus):
 def test_the_log_records_the_fmus_absolute_path_so_replay_works_from_anywhere(built_fmus, tmp_path, monkeypatch):
     import shutil
 
+    from conftest import TABLE1, run_cli
+
     from testbench import scenario
     from testbench.execution import run
-
-    from conftest import TABLE1, run_cli
 
     local = tmp_path / "here"
     local.mkdir()

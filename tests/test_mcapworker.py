@@ -1,6 +1,7 @@
 """The log written by a child process (testbench/log/worker.py): the same file as the writer in
 process, byte for byte; a full disk said by the parent; a parent killed outright leaves every
 chunk it handed over readable."""
+
 from __future__ import annotations
 
 import json
@@ -10,11 +11,11 @@ import textwrap
 
 import pytest
 from mcap.reader import make_reader
-from mcap.stream_reader import StreamReader
 from mcap.records import Message
+from mcap.stream_reader import StreamReader
 
-from testbench.log.writer import McapWriter
 from testbench.log.worker import McapWriterProcess
+from testbench.log.writer import McapWriter
 
 
 def _fill(w, n=5000):

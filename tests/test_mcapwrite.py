@@ -1,4 +1,5 @@
 """Our MCAP writer, read back by the mcap library's own readers with every CRC checked."""
+
 from __future__ import annotations
 
 import io
@@ -32,7 +33,9 @@ def test_the_seeking_reader_reads_messages_metadata_and_statistics():
     data = _write()
     reader = make_reader(io.BytesIO(data), validate_crcs=True)
     summary = reader.get_summary()
-    assert summary.statistics.message_count == 3000 and summary.statistics.chunk_count == len(summary.chunk_indexes) > 10
+    assert (
+        summary.statistics.message_count == 3000 and summary.statistics.chunk_count == len(summary.chunk_indexes) > 10
+    )
     assert summary.statistics.channel_message_counts == {0: 2250, 1: 750}
     assert summary.statistics.message_start_time == 0 and summary.statistics.message_end_time == 2_999_000_000
     assert {c.topic: c.metadata for c in summary.channels.values()} == {"/a": {}, "/b": {"unit": "rad"}}

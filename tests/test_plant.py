@@ -1,4 +1,5 @@
 """The 1-DOF arm of seed 000 as a Pinocchio model, and its time stepping."""
+
 from __future__ import annotations
 
 import numpy as np

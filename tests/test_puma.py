@@ -1,4 +1,5 @@
 """The PUMA 560 plants: published values, and the structure of rigid-body dynamics (seed 001 §2)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,7 +33,8 @@ RTB_INERTIA_QN = [
     [0.1006, 0.3509, 0.9378, 0.0000, 0.0015, 0.0000],
     [-0.0025, 0.0000, 0.0000, 0.1925, 0.0000, 0.0000],
     [0.0000, 0.0024, 0.0015, 0.0000, 0.1713, 0.0000],
-    [-0.0000, 0.0000, 0.0000, 0.0000, 0.0000, 0.1941]]
+    [-0.0000, 0.0000, 0.0000, 0.0000, 0.0000, 0.1941],
+]
 RTB_ITORQUE_QN = [3.1500, 9.4805, 3.6189, 0.1901, 0.3519, 0.5823]  # M(qn) qdd, qdd = (1, 2, 3, 1, 2, 3)
 RTB_CORIOLIS_QN = [  # C(qn, qd), qd = (1, 2, 3, 1, 2, 3)
     [-0.1735, -2.0494, -0.1178, -0.0002, -0.0045, 0.0001],
@@ -40,7 +42,8 @@ RTB_CORIOLIS_QN = [  # C(qn, qd), qd = (1, 2, 3, 1, 2, 3)
     [-0.3608, -0.7734, -0.0018, -0.0009, -0.0064, -0.0000],
     [0.0011, 0.0005, -0.0001, 0.0002, 0.0002, -0.0001],
     [-0.0002, 0.0028, 0.0046, -0.0002, -0.0000, -0.0000],
-    [0.0001, 0.0000, 0.0000, 0.0000, 0.0000, 0]]
+    [0.0001, 0.0000, 0.0000, 0.0000, 0.0000, 0],
+]
 
 
 def test_puma560_gravity_load_at_qn_matches_the_robotics_toolbox():
@@ -110,15 +113,19 @@ def test_mdot_minus_2c_is_skew_symmetric(name):
     data = model.createData()
     for q, v in random_states(model, 25, seed=2):
         eps = 1e-6
-        Mdot = (full_mass_matrix(model, data, pin.integrate(model, q, v * eps))
-                - full_mass_matrix(model, data, pin.integrate(model, q, -v * eps))) / (2 * eps)
+        Mdot = (
+            full_mass_matrix(model, data, pin.integrate(model, q, v * eps))
+            - full_mass_matrix(model, data, pin.integrate(model, q, -v * eps))
+        ) / (2 * eps)
         C = pin.computeCoriolisMatrix(model, data, q, v).copy()
         N = Mdot - 2 * C
         scale = max(1.0, np.abs(Mdot).max())
         np.testing.assert_allclose(N + N.T, 0, atol=1e-6 * scale)
         # and C v is the Coriolis/centrifugal torque of the recursive Newton-Euler algorithm
         no_g = plant.load(name, gravity=0.0)
-        np.testing.assert_allclose(C @ v, pin.rnea(no_g, no_g.createData(), q, v, np.zeros(model.nv)), atol=1e-9 * scale)
+        np.testing.assert_allclose(
+            C @ v, pin.rnea(no_g, no_g.createData(), q, v, np.zeros(model.nv)), atol=1e-9 * scale
+        )
 
 
 def _rk4(model, data, q, v, h):

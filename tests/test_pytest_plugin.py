@@ -1,14 +1,15 @@
 """The pytest plugin, as a user runs it: a test file over their own logs (pytester)."""
+
 from __future__ import annotations
 
 import pytest
-
 from conftest import TABLE1, run_cli
+
 from testbench.log.recorded import RecordedRun
 
 pytest_plugins = ["pytester"]
 
-USER_TEST = '''
+USER_TEST = """
 def test_my_run(testbench_log):
     assert testbench_log.complete and testbench_log.status == "ok"
     assert testbench_log.target_errors.mean_q < 0.0015
@@ -21,7 +22,7 @@ def test_my_run(testbench_log):
 def test_its_expectations(testbench_log):
     checks = testbench_log.check({"mean_v_error": {"max": 0.010}})
     assert all(c.ok for c in checks), [c for c in checks if not c.ok]
-'''
+"""
 
 
 @pytest.fixture(scope="module")

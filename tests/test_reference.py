@@ -1,5 +1,6 @@
 """The reference pages (docs/reference/) are what the code says now: generated from the scenario
 schema, the parser and the log contract (testbench/reference.py), compared with the committed ones."""
+
 from __future__ import annotations
 
 from conftest import ROOT

@@ -1,10 +1,10 @@
 """testbench replay: a recorded run's controller inputs through an FMU, its commands compared."""
+
 from __future__ import annotations
 
 import json
 
 import pytest
-
 from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
@@ -45,8 +45,21 @@ def test_a_different_controller_diverges_and_the_first_divergence_is_reported(im
 
 def test_a_tolerance_admits_small_differences(tmp_path, built_fmus):
     log = tmp_path / "pd.mcap"
-    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
-                   "--set", "controller.params={kp: 500.0, kd: 81.65}", "--set", "expect={}").returncode == 0
+    assert (
+        run_cli(
+            "run",
+            str(TABLE1),
+            "-o",
+            str(log),
+            "--set",
+            "controller.fmu=pd",
+            "--set",
+            "controller.params={kp: 500.0, kd: 81.65}",
+            "--set",
+            "expect={}",
+        ).returncode
+        == 0
+    )
     assert run_cli("replay", str(log), "--param", "kp=500.001").returncode == 1
     assert run_cli("replay", str(log), "--param", "kp=500.001", "--tol", "0.01").returncode == 0
 
@@ -67,8 +80,18 @@ def test_any_fmu_component_of_a_system_log_replays(tmp_path, built_fmus):
     """--component NAME: the PUMA drives system's PID and one of its drives, each stepped again
     against its own recorded inputs (/ctrl/io, /drive3/io; the PID at its own 1 kHz)."""
     log = tmp_path / "drives.mcap"
-    r = run_cli("run", ROOT / "scenarios" / "systems" / "puma560_drives.yaml", "-o", log, "--set", "duration=0.5",
-                "--set", "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]", "--set", "expect={}")
+    r = run_cli(
+        "run",
+        ROOT / "scenarios" / "systems" / "puma560_drives.yaml",
+        "-o",
+        log,
+        "--set",
+        "duration=0.5",
+        "--set",
+        "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
+        "--set",
+        "expect={}",
+    )
     assert r.returncode == 0, r.stderr
     for name, steps, compared in (("ctrl", 500, ["tau"]), ("drive3", 1000, ["q_enc", "tau"])):
         r = run_cli("replay", log, "--component", name, "--exact", "--json")

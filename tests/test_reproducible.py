@@ -9,6 +9,7 @@ arithmetic.  These tests change them on purpose and require the golden compariso
 - the plant's mass moved by one ulp, which changes the last bits of every step's dynamics;
 - both without a bus, where nothing quantizes the signals and every difference goes round the loop.
 """
+
 from __future__ import annotations
 
 import json
@@ -18,15 +19,14 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, TABLE1, run_cli
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "golden"))
-from regenerate import CASES, GOLDEN  # noqa: E402
-from test_golden import assert_matches, signals  # noqa: E402
+from regenerate import CASES, GOLDEN
+from test_golden import assert_matches, signals
 
-from testbench import fmubuild, scenario  # noqa: E402
-from testbench.execution import run  # noqa: E402
+from testbench import fmubuild, scenario
+from testbench.execution import run
 
 OTHER_FLAGS = {"O0": "-O0", "O3-native-fast-contract": "-O3 -march=native -ffp-contract=fast"}
 ONE_ULP_HEAVIER = f"plant.params.mass={math.nextafter(10.0, 11.0)!r}"

@@ -3,6 +3,7 @@ and a scenario; the scenario's ``fmu:`` naming the folder builds it on first use
 its sources change; ``testbench fmus build DIR`` builds it at every joint count; a folder that is
 no model folder is bad input.  Through the command line, in process (tests/test_install.py runs
 such a folder from the installed wheel)."""
+
 from __future__ import annotations
 
 import json
@@ -32,7 +33,9 @@ def test_a_new_controller_runs_is_rebuilt_when_edited_and_builds_alone(tmp_path,
 
     # an edited law is built again: no torque at all leaves the arm where it started
     c = model / "model.c"
-    c.write_text(c.read_text().replace("m->r[VR_tau + i] = m->r[VR_kp + i]", "m->r[VR_tau + i] = 0.0 * m->r[VR_kp + i]"))
+    c.write_text(
+        c.read_text().replace("m->r[VR_tau + i] = m->r[VR_kp + i]", "m->r[VR_tau + i] = 0.0 * m->r[VR_kp + i]")
+    )
     code, out, err = _run(capsys, "run", folder / "scenario.yaml", "-o", tmp_path / "b.mcap", "--json")
     assert code == 1, err
     assert json.loads(out)["mean_q_error"] > 0.1

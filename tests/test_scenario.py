@@ -1,12 +1,12 @@
 """Scenario files: schema, time grid, overrides, and errors that name the file, line and field."""
+
 from __future__ import annotations
 
 import pytest
+from conftest import TABLE1
 
 from testbench import scenario
 from testbench.errors import BadInput
-
-from conftest import TABLE1
 
 BASE = """\
 dt: 0.002
@@ -30,7 +30,10 @@ def test_table1_loads_with_integer_nanosecond_times():
     assert s.dt_ns == 2_000_000
     assert s.n_steps == 4250
     assert [s.time_ns(("targets", i, "t"), t.t) for i, t in enumerate(s.spec.targets)][:3] == [
-        500_000_000, 1_250_000_000, 3_000_000_000]
+        500_000_000,
+        1_250_000_000,
+        3_000_000_000,
+    ]
     assert len(s.spec.targets) == 11
     assert s.spec.targets[9].v == [5.39]
 
@@ -95,8 +98,11 @@ def test_bad_overrides_name_the_option():
     bad(BASE, r"--set targets\.5\.q=1: targets\.5 does not exist", ["targets.5.q=1"])
     bad(BASE, r"^--set dt=-1: dt: Input should be greater than 0, got -1$", ["dt=-1"])
     # a later check (the time grid) names the option too, not the file line it replaced
-    bad(BASE, r"^--set targets=\[\{t: 0.501, q: 0\}\]: targets\[0\]\.t: 0.501 s is not a multiple of dt",
-        ["targets=[{t: 0.501, q: 0}]"])
+    bad(
+        BASE,
+        r"^--set targets=\[\{t: 0.501, q: 0\}\]: targets\[0\]\.t: 0.501 s is not a multiple of dt",
+        ["targets=[{t: 0.501, q: 0}]"],
+    )
 
 
 def test_every_problem_is_shown_with_a_did_you_mean_for_a_misspelled_key():
@@ -129,7 +135,7 @@ def test_exponent_floats_are_numbers_in_files_and_overrides():
 
 
 def test_set_addresses_wiring_and_can_signal_keys_whose_names_hold_dots():
-    loaded = scenario.load(TABLE1, ["wiring.controller.m=plant.m", 'can.signals.controller.tau[1]=COMMAND_1.tau_1'])
+    loaded = scenario.load(TABLE1, ["wiring.controller.m=plant.m", "can.signals.controller.tau[1]=COMMAND_1.tau_1"])
     assert loaded.spec.wiring["controller.m"] == "plant.m"
     assert loaded.spec.can.signals["controller.tau[1]"] == "COMMAND_1.tau_1"
 

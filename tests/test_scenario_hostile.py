@@ -1,41 +1,61 @@
 """Hostile scenario documents are bad input (exit 2, one line naming the file and line), never a
 traceback, a hang or memory without end (issue: robustness, the scenario loader)."""
+
 from __future__ import annotations
 
 import os
 
 import pytest
-
 from conftest import TABLE1, run_cli
 
 from testbench import scenario
 from testbench.errors import BadInput
 
-BOMB = "a: &a [1,1,1,1,1,1,1,1,1,1]\n" + "".join(
-    f"{x}: &{x} [{', '.join([f'*{p}'] * 10)}]\n" for p, x in zip("abcde", "bcdef")) + "g: [" + ", ".join(["*f"] * 10) + "]\n"
+BOMB = (
+    "a: &a [1,1,1,1,1,1,1,1,1,1]\n"
+    + "".join(f"{x}: &{x} [{', '.join([f'*{p}'] * 10)}]\n" for p, x in zip("abcde", "bcdef"))
+    + "g: ["
+    + ", ".join(["*f"] * 10)
+    + "]\n"
+)
 
 CASES = {
-    "nested 600 deep": ("[" * 600 + "]" * 600, "nested deeper than 64 levels"),  # (libyaml composes it; the depth limit says so)
+    "nested 600 deep": (
+        "[" * 600 + "]" * 600,
+        "nested deeper than 64 levels",
+    ),  # (libyaml composes it; the depth limit says so)
     "a recursive alias": ("a: &a [*a]\n", "an alias refers to a node that contains it"),
     "an alias bomb": (BOMB, "more than 1,000,000 YAML nodes"),
     "a merge key": (f"base: {TABLE1}\nplant: &p {{model: arm1dof}}\ncontroller: {{<<: *p}}\n", "merge keys (<<)"),
     "bad !!binary": (f"base: {TABLE1}\nname: !!binary 'xx!'\n", "not a value a scenario takes"),
     "a 5,000-digit integer": (f"base: {TABLE1}\ncan: {{seed: {'9' * 5000}}}\n", "not a value a scenario takes"),
-    "a 310-digit integer": (f"base: {TABLE1}\ncan: {{watchdog: {{periods: {'9' * 310}}}}}\n", "too large (at most 2**63)"),
+    "a 310-digit integer": (
+        f"base: {TABLE1}\ncan: {{watchdog: {{periods: {'9' * 310}}}}}\n",
+        "too large (at most 2**63)",
+    ),
     "a date": (f"base: {TABLE1}\nname: 2020-01-01\n", "a date value"),
     "duration 1e308": (f"base: {TABLE1}\nduration: 1e308\n", "does not fit the integer-nanosecond clock"),
     "an impulse at 1e300 s": (f"base: {TABLE1}\nimpulses: [{{t: 1e300, torque: 1}}]\n", "integer-nanosecond clock"),
     "180 years": (f"base: {TABLE1}\nduration: 5.0e9\n", "more than max_steps = 100,000,000"),
     "NaN in a one-joint q0": (f"base: {TABLE1}\nplant: {{q0: [.nan]}}\n", "plant.q0: values must be finite"),
     "inf in a one-joint target": (f"base: {TABLE1}\ntargets: [{{t: 0.5, q: [.inf]}}]\n", "values must be finite"),
-    "silence of no node": (f"base: {TABLE1}\ncan: {{faults: [{{kind: silence, node: nosuch, t: 1.0}}]}}\n",
-                           "no component 'nosuch' to silence"),
-    "a billion babble frames a step": (f"base: {TABLE1}\ncan: {{faults: [{{kind: babble, t: 1.0, frames_per_step: "
-                                       f"1000000000}}]}}\n", "frames_per_step: Input should be less than or equal to 10000"),
-    "a latency of a million steps": (f"base: {TABLE1}\ncan: {{latency_steps: 1000000}}\n", "less than or equal to 10000"),
+    "silence of no node": (
+        f"base: {TABLE1}\ncan: {{faults: [{{kind: silence, node: nosuch, t: 1.0}}]}}\n",
+        "no component 'nosuch' to silence",
+    ),
+    "a billion babble frames a step": (
+        f"base: {TABLE1}\ncan: {{faults: [{{kind: babble, t: 1.0, frames_per_step: 1000000000}}]}}\n",
+        "frames_per_step: Input should be less than or equal to 10000",
+    ),
+    "a latency of a million steps": (
+        f"base: {TABLE1}\ncan: {{latency_steps: 1000000}}\n",
+        "less than or equal to 10000",
+    ),
     "watchdog 1e20 periods": (f"base: {TABLE1}\ncan: {{watchdog: {{periods: 1e20}}}}\n", "a valid integer"),
-    "watchdog 1e7 periods": (f"base: {TABLE1}\ncan: {{watchdog: {{periods: 10000000}}}}\n",
-                             "less than or equal to 1000000"),
+    "watchdog 1e7 periods": (
+        f"base: {TABLE1}\ncan: {{watchdog: {{periods: 10000000}}}}\n",
+        "less than or equal to 1000000",
+    ),
     "base /dev/zero": ("base: /dev/zero\n", "not a regular file"),
     "a NUL byte in base": ('base: "a\\0b"\n', "a path with a NUL byte"),
 }
@@ -69,8 +89,13 @@ def test_special_and_undecodable_files_are_refused_without_blocking(tmp_path):
         scenario.load(big)
 
 
-FLOW_BOMB = "[&a [1,1,1,1,1,1,1,1,1,1], " + ", ".join(
-    f"&{x} [{', '.join([f'*{p}'] * 10)}]" for p, x in zip("abcde", "bcdef")) + ", [" + ", ".join(["*f"] * 10) + "]]"
+FLOW_BOMB = (
+    "[&a [1,1,1,1,1,1,1,1,1,1], "
+    + ", ".join(f"&{x} [{', '.join([f'*{p}'] * 10)}]" for p, x in zip("abcde", "bcdef"))
+    + ", ["
+    + ", ".join(["*f"] * 10)
+    + "]]"
+)
 
 
 def test_set_values_have_the_documents_limits():
@@ -92,14 +117,17 @@ def test_max_steps_is_a_guard_the_scenario_can_raise(built_fmus):
     assert scenario.load(TABLE1, ["max_steps=4250"]).n_steps == 4250
 
 
-@pytest.mark.parametrize("override, said", [
-    ("monitor.settle_band=-1", "monitor.settle_band: Input should be greater than 0, got -1"),
-    ("max_steps=9223372036854775808", "max_steps: Input should be less than or equal to 9223372036854775807"),
-    ("expect.events={watchdog: {min: -1}}", "events.watchdog.min: a count: expected a whole number >= 0"),
-    ("dt\n=0.001", "a key has no spaces or line breaks in it"),
-    ("name=a\x01", ":1:2: U+0001 (a control character) is not allowed in a scenario"),
-    ("impulses=[{t: 1.0, torque: 1.0, joint: [" + ",".join(["1"] * 20000) + "]}]", "(20,000 elements)"),
-])
+@pytest.mark.parametrize(
+    "override, said",
+    [
+        ("monitor.settle_band=-1", "monitor.settle_band: Input should be greater than 0, got -1"),
+        ("max_steps=9223372036854775808", "max_steps: Input should be less than or equal to 9223372036854775807"),
+        ("expect.events={watchdog: {min: -1}}", "events.watchdog.min: a count: expected a whole number >= 0"),
+        ("dt\n=0.001", "a key has no spaces or line breaks in it"),
+        ("name=a\x01", ":1:2: U+0001 (a control character) is not allowed in a scenario"),
+        ("impulses=[{t: 1.0, torque: 1.0, joint: [" + ",".join(["1"] * 20000) + "]}]", "(20,000 elements)"),
+    ],
+)
 def test_an_error_line_is_one_bounded_line_without_validator_internals(tmp_path, override, said):
     from conftest import run_cli_here
 

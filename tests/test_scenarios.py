@@ -3,15 +3,15 @@
 A scenario under scenarios/ is what a user copies and what the README points at: a run that went
 wrong must never look like one that went right, so each carries an ``expect:`` block stating what
 its seed or its physics says, and ``testbench run`` judges it (docs/decisions/0009-verdicts.md)."""
+
 from __future__ import annotations
 
 import pytest
-
 from conftest import ROOT
 
 from testbench import scenario
-from testbench.execution import run
 from testbench.campaign import expand, run_sweep
+from testbench.execution import run
 
 SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
 
@@ -45,7 +45,7 @@ def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path
         # and every run of its sweep
         runs = expand(path)
         if loaded.spec.sweep.random is not None:
-            runs = runs[:MONTE_CARLO_RUNS] + runs[len(runs) // 2:len(runs) // 2 + MONTE_CARLO_RUNS]
+            runs = runs[:MONTE_CARLO_RUNS] + runs[len(runs) // 2 : len(runs) // 2 + MONTE_CARLO_RUNS]
         swept = run_sweep(runs, tmp_path / "sweep", workers=2)
         bad = [(r["id"], r["failures"]) for r in swept.rows if r["verdict"] != "pass"]
         assert swept.passed and not bad, bad

@@ -1,17 +1,17 @@
 """CAN schedulability when a scenario loads (testbench/can/schedule.py): frame lengths, the
 response-time analysis of Davis, Burns, Bril and Lukkien (2007), and the scenarios it refuses."""
+
 from __future__ import annotations
 
 import pytest
-
 from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 
 from testbench import scenario
+from testbench.build import build_master
 from testbench.can import schedule
 from testbench.can.schedule import Stream, analyse, frame_bits
 from testbench.errors import BadInput
-from testbench.build import build_master
 
 WEN = ROOT / "scenarios" / "wen1990"
 
@@ -46,8 +46,11 @@ def test_over_capacity_and_over_deadline():
     with pytest.raises(BadInput, match=r"bus can0 is over capacity: its frames need 108 % of 1000 kbit/s"):
         schedule.check([over], "x.yaml")
     # 7 frames: 94.5 % of the bus, but the lowest waits for all: 945 us of a 900 us deadline
-    tight = analyse("can0", 1_000_000, [Stream(f"F{i}", i, False, 8, 1_000_000) for i in range(6)]
-                    + [Stream("LATE", 9, False, 8, 900_000)])
+    tight = analyse(
+        "can0",
+        1_000_000,
+        [Stream(f"F{i}", i, False, 8, 1_000_000) for i in range(6)] + [Stream("LATE", 9, False, 8, 900_000)],
+    )
     assert not tight.over_capacity and [f.name for f in tight.misses] == ["LATE"]
     with pytest.raises(BadInput, match=r"frame LATE \(0x9\) misses its deadline: worst-case response 0.945 ms"):
         schedule.check([tight], "x.yaml")
@@ -68,8 +71,22 @@ def test_the_shipped_buses_fit_and_a_study_of_overload_says_so(built_fmus, tmp_p
     loads = {s.bus: s.load for s in master.transport.schedules}
     assert set(loads) == {"drive", "aux"} and max(loads.values()) < 0.9
     # allowed: it runs, and the overload it causes is then the verdict's business
-    r = run_cli("run", WEN / "puma560_pid.yaml", "-o", tmp_path / "o.mcap", "--set", "dt=0.001",
-                "--set", "can.buses={can0: ['*']}", "--set", "can.allow_overload=true", "--set", "duration=0.2", "--set", "targets=[]")
+    r = run_cli(
+        "run",
+        WEN / "puma560_pid.yaml",
+        "-o",
+        tmp_path / "o.mcap",
+        "--set",
+        "dt=0.001",
+        "--set",
+        "can.buses={can0: ['*']}",
+        "--set",
+        "can.allow_overload=true",
+        "--set",
+        "duration=0.2",
+        "--set",
+        "targets=[]",
+    )
     assert r.returncode == 1, r.stderr
     assert "FAIL  no unplanned safety reaction" in r.stdout and "bus_overload" in r.stdout
 

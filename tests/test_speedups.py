@@ -1,6 +1,7 @@
 """The C hot paths (testbench/_speedups/) against their Python twins: codecs and receivers bit
 for bit, MCAP records byte for byte, python-can messages attribute for attribute, and whole runs
 (the default bus, the link model, faults) message for message with TESTBENCH_PURE_PYTHON=1."""
+
 from __future__ import annotations
 
 import io
@@ -49,8 +50,19 @@ BO_ 1537 FD_TWELVE: 12 A
  SG_ z : 80|16@1+ (1,5) [5|65540] "" B
 """
 DRIVES_DBC = ROOT / "scenarios" / "systems" / "puma560_drives.dbc"
-FRAMES = ["SENSOR_1", "COMMAND_2", "INERTIA_1", "TARGET_3", "TARGET_TIME", "MIXED", "FD_MIXED", "FD_TWELVE",
-          "DRIVE_COMMAND", "TRAJECTORY", "ENCODER_3"]
+FRAMES = [
+    "SENSOR_1",
+    "COMMAND_2",
+    "INERTIA_1",
+    "TARGET_3",
+    "TARGET_TIME",
+    "MIXED",
+    "FD_MIXED",
+    "FD_TWELVE",
+    "DRIVE_COMMAND",
+    "TRAJECTORY",
+    "ENCODER_3",
+]
 
 
 def test_the_installed_package_runs_the_c_hot_paths():
@@ -60,8 +72,12 @@ def test_the_installed_package_runs_the_c_hot_paths():
 
 @pytest.fixture(scope="module")
 def dbs():
-    return [cantools.database.load_file(str(dbcgen.BENCH_DBC)), cantools.database.load_string(MOTOROLA_DBC),
-            cantools.database.load_string(FD_DBC), cantools.database.load_file(str(DRIVES_DBC))]
+    return [
+        cantools.database.load_file(str(dbcgen.BENCH_DBC)),
+        cantools.database.load_string(MOTOROLA_DBC),
+        cantools.database.load_string(FD_DBC),
+        cantools.database.load_file(str(DRIVES_DBC)),
+    ]
 
 
 def _message(dbs, frame):
@@ -109,8 +125,20 @@ def test_the_c_encoder_gives_the_python_encoders_bytes(dbs, frame):
     sources = {s.name: i for i, s in enumerate(codec.signals)}
     py = codec.compile_encoder(sources)
     dlc, counter, checksum, seed = codec.c_layout()
-    c = C.TxFrame(dlc, codec.c_tx_signals(sources), counter, checksum, seed, codec.frame_id, False, 1, False, 135,
-                  _Budget(), "can0")
+    c = C.TxFrame(
+        dlc,
+        codec.c_tx_signals(sources),
+        counter,
+        checksum,
+        seed,
+        codec.frame_id,
+        False,
+        1,
+        False,
+        135,
+        _Budget(),
+        "can0",
+    )
     rng = random.Random(7)
     saturated = 0
     for k, vals in enumerate(_values(codec, rng, 3000)):
@@ -168,8 +196,17 @@ def test_the_c_receiver_gives_the_python_receivers_codes_values_and_counts(dbs, 
 def test_a_c_made_message_is_an_ordinary_python_can_message(fd):
     data = bytes(range(1, 33)) if fd else b"\x01\x02\x03\x04\x05\x06\x07\x08"
     made = C.make_message(1.25, 0x110, False, data, len(data), "can0", fd)
-    plain = can.Message(timestamp=1.25, arbitration_id=0x110, is_extended_id=False, data=data,
-                        dlc=len(data), channel="can0", is_rx=False, is_fd=fd, bitrate_switch=fd)
+    plain = can.Message(
+        timestamp=1.25,
+        arbitration_id=0x110,
+        is_extended_id=False,
+        data=data,
+        dlc=len(data),
+        channel="can0",
+        is_rx=False,
+        is_fd=fd,
+        bitrate_switch=fd,
+    )
     assert type(made) is can.Message and made.equals(plain, timestamp_delta=None)
     for slot in can.Message.__slots__:
         if slot != "__weakref__":
@@ -182,17 +219,29 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
     frames = []
     for k in range(500):
         stamp = rng.choice([0.0, 0.002, 7.26, 1e-9, 123.456789012, rng.uniform(0, 1e4)])
-        msg = can.Message(timestamp=stamp, arbitration_id=rng.randrange(0x800), is_extended_id=False,
-                          data=bytes(rng.getrandbits(8) for _ in range(rng.randrange(9))))
-        frames.append((msg, rng.choice(["can0", "drive", "bus \"ü\""]), rng.choice(["plant", "controller", "bäbbler"])))
+        msg = can.Message(
+            timestamp=stamp,
+            arbitration_id=rng.randrange(0x800),
+            is_extended_id=False,
+            data=bytes(rng.getrandbits(8) for _ in range(rng.randrange(9))),
+        )
+        frames.append((msg, rng.choice(["can0", "drive", 'bus "ü"']), rng.choice(["plant", "controller", "bäbbler"])))
     quote = lambda s: json.dumps(s).encode()  # noqa: E731
     got = C.format_frames(frames, {}, quote)
     assert got == py_format_frames(frames, {}, quote)  # the twin, byte for byte
     for (msg, bus, sender), (t_ns, text) in zip(frames, got):
         want_t = round(msg.timestamp * 1e9)
-        want = ('{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}' % (
-            seconds_json(want_t), json.dumps(bus), msg.arbitration_id, msg.dlc, hexlify(msg.data).decode(),
-            json.dumps(sender))).encode()
+        want = (
+            '{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}'
+            % (
+                seconds_json(want_t),
+                json.dumps(bus),
+                msg.arbitration_id,
+                msg.dlc,
+                hexlify(msg.data).decode(),
+                json.dumps(sender),
+            )
+        ).encode()
         assert (t_ns, text) == (want_t, want)
         assert json.loads(text)["data"] == msg.data.hex()
 
@@ -213,8 +262,10 @@ def _records(pure: bool, messages, chunk_size, monkeypatch) -> bytes:
 
 def test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries(monkeypatch):
     rng = random.Random(5)
-    messages = [(k * 2_000_000 + rng.randrange(3), bytes(rng.getrandbits(8) for _ in range(rng.randrange(1, 90))))
-                for k in range(2000)]
+    messages = [
+        (k * 2_000_000 + rng.randrange(3), bytes(rng.getrandbits(8) for _ in range(rng.randrange(1, 90))))
+        for k in range(2000)
+    ]
     for chunk_size in (1 << 20, 4096, 100):
         c, py = _records(False, messages, chunk_size, monkeypatch), _records(True, messages, chunk_size, monkeypatch)
         assert c == py, chunk_size
@@ -234,19 +285,25 @@ def _messages(path):
     return out, meta
 
 
-NARROW = ('SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]', 'SG_ tau_1 : 0|32@1- (0.001,0) [-100|100]')
+NARROW = ("SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]", "SG_ tau_1 : 0|32@1- (0.001,0) [-100|100]")
 
 
-@pytest.mark.parametrize("overrides", [
-    [],
-    ["can.drop=0.05", "can.corrupt=0.02", "can.latency_steps=1"],
-    # a babbling node (frames over the bit budget wait), a silenced controller (the watchdog),
-    # commands saturating at a narrowed DBC range
-    ["can.faults=[{kind: babble, id: 0, t: 1.0, until: 1.1}, {kind: silence, node: controller, t: 2.0, until: 2.2}]",
-     "can.dbc={narrow}"],
-    ["bus=virtual"],
-    ["bus=none"],
-], ids=["lockstep", "link-model", "faults", "virtual", "no-bus"])
+@pytest.mark.parametrize(
+    "overrides",
+    [
+        [],
+        ["can.drop=0.05", "can.corrupt=0.02", "can.latency_steps=1"],
+        # a babbling node (frames over the bit budget wait), a silenced controller (the watchdog),
+        # commands saturating at a narrowed DBC range
+        [
+            "can.faults=[{kind: babble, id: 0, t: 1.0, until: 1.1}, {kind: silence, node: controller, t: 2.0, until: 2.2}]",
+            "can.dbc={narrow}",
+        ],
+        ["bus=virtual"],
+        ["bus=none"],
+    ],
+    ids=["lockstep", "link-model", "faults", "virtual", "no-bus"],
+)
 def test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log(built_fmus, tmp_path, overrides):
     narrow = tmp_path / "narrow.dbc"
     narrow.write_text(dbcgen.BENCH_DBC.read_text().replace(*NARROW))
@@ -291,7 +348,7 @@ def test_the_c_finite_check_is_its_python_twin():
     """The master's end-of-step check: C all_finite against math.isfinite(values.dot(zeros))."""
     rng = np.random.default_rng(3)
     specials = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e308, -1e308, 5e-324]
-    for n in list(range(0, 9)) + [40, 300]:
+    for n in list(range(9)) + [40, 300]:
         zeros = np.zeros(n)
         for _ in range(60):
             v = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300, size=n)
@@ -315,9 +372,28 @@ def test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log(tmp_pa
     for mode in ("c", "python"):
         env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
         log = tmp_path / f"{mode}.mcap"
-        r = subprocess.run([sys.executable, "-m", "testbench", "run", str(DRIVES), "-o", str(log), "--set", "duration=0.3",
-                            "--set", "targets=[]", "--set", "expect={}"], cwd=ROOT, env=env, capture_output=True,
-                           text=True, timeout=300)
+        r = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "testbench",
+                "run",
+                str(DRIVES),
+                "-o",
+                str(log),
+                "--set",
+                "duration=0.3",
+                "--set",
+                "targets=[]",
+                "--set",
+                "expect={}",
+            ],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert r.returncode == 0, r.stderr
         logs[mode] = _messages(log)
     (c_msgs, c_meta), (py_msgs, py_meta) = logs["c"], logs["python"]
@@ -331,9 +407,11 @@ def test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log(tmp_pa
 def _json_rows_case(rng, n_steps: int):
     """Buffers, messages (nested, one multi-rate) and the values each step puts in them."""
     a, b = np.zeros(7), np.zeros(4)
-    messages = [({"t": 0.0, "q": a[0:3], "v": a[3:6]}, "end", None, True),
-                ({"t": 0.0, "u": b, "y": a[5:7]}, "start", None, False),
-                ({"t": 0.0, "inputs": {"x": b[1:2], "w": b[0:4]}, "outputs": {"z": a[6:7]}}, "start", (3, 1), False)]
+    messages = [
+        ({"t": 0.0, "q": a[0:3], "v": a[3:6]}, "end", None, True),
+        ({"t": 0.0, "u": b, "y": a[5:7]}, "start", None, False),
+        ({"t": 0.0, "inputs": {"x": b[1:2], "w": b[0:4]}, "outputs": {"z": a[6:7]}}, "start", (3, 1), False),
+    ]
     specials = [np.nan, np.inf, -np.inf, -0.0, 0.0, 1e-5, 1.5e-7, 1e16, 1e15, 5e-324, 1e308, 123456789012345678.0, 0.1]
     steps = []
     for _ in range(n_steps):
@@ -398,7 +476,9 @@ def test_the_c_tracking_errors_and_trajectory_are_their_python_twins():
             mon._max, mon._sq, mon._e, mon._abs = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
             mon._last_out_ns = np.full(n, -1, dtype=np.int64)
             mon.samples, mon.t_ns = 0, 0
-            mon._c = C.TrackingErrors(q, q_ref, mon._e, mon._max, mon._sq, mon.band_rad, mon._last_out_ns) if use_c else None
+            mon._c = (
+                C.TrackingErrors(q, q_ref, mon._e, mon._max, mon._sq, mon.band_rad, mon._last_out_ns) if use_c else None
+            )
         for k in range(400):
             q[:] = rng.normal(size=n) * 10.0 ** rng.integers(-6, 3, size=n)
             q_ref[:] = rng.normal(size=n) * 0.01
@@ -479,9 +559,24 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
     files = sorted(folder.glob("*.c"))
     assert {f.name for f in files} == {"module.c", "can.c", "rows.c", "fmi.c", "step.c", "monitors.c", "unity.c"}
     for f in files:
-        r = subprocess.run([compiler(), "-fsyntax-only", "-std=c11", "-O2", "-Wall", "-Wextra", "-Werror",
-                            "-ffp-contract=off", f"-I{sysconfig.get_paths()['include']}", str(f)],
-                           capture_output=True, text=True)
+        r = subprocess.run(
+            [
+                compiler(),
+                "-fsyntax-only",
+                "-std=c11",
+                "-O2",
+                "-Wall",
+                "-Wextra",
+                "-Werror",
+                "-ffp-contract=off",
+                f"-I{sysconfig.get_paths()['include']}",
+                str(f),
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert r.returncode == 0, f"{f.name}:\n{r.stderr}"
         if f.name != "unity.c":  # (the one translation unit: it includes the others)
-            assert f.read_text().startswith("/* ") and "twin" in f.read_text()[:600], f"{f.name}: its header names its twin"
+            assert f.read_text().startswith("/* ") and "twin" in f.read_text()[:600], (
+                f"{f.name}: its header names its twin"
+            )

@@ -1,6 +1,7 @@
 """SSP import: a System Structure Description (.ssp archive or bare .ssd) run as a system, the
 same run as the components: scenario it describes; libcosim reads the same file; what a system
 here cannot be is refused by name."""
+
 from __future__ import annotations
 
 import json
@@ -13,8 +14,8 @@ import pytest
 
 from testbench import fmubuild, scenario, ssp
 from testbench.errors import BadInput
-from testbench.log.recorded import RecordedRun
 from testbench.execution import run
+from testbench.log.recorded import RecordedRun
 
 SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -109,8 +110,8 @@ dt: 0.001
 duration: 2.0
 bus: none
 components:
-  - {{name: pd, fmu: {fmubuild.build('pd', 1, 2)}, params: {{kp: [250.0]}}}}
-  - {{name: arm, fmu: {fmubuild.build('arm1dof_plant', 1, 2)}, params: {{q0: [1.0], mass: 5.0}}}}
+  - {{name: pd, fmu: {fmubuild.build("pd", 1, 2)}, params: {{kp: [250.0]}}}}
+  - {{name: arm, fmu: {fmubuild.build("arm1dof_plant", 1, 2)}, params: {{q0: [1.0], mass: 5.0}}}}
 wiring: {{"pd.q[1]": "arm.q[1]", "pd.v[1]": "arm.v[1]", "arm.tau[1]": "pd.tau[1]", pd.q_target: null, pd.v_target: null}}
 """
     (tmp_path / "same.yaml").write_text(text)
@@ -185,20 +186,34 @@ expect: {}
 
 
 BAD = [
-    (lambda s: s.replace('startElement="arm" startConnector="q[1]"', 'startConnector="q[1]"'), "system's own connectors"),
-    (lambda s: s.replace('type="application/x-fmu-sharedlibrary">\n        <ssd:Connectors>\n          <ssd:Connector name="q[1]"',
-                         'type="application/x-ssp-definition">\n        <ssd:Connectors>\n          <ssd:Connector name="q[1]"'),
-     "only FMUs"),
-    (lambda s: s.replace('<ssd:Elements>', '<ssd:Elements><ssd:System name="inner"/>'), "nested systems"),
-    (lambda s: s.replace('endElement="pd" endConnector="v[1]"', 'endElement="pdx" endConnector="v[1]"'), "no component 'pdx'"),
+    (
+        lambda s: s.replace('startElement="arm" startConnector="q[1]"', 'startConnector="q[1]"'),
+        "system's own connectors",
+    ),
+    (
+        lambda s: s.replace(
+            'type="application/x-fmu-sharedlibrary">\n        <ssd:Connectors>\n          <ssd:Connector name="q[1]"',
+            'type="application/x-ssp-definition">\n        <ssd:Connectors>\n          <ssd:Connector name="q[1]"',
+        ),
+        "only FMUs",
+    ),
+    (lambda s: s.replace("<ssd:Elements>", '<ssd:Elements><ssd:System name="inner"/>'), "nested systems"),
+    (
+        lambda s: s.replace('endElement="pd" endConnector="v[1]"', 'endElement="pdx" endConnector="v[1]"'),
+        "no component 'pdx'",
+    ),
     (lambda s: s.replace('version="1.0" name="loop"', 'version="3.0" name="loop"'), "SSP version '3.0'"),
-    (lambda s: s.replace('<?xml version="1.0" encoding="UTF-8"?>', '<?xml version="1.0"?><!DOCTYPE x [<!ENTITY a "b">]>'),
-     "entity"),
+    (
+        lambda s: s.replace(
+            '<?xml version="1.0" encoding="UTF-8"?>', '<?xml version="1.0"?><!DOCTYPE x [<!ENTITY a "b">]>'
+        ),
+        "entity",
+    ),
     (lambda s: s.replace("<ssd:Connections>", "<ssd:Connections"), "not well-formed XML"),
     (lambda s: s.replace('<ssv:Real value="250"/>', '<ssv:Real value="lots"/>'), "'lots' is not a Real"),
     (lambda s: s.replace('stopTime="2"', 'stopTime="soon"'), "DefaultExperiment stopTime='soon': not a number"),
     (lambda s: s.replace('baseStepSize="0.001"', 'baseStepSize="0"'), "baseStepSize must be > 0"),
-    (lambda s: s.replace(' endConnector="v[1]"', ''), "names its startConnector and its endConnector"),
+    (lambda s: s.replace(' endConnector="v[1]"', ""), "names its startConnector and its endConnector"),
 ]
 
 
@@ -210,11 +225,25 @@ def test_unsupported_or_broken_ssp_is_refused_by_name(tmp_path, built_fmus, edit
 
 
 def test_cli_runs_an_ssp_and_says_a_bad_one_in_one_line(loop_ssp, tmp_path):
-    p = subprocess.run([sys.executable, "-m", "testbench", "run", str(loop_ssp), "--set", "duration=0.2",
-                        "-o", str(tmp_path / "c.mcap")], capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "run",
+            str(loop_ssp),
+            "--set",
+            "duration=0.2",
+            "-o",
+            str(tmp_path / "c.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
-    bad = _ssp(tmp_path, SSD.replace('endElement="pd" endConnector="v[1]"', 'endElement="pdx" endConnector="v[1]"'),
-               "bad.ssp")
+    bad = _ssp(
+        tmp_path, SSD.replace('endElement="pd" endConnector="v[1]"', 'endElement="pdx" endConnector="v[1]"'), "bad.ssp"
+    )
     p = subprocess.run([sys.executable, "-m", "testbench", "run", str(bad)], capture_output=True, text=True)
     assert p.returncode == 2 and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert "no component 'pdx'" in p.stderr
@@ -224,11 +253,53 @@ def test_cli_runs_an_ssp_and_says_a_bad_one_in_one_line(loop_ssp, tmp_path):
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-XML_TOKENS = ["<", ">", "/>", '"', "'", "=", " ", "\n", "&amp;", "&", "<!--", "-->", "ssd:", "ssv:", "ssc:",
-              "Component", "Connection", "Connector", "System", "Elements", "ParameterBinding", "Parameter",
-              'name="', 'source="', 'startElement="', 'endConnector="', 'value="', "q[1]", "tau[1]", "pd", "arm",
-              "resources/pd_1.fmu", "../../etc/passwd", "/dev/zero", "nan", "1e999", "-1", "", "\x00", "é",
-              'version="9"', 'stopTime="x"', 'startTime="-5"', 'baseStepSize="0"', 'type="text/plain"']
+XML_TOKENS = [
+    "<",
+    ">",
+    "/>",
+    '"',
+    "'",
+    "=",
+    " ",
+    "\n",
+    "&amp;",
+    "&",
+    "<!--",
+    "-->",
+    "ssd:",
+    "ssv:",
+    "ssc:",
+    "Component",
+    "Connection",
+    "Connector",
+    "System",
+    "Elements",
+    "ParameterBinding",
+    "Parameter",
+    'name="',
+    'source="',
+    'startElement="',
+    'endConnector="',
+    'value="',
+    "q[1]",
+    "tau[1]",
+    "pd",
+    "arm",
+    "resources/pd_1.fmu",
+    "../../etc/passwd",
+    "/dev/zero",
+    "nan",
+    "1e999",
+    "-1",
+    "",
+    "\x00",
+    "é",
+    'version="9"',
+    'stopTime="x"',
+    'startTime="-5"',
+    'baseStepSize="0"',
+    'type="text/plain"',
+]
 
 
 @st.composite
@@ -251,8 +322,13 @@ def ssd_dir(tmp_path_factory):
     return d
 
 
-@settings(max_examples=300, deadline=None, database=None, derandomize=True,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=300,
+    deadline=None,
+    database=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 @given(mutated_ssd())
 def test_a_mutated_ssd_loads_and_builds_or_is_one_line_of_bad_input(ssd_dir, text):
     from testbench.build import build_master

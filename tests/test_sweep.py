@@ -1,5 +1,6 @@
 """testbench sweep: sweep blocks expanded deterministically, runs on a local pool of workers,
 failures (failed verdicts, crashes, hangs) recorded as data, summaries, JUnit, resume."""
+
 from __future__ import annotations
 
 import csv
@@ -8,12 +9,11 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
-
 from conftest import ROOT, TABLE1, build_damper, run_cli, run_cli_here  # (here: no process boundary under test)
 
+from testbench.campaign import expand, run_sweep
 from testbench.errors import BadInput
 from testbench.log.recorded import RecordedRun
-from testbench.campaign import expand, run_sweep
 
 SWEEP = f"""base: {TABLE1}
 name: swept
@@ -43,9 +43,12 @@ def test_a_sweep_block_expands_into_the_same_runs_every_time(tmp_path):
     assert [r.id for r in runs] == [f"swept-{i:04d}" for i in range(12)]
     again = expand(p)
     assert [r.overrides for r in runs] == [r.overrides for r in again]  # same file, same runs
-    assert runs[0].values["controller.params.lock_steps"] == 10 and runs[-1].values["controller.params.lock_steps"] == 20
-    assert {r.values["controller.params.replan_q_tol"] * 10 for r in runs} == {r.values["controller.params.replan_v_tol"]
-                                                                             for r in runs}  # zipped, not crossed
+    assert (
+        runs[0].values["controller.params.lock_steps"] == 10 and runs[-1].values["controller.params.lock_steps"] == 20
+    )
+    assert {r.values["controller.params.replan_q_tol"] * 10 for r in runs} == {
+        r.values["controller.params.replan_v_tol"] for r in runs
+    }  # zipped, not crossed
     for r in runs:  # snapped to the 2 ms grid, within the range
         d = r.values["duration"]
         assert 8.5 <= d <= 9.0 and round(d * 1e9) % 2_000_000 == 0
@@ -54,15 +57,18 @@ def test_a_sweep_block_expands_into_the_same_runs_every_time(tmp_path):
     assert runs[0].overrides[-1] == "sweep=null"
 
 
-@pytest.mark.parametrize("bad, fragment", [
-    ("sweep: {zip: {dt: [0.001, 0.002], controller.params.lock_steps: [1]}}", "paired lists must have one length"),
-    ("sweep: {grid: {controller.parms.kp: [1, 2]}}", "sweep: its first run does not load"),
-    ("sweep: {random: {n: 2, vary: {dt: {uniform: [1, 2], choice: [1]}}}}", "give exactly one of uniform"),
-    ("sweep: {random: {n: 2, vary: {dt: {uniform: [2, 1]}}}}", "with low <= high"),
-    ("sweep: {grid: {dt: [0.002]}, zip: {dt: [0.002]}}", "dt is varied twice"),
-    ("sweep: {grid: {dt: []}}", "sweep.grid.dt"),
-    ("sweep: {random: {n: 0, vary: {dt: {uniform: [1, 2]}}}}", "sweep.random.n"),
-])
+@pytest.mark.parametrize(
+    "bad, fragment",
+    [
+        ("sweep: {zip: {dt: [0.001, 0.002], controller.params.lock_steps: [1]}}", "paired lists must have one length"),
+        ("sweep: {grid: {controller.parms.kp: [1, 2]}}", "sweep: its first run does not load"),
+        ("sweep: {random: {n: 2, vary: {dt: {uniform: [1, 2], choice: [1]}}}}", "give exactly one of uniform"),
+        ("sweep: {random: {n: 2, vary: {dt: {uniform: [2, 1]}}}}", "with low <= high"),
+        ("sweep: {grid: {dt: [0.002]}, zip: {dt: [0.002]}}", "dt is varied twice"),
+        ("sweep: {grid: {dt: []}}", "sweep.grid.dt"),
+        ("sweep: {random: {n: 0, vary: {dt: {uniform: [1, 2]}}}}", "sweep.random.n"),
+    ],
+)
 def test_a_bad_sweep_block_is_exit_2_naming_the_key(tmp_path, bad, fragment):
     p = write(tmp_path, f"base: {TABLE1}\n{bad}\n", "bad.yaml")
     with pytest.raises(BadInput, match=fragment.replace(".", r"\.").replace("[", r"\[")):
@@ -86,8 +92,15 @@ def test_a_sweep_runs_every_run_and_writes_its_summaries(swept):
     assert summary["runs"] == 8 and 0 < summary["passed"] < 8
     rows = list(csv.DictReader(open(out / "summary.csv")))
     assert [x["id"] for x in rows] == [f"swept-{i:04d}" for i in range(8)]
-    assert {"controller.params.lock_steps", "plant.params.mass", "duration", "verdict", "mean_q_error",
-            "target_v_error", "events.replan"} <= set(rows[0])
+    assert {
+        "controller.params.lock_steps",
+        "plant.params.mass",
+        "duration",
+        "verdict",
+        "mean_q_error",
+        "target_v_error",
+        "events.replan",
+    } <= set(rows[0])
     assert all(x["verdict"] in ("pass", "fail") for x in rows)
     # each run's resolved scenario, in its log, is that run's
     for x in rows:
@@ -114,8 +127,18 @@ def test_a_second_sweep_resumes_what_is_done_and_reruns_what_changed(swept, tmp_
     path, out, first = swept
     r = run_cli_here("sweep", path, "-o", out, "--json")
     assert json.loads(r.stdout)["resumed"] == 8
-    keys = ("id", "values", "verdict", "status", "failures", "mean_q_error", "mean_v_error", "target_q_error",
-            "target_v_error", "event_counts")
+    keys = (
+        "id",
+        "values",
+        "verdict",
+        "status",
+        "failures",
+        "mean_q_error",
+        "mean_v_error",
+        "target_q_error",
+        "target_v_error",
+        "event_counts",
+    )
     again, before = json.loads(r.stdout)["rows"], json.loads(first.stdout)["rows"]
     assert [{k: x[k] for k in keys} for x in again] == [{k: x[k] for k in keys} for x in before]
     assert all(x["resume"] == "resumed" for x in again)
@@ -135,15 +158,27 @@ def test_crashes_and_hangs_are_recorded_and_the_sweep_goes_on(tmp_path, built_fm
     text = f"""name: dampers
 duration: 1.0
 bus: none
-controller: {{fmu: {fmus['good']}, params: {{c: 2.0}}}}
+controller: {{fmu: {fmus["good"]}, params: {{c: 2.0}}}}
 plant: {{v0: [1.0]}}
 wiring: {{controller.u: plant.v, plant.tau: controller.y}}
 sweep:
-  grid: {{controller.fmu: [{fmus['good']}, {fmus['crash']}, {fmus['hang']}, {fmus['good']}]}}
+  grid: {{controller.fmu: [{fmus["good"]}, {fmus["crash"]}, {fmus["hang"]}, {fmus["good"]}]}}
 """
     p = write(tmp_path, text, "dampers.yaml")
-    r = run_cli("sweep", p, "-o", tmp_path / "out", "--workers", "2", "--run-timeout", "5", "--json",
-                "--junit", tmp_path / "junit.xml", timeout=120)
+    r = run_cli(
+        "sweep",
+        p,
+        "-o",
+        tmp_path / "out",
+        "--workers",
+        "2",
+        "--run-timeout",
+        "5",
+        "--json",
+        "--junit",
+        tmp_path / "junit.xml",
+        timeout=120,
+    )
     assert r.returncode == 1, r.stderr
     rows = json.loads(r.stdout)["rows"]
     assert [x["status"] for x in rows] == ["ok", "crashed", "timeout", "ok"]
@@ -159,8 +194,12 @@ sweep:
 
 
 def test_a_folder_of_scenarios_is_one_sweep_and_run_ignores_the_block(tmp_path, built_fmus):
-    write(tmp_path, f"base: {TABLE1}\nduration: 3.0\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 3.0, q: [1.0]}}]\n"
-                    "sweep: {grid: {controller.params.lock_steps: [10, 20]}}\n", "a.yaml")
+    write(
+        tmp_path,
+        f"base: {TABLE1}\nduration: 3.0\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 3.0, q: [1.0]}}]\n"
+        "sweep: {grid: {controller.params.lock_steps: [10, 20]}}\n",
+        "a.yaml",
+    )
     write(tmp_path, f"base: {TABLE1}\n", "b.yaml")
     r = run_cli_here("sweep", tmp_path, "-o", tmp_path / "out", "--workers", "1")
     assert r.returncode == 0, r.stdout + r.stderr
@@ -189,8 +228,13 @@ def test_report_draws_a_sweep_folder(swept, tmp_path):
     assert r.stderr == "" and "PosixPath" not in r.stdout  # no warnings, paths one a line
     names = sorted(p.name for p in (tmp_path / "fig").iterdir())
     assert sorted(Path(x).name for x in r.stdout.split()) == names  # each figure's path on a line
-    assert {"sweep_overlay.png", "sweep_controller.params.lock_steps.png", "sweep_plant.params.mass.png",
-            "sweep_duration.png", "sweep_distribution.png"} <= set(names)
+    assert {
+        "sweep_overlay.png",
+        "sweep_controller.params.lock_steps.png",
+        "sweep_plant.params.mass.png",
+        "sweep_duration.png",
+        "sweep_distribution.png",
+    } <= set(names)
     assert all((tmp_path / "fig" / n).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for n in names)
     rows = json.loads((out / "summary.json").read_text())["rows"]
     assert all(len(x["targets"]["q_error"]) == 11 for x in rows)  # per target, for the distributions
@@ -205,9 +249,13 @@ def test_a_2d_grid_gets_a_heatmap_and_its_lines_are_grouped(tmp_path, built_fmus
 
     from testbench.report.sweep import SweepAxes, key_label, param_units, read_summary, report_sweep
 
-    p = write(tmp_path, f"base: {TABLE1}\nduration: 1.3\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 1.25, q: [1.37]}}]\n"
-                        "sweep: {grid: {controller.params.lock_steps: [10, 40], "
-                        "controller.params.replan_q_tol: [1.0e-4, 1.0e-2]}}\nexpect: {}\n", "g2.yaml")
+    p = write(
+        tmp_path,
+        f"base: {TABLE1}\nduration: 1.3\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 1.25, q: [1.37]}}]\n"
+        "sweep: {grid: {controller.params.lock_steps: [10, 40], "
+        "controller.params.replan_q_tol: [1.0e-4, 1.0e-2]}}\nexpect: {}\n",
+        "g2.yaml",
+    )
     assert run_sweep(expand(p), tmp_path / "out", workers=2).passed
     rows = read_summary(tmp_path / "out")["rows"]
     axes = SweepAxes(rows)
@@ -223,12 +271,16 @@ def test_a_2d_grid_gets_a_heatmap_and_its_lines_are_grouped(tmp_path, built_fmus
 
 
 def test_a_monte_carlo_sweep_draws_its_distribution(tmp_path, built_fmus):
-    p = write(tmp_path, f"base: {ROOT / 'scenarios' / 'allen2011' / 'impulses.yaml'}\nduration: 3.0\n"
-                        "targets: [{t: 0.5, q: [0.0]}, {t: 1.25, q: [1.37], v: [0.35]}, {t: 3.0, q: [-1.18], v: [-0.48]}]\n"
-                        "impulses: [{t: 2.0, torque: 5000.0}]\n"
-                        "sweep: {grid: {controller.fmu: [analytic_pd, hermite_pd]}, random: {n: 12, seed: 1, vary: "
-                        "{impulses.0.t: {uniform: [1.252, 2.998], grid: dt}}}}\n"
-                        "expect: {events: {impulse: {min: 1, max: 1}}}\n", "mc.yaml")
+    p = write(
+        tmp_path,
+        f"base: {ROOT / 'scenarios' / 'allen2011' / 'impulses.yaml'}\nduration: 3.0\n"
+        "targets: [{t: 0.5, q: [0.0]}, {t: 1.25, q: [1.37], v: [0.35]}, {t: 3.0, q: [-1.18], v: [-0.48]}]\n"
+        "impulses: [{t: 2.0, torque: 5000.0}]\n"
+        "sweep: {grid: {controller.fmu: [analytic_pd, hermite_pd]}, random: {n: 12, seed: 1, vary: "
+        "{impulses.0.t: {uniform: [1.252, 2.998], grid: dt}}}}\n"
+        "expect: {events: {impulse: {min: 1, max: 1}}}\n",
+        "mc.yaml",
+    )
     r = run_cli_here("sweep", p, "-o", tmp_path / "out", "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
     r = run_cli_here("report", tmp_path / "out", "-o", tmp_path / "fig")
@@ -250,7 +302,9 @@ def test_a_resumed_sweep_runs_again_the_runs_whose_fmu_changed(tmp_path):
     again = run_sweep(expand(path), out, workers=1)
     assert again.resumed == 2 and [r["mean_q_error"] for r in again.rows] == [r["mean_q_error"] for r in first.rows]
     c = folder / "my_pd" / "model.c"  # no torque at all: the arm stays where it started
-    c.write_text(c.read_text().replace("m->r[VR_tau + i] = m->r[VR_kp + i]", "m->r[VR_tau + i] = 0.0 * m->r[VR_kp + i]"))
+    c.write_text(
+        c.read_text().replace("m->r[VR_tau + i] = m->r[VR_kp + i]", "m->r[VR_tau + i] = 0.0 * m->r[VR_kp + i]")
+    )
     changed = run_sweep(expand(path), out, workers=1)
     assert changed.resumed == 0 and not changed.passed
     assert all(r["mean_q_error"] > 0.1 for r in changed.rows)
@@ -286,8 +340,12 @@ def test_a_run_that_was_interrupted_is_run_again_on_resume(tmp_path):
 
 def test_a_misspelled_fmu_parameter_is_exit_2_before_any_run(tmp_path, built_fmus):
     """Every run is checked before the first one runs: its FMU parameters too."""
-    p = write(tmp_path, f"base: {TABLE1}\nsweep:\n  grid: {{controller.params.lock_steps: [10, 20, 30]}}\n"
-                        "  zip: {controller.params.replan_q_tl: [1.0e-4]}\n", "typo.yaml")
+    p = write(
+        tmp_path,
+        f"base: {TABLE1}\nsweep:\n  grid: {{controller.params.lock_steps: [10, 20, 30]}}\n"
+        "  zip: {controller.params.replan_q_tl: [1.0e-4]}\n",
+        "typo.yaml",
+    )
     r = run_cli_here("sweep", p, "-o", tmp_path / "out")
     assert r.returncode == 2, r.stdout + r.stderr
     assert r.stderr.count("error") == 1 and "Traceback" not in r.stderr
@@ -302,9 +360,25 @@ def _sweep_process(tmp_path, text: str, *args):
 
     p = write(tmp_path, text, "signals.yaml")
     out = tmp_path / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "testbench", "sweep", str(p), "-o", str(out), "--workers", "1",
-                             "--junit", str(out / "junit.xml"), *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "sweep",
+            str(p),
+            "-o",
+            str(out),
+            "--workers",
+            "1",
+            "--junit",
+            str(out / "junit.xml"),
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     import time
 
     deadline = time.monotonic() + 120
@@ -330,14 +404,16 @@ def test_a_first_signal_lets_the_running_run_finish_and_writes_the_summaries(tmp
     assert summary["passed"] >= 1 and summary["not_run"] >= 1 and summary["interrupted"] == 0
     assert summary["passed"] + summary["failed"] + summary["not_run"] == 5
     verdicts = [x["verdict"] for x in csv.DictReader(open(out / "summary.csv"))]
-    assert verdicts.count("not run") == summary["not_run"] and "not run" not in verdicts[:summary["passed"]]
+    assert verdicts.count("not run") == summary["not_run"] and "not run" not in verdicts[: summary["passed"]]
     junit = ET.parse(out / "junit.xml").getroot()
     assert junit.get("skipped") == str(summary["not_run"]) and junit.get("failures") == "0"
     r = run_cli_here("report", out, "-o", tmp_path / "fig")
     assert r.returncode == 0, r.stderr
     again = run_cli_here("sweep", tmp_path / "signals.yaml", "-o", out, "--json")
     assert again.returncode == 0, again.stdout
-    assert json.loads(again.stdout)["resumed"] == summary["passed"], [x["resume"] for x in json.loads(again.stdout)["rows"]]
+    assert json.loads(again.stdout)["resumed"] == summary["passed"], [
+        x["resume"] for x in json.loads(again.stdout)["rows"]
+    ]
 
 
 def test_a_second_signal_cuts_the_running_run_with_its_log_finished(tmp_path, built_fmus):
@@ -366,8 +442,9 @@ def test_a_killed_sweep_leaves_no_worker_behind(tmp_path, built_fmus):
 
     text = f"base: {TABLE1}\nduration: 300.0\n"
     proc, out = _sweep_process(tmp_path, text)
-    children = subprocess.run(["ps", "-o", "pid=", "--ppid", str(proc.pid)], capture_output=True,
-                              text=True).stdout.split()
+    children = subprocess.run(
+        ["ps", "-o", "pid=", "--ppid", str(proc.pid)], capture_output=True, text=True
+    ).stdout.split()
     assert children
     proc.kill()
     proc.wait(timeout=30)  # (not communicate: the worker holds the pipes until it has gone)
@@ -393,11 +470,15 @@ def test_a_changed_dbc_runs_again_with_the_reason(tmp_path, built_fmus):
     from testbench.can.network import CanConfig
 
     shutil.copy(CanConfig.dbc, tmp_path / "bench.dbc")
-    p = write(tmp_path, f"base: {TABLE1}\nduration: 1.3\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 1.25, q: [1.37]}}]\n"
-                        "can: {dbc: bench.dbc}\nexpect: {}\n", "keyed.yaml")
+    p = write(
+        tmp_path,
+        f"base: {TABLE1}\nduration: 1.3\ntargets: [{{t: 0.5, q: [0.0]}}, {{t: 1.25, q: [1.37]}}]\n"
+        "can: {dbc: bench.dbc}\nexpect: {}\n",
+        "keyed.yaml",
+    )
     assert run_sweep(expand(p), tmp_path / "out").passed
     assert run_sweep(expand(p), tmp_path / "out").resumed == 1
     with open(tmp_path / "bench.dbc", "a") as f:
-        f.write("\nCM_ \"a comment: the file changed\";\n")
+        f.write('\nCM_ "a comment: the file changed";\n')
     again = run_sweep(expand(p), tmp_path / "out")
     assert again.resumed == 0 and again.rows[0]["resume"] == "rerun: DBC changed"

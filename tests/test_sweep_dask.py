@@ -1,6 +1,7 @@
 """testbench sweep on a real Dask cluster: a scheduler and two workers started here on 127.0.0.1
 (``dask scheduler``, ``dask worker``), stopped by their process ids afterwards.  Run by run the
 same metrics as the local pool; a worker killed mid-sweep loses no run."""
+
 from __future__ import annotations
 
 import json
@@ -10,7 +11,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import ROOT, TABLE1, run_cli, run_cli_here
 
 distributed = pytest.importorskip("distributed", reason="pip install '.[dask]'")
@@ -41,13 +41,23 @@ def _stop(procs) -> None:
 def cluster(built_fmus):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
-    procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    procs = [
+        subprocess.Popen(
+            [DASK, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+    ]
     try:
         for _ in range(2):  # no nanny: a killed worker stays dead, as a lost machine would
-            procs.append(subprocess.Popen([DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard",
-                                           "--host", "127.0.0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                          cwd=ROOT))
+            procs.append(
+                subprocess.Popen(
+                    [DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"],
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    cwd=ROOT,
+                )
+            )
         from distributed import Client
 
         client = Client(address, timeout="30s")
@@ -64,13 +74,24 @@ def cluster(built_fmus):
 def test_runs_on_a_dask_cluster_give_the_local_pools_metrics(cluster, tmp_path):
     address, _ = cluster
     sweep = tmp_path / "s.yaml"
-    sweep.write_text(f"base: {TABLE1}\nsweep:\n  grid: {{controller.params.lock_steps: [10, 20]}}\n"
-                     "  random: {n: 2, seed: 3, vary: {plant.params.mass: {normal: [10.0, 0.3]}}}\n")
+    sweep.write_text(
+        f"base: {TABLE1}\nsweep:\n  grid: {{controller.params.lock_steps: [10, 20]}}\n"
+        "  random: {n: 2, seed: 3, vary: {plant.params.mass: {normal: [10.0, 0.3]}}}\n"
+    )
     on_dask = run_cli("sweep", sweep, "-o", tmp_path / "dask", "--dask", address, "--json", timeout=300)
     local = run_cli("sweep", sweep, "-o", tmp_path / "local", "--workers", "2", "--json", timeout=300)
     assert on_dask.returncode == local.returncode == 0, on_dask.stderr + local.stderr
-    keys = ("id", "values", "verdict", "status", "mean_q_error", "mean_v_error", "target_q_error", "target_v_error",
-            "event_counts")
+    keys = (
+        "id",
+        "values",
+        "verdict",
+        "status",
+        "mean_q_error",
+        "mean_v_error",
+        "target_q_error",
+        "target_v_error",
+        "event_counts",
+    )
     a, b = json.loads(on_dask.stdout)["rows"], json.loads(local.stdout)["rows"]
     assert len(a) == 4 and [{k: r[k] for k in keys} for r in a] == [{k: r[k] for k in keys} for r in b]
     assert all((tmp_path / "dask" / "runs" / f"{r['id']}.mcap").is_file() for r in a)
@@ -79,10 +100,26 @@ def test_runs_on_a_dask_cluster_give_the_local_pools_metrics(cluster, tmp_path):
 def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
     address, procs = cluster
     sweep = tmp_path / "k.yaml"  # 4 runs of a few seconds each: the kill lands in the middle
-    sweep.write_text(f"base: {WEN / 'base.yaml'}\nduration: 6.0\n"
-                     "sweep: {grid: {controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}\n")
-    p = subprocess.Popen([sys.executable, "-m", "testbench", "sweep", str(sweep), "-o", str(tmp_path / "out"),
-                          "--dask", address, "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sweep.write_text(
+        f"base: {WEN / 'base.yaml'}\nduration: 6.0\nsweep: {{grid: {{controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}}}\n"
+    )
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "sweep",
+            str(sweep),
+            "-o",
+            str(tmp_path / "out"),
+            "--dask",
+            address,
+            "--json",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     time.sleep(3.0)  # each run takes about 2 s here: both workers are on their second run
     procs[1].kill()  # one of the two workers, while both run
     out, err = p.communicate(timeout=300)

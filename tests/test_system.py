@@ -1,5 +1,6 @@
 """Systems: a scenario's components: list, multi-rate stepping (sample and hold, offsets), the
 generalised log topics, and the errors of a system that does not make sense."""
+
 from __future__ import annotations
 
 import json
@@ -13,9 +14,9 @@ import pytest
 from testbench import scenario
 from testbench.components import Component, Port
 from testbench.errors import BadInput
-from testbench.master import Master
-from testbench.log.recorded import RecordedRun
 from testbench.execution import run
+from testbench.log.recorded import RecordedRun
+from testbench.master import Master
 
 ROOT = Path(__file__).resolve().parent.parent
 MULTIRATE = ROOT / "scenarios" / "systems" / "table1_multirate.yaml"
@@ -46,15 +47,21 @@ class Counter(Component):
 def test_multirate_schedule_matches_a_hand_computed_run():
     # h = 1 ms; a every step; b every 3 ms from 1 ms; c every 2 ms, reading b (listed after b)
     a, b, c = Counter("a", with_input=False), Counter("b"), Counter("c")
-    m = Master([a, b, c], h_ns=MS, wiring={"b.x": "a.n", "c.x": "b.n"},
-               rates={"b": (3 * MS, 1 * MS), "c": (2 * MS, 0)})
+    m = Master([a, b, c], h_ns=MS, wiring={"b.x": "a.n", "c.x": "b.n"}, rates={"b": (3 * MS, 1 * MS), "c": (2 * MS, 0)})
     held = []
 
     class Watch:
-        def start(self, master): pass
-        def sample(self, t_ns): held.append((t_ns, float(b.output_buffer[0]), float(c.output_buffer[1])))
-        def event(self, *a): pass
-        def finish(self, status): pass
+        def start(self, master):
+            pass
+
+        def sample(self, t_ns):
+            held.append((t_ns, float(b.output_buffer[0]), float(c.output_buffer[1])))
+
+        def event(self, *a):
+            pass
+
+        def finish(self, status):
+            pass
 
     m.observers.append(Watch())
     status = m.run(8)
@@ -80,8 +87,13 @@ def test_periods_without_a_small_common_multiple_keep_their_schedule():
     assert m.run(420).ok
     assert [t // MS for t, _, _ in a.calls] == [5, 106, 207, 308, 409]
     # b sees a's count: a stepped at 5 by 103, at 5 and 106 by 206, four times by 309, five by 412
-    assert [(t // MS, h // MS, x) for t, h, x in b.calls] == [(0, 103, 0.0), (103, 103, 1.0), (206, 103, 2.0),
-                                                              (309, 103, 4.0), (412, 103, 5.0)]
+    assert [(t // MS, h // MS, x) for t, h, x in b.calls] == [
+        (0, 103, 0.0),
+        (103, 103, 1.0),
+        (206, 103, 2.0),
+        (309, 103, 4.0),
+        (412, 103, 5.0),
+    ]
 
 
 def test_master_refuses_rates_off_the_grid():
@@ -138,8 +150,10 @@ def test_a_system_of_plant_and_controller_equals_the_shorthand(tmp_path):
 
 
 def test_offset_shifts_a_components_instants(tmp_path):
-    loaded = scenario.load(MULTIRATE, ["duration=0.5", "targets=[{t: 0.5, q: [0.1]}]", "expect={}",
-                                       "components.1.offset=0.0005", "bus=none"])
+    loaded = scenario.load(
+        MULTIRATE,
+        ["duration=0.5", "targets=[{t: 0.5, q: [0.1]}]", "expect={}", "components.1.offset=0.0005", "bus=none"],
+    )
     log = tmp_path / "offset.mcap"
     result = run(loaded, log)
     assert result.status.ok
@@ -175,24 +189,54 @@ def test_bad_system_errors_found_while_building():
         run(loaded, None)
     # two plants and no arm named
     with pytest.raises(BadInput, match="name the arm"):
-        scenario.load(MULTIRATE, ["components=[{name: a, model: arm1dof}, {name: b, model: arm1dof}, "
-                                  "{name: ctrl, fmu: pd}]"])
+        scenario.load(
+            MULTIRATE, ["components=[{name: a, model: arm1dof}, {name: b, model: arm1dof}, {name: ctrl, fmu: pd}]"]
+        )
 
 
 def test_cli_says_a_bad_system_in_one_line_and_rehearse_asks_which_components_are_nodes(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "testbench", "run", str(MULTIRATE), "--set", "components.1.offset=0.01",
-                        "-o", str(tmp_path / "x.mcap")], capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "run",
+            str(MULTIRATE),
+            "--set",
+            "components.1.offset=0.01",
+            "-o",
+            str(tmp_path / "x.mcap"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "components[1].offset" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not (tmp_path / "x.mcap").exists()
     # a system that marks no ecu: and has no FMU called controller: which are the nodes?  And a
     # --remote that is no FMU component: exit 2, one line, nothing written
-    for extra, said in (([], "say which components run as nodes: --remote NAME"),
-                        (["--remote", "arm"], "has no FMU component 'arm' (its FMU components: ctrl); it is the arm"),
-                        (["--remote", "ctrl,nope*"], "has no FMU component 'nope*'"),
-                        (["--remote", "ctrl,ctrl"], "ctrl is named twice")):
-        p = subprocess.run([sys.executable, "-m", "testbench", "rehearse", str(MULTIRATE), "--duration", "0.1",
-                            "-o", str(tmp_path / "r.mcap"), *extra], capture_output=True, text=True)
+    for extra, said in (
+        ([], "say which components run as nodes: --remote NAME"),
+        (["--remote", "arm"], "has no FMU component 'arm' (its FMU components: ctrl); it is the arm"),
+        (["--remote", "ctrl,nope*"], "has no FMU component 'nope*'"),
+        (["--remote", "ctrl,ctrl"], "ctrl is named twice"),
+    ):
+        p = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "testbench",
+                "rehearse",
+                str(MULTIRATE),
+                "--duration",
+                "0.1",
+                "-o",
+                str(tmp_path / "r.mcap"),
+                *extra,
+            ],
+            capture_output=True,
+            text=True,
+        )
         assert p.returncode == 2 and said in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert not (tmp_path / "r.mcap").exists()
 
@@ -238,9 +282,16 @@ def test_replay_of_a_multirate_systems_controller(tmp_path):
     from testbench.check.replay import replay
 
     log = tmp_path / "named.mcap"
-    loaded = scenario.load(MULTIRATE, ["components.1.name=controller", "duration=2.0", "targets=[{t: 1.25, q: [1.37], v: [0.35]}]",
-                                       "wiring={arm.tau: controller.tau, controller.q: arm.q, controller.v: arm.v}",
-                                       "expect={}"])
+    loaded = scenario.load(
+        MULTIRATE,
+        [
+            "components.1.name=controller",
+            "duration=2.0",
+            "targets=[{t: 1.25, q: [1.37], v: [0.35]}]",
+            "wiring={arm.tau: controller.tau, controller.q: arm.q, controller.v: arm.v}",
+            "expect={}",
+        ],
+    )
     assert run(loaded, log).status.ok
     result = replay(log)
     assert result.steps == 1000 and result.max_abs_difference == 0.0  # stepped over its own 2 ms
@@ -248,6 +299,7 @@ def test_replay_of_a_multirate_systems_controller(tmp_path):
 
 def test_element_wiring_joins_scalar_ports_into_a_vector_and_back():
     """ctrl.tau (3 elements) -> three one-element drives -> arm.tau[1..3], element by element."""
+
     class Gain(Component):
         def __init__(self, name, n, k):
             super().__init__(name)
@@ -273,12 +325,15 @@ def test_element_wiring_joins_scalar_ports_into_a_vector_and_back():
     assert sink.output_buffer.tolist() == [90.0, 10.0, 0.0]
     assert m.connections["sink.u"] == ["d3.y[1]", "d1.y[1]", None]
     assert ("sink", "u", 0, "d3", "y", 0) in m.element_routes()
+
     def sink_wired(w):
         return Master([Source(), *d, Gain("sink", 3, 1.0)], h_ns=MS, wiring=w)
 
     with pytest.raises(BadInput, match=r"element\(s\) 3 of 3 are not"):
         sink_wired({k: v for k, v in wiring.items() if k != "sink.u[3]"}).resolve_wiring()
-    with pytest.raises(BadInput, match=r"sink.u\[3\] is one element but src.y has 3: name one of its elements, \[1\] to \[3\]"):
+    with pytest.raises(
+        BadInput, match=r"sink.u\[3\] is one element but src.y has 3: name one of its elements, \[1\] to \[3\]"
+    ):
         sink_wired({**wiring, "sink.u[3]": "src.y"}).resolve_wiring()
     with pytest.raises(BadInput, match=r"has 3 element\(s\), \[1\] to \[3\]"):
         sink_wired({**wiring, "sink.u[4]": None}).resolve_wiring()
@@ -286,9 +341,26 @@ def test_element_wiring_joins_scalar_ports_into_a_vector_and_back():
 
 def test_isolate_from_the_command_line_isolates_every_fmu_of_a_system(tmp_path):
     log = tmp_path / "iso.mcap"
-    p = subprocess.run([sys.executable, "-m", "testbench", "run", str(MULTIRATE), "--isolate", "--set", "duration=0.5",
-                        "--set", "targets=[{t: 0.5, q: [0.1]}]", "--set", "expect={}", "-o", str(log)],
-                       capture_output=True, text=True)
+    p = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "testbench",
+            "run",
+            str(MULTIRATE),
+            "--isolate",
+            "--set",
+            "duration=0.5",
+            "--set",
+            "targets=[{t: 0.5, q: [0.1]}]",
+            "--set",
+            "expect={}",
+            "-o",
+            str(log),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert p.returncode == 0, p.stderr
     comps = json.loads(RecordedRun(log).meta["components"])
     assert [c.get("isolated") for c in comps if c["name"] == "ctrl"] == [True]

@@ -1,5 +1,6 @@
 """A run's verdict (testbench/check/verify.py ``evaluate``, called by ``testbench run``): its exit code
 says whether it met its scenario's expectations, and an unplanned safety reaction fails it."""
+
 from __future__ import annotations
 
 import json
@@ -9,8 +10,8 @@ from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 from testbench import scenario
-from testbench.execution import FrameSink, run
 from testbench.build import build_master
+from testbench.execution import FrameSink, run
 
 WEN = ROOT / "scenarios" / "wen1990"
 SILENCE = "can.faults=[{kind: silence, node: controller, t: 2.0, until: 2.5}]"
@@ -29,8 +30,17 @@ def test_an_unplanned_watchdog_fails_the_verdict_and_is_shown_with_its_time(buil
 
 
 def test_a_planned_watchdog_is_named_under_expect_events(built_fmus, tmp_path):
-    r = run_cli("run", TABLE1, "-o", tmp_path / "w.mcap", "--set", SILENCE,
-                "--set", "expect={events: {watchdog: {min: 1, max: 1}}, mean_q_error: {max: 0.05}}", "--json")
+    r = run_cli(
+        "run",
+        TABLE1,
+        "-o",
+        tmp_path / "w.mcap",
+        "--set",
+        SILENCE,
+        "--set",
+        "expect={events: {watchdog: {min: 1, max: 1}}, mean_q_error: {max: 0.05}}",
+        "--json",
+    )
     assert r.returncode == 0, r.stdout
     out = json.loads(r.stdout)
     assert out["verdict"] == "pass" and out["event_counts"]["watchdog"] == 1
@@ -42,10 +52,15 @@ def test_a_run_without_a_log_is_judged_by_the_same_checks(built_fmus, tmp_path):
     with_log = run(loaded, tmp_path / "t.mcap")
     without = run(loaded, None)
     assert with_log.passed and without.passed
-    strip = {"readable, CRCs valid", "targets agree with the joint states", "complete",
-             "messages as recorded"}  # the checks of a log as a file
-    assert [(c.name, c.ok, c.value) for c in with_log.checks if c.name not in strip] == \
-        [(c.name, c.ok, c.value) for c in without.checks]
+    strip = {
+        "readable, CRCs valid",
+        "targets agree with the joint states",
+        "complete",
+        "messages as recorded",
+    }  # the checks of a log as a file
+    assert [(c.name, c.ok, c.value) for c in with_log.checks if c.name not in strip] == [
+        (c.name, c.ok, c.value) for c in without.checks
+    ]
     failing = run(scenario.load(TABLE1, ["expect={mean_q_error: {max: 1.0e-6}}"]), None)
     assert not failing.passed and [c.name for c in failing.checks if not c.ok] == ["mean_q_error"]
 
@@ -57,7 +72,9 @@ def test_events_are_counted_in_constant_memory(built_fmus):
 
 
 def test_without_a_log_the_frames_are_not_kept(built_fmus):
-    master, _, _ = build_master(scenario.load(TABLE1, ["duration=1.0", "targets=[{t: 0.5, q: [0.0]}, {t: 1.0, q: [1.0]}]"]))
+    master, _, _ = build_master(
+        scenario.load(TABLE1, ["duration=1.0", "targets=[{t: 0.5, q: [0.0]}, {t: 1.0, q: [1.0]}]"])
+    )
     master.observers.append(FrameSink(master.transport))
     master.run(500)
     assert master.transport.frames == []
@@ -83,9 +100,11 @@ def test_tracking_metrics_per_joint_in_the_text_the_json_and_expect(built_fmus, 
 
 
 def test_expectations_that_cannot_be_checked_are_bad_input(built_fmus):
-    for override, fragment in (("expect={status: broken}", "status: expected one of ok, failed, interrupted"),
-                               ("expect={settling_time: {max: [1, x]}}", "settling_time.max: expected a finite number"),
-                               ("expect={mean_q_eror: {max: 1}}", "unknown metric 'mean_q_eror'")):
+    for override, fragment in (
+        ("expect={status: broken}", "status: expected one of ok, failed, interrupted"),
+        ("expect={settling_time: {max: [1, x]}}", "settling_time.max: expected a finite number"),
+        ("expect={mean_q_eror: {max: 1}}", "unknown metric 'mean_q_eror'"),
+    ):
         r = run_cli("run", TABLE1, "--set", override)
         assert r.returncode == 2 and fragment in r.stderr and "Traceback" not in r.stderr, (override, r.stderr)
 
@@ -101,8 +120,18 @@ def test_compare_keeps_each_scenarios_gains_shows_tracking_and_survives_a_bad_pa
     kp1, kp10 = (x["max_tracking_error"] for x in rows)
     assert kp10 < 0.5 * kp1  # the gains of each file were used: Fig. 1's tenfold Kp
     # a pairing that cannot run (a 1-joint FMU on the 3-joint arm) is a row of its own; the others stay
-    r = run_cli("compare", WEN / "base.yaml", "-o", tmp_path, *short, "--set", "expect={}",
-                "--controllers", "pid", ROOT / "build" / "fmus" / "fmi3" / "pd_1.fmu")
+    r = run_cli(
+        "compare",
+        WEN / "base.yaml",
+        "-o",
+        tmp_path,
+        *short,
+        "--set",
+        "expect={}",
+        "--controllers",
+        "pid",
+        ROOT / "build" / "fmus" / "fmi3" / "pd_1.fmu",
+    )
     assert r.returncode == 1
     lines = r.stdout.splitlines()
     assert "max |e| [rad]" in lines[0] and lines[1].split()[1] == "pid" and lines[1].endswith("PASS")
@@ -113,8 +142,15 @@ def test_compare_swaps_any_fmu_of_a_system_and_checks_its_ports_before_any_run(t
     from testbench import cli
 
     multirate = ROOT / "scenarios" / "systems" / "table1_multirate.yaml"
-    short = ["--set", "duration=3.0", "--set", "targets=[{t: 1.25, q: [1.37], v: [0.35]}, {t: 3.0, q: [-1.18], v: [-0.48]}]"]
-    code = cli.main(["compare", str(multirate), "--swap", "ctrl=hermite_pd", "-o", str(tmp_path / "ok"), *short, "--json"])
+    short = [
+        "--set",
+        "duration=3.0",
+        "--set",
+        "targets=[{t: 1.25, q: [1.37], v: [0.35]}, {t: 3.0, q: [-1.18], v: [-0.48]}]",
+    ]
+    code = cli.main(
+        ["compare", str(multirate), "--swap", "ctrl=hermite_pd", "-o", str(tmp_path / "ok"), *short, "--json"]
+    )
     rows = json.loads(capsys.readouterr().out)
     assert code == 0
     assert [r["controller"] for r in rows] == ["own", "ctrl=hermite_pd"]
@@ -123,8 +159,11 @@ def test_compare_swaps_any_fmu_of_a_system_and_checks_its_ports_before_any_run(t
     assert (tmp_path / "ok" / "table1_multirate-ctrl-hermite_pd.mcap").is_file()
     # a swap whose ports do not fit the wiring, or a name that is no FMU component: exit 2, one
     # line, before anything runs (no log written)
-    for swap, said in (("ctrl=drive", "wiring: ctrl has no input 'v'"), ("arm=pd", "no FMU component 'arm'"),
-                       ("ctrl", "expected NAME=FMU")):
+    for swap, said in (
+        ("ctrl=drive", "wiring: ctrl has no input 'v'"),
+        ("arm=pd", "no FMU component 'arm'"),
+        ("ctrl", "expected NAME=FMU"),
+    ):
         code = cli.main(["compare", str(multirate), "--swap", swap, "-o", str(tmp_path / "bad"), *short])
         err = capsys.readouterr().err
         assert code == 2 and said in err and f"--swap {swap}" in err and len(err.strip().splitlines()) == 1, err
@@ -137,8 +176,18 @@ def test_compare_swaps_any_fmu_of_a_system_and_checks_its_ports_before_any_run(t
     assert [r["controller"] for r in rows] == ["own", "controller=hermite_pd"] and code == 1
     assert [r["verdict"] for r in rows] == ["pass", "fail"] and rows[1]["reason"].startswith("mean_q_error")
     # relaxed by name: how the runs ended and their safety reactions only
-    code = cli.main(["compare", str(TABLE1), "--swap", "controller=hermite_pd", "-o", str(tmp_path / "t1"), "--json",
-                     "--only-status-and-safety"])
+    code = cli.main(
+        [
+            "compare",
+            str(TABLE1),
+            "--swap",
+            "controller=hermite_pd",
+            "-o",
+            str(tmp_path / "t1"),
+            "--json",
+            "--only-status-and-safety",
+        ]
+    )
     rows = json.loads(capsys.readouterr().out)
     assert code == 0 and [r["expectations"] for r in rows] == ["status and safety only"] * 2
     assert rows[0]["seed_mean_q_error"] == 0.0037  # the shorthand's own controller: seed 000's figures beside it
@@ -150,14 +199,36 @@ def test_compare_judges_a_planned_watchdog_as_planned_for_every_controller(tmp_p
     planned = tmp_path / "planned.yaml"
     planned.write_text(f"base: {TABLE1}\ncan: {{faults: [{{kind: silence, node: controller, t: 2.0, until: 2.5}}]}}\n")
     plan = ["--set", "expect={mean_q_error: {max: 0.01}, events: {watchdog: {min: 1, max: 1}}}"]
-    r = run_cli("compare", planned, "--controllers", "analytic_pd", "hermite_pd", "-o", tmp_path / "out", "--json", *plan)
+    r = run_cli(
+        "compare", planned, "--controllers", "analytic_pd", "hermite_pd", "-o", tmp_path / "out", "--json", *plan
+    )
     rows = json.loads(r.stdout)
     assert [x["verdict"] for x in rows] == ["pass", "pass"], rows
-    r = run_cli("run", planned, "--set", "controller.fmu=hermite_pd", "--set", "controller.params={}",
-                "-o", tmp_path / "run.mcap", *plan)
+    r = run_cli(
+        "run",
+        planned,
+        "--set",
+        "controller.fmu=hermite_pd",
+        "--set",
+        "controller.params={}",
+        "-o",
+        tmp_path / "run.mcap",
+        *plan,
+    )
     assert r.returncode == 0  # what run says of the same pairing
     # and without the plan, the watchdog is unplanned for both, said as the reason
-    r = run_cli("compare", planned, "--controllers", "analytic_pd", "hermite_pd", "-o", tmp_path / "out", "--json",
-                "--set", "expect={mean_q_error: {max: 0.01}}")
+    r = run_cli(
+        "compare",
+        planned,
+        "--controllers",
+        "analytic_pd",
+        "hermite_pd",
+        "-o",
+        tmp_path / "out",
+        "--json",
+        "--set",
+        "expect={mean_q_error: {max: 0.01}}",
+    )
     assert [x["reason"] for x in json.loads(r.stdout)] == [
-        "no unplanned safety reaction: watchdog x1 (expected none (a planned one is named under expect: events))"] * 2
+        "no unplanned safety reaction: watchdog x1 (expected none (a planned one is named under expect: events))"
+    ] * 2

@@ -1,14 +1,13 @@
 """testbench verify over recorded logs, and the determinism of the logs themselves."""
+
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-from mcap.writer import Writer
-
-from conftest import ROOT, TABLE1
+from conftest import ROOT, TABLE1, run_cli_here
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
-from conftest import run_cli_here
+from mcap.writer import Writer
 
 from testbench.log import CONTRACT_VERSION
 
@@ -22,8 +21,16 @@ def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
     assert r.returncode == 0, r.stdout
     out = json.loads(r.stdout)
     names = [c["name"] for c in out["checks"]]
-    assert names == ["readable, CRCs valid", "targets agree with the joint states", "complete",
-                     "messages as recorded", "run status", "no unplanned safety reaction", "mean_q_error", "mean_v_error"]
+    assert names == [
+        "readable, CRCs valid",
+        "targets agree with the joint states",
+        "complete",
+        "messages as recorded",
+        "run status",
+        "no unplanned safety reaction",
+        "mean_q_error",
+        "mean_v_error",
+    ]
     assert out["passed"] and all(c["ok"] for c in out["checks"])
     table = verify(table1_log).stdout
     assert table.splitlines()[-1] == "8 passed, 0 failed"
@@ -31,8 +38,10 @@ def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
 
 def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
     expect = tmp_path / "tight.yaml"
-    expect.write_text("expect:\n  mean_q_error: {max: 1.0e-6}\n  max_torque: {max: 1.0e6}\n"
-                      "  events: {replan: {min: 1}, impulse: {max: 0}}\n  target_v_error: {max: 1.0}\n")
+    expect.write_text(
+        "expect:\n  mean_q_error: {max: 1.0e-6}\n  max_torque: {max: 1.0e6}\n"
+        "  events: {replan: {min: 1}, impulse: {max: 0}}\n  target_v_error: {max: 1.0}\n"
+    )
     r = verify(table1_log, "--expect", expect)
     assert r.returncode == 1, r.stdout
     lines = {line.split()[1]: line for line in r.stdout.splitlines()[:-1]}
@@ -44,9 +53,11 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
 def test_max_torque_reads_the_bytes_as_json_would():
     from testbench.check.verify import _max_abs_torques
 
-    states = [(0, b'{"t":0.0,"q":[1.0,2.0],"v":[0.0,0.0],"tau":[-3.5,2.0]}'),
-              (1, b'{"t":0.002,"q":[1.0],"v":[0.0],"tau":[1e3,-4000.25]}'),
-              (2, b'{"tau":[12.0],"t":0.004,"q":[1.0],"v":[0.0]}')]  # another layout: parsed as JSON
+    states = [
+        (0, b'{"t":0.0,"q":[1.0,2.0],"v":[0.0,0.0],"tau":[-3.5,2.0]}'),
+        (1, b'{"t":0.002,"q":[1.0],"v":[0.0],"tau":[1e3,-4000.25]}'),
+        (2, b'{"tau":[12.0],"t":0.004,"q":[1.0],"v":[0.0]}'),
+    ]  # another layout: parsed as JSON
     assert _max_abs_torques(states, []) == (4000.25, 4000.25)
     assert _max_abs_torques([(0, b'{"t":0.0,"q":[0.0],"v":[0.0],"tau":[null]}')], []) == (float("inf"),) * 2
     # an impulse of -4000 on joint 2 in the step that ends at t=1: the command was -0.25 there
@@ -55,12 +66,28 @@ def test_max_torque_reads_the_bytes_as_json_would():
 
 def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
     log = tmp_path / "kick.mcap"
-    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
-                   "--set", "controller.params={kp: 500.0, kd: 81.65}",
-                   "--set", "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]", "--set", "expect={}").returncode == 0
+    assert (
+        run_cli(
+            "run",
+            str(TABLE1),
+            "-o",
+            str(log),
+            "--set",
+            "controller.fmu=pd",
+            "--set",
+            "controller.params={kp: 500.0, kd: 81.65}",
+            "--set",
+            "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]",
+            "--set",
+            "expect={}",
+        ).returncode
+        == 0
+    )
     expect = tmp_path / "e.yaml"
-    expect.write_text("max_torque: {min: 4000.0, max: 5000.0}\nmax_commanded_torque: {max: 2000.0}\n"
-                      "events: {impulse: {min: 2, max: 2}, replan: {max: 0}}\n")
+    expect.write_text(
+        "max_torque: {min: 4000.0, max: 5000.0}\nmax_commanded_torque: {max: 2000.0}\n"
+        "events: {impulse: {min: 2, max: 2}, replan: {max: 0}}\n"
+    )
     r = verify(log, "--expect", expect, "--json")
     assert r.returncode == 0, r.stdout
     checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
@@ -72,8 +99,21 @@ def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
 
 def test_a_failed_run_fails_verification(tmp_path, built_fmus):
     log = tmp_path / "nan.mcap"
-    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "controller.fmu=pd",
-                   "--set", "controller.params={kp: 1e308, kd: 0.0}", "--set", "bus=none").returncode == 1
+    assert (
+        run_cli(
+            "run",
+            str(TABLE1),
+            "-o",
+            str(log),
+            "--set",
+            "controller.fmu=pd",
+            "--set",
+            "controller.params={kp: 1e308, kd: 0.0}",
+            "--set",
+            "bus=none",
+        ).returncode
+        == 1
+    )
     r = verify(log)
     assert r.returncode == 1
     assert any(line.startswith("FAIL  run status") and "failed (non-finite" in line for line in r.stdout.splitlines())
@@ -87,7 +127,12 @@ def _bad(r, fragment):
 def test_truncated_logs_are_bad_input_unless_partial(tmp_path, built_fmus):
     log = tmp_path / "long.mcap"
     # a log longer than one 1 MB chunk, so that a cut leaves whole chunks behind
-    assert run_cli("run", str(TABLE1), "-o", str(log), "--set", "dt=0.0005", "--set", "expect={mean_q_error: {max: 1.0}}").returncode == 0
+    assert (
+        run_cli(
+            "run", str(TABLE1), "-o", str(log), "--set", "dt=0.0005", "--set", "expect={mean_q_error: {max: 1.0}}"
+        ).returncode
+        == 0
+    )
     data = log.read_bytes()
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(data[: int(len(data) * 0.7)])
@@ -106,8 +151,11 @@ def test_corrupted_chunks_fail_their_crc(table1_log, tmp_path):
     bad.write_bytes(bytes(data))
     _bad(verify(bad), "flipped.mcap: corrupt MCAP")
     # every command that reads a log checks it first: no "identical" replay, no partial export
-    for cmd in (["replay", bad], ["export", bad, "--format", "csv", "-o", tmp_path / "f.csv"],
-                ["report", bad, "-o", tmp_path / "fig"]):
+    for cmd in (
+        ["replay", bad],
+        ["export", bad, "--format", "csv", "-o", tmp_path / "f.csv"],
+        ["report", bad, "-o", tmp_path / "fig"],
+    ):
         _bad(run_cli(*map(str, cmd)), "flipped.mcap: corrupt MCAP")
     assert not (tmp_path / "f.csv").exists()
 
@@ -131,8 +179,16 @@ def test_malformed_metadata_is_bad_input(table1_log, tmp_path):
     with open(path, "wb") as f:
         w = Writer(f, enable_data_crcs=True)
         w.start()
-        w.add_metadata("testbench", {"contract_version": CONTRACT_VERSION, "complete": "true", "status": "ok",
-                                     "scenario_resolved": "{not json", "message_counts": "{}"})
+        w.add_metadata(
+            "testbench",
+            {
+                "contract_version": CONTRACT_VERSION,
+                "complete": "true",
+                "status": "ok",
+                "scenario_resolved": "{not json",
+                "message_counts": "{}",
+            },
+        )
         w.finish()
     _bad(verify(path), "malformed metadata: scenario_resolved is not JSON")
     _bad(run_cli("replay", path), "malformed.mcap")  # (it has no /controller/io either: said first)
@@ -218,8 +274,16 @@ def _log_with_frames(path, frames):
             w.add_message(cid, t_ns, json.dumps(msg).encode(), t_ns)
         w.flush()
         counts = {"/plant/joint_state": 0, "/targets": 0, "/events": 0, "/can/frames": len(frames)}
-        w.add_metadata("testbench", {"contract_version": CONTRACT_VERSION, "complete": "true", "status": "ok",
-                                     "scenario_resolved": "{}", "message_counts": json.dumps(counts)})
+        w.add_metadata(
+            "testbench",
+            {
+                "contract_version": CONTRACT_VERSION,
+                "complete": "true",
+                "status": "ok",
+                "scenario_resolved": "{}",
+                "message_counts": json.dumps(counts),
+            },
+        )
         w.finish()
 
 
@@ -229,12 +293,16 @@ def test_can_frame_periods_are_checked_per_frame_id(tmp_path):
     log = tmp_path / "frames.mcap"
     _log_with_frames(log, sorted(frames))
     expect = tmp_path / "e.yaml"
-    expect.write_text('can_frame_period:\n  "0x101": {period: 0.002, tol: 0.001}\n  0x201: {period: 0.01, tol: 0.0001}\n')
+    expect.write_text(
+        'can_frame_period:\n  "0x101": {period: 0.002, tol: 0.001}\n  0x201: {period: 0.01, tol: 0.0001}\n'
+    )
     r = verify(log, "--expect", expect, "--json")
     assert r.returncode == 0, r.stdout
     checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
     assert checks["can_frame_period 0x101"]["value"].startswith("99 intervals, worst 0.0027")
-    expect.write_text('can_frame_period:\n  "0x101": {period: 0.002, tol: 0.0005}\n  "0x301": {period: 0.002, tol: 0.001}\n')
+    expect.write_text(
+        'can_frame_period:\n  "0x101": {period: 0.002, tol: 0.0005}\n  "0x301": {period: 0.002, tol: 0.001}\n'
+    )
     r = verify(log, "--expect", expect, "--json")
     assert r.returncode == 1
     checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
@@ -344,8 +412,19 @@ def test_tracking_figures_rewritten_in_the_final_record_fail_verification(tmp_pa
     from mcap.reader import make_reader
 
     log = tmp_path / "w.mcap"
-    assert run_cli("run", ROOT / "scenarios" / "wen1990" / "base.yaml", "-o", log, "--set", "duration=0.5",
-                   "--set", "expect={}").returncode == 0
+    assert (
+        run_cli(
+            "run",
+            ROOT / "scenarios" / "wen1990" / "base.yaml",
+            "-o",
+            log,
+            "--set",
+            "duration=0.5",
+            "--set",
+            "expect={}",
+        ).returncode
+        == 0
+    )
     r = verify(log, "--json")
     assert r.returncode == 0, r.stdout
     forged = tmp_path / "forged.mcap"
@@ -355,7 +434,9 @@ def test_tracking_figures_rewritten_in_the_final_record_fail_verification(tmp_pa
         w.start()
         summary = reader.get_summary()
         sid = {s.id: w.register_schema(s.name, s.encoding, s.data) for s in summary.schemas.values()}
-        cid = {c.id: w.register_channel(c.topic, c.message_encoding, sid[c.schema_id]) for c in summary.channels.values()}
+        cid = {
+            c.id: w.register_channel(c.topic, c.message_encoding, sid[c.schema_id]) for c in summary.channels.values()
+        }
         for _, channel, message in reader.iter_messages(log_time_order=False):
             w.add_message(cid[channel.id], message.log_time, message.data, message.publish_time)
         for meta in reader.iter_metadata():
@@ -367,5 +448,7 @@ def test_tracking_figures_rewritten_in_the_final_record_fail_verification(tmp_pa
             w.add_metadata(meta.name, data)
         w.finish()
     r = verify(forged, "--json")
-    (check,) = [c for c in json.loads(r.stdout)["checks"] if c["name"] == "tracking figures agree with the joint states"]
+    (check,) = [
+        c for c in json.loads(r.stdout)["checks"] if c["name"] == "tracking figures agree with the joint states"
+    ]
     assert r.returncode == 1 and not check["ok"] and "max_tracking_error" in check["value"]

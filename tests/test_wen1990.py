@@ -1,5 +1,6 @@
 """Seed 001's findings, asserted from the logs of scenarios/wen1990 (durations shortened where the
 finding shows earlier; the files run 10 s)."""
+
 from __future__ import annotations
 
 import json
@@ -7,14 +8,14 @@ import json
 import numpy as np
 import pinocchio as pin
 import pytest
-
-import plant
 from conftest import ROOT
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
+
+import plant
 from testbench import scenario
-from testbench.report import desired_trajectory, read_run
-from testbench.execution import run
 from testbench.campaign import SweepRun, expand
+from testbench.execution import run
+from testbench.report import desired_trajectory, read_run
 
 WEN = ROOT / "scenarios" / "wen1990"
 GEAR = np.array([107.815, 53.7063, 71.923])
@@ -27,8 +28,10 @@ def logs(tmp_path_factory, built_fmus):
     runs = {}
     # the runs of the Fig. 1 and Fig. 2 sweeps, named by their gains, and Fig. 3's one run
     fig1 = {f"fig1_kp{r.values['controller.params.kp']:g}": r for r in expand(WEN / "fig1.yaml", ["duration=2.5"])}
-    fig2 = {("fig2_pd" if r.values["controller.params.ki"] == 0 else f"fig2_ki{10 * r.values['controller.params.ki']:g}"): r
-            for r in expand(WEN / "fig2.yaml", ["duration=5.0"])}
+    fig2 = {
+        ("fig2_pd" if r.values["controller.params.ki"] == 0 else f"fig2_ki{10 * r.values['controller.params.ki']:g}"): r
+        for r in expand(WEN / "fig2.yaml", ["duration=5.0"])
+    }
     fig3 = {"fig3_kp20_ki50": SweepRun("fig3", str(WEN / "fig3_kp20_ki50.yaml"), ("duration=5.0",))}
     assert sorted(fig1) == ["fig1_kp1", "fig1_kp10", "fig1_kp2", "fig1_kp5"]
     assert sorted(fig2) == ["fig2_ki1", "fig2_ki10", "fig2_ki5", "fig2_pd"]
@@ -57,8 +60,16 @@ def test_the_nominal_gains_are_motor_side_gains():
     M = pin.crba(model, data, Q_FINAL)
     M = np.triu(M) + np.triu(M, 1).T
     eps = 1e-6
-    dg = np.column_stack([(pin.computeGeneralizedGravity(model, data, Q_FINAL + eps * e)
-                           - pin.computeGeneralizedGravity(model, data, Q_FINAL - eps * e)) / (2 * eps) for e in np.eye(3)])
+    dg = np.column_stack(
+        [
+            (
+                pin.computeGeneralizedGravity(model, data, Q_FINAL + eps * e)
+                - pin.computeGeneralizedGravity(model, data, Q_FINAL - eps * e)
+            )
+            / (2 * eps)
+            for e in np.eye(3)
+        ]
+    )
 
     def max_real(kp, kv, ki):
         Mi = np.linalg.inv(M)

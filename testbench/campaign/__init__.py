@@ -6,6 +6,7 @@ processes; ``dask``) through the same pure ``run()`` as ``testbench run``, resum
 done (``resume``: by content), stops as ``stop`` says, and writes ``DIR/runs/<id>.mcap``,
 ``DIR/summary.csv``, ``DIR/summary.json`` and, when asked, a JUnit XML report.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -20,7 +21,7 @@ from .runner import error_row, row_from_log, run_one
 from .stop import Stop
 from .summary import write_csv, write_json, write_junit
 
-__all__ = ["Stop", "SweepRun", "SweepResult", "expand", "run_sweep", "run_one", "scenario_files"]
+__all__ = ["Stop", "SweepResult", "SweepRun", "expand", "run_one", "run_sweep", "scenario_files"]
 
 
 def scenario_files(paths: list[str]) -> list[Path]:
@@ -69,9 +70,19 @@ def not_run_row(task: dict, why: str) -> dict:
     return row
 
 
-def run_sweep(runs: list[SweepRun], out_dir: Path, workers: int = 1, run_timeout: float | None = None,
-              junit: Path | None = None, resume: bool = True, on_row=None, executor: str = "local",
-              dask_address: str | None = None, stop: Stop | None = None, on_check=None) -> SweepResult:
+def run_sweep(
+    runs: list[SweepRun],
+    out_dir: Path,
+    workers: int = 1,
+    run_timeout: float | None = None,
+    junit: Path | None = None,
+    resume: bool = True,
+    on_row=None,
+    executor: str = "local",
+    dask_address: str | None = None,
+    stop: Stop | None = None,
+    on_check=None,
+) -> SweepResult:
     """Every run, each checked before the first one runs (BadInput naming the run: nothing ran);
     a run whose complete log has its key (campaign.resume) is taken from it.  stop: the
     campaign's signals (a Stop); on_check(k, n) as the runs are checked; on_row(row) as each is done.

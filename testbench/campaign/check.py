@@ -8,6 +8,7 @@ learn is what a resume compares with a log: the resolved scenario, each FMU's sh
 of the DBC and URDF models (``RunKey``).  Caches keep this a few milliseconds a run: a model
 description, a plant model and a digest are read once per campaign.
 """
+
 from __future__ import annotations
 
 import json
@@ -79,8 +80,11 @@ class RunChecker:
         known = part.parameter_names()
         for name in c.params:
             if name not in known:
-                raise loaded.error(loc + ("params", name), f"{path.name} has no parameter {name!r} "
-                                   f"({did_you_mean(name, known)}parameters: {', '.join(known) or 'none'})")
+                raise loaded.error(
+                    loc + ("params", name),
+                    f"{path.name} has no parameter {name!r} "
+                    f"({did_you_mean(name, known)}parameters: {', '.join(known) or 'none'})",
+                )
         try:
             part.set_params(c.params)
         except BadInput as e:

@@ -7,6 +7,7 @@ tasks rescheduled by the scheduler, so no run is lost.  The workers write the lo
 task says (``DIR/runs``): a cluster on other machines needs that folder on a shared filesystem,
 and the project installed on every worker.
 """
+
 from __future__ import annotations
 
 import os
@@ -14,7 +15,6 @@ import time
 
 from ..errors import BadInput
 from .runner import error_row, run_one
-
 
 # How long a scheduler that does not answer is waited for before the sweep is bad input (exit 2).
 CONNECT_TIMEOUT_S = 20
@@ -26,8 +26,13 @@ def _client(address: str | None):
     except ImportError:
         raise BadInput("--dask needs Dask distributed: pip install '.[dask]' (or 'dask[distributed]')") from None
     if address in (None, "local"):
-        cluster = LocalCluster(n_workers=os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None)
+        cluster = LocalCluster(
+            n_workers=os.cpu_count() or 1,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+        )
         return Client(cluster), cluster
     if not address.startswith(("tcp://", "tls://", "inproc://", "ws://", "wss://")):
         raise BadInput(f"--dask {address}: expected a scheduler address like tcp://127.0.0.1:8786, or local")
@@ -47,8 +52,9 @@ def run_dask(tasks: list[dict], address: str | None, on_row=None, stop=None) -> 
     client, cluster = _client(address)
     try:
         # pure=False: a rerun is a new task; retries: a task whose worker died is run again
-        futures = client.map(run_one, tasks, key=[f"testbench-run-{t['id']}-{os.getpid()}" for t in tasks],
-                             pure=False, retries=2)
+        futures = client.map(
+            run_one, tasks, key=[f"testbench-run-{t['id']}-{os.getpid()}" for t in tasks], pure=False, retries=2
+        )
         where = {f.key: i for i, f in enumerate(futures)}
         rows: list[dict | None] = [None] * len(tasks)
         done = as_completed(futures)

@@ -18,6 +18,7 @@ come from Python's ``random.Random(seed)``, whose streams do not depend on the p
 A scenario without a sweep block is one run.  Every run drops the sweep block (``sweep=null``),
 so that its log's resolved scenario is that run's and nothing more.
 """
+
 from __future__ import annotations
 
 import itertools
@@ -42,8 +43,13 @@ class SweepRun:
 
     def task(self, out_dir: Path) -> dict:
         """What a worker needs (plain data: it is pickled to processes and Dask workers)."""
-        return {"id": self.id, "scenario": self.scenario, "overrides": list(self.overrides), "values": self.values,
-                "log": str(out_dir / "runs" / f"{self.id}.mcap")}
+        return {
+            "id": self.id,
+            "scenario": self.scenario,
+            "overrides": list(self.overrides),
+            "values": self.values,
+            "log": str(out_dir / "runs" / f"{self.id}.mcap"),
+        }
 
 
 def _snap(x: float, step_s: float) -> float:
@@ -59,15 +65,23 @@ def _draws(loaded: LoadedScenario, base_dt: float) -> list[dict]:
     for key, d in spec.vary.items():
         given = [k for k in ("uniform", "normal", "choice") if getattr(d, k) is not None]
         if len(given) != 1:
-            raise loaded.error(("sweep", "random", "vary", key),
-                               f"give exactly one of uniform: [low, high], normal: [mean, sd], choice: [...]; got "
-                               f"{', '.join(given) or 'none'}")
+            raise loaded.error(
+                ("sweep", "random", "vary", key),
+                f"give exactly one of uniform: [low, high], normal: [mean, sd], choice: [...]; got "
+                f"{', '.join(given) or 'none'}",
+            )
         if d.uniform is not None and not d.uniform[0] <= d.uniform[1]:
-            raise loaded.error(("sweep", "random", "vary", key, "uniform"), f"expected [low, high] with low <= high, got {d.uniform}")
+            raise loaded.error(
+                ("sweep", "random", "vary", key, "uniform"), f"expected [low, high] with low <= high, got {d.uniform}"
+            )
         if d.normal is not None and not d.normal[1] >= 0:
-            raise loaded.error(("sweep", "random", "vary", key, "normal"), f"expected [mean, sd] with sd >= 0, got {d.normal}")
+            raise loaded.error(
+                ("sweep", "random", "vary", key, "normal"), f"expected [mean, sd] with sd >= 0, got {d.normal}"
+            )
         if d.grid is not None and d.choice is not None:
-            raise loaded.error(("sweep", "random", "vary", key, "grid"), "grid snaps a uniform or normal draw, not a choice")
+            raise loaded.error(
+                ("sweep", "random", "vary", key, "grid"), "grid snaps a uniform or normal draw, not a choice"
+            )
     rng = random.Random(spec.seed)
     rows = []
     for _ in range(spec.n):

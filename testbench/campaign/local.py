@@ -13,6 +13,7 @@ running runs get SIGTERM, which stops each after its step with its log finished 
 A worker whose parent dies (SIGKILL) gets SIGTERM too (Linux's parent-death signal): no orphan
 keeps writing.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -61,8 +62,11 @@ def _worker(conn, parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the parent decides
 
     def cut(signum, frame):  # the parent cut the campaign short, or died
-        why = "the campaign's process died" if os.getppid() != parent else \
-            f"the campaign was cut short ({signal.Signals(signum).name})"
+        why = (
+            "the campaign's process died"
+            if os.getppid() != parent
+            else f"the campaign was cut short ({signal.Signals(signum).name})"
+        )
         if not interrupt(why):
             os._exit(1)  # (between runs, or loading one: nothing of it to keep)
 
@@ -124,8 +128,9 @@ class _Slot:
         self.parent.close()
 
 
-def run_local(tasks: list[dict], workers: int, run_timeout: float | None = None, on_row=None,
-              stop: Stop | None = None) -> list[dict | None]:
+def run_local(
+    tasks: list[dict], workers: int, run_timeout: float | None = None, on_row=None, stop: Stop | None = None
+) -> list[dict | None]:
     """Every task's row, in the order of ``tasks`` (None: not run, the campaign was stopped);
     ``on_row(row)`` as each finishes."""
     if not tasks:
@@ -169,8 +174,10 @@ def run_local(tasks: list[dict], workers: int, run_timeout: float | None = None,
             if run_timeout is not None:
                 deadlines += [s.started + run_timeout for s in busy]
             timeout = max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
-            ready = wait([s.parent for s in busy] + [s.process.sentinel for s in busy]
-                         + ([stop] if stop is not None else []), timeout=timeout)
+            ready = wait(
+                [s.parent for s in busy] + [s.process.sentinel for s in busy] + ([stop] if stop is not None else []),
+                timeout=timeout,
+            )
             if stop is not None and stop in ready:
                 stop.drain()
             for k, s in enumerate(slots):
@@ -190,12 +197,18 @@ def run_local(tasks: list[dict], workers: int, run_timeout: float | None = None,
                     continue
                 ran = now - s.started
                 if s.cut:
-                    row = error_row(s.task, "interrupted", f"the campaign was cut short ({stop.reason})" if stop else
-                                    "the campaign was cut short")
+                    row = error_row(
+                        s.task,
+                        "interrupted",
+                        f"the campaign was cut short ({stop.reason})" if stop else "the campaign was cut short",
+                    )
                 elif died:
                     code = s.process.exitcode
-                    why = (f"the run's process died of signal {signal.Signals(-code).name}" if code and code < 0
-                           else f"the run's process exited with code {code}")
+                    why = (
+                        f"the run's process died of signal {signal.Signals(-code).name}"
+                        if code and code < 0
+                        else f"the run's process exited with code {code}"
+                    )
                     row = error_row(s.task, "crashed", why)
                 else:
                     row = error_row(s.task, "timeout", f"no result after {run_timeout:g} s (--run-timeout)")

@@ -6,6 +6,7 @@ built again first if its sources changed), the digests of the other files the ru
 URDF plant models) and the testbench version.  Anything else runs again, with the reason said:
 ``rerun: FMU controller changed``.
 """
+
 from __future__ import annotations
 
 import json

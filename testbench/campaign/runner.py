@@ -6,6 +6,7 @@ with the verdict, how the run ended and every metric of the run (docs/decisions/
 A run that cannot load or fails is a row too: failures are data.  ``row_from_log`` makes the same
 row from a finished log, for a resumed sweep.
 """
+
 from __future__ import annotations
 
 import math
@@ -15,8 +16,18 @@ from pathlib import Path
 from ..errors import BadInput, RunFailed
 
 # the scalar columns of summary.csv, after id, scenario and the varied values
-METRICS = ("mean_q_error", "mean_v_error", "target_q_error", "target_v_error", "max_tracking_error",
-           "rms_tracking_error", "final_tracking_error", "settling_time", "max_torque", "max_commanded_torque")
+METRICS = (
+    "mean_q_error",
+    "mean_v_error",
+    "target_q_error",
+    "target_v_error",
+    "max_tracking_error",
+    "rms_tracking_error",
+    "final_tracking_error",
+    "settling_time",
+    "max_torque",
+    "max_commanded_torque",
+)
 
 
 def _finite(x):
@@ -26,17 +37,24 @@ def _finite(x):
 def _target_metrics(errors) -> dict:
     scored_q = [e for e, s in zip(errors.q_err, errors.scored) if s]
     scored_v = [e for e, s in zip(errors.v_err, errors.scored) if s]
-    return {"mean_q_error": _finite(errors.mean_q), "mean_v_error": _finite(errors.mean_v),
-            "target_q_error": _finite(max(scored_q)) if scored_q else None,
-            "target_v_error": _finite(max(scored_v)) if scored_v else None,
-            # per target, in the run's order (the largest over the joints), scored or not
-            "targets": {"index": [r.index for r in errors.rows], "q_error": [_finite(e) for e in errors.q_err],
-                        "v_error": [_finite(e) for e in errors.v_err], "scored": list(errors.scored)}}
+    return {
+        "mean_q_error": _finite(errors.mean_q),
+        "mean_v_error": _finite(errors.mean_v),
+        "target_q_error": _finite(max(scored_q)) if scored_q else None,
+        "target_v_error": _finite(max(scored_v)) if scored_v else None,
+        # per target, in the run's order (the largest over the joints), scored or not
+        "targets": {
+            "index": [r.index for r in errors.rows],
+            "q_error": [_finite(e) for e in errors.q_err],
+            "v_error": [_finite(e) for e in errors.v_err],
+            "scored": list(errors.scored),
+        },
+    }
 
 
 def _tracking_metrics(tracking: dict | None) -> dict:
     """Worst joint of each tracking metric (|final e|; a settling time that never came: None)."""
-    out = {k: None for k in METRICS[4:8]}
+    out = dict.fromkeys(METRICS[4:8])
     if not tracking:
         return out
     for k in ("max_tracking_error", "rms_tracking_error"):
@@ -50,11 +68,18 @@ def _tracking_metrics(tracking: dict | None) -> dict:
 def _row(task: dict, checks, status: str, reason: str, errors, tracking, counts: dict) -> dict:
     failed = [c for c in checks if not c.ok]
     return {
-        "id": task["id"], "scenario": task["scenario"], "values": task["values"], "log": task["log"],
-        "verdict": "pass" if checks and not failed else "fail", "status": status, "reason": reason,
+        "id": task["id"],
+        "scenario": task["scenario"],
+        "values": task["values"],
+        "log": task["log"],
+        "verdict": "pass" if checks and not failed else "fail",
+        "status": status,
+        "reason": reason,
         "failures": [f"{c.name}: {c.value} (expected {c.expected})" for c in failed],
-        **_target_metrics(errors), **_tracking_metrics(tracking),
-        "tracking": tracking, "event_counts": counts,
+        **_target_metrics(errors),
+        **_tracking_metrics(tracking),
+        "tracking": tracking,
+        "event_counts": counts,
     }
 
 
@@ -68,8 +93,15 @@ def run_one(task: dict) -> dict:
         loaded = scenario.load(task["scenario"], task["overrides"])
         Path(task["log"]).parent.mkdir(parents=True, exist_ok=True)
         result = run(loaded, task["log"])
-        row = _row(task, result.checks, result.status.status, result.status.reason, result.errors, result.tracking,
-                   result.event_counts)
+        row = _row(
+            task,
+            result.checks,
+            result.status.status,
+            result.status.reason,
+            result.errors,
+            result.tracking,
+            result.event_counts,
+        )
         row["sim_s"] = result.sim_s
         row["step_s"] = result.status.wall_s  # the stepping alone, of wall_s
         row["max_torque"], row["max_commanded_torque"] = result.max_torque, result.max_commanded_torque
@@ -83,9 +115,20 @@ def run_one(task: dict) -> dict:
 
 def error_row(task: dict, status: str, reason: str) -> dict:
     """A run that produced no verdict of its own: it failed to load, crashed or timed out."""
-    return {"id": task["id"], "scenario": task["scenario"], "values": task["values"], "log": task["log"],
-            "verdict": "fail", "status": status, "reason": reason, "failures": [f"{status}: {reason}"],
-            **{k: None for k in METRICS}, "targets": None, "tracking": None, "event_counts": {}}
+    return {
+        "id": task["id"],
+        "scenario": task["scenario"],
+        "values": task["values"],
+        "log": task["log"],
+        "verdict": "fail",
+        "status": status,
+        "reason": reason,
+        "failures": [f"{status}: {reason}"],
+        **dict.fromkeys(METRICS),
+        "targets": None,
+        "tracking": None,
+        "event_counts": {},
+    }
 
 
 def row_from_log(task: dict, rec) -> dict:
@@ -97,9 +140,19 @@ def row_from_log(task: dict, rec) -> dict:
     meta = rec.meta
     checks, facts = judge(Path(task["log"]))
     metrics = meta_json(meta, "metrics", task["log"])
-    row = _row(task, checks, meta.get("status", "?"), meta.get("reason", ""), rec.target_errors,
-               metrics.get("tracking"), metrics.get("event_counts", {}))
-    row["max_torque"], row["max_commanded_torque"] = _finite(facts["max_torque"]), _finite(facts["max_commanded_torque"])
+    row = _row(
+        task,
+        checks,
+        meta.get("status", "?"),
+        meta.get("reason", ""),
+        rec.target_errors,
+        metrics.get("tracking"),
+        metrics.get("event_counts", {}),
+    )
+    row["max_torque"], row["max_commanded_torque"] = (
+        _finite(facts["max_torque"]),
+        _finite(facts["max_commanded_torque"]),
+    )
     try:
         row["wall_s"] = float(meta.get("wall_time_s", "nan"))
     except ValueError:

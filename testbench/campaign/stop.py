@@ -2,6 +2,7 @@
 running runs finish; a second one cuts them short (each log finished and marked interrupted).
 The executors wait on ``Stop`` beside their workers (a pipe the handler writes to), so a signal
 wakes them at once."""
+
 from __future__ import annotations
 
 import contextlib

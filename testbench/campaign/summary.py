@@ -1,6 +1,7 @@
 """What a sweep writes beside its logs: ``summary.csv`` (one row a run), ``summary.json`` (the rows
 with every per-joint metric and check) and a JUnit XML report (one testcase a run) that GitLab,
 Jenkins and GitHub read."""
+
 from __future__ import annotations
 
 import csv
@@ -26,16 +27,38 @@ def write_csv(rows: list[dict], path: Path) -> None:
             if k not in varied:
                 varied.append(k)
     kinds = sorted({k for r in rows for k in r.get("event_counts", {}) if k != "can_summary"})
-    head = ["id", "scenario", *varied, "verdict", "status", *METRICS, *(f"events.{k}" for k in kinds),
-            "wall_s", "resume", "log", "reason"]
+    head = [
+        "id",
+        "scenario",
+        *varied,
+        "verdict",
+        "status",
+        *METRICS,
+        *(f"events.{k}" for k in kinds),
+        "wall_s",
+        "resume",
+        "log",
+        "reason",
+    ]
     with open(path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(head)
         for r in rows:
-            w.writerow([r["id"], r["scenario"], *(_cell(r["values"].get(k)) for k in varied), r["verdict"], r["status"],
-                        *(_cell(r.get(m)) for m in METRICS), *(r.get("event_counts", {}).get(k, 0) for k in kinds),
-                        _cell(round(r["wall_s"], 4) if r.get("wall_s") is not None else None), r.get("resume", ""),
-                        r["log"], r.get("reason", "")])
+            w.writerow(
+                [
+                    r["id"],
+                    r["scenario"],
+                    *(_cell(r["values"].get(k)) for k in varied),
+                    r["verdict"],
+                    r["status"],
+                    *(_cell(r.get(m)) for m in METRICS),
+                    *(r.get("event_counts", {}).get(k, 0) for k in kinds),
+                    _cell(round(r["wall_s"], 4) if r.get("wall_s") is not None else None),
+                    r.get("resume", ""),
+                    r["log"],
+                    r.get("reason", ""),
+                ]
+            )
 
 
 def _json_safe(x):
@@ -53,14 +76,26 @@ def verdict_counts(rows: list[dict]) -> dict[str, int]:
     by = {"pass": 0, "fail": 0, "interrupted": 0, "not run": 0}
     for r in rows:
         by[r["verdict"]] = by.get(r["verdict"], 0) + 1
-    return {"runs": len(rows), "passed": by["pass"], "failed": by["fail"], "interrupted": by["interrupted"],
-            "not_run": by["not run"]}
+    return {
+        "runs": len(rows),
+        "passed": by["pass"],
+        "failed": by["fail"],
+        "interrupted": by["interrupted"],
+        "not_run": by["not run"],
+    }
 
 
 def write_json(rows: list[dict], path: Path, interrupted: str = "") -> None:
     """The counts, whether the campaign was stopped early (and why) and every row."""
-    path.write_text(json.dumps(_json_safe({**verdict_counts(rows), "complete": not interrupted,
-                                           "stopped": interrupted or None, "rows": rows}), indent=1) + "\n")
+    path.write_text(
+        json.dumps(
+            _json_safe(
+                {**verdict_counts(rows), "complete": not interrupted, "stopped": interrupted or None, "rows": rows}
+            ),
+            indent=1,
+        )
+        + "\n"
+    )
 
 
 def write_junit(rows: list[dict], path: Path) -> None:
@@ -79,8 +114,13 @@ def write_junit(rows: list[dict], path: Path) -> None:
         for r in runs:
             # the varied values name the case (the expectations varied with them are not names)
             values = ", ".join(f"{k}={json.dumps(v)}" for k, v in r["values"].items() if not k.startswith("expect."))
-            case = ET.SubElement(suite, "testcase", classname=Path(scenario).stem,
-                                 name=r["id"] + (f" [{values}]" if values else ""), time=f"{r.get('wall_s') or 0:.3f}")
+            case = ET.SubElement(
+                suite,
+                "testcase",
+                classname=Path(scenario).stem,
+                name=r["id"] + (f" [{values}]" if values else ""),
+                time=f"{r.get('wall_s') or 0:.3f}",
+            )
             counts["tests"] += 1
             counts["time"] += r.get("wall_s") or 0.0
             if r["verdict"] in ("not run", "interrupted"):

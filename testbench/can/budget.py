@@ -1,10 +1,10 @@
 """A bus's bit budget per master step and its statistics (the budget in the C base with the hot path)."""
+
 from __future__ import annotations
 
 import can
 
 from ..speedups import speedups
-
 
 # The C base or plain object, chosen once: with the C base, C reads and spends the budget directly.
 _Base = speedups.BusBudget if speedups is not None else object
@@ -29,9 +29,14 @@ class BitBudget(_Base):
 
     def load(self, bitrate: int) -> dict:
         steps = max(self.steps, 1)
-        return {"frames": self.frames, "mean_load": self.bits_total / steps / self.bits_per_step,
-                "max_load": self.bits_max / self.bits_per_step, "deferred": self.deferred_total,
-                "overflow": self.overflow, "bitrate": bitrate}
+        return {
+            "frames": self.frames,
+            "mean_load": self.bits_total / steps / self.bits_per_step,
+            "max_load": self.bits_max / self.bits_per_step,
+            "deferred": self.deferred_total,
+            "overflow": self.overflow,
+            "bitrate": bitrate,
+        }
 
 
 def py_close_budgets(buses: tuple) -> None:

@@ -17,6 +17,7 @@ arm of seed 000, the quantized torques times h / I put the velocity on a lattice
 half steps of its signal (docs/decisions/0008-reproducible-across-machines.md); decoding reports a value outside the DBC range.  Frames with a ``counter`` signal and an
 8-bit byte-aligned ``checksum`` signal get end-to-end protection (e2e.py).
 """
+
 from __future__ import annotations
 
 import math
@@ -70,7 +71,7 @@ class ReceiverState:
     lost by the counter's count, the step of the last good frame, good frames.  (The C receiver,
     testbench/_speedups/can.c RxFrame, has the same attributes.)"""
 
-    __slots__ = ("last_counter", "lost", "last_valid", "received")
+    __slots__ = ("last_counter", "last_valid", "lost", "received")
 
     def __init__(self) -> None:
         self.last_counter, self.lost, self.last_valid, self.received = -1, 0, -1, 0
@@ -153,8 +154,20 @@ class FrameCodec:
             hi_raw = min(hi_raw, math.floor(max(a, b) + 1e-6))
         else:
             lo_phys = hi_phys = None
-        return SignalLayout(s.name, shift, s.length, bool(s.is_signed), scale, offset, lo_raw, hi_raw,
-                            lo_phys, hi_phys, s.byte_order == "big_endian", s.unit or "")
+        return SignalLayout(
+            s.name,
+            shift,
+            s.length,
+            bool(s.is_signed),
+            scale,
+            offset,
+            lo_raw,
+            hi_raw,
+            lo_phys,
+            hi_phys,
+            s.byte_order == "big_endian",
+            s.unit or "",
+        )
 
     def signal(self, name: str) -> SignalLayout:
         for s in self.signals:
@@ -183,12 +196,21 @@ class FrameCodec:
                 expr = f"vals[{sources[s.name]}]"
                 if s.offset:
                     expr = f"({expr} - {s.offset!r})"
-                lines += [f"    y = {expr} / {s.scale!r}", "    r = round(y)", "    d = y - r",
-                          # tie-safe: near a half step, the half step, rounded half to even
-                          f"    if d >= {0.5 - TIE!r} or d <= {TIE - 0.5!r}:",
-                          "        r = r if d > 0 else r - 1", "        r += r & 1",
-                          f"    if r < {s.raw_min}:", f"        r = {s.raw_min}", f"        flags |= {SATURATED}",
-                          f"    elif r > {s.raw_max}:", f"        r = {s.raw_max}", f"        flags |= {SATURATED}"]
+                lines += [
+                    f"    y = {expr} / {s.scale!r}",
+                    "    r = round(y)",
+                    "    d = y - r",
+                    # tie-safe: near a half step, the half step, rounded half to even
+                    f"    if d >= {0.5 - TIE!r} or d <= {TIE - 0.5!r}:",
+                    "        r = r if d > 0 else r - 1",
+                    "        r += r & 1",
+                    f"    if r < {s.raw_min}:",
+                    f"        r = {s.raw_min}",
+                    f"        flags |= {SATURATED}",
+                    f"    elif r > {s.raw_max}:",
+                    f"        r = {s.raw_max}",
+                    f"        flags |= {SATURATED}",
+                ]
                 lines.append(f"    {target} |= (r & {s.mask}) << {s.shift}")
             else:
                 const = min(max(0, s.raw_min), s.raw_max)
@@ -244,7 +266,9 @@ class FrameCodec:
             lines.append(f"    ok = c == d[{self.checksum_byte}]")
         else:
             lines.append("    ok = True")
-        lines.append(f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''}), cnt, ok, {' and '.join(checks) or 'True'}")
+        lines.append(
+            f"    return ({', '.join(outs)}{',' if len(outs) == 1 else ''}), cnt, ok, {' and '.join(checks) or 'True'}"
+        )
         return self._compile("\n".join(lines), "decode")
 
     def compile_receiver(self, names: list[str], dst: list[int], inputs, state: ReceiverState, decode=None):
@@ -255,9 +279,16 @@ class FrameCodec:
         decode = decode or self.compile_decoder(names)  # (one the caller compiled for the same names)
         lines = ["def accept(d):", "    values, cnt, ok, in_range = decode(d)", "    if not ok:", "        return 1"]
         if self.counter is not None:
-            lines += ["    last = state.last_counter", "    state.last_counter = cnt", "    if last >= 0:",
-                      f"        gap = (cnt - last) & {self.counter.mask}", "        if gap != 1:",
-                      "            if gap == 0:", "                return 2", "            state.lost += gap - 1"]
+            lines += [
+                "    last = state.last_counter",
+                "    state.last_counter = cnt",
+                "    if last >= 0:",
+                f"        gap = (cnt - last) & {self.counter.mask}",
+                "        if gap != 1:",
+                "            if gap == 0:",
+                "                return 2",
+                "            state.lost += gap - 1",
+            ]
         lines += ["    if not in_range:", "        return 3"]
         for k, i in enumerate(dst):
             lines.append(f"    inputs[{i}] = values[{k}]")
@@ -268,13 +299,29 @@ class FrameCodec:
     def c_layout(self) -> tuple:
         """(dlc, counter (shift, length, big_endian) | None, checksum byte | -1, CRC seed)"""
         c = self.counter
-        return (self.dlc, None if c is None else (c.shift, c.length, c.big_endian),
-                -1 if self.checksum_byte is None else self.checksum_byte, self.crc_seed)
+        return (
+            self.dlc,
+            None if c is None else (c.shift, c.length, c.big_endian),
+            -1 if self.checksum_byte is None else self.checksum_byte,
+            self.crc_seed,
+        )
 
     def c_tx_signals(self, sources: dict[str, int]) -> list[TxSignal]:
         """Per signal, as TxFrame takes it."""
-        return [TxSignal(sources.get(s.name, -1), s.shift, s.length, s.signed, s.scale, s.offset, s.raw_min,
-                         s.raw_max, s.big_endian) for s in self.signals]
+        return [
+            TxSignal(
+                sources.get(s.name, -1),
+                s.shift,
+                s.length,
+                s.signed,
+                s.scale,
+                s.offset,
+                s.raw_min,
+                s.raw_max,
+                s.big_endian,
+            )
+            for s in self.signals
+        ]
 
     def c_rx_signals(self, names: list[str], dst: list[int]) -> list[RxSignal]:
         """Per named signal, as RxFrame takes it."""
@@ -289,8 +336,22 @@ class FrameCodec:
             else:
                 mode, divisor = 2, 1.0
             ranged = s.minimum is not None
-            out.append(RxSignal(i, s.shift, s.length, s.signed, mode, divisor, s.scale, s.offset, ranged,
-                                s.minimum if ranged else 0.0, s.maximum if ranged else 0.0, s.big_endian))
+            out.append(
+                RxSignal(
+                    i,
+                    s.shift,
+                    s.length,
+                    s.signed,
+                    mode,
+                    divisor,
+                    s.scale,
+                    s.offset,
+                    ranged,
+                    s.minimum if ranged else 0.0,
+                    s.maximum if ranged else 0.0,
+                    s.big_endian,
+                )
+            )
         return out
 
     def _compile(self, source: str, name: str, **env):

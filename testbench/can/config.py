@@ -1,4 +1,5 @@
 """A scenario's CAN network settings: the DBC, buses, bit rates, link model, faults (CanConfig)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -6,7 +7,6 @@ from pathlib import Path
 
 from ..errors import BadInput
 from .dbcgen import BENCH_DBC
-
 
 # Databases read before, by (path, mtime, size): the bench only reads a database, and a campaign
 # worker would parse the same file for every run (15 ms and some 3,000 objects each time).

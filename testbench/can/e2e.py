@@ -6,6 +6,7 @@ counter each time it sends the frame and writes a CRC-8/SAE-J1850 (polynomial 0x
 ID (low byte first) and the payload without the checksum byte.  The receiver recomputes it: a
 mismatch is corruption; a counter that skips is loss, one that repeats is a stale frame.
 """
+
 from __future__ import annotations
 
 

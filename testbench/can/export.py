@@ -7,6 +7,7 @@ times in seconds from the start of the run.  ASC and BLF number channels: the lo
 1, 2, ... in the order they first appear (python-can writes channel index + 1); candump keeps
 the bus name as the interface name.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -37,8 +38,15 @@ def _messages(frames: list[dict], numbered: bool):
             data = bytes.fromhex(fr["data"])
             bus = fr["bus"]
             channel = channels.setdefault(bus, len(channels)) if numbered else bus
-            yield can.Message(timestamp=float(fr["t"]), arbitration_id=int(fr["id"]), is_extended_id=int(fr["id"]) > 0x7FF,
-                              dlc=int(fr["dlc"]), data=data, channel=channel, is_rx=fr.get("sender") != "babbler")
+            yield can.Message(
+                timestamp=float(fr["t"]),
+                arbitration_id=int(fr["id"]),
+                is_extended_id=int(fr["id"]) > 0x7FF,
+                dlc=int(fr["dlc"]),
+                data=data,
+                channel=channel,
+                is_rx=fr.get("sender") != "babbler",
+            )
         except (KeyError, ValueError, TypeError) as e:
             raise BadInput(f"/can/frames message {i}: expected t, bus, id, dlc, data (hex): {e}") from None
 

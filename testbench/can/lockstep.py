@@ -22,16 +22,18 @@ level: a node is not even handed frames it does not accept.  Other filters fall 
 python-can's software filtering.  Message timestamps are kept as the sender set them (simulated
 time, seconds).
 """
+
 from __future__ import annotations
 
 from can import BusABC, CanProtocol
 
-_channels: dict[str, list["LockstepBus"]] = {}
+_channels: dict[str, list[LockstepBus]] = {}
 
 
 class LockstepBus(BusABC):
-    def __init__(self, channel: str = "lockstep", can_filters=None, receive_own_messages: bool = False,
-                 **kwargs) -> None:
+    def __init__(
+        self, channel: str = "lockstep", can_filters=None, receive_own_messages: bool = False, **kwargs
+    ) -> None:
         self.channel = str(channel)
         self.channel_info = f"lockstep channel {self.channel!r}"
         self.receive_own_messages = receive_own_messages
@@ -51,8 +53,11 @@ class LockstepBus(BusABC):
 
     def _route(self, ident: int) -> tuple[list, ...]:
         """The receive queues a frame with this ID goes to (computed once, then cached)."""
-        route = tuple(bus._queue for bus in self._members
-                      if (bus is not self or self.receive_own_messages) and (bus._accept is None or ident in bus._accept))
+        route = tuple(
+            bus._queue
+            for bus in self._members
+            if (bus is not self or self.receive_own_messages) and (bus._accept is None or ident in bus._accept)
+        )
         self._routes[ident] = route
         return route
 
@@ -63,8 +68,10 @@ class LockstepBus(BusABC):
         if not filters:
             self._accept, self._hardware_filtered = None, True
             return
-        exact = all(f.get("can_mask", 0) in (0x7FF, 0x1FFFFFFF) and (f.get("can_mask") == 0x1FFFFFFF or f["can_id"] <= 0x7FF)
-                    for f in filters)
+        exact = all(
+            f.get("can_mask", 0) in (0x7FF, 0x1FFFFFFF) and (f.get("can_mask") == 0x1FFFFFFF or f["can_id"] <= 0x7FF)
+            for f in filters
+        )
         if exact:
             self._accept, self._hardware_filtered = {f["can_id"] for f in filters}, True
         else:

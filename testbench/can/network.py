@@ -22,6 +22,7 @@ The rooms: config.py (the settings), budget.py (a bus's bits per step), node.py 
 frames, receive and transmit, the watchdog), shared.py (the pump of a bus shared with other
 processes); this module routes the wiring through frames, runs the link model and the faults.
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -35,6 +36,7 @@ import can
 from ..errors import BadInput
 from .budget import BitBudget, close_budgets
 from .codec import FrameCodec
+
 # (the network's settings, imported from here as before)
 from .config import CanConfig, Fault, load_dbc
 from .dbcgen import BENCH_DBC
@@ -44,7 +46,7 @@ from .node import CanNode, ReceivedFrame, SentFrame
 from .schedule import FD_LENGTHS, BusSchedule, Stream, analyse, frame_bits
 from .shared import SharedBus, drainer
 
-__all__ = ["CanConfig", "CanNetwork", "Fault", "load_dbc", "frame_bits"]
+__all__ = ["CanConfig", "CanNetwork", "Fault", "frame_bits", "load_dbc"]
 
 EVENTS_PER_KEY = 20  # events logged per (node, frame, error); the rest are counted
 
@@ -102,12 +104,16 @@ class CanNetwork:
             except KeyError:
                 raise BadInput(f"{where}: {comp.name} has no port {m['port']!r}") from None
             if m["index"] is None and port.size > 1:
-                raise BadInput(f"{where}: {comp.name}.{port.name} has {port.size} elements: name one, "
-                               f"{comp.name}.{port.name}[1] to [{port.size}]")
+                raise BadInput(
+                    f"{where}: {comp.name}.{port.name} has {port.size} elements: name one, "
+                    f"{comp.name}.{port.name}[1] to [{port.size}]"
+                )
             number = int(m["index"] or 1)  # elements count from 1, as joints do everywhere a user writes them
             if not 1 <= number <= port.size:
-                raise BadInput(f"{where}: {comp.name}.{port.name} has {port.size} element(s), [1] to [{port.size}]; "
-                               f"[{number}] is outside")
+                raise BadInput(
+                    f"{where}: {comp.name}.{port.name} has {port.size} element(s), [1] to [{port.size}]; "
+                    f"[{number}] is outside"
+                )
             index = number - 1
             frame_name, dot, signal = target.rpartition(".")
             if dot:
@@ -116,15 +122,19 @@ class CanNetwork:
                 except KeyError:
                     raise BadInput(f"{where}: the DBC {self.config.dbc} has no frame {frame_name!r}") from None
                 if signal not in [s.name for s in msg.signals]:
-                    raise BadInput(f"{where}: frame {frame_name} of {self.config.dbc} has no signal {signal!r} "
-                                   f"(signals: {', '.join(s.name for s in msg.signals)})")
+                    raise BadInput(
+                        f"{where}: frame {frame_name} of {self.config.dbc} has no signal {signal!r} "
+                        f"(signals: {', '.join(s.name for s in msg.signals)})"
+                    )
             else:
                 frames = by_name.get(signal, [])
                 if not frames:
                     raise BadInput(f"{where}: the DBC {self.config.dbc} has no signal {signal!r}")
                 if len(frames) > 1:
-                    raise BadInput(f"{where}: signal {signal!r} is in several frames "
-                                   f"({', '.join(f.name for f in frames)}); write FRAME.SIGNAL")
+                    raise BadInput(
+                        f"{where}: signal {signal!r} is in several frames "
+                        f"({', '.join(f.name for f in frames)}); write FRAME.SIGNAL"
+                    )
                 frame_name = frames[0].name
             out[(comp.name, port.name, index)] = (frame_name, signal)
         return out
@@ -139,8 +149,10 @@ class CanNetwork:
                 out[m.frame_id] = None
                 continue
             c = FrameCodec(m)
-            out[m.frame_id] = (bus_of.get(m.name) or next(iter(self.config.buses)),
-                               frame_bits(c.dlc, c.is_extended_id, c.is_fd, self.data_ratio if c.is_fd else 1.0))
+            out[m.frame_id] = (
+                bus_of.get(m.name) or next(iter(self.config.buses)),
+                frame_bits(c.dlc, c.is_extended_id, c.is_fd, self.data_ratio if c.is_fd else 1.0),
+            )
         return out
 
     def _add_io_frames(self) -> dict[tuple[str, str, int], tuple[str, str]]:
@@ -160,8 +172,10 @@ class CanNetwork:
         taken = {m.frame_id for m in self.db.messages}
         for m in messages:
             if m.frame_id in taken:
-                raise BadInput(f"the DBC {self.config.dbc} uses ID 0x{m.frame_id:X}, which the I/O frame of a physical "
-                               f"link across processes ({m.name}) needs")
+                raise BadInput(
+                    f"the DBC {self.config.dbc} uses ID 0x{m.frame_id:X}, which the I/O frame of a physical "
+                    f"link across processes ({m.name}) needs"
+                )
             self.db.messages.append(m)
         self.db.refresh()
         self._known_ids |= {m.frame_id for m in messages}
@@ -180,11 +194,15 @@ class CanNetwork:
             if len(frames) == 1:
                 return frames[0].name, name
             if len(frames) > 1:
-                raise BadInput(f"{comp_name}.{port.name}[{index + 1}]: signal {name!r} is in several frames of "
-                               f"{self.config.dbc} ({', '.join(f.name for f in frames)}); map it under can.signals")
-        raise BadInput(f"{comp_name}.{port.name}[{index + 1}] is wired but no frame of {self.config.dbc} carries it "
-                       f"(looked for signal {' or '.join(map(repr, names))}); map it under can.signals as "
-                       f"\"{comp_name}.{port.name}[{index + 1}]\": FRAME.SIGNAL")
+                raise BadInput(
+                    f"{comp_name}.{port.name}[{index + 1}]: signal {name!r} is in several frames of "
+                    f"{self.config.dbc} ({', '.join(f.name for f in frames)}); map it under can.signals"
+                )
+        raise BadInput(
+            f"{comp_name}.{port.name}[{index + 1}] is wired but no frame of {self.config.dbc} carries it "
+            f"(looked for signal {' or '.join(map(repr, names))}); map it under can.signals as "
+            f'"{comp_name}.{port.name}[{index + 1}]": FRAME.SIGNAL'
+        )
 
     @property
     def data_ratio(self) -> float:
@@ -195,11 +213,15 @@ class CanNetwork:
     def _check_fd(self, codec: FrameCodec) -> None:
         if codec.is_fd:
             if self.config.data_bitrate is None:
-                raise BadInput(f"frame {codec.name} is a CAN FD frame ({codec.dlc} bytes): set can.data_bitrate "
-                               f"(the data phase's bit rate, e.g. 5000000) to run CAN FD")
+                raise BadInput(
+                    f"frame {codec.name} is a CAN FD frame ({codec.dlc} bytes): set can.data_bitrate "
+                    f"(the data phase's bit rate, e.g. 5000000) to run CAN FD"
+                )
             if codec.dlc not in FD_LENGTHS:
-                raise BadInput(f"frame {codec.name}: {codec.dlc} bytes is not a CAN FD length "
-                               f"({', '.join(map(str, FD_LENGTHS[8:]))})")
+                raise BadInput(
+                    f"frame {codec.name}: {codec.dlc} bytes is not a CAN FD length "
+                    f"({', '.join(map(str, FD_LENGTHS[8:]))})"
+                )
 
     def _check_sender(self, codec: FrameCodec, component: str) -> None:
         """The DBC's transmitter node of a frame is the component that sends it: by can.nodes,
@@ -209,9 +231,11 @@ class CanNetwork:
         for node in codec.senders:
             comp = self.config.nodes.get(node) or names.get(node.lower())
             if comp is not None and comp != component:
-                raise BadInput(f"frame {codec.name} is sent by DBC node {node} (component {comp}) but the wiring has "
-                               f"{component} send it; wire {comp}'s output, or map the node under can.nodes: "
-                               f"{{{node}: {component}}}")
+                raise BadInput(
+                    f"frame {codec.name} is sent by DBC node {node} (component {comp}) but the wiring has "
+                    f"{component} send it; wire {comp}'s output, or map the node under can.nodes: "
+                    f"{{{node}: {component}}}"
+                )
 
     def direct_inputs(self, master) -> set[str]:
         """The inputs ("comp.port") of this side that can.direct names and that are wired directly
@@ -220,17 +244,25 @@ class CanNetwork:
         if self.remote is None:
             return self.direct_patterns_match(master)
         fed = {f"{dc}.{dp}" for dc, dp, *_ in self.remote.feeds}
-        return {ref for c in master.components for p in c.inputs
-                if (ref := f"{c.name}.{p.name}") not in fed and any(
-                    fnmatch.fnmatchcase(ref, pattern) for pattern in self.config.direct)}
+        return {
+            ref
+            for c in master.components
+            for p in c.inputs
+            if (ref := f"{c.name}.{p.name}") not in fed
+            and any(fnmatch.fnmatchcase(ref, pattern) for pattern in self.config.direct)
+        }
 
     def direct_patterns_match(self, master) -> set[str]:
         """Every input ("comp.port") of the master's components that can.direct names; BadInput
         for a pattern that names none."""
         out = set()
         for pattern in self.config.direct:
-            matched = [f"{c.name}.{p.name}" for c in master.components for p in c.inputs
-                       if fnmatch.fnmatchcase(f"{c.name}.{p.name}", pattern)]
+            matched = [
+                f"{c.name}.{p.name}"
+                for c in master.components
+                for p in c.inputs
+                if fnmatch.fnmatchcase(f"{c.name}.{p.name}", pattern)
+            ]
             if not matched:
                 raise BadInput(f"can.direct: {pattern!r} names no input (inputs are component.port, globs allowed)")
             out.update(matched)
@@ -244,8 +276,10 @@ class CanNetwork:
         sig = self.db.get_message_by_name(frame_name).get_signal_by_name(signal)
         scale, offset = float(sig.scale or 1), float(sig.offset or 0)
         if scale != round(scale) or offset != round(offset) or scale == 0:
-            raise BadInput(f"{ref} is a {port.type} port but {frame_name}.{signal} has scale {scale:g} and offset "
-                           f"{offset:g}: an integer port needs an integer scale and offset")
+            raise BadInput(
+                f"{ref} is a {port.type} port but {frame_name}.{signal} has scale {scale:g} and offset "
+                f"{offset:g}: an integer port needs an integer scale and offset"
+            )
         if port.type == "Boolean" and not (sig.length >= 1):
             raise BadInput(f"{ref} is a Boolean port: {frame_name}.{signal} must be at least 1 bit")
 
@@ -266,7 +300,7 @@ class CanNetwork:
 
         io = self._add_io_frames()
         # which bus each frame is on
-        bus_of: dict[str, str] = {m: IO_BUS for m in {f for f, _ in io.values()}}
+        bus_of: dict[str, str] = dict.fromkeys({f for f, _ in io.values()}, IO_BUS)
         for m in self.db.messages:
             if m.name in bus_of:
                 continue
@@ -311,13 +345,18 @@ class CanNetwork:
                 raise BadInput(f"frame {frame_name} (carrying {src}[{j + 1}]) is on no bus: add it to can.buses")
             sender = frame_sender.setdefault(frame_name, sc_name)
             if sender != sc_name:
-                raise BadInput(f"frame {frame_name} would be sent by both {sender} and {sc_name}; "
-                               f"map their signals to different frames under can.signals")
+                raise BadInput(
+                    f"frame {frame_name} would be sent by both {sender} and {sc_name}; "
+                    f"map their signals to different frames under can.signals"
+                )
             tx_sources.setdefault(sc_name, {}).setdefault(frame_name, {})[signal] = out_offsets[sc_name][sp_name] + j
             rx_routes.setdefault(dc_name, {}).setdefault(frame_name, []).append(
-                (signal, in_offsets[dc_name][dp_name] + k))
+                (signal, in_offsets[dc_name][dp_name] + k)
+            )
 
-        publish = [f"{c.name}.{p.name}" for c in master.components for p in c.outputs] if "*" in cfg.publish else cfg.publish
+        publish = (
+            [f"{c.name}.{p.name}" for c in master.components for p in c.outputs] if "*" in cfg.publish else cfg.publish
+        )
         for ref in publish:  # outputs for nodes elsewhere on the bus: those with a DBC signal
             comp_name, _, port_name = ref.partition(".")
             port = master.by_name[comp_name].port(port_name, "output")
@@ -327,7 +366,9 @@ class CanNetwork:
                 except BadInput:
                     continue  # e.g. plant.tau_applied: nothing on the bus carries it
                 if frame_sender.setdefault(frame_name, comp_name) == comp_name:
-                    tx_sources.setdefault(comp_name, {}).setdefault(frame_name, {})[signal] = out_offsets[comp_name][port_name] + k
+                    tx_sources.setdefault(comp_name, {}).setdefault(frame_name, {})[signal] = (
+                        out_offsets[comp_name][port_name] + k
+                    )
         remote = self.remote
         for dc, dp, k, sc, sp, j, direct in remote.feeds if remote is not None else ():
             # an input fed from the other side of the bus: the frame its source sends (a physical
@@ -345,8 +386,10 @@ class CanNetwork:
                 raise BadInput(f"frame {frame_name} (carrying {sc}.{sp}[{j + 1}]) is on no bus: add it to can.buses")
             sender = frame_sender.setdefault(frame_name, sc)
             if sender != sc:
-                raise BadInput(f"frame {frame_name} would be sent by both {sender} and {sc}; "
-                               f"map their signals to different frames under can.signals")
+                raise BadInput(
+                    f"frame {frame_name} would be sent by both {sender} and {sc}; "
+                    f"map their signals to different frames under can.signals"
+                )
             tx_sources.setdefault(sc, {}).setdefault(frame_name, {})[signal] = out_offsets[sc][sp] + j
         if cfg.shared_handle is not None:  # a real bus arbitrates itself: no bit budget per step
             for b in self.buses.values():
@@ -357,14 +400,21 @@ class CanNetwork:
             for f in tx_sources.get(c.name, {}):
                 self._check_fd(codec(f))
                 self._check_sender(codec(f), c.name)
-            tx = [SentFrame(codec(f), sources, self.buses[bus_of[f]], period(codec(f), c.name), self.data_ratio)
-                  for f, sources in sorted(tx_sources.get(c.name, {}).items(), key=lambda kv: codec(kv[0]).frame_id)]
+            tx = [
+                SentFrame(codec(f), sources, self.buses[bus_of[f]], period(codec(f), c.name), self.data_ratio)
+                for f, sources in sorted(tx_sources.get(c.name, {}).items(), key=lambda kv: codec(kv[0]).frame_id)
+            ]
             rx = {}
             for f, routes in rx_routes.get(c.name, {}).items():
                 cd = codec(f)
                 self._check_fd(cd)
-                rx[cd.frame_id] = ReceivedFrame(cd, [s for s, _ in routes], [i for _, i in routes],
-                                      period(cd, frame_sender.get(f)), self.buses[bus_of[f]])
+                rx[cd.frame_id] = ReceivedFrame(
+                    cd,
+                    [s for s, _ in routes],
+                    [i for _, i in routes],
+                    period(cd, frame_sender.get(f)),
+                    self.buses[bus_of[f]],
+                )
             if not tx and not rx:
                 hooks.append((None, None))
                 continue
@@ -391,8 +441,14 @@ class CanNetwork:
             for f in node.tx:
                 c = f.codec
                 sent.add(c.frame_id)
-                base = dict(name=c.name, frame_id=c.frame_id, extended=c.is_extended_id, dlc=c.dlc, fd=c.is_fd,
-                            data_ratio=self.data_ratio)
+                base = dict(
+                    name=c.name,
+                    frame_id=c.frame_id,
+                    extended=c.is_extended_id,
+                    dlc=c.dlc,
+                    fd=c.is_fd,
+                    data_ratio=self.data_ratio,
+                )
                 if not f.on_change:
                     streams[f.bus_name].append(Stream(**base, period_ns=f.period * h))
                     continue
@@ -409,9 +465,18 @@ class CanNetwork:
                 c = r.codec
                 if c.frame_id not in sent:
                     sent.add(c.frame_id)
-                    streams[r.bus.name].append(Stream(c.name, c.frame_id, c.is_extended_id, c.dlc,
-                                                      h if c.on_change else r.period * h, "remote", c.is_fd,
-                                                      self.data_ratio))
+                    streams[r.bus.name].append(
+                        Stream(
+                            c.name,
+                            c.frame_id,
+                            c.is_extended_id,
+                            c.dlc,
+                            h if c.on_change else r.period * h,
+                            "remote",
+                            c.is_fd,
+                            self.data_ratio,
+                        )
+                    )
         return [analyse(b, self.config.bitrate, s) for b, s in streams.items() if b != IO_BUS]
 
     def open(self) -> None:
@@ -510,8 +575,9 @@ class CanNetwork:
         if bus.bits_left < cost:
             if len(bus.deferred) >= self.config.tx_queue:
                 bus.overflow += 1
-                self.error_key(("bus", bus.name, "overflow"), "bus_overload",
-                               {"bus": bus.name, "lost": msg.arbitration_id})
+                self.error_key(
+                    ("bus", bus.name, "overflow"), "bus_overload", {"bus": bus.name, "lost": msg.arbitration_id}
+                )
                 return
             bus.deferred.append((msg, handle, sender))
             bus.deferred_total += 1
@@ -539,9 +605,19 @@ class CanNetwork:
                 n = f.frames_per_step or int(bus.bits_per_step // frame_bits(8)) + 1
                 stamp = t_ns * 1e-9
                 for _ in range(n):
-                    bus.deferred.append((can.Message(timestamp=stamp, arbitration_id=f.frame_id, data=b"\xff" * 8,
-                                                     is_extended_id=f.frame_id > 0x7FF, is_rx=False),
-                                         bus.babbler, "babbler"))
+                    bus.deferred.append(
+                        (
+                            can.Message(
+                                timestamp=stamp,
+                                arbitration_id=f.frame_id,
+                                data=b"\xff" * 8,
+                                is_extended_id=f.frame_id > 0x7FF,
+                                is_rx=False,
+                            ),
+                            bus.babbler,
+                            "babbler",
+                        )
+                    )
         for b in self._bus_tuple:
             if b.babbler is not None:
                 while b.babbler.recv(0) is not None:  # what others send is not the babbler's business
@@ -554,8 +630,9 @@ class CanNetwork:
                     self.put(b, msg, handle, sender, frame_bits(msg.dlc, msg.is_extended_id))
                 if b.deferred:
                     self._overload_steps += 1
-                    self.error_key(("bus", b.name, "overload"), "bus_overload",
-                                   {"bus": b.name, "waiting": len(b.deferred)})
+                    self.error_key(
+                        ("bus", b.name, "overload"), "bus_overload", {"bus": b.name, "waiting": len(b.deferred)}
+                    )
 
     # -- bookkeeping ---------------------------------------------------------------------------
     def take_frames(self) -> list:
@@ -569,8 +646,11 @@ class CanNetwork:
         known = self._known_ids
         for msg, _, _ in frames:
             if msg.arbitration_id not in known:
-                self.error_key(("bus", "", "unknown_id", msg.arbitration_id), "can_error",
-                               {"error": "unknown_id", "id": msg.arbitration_id})
+                self.error_key(
+                    ("bus", "", "unknown_id", msg.arbitration_id),
+                    "can_error",
+                    {"error": "unknown_id", "id": msg.arbitration_id},
+                )
         return frames
 
     def foreign(self, msg, node: CanNode) -> None:
@@ -592,7 +672,9 @@ class CanNetwork:
         self.master.emit("watchdog_cleared", {"node": node.name})
 
     def error(self, node: CanNode, frame: str, error: str, detail: dict) -> None:
-        self.error_key((node.name, frame, error), "can_error", {"error": error, "node": node.name, "frame": frame, **detail})
+        self.error_key(
+            (node.name, frame, error), "can_error", {"error": error, "node": node.name, "frame": frame, **detail}
+        )
 
     def error_key(self, key: tuple, kind: str, detail: dict) -> None:
         n = self.counts.get(key, 0) + 1
@@ -615,9 +697,16 @@ class CanNetwork:
             buses[name] = b.load(self.config.bitrate)
         # the built-in DBC by name: a log must not depend on where the package is installed
         dbc = "bench (built in)" if Path(self.config.dbc).resolve() == BENCH_DBC.resolve() else str(self.config.dbc)
-        return {"interface": self.config.interface, "dbc": dbc, "buses": buses,
-                "dropped": self.dropped, "corrupted": self.corrupted, "watchdog_trips": self.watchdog_trips,
-                "errors": errors, "received": nodes}
+        return {
+            "interface": self.config.interface,
+            "dbc": dbc,
+            "buses": buses,
+            "dropped": self.dropped,
+            "corrupted": self.corrupted,
+            "watchdog_trips": self.watchdog_trips,
+            "errors": errors,
+            "received": nodes,
+        }
 
 
 def _exact(frame_id: int) -> dict:

@@ -1,5 +1,6 @@
 """A component's CAN node: the frames it sends (SentFrame) and receives (ReceivedFrame), its receive before the
 component steps and its transmit after, end-to-end checks, the watchdog (CanNode)."""
+
 from __future__ import annotations
 
 from typing import Protocol
@@ -43,14 +44,16 @@ class NodeHost(Protocol):
     def watchdog_cleared(self, node: CanNode) -> None:
         """Valid commands again after a trip."""
 
+
 _TX_NONFINITE, _TX_SATURATED, _TX_DEFER, _TX_DEFER_SATURATED = 1, 2, 3, 4  # what the C transmit hands back
 
 
 class SentFrame:
     """A frame a node sends: its compiled encoder and its state."""
 
-    def __init__(self, codec: FrameCodec, sources: dict[str, int], bus: BitBudget, period: int,
-                 data_ratio: float = 1.0) -> None:
+    def __init__(
+        self, codec: FrameCodec, sources: dict[str, int], bus: BitBudget, period: int, data_ratio: float = 1.0
+    ) -> None:
         self.codec = codec
         self.encode = codec.compile_encoder(sources)
         self.src = sorted(set(sources.values()))
@@ -74,8 +77,21 @@ class SentFrame:
         c = self.codec
         dlc, counter, checksum, seed = c.c_layout()
         try:
-            return speedups.TxFrame(dlc, c.c_tx_signals(self.sources), counter, checksum, seed, self.frame_id,
-                                    self.extended, period, self.on_change, self.bits, self.bus, self.bus_name, self.fd)
+            return speedups.TxFrame(
+                dlc,
+                c.c_tx_signals(self.sources),
+                counter,
+                checksum,
+                seed,
+                self.frame_id,
+                self.extended,
+                period,
+                self.on_change,
+                self.bits,
+                self.bus,
+                self.bus_name,
+                self.fd,
+            )
         except ValueError:
             return None
 
@@ -99,8 +115,9 @@ class ReceivedFrame:
 class CanNode:
     """A component's CAN node: ``receive`` before the component steps, ``transmit`` after."""
 
-    def __init__(self, host: NodeHost, component, tx: list[SentFrame], rx: dict[int, ReceivedFrame],
-                 buses: list[BitBudget]) -> None:
+    def __init__(
+        self, host: NodeHost, component, tx: list[SentFrame], rx: dict[int, ReceivedFrame], buses: list[BitBudget]
+    ) -> None:
         self.host = host
         self.component = component
         self.name = component.name
@@ -141,7 +158,9 @@ class CanNode:
             if fast_rx is not None:
                 dlc, counter, checksum, seed = r.codec.c_layout()
                 try:
-                    r.state = speedups.RxFrame(dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs)
+                    r.state = speedups.RxFrame(
+                        dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs
+                    )
                 except (ValueError, TypeError, BufferError, IndexError):
                     fast_rx = None  # a frame the C receiver cannot take: this node receives in Python
                     r.state = ReceiverState()
@@ -163,8 +182,12 @@ class CanNode:
                     for f, c in zip(order, frames):
                         # straight into the lockstep queues; through the handle's send otherwise
                         direct = isinstance(f.handle, LockstepBus) and f.send == f.handle.send
-                        c.bind(outputs, f.handle._routes if direct else None, f.handle if direct else None,
-                               None if direct else f.send)
+                        c.bind(
+                            outputs,
+                            f.handle._routes if direct else None,
+                            f.handle if direct else None,
+                            None if direct else f.send,
+                        )
                 except (ValueError, TypeError, BufferError):
                     return  # a buffer C cannot take: this node sends in Python
                 self._fast_tx, self._fast_tx_py = tuple(frames), order
@@ -175,14 +198,25 @@ class CanNode:
         directly.  (After open: the drains are known then.)  Without it, nothing to do."""
         net = self.host
         if self._fast_rx is not None:
-            sources = tuple(h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
-                            for h, d in zip(self.rx_handles, self._drains))
-            self._rxnode = speedups.RxNode(sources, self._fast_rx, net.t0_ns, net.h_ns, self._take,
-                                           self.watchdog, self._check_watchdog)
+            sources = tuple(
+                h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
+                for h, d in zip(self.rx_handles, self._drains)
+            )
+            self._rxnode = speedups.RxNode(
+                sources, self._fast_rx, net.t0_ns, net.h_ns, self._take, self.watchdog, self._check_watchdog
+            )
             self.receive = self._rxnode
         if self._fast_tx is not None:
-            self._txnode = speedups.TxNode(self._fast_tx, net.frames, self.name, net.t0_ns, net.h_ns, self._tx_anomaly,
-                                           self._steps_every, self._steps_phase)
+            self._txnode = speedups.TxNode(
+                self._fast_tx,
+                net.frames,
+                self.name,
+                net.t0_ns,
+                net.h_ns,
+                self._tx_anomaly,
+                self._steps_every,
+                self._steps_phase,
+            )
             self._txnode.silenced = self._silenced
             self.transmit = self._txnode
             self.transmit_initial = lambda: self._txnode.emit(0)
@@ -252,13 +286,19 @@ class CanNode:
         net = self.host
         if silent and not self.tripped:
             self.tripped = True
-            detail = {"node": self.name, "frames": [r.codec.name for r in silent], "periods": limit,
-                      "action": net.watchdog_action,
-                      "silent_s": min((k - r.state.last_valid) for r in silent) * net.h_ns * 1e-9}
+            detail = {
+                "node": self.name,
+                "frames": [r.codec.name for r in silent],
+                "periods": limit,
+                "action": net.watchdog_action,
+                "silent_s": min((k - r.state.last_valid) for r in silent) * net.h_ns * 1e-9,
+            }
             stop = None
             if net.watchdog_action == "stop":
-                stop = (f"watchdog: {self.name} had no valid command for {limit} periods "
-                        f"({', '.join(detail['frames'])}); safe torque off")
+                stop = (
+                    f"watchdog: {self.name} had no valid command for {limit} periods "
+                    f"({', '.join(detail['frames'])}); safe torque off"
+                )
             net.watchdog_tripped(self, detail, stop)
         elif self.tripped and not silent:
             self.tripped = False
@@ -313,8 +353,17 @@ class CanNode:
             if flags:
                 net.error(self, f.codec.name, "saturated", {"values": [vals[i] for i in f.src]})
             f.counter = (f.counter + 1) & f.counter_mask
-            msg = message(timestamp=stamp, arbitration_id=f.frame_id, is_extended_id=f.extended,
-                          data=data, dlc=f.dlc, channel=f.bus_name, is_rx=False, is_fd=f.fd, bitrate_switch=f.fd)
+            msg = message(
+                timestamp=stamp,
+                arbitration_id=f.frame_id,
+                is_extended_id=f.extended,
+                data=data,
+                dlc=f.dlc,
+                channel=f.bus_name,
+                is_rx=False,
+                is_fd=f.fd,
+                bitrate_switch=f.fd,
+            )
             if link:
                 msg = net.link(msg, self, f.bus, e)
                 if msg is None:

@@ -19,6 +19,7 @@ for each instance q < ceil(t_m / T_m):  w = B_m + q C_m + sum over hp(m) of ceil
 R_m(q) = w - q T_m + C_m; R_m is the largest.  Over full load (U >= 1) the busy period never ends and
 the bus is reported over capacity instead.
 """
+
 from __future__ import annotations
 
 import math
@@ -78,8 +79,14 @@ class FrameTiming:
     ok: bool
 
     def as_dict(self) -> dict:
-        return {"frame": self.name, "id": self.frame_id, "kind": self.kind, "period_s": self.period_s,
-                "response_s": self.response_s if math.isfinite(self.response_s) else None, "ok": self.ok}
+        return {
+            "frame": self.name,
+            "id": self.frame_id,
+            "kind": self.kind,
+            "period_s": self.period_s,
+            "response_s": self.response_s if math.isfinite(self.response_s) else None,
+            "ok": self.ok,
+        }
 
 
 @dataclass
@@ -106,8 +113,14 @@ class BusSchedule:
 
     def as_dict(self) -> dict:
         worst = self.worst
-        return {"bus": self.bus, "bitrate": self.bitrate, "load": self.load, "schedulable": not self.misses and not self.over_capacity,
-                "worst": worst.as_dict() if worst else None, "misses": [f.as_dict() for f in self.misses]}
+        return {
+            "bus": self.bus,
+            "bitrate": self.bitrate,
+            "load": self.load,
+            "schedulable": not self.misses and not self.over_capacity,
+            "worst": worst.as_dict() if worst else None,
+            "misses": [f.as_dict() for f in self.misses],
+        }
 
 
 def analyse(bus: str, bitrate: int, streams: list[Stream]) -> BusSchedule:
@@ -127,8 +140,16 @@ def analyse(bus: str, bitrate: int, streams: list[Stream]) -> BusSchedule:
             blocking = max((C[k] for k in range(len(order)) if order[k].frame_id > s.frame_id), default=0)
             hp = [k for k in range(len(order)) if k != m and order[k].frame_id <= s.frame_id]
             response = _response(m, hp, blocking, C, T)
-        out.frames.append(FrameTiming(s.name, s.frame_id, s.kind, s.period_ns * 1e-9, response * ns_per_bit * 1e-9,
-                                      response <= T[m] * (1 + 1e-12)))
+        out.frames.append(
+            FrameTiming(
+                s.name,
+                s.frame_id,
+                s.kind,
+                s.period_ns * 1e-9,
+                response * ns_per_bit * 1e-9,
+                response <= T[m] * (1 + 1e-12),
+            )
+        )
     return out
 
 
@@ -159,14 +180,21 @@ def _response(m: int, hp: list[int], blocking: float, C: list[float], T: list[fl
 def check(schedules: list[BusSchedule], where: str) -> None:
     """BadInput, one line, for the first bus over capacity or with a frame past its deadline."""
     for s in schedules:
-        fix = ("pack signals into fewer frames, move frames to a second bus (can.buses), raise can.bitrate, "
-               "or lengthen dt or the DBC cycle times; a scenario that studies overload says can.allow_overload: true")
+        fix = (
+            "pack signals into fewer frames, move frames to a second bus (can.buses), raise can.bitrate, "
+            "or lengthen dt or the DBC cycle times; a scenario that studies overload says can.allow_overload: true"
+        )
         if s.over_capacity:
-            raise BadInput(f"{where}: bus {s.bus} is over capacity: its frames need {100 * s.load:.0f} % of "
-                           f"{s.bitrate / 1000:g} kbit/s (worst-case bit stuffing): {fix}")
+            raise BadInput(
+                f"{where}: bus {s.bus} is over capacity: its frames need {100 * s.load:.0f} % of "
+                f"{s.bitrate / 1000:g} kbit/s (worst-case bit stuffing): {fix}"
+            )
         if s.misses:
             f = s.misses[0]
-            raise BadInput(f"{where}: bus {s.bus} ({100 * s.load:.0f} % load): frame {f.name} (0x{f.frame_id:X}) misses "
-                           f"its deadline: worst-case response {1e3 * f.response_s:.3f} ms against its period "
-                           f"{1e3 * f.period_s:.3f} ms (Davis et al. 2007)"
-                           + (f", and {len(s.misses) - 1} more" if len(s.misses) > 1 else "") + f": {fix}")
+            raise BadInput(
+                f"{where}: bus {s.bus} ({100 * s.load:.0f} % load): frame {f.name} (0x{f.frame_id:X}) misses "
+                f"its deadline: worst-case response {1e3 * f.response_s:.3f} ms against its period "
+                f"{1e3 * f.period_s:.3f} ms (Davis et al. 2007)"
+                + (f", and {len(s.misses) - 1} more" if len(s.misses) > 1 else "")
+                + f": {fix}"
+            )

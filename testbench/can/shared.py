@@ -1,5 +1,6 @@
 """The pump of a bus shared with other processes (hardware in the loop): one handle for every
 node of this process, frames sent by one node looped back to the others (SharedBus)."""
+
 from __future__ import annotations
 
 from collections import deque
@@ -17,7 +18,7 @@ class SharedBus:
     receive its ID, stamped with the simulated time of the step it arrived before, and recorded
     for the log with the DBC's sender of that frame."""
 
-    def __init__(self, handle, network: "CanNetwork") -> None:
+    def __init__(self, handle, network: CanNetwork) -> None:
         self.handle = handle
         self.network = network
         self.routes: dict[int, list] = {}
@@ -28,7 +29,7 @@ class SharedBus:
         # each frame's bus and bits on it (the DBC's frames; the rig's I/O frames are no CAN
         # traffic): what the bus carried, for the load the plant side measures
         self.bits_of = network.frame_bits_by_id()  # (an I/O frame: None)
-        self.bits: dict[str, float] = {b: 0.0 for b in network.config.buses}
+        self.bits: dict[str, float] = dict.fromkeys(network.config.buses, 0.0)
         self.heard: set[int] = set()  # every ID received (who is on the bus)
         self.extra: dict[int, deque] = {}  # frames no node receives but someone waits for (SYNC)
 
@@ -92,7 +93,9 @@ class SharedBus:
             b = self.unknown_bits(msg)
         if b is not None:
             bits[b[0]] += b[1]
-        net.frames.append((msg, "can0" if msg.channel is None else str(msg.channel), self.senders.get(ident, "unknown")))
+        net.frames.append(
+            (msg, "can0" if msg.channel is None else str(msg.channel), self.senders.get(ident, "unknown"))
+        )
         net.frames_unchecked = True
         for q in routes.get(ident, ()):
             q.append(msg)
@@ -104,8 +107,9 @@ class SharedBus:
         from .schedule import frame_bits
 
         net = self.network
-        return next(iter(self.bits)), frame_bits(len(msg.data), msg.is_extended_id, msg.is_fd,
-                                                 net.data_ratio if msg.is_fd else 1.0)
+        return next(iter(self.bits)), frame_bits(
+            len(msg.data), msg.is_extended_id, msg.is_fd, net.data_ratio if msg.is_fd else 1.0
+        )
 
     def accept_only_routed(self) -> None:
         """Where the handle can filter (testbench's udp bus): only the frames a local node receives

@@ -16,6 +16,7 @@ A datagram: ``<dIBB`` timestamp (s, the sender's), arbitration ID, flags (1 exte
 loopback are not lost unless a receive buffer overflows (the socket asks for 4 MiB); a frame
 that is malformed is dropped and counted (``malformed``).
 """
+
 from __future__ import annotations
 
 import select
@@ -36,8 +37,15 @@ def _address(text: str, what: str) -> tuple[str, int]:
 
 
 class UdpBus(BusABC):
-    def __init__(self, channel: str = "127.0.0.1:0", peers: str = "", fd: bool = True, can_filters=None,
-                 receive_own_messages: bool = False, **kwargs) -> None:
+    def __init__(
+        self,
+        channel: str = "127.0.0.1:0",
+        peers: str = "",
+        fd: bool = True,
+        can_filters=None,
+        receive_own_messages: bool = False,
+        **kwargs,
+    ) -> None:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             try:
@@ -63,9 +71,14 @@ class UdpBus(BusABC):
         super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
-        flags = ((_EXT if msg.is_extended_id else 0) | (_RTR if msg.is_remote_frame else 0)
-                 | (_ERR if msg.is_error_frame else 0) | (_FD if msg.is_fd else 0)
-                 | (_BRS if msg.bitrate_switch else 0) | (_ESI if msg.error_state_indicator else 0))
+        flags = (
+            (_EXT if msg.is_extended_id else 0)
+            | (_RTR if msg.is_remote_frame else 0)
+            | (_ERR if msg.is_error_frame else 0)
+            | (_FD if msg.is_fd else 0)
+            | (_BRS if msg.bitrate_switch else 0)
+            | (_ESI if msg.error_state_indicator else 0)
+        )
         data = bytes(msg.data)
         packet = _HEAD.pack(msg.timestamp, msg.arbitration_id, flags, len(data)) + data
         for peer in self.peers:
@@ -133,15 +146,24 @@ class UdpBus(BusABC):
             self.malformed += 1
             return None
         stamp, ident, flags, length = _HEAD.unpack_from(packet)
-        data = packet[_HEAD.size:]
+        data = packet[_HEAD.size :]
         if len(data) != length or length > 64:
             self.malformed += 1
             return None
-        return Message(timestamp=stamp, arbitration_id=ident, is_extended_id=bool(flags & _EXT),
-                       is_remote_frame=bool(flags & _RTR), is_error_frame=bool(flags & _ERR),
-                       is_fd=bool(flags & _FD), bitrate_switch=bool(flags & _BRS),
-                       error_state_indicator=bool(flags & _ESI), dlc=length, data=data, is_rx=True,
-                       channel=self.channel)
+        return Message(
+            timestamp=stamp,
+            arbitration_id=ident,
+            is_extended_id=bool(flags & _EXT),
+            is_remote_frame=bool(flags & _RTR),
+            is_error_frame=bool(flags & _ERR),
+            is_fd=bool(flags & _FD),
+            bitrate_switch=bool(flags & _BRS),
+            error_state_indicator=bool(flags & _ESI),
+            dlc=length,
+            data=data,
+            is_rx=True,
+            channel=self.channel,
+        )
 
     def fileno(self) -> int:
         return self._sock.fileno()

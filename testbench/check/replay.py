@@ -10,6 +10,7 @@ last bits (docs/decisions/0008-reproducible-across-machines.md); ``--exact`` ask
 The FMU is the recorded one unless ``--fmu`` names another build with the same ports; parameters
 are the run's, unless ``--param`` overrides one.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -20,7 +21,6 @@ import numpy as np
 from ..components.fmu import FMUComponent
 from ..errors import BadInput
 from ..log.recorded import meta_json
-
 
 DEFAULT_RTOL = 1e-9  # of each command signal's largest recorded magnitude
 
@@ -58,15 +58,23 @@ def _read(path: Path, name: str = "controller"):
     except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
         raise BadInput(f"{path}: unreadable MCAP ({type(e).__name__}: {e})") from None
     if "scenario_resolved" not in meta:
-        raise BadInput(f"{path}: a testbench node log (what a node saw and sent); replay takes the log of a run "
-                       f"(testbench run, hil or rehearse)")
+        raise BadInput(
+            f"{path}: a testbench node log (what a node saw and sent); replay takes the log of a run "
+            f"(testbench run, hil or rehearse)"
+        )
     if not run.complete:
         raise BadInput(f"{path}: not a complete testbench log (no final testbench metadata)")
     return meta, rows
 
 
-def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | None = None,
-           rtol: float = DEFAULT_RTOL, component: str = "controller") -> ReplayResult:
+def replay(
+    log: Path,
+    fmu: Path | None = None,
+    tol: float = 0.0,
+    params: dict | None = None,
+    rtol: float = DEFAULT_RTOL,
+    component: str = "controller",
+) -> ReplayResult:
     """Replay one FMU component of a run (default: the one named controller, the shorthand's);
     a command diverges where |replayed - recorded| > tol + rtol * scale."""
     if not (tol >= 0 and rtol >= 0):
@@ -78,8 +86,10 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
     resolved = meta_json(meta, "scenario_resolved", log)
     if recorded is None or component not in fmus:
         what = "has no component" if recorded is None else "has a component, not an FMU, named"
-        raise BadInput(f"{log}: the run {what} {component!r}: replay steps an FMU component again "
-                       f"(this run's FMUs: {', '.join(fmus) or 'none'}; --component NAME)")
+        raise BadInput(
+            f"{log}: the run {what} {component!r}: replay steps an FMU component again "
+            f"(this run's FMUs: {', '.join(fmus) or 'none'}; --component NAME)"
+        )
     if not rows:
         raise BadInput(f"{log}: the log has no /{component}/io messages to replay")
     entry = next((c for c in resolved.get("components") or [] if c.get("name") == component), None)
@@ -95,8 +105,10 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
         if not path.is_file():
             raise BadInput(f"{log}: the recorded FMU {path} is not there; give the FMU with --fmu")
         if not recorded.get("sha256") or sha256_of(path) != recorded["sha256"]:
-            raise BadInput(f"{log}: the FMU at {path} is not the one the log recorded (sha256 differs); "
-                           f"give --fmu FILE to replay another build")
+            raise BadInput(
+                f"{log}: the FMU at {path} is not the one the log recorded (sha256 differs); "
+                f"give --fmu FILE to replay another build"
+            )
     controller = FMUComponent("replay", path, run_params)
     layout_in = [[p.name, p.size] for p in controller.inputs]
     layout_out = [[p.name, p.size] for p in controller.outputs]
@@ -105,8 +117,9 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
     connections = resolved.get("resolved", {}).get("connections", {})
     sources = [ref for src in connections.values() for ref in (src if isinstance(src, list) else [src]) if ref]
     commands = sorted({ref.split(".", 1)[1].split("[", 1)[0] for ref in sources if ref.startswith(f"{component}.")})
-    recorded_out = {name: (sum(s for _, s in recorded["outputs"][:i]), size)
-                    for i, (name, size) in enumerate(recorded["outputs"])}
+    recorded_out = {
+        name: (sum(s for _, s in recorded["outputs"][:i]), size) for i, (name, size) in enumerate(recorded["outputs"])
+    }
     replay_out = {name: (sum(s for _, s in layout_out[:i]), size) for i, (name, size) in enumerate(layout_out)}
     if not commands:
         raise BadInput(f"{log}: the run wired no {component} output to another component: nothing to compare")
@@ -122,8 +135,9 @@ def replay(log: Path, fmu: Path | None = None, tol: float = 0.0, params: dict | 
     controller.bind(u, y)
     messages: list[str] = []
     controller.on_message = lambda status, category, message: messages.append(message)
-    result = ReplayResult(steps=0, fmu=str(path), compared=commands, max_abs_difference=0.0, rtol=rtol, tol=tol,
-                          messages=messages)
+    result = ReplayResult(
+        steps=0, fmu=str(path), compared=commands, max_abs_difference=0.0, rtol=rtol, tol=tol, messages=messages
+    )
     # the allowed difference per compared element: tol + rtol * its largest recorded magnitude
     allowed = {}
     for name in commands:

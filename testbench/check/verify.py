@@ -28,6 +28,7 @@ name) fails it: a scenario that plans one says so, e.g. ``events: {watchdog: {mi
 ``evaluate`` is the one place the checks are made: ``testbench run`` calls it on what the run
 measured, ``verify`` on what a log holds.
 """
+
 from __future__ import annotations
 
 import json
@@ -40,12 +41,21 @@ import orjson
 import yaml
 
 from ..errors import BadInput
-from ..log import CONTRACT_VERSION, arm_of, joint_state_topic, meta_json
 from ..expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
+from ..log import CONTRACT_VERSION, arm_of, joint_state_topic, meta_json
 from ..metrics import TRACKING_METRICS, TargetRow, target_errors
 
-__all__ = ["METRICS", "SAFETY_EVENTS", "STATUSES", "Check", "evaluate", "print_checks", "validate_expectations",
-           "verify"]
+__all__ = [
+    "METRICS",
+    "SAFETY_EVENTS",
+    "STATUSES",
+    "Check",
+    "evaluate",
+    "print_checks",
+    "validate_expectations",
+    "verify",
+]
+
 
 def _loads(data: bytes):
     """A log message's JSON: orjson (several times faster: a log holds thousands), or json where
@@ -86,7 +96,9 @@ def _fmt(x) -> str:
 def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
     lo, hi = bounds
     ok = math.isfinite(value) and (lo is None or value >= lo) and (hi is None or value <= hi)
-    expected = " and ".join(s for s in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if s)
+    expected = " and ".join(
+        s for s in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if s
+    )
     shown = f"{_fmt(value)} {unit}".strip() if math.isfinite(value) else "n/a (nothing in the log to measure it)"
     return Check(name, ok, shown, expected)
 
@@ -95,31 +107,36 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
     """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log.
     The joint states' torques are read always (max_torque, max_commanded_torque); the frames only
     when need_frames."""
-    from ..log.index import CorruptChunk, Unindexed, read_topics
-
-    from ..log.index import require_mcap
+    from ..log.index import CorruptChunk, Unindexed, read_topics, require_mcap
 
     require_mcap(path)
     try:
-        records, msgs = read_topics(path, ["/targets", "/events"] + (["/can/frames"] if need_frames else []),
-                                    more=joint_state_topic)
+        records, msgs = read_topics(
+            path, ["/targets", "/events"] + (["/can/frames"] if need_frames else []), more=joint_state_topic
+        )
     except Unindexed as e:
         if not partial:
-            raise BadInput(f"{path}: truncated MCAP ({e}: the writer did not finish); use --partial to verify what it holds") from None
+            raise BadInput(
+                f"{path}: truncated MCAP ({e}: the writer did not finish); use --partial to verify what it holds"
+            ) from None
         return _read_partial(path, e)
     except Exception as e:  # mcap, zstd/lz4, CRC: each their own kind of damage
         if not partial or isinstance(e, CorruptChunk):
             what = "corrupt" if isinstance(e, CorruptChunk) else "unreadable or truncated"
-            raise BadInput(f"{path}: {what} MCAP ({type(e).__name__}: {e})"
-                           + ("" if isinstance(e, CorruptChunk) else "; use --partial to verify what it holds")) from None
+            raise BadInput(
+                f"{path}: {what} MCAP ({type(e).__name__}: {e})"
+                + ("" if isinstance(e, CorruptChunk) else "; use --partial to verify what it holds")
+            ) from None
         return _read_partial(path, e)
     meta, started = records.get("testbench"), records.get("testbench.start")
     info = meta or started
     if info is None:
         raise BadInput(f"{path}: not a testbench log (no testbench metadata)")
     if info.get("contract_version") != CONTRACT_VERSION:
-        raise BadInput(f"{path}: a log of contract version {info.get('contract_version')!r}; "
-                       f"this testbench reads version {CONTRACT_VERSION}")
+        raise BadInput(
+            f"{path}: a log of contract version {info.get('contract_version')!r}; "
+            f"this testbench reads version {CONTRACT_VERSION}"
+        )
     states = [m for topic in joint_state_topic(records) for m in msgs[topic]]
     first_state = json.loads(states[0][1]) if states else None
     events: dict[str, int] = {}
@@ -136,10 +153,20 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
     tau_max = _max_abs_torques(states, impulses)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
     disagreement = targets_disagree(targets, states)
-    return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
-            "targets": targets, "events": events, "first_state": first_state, "truncated": None, "frames": msgs.get("/can/frames", []),
-            "disagreement": disagreement, "states": states,
-            "counts": {t: len(m) for t, m in msgs.items()}}
+    return {
+        "meta": meta,
+        "started": started,
+        "max_torque": tau_max[0],
+        "max_commanded_torque": tau_max[1],
+        "targets": targets,
+        "events": events,
+        "first_state": first_state,
+        "truncated": None,
+        "frames": msgs.get("/can/frames", []),
+        "disagreement": disagreement,
+        "states": states,
+        "counts": {t: len(m) for t, m in msgs.items()},
+    }
 
 
 def targets_disagree(targets: list[tuple[int, dict]], states: list[tuple[int, bytes]]) -> str | None:
@@ -156,8 +183,10 @@ def targets_disagree(targets: list[tuple[int, dict]], states: list[tuple[int, by
         state = json.loads(states[k][1])
         for key in ("q", "v"):
             if state.get(key) != m.get(key):
-                return (f"target {m.get('index')} at {t * 1e-9:.6g} s: {key} {m.get(key)} in /targets, "
-                        f"{state.get(key)} in the joint state")
+                return (
+                    f"target {m.get('index')} at {t * 1e-9:.6g} s: {key} {m.get(key)} in /targets, "
+                    f"{state.get(key)} in the joint state"
+                )
     return None
 
 
@@ -179,19 +208,33 @@ def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], r
     ref = q_f - (q_f - q_i) * np.exp(-tr["alpha"] * ts * ts)[:, None]  # trajectory.exp_square, every sample at once
     e = q - ref
     band = (resolved.get("monitor") or {}).get("settle_band")
-    band = np.broadcast_to(np.asarray(band, dtype=float), q_f.shape) if band is not None else \
-        np.maximum(0.02 * np.abs(q_f - q_i), 1e-3)
+    band = (
+        np.broadcast_to(np.asarray(band, dtype=float), q_f.shape)
+        if band is not None
+        else np.maximum(0.02 * np.abs(q_f - q_i), 1e-3)
+    )
     settle = []
     for j in range(e.shape[1]):
         out = np.nonzero(np.abs(e[:, j]) > band[j])[0]
         settle.append(0.0 if not out.size else None if out[-1] == len(t) - 1 else round(t[out[-1]] - t[0] + dt, 9))
-    mine = {"max_tracking_error": np.max(np.abs(e), axis=0), "rms_tracking_error": np.sqrt(np.mean(e * e, axis=0)),
-            "final_tracking_error": e[-1]}
+    mine = {
+        "max_tracking_error": np.max(np.abs(e), axis=0),
+        "rms_tracking_error": np.sqrt(np.mean(e * e, axis=0)),
+        "final_tracking_error": e[-1],
+    }
     for name, values in mine.items():
         theirs = recorded.get(name)
-        if not isinstance(theirs, list) or len(theirs) != len(values) or not np.allclose(
-                np.asarray([math.nan if x is None else x for x in theirs], dtype=float), values, rtol=1e-6,
-                atol=1e-12, equal_nan=True):
+        if (
+            not isinstance(theirs, list)
+            or len(theirs) != len(values)
+            or not np.allclose(
+                np.asarray([math.nan if x is None else x for x in theirs], dtype=float),
+                values,
+                rtol=1e-6,
+                atol=1e-12,
+                equal_nan=True,
+            )
+        ):
             return f"{name}: {theirs} in the final record, {[float(f'{x:.6g}') for x in values]} from the joint states"
     theirs = recorded.get("settling_time")
     if isinstance(theirs, list) and len(theirs) == len(settle):
@@ -243,8 +286,8 @@ def _tau_matrix(states: list[tuple[int, bytes]]) -> np.ndarray:
 
 def _read_partial(path: Path, error) -> dict:
     """What a truncated log holds, read record by record until it ends."""
-    from mcap.stream_reader import StreamReader
     from mcap.records import Channel, Message, Metadata
+    from mcap.stream_reader import StreamReader
 
     channels, meta, started = {}, None, None
     states, impulses, targets, events, first_state = [], [], [], {}, None
@@ -272,28 +315,39 @@ def _read_partial(path: Path, error) -> dict:
                 elif topic == "/events":
                     events[msg["kind"]] = events.get(msg["kind"], 0) + 1
                     if msg["kind"] == "impulse":
-                        impulses.append((record.log_time, int(msg["detail"]["joint"]) - 1,
-                                         float(msg["detail"]["torque"])))
+                        impulses.append(
+                            (record.log_time, int(msg["detail"]["joint"]) - 1, float(msg["detail"]["torque"]))
+                        )
     except Exception:  # the truncation point: keep what came before it
         pass
     if meta is None and started is None:
         raise BadInput(f"{path}: not a readable testbench log ({error})")
     tau_max = _max_abs_torques(states, impulses)
-    return {"meta": meta, "started": started, "max_torque": tau_max[0], "max_commanded_torque": tau_max[1],
-            "targets": targets, "events": events, "disagreement": targets_disagree(targets, states),
-            "first_state": first_state, "truncated": str(error)}
+    return {
+        "meta": meta,
+        "started": started,
+        "max_torque": tau_max[0],
+        "max_commanded_torque": tau_max[1],
+        "targets": targets,
+        "events": events,
+        "disagreement": targets_disagree(targets, states),
+        "first_state": first_state,
+        "truncated": str(error),
+    }
 
 
-def verify(path: Path, expect_file: Path | None = None, partial: bool = False,
-           expect: dict | None = None, key=None) -> list[Check]:
+def verify(
+    path: Path, expect_file: Path | None = None, partial: bool = False, expect: dict | None = None, key=None
+) -> list[Check]:
     """The checks of a log against the scenario's expect: block, an expectation file, or ``expect``
     (a mapping given by the caller: {} judges how the run ended and its safety reactions only);
     key: an Ed25519 public key (log.signing.load_public) whose valid signature the log must carry."""
     return judge(path, expect_file, partial, expect, key)[0]
 
 
-def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
-          expect: dict | None = None, key=None) -> tuple[list[Check], dict]:
+def judge(
+    path: Path, expect_file: Path | None = None, partial: bool = False, expect: dict | None = None, key=None
+) -> tuple[list[Check], dict]:
     """verify's checks and the facts they judged (``evaluate``'s facts: status, errors,
     max_torque, max_commanded_torque, events, tracking, ...)."""
     from ..log.target import check_input, partials_of
@@ -312,16 +366,27 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
         need_frames = _scenario_mentions(path, "can_frame_period")
     log = read_log(path, partial, need_frames)
     info = log["meta"] or log["started"]
-    checks = [Check("readable, CRCs valid", log["truncated"] is None,
-                    "yes" if log["truncated"] is None else f"truncated: {log['truncated']}", "yes")]
+    checks = [
+        Check(
+            "readable, CRCs valid",
+            log["truncated"] is None,
+            "yes" if log["truncated"] is None else f"truncated: {log['truncated']}",
+            "yes",
+        )
+    ]
     if key is not None:
         from ..log.signing import check_signature, fingerprint
 
         ok, found = check_signature(Path(path), key)
         checks.append(Check("signature", ok, found, f"a valid signature by key {fingerprint(key)}"))
-    checks.append(Check("targets agree with the joint states", log["disagreement"] is None,
-                        log["disagreement"] or f"{len(log['targets'])} targets",
-                        "each /targets state the joint state logged at its time"))
+    checks.append(
+        Check(
+            "targets agree with the joint states",
+            log["disagreement"] is None,
+            log["disagreement"] or f"{len(log['targets'])} targets",
+            "each /targets state the joint state logged at its time",
+        )
+    )
     meta = log["meta"]
     if meta is None:
         checks.append(Check("complete", False, "no final record (the writer was stopped)", "true"))
@@ -344,9 +409,17 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
         resolved = meta_json(info, "scenario_resolved", path)
         expect, source = resolved.get("expect") or {}, f"{path} (scenario expect:)"
     validate_expectations(expect, source)
-    rows = [TargetRow(m["index"], t, m["q_target"], m["v_target"],
-                      [math.nan if x is None else x for x in m["q"]], [math.nan if x is None else x for x in m["v"]])
-            for t, m in log["targets"]]
+    rows = [
+        TargetRow(
+            m["index"],
+            t,
+            m["q_target"],
+            m["v_target"],
+            [math.nan if x is None else x for x in m["q"]],
+            [math.nan if x is None else x for x in m["v"]],
+        )
+        for t, m in log["targets"]
+    ]
     first = log["first_state"]
     metrics = meta_json(meta, "metrics", path) if meta is not None else {}
     if meta is not None and log.get("counts") is not None:
@@ -354,20 +427,35 @@ def judge(path: Path, expect_file: Path | None = None, partial: bool = False,
         recorded = meta_json(meta, "message_counts", path, "null")
         read = log["counts"]
         if not isinstance(recorded, dict):
-            checks.append(Check("messages as recorded", False, "the final record has no message counts",
-                                "the counts of a run's log"))
+            checks.append(
+                Check(
+                    "messages as recorded", False, "the final record has no message counts", "the counts of a run's log"
+                )
+            )
         else:
             wrong = {t: (n, recorded.get(t)) for t, n in read.items() if recorded.get(t) != n}
-            checks.append(Check("messages as recorded", not wrong,
-                                ", ".join(f"{t}: {n} read, {m} recorded" for t, (n, m) in wrong.items()) or
-                                ", ".join(f"{t} {n}" for t, n in read.items()), "the final record's counts"))
+            checks.append(
+                Check(
+                    "messages as recorded",
+                    not wrong,
+                    ", ".join(f"{t}: {n} read, {m} recorded" for t, (n, m) in wrong.items())
+                    or ", ".join(f"{t} {n}" for t, n in read.items()),
+                    "the final record's counts",
+                )
+            )
     resolved_now = meta_json(info, "scenario_resolved", path)
     if resolved_now.get("trajectory") and metrics.get("tracking") is not None:
         states = log.get("states") or []
         wrong = tracking_disagrees(metrics.get("tracking"), states, resolved_now)
-        checks.insert(2, Check("tracking figures agree with the joint states", wrong is None,
-                               wrong or "max, RMS, final error and settling time",
-                               "the final record's figures, recomputed from the joint states"))
+        checks.insert(
+            2,
+            Check(
+                "tracking figures agree with the joint states",
+                wrong is None,
+                wrong or "max, RMS, final error and settling time",
+                "the final record's figures, recomputed from the joint states",
+            ),
+        )
     facts = {
         "status": None if meta is None else meta.get("status", "?"),
         "reason": None if meta is None else meta.get("reason", ""),
@@ -396,9 +484,14 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
     counts = facts.get("events", {})
     planned = set(expect.get("events", {}))
     unplanned = {k: counts[k] for k in SAFETY_EVENTS if counts.get(k) and k not in planned}
-    checks.append(Check("no unplanned safety reaction", not unplanned,
-                        ", ".join(f"{k} x{n}" for k, n in unplanned.items()) or "none",
-                        "none (a planned one is named under expect: events)"))
+    checks.append(
+        Check(
+            "no unplanned safety reaction",
+            not unplanned,
+            ", ".join(f"{k} x{n}" for k, n in unplanned.items()) or "none",
+            "none (a planned one is named under expect: events)",
+        )
+    )
     errors = facts["errors"]
     values = {
         "mean_q_error": errors.mean_q,
@@ -406,7 +499,9 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
         "target_q_error": max((e for e, s in zip(errors.q_err, errors.scored) if s), default=math.nan),
         "target_v_error": max((e for e, s in zip(errors.v_err, errors.scored) if s), default=math.nan),
         "max_torque": math.nan if facts.get("max_torque") is None else facts["max_torque"],
-        "max_commanded_torque": math.nan if facts.get("max_commanded_torque") is None else facts["max_commanded_torque"],
+        "max_commanded_torque": math.nan
+        if facts.get("max_commanded_torque") is None
+        else facts["max_commanded_torque"],
     }
     for name, spec in expect.items():
         if name == "status":
@@ -415,8 +510,9 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
             for kind, b in spec.items():
                 checks.append(_compare(f"events: {kind}", float(counts.get(kind, 0)), bounds(kind, b), ""))
         elif name in TRACKING_METRICS:
-            checks.append(_compare_joints(name, (facts.get("tracking") or {}).get(name), joint_bounds(name, spec),
-                                          METRICS[name]))
+            checks.append(
+                _compare_joints(name, (facts.get("tracking") or {}).get(name), joint_bounds(name, spec), METRICS[name])
+            )
         elif name == "can_frame_period":
             for frame, b in spec.items():
                 fid = frame_id("can_frame_period", frame)
@@ -429,9 +525,14 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
                     checks.append(Check(label, False, "no two frames of that ID in /can/frames", f"{b['period']} s"))
                     continue
                 worst = float(intervals[np.argmax(np.abs(intervals - b["period"]))])
-                checks.append(Check(label, bool(np.all(np.abs(intervals - b["period"]) <= b["tol"])),
-                                    f"{intervals.size} intervals, worst {worst:.6g} s",
-                                    f"{b['period']} ± {b['tol']} s"))
+                checks.append(
+                    Check(
+                        label,
+                        bool(np.all(np.abs(intervals - b["period"]) <= b["tol"])),
+                        f"{intervals.size} intervals, worst {worst:.6g} s",
+                        f"{b['period']} ± {b['tol']} s",
+                    )
+                )
         else:
             checks.append(_compare(name, float(values[name]), bounds(name, spec), METRICS[name]))
     return checks
@@ -440,7 +541,9 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
 def _compare_joints(name: str, values: list | None, bounds: tuple, unit: str) -> Check:
     """Per-joint values against bounds that are numbers (every joint) or lists (one per joint)."""
     lo, hi = bounds
-    expected = " and ".join(x for x in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if x)
+    expected = " and ".join(
+        x for x in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if x
+    )
     if not values:
         return Check(name, False, "n/a (no trajectory to track in this run)", expected)
     n = len(values)
@@ -458,7 +561,7 @@ def _compare_joints(name: str, values: list | None, bounds: tuple, unit: str) ->
             ok = False
             continue
         ok = ok and (a is None or v >= a) and (b is None or v <= b)
-    if isinstance(lo, list) and len(lo) != n or isinstance(hi, list) and len(hi) != n:
+    if (isinstance(lo, list) and len(lo) != n) or (isinstance(hi, list) and len(hi) != n):
         ok = False
         expected += f" (bounds for {len(lo if isinstance(lo, list) else hi)} joints, the run has {n})"
     shown = "[" + ", ".join("never settled" if v is None else _fmt(float(v)) for v in values) + f"] {unit}"
@@ -482,7 +585,10 @@ def _scenario_mentions(path: Path, word: str) -> bool:
 def print_checks(checks: list[Check], out) -> None:
     width = max(len(c.name) for c in checks)
     for c in checks:
-        print(f"{'PASS' if c.ok else 'FAIL'}  {c.name:<{width}}  {c.value}" + (f"  (expected {c.expected})" if not c.ok else ""),
-              file=out)
+        print(
+            f"{'PASS' if c.ok else 'FAIL'}  {c.name:<{width}}  {c.value}"
+            + (f"  (expected {c.expected})" if not c.ok else ""),
+            file=out,
+        )
     failed = sum(not c.ok for c in checks)
     print(f"{len(checks) - failed} passed, {failed} failed", file=out)

@@ -5,6 +5,7 @@
 a command: ``run``, ``compare``, ``sweep``, ``verify``, ``export``, ``replay``, ``report``,
 ``hil`` (node, hil and rehearse: one real-time room), ``fmus``, ``new``, ``foxglove``.
 """
+
 from .main import main
 
 __all__ = ["main"]

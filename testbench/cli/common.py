@@ -1,5 +1,6 @@
 """What the commands share: exit codes, signals that end a run as Ctrl-C does, loading a
 scenario with its warnings, the --isolate and --live options, the crash message."""
+
 from __future__ import annotations
 
 import argparse
@@ -55,13 +56,20 @@ def load_scenario(path, overrides):
 
 
 def isolation_options(p) -> None:
-    p.add_argument("--isolate", action="store_true",
-                   help="step the controller FMU (every FMU of a components: system) in a child process, so that "
-                        "its crash (segfault, abort, exit) or hang is a failed run with the reason, and the log "
-                        "complete (= --set controller.isolate=true; costs a few us a step, docs/ROBUSTNESS.md)")
-    p.add_argument("--step-timeout", type=float, metavar="S",
-                   help="with --isolate: a doStep longer than S wall-clock seconds is a hang (default 10; "
-                        "= --set controller.step_timeout=S)")
+    p.add_argument(
+        "--isolate",
+        action="store_true",
+        help="step the controller FMU (every FMU of a components: system) in a child process, so that "
+        "its crash (segfault, abort, exit) or hang is a failed run with the reason, and the log "
+        "complete (= --set controller.isolate=true; costs a few us a step, docs/ROBUSTNESS.md)",
+    )
+    p.add_argument(
+        "--step-timeout",
+        type=float,
+        metavar="S",
+        help="with --isolate: a doStep longer than S wall-clock seconds is a hang (default 10; "
+        "= --set controller.step_timeout=S)",
+    )
 
 
 def isolation_overrides(args, path) -> list[str]:
@@ -74,8 +82,11 @@ def isolation_overrides(args, path) -> list[str]:
     from .. import scenario
 
     spec = scenario.load(path, args.set or []).spec
-    prefixes = ["controller"] if spec.components is None else \
-        [f"components.{i}" for i, c in enumerate(spec.components) if c.fmu is not None]
+    prefixes = (
+        ["controller"]
+        if spec.components is None
+        else [f"components.{i}" for i, c in enumerate(spec.components) if c.fmu is not None]
+    )
     extra = []
     for prefix in prefixes:
         extra.append(f"{prefix}.isolate=true")
@@ -86,12 +97,13 @@ def isolation_overrides(args, path) -> list[str]:
 
 def say_crash(log: Path) -> None:
     """A fatal signal (an FMU's segfault in this process) is said in one line, not in silence."""
+    from ..log.target import partial_path
     from ..speedups import speedups
 
-    from ..log.target import partial_path
-
-    text = (f" (an FMU crashed in this process?); {partial_path(Path(log))} holds what was written before: "
-            f"testbench verify --partial {log}; --isolate makes a crashing FMU a failed run\n")
+    text = (
+        f" (an FMU crashed in this process?); {partial_path(Path(log))} holds what was written before: "
+        f"testbench verify --partial {log}; --isolate makes a crashing FMU a failed run\n"
+    )
     if speedups is not None:
         speedups.install_crash_message(text)
     else:
@@ -101,10 +113,15 @@ def say_crash(log: Path) -> None:
 
 
 def live_option(p) -> None:
-    p.add_argument("--live", nargs="?", const="", metavar="HOST:PORT",
-                   help="serve the run over the Foxglove WebSocket protocol while it runs, the same topics as the "
-                        "log (default 127.0.0.1:8765; port 0: any free one); open it in Foxglove with "
-                        "Open connection > Foxglove WebSocket")
+    p.add_argument(
+        "--live",
+        nargs="?",
+        const="",
+        metavar="HOST:PORT",
+        help="serve the run over the Foxglove WebSocket protocol while it runs, the same topics as the "
+        "log (default 127.0.0.1:8765; port 0: any free one); open it in Foxglove with "
+        "Open connection > Foxglove WebSocket",
+    )
 
 
 @contextlib.contextmanager
@@ -117,10 +134,12 @@ def live_server(args):
 
     host, port = parse_address(args.live)
     server = LiveServer(host, port)
-    print(f"testbench: live on ws://{server.host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)",
-          file=sys.stderr, flush=True)
+    print(
+        f"testbench: live on ws://{server.host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         yield server
     finally:
         server.stop()
-

@@ -1,5 +1,6 @@
 """``testbench compare``: controllers on one scenario, side by side, each judged as run judges it:
 the scenario's expectations, all of them, whichever FMU runs; the first failed check is the reason."""
+
 from __future__ import annotations
 
 import json
@@ -32,8 +33,10 @@ def compare_plan(path, own, args) -> list[tuple[str, str, str]]:
     fmu_names = [c.name for c in own.components if c.fmu is not None]
     if not args.swap:
         if not own.shorthand:
-            raise BadInput(f"{path}: --controllers swaps the controller of a plant: + controller: scenario; this one is "
-                           f"a components: system: --swap NAME=FMU swaps one of its FMUs ({', '.join(fmu_names)})")
+            raise BadInput(
+                f"{path}: --controllers swaps the controller of a plant: + controller: scenario; this one is "
+                f"a components: system: --swap NAME=FMU swaps one of its FMUs ({', '.join(fmu_names)})"
+            )
         return [(c, "controller", c) for c in (args.controllers or [own.spec.controller.fmu])]
     plan = [("own", fmu_names[0] if fmu_names else "", next((c.fmu for c in own.components if c.fmu), ""))]
     if not fmu_names:
@@ -44,8 +47,9 @@ def compare_plan(path, own, args) -> list[tuple[str, str, str]]:
         if not eq or not name or not fmu:
             raise BadInput(f"--swap {swap}: expected NAME=FMU (an FMU component's name, a built-in or a path)")
         if name not in fmu_names:
-            raise BadInput(f"--swap {swap}: {path} has no FMU component {name!r} (its FMU components: "
-                           f"{', '.join(fmu_names)})")
+            raise BadInput(
+                f"--swap {swap}: {path} has no FMU component {name!r} (its FMU components: {', '.join(fmu_names)})"
+            )
         check_swap(path, own, name, fmu, swap, args.set or [])
         plan.append((f"{name}={Path(fmu).stem if fmu.endswith('.fmu') else fmu}", name, fmu))
     return plan
@@ -79,9 +83,17 @@ def cmd_compare(args) -> int:
     for path, own in owns.items():
         for label, component, fmu in plans[path]:
             name = own.spec.name or Path(path).stem
-            row = {"scenario": name, "controller": label, "status": "error", "verdict": "fail", "reason": "",
-                   "mean_q_error": None, "mean_v_error": None, "max_tracking_error": None,
-                   "final_tracking_error": None}
+            row = {
+                "scenario": name,
+                "controller": label,
+                "status": "error",
+                "verdict": "fail",
+                "reason": "",
+                "mean_q_error": None,
+                "mean_v_error": None,
+                "max_tracking_error": None,
+                "final_tracking_error": None,
+            }
             seed = SEED_000.get((name, Path(fmu).stem)) if component == "controller" else None
             row["seed_mean_q_error"], row["seed_mean_v_error"] = seed if seed else (None, None)
             # every pairing is judged as testbench run of the scenario with that FMU would judge
@@ -103,13 +115,19 @@ def cmd_compare(args) -> int:
                 continue
             t = result.tracking or {}
             failed = next((c for c in result.checks if not c.ok), None)
-            row.update({"status": result.status.status, "verdict": "pass" if result.passed else "fail",
-                        "reason": f"{failed.name}: {failed.value} (expected {failed.expected})" if failed else "",
-                        "mean_q_error": result.errors.mean_q, "mean_v_error": result.errors.mean_v,
-                        "max_tracking_error": worst(t.get("max_tracking_error")),
-                        "final_tracking_error": worst(t.get("final_tracking_error")),
-                        "expectations": "status and safety only" if args.only_status_and_safety else "the scenario's",
-                        "log": str(log)})
+            row.update(
+                {
+                    "status": result.status.status,
+                    "verdict": "pass" if result.passed else "fail",
+                    "reason": f"{failed.name}: {failed.value} (expected {failed.expected})" if failed else "",
+                    "mean_q_error": result.errors.mean_q,
+                    "mean_v_error": result.errors.mean_v,
+                    "max_tracking_error": worst(t.get("max_tracking_error")),
+                    "final_tracking_error": worst(t.get("final_tracking_error")),
+                    "expectations": "status and safety only" if args.only_status_and_safety else "the scenario's",
+                    "log": str(log),
+                }
+            )
             rows.append(row)
     if args.json:
         from ..log.rows import json_value
@@ -124,17 +142,23 @@ def cmd_compare(args) -> int:
         for r in rows:
             seed_q = f"{r['seed_mean_q_error']:10.4f}" if r["seed_mean_q_error"] is not None else f"{'':>10}"
             seed_v = f"{r['seed_mean_v_error']:10.4f}" if r["seed_mean_v_error"] is not None else f"{'':>10}"
-            line = (f"{r['scenario']:<26} {r['controller']:<12} {fmt(r['mean_q_error'], 11)} {fmt(r['mean_v_error'], 13)} "
-                    f"{seed_q} {seed_v}")
+            line = (
+                f"{r['scenario']:<26} {r['controller']:<12} {fmt(r['mean_q_error'], 11)} {fmt(r['mean_v_error'], 13)} "
+                f"{seed_q} {seed_v}"
+            )
             if tracking:
                 line += f" {fmt(r['max_tracking_error'], 14, 6)} {fmt(r['final_tracking_error'], 10, 6)}"
             verdict = r["verdict"].upper() + (f"  {r['reason']}" if r["reason"] else "")
             if r["status"] == "error":
                 verdict = f"ERROR: {r['reason']}"
             print(f"{line}  {verdict}")
-        judged = "how each run ended and its safety reactions only (--only-status-and-safety)" \
-            if args.only_status_and_safety else "each scenario's expectations, as testbench run judges it"
-        print(f"(means over the targets after the first; tracking: the worst joint; verdicts: {judged}; "
-              f"the reason: the first failed check; logs in {out_dir}/)")
+        judged = (
+            "how each run ended and its safety reactions only (--only-status-and-safety)"
+            if args.only_status_and_safety
+            else "each scenario's expectations, as testbench run judges it"
+        )
+        print(
+            f"(means over the targets after the first; tracking: the worst joint; verdicts: {judged}; "
+            f"the reason: the first failed check; logs in {out_dir}/)"
+        )
     return EXIT_OK if all(r["verdict"] == "pass" for r in rows) else EXIT_FAILED
-

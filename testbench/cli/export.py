@@ -1,4 +1,5 @@
 """``testbench export``: a log's CAN frames in other tools' formats."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -12,4 +13,3 @@ def cmd_export(args) -> int:
     n = export(Path(args.log), args.format, Path(args.output))
     print(f"wrote {n} frames to {args.output} ({args.format})")
     return EXIT_OK
-

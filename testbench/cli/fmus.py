@@ -1,4 +1,5 @@
 """``testbench fmus``: the built-in FMUs, listed and built."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,8 +14,10 @@ def cmd_fmus(args) -> int:
     if args.action == "list":
         for spec in fmubuild.models():
             versions = ", ".join(f"{v}.0" for v in spec.fmi_versions)
-            print(f"{spec.name:<14} {spec.kind:<10} joints {','.join(map(str, spec.joints)):<8} FMI {versions:<8}  "
-                  f"{spec.description}")
+            print(
+                f"{spec.name:<14} {spec.kind:<10} joints {','.join(map(str, spec.joints)):<8} FMI {versions:<8}  "
+                f"{spec.description}"
+            )
         return EXIT_OK
     out = Path(args.output) if args.output else None
     if not args.models:
@@ -25,11 +28,12 @@ def cmd_fmus(args) -> int:
             fmubuild.build_every(fmubuild.model_spec(model), out, force=args.force, progress=print)
         elif Path(model).is_dir():
             if out is not None:
-                raise BadInput(f"-o: a model folder ({model}) is built into its own corner of the build cache; "
-                               f"-o is for the built-in controllers")
+                raise BadInput(
+                    f"-o: a model folder ({model}) is built into its own corner of the build cache; "
+                    f"-o is for the built-in controllers"
+                )
             fmubuild.build_every(fmubuild.folder_spec(Path(model)), force=args.force, progress=print, folder=True)
         else:
             known = ", ".join(m.name for m in fmubuild.models())
             raise BadInput(f"{model}: neither a built-in model ({known}) nor a model folder (model.toml + model.c)")
     return EXIT_OK
-

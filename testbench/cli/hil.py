@@ -1,5 +1,6 @@
 """``testbench node``, ``hil`` and ``rehearse``: the bench in real time, a controller (or any
 components) in other processes over a CAN bus."""
+
 from __future__ import annotations
 
 import json
@@ -38,17 +39,41 @@ def cmd_node(args) -> int:
                 if getattr(args, option):
                     raise BadInput(f"--{option}: a system's node takes it from the scenario (--set changes it there)")
             (names,) = remote_groups(loaded, args.component.replace(",", "+"), option="--component")
-            result = run_system_node(loaded, names, args.bus, Path(args.log) if args.log else None, ready=ready,
-                                     priority=args.realtime, duration_s=args.duration)
-            print(json.dumps({"status": result.status, "reason": result.reason, "steps": result.steps,
-                              "received": result.received, "sent": result.sent, "lost": result.lost,
-                              "errors": result.errors}))
+            result = run_system_node(
+                loaded,
+                names,
+                args.bus,
+                Path(args.log) if args.log else None,
+                ready=ready,
+                priority=args.realtime,
+                duration_s=args.duration,
+            )
+            print(
+                json.dumps(
+                    {
+                        "status": result.status,
+                        "reason": result.reason,
+                        "steps": result.steps,
+                        "received": result.received,
+                        "sent": result.sent,
+                        "lost": result.lost,
+                        "errors": result.errors,
+                    }
+                )
+            )
             return EXIT_OK if result.status == "ok" else EXIT_FAILED
         c = component_node(loaded, args.component)
         params = {**c.params, **parse_params(args.param)}
-        node = ControllerNode(c.fmu, args.bus, Path(args.dbc) if args.dbc else c.dbc,
-                              args.period if args.period is not None else c.period_s, params, {**c.signals, **signals},
-                              Path(args.log) if args.log else None, name=c.name)
+        node = ControllerNode(
+            c.fmu,
+            args.bus,
+            Path(args.dbc) if args.dbc else c.dbc,
+            args.period if args.period is not None else c.period_s,
+            params,
+            {**c.signals, **signals},
+            Path(args.log) if args.log else None,
+            name=c.name,
+        )
     else:
         if args.set:
             raise BadInput("--set: with a scenario (testbench node SCENARIO --component NAME --set KEY=VALUE)")
@@ -57,12 +82,29 @@ def cmd_node(args) -> int:
             from .. import fmubuild
 
             fmu = fmubuild.build(args.fmu, args.joints, args.fmi)
-        node = ControllerNode(fmu, args.bus, Path(args.dbc) if args.dbc else BENCH_DBC,
-                              args.period if args.period is not None else 0.002,
-                              parse_params(args.param), signals, Path(args.log) if args.log else None)
+        node = ControllerNode(
+            fmu,
+            args.bus,
+            Path(args.dbc) if args.dbc else BENCH_DBC,
+            args.period if args.period is not None else 0.002,
+            parse_params(args.param),
+            signals,
+            Path(args.log) if args.log else None,
+        )
     result = node.run(args.duration, ready=ready, priority=args.realtime)
-    print(json.dumps({"status": result.status, "reason": result.reason, "steps": result.steps,
-                      "received": result.received, "sent": result.sent, "lost": result.lost, "errors": result.errors}))
+    print(
+        json.dumps(
+            {
+                "status": result.status,
+                "reason": result.reason,
+                "steps": result.steps,
+                "received": result.received,
+                "sent": result.sent,
+                "lost": result.lost,
+                "errors": result.errors,
+            }
+        )
+    )
     return EXIT_OK if result.status == "ok" else EXIT_FAILED
 
 
@@ -74,8 +116,9 @@ def cmd_hil(args) -> int:
     remote = tuple(n for g in remote_groups(loaded, args.remote) for n in g)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-hil.mcap"
     with live_server(args) as live:
-        result = run_hil(loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime, live=live,
-                         remote=remote)
+        result = run_hil(
+            loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime, live=live, remote=remote
+        )
     return hil_verdict(result, loaded, args)
 
 
@@ -85,8 +128,17 @@ def cmd_rehearse(args) -> int:
     loaded = load_scenario(args.scenario, args.set)
     log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
     with live_server(args) as live:
-        result = rehearse(loaded, args.duration, log, Path(args.node_log) if args.node_log else None,
-                          realtime=args.realtime, cpu=args.cpu, live=live, transport=args.transport, remote=args.remote)
+        result = rehearse(
+            loaded,
+            args.duration,
+            log,
+            Path(args.node_log) if args.node_log else None,
+            realtime=args.realtime,
+            cpu=args.cpu,
+            live=live,
+            transport=args.transport,
+            remote=args.remote,
+        )
     return hil_verdict(result, loaded, args)
 
 
@@ -100,19 +152,30 @@ def hil_verdict(result, loaded, args) -> int:
     if result.log_path is not None and result.log_path.is_file():
         short = args.duration is not None and round(args.duration * 1e9) < loaded.n_steps * loaded.dt_ns
         if short and loaded.spec.expect:
-            note = (f"expectations not checked: --duration {args.duration:g} s ends the run before the scenario's "
-                    f"{loaded.spec.duration:g} s")
+            note = (
+                f"expectations not checked: --duration {args.duration:g} s ends the run before the scenario's "
+                f"{loaded.spec.duration:g} s"
+            )
             # what still holds of a part of the run: the budgets (max) of its safety reactions
-            budgets = {k: {"max": b["max"]} for k, b in (loaded.spec.expect.get("events") or {}).items()
-                       if k in SAFETY_EVENTS and isinstance(b, dict) and b.get("max") is not None}
+            budgets = {
+                k: {"max": b["max"]}
+                for k, b in (loaded.spec.expect.get("events") or {}).items()
+                if k in SAFETY_EVENTS and isinstance(b, dict) and b.get("max") is not None
+            }
             checks = verify(result.log_path, expect={"events": budgets} if budgets else {})
         else:
             checks = verify(result.log_path)
     passed = all(c.ok for c in checks)
     if args.json:
-        print_rehearsal(result, True, extra={"verdict": "pass" if passed else "fail", "note": note or None,
-                                              "checks": [{"name": c.name, "ok": c.ok, "value": c.value,
-                                                          "expected": c.expected} for c in checks]})
+        print_rehearsal(
+            result,
+            True,
+            extra={
+                "verdict": "pass" if passed else "fail",
+                "note": note or None,
+                "checks": [{"name": c.name, "ok": c.ok, "value": c.value, "expected": c.expected} for c in checks],
+            },
+        )
     else:
         print_rehearsal(result, False)
         if note:
@@ -123,8 +186,9 @@ def hil_verdict(result, loaded, args) -> int:
         return EXIT_INTERRUPTED
     if not passed or result.status.status != "ok":
         if not args.json:
-            print(f"testbench: verdict FAIL ({', '.join(c.name for c in checks if not c.ok) or result.status.status})",
-                  file=sys.stderr)
+            print(
+                f"testbench: verdict FAIL ({', '.join(c.name for c in checks if not c.ok) or result.status.status})",
+                file=sys.stderr,
+            )
         return EXIT_FAILED
     return EXIT_OK
-

@@ -1,5 +1,6 @@
 """``main(argv)``: parse, dispatch, and turn errors into exit codes (2 bad input, 1 failed, 130
 interrupted) with one line on stderr, never a traceback."""
+
 from __future__ import annotations
 
 import json
@@ -25,8 +26,11 @@ def main(argv: list[str] | None = None) -> int:
     entry = argv is None
     if entry:
         processes.adopt_orphans()
-    old = {s: signal.signal(s, _stop) for s in (signal.SIGTERM, signal.SIGHUP)
-           if signal.getsignal(s) in (signal.SIG_DFL, None)}
+    old = {
+        s: signal.signal(s, _stop)
+        for s in (signal.SIGTERM, signal.SIGHUP)
+        if signal.getsignal(s) in (signal.SIG_DFL, None)
+    }
     try:
         return _main(argv)
     finally:
@@ -59,4 +63,3 @@ def _main(argv: list[str] | None) -> int:
         return said("failed", e, EXIT_FAILED)
     except KeyboardInterrupt as e:
         return said("interrupted", str(e) or "interrupted by the user", EXIT_INTERRUPTED)
-

@@ -1,4 +1,5 @@
 """``testbench new``: a controller of one's own, scaffolded outside the checkout."""
+
 from __future__ import annotations
 
 import sys
@@ -13,7 +14,9 @@ def cmd_new(args) -> int:
     written = new_controller(Path(args.folder))
     for p in written:
         print(p)
-    print(f"testbench: wrote a PD controller to edit ({written[0].parent}) and a scenario that runs it: "
-          f"testbench run {written[-1]}", file=sys.stderr)
+    print(
+        f"testbench: wrote a PD controller to edit ({written[0].parent}) and a scenario that runs it: "
+        f"testbench run {written[-1]}",
+        file=sys.stderr,
+    )
     return EXIT_OK
-

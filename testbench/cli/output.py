@@ -1,5 +1,6 @@
 """What the commands print: the Table I table, tracking, events, CAN, the verdict, a rehearsal.
 Each printer takes the stream of the call (``out``), never the one of the import."""
+
 from __future__ import annotations
 
 import json
@@ -54,18 +55,33 @@ def print_tracking(tracking: dict | None, out=None) -> None:
     out = sys.stdout if out is None else out  # (the stdout of the call, not of the import)
     if not tracking:
         return
-    print(f"tracking  {'joint':>5} {'max |e| [rad]':>14} {'RMS e [rad]':>12} {'final e [rad]':>14} {'settled [s]':>12}"
-          f"  (band)", file=out)
+    print(
+        f"tracking  {'joint':>5} {'max |e| [rad]':>14} {'RMS e [rad]':>12} {'final e [rad]':>14} {'settled [s]':>12}"
+        f"  (band)",
+        file=out,
+    )
     for j in range(len(tracking["max_tracking_error"])):
         settle = tracking["settling_time"][j]
-        print(f"{'':8}  {j + 1:>5} {tracking['max_tracking_error'][j]:14.6f} {tracking['rms_tracking_error'][j]:12.6f} "
-              f"{tracking['final_tracking_error'][j]:14.6f} {'never' if settle is None else f'{settle:.3f}':>12}"
-              f"  ({tracking['band'][j]:.4g} rad)", file=out)
+        print(
+            f"{'':8}  {j + 1:>5} {tracking['max_tracking_error'][j]:14.6f} {tracking['rms_tracking_error'][j]:12.6f} "
+            f"{tracking['final_tracking_error'][j]:14.6f} {'never' if settle is None else f'{settle:.3f}':>12}"
+            f"  ({tracking['band'][j]:.4g} rad)",
+            file=out,
+        )
 
 
 # the safety reactions and faults a run reports with their times
-SAFETY_KINDS = ("watchdog", "watchdog_cleared", "bus_overload", "instability", "tracking_limit", "nonfinite", "failure",
-           "fault", "deadline_miss")
+SAFETY_KINDS = (
+    "watchdog",
+    "watchdog_cleared",
+    "bus_overload",
+    "instability",
+    "tracking_limit",
+    "nonfinite",
+    "failure",
+    "fault",
+    "deadline_miss",
+)
 
 
 def print_events(counts: dict, events: list, out=None) -> None:
@@ -99,10 +115,16 @@ def print_can(can: dict | None, out=None) -> None:
             analysis = f"; analysis: needs {100 * sched['load']:.0f} %"
             if worst and worst.get("response_s") is not None:
                 analysis += f", slowest frame {worst['frame']} {1e3 * worst['response_s']:.3f} of {1e3 * worst['period_s']:.3f} ms"
-        print(f"CAN {name}: {b['frames']} frames sent, {b['overflow']} lost to overload, {b['deferred']} deferred; "
-              f"load mean {100 * b['mean_load']:.0f} %, peak {100 * b['max_load']:.0f} %{analysis}", file=out)
-    print(f"CAN links: {summary['dropped']} dropped, {summary['corrupted']} corrupted, {rejected} rejected by receivers, "
-          f"{summary['watchdog_trips']} watchdog trips", file=out)
+        print(
+            f"CAN {name}: {b['frames']} frames sent, {b['overflow']} lost to overload, {b['deferred']} deferred; "
+            f"load mean {100 * b['mean_load']:.0f} %, peak {100 * b['max_load']:.0f} %{analysis}",
+            file=out,
+        )
+    print(
+        f"CAN links: {summary['dropped']} dropped, {summary['corrupted']} corrupted, {rejected} rejected by receivers, "
+        f"{summary['watchdog_trips']} watchdog trips",
+        file=out,
+    )
 
 
 def print_verdict(checks: list, out=None) -> None:
@@ -126,18 +148,24 @@ def print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
     def us(x) -> str:  # the percentiles come from 1 us bins: below the first bin's edge is "< 1 us"
         return "< 1 us" if x < 1 else f"{x:.0f} us"
 
-    print(f"{d['steps']} steps paced at {d.get('period_us', 0):.0f} us: period jitter p50 {us(j['p50'])}, "
-          f"p99 {us(j['p99'])}, max {j['max']:.0f} us; lateness max {late['max']:.0f} us; "
-          f"{d['deadline_misses']} deadline misses")
+    print(
+        f"{d['steps']} steps paced at {d.get('period_us', 0):.0f} us: period jitter p50 {us(j['p50'])}, "
+        f"p99 {us(j['p99'])}, max {j['max']:.0f} us; lateness max {late['max']:.0f} us; "
+        f"{d['deadline_misses']} deadline misses"
+    )
     rt = d.get("realtime") or {}
     if "priority" in rt or "memory" in rt or "cpu" in rt:  # what --realtime (and --cpu) obtained
         print("realtime: " + "; ".join(f"{k} {rt[k]}" for k in ("priority", "memory", "cpu", "gc") if k in rt))
     if d.get("miss_causes"):
-        print("deadline misses by measured cause: " + "; ".join(
-            f"{n} {cause}" for cause, n in sorted(d["miss_causes"].items(), key=lambda x: -x[1])))
+        print(
+            "deadline misses by measured cause: "
+            + "; ".join(f"{n} {cause}" for cause, n in sorted(d["miss_causes"].items(), key=lambda x: -x[1]))
+        )
     f = d["frames"]
-    print(f"commands: {f['commands_received']} received, {f['lost']} lost, {f['late']} late; "
-          f"{f['watchdog_trips']} watchdog trips; {f['overloaded_steps']} overloaded steps")
+    print(
+        f"commands: {f['commands_received']} received, {f['lost']} lost, {f['late']} late; "
+        f"{f['watchdog_trips']} watchdog trips; {f['overloaded_steps']} overloaded steps"
+    )
     if d.get("mean_q_error") is None or (isinstance(d["mean_q_error"], float) and math.isnan(d["mean_q_error"])):
         print("targets: none reached in the time run")
     else:
@@ -145,4 +173,3 @@ def print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
     if d.get("nodes"):
         print("nodes: " + ", ".join(f"{name} (exit {code})" for name, code in d["nodes"].items()))
     print(f"status {d['status']}{': ' + d['reason'] if d['reason'] else ''}; bus {d['bus']}; log {d['log']}")
-

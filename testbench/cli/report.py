@@ -1,4 +1,5 @@
 """``testbench report``: a run's or a campaign's figures and page."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -20,4 +21,3 @@ def cmd_report(args) -> int:
     for p in report([Path(p) for p in args.logs], Path(args.output), joints, formats, args.family):
         print(p)
     return EXIT_OK
-

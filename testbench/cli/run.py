@@ -1,4 +1,5 @@
 """``testbench run``: one scenario, one log, the verdict as the exit code."""
+
 from __future__ import annotations
 
 import json
@@ -6,8 +7,17 @@ import sys
 from pathlib import Path
 
 from ..errors import BadInput
-from .common import (EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, interruptible, isolation_overrides, live_server,
-                     load_scenario, progress_printer, say_crash)
+from .common import (
+    EXIT_FAILED,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    interruptible,
+    isolation_overrides,
+    live_server,
+    load_scenario,
+    progress_printer,
+    say_crash,
+)
 from .output import print_table
 
 
@@ -25,8 +35,14 @@ def cmd_run(args) -> int:
         key = load_private(Path(args.sign))
     say_crash(log)
     with interruptible(), live_server(args) as live:
-        result = run(loaded, log, progress=None if args.json else progress_printer(), live=live,
-                     realtime_factor=args.realtime_factor, sign=key)
+        result = run(
+            loaded,
+            log,
+            progress=None if args.json else progress_printer(),
+            live=live,
+            realtime_factor=args.realtime_factor,
+            sign=key,
+        )
     if args.json:
         from ..log.rows import json_value
 
@@ -45,4 +61,3 @@ def cmd_run(args) -> int:
             print(f"testbench: verdict FAIL ({failed})", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
-

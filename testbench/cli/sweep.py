@@ -1,4 +1,5 @@
 """``testbench sweep``: a campaign of runs (grid or Monte-Carlo) on a pool or Dask."""
+
 from __future__ import annotations
 
 import json
@@ -22,13 +23,17 @@ def cmd_sweep(args) -> int:
     ids = [r.id for r in runs]
     if len(set(ids)) != len(ids):
         dup = sorted({i for i in ids if ids.count(i) > 1})
-        raise BadInput(f"two scenarios give runs of the same id ({', '.join(dup[:3])}): their files share a name; "
-                       f"sweep them into separate -o folders")
+        raise BadInput(
+            f"two scenarios give runs of the same id ({', '.join(dup[:3])}): their files share a name; "
+            f"sweep them into separate -o folders"
+        )
     if args.run_timeout is not None and not args.run_timeout > 0:
         raise BadInput(f"--run-timeout: expected seconds > 0, got {args.run_timeout}")
     if args.run_timeout is not None and args.dask:
-        raise BadInput("--run-timeout is the local pool's (a Dask worker cannot stop a run in its thread); "
-                       "leave it out with --dask")
+        raise BadInput(
+            "--run-timeout is the local pool's (a Dask worker cannot stop a run in its thread); "
+            "leave it out with --dask"
+        )
     workers = args.workers or os.cpu_count() or 1
     if workers < 1:
         raise BadInput(f"--workers: expected at least 1, got {workers}")
@@ -42,8 +47,9 @@ def cmd_sweep(args) -> int:
             from tqdm import tqdm
 
             if "check" not in bars:
-                bars["check"] = tqdm(total=n, unit="run", desc="checking", file=sys.stderr, dynamic_ncols=True,
-                                     leave=False)
+                bars["check"] = tqdm(
+                    total=n, unit="run", desc="checking", file=sys.stderr, dynamic_ncols=True, leave=False
+                )
             bars["check"].update(k - bars["check"].n)
 
     def on_row(row: dict) -> None:
@@ -62,10 +68,19 @@ def cmd_sweep(args) -> int:
     stop = Stop()
     try:
         with stop.on_signals():
-            result = run_sweep(runs, out_dir, workers=workers, run_timeout=args.run_timeout,
-                               junit=Path(args.junit) if args.junit else None, resume=not args.no_resume,
-                               on_row=on_row, executor="dask" if args.dask else "local", dask_address=args.dask,
-                               stop=stop, on_check=on_check)
+            result = run_sweep(
+                runs,
+                out_dir,
+                workers=workers,
+                run_timeout=args.run_timeout,
+                junit=Path(args.junit) if args.junit else None,
+                resume=not args.no_resume,
+                on_row=on_row,
+                executor="dask" if args.dask else "local",
+                dask_address=args.dask,
+                stop=stop,
+                on_check=on_check,
+            )
     finally:
         for bar in bars.values():
             bar.close()
@@ -75,10 +90,22 @@ def cmd_sweep(args) -> int:
     if args.json:
         from ..log.rows import json_value
 
-        print(json.dumps(json_value({**counts, "resumed": result.resumed, "complete": not result.interrupted,
-                                      "stopped": result.interrupted or None,
-                                      "files": {k: str(v) for k, v in result.files.items()}, "rows": rows}),
-                         allow_nan=False, default=lambda x: None))
+        print(
+            json.dumps(
+                json_value(
+                    {
+                        **counts,
+                        "resumed": result.resumed,
+                        "complete": not result.interrupted,
+                        "stopped": result.interrupted or None,
+                        "files": {k: str(v) for k, v in result.files.items()},
+                        "rows": rows,
+                    }
+                ),
+                allow_nan=False,
+                default=lambda x: None,
+            )
+        )
     else:
         for r in rows:
             if r["verdict"] == "fail":
@@ -90,11 +117,15 @@ def cmd_sweep(args) -> int:
         if counts["interrupted"] or counts["not_run"]:
             line += f", {counts['interrupted']} cut short, {counts['not_run']} not run"
         print(line + (f" ({result.resumed} resumed from their logs)" if result.resumed else ""))
-        print(f"summary: {result.files['summary_csv']}, {result.files['summary_json']}"
-              + (f"; JUnit: {result.files['junit']}" if "junit" in result.files else "") + f"; logs in {out_dir / 'runs'}/")
+        print(
+            f"summary: {result.files['summary_csv']}, {result.files['summary_json']}"
+            + (f"; JUnit: {result.files['junit']}" if "junit" in result.files else "")
+            + f"; logs in {out_dir / 'runs'}/"
+        )
         if result.interrupted:
-            print(f"testbench: interrupted ({result.interrupted}): the same command resumes the campaign",
-                  file=sys.stderr)
+            print(
+                f"testbench: interrupted ({result.interrupted}): the same command resumes the campaign", file=sys.stderr
+            )
     if result.interrupted:
         return EXIT_INTERRUPTED
     return EXIT_OK if result.passed else EXIT_FAILED

@@ -1,4 +1,5 @@
 """``testbench verify``: a log's integrity and the run's expectations."""
+
 from __future__ import annotations
 
 import json
@@ -18,8 +19,14 @@ def cmd_verify(args) -> int:
         key = load_public(Path(args.key))
     checks = verify(Path(args.log), Path(args.expect) if args.expect else None, partial=args.partial, key=key)
     if args.json:
-        print(json.dumps({"passed": all(c.ok for c in checks),
-                          "checks": [{"name": c.name, "ok": c.ok, "value": c.value, "expected": c.expected} for c in checks]}))
+        print(
+            json.dumps(
+                {
+                    "passed": all(c.ok for c in checks),
+                    "checks": [{"name": c.name, "ok": c.ok, "value": c.value, "expected": c.expected} for c in checks],
+                }
+            )
+        )
     else:
         print_checks(checks, sys.stdout)
     return EXIT_OK if all(c.ok for c in checks) else EXIT_FAILED
@@ -33,4 +40,3 @@ def cmd_keygen(args) -> int:
     print(f"private key: {private} (keep it; testbench run --sign {private})")
     print(f"public key:  {public} (give it; testbench verify --key {public} LOG)")
     return EXIT_OK
-

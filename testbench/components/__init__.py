@@ -12,6 +12,7 @@ bound to buffers the master owns, and is stepped on the integer-nanosecond clock
   A component of a multi-rate system is stepped at its own instants only, with h its period.
 - ``terminate()``: release resources; called once, also after a failed run.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -84,8 +85,12 @@ class Component:
 
     def info(self) -> dict:
         """What the log's metadata records about this component: its kind and port layout."""
-        return {"name": self.name, "kind": type(self).__name__,
-                "inputs": [[p.name, p.size] for p in self.inputs], "outputs": [[p.name, p.size] for p in self.outputs]}
+        return {
+            "name": self.name,
+            "kind": type(self).__name__,
+            "inputs": [[p.name, p.size] for p in self.inputs],
+            "outputs": [[p.name, p.size] for p in self.outputs],
+        }
 
 
 def total_size(ports: tuple[Port, ...]) -> int:

@@ -3,6 +3,7 @@
 Input ``q`` (nq, rad); output ``tau_ff`` (nv, N m) = g(q), the torque that holds the arm at rest
 (Pinocchio's generalized gravity on its own Data).
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -20,6 +20,7 @@ loads the binary from it.  The child ignores SIGINT (the parent decides when it 
 killed by the kernel if the parent dies (PR_SET_PDEATHSIG).  Cost: two context switches a step
 (benchmarks/bench_robustness.py); worth it for an FMU one does not trust, not for the built-in ones.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -70,8 +71,14 @@ def _signal_name(returncode: int) -> str:
 class IsolatedFMU(Component):
     """The FMU at ``path`` as a component, stepped in its own process (see the module docstring)."""
 
-    def __init__(self, name: str, path, params: dict | None = None, logging_on: bool = False,
-                 step_timeout_s: float = DEFAULT_STEP_TIMEOUT_S) -> None:
+    def __init__(
+        self,
+        name: str,
+        path,
+        params: dict | None = None,
+        logging_on: bool = False,
+        step_timeout_s: float = DEFAULT_STEP_TIMEOUT_S,
+    ) -> None:
         super().__init__(name)
         # the model description is read here (no binary loaded): ports, parameters, checks
         self.inner = FMUComponent(name, path, params, logging_on)
@@ -125,14 +132,27 @@ class IsolatedFMU(Component):
             os.ftruncate(fd, size)
             self._mm = mmap.mmap(fd, size)
             parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-            config = {"name": self.name, "path": str(self.path), "params": self.inner.params,
-                      "logging_on": self.logging_on, "unzip": self._unzip, "n_in": n_in, "n_out": n_out,
-                      "sock": child.fileno(), "mem": fd, "size": size}
+            config = {
+                "name": self.name,
+                "path": str(self.path),
+                "params": self.inner.params,
+                "logging_on": self.logging_on,
+                "unzip": self._unzip,
+                "n_in": n_in,
+                "n_out": n_out,
+                "sock": child.fileno(),
+                "mem": fd,
+                "size": size,
+            }
             self._stderr = tempfile.TemporaryFile()
             self._proc = subprocess.Popen(
                 [sys.executable, "-m", "testbench.components.isolated", json.dumps(config)],
-                pass_fds=(child.fileno(), fd), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-                stderr=self._stderr, close_fds=True)
+                pass_fds=(child.fileno(), fd),
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=self._stderr,
+                close_fds=True,
+            )
         finally:
             os.close(fd)
         child.close()
@@ -183,7 +203,7 @@ class IsolatedFMU(Component):
                 return msg[1:].decode(errors="replace")
             if op == b"L":
                 (_, status) = _LOG.unpack_from(msg)
-                category, _, text = msg[_LOG.size:].decode(errors="replace").partition("\x00")
+                category, _, text = msg[_LOG.size :].decode(errors="replace").partition("\x00")
                 self.messages.append(text)
                 if self.on_message is not None:
                     self.on_message(status, category, text)
@@ -301,7 +321,7 @@ def _child(config: dict) -> int:
         fmu.on_message = on_message
         fmu.load(unzip_dir=config["unzip"])
     except (BadInput, RunFailed) as e:
-        sock.send(b"E" + str(e).encode()[:_MAX_MESSAGE - 1])
+        sock.send(b"E" + str(e).encode()[: _MAX_MESSAGE - 1])
         return 0
     sock.send(b"D")
     unpack = _CALL.unpack
@@ -329,7 +349,7 @@ def _child(config: dict) -> int:
                 sock.send(b"D")
                 return 0
         except (FMUError, RunFailed, BadInput) as e:
-            sock.send(b"E" + str(e).encode()[:_MAX_MESSAGE - 1])
+            sock.send(b"E" + str(e).encode()[: _MAX_MESSAGE - 1])
             continue
         sock.send(b"D")
 

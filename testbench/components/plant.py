@@ -9,6 +9,7 @@ never again after bind for a one-joint model, whose M does not depend on q (the 
 with the joint: its inertia about the axis stays what it is).
 External torques (impulses) added with ``add_external_torque`` act for exactly one step.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -5,6 +5,7 @@ Outputs ``q_target`` (n, rad), ``v_target`` (n, rad/s) and ``t_target`` (1, s, a
 state is recorded against it and the controller already heads for the next one.  After the
 last target it stays active.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,6 +4,7 @@
 theta_d'(t) = 2 alpha t (theta_f - theta_i) e^{-alpha t^2}, t from the trajectory's start.
 Outputs ``q_target`` (n, rad) and ``v_target`` (n, rad/s): during [t, t+h) the desired state at t.
 """
+
 from __future__ import annotations
 
 import math
@@ -52,7 +53,9 @@ class ExpSquareTrajectory(Component):
         # Python floats: for a handful of joints cheaper than numpy's per-call overhead.
         decay = math.exp(-self.alpha * t * t)
         rate = 2.0 * self.alpha * t * decay
-        self.output_buffer[:] = [f - s * decay for f, s in zip(self._final, self._span)] + [s * rate for s in self._span]
+        self.output_buffer[:] = [f - s * decay for f, s in zip(self._final, self._span)] + [
+            s * rate for s in self._span
+        ]
 
     def initialize(self, t0_ns: int) -> None:
         self._set(t0_ns)
@@ -61,5 +64,10 @@ class ExpSquareTrajectory(Component):
         self._set(t_ns)
 
     def info(self) -> dict:
-        return {**super().info(), "law": "exp_square (seed 001 eq. 4.1)", "alpha": self.alpha,
-                "q_initial": self.q_initial.tolist(), "q_final": self.q_final.tolist()}
+        return {
+            **super().info(),
+            "law": "exp_square (seed 001 eq. 4.1)",
+            "alpha": self.alpha,
+            "q_initial": self.q_initial.tolist(),
+            "q_final": self.q_final.tolist(),
+        }

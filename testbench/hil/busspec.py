@@ -5,6 +5,7 @@ Examples: ``socketcan:vcan0`` (Linux with vcan or an adapter), ``remote:127.0.0.
 --channel=0 --host 127.0.0.1 --port 54701``), ``pcan:PCAN_USBBUS1,bitrate=500000``.  Values of
 the options are read as int or float where they look like one.
 """
+
 from __future__ import annotations
 
 import can

@@ -7,6 +7,7 @@ scenario says: the components with the same ``ecu:`` share one process; the shor
 ``controller`` is one; a system that marks none and has an FMU named ``controller`` runs that.
 Only FMU components run as nodes: the arm, the targets and the verdict stay on the plant side.
 """
+
 from __future__ import annotations
 
 import fnmatch
@@ -19,7 +20,9 @@ def fmu_components(loaded: LoadedScenario) -> list[str]:
     return [c.name for c in loaded.components if c.fmu is not None]
 
 
-def remote_groups(loaded: LoadedScenario, spec: list[str] | str | None, option: str = "--remote") -> list[tuple[str, ...]]:
+def remote_groups(
+    loaded: LoadedScenario, spec: list[str] | str | None, option: str = "--remote"
+) -> list[tuple[str, ...]]:
     """The node processes (each a tuple of component names, in the scenario's order), or BadInput
     naming what is not an FMU component of the bench."""
     fmus = fmu_components(loaded)
@@ -28,15 +31,18 @@ def remote_groups(loaded: LoadedScenario, spec: list[str] | str | None, option: 
         for i, c in enumerate(loaded.components):
             if c.ecu is not None:
                 if c.fmu is None:
-                    raise loaded.error(loaded.component_loc(i, "ecu"), f"{c.name} is no FMU: only an FMU component "
-                                                                       f"runs as a node")
+                    raise loaded.error(
+                        loaded.component_loc(i, "ecu"), f"{c.name} is no FMU: only an FMU component runs as a node"
+                    )
                 marked.setdefault(c.ecu, []).append(c.name)
         if marked:
             return [tuple(names) for names in marked.values()]
         if "controller" in fmus:
             return [("controller",)]
-        raise BadInput(f"{loaded.path}: say which components run as nodes: {option} NAME[,NAME...] "
-                       f"or ecu: in the scenario (its FMU components: {', '.join(fmus) or 'none'})")
+        raise BadInput(
+            f"{loaded.path}: say which components run as nodes: {option} NAME[,NAME...] "
+            f"or ecu: in the scenario (its FMU components: {', '.join(fmus) or 'none'})"
+        )
     items = [spec] if isinstance(spec, str) else list(spec)
     groups: list[tuple[str, ...]] = []
     taken: dict[str, int] = {}
@@ -50,11 +56,17 @@ def remote_groups(loaded: LoadedScenario, spec: list[str] | str | None, option: 
                     raise BadInput(f"{option} {text}: an empty name (NAME[+NAME...][,NAME...])")
                 found = [n for n in fmus if fnmatch.fnmatchcase(n, pattern)]
                 if not found:
-                    why = ("; it is the arm, which stays on the plant side" if pattern == arm else
-                           "; it is a plant, which stays on the plant side" if any(
-                               c.name == pattern for c in loaded.components) else "")
-                    raise BadInput(f"{option} {pattern}: {loaded.path} has no FMU component {pattern!r} (its FMU "
-                                   f"components: {', '.join(fmus) or 'none'}){why}")
+                    why = (
+                        "; it is the arm, which stays on the plant side"
+                        if pattern == arm
+                        else "; it is a plant, which stays on the plant side"
+                        if any(c.name == pattern for c in loaded.components)
+                        else ""
+                    )
+                    raise BadInput(
+                        f"{option} {pattern}: {loaded.path} has no FMU component {pattern!r} (its FMU "
+                        f"components: {', '.join(fmus) or 'none'}){why}"
+                    )
                 names += [n for n in found if n not in names]
             for n in names:
                 if n in taken:

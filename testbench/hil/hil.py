@@ -16,6 +16,7 @@ command frames lost (counter gaps) and late (a step with no new command), the bu
 frames received make at the DBC's bit rate, and the target errors.  Ctrl-C and SIGTERM end the
 run between steps: the log is finished, ``complete`` with status ``interrupted`` and the reason.
 """
+
 from __future__ import annotations
 
 import sys
@@ -25,14 +26,14 @@ from pathlib import Path
 
 import can
 
+from ..build import build_master, can_config
 from ..can.codec import FrameCodec
 from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
-from ..master import RunStatus, stopped_by_signals
-from ..metrics import TargetErrors, TrackingMonitor, target_errors
 from ..execution import EventList, run_info, run_inputs, run_logger
 from ..log.target import check_output
-from ..build import build_master, can_config
+from ..master import RunStatus, stopped_by_signals
+from ..metrics import TargetErrors, TrackingMonitor, target_errors
 from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus
@@ -53,10 +54,19 @@ class HilResult:
     bus: str = ""  # the bus SPEC the plant's side opened
 
     def as_dict(self) -> dict:
-        return {"status": self.status.status, "reason": self.status.reason, "steps": self.status.steps,
-                **self.errors.as_dict(), **self.timing, "frames": self.frames, "realtime": self.applied,
-                "bus": self.bus, "log": str(self.log_path) if self.log_path else None,
-                "events": dict(sorted(self.event_counts.items())), **({"nodes": self.nodes} if self.nodes else {})}
+        return {
+            "status": self.status.status,
+            "reason": self.status.reason,
+            "steps": self.status.steps,
+            **self.errors.as_dict(),
+            **self.timing,
+            "frames": self.frames,
+            "realtime": self.applied,
+            "bus": self.bus,
+            "log": str(self.log_path) if self.log_path else None,
+            "events": dict(sorted(self.event_counts.items())),
+            **({"nodes": self.nodes} if self.nodes else {}),
+        }
 
 
 class PaceToWallClock:
@@ -66,8 +76,14 @@ class PaceToWallClock:
     initial frames and SYNC(t0) every 20 ms until a valid command arrives, as a bench waits for
     its nodes to be operational, so that a node still loading its FMU is not taken for a dead one."""
 
-    def __init__(self, pacer: pacing.Pacer, network: CanNetwork, sync: "SyncSender", startup_s: float = 15.0,
-                 remote_ids: dict[str, set[int]] | None = None) -> None:
+    def __init__(
+        self,
+        pacer: pacing.Pacer,
+        network: CanNetwork,
+        sync: SyncSender,
+        startup_s: float = 15.0,
+        remote_ids: dict[str, set[int]] | None = None,
+    ) -> None:
         self.pacer = pacer
         self.network = network
         self.sync = sync
@@ -94,8 +110,9 @@ class PaceToWallClock:
                 break
             if time.monotonic() - start > self.startup_s:
                 what = ", ".join(silent[:6]) if silent else f"frame of {', '.join(unheard)}"
-                raise RunFailed(f"no controller node answered on the bus within {self.startup_s:.0f} s "
-                               f"(no valid {what})")
+                raise RunFailed(
+                    f"no controller node answered on the bus within {self.startup_s:.0f} s (no valid {what})"
+                )
             for o in self.master.observers:  # (a node process that died while starting says so now)
                 check = getattr(o, "startup_check", None)
                 if check is not None:
@@ -129,9 +146,15 @@ class PaceToWallClock:
             account = self.pacer.last_account
             cause = pacing.cause_of(late / 1e3, h_ns / 1e3, account)
             self.causes[cause] = self.causes.get(cause, 0) + 1
-            self.master.emit("deadline_miss", {"step": k, "late_us": late / 1e3, "cause": cause,
-                                               **{key: round(v, 1) if isinstance(v, float) else v
-                                                  for key, v in account.items()}})
+            self.master.emit(
+                "deadline_miss",
+                {
+                    "step": k,
+                    "late_us": late / 1e3,
+                    "cause": cause,
+                    **{key: round(v, 1) if isinstance(v, float) else v for key, v in account.items()},
+                },
+            )
 
 
 class SyncSender:
@@ -174,8 +197,11 @@ class SyncSender:
             capacity = self.bitrate * self.master.h_ns * 1e-9 * len(window)
             if total[0] > capacity:
                 self.overloads += 1
-                self.network.error_key(("bus", bus, "overload"), "bus_overload",
-                                       {"bus": bus, "load": total[0] / capacity, "steps": len(window)})
+                self.network.error_key(
+                    ("bus", bus, "overload"),
+                    "bus_overload",
+                    {"bus": bus, "load": total[0] / capacity, "steps": len(window)},
+                )
         received = sum(r.state.received for r in self.commands)
         if received == self.last_received:
             if self.commanded and t_ns > self.master.t0_ns:
@@ -188,8 +214,14 @@ class SyncSender:
     def send(self, t_ns: int) -> None:
         data, _ = self.encode([t_ns * 1e-9], self.counter)
         self.counter = (self.counter + 1) & 15
-        msg = can.Message(arbitration_id=self.codec.frame_id, data=data, is_extended_id=False, dlc=8,
-                          timestamp=t_ns * 1e-9, is_rx=False)
+        msg = can.Message(
+            arbitration_id=self.codec.frame_id,
+            data=data,
+            is_extended_id=False,
+            dlc=8,
+            timestamp=t_ns * 1e-9,
+            is_rx=False,
+        )
         self.handle.send(msg)
         self.network.frames.append((msg, "can0", "plant"))
 
@@ -232,9 +264,17 @@ class SafetyAnnouncer:
         pass
 
 
-def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = None, log_path: Path | None = None,
-            cpu: int | None = None, priority: bool = False, observers=(), live=None,
-            remote: tuple[str, ...] | None = None) -> HilResult:
+def run_hil(
+    loaded: LoadedScenario,
+    bus_spec: str,
+    duration_s: float | None = None,
+    log_path: Path | None = None,
+    cpu: int | None = None,
+    priority: bool = False,
+    observers=(),
+    live=None,
+    remote: tuple[str, ...] | None = None,
+) -> HilResult:
     """remote: the components the nodes on the bus run (default: remote_groups' default: the
     shorthand's controller, a system's ecu: components); observers: more master observers (the
     rehearsal's watch on its nodes); live: a testbench.viz.live.LiveServer serving the log's
@@ -272,8 +312,9 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         tracker = None
         if loaded.spec.trajectory is not None:  # (the tracking metrics, as testbench run measures them)
             tracker = TrackingMonitor(plant=arm_name(loaded.spec), band=loaded.spec.monitor.settle_band)
-        master.observers += [o for o in (monitor, tracker) if o is not None] + [sync, events, SafetyAnnouncer()] + \
-            list(observers)
+        master.observers += (
+            [o for o in (monitor, tracker) if o is not None] + [sync, events, SafetyAnnouncer()] + list(observers)
+        )
         if log_path is not None:
             check_output(Path(log_path), run_inputs(loaded, [c for c in master.components if hasattr(c, "sha256")]))
             info = run_info(loaded, master)
@@ -282,8 +323,11 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
             def metrics() -> dict:
                 return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts}
 
-            master.observers.append(run_logger(loaded, master, monitor, log_path, live=live, background="process",
-                                               info=info, metrics=metrics))
+            master.observers.append(
+                run_logger(
+                    loaded, master, monitor, log_path, live=live, background="process", info=info, metrics=metrics
+                )
+            )
 
         applied = pacing.realtime(cpu, priority)
         try:
@@ -311,10 +355,17 @@ def run_hil(loaded: LoadedScenario, bus_spec: str, duration_s: float | None = No
         "bus_sent": network.shared.sent,
         "overloaded_steps": sync.overloads,
     }
-    return HilResult(status=status, errors=target_errors(rows, initial_state=(getattr(arm, "initial_q", None),
-                                                                             getattr(arm, "initial_v", None))),
-                     timing=timing, frames=frames, log_path=log_path, applied=applied, events=events.events,
-                     event_counts=dict(events.counts), bus=bus_spec)
+    return HilResult(
+        status=status,
+        errors=target_errors(rows, initial_state=(getattr(arm, "initial_q", None), getattr(arm, "initial_v", None))),
+        timing=timing,
+        frames=frames,
+        log_path=log_path,
+        applied=applied,
+        events=events.events,
+        event_counts=dict(events.counts),
+        bus=bus_spec,
+    )
 
 
 def _ids_sent_by(network: CanNetwork, remote: tuple[str, ...]) -> dict[str, set[int]]:

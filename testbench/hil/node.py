@@ -14,6 +14,7 @@ FMU inputs and outputs each step (``/controller/io``) and its events, with the `
 metadata record and ``complete`` flag written last.  SIGINT and SIGTERM stop it cleanly: the FMU
 is terminated, the bus shut down and the log finished.
 """
+
 from __future__ import annotations
 
 import json
@@ -25,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import orjson
 
+from ..build import OPTIONAL_INPUTS, can_config, component_fmu, load_model
 from ..can.codec import FrameCodec, ReceiverState
 from ..can.network import load_dbc
 from ..components import total_size
@@ -33,10 +35,8 @@ from ..errors import BadInput, RunFailed
 from ..log import SCHEMAS
 from ..log.rows import seconds_json
 from ..log.target import check_output
-from ..build import OPTIONAL_INPUTS, can_config
 from ..log.worker import McapWriterProcess
 from ..scenario import arm_name
-from ..build import component_fmu, load_model
 from .busspec import open_bus
 
 SYNC = "SYNC"
@@ -70,29 +70,45 @@ class NodeLog:
             self.channels[topic] = self.w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self.info = {k: v if isinstance(v, str) else json.dumps(v) for k, v in info.items()}
         self.w.add_metadata("testbench.start", {"contract_version": "1", **self.info})
-        self.counts = {t: 0 for t in self.channels}
+        self.counts = dict.fromkeys(self.channels, 0)
 
     def frame(self, t_ns: int, msg, sender: str) -> None:
-        data = ('{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"}'
-                % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender)).encode()
+        data = (
+            '{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"}'
+            % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender)
+        ).encode()
         self.w.add_message(self.channels["/can/frames"], t_ns, data, t_ns)
         self.counts["/can/frames"] += 1
 
     def io(self, t_ns: int, u: np.ndarray, y: np.ndarray) -> None:
-        self.w.add_message(self.channels["/controller/io"], t_ns,
-                           orjson.dumps({"t": t_ns * 1e-9, "u": u, "y": y}, option=orjson.OPT_SERIALIZE_NUMPY), t_ns)
+        self.w.add_message(
+            self.channels["/controller/io"],
+            t_ns,
+            orjson.dumps({"t": t_ns * 1e-9, "u": u, "y": y}, option=orjson.OPT_SERIALIZE_NUMPY),
+            t_ns,
+        )
         self.counts["/controller/io"] += 1
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
-        self.w.add_message(self.channels["/events"], t_ns,
-                           orjson.dumps({"t": t_ns * 1e-9, "kind": kind, "detail": detail}), t_ns)
+        self.w.add_message(
+            self.channels["/events"], t_ns, orjson.dumps({"t": t_ns * 1e-9, "kind": kind, "detail": detail}), t_ns
+        )
         self.counts["/events"] += 1
 
     def finish(self, result: NodeResult) -> None:
         self.w.flush()
-        self.w.add_metadata("testbench", {"contract_version": "1", **self.info, "status": result.status,
-                                          "reason": result.reason, "steps": str(result.steps),
-                                          "message_counts": json.dumps(self.counts), "complete": "true"})
+        self.w.add_metadata(
+            "testbench",
+            {
+                "contract_version": "1",
+                **self.info,
+                "status": result.status,
+                "reason": result.reason,
+                "steps": str(result.steps),
+                "message_counts": json.dumps(self.counts),
+                "complete": "true",
+            },
+        )
         self.w.finish()
         self.file.close()
 
@@ -102,8 +118,17 @@ class _Stop(Exception):
 
 
 class ControllerNode:
-    def __init__(self, fmu_path: Path, bus_spec: str, dbc: Path, period_s: float, params: dict,
-                 signals: dict[str, str] | None = None, log: Path | None = None, name: str = "controller") -> None:
+    def __init__(
+        self,
+        fmu_path: Path,
+        bus_spec: str,
+        dbc: Path,
+        period_s: float,
+        params: dict,
+        signals: dict[str, str] | None = None,
+        log: Path | None = None,
+        name: str = "controller",
+    ) -> None:
         if not period_s > 0:
             raise BadInput(f"--period must be > 0 s, got {period_s}")
         self.period_ns = round(period_s * 1e9)
@@ -117,12 +142,25 @@ class ControllerNode:
         self._map(signals or {})
         if log is not None:
             check_output(Path(log), {"the FMU": Path(fmu_path), "the DBC": Path(dbc)}, "--log")
-        self.log = NodeLog(log, {"node": str(fmu_path), "bus": bus_spec, "dbc": str(dbc), "period": repr(period_s),
-                                 "components": [self.fmu.info()]}) if log is not None else None
+        self.log = (
+            NodeLog(
+                log,
+                {
+                    "node": str(fmu_path),
+                    "bus": bus_spec,
+                    "dbc": str(dbc),
+                    "period": repr(period_s),
+                    "components": [self.fmu.info()],
+                },
+            )
+            if log is not None
+            else None
+        )
         self.result = NodeResult()
         self.events: list[tuple[int, str, dict]] = []
-        self.fmu.on_message = lambda status, cat, msg: self._event("fmu_log", {"status": status, "category": cat,
-                                                                               "message": msg})
+        self.fmu.on_message = lambda status, cat, msg: self._event(
+            "fmu_log", {"status": status, "category": cat, "message": msg}
+        )
 
     # -- the DBC map -------------------------------------------------------------------------
     def _find(self, name: str, explicit: dict[str, str]):
@@ -187,8 +225,10 @@ class ControllerNode:
             codec = FrameCodec(self.db.get_message_by_name(frame))
             self.tx_frames.append([codec, codec.compile_encoder(sources), 0])
         if not self.tx_frames:
-            raise BadInput(f"{self.fmu.path.name}: none of its outputs is a signal of the DBC (looked for "
-                           f"{', '.join(p.name + '_1' for p in self.fmu.outputs)})")
+            raise BadInput(
+                f"{self.fmu.path.name}: none of its outputs is a signal of the DBC (looked for "
+                f"{', '.join(p.name + '_1' for p in self.fmu.outputs)})"
+            )
         try:
             sync = self.db.get_message_by_name(SYNC)
         except KeyError:
@@ -288,8 +328,13 @@ class ControllerNode:
                             self._error(codec.name, "nonfinite")
                             continue
                         entry[2] = (counter + 1) & (codec.counter.mask if codec.counter else 0)
-                        out = message(arbitration_id=codec.frame_id, data=data, is_extended_id=codec.is_extended_id,
-                                      dlc=codec.dlc, timestamp=t_ns * 1e-9)
+                        out = message(
+                            arbitration_id=codec.frame_id,
+                            data=data,
+                            is_extended_id=codec.is_extended_id,
+                            dlc=codec.dlc,
+                            timestamp=t_ns * 1e-9,
+                        )
                         bus.send(out)
                         self.result.sent += 1
                         if self.log is not None:
@@ -354,8 +399,10 @@ def component_node(loaded, name: str) -> ComponentNode:
     """The node of the FMU component ``name`` of a loaded scenario, or BadInput naming it."""
     fmus = [c.name for c in loaded.components if c.fmu is not None]
     if name not in fmus:
-        raise BadInput(f"--component {name}: {loaded.path} has no FMU component {name!r} "
-                       f"(its FMU components: {', '.join(fmus) or 'none'})")
+        raise BadInput(
+            f"--component {name}: {loaded.path} has no FMU component {name!r} "
+            f"(its FMU components: {', '.join(fmus) or 'none'})"
+        )
     i = next(k for k, c in enumerate(loaded.components) if c.name == name)
     c = loaded.components[i]
     # (the arm's joint count, for a built-in FMU's default; a URDF path is the scenario's, as in a run)
@@ -364,7 +411,7 @@ def component_node(loaded, name: str) -> ComponentNode:
     arm_joints = load_model(loaded, loaded.component_loc(k), arm.model, arm.params).nv if arm is not None else 1
     path = component_fmu(loaded, i, arm_joints)
     prefix = f"{name}."
-    signals = {k[len(prefix):]: v for k, v in loaded.spec.can.signals.items() if k.startswith(prefix)}
+    signals = {k[len(prefix) :]: v for k, v in loaded.spec.can.signals.items() if k.startswith(prefix)}
     period = float(c.period) if c.period is not None else float(loaded.spec.dt)
     return ComponentNode(name, path, dict(c.params), period, can_config(loaded).dbc, signals)
 
@@ -447,16 +494,23 @@ class StepOnSync:
 DURATION_REACHED = "duration reached"
 
 
-def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | None = None, ready=None,
-                    priority: bool = False, duration_s: float | None = None) -> NodeResult:
+def run_system_node(
+    loaded,
+    names: tuple[str, ...],
+    bus_spec: str,
+    log: Path | None = None,
+    ready=None,
+    priority: bool = False,
+    duration_s: float | None = None,
+) -> NodeResult:
     """The FMU components ``names`` of a system as one node process on the bus: a master of theirs
     (the one builder, everything else remote), stepped on the plant side's SYNC, its frames routed
     as the run routes them (the wiring, the DBC, can.signals; physical links as I/O frames), until
     the scenario's last step, SIGINT/SIGTERM or duration_s of wall-clock time.  Returns what
     ``testbench node`` prints."""
+    from ..build import build_master
     from ..can.network import CanNetwork
     from ..execution import EventList, FrameSink, run_info, run_inputs
-    from ..build import build_master
     from ..log.logger import McapLogger
     from .pacing import end_realtime, realtime
 
@@ -468,8 +522,10 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
     try:
         sync = FrameCodec(db.get_message_by_name(SYNC))
     except KeyError:
-        raise loaded.error(("can", "dbc"), f"the DBC has no {SYNC} frame: a node steps on the plant side's "
-                                          f"SYNC (testbench/can/dbcgen.py writes one)") from None
+        raise loaded.error(
+            ("can", "dbc"),
+            f"the DBC has no {SYNC} frame: a node steps on the plant side's SYNC (testbench/can/dbcgen.py writes one)",
+        ) from None
     handle = open_bus(bus_spec)
     result = NodeResult()
     try:
@@ -487,8 +543,9 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
             check_output(Path(log), run_inputs(loaded, [c for c in fmus if hasattr(c, "sha256")]), "--log")
             info = run_info(loaded, master)
             info["node"] = {"components": list(names), "bus": bus_spec}
-            master.observers.append(McapLogger(log, info, None, plants=[], io=fmus, background="process",
-                                               foxglove=False))
+            master.observers.append(
+                McapLogger(log, info, None, plants=[], io=fmus, background="process", foxglove=False)
+            )
         else:
             master.observers.append(FrameSink(network))  # (memory flat without a log)
 
@@ -507,8 +564,9 @@ def run_system_node(loaded, names: tuple[str, ...], bus_spec: str, log: Path | N
                 signal.signal(s, signal.SIG_IGN)
     finally:
         handle.shutdown()
-    stopped = status.status == "interrupted" and (status.reason.startswith("stopped by SIG")
-                                                  or status.reason == DURATION_REACHED)
+    stopped = status.status == "interrupted" and (
+        status.reason.startswith("stopped by SIG") or status.reason == DURATION_REACHED
+    )
     result.status = "ok" if status.status == "ok" or stopped else status.status
     result.reason = status.reason or "the scenario's end"
     result.steps = status.steps

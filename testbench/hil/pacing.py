@@ -12,6 +12,7 @@ measured, 2.4 ms stalls before), and applies CPU affinity, a real-time priority 
 histograms (constant memory however long the run) and measures each step (``StepAccount``) so
 that a late one says why (``cause_of``).
 """
+
 from __future__ import annotations
 
 import gc
@@ -22,7 +23,6 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
-
 
 SWITCH_INTERVAL = 0.0002  # s
 _switch: float | None = None
@@ -198,10 +198,16 @@ class Pacer:
             compute = entered - last if last is not None else 0
             blocked = max(0, interval - cpu - delay)
             self.last_account = {
-                "compute_us": compute / 1e3, "cpu_us": cpu / 1e3, "run_delay_us": delay / 1e3,
-                "blocked_us": blocked / 1e3, "gil_held_us": gil_held_ns(deadline - self.period_ns, now) / 1e3,
-                "minor_faults": minflt, "major_faults": majflt,
-                "steal_ms": stolen * self._tick_ms, "steal_window_steps": k - self._steal[1]}
+                "compute_us": compute / 1e3,
+                "cpu_us": cpu / 1e3,
+                "run_delay_us": delay / 1e3,
+                "blocked_us": blocked / 1e3,
+                "gil_held_us": gil_held_ns(deadline - self.period_ns, now) / 1e3,
+                "minor_faults": minflt,
+                "major_faults": majflt,
+                "steal_ms": stolen * self._tick_ms,
+                "steal_window_steps": k - self._steal[1],
+            }
         if len(self.first_starts) < 1000:
             self.first_starts.append(now - self.t0_ns)
         self._last_start = now
@@ -211,8 +217,12 @@ class Pacer:
     def report(self) -> dict:
         """Period jitter (|interval - period|) and lateness against the deadlines, in us."""
         if self.steps < 2:
-            return {"steps": int(self.steps), "jitter_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
-                    "late_us": {"p50": 0.0, "p99": 0.0, "max": 0.0}, "deadline_misses": 0}
+            return {
+                "steps": int(self.steps),
+                "jitter_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
+                "late_us": {"p50": 0.0, "p99": 0.0, "max": 0.0},
+                "deadline_misses": 0,
+            }
         j, lt = self._jitter, self._late
         return {
             "steps": int(self.steps),
@@ -230,9 +240,11 @@ def cause_of(late_us: float, period_us: float, account: dict) -> str:
     if account.get("major_faults", 0):
         return "page fault"
     gil = account.get("gil_held_us", 0)
-    shares = {"run delay (runnable, no CPU: another process or thread on it)": account.get("run_delay_us", 0),
-              "GIL held by the log writer": gil,
-              "blocked (sleep overshoot, the GIL, or stopped)": account.get("blocked_us", 0) - gil}
+    shares = {
+        "run delay (runnable, no CPU: another process or thread on it)": account.get("run_delay_us", 0),
+        "GIL held by the log writer": gil,
+        "blocked (sleep overshoot, the GIL, or stopped)": account.get("blocked_us", 0) - gil,
+    }
     cause = max(shares, key=shares.get)
     if cause.startswith("blocked") and account.get("steal_ms", 0) > 0:
         # /proc/stat counts steal in 10 ms ticks over the last 50 steps: evidence, not a measure

@@ -14,6 +14,7 @@ Side by side (docs/HIL.md, ``benchmarks/bench_hil.py --transport``), udp is what
 call for.  can-cannelloni and python-can-hub need C daemons and vcan that this machine lacks;
 python-can's udp_multicast uses multicast, which must not be used here.
 """
+
 from __future__ import annotations
 
 import os
@@ -60,12 +61,11 @@ class UdpMesh:
     def node_spec(self, i: int = 0) -> str:
         return self._spec(i + 1)
 
-    def __enter__(self) -> "UdpMesh":
+    def __enter__(self) -> UdpMesh:
         return self
 
     def __exit__(self, *exc) -> None:
         pass
-
 
 
 class RemoteServer:
@@ -82,10 +82,22 @@ class RemoteServer:
     def node_spec(self, i: int = 0) -> str:  # (the server relays every frame to every client)
         return self.spec
 
-    def __enter__(self) -> "RemoteServer":
-        self.proc = subprocess.Popen([sys.executable, "-m", "can_remote", "--interface=virtual", "--channel=0",
-                                      "--host", LOOPBACK, "--port", str(self.port)],
-                                     stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    def __enter__(self) -> RemoteServer:
+        self.proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "can_remote",
+                "--interface=virtual",
+                "--channel=0",
+                "--host",
+                LOOPBACK,
+                "--port",
+                str(self.port),
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+        )
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline:
             if self.proc.poll() is not None:
@@ -108,13 +120,27 @@ class RemoteServer:
         self.proc = None
 
 
-def node_command(loaded: LoadedScenario, bus: str, log: Path | None = None, realtime: bool = False,
-                 components: tuple[str, ...] = ("controller",)) -> list[str]:
+def node_command(
+    loaded: LoadedScenario,
+    bus: str,
+    log: Path | None = None,
+    realtime: bool = False,
+    components: tuple[str, ...] = ("controller",),
+) -> list[str]:
     """The ``testbench node`` command line for components of the scenario (the shorthand's
     controller by default): the scenario itself and its overrides, so the node takes the FMUs,
     parameters and periods the scenario gives them."""
-    cmd = [sys.executable, "-m", "testbench", "node", str(Path(loaded.path).resolve()), "--component",
-           "+".join(components), "--bus", bus]
+    cmd = [
+        sys.executable,
+        "-m",
+        "testbench",
+        "node",
+        str(Path(loaded.path).resolve()),
+        "--component",
+        "+".join(components),
+        "--bus",
+        bus,
+    ]
     if loaded.shorthand:
         cmd += ["--period", repr(loaded.spec.dt)]
     for override in loaded.overrides:
@@ -157,16 +183,21 @@ class NodeProcess:
             how = f"exited with code {rc}"
         return how
 
-    def start(self, timeout: float = 30.0) -> "NodeProcess":
+    def start(self, timeout: float = 30.0) -> NodeProcess:
         return self.launch().wait_ready(timeout)
 
-    def launch(self) -> "NodeProcess":
+    def launch(self) -> NodeProcess:
         """Start the process (wait_ready waits for it: several nodes start side by side)."""
-        self.proc = subprocess.Popen(self.cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        self.proc = subprocess.Popen(
+            self.cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        )
         return self
 
-    def wait_ready(self, timeout: float = 30.0) -> "NodeProcess":
+    def wait_ready(self, timeout: float = 30.0) -> NodeProcess:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             line = self.proc.stderr.readline()
@@ -174,8 +205,10 @@ class NodeProcess:
                 threading.Thread(target=self._drain, name="node-stderr", daemon=True).start()
                 return self
             if not line and self.proc.poll() is not None:
-                raise RunFailed(f"testbench node exited with {self.proc.returncode} before it was ready: "
-                                f"{self.proc.stderr.read().strip()[-400:]}")
+                raise RunFailed(
+                    f"testbench node exited with {self.proc.returncode} before it was ready: "
+                    f"{self.proc.stderr.read().strip()[-400:]}"
+                )
         self.stop()
         raise RunFailed(f"testbench node was not ready within {timeout:.0f} s")
 
@@ -226,8 +259,9 @@ class NodeWatch:
 
     WATCH_S = 0.05
 
-    def __init__(self, nodes: "NodeProcess | list[NodeProcess]", names: list[str] | None = None,
-                 end_ns: int | None = None) -> None:
+    def __init__(
+        self, nodes: NodeProcess | list[NodeProcess], names: list[str] | None = None, end_ns: int | None = None
+    ) -> None:
         self.nodes = nodes if isinstance(nodes, list) else [nodes]
         self.names = names or ["controller"] * len(self.nodes)
         self.end_ns = end_ns  # a system's node ends by itself (exit 0) after the scenario's last step
@@ -265,7 +299,9 @@ class NodeWatch:
                 time.sleep(0.05)
                 last = " | ".join(s.strip()[:200] for s in list(node.last_lines)[-3:])
                 node.stopping = True
-                raise RunFailed(f"the {name} node {how} before the run started" + (f"; its last lines: {last}" if last else ""))
+                raise RunFailed(
+                    f"the {name} node {how} before the run started" + (f"; its last lines: {last}" if last else "")
+                )
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         pass
@@ -274,9 +310,17 @@ class NodeWatch:
         pass
 
 
-def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_log: Path | None = None,
-             realtime: bool = False, cpu: int | None = None, live=None, transport: str = "udp",
-             remote: list[str] | None = None):
+def rehearse(
+    loaded: LoadedScenario,
+    duration_s: float | None,
+    log: Path,
+    node_log: Path | None = None,
+    realtime: bool = False,
+    cpu: int | None = None,
+    live=None,
+    transport: str = "udp",
+    remote: list[str] | None = None,
+):
     """remote: the --remote items (remote_groups: node processes and their components; default the
     scenario's); realtime: SCHED_FIFO for the hil loop and the nodes, where permitted; cpu: pin the
     hil loop; transport: ``udp`` (a datagram per frame, straight to every other process) or
@@ -290,20 +334,32 @@ def rehearse(loaded: LoadedScenario, duration_s: float | None, log: Path, node_l
         raise BadInput(f"--transport {transport}: expected one of {', '.join(TRANSPORTS)}")
     groups = remote_groups(loaded, remote)
     names = ["controller" if g == ("controller",) else "+".join(g) for g in groups]
-    with (UdpMesh(len(groups)) if transport == "udp" else RemoteServer()) as server:
+    with UdpMesh(len(groups)) if transport == "udp" else RemoteServer() as server:
         nodes = []
         try:
             for i, g in enumerate(groups):
-                own_log = None if node_log is None else node_log if len(groups) == 1 else \
-                    node_log.with_name(f"{node_log.stem}-{names[i].replace('+', '-')}{node_log.suffix}")
+                own_log = (
+                    None
+                    if node_log is None
+                    else node_log
+                    if len(groups) == 1
+                    else node_log.with_name(f"{node_log.stem}-{names[i].replace('+', '-')}{node_log.suffix}")
+                )
                 nodes.append(NodeProcess(node_command(loaded, server.node_spec(i), own_log, realtime, g)).launch())
             for node in nodes:
                 node.wait_ready()
             _keep_off(cpu, realtime, [n.proc.pid for n in nodes], [server.proc.pid] if server.proc is not None else [])
-            result = run_hil(loaded, server.spec, duration_s, log, cpu=cpu, priority=realtime,
-                             observers=[NodeWatch(nodes, names, None if loaded.shorthand else
-                                                  loaded.n_steps * loaded.dt_ns)], live=live,
-                             remote=tuple(n for g in groups for n in g))
+            result = run_hil(
+                loaded,
+                server.spec,
+                duration_s,
+                log,
+                cpu=cpu,
+                priority=realtime,
+                observers=[NodeWatch(nodes, names, None if loaded.shorthand else loaded.n_steps * loaded.dt_ns)],
+                live=live,
+                remote=tuple(n for g in groups for n in g),
+            )
             if not loaded.shorthand and result.status.status == "ok" and result.status.steps == loaded.n_steps:
                 for node in nodes:  # a system's nodes end with the scenario's last step: let them
                     try:

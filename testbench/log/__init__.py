@@ -10,6 +10,7 @@
 Only the contract is re-exported here: the package is imported by the writer's child process,
 which needs none of the rest.
 """
+
 from .contract import CONTRACT_VERSION, PROFILE, SCHEMAS, arm_of, joint_state_topic, meta_json
 
 __all__ = ["CONTRACT_VERSION", "PROFILE", "SCHEMAS", "arm_of", "joint_state_topic", "meta_json"]

@@ -18,6 +18,7 @@ topics keep the names above.
 The contract itself: its version, the topics' schemas, and how a reader finds the arm.  The
 writer is ``logger.McapLogger`` (a master observer); the reader ``recorded.RecordedRun``.
 """
+
 from __future__ import annotations
 
 import json
@@ -38,7 +39,11 @@ SCHEMAS = {
                 "t": {"type": "number", "description": "simulated time, s"},
                 "q": {"type": "array", "items": {"type": ["number", "null"]}, "description": "joint positions, rad"},
                 "v": {"type": "array", "items": {"type": ["number", "null"]}, "description": "joint velocities, rad/s"},
-                "tau": {"type": "array", "items": {"type": ["number", "null"]}, "description": "applied joint torques, N m"},
+                "tau": {
+                    "type": "array",
+                    "items": {"type": ["number", "null"]},
+                    "description": "applied joint torques, N m",
+                },
             },
             "required": ["t", "q", "v", "tau"],
         },
@@ -66,7 +71,7 @@ SCHEMAS = {
             "type": "object",
             "title": "testbench.ControllerIO",
             "description": "The controller's inputs u at the step starting at t and its outputs y after it (the "
-                           "command over [t, t+h)); port order and sizes: metadata testbench/components.",
+            "command over [t, t+h)); port order and sizes: metadata testbench/components.",
             "properties": {
                 "t": {"type": "number", "description": "start of the step, s"},
                 "u": {"type": "array", "items": {"type": ["number", "null"]}},
@@ -135,5 +140,3 @@ def joint_state_topic(metadata: dict) -> list[str]:
     """For index.read_topics(more=): the arm's joint-state topic of a log (none without an arm)."""
     arm = arm_of(metadata.get("testbench") or metadata.get("testbench.start"))
     return [] if arm is None else [f"/{arm}/joint_state"]
-
-

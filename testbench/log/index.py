@@ -6,6 +6,7 @@ messages of the wanted topics are then cut out of it, at the offsets its message
 give, without parsing the other records.  A file without a summary (cut off) raises
 ``Unindexed``; callers fall back to a record-by-record read.
 """
+
 from __future__ import annotations
 
 import struct
@@ -92,7 +93,9 @@ def check_file_crcs(f, size: int) -> None:
         raise CorruptChunk("summary CRC mismatch")
 
 
-def read_topics(path: str | Path, topics: list[str], more=None) -> tuple[dict[str, dict], dict[str, list[tuple[int, bytes]]]]:
+def read_topics(
+    path: str | Path, topics: list[str], more=None
+) -> tuple[dict[str, dict], dict[str, list[tuple[int, bytes]]]]:
     """Metadata records by name, and (log_time ns, message data) per wanted topic in log-time order.
     more: metadata records by name -> further topics wanted (those a log's metadata names)."""
     from mcap.data_stream import ReadDataStream
@@ -104,7 +107,7 @@ def read_topics(path: str | Path, topics: list[str], more=None) -> tuple[dict[st
         f.seek(0)
         reader = make_reader(f)
         summary = reader.get_summary()
-        if summary is None or not summary.chunk_indexes and summary.statistics and summary.statistics.message_count:
+        if summary is None or (not summary.chunk_indexes and summary.statistics and summary.statistics.message_count):
             raise Unindexed("no summary section")
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         if more is not None:
@@ -155,7 +158,7 @@ def read_metadata_record(record: bytes) -> dict[str, str]:
         pos += 4
         if pos + n > len(body):
             raise ValueError("cut short")
-        text = bytes(body[pos:pos + n]).decode()
+        text = bytes(body[pos : pos + n]).decode()
         pos += n
         return text
 
@@ -170,4 +173,3 @@ def read_metadata_record(record: bytes) -> dict[str, str]:
         k = string()
         out[k] = string()
     return out
-

@@ -1,4 +1,5 @@
 """``McapLogger``: the master observer that writes one MCAP run log (the contract: ``contract``)."""
+
 from __future__ import annotations
 
 import json
@@ -9,8 +10,8 @@ import orjson
 
 from ..speedups import speedups
 from .contract import CONTRACT_VERSION, PROFILE, SCHEMAS
-from .target import partial_path, partials_of
 from .rows import BATCH_STEPS, CHUNK_DURATION_NS, NUMPY_OPTION, JsonRows, dumps, format_frames, quoted_json
+from .target import partial_path, partials_of
 from .writer import McapWriter
 
 
@@ -31,10 +32,22 @@ class McapLogger:
     versions, components); monitor: the TargetMonitor whose rows become /targets messages.
     """
 
-    def __init__(self, path: str | Path, run_info: dict, monitor=None, plant_name: str = "plant",
-                 controller=None, background: bool | str = False, metrics=None, viz_rate_hz: float | None = None,
-                 foxglove: bool = True, live=None, plants: list[str] | None = None, io: list | None = None,
-                 sign=None) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        run_info: dict,
+        monitor=None,
+        plant_name: str = "plant",
+        controller=None,
+        background: bool | str = False,
+        metrics=None,
+        viz_rate_hz: float | None = None,
+        foxglove: bool = True,
+        live=None,
+        plants: list[str] | None = None,
+        io: list | None = None,
+        sign=None,
+    ) -> None:
         self.path = Path(path)
         self.sign = sign  # an Ed25519 private key: the log ends with its signature (log/signing.py)
         self.writing = partial_path(self.path)  # where the log is until finished
@@ -52,7 +65,7 @@ class McapLogger:
         self.topics = {f"/{p}/joint_state": "/plant/joint_state" for p in self.plants}
         self.topics |= {f"/{c.name}/io": "/controller/io" for c in self.io}
         self.topics |= {t: t for t in SCHEMAS if t not in ("/plant/joint_state", "/controller/io")}
-        self.counts = {topic: 0 for topic in self.topics}  # topic -> its schema's topic in SCHEMAS
+        self.counts = dict.fromkeys(self.topics, 0)  # topic -> its schema's topic in SCHEMAS
         self.viz_rate_hz = viz_rate_hz  # /tf and /joint_states for Foxglove (testbench/viz/topics.py)
         self.foxglove = foxglove  # False: the contract's topics only
         if foxglove:  # (loaded now, not in the run's first step: the SDK takes a few ms to import)
@@ -69,8 +82,10 @@ class McapLogger:
     def _failed(self, e: OSError) -> None:
         """The file cannot take more (ENOSPC, EIO, a quota): stop writing, keep what is on disk
         (readable with verify --partial) and end the run as failed, saying why, in one line."""
-        self.write_error = (f"log {self.path}: write failed: {e.strerror or e}; what was written is in "
-                            f"{self.writing} (testbench verify --partial {self.path})")
+        self.write_error = (
+            f"log {self.path}: write failed: {e.strerror or e}; what was written is in "
+            f"{self.writing} (testbench verify --partial {self.path})"
+        )
         f, self._file = self._file, None
         if f is not None:
             try:
@@ -110,8 +125,9 @@ class McapLogger:
                 raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
             self._writer = w = McapWriterProcess(self._file, chunk_duration_ns=CHUNK_DURATION_NS)
         else:
-            self._writer = w = McapWriter(self._file, background=bool(self.background),
-                                          chunk_duration_ns=CHUNK_DURATION_NS)
+            self._writer = w = McapWriter(
+                self._file, background=bool(self.background), chunk_duration_ns=CHUNK_DURATION_NS
+            )
             if self.sign is not None:
                 w.keep_digest()
         self._base_writer = w
@@ -123,8 +139,12 @@ class McapLogger:
         for topic, template in self.topics.items():
             if template not in schema_ids:
                 name, schema = SCHEMAS[template]
-                schema_ids[template] = w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-            self._channels[topic] = w.register_channel(topic=topic, message_encoding="json", schema_id=schema_ids[template])
+                schema_ids[template] = w.register_schema(
+                    name=name, encoding="jsonschema", data=json.dumps(schema).encode()
+                )
+            self._channels[topic] = w.register_channel(
+                topic=topic, message_encoding="json", schema_id=schema_ids[template]
+            )
         w.add_metadata("testbench.start", self._metadata())
         self._targets_written = 0
         self._h_ns = master.h_ns
@@ -148,8 +168,9 @@ class McapLogger:
         for c in self.io:
             topic = f"/{c.name}/io"
             rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
-            self._io_steps.append((rate, self._channels[topic], topic,
-                                   {"t": 0.0, "u": c.input_buffer, "y": c.output_buffer}, []))
+            self._io_steps.append(
+                (rate, self._channels[topic], topic, {"t": 0.0, "u": c.input_buffer, "y": c.output_buffer}, [])
+            )
         # with the C hot path, the same messages batched as rows (JsonRows); else one dump a message
         self._rows = JsonRows(w, master.h_ns, master.t0_ns, BATCH_STEPS) if speedups is not None else None
         if self._rows is not None:
@@ -161,9 +182,21 @@ class McapLogger:
         self._since_batch = 0
         from ..viz.topics import FoxgloveTopics, NoTopics
 
-        self._viz = NoTopics() if not self.foxglove else FoxgloveTopics(
-            w, master.by_name[self.plant_name], self.io, self._network, self.viz_rate_hz,
-            str(self.run_info.get("scenario_file", "")), h_ns=master.h_ns, t0_ns=master.t0_ns, rows=self._rows)
+        self._viz = (
+            NoTopics()
+            if not self.foxglove
+            else FoxgloveTopics(
+                w,
+                master.by_name[self.plant_name],
+                self.io,
+                self._network,
+                self.viz_rate_hz,
+                str(self.run_info.get("scenario_file", "")),
+                h_ns=master.h_ns,
+                t0_ns=master.t0_ns,
+                rows=self._rows,
+            )
+        )
 
     def _counter(self, topic: str):
         def count(n: int) -> None:
@@ -231,8 +264,14 @@ class McapLogger:
 
     def _write_targets(self) -> None:
         for row in self.monitor.rows[self._targets_written :]:
-            msg = {"t": row.t_ns * 1e-9, "index": row.index, "q_target": row.q_target,
-                   "v_target": row.v_target, "q": row.q, "v": row.v}
+            msg = {
+                "t": row.t_ns * 1e-9,
+                "index": row.index,
+                "q_target": row.q_target,
+                "v_target": row.v_target,
+                "q": row.q,
+                "v": row.v,
+            }
             self._writer.add_message(self._channels["/targets"], row.t_ns, dumps(msg), row.t_ns)
             self.counts["/targets"] += 1
         self._targets_written = len(self.monitor.rows)
@@ -303,7 +342,7 @@ class McapLogger:
         self._file = None
         os.replace(self.writing, self.path)
         for left in partials_of(self.path):  # what killed runs left: superseded (a live writer's is kept)
-            pid = int(left.name[len(self.path.name) + 1:-len(".partial")])
+            pid = int(left.name[len(self.path.name) + 1 : -len(".partial")])
             if not _alive(pid):
                 try:
                     left.unlink()

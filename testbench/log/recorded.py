@@ -5,6 +5,7 @@
 ``targets`` and ``target_errors`` (per-target and mean errors, scored as the run scored them),
 ``events(kind)``, ``max_torque``, and ``check(expect)`` (testbench verify's checks on it).
 """
+
 from __future__ import annotations
 
 import json
@@ -57,8 +58,10 @@ class RecordedRun:
         try:
             return read_topics(self.path, topics)
         except Unindexed as e:
-            raise BadInput(f"{self.path}: truncated MCAP ({e}: the writer did not finish); "
-                           f"testbench verify --partial reads what it holds") from None
+            raise BadInput(
+                f"{self.path}: truncated MCAP ({e}: the writer did not finish); "
+                f"testbench verify --partial reads what it holds"
+            ) from None
         except CorruptChunk as e:
             raise BadInput(f"{self.path}: corrupt MCAP ({e})") from None
         except Exception as e:  # mcap, zstd: each their own kind of damage
@@ -82,8 +85,10 @@ class RecordedRun:
             raise BadInput(f"{self.path}: not a testbench log")
         meta = records.get("testbench", records.get("testbench.start"))
         if meta.get("contract_version") != CONTRACT_VERSION:
-            raise BadInput(f"{self.path}: a log of contract version {meta.get('contract_version')!r}; this testbench "
-                           f"reads version {CONTRACT_VERSION}")
+            raise BadInput(
+                f"{self.path}: a log of contract version {meta.get('contract_version')!r}; this testbench "
+                f"reads version {CONTRACT_VERSION}"
+            )
         return meta
 
     @property
@@ -109,7 +114,7 @@ class RecordedRun:
             raise BadInput(f"{self.path}: a system without an arm: no joint state (its components log /<name>/io)")
         return f"/{arm}/joint_state"
 
-    def joint_states(self) -> "JointStates":
+    def joint_states(self) -> JointStates:
         """The arm's joint state at every step: ``t, q, v, tau = run.joint_states()`` (see
         JointStates), nulls as NaN."""
         rows = [m for _, m in self._messages(self.joint_state_topic)]
@@ -121,9 +126,17 @@ class RecordedRun:
 
     @cached_property
     def targets(self) -> list[TargetRow]:
-        return [TargetRow(m["index"], t, m["q_target"], m["v_target"],
-                          [np.nan if x is None else x for x in m["q"]], [np.nan if x is None else x for x in m["v"]])
-                for t, m in self._messages("/targets")]
+        return [
+            TargetRow(
+                m["index"],
+                t,
+                m["q_target"],
+                m["v_target"],
+                [np.nan if x is None else x for x in m["q"]],
+                [np.nan if x is None else x for x in m["v"]],
+            )
+            for t, m in self._messages("/targets")
+        ]
 
     @cached_property
     def target_errors(self) -> TargetErrors:

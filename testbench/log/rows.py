@@ -1,6 +1,7 @@
 """The per-step JSON messages of the run log and their formatting: numbers as JSON takes them
 (NaN and infinity as null), integer nanoseconds as exact decimal seconds, and ``JsonRows``, the
 per-step topics written through the C hot path (its Python twin is ``McapLogger``'s own loop)."""
+
 from __future__ import annotations
 
 import json
@@ -86,7 +87,9 @@ class JsonRows:
     def _root(self, view) -> tuple:
         """(the buffer a view is a stretch of, the view's first element in it)."""
         np = self._np
-        if not (isinstance(view, np.ndarray) and view.dtype == np.float64 and view.ndim == 1 and view.flags.c_contiguous):
+        if not (
+            isinstance(view, np.ndarray) and view.dtype == np.float64 and view.ndim == 1 and view.flags.c_contiguous
+        ):
             raise TypeError(f"a JSON row topic logs contiguous float64 arrays, got {type(view).__name__}")
         root = view
         while isinstance(root.base, np.ndarray):
@@ -177,8 +180,7 @@ class JsonRows:
             if key not in chosen:
                 every, phase = rate if rate is not None else (1, 0)
                 first = 0 if k0 >= 0 else 1  # the row of k = 0
-                rows = ([0] if k0 < 0 and at_t0 else []) + \
-                    list(range(first + (phase - (k0 + first)) % every, n, every))
+                rows = ([0] if k0 < 0 and at_t0 else []) + list(range(first + (phase - (k0 + first)) % every, n, every))
                 end = 1 if time == "end" else 0
                 chosen[key] = (rows, [self.t0_ns + (k0 + i + end) * self.h_ns for i in rows])
             rows, times = chosen[key]
@@ -209,8 +211,10 @@ def py_format_frames(frames: list, cache: dict, quote) -> list[tuple[int, bytes]
         key = (bus, msg.arbitration_id, msg.dlc, sender)
         template = cache.get(key)
         if template is None:
-            template = cache[key] = ('{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s}'
-                                     % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender))).encode()
+            template = cache[key] = (
+                '{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s}'
+                % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender))
+            ).encode()
         if msg.timestamp != last_stamp:  # the frames of one step share their time
             last_stamp = msg.timestamp
             t_ns = round(last_stamp * 1e9)

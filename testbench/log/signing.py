@@ -16,6 +16,7 @@ signed final record states).
 What a signature does not prove: that the run was run on the bench it names, or correctly; only
 that the holder of the private key wrote these bytes.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -33,8 +34,9 @@ def _crypto():
         from cryptography.hazmat.primitives import serialization
         from cryptography.hazmat.primitives.asymmetric import ed25519
     except ImportError:
-        raise BadInput("signing logs needs the cryptography library: pip install '.[sign]' "
-                       "(or 'cryptography')") from None
+        raise BadInput(
+            "signing logs needs the cryptography library: pip install '.[sign]' (or 'cryptography')"
+        ) from None
     return serialization, ed25519
 
 
@@ -46,8 +48,9 @@ def keygen(path: Path) -> tuple[Path, Path]:
         if p.exists():
             raise BadInput(f"{p}: exists; keygen does not overwrite a key")
     key = ed25519.Ed25519PrivateKey.generate()
-    private = key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                serialization.NoEncryption())
+    private = key.private_bytes(
+        serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+    )
     public = key.public_key().public_bytes(serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
@@ -73,11 +76,16 @@ def _load_key(path: Path, private: bool):
     what = "private key" if private else "public key"
     data = _read_key(path, what)
     try:
-        key = serialization.load_pem_private_key(data, password=None) if private else \
-            serialization.load_pem_public_key(data)
+        key = (
+            serialization.load_pem_private_key(data, password=None)
+            if private
+            else serialization.load_pem_public_key(data)
+        )
     except (ValueError, TypeError) as e:
-        raise BadInput(f"{path}: not a {what} in PEM ({str(e).splitlines()[0][:120]}); testbench keygen "
-                       f"{'makes one' if private else 'writes KEY.pub'}") from None
+        raise BadInput(
+            f"{path}: not a {what} in PEM ({str(e).splitlines()[0][:120]}); testbench keygen "
+            f"{'makes one' if private else 'writes KEY.pub'}"
+        ) from None
     if not isinstance(key, ed25519.Ed25519PrivateKey if private else ed25519.Ed25519PublicKey):
         raise BadInput(f"{path}: a {type(key).__name__}; logs are signed with Ed25519 keys (testbench keygen)")
     return key
@@ -104,10 +112,14 @@ def fingerprint(public_key) -> str:
 def signature_record(private_key, digest: bytes) -> dict[str, str]:
     """The ``testbench.signature`` metadata: the signature of the SHA-256 ``digest`` of every byte
     before it."""
-    return {"algorithm": "ed25519", "covers": "sha256 of every byte of the file before this record",
-            "sha256": digest.hex(), "public_key": _raw_public(private_key.public_key()).hex(),
-            "key": fingerprint(private_key.public_key()),
-            "signature": private_key.sign(_CONTEXT + digest).hex()}
+    return {
+        "algorithm": "ed25519",
+        "covers": "sha256 of every byte of the file before this record",
+        "sha256": digest.hex(),
+        "public_key": _raw_public(private_key.public_key()).hex(),
+        "key": fingerprint(private_key.public_key()),
+        "signature": private_key.sign(_CONTEXT + digest).hex(),
+    }
 
 
 def check_signature(log: Path, public_key) -> tuple[bool, str]:

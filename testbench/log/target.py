@@ -12,6 +12,7 @@ opens it.
   under the final name, and two runs writing one ``-o`` never interleave.  ``partials_of(path)``
   finds what killed runs left (``verify --partial`` reads the newest).
 """
+
 from __future__ import annotations
 
 import os
@@ -45,8 +46,11 @@ def partials_of(path: Path) -> list[Path]:
     """What runs killed while writing ``path`` left beside it, the newest first."""
     path = Path(path)
     try:
-        found = [p for p in path.parent.glob(f"{glob_escape(path.name)}.*{PARTIAL}")
-                 if p.name[len(path.name) + 1:-len(PARTIAL)].isdigit()]
+        found = [
+            p
+            for p in path.parent.glob(f"{glob_escape(path.name)}.*{PARTIAL}")
+            if p.name[len(path.name) + 1 : -len(PARTIAL)].isdigit()
+        ]
     except OSError:
         return []
     return sorted(found, key=lambda p: p.stat().st_mtime_ns, reverse=True)
@@ -66,8 +70,10 @@ def check_input(path: Path, what: str = "log") -> None:
     except FileNotFoundError:
         left = partials_of(path) if what == "log" else []
         if left:
-            raise BadInput(f"{path}: log file not found; a run killed while writing it left {left[0]}: "
-                           f"testbench verify --partial {path} reads what it holds") from None
+            raise BadInput(
+                f"{path}: log file not found; a run killed while writing it left {left[0]}: "
+                f"testbench verify --partial {path} reads what it holds"
+            ) from None
         raise BadInput(f"{path}: {what} file not found") from None
     except (OSError, ValueError) as e:
         raise BadInput(f"{path!r}: cannot read the {what}: {e}") from None
@@ -88,8 +94,10 @@ def check_output(path: Path, inputs: dict[str, Path] | None = None, option: str 
     if st is not None:
         if not stat.S_ISREG(st.st_mode):
             name = "run.mcap" if what == "a log" else "frames" + "".join(Path(path).suffixes[-1:] or [".asc"])
-            raise BadInput(f"{where}: {_kind(st.st_mode)}; {what} is written to a file (give a file name, e.g. "
-                           f"{Path(path) / name if stat.S_ISDIR(st.st_mode) else name})")
+            raise BadInput(
+                f"{where}: {_kind(st.st_mode)}; {what} is written to a file (give a file name, e.g. "
+                f"{Path(path) / name if stat.S_ISDIR(st.st_mode) else name})"
+            )
         for name, p in (inputs or {}).items():
             try:
                 other = os.stat(p)

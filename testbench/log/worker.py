@@ -16,6 +16,7 @@ pipe, writes every chunk it was given and exits without the summary: the log rea
 ``verify --partial``, as any log cut short.  The child runs at normal priority, off the CPUs the
 parent is pinned to, whatever the parent's real-time settings.
 """
+
 from __future__ import annotations
 
 import os
@@ -39,15 +40,21 @@ class McapWriterProcess(McapWriter):
     stream: the open (binary, empty) file the log goes to; the child writes to its descriptor.
     Times are integer nanoseconds, as McapWriter's."""
 
-    def __init__(self, stream, chunk_size: int = 1 << 20, compression_level: int = 1,
-                 chunk_duration_ns: int = 1_000_000_000) -> None:
-        super().__init__(stream, chunk_size=chunk_size, compression_level=compression_level,
-                         chunk_duration_ns=chunk_duration_ns)
+    def __init__(
+        self, stream, chunk_size: int = 1 << 20, compression_level: int = 1, chunk_duration_ns: int = 1_000_000_000
+    ) -> None:
+        super().__init__(
+            stream, chunk_size=chunk_size, compression_level=compression_level, chunk_duration_ns=chunk_duration_ns
+        )
         stream.flush()
         fd = stream.fileno()
         self._proc = subprocess.Popen(
             [sys.executable, "-m", "testbench.log.worker", str(fd), str(compression_level)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, pass_fds=(fd,), close_fds=True)
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            pass_fds=(fd,),
+            close_fds=True,
+        )
         self._pipe = self._proc.stdin.fileno()
         self._answers = self._proc.stdout.fileno()
         try:

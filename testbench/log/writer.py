@@ -12,6 +12,7 @@ Why not the mcap library's writer: its add_message costs about 10 us a message h
 record building per call); this one packs one header with struct and appends to the chunk buffer,
 about 1 us.  The mcap library still reads everything this writes (the tests do).
 """
+
 from __future__ import annotations
 
 import struct
@@ -47,8 +48,14 @@ def _record(opcode: int, content: bytes) -> bytes:
 class McapWriter:
     """Writes one MCAP file to a binary stream; call finish() to close the file properly."""
 
-    def __init__(self, stream: BinaryIO, chunk_size: int = 1 << 20, compression_level: int = 1,
-                 background: bool = False, chunk_duration_ns: int = 1_000_000_000) -> None:
+    def __init__(
+        self,
+        stream: BinaryIO,
+        chunk_size: int = 1 << 20,
+        compression_level: int = 1,
+        background: bool = False,
+        chunk_duration_ns: int = 1_000_000_000,
+    ) -> None:
         """chunk_size (bytes, uncompressed) and chunk_duration_ns (log time): a chunk is finished
         when it reaches either, and handed to the stream with a flush, so that a writer killed
         outright (SIGKILL, power) loses at most that much.  background: compress and write finished chunks on a worker thread (zstd releases the
@@ -119,16 +126,22 @@ class McapWriter:
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
         sid = len(self._schemas) + 1
-        rec = _record(OP_SCHEMA, struct.pack("<H", sid) + _string(name) + _string(encoding)
-                      + struct.pack("<I", len(data)) + data)
+        rec = _record(
+            OP_SCHEMA, struct.pack("<H", sid) + _string(name) + _string(encoding) + struct.pack("<I", len(data)) + data
+        )
         self._schemas.append(rec)
         self._write(rec)
         return sid
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict | None = None) -> int:
         cid = len(self._channels)
-        rec = _record(OP_CHANNEL, struct.pack("<HH", cid, schema_id) + _string(topic) + _string(message_encoding)
-                      + _string_map(metadata or {}))
+        rec = _record(
+            OP_CHANNEL,
+            struct.pack("<HH", cid, schema_id)
+            + _string(topic)
+            + _string(message_encoding)
+            + _string_map(metadata or {}),
+        )
         self._channels.append(rec)
         self._channel_counts[cid] = 0
         self._write(rec)
@@ -197,7 +210,9 @@ class McapWriter:
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._wait()  # after every chunk already finished (rare: the start and the end of a log)
         rec = _record(OP_METADATA, _string(name) + _string_map(data))
-        self._metadata_indexes.append(_record(OP_METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + _string(name)))
+        self._metadata_indexes.append(
+            _record(OP_METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + _string(name))
+        )
         self._counts["metadata"] += 1
         self._write(rec)
         self._out.flush()  # the run's description is on disk before its first message
@@ -245,7 +260,7 @@ class McapWriter:
         compressed = self._compressor.compress(raw)
         crc = zlib.crc32(raw)
         a = clock()
-        head = (struct.pack("<QQQI", start, end, len(raw), crc) + _string("zstd") + struct.pack("<Q", len(compressed)))
+        head = struct.pack("<QQQI", start, end, len(raw), crc) + _string("zstd") + struct.pack("<Q", len(compressed))
         chunk_start = self._pos
         record_head = struct.pack("<BQ", OP_CHUNK, len(head) + len(compressed)) + head
         if spans is not None:
@@ -265,10 +280,17 @@ class McapWriter:
             self._write(rec)
         a = clock()
         offset_map = b"".join(struct.pack("<HQ", cid, off) for cid, off in offsets)
-        self._chunk_indexes.append(_record(
-            OP_CHUNK_INDEX,
-            struct.pack("<QQQQ", start, end, chunk_start, chunk_length) + struct.pack("<I", len(offset_map)) + offset_map
-            + struct.pack("<Q", self._pos - index_start) + _string("zstd") + struct.pack("<QQ", len(compressed), len(raw))))
+        self._chunk_indexes.append(
+            _record(
+                OP_CHUNK_INDEX,
+                struct.pack("<QQQQ", start, end, chunk_start, chunk_length)
+                + struct.pack("<I", len(offset_map))
+                + offset_map
+                + struct.pack("<Q", self._pos - index_start)
+                + _string("zstd")
+                + struct.pack("<QQ", len(compressed), len(raw)),
+            )
+        )
         self._counts["chunks"] += 1
         self._counts["messages"] += sum(len(e) // 16 for e in index.values())
         self._start_time = start if self._start_time is None else min(self._start_time, start)
@@ -303,10 +325,22 @@ class McapWriter:
                     summary.extend(r)
 
         counts = b"".join(struct.pack("<HQ", cid, n) for cid, n in sorted(self._channel_counts.items()))
-        stats = _record(OP_STATISTICS, struct.pack(
-            "<QHIIIIQQ", self._counts["messages"], len(self._schemas), len(self._channels), 0,
-            self._counts["metadata"], self._counts["chunks"], self._start_time or 0, self._end_time)
-            + struct.pack("<I", len(counts)) + counts)
+        stats = _record(
+            OP_STATISTICS,
+            struct.pack(
+                "<QHIIIIQQ",
+                self._counts["messages"],
+                len(self._schemas),
+                len(self._channels),
+                0,
+                self._counts["metadata"],
+                self._counts["chunks"],
+                self._start_time or 0,
+                self._end_time,
+            )
+            + struct.pack("<I", len(counts))
+            + counts,
+        )
         group(OP_SCHEMA, self._schemas)
         group(OP_CHANNEL, self._channels)
         group(OP_STATISTICS, [stats])

@@ -1,6 +1,7 @@
 """What the figures of runs and of sweeps share: a log read as arrays (``read_run``), matplotlib
 on the file-only backend (``pyplot``, ``save``), a run's title and desired trajectory, and the
 overlay of several runs (one joint of each, each run's error below)."""
+
 from __future__ import annotations
 
 import json
@@ -9,7 +10,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import BadInput
-
 
 FORMATS = ("png", "svg", "pdf")
 
@@ -21,8 +21,10 @@ def read_run(path: Path) -> dict:
     run = RecordedRun(path)  # BadInput if the file is missing
     try:
         states = run.joint_states()
-        targets = [{"t": r.t_ns * 1e-9, "q_target": r.q_target, "v_target": r.v_target, "q": r.q, "v": r.v}
-                   for r in run.targets]
+        targets = [
+            {"t": r.t_ns * 1e-9, "q_target": r.q_target, "v_target": r.v_target, "q": r.q, "v": r.v}
+            for r in run.targets
+        ]
         impulses = [(e["t"], e["detail"].get("joint", 1), e["detail"].get("torque")) for e in run.events("impulse")]
         events = run.events()
         meta = run.meta
@@ -32,11 +34,21 @@ def read_run(path: Path) -> dict:
         raise BadInput(f"{path}: not a readable testbench log: {e}") from None
     if not len(states["t"]):
         if "node" in meta and "scenario_resolved" not in meta:
-            raise BadInput(f"{path}: a testbench node log (what a node saw and sent, no plant states); report takes "
-                           f"the log of a run (testbench run, hil or rehearse)")
+            raise BadInput(
+                f"{path}: a testbench node log (what a node saw and sent, no plant states); report takes "
+                f"the log of a run (testbench run, hil or rehearse)"
+            )
         raise BadInput(f"{path}: no {run.joint_state_topic} messages: not a testbench log")
-    return {"t": states["t"], "q": states["q"], "v": states["v"], "tau": states["tau"], "targets": targets,
-            "impulses": impulses, "events": events, "meta": meta}
+    return {
+        "t": states["t"],
+        "q": states["q"],
+        "v": states["v"],
+        "tau": states["tau"],
+        "targets": targets,
+        "impulses": impulses,
+        "events": events,
+        "meta": meta,
+    }
 
 
 def pyplot():
@@ -113,7 +125,7 @@ def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0, forma
     for label, (path, run) in zip(labels, runs):
         step = max(1, len(run["t"]) // 5000)  # enough points for the eye, not millions
         t = run["t"][::step]
-        line, = ax.plot(t, run["q"][::step, joint], lw=1.2, label=label)
+        (line,) = ax.plot(t, run["q"][::step, joint], lw=1.2, label=label)
         qd = desired_trajectory(run)
         if qd is not None:
             ax_e.plot(t, (run["q"][:, joint] - qd[:, joint])[::step], lw=1.2, color=line.get_color())
@@ -123,8 +135,14 @@ def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0, forma
                 desired_drawn = True
         elif run["targets"]:
             tt = [tg["t"] for tg in run["targets"]]
-            ax_e.plot(tt, [abs(tg["q"][joint] - tg["q_target"][joint]) for tg in run["targets"]], "o-",
-                      lw=0.8, ms=4, color=line.get_color())
+            ax_e.plot(
+                tt,
+                [abs(tg["q"][joint] - tg["q_target"][joint]) for tg in run["targets"]],
+                "o-",
+                lw=0.8,
+                ms=4,
+                color=line.get_color(),
+            )
             error_kind = error_kind or "|q - q target| [rad]"
             if not targets_drawn:
                 ax.plot(tt, [tg["q_target"][joint] for tg in run["targets"]], "ko", mfc="none", ms=7, label="targets")

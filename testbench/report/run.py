@@ -8,6 +8,7 @@ and bus.  With several logs, like seed 001's Figs. 1-3: one joint of every log o
 each run's error below.  With ``--family``, seed 000's Fig. 1: a family of critically damped
 trajectories that all meet theta(td) = theta_d (eq. 3).  PNG, SVG or PDF; a choice of joints.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -17,8 +18,6 @@ import numpy as np
 from ..errors import BadInput
 from .plot import FORMATS, desired_trajectory, plot_overlay, pyplot, read_run, save, title
 from .sweep import report_sweep
-
-
 
 SAFETY_STOPS = ("instability", "tracking_limit", "nonfinite", "failure", "node_died")
 
@@ -101,13 +100,21 @@ def plot_run(run: dict, out: Path, title: str, joints=None, formats=("png",)) ->
         ax_v.plot(run["t"], run["v"][:, j], lw=1.2, color=c)
         ax_tau.plot(run["t"], run["tau"][:, j], lw=1.0, color=c)
         if qd is not None:
-            ax_q.plot(run["t"], qd[:, j], "--", lw=1.0, color=c, alpha=0.8,
-                      label="desired (eq. 4.1)" if j == sel[0] else None)
+            ax_q.plot(
+                run["t"], qd[:, j], "--", lw=1.0, color=c, alpha=0.8, label="desired (eq. 4.1)" if j == sel[0] else None
+            )
     for k, tg in enumerate(run["targets"]):
         for j in sel:
             c = colors[j % len(colors)]
-            ax_q.plot([tg["t"]], [tg["q_target"][j]], "o", mfc="none", mec=c, ms=7,
-                      label="targets" if k == 0 and j == sel[0] else None)
+            ax_q.plot(
+                [tg["t"]],
+                [tg["q_target"][j]],
+                "o",
+                mfc="none",
+                mec=c,
+                ms=7,
+                label="targets" if k == 0 and j == sel[0] else None,
+            )
             ax_v.plot([tg["t"]], [tg["v_target"][j]], "o", mfc="none", mec=c, ms=7)
     if has_error:
         ax_e = axes[3]
@@ -149,8 +156,12 @@ def plot_trajectory_family(out: Path, formats=("png",)) -> list[Path]:
         for branch in (0, -1):
             g = position_only_gamma(theta0, w0, theta_d, td, 1.0, branch)
             if np.isfinite(g) and g > 0:
-                ax.plot(t, simulate_pd(theta0, w0, g, 0.0, t), lw=1.2,
-                        label=f"omega0 = {w0:+.1f} rad/s (W{branch if branch else '0'}, gamma/m = {g:.3f})")
+                ax.plot(
+                    t,
+                    simulate_pd(theta0, w0, g, 0.0, t),
+                    lw=1.2,
+                    label=f"omega0 = {w0:+.1f} rad/s (W{branch if branch else '0'}, gamma/m = {g:.3f})",
+                )
     ax.plot([td], [theta_d], "ko", mfc="none", ms=9)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("position [rad]")

@@ -17,6 +17,7 @@ Drawn to read at a thousand runs (the summary's rows; logs only for the overlays
 Every axis has its unit; no offset notation; runs that did not finish (a stopped campaign) are
 left out and counted in the titles.
 """
+
 from __future__ import annotations
 
 import json
@@ -34,9 +35,26 @@ OVERLAY_SAMPLE = 100  # runs read for an overlay's band (each log is read whole:
 WORST_RUNS = 5  # runs drawn and named in an overlay (at most 10)
 LEVELS = 12  # a varied value with at most this many distinct values is a level (a grid's)
 MAX_LINES = 10  # labelled lines in a metric-against figure; more are drawn grey, unlabelled
-KEY_UNITS = {"t": "s", "until": "s", "duration": "s", "dt": "s", "period": "s", "offset": "s", "torque": "N m",
-             "mass": "kg", "length": "m", "q0": "rad", "v0": "rad/s", "q": "rad", "v": "rad/s", "drop": "1",
-             "corrupt": "1", "latency_steps": "steps", "bitrate": "bit/s", "data_bitrate": "bit/s"}
+KEY_UNITS = {
+    "t": "s",
+    "until": "s",
+    "duration": "s",
+    "dt": "s",
+    "period": "s",
+    "offset": "s",
+    "torque": "N m",
+    "mass": "kg",
+    "length": "m",
+    "q0": "rad",
+    "v0": "rad/s",
+    "q": "rad",
+    "v": "rad/s",
+    "drop": "1",
+    "corrupt": "1",
+    "latency_steps": "steps",
+    "bitrate": "bit/s",
+    "data_bitrate": "bit/s",
+}
 
 
 def read_summary(folder: Path) -> dict:
@@ -85,14 +103,18 @@ class SweepAxes:
         distinct = {k: {json.dumps(r["values"].get(k), sort_keys=True) for r in rows} for k in self.keys}
         self.numeric = [k for k in self.keys if all(_numeric(r["values"].get(k)) for r in rows)]
         random_keys = _random_keys({r["scenario"] for r in rows})
-        self.categories = [k for k in self.keys if k not in self.numeric and len(distinct[k]) > 1
-                           and k not in (random_keys or ())]
+        self.categories = [
+            k for k in self.keys if k not in self.numeric and len(distinct[k]) > 1 and k not in (random_keys or ())
+        ]
         if random_keys is None:
             self.drawn = [k for k in self.keys if len(distinct[k]) > LEVELS]
         else:
             self.drawn = [k for k in self.keys if k in random_keys and len(distinct[k]) > 1]
-        self.levels = [k for k in self.numeric if 1 < len(distinct[k]) and k not in self.drawn
-                       and (random_keys is not None or len(distinct[k]) <= LEVELS)]
+        self.levels = [
+            k
+            for k in self.numeric
+            if 1 < len(distinct[k]) and k not in self.drawn and (random_keys is not None or len(distinct[k]) <= LEVELS)
+        ]
         self.name_file = len({r["scenario"] for r in rows}) > 1  # (one file: labels need not name it)
 
 
@@ -179,7 +201,7 @@ def _badness(r: dict) -> tuple:
 def plot_overlay(rows: list[dict], out: Path, joint: int = 0, total: int | None = None, label: str = "") -> list[Path]:
     """Median and 5-95 % band of joint ``joint`` over the runs, the worst runs named."""
     plt = pyplot()
-    worst = sorted(rows, key=_badness)[:min(WORST_RUNS, 10)]
+    worst = sorted(rows, key=_badness)[: min(WORST_RUNS, 10)]
     step = max(1, len(rows) // OVERLAY_SAMPLE)
     sample = rows[::step][:OVERLAY_SAMPLE]
     read: dict[str, dict] = {}
@@ -206,16 +228,18 @@ def plot_overlay(rows: list[dict], out: Path, joint: int = 0, total: int | None 
             return np.interp(t, run["t"], run["q"][:, joint] - d[:, joint]) if d is not None else None
         return None
 
-    qs = np.array([np.interp(t, run["t"], run["q"][:, joint]) for rid, run in read.items()
-                   if any(rid == r["id"] for r in sample)])
+    qs = np.array(
+        [np.interp(t, run["t"], run["q"][:, joint]) for rid, run in read.items() if any(rid == r["id"] for r in sample)]
+    )
     fig, (ax, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5), layout="constrained")
     lo, med, hi = np.percentile(qs, [5, 50, 95], axis=0)
     ax.fill_between(t, lo, hi, color="tab:blue", alpha=0.25, lw=0, label="5-95 % of the runs")
     ax.plot(t, med, color="tab:blue", lw=1.5, label="median")
     if qd is not None:
         ax.plot(first["t"], qd[:, joint], "k--", lw=1.0, label="desired")
-        errs = np.array([e for rid, run in read.items() if any(rid == r["id"] for r in sample)
-                         if (e := error(run)) is not None])
+        errs = np.array(
+            [e for rid, run in read.items() if any(rid == r["id"] for r in sample) if (e := error(run)) is not None]
+        )
         elo, emed, ehi = np.percentile(errs, [5, 50, 95], axis=0)
         ax_e.fill_between(t, elo, ehi, color="tab:blue", alpha=0.25, lw=0)
         ax_e.plot(t, emed, color="tab:blue", lw=1.5)
@@ -223,9 +247,13 @@ def plot_overlay(rows: list[dict], out: Path, joint: int = 0, total: int | None 
     elif first["targets"]:
         tt = [tg["t"] for tg in first["targets"]]
         ax.plot(tt, [tg["q_target"][joint] for tg in first["targets"]], "ko", mfc="none", ms=7, label="targets")
-        per = np.array([[abs(tg["q"][joint] - tg["q_target"][joint]) for tg in run["targets"]]
-                        for rid, run in read.items() if any(rid == r["id"] for r in sample)
-                        and len(run["targets"]) == len(tt)])
+        per = np.array(
+            [
+                [abs(tg["q"][joint] - tg["q_target"][joint]) for tg in run["targets"]]
+                for rid, run in read.items()
+                if any(rid == r["id"] for r in sample) and len(run["targets"]) == len(tt)
+            ]
+        )
         if per.size:
             elo, emed, ehi = (np.where(x > 0, x, np.nan) for x in np.percentile(per, [5, 50, 95], axis=0))
             ax_e.fill_between(tt, elo, ehi, color="tab:blue", alpha=0.25, lw=0)
@@ -240,8 +268,13 @@ def plot_overlay(rows: list[dict], out: Path, joint: int = 0, total: int | None 
         c = colors[k % len(colors)]
         what = "FAIL" if r["verdict"] != "pass" else "worst"
         x = r.get("mean_q_error")
-        ax.plot(run["t"], run["q"][:, joint], lw=0.8, color=c,
-                label=f"{r['id']} ({what}" + (f", mean |Δθ| {x:.3g} rad)" if x is not None else ")"))
+        ax.plot(
+            run["t"],
+            run["q"][:, joint],
+            lw=0.8,
+            color=c,
+            label=f"{r['id']} ({what}" + (f", mean |Δθ| {x:.3g} rad)" if x is not None else ")"),
+        )
         if qd is not None and (e := error(run)) is not None:
             ax_e.plot(t, e, lw=0.8, color=c)
         elif run["targets"]:
@@ -254,8 +287,9 @@ def plot_overlay(rows: list[dict], out: Path, joint: int = 0, total: int | None 
     ax.legend(fontsize=7, loc="best")
     n = len(qs)
     shown = f"{n} runs" if total is None or n == total else f"{n} of {total} runs (evenly spread)"
-    ax.set_title(f"{label or _group_of(rows[0], [])}: median and band over {shown}; the {len(worst)} worst named",
-                 fontsize=9)
+    ax.set_title(
+        f"{label or _group_of(rows[0], [])}: median and band over {shown}; the {len(worst)} worst named", fontsize=9
+    )
     return save(fig, out)
 
 
@@ -291,18 +325,26 @@ def plot_metrics_against(rows: list[dict], key: str, axes: SweepAxes, units: dic
         ax.set_ylabel(metric_label(m), fontsize=8)
         ax.set_xlabel(key_label(key, units), fontsize=8)
         ax.grid(alpha=0.3)
-    for ax in list(grid.flat)[len(metrics):]:
+    for ax in list(grid.flat)[len(metrics) :]:
         ax.axis("off")
     if len(groups) > 1 or others:
         handles, labels = grid.flat[0].get_legend_handles_labels()
         more = f" (and {len(groups) - MAX_LINES} more, grey)" if len(groups) > MAX_LINES else ""
-        grid.flat[0].legend(handles, labels, fontsize=6, title=(", ".join(o.rsplit(".", 1)[-1] for o in others)
-                                                                 or None), title_fontsize=6)
+        grid.flat[0].legend(
+            handles,
+            labels,
+            fontsize=6,
+            title=(", ".join(o.rsplit(".", 1)[-1] for o in others) or None),
+            title_fontsize=6,
+        )
         if more:
             grid.flat[0].set_title(more, fontsize=7)
-    fig.suptitle(f"metrics against {key}: {len(rows)} runs, one line for each {', '.join(others) or 'group'}"
-                 f" (x: failed verdict)" if level else
-                 f"metrics against {key}: {len(rows)} runs (x: failed verdict)", fontsize=9)
+    fig.suptitle(
+        f"metrics against {key}: {len(rows)} runs, one line for each {', '.join(others) or 'group'} (x: failed verdict)"
+        if level
+        else f"metrics against {key}: {len(rows)} runs (x: failed verdict)",
+        fontsize=9,
+    )
     return save(fig, out)
 
 
@@ -312,8 +354,11 @@ def plot_heatmap(rows: list[dict], k1: str, k2: str, units: dict, out: Path) -> 
     plt = pyplot()
     xs = sorted({r["values"][k1] for r in rows})
     ys = sorted({r["values"][k2] for r in rows})
-    metrics = [m for m in ("mean_q_error", "mean_v_error", "max_tracking_error", "rms_tracking_error")
-               if any(r.get(m) is not None for r in rows)][:2]
+    metrics = [
+        m
+        for m in ("mean_q_error", "mean_v_error", "max_tracking_error", "rms_tracking_error")
+        if any(r.get(m) is not None for r in rows)
+    ][:2]
     if not metrics:
         return []
     fig, grid = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4.5), squeeze=False, layout="constrained")
@@ -330,15 +375,25 @@ def plot_heatmap(rows: list[dict], k1: str, k2: str, units: dict, out: Path) -> 
         positive = z[np.isfinite(z) & (z > 0)]
         from matplotlib.colors import LogNorm
 
-        norm = LogNorm(vmin=positive.min(), vmax=positive.max()) if positive.size and positive.max() > positive.min() \
+        norm = (
+            LogNorm(vmin=positive.min(), vmax=positive.max())
+            if positive.size and positive.max() > positive.min()
             else None
+        )
         im = ax.imshow(z, origin="lower", aspect="auto", norm=norm, cmap="viridis")
         for i in range(len(ys)):
             for j in range(len(xs)):
                 if np.isfinite(z[i, j]):
                     dark = float(im.norm(z[i, j])) < 0.5  # (viridis is dark at its low end)
-                    ax.text(j, i, f"{z[i, j]:.2g}" + (" x" if failed[i, j] else ""), ha="center", va="center",
-                            fontsize=7, color="white" if dark else "black")
+                    ax.text(
+                        j,
+                        i,
+                        f"{z[i, j]:.2g}" + (" x" if failed[i, j] else ""),
+                        ha="center",
+                        va="center",
+                        fontsize=7,
+                        color="white" if dark else "black",
+                    )
         ax.set_xticks(range(len(xs)), [f"{x:.4g}" for x in xs], fontsize=7)
         ax.set_yticks(range(len(ys)), [f"{y:.4g}" for y in ys], fontsize=7)
         ax.set_xlabel(key_label(k1, units), fontsize=8)
@@ -361,9 +416,13 @@ def plot_distribution(rows: list[dict], axes: SweepAxes, out: Path, not_run: int
             if not v.size:
                 continue
             unit = UNITS[m]
-            ax.step(v, np.arange(1, v.size + 1) / v.size, where="post",
-                    label=f"{label} ({v.size}): median {np.median(v):.3g}, p90 {np.percentile(v, 90):.3g}, "
-                          f"worst {v[-1]:.3g} {unit}")
+            ax.step(
+                v,
+                np.arange(1, v.size + 1) / v.size,
+                where="post",
+                label=f"{label} ({v.size}): median {np.median(v):.3g}, p90 {np.percentile(v, 90):.3g}, "
+                f"worst {v[-1]:.3g} {unit}",
+            )
             ax.set_xscale("log")
             ax.set_xlabel(metric_label(m))
             ax.set_ylabel("fraction of runs [1]")
@@ -379,9 +438,17 @@ def plot_distribution(rows: list[dict], axes: SweepAxes, out: Path, not_run: int
             continue
         color = colors[k % len(colors)]
         pos = np.arange(width) + (k - (n - 1) / 2) * 0.8 / max(n, 1)
-        grid[2].boxplot(data, positions=pos, widths=0.7 / max(n, 1), manage_ticks=False,
-                        boxprops={"color": color}, whiskerprops={"color": color}, capprops={"color": color},
-                        medianprops={"color": color}, flierprops={"ms": 2, "markeredgecolor": color})
+        grid[2].boxplot(
+            data,
+            positions=pos,
+            widths=0.7 / max(n, 1),
+            manage_ticks=False,
+            boxprops={"color": color},
+            whiskerprops={"color": color},
+            capprops={"color": color},
+            medianprops={"color": color},
+            flierprops={"ms": 2, "markeredgecolor": color},
+        )
         grid[2].plot([], [], color=color, label=label)
     grid[2].legend(fontsize=6, loc="lower right")
     grid[2].set_yscale("log")

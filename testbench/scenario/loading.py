@@ -3,6 +3,7 @@ grid and the system cross-checked, and the shorthand (plant: + controller:) turn
 components: system it stands for.  Every error names the file and line (or the --set) and the key.
 
 (Named loading, not load: ``testbench.scenario.load`` is the function users call.)"""
+
 from __future__ import annotations
 
 import difflib
@@ -16,8 +17,9 @@ from pydantic import ValidationError
 from ..errors import BadInput
 from ..expectations import ExpectationError, validate_expectations
 from .overrides import apply_override, shown
-from .schema import (UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns)
+from .schema import UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns
 from .yamlio import json_quote, parse_yaml, read_text
+
 
 @dataclass
 class LoadedScenario:
@@ -110,9 +112,12 @@ def _check_times(s: LoadedScenario) -> None:
     if end % dt_ns:
         raise s.error(("duration",), f"{spec.duration} s is not a multiple of dt = {spec.dt} s")
     if end // dt_ns > spec.max_steps:
-        raise s.error(("duration",), f"{spec.duration} s at dt = {spec.dt} s is {end // dt_ns:,} steps, more than "
-                                     f"max_steps = {spec.max_steps:,} (hours of wall time and a log to match); set "
-                                     f"max_steps if that is meant")
+        raise s.error(
+            ("duration",),
+            f"{spec.duration} s at dt = {spec.dt} s is {end // dt_ns:,} steps, more than "
+            f"max_steps = {spec.max_steps:,} (hours of wall time and a log to match); set "
+            f"max_steps if that is meant",
+        )
     previous = None
     for i, t in enumerate(spec.targets):
         ns = s.time_ns(("targets", i, "t"), t.t, allow_zero=False)
@@ -142,27 +147,36 @@ def _check_system(s: LoadedScenario, data: dict) -> None:
     spec = s.spec
     if spec.components is None:
         if spec.controller is None:
-            raise s.error(("controller",), "required key is missing (a controller, or a components: list "
-                                           "that names every component)")
+            raise s.error(
+                ("controller",),
+                "required key is missing (a controller, or a components: list that names every component)",
+            )
         if spec.arm is not None:
             raise s.error(("arm",), "only a components: list names its arm (the shorthand's plant is the arm)")
         for i, imp in enumerate(spec.impulses):
             if imp.component not in (None, "plant"):
-                raise s.error(("impulses", i, "component"), f"no plant {imp.component!r}: the shorthand's plant is "
-                                                            f"named plant")
+                raise s.error(
+                    ("impulses", i, "component"), f"no plant {imp.component!r}: the shorthand's plant is named plant"
+                )
         return
     for key in ("plant", "controller"):
         if key in data:
-            raise s.error((key,), f"{key}: and components: both given; a components: list names the plant and the "
-                                  f"controller among its entries")
+            raise s.error(
+                (key,),
+                f"{key}: and components: both given; a components: list names the plant and the "
+                f"controller among its entries",
+            )
     seen: dict[str, int] = {}
     dt = s.dt_ns
     for i, c in enumerate(spec.components):
         if c.name in seen:
             raise s.error(("components", i, "name"), f"{c.name!r} is also the name of components[{seen[c.name]}]")
         if c.name in RESERVED_NAMES:
-            raise s.error(("components", i, "name"), f"{c.name!r} is the name of a component the scenario adds "
-                                                     f"itself ({', '.join(RESERVED_NAMES)}): choose another")
+            raise s.error(
+                ("components", i, "name"),
+                f"{c.name!r} is the name of a component the scenario adds "
+                f"itself ({', '.join(RESERVED_NAMES)}): choose another",
+            )
         seen[c.name] = i
         if (c.model is None) == (c.fmu is None):
             raise s.error(("components", i), "give exactly one of model: (a Pinocchio plant) and fmu: (an FMU)")
@@ -171,30 +185,38 @@ def _check_system(s: LoadedScenario, data: dict) -> None:
                 if key in c.model_fields_set:
                     raise s.error(("components", i, key), f"{key} is for an FMU; {c.name} is a plant (model:)")
         elif c.q0 is not None or c.v0 is not None:
-            raise s.error(("components", i, "q0" if c.q0 is not None else "v0"),
-                          "an FMU's start state is set by its params; q0 and v0 are for a plant (model:)")
+            raise s.error(
+                ("components", i, "q0" if c.q0 is not None else "v0"),
+                "an FMU's start state is set by its params; q0 and v0 are for a plant (model:)",
+            )
         period = dt
         if c.period is not None:
             period = s.time_ns(("components", i, "period"), c.period, allow_zero=False)
         offset = s.time_ns(("components", i, "offset"), c.offset)
         if offset >= period:
-            raise s.error(("components", i, "offset"), f"{c.offset} s must be below the period "
-                                                       f"({period * 1e-9:g} s)")
+            raise s.error(("components", i, "offset"), f"{c.offset} s must be below the period ({period * 1e-9:g} s)")
     plants = [c.name for c in spec.components if c.model is not None]
     if spec.arm is not None:
         if spec.arm not in seen:
             raise s.error(("arm",), f"no component {spec.arm!r} (components: {', '.join(seen)})")
     elif len(plants) != 1 and (spec.targets or spec.trajectory or spec.impulses or spec.gravity_compensation):
-        raise s.error(("arm",), f"name the arm the targets, trajectory, impulses and gravity address: the system has "
-                                f"{len(plants)} Pinocchio plants ({', '.join(plants) or 'none'})")
+        raise s.error(
+            ("arm",),
+            f"name the arm the targets, trajectory, impulses and gravity address: the system has "
+            f"{len(plants)} Pinocchio plants ({', '.join(plants) or 'none'})",
+        )
     arm = arm_name(spec)
     for i, imp in enumerate(spec.impulses):
         if imp.component is not None and imp.component not in plants:
-            raise s.error(("impulses", i, "component"), f"no plant {imp.component!r} "
-                                                        f"(the plants: {', '.join(plants) or 'none'})")
+            raise s.error(
+                ("impulses", i, "component"), f"no plant {imp.component!r} (the plants: {', '.join(plants) or 'none'})"
+            )
         if imp.component is None and arm not in plants:
-            raise s.error(("impulses", i), f"impulses act on a Pinocchio plant (a joint torque for one of its "
-                                           f"steps); the arm {arm} is an FMU: name a plant under component:")
+            raise s.error(
+                ("impulses", i),
+                f"impulses act on a Pinocchio plant (a joint torque for one of its "
+                f"steps); the arm {arm} is an FMU: name a plant under component:",
+            )
 
 
 def shorthand_components(spec: Scenario) -> list[ComponentSpec]:
@@ -203,8 +225,15 @@ def shorthand_components(spec: Scenario) -> list[ComponentSpec]:
     /plant/joint_state, are the shorthand's)."""
     c, p = spec.controller, spec.plant
     return [
-        ComponentSpec(name="controller", fmu=c.fmu, fmi=c.fmi, params=dict(c.params), logging=c.logging,
-                      isolate=c.isolate, step_timeout=c.step_timeout),
+        ComponentSpec(
+            name="controller",
+            fmu=c.fmu,
+            fmi=c.fmi,
+            params=dict(c.params),
+            logging=c.logging,
+            isolate=c.isolate,
+            step_timeout=c.step_timeout,
+        ),
         ComponentSpec(name="plant", model=p.model, params=dict(p.params), q0=p.q0, v0=p.v0),
     ]
 
@@ -229,8 +258,10 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Loade
         text = _ssp_scenario_text(path)
         loaded = loads(text, path, overrides)
         if "dt:" not in text and not any(o.partition("=")[0].strip() == "dt" for o in overrides):
-            loaded.warnings.append(f"{path}: dt: the system states no step size (an OSP FixedStepAlgorithm "
-                                   f"annotation); the default {loaded.spec.dt} s is used: --set dt=... to choose")
+            loaded.warnings.append(
+                f"{path}: dt: the system states no step size (an OSP FixedStepAlgorithm "
+                f"annotation); the default {loaded.spec.dt} s is used: --set dt=... to choose"
+            )
         return loaded
     return loads(read_text(path), path, overrides)
 
@@ -239,8 +270,12 @@ def _ssp_scenario_text(path: Path) -> str:
     from .. import ssp
 
     system = ssp.read(path)
-    lines = [f"# the scenario of {path.name}: its system as it stands (testbench/ssp.py)",
-             f"name: {json_quote(system.name)}", f"system: {json_quote(path.name)}", "bus: none"]
+    lines = [
+        f"# the scenario of {path.name}: its system as it stands (testbench/ssp.py)",
+        f"name: {json_quote(system.name)}",
+        f"system: {json_quote(path.name)}",
+        "bus: none",
+    ]
     if system.step_size is not None:
         lines.append(f"dt: {system.step_size!r}")
     if system.stop_time is not None:
@@ -278,12 +313,16 @@ def _read_with_bases(text: str, path: Path, seen: tuple = ()) -> tuple[dict, dic
     """The scenario's data with any ``base:`` file it extends merged under it, and the lines."""
     data, lines = parse_yaml(text, str(path))
     if not isinstance(data, dict):
-        raise BadInput(f"{path}: a scenario is a YAML mapping (keys dt, duration, plant, controller, ...), got {type(data).__name__}")
+        raise BadInput(
+            f"{path}: a scenario is a YAML mapping (keys dt, duration, plant, controller, ...), got {type(data).__name__}"
+        )
     base = data.pop("base", None)
     if base is None:
         return data, lines
     if not isinstance(base, str):
-        raise BadInput(f"{lines[('base',)][0]}:{lines[('base',)][1]}: base: expected the path of a scenario file to extend")
+        raise BadInput(
+            f"{lines[('base',)][0]}:{lines[('base',)][1]}: base: expected the path of a scenario file to extend"
+        )
     where = f"{lines[('base',)][0]}:{lines[('base',)][1]}"
     if "\0" in base:
         raise BadInput(f"{where}: base: a path with a NUL byte")
@@ -316,7 +355,9 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         problems, seen = [], set()
         for err in e.errors():
             # (a union's member tags, "float" or "function-after[...]", are the validator's, not keys)
-            loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and (p in UNION_TAGS or _VALIDATOR_TAG.match(p))))
+            loc = tuple(
+                p for p in err["loc"] if not (isinstance(p, str) and (p in UNION_TAGS or _VALIDATOR_TAG.match(p)))
+            )
             loc = loc or tuple(err["loc"])
             if loc in seen:  # a union (float or int) fails once per member: say it once
                 continue
@@ -324,8 +365,13 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             msg = err["msg"]
             if err["type"] == "extra_forbidden":
                 close = difflib.get_close_matches(str(loc[-1]), fields_at(loc), n=1)
-                msg = "unknown key" + (f" (did you mean {close[0]!r}?)" if close else
-                                       f" (known here: {', '.join(fields_at(loc))})" if fields_at(loc) else "")
+                msg = "unknown key" + (
+                    f" (did you mean {close[0]!r}?)"
+                    if close
+                    else f" (known here: {', '.join(fields_at(loc))})"
+                    if fields_at(loc)
+                    else ""
+                )
             elif err["type"] == "missing":
                 msg = "required key is missing"
             elif "input" in err:
@@ -333,8 +379,10 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             problems.append(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}")
         if isinstance(data, dict) and not any(k in data for k in ("controller", "components", "system")):
             # (optional in the schema, since a components: list may stand for it: said as before)
-            problems.append(f"{s.where('controller')}: controller: required key is missing (a controller, or a "
-                            f"components: list that names every component)")
+            problems.append(
+                f"{s.where('controller')}: controller: required key is missing (a controller, or a "
+                f"components: list that names every component)"
+            )
         # an unknown key first: it is most often the cause of a "missing" one (a typo)
         problems.sort(key=lambda x: "unknown key" not in x)
         shown = problems[:MAX_PROBLEMS]
@@ -345,11 +393,16 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     if spec.bus == "none" and "can" in data:
         loaded.warnings.append(f"{loaded.where('can')}: can: ignored: bus is none (direct wiring, no frames)")
     fmu = spec.controller.fmu if spec.controller is not None else ""
-    if fmu.endswith(".fmu") and "fmi" in (data.get("controller") or {}) \
-            and not any(o.partition("=")[0].strip() == "controller.fmu" for o in overrides):
+    if (
+        fmu.endswith(".fmu")
+        and "fmi" in (data.get("controller") or {})
+        and not any(o.partition("=")[0].strip() == "controller.fmu" for o in overrides)
+    ):
         # (a --set controller.fmu=FILE over a file's built-in and its fmi: the fmi was for the built-in)
-        loaded.warnings.append(f"{loaded.where('controller', 'fmi')}: controller.fmi is ignored for an .fmu file "
-                               "(its modelDescription.xml says its FMI version)")
+        loaded.warnings.append(
+            f"{loaded.where('controller', 'fmi')}: controller.fmi is ignored for an .fmu file "
+            "(its modelDescription.xml says its FMI version)"
+        )
     _check_times(loaded)
     _check_system(loaded, data)
     loaded.shorthand = spec.components is None
@@ -375,5 +428,3 @@ def echo(value) -> str:
         return text
     size = f"{len(value):,} elements" if isinstance(value, (list, dict, tuple)) else f"{len(text):,} characters"
     return f"{text[:MAX_ECHO]}... ({size})"
-
-

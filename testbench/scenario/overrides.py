@@ -1,8 +1,10 @@
 """``--set KEY=VALUE``: one assignment applied to a scenario's data before it is validated."""
+
 from __future__ import annotations
 
 from ..errors import BadInput
 from .yamlio import parse_yaml
+
 
 def shown(option: str) -> str:
     """An option as a message shows it: as typed, or quoted with escapes if it holds a line break
@@ -18,8 +20,10 @@ def apply_override(data: dict, assignment: str) -> tuple:
         raise BadInput(f"--set {shown(assignment)}: expected key=value, e.g. --set controller.params.kp=400")
     value, _ = parse_yaml(raw, f"--set {shown(assignment)}")  # with the document's limits (depth, aliases, sizes)
     if any(c.isspace() for c in key):
-        raise BadInput(f"--set {shown(assignment)}: a key has no spaces or line breaks in it "
-                       f"({key!r}); e.g. --set controller.params.kp=400")
+        raise BadInput(
+            f"--set {shown(assignment)}: a key has no spaces or line breaks in it "
+            f"({key!r}); e.g. --set controller.params.kp=400"
+        )
     parts = [int(p) if p.isdigit() else p for p in key.split(".")]
     # the keys of wiring and can.signals hold dots themselves ("controller.m", "controller.tau[1]"):
     # what follows them is one key, e.g. --set wiring.controller.m=plant.m
@@ -31,8 +35,10 @@ def apply_override(data: dict, assignment: str) -> tuple:
     for i, p in enumerate(parts):
         if isinstance(p, int) and not (isinstance(node, list) and p < len(node)):
             where = ".".join(map(str, parts[:i])) or "the scenario"
-            raise BadInput(f"--set {shown(assignment)}: {'.'.join(map(str, parts[: i + 1]))} does not exist "
-                           f"({where} has no element {p}" + ("" if isinstance(node, list) else ": it is not a list") + ")")
+            raise BadInput(
+                f"--set {shown(assignment)}: {'.'.join(map(str, parts[: i + 1]))} does not exist "
+                f"({where} has no element {p}" + ("" if isinstance(node, list) else ": it is not a list") + ")"
+            )
         if i == len(parts) - 1:
             break
         if isinstance(node, dict):
@@ -49,5 +55,3 @@ def apply_override(data: dict, assignment: str) -> tuple:
     else:
         raise BadInput(f"--set {shown(assignment)}: {key} does not exist")
     return tuple(parts)
-
-

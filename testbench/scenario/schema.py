@@ -4,6 +4,7 @@ Seconds appear only in scenarios: ``seconds_to_ns`` turns them into integer nano
 time must lie on the step grid (a 0.002 s step is exactly 2,000,000 ns).  The helpers at the end
 read the schema itself: which keys a model allows (a did-you-mean), where null is a value and
 where it unsets an inherited key."""
+
 from __future__ import annotations
 
 import math
@@ -120,7 +121,9 @@ class CanSpec(_Strict):
     signals: dict[str, str] = Field(default_factory=dict)  # "component.port[k]": "FRAME.SIGNAL" (or "SIGNAL")
     buses: dict[str, list[str]] = Field(default_factory=lambda: {"can0": ["*"]})  # bus name: frame-name globs
     bitrate: Annotated[int, Field(gt=0)] = 1_000_000  # bit/s (CAN FD: the arbitration phase's)
-    data_bitrate: Annotated[int, Field(gt=0, le=20_000_000)] | None = None  # bit/s: CAN FD's data phase; none: classic CAN
+    data_bitrate: Annotated[int, Field(gt=0, le=20_000_000)] | None = (
+        None  # bit/s: CAN FD's data phase; none: classic CAN
+    )
     direct: list[str] = Field(default_factory=list)  # "comp.input" globs wired directly: physical links, not frames
     nodes: dict[str, str] = Field(default_factory=dict)  # DBC transmitter node: the component it is
     latency_steps: Annotated[int, Field(ge=0, le=10_000)] = 0  # every frame arrives this many steps late
@@ -180,13 +183,16 @@ class Scenario(_Strict):
     monitor: MonitorSpec = Field(default_factory=MonitorSpec)
     # "component.input": "component.output" where wiring by port name does not say it; null: unwired
     wiring: dict[str, str | None] = Field(default_factory=dict)
-    bus: Literal["lockstep", "virtual", "none"] = "lockstep"  # the python-can interface in simulation, or none: direct wiring
+    bus: Literal["lockstep", "virtual", "none"] = (
+        "lockstep"  # the python-can interface in simulation, or none: direct wiring
+    )
     can: CanSpec = Field(default_factory=CanSpec)  # the CAN network (unless bus: none)
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/check/verify.py)
     sweep: SweepSpec | None = None  # for testbench sweep (testbench/campaign): the runs derived from this one
-    max_steps: Annotated[int, Field(ge=1, le=2**63 - 1)] = MAX_STEPS  # a guard against a duration typed in the wrong unit
+    max_steps: Annotated[int, Field(ge=1, le=2**63 - 1)] = (
+        MAX_STEPS  # a guard against a duration typed in the wrong unit
+    )
     foxglove: FoxgloveSpec = Field(default_factory=FoxgloveSpec)  # the log's extra topics for Foxglove
-
 
 
 def seconds_to_ns(x: float) -> int:

@@ -1,5 +1,6 @@
 """YAML as scenarios read it: YAML 1.2 numbers, the line of every node, and limits (depth,
 aliases, size) so that a hostile document is refused rather than expanded."""
+
 from __future__ import annotations
 
 import json
@@ -15,6 +16,7 @@ import yaml
 
 from ..errors import BadInput
 
+
 class Yaml12Loader(yaml.SafeLoader):
     """yaml.SafeLoader that also reads 1e3 and 1e-9 as floats (YAML 1.2 does; PyYAML's 1.1 rules
     would make them strings, a trap for gains and tolerances)."""
@@ -24,6 +26,7 @@ _FLOAT_1_2 = re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$")
 Yaml12Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_1_2, list("-+0123456789"))
 
 if getattr(yaml, "__with_libyaml__", False):
+
     class _Yaml12Composer(yaml.CSafeLoader):
         """The same resolution over libyaml's parser: a 2.6 MB document composes in a fraction of
         a second instead of 9-20 s (the limits below then apply to what it composed)."""
@@ -44,14 +47,16 @@ class _Budget:
         self.loader = Yaml12Loader("")  # one loader for every scalar (one a scalar made 1e5-element lists slow)
 
 
-def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: "_Budget | None" = None) -> Any:
+def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: _Budget | None = None) -> Any:
     if budget is None:
         budget = _Budget(source)
     budget.nodes += 1
     where = f"{budget.source}:{node.start_mark.line + 1}"
     if budget.nodes > MAX_NODES:
-        raise BadInput(f"{where}: the document expands to more than {MAX_NODES:,} YAML nodes (aliases included): "
-                       f"too large for a scenario")
+        raise BadInput(
+            f"{where}: the document expands to more than {MAX_NODES:,} YAML nodes (aliases included): "
+            f"too large for a scenario"
+        )
     if len(path) > MAX_DEPTH:
         raise BadInput(f"{where}: nested deeper than {MAX_DEPTH} levels: not a scenario")
     if id(node) in budget.active:
@@ -66,7 +71,7 @@ def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: "_Budg
     return _scalar(node, budget)
 
 
-def _construct_collection(node, path: tuple, lines: dict, budget: "_Budget") -> Any:
+def _construct_collection(node, path: tuple, lines: dict, budget: _Budget) -> Any:
     source = budget.source
     if isinstance(node, yaml.MappingNode):
         out = {}
@@ -74,8 +79,10 @@ def _construct_collection(node, path: tuple, lines: dict, budget: "_Budget") -> 
             if not isinstance(key_node, yaml.ScalarNode):
                 raise BadInput(f"{source}:{key_node.start_mark.line + 1}: mapping keys must be scalars")
             if key_node.tag == "tag:yaml.org,2002:merge":
-                raise BadInput(f"{source}:{key_node.start_mark.line + 1}: YAML merge keys (<<) are not supported "
-                               f"in scenarios: use base: FILE to extend another scenario")
+                raise BadInput(
+                    f"{source}:{key_node.start_mark.line + 1}: YAML merge keys (<<) are not supported "
+                    f"in scenarios: use base: FILE to extend another scenario"
+                )
             key = _scalar(key_node, budget)
             if key in out:
                 raise BadInput(f"{source}:{key_node.start_mark.line + 1}: duplicate key {key!r}")
@@ -84,23 +91,29 @@ def _construct_collection(node, path: tuple, lines: dict, budget: "_Budget") -> 
     return [_construct(n, path + (i,), lines, source, budget) for i, n in enumerate(node.value)]
 
 
-def _scalar(node: yaml.ScalarNode, budget: "_Budget | None" = None) -> Any:
+def _scalar(node: yaml.ScalarNode, budget: _Budget | None = None) -> Any:
     """The Python value of one scalar node, resolved as yaml.safe_load would."""
     loader = budget.loader if budget is not None else Yaml12Loader("")
     try:
         value = loader.construct_object(node, deep=True)
     except (yaml.YAMLError, ValueError) as e:  # a bad !!binary, a 5,000-digit integer, ...
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
-        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: "
-                       f"not a value a scenario takes: {first}") from None
+        raise BadInput(
+            f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: "
+            f"not a value a scenario takes: {first}"
+        ) from None
     finally:
         loader.constructed_objects.clear()
     if isinstance(value, int) and not isinstance(value, bool) and abs(value) > 2**63:
-        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: the integer "
-                       f"{str(value)[:20]}... is too large (at most 2**63)")
+        raise BadInput(
+            f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: the integer "
+            f"{str(value)[:20]}... is too large (at most 2**63)"
+        )
     if not isinstance(value, (str, int, float, bool, type(None))):
-        raise BadInput(f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: a "
-                       f"{type(value).__name__} value (tag {node.tag}) is not a value a scenario takes")
+        raise BadInput(
+            f"{budget.source if budget else '<scenario>'}:{node.start_mark.line + 1}: a "
+            f"{type(value).__name__} value (tag {node.tag}) is not a value a scenario takes"
+        )
     return value
 
 
@@ -134,8 +147,11 @@ def _parse_yaml(text: str, source: str) -> tuple[Any, dict]:
         line = text.count("\n", 0, e.position) + 1
         column = e.position - (text.rfind("\n", 0, e.position) + 1) + 1
         code = e.character if isinstance(e.character, int) else ord(e.character)
-        name = unicodedata.name(chr(code), "a control character") if code >= 32 else \
-            ("NUL" if code == 0 else "a control character")
+        name = (
+            unicodedata.name(chr(code), "a control character")
+            if code >= 32
+            else ("NUL" if code == 0 else "a control character")
+        )
         raise BadInput(f"{source}:{line}:{column}: U+{code:04X} ({name}) is not allowed in a scenario") from None
     except yaml.MarkedYAMLError as e:
         mark = e.problem_mark or e.context_mark
@@ -161,15 +177,19 @@ def _prescan(text: str, source: str) -> None:
         if isinstance(event, (yaml.ScalarEvent, yaml.AliasEvent, yaml.SequenceStartEvent, yaml.MappingStartEvent)):
             if isinstance(event, yaml.AliasEvent):
                 if any(anchor == event.anchor for _, anchor in stack):
-                    raise BadInput(f"{source}:{event.start_mark.line + 1}: an alias refers to a node that contains "
-                                   f"it (a recursive YAML structure)")
+                    raise BadInput(
+                        f"{source}:{event.start_mark.line + 1}: an alias refers to a node that contains "
+                        f"it (a recursive YAML structure)"
+                    )
                 size = anchors.get(event.anchor, 1)
             else:
                 size = 1
             running += size
             if running > MAX_NODES:
-                raise BadInput(f"{source}:{event.start_mark.line + 1}: the document expands to more than "
-                               f"{MAX_NODES:,} YAML nodes (aliases included): too large for a scenario")
+                raise BadInput(
+                    f"{source}:{event.start_mark.line + 1}: the document expands to more than "
+                    f"{MAX_NODES:,} YAML nodes (aliases included): too large for a scenario"
+                )
             if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):
                 stack.append([1, event.anchor])
                 continue
@@ -203,13 +223,12 @@ def read_text(path: Path, what: str = "scenario file") -> str:
             data = f.read(MAX_FILE_BYTES + 1)
         return data.decode("utf-8")
     except UnicodeDecodeError as e:
-        raise BadInput(f"{path}: not UTF-8 text (byte {e.start}: {data[e.start:e.start + 1]!r}); save the {what} "
-                       f"as UTF-8") from None
+        raise BadInput(
+            f"{path}: not UTF-8 text (byte {e.start}: {data[e.start : e.start + 1]!r}); save the {what} as UTF-8"
+        ) from None
     except OSError as e:
         raise BadInput(f"{path}: cannot read the {what}: {e.strerror or e}") from None
 
 
 def json_quote(text: str) -> str:
     return json.dumps(text)
-
-

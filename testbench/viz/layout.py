@@ -2,6 +2,7 @@
 SDK's ``foxglove.layouts``: per joint, q and v against the controller's reference; the torque
 commanded and applied; the CAN load; the 3D arm (/robot on /tf); the Log panel (/log).  Paths
 are those of testbench/viz/topics.py and the log contract (``/plant/joint_state.q[0]``)."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,8 +30,8 @@ def shape_of(loaded) -> RunShape:
     components = None
     entry, _, arm = _system(resolved)
     if entry.get("fmu"):
-        from ..components.fmu import FMUComponent
         from ..build import component_fmu
+        from ..components.fmu import FMUComponent
 
         i = next(k for k, c in enumerate(loaded.components) if c.name == arm)
         fmu = FMUComponent(arm, component_fmu(loaded, i, 1), None)
@@ -72,8 +73,9 @@ def shape_of_resolved(resolved: dict, title: str = "", components: list | None =
             raise BadInput(f"the arm {arm!r} is an FMU whose q output is not known here (give its log or scenario)")
         # (a run whose arm is an FMU logs the contract's topics only, no Foxglove topics: no
         # /<controller>/signals, /can/load, /log or /robot to plot; its joint state it has)
-        return RunShape([f"joint{j + 1}" for j in range(int(size))], None, (), title or resolved.get("name", ""),
-                        arm, robot=False)
+        return RunShape(
+            [f"joint{j + 1}" for j in range(int(size))], None, (), title or resolved.get("name", ""), arm, robot=False
+        )
     try:
         model = plants.load(p.get("model", "arm1dof"), **(p.get("params") or {}))
     except (ValueError, TypeError) as e:
@@ -87,8 +89,9 @@ def shape_of_resolved(resolved: dict, title: str = "", components: list | None =
 def _series(path: str, label: str, color: str, dashed: bool = False):
     import foxglove.layouts as fl
 
-    return fl.PlotSeries(value=path, label=label, color=color, line_style="dashed" if dashed else None,
-                         timestamp_method="receiveTime")
+    return fl.PlotSeries(
+        value=path, label=label, color=color, line_style="dashed" if dashed else None, timestamp_method="receiveTime"
+    )
 
 
 def build(shape: RunShape):
@@ -104,10 +107,26 @@ def build(shape: RunShape):
         if ctrl:
             q.append(_series(f"/{ctrl}/signals.inputs.q_target[{j}]", f"{name} q target", "#555555", True))
             v.append(_series(f"/{ctrl}/signals.inputs.v_target[{j}]", f"{name} v target", "#555555", True))
-        tabs.append(fl.TabItem(title=name, content=fl.SplitContainer(direction="column", items=[
-            fl.SplitItem(content=fl.PlotPanel(title=f"{name}: position", config=fl.PlotConfig(paths=q, show_legend=True))),
-            fl.SplitItem(content=fl.PlotPanel(title=f"{name}: velocity", config=fl.PlotConfig(paths=v, show_legend=True))),
-        ])))
+        tabs.append(
+            fl.TabItem(
+                title=name,
+                content=fl.SplitContainer(
+                    direction="column",
+                    items=[
+                        fl.SplitItem(
+                            content=fl.PlotPanel(
+                                title=f"{name}: position", config=fl.PlotConfig(paths=q, show_legend=True)
+                            )
+                        ),
+                        fl.SplitItem(
+                            content=fl.PlotPanel(
+                                title=f"{name}: velocity", config=fl.PlotConfig(paths=v, show_legend=True)
+                            )
+                        ),
+                    ],
+                ),
+            )
+        )
     torque = []
     for j, name in enumerate(shape.joints):
         c = COLORS[j % len(COLORS)]
@@ -116,17 +135,37 @@ def build(shape: RunShape):
             torque.append(_series(f"/{ctrl}/signals.outputs.tau[{j}]", f"{name} tau commanded", c, True))
     right = [fl.SplitItem(content=fl.PlotPanel(title="torque", config=fl.PlotConfig(paths=torque, show_legend=True)))]
     if shape.buses:
-        load = [_series(f'/can/load{{bus=="{b}"}}.load', f"{b} load", COLORS[k % len(COLORS)])
-                for k, b in enumerate(shape.buses)]
-        right.append(fl.SplitItem(content=fl.PlotPanel(title="CAN load (share of the bit rate)",
-                                                       config=fl.PlotConfig(paths=load, show_legend=True))))
-    three_d = fl.ThreeDeePanel(title="arm", config=fl.ThreeDeeConfig(
-        fixed_frame="world", topics={"/robot": fl.BaseRendererSceneUpdateTopicSettings(visible=True)}))
+        load = [
+            _series(f'/can/load{{bus=="{b}"}}.load', f"{b} load", COLORS[k % len(COLORS)])
+            for k, b in enumerate(shape.buses)
+        ]
+        right.append(
+            fl.SplitItem(
+                content=fl.PlotPanel(
+                    title="CAN load (share of the bit rate)", config=fl.PlotConfig(paths=load, show_legend=True)
+                )
+            )
+        )
+    three_d = fl.ThreeDeePanel(
+        title="arm",
+        config=fl.ThreeDeeConfig(
+            fixed_frame="world", topics={"/robot": fl.BaseRendererSceneUpdateTopicSettings(visible=True)}
+        ),
+    )
     log = fl.LogPanel(title="events", config=fl.LogConfig(topic_to_render="/log", min_log_level=1))
-    items = [fl.SplitItem(proportion=2, content=fl.TabContainer(tabs=tabs)),
-             fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=right))]
+    items = [
+        fl.SplitItem(proportion=2, content=fl.TabContainer(tabs=tabs)),
+        fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=right)),
+    ]
     if shape.robot:  # the 3D arm and the events: the Foxglove topics of a Pinocchio arm's run
-        items.append(fl.SplitItem(proportion=2, content=fl.SplitContainer(direction="column", items=[
-            fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2, content=log)])))
+        items.append(
+            fl.SplitItem(
+                proportion=2,
+                content=fl.SplitContainer(
+                    direction="column",
+                    items=[fl.SplitItem(proportion=3, content=three_d), fl.SplitItem(proportion=2, content=log)],
+                ),
+            )
+        )
     content = fl.SplitContainer(direction="row", items=items)
     return fl.Layout(content=content)

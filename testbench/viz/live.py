@@ -10,6 +10,7 @@ in the logger's batches (50 steps: 0.1 s at 2 ms), which a viewer does not notic
 ``WallClockPacer(factor)``: a manipulator holding a lockstep run to ``factor`` × real time, so
 that a live view can be watched (a lockstep run otherwise goes as fast as it can).
 """
+
 from __future__ import annotations
 
 import time
@@ -39,7 +40,7 @@ def parse_address(text: str | None) -> tuple[str, int]:
 class _Tee:
     """An MCAP writer's interface: each call goes to the writer, and the records to the server."""
 
-    def __init__(self, writer, server: "LiveServer") -> None:
+    def __init__(self, writer, server: LiveServer) -> None:
         self.writer, self.server = writer, server
         self.schemas: dict[int, tuple[str, str, bytes]] = {}
         self.channels: dict = {}
@@ -55,12 +56,17 @@ class _Tee:
     def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata: dict | None = None) -> int:
         import foxglove
 
-        cid = self.writer.register_channel(topic=topic, message_encoding=message_encoding, schema_id=schema_id,
-                                           metadata=metadata)
+        cid = self.writer.register_channel(
+            topic=topic, message_encoding=message_encoding, schema_id=schema_id, metadata=metadata
+        )
         name, encoding, data = self.schemas[schema_id]
-        self.channels[cid] = foxglove.Channel(topic, schema=foxglove.Schema(name=name, encoding=encoding, data=data),
-                                              message_encoding=message_encoding, context=self.server.context,
-                                              metadata=metadata)
+        self.channels[cid] = foxglove.Channel(
+            topic,
+            schema=foxglove.Schema(name=name, encoding=encoding, data=data),
+            message_encoding=message_encoding,
+            context=self.server.context,
+            metadata=metadata,
+        )
         return cid
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
@@ -106,7 +112,7 @@ class LiveServer:
     def stop(self) -> None:
         self.server.stop()
 
-    def __enter__(self) -> "LiveServer":
+    def __enter__(self) -> LiveServer:
         return self
 
     def __exit__(self, *exc) -> None:

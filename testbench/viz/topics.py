@@ -24,6 +24,7 @@ JSON topics with named fields (plottable by name, every step or frame):
 
 Times are integer nanoseconds of simulated time (``log_time``), as every other topic.
 """
+
 from __future__ import annotations
 
 import json
@@ -33,9 +34,23 @@ import numpy as np
 import orjson
 
 LEVELS = {  # foxglove.LogLevel: 1 debug, 2 info, 3 warning, 4 error, 5 fatal
-    "replan": 1, "can_summary": 2, "impulse": 2, "watchdog_cleared": 2, "fault": 3, "unreachable": 3,
-    "can_error": 3, "deadline_miss": 3, "interrupted": 3, "terminate_failed": 3, "watchdog": 4,
-    "bus_overload": 4, "instability": 4, "tracking_limit": 4, "failure": 4, "nonfinite": 5, "node_died": 5,
+    "replan": 1,
+    "can_summary": 2,
+    "impulse": 2,
+    "watchdog_cleared": 2,
+    "fault": 3,
+    "unreachable": 3,
+    "can_error": 3,
+    "deadline_miss": 3,
+    "interrupted": 3,
+    "terminate_failed": 3,
+    "watchdog": 4,
+    "bus_overload": 4,
+    "instability": 4,
+    "tracking_limit": 4,
+    "failure": 4,
+    "nonfinite": 5,
+    "node_died": 5,
 }
 FMU_LOG_LEVELS = {0: 2, 1: 3, 2: 3, 3: 4, 4: 5}  # FMI status -> level (ok info, warning/discard, error, fatal)
 DEFAULT_RATE_HZ = 60.0  # what a viewer needs of /tf and /joint_states
@@ -83,8 +98,18 @@ class FoxgloveTopics:
     go to ``/<name>/signals``; network: the CAN network, or None; rate_hz: of /tf and
     /joint_states (None: DEFAULT_RATE_HZ); source: the scenario file, for /log's ``file``."""
 
-    def __init__(self, writer, plant, fmus=(), network=None, rate_hz: float | None = None, source: str = "",
-                 h_ns: int = 1, t0_ns: int = 0, rows=None) -> None:
+    def __init__(
+        self,
+        writer,
+        plant,
+        fmus=(),
+        network=None,
+        rate_hz: float | None = None,
+        source: str = "",
+        h_ns: int = 1,
+        t0_ns: int = 0,
+        rows=None,
+    ) -> None:
         import pinocchio as pin
 
         self.fm = fm = message_types()
@@ -103,8 +128,12 @@ class FoxgloveTopics:
         self.next_viz = 0
         self.next_robot = 0
         self.channels = {}
-        for topic, cls in (("/log", fm.Log), ("/tf", fm.FrameTransforms), ("/robot", fm.SceneUpdate),
-                           ("/joint_states", fm.JointStates)):
+        for topic, cls in (
+            ("/log", fm.Log),
+            ("/tf", fm.FrameTransforms),
+            ("/robot", fm.SceneUpdate),
+            ("/joint_states", fm.JointStates),
+        ):
             schema = cls.get_schema()
             sid = writer.register_schema(name=schema.name, encoding=schema.encoding, data=bytes(schema.data))
             self.channels[topic] = writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=sid)
@@ -113,16 +142,36 @@ class FoxgloveTopics:
             if c is None:
                 continue
             topic = f"/{c.name}/signals"
-            schema = {"type": "object", "title": f"testbench.{c.name}.signals",
-                      "description": f"{c.name}'s ports by name: inputs for the step starting at t, outputs after it",
-                      "properties": {"t": {"type": "number", "description": "start of the step, s"},
-                                     "inputs": {"type": "object", "properties": {p.name: {"type": "array", "items": {"type": ["number", "null"]}, "description": p.unit} for p in c.inputs}},
-                                     "outputs": {"type": "object", "properties": {p.name: {"type": "array", "items": {"type": ["number", "null"]}, "description": p.unit} for p in c.outputs}}},
-                      "required": ["t", "inputs", "outputs"]}
+            schema = {
+                "type": "object",
+                "title": f"testbench.{c.name}.signals",
+                "description": f"{c.name}'s ports by name: inputs for the step starting at t, outputs after it",
+                "properties": {
+                    "t": {"type": "number", "description": "start of the step, s"},
+                    "inputs": {
+                        "type": "object",
+                        "properties": {
+                            p.name: {"type": "array", "items": {"type": ["number", "null"]}, "description": p.unit}
+                            for p in c.inputs
+                        },
+                    },
+                    "outputs": {
+                        "type": "object",
+                        "properties": {
+                            p.name: {"type": "array", "items": {"type": ["number", "null"]}, "description": p.unit}
+                            for p in c.outputs
+                        },
+                    },
+                },
+                "required": ["t", "inputs", "outputs"],
+            }
             sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
             cid = writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-            msg = {"t": 0.0, "inputs": {p.name: c.view(p.name) for p in c.inputs},
-                   "outputs": {p.name: c.view(p.name) for p in c.outputs}}
+            msg = {
+                "t": 0.0,
+                "inputs": {p.name: c.view(p.name) for p in c.inputs},
+                "outputs": {p.name: c.view(p.name) for p in c.outputs},
+            }
             self.fmus.append((topic, cid, msg, [], c))
             if rows is not None:  # the C hot path batches them as rows (log.JsonRows)
                 rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
@@ -135,28 +184,46 @@ class FoxgloveTopics:
         self.network = network
         self.decoders: dict = {}
         if network is not None:
-            schema = {"type": "object", "title": "testbench.CanSignals",
-                      "description": "A frame put on a CAN bus, decoded to its DBC signals (physical units)",
-                      "properties": {"t": {"type": "number", "description": "simulated time, s"},
-                                     "bus": {"type": "string"}, "id": {"type": "integer"},
-                                     "frame": {"type": "string", "description": "DBC message name"},
-                                     "sender": {"type": "string"},
-                                     "signals": {"type": "object", "description": "signal name -> physical value"}},
-                      "required": ["t", "bus", "id", "frame", "sender", "signals"]}
+            schema = {
+                "type": "object",
+                "title": "testbench.CanSignals",
+                "description": "A frame put on a CAN bus, decoded to its DBC signals (physical units)",
+                "properties": {
+                    "t": {"type": "number", "description": "simulated time, s"},
+                    "bus": {"type": "string"},
+                    "id": {"type": "integer"},
+                    "frame": {"type": "string", "description": "DBC message name"},
+                    "sender": {"type": "string"},
+                    "signals": {"type": "object", "description": "signal name -> physical value"},
+                },
+                "required": ["t", "bus", "id", "frame", "sender", "signals"],
+            }
             sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
-            self.channels["/can/signals"] = writer.register_channel(topic="/can/signals", message_encoding="json", schema_id=sid)
-            schema = {"type": "object", "title": "testbench.CanLoad",
-                      "description": "Share of a bus's bit rate used since the previous message",
-                      "properties": {"t": {"type": "number", "description": "simulated time, s"},
-                                     "bus": {"type": "string"}, "load": {"type": "number", "description": "0..1"},
-                                     "frames": {"type": "integer", "description": "frames carried since the previous message"}},
-                      "required": ["t", "bus", "load", "frames"]}
+            self.channels["/can/signals"] = writer.register_channel(
+                topic="/can/signals", message_encoding="json", schema_id=sid
+            )
+            schema = {
+                "type": "object",
+                "title": "testbench.CanLoad",
+                "description": "Share of a bus's bit rate used since the previous message",
+                "properties": {
+                    "t": {"type": "number", "description": "simulated time, s"},
+                    "bus": {"type": "string"},
+                    "load": {"type": "number", "description": "0..1"},
+                    "frames": {"type": "integer", "description": "frames carried since the previous message"},
+                },
+                "required": ["t", "bus", "load", "frames"],
+            }
             sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
-            self.channels["/can/load"] = writer.register_channel(topic="/can/load", message_encoding="json", schema_id=sid)
+            self.channels["/can/load"] = writer.register_channel(
+                topic="/can/load", message_encoding="json", schema_id=sid
+            )
         self.buses = [(name, b, [b.bits_total, b.steps, b.frames]) for name, b in getattr(network, "buses", {}).items()]
         self.names = [self.model.names[j] for j in range(1, self.model.njoints)]
-        self.parents = ["world" if self.model.parents[j] == 0 else self.model.names[self.model.parents[j]]
-                        for j in range(1, self.model.njoints)]
+        self.parents = [
+            "world" if self.model.parents[j] == 0 else self.model.names[self.model.parents[j]]
+            for j in range(1, self.model.njoints)
+        ]
 
     def _count(self, topic: str, n: int = 1) -> None:
         self.counts[topic] = self.counts.get(topic, 0) + n
@@ -171,8 +238,14 @@ class FoxgloveTopics:
         if kind == "fmu_log":
             level = FMU_LOG_LEVELS.get(int(detail.get("status", 0)), 3)
         name = str(detail.get("component") or detail.get("node") or "testbench")
-        msg = self.fm.Log(timestamp=self._timestamp(t_ns), level=self.levels[level],
-                          message=_summary(kind, detail), name=name, file=self.source, line=0)
+        msg = self.fm.Log(
+            timestamp=self._timestamp(t_ns),
+            level=self.levels[level],
+            message=_summary(kind, detail),
+            name=name,
+            file=self.source,
+            line=0,
+        )
         self.writer.add_message(self.channels["/log"], t_ns, msg.encode(), t_ns)
         self._count("/log")
 
@@ -222,17 +295,26 @@ class FoxgloveTopics:
         for j in range(1, self.model.njoints):
             # (translation, then the quaternion as Pinocchio's coeffs, (x, y, z, w)), in one call
             tx, ty, tz, x, y, z, w = pin.SE3ToXYZQUAT(liMi[j]).tolist()
-            transforms.append(fm.FrameTransform(
-                timestamp=stamp, parent_frame_id=self.parents[j - 1], child_frame_id=self.names[j - 1],
-                translation=fm.Vector3(x=tx, y=ty, z=tz), rotation=fm.Quaternion(x=x, y=y, z=z, w=w)))
+            transforms.append(
+                fm.FrameTransform(
+                    timestamp=stamp,
+                    parent_frame_id=self.parents[j - 1],
+                    child_frame_id=self.names[j - 1],
+                    translation=fm.Vector3(x=tx, y=ty, z=tz),
+                    rotation=fm.Quaternion(x=x, y=y, z=z, w=w),
+                )
+            )
         self.writer.add_message(self.channels["/tf"], t_ns, fm.FrameTransforms(transforms=transforms).encode(), t_ns)
         self._count("/tf")
         v = self.plant.view("v")
         tau = self.plant.view("tau_applied")
-        joints = [fm.JointState(name=self.names[j], position=float(q[j]), velocity=float(v[j]), effort=float(tau[j]))
-                  for j in range(len(self.names))]
-        self.writer.add_message(self.channels["/joint_states"], t_ns,
-                                fm.JointStates(timestamp=stamp, joints=joints).encode(), t_ns)
+        joints = [
+            fm.JointState(name=self.names[j], position=float(q[j]), velocity=float(v[j]), effort=float(tau[j]))
+            for j in range(len(self.names))
+        ]
+        self.writer.add_message(
+            self.channels["/joint_states"], t_ns, fm.JointStates(timestamp=stamp, joints=joints).encode(), t_ns
+        )
         self._count("/joint_states")
 
     def _robot(self, t_ns: int) -> None:
@@ -241,8 +323,11 @@ class FoxgloveTopics:
         children: dict[int, list[int]] = {}
         for j in range(1, model.njoints):
             children.setdefault(model.parents[j], []).append(j)
-        reach = max([float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(1, model.njoints)]
-                    + [2 * float(np.linalg.norm(model.inertias[j].lever)) for j in range(1, model.njoints)] + [0.1])
+        reach = max(
+            [float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(1, model.njoints)]
+            + [2 * float(np.linalg.norm(model.inertias[j].lever)) for j in range(1, model.njoints)]
+            + [0.1]
+        )
         radius = 0.04 * reach
         link = fm.Color(r=0.55, g=0.62, b=0.72, a=1.0)
         joint = fm.Color(r=0.95, g=0.55, b=0.15, a=1.0)
@@ -260,15 +345,37 @@ class FoxgloveTopics:
                 if n < 1e-9:
                     continue
                 qx, qy, qz, qw = _quaternion_z_to(d)
-                cylinders.append(fm.CylinderPrimitive(
-                    pose=fm.Pose(position=fm.Vector3(x=float(d[0]) / 2, y=float(d[1]) / 2, z=float(d[2]) / 2),
-                                 orientation=fm.Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw))),
-                    size=fm.Vector3(x=2 * radius, y=2 * radius, z=n), bottom_scale=1.0, top_scale=1.0, color=link))
-            spheres = [fm.SpherePrimitive(pose=fm.Pose(position=fm.Vector3(x=0.0, y=0.0, z=0.0),
-                                                       orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)),
-                                          size=fm.Vector3(x=3 * radius, y=3 * radius, z=3 * radius), color=joint)]
-            entities.append(fm.SceneEntity(timestamp=stamp, frame_id=self.names[j - 1], id=f"link:{self.names[j - 1]}",
-                                           frame_locked=True, cylinders=cylinders, spheres=spheres))
+                cylinders.append(
+                    fm.CylinderPrimitive(
+                        pose=fm.Pose(
+                            position=fm.Vector3(x=float(d[0]) / 2, y=float(d[1]) / 2, z=float(d[2]) / 2),
+                            orientation=fm.Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw)),
+                        ),
+                        size=fm.Vector3(x=2 * radius, y=2 * radius, z=n),
+                        bottom_scale=1.0,
+                        top_scale=1.0,
+                        color=link,
+                    )
+                )
+            spheres = [
+                fm.SpherePrimitive(
+                    pose=fm.Pose(
+                        position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
+                    ),
+                    size=fm.Vector3(x=3 * radius, y=3 * radius, z=3 * radius),
+                    color=joint,
+                )
+            ]
+            entities.append(
+                fm.SceneEntity(
+                    timestamp=stamp,
+                    frame_id=self.names[j - 1],
+                    id=f"link:{self.names[j - 1]}",
+                    frame_locked=True,
+                    cylinders=cylinders,
+                    spheres=spheres,
+                )
+            )
         self.writer.add_message(self.channels["/robot"], t_ns, fm.SceneUpdate(entities=entities).encode(), t_ns)
         self._count("/robot")
 
@@ -296,8 +403,9 @@ class FoxgloveTopics:
             width = 2 + len(names)
             self._block_for(0, width)
             try:
-                rx = speedups.RxFrame(dlc, codec.c_rx_signals(names, list(range(2, width))), counter, checksum, seed,
-                                      np.zeros(width))
+                rx = speedups.RxFrame(
+                    dlc, codec.c_rx_signals(names, list(range(2, width))), counter, checksum, seed, np.zeros(width)
+                )
             except (ValueError, TypeError):
                 rx = None  # (a signal wider than 53 bits: decoded in Python)
         return m.name, names, codec.compile_decoder(names), {}, rx, ints, codec.counter is not None
@@ -307,9 +415,11 @@ class FoxgloveTopics:
         name, prefix = dec[0], dec[3]
         head = prefix.get((bus, sender))
         if head is None:
-            head = prefix[(bus, sender)] = (f'"bus":{json.dumps(bus)},"id":{self._frame_id(dec)},'
-                                            f'"frame":{json.dumps(name)},"sender":{json.dumps(sender)},'
-                                            f'"signals":').encode()
+            head = prefix[(bus, sender)] = (
+                f'"bus":{json.dumps(bus)},"id":{self._frame_id(dec)},'
+                f'"frame":{json.dumps(name)},"sender":{json.dumps(sender)},'
+                f'"signals":'
+            ).encode()
         return head
 
     def _frame_id(self, dec) -> int:
@@ -348,8 +458,9 @@ class FoxgloveTopics:
         signals and two)."""
         old = self._signal_block
         if old is None or len(old) < rows or old.shape[1] < width:
-            self._signal_block = np.zeros((max(64, rows, len(old) if old is not None else 0),
-                                           max(width, old.shape[1] if old is not None else 0)))
+            self._signal_block = np.zeros(
+                (max(64, rows, len(old) if old is not None else 0), max(width, old.shape[1] if old is not None else 0))
+            )
         return self._signal_block
 
     def _frames_c(self, frames):
@@ -360,8 +471,9 @@ class FoxgloveTopics:
         templates, times, left = speedups.decode_frames(frames, self._c_decoders, self._c_templates, block)
         made = []
         if templates:
-            cells = speedups.RowCells(orjson.dumps(block[: len(templates)], option=orjson.OPT_SERIALIZE_NUMPY),
-                                      block.shape[1])
+            cells = speedups.RowCells(
+                orjson.dumps(block[: len(templates)], option=orjson.OPT_SERIALIZE_NUMPY), block.shape[1]
+            )
             made = speedups.RowBatch(cells, templates, None, times)  # (written straight into the chunk)
         if not left:
             return made
@@ -395,7 +507,9 @@ class FoxgloveTopics:
         sig = dict(zip(names, values))
         if counter >= 0:
             sig["counter"] = counter
-        return t_ns, b'{"t":' + orjson.dumps(t_ns * 1e-9) + b"," + self._head(dec, bus, sender) + orjson.dumps(sig) + b"}"
+        return t_ns, b'{"t":' + orjson.dumps(t_ns * 1e-9) + b"," + self._head(dec, bus, sender) + orjson.dumps(
+            sig
+        ) + b"}"
 
     def frames(self, frames) -> None:
         """The frames the network put on its buses (python-can Message, bus, sender), decoded:

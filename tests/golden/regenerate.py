@@ -4,6 +4,7 @@ Nothing regenerates them silently: tests/test_golden.py only compares against th
 after a change that is meant to alter the canonical runs, look at the differences it reports
 first, and say why in the commit.
 """
+
 from __future__ import annotations
 
 import sys

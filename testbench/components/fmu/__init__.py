@@ -6,6 +6,7 @@
 - ``stepper``: the hot path (``FmiHotPath``, the Python twin of the C ``FmiStepper``);
 - ``component``: ``FMUComponent``, the lifecycle, and FMI status turned into ``FMUError``.
 """
+
 from .archive import read_model_description, sha256_of
 from .component import FMUComponent, FMUError
 

@@ -15,6 +15,7 @@ and its CRC checked by ``zipfile``; on any failure the folder is removed.  ``rem
 deletes the folders of processes that no longer exist (a crashed or killed run cannot remove its
 own), and ``extract`` calls it first.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -91,17 +92,24 @@ def check_entries(path: Path, z: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
         # so a check of it never saw one)
         why = _unsafe_name(info.orig_filename)
         if why is not None:
-            raise BadInput(f"{path}: the FMU archive's entry {info.orig_filename!r} has {why}; refused before "
-                           f"extraction")
+            raise BadInput(
+                f"{path}: the FMU archive's entry {info.orig_filename!r} has {why}; refused before extraction"
+            )
         if _is_symlink(info):
-            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} is a symbolic link; refused before extraction")
+            raise BadInput(
+                f"{path}: the FMU archive's entry {info.filename!r} is a symbolic link; refused before extraction"
+            )
         total += info.file_size
         if total > limit:
-            raise BadInput(f"{path}: the FMU archive expands to more than {limit} bytes (at entry {info.filename!r}); "
-                           "refused as a zip bomb ($TESTBENCH_FMU_MAX_BYTES raises the limit)")
+            raise BadInput(
+                f"{path}: the FMU archive expands to more than {limit} bytes (at entry {info.filename!r}); "
+                "refused as a zip bomb ($TESTBENCH_FMU_MAX_BYTES raises the limit)"
+            )
         if info.file_size > RATIO_FLOOR and info.file_size > MAX_RATIO * max(1, info.compress_size):
-            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} expands {info.file_size} bytes from "
-                           f"{info.compress_size} (over {MAX_RATIO}x); refused as a zip bomb")
+            raise BadInput(
+                f"{path}: the FMU archive's entry {info.filename!r} expands {info.file_size} bytes from "
+                f"{info.compress_size} (over {MAX_RATIO}x); refused as a zip bomb"
+            )
     return infos
 
 
@@ -117,8 +125,10 @@ def check_binary(path: Path, names: set[str], fmi_version: int, model_identifier
     entry = binary_entry(fmi_version, model_identifier)
     if entry not in names:
         folders = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
-        raise BadInput(f"{path}: the FMU has no binary for this platform ({entry} is missing; "
-                       f"binaries for: {', '.join(folders) or 'none'})")
+        raise BadInput(
+            f"{path}: the FMU has no binary for this platform ({entry} is missing; "
+            f"binaries for: {', '.join(folders) or 'none'})"
+        )
 
 
 def _alive(pid: int) -> bool:
@@ -179,8 +189,10 @@ def extract(path: Path) -> str:
                         written += len(block)
                         total += len(block)
                         if written > info.file_size or total > limit:
-                            raise BadInput(f"{path}: the FMU archive's entry {info.filename!r} expands beyond its "
-                                           "recorded size; refused as a zip bomb")
+                            raise BadInput(
+                                f"{path}: the FMU archive's entry {info.filename!r} expands beyond its "
+                                "recorded size; refused as a zip bomb"
+                            )
                         dst.write(block)
         except BadInput:
             shutil.rmtree(folder, ignore_errors=True)
@@ -224,8 +236,10 @@ def read_model_description(path: Path):
         raise BadInput(f"{path}: FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)")
     if md.coSimulation is None:
         if getattr(md, "scheduledExecution", None) is not None:
-            raise BadInput(f"{path}: a scheduled-execution FMU (FMI 3 clocked partitions) without co-simulation; "
-                           "the testbench steps co-simulation FMUs (clocks are not supported)")
+            raise BadInput(
+                f"{path}: a scheduled-execution FMU (FMI 3 clocked partitions) without co-simulation; "
+                "the testbench steps co-simulation FMUs (clocks are not supported)"
+            )
         raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
     check_binary(path, names, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
     check_value_references(path, md)
@@ -259,5 +273,7 @@ def check_value_references(path: Path, md) -> None:
             why = "an input cannot be an alias of an output"
         else:
             continue  # a legitimate FMI 2 alias
-        raise BadInput(f"{path}: modelDescription.xml: {other.name!r} and {v.name!r} share value reference "
-                       f"{v.valueReference}: {why}")
+        raise BadInput(
+            f"{path}: modelDescription.xml: {other.name!r} and {v.name!r} share value reference "
+            f"{v.valueReference}: {why}"
+        )

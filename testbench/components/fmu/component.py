@@ -16,6 +16,7 @@ converted and set or got with one typed FMI call a step (an integer input is rou
 nearest integer and must fit its type; a Boolean is true where non-zero).  String and Binary
 variables are parameters only; an FMU with Clock variables is refused (clocks come with FMI-LS-BUS).
 """
+
 from __future__ import annotations
 
 import itertools
@@ -50,6 +51,7 @@ def _fmi2_logger(logger_type):
     """The process's one FMI 2 logger callback (see _FMI2_LOGGERS)."""
     global _fmi2_thunk
     if _fmi2_thunk is None:
+
         def dispatch(env, instance, status, category, message):
             ref = _FMI2_LOGGERS.get(env or 0)
             log = ref() if ref is not None else None
@@ -90,8 +92,10 @@ class FMUComponent(FmiHotPath, Component):
         self.on_message = None  # callable(status:int, category:str, message:str), set by the runner
         clocks = [v.name for v in self.md.modelVariables if v.type == "Clock"]
         if clocks:
-            raise BadInput(f"{self.path}: a clocked FMU (Clock variables {', '.join(clocks[:3])}): the testbench steps "
-                           "co-simulation FMUs without clocks (clocked and bus FMUs come with FMI-LS-BUS)")
+            raise BadInput(
+                f"{self.path}: a clocked FMU (Clock variables {', '.join(clocks[:3])}): the testbench steps "
+                "co-simulation FMUs without clocks (clocked and bus FMUs come with FMI-LS-BUS)"
+            )
         self._param_values = []
         self._layout({})
         self.set_params(params or {})
@@ -115,8 +119,11 @@ class FMUComponent(FmiHotPath, Component):
         types).  Structural parameters (FMI 3) may change the sizes of array ports: the ports are
         laid out again from their values."""
         self._layout({})
-        first = resolve_params(self.path, self._params, {k: v for k, v in params.items() if k in self._params
-                                      and self._params[k].structural})
+        first = resolve_params(
+            self.path,
+            self._params,
+            {k: v for k, v in params.items() if k in self._params and self._params[k].structural},
+        )
         structural = {vr: v for vrs, values, _, g in first for vr, v in zip(vrs, values)}
         if structural:
             self._layout(structural)  # the array ports and parameters sized by them
@@ -270,8 +277,13 @@ class FMUComponent(FmiHotPath, Component):
         """FMPy's setter of a parameter's type (fmu.setReal, fmu.setInt32, fmu.setString, ...)."""
         fmu = self._fmu
         if self.fmi_version == 2:
-            return {"Float64": fmu.setReal, "Int32": fmu.setInteger, "Enumeration": fmu.setInteger,
-                    "Boolean": fmu.setBoolean, "String": fmu.setString}[g.type]
+            return {
+                "Float64": fmu.setReal,
+                "Int32": fmu.setInteger,
+                "Enumeration": fmu.setInteger,
+                "Boolean": fmu.setBoolean,
+                "String": fmu.setString,
+            }[g.type]
         return getattr(fmu, "setInt64" if g.type == "Enumeration" else f"set{g.type}")
 
     def step(self, t_ns: int, h_ns: int) -> None:

@@ -1,6 +1,7 @@
 """An FMU's parameters as a scenario gives them: checked against their type and size (text for
 a String, hex for Binary, true/false for a Boolean, an item name or value for an Enumeration,
 integers in range for the integer types, at most the max of a structural parameter)."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -23,7 +24,7 @@ def param_value(path: Path, g: VariableGroup, key: str, value) -> list:
         try:
             return [bytes.fromhex(x) for x in flat]
         except (TypeError, ValueError):
-            raise BadInput(f"{where} is Binary: give its bytes as hex text, e.g. \"0a1bff\"") from None
+            raise BadInput(f'{where} is Binary: give its bytes as hex text, e.g. "0a1bff"') from None
     if g.type == "Boolean":
         if not all(isinstance(x, bool) or x in (0, 1) for x in flat):
             raise BadInput(f"{where} is a Boolean: give true or false")
@@ -33,7 +34,9 @@ def param_value(path: Path, g: VariableGroup, key: str, value) -> list:
         for x in flat:
             if isinstance(x, str):
                 if x not in g.items:
-                    raise BadInput(f"{where} is an Enumeration: {x!r} is not one of {', '.join(g.items) or 'its items'}")
+                    raise BadInput(
+                        f"{where} is an Enumeration: {x!r} is not one of {', '.join(g.items) or 'its items'}"
+                    )
                 x = g.items[x]
             if isinstance(x, bool) or not isinstance(x, int):
                 raise BadInput(f"{where} is an Enumeration: give an item name ({', '.join(g.items)}) or its value")
@@ -53,7 +56,9 @@ def param_value(path: Path, g: VariableGroup, key: str, value) -> list:
     return [float(x) for x in arr]
 
 
-def resolve_params(path: Path, groups: dict[str, VariableGroup], params: dict) -> list[tuple[list[int], list, str, VariableGroup]]:
+def resolve_params(
+    path: Path, groups: dict[str, VariableGroup], params: dict
+) -> list[tuple[list[int], list, str, VariableGroup]]:
     """(value references, values, name, group) of each parameter given, checked against the
     FMU's parameters (BadInput naming the FMU, the parameter and what it takes)."""
     out = []

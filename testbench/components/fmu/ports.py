@@ -5,6 +5,7 @@ Grouped by name: ``q[1] .. q[n]`` form the port ``q`` of size n; a plain ``x`` i
 structural parameters.  The master carries every port as float64: Float64 ports come first, the
 others after them, grouped by type (``port_layout``).  Pure functions of the model description.
 """
+
 from __future__ import annotations
 
 import re
@@ -17,13 +18,37 @@ from .archive import open_archive
 ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 
 # Types as this module names them (FMI 3's), in the order their ports are laid out.
-PORT_TYPES = ("Float64", "Float32", "Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64",
-              "Boolean", "Enumeration")
-FMI2_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean", "Enumeration": "Enumeration",
-               "String": "String"}
-INT_RANGES = {"Int8": (-2**7, 2**7 - 1), "UInt8": (0, 2**8 - 1), "Int16": (-2**15, 2**15 - 1),
-               "UInt16": (0, 2**16 - 1), "Int32": (-2**31, 2**31 - 1), "UInt32": (0, 2**32 - 1),
-               "Int64": (-2**63, 2**63 - 1), "UInt64": (0, 2**64 - 1)}
+PORT_TYPES = (
+    "Float64",
+    "Float32",
+    "Int8",
+    "UInt8",
+    "Int16",
+    "UInt16",
+    "Int32",
+    "UInt32",
+    "Int64",
+    "UInt64",
+    "Boolean",
+    "Enumeration",
+)
+FMI2_TYPES = {
+    "Real": "Float64",
+    "Integer": "Int32",
+    "Boolean": "Boolean",
+    "Enumeration": "Enumeration",
+    "String": "String",
+}
+INT_RANGES = {
+    "Int8": (-(2**7), 2**7 - 1),
+    "UInt8": (0, 2**8 - 1),
+    "Int16": (-(2**15), 2**15 - 1),
+    "UInt16": (0, 2**16 - 1),
+    "Int32": (-(2**31), 2**31 - 1),
+    "UInt32": (0, 2**32 - 1),
+    "Int64": (-(2**63), 2**63 - 1),
+    "UInt64": (0, 2**64 - 1),
+}
 
 
 @dataclass
@@ -51,13 +76,18 @@ def start_value(start: str, g: VariableGroup) -> float:
     return float(start)
 
 
-def port_layout(groups: dict[str, VariableGroup]) -> tuple[list[VariableGroup], list[VariableGroup], dict[str, VariableGroup]]:
+def port_layout(
+    groups: dict[str, VariableGroup],
+) -> tuple[list[VariableGroup], list[VariableGroup], dict[str, VariableGroup]]:
     """(inputs, outputs, parameters) of the groups: Float64 ports first (the C hot path sets and
     gets that leading slice of the buffers), then by type in PORT_TYPES order."""
     order = {t: i for i, t in enumerate(PORT_TYPES)}
-    inputs = sorted((g for g in groups.values() if g.causality == "input" and g.type in order), key=lambda g: order[g.type])
-    outputs = sorted((g for g in groups.values() if g.causality == "output" and g.type in order),
-                     key=lambda g: order[g.type])
+    inputs = sorted(
+        (g for g in groups.values() if g.causality == "input" and g.type in order), key=lambda g: order[g.type]
+    )
+    outputs = sorted(
+        (g for g in groups.values() if g.causality == "output" and g.type in order), key=lambda g: order[g.type]
+    )
     params = {g.name: g for g in groups.values() if g.causality in ("parameter", "structuralParameter")}
     return inputs, outputs, params
 
@@ -86,8 +116,9 @@ def structural_max(md, path: Path) -> dict[int, float]:
     return maxima
 
 
-def group_variables(md, path: Path, fmi_version: int, structural: dict[int, int] | None = None,
-                    maxima: dict[int, float] | None = None) -> dict[str, VariableGroup]:
+def group_variables(
+    md, path: Path, fmi_version: int, structural: dict[int, int] | None = None, maxima: dict[int, float] | None = None
+) -> dict[str, VariableGroup]:
     """The model description's inputs, outputs and parameters grouped by name: ``q[1] .. q[n]``
     one group of size n, an FMI 3 array one group of the product of its dimensions (sized by the
     structural parameters given, vr -> value, else their starts).  maxima: the structural
@@ -99,8 +130,9 @@ def group_variables(md, path: Path, fmi_version: int, structural: dict[int, int]
         if v.causality not in ("input", "output", "parameter", "structuralParameter"):
             continue
         vtype = type_of(v, fmi_version)
-        if vtype not in PORT_TYPES and not (vtype in ("String", "Binary") and v.causality != "input"
-                                            and v.causality != "output"):
+        if vtype not in PORT_TYPES and not (
+            vtype in ("String", "Binary") and v.causality != "input" and v.causality != "output"
+        ):
             continue  # a String or Binary input or output: not a signal; it keeps its start value
         unit = v.unit or (v.declaredType.unit if getattr(v, "declaredType", None) is not None else "") or ""
         items = {}
@@ -115,16 +147,29 @@ def group_variables(md, path: Path, fmi_version: int, structural: dict[int, int]
                     continue
                 ref = by_vr.get(d.valueReference)
                 if ref is None or ref.causality != "structuralParameter":
-                    raise BadInput(f"{path}: variable {v.name!r} has a dimension that names no structural "
-                                   f"parameter (value reference {d.valueReference})")
+                    raise BadInput(
+                        f"{path}: variable {v.name!r} has a dimension that names no structural "
+                        f"parameter (value reference {d.valueReference})"
+                    )
                 n = structural.get(d.valueReference, ref.start)
                 try:
                     size *= int(n)
                 except (TypeError, ValueError):
-                    raise BadInput(f"{path}: structural parameter {ref.name!r} (a dimension of {v.name!r}) "
-                                   f"has no value: give it under params") from None
-            g = groups.setdefault(v.name, VariableGroup(v.name, v.causality, unit=unit, type=vtype, items=items,
-                                                 structural=v.causality == "structuralParameter"))
+                    raise BadInput(
+                        f"{path}: structural parameter {ref.name!r} (a dimension of {v.name!r}) "
+                        f"has no value: give it under params"
+                    ) from None
+            g = groups.setdefault(
+                v.name,
+                VariableGroup(
+                    v.name,
+                    v.causality,
+                    unit=unit,
+                    type=vtype,
+                    items=items,
+                    structural=v.causality == "structuralParameter",
+                ),
+            )
             g.vrs.append(v.valueReference)
             g.size += size
             continue
@@ -132,9 +177,15 @@ def group_variables(md, path: Path, fmi_version: int, structural: dict[int, int]
         base, index = (m["base"], int(m["index"])) if m else (v.name, None)
         g = groups.get(base)
         if g is None:
-            g = groups[base] = VariableGroup(base, v.causality, unit=unit, type=vtype, items=items,
-                                      structural=v.causality == "structuralParameter",
-                                      max=(maxima or {}).get(v.valueReference))
+            g = groups[base] = VariableGroup(
+                base,
+                v.causality,
+                unit=unit,
+                type=vtype,
+                items=items,
+                structural=v.causality == "structuralParameter",
+                max=(maxima or {}).get(v.valueReference),
+            )
         elif g.causality != v.causality:
             raise BadInput(f"{path}: {v.name!r} is {v.causality} but other elements of {base!r} are {g.causality}")
         elif g.type != vtype:

@@ -5,6 +5,7 @@ once and on the master's own buffers, so that a step costs three foreign calls a
 ``FmiStepper`` (testbench/_speedups/fmi.c), which makes the same calls in one call from C and
 converts the typed ports as ``_set_typed`` and ``_get_typed`` do (tests/test_fmu_types.py runs both).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -19,23 +20,46 @@ from ...speedups import speedups
 from .ports import INT_RANGES, VariableGroup
 
 # the type codes of _speedups/fmi.c's typed calls (TYPED_*), by port type
-FMI3_TYPED = {"Float32": 0, "Int8": 1, "UInt8": 2, "Int16": 3, "UInt16": 4, "Int32": 5, "UInt32": 6, "Int64": 7,
-              "UInt64": 8, "Enumeration": 7, "Boolean": 9}
+FMI3_TYPED = {
+    "Float32": 0,
+    "Int8": 1,
+    "UInt8": 2,
+    "Int16": 3,
+    "UInt16": 4,
+    "Int32": 5,
+    "UInt32": 6,
+    "Int64": 7,
+    "UInt64": 8,
+    "Enumeration": 7,
+    "Boolean": 9,
+}
 FMI2_TYPED = {"Int32": 10, "Enumeration": 10, "Boolean": 11}
 
 
 def c_type(fmi_version: int, t: str) -> tuple[str, type]:
     """(the FMI function's type suffix, the ctypes type of its values) of a port type."""
     if fmi_version == 2:
-        return {"Float64": ("Real", ctypes.c_double), "Int32": ("Integer", ctypes.c_int),
-                "Enumeration": ("Integer", ctypes.c_int), "Boolean": ("Boolean", ctypes.c_int)}[t]
+        return {
+            "Float64": ("Real", ctypes.c_double),
+            "Int32": ("Integer", ctypes.c_int),
+            "Enumeration": ("Integer", ctypes.c_int),
+            "Boolean": ("Boolean", ctypes.c_int),
+        }[t]
     if t == "Enumeration":
         return "Int64", ctypes.c_int64
     if t == "Boolean":
         return "Boolean", ctypes.c_bool  # C99 bool: one byte
-    return t, {"Float32": ctypes.c_float, "Int8": ctypes.c_int8, "UInt8": ctypes.c_uint8, "Int16": ctypes.c_int16,
-               "UInt16": ctypes.c_uint16, "Int32": ctypes.c_int32, "UInt32": ctypes.c_uint32,
-               "Int64": ctypes.c_int64, "UInt64": ctypes.c_uint64}[t]
+    return t, {
+        "Float32": ctypes.c_float,
+        "Int8": ctypes.c_int8,
+        "UInt8": ctypes.c_uint8,
+        "Int16": ctypes.c_int16,
+        "UInt16": ctypes.c_uint16,
+        "Int32": ctypes.c_int32,
+        "UInt32": ctypes.c_uint32,
+        "Int64": ctypes.c_int64,
+        "UInt64": ctypes.c_uint64,
+    }[t]
 
 
 class StepperCalls(NamedTuple):
@@ -79,7 +103,11 @@ class FmiHotPath:
         """Raw FMI function pointers and value-reference arrays, resolved once."""
         dll = self._fmu.dll
         v = self.fmi_version
-        names = ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal") if v == 2 else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
+        names = (
+            ("fmi2SetReal", "fmi2DoStep", "fmi2GetReal")
+            if v == 2
+            else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
+        )
         self._fn_set, self._fn_step, self._fn_get = (dll[n] for n in names)  # dll[...] gives fresh pointers
         for f in (self._fn_set, self._fn_step, self._fn_get):
             f.restype = c_int
@@ -128,18 +156,35 @@ class FmiHotPath:
         # The same three calls in one call from C (testbench/_speedups/fmi.c FmiStepper).
         self._stepper = None
         if speedups is not None:
+
             def addr(obj) -> int:
                 return ctypes.cast(obj, c_void_p).value or 0
 
-            self._stepper = speedups.FmiStepper(*StepperCalls(
-                v, addr(self._fn_set), addr(self._fn_step), addr(self._fn_get), c.value or 0,
-                addr(self._in_vr), len(in_vrs), self.input_buffer.ctypes.data, n_in,
-                addr(self._out_vr), len(out_vrs), self.output_buffer.ctypes.data, n_out,
-                (self._in_vr, self._out_vr, self.input_buffer, self.output_buffer, self._fmu)))
+            self._stepper = speedups.FmiStepper(
+                *StepperCalls(
+                    v,
+                    addr(self._fn_set),
+                    addr(self._fn_step),
+                    addr(self._fn_get),
+                    c.value or 0,
+                    addr(self._in_vr),
+                    len(in_vrs),
+                    self.input_buffer.ctypes.data,
+                    n_in,
+                    addr(self._out_vr),
+                    len(out_vrs),
+                    self.output_buffer.ctypes.data,
+                    n_out,
+                    (self._in_vr, self._out_vr, self.input_buffer, self.output_buffer, self._fmu),
+                )
+            )
             # the other port types' calls too (set when changed, then got), converted in C as
             # _set_typed and _get_typed convert them (tests/test_fmu_types.py runs both)
-            self._stepper.typed([self._c_typed(e) for e in self._typed_in], [self._c_typed(e) for e in self._typed_out],
-                                (self._typed_in, self._typed_out))
+            self._stepper.typed(
+                [self._c_typed(e) for e in self._typed_in],
+                [self._c_typed(e) for e in self._typed_out],
+                (self._typed_in, self._typed_out),
+            )
 
     def _typed_calls(self, groups: list[VariableGroup], kind: str, buffer: np.ndarray) -> list[tuple]:
         """Per port type other than Float64: (the bound FMI call, its value array, the buffer's
@@ -162,11 +207,14 @@ class FmiHotPath:
             n = sum(g.size for g in gs)
             vr_arr = (c_uint * len(vrs))(*vrs)
             values = (ctype * n)()
-            args = (self._c_instance, vr_arr, c_size_t(len(vrs)), values) + ((c_size_t(n),) if self.fmi_version == 3 else ())
+            args = (self._c_instance, vr_arr, c_size_t(len(vrs)), values) + (
+                (c_size_t(n),) if self.fmi_version == 3 else ()
+            )
             name = f"fmi{self.fmi_version}{kind}{suffix}"
             # [call, values, start, end, type, call name, ports, what was last set (None: nothing)]
-            calls.append([partial(fn, *args), values, starts[t], starts[t] + n, t, name, [g.name for g in gs], None,
-                          vr_arr])
+            calls.append(
+                [partial(fn, *args), values, starts[t], starts[t] + n, t, name, [g.name for g in gs], None, vr_arr]
+            )
         return calls
 
     def _c_typed(self, entry: list) -> TypedCall:
@@ -174,8 +222,15 @@ class FmiHotPath:
         call, values, a, b, t = entry[:5]
         fn, vr_arr = call.func, entry[8]
         code = (FMI2_TYPED if self.fmi_version == 2 else FMI3_TYPED)[t]
-        return TypedCall(code, ctypes.cast(fn, c_void_p).value, ctypes.addressof(vr_arr), len(vr_arr),
-                         ctypes.addressof(values), b - a, a)
+        return TypedCall(
+            code,
+            ctypes.cast(fn, c_void_p).value,
+            ctypes.addressof(vr_arr),
+            len(vr_arr),
+            ctypes.addressof(values),
+            b - a,
+            a,
+        )
 
     def _set_typed(self, t_ns: int) -> None:
         """The typed inputs from the float64 buffer: rounded and range-checked integers, Booleans
@@ -192,16 +247,19 @@ class FmiHotPath:
                 values[:] = src
             else:
                 if not all(math.isfinite(x) for x in src):
-                    raise RunFailed(f"FMU {self.name}: {t} input {'/'.join(ports)} is not finite at t={t_ns * 1e-9:.9g} s: "
-                                    f"{src}")
+                    raise RunFailed(
+                        f"FMU {self.name}: {t} input {'/'.join(ports)} is not finite at t={t_ns * 1e-9:.9g} s: {src}"
+                    )
                 if t == "Boolean":
                     values[:] = [x != 0.0 for x in src]
                 else:
                     r = [round(x) for x in src]
-                    lo, hi = INT_RANGES.get(t, (-2**63, 2**63 - 1))  # (an Enumeration: its integer)
+                    lo, hi = INT_RANGES.get(t, (-(2**63), 2**63 - 1))  # (an Enumeration: its integer)
                     if min(r) < lo or max(r) > hi:
-                        raise RunFailed(f"FMU {self.name}: {t} input {'/'.join(ports)} got {src} at "
-                                        f"t={t_ns * 1e-9:.9g} s: outside {lo}..{hi}")
+                        raise RunFailed(
+                            f"FMU {self.name}: {t} input {'/'.join(ports)} got {src} at "
+                            f"t={t_ns * 1e-9:.9g} s: outside {lo}..{hi}"
+                        )
                     values[:] = r
             status = call()
             if status > 1:
@@ -229,8 +287,13 @@ class FmiHotPath:
             self._set_typed(t_ns)  # raises, naming the port and the value
             self._step_python(t_ns, h_ns)
             return
-        call = (self._set_name, f"fmi{self.fmi_version}DoStep at t={t_ns * 1e-9:.9g} s", self._get_name,
-                self._typed_in[index][5] if stage == 4 else "", self._typed_out[index][5] if stage == 5 else "")[stage - 1]
+        call = (
+            self._set_name,
+            f"fmi{self.fmi_version}DoStep at t={t_ns * 1e-9:.9g} s",
+            self._get_name,
+            self._typed_in[index][5] if stage == 4 else "",
+            self._typed_out[index][5] if stage == 5 else "",
+        )[stage - 1]
         self._check(call, status)
 
     def _step_python(self, t_ns: int, h_ns: int) -> None:
@@ -238,9 +301,11 @@ class FmiHotPath:
         t = self._t
         t.value = t_ns * 1e-9
         self._h.value = h_ns * 1e-9
-        for name, call, has in ((self._set_name, self._set_inputs, self._has_inputs),
-                                (f"fmi{self.fmi_version}DoStep at t={t.value:.9g} s", self._do_step, True),
-                                (self._get_name, self._get_outputs, self._has_outputs)):
+        for name, call, has in (
+            (self._set_name, self._set_inputs, self._has_inputs),
+            (f"fmi{self.fmi_version}DoStep at t={t.value:.9g} s", self._do_step, True),
+            (self._get_name, self._get_outputs, self._has_outputs),
+        ):
             if has:
                 self._check(name, call())
         if self._typed_out:
