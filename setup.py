@@ -7,7 +7,7 @@ from setuptools import Extension, find_packages, setup
 # Every package under testbench/ and plant/ is found (a hand-kept list once left testbench.viz out
 # of the wheel); fmus/, the controllers' C sources, is not a Python package of the checkout and is
 # mapped into the wheel as testbench.fmu_sources (package data: pyproject.toml).
-PACKAGES = find_packages(include=["testbench", "testbench.*", "plant", "plant.*"]) + ["testbench.fmu_sources"]
+PACKAGES = [*find_packages(include=["testbench", "testbench.*", "plant", "plant.*"]), "testbench.fmu_sources"]
 
 # -ffp-contract=off: no fused multiply-add the source does not ask for (gcc fuses a * b + c by
 # default where the machine has FMA, e.g. on aarch64), so that the C hot paths round as their

@@ -30,20 +30,20 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import can  # noqa: E402
-import cantools  # noqa: E402
+import can
+import cantools
 
-from testbench import scenario  # noqa: E402
-from testbench.build import build_master  # noqa: E402
-from testbench.can.codec import FrameCodec  # noqa: E402
-from testbench.can.dbcgen import BENCH_DBC  # noqa: E402
+from testbench import scenario
+from testbench.build import build_master
+from testbench.can.codec import FrameCodec
+from testbench.can.dbcgen import BENCH_DBC
 from testbench.execution import CounterEvents, run_info
 from testbench.log.logger import McapLogger
-from testbench.log.rows import quoted_json  # noqa: E402
-from testbench.speedups import speedups  # noqa: E402
+from testbench.log.rows import quoted_json
+from testbench.speedups import speedups
 
 sys.path.insert(0, str(ROOT / "benchmarks"))
-from bench_master import _Clock  # noqa: E402  (times the stepping alone)
+from bench_master import _Clock  # (times the stepping alone)
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
@@ -130,12 +130,12 @@ def breakdown() -> dict:
         b = can.Bus(interface=interface, channel=f"bench-{interface}", **kwargs)
         if interface == "lockstep":
 
-            def once():
+            def once(a=a, b=b):
                 a.send(msg)
                 b.drain()
         else:
 
-            def once():
+            def once(a=a, b=b):
                 a.send(msg)
                 b.recv(0)
 
@@ -205,7 +205,8 @@ def main() -> int:
     for k, v in out["per_frame"].items():
         print(f"  {k:<26} {v:6.2f}")
     print(
-        f"  target lockstep_log / none_log <= 2.5: {'met' if out['ratio_to_none']['lockstep_log'] <= 2.5 else 'NOT met'}"
+        "  target lockstep_log / none_log <= 2.5: "
+        f"{'met' if out['ratio_to_none']['lockstep_log'] <= 2.5 else 'NOT met'}"
     )
     rtf = out["real_time_factor"]["lockstep_log"]
     print(f"  target >= 50x real time with bus and full logging: {'met' if rtf >= 50 else 'NOT met'} ({rtf:.0f}x)")

@@ -2,7 +2,8 @@
 
 Table I of seed 000 seven times over (59.5 s) at 500 Hz: the analytic PD as a ``testbench node``
 process, the plant as a ``hil`` run paced to the wall clock, the ``udp`` bus (or with --transport
-remote, python-can-remote) on 127.0.0.1 between them (``testbench rehearse``).  Reports period jitter p50/p99/max, lateness, deadline
+remote, python-can-remote) on 127.0.0.1 between them (``testbench rehearse``).  Reports period jitter
+p50/p99/max, lateness, deadline
 misses, command frames lost and late, and the target errors beside the same scenario in
 lockstep simulation.  With --live, the rehearsal runs twice, side by side: without a live view,
 then serving it over the Foxglove WebSocket protocol to a client subscribed to every topic, and
@@ -13,8 +14,8 @@ jitter, commands late (a share of those received); --dt 0.001 runs it at 1 kHz. 
 each run comes after the machine's floor, side by side: benchmarks/floor/cyclic.c, a C loop in
 the manner of rt-tests' cyclictest that only sleeps to each deadline (what it misses, no loop on
 this machine can hold).  Run:
-    python benchmarks/bench_hil.py [--repeats-of-table 7] [--dt 0.002] [--runs 1] [--spin-us 300] [--transport udp|remote] [--floor] [--realtime]
-                                   [--live] [--json]
+    python benchmarks/bench_hil.py [--repeats-of-table 7] [--dt 0.002] [--runs 1] [--spin-us 300]
+                                   [--transport udp|remote] [--floor] [--realtime] [--live] [--json]
 """
 
 from __future__ import annotations
@@ -28,11 +29,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import yaml  # noqa: E402
+import yaml
 
-from testbench import scenario  # noqa: E402
-from testbench.execution import run  # noqa: E402
-from testbench.hil.rehearse import rehearse  # noqa: E402
+from testbench import scenario
+from testbench.execution import run
+from testbench.hil.rehearse import rehearse
 
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
@@ -218,7 +219,7 @@ def view(url: str) -> int:
                 m = ws.recv(timeout=0.5)
             except TimeoutError:
                 continue
-            except Exception:
+            except Exception:  # noqa: BLE001 (the viewer closed: websockets and the server end a stream in several ways)
                 break
             if isinstance(m, bytes):
                 count[0] += 1
@@ -311,7 +312,7 @@ def main() -> int:
         result, misses, _ = _rehearse(loaded, Path(tmp), args.realtime, live=False, transport=args.transport)
         live = None
         if args.live:
-            lr, lmisses, received = _rehearse(loaded, Path(tmp), args.realtime, live=True, transport=args.transport)
+            lr, _lmisses, received = _rehearse(loaded, Path(tmp), args.realtime, live=True, transport=args.transport)
             ld = lr.as_dict()
             live = {
                 "jitter_us": ld["jitter_us"],
@@ -369,7 +370,8 @@ def main() -> int:
         and e["hil"]["mean_v"] <= 2 * e["lockstep"]["mean_v"]
     )
     print(
-        f"  targets (p99 <= 200 us, no miss beyond 1 ms, none lost, errors within 2x lockstep): {'met' if ok else 'NOT met'}"
+        "  targets (p99 <= 200 us, no miss beyond 1 ms, none lost, errors within 2x lockstep): "
+        f"{'met' if ok else 'NOT met'}"
     )
     if live is not None:
         lj = live["jitter_us"]

@@ -29,11 +29,11 @@ import pinocchio as pin
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import plant  # noqa: E402
-from testbench import fmubuild, scenario  # noqa: E402
+import plant
+from testbench import fmubuild, scenario
 from testbench.build import build_master
-from testbench.execution import run_info  # noqa: E402
-from testbench.log.logger import McapLogger  # noqa: E402
+from testbench.execution import run_info
+from testbench.log.logger import McapLogger
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 # table1's targets with the plain PD, so that (a) and (d) can write the same law by hand
@@ -163,11 +163,11 @@ def main() -> int:
     ap.add_argument("--fmi", type=int, choices=(2, 3), default=3)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    loaded = scenario.load(SCENARIO, PD + [f"controller.fmi={args.fmi}"])
+    loaded = scenario.load(SCENARIO, [*PD, f"controller.fmi={args.fmi}"])
     fmu_path = fmubuild.build("pd", 1, args.fmi)
     cases = {"a_bare_python": [], "b_master_no_log": [], "c_master_mcap": [], "d_fmpy_high_level": []}
     with tempfile.TemporaryDirectory() as tmp:
-        for r in range(args.repeats):  # interleaved, so drift on a noisy machine hits all alike
+        for _r in range(args.repeats):  # interleaved, so drift on a noisy machine hits all alike
             cases["a_bare_python"].append(bare_python(loaded))
             cases["b_master_no_log"].append(master_run(loaded, None))
             cases["c_master_mcap"].append(master_run(loaded, tmp))
@@ -188,7 +188,8 @@ def main() -> int:
         print(json.dumps(result, indent=2))
     else:
         print(
-            f"table1, {loaded.n_steps} steps, FMI {args.fmi}, median of {args.repeats} interleaved runs, {os.cpu_count()} cores"
+            f"table1, {loaded.n_steps} steps, FMI {args.fmi}, median of {args.repeats} interleaved runs, "
+            f"{os.cpu_count()} cores"
         )
         names = {
             "a_bare_python": "(a) bare Python loop",

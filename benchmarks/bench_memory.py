@@ -26,8 +26,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import scenario  # noqa: E402
-from testbench.execution import run  # noqa: E402
+from testbench import scenario
+from testbench.execution import run
 
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 TARGET_MIB = 2.0

@@ -127,7 +127,7 @@ def _slaves():
     from testbench.components.fmu import archive as fmuarchive
 
     out = []
-    for path, name in zip(_fmus(), ("arm", "pd")):
+    for path, name in zip(_fmus(), ("arm", "pd"), strict=True):
         from fmpy import read_model_description
 
         md = read_model_description(str(path))
@@ -321,7 +321,7 @@ def run_case(name: str, steps: int) -> dict:
     if name == "libcosim_pinned":
         if shutil.which("taskset") is None:
             return {"error": "taskset not found"}
-        cmd = ["taskset", "-c", "0"] + cmd
+        cmd = ["taskset", "-c", "0", *cmd]
     p = subprocess.run(cmd, capture_output=True, text=True)
     if p.returncode != 0:
         return {"error": (p.stderr.strip().splitlines() or ["failed"])[-1]}

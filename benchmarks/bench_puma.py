@@ -21,11 +21,11 @@ import pinocchio as pin
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import plant  # noqa: E402
-from plant import puma560  # noqa: E402
-from testbench import scenario  # noqa: E402
-from testbench.components.plant import PlantComponent  # noqa: E402
-from testbench.execution import run  # noqa: E402
+import plant
+from plant import puma560
+from testbench import scenario
+from testbench.components.plant import PlantComponent
+from testbench.execution import run
 
 SCENARIO = ROOT / "scenarios" / "wen1990" / "puma560_pid.yaml"
 

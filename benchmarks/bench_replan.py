@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import fmubuild  # noqa: E402
+from testbench import fmubuild
 
 
 def planner_alone(problems: int) -> dict:

@@ -24,13 +24,13 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import scenario  # noqa: E402
+from testbench import scenario
 from testbench.build import build_master
-from testbench.execution import run  # noqa: E402
-from testbench.log import logger as runlog  # noqa: E402  (CHUNK_DURATION_NS is read there)
+from testbench.execution import run
+from testbench.log import logger as runlog  # (CHUNK_DURATION_NS is read there)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_master import _Clock  # noqa: E402  (times the stepping alone)
+from bench_master import _Clock  # (times the stepping alone)
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 PD = ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}", "bus=none"]
@@ -51,7 +51,7 @@ class _TimedStep:
 
 def stepping(isolate: bool) -> tuple[float, float]:
     """(us a step of the whole loop, us a step of the FMU call)."""
-    loaded = scenario.load(SCENARIO, PD + [f"controller.isolate={'true' if isolate else 'false'}"])
+    loaded = scenario.load(SCENARIO, [*PD, f"controller.isolate={'true' if isolate else 'false'}"])
     master, monitor, controller = build_master(loaded)
     controller.load()
     clock = _Clock()

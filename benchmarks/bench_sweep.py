@@ -32,9 +32,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import fmubuild, scenario  # noqa: E402
-from testbench.campaign import expand, run_sweep  # noqa: E402
-from testbench.execution import run  # noqa: E402
+from testbench import fmubuild, scenario
+from testbench.campaign import expand, run_sweep
+from testbench.execution import run
 
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
@@ -106,7 +106,7 @@ def main() -> int:
         memory = worker_memory(tmp, args.memory_runs)
     med = {k: statistics.median(v) for k, v in times.items()}
     # beyond the stepping: of each repeat's one-worker sweep, the share that was not master.run
-    beyond = statistics.median(1 - s / t for s, t in zip(stepping, times["pool_1"]))
+    beyond = statistics.median(1 - s / t for s, t in zip(stepping, times["pool_1"], strict=True))
     per_run = med["baseline"] / args.runs
     overhead = (med["pool_1"] - med["baseline"]) / med["baseline"]
     speedup = med["pool_1"] / med["pool_2"]

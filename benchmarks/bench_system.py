@@ -29,12 +29,12 @@ import pinocchio as pin
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-import plant  # noqa: E402
-from testbench import scenario  # noqa: E402
-from testbench.components import Component, Port  # noqa: E402
-from testbench.components.plant import PlantComponent  # noqa: E402
-from testbench.execution import run  # noqa: E402
-from testbench.master import Master  # noqa: E402
+import plant
+from testbench import scenario
+from testbench.components import Component, Port
+from testbench.components.plant import PlantComponent
+from testbench.execution import run
+from testbench.master import Master
 
 STEPS = 20_000
 H_NS = 1_000_000
@@ -146,7 +146,8 @@ def main() -> int:
     print(f"medians of {args.repeats} (targets from the issue in brackets):")
     for k in (3, 8):
         print(
-            f"  master's own cost per component step, K={k}: {med[f'master_overhead_us_per_component_step_k{k}']:.3f} us  [<= 0.3]"
+            f"  master's own cost per component step, K={k}: "
+            f"{med[f'master_overhead_us_per_component_step_k{k}']:.3f} us  [<= 0.3]"
         )
     for model in ("arm1dof", "puma560"):
         print(
@@ -158,7 +159,8 @@ def main() -> int:
     )
     for key in ("full_log", "contract_topics", "no_bus"):
         print(
-            f"  puma560_drives ({key}): {med[f'puma560_drives_real_time_factor_{key}']:.1f}x real time  [>= 10x, full log]"
+            f"  puma560_drives ({key}): {med[f'puma560_drives_real_time_factor_{key}']:.1f}x real time  [>= 10x, "
+            "full log]"
         )
     return 0
 

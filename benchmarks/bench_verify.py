@@ -19,9 +19,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from testbench import scenario  # noqa: E402
-from testbench.check.verify import verify  # noqa: E402
-from testbench.execution import run  # noqa: E402
+from testbench import scenario
+from testbench.check.verify import verify
+from testbench.execution import run
 
 
 def record(minutes: float) -> Path:

@@ -16,6 +16,7 @@ static int cmp(const void *a, const void *b) { double x = *(const double *)a, y 
 static double now(void) { struct timespec ts; clock_gettime(CLOCK_MONOTONIC, &ts); return ts.tv_sec + 1e-9 * ts.tv_nsec; }
 
 int main(int argc, char **argv) {
+    (void)tb_plan_state; /* (the FMU's; a replan is what is timed here) */
     int n = argc > 1 ? atoi(argv[1]) : 20000, i, reach = 0;
     double *us = malloc(sizeof(double) * n), total = 0.0;
     PlanLimits lim = {2.0, 150.0, 10.0};

@@ -45,7 +45,7 @@ def load_urdf(path: str, gravity: float = 9.81) -> pin.Model:
         raise ValueError(f"{path}: URDF file not found")
     try:
         model = pin.buildModelFromUrdf(path)
-    except Exception as e:  # Pinocchio raises plain exceptions for unreadable or invalid files
+    except Exception as e:  # Pinocchio raises plain exceptions for unreadable or invalid files  # noqa: BLE001
         raise ValueError(f"{path}: cannot load the URDF model: {e}") from None
     model.gravity.linear = np.array([0.0, 0.0, -gravity])
     return model

@@ -31,7 +31,8 @@ def build(mass: float = MASS, length: float = LENGTH, gravity: float = 0.0, arma
     ):
         if not (np.isfinite(value) and ok):
             raise ValueError(
-                f"arm1dof: {name} must be finite and {'>= 0' if name in ('gravity', 'armature') else '> 0'}, got {value}"
+                f"arm1dof: {name} must be finite and {'>= 0' if name in ('gravity', 'armature') else '> 0'}, got "
+                f"{value}"
             )
     model = pin.Model()
     model.name = "arm1dof"

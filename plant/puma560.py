@@ -25,7 +25,7 @@ import pinocchio as pin
 G_EARTH = 9.81  # m/s^2
 
 # Standard DH and dynamics, Corke & Armstrong-Helouvry 1994 (Robotics Toolbox "Puma560").
-#         d [m]    a [m]   alpha [rad]  mass [kg]  COM r in link frame [m]      I about COM [Ixx Iyy Izz] [kg m^2]  Jm [kg m^2]  G
+# d [m], a [m], alpha [rad], mass [kg], COM r in link frame [m], I about COM [Ixx Iyy Izz] [kg m^2], Jm [kg m^2], G
 PUMA560_LINKS = (
     (0.672, 0.0, np.pi / 2, 0.0, (0.0, 0.0, 0.0), (0.0, 0.35, 0.0), 200e-6, -62.6111),
     (0.0, 0.4318, 0.0, 17.4, (-0.3638, 0.006, 0.2275), (0.13, 0.524, 0.539), 200e-6, 107.815),
@@ -91,7 +91,9 @@ def build_planar3(gravity: float = G_EARTH, armature: bool = True) -> pin.Model:
         model.addBodyFrame(f"link{i + 1}", jid, pin.SE3.Identity(), model.addJointFrame(jid))
         parent, placement = jid, pin.SE3(np.eye(3), np.array([PLANAR3_LENGTH[i], 0.0, 0.0]))
     model.armature = (
-        np.array([jm * g**2 for jm, g in zip(PLANAR3_MOTOR_INERTIA, PLANAR3_GEAR)]) if armature else np.zeros(3)
+        np.array([jm * g**2 for jm, g in zip(PLANAR3_MOTOR_INERTIA, PLANAR3_GEAR, strict=True)])
+        if armature
+        else np.zeros(3)
     )
     model.lowerPositionLimit = np.full(3, -np.inf)
     model.upperPositionLimit = np.full(3, np.inf)

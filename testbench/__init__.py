@@ -15,7 +15,7 @@ from .errors import BadInput, RunFailed
 from .version import __version__
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> type:
     # the API's result types, by name, without importing the engine at package import
     if name == "Result":
         from .execution import RunResult
@@ -24,7 +24,8 @@ def __getattr__(name: str):
     if name in ("RecordedRun", "JointStates"):
         from .log import recorded
 
-        return getattr(recorded, name)
+        found: type = getattr(recorded, name)
+        return found
     raise AttributeError(f"module 'testbench' has no attribute {name!r}")
 
 

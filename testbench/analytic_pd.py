@@ -177,12 +177,13 @@ def plan(
                     u = _newton_bracketed(neg[i + 1], neg[i], D0, w0, T, wd)
                     break
         if u is None:
-            grid = sorted(zip(pos + neg, gp + gn))
+            grid = sorted(zip(pos + neg, gp + gn, strict=True))
             best = min(range(len(grid)), key=lambda i: abs(grid[i][1]))
             a = grid[max(best - 1, 0)][0]
             b = grid[min(best + 1, len(grid) - 1)][0]
             u = _closest(a, b, D0, w0, T, wd)
             reachable = False
+    assert u is not None  # (every branch above found one)
     if u == 0.0:
         u = 1e-300
     e = math.exp(-u)

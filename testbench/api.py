@@ -11,11 +11,20 @@ from __future__ import annotations
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from .errors import BadInput
 
+if TYPE_CHECKING:
+    from .execution import RunResult
+    from .log.recorded import RecordedRun
 
-def run(scenario: str | Path, set: Sequence[str] = (), log: str | Path | None = None):  # noqa: A002 (as --set)
+
+def run(
+    scenario: str | Path,
+    set: Sequence[str] = (),  # noqa: A002 (named for the command line's --set)
+    log: str | Path | None = None,
+) -> RunResult:
     """Run a scenario file and judge it, as ``testbench run SCENARIO [--set K=V]... [-o LOG]``.
 
     set: ``"key=value"`` overrides (values parsed as YAML).  log: the MCAP log to write; None
@@ -35,11 +44,11 @@ def run(scenario: str | Path, set: Sequence[str] = (), log: str | Path | None = 
 
 def sweep(
     *scenarios: str | Path,
-    set: Sequence[str] = (),
-    out: str | Path | None = None,  # noqa: A002
+    set: Sequence[str] = (),  # noqa: A002 (named for the command line's --set, as run's)
+    out: str | Path | None = None,
     workers: int = 1,
     resume: bool = True,
-) -> list[dict]:
+) -> list[dict[str, Any]]:
     """Run every run of the scenarios' ``sweep:`` blocks, as ``testbench sweep SCENARIO... -o OUT``.
 
     out: the campaign's folder (runs/<id>.mcap, summary.csv, summary.json); None: a new temporary
@@ -58,7 +67,7 @@ def sweep(
     return run_sweep(runs, folder, workers=workers, resume=resume).rows
 
 
-def open_log(path: str | Path):
+def open_log(path: str | Path) -> RecordedRun:
     """A recorded run's log (``testbench.RecordedRun``): ``joint_states()`` (a JointStates of t in
     s, q in rad, v in rad/s and tau in N m; ``t, q, v, tau = log.joint_states()``), ``targets``,
     ``target_errors``, ``events(kind)``, ``max_torque`` (N m), ``scenario`` (the resolved
@@ -68,7 +77,7 @@ def open_log(path: str | Path):
     return RecordedRun(path)
 
 
-def _no_string(overrides) -> None:
+def _no_string(overrides: object) -> None:
     # a plain string would be taken character by character
     if isinstance(overrides, str):
         raise BadInput(f"set: a list of 'key=value' strings, got the string {overrides[:80]!r}")

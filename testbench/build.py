@@ -117,6 +117,7 @@ def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int) -> Path:
     default for an arm of arm_joints, built if it is a built-in or a model folder; BadInput at the
     key the user wrote."""
     c = loaded.components[i]
+    assert c.fmu is not None  # (an FMU entry: the schema makes an entry a model or an FMU)
     joints = c.joints or default_joints(loaded, c.fmu, arm_joints)
     return fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, joints, c.fmi)
 
@@ -155,7 +156,7 @@ def load_model(loaded: LoadedScenario, loc: tuple, name: str, params: dict):
     except ValueError as e:
         raise loaded.error(loc + (("model",) if "unknown plant" in str(e) else ("params",)), str(e)) from None
     except TypeError as e:
-        raise loaded.error(loc + ("params",), f"{name}: {e}") from None
+        raise loaded.error((*loc, "params"), f"{name}: {e}") from None
 
 
 def vector(loaded: LoadedScenario, loc: tuple, value, n: int) -> np.ndarray:
@@ -189,6 +190,7 @@ def scenario_sources(loaded: LoadedScenario, arm: str | None, nq: int, nv: int, 
         v = np.array([vector(loaded, ("targets", i, "v"), t.v, nv) for i, t in enumerate(spec.targets)])
         if spec.trajectory is None:  # with a trajectory the targets only score the run
             sources.append(TargetSource("targets", times, q, v))
+        assert arm is not None  # (loading.py: targets name their arm, or the system has one plant)
         monitor = TargetMonitor(times, q, v, plant_name=arm)
     if spec.gravity_compensation is not False:
         scale = 1.0 if spec.gravity_compensation is True else float(spec.gravity_compensation)
@@ -251,22 +253,24 @@ def build_system(
     for i, c in enumerate(entries):
         if c.model is not None:
             models[c.name] = load_model(loaded, where(i), c.model, c.params)
-    arm_model = models.get(arm)
+    arm_model = models.get(arm) if arm is not None else None
     listed: list[Component] = []
-    fmus_, plants_ = [], []
+    fmus_: list[FMUComponent | IsolatedFMU] = []
+    plants_: list[PlantComponent] = []
     paths: dict[str, Path] = {}
     for i, c in enumerate(entries):
         loc = where(i)
         if c.model is not None:
             m = models[c.name]
             p = PlantComponent(
-                c.name, m, vector(loaded, loc + ("q0",), c.q0, m.nq), vector(loaded, loc + ("v0",), c.v0, m.nv)
+                c.name, m, vector(loaded, (*loc, "q0"), c.q0, m.nq), vector(loaded, (*loc, "v0"), c.v0, m.nv)
             )
             listed.append(p)
             if is_local(c.name):
                 plants_.append(p)
             continue
         path = paths[c.name] = component_fmu(loaded, i, arm_model.nv if arm_model is not None else 1)
+        comp: FMUComponent | IsolatedFMU
         try:
             if c.isolate and is_local(c.name):
                 comp = IsolatedFMU(c.name, path, None, logging_on=c.logging, step_timeout_s=c.step_timeout)
@@ -279,11 +283,12 @@ def build_system(
     # then their parameters, once every port is known: a joint-count mismatch is said as such
     # before a parameter's size is
     for i, c in enumerate(entries):
-        comp = next((f for f in fmus_ if f.name == c.name), None)
-        if comp is None:
+        found = next((f for f in fmus_ if f.name == c.name), None)
+        if found is None:
             continue
+        comp = found
         try:
-            if arm_model is not None:
+            if arm_model is not None and arm is not None:
                 _check_joint_count(comp, paths[c.name], spec.wiring, listed, arm, entries, arm_model)
             comp.set_params(c.params)
         except BadInput as e:
@@ -318,11 +323,13 @@ def build_system(
     impulses: dict[str, list[Impulse]] = {}
     for i, imp in enumerate(spec.impulses):
         target = imp.component or arm
-        p = by_name[target]
-        if imp.joint > p.model.nv:
+        assert target is not None  # (loading.py: an impulse names its plant, or the arm is one)
+        plant = by_name[target]
+        assert isinstance(plant, PlantComponent)  # (loading.py: impulses act on a Pinocchio plant)
+        if imp.joint > plant.model.nv:
             raise loaded.error(
                 ("impulses", i, "joint"),
-                f"{target} ({_model_of(entries, target)}) has {p.model.nv} joint(s), got joint {imp.joint}",
+                f"{target} ({_model_of(entries, target)}) has {plant.model.nv} joint(s), got joint {imp.joint}",
             )
         t = loaded.time_ns(("impulses", i, "t"), imp.t)
         period, offset = rates.get(target, (dt, 0))

@@ -274,7 +274,7 @@ def run_logger(
     loaded: LoadedScenario,
     master: Master,
     monitor,
-    log_path: Path,
+    log_path: str | Path,
     live=None,
     metrics=None,
     background: bool | str = False,
@@ -297,7 +297,7 @@ def run_logger(
         plant_name=arm,
         metrics=metrics,
         viz_rate_hz=fox.rate,
-        foxglove=fox.topics and isinstance(master.by_name.get(arm), PlantComponent),
+        foxglove=fox.topics and arm is not None and isinstance(master.by_name.get(arm), PlantComponent),
         live=live,
         plants=plants_,
         io=fmu_components(master),
@@ -323,7 +323,7 @@ def run(
     max_torque, then fail as not measured)."""
     from .check.verify import Check, evaluate, judge
 
-    master, monitor, controller = build_master(loaded)
+    master, monitor, _controller = build_master(loaded)
     fmus = fmu_components(master)
     arm = arm_name(loaded.spec)
     events = EventList()
@@ -337,6 +337,7 @@ def run(
             master.observers.append(counters)
     tracker = logger = None
     if loaded.spec.trajectory is not None:
+        assert arm is not None  # (loading.py: a trajectory names its arm, or the system has one plant)
         tracker = TrackingMonitor(plant=arm, band=loaded.spec.monitor.settle_band)
         master.observers.append(tracker)
     master.observers.append(events)
@@ -375,6 +376,7 @@ def run(
     tracking = tracker.as_dict() if tracker is not None else None
     torques: dict = {}
     if logger is not None and logger.write_error is None:
+        assert log_path is not None  # (a logger writes a log)
         checks, facts = judge(Path(log_path))
         torques = {k: _finite_or_none(facts.get(k)) for k in ("max_torque", "max_commanded_torque")}
     else:  # no log, or one that could not be written whole (a full disk): what the run measured
@@ -391,7 +393,7 @@ def run(
             },
         )
         if logger is not None:
-            checks.insert(0, Check("log written", False, logger.write_error, "the whole log"))
+            checks.insert(0, Check("log written", False, str(logger.write_error), "the whole log"))
     can = None
     if network is not None:
         can = {"summary": events.can_summary, "schedule": [b.as_dict() for b in network.schedules]}

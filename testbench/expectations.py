@@ -17,7 +17,8 @@ from .metrics import TRACKING_METRICS
 SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
 STATUSES = ("ok", "failed", "interrupted")
 # every kind of /events message the bench writes (docs/reference/log.md); expect: events names these
-EVENT_KINDS = SAFETY_EVENTS + (
+EVENT_KINDS = (
+    *SAFETY_EVENTS,
     "impulse",
     "replan",
     "unreachable",

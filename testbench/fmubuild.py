@@ -108,9 +108,8 @@ class VariableSpec:
     items: tuple[str, ...] = ()  # an Enumeration's item names, values 1, 2, ...
     dim: str | None = None  # size = "<a structural parameter>": an FMI 3 array of that many elements
     dim2: str | None = None  # size = ["<rows>", "<columns>"]: a matrix, row-major, of their product
-    max: int | None = (
-        None  # a structural parameter's largest value (the C layout reserves it); a String's or Binary's bytes
-    )
+    # a structural parameter's largest value (the C layout reserves it); a String's or Binary's bytes
+    max: int | None = None
     text: bytes = b""  # a String's or Binary's start value
 
 
@@ -223,6 +222,13 @@ class ModelSpec:
                     text=text,
                 )
             )
+        if raw.get("name") != folder.name:
+            # (the FMU's model identifier is the folder's name: its binary, and its
+            # modelDescription.xml, which says the model's name, must agree)
+            raise BuildError(
+                f"{folder / 'model.toml'}: name = {raw.get('name')!r}, but the folder is {folder.name!r}: "
+                f"a model's name is its folder's (the FMU's model identifier); set name = {folder.name!r}"
+            )
         return cls(
             name=raw["name"],
             description=raw.get("description", ""),
@@ -264,9 +270,10 @@ class Layout:
         for block in self.spec.variables:
             self.base[block.name] = vr
             if block.dim is not None:  # an array: as many slots as its structural parameters' max
-                dim, dim2 = blocks[block.dim], blocks.get(block.dim2)
+                dim = blocks[block.dim]
+                dim2 = blocks[block.dim2] if block.dim2 is not None else None
                 self.scalars.append(Scalar(block.name, vr, block, None, dim, dim2))
-                slots = dim.max * (dim2.max if dim2 is not None else 1)
+                slots = _cap(dim) * (_cap(dim2) if dim2 is not None else 1)
                 self.slots += [(block, e) for e in range(slots)]
                 vr += slots
             elif block.per_joint:
@@ -291,6 +298,14 @@ class Layout:
                 if d.block.name == name and (d.joint is None or s.joint is None or d.joint == s.joint):
                     out.append(d)
         return out
+
+
+def _cap(block: VariableSpec) -> int:
+    """A structural parameter's largest value, a String's or Binary's byte capacity (ModelSpec
+    requires it of those blocks)."""
+    if block.max is None:
+        raise BuildError(f"{block.name}: a structural parameter, String or Binary needs a max")
+    return block.max
 
 
 def model_identifier(model: str, joints: int) -> str:
@@ -348,14 +363,14 @@ def variables_h(layout: Layout, token: str) -> str:
     # element) the slot of the structural parameter that says how many elements it has
     dims = ", ".join(str(-1 if b.dim is None else (layout.base[b.dim] if e == 0 else -2)) for b, e in layout.slots)
     dims2 = ", ".join(str(layout.base[b.dim2] if b.dim2 is not None and e == 0 else -1) for b, e in layout.slots)
-    maxima = ", ".join(_c_double(b.max if b.causality == "structuralParameter" else 0) for b, _ in layout.slots)
+    maxima = ", ".join(_c_double(_cap(b) if b.causality == "structuralParameter" else 0) for b, _ in layout.slots)
     for block in layout.spec.variables:
         if block.causality == "structuralParameter":
             lines.append(f"#define MAX_{block.name} {block.max}")
     # String and Binary parameters: a slot of bytes each (one unused slot when there are none)
     texts = [b for b in layout.spec.variables if b.type in BYTES_TYPES]
     slot_of = {b.name: i for i, b in enumerate(texts)}
-    cap = max([b.max for b in texts] or [1])
+    cap = max([_cap(b) for b in texts] or [1])
     byte_slots = ", ".join(str(slot_of.get(b.name, -1)) for b, _ in layout.slots)
     starts = ", ".join("{" + ", ".join(str(c) for c in (b.text or b"\0")) + "}" for b in texts) or "{0}"
     lines += [
@@ -364,7 +379,8 @@ def variables_h(layout: Layout, token: str) -> str:
         f"static const int VAR_BYTES[N_REALS] = {{{byte_slots}}};",
         f"static const unsigned int BYTES_MAX[N_BYTES_SLOTS] = {{{', '.join(str(b.max) for b in texts) or '0'}}};",
         f"static const unsigned char BYTES_START[N_BYTES_SLOTS][BYTES_CAP + 1] = {{{starts}}};",
-        f"static const size_t BYTES_START_LEN[N_BYTES_SLOTS] = {{{', '.join(str(len(b.text)) for b in texts) or '0'}}};",
+        "static const size_t BYTES_START_LEN[N_BYTES_SLOTS] = "
+        f"{{{', '.join(str(len(b.text)) for b in texts) or '0'}}};",
     ]
     lines += [
         f"static const unsigned char VAR_CAUSALITY[N_REALS] = {{{caus}}};",
@@ -625,8 +641,8 @@ def build(
     mid = model_identifier(model, joints)
     folder, suffix = _platform_folder(fmi_version)
     target.parent.mkdir(parents=True, exist_ok=True)
-    with tempfile.TemporaryDirectory(prefix=f"{mid}-fmi{fmi_version}-") as tmp:
-        tmp = Path(tmp)
+    with tempfile.TemporaryDirectory(prefix=f"{mid}-fmi{fmi_version}-") as tmp_name:
+        tmp = Path(tmp_name)
         (tmp / "variables.h").write_text(variables_h(layout, token))
         if not (spec.folder / "config.h").is_file():  # a model without private state need not say so
             (tmp / "config.h").write_text(DEFAULT_CONFIG_H)
@@ -647,7 +663,7 @@ def build(
             str(lib),
             "-lm",
         ]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)  # its stderr is the error shown
         if proc.returncode != 0:
             raise BuildError(f"compiling {mid} (FMI {fmi_version}) failed:\n{' '.join(cmd)}\n{proc.stderr}")
         md = model_description_fmi2(layout, token) if fmi_version == 2 else model_description_fmi3(layout, token)

@@ -20,13 +20,14 @@ import math
 import re
 import signal
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from .components import Component, total_size
-from .errors import BadInput, RunFailed
+from .errors import BadInput, Interrupted, RunFailed
 from .speedups import speedups
 
 
@@ -79,7 +80,7 @@ def stopped_by_signals():
     def stop(signum, frame):
         why = "" if signum == signal.SIGINT else f"stopped by {signal.Signals(signum).name}"
         if not interrupt(why or "interrupted by the user"):
-            raise KeyboardInterrupt(why)
+            raise Interrupted(why)
 
     old = {s: signal.signal(s, stop) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
@@ -111,9 +112,9 @@ class _Plan:
     inputs: np.ndarray
     source: np.ndarray | None = None  # when the inputs read one contiguous slice of values: that slice
     one: int = -1  # when the inputs are one element: its index in values (a scalar copy is cheapest)
-    receive: object = None  # with a transport: fills the inputs before the step
-    node: object = None  # with a transport: node.transmit(t) after the step, transmit_initial() after init
-    direct: tuple | None = None  # with a transport: (input positions, value indices) it does not carry
+    receive: Callable[[int], Any] | None = None  # with a transport: fills the inputs before the step
+    node: Any = None  # with a transport (a CanNode): node.transmit(t) after the step, transmit_initial() after init
+    direct: Callable[[], Any] | None = None  # with a transport: copies the inputs it does not carry
     copy: tuple | None = None  # what the C step plan copies: (input positions, value indices) | None
 
 
@@ -171,7 +172,7 @@ class Master:
     wiring: dict[str, str | None] = field(default_factory=dict)
     observers: list = field(default_factory=list)
     manipulators: list = field(default_factory=list)
-    transport: object = None  # a Transport, or None: the master copies outputs to inputs itself
+    transport: Transport | None = None  # a Transport, or None: the master copies outputs to inputs itself
     # component name -> (period ns, offset ns): it steps at t0 + offset + n*period only, over the
     # period, its outputs held in between (sample and hold); the others step every h_ns
     rates: dict[str, tuple[int, int]] = field(default_factory=dict)
@@ -315,7 +316,6 @@ class Master:
         )
         self.values = np.zeros(n_out + unwired)
         self._zeros = np.zeros_like(self.values)
-        self._inputs = {}
         offset = 0
         for c in self.components:
             n_out_c = total_size(c.outputs)
@@ -336,6 +336,7 @@ class Master:
                             const += 1
                         else:
                             m = _ELEMENT_REF.match(ref)
+                            assert m is not None  # (the wiring was checked when it was resolved)
                             idx.append(out_offset[m["ref"]] + int(m["k"]) - 1)
                 elif src is None:
                     # An unwired input reads a constant slot holding its start value.
@@ -364,18 +365,21 @@ class Master:
             # The transport carries every wired signal (no gather, no shared slice) but those it
             # says are direct: those are gathered as without it, after it delivered the rest.
             hooks = self.transport.bind(self)
-            direct = getattr(self.transport, "direct", set())
-            for p, (receive, node) in zip(self._plan, hooks):
-                positions, k = [], 0
-                for port in p.component.inputs:
-                    if f"{p.component.name}.{port.name}" in direct:
+            direct: set[str] = getattr(self.transport, "direct", set())
+            for plan, (receive, node) in zip(self._plan, hooks, strict=True):
+                positions: list[int] = []
+                k = 0
+                for port in plan.component.inputs:
+                    if f"{plan.component.name}.{port.name}" in direct:
                         positions.extend(range(k, k + port.size))
                     k += port.size
-                p.copy = None
+                plan.copy = None
                 if positions:
-                    p.direct = _copier(p.inputs, np.array(positions, dtype=np.intp), self.values, p.gather[positions])
-                    p.copy = (positions, p.gather[positions].tolist())
-                p.gather, p.source, p.one, p.receive, p.node = None, None, -1, receive, node
+                    assert plan.gather is not None  # (a direct input is a wired one: it has a gather)
+                    at = plan.gather[positions]
+                    plan.direct = _copier(plan.inputs, np.array(positions, dtype=np.intp), self.values, at)
+                    plan.copy = (positions, at.tolist())
+                plan.gather, plan.source, plan.one, plan.receive, plan.node = None, None, -1, receive, node
         self._ready = True
 
     def source_ports(self) -> set[str]:
@@ -480,7 +484,7 @@ class Master:
             for c in self.components:
                 try:
                     c.terminate()
-                except Exception as e:  # a component failing to clean up must not lose the log
+                except Exception as e:  # a component failing to clean up must not lose the log  # noqa: BLE001
                     self.emit("terminate_failed", {"component": c.name, "reason": str(e)})
             if transport is not None:
                 transport.close()  # emits its summary while the observers still listen
@@ -503,7 +507,7 @@ class Master:
         self.t_ns = t
         self.steps_done = k + 1
         if self._interrupt is not None:
-            raise KeyboardInterrupt(self._interrupt)
+            raise Interrupted(self._interrupt)
         if not finite:
             bad = self._nonfinite()
             self.emit("nonfinite", {"signals": bad}, t)
@@ -597,7 +601,10 @@ class Master:
         # (Periods whose common multiple is over 10,000 steps, e.g. 997 and 1009 ms: found each step.)
         cycle = math.lcm(*(every for every, _ in rates)) if multirate else 1
         schedule = (
-            [tuple(e for e, (every, phase) in zip(plan, rates) if (r - phase) % every == 0) for r in range(cycle)]
+            [
+                tuple(e for e, (every, phase) in zip(plan, rates, strict=True) if (r - phase) % every == 0)
+                for r in range(cycle)
+            ]
             if cycle <= 10_000
             else None
         )
@@ -610,7 +617,7 @@ class Master:
             entries = (
                 schedule[k % cycle]
                 if schedule is not None
-                else [e for e, (every, phase) in zip(plan, rates) if (k - phase) % every == 0]
+                else [e for e, (every, phase) in zip(plan, rates, strict=True) if (k - phase) % every == 0]
             )
             for step, gather, inputs, source, one, receive, transmit, span, direct in entries:
                 if receive is not None:

@@ -41,7 +41,7 @@ class TargetMonitor:
         self._next = 0
         self._q = master.signal(f"{self.plant_name}.q")
         self._v = master.signal(f"{self.plant_name}.v")
-        self.initial = None  # (q, v) at the first sample: the state the run started from
+        self.initial: tuple[list[float], list[float]] | None = None  # (q, v) at the first sample: the run's start
 
     def sample(self, t_ns: int) -> None:
         if self.initial is None:
@@ -79,12 +79,12 @@ class TargetErrors:
 
     @property
     def mean_q(self) -> float:
-        vals = [e for e, s in zip(self.q_err, self.scored) if s]
+        vals = [e for e, s in zip(self.q_err, self.scored, strict=True) if s]
         return float(np.mean(vals)) if vals else float("nan")
 
     @property
     def mean_v(self) -> float:
-        vals = [e for e, s in zip(self.v_err, self.scored) if s]
+        vals = [e for e, s in zip(self.v_err, self.scored, strict=True) if s]
         return float(np.mean(vals)) if vals else float("nan")
 
     def as_dict(self) -> dict:
@@ -101,7 +101,7 @@ class TargetErrors:
                     "v_error": ve,
                     "scored": s,
                 }
-                for r, qe, ve, s in zip(self.rows, self.q_err, self.v_err, self.scored)
+                for r, qe, ve, s in zip(self.rows, self.q_err, self.v_err, self.scored, strict=True)
             ],
             "mean_q_error": _json_float(self.mean_q),
             "mean_v_error": _json_float(self.mean_v),
@@ -203,7 +203,7 @@ class TrackingMonitor:
     def as_dict(self) -> dict:
         """Per-joint lists (joint 1 first); JSON-able, NaN as None."""
         n = self._e.size
-        settle = []
+        settle: list[float | None] = []
         for j in range(n):
             last = int(self._last_out_ns[j])
             if last < 0:

@@ -11,6 +11,8 @@ event ``instability`` and the run stops (exit 1).  Optionally a hard bound on |e
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from .speedups import speedups
@@ -87,7 +89,8 @@ class OscillationMonitor:
                             "joint": j + 1,
                             "extrema": peaks,
                             "growth": abs(peaks[-1] / peaks[-2]),
-                            "reason": f"oscillation of joint {j + 1} grows: tracking-error extrema {', '.join(f'{p:.3g}' for p in peaks)} rad",
+                            "reason": f"oscillation of joint {j + 1} grows: tracking-error extrema "
+                            "{', '.join(f'{p:.3g}' for p in peaks)} rad",
                         },
                     )
                     return
@@ -101,13 +104,14 @@ class OscillationMonitor:
                     {
                         "joint": worst + 1,
                         "error": float(e[worst]),
-                        "reason": f"tracking error of joint {worst + 1} is {e[worst]:.3g} rad, beyond {self.max_tracking_error} rad",
+                        "reason": f"tracking error of joint {worst + 1} is {e[worst]:.3g} rad, beyond "
+                        "{self.max_tracking_error} rad",
                     },
                 )
 
     def _growing(self, peaks: list[float]) -> bool:
-        alternating = all(a * b < 0 for a, b in zip(peaks, peaks[1:]))
-        growing = all(abs(b) >= self.growth * abs(a) for a, b in zip(peaks, peaks[1:]))
+        alternating = all(a * b < 0 for a, b in itertools.pairwise(peaks))
+        growing = all(abs(b) >= self.growth * abs(a) for a, b in itertools.pairwise(peaks))
         return alternating and growing and abs(peaks[-1]) > self.floor
 
     def _trip(self, t_ns: int, kind: str, detail: dict) -> None:

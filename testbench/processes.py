@@ -33,7 +33,7 @@ def adopt_orphans() -> bool:
 
 def children_of(pid: int) -> list[int]:
     """The processes whose parent is pid (from /proc; [] where there is none)."""
-    out = []
+    out: list[int] = []
     try:
         entries = os.listdir("/proc")
     except OSError:

@@ -51,8 +51,9 @@ def _logs(config) -> list[Path]:
 def pytest_generate_tests(metafunc):
     if "testbench_log" in metafunc.fixturenames:
         logs = _logs(metafunc.config)
+        params: list[Path | None] = list(logs) or [None]
         metafunc.parametrize(
-            "testbench_log_path", logs or [None], ids=[p.name for p in logs] or ["no-log-given"], scope="session"
+            "testbench_log_path", params, ids=[p.name for p in logs] or ["no-log-given"], scope="session"
         )
 
 

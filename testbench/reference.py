@@ -220,7 +220,8 @@ def log_page() -> str:
         "",
     ]
     lines += [" ".join(par.replace("``", "`").split()) + "\n" for par in doc[1:] if par.strip()]
-    for topic, (name, schema) in contract.SCHEMAS.items():
+    schemas: dict[str, tuple[str, dict[str, typing.Any]]] = contract.SCHEMAS
+    for topic, (name, schema) in schemas.items():
         lines += [
             f"## `{topic}`",
             "",
@@ -256,8 +257,13 @@ def write(out_dir: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    out = Path(argv[0] if argv else Path(__file__).resolve().parent.parent / "docs" / "reference")
-    for path in write(out):
+    parser = argparse.ArgumentParser(
+        prog="python -m testbench.reference", description="Write the reference pages generated from the code."
+    )
+    default = Path(__file__).resolve().parent.parent / "docs" / "reference"
+    parser.add_argument("dir", nargs="?", type=Path, default=default, help="where to write them (docs/reference/)")
+    args = parser.parse_args(argv)
+    for path in write(args.dir):
         print(path)
     return 0
 

@@ -9,20 +9,25 @@ both give the same logs).
 from __future__ import annotations
 
 import os
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
-speedups = None
-if os.environ.get("TESTBENCH_PURE_PYTHON", "").lower() not in ("1", "true", "yes"):
-    try:
-        from . import _speedups as speedups
-    except ImportError:  # a source tree that was never built: the Python twins run
-        speedups = None
-    else:
-        import can
+if TYPE_CHECKING:
+    # the type checker sees the extension's stub (_speedups.pyi); every use is behind a check
+    # that it is not None, as at run time
+    from . import _speedups as speedups
+else:
+    speedups = None
+    if os.environ.get("TESTBENCH_PURE_PYTHON", "").lower() not in ("1", "true", "yes"):
+        try:
+            from . import _speedups as speedups
+        except ImportError:  # a source tree that was never built: the Python twins run
+            speedups = None
+        else:
+            import can
 
-        from .can.e2e import CRC8_TABLE
+            from .can.e2e import CRC8_TABLE
 
-        speedups.configure(CRC8_TABLE, can.Message)
+            speedups.configure(CRC8_TABLE, can.Message)
 
 
 def active() -> bool:
@@ -81,7 +86,7 @@ REGISTRY: tuple[CPath, ...] = (
     CPath(
         "snapshot",
         "testbench.log.logger:McapLogger._dump_per_step",
-        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",) + _RUN,
+        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time", *_RUN),
     ),
     CPath(
         "RowTemplate",
@@ -102,7 +107,7 @@ REGISTRY: tuple[CPath, ...] = (
     CPath(
         "FmiStepper",
         "testbench.components.fmu.stepper:FmiHotPath._step_python",
-        ("tests/test_fmu_types.py::test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs",) + _RUN,
+        ("tests/test_fmu_types.py::test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs", *_RUN),
     ),
     CPath("StepPlan", "testbench.master:Master._loop_python", _RUN),
     CPath(

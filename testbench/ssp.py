@@ -25,6 +25,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from .errors import BadInput
 
@@ -103,7 +104,7 @@ def _value(p: ET.Element, where: str):
     typed = [c for c in p if _local(c.tag) in _SSV_TYPES]
     if len(typed) != 1 or "value" not in typed[0].attrib:
         raise BadInput(f"{where}: parameter {p.get('name')!r}: expected one typed value (ssv:Real value=...)")
-    kind, text = _local(typed[0].tag), typed[0].get("value")
+    kind, text = _local(typed[0].tag), typed[0].attrib["value"]
     try:
         if kind in ("Real", "Float64", "Float32"):
             return float(text)
@@ -213,7 +214,7 @@ def read(path: str | Path) -> System:
     if _local(root.tag) != "SystemStructureDescription" or not _ns_ok(root.tag):
         raise BadInput(f"{where}: not a System Structure Description (root {_local(root.tag)})")
     version = root.get("version", "")
-    if not (version.startswith("1.") or version.startswith("2.")):
+    if not (version.startswith(("1.", "2."))):
         raise BadInput(f"{where}: SSP version {version!r}: this bench reads SSP 1.0 and 2.0")
     system = _child(root, "System")
     if system is None:
@@ -246,15 +247,16 @@ def read(path: str | Path) -> System:
             raise BadInput(f"{at}: no source (the FMU's path)")
         comp = SspComponent(name, src.fmu(source, at))
         bindings = _child(el, "ParameterBindings")
-        for b in _children(bindings, "ParameterBinding") if bindings is not None else []:
-            if _child(b, "ParameterMapping") is not None:
+        for binding in _children(bindings, "ParameterBinding") if bindings is not None else []:
+            if _child(binding, "ParameterMapping") is not None:
                 raise BadInput(f"{at}: parameter mappings are not supported (bind the FMU's own names)")
-            prefix = b.get("prefix", "")
-            if b.get("source"):
-                bwhere = f"{at}: {b.get('source')}"
-                comp.params.update(_parameter_set(_parse_xml(src.read(b.get("source"), at), bwhere), bwhere, prefix))
+            prefix = binding.get("prefix", "")
+            if binding.get("source"):
+                source_file = binding.get("source", "")
+                bwhere = f"{at}: {source_file}"
+                comp.params.update(_parameter_set(_parse_xml(src.read(source_file, at), bwhere), bwhere, prefix))
             else:
-                values = _child(b, "ParameterValues")
+                values = _child(binding, "ParameterValues")
                 sets = _children(values, "ParameterSet") if values is not None else []
                 for ps in sets:
                     comp.params.update(_parameter_set(ps, at, prefix))
@@ -262,22 +264,23 @@ def read(path: str | Path) -> System:
     names = {c.name for c in components}
     wiring: dict[str, str] = {}
     connections = _child(system, "Connections")
-    for c in _children(connections, "Connection") if connections is not None else []:
-        a, ac, b, bc = c.get("startElement"), c.get("startConnector"), c.get("endElement"), c.get("endConnector")
-        at = f"{where}: connection {a or sname}.{ac} -> {b or sname}.{bc}"
+    for conn in _children(connections, "Connection") if connections is not None else []:
+        a, ac = conn.get("startElement"), conn.get("startConnector")
+        end, bc = conn.get("endElement"), conn.get("endConnector")
+        at = f"{where}: connection {a or sname}.{ac} -> {end or sname}.{bc}"
         if not ac or not bc:
             raise BadInput(f"{at}: a connection names its startConnector and its endConnector")
-        if a is None or b is None or a not in names or b not in names:
-            which = a if a is None or a not in names else b
+        if a is None or end is None or a not in names or end not in names:
+            which = a if a is None or a not in names else end
             if which is None or (ac in system_connectors or bc in system_connectors):
                 raise BadInput(
                     f"{at}: connections to the system's own connectors are not supported "
                     f"(the scenario drives the system's inputs: wire components to components)"
                 )
             raise BadInput(f"{at}: no component {which!r} (components: {', '.join(sorted(names))})")
-        if _child(c, "LinearTransformation") is not None or _child(c, "MapTransformation") is not None:
+        if _child(conn, "LinearTransformation") is not None or _child(conn, "MapTransformation") is not None:
             raise BadInput(f"{at}: connection transformations are not supported")
-        key = f"{b}.{bc}"
+        key = f"{end}.{bc}"
         if key in wiring:
             raise BadInput(f"{at}: {key} already has a source ({wiring[key]}): an input takes one connection")
         wiring[key] = f"{a}.{ac}"
@@ -288,7 +291,7 @@ def read(path: str | Path) -> System:
     for ann in root.iter():
         if _local(ann.tag) == "FixedStepAlgorithm" and ann.get("baseStepSize") is not None:
             step = seconds_json(ann, "baseStepSize", where)
-            if not step > 0:
+            if step is None or not step > 0:
                 raise BadInput(f"{where}: FixedStepAlgorithm baseStepSize must be > 0 s, got {step}")
     return System(sname, components, wiring, 0.0 if start is None else start, stop, step)
 
@@ -317,7 +320,7 @@ def scenario_data(system: System, data: dict, where: str) -> dict:
     own = {c.get("name"): c for c in (data.get("components") or []) if isinstance(c, dict)}
     comps = []
     for c in system.components:
-        entry = {"name": c.name, "fmu": str(c.fmu)}
+        entry: dict[str, Any] = {"name": c.name, "fmu": str(c.fmu)}
         if c.params:
             entry["params"] = _grouped(c.params)
         extra = own.pop(c.name, None)

@@ -77,7 +77,8 @@ def me_only_fmu(tmp_path_factory) -> Path:
     """An FMU archive that offers model exchange only."""
     path = tmp_path_factory.mktemp("me") / "me_only.fmu"
     md = """<?xml version="1.0" encoding="UTF-8"?>
-<fmiModelDescription fmiVersion="2.0" modelName="me" guid="{00000000-0000-0000-0000-000000000001}" numberOfEventIndicators="0">
+<fmiModelDescription fmiVersion="2.0" modelName="me" guid="{00000000-0000-0000-0000-000000000001}"
+    numberOfEventIndicators="0">
   <ModelExchange modelIdentifier="me"/>
   <ModelVariables>
     <ScalarVariable name="x" valueReference="0" causality="output" variability="continuous"><Real/></ScalarVariable>

@@ -233,7 +233,7 @@ def test_the_fmu_plans_like_the_reference(fmi, built_fmus):
             [q0, w0, T, qd, wd, 3.0],
         )
         fmu.doStep(0.0, min(0.002, T / 4))
-        gamma, k, f, u, tau, plans = get_([vr[n] for n in ("gamma[1]", "k[1]", "f[1]", "u[1]", "tau[1]", "plans[1]")])
+        gamma, k, f, _u, _tau, plans = get_([vr[n] for n in ("gamma[1]", "k[1]", "f[1]", "u[1]", "tau[1]", "plans[1]")])
         fmu.terminate()
         fmu.freeInstance()
         r = ref.plan(0.0, q0, w0, T, qd, wd, growth_bound=2.0, lambda_max=150.0)
@@ -348,7 +348,7 @@ def test_zero_inertia_is_an_fmu_error_exit_1_with_a_complete_log(built_fmus, tmp
     )
     assert r.returncode == 1, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and "moment of inertia m must be > 0" in r.stderr
-    _, meta, msgs, _ = read_log(log)
+    _, meta, _msgs, _ = read_log(log)
     assert meta["testbench"]["complete"] == "true" and meta["testbench"]["status"] == "failed"
     assert "fmi3DoStep" in meta["testbench"]["reason"]
 

@@ -100,7 +100,7 @@ def test_compiled_codecs_agree_with_cantools_bit_for_bit(bench_db, frame):
         values = dict(cantools_decode := db.decode_message(m.frame_id, bytes(data), decode_choices=False))
         ours, cnt, ok, in_range = dec(data)
         assert ok and in_range and cnt == counter == cantools_decode["counter"]
-        for n, x in zip(names, ours):
+        for n, x in zip(names, ours, strict=True):
             assert x == pytest.approx(values[n], abs=1e-9)
         # and cantools, given the same values and our counter and checksum, writes the same bytes
         expected = db.encode_message(
@@ -382,7 +382,7 @@ def test_export_writes_frames_python_can_reads_back_the_same(frames_log, tmp_pat
     buses: dict[str, int] = {}
     for a in logged:  # ASC and BLF number the buses in the order they first appear
         buses.setdefault(a["bus"], len(buses))
-    for a, b in zip(logged, back):
+    for a, b in zip(logged, back, strict=True):
         assert b.arbitration_id == a["id"] and b.dlc == a["dlc"] and bytes(b.data).hex() == a["data"]
         assert b.timestamp == pytest.approx(a["t"], abs=1e-6)
         if fmt in ("asc", "blf"):

@@ -147,7 +147,7 @@ def test_a_non_finite_run_exits_1_with_a_complete_readable_log(tmp_path, built_f
     r = run_cli("run", str(s), "-o", str(log), "--set", "controller.params.kp=1e308", "--set", "bus=none")
     assert r.returncode == 1, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr and "non-finite" in r.stderr
-    summary, meta, msgs, _ = read_log(log)
+    _summary, meta, msgs, _ = read_log(log)
     assert meta["testbench"]["complete"] == "true"
     assert meta["testbench"]["status"] == "failed"
     assert "non-finite" in meta["testbench"]["reason"]
@@ -218,7 +218,7 @@ def test_interrupting_a_run_exits_130_with_its_log_finished_and_marked(tmp_path,
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
-            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509 (the child runs no thread yet)
         )
         deadline = time.monotonic() + 30
         while not (log_file(log).exists() and log_file(log).stat().st_size > 0) and time.monotonic() < deadline:
@@ -306,6 +306,33 @@ def test_a_long_run_shows_a_progress_bar_on_a_terminal_only(tmp_path, built_fmus
     assert r.returncode == 0 and "step/s" not in r.stderr and "%|" not in r.stderr
 
 
+def test_an_interruption_caught_inside_exec_code_still_exits_130(tmp_path):
+    """The signal handlers raise testbench.errors.Interrupted, a KeyboardInterrupt subclass: CPython
+    3.11 takes an exact KeyboardInterrupt that leaves exec'd code (a dataclass made at an import,
+    where an early SIGTERM often lands) for an unhandled Ctrl-C even when it is caught, and a
+    ``python -m`` process then ends by SIGINT (-2) whatever main returned.  (The early-SIGTERM
+    test below failed so about one time in five.)"""
+    package = tmp_path / "stopper"
+    package.mkdir()
+    (package / "__main__.py").write_text(
+        "import sys\n"
+        "from testbench.errors import Interrupted\n"
+        "KIND = {'bare': KeyboardInterrupt, 'ours': Interrupted}[sys.argv[1]]\n"
+        "def main():\n"
+        "    try:\n"
+        "        exec('raise KIND(\"stopped by SIGTERM\")', {'KIND': KIND})\n"
+        "    except KeyboardInterrupt:\n"
+        "        return 130\n"
+        "    return 0\n"
+        "sys.exit(main())\n"
+    )
+    ours = subprocess.run([sys.executable, "-m", "stopper", "ours"], cwd=tmp_path, capture_output=True, text=True)
+    assert ours.returncode == 130, ours.stderr
+    if sys.version_info[:2] == (3, 11):  # the trap itself, as this interpreter has it
+        bare = subprocess.run([sys.executable, "-m", "stopper", "bare"], cwd=tmp_path, capture_output=True)
+        assert bare.returncode == -2
+
+
 def test_sigterm_from_the_first_instant_is_an_interrupted_run_not_a_silent_kill(tmp_path, built_fmus):
     """SIGTERM as soon as the command's Python code has its handler (long before the run starts)
     is exit 130 with one line, not rc 143 in silence; a log, if one was begun, stays readable."""
@@ -328,7 +355,7 @@ def test_sigterm_from_the_first_instant_is_an_interrupted_run_not_a_silent_kill(
                 break
         time.sleep(0.1 * attempt)
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=60)
+        _out, err = proc.communicate(timeout=60)
         assert proc.returncode == 130, (proc.returncode, err)
         assert "interrupted" in err and "Traceback" not in err, err
         if log.exists():

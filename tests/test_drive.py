@@ -100,11 +100,11 @@ def test_fd_frames_need_a_data_bitrate_and_a_frame_is_sent_by_its_dbc_node():
     from testbench.errors import BadInput
 
     path = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
-    with pytest.raises(BadInput, match="frame TRAJECTORY is a CAN FD frame .64 bytes.: set can.data_bitrate"):
+    with pytest.raises(BadInput, match=r"frame TRAJECTORY is a CAN FD frame .64 bytes.: set can.data_bitrate"):
         run(scenario.load(path, ["can.data_bitrate=null"]), None)
     with pytest.raises(
         BadInput,
-        match="frame ENCODER_2 is sent by DBC node DRIVE2 .component drive2. but the wiring has drive1 send it",
+        match=r"frame ENCODER_2 is sent by DBC node DRIVE2 .component drive2. but the wiring has drive1 send it",
     ):
         run(
             scenario.load(
@@ -112,5 +112,5 @@ def test_fd_frames_need_a_data_bitrate_and_a_frame_is_sent_by_its_dbc_node():
             ),
             None,
         )
-    with pytest.raises(BadInput, match="can.direct: 'arm.nothing' names no input"):
+    with pytest.raises(BadInput, match=r"can.direct: 'arm.nothing' names no input"):
         run(scenario.load(path, ['can.direct=["arm.nothing"]']), None)

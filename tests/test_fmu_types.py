@@ -89,7 +89,7 @@ def test_an_fmi3_fmu_with_clocks_is_refused_as_such(typed_fmu, tmp_path):
     with zipfile.ZipFile(out, "w") as z:
         for info in src.infolist():
             z.writestr(info, md if info.filename == "modelDescription.xml" else src.read(info.filename))
-    with pytest.raises(BadInput, match="a clocked FMU .Clock variables tick."):
+    with pytest.raises(BadInput, match=r"a clocked FMU .Clock variables tick."):
         FMUComponent("c", out)
 
 
@@ -117,7 +117,7 @@ def test_a_system_of_typed_fmus_runs_from_a_scenario_and_logs_their_ports(typed_
     rows = [m for _, m in RecordedRun(log)._messages("/b/io")]
     assert len(rows) == 10
     names = [p.name for p in a.outputs]
-    y = dict(zip(names, rows[-1]["y"]))
+    y = dict(zip(names, rows[-1]["y"], strict=True))
     assert y["i64_out"] == 4.0 and y["u8_out"] == 4.0 and y["flag_out"] == 0.0 and y["steps"] == 10.0
 
 
@@ -159,7 +159,7 @@ def test_typed_ports_travel_as_dbc_signals_and_a_fractional_scale_is_refused(typ
     assert result.status.ok, result.status.reason
     rec = RecordedRun(log)
     names = [p.name for p in a.outputs]
-    y = dict(zip(names, [m for _, m in rec._messages("/b/io")][-1]["y"]))
+    y = dict(zip(names, [m for _, m in rec._messages("/b/io")][-1]["y"], strict=True))
     # b's outputs are its inputs + 1, the inputs a's outputs (start + 3) carried by the frame
     assert (y["i8_out"], y["u16_out"], y["x64_out"], y["flag_out"], y["mode_out"]) == (4.0, 4.0, 5.0, 0.0, 2.0)
     assert len(list(rec._messages("/can/frames"))) >= 10

@@ -92,7 +92,7 @@ def test_the_glue_refuses_parameters_after_initialization_and_a_wrong_token(fmi,
     fmu.freeInstance()
 
     wrong = cls(guid="{not-the-token}", unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
-    with pytest.raises(Exception):
+    with pytest.raises(Exception, match="instantiate"):  # FMPy raises a plain Exception
         wrong.instantiate()
 
 

@@ -73,7 +73,7 @@ def test_json_topics_validate_against_their_schemas(table1_log):
 
     msgs, schemas = read(table1_log)
     for topic in ("/controller/signals", "/can/signals", "/can/load"):
-        name, encoding, data = schemas[topic]
+        _name, encoding, data = schemas[topic]
         assert encoding == "jsonschema"
         schema = json.loads(data)
         for _, d in msgs[topic][:500]:
@@ -86,7 +86,7 @@ def test_log_has_every_event_at_a_level_by_its_meaning(table1_log):
     logs = [(t, decode(d)) for t, d in msgs["/log"]]
     events = [(t, json.loads(d)) for t, d in msgs["/events"]]
     assert len(logs) == len(events) > 0
-    for (t, log), (te, ev) in zip(sorted(logs, key=lambda x: x[0]), sorted(events, key=lambda x: x[0])):
+    for (t, log), (te, ev) in zip(sorted(logs, key=lambda x: x[0]), sorted(events, key=lambda x: x[0]), strict=True):
         assert t == te and log.timestamp.seconds * 10**9 + log.timestamp.nanos == t
         assert log.message.startswith(ev["kind"])
     levels = {log.message.split(":")[0]: log.level for _, log in logs}
@@ -262,7 +262,7 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
                 if isinstance(m, bytes) and m[0] == 1:
                     _, sub, t = struct.unpack_from("<BIQ", m)
                     received.setdefault(wanted[sub], []).append((t, m[13:]))
-        except Exception:  # the run ended: the server closed the connection
+        except Exception:  # the run ended: the server closed the connection  # noqa: BLE001
             pass
     assert proc.wait(60) == 0, proc.stderr.read()
     msgs, schemas = read(log)

@@ -72,7 +72,7 @@ def assert_matches(got: dict, want: dict) -> None:
     scale = _scales(want)
     for topic in TOPICS:
         assert len(got[topic]) == len(want[topic]), (topic, len(got[topic]), len(want[topic]))
-        for (t1, m1), (t2, m2) in zip(got[topic], want[topic]):
+        for (t1, m1), (t2, m2) in zip(got[topic], want[topic], strict=True):
             assert t1 == t2, (topic, t1, t2)
             fields1, fields2 = dict(_numbers(m1)), dict(_numbers(m2))
             assert fields1.keys() == fields2.keys(), (topic, t1)
@@ -97,6 +97,6 @@ def test_a_rerun_matches_its_golden_log(name, tmp_path, built_fmus):
 def test_a_changed_run_does_not_match(tmp_path, built_fmus):
     path, overrides = CASES["table1_analytic_pd"]
     log = tmp_path / "changed.mcap"
-    assert run(scenario.load(ROOT / path, overrides + ["controller.params.lock_steps=19"]), log).status.ok
-    with pytest.raises(AssertionError, match="against golden|/events"):
+    assert run(scenario.load(ROOT / path, [*overrides, "controller.params.lock_steps=19"]), log).status.ok
+    with pytest.raises(AssertionError, match=r"against golden|/events"):
         assert_matches(signals(log), signals(GOLDEN / "table1_analytic_pd.mcap"))

@@ -164,7 +164,7 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
     assert hil.returncode == 130, err  # stopped by the test, the log finished and marked
     (safety,) = [c for c in json.loads(out)["checks"] if c["name"] == "no unplanned safety reaction"]
     assert not safety["ok"] and "watchdog x1" in safety["value"]
-    _, meta, msgs, _ = read_log(tmp_path / "k.mcap")
+    _, _meta, msgs, _ = read_log(tmp_path / "k.mcap")
     events = [(t, m) for t, m in msgs["/events"]]
     (trip,) = [(t, m) for t, m in events if m["kind"] == "watchdog"]
     (cleared,) = [(t, m) for t, m in events if m["kind"] == "watchdog_cleared"]
@@ -195,12 +195,12 @@ def test_sigterm_ends_the_hil_run_with_a_complete_log(built_fmus, short, server,
                 break
         time.sleep(0.5)  # (some steps into it)
         hil.send_signal(signal.SIGTERM)
-        out, err = hil.communicate(timeout=60)
+        _out, err = hil.communicate(timeout=60)
         err = "".join(said) + err
     finally:
         node.stop()
     assert hil.returncode == 130 and "Traceback" not in err, err
-    _, meta, msgs, _ = read_log(tmp_path / "s.mcap")
+    _, meta, _msgs, _ = read_log(tmp_path / "s.mcap")
     tb = meta["testbench"]
     assert tb["complete"] == "true" and tb["status"] == "interrupted" and "SIGTERM" in tb["reason"]
     assert 0 < int(tb["steps"]) < 1500
@@ -258,7 +258,7 @@ def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logge
     d = json.loads(out)
     assert d["verdict"] == "fail" and d["note"].startswith("expectations not checked: --duration 2.5 s")
     assert d["frames"]["overloaded_steps"] > 0
-    _, meta, msgs, _ = read_log(tmp_path / "f.mcap")
+    _, _meta, msgs, _ = read_log(tmp_path / "f.mcap")
     k = kinds(msgs)
     assert "bus_overload" in k and "can_error" in k  # 0x7F0 is no frame of the DBC
     assert d["deadline_misses"] == k.count("deadline_miss")  # every miss is in the log
@@ -419,7 +419,7 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
     failed = {c["name"] for c in d["checks"] if not c["ok"]}
     assert "events: deadline_miss" in failed, d["checks"]
     assert sum(d["miss_causes"].values()) == d["deadline_misses"]
-    _, meta, msgs, _ = read_log(tmp_path / "r.mcap")
+    _, _meta, msgs, _ = read_log(tmp_path / "r.mcap")
     misses = [m["detail"] for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
     # the stops' misses: late by a stop and blocked through it (stopped: neither running nor
     # runnable); a load stall may make another miss later still, so the stopped one is looked for
@@ -488,11 +488,11 @@ def test_the_first_step_is_the_warm_up_off_the_clock(built_fmus, short, tmp_path
     assert p.report()["steps"] == 20
     # step k's deadline is k periods after the clock's start (the slow step 0 before it, off the
     # clock): each start is its deadline plus how late it was, exactly, however late (the load's)
-    assert [s - lt for s, lt in zip(p.starts, late)] == [k * 2_000_000 for k in range(1, 20)]
+    assert [s - lt for s, lt in zip(p.starts, late, strict=True)] == [k * 2_000_000 for k in range(1, 20)]
     log = tmp_path / "rehearsal.mcap"
     r = run_cli("rehearse", short, "--duration", "1", "-o", log, "--json", timeout=120)
     assert r.returncode in (0, 1), r.stderr  # (a loaded machine may miss deadlines: judged elsewhere)
-    _, meta, msgs, _ = read_log(log)
+    _, _meta, msgs, _ = read_log(log)
     misses = [m for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
     assert not any(m["detail"]["step"] == 0 for m in misses), misses
     assert json.loads(r.stdout)["steps"] == 500
@@ -530,7 +530,7 @@ def test_a_system_rehearses_with_its_controller_and_its_drives_as_node_processes
     assert len(rehearsed.t) == len(reference.t) == 10001
     assert np.abs(rehearsed.q[-1] - reference.q[-1]).max() <= 1e-3  # rad, at the target (t = 5 s)
     assert abs(d["mean_q_error"] - lockstep.errors.mean_q) <= 1e-3
-    _, meta, msgs, _ = read_log(log)
+    _, _meta, msgs, _ = read_log(log)
     senders = {m["sender"] for _, m in msgs["/can/frames"]}
     ids = {m["id"] for _, m in msgs["/can/frames"]}
     assert {0x100, 0x110, 0x115} <= ids  # the controller's command and the drives' encoders, from the nodes

@@ -6,7 +6,8 @@ testbench/fmu_sources), and builds them into the user's cache.
 The fresh venv borrows this venv's dependencies by one path entry (a .pth line naming this venv's
 site-packages, appended after the venv's own) and copies of their .pth files, so that the suite
 needs no download; this venv's editable finder, which maps ``testbench`` back to the checkout and
-once hid a module missing from the wheel, is not copied, so it is not active there.  The wheel itself is installed before that line exists, so pip never sees this checkout's
+once hid a module missing from the wheel, is not copied, so it is not active there.
+The wheel itself is installed before that line exists, so pip never sees this checkout's
 editable install."""
 
 from __future__ import annotations

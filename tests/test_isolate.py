@@ -165,7 +165,7 @@ def _last_state_time(log: Path) -> float:
                 channels[rec.id] = rec.topic
             elif isinstance(rec, Message) and channels.get(rec.channel_id) == "/plant/joint_state":
                 last = max(last, rec.log_time * 1e-9)
-    except Exception:
+    except Exception:  # noqa: BLE001 (the truncation point of a killed run: keep what came before it)
         pass
     return last
 

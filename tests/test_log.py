@@ -48,7 +48,7 @@ def table1_log(tmp_path_factory, built_fmus):
 
 
 def test_one_joint_state_per_step_plus_the_initial_one(table1_log):
-    loaded, result, path, (summary, meta, msgs, schemas) = table1_log
+    loaded, result, _path, (summary, _meta, msgs, _schemas) = table1_log
     states = msgs["/plant/joint_state"]
     assert result.steps == loaded.n_steps == 4250
     assert len(states) == result.steps + 1
@@ -61,7 +61,7 @@ def test_one_joint_state_per_step_plus_the_initial_one(table1_log):
 
 
 def test_one_target_message_per_target(table1_log):
-    loaded, result, path, (summary, meta, msgs, schemas) = table1_log
+    loaded, result, _path, (_summary, _meta, msgs, _schemas) = table1_log
     targets = msgs["/targets"]
     assert [m["index"] for _, m in targets] == list(range(11))
     assert [t for t, _ in targets] == [scenario.seconds_to_ns(t.t) for t in loaded.spec.targets]
@@ -74,7 +74,7 @@ def test_one_target_message_per_target(table1_log):
 
 
 def test_events_record_the_impulse(table1_log):
-    *_, (summary, meta, msgs, schemas) = table1_log
+    *_, (_summary, _meta, msgs, _schemas) = table1_log
     events = msgs["/events"]
     # the impulse, and the CAN network's summary at the end: no frame lost, corrupt or late
     assert [(t, m["kind"]) for t, m in events] == [(2_000_000_000, "impulse"), (8_500_000_000, "can_summary")]
@@ -89,10 +89,10 @@ def test_events_record_the_impulse(table1_log):
 
 
 def test_schemas_are_valid_jsonschema_and_every_message_conforms(table1_log):
-    *_, (summary, meta, msgs, schemas) = table1_log
+    *_, (_summary, _meta, msgs, schemas) = table1_log
     contract = {"/plant/joint_state", "/targets", "/events", "/controller/io", "/can/frames"}
     assert contract <= set(schemas)  # and the Foxglove topics beside them (tests/test_foxglove.py)
-    for topic, (name, encoding, schema, message_encoding) in schemas.items():
+    for topic, (_name, encoding, schema, message_encoding) in schemas.items():
         if message_encoding == "protobuf":
             continue  # the Foxglove SDK's types: decoded with the SDK's schemas in test_foxglove.py
         assert encoding == "jsonschema" and message_encoding == "json"
@@ -103,7 +103,7 @@ def test_schemas_are_valid_jsonschema_and_every_message_conforms(table1_log):
 
 
 def test_metadata_holds_scenario_versions_fmu_hash_and_complete_flag(table1_log):
-    loaded, result, path, (summary, meta, msgs, schemas) = table1_log
+    _loaded, _result, _path, (_summary, meta, msgs, _schemas) = table1_log
     tb = meta["testbench"]
     assert tb["complete"] == "true" and tb["status"] == "ok" and tb["contract_version"] == "1"
     assert tb["scenario_text"] == TABLE1.read_text()
@@ -126,7 +126,7 @@ def test_metadata_holds_scenario_versions_fmu_hash_and_complete_flag(table1_log)
 
 
 def test_counts_match_the_summary(table1_log):
-    *_, (summary, meta, msgs, schemas) = table1_log
+    *_, (summary, _meta, msgs, _schemas) = table1_log
     by_topic = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
     assert by_topic == {t: len(m) for t, m in msgs.items()} | {t: 0 for t in by_topic if t not in msgs}
     assert by_topic["/plant/joint_state"] == 4251

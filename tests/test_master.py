@@ -78,11 +78,11 @@ def test_inputs_are_wired_by_name_and_explicit_wiring_wins():
 
 
 def test_missing_ambiguous_and_mismatched_wiring_is_bad_input():
-    with pytest.raises(BadInput, match="input r.z is not wired: no output of that name"):
+    with pytest.raises(BadInput, match=r"input r.z is not wired: no output of that name"):
         Master([Source("a", "x", [1.0]), Recorder("r", "z", 1)], h_ns=H).setup()
     with pytest.raises(BadInput, match="several outputs"):
         Master([Source("a", "x", [1.0]), Source("b", "x", [1.0]), Recorder("r", "x", 1)], h_ns=H).setup()
-    with pytest.raises(BadInput, match="a.x has 2 element.* r.x takes 1"):
+    with pytest.raises(BadInput, match=r"a.x has 2 element.* r.x takes 1"):
         Master([Source("a", "x", [1.0, 2.0]), Recorder("r", "x", 1)], h_ns=H).setup()
     with pytest.raises(BadInput, match="a has no output 'nope'"):
         Master([Source("a", "x", [1.0]), Recorder("r", "x", 1)], h_ns=H, wiring={"r.x": "a.nope"}).setup()

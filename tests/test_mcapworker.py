@@ -10,6 +10,7 @@ import sys
 import textwrap
 
 import pytest
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
@@ -102,7 +103,7 @@ def test_a_parent_killed_outright_leaves_what_it_handed_over(tmp_path):
     r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
     assert r.returncode == -9, r.stderr
     seen = []
-    with pytest.raises(Exception):  # no Data End, no summary: the stream ends early
+    with pytest.raises(McapError):  # no Data End, no summary: the stream ends early
         for record in StreamReader(open(log, "rb"), validate_crcs=True).records:
             if isinstance(record, Message):
                 seen.append(record.log_time)

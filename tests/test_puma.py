@@ -79,10 +79,10 @@ def test_planar3_holds_seed_001_tables():
     np.testing.assert_allclose(model.armature, [2.02e-4 * 107.815**2, 2.02e-4 * 53.7063**2, 1.83e-5 * 71.923**2])
     # stretched out horizontally: the gravity load is the sum of the outboard moments
     g = pin.computeGeneralizedGravity(model, data, np.zeros(3))
-    m, c, l = P.PLANAR3_MASS, P.PLANAR3_COM, P.PLANAR3_LENGTH
+    m, c, length = P.PLANAR3_MASS, P.PLANAR3_COM, P.PLANAR3_LENGTH
     g3 = m[2] * c[2]
-    g2 = m[1] * c[1] + m[2] * (l[1] + c[2])
-    g1 = m[0] * c[0] + m[1] * (l[0] + c[1]) + m[2] * (l[0] + l[1] + c[2])
+    g2 = m[1] * c[1] + m[2] * (length[1] + c[2])
+    g1 = m[0] * c[0] + m[1] * (length[0] + c[1]) + m[2] * (length[0] + length[1] + c[2])
     np.testing.assert_allclose(g, 9.81 * np.array([g1, g2, g3]), rtol=1e-12)
     # pointing straight up: no gravity load
     np.testing.assert_allclose(pin.computeGeneralizedGravity(model, data, np.array([np.pi / 2, 0, 0])), 0, atol=1e-12)

@@ -7,9 +7,14 @@ such a folder from the installed wheel)."""
 from __future__ import annotations
 
 import json
+import shutil
+from pathlib import Path
 
 from testbench import cli
-from testbench.fmubuild import folder_build_dir
+from testbench.check import sequences
+from testbench.fmubuild import build_folder, folder_build_dir
+
+ROOT = Path(__file__).resolve().parent.parent
 
 
 def _run(capsys, *argv):
@@ -65,3 +70,18 @@ def test_bad_model_folders_and_a_used_folder_are_bad_input(tmp_path, capsys):
     assert code == 2 and "already there" in err
     code, _, err = _run(capsys, "new", "controller", tmp_path / "1st")
     assert code == 2 and "letters, digits and _" in err
+
+
+def test_a_copied_model_folder_whose_name_was_not_changed_is_bad_input(tmp_path, capsys):
+    """A model's name is its folder's, the FMU's model identifier: a copy of fmus/pd named my_ctrl
+    that still says name = "pd" once built an FMU whose modelDescription.xml named a binary it did
+    not have (found by the FMI calling-sequence checker); now it is said before anything is built."""
+    folder = tmp_path / "my_ctrl"
+    shutil.copytree(ROOT / "fmus" / "pd", folder)
+    code, _, err = _run(capsys, "fmus", "build", folder)
+    assert code == 2 and "name = 'pd', but the folder is 'my_ctrl'" in err and "Traceback" not in err, err
+    (folder / "model.toml").write_text((folder / "model.toml").read_text().replace('name = "pd"', 'name = "my_ctrl"'))
+    code, _, err = _run(capsys, "fmus", "build", folder)
+    assert code == 0, err
+    report = sequences.check(build_folder(folder, 1, 2))
+    assert not report.findings and "lifecycle" in report.passed, report

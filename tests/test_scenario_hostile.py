@@ -13,7 +13,7 @@ from testbench.errors import BadInput
 
 BOMB = (
     "a: &a [1,1,1,1,1,1,1,1,1,1]\n"
-    + "".join(f"{x}: &{x} [{', '.join([f'*{p}'] * 10)}]\n" for p, x in zip("abcde", "bcdef"))
+    + "".join(f"{x}: &{x} [{', '.join([f'*{p}'] * 10)}]\n" for p, x in zip("abcde", "bcdef", strict=True))
     + "g: ["
     + ", ".join(["*f"] * 10)
     + "]\n"
@@ -91,7 +91,7 @@ def test_special_and_undecodable_files_are_refused_without_blocking(tmp_path):
 
 FLOW_BOMB = (
     "[&a [1,1,1,1,1,1,1,1,1,1], "
-    + ", ".join(f"&{x} [{', '.join([f'*{p}'] * 10)}]" for p, x in zip("abcde", "bcdef"))
+    + ", ".join(f"&{x} [{', '.join([f'*{p}'] * 10)}]" for p, x in zip("abcde", "bcdef", strict=True))
     + ", ["
     + ", ".join(["*f"] * 10)
     + "]]"

@@ -217,7 +217,7 @@ def test_a_c_made_message_is_an_ordinary_python_can_message(fd):
 def test_the_c_frame_formatter_writes_the_python_formatters_json():
     rng = random.Random(3)
     frames = []
-    for k in range(500):
+    for _k in range(500):
         stamp = rng.choice([0.0, 0.002, 7.26, 1e-9, 123.456789012, rng.uniform(0, 1e4)])
         msg = can.Message(
             timestamp=stamp,
@@ -229,10 +229,10 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
     quote = lambda s: json.dumps(s).encode()  # noqa: E731
     got = C.format_frames(frames, {}, quote)
     assert got == py_format_frames(frames, {}, quote)  # the twin, byte for byte
-    for (msg, bus, sender), (t_ns, text) in zip(frames, got):
+    for (msg, bus, sender), (t_ns, text) in zip(frames, got, strict=True):
         want_t = round(msg.timestamp * 1e9)
         want = (
-            '{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}'
+            '{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}'  # noqa: UP031 (the twin's form)
             % (
                 seconds_json(want_t),
                 json.dumps(bus),
@@ -296,7 +296,8 @@ NARROW = ("SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]", "SG_ tau_1
         # a babbling node (frames over the bit budget wait), a silenced controller (the watchdog),
         # commands saturating at a narrowed DBC range
         [
-            "can.faults=[{kind: babble, id: 0, t: 1.0, until: 1.1}, {kind: silence, node: controller, t: 2.0, until: 2.2}]",
+            "can.faults=[{kind: babble, id: 0, t: 1.0, until: 1.1}, "
+            "{kind: silence, node: controller, t: 2.0, until: 2.2}]",
             "can.dbc={narrow}",
         ],
         ["bus=virtual"],
@@ -348,7 +349,7 @@ def test_the_c_finite_check_is_its_python_twin():
     """The master's end-of-step check: C all_finite against math.isfinite(values.dot(zeros))."""
     rng = np.random.default_rng(3)
     specials = [np.nan, np.inf, -np.inf, 0.0, -0.0, 1e308, -1e308, 5e-324]
-    for n in list(range(9)) + [40, 300]:
+    for n in [*list(range(9)), 40, 300]:
         zeros = np.zeros(n)
         for _ in range(60):
             v = rng.normal(size=n) * 10.0 ** rng.integers(-300, 300, size=n)
@@ -449,7 +450,7 @@ def test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time():
         t_ns = t0 + i * h  # i = 0: the sample at t0
         k = i - 1
         rows.sample(t_ns)
-        for (msg, time, rate, at_t0), w in zip(messages, want):  # the twin's rule (log.McapLogger._sample)
+        for (msg, time, rate, at_t0), w in zip(messages, want, strict=True):  # the twin's rule (log.McapLogger._sample)
             if (k < 0 and not at_t0) or (rate is not None and k >= 0 and (k - rate[1]) % rate[0]):
                 continue
             stamp = t_ns if time == "end" else t_ns - h
@@ -493,7 +494,7 @@ def test_the_c_tracking_errors_and_trajectory_are_their_python_twins():
     traj = ExpSquareTrajectory("trajectory", rng.normal(size=6), rng.normal(size=6), 2.0, t_start_ns=3_000_000)
     out = np.zeros(12)
     traj.bind(np.zeros(0), out)
-    for t_ns in list(range(0, 5_000_000_000, 37_000_001)) + [2**40]:
+    for t_ns in [*list(range(0, 5000000000, 37000001)), 2**40]:
         traj._set(t_ns)  # (C)
         got = out.copy()
         traj._set_python(max(0, t_ns - traj.t_start_ns) * 1e-9)  # (its Python twin)
@@ -507,13 +508,13 @@ def test_the_c_budget_closing_is_its_python_twin():
     c_buses = tuple(BitBudget(f"b{i}", "x", 1000.0 + i) for i in range(4))
     py_buses = tuple(BitBudget(f"b{i}", "x", 1000.0 + i) for i in range(4))
     for _ in range(200):
-        for c, p in zip(c_buses, py_buses):
+        for c, p in zip(c_buses, py_buses, strict=True):
             spent = rng.choice([0, 47, 130, 1000, 2000])
             c.bits_left -= spent
             p.bits_left -= spent
         C.close_budgets(c_buses)
         py_close_budgets(py_buses)
-        for c, p in zip(c_buses, py_buses):
+        for c, p in zip(c_buses, py_buses, strict=True):
             assert (c.bits_left, c.bits_total, c.bits_max, c.steps) == (p.bits_left, p.bits_total, p.bits_max, p.steps)
 
 

@@ -112,7 +112,8 @@ bus: none
 components:
   - {{name: pd, fmu: {fmubuild.build("pd", 1, 2)}, params: {{kp: [250.0]}}}}
   - {{name: arm, fmu: {fmubuild.build("arm1dof_plant", 1, 2)}, params: {{q0: [1.0], mass: 5.0}}}}
-wiring: {{"pd.q[1]": "arm.q[1]", "pd.v[1]": "arm.v[1]", "arm.tau[1]": "pd.tau[1]", pd.q_target: null, pd.v_target: null}}
+wiring: {{"pd.q[1]": "arm.q[1]", "pd.v[1]": "arm.v[1]", "arm.tau[1]": "pd.tau[1]",
+         pd.q_target: null, pd.v_target: null}}
 """
     (tmp_path / "same.yaml").write_text(text)
     b = run(scenario.load(tmp_path / "same.yaml"), tmp_path / "same.mcap")
@@ -211,6 +212,7 @@ BAD = [
     ),
     (lambda s: s.replace("<ssd:Connections>", "<ssd:Connections"), "not well-formed XML"),
     (lambda s: s.replace('<ssv:Real value="250"/>', '<ssv:Real value="lots"/>'), "'lots' is not a Real"),
+    (lambda s: s.replace('<ssv:Real value="250"/>', "<ssv:Real/>"), "expected one typed value"),
     (lambda s: s.replace('stopTime="2"', 'stopTime="soon"'), "DefaultExperiment stopTime='soon': not a number"),
     (lambda s: s.replace('baseStepSize="0.001"', 'baseStepSize="0"'), "baseStepSize must be > 0"),
     (lambda s: s.replace(' endConnector="v[1]"', ""), "names its startConnector and its endConnector"),

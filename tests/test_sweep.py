@@ -86,7 +86,7 @@ def swept(tmp_path_factory, built_fmus):
 
 
 def test_a_sweep_runs_every_run_and_writes_its_summaries(swept):
-    path, out, r = swept
+    _path, out, r = swept
     assert r.returncode == 1, r.stderr  # some combinations miss the velocity aim: the exit code says so
     summary = json.loads(r.stdout)
     assert summary["runs"] == 8 and 0 < summary["passed"] < 8
@@ -216,7 +216,7 @@ def test_the_local_pool_and_a_direct_run_give_the_same_metrics(tmp_path, built_f
     p = write(tmp_path, SWEEP.replace("n: 3", "n: 1"))
     runs = expand(p)[:2]
     result = run_sweep(runs, tmp_path / "out", workers=2)
-    for r, row in zip(runs, result.rows):
+    for r, row in zip(runs, result.rows, strict=True):
         direct = run(scenario.load(r.scenario, r.overrides), None)
         assert row["mean_q_error"] == direct.errors.mean_q and row["mean_v_error"] == direct.errors.mean_v
 

@@ -41,7 +41,7 @@ def test_frames_cross_with_every_field(pair):
     for m in sent:
         a.send(m)
     got = [b.recv(timeout=2.0) for _ in sent]
-    for s, g in zip(sent, got):
+    for s, g in zip(sent, got, strict=True):
         assert g is not None
         assert (
             g.arbitration_id,

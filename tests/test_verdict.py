@@ -94,7 +94,7 @@ def test_tracking_metrics_per_joint_in_the_text_the_json_and_expect(built_fmus, 
     out = json.loads(run_cli(*args, "--json", "--set", "expect={rms_tracking_error: {max: 1.0}}").stdout)
     t = out["tracking"]
     assert len(t["max_tracking_error"]) == 3 and t["band"] == [1e-4] * 3
-    assert all(0 < r <= m for r, m in zip(t["rms_tracking_error"], t["max_tracking_error"]))
+    assert all(0 < r <= m for r, m in zip(t["rms_tracking_error"], t["max_tracking_error"], strict=True))
     r = run_cli(*args, "--set", "expect={max_tracking_error: {max: [0.1, 0.1]}}")
     assert r.returncode == 1 and "(bounds for 2 joints, the run has 3)" in r.stdout
 

@@ -248,7 +248,7 @@ def test_the_same_scenario_gives_a_byte_identical_log_but_for_the_wall_clock(tmp
         logs.append(log.read_bytes())
     a, b = logs
     assert len(a) == len(b)
-    differing = [i for i, (x, y) in enumerate(zip(a, b)) if x != y]
+    differing = [i for i, (x, y) in enumerate(zip(a, b, strict=True)) if x != y]
     field = a.index(b"wall_time_s")
     wall = range(field + len(b"wall_time_s") + 4, field + len(b"wall_time_s") + 4 + 15)  # after its 4-byte length
     # and the data-section CRC, which covers those bytes: 4 bytes at the end of the DataEnd record
@@ -348,7 +348,7 @@ def forge_shifted_joint_states(src: Path, dst: Path, shift: float = 0.05) -> Non
             ids[("s", schema.id)] = w.register_schema(schema.name, schema.encoding, schema.data)
         for ch in summary.channels.values():
             ids[("c", ch.id)] = w.register_channel(ch.topic, ch.message_encoding, ids[("s", ch.schema_id)])
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
             data = message.data
             if channel.topic == "/plant/joint_state":
                 m = json.loads(data)

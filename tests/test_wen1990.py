@@ -3,6 +3,7 @@ finding shows earlier; the files run 10 s)."""
 
 from __future__ import annotations
 
+import itertools
 import json
 
 import numpy as np
@@ -86,7 +87,7 @@ def test_the_nominal_gains_are_motor_side_gains():
 
 def test_fig1_transient_error_falls_as_kp_grows(logs):
     peaks = [np.abs(logs[f"fig1_kp{k}"]["error"][:, 0]).max() for k in (1, 2, 5, 10)]
-    assert all(a > b for a, b in zip(peaks, peaks[1:])), peaks
+    assert all(a > b for a, b in itertools.pairwise(peaks)), peaks
     assert peaks[0] > 3 * peaks[3]
 
 
@@ -105,7 +106,7 @@ def test_fig2_integral_action_drives_the_error_to_zero_faster_with_larger_ki(log
     t = logs["fig2_pd"]["t"]
     at = lambda name, when: np.abs(logs[name]["error"][np.searchsorted(t, when)]).max()  # noqa: E731
     end = [at(n, 5.0) for n in ("fig2_pd", "fig2_ki1", "fig2_ki5", "fig2_ki10")]
-    assert all(a > b for a, b in zip(end, end[1:])), end  # larger Ki: smaller error at the same time
+    assert all(a > b for a, b in itertools.pairwise(end)), end  # larger Ki: smaller error at the same time
     for name in ("fig2_ki1", "fig2_ki5", "fig2_ki10"):
         assert at(name, 5.0) < at(name, 3.0)  # still falling toward zero
     # the gross motion is alike (Fig. 2): peak transient errors within 10 %
@@ -131,8 +132,8 @@ def test_nominal_kp_with_large_ki_oscillates_is_detected_and_stopped(tmp_path, b
     assert out["steps"] < 200_000  # stopped early
     (event,) = [e for e in out["events"] if e["kind"] == "instability"]
     extrema = event["detail"]["extrema"]
-    assert all(a * b < 0 for a, b in zip(extrema, extrema[1:]))
-    assert all(abs(b) > abs(a) for a, b in zip(extrema, extrema[1:]))
+    assert all(a * b < 0 for a, b in itertools.pairwise(extrema))
+    assert all(abs(b) > abs(a) for a, b in itertools.pairwise(extrema))
     data = read_run(log)
     assert data["meta"]["complete"] == "true" and data["meta"]["status"] == "failed"
 

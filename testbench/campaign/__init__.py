@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..errors import BadInput
+from ..errors import BadInput, Interrupted
 from .check import RunChecker
 from .expand import SweepRun, expand
 from .local import run_local
@@ -91,7 +91,7 @@ def run_sweep(
     keys = []
     for k, run in enumerate(runs):
         if stop is not None and stop.level:
-            raise KeyboardInterrupt(stop.reason)
+            raise Interrupted(stop.reason)
         keys.append(checker.check(run))
         if on_check is not None:
             on_check(k + 1, len(runs))
@@ -101,7 +101,7 @@ def run_sweep(
     rows: list[dict | None] = [None] * len(tasks)
     why: list[str] = [NEW] * len(tasks)
     todo = []
-    for i, (task, key) in enumerate(zip(tasks, keys)):
+    for i, (task, key) in enumerate(zip(tasks, keys, strict=True)):
         if resume:
             rec, why[i] = why_rerun(Path(task["log"]), lambda key=key: key)
             if rec is not None:
@@ -124,7 +124,7 @@ def run_sweep(
     else:
         fresh = run_local([tasks[i] for i in todo], workers, run_timeout, on_row=on_row, stop=stop)
     stopped = stop.reason if stop is not None and stop.level else ""
-    for i, row in zip(todo, fresh):
+    for i, row in zip(todo, fresh, strict=True):
         if row is None:
             row = not_run_row(tasks[i], f"the campaign was stopped first ({stopped})")
         elif stopped and row["status"] == "interrupted" and row["verdict"] != "pass":

@@ -56,10 +56,10 @@ class RunChecker:
         for i, c in enumerate(loaded.components):
             if c.fmu is None:
                 continue
-            key = (c.fmu, c.joints, c.fmi, joints, str(loaded.path.parent))
-            if key not in self._fmus:
-                self._fmus[key] = component_fmu(loaded, i, joints)
-            path = self._fmus[key]
+            fmu_key = (c.fmu, c.joints, c.fmi, joints, str(loaded.path.parent))
+            if fmu_key not in self._fmus:
+                self._fmus[fmu_key] = component_fmu(loaded, i, joints)
+            path = self._fmus[fmu_key]
             self._check_params(loaded, i, path)
             fmus[c.name] = file_digest(path, self.digests)
         if run.scenario not in self._built:  # the whole bench once a file: what only building finds
@@ -76,16 +76,16 @@ class RunChecker:
             try:
                 part = self._parts[path] = FMUComponent(c.name, path, None)
             except BadInput as e:
-                raise loaded.error(loc + ("fmu",), str(e)) from None
+                raise loaded.error((*loc, "fmu"), str(e)) from None
         known = part.parameter_names()
         for name in c.params:
             if name not in known:
                 raise loaded.error(
-                    loc + ("params", name),
+                    (*loc, "params", name),
                     f"{path.name} has no parameter {name!r} "
                     f"({did_you_mean(name, known)}parameters: {', '.join(known) or 'none'})",
                 )
         try:
             part.set_params(c.params)
         except BadInput as e:
-            raise loaded.error(loc + ("params",), str(e)) from None
+            raise loaded.error((*loc, "params"), str(e)) from None

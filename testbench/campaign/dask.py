@@ -78,7 +78,7 @@ def run_dask(tasks: list[dict], address: str | None, on_row=None, stop=None) -> 
                     continue  # not run
                 try:
                     row = fut.result()
-                except Exception as e:  # the task itself failed on the cluster (not the run: run_one catches those)
+                except Exception as e:  # the task itself failed on the cluster (not the run: run_one catches those)  # noqa: BLE001
                     row = error_row(tasks[i], "error", f"on the Dask cluster: {type(e).__name__}: {e}")
                 rows[i] = row
                 if on_row is not None:

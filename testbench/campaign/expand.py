@@ -59,7 +59,7 @@ def _snap(x: float, step_s: float) -> float:
 
 
 def _draws(loaded: LoadedScenario, base_dt: float) -> list[dict]:
-    spec = loaded.spec.sweep.random
+    spec = loaded.spec.sweep.random if loaded.spec.sweep is not None else None
     if spec is None:
         return [{}]
     for key, d in spec.vary.items():
@@ -92,6 +92,7 @@ def _draws(loaded: LoadedScenario, base_dt: float) -> list[dict]:
             elif d.normal is not None:
                 x = rng.gauss(*d.normal)
             else:
+                assert d.choice is not None  # (the schema: one of uniform, normal, choice)
                 x = rng.choice(d.choice)
             row[key] = x
         rows.append(row)
@@ -105,7 +106,7 @@ def expand(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> lis
     sweep = loaded.spec.sweep
     base = tuple(overrides)
     if sweep is None:
-        return [SweepRun(stem, str(path), base + ("sweep=null",))]
+        return [SweepRun(stem, str(path), (*base, "sweep=null"))]
     keys = list(sweep.grid) + list(sweep.zip) + (list(sweep.random.vary) if sweep.random else [])
     for k in set(keys):
         if keys.count(k) > 1:
@@ -113,8 +114,10 @@ def expand(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> lis
     lengths = {k: len(v) for k, v in sweep.zip.items()}
     if len(set(lengths.values())) > 1:
         raise loaded.error(("sweep", "zip"), f"paired lists must have one length, got {lengths}")
-    grid_rows = [dict(zip(sweep.grid, combo)) for combo in itertools.product(*sweep.grid.values())]
-    zip_rows = [dict(zip(sweep.zip, row)) for row in zip(*sweep.zip.values())] if sweep.zip else [{}]
+    grid_rows = [dict(zip(sweep.grid, combo, strict=True)) for combo in itertools.product(*sweep.grid.values())]
+    zip_rows = (
+        [dict(zip(sweep.zip, row, strict=True)) for row in zip(*sweep.zip.values(), strict=True)] if sweep.zip else [{}]
+    )
     draws = _draws(loaded, loaded.spec.dt)
     snap = {k: d.grid for k, d in (sweep.random.vary.items() if sweep.random else ()) if d.grid is not None}
     combos = [{**g, **z, **r} for g in grid_rows for z in zip_rows for r in draws]

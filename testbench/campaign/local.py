@@ -24,6 +24,7 @@ import signal
 import sys
 import time
 from multiprocessing.connection import wait
+from typing import Any
 
 from .. import processes
 from .runner import error_row, run_one
@@ -174,7 +175,7 @@ def run_local(
             if run_timeout is not None:
                 deadlines += [s.started + run_timeout for s in busy]
             timeout = max(0.0, min(deadlines) - time.monotonic()) if deadlines else None
-            ready = wait(
+            ready: list[Any] = wait(
                 [s.parent for s in busy] + [s.process.sentinel for s in busy] + ([stop] if stop is not None else []),
                 timeout=timeout,
             )

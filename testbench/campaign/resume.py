@@ -29,7 +29,7 @@ class RunKey:
     inputs' sha256 by key (execution.input_digests), the testbench version."""
 
     resolved: dict
-    fmus: dict[str, str]
+    fmus: dict[str, str | None]  # (None: a file that could not be read: never equal to a recorded digest)
     inputs: dict[str, str | None]
     version: str = __version__
 
@@ -45,7 +45,7 @@ def first_difference(a, b, path: str = "") -> str:
                 return d.lstrip(".")
         return ""
     if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
-        for i, (x, y) in enumerate(zip(a, b)):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
             d = first_difference(x, y, f"{path}.{i}")
             if d:
                 return d.lstrip(".")

@@ -35,8 +35,8 @@ def _finite(x):
 
 
 def _target_metrics(errors) -> dict:
-    scored_q = [e for e, s in zip(errors.q_err, errors.scored) if s]
-    scored_v = [e for e, s in zip(errors.v_err, errors.scored) if s]
+    scored_q = [e for e, s in zip(errors.q_err, errors.scored, strict=True) if s]
+    scored_v = [e for e, s in zip(errors.v_err, errors.scored, strict=True) if s]
     return {
         "mean_q_error": _finite(errors.mean_q),
         "mean_v_error": _finite(errors.mean_v),
@@ -107,7 +107,7 @@ def run_one(task: dict) -> dict:
         row["max_torque"], row["max_commanded_torque"] = result.max_torque, result.max_commanded_torque
     except BadInput as e:
         row = error_row(task, "bad input", str(e))
-    except (RunFailed, Exception) as e:  # an FMU that cannot be built or loaded, ...: this run's failure
+    except (RunFailed, Exception) as e:  # an FMU that cannot be built or loaded, ...: this run's failure  # noqa: BLE001
         row = error_row(task, "error", f"{type(e).__name__}: {e}")
     row["wall_s"] = time.perf_counter() - t0
     return row

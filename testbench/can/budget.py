@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import can
 
 from ..speedups import speedups
 
 # The C base or plain object, chosen once: with the C base, C reads and spends the budget directly.
-_Base = speedups.BusBudget if speedups is not None else object
+if TYPE_CHECKING:
+    from .._speedups import BusBudget as _Base
+else:
+    _Base = speedups.BusBudget if speedups is not None else object
 
 
 class BitBudget(_Base):

@@ -14,7 +14,8 @@ raised).  Rounding is tie-safe: a value within ``TIE`` (1e-6) of a raw step from
 as the half step and rounds half to even, so that the last bits of the value (which differ between
 CPUs and libms) cannot decide which way it goes.  Plant states do land on half steps: on the 1-DOF
 arm of seed 000, the quantized torques times h / I put the velocity on a lattice that meets the
-half steps of its signal (docs/decisions/0008-reproducible-across-machines.md); decoding reports a value outside the DBC range.  Frames with a ``counter`` signal and an
+half steps of its signal (docs/decisions/0008-reproducible-across-machines.md); decoding reports a value outside
+the DBC range.  Frames with a ``counter`` signal and an
 8-bit byte-aligned ``checksum`` signal get end-to-end protection (e2e.py).
 """
 
@@ -326,7 +327,7 @@ class FrameCodec:
     def c_rx_signals(self, names: list[str], dst: list[int]) -> list[RxSignal]:
         """Per named signal, as RxFrame takes it."""
         out = []
-        for name, i in zip(names, dst):
+        for name, i in zip(names, dst, strict=True):
             s = self.signal(name)
             inv = 1.0 / s.scale
             if s.scale == 1:
@@ -347,8 +348,8 @@ class FrameCodec:
                     s.scale,
                     s.offset,
                     ranged,
-                    s.minimum if ranged else 0.0,
-                    s.maximum if ranged else 0.0,
+                    s.minimum if ranged and s.minimum is not None else 0.0,
+                    s.maximum if ranged and s.maximum is not None else 0.0,
                     s.big_endian,
                 )
             )

@@ -37,7 +37,7 @@ def _read_dbc(path: Path):
 
     try:
         return cantools.database.load_file(str(path), database_format="dbc", strict=True)
-    except Exception as e:  # cantools raises several types; all mean "this is not a DBC we can use"
+    except Exception as e:  # cantools raises several types; all mean "this is not a DBC we can use"  # noqa: BLE001
         first = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise BadInput(f"{path}: not a valid DBC file: {first}") from None
 

@@ -22,7 +22,7 @@ def read_frames(log: Path) -> list[dict]:
     from ..log.recorded import RecordedRun
 
     run = RecordedRun(log)  # BadInput: missing, not MCAP, damaged (every CRC checked), not a testbench log
-    run.meta
+    _ = run.meta  # reading the metadata is what checks the log is a testbench log (BadInput)
     frames = [m for _, m in run._messages("/can/frames")]
     if not frames:
         raise BadInput(f"{log}: has no /can/frames messages (was the run made with bus: none?)")
@@ -62,6 +62,7 @@ def export(log: str | Path, fmt: str, out: str | Path) -> int:
     out = Path(out)
     check_output(out, {"the log": Path(log)}, "-o", "an export")
     frames = read_frames(Path(log))
+    writer: can.Listener
     if fmt == "asc":
         writer = can.ASCWriter(out)
     elif fmt == "blf":

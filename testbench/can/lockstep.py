@@ -25,6 +25,9 @@ time, seconds).
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import can
 from can import BusABC, CanProtocol
 
 _channels: dict[str, list[LockstepBus]] = {}
@@ -90,7 +93,7 @@ class LockstepBus(BusABC):
             return self._queue.pop(0), self._hardware_filtered
         return None, True
 
-    def drain(self) -> list:
+    def drain(self) -> Sequence[can.Message]:
         """Every message waiting (and accepted), oldest first, in one call: what a simulation
         node reads once a step; ``recv`` stays available and equivalent."""
         q = self._queue

@@ -30,6 +30,7 @@ import random
 import re
 import uuid
 from pathlib import Path
+from typing import Any
 
 import can
 
@@ -68,14 +69,14 @@ class CanNetwork:
         self.dropped = 0
         self.corrupted = 0
         self._overload_steps = 0
-        self.master = None
-        self.shared = None  # hardware in the loop: the process's one handle (SharedBus)
+        self.master: Any = None  # the Master, from bind() on (typed loosely: master.py imports this module)
+        self.shared: SharedBus | None = None  # hardware in the loop: the process's one handle
         self.now_ns = 0
         self._opened = False
         self._known_ids = {m.frame_id for m in self.db.messages}
         self.frames_unchecked = False  # frames holds one whose ID may be unknown (see take_frames)
         self.direct: set[str] = set()  # the inputs wired directly (can.direct), known at bind
-        self.remote = None  # system.RemoteSide: the components on the other side of a real bus
+        self.remote: Any = None  # system.RemoteSide: the components on the other side of a real bus
         self.io_frames: set[int] = set()  # IDs of the rig's I/O frames (iolink.py): not CAN traffic
 
     # -- signal map ----------------------------------------------------------------------------
@@ -139,10 +140,10 @@ class CanNetwork:
             out[(comp.name, port.name, index)] = (frame_name, signal)
         return out
 
-    def frame_bits_by_id(self) -> dict[int, tuple[str, float]]:
+    def frame_bits_by_id(self) -> dict[int, tuple[str, float] | None]:
         """Each DBC frame's bus and bits on it at the nominal rate (its data phase at the data bit
         rate); the rig's I/O frames are not CAN traffic and are left out."""
-        out = {}
+        out: dict[int, tuple[str, float] | None] = {}
         bus_of = getattr(self, "bus_of", {})
         for m in self.db.messages:
             if m.frame_id in self.io_frames:
@@ -378,7 +379,7 @@ class CanNetwork:
             if not direct:
                 self.check_signal_type(f"{dc}.{dp}[{k + 1}]", master.by_name[dc].port(dp, "input"), frame_name, signal)
             rx_routes.setdefault(dc, {}).setdefault(frame_name, []).append((signal, in_offsets[dc][dp] + k))
-        for dc, dp, k, sc, sp, j, direct in remote.sends if remote is not None else ():
+        for _dc, _dp, _k, sc, sp, j, direct in remote.sends if remote is not None else ():
             # an output the other side reads: sent whether or not a local component reads it
             port = master.by_name[sc].port(sp, "output")
             frame_name, signal = io[(sc, sp, j)] if direct else self.signal_for(sc, port, j, explicit, by_name)
@@ -395,7 +396,7 @@ class CanNetwork:
             for b in self.buses.values():
                 b.bits_per_step = b.bits_left = float("inf")
 
-        hooks = []
+        hooks: list[tuple[Any, Any]] = []
         for c in master.components:
             for f in tx_sources.get(c.name, {}):
                 self._check_fd(codec(f))
@@ -441,14 +442,14 @@ class CanNetwork:
             for f in node.tx:
                 c = f.codec
                 sent.add(c.frame_id)
-                base = dict(
-                    name=c.name,
-                    frame_id=c.frame_id,
-                    extended=c.is_extended_id,
-                    dlc=c.dlc,
-                    fd=c.is_fd,
-                    data_ratio=self.data_ratio,
-                )
+                base: dict[str, Any] = {
+                    "name": c.name,
+                    "frame_id": c.frame_id,
+                    "extended": c.is_extended_id,
+                    "dlc": c.dlc,
+                    "fd": c.is_fd,
+                    "data_ratio": self.data_ratio,
+                }
                 if not f.on_change:
                     streams[f.bus_name].append(Stream(**base, period_ns=f.period * h))
                     continue
@@ -508,11 +509,11 @@ class CanNetwork:
                     f.handle = node.handles[f.bus.name]
                     f.send = f.handle.send
                 node.compile()
-            for f in cfg.faults:
-                if f.kind == "babble":
-                    b = self.buses[f.bus or next(iter(self.buses))]
+            for fault in cfg.faults:
+                if fault.kind == "babble":
+                    b = self.buses[fault.bus or next(iter(self.buses))]
                     if b.babbler is None:
-                        b.babbler = self._open(b.channel, [_exact(f.frame_id)] if hardware else None)
+                        b.babbler = self._open(b.channel, [_exact(fault.frame_id)] if hardware else None)
             if cfg.interface != "lockstep":
                 # software-filtered interfaces queue every frame for every handle: drain them all
                 for node in self.nodes.values():
@@ -526,7 +527,7 @@ class CanNetwork:
         self._opened = True
 
     def _open(self, channel: str, filters):
-        kwargs = {"preserve_timestamps": True} if self.config.interface == "virtual" else {}
+        kwargs: dict[str, Any] = {"preserve_timestamps": True} if self.config.interface == "virtual" else {}
         if self.config.data_bitrate is not None:
             kwargs["fd"] = True
         if self.config.interface == "lockstep":  # (can.Bus would look for python-can config files each time)
@@ -569,7 +570,7 @@ class CanNetwork:
             return None
         return msg
 
-    def put(self, bus: BitBudget, msg, handle, sender: str, cost: int) -> None:
+    def put(self, bus: BitBudget, msg, handle, sender: str, cost: float) -> None:
         """A frame onto a bus (cost: its bits), within this step's bit budget; else it waits for
         the next step."""
         if bus.bits_left < cost:
@@ -596,7 +597,7 @@ class CanNetwork:
         for f in self.config.faults:
             active = f.t0_ns <= t_ns < f.t1_ns
             if f.kind == "silence":
-                node = self.nodes.get(f.node)
+                node = self.nodes.get(f.node or "")
                 if node is not None and node.silenced != active:
                     node.silenced = active
                     self.master.emit("fault", {"kind": "silence", "node": f.node, "active": active})

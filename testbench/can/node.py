@@ -3,7 +3,8 @@ component steps and its transmit after, end-to-end checks, the watchdog (CanNode
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, Protocol
 
 import can
 
@@ -12,6 +13,9 @@ from .budget import BitBudget
 from .codec import FrameCodec, ReceiverState
 from .lockstep import LockstepBus
 from .schedule import frame_bits
+
+if TYPE_CHECKING:
+    from .. import _speedups
 
 
 class NodeHost(Protocol):
@@ -23,10 +27,16 @@ class NodeHost(Protocol):
     h_ns: int  # the master step
     frames: list  # the frames put on the buses this step: (can.Message, bus name, sender)
     link_active: bool  # a link model (drop, corruption, latency) is on: frames pass through link()
-    shared: object | None  # a real-time run's shared bus (None in lockstep: queues may be read directly)
-    watchdog_action: str  # what a tripped watchdog does: "continue" or "stop"
 
-    def put(self, bus: BitBudget, msg, handle, sender: str, bits: int) -> None:
+    @property
+    def shared(self) -> object | None:
+        """A real-time run's shared bus (None in lockstep: queues may be read directly)."""
+
+    @property
+    def watchdog_action(self) -> str:
+        """What a tripped watchdog does: "continue" or "stop"."""
+
+    def put(self, bus: BitBudget, msg, handle, sender: str, bits: float) -> None:
         """A frame onto a bus within its bit budget, else deferred to the next step."""
 
     def link(self, msg, node: CanNode, bus: BitBudget, e: int):
@@ -48,6 +58,10 @@ class NodeHost(Protocol):
 _TX_NONFINITE, _TX_SATURATED, _TX_DEFER, _TX_DEFER_SATURATED = 1, 2, 3, 4  # what the C transmit hands back
 
 
+def _not_open(msg: can.Message) -> None:
+    raise RuntimeError("a frame sent before its network was opened")
+
+
 class SentFrame:
     """A frame a node sends: its compiled encoder and its state."""
 
@@ -66,10 +80,11 @@ class SentFrame:
         self.handle: can.BusABC | None = None  # the sending node's handle on that bus
         self.frame_id, self.extended, self.dlc = codec.frame_id, codec.is_extended_id, codec.dlc
         self.bus_name = bus.name
-        self.send = None  # the handle's send, bound at open
+        self.send: Callable[[can.Message], None] = _not_open  # the handle's send, bound at open
         self.fd = codec.is_fd
         self.bits = frame_bits(codec.dlc, codec.is_extended_id, codec.is_fd, data_ratio)
         self.sources = sources
+        self.local_period = period  # in its own component's steps (CanNode: a multi-rate component's)
 
     def c_frame(self, period: int):
         """The same frame for the C hot path (a TxFrame, sent every ``period`` of its node's
@@ -96,6 +111,10 @@ class SentFrame:
             return None
 
 
+def _not_compiled(data: Any) -> int:
+    raise RuntimeError("a frame received before its node was compiled")
+
+
 class ReceivedFrame:
     """A frame a node receives: compiled decoder, where the values go, and E2E state."""
 
@@ -104,8 +123,8 @@ class ReceivedFrame:
         self.bus = bus
         self.names = names
         self.decode = codec.compile_decoder(names)
-        self.state = ReceiverState()  # or the C receiver, which has the same attributes
-        self.accept = None  # compiled by CanNode.compile against the component's input buffer
+        self.state: ReceiverState | _speedups.RxFrame = ReceiverState()  # or the C receiver (same attributes)
+        self.accept: Callable[[Any], int] = _not_compiled  # CanNode.compile: against the component's inputs
         self.dst = dst
         self.dlc = codec.dlc
         self.period = period
@@ -139,8 +158,8 @@ class CanNode:
         self._last_vals: list | None = None
         self.delayed: list = []  # (release emission index, bus, msg) under link latency
         self._silenced = False
-        self._txnode = None  # the C hooks, with the hot path (attach_fast)
-        self._rxnode = None
+        self._txnode: _speedups.TxNode | None = None  # the C hooks, with the hot path (attach_fast)
+        self._rxnode: _speedups.RxNode | None = None
         self.watchdog = False
         self.tripped = False
         self._limit = 0
@@ -153,7 +172,7 @@ class CanNode:
         """Bind each receiver to the component's input buffer (known once the master bound it),
         and, with the C hot path, every frame to its buffers and bus handle."""
         inputs = self.component.input_buffer
-        fast_rx = {} if speedups is not None else None
+        fast_rx: dict[int, Any] | None = {} if speedups is not None else None
         for r in self.rx_list:
             if fast_rx is not None:
                 dlc, counter, checksum, seed = r.codec.c_layout()
@@ -179,15 +198,11 @@ class CanNode:
             if all(c is not None for c in frames):
                 outputs = self.component.output_buffer
                 try:
-                    for f, c in zip(order, frames):
+                    for f, c in zip(order, frames, strict=True):
                         # straight into the lockstep queues; through the handle's send otherwise
-                        direct = isinstance(f.handle, LockstepBus) and f.send == f.handle.send
-                        c.bind(
-                            outputs,
-                            f.handle._routes if direct else None,
-                            f.handle if direct else None,
-                            None if direct else f.send,
-                        )
+                        h = f.handle
+                        direct = h if isinstance(h, LockstepBus) and f.send == h.send else None
+                        c.bind(outputs, direct._routes if direct else None, direct, None if direct else f.send)
                 except (ValueError, TypeError, BufferError):
                     return  # a buffer C cannot take: this node sends in Python
                 self._fast_tx, self._fast_tx_py = tuple(frames), order
@@ -200,12 +215,12 @@ class CanNode:
         if self._fast_rx is not None:
             sources = tuple(
                 h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
-                for h, d in zip(self.rx_handles, self._drains)
+                for h, d in zip(self.rx_handles, self._drains, strict=True)
             )
             self._rxnode = speedups.RxNode(
                 sources, self._fast_rx, net.t0_ns, net.h_ns, self._take, self.watchdog, self._check_watchdog
             )
-            self.receive = self._rxnode
+            self.receive = self._rxnode  # type: ignore[method-assign,assignment]  # (the C hook, called as the method is)
         if self._fast_tx is not None:
             self._txnode = speedups.TxNode(
                 self._fast_tx,
@@ -217,9 +232,10 @@ class CanNode:
                 self._steps_every,
                 self._steps_phase,
             )
-            self._txnode.silenced = self._silenced
-            self.transmit = self._txnode
-            self.transmit_initial = lambda: self._txnode.emit(0)
+            txnode = self._txnode
+            txnode.silenced = self._silenced
+            self.transmit = txnode  # type: ignore[method-assign,assignment]  # (the C hook, called as the method is)
+            self.transmit_initial = lambda: txnode.emit(0)  # type: ignore[method-assign]
 
     @property
     def silenced(self) -> bool:
@@ -262,6 +278,7 @@ class CanNode:
             if code == 0:
                 r.state.last_valid = k
                 r.state.received += 1
+        assert r is not None  # (the C receiver accepted it: a frame this node receives)
         st = r.state
         if st.lost != lost:
             net.error(self, r.codec.name, "counter", {"lost": st.lost - lost, "counter": st.last_counter})

@@ -130,7 +130,7 @@ def analyse(bus: str, bitrate: int, streams: list[Stream]) -> BusSchedule:
     order = sorted(streams, key=lambda s: (s.frame_id, s.period_ns))
     C = [s.bits for s in order]
     T = [s.period_ns / ns_per_bit for s in order]
-    load = sum(c / t for c, t in zip(C, T))
+    load = sum(c / t for c, t in zip(C, T, strict=True))
     out = BusSchedule(bus, bitrate, load)
     for m, s in enumerate(order):
         if load >= 1.0:
@@ -157,7 +157,7 @@ def _response(m: int, hp: list[int], blocking: float, C: list[float], T: list[fl
     """Davis et al. (2007), eqs. 7-12 with no jitter; bit times.  inf where it does not converge."""
     busy = blocking + C[m]
     for _ in range(10_000):
-        nxt = blocking + sum(math.ceil(busy / T[k] - 1e-12) * C[k] for k in hp + [m])
+        nxt = blocking + sum(math.ceil(busy / T[k] - 1e-12) * C[k] for k in [*hp, m])
         if nxt == busy:
             break
         busy = nxt

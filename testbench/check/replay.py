@@ -1,4 +1,5 @@
-"""Replay: ``testbench replay LOG.mcap [--component NAME] [--fmu OTHER.fmu] [--rtol R] [--tol X] [--exact] [--param NAME=VALUE]``.
+"""Replay: ``testbench replay LOG.mcap [--component NAME] [--fmu OTHER.fmu] [--rtol R] [--tol X] [--exact]
+[--param NAME=VALUE]``.
 
 Feeds the inputs of one FMU component recorded in a log (``/<name>/io``; default the one named
 controller, ``/controller/io``) to that FMU open loop,
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -55,7 +57,7 @@ def _read(path: Path, name: str = "controller"):
         rows = list(run._messages(f"/{name}/io"))
     except BadInput:
         raise
-    except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
+    except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file  # noqa: BLE001
         raise BadInput(f"{path}: unreadable MCAP ({type(e).__name__}: {e})") from None
     if "scenario_resolved" not in meta:
         raise BadInput(
@@ -110,8 +112,9 @@ def replay(
                 f"give --fmu FILE to replay another build"
             )
     controller = FMUComponent("replay", path, run_params)
-    layout_in = [[p.name, p.size] for p in controller.inputs]
-    layout_out = [[p.name, p.size] for p in controller.outputs]
+    # (lists, as the log's JSON records them)
+    layout_in: list[list[Any]] = [[p.name, p.size] for p in controller.inputs]
+    layout_out: list[list[Any]] = [[p.name, p.size] for p in controller.outputs]
     if layout_in != recorded["inputs"]:
         raise BadInput(f"{path}: inputs {layout_in} differ from the recorded controller's {recorded['inputs']}")
     connections = resolved.get("resolved", {}).get("connections", {})

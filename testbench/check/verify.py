@@ -120,7 +120,7 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
                 f"{path}: truncated MCAP ({e}: the writer did not finish); use --partial to verify what it holds"
             ) from None
         return _read_partial(path, e)
-    except Exception as e:  # mcap, zstd/lz4, CRC: each their own kind of damage
+    except Exception as e:  # mcap, zstd/lz4, CRC: each their own kind of damage  # noqa: BLE001
         if not partial or isinstance(e, CorruptChunk):
             what = "corrupt" if isinstance(e, CorruptChunk) else "unreadable or truncated"
             raise BadInput(
@@ -238,7 +238,7 @@ def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], r
             return f"{name}: {theirs} in the final record, {[float(f'{x:.6g}') for x in values]} from the joint states"
     theirs = recorded.get("settling_time")
     if isinstance(theirs, list) and len(theirs) == len(settle):
-        for j, (a, b) in enumerate(zip(theirs, settle)):
+        for j, (a, b) in enumerate(zip(theirs, settle, strict=True)):
             if (a is None) != (b is None) or (a is not None and abs(a - b) > 1.5 * dt + 1e-9):
                 return f"settling_time of joint {j + 1}: {a} in the final record, {b} from the joint states"
     return None
@@ -290,7 +290,8 @@ def _read_partial(path: Path, error) -> dict:
     from mcap.stream_reader import StreamReader
 
     channels, meta, started = {}, None, None
-    states, impulses, targets, events, first_state = [], [], [], {}, None
+    states, impulses, targets, first_state = [], [], [], None
+    events: dict[str, int] = {}
     try:
         for record in StreamReader(open(path, "rb"), skip_magic=False, emit_chunks=False).records:
             if isinstance(record, Channel):
@@ -318,7 +319,7 @@ def _read_partial(path: Path, error) -> dict:
                         impulses.append(
                             (record.log_time, int(msg["detail"]["joint"]) - 1, float(msg["detail"]["torque"]))
                         )
-    except Exception:  # the truncation point: keep what came before it
+    except Exception:  # the truncation point: keep what came before it  # noqa: BLE001
         pass
     if meta is None and started is None:
         raise BadInput(f"{path}: not a readable testbench log ({error})")
@@ -446,13 +447,13 @@ def judge(
     resolved_now = meta_json(info, "scenario_resolved", path)
     if resolved_now.get("trajectory") and metrics.get("tracking") is not None:
         states = log.get("states") or []
-        wrong = tracking_disagrees(metrics.get("tracking"), states, resolved_now)
+        disagrees = tracking_disagrees(metrics.get("tracking"), states, resolved_now)
         checks.insert(
             2,
             Check(
                 "tracking figures agree with the joint states",
-                wrong is None,
-                wrong or "max, RMS, final error and settling time",
+                disagrees is None,
+                disagrees or "max, RMS, final error and settling time",
                 "the final record's figures, recomputed from the joint states",
             ),
         )
@@ -496,8 +497,8 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
     values = {
         "mean_q_error": errors.mean_q,
         "mean_v_error": errors.mean_v,
-        "target_q_error": max((e for e, s in zip(errors.q_err, errors.scored) if s), default=math.nan),
-        "target_v_error": max((e for e, s in zip(errors.v_err, errors.scored) if s), default=math.nan),
+        "target_q_error": max((e for e, s in zip(errors.q_err, errors.scored, strict=True) if s), default=math.nan),
+        "target_v_error": max((e for e, s in zip(errors.v_err, errors.scored, strict=True) if s), default=math.nan),
         "max_torque": math.nan if facts.get("max_torque") is None else facts["max_torque"],
         "max_commanded_torque": math.nan
         if facts.get("max_commanded_torque") is None
@@ -554,7 +555,7 @@ def _compare_joints(name: str, values: list | None, bounds: tuple, unit: str) ->
         return list(b) + [None] * (n - len(b)) if isinstance(b, list) else [b] * n
 
     ok = True
-    for v, a, b in zip(values, per_joint(lo), per_joint(hi)):
+    for v, a, b in zip(values, per_joint(lo), per_joint(hi), strict=True):
         if v is None:  # a settling time that never came: later than any bound
             v = math.inf
         if math.isnan(v):
@@ -577,7 +578,7 @@ def _scenario_mentions(path: Path, word: str) -> bool:
             for m in make_reader(f).iter_metadata():
                 if m.name in ("testbench", "testbench.start") and word in m.metadata.get("scenario_resolved", ""):
                     return True
-    except Exception:
+    except Exception:  # noqa: BLE001 (a damaged file: let the full read say what is wrong)
         return True  # let the full read say what is wrong
     return False
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import sys
 from pathlib import Path
+from typing import Any
 
 from ..errors import BadInput, RunFailed
 from .common import EXIT_FAILED, EXIT_OK, load_scenario
@@ -63,7 +64,7 @@ def check_swap(path, own, name: str, fmu: str, swap: str, sets: list) -> None:
     i = next(k for k, c in enumerate(own.components) if c.name == name)
     key = ".".join(map(str, own.component_loc(i)))
     try:
-        loaded = scenario.load(path, [f"{key}.fmu={fmu}", f"{key}.params={{}}", "expect={}"] + sets)
+        loaded = scenario.load(path, [f"{key}.fmu={fmu}", f"{key}.params={{}}", "expect={}", *sets])
         build_master(loaded)
     except BadInput as e:
         raise BadInput(f"--swap {swap}: {e}") from None
@@ -74,7 +75,7 @@ def cmd_compare(args) -> int:
     from .. import scenario
     from ..execution import run
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     out_dir = Path(args.output)
     if args.swap and args.controllers:
         raise BadInput("--swap and --controllers: give one (--controllers A is --swap controller=A)")
@@ -135,7 +136,10 @@ def cmd_compare(args) -> int:
         print(json.dumps(json_value(rows), allow_nan=False, default=lambda x: None))
     else:
         tracking = any(r["max_tracking_error"] is not None for r in rows)
-        head = f"{'scenario':<26} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13} {'seed |dq|':>10} {'seed |dv|':>10}"
+        head = (
+            f"{'scenario':<26} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13}"
+            f" {'seed |dq|':>10} {'seed |dv|':>10}"
+        )
         if tracking:
             head += f" {'max |e| [rad]':>14} {'final |e|':>10}"
         print(head + "  verdict", file=sys.stdout)

@@ -145,7 +145,8 @@ def cmd_rehearse(args) -> int:
 def hil_verdict(result, loaded, args) -> int:
     """The rehearsal's report and verdict (verify's checks on its log, as testbench run's).  A run cut
     short by --duration is judged by how it ended and its safety reactions only (within the budgets
-    the scenario gives them): the scenario's other expectations speak of the whole run.  Exit 0 pass, 1 fail, 130 stopped by Ctrl-C or SIGTERM."""
+    the scenario gives them): the scenario's other expectations speak of the whole run.  Exit 0 pass, 1 fail,
+    130 stopped by Ctrl-C or SIGTERM."""
     from ..check.verify import SAFETY_EVENTS, verify
 
     checks, note = [], ""

@@ -7,13 +7,13 @@ import json
 import signal
 import sys
 
-from ..errors import BadInput, RunFailed
+from ..errors import BadInput, Interrupted, RunFailed
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED
 from .parser import make_parser
 
 
 def _stop(signum, frame):
-    raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+    raise Interrupted(f"stopped by {signal.Signals(signum).name}")
 
 
 def main(argv: list[str] | None = None) -> int:

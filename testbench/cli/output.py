@@ -24,7 +24,7 @@ def print_table(result, out=None) -> None:
             head += f" {'q_target':>10} {'q':>10} {'v_target':>10} {'v':>10}"
         head += f" {'|dq| [rad]':>11} {'|dv| [rad/s]':>13}"
         print(head, file=out)
-        for r, qe, ve, scored in zip(errs.rows, errs.q_err, errs.v_err, errs.scored):
+        for r, qe, ve, scored in zip(errs.rows, errs.q_err, errs.v_err, errs.scored, strict=True):
             line = f"{r.index:>6} {r.t_ns * 1e-9:8.3f}"
             if single:
                 line += f" {fmt(r.q_target[0])} {fmt(r.q[0])} {fmt(r.v_target[0])} {fmt(r.v[0])}"
@@ -114,7 +114,8 @@ def print_can(can: dict | None, out=None) -> None:
         if sched:
             analysis = f"; analysis: needs {100 * sched['load']:.0f} %"
             if worst and worst.get("response_s") is not None:
-                analysis += f", slowest frame {worst['frame']} {1e3 * worst['response_s']:.3f} of {1e3 * worst['period_s']:.3f} ms"
+                response, period = 1e3 * worst["response_s"], 1e3 * worst["period_s"]
+                analysis += f", slowest frame {worst['frame']} {response:.3f} of {period:.3f} ms"
         print(
             f"CAN {name}: {b['frames']} frames sent, {b['overflow']} lost to overload, {b['deferred']} deferred; "
             f"load mean {100 * b['mean_load']:.0f} %, peak {100 * b['max_load']:.0f} %{analysis}",

@@ -259,7 +259,8 @@ def make_parser() -> argparse.ArgumentParser:
             description=text + ".  Reports period jitter (p50/p99/max), deadline misses "
             "with their measured causes, command frames lost and late, the target errors and the verdict (as "
             "testbench run's: a deadline miss fails it unless the scenario's expect: events: deadline_miss "
-            "allows it; a run cut short by --duration by how it ended and its safety reactions only).  Ctrl-C or SIGTERM ends the "
+            "allows it; a run cut short by --duration by how it ended and its safety reactions only).  Ctrl-C or "
+            "SIGTERM ends the "
             "run and finishes the log (complete, status interrupted).  Exit 0 the verdict passed, 1 it failed, "
             "2 bad input, 130 interrupted.",
         )

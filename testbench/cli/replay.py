@@ -42,7 +42,8 @@ def cmd_replay(args) -> int:
         same = (
             "identical"
             if result.max_abs_difference == 0
-            else f"within the tolerance (largest difference {result.max_abs_difference:.3g}; rtol {rtol:g}, tol {tol:g})"
+            else f"within the tolerance (largest difference {result.max_abs_difference:.3g}; "
+            f"rtol {rtol:g}, tol {tol:g})"
         )
         print(f"replayed {result.steps} steps through {result.fmu}: {', '.join(result.compared)} {same}")
     else:

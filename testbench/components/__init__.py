@@ -16,6 +16,7 @@ bound to buffers the master owns, and is stepped on the integer-nanosecond clock
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -83,7 +84,7 @@ class Component:
         frames no more often than this (testbench/can/schedule.py)."""
         return None
 
-    def info(self) -> dict:
+    def info(self) -> dict[str, Any]:
         """What the log's metadata records about this component: its kind and port layout."""
         return {
             "name": self.name,

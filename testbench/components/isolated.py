@@ -37,6 +37,7 @@ import sys
 import tempfile
 import time
 from collections import deque
+from typing import IO
 
 import numpy as np
 
@@ -92,7 +93,7 @@ class IsolatedFMU(Component):
         self._proc: subprocess.Popen | None = None
         self._sock: socket.socket | None = None
         self._unzip: str | None = None
-        self._stderr = None
+        self._stderr: IO[bytes] | None = None
         self._t0_ns = 0
         self._h_ns = 1
 
@@ -180,6 +181,8 @@ class IsolatedFMU(Component):
         first (an idle vCPU takes ~50-100 us to wake; a step's answer comes in a few), then
         blocks in select."""
         sock = self._sock
+        if sock is None:
+            raise FMUCrashed(f"FMU {self.name}: {call}: its process is not running")
         spin_until = time.perf_counter() + SPIN_S
         deadline = time.monotonic() + timeout
         while True:

@@ -62,7 +62,7 @@ class PlantComponent(Component):
         self._va_v, self._va_a = self._va[:nv], self._va[nv:]
         self._next = np.zeros(2 * nv)
         self._next_v, self._next_dq = self._next[:nv], self._next[nv:]
-        self._euler_h_ns = None
+        self._euler_h_ns: int | None = None
 
     def _update_inertia(self) -> None:
         self._out_m[:] = pin.crba(self.model, self.data, self._out_q).diagonal()

@@ -8,6 +8,8 @@ last target it stays active.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from . import Component, Port
@@ -55,6 +57,6 @@ class TargetSource(Component):
 
     def change_interval_ns(self, port_name: str) -> int | None:
         """Outputs change only at target times: the shortest spacing between them (from t = 0)."""
-        times = [0] + self.times_ns
-        gaps = [b - a for a, b in zip(times, times[1:]) if b > a]
+        times = [0, *self.times_ns]
+        gaps = [b - a for a, b in itertools.pairwise(times) if b > a]
         return min(gaps) if gaps else 0

@@ -53,7 +53,7 @@ class ExpSquareTrajectory(Component):
         # Python floats: for a handful of joints cheaper than numpy's per-call overhead.
         decay = math.exp(-self.alpha * t * t)
         rate = 2.0 * self.alpha * t * decay
-        self.output_buffer[:] = [f - s * decay for f, s in zip(self._final, self._span)] + [
+        self.output_buffer[:] = [f - s * decay for f, s in zip(self._final, self._span, strict=True)] + [
             s * rate for s in self._span
         ]
 

@@ -20,7 +20,7 @@ def parse(spec: str) -> tuple[str, str, dict]:
     if not sep or not interface or not rest:
         raise BadInput(f"--bus {spec}: expected INTERFACE:CHANNEL, e.g. socketcan:vcan0 or remote:127.0.0.1:54701")
     channel, *options = rest.split(",")
-    kwargs = {}
+    kwargs: dict[str, object] = {}
     for opt in options:
         key, eq, value = opt.partition("=")
         if not eq:
@@ -41,6 +41,6 @@ def open_bus(spec: str) -> can.BusABC:
     interface, channel, kwargs = parse(spec)
     try:
         return can.Bus(interface=interface, channel=channel, **kwargs)
-    except Exception as e:  # every interface fails in its own way (OSError, CanError, ImportError, ...)
+    except Exception as e:  # every interface fails in its own way (OSError, CanError, ImportError, ...)  # noqa: BLE001
         reason = str(e).strip() or type(e).__name__
         raise BadInput(f"--bus {spec}: cannot open interface {interface!r} on {channel!r}: {reason}") from None

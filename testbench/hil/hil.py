@@ -4,7 +4,8 @@ The scenario's components but the remote ones (the shorthand's controller; a sys
 ``--remote`` or their ``ecu:`` names) run in this process as CAN nodes on one python-can bus
 opened from a SPEC, with the arm, the targets or trajectory and the gravity feed-forward; the
 remote components are whatever nodes answer on that bus (``testbench node``).  A physical link
-to a remote component (``can.direct``) crosses as the rig's I/O frames (testbench/can/iolink.py).  Each step starts at its
+to a remote component (``can.direct``) crosses as the rig's I/O frames (testbench/can/iolink.py).
+Each step starts at its
 absolute deadline (pacing.py); after it the plant's sensor frames go out, then a ``SYNC`` frame
 with their simulated time, which the controller node steps on.  The plant's watchdog, the E2E
 checks and the log are the simulation's own (testbench/can/network.py, testbench/log/);
@@ -102,6 +103,7 @@ class PaceToWallClock:
 
         nodes = [n for n in self.network.nodes.values() if n.rx_list]
         shared = self.network.shared
+        assert shared is not None  # (a real-time run: the network sits on its shared bus)
         start = time.monotonic()
         while True:
             silent = [r.codec.name for n in nodes for r in n.rx_list if r.state.received == 0]
@@ -179,8 +181,9 @@ class SyncSender:
         self.last_received = 0
         self.commanded = False
         shared = self.network.shared
+        assert shared is not None  # (a real-time run: the network sits on its shared bus)
         self.seen = dict(shared.bits)
-        self.windows = {b: (deque(), [0.0]) for b in shared.bits}
+        self.windows: dict[str, tuple[deque[float], list[float]]] = {b: (deque(), [0.0]) for b in shared.bits}
 
     def sample(self, t_ns: int) -> None:
         # what each bus carried (every frame's bits, CAN FD's data phase at its rate) over the
@@ -188,6 +191,7 @@ class SyncSender:
         # a node's) let pile up and then arrive in one step do not (a real bus would have carried
         # them over the steps they waited)
         shared = self.network.shared
+        assert shared is not None  # (a real-time run: the network sits on its shared bus)
         for bus, (window, total) in self.windows.items():
             now = shared.bits[bus]
             bits = now - self.seen[bus]
@@ -311,7 +315,9 @@ def run_hil(
         events = EventList()
         tracker = None
         if loaded.spec.trajectory is not None:  # (the tracking metrics, as testbench run measures them)
-            tracker = TrackingMonitor(plant=arm_name(loaded.spec), band=loaded.spec.monitor.settle_band)
+            arm = arm_name(loaded.spec)
+            assert arm is not None  # (loading.py: a trajectory names its arm, or the system has one plant)
+            tracker = TrackingMonitor(plant=arm, band=loaded.spec.monitor.settle_band)
         master.observers += (
             [o for o in (monitor, tracker) if o is not None] + [sync, events, SafetyAnnouncer()] + list(observers)
         )
@@ -351,8 +357,8 @@ def run_hil(
         "late": sync.late,
         "errors": summary["errors"],
         "watchdog_trips": summary["watchdog_trips"],
-        "bus_received": network.shared.received,
-        "bus_sent": network.shared.sent,
+        "bus_received": network.shared.received if network.shared is not None else 0,
+        "bus_sent": network.shared.sent if network.shared is not None else 0,
         "overloaded_steps": sync.overloads,
     }
     return HilResult(

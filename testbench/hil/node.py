@@ -31,7 +31,7 @@ from ..can.codec import FrameCodec, ReceiverState
 from ..can.network import load_dbc
 from ..components import total_size
 from ..components.fmu import FMUComponent
-from ..errors import BadInput, RunFailed
+from ..errors import BadInput, Interrupted, RunFailed
 from ..log import SCHEMAS
 from ..log.rows import seconds_json
 from ..log.target import check_output
@@ -74,7 +74,7 @@ class NodeLog:
 
     def frame(self, t_ns: int, msg, sender: str) -> None:
         data = (
-            '{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"}'
+            '{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"}'  # noqa: UP031 (JSON braces)
             % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender)
         ).encode()
         self.w.add_message(self.channels["/can/frames"], t_ns, data, t_ns)
@@ -258,7 +258,7 @@ class ControllerNode:
         import can
 
         self.t_ns = 0
-        stop = {"why": None}
+        stop: dict[str, str | None] = {"why": None}
 
         def on_signal(signum, frame):
             stop["why"] = f"stopped by {signal.Signals(signum).name}"
@@ -270,7 +270,7 @@ class ControllerNode:
         self.realtime = realtime(priority=priority)  # no GC pauses, a short switch interval for the log writer
         bus = None
         started = False
-        fmu_t = None
+        fmu_t = 0  # (the FMU's time: set when it starts)
         last_sync_wall = time.monotonic()
         timeout_logged = False
         try:
@@ -278,7 +278,7 @@ class ControllerNode:
             if ready is not None:
                 ready()
             end = None if duration_s is None else time.monotonic() + duration_s
-            valid = set()
+            valid: set[int] = set()
             need = self.required  # (tau_ff may have no sender: it then stays at its start value)
             message = can.Message
             while True:
@@ -297,7 +297,7 @@ class ControllerNode:
                 if self.log is not None:
                     self.log.frame(self.t_ns, msg, "bus")
                 if ident == self.sync_codec.frame_id:
-                    (t_sync,), cnt, ok, _ = self.sync_decode(msg.data)
+                    (t_sync,), _cnt, ok, _ = self.sync_decode(msg.data)
                     if not ok or len(msg.data) != self.sync_codec.dlc:
                         self._error(SYNC, "checksum")
                         continue
@@ -320,14 +320,14 @@ class ControllerNode:
                     fmu_t = t_ns + self.period_ns
                     self.result.steps += 1
                     vals = self.outputs.tolist()
-                    for entry in self.tx_frames:
-                        codec, encode, counter = entry
+                    for sent in self.tx_frames:
+                        codec, encode, counter = sent
                         try:
                             data, _ = encode(vals, counter)
                         except (ValueError, OverflowError):
                             self._error(codec.name, "nonfinite")
                             continue
-                        entry[2] = (counter + 1) & (codec.counter.mask if codec.counter else 0)
+                        sent[2] = (counter + 1) & (codec.counter.mask if codec.counter else 0)
                         out = message(
                             arbitration_id=codec.frame_id,
                             data=data,
@@ -474,7 +474,7 @@ class StepOnSync:
 
     def _check_end(self, now: float) -> None:
         if self.end is not None and now >= self.end:
-            raise KeyboardInterrupt(DURATION_REACHED)
+            raise Interrupted(DURATION_REACHED)
 
     def before_step(self, t_ns: int, h_ns: int) -> None:
         if t_ns == self.master.t0_ns:
@@ -550,7 +550,7 @@ def run_system_node(
             master.observers.append(FrameSink(network))  # (memory flat without a log)
 
         def on_term(signum, frame):
-            raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+            raise Interrupted(f"stopped by {signal.Signals(signum).name}")
 
         old = {s: signal.signal(s, on_term) for s in (signal.SIGINT, signal.SIGTERM)}
         if ready is not None:

@@ -64,6 +64,7 @@ class StepAccount:
         import resource
 
         self._resource = resource
+        self._fd: int | None
         try:
             self._fd = os.open("/proc/thread-self/schedstat", os.O_RDONLY)
         except OSError:
@@ -84,9 +85,9 @@ class StepAccount:
     def step(self) -> tuple[int, int, int, int]:
         """(cpu ns, run delay ns, minor faults, major faults) since the last call."""
         now = self._read()
-        d = tuple(a - b for a, b in zip(now, self.last))
+        last = self.last
         self.last = now
-        return d
+        return now[0] - last[0], now[1] - last[1], now[2] - last[2], now[3] - last[3]
 
     def close(self) -> None:
         if self._fd is not None:
@@ -245,7 +246,7 @@ def cause_of(late_us: float, period_us: float, account: dict) -> str:
         "GIL held by the log writer": gil,
         "blocked (sleep overshoot, the GIL, or stopped)": account.get("blocked_us", 0) - gil,
     }
-    cause = max(shares, key=shares.get)
+    cause = max(shares, key=lambda k: shares[k])
     if cause.startswith("blocked") and account.get("steal_ms", 0) > 0:
         # /proc/stat counts steal in 10 ms ticks over the last 50 steps: evidence, not a measure
         return "hypervisor steal (blocked, with steal time in the window)"
@@ -254,7 +255,7 @@ def cause_of(late_us: float, period_us: float, account: dict) -> str:
 
 def realtime(cpu: int | None = None, priority: bool = False) -> dict:
     """Prepare this process for a real-time loop; returns what was applied."""
-    global _switch
+    global _switch  # noqa: PLW0603 (the process's setting before the loop, put back after it)
     applied = {"gc": "frozen and disabled", "switch_interval_s": SWITCH_INTERVAL}
     _switch = sys.getswitchinterval()
     sys.setswitchinterval(SWITCH_INTERVAL)
@@ -283,7 +284,7 @@ _locked = False
 def _lock_memory() -> str:
     """mlockall(MCL_CURRENT | MCL_FUTURE): no page of the loop's process is paged out or faulted
     in from disk mid-run (what real-time Linux practice does first); where permitted."""
-    global _locked
+    global _locked  # noqa: PLW0603 (whether this process holds mlockall, undone once)
     import ctypes
 
     try:
@@ -297,7 +298,7 @@ def _lock_memory() -> str:
 
 
 def end_realtime() -> None:
-    global _locked
+    global _locked  # noqa: PLW0603 (whether this process holds mlockall, undone once)
     if _locked:
         import ctypes
 

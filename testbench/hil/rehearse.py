@@ -26,6 +26,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
+from typing import IO
 
 from ..errors import BadInput, RunFailed
 from ..scenario import LoadedScenario
@@ -73,7 +74,7 @@ class RemoteServer:
 
     def __init__(self, port: int | None = None) -> None:
         self.port = port or free_port()
-        self.proc: subprocess.Popen | None = None
+        self.proc: subprocess.Popen[bytes] | None = None
 
     @property
     def spec(self) -> str:
@@ -83,7 +84,7 @@ class RemoteServer:
         return self.spec
 
     def __enter__(self) -> RemoteServer:
-        self.proc = subprocess.Popen(
+        self.proc = proc = subprocess.Popen(
             [
                 sys.executable,
                 "-m",
@@ -100,8 +101,9 @@ class RemoteServer:
         )
         deadline = time.monotonic() + 15
         while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                raise RunFailed(f"python-can-remote server exited: {self.proc.stderr.read().decode().strip()[-300:]}")
+            if proc.poll() is not None:
+                why = proc.stderr.read().decode().strip()[-300:] if proc.stderr is not None else ""
+                raise RunFailed(f"python-can-remote server exited: {why}")
             try:
                 with socket.create_connection((LOOPBACK, self.port), timeout=0.2):
                     return self
@@ -158,12 +160,25 @@ class NodeProcess:
 
     def __init__(self, cmd: list[str]) -> None:
         self.cmd = cmd
-        self.proc: subprocess.Popen | None = None
+        self.proc: subprocess.Popen[str] | None = None
         self.last_lines: deque[str] = deque(maxlen=20)
         self.stopping = False
 
+    @property
+    def running(self) -> subprocess.Popen[str]:
+        """The process, launched (a RuntimeError before launch())."""
+        if self.proc is None:
+            raise RuntimeError(f"{self.cmd[:3]}: not launched")
+        return self.proc
+
+    @property
+    def _stderr(self) -> IO[str]:
+        stderr = self.running.stderr
+        assert stderr is not None  # (launched with stderr=PIPE)
+        return stderr
+
     def _drain(self) -> None:
-        for line in self.proc.stderr:
+        for line in self._stderr:
             if line.strip():
                 self.last_lines.append(line.rstrip())
 
@@ -200,14 +215,14 @@ class NodeProcess:
     def wait_ready(self, timeout: float = 30.0) -> NodeProcess:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            line = self.proc.stderr.readline()
+            line = self._stderr.readline()
             if "ready" in line:
                 threading.Thread(target=self._drain, name="node-stderr", daemon=True).start()
                 return self
-            if not line and self.proc.poll() is not None:
+            if not line and self.running.poll() is not None:
                 raise RunFailed(
-                    f"testbench node exited with {self.proc.returncode} before it was ready: "
-                    f"{self.proc.stderr.read().strip()[-400:]}"
+                    f"testbench node exited with {self.running.returncode} before it was ready: "
+                    f"{self._stderr.read().strip()[-400:]}"
                 )
         self.stop()
         raise RunFailed(f"testbench node was not ready within {timeout:.0f} s")
@@ -275,7 +290,7 @@ class NodeWatch:
         self.k += 1
         if self.k % self.every:
             return
-        for node, name in zip(self.nodes, self.names):
+        for node, name in zip(self.nodes, self.names, strict=True):
             how = node.died()
             if how is None:
                 continue
@@ -293,7 +308,7 @@ class NodeWatch:
 
     def startup_check(self) -> None:
         """Before the first step: a node that died starting ends the run now, saying how."""
-        for node, name in zip(self.nodes, self.names):
+        for node, name in zip(self.nodes, self.names, strict=True):
             how = node.died()
             if how is not None:
                 time.sleep(0.05)
@@ -348,7 +363,8 @@ def rehearse(
                 nodes.append(NodeProcess(node_command(loaded, server.node_spec(i), own_log, realtime, g)).launch())
             for node in nodes:
                 node.wait_ready()
-            _keep_off(cpu, realtime, [n.proc.pid for n in nodes], [server.proc.pid] if server.proc is not None else [])
+            server_pids = [server.proc.pid] if server.proc is not None else []
+            _keep_off(cpu, realtime, [n.running.pid for n in nodes], server_pids)
             result = run_hil(
                 loaded,
                 server.spec,
@@ -363,11 +379,11 @@ def rehearse(
             if not loaded.shorthand and result.status.status == "ok" and result.status.steps == loaded.n_steps:
                 for node in nodes:  # a system's nodes end with the scenario's last step: let them
                     try:
-                        node.proc.wait(5)
+                        node.running.wait(5)
                     except subprocess.TimeoutExpired:
                         pass
         finally:
             codes = [node.stop() for node in nodes]
     result.node_exit = next((c for c in codes if c), codes[0] if codes else None)
-    result.nodes = dict(zip(names, codes))
+    result.nodes = dict(zip(names, codes, strict=True))
     return result

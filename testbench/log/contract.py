@@ -22,6 +22,7 @@ writer is ``logger.McapLogger`` (a master observer); the reader ``recorded.Recor
 from __future__ import annotations
 
 import json
+from typing import Any
 
 from ..errors import BadInput
 
@@ -34,7 +35,8 @@ SCHEMAS = {
         {
             "type": "object",
             "title": "testbench.JointState",
-            "description": "Plant joint state at t; tau is the torque applied over the step that ended at t (impulses included).",
+            "description": "Plant joint state at t; tau is the torque applied over the step that ended at t "
+            "(impulses included).",
             "properties": {
                 "t": {"type": "number", "description": "simulated time, s"},
                 "q": {"type": "array", "items": {"type": ["number", "null"]}, "description": "joint positions, rad"},
@@ -85,7 +87,8 @@ SCHEMAS = {
         {
             "type": "object",
             "title": "testbench.CanFrame",
-            "description": "One frame put on a CAN bus: t is the end of the bus cycle (master step) it was exchanged in.",
+            "description": "One frame put on a CAN bus: t is the end of the bus cycle (master step) it was exchanged "
+            "in.",
             "properties": {
                 "t": {"type": "number", "description": "simulated time, s"},
                 "bus": {"type": "string", "description": "bus name from the scenario (can.buses)"},
@@ -114,7 +117,7 @@ SCHEMAS = {
 }
 
 
-def meta_json(meta: dict, key: str, path, default="{}"):
+def meta_json(meta: dict[str, str], key: str, path: object, default: str = "{}") -> Any:
     """A JSON value of a log's metadata; BadInput naming the log and the key when it is not JSON."""
     try:
         return json.loads(meta.get(key, default))
@@ -126,6 +129,8 @@ def arm_of(info: dict | None) -> str | None:
     """The arm's name in a log's metadata record (testbench or testbench.start): the component
     whose ``/<arm>/joint_state`` is the run's joint state; "plant" in the shorthand and in logs
     from before systems; None for a system without an arm (no joint state to read)."""
+    if info is None:
+        return "plant"
     try:
         resolved = json.loads(info["scenario_resolved"])
     except (KeyError, TypeError, ValueError):

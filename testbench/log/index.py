@@ -95,7 +95,7 @@ def check_file_crcs(f, size: int) -> None:
 
 def read_topics(
     path: str | Path, topics: list[str], more=None
-) -> tuple[dict[str, dict], dict[str, list[tuple[int, bytes]]]]:
+) -> tuple[dict[str, dict[str, str]], dict[str, list[tuple[int, bytes]]]]:
     """Metadata records by name, and (log_time ns, message data) per wanted topic in log-time order.
     more: metadata records by name -> further topics wanted (those a log's metadata names)."""
     from mcap.data_stream import ReadDataStream
@@ -121,7 +121,7 @@ def read_topics(
                 data = _decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
             except CorruptChunk:
                 raise
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 (zstd and lz4 raise their own kinds for damaged bytes)
                 raise CorruptChunk(f"chunk at byte {ci.chunk_start_offset} does not decompress: {e}") from None
             if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
                 raise CorruptChunk(f"chunk at byte {ci.chunk_start_offset}: CRC mismatch")

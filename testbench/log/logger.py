@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from typing import Any, BinaryIO
 
 import orjson
 
@@ -37,7 +38,7 @@ class McapLogger:
         path: str | Path,
         run_info: dict,
         monitor=None,
-        plant_name: str = "plant",
+        plant_name: str | None = "plant",  # None: a system without an arm
         controller=None,
         background: bool | str = False,
         metrics=None,
@@ -73,8 +74,12 @@ class McapLogger:
 
             message_types()
         self.live = live  # a testbench.viz.live.LiveServer: every record goes there too
-        self._viz = None
-        self._file = None
+        # (typed loosely: the topics are NoTopics or FoxgloveTopics, the writer a McapWriter, its
+        # writer process or the live server's tee, the network the CAN transport)
+        self._viz: Any = None
+        self._writer: Any = None
+        self._network: Any = None
+        self._file: BinaryIO | None = None
         self.write_error: str | None = None  # why the log could not be written (a full disk), if so
         self._master = None
 
@@ -116,21 +121,20 @@ class McapLogger:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         # written beside its target until finished, then renamed into place (log/target.py)
         self.writing = partial_path(self.path)
-        self._file = open(self.writing, "wb")
+        self._file = file = open(self.writing, "wb")
         # our own writer (testbench/log/writer.py): zstd chunks, chunk, data-section and summary CRCs
+        w: Any  # a McapWriter, or its process
         if self.background == "process":
             from .worker import McapWriterProcess
 
             if self.sign is not None:
                 raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
-            self._writer = w = McapWriterProcess(self._file, chunk_duration_ns=CHUNK_DURATION_NS)
+            self._writer = w = McapWriterProcess(file, chunk_duration_ns=CHUNK_DURATION_NS)
         else:
-            self._writer = w = McapWriter(
-                self._file, background=bool(self.background), chunk_duration_ns=CHUNK_DURATION_NS
-            )
+            self._writer = w = McapWriter(file, background=bool(self.background), chunk_duration_ns=CHUNK_DURATION_NS)
             if self.sign is not None:
                 w.keep_digest()
-        self._base_writer = w
+        self._base_writer: Any = w
         if self.live is not None:
             w = self._writer = self.live.tee(w)
         w.start(profile=PROFILE, library=f"testbench {__version__}")
@@ -154,7 +158,7 @@ class McapLogger:
         self._quoted: dict = {}  # format_frames' cache (quoted names in C, templates in Python)
         # the per-step messages, and what they hold since the last batch: [(t ns, JSON)]; per
         # topic (component | None, channel, topic, message dict, batch); component None: every step
-        self._per_step = []
+        self._per_step: list[tuple[Any, ...]] = []
         for p in self.plants:
             comp = master.by_name[p]
             # (an FMU arm: its q and v outputs, and its tau_applied output, else its tau input)
@@ -164,7 +168,7 @@ class McapLogger:
             # (every, phase) of a component that does not step every master step, else None
             rate = (comp.every, comp.phase) if (comp.every, comp.phase) != (1, 0) else None
             self._per_step.append((rate, self._channels[topic], topic, msg, []))
-        self._io_steps = []
+        self._io_steps: list[tuple[Any, ...]] = []
         for c in self.io:
             topic = f"/{c.name}/io"
             rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
@@ -338,7 +342,8 @@ class McapLogger:
 
             w.add_metadata(SIGNATURE, signature_record(self.sign, self._base_writer.digest()))
         w.finish()
-        self._file.close()
+        if self._file is not None:
+            self._file.close()
         self._file = None
         os.replace(self.writing, self.path)
         for left in partials_of(self.path):  # what killed runs left: superseded (a live writer's is kept)

@@ -10,17 +10,16 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from functools import cached_property
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from ..errors import BadInput
 from ..metrics import TargetErrors, TargetRow, target_errors
-from .contract import (
-    meta_json,  # (the log contract's; read here, and imported from here by the readers)
-)
+from .contract import meta_json as meta_json  # (the log contract's; re-exported for the readers)
 
 
 class JointStates(NamedTuple):
@@ -34,7 +33,7 @@ class JointStates(NamedTuple):
     v: np.ndarray
     tau: np.ndarray
 
-    def __getitem__(self, key):  # (a name as well as a position)
+    def __getitem__(self, key: Any) -> Any:  # (a name as well as a position)
         return getattr(self, key) if isinstance(key, str) else tuple.__getitem__(self, key)
 
 
@@ -50,7 +49,7 @@ class RecordedRun:
     def __repr__(self) -> str:
         return f"RecordedRun({str(self.path)!r})"
 
-    def _read(self, topics: list[str]):
+    def _read(self, topics: list[str]) -> tuple[dict[str, dict[str, str]], dict[str, list[tuple[int, bytes]]]]:
         """Metadata and messages, through the index with every CRC checked: a log is untrusted
         input, and a damaged one is BadInput (exit 2), never data."""
         from .index import CorruptChunk, Unindexed, read_topics
@@ -64,10 +63,10 @@ class RecordedRun:
             ) from None
         except CorruptChunk as e:
             raise BadInput(f"{self.path}: corrupt MCAP ({e})") from None
-        except Exception as e:  # mcap, zstd: each their own kind of damage
+        except Exception as e:  # mcap, zstd: each their own kind of damage  # noqa: BLE001
             raise BadInput(f"{self.path}: unreadable MCAP ({type(e).__name__}: {e})") from None
 
-    def _messages(self, topic: str):
+    def _messages(self, topic: str) -> Iterator[tuple[int, Any]]:
         for t, data in self._read([topic])[1][topic]:
             try:
                 yield t, json.loads(data)
@@ -75,7 +74,7 @@ class RecordedRun:
                 raise BadInput(f"{self.path}: a {topic} message at {t} ns is not JSON ({e})") from None
 
     @cached_property
-    def meta(self) -> dict:
+    def meta(self) -> dict[str, str]:
         """The ``testbench`` metadata (or ``testbench.start`` of a log cut off), values as strings;
         BadInput unless it is a testbench log of this contract version."""
         from .contract import CONTRACT_VERSION
@@ -83,7 +82,7 @@ class RecordedRun:
         records = self._read([])[0]
         if "testbench" not in records and "testbench.start" not in records:
             raise BadInput(f"{self.path}: not a testbench log")
-        meta = records.get("testbench", records.get("testbench.start"))
+        meta = records["testbench"] if "testbench" in records else records["testbench.start"]
         if meta.get("contract_version") != CONTRACT_VERSION:
             raise BadInput(
                 f"{self.path}: a log of contract version {meta.get('contract_version')!r}; this testbench "
@@ -100,8 +99,9 @@ class RecordedRun:
         return self.meta.get("status", "unknown")
 
     @cached_property
-    def scenario(self) -> dict:
-        return meta_json(self.meta, "scenario_resolved", self.path)
+    def scenario(self) -> dict[str, Any]:
+        resolved: dict[str, Any] = meta_json(self.meta, "scenario_resolved", self.path)
+        return resolved
 
     @property
     def joint_state_topic(self) -> str:
@@ -119,7 +119,7 @@ class RecordedRun:
         JointStates), nulls as NaN."""
         rows = [m for _, m in self._messages(self.joint_state_topic)]
 
-        def arr(key):
+        def arr(key: str) -> np.ndarray:
             return np.array([[np.nan if x is None else x for x in r[key]] for r in rows], dtype=float)
 
         return JointStates(np.array([r["t"] for r in rows], dtype=float), arr("q"), arr("v"), arr("tau"))
@@ -144,10 +144,10 @@ class RecordedRun:
         return target_errors(self.targets, initial_state=(first["q"], first["v"]) if first else None)
 
     @cached_property
-    def _events(self) -> list[dict]:
+    def _events(self) -> list[dict[str, Any]]:
         return [m for _, m in self._messages("/events")]
 
-    def events(self, kind: str | None = None) -> list[dict]:
+    def events(self, kind: str | None = None) -> list[dict[str, Any]]:
         """The run's events (``t``, ``kind``, ``detail``), all or of one kind."""
         return [e for e in self._events if kind is None or e["kind"] == kind]
 
@@ -160,7 +160,7 @@ class RecordedRun:
                 worst = max(worst, math.inf if x is None else abs(x))
         return worst
 
-    def check(self, expect: dict) -> list:
+    def check(self, expect: dict[str, Any]) -> list[Any]:
         """testbench verify's checks of this log against expectations like {"mean_q_error": {"max": 1e-3}}."""
         from ..check.verify import verify
 

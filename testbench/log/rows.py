@@ -66,7 +66,7 @@ class JsonRows:
         self._np = np
         # [message, "end" | "start", (every, phase) | None, at t0, channel, count(n), template]
         self._topics: list = []
-        self._block = None
+        self._block: np.ndarray | None = None  # laid out at the first sample
         self._rows = 0
 
     def add(self, message: dict, time: str, rate: tuple[int, int] | None, at_t0: bool, channel: int, count) -> None:
@@ -132,13 +132,13 @@ class JsonRows:
         for topic in self._topics:
             pieces: list = []
 
-            def literal(text: bytes) -> None:
+            def literal(text: bytes, pieces: list = pieces) -> None:
                 if pieces and isinstance(pieces[-1], bytes):
                     pieces[-1] += text
                 else:
                     pieces.append(text)
 
-            def walk(obj: dict, top: bool) -> None:
+            def walk(obj: dict, top: bool, pieces: list = pieces, topic: list = topic) -> None:
                 literal(b"{")
                 for i, (key, value) in enumerate(obj.items()):
                     literal((b"," if i else b"") + orjson.dumps(key) + b":")
@@ -171,6 +171,7 @@ class JsonRows:
         n, self._rows = self._rows, 0
         if not n or not self._topics:
             return
+        assert self._block is not None  # (n rows were sampled into it)
         block = self._block[:n]
         k0 = int(block[0, 2])  # (the rows' k are consecutive: a row a master step, -1 the sample at t0)
         cells = speedups.RowCells(orjson.dumps(block, option=NUMPY_OPTION), self._width)
@@ -212,7 +213,7 @@ def py_format_frames(frames: list, cache: dict, quote) -> list[tuple[int, bytes]
         template = cache.get(key)
         if template is None:
             template = cache[key] = (
-                '{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s}'
+                '{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s}'  # noqa: UP031 (two stages)
                 % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender))
             ).encode()
         if msg.timestamp != last_stamp:  # the frames of one step share their time

@@ -132,7 +132,7 @@ def check_signature(log: Path, public_key) -> tuple[bool, str]:
     try:
         with open(log, "rb") as f:
             summary = make_reader(f).get_summary()
-    except Exception as e:  # (damage is said by the other checks; here: no way to find the record)
+    except Exception as e:  # (damage is said by the other checks; here: no way to find the record)  # noqa: BLE001
         return False, f"no index to find the signature by ({type(e).__name__})"
     index = [m for m in (summary.metadata_indexes if summary is not None else []) if m.name == SIGNATURE]
     if not index:

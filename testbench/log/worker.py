@@ -55,8 +55,12 @@ class McapWriterProcess(McapWriter):
             pass_fds=(fd,),
             close_fds=True,
         )
-        self._pipe = self._proc.stdin.fileno()
-        self._answers = self._proc.stdout.fileno()
+        # (both pipes: stdin=PIPE, stdout=PIPE)
+        stdin, stdout = self._proc.stdin, self._proc.stdout
+        assert stdin is not None and stdout is not None
+        self._stdin, self._stdout = stdin, stdout
+        self._pipe = self._stdin.fileno()
+        self._answers = self._stdout.fileno()
         try:
             import fcntl
 
@@ -92,7 +96,7 @@ class McapWriterProcess(McapWriter):
             self._read_answer()
 
     def _read_answer(self) -> None:
-        line = self._proc.stdout.readline().decode()
+        line = self._stdout.readline().decode()
         if not line:
             self._fail(OSError(f"the log's writer process ended (exit {self._proc.wait()})"))
         elif line.startswith("error"):
@@ -104,7 +108,7 @@ class McapWriterProcess(McapWriter):
         writer's next call raises the same error."""
         self._error = error
         try:
-            self._proc.stdin.close()
+            self._stdin.close()
         except OSError:
             pass
         raise error
@@ -151,7 +155,7 @@ class McapWriterProcess(McapWriter):
     def finish(self) -> None:
         self._finish_chunk()
         self._ask(("finish", dict(self._channel_counts)))
-        self._proc.stdin.close()
+        self._stdin.close()
         self._proc.wait()
 
 

@@ -15,10 +15,11 @@ about 1 us.  The mcap library still reads everything this writes (the tests do).
 
 from __future__ import annotations
 
+import queue
 import struct
 import time
 import zlib
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
 from ..speedups import speedups
 
@@ -58,16 +59,17 @@ class McapWriter:
     ) -> None:
         """chunk_size (bytes, uncompressed) and chunk_duration_ns (log time): a chunk is finished
         when it reaches either, and handed to the stream with a flush, so that a writer killed
-        outright (SIGKILL, power) loses at most that much.  background: compress and write finished chunks on a worker thread (zstd releases the
+        outright (SIGKILL, power) loses at most that much.
+        background: compress and write finished chunks on a worker thread (zstd releases the
         GIL), so that a real-time loop never waits the few ms a 1 MB chunk takes; records keep
         their order, and flush()/finish() wait for the worker."""
         import zstandard
 
         self._out = stream
-        self._jobs = None
+        # finished chunks for the worker: (bytes, message index, start ns, end ns), None to stop
+        self._jobs: queue.Queue[tuple[bytes, dict[int, bytearray], int, int] | None] | None = None
         self._worker_error: OSError | None = None
         if background:
-            import queue
             import threading
 
             from ..hil.pacing import GIL_SPANS
@@ -80,7 +82,7 @@ class McapWriter:
         self._chunk_ns = chunk_duration_ns
         self._compressor = zstandard.ZstdCompressor(level=compression_level)
         self._crc = 0  # of the data section so far
-        self._sha = None  # of every byte so far, for a signed log (keep_digest)
+        self._sha: Any = None  # (a hashlib sha256) of every byte so far, for a signed log (keep_digest)
         self._pos = 0
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
@@ -110,6 +112,8 @@ class McapWriter:
         """The SHA-256 of every byte written so far, once every finished chunk is (keep_digest)."""
         self._finish_chunk()
         self._wait()
+        if self._sha is None:
+            raise RuntimeError("digest() of a writer without keep_digest()")
         return self._sha.copy().digest()
 
     def _reset_chunk(self) -> None:
@@ -159,7 +163,7 @@ class McapWriter:
         idx += _ENTRY.pack(log_time, offset)
         self._channel_counts[channel_id] += 1
         self._cover(log_time, log_time)
-        if len(buf) >= self._chunk_size or self._chunk_end - self._chunk_start >= self._chunk_ns:
+        if len(buf) >= self._chunk_size or self._chunk_end - (self._chunk_start or 0) >= self._chunk_ns:
             self._finish_chunk()
 
     def _cover(self, lo: int, hi: int) -> None:
@@ -218,8 +222,10 @@ class McapWriter:
         self._out.flush()  # the run's description is on disk before its first message
 
     def _work(self) -> None:
+        jobs = self._jobs
+        assert jobs is not None  # (the worker runs for a background writer only)
         while True:
-            job = self._jobs.get()
+            job = jobs.get()
             try:
                 if job is None:
                     return
@@ -228,7 +234,7 @@ class McapWriter:
             except OSError as e:  # a full disk: said by the next call of the writing thread
                 self._worker_error = e
             finally:
-                self._jobs.task_done()
+                jobs.task_done()
 
     def _raise_worker_error(self) -> None:
         if self._worker_error is not None:

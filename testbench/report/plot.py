@@ -30,7 +30,7 @@ def read_run(path: Path) -> dict:
         meta = run.meta
     except BadInput:
         raise
-    except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file
+    except Exception as e:  # mcap, zstd and json each raise their own kinds for a damaged file  # noqa: BLE001
         raise BadInput(f"{path}: not a readable testbench log: {e}") from None
     if not len(states["t"]):
         if "node" in meta and "scenario_resolved" not in meta:
@@ -120,9 +120,9 @@ def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0, forma
     plt = pyplot()
     fig, (ax, ax_e) = plt.subplots(2, 1, sharex=True, figsize=(9, 6.5))
     titles = [title(run, path) for path, run in runs]
-    labels = [t if titles.count(t) == 1 else f"{path.stem} ({t})" for t, (path, _) in zip(titles, runs)]
+    labels = [t if titles.count(t) == 1 else f"{path.stem} ({t})" for t, (path, _) in zip(titles, runs, strict=True)]
     desired_drawn, targets_drawn, error_kind = False, False, None
-    for label, (path, run) in zip(labels, runs):
+    for label, (_path, run) in zip(labels, runs, strict=True):
         step = max(1, len(run["t"]) // 5000)  # enough points for the eye, not millions
         t = run["t"][::step]
         (line,) = ax.plot(t, run["q"][::step, joint], lw=1.2, label=label)

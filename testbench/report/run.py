@@ -127,6 +127,7 @@ def plot_run(run: dict, out: Path, title: str, joints=None, formats=("png",)) ->
             ax_e.set_ylabel("|q - q target| [rad]")
             ax_e.set_yscale("symlog", linthresh=1e-5)
         else:
+            assert qd is not None  # (has_error: targets, or a desired trajectory)
             for j in sel:
                 ax_e.plot(run["t"], run["q"][:, j] - qd[:, j], lw=1.0, color=colors[j % len(colors)])
             ax_e.set_ylabel("tracking error [rad]")

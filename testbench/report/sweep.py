@@ -307,7 +307,7 @@ def plot_metrics_against(rows: list[dict], key: str, axes: SweepAxes, units: dic
     for r in rows:
         groups.setdefault(_group_of(r, others, axes.name_file), []).append(r)
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    for ax, m in zip(grid.flat, metrics):
+    for ax, m in zip(grid.flat, metrics, strict=False):  # the grid may have a spare axis or two
         for g, (label, group) in enumerate(groups.items()):
             pts = sorted((r["values"][key], r[m], r["verdict"]) for r in group if r.get(m) is not None)
             if not pts:
@@ -321,7 +321,7 @@ def plot_metrics_against(rows: list[dict], key: str, axes: SweepAxes, units: dic
                 ax.plot(x, y, ".", ms=3, alpha=0.6, label=label if labelled else None, **style)
             bad = [(p[0], p[1]) for p in pts if p[2] != "pass"]
             if bad:
-                ax.plot(*zip(*bad), "x", color="tab:red", ms=6)
+                ax.plot(*zip(*bad, strict=True), "x", color="tab:red", ms=6)
         ax.set_ylabel(metric_label(m), fontsize=8)
         ax.set_xlabel(key_label(key, units), fontsize=8)
         ax.grid(alpha=0.3)
@@ -362,7 +362,7 @@ def plot_heatmap(rows: list[dict], k1: str, k2: str, units: dict, out: Path) -> 
     if not metrics:
         return []
     fig, grid = plt.subplots(1, len(metrics), figsize=(5.5 * len(metrics), 4.5), squeeze=False, layout="constrained")
-    for ax, m in zip(grid.flat, metrics):
+    for ax, m in zip(grid.flat, metrics, strict=False):  # the grid may have a spare axis or two
         z = np.full((len(ys), len(xs)), np.nan)
         failed = np.zeros_like(z, dtype=bool)
         for i, y in enumerate(ys):

@@ -11,6 +11,7 @@ import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from pydantic import ValidationError
 
@@ -18,7 +19,7 @@ from ..errors import BadInput
 from ..expectations import ExpectationError, validate_expectations
 from .overrides import apply_override, shown
 from .schema import UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns
-from .yamlio import json_quote, parse_yaml, read_text
+from .yamlio import KeyPath, Lines, json_quote, parse_yaml, read_text
 
 
 @dataclass
@@ -28,7 +29,7 @@ class LoadedScenario:
     path: Path
     text: str
     spec: Scenario
-    lines: dict = field(repr=False, default_factory=dict)
+    lines: Lines = field(repr=False, default_factory=dict)
     overrides: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)  # what the user should know (printed on stderr)
     # The bench as one system, whichever way it was written: the components: list, or the
@@ -38,14 +39,14 @@ class LoadedScenario:
     components: list[ComponentSpec] = field(default_factory=list)
     shorthand: bool = False  # written as plant: + controller:
 
-    def component_loc(self, i: int, *rest) -> tuple:
+    def component_loc(self, i: int, *rest: str | int) -> KeyPath:
         """The key path of components[i] (and of its key rest) as the user wrote it: a
         shorthand entry is its own top-level key, plant: or controller: (its name)."""
         if self.shorthand:
             return (self.components[i].name, *rest)
         return ("components", i, *rest)
 
-    def where(self, *loc) -> str:
+    def where(self, *loc: str | int) -> str:
         """'file:line' for the deepest known part of a key path (the file that set it: the
         scenario, or a base it extends), or '--set KEY=VALUE' where an override set it."""
         for a in reversed(self.overrides):
@@ -58,7 +59,7 @@ class LoadedScenario:
                 return f"{found[0]}:{found[1]}"
         return str(self.path)
 
-    def error(self, loc: tuple, message: str) -> BadInput:
+    def error(self, loc: KeyPath, message: str) -> BadInput:
         return BadInput(f"{self.where(*loc)}: {_loc_str(loc)}: {message}")
 
     @property
@@ -69,7 +70,7 @@ class LoadedScenario:
     def n_steps(self) -> int:
         return seconds_to_ns(self.spec.duration) // self.dt_ns
 
-    def time_ns(self, loc: tuple, seconds: float, allow_zero: bool = True) -> int:
+    def time_ns(self, loc: KeyPath, seconds: float, allow_zero: bool = True) -> int:
         """A time of the scenario in ns, checked against the step grid."""
         try:
             ns = seconds_to_ns(seconds)
@@ -86,7 +87,7 @@ class LoadedScenario:
         return ns
 
 
-def _loc_str(loc: tuple) -> str:
+def _loc_str(loc: KeyPath) -> str:
     out = ""
     for p in loc:
         if not isinstance(p, int):
@@ -141,7 +142,7 @@ def _check_times(s: LoadedScenario) -> None:
 RESERVED_NAMES = ("targets", "trajectory", "gravity")  # the components a scenario's own keys add
 
 
-def _check_system(s: LoadedScenario, data: dict) -> None:
+def _check_system(s: LoadedScenario, data: dict[str, Any]) -> None:
     """The shorthand (plant + controller) or a components: list, not both; a list's names unique,
     each entry a plant or an FMU, its period and offset on the step grid, the arm named."""
     spec = s.spec
@@ -224,6 +225,7 @@ def shorthand_components(spec: Scenario) -> list[ComponentSpec]:
     controller, then a Pinocchio plant named plant (so its topics, /controller/io and
     /plant/joint_state, are the shorthand's)."""
     c, p = spec.controller, spec.plant
+    assert c is not None and p is not None  # (the shorthand: validated to have both)
     return [
         ComponentSpec(
             name="controller",
@@ -283,7 +285,7 @@ def _ssp_scenario_text(path: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _with_system(data: dict, path: Path, lines: dict) -> dict:
+def _with_system(data: dict[str, Any], path: Path, lines: Lines) -> dict[str, Any]:
     """The scenario with its SSP system's components and wiring under its own (testbench/ssp.py)."""
     from .. import ssp
 
@@ -301,7 +303,7 @@ def _with_system(data: dict, path: Path, lines: dict) -> dict:
         raise BadInput(f"{where}: system: {e}") from None
 
 
-def _merge(base: dict, over: dict) -> dict:
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     """over on top of base: mappings merge key by key, anything else is replaced."""
     out = dict(base)
     for k, v in over.items():
@@ -309,12 +311,13 @@ def _merge(base: dict, over: dict) -> dict:
     return out
 
 
-def _read_with_bases(text: str, path: Path, seen: tuple = ()) -> tuple[dict, dict]:
+def _read_with_bases(text: str, path: Path, seen: tuple[Path, ...] = ()) -> tuple[dict[str, Any], Lines]:
     """The scenario's data with any ``base:`` file it extends merged under it, and the lines."""
     data, lines = parse_yaml(text, str(path))
     if not isinstance(data, dict):
         raise BadInput(
-            f"{path}: a scenario is a YAML mapping (keys dt, duration, plant, controller, ...), got {type(data).__name__}"
+            f"{path}: a scenario is a YAML mapping (keys dt, duration, plant, controller, ...), got "
+            f"{type(data).__name__}"
         )
     base = data.pop("base", None)
     if base is None:
@@ -335,8 +338,8 @@ def _read_with_bases(text: str, path: Path, seen: tuple = ()) -> tuple[dict, dic
         base_text = read_text(base_path, "base scenario")
     except BadInput as e:
         raise BadInput(f"{where}: base: {e}") from None
-    base_data, base_lines = _read_with_bases(base_text, base_path, seen + (base_path,))
-    lines = {k: v for k, v in base_lines.items()} | {k: v for k, v in lines.items() if k != ("base",)}
+    base_data, base_lines = _read_with_bases(base_text, base_path, (*seen, base_path))
+    lines = dict(base_lines.items()) | {k: v for k, v in lines.items() if k != ("base",)}
     return _merge(base_data, data), lines
 
 
@@ -406,7 +409,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     _check_times(loaded)
     _check_system(loaded, data)
     loaded.shorthand = spec.components is None
-    loaded.components = shorthand_components(spec) if loaded.shorthand else list(spec.components)
+    loaded.components = shorthand_components(spec) if spec.components is None else list(spec.components)
     if spec.expect:
         try:
             validate_expectations(spec.expect, "expect")
@@ -420,7 +423,7 @@ _VALIDATOR_TAG = re.compile(r"^[a-z][a-z_-]*\[.*\]$", re.S)  # a union member as
 MAX_ECHO = 200  # characters of an offending value an error line shows
 
 
-def echo(value) -> str:
+def echo(value: Any) -> str:
     """A value as an error line shows it: its repr, cut to about MAX_ECHO characters with its size
     said (a 200,000-element list printed 600 kB of stderr)."""
     text = repr(value)

@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from ..errors import BadInput
-from .yamlio import parse_yaml
+from .yamlio import KeyPath, parse_yaml
 
 
 def shown(option: str) -> str:
@@ -13,7 +15,7 @@ def shown(option: str) -> str:
     return text if len(text) <= 200 else text[:197] + "..."
 
 
-def apply_override(data: dict, assignment: str) -> tuple:
+def apply_override(data: dict[Any, Any], assignment: str) -> KeyPath:
     """Apply one "a.b.c=value" (value parsed as YAML) to data; returns the key path."""
     key, eq, raw = assignment.partition("=")
     if not eq or not key.strip():
@@ -30,8 +32,8 @@ def apply_override(data: dict, assignment: str) -> tuple:
     for prefix in (("wiring",), ("can", "signals")):
         n = len(prefix)
         if tuple(parts[:n]) == prefix and len(parts) > n + 1:
-            parts = list(prefix) + [".".join(map(str, parts[n:]))]
-    node = data
+            parts = [*list(prefix), ".".join(map(str, parts[n:]))]
+    node: Any = data
     for i, p in enumerate(parts):
         if isinstance(p, int) and not (isinstance(node, list) and p < len(node)):
             where = ".".join(map(str, parts[:i])) or "the scenario"

@@ -9,15 +9,15 @@ from __future__ import annotations
 
 import math
 import typing
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
 MAX_TIME_S = 9.2e9  # s: int64 nanoseconds (2**63 ns is 292 years)
 MAX_STEPS = 100_000_000  # a longer run is refused unless max_steps says so (1e8 steps: hours of wall time)
 
-Number = Union[float, int]
-Vector = Union[Number, list[Number]]
+Number = float | int
+Vector = Number | list[Number]
 
 
 class _Strict(BaseModel):
@@ -121,9 +121,8 @@ class CanSpec(_Strict):
     signals: dict[str, str] = Field(default_factory=dict)  # "component.port[k]": "FRAME.SIGNAL" (or "SIGNAL")
     buses: dict[str, list[str]] = Field(default_factory=lambda: {"can0": ["*"]})  # bus name: frame-name globs
     bitrate: Annotated[int, Field(gt=0)] = 1_000_000  # bit/s (CAN FD: the arbitration phase's)
-    data_bitrate: Annotated[int, Field(gt=0, le=20_000_000)] | None = (
-        None  # bit/s: CAN FD's data phase; none: classic CAN
-    )
+    # bit/s: CAN FD's data phase; none: classic CAN
+    data_bitrate: Annotated[int, Field(gt=0, le=20_000_000)] | None = None
     direct: list[str] = Field(default_factory=list)  # "comp.input" globs wired directly: physical links, not frames
     nodes: dict[str, str] = Field(default_factory=dict)  # DBC transmitter node: the component it is
     latency_steps: Annotated[int, Field(ge=0, le=10_000)] = 0  # every frame arrives this many steps late
@@ -183,15 +182,13 @@ class Scenario(_Strict):
     monitor: MonitorSpec = Field(default_factory=MonitorSpec)
     # "component.input": "component.output" where wiring by port name does not say it; null: unwired
     wiring: dict[str, str | None] = Field(default_factory=dict)
-    bus: Literal["lockstep", "virtual", "none"] = (
-        "lockstep"  # the python-can interface in simulation, or none: direct wiring
-    )
+    # the python-can interface in simulation, or none: direct wiring
+    bus: Literal["lockstep", "virtual", "none"] = "lockstep"
     can: CanSpec = Field(default_factory=CanSpec)  # the CAN network (unless bus: none)
     expect: dict[str, Any] = Field(default_factory=dict)  # for testbench verify (testbench/check/verify.py)
     sweep: SweepSpec | None = None  # for testbench sweep (testbench/campaign): the runs derived from this one
-    max_steps: Annotated[int, Field(ge=1, le=2**63 - 1)] = (
-        MAX_STEPS  # a guard against a duration typed in the wrong unit
-    )
+    # a guard against a duration typed in the wrong unit
+    max_steps: Annotated[int, Field(ge=1, le=2**63 - 1)] = MAX_STEPS
     foxglove: FoxgloveSpec = Field(default_factory=FoxgloveSpec)  # the log's extra topics for Foxglove
 
 
@@ -207,14 +204,14 @@ def seconds_to_ns(x: float) -> int:
     return ns
 
 
-def _admits_none(annotation) -> bool:
+def _admits_none(annotation: Any) -> bool:
     """Whether a schema field's type takes null as a value of its own (None, Any, X | None)."""
     if annotation is None or annotation is type(None) or annotation is Any:
         return True
     return any(_admits_none(a) for a in typing.get_args(annotation) if not isinstance(a, (str, int, float)))
 
 
-def _value_type(annotation):
+def _value_type(annotation: Any) -> Any:
     """The value type of a dict[str, X] field (through Annotated and unions), else None."""
     origin = typing.get_origin(annotation)
     if origin is dict:
@@ -226,7 +223,7 @@ def _value_type(annotation):
     return None
 
 
-def drop_unset(data, model: type[BaseModel]) -> None:
+def drop_unset(data: Any, model: type[BaseModel]) -> None:
     """null unsets a key (in place): where the schema gives a key no meaning for null (controller.fmi,
     a parameter of controller.params), a null written over an inherited value (in a file extending
     a base, or by --set KEY=null) removes it, so that the default (or nothing) applies.  Where null
@@ -253,7 +250,7 @@ def drop_unset(data, model: type[BaseModel]) -> None:
                     del value[k]
 
 
-def fields_at(loc: tuple) -> list[str]:
+def fields_at(loc: tuple[str | int, ...]) -> list[str]:
     """The keys the schema allows beside the last key of loc (for a did-you-mean)."""
     model: type[BaseModel] | None = Scenario
     for p in loc[:-1]:
@@ -266,7 +263,7 @@ def fields_at(loc: tuple) -> list[str]:
     return list(model.model_fields) if model is not None else []
 
 
-def model_in(annotation) -> type[BaseModel] | None:
+def model_in(annotation: Any) -> type[BaseModel] | None:
     if isinstance(annotation, type) and issubclass(annotation, BaseModel):
         return annotation
     for arg in getattr(annotation, "__args__", ()) or ():

@@ -33,8 +33,11 @@ if getattr(yaml, "__with_libyaml__", False):
 
     _Yaml12Composer.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_1_2, list("-+0123456789"))
 else:  # (PyYAML built without libyaml: the pure-Python parser)
-    _Yaml12Composer = Yaml12Loader
+    _Yaml12Composer = Yaml12Loader  # type: ignore[misc,assignment]  # (one name, whichever parser there is)
 
+
+KeyPath = tuple[str | int, ...]  # a key's path in the document: ("controller", "params", "kp")
+Lines = dict[KeyPath, tuple[str, int]]  # key path -> (file, line)
 
 MAX_DEPTH = 64  # nesting of a scenario document
 MAX_NODES = 1_000_000  # YAML nodes after alias expansion (an alias bomb is refused, not expanded)
@@ -43,11 +46,12 @@ MAX_FILE_BYTES = 16 * 1024 * 1024
 
 class _Budget:
     def __init__(self, source: str) -> None:
-        self.source, self.nodes, self.active = source, 0, set()
+        self.source, self.nodes = source, 0
+        self.active: set[int] = set()
         self.loader = Yaml12Loader("")  # one loader for every scalar (one a scalar made 1e5-element lists slow)
 
 
-def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: _Budget | None = None) -> Any:
+def _construct(node: yaml.Node, path: KeyPath, lines: Lines, source: str, budget: _Budget | None = None) -> Any:
     if budget is None:
         budget = _Budget(source)
     budget.nodes += 1
@@ -68,10 +72,11 @@ def _construct(node: yaml.Node, path: tuple, lines: dict, source, budget: _Budge
             return _construct_collection(node, path, lines, budget)
         finally:
             budget.active.discard(id(node))
+    assert isinstance(node, yaml.ScalarNode)  # (the composer makes mappings, sequences and scalars only)
     return _scalar(node, budget)
 
 
-def _construct_collection(node, path: tuple, lines: dict, budget: _Budget) -> Any:
+def _construct_collection(node: yaml.Node, path: KeyPath, lines: Lines, budget: _Budget) -> Any:
     source = budget.source
     if isinstance(node, yaml.MappingNode):
         out = {}
@@ -86,9 +91,9 @@ def _construct_collection(node, path: tuple, lines: dict, budget: _Budget) -> An
             key = _scalar(key_node, budget)
             if key in out:
                 raise BadInput(f"{source}:{key_node.start_mark.line + 1}: duplicate key {key!r}")
-            out[key] = _construct(value_node, path + (key,), lines, source, budget)
+            out[key] = _construct(value_node, (*path, key), lines, source, budget)
         return out
-    return [_construct(n, path + (i,), lines, source, budget) for i, n in enumerate(node.value)]
+    return [_construct(n, (*path, i), lines, source, budget) for i, n in enumerate(node.value)]
 
 
 def _scalar(node: yaml.ScalarNode, budget: _Budget | None = None) -> Any:
@@ -123,12 +128,13 @@ _PARSED: dict[tuple[str, str], bytes] = {}
 _PARSED_MAX = 64
 
 
-def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
+def parse_yaml(text: str, source: str) -> tuple[Any, Lines]:
     """The YAML document as Python data and a map from key path to line number."""
     key = (text, source)
     hit = _PARSED.get(key)
     if hit is not None:
-        return pickle.loads(hit)
+        parsed: tuple[Any, Lines] = pickle.loads(hit)
+        return parsed
     out = _parse_yaml(text, source)
     if len(text) > 40:  # (a --set value is parsed once: not worth keeping)
         if len(_PARSED) >= _PARSED_MAX:
@@ -137,7 +143,7 @@ def parse_yaml(text: str, source: str) -> tuple[Any, dict]:
     return out
 
 
-def _parse_yaml(text: str, source: str) -> tuple[Any, dict]:
+def _parse_yaml(text: str, source: str) -> tuple[Any, Lines]:
     try:
         _prescan(text, source)
         node = yaml.compose(text, Loader=_Yaml12Composer)
@@ -159,10 +165,15 @@ def _parse_yaml(text: str, source: str) -> tuple[Any, dict]:
         raise BadInput(f"{where}: malformed YAML: {e.problem or e.context}") from None
     except yaml.YAMLError as e:
         raise BadInput(f"{source}: malformed YAML: {e}") from None
-    lines: dict = {}
+    lines: Lines = {}
     if node is None:
         return None, lines
     return _construct(node, (), lines, source), lines
+
+
+def _line(mark: Any) -> int:
+    """A mark's line, 1-based (0: the event has none)."""
+    return mark.line + 1 if mark is not None else 0
 
 
 def _prescan(text: str, source: str) -> None:
@@ -170,7 +181,7 @@ def _prescan(text: str, source: str) -> None:
     composed: an alias bomb is refused as soon as the count passes MAX_NODES (a 2.6 MB alias
     list in under a second; composing and constructing it first took 9-20 s).  An alias to a
     collection still open is a recursive structure, refused here too."""
-    stack: list[list] = []  # open collections: [expanded size so far, anchor]
+    stack: list[list[Any]] = []  # open collections: [expanded size so far, anchor]
     anchors: dict[str, int] = {}
     running = 0
     for event in yaml.parse(text, Loader=_Yaml12Composer):
@@ -178,16 +189,16 @@ def _prescan(text: str, source: str) -> None:
             if isinstance(event, yaml.AliasEvent):
                 if any(anchor == event.anchor for _, anchor in stack):
                     raise BadInput(
-                        f"{source}:{event.start_mark.line + 1}: an alias refers to a node that contains "
+                        f"{source}:{_line(event.start_mark)}: an alias refers to a node that contains "
                         f"it (a recursive YAML structure)"
                     )
-                size = anchors.get(event.anchor, 1)
+                size = anchors.get(event.anchor or "", 1)
             else:
                 size = 1
             running += size
             if running > MAX_NODES:
                 raise BadInput(
-                    f"{source}:{event.start_mark.line + 1}: the document expands to more than "
+                    f"{source}:{_line(event.start_mark)}: the document expands to more than "
                     f"{MAX_NODES:,} YAML nodes (aliases included): too large for a scenario"
                 )
             if isinstance(event, (yaml.SequenceStartEvent, yaml.MappingStartEvent)):

@@ -53,6 +53,7 @@ def _system(resolved: dict) -> tuple[dict, str | None, str]:
 
         raise BadInput(f"a layout shows an arm; this system names none (arm: {arm!r})")
     fmus = [c["name"] for c in comps if c.get("fmu") and c["name"] != arm]
+    assert arm is not None  # (an entry was found by its name)
     return entry, (fmus[0] if fmus else None), arm
 
 

@@ -7,7 +7,7 @@ on the server: the same topics, the same bytes, ``log_time`` the simulated time 
 nobody subscribed to costs one ``has_sinks()`` call a batch.  The per-step topics reach the server
 in the logger's batches (50 steps: 0.1 s at 2 ms), which a viewer does not notice.
 
-``WallClockPacer(factor)``: a manipulator holding a lockstep run to ``factor`` × real time, so
+``WallClockPacer(factor)``: a manipulator holding a lockstep run to ``factor`` times real time, so
 that a live view can be watched (a lockstep run otherwise goes as fast as it can).
 """
 
@@ -102,7 +102,7 @@ class LiveServer:
         self.context = foxglove.Context()
         try:
             self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
-        except Exception as e:  # the port is taken, the host is not ours
+        except Exception as e:  # the port is taken, the host is not ours  # noqa: BLE001
             raise BadInput(f"--live {host}:{port}: cannot serve there ({e})") from None
         self.host, self.port = host, self.server.port
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import json
 import math
+from typing import Any, ClassVar
 
 import numpy as np
 import orjson
@@ -137,7 +138,7 @@ class FoxgloveTopics:
             schema = cls.get_schema()
             sid = writer.register_schema(name=schema.name, encoding=schema.encoding, data=bytes(schema.data))
             self.channels[topic] = writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=sid)
-        self.fmus = []
+        self.fmus: list[tuple[Any, ...]] = []
         for c in fmus:
             if c is None:
                 continue
@@ -174,10 +175,10 @@ class FoxgloveTopics:
             }
             self.fmus.append((topic, cid, msg, [], c))
             if rows is not None:  # the C hot path batches them as rows (log.JsonRows)
-                rate = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
-                rows.add(msg, "start", rate, False, cid, lambda n, topic=topic: self._count(topic, n))
+                every = (c.every, c.phase) if (c.every, c.phase) != (1, 0) else None
+                rows.add(msg, "start", every, False, cid, lambda n, topic=topic: self._count(topic, n))
         self._rows = rows
-        self._signal_block = None  # the C path's rows of decoded frames (_decoder)
+        self._signal_block: np.ndarray | None = None  # the C path's rows of decoded frames (_decoder)
         self._c_decoders: dict = {}  # frame id -> its C decoder (an RxFrame), for decode_frames
         self._c_templates: dict = {}  # (frame id, bus, sender) -> its RowTemplate, for decode_frames
         self._templates: dict = {}  # (frame, bus, sender) -> the pieces of its C-formatted JSON
@@ -254,7 +255,7 @@ class FoxgloveTopics:
         """After a step (or at t0): the FMUs' named signals of the step that started at
         step_start_ns (None at t0), and the viewer's topics when they are due."""
         if step_start_ns is not None and self._rows is None:
-            for topic, cid, msg, batch, c in self.fmus:
+            for _topic, _cid, msg, batch, c in self.fmus:
                 if c.every != 1 and ((step_start_ns - self.t0_ns) // self.h_ns - c.phase) % c.every:
                     continue  # a component of a multi-rate system: its own steps only
                 msg["t"] = step_start_ns * 1e-9
@@ -267,7 +268,7 @@ class FoxgloveTopics:
             self._robot(t_ns)
 
     def flush(self, t_ns: int | None = None) -> None:
-        for topic, cid, msg, batch, _ in self.fmus:
+        for topic, cid, _msg, batch, _ in self.fmus:
             if batch:
                 self.writer.add_messages(cid, batch)
                 self._count(topic, len(batch))
@@ -425,7 +426,7 @@ class FoxgloveTopics:
     def _frame_id(self, dec) -> int:
         return self.network.db.get_message_by_name(dec[0]).frame_id
 
-    def _template(self, dec, bus: str, sender: str) -> tuple:
+    def _template(self, dec, bus: str, sender: str) -> Any:
         """The message of a C-decoded row, as the Python decoder's message is made (JsonRows
         pieces: "t", then each signal, then the counter)."""
         templates = self._templates
@@ -433,8 +434,8 @@ class FoxgloveTopics:
         t = templates.get(key)
         if t is None:
             _, names, _, _, _, ints, has_counter = dec
-            pieces = [b'{"t":', (0, 1, 0), b"," + self._head(dec, bus, sender) + b"{"]
-            for i, (n, is_int) in enumerate(zip(names, ints)):
+            pieces: list[Any] = [b'{"t":', (0, 1, 0), b"," + self._head(dec, bus, sender) + b"{"]
+            for i, (n, is_int) in enumerate(zip(names, ints, strict=True)):
                 pieces += [(b"," if i else b"") + orjson.dumps(n) + b":", (2 + i, 3 + i, 2 if is_int else 0)]
             if has_counter:
                 pieces += [(b"," if names else b"") + b'"counter":', (1, 2, 2)]
@@ -456,12 +457,14 @@ class FoxgloveTopics:
     def _block_for(self, rows: int, width: int) -> np.ndarray:
         """The decoded frames' block, grown to at least rows (64) x width (the widest frame's
         signals and two)."""
-        old = self._signal_block
-        if old is None or len(old) < rows or old.shape[1] < width:
-            self._signal_block = np.zeros(
-                (max(64, rows, len(old) if old is not None else 0), max(width, old.shape[1] if old is not None else 0))
+        block = self._signal_block
+        if block is None or len(block) < rows or block.shape[1] < width:
+            grown = (
+                max(64, rows, len(block) if block is not None else 0),
+                max(width, block.shape[1] if block is not None else 0),
             )
-        return self._signal_block
+            block = self._signal_block = np.zeros(grown)
+        return block
 
     def _frames_c(self, frames):
         """The /can/signals messages of the frames: a RowBatch, or a list where the twin made some."""
@@ -469,7 +472,7 @@ class FoxgloveTopics:
 
         block = self._block_for(len(frames), 2)
         templates, times, left = speedups.decode_frames(frames, self._c_decoders, self._c_templates, block)
-        made = []
+        made: Any = []
         if templates:
             cells = speedups.RowCells(
                 orjson.dumps(block[: len(templates)], option=orjson.OPT_SERIALIZE_NUMPY), block.shape[1]
@@ -499,12 +502,12 @@ class FoxgloveTopics:
         names, decode = dec[1], dec[2]
         try:
             values, counter, crc_ok, _ = decode(msg.data)
-        except Exception:
+        except Exception:  # noqa: BLE001 (C or Python decoder: a short or damaged frame raises whatever its codec raises)
             return None  # a short frame (fault injection): /can/frames has it raw
         if not crc_ok:
             return None  # a corrupted frame: its values mean nothing; /can/frames has it raw
         t_ns = round(msg.timestamp * 1e9)
-        sig = dict(zip(names, values))
+        sig = dict(zip(names, values, strict=True))
         if counter >= 0:
             sig["counter"] = counter
         return t_ns, b'{"t":' + orjson.dumps(t_ns * 1e-9) + b"," + self._head(dec, bus, sender) + orjson.dumps(
@@ -530,7 +533,7 @@ class FoxgloveTopics:
 class NoTopics:
     """What the logger calls when the Foxglove topics are off (scenario ``foxglove: {topics: false}``)."""
 
-    counts: dict = {}
+    counts: ClassVar[dict] = {}  # always empty: nothing is counted
 
     def event(self, t_ns, kind, detail) -> None:
         pass

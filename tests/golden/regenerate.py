@@ -31,7 +31,7 @@ def main() -> int:
     for name, (path, overrides) in CASES.items():
         out = GOLDEN / f"{name}.mcap"
         # the contract's topics only: the Foxglove topics derive from them and would double the size
-        result = run(scenario.load(ROOT / path, overrides + ["foxglove={topics: false}"]), out)
+        result = run(scenario.load(ROOT / path, [*overrides, "foxglove={topics: false}"]), out)
         total += out.stat().st_size
         print(f"{out.relative_to(ROOT)}: {result.status.status}, {out.stat().st_size / 1e3:.0f} kB")
     print(f"{total / 1e6:.2f} MB in all")

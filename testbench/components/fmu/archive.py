@@ -27,6 +27,7 @@ import tempfile
 import zipfile
 import zlib
 from pathlib import Path, PurePosixPath
+from typing import Any
 
 from ...errors import BadInput, RunFailed
 
@@ -230,7 +231,7 @@ def read_model_description(path: Path):
         names = {i.filename for i in check_entries(path, z)}
     try:
         md = fmpy_read(str(path), validate=False)
-    except Exception as e:  # FMPy raises plain exceptions for every kind of broken archive
+    except Exception as e:  # FMPy raises plain exceptions for every kind of broken archive  # noqa: BLE001
         raise BadInput(f"{path}: cannot read modelDescription.xml: {e}") from None
     if md.fmiVersion not in ("2.0", "3.0"):
         raise BadInput(f"{path}: FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)")
@@ -255,7 +256,7 @@ def check_value_references(path: Path, md) -> None:
     Integer ones), except aliases, which share one.  An alias is refused where the bench would
     set both (inputs, parameters) or one is an input and the other an output: one variable's
     value would be another's.  BadInput naming both variables."""
-    seen: dict[tuple, object] = {}
+    seen: dict[tuple[str, int], Any] = {}
     fmi2 = md.fmiVersion == "2.0"
     for v in md.modelVariables:
         if v.type == "Clock":

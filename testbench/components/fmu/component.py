@@ -23,8 +23,10 @@ import itertools
 import shutil
 import weakref
 from collections import deque
+from collections.abc import Callable
 from ctypes import byref, c_void_p
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,7 +51,7 @@ _fmi2_thunk = None
 
 def _fmi2_logger(logger_type):
     """The process's one FMI 2 logger callback (see _FMI2_LOGGERS)."""
-    global _fmi2_thunk
+    global _fmi2_thunk  # noqa: PLW0603 (one ctypes callback for the process, made on first use)
     if _fmi2_thunk is None:
 
         def dispatch(env, instance, status, category, message):
@@ -89,14 +91,14 @@ class FMUComponent(FmiHotPath, Component):
         self.sha256 = sha256_of(self.path)
         self.logging_on = logging_on
         self.messages: deque[str] = deque(maxlen=50)
-        self.on_message = None  # callable(status:int, category:str, message:str), set by the runner
+        self.on_message: Callable[[int, str, str], None] | None = None  # set by the runner
         clocks = [v.name for v in self.md.modelVariables if v.type == "Clock"]
         if clocks:
             raise BadInput(
                 f"{self.path}: a clocked FMU (Clock variables {', '.join(clocks[:3])}): the testbench steps "
                 "co-simulation FMUs without clocks (clocked and bus FMUs come with FMI-LS-BUS)"
             )
-        self._param_values = []
+        self._param_values: list[tuple[Any, ...]] = []
         self._layout({})
         self.set_params(params or {})
         self._fmu = None
@@ -124,7 +126,7 @@ class FMUComponent(FmiHotPath, Component):
             self._params,
             {k: v for k, v in params.items() if k in self._params and self._params[k].structural},
         )
-        structural = {vr: v for vrs, values, _, g in first for vr, v in zip(vrs, values)}
+        structural = {vr: v for vrs, values, _, g in first for vr, v in zip(vrs, values, strict=True)}
         if structural:
             self._layout(structural)  # the array ports and parameters sized by them
         self._param_values = resolve_params(self.path, self._params, params)
@@ -175,7 +177,7 @@ class FMUComponent(FmiHotPath, Component):
                 modelIdentifier=self.md.coSimulation.modelIdentifier,
                 instanceName=self.name,
             )
-        except Exception as e:  # not a shared library, missing symbols, another architecture, ...
+        except Exception as e:  # not a shared library, missing symbols, another architecture, ...  # noqa: BLE001
             if self._owns_unzip:
                 shutil.rmtree(self._unzip, ignore_errors=True)
             self._unzip = None
@@ -205,12 +207,12 @@ class FMUComponent(FmiHotPath, Component):
                 from fmpy.logging import addLoggerProxy
 
                 addLoggerProxy(byref(cb))
-            except Exception:
+            except Exception:  # noqa: BLE001 (FMPy's logger proxy is a convenience: without it the messages still come by the callback)
                 pass
             self._callbacks = cb
             try:
                 fmu.instantiate(callbacks=cb, loggingOn=self.logging_on)
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 (FMPy raises its own and ctypes errors; the FMU messages say why)
                 raise FMUError(self.name, "fmi2Instantiate", 3, list(self.messages) or [str(e)]) from None
         else:
 
@@ -219,7 +221,7 @@ class FMUComponent(FmiHotPath, Component):
 
             try:
                 fmu.instantiate(loggingOn=self.logging_on, logMessage=log_message)
-            except Exception as e:
+            except Exception as e:  # noqa: BLE001 (FMPy raises its own and ctypes errors; the FMU messages say why)
                 raise FMUError(self.name, "fmi3InstantiateCoSimulation", 3, list(self.messages) or [str(e)]) from None
         self._instantiated = True
 
@@ -232,9 +234,11 @@ class FMUComponent(FmiHotPath, Component):
         offset = 0
         for g in self._inputs:
             # (an array's start lists its elements; one sized for another structural value is skipped)
-            values = [] if all(starts.get(vr) is not None for vr in g.vrs) else None
-            for vr in g.vrs if values is not None else ():
-                values += str(starts[vr]).split() if g.type != "String" else [starts[vr]]
+            values: list[Any] | None = None
+            if all(starts.get(vr) is not None for vr in g.vrs):
+                values = []
+                for vr in g.vrs:
+                    values += str(starts[vr]).split() if g.type != "String" else [starts[vr]]
             if values is not None and len(values) == g.size:
                 inputs[offset : offset + g.size] = [start_value(x, g) for x in values]
             offset += g.size
@@ -306,12 +310,12 @@ class FMUComponent(FmiHotPath, Component):
 
     def terminate(self) -> None:
         fmu, self._fmu = self._fmu, None
-        _FMI2_LOGGERS.pop(getattr(self, "_log_key", None), None)
+        _FMI2_LOGGERS.pop(getattr(self, "_log_key", 0), None)
         try:
             if fmu is not None and self._instantiated:
                 try:
                     fmu.terminate()
-                except Exception:
+                except Exception:  # noqa: BLE001 (terminating after an error may itself fail; freeing still must happen)
                     pass  # terminating after an error may itself fail; freeing still must happen
                 fmu.freeInstance()
             elif fmu is not None:

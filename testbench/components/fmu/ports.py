@@ -110,7 +110,7 @@ def structural_max(md, path: Path) -> dict[int, float]:
     for el in root.iter():
         if el.get("causality") == "structuralParameter" and el.get("max") is not None:
             try:
-                maxima[int(el.get("valueReference"))] = float(el.get("max"))
+                maxima[int(el.get("valueReference", ""))] = float(el.get("max", ""))
             except (TypeError, ValueError):
                 pass
     return maxima
@@ -175,9 +175,9 @@ def group_variables(
             continue
         m = ELEMENT.match(v.name)
         base, index = (m["base"], int(m["index"])) if m else (v.name, None)
-        g = groups.get(base)
-        if g is None:
-            g = groups[base] = VariableGroup(
+        found = groups.get(base)
+        if found is None:
+            found = groups[base] = VariableGroup(
                 base,
                 v.causality,
                 unit=unit,
@@ -186,15 +186,15 @@ def group_variables(
                 structural=v.causality == "structuralParameter",
                 max=(maxima or {}).get(v.valueReference),
             )
-        elif g.causality != v.causality:
-            raise BadInput(f"{path}: {v.name!r} is {v.causality} but other elements of {base!r} are {g.causality}")
-        elif g.type != vtype:
-            raise BadInput(f"{path}: {v.name!r} is a {vtype} but other elements of {base!r} are {g.type}")
+        elif found.causality != v.causality:
+            raise BadInput(f"{path}: {v.name!r} is {v.causality} but other elements of {base!r} are {found.causality}")
+        elif found.type != vtype:
+            raise BadInput(f"{path}: {v.name!r} is a {vtype} but other elements of {base!r} are {found.type}")
         if index is None:
-            g.vrs.append(v.valueReference)
-            g.size += 1
+            found.vrs.append(v.valueReference)
+            found.size += 1
         else:
-            g.indexed[index] = v.valueReference
+            found.indexed[index] = v.valueReference
     for g in groups.values():
         if g.indexed:
             if g.vrs:

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections.abc import Callable
 from ctypes import POINTER, byref, c_double, c_int, c_size_t, c_uint, c_void_p
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -36,7 +37,7 @@ FMI3_TYPED = {
 FMI2_TYPED = {"Int32": 10, "Enumeration": 10, "Boolean": 11}
 
 
-def c_type(fmi_version: int, t: str) -> tuple[str, type]:
+def c_type(fmi_version: int, t: str) -> tuple[str, Any]:
     """(the FMI function's type suffix, the ctypes type of its values) of a port type."""
     if fmi_version == 2:
         return {
@@ -98,6 +99,16 @@ class TypedCall(NamedTuple):
 class FmiHotPath:
     """Stepping an instantiated FMU (mixed into FMUComponent, which owns the FMU, its ports and
     ``_check``)."""
+
+    # what FMUComponent (component.py) gives the mixin
+    name: str
+    fmi_version: int
+    input_buffer: np.ndarray
+    output_buffer: np.ndarray
+    _fmu: Any  # FMPy's FMU2Slave or FMU3Slave
+    _inputs: list[VariableGroup]
+    _outputs: list[VariableGroup]
+    _check: Callable[[str, int], None]
 
     def _prepare_hot_path(self) -> None:
         """Raw FMI function pointers and value-reference arrays, resolved once."""
@@ -186,7 +197,7 @@ class FmiHotPath:
                 (self._typed_in, self._typed_out),
             )
 
-    def _typed_calls(self, groups: list[VariableGroup], kind: str, buffer: np.ndarray) -> list[tuple]:
+    def _typed_calls(self, groups: list[VariableGroup], kind: str, buffer: np.ndarray) -> list[list[Any]]:
         """Per port type other than Float64: (the bound FMI call, its value array, the buffer's
         slice start and end, the type, the ports' names), one call a type a step."""
         from functools import partial
@@ -224,7 +235,7 @@ class FmiHotPath:
         code = (FMI2_TYPED if self.fmi_version == 2 else FMI3_TYPED)[t]
         return TypedCall(
             code,
-            ctypes.cast(fn, c_void_p).value,
+            ctypes.cast(fn, c_void_p).value or 0,
             ctypes.addressof(vr_arr),
             len(vr_arr),
             ctypes.addressof(values),
@@ -268,7 +279,7 @@ class FmiHotPath:
 
     def _get_typed(self) -> None:
         buf = self.output_buffer
-        for call, values, a, b, t, name, ports, _, _ in self._typed_out:
+        for call, values, a, b, _t, name, _ports, _, _ in self._typed_out:
             status = call()
             if status > 1:
                 self._check(name, status)

@@ -79,6 +79,8 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean x) {
     return fmi2OK;
 }
 
+/* every stub refuses whatever it is given: its parameters are unused by design */
+#pragma GCC diagnostic ignored "-Wunused-parameter"
 #define STUB(sig) sig { return fmi2Error; }
 STUB(fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]))
 STUB(fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]))

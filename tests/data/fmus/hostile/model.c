@@ -17,13 +17,17 @@ ModelStatus model_calculate(ModelInstance *m) {
     return MODEL_OK;
 }
 
-/* volatile: the compiler must not turn the recursion into a loop */
+/* volatile: the compiler must not turn the recursion into a loop; it never ends, on purpose (the
+ * stack-overflow mode of a hostile FMU), which gcc rightly warns about */
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Winfinite-recursion"
 static int recurse(volatile int *depth) {
     volatile char frame[4096];
     frame[0] = (char)*depth;
     (*depth)++;
     return recurse(depth) + frame[0];
 }
+#pragma GCC diagnostic pop
 
 ModelStatus model_do_step(ModelInstance *m, double t, double h) {
     int mode = (int)m->r[VR_mode], i;

@@ -1,0 +1,156 @@
+# The C accelerator (testbench/_speedups/*.c), as the type checker sees it.  Each name's Python twin
+# is listed in testbench/speedups.py (REGISTRY); the tuples the C parses are described in the C
+# beside their PyArg_ParseTuple formats, and are typed loosely here (tuple[Any, ...]) on purpose:
+# their layout is the C's, checked by the equality tests, not by the type checker.
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import can
+import numpy as np
+import numpy.typing as npt
+
+_F64 = npt.NDArray[np.float64]
+
+# -- module.c --------------------------------------------------------------------------------------
+def configure(crc8_table: Sequence[int], message_type: type[can.Message], /) -> None: ...
+def all_finite(values: _F64, /) -> bool: ...
+def install_crash_message(text: str, /) -> None: ...
+def make_message(
+    timestamp: float,
+    arbitration_id: int,
+    is_extended_id: bool,
+    data: bytes | bytearray,
+    dlc: int,
+    channel: str | None,
+    is_fd: bool = ...,
+    /,
+) -> can.Message: ...
+
+# -- can.c: codecs, nodes, bit budgets -------------------------------------------------------------
+class BusBudget:
+    bits_per_step: float
+    bits_left: float
+    bits_total: float
+    bits_max: float
+    steps: int
+    frames: int
+
+def close_budgets(buses: Sequence[BusBudget], /) -> None: ...
+
+class TxFrame:
+    counter: int
+    @property
+    def period(self) -> int: ...
+    @property
+    def bits(self) -> float: ...
+    def __init__(
+        self,
+        dlc: int,
+        signals: Sequence[tuple[Any, ...]],
+        counter: tuple[int, int, bool] | None,
+        checksum_byte: int,
+        crc_seed: int,
+        frame_id: int,
+        extended: bool,
+        period: int,
+        on_change: bool,
+        bits: float,
+        bus: Any,
+        bus_name: str,
+        fd: bool = ...,
+        /,
+    ) -> None: ...
+    def encode(self, values: Any, counter: int, /) -> tuple[bytearray, int]: ...
+    def bind(self, values: Any, routes: Any, handle: Any, send: Callable[..., Any], /) -> None: ...
+
+class TxNode:
+    silenced: int
+    def __init__(
+        self,
+        frames: tuple[TxFrame, ...],
+        sent: list[Any],
+        sender: Any,
+        t0_ns: int,
+        h_ns: int,
+        on_anomaly: Callable[..., Any] | None,
+        every: int = ...,
+        phase: int = ...,
+        /,
+    ) -> None: ...
+    def __call__(self, t_ns: int, /) -> Any: ...
+    def emit(self, e: int, /) -> Any: ...
+
+class RxFrame:
+    last_counter: int
+    lost: int
+    last_valid: int
+    received: int
+    def __init__(
+        self,
+        dlc: int,
+        signals: Sequence[tuple[Any, ...]],
+        counter: Any,
+        checksum_byte: int,
+        crc_seed: int,
+        inputs: Any,
+        /,
+    ) -> None: ...
+    def accept(self, data: bytes | bytearray, /) -> int: ...
+    def decode_row(self, msg: can.Message, block: Any, row: int, /) -> int: ...
+
+class RxNode:
+    deadline: int
+    tripped: int
+    def __init__(
+        self,
+        sources: tuple[Any, ...],
+        rx: dict[int, Any],
+        t0_ns: int,
+        h_ns: int,
+        on_anomaly: Callable[..., Any] | None,
+        watchdog: bool,
+        on_watchdog: Callable[..., Any] | None,
+        /,
+    ) -> None: ...
+    def __call__(self, t_ns: int, /) -> Any: ...
+
+# -- rows.c: log rows and MCAP records -------------------------------------------------------------
+def format_frames(frames: list[Any], cache: dict[Any, Any], quote: Callable[[str], bytes], /) -> Any: ...
+def pack_messages(
+    buf: bytearray, index: bytearray, channel_id: int, messages: Any, start: int, limit: int, /
+) -> Any: ...
+def snapshot(block: Any, row: int, t_ns: int, h_ns: int, k: int, sources: tuple[Any, ...], /) -> Any: ...
+def decode_frames(frames: list[Any], decoders: dict[Any, Any], templates: dict[Any, Any], block: Any, /) -> Any: ...
+
+class RowCells:
+    def __init__(self, text: bytes, width: int, /) -> None: ...
+
+class RowTemplate:
+    def __init__(self, pieces: tuple[bytes | tuple[int, int, int], ...], /) -> None: ...
+
+class RowBatch:
+    def __init__(self, cells: RowCells, template: RowTemplate, rows: Any, log_times: list[int], /) -> None: ...
+    def __iter__(self) -> Any: ...
+    def __len__(self) -> int: ...
+
+# -- fmi.c: the FMI stepper ------------------------------------------------------------------------
+class FmiStepper:
+    def __init__(self, version: int, *pointers_and_sizes: Any) -> None: ...
+    def __call__(self, t: float, h: float, /) -> int: ...
+    def typed(self, inputs: Any, outputs: Any, keep: Any = ..., /) -> None: ...
+
+# -- step.c: the master's step plan ----------------------------------------------------------------
+class StepPlan:
+    def __init__(self, values: Any, h_ns: int, entries: tuple[tuple[Any, ...], ...], /) -> None: ...
+    def __call__(self, k: int, t_ns: int, /) -> Any: ...
+
+# -- monitors.c ------------------------------------------------------------------------------------
+class TrackingErrors:
+    def __init__(self, q: _F64, q_ref: _F64, e: _F64, peak: _F64, sq: _F64, band: Any, last_out: Any, /) -> None: ...
+    def __call__(self, t_ns: int, /) -> Any: ...
+
+def exp_square(out: Any, final: Any, span: Any, alpha: float, t: float, /) -> None: ...
+
+class RateWatch:
+    def __init__(self, v: int, ref: int, n: int, keep: Any, /) -> None: ...
+    def __call__(self) -> int: ...
