@@ -24,7 +24,8 @@ from conftest import ROOT, run_cli_here
 
 README = ROOT / "README.md"
 # the pages whose commands users copy: the README and the guides (docs/API.md's Python blocks are
-# tests/test_api.py's; ANALYTIC_PD.md and WEN1990.md are studies, their commands benchmarks)
+# tests/test_api.py's; ANALYTIC_PD.md and WEN1990.md are studies, their commands benchmarks;
+# CHECKS.md's commands are what .ci/run runs before the suite)
 PAGES = [
     "README.md",
     "docs/SCENARIOS.md",
@@ -93,7 +94,7 @@ def test_the_pages_have_what_this_test_reads():
 
 def test_every_guide_is_run_here_or_said_why_not():
     guides = {p.name for p in (ROOT / "docs").glob("*.md")}
-    assert guides - {Path(p).name for p in PAGES} == {"API.md", "ANALYTIC_PD.md", "WEN1990.md"}
+    assert guides - {Path(p).name for p in PAGES} == {"API.md", "ANALYTIC_PD.md", "WEN1990.md", "CHECKS.md"}
 
 
 def scratch_folder(tmp_path_factory, name: str) -> Path:
