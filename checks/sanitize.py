@@ -9,7 +9,8 @@ project builds (fmus/, through ``$TESTBENCH_FMU_CFLAGS``).  Under them it runs:
 1. the C-versus-Python equality tests (tests/test_speedups.py: every C path against its twin,
    whole runs byte for byte);
 2. a Table I run (the analytic PD over CAN) and a CAN FD system run (the PUMA drives);
-3. the FMI calling-sequence checker on every FMU (testbench/check/sequences.py);
+3. the FMI calling-sequence checker on every FMU (testbench/check/sequences.py), the project's and
+   the tests' model folders' (tests/data/fmus);
 4. the analytic PD's planner timed by benchmarks/replan_timing.c, an executable built with them.
 
 Every other C file of the checkout (the benchmarks' loops, the tests' FMUs and model folders) is
@@ -61,7 +62,7 @@ for folder in sorted(p for p in models.iterdir() if p.is_dir()):
     spec = fmubuild.model_spec(folder.name, models)
     for joints in spec.joints:
         for version in spec.fmi_versions:
-            fmubuild.build(folder.name, joints, version, models_dir=models)
+            fmubuild.build(folder.name, joints, version, out_dir=out / "fmus", models_dir=models)
 print("no warning")
 """
 
@@ -137,6 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         sanitized=False,
     )
     if ok:
+        built_fmus = [p for d in ("fmus", "objects") for p in (work / d).rglob("*.fmu")]
         results = [
             step(
                 "the C-versus-Python equality tests",
@@ -173,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             step("the planner's timing loop", [str(work / "replan_timing"), "2000"], sanitized=False),
             step(
                 "the FMI calling sequences of every FMU",
-                [py, "-m", "testbench.check.sequences", *sorted(str(p) for p in (work / "fmus").rglob("*.fmu"))],
+                [py, "-m", "testbench.check.sequences", *sorted(map(str, built_fmus))],
             ),
         ]
         ok = all(results)

@@ -128,7 +128,8 @@ class _Checker:
         self.unzip = extract(str(path), unzipdir=str(unzip))
         self.cs = self.md.coSimulation
         variables = self.md.modelVariables
-        self.inputs = [v for v in variables if v.causality == "input" and v.type in _REALS]
+        # (scalars: an array's start lists its elements, and its size may be a structural parameter's)
+        self.inputs = [v for v in variables if v.causality == "input" and v.type in _REALS and not v.dimensions]
         self.fixed = [v for v in variables if v.causality == "parameter" and v.variability == "fixed"]
         getters = _GET2 | _GET2_STR if self.version == 2 else _GET3
         self.readable: dict[str, list[int]] = {}
