@@ -14,6 +14,7 @@ the system, the schedule's check, and the observers every run has.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -205,6 +206,10 @@ def setup(loaded: LoadedScenario, master: Master, network) -> None:
     try:
         master.setup()
     except BadInput as e:
+        # the key the network names (can.signals['x']: ...) says where: its line, or the --set that set it
+        named = re.match(r"(can)\.(\w+)", str(e))
+        if named is not None:
+            raise BadInput(f"{loaded.where(*named.groups())}: {e}") from None
         if ("can",) in loaded.lines:
             raise loaded.error(("can",), str(e)) from None
         raise BadInput(f"{loaded.path}: bus {loaded.spec.bus}: {e}") from None
@@ -543,10 +548,15 @@ def can_config(loaded: LoadedScenario) -> CanConfig:
             f.id,
             f.frames_per_step,
             f.bus,
+            f.extended,
         )
         for i, f in enumerate(c.faults)
     ]
     for i, f in enumerate(c.faults):
+        if f.kind == "babble" and not f.extended and f.id > 0x7FF:
+            raise loaded.error(
+                ("can", "faults", i, "id"), f"0x{f.id:X} does not fit an 11-bit id: say extended: true for a 29-bit one"
+            )
         if f.bus is not None and f.bus not in c.buses:
             raise loaded.error(("can", "faults", i, "bus"), f"no bus {f.bus!r} (buses: {', '.join(c.buses)})")
     return CanConfig(

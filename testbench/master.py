@@ -218,6 +218,12 @@ class Master:
         try:
             return comp, comp.port(port_name, kind)
         except KeyError:
+            other = comp.other_ports.get(port_name)
+            if other is not None and other.endswith(kind):
+                raise BadInput(
+                    f"{where}: {comp_name}.{port_name} is a {other}, not a signal port: the master carries "
+                    f"numbers (a String or Binary input keeps its start value, or the one set under params)"
+                ) from None
             ports = [p.name for p in (comp.inputs if kind == "input" else comp.outputs)]
             raise BadInput(
                 f"{where}: {comp_name} has no {kind} {port_name!r} ({kind}s: {', '.join(ports) or 'none'})"

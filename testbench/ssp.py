@@ -84,10 +84,38 @@ def _parse_xml(data: bytes, where: str) -> ET.Element:
     head = data[:4096].decode("utf-8", errors="replace")
     if "<!DOCTYPE" in head or "<!ENTITY" in data.decode("utf-8", errors="replace"):
         raise BadInput(f"{where}: a DOCTYPE or entity declaration: not in an SSP file (refused: entity expansion)")
+    import xml.parsers.expat
+
+    # expat itself, so that each element keeps its line (ElementTree's parser drops them): an error
+    # cites the element's own line, not the root's
+    builder = ET.TreeBuilder()
+    parser = xml.parsers.expat.ParserCreate(namespace_separator="}")
+
+    def name(n: str) -> str:  # expat's "uri}local" is ElementTree's "{uri}local"
+        return "{" + n if "}" in n else n
+
+    def start(tag: str, attrs: dict[str, str]) -> None:
+        el = builder.start(name(tag), {name(k): v for k, v in attrs.items()})
+        _LINES[id(el)] = parser.CurrentLineNumber
+
+    parser.StartElementHandler = start
+    parser.EndElementHandler = lambda tag: builder.end(name(tag))
+    parser.CharacterDataHandler = builder.data
     try:
-        return ET.fromstring(data)
-    except ET.ParseError as e:
+        parser.Parse(data, True)
+        return builder.close()
+    except (xml.parsers.expat.ExpatError, ET.ParseError) as e:
         raise BadInput(f"{where}: not well-formed XML: {e}") from None
+
+
+# id(element) -> its line, for every element _parse_xml made (an element alive has its own entry)
+_LINES: dict[int, int] = {}
+
+
+def at_line(where: str, el: ET.Element | None) -> str:
+    """'file:line' of an element (the file alone where its line is not known)."""
+    line = _LINES.get(id(el)) if el is not None else None
+    return f"{where}:{line}" if line is not None else where
 
 
 def _children(el: ET.Element, name: str) -> list[ET.Element]:
@@ -188,7 +216,7 @@ class _Source:
 
         if self.digest is None:  # (once an archive, however many components it has)
             self.digest = hashlib.sha256(self.path.read_bytes()).hexdigest()[:16]
-        folder = build_dir().parent / "ssp" / self.digest
+        folder = build_dir() / "ssp" / self.digest  # (under the build folder: $TESTBENCH_BUILD_DIR's own)
         target = folder / rel
         if not target.is_file():
             target.parent.mkdir(parents=True, exist_ok=True)
@@ -223,10 +251,21 @@ def read(path: str | Path) -> System:
     for unsupported in ("SignalDictionaries", "SignalDictionary"):
         if _child(system, unsupported) is not None or _child(root, unsupported) is not None:
             raise BadInput(f"{where}: system {sname}: signal dictionaries are not supported")
-    if _child(system, "ParameterBindings") is not None:
+    system_bindings = _child(system, "ParameterBindings")
+    if system_bindings is not None and any(
+        # (OMSimulator, easySSP and libcosim write an empty one by default: it binds nothing)
+        b.get("source")
+        or any(
+            _children(block, "Parameter")
+            for v in _children(b, "ParameterValues")
+            for ps in _children(v, "ParameterSet")
+            for block in _children(ps, "Parameters")
+        )
+        for b in _children(system_bindings, "ParameterBinding")
+    ):
         raise BadInput(
-            f"{where}: system {sname}: parameter bindings of the system itself are not supported "
-            "(bind parameters to each component)"
+            f"{at_line(where, system_bindings)}: system {sname}: parameter bindings of the system itself are not "
+            "supported (bind parameters to each component)"
         )
     connectors = _child(system, "Connectors")
     system_connectors = {c.get("name") for c in (_children(connectors, "Connector") if connectors is not None else [])}
@@ -234,9 +273,15 @@ def read(path: str | Path) -> System:
     elements = _child(system, "Elements")
     for el in list(elements) if elements is not None else []:
         kind, name = _local(el.tag), el.get("name", "")
-        at = f"{where}: element {name!r}"
+        at = f"{at_line(where, el)}: element {name!r}"
         if kind in ("System", "SignalDictionaryReference"):
             raise BadInput(f"{at}: nested systems and signal dictionaries are not supported (flatten the system)")
+        implementation = el.get("implementation", "any")
+        if implementation not in ("any", "CoSimulation"):
+            raise BadInput(
+                f"{at}: implementation {implementation!r}: the bench steps FMUs as co-simulation "
+                f"(implementation CoSimulation or any)"
+            )
         if kind != "Component":
             raise BadInput(f"{at}: a {kind} element is not supported")
         ctype = el.get("type", "application/x-fmu-sharedlibrary")
@@ -267,7 +312,7 @@ def read(path: str | Path) -> System:
     for conn in _children(connections, "Connection") if connections is not None else []:
         a, ac = conn.get("startElement"), conn.get("startConnector")
         end, bc = conn.get("endElement"), conn.get("endConnector")
-        at = f"{where}: connection {a or sname}.{ac} -> {end or sname}.{bc}"
+        at = f"{at_line(where, conn)}: connection {a or sname}.{ac} -> {end or sname}.{bc}"
         if not ac or not bc:
             raise BadInput(f"{at}: a connection names its startConnector and its endConnector")
         if a is None or end is None or a not in names or end not in names:
@@ -285,14 +330,14 @@ def read(path: str | Path) -> System:
             raise BadInput(f"{at}: {key} already has a source ({wiring[key]}): an input takes one connection")
         wiring[key] = f"{a}.{ac}"
     exp = _child(root, "DefaultExperiment")
-    start = seconds_json(exp, "startTime", where) if exp is not None else None
-    stop = seconds_json(exp, "stopTime", where) if exp is not None else None
+    start = seconds_json(exp, "startTime", at_line(where, exp)) if exp is not None else None
+    stop = seconds_json(exp, "stopTime", at_line(where, exp)) if exp is not None else None
     step = None
     for ann in root.iter():
         if _local(ann.tag) == "FixedStepAlgorithm" and ann.get("baseStepSize") is not None:
-            step = seconds_json(ann, "baseStepSize", where)
+            step = seconds_json(ann, "baseStepSize", at_line(where, ann))
             if step is None or not step > 0:
-                raise BadInput(f"{where}: FixedStepAlgorithm baseStepSize must be > 0 s, got {step}")
+                raise BadInput(f"{at_line(where, ann)}: FixedStepAlgorithm baseStepSize must be > 0 s, got {step}")
     return System(sname, components, wiring, 0.0 if start is None else start, stop, step)
 
 

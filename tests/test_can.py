@@ -354,6 +354,7 @@ def test_a_dbc_that_does_not_parse_is_exit_2_naming_it(tmp_path):
 def test_a_signal_map_naming_what_the_dbc_lacks_is_exit_2(mapping, fragment):
     r = run_cli("run", TABLE1, "--set", f"can.signals={mapping}")
     assert r.returncode == 2 and fragment in r.stderr and "can.signals" in r.stderr, r.stderr
+    assert r.stderr.startswith(f"testbench: error: --set can.signals={mapping}: "), r.stderr  # the option, not a line
     assert "Traceback" not in r.stderr
 
 
@@ -373,7 +374,7 @@ def frames_log(built_fmus, short, tmp_path_factory):
 @pytest.mark.parametrize("fmt", ["asc", "blf", "candump", "csv"])
 def test_export_writes_frames_python_can_reads_back_the_same(frames_log, tmp_path, fmt):
     out = tmp_path / f"frames.{fmt}"
-    r = run_cli("export", frames_log, "--format", fmt, "-o", out)
+    r = run_cli("export", frames_log, "--format", fmt, "-o", out, "--relative")
     assert r.returncode == 0, r.stderr
     logged = [m for _, m in read_log(frames_log)[2]["/can/frames"]]
     reader = can.CanutilsLogReader(out) if fmt == "candump" else can.LogReader(out)
@@ -385,10 +386,155 @@ def test_export_writes_frames_python_can_reads_back_the_same(frames_log, tmp_pat
     for a, b in zip(logged, back, strict=True):
         assert b.arbitration_id == a["id"] and b.dlc == a["dlc"] and bytes(b.data).hex() == a["data"]
         assert b.timestamp == pytest.approx(a["t"], abs=1e-6)
+        assert not b.is_fd and not b.is_extended_id and not a["is_fd"] and not a["is_extended_id"]
         if fmt in ("asc", "blf"):
             assert b.channel == buses[a["bus"]]
         elif fmt == "candump":
             assert b.channel == a["bus"]
+
+
+# CAN FD as other tools read it: the PUMA drives' 32- and 64-byte frames with a bit-rate switch
+DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
+
+
+@pytest.fixture(scope="module")
+def fd_log(built_fmus, tmp_path_factory):
+    log = tmp_path_factory.mktemp("fd") / "drives.mcap"
+    assert run(scenario.load(DRIVES, ["duration=0.2", "targets=[]", "expect={}"]), log).status.ok
+    return log
+
+
+def _reader(path, fmt):
+    return can.CanutilsLogReader(path) if fmt == "candump" else can.LogReader(path)
+
+
+@pytest.mark.parametrize("fmt", ["asc", "blf", "candump"])
+def test_an_fd_log_exports_as_fd_frames_that_python_can_and_cantools_read_back(fd_log, tmp_path, fmt):
+    """Every frame keeps its length, CAN FD flag and bit-rate switch in each format, and the DBC
+    decodes what is read back to the values of /can/signals."""
+    out = tmp_path / f"drives.{fmt}"
+    r = run_cli("export", fd_log, "--format", fmt, "-o", out)
+    assert r.returncode == 0, r.stderr
+    msgs = read_log(fd_log)[2]
+    logged = [m for _, m in msgs["/can/frames"]]
+    decoded = [m for _, m in msgs["/can/signals"]]
+    back = list(_reader(out, fmt))
+    assert len(back) == len(logged) > 1000 and sum(m["is_fd"] for m in logged) == len(logged)
+    db = cantools.database.load_file(str(ROOT / "scenarios" / "systems" / "puma560_drives.dbc"))
+    by_frame = {}
+    for d in decoded:
+        by_frame.setdefault((d["t"], d["id"]), d["signals"])
+    checked = 0
+    for a, b in zip(logged, back, strict=True):
+        assert b.is_fd and b.bitrate_switch and not b.error_state_indicator and not b.is_extended_id
+        assert b.arbitration_id == a["id"] and len(b.data) == a["dlc"] and bytes(b.data).hex() == a["data"]
+        want = by_frame.get((a["t"], a["id"]))
+        if want is not None and checked < 300:
+            got = db.decode_message(b.arbitration_id, bytes(b.data), decode_choices=False)
+            for name, value in want.items():
+                assert got[name] == pytest.approx(value, rel=1e-9, abs=1e-12), (a["id"], name)
+            checked += 1
+    assert checked == 300
+
+
+def test_times_are_the_runs_wall_clock_from_its_start_and_the_asc_header_agrees(fd_log, tmp_path):
+    from testbench.can.export import asc_date
+    from testbench.log.recorded import RecordedRun
+
+    start_s = int(RecordedRun(fd_log).meta["wall_start_ns"]) * 1e-9
+    assert abs(start_s - __import__("time").time()) < 3600  # a wall-clock time, not 0 (1970)
+    first_t = next(m for _, m in read_log(fd_log)[2]["/can/frames"])["t"]
+    run_cli("export", fd_log, "--format", "candump", "-o", tmp_path / "abs.log")
+    run_cli("export", fd_log, "--format", "candump", "-o", tmp_path / "rel.log", "--relative")
+    assert next(iter(_reader(tmp_path / "abs.log", "candump"))).timestamp == pytest.approx(start_s + first_t, abs=1e-6)
+    assert next(iter(_reader(tmp_path / "rel.log", "candump"))).timestamp == pytest.approx(first_t, abs=1e-6)
+    run_cli("export", fd_log, "--format", "asc", "-o", tmp_path / "d.asc")
+    lines = (tmp_path / "d.asc").read_text().splitlines()
+    date = asc_date(start_s + first_t)
+    assert lines[0] == f"date {date}" and f"Begin Triggerblock {date}" in lines
+    first = next(iter(can.ASCReader(tmp_path / "d.asc", relative_timestamp=False)))
+    assert first.timestamp == pytest.approx(start_s + first_t, abs=1e-3)  # (ASC dates to the ms)
+
+
+def test_csv_refuses_an_fd_log_and_writes_nothing(fd_log, tmp_path):
+    r = run_cli("export", fd_log, "--format", "csv", "-o", tmp_path / "x.csv")
+    assert r.returncode == 2 and "no column for CAN FD" in r.stderr and "asc, blf, candump" in r.stderr, r.stderr
+    assert not (tmp_path / "x.csv").exists() and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_an_old_log_exports_its_frames_as_classic_and_says_so(tmp_path):
+    """A log of contract version 1 (the golden Table I log) records no frame kind and no wall start."""
+    old = ROOT / "tests" / "golden" / "table1_analytic_pd.mcap"
+    r = run_cli("export", old, "--format", "candump", "-o", tmp_path / "old.log")
+    assert r.returncode == 0, r.stderr
+    assert "contract version 1" in r.stderr and "classic" in r.stderr and "times are from 0" in r.stderr
+    back = list(_reader(tmp_path / "old.log", "candump"))
+    assert back and not any(m.is_fd or m.is_extended_id for m in back) and back[0].timestamp < 1.0
+
+
+def _v2_log(path, frame: dict):
+    import json
+
+    from mcap.writer import Writer
+
+    from testbench.log import CONTRACT_VERSION
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        w.add_metadata("testbench.start", {"contract_version": CONTRACT_VERSION, "scenario_resolved": "{}"})
+        cid = w.register_channel("/can/frames", "json", w.register_schema("testbench.CanFrame", "jsonschema", b"{}"))
+        base = {"t": 0.001, "bus": "can0", "id": 0x100, "dlc": 8, "data": "00" * 8, "sender": "plant"}
+        flags = {"is_extended_id": False, "is_fd": False, "bitrate_switch": False, "error_state_indicator": False}
+        w.add_message(cid, 1_000_000, json.dumps({**base, **flags, **frame}).encode(), 1_000_000)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize(
+    "frame, said",
+    [
+        ({"dlc": 64, "data": "00" * 64}, "64 bytes in a frame not flagged CAN FD"),
+        ({"bitrate_switch": True}, "bitrate_switch or error_state_indicator on a classic frame"),
+        ({"id": 0x800}, "does not fit a 11-bit id"),
+        ({"is_fd": "yes"}, "not true/false"),
+    ],
+)
+def test_a_frame_whose_flags_contradict_it_is_bad_input_and_nothing_is_written(tmp_path, frame, said):
+    log = _v2_log(tmp_path / "odd.mcap", frame)
+    r = run_cli("export", log, "--format", "blf", "-o", tmp_path / "x.blf")
+    assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not (tmp_path / "x.blf").exists()
+
+
+@pytest.mark.skipif(not __import__("shutil").which("log2asc"), reason="can-utils not installed (.ci/run installs it)")
+def test_can_utils_round_trips_the_fd_export(fd_log, tmp_path):
+    """log2asc of the candump export, asc2log of the ASC export: every frame survives whole, with
+    its CAN FD flags, and log2asc prints its date banner once."""
+    import subprocess
+
+    run_cli("export", fd_log, "--format", "candump", "-o", tmp_path / "d.log")
+    run_cli("export", fd_log, "--format", "asc", "-o", tmp_path / "d.asc")
+    logged = [m for _, m in read_log(fd_log)[2]["/can/frames"]]
+    buses = sorted({m["bus"] for m in logged})
+    r = subprocess.run(
+        ["log2asc", "-I", str(tmp_path / "d.log"), "-O", str(tmp_path / "via.asc"), *buses],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 0, r.stderr
+    via = (tmp_path / "via.asc").read_text()
+    assert via.count("CANFD") == len(logged) and via.count("\ndate ") + via.startswith("date ") == 1
+    r = subprocess.run(
+        ["asc2log", "-I", str(tmp_path / "d.asc"), "-O", str(tmp_path / "back.log")], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    back = list(can.CanutilsLogReader(tmp_path / "back.log"))
+    assert len(back) == len(logged)
+    t0 = back[0].timestamp  # (asc2log dates the log by the ASC header where its locale reads it, else now)
+    for a, b in zip(logged, back, strict=True):
+        assert b.is_fd and b.bitrate_switch and bytes(b.data).hex() == a["data"] and b.arbitration_id == a["id"]
+        assert b.timestamp - t0 == pytest.approx(a["t"] - logged[0]["t"], abs=2e-6)
 
 
 def test_export_of_a_log_without_frames_is_exit_2(built_fmus, short, tmp_path):

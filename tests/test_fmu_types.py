@@ -72,6 +72,37 @@ def test_an_integer_input_that_does_not_fit_fails_the_run_naming_the_port(typed_
     assert status.status == "failed" and "Int8 input i8 got [200.0]" in status.reason and "-128..127" in status.reason
 
 
+def test_wiring_a_string_port_says_it_is_not_a_signal_port(typed_fmu, tmp_path):
+    """A String input exists (as in the Reference-FMUs' Feedthrough) but is not a signal port: said
+    as such, not as a port the FMU does not have."""
+    import zipfile
+
+    src = zipfile.ZipFile(typed_fmu)
+    md = (
+        src.read("modelDescription.xml")
+        .decode()
+        .replace(
+            "  </ModelVariables>",
+            '    <String name="note" valueReference="98" causality="input" variability="discrete">'
+            '<Start value=""/></String>\n  </ModelVariables>',
+        )
+    )
+    out = tmp_path / "noted.fmu"
+    with zipfile.ZipFile(out, "w") as z:
+        for info in src.infolist():
+            z.writestr(info, md if info.filename == "modelDescription.xml" else src.read(info.filename))
+    a, b = FMUComponent("a", typed_fmu), FMUComponent("b", out)
+    assert "note" not in [p.name for p in b.inputs] and b.other_ports == {"note": "String input"}
+    wiring = {f"{c.name}.{p.name}": None for c in (a, b) for p in c.inputs}
+    wiring["b.note"] = "a.i32_out"
+    with pytest.raises(BadInput, match=r"b.note is a String input, not a signal port"):
+        Master([a, b], h_ns=1_000_000, wiring=wiring).setup()
+    wiring["b.nothing"] = "a.i32_out"
+    del wiring["b.note"]
+    with pytest.raises(BadInput, match=r"b has no input 'nothing'"):
+        Master([a, b], h_ns=1_000_000, wiring=wiring).setup()
+
+
 def test_an_fmi3_fmu_with_clocks_is_refused_as_such(typed_fmu, tmp_path):
     import zipfile
 

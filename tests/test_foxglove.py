@@ -279,6 +279,89 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
     assert times == sorted(times)  # served in the order of simulated time
 
 
+def test_live_wait_holds_the_run_until_a_viewer_subscribes_and_it_sees_the_first_step(tmp_path, built_fmus):
+    """--live --wait: nothing is stepped before a viewer subscribes (the run, as fast as it goes
+    otherwise, is still there a second later), and that viewer receives the joint state of t0."""
+    import time
+
+    from websockets.sync.client import connect
+
+    log = tmp_path / "waited.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "testbench", "run", str(TABLE1), "--live", "127.0.0.1:0", "--wait", "-o", str(log)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    line = proc.stderr.readline()
+    assert "live on ws://127.0.0.1:" in line and "starts when a viewer subscribes" in line, line
+    received = []
+    with connect(line.split()[3].rstrip(";"), subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+        topics = {}
+        while "/plant/joint_state" not in topics:
+            m = json.loads(ws.recv(timeout=10))
+            if m["op"] == "advertise":
+                topics.update({c["topic"]: c for c in m["channels"]})
+        time.sleep(1.0)
+        assert proc.poll() is None  # held: a Table I run takes well under a second otherwise
+        channel = topics["/plant/joint_state"]["id"]
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 0, "channelId": channel}]}))
+        try:
+            while True:
+                m = ws.recv(timeout=10)
+                if isinstance(m, bytes) and m[0] == 1:
+                    received.append(struct.unpack_from("<BIQ", m)[2])
+        except Exception:  # the run ended: the server closed the connection  # noqa: BLE001
+            pass
+    assert proc.wait(60) == 0, proc.stderr.read()
+    msgs, _ = read(log)
+    assert received[0] == min(msgs["/plant/joint_state"])[0] == 0  # the state at t0: from the start
+    assert len(received) == len(msgs["/plant/joint_state"])
+
+
+def test_a_viewer_that_dies_is_not_printed_as_an_error(tmp_path, built_fmus):
+    """A viewer killed mid-run (its connection reset, no close) is the viewer's business: the run
+    goes on, and stderr does not say 'Connection reset by peer'."""
+    import socket
+    import time
+
+    log = tmp_path / "gone.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "testbench", "run", str(TABLE1), "--live", "127.0.0.1:0", "--wait", "-o", str(log)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    line = proc.stderr.readline()
+    port = int(line.split()[3].rstrip(";").rsplit(":", 1)[1])
+    s = socket.create_connection(("127.0.0.1", port), timeout=10)
+    s.send(
+        b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+        b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+        b"Sec-WebSocket-Protocol: foxglove.sdk.v1\r\n\r\n"
+    )
+    assert b"101" in s.recv(4096)
+    time.sleep(0.3)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    s.close()  # a reset, as a killed viewer leaves
+    time.sleep(0.5)
+    proc.terminate()  # (it waits for a viewer that will not come)
+    _, err = proc.communicate(timeout=30)
+    assert "Connection reset" not in err and "Error receiving" not in err, err
+    # stopped while it waited for a viewer: an interrupted run, its log finished and marked so
+    assert "interrupted" in err and proc.returncode == 130, err
+    from testbench.log.recorded import RecordedRun
+
+    assert RecordedRun(log).complete and RecordedRun(log).status == "interrupted"
+
+
+def test_wait_without_live_is_bad_input(tmp_path, built_fmus):
+    r = subprocess.run(
+        [sys.executable, "-m", "testbench", "run", str(TABLE1), "--wait"], capture_output=True, text=True
+    )
+    assert r.returncode == 2 and "--wait" in r.stderr and "--live" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_live_with_a_taken_port_is_bad_input(tmp_path, built_fmus):
     import socket
 

@@ -13,6 +13,7 @@ from mcap.reader import make_reader
 
 from testbench import scenario
 from testbench.execution import run
+from testbench.log import CONTRACT_VERSION
 from testbench.metrics import TargetRow, target_errors
 
 
@@ -105,7 +106,9 @@ def test_schemas_are_valid_jsonschema_and_every_message_conforms(table1_log):
 def test_metadata_holds_scenario_versions_fmu_hash_and_complete_flag(table1_log):
     _loaded, _result, _path, (_summary, meta, msgs, _schemas) = table1_log
     tb = meta["testbench"]
-    assert tb["complete"] == "true" and tb["status"] == "ok" and tb["contract_version"] == "1"
+    assert tb["complete"] == "true" and tb["status"] == "ok" and tb["contract_version"] == CONTRACT_VERSION == "2"
+    # the run's wall-clock start, in both records (a log cut short has the first): exports date frames by it
+    assert tb["wall_start_ns"] == meta["testbench.start"]["wall_start_ns"] and len(tb["wall_start_ns"]) == 19
     assert tb["scenario_text"] == TABLE1.read_text()
     resolved = json.loads(tb["scenario_resolved"])
     assert resolved["impulses"] == [{"t": 2.0, "joint": 1, "torque": 500.0, "component": None}]

@@ -219,11 +219,15 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
     frames = []
     for _k in range(500):
         stamp = rng.choice([0.0, 0.002, 7.26, 1e-9, 123.456789012, rng.uniform(0, 1e4)])
+        extended, fd = rng.random() < 0.3, rng.random() < 0.4  # every kind of frame (log contract 2)
         msg = can.Message(
             timestamp=stamp,
-            arbitration_id=rng.randrange(0x800),
-            is_extended_id=False,
-            data=bytes(rng.getrandbits(8) for _ in range(rng.randrange(9))),
+            arbitration_id=rng.randrange(0x20000000 if extended else 0x800),
+            is_extended_id=extended,
+            is_fd=fd,
+            bitrate_switch=fd and rng.random() < 0.7,
+            error_state_indicator=fd and rng.random() < 0.2,
+            data=bytes(rng.getrandbits(8) for _ in range(rng.choice([12, 32, 64]) if fd else rng.randrange(9))),
         )
         frames.append((msg, rng.choice(["can0", "drive", 'bus "ü"']), rng.choice(["plant", "controller", "bäbbler"])))
     quote = lambda s: json.dumps(s).encode()  # noqa: E731
@@ -231,8 +235,14 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
     assert got == py_format_frames(frames, {}, quote)  # the twin, byte for byte
     for (msg, bus, sender), (t_ns, text) in zip(frames, got, strict=True):
         want_t = round(msg.timestamp * 1e9)
+        kind = {
+            "is_extended_id": msg.is_extended_id,
+            "is_fd": msg.is_fd,
+            "bitrate_switch": msg.bitrate_switch,
+            "error_state_indicator": msg.error_state_indicator,
+        }
         want = (
-            '{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s}'  # noqa: UP031 (the twin's form)
+            '{"t":%s,"bus":%s,"id":%d,"dlc":%d,"data":"%s","sender":%s,%s}'  # noqa: UP031 (the twin's form)
             % (
                 seconds_json(want_t),
                 json.dumps(bus),
@@ -240,6 +250,7 @@ def test_the_c_frame_formatter_writes_the_python_formatters_json():
                 msg.dlc,
                 hexlify(msg.data).decode(),
                 json.dumps(sender),
+                json.dumps(kind, separators=(",", ":"))[1:-1],
             )
         ).encode()
         assert (t_ns, text) == (want_t, want)
@@ -281,7 +292,7 @@ def _messages(path):
         for _, channel, m in reader.iter_messages(log_time_order=False):
             out.append((channel.topic, m.log_time, m.data))
         for md in reader.iter_metadata():
-            meta[md.name] = {k: v for k, v in md.metadata.items() if k != "wall_time_s"}
+            meta[md.name] = {k: v for k, v in md.metadata.items() if k not in ("wall_time_s", "wall_start_ns")}
     return out, meta
 
 

@@ -343,3 +343,69 @@ def test_a_mutated_ssd_loads_and_builds_or_is_one_line_of_bad_input(ssd_dir, tex
     except BadInput as e:
         lines = str(e).strip().splitlines()
         assert len(lines) <= scenario.MAX_PROBLEMS + 1 and str(path) in lines[0], lines
+
+
+# -- as other tools write them (OMSimulator, easySSP, libcosim): shapes reproduced, the project's FMUs
+EMPTY_SYSTEM_BINDINGS = """    <ssd:ParameterBindings>
+      <ssd:ParameterBinding>
+        <ssd:ParameterValues>
+          <ssv:ParameterSet version="1.0" name="parameters"><ssv:Parameters/></ssv:ParameterSet>
+        </ssd:ParameterValues>
+      </ssd:ParameterBinding>
+    </ssd:ParameterBindings>
+"""
+
+
+def _line_of(text: str, fragment: str) -> int:
+    return text[: text.index(fragment)].count("\n") + 1
+
+
+@pytest.mark.parametrize("bindings", [EMPTY_SYSTEM_BINDINGS, "    <ssd:ParameterBindings/>\n"])
+def test_an_empty_system_binding_as_other_tools_write_it_is_ignored(tmp_path, built_fmus, bindings):
+    ssd = SSD.replace("    <ssd:Elements>\n", bindings + "    <ssd:Elements>\n", 1)
+    system = ssp.read(_ssp(tmp_path, ssd))
+    assert [c.name for c in system.components] == ["pd", "arm"]
+
+
+def test_a_nested_system_is_said_as_such_behind_an_empty_binding(tmp_path, built_fmus):
+    ssd = SSD.replace("    <ssd:Elements>\n", EMPTY_SYSTEM_BINDINGS + "    <ssd:Elements>\n", 1).replace(
+        "    </ssd:Elements>", '      <ssd:System name="inner"/>\n    </ssd:Elements>', 1
+    )
+    line = _line_of(ssd, '<ssd:System name="inner"/>')
+    with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: element 'inner': nested systems"):
+        ssp.read(_ssp(tmp_path, ssd))
+
+
+def test_a_model_exchange_implementation_is_refused_by_name(tmp_path, built_fmus):
+    ssd = SSD.replace('<ssd:Component name="pd"', '<ssd:Component name="pd" implementation="ModelExchange"', 1)
+    with pytest.raises(BadInput, match=r"element 'pd': implementation 'ModelExchange': the bench steps FMUs as co"):
+        ssp.read(_ssp(tmp_path, ssd))
+    ok = SSD.replace('<ssd:Component name="pd"', '<ssd:Component name="pd" implementation="CoSimulation"', 1)
+    assert len(ssp.read(_ssp(tmp_path, ok, "ok.ssp")).components) == 2
+
+
+def test_an_error_cites_the_elements_own_line(tmp_path, built_fmus):
+    ssd = SSD.replace(' endConnector="v[1]"', "", 1)
+    line = _line_of(ssd, 'startConnector="v[1]" endElement="pd"/>')
+    with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: connection arm.v\[1\] -> pd.None"):
+        ssp.read(_ssp(tmp_path, ssd))
+    bad = SSD.replace('stopTime="2"', 'stopTime="soon"')
+    line = _line_of(bad, "<ssd:DefaultExperiment")
+    with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: DefaultExperiment stopTime='soon'"):
+        ssp.read(_ssp(tmp_path, bad, "late.ssp"))
+
+
+def test_a_missing_default_experiment_is_called_by_its_name(tmp_path, built_fmus):
+    path = _ssp(tmp_path, SSD.replace('  <ssd:DefaultExperiment startTime="0" stopTime="2"/>\n', ""))
+    with pytest.raises(BadInput, match=r"no DefaultExperiment stopTime, the run's length: add one, or --set duration"):
+        scenario.load(path)
+    assert scenario.load(path, ["duration=0.5"]).spec.duration == 0.5
+
+
+def test_an_archives_fmus_are_extracted_under_the_build_folder(tmp_path, built_fmus, monkeypatch):
+    path = _ssp(tmp_path)
+    build = tmp_path / "cache" / "fmus"
+    monkeypatch.setenv("TESTBENCH_BUILD_DIR", str(build))
+    system = ssp.read(path)
+    assert all(build / "ssp" in Path(c.fmu).parents for c in system.components), [c.fmu for c in system.components]
+    assert not (build.parent / "ssp").exists()

@@ -226,6 +226,14 @@ def test_other_files_and_contract_versions_are_bad_input(tmp_path):
     _bad(verify(tmp_path / "v0.mcap"), "contract version '0'")
 
 
+def test_a_log_of_the_previous_contract_version_is_read_and_said_to_be(tmp_path):
+    """Version 1 (before /can/frames recorded each frame's kind): the golden Table I log passes,
+    and the readable check says how its frames are read."""
+    r = verify(ROOT / "tests" / "golden" / "table1_analytic_pd.mcap")
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "contract version 1: its CAN frames are read as classic frames" in r.stdout
+
+
 def test_unknown_metrics_are_bad_input(table1_log, tmp_path):
     e = tmp_path / "e.yaml"
     e.write_text("mean_speed: {max: 1}\n")
@@ -250,7 +258,11 @@ def test_the_same_scenario_gives_a_byte_identical_log_but_for_the_wall_clock(tmp
     assert len(a) == len(b)
     differing = [i for i, (x, y) in enumerate(zip(a, b, strict=True)) if x != y]
     field = a.index(b"wall_time_s")
-    wall = range(field + len(b"wall_time_s") + 4, field + len(b"wall_time_s") + 4 + 15)  # after its 4-byte length
+    wall = set(range(field + len(b"wall_time_s") + 4, field + len(b"wall_time_s") + 4 + 15))  # after its 4-byte length
+    # and the wall-clock start, 19 digits in each of the two metadata records
+    at = -1
+    while (at := a.find(b"wall_start_ns", at + 1)) >= 0:
+        wall |= set(range(at + len(b"wall_start_ns") + 4, at + len(b"wall_start_ns") + 4 + 19))
     # and the data-section CRC, which covers those bytes: 4 bytes at the end of the DataEnd record
     import struct
 

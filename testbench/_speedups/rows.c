@@ -29,7 +29,8 @@ PyObject *format_frames(PyObject *self, PyObject *args) {
     (void)self;  /* (the C-API signature's) */
     /* format_frames(frames, cache, quote) -> [(t_ns, json bytes), ...]
        frames: (msg, bus name, sender) as the network records them; each becomes the /can/frames
-       message {"t":..,"bus":..,"id":..,"dlc":..,"data":"hex","sender":..} with t exact to the ns.
+       message {"t":..,"bus":..,"id":..,"dlc":..,"data":"hex","sender":..,"is_extended_id":..,
+       "is_fd":..,"bitrate_switch":..,"error_state_indicator":..} with t exact to the ns.
        quote(str) -> the JSON text of a name (bytes), kept in dict cache. */
     PyObject *frames, *cache, *quote;
     if (!PyArg_ParseTuple(args, "O!O!O", &PyList_Type, &frames, &PyDict_Type, &cache, &quote)) return NULL;
@@ -51,6 +52,20 @@ PyObject *format_frames(PyObject *self, PyObject *args) {
         PyObject *dlco = fast ? SLOT(msg, M_DLC) : PyObject_GetAttrString(msg, "dlc");
         PyObject *data = fast ? SLOT(msg, M_DATA) : PyObject_GetAttrString(msg, "data");
         if (fast) { Py_XINCREF(ts); Py_XINCREF(ido); Py_XINCREF(dlco); Py_XINCREF(data); }
+        /* the frame's kind: extended id, CAN FD, bit-rate switch, error state indicator */
+        static const int flag_slots[4] = {M_EXT, M_FD, M_BRS, M_ESI};
+        static const char *const flag_names[4] = {"is_extended_id", "is_fd", "bitrate_switch", "error_state_indicator"};
+        int flags[4];
+        for (int k = 0; k < 4; k++) {
+            PyObject *o = fast ? SLOT(msg, flag_slots[k]) : PyObject_GetAttrString(msg, flag_names[k]);
+            flags[k] = o ? PyObject_IsTrue(o) : -1;
+            if (!fast) Py_XDECREF(o);
+            if (flags[k] < 0) {
+                Py_XDECREF(ts); Py_XDECREF(ido); Py_XDECREF(dlco); Py_XDECREF(data);
+                if (!PyErr_Occurred()) PyErr_SetString(PyExc_AttributeError, "incomplete can.Message");
+                goto fail;
+            }
+        }
         if (!ts || !ido || !dlco || !data) {
             Py_XDECREF(ts); Py_XDECREF(ido); Py_XDECREF(dlco); Py_XDECREF(data);
             if (!PyErr_Occurred()) PyErr_SetString(PyExc_AttributeError, "incomplete can.Message");
@@ -65,7 +80,7 @@ PyObject *format_frames(PyObject *self, PyObject *args) {
         Py_buffer b;
         if (PyObject_GetBuffer(data, &b, PyBUF_SIMPLE) < 0) { Py_DECREF(data); goto fail; }
         Py_DECREF(data);
-        Py_ssize_t need = 160 + PyBytes_GET_SIZE(bus) + PyBytes_GET_SIZE(sender) + 2 * b.len;
+        Py_ssize_t need = 260 + PyBytes_GET_SIZE(bus) + PyBytes_GET_SIZE(sender) + 2 * b.len;
         char *p = need <= (Py_ssize_t)sizeof(buf) ? buf : PyMem_Malloc(need);
         if (!p) { PyBuffer_Release(&b); PyErr_NoMemory(); goto fail; }
         char *w = p;
@@ -79,6 +94,7 @@ PyObject *format_frames(PyObject *self, PyObject *args) {
         PyBuffer_Release(&b);
         memcpy(w, "\",\"sender\":", 11); w += 11;
         memcpy(w, PyBytes_AS_STRING(sender), PyBytes_GET_SIZE(sender)); w += PyBytes_GET_SIZE(sender);
+        for (int k = 0; k < 4; k++) w += sprintf(w, ",\"%s\":%s", flag_names[k], flags[k] ? "true" : "false");
         *w++ = '}';
         PyObject *text = PyBytes_FromStringAndSize(p, w - p);
         if (p != buf) PyMem_Free(p);

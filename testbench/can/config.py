@@ -54,6 +54,7 @@ class Fault:
     frame_id: int = 0
     frames_per_step: int = 0
     bus: str | None = None
+    extended: bool = False  # babble: frame_id is a 29-bit id
 
 
 @dataclass

@@ -496,11 +496,11 @@ class CanNetwork:
             hardware = cfg.interface == "lockstep"
             for node in self.nodes.values():
                 for b in node.buses:
-                    wanted = sorted(r.codec.frame_id for r in node.rx_list if r.bus is b)
+                    wanted = sorted((r.codec.frame_id, r.codec.is_extended_id) for r in node.rx_list if r.bus is b)
                     # Only the lockstep bus filters in "hardware".  python-can's software filters
                     # make recv(0) give up at the first frame they reject, so other interfaces get
                     # no filters and the node skips what it does not receive.
-                    filters = ([_exact(i) for i in wanted] if wanted else [_exact(0x7FF)]) if hardware else None
+                    filters = ([_exact(*w) for w in wanted] if wanted else [_exact(0x7FF, False)]) if hardware else None
                     handle = self._open(b.channel, filters)
                     node.handles[b.name] = handle
                     if wanted:
@@ -513,7 +513,9 @@ class CanNetwork:
                 if fault.kind == "babble":
                     b = self.buses[fault.bus or next(iter(self.buses))]
                     if b.babbler is None:
-                        b.babbler = self._open(b.channel, [_exact(fault.frame_id)] if hardware else None)
+                        b.babbler = self._open(
+                            b.channel, [_exact(fault.frame_id, fault.extended)] if hardware else None
+                        )
             if cfg.interface != "lockstep":
                 # software-filtered interfaces queue every frame for every handle: drain them all
                 for node in self.nodes.values():
@@ -612,7 +614,7 @@ class CanNetwork:
                                 timestamp=stamp,
                                 arbitration_id=f.frame_id,
                                 data=b"\xff" * 8,
-                                is_extended_id=f.frame_id > 0x7FF,
+                                is_extended_id=f.extended,
                                 is_rx=False,
                             ),
                             bus.babbler,
@@ -710,8 +712,9 @@ class CanNetwork:
         }
 
 
-def _exact(frame_id: int) -> dict:
-    return {"can_id": frame_id, "can_mask": 0x7FF if frame_id <= 0x7FF else 0x1FFFFFFF, "extended": frame_id > 0x7FF}
+def _exact(frame_id: int, extended: bool) -> dict:
+    """An acceptance filter for one frame, of the id kind its DBC message (or fault) says."""
+    return {"can_id": frame_id, "can_mask": 0x1FFFFFFF if extended else 0x7FF, "extended": extended}
 
 
 def _port_at(ports):

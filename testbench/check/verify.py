@@ -42,7 +42,8 @@ import yaml
 
 from ..errors import BadInput
 from ..expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
-from ..log import CONTRACT_VERSION, arm_of, joint_state_topic, meta_json
+from ..log import arm_of, joint_state_topic, meta_json
+from ..log.contract import CLASSIC_FRAMES, CONTRACT_VERSION, READS
 from ..metrics import TRACKING_METRICS, TargetRow, target_errors
 
 __all__ = [
@@ -132,10 +133,10 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
     info = meta or started
     if info is None:
         raise BadInput(f"{path}: not a testbench log (no testbench metadata)")
-    if info.get("contract_version") != CONTRACT_VERSION:
+    if info.get("contract_version") not in READS:
         raise BadInput(
             f"{path}: a log of contract version {info.get('contract_version')!r}; "
-            f"this testbench reads version {CONTRACT_VERSION}"
+            f"this testbench reads versions {', '.join(READS)}"
         )
     states = [m for topic in joint_state_topic(records) for m in msgs[topic]]
     first_state = json.loads(states[0][1]) if states else None
@@ -367,11 +368,13 @@ def judge(
         need_frames = _scenario_mentions(path, "can_frame_period")
     log = read_log(path, partial, need_frames)
     info = log["meta"] or log["started"]
+    version = (info or {}).get("contract_version")
+    readable = "yes" if version == CONTRACT_VERSION else f"yes (contract version {version}: {CLASSIC_FRAMES})"
     checks = [
         Check(
             "readable, CRCs valid",
             log["truncated"] is None,
-            "yes" if log["truncated"] is None else f"truncated: {log['truncated']}",
+            readable if log["truncated"] is None else f"truncated: {log['truncated']}",
             "yes",
         )
     ]

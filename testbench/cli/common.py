@@ -122,20 +122,29 @@ def live_option(p) -> None:
         "log (default 127.0.0.1:8765; port 0: any free one); open it in Foxglove with "
         "Open connection > Foxglove WebSocket",
     )
+    p.add_argument(
+        "--wait",
+        action="store_true",
+        help="with --live: hold the run before its first step until a viewer has subscribed to a topic "
+        "(Ctrl-C gives up), so that it sees the run from its start",
+    )
 
 
 @contextlib.contextmanager
 def live_server(args):
     """The --live server, said on stderr, stopped at the end (None without --live)."""
     if getattr(args, "live", None) is None:
+        if getattr(args, "wait", False):
+            raise BadInput("--wait: waits for a viewer of --live; give --live too")
         yield None
         return
     from ..viz.live import LiveServer, parse_address
 
     host, port = parse_address(args.live)
-    server = LiveServer(host, port)
+    server = LiveServer(host, port, wait=getattr(args, "wait", False))
     print(
-        f"testbench: live on ws://{server.host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)",
+        f"testbench: live on ws://{server.host}:{server.port} (Foxglove: Open connection > Foxglove WebSocket)"
+        + ("; the run starts when a viewer subscribes" if server.wait else ""),
         file=sys.stderr,
         flush=True,
     )

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from .common import EXIT_OK
@@ -10,6 +11,8 @@ from .common import EXIT_OK
 def cmd_export(args) -> int:
     from ..can.export import export
 
-    n = export(Path(args.log), args.format, Path(args.output))
+    n, notes = export(Path(args.log), args.format, Path(args.output), relative=args.relative)
+    for note in notes:
+        print(f"testbench: note: {note}", file=sys.stderr)
     print(f"wrote {n} frames to {args.output} ({args.format})")
     return EXIT_OK

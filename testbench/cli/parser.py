@@ -325,11 +325,18 @@ def make_parser() -> argparse.ArgumentParser:
         help="write a log's CAN frames as ASC, BLF, candump or CSV",
         description="Write the frames of a run log's /can/frames topic with python-can's writers: asc and "
         "blf (Vector CANoe/CANalyzer), candump (can-utils candump -l format), csv (SavvyCAN, "
-        "spreadsheets).  Timestamps: simulated seconds.  Exit 0 written, 2 bad input.",
+        "spreadsheets).  Each frame keeps its kind: extended id, CAN FD, bit-rate switch and error "
+        "state indicator (ASC CANFD lines, BLF CAN FD objects, candump ID##<flags><data>; CSV has no "
+        "form for CAN FD and refuses a log with FD frames).  Timestamps: the run's wall-clock start "
+        "plus the simulated time (--relative: the simulated time from 0).  Exit 0 written, 2 bad "
+        "input (nothing written).",
     )
     ex.add_argument("log", metavar="LOG.mcap")
     ex.add_argument("--format", required=True, choices=["asc", "blf", "candump", "csv"])
     ex.add_argument("-o", "--output", required=True, metavar="FILE")
+    ex.add_argument(
+        "--relative", action="store_true", help="times from the run's start (0), not from its wall-clock start"
+    )
     ex.set_defaults(func=cmd_export)
 
     rp = sub.add_parser(

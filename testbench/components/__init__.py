@@ -42,6 +42,9 @@ class Component:
     # set by the master from its rates: steps every ``every`` master steps from step ``phase`` on
     every: int = 1
     phase: int = 0
+    # inputs and outputs that are not signal ports (an FMU's String and Binary ones): name -> what
+    # they are, so that wiring one is said as such, not as a port that does not exist
+    other_ports: dict[str, str] = {}  # noqa: RUF012 (read-only here; a component sets its own)
 
     def __init__(self, name: str) -> None:
         self.name = name

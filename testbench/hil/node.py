@@ -32,8 +32,8 @@ from ..can.network import load_dbc
 from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, Interrupted, RunFailed
-from ..log import SCHEMAS
-from ..log.rows import seconds_json
+from ..log import CONTRACT_VERSION, SCHEMAS
+from ..log.rows import FRAME_FLAGS, seconds_json
 from ..log.target import check_output
 from ..log.worker import McapWriterProcess
 from ..scenario import arm_name
@@ -69,13 +69,14 @@ class NodeLog:
             sid = self.w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
             self.channels[topic] = self.w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self.info = {k: v if isinstance(v, str) else json.dumps(v) for k, v in info.items()}
-        self.w.add_metadata("testbench.start", {"contract_version": "1", **self.info})
+        self.w.add_metadata("testbench.start", {"contract_version": CONTRACT_VERSION, **self.info})
         self.counts = dict.fromkeys(self.channels, 0)
 
     def frame(self, t_ns: int, msg, sender: str) -> None:
+        kind = "".join(f',"{n}":{"true" if getattr(msg, n) else "false"}' for n in FRAME_FLAGS)
         data = (
-            '{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"}'  # noqa: UP031 (JSON braces)
-            % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender)
+            '{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"%s}'  # noqa: UP031 (JSON braces)
+            % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender, kind)
         ).encode()
         self.w.add_message(self.channels["/can/frames"], t_ns, data, t_ns)
         self.counts["/can/frames"] += 1
@@ -100,7 +101,7 @@ class NodeLog:
         self.w.add_metadata(
             "testbench",
             {
-                "contract_version": "1",
+                "contract_version": CONTRACT_VERSION,
                 **self.info,
                 "status": result.status,
                 "reason": result.reason,

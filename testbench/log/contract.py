@@ -26,7 +26,12 @@ from typing import Any
 
 from ..errors import BadInput
 
-CONTRACT_VERSION = "1"
+# 2: /can/frames records each frame's kind (is_extended_id, is_fd, bitrate_switch,
+# error_state_indicator); a version 1 log is read as classic frames with 11-bit ids where the id
+# fits (READS says what this testbench reads)
+CONTRACT_VERSION = "2"
+READS = ("1", "2")
+CLASSIC_FRAMES = "its CAN frames are read as classic frames, the version recording no FD or extended-id flags"
 PROFILE = ""  # plain JSON messages: no ROS profile
 
 SCHEMAS = {
@@ -96,8 +101,23 @@ SCHEMAS = {
                 "dlc": {"type": "integer", "description": "data length code"},
                 "data": {"type": "string", "description": "payload, hex"},
                 "sender": {"type": "string", "description": "the sending node (component name)"},
+                "is_extended_id": {"type": "boolean", "description": "a 29-bit id (from the DBC or the scenario)"},
+                "is_fd": {"type": "boolean", "description": "a CAN FD frame (the DBC's frame format)"},
+                "bitrate_switch": {"type": "boolean", "description": "CAN FD: the data phase at can.data_bitrate"},
+                "error_state_indicator": {"type": "boolean", "description": "CAN FD: the sender is error passive"},
             },
-            "required": ["t", "bus", "id", "dlc", "data", "sender"],
+            "required": [
+                "t",
+                "bus",
+                "id",
+                "dlc",
+                "data",
+                "sender",
+                "is_extended_id",
+                "is_fd",
+                "bitrate_switch",
+                "error_state_indicator",
+            ],
         },
     ),
     "/events": (

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from pathlib import Path
 from typing import Any, BinaryIO
 
 import orjson
 
+from ..errors import Interrupted
 from ..speedups import speedups
 from .contract import CONTRACT_VERSION, PROFILE, SCHEMAS
 from .rows import BATCH_STEPS, CHUNK_DURATION_NS, NUMPY_OPTION, JsonRows, dumps, format_frames, quoted_json
@@ -149,6 +151,11 @@ class McapLogger:
             self._channels[topic] = w.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_ids[template]
             )
+        if self.live is not None:  # (--live --wait: the viewer subscribes to the channels just advertised)
+            self.live.wait_for_viewer()
+        # the run's wall-clock start: exports put frames on the wall time line from it (fixed width:
+        # 19 digits, so that two runs of one scenario differ in these bytes only)
+        self.run_info = {**self.run_info, "wall_start_ns": str(time.time_ns())}
         w.add_metadata("testbench.start", self._metadata())
         self._targets_written = 0
         self._h_ns = master.h_ns
@@ -228,6 +235,8 @@ class McapLogger:
     def sample(self, t_ns: int) -> None:
         if self._file is None:
             return
+        if self.live is not None and self.live.gave_up is not None:  # stopped while waiting for a viewer
+            raise Interrupted(self.live.gave_up)
         try:
             self._sample(t_ns)
         except OSError as e:

@@ -77,16 +77,16 @@ class RecordedRun:
     def meta(self) -> dict[str, str]:
         """The ``testbench`` metadata (or ``testbench.start`` of a log cut off), values as strings;
         BadInput unless it is a testbench log of this contract version."""
-        from .contract import CONTRACT_VERSION
+        from .contract import READS
 
         records = self._read([])[0]
         if "testbench" not in records and "testbench.start" not in records:
             raise BadInput(f"{self.path}: not a testbench log")
         meta = records["testbench"] if "testbench" in records else records["testbench.start"]
-        if meta.get("contract_version") != CONTRACT_VERSION:
+        if meta.get("contract_version") not in READS:
             raise BadInput(
                 f"{self.path}: a log of contract version {meta.get('contract_version')!r}; this testbench "
-                f"reads version {CONTRACT_VERSION}"
+                f"reads versions {', '.join(READS)}"
             )
         return meta
 

@@ -201,20 +201,26 @@ def seconds_json(t_ns: int) -> str:
     return f"{sign}{s}.{ns:09d}"
 
 
+# a /can/frames message's flags, in the order it records them (log contract version 2)
+FRAME_FLAGS = ("is_extended_id", "is_fd", "bitrate_switch", "error_state_indicator")
+
+
 def py_format_frames(frames: list, cache: dict, quote) -> list[tuple[int, bytes]]:
     """The /can/frames messages of a batch of frames (msg, bus, sender): (log time ns, JSON).
-    cache keeps a template per (bus, id, dlc, sender) across batches (everything but the time
-    and the payload is fixed per those); quote is the C twin's (unused here).  Its C twin is
-    _speedups' format_frames (testbench/_speedups/rows.c)."""
+    cache keeps a template per (bus, id, dlc, sender, the frame's four flags) across batches
+    (everything but the time and the payload is fixed per those); quote is the C twin's (unused
+    here).  Its C twin is _speedups' format_frames (testbench/_speedups/rows.c)."""
     batch = []
     last_stamp, t_ns, t_text = None, 0, b""
     for msg, bus, sender in frames:
-        key = (bus, msg.arbitration_id, msg.dlc, sender)
+        flags = (bool(msg.is_extended_id), bool(msg.is_fd), bool(msg.bitrate_switch), bool(msg.error_state_indicator))
+        key = (bus, msg.arbitration_id, msg.dlc, sender, flags)
         template = cache.get(key)
         if template is None:
+            kind = "".join(f',"{n}":{"true" if on else "false"}' for n, on in zip(FRAME_FLAGS, flags, strict=True))
             template = cache[key] = (
-                '{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s}'  # noqa: UP031 (two stages)
-                % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender))
+                '{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s%s}'  # noqa: UP031 (two stages)
+                % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender), kind)
             ).encode()
         if msg.timestamp != last_stamp:  # the frames of one step share their time
             last_stamp = msg.timestamp

@@ -258,6 +258,10 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Loade
     path = Path(path)
     if path.suffix.lower() in (".ssp", ".ssd"):
         text = _ssp_scenario_text(path)
+        if "duration:" not in text and not any(o.partition("=")[0].strip() == "duration" for o in overrides):
+            raise BadInput(
+                f"{path}: no DefaultExperiment stopTime, the run's length: add one, or --set duration=SECONDS"
+            )
         loaded = loads(text, path, overrides)
         if "dt:" not in text and not any(o.partition("=")[0].strip() == "dt" for o in overrides):
             loaded.warnings.append(

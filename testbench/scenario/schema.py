@@ -110,6 +110,7 @@ class CanFaultSpec(_Strict):
     until: Number | None = None  # s: to (default: the end of the run)
     node: str | None = None  # silence: the component whose node stops sending
     id: Annotated[int, Field(ge=0, le=0x1FFFFFFF)] = 0  # babble: the frame ID flooded (0 wins every arbitration)
+    extended: bool = False  # babble: a 29-bit ID (never guessed from the ID's size)
     frames_per_step: Annotated[int, Field(ge=0, le=10_000)] = 0  # babble: 0 = enough to fill the bus
     bus: str | None = None  # babble: which bus (default: the first)
 

@@ -13,7 +13,11 @@ that a live view can be watched (a lockstep run otherwise goes as fast as it can
 
 from __future__ import annotations
 
+import logging
+import re
+import threading
 import time
+from typing import Any
 
 from ..errors import BadInput
 from ..hil.busspec import LOOPBACK
@@ -93,21 +97,84 @@ class _Tee:
         self.writer.finish()
 
 
-class LiveServer:
-    """The Foxglove SDK's WebSocket server for one run (``port`` is the one bound: 0 picks one)."""
+class _ViewerGone(logging.Filter):
+    """The SDK logs a viewer that went away without closing (a Foxglove tab killed, a dropped
+    network) as an ERROR: not the run's error.  It is logged once a client, at DEBUG."""
 
-    def __init__(self, host: str = LOOPBACK, port: int = DEFAULT_PORT, name: str = "testbench") -> None:
+    def __init__(self) -> None:
+        super().__init__()
+        self.seen: set[str] = set()
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = record.getMessage()
+        if "Connection reset by peer" not in text and "Broken pipe" not in text:
+            return True
+        client = re.search(r"client (\S+?):? ", text)
+        key = client.group(1) if client else text
+        if key in self.seen:
+            return False
+        self.seen.add(key)
+        record.levelno, record.levelname = logging.DEBUG, "DEBUG"
+        return logging.getLogger(record.name).isEnabledFor(logging.DEBUG)
+
+
+_VIEWER_GONE = _ViewerGone()
+
+
+def _subscription_listener(event: threading.Event) -> Any:
+    """A server listener that sets event at the first subscription (what ``--wait`` waits for);
+    made on use, so that importing this module does not load the SDK."""
+    from foxglove.websocket import ServerListener
+
+    class Subscribed(ServerListener):
+        def on_subscribe(self, client, channel) -> None:
+            event.set()
+
+    return Subscribed()
+
+
+class LiveServer:
+    """The Foxglove SDK's WebSocket server for one run (``port`` is the one bound: 0 picks one).
+    wait: ``wait_for_viewer`` holds the run until a viewer has subscribed to one of its topics."""
+
+    def __init__(
+        self, host: str = LOOPBACK, port: int = DEFAULT_PORT, name: str = "testbench", wait: bool = False
+    ) -> None:
         import foxglove
 
+        poller = logging.getLogger("foxglove.websocket.connected_client.poller")  # (the SDK's, via pyo3-log)
+        if _VIEWER_GONE not in poller.filters:
+            poller.addFilter(_VIEWER_GONE)
         self.context = foxglove.Context()
+        self.wait = wait
+        self.gave_up: str | None = None  # why the wait for a viewer ended without one
+        self._subscribed = threading.Event()
         try:
-            self.server = foxglove.start_server(name=name, host=host, port=port, context=self.context)
+            self.server = foxglove.start_server(
+                name=name,
+                host=host,
+                port=port,
+                context=self.context,
+                server_listener=_subscription_listener(self._subscribed),
+            )
         except Exception as e:  # the port is taken, the host is not ours  # noqa: BLE001
             raise BadInput(f"--live {host}:{port}: cannot serve there ({e})") from None
         self.host, self.port = host, self.server.port
 
     def tee(self, writer) -> _Tee:
         return _Tee(writer, self)
+
+    def wait_for_viewer(self) -> None:
+        """With wait: return once a viewer has subscribed to a topic (its channels are advertised
+        by then: the log's start registered them).  A signal ends the wait: ``gave_up`` says why,
+        and the logger ends the run as interrupted at its first sample, its log finished."""
+        if not self.wait:
+            return
+        try:
+            while not self._subscribed.wait(0.1):  # (short waits: a signal handler runs between them)
+                pass
+        except KeyboardInterrupt as e:
+            self.gave_up = str(e) or "interrupted by the user"
 
     def stop(self) -> None:
         self.server.stop()

@@ -34,7 +34,7 @@ from ...errors import BadInput, RunFailed
 from .. import Component, Port
 from .archive import extract, read_model_description, sha256_of
 from .params import resolve_params
-from .ports import VariableGroup, group_variables, port_layout, start_value, structural_max
+from .ports import ELEMENT, VariableGroup, group_variables, port_layout, start_value, structural_max, type_of
 from .stepper import FmiHotPath
 
 # FMI 2 log messages.  FMPy's C proxy (fmpy.logging.addLoggerProxy), which formats the printf-style
@@ -115,6 +115,11 @@ class FMUComponent(FmiHotPath, Component):
         self._inputs, self._outputs, self._params = port_layout(groups)
         self.inputs = tuple(Port(g.name, g.size, g.unit, g.type) for g in self._inputs)
         self.outputs = tuple(Port(g.name, g.size, g.unit, g.type) for g in self._outputs)
+        self.other_ports = {
+            ELEMENT.sub(r"\g<base>", v.name): f"{type_of(v, self.fmi_version)} {v.causality}"
+            for v in self.md.modelVariables
+            if v.causality in ("input", "output") and type_of(v, self.fmi_version) in ("String", "Binary")
+        }
 
     def set_params(self, params: dict) -> None:
         """Parameter values to set before initialization (BadInput for unknown names, sizes or
