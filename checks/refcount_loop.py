@@ -18,7 +18,9 @@ Each test runs ``--rounds`` times (10,000), or as many rounds as fit in ``--budg
 when one round takes longer: those tests already make thousands of C calls a round (the codec
 tests encode and decode hundreds of values of every signal, the rate watch thousands of samples),
 so that a leak of one object a call shows as thousands of blocks a round.  A test leaks when
-every window grows, and its growth over the windows is at least one block (or reference) a round.
+every window grows by at least half a block (or reference) a round, the last by at least half as
+much as the first, and the windows by one a round in all: a cache that fills grows less and less,
+and stops; a leak does not.
 Exit 0 clean, 1 a leak.
 """
 
@@ -103,10 +105,13 @@ def sample(objects: dict[str, object]) -> dict[str, int]:
 def watch(name: str, fn: Callable[[], None], rounds: int, budget_s: float, objects: dict[str, object]) -> str | None:
     t0 = time.perf_counter()
     fn()
-    fn()  # warm-up: caches, lazy imports, the first chunk buffers
-    per = max(time.perf_counter() - t0, 1e-9) / 2
+    per = max(time.perf_counter() - t0, 1e-9)
     n = max(WINDOWS * 5, min(rounds, int(budget_s / per)))
     window = max(1, n // WINDOWS)
+    # warm-up, a window and at least 10 rounds: caches, lazy imports, numpy's ctypes types (a
+    # RateWatch round made 17, 8, 4, -1, 1, 2 blocks in its first six windows of five), chunk buffers
+    for _ in range(max(10, window)):
+        fn()
     # what taking a sample itself leaves (the kept sample's dict and its large ints): measured
     # with no round between two samples, and taken off each window's growth
     idle = [sample(objects), sample(objects)]
@@ -120,7 +125,10 @@ def watch(name: str, fn: Callable[[], None], rounds: int, budget_s: float, objec
     for key in samples[0]:
         steps = [b[key] - a[key] - cost[key] for a, b in itertools.pairwise(samples)]
         total = sum(steps)
-        if all(s > 0 for s in steps) and total >= WINDOWS * window:
+        # a leak grows every window by about as much (one block or reference a round at least);
+        # what fills a cache grows less and less, and stops
+        steady = steps[-1] >= steps[0] / 2
+        if all(s >= max(1, window // 2) for s in steps) and steady and total >= WINDOWS * window:
             grown.append(f"{key} +{total} over {WINDOWS * window} rounds")
     verdict = "LEAK " + "; ".join(grown) if grown else "ok"
     print(f"{name:72s} {WINDOWS * window:6d} rounds  {verdict}", flush=True)

@@ -149,7 +149,9 @@ def _value(p: ET.Element, where: str):
         raise BadInput(f"{where}: parameter {p.get('name')!r}: {text!r} is not a {kind}") from None
 
 
-def _parameter_set(root: ET.Element, where: str, prefix: str = "") -> dict[str, object]:
+def _parameter_set(root: ET.Element, where: str, prefix: str = "", file: str | None = None) -> dict[str, object]:
+    """A ParameterSet's values by name; file: the file it is in, so that a parameter's error cites
+    the parameter's own line (where: what it belongs to, said after it)."""
     if _local(root.tag) != "ParameterSet":
         raise BadInput(f"{where}: expected an ssv:ParameterSet, found {_local(root.tag)}")
     params = {}
@@ -162,7 +164,7 @@ def _parameter_set(root: ET.Element, where: str, prefix: str = "") -> dict[str, 
                 if not name.startswith(prefix):
                     continue  # (a shared .ssv: the component's parameters carry its prefix)
                 name = name[len(prefix) :]
-            params[name] = _value(p, where)
+            params[name] = _value(p, f"{at_line(file, p)}: {where}" if file is not None else where)
     return params
 
 
@@ -231,6 +233,119 @@ class _Source:
         return target
 
 
+def _component(el: ET.Element, name: str, src: _Source, at: str, file: str) -> SspComponent:
+    """An ssd:Component: its FMU and its parameter bindings (file: the SSD, as errors name it)."""
+    implementation = el.get("implementation", "any")
+    if implementation not in ("any", "CoSimulation"):
+        raise BadInput(
+            f"{at}: implementation {implementation!r}: the bench steps FMUs as co-simulation "
+            f"(implementation CoSimulation or any)"
+        )
+    ctype = el.get("type", "application/x-fmu-sharedlibrary")
+    if ctype != "application/x-fmu-sharedlibrary":
+        raise BadInput(f"{at}: component type {ctype!r}: only FMUs (application/x-fmu-sharedlibrary) are supported")
+    source = el.get("source")
+    if not source:
+        raise BadInput(f"{at}: no source (the FMU's path)")
+    comp = SspComponent(name, src.fmu(source, at))
+    bindings = _child(el, "ParameterBindings")
+    for binding in _children(bindings, "ParameterBinding") if bindings is not None else []:
+        if _child(binding, "ParameterMapping") is not None:
+            raise BadInput(f"{at}: parameter mappings are not supported (bind the FMU's own names)")
+        prefix = binding.get("prefix", "")
+        if binding.get("source"):
+            source_file = binding.get("source", "")
+            bwhere = f"{at}: {source_file}"
+            ssv = f"{src.path}!{source_file}" if src.zip is not None else str(src.path.parent / source_file)
+            params = _parameter_set(_parse_xml(src.read(source_file, at), bwhere), f"element {name!r}", prefix, ssv)
+            comp.params.update(params)
+        else:
+            values = _child(binding, "ParameterValues")
+            sets = _children(values, "ParameterSet") if values is not None else []
+            for ps in sets:
+                comp.params.update(_parameter_set(ps, f"element {name!r}", prefix, file))
+    return comp
+
+
+def _flatten(
+    system: ET.Element, prefix: str, src: _Source, where: str, sname: str
+) -> tuple[list[SspComponent], dict[str, str], dict[str, list[str]], dict[str, str]]:
+    """A system's components (a nested system's flattened into them, named ``<subsystem>_<name>``),
+    its wiring ("comp.input" -> "comp.output"), and its own connectors as its connections use
+    them: inbound (connector -> the inputs inside that it feeds) and outbound (connector -> the
+    output inside that feeds it), for the system around it to wire through."""
+    components: list[SspComponent] = []
+    local: set[str] = set()  # this system's own components, by their SSP names
+    nested: dict[str, tuple[dict[str, list[str]], dict[str, str]]] = {}  # subsystem -> its connectors
+    wiring: dict[str, str] = {}
+    elements = _child(system, "Elements")
+    for el in list(elements) if elements is not None else []:
+        kind, name = _local(el.tag), el.get("name", "")
+        at = f"{at_line(where, el)}: element {name!r}"
+        if kind == "System":
+            inner, inner_wiring, inner_in, inner_out = _flatten(el, f"{prefix}{name}_", src, where, name)
+            components += inner
+            wiring.update(inner_wiring)
+            nested[name] = (inner_in, inner_out)
+            continue
+        if kind == "SignalDictionaryReference":
+            raise BadInput(f"{at}: signal dictionaries are not supported")
+        if kind != "Component":
+            raise BadInput(f"{at}: a {kind} element is not supported")
+        components.append(_component(el, prefix + name, src, at, where))
+        local.add(name)
+    counts: dict[str, int] = {}
+    for c in components:
+        counts[c.name] = counts.get(c.name, 0) + 1
+    twice = sorted(n for n, k in counts.items() if k > 1)
+    if twice:
+        raise BadInput(
+            f"{at_line(where, system)}: system {sname}: flattened, two components are named {twice[0]!r} "
+            f"(a nested system's components are named <subsystem>_<name>)"
+        )
+    inbound: dict[str, list[str]] = {}
+    outbound: dict[str, str] = {}
+    connections = _child(system, "Connections")
+    for conn in _children(connections, "Connection") if connections is not None else []:
+        a, ac = conn.get("startElement"), conn.get("startConnector")
+        end, bc = conn.get("endElement"), conn.get("endConnector")
+        at = f"{at_line(where, conn)}: connection {a or sname}.{ac} -> {end or sname}.{bc}"
+        if not ac or not bc:
+            raise BadInput(f"{at}: a connection names its startConnector and its endConnector")
+        for which in (a, end):
+            if which is not None and which not in local and which not in nested:
+                known = sorted(local | set(nested))
+                raise BadInput(f"{at}: no component {which!r} (components: {', '.join(known)})")
+        if _child(conn, "LinearTransformation") is not None or _child(conn, "MapTransformation") is not None:
+            raise BadInput(f"{at}: connection transformations are not supported")
+        # what drives it: a component's output, a subsystem's (through its connector), or this
+        # system's own input connector (None: the system around this one says what feeds it)
+        source: str | None
+        if a is None:
+            source = None
+        elif a in nested:
+            found = nested[a][1].get(ac)
+            if found is None:
+                raise BadInput(f"{at}: subsystem {a} has no output connector {ac!r} fed inside it")
+            source = found
+        else:
+            source = f"{prefix}{a}.{ac}"
+        if end is None:
+            if source is None:
+                raise BadInput(f"{at}: a connection from the system's input to its output, no component between")
+            outbound[bc] = source
+            continue
+        sinks = nested[end][0].get(bc, []) if end in nested else [f"{prefix}{end}.{bc}"]
+        for key in sinks:
+            if source is None:
+                inbound.setdefault(ac, []).append(key)
+            elif key in wiring:
+                raise BadInput(f"{at}: {key} already has a source ({wiring[key]}): an input takes one connection")
+            else:
+                wiring[key] = source
+    return components, wiring, inbound, outbound
+
+
 def read(path: str | Path) -> System:
     """The system an .ssp or .ssd describes; BadInput naming the file and element otherwise."""
     path = Path(path)
@@ -267,68 +382,13 @@ def read(path: str | Path) -> System:
             f"{at_line(where, system_bindings)}: system {sname}: parameter bindings of the system itself are not "
             "supported (bind parameters to each component)"
         )
-    connectors = _child(system, "Connectors")
-    system_connectors = {c.get("name") for c in (_children(connectors, "Connector") if connectors is not None else [])}
-    components: list[SspComponent] = []
-    elements = _child(system, "Elements")
-    for el in list(elements) if elements is not None else []:
-        kind, name = _local(el.tag), el.get("name", "")
-        at = f"{at_line(where, el)}: element {name!r}"
-        if kind in ("System", "SignalDictionaryReference"):
-            raise BadInput(f"{at}: nested systems and signal dictionaries are not supported (flatten the system)")
-        implementation = el.get("implementation", "any")
-        if implementation not in ("any", "CoSimulation"):
-            raise BadInput(
-                f"{at}: implementation {implementation!r}: the bench steps FMUs as co-simulation "
-                f"(implementation CoSimulation or any)"
-            )
-        if kind != "Component":
-            raise BadInput(f"{at}: a {kind} element is not supported")
-        ctype = el.get("type", "application/x-fmu-sharedlibrary")
-        if ctype != "application/x-fmu-sharedlibrary":
-            raise BadInput(f"{at}: component type {ctype!r}: only FMUs (application/x-fmu-sharedlibrary) are supported")
-        source = el.get("source")
-        if not source:
-            raise BadInput(f"{at}: no source (the FMU's path)")
-        comp = SspComponent(name, src.fmu(source, at))
-        bindings = _child(el, "ParameterBindings")
-        for binding in _children(bindings, "ParameterBinding") if bindings is not None else []:
-            if _child(binding, "ParameterMapping") is not None:
-                raise BadInput(f"{at}: parameter mappings are not supported (bind the FMU's own names)")
-            prefix = binding.get("prefix", "")
-            if binding.get("source"):
-                source_file = binding.get("source", "")
-                bwhere = f"{at}: {source_file}"
-                comp.params.update(_parameter_set(_parse_xml(src.read(source_file, at), bwhere), bwhere, prefix))
-            else:
-                values = _child(binding, "ParameterValues")
-                sets = _children(values, "ParameterSet") if values is not None else []
-                for ps in sets:
-                    comp.params.update(_parameter_set(ps, at, prefix))
-        components.append(comp)
-    names = {c.name for c in components}
-    wiring: dict[str, str] = {}
-    connections = _child(system, "Connections")
-    for conn in _children(connections, "Connection") if connections is not None else []:
-        a, ac = conn.get("startElement"), conn.get("startConnector")
-        end, bc = conn.get("endElement"), conn.get("endConnector")
-        at = f"{at_line(where, conn)}: connection {a or sname}.{ac} -> {end or sname}.{bc}"
-        if not ac or not bc:
-            raise BadInput(f"{at}: a connection names its startConnector and its endConnector")
-        if a is None or end is None or a not in names or end not in names:
-            which = a if a is None or a not in names else end
-            if which is None or (ac in system_connectors or bc in system_connectors):
-                raise BadInput(
-                    f"{at}: connections to the system's own connectors are not supported "
-                    f"(the scenario drives the system's inputs: wire components to components)"
-                )
-            raise BadInput(f"{at}: no component {which!r} (components: {', '.join(sorted(names))})")
-        if _child(conn, "LinearTransformation") is not None or _child(conn, "MapTransformation") is not None:
-            raise BadInput(f"{at}: connection transformations are not supported")
-        key = f"{end}.{bc}"
-        if key in wiring:
-            raise BadInput(f"{at}: {key} already has a source ({wiring[key]}): an input takes one connection")
-        wiring[key] = f"{a}.{ac}"
+    components, wiring, inbound, outbound = _flatten(system, "", src, where, sname)
+    if inbound or outbound:
+        used = sorted({*inbound, *outbound})
+        raise BadInput(
+            f"{where}: system {sname}: connections to the system's own connectors ({', '.join(used)}) are not "
+            f"supported (the scenario drives the system's inputs: wire components to components)"
+        )
     exp = _child(root, "DefaultExperiment")
     start = seconds_json(exp, "startTime", at_line(where, exp)) if exp is not None else None
     stop = seconds_json(exp, "stopTime", at_line(where, exp)) if exp is not None else None

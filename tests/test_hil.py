@@ -58,14 +58,17 @@ def kinds(msgs):
 def test_the_pacer_keeps_absolute_deadlines():
     p = Pacer(period_ns=2_000_000)
     p.start()
+    late = []
     for k in range(50):
-        p.wait(k)
+        late.append(p.wait(k))
         if k == 20:
             time.sleep(0.005)  # an overrun: the next deadlines stay where they were
     r = p.report()
     assert r["steps"] == 50 and r["deadline_misses"] >= 1
-    # absolute deadlines: step 49 starts 98 ms after step 0, not 98 ms plus the overrun
-    assert abs(p.starts[-1] - 49 * 2_000_000) < 1_000_000
+    # absolute deadlines: step 49's deadline is 98 ms after step 0, not 98 ms plus the overrun; it
+    # starts at that deadline plus however late the machine made it (a loaded machine: a ms or two)
+    assert p.starts[-1] - late[-1] == 49 * 2_000_000
+    assert late[21] >= 1_000_000  # (the step after the overrun was late, by the overrun's share)
 
 
 def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmus, short, server, tmp_path):

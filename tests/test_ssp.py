@@ -198,7 +198,7 @@ BAD = [
         ),
         "only FMUs",
     ),
-    (lambda s: s.replace("<ssd:Elements>", '<ssd:Elements><ssd:System name="inner"/>'), "nested systems"),
+    (lambda s: s.replace("<ssd:Elements>", '<ssd:Elements><ssd:SignalDictionaryReference name="d"/>'), "dictionar"),
     (
         lambda s: s.replace('endElement="pd" endConnector="v[1]"', 'endElement="pdx" endConnector="v[1]"'),
         "no component 'pdx'",
@@ -367,12 +367,70 @@ def test_an_empty_system_binding_as_other_tools_write_it_is_ignored(tmp_path, bu
     assert [c.name for c in system.components] == ["pd", "arm"]
 
 
-def test_a_nested_system_is_said_as_such_behind_an_empty_binding(tmp_path, built_fmus):
-    ssd = SSD.replace("    <ssd:Elements>\n", EMPTY_SYSTEM_BINDINGS + "    <ssd:Elements>\n", 1).replace(
-        "    </ssd:Elements>", '      <ssd:System name="inner"/>\n    </ssd:Elements>', 1
+# the PD inside a subsystem "ctrl" whose connectors wire it to the arm: the loop of SSD, nested
+NESTED = (
+    SSD.replace(
+        '      <ssd:Component name="pd" source="resources/pd_1.fmu"',
+        """      <ssd:System name="ctrl">
+        <ssd:Connectors>
+          <ssd:Connector name="angle" kind="input"><ssc:Real/></ssd:Connector>
+          <ssd:Connector name="rate" kind="input"><ssc:Real/></ssd:Connector>
+          <ssd:Connector name="torque" kind="output"><ssc:Real/></ssd:Connector>
+        </ssd:Connectors>
+        <ssd:Elements>
+      <ssd:Component name="pd" source="resources/pd_1.fmu\"""",
+        1,
     )
-    line = _line_of(ssd, '<ssd:System name="inner"/>')
-    with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: element 'inner': nested systems"):
+    .replace(
+        '      </ssd:Component>\n      <ssd:Component name="arm"',
+        """      </ssd:Component>
+        </ssd:Elements>
+        <ssd:Connections>
+          <ssd:Connection startConnector="angle" endElement="pd" endConnector="q[1]"/>
+          <ssd:Connection startConnector="rate" endElement="pd" endConnector="v[1]"/>
+          <ssd:Connection startElement="pd" startConnector="tau[1]" endConnector="torque"/>
+        </ssd:Connections>
+      </ssd:System>
+      <ssd:Component name="arm\"""",
+        1,
+    )
+    .replace(
+        """      <ssd:Connection startElement="arm" startConnector="q[1]" endElement="pd" endConnector="q[1]"/>
+      <ssd:Connection startElement="arm" startConnector="v[1]" endElement="pd" endConnector="v[1]"/>
+      <ssd:Connection startElement="pd" startConnector="tau[1]" endElement="arm" endConnector="tau[1]"/>""",
+        """      <ssd:Connection startElement="arm" startConnector="q[1]" endElement="ctrl" endConnector="angle"/>
+      <ssd:Connection startElement="arm" startConnector="v[1]" endElement="ctrl" endConnector="rate"/>
+      <ssd:Connection startElement="ctrl" startConnector="torque" endElement="arm" endConnector="tau[1]"/>""",
+        1,
+    )
+)
+
+
+def test_a_nested_system_is_flattened_with_its_connectors_wired_through(tmp_path, built_fmus, loop_ssp):
+    """Its components are named <subsystem>_<name>; a connection to a subsystem's connector reaches
+    the component inside; the flattened loop runs as the flat one (the same motion)."""
+    assert NESTED.count("<ssd:System ") == 2
+    flat, nested = ssp.read(loop_ssp), ssp.read(_ssp(tmp_path, NESTED, "nested.ssp"))
+    assert [c.name for c in nested.components] == ["ctrl_pd", "arm"]
+    assert nested.components[0].params == flat.components[0].params
+    assert nested.wiring == {"ctrl_pd.q[1]": "arm.q[1]", "ctrl_pd.v[1]": "arm.v[1]", "arm.tau[1]": "ctrl_pd.tau[1]"}
+    a = run(scenario.load(loop_ssp), tmp_path / "flat.mcap")
+    b = run(scenario.load(tmp_path / "nested.ssp"), tmp_path / "nested.mcap")
+    assert a.status.ok and b.status.ok
+    q_flat = [m["y"] for _, m in RecordedRun(tmp_path / "flat.mcap")._messages("/arm/io")]
+    q_nested = [m["y"] for _, m in RecordedRun(tmp_path / "nested.mcap")._messages("/arm/io")]
+    assert q_nested == q_flat
+
+
+def test_a_nested_system_behind_an_empty_binding_loads(tmp_path, built_fmus):
+    ssd = NESTED.replace("    <ssd:Elements>\n", EMPTY_SYSTEM_BINDINGS + "    <ssd:Elements>\n", 1)
+    assert [c.name for c in ssp.read(_ssp(tmp_path, ssd)).components] == ["ctrl_pd", "arm"]
+
+
+def test_a_subsystem_output_fed_by_nothing_is_said_at_its_connection(tmp_path, built_fmus):
+    ssd = NESTED.replace('<ssd:Connection startElement="pd" startConnector="tau[1]" endConnector="torque"/>', "")
+    line = _line_of(ssd, 'startElement="ctrl" startConnector="torque"')
+    with pytest.raises(BadInput, match=rf"ssd:{line}: connection ctrl.torque -> arm.tau\[1\]: subsystem ctrl has no"):
         ssp.read(_ssp(tmp_path, ssd))
 
 
@@ -389,6 +447,10 @@ def test_an_error_cites_the_elements_own_line(tmp_path, built_fmus):
     line = _line_of(ssd, 'startConnector="v[1]" endElement="pd"/>')
     with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: connection arm.v\[1\] -> pd.None"):
         ssp.read(_ssp(tmp_path, ssd))
+    lots = SSD.replace('<ssv:Real value="250"/>', '<ssv:Real value="lots"/>')
+    line = _line_of(lots, '<ssv:Parameter name="kp[1]">')
+    with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: element 'pd': parameter 'kp\[1\]': 'lots'"):
+        ssp.read(_ssp(tmp_path, lots, "lots.ssp"))
     bad = SSD.replace('stopTime="2"', 'stopTime="soon"')
     line = _line_of(bad, "<ssd:DefaultExperiment")
     with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: DefaultExperiment stopTime='soon'"):
