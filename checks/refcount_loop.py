@@ -18,9 +18,9 @@ Each test runs ``--rounds`` times (10,000), or as many rounds as fit in ``--budg
 when one round takes longer: those tests already make thousands of C calls a round (the codec
 tests encode and decode hundreds of values of every signal, the rate watch thousands of samples),
 so that a leak of one object a call shows as thousands of blocks a round.  A test leaks when
-every window grows by at least half a block (or reference) a round, the last by at least half as
-much as the first, and the windows by one a round in all: a cache that fills grows less and less,
-and stops; a leak does not.
+every window grows by at least half a block (or reference) a round and by 64 at least, the last by
+at least half as much as the first, and the windows by one a round in all: a cache that fills grows
+less and less, and stops; a leak does not (see FLOOR for what the 64 costs).
 Exit 0 clean, 1 a leak.
 """
 
@@ -39,6 +39,13 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 WINDOWS = 4  # measured windows after the warm-up (caches filled, lazy imports done)
+# Each window must grow by this much at least: a test that takes a second a round runs five rounds
+# a window, and numpy's and ctypes' caches still grow a few blocks a round there (26 to 74 blocks
+# over 20 rounds of the RateWatch test); a leak in a C call grows by hundreds a round in every test
+# (each makes hundreds of C calls a round: the RateWatch test builds 300 watchers), the cheap tests
+# run thousands of rounds a window.  The cost: a leak of one block a round in a test that runs
+# fewer than 128 rounds a window goes unseen.
+FLOOR = 64
 
 
 def equality_tests() -> list[tuple[str, Callable[[], None]]]:
@@ -128,7 +135,7 @@ def watch(name: str, fn: Callable[[], None], rounds: int, budget_s: float, objec
         # a leak grows every window by about as much (one block or reference a round at least);
         # what fills a cache grows less and less, and stops
         steady = steps[-1] >= steps[0] / 2
-        if all(s >= max(1, window // 2) for s in steps) and steady and total >= WINDOWS * window:
+        if all(s >= max(FLOOR, window // 2) for s in steps) and steady and total >= WINDOWS * window:
             grown.append(f"{key} +{total} over {WINDOWS * window} rounds")
     verdict = "LEAK " + "; ".join(grown) if grown else "ok"
     print(f"{name:72s} {WINDOWS * window:6d} rounds  {verdict}", flush=True)
