@@ -72,25 +72,27 @@ def test_an_integer_input_that_does_not_fit_fails_the_run_naming_the_port(typed_
     assert status.status == "failed" and "Int8 input i8 got [200.0]" in status.reason and "-128..127" in status.reason
 
 
-def test_wiring_a_string_port_says_it_is_not_a_signal_port(typed_fmu, tmp_path):
-    """A String input exists (as in the Reference-FMUs' Feedthrough) but is not a signal port: said
-    as such, not as a port the FMU does not have."""
+def _with_variable(fmu: Path, out: Path, variable: str) -> Path:
+    """A copy of fmu whose modelDescription.xml declares one more variable (its binary unchanged)."""
     import zipfile
 
-    src = zipfile.ZipFile(typed_fmu)
-    md = (
-        src.read("modelDescription.xml")
-        .decode()
-        .replace(
-            "  </ModelVariables>",
-            '    <String name="note" valueReference="98" causality="input" variability="discrete">'
-            '<Start value=""/></String>\n  </ModelVariables>',
-        )
-    )
-    out = tmp_path / "noted.fmu"
+    src = zipfile.ZipFile(fmu)
+    end = "  </ModelVariables>"
+    md = src.read("modelDescription.xml").decode().replace(end, f"    {variable}\n{end}")
     with zipfile.ZipFile(out, "w") as z:
         for info in src.infolist():
             z.writestr(info, md if info.filename == "modelDescription.xml" else src.read(info.filename))
+    return out
+
+
+def test_wiring_a_string_port_says_it_is_not_a_signal_port(typed_fmu, tmp_path):
+    """A String input exists (as in the Reference-FMUs' Feedthrough) but is not a signal port: said
+    as such, not as a port the FMU does not have."""
+    out = _with_variable(
+        typed_fmu,
+        tmp_path / "noted.fmu",
+        '<String name="note" valueReference="98" causality="input" variability="discrete"><Start value=""/></String>',
+    )
     a, b = FMUComponent("a", typed_fmu), FMUComponent("b", out)
     assert "note" not in [p.name for p in b.inputs] and b.other_ports == {"note": "String input"}
     wiring = {f"{c.name}.{p.name}": None for c in (a, b) for p in c.inputs}
@@ -104,22 +106,12 @@ def test_wiring_a_string_port_says_it_is_not_a_signal_port(typed_fmu, tmp_path):
 
 
 def test_an_fmi3_fmu_with_clocks_is_refused_as_such(typed_fmu, tmp_path):
-    import zipfile
-
-    src = zipfile.ZipFile(typed_fmu)
-    md = (
-        src.read("modelDescription.xml")
-        .decode()
-        .replace(
-            "  </ModelVariables>",
-            '    <Clock name="tick" valueReference="99" causality="input" variability="discrete" '
-            'intervalVariability="triggered"/>\n  </ModelVariables>',
-        )
+    out = _with_variable(
+        typed_fmu,
+        tmp_path / "clocked.fmu",
+        '<Clock name="tick" valueReference="99" causality="input" variability="discrete" '
+        'intervalVariability="triggered"/>',
     )
-    out = tmp_path / "clocked.fmu"
-    with zipfile.ZipFile(out, "w") as z:
-        for info in src.infolist():
-            z.writestr(info, md if info.filename == "modelDescription.xml" else src.read(info.filename))
     with pytest.raises(BadInput, match=r"a clocked FMU .Clock variables tick."):
         FMUComponent("c", out)
 

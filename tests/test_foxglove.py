@@ -11,6 +11,7 @@ import re
 import struct
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -279,14 +280,8 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
     assert times == sorted(times)  # served in the order of simulated time
 
 
-def test_live_wait_holds_the_run_until_a_viewer_subscribes_and_it_sees_the_first_step(tmp_path, built_fmus):
-    """--live --wait: nothing is stepped before a viewer subscribes (the run, as fast as it goes
-    otherwise, is still there a second later), and that viewer receives the joint state of t0."""
-    import time
-
-    from websockets.sync.client import connect
-
-    log = tmp_path / "waited.mcap"
+def _waiting_live_run(log: Path) -> tuple[subprocess.Popen, str]:
+    """Table I run with --live on a free port and --wait: the process and the server's URL."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "testbench", "run", str(TABLE1), "--live", "127.0.0.1:0", "--wait", "-o", str(log)],
         stdout=subprocess.DEVNULL,
@@ -295,8 +290,20 @@ def test_live_wait_holds_the_run_until_a_viewer_subscribes_and_it_sees_the_first
     )
     line = proc.stderr.readline()
     assert "live on ws://127.0.0.1:" in line and "starts when a viewer subscribes" in line, line
+    return proc, line.split()[3].rstrip(";")
+
+
+def test_live_wait_holds_the_run_until_a_viewer_subscribes_and_it_sees_the_first_step(tmp_path, built_fmus):
+    """--live --wait: nothing is stepped before a viewer subscribes (the run, as fast as it goes
+    otherwise, is still there a second later), and that viewer receives the joint state of t0."""
+    import time
+
+    from websockets.sync.client import connect
+
+    log = tmp_path / "waited.mcap"
+    proc, url = _waiting_live_run(log)
     received = []
-    with connect(line.split()[3].rstrip(";"), subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
+    with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
         topics = {}
         while "/plant/joint_state" not in topics:
             m = json.loads(ws.recv(timeout=10))
@@ -326,14 +333,8 @@ def test_a_viewer_that_dies_is_not_printed_as_an_error(tmp_path, built_fmus):
     import time
 
     log = tmp_path / "gone.mcap"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "testbench", "run", str(TABLE1), "--live", "127.0.0.1:0", "--wait", "-o", str(log)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    line = proc.stderr.readline()
-    port = int(line.split()[3].rstrip(";").rsplit(":", 1)[1])
+    proc, url = _waiting_live_run(log)
+    port = int(url.rsplit(":", 1)[1])
     s = socket.create_connection(("127.0.0.1", port), timeout=10)
     s.send(
         b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"

@@ -33,7 +33,7 @@ from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, Interrupted, RunFailed
 from ..log import CONTRACT_VERSION, SCHEMAS
-from ..log.rows import FRAME_FLAGS, seconds_json
+from ..log.rows import frame_flags, frame_kind_json, seconds_json
 from ..log.target import check_output
 from ..log.worker import McapWriterProcess
 from ..scenario import arm_name
@@ -73,7 +73,7 @@ class NodeLog:
         self.counts = dict.fromkeys(self.channels, 0)
 
     def frame(self, t_ns: int, msg, sender: str) -> None:
-        kind = "".join(f',"{n}":{"true" if getattr(msg, n) else "false"}' for n in FRAME_FLAGS)
+        kind = frame_kind_json(frame_flags(msg))
         data = (
             '{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"%s}'  # noqa: UP031 (JSON braces)
             % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender, kind)

@@ -205,6 +205,16 @@ def seconds_json(t_ns: int) -> str:
 FRAME_FLAGS = ("is_extended_id", "is_fd", "bitrate_switch", "error_state_indicator")
 
 
+def frame_flags(msg) -> tuple[bool, ...]:
+    """A can.Message's kind, as FRAME_FLAGS names it."""
+    return tuple(bool(getattr(msg, name)) for name in FRAME_FLAGS)
+
+
+def frame_kind_json(flags: tuple[bool, ...]) -> str:
+    """The JSON members that end a /can/frames message: ',"is_extended_id":false,...'."""
+    return "".join(f',"{n}":{"true" if on else "false"}' for n, on in zip(FRAME_FLAGS, flags, strict=True))
+
+
 def py_format_frames(frames: list, cache: dict, quote) -> list[tuple[int, bytes]]:
     """The /can/frames messages of a batch of frames (msg, bus, sender): (log time ns, JSON).
     cache keeps a template per (bus, id, dlc, sender, the frame's four flags) across batches
@@ -213,11 +223,11 @@ def py_format_frames(frames: list, cache: dict, quote) -> list[tuple[int, bytes]
     batch = []
     last_stamp, t_ns, t_text = None, 0, b""
     for msg, bus, sender in frames:
-        flags = (bool(msg.is_extended_id), bool(msg.is_fd), bool(msg.bitrate_switch), bool(msg.error_state_indicator))
+        flags = frame_flags(msg)
         key = (bus, msg.arbitration_id, msg.dlc, sender, flags)
         template = cache.get(key)
         if template is None:
-            kind = "".join(f',"{n}":{"true" if on else "false"}' for n, on in zip(FRAME_FLAGS, flags, strict=True))
+            kind = frame_kind_json(flags)
             template = cache[key] = (
                 '{"t":%%s,"bus":%s,"id":%d,"dlc":%d,"data":"%%s","sender":%s%s}'  # noqa: UP031 (two stages)
                 % (json.dumps(bus), msg.arbitration_id, msg.dlc, json.dumps(sender), kind)
