@@ -38,6 +38,7 @@ from .master import Master
 from .metrics import TargetMonitor
 from .monitors import OscillationMonitor
 from .scenario import LoadedScenario, arm_name, seconds_to_ns
+from .scenario.schema import TransformedWire
 
 
 @dataclass
@@ -347,7 +348,20 @@ def build_system(
         impulses.setdefault(target, []).append(Impulse(t, imp.joint, float(imp.torque)))
 
     components = sources + listed
-    wiring = dict(spec.wiring)
+    wiring: dict[str, str | None] = {}
+    transforms: dict[str, tuple[float, float]] = {}
+    for key, src in spec.wiring.items():
+        if isinstance(src, TransformedWire):
+            wiring[key] = src.source
+            transforms[key] = (float(src.factor), float(src.offset))
+            if network is not None:
+                raise loaded.error(
+                    ("wiring", key),
+                    "a factor and offset are applied by the master's direct wiring; a bus carries "
+                    "each value as its sender sent it (bus: none, or convert in the FMU)",
+                )
+        else:
+            wiring[key] = src
     provided = {p.name for c in components for p in c.outputs}
     for f in fmus_:
         for port in f.inputs:
@@ -361,7 +375,7 @@ def build_system(
                 f"no component {fault.node!r} to silence (components: {', '.join(sorted(names))})",
             )
     try:
-        master = Master(components, h_ns=dt, wiring=wiring, rates=rates)
+        master = Master(components, h_ns=dt, wiring=wiring, rates=rates, transforms=transforms)
         master.resolve_wiring()
     except BadInput as e:
         text = str(e).removeprefix("wiring: ")  # (loaded.error names wiring: itself)

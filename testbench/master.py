@@ -22,6 +22,7 @@ import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
@@ -116,6 +117,10 @@ class _Plan:
     node: Any = None  # with a transport (a CanNode): node.transmit(t) after the step, transmit_initial() after init
     direct: Callable[[], Any] | None = None  # with a transport: copies the inputs it does not carry
     copy: tuple | None = None  # what the C step plan copies: (input positions, value indices) | None
+    # with transforms: inputs[pos] = factor * inputs[pos] + offset after the copy (the wiring's
+    # factor and offset), then the component's step; step: what the loops call instead of its own
+    adjust: Callable[[], Any] | None = None
+    step: Callable[[int, int], Any] | None = None
 
 
 class PlanEntry(NamedTuple):
@@ -133,6 +138,16 @@ class PlanEntry(NamedTuple):
     every: int
     phase: int
     transmit: object  # the transport's transmit(t_ns) (a TxNode, called directly), or None
+
+
+def _affine(inputs: np.ndarray, pos: np.ndarray, factors: np.ndarray, offsets: np.ndarray) -> None:
+    """inputs[pos] = factors * inputs[pos] + offsets (a component's transformed inputs, just copied)."""
+    inputs[pos] = inputs[pos] * factors + offsets
+
+
+def _adjusted_step(adjust: Callable[[], Any], step: Callable[[int, int], Any], t_ns: int, h_ns: int) -> None:
+    adjust()
+    step(t_ns, h_ns)
 
 
 def _copier(dst: np.ndarray, positions: np.ndarray, src: np.ndarray, indices: np.ndarray):
@@ -176,6 +191,10 @@ class Master:
     # component name -> (period ns, offset ns): it steps at t0 + offset + n*period only, over the
     # period, its outputs held in between (sample and hold); the others step every h_ns
     rates: dict[str, tuple[int, int]] = field(default_factory=dict)
+    # a wiring key ("comp.input" or "comp.input[k]") -> (factor, offset): that input reads
+    # factor * source + offset, e.g. an SSP unit conversion (deg to rad) or LinearTransformation.
+    # Applied where the master copies values; a transport carries values as sent (no transforms).
+    transforms: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.h_ns <= 0:
@@ -367,6 +386,7 @@ class Master:
                     copy=(list(range(len(idx))), idx) if idx else None,
                 )
             )
+        self._adjusters()
         if self.transport is not None:
             # The transport carries every wired signal (no gather, no shared slice) but those it
             # says are direct: those are gathered as without it, after it delivered the rest.
@@ -387,6 +407,38 @@ class Master:
                     plan.copy = (positions, at.tolist())
                 plan.gather, plan.source, plan.one, plan.receive, plan.node = None, None, -1, receive, node
         self._ready = True
+
+    def _adjusters(self) -> None:
+        """Each plan's adjust and step from the transforms (its inputs' positions, factors, offsets)."""
+        per: dict[str, dict[int, tuple[float, float]]] = {}
+        for key, (factor, offset) in self.transforms.items():
+            if self.wiring.get(key) is None:
+                raise BadInput(f"transforms: {key} is not a wired input (a factor and offset apply to a connection)")
+            if not (math.isfinite(factor) and math.isfinite(offset)):
+                raise BadInput(f"wiring[{key}]: factor {factor} and offset {offset} must be finite")
+            comp, port, k = self._element(key, "input", "transforms")
+            base = 0
+            for p in comp.inputs:
+                if p is port:
+                    break
+                base += p.size
+            elements = range(port.size) if k is None else (k,)
+            for e in elements:
+                per.setdefault(comp.name, {})[base + e] = (float(factor), float(offset))
+        if self.transport is not None and per:
+            raise BadInput(
+                f"wiring: {', '.join(sorted(self.transforms))}: a factor and offset are applied by the "
+                f"master's direct wiring; a bus carries each value as its sender sent it (bus: none)"
+            )
+        for plan in self._plan:
+            found = per.get(plan.component.name)
+            if not found:
+                continue
+            pos = np.array(sorted(found), dtype=np.intp)
+            factors = np.array([found[i][0] for i in pos.tolist()])
+            offsets = np.array([found[i][1] for i in pos.tolist()])
+            plan.adjust = partial(_affine, plan.inputs, pos, factors, offsets)
+            plan.step = partial(_adjusted_step, plan.adjust, plan.component.step)
 
     def source_ports(self) -> set[str]:
         """The output ports ("comp.port") something is wired to, wholly or element by element."""
@@ -455,6 +507,8 @@ class Master:
                     self.values.take(p.gather, out=p.inputs)
                 if p.direct is not None:
                     p.direct()
+                if p.adjust is not None:
+                    p.adjust()
                 p.component.initialize(self.t_ns + p.component.phase * self.h_ns)  # its own start time
                 if p.node is not None:
                     p.node.transmit_initial()
@@ -533,7 +587,8 @@ class Master:
         entries = []
         for p in self._plan:
             c = p.component
-            fast = c.c_step() if hasattr(c, "c_step") else None
+            # (a component with transformed inputs is stepped through its plan's step: adjust first)
+            fast = c.c_step() if hasattr(c, "c_step") and p.adjust is None else None
             receive = p.node.receive if p.node is not None and p.receive is not None else p.receive
             pos, idx = p.copy if p.copy is not None else ((), ())
             entries.append(
@@ -543,7 +598,7 @@ class Master:
                     pos,
                     idx,
                     fast[0] if fast else None,
-                    c.step,
+                    p.step or c.step,
                     fast[1] if fast else None,
                     c.every,
                     c.phase,
@@ -589,7 +644,7 @@ class Master:
         # step's span, direct | None).
         plan = [
             (
-                p.component.step,
+                p.step or p.component.step,
                 p.gather,
                 p.inputs,
                 p.source,

@@ -8,9 +8,13 @@ component per ``ssd:Component`` (an FMU), its parameters from its ``ssd:Paramete
 start and stop times.  The scenario adds the rest (dt, targets, impulses, faults, expect); see
 testbench.scenario (``system:``) and docs/SYSTEMS.md.
 
-What a system of this bench cannot be is refused by name, with the file and element: nested
-systems, components that are not FMUs, connections to the system's own connectors, parameter
-mappings, signal dictionaries, units conversions between connectors.  The XML is untrusted input:
+Nested systems are flattened (``<subsystem>_<name>``).  A connection whose two ends' connectors
+declare different units is converted by the file's ``ssd:Units`` (factor and offset to SI base
+units), and an ``ssc:LinearTransformation`` is applied: the wiring entry is then
+``{source, factor, offset}`` (the input reads factor * source + offset).  What a system of this
+bench cannot be is refused by name, with the file and element's line: components that are not
+FMUs, connections to the system's own connectors, map transformations, parameter mappings, signal
+dictionaries, units that do not convert (different base units).  The XML is untrusted input:
 no DOCTYPE or entities, at most MAX_XML_BYTES a file; FMUs inside an archive are extracted
 through testbench.components.fmu.archive's checks into a folder named by the archive's sha256.
 """
@@ -56,6 +60,7 @@ class SspComponent:
     name: str
     fmu: Path
     params: dict[str, object] = field(default_factory=dict)  # FMU variable name ("kp[1]") -> value
+    units: dict[str, str] = field(default_factory=dict)  # connector name -> its declared unit, if any
 
 
 @dataclass
@@ -64,7 +69,9 @@ class System:
 
     name: str
     components: list[SspComponent]
-    wiring: dict[str, str]  # "comp.input" -> "comp.output", connectors as the FMU names them
+    # "comp.input" -> "comp.output", connectors as the FMU names them; a converted connection:
+    # {"source": "comp.output", "factor": f, "offset": o} (a scenario's wiring form)
+    wiring: dict[str, str | dict[str, Any]]
     start_time: float = 0.0
     stop_time: float | None = None
     step_size: float | None = None  # from an OSP annotation (com.opensimulationplatform), if any
@@ -233,6 +240,104 @@ class _Source:
         return target
 
 
+# SI base units of an ssc:BaseUnit, in its attribute order
+_BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
+@dataclass(frozen=True)
+class Unit:
+    """An ssc:Unit: value in SI base units = factor * value + offset (exponents of kg .. rad)."""
+
+    name: str
+    exponents: tuple[int, ...]
+    factor: float = 1.0
+    offset: float = 0.0
+
+    def dimension(self) -> str:
+        said = [f"{b}^{e}" if e != 1 else b for b, e in zip(_BASE_UNITS, self.exponents, strict=True) if e]
+        return " ".join(said) or "1"
+
+
+def _units(root: ET.Element, where: str) -> dict[str, Unit]:
+    """The file's unit definitions (ssd:Units), by name."""
+    import math
+
+    found: dict[str, Unit] = {}
+    block = _child(root, "Units")
+    for u in _children(block, "Unit") if block is not None else []:
+        at, name = at_line(where, u), u.get("name", "")
+        base = _child(u, "BaseUnit")
+        if not name or base is None:
+            raise BadInput(f"{at}: an ssc:Unit has a name and one ssc:BaseUnit")
+        try:
+            exponents = tuple(int(base.get(b, "0")) for b in _BASE_UNITS)
+        except ValueError:
+            raise BadInput(
+                f"{at}: unit {name!r}: base unit exponents are integers ({', '.join(_BASE_UNITS)})"
+            ) from None
+        try:
+            factor, offset = float(base.get("factor", "1")), float(base.get("offset", "0"))
+        except ValueError:
+            raise BadInput(f"{at}: unit {name!r}: factor and offset are numbers") from None
+        if not (math.isfinite(factor) and math.isfinite(offset)) or factor == 0:
+            raise BadInput(f"{at}: unit {name!r}: factor {factor} and offset {offset} must be finite, factor nonzero")
+        found[name] = Unit(name, exponents, factor, offset)
+    return found
+
+
+def _conversion(a: str, b: str, units: dict[str, Unit], at: str) -> tuple[float, float]:
+    """(factor, offset) taking a value in unit a to unit b: through SI, b = (fa x + oa - ob) / fb."""
+    for name in (a, b):
+        if name not in units:
+            known = ", ".join(sorted(units)) or "none"
+            raise BadInput(f"{at}: unit {name!r} is not defined in the file's ssd:Units (units: {known})")
+    ua, ub = units[a], units[b]
+    if ua.exponents != ub.exponents:
+        raise BadInput(
+            f"{at}: units {a!r} ({ua.dimension()}) and {b!r} ({ub.dimension()}) do not convert: different base units"
+        )
+    return ua.factor / ub.factor, (ua.offset - ub.offset) / ub.factor
+
+
+# (factor, offset) of a connection, or None for one that copies
+Linear = tuple[float, float] | None
+
+
+def _then(first: Linear, second: Linear) -> Linear:
+    """The map of two connections in a row (first, then second)."""
+    if first is None or second is None:
+        return first if second is None else second
+    return second[0] * first[0], second[0] * first[1] + second[1]
+
+
+def _linear(conn: ET.Element, at: str) -> Linear:
+    """A connection's ssc:LinearTransformation (target = factor * source + offset), if any."""
+    import math
+
+    lt = _child(conn, "LinearTransformation")
+    if lt is None:
+        return None
+    try:
+        factor, offset = float(lt.get("factor", "1")), float(lt.get("offset", "0"))
+    except ValueError:
+        raise BadInput(f"{at}: LinearTransformation factor and offset are numbers") from None
+    if not (math.isfinite(factor) and math.isfinite(offset)):
+        raise BadInput(f"{at}: LinearTransformation factor {factor} and offset {offset} must be finite")
+    return factor, offset
+
+
+def _connector_units(el: ET.Element) -> dict[str, str]:
+    """A component's connectors' declared units (the unit attribute of their type element)."""
+    found = {}
+    block = _child(el, "Connectors")
+    for c in _children(block, "Connector") if block is not None else []:
+        for typed in c:
+            unit = typed.get("unit")
+            if unit and c.get("name"):
+                found[c.get("name", "")] = unit
+    return found
+
+
 def _component(el: ET.Element, name: str, src: _Source, at: str, file: str) -> SspComponent:
     """An ssd:Component: its FMU and its parameter bindings (file: the SSD, as errors name it)."""
     implementation = el.get("implementation", "any")
@@ -247,7 +352,7 @@ def _component(el: ET.Element, name: str, src: _Source, at: str, file: str) -> S
     source = el.get("source")
     if not source:
         raise BadInput(f"{at}: no source (the FMU's path)")
-    comp = SspComponent(name, src.fmu(source, at))
+    comp = SspComponent(name, src.fmu(source, at), units=_connector_units(el))
     bindings = _child(el, "ParameterBindings")
     for binding in _children(bindings, "ParameterBinding") if bindings is not None else []:
         if _child(binding, "ParameterMapping") is not None:
@@ -269,15 +374,17 @@ def _component(el: ET.Element, name: str, src: _Source, at: str, file: str) -> S
 
 def _flatten(
     system: ET.Element, prefix: str, src: _Source, where: str, sname: str
-) -> tuple[list[SspComponent], dict[str, str], dict[str, list[str]], dict[str, str]]:
+) -> tuple[list[SspComponent], dict[str, _Route], dict[str, list[tuple[str, Linear]]], dict[str, tuple[str, Linear]]]:
     """A system's components (a nested system's flattened into them, named ``<subsystem>_<name>``),
-    its wiring ("comp.input" -> "comp.output"), and its own connectors as its connections use
-    them: inbound (connector -> the inputs inside that it feeds) and outbound (connector -> the
-    output inside that feeds it), for the system around it to wire through."""
+    its wiring ("comp.input" -> its route), and its own connectors as its connections use them:
+    inbound (connector -> the inputs inside that it feeds, each with the map on the way) and
+    outbound (connector -> the output inside that feeds it, with its map), for the system around
+    it to wire through."""
     components: list[SspComponent] = []
     local: set[str] = set()  # this system's own components, by their SSP names
-    nested: dict[str, tuple[dict[str, list[str]], dict[str, str]]] = {}  # subsystem -> its connectors
-    wiring: dict[str, str] = {}
+    # subsystem -> its connectors (inbound, outbound)
+    nested: dict[str, tuple[dict[str, list[tuple[str, Linear]]], dict[str, tuple[str, Linear]]]] = {}
+    wiring: dict[str, _Route] = {}
     elements = _child(system, "Elements")
     for el in list(elements) if elements is not None else []:
         kind, name = _local(el.tag), el.get("name", "")
@@ -303,8 +410,8 @@ def _flatten(
             f"{at_line(where, system)}: system {sname}: flattened, two components are named {twice[0]!r} "
             f"(a nested system's components are named <subsystem>_<name>)"
         )
-    inbound: dict[str, list[str]] = {}
-    outbound: dict[str, str] = {}
+    inbound: dict[str, list[tuple[str, Linear]]] = {}
+    outbound: dict[str, tuple[str, Linear]] = {}
     connections = _child(system, "Connections")
     for conn in _children(connections, "Connection") if connections is not None else []:
         a, ac = conn.get("startElement"), conn.get("startConnector")
@@ -316,34 +423,69 @@ def _flatten(
             if which is not None and which not in local and which not in nested:
                 known = sorted(local | set(nested))
                 raise BadInput(f"{at}: no component {which!r} (components: {', '.join(known)})")
-        if _child(conn, "LinearTransformation") is not None or _child(conn, "MapTransformation") is not None:
-            raise BadInput(f"{at}: connection transformations are not supported")
+        if _child(conn, "MapTransformation") is not None:
+            raise BadInput(f"{at}: map transformations are not supported (a LinearTransformation is)")
+        linear = _linear(conn, at)
         # what drives it: a component's output, a subsystem's (through its connector), or this
         # system's own input connector (None: the system around this one says what feeds it)
         source: str | None
+        before: Linear = None  # the map between that output and this connection
         if a is None:
             source = None
         elif a in nested:
             found = nested[a][1].get(ac)
             if found is None:
                 raise BadInput(f"{at}: subsystem {a} has no output connector {ac!r} fed inside it")
-            source = found
+            source, before = found
         else:
             source = f"{prefix}{a}.{ac}"
+        linear = _then(before, linear)
         if end is None:
             if source is None:
                 raise BadInput(f"{at}: a connection from the system's input to its output, no component between")
-            outbound[bc] = source
+            outbound[bc] = (source, linear)
             continue
-        sinks = nested[end][0].get(bc, []) if end in nested else [f"{prefix}{end}.{bc}"]
-        for key in sinks:
+        sinks = nested[end][0].get(bc, []) if end in nested else [(f"{prefix}{end}.{bc}", None)]
+        for key, after in sinks:
             if source is None:
-                inbound.setdefault(ac, []).append(key)
+                inbound.setdefault(ac, []).append((key, _then(linear, after)))
             elif key in wiring:
-                raise BadInput(f"{at}: {key} already has a source ({wiring[key]}): an input takes one connection")
+                raise BadInput(
+                    f"{at}: {key} already has a source ({wiring[key].source}): an input takes one connection"
+                )
             else:
-                wiring[key] = source
+                wiring[key] = _Route(source, _then(linear, after), at)
     return components, wiring, inbound, outbound
+
+
+@dataclass(frozen=True)
+class _Route:
+    """What feeds an input: an output, the LinearTransformations on the way, the last connection."""
+
+    source: str
+    linear: Linear
+    at: str
+
+
+def _wiring(routes: dict[str, _Route], components: list[SspComponent], units: dict[str, Unit]) -> dict:
+    """The scenario's wiring of the routes: a copy where nothing converts, else {source, factor,
+    offset}.  A route with a LinearTransformation takes it as written (no unit conversion on top:
+    the transformation is the connection's map, as libcosim applies it); otherwise differing
+    declared units of the two components' connectors convert by the file's ssd:Units."""
+    by_name = {c.name: c for c in components}
+    out: dict[str, str | dict[str, Any]] = {}
+    for key, route in routes.items():
+        linear = route.linear
+        if linear is None:
+            (dc, dp), (sc, sp) = key.split(".", 1), route.source.split(".", 1)
+            a, b = by_name[sc].units.get(sp), by_name[dc].units.get(dp)
+            if a and b and a != b:
+                linear = _conversion(a, b, units, route.at)
+        if linear is None or linear == (1.0, 0.0):
+            out[key] = route.source
+        else:
+            out[key] = {"source": route.source, "factor": linear[0], "offset": linear[1]}
+    return out
 
 
 def read(path: str | Path) -> System:
@@ -382,7 +524,9 @@ def read(path: str | Path) -> System:
             f"{at_line(where, system_bindings)}: system {sname}: parameter bindings of the system itself are not "
             "supported (bind parameters to each component)"
         )
-    components, wiring, inbound, outbound = _flatten(system, "", src, where, sname)
+    units = _units(root, where)
+    components, routes, inbound, outbound = _flatten(system, "", src, where, sname)
+    wiring = _wiring(routes, components, units)
     if inbound or outbound:
         used = sorted({*inbound, *outbound})
         raise BadInput(

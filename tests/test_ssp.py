@@ -471,3 +471,140 @@ def test_an_archives_fmus_are_extracted_under_the_build_folder(tmp_path, built_f
     system = ssp.read(path)
     assert all(build / "ssp" in Path(c.fmu).parents for c in system.components), [c.fmu for c in system.components]
     assert not (build.parent / "ssp").exists()
+
+
+UNITS = """  <ssd:Units>
+    <ssc:Unit name="rad"><ssc:BaseUnit rad="1"/></ssc:Unit>
+    <ssc:Unit name="deg"><ssc:BaseUnit rad="1" factor="0.017453292519943295"/></ssc:Unit>
+    <ssc:Unit name="m"><ssc:BaseUnit m="1"/></ssc:Unit>
+    <ssc:Unit name="degC"><ssc:BaseUnit K="1" offset="273.15"/></ssc:Unit>
+    <ssc:Unit name="degF"><ssc:BaseUnit K="1" factor="0.5555555555555556" offset="255.3722222222222"/></ssc:Unit>
+  </ssd:Units>
+"""
+
+
+def _with_units(ssd: str, out_unit: str, in_unit: str, units: str = UNITS) -> str:
+    """The loop with the arm's q output declared in out_unit and the PD's q input in in_unit."""
+    return (
+        ssd.replace(
+            '<ssd:Connector name="q[1]" kind="output"><ssc:Real/>',
+            f'<ssd:Connector name="q[1]" kind="output"><ssc:Real unit="{out_unit}"/>',
+        )
+        .replace(
+            '<ssd:Connector name="q[1]" kind="input"><ssc:Real/>',
+            f'<ssd:Connector name="q[1]" kind="input"><ssc:Real unit="{in_unit}"/>',
+        )
+        .replace("  <ssd:DefaultExperiment", units + "  <ssd:DefaultExperiment")
+    )
+
+
+def test_unit_conversion_between_differing_connectors_is_applied(tmp_path, built_fmus, monkeypatch):
+    """A rad output wired to a deg input reads 180/pi times the value, with the C loop and its
+    Python twin alike; the same connection written as a scenario's {source, factor} is the same run."""
+    import math
+
+    import testbench.master
+
+    system = ssp.read(_ssp(tmp_path, _with_units(SSD, "rad", "deg"), "units.ssp"))
+    assert system.wiring["pd.q[1]"] == {"source": "arm.q[1]", "factor": 180 / math.pi, "offset": 0.0}
+    assert system.wiring["pd.v[1]"] == "arm.v[1]"  # (no unit declared: copied)
+    runs = {}
+    for mode in ("c", "python"):
+        if mode == "python":
+            monkeypatch.setattr(testbench.master, "speedups", None)
+        r = run(scenario.load(tmp_path / "units.ssp"), tmp_path / f"{mode}.mcap")
+        assert r.status.ok, r.status.reason
+        recorded = RecordedRun(tmp_path / f"{mode}.mcap")
+        runs[mode] = [m["u"][0] for _, m in recorded._messages("/pd/io")]
+        q = [m["y"][0] for _, m in recorded._messages("/arm/io")]
+    assert runs["c"] == runs["python"]
+    assert runs["c"][0] == pytest.approx(180 / math.pi)  # q0 = 1 rad, seen in degrees
+    # the PD reads the arm's q of the step before (it is listed first): in degrees, every step
+    assert [u * math.pi / 180 for u in runs["c"][1:]] == pytest.approx(q[:-1], rel=1e-12, abs=1e-15)
+    # and the run differs from the unconverted loop's (a 57x stiffer PD)
+    plain = run(scenario.load(_ssp(tmp_path, SSD, "plain.ssp")), tmp_path / "plain.mcap")
+    assert plain.status.ok
+    assert [m["u"][0] for _, m in RecordedRun(tmp_path / "plain.mcap")._messages("/pd/io")][1:] != runs["c"][1:]
+
+
+def test_unit_offsets_convert_through_si():
+    """degC to degF through kelvin: 100 degC is 212 degF, 0 degC 32 degF."""
+    from testbench.ssp import Unit, _conversion
+
+    units = {
+        "degC": Unit("degC", (0, 0, 0, 0, 1, 0, 0, 0), 1.0, 273.15),
+        "degF": Unit("degF", (0, 0, 0, 0, 1, 0, 0, 0), 5 / 9, 273.15 - 32 * 5 / 9),
+    }
+    f, o = _conversion("degC", "degF", units, "x")
+    assert f * 100 + o == pytest.approx(212.0) and o == pytest.approx(32.0)
+
+
+@pytest.mark.parametrize(
+    "out_unit, in_unit, message",
+    [
+        ("rad", "m", r"units 'rad' \(rad\) and 'm' \(m\) do not convert: different base units"),
+        ("rad", "grad", r"unit 'grad' is not defined in the file's ssd:Units \(units: deg, degC, degF, m, rad\)"),
+    ],
+)
+def test_units_that_do_not_convert_are_refused_naming_both(tmp_path, built_fmus, out_unit, in_unit, message):
+    ssd = _with_units(SSD, out_unit, in_unit)
+    line = _line_of(ssd, 'startConnector="q[1]" endElement="pd"')
+    with pytest.raises(BadInput, match=rf"SystemStructure.ssd:{line}: connection arm.q\[1\] -> pd.q\[1\]: {message}"):
+        ssp.read(_ssp(tmp_path, ssd))
+
+
+def test_a_linear_transformation_is_applied_and_composes_through_a_subsystem(tmp_path, built_fmus):
+    """target = factor * source + offset; through a subsystem's connector the two maps compose;
+    with one, declared units are not converted on top (the transformation is the connection's map)."""
+    lt = SSD.replace(
+        '<ssd:Connection startElement="arm" startConnector="q[1]" endElement="pd" endConnector="q[1]"/>',
+        '<ssd:Connection startElement="arm" startConnector="q[1]" endElement="pd" endConnector="q[1]">'
+        '<ssc:LinearTransformation factor="2" offset="0.5"/></ssd:Connection>',
+    )
+    system = ssp.read(_ssp(tmp_path, _with_units(lt, "rad", "deg"), "lt.ssp"))
+    assert system.wiring["pd.q[1]"] == {"source": "arm.q[1]", "factor": 2.0, "offset": 0.5}
+    nested = NESTED.replace(
+        '<ssd:Connection startConnector="angle" endElement="pd" endConnector="q[1]"/>',
+        '<ssd:Connection startConnector="angle" endElement="pd" endConnector="q[1]">'
+        '<ssc:LinearTransformation factor="3"/></ssd:Connection>',
+    ).replace(
+        '<ssd:Connection startElement="arm" startConnector="q[1]" endElement="ctrl" endConnector="angle"/>',
+        '<ssd:Connection startElement="arm" startConnector="q[1]" endElement="ctrl" endConnector="angle">'
+        '<ssc:LinearTransformation factor="2" offset="1"/></ssd:Connection>',
+    )
+    inner = ssp.read(_ssp(tmp_path, nested, "nested_lt.ssp"))
+    assert inner.wiring["ctrl_pd.q[1]"] == {"source": "arm.q[1]", "factor": 6.0, "offset": 3.0}
+    r = run(scenario.load(tmp_path / "lt.ssp"), tmp_path / "lt.mcap")
+    assert r.status.ok
+    first = next(RecordedRun(tmp_path / "lt.mcap")._messages("/pd/io"))[1]
+    assert first["u"][0] == pytest.approx(2 * 1.0 + 0.5)  # q0 = 1 rad
+    mapped = SSD.replace("<ssd:Connections>", "<ssd:Connections>", 1).replace(
+        '<ssd:Connection startElement="pd" startConnector="tau[1]" endElement="arm" endConnector="tau[1]"/>',
+        '<ssd:Connection startElement="pd" startConnector="tau[1]" endElement="arm" endConnector="tau[1]">'
+        "<ssc:MapTransformation/></ssd:Connection>",
+    )
+    with pytest.raises(BadInput, match="map transformations are not supported"):
+        ssp.read(_ssp(tmp_path, mapped, "map.ssp"))
+
+
+def test_a_converted_connection_is_refused_over_a_bus(tmp_path, built_fmus):
+    """A bus carries each value as sent: the scenario's {source, factor} form needs direct wiring."""
+    text = f"""
+dt: 0.001
+duration: 0.01
+components:
+  - {{name: pd, fmu: {fmubuild.build("pd", 1, 2)}}}
+  - {{name: arm, model: arm1dof}}
+wiring:
+  pd.q: {{source: arm.q, factor: 57.29577951308232}}
+  pd.q_target: null
+  pd.v_target: null
+"""
+    (tmp_path / "bus.yaml").write_text(text)
+    from testbench.build import build_master
+
+    with pytest.raises(BadInput, match=r"bus.yaml:8: wiring.pd.q: a factor and offset are applied by the master"):
+        build_master(scenario.load(tmp_path / "bus.yaml"))
+    (tmp_path / "direct.yaml").write_text(text.replace("duration: 0.01", "duration: 0.01\nbus: none"))
+    master, _, _ = build_master(scenario.load(tmp_path / "direct.yaml"))
+    assert master.transforms == {"pd.q": (57.29577951308232, 0.0)}

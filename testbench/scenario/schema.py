@@ -40,6 +40,15 @@ class ControllerSpec(_Strict):
     step_timeout: Annotated[float, Field(gt=0, le=86400)] = 10.0  # s; with isolate: a longer doStep is a hang
 
 
+class TransformedWire(_Strict):
+    """A connection that converts: the input reads factor * source + offset (an SSP unit conversion,
+    deg to rad, or an SSP LinearTransformation), applied where the master copies the value."""
+
+    source: str  # "component.output" or "component.output[k]"
+    factor: Number = 1.0
+    offset: Number = 0.0
+
+
 class ComponentSpec(_Strict):
     """One component of a ``components:`` system: a Pinocchio plant (``model``) or an FMU (``fmu``),
     stepped every ``period`` s from ``offset`` s on (multiples of dt; default: every step from 0)."""
@@ -181,8 +190,9 @@ class Scenario(_Strict):
     trajectory: TrajectorySpec | None = None  # instead of targets: q_target and v_target every step
     gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False  # true, or a scale of g(q)
     monitor: MonitorSpec = Field(default_factory=MonitorSpec)
-    # "component.input": "component.output" where wiring by port name does not say it; null: unwired
-    wiring: dict[str, str | None] = Field(default_factory=dict)
+    # "component.input": "component.output" where wiring by port name does not say it; null: unwired;
+    # {source: "component.output", factor: f, offset: o}: the input reads f * source + o
+    wiring: dict[str, str | TransformedWire | None] = Field(default_factory=dict)
     # the python-can interface in simulation, or none: direct wiring
     bus: Literal["lockstep", "virtual", "none"] = "lockstep"
     can: CanSpec = Field(default_factory=CanSpec)  # the CAN network (unless bus: none)
