@@ -11,7 +11,8 @@ project builds (fmus/, through ``$TESTBENCH_FMU_CFLAGS``).  Under them it runs:
 2. a Table I run (the analytic PD over CAN) and a CAN FD system run (the PUMA drives);
 3. the FMI calling-sequence checker on every FMU (testbench/check/sequences.py), the project's and
    the tests' model folders' (tests/data/fmus);
-4. the analytic PD's planner timed by benchmarks/replan_timing.c, an executable built with them.
+4. the analytic PDs' planners (the seed's and the moving setpoint's) timed by
+   benchmarks/replan_timing.c, executables built with them.
 
 Every other C file of the checkout (the benchmarks' loops, the tests' FMUs and model folders) is
 compiled with ``-Wall -Wextra -Werror`` and the sanitizers too: no warning anywhere.
@@ -53,7 +54,8 @@ cc, flags, out = {cc!r}, {flags!r}, Path({out!r})
 out.mkdir(parents=True, exist_ok=True)
 headers = str(fmubuild.fmi_headers())
 for src, inc in (("benchmarks/floor/cyclic.c", []), ("tests/data/damper/damper.c", [headers]),
-                 ("tests/data/planner_api.c", ["fmus/analytic_pd"])):
+                 ("tests/data/planner_api.c", ["fmus/analytic_pd"]),
+                 ("tests/data/ramp_api.c", ["fmus/analytic_pd_ramp"])):
     cmd = [cc, *flags, "-fPIC", *("-I" + i for i in inc), "-c", src, "-o", str(out / (Path(src).stem + ".o"))]
     if subprocess.run(cmd).returncode:
         sys.exit(src + ": warnings")
@@ -137,6 +139,20 @@ def main(argv: list[str] | None = None) -> int:
         [cc, *flags, "-Ifmus/analytic_pd", "benchmarks/replan_timing.c", "-o", str(work / "replan_timing"), "-lm"],
         sanitized=False,
     )
+    ok = ok and step(
+        "build the moving-setpoint planner's timing loop",
+        [
+            cc,
+            *flags,
+            "-DRAMP",
+            "-Ifmus/analytic_pd_ramp",
+            "benchmarks/replan_timing.c",
+            "-o",
+            str(work / "replan_timing_ramp"),
+            "-lm",
+        ],
+        sanitized=False,
+    )
     if ok:
         built_fmus = [p for d in ("fmus", "objects") for p in (work / d).rglob("*.fmu")]
         results = [
@@ -173,6 +189,11 @@ def main(argv: list[str] | None = None) -> int:
                 ],
             ),
             step("the planner's timing loop", [str(work / "replan_timing"), "2000"], sanitized=False),
+            step(
+                "the moving-setpoint planner's timing loop",
+                [str(work / "replan_timing_ramp"), "2000"],
+                sanitized=False,
+            ),
             step(
                 "the FMI calling sequences of every FMU",
                 [py, "-m", "testbench.check.sequences", *sorted(map(str, built_fmus))],

@@ -43,6 +43,7 @@ class RunResult:
     checks: list = field(default_factory=list)
     max_torque: float | None = None  # N m, the largest |tau| applied (impulses too), from the log
     max_commanded_torque: float | None = None  # N m, the largest |tau| the controller commanded
+    mean_stiffness: float | None = None  # N m/rad, the controller's k output over the run (None: no k)
 
     @property
     def passed(self) -> bool:
@@ -59,12 +60,14 @@ class RunResult:
         """The run's figures by name: mean_q_error (rad) and mean_v_error (rad/s) over the scored
         targets (None without targets), and with a trajectory the per-joint tracking lists
         (max_tracking_error, rms_tracking_error, final_tracking_error in rad, settling_time in s);
-        max_torque and max_commanded_torque (N m, from the log; None without one)."""
+        max_torque and max_commanded_torque (N m, from the log; None without one); mean_stiffness
+        (N m/rad: the controller's k output over the run, from the log; None without one)."""
         out = {
             "mean_q_error": _finite_or_none(self.errors.mean_q),
             "mean_v_error": _finite_or_none(self.errors.mean_v),
             "max_torque": self.max_torque,
             "max_commanded_torque": self.max_commanded_torque,
+            "mean_stiffness": self.mean_stiffness,
         }
         for key in ("max_tracking_error", "rms_tracking_error", "final_tracking_error", "settling_time"):
             if self.tracking is not None and key in self.tracking:
@@ -86,6 +89,7 @@ class RunResult:
             "tracking": self.tracking,
             "max_torque": self.max_torque,
             "max_commanded_torque": self.max_commanded_torque,
+            "mean_stiffness": self.mean_stiffness,
             "event_counts": self.event_counts,
             "can": self.can,
             "steps": self.steps,
@@ -378,7 +382,7 @@ def run(
     if logger is not None and logger.write_error is None:
         assert log_path is not None  # (a logger writes a log)
         checks, facts = judge(Path(log_path))
-        torques = {k: _finite_or_none(facts.get(k)) for k in ("max_torque", "max_commanded_torque")}
+        torques = {k: _finite_or_none(facts.get(k)) for k in ("max_torque", "max_commanded_torque", "mean_stiffness")}
     else:  # no log, or one that could not be written whole (a full disk): what the run measured
         checks = evaluate(
             loaded.spec.expect,

@@ -47,6 +47,7 @@ METRICS = {
     "target_v_error": "rad/s",
     "max_torque": "N m",  # applied: the controller's command plus the impulses
     "max_commanded_torque": "N m",  # what the controller commanded (an actuator limit)
+    "mean_stiffness": "N m/rad",  # the controller's k output, averaged over the run (compliance)
     "events": "count",
     "can_frame_period": "s",
 }

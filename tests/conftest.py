@@ -163,25 +163,40 @@ class CPlan(ctypes.Structure):
     ] + [("branch", ctypes.c_int), ("reachable", ctypes.c_int), ("iterations", ctypes.c_int)]
 
 
+class CRampPlan(ctypes.Structure):
+    """Mirror of RampPlan in fmus/analytic_pd_ramp/ramp.h."""
+
+    _fields_ = [(n, ctypes.c_double) for n in "t0 td theta0 omega0 theta_d omega_d lam alpha0 jerk0".split()]
+
+
+def c_library(out_dir: Path, model: str, api: str) -> ctypes.CDLL:
+    """tests/data/<api>.c, which includes fmus/<model>'s own sources, as a shared library."""
+    out = out_dir / f"{model}.so"
+    flags = ["-shared", "-fPIC", "-O2", f"-I{ROOT / 'fmus' / model}"]
+    subprocess.run([fmubuild.compiler(), *flags, str(DATA / f"{api}.c"), "-o", str(out), "-lm"], check=True)
+    return ctypes.CDLL(str(out))
+
+
+@pytest.fixture(scope="session")
+def ramp_lib(tmp_path_factory):
+    """The ramp-setpoint PD's C planner, the very source the FMU is built from, as a library."""
+    lib = c_library(tmp_path_factory.mktemp("ramp"), "analytic_pd_ramp", "ramp_api")
+    d, p = ctypes.c_double, ctypes.POINTER(CRampPlan)
+    lib.api_ramp_plan.restype = ctypes.c_int
+    lib.api_ramp_plan.argtypes = [p, d, d, d, d, d, d, d]
+    lib.api_ramp_state.restype = None
+    lib.api_ramp_state.argtypes = [p, d, ctypes.POINTER(d), ctypes.POINTER(d)]
+    lib.api_ramp_accel.restype = d
+    lib.api_ramp_accel.argtypes = [p, d]
+    lib.api_ramp_setpoint.restype = None
+    lib.api_ramp_setpoint.argtypes = [p, d, ctypes.POINTER(d), ctypes.POINTER(d)]
+    return lib
+
+
 @pytest.fixture(scope="session")
 def planner_lib(tmp_path_factory):
     """The analytic PD's C planner and Lambert W, the very sources the FMU is built from, as a library."""
-    out = tmp_path_factory.mktemp("planner") / "planner.so"
-    subprocess.run(
-        [
-            fmubuild.compiler(),
-            "-shared",
-            "-fPIC",
-            "-O2",
-            f"-I{ROOT / 'fmus' / 'analytic_pd'}",
-            str(DATA / "planner_api.c"),
-            "-o",
-            str(out),
-            "-lm",
-        ],
-        check=True,
-    )
-    lib = ctypes.CDLL(str(out))
+    lib = c_library(tmp_path_factory.mktemp("planner"), "analytic_pd", "planner_api")
     lib.api_lambert_w.restype = ctypes.c_double
     lib.api_lambert_w.argtypes = [ctypes.c_int, ctypes.c_double]
     lib.api_plan.restype = ctypes.c_int

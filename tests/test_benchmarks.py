@@ -29,7 +29,10 @@ def test_bench_replan_runs(built_fmus):
     )
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["planner"]["problems"] == 500 and out["planner"]["median_us"] > 0
+    for model in ("analytic_pd", "analytic_pd_ramp"):
+        assert out[model]["planner"]["problems"] == 500 and out[model]["planner"]["median_us"] > 0
+    assert out["analytic_pd_ramp"]["planner"]["reachable"] == 500  # (every plan reaches its target)
+    assert out["ramp_over_seed_median"] > 0
 
 
 def test_bench_puma_runs(built_fmus):

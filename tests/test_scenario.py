@@ -167,3 +167,7 @@ def test_null_unsets_an_inherited_key_where_null_means_nothing_else(tmp_path):
     assert sc.load(base, ["wiring.controller.tau_ff=null"]).spec.wiring == {"controller.tau_ff": None}
     with pytest.raises(BadInput, match="duration: required key is missing"):
         sc.load(base, ["duration=null"])  # (a required key unset is missing)
+    # a mapping of lists (a sweep's grid) takes no null: null there unsets the inherited one
+    (tmp_path / "swept.yaml").write_text(f"base: {base.name}\nsweep: {{grid: {{controller.params.kp: [1.0, 2.0]}}}}\n")
+    child.write_text("base: swept.yaml\nsweep: {grid: null, zip: {controller.params.kp: [3.0]}}\n")
+    assert (sc.load(child).spec.sweep.grid, sc.load(child).spec.sweep.zip) == ({}, {"controller.params.kp": [3.0]})

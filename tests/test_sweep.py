@@ -276,15 +276,20 @@ def test_a_monte_carlo_sweep_draws_its_distribution(tmp_path, built_fmus):
         f"base: {ROOT / 'scenarios' / 'allen2011' / 'impulses.yaml'}\nduration: 3.0\n"
         "targets: [{t: 0.5, q: [0.0]}, {t: 1.25, q: [1.37], v: [0.35]}, {t: 3.0, q: [-1.18], v: [-0.48]}]\n"
         "impulses: [{t: 2.0, torque: 5000.0}]\n"
-        "sweep: {grid: {controller.fmu: [analytic_pd, hermite_pd]}, random: {n: 12, seed: 1, vary: "
-        "{impulses.0.t: {uniform: [1.252, 2.998], grid: dt}}}}\n"
+        "sweep: {grid: {controller.fmu: [analytic_pd, hermite_pd, analytic_pd_ramp]}, random: {n: 12, seed: 1, "
+        "vary: {impulses.0.t: {uniform: [1.252, 2.998], grid: dt}}}}\n"
         "expect: {events: {impulse: {min: 1, max: 1}}}\n",
         "mc.yaml",
     )
     r = run_cli_here("sweep", p, "-o", tmp_path / "out", "--workers", "2")
     assert r.returncode == 0, r.stdout + r.stderr
+    rows = json.loads((tmp_path / "out" / "summary.json").read_text())["rows"]
+    stiffness = {r["values"]["controller.fmu"]: r["mean_stiffness"] for r in rows}
+    assert stiffness["hermite_pd"] == pytest.approx(1e5) and stiffness["analytic_pd_ramp"] == pytest.approx(250 / 3)
     r = run_cli_here("report", tmp_path / "out", "-o", tmp_path / "fig")
     assert r.returncode == 0 and (tmp_path / "fig" / "sweep_distribution.png").stat().st_size > 20_000
+    # the runs report a stiffness: compliance against the velocity error, one point a controller
+    assert (tmp_path / "fig" / "sweep_tradeoff.png").stat().st_size > 20_000
 
 
 def test_a_resumed_sweep_runs_again_the_runs_whose_fmu_changed(tmp_path):

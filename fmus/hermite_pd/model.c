@@ -50,6 +50,7 @@ ModelStatus model_calculate(ModelInstance *m) {
             continue;
         }
         spline(&m->state, j, m->time, &p, &dp);
+        m->r[VR_k + j] = m->r[VR_kp + j];
         m->r[VR_q_spline + j] = p;
         m->r[VR_v_spline + j] = dp;
         m->r[VR_tau + j] = m->r[VR_kp + j] * (p - m->r[VR_q + j]) + m->r[VR_kd + j] * (dp - m->r[VR_v + j]);

@@ -2,22 +2,22 @@
 # The seed's five 5000 N m impulses at times it does not give; impulses.yaml fixes one rule for
 # them, and its results depend strongly on the times (docs/ANALYTIC_PD.md).  Here: 500 random
 # schedules, one impulse of +-5000 N m at a random step in each of the five longest intervals
-# between targets once the arm moves, for the analytic PD and the Hermite-spline PD alike
-# (grid x random: the same 500 schedules for both controllers).
+# between targets once the arm moves, for the analytic PD, the Hermite-spline PD and the analytic
+# PD about a moving setpoint alike (grid x random: the same 500 schedules for the three).
 #
 #   testbench sweep scenarios/allen2011/impulses_mc.yaml -o runs/impulses_mc --junit runs/impulses_mc/junit.xml
 #
 # Expectations, of every run: it ends ok with exactly five impulses and no safety reaction, the
 # mean position error stays below 0.02 rad and the mean velocity error below 1.5 rad/s (the worst
-# of the 1000 runs here: 0.016 rad and 1.07 rad/s, both the analytic PD's).  The distributions
+# of the 1,500 runs here: 0.016 rad and 1.07 rad/s, both the seed's analytic PD's).  The distributions
 # (median, p90, worst) are in the README beside the seed's single figures.
 base: impulses.yaml
 name: allen2011-impulses-mc
-description: Table I under 500 random schedules of five 5000 N m impulses, analytic PD against Hermite PD
+description: Table I under 500 random schedules of five 5000 N m impulses, the analytic PDs against the Hermite PD
 
 sweep:
   grid:
-    controller.fmu: [analytic_pd, hermite_pd]
+    controller.fmu: [analytic_pd, hermite_pd, analytic_pd_ramp]
   random:
     n: 500
     seed: 2011

@@ -27,6 +27,7 @@ METRICS = (
     "settling_time",
     "max_torque",
     "max_commanded_torque",
+    "mean_stiffness",
 )
 
 
@@ -105,6 +106,7 @@ def run_one(task: dict) -> dict:
         row["sim_s"] = result.sim_s
         row["step_s"] = result.status.wall_s  # the stepping alone, of wall_s
         row["max_torque"], row["max_commanded_torque"] = result.max_torque, result.max_commanded_torque
+        row["mean_stiffness"] = result.mean_stiffness
     except BadInput as e:
         row = error_row(task, "bad input", str(e))
     except (RunFailed, Exception) as e:  # an FMU that cannot be built or loaded, ...: this run's failure  # noqa: BLE001
@@ -153,6 +155,7 @@ def row_from_log(task: dict, rec) -> dict:
         _finite(facts["max_torque"]),
         _finite(facts["max_commanded_torque"]),
     )
+    row["mean_stiffness"] = _finite(facts.get("mean_stiffness"))
     try:
         row["wall_s"] = float(meta.get("wall_time_s", "nan"))
     except ValueError:

@@ -14,6 +14,7 @@ Expectations, each metric with bounds ``{max: x}`` and/or ``{min: x}`` (SI units
       target_v_error: {max: 0.1}       # rad/s
       max_torque: {max: 6000}          # N m, |tau| applied over the whole run, any joint (impulses too)
       max_commanded_torque: {max: 900} # N m, |tau| the controller commanded (an actuator limit)
+      mean_stiffness: {max: 10000}     # N m/rad, the controller's k output over the run (compliance)
       events: {unreachable: {max: 60}, instability: {max: 0}}   # counts by kind
       can_frame_period: {"0x101": {period: 0.002, tol: 0.0002}}  # s, every interval of that frame ID
       status: failed                   # how the run must end (default ok), e.g. an instability stop
@@ -42,7 +43,7 @@ import yaml
 
 from ..errors import BadInput
 from ..expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
-from ..log import arm_of, joint_state_topic, meta_json
+from ..log import arm_of, joint_state_topic, meta_json, stiffness_output, stiffness_topic
 from ..log.contract import CLASSIC_FRAMES, CONTRACT_VERSION, READS
 from ..metrics import TRACKING_METRICS, TargetRow, target_errors
 
@@ -113,7 +114,9 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
     require_mcap(path)
     try:
         records, msgs = read_topics(
-            path, ["/targets", "/events"] + (["/can/frames"] if need_frames else []), more=joint_state_topic
+            path,
+            ["/targets", "/events"] + (["/can/frames"] if need_frames else []),
+            more=lambda md: joint_state_topic(md) + stiffness_topic(md),
         )
     except Unindexed as e:
         if not partial:
@@ -152,6 +155,7 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
             except (KeyError, TypeError, ValueError):
                 raise BadInput(f"{path}: an impulse event at {t} ns without its joint and torque") from None
     tau_max = _max_abs_torques(states, impulses)
+    stiffness = stiffness_output(info)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
     disagreement = targets_disagree(targets, states)
     return {
@@ -159,6 +163,7 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
         "started": started,
         "max_torque": tau_max[0],
         "max_commanded_torque": tau_max[1],
+        "mean_stiffness": _mean_stiffness(msgs.get(stiffness[0], []), stiffness) if stiffness else None,
         "targets": targets,
         "events": events,
         "first_state": first_state,
@@ -264,6 +269,22 @@ def _max_abs_torques(states: list[tuple[int, bytes]], impulses: list[tuple[int, 
         if k < len(times) and 0 <= j < commanded.shape[1]:
             commanded[k, j] -= torque
     return applied, float(np.max(np.abs(commanded)))
+
+
+def _mean_stiffness(messages: list[tuple[int, bytes]], where: tuple[str, int, int]) -> float | None:
+    """The mean of the controller's k output (N m/rad) over its logged steps and joints."""
+    _, offset, size = where
+    total, n = 0.0, 0
+    for _, data in messages:
+        y = _loads(data).get("y")
+        if not isinstance(y, list) or len(y) < offset + size:
+            return None
+        values = y[offset : offset + size]
+        if any(v is None for v in values):
+            return None
+        total += sum(values)
+        n += size
+    return total / n if n else None
 
 
 def _tau_matrix(states: list[tuple[int, bytes]]) -> np.ndarray:
@@ -466,6 +487,7 @@ def judge(
         "errors": target_errors(rows, initial_state=(first["q"], first["v"]) if first else None),
         "max_torque": log["max_torque"],
         "max_commanded_torque": log["max_commanded_torque"],
+        "mean_stiffness": log.get("mean_stiffness"),
         "events": log["events"],
         "tracking": metrics.get("tracking"),
         "frames": log.get("frames", []) if need_frames else None,
@@ -506,6 +528,7 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
         "max_commanded_torque": math.nan
         if facts.get("max_commanded_torque") is None
         else facts["max_commanded_torque"],
+        "mean_stiffness": math.nan if facts.get("mean_stiffness") is None else facts["mean_stiffness"],
     }
     for name, spec in expect.items():
         if name == "status":

@@ -11,6 +11,24 @@ Only the contract is re-exported here: the package is imported by the writer's c
 which needs none of the rest.
 """
 
-from .contract import CONTRACT_VERSION, PROFILE, SCHEMAS, arm_of, joint_state_topic, meta_json
+from .contract import (
+    CONTRACT_VERSION,
+    PROFILE,
+    SCHEMAS,
+    arm_of,
+    joint_state_topic,
+    meta_json,
+    stiffness_output,
+    stiffness_topic,
+)
 
-__all__ = ["CONTRACT_VERSION", "PROFILE", "SCHEMAS", "arm_of", "joint_state_topic", "meta_json"]
+__all__ = [
+    "CONTRACT_VERSION",
+    "PROFILE",
+    "SCHEMAS",
+    "arm_of",
+    "joint_state_topic",
+    "meta_json",
+    "stiffness_output",
+    "stiffness_topic",
+]

@@ -165,3 +165,33 @@ def joint_state_topic(metadata: dict) -> list[str]:
     """For index.read_topics(more=): the arm's joint-state topic of a log (none without an arm)."""
     arm = arm_of(metadata.get("testbench") or metadata.get("testbench.start"))
     return [] if arm is None else [f"/{arm}/joint_state"]
+
+
+def stiffness_output(info: dict | None) -> tuple[str, int, int] | None:
+    """Where a log's controller stiffness is: (its /<name>/io topic, the offset of its ``k``
+    output in ``y``, its size), from the metadata's components.  The stiffness is the ``k``
+    output (N m/rad) of the component named controller if it has one, else of the only
+    component that has one; None where there is none (or several, none a controller)."""
+    try:
+        components = json.loads((info or {})["components"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    found = []
+    for c in components if isinstance(components, list) else []:
+        offset = 0
+        for name, size in c.get("outputs", []) if isinstance(c, dict) else []:
+            if name == "k":
+                found.append((c.get("name"), offset, int(size)))
+                break
+            offset += int(size)
+    if not found:
+        return None
+    mine = [f for f in found if f[0] == "controller"]
+    name, offset, size = mine[0] if mine else found[0] if len(found) == 1 else (None, 0, 0)
+    return None if name is None else (f"/{name}/io", offset, size)
+
+
+def stiffness_topic(metadata: dict) -> list[str]:
+    """For index.read_topics(more=): the io topic of the log's controller stiffness, if any."""
+    found = stiffness_output(metadata.get("testbench") or metadata.get("testbench.start"))
+    return [] if found is None else [found[0]]

@@ -13,6 +13,10 @@ Drawn to read at a thousand runs (the summary's rows; logs only for the overlays
 - ``sweep_distribution.png`` where values were drawn at random: the empirical CDF of the mean
   errors per (scenario, controller) group, with median, p90 and worst, and each target's error as
   a box over the runs.
+- ``sweep_tradeoff.png`` where values were drawn at random and the runs report a stiffness (their
+  controller's ``k`` output): per group of the other varied values (a controller at a setting),
+  its mean stiffness against the median of its runs' mean velocity error and mean position
+  error, p90 as a bar: compliance against what it costs.
 
 Every axis has its unit; no offset notation; runs that did not finish (a stopped campaign) are
 left out and counted in the titles.
@@ -87,7 +91,8 @@ def _group_of(row: dict, keys: list[str], name_file: bool = True) -> str:
     """(scenario, controller and the other given keys) of a row, as a label (the scenario file
     only where the campaign has several: name_file)."""
     parts = {"scenario": Path(row["scenario"]).stem} if name_file else {}
-    parts.update({k: row["values"][k] for k in keys if k in row["values"]})
+    # (a key a run does not set, null in its values, is not part of its label)
+    parts.update({k: row["values"][k] for k in keys if row["values"].get(k) is not None})
     return _label(parts) or Path(row["scenario"]).stem
 
 
@@ -459,6 +464,53 @@ def plot_distribution(rows: list[dict], axes: SweepAxes, out: Path, not_run: int
     return save(fig, out)
 
 
+def plot_tradeoff(rows: list[dict], axes: SweepAxes, out: Path) -> list[Path]:
+    """Per group of the non-drawn varied values: mean stiffness against the median mean velocity
+    error of its runs, and against the median mean position error (bars up to p90); failed
+    verdicts counted in the label."""
+    plt = pyplot()
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        groups.setdefault(_group_of(r, axes.categories + axes.levels, axes.name_file), []).append(r)
+    fig, grid = plt.subplots(1, 2, figsize=(13, 5), layout="constrained")
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    drawn = 0
+    for g, (label, group) in enumerate(groups.items()):
+        k = [r["mean_stiffness"] for r in group if r.get("mean_stiffness") is not None]
+        if not k:
+            continue
+        x, color = float(np.mean(k)), colors[g % len(colors)]
+        failed = sum(r["verdict"] != "pass" for r in group)
+        for ax, m in ((grid[0], "mean_v_error"), (grid[1], "mean_q_error")):
+            v = np.array([r[m] for r in group if r.get(m) is not None])
+            if not v.size:
+                continue
+            med, p90 = float(np.median(v)), float(np.percentile(v, 90))
+            ax.errorbar([x], [med], yerr=[[0.0], [p90 - med]], fmt="o", ms=6, color=color, capsize=3)
+            note = f", {failed} failed" if failed else ""
+            ax.annotate(
+                f"{label}\n{x:.4g} {UNITS['mean_stiffness']}: median {med:.3g} {UNITS[m]} ({len(group)} runs{note})",
+                (x, med),
+                textcoords="offset points",
+                xytext=(6, -10 if g % 2 else 6),
+                fontsize=6,
+                color=color,
+            )
+        drawn += 1
+    if not drawn:
+        plt.close(fig)
+        return []
+    for ax, m in ((grid[0], "mean_v_error"), (grid[1], "mean_q_error")):
+        ax.set_xscale("symlog", linthresh=10.0)
+        ax.set_yscale("log")
+        ax.set_xlabel(f"mean stiffness: the controller's k over the run [{UNITS['mean_stiffness']}]")
+        ax.set_ylabel(f"median of the runs' {metric_label(m)} (bar: to p90)")
+        ax.grid(alpha=0.3, which="both")
+    grid[0].set_title(f"compliance against velocity error: {len(rows)} runs, {drawn} groups", fontsize=9)
+    grid[1].set_title("and against position error", fontsize=9)
+    return save(fig, out)
+
+
 def _safe(key: str) -> str:
     return "".join(c if c.isalnum() or c in "._-" else "_" for c in key)
 
@@ -489,4 +541,6 @@ def report_sweep(folder: Path, out_dir: Path) -> list[Path]:
         written += plot_heatmap(rows, k1, k2, units, out_dir / f"sweep_heatmap_{_safe(k1)}_{_safe(k2)}.png")
     if axes.drawn:
         written += plot_distribution(rows, axes, out_dir / "sweep_distribution.png", not_run)
+        if any(r.get("mean_stiffness") is not None for r in rows):
+            written += plot_tradeoff(rows, axes, out_dir / "sweep_tradeoff.png")
     return written

@@ -8,6 +8,7 @@ where it unsets an inherited key."""
 from __future__ import annotations
 
 import math
+import types
 import typing
 from typing import Annotated, Any, Literal
 
@@ -45,8 +46,8 @@ class TransformedWire(_Strict):
     deg to rad, or an SSP LinearTransformation), applied where the master copies the value."""
 
     source: str  # "component.output" or "component.output[k]"
-    factor: Number = 1.0
-    offset: Number = 0.0
+    factor: Number = 1.0  # the input's units per the output's (deg per rad: 57.29577951308232)
+    offset: Number = 0.0  # in the input's units, added after the factor
 
 
 class ComponentSpec(_Strict):
@@ -216,10 +217,17 @@ def seconds_to_ns(x: float) -> int:
 
 
 def _admits_none(annotation: Any) -> bool:
-    """Whether a schema field's type takes null as a value of its own (None, Any, X | None)."""
+    """Whether a schema field's type takes null as a value of its own (None, Any, X | None): the
+    members of a union and an Annotated type, not the items of a container (a dict of lists of
+    Any is no place for null)."""
     if annotation is None or annotation is type(None) or annotation is Any:
         return True
-    return any(_admits_none(a) for a in typing.get_args(annotation) if not isinstance(a, (str, int, float)))
+    origin = typing.get_origin(annotation)
+    if origin is typing.Annotated:
+        return _admits_none(typing.get_args(annotation)[0])
+    if origin is typing.Union or origin is types.UnionType:
+        return any(_admits_none(a) for a in typing.get_args(annotation))
+    return False
 
 
 def _value_type(annotation: Any) -> Any:
