@@ -136,8 +136,11 @@ def cmd_compare(args) -> int:
         print(json.dumps(json_value(rows), allow_nan=False, default=lambda x: None))
     else:
         tracking = any(r["max_tracking_error"] is not None for r in rows)
+        # (the columns as wide as their longest entry: a scenario or controller name is not cut)
+        sw = max([26, *(len(str(r["scenario"])) for r in rows)])
+        cw = max([12, *(len(str(r["controller"])) for r in rows)])
         head = (
-            f"{'scenario':<26} {'controller':<12} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13}"
+            f"{'scenario':<{sw}} {'controller':<{cw}} {'|dq| [rad]':>11} {'|dv| [rad/s]':>13}"
             f" {'seed |dq|':>10} {'seed |dv|':>10}"
         )
         if tracking:
@@ -147,7 +150,8 @@ def cmd_compare(args) -> int:
             seed_q = f"{r['seed_mean_q_error']:10.4f}" if r["seed_mean_q_error"] is not None else f"{'':>10}"
             seed_v = f"{r['seed_mean_v_error']:10.4f}" if r["seed_mean_v_error"] is not None else f"{'':>10}"
             line = (
-                f"{r['scenario']:<26} {r['controller']:<12} {fmt(r['mean_q_error'], 11)} {fmt(r['mean_v_error'], 13)} "
+                f"{r['scenario']:<{sw}} {r['controller']:<{cw}} {fmt(r['mean_q_error'], 11)} "
+                f"{fmt(r['mean_v_error'], 13)} "
                 f"{seed_q} {seed_v}"
             )
             if tracking:
