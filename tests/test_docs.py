@@ -105,9 +105,10 @@ def scratch_folder(tmp_path_factory, name: str) -> Path:
 
 
 # Commands the test runs shorter than the README writes them: the same campaign, fewer runs.  The
-# 1000-run Monte-Carlo study took 91 s of this test's 158; its full length is the campaign's own
-# measurement (the figures the README quotes), not a check that the command runs as written.
-SHORTENED = {"testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=25"]}
+# Monte-Carlo study (1,500 runs of three controllers) would take over three minutes here; its full
+# length is the campaign's own measurement (the figures the README quotes), not a check that the
+# command runs as written: 10 draws of each controller are.
+SHORTENED = {"testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=10"]}
 
 
 def _shortened(cmd: str, argv: list[str]) -> list[str]:
