@@ -349,7 +349,8 @@ def make_parser() -> argparse.ArgumentParser:
         "controller and bus.  Several logs: an overlay of one joint and each run's error.  "
         "--family: the trajectory family of Fig. 1.  A folder written by testbench sweep is drawn as a "
         "sweep: an overlay of the varied runs, every metric against each numeric varied "
-        "value, and for a Monte-Carlo sweep the distribution of the errors (CDF, per target).",
+        "value, and for a Monte-Carlo sweep the distribution of the errors (CDF, per target) and, "
+        "where the runs report a stiffness, the controllers' stiffness against their errors.",
     )
     rp.add_argument("logs", nargs="+", metavar="LOG.mcap|SWEEP_DIR")
     rp.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the figures")
