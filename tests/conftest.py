@@ -169,6 +169,43 @@ class CRampPlan(ctypes.Structure):
     _fields_ = [(n, ctypes.c_double) for n in "t0 td theta0 omega0 theta_d omega_d lam alpha0 jerk0".split()]
 
 
+class OneStep:
+    """A 1-joint built-in FMU stepped through FMPy's own FMI calls, one fresh instance a call:
+    ``OneStep(model, fmi)(params, inputs, h, outputs)`` sets the parameters, initializes, sets
+    the inputs, takes one doStep of h s from 0 and returns the outputs' values (names as in the
+    model description: "q[1]", "t_target")."""
+
+    def __init__(self, model: str, fmi: int) -> None:
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
+
+        path = str(fmubuild.build(model, 1, fmi))
+        self.md = read_model_description(path)
+        self.vr = {v.name: v.valueReference for v in self.md.modelVariables}
+        self.unzip = extract(path)
+        self.fmi = fmi
+        self.cls = FMU2Slave if fmi == 2 else FMU3Slave
+
+    def __call__(self, params: dict, inputs: dict, h: float, outputs: list[str]) -> list[float]:
+        md, vr = self.md, self.vr
+        fmu = self.cls(guid=md.guid, unzipDirectory=self.unzip, modelIdentifier=md.coSimulation.modelIdentifier)
+        set_, get_ = (fmu.setReal, fmu.getReal) if self.fmi == 2 else (fmu.setFloat64, fmu.getFloat64)
+        fmu.instantiate()
+        if self.fmi == 2:
+            fmu.setupExperiment(startTime=0.0)
+        if params:
+            set_([vr[n] for n in params], list(params.values()))
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        set_([vr[n] for n in inputs], list(inputs.values()))
+        fmu.doStep(0.0, h)
+        values = get_([vr[n] for n in outputs])
+        fmu.terminate()
+        fmu.freeInstance()
+        return list(values)
+
+
 def c_library(out_dir: Path, model: str, api: str) -> ctypes.CDLL:
     """tests/data/<api>.c, which includes fmus/<model>'s own sources, as a shared library."""
     out = out_dir / f"{model}.so"

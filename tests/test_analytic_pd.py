@@ -10,7 +10,7 @@ import math
 import mpmath
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1, CPlan
+from conftest import ROOT, TABLE1, CPlan, OneStep
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from scipy.special import lambertw
 
@@ -210,32 +210,13 @@ def test_positive_damping_near_omega_star_lies_on_the_side_of_sign_T_w0_plus_D0(
 @pytest.mark.parametrize("fmi", [2, 3])
 def test_the_fmu_plans_like_the_reference(fmi, built_fmus):
     """Through the FMI calls: one doStep per problem, the FMU's diagnostics against the reference."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-    from fmpy.fmi3 import FMU3Slave
-
-    path = str(fmubuild.fmu_path("analytic_pd", 1, fmi))
-    md = read_model_description(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    unzip = extract(path)
-    cls = FMU2Slave if fmi == 2 else FMU3Slave
+    step = OneStep("analytic_pd", fmi)
     checked = 0
     for T, q0, w0, qd, wd in _random_problems(150, seed=21 + fmi):
-        fmu = cls(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
-        set_, get_ = (fmu.setReal, fmu.getReal) if fmi == 2 else (fmu.setFloat64, fmu.getFloat64)
-        fmu.instantiate()
-        if fmi == 2:
-            fmu.setupExperiment(startTime=0.0)
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        set_(
-            [vr[n] for n in ("q[1]", "v[1]", "t_target", "q_target[1]", "v_target[1]", "m[1]")],
-            [q0, w0, T, qd, wd, 3.0],
+        inputs = {"q[1]": q0, "v[1]": w0, "t_target": T, "q_target[1]": qd, "v_target[1]": wd, "m[1]": 3.0}
+        gamma, k, f, _u, _tau, plans = step(
+            {}, inputs, min(0.002, T / 4), ["gamma[1]", "k[1]", "f[1]", "u[1]", "tau[1]", "plans[1]"]
         )
-        fmu.doStep(0.0, min(0.002, T / 4))
-        gamma, k, f, _u, _tau, plans = get_([vr[n] for n in ("gamma[1]", "k[1]", "f[1]", "u[1]", "tau[1]", "plans[1]")])
-        fmu.terminate()
-        fmu.freeInstance()
         r = ref.plan(0.0, q0, w0, T, qd, wd, growth_bound=2.0, lambda_max=150.0)
         assert plans == 1.0
         if r.reachable and well_conditioned(r):

@@ -9,11 +9,11 @@ import math
 
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1, CRampPlan
+from conftest import ROOT, TABLE1, CRampPlan, OneStep
 from scipy.integrate import solve_ivp
 
-from testbench import fmubuild, scenario
 from testbench import ramp_pd as ref
+from testbench import scenario
 from testbench.check.verify import verify
 from testbench.execution import run
 
@@ -111,36 +111,14 @@ def test_inputs_it_cannot_plan_from_are_refused(ramp_lib):
 def test_the_fmu_steps_like_the_reference(fmi, built_fmus):
     """Through the FMI calls: one doStep per problem, the held torque, stiffness and setpoint
     against the reference (the step average of the law along its own motion)."""
-    from fmpy import extract, read_model_description
-    from fmpy.fmi2 import FMU2Slave
-    from fmpy.fmi3 import FMU3Slave
-
-    path = str(fmubuild.build("analytic_pd_ramp", 1, fmi))
-    md = read_model_description(path)
-    vr = {v.name: v.valueReference for v in md.modelVariables}
-    unzip = extract(path)
-    cls = FMU2Slave if fmi == 2 else FMU3Slave
+    step = OneStep("analytic_pd_ramp", fmi)
     h = 0.002
     for T, lam, q0, w0, qd, wd in _problems(60, seed=10 + fmi, u_range=(0.5, 30.0)):
         T = max(T, 4 * h)
-        fmu = cls(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier)
-        set_, get_ = (fmu.setReal, fmu.getReal) if fmi == 2 else (fmu.setFloat64, fmu.getFloat64)
-        fmu.instantiate()
-        if fmi == 2:
-            fmu.setupExperiment(startTime=0.0)
-        set_([vr["lambda_c"]], [lam])
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        set_(
-            [vr[n] for n in ("q[1]", "v[1]", "t_target", "q_target[1]", "v_target[1]", "m[1]")],
-            [q0, w0, T, qd, wd, INERTIA],
+        inputs = {"q[1]": q0, "v[1]": w0, "t_target": T, "q_target[1]": qd, "v_target[1]": wd, "m[1]": INERTIA}
+        tau, k, gamma, setpoint, rate, plans = step(
+            {"lambda_c": lam}, inputs, h, ["tau[1]", "k[1]", "gamma[1]", "setpoint[1]", "setpoint_rate[1]", "plans[1]"]
         )
-        fmu.doStep(0.0, h)
-        tau, k, gamma, setpoint, rate, plans = get_(
-            [vr[n] for n in ("tau[1]", "k[1]", "gamma[1]", "setpoint[1]", "setpoint_rate[1]", "plans[1]")]
-        )
-        fmu.terminate()
-        fmu.freeInstance()
         r = ref.plan(0.0, q0, w0, T, qd, wd, lam)
         assert plans == 1.0
         assert (k, gamma) == pytest.approx((INERTIA * lam * lam, 2 * INERTIA * lam), rel=1e-12)

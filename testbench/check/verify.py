@@ -272,36 +272,42 @@ def _max_abs_torques(states: list[tuple[int, bytes]], impulses: list[tuple[int, 
 
 
 def _mean_stiffness(messages: list[tuple[int, bytes]], where: tuple[str, int, int]) -> float | None:
-    """The mean of the controller's k output (N m/rad) over its logged steps and joints."""
+    """The mean of the controller's k output (N m/rad) over its logged steps and joints (None
+    without messages, or where one is null or too short)."""
     _, offset, size = where
-    total, n = 0.0, 0
-    for _, data in messages:
-        y = _loads(data).get("y")
-        if not isinstance(y, list) or len(y) < offset + size:
-            return None
-        values = y[offset : offset + size]
-        if any(v is None for v in values):
-            return None
-        total += sum(values)
-        n += size
-    return total / n if n else None
+    if not messages:
+        return None
+    y = _last_array(messages, "y")
+    if y.shape[1] < offset + size:
+        return None
+    k = y[:, offset : offset + size]
+    return float(k.mean()) if np.isfinite(k).all() else None
 
 
 def _tau_matrix(states: list[tuple[int, bytes]]) -> np.ndarray:
     """The joint states' tau as a (states, joints) array (inf for a null)."""
+    return _last_array(states, "tau")
+
+
+def _last_array(messages: list[tuple[int, bytes]], key: str) -> np.ndarray:
+    """The array ``key`` of every message as a (messages, elements) array (inf for a null; a
+    shorter row padded with 0).  Our writer puts it last ('...,"tau":[a,b]}', '...,"y":[..]}'),
+    so the arrays are cut out of the bytes and parsed at once; any other layout, or a null, is
+    parsed as JSON."""
+    mark = b'"' + key.encode() + b'":['
     slices = []
-    for _, data in states:
-        at = data.rfind(b'"tau":[')
+    for _, data in messages:
+        at = data.rfind(mark)
         if at < 0 or not data.endswith(b"]}") or data.find(b"]", at) != len(data) - 2:
             break
-        slices.append(data[at + 7 : -2])
+        slices.append(data[at + len(mark) : -2])
     else:
         joined = b",".join(slices)
         if b"null" not in joined:
             flat = np.array(joined.split(b","), dtype=float) if joined else np.zeros(0)
-            if flat.size % len(states) == 0:
-                return flat.reshape(len(states), -1)
-    rows = [[math.inf if x is None else x for x in json.loads(data)["tau"]] for _, data in states]
+            if flat.size % len(messages) == 0:
+                return flat.reshape(len(messages), -1)
+    rows = [[math.inf if x is None else x for x in json.loads(data)[key]] for _, data in messages]
     width = max(len(r) for r in rows)
     return np.array([r + [0.0] * (width - len(r)) for r in rows], dtype=float)
 
