@@ -188,6 +188,27 @@ def main(argv: list[str] | None = None) -> int:
                     str(work / "drives.mcap"),
                 ],
             ),
+            step(
+                "FMI 3 event mode, FMI-LS-BUS nodes and the controllers' ECU variants",
+                [
+                    py,
+                    "-m",
+                    "pytest",
+                    "-q",
+                    "-p",
+                    "no:cacheprovider",
+                    "-o",
+                    "addopts=",
+                    "-n",
+                    "2",
+                    "tests/test_lsbus_node.py",
+                    "tests/test_ecubuild.py",
+                ],
+            ),
+            step(
+                "a Table I run with the analytic PD as an FMI-LS-BUS ECU",
+                [py, "-m", "testbench", "run", "scenarios/systems/ls_bus_ecus.yaml", "-o", str(work / "ecus.mcap")],
+            ),
             step("the planner's timing loop", [str(work / "replan_timing"), "2000"], sanitized=False),
             step(
                 "the moving-setpoint planner's timing loop",

@@ -22,11 +22,12 @@ import numpy as np
 
 import plant as plants
 
-from . import fmubuild
+from . import ecubuild, fmubuild
 from .can import schedule
 from .can.network import CanConfig, CanNetwork, Fault, load_dbc
 from .components import Component
 from .components.fmu import FMUComponent
+from .components.fmu.events import read_bus_terminals
 from .components.gravity import GravityCompensation
 from .components.isolated import IsolatedFMU
 from .components.plant import PlantComponent
@@ -121,7 +122,32 @@ def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int) -> Path:
     c = loaded.components[i]
     assert c.fmu is not None  # (an FMU entry: the schema makes an entry a model or an FMU)
     joints = c.joints or default_joints(loaded, c.fmu, arm_joints)
+    if getattr(c, "can", None):
+        ecu = ecu_fmu(loaded, i, joints)
+        if ecu is not None:
+            return ecu
     return fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, joints, c.fmi)
+
+
+def ecu_fmu(loaded: LoadedScenario, i: int, joints: int) -> Path | None:
+    """A controller built from source whose entry puts it on a bus (``can:``) without terminals of
+    its own: its ECU variant, with the scenario's DBC (testbench/ecubuild.py); None for an FMU
+    that is on the bus by its own FMI-LS-BUS terminals."""
+    c = loaded.components[i]
+    loc = loaded.component_loc(i, "fmu")
+    assert c.fmu is not None  # (an FMU entry)
+    try:
+        folder = model_folder(loaded, c.fmu)
+        if folder is None and _is_path(c.fmu):
+            return None  # a .fmu file: its terminals are its own
+        spec = fmubuild.folder_spec(folder) if folder is not None else fmubuild.model_spec(c.fmu)
+        if spec.terminals:
+            return None
+        if c.fmi != 3:
+            raise BadInput("the ECU variant of a controller (on the bus through can:) is an FMI 3 FMU: drop fmi: 2")
+        return ecubuild.build_ecu(spec, joints, dbc_path(loaded))
+    except BadInput as e:
+        raise loaded.error(loc, str(e)) from None
 
 
 def urdf_file(loaded: LoadedScenario, name: str) -> Path | None:
@@ -299,6 +325,9 @@ def build_system(
             comp.set_params(c.params)
         except BadInput as e:
             raise loaded.error(where(i), str(e)) from None
+        terminals = getattr(c, "can", None)
+        if terminals:
+            _attach_terminals(loaded, where(i, "can"), comp, terminals)
     by_name = {c.name: c for c in listed}
     arm_c = by_name.get(arm) if arm is not None else None
     if arm_c is not None:
@@ -457,6 +486,32 @@ def _check_joint_count(fmu, path: Path, wiring: dict, components: list, arm: str
 OPTIONAL_INPUTS = ("tau_ff",)
 
 
+def _attach_terminals(loaded: LoadedScenario, loc: tuple, comp, wanted: dict[str, str]) -> None:
+    """An FMI-LS-BUS FMU's terminals on the bench's buses (``can: {terminal: bus}``): each a CAN
+    terminal of the FMU, each bus one of can.buses (testbench/can/lsbus_node.py)."""
+    spec = loaded.spec
+    if isinstance(comp, IsolatedFMU):
+        raise loaded.error(
+            loc, "an FMI-LS-BUS FMU runs in the bench's process (its clocks are stepped here): drop isolate"
+        )
+    if not isinstance(comp, FMUComponent) or comp.events is None:
+        raise loaded.error(loc, "terminals on a bus are an FMI-LS-BUS FMU's (FMI 3, event mode, CAN terminals)")
+    if spec.bus == "none":
+        raise loaded.error(loc, "the scenario has no bus (bus: none): an FMI-LS-BUS FMU needs one")
+    terminals = read_bus_terminals(comp.path, comp.md)
+    attached = {}
+    for name, bus in wanted.items():
+        if name not in terminals:
+            have = ", ".join(terminals) or "none"
+            raise loaded.error(
+                (*loc, name), f"{comp.path} has no FMI-LS-BUS CAN terminal {name!r} (its CAN terminals: {have})"
+            )
+        if bus not in spec.can.buses:
+            raise loaded.error((*loc, name), f"no bus {bus!r} (can.buses: {', '.join(spec.can.buses)})")
+        attached[name] = (terminals[name], bus)
+    comp.bus_terminals = attached
+
+
 def build_master(
     loaded: LoadedScenario,
     network: CanNetwork | None = None,
@@ -540,18 +595,22 @@ class FmuLogForwarder:
         self.master.emit("fmu_log", detail)
 
 
+def dbc_path(loaded: LoadedScenario) -> Path:
+    """The scenario's DBC: can.dbc (relative to the scenario), else the bench DBC."""
+    c = loaded.spec.can
+    if c.dbc is None:
+        return Path(CanConfig.dbc)
+    p = Path(c.dbc).expanduser()
+    if p.is_absolute():
+        return p
+    return loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p
+
+
 def can_config(loaded: LoadedScenario) -> CanConfig:
     """The scenario's CAN network settings, times in ns and the DBC path resolved."""
     spec = loaded.spec
     c = spec.can
-    dbc = CanConfig.dbc
-    if c.dbc is not None:
-        p = Path(c.dbc).expanduser()
-        dbc = (
-            p
-            if p.is_absolute()
-            else (loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p)
-        )
+    dbc = dbc_path(loaded)
     end = seconds_to_ns(spec.duration)
     faults = [
         Fault(

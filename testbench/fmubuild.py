@@ -82,11 +82,19 @@ TYPES = {
     "Enumeration": (11, "Enumeration"),
     "String": (12, "String"),
     "Binary": (13, None),
+    "Clock": (14, None),  # FMI 3 only; its r[] slot is 1.0 while active (fmus/common/fmi3_glue.c)
 }
 # String and Binary variables are scalar parameters here: their bytes are kept beside r[] (which
 # holds their length), at most ``max`` of them (default BYTES_DEFAULT_MAX); a Binary's start is hex.
 BYTES_TYPES = ("String", "Binary")
 BYTES_DEFAULT_MAX = 255
+# A Clock's interval (model.toml ``interval``, FMI 3 intervalVariability): "triggered" (ticks when
+# its owner says: an input clock by the importer, an output clock by the FMU), "constant" (a
+# periodic input clock, every ``period`` s from ``shift`` s) or "countdown" (an input clock whose
+# next tick the FMU says, fmi3GetIntervalDecimal).  Event mode (``event_mode = true``) comes with
+# clocks: a Binary input or output is clocked (``clocks``, the clock's name) and exchanged only at
+# that clock's ticks, in event mode (FMI-LS-BUS's Rx_Data and Tx_Data).
+CLOCK_INTERVALS = ("triggered", "constant", "countdown")
 
 
 class BuildError(RuntimeError):
@@ -111,6 +119,28 @@ class VariableSpec:
     # a structural parameter's largest value (the C layout reserves it); a String's or Binary's bytes
     max: int | None = None
     text: bytes = b""  # a String's or Binary's start value
+    clocks: str | None = None  # a clocked variable's clock (the Clock variable's name)
+    mime: str | None = None  # a Binary's mimeType
+    interval: str | None = None  # a Clock's, one of CLOCK_INTERVALS
+    period: float | None = None  # s: a constant Clock's interval
+    shift: float = 0.0  # s: a constant Clock's first tick
+
+    @property
+    def c_name(self) -> str:
+        """The name in C macros (VR_<c_name>): a dotted FMI name (CanChannel.Rx_Data) with _."""
+        return re.sub(r"\W", "_", self.name)
+
+
+@dataclass(frozen=True)
+class TerminalSpec:
+    """One terminal of terminalsAndIcons.xml (model.toml [[terminals]]): its member variables
+    are named ``<name>.<member>`` (FMI-LS-BUS: CanChannel.Rx_Data, ...)."""
+
+    name: str
+    kind: str  # terminalKind
+    matching_rule: str
+    members: tuple[str, ...]  # variable names
+    description: str = ""
 
 
 _SPECS: dict[tuple[str, int, int], ModelSpec] = {}  # ModelSpec.load's, by (path, mtime, size)
@@ -127,12 +157,17 @@ class ModelSpec:
     variables: tuple[VariableSpec, ...]
     folder: Path
     kind: str = "controller"  # or "plant" (model.toml kind): what fmus list says it is
+    event_mode: bool = False  # FMI 3 hasEventMode: the model has clocks (model.h's event hooks)
+    ecu: bool = False  # the ECU variant (testbench/ecubuild.py): model.h takes in ecu.h
+    terminals: tuple[TerminalSpec, ...] = ()
 
     @property
     def fmi_versions(self) -> tuple[int, ...]:
         """The FMI versions that can describe every variable (FMI 2 lacks Float32, most integers,
-        arrays and structural parameters)."""
-        fmi2 = all(TYPES[v.type][1] and v.dim is None and v.causality != "structuralParameter" for v in self.variables)
+        arrays, structural parameters, clocks and event mode)."""
+        fmi2 = not self.event_mode and all(
+            TYPES[v.type][1] and v.dim is None and v.causality != "structuralParameter" for v in self.variables
+        )
         return FMI_VERSIONS if fmi2 else (3,)
 
     @classmethod
@@ -184,10 +219,29 @@ class ModelSpec:
             if vtype not in TYPES:
                 raise BuildError(f"{where}: type {vtype!r} is not one of {', '.join(TYPES)}")
             text = b""
-            if vtype in BYTES_TYPES:
-                if v.get("causality") != "parameter" or v.get("size", 1) != 1:
+            clocked = v.get("clocks")
+            if clocked is not None and (vtype != "Binary" or v.get("causality") not in ("input", "output")):
+                raise BuildError(f"{where}: clocks (a clocked variable's clock) is for a Binary input or output here")
+            if vtype == "Clock":
+                interval = v.get("interval", "triggered")
+                if interval not in CLOCK_INTERVALS or v.get("causality") not in ("input", "output"):
                     raise BuildError(
-                        f'{where}: a {vtype} variable is a scalar parameter here (causality = "parameter", size = 1)'
+                        f"{where}: a Clock is an input or output with interval one of {', '.join(CLOCK_INTERVALS)}"
+                    )
+                if (interval == "constant") != isinstance(v.get("period"), int | float) or (
+                    interval != "triggered" and v.get("causality") != "input"
+                ):
+                    raise BuildError(
+                        f"{where}: a constant Clock (and only it) has a period (s); constant and countdown "
+                        "clocks are inputs (the importer ticks them)"
+                    )
+                if not raw.get("event_mode"):
+                    raise BuildError(f"{where}: a Clock needs event mode (event_mode = true at the top)")
+            if vtype in BYTES_TYPES:
+                if (v.get("causality") != "parameter" and clocked is None) or v.get("size", 1) != 1:
+                    raise BuildError(
+                        f'{where}: a {vtype} variable is a scalar parameter here (causality = "parameter", size = 1), '
+                        "or a clocked Binary input or output (clocks = the clock's name)"
                     )
                 start = v.get("start", "")
                 try:
@@ -220,7 +274,30 @@ class ModelSpec:
                     dim2=dims[1] if len(dims) == 2 else None,
                     max=v.get("max"),
                     text=text,
+                    clocks=clocked,
+                    mime=v.get("mime"),
+                    interval=v.get("interval", "triggered") if vtype == "Clock" else None,
+                    period=float(v["period"]) if vtype == "Clock" and "period" in v else None,
+                    shift=float(v.get("shift", 0.0)),
                 )
+            )
+        names = {x.name: x for x in variables}
+        for x in variables:
+            if x.clocks is not None and (x.clocks not in names or names[x.clocks].type != "Clock"):
+                raise BuildError(f"{path}: {x.name}: clocks = {x.clocks!r} is not a Clock variable of the model")
+        if len({x.c_name for x in variables}) != len(variables):
+            raise BuildError(f"{path}: two variables' names differ only in punctuation (their C names collide)")
+        terminals = []
+        for i, t in enumerate(raw.get("terminals", [])):
+            members = tuple(t.get("members", ()))
+            missing = [m for m in members if m not in names]
+            if not t.get("name") or not t.get("kind") or missing:
+                raise BuildError(
+                    f"{path}: terminals[{i}]: a terminal has a name, a kind (terminalKind) and members that are "
+                    f"variables of the model{f' (not: {missing})' if missing else ''}"
+                )
+            terminals.append(
+                TerminalSpec(t["name"], t["kind"], t.get("matching_rule", ""), members, t.get("description", ""))
             )
         if raw.get("name") != folder.name:
             # (the FMU's model identifier is the folder's name: its binary, and its
@@ -237,6 +314,8 @@ class ModelSpec:
             variables=tuple(variables),
             folder=folder,
             kind=raw.get("kind", "controller"),
+            event_mode=bool(raw.get("event_mode", False)),
+            terminals=tuple(terminals),
         )
 
 
@@ -340,7 +419,7 @@ def compiler() -> str:
     return cc
 
 
-def _c_double(x: float) -> str:
+def c_double_literal(x: float) -> str:
     return repr(float(x)) if x == x else "NAN"
 
 
@@ -355,18 +434,24 @@ def variables_h(layout: Layout, token: str) -> str:
         f'#define MODEL_TOKEN "{token}"',
     ]
     for block in layout.spec.variables:
-        lines.append(f"#define VR_{block.name} {layout.base[block.name]}")
+        lines.append(f"#define VR_{block.c_name} {layout.base[block.name]}")
+    if layout.spec.event_mode:
+        lines.append("#define MODEL_EVENT_MODE 1")
+    if layout.spec.ecu:
+        lines.append("#define MODEL_ECU 1")
     caus = ", ".join(str(CAUSALITIES[b.causality]) for b, _ in layout.slots)
-    start = ", ".join(_c_double(b.start) for b, _ in layout.slots)
+    start = ", ".join(c_double_literal(b.start) for b, _ in layout.slots)
     types = ", ".join(str(TYPES[b.type][0]) for b, _ in layout.slots)
     # per slot: -1 a scalar, -2 inside an array (no value reference), else (an array's first
     # element) the slot of the structural parameter that says how many elements it has
     dims = ", ".join(str(-1 if b.dim is None else (layout.base[b.dim] if e == 0 else -2)) for b, e in layout.slots)
     dims2 = ", ".join(str(layout.base[b.dim2] if b.dim2 is not None and e == 0 else -1) for b, e in layout.slots)
-    maxima = ", ".join(_c_double(_cap(b) if b.causality == "structuralParameter" else 0) for b, _ in layout.slots)
+    maxima = ", ".join(
+        c_double_literal(_cap(b) if b.causality == "structuralParameter" else 0) for b, _ in layout.slots
+    )
     for block in layout.spec.variables:
         if block.causality == "structuralParameter":
-            lines.append(f"#define MAX_{block.name} {block.max}")
+            lines.append(f"#define MAX_{block.c_name} {block.max}")
     # String and Binary parameters: a slot of bytes each (one unused slot when there are none)
     texts = [b for b in layout.spec.variables if b.type in BYTES_TYPES]
     slot_of = {b.name: i for i, b in enumerate(texts)}
@@ -389,6 +474,25 @@ def variables_h(layout: Layout, token: str) -> str:
         f"static const int VAR_DIM[N_REALS] = {{{dims}}};",
         f"static const int VAR_DIM2[N_REALS] = {{{dims2}}};",
         f"static const double VAR_MAX[N_REALS] = {{{maxima}}};",
+    ]
+    if layout.spec.event_mode:
+        # per slot: a Clock's interval (CLOCK_INTERVALS' index, -1: not a clock), a constant
+        # clock's period and shift (s); a clocked variable's clock (its value reference, -1: none)
+        lines += [
+            "static const int VAR_INTERVAL[N_REALS] = {"
+            + ", ".join(str(CLOCK_INTERVALS.index(b.interval) if b.interval else -1) for b, _ in layout.slots)
+            + "};",
+            "static const double VAR_PERIOD[N_REALS] = {"
+            + ", ".join(c_double_literal(b.period or 0.0) for b, _ in layout.slots)
+            + "};",
+            "static const double VAR_SHIFT[N_REALS] = {"
+            + ", ".join(c_double_literal(b.shift) for b, _ in layout.slots)
+            + "};",
+            "static const int VAR_CLOCK[N_REALS] = {"
+            + ", ".join(str(layout.base[b.clocks] if b.clocks else -1) for b, _ in layout.slots)
+            + "};",
+        ]
+    lines += [
         "#endif",
         "",
     ]
@@ -508,7 +612,9 @@ def model_description_fmi3(layout: Layout, token: str) -> str:
         f" description={quoteattr(spec.description)} version={quoteattr(spec.version)}"
         f' generationTool="testbench.fmubuild {BUILDER_VERSION}" variableNamingConvention="structured">',
         f'  <CoSimulation modelIdentifier="{mid}" canHandleVariableCommunicationStepSize="true"'
-        ' canGetAndSetFMUState="true" canSerializeFMUState="true"/>',
+        ' canGetAndSetFMUState="true" canSerializeFMUState="true"'
+        + (' hasEventMode="true" canReturnEarlyAfterIntermediateUpdate="false"' if spec.event_mode else "")
+        + "/>",
         *_unit_definitions(layout, extra=("s",)),  # the independent variable time is in s
         *_type_definitions(layout, 3),
         '  <DefaultExperiment startTime="0" stepSize="0.002"/>',
@@ -521,7 +627,20 @@ def model_description_fmi3(layout: Layout, token: str) -> str:
         unit = f' unit="{s.block.unit}"' if s.block.unit and t.startswith("Float") else ""
         declared = f' declaredType="{_enum_type(spec, s.block)}"' if t == "Enumeration" else ""
         limits = f' min="0" max="{s.block.max}"' if s.block.causality == "structuralParameter" else ""
-        if t in BYTES_TYPES:  # FMI 3: their start is an element
+        if t == "Clock":
+            b = s.block
+            timing = f' intervalDecimal="{b.period!r}" shiftDecimal="{b.shift!r}"' if b.interval == "constant" else ""
+            out.append(f'    <Clock {_attrs(s)} intervalVariability="{b.interval}"{timing}/>')
+        elif t == "Binary" and s.block.clocks is not None:  # a clocked input or output (FMI-LS-BUS's Rx_Data, Tx_Data)
+            b = s.block
+            extra = f' clocks="{layout.base[b.clocks or ""]}" maxSize="{b.max}"'
+            if b.mime:
+                extra += f" mimeType={quoteattr(b.mime)}"
+            if b.causality == "input":
+                out.append(f'    <Binary {_attrs(s)} initial="exact"{extra}><Start value=""/></Binary>')
+            else:
+                out.append(f'    <Binary {_attrs(s)} initial="calculated"{extra}/>')
+        elif t in BYTES_TYPES:  # FMI 3: their start is an element
             value = s.block.text.decode() if t == "String" else s.block.text.hex()
             size = f' maxSize="{s.block.max}"' if t == "Binary" else ""
             out.append(f"    <{t} {_attrs(s)}{size}><Start value={quoteattr(value)}/></{t}>")
@@ -540,9 +659,50 @@ def model_description_fmi3(layout: Layout, token: str) -> str:
         k = " ".join("dependent" for _ in deps)
         out.append(f'    <Output valueReference="{s.vr}" dependencies="{d}" dependenciesKind="{k}"/>')
     for s in outputs:
-        out.append(f'    <InitialUnknown valueReference="{s.vr}"/>')
+        if s.block.clocks is None:  # (a clocked variable has a value only at its clock's ticks)
+            out.append(f'    <InitialUnknown valueReference="{s.vr}"/>')
     out += ["  </ModelStructure>", "</fmiModelDescription>", ""]
     return "\n".join(out)
+
+
+LS_BUS = "org.fmi-standard.fmi-ls-bus"  # the layered standard's name (its manifest's folder under extra/)
+
+
+def terminals_and_icons(spec: ModelSpec) -> str:
+    """terminalsAndIcons.xml (FMI 3) of the model's terminals: each member is a signal named
+    after the part of its variable's name after the terminal's (CanChannel.Rx_Data: Rx_Data)."""
+    out = [
+        '<?xml version="1.0" encoding="UTF-8"?>',
+        '<fmiTerminalsAndIcons fmiVersion="3.0">',
+        "  <Terminals>",
+    ]
+    for t in spec.terminals:
+        desc = f" description={quoteattr(t.description)}" if t.description else ""
+        out.append(
+            f"    <Terminal terminalKind={quoteattr(t.kind)} matchingRule={quoteattr(t.matching_rule)}"
+            f" name={quoteattr(t.name)}{desc}>"
+        )
+        for m in t.members:
+            member = m[len(t.name) + 1 :] if m.startswith(t.name + ".") else m
+            out.append(
+                f'      <TerminalMemberVariable variableKind="signal" variableName={quoteattr(m)}'
+                f" memberName={quoteattr(member)}/>"
+            )
+        out.append("    </Terminal>")
+    out += ["  </Terminals>", "</fmiTerminalsAndIcons>", ""]
+    return "\n".join(out)
+
+
+def ls_bus_manifest() -> str:
+    """The FMI-LS-BUS manifest (extra/org.fmi-standard.fmi-ls-bus/fmi-ls-manifest.xml) of a
+    network FMU, not a bus simulation."""
+    return (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<fmiLayeredStandardManifest xmlns:fmi-ls="http://fmi-standard.org/fmi-ls-manifest"'
+        f' fmi-ls:fmi-ls-name="{LS_BUS}" fmi-ls:fmi-ls-version="1.0.0"'
+        ' fmi-ls:fmi-ls-description="Layered standard for bus communication: CAN, network abstraction"'
+        ' isBusSimulationFMU="false"/>\n'
+    )
 
 
 def build_dir() -> Path:
@@ -587,8 +747,9 @@ def extra_cflags() -> list[str]:
     return os.environ.get("TESTBENCH_FMU_CFLAGS", "").split()
 
 
-def _source_digest(spec: ModelSpec, joints: int, fmi_version: int, cc: str) -> str:
+def _source_digest(spec: ModelSpec, joints: int, fmi_version: int, cc: str, generated: str = "") -> str:
     h = hashlib.sha256()
+    h.update(generated.encode())
     flags = " ".join(CFLAGS + tuple(extra_cflags()))
     h.update(
         f"{BUILDER_VERSION}|{spec.name}|{joints}|{fmi_version}|{cc}|{flags}|{sys.platform}|{platform.machine()}".encode()
@@ -628,9 +789,26 @@ def build(
             f"built-in {model!r} has variables FMI {fmi_version} cannot describe "
             f"(FMI {', '.join(map(str, spec.fmi_versions))} only)"
         )
+    return build_spec(spec, joints, fmi_version, fmu_path(model, joints, fmi_version, out_dir), force=force)
+
+
+def build_spec(
+    spec: ModelSpec,
+    joints: int,
+    fmi_version: int,
+    target: Path,
+    force: bool = False,
+    generated: dict[str, str] | None = None,
+    model_source: Path | None = None,
+) -> Path:
+    """Build the FMU of a model description at target (unless its sources are unchanged since).
+    generated: more headers written beside variables.h (name: text; their text is in the
+    digest); model_source: the C file compiled with the glue instead of the folder's model.c
+    (the ECU variant's fmus/common/ecu.c, which includes it)."""
+    generated = generated or {}
     cc = compiler()
-    digest = _source_digest(spec, joints, fmi_version, cc)
-    target = fmu_path(model, joints, fmi_version, out_dir)
+    digest = _source_digest(spec, joints, fmi_version, cc, "".join(f"{k}\n{v}" for k, v in sorted(generated.items())))
+    model = spec.name
     stamp = target.with_suffix(".fmu.sha256src")
     if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
         return target
@@ -644,6 +822,8 @@ def build(
     with tempfile.TemporaryDirectory(prefix=f"{mid}-fmi{fmi_version}-") as tmp_name:
         tmp = Path(tmp_name)
         (tmp / "variables.h").write_text(variables_h(layout, token))
+        for name, text in generated.items():
+            (tmp / name).write_text(text)
         if not (spec.folder / "config.h").is_file():  # a model without private state need not say so
             (tmp / "config.h").write_text(DEFAULT_CONFIG_H)
         lib = tmp / f"{mid}{suffix}"
@@ -658,7 +838,7 @@ def build(
             f"-I{SOURCE_DIR / 'common'}",
             f"-I{fmi_headers()}",
             str(SOURCE_DIR / "common" / f"fmi{fmi_version}_glue.c"),
-            str(spec.folder / "model.c"),
+            str(model_source or spec.folder / "model.c"),
             "-o",
             str(lib),
             "-lm",
@@ -677,6 +857,10 @@ def build(
                 z.writestr(info, data)
 
             add("modelDescription.xml", md.encode())
+            if fmi_version == 3 and spec.terminals:
+                add("terminalsAndIcons/terminalsAndIcons.xml", terminals_and_icons(spec).encode())
+                if any(t.kind.startswith("org.fmi-ls-bus") for t in spec.terminals):
+                    add(f"extra/{LS_BUS}/fmi-ls-manifest.xml", ls_bus_manifest().encode())
             add(f"binaries/{folder}/{mid}{suffix}", lib.read_bytes())
         os.replace(partial, target)
     stamp.write_text(digest + "\n")

@@ -32,6 +32,7 @@ PAGES = [
     "docs/CONTROLLERS.md",
     "docs/CAN.md",
     "docs/SYSTEMS.md",
+    "docs/LS-BUS.md",
     "docs/CAMPAIGNS.md",
     "docs/HIL.md",
     "docs/FOXGLOVE.md",

@@ -112,7 +112,7 @@ def test_an_fmi3_fmu_with_clocks_is_refused_as_such(typed_fmu, tmp_path):
         '<Clock name="tick" valueReference="99" causality="input" variability="discrete" '
         'intervalVariability="triggered"/>',
     )
-    with pytest.raises(BadInput, match=r"a clocked FMU .Clock variables tick."):
+    with pytest.raises(BadInput, match=r"Clock variables \(tick\) in a co-simulation FMU without event mode"):
         FMUComponent("c", out)
 
 

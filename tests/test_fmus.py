@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from fmpy import simulate_fmu
 from fmpy.validation import validate_fmu
 
-from testbench import fmubuild
+from testbench import ecubuild, fmubuild
+from testbench.can.dbcgen import BENCH_DBC
 
 
 def test_every_model_is_built_for_1_3_6_joints_in_both_fmi_versions(built_fmus):
@@ -160,6 +162,10 @@ def test_every_model_compiles_without_a_warning(tmp_path, monkeypatch):
         name = spec.name
         for fmi in spec.fmi_versions:
             fmubuild.build(name, spec.joints[0], fmi, out_dir=tmp_path, force=True)  # BuildError on a warning
+        if spec.kind == "controller":  # its ECU variant too (fmus/common/ecu.c around its model.c)
+            ecubuild.build_ecu(spec, spec.joints[0], BENCH_DBC, force=True)
+    # the event-mode glue, with clocks and clocked variables (tests/data/fmus/ls_bus_node)
+    fmubuild.build("ls_bus_node", 1, 3, out_dir=tmp_path, force=True, models_dir=ROOT / "tests" / "data" / "fmus")
 
 
 def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):

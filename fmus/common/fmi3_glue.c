@@ -44,11 +44,13 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     ModelInstance *m;
     Fmi3Env *e;
     (void)resourcePath; (void)visible; (void)requiredIntermediateVariables; (void)nRequiredIntermediateVariables;
-    (void)intermediateUpdate; (void)earlyReturnAllowed;
+    (void)intermediateUpdate;
+#ifndef MODEL_EVENT_MODE
     if (eventModeUsed) {
         if (logMessage) logMessage(instanceEnvironment, fmi3Error, "logStatusError", "event mode is not supported by this FMU");
         return NULL;
     }
+#endif
     if (!instantiationToken || strcmp(instantiationToken, MODEL_TOKEN) != 0) {
         if (logMessage)
             logMessage(instanceEnvironment, fmi3Error, "logStatusError",
@@ -60,7 +62,12 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     e->env = instanceEnvironment;
     e->log = logMessage;
     m = instance_new(instanceName, instantiationToken, fmi3_logger, e, loggingOn);
-    if (!m) free(e);
+    if (!m) {
+        free(e);
+        return NULL;
+    }
+    m->event_mode_used = eventModeUsed ? 1 : 0;
+    m->early_return = earlyReturnAllowed ? 1 : 0;
     return m;
 }
 
@@ -90,14 +97,63 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
+    ModelStatus s;
     if (!allowed(M, "fmi3ExitInitializationMode", STATE_INITIALIZATION)) return fmi3Error;
-    return (fmi3Status)exit_initialization(M);
+    s = exit_initialization(M);
+#ifdef MODEL_EVENT_MODE
+    /* FMI 3: with event mode, initialization ends in event mode (the clocks due at the start) */
+    if (s <= MODEL_WARNING && M->event_mode_used) {
+        ModelStatus e;
+        M->lifecycle = STATE_EVENT;
+        e = model_enter_event(M);
+        if (e > s) s = e;
+        if (s > MODEL_WARNING) M->lifecycle = STATE_ERROR;
+    }
+#endif
+    return (fmi3Status)s;
 }
 
+#ifdef MODEL_EVENT_MODE
+fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
+    ModelStatus s;
+    if (!allowed(M, "fmi3EnterEventMode", STATE_STEP)) return fmi3Error;
+    if (!M->event_mode_used) {
+        model_error(M, "fmi3EnterEventMode: this instance was instantiated without event mode (eventModeUsed)");
+        return fmi3Error;
+    }
+    M->lifecycle = STATE_EVENT;
+    s = model_enter_event(M);
+    if (s > MODEL_WARNING) M->lifecycle = STATE_ERROR;
+    return (fmi3Status)s;
+}
+
+ModelStatus model_set_bytes(ModelInstance *m, unsigned int vr, const void *data, size_t n) {
+    int slot = vr < N_REALS ? VAR_BYTES[vr] : -1;
+    if (slot < 0 || n > BYTES_MAX[slot]) {
+        model_error(m, "model_set_bytes: value reference %u is not a Binary of at least %zu bytes", vr, n);
+        return MODEL_ERROR;
+    }
+    if (n) memcpy(m->bytes[slot], data, n);
+    m->bytes[slot][n] = 0;
+    m->r[vr] = (double)n;
+    return MODEL_OK;
+}
+
+/* Whether vr is a Clock (of the causality given, if one is: CAUSALITY_INPUT, CAUSALITY_OUTPUT). */
+static int is_clock(ModelInstance *m, const char *call, fmi3ValueReference vr, int causality) {
+    if (vr >= N_REALS || VAR_TYPE[vr] != TYPE_CLOCK || (causality >= 0 && VAR_CAUSALITY[vr] != causality)) {
+        model_error(m, "%s: value reference %u is not a%s Clock", call, vr,
+                    causality == CAUSALITY_INPUT ? "n input" : causality == CAUSALITY_OUTPUT ? "n output" : "");
+        return 0;
+    }
+    return 1;
+}
+#else
 fmi3Status fmi3EnterEventMode(fmi3Instance instance) { UNSUPPORTED("fmi3EnterEventMode"); }
+#endif
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
-    if (!allowed(M, "fmi3Terminate", STATE_STEP | STATE_ERROR | STATE_INITIALIZATION)) return fmi3Error;
+    if (!allowed(M, "fmi3Terminate", STATE_STEP | STATE_EVENT | STATE_ERROR | STATE_INITIALIZATION)) return fmi3Error;
     M->lifecycle = STATE_TERMINATED;
     return fmi3OK;
 }
@@ -110,22 +166,22 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
 
 fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                           fmi3Float64 values[], size_t nValues) {
-    if (!allowed(M, "fmi3GetFloat64", STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_TERMINATED | STATE_ERROR))
+    if (!allowed(M, "fmi3GetFloat64", STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_EVENT | STATE_TERMINATED | STATE_ERROR))
         return fmi3Error;
     return (fmi3Status)get_reals(M, "fmi3GetFloat64", valueReferences, nValueReferences, values, nValues);
 }
 
 fmi3Status fmi3SetFloat64(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                           const fmi3Float64 values[], size_t nValues) {
-    if (!allowed(M, "fmi3SetFloat64", STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_CONFIGURATION))
+    if (!allowed(M, "fmi3SetFloat64", STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_EVENT | STATE_CONFIGURATION))
         return fmi3Error;
     return (fmi3Status)set_reals(M, "fmi3SetFloat64", valueReferences, nValueReferences, values, nValues);
 }
 
 /* The other types (testbench.fmus TYPES): the variables of the model with that type, converted
  * from and to the doubles in r[].  An Enumeration is read and written as Int64 (FMI 3). */
-#define GET_STATES (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_TERMINATED | STATE_ERROR | STATE_CONFIGURATION)
-#define SET_STATES (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_CONFIGURATION)
+#define GET_STATES (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_EVENT | STATE_TERMINATED | STATE_ERROR | STATE_CONFIGURATION)
+#define SET_STATES (STATE_INSTANTIATED | STATE_INITIALIZATION | STATE_STEP | STATE_EVENT | STATE_CONFIGURATION)
 #define AS_BOOLEAN(x) ((x) != 0.0)
 #define FROM_BOOLEAN(v) ((v) ? 1.0 : 0.0)
 #define TYPED(T, ctype, mask, GET, SET)                                                                   \
@@ -193,12 +249,37 @@ fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueRe
             return fmi3Error;
     return fmi3OK;
 }
+#ifdef MODEL_EVENT_MODE
+/* Clocks, in event mode: an output clock reads active once per tick (FMI 3), an input clock is
+ * what the importer set until fmi3UpdateDiscreteStates. */
+fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Clock values[]) {
+    size_t i;
+    if (!allowed(M, "fmi3GetClock", STATE_EVENT)) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        fmi3ValueReference k = valueReferences[i];
+        if (!is_clock(M, "fmi3GetClock", k, -1)) return fmi3Error;
+        values[i] = M->r[k] != 0.0 ? fmi3ClockActive : fmi3ClockInactive;
+        if (VAR_CAUSALITY[k] == CAUSALITY_OUTPUT) M->r[k] = 0.0;
+    }
+    return fmi3OK;
+}
+fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Clock values[]) {
+    size_t i;
+    if (!allowed(M, "fmi3SetClock", STATE_EVENT)) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        if (!is_clock(M, "fmi3SetClock", valueReferences[i], CAUSALITY_INPUT)) return fmi3Error;
+        M->r[valueReferences[i]] = values[i] ? 1.0 : 0.0;
+    }
+    return fmi3OK;
+}
+#else
 fmi3Status fmi3GetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Clock values[]) {
     (void)valueReferences; (void)nValueReferences; (void)values; UNSUPPORTED("fmi3GetClock");
 }
 fmi3Status fmi3SetClock(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, const fmi3Clock values[]) {
     (void)valueReferences; (void)nValueReferences; (void)values; UNSUPPORTED("fmi3SetClock");
 }
+#endif
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance instance, fmi3ValueReference valueReference, size_t *nDependencies) {
     (void)valueReference; (void)nDependencies; UNSUPPORTED("fmi3GetNumberOfVariableDependencies");
@@ -264,17 +345,54 @@ fmi3Status fmi3ExitConfigurationMode(fmi3Instance instance) {
     M->lifecycle = STATE_INSTANTIATED;
     return fmi3OK;
 }
+#ifdef MODEL_EVENT_MODE
+/* A constant clock's interval is its period; a countdown clock's, the model's (when known). */
+fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
+                                  fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
+    size_t i;
+    if (!allowed(M, "fmi3GetIntervalDecimal", STATE_INITIALIZATION | STATE_STEP | STATE_EVENT)) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        fmi3ValueReference k = valueReferences[i];
+        if (!is_clock(M, "fmi3GetIntervalDecimal", k, CAUSALITY_INPUT)) return fmi3Error;
+        if (VAR_INTERVAL[k] == INTERVAL_CONSTANT) {
+            intervals[i] = VAR_PERIOD[k];
+            qualifiers[i] = fmi3IntervalUnchanged;
+        } else if (VAR_INTERVAL[k] == INTERVAL_COUNTDOWN) {
+            double d = model_countdown(M, k);
+            intervals[i] = d < 0 ? 0.0 : d;
+            qualifiers[i] = d < 0 ? fmi3IntervalNotYetKnown : fmi3IntervalChanged;
+        } else {
+            model_error(M, "fmi3GetIntervalDecimal: value reference %u is a triggered Clock: it has no interval", k);
+            return fmi3Error;
+        }
+    }
+    return fmi3OK;
+}
+#else
 fmi3Status fmi3GetIntervalDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                                   fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[]) {
     (void)valueReferences; (void)nValueReferences; (void)intervals; (void)qualifiers; UNSUPPORTED("fmi3GetIntervalDecimal");
 }
+#endif
 fmi3Status fmi3GetIntervalFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                                    fmi3UInt64 counters[], fmi3UInt64 resolutions[], fmi3IntervalQualifier qualifiers[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; (void)qualifiers; UNSUPPORTED("fmi3GetIntervalFraction");
 }
+#ifdef MODEL_EVENT_MODE
+fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Float64 shifts[]) {
+    size_t i;
+    if (!allowed(M, "fmi3GetShiftDecimal", STATE_INITIALIZATION | STATE_STEP | STATE_EVENT)) return fmi3Error;
+    for (i = 0; i < nValueReferences; i++) {
+        if (!is_clock(M, "fmi3GetShiftDecimal", valueReferences[i], CAUSALITY_INPUT)) return fmi3Error;
+        shifts[i] = VAR_SHIFT[valueReferences[i]];
+    }
+    return fmi3OK;
+}
+#else
 fmi3Status fmi3GetShiftDecimal(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences, fmi3Float64 shifts[]) {
     (void)valueReferences; (void)nValueReferences; (void)shifts; UNSUPPORTED("fmi3GetShiftDecimal");
 }
+#endif
 fmi3Status fmi3GetShiftFraction(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
                                 fmi3UInt64 counters[], fmi3UInt64 resolutions[]) {
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; UNSUPPORTED("fmi3GetShiftFraction");
@@ -296,6 +414,32 @@ fmi3Status fmi3SetShiftFraction(fmi3Instance instance, const fmi3ValueReference 
     (void)valueReferences; (void)nValueReferences; (void)counters; (void)resolutions; UNSUPPORTED("fmi3SetShiftFraction");
 }
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance instance) { UNSUPPORTED("fmi3EvaluateDiscreteStates"); }
+#ifdef MODEL_EVENT_MODE
+/* The model reads its active input clocks' variables; then every clock is inactive (FMI 3). */
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate, fmi3Boolean *terminateSimulation,
+                                    fmi3Boolean *nominalsOfContinuousStatesChanged, fmi3Boolean *valuesOfContinuousStatesChanged,
+                                    fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
+    ModelStatus s;
+    unsigned int k;
+    double next;
+    if (!allowed(M, "fmi3UpdateDiscreteStates", STATE_EVENT)) return fmi3Error;
+    s = model_update_discrete(M);
+    if (s > MODEL_WARNING) {
+        M->lifecycle = STATE_ERROR;
+        return (fmi3Status)s;
+    }
+    for (k = 0; k < N_REALS; k++)
+        if (VAR_TYPE[k] == TYPE_CLOCK) M->r[k] = 0.0;
+    next = model_next_event(M);
+    if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
+    if (terminateSimulation) *terminateSimulation = fmi3False;
+    if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
+    if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
+    if (nextEventTimeDefined) *nextEventTimeDefined = isfinite(next) ? fmi3True : fmi3False;
+    if (nextEventTime) *nextEventTime = isfinite(next) ? next : 0.0;
+    return (fmi3Status)s;
+}
+#else
 fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discreteStatesNeedUpdate, fmi3Boolean *terminateSimulation,
                                     fmi3Boolean *nominalsOfContinuousStatesChanged, fmi3Boolean *valuesOfContinuousStatesChanged,
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
@@ -303,6 +447,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
     (void)valuesOfContinuousStatesChanged; (void)nextEventTimeDefined; (void)nextEventTime;
     UNSUPPORTED("fmi3UpdateDiscreteStates");
 }
+#endif
 
 /* Model exchange: not offered. */
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance instance) { UNSUPPORTED("fmi3EnterContinuousTimeMode"); }
@@ -340,7 +485,8 @@ fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance instance, size_t *nConti
 
 /* Co-simulation. */
 fmi3Status fmi3EnterStepMode(fmi3Instance instance) {
-    if (!allowed(M, "fmi3EnterStepMode", STATE_STEP)) return fmi3Error;
+    if (!allowed(M, "fmi3EnterStepMode", STATE_STEP | STATE_EVENT)) return fmi3Error;
+    M->lifecycle = STATE_STEP;
     return fmi3OK;
 }
 fmi3Status fmi3GetOutputDerivatives(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -352,12 +498,28 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean noSetFMUStatePriorToCurrentPoint, fmi3Boolean *eventHandlingNeeded,
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     fmi3Status s;
+    int event = 0, early = 0;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!allowed(M, "fmi3DoStep", STATE_STEP)) return fmi3Error;
+#ifdef MODEL_EVENT_MODE
+    if (M->event_mode_used) {
+        /* the model's next event within the step: the step ends there if it may (early return),
+         * else at its end, late; either way the importer is told to handle it */
+        double end = currentCommunicationPoint + communicationStepSize, next = model_next_event(M);
+        double eps = 1e-12 * (1.0 + fabs(end));
+        if (next <= end + eps) {
+            event = 1;
+            if (M->early_return && next < end - eps && next > currentCommunicationPoint + eps) {
+                communicationStepSize = next - currentCommunicationPoint;
+                early = 1;
+            }
+        }
+    }
+#endif
     s = (fmi3Status)do_step(M, currentCommunicationPoint, communicationStepSize);
-    if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
+    if (eventHandlingNeeded) *eventHandlingNeeded = event ? fmi3True : fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
-    if (earlyReturn) *earlyReturn = fmi3False;
+    if (earlyReturn) *earlyReturn = early ? fmi3True : fmi3False;
     if (lastSuccessfulTime) *lastSuccessfulTime = M->time;
     return s;
 }

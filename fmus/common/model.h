@@ -22,12 +22,17 @@ enum { CAUSALITY_PARAMETER = 0, CAUSALITY_INPUT = 1, CAUSALITY_OUTPUT = 2, CAUSA
  * in r[], converted by the glue at the typed get and set calls. */
 enum {
     TYPE_FLOAT64 = 0, TYPE_FLOAT32, TYPE_INT8, TYPE_UINT8, TYPE_INT16, TYPE_UINT16, TYPE_INT32, TYPE_UINT32,
-    TYPE_INT64, TYPE_UINT64, TYPE_BOOLEAN, TYPE_ENUMERATION, TYPE_STRING, TYPE_BINARY
+    TYPE_INT64, TYPE_UINT64, TYPE_BOOLEAN, TYPE_ENUMERATION, TYPE_STRING, TYPE_BINARY, TYPE_CLOCK
 };
+/* A Clock's interval (VAR_INTERVAL, testbench.fmubuild.CLOCK_INTERVALS). */
+enum { INTERVAL_TRIGGERED = 0, INTERVAL_CONSTANT = 1, INTERVAL_COUNTDOWN = 2 };
 #define TYPE_BIT(t) (1u << (t))
 
 #include "variables.h"  /* generated: NJ, N_REALS, VR_*, VAR_CAUSALITY, VAR_START, MODEL_TOKEN */
 #include "config.h"     /* per model: ModelState, the model's private state */
+#ifdef MODEL_ECU
+#include "ecu.h"        /* the ECU variant's frames and bookkeeping (testbench/ecubuild.py) */
+#endif
 
 typedef enum { MODEL_OK = 0, MODEL_WARNING = 1, MODEL_ERROR = 3 } ModelStatus;
 
@@ -37,7 +42,8 @@ typedef enum {
     STATE_STEP = 4,
     STATE_TERMINATED = 8,
     STATE_ERROR = 16,
-    STATE_CONFIGURATION = 32  /* FMI 3: structural parameters may be set */
+    STATE_CONFIGURATION = 32,  /* FMI 3: structural parameters may be set */
+    STATE_EVENT = 64           /* FMI 3 event mode: clocks tick, clocked variables are exchanged */
 } ModelLifecycle;
 
 typedef struct ModelInstance ModelInstance;
@@ -50,9 +56,14 @@ struct ModelInstance {
     unsigned char bytes[N_BYTES_SLOTS][BYTES_CAP + 1];
     double time;           /* s, the current communication point */
     ModelState state;      /* model-private (planned trajectory, counters, ...) */
+#ifdef MODEL_ECU
+    EcuState ecu;          /* the ECU variant's counters and send time (not part of the FMU state) */
+#endif
     /* glue bookkeeping below: not part of the FMU state copied by get/set FMU state */
     int lifecycle;
     int logging_on;
+    int event_mode_used;   /* FMI 3: the importer handles events (eventModeUsed) */
+    int early_return;      /* FMI 3: a step may end at an event inside it (earlyReturnAllowed) */
     char instance_name[128];
     ModelLogger logger;
     void *env;             /* glue-specific: callbacks of the importer */
@@ -63,6 +74,17 @@ void model_reset(ModelInstance *m);                 /* start values are already 
 ModelStatus model_initialize(ModelInstance *m);     /* on exit from initialization mode */
 ModelStatus model_calculate(ModelInstance *m);      /* outputs from the inputs at m->time */
 ModelStatus model_do_step(ModelInstance *m, double t, double h);  /* advance [t, t+h] */
+
+#ifdef MODEL_EVENT_MODE
+/* Implemented by an event-mode model (model.toml event_mode = true).  A Clock's slot r[vr] is 1.0
+ * while it is active.  Times in s. */
+double model_next_event(ModelInstance *m);          /* when its next own event is (an output clock's tick); INFINITY: none */
+ModelStatus model_enter_event(ModelInstance *m);    /* event mode at m->time: tick the output clocks due, fill their variables */
+ModelStatus model_update_discrete(ModelInstance *m);/* fmi3UpdateDiscreteStates: read the active input clocks' variables */
+double model_countdown(ModelInstance *m, unsigned int vr);  /* a countdown clock: s to its next tick, < 0 not known */
+/* A clocked Binary output's bytes, set by the model at a tick (n at most its max). */
+ModelStatus model_set_bytes(ModelInstance *m, unsigned int vr, const void *data, size_t n);
+#endif
 
 /* Provided by the glue. */
 /* A String or Binary parameter's bytes (NUL-terminated) and their number; NULL if vr is not one. */

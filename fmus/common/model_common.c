@@ -190,7 +190,7 @@ static ModelStatus set_reals(ModelInstance *m, const char *call, const unsigned 
 
 /* Before a get in initialization or step mode: the outputs computed from the current inputs. */
 static ModelStatus prepare_get(ModelInstance *m) {
-    if (m->lifecycle & (STATE_INITIALIZATION | STATE_STEP)) return model_calculate(m);
+    if (m->lifecycle & (STATE_INITIALIZATION | STATE_STEP | STATE_EVENT)) return model_calculate(m);
     return MODEL_OK;
 }
 

@@ -51,6 +51,7 @@ ERROR_CODES = {
     5: "ACK error",
     6: "broken error frame",
 }
+ERROR_CODES_BY_NAME = {v: k for k, v in ERROR_CODES.items()}
 PRIMARY_ERROR_FLAG, SECONDARY_ERROR_FLAG = 1, 2
 ERROR_ACTIVE, ERROR_PASSIVE, BUS_OFF = 1, 2, 3
 STATUS_KINDS = {ERROR_ACTIVE: "error active", ERROR_PASSIVE: "error passive", BUS_OFF: "bus off"}

@@ -43,6 +43,7 @@ from .config import CanConfig, Fault, load_dbc
 from .dbcgen import BENCH_DBC
 from .iolink import IO_BUS, io_messages
 from .lockstep import LockstepBus
+from .lsbus_node import Attachment, LsBusNode
 from .node import CanNode, ReceivedFrame, SentFrame
 from .schedule import FD_LENGTHS, BusSchedule, Stream, analyse, frame_bits
 from .shared import SharedBus, drainer
@@ -78,6 +79,7 @@ class CanNetwork:
         self.direct: set[str] = set()  # the inputs wired directly (can.direct), known at bind
         self.remote: Any = None  # system.RemoteSide: the components on the other side of a real bus
         self.io_frames: set[int] = set()  # IDs of the rig's I/O frames (iolink.py): not CAN traffic
+        self.ls_bus_nodes: list[LsBusNode] = []  # the FMI-LS-BUS FMUs on the buses (lsbus_node.py)
 
     # -- signal map ----------------------------------------------------------------------------
     def _signals_by_name(self) -> dict[str, list]:
@@ -333,10 +335,17 @@ class CanNetwork:
         out_offsets = {c.name: _offsets(c.outputs) for c in master.components}
         in_offsets = {c.name: _offsets(c.inputs) for c in master.components}
         self.direct = self.direct_inputs(master)
+        # FMI-LS-BUS FMUs (lsbus_node.py) send their frames themselves and read every frame raw
+        on_terminals = {c.name for c in master.components if getattr(c, "bus_terminals", None)}
         for dc_name, dp_name, k, sc_name, sp_name, j in master.element_routes():
             src, dst = f"{sc_name}.{sp_name}", f"{dc_name}.{dp_name}"
             if dst in self.direct:
                 continue  # a physical connection (a shaft, a power line): not a frame
+            if dc_name in on_terminals:
+                raise BadInput(
+                    f"{dst}: {dc_name} is on the bus through its FMI-LS-BUS terminals: its inputs are not fed by "
+                    f"the bench's codec (wire nothing into it; it reads the frames {sc_name} sends)"
+                )
             sp = master.by_name[sc_name].port(sp_name, "output")
             dp = master.by_name[dc_name].port(dp_name, "input")
             frame_name, signal = self.signal_for(sc_name, sp, j, explicit, by_name)
@@ -350,13 +359,19 @@ class CanNetwork:
                     f"frame {frame_name} would be sent by both {sender} and {sc_name}; "
                     f"map their signals to different frames under can.signals"
                 )
-            tx_sources.setdefault(sc_name, {}).setdefault(frame_name, {})[signal] = out_offsets[sc_name][sp_name] + j
+            if sc_name not in on_terminals:  # (an LS-BUS FMU's frames are its own Transmit operations)
+                tx_sources.setdefault(sc_name, {}).setdefault(frame_name, {})[signal] = (
+                    out_offsets[sc_name][sp_name] + j
+                )
             rx_routes.setdefault(dc_name, {}).setdefault(frame_name, []).append(
                 (signal, in_offsets[dc_name][dp_name] + k)
             )
 
         publish = (
-            [f"{c.name}.{p.name}" for c in master.components for p in c.outputs] if "*" in cfg.publish else cfg.publish
+            # (an LS-BUS FMU may read any frame: every output a DBC signal carries is sent)
+            [f"{c.name}.{p.name}" for c in master.components if c.name not in on_terminals for p in c.outputs]
+            if "*" in cfg.publish or on_terminals
+            else cfg.publish
         )
         for ref in publish:  # outputs for nodes elsewhere on the bus: those with a DBC signal
             comp_name, _, port_name = ref.partition(".")
@@ -398,6 +413,13 @@ class CanNetwork:
 
         hooks: list[tuple[Any, Any]] = []
         for c in master.components:
+            terminals = getattr(c, "bus_terminals", None)
+            if terminals:  # an FMI-LS-BUS FMU: its terminals are its node (lsbus_node.py)
+                ls = LsBusNode(self, c, [Attachment(t, self.buses[b]) for t, b in terminals.values()])
+                self.nodes[c.name] = ls  # type: ignore[assignment]  # (a node of the network as a CanNode is)
+                self.ls_bus_nodes.append(ls)
+                hooks.append((ls.receive, ls))
+                continue
             for f in tx_sources.get(c.name, {}):
                 self._check_fd(codec(f))
                 self._check_sender(codec(f), c.name)
@@ -484,6 +506,11 @@ class CanNetwork:
         """Open the python-can handles: one per node and bus it is on, with acceptance filters for
         the frames it receives, and one per bus a babbling fault floods."""
         cfg = self.config
+        if cfg.shared_handle is not None and self.ls_bus_nodes:
+            raise BadInput(
+                f"{self.ls_bus_nodes[0].name}: an FMI-LS-BUS FMU is simulated on the bench's own buses; "
+                "it does not join a real or shared bus yet (docs/LS-BUS.md)"
+            )
         if cfg.shared_handle is not None:
             shared = self.shared = SharedBus(cfg.shared_handle, self)
             for node in self.nodes.values():
@@ -495,6 +522,11 @@ class CanNetwork:
         try:
             hardware = cfg.interface == "lockstep"
             for node in self.nodes.values():
+                if isinstance(node, LsBusNode):  # every frame of its buses: no filters
+                    for a in node.attachments:
+                        a.handle = node.handles[a.bus.name] = self._open(a.bus.channel, None)
+                        a.drain = drainer(a.handle)
+                    continue
                 for b in node.buses:
                     wanted = sorted((r.codec.frame_id, r.codec.is_extended_id) for r in node.rx_list if r.bus is b)
                     # Only the lockstep bus filters in "hardware".  python-can's software filters
@@ -521,6 +553,8 @@ class CanNetwork:
                 for node in self.nodes.values():
                     node.rx_handles = list(node.handles.values())
             for node in self.nodes.values():
+                if isinstance(node, LsBusNode):
+                    continue
                 node._drains = [drainer(h) for h in node.rx_handles]
                 node.attach_fast()
         except (can.CanError, ValueError, OSError, ImportError) as e:
@@ -576,14 +610,7 @@ class CanNetwork:
         """A frame onto a bus (cost: its bits), within this step's bit budget; else it waits for
         the next step."""
         if bus.bits_left < cost:
-            if len(bus.deferred) >= self.config.tx_queue:
-                bus.overflow += 1
-                self.error_key(
-                    ("bus", bus.name, "overflow"), "bus_overload", {"bus": bus.name, "lost": msg.arbitration_id}
-                )
-                return
-            bus.deferred.append((msg, handle, sender))
-            bus.deferred_total += 1
+            self.defer(bus, msg, handle, sender)
             return
         bus.bits_left -= cost
         handle.send(msg)
@@ -591,6 +618,17 @@ class CanNetwork:
         self.frames.append((msg, bus.name, sender))
         if msg.arbitration_id not in self._known_ids:
             self.frames_unchecked = True
+
+    def defer(self, bus: BitBudget, msg, handle, sender: str) -> bool:
+        """A frame that lost arbitration this step: it waits for the next (lowest ID first), if
+        the transmit queue has room (else it is lost: False)."""
+        if len(bus.deferred) >= self.config.tx_queue:
+            bus.overflow += 1
+            self.error_key(("bus", bus.name, "overflow"), "bus_overload", {"bus": bus.name, "lost": msg.arbitration_id})
+            return False
+        bus.deferred.append((msg, handle, sender))
+        bus.deferred_total += 1
+        return True
 
     def begin_step(self, t_ns: int, h_ns: int) -> None:
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
@@ -628,9 +666,14 @@ class CanNetwork:
             if b.deferred:
                 waiting = sorted(b.deferred, key=lambda x: x[0].arbitration_id)
                 b.deferred = []
-                for msg, handle, sender in waiting:
+                for i, (msg, handle, sender) in enumerate(waiting):
+                    if b.deferred:  # one waits on: every frame of a higher ID loses arbitration to it
+                        b.deferred.extend(waiting[i:])
+                        break
                     msg.timestamp = t_ns * 1e-9  # on the wire only now
-                    self.put(b, msg, handle, sender, frame_bits(msg.dlc, msg.is_extended_id))
+                    self.put(
+                        b, msg, handle, sender, frame_bits(msg.dlc, msg.is_extended_id, msg.is_fd, self.data_ratio)
+                    )
                 if b.deferred:
                     self._overload_steps += 1
                     self.error_key(
@@ -695,6 +738,7 @@ class CanNetwork:
         nodes = {}
         for name, node in self.nodes.items():
             nodes[name] = {r.codec.name: {"received": r.state.received, "lost": r.state.lost} for r in node.rx_list}
+        ls_bus = {n.name: n.summary() for n in self.ls_bus_nodes}
         buses = {}
         for name, b in self.buses.items():
             buses[name] = b.load(self.config.bitrate)
@@ -709,6 +753,7 @@ class CanNetwork:
             "watchdog_trips": self.watchdog_trips,
             "errors": errors,
             "received": nodes,
+            **({"ls_bus": ls_bus} if ls_bus else {}),
         }
 
 

@@ -70,6 +70,8 @@ class ComponentSpec(_Strict):
     # the node process an FMU runs in when the bench is rehearsed (testbench rehearse and hil,
     # without --remote): components with the same ecu share one process, as axes share a drive unit
     ecu: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*$")] | None = None
+    # an FMI-LS-BUS FMU: its CAN terminals on the bench's buses, terminal name: bus name (can.buses)
+    can: dict[str, str] | None = None
 
 
 class TargetSpec(_Strict):

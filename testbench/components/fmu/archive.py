@@ -238,8 +238,9 @@ def read_model_description(path: Path):
     if md.coSimulation is None:
         if getattr(md, "scheduledExecution", None) is not None:
             raise BadInput(
-                f"{path}: a scheduled-execution FMU (FMI 3 clocked partitions) without co-simulation; "
-                "the testbench steps co-simulation FMUs (clocks are not supported)"
+                f"{path}: a scheduled-execution FMU (FMI 3 model partitions the importer activates) without "
+                "co-simulation; the testbench is a co-simulation master: it steps co-simulation FMUs, with "
+                "event mode and clocks where they have them, and runs no partition scheduler (docs/LS-BUS.md)"
             )
         raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
     check_binary(path, names, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)

@@ -14,7 +14,9 @@ set in configuration mode).  The master carries every port as float64: Float64 p
 (the three hot-path calls take them, in C), the others after them, grouped by type, each type
 converted and set or got with one typed FMI call a step (an integer input is rounded to the
 nearest integer and must fit its type; a Boolean is true where non-zero).  String and Binary
-variables are parameters only; an FMU with Clock variables is refused (clocks come with FMI-LS-BUS).
+variables are parameters only, but for clocked Binary inputs and outputs: an FMI 3 FMU with clocks
+(``hasEventMode``) is stepped with event mode (events.py), its clocked Binary variables exchanged at
+their clocks' ticks with the clocks' host (an FMI-LS-BUS node: testbench/can/lsbus_node.py).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 from ...errors import BadInput, RunFailed
 from .. import Component, Port
 from .archive import extract, read_model_description, sha256_of
+from .events import EventMode, read_clocks
 from .params import resolve_params
 from .ports import ELEMENT, VariableGroup, group_variables, port_layout, start_value, structural_max, type_of
 from .stepper import FmiHotPath
@@ -93,11 +96,17 @@ class FMUComponent(FmiHotPath, Component):
         self.messages: deque[str] = deque(maxlen=50)
         self.on_message: Callable[[int, str, str], None] | None = None  # set by the runner
         clocks = [v.name for v in self.md.modelVariables if v.type == "Clock"]
+        self.events: EventMode | None = None
+        # an FMI-LS-BUS FMU's terminals on the bench's buses, terminal name -> (BusTerminal, bus
+        # name): set by the builder from the scenario's can: (testbench/can/lsbus_node.py)
+        self.bus_terminals: dict[str, tuple[Any, str]] = {}
         if clocks:
-            raise BadInput(
-                f"{self.path}: a clocked FMU (Clock variables {', '.join(clocks[:3])}): the testbench steps "
-                "co-simulation FMUs without clocks (clocked and bus FMUs come with FMI-LS-BUS)"
-            )
+            if self.fmi_version != 3 or not self.md.coSimulation.hasEventMode:
+                raise BadInput(
+                    f"{self.path}: Clock variables ({', '.join(clocks[:3])}) in a co-simulation FMU without "
+                    "event mode (hasEventMode): its clocks could never tick"
+                )
+            self.events = EventMode(self, read_clocks(self.path, self.md))
         self._param_values: list[tuple[Any, ...]] = []
         self._layout({})
         self.set_params(params or {})
@@ -224,8 +233,14 @@ class FMUComponent(FmiHotPath, Component):
             def log_message(env, status, category, message):
                 self._log(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
 
+            events = self.events is not None  # event mode and early return: the FMU's events at their times
             try:
-                fmu.instantiate(loggingOn=self.logging_on, logMessage=log_message)
+                fmu.instantiate(
+                    loggingOn=self.logging_on,
+                    logMessage=log_message,
+                    eventModeUsed=events,
+                    earlyReturnAllowed=events,
+                )
             except Exception as e:  # noqa: BLE001 (FMPy raises its own and ctypes errors; the FMU messages say why)
                 raise FMUError(self.name, "fmi3InstantiateCoSimulation", 3, list(self.messages) or [str(e)]) from None
         self._instantiated = True
@@ -277,6 +292,9 @@ class FMUComponent(FmiHotPath, Component):
             self._lifecycle("fmi2ExitInitializationMode", fmu.exitInitializationMode)
         else:
             self._lifecycle("fmi3ExitInitializationMode", fmu.exitInitializationMode)
+        if self.events is not None:  # (initialization ended in event mode)
+            self._stepper = None  # the steps split at events: through the Python calls
+            self.events.start(t0_ns)
         if self._has_outputs:
             self._check(self._get_name, self._get_outputs())
         if self._typed_out:
@@ -304,6 +322,15 @@ class FMUComponent(FmiHotPath, Component):
             return
         if self._typed_in:
             self._set_typed(t_ns)
+        if self.events is not None:
+            if self._has_inputs:
+                self._check(self._set_name, self._set_inputs())
+            self.events.step(t_ns, h_ns)
+            if self._has_outputs:
+                self._check(self._get_name, self._get_outputs())
+            if self._typed_out:
+                self._get_typed()
+            return
         self._step_python(t_ns, h_ns)
 
     def c_step(self):

@@ -1,0 +1,363 @@
+"""FMI 3 event mode and clocks of a co-simulation FMU: what the model description says of them, and
+the events handled around each of the master's steps.
+
+An FMU with Clock variables (``hasEventMode``) is instantiated with event mode and early return.
+``EventMode.step`` then runs one master step [t, t + h) as FMI 3 asks of an importer:
+
+1. At t, the input clocks due (their clocked variables set first; see ``ClockHost``) are handled
+   in event mode before the FMU steps.
+2. ``fmi3DoStep`` runs to the step's end or to the next tick of an input clock the bench schedules
+   (a constant clock: its shift plus multiples of its interval; a countdown clock: the interval the
+   FMU last said).  When the FMU returns early (an event of its own) or says an event needs
+   handling, or a scheduled tick is reached, the bench enters event mode at that time.
+3. In event mode: the output clocks are read (each active one's clocked Binary variables with it,
+   given to the host at the event's own time), the input clocks due are set, and
+   ``fmi3UpdateDiscreteStates`` is called until no further update is pending; then step mode, and
+   the step goes on from where it ended.  The master's grid stays: the step ends at t + h.
+
+Times are float seconds at the FMI calls and integer nanoseconds towards the bench.  Clocked
+variables other than Binary ones (a clocked Float64 output, say) are refused at load, by name: the
+bench carries them nowhere yet.  Scheduled execution (model partitions activated by the importer,
+the Reference-FMUs' Clocks) stays refused: the master is a fixed-step co-simulation master, and a
+scheduler with preemption is another product (docs/LS-BUS.md).
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from ctypes import c_double, c_int, c_uint
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Protocol
+
+from ...errors import BadInput, RunFailed
+from .archive import open_archive
+
+if TYPE_CHECKING:
+    from .component import FMUComponent
+
+# intervalVariability values whose ticks the bench schedules itself (the FMU says the interval)
+SCHEDULED = ("constant", "fixed", "tunable", "changing", "countdown")
+MAX_ITERATIONS = 100  # fmi3UpdateDiscreteStates calls at one event before it is an FMU fault
+_EPS_NS = 1  # two times within a nanosecond are the same event
+
+
+@dataclass(frozen=True)
+class ClockedVariable:
+    name: str
+    vr: int
+    type: str  # FMI 3 type name (Binary here)
+    causality: str
+
+
+@dataclass(frozen=True)
+class Clock:
+    """One Clock variable: its value reference, whether the bench (input) or the FMU (output)
+    ticks it, its intervalVariability and, for a constant one, its interval and shift (s)."""
+
+    name: str
+    vr: int
+    causality: str  # input or output
+    interval: str  # intervalVariability: triggered, constant, fixed, tunable, changing, countdown
+    period_s: float | None = None
+    shift_s: float = 0.0
+    clocked: tuple[ClockedVariable, ...] = ()
+
+
+def _raw_variables(path: Path) -> dict[int, dict[str, str]]:
+    """Every variable's XML attributes by value reference (FMPy keeps neither the mimeType nor a
+    clock's intervalDecimal and shiftDecimal)."""
+    with open_archive(path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+    variables = root.find("ModelVariables")
+    out: dict[int, dict[str, str]] = {}
+    for v in variables if variables is not None else ():
+        if "valueReference" in v.attrib:
+            out[int(v.attrib["valueReference"])] = {"element": v.tag, **v.attrib}
+    return out
+
+
+def read_clocks(path: Path, md) -> list[Clock]:
+    """The model description's clocks, each with the variables it clocks; BadInput for what the
+    bench cannot exchange (a clocked variable that is not a Binary input or output)."""
+    raw = _raw_variables(path)
+    by_clock: dict[int, list[ClockedVariable]] = {}
+    for v in md.modelVariables:
+        for c in getattr(v, "clocks", None) or ():
+            if v.type != "Binary" or v.causality not in ("input", "output"):
+                raise BadInput(
+                    f"{path}: {v.name} is a clocked {v.type} {v.causality}: the bench exchanges clocked Binary "
+                    "inputs and outputs (FMI-LS-BUS's Rx_Data and Tx_Data), not other clocked variables yet"
+                )
+            by_clock.setdefault(c.valueReference, []).append(
+                ClockedVariable(v.name, v.valueReference, v.type, v.causality)
+            )
+    clocks = []
+    for v in md.modelVariables:
+        if v.type != "Clock":
+            continue
+        attrs = raw.get(v.valueReference, {})
+        interval = attrs.get("intervalVariability") or getattr(v, "intervalVariability", None) or "triggered"
+        period = float(attrs["intervalDecimal"]) if "intervalDecimal" in attrs else None
+        if v.causality not in ("input", "output"):
+            raise BadInput(f"{path}: Clock {v.name} has causality {v.causality}: a clock is an input or an output")
+        if v.causality == "input" and interval == "constant" and not (period is not None and period > 0):
+            raise BadInput(f"{path}: constant Clock {v.name} needs an intervalDecimal > 0 s")
+        clocks.append(
+            Clock(
+                v.name,
+                v.valueReference,
+                v.causality,
+                interval,
+                period,
+                float(attrs.get("shiftDecimal", 0.0)),
+                tuple(by_clock.get(v.valueReference, ())),
+            )
+        )
+    return clocks
+
+
+def mime_types(path: Path) -> dict[int, str]:
+    """The Binary variables' mimeType attributes by value reference."""
+    return {vr: a["mimeType"] for vr, a in _raw_variables(path).items() if a.get("mimeType")}
+
+
+class ClockHost(Protocol):
+    """What drives an FMU's clocks from outside (an FMI-LS-BUS node: testbench/can/lsbus_node.py).
+    Times are integer nanoseconds."""
+
+    def clocks_due(self, t_ns: int) -> list[tuple[int, dict[int, bytes]]]:
+        """The triggered input clocks to tick now: (clock vr, {clocked input vr: its bytes})."""
+
+    def clock_ticked(self, t_ns: int, clock: Clock, values: dict[int, bytes]) -> None:
+        """An output clock ticked at t_ns; values: its clocked outputs' bytes by vr."""
+
+
+@dataclass
+class EventMode:
+    """The event handling of one FMU component (see the module's docstring)."""
+
+    component: FMUComponent
+    clocks: list[Clock]
+    host: ClockHost | None = None
+    events: int = 0  # event-mode entries after initialization
+    ticks: dict[str, int] = field(default_factory=dict)  # clock name -> ticks seen (output) or given (input)
+    _due: dict[int, int] = field(default_factory=dict)  # scheduled input clock vr -> its next tick (ns)
+    _t0_ns: int = 0
+
+    def __post_init__(self) -> None:
+        self.outputs = [c for c in self.clocks if c.causality == "output"]
+        self.inputs = {c.vr: c for c in self.clocks if c.causality == "input"}
+        self._out_vrs = [c.vr for c in self.outputs]
+
+    # -- the FMI calls, through the component's one place for FMI errors ------------------------
+    def _call(self, what: str, fn, *args):
+        return self.component._lifecycle(what, fn, *args)
+
+    def start(self, t0_ns: int) -> None:
+        """After fmi3ExitInitializationMode (which ends in event mode): the first ticks of the
+        scheduled clocks, the event at t0, then step mode."""
+        self._t0_ns = t0_ns
+        fmu = self.component._fmu
+        for c in self.inputs.values():
+            if c.interval == "constant" and c.period_s:
+                self._due[c.vr] = t0_ns + round(c.shift_s * 1e9)
+            elif c.interval in ("fixed", "tunable", "changing"):
+                interval, _ = self._interval(c)
+                shift = self._shift(c)
+                if interval > 0:
+                    self._due[c.vr] = t0_ns + round(shift * 1e9)
+        self._handle(t0_ns)
+        self._call("fmi3EnterStepMode", fmu.enterStepMode)
+
+    def _interval(self, c: Clock) -> tuple[float, int]:
+        """A clock's interval (s) and its qualifier (0 not yet known, 1 unchanged, 2 changed)."""
+        fmu = self.component._fmu
+        vr, interval, qualifier = (c_uint * 1)(c.vr), (c_double * 1)(), (c_int * 1)()
+        self._call(f"fmi3GetIntervalDecimal({c.name})", fmu.getIntervalDecimal, vr, interval, qualifier)
+        return float(interval[0]), int(qualifier[0])
+
+    def _shift(self, c: Clock) -> float:
+        fmu = self.component._fmu
+        vr, shift = (c_uint * 1)(c.vr), (c_double * 1)()
+        self._call(f"fmi3GetShiftDecimal({c.name})", fmu.getShiftDecimal, vr, shift)
+        return float(shift[0])
+
+    def step(self, t_ns: int, h_ns: int) -> None:
+        """One master step [t, t + h) with the events inside it (the inputs already set)."""
+        comp = self.component
+        end = t_ns + h_ns
+        pending = self.host.clocks_due(t_ns) if self.host is not None else []
+        if pending or self._due_now(t_ns):
+            self._event(t_ns, pending)
+        t = t_ns
+        while t < end - _EPS_NS:
+            stop = min([end, *self._due.values()])
+            if stop <= t:
+                stop = end
+            comp._t.value, comp._h.value = t * 1e-9, (stop - t) * 1e-9
+            comp._check(f"fmi3DoStep at t={t * 1e-9:.9g} s", comp._do_step())
+            flags = comp._flags
+            event, terminate, early = flags[0].value, flags[1].value, flags[2].value
+            reached = round(comp._last_time.value * 1e9) if early else stop
+            t = max(t + 1, min(reached, stop)) if early else stop
+            if terminate:
+                raise RunFailed(f"FMU {comp.name} asked to terminate the simulation at t={t * 1e-9:.9g} s")
+            if event or self._due_now(t):
+                self._event(t)
+
+    def _due_now(self, t_ns: int) -> bool:
+        return any(d <= t_ns + _EPS_NS for d in self._due.values())
+
+    def _event(self, t_ns: int, pending: list[tuple[int, dict[int, bytes]]] | None = None) -> None:
+        fmu = self.component._fmu
+        self.events += 1
+        self._call(f"fmi3EnterEventMode at t={t_ns * 1e-9:.9g} s", fmu.enterEventMode)
+        self._handle(t_ns, pending)
+        self._call("fmi3EnterStepMode", fmu.enterStepMode)
+
+    def _handle(self, t_ns: int, pending: list[tuple[int, dict[int, bytes]]] | None = None) -> None:
+        """In event mode at t: output clocks read, input clocks due set (pending: the host's, if
+        already asked), discrete states updated until settled."""
+        comp = self.component
+        fmu = comp._fmu
+        if pending is None:
+            pending = self.host.clocks_due(t_ns) if self.host is not None else []
+        for i in range(MAX_ITERATIONS):
+            self._read_outputs(t_ns)
+            if i == 0:
+                for c in self.inputs.values():
+                    if c.vr in self._due and self._due[c.vr] <= t_ns + _EPS_NS:
+                        self._tick(c, {})
+                        self._reschedule(c, t_ns)
+                for vr, values in pending or ():
+                    self._tick(self.inputs[vr], values)
+            need, terminate, _, _, _, _ = self._call(
+                f"fmi3UpdateDiscreteStates at t={t_ns * 1e-9:.9g} s", fmu.updateDiscreteStates
+            )
+            for c in self.inputs.values():
+                if c.interval == "countdown":
+                    interval, qualifier = self._interval(c)
+                    if qualifier == 2:  # fmi3IntervalChanged: the next tick, from now
+                        self._due[c.vr] = t_ns + max(1, round(interval * 1e9))
+            if terminate:
+                raise RunFailed(f"FMU {comp.name} asked to terminate the simulation at t={t_ns * 1e-9:.9g} s")
+            if not need:
+                break
+        else:
+            raise RunFailed(
+                f"FMU {comp.name}: fmi3UpdateDiscreteStates at t={t_ns * 1e-9:.9g} s still needed an update after "
+                f"{MAX_ITERATIONS} calls (an event that never settles)"
+            )
+        self._read_outputs(t_ns)
+
+    def _tick(self, c: Clock, values: dict[int, bytes]) -> None:
+        fmu = self.component._fmu
+        self._call(f"fmi3SetClock({c.name})", fmu.setClock, [c.vr], [True])
+        if values:
+            vrs = list(values)
+            self._call(f"fmi3SetBinary({c.name}'s variables)", fmu.setBinary, vrs, [values[v] for v in vrs])
+        self.ticks[c.name] = self.ticks.get(c.name, 0) + 1
+
+    def _reschedule(self, c: Clock, t_ns: int) -> None:
+        """The scheduled clock's next tick after the one at t_ns."""
+        if c.interval == "countdown":
+            del self._due[c.vr]  # until the FMU says its next interval
+            return
+        if c.interval == "constant":
+            # counted from the first tick: no drift from adding rounded intervals
+            step, first = round((c.period_s or 0.0) * 1e9), self._t0_ns + round(c.shift_s * 1e9)
+            self._due[c.vr] = first + ((t_ns - first) // step + 1) * step
+            return
+        period = self._interval(c)[0]  # fixed, tunable, changing: as the FMU says it now
+        if not (math.isfinite(period) and period > 0):
+            del self._due[c.vr]
+            return
+        self._due[c.vr] += round(period * 1e9)
+
+    def _read_outputs(self, t_ns: int) -> None:
+        if not self._out_vrs:
+            return
+        fmu = self.component._fmu
+        active = self._call("fmi3GetClock(output clocks)", fmu.getClock, self._out_vrs)
+        for c, on in zip(self.outputs, active, strict=True):
+            if not on:
+                continue
+            self.ticks[c.name] = self.ticks.get(c.name, 0) + 1
+            values: dict[int, bytes] = {}
+            if c.clocked:
+                vrs = [v.vr for v in c.clocked]
+                got = self._call(f"fmi3GetBinary({c.name}'s variables)", fmu.getBinary, vrs)
+                values = {vr: (b or b"") for vr, b in zip(vrs, got, strict=True)}
+            if self.host is not None:
+                self.host.clock_ticked(t_ns, c, values)
+
+
+LS_BUS_CAN_MIME = "application/org.fmi-standard.fmi-ls-bus.can"
+NETWORK_TERMINAL = "org.fmi-ls-bus.network-terminal"
+MEMBERS = ("Rx_Data", "Rx_Clock", "Tx_Data", "Tx_Clock")
+
+
+@dataclass(frozen=True)
+class BusTerminal:
+    """An FMI-LS-BUS CAN terminal of an FMU (terminalsAndIcons.xml): its four members' value
+    references."""
+
+    name: str
+    rx_data: int
+    rx_clock: int
+    tx_data: int
+    tx_clock: int
+
+
+def read_bus_terminals(path: Path, md) -> dict[str, BusTerminal]:
+    """The FMU's FMI-LS-BUS CAN terminals by name: network terminals whose Rx_Data and Tx_Data are
+    Binary variables of the LS-BUS CAN MIME type, each clocked by its terminal's clock.  BadInput
+    for a CAN terminal that lacks a member or whose members are not of those shapes."""
+    with open_archive(path) as z:
+        if "terminalsAndIcons/terminalsAndIcons.xml" not in z.namelist():
+            return {}
+        try:
+            root = ET.fromstring(z.read("terminalsAndIcons/terminalsAndIcons.xml"))
+        except ET.ParseError as e:
+            raise BadInput(f"{path}: terminalsAndIcons/terminalsAndIcons.xml: {e}") from None
+    by_name = {v.name: v for v in md.modelVariables}
+    mimes = mime_types(path)
+    out = {}
+    for t in root.iter("Terminal"):
+        if t.get("terminalKind") != NETWORK_TERMINAL:
+            continue
+        members = {m.get("memberName"): m.get("variableName") for m in t.findall("TerminalMemberVariable")}
+        data = [by_name.get(members.get(m) or "") for m in ("Rx_Data", "Tx_Data")]
+        if not any(v is not None and mimes.get(v.valueReference, "").startswith(LS_BUS_CAN_MIME) for v in data):
+            continue  # a network terminal of another bus (LIN, FlexRay, Ethernet)
+        where = f"{path}: terminal {t.get('name')!r}"
+        missing = [m for m in MEMBERS if by_name.get(members.get(m) or "") is None]
+        if missing:
+            raise BadInput(
+                f"{where}: an FMI-LS-BUS CAN terminal has {', '.join(MEMBERS)}; missing {', '.join(missing)}"
+            )
+        v = {m: by_name[members[m]] for m in MEMBERS}
+        for m, kind, causality in (
+            ("Rx_Data", "Binary", "input"),
+            ("Tx_Data", "Binary", "output"),
+            ("Rx_Clock", "Clock", "input"),
+            ("Tx_Clock", "Clock", "output"),
+        ):
+            if v[m].type != kind or v[m].causality != causality:
+                raise BadInput(
+                    f"{where}: {v[m].name} ({m}) must be a {kind} {causality}, not a {v[m].type} {v[m].causality}"
+                )
+        for data_m, clock_m in (("Rx_Data", "Rx_Clock"), ("Tx_Data", "Tx_Clock")):
+            clocks = [c.valueReference for c in getattr(v[data_m], "clocks", None) or ()]
+            if v[clock_m].valueReference not in clocks:
+                raise BadInput(f"{where}: {v[data_m].name} must be clocked by {v[clock_m].name} (clocks attribute)")
+        out[t.get("name", "")] = BusTerminal(
+            t.get("name", ""),
+            v["Rx_Data"].valueReference,
+            v["Rx_Clock"].valueReference,
+            v["Tx_Data"].valueReference,
+            v["Tx_Clock"].valueReference,
+        )
+    return out
