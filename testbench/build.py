@@ -145,7 +145,8 @@ def ecu_fmu(loaded: LoadedScenario, i: int, joints: int) -> Path | None:
             return None
         if c.fmi != 3:
             raise BadInput("the ECU variant of a controller (on the bus through can:) is an FMI 3 FMU: drop fmi: 2")
-        return ecubuild.build_ecu(spec, joints, dbc_path(loaded))
+        buses = {k: list(v) for k, v in loaded.spec.can.buses.items()}
+        return ecubuild.build_ecu(spec, joints, dbc_path(loaded), buses)
     except BadInput as e:
         raise loaded.error(loc, str(e)) from None
 

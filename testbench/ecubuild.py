@@ -2,8 +2,9 @@
 FMI-LS-BUS network FMU.
 
 ``build_ecu(spec, joints, dbc)`` builds, from a model folder (``fmus/<model>`` or anywhere) and a
-DBC, an FMI 3 co-simulation FMU with event mode whose terminal ``CanChannel`` speaks FMI-LS-BUS CAN
-(docs/LS-BUS.md):
+DBC, an FMI 3 co-simulation FMU with event mode whose terminals speak FMI-LS-BUS CAN (docs/LS-BUS.md): one
+for each bus (``can.buses``) its frames are on, ``CanChannel`` when they are on one, else named
+after its bus:
 
 - each input a DBC signal carries (named as the bench's network names it: ``q_1`` for the
   input ``q[1]``, ``t_target`` for ``t_target``) becomes a local the FMU writes itself from the
@@ -13,7 +14,9 @@ DBC, an FMI 3 co-simulation FMU with event mode whose terminal ``CanChannel`` sp
   their end-to-end counter and checksum, right after initialization and then every cycle of the
   DBC (the first sent frame's cycle time: every frame is sent at each tick);
 - its other inputs keep their start values; its outputs stay outputs (logged as the signal-level
-  FMU's), with ``ecu_rx_frames``, ``ecu_rx_rejected`` and ``ecu_tx_frames`` beside them.
+  FMU's), with ``ecu_rx_frames``, ``ecu_rx_rejected`` and ``ecu_tx_frames`` beside them;
+- ``extra/org.testbench/ecu-frames.json`` names the DBC frames it reads and sends, so that the bench
+  sends it what it reads and no more.
 
 The codec's layout is ``testbench.can.codec.FrameCodec``'s, written into the generated
 ``ecu_frames.h``; the C side is ``fmus/common/ecu.c`` (which includes the model's ``model.c`` with
@@ -23,7 +26,9 @@ DBC's digest, so two DBCs never share one.
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
+import json
 from dataclasses import replace
 from pathlib import Path
 
@@ -43,6 +48,7 @@ from .fmubuild import (
 )
 
 TERMINAL = "CanChannel"
+FRAMES_FILE = "org.testbench/ecu-frames.json"  # under the archive's extra/: the DBC frames it reads and sends
 MIME = 'application/org.fmi-standard.fmi-ls-bus.can; version="1.0.0"'
 BUFFER = 2048  # bytes of Rx_Data and Tx_Data
 
@@ -62,11 +68,33 @@ def _codecs(db) -> dict[str, tuple[FrameCodec, str]]:
     return out
 
 
-def ecu_spec(spec: ModelSpec, joints: int, db) -> tuple[ModelSpec, dict[str, list], dict[str, list]]:
-    """The ECU variant's model description, and the frames it reads and sends: frame name ->
-    [(signal, input or output block, element)]."""
+def bus_of_frames(db, buses: dict[str, list[str]] | None) -> dict[str, str]:
+    """Each DBC frame's bus, as the network assigns them (can.buses: bus -> frame-name globs, the
+    first bus whose globs match); one bus, can0, when none are given."""
+    buses = buses or {"can0": ["*"]}
+    out = {}
+    for m in db.messages:
+        for name, patterns in buses.items():
+            if any(fnmatch.fnmatchcase(m.name, p) for p in patterns):
+                out[m.name] = name
+                break
+    return out
+
+
+def terminal_names(used: list[str]) -> dict[str, str]:
+    """The terminal for each bus the variant's frames are on: CanChannel when they are on one bus,
+    else the bus's own name (a terminal a bus)."""
+    return {b: TERMINAL for b in used} if len(used) == 1 else {b: b for b in used}
+
+
+def ecu_spec(
+    spec: ModelSpec, joints: int, db, buses: dict[str, list[str]] | None = None
+) -> tuple[ModelSpec, dict[str, list], dict[str, list], dict[str, str]]:
+    """The ECU variant's model description; the frames it reads and sends (frame name -> [(signal,
+    input or output block, element)]); each of those frames' terminal."""
     layout = Layout(spec, joints)
     carried = _codecs(db)
+    on_bus = bus_of_frames(db, buses)
     rx: dict[str, list] = {}
     tx: dict[str, list] = {}
     local = set()
@@ -74,8 +102,8 @@ def ecu_spec(spec: ModelSpec, joints: int, db) -> tuple[ModelSpec, dict[str, lis
         if s.dim is not None or s.block.type != "Float64":
             continue
         found = carried.get(_signal_name(s))
-        if found is None:
-            continue
+        if found is None or found[0].name not in on_bus:
+            continue  # (a frame on no bus reaches nobody: as if the DBC had not the signal)
         codec, signal = found
         if s.block.causality == "input":
             rx.setdefault(codec.name, []).append((signal, s.block.name, s.joint or 0))
@@ -84,31 +112,39 @@ def ecu_spec(spec: ModelSpec, joints: int, db) -> tuple[ModelSpec, dict[str, lis
             tx.setdefault(codec.name, []).append((signal, s.block.name, s.joint or 0))
     if not tx:
         raise BadInput(
-            f"{spec.folder}: no output of {spec.name} has a signal in the DBC (as q[1] is q_1): its ECU variant "
-            "would send nothing"
+            f"{spec.folder}: no output of {spec.name} has a signal in the DBC on a bus (as q[1] is q_1): its ECU "
+            "variant would send nothing"
         )
+    used = sorted({on_bus[f] for f in (*rx, *tx)})
+    names = terminal_names(used)
     variables = [replace(v, causality="local") if v.name in local else v for v in spec.variables]
-    bus = f"{TERMINAL}."
+    terminals = []
+    for b in used:
+        t = f"{names[b]}."
+        variables += [
+            VariableSpec(
+                t + "Rx_Data", "input", False, 0.0, type="Binary", max=BUFFER, clocks=t + "Rx_Clock", mime=MIME
+            ),
+            VariableSpec(
+                t + "Tx_Data", "output", False, 0.0, type="Binary", max=BUFFER, clocks=t + "Tx_Clock", mime=MIME
+            ),
+            VariableSpec(t + "Rx_Clock", "input", False, 0.0, type="Clock", interval="triggered"),
+            VariableSpec(t + "Tx_Clock", "output", False, 0.0, type="Clock", interval="triggered"),
+        ]
+        terminals.append(
+            TerminalSpec(
+                names[b],
+                "org.fmi-ls-bus.network-terminal",
+                "org.fmi-ls-bus.transceiver",
+                tuple(t + m for m in ("Rx_Clock", "Rx_Data", "Tx_Clock", "Tx_Data")),
+                f"CAN bus terminal (the bench's bus {b})",
+            )
+        )
     variables += [
-        VariableSpec(
-            bus + "Rx_Data", "input", False, 0.0, type="Binary", max=BUFFER, clocks=bus + "Rx_Clock", mime=MIME
-        ),
-        VariableSpec(
-            bus + "Tx_Data", "output", False, 0.0, type="Binary", max=BUFFER, clocks=bus + "Tx_Clock", mime=MIME
-        ),
-        VariableSpec(bus + "Rx_Clock", "input", False, 0.0, type="Clock", interval="triggered"),
-        VariableSpec(bus + "Tx_Clock", "output", False, 0.0, type="Clock", interval="triggered"),
         VariableSpec("ecu_rx_frames", "output", False, 0.0, description="frames it read from the bus"),
         VariableSpec("ecu_rx_rejected", "output", False, 0.0, description="frames it read and rejected"),
         VariableSpec("ecu_tx_frames", "output", False, 0.0, description="frames it sent"),
     ]
-    terminal = TerminalSpec(
-        TERMINAL,
-        "org.fmi-ls-bus.network-terminal",
-        "org.fmi-ls-bus.transceiver",
-        tuple(bus + m for m in ("Rx_Clock", "Rx_Data", "Tx_Clock", "Tx_Data")),
-        "CAN bus terminal",
-    )
     out = replace(
         spec,
         name=f"{spec.name}_ecu",
@@ -116,9 +152,9 @@ def ecu_spec(spec: ModelSpec, joints: int, db) -> tuple[ModelSpec, dict[str, lis
         variables=tuple(variables),
         event_mode=True,
         ecu=True,
-        terminals=(terminal,),
+        terminals=tuple(terminals),
     )
-    return out, rx, tx
+    return out, rx, tx, {f: names[on_bus[f]] for f in (*rx, *tx)}
 
 
 def _c(x) -> str:
@@ -132,9 +168,13 @@ def _row(*values) -> str:
     return "    {" + ", ".join(map(_c, values)) + "},"
 
 
-def _frames_h(layout: Layout, db, rx: dict[str, list], tx: dict[str, list]) -> str:
-    """ecu_frames.h: the frames' layouts for fmus/common/ecu.c."""
+def _frames_h(layout: Layout, db, rx: dict[str, list], tx: dict[str, list], terminal: dict[str, str]) -> str:
+    """ecu_frames.h: the terminals' value references and the frames' layouts for fmus/common/ecu.c."""
     lines = ["/* Generated by testbench.ecubuild from the DBC: do not edit. */", "#define MODEL_ECU_FRAMES 1"]
+    order = [t.name for t in layout.spec.terminals]
+    rows = [_row(*(layout.base[f"{t}.{m}"] for m in ("Rx_Data", "Rx_Clock", "Tx_Data", "Tx_Clock"))) for t in order]
+    lines.append(f"#define ECU_N_TERMINALS {len(order)}")
+    lines.append("static const EcuTerminal ECU_TERMINALS[ECU_N_TERMINALS] = {\n" + "\n".join(rows) + "\n};")
     frames = []
     for kind, table in (("RX", rx), ("TX", tx)):
         for k, (name, signals) in enumerate(
@@ -183,7 +223,7 @@ def _frames_h(layout: Layout, db, rx: dict[str, list], tx: dict[str, list]) -> s
             crc = codec.checksum_byte if codec.checksum_byte is not None else -1
             frame = [f"{codec.frame_id}u", codec.is_extended_id, codec.dlc, codec.is_fd]
             frame += [c.shift, c.length, c.big_endian] if c is not None else [0, 0, 0]
-            frame += [crc, codec.crc_seed, (codec.cycle_time_ms or 0) / 1000.0, len(rows)]
+            frame += [crc, codec.crc_seed, (codec.cycle_time_ms or 0) / 1000.0, order.index(terminal[name]), len(rows)]
             frame += [f"ECU_RX_{k}", 0] if kind == "RX" else [0, f"ECU_TX_{k}"]
             frames.append((kind, _row(*frame)))
     for kind in ("RX", "TX"):
@@ -201,26 +241,32 @@ def _frames_h(layout: Layout, db, rx: dict[str, list], tx: dict[str, list]) -> s
     return "\n".join(lines) + "\n"
 
 
-def ecu_fmu_path(spec: ModelSpec, joints: int, dbc: Path) -> Path:
-    digest = hashlib.sha256(Path(dbc).read_bytes()).hexdigest()[:12]
+def ecu_fmu_path(spec: ModelSpec, joints: int, dbc: Path, buses: dict[str, list[str]] | None = None) -> Path:
+    digest = hashlib.sha256(Path(dbc).read_bytes() + json.dumps(buses or {}, sort_keys=True).encode()).hexdigest()[:12]
     where = hashlib.sha256(str(Path(spec.folder).resolve()).encode()).hexdigest()[:8]
     return build_dir() / "ecu" / f"{spec.name}-{where}-{digest}" / f"{model_identifier(spec.name + '_ecu', joints)}.fmu"
 
 
-def build_ecu(spec: ModelSpec, joints: int, dbc: Path, force: bool = False) -> Path:
-    """The ECU variant of the model at joints with the DBC's codec (built when its sources, the
-    builder or the DBC change); BadInput when the DBC carries none of its outputs."""
+def build_ecu(
+    spec: ModelSpec, joints: int, dbc: Path, buses: dict[str, list[str]] | None = None, force: bool = False
+) -> Path:
+    """The ECU variant of the model at joints with the DBC's codec, a terminal for each bus
+    (can.buses) its frames are on (built when its sources, the builder, the DBC or the buses
+    change); BadInput when the DBC carries none of its outputs."""
     if joints not in spec.joints:
         raise BadInput(f"{spec.folder}: {spec.name} is built for {list(spec.joints)} joints, not {joints}")
     db = load_dbc(dbc)
-    variant, rx, tx = ecu_spec(spec, joints, db)
-    generated = {"ecu_frames.h": _frames_h(Layout(variant, joints), db, rx, tx)}
+    variant, rx, tx, terminal = ecu_spec(spec, joints, db, buses)
+    generated = {"ecu_frames.h": _frames_h(Layout(variant, joints), db, rx, tx, terminal)}
+    # what it reads and sends, for the bench (the frames its bus must carry: testbench/can/network.py)
+    frames = json.dumps({"reads": sorted(rx), "sends": sorted(tx)}, indent=1) + "\n"
     return build_spec(
         variant,
         joints,
         3,
-        ecu_fmu_path(spec, joints, dbc),
+        ecu_fmu_path(spec, joints, dbc, buses),
         force=force,
         generated=generated,
         model_source=SOURCE_DIR / "common" / "ecu.c",
+        extra={FRAMES_FILE: frames},
     )

@@ -800,14 +800,19 @@ def build_spec(
     force: bool = False,
     generated: dict[str, str] | None = None,
     model_source: Path | None = None,
+    extra: dict[str, str] | None = None,
 ) -> Path:
     """Build the FMU of a model description at target (unless its sources are unchanged since).
     generated: more headers written beside variables.h (name: text; their text is in the
     digest); model_source: the C file compiled with the glue instead of the folder's model.c
-    (the ECU variant's fmus/common/ecu.c, which includes it)."""
+    (the ECU variant's fmus/common/ecu.c, which includes it); extra: files for the archive's
+    extra/ folder (path under it: text)."""
     generated = generated or {}
+    extra = extra or {}
     cc = compiler()
-    digest = _source_digest(spec, joints, fmi_version, cc, "".join(f"{k}\n{v}" for k, v in sorted(generated.items())))
+    digest = _source_digest(
+        spec, joints, fmi_version, cc, "".join(f"{k}\n{v}" for k, v in sorted({**generated, **extra}.items()))
+    )
     model = spec.name
     stamp = target.with_suffix(".fmu.sha256src")
     if not force and target.is_file() and stamp.is_file() and stamp.read_text().strip() == digest:
@@ -857,6 +862,8 @@ def build_spec(
                 z.writestr(info, data)
 
             add("modelDescription.xml", md.encode())
+            for name, text in sorted(extra.items()):
+                add(f"extra/{name}", text.encode())
             if fmi_version == 3 and spec.terminals:
                 add("terminalsAndIcons/terminalsAndIcons.xml", terminals_and_icons(spec).encode())
                 if any(t.kind.startswith("org.fmi-ls-bus") for t in spec.terminals):

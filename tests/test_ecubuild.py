@@ -71,19 +71,40 @@ def test_the_controller_as_an_ecu_and_behind_the_benchs_codec_give_one_run(tmp_p
     ecu = _run(tmp_path, "ecu.yaml", _as_ecu(text))
     topics = ["/arm/joint_state", "/targets"]
     a, b = _topics(ecu, topics), _topics(signal, topics)
-    for topic in topics:
-        assert [t for t, _ in a[topic]] == [t for t, _ in b[topic]] and a[topic]
-        for field in ("q", "v", "tau") if topic == "/arm/joint_state" else ("q", "v"):
-            scale = max(abs(x) for _, m in b[topic] for x in m[field])
-            worst = max(
-                abs(x - y)
-                for (_, m1), (_, m2) in zip(a[topic], b[topic], strict=True)
-                for x, y in zip(m1[field], m2[field], strict=True)
-            )
-            assert worst <= RTOL * scale + ATOL, (topic, field, worst)
+    _agree(a, b, "/arm/joint_state", ("q", "v", "tau"))
+    _agree(a, b, "/targets", ("q", "v"))
     frames = _topics(ecu, ["/can/frames"])["/can/frames"]
     sent = [f for _, m in frames for f in (m if isinstance(m, list) else [m]) if f["sender"] == "ctrl"]
     assert sent and {f["id"] for f in sent} == {0x100}  # COMMAND_1, from the ECU's own codec
+
+
+def _agree(a: dict, b: dict, topic: str, fields: tuple[str, ...]) -> None:
+    """The two logs' messages of a topic at the same times, each field within the golden tolerance."""
+    assert [t for t, _ in a[topic]] == [t for t, _ in b[topic]] and a[topic]
+    for field in fields:
+        scale = max(abs(x) for _, m in b[topic] for x in m[field])
+        worst = max(
+            abs(x - y)
+            for (_, m1), (_, m2) in zip(a[topic], b[topic], strict=True)
+            for x, y in zip(m1[field], m2[field], strict=True)
+        )
+        assert worst <= RTOL * scale + ATOL, (topic, field, worst)
+
+
+def test_the_puma_pid_as_an_ecu_on_its_two_buses_gives_the_signal_level_run(tmp_path):
+    """scenarios/wen1990/puma560_pid.yaml (drive and aux buses): the ECU variant has a terminal a
+    bus, named after it, and the run is the signal-level one."""
+    short = ["--set", "duration=0.6", "--set", "targets=[]", "--set", "expect={}"]
+    logs = []
+    for name, extra in (
+        ("signal", []),
+        ("ecu", ["--set", "controller.can.drive=drive", "--set", "controller.can.aux=aux"]),
+    ):
+        log = tmp_path / f"{name}.mcap"
+        r = run_cli_here("run", ROOT / "scenarios" / "wen1990" / "puma560_pid.yaml", *short, *extra, "-o", log)
+        assert r.returncode == 0, r.stdout + r.stderr
+        logs.append(_topics(log, ["/plant/joint_state"]))
+    _agree(logs[1], logs[0], "/plant/joint_state", ("q", "v", "tau"))
 
 
 def test_the_ecu_rejects_the_corrupted_frames_it_reads_as_the_benchs_receivers_do(tmp_path):

@@ -137,59 +137,69 @@ double model_countdown(ModelInstance *m, unsigned int vr) {
     return -1.0;
 }
 
-/* At a send time: every sent frame due, as CAN (FD) Transmit operations in Tx_Data. */
+/* At a send time: every sent frame due, as CAN (FD) Transmit operations in its terminal's Tx_Data. */
 ModelStatus model_enter_event(ModelInstance *m) {
     unsigned char out[ECU_N_TX * 17 + 64 * ECU_N_TX + 8];
-    size_t n = 0;
-    int k;
+    int k, t;
     ModelStatus s;
     if (!ECU_N_TX || m->time < m->ecu.next_tx - 1e-9) return MODEL_OK;
     s = controller_calculate(m);
     if (s > MODEL_WARNING) return s;
-    for (k = 0; k < ECU_N_TX; k++) {
-        const EcuFrame *f = &ECU_TX[k];
-        size_t fixed = f->fd ? 17 : 16;
-        memset(out + n, 0, fixed + (size_t)f->dlc);
-        put_u32(out + n, f->fd ? ECU_OP_CANFD_TRANSMIT : ECU_OP_CAN_TRANSMIT);
-        put_u32(out + n + 4, (unsigned int)(fixed + (size_t)f->dlc));
-        put_u32(out + n + 8, f->id);
-        out[n + 12] = (unsigned char)(f->extended != 0);
-        out[n + 13] = (unsigned char)(f->fd != 0);  /* rtr 0 (CAN) or brs (CAN FD) */
-        out[n + fixed - 2] = (unsigned char)f->dlc;
-        ecu_encode(m, k, out + n + fixed);
-        n += fixed + (size_t)f->dlc;
+    for (t = 0; t < ECU_N_TERMINALS; t++) {
+        size_t n = 0;
+        for (k = 0; k < ECU_N_TX; k++) {
+            const EcuFrame *f = &ECU_TX[k];
+            size_t fixed = f->fd ? 17 : 16;
+            if (f->terminal != t) continue;
+            memset(out + n, 0, fixed + (size_t)f->dlc);
+            put_u32(out + n, f->fd ? ECU_OP_CANFD_TRANSMIT : ECU_OP_CAN_TRANSMIT);
+            put_u32(out + n + 4, (unsigned int)(fixed + (size_t)f->dlc));
+            put_u32(out + n + 8, f->id);
+            out[n + 12] = (unsigned char)(f->extended != 0);
+            out[n + 13] = (unsigned char)(f->fd != 0);  /* rtr 0 (CAN) or brs (CAN FD) */
+            out[n + fixed - 2] = (unsigned char)f->dlc;
+            ecu_encode(m, k, out + n + fixed);
+            n += fixed + (size_t)f->dlc;
+            m->r[VR_ecu_tx_frames] += 1;
+        }
+        if (!n) continue;
+        m->r[ECU_TERMINALS[t].tx_clock] = 1.0;
+        s = model_set_bytes(m, (unsigned int)ECU_TERMINALS[t].tx_data, out, n);
+        if (s > MODEL_WARNING) return s;
     }
     m->ecu.next_tx += ECU_TX[0].cycle_s;
-    m->r[VR_CanChannel_Tx_Clock] = 1.0;
-    m->r[VR_ecu_tx_frames] += ECU_N_TX;
-    return model_set_bytes(m, VR_CanChannel_Tx_Data, out, n);
+    return MODEL_OK;
 }
 
-/* The operations in Rx_Data: the frames it reads decoded, the rest (its own frames' Confirms, other
- * frames, bus errors) counted or passed over. */
+/* The operations in each ticked terminal's Rx_Data: the frames it reads decoded, the rest (its
+ * own frames' Confirms, other frames, bus errors) passed over. */
 ModelStatus model_update_discrete(ModelInstance *m) {
-    size_t len, at = 0;
-    const unsigned char *b;
-    if (m->r[VR_CanChannel_Rx_Clock] == 0.0) return MODEL_OK;
-    b = model_bytes(m, VR_CanChannel_Rx_Data, &len);
-    while (at + 8 <= len) {
-        unsigned int code = get_u32(b + at), length = get_u32(b + at + 4);
-        if (length < 8 || at + length > len) {
-            model_error(m, "Rx_Data: an operation of %u bytes at byte %zu runs past the %zu given", length, at, len);
-            return MODEL_ERROR;
-        }
-        if ((code == ECU_OP_CAN_TRANSMIT && length >= 16) || (code == ECU_OP_CANFD_TRANSMIT && length >= 17)) {
-            size_t fixed = code == ECU_OP_CAN_TRANSMIT ? 16 : 17;
-            unsigned int id = get_u32(b + at + 8);
-            int n = (int)((size_t)b[at + fixed - 2] | (size_t)b[at + fixed - 1] << 8), k;
-            for (k = 0; k < ECU_N_RX; k++) {
-                if (ECU_RX[k].id != id || ECU_RX[k].extended != (b[at + 12] != 0)) continue;
-                if (fixed + (size_t)n <= length && ecu_receive(m, k, b + at + fixed, n) == 0) m->r[VR_ecu_rx_frames] += 1;
-                else m->r[VR_ecu_rx_rejected] += 1;
-                break;
+    int t;
+    for (t = 0; t < ECU_N_TERMINALS; t++) {
+        size_t len, at = 0;
+        const unsigned char *b;
+        if (m->r[ECU_TERMINALS[t].rx_clock] == 0.0) continue;
+        b = model_bytes(m, (unsigned int)ECU_TERMINALS[t].rx_data, &len);
+        while (at + 8 <= len) {
+            unsigned int code = get_u32(b + at), length = get_u32(b + at + 4);
+            if (length < 8 || at + length > len) {
+                model_error(m, "Rx_Data: an operation of %u bytes at byte %zu runs past the %zu given", length, at, len);
+                return MODEL_ERROR;
             }
+            if ((code == ECU_OP_CAN_TRANSMIT && length >= 16) || (code == ECU_OP_CANFD_TRANSMIT && length >= 17)) {
+                size_t fixed = code == ECU_OP_CAN_TRANSMIT ? 16 : 17;
+                unsigned int id = get_u32(b + at + 8);
+                int n = (int)((size_t)b[at + fixed - 2] | (size_t)b[at + fixed - 1] << 8), k;
+                for (k = 0; k < ECU_N_RX; k++) {
+                    const EcuFrame *f = &ECU_RX[k];
+                    if (f->terminal != t || f->id != id || f->extended != (b[at + 12] != 0)) continue;
+                    if (fixed + (size_t)n <= length && ecu_receive(m, k, b + at + fixed, n) == 0) m->r[VR_ecu_rx_frames] += 1;
+                    else m->r[VR_ecu_rx_rejected] += 1;
+                    break;
+                }
+            }
+            at += length;
         }
-        at += length;
     }
     return MODEL_OK;
 }

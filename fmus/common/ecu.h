@@ -24,18 +24,23 @@ typedef struct {
 } EcuTxSignal;
 
 typedef struct {
+    int rx_data, rx_clock, tx_data, tx_clock;  /* a terminal's value references */
+} EcuTerminal;
+
+typedef struct {
     unsigned int id;
     int extended, dlc, fd;
     int counter_shift, counter_length, counter_big_endian;  /* counter_length 0: no end-to-end protection */
     int checksum_byte;
     unsigned char crc_seed;    /* the CRC-8 register after the ID's two bytes (testbench/can/e2e.py) */
     double cycle_s;            /* a sent frame's cycle time */
+    int terminal;              /* ECU_TERMINALS' index: the bus it is on */
     int n;
     const EcuRxSignal *rx;     /* a received frame's signals */
     const EcuTxSignal *tx;     /* a sent frame's signals */
 } EcuFrame;
 
-#include "ecu_frames.h"  /* generated: ECU_N_RX, ECU_N_TX, ECU_RX[], ECU_TX[], VR_ECU_* */
+#include "ecu_frames.h"  /* generated: ECU_N_TERMINALS, ECU_TERMINALS[], ECU_N_RX, ECU_RX[], ECU_N_TX, ECU_TX[] */
 
 typedef struct {
     double next_tx;                       /* s: when the sent frames are next due */

@@ -368,11 +368,14 @@ class CanNetwork:
             )
 
         publish = (
-            # (an LS-BUS FMU may read any frame: every output a DBC signal carries is sent)
+            # (an LS-BUS FMU reads frames raw: every output a DBC signal carries is sent, but for an
+            # FMU that says which frames it reads, a controller's ECU variant: those)
             [f"{c.name}.{p.name}" for c in master.components if c.name not in on_terminals for p in c.outputs]
             if "*" in cfg.publish or on_terminals
             else cfg.publish
         )
+        reads = [getattr(master.by_name[n], "bus_reads", None) for n in on_terminals]
+        wanted = None if "*" in cfg.publish or not reads or None in reads else set().union(*reads)
         for ref in publish:  # outputs for nodes elsewhere on the bus: those with a DBC signal
             comp_name, _, port_name = ref.partition(".")
             port = master.by_name[comp_name].port(port_name, "output")
@@ -381,6 +384,8 @@ class CanNetwork:
                     frame_name, signal = self.signal_for(comp_name, port, k, explicit, by_name)
                 except BadInput:
                     continue  # e.g. plant.tau_applied: nothing on the bus carries it
+                if wanted is not None and frame_name not in wanted and ref not in cfg.publish:
+                    continue  # (no LS-BUS FMU reads it, and nothing else asked for it)
                 if frame_sender.setdefault(frame_name, comp_name) == comp_name:
                     tx_sources.setdefault(comp_name, {}).setdefault(frame_name, {})[signal] = (
                         out_offsets[comp_name][port_name] + k

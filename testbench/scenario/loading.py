@@ -235,6 +235,7 @@ def shorthand_components(spec: Scenario) -> list[ComponentSpec]:
             logging=c.logging,
             isolate=c.isolate,
             step_timeout=c.step_timeout,
+            can=c.can,
         ),
         ComponentSpec(name="plant", model=p.model, params=dict(p.params), q0=p.q0, v0=p.v0),
     ]

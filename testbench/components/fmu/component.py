@@ -35,7 +35,7 @@ import numpy as np
 from ...errors import BadInput, RunFailed
 from .. import Component, Port
 from .archive import extract, read_model_description, sha256_of
-from .events import EventMode, read_clocks
+from .events import EventMode, declared_reads, read_clocks
 from .params import resolve_params
 from .ports import ELEMENT, VariableGroup, group_variables, port_layout, start_value, structural_max, type_of
 from .stepper import FmiHotPath
@@ -107,6 +107,8 @@ class FMUComponent(FmiHotPath, Component):
                     "event mode (hasEventMode): its clocks could never tick"
                 )
             self.events = EventMode(self, read_clocks(self.path, self.md))
+        # the DBC frames it says it reads (a controller's ECU variant), None if it does not say
+        self.bus_reads = declared_reads(self.path) if self.events is not None else None
         self._param_values: list[tuple[Any, ...]] = []
         self._layout({})
         self.set_params(params or {})

@@ -361,3 +361,17 @@ def read_bus_terminals(path: Path, md) -> dict[str, BusTerminal]:
             v["Tx_Clock"].valueReference,
         )
     return out
+
+
+def declared_reads(path: Path) -> set[str] | None:
+    """The DBC frames an FMU says it reads (a controller's ECU variant: its
+    extra/org.testbench/ecu-frames.json, testbench/ecubuild.py); None when it does not say."""
+    import json
+
+    with open_archive(path) as z:
+        try:
+            data = json.loads(z.read("extra/org.testbench/ecu-frames.json"))
+        except (KeyError, ValueError):
+            return None
+    reads = data.get("reads") if isinstance(data, dict) else None
+    return {str(r) for r in reads} if isinstance(reads, list) else None
