@@ -7,7 +7,10 @@
 (c) the oscillation monitor's cost per step at dt = 1 ms (the six-joint PUMA trajectory run, bus none,
     no log, with and without it);
 (d) scenarios/systems/puma560_drives.yaml (8 components, CAN FD): real-time factor with the full
-    log, with the contract's topics only, and without the bus.
+    log, with the contract's topics only, and without the bus;
+(e) the analytic PD as an FMI-LS-BUS ECU (scenarios/systems/ls_bus_ecus.yaml) against the same
+    controller behind the bench's codec (scenarios/systems/table1_multirate.yaml): the stepping's
+    wall time a controller step, the ECU's event mode and bus operations included.
 
 Medians of REPEATS interleaved repeats.  Run:
     python benchmarks/bench_system.py [--repeats N] [--json]
@@ -117,6 +120,17 @@ def drives_rtf() -> dict[str, float]:
     return out
 
 
+def ecu_cost() -> dict[str, float]:
+    """us a controller step of the stepping (master.run), signal-level and as an ECU, no log."""
+    out = {}
+    for name in ("table1_multirate", "ls_bus_ecus"):
+        loaded = scenario.load(ROOT / "scenarios" / "systems" / f"{name}.yaml", ["foxglove.topics=false"])
+        result = run(loaded, None)
+        assert result.status.ok
+        out[name] = result.status.wall_s / (loaded.n_steps // 4) * 1e6  # (the controller steps every 4th)
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--repeats", type=int, default=3)
@@ -137,9 +151,12 @@ def main() -> int:
         add("oscillation_monitor_us_per_step_dt_1ms", monitor_cost())
         for key, value in drives_rtf().items():
             add(f"puma560_drives_real_time_factor_{key}", value)
+        for key, value in ecu_cost().items():
+            add(f"us_per_controller_step_{key}", value)
     med = {k: statistics.median(v) for k, v in samples.items()}
     for model in ("arm1dof", "puma560"):
         med[f"plant_ratio_{model}"] = med[f"plant_component_us_{model}"] / med[f"plant_bare_aba_euler_us_{model}"]
+    med["ecu_ratio"] = med["us_per_controller_step_ls_bus_ecus"] / med["us_per_controller_step_table1_multirate"]
     if args.json:
         print(json.dumps({"repeats": args.repeats, "median": med}, indent=2))
         return 0
@@ -162,6 +179,11 @@ def main() -> int:
             f"  puma560_drives ({key}): {med[f'puma560_drives_real_time_factor_{key}']:.1f}x real time  [>= 10x, "
             "full log]"
         )
+    print(
+        f"  Table I, the analytic PD as an FMI-LS-BUS ECU: {med['us_per_controller_step_ls_bus_ecus']:.0f} us a "
+        f"controller step against {med['us_per_controller_step_table1_multirate']:.0f} us behind the bench's "
+        f"codec: {med['ecu_ratio']:.2f}x  [none set]"
+    )
     return 0
 
 

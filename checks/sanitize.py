@@ -115,6 +115,10 @@ def main(argv: list[str] | None = None) -> int:
         return r.returncode == 0
 
     py = sys.executable
+
+    def pytest(*files: str) -> list[str]:
+        return [py, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-o", "addopts=", "-n", "2", *files]
+
     ok = step("build the accelerator", [py, "setup.py", "-q", "build_ext", "--inplace"], sanitized=False)
     ok = ok and step(
         "the accelerator in use is the sanitized one",
@@ -156,22 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     if ok:
         built_fmus = [p for d in ("fmus", "objects") for p in (work / d).rglob("*.fmu")]
         results = [
-            step(
-                "the C-versus-Python equality tests",
-                [
-                    py,
-                    "-m",
-                    "pytest",
-                    "-q",
-                    "-p",
-                    "no:cacheprovider",
-                    "-o",
-                    "addopts=",
-                    "-n",
-                    "2",
-                    "tests/test_speedups.py",
-                ],
-            ),
+            step("the C-versus-Python equality tests", pytest("tests/test_speedups.py")),
             step(
                 "a Table I run",
                 [py, "-m", "testbench", "run", "scenarios/allen2011/table1.yaml", "-o", str(work / "table1.mcap")],
@@ -190,20 +179,7 @@ def main(argv: list[str] | None = None) -> int:
             ),
             step(
                 "FMI 3 event mode, FMI-LS-BUS nodes and the controllers' ECU variants",
-                [
-                    py,
-                    "-m",
-                    "pytest",
-                    "-q",
-                    "-p",
-                    "no:cacheprovider",
-                    "-o",
-                    "addopts=",
-                    "-n",
-                    "2",
-                    "tests/test_lsbus_node.py",
-                    "tests/test_ecubuild.py",
-                ],
+                pytest("tests/test_lsbus_node.py", "tests/test_ecubuild.py"),
             ),
             step(
                 "a Table I run with the analytic PD as an FMI-LS-BUS ECU",

@@ -84,7 +84,7 @@ def bus_of_frames(db, buses: dict[str, list[str]] | None) -> dict[str, str]:
 def terminal_names(used: list[str]) -> dict[str, str]:
     """The terminal for each bus the variant's frames are on: CanChannel when they are on one bus,
     else the bus's own name (a terminal a bus)."""
-    return {b: TERMINAL for b in used} if len(used) == 1 else {b: b for b in used}
+    return dict.fromkeys(used, TERMINAL) if len(used) == 1 else {b: b for b in used}
 
 
 def ecu_spec(

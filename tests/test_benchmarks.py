@@ -142,6 +142,7 @@ def test_bench_system_runs_and_reports_each_figure(built_fmus):
     med = json.loads(r.stdout)["median"]
     assert med["plant_ratio_puma560"] > 0 and med["puma560_drives_real_time_factor_no_bus"] > 0
     assert {"master_overhead_us_per_component_step_k3", "oscillation_monitor_us_per_step_dt_1ms"} <= set(med)
+    assert med["ecu_ratio"] > 0
 
 
 def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):

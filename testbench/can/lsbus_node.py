@@ -97,16 +97,8 @@ class LsBusNode:
         self._drains: list = []
         self.delayed: list = []  # (release emission index, bus, msg) under link latency
         self._delayed_from: dict[int, Attachment] = {}
-        self._silenced = False
+        self.silenced = False  # (a silence fault: the network sets it)
         component.events.host = self
-
-    @property
-    def silenced(self) -> bool:
-        return self._silenced
-
-    @silenced.setter
-    def silenced(self, value: bool) -> None:
-        self._silenced = value
 
     def _fail(self, a: Attachment, t_ns: int, what: str) -> RunFailed:
         return RunFailed(f"FMU {self.name}: terminal {a.terminal.name} at t={t_ns * 1e-9:.9g} s: {what}")
@@ -199,7 +191,7 @@ class LsBusNode:
             self._release(e)
         for a in self.attachments:
             queued, a.tx = a.tx, []
-            if self._silenced or a.status == lsbus.BUS_OFF:
+            if self.silenced or a.status == lsbus.BUS_OFF:
                 continue  # (a silenced or bus-off node's frames never reach the wire)
             for i, (t_ns, op) in enumerate(queued):
                 if a.status == lsbus.BUS_OFF:

@@ -336,7 +336,10 @@ class CanNetwork:
         in_offsets = {c.name: _offsets(c.inputs) for c in master.components}
         self.direct = self.direct_inputs(master)
         # FMI-LS-BUS FMUs (lsbus_node.py) send their frames themselves and read every frame raw
-        on_terminals = {c.name for c in master.components if getattr(c, "bus_terminals", None)}
+        # (here or, in a rehearsal, in another process: their frames are sent for them too)
+        remote_ls = [c for c in (self.remote.components.values() if self.remote is not None else ())]
+        on_terminals = {c.name for c in [*master.components, *remote_ls] if getattr(c, "bus_terminals", None)}
+        by_any = {**master.by_name, **{c.name: c for c in remote_ls}}
         for dc_name, dp_name, k, sc_name, sp_name, j in master.element_routes():
             src, dst = f"{sc_name}.{sp_name}", f"{dc_name}.{dp_name}"
             if dst in self.direct:
@@ -374,8 +377,10 @@ class CanNetwork:
             if "*" in cfg.publish or on_terminals
             else cfg.publish
         )
-        reads = [getattr(master.by_name[n], "bus_reads", None) for n in on_terminals]
-        wanted = None if "*" in cfg.publish or not reads or None in reads else set().union(*reads)
+        reads: list[set[str] | None] = [getattr(by_any[n], "bus_reads", None) for n in on_terminals]
+        wanted: set[str] | None = None
+        if "*" not in cfg.publish and reads and all(r is not None for r in reads):
+            wanted = set().union(*(r for r in reads if r is not None))
         for ref in publish:  # outputs for nodes elsewhere on the bus: those with a DBC signal
             comp_name, _, port_name = ref.partition(".")
             port = master.by_name[comp_name].port(port_name, "output")
@@ -511,14 +516,14 @@ class CanNetwork:
         """Open the python-can handles: one per node and bus it is on, with acceptance filters for
         the frames it receives, and one per bus a babbling fault floods."""
         cfg = self.config
-        if cfg.shared_handle is not None and self.ls_bus_nodes:
-            raise BadInput(
-                f"{self.ls_bus_nodes[0].name}: an FMI-LS-BUS FMU is simulated on the bench's own buses; "
-                "it does not join a real or shared bus yet (docs/LS-BUS.md)"
-            )
         if cfg.shared_handle is not None:
             shared = self.shared = SharedBus(cfg.shared_handle, self)
             for node in self.nodes.values():
+                if isinstance(node, LsBusNode):  # (the frames it reads, or all)
+                    reads = getattr(node.component, "bus_reads", None)
+                    ids = None if reads is None else {self.db.get_message_by_name(f).frame_id for f in reads}
+                    shared.attach_ls_bus(node, ids)
+                    continue
                 shared.attach(node)
                 node.compile()
                 node.attach_fast()

@@ -32,6 +32,7 @@ class SharedBus:
         self.bits: dict[str, float] = dict.fromkeys(network.config.buses, 0.0)
         self.heard: set[int] = set()  # every ID received (who is on the bus)
         self.extra: dict[int, deque] = {}  # frames no node receives but someone waits for (SYNC)
+        self.every: list[deque] = []  # the queues of nodes that take every frame (an FMI-LS-BUS FMU)
 
     def attach(self, node: CanNode) -> None:
         q = self.queues[node.name] = deque()
@@ -45,6 +46,21 @@ class SharedBus:
         node.rx_handles = [self.handle]
         node._drains = [lambda q=q: self._drain(q)]
 
+    def attach_ls_bus(self, node, ids: set[int] | None) -> None:
+        """An FMI-LS-BUS FMU's node (lsbus_node.py): the frames of the IDs it reads (every frame
+        when it does not say), and its frames onto the bus and to the local nodes."""
+        q = self.queues[node.name] = deque()
+        if ids is None:
+            self.every.append(q)
+        else:
+            for i in ids:
+                self.routes.setdefault(i, []).append(q)
+        send = self._sender(q)
+        for a in node.attachments:
+            node.handles[a.bus.name] = self.handle
+            a.handle = _Sending(send)
+            a.drain = lambda q=q: self._drain(q)
+
     def _sender(self, own: deque):
         send, routes = self.handle.send, self.routes
 
@@ -57,6 +73,9 @@ class SharedBus:
             if b is not None:
                 bits[b[0]] += b[1]
             for q in routes.get(msg.arbitration_id, ()):
+                if q is not own:
+                    q.append(msg)
+            for q in self.every:
                 if q is not own:
                     q.append(msg)
 
@@ -99,6 +118,8 @@ class SharedBus:
         net.frames_unchecked = True
         for q in routes.get(ident, ()):
             q.append(msg)
+        for q in self.every:
+            q.append(msg)
         q = extra.get(ident)
         if q is not None:
             q.append(msg)
@@ -115,7 +136,7 @@ class SharedBus:
         """Where the handle can filter (testbench's udp bus): only the frames a local node receives
         or someone waits for (a node process, which logs what it receives, not the whole bus)."""
         accept = getattr(self.handle, "accept_only", None)
-        if accept is not None:
+        if accept is not None and not self.every:  # (a node that takes every frame: no filter)
             accept(set(self.routes) | set(self.extra))
 
     def _drain(self, q: deque) -> list:
@@ -123,6 +144,13 @@ class SharedBus:
         out = list(q)
         q.clear()
         return out
+
+
+class _Sending:
+    """A send function as a handle (what an FMI-LS-BUS node sends through)."""
+
+    def __init__(self, send) -> None:
+        self.send = send
 
 
 def drainer(handle):

@@ -26,8 +26,9 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
-from ctypes import c_double, c_int, c_uint
+from ctypes import byref, c_bool, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p, string_at
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -151,15 +152,55 @@ class EventMode:
         self.inputs = {c.vr: c for c in self.clocks if c.causality == "input"}
         self._out_vrs = [c.vr for c in self.outputs]
 
-    # -- the FMI calls, through the component's one place for FMI errors ------------------------
-    def _call(self, what: str, fn, *args):
-        return self.component._lifecycle(what, fn, *args)
+    # -- the FMI calls: raw ctypes calls on arrays made once (as the hot path's, stepper.py), their
+    # status turned into FMUError in the component's one place (_check) -----------------------
+    def _bind(self) -> None:
+        comp = self.component
+        dll, inst = comp._fmu.dll, comp._c_instance
+
+        def fn(name: str):
+            f = dll[name]  # (fresh pointers: FMPy's have argument types that would convert)
+            f.restype, f.argtypes = c_int, None
+            return f
+
+        self._enter_event = partial(fn("fmi3EnterEventMode"), inst)
+        self._enter_step = partial(fn("fmi3EnterStepMode"), inst)
+        self._flags = [c_bool() for _ in range(5)]
+        self._next_time = c_double()
+        self._update = partial(
+            fn("fmi3UpdateDiscreteStates"), inst, *(byref(f) for f in self._flags), byref(self._next_time)
+        )
+        n = len(self._out_vrs)
+        self._active = (c_bool * max(1, n))()
+        self._get_clock = partial(
+            fn("fmi3GetClock"), inst, (c_uint * max(1, n))(*self._out_vrs), c_size_t(n), self._active
+        )
+        get_binary, set_binary = fn("fmi3GetBinary"), fn("fmi3SetBinary")
+        self._got: dict[int, tuple] = {}
+        for c in self.outputs:  # each output clock's clocked variables, got at its ticks
+            k = len(c.clocked)
+            if k:
+                sizes, values = (c_size_t * k)(), (c_void_p * k)()
+                vrs = (c_uint * k)(*(v.vr for v in c.clocked))
+                call = partial(get_binary, inst, vrs, c_size_t(k), sizes, values, c_size_t(k))
+                self._got[c.vr] = (call, sizes, values, [v.vr for v in c.clocked])
+        self._set_binary = set_binary
+        set_clock = fn("fmi3SetClock")
+        true = (c_bool * 1)(True)
+        self._set_clock = {vr: partial(set_clock, inst, (c_uint * 1)(vr), c_size_t(1), true) for vr in self.inputs}
+        self._get_interval = partial(fn("fmi3GetIntervalDecimal"), inst)
+        self._get_shift = partial(fn("fmi3GetShiftDecimal"), inst)
+        self._inst = inst
+
+    def _check(self, what: str, status: int) -> None:
+        if status > 1:
+            self.component._check(what, status)
 
     def start(self, t0_ns: int) -> None:
         """After fmi3ExitInitializationMode (which ends in event mode): the first ticks of the
         scheduled clocks, the event at t0, then step mode."""
         self._t0_ns = t0_ns
-        fmu = self.component._fmu
+        self._bind()
         for c in self.inputs.values():
             if c.interval == "constant" and c.period_s:
                 self._due[c.vr] = t0_ns + round(c.shift_s * 1e9)
@@ -169,19 +210,17 @@ class EventMode:
                 if interval > 0:
                     self._due[c.vr] = t0_ns + round(shift * 1e9)
         self._handle(t0_ns)
-        self._call("fmi3EnterStepMode", fmu.enterStepMode)
+        self._check("fmi3EnterStepMode", self._enter_step())
 
     def _interval(self, c: Clock) -> tuple[float, int]:
         """A clock's interval (s) and its qualifier (0 not yet known, 1 unchanged, 2 changed)."""
-        fmu = self.component._fmu
         vr, interval, qualifier = (c_uint * 1)(c.vr), (c_double * 1)(), (c_int * 1)()
-        self._call(f"fmi3GetIntervalDecimal({c.name})", fmu.getIntervalDecimal, vr, interval, qualifier)
+        self._check(f"fmi3GetIntervalDecimal({c.name})", self._get_interval(vr, c_size_t(1), interval, qualifier))
         return float(interval[0]), int(qualifier[0])
 
     def _shift(self, c: Clock) -> float:
-        fmu = self.component._fmu
         vr, shift = (c_uint * 1)(c.vr), (c_double * 1)()
-        self._call(f"fmi3GetShiftDecimal({c.name})", fmu.getShiftDecimal, vr, shift)
+        self._check(f"fmi3GetShiftDecimal({c.name})", self._get_shift(vr, c_size_t(1), shift))
         return float(shift[0])
 
     def step(self, t_ns: int, h_ns: int) -> None:
@@ -211,17 +250,15 @@ class EventMode:
         return any(d <= t_ns + _EPS_NS for d in self._due.values())
 
     def _event(self, t_ns: int, pending: list[tuple[int, dict[int, bytes]]] | None = None) -> None:
-        fmu = self.component._fmu
         self.events += 1
-        self._call(f"fmi3EnterEventMode at t={t_ns * 1e-9:.9g} s", fmu.enterEventMode)
+        self._check(f"fmi3EnterEventMode at t={t_ns * 1e-9:.9g} s", self._enter_event())
         self._handle(t_ns, pending)
-        self._call("fmi3EnterStepMode", fmu.enterStepMode)
+        self._check("fmi3EnterStepMode", self._enter_step())
 
     def _handle(self, t_ns: int, pending: list[tuple[int, dict[int, bytes]]] | None = None) -> None:
         """In event mode at t: output clocks read, input clocks due set (pending: the host's, if
         already asked), discrete states updated until settled."""
         comp = self.component
-        fmu = comp._fmu
         if pending is None:
             pending = self.host.clocks_due(t_ns) if self.host is not None else []
         for i in range(MAX_ITERATIONS):
@@ -233,9 +270,8 @@ class EventMode:
                         self._reschedule(c, t_ns)
                 for vr, values in pending or ():
                     self._tick(self.inputs[vr], values)
-            need, terminate, _, _, _, _ = self._call(
-                f"fmi3UpdateDiscreteStates at t={t_ns * 1e-9:.9g} s", fmu.updateDiscreteStates
-            )
+            self._check(f"fmi3UpdateDiscreteStates at t={t_ns * 1e-9:.9g} s", self._update())
+            need, terminate = self._flags[0].value, self._flags[1].value
             for c in self.inputs.values():
                 if c.interval == "countdown":
                     interval, qualifier = self._interval(c)
@@ -253,11 +289,21 @@ class EventMode:
         self._read_outputs(t_ns)
 
     def _tick(self, c: Clock, values: dict[int, bytes]) -> None:
-        fmu = self.component._fmu
-        self._call(f"fmi3SetClock({c.name})", fmu.setClock, [c.vr], [True])
+        self._check(f"fmi3SetClock({c.name})", self._set_clock[c.vr]())
         if values:
-            vrs = list(values)
-            self._call(f"fmi3SetBinary({c.name}'s variables)", fmu.setBinary, vrs, [values[v] for v in vrs])
+            k = len(values)
+            data = list(values.values())
+            self._check(
+                f"fmi3SetBinary({c.name}'s variables)",
+                self._set_binary(
+                    self._inst,
+                    (c_uint * k)(*values),
+                    c_size_t(k),
+                    (c_size_t * k)(*map(len, data)),
+                    (c_char_p * k)(*data),
+                    c_size_t(k),
+                ),
+            )
         self.ticks[c.name] = self.ticks.get(c.name, 0) + 1
 
     def _reschedule(self, c: Clock, t_ns: int) -> None:
@@ -279,17 +325,17 @@ class EventMode:
     def _read_outputs(self, t_ns: int) -> None:
         if not self._out_vrs:
             return
-        fmu = self.component._fmu
-        active = self._call("fmi3GetClock(output clocks)", fmu.getClock, self._out_vrs)
-        for c, on in zip(self.outputs, active, strict=True):
+        self._check("fmi3GetClock(output clocks)", self._get_clock())
+        for c, on in zip(self.outputs, self._active, strict=False):
             if not on:
                 continue
             self.ticks[c.name] = self.ticks.get(c.name, 0) + 1
             values: dict[int, bytes] = {}
-            if c.clocked:
-                vrs = [v.vr for v in c.clocked]
-                got = self._call(f"fmi3GetBinary({c.name}'s variables)", fmu.getBinary, vrs)
-                values = {vr: (b or b"") for vr, b in zip(vrs, got, strict=True)}
+            got = self._got.get(c.vr)
+            if got is not None:
+                call, sizes, pointers, vrs = got
+                self._check(f"fmi3GetBinary({c.name}'s variables)", call())
+                values = {vr: string_at(p, n) if p else b"" for vr, p, n in zip(vrs, pointers, sizes, strict=True)}
             if self.host is not None:
                 self.host.clock_ticked(t_ns, c, values)
 
