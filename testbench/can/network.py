@@ -337,7 +337,7 @@ class CanNetwork:
         self.direct = self.direct_inputs(master)
         # FMI-LS-BUS FMUs (lsbus_node.py) send their frames themselves and read every frame raw
         # (here or, in a rehearsal, in another process: their frames are sent for them too)
-        remote_ls = [c for c in (self.remote.components.values() if self.remote is not None else ())]
+        remote_ls = list(self.remote.components.values()) if self.remote is not None else []
         on_terminals = {c.name for c in [*master.components, *remote_ls] if getattr(c, "bus_terminals", None)}
         by_any = {**master.by_name, **{c.name: c for c in remote_ls}}
         for dc_name, dp_name, k, sc_name, sp_name, j in master.element_routes():
