@@ -85,3 +85,28 @@ def test_the_command_says_each_sequence_and_its_exit_code_is_the_verdict(built_f
     junk.write_bytes(b"not a zip")
     r = subprocess.run([sys.executable, "-m", "testbench.check.sequences", str(junk)], capture_output=True, text=True)
     assert r.returncode == 2 and "junk.fmu" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_event_mode_fmus_take_the_events_sequence_and_a_defective_one_fails_it(tmp_path):
+    """tests/data/fmus/ls_bus_node and a controller's ECU variant take every sequence, events with
+    them; a copy of the node whose discrete-state update fails when no clock ticked fails it."""
+    from testbench import ecubuild
+    from testbench.can.dbcgen import BENCH_DBC
+
+    node = fmubuild.build("ls_bus_node", 1, 3, out_dir=tmp_path / "built", models_dir=ROOT / "tests" / "data" / "fmus")
+    for path in (node, ecubuild.build_ecu(fmubuild.model_spec("pid"), 1, BENCH_DBC)):
+        report = sequences.check(path)
+        assert not report.findings, [str(f) for f in report.findings]
+        assert {"lifecycle", "reset", "instances", "state", "refusals", "events"} <= set(report.passed)
+    folder = tmp_path / "ls_bus_node"
+    shutil.copytree(ROOT / "tests" / "data" / "fmus" / "ls_bus_node", folder)
+    src = (folder / "model.c").read_text()
+    src = src.replace(
+        "ModelStatus model_update_discrete(ModelInstance *m) {\n",
+        "ModelStatus model_update_discrete(ModelInstance *m) {\n"
+        "    if (m->r[VR_CanChannel_Rx_Clock] == 0.0 && m->r[VR_sample] == 0.0) return MODEL_ERROR;  /* the defect */\n",
+    )
+    (folder / "model.c").write_text(src)
+    report = sequences.check(fmubuild.build_folder(folder, 1, 3))
+    assert {f.sequence for f in report.findings} == {"events"}, report
+    assert any("fmi3UpdateDiscreteStates failed" in f.what for f in report.findings), report

@@ -12,6 +12,10 @@ state machine allows, and the calls it does not, on a fresh instance each:
   outputs; a state taken into an existing one is overwritten; (``canSerializeFMUstate``) the
   serialized state, deserialized, replays them too.
 - ``instances``: two instances stepped in turn give what one alone gives (no shared globals).
+- ``events`` (FMI 3, ``hasEventMode``): instantiated with event mode, initialization ends in
+  event mode (a step refused there), discrete states updated, step mode; each step's event
+  handled (output clocks read, discrete states updated); clocks refused in step mode; event mode
+  refused to an instance made without it.
 - ``refusals``: calls outside the state machine (step before initialization, leave
   initialization before entering it, set a fixed parameter after it, an unknown value
   reference, step after terminate, a wrong instantiation token) return Error, not OK and not
@@ -323,6 +327,65 @@ class _Checker:
             bad.append("instantiation with a wrong token: an instance was made")
         return bad
 
+    def events(self) -> list[str]:
+        """An FMI 3 FMU with event mode: instantiated with it, initialization ends in event mode
+        (step refused there), discrete states updated, step mode; each step's event handled in
+        event mode (output clocks read, discrete states updated); clocks refused outside event
+        mode; event mode refused to an instance made without it.  What went otherwise."""
+        from fmpy.fmi3 import FMU3Slave
+
+        bad = []
+
+        def expect(label: str, call: Callable[[], Any]) -> None:
+            what = self.refused(call)
+            del _messages[:]  # (its message is not the next failure's)
+            if what:
+                bad.append(f"{label}: {what}")
+
+        clocks = [v for v in self.md.modelVariables if v.type == "Clock"]
+        outputs = [v.valueReference for v in clocks if v.causality == "output"]
+        inputs = [v.valueReference for v in clocks if v.causality == "input"]
+        fmu = FMU3Slave(
+            guid=self.md.instantiationToken,
+            unzipDirectory=self.unzip,
+            modelIdentifier=self.cs.modelIdentifier,
+            instanceName="events",
+        )
+        fmu.instantiate(logMessage=_fmi3_log, eventModeUsed=True, earlyReturnAllowed=True)
+        try:
+            fmu.enterInitializationMode()
+            fmu.exitInitializationMode()  # (in event mode now)
+            expect("fmi3DoStep in event mode", lambda: fmu.doStep(0.0, self.h))
+            if outputs:
+                fmu.getClock(outputs)
+            fmu.updateDiscreteStates()
+            fmu.enterStepMode()
+            t, events = 0.0, 0
+            for _ in range(STEPS * 10):
+                event, terminate, early, last = fmu.doStep(currentCommunicationPoint=t, communicationStepSize=self.h)
+                t = last if early else t + self.h
+                if terminate:
+                    break
+                if event:
+                    events += 1
+                    fmu.enterEventMode()
+                    if outputs:
+                        fmu.getClock(outputs)
+                    fmu.updateDiscreteStates()
+                    fmu.enterStepMode()
+            if outputs:
+                expect("fmi3GetClock in step mode", lambda: fmu.getClock(outputs))
+            if inputs:
+                expect("fmi3SetClock in step mode", lambda: fmu.setClock(inputs[:1], [True]))
+            fmu.terminate()
+        finally:
+            fmu.freeInstance()
+        with self.instance() as plain:  # (instantiated without event mode)
+            self.initialize(plain)
+            expect("fmi3EnterEventMode in an instance made without event mode", plain.enterEventMode)
+            plain.terminate()
+        return bad
+
     def check(self) -> Report:
         from fmpy.fmi1 import FMICallException
 
@@ -347,6 +410,17 @@ class _Checker:
             report.findings += [Finding(self.name, "refusals", b) for b in bad]
         else:
             report.passed.append("refusals")
+        if self.version == 3 and getattr(self.cs, "hasEventMode", False):
+            del _messages[:]
+            try:
+                bad = self.events()
+            except FMICallException as e:
+                last = f" ({_messages[-1]})" if _messages else ""
+                bad = [f"{e}{last}"]
+            if bad:
+                report.findings += [Finding(self.name, "events", b) for b in bad]
+            else:
+                report.passed.append("events")
         return report
 
 
