@@ -104,7 +104,7 @@ def test_event_mode_fmus_take_the_events_sequence_and_a_defective_one_fails_it(t
     src = src.replace(
         "ModelStatus model_update_discrete(ModelInstance *m) {\n",
         "ModelStatus model_update_discrete(ModelInstance *m) {\n"
-        "    if (m->r[VR_CanChannel_Rx_Clock] == 0.0 && m->r[VR_sample] == 0.0) return MODEL_ERROR;  /* the defect */\n",
+        "    if (m->r[VR_CanChannel_Rx_Clock] == 0.0 && m->r[VR_sample] == 0.0) return MODEL_ERROR; /* defect */\n",
     )
     (folder / "model.c").write_text(src)
     report = sequences.check(fmubuild.build_folder(folder, 1, 3))
