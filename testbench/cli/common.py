@@ -108,8 +108,15 @@ def say_crash(log: Path) -> None:
         speedups.install_crash_message(text)
     else:
         import faulthandler
+        import io
 
-        faulthandler.enable()
+        try:
+            faulthandler.enable()
+        except (io.UnsupportedOperation, AttributeError, ValueError):
+            # (stderr is not a file: the command runs in another program's process, as the tests'
+            # run_cli_here does; the process's own stderr gets the traceback)
+            if sys.__stderr__ is not None:
+                faulthandler.enable(file=sys.__stderr__)
 
 
 def live_option(p) -> None:
