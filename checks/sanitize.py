@@ -178,12 +178,8 @@ def main(argv: list[str] | None = None) -> int:
                 ],
             ),
             step(
-                "FMI 3 event mode, FMI-LS-BUS nodes and the controllers' ECU variants",
+                "FMI 3 event mode, FMI-LS-BUS nodes and the controllers' ECU variants (Table I runs as an ECU)",
                 pytest("tests/test_lsbus_node.py", "tests/test_ecubuild.py"),
-            ),
-            step(
-                "a Table I run with the analytic PD as an FMI-LS-BUS ECU",
-                [py, "-m", "testbench", "run", "scenarios/systems/ls_bus_ecus.yaml", "-o", str(work / "ecus.mcap")],
             ),
             step("the planner's timing loop", [str(work / "replan_timing"), "2000"], sanitized=False),
             step(

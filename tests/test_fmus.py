@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 import pytest
 from conftest import ROOT
@@ -158,14 +160,20 @@ def test_the_fmu_state_is_saved_serialized_and_restored(fmi, built_fmus):
 def test_every_model_compiles_without_a_warning(tmp_path, monkeypatch):
     """-Wall -Wextra (the builder's flags) and -Wshadow, as errors: every model, both versions."""
     monkeypatch.setenv("TESTBENCH_FMU_CFLAGS", "-Werror -Wshadow")
+    from concurrent.futures import ThreadPoolExecutor
+
+    builds = []  # (BuildError on a warning; two compilers at once, as build_all runs them)
     for spec in fmubuild.models():
-        name = spec.name
         for fmi in spec.fmi_versions:
-            fmubuild.build(name, spec.joints[0], fmi, out_dir=tmp_path, force=True)  # BuildError on a warning
+            builds.append(partial(fmubuild.build, spec.name, spec.joints[0], fmi, out_dir=tmp_path, force=True))
         if spec.kind == "controller":  # its ECU variant too (fmus/common/ecu.c around its model.c)
-            ecubuild.build_ecu(spec, spec.joints[0], BENCH_DBC, force=True)
+            builds.append(partial(ecubuild.build_ecu, spec, spec.joints[0], BENCH_DBC, force=True))
     # the event-mode glue, with clocks and clocked variables (tests/data/fmus/ls_bus_node)
-    fmubuild.build("ls_bus_node", 1, 3, out_dir=tmp_path, force=True, models_dir=ROOT / "tests" / "data" / "fmus")
+    data = ROOT / "tests" / "data" / "fmus"
+    builds.append(partial(fmubuild.build, "ls_bus_node", 1, 3, out_dir=tmp_path, force=True, models_dir=data))
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        for f in [pool.submit(b) for b in builds]:
+            f.result()
 
 
 def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):
