@@ -61,6 +61,7 @@ class Attachment:
         self.status = lsbus.ERROR_ACTIVE
         self.handle: Any = None
         self.drain: Any = None
+        self.confirming: Any = None  # its _Confirming handle (LsBusNode makes it)
         self.counts = {"sent": 0, "received": 0, "confirmed": 0, "arbitration_lost": 0, "bus_errors": 0}
 
 
@@ -98,6 +99,8 @@ class LsBusNode:
         self.delayed: list = []  # (release emission index, bus, msg) under link latency
         self._delayed_from: dict[int, Attachment] = {}
         self.silenced = False  # (a silence fault: the network sets it)
+        for a in attachments:
+            a.confirming = _Confirming(self, a)  # (the handle its frames are put through, made once)
         component.events.host = self
 
     def _fail(self, a: Attachment, t_ns: int, what: str) -> RunFailed:
@@ -234,8 +237,8 @@ class LsBusNode:
         # one of its own ID, sent first), or when the step's bits are spent
         lost = bus.bits_left < bits or any(w[0].arbitration_id <= op.id for w in bus.deferred)
         if not lost:
-            net.put(bus, msg, _Confirming(self, a), self.name, bits)
-        elif a.discard_on_loss or not net.defer(bus, msg, _Confirming(self, a), self.name):
+            net.put(bus, msg, a.confirming, self.name, bits)
+        elif a.discard_on_loss or not net.defer(bus, msg, a.confirming, self.name):
             # discarded as it asked, or lost with the bus's transmit queue full: it is told
             a.rx_ops.append(lsbus.ArbitrationLost(op.id))
             a.counts["arbitration_lost"] += 1
@@ -286,7 +289,7 @@ class LsBusNode:
                 net.put(
                     bus,
                     msg,
-                    _Confirming(self, a),
+                    a.confirming,
                     self.name,
                     frame_bits(len(msg.data), msg.is_extended_id, msg.is_fd, net.data_ratio),
                 )

@@ -24,6 +24,7 @@ scheduler with preemption is another product (docs/LS-BUS.md).
 
 from __future__ import annotations
 
+import json
 import math
 import xml.etree.ElementTree as ET
 from ctypes import byref, c_bool, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p, string_at
@@ -412,8 +413,6 @@ def read_bus_terminals(path: Path, md) -> dict[str, BusTerminal]:
 def declared_reads(path: Path) -> set[str] | None:
     """The DBC frames an FMU says it reads (a controller's ECU variant: its
     extra/org.testbench/ecu-frames.json, testbench/ecubuild.py); None when it does not say."""
-    import json
-
     with open_archive(path) as z:
         try:
             data = json.loads(z.read("extra/org.testbench/ecu-frames.json"))
