@@ -41,6 +41,46 @@ def table1_log(tmp_path_factory, built_fmus) -> Path:
     return log
 
 
+def session_folder(tmp_path_factory, name: str) -> Path:
+    """A folder of this test session that every pytest-xdist worker sees (the session's base
+    temporary folder, above the workers' own), for what one worker makes and the others read."""
+    base = tmp_path_factory.getbasetemp()
+    folder = (base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base) / name
+    folder.mkdir(exist_ok=True)
+    return folder
+
+
+# docs/CAMPAIGNS.md's sweep of seed 001's Figs. 1 and 2, as the page writes it
+WEN1990_SWEEP = "testbench sweep scenarios/wen1990/fig1.yaml scenarios/wen1990/fig2.yaml -o runs/wen1990"
+
+
+@pytest.fixture(scope="session")
+def wen1990_sweep(tmp_path_factory, built_fmus) -> tuple[subprocess.CompletedProcess, Path]:
+    """WEN1990_SWEEP run once a session, at full length (8 runs of 200,000 steps, each judged by
+    its own expectations; about a minute here), in a real process and its worker pool: its
+    result, and the folder of its runs' logs and summaries.  docs/CAMPAIGNS.md's test checks
+    the command's exit code, tests/test_wen1990.py reads the logs.  The first pytest-xdist worker
+    to ask runs it; another waits on the lock and reads what it left."""
+    import fcntl
+    import json
+    import shlex
+
+    folder = session_folder(tmp_path_factory, "wen1990_sweep")
+    result = folder / "result.json"
+    argv = shlex.split(WEN1990_SWEEP)
+    with open(folder / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not result.exists():
+            for name in ("scenarios", "build"):  # (the command's relative paths, as in the docs' scratch folders)
+                (folder / name).symlink_to(ROOT / name)
+            r = subprocess.run(
+                [sys.executable, "-m", "testbench", *argv[1:]], capture_output=True, text=True, cwd=folder, timeout=900
+            )
+            result.write_text(json.dumps({"returncode": r.returncode, "stdout": r.stdout, "stderr": r.stderr}))
+    done = json.loads(result.read_text())
+    return subprocess.CompletedProcess(argv, done["returncode"], done["stdout"], done["stderr"]), folder / argv[-1]
+
+
 def build_damper(out: Path, defines: tuple[str, ...] = ()) -> Path:
     """tests/data/damper as an FMU in out/; defines (-D...) make misbehaving builds of it."""
     folder, suffix = fmubuild._platform_folder(2)

@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, run_cli_here
+from conftest import ROOT, WEN1990_SWEEP, run_cli_here
 
 README = ROOT / "README.md"
 # the pages whose commands users copy: the README and the guides (docs/API.md's Python blocks are
@@ -112,6 +112,11 @@ def scratch_folder(tmp_path_factory, name: str) -> Path:
 SHORTENED = {"testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=10"]}
 
 
+# Commands a session fixture runs once, as the page writes them, for this test and others that
+# read what they wrote: the command's result is checked here as any other's.
+SHARED = {WEN1990_SWEEP: "wen1990_sweep"}  # (tests/test_wen1990.py reads its logs)
+
+
 def _shortened(cmd: str, argv: list[str]) -> list[str]:
     for prefix, extra in SHORTENED.items():
         if cmd.startswith(prefix):
@@ -137,7 +142,7 @@ def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("page", PAGES)
-def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factory, built_fmus):
+def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factory, built_fmus, request):
     scratch = scratch_folder(tmp_path_factory, Path(page).stem.lower())
     text = (ROOT / page).read_text()
     failures, ran, skipped = [], 0, []
@@ -181,7 +186,12 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
                     skipped.append(cmd)  # this kernel has no vcan (tests/test_hil.py says the same)
                     continue
                 want = int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
-                r = _run(_shortened(cmd, argv), scratch)
+                if cmd in SHARED:
+                    r, made = request.getfixturevalue(SHARED[cmd])
+                    (scratch / argv[-1]).parent.mkdir(parents=True, exist_ok=True)
+                    (scratch / argv[-1]).symlink_to(made)  # (where the page's next commands look for it)
+                else:
+                    r = _run(_shortened(cmd, argv), scratch)
                 ran += 1
                 if (
                     r.returncode == 1
@@ -203,9 +213,10 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
     assert all("vcan0" in c for c in skipped)
 
 
-def test_the_shortened_commands_are_still_the_pages_own():
+def test_the_shortened_and_shared_commands_are_still_the_pages_own():
     lines = [line for page in PAGES for line in (ROOT / page).read_text().splitlines()]
     assert all(any(line.startswith(p) for line in lines) for p in SHORTENED)
+    assert all(any(line == cmd for line in lines) for cmd in SHARED)
 
 
 def test_every_decision_has_a_status_and_is_in_the_index():

@@ -6,11 +6,12 @@ from __future__ import annotations
 import os
 import shutil
 import stat
+import tempfile
 import zipfile
 from pathlib import Path
 
 import pytest
-from conftest import TABLE1, run_cli
+from conftest import TABLE1, run_cli, run_cli_here
 
 from testbench import fmubuild
 from testbench.components.fmu import archive as fmuarchive
@@ -90,13 +91,16 @@ CASES = {
 
 
 @pytest.mark.parametrize("case", list(CASES))
-def test_a_hostile_archive_is_refused_before_any_log_or_extraction_remains(good_fmu, tmp_path, case):
+def test_a_hostile_archive_is_refused_before_any_log_or_extraction_remains(good_fmu, tmp_path, case, monkeypatch):
     make, expected = CASES[case]
     fmu = make(good_fmu, tmp_path / "hostile.fmu")
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     log = tmp_path / "run.mcap"
-    r = run_cli("run", TABLE1, "--set", f"controller.fmu={fmu}", "-o", log, env={"TMPDIR": str(tmp)}, timeout=120)
+    # in this process (no process boundary under test: the archive is refused before it loads),
+    # with its temporary folder where the test looks
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    r = run_cli_here("run", TABLE1, "--set", f"controller.fmu={fmu}", "-o", log)
     assert r.returncode == 2, r.stderr
     assert expected in r.stderr and "Traceback" not in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
@@ -169,5 +173,5 @@ def test_an_fmi2_model_description_with_conflicting_aliases_is_refused(built_fmu
     """FMI 2 allows aliases (one value reference, one base type); not two inputs, nor an input
     and an output (FMI 3 refuses any shared reference)."""
     fmu = _with_model_description(fmubuild.fmu_path("pd", 1, 2), tmp_path / "alias.fmu", edit)
-    r = run_cli("run", TABLE1, "--set", f"controller.fmu={fmu}", "-o", tmp_path / "run.mcap")
+    r = run_cli_here("run", TABLE1, "--set", f"controller.fmu={fmu}", "-o", tmp_path / "run.mcap")
     assert r.returncode == 2 and said in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

@@ -39,9 +39,13 @@ def read(path):
     """{topic: [(log_time, data)]}, {topic: (schema name, encoding, schema data)}."""
     msgs, schemas = {}, {}
     with open(path, "rb") as f:
-        for schema, channel, m in make_reader(f).iter_messages():
+        # (file order, then each topic sorted stably by log time: the library's log-time order,
+        # without its merge heap)
+        for schema, channel, m in make_reader(f).iter_messages(log_time_order=False):
             msgs.setdefault(channel.topic, []).append((m.log_time, m.data))
             schemas[channel.topic] = (schema.name, schema.encoding, schema.data)
+    for topic_messages in msgs.values():
+        topic_messages.sort(key=lambda m: m[0])
     return msgs, schemas
 
 
@@ -77,8 +81,12 @@ def test_json_topics_validate_against_their_schemas(table1_log):
         _name, encoding, data = schemas[topic]
         assert encoding == "jsonschema"
         schema = json.loads(data)
+        jsonschema.validators.validator_for(schema).check_schema(schema)
+        validator = jsonschema.validators.validator_for(schema)(
+            schema
+        )  # (made once: validate() checks the schema each call)
         for _, d in msgs[topic][:500]:
-            jsonschema.validate(json.loads(d), schema)
+            validator.validate(json.loads(d))
 
 
 def test_log_has_every_event_at_a_level_by_its_meaning(table1_log):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1, run_cli
+from conftest import ROOT, TABLE1, run_cli, run_cli_here
 from test_log import read_log
 
 from testbench import scenario
@@ -276,12 +276,12 @@ def test_a_bus_spec_that_cannot_be_opened_is_exit_2_naming_interface_and_reason(
         ("hil", short, "--bus", closed, "--duration", "0.1"),
         ("node", "pd", "--bus", closed, "--duration", "0.1"),
     ):
-        r = run_cli(*cmd, timeout=60)
+        r = run_cli_here(*cmd)  # (refused before any real time: no process boundary under test)
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert "cannot open interface 'remote'" in r.stderr
-    r = run_cli("hil", short, "--bus", "nonsense", timeout=60)
+    r = run_cli_here("hil", short, "--bus", "nonsense")
     assert r.returncode == 2 and "expected INTERFACE:CHANNEL" in r.stderr
-    r = run_cli("hil", short, "--bus", "nosuchinterface:x", timeout=60)
+    r = run_cli_here("hil", short, "--bus", "nosuchinterface:x")
     assert r.returncode == 2 and "nosuchinterface" in r.stderr
 
 
@@ -313,7 +313,7 @@ def test_node_and_hil_over_socketcan_vcan0(built_fmus, short, tmp_path):
 def test_socketcan_without_vcan_is_exit_2(built_fmus, short):
     if Path("/sys/class/net/vcan0").exists():
         pytest.skip("vcan0 exists here: the socketcan run is tested above")
-    r = run_cli("hil", short, "--bus", "socketcan:vcan0", "--duration", "0.1", timeout=60)
+    r = run_cli_here("hil", short, "--bus", "socketcan:vcan0", "--duration", "0.1")
     assert r.returncode == 2 and "socketcan" in r.stderr and "Traceback" not in r.stderr
 
 
@@ -322,7 +322,7 @@ def test_a_node_log_is_named_as_such_by_replay_and_report(built_fmus, short, tmp
     r = run_cli("rehearse", short, "--duration", "0.3", "-o", tmp_path / "r.mcap", "--node-log", node_log, timeout=120)
     assert r.returncode == 0, r.stderr
     for cmd in (("replay", node_log), ("report", node_log, "-o", tmp_path)):
-        r = run_cli(*cmd)
+        r = run_cli_here(*cmd)
         assert r.returncode == 2 and "a testbench node log" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
@@ -475,7 +475,7 @@ def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tm
         (["--component", "arm"], "no FMU component 'arm' (its FMU components: ctrl)"),
         ([], "--component NAME says which"),
     ):
-        r = run_cli("node", multirate, *argv, "--bus", f"udp:127.0.0.1:{a}")
+        r = run_cli_here("node", multirate, *argv, "--bus", f"udp:127.0.0.1:{a}")
         assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 

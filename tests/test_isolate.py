@@ -8,11 +8,12 @@ import json
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 import pytest
-from conftest import log_file, run_cli
+from conftest import log_file, run_cli, run_cli_here
 from test_log import read_log as _read_log
 
 from testbench import scenario
@@ -64,13 +65,17 @@ def leftover_extractions(tmp: Path) -> list[str]:
     ],
 )
 def test_an_isolated_fmu_that_dies_or_hangs_is_a_failed_run_with_a_complete_log(
-    hostile_fmus, tmp_path, fmi, kind, reason
+    hostile_fmus, tmp_path, fmi, kind, reason, monkeypatch
 ):
     tmp = tmp_path / "tmp"
     tmp.mkdir()
     path = hostile_scenario(tmp_path, hostile_fmus[fmi], MODES[kind])
     log = tmp_path / "run.mcap"
-    r = run_cli("run", path, "--isolate", "--step-timeout", "1", "-o", log, timeout=120, env={"TMPDIR": str(tmp)})
+    # the run in this process (the FMU's child process is the boundary under test), its temporary
+    # folder and its child's where the test looks
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    r = run_cli_here("run", path, "--isolate", "--step-timeout", "1", "-o", log)
     assert r.returncode == 1, r.stderr
     assert reason in r.stderr and "step 250" in r.stderr and f"fmi{fmi}DoStep" in r.stderr, r.stderr
     assert "Traceback" not in r.stderr
@@ -83,7 +88,7 @@ def test_an_isolated_fmu_that_dies_or_hangs_is_a_failed_run_with_a_complete_log(
 
 def test_an_isolated_fmu_error_status_keeps_the_fmus_own_message(hostile_fmus, tmp_path):
     path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["error"])
-    r = run_cli("run", path, "--isolate", "-o", tmp_path / "e.mcap", timeout=120)
+    r = run_cli_here("run", path, "--isolate", "-o", tmp_path / "e.mcap")
     assert r.returncode == 1
     assert "fmi3DoStep at t=0.5 s returned error (hostile: failing on purpose at t=0.5)" in r.stderr
 
@@ -102,7 +107,9 @@ def test_isolation_gives_the_same_run_bit_for_bit(hostile_fmus, tmp_path):
 
 
 def test_step_timeout_needs_isolate(hostile_fmus, tmp_path):
-    r = run_cli("run", hostile_scenario(tmp_path, hostile_fmus[3], 0), "--step-timeout", "1", "-o", tmp_path / "x.mcap")
+    r = run_cli_here(
+        "run", hostile_scenario(tmp_path, hostile_fmus[3], 0), "--step-timeout", "1", "-o", tmp_path / "x.mcap"
+    )
     assert r.returncode == 2 and "--step-timeout: only with --isolate" in r.stderr
 
 
@@ -110,7 +117,7 @@ def test_step_timeout_needs_isolate(hostile_fmus, tmp_path):
 def test_an_fmu_flooding_its_log_is_capped_and_counted(hostile_fmus, tmp_path, isolate):
     path = hostile_scenario(tmp_path, hostile_fmus[3], MODES["flood"], at=1.0)
     log = tmp_path / "flood.mcap"
-    r = run_cli("run", path, "-o", log, *(["--isolate"] if isolate else []), timeout=180)
+    r = run_cli_here("run", path, "-o", log, *(["--isolate"] if isolate else []))
     assert r.returncode == 0, r.stderr  # warnings are not failures
     msgs, meta = read_log(log)
     lines = [m for _, m in msgs["/events"] if m["kind"] == "fmu_log"]
@@ -131,7 +138,7 @@ def test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log(h
     r = run_cli("run", path, "-o", log, timeout=120, env={"TMPDIR": str(tmp)})
     assert r.returncode == -signal.SIGSEGV
     assert "testbench: killed by SIGSEGV" in r.stderr and "verify --partial" in r.stderr and "--isolate" in r.stderr
-    v = run_cli("verify", "--partial", log, "--json")
+    v = run_cli_here("verify", "--partial", log, "--json")
     assert v.returncode == 1  # readable (not 2), and failed: incomplete
     checks = {c["name"]: c for c in json.loads(v.stdout)["checks"]}
     assert checks["complete"]["ok"] is False
@@ -218,12 +225,12 @@ def test_sigkill_leaves_a_log_verify_partial_reads(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not log.exists() and _last_state_time(log_file(log)) > 1.0
-    v = run_cli("verify", "--partial", log)  # (finds what the killed run left beside the name)
+    v = run_cli_here("verify", "--partial", log)  # (finds what the killed run left beside the name)
     assert v.returncode == 1 and "no final record" in v.stdout
-    v = run_cli("verify", log)
+    v = run_cli_here("verify", log)
     assert v.returncode == 2 and "a run killed while writing it left" in v.stderr
     # the next run of that name finishes its log in place and removes what the killed one left
-    assert run_cli("run", TABLE1, "-o", log).returncode == 0
+    assert run_cli_here("run", TABLE1, "-o", log).returncode == 0
     assert log.exists() and list(tmp_path.glob("killed.mcap.*.partial")) == []
 
 

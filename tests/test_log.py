@@ -7,6 +7,7 @@ import json
 from collections import defaultdict
 
 import jsonschema
+import orjson
 import pytest
 from conftest import TABLE1
 from mcap.reader import make_reader
@@ -17,23 +18,38 @@ from testbench.log import CONTRACT_VERSION
 from testbench.metrics import TargetRow, target_errors
 
 
+def _json(data: bytes):
+    """A JSON message: orjson, or json where orjson refuses what json reads (a NaN literal)."""
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return json.loads(data)
+
+
 def read_log(path):
+    """Summary, metadata, every topic's messages (log time ns, decoded JSON or protobuf bytes) and
+    schemas, read by the mcap library.  Each topic's messages come in log-time order, ties in file
+    order: what the library's log_time_order gives, read in file order and sorted stably per topic
+    (its merge heap costs seconds on a log of 100,000 steps)."""
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         messages = defaultdict(list)
         schemas = {}
-        for schema, channel, message in reader.iter_messages():
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
             # JSON topics decoded; the Foxglove SDK's protobuf ones (tests/test_foxglove.py) kept as bytes
             is_json = channel.message_encoding == "json"
-            schemas[channel.topic] = (
-                schema.name,
-                schema.encoding,
-                json.loads(schema.data) if is_json else schema.data,
-                channel.message_encoding,
-            )
-            messages[channel.topic].append((message.log_time, json.loads(message.data) if is_json else message.data))
+            if channel.topic not in schemas:
+                schemas[channel.topic] = (
+                    schema.name,
+                    schema.encoding,
+                    json.loads(schema.data) if is_json else schema.data,
+                    channel.message_encoding,
+                )
+            messages[channel.topic].append((message.log_time, _json(message.data) if is_json else message.data))
+    for topic_messages in messages.values():
+        topic_messages.sort(key=lambda m: m[0])
     return summary, metadata, messages, schemas
 
 

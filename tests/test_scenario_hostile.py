@@ -6,7 +6,7 @@ from __future__ import annotations
 import os
 
 import pytest
-from conftest import TABLE1, run_cli
+from conftest import TABLE1, run_cli, run_cli_here
 
 from testbench import scenario
 from testbench.errors import BadInput
@@ -61,12 +61,31 @@ CASES = {
 }
 
 
+# The documents that would exhaust memory or time if the loader let them through run in their own
+# process, with a timeout: a regression fails the test instead of the test session.  The others
+# run in this process through cli.main (the same exit code and stderr).
+EXHAUSTING = {
+    "nested 600 deep",
+    "an alias bomb",
+    "duration 1e308",
+    "180 years",
+    "a billion babble frames a step",
+    "a latency of a million steps",
+    "base /dev/zero",
+}
+
+
+def test_the_exhausting_documents_are_cases():
+    assert set(CASES) >= EXHAUSTING
+
+
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_a_hostile_document_is_one_line_of_bad_input(name, tmp_path, built_fmus):
     text, fragment = CASES[name]
     path = tmp_path / "hostile.yaml"
     path.write_text(text)
-    r = run_cli("run", path, "-o", tmp_path / "h.mcap", timeout=120)
+    cli = run_cli if name in EXHAUSTING else run_cli_here
+    r = cli("run", path, "-o", tmp_path / "h.mcap", timeout=120)
     assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[-2000:]
     (line,) = r.stderr.strip().splitlines()
     assert fragment in line and "hostile.yaml" in line, line
@@ -129,8 +148,6 @@ def test_max_steps_is_a_guard_the_scenario_can_raise(built_fmus):
     ],
 )
 def test_an_error_line_is_one_bounded_line_without_validator_internals(tmp_path, override, said):
-    from conftest import run_cli_here
-
     r = run_cli_here("run", TABLE1, "--set", override, "-o", tmp_path / "x.mcap")
     assert r.returncode == 2 and said in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and len(r.stderr) < 600, r.stderr[:300]
@@ -138,8 +155,6 @@ def test_an_error_line_is_one_bounded_line_without_validator_internals(tmp_path,
 
 
 def test_a_control_character_in_a_file_is_named_with_its_line_and_column(tmp_path):
-    from conftest import run_cli_here
-
     p = tmp_path / "nul.yaml"
     p.write_bytes(b"dt: 0.002\nname: ab\x00c\n")
     r = run_cli_here("run", p, "-o", tmp_path / "x.mcap")

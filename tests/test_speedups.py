@@ -50,6 +50,7 @@ BO_ 1537 FD_TWELVE: 12 A
  SG_ z : 80|16@1+ (1,5) [5|65540] "" B
 """
 DRIVES_DBC = ROOT / "scenarios" / "systems" / "puma560_drives.dbc"
+DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
 FRAMES = [
     "SENSOR_1",
     "COMMAND_2",
@@ -299,41 +300,83 @@ def _messages(path):
 NARROW = ("SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]", "SG_ tau_1 : 0|32@1- (0.001,0) [-100|100]")
 
 
-@pytest.mark.parametrize(
-    "overrides",
-    [
-        [],
-        ["can.drop=0.05", "can.corrupt=0.02", "can.latency_steps=1"],
-        # a babbling node (frames over the bit budget wait), a silenced controller (the watchdog),
-        # commands saturating at a narrowed DBC range
-        [
-            "can.faults=[{kind: babble, id: 0, t: 1.0, until: 1.1}, "
-            "{kind: silence, node: controller, t: 2.0, until: 2.2}]",
-            "can.dbc={narrow}",
-        ],
-        ["bus=virtual"],
-        ["bus=none"],
+# The runs the C hot paths and their Python twins must log alike: Table I as it ships, over a lossy
+# link, with faults (a babbling node: frames over the bit budget wait; a silenced controller: the
+# watchdog; commands saturating at a narrowed DBC range), on the virtual bus and with no bus; and
+# the PUMA drives (CAN FD frames sent and received in C, multi-rate nodes, typed FMU ports: the
+# drives' Boolean enable, the master's step plan, the JSON rows and /can/signals in C).
+TWIN_RUNS = {
+    "lockstep": [str(TABLE1)],
+    "link-model": [str(TABLE1), "--set", "can.drop=0.05", "--set", "can.corrupt=0.02", "--set", "can.latency_steps=1"],
+    "faults": [
+        str(TABLE1),
+        "--set",
+        "can.faults=[{kind: babble, id: 0, t: 1.0, until: 1.1}, {kind: silence, node: controller, t: 2.0, until: 2.2}]",
+        "--set",
+        "can.dbc={narrow}",
     ],
-    ids=["lockstep", "link-model", "faults", "virtual", "no-bus"],
-)
-def test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log(built_fmus, tmp_path, overrides):
-    narrow = tmp_path / "narrow.dbc"
+    "virtual": [str(TABLE1), "--set", "bus=virtual"],
+    "no-bus": [str(TABLE1), "--set", "bus=none"],
+    "drives": [str(DRIVES), "--set", "duration=0.3", "--set", "targets=[]", "--set", "expect={}"],
+}
+
+# Each mode's runs in one process of their own (the C-or-Python choice is made at import, once):
+# testbench run's command line, through cli.main, its exit code kept.
+_RUN_ALL = """
+import contextlib, io, json, sys
+from testbench import cli
+codes = {}
+for name, argv in json.loads(sys.argv[1]).items():
+    with contextlib.redirect_stdout(io.StringIO()):
+        try:
+            codes[name] = cli.main(argv)
+        except SystemExit as e:
+            codes[name] = e.code
+print(json.dumps(codes))
+"""
+
+
+@pytest.fixture(scope="module")
+def twin_logs(built_fmus, tmp_path_factory):
+    """{mode: (the folder of its logs, {run: exit code})} for modes "c" and "python"."""
+    folder = tmp_path_factory.mktemp("twins")
+    narrow = folder / "narrow.dbc"
     narrow.write_text(dbcgen.BENCH_DBC.read_text().replace(*NARROW))
-    logs = {}
+    out = {}
     for mode in ("c", "python"):
+        (folder / mode).mkdir()
+        runs = {
+            name: [
+                "run",
+                *(a.replace("{narrow}", str(narrow)) for a in argv),
+                "-o",
+                str(folder / mode / f"{name}.mcap"),
+            ]
+            for name, argv in TWIN_RUNS.items()
+        }
         env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
-        log = tmp_path / f"{mode}.mcap"
-        args = [sys.executable, "-m", "testbench", "run", str(TABLE1), "-o", str(log)]
-        for o in overrides:
-            args += ["--set", o.replace("{narrow}", str(narrow))]
-        r = subprocess.run(args, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-        assert r.returncode in (0, 1), r.stderr
-        logs[mode] = _messages(log)
-    (c_msgs, c_meta), (py_msgs, py_meta) = logs["c"], logs["python"]
+        r = subprocess.run(
+            [sys.executable, "-c", _RUN_ALL, json.dumps(runs)],
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert r.returncode == 0, r.stderr
+        out[mode] = (folder / mode, json.loads(r.stdout.strip().splitlines()[-1]))
+    return out
+
+
+@pytest.mark.parametrize("name", [n for n in TWIN_RUNS if n != "drives"])
+def test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log(twin_logs, name):
+    (c_folder, c_codes), (py_folder, py_codes) = twin_logs["c"], twin_logs["python"]
+    assert c_codes[name] in (0, 1) and py_codes[name] == c_codes[name], (c_codes, py_codes)
+    (c_msgs, c_meta), (py_msgs, py_meta) = _messages(c_folder / f"{name}.mcap"), _messages(py_folder / f"{name}.mcap")
     assert len(c_msgs) > 3000
     assert c_msgs == py_msgs
     assert c_meta == py_meta
-    if "faults" in str(overrides):
+    if name == "faults":
         kinds = {json.loads(d)["detail"].get("error") or json.loads(d)["kind"] for t, _, d in c_msgs if t == "/events"}
         assert {"watchdog", "watchdog_cleared", "bus_overload", "saturated"} <= kinds
 
@@ -374,41 +417,11 @@ def test_the_c_finite_check_is_its_python_twin():
         C.all_finite(np.zeros(3, dtype=np.float32))
 
 
-DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
-
-
-def test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log(tmp_path):
-    """The PUMA drives: CAN FD frames sent and received in C, multi-rate nodes, typed FMU ports
-    (the drives' Boolean enable), the master's step plan, the JSON rows and /can/signals in C."""
-    logs = {}
-    for mode in ("c", "python"):
-        env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
-        log = tmp_path / f"{mode}.mcap"
-        r = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "testbench",
-                "run",
-                str(DRIVES),
-                "-o",
-                str(log),
-                "--set",
-                "duration=0.3",
-                "--set",
-                "targets=[]",
-                "--set",
-                "expect={}",
-            ],
-            cwd=ROOT,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=300,
-        )
-        assert r.returncode == 0, r.stderr
-        logs[mode] = _messages(log)
-    (c_msgs, c_meta), (py_msgs, py_meta) = logs["c"], logs["python"]
+def test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log(twin_logs):
+    """The PUMA drives (TWIN_RUNS)."""
+    (c_folder, c_codes), (py_folder, py_codes) = twin_logs["c"], twin_logs["python"]
+    assert c_codes["drives"] == py_codes["drives"] == 0, (c_codes, py_codes)
+    (c_msgs, c_meta), (py_msgs, py_meta) = _messages(c_folder / "drives.mcap"), _messages(py_folder / "drives.mcap")
     topics = {t for t, _, _ in c_msgs}
     assert {"/can/signals", "/drive3/io", "/ctrl/signals", "/arm/joint_state", "/can/frames"} <= topics
     assert len(c_msgs) > 10_000

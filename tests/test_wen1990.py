@@ -1,5 +1,5 @@
-"""Seed 001's findings, asserted from the logs of scenarios/wen1990 (durations shortened where the
-finding shows earlier; the files run 10 s)."""
+"""Seed 001's findings, asserted from the logs of scenarios/wen1990: the Fig. 1 and Fig. 2 sweeps
+at full length (10 s), Fig. 3 shortened to 5 s where its finding shows."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from conftest import run_cli_here as run_cli  # (no process boundary under test 
 
 import plant
 from testbench import scenario
-from testbench.campaign import SweepRun, expand
+from testbench.campaign import expand
 from testbench.execution import run
 from testbench.report import desired_trajectory, read_run
 
@@ -24,22 +24,36 @@ Q_FINAL = np.array([1.5708, 0.7854, 0.3927])
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory, built_fmus):
-    out = tmp_path_factory.mktemp("wen1990")
+def logs(tmp_path_factory, wen1990_sweep):
+    """The runs of the Fig. 1 and Fig. 2 sweeps at full length (docs/CAMPAIGNS.md's command, run
+    once a session: every run judged by its file's expectations), named by their gains, and
+    Fig. 3's one run, 5 s."""
+    swept, folder = wen1990_sweep
+    assert swept.returncode == 0, swept.stdout[-3000:] + swept.stderr  # every run met its expectations
+    rows = json.loads((folder / "summary.json").read_text())["rows"]
+    assert [r["verdict"] for r in rows] == ["pass"] * 8
+    names = {}
+    for r in rows:
+        if r["id"].startswith("fig1-"):
+            names[f"fig1_kp{r['values']['controller.params.kp']:g}"] = folder / "runs" / f"{r['id']}.mcap"
+        else:
+            ki = r["values"]["controller.params.ki"]
+            names["fig2_pd" if ki == 0 else f"fig2_ki{10 * ki:g}"] = folder / "runs" / f"{r['id']}.mcap"
+    assert sorted(names) == [
+        "fig1_kp1",
+        "fig1_kp10",
+        "fig1_kp2",
+        "fig1_kp5",
+        "fig2_ki1",
+        "fig2_ki10",
+        "fig2_ki5",
+        "fig2_pd",
+    ]
+    fig3 = tmp_path_factory.mktemp("wen1990") / "fig3_kp20_ki50.mcap"
+    result = run(scenario.load(WEN / "fig3_kp20_ki50.yaml", ["duration=5.0"]), fig3)
+    assert result.status.ok, result.status.reason
     runs = {}
-    # the runs of the Fig. 1 and Fig. 2 sweeps, named by their gains, and Fig. 3's one run
-    fig1 = {f"fig1_kp{r.values['controller.params.kp']:g}": r for r in expand(WEN / "fig1.yaml", ["duration=2.5"])}
-    fig2 = {
-        ("fig2_pd" if r.values["controller.params.ki"] == 0 else f"fig2_ki{10 * r.values['controller.params.ki']:g}"): r
-        for r in expand(WEN / "fig2.yaml", ["duration=5.0"])
-    }
-    fig3 = {"fig3_kp20_ki50": SweepRun("fig3", str(WEN / "fig3_kp20_ki50.yaml"), ("duration=5.0",))}
-    assert sorted(fig1) == ["fig1_kp1", "fig1_kp10", "fig1_kp2", "fig1_kp5"]
-    assert sorted(fig2) == ["fig2_ki1", "fig2_ki10", "fig2_ki5", "fig2_pd"]
-    for name, r in {**fig1, **fig2, **fig3}.items():
-        path = out / f"{name}.mcap"
-        result = run(scenario.load(r.scenario, r.overrides), path)
-        assert result.status.ok, (name, result.status.reason)
+    for name, path in {**names, "fig3_kp20_ki50": fig3}.items():
         data = read_run(path)
         data["error"] = data["q"] - desired_trajectory(data)
         runs[name] = data

@@ -38,13 +38,13 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import orjson
 import yaml
 
 from ..errors import BadInput
 from ..expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
 from ..log import arm_of, joint_state_topic, meta_json, stiffness_output, stiffness_topic
 from ..log.contract import CLASSIC_FRAMES, CONTRACT_VERSION, READS
+from ..log.index import message_json as _loads
 from ..metrics import TRACKING_METRICS, TargetRow, target_errors
 
 __all__ = [
@@ -57,15 +57,6 @@ __all__ = [
     "validate_expectations",
     "verify",
 ]
-
-
-def _loads(data: bytes):
-    """A log message's JSON: orjson (several times faster: a log holds thousands), or json where
-    orjson refuses what json reads (a NaN literal), so that both read the same logs."""
-    try:
-        return orjson.loads(data)
-    except orjson.JSONDecodeError:
-        return json.loads(data)
 
 
 @dataclass
@@ -207,7 +198,7 @@ def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], r
     dt = (resolved.get("resolved") or {}).get("dt_ns", 0) * 1e-9
     rows = [_loads(data) for _, data in states]
     t = np.array([time * 1e-9 for time, _ in states])
-    q = np.array([[math.nan if x is None else x for x in r["q"]] for r in rows], dtype=float)
+    q = np.array([r["q"] for r in rows], dtype=float)  # (a null: numpy makes it NaN)
     q_i = np.atleast_1d(np.asarray(tr["q_initial"] if tr.get("q_initial") is not None else q[0], dtype=float))
     q_f = np.atleast_1d(np.asarray(tr["q_final"], dtype=float))
     ts = np.maximum(0.0, t - dt - tr.get("t_start", 0.0))

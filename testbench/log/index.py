@@ -9,13 +9,24 @@ give, without parsing the other records.  A file without a summary (cut off) rai
 
 from __future__ import annotations
 
+import json
 import struct
 import zlib
 from pathlib import Path
 
 import numpy as np
+import orjson
 
 _MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, record length, channel id, sequence, log time, publish time
+
+
+def message_json(data: bytes):
+    """A log message's JSON: orjson (several times faster: a log holds hundreds of thousands), or
+    json where orjson refuses what json reads (a NaN literal), so that both read the same logs."""
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return json.loads(data)
 
 
 class Unindexed(Exception):

@@ -8,7 +8,6 @@
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Iterator
 from functools import cached_property
@@ -67,9 +66,11 @@ class RecordedRun:
             raise BadInput(f"{self.path}: unreadable MCAP ({type(e).__name__}: {e})") from None
 
     def _messages(self, topic: str) -> Iterator[tuple[int, Any]]:
+        from .index import message_json
+
         for t, data in self._read([topic])[1][topic]:
             try:
-                yield t, json.loads(data)
+                yield t, message_json(data)
             except ValueError as e:
                 raise BadInput(f"{self.path}: a {topic} message at {t} ns is not JSON ({e})") from None
 
@@ -120,7 +121,8 @@ class RecordedRun:
         rows = [m for _, m in self._messages(self.joint_state_topic)]
 
         def arr(key: str) -> np.ndarray:
-            return np.array([[np.nan if x is None else x for x in r[key]] for r in rows], dtype=float)
+            # (numpy makes a None NaN in a float array; a ragged row is refused as before)
+            return np.array([r[key] for r in rows], dtype=float)
 
         return JointStates(np.array([r["t"] for r in rows], dtype=float), arr("q"), arr("v"), arr("tau"))
 

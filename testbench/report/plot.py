@@ -100,8 +100,6 @@ def title(run: dict, path: Path) -> str:
 
 def desired_trajectory(run: dict) -> np.ndarray | None:
     """The scenario's desired trajectory (seed 001 eq. 4.1) at the log's times, if it has one."""
-    from ..components.trajectory import exp_square
-
     try:
         tr = resolved(run).get("trajectory")
     except ValueError:
@@ -110,7 +108,8 @@ def desired_trajectory(run: dict) -> np.ndarray | None:
         return None
     q_i = np.atleast_1d(np.asarray(tr["q_initial"] if tr.get("q_initial") is not None else run["q"][0], dtype=float))
     q_f = np.atleast_1d(np.asarray(tr["q_final"], dtype=float))
-    return np.array([exp_square(max(0.0, t - tr.get("t_start", 0.0)), q_i, q_f, tr["alpha"])[0] for t in run["t"]])
+    t = np.maximum(0.0, np.asarray(run["t"], dtype=float) - tr.get("t_start", 0.0))
+    return q_f - (q_f - q_i) * np.exp(-tr["alpha"] * t * t)[:, None]  # trajectory.exp_square, every time at once
 
 
 def plot_overlay(runs: list[tuple[Path, dict]], out: Path, joint: int = 0, formats=("png",)) -> list[Path]:
