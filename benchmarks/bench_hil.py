@@ -38,16 +38,19 @@ from testbench.hil.rehearse import rehearse
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
 
-def repeated_table1(path: Path, times: int, dt: float | None = None) -> Path:
-    """table1 with its targets repeated ``times`` times, each block shifted by 8.5 s (at dt)."""
+def repeated_table1(path: Path, times: int, dt: float | None = None, duration: float | None = None) -> Path:
+    """table1 with its targets repeated ``times`` times, each block shifted by 8.5 s (at dt);
+    duration (s): cut there, with the targets it reaches (a quick run of the same protocol)."""
     base = yaml.safe_load(TABLE1.read_text())
     span = 8.5
+    end = span * times if duration is None else duration
     targets = []
     for r in range(times):
         for t in base["targets"]:
-            targets.append({**t, "t": round(t["t"] + r * span, 6)})
+            if t["t"] + r * span <= end:
+                targets.append({**t, "t": round(t["t"] + r * span, 6)})
     out = path / "table1_repeated.yaml"
-    doc = {"base": str(TABLE1), "name": f"table1-x{times}", "duration": span * times, "targets": targets}
+    doc = {"base": str(TABLE1), "name": f"table1-x{times}", "duration": end, "targets": targets}
     if dt is not None:
         doc["dt"] = dt
     out.write_text(yaml.safe_dump(doc))
@@ -102,7 +105,7 @@ def protocol(args) -> int:
     run after the machine's floor, side by side)."""
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
-        path = repeated_table1(Path(tmp), args.repeats_of_table, args.dt)
+        path = repeated_table1(Path(tmp), args.repeats_of_table, args.dt, args.duration)
         loaded = scenario.load(path)
         floor_exe = build_floor(Path(tmp)) if args.floor else None
         for i in range(args.runs):
@@ -275,6 +278,12 @@ def main() -> int:
         help="also rehearse with a live Foxglove view and compare (with --runs: every run with the live view)",
     )
     ap.add_argument("--runs", type=int, default=1, help="rehearse this many times and report min / median / max")
+    ap.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="cut the rehearsal at this many s (default: the Table I blocks' length; a quick check of the protocol)",
+    )
     ap.add_argument("--dt", type=float, default=None, help="step in s (default the scenario's 0.002; 0.001: 1 kHz)")
     ap.add_argument(
         "--spin-us",
@@ -306,7 +315,7 @@ def main() -> int:
     if args.runs > 1:
         return protocol(args)
     with tempfile.TemporaryDirectory() as tmp:
-        path = repeated_table1(Path(tmp), args.repeats_of_table, args.dt)
+        path = repeated_table1(Path(tmp), args.repeats_of_table, args.dt, args.duration)
         loaded = scenario.load(path)
         lockstep = run(loaded, None)
         result, misses, _ = _rehearse(loaded, Path(tmp), args.realtime, live=False, transport=args.transport)

@@ -147,7 +147,7 @@ def test_bench_system_runs_and_reports_each_figure(built_fmus):
 
 def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--repeats-of-table", "1", "--runs", "2", "--json"],
+        [sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--duration", "2", "--runs", "2", "--json"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -155,9 +155,9 @@ def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert len(out["runs"]) == 2 and out["rate_hz"] == 500
-    for run in out["runs"]:  # each a rehearsal of Table I
+    for run in out["runs"]:  # each a rehearsal of Table I's first 2 s
         # (a p99 of 0: below the histogram's resolution, which a quiet machine reaches; not negative)
-        assert run["status"] == "ok" and run["steps"] == 4250 and run["commands_lost"] == 0
+        assert run["status"] == "ok" and run["steps"] == 1000 and run["commands_lost"] == 0
         assert run["max_us"] >= run["p99_us"] >= 0
     s = out["summary"]["p99_us"]
     # (0: below the histogram's resolution, which a quiet machine reaches)

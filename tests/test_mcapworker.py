@@ -58,7 +58,7 @@ def test_an_answer_already_there_is_left_to_the_one_who_asked(tmp_path, monkeypa
     real = select_module.select
 
     def patient(r, w, x, timeout=None):  # as if the child had always answered already
-        return real(r, w, x, 1.0)
+        return real(r, w, x, 0.3)
 
     monkeypatch.setattr(mcapworker.select, "select", patient)
     path = tmp_path / "quick.mcap"

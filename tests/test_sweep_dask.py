@@ -98,10 +98,12 @@ def test_runs_on_a_dask_cluster_give_the_local_pools_metrics(cluster, tmp_path):
 
 
 def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
+    from distributed import Client
+
     address, procs = cluster
-    sweep = tmp_path / "k.yaml"  # 4 runs of a few seconds each: the kill lands in the middle
+    sweep = tmp_path / "k.yaml"  # 4 runs of a second or two each
     sweep.write_text(
-        f"base: {WEN / 'base.yaml'}\nduration: 6.0\nsweep: {{grid: {{controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}}}\n"
+        f"base: {WEN / 'base.yaml'}\nduration: 2.0\nsweep: {{grid: {{controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}}}\n"
     )
     p = subprocess.Popen(
         [
@@ -120,8 +122,13 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
         stderr=subprocess.PIPE,
         text=True,
     )
-    time.sleep(3.0)  # each run takes about 2 s here: both workers are on their second run
-    procs[1].kill()  # one of the two workers, while both run
+    # the kill lands while both workers run a run, whatever the machine's load: the scheduler says when
+    with Client(address, timeout="30s") as client:
+        deadline = time.monotonic() + 120
+        while sum(1 for keys in client.processing().values() if keys) < 2:
+            assert time.monotonic() < deadline and p.poll() is None, "the two workers never ran at once"
+            time.sleep(0.02)
+        procs[1].kill()  # one of the two workers, while both run
     out, err = p.communicate(timeout=300)
     assert p.returncode == 0, err
     rows = json.loads(out)["rows"]
