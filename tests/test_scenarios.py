@@ -7,11 +7,13 @@ its seed or its physics says, and ``testbench run`` judges it (docs/decisions/00
 from __future__ import annotations
 
 import pytest
-from conftest import ROOT
+from conftest import ROOT, WEN1990_SWEEP
 
 from testbench import scenario
 from testbench.campaign import expand, run_sweep
+from testbench.check.verify import verify
 from testbench.execution import run
+from testbench.log.recorded import RecordedRun
 
 SCENARIOS = sorted((ROOT / "scenarios").rglob("*.yaml"))
 
@@ -23,24 +25,53 @@ def test_there_are_shipped_scenarios():
 # A Monte-Carlo file's first runs stand for it here (docs/CAMPAIGNS.md's command runs all of them).
 MONTE_CARLO_RUNS = 40
 # Sweeps whose every run a guide's command runs at full length, its exit code their verdicts
-# (tests/test_docs.py runs docs/CAMPAIGNS.md): here their file runs as written, once.
+# (docs/CAMPAIGNS.md's WEN1990_SWEEP, run once a session by the wen1990_sweep fixture): here their
+# file is judged as written, once.
 SWEPT_BY_THE_DOCS = {"wen1990/fig1.yaml", "wen1990/fig2.yaml"}
+# Files whose run as written is, step for step, one of that sweep's runs: the same scenario but for
+# its name and its expect: and sweep: blocks (the test says so from the run's log).  They are judged
+# on that run's log by their own expectations, as testbench run judges its own run (its verdict is
+# verify's).
+SAME_RUN_AS_THE_SWEEPS = {
+    "wen1990/base.yaml": "fig1-0000",
+    "wen1990/fig1.yaml": "fig1-0000",
+    "wen1990/fig2.yaml": "fig2-0001",
+}
+NOT_THE_RUN = {"name", "description", "expect", "sweep"}
 
 
 def test_the_sweeps_left_to_the_docs_are_run_by_them():
     text = (ROOT / "docs" / "CAMPAIGNS.md").read_text()
     line = next(x for x in text.splitlines() if x.startswith("testbench sweep scenarios/wen1990/"))
     assert all(f"scenarios/{name}" in line for name in SWEPT_BY_THE_DOCS) and "--set" not in line
+    assert line == WEN1990_SWEEP
+
+
+def _judged_on_the_sweeps_run(loaded, run_id: str, request) -> list:
+    """The checks of ``loaded``'s expectations on the sweep's run ``run_id``, once its log shows that
+    run is this file's run as written."""
+    swept, folder = request.getfixturevalue("wen1990_sweep")
+    assert swept.returncode == 0, swept.stdout[-2000:] + swept.stderr
+    log = folder / "runs" / f"{run_id}.mcap"
+    theirs = RecordedRun(log).scenario
+    mine = loaded.spec.model_dump(mode="json")
+    assert {k: v for k, v in mine.items() if k not in NOT_THE_RUN} == {
+        k: v for k, v in theirs.items() if k not in NOT_THE_RUN | {"resolved"}
+    }
+    return verify(log, expect=loaded.spec.expect)
 
 
 @pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: str(p.relative_to(ROOT / "scenarios")))
-def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path, built_fmus):
+def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path, built_fmus, request):
     loaded = scenario.load(path)
     assert loaded.spec.expect, f"{path.name} has no expect: block"
     assert set(loaded.spec.expect) - {"status", "events"}, "it expects no measured quantity"
-    result = run(loaded, tmp_path / "run.mcap")  # the scenario as written (a sweep block aside)
-    failed = [(c.name, c.value, c.expected) for c in result.checks if not c.ok]
-    assert result.passed and not failed, failed
+    if (same := SAME_RUN_AS_THE_SWEEPS.get(str(path.relative_to(ROOT / "scenarios")))) is not None:
+        checks = _judged_on_the_sweeps_run(loaded, same, request)
+    else:
+        checks = run(loaded, tmp_path / "run.mcap").checks  # the scenario as written (a sweep block aside)
+    failed = [(c.name, c.value, c.expected) for c in checks if not c.ok]
+    assert checks and not failed, failed
     if loaded.spec.sweep is not None and str(path.relative_to(ROOT / "scenarios")) not in SWEPT_BY_THE_DOCS:
         # and every run of its sweep
         runs = expand(path)

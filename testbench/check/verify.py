@@ -145,7 +145,8 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
                 impulses.append((t, int(event["detail"]["joint"]) - 1, float(event["detail"]["torque"])))
             except (KeyError, TypeError, ValueError):
                 raise BadInput(f"{path}: an impulse event at {t} ns without its joint and torque") from None
-    tau_max = _max_abs_torques(states, impulses)
+    rows = [_loads(data) for _, data in states]  # (decoded once: the torques, and the tracking figures' q)
+    tau_max = _max_abs_torques(states, impulses, rows)
     stiffness = stiffness_output(info)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
     disagreement = targets_disagree(targets, states)
@@ -162,6 +163,7 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
         "frames": msgs.get("/can/frames", []),
         "disagreement": disagreement,
         "states": states,
+        "state_rows": rows,
         "counts": {t: len(m) for t, m in msgs.items()},
     }
 
@@ -187,7 +189,9 @@ def targets_disagree(targets: list[tuple[int, dict]], states: list[tuple[int, by
     return None
 
 
-def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], resolved: dict) -> str | None:
+def tracking_disagrees(
+    recorded: dict | None, states: list[tuple[int, bytes]], resolved: dict, rows: list[dict] | None = None
+) -> str | None:
     """Where the tracking figures of the final record disagree with the ones recomputed from the
     joint states and the scenario's trajectory (the monitor's arithmetic: e = q - q_d(t - dt),
     every logged state, the band of its settling time as the scenario sets it); None: they
@@ -196,7 +200,7 @@ def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], r
     if not tr or not states or not isinstance(recorded, dict):
         return None
     dt = (resolved.get("resolved") or {}).get("dt_ns", 0) * 1e-9
-    rows = [_loads(data) for _, data in states]
+    rows = rows if rows is not None else [_loads(data) for _, data in states]
     t = np.array([time * 1e-9 for time, _ in states])
     q = np.array([r["q"] for r in rows], dtype=float)  # (a null: numpy makes it NaN)
     q_i = np.atleast_1d(np.asarray(tr["q_initial"] if tr.get("q_initial") is not None else q[0], dtype=float))
@@ -241,7 +245,9 @@ def tracking_disagrees(recorded: dict | None, states: list[tuple[int, bytes]], r
     return None
 
 
-def _max_abs_torques(states: list[tuple[int, bytes]], impulses: list[tuple[int, int, float]]) -> tuple[float, float]:
+def _max_abs_torques(
+    states: list[tuple[int, bytes]], impulses: list[tuple[int, int, float]], rows: list[dict] | None = None
+) -> tuple[float, float]:
     """(largest |tau| applied, largest |tau| commanded) over the joint states, N m, any joint.  The
     commanded torque is the applied one less the impulses (t ns, 0-based joint, N m) acting over
     the step each state ends: what the controller asked for.  Our writer puts tau last
@@ -249,7 +255,7 @@ def _max_abs_torques(states: list[tuple[int, bytes]], impulses: list[tuple[int, 
     layout, or a null, is parsed as JSON."""
     if not states:
         return 0.0, 0.0
-    tau = _tau_matrix(states)
+    tau = _tau_matrix(states, rows)
     applied = float(np.max(np.abs(tau))) if tau.size else 0.0
     if not impulses or not tau.size:
         return applied, applied
@@ -275,8 +281,17 @@ def _mean_stiffness(messages: list[tuple[int, bytes]], where: tuple[str, int, in
     return float(k.mean()) if np.isfinite(k).all() else None
 
 
-def _tau_matrix(states: list[tuple[int, bytes]]) -> np.ndarray:
-    """The joint states' tau as a (states, joints) array (inf for a null)."""
+def _tau_matrix(states: list[tuple[int, bytes]], rows: list[dict] | None = None) -> np.ndarray:
+    """The joint states' tau as a (states, joints) array (inf for a null); from their decoded
+    rows where given (every row of one length, no null), else cut out of the bytes."""
+    if rows is not None:
+        try:
+            if not any(None in r["tau"] for r in rows):
+                tau = np.array([r["tau"] for r in rows], dtype=float)
+                if tau.ndim == 2 and len(tau) == len(states):
+                    return tau
+        except (KeyError, TypeError, ValueError):
+            pass  # (said by the path below as before)
     return _last_array(states, "tau")
 
 
@@ -468,7 +483,7 @@ def judge(
     resolved_now = meta_json(info, "scenario_resolved", path)
     if resolved_now.get("trajectory") and metrics.get("tracking") is not None:
         states = log.get("states") or []
-        disagrees = tracking_disagrees(metrics.get("tracking"), states, resolved_now)
+        disagrees = tracking_disagrees(metrics.get("tracking"), states, resolved_now, log.get("state_rows"))
         checks.insert(
             2,
             Check(

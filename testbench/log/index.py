@@ -1,10 +1,11 @@
-"""Fast reading of selected topics of an indexed MCAP file, every chunk's CRC checked.
+"""Fast reading of selected topics of an indexed MCAP file, its CRCs checked.
 
 The data-section CRC (every byte before the summary) and the summary CRC are checked where the
 writer recorded them, and each chunk is decompressed once with its own CRC compared; only the
 messages of the wanted topics are then cut out of it, at the offsets its message-index records
-give, without parsing the other records.  A file without a summary (cut off) raises
-``Unindexed``; callers fall back to a record-by-record read.
+give, without parsing the other records (a chunk with none of them is skipped where the data
+section's CRC covered its bytes).  A file without a summary (cut off) raises ``Unindexed``;
+callers fall back to a record-by-record read.
 """
 
 from __future__ import annotations
@@ -83,8 +84,9 @@ def require_mcap(path) -> None:
         raise BadInput(f"{path}: not an MCAP file (it does not start with the MCAP magic bytes)")
 
 
-def check_file_crcs(f, size: int) -> None:
-    """The data-section and summary CRCs, where recorded (0 means not recorded)."""
+def check_file_crcs(f, size: int) -> bool:
+    """The data-section and summary CRCs, where recorded (0 means not recorded); True when the
+    data section's was recorded (and matched): every chunk's bytes are then checked."""
     if size < _MAGIC + _FOOTER + _MAGIC:
         raise Unindexed("too short for an MCAP file")
     f.seek(size - _MAGIC - _FOOTER)
@@ -102,6 +104,7 @@ def check_file_crcs(f, size: int) -> None:
         raise CorruptChunk("data section CRC mismatch")
     if summary_start and summary_crc and _crc(f, summary_start, size - _MAGIC - 4) != summary_crc:
         raise CorruptChunk("summary CRC mismatch")
+    return bool(data_crc)
 
 
 def read_topics(
@@ -114,7 +117,7 @@ def read_topics(
     from mcap.records import Chunk
 
     with open(path, "rb") as f:
-        check_file_crcs(f, Path(path).stat().st_size)
+        data_checked = check_file_crcs(f, Path(path).stat().st_size)
         f.seek(0)
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -126,6 +129,8 @@ def read_topics(
         wanted = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
         out: dict[str, list[tuple[int, bytes]]] = {t: [] for t in topics}
         for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+            if data_checked and not any(cid in ci.message_index_offsets for cid in wanted):
+                continue  # (nothing wanted in it, and its bytes are under the data section's CRC)
             f.seek(ci.chunk_start_offset + 1 + 8)
             chunk = Chunk.read(ReadDataStream(f))
             try:

@@ -39,11 +39,17 @@ class JointStates(NamedTuple):
 class RecordedRun:
     """A run's log, read lazily (see the module docstring)."""
 
+    # the small topics, read with the first topic asked for and kept (one pass over the file for
+    # joint_states, targets and events; the joint states themselves are not kept)
+    KEPT = ("/targets", "/events")
+
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         from .index import require_mcap  # (a FIFO, a folder or a device: said as such, never opened)
 
         require_mcap(self.path)
+        self._records: dict[str, dict[str, str]] | None = None
+        self._kept: dict[str, list[tuple[int, bytes]]] = {}
 
     def __repr__(self) -> str:
         return f"RecordedRun({str(self.path)!r})"
@@ -65,10 +71,17 @@ class RecordedRun:
         except Exception as e:  # mcap, zstd: each their own kind of damage  # noqa: BLE001
             raise BadInput(f"{self.path}: unreadable MCAP ({type(e).__name__}: {e})") from None
 
+    def _topic(self, topic: str) -> list[tuple[int, bytes]]:
+        if topic in self._kept:
+            return self._kept[topic]
+        self._records, msgs = self._read([topic, *(t for t in self.KEPT if t not in self._kept and t != topic)])
+        self._kept.update({t: m for t, m in msgs.items() if t in self.KEPT})
+        return msgs[topic]
+
     def _messages(self, topic: str) -> Iterator[tuple[int, Any]]:
         from .index import message_json
 
-        for t, data in self._read([topic])[1][topic]:
+        for t, data in self._topic(topic):
             try:
                 yield t, message_json(data)
             except ValueError as e:
@@ -80,7 +93,7 @@ class RecordedRun:
         BadInput unless it is a testbench log of this contract version."""
         from .contract import READS
 
-        records = self._read([])[0]
+        records = self._records if self._records is not None else self._read([])[0]
         if "testbench" not in records and "testbench.start" not in records:
             raise BadInput(f"{self.path}: not a testbench log")
         meta = records["testbench"] if "testbench" in records else records["testbench.start"]
