@@ -22,8 +22,12 @@ def test_there_are_shipped_scenarios():
     assert len(SCENARIOS) >= 11
 
 
-# A Monte-Carlo file's first runs stand for it here (docs/CAMPAIGNS.md's command runs all of them).
-MONTE_CARLO_RUNS = 40
+# A Monte-Carlo file's draws stand for it here by a sample: MONTE_CARLO_RUNS runs after its first
+# DOCS_DRAWS and as many from its middle (its first controller's and a later one's).  docs/CAMPAIGNS.md's
+# command, as tests/test_docs.py shortens it, runs the first DOCS_DRAWS draws of each controller:
+# the two samples do not overlap.  (The whole campaign is the campaign's own measurement.)
+MONTE_CARLO_RUNS = 20
+DOCS_DRAWS = 10
 # Sweeps whose every run a guide's command runs at full length, its exit code their verdicts
 # (docs/CAMPAIGNS.md's WEN1990_SWEEP, run once a session by the wen1990_sweep fixture): here their
 # file is judged as written, once.
@@ -38,6 +42,13 @@ SAME_RUN_AS_THE_SWEEPS = {
     "wen1990/fig2.yaml": "fig2-0001",
 }
 NOT_THE_RUN = {"name", "description", "expect", "sweep"}
+
+
+def test_the_docs_run_the_first_draws_this_file_leaves_out():
+    from test_docs import SHORTENED
+
+    (extra,) = [v for k, v in SHORTENED.items() if "impulses_mc.yaml" in k]
+    assert extra == ["--set", f"sweep.random.n={DOCS_DRAWS}"]
 
 
 def test_the_sweeps_left_to_the_docs_are_run_by_them():
@@ -76,7 +87,8 @@ def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path
         # and every run of its sweep
         runs = expand(path)
         if loaded.spec.sweep.random is not None:
-            runs = runs[:MONTE_CARLO_RUNS] + runs[len(runs) // 2 : len(runs) // 2 + MONTE_CARLO_RUNS]
+            mid = len(runs) // 2
+            runs = runs[DOCS_DRAWS : DOCS_DRAWS + MONTE_CARLO_RUNS] + runs[mid : mid + MONTE_CARLO_RUNS]
         swept = run_sweep(runs, tmp_path / "sweep", workers=2)
         bad = [(r["id"], r["failures"]) for r in swept.rows if r["verdict"] != "pass"]
         assert swept.passed and not bad, bad

@@ -173,7 +173,7 @@ sweep:
         "--workers",
         "2",
         "--run-timeout",
-        "5",
+        "3",  # (a good run takes a tenth of a second)
         "--json",
         "--junit",
         tmp_path / "junit.xml",
@@ -187,9 +187,9 @@ sweep:
     # a crash and a timeout are errors (not failed verdicts), each with the time it ran
     cases = ET.parse(tmp_path / "junit.xml").getroot().findall("./testsuite/testcase")
     assert [c[0].tag for c in cases] == ["system-out", "error", "error", "system-out"]
-    assert float(cases[2].get("time")) >= 5.0 and rows[2]["wall_s"] >= 5.0
+    assert float(cases[2].get("time")) >= 3.0 and rows[2]["wall_s"] >= 3.0
     # resumed: each run keeps the wall time its log recorded
-    again = json.loads(run_cli("sweep", p, "-o", tmp_path / "out", "--json", "--run-timeout", "5").stdout)["rows"]
+    again = json.loads(run_cli("sweep", p, "-o", tmp_path / "out", "--json", "--run-timeout", "3").stdout)["rows"]
     assert again[0]["resume"] == "resumed" and 0 < again[0]["wall_s"] < rows[0]["wall_s"] + 1
 
 
