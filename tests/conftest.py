@@ -54,30 +54,82 @@ def session_folder(tmp_path_factory, name: str) -> Path:
 WEN1990_SWEEP = "testbench sweep scenarios/wen1990/fig1.yaml scenarios/wen1990/fig2.yaml -o runs/wen1990"
 
 
-@pytest.fixture(scope="session")
-def wen1990_sweep(tmp_path_factory, built_fmus) -> tuple[subprocess.CompletedProcess, Path]:
-    """WEN1990_SWEEP run once a session, at full length (8 runs of 200,000 steps, each judged by
-    its own expectations; about a minute here), in a real process and its worker pool: its
-    result, and the folder of its runs' logs and summaries.  docs/CAMPAIGNS.md's test checks
-    the command's exit code, tests/test_wen1990.py reads the logs.  The first pytest-xdist worker
-    to ask runs it; another waits on the lock and reads what it left."""
+# The command's run in a process of its own, its result written whole when it ends (result.json)
+_RUN_AND_SAY = """
+import json, os, subprocess, sys
+folder, argv = sys.argv[1], json.loads(sys.argv[2])
+r = subprocess.run([sys.executable, "-m", "testbench", *argv[1:]], capture_output=True, text=True, cwd=folder)
+with open(os.path.join(folder, "result.json.part"), "w") as f:
+    json.dump({"returncode": r.returncode, "stdout": r.stdout, "stderr": r.stderr}, f)
+os.replace(os.path.join(folder, "result.json.part"), os.path.join(folder, "result.json"))
+"""
+
+
+def _start_wen1990_sweep(tmp_path_factory) -> subprocess.Popen | None:
+    """WEN1990_SWEEP started in the background in the session's shared folder, unless a worker
+    started it already: the process, or None."""
     import fcntl
     import json
     import shlex
 
     folder = session_folder(tmp_path_factory, "wen1990_sweep")
-    result = folder / "result.json"
-    argv = shlex.split(WEN1990_SWEEP)
     with open(folder / ".lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not result.exists():
-            for name in ("scenarios", "build"):  # (the command's relative paths, as in the docs' scratch folders)
-                (folder / name).symlink_to(ROOT / name)
-            r = subprocess.run(
-                [sys.executable, "-m", "testbench", *argv[1:]], capture_output=True, text=True, cwd=folder, timeout=900
-            )
-            result.write_text(json.dumps({"returncode": r.returncode, "stdout": r.stdout, "stderr": r.stderr}))
+        if (folder / "started").exists():
+            return None
+        for name in ("scenarios", "build"):  # (the command's relative paths, as in the docs' scratch folders)
+            (folder / name).symlink_to(ROOT / name)
+        (folder / "started").write_text(str(os.getpid()))
+        argv = shlex.split(WEN1990_SWEEP)
+        return subprocess.Popen(
+            [sys.executable, "-c", _RUN_AND_SAY, str(folder), json.dumps(argv)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _wen1990_sweep_started_early(request, tmp_path_factory):
+    """The sweep the tests marked wen1990_sweep read, started at a worker's first test (after the
+    FMUs are built), so that it runs beside the other tests instead of holding up the first
+    test that needs it.  The worker that started it waits for it at its end."""
+    if not any(item.get_closest_marker("wen1990_sweep") for item in request.session.items):
+        yield
+        return
+    request.getfixturevalue("built_fmus")
+    proc = _start_wen1990_sweep(tmp_path_factory)
+    yield
+    if proc is not None:
+        try:
+            proc.wait(timeout=900)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+
+
+@pytest.fixture(scope="session")
+def wen1990_sweep(tmp_path_factory, built_fmus) -> tuple[subprocess.CompletedProcess, Path]:
+    """WEN1990_SWEEP run once a session, at full length (8 runs of 200,000 steps, each judged by
+    its own expectations; about a minute here), in a real process and its worker pool: its
+    result, and the folder of its runs' logs and summaries.  docs/CAMPAIGNS.md's test checks
+    the command's exit code, tests/test_wen1990.py reads the logs, tests/test_scenarios.py judges
+    three files on its runs.  Started early by _wen1990_sweep_started_early (or here, if no test
+    was marked); this waits for its result."""
+    import json
+    import shlex
+    import time
+
+    folder = session_folder(tmp_path_factory, "wen1990_sweep")
+    proc = _start_wen1990_sweep(tmp_path_factory)
+    result = folder / "result.json"
+    deadline = time.monotonic() + 900
+    while not result.exists():
+        if proc is not None and proc.poll() is not None and not result.exists():
+            pytest.fail(f"the wen1990 sweep's runner ended ({proc.returncode}) without its result")
+        assert time.monotonic() < deadline, f"no result of {WEN1990_SWEEP} in 900 s"
+        time.sleep(0.2)
     done = json.loads(result.read_text())
+    argv = shlex.split(WEN1990_SWEEP)
     return subprocess.CompletedProcess(argv, done["returncode"], done["stdout"], done["stderr"]), folder / argv[-1]
 
 

@@ -141,7 +141,18 @@ def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
-@pytest.mark.parametrize("page", PAGES)
+def _page_params() -> list:
+    """PAGES, a page that runs a SHARED command marked with its fixture's name (a session fixture
+    started early for the tests so marked: tests/conftest.py)."""
+    return [
+        pytest.param(
+            page, marks=[getattr(pytest.mark, SHARED[c]) for c in SHARED if c in (ROOT / page).read_text().splitlines()]
+        )
+        for page in PAGES
+    ]
+
+
+@pytest.mark.parametrize("page", _page_params())
 def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factory, built_fmus, request):
     scratch = scratch_folder(tmp_path_factory, Path(page).stem.lower())
     text = (ROOT / page).read_text()

@@ -6,6 +6,8 @@ its seed or its physics says, and ``testbench run`` judges it (docs/decisions/00
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 from conftest import ROOT, WEN1990_SWEEP
 
@@ -72,7 +74,17 @@ def _judged_on_the_sweeps_run(loaded, run_id: str, request) -> list:
     return verify(log, expect=loaded.spec.expect)
 
 
-@pytest.mark.parametrize("path", SCENARIOS, ids=lambda p: str(p.relative_to(ROOT / "scenarios")))
+def _name(path: Path) -> str:
+    return str(path.relative_to(ROOT / "scenarios"))
+
+
+@pytest.mark.parametrize(
+    "path",
+    [
+        pytest.param(p, id=_name(p), marks=[pytest.mark.wen1990_sweep] if _name(p) in SAME_RUN_AS_THE_SWEEPS else [])
+        for p in SCENARIOS
+    ],
+)
 def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path, built_fmus, request):
     loaded = scenario.load(path)
     assert loaded.spec.expect, f"{path.name} has no expect: block"

@@ -18,6 +18,8 @@ from testbench.campaign import expand
 from testbench.execution import run
 from testbench.report import desired_trajectory, read_run
 
+pytestmark = pytest.mark.wen1990_sweep  # (its logs: the session's sweep, started early)
+
 WEN = ROOT / "scenarios" / "wen1990"
 GEAR = np.array([107.815, 53.7063, 71.923])
 Q_FINAL = np.array([1.5708, 0.7854, 0.3927])
