@@ -50,27 +50,34 @@ def session_folder(tmp_path_factory, name: str) -> Path:
     return folder
 
 
-# docs/CAMPAIGNS.md's sweep of seed 001's Figs. 1 and 2, as the page writes it
+# docs/CAMPAIGNS.md's sweep of seed 001's Figs. 1 and 2, as the page writes it, and Fig. 3's run as
+# its file is written: the seed's experiments at full length, run once a session (below)
 WEN1990_SWEEP = "testbench sweep scenarios/wen1990/fig1.yaml scenarios/wen1990/fig2.yaml -o runs/wen1990"
+WEN1990_FIG3 = "testbench run scenarios/wen1990/fig3_kp20_ki50.yaml -o runs/fig3_kp20_ki50.mcap"
+WEN1990_COMMANDS = {"sweep": WEN1990_SWEEP, "fig3": WEN1990_FIG3}
 
 
-# The command's run in a process of its own, its result written whole when it ends (result.json)
+# The commands run one after the other in a process of their own, their results written whole
+# when the last ends (result.json: {name: returncode, stdout, stderr})
 _RUN_AND_SAY = """
-import json, os, subprocess, sys
-folder, argv = sys.argv[1], json.loads(sys.argv[2])
-r = subprocess.run([sys.executable, "-m", "testbench", *argv[1:]], capture_output=True, text=True, cwd=folder)
+import json, os, shlex, subprocess, sys
+folder, commands = sys.argv[1], json.loads(sys.argv[2])
+results = {}
+for name, cmd in commands.items():
+    argv = [sys.executable, "-m", "testbench", *shlex.split(cmd)[1:]]
+    r = subprocess.run(argv, capture_output=True, text=True, cwd=folder)
+    results[name] = {"returncode": r.returncode, "stdout": r.stdout, "stderr": r.stderr}
 with open(os.path.join(folder, "result.json.part"), "w") as f:
-    json.dump({"returncode": r.returncode, "stdout": r.stdout, "stderr": r.stderr}, f)
+    json.dump(results, f)
 os.replace(os.path.join(folder, "result.json.part"), os.path.join(folder, "result.json"))
 """
 
 
 def _start_wen1990_sweep(tmp_path_factory) -> subprocess.Popen | None:
-    """WEN1990_SWEEP started in the background in the session's shared folder, unless a worker
-    started it already: the process, or None."""
+    """WEN1990_COMMANDS started in the background in the session's shared folder, unless a worker
+    started them already: the process, or None."""
     import fcntl
     import json
-    import shlex
 
     folder = session_folder(tmp_path_factory, "wen1990_sweep")
     with open(folder / ".lock", "w") as lock:
@@ -80,9 +87,8 @@ def _start_wen1990_sweep(tmp_path_factory) -> subprocess.Popen | None:
         for name in ("scenarios", "build"):  # (the command's relative paths, as in the docs' scratch folders)
             (folder / name).symlink_to(ROOT / name)
         (folder / "started").write_text(str(os.getpid()))
-        argv = shlex.split(WEN1990_SWEEP)
         return subprocess.Popen(
-            [sys.executable, "-c", _RUN_AND_SAY, str(folder), json.dumps(argv)],
+            [sys.executable, "-c", _RUN_AND_SAY, str(folder), json.dumps(WEN1990_COMMANDS)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )
@@ -107,14 +113,9 @@ def _wen1990_sweep_started_early(request, tmp_path_factory):
                 proc.kill()
 
 
-@pytest.fixture(scope="session")
-def wen1990_sweep(tmp_path_factory, built_fmus) -> tuple[subprocess.CompletedProcess, Path]:
-    """WEN1990_SWEEP run once a session, at full length (8 runs of 200,000 steps, each judged by
-    its own expectations; about a minute here), in a real process and its worker pool: its
-    result, and the folder of its runs' logs and summaries.  docs/CAMPAIGNS.md's test checks
-    the command's exit code, tests/test_wen1990.py reads the logs, tests/test_scenarios.py judges
-    three files on its runs.  Started early by _wen1990_sweep_started_early (or here, if no test
-    was marked); this waits for its result."""
+def _wen1990_result(tmp_path_factory, name: str) -> tuple[subprocess.CompletedProcess, Path]:
+    """WEN1990_COMMANDS[name]'s result, once they have run (started here if no worker started
+    them), and the path its last argument names in the shared folder."""
     import json
     import shlex
     import time
@@ -125,12 +126,30 @@ def wen1990_sweep(tmp_path_factory, built_fmus) -> tuple[subprocess.CompletedPro
     deadline = time.monotonic() + 900
     while not result.exists():
         if proc is not None and proc.poll() is not None and not result.exists():
-            pytest.fail(f"the wen1990 sweep's runner ended ({proc.returncode}) without its result")
-        assert time.monotonic() < deadline, f"no result of {WEN1990_SWEEP} in 900 s"
+            pytest.fail(f"the wen1990 runs' runner ended ({proc.returncode}) without their results")
+        assert time.monotonic() < deadline, f"no result of {list(WEN1990_COMMANDS.values())} in 900 s"
         time.sleep(0.2)
-    done = json.loads(result.read_text())
-    argv = shlex.split(WEN1990_SWEEP)
+    done = json.loads(result.read_text())[name]
+    argv = shlex.split(WEN1990_COMMANDS[name])
     return subprocess.CompletedProcess(argv, done["returncode"], done["stdout"], done["stderr"]), folder / argv[-1]
+
+
+@pytest.fixture(scope="session")
+def wen1990_sweep(tmp_path_factory, built_fmus) -> tuple[subprocess.CompletedProcess, Path]:
+    """WEN1990_SWEEP run once a session, at full length (8 runs of 200,000 steps, each judged by
+    its own expectations; about a minute here), in a real process and its worker pool: its
+    result, and the folder of its runs' logs and summaries.  docs/CAMPAIGNS.md's test checks
+    the command's exit code, tests/test_wen1990.py reads the logs, tests/test_scenarios.py judges
+    three files on its runs.  Started early by _wen1990_sweep_started_early (or here, if no test
+    was marked); this waits for its result."""
+    return _wen1990_result(tmp_path_factory, "sweep")
+
+
+@pytest.fixture(scope="session")
+def wen1990_fig3(tmp_path_factory, built_fmus) -> tuple[subprocess.CompletedProcess, Path]:
+    """WEN1990_FIG3, run with WEN1990_SWEEP: its result and its log (tests/test_scenarios.py
+    judges the file on it, tests/test_wen1990.py reads it)."""
+    return _wen1990_result(tmp_path_factory, "fig3")
 
 
 def build_damper(out: Path, defines: tuple[str, ...] = ()) -> Path:

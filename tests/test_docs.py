@@ -109,7 +109,17 @@ def scratch_folder(tmp_path_factory, name: str) -> Path:
 # Monte-Carlo study (1,500 runs of three controllers) would take over three minutes here; its full
 # length is the campaign's own measurement (the figures the README quotes), not a check that the
 # command runs as written: 10 draws of each controller are.
-SHORTENED = {"testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=10"]}
+SHORTENED = {
+    "testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=10"],
+    # the two PUMA runs, 2.5 s each, judged on how they end and their safety reactions: both files'
+    # runs at full length are judged by their expectations in tests/test_scenarios.py, and compare's
+    # judging at full length by the Table I command above it
+    "testbench compare scenarios/wen1990/base.yaml scenarios/wen1990/fig3_kp20_ki50.yaml": [
+        "--set",
+        "duration=2.5",
+        "--only-status-and-safety",
+    ],
+}
 
 
 # Commands a session fixture runs once, as the page writes them, for this test and others that

@@ -34,14 +34,16 @@ DOCS_DRAWS = 10
 # (docs/CAMPAIGNS.md's WEN1990_SWEEP, run once a session by the wen1990_sweep fixture): here their
 # file is judged as written, once.
 SWEPT_BY_THE_DOCS = {"wen1990/fig1.yaml", "wen1990/fig2.yaml"}
-# Files whose run as written is, step for step, one of that sweep's runs: the same scenario but for
-# its name and its expect: and sweep: blocks (the test says so from the run's log).  They are judged
-# on that run's log by their own expectations, as testbench run judges its own run (its verdict is
-# verify's).
-SAME_RUN_AS_THE_SWEEPS = {
-    "wen1990/base.yaml": "fig1-0000",
-    "wen1990/fig1.yaml": "fig1-0000",
-    "wen1990/fig2.yaml": "fig2-0001",
+# Files whose run as written is, step for step, one of the session's full-length wen1990 runs
+# (tests/conftest.py WEN1990_COMMANDS): a run of the sweep, the same scenario but for its name and
+# its expect: and sweep: blocks (the test says so from the run's log), or Fig. 3's run itself.  They
+# are judged on that run's log by their own expectations, as testbench run judges its own run (its
+# verdict is verify's).  {file: (the session fixture, the log in the folder it gives)}
+SAME_RUN_AS_THE_SESSIONS = {
+    "wen1990/base.yaml": ("wen1990_sweep", "runs/fig1-0000.mcap"),
+    "wen1990/fig1.yaml": ("wen1990_sweep", "runs/fig1-0000.mcap"),
+    "wen1990/fig2.yaml": ("wen1990_sweep", "runs/fig2-0001.mcap"),
+    "wen1990/fig3_kp20_ki50.yaml": ("wen1990_fig3", ""),
 }
 NOT_THE_RUN = {"name", "description", "expect", "sweep"}
 
@@ -60,12 +62,12 @@ def test_the_sweeps_left_to_the_docs_are_run_by_them():
     assert line == WEN1990_SWEEP
 
 
-def _judged_on_the_sweeps_run(loaded, run_id: str, request) -> list:
-    """The checks of ``loaded``'s expectations on the sweep's run ``run_id``, once its log shows that
+def _judged_on_the_sessions_run(loaded, fixture: str, log_in: str, request) -> list:
+    """The checks of ``loaded``'s expectations on a session run's log, once the log shows that
     run is this file's run as written."""
-    swept, folder = request.getfixturevalue("wen1990_sweep")
-    assert swept.returncode == 0, swept.stdout[-2000:] + swept.stderr
-    log = folder / "runs" / f"{run_id}.mcap"
+    result, made = request.getfixturevalue(fixture)
+    assert result.returncode in (0, 1), result.stdout[-2000:] + result.stderr  # (a verdict, not bad input)
+    log = made / log_in if log_in else made
     theirs = RecordedRun(log).scenario
     mine = loaded.spec.model_dump(mode="json")
     assert {k: v for k, v in mine.items() if k not in NOT_THE_RUN} == {
@@ -81,7 +83,7 @@ def _name(path: Path) -> str:
 @pytest.mark.parametrize(
     "path",
     [
-        pytest.param(p, id=_name(p), marks=[pytest.mark.wen1990_sweep] if _name(p) in SAME_RUN_AS_THE_SWEEPS else [])
+        pytest.param(p, id=_name(p), marks=[pytest.mark.wen1990_sweep] if _name(p) in SAME_RUN_AS_THE_SESSIONS else [])
         for p in SCENARIOS
     ],
 )
@@ -89,8 +91,8 @@ def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path
     loaded = scenario.load(path)
     assert loaded.spec.expect, f"{path.name} has no expect: block"
     assert set(loaded.spec.expect) - {"status", "events"}, "it expects no measured quantity"
-    if (same := SAME_RUN_AS_THE_SWEEPS.get(str(path.relative_to(ROOT / "scenarios")))) is not None:
-        checks = _judged_on_the_sweeps_run(loaded, same, request)
+    if (same := SAME_RUN_AS_THE_SESSIONS.get(_name(path))) is not None:
+        checks = _judged_on_the_sessions_run(loaded, *same, request)
     else:
         checks = run(loaded, tmp_path / "run.mcap").checks  # the scenario as written (a sweep block aside)
     failed = [(c.name, c.value, c.expected) for c in checks if not c.ok]

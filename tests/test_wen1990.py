@@ -1,5 +1,5 @@
-"""Seed 001's findings, asserted from the logs of scenarios/wen1990: the Fig. 1 and Fig. 2 sweeps
-at full length (10 s), Fig. 3 shortened to 5 s where its finding shows."""
+"""Seed 001's findings, asserted from the logs of scenarios/wen1990: the Fig. 1 and Fig. 2 sweeps and
+Fig. 3's run, at full length (10 s), run once a session (tests/conftest.py WEN1990_COMMANDS)."""
 
 from __future__ import annotations
 
@@ -26,10 +26,10 @@ Q_FINAL = np.array([1.5708, 0.7854, 0.3927])
 
 
 @pytest.fixture(scope="module")
-def logs(tmp_path_factory, wen1990_sweep):
+def logs(wen1990_sweep, wen1990_fig3):
     """The runs of the Fig. 1 and Fig. 2 sweeps at full length (docs/CAMPAIGNS.md's command, run
     once a session: every run judged by its file's expectations), named by their gains, and
-    Fig. 3's one run, 5 s."""
+    Fig. 3's one run (its file as written, judged by it)."""
     swept, folder = wen1990_sweep
     assert swept.returncode == 0, swept.stdout[-3000:] + swept.stderr  # every run met its expectations
     rows = json.loads((folder / "summary.json").read_text())["rows"]
@@ -51,9 +51,8 @@ def logs(tmp_path_factory, wen1990_sweep):
         "fig2_ki5",
         "fig2_pd",
     ]
-    fig3 = tmp_path_factory.mktemp("wen1990") / "fig3_kp20_ki50.mcap"
-    result = run(scenario.load(WEN / "fig3_kp20_ki50.yaml", ["duration=5.0"]), fig3)
-    assert result.status.ok, result.status.reason
+    ran, fig3 = wen1990_fig3
+    assert ran.returncode == 0, ran.stdout[-3000:] + ran.stderr
     runs = {}
     for name, path in {**names, "fig3_kp20_ki50": fig3}.items():
         data = read_run(path)
@@ -134,9 +133,11 @@ def test_fig3_large_kp_and_ki_track_very_well(logs):
     fig3 = logs["fig3_kp20_ki50"]
     assert np.abs(fig3["error"]).max() < 0.6 * np.abs(logs["fig2_ki10"]["error"]).max()  # Kp x20 against x10
     # its integral time Kp/Ki is 4 s: at 5 s a quarter of PD's steady error is left, and falling
-    assert np.abs(fig3["error"][-1]).max() < 0.3 * np.abs(logs["fig2_pd"]["error"][-1]).max()
     t = fig3["t"]
-    assert np.abs(fig3["error"][-1]).max() < 0.8 * np.abs(fig3["error"][np.searchsorted(t, 3.0)]).max()
+    at_5s = np.abs(fig3["error"][np.searchsorted(t, 5.0)]).max()
+    assert at_5s < 0.3 * np.abs(logs["fig2_pd"]["error"][-1]).max()
+    assert at_5s < 0.8 * np.abs(fig3["error"][np.searchsorted(t, 3.0)]).max()
+    assert np.abs(fig3["error"][-1]).max() < at_5s  # (and at 10 s less still)
 
 
 def test_nominal_kp_with_large_ki_oscillates_is_detected_and_stopped(tmp_path, built_fmus):
