@@ -171,10 +171,12 @@ def test_fmus_list_and_build(tmp_path):
     r = run_cli("fmus", "list")
     assert r.returncode == 0 and {"pd", "analytic_pd"} <= {line.split()[0] for line in r.stdout.splitlines()}
     # (named models: the command's path; every model built at once is the built_fmus fixture's)
-    r = run_cli("fmus", "build", "pd", "hermite_pd", "-o", str(tmp_path))
+    # (one name: its six builds, every joint count in both versions, and nothing else)
+    r = run_cli("fmus", "build", "pd", "-o", str(tmp_path))
     assert r.returncode == 0, r.stderr
-    assert (tmp_path / "fmi2" / "pd_6.fmu").is_file() and (tmp_path / "fmi3" / "pd_1.fmu").is_file()
-    assert (tmp_path / "fmi3" / "hermite_pd_3.fmu").is_file() and not (tmp_path / "fmi3" / "pid_1.fmu").exists()
+    assert sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.glob("fmi*/*.fmu")) == [
+        f"fmi{v}/pd_{n}.fmu" for v in (2, 3) for n in (1, 3, 6)
+    ]
 
 
 def test_report_writes_figures_and_refuses_what_is_not_a_log(tmp_path, built_fmus):

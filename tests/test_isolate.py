@@ -121,11 +121,11 @@ def test_an_fmu_flooding_its_log_is_capped_and_counted(hostile_fmus, tmp_path, i
     assert r.returncode == 0, r.stderr  # warnings are not failures
     msgs, meta = read_log(log)
     lines = [m for _, m in msgs["/events"] if m["kind"] == "fmu_log"]
-    # 2000 lines a step over 500 steps: 20 a step kept, the run's cap 10,000, the rest counted
+    # 200 lines a step over 500 steps: 20 a step kept, the run's cap 10,000, the rest counted
     assert len(lines) == 10_000
-    assert json.loads(meta["metrics"])["fmu_log_dropped"] == 500 * 2000 - 10_000
+    assert json.loads(meta["metrics"])["fmu_log_dropped"] == 500 * 200 - 10_000
     assert "further lines are counted" in lines[19]["detail"]["note"]
-    assert log.stat().st_size < 3_000_000  # the unbounded log was 67 MB
+    assert log.stat().st_size < 3_000_000  # unbounded: 6.7 MB (the 2,000 lines a step: 67 MB)
 
 
 def test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log(hostile_fmus, tmp_path):

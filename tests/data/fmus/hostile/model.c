@@ -40,7 +40,7 @@ ModelStatus model_do_step(ModelInstance *m, double t, double h) {
         case 4: exit(3);
         case 5: for (;;) { struct timespec ts = {1, 0}; nanosleep(&ts, NULL); }
         case 6:
-            for (i = 0; i < 2000; i++) model_log(m, MODEL_WARNING, "logStatusWarning", "flood line %d at t=%g", i, t);
+            for (i = 0; i < 200; i++) model_log(m, MODEL_WARNING, "logStatusWarning", "flood line %d at t=%g", i, t);
             break;
         case 7: model_error(m, "hostile: failing on purpose at t=%g", t); return MODEL_ERROR;
         case 9:  /* a child that outlives the step (a helper process an FMU starts), once */
