@@ -87,10 +87,12 @@ def _start_wen1990_sweep(tmp_path_factory) -> subprocess.Popen | None:
         for name in ("scenarios", "build"):  # (the command's relative paths, as in the docs' scratch folders)
             (folder / name).symlink_to(ROOT / name)
         (folder / "started").write_text(str(os.getpid()))
+        # (niced: it takes the CPU the tests leave, and a real-time test beside it keeps its own)
         return subprocess.Popen(
             [sys.executable, "-c", _RUN_AND_SAY, str(folder), json.dumps(WEN1990_COMMANDS)],
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
+            preexec_fn=lambda: os.nice(10),  # noqa: PLW1509 (the child runs no thread yet)
         )
 
 

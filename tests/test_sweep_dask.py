@@ -31,7 +31,7 @@ def _stop(procs) -> None:
             p.terminate()
     for p in procs:
         try:
-            p.wait(timeout=10)
+            p.wait(timeout=3)  # (a worker whose peer was killed may wait on it: it need not close cleanly here)
         except subprocess.TimeoutExpired:
             p.kill()
             p.wait()
