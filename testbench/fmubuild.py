@@ -737,8 +737,16 @@ def model_spec(name: str, models_dir: Path | None = None) -> ModelSpec:
 
 
 # -ffp-contract=off: no fused multiply-add unless the source asks for one, so the same source
-# rounds the same on every x86-64 CPU (gcc's default outside ISO C modes is to fuse).
-CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-fvisibility=hidden")
+# rounds the same on every x86-64 CPU (gcc's default outside ISO C modes is to fuse).  The warnings
+# change no code; what the compiler says is kept beside the FMU (warnings_of).
+CFLAGS = ("-O2", "-std=c99", "-ffp-contract=off", "-Wall", "-Wextra", "-Wshadow", "-fvisibility=hidden")
+
+
+def warnings_of(fmu: Path) -> str:
+    """What the compiler said building this FMU (its warnings; empty: none), as the build kept it
+    beside the FMU (``<name>.fmu.warnings``), for a cached build as for a new one."""
+    said = Path(fmu).with_suffix(".fmu.warnings")
+    return said.read_text() if said.is_file() else ""
 
 
 def extra_cflags() -> list[str]:
@@ -870,6 +878,11 @@ def build_spec(
                     add(f"extra/{LS_BUS}/fmi-ls-manifest.xml", ls_bus_manifest().encode())
             add(f"binaries/{folder}/{mid}{suffix}", lib.read_bytes())
         os.replace(partial, target)
+    said = target.with_suffix(".fmu.warnings")
+    if proc.stderr.strip():
+        said.write_text(proc.stderr)
+    else:
+        said.unlink(missing_ok=True)
     stamp.write_text(digest + "\n")
     return target
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 from functools import partial
 
 import numpy as np
@@ -157,16 +158,19 @@ def test_the_fmu_state_is_saved_serialized_and_restored(fmi, built_fmus):
     fmu.freeInstance()
 
 
-def test_every_model_compiles_without_a_warning(tmp_path, monkeypatch):
-    """-Wall -Wextra (the builder's flags) and -Wshadow, as errors: every model, both versions."""
-    monkeypatch.setenv("TESTBENCH_FMU_CFLAGS", "-Werror -Wshadow")
+def test_every_model_compiles_without_a_warning(built_fmus, tmp_path, monkeypatch):
+    """-Wall -Wextra -Wshadow (the builder's flags): every model at every joint count, both versions,
+    as the session built them (the compiler's words are kept beside each FMU); the ECU variants and
+    the event-mode glue built here, the warnings as errors."""
+    assert len(built_fmus) >= 30
+    said = {fmu.name: fmubuild.warnings_of(fmu) for fmu in built_fmus}
+    assert not any(said.values()), {name: text for name, text in said.items() if text}
+    monkeypatch.setenv("TESTBENCH_FMU_CFLAGS", "-Werror")
     from concurrent.futures import ThreadPoolExecutor
 
     builds = []  # (BuildError on a warning; two compilers at once, as build_all runs them)
     for spec in fmubuild.models():
-        for fmi in spec.fmi_versions:
-            builds.append(partial(fmubuild.build, spec.name, spec.joints[0], fmi, out_dir=tmp_path, force=True))
-        if spec.kind == "controller":  # its ECU variant too (fmus/common/ecu.c around its model.c)
+        if spec.kind == "controller":  # its ECU variant (fmus/common/ecu.c around its model.c)
             builds.append(partial(ecubuild.build_ecu, spec, spec.joints[0], BENCH_DBC, force=True))
     # the event-mode glue, with clocks and clocked variables (tests/data/fmus/ls_bus_node)
     data = ROOT / "tests" / "data" / "fmus"
@@ -174,6 +178,22 @@ def test_every_model_compiles_without_a_warning(tmp_path, monkeypatch):
     with ThreadPoolExecutor(max_workers=2) as pool:
         for f in [pool.submit(b) for b in builds]:
             f.result()
+
+
+def test_the_compilers_warnings_are_kept_beside_the_fmu(tmp_path):
+    """A model that draws a warning builds (warnings are no errors for a user's model) and keeps
+    what the compiler said; its rebuild without the warning removes it."""
+    folder = tmp_path / "pd"  # (the folder's name is the model's)
+    shutil.copytree(fmubuild.SOURCE_DIR / "pd", folder)
+    model = folder / "model.c"
+    clean = model.read_text()
+    model.write_text(clean + "\nstatic int tb_unused_helper(int shadowed) { int x = shadowed; return 0; }\n")
+    fmu = fmubuild.build_spec(fmubuild.folder_spec(folder), 1, 3, tmp_path / "out" / "pd_1.fmu")
+    said = fmubuild.warnings_of(fmu)
+    assert "tb_unused_helper" in said and "warning" in said, said
+    model.write_text(clean)
+    fmubuild.build_spec(fmubuild.folder_spec(folder), 1, 3, fmu)
+    assert fmubuild.warnings_of(fmu) == ""
 
 
 def test_a_nonfinite_parameter_is_said_by_name_and_element(built_fmus):

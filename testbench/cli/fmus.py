@@ -2,10 +2,21 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 from ..errors import BadInput
 from .common import EXIT_OK
+
+
+def _built(fmu: Path) -> None:
+    """A built FMU's path, and on stderr what the compiler warned building it (kept with it)."""
+    from .. import fmubuild
+
+    print(fmu)
+    said = fmubuild.warnings_of(fmu).rstrip()
+    if said:
+        print(f"testbench: {fmu}: the compiler warned:\n{said}", file=sys.stderr)
 
 
 def cmd_fmus(args) -> int:
@@ -21,18 +32,18 @@ def cmd_fmus(args) -> int:
         return EXIT_OK
     out = Path(args.output) if args.output else None
     if not args.models:
-        fmubuild.build_all(out, force=args.force, progress=print)
+        fmubuild.build_all(out, force=args.force, progress=_built)
         return EXIT_OK
     for model in args.models:  # a built-in name, or a model folder anywhere (model.toml + model.c)
         if (fmubuild.SOURCE_DIR / model / "model.toml").is_file() and not Path(model).is_dir():
-            fmubuild.build_every(fmubuild.model_spec(model), out, force=args.force, progress=print)
+            fmubuild.build_every(fmubuild.model_spec(model), out, force=args.force, progress=_built)
         elif Path(model).is_dir():
             if out is not None:
                 raise BadInput(
                     f"-o: a model folder ({model}) is built into its own corner of the build cache; "
                     f"-o is for the built-in controllers"
                 )
-            fmubuild.build_every(fmubuild.folder_spec(Path(model)), force=args.force, progress=print, folder=True)
+            fmubuild.build_every(fmubuild.folder_spec(Path(model)), force=args.force, progress=_built, folder=True)
         else:
             known = ", ".join(m.name for m in fmubuild.models())
             raise BadInput(f"{model}: neither a built-in model ({known}) nor a model folder (model.toml + model.c)")
