@@ -73,7 +73,7 @@ os.replace(os.path.join(folder, "result.json.part"), os.path.join(folder, "resul
 """
 
 
-def _start_wen1990_sweep(tmp_path_factory) -> subprocess.Popen | None:
+def _start_wen1990_runs(tmp_path_factory) -> subprocess.Popen | None:
     """WEN1990_COMMANDS started in the background in the session's shared folder, unless a worker
     started them already: the process, or None."""
     import fcntl
@@ -105,7 +105,7 @@ def _wen1990_sweep_started_early(request, tmp_path_factory):
         yield
         return
     request.getfixturevalue("built_fmus")
-    proc = _start_wen1990_sweep(tmp_path_factory)
+    proc = _start_wen1990_runs(tmp_path_factory)
     yield
     if proc is not None:
         try:
@@ -123,7 +123,7 @@ def _wen1990_result(tmp_path_factory, name: str) -> tuple[subprocess.CompletedPr
     import time
 
     folder = session_folder(tmp_path_factory, "wen1990_sweep")
-    proc = _start_wen1990_sweep(tmp_path_factory)
+    proc = _start_wen1990_runs(tmp_path_factory)
     result = folder / "result.json"
     deadline = time.monotonic() + 900
     while not result.exists():

@@ -7,7 +7,6 @@ import json
 from collections import defaultdict
 
 import jsonschema
-import orjson
 import pytest
 from conftest import TABLE1
 from mcap.reader import make_reader
@@ -15,15 +14,8 @@ from mcap.reader import make_reader
 from testbench import scenario
 from testbench.execution import run
 from testbench.log import CONTRACT_VERSION
+from testbench.log.index import message_json
 from testbench.metrics import TargetRow, target_errors
-
-
-def _json(data: bytes):
-    """A JSON message: orjson, or json where orjson refuses what json reads (a NaN literal)."""
-    try:
-        return orjson.loads(data)
-    except orjson.JSONDecodeError:
-        return json.loads(data)
 
 
 def read_log(path):
@@ -47,7 +39,7 @@ def read_log(path):
                     json.loads(schema.data) if is_json else schema.data,
                     channel.message_encoding,
                 )
-            messages[channel.topic].append((message.log_time, _json(message.data) if is_json else message.data))
+            messages[channel.topic].append((message.log_time, message_json(message.data) if is_json else message.data))
     for topic_messages in messages.values():
         topic_messages.sort(key=lambda m: m[0])
     return summary, metadata, messages, schemas
