@@ -165,15 +165,23 @@ def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
 
 
 def test_bench_memory_finds_the_rss_flat_over_runs_in_one_process(built_fmus):
-    # (a run used to leave 0.9 MiB behind: 18 MiB over these 20 runs; the benchmark's target is
-    # at most 2 MiB after its warm-up, over 500 runs)
+    # A run used to leave 0.9 MiB behind: 18 MiB over the 20 runs after this warm-up. The
+    # benchmark's own target (2 MiB after 20 runs, over 500) is for its full length: over 20 runs
+    # the RSS moves in 1 MiB arena steps whatever is alive, so here the RSS is held to a third of
+    # the old leak and the exact signal is the count of objects the collector tracks, which the
+    # old leak raised by hundreds a run.
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_memory.py"), "--runs", "30", "--warmup", "10", "--json"],
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "bench_memory.py"),
+            *("--runs", "30", "--warmup", "10", "--target-mib", "6", "--json"),
+        ],
         capture_output=True,
         text=True,
         timeout=600,
     )
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, r.stdout + r.stderr
     out = json.loads(r.stdout)
-    assert out["runs"] == 30 and out["rss_last_mib"] > 0
+    assert out["runs"] == 30 and out["rss_last_mib"] > 0 and out["target_mib"] == 6
     assert out["growth_mib"] <= out["target_mib"], out
+    assert out["gc_objects_last"] - out["gc_objects_after_warmup"] <= 20, out
