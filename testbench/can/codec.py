@@ -21,6 +21,7 @@ the DBC range.  Frames with a ``counter`` signal and an
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -98,6 +99,13 @@ class SignalLayout:
     @property
     def mask(self) -> int:
         return (1 << self.length) - 1
+
+
+@functools.lru_cache(maxsize=512)
+def _code_of(source: str, filename: str):
+    """The compiled code of a generated codec function: a run builds the same frames' codecs as
+    the run before it (a campaign's every run), and compiling is a fifth of building a bench."""
+    return compile(source, filename, "exec")
 
 
 class FrameCodec:
@@ -357,7 +365,7 @@ class FrameCodec:
 
     def _compile(self, source: str, name: str, **env):
         namespace = {"T": CRC8_TABLE, **env}
-        exec(compile(source, f"<{self.name} {name}>", "exec"), namespace)
+        exec(_code_of(source, f"<{self.name} {name}>"), namespace)
         fn = namespace[name]
         fn.source = source
         return fn
