@@ -7,11 +7,32 @@
    Logging */
 static const char hexdigits[] = "0123456789abcdef";
 
-static int seconds_text(char *out, long long t_ns) {
-    /* exact decimal seconds of integer ns, as log._seconds */
-    unsigned long long a = t_ns < 0 ? (unsigned long long)(-(t_ns + 1)) + 1 : (unsigned long long)t_ns;
-    return sprintf(out, "%s%llu.%09llu", t_ns < 0 ? "-" : "", a / 1000000000ull, a % 1000000000ull);
+/* Decimal digits by hand: the frame log's four sprintf calls a frame were half its cost. */
+static char *put_u64(char *w, unsigned long long v) {
+    char tmp[20];
+    int n = 0;
+    do { tmp[n++] = (char)('0' + v % 10); v /= 10; } while (v);
+    while (n) *w++ = tmp[--n];
+    return w;
 }
+
+static char *put_i64(char *w, long long v) {
+    if (v < 0) { *w++ = '-'; return put_u64(w, (unsigned long long)(-(v + 1)) + 1); }
+    return put_u64(w, (unsigned long long)v);
+}
+
+static char *put_seconds(char *w, long long t_ns) {
+    /* exact decimal seconds of integer ns, as log._seconds ("%d.%09d") */
+    unsigned long long a = t_ns < 0 ? (unsigned long long)(-(t_ns + 1)) + 1 : (unsigned long long)t_ns;
+    if (t_ns < 0) *w++ = '-';
+    w = put_u64(w, a / 1000000000ull);
+    *w++ = '.';
+    unsigned long long f = a % 1000000000ull;
+    for (int k = 8; k >= 0; k--) { w[k] = (char)('0' + f % 10); f /= 10; }
+    return w + 9;
+}
+
+#define PUT(w, lit) (memcpy((w), (lit), sizeof(lit) - 1), (w) += sizeof(lit) - 1)
 
 static PyObject *quoted_of(PyObject *cache, PyObject *quote, PyObject *s) {
     PyObject *q = PyDict_GetItemWithError(cache, s); /* borrowed */
@@ -84,17 +105,29 @@ PyObject *format_frames(PyObject *self, PyObject *args) {
         char *p = need <= (Py_ssize_t)sizeof(buf) ? buf : PyMem_Malloc(need);
         if (!p) { PyBuffer_Release(&b); PyErr_NoMemory(); goto fail; }
         char *w = p;
-        memcpy(w, "{\"t\":", 5); w += 5;
-        w += seconds_text(w, t_ns);
-        memcpy(w, ",\"bus\":", 7); w += 7;
+        PUT(w, "{\"t\":");
+        w = put_seconds(w, t_ns);
+        PUT(w, ",\"bus\":");
         memcpy(w, PyBytes_AS_STRING(bus), PyBytes_GET_SIZE(bus)); w += PyBytes_GET_SIZE(bus);
-        w += sprintf(w, ",\"id\":%lld,\"dlc\":%lld,\"data\":\"", ident, dlc);
+        PUT(w, ",\"id\":");
+        w = put_i64(w, ident);
+        PUT(w, ",\"dlc\":");
+        w = put_i64(w, dlc);
+        PUT(w, ",\"data\":\"");
         const uint8_t *d = b.buf;
         for (Py_ssize_t j = 0; j < b.len; j++) { *w++ = hexdigits[d[j] >> 4]; *w++ = hexdigits[d[j] & 15]; }
         PyBuffer_Release(&b);
-        memcpy(w, "\",\"sender\":", 11); w += 11;
+        PUT(w, "\",\"sender\":");
         memcpy(w, PyBytes_AS_STRING(sender), PyBytes_GET_SIZE(sender)); w += PyBytes_GET_SIZE(sender);
-        for (int k = 0; k < 4; k++) w += sprintf(w, ",\"%s\":%s", flag_names[k], flags[k] ? "true" : "false");
+        for (int k = 0; k < 4; k++) {
+            *w++ = ',';
+            *w++ = '"';
+            size_t len = strlen(flag_names[k]);
+            memcpy(w, flag_names[k], len); w += len;
+            *w++ = '"';
+            *w++ = ':';
+            if (flags[k]) PUT(w, "true"); else PUT(w, "false");
+        }
         *w++ = '}';
         PyObject *text = PyBytes_FromStringAndSize(p, w - p);
         if (p != buf) PyMem_Free(p);
