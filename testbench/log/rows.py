@@ -96,7 +96,10 @@ class JsonRows:
             root = root.base
         if not (root.ndim == 1 and root.dtype == np.float64 and root.flags.c_contiguous):
             root = view
-        return root, (view.__array_interface__["data"][0] - root.__array_interface__["data"][0]) // 8
+        # (.ctypes.data, not __array_interface__: that builds a dict whose keys CPython interns and
+        # frees again each call, and a campaign worker's churn rebuilt the interned-string table
+        # at twice its size, +0.92 MiB near run 110: docs/decisions/0015)
+        return root, (view.ctypes.data - root.ctypes.data) // 8
 
     def _layout(self) -> None:
         """The stretches the rows copy (views of one buffer that touch or overlap merged), each
