@@ -119,15 +119,10 @@ PyObject *format_frames(PyObject *self, PyObject *args) {
         PyBuffer_Release(&b);
         PUT(w, "\",\"sender\":");
         memcpy(w, PyBytes_AS_STRING(sender), PyBytes_GET_SIZE(sender)); w += PyBytes_GET_SIZE(sender);
-        for (int k = 0; k < 4; k++) {
-            *w++ = ',';
-            *w++ = '"';
-            size_t len = strlen(flag_names[k]);
-            memcpy(w, flag_names[k], len); w += len;
-            *w++ = '"';
-            *w++ = ':';
-            if (flags[k]) PUT(w, "true"); else PUT(w, "false");
-        }
+        if (flags[0]) PUT(w, ",\"is_extended_id\":true"); else PUT(w, ",\"is_extended_id\":false");
+        if (flags[1]) PUT(w, ",\"is_fd\":true"); else PUT(w, ",\"is_fd\":false");
+        if (flags[2]) PUT(w, ",\"bitrate_switch\":true"); else PUT(w, ",\"bitrate_switch\":false");
+        if (flags[3]) PUT(w, ",\"error_state_indicator\":true"); else PUT(w, ",\"error_state_indicator\":false");
         *w++ = '}';
         PyObject *text = PyBytes_FromStringAndSize(p, w - p);
         if (p != buf) PyMem_Free(p);
