@@ -77,6 +77,7 @@ def equality_tests() -> list[tuple[str, Callable[[], None]]]:
         "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",
         "test_the_c_tracking_errors_and_trajectory_are_their_python_twins",
         "test_the_c_budget_closing_is_its_python_twin",
+        "test_the_c_row_reader_reads_what_orjson_reads",
     ):
         tests.append((name.removeprefix("test_"), getattr(t, name)))
     return tests

@@ -103,6 +103,14 @@ REGISTRY: tuple[CPath, ...] = (
         "testbench.log.logger:McapLogger._dump_per_step",
         (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
     ),
+    CPath(
+        "parse_rows",
+        "testbench.log.columns:py_read_rows",
+        (
+            _SPEEDUPS + "test_the_c_row_reader_reads_what_orjson_reads",
+            _SPEEDUPS + "test_the_c_row_reader_reads_the_runs_logs_as_orjson_does",
+        ),
+    ),
     CPath("decode_frames", "testbench.viz.topics:FoxgloveTopics._decode_py", _RUN),
     CPath(
         "FmiStepper",

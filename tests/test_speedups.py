@@ -16,6 +16,7 @@ from binascii import hexlify
 import can
 import cantools
 import numpy as np
+import orjson
 import pytest
 from conftest import ROOT, TABLE1
 from mcap.reader import make_reader
@@ -582,7 +583,9 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
 
     folder = ROOT / "testbench" / "_speedups"
     files = sorted(folder.glob("*.c"))
-    assert {f.name for f in files} == {"module.c", "can.c", "rows.c", "fmi.c", "step.c", "monitors.c", "unity.c"}
+    assert {f.name for f in files} == {
+        *("module.c", "can.c", "rows.c", "reading.c", "fmi.c", "step.c", "monitors.c", "unity.c")
+    }
     for f in files:
         r = subprocess.run(
             [
@@ -605,3 +608,85 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
             assert f.read_text().startswith("/* ") and "twin" in f.read_text()[:600], (
                 f"{f.name}: its header names its twin"
             )
+
+
+# Rows the C reader must read as orjson does (whitespace anywhere, every kind of JSON number, the
+# extremes of a double), and rows it must leave to the Python twin (its answer stays the twin's).
+PLAIN_ROWS = [
+    b'{"t":0.0,"q":[0.0,-0.0,1]}',
+    b' {\n "t" : 1E5 ,\t"q":[ 5e-324 , 2.2250738585072014e-308 ,1.7976931348623157e308 ] }\r\n',
+    b'{"t":-12345678901234567,"q":[null,1e-400,-1.5e+3]}',
+    b'{"t":0.1,"q":[0.30000000000000004,123456789012345678,9007199254740993]}',
+]
+NOT_PLAIN_ROWS = [
+    b'{"\\u0074":1.0,"q":[1,2,3]}',  # an escaped key (JSON reads it; the C path leaves it)
+    b'{"t":1.0,"q":[1,2,3],"x":0}',  # an extra key
+    b'{"q":[1,2,3],"t":1.0}',  # another order
+    b'{"t":1.0,"q":[1,2]}',  # another width
+    b'{"t":1.0,"q":[1,2,3,4]}',
+    b'{"t":"1.0","q":[1,2,3]}',
+    b'{"t":true,"q":[1,2,3]}',
+    b'{"t":1.0,"q":[1,2,[3]]}',
+    b'{"t":1.0,"q":[1,2,3]} x',
+    b'{"t":1.0,"q":[1,2,3]',
+    b'{"t":01,"q":[1,2,3]}',
+    b'{"t":1.,"q":[1,2,3]}',
+    b'{"t":.5,"q":[1,2,3]}',
+    b'{"t":-,"q":[1,2,3]}',
+    b'{"t":1e,"q":[1,2,3]}',
+    b'{"t":NaN,"q":[1,2,3]}',
+    b'{"t":Infinity,"q":[1,2,3]}',
+    b'{"t":1e999,"q":[1,2,3]}',
+    b'{"t":123456789012345678901234567890,"q":[1,2,3]}',
+    b'{"t":1.0,"q":[1,2,3],}',
+    b"[1.0]",
+    b"",
+]
+
+
+def _same(a, b):
+    return (a is None and b is None) or (a is not None and b is not None and np.array_equal(a, b, equal_nan=True))
+
+
+def test_the_c_row_reader_reads_what_orjson_reads():
+    """_speedups.parse_rows against its twin, log.columns.py_read_rows (orjson a message): random
+    doubles in orjson's text and the grammar's corners; where the C path declines, read_rows gives
+    the twin's answer."""
+    from testbench.log import columns
+
+    layout = ((b"t", 0), (b"q", 3))
+    for text in PLAIN_ROWS:
+        out = np.empty((1, 4))
+        assert C.parse_rows([(0, text)], layout, out), text
+        assert _same(out, columns.py_read_rows([(0, text)], layout)), text
+    for text in NOT_PLAIN_ROWS:
+        assert not C.parse_rows([(0, text)], layout, np.empty((1, 4))), text
+        assert _same(columns.read_rows([(0, text)], layout), columns.py_read_rows([(0, text)], layout)), text
+    assert columns.read_rows([(0, NOT_PLAIN_ROWS[0])], layout) is not None  # (the twin reads it)
+    rng = np.random.default_rng(11)
+    values = rng.normal(size=(4000, 4)) * 10.0 ** rng.integers(-320, 308, size=(4000, 4))
+    rows = [(i, orjson.dumps({"t": float(v[0]), "q": [float(x) for x in v[1:]]})) for i, v in enumerate(values)]
+    out = np.empty((len(rows), 4))
+    assert C.parse_rows(rows, layout, out) and np.array_equal(out, values)
+    with pytest.raises(ValueError, match="float64 array"):
+        C.parse_rows(rows, layout, np.empty((3, 4)))
+
+
+def test_the_c_row_reader_reads_the_runs_logs_as_orjson_does(twin_logs):
+    """Every joint-state topic of the C and the Python runs' logs, parse_rows against its twin."""
+    from testbench.log import columns, joint_state_topic
+    from testbench.log.index import read_topics
+
+    read = 0
+    for folder, _ in twin_logs.values():
+        for log in sorted(folder.glob("*.mcap")):
+            _, msgs = read_topics(log, [], more=joint_state_topic)
+            for topic, messages in msgs.items():
+                if not messages:
+                    continue
+                layout = columns.layout_of(messages[0][1])
+                out = np.empty((len(messages), columns.width_of(layout)))
+                assert C.parse_rows(messages, layout, out), (log, topic)
+                assert _same(out, columns.py_read_rows(messages, layout)), (log, topic)
+                read += len(messages)
+    assert read > 30000

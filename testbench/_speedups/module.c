@@ -1,4 +1,4 @@
-/* testbench._speedups: the per-step hot paths of a run, in C (module.c: the module itself).
+/* testbench._speedups: the per-step hot paths of a run (and of reading its log back), in C (module.c: the module itself).
 
 Each function here has a Python twin that stays the reference (each file's header names it);
 tests/test_speedups.py checks that the two give the same bytes (a C path without such a test,
@@ -23,6 +23,7 @@ in testbench/speedups.py's registry, fails it), and TESTBENCH_PURE_PYTHON=1 runs
                 monitor's per-sample test, testbench/monitors.py)
   TrackingErrors the tracking monitor's per-sample arithmetic (testbench/metrics.py)
   exp_square    the exp-square trajectory's outputs (testbench/components/trajectory.py)
+  parse_rows    a log read back: one topic's JSON rows (the joint states) into a float64 array
 
 Anything unusual (a non-finite or saturated value, a spent bit budget, an unknown ID, a bad DLC,
 checksum or counter) is handed back to the Python code, which does what it always did.  Times are
@@ -31,6 +32,7 @@ integer nanoseconds except python-can timestamps (seconds, as python-can has the
 The source is split by domain, each file's header naming its Python twin:
   can.c       CAN messages, layouts, bit budgets, TxFrame/TxNode, RxFrame/RxNode
   rows.c      the log: /can/frames JSON, the per-step JSON topics, MCAP Message records
+  reading.c   the log read back: parse_rows
   fmi.c       FmiStepper
   step.c      StepPlan
   monitors.c  TrackingErrors, RateWatch, exp_square
@@ -113,6 +115,7 @@ static PyMethodDef module_methods[] = {
     {"pack_messages", pack_messages, METH_VARARGS, "pack_messages(buf, index, channel_id, messages, start, limit)"},
     {"snapshot", snapshot, METH_VARARGS, "snapshot(block, row, t_ns, h_ns, k, sources): one step's row of JSON topics"},
     {"decode_frames", decode_frames, METH_VARARGS, "decode_frames(frames, decoders, templates, block): /can/signals rows"},
+    {"parse_rows", parse_rows, METH_VARARGS, "parse_rows(messages, layout, out) -> bool: a topic's JSON rows into out"},
     {"exp_square", exp_square, METH_VARARGS, "exp_square(out, final, span, alpha, t): the trajectory's outputs"},
     {NULL}};
 

@@ -160,6 +160,7 @@ PyObject *format_frames(PyObject *self, PyObject *args);
 PyObject *snapshot(PyObject *self, PyObject *args);
 PyObject *pack_messages(PyObject *self, PyObject *args);
 PyObject *decode_frames(PyObject *self, PyObject *args);
+PyObject *parse_rows(PyObject *self, PyObject *args);
 int fmistepper_step(FmiStepper *self, double t, double h);
 PyObject *exp_square(PyObject *self, PyObject *args);
 

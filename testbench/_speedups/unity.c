@@ -5,6 +5,7 @@
    alone (tests/test_speedups.py), so none leans on another's static names. */
 #include "can.c"
 #include "rows.c"
+#include "reading.c"
 #include "fmi.c"
 #include "step.c"
 #include "monitors.c"

@@ -43,6 +43,7 @@ import yaml
 from ..errors import BadInput
 from ..expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
 from ..log import arm_of, joint_state_topic, meta_json, stiffness_output, stiffness_topic
+from ..log.columns import joint_states
 from ..log.contract import CLASSIC_FRAMES, CONTRACT_VERSION, READS
 from ..log.index import message_json as _loads
 from ..metrics import TRACKING_METRICS, TargetRow, target_errors
@@ -145,8 +146,12 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
                 impulses.append((t, int(event["detail"]["joint"]) - 1, float(event["detail"]["torque"])))
             except (KeyError, TypeError, ValueError):
                 raise BadInput(f"{path}: an impulse event at {t} ns without its joint and torque") from None
-    rows = [_loads(data) for _, data in states]  # (decoded once: the torques, and the tracking figures' q)
-    tau_max = _max_abs_torques(states, impulses, rows)
+    # the torques and the tracking figures' q: the writer's rows straight into arrays, else each
+    # row decoded (once) as JSON
+    columns = joint_states(states)
+    rows = None if columns is not None else [_loads(data) for _, data in states]
+    tau = columns[3] if columns is not None and not np.isnan(columns[3]).any() else None  # (a null: inf, below)
+    tau_max = _max_abs_torques(states, impulses, rows, tau)
     stiffness = stiffness_output(info)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
     disagreement = targets_disagree(targets, states)
@@ -164,6 +169,7 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
         "disagreement": disagreement,
         "states": states,
         "state_rows": rows,
+        "state_q": None if columns is None else columns[1],
         "counts": {t: len(m) for t, m in msgs.items()},
     }
 
@@ -190,19 +196,25 @@ def targets_disagree(targets: list[tuple[int, dict]], states: list[tuple[int, by
 
 
 def tracking_disagrees(
-    recorded: dict | None, states: list[tuple[int, bytes]], resolved: dict, rows: list[dict] | None = None
+    recorded: dict | None,
+    states: list[tuple[int, bytes]],
+    resolved: dict,
+    rows: list[dict] | None = None,
+    q: np.ndarray | None = None,
 ) -> str | None:
     """Where the tracking figures of the final record disagree with the ones recomputed from the
     joint states and the scenario's trajectory (the monitor's arithmetic: e = q - q_d(t - dt),
     every logged state, the band of its settling time as the scenario sets it); None: they
-    agree (to 1e-6 of each figure: the sums run in another order) or there is nothing to check."""
+    agree (to 1e-6 of each figure: the sums run in another order) or there is nothing to check.
+    rows: the states decoded, or q: their positions (null as NaN), where the caller has them."""
     tr = resolved.get("trajectory")
     if not tr or not states or not isinstance(recorded, dict):
         return None
     dt = (resolved.get("resolved") or {}).get("dt_ns", 0) * 1e-9
-    rows = rows if rows is not None else [_loads(data) for _, data in states]
     t = np.array([time * 1e-9 for time, _ in states])
-    q = np.array([r["q"] for r in rows], dtype=float)  # (a null: numpy makes it NaN)
+    if q is None:
+        rows = rows if rows is not None else [_loads(data) for _, data in states]
+        q = np.array([r["q"] for r in rows], dtype=float)  # (a null: numpy makes it NaN)
     q_i = np.atleast_1d(np.asarray(tr["q_initial"] if tr.get("q_initial") is not None else q[0], dtype=float))
     q_f = np.atleast_1d(np.asarray(tr["q_final"], dtype=float))
     ts = np.maximum(0.0, t - dt - tr.get("t_start", 0.0))
@@ -246,16 +258,19 @@ def tracking_disagrees(
 
 
 def _max_abs_torques(
-    states: list[tuple[int, bytes]], impulses: list[tuple[int, int, float]], rows: list[dict] | None = None
+    states: list[tuple[int, bytes]],
+    impulses: list[tuple[int, int, float]],
+    rows: list[dict] | None = None,
+    tau: np.ndarray | None = None,
 ) -> tuple[float, float]:
     """(largest |tau| applied, largest |tau| commanded) over the joint states, N m, any joint.  The
     commanded torque is the applied one less the impulses (t ns, 0-based joint, N m) acting over
     the step each state ends: what the controller asked for.  Our writer puts tau last
     ('...,"tau":[a,b]}'), so the arrays are cut out of the bytes and parsed at once; any other
-    layout, or a null, is parsed as JSON."""
+    layout, or a null, is parsed as JSON.  tau: the caller's array of them (no null), if it has one."""
     if not states:
         return 0.0, 0.0
-    tau = _tau_matrix(states, rows)
+    tau = tau if tau is not None else _tau_matrix(states, rows)
     applied = float(np.max(np.abs(tau))) if tau.size else 0.0
     if not impulses or not tau.size:
         return applied, applied
@@ -483,7 +498,9 @@ def judge(
     resolved_now = meta_json(info, "scenario_resolved", path)
     if resolved_now.get("trajectory") and metrics.get("tracking") is not None:
         states = log.get("states") or []
-        disagrees = tracking_disagrees(metrics.get("tracking"), states, resolved_now, log.get("state_rows"))
+        disagrees = tracking_disagrees(
+            metrics.get("tracking"), states, resolved_now, log.get("state_rows"), log.get("state_q")
+        )
         checks.insert(
             2,
             Check(

@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import struct
 import zlib
+from operator import itemgetter
 from pathlib import Path
 
 import numpy as np
@@ -107,6 +108,25 @@ def check_file_crcs(f, size: int) -> bool:
     return bool(data_crc)
 
 
+def _cut_messages(data: bytes, entries: np.ndarray, chunk_at: int) -> list[tuple[int, bytes]]:
+    """(log time, message data) of the Message records at a message index's offsets into a
+    chunk's records, every record length read at once (a long log's chunk holds thousands)."""
+    if not len(entries):
+        return []
+    offsets = entries[:, 1].astype(np.int64)
+    if offsets.min() < 0 or offsets.max() + _MESSAGE_HEADER > len(data):
+        raise CorruptChunk(f"chunk at byte {chunk_at}: a message index points outside its records")
+    raw = np.frombuffer(data, dtype=np.uint8)
+    lengths = raw[(offsets + 1)[:, None] + np.arange(8)].view("<u8").ravel().astype(np.int64)
+    ends = offsets + 9 + np.minimum(lengths, len(data))  # (a damaged length: no overflow)
+    if (lengths < _MESSAGE_HEADER - 9).any() or ends.max() > len(data):
+        raise CorruptChunk(f"chunk at byte {chunk_at}: a message record runs past its chunk")
+    starts = (offsets + _MESSAGE_HEADER).tolist()
+    return list(
+        zip(entries[:, 0].tolist(), [data[a:b] for a, b in zip(starts, ends.tolist(), strict=True)], strict=True)
+    )
+
+
 def read_topics(
     path: str | Path, topics: list[str], more=None
 ) -> tuple[dict[str, dict[str, str]], dict[str, list[tuple[int, bytes]]]]:
@@ -149,12 +169,9 @@ def read_topics(
                 (length,) = struct.unpack("<Q", f.read(8))
                 raw = f.read(length)
                 entries = np.frombuffer(raw, dtype="<u8", offset=2 + 4).reshape(-1, 2)  # (log time, offset)
-                sink = out[topic]
-                for log_time, offset in entries.tolist():
-                    (rec_len,) = struct.unpack_from("<Q", data, offset + 1)
-                    sink.append((log_time, data[offset + _MESSAGE_HEADER : offset + 1 + 8 + rec_len]))
+                out[topic].extend(_cut_messages(data, entries, ci.chunk_start_offset))
     for topic in out:
-        out[topic].sort(key=lambda m: m[0])
+        out[topic].sort(key=itemgetter(0))  # (stable; in order already unless chunks overlap)
     return metadata, out
 
 

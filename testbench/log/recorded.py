@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import BadInput
 from ..metrics import TargetErrors, TargetRow, target_errors
+from .columns import joint_states as joint_state_columns
 from .contract import meta_json as meta_json  # (the log contract's; re-exported for the readers)
 
 
@@ -131,6 +132,9 @@ class RecordedRun:
     def joint_states(self) -> JointStates:
         """The arm's joint state at every step: ``t, q, v, tau = run.joint_states()`` (see
         JointStates), nulls as NaN."""
+        columns = joint_state_columns(self._topic(self.joint_state_topic))
+        if columns is not None:  # (the writer's rows, read straight into arrays)
+            return JointStates(*columns)
         rows = [m for _, m in self._messages(self.joint_state_topic)]
 
         def arr(key: str) -> np.ndarray:
@@ -169,6 +173,10 @@ class RecordedRun:
     @cached_property
     def max_torque(self) -> float:
         """Largest |tau| of any joint over the run, N m (inf if a torque was not finite)."""
+        columns = joint_state_columns(self._topic(self.joint_state_topic))
+        if columns is not None:  # (a NaN there is a null in the log)
+            tau = columns[3]
+            return math.inf if np.isnan(tau).any() else float(np.max(np.abs(tau)))
         worst = 0.0
         for _, m in self._messages(self.joint_state_topic):
             for x in m["tau"]:
