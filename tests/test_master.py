@@ -193,6 +193,9 @@ def test_unknown_and_misshapen_parameters_are_bad_input(built_fmus):
         FMUComponent("c", fmubuild.fmu_path("pd", 3, 2), {"kx": 1.0})
     with pytest.raises(BadInput, match="'kp' takes 3 values, got 2"):
         FMUComponent("c", fmubuild.fmu_path("pd", 3, 2), {"kp": [1.0, 2.0]})
+    for nested in ([[]], [[1.0, 2.0, 3.0]], [1.0, [2.0], 3.0]):  # (the fuzzer's [[]] was a TypeError)
+        with pytest.raises(BadInput, match=r"'kp' takes (a number or a list of numbers|numbers), got"):
+            FMUComponent("c", fmubuild.fmu_path("pd", 3, 2), {"kp": nested})
 
 
 def test_the_log_records_the_fmus_absolute_path_so_replay_works_from_anywhere(built_fmus, tmp_path, monkeypatch):

@@ -46,6 +46,8 @@ def param_value(path: Path, g: VariableGroup, key: str, value) -> list:
         arr = np.asarray(flat, dtype=float)
     except (TypeError, ValueError):
         raise BadInput(f"{where} takes numbers, got {value!r}") from None
+    if arr.ndim != 1:  # (a list of lists: [[]] made a (1, 0) array, and float() of its row a TypeError)
+        raise BadInput(f"{where} takes a number or a list of numbers, got {value!r}")
     if g.type in INT_RANGES:
         lo, hi = INT_RANGES[g.type]
         if not (np.isfinite(arr).all() and (arr == np.round(arr)).all() and (arr >= lo).all() and (arr <= hi).all()):
