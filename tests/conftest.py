@@ -360,11 +360,26 @@ def planner_lib(tmp_path_factory):
     return lib
 
 
+# Tests that run only when asked for by their marker (pyproject.toml's markers say what each is):
+# pytest -m slow, pytest -m fuzz.  .ci/run runs the slow ones after the suite.
+ON_REQUEST = ("slow", "fuzz")
+WEN1990_FIXTURES = {"wen1990_sweep", "wen1990_fig3"}
+
+
+@pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """Tests marked fuzz (the nightly fuzzing budget) run only when asked: pytest -m fuzz."""
-    if "fuzz" in (config.getoption("markexpr") or ""):
-        return
-    nightly = [i for i in items if i.get_closest_marker("fuzz")]
-    if nightly:
-        config.hook.pytest_deselected(items=nightly)
-        items[:] = [i for i in items if not i.get_closest_marker("fuzz")]
+    """A test that reads the session's wen1990 runs is marked wen1990_sweep (they start early for
+    it) and slow; the tests of ON_REQUEST are deselected unless -m names their marker."""
+    for item in items:
+        if WEN1990_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.wen1990_sweep)
+        if item.get_closest_marker("wen1990_sweep"):
+            item.add_marker(pytest.mark.slow)
+    asked = config.getoption("markexpr") or ""
+    for marker in ON_REQUEST:
+        if marker in asked:
+            continue
+        left = [i for i in items if i.get_closest_marker(marker)]
+        if left:
+            config.hook.pytest_deselected(items=left)
+            items[:] = [i for i in items if not i.get_closest_marker(marker)]

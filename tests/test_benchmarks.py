@@ -1,4 +1,6 @@
-"""The benchmark scripts still run (one quick repetition; their timings are not asserted)."""
+"""The benchmark scripts still run (one quick repetition; their timings are not asserted).  Slow
+(pytest -m slow; .ci/run runs them after the suite) but bench_memory's, the suite's check that a
+run leaves nothing behind in its process, and the floor loop's build."""
 
 from __future__ import annotations
 
@@ -6,9 +8,11 @@ import json
 import subprocess
 import sys
 
+import pytest
 from conftest import ROOT
 
 
+@pytest.mark.slow
 def test_bench_master_runs_and_reports_the_four_cases(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_master.py"), "--repeats", "1", "--json"],
@@ -21,6 +25,7 @@ def test_bench_master_runs_and_reports_the_four_cases(built_fmus):
     assert all(v > 0 for v in out["median_us_per_step"].values())
 
 
+@pytest.mark.slow
 def test_bench_replan_runs(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_replan.py"), "--problems", "500"],
@@ -35,6 +40,7 @@ def test_bench_replan_runs(built_fmus):
     assert out["ramp_over_seed_median"] > 0
 
 
+@pytest.mark.slow
 def test_bench_puma_runs(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_puma.py"), "--repeats", "1", "--json"],
@@ -46,6 +52,7 @@ def test_bench_puma_runs(built_fmus):
     assert out["plant_step_median_us"] > 0 and out["scenario_real_time_factor_no_log"] > 0
 
 
+@pytest.mark.slow
 def test_bench_verify_runs(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_verify.py"), "--minutes", "0.125", "--json"],
@@ -57,6 +64,7 @@ def test_bench_verify_runs(built_fmus):
     assert out["verify_s"] > 0 and out["verify_with_max_torque_s"] > 0
 
 
+@pytest.mark.slow
 def test_bench_can_runs_and_reports_bus_against_no_bus(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_can.py"), "--repeats", "1", "--json"],
@@ -80,6 +88,7 @@ def test_the_machines_floor_loop_builds_and_counts_its_steps(tmp_path):
     assert 0 <= out["p99_us"] <= out["max_us"] + 1 and isinstance(out["fifo"], bool)
 
 
+@pytest.mark.slow
 def test_bench_sweep_runs_the_three_cases(built_fmus):
     r = subprocess.run(
         [
@@ -102,6 +111,7 @@ def test_bench_sweep_runs_the_three_cases(built_fmus):
     assert 0 < out["beyond_stepping"] < 1 and out["rss_mib_after_25"] > 50 and out["memory_runs"] == 25
 
 
+@pytest.mark.slow
 def test_bench_robustness_runs(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_robustness.py"), "--repeats", "1", "--json"],
@@ -114,6 +124,7 @@ def test_bench_robustness_runs(built_fmus):
     assert all(v > 0 for v in out["fmu_call_us_per_step"].values()) and out["log_bytes"]["1s_chunks"] > 0
 
 
+@pytest.mark.slow
 def test_bench_peers_runs_every_peer_side_by_side(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_peers.py"), "--steps", "2000", "--repeats", "1", "--json"],
@@ -131,6 +142,7 @@ def test_bench_peers_runs_every_peer_side_by_side(built_fmus):
     assert finals["master"] == finals["fmpy"] == finals["ctypes"] == finals["c_floor"]
 
 
+@pytest.mark.slow
 def test_bench_system_runs_and_reports_each_figure(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_system.py"), "--repeats", "1", "--json"],
@@ -145,6 +157,7 @@ def test_bench_system_runs_and_reports_each_figure(built_fmus):
     assert med["ecu_ratio"] > 0
 
 
+@pytest.mark.slow
 def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--duration", "2", "--runs", "2", "--json"],

@@ -122,9 +122,10 @@ SHORTENED = {
 }
 
 
-# Commands a session fixture runs once, as the page writes them, for this test and others that
-# read what they wrote: the command's result is checked here as any other's.
-SHARED = {WEN1990_SWEEP: "wen1990_sweep"}  # (tests/test_wen1990.py reads its logs)
+# Commands a session fixture runs once, as the page writes them, for the slow tests that read what
+# they wrote (tests/test_wen1990.py reads the sweep's logs): the page's test leaves them to
+# test_the_shared_commands_run_as_their_pages_say, slow as they are (pytest -m slow; .ci/run).
+SHARED = {WEN1990_SWEEP: "wen1990_sweep"}
 
 
 def _shortened(cmd: str, argv: list[str]) -> list[str]:
@@ -151,19 +152,12 @@ def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
-def _page_params() -> list:
-    """PAGES, a page that runs a SHARED command marked with its fixture's name (a session fixture
-    started early for the tests so marked: tests/conftest.py)."""
-    return [
-        pytest.param(
-            page, marks=[getattr(pytest.mark, SHARED[c]) for c in SHARED if c in (ROOT / page).read_text().splitlines()]
-        )
-        for page in PAGES
-    ]
+def _expected_exit(note: str) -> int:
+    return int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
 
 
-@pytest.mark.parametrize("page", _page_params())
-def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factory, built_fmus, request):
+@pytest.mark.parametrize("page", PAGES)
+def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factory, built_fmus):
     scratch = scratch_folder(tmp_path_factory, Path(page).stem.lower())
     text = (ROOT / page).read_text()
     failures, ran, skipped = [], 0, []
@@ -206,13 +200,10 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
                 if "socketcan:vcan0" in argv and not vcan:
                     skipped.append(cmd)  # this kernel has no vcan (tests/test_hil.py says the same)
                     continue
-                want = int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
+                want = _expected_exit(note)
                 if cmd in SHARED:
-                    r, made = request.getfixturevalue(SHARED[cmd])
-                    (scratch / argv[-1]).parent.mkdir(parents=True, exist_ok=True)
-                    (scratch / argv[-1]).symlink_to(made)  # (where the page's next commands look for it)
-                else:
-                    r = _run(_shortened(cmd, argv), scratch)
+                    continue  # (run and checked by test_the_shared_commands_run_as_their_pages_say)
+                r = _run(_shortened(cmd, argv), scratch)
                 ran += 1
                 if (
                     r.returncode == 1
@@ -232,6 +223,27 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
                     failures.append(f"{cmd}\n  a traceback\n{r.stderr}")
     assert not failures, "\n\n".join(failures)
     assert all("vcan0" in c for c in skipped)
+
+
+@pytest.mark.parametrize("cmd", [pytest.param(c, marks=getattr(pytest.mark, f)) for c, f in SHARED.items()])
+def test_the_shared_commands_run_as_their_pages_say(cmd, request):
+    """A SHARED command as its page writes it, run once a session by its fixture (slow: the
+    seed's experiments at full length): its exit code is the one its page's comment gives, and
+    no later command of its page reads what it wrote (the page's test runs those without it)."""
+    r, made = request.getfixturevalue(SHARED[cmd])
+    found = 0
+    for page in PAGES:
+        for _, body in (b for b in blocks((ROOT / page).read_text()) if b[0] == "sh"):
+            listed = commands(body)
+            for k, (line, note) in enumerate(listed):
+                if line == cmd:
+                    found += 1
+                    assert r.returncode == _expected_exit(note), (
+                        f"{cmd}: exit {r.returncode}\n{r.stdout[-800:]}{r.stderr}"
+                    )
+                    output = shlex.split(cmd)[-1]
+                    assert not any(output in later for later, _ in listed[k + 1 :]), f"{page} reads {output} after"
+    assert found and made.exists()
 
 
 def test_the_shortened_and_shared_commands_are_still_the_pages_own():

@@ -1,5 +1,6 @@
 """Seed 001's findings, asserted from the logs of scenarios/wen1990: the Fig. 1 and Fig. 2 sweeps and
-Fig. 3's run, at full length (10 s), run once a session (tests/conftest.py WEN1990_COMMANDS)."""
+Fig. 3's run, at full length (10 s), run once a session (tests/conftest.py WEN1990_COMMANDS).  The
+tests that read them are slow (pytest -m slow; .ci/run runs them); the others run in the suite."""
 
 from __future__ import annotations
 
@@ -17,8 +18,6 @@ from testbench import scenario
 from testbench.campaign import expand
 from testbench.execution import run
 from testbench.report import desired_trajectory, read_run
-
-pytestmark = pytest.mark.wen1990_sweep  # (its logs: the session's sweep, started early)
 
 WEN = ROOT / "scenarios" / "wen1990"
 GEAR = np.array([107.815, 53.7063, 71.923])
