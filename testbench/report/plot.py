@@ -63,9 +63,10 @@ def pyplot():
     return plt
 
 
-def save(fig, out: Path, formats=("png",)) -> list[Path]:
-    """The figure in each format (out's suffix replaced), closed."""
-    if fig.get_layout_engine() is None:
+def save(fig, out: Path, formats=("png",), fit: bool = True) -> list[Path]:
+    """The figure in each format (out's suffix replaced), closed; fit: laid out tight, unless it
+    has a layout engine (fit=False: its margins are set already)."""
+    if fit and fig.get_layout_engine() is None:
         fig.tight_layout()
     written = []
     for fmt in formats:

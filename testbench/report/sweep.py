@@ -305,7 +305,11 @@ def plot_metrics_against(rows: list[dict], key: str, axes: SweepAxes, units: dic
     metrics = [m for m in METRICS if any(r.get(m) is not None for r in rows)]
     cols = 2
     n_rows = math.ceil(len(metrics) / cols)
-    fig, grid = plt.subplots(n_rows, cols, figsize=(10, 2.8 * n_rows), squeeze=False, layout="constrained")
+    height = 2.8 * n_rows  # in
+    fig, grid = plt.subplots(n_rows, cols, figsize=(10, height), squeeze=False)
+    # (margins set, not solved for: a Monte-Carlo's drawn keys make one such figure each, and the
+    # constrained layout's solving was half of drawing them; the panels' labels are of one kind)
+    fig.subplots_adjust(left=0.095, right=0.985, bottom=0.5 / height, top=1 - 0.4 / height, wspace=0.26, hspace=0.34)
     level = key in axes.levels
     others = [k for k in (axes.levels + axes.categories) if k != key] if level else axes.categories
     groups: dict[str, list[dict]] = {}
@@ -350,7 +354,7 @@ def plot_metrics_against(rows: list[dict], key: str, axes: SweepAxes, units: dic
         else f"metrics against {key}: {len(rows)} runs (x: failed verdict)",
         fontsize=9,
     )
-    return save(fig, out)
+    return save(fig, out, fit=False)
 
 
 def plot_heatmap(rows: list[dict], k1: str, k2: str, units: dict, out: Path) -> list[Path]:
