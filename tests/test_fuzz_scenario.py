@@ -5,6 +5,8 @@ docs/ROBUSTNESS.md); ``pytest -m fuzz`` runs FUZZ_NIGHTLY more."""
 
 from __future__ import annotations
 
+import copy
+import functools
 import math
 
 import pytest
@@ -117,7 +119,7 @@ def _delete(data, path):
 def mutated_documents(draw):
     """A shipped scenario with a few values replaced, deleted or added where they were."""
     path = draw(st.sampled_from(SHIPPED))
-    data = yaml.safe_load(path.read_text())
+    data = copy.deepcopy(_shipped(path))
     for _ in range(draw(st.integers(1, 4))):
         paths = list(_paths(data))
         where = draw(st.sampled_from(paths))
@@ -136,8 +138,21 @@ def mutated_documents(draw):
                 )
             elif isinstance(node, list):
                 node.append(draw(values))
-    text = yaml.safe_dump(data, allow_unicode=True, default_flow_style=None) if not isinstance(data, str) else data
+    text = _dump(data) if not isinstance(data, str) else data
     return path, text
+
+
+@functools.cache
+def _shipped(path):
+    """A shipped file's data, parsed once (each example mutates a copy)."""
+    return yaml.safe_load(path.read_text())
+
+
+def _dump(data) -> str:
+    """A mutated document's text: libyaml's emitter where PyYAML has it (the Python one was most
+    of this test's time), else PyYAML's own."""
+    dumper = getattr(yaml, "CSafeDumper", yaml.SafeDumper)
+    return yaml.dump(data, Dumper=dumper, allow_unicode=True, default_flow_style=None)
 
 
 TOKENS = [
