@@ -43,7 +43,7 @@ import yaml
 from ..errors import BadInput
 from ..expectations import METRICS, SAFETY_EVENTS, STATUSES, bounds, frame_id, joint_bounds, validate_expectations
 from ..log import arm_of, joint_state_topic, meta_json, stiffness_output, stiffness_topic
-from ..log.columns import joint_states
+from ..log.columns import joint_states, layout_of, read_rows
 from ..log.contract import CLASSIC_FRAMES, CONTRACT_VERSION, READS
 from ..log.index import message_json as _loads
 from ..metrics import TRACKING_METRICS, TargetRow, target_errors
@@ -312,9 +312,21 @@ def _tau_matrix(states: list[tuple[int, bytes]], rows: list[dict] | None = None)
 
 def _last_array(messages: list[tuple[int, bytes]], key: str) -> np.ndarray:
     """The array ``key`` of every message as a (messages, elements) array (inf for a null; a
-    shorter row padded with 0).  Our writer puts it last ('...,"tau":[a,b]}', '...,"y":[..]}'),
-    so the arrays are cut out of the bytes and parsed at once; any other layout, or a null, is
-    parsed as JSON."""
+    shorter row padded with 0).  The writer's rows are parsed straight into an array
+    (log/columns.py); other rows that end with it ('...,"tau":[a,b]}') have it cut out of the
+    bytes and parsed at once; any other layout is parsed as JSON."""
+    layout = layout_of(messages[0][1]) if messages else None
+    if layout is not None:  # the writer's rows: parsed straight into an array (log/columns.py)
+        start = 0
+        for name, width in layout:
+            if name == key.encode() and width:
+                parsed = read_rows(messages, layout)
+                if parsed is not None:
+                    array = np.ascontiguousarray(parsed[:, start : start + width])
+                    array[np.isnan(array)] = math.inf  # (a NaN there is a null in the log)
+                    return array
+                break
+            start += width or 1
     mark = b'"' + key.encode() + b'":['
     slices = []
     for _, data in messages:
