@@ -6,6 +6,7 @@ its seed or its physics says, and ``testbench run`` judges it (docs/decisions/00
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pytest
@@ -97,12 +98,30 @@ def test_every_shipped_scenario_states_what_it_expects_and_passes(path, tmp_path
         checks = run(loaded, tmp_path / "run.mcap").checks  # the scenario as written (a sweep block aside)
     failed = [(c.name, c.value, c.expected) for c in checks if not c.ok]
     assert checks and not failed, failed
-    if loaded.spec.sweep is not None and str(path.relative_to(ROOT / "scenarios")) not in SWEPT_BY_THE_DOCS:
-        # and every run of its sweep
-        runs = expand(path)
-        if loaded.spec.sweep.random is not None:
-            mid = len(runs) // 2
-            runs = runs[DOCS_DRAWS : DOCS_DRAWS + MONTE_CARLO_RUNS] + runs[mid : mid + MONTE_CARLO_RUNS]
-        swept = run_sweep(runs, tmp_path / "sweep", workers=2)
-        bad = [(r["id"], r["failures"]) for r in swept.rows if r["verdict"] != "pass"]
-        assert swept.passed and not bad, bad
+
+
+# The shipped sweeps no guide's command runs whole (the two Monte-Carlo files): found by their
+# sweep: block, checked below to be sweeps
+SWEPT_HERE = [p for p in SCENARIOS if re.search(r"^sweep:", p.read_text(), re.M) and _name(p) not in SWEPT_BY_THE_DOCS]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", SWEPT_HERE, ids=_name)
+def test_the_runs_of_a_shipped_sweep_pass(path, tmp_path, built_fmus):
+    """Every run of a shipped sweep passes its file's expectations (a Monte-Carlo file's by its
+    sample, MONTE_CARLO_RUNS twice).  Slow (pytest -m slow; .ci/run): 40 runs a file, where the
+    suite judges the file as written above and the docs' command its first draws."""
+    loaded = scenario.load(path)
+    assert loaded.spec.sweep is not None
+    runs = expand(path)
+    if loaded.spec.sweep.random is not None:
+        mid = len(runs) // 2
+        runs = runs[DOCS_DRAWS : DOCS_DRAWS + MONTE_CARLO_RUNS] + runs[mid : mid + MONTE_CARLO_RUNS]
+    swept = run_sweep(runs, tmp_path / "sweep", workers=2)
+    bad = [(r["id"], r["failures"]) for r in swept.rows if r["verdict"] != "pass"]
+    assert swept.passed and not bad, bad
+
+
+def test_the_shipped_sweeps_are_each_run_by_a_test_or_a_guide():
+    swept = {_name(p) for p in SCENARIOS if scenario.load(p).spec.sweep is not None}
+    assert swept == {_name(p) for p in SWEPT_HERE} | SWEPT_BY_THE_DOCS and SWEPT_HERE
