@@ -22,23 +22,20 @@
 /* The C library's strtod in the "C" locale: correctly rounded (glibc, musl and macOS alike) and
    three times CPython's PyOS_string_to_double (a David Gay strtod with its bignum steps), which
    stays the choice where no strtod_l is known. */
+static double py_strtod(const char *s, char **stop) {
+    double v = PyOS_string_to_double(s, stop, NULL);
+    if (v == -1.0 && PyErr_Occurred()) PyErr_Clear(), *stop = (char *)s; /* (not a number: declined) */
+    return v;
+}
+
 #if defined(__GLIBC__) || defined(__APPLE__)
 static locale_t c_locale;
 static double c_strtod(const char *s, char **stop) {
     if (!c_locale) c_locale = newlocale(LC_ALL_MASK, "C", (locale_t)0);
-    if (!c_locale) {
-        double v = PyOS_string_to_double(s, stop, NULL);
-        if (v == -1.0 && PyErr_Occurred()) PyErr_Clear(), *stop = (char *)s;
-        return v;
-    }
-    return strtod_l(s, stop, c_locale);
+    return c_locale ? strtod_l(s, stop, c_locale) : py_strtod(s, stop);
 }
 #else
-static double c_strtod(const char *s, char **stop) {
-    double v = PyOS_string_to_double(s, stop, NULL);
-    if (v == -1.0 && PyErr_Occurred()) PyErr_Clear(), *stop = (char *)s;
-    return v;
-}
+#define c_strtod py_strtod
 #endif
 
 static inline const char *skip_ws(const char *p, const char *end) {

@@ -150,7 +150,7 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
     # row decoded (once) as JSON
     columns = joint_states(states)
     rows = None if columns is not None else [_loads(data) for _, data in states]
-    tau = columns[3] if columns is not None and not np.isnan(columns[3]).any() else None  # (a null: inf, below)
+    tau = None if columns is None else np.where(np.isnan(columns[3]), math.inf, columns[3])  # (a null: inf)
     tau_max = _max_abs_torques(states, impulses, rows, tau)
     stiffness = stiffness_output(info)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
@@ -267,7 +267,7 @@ def _max_abs_torques(
     commanded torque is the applied one less the impulses (t ns, 0-based joint, N m) acting over
     the step each state ends: what the controller asked for.  Our writer puts tau last
     ('...,"tau":[a,b]}'), so the arrays are cut out of the bytes and parsed at once; any other
-    layout, or a null, is parsed as JSON.  tau: the caller's array of them (no null), if it has one."""
+    layout, or a null, is parsed as JSON.  tau: the caller's array of them (inf for a null), if it has one."""
     if not states:
         return 0.0, 0.0
     tau = tau if tau is not None else _tau_matrix(states, rows)
