@@ -54,6 +54,7 @@ def test_a_run_without_a_log_is_judged_by_the_same_checks(built_fmus, tmp_path):
     assert with_log.passed and without.passed
     strip = {
         "readable, CRCs valid",
+        "CRCs recorded",
         "targets agree with the joint states",
         "complete",
         "messages as recorded",

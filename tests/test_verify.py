@@ -23,6 +23,7 @@ def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
     names = [c["name"] for c in out["checks"]]
     assert names == [
         "readable, CRCs valid",
+        "CRCs recorded",
         "targets agree with the joint states",
         "complete",
         "messages as recorded",
@@ -33,7 +34,7 @@ def test_a_good_run_passes_the_expectations_of_its_scenario(table1_log):
     ]
     assert out["passed"] and all(c["ok"] for c in out["checks"])
     table = verify(table1_log).stdout
-    assert table.splitlines()[-1] == "8 passed, 0 failed"
+    assert table.splitlines()[-1] == "9 passed, 0 failed"
 
 
 def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
@@ -47,7 +48,7 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
     lines = {line.split()[1]: line for line in r.stdout.splitlines()[:-1]}
     assert lines["mean_q_error"].startswith("FAIL") and "(expected <= 1e-06)" in lines["mean_q_error"]
     assert lines["max_torque"].startswith("PASS")
-    assert r.stdout.splitlines()[-1] == "10 passed, 1 failed"
+    assert r.stdout.splitlines()[-1] == "11 passed, 1 failed"
 
 
 def test_max_torque_reads_the_bytes_as_json_would():
@@ -410,7 +411,8 @@ def test_a_signed_log_is_checked_by_its_key_and_a_forgery_fails_both_ways(tmp_pa
     forge_shifted_joint_states(log, forged)
     r = verify(forged, "--key", keys / "me.pub", "--json")
     failed = {c["name"]: c["value"] for c in json.loads(r.stdout)["checks"] if not c["ok"]}
-    assert r.returncode == 1 and "not the bytes it signed" in failed["signature"]
+    # (the library's writer puts its chunk after the metadata: the records added after the signature)
+    assert r.returncode == 1 and "records were added after it" in failed["signature"]
     assert "targets agree with the joint states" in failed
     plain = tmp_path / "plain.mcap"
     assert run_cli("run", TABLE1, "-o", plain).returncode == 0

@@ -97,6 +97,10 @@ def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
     return Check(name, ok, shown, expected)
 
 
+def _first(items: list[str], n: int) -> str:
+    return ", ".join(items[:n]) + (f" and {len(items) - n} more" if len(items) > n else "")
+
+
 def read_log(path: Path, partial: bool, need_frames: bool = False):
     """Metadata and the messages of the topics verify needs; BadInput if it is no testbench log.
     The joint states' torques are read always (max_torque, max_commanded_torque); the frames only
@@ -438,6 +442,20 @@ def judge(
             "yes",
         )
     ]
+    if log["truncated"] is None:
+        from ..log.index import zeroed_crcs
+
+        # the specification reads a CRC of 0 as "not recorded"; the bench's writer records every one,
+        # so a zeroed CRC is an edit that hid itself (a forgery's first step)
+        zeroed = zeroed_crcs(path)
+        checks.append(
+            Check(
+                "CRCs recorded",
+                not zeroed,
+                "every one" if not zeroed else f"zeroed: {_first(zeroed, 4)}",
+                "every CRC recorded (the bench's writer records each)",
+            )
+        )
     if key is not None:
         from ..log.signing import check_signature, fingerprint
 

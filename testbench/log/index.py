@@ -108,6 +108,44 @@ def check_file_crcs(f, size: int) -> bool:
     return bool(data_crc)
 
 
+def zeroed_crcs(path) -> list[str]:
+    """What of the file's CRCs is recorded as 0 ("not recorded", which the MCAP specification
+    allows and the bench's writer never writes): "the data section", "the summary", "chunk at byte
+    N"; [] when every one is recorded, or when the file has no footer or summary to say."""
+    size = Path(path).stat().st_size
+    out = []
+    with open(path, "rb") as f:
+        if size < _MAGIC + _FOOTER + _MAGIC:
+            return []
+        f.seek(size - _MAGIC - _FOOTER)
+        footer = f.read(_FOOTER)
+        if footer[0] != 0x02:
+            return []
+        summary_start, _, summary_crc = struct.unpack_from("<QQI", footer, 9)
+        if not summary_start:
+            return []
+        f.seek(summary_start - _DATA_END)
+        record = f.read(_DATA_END)
+        if record[:1] == b"\x0f" and not struct.unpack_from("<I", record, 9)[0]:
+            out.append("the data section")
+        if not summary_crc:
+            out.append("the summary")
+        f.seek(summary_start)
+        summary = f.read(size - _MAGIC - _FOOTER - summary_start)
+    pos = 0
+    while pos + 9 <= len(summary):
+        opcode, length = summary[pos], struct.unpack_from("<Q", summary, pos + 1)[0]
+        if opcode == 0x08 and pos + 9 + 32 <= len(summary):  # a Chunk Index: its chunk's CRC
+            chunk_at = struct.unpack_from("<Q", summary, pos + 9 + 16)[0]
+            with open(path, "rb") as f:
+                f.seek(chunk_at + 9 + 24)  # (opcode, length; start, end, uncompressed size)
+                crc = f.read(4)
+            if len(crc) == 4 and not struct.unpack("<I", crc)[0]:
+                out.append(f"chunk at byte {chunk_at}")
+        pos += 9 + length
+    return out
+
+
 def _cut_messages(data: bytes, entries: np.ndarray, chunk_at: int) -> list[tuple[int, bytes]]:
     """(log time, message data) of the Message records at a message index's offsets into a
     chunk's records, every record length read at once (a long log's chunk holds thousands)."""

@@ -347,10 +347,13 @@ class McapLogger:
             ),
         )
         if self.sign is not None:
-            from .signing import SIGNATURE, signature_record
+            from .signing import signer
 
-            w.add_metadata(SIGNATURE, signature_record(self.sign, self._base_writer.digest()))
-        w.finish()
+            base = self._base_writer
+            base.flush()
+            w.finish(signer(self.sign, base.data_digest()))
+        else:
+            w.finish()
         if self._file is not None:
             self._file.close()
         self._file = None

@@ -1,16 +1,24 @@
 """Signed logs: who wrote a log, and that it has not changed since (``pip install '.[sign]'``).
 
 A CRC shows a log was not damaged by accident; it proves nothing about who wrote it.  A signed
-log carries, as its last metadata record ``testbench.signature``, an Ed25519 signature (through
-the ``cryptography`` library) of the SHA-256 of every byte of the file before that record: the
-header, every chunk of messages and every metadata record, the final ``testbench`` record (how the
-run ended, its counts and metrics) included.  What follows it is the summary, an index the
-readers rebuild nothing from without the chunks it points into (and whose message counts the
-signed final record states).
+log's data section ends with the metadata record ``testbench.signature``: an Ed25519 signature
+(through the ``cryptography`` library) of the SHA-256 of **every byte of the finished file**, the
+summary, its index and the footer after the record included, read with the signature's own 128
+hex characters as ``0`` and the Data End record's CRC as four zero bytes (the two values that can
+only be known once the rest is: the writer fills them in last, log/writer.py).  The Data End CRC
+is itself checked over the signed bytes, so no byte of the file is left unchecked, and nothing can
+be appended or cut.  The record also holds ``data_sha256``, the SHA-256 of the bytes before it, so
+that a failed check says whether the change is before the signature (chunks, metadata) or after
+it (the summary, the index readers follow, appended bytes).
+
+Why not the record over the bytes before it alone (the first layout, ``sha256``): the summary
+after it was unsigned and the readers follow it, so edited chunks appended after the signature,
+the summary's chunk index pointed at them and their CRCs zeroed verified as signed.  A log of
+that layout is not trusted.
 
 - ``keygen(path)``: a key pair, ``path`` (the private key, PEM, mode 0600) and ``path.pub``.
 - ``load_private(path)`` / ``load_public(path)``: BadInput naming the file when it is not one.
-- ``SIGNATURE``, ``signature_record(key, digest)``: what the logger writes.
+- ``SIGNATURE``, ``signer(key, data_digest)``: what the logger hands the writer's ``finish``.
 - ``check_signature(log, public_key)``: (ok, what it found), for ``testbench verify --key``.
 
 What a signature does not prove: that the run was run on the bench it names, or correctly; only
@@ -26,7 +34,12 @@ from pathlib import Path
 from ..errors import BadInput
 
 SIGNATURE = "testbench.signature"
-_CONTEXT = b"testbench log signature v1\n"  # (a signature of these bytes means nothing else)
+_CONTEXT = b"testbench log signature v2\n"  # (a signature of these bytes means nothing else)
+_LAYOUT = "2"
+_COVERS = (
+    "sha256 of every byte of the file, this record's signature characters read as '0' and the Data End CRC as "
+    "four zero bytes"
+)
 
 
 def _crypto():
@@ -109,59 +122,148 @@ def fingerprint(public_key) -> str:
     return hashlib.sha256(_raw_public(public_key)).hexdigest()[:16]
 
 
-def signature_record(private_key, digest: bytes) -> dict[str, str]:
-    """The ``testbench.signature`` metadata: the signature of the SHA-256 ``digest`` of every byte
-    before it."""
-    return {
+_SIGNATURE_HEX = 128  # an Ed25519 signature, 64 bytes, as hex
+
+
+def signer(private_key, data_digest: bytes):
+    """What the writer's signed finish() needs (log/writer.py ``Signer``): the ``testbench.signature``
+    record, ``data_sha256`` the SHA-256 of every byte before it (so that a failed check can say
+    where the change is), and the signature of the SHA-256 of the whole finished file."""
+    from .writer import Signer
+
+    public = private_key.public_key()
+    fields = {
         "algorithm": "ed25519",
-        "covers": "sha256 of every byte of the file before this record",
-        "sha256": digest.hex(),
-        "public_key": _raw_public(private_key.public_key()).hex(),
-        "key": fingerprint(private_key.public_key()),
-        "signature": private_key.sign(_CONTEXT + digest).hex(),
+        "layout": _LAYOUT,
+        "covers": _COVERS,
+        "data_sha256": data_digest.hex(),
+        "public_key": _raw_public(public).hex(),
+        "key": fingerprint(public),
     }
+
+    def sign(digest: bytes) -> str:
+        return private_key.sign(_CONTEXT + digest).hex()
+
+    return Signer(SIGNATURE, fields, "signature", _SIGNATURE_HEX, sign)
+
+
+def _where(f, size: int) -> tuple[int, int, int]:
+    """(the signature record's offset, its length, the Data End record's offset) as the file's
+    footer and summary say; ValueError saying what is wrong."""
+    import struct
+
+    from mcap.reader import make_reader
+
+    from .index import check_file_crcs
+
+    if size < 8 + 29 + 8:
+        raise ValueError("too short for an MCAP file")
+    f.seek(size - 8 - 29)
+    footer = f.read(29)
+    if footer[0] != 0x02:
+        raise ValueError("no MCAP footer at the end of the file (bytes appended or cut off)")
+    summary_start = struct.unpack_from("<Q", footer, 9)[0]
+    if not summary_start:
+        raise ValueError("no summary section")
+    f.seek(0)
+    try:
+        summary = make_reader(f).get_summary()
+    except Exception as e:  # noqa: BLE001 (damage is said by the other checks; here: no way to find the record)
+        raise ValueError(f"no index to find the signature by ({type(e).__name__})") from None
+    index = [m for m in (summary.metadata_indexes if summary is not None else []) if m.name == SIGNATURE]
+    if not index:
+        raise LookupError("the log is not signed")
+    if len(index) > 1:
+        raise ValueError(f"{len(index)} signature records: a signed log has one")
+    data_end_at = summary_start - 13
+    f.seek(data_end_at)
+    if f.read(1) != b"\x0f":
+        raise ValueError("the data section does not end where the footer says")
+    if index[0].offset + index[0].length != data_end_at:
+        raise ValueError("the signature record is not the last of the data section (records were added after it)")
+    try:
+        recorded = check_file_crcs(f, size)
+    except Exception as e:  # noqa: BLE001 (CorruptChunk, Unindexed: index.py's own)
+        raise ValueError(f"{e} (the log was changed)") from None
+    if not recorded:
+        raise ValueError("its data section CRC is zeroed (a log the bench wrote always has it)")
+    return index[0].offset, index[0].length, data_end_at
 
 
 def check_signature(log: Path, public_key) -> tuple[bool, str]:
-    """(ok, what was found): the log's signature record, its digest of the bytes before it, and
-    its signature by ``public_key``."""
+    """(ok, what was found): the log's one signature record, last of its data section, by
+    ``public_key``, over every byte of the file (the module's docstring)."""
     from cryptography.exceptions import InvalidSignature
-    from mcap.reader import make_reader
+
+    from .index import read_metadata_record
 
     want = fingerprint(public_key)
-    try:
-        with open(log, "rb") as f:
-            summary = make_reader(f).get_summary()
-    except Exception as e:  # (damage is said by the other checks; here: no way to find the record)  # noqa: BLE001
-        return False, f"no index to find the signature by ({type(e).__name__})"
-    index = [m for m in (summary.metadata_indexes if summary is not None else []) if m.name == SIGNATURE]
-    if not index:
-        return False, "the log is not signed"
-    offset = index[-1].offset
-    h = hashlib.sha256()
+    size = Path(log).stat().st_size
     with open(log, "rb") as f:
-        left = offset
-        while left > 0:
-            block = f.read(min(left, 1 << 20))
-            if not block:
-                return False, "the file ends before its signature record"
-            h.update(block)
-            left -= len(block)
+        try:
+            offset, length, data_end_at = _where(f, size)
+        except (LookupError, ValueError) as e:
+            return False, str(e)
         f.seek(offset)
-        record = f.read(index[-1].length)
-    from ..log.index import read_metadata_record
-
+        record = f.read(length)
+        try:
+            meta = read_metadata_record(record)
+        except ValueError as e:
+            return False, f"the signature record is not readable ({e})"
+        if meta.get("layout") != _LAYOUT:
+            return False, (
+                "signed in an earlier layout, whose signature leaves the summary unsigned: not trusted"
+                if "sha256" in meta
+                else f"a signature of unknown layout {_cut(meta.get('layout'))}"
+            )
+        if meta.get("key") != want:
+            return False, f"signed by key {_cut(meta.get('key'))}, not by {want}"
+        value = meta.get("signature", "")
+        needle = _string("signature") + _string(value)
+        # (lowercase hex only: bytes.fromhex reads "AB" as "ab", a byte changed that verifies)
+        if len(value) != _SIGNATURE_HEX or value.strip("0123456789abcdef") or record.count(needle) != 1:
+            return False, "the signature field is not 128 lowercase hex digits"
+        value_at = offset + record.index(needle) + 8 + len("signature")
+        # the whole file as it was signed: the two placeholders in place of what was written after
+        before = _hash_range(f, hashlib.sha256(), 0, offset)
+        whole = before.copy()
+        _hash_range(f, whole, offset, value_at)
+        whole.update(b"0" * _SIGNATURE_HEX)
+        _hash_range(f, whole, value_at + _SIGNATURE_HEX, data_end_at + 9)
+        whole.update(bytes(4))
+        _hash_range(f, whole, data_end_at + 13, size)
+    if meta.get("data_sha256") != before.hexdigest():
+        return False, "the bytes before the signature are not the bytes it signed (its chunks or metadata were changed)"
     try:
-        meta = read_metadata_record(record)
-    except ValueError as e:
-        return False, f"the signature record is not readable ({e})"
-    digest = h.digest()
-    if meta.get("sha256") != digest.hex():
-        return False, "the bytes before the signature are not the bytes it signed (the log was changed)"
-    if meta.get("key") != want:
-        return False, f"signed by key {meta.get('key')}, not by {want}"
-    try:
-        public_key.verify(bytes.fromhex(meta.get("signature", "")), _CONTEXT + digest)
+        public_key.verify(bytes.fromhex(value), _CONTEXT + whole.digest())
     except (InvalidSignature, ValueError):
-        return False, "the signature is not valid"
-    return True, f"valid, by key {want}"
+        return False, (
+            "the signature record or the bytes after it are not the bytes it signed (the record, the summary "
+            "or its index was changed)"
+        )
+    return True, f"valid, by key {want}, over all {size:,} bytes"
+
+
+def _hash_range(f, h, start: int, end: int):
+    """h updated with the file's bytes [start, end); h."""
+    f.seek(start)
+    left = end - start
+    while left > 0:
+        block = f.read(min(left, 1 << 20))
+        if not block:
+            break
+        h.update(block)
+        left -= len(block)
+    return h
+
+
+def _string(text: str) -> bytes:
+    import struct
+
+    b = text.encode()
+    return struct.pack("<I", len(b)) + b
+
+
+def _cut(value, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text):,} characters)"

@@ -152,7 +152,9 @@ class McapWriterProcess(McapWriter):
         self._finish_chunk()
         self._ask(("flush",))
 
-    def finish(self) -> None:
+    def finish(self, signer=None) -> None:
+        if signer is not None:  # (the logger refuses it at start: the bytes are written by the child)
+            raise ValueError("a log written by a writer process is not signed")
         self._finish_chunk()
         self._ask(("finish", dict(self._channel_counts)))
         self._stdin.close()

@@ -19,6 +19,8 @@ import queue
 import struct
 import time
 import zlib
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any, BinaryIO
 
 from ..speedups import speedups
@@ -44,6 +46,18 @@ def _string_map(m: dict[str, str]) -> bytes:
 
 def _record(opcode: int, content: bytes) -> bytes:
     return struct.pack("<BQ", opcode, len(content)) + content
+
+
+@dataclass
+class Signer:
+    """What a signed finish() needs (log/signing.py makes one): the signature record's name and
+    fields, the field that holds the signature, its length in characters, and sign(digest) -> it."""
+
+    name: str
+    fields: dict[str, str]
+    field: str
+    length: int
+    sign: Callable[[bytes], str]
 
 
 class McapWriter:
@@ -103,18 +117,22 @@ class McapWriter:
             self._sha.update(data)
 
     def keep_digest(self) -> None:
-        """Keep a SHA-256 of every byte written (before start: a signed log's)."""
+        """Keep a SHA-256 of every byte written (before start: a signed log's, finish(signer))."""
         import hashlib
 
         self._sha = hashlib.sha256()
 
-    def digest(self) -> bytes:
-        """The SHA-256 of every byte written so far, once every finished chunk is (keep_digest)."""
-        self._finish_chunk()
-        self._wait()
+    def data_digest(self) -> bytes:
+        """The SHA-256 of every byte written so far (keep_digest; after flush())."""
         if self._sha is None:
-            raise RuntimeError("digest() of a writer without keep_digest()")
+            raise RuntimeError("data_digest() of a writer without keep_digest()")
         return self._sha.copy().digest()
+
+    def _patch(self, at: int, data: bytes) -> None:
+        """Overwrite bytes already written (a signed finish's two placeholders)."""
+        self._out.seek(at)
+        self._out.write(data)
+        self._out.seek(self._pos)
 
     def _reset_chunk(self) -> None:
         self._buf = bytearray()
@@ -311,15 +329,29 @@ class McapWriter:
         self._wait()
         self._out.flush()
 
-    def finish(self) -> None:
+    def finish(self, signer: Signer | None = None) -> None:
+        """The Data End record, the summary and the footer.  signer: the data section ends with
+        the signer's metadata record, whose ``signer.field`` holds the signature of the SHA-256 of
+        the whole finished file read with that field's characters as "0"s and the Data End CRC as
+        zero bytes (log/signing.py says why); both are written in place once it is known."""
         self._finish_chunk()
         if self._jobs is not None:
             self._wait()
             self._jobs.put(None)
             self._worker.join()
             self._jobs = None
-        data_crc = self._crc  # every byte before the Data End record
-        self._write(struct.pack("<BQI", OP_DATA_END, 4, data_crc))
+        crc_before, placeholder = self._crc, None
+        if signer is not None:
+            if self._sha is None:
+                raise RuntimeError("a signed finish() of a writer without keep_digest()")
+            fields = {**signer.fields, signer.field: "0" * signer.length}
+            record = _record(OP_METADATA, _string(signer.name) + _string_map(fields))
+            value_at = record.index(_string(signer.field) + _string(fields[signer.field])) + 8 + len(signer.field)
+            placeholder = (record, self._pos + value_at, value_at)
+            self.add_metadata(signer.name, fields)  # (the same bytes as record)
+        data_end_at = self._pos
+        # every byte before the Data End record (a signed log's: patched below, over the signature)
+        self._write(struct.pack("<BQI", OP_DATA_END, 4, 0 if placeholder else self._crc))
         summary_start = self._pos
         summary = bytearray()
         groups = []
@@ -357,5 +389,14 @@ class McapWriter:
             summary.extend(_record(OP_SUMMARY_OFFSET, struct.pack("<BQQ", opcode, start, length)))
         footer_head = struct.pack("<BQQQ", OP_FOOTER, 8 + 8 + 4, summary_start, summary_offset_start)
         summary_crc = zlib.crc32(bytes(summary) + footer_head)
-        self._out.write(bytes(summary) + footer_head + struct.pack("<I", summary_crc) + MAGIC)
+        self._write(bytes(summary) + footer_head + struct.pack("<I", summary_crc) + MAGIC)
+        if placeholder is not None:
+            assert signer is not None and self._sha is not None
+            record, file_at, value_at = placeholder
+            value = signer.sign(self._sha.digest()).encode()
+            if len(value) != signer.length:
+                raise RuntimeError(f"a signature of {len(value)} characters for a field of {signer.length}")
+            self._patch(file_at, value)
+            signed = record[:value_at] + value + record[value_at + len(value) :]
+            self._patch(data_end_at + 9, struct.pack("<I", zlib.crc32(signed, crc_before)))
         self._out.flush()

@@ -93,8 +93,8 @@ class _Tee:
     def flush(self) -> None:
         self.writer.flush()
 
-    def finish(self) -> None:
-        self.writer.finish()
+    def finish(self, signer=None) -> None:
+        self.writer.finish(signer)
 
 
 class _ViewerGone(logging.Filter):
