@@ -14,7 +14,16 @@ from .metrics import TRACKING_METRICS
 # safety reactions: a run with one of these fails its verdict unless expect: events names the kind
 # (deadline_miss: a hil step that started more than half a period late; a scenario states its budget
 # as expect: events: {deadline_miss: {max: N}})
-SAFETY_EVENTS = ("watchdog", "bus_overload", "instability", "tracking_limit", "nonfinite", "deadline_miss")
+# foreign_datagram: a step in which the udp bus dropped datagrams from an address not its peers'
+SAFETY_EVENTS = (
+    "watchdog",
+    "bus_overload",
+    "instability",
+    "tracking_limit",
+    "nonfinite",
+    "deadline_miss",
+    "foreign_datagram",
+)
 STATUSES = ("ok", "failed", "interrupted")
 # every kind of /events message the bench writes (docs/reference/log.md); expect: events names these
 EVENT_KINDS = (

@@ -15,6 +15,15 @@ A datagram: ``<dIBB`` timestamp (s, the sender's), arbitration ID, flags (1 exte
 4 error, 8 FD, 16 bit-rate switch, 32 error state), length, then the data bytes.  Datagrams on
 loopback are not lost unless a receive buffer overflows (the socket asks for 4 MiB); a frame
 that is malformed is dropped and counted (``malformed``).
+
+Only the peers may send: a datagram from any other address (any local process can send to a
+loopback port; one replaying recorded commands drove a rehearsal's plant) is dropped before it is
+read as a frame and counted by its source in ``foreign`` ("HOST:PORT" -> datagrams), which the
+rehearsal reports and logs as a ``foreign_datagram`` safety event.  The peers' addresses are
+resolved once, at open; each peer sends from the port it is bound to, which is its own channel.
+What this does not stop: a process that sends from a peer's own address (it would have to bind
+that port first, which the peer holds) or that can read the traffic; for a bus without sender
+addresses (a real CAN bus) the frames themselves are authenticated (docs/CAN.md).
 """
 
 from __future__ import annotations
@@ -31,9 +40,17 @@ _EXT, _RTR, _ERR, _FD, _BRS, _ESI = 1, 2, 4, 8, 16, 32
 
 def _address(text: str, what: str) -> tuple[str, int]:
     host, sep, port = str(text).rpartition(":")
-    if not sep or not host or not port.isdigit():
+    if not sep or not host or not port.isdigit() or int(port) > 65535:
         raise ValueError(f"{what} {text!r}: expected HOST:PORT, e.g. 127.0.0.1:54701")
     return host, int(port)
+
+
+def _resolved(address: tuple[str, int], what: str) -> tuple[str, int]:
+    """The (IPv4 address, port) a datagram from this peer carries as its source."""
+    try:
+        return socket.gethostbyname(address[0]), address[1]
+    except OSError as e:
+        raise ValueError(f"{what} {address[0]}:{address[1]}: cannot resolve {address[0]!r} ({e})") from None
 
 
 class UdpBus(BusABC):
@@ -54,9 +71,10 @@ class UdpBus(BusABC):
                 pass
             self._sock.bind(_address(channel, "channel"))
             self._sock.setblocking(False)
-            self.peers = [_address(p, "peer") for p in str(peers).split("+") if p]
+            self.peers = [_resolved(_address(p, "peer"), "peer") for p in str(peers).split("+") if p]
             if not self.peers:
                 raise ValueError("peers: expected at least one HOST:PORT to send to (peers=127.0.0.1:54702)")
+            self._peers = frozenset(self.peers)  # who may send: every other source is foreign
         except BaseException:
             self._sock.close()
             raise
@@ -65,6 +83,8 @@ class UdpBus(BusABC):
         self.channel_info = f"udp {self.channel} -> {'+'.join(f'{h}:{p}' for h, p in self.peers)}"
         self.receive_own_messages = receive_own_messages
         self.malformed = 0
+        self.foreign: dict[str, int] = {}  # "HOST:PORT" -> datagrams dropped from that source
+        self.foreign_total = 0
         self._own: list[Message] = []
         self._accept: frozenset | None = None
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
@@ -96,16 +116,19 @@ class UdpBus(BusABC):
             return self._own.pop(0), False
         while True:
             try:
-                packet = self._sock.recv(_HEAD.size + 64)
+                packet, source = self._sock.recvfrom(_HEAD.size + 64)
             except BlockingIOError:
                 if timeout == 0:
                     return None, False
                 ready = select.select([self._sock], [], [], timeout)[0]
                 if not ready:
                     return None, False
-                timeout = 0  # (readable now; a datagram dropped as malformed ends the wait)
+                timeout = 0  # (readable now; a datagram dropped as malformed or foreign ends the wait)
                 continue
             except ConnectionRefusedError:  # the ICMP of a send to a peer not yet up: not a frame
+                continue
+            if source not in self._peers:
+                self._drop_foreign(source)
                 continue
             msg = self._decode(packet)
             if msg is not None:
@@ -120,12 +143,12 @@ class UdpBus(BusABC):
         """Every frame waiting (waiting up to timeout s for the first), past the acceptance filter:
         one call for what recv(0) would take one call each for (the shared pump's fast path)."""
         out = []
-        sock, head, accept = self._sock, _HEAD, self._accept
+        sock, head, accept, peers = self._sock, _HEAD, self._accept, self._peers
         if self._own:
             out, self._own = self._own, []
         while True:
             try:
-                packet = sock.recv(head.size + 64)
+                packet, source = sock.recvfrom(head.size + 64)
             except BlockingIOError:
                 if out or not timeout:
                     return out
@@ -135,11 +158,23 @@ class UdpBus(BusABC):
                 continue
             except ConnectionRefusedError:
                 continue
+            if source not in peers:
+                self._drop_foreign(source)
+                continue
             if accept is not None and len(packet) >= head.size and head.unpack_from(packet)[1] not in accept:
                 continue
             msg = self._decode(packet)
             if msg is not None:
                 out.append(msg)
+
+    FOREIGN_SOURCES = 32  # sources counted apart; more (a flood from many ports) are counted as "other"
+
+    def _drop_foreign(self, source) -> None:
+        key = f"{source[0]}:{source[1]}"
+        if key not in self.foreign and len(self.foreign) >= self.FOREIGN_SOURCES:
+            key = "other"
+        self.foreign[key] = self.foreign.get(key, 0) + 1
+        self.foreign_total += 1
 
     def _decode(self, packet: bytes) -> Message | None:
         if len(packet) < _HEAD.size:

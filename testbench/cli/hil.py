@@ -48,20 +48,7 @@ def cmd_node(args) -> int:
                 priority=args.realtime,
                 duration_s=args.duration,
             )
-            print(
-                json.dumps(
-                    {
-                        "status": result.status,
-                        "reason": result.reason,
-                        "steps": result.steps,
-                        "received": result.received,
-                        "sent": result.sent,
-                        "lost": result.lost,
-                        "errors": result.errors,
-                    }
-                )
-            )
-            return EXIT_OK if result.status == "ok" else EXIT_FAILED
+            return _node_said(result)
         c = component_node(loaded, args.component)
         params = {**c.params, **parse_params(args.param)}
         node = ControllerNode(
@@ -91,20 +78,23 @@ def cmd_node(args) -> int:
             signals,
             Path(args.log) if args.log else None,
         )
-    result = node.run(args.duration, ready=ready, priority=args.realtime)
-    print(
-        json.dumps(
-            {
-                "status": result.status,
-                "reason": result.reason,
-                "steps": result.steps,
-                "received": result.received,
-                "sent": result.sent,
-                "lost": result.lost,
-                "errors": result.errors,
-            }
-        )
-    )
+    return _node_said(node.run(args.duration, ready=ready, priority=args.realtime))
+
+
+def _node_said(result) -> int:
+    """A node's last line on stdout, its result as JSON (foreign datagrams: those its bus dropped,
+    by source); the exit code."""
+    said = {
+        "status": result.status,
+        "reason": result.reason,
+        "steps": result.steps,
+        "received": result.received,
+        "sent": result.sent,
+        "lost": result.lost,
+        "errors": result.errors,
+        "foreign_datagrams": result.foreign,
+    }
+    print(json.dumps(said))
     return EXIT_OK if result.status == "ok" else EXIT_FAILED
 
 

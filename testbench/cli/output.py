@@ -81,6 +81,7 @@ SAFETY_KINDS = (
     "failure",
     "fault",
     "deadline_miss",
+    "foreign_datagram",
 )
 
 
@@ -93,6 +94,8 @@ def print_events(counts: dict, events: list, out=None) -> None:
     for e in timed[:12]:
         d = e["detail"]
         what = d.get("reason") or d.get("node") or d.get("bus") or ", ".join(d.get("signals", [])) or ""
+        if e["kind"] == "foreign_datagram":
+            what = ", ".join(f"{n} from {a}" for a, n in d.get("from", {}).items())
         extra = f" ({d['kind']}{' on' if d.get('active') else ' off'})" if e["kind"] == "fault" and "kind" in d else ""
         print(f"  {e['t']:9.3f} s  {e['kind']}{extra}" + (f": {what}" if what else ""), file=out)
     if len(timed) > 12:
@@ -167,6 +170,10 @@ def print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
         f"commands: {f['commands_received']} received, {f['lost']} lost, {f['late']} late; "
         f"{f['watchdog_trips']} watchdog trips; {f['overloaded_steps']} overloaded steps"
     )
+    if f.get("foreign_datagrams"):
+        from ..hil.foreign import said
+
+        print(said(f["foreign_datagrams"]))
     if d.get("mean_q_error") is None or (isinstance(d["mean_q_error"], float) and math.isnan(d["mean_q_error"])):
         print("targets: none reached in the time run")
     else:

@@ -257,8 +257,9 @@ def make_parser() -> argparse.ArgumentParser:
             name,
             help=text,
             description=text + ".  Reports period jitter (p50/p99/max), deadline misses "
-            "with their measured causes, command frames lost and late, the target errors and the verdict (as "
-            "testbench run's: a deadline miss fails it unless the scenario's expect: events: deadline_miss "
+            "with their measured causes, command frames lost and late, datagrams dropped from addresses that are "
+            "not the bus's peers, the target errors and the verdict (as testbench run's: a deadline miss or a "
+            "foreign datagram fails it unless the scenario's expect: events: deadline_miss or foreign_datagram "
             "allows it; a run cut short by --duration by how it ended and its safety reactions only).  Ctrl-C or "
             "SIGTERM ends the "
             "run and finishes the log (complete, status interrupted).  Exit 0 the verdict passed, 1 it failed, "

@@ -38,6 +38,7 @@ from ..metrics import TargetErrors, TrackingMonitor, target_errors
 from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus
+from .foreign import ForeignDatagrams
 
 
 @dataclass
@@ -318,8 +319,11 @@ def run_hil(
             arm = arm_name(loaded.spec)
             assert arm is not None  # (loading.py: a trajectory names its arm, or the system has one plant)
             tracker = TrackingMonitor(plant=arm, band=loaded.spec.monitor.settle_band)
+        foreign = ForeignDatagrams(handle)
         master.observers += (
-            [o for o in (monitor, tracker) if o is not None] + [sync, events, SafetyAnnouncer()] + list(observers)
+            [o for o in (monitor, tracker) if o is not None]
+            + [sync, foreign, events, SafetyAnnouncer()]
+            + list(observers)
         )
         if log_path is not None:
             check_output(Path(log_path), run_inputs(loaded, [c for c in master.components if hasattr(c, "sha256")]))
@@ -360,6 +364,7 @@ def run_hil(
         "bus_received": network.shared.received if network.shared is not None else 0,
         "bus_sent": network.shared.sent if network.shared is not None else 0,
         "overloaded_steps": sync.overloads,
+        "foreign_datagrams": foreign.counts(),  # source -> datagrams dropped (the udp bus: its peers only)
     }
     return HilResult(
         status=status,

@@ -38,6 +38,7 @@ from ..log.target import check_output
 from ..log.worker import McapWriterProcess
 from ..scenario import arm_name
 from .busspec import open_bus
+from .foreign import ForeignDatagrams
 
 SYNC = "SYNC"
 
@@ -51,6 +52,7 @@ class NodeResult:
     sent: int = 0
     errors: dict = field(default_factory=dict)
     lost: int = 0
+    foreign: dict = field(default_factory=dict)  # source -> datagrams the bus dropped (hil/foreign.py)
 
 
 class NodeLog:
@@ -374,6 +376,12 @@ class ControllerNode:
                 self.fmu.terminate()
             finally:
                 if bus is not None:
+                    self.result.foreign = dict(getattr(bus, "foreign", {}))
+                    if self.result.foreign:  # (the node's log: what its bus dropped, by source)
+                        self._event(
+                            "foreign_datagram",
+                            {"datagrams": sum(self.result.foreign.values()), "from": self.result.foreign},
+                        )
                     bus.shutdown()
                 if self.result.status == "ok":
                     self.result.reason = stop["why"] or ""
@@ -538,7 +546,7 @@ def run_system_node(
         master, _, _ = build_master(loaded, network=network, only=tuple(names))
         master.manipulators.append(StepOnSync(network, sync, duration_s))
         events = EventList()
-        master.observers.append(events)
+        master.observers += [ForeignDatagrams(handle), events]
         if log is not None:
             fmus = [c for c in master.components if c.name in names]
             check_output(Path(log), run_inputs(loaded, [c for c in fmus if hasattr(c, "sha256")]), "--log")
@@ -576,4 +584,5 @@ def run_system_node(
     summary = network.summary()
     result.errors = dict(summary["errors"])
     result.lost = sum(v["lost"] for node in summary["received"].values() for v in node.values())
+    result.foreign = dict(getattr(handle, "foreign", {}))
     return result
