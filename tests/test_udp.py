@@ -3,6 +3,7 @@ every field kept; a malformed datagram dropped and counted; bad addresses refuse
 
 from __future__ import annotations
 
+import os
 import socket
 
 import can
@@ -69,8 +70,9 @@ def test_frames_cross_with_every_field(pair):
 
 
 def test_a_malformed_datagram_is_dropped_and_counted(pair):
+    """(from the peer's own socket: a stranger's datagram is dropped as foreign first, test_foreign.py)"""
     a, b, b_port = pair
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+    with socket.socket(fileno=os.dup(a.fileno())) as s:
         s.sendto(b"\x00\x01", ("127.0.0.1", b_port))
     a.send(can.Message(arbitration_id=9, data=b"\x02", is_extended_id=False))
     assert b.recv(timeout=2.0).arbitration_id == 9
