@@ -22,7 +22,7 @@ import numpy as np
 
 import plant as plants
 
-from . import ecubuild, fmubuild
+from . import ecubuild, fmubuild, shipped
 from .can import schedule
 from .can.network import CanConfig, CanNetwork, Fault, load_dbc
 from .components import Component
@@ -121,12 +121,24 @@ def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int) -> Path:
     key the user wrote."""
     c = loaded.components[i]
     assert c.fmu is not None  # (an FMU entry: the schema makes an entry a model or an FMU)
-    joints = c.joints or default_joints(loaded, c.fmu, arm_joints)
-    if getattr(c, "can", None):
-        ecu = ecu_fmu(loaded, i, joints)
-        if ecu is not None:
-            return ecu
-    return fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, joints, c.fmi)
+
+    def find() -> Path:
+        assert c.fmu is not None
+        joints = c.joints or default_joints(loaded, c.fmu, arm_joints)
+        if getattr(c, "can", None):
+            ecu = ecu_fmu(loaded, i, joints)
+            if ecu is not None:
+                return ecu
+        return fmu_path(loaded, loaded.component_loc(i, "fmu"), c.fmu, joints, c.fmi)
+
+    # (what finds it: the entry's fmu, joints, fmi and can, the arm, the scenario's folder, and for
+    # an ECU variant the DBC and buses; not its parameters, which a campaign's runs vary)
+    can = loaded.spec.can
+    ecu = getattr(c, "can", None)
+    return shipped.resolved(
+        shipped.key("FMU", c.fmu, c.joints, c.fmi, repr(ecu), arm_joints, loaded.path.parent, can.dbc, can.buses),
+        find,
+    )
 
 
 def ecu_fmu(loaded: LoadedScenario, i: int, joints: int) -> Path | None:
@@ -156,10 +168,14 @@ def urdf_file(loaded: LoadedScenario, name: str) -> Path | None:
     model built into the project."""
     if not name.endswith(".urdf"):
         return None
-    if Path(name).is_absolute():
-        return Path(name)
-    beside = loaded.path.parent / name
-    return beside if beside.exists() or not Path(name).exists() else Path(name)
+
+    def find() -> Path:
+        if Path(name).is_absolute():
+            return Path(name)
+        beside = loaded.path.parent / name
+        return beside if beside.exists() or not Path(name).exists() else Path(name)
+
+    return shipped.resolved(shipped.key("URDF", name, loaded.path.parent), find)
 
 
 def input_files(loaded: LoadedScenario) -> dict[str, Path]:
@@ -600,11 +616,16 @@ def dbc_path(loaded: LoadedScenario) -> Path:
     """The scenario's DBC: can.dbc (relative to the scenario), else the bench DBC."""
     c = loaded.spec.can
     if c.dbc is None:
-        return Path(CanConfig.dbc)
-    p = Path(c.dbc).expanduser()
-    if p.is_absolute():
-        return p
-    return loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p
+        return Path(CanConfig.dbc)  # (the package's: every machine with the package has it)
+    dbc = c.dbc
+
+    def find() -> Path:
+        p = Path(dbc).expanduser()
+        if p.is_absolute():
+            return p
+        return loaded.path.parent / p if (loaded.path.parent / p).exists() or not p.exists() else p
+
+    return shipped.resolved(shipped.key("DBC", dbc, loaded.path.parent), find)
 
 
 def can_config(loaded: LoadedScenario) -> CanConfig:

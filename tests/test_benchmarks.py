@@ -112,6 +112,20 @@ def test_bench_sweep_runs_the_three_cases(built_fmus):
 
 
 @pytest.mark.slow
+def test_bench_dask_runs_a_cluster_that_shares_nothing_beside_the_pool(built_fmus):
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "bench_dask.py"), "--runs", "4", "--submit", "500", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    out = json.loads(r.stdout)
+    assert out["runs"] == 4 and out["dask_s"] > 0 and out["local_pool_s"] > 0, r.stderr
+    assert out["files_bytes"] > 0 and out["log_bytes_per_run"] > 100_000 and 0 < out["task_bytes_per_run"] < 20_000
+    assert r.returncode == (0 if out["target_rss_growth_le_1_2"] and out["target_submit_lt_1pct"] else 1)
+
+
+@pytest.mark.slow
 def test_bench_robustness_runs(built_fmus):
     r = subprocess.run(
         [sys.executable, str(ROOT / "benchmarks" / "bench_robustness.py"), "--repeats", "1", "--json"],

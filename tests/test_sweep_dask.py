@@ -38,7 +38,7 @@ def _stop(procs) -> None:
 
 
 @pytest.fixture(scope="module")
-def cluster(built_fmus):
+def cluster(built_fmus, tmp_path_factory):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"
     procs = [
@@ -50,12 +50,13 @@ def cluster(built_fmus):
     ]
     try:
         for _ in range(2):  # no nanny: a killed worker stays dead, as a lost machine would
+            # (each in a folder of its own where none of a campaign's files is: they are sent)
             procs.append(
                 subprocess.Popen(
                     [DASK, "worker", address, "--nthreads", "1", "--no-nanny", "--no-dashboard", "--host", "127.0.0.1"],
                     stdout=subprocess.DEVNULL,
                     stderr=subprocess.DEVNULL,
-                    cwd=ROOT,
+                    cwd=tmp_path_factory.mktemp("worker"),
                 )
             )
         from distributed import Client
@@ -130,7 +131,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
             time.sleep(0.02)
         procs[1].kill()  # one of the two workers, while both run
     out, err = p.communicate(timeout=300)
-    assert p.returncode == 0, err
+    assert p.returncode == 0, out + err
     rows = json.loads(out)["rows"]
     assert [r["status"] for r in rows] == ["ok"] * 4 and all(r["verdict"] == "pass" for r in rows)
 
@@ -143,3 +144,122 @@ def test_an_unreachable_scheduler_is_bad_input(tmp_path, monkeypatch):
     assert r.returncode == 2 and "cannot reach the scheduler" in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = run_cli_here("sweep", TABLE1, "-o", tmp_path, "--dask", "nonsense")
     assert r.returncode == 2 and "expected a scheduler address" in r.stderr
+
+
+ROD_URDF = """<?xml version="1.0"?>
+<robot name="rod">
+  <link name="base"/>
+  <link name="rod">
+    <inertial>
+      <origin xyz="0.5 0 0"/>
+      <mass value="10.0"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.8333333333" iyz="0" izz="0.8333333333"/>
+    </inertial>
+  </link>
+  <joint name="joint1" type="revolute">
+    <parent link="base"/>
+    <child link="rod"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-10" upper="10" effort="1000" velocity="100"/>
+  </joint>
+</robot>
+"""
+
+
+def _own_bench(folder: Path) -> Path:
+    """A campaign whose files are the client's alone: a base, a model folder (built here), a .fmu,
+    a URDF plant and a DBC, beside its scenario."""
+    import shutil
+
+    folder.mkdir()
+    shutil.copytree(ROOT / "fmus" / "analytic_pd", folder / "mine")
+    toml = folder / "mine" / "model.toml"
+    toml.write_text(toml.read_text().replace('name = "analytic_pd"', 'name = "mine"'))
+    (folder / "rod.urdf").write_text(ROD_URDF)
+    (folder / "my.dbc").write_bytes((ROOT / "testbench" / "can" / "bench.dbc").read_bytes())
+    (folder / "base.yaml").write_text(
+        f"base: {TABLE1}\nplant: {{model: rod.urdf, params: {{mass: null, length: null, gravity: 0.0}}}}\n"
+        "can: {dbc: my.dbc}\n"
+    )
+    sweep = folder / "own.yaml"
+    sweep.write_text(
+        "base: base.yaml\ncontroller: {fmu: ./mine}\n"
+        "sweep:\n  grid: {controller.params.lock_steps: [10, 20]}\n"
+        "  random: {n: 2, seed: 5, vary: {impulses.0.torque: {choice: [-5000, 5000]}}}\n"
+        "impulses: [{t: 1.9, torque: 5000}]\n"
+    )
+    return sweep
+
+
+def test_a_worker_with_the_package_only_runs_a_campaign_of_the_clients_files(cluster, tmp_path):
+    """The model folder's FMU, the URDF and the DBC travel by content, each once; every log comes
+    back into the client's folder; the summary is the local pool's run for run; a second sweep
+    resumes every run from the logs that came back."""
+    from distributed import Client
+
+    from testbench.campaign import expand, run_sweep
+    from testbench.campaign.dask import Shipping, waiting_logs
+
+    address, _ = cluster
+    sweep = _own_bench(tmp_path / "bench")
+    runs = expand(sweep)
+    shipping = Shipping()
+    on_dask = run_sweep(runs, tmp_path / "dask", executor="dask", dask_address=address, shipping=shipping)
+    local = run_sweep(runs, tmp_path / "local", workers=2)
+    keys = ("id", "values", "verdict", "status", "mean_q_error", "mean_v_error", "max_torque", "event_counts")
+    assert len(on_dask.rows) == 4 and all(r["verdict"] == "pass" for r in on_dask.rows), on_dask.rows
+    assert [{k: r[k] for k in keys} for r in on_dask.rows] == [{k: r[k] for k in keys} for r in local.rows]
+    # the files, each sent once: the built model folder, the URDF, the DBC (not once a run)
+    sizes = sorted(p.stat().st_size for p in (tmp_path / "bench").glob("*.*") if p.suffix in (".urdf", ".dbc"))
+    assert shipping.files > sum(sizes) and shipping.files < sum(sizes) + 2_000_000
+    assert shipping.logs == sum((tmp_path / "dask" / "runs" / f"{r['id']}.mcap").stat().st_size for r in on_dask.rows)
+    from testbench.log.recorded import RecordedRun
+
+    for r in on_dask.rows:  # each ran with the copies the worker was sent, not with the client's files
+        rec = RecordedRun(tmp_path / "dask" / "runs" / f"{r['id']}.mcap")
+        components = {c["name"]: c for c in json.loads(rec.meta["components"])}
+        assert "testbench-shipped-" in components["controller"]["path"], components["controller"]
+        inputs = json.loads(rec.meta["inputs"])
+        assert all("testbench-shipped-" in v["path"] for v in inputs.values()), inputs
+    ours = tuple(f"-{r['id']}.mcap" for r in on_dask.rows)
+    with Client(address, timeout="30s") as client:  # (the logs fetched are removed from the workers)
+        deadline = time.monotonic() + 30
+        while True:
+            left = [n for names in client.run(waiting_logs).values() for n in names if n.endswith(ours)]
+            if not left or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+    assert left == []
+    again = run_sweep(runs, tmp_path / "dask", executor="dask", dask_address=address)
+    assert again.resumed == 4 and [r["resume"] for r in again.rows] == ["resumed"] * 4
+
+
+def test_logs_go_to_an_fsspec_url_and_a_resume_reads_them_there(cluster, tmp_path):
+    address, _ = cluster
+    sweep = _own_bench(tmp_path / "bench")
+    store = tmp_path / "store"
+    url = f"file://{store}"
+    r = run_cli("sweep", sweep, "-o", tmp_path / "out", "--dask", address, "--logs", url, "--json", timeout=300)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(r.stdout)["rows"]
+    assert sorted(p.name for p in store.iterdir()) == sorted(f"{x['id']}.mcap" for x in rows)
+    assert all(x["log"] == f"{url}/{x['id']}.mcap" for x in rows)
+    assert not list((tmp_path / "out" / "runs").glob("*.mcap"))  # (nothing came back to the client's folder)
+    r = run_cli("sweep", sweep, "-o", tmp_path / "out", "--dask", address, "--logs", url, "--json", timeout=300)
+    assert r.returncode == 0 and json.loads(r.stdout)["resumed"] == 4, r.stdout
+    bad = run_cli_here("sweep", sweep, "-o", tmp_path / "x", "--logs", url)
+    assert bad.returncode == 2 and "give --dask too" in bad.stderr
+
+
+def test_a_worker_resolves_only_what_it_was_sent():
+    from testbench import shipped
+    from testbench.errors import BadInput
+
+    key = shipped.key("URDF", "rod.urdf", "/client/bench")
+    with shipped.recording() as found:
+        assert shipped.resolved(key, lambda: Path("/client/bench/rod.urdf")) == Path("/client/bench/rod.urdf")
+    assert found == {key: Path("/client/bench/rod.urdf")}
+    with shipped.shipped({key: Path("/worker/copy.urdf")}):
+        assert shipped.resolved(key, lambda: Path("/never")) == Path("/worker/copy.urdf")
+        with pytest.raises(BadInput, match=r"the DBC file 'my\.dbc' was not sent to this worker"):
+            shipped.resolved(shipped.key("DBC", "my.dbc", "/client/bench"), lambda: Path("/client/bench/my.dbc"))

@@ -12,11 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .. import shipped
 from ..errors import BadInput, Interrupted
 from .check import RunChecker
 from .expand import SweepRun, expand
 from .local import run_local
-from .resume import NEW, RESUMED, why_rerun
+from .resume import NEW, RESUMED, readable, url_of, why_rerun
 from .runner import error_row, row_from_log, run_one
 from .stop import Stop
 from .summary import write_csv, write_json, write_junit
@@ -82,19 +83,30 @@ def run_sweep(
     dask_address: str | None = None,
     stop: Stop | None = None,
     on_check=None,
+    logs_url: str | None = None,
+    shipping=None,
 ) -> SweepResult:
     """Every run, each checked before the first one runs (BadInput naming the run: nothing ran);
     a run whose complete log has its key (campaign.resume) is taken from it.  stop: the
     campaign's signals (a Stop); on_check(k, n) as the runs are checked; on_row(row) as each is done.
+    logs_url (Dask only): an fsspec URL the workers put the logs under, read from there by a resume;
+    shipping: a dask.Shipping that counts the bytes sent and fetched.
     The summaries are written whatever happens, a stopped campaign's too."""
     checker = RunChecker()
     keys = []
-    for k, run in enumerate(runs):
-        if stop is not None and stop.level:
-            raise Interrupted(stop.reason)
-        keys.append(checker.check(run))
-        if on_check is not None:
-            on_check(k + 1, len(runs))
+    packed: list[bytes] = []  # a cluster's tasks: each run's loaded scenario (campaign/dask.py)
+    with shipped.recording() as files:  # (every file the runs resolve: what a cluster's workers are sent)
+        for k, run in enumerate(runs):
+            if stop is not None and stop.level:
+                raise Interrupted(stop.reason)
+            key, loaded = checker.check_loaded(run)
+            keys.append(key)
+            if executor == "dask":
+                from .dask import pack_loaded
+
+                packed.append(pack_loaded(loaded))
+            if on_check is not None:
+                on_check(k + 1, len(runs))
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "runs").mkdir(exist_ok=True)
     tasks = [r.task(out_dir) for r in runs]
@@ -102,25 +114,38 @@ def run_sweep(
     why: list[str] = [NEW] * len(tasks)
     todo = []
     for i, (task, key) in enumerate(zip(tasks, keys, strict=True)):
+        if logs_url:
+            task["log"] = url_of(logs_url, task["id"])
         if resume:
-            rec, why[i] = why_rerun(Path(task["log"]), lambda key=key: key)
-            if rec is not None:
-                try:
-                    rows[i] = row_from_log(task, rec)
-                except BadInput as e:
-                    why[i] = f"rerun: its log is unreadable ({str(e)[:120]})"
-                else:
-                    rows[i]["resume"] = RESUMED  # type: ignore[index]
-                    if on_row is not None:
-                        on_row(rows[i])
-                    continue
-        elif Path(task["log"]).is_file():
+            with readable(task["log"]) as log:
+                rec, why[i] = why_rerun(log, lambda key=key: key)
+                if rec is not None:
+                    try:
+                        rows[i] = row_from_log({**task, "log": str(log)}, rec)
+                        rows[i]["log"] = task["log"]  # type: ignore[index]
+                    except BadInput as e:
+                        why[i] = f"rerun: its log is unreadable ({str(e)[:120]})"
+                    else:
+                        rows[i]["resume"] = RESUMED  # type: ignore[index]
+                        if on_row is not None:
+                            on_row(rows[i])
+                        continue
+        elif not logs_url and Path(task["log"]).is_file():
             why[i] = "rerun: --no-resume"
         todo.append(i)
     if executor == "dask":
         from .dask import run_dask
 
-        fresh = run_dask([tasks[i] for i in todo], dask_address, on_row=on_row, stop=stop)
+        fresh = run_dask(
+            [tasks[i] for i in todo],
+            dask_address,
+            on_row=on_row,
+            stop=stop,
+            loaded=[packed[i] for i in todo],
+            files=files,
+            logs_url=logs_url,
+            stats=shipping,
+        )
     else:
         fresh = run_local([tasks[i] for i in todo], workers, run_timeout, on_row=on_row, stop=stop)
     stopped = stop.reason if stop is not None and stop.level else ""

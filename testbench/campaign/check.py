@@ -36,9 +36,13 @@ class RunChecker:
         self.digests: dict = {}  # sha256 by (path, mtime, size)
 
     def check(self, run: SweepRun) -> RunKey:
+        return self.check_loaded(run)[0]
+
+    def check_loaded(self, run: SweepRun):
+        """(check(run), the run's loaded scenario)."""
         try:
             loaded = scenario.load(run.scenario, run.overrides)
-            return self._check(loaded, run)
+            return self._check(loaded, run), loaded
         except BadInput as e:
             raise BadInput(f"run {run.id}: {e}") from None
 
@@ -56,7 +60,10 @@ class RunChecker:
         for i, c in enumerate(loaded.components):
             if c.fmu is None:
                 continue
-            fmu_key = (c.fmu, c.joints, c.fmi, joints, str(loaded.path.parent))
+            # (what finds the FMU: an ECU variant's DBC and buses too)
+            can = loaded.spec.can
+            ecu = (repr(getattr(c, "can", None)), can.dbc, json.dumps(can.buses, sort_keys=True, default=str))
+            fmu_key = (c.fmu, c.joints, c.fmi, joints, str(loaded.path.parent), *ecu)
             if fmu_key not in self._fmus:
                 self._fmus[fmu_key] = component_fmu(loaded, i, joints)
             path = self._fmus[fmu_key]

@@ -10,6 +10,7 @@ URDF plant models) and the testbench version.  Anything else runs again, with th
 from __future__ import annotations
 
 import json
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -100,3 +101,32 @@ def why_rerun(log: Path, key) -> tuple[RecordedRun | None, str]:
 def resolved_json(spec) -> dict:
     """A scenario's resolved form as its log holds it (JSON, so that a tuple is a list)."""
     return json.loads(json.dumps(spec.model_dump(mode="json")))
+
+
+def url_of(logs_url: str, run_id: str) -> str:
+    """Where a run's log is under an fsspec URL (sweep --logs)."""
+    return f"{logs_url.rstrip('/')}/{run_id}.mcap"
+
+
+@contextmanager
+def readable(log: str):
+    """A local path to read the log at ``log`` by: the path itself, or for an fsspec URL
+    (``s3://...``, ``file://...``) a temporary copy of it (a missing one: a path that is not there)."""
+    if "://" not in log:
+        yield Path(log)
+        return
+    import tempfile
+
+    import fsspec
+
+    with tempfile.TemporaryDirectory(prefix="testbench-resume-") as tmp:
+        local = Path(tmp) / Path(log).name
+        try:
+            with fsspec.open(log, "rb") as src, open(local, "wb") as dst:
+                while block := src.read(4 << 20):
+                    dst.write(block)
+        except FileNotFoundError:
+            local.unlink(missing_ok=True)
+        except Exception as e:  # noqa: BLE001 (each filesystem fails in its own way)
+            raise BadInput(f"{log}: cannot read ({type(e).__name__}: {e})") from None
+        yield local

@@ -84,14 +84,16 @@ def _row(task: dict, checks, status: str, reason: str, errors, tracking, counts:
     }
 
 
-def run_one(task: dict) -> dict:
-    """Run one task (SweepRun.task()) and summarise it; never raises for the run's own faults."""
+def run_one(task: dict, loaded=None) -> dict:
+    """Run one task (SweepRun.task()) and summarise it; never raises for the run's own faults.
+    loaded: the task's scenario already loaded (a cluster's worker gets it so, campaign/dask.py)."""
     from .. import scenario
     from ..execution import run
 
     t0 = time.perf_counter()
     try:
-        loaded = scenario.load(task["scenario"], task["overrides"])
+        if loaded is None:
+            loaded = scenario.load(task["scenario"], task["overrides"])
         Path(task["log"]).parent.mkdir(parents=True, exist_ok=True)
         result = run(loaded, task["log"])
         row = _row(

@@ -124,7 +124,15 @@ def make_parser() -> argparse.ArgumentParser:
     sw.add_argument(
         "--dask",
         metavar="ADDRESS",
-        help="run on a Dask cluster: tcp://HOST:PORT, or local to start a LocalCluster (pip install '.[dask]')",
+        help="run on a Dask cluster: tcp://HOST:PORT, or local to start a LocalCluster (pip install "
+        "'robot-arm-testbench[dask]'); the workers need the package only: each run's files are sent by content, "
+        "its log comes back into DIR/runs",
+    )
+    sw.add_argument(
+        "--logs",
+        metavar="URL",
+        help="with --dask: the workers put each run's log under this fsspec URL (s3://BUCKET/PATH, gs://..., "
+        "file:///PATH) instead of sending it back; a resume reads them there",
     )
     sw.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
     sw.add_argument(

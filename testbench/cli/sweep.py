@@ -34,6 +34,10 @@ def cmd_sweep(args) -> int:
             "--run-timeout is the local pool's (a Dask worker cannot stop a run in its thread); "
             "leave it out with --dask"
         )
+    if args.logs and not args.dask:
+        raise BadInput("--logs URL: where a Dask cluster's workers put the logs; give --dask too")
+    if args.logs and "://" not in args.logs:
+        raise BadInput(f"--logs {args.logs}: expected an fsspec URL (s3://BUCKET/PATH, file:///PATH)")
     workers = args.workers or os.cpu_count() or 1
     if workers < 1:
         raise BadInput(f"--workers: expected at least 1, got {workers}")
@@ -80,6 +84,7 @@ def cmd_sweep(args) -> int:
                 dask_address=args.dask,
                 stop=stop,
                 on_check=on_check,
+                logs_url=args.logs,
             )
     finally:
         for bar in bars.values():
