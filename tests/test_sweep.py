@@ -121,6 +121,16 @@ def test_the_junit_report_has_a_testcase_a_run_and_failures_with_their_checks(sw
     assert len(failures) == json.loads(r.stdout)["failed"] == int(root.get("failures"))
     assert all("mean_" in c.find("failure").get("message") for c in failures)
     assert "lock_steps=10" in cases[0].get("name")
+    assert_valid_junit(out / "junit.xml")
+
+
+def assert_valid_junit(path: Path) -> None:
+    """Valid against junit-10.xsd, the Jenkins xUnit plugin's JUnit schema (tests/data, MIT)."""
+    from lxml import etree
+
+    schema = etree.XMLSchema(etree.parse(str(Path(__file__).parent / "data" / "junit-10.xsd")))
+    doc = etree.parse(str(path))
+    assert schema.validate(doc), [str(e) for e in schema.error_log][:5]
 
 
 def test_a_second_sweep_resumes_what_is_done_and_reruns_what_changed(swept, tmp_path):
@@ -411,7 +421,9 @@ def test_a_first_signal_lets_the_running_run_finish_and_writes_the_summaries(tmp
     verdicts = [x["verdict"] for x in csv.DictReader(open(out / "summary.csv"))]
     assert verdicts.count("not run") == summary["not_run"] and "not run" not in verdicts[: summary["passed"]]
     junit = ET.parse(out / "junit.xml").getroot()
-    assert junit.get("skipped") == str(summary["not_run"]) and junit.get("failures") == "0"
+    assert junit.get("skipped") is None and junit.get("failures") == "0"  # (junit-10.xsd: on each testsuite)
+    assert sum(int(s.get("skipped")) for s in junit.findall("testsuite")) == summary["not_run"]
+    assert_valid_junit(out / "junit.xml")
     r = run_cli_here("report", out, "-o", tmp_path / "fig")
     assert r.returncode == 0, r.stderr
     again = run_cli_here("sweep", tmp_path / "signals.yaml", "-o", out, "--json")

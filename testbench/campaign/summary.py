@@ -139,6 +139,7 @@ def write_junit(rows: list[dict], path: Path) -> None:
         for k, v in counts.items():
             suite.set(k, f"{v:.3f}" if k == "time" else str(v))
             total[k] += v
-    for k, v in total.items():
-        suites.set(k, f"{v:.3f}" if k == "time" else str(v))
+    for k, v in total.items():  # (junit-10.xsd allows no skipped count on testsuites: each suite has its own)
+        if k != "skipped":
+            suites.set(k, f"{v:.3f}" if k == "time" else str(v))
     ET.ElementTree(suites).write(path, encoding="utf-8", xml_declaration=True)
