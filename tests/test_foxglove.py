@@ -311,27 +311,33 @@ def test_live_wait_holds_the_run_until_a_viewer_subscribes_and_it_sees_the_first
     log = tmp_path / "waited.mcap"
     proc, url = _waiting_live_run(log)
     received = []
+    # a viewer's panels: every topic at once (the server hears them one channel at a time)
+    wanted = ["/plant/joint_state", "/tf", "/joint_states"]
     with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=10) as ws:
         topics = {}
-        while "/plant/joint_state" not in topics:
+        while not set(wanted) <= set(topics):
             m = json.loads(ws.recv(timeout=10))
             if m["op"] == "advertise":
                 topics.update({c["topic"]: c for c in m["channels"]})
         time.sleep(1.0)
         assert proc.poll() is None  # held: a Table I run takes well under a second otherwise
-        channel = topics["/plant/joint_state"]["id"]
-        ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 0, "channelId": channel}]}))
+        subs = [{"id": k, "channelId": topics[t]["id"]} for k, t in enumerate(wanted)]
+        ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        by_topic: dict[str, list[int]] = {t: [] for t in wanted}
         try:
             while True:
                 m = ws.recv(timeout=10)
                 if isinstance(m, bytes) and m[0] == 1:
-                    received.append(struct.unpack_from("<BIQ", m)[2])
+                    _, sub, t = struct.unpack_from("<BIQ", m)
+                    by_topic[wanted[sub]].append(t)
         except Exception:  # the run ended: the server closed the connection  # noqa: BLE001
             pass
+        received = by_topic["/plant/joint_state"]
     assert proc.wait(60) == 0, proc.stderr.read()
     msgs, _ = read(log)
     assert received[0] == min(msgs["/plant/joint_state"])[0] == 0  # the state at t0: from the start
-    assert len(received) == len(msgs["/plant/joint_state"])
+    for topic in wanted:  # every message of every topic subscribed, t0's included (509 of 510 of /tf before)
+        assert by_topic[topic][0] == 0 and len(by_topic[topic]) == len(msgs[topic]), topic
 
 
 def test_a_viewer_that_dies_is_not_printed_as_an_error(tmp_path, built_fmus):
@@ -340,8 +346,15 @@ def test_a_viewer_that_dies_is_not_printed_as_an_error(tmp_path, built_fmus):
     import socket
     import time
 
+    from websockets.sync.client import connect
+
     log = tmp_path / "gone.mcap"
     proc, url = _waiting_live_run(log)
+    with connect(url, subprotocols=["foxglove.sdk.v1"], open_timeout=30) as ws:
+        seen: set[str] = set()
+        while "/tf" not in seen:  # (the Foxglove topics are advertised just before the run waits for a viewer)
+            m = json.loads(ws.recv(timeout=30))
+            seen |= {c["topic"] for c in m.get("channels", [])} if m["op"] == "advertise" else set()
     port = int(url.rsplit(":", 1)[1])
     s = socket.create_connection(("127.0.0.1", port), timeout=10)
     s.send(

@@ -151,12 +151,6 @@ class McapLogger:
             self._channels[topic] = w.register_channel(
                 topic=topic, message_encoding="json", schema_id=schema_ids[template]
             )
-        if self.live is not None:  # (--live --wait: the viewer subscribes to the channels just advertised)
-            self.live.wait_for_viewer()
-        # the run's wall-clock start: exports put frames on the wall time line from it (fixed width:
-        # 19 digits, so that two runs of one scenario differ in these bytes only)
-        self.run_info = {**self.run_info, "wall_start_ns": str(time.time_ns())}
-        w.add_metadata("testbench.start", self._metadata())
         self._targets_written = 0
         self._h_ns = master.h_ns
         self._t0_ns = master.t0_ns
@@ -208,6 +202,14 @@ class McapLogger:
                 rows=self._rows,
             )
         )
+        # (--live --wait: the viewer subscribes to the channels just advertised, every one of them,
+        # the Foxglove topics' too, so that it sees each topic's first message)
+        if self.live is not None:
+            self.live.wait_for_viewer()
+        # the run's wall-clock start: exports put frames on the wall time line from it (fixed width:
+        # 19 digits, so that two runs of one scenario differ in these bytes only)
+        self.run_info = {**self.run_info, "wall_start_ns": str(time.time_ns())}
+        w.add_metadata("testbench.start", self._metadata())
 
     def _counter(self, topic: str):
         def count(n: int) -> None:

@@ -121,16 +121,26 @@ class _ViewerGone(logging.Filter):
 _VIEWER_GONE = _ViewerGone()
 
 
-def _subscription_listener(event: threading.Event) -> Any:
-    """A server listener that sets event at the first subscription (what ``--wait`` waits for);
-    made on use, so that importing this module does not load the SDK."""
+def _subscription_listener(event: threading.Event, last: list[float]) -> Any:
+    """A server listener that sets event at the first subscription (what ``--wait`` waits for)
+    and keeps the time of the latest in last[0]; made on use, so that importing this module does
+    not load the SDK."""
     from foxglove.websocket import ServerListener
 
     class Subscribed(ServerListener):
         def on_subscribe(self, client, channel) -> None:
+            last[0] = time.monotonic()
             event.set()
 
     return Subscribed()
+
+
+# A viewer subscribes to its panels' topics together, but the server hears them one channel at a
+# time: the run starts once none has come for SETTLE_S after the first (at most SETTLE_MAX_S),
+# so that the t0 message of every topic subscribed reaches the viewer (it once lost /tf's and
+# /joint_states', subscribed a moment after /plant/joint_state)
+SETTLE_S = 0.25
+SETTLE_MAX_S = 3.0
 
 
 class LiveServer:
@@ -149,13 +159,14 @@ class LiveServer:
         self.wait = wait
         self.gave_up: str | None = None  # why the wait for a viewer ended without one
         self._subscribed = threading.Event()
+        self._last_subscription = [0.0]
         try:
             self.server = foxglove.start_server(
                 name=name,
                 host=host,
                 port=port,
                 context=self.context,
-                server_listener=_subscription_listener(self._subscribed),
+                server_listener=_subscription_listener(self._subscribed, self._last_subscription),
             )
         except Exception as e:  # the port is taken, the host is not ours  # noqa: BLE001
             raise BadInput(f"--live {host}:{port}: cannot serve there ({e})") from None
@@ -165,14 +176,17 @@ class LiveServer:
         return _Tee(writer, self)
 
     def wait_for_viewer(self) -> None:
-        """With wait: return once a viewer has subscribed to a topic (its channels are advertised
-        by then: the log's start registered them).  A signal ends the wait: ``gave_up`` says why,
+        """With wait: return once a viewer has subscribed to its topics (its channels are advertised
+        by then: the log's start registered them; its subscriptions settled, SETTLE_S).  A signal ends the wait: ``gave_up`` says why,
         and the logger ends the run as interrupted at its first sample, its log finished."""
         if not self.wait:
             return
         try:
             while not self._subscribed.wait(0.1):  # (short waits: a signal handler runs between them)
                 pass
+            first = time.monotonic()
+            while time.monotonic() - self._last_subscription[0] < SETTLE_S and time.monotonic() - first < SETTLE_MAX_S:
+                time.sleep(0.02)  # (the rest of the viewer's subscriptions)
         except KeyboardInterrupt as e:
             self.gave_up = str(e) or "interrupted by the user"
 
