@@ -176,9 +176,10 @@ class LiveServer:
         return _Tee(writer, self)
 
     def wait_for_viewer(self) -> None:
-        """With wait: return once a viewer has subscribed to its topics (its channels are advertised
-        by then: the log's start registered them; its subscriptions settled, SETTLE_S).  A signal ends the wait: ``gave_up`` says why,
-        and the logger ends the run as interrupted at its first sample, its log finished."""
+        """With wait: return once a viewer has subscribed to its topics (every channel is advertised
+        by then: the log's start registered them; its subscriptions settled, SETTLE_S).  A signal
+        ends the wait: ``gave_up`` says why, and the logger ends the run as interrupted at its
+        first sample, its log finished."""
         if not self.wait:
             return
         try:
