@@ -131,6 +131,32 @@ def test_multirate_scenario_passes_and_logs_each_component_at_its_rate(multirate
     assert result.errors.mean_q < 1e-3
 
 
+@pytest.mark.parametrize("pure", ["0", "1"], ids=["c", "python"])
+def test_a_plant_slower_than_the_master_step_logs_each_state_at_the_time_it_holds(tmp_path, pure):
+    """The arm stepped every 10 ms under a 2 ms master step holds, after its step at t, the state
+    of t + 10 ms: logged at that time (it was stamped t + 2 ms, and verify failed 'no joint state at
+    that time'), by the C rows and their Python twin alike; verify passes."""
+    log = tmp_path / "slow.mcap"
+    sets = ["dt=0.002", "components.0.period=0.01", "components.1.period=0.002", "duration=1.3"]
+    sets += ["targets=[{t: 0.5, q: [0.0]}, {t: 1.3, q: [1.0]}]", "expect={}"]
+    r = subprocess.run(
+        [sys.executable, "-m", "testbench", "run", str(MULTIRATE), *(f"--set={x}" for x in sets), "-o", str(log)],
+        capture_output=True,
+        text=True,
+        env={**__import__("os").environ, "TESTBENCH_PURE_PYTHON": pure},
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    rec = RecordedRun(log)
+    times = [t for t, _ in rec._messages("/arm/joint_state")]
+    assert times == [k * 10 * MS for k in range(131)]
+    states = rec.joint_states()
+    assert np.array_equal(np.round(states["t"] * 1e9).astype(np.int64), np.array(times))  # (its "t" field too)
+    v = subprocess.run([sys.executable, "-m", "testbench", "verify", str(log)], capture_output=True, text=True)
+    assert v.returncode == 0, v.stdout
+    io = [t for t, _ in rec._messages("/ctrl/io")]
+    assert io[:3] == [0, 2 * MS, 4 * MS]  # (a component's I/O at its step's start, as before)
+
+
 def test_a_system_of_plant_and_controller_equals_the_shorthand(tmp_path):
     """The shorthand written as a components: list (same names, one rate): the same run, bit for bit."""
     data = scenario.parse_yaml(TABLE1.read_text(), str(TABLE1))[0]

@@ -267,8 +267,10 @@ class McapLogger:
         k = (t_ns - self._t0_ns) // self._h_ns - 1  # the master step that just ended
         for rate, _, _, js, batch in self._per_step:
             if rate is None or k < 0 or (k - rate[1]) % rate[0] == 0:
-                js["t"] = t_ns * 1e-9
-                batch.append((t_ns, orjson.dumps(js, option=NUMPY_OPTION)))
+                # (a component stepping every `every` steps holds the state of its own step's end)
+                t_held = t_ns + (rate[0] - 1) * self._h_ns if rate is not None and k >= 0 else t_ns
+                js["t"] = t_held * 1e-9
+                batch.append((t_held, orjson.dumps(js, option=NUMPY_OPTION)))
         if k >= 0:
             # the step that just ended started at t - h: its inputs are still in the input buffer
             t_step = t_ns - self._h_ns

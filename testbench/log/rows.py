@@ -68,12 +68,19 @@ class JsonRows:
         self._topics: list = []
         self._block: np.ndarray | None = None  # laid out at the first sample
         self._rows = 0
+        # the times a component that steps every `every` master steps holds after its step (the
+        # end of its own period, t + every h, not of the master step), a cell each: every -> index
+        self._ends: dict[int, int] = {}
+        self._end_times = np.zeros(0)
 
     def add(self, message: dict, time: str, rate: tuple[int, int] | None, at_t0: bool, channel: int, count) -> None:
         """A topic: message as the twin dumps it, its "t" the step's "end" or "start"; rate: the
         (every, phase) of a component that does not step each master step; at_t0: also logged at
         t0 (k = -1); its messages go to the writer's channel, and count(n) is told how many."""
         self._topics.append([message, time, rate, at_t0, channel, count, None])
+        if time == "end" and rate is not None and rate[0] > 1 and rate[0] not in self._ends:
+            self._ends[rate[0]] = len(self._ends)
+            self._end_times = self._np.zeros(len(self._ends))
         self._block = None
 
     @staticmethod
@@ -106,6 +113,8 @@ class JsonRows:
         topic's template, and the block."""
         np = self._np
         spans: dict[int, list] = {}  # id(root buffer) -> [root, [(first, end) elements]]
+        if self._ends:
+            spans[id(self._end_times)] = [self._end_times, [(0, len(self._end_times))]]
         for topic in self._topics:
             for view in self._views(topic[0]):
                 root, first = self._root(view)
@@ -145,7 +154,10 @@ class JsonRows:
                 literal(b"{")
                 for i, (key, value) in enumerate(obj.items()):
                     literal((b"," if i else b"") + orjson.dumps(key) + b":")
-                    if top and key == "t":
+                    if top and key == "t" and topic[1] == "end" and (topic[2] or (1, 0))[0] > 1:
+                        j = self._ends[topic[2][0]]
+                        pieces.append((*cells(self._end_times[j : j + 1]), 0))  # (its own period's end)
+                    elif top and key == "t":
                         col = 0 if topic[1] == "end" else 1
                         pieces.append((col, col + 1, 0))
                     elif isinstance(value, dict):
@@ -166,6 +178,8 @@ class JsonRows:
         if self._rows == self.capacity:
             self.flush()
         k = (t_ns - self.t0_ns) // self.h_ns - 1
+        for every, j in self._ends.items():  # (as the twin writes it: t_ns * 1e-9 of an exact int)
+            self._end_times[j] = (t_ns + (every - 1) * self.h_ns if k >= 0 else t_ns) * 1e-9
         speedups.snapshot(self._block, self._rows, t_ns, self.h_ns, k, self._sources_t)
         self._rows += 1
 
@@ -185,8 +199,10 @@ class JsonRows:
                 every, phase = rate if rate is not None else (1, 0)
                 first = 0 if k0 >= 0 else 1  # the row of k = 0
                 rows = ([0] if k0 < 0 and at_t0 else []) + list(range(first + (phase - (k0 + first)) % every, n, every))
-                end = 1 if time == "end" else 0
-                chosen[key] = (rows, [self.t0_ns + (k0 + i + end) * self.h_ns for i in rows])
+                # log time: the end of the master step, or of the component's own step (every h)
+                end = (every if rate is not None else 1) if time == "end" else 0
+                t0, h = self.t0_ns, self.h_ns
+                chosen[key] = (rows, [t0 + (k0 + i + end) * h if k0 + i >= 0 else t0 for i in rows])
             rows, times = chosen[key]
             if rows:
                 self.writer.add_messages(channel, speedups.RowBatch(cells, template, rows, times))
