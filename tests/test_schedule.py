@@ -100,3 +100,65 @@ def test_the_text_report_shows_the_analysis_beside_the_measured_load(built_fmus,
     r = run_cli("run", TABLE1, "-o", tmp_path / "t.mcap")
     line = next(x for x in r.stdout.splitlines() if x.startswith("CAN can0:"))
     assert "8780 frames sent" in line and "analysis: needs 14 %" in line and "SENSOR_1 0.405 of 2.000 ms" in line
+
+
+MULTIRATE = ROOT / "scenarios" / "systems" / "table1_multirate.yaml"
+
+
+def _frames_by_id(log) -> dict[int, list[int]]:
+    import json
+
+    from testbench.log.index import read_topics
+
+    _, topics = read_topics(log, ["/can/frames"])
+    out: dict[int, list[int]] = {}
+    for t, data in topics["/can/frames"]:
+        out.setdefault(json.loads(data)["id"], []).append(t)
+    return out
+
+
+@pytest.mark.parametrize(
+    "bitrate, dt",
+    [(100_000, 0.001), (125_000, 0.001), (250_000, 0.0005), (500_000, 0.0002), (1_000_000, 0.001)],
+    ids=["100k-1ms", "125k-1ms", "250k-0.5ms", "500k-0.2ms", "1M-1ms"],
+)
+def test_a_frame_longer_than_a_steps_bits_is_sent_across_steps_as_the_analysis_says(built_fmus, tmp_path, bitrate, dt):
+    """At 100 kbit/s a 1 ms step carries 100 bits and an 8-byte frame needs 135: it goes on the wire
+    when the bus is idle and takes the next step's bits too, as a real bus sends it (it was never
+    sent: 330 lost, 3,064 deferred, while the analysis said the bus needs 18 %).  Run and analysis
+    agree: every frame of the 1 Mbit/s run is sent, each no later than the analysis's worst-case
+    response time (plus the step it is sent on) after it is sent at 1 Mbit/s, the measured load is
+    the analysis's, and a schedulable bus has no overload event."""
+    sets = [f"dt={dt}", "components.0.period=0.01", "components.1.period=0.01", "duration=2.0"]
+    sets += ["targets=[{t: 0.5, q: [0.0]}, {t: 1.25, q: [1.37], v: [0.35]}, {t: 2.0, q: [-1.18]}]", "expect={}"]
+    args = [x for s in sets for x in ("--set", s)]
+    fast = tmp_path / "fast.mcap"
+    assert run_cli("run", MULTIRATE, *args, "--set", "can.bitrate=1000000", "-o", fast).returncode == 0
+    log = tmp_path / "slow.mcap"
+    r = run_cli("run", MULTIRATE, *args, "--set", f"can.bitrate={bitrate}", "-o", log, "--json")
+    import json
+
+    out = json.loads(r.stdout)
+    assert r.returncode == 0 and out["verdict"] == "pass", out.get("checks")
+    bus = out["can"]["summary"]["buses"]["can0"]
+    (analysis,) = out["can"]["schedule"]
+    assert analysis["schedulable"] and bus["overflow"] == 0
+    assert out["event_counts"].get("bus_overload", 0) == 0
+    assert abs(bus["mean_load"] - analysis["load"]) < 0.05 * analysis["load"], (bus, analysis["load"])
+    sent, reference = _frames_by_id(log), _frames_by_id(fast)
+    master, _, _ = build_master(scenario.load(MULTIRATE, [*sets, f"can.bitrate={bitrate}"]))
+    (bus_schedule,) = master.transport.schedules
+    response: dict[int, float] = {}  # frame ID -> the analysis's worst-case response, ns
+    for f in bus_schedule.frames:
+        response[f.frame_id] = max(response.get(f.frame_id, 0.0), f.response_s * 1e9)
+    end = 2.0e9
+    assert set(sent) == set(reference)
+    for frame_id, times in sent.items():
+        bound = response[frame_id] + dt * 1e9  # (its worst response, and the step it waits for)
+        due = [t for t in reference[frame_id] if t <= end - bound]  # (not still queued when the run ends)
+        assert len(due) <= len(times) <= len(reference[frame_id]), frame_id  # none lost
+        delays = [a - b for a, b in zip(times, due, strict=False)]
+        # (from the second period on: the start sends every node's initial frames at once as well,
+        # a burst beyond the analysis's periodic releases)
+        steady = [d for d, t in zip(delays, due, strict=False) if t >= 10_000_000]
+        assert min(delays) >= 0 and max(steady) <= bound, (frame_id, max(steady), bound)

@@ -197,6 +197,13 @@ PyTypeObject BusBudgetType = {
     .tp_members = BusBudget_members,
 };
 
+/* A frame fits this step's bits, or is longer than a step and the bus is idle at the step's
+   start (nothing carried in, nothing sent yet): it then goes on into the next steps, as a real bus
+   sends it.  (budget.py's budget_fits is its twin.) */
+static inline int budget_fits(const BusBudget *bus, double bits) {
+    return bus->bits_left >= bits || (bits > bus->bits_per_step && bus->bits_left >= bus->bits_per_step);
+}
+
 PyObject *close_budgets(PyObject *self, PyObject *buses) {
     (void)self;  /* (the C-API signature's) */
     /* close_budgets(buses): the step's accounting, as CanNetwork.begin_step does it */
@@ -206,10 +213,14 @@ PyObject *close_budgets(PyObject *self, PyObject *buses) {
         if (!PyObject_TypeCheck(o, &BusBudgetType)) { PyErr_SetString(PyExc_TypeError, "BusBudget expected"); return NULL; }
         BusBudget *b = (BusBudget *)o;
         double used = b->bits_per_step - b->bits_left;
+        /* a frame longer than a step's bits is on the wire into the next steps: the step is full,
+           and what is left of the frame is spent from the next step's bits */
+        double carried = used > b->bits_per_step ? used - b->bits_per_step : 0.0;
+        if (carried > 0) used = b->bits_per_step;
         b->bits_total += used;
         b->steps += 1;
         if (used > b->bits_max) b->bits_max = used;
-        b->bits_left = b->bits_per_step;
+        b->bits_left = b->bits_per_step - carried;
     }
     Py_RETURN_NONE;
 }
@@ -519,7 +530,7 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
         PyObject *msg = new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, f->bus_name, f->fd);
         if (!msg) return -1;
         BusBudget *bus = (BusBudget *)f->bus;
-        if (!(bus->bits_left >= f->bits)) {
+        if (!budget_fits(bus, f->bits)) {
             *index = i;
             *code = flags ? TX_DEFER_SATURATED : TX_DEFER;
             *out_msg = msg;

@@ -44,16 +44,27 @@ class BitBudget(_Base):
         }
 
 
+def budget_fits(bus, bits: float) -> bool:
+    """A frame of ``bits`` fits this step's budget, or is longer than a step and the bus is idle
+    at the step's start (nothing carried in, nothing sent yet): it then goes on into the next
+    steps, as a real bus sends it (the C twin: can.c's budget_fits)."""
+    return bus.bits_left >= bits or (bits > bus.bits_per_step and bus.bits_left >= bus.bits_per_step)
+
+
 def py_close_budgets(buses: tuple) -> None:
-    """Close the step's bit budgets: each bus's bits used are counted and its budget refilled
-    (the C twin: _speedups' close_budgets, testbench/_speedups/can.c)."""
+    """Close the step's bit budgets: each bus's bits used are counted and its budget refilled,
+    less what a frame longer than a step still has on the wire (the C twin: _speedups'
+    close_budgets, testbench/_speedups/can.c)."""
     for b in buses:
         used = b.bits_per_step - b.bits_left
+        carried = used - b.bits_per_step if used > b.bits_per_step else 0.0
+        if carried > 0:
+            used = b.bits_per_step
         b.bits_total += used
         b.steps += 1
         if used > b.bits_max:
             b.bits_max = used
-        b.bits_left = b.bits_per_step
+        b.bits_left = b.bits_per_step - carried
 
 
 close_budgets = speedups.close_budgets if speedups is not None else py_close_budgets

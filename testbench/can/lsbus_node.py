@@ -38,7 +38,7 @@ import can
 
 from ..errors import RunFailed
 from . import lsbus
-from .budget import BitBudget
+from .budget import BitBudget, budget_fits
 from .schedule import frame_bits
 
 if TYPE_CHECKING:
@@ -235,7 +235,7 @@ class LsBusNode:
         bus = a.bus
         # it loses arbitration to a frame of a lower ID still waiting for the bus (and waits behind
         # one of its own ID, sent first), or when the step's bits are spent
-        lost = bus.bits_left < bits or any(w[0].arbitration_id <= op.id for w in bus.deferred)
+        lost = not budget_fits(bus, bits) or any(w[0].arbitration_id <= op.id for w in bus.deferred)
         if not lost:
             net.put(bus, msg, a.confirming, self.name, bits)
         elif a.discard_on_loss or not net.defer(bus, msg, a.confirming, self.name):

@@ -35,7 +35,7 @@ from typing import Any
 import can
 
 from ..errors import BadInput
-from .budget import BitBudget, close_budgets
+from .budget import BitBudget, budget_fits, close_budgets
 from .codec import FrameCodec
 
 # (the network's settings, imported from here as before)
@@ -70,6 +70,7 @@ class CanNetwork:
         self.dropped = 0
         self.corrupted = 0
         self._overload_steps = 0
+        self._deadlines: dict[int, int] = {}  # frame ID -> its deadline, ns (set with the schedules)
         self.master: Any = None  # the Master, from bind() on (typed loosely: master.py imports this module)
         self.shared: SharedBus | None = None  # hardware in the loop: the process's one handle
         self.now_ns = 0
@@ -510,6 +511,11 @@ class CanNetwork:
                             self.data_ratio,
                         )
                     )
+        # each frame's deadline, its period (the analysis's): a frame still waiting past it is an overload
+        self._deadlines = {}
+        for bus_streams in streams.values():
+            for st in bus_streams:
+                self._deadlines[st.frame_id] = min(st.period_ns, self._deadlines.get(st.frame_id, st.period_ns))
         return [analyse(b, self.config.bitrate, s) for b, s in streams.items() if b != IO_BUS]
 
     def open(self) -> None:
@@ -619,7 +625,7 @@ class CanNetwork:
     def put(self, bus: BitBudget, msg, handle, sender: str, cost: float) -> None:
         """A frame onto a bus (cost: its bits), within this step's bit budget; else it waits for
         the next step."""
-        if bus.bits_left < cost:
+        if not budget_fits(bus, cost):
             self.defer(bus, msg, handle, sender)
             return
         bus.bits_left -= cost
@@ -684,7 +690,13 @@ class CanNetwork:
                     self.put(
                         b, msg, handle, sender, frame_bits(msg.dlc, msg.is_extended_id, msg.is_fd, self.data_ratio)
                     )
-                if b.deferred:
+                # frames waiting behind others (or behind a frame longer than a step still on the
+                # wire) are arbitration; one waiting past its deadline (its period, as the analysis
+                # has it; a step for a frame of no known period, a babbler's) is an overload
+                deadlines = self._deadlines
+                if any(
+                    t_ns - round(m.timestamp * 1e9) >= deadlines.get(m.arbitration_id, h_ns) for m, _, _ in b.deferred
+                ):
                     self._overload_steps += 1
                     self.error_key(
                         ("bus", b.name, "overload"), "bus_overload", {"bus": b.name, "waiting": len(b.deferred)}
