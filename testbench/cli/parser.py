@@ -6,7 +6,7 @@ import argparse
 
 from .common import Parser, isolation_options, live_option
 from .compare import cmd_compare
-from .export import cmd_export
+from .export import cmd_export, cmd_ssp
 from .fmus import cmd_fmus
 from .foxglove import cmd_foxglove_layout
 from .hil import cmd_hil, cmd_node, cmd_rehearse
@@ -347,6 +347,22 @@ def make_parser() -> argparse.ArgumentParser:
         "--relative", action="store_true", help="times from the run's start (0), not from its wall-clock start"
     )
     ex.set_defaults(func=cmd_export)
+
+    sp = sub.add_parser(
+        "ssp",
+        help="write a scenario's system as an SSP archive (libcosim, OMSimulator)",
+        description="Write the scenario's system of FMUs as an SSP 1.0 archive: each FMU component with its FMU, "
+        "connectors (type, unit) and parameter values (.ssv), every wired element as a connection (a linear "
+        "transformation where the input reads factor * source + offset), the FMUs' units, the step (OSP's "
+        "FixedStepAlgorithm) and the duration; and beside it FILE.yaml, the scenario that runs the export "
+        "as the original runs (its targets, impulses, bus, expectations, component periods).  A Pinocchio "
+        "plant is no FMU and is refused (the 1-DOF arm as an FMU: fmu: arm1dof_plant).  Exit 0 written, "
+        "2 bad input.",
+    )
+    sp.add_argument("scenario", metavar="SCENARIO")
+    sp.add_argument("-o", "--output", metavar="FILE.ssp", help="the archive (default: runs/<scenario file stem>.ssp)")
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario value (repeatable)")
+    sp.set_defaults(func=cmd_ssp)
 
     rp = sub.add_parser(
         "report",
