@@ -98,6 +98,48 @@ def test_runs_on_a_dask_cluster_give_the_local_pools_metrics(cluster, tmp_path):
     assert all((tmp_path / "dask" / "runs" / f"{r['id']}.mcap").is_file() for r in a)
 
 
+def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(cluster, tmp_path):
+    """As with the local pool: the first signal dispatches nothing more, the second asks the runs in
+    flight to stop after their step; their logs, finished as interrupted, come back; the others are
+    not run; exit 130."""
+    import signal
+
+    from distributed import Client
+
+    from testbench.log.recorded import RecordedRun
+
+    address, _ = cluster
+    sweep = tmp_path / "long.yaml"
+    sweep.write_text(
+        f"base: {TABLE1}\nduration: 300.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11, 12, 13]}}}}\n"
+    )
+    out = tmp_path / "out"
+    p = subprocess.Popen(
+        [sys.executable, "-m", "testbench", "sweep", str(sweep), "-o", str(out), "--dask", address, "--json"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    with Client(address, timeout="30s") as client:
+        deadline = time.monotonic() + 120
+        while sum(1 for keys in client.processing().values() if keys) < 2:
+            assert time.monotonic() < deadline and p.poll() is None, "the two workers never ran at once"
+            time.sleep(0.05)
+    time.sleep(1.0)  # (both stepping)
+    p.send_signal(signal.SIGTERM)
+    time.sleep(0.5)
+    p.send_signal(signal.SIGTERM)
+    stdout, stderr = p.communicate(timeout=180)
+    assert p.returncode == 130, stdout + stderr
+    rows = json.loads((out / "summary.json").read_text())["rows"]
+    verdicts = sorted(r["verdict"] for r in rows)
+    assert verdicts == ["interrupted", "interrupted", "not run", "not run"], [(r["verdict"], r["reason"]) for r in rows]
+    for r in rows:
+        if r["verdict"] == "interrupted":
+            rec = RecordedRun(out / "runs" / f"{r['id']}.mcap")  # (fetched back, finished)
+            assert rec.complete and rec.status == "interrupted" and "cut short" in rec.meta["reason"]
+
+
 def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
     from distributed import Client
 
@@ -131,7 +173,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
             time.sleep(0.02)
         procs[1].kill()  # one of the two workers, while both run
     out, err = p.communicate(timeout=300)
-    assert p.returncode == 0, out + err
+    assert p.returncode == 0, out[-1500:] + err[-1500:]
     rows = json.loads(out)["rows"]
     assert [r["status"] for r in rows] == ["ok"] * 4 and all(r["verdict"] == "pass" for r in rows)
 

@@ -86,6 +86,19 @@ def _keep(sha: str, name: str, data: bytes) -> Path:
     return path
 
 
+def executing(dask_worker) -> list[str]:
+    """(run on each worker by the client) the keys of the tasks it is executing."""
+    return [str(ts.key) for ts in dask_worker.state.executing]
+
+
+def cut_short() -> bool:
+    """(run on each worker by the client, beside the task) ask the run in flight to stop after its
+    step, its log finished as interrupted, as the local pool's SIGTERM asks; False when none runs."""
+    from ..master import interrupt
+
+    return interrupt("the campaign was cut short (a second signal)")
+
+
 def run_remote(task: dict, loaded: bytes, table: dict[str, list[str]], blobs: dict[str, bytes], logs_url):
     """One run on a worker: the files materialized by content, the run with them only, its log
     in the worker's cache (to be fetched) or put at ``logs_url``.  The row, with ``_fetch`` where
@@ -218,6 +231,14 @@ def run_dask(
             )
         where = {f.key: i for i, f in enumerate(futures)}
         again: dict[int, int] = {}  # task -> times run again (its log lost with its worker)
+
+        def run_again(i: int) -> None:
+            again[i] = again.get(i, 0) + 1
+            fn, extra = (run_one, ()) if loaded is None else (run_remote, (loaded[i], *args))
+            fut = client.submit(fn, tasks[i], *extra, key=f"{key[i]}-again-{again[i]}", pure=False, retries=2)
+            where[fut.key], pending[fut.key] = i, fut
+            done.add(fut)
+
         pending = {f.key: f for f in futures}
         rows: list[dict | None] = [None] * len(tasks)
         done = as_completed(futures)
@@ -226,8 +247,10 @@ def run_dask(
         while pending:
             if stop is not None and stop.level > level:
                 level = stop.level
-                running = set() if level >= 2 else {k for keys in client.processing().values() for k in keys}
+                running = _on_workers(client, executing, {})
                 client.cancel([f for k, f in pending.items() if not f.done() and k not in running])
+                if level >= 2:  # the runs in flight stop after their step; their logs come back finished
+                    _on_workers(client, cut_short, {})
             batch = [f for f in done.next_batch(block=False) if f.key in pending]
             if not batch:
                 if level and all(f.cancelled() for f in pending.values()):
@@ -238,6 +261,8 @@ def run_dask(
                 pending.pop(fut.key)
                 i = where[fut.key]
                 if fut.cancelled():
+                    if not level and again.get(i, 0) < 2:  # (not by this campaign: the cluster lost it)
+                        run_again(i)
                     continue  # not run
                 try:
                     row = fut.result()
@@ -246,13 +271,7 @@ def run_dask(
                 if "_fetch" in row:
                     lost = _fetch(client, row, stats)
                     if lost and again.get(i, 0) < 2 and not level:  # (run again where a worker is)
-                        again[i] = again.get(i, 0) + 1
-                        assert loaded is not None
-                        fut = client.submit(
-                            run_remote, tasks[i], loaded[i], *args, key=f"{key[i]}-again-{again[i]}", pure=False
-                        )
-                        where[fut.key], pending[fut.key] = i, fut
-                        done.add(fut)
+                        run_again(i)
                         continue
                     if lost:
                         row = error_row(tasks[i], "error", f"on the Dask cluster: {lost}")
@@ -264,6 +283,20 @@ def run_dask(
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def _on_workers(client, fn, default) -> set:
+    """What ``fn`` says on every worker (client.run: beside their tasks), as one set of keys; a
+    worker that cannot say (gone, another version of the package) says nothing."""
+    try:
+        said = client.run(fn, on_error="return")
+    except Exception:  # noqa: BLE001 (a scheduler that went away: the loop says so next)
+        return set(default)
+    out: set = set()
+    for value in said.values():
+        if isinstance(value, list):
+            out.update(value)
+    return out
 
 
 def _scatter(client, files: dict, stats: Shipping) -> tuple[dict[str, list[str]], dict]:
