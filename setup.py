@@ -26,7 +26,11 @@ setup(
         Extension(
             "testbench._speedups",
             [str(SPEEDUPS / "unity.c")],
-            depends=sorted(str(p) for p in SPEEDUPS.glob("*.[ch]") if p.name != "unity.c"),
+            # (and the SHA-256 the ECU variants' C shares: fmus/common/hmac_sha256.h)
+            depends=[
+                *sorted(str(p) for p in SPEEDUPS.glob("*.[ch]") if p.name != "unity.c"),
+                "fmus/common/hmac_sha256.h",
+            ],
             extra_compile_args=CFLAGS,
         )
     ],

@@ -25,6 +25,7 @@ import plant as plants
 from . import ecubuild, fmubuild, shipped
 from .can import schedule
 from .can.network import CanConfig, CanNetwork, Fault, load_dbc
+from .can.secoc import SecocConfig, load_key
 from .components import Component
 from .components.fmu import FMUComponent
 from .components.fmu.events import read_bus_terminals
@@ -655,6 +656,7 @@ def can_config(loaded: LoadedScenario) -> CanConfig:
         if f.bus is not None and f.bus not in c.buses:
             raise loaded.error(("can", "faults", i, "bus"), f"no bus {f.bus!r} (buses: {', '.join(c.buses)})")
     return CanConfig(
+        secoc=secoc_config(loaded),
         interface=spec.bus,
         dbc=Path(dbc),
         signals=dict(c.signals),
@@ -672,6 +674,36 @@ def can_config(loaded: LoadedScenario) -> CanConfig:
         watchdog_action=c.watchdog.action if c.watchdog is not None else "continue",
         faults=faults,
     )
+
+
+def secoc_config(loaded: LoadedScenario) -> SecocConfig | None:
+    """can.secoc with its key read (BadInput at can.secoc.key naming the file)."""
+    sec = loaded.spec.can.secoc
+    if sec is None:
+        return None
+    p = Path(sec.key).expanduser()
+    path = p if p.is_absolute() else loaded.path.parent / p
+    if sec.freshness_bits - sec.trip_bits < 2 or sec.freshness_bits - sec.trip_bits > 32:
+        raise loaded.error(
+            ("can", "secoc", "trip_bits"),
+            f"freshness_bits - trip_bits is the message counter's bits: 2 to 32, not {sec.freshness_bits - sec.trip_bits}",
+        )
+    try:
+        key = load_key(path)
+    except BadInput as e:
+        raise loaded.error(("can", "secoc", "key"), str(e)) from None
+    return SecocConfig(key, path, tuple(sec.messages), sec.mac_bits, sec.freshness_bits, sec.trip_bits, sec.trip)
+
+
+def refuse_secoc(loaded: LoadedScenario) -> None:
+    """A rehearsal's or hardware-in-the-loop run's processes do not agree a trip counter yet, and
+    its nodes send through codecs of their own: secured frames there are refused, not faked."""
+    if loaded.spec.can.secoc is not None:
+        raise loaded.error(
+            ("can", "secoc"),
+            "secured frames run in testbench run and sweep; a rehearsal or hardware-in-the-loop run does not "
+            "secure its nodes' frames yet",
+        )
 
 
 def can_network(loaded: LoadedScenario) -> CanNetwork:

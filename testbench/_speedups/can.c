@@ -161,7 +161,111 @@ static int parse_layout(Layout *L, int dlc, PyObject *counter, int checksum_byte
     L->checksum_byte = checksum_byte;
     if (L->protected_ && checksum_byte >= dlc) { PyErr_SetString(PyExc_ValueError, "checksum byte"); return -1; }
     L->crc_seed = crc_seed;
+    L->sec.on = 0;
+    L->sec.wire = dlc;
     return 0;
+}
+
+/* ---------------------------------------------------------------------------------------------
+   SecOC (testbench/can/secoc.py, the twin): after the authentic payload a trailer of fbits + mbits
+   bits, most significant first: the truncated freshness value (the trip counter's low tbits, the
+   message counter's low cbits), the MAC's mbits most significant bits, zeros to the byte; then
+   zero padding to the wire length.  MAC: HMAC-SHA256 over the data ID (4 bytes big-endian), the
+   payload and the full freshness value (trip << 32 | counter, 8 bytes big-endian). */
+
+/* sec: None, or (key, wire, freshness_bits, trip_bits, mac_bits, trip, data_id) */
+static int parse_secoc(Layout *L, PyObject *sec) {
+    if (sec == NULL || sec == Py_None) return 0;
+    Secoc *s = &L->sec;
+    const char *key;
+    Py_ssize_t nkey;
+    unsigned int trip;
+    unsigned long data_id;
+    if (!PyArg_ParseTuple(sec, "y#iiiiIk", &key, &nkey, &s->wire, &s->fbits, &s->tbits, &s->mbits, &trip, &data_id))
+        return -1;
+    s->cbits = s->fbits - s->tbits;
+    s->trailer = (s->fbits + s->mbits + 7) / 8;
+    if (s->mbits < 1 || s->mbits > 256 || s->tbits < 0 || s->tbits > 32 || s->cbits < 2 || s->cbits > 32 ||
+        s->wire < L->dlc + s->trailer || s->wire > MAX_DLC || nkey < 1) {
+        PyErr_SetString(PyExc_ValueError, "SecOC layout: bit lengths or the wire length out of range");
+        return -1;
+    }
+    s->pad_shift = 8 * s->trailer - s->fbits - s->mbits;
+    s->trip = trip;
+    s->trip_tag = s->tbits ? trip & (uint32_t)((1ull << s->tbits) - 1) : 0;
+    s->data_id = (uint32_t)data_id;
+    s->cmask = (1ull << s->cbits) - 1;
+    tb_hmac_init(&s->key, (const unsigned char *)key, (size_t)nkey);
+    s->on = 1;
+    return 0;
+}
+
+static inline int wire_of(const Layout *L) { return L->sec.on ? L->sec.wire : L->dlc; }
+
+static inline void put_bits(uint8_t *d, int *pos, uint64_t v, int n) { /* n bits of v, most significant first */
+    for (int i = n - 1; i >= 0; i--, (*pos)++)
+        if ((v >> i) & 1) d[*pos / 8] |= (uint8_t)(0x80 >> (*pos % 8));
+}
+
+static inline uint64_t get_bits(const uint8_t *d, int *pos, int n) {
+    uint64_t v = 0;
+    for (int i = 0; i < n; i++, (*pos)++) v = (v << 1) | ((d[*pos / 8] >> (7 - *pos % 8)) & 1);
+    return v;
+}
+
+static void secoc_mac(const Layout *L, const uint8_t *d, uint64_t counter, unsigned char mac[32]) {
+    const Secoc *s = &L->sec;
+    unsigned char id[4], fv[8];
+    uint64_t full = ((uint64_t)s->trip << 32) | (counter & 0xFFFFFFFFull);
+    for (int i = 0; i < 4; i++) id[i] = (unsigned char)(s->data_id >> (24 - 8 * i));
+    for (int i = 0; i < 8; i++) fv[i] = (unsigned char)(full >> (56 - 8 * i));
+    tb_hmac3(&s->key, id, 4, d, (size_t)L->dlc, fv, 8, mac);
+}
+
+/* the trailer and padding after the dlc payload bytes of d, for message counter counter */
+static void secoc_protect(const Layout *L, uint8_t *d, uint64_t counter) {
+    const Secoc *s = &L->sec;
+    unsigned char mac[32];
+    secoc_mac(L, d, counter, mac);
+    uint8_t *t = d + L->dlc;
+    memset(t, 0, (size_t)(s->wire - L->dlc));
+    int pos = 0;
+    put_bits(t, &pos, ((uint64_t)s->trip_tag << s->cbits) | (counter & s->cmask), s->fbits);
+    for (int left = s->mbits, i = 0; left > 0; left -= 8, i++) put_bits(t, &pos, mac[i] >> (left < 8 ? 8 - left : 0), left < 8 ? left : 8);
+}
+
+/* 0 fresh and authentic (*counter set), 5 not fresh, 4 the MAC fails; last: -1 for none yet */
+static int secoc_verify(const Layout *L, const uint8_t *d, long long last, long long *counter) {
+    const Secoc *s = &L->sec;
+    const uint8_t *t = d + L->dlc;
+    int pos = 0;
+    uint64_t fv = get_bits(t, &pos, s->fbits);
+    if ((fv >> s->cbits) != s->trip_tag) return 5;  /* another run's trip */
+    uint64_t delta = ((fv & s->cmask) - (uint64_t)last) & s->cmask;
+    if (delta == 0 || delta > (s->cmask >> 1) + 1) return 5;  /* not ahead of the last accepted */
+    long long n = last + (long long)delta;
+    if (n >> 32) return 5;
+    unsigned char mac[32];
+    secoc_mac(L, d, (uint64_t)n, mac);
+    for (int left = s->mbits, i = 0; left > 0; left -= 8, i++) {
+        int k = left < 8 ? left : 8;
+        if (get_bits(t, &pos, k) != (uint64_t)(mac[i] >> (8 - k))) return 4;
+    }
+    *counter = n;
+    return 0;
+}
+
+PyObject *hmac_sha256(PyObject *self, PyObject *args) {
+    (void)self;  /* (the C-API signature's) */
+    /* hmac_sha256(key, data) -> bytes: for the tests (against hashlib and hmac) */
+    const char *key, *data;
+    Py_ssize_t nkey, ndata;
+    if (!PyArg_ParseTuple(args, "y#y#", &key, &nkey, &data, &ndata)) return NULL;
+    TbHmacKey k;
+    unsigned char out[32];
+    tb_hmac_init(&k, (const unsigned char *)key, (size_t)nkey);
+    tb_hmac3(&k, (const unsigned char *)data, (size_t)ndata, NULL, 0, NULL, 0, out);
+    return PyBytes_FromStringAndSize((const char *)out, 32);
 }
 
 static inline uint8_t crc_of(const Layout *L, const uint8_t *d) {
@@ -306,17 +410,18 @@ static void TxFrame_dealloc(TxFrame *self) {
 static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
     /* (dlc, signals, counter | None, checksum_byte | -1, crc_seed, frame_id, extended, period,
-        on_change, bits, bus, bus_name[, fd]) */
+        on_change, bits, bus, bus_name[, fd[, secoc | None]]) */
     int dlc, checksum_byte, crc_seed, extended, on_change, fd = 0;
     long long period;
     double bits;
-    PyObject *signals, *counter, *frame_id, *bus, *bus_name;
-    if (!PyArg_ParseTuple(args, "iOOiiO!pLpdOU|p", &dlc, &signals, &counter, &checksum_byte, &crc_seed,
-                          &PyLong_Type, &frame_id, &extended, &period, &on_change, &bits, &bus, &bus_name, &fd))
+    PyObject *signals, *counter, *frame_id, *bus, *bus_name, *sec = NULL;
+    if (!PyArg_ParseTuple(args, "iOOiiO!pLpdOU|pO", &dlc, &signals, &counter, &checksum_byte, &crc_seed,
+                          &PyLong_Type, &frame_id, &extended, &period, &on_change, &bits, &bus, &bus_name, &fd, &sec))
         return -1;
     self->fd = fd;
     if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return -1; }
     if (parse_layout(&self->L, dlc, counter, checksum_byte, crc_seed) < 0) return -1;
+    if (parse_secoc(&self->L, sec) < 0) return -1;
     if (parse_signals(signals, &self->sig, &self->nsig, 0, dlc) < 0) return -1;
     /* distinct sources, sorted, as network._Tx.src */
     self->src = PyMem_Calloc(self->nsig ? self->nsig : 1, sizeof(int));
@@ -338,7 +443,7 @@ static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
     self->bits = bits;
     self->extended = extended;
     Py_INCREF(frame_id); self->frame_id = frame_id;
-    self->dlc_obj = PyLong_FromLong(dlc);
+    self->dlc_obj = PyLong_FromLong(wire_of(&self->L));
     if (!PyObject_TypeCheck(bus, &BusBudgetType)) { PyErr_SetString(PyExc_TypeError, "bus must be a BusBudget"); return -1; }
     Py_INCREF(bus); self->bus = bus;
     Py_INCREF(bus_name); self->bus_name = bus_name;
@@ -408,6 +513,24 @@ static PyObject *TxFrame_encode(TxFrame *self, PyObject *args) {
     return Py_BuildValue("(Ni)", ba, flags);
 }
 
+static PyObject *TxFrame_protect(TxFrame *self, PyObject *args) {
+    /* protect(payload, counter) -> bytearray: the secured frame of an authentic payload, as
+       secoc.Secured.protect (for the tests) */
+    Py_buffer b;
+    long long counter;
+    if (!PyArg_ParseTuple(args, "y*L", &b, &counter)) return NULL;
+    if (!self->L.sec.on || b.len != self->L.dlc) {
+        PyBuffer_Release(&b);
+        PyErr_SetString(PyExc_ValueError, "protect: a secured frame's payload expected");
+        return NULL;
+    }
+    uint8_t out[MAX_DLC];
+    memcpy(out, b.buf, (size_t)b.len);
+    PyBuffer_Release(&b);
+    secoc_protect(&self->L, out, (uint64_t)counter);
+    return PyByteArray_FromStringAndSize((const char *)out, self->L.sec.wire);
+}
+
 static PyObject *TxFrame_bind(TxFrame *self, PyObject *args) {
     /* bind(values, routes, handle, send): the output buffer (float64, contiguous), and either the
        lockstep handle's route cache and the handle, or None, None and a send callable */
@@ -438,6 +561,7 @@ static PyObject *TxFrame_bind(TxFrame *self, PyObject *args) {
 
 static PyMemberDef TxFrame_members[] = {
     {"counter", T_LONGLONG, offsetof(TxFrame, counter), 0, "the rolling counter the next frame carries"},
+    {"fv", T_LONGLONG, offsetof(TxFrame, fv), 0, "SecOC: the message counter of the next frame's freshness value"},
     {"period", T_LONGLONG, offsetof(TxFrame, period), READONLY, "steps between cyclic sends"},
     {"bits", T_DOUBLE, offsetof(TxFrame, bits), READONLY, "bits on the wire (arbitration-phase bit times)"},
     {NULL}};
@@ -445,6 +569,7 @@ static PyMemberDef TxFrame_members[] = {
 static PyMethodDef TxFrame_methods[] = {
     {"encode", (PyCFunction)TxFrame_encode, METH_VARARGS, "encode(values, counter) -> (bytearray, flags)"},
     {"bind", (PyCFunction)TxFrame_bind, METH_VARARGS, "bind(values, routes, handle, send)"},
+    {"protect", (PyCFunction)TxFrame_protect, METH_VARARGS, "protect(payload, counter) -> the secured frame"},
     {NULL}};
 
 PyTypeObject TxFrameType = {
@@ -525,7 +650,8 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
         if (flags == -2) { PyErr_SetString(PyExc_IndexError, "transmit: output buffer too short"); return -1; }
         if (flags < 0) { *index = i; *code = TX_NONFINITE; return 1; }
         f->counter = (f->counter + 1) & (long long)f->L.counter_mask;
-        PyObject *data = PyByteArray_FromStringAndSize((const char *)payload, f->L.dlc);
+        if (f->L.sec.on) secoc_protect(&f->L, payload, (uint64_t)f->fv++);
+        PyObject *data = PyByteArray_FromStringAndSize((const char *)payload, wire_of(&f->L));
         if (!data) return -1;
         PyObject *msg = new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, f->bus_name, f->fd);
         if (!msg) return -1;
@@ -683,12 +809,14 @@ static void RxFrame_dealloc(RxFrame *self) {
 
 static int RxFrame_init(RxFrame *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
-    /* (dlc, signals, counter | None, checksum_byte | -1, crc_seed, inputs) */
+    /* (dlc, signals, counter | None, checksum_byte | -1, crc_seed, inputs[, secoc | None]) */
     int dlc, checksum_byte, crc_seed;
-    PyObject *signals, *counter, *inputs;
-    if (!PyArg_ParseTuple(args, "iOOiiO", &dlc, &signals, &counter, &checksum_byte, &crc_seed, &inputs)) return -1;
+    PyObject *signals, *counter, *inputs, *sec = NULL;
+    if (!PyArg_ParseTuple(args, "iOOiiO|O", &dlc, &signals, &counter, &checksum_byte, &crc_seed, &inputs, &sec))
+        return -1;
     if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return -1; }
     if (parse_layout(&self->L, dlc, counter, checksum_byte, crc_seed) < 0) return -1;
+    if (parse_secoc(&self->L, sec) < 0) return -1;
     if (parse_signals(signals, &self->sig, &self->nsig, 1, dlc) < 0) return -1;
     if (self->nsig > 64) { PyErr_SetString(PyExc_ValueError, "at most 64 signals a frame"); return -1; }
     if (PyObject_GetBuffer(inputs, &self->inputs, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
@@ -703,6 +831,7 @@ static int RxFrame_init(RxFrame *self, PyObject *args, PyObject *kw) {
             return -1;
         }
     self->last_counter = -1;
+    self->fv_last = -1;
     return 0;
 }
 
@@ -729,10 +858,16 @@ static inline double signal_value(const Signal *s, const uint8_t *d) {
     return y;
 }
 
-/* 0 ok (values written), 1 bad checksum, 2 repeated counter, 3 out of range, as
-   codec.FrameCodec.compile_receiver's accept */
-static int accept_core(RxFrame *r, const uint8_t *d) { /* d: the frame's dlc bytes */
+/* 0 ok (values written), 1 bad checksum, 2 repeated counter, 3 out of range, 4 MAC, 5 not fresh
+   (SecOC, checked first: nothing else is looked at), as codec.FrameCodec.compile_receiver's accept */
+static int accept_core(RxFrame *r, const uint8_t *d) { /* d: the frame's wire bytes */
     const Layout *L = &r->L;
+    if (L->sec.on) {
+        long long n;
+        int c = secoc_verify(L, d, r->fv_last, &n);
+        if (c) return c;
+        r->fv_last = n;
+    }
     double x[64];
     int in_range = 1;
     for (int i = 0; i < r->nsig && i < 64; i++) {
@@ -765,9 +900,9 @@ static int accept_core(RxFrame *r, const uint8_t *d) { /* d: the frame's dlc byt
 static PyObject *RxFrame_accept(RxFrame *self, PyObject *arg) {
     Py_buffer b;
     if (PyObject_GetBuffer(arg, &b, PyBUF_SIMPLE) < 0) return NULL;
-    if (b.len != self->L.dlc) {
+    if (b.len != wire_of(&self->L)) {
         PyBuffer_Release(&b);
-        PyErr_Format(PyExc_ValueError, "accept: %zd bytes, the frame has %d", b.len, self->L.dlc);
+        PyErr_Format(PyExc_ValueError, "accept: %zd bytes, the frame has %d", b.len, wire_of(&self->L));
         return NULL;
     }
     int code = accept_core(self, (const uint8_t *)b.buf);
@@ -780,6 +915,7 @@ static PyMemberDef RxFrame_members[] = {
     {"lost", T_LONGLONG, offsetof(RxFrame, lost), 0, "frames lost, by the counter's count"},
     {"last_valid", T_LONGLONG, offsetof(RxFrame, last_valid), 0, "step index of the last good frame"},
     {"received", T_LONGLONG, offsetof(RxFrame, received), 0, "good frames"},
+    {"fv_last", T_LONGLONG, offsetof(RxFrame, fv_last), 0, "SecOC: the last accepted message counter (-1: none)"},
     {NULL}};
 
 /* A frame's row for /can/signals (viz/topics.py): [t (s), counter, ...] with each signal's
@@ -793,7 +929,7 @@ long long decode_row_core(RxFrame *self, PyObject *msg, double *out, Py_ssize_t 
     if (!data || !ts || !PyFloat_CheckExact(ts)) return -2;
     Py_ssize_t len;
     const uint8_t *d = payload_of(data, &len);
-    if (!d || len != self->L.dlc) return -2;
+    if (!d || len != wire_of(&self->L)) return -2;
     const Layout *L = &self->L;
     if (L->protected_ && crc_of(L, d) != d[L->checksum_byte]) return -1;
     for (int i = 0; i < self->nsig; i++)
@@ -875,7 +1011,7 @@ static int receive_core(PyObject *seq, Py_ssize_t start, PyObject *rx, long long
         RxFrame *f = (RxFrame *)r;
         Py_ssize_t len;
         const uint8_t *d = payload_of(data, &len);
-        if (!d || len != f->L.dlc) return 1;
+        if (!d || len != wire_of(&f->L)) return 1;
         long long lost = f->lost;
         int c = accept_core(f, d);
         if (c == 0) {

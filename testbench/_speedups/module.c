@@ -116,6 +116,7 @@ static PyMethodDef module_methods[] = {
     {"snapshot", snapshot, METH_VARARGS, "snapshot(block, row, t_ns, h_ns, k, sources): one step's row of JSON topics"},
     {"decode_frames", decode_frames, METH_VARARGS, "decode_frames(frames, decoders, templates, block): /can/signals rows"},
     {"parse_rows", parse_rows, METH_VARARGS, "parse_rows(messages, layout, out) -> bool: a topic's JSON rows into out"},
+    {"hmac_sha256", hmac_sha256, METH_VARARGS, "hmac_sha256(key, data) -> bytes: the C HMAC-SHA256 (for the tests)"},
     {"exp_square", exp_square, METH_VARARGS, "exp_square(out, final, span, alpha, t): the trajectory's outputs"},
     {NULL}};
 

@@ -18,6 +18,7 @@ configure() (can.c).
 #include <string.h>
 #include <signal.h>
 #include <unistd.h>
+#include "../../fmus/common/hmac_sha256.h"  /* (shared with the ECU variant's C: one SHA-256) */
 
 enum { M_TIMESTAMP, M_ID, M_EXT, M_REMOTE, M_ERROR, M_CHANNEL, M_DLC, M_DATA, M_FD, M_RX, M_BRS, M_ESI, M_N };
 
@@ -42,8 +43,20 @@ typedef struct {
     double minimum, maximum;
 } Signal;
 
+/* A secured frame's SecOC layout (testbench/can/secoc.py, the twin): the trailer after the
+   authentic payload, the run's trip counter and the keyed HMAC states. */
 typedef struct {
-    int dlc;
+    int on;
+    int wire;                    /* bytes on the wire: payload, trailer, padding */
+    int fbits, tbits, cbits, mbits, trailer, pad_shift;
+    uint32_t trip, trip_tag, data_id;
+    uint64_t cmask;              /* the message counter's bits in the truncated freshness value */
+    TbHmacKey key;
+} Secoc;
+
+typedef struct {
+    int dlc;  /* the (authentic) payload the signals are laid out in */
+    Secoc sec;
     int has_counter, counter_shift, counter_be;
     Place counter_at;
     uint64_t counter_mask;
@@ -61,6 +74,7 @@ typedef struct {
     double *last;    /* their values when last sent */
     int have_last;
     long long counter;
+    long long fv;    /* SecOC: the message counter the next frame's freshness value carries */
     long long period;
     int on_change;
     double bits;         /* on the wire, the data phase's at its bit rate (fractional for CAN FD) */
@@ -94,6 +108,7 @@ typedef struct {
     int nsig;
     Signal *sig;
     long long last_counter, lost, last_valid, received;
+    long long fv_last;  /* SecOC: the last accepted message counter (-1: none yet) */
     Py_buffer inputs;
     int have_inputs;
 } RxFrame;
@@ -163,5 +178,6 @@ PyObject *decode_frames(PyObject *self, PyObject *args);
 PyObject *parse_rows(PyObject *self, PyObject *args);
 int fmistepper_step(FmiStepper *self, double t, double h);
 PyObject *exp_square(PyObject *self, PyObject *args);
+PyObject *hmac_sha256(PyObject *self, PyObject *args);
 
 #endif

@@ -16,7 +16,8 @@ CPUs and libms) cannot decide which way it goes.  Plant states do land on half s
 arm of seed 000, the quantized torques times h / I put the velocity on a lattice that meets the
 half steps of its signal (docs/decisions/0008-reproducible-across-machines.md); decoding reports a value outside
 the DBC range.  Frames with a ``counter`` signal and an
-8-bit byte-aligned ``checksum`` signal get end-to-end protection (e2e.py).
+8-bit byte-aligned ``checksum`` signal get end-to-end protection (e2e.py); a frame the scenario
+secures (``secure``) carries a SecOC trailer after its payload (secoc.py), checked before the rest.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .e2e import CRC8_TABLE, id_seed
+from .secoc import Secured, SecocConfig
 
 COUNTER, CHECKSUM = "counter", "checksum"
 
@@ -70,13 +72,15 @@ class RxSignal(NamedTuple):
 
 class ReceiverState:
     """What a receiver knows of its frame: the last counter (-1 before the first frame), frames
-    lost by the counter's count, the step of the last good frame, good frames.  (The C receiver,
-    testbench/_speedups/can.c RxFrame, has the same attributes.)"""
+    lost by the counter's count, the step of the last good frame, good frames, and for a secured
+    frame the last accepted SecOC message counter.  (The C receiver, testbench/_speedups/can.c
+    RxFrame, has the same attributes.)"""
 
-    __slots__ = ("last_counter", "last_valid", "lost", "received")
+    __slots__ = ("fv_last", "last_counter", "last_valid", "lost", "received")
 
     def __init__(self) -> None:
         self.last_counter, self.lost, self.last_valid, self.received = -1, 0, -1, 0
+        self.fv_last = -1
 
 
 @dataclass(frozen=True)
@@ -139,6 +143,34 @@ class FrameCodec:
         self.protected: bool = crc is not None
         self.signals: list[SignalLayout] = list(layouts.values())
         self.crc_seed: int = id_seed(self.frame_id)
+        self.secured: Secured | None = None  # SecOC (secure): the trailer after the payload
+        self.wire_dlc: int = self.dlc  # bytes on the wire: the payload, and a secured frame's trailer
+
+    def secure(self, cfg: SecocConfig, can_fd: bool) -> None:
+        """Carry a SecOC trailer after the payload (secoc.py); the frame grows to the next length
+        it can have (a CAN FD length past 8 bytes, ``can_fd``: the bus runs CAN FD).  BadInput
+        naming the frame when it does not fit."""
+        from ..errors import BadInput
+
+        sec = Secured(cfg, self.frame_id, self.is_extended_id, self.dlc, self.is_fd or can_fd, self.name)
+        what = (
+            f"can.secoc: frame {self.name} secured is {self.dlc} + {sec.trailer} bytes "
+            f"({cfg.freshness_bits}-bit freshness value, {cfg.mac_bits}-bit MAC)"
+        )
+        if sec.wire < 0:
+            raise BadInput(f"{what}: past CAN FD's 64; shorten can.secoc.mac_bits or freshness_bits, or the frame")
+        if sec.wire > 8 and not can_fd:
+            raise BadInput(
+                f"{what}: past a classic frame's 8: set can.data_bitrate to send it as CAN FD ({sec.wire} bytes), "
+                f"or shorten can.secoc.mac_bits or freshness_bits"
+            )
+        self.secured = sec
+        self.wire_dlc = sec.wire
+        self.is_fd = self.is_fd or sec.wire > 8
+
+    def c_secoc(self) -> tuple | None:
+        """The SecOC layout as the C TxFrame and RxFrame take it, None for an unsecured frame."""
+        return None if self.secured is None else self.secured.c_secoc()
 
     def _layout(self, s) -> SignalLayout:
         n = self.dlc if hasattr(self, "dlc") else 8
@@ -283,10 +315,20 @@ class FrameCodec:
     def compile_receiver(self, names: list[str], dst: list[int], inputs, state: ReceiverState, decode=None):
         """``accept(d) -> code``: decode, check, and on success write the named signals' values
         into ``inputs[dst[i]]``.  Codes: 0 ok, 1 bad checksum, 2 repeated counter, 3 a value out
-        of the DBC range (nothing written for 1-3).  ``state.last_counter`` and ``state.lost``
-        are updated in place."""
+        of the DBC range, and for a secured frame (checked first) 4 its MAC fails, 5 it is not
+        fresh (nothing written for 1-5).  ``state.last_counter``, ``state.lost`` and
+        ``state.fv_last`` are updated in place."""
         decode = decode or self.compile_decoder(names)  # (one the caller compiled for the same names)
-        lines = ["def accept(d):", "    values, cnt, ok, in_range = decode(d)", "    if not ok:", "        return 1"]
+        lines = ["def accept(d):"]
+        if self.secured is not None:
+            lines += [
+                "    code, fv = verify(d, state.fv_last)",
+                "    if code:",
+                "        return code",
+                "    state.fv_last = fv",
+                f"    d = d[:{self.dlc}]",
+            ]
+        lines += ["    values, cnt, ok, in_range = decode(d)", "    if not ok:", "        return 1"]
         if self.counter is not None:
             lines += [
                 "    last = state.last_counter",
@@ -302,7 +344,8 @@ class FrameCodec:
         for k, i in enumerate(dst):
             lines.append(f"    inputs[{i}] = values[{k}]")
         lines.append("    return 0")
-        return self._compile("\n".join(lines), "accept", decode=decode, inputs=inputs, state=state)
+        verify = self.secured.verify if self.secured is not None else None
+        return self._compile("\n".join(lines), "accept", decode=decode, inputs=inputs, state=state, verify=verify)
 
     # -- the same layouts for the C hot path (testbench/_speedups/can.c) -------------------------
     def c_layout(self) -> tuple:

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..errors import BadInput
 from .dbcgen import BENCH_DBC
+from .secoc import SecocConfig
 
 # Databases read before, by (path, mtime, size): the bench only reads a database, and a campaign
 # worker would parse the same file for every run (15 ms and some 3,000 objects each time).
@@ -76,6 +77,7 @@ class CanConfig:
     watchdog_action: str = "continue"  # continue | stop
     tx_queue: int = 64  # frames a bus holds back when its bit budget is spent; beyond, they are lost
     faults: list[Fault] = field(default_factory=list)
+    secoc: SecocConfig | None = None  # secured frames (secoc.py): the key, the frames, the bit lengths
     channel_prefix: str = ""  # default: a fresh unique name per run, so runs never share a channel
     # Hardware in the loop (testbench/hil): the components on the other side of a real bus
     remote_inputs: list[str] = field(default_factory=list)  # "comp.port": fed from the bus by signal name

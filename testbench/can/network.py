@@ -29,6 +29,7 @@ import fnmatch
 import random
 import re
 import uuid
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +47,7 @@ from .lockstep import LockstepBus
 from .lsbus_node import Attachment, LsBusNode
 from .node import CanNode, ReceivedFrame, SentFrame
 from .schedule import FD_LENGTHS, BusSchedule, Stream, analyse, frame_bits
+from .secoc import next_trip
 from .shared import SharedBus, drainer
 
 __all__ = ["CanConfig", "CanNetwork", "Fault", "frame_bits", "load_dbc"]
@@ -152,10 +154,10 @@ class CanNetwork:
             if m.frame_id in self.io_frames:
                 out[m.frame_id] = None
                 continue
-            c = FrameCodec(m)
+            c = self.codec_of(m)
             out[m.frame_id] = (
                 bus_of.get(m.name) or next(iter(self.config.buses)),
-                frame_bits(c.dlc, c.is_extended_id, c.is_fd, self.data_ratio if c.is_fd else 1.0),
+                frame_bits(c.wire_dlc, c.is_extended_id, c.is_fd, self.data_ratio if c.is_fd else 1.0),
             )
         return out
 
@@ -214,16 +216,34 @@ class CanNetwork:
         c = self.config
         return c.bitrate / c.data_bitrate if c.data_bitrate else 1.0
 
+    def codec_of(self, message) -> FrameCodec:
+        """The codec of a DBC message as this network sends it: secured (SecOC) if can.secoc
+        names it.  BadInput naming the frame when its trailer does not fit."""
+        codec = FrameCodec(message)
+        sec = self.config.secoc
+        if sec is not None and any(fnmatch.fnmatchcase(message.name, p) for p in sec.messages):
+            codec.secure(self.secoc_session(), self.config.data_bitrate is not None)
+        return codec
+
+    def secoc_session(self):
+        """can.secoc with this run's trip counter: the scenario's, else the key's state file's
+        next (read, incremented and written back once a network: secoc.next_trip)."""
+        sec = self.config.secoc
+        assert sec is not None
+        if sec.trip is None:
+            self.config.secoc = sec = replace(sec, trip=next_trip(sec.state_path))
+        return sec
+
     def _check_fd(self, codec: FrameCodec) -> None:
         if codec.is_fd:
             if self.config.data_bitrate is None:
                 raise BadInput(
-                    f"frame {codec.name} is a CAN FD frame ({codec.dlc} bytes): set can.data_bitrate "
+                    f"frame {codec.name} is a CAN FD frame ({codec.wire_dlc} bytes): set can.data_bitrate "
                     f"(the data phase's bit rate, e.g. 5000000) to run CAN FD"
                 )
-            if codec.dlc not in FD_LENGTHS:
+            if codec.wire_dlc not in FD_LENGTHS:
                 raise BadInput(
-                    f"frame {codec.name}: {codec.dlc} bytes is not a CAN FD length "
+                    f"frame {codec.name}: {codec.wire_dlc} bytes is not a CAN FD length "
                     f"({', '.join(map(str, FD_LENGTHS[8:]))})"
                 )
 
@@ -296,10 +316,14 @@ class CanNetwork:
         explicit = self._explicit_map(master)
         by_name = self._signals_by_name()
         codecs: dict[str, FrameCodec] = {}
+        if cfg.secoc is not None:
+            for i, pattern in enumerate(cfg.secoc.messages):
+                if not any(fnmatch.fnmatchcase(m.name, pattern) for m in self.db.messages):
+                    raise BadInput(f"can.secoc.messages[{i}]: {pattern!r} names no frame of the DBC {cfg.dbc}")
 
         def codec(name: str) -> FrameCodec:
             if name not in codecs:
-                codecs[name] = FrameCodec(self.db.get_message_by_name(name))
+                codecs[name] = self.codec_of(self.db.get_message_by_name(name))
             return codecs[name]
 
         io = self._add_io_frames()
@@ -479,7 +503,7 @@ class CanNetwork:
                     "name": c.name,
                     "frame_id": c.frame_id,
                     "extended": c.is_extended_id,
-                    "dlc": c.dlc,
+                    "dlc": c.wire_dlc,
                     "fd": c.is_fd,
                     "data_ratio": self.data_ratio,
                 }
@@ -504,7 +528,7 @@ class CanNetwork:
                             c.name,
                             c.frame_id,
                             c.is_extended_id,
-                            c.dlc,
+                            c.wire_dlc,
                             h if c.on_change else r.period * h,
                             "remote",
                             c.is_fd,

@@ -13,6 +13,7 @@ from .budget import BitBudget
 from .codec import FrameCodec, ReceiverState
 from .lockstep import LockstepBus
 from .schedule import frame_bits
+from .secoc import FRESHNESS, MAC
 
 if TYPE_CHECKING:
     from .. import _speedups
@@ -78,11 +79,13 @@ class SentFrame:
         self.counter = 0
         self.counter_mask = codec.counter.mask if codec.counter is not None else 0
         self.handle: can.BusABC | None = None  # the sending node's handle on that bus
-        self.frame_id, self.extended, self.dlc = codec.frame_id, codec.is_extended_id, codec.dlc
+        self.frame_id, self.extended, self.dlc = codec.frame_id, codec.is_extended_id, codec.wire_dlc
+        self.secured = codec.secured  # SecOC: its trailer after the payload, message counter fv
+        self.fv = 0
         self.bus_name = bus.name
         self.send: Callable[[can.Message], None] = _not_open  # the handle's send, bound at open
         self.fd = codec.is_fd
-        self.bits = frame_bits(codec.dlc, codec.is_extended_id, codec.is_fd, data_ratio)
+        self.bits = frame_bits(codec.wire_dlc, codec.is_extended_id, codec.is_fd, data_ratio)
         self.sources = sources
         self.local_period = period  # in its own component's steps (CanNode: a multi-rate component's)
 
@@ -106,6 +109,7 @@ class SentFrame:
                 self.bus,
                 self.bus_name,
                 self.fd,
+                c.c_secoc(),
             )
         except ValueError:
             return None
@@ -126,7 +130,7 @@ class ReceivedFrame:
         self.state: ReceiverState | _speedups.RxFrame = ReceiverState()  # or the C receiver (same attributes)
         self.accept: Callable[[Any], int] = _not_compiled  # CanNode.compile: against the component's inputs
         self.dst = dst
-        self.dlc = codec.dlc
+        self.dlc = codec.wire_dlc
         self.period = period
         self.counter_mask = codec.counter.mask if codec.counter is not None else 0
 
@@ -178,7 +182,7 @@ class CanNode:
                 dlc, counter, checksum, seed = r.codec.c_layout()
                 try:
                     r.state = speedups.RxFrame(
-                        dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs
+                        dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs, r.codec.c_secoc()
                     )
                 except (ValueError, TypeError, BufferError, IndexError):
                     fast_rx = None  # a frame the C receiver cannot take: this node receives in Python
@@ -291,8 +295,12 @@ class CanNode:
             net.error(self, r.codec.name, "checksum", {"data": data.hex()})
         elif code == 2:
             net.error(self, r.codec.name, "repeated", {"counter": r.state.last_counter})
+        elif code == MAC:
+            net.error(self, r.codec.name, "mac", {"data": data.hex()})
+        elif code == FRESHNESS:
+            net.error(self, r.codec.name, "freshness", {"data": data.hex(), "last": r.state.fv_last})
         else:
-            net.error(self, r.codec.name, "range", {"values": list(r.decode(data)[0])})
+            net.error(self, r.codec.name, "range", {"values": list(r.decode(data[: r.codec.dlc])[0])})
 
     def _check_watchdog(self, k: int) -> None:
         limit = self._limit
@@ -370,6 +378,9 @@ class CanNode:
             if flags:
                 net.error(self, f.codec.name, "saturated", {"values": [vals[i] for i in f.src]})
             f.counter = (f.counter + 1) & f.counter_mask
+            if f.secured is not None:
+                data = f.secured.protect(data, f.fv)
+                f.fv += 1
             msg = message(
                 timestamp=stamp,
                 arbitration_id=f.frame_id,

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import can
 
-from ..build import build_master, can_config
+from ..build import build_master, can_config, refuse_secoc
 from ..can.codec import FrameCodec
 from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
@@ -291,6 +291,7 @@ def run_hil(
     spec = loaded.spec
     if spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: hardware in the loop needs the CAN bus (remove bus: none)")
+    refuse_secoc(loaded)
     config = can_config(loaded)
     try:
         db = load_dbc(config.dbc)

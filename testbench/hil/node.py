@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 import orjson
 
-from ..build import OPTIONAL_INPUTS, can_config, component_fmu, load_model
+from ..build import OPTIONAL_INPUTS, can_config, component_fmu, load_model, refuse_secoc
 from ..can.codec import FrameCodec, ReceiverState
 from ..can.network import load_dbc
 from ..components import total_size
@@ -422,6 +422,7 @@ def component_node(loaded, name: str) -> ComponentNode:
     prefix = f"{name}."
     signals = {k[len(prefix) :]: v for k, v in loaded.spec.can.signals.items() if k.startswith(prefix)}
     period = float(c.period) if c.period is not None else float(loaded.spec.dt)
+    refuse_secoc(loaded)
     return ComponentNode(name, path, dict(c.params), period, can_config(loaded).dbc, signals)
 
 
@@ -523,6 +524,7 @@ def run_system_node(
     from ..log.logger import McapLogger
     from .pacing import end_realtime, realtime
 
+    refuse_secoc(loaded)
     config = can_config(loaded)
     try:
         db = load_dbc(config.dbc)

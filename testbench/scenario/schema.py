@@ -129,6 +129,20 @@ class CanFaultSpec(_Strict):
     bus: str | None = None  # babble: which bus (default: the first)
 
 
+class SecocSpec(_Strict):
+    """Secured frames in the manner of AUTOSAR SecOC (testbench/can/secoc.py, docs/CAN.md): a
+    truncated freshness value and a truncated HMAC-SHA256 after the payload of each frame named."""
+
+    key: str  # a file of 32 to 128 hex digits (a 128- to 512-bit key), relative to the scenario
+    messages: Annotated[list[str], Field(min_length=1)]  # the DBC frames secured (names or globs)
+    mac_bits: Annotated[int, Field(ge=16, le=256)] = 32  # of the MAC, its most significant, sent
+    # of the freshness value sent: the trip counter's low trip_bits, then the message counter's
+    freshness_bits: Annotated[int, Field(ge=4, le=64)] = 24
+    trip_bits: Annotated[int, Field(ge=0, le=32)] = 8  # of the trip counter (the run) in them
+    # the run's trip counter; default: the key's state file KEY.trip, incremented each run
+    trip: Annotated[int, Field(ge=1, lt=2**32)] | None = None
+
+
 class CanSpec(_Strict):
     """The CAN network (testbench/can); used unless ``bus: none``."""
 
@@ -148,6 +162,7 @@ class CanSpec(_Strict):
     faults: list[CanFaultSpec] = Field(default_factory=list)
     # the buses may be over capacity or miss deadlines (a study of overload); a babble fault implies it
     allow_overload: bool = False
+    secoc: SecocSpec | None = None  # secured frames (a MAC and a freshness value): none by default
 
 
 class DistSpec(_Strict):

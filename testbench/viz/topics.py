@@ -392,7 +392,8 @@ class FoxgloveTopics:
             m = self.network.db.get_message_by_frame_id(frame_id)
         except KeyError:
             return None
-        codec = FrameCodec(m)
+        # (as the network sends it: a secured frame's payload is its wire bytes' first dlc)
+        codec = self.network.codec_of(m) if hasattr(self.network, "codec_of") else FrameCodec(m)
         names = [x.name for x in codec.signals]
         # the signals the Python decoder gives as int (raw, no scale or offset): JSON integers
         ints = [x.scale == 1 and not x.offset for x in codec.signals]
@@ -405,11 +406,20 @@ class FoxgloveTopics:
             self._block_for(0, width)
             try:
                 rx = speedups.RxFrame(
-                    dlc, codec.c_rx_signals(names, list(range(2, width))), counter, checksum, seed, np.zeros(width)
+                    dlc,
+                    codec.c_rx_signals(names, list(range(2, width))),
+                    counter,
+                    checksum,
+                    seed,
+                    np.zeros(width),
+                    codec.c_secoc(),
                 )
             except (ValueError, TypeError):
                 rx = None  # (a signal wider than 53 bits: decoded in Python)
-        return m.name, names, codec.compile_decoder(names), {}, rx, ints, codec.counter is not None
+        decode = codec.compile_decoder(names)
+        if codec.secured is not None:
+            decode = _payload_first(decode, codec.dlc)
+        return m.name, names, decode, {}, rx, ints, codec.counter is not None
 
     def _head(self, dec, bus: str, sender: str) -> bytes:
         """The fixed part of a frame's JSON, formatted once per (frame, bus, sender)."""
@@ -546,3 +556,8 @@ class NoTopics:
 
     def frames(self, frames) -> None:
         pass
+
+
+def _payload_first(decode, n: int):
+    """A decoder of a secured frame's payload: its wire bytes' first n (the SecOC trailer after)."""
+    return lambda d: decode(d[:n])
