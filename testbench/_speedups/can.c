@@ -251,6 +251,8 @@ static int secoc_verify(const Layout *L, const uint8_t *d, long long last, long 
         int k = left < 8 ? left : 8;
         if (get_bits(t, &pos, k) != (uint64_t)(mac[i] >> (8 - k))) return 4;
     }
+    for (int i = L->dlc + s->trailer; i < s->wire; i++)
+        if (d[i]) return 4;  /* padding, which no MAC covers, must be zero: every bit is checked */
     *counter = n;
     return 0;
 }

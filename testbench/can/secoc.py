@@ -22,7 +22,8 @@ the frame can have (a CAN FD length above 8 bytes).
   (serial-number arithmetic): not ahead of it (a repeat, a replay, a frame older than half the
   counter's range): ``freshness``; then the MAC over the reconstructed full value: a mismatch is
   ``mac`` (a forged or corrupted frame, another key, a frame replayed from further back than half
-  the range or from a run 2**trip_bits trips back).  Only then the E2E checks of the payload.
+  the range or from a run 2**trip_bits trips back; nonzero padding too, so that every bit of the
+  frame is checked).  Only then the E2E checks of the payload.
 """
 
 from __future__ import annotations
@@ -187,6 +188,6 @@ class Secured:
         counter = last + delta
         if counter >> 32:
             return FRESHNESS, -1  # (the message counter is exhausted: 2**32 frames of one ID in a run)
-        if self.mac(bytes(d[:n]), counter) != trailer & ((1 << self.mac_bits) - 1):
-            return MAC, -1
+        if self.mac(d[:n], counter) != trailer & ((1 << self.mac_bits) - 1) or any(d[n + self.trailer :]):
+            return MAC, -1  # (padding, which no MAC covers, must be zero: every bit is checked)
         return 0, counter
