@@ -39,6 +39,7 @@ def close_budgets(buses: Sequence[BusBudget], /) -> None: ...
 
 class TxFrame:
     counter: int
+    fv: int
     @property
     def period(self) -> int: ...
     @property
@@ -58,9 +59,11 @@ class TxFrame:
         bus: Any,
         bus_name: str,
         fd: bool = ...,
+        secoc: tuple[bytes, int, int, int, int, int, int] | None = ...,
         /,
     ) -> None: ...
     def encode(self, values: Any, counter: int, /) -> tuple[bytearray, int]: ...
+    def protect(self, payload: bytes | bytearray, counter: int, /) -> bytearray: ...
     def bind(self, values: Any, routes: Any, handle: Any, send: Callable[..., Any], /) -> None: ...
 
 class TxNode:
@@ -85,6 +88,7 @@ class RxFrame:
     lost: int
     last_valid: int
     received: int
+    fv_last: int
     def __init__(
         self,
         dlc: int,
@@ -93,6 +97,7 @@ class RxFrame:
         checksum_byte: int,
         crc_seed: int,
         inputs: Any,
+        secoc: tuple[bytes, int, int, int, int, int, int] | None = ...,
         /,
     ) -> None: ...
     def accept(self, data: bytes | bytearray, /) -> int: ...
@@ -150,6 +155,7 @@ class TrackingErrors:
     def __init__(self, q: _F64, q_ref: _F64, e: _F64, peak: _F64, sq: _F64, band: Any, last_out: Any, /) -> None: ...
     def __call__(self, t_ns: int, /) -> Any: ...
 
+def hmac_sha256(key: bytes, data: bytes, /) -> bytes: ...
 def exp_square(out: Any, final: Any, span: Any, alpha: float, t: float, /) -> None: ...
 
 class RateWatch:

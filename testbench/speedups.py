@@ -111,6 +111,15 @@ REGISTRY: tuple[CPath, ...] = (
             _SPEEDUPS + "test_the_c_row_reader_reads_the_runs_logs_as_orjson_does",
         ),
     ),
+    CPath(
+        "hmac_sha256",
+        "hmac:new",
+        (
+            "tests/test_secoc.py::test_hmac_sha256_of_c_and_of_python_give_rfc_4231s_values",
+            "tests/test_secoc.py::test_hmac_sha256_of_c_is_pythons_on_random_keys_and_messages_across_block_boundaries",
+            "tests/test_secoc.py::test_the_c_and_python_codecs_secure_alike_and_reject_every_flipped_bit",
+        ),
+    ),
     CPath("decode_frames", "testbench.viz.topics:FoxgloveTopics._decode_py", _RUN),
     CPath(
         "FmiStepper",

@@ -306,6 +306,8 @@ NARROW = ("SG_ tau_1 : 0|32@1- (0.001,0) [-2147483.648|2147483.647]", "SG_ tau_1
 # watchdog; commands saturating at a narrowed DBC range), on the virtual bus and with no bus; and
 # the PUMA drives (CAN FD frames sent and received in C, multi-rate nodes, typed FMU ports: the
 # drives' Boolean enable, the master's step plan, the JSON rows and /can/signals in C).
+SECOC_KEY = ROOT / "tests" / "data" / "secoc" / "bench.key"
+
 TWIN_RUNS = {
     "lockstep": [str(TABLE1)],
     "link-model": [str(TABLE1), "--set", "can.drop=0.05", "--set", "can.corrupt=0.02", "--set", "can.latency_steps=1"],
@@ -317,6 +319,12 @@ TWIN_RUNS = {
         "can.dbc={narrow}",
     ],
     "virtual": [str(TABLE1), "--set", "bus=virtual"],
+    # secured frames (a fixed trip: the key's state file would give each mode its own), corrupted
+    "secoc": [
+        str(TABLE1),
+        "--set",
+        "can={data_bitrate: 4000000, corrupt: 0.02, secoc: {key: {key}, messages: ['COMMAND_*', 'SENSOR_*'], trip: 7}}",
+    ],
     "no-bus": [str(TABLE1), "--set", "bus=none"],
     "drives": [str(DRIVES), "--set", "duration=0.3", "--set", "targets=[]", "--set", "expect={}"],
 }
@@ -349,7 +357,7 @@ def twin_logs(built_fmus, tmp_path_factory):
         runs = {
             name: [
                 "run",
-                *(a.replace("{narrow}", str(narrow)) for a in argv),
+                *(a.replace("{narrow}", str(narrow)).replace("{key}", str(SECOC_KEY)) for a in argv),
                 "-o",
                 str(folder / mode / f"{name}.mcap"),
             ]
@@ -380,6 +388,9 @@ def test_a_run_with_the_c_hot_paths_logs_what_the_python_twins_log(twin_logs, na
     if name == "faults":
         kinds = {json.loads(d)["detail"].get("error") or json.loads(d)["kind"] for t, _, d in c_msgs if t == "/events"}
         assert {"watchdog", "watchdog_cleared", "bus_overload", "saturated"} <= kinds
+    if name == "secoc":  # (the corrupted secured frames: rejected by their MAC, in C as in Python)
+        errors = [json.loads(d)["detail"].get("error") for t, _, d in c_msgs if t == "/events"]
+        assert errors.count("mac") >= 20 and "freshness" in errors
 
 
 def test_rate_watch_in_c_is_its_python_twin_nan_and_zero_rates_included():
