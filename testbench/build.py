@@ -159,7 +159,8 @@ def ecu_fmu(loaded: LoadedScenario, i: int, joints: int) -> Path | None:
         if c.fmi != 3:
             raise BadInput("the ECU variant of a controller (on the bus through can:) is an FMI 3 FMU: drop fmi: 2")
         buses = {k: list(v) for k, v in loaded.spec.can.buses.items()}
-        return ecubuild.build_ecu(spec, joints, dbc_path(loaded), buses)
+        can_fd = loaded.spec.can.data_bitrate is not None
+        return ecubuild.build_ecu(spec, joints, dbc_path(loaded), buses, secoc=secoc_config(loaded), can_fd=can_fd)
     except BadInput as e:
         raise loaded.error(loc, str(e)) from None
 
@@ -344,6 +345,10 @@ def build_system(
         except BadInput as e:
             raise loaded.error(where(i), str(e)) from None
         terminals = getattr(c, "can", None)
+        if terminals and network is not None and network.config.secoc is not None and "secoc_key" in comp.parameter_names():
+            # an ECU variant with secured frames: the scenario's key and this run's trip counter
+            sec = network.secoc_session()
+            comp.set_params({**c.params, "secoc_key": sec.key.hex(), "secoc_trip": float(sec.trip or 0)})
         if terminals:
             _attach_terminals(loaded, where(i, "can"), comp, terminals)
     by_name = {c.name: c for c in listed}

@@ -52,13 +52,98 @@ static unsigned int get_u32(const unsigned char *p) {
     return (unsigned int)p[0] | (unsigned int)p[1] << 8 | (unsigned int)p[2] << 16 | (unsigned int)p[3] << 24;
 }
 
-/* A received frame: checked (checksum, repeated counter, range) and decoded into r[]; 0 if taken. */
+#if ECU_SECOC
+/* SecOC, as testbench/can/secoc.py (the twin) and testbench/_speedups/can.c lay it out: after the
+ * payload ECU_SECOC_FRESHNESS_BITS of truncated freshness value (the trip counter's low
+ * ECU_SECOC_TRIP_BITS, the message counter's low rest), the MAC's ECU_SECOC_MAC_BITS most
+ * significant bits, most significant first, then zeros; MAC = HMAC-SHA256 over the data ID (4
+ * bytes big-endian, bit 31 for a 29-bit ID), the payload and trip << 32 | counter (8 bytes). */
+#define ECU_SECOC_COUNTER_BITS (ECU_SECOC_FRESHNESS_BITS - ECU_SECOC_TRIP_BITS)
+#define ECU_SECOC_TRAILER ((ECU_SECOC_FRESHNESS_BITS + ECU_SECOC_MAC_BITS + 7) / 8)
+
+static void ecu_put_bits(unsigned char *d, int *pos, unsigned long long v, int n) {
+    int i;
+    for (i = n - 1; i >= 0; i--, (*pos)++)
+        if ((v >> i) & 1) d[*pos / 8] |= (unsigned char)(0x80 >> (*pos % 8));
+}
+
+static unsigned long long ecu_get_bits(const unsigned char *d, int *pos, int n) {
+    unsigned long long v = 0;
+    int i;
+    for (i = 0; i < n; i++, (*pos)++) v = (v << 1) | ((d[*pos / 8] >> (7 - *pos % 8)) & 1);
+    return v;
+}
+
+static unsigned long long ecu_fv_tag(const ModelInstance *m) {
+    return ECU_SECOC_TRIP_BITS ? m->ecu.trip & ((1ull << ECU_SECOC_TRIP_BITS) - 1) : 0;
+}
+
+static void ecu_mac(const ModelInstance *m, const EcuFrame *f, const unsigned char *d, unsigned long long counter,
+                    unsigned char mac[32]) {
+    unsigned char id[4], fv[8];
+    unsigned int data_id = f->id | (f->extended ? 0x80000000u : 0u);
+    unsigned long long full = ((unsigned long long)m->ecu.trip << 32) | (counter & 0xFFFFFFFFull);
+    int i;
+    for (i = 0; i < 4; i++) id[i] = (unsigned char)(data_id >> (24 - 8 * i));
+    for (i = 0; i < 8; i++) fv[i] = (unsigned char)(full >> (56 - 8 * i));
+    tb_hmac3(&m->ecu.key, id, 4, d, (size_t)f->dlc, fv, 8, mac);
+}
+
+/* the trailer and padding after the payload d[0..dlc) */
+static void ecu_protect(const ModelInstance *m, const EcuFrame *f, unsigned char *d, unsigned long long counter) {
+    unsigned char mac[32], *t = d + f->dlc;
+    int pos = 0, left, i;
+    ecu_mac(m, f, d, counter, mac);
+    memset(t, 0, (size_t)(f->wire - f->dlc));
+    ecu_put_bits(t, &pos, (ecu_fv_tag(m) << ECU_SECOC_COUNTER_BITS) | (counter & ((1ull << ECU_SECOC_COUNTER_BITS) - 1)),
+                 ECU_SECOC_FRESHNESS_BITS);
+    for (left = ECU_SECOC_MAC_BITS, i = 0; left > 0; left -= 8, i++)
+        ecu_put_bits(t, &pos, (unsigned long long)(mac[i] >> (left < 8 ? 8 - left : 0)), left < 8 ? left : 8);
+}
+
+/* 0 fresh and authentic, 4 the MAC fails (or the padding is not zero), 5 not fresh */
+static int ecu_verify(ModelInstance *m, int k, const unsigned char *d) {
+    const EcuFrame *f = &ECU_RX[k];
+    const unsigned char *t = d + f->dlc;
+    const unsigned long long mask = (1ull << ECU_SECOC_COUNTER_BITS) - 1;
+    unsigned char mac[32];
+    int pos = 0, left, i;
+    unsigned long long fv = ecu_get_bits(t, &pos, ECU_SECOC_FRESHNESS_BITS), delta;
+    long long last = m->ecu.fv_last[k], n;
+    if ((fv >> ECU_SECOC_COUNTER_BITS) != ecu_fv_tag(m)) return 5;  /* another run's trip */
+    delta = ((fv & mask) - (unsigned long long)last) & mask;
+    if (delta == 0 || delta > (mask >> 1) + 1) return 5;  /* not ahead of the last accepted */
+    n = last + (long long)delta;
+    if (n >> 32) return 5;
+    ecu_mac(m, f, d, (unsigned long long)n, mac);
+    for (left = ECU_SECOC_MAC_BITS, i = 0; left > 0; left -= 8, i++) {
+        int b = left < 8 ? left : 8;
+        if (ecu_get_bits(t, &pos, b) != (unsigned long long)(mac[i] >> (8 - b))) return 4;
+    }
+    for (i = f->dlc + ECU_SECOC_TRAILER; i < f->wire; i++)
+        if (d[i]) return 4;
+    m->ecu.fv_last[k] = n;
+    return 0;
+}
+#endif
+
+/* A received frame: checked (SecOC's freshness and MAC first, then checksum, repeated counter,
+ * range) and decoded into r[]; 0 if taken, 4 its MAC failed, 5 it was not fresh, else 1. */
 static int ecu_receive(ModelInstance *m, int k, const unsigned char *d, int n) {
     const EcuFrame *f = &ECU_RX[k];
-    unsigned long long w = ecu_word(d, n, 0), wbe = ecu_word(d, n, 1);
+    unsigned long long w, wbe;
     double values[64];
     int i;
-    if (n != f->dlc) return 1;
+    if (n != f->wire) return 1;
+#if ECU_SECOC
+    if (f->secured) {
+        int c = ecu_verify(m, k, d);
+        if (c) return c;
+    }
+#endif
+    n = f->dlc;  /* the payload (a secured frame's trailer after it) */
+    w = ecu_word(d, n, 0);
+    wbe = ecu_word(d, n, 1);
     if (f->counter_length) {
         int c = (int)(((f->counter_big_endian ? wbe : w) >> f->counter_shift) & ((1ull << f->counter_length) - 1));
         if (ecu_crc8(f->crc_seed, d, n, f->checksum_byte) != d[f->checksum_byte]) return 1;
@@ -113,16 +198,36 @@ static void ecu_encode(ModelInstance *m, int k, unsigned char *d) {
     for (i = 0; i < f->dlc && i < 8; i++)
         d[i] = (unsigned char)((w >> (8 * i)) | (wbe >> (8 * (f->dlc - 1 - i))));
     if (f->counter_length) d[f->checksum_byte] = ecu_crc8(f->crc_seed, d, f->dlc, f->checksum_byte);
+#if ECU_SECOC
+    if (f->secured) ecu_protect(m, f, d, m->ecu.fv[k]++);
+#endif
 }
 
 void model_reset(ModelInstance *m) {
     int k;
     memset(&m->ecu, 0, sizeof m->ecu);
     for (k = 0; k <= ECU_N_RX; k++) m->ecu.last_counter[k] = -1;
+#if ECU_SECOC
+    for (k = 0; k <= ECU_N_RX; k++) m->ecu.fv_last[k] = -1;
+#endif
     controller_reset(m);
 }
 
 ModelStatus model_initialize(ModelInstance *m) {
+#if ECU_SECOC
+    size_t nkey;
+    const unsigned char *key = model_bytes(m, VR_secoc_key, &nkey);
+    if (nkey < 16) {
+        model_error(m, "secoc_key: %zu bytes; its secured frames need the scenario's key (16 to 64 bytes)", nkey);
+        return MODEL_ERROR;
+    }
+    if (!(m->r[VR_secoc_trip] >= 1.0 && m->r[VR_secoc_trip] < 4294967296.0)) {
+        model_error(m, "secoc_trip: %g; expected the run's trip counter, 1 to 2**32 - 1", m->r[VR_secoc_trip]);
+        return MODEL_ERROR;
+    }
+    tb_hmac_init(&m->ecu.key, key, nkey);
+    m->ecu.trip = (unsigned int)m->r[VR_secoc_trip];
+#endif
     m->ecu.next_tx = m->time;  /* the first frames right after initialization, as the bench's nodes send theirs */
     return controller_initialize(m);
 }
@@ -151,15 +256,15 @@ ModelStatus model_enter_event(ModelInstance *m) {
             const EcuFrame *f = &ECU_TX[k];
             size_t fixed = f->fd ? 17 : 16;
             if (f->terminal != t) continue;
-            memset(out + n, 0, fixed + (size_t)f->dlc);
+            memset(out + n, 0, fixed + (size_t)f->wire);
             put_u32(out + n, f->fd ? ECU_OP_CANFD_TRANSMIT : ECU_OP_CAN_TRANSMIT);
-            put_u32(out + n + 4, (unsigned int)(fixed + (size_t)f->dlc));
+            put_u32(out + n + 4, (unsigned int)(fixed + (size_t)f->wire));
             put_u32(out + n + 8, f->id);
             out[n + 12] = (unsigned char)(f->extended != 0);
             out[n + 13] = (unsigned char)(f->fd != 0);  /* rtr 0 (CAN) or brs (CAN FD) */
-            out[n + fixed - 2] = (unsigned char)f->dlc;
+            out[n + fixed - 2] = (unsigned char)f->wire;
             ecu_encode(m, k, out + n + fixed);
-            n += fixed + (size_t)f->dlc;
+            n += fixed + (size_t)f->wire;
             m->r[VR_ecu_tx_frames] += 1;
         }
         if (!n) continue;
@@ -193,8 +298,16 @@ ModelStatus model_update_discrete(ModelInstance *m) {
                 for (k = 0; k < ECU_N_RX; k++) {
                     const EcuFrame *f = &ECU_RX[k];
                     if (f->terminal != t || f->id != id || f->extended != (b[at + 12] != 0)) continue;
-                    if (fixed + (size_t)n <= length && ecu_receive(m, k, b + at + fixed, n) == 0) m->r[VR_ecu_rx_frames] += 1;
-                    else m->r[VR_ecu_rx_rejected] += 1;
+                    int code = fixed + (size_t)n <= length ? ecu_receive(m, k, b + at + fixed, n) : 1;
+                    if (code == 0) {
+                        m->r[VR_ecu_rx_frames] += 1;
+                        break;
+                    }
+                    m->r[VR_ecu_rx_rejected] += 1;
+#if ECU_SECOC
+                    if (code == 4) m->r[VR_ecu_rx_mac] += 1;
+                    if (code == 5) m->r[VR_ecu_rx_freshness] += 1;
+#endif
                     break;
                 }
             }

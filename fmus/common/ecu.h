@@ -38,14 +38,26 @@ typedef struct {
     int n;
     const EcuRxSignal *rx;     /* a received frame's signals */
     const EcuTxSignal *tx;     /* a sent frame's signals */
+    int wire;                  /* bytes on the wire: dlc, and a secured frame's SecOC trailer and padding */
+    int secured;               /* SecOC (testbench/can/secoc.py): a freshness value and a MAC after the payload */
 } EcuFrame;
 
-#include "ecu_frames.h"  /* generated: ECU_N_TERMINALS, ECU_TERMINALS[], ECU_N_RX, ECU_RX[], ECU_N_TX, ECU_TX[] */
+#include "ecu_frames.h"  /* generated: ECU_N_TERMINALS, ECU_TERMINALS[], ECU_N_RX, ECU_RX[], ECU_N_TX, ECU_TX[],
+                           ECU_SECOC (and its ECU_SECOC_*_BITS) */
+#if ECU_SECOC
+#include "hmac_sha256.h"  /* the accelerator's SHA-256 too (testbench/_speedups/can.c) */
+#endif
 
 typedef struct {
     double next_tx;                       /* s: when the sent frames are next due */
     unsigned int counter[ECU_N_TX + 1];   /* each sent frame's rolling counter */
     int last_counter[ECU_N_RX + 1];       /* each received frame's last counter (-1: none yet) */
+#if ECU_SECOC
+    unsigned long long fv[ECU_N_TX + 1];  /* SecOC: each sent frame's message counter */
+    long long fv_last[ECU_N_RX + 1];      /* SecOC: each received frame's last accepted one (-1: none) */
+    unsigned int trip;                    /* the run's trip counter (parameter secoc_trip) */
+    TbHmacKey key;                        /* parameter secoc_key's HMAC states */
+#endif
 } EcuState;
 
 #endif
