@@ -345,7 +345,12 @@ def build_system(
         except BadInput as e:
             raise loaded.error(where(i), str(e)) from None
         terminals = getattr(c, "can", None)
-        if terminals and network is not None and network.config.secoc is not None and "secoc_key" in comp.parameter_names():
+        if (
+            terminals
+            and network is not None
+            and network.config.secoc is not None
+            and "secoc_key" in comp.parameter_names()
+        ):
             # an ECU variant with secured frames: the scenario's key and this run's trip counter
             sec = network.secoc_session()
             comp.set_params({**c.params, "secoc_key": sec.key.hex(), "secoc_trip": float(sec.trip or 0)})
@@ -688,10 +693,11 @@ def secoc_config(loaded: LoadedScenario) -> SecocConfig | None:
         return None
     p = Path(sec.key).expanduser()
     path = p if p.is_absolute() else loaded.path.parent / p
-    if sec.freshness_bits - sec.trip_bits < 2 or sec.freshness_bits - sec.trip_bits > 32:
+    counter_bits = sec.freshness_bits - sec.trip_bits
+    if not 2 <= counter_bits <= 32:
         raise loaded.error(
             ("can", "secoc", "trip_bits"),
-            f"freshness_bits - trip_bits is the message counter's bits: 2 to 32, not {sec.freshness_bits - sec.trip_bits}",
+            f"freshness_bits - trip_bits is the message counter's bits: 2 to 32, not {counter_bits}",
         )
     try:
         key = load_key(path)

@@ -158,9 +158,17 @@ def ecu_spec(
     if secured_frames(db, secoc, [*rx, *tx]):
         variables += [
             VariableSpec(
-                "secoc_key", "parameter", False, 0.0, type="Binary", max=64, description="SecOC: the key (set by the bench)"
+                "secoc_key",
+                "parameter",
+                False,
+                0.0,
+                type="Binary",
+                max=64,
+                description="SecOC: the key (set by the bench)",
             ),
-            VariableSpec("secoc_trip", "parameter", False, 0.0, description="SecOC: the run's trip counter (the bench's)"),
+            VariableSpec(
+                "secoc_trip", "parameter", False, 0.0, description="SecOC: the run's trip counter (the bench's)"
+            ),
             VariableSpec("ecu_rx_mac", "output", False, 0.0, description="secured frames whose MAC failed"),
             VariableSpec("ecu_rx_freshness", "output", False, 0.0, description="secured frames that were not fresh"),
         ]

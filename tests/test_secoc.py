@@ -64,7 +64,7 @@ def test_hmac_sha256_of_c_is_pythons_on_random_keys_and_messages_across_block_bo
     lengths = [0, 1, 55, 56, 57, 63, 64, 65, 119, 120, 127, 128, 129, 300]
     for _ in range(400):
         key = rng.randbytes(rng.choice([1, 16, 32, 63, 64, 65, 200]))
-        data = rng.randbytes(rng.choice(lengths + [rng.randrange(0, 600)]))
+        data = rng.randbytes(rng.choice([*lengths, rng.randrange(0, 600)]))
         assert speedups.hmac_sha256(key, data) == hmac.new(key, data, hashlib.sha256).digest()
 
 
@@ -89,7 +89,9 @@ def _receivers(codec: FrameCodec):
     out = [(py, py_state, py_inputs)]
     if speedups is not None:
         dlc, counter, checksum, seed = codec.c_layout()
-        c = speedups.RxFrame(dlc, codec.c_rx_signals(["tau_1"], [0]), counter, checksum, seed, c_inputs, codec.c_secoc())
+        c = speedups.RxFrame(
+            dlc, codec.c_rx_signals(["tau_1"], [0]), counter, checksum, seed, c_inputs, codec.c_secoc()
+        )
         out.append((c.accept, c, c_inputs))
     return out
 
@@ -99,7 +101,11 @@ def test_the_c_and_python_codecs_secure_alike_and_reject_every_flipped_bit(bits)
     mac_bits, freshness_bits, trip_bits = bits
     codec = _codec(mac_bits=mac_bits, freshness_bits=freshness_bits, trip_bits=trip_bits)
     sec = codec.secured
-    assert sec is not None and codec.is_fd and codec.wire_dlc == min(n for n in (12, 16, 20, 24, 32) if n >= 8 + sec.trailer)
+    assert (
+        sec is not None
+        and codec.is_fd
+        and codec.wire_dlc == min(n for n in (12, 16, 20, 24, 32) if n >= 8 + sec.trailer)
+    )
     encode = codec.compile_encoder({"tau_1": 0})
     frames = []
     for n, tau in enumerate([1.5, -20.25, 300.0, 0.0]):
@@ -170,7 +176,7 @@ def test_the_trip_counter_grows_each_run_and_a_bad_state_file_is_named(tmp_path)
     state = tmp_path / "k.trip"
     assert [next_trip(state) for _ in range(3)] == [1, 2, 3]
     state.write_text("twelve\n")
-    with pytest.raises(BadInput, match="k.trip: SecOC trip counter: expected a decimal integer"):
+    with pytest.raises(BadInput, match=r"k\.trip: SecOC trip counter: expected a decimal integer"):
         next_trip(state)
 
 
@@ -263,7 +269,9 @@ def _commands(log: Path) -> list[tuple[int, int, bytes]]:
     return [(t, m["id"], bytes.fromhex(m["data"])) for t, m in frames if m["id"] == 0x100]
 
 
-def test_a_secured_run_is_the_unsecured_run_its_frames_longer_and_its_bits_in_the_analysis(built_fmus, secured, tmp_path):
+def test_a_secured_run_is_the_unsecured_run_its_frames_longer_and_its_bits_in_the_analysis(
+    built_fmus, secured, tmp_path
+):
     log = tmp_path / "s.mcap"
     status, tau, summary, _ = _run(secured / "secured.yaml", log=log)
     plain_status, plain_tau, _, _ = _run(secured / "plain.yaml")
@@ -328,6 +336,7 @@ def test_a_frame_replayed_within_the_run_is_rejected_as_not_fresh(built_fmus, se
                 self.sent += 1
 
     clean_status, clean_tau, _, _ = _run(secured / "secured.yaml")
+    assert clean_status.ok
     loaded = scenario.load(secured / "secured.yaml")
     master, monitor, _ = build_master(loaded)
     rec, echo = Recorder(), Echo([])
@@ -377,3 +386,69 @@ def test_secured_frames_that_do_not_fit_a_classic_bus_and_unknown_frames_are_exi
     assert r.returncode == 2 and "frame COMMAND_1 secured" in r.stderr and "can.data_bitrate" in r.stderr
     r = run_cli("run", secured / "secured.yaml", "--set", "can.secoc.messages=[NOPE_*]")
     assert r.returncode == 2 and "can.secoc.messages[0]: 'NOPE_*' names no frame" in r.stderr
+
+
+# -- the ECU variant of a controller (fmus/common/ecu.c) ----------------------------------------
+@pytest.fixture(scope="module")
+def ecu_scenario(secured):
+    """The analytic PD as its ECU variant (docs/LS-BUS.md) for 2 s, its command and its sensor and
+    target frames secured."""
+    path = secured / "ecu.yaml"
+    path.write_text(
+        f"base: {ROOT / 'scenarios' / 'systems' / 'ls_bus_ecus.yaml'}\nduration: 2.0\n"
+        "targets: [{t: 0.5, q: [0.0]}, {t: 1.25, q: [1.37], v: [0.35]}, {t: 2.0, q: [-1.18], v: [-0.48]}]\n"
+        "expect: {}\ncan:\n  data_bitrate: 4000000\n"
+        "  secoc: {key: bench.key, messages: [COMMAND_1, SENSOR_1, 'TARGET_*']}\n"
+    )
+    return path
+
+
+def _ecu_run(path: Path, overrides=(), inject=None, log=None):
+    from testbench.execution import EventList
+
+    loaded = scenario.load(path, list(overrides))
+    master, monitor, _ = build_master(loaded)
+
+    class Q(Recorder):
+        def start(self, master):
+            self.view = master.signal("arm.q")
+
+    rec, events = Q(), EventList()
+    master.observers += [rec, monitor, events]
+    if log is not None:
+        from testbench.execution import run_info
+        from testbench.log.logger import McapLogger
+
+        master.observers.append(
+            McapLogger(str(log), run_info(loaded, master), monitor, plant_name="arm", plants=["arm"])
+        )
+    if inject is not None:
+        master.manipulators.append(Injector(inject))
+    status = master.run(loaded.n_steps)
+    ports = {p.name for p in master.by_name["ctrl"].outputs}  # (the counts of SecOC with secured frames only)
+    counts = {
+        n: float(master.signal(f"ctrl.{n}")[0])
+        for n in ("ecu_rx_frames", "ecu_rx_mac", "ecu_rx_freshness")
+        if n in ports
+    }
+    return status, np.array(rec.tau), events.can_summary, counts
+
+
+def test_an_ecu_variant_secures_its_frames_and_rejects_sensor_frames_replayed_from_an_earlier_run(
+    built_fmus, secured, ecu_scenario, tmp_path
+):
+    status, q, summary, counts = _ecu_run(ecu_scenario)
+    plain_status, plain_q, _, _ = _ecu_run(ecu_scenario, ["can.secoc=null"])
+    assert status.ok and plain_status.ok
+    assert np.array_equal(q, plain_q)  # the same run: the ECU's MACs hold at the arm, the arm's at the ECU
+    assert summary["errors"] == {} and counts["ecu_rx_mac"] == counts["ecu_rx_freshness"] == 0
+    earlier = tmp_path / "earlier.mcap"
+    _ecu_run(ecu_scenario, [PUSHED.replace("}]", ", component: arm}]")], log=earlier)
+    sensors = [
+        (t, i, bytes.fromhex(m["data"])) for t, m in read_log(earlier)[2]["/can/frames"] if (i := m["id"]) == 0x110
+    ]
+    attacked_status, attacked_q, _, attacked = _ecu_run(ecu_scenario, inject=sensors)
+    assert attacked_status.ok and np.array_equal(attacked_q, q)  # the controller never saw them
+    # every one rejected but the last, stamped at the run's end, which no later step of the ECU reads
+    assert attacked["ecu_rx_freshness"] == len(sensors) - 1 and attacked["ecu_rx_mac"] == 0
+    assert attacked["ecu_rx_frames"] == counts["ecu_rx_frames"]

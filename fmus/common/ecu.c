@@ -298,15 +298,15 @@ ModelStatus model_update_discrete(ModelInstance *m) {
                 for (k = 0; k < ECU_N_RX; k++) {
                     const EcuFrame *f = &ECU_RX[k];
                     if (f->terminal != t || f->id != id || f->extended != (b[at + 12] != 0)) continue;
-                    int code = fixed + (size_t)n <= length ? ecu_receive(m, k, b + at + fixed, n) : 1;
-                    if (code == 0) {
+                    int verdict = fixed + (size_t)n <= length ? ecu_receive(m, k, b + at + fixed, n) : 1;
+                    if (verdict == 0) {
                         m->r[VR_ecu_rx_frames] += 1;
                         break;
                     }
                     m->r[VR_ecu_rx_rejected] += 1;
 #if ECU_SECOC
-                    if (code == 4) m->r[VR_ecu_rx_mac] += 1;
-                    if (code == 5) m->r[VR_ecu_rx_freshness] += 1;
+                    if (verdict == 4) m->r[VR_ecu_rx_mac] += 1;
+                    if (verdict == 5) m->r[VR_ecu_rx_freshness] += 1;
 #endif
                     break;
                 }

@@ -5,7 +5,9 @@
  * that both compute the MAC with the same code and neither needs a crypto library.
  *
  * HMAC's two keyed states (the key XOR ipad and XOR opad, one block each) are computed once per
- * key (tb_hmac_init); a MAC over a short message then costs two or three compressions. */
+ * key (tb_hmac_init); a MAC over a short message then costs two or three compressions.  (static
+ * inline: a file that includes it and uses none of it, as the glue of an ECU variant does, is
+ * warned of nothing.) */
 #ifndef TESTBENCH_HMAC_SHA256_H
 #define TESTBENCH_HMAC_SHA256_H
 
@@ -36,7 +38,7 @@ static const uint32_t TB_SHA256_K[64] = {
 
 #define TB_ROTR(x, n) (((x) >> (n)) | ((x) << (32 - (n))))
 
-static void tb_sha256_compress(uint32_t h[8], const unsigned char *p) {
+static inline void tb_sha256_compress(uint32_t h[8], const unsigned char *p) {
     uint32_t w[64], a, b, c, d, e, f, g, k;
     int i;
     for (i = 0; i < 16; i++)
@@ -55,7 +57,7 @@ static void tb_sha256_compress(uint32_t h[8], const unsigned char *p) {
     h[0] += a; h[1] += b; h[2] += c; h[3] += d; h[4] += e; h[5] += f; h[6] += g; h[7] += k;
 }
 
-static void tb_sha256_init(TbSha256 *s) {
+static inline void tb_sha256_init(TbSha256 *s) {
     static const uint32_t h0[8] = {0x6a09e667u, 0xbb67ae85u, 0x3c6ef372u, 0xa54ff53au,
                                    0x510e527fu, 0x9b05688cu, 0x1f83d9abu, 0x5be0cd19u};
     memcpy(s->h, h0, sizeof h0);
@@ -63,7 +65,7 @@ static void tb_sha256_init(TbSha256 *s) {
     s->used = 0;
 }
 
-static void tb_sha256_update(TbSha256 *s, const unsigned char *d, size_t n) {
+static inline void tb_sha256_update(TbSha256 *s, const unsigned char *d, size_t n) {
     s->length += n;
     if (s->used) {
         size_t take = 64 - s->used < n ? 64 - s->used : n;
@@ -78,7 +80,7 @@ static void tb_sha256_update(TbSha256 *s, const unsigned char *d, size_t n) {
     s->used = n;
 }
 
-static void tb_sha256_final(TbSha256 *s, unsigned char out[32]) {
+static inline void tb_sha256_final(TbSha256 *s, unsigned char out[32]) {
     uint64_t bits = s->length * 8;
     int i;
     s->block[s->used++] = 0x80;
@@ -99,7 +101,7 @@ static void tb_sha256_final(TbSha256 *s, unsigned char out[32]) {
 }
 
 /* the keyed states of HMAC-SHA256 with key (a key longer than a block is hashed first, RFC 2104) */
-static void tb_hmac_init(TbHmacKey *k, const unsigned char *key, size_t n) {
+static inline void tb_hmac_init(TbHmacKey *k, const unsigned char *key, size_t n) {
     unsigned char block[64], pad[64];
     int i;
     memset(block, 0, sizeof block);
@@ -120,7 +122,7 @@ static void tb_hmac_init(TbHmacKey *k, const unsigned char *key, size_t n) {
 }
 
 /* HMAC-SHA256 of the concatenation of the n parts (a, b, c: NULL or n bytes each) */
-static void tb_hmac3(const TbHmacKey *k, const unsigned char *a, size_t na, const unsigned char *b, size_t nb,
+static inline void tb_hmac3(const TbHmacKey *k, const unsigned char *a, size_t na, const unsigned char *b, size_t nb,
                      const unsigned char *c, size_t nc, unsigned char out[32]) {
     TbSha256 s = k->inner;
     unsigned char inner[32];

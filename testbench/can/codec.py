@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from typing import NamedTuple
 
 from .e2e import CRC8_TABLE, id_seed
-from .secoc import Secured, SecocConfig
+from .secoc import SecocConfig, Secured
 
 COUNTER, CHECKSUM = "counter", "checksum"
 
