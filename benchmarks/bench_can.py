@@ -11,7 +11,11 @@ Breakdown, per frame (medians of timeit repeats): the C codec of testbench/_spee
 + accept with E2E) and the compiled Python one, against cantools' encode_message/decode_message
 (strict and not); a send and a drain on the lockstep bus against send and recv(0) on
 python-can's virtual bus; and the formatting and writing of one /can/frames log message (C and
-Python).  The runs use the C hot paths when the extension is built, as ``testbench run`` does;
+Python).  SecOC (testbench/can/secoc.py), side by side: a COMMAND_1 frame secured (24-bit
+freshness value, 32-bit HMAC-SHA256, 16 bytes of CAN FD) against the same frame unsecured, in C
+and in Python, per frame (encode, protect, accept: the trailer and the MAC made and checked), and
+table1 over CAN FD with COMMAND_1 secured against without, per step.
+The runs use the C hot paths when the extension is built, as ``testbench run`` does;
 ``TESTBENCH_PURE_PYTHON=1`` measures the Python twins.  Run:
     python benchmarks/bench_can.py [--repeats N] [--json]
 """
@@ -25,6 +29,7 @@ import statistics
 import sys
 import tempfile
 import timeit
+from functools import partial
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -48,9 +53,9 @@ from bench_master import _Clock  # (times the stepping alone)
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
 
-def table1(bus: str, log_dir: str | None) -> tuple[float, int]:
+def table1(bus: str, log_dir: str | None, overrides: tuple[str, ...] = ()) -> tuple[float, int]:
     """Seconds per step and frames logged, with the observers testbench run attaches."""
-    loaded = scenario.load(SCENARIO, [f"bus={bus}"])
+    loaded = scenario.load(SCENARIO, [f"bus={bus}", *overrides])
     master, monitor, controller = build_master(loaded)
     clock = _Clock()
     master.observers += [
@@ -165,6 +170,79 @@ def breakdown() -> dict:
     return out
 
 
+def _unsecured(payload, counter: int):
+    return payload
+
+
+def _frame(encode, protect, accept, counters) -> None:
+    """One frame encoded, secured (or not) and accepted, with the next counter."""
+    k = next(counters)
+    assert accept(protect(encode([12.5], k)[0], k)) == 0
+
+
+def secoc_breakdown() -> dict:
+    """Per frame, median us: COMMAND_1 encoded, secured and accepted, against unsecured (C, Python)."""
+    import itertools
+
+    import numpy as np
+
+    from testbench.can.codec import ReceiverState
+    from testbench.can.secoc import SecocConfig
+
+    db = cantools.database.load_file(str(BENCH_DBC))
+    m = db.get_message_by_name("COMMAND_1")
+    plain, secured = FrameCodec(m), FrameCodec(m)
+    secured.secure(SecocConfig(bytes(range(32)), Path("bench.key"), ("COMMAND_1",), trip=1), True)
+    out: dict[str, float] = {}
+    for name, codec in (("unsecured", plain), ("secured", secured)):
+        enc = codec.compile_encoder({"tau_1": 0})
+        acc = codec.compile_receiver(["tau_1"], [0], np.zeros(1), ReceiverState())
+        protect = codec.secured.protect if codec.secured is not None else _unsecured
+        out[f"python_{name}_us"] = _median_us(partial(_frame, enc, protect, acc, itertools.count()))
+        if speedups is None:
+            continue
+        dlc, counter, checksum, seed = codec.c_layout()
+        tx = speedups.TxFrame(
+            dlc,
+            codec.c_tx_signals({"tau_1": 0}),
+            counter,
+            checksum,
+            seed,
+            m.frame_id,
+            False,
+            1,
+            False,
+            135.0,
+            speedups.BusBudget(),
+            "can0",
+            codec.is_fd,
+            codec.c_secoc(),
+        )
+        rx = speedups.RxFrame(
+            dlc, codec.c_rx_signals(["tau_1"], [0]), counter, checksum, seed, np.zeros(1), codec.c_secoc()
+        )
+        c_protect = tx.protect if codec.secured is not None else _unsecured
+        out[f"c_{name}_us"] = _median_us(partial(_frame, tx.encode, c_protect, rx.accept, itertools.count()))
+        assert rx.lost == 0 and (rx.fv_last > 0 or codec.secured is None)  # (every frame accepted)
+    for lang in ("python", "c"):
+        if f"{lang}_secured_us" in out:
+            out[f"{lang}_secoc_cost_us"] = out[f"{lang}_secured_us"] - out[f"{lang}_unsecured_us"]
+    return out
+
+
+def secoc_runs(repeats: int, tmp: str) -> dict:
+    """table1 over CAN FD, no log, COMMAND_1 secured against not, interleaved: median us a step."""
+    key = Path(tmp) / "bench.key"
+    key.write_text(bytes(range(32)).hex())
+    fd = ("can.data_bitrate=4000000",)
+    cases = {"fd": fd, "fd_secoc": (*fd, f"can.secoc={{key: {key}, messages: [COMMAND_1], trip: 1}}")}
+    times: dict[str, list[float]] = {k: [] for k in cases}
+    for _ in range(repeats):
+        for k, overrides in cases.items():
+            times[k].append(table1("lockstep", None, overrides)[0])
+    return {k: statistics.median(v) * 1e6 for k, v in times.items()}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5)
@@ -188,6 +266,8 @@ def main() -> int:
         "real_time_factor": {k: dt / (v * 1e-6) for k, v in med.items()},
         "frames_per_step": frames / 4250,
         "per_frame": breakdown(),
+        "secoc_per_frame": secoc_breakdown(),
+        "secoc_us_per_step": secoc_runs(args.repeats, tempfile.gettempdir()),
         "c_hot_paths": speedups is not None,
         "repeats": args.repeats,
     }
@@ -204,6 +284,12 @@ def main() -> int:
     print("per frame, median us:")
     for k, v in out["per_frame"].items():
         print(f"  {k:<26} {v:6.2f}")
+    print("SecOC, COMMAND_1 encoded (+ secured) and accepted, median us a frame:")
+    for k, v in out["secoc_per_frame"].items():
+        print(f"  {k:<26} {v:6.2f}")
+    print("SecOC, table1 over CAN FD without a log, median us a step:")
+    for k, v in out["secoc_us_per_step"].items():
+        print(f"  {k:<26} {v:6.1f}")
     print(
         "  target lockstep_log / none_log <= 2.5: "
         f"{'met' if out['ratio_to_none']['lockstep_log'] <= 2.5 else 'NOT met'}"

@@ -75,6 +75,11 @@ def test_bench_can_runs_and_reports_bus_against_no_bus(built_fmus):
     out = json.loads(r.stdout)
     assert set(out["median_us_per_step"]) == {"none", "lockstep", "virtual", "none_log", "lockstep_log", "virtual_log"}
     assert out["frames_per_step"] > 2 and all(v > 0 for v in out["per_frame"].values())
+    secoc = out["secoc_per_frame"]  # (secured against unsecured, side by side)
+    assert {"python_secured_us", "python_unsecured_us"} <= set(secoc) and set(out["secoc_us_per_step"]) == {
+        "fd",
+        "fd_secoc",
+    }
 
 
 def test_the_machines_floor_loop_builds_and_counts_its_steps(tmp_path):
