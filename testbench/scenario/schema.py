@@ -135,10 +135,11 @@ class SecocSpec(_Strict):
 
     key: str  # a file of 32 to 128 hex digits (a 128- to 512-bit key), relative to the scenario
     messages: Annotated[list[str], Field(min_length=1)]  # the DBC frames secured (names or globs)
-    mac_bits: Annotated[int, Field(ge=16, le=256)] = 32  # of the MAC, its most significant, sent
-    # of the freshness value sent: the trip counter's low trip_bits, then the message counter's
+    mac_bits: Annotated[int, Field(ge=16, le=256)] = 32  # bits of the MAC sent (its most significant): 16 to 256
+    # bits of the freshness value sent, 4 to 64: the trip counter's low trip_bits, then the message counter's
     freshness_bits: Annotated[int, Field(ge=4, le=64)] = 24
-    trip_bits: Annotated[int, Field(ge=0, le=32)] = 8  # of the trip counter (the run) in them
+    # of those, the trip counter's (the run's): 0 to 32, leaving the message counter 2 to 32
+    trip_bits: Annotated[int, Field(ge=0, le=32)] = 8
     # the run's trip counter; default: the key's state file KEY.trip, incremented each run
     trip: Annotated[int, Field(ge=1, lt=2**32)] | None = None
 
