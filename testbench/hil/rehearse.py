@@ -345,6 +345,9 @@ def rehearse(
 
     if loaded.spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: a rehearsal needs the CAN bus (remove bus: none)")
+    from ..build import refuse_secoc
+
+    refuse_secoc(loaded)  # (before any node process starts)
     if transport not in TRANSPORTS:
         raise BadInput(f"--transport {transport}: expected one of {', '.join(TRANSPORTS)}")
     groups = remote_groups(loaded, remote)
