@@ -42,6 +42,7 @@ from testbench import scenario
 from testbench.build import build_master
 from testbench.can.codec import FrameCodec
 from testbench.can.dbcgen import BENCH_DBC
+from testbench.can.node import c_tx_frame
 from testbench.execution import CounterEvents, run_info
 from testbench.log.logger import McapLogger
 from testbench.log.rows import quoted_json
@@ -98,20 +99,7 @@ def breakdown() -> dict:
             pass
 
         dlc, counter, checksum, seed = codec.c_layout()
-        c_enc = speedups.TxFrame(
-            dlc,
-            codec.c_tx_signals({"q_1": 0, "v_1": 1}),
-            counter,
-            checksum,
-            seed,
-            m.frame_id,
-            False,
-            1,
-            False,
-            135,
-            Budget(),
-            "can0",
-        )
+        c_enc = c_tx_frame(codec, {"q_1": 0, "v_1": 1}, Budget(), "can0", 135)
         c_rx = speedups.RxFrame(dlc, codec.c_rx_signals(["q_1", "v_1"], [0, 1]), counter, checksum, seed, np.zeros(2))
         out["c_codec_encode_accept_us"] = _median_us(lambda: c_rx.accept(c_enc.encode(vals, 3)[0]))
     out.update(
@@ -202,22 +190,7 @@ def secoc_breakdown() -> dict:
         if speedups is None:
             continue
         dlc, counter, checksum, seed = codec.c_layout()
-        tx = speedups.TxFrame(
-            dlc,
-            codec.c_tx_signals({"tau_1": 0}),
-            counter,
-            checksum,
-            seed,
-            m.frame_id,
-            False,
-            1,
-            False,
-            135.0,
-            speedups.BusBudget(),
-            "can0",
-            codec.is_fd,
-            codec.c_secoc(),
-        )
+        tx = c_tx_frame(codec, {"tau_1": 0}, speedups.BusBudget(), "can0", 135.0)
         rx = speedups.RxFrame(
             dlc, codec.c_rx_signals(["tau_1"], [0]), counter, checksum, seed, np.zeros(1), codec.c_secoc()
         )

@@ -23,6 +23,7 @@ from testbench.build import build_master
 from testbench.can import dbcgen
 from testbench.can.codec import FrameCodec, ReceiverState
 from testbench.can.lockstep import LockstepBus
+from testbench.can.node import c_tx_frame
 from testbench.can.schedule import frame_bits
 from testbench.can.secoc import FRESHNESS, MAC, SecocConfig, next_trip
 from testbench.speedups import speedups
@@ -113,23 +114,7 @@ def test_the_c_and_python_codecs_secure_alike_and_reject_every_flipped_bit(bits)
         wire = sec.protect(bytes(payload), n)
         assert len(wire) == codec.wire_dlc and wire[: codec.dlc] == payload
         if speedups is not None:
-            dlc, counter, checksum, seed = codec.c_layout()
-            tx = speedups.TxFrame(
-                dlc,
-                codec.c_tx_signals({"tau_1": 0}),
-                counter,
-                checksum,
-                seed,
-                codec.frame_id,
-                False,
-                1,
-                False,
-                1.0,
-                speedups.BusBudget(),
-                "can0",
-                True,
-                codec.c_secoc(),
-            )
+            tx = c_tx_frame(codec, {"tau_1": 0}, speedups.BusBudget(), "can0", 1.0)
             assert tx.protect(bytes(payload), n) == wire
         frames.append((tau, wire))
     receivers = _receivers(codec)

@@ -25,6 +25,7 @@ from test_can import MOTOROLA_DBC
 from testbench import speedups as sp
 from testbench.can import dbcgen
 from testbench.can.codec import FrameCodec, ReceiverState
+from testbench.can.node import c_tx_frame
 from testbench.log.rows import py_format_frames, seconds_json
 from testbench.log.writer import McapWriter
 
@@ -126,21 +127,7 @@ def test_the_c_encoder_gives_the_python_encoders_bytes(dbs, frame):
     codec = FrameCodec(_message(dbs, frame))
     sources = {s.name: i for i, s in enumerate(codec.signals)}
     py = codec.compile_encoder(sources)
-    dlc, counter, checksum, seed = codec.c_layout()
-    c = C.TxFrame(
-        dlc,
-        codec.c_tx_signals(sources),
-        counter,
-        checksum,
-        seed,
-        codec.frame_id,
-        False,
-        1,
-        False,
-        135,
-        _Budget(),
-        "can0",
-    )
+    c = c_tx_frame(codec, sources, _Budget(), "can0", 135)
     rng = random.Random(7)
     saturated = 0
     for k, vals in enumerate(_values(codec, rng, 3000)):

@@ -15,8 +15,9 @@ on a bus is kept in ``frames`` until the logger takes it (``take_frames``).
 
 Events (through the master, so they reach the log): ``can_error`` (detail ``error``: dlc,
 checksum, counter, repeated, range, mac, freshness (secured frames: secoc.py), unknown_id,
-saturated, nonfinite; the first 20 of each node/frame/error are logged, all are counted), ``watchdog`` / ``watchdog_cleared``,
-``bus_overload`` and, at the end, ``can_summary`` with every count and the bus load.
+saturated, nonfinite; the first 20 of each node/frame/error are logged, all are counted),
+``watchdog`` / ``watchdog_cleared``, ``bus_overload`` and, at the end, ``can_summary`` with every
+count and the bus load.
 
 The rooms: config.py (the settings), budget.py (a bus's bits per step), node.py (a component's
 frames, receive and transmit, the watchdog), shared.py (the pump of a bus shared with other

@@ -92,27 +92,40 @@ class SentFrame:
     def c_frame(self, period: int):
         """The same frame for the C hot path (a TxFrame, sent every ``period`` of its node's
         emissions), or None where it cannot take it (a signal wider than 53 bits)."""
-        c = self.codec
-        dlc, counter, checksum, seed = c.c_layout()
         try:
-            return speedups.TxFrame(
-                dlc,
-                c.c_tx_signals(self.sources),
-                counter,
-                checksum,
-                seed,
-                self.frame_id,
-                self.extended,
-                period,
-                self.on_change,
-                self.bits,
-                self.bus,
-                self.bus_name,
-                self.fd,
-                c.c_secoc(),
-            )
+            return c_tx_frame(self.codec, self.sources, self.bus, self.bus_name, self.bits, period, self.on_change)
         except ValueError:
             return None
+
+
+def c_tx_frame(
+    codec: FrameCodec,
+    sources: dict[str, int],
+    bus: Any,
+    bus_name: str,
+    bits: float,
+    period: int = 1,
+    on_change: bool = False,
+) -> _speedups.TxFrame:
+    """The C TxFrame of a codec's frame (its layout, SecOC's included), its signals read from
+    ``sources``; ValueError where C cannot take it (a signal wider than 53 bits)."""
+    dlc, counter, checksum, seed = codec.c_layout()
+    return speedups.TxFrame(
+        dlc,
+        codec.c_tx_signals(sources),
+        counter,
+        checksum,
+        seed,
+        codec.frame_id,
+        codec.is_extended_id,
+        period,
+        on_change,
+        bits,
+        bus,
+        bus_name,
+        codec.is_fd,
+        codec.c_secoc(),
+    )
 
 
 def _not_compiled(data: Any) -> int:
