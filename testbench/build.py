@@ -25,6 +25,7 @@ import plant as plants
 from . import ecubuild, fmubuild, shipped
 from .can import schedule
 from .can.network import CanConfig, CanNetwork, Fault, load_dbc
+from .can.secoc import SecocConfig, load_key
 from .components import Component
 from .components.fmu import FMUComponent
 from .components.fmu.events import read_bus_terminals
@@ -158,7 +159,8 @@ def ecu_fmu(loaded: LoadedScenario, i: int, joints: int) -> Path | None:
         if c.fmi != 3:
             raise BadInput("the ECU variant of a controller (on the bus through can:) is an FMI 3 FMU: drop fmi: 2")
         buses = {k: list(v) for k, v in loaded.spec.can.buses.items()}
-        return ecubuild.build_ecu(spec, joints, dbc_path(loaded), buses)
+        can_fd = loaded.spec.can.data_bitrate is not None
+        return ecubuild.build_ecu(spec, joints, dbc_path(loaded), buses, secoc=secoc_config(loaded), can_fd=can_fd)
     except BadInput as e:
         raise loaded.error(loc, str(e)) from None
 
@@ -343,6 +345,15 @@ def build_system(
         except BadInput as e:
             raise loaded.error(where(i), str(e)) from None
         terminals = getattr(c, "can", None)
+        if (
+            terminals
+            and network is not None
+            and network.config.secoc is not None
+            and "secoc_key" in comp.parameter_names()
+        ):
+            # an ECU variant with secured frames: the scenario's key and this run's trip counter
+            sec = network.secoc_session()
+            comp.set_params({**c.params, "secoc_key": sec.key.hex(), "secoc_trip": float(sec.trip or 0)})
         if terminals:
             _attach_terminals(loaded, where(i, "can"), comp, terminals)
     by_name = {c.name: c for c in listed}
@@ -655,6 +666,7 @@ def can_config(loaded: LoadedScenario) -> CanConfig:
         if f.bus is not None and f.bus not in c.buses:
             raise loaded.error(("can", "faults", i, "bus"), f"no bus {f.bus!r} (buses: {', '.join(c.buses)})")
     return CanConfig(
+        secoc=secoc_config(loaded),
         interface=spec.bus,
         dbc=Path(dbc),
         signals=dict(c.signals),
@@ -672,6 +684,37 @@ def can_config(loaded: LoadedScenario) -> CanConfig:
         watchdog_action=c.watchdog.action if c.watchdog is not None else "continue",
         faults=faults,
     )
+
+
+def secoc_config(loaded: LoadedScenario) -> SecocConfig | None:
+    """can.secoc with its key read (BadInput at can.secoc.key naming the file)."""
+    sec = loaded.spec.can.secoc
+    if sec is None:
+        return None
+    p = Path(sec.key).expanduser()
+    path = p if p.is_absolute() else loaded.path.parent / p
+    counter_bits = sec.freshness_bits - sec.trip_bits
+    if not 2 <= counter_bits <= 32:
+        raise loaded.error(
+            ("can", "secoc", "trip_bits"),
+            f"freshness_bits - trip_bits is the message counter's bits: 2 to 32, not {counter_bits}",
+        )
+    try:
+        key = load_key(path)
+    except BadInput as e:
+        raise loaded.error(("can", "secoc", "key"), str(e)) from None
+    return SecocConfig(key, path, tuple(sec.messages), sec.mac_bits, sec.freshness_bits, sec.trip_bits, sec.trip)
+
+
+def refuse_secoc(loaded: LoadedScenario) -> None:
+    """A rehearsal's or hardware-in-the-loop run's processes do not agree a trip counter yet, and
+    its nodes send through codecs of their own: secured frames there are refused, not faked."""
+    if loaded.spec.can.secoc is not None:
+        raise loaded.error(
+            ("can", "secoc"),
+            "secured frames run in testbench run and sweep; a rehearsal or hardware-in-the-loop run does not "
+            "secure its nodes' frames yet",
+        )
 
 
 def can_network(loaded: LoadedScenario) -> CanNetwork:

@@ -13,6 +13,7 @@ from .budget import BitBudget
 from .codec import FrameCodec, ReceiverState
 from .lockstep import LockstepBus
 from .schedule import frame_bits
+from .secoc import FRESHNESS, MAC
 
 if TYPE_CHECKING:
     from .. import _speedups
@@ -78,37 +79,53 @@ class SentFrame:
         self.counter = 0
         self.counter_mask = codec.counter.mask if codec.counter is not None else 0
         self.handle: can.BusABC | None = None  # the sending node's handle on that bus
-        self.frame_id, self.extended, self.dlc = codec.frame_id, codec.is_extended_id, codec.dlc
+        self.frame_id, self.extended, self.dlc = codec.frame_id, codec.is_extended_id, codec.wire_dlc
+        self.secured = codec.secured  # SecOC: its trailer after the payload, message counter fv
+        self.fv = 0
         self.bus_name = bus.name
         self.send: Callable[[can.Message], None] = _not_open  # the handle's send, bound at open
         self.fd = codec.is_fd
-        self.bits = frame_bits(codec.dlc, codec.is_extended_id, codec.is_fd, data_ratio)
+        self.bits = frame_bits(codec.wire_dlc, codec.is_extended_id, codec.is_fd, data_ratio)
         self.sources = sources
         self.local_period = period  # in its own component's steps (CanNode: a multi-rate component's)
 
     def c_frame(self, period: int):
         """The same frame for the C hot path (a TxFrame, sent every ``period`` of its node's
         emissions), or None where it cannot take it (a signal wider than 53 bits)."""
-        c = self.codec
-        dlc, counter, checksum, seed = c.c_layout()
         try:
-            return speedups.TxFrame(
-                dlc,
-                c.c_tx_signals(self.sources),
-                counter,
-                checksum,
-                seed,
-                self.frame_id,
-                self.extended,
-                period,
-                self.on_change,
-                self.bits,
-                self.bus,
-                self.bus_name,
-                self.fd,
-            )
+            return c_tx_frame(self.codec, self.sources, self.bus, self.bus_name, self.bits, period, self.on_change)
         except ValueError:
             return None
+
+
+def c_tx_frame(
+    codec: FrameCodec,
+    sources: dict[str, int],
+    bus: Any,
+    bus_name: str,
+    bits: float,
+    period: int = 1,
+    on_change: bool = False,
+) -> _speedups.TxFrame:
+    """The C TxFrame of a codec's frame (its layout, SecOC's included), its signals read from
+    ``sources``; ValueError where C cannot take it (a signal wider than 53 bits)."""
+    dlc, counter, checksum, seed = codec.c_layout()
+    return speedups.TxFrame(
+        dlc,
+        codec.c_tx_signals(sources),
+        counter,
+        checksum,
+        seed,
+        codec.frame_id,
+        codec.is_extended_id,
+        period,
+        on_change,
+        bits,
+        bus,
+        bus_name,
+        codec.is_fd,
+        codec.c_secoc(),
+    )
 
 
 def _not_compiled(data: Any) -> int:
@@ -126,7 +143,7 @@ class ReceivedFrame:
         self.state: ReceiverState | _speedups.RxFrame = ReceiverState()  # or the C receiver (same attributes)
         self.accept: Callable[[Any], int] = _not_compiled  # CanNode.compile: against the component's inputs
         self.dst = dst
-        self.dlc = codec.dlc
+        self.dlc = codec.wire_dlc
         self.period = period
         self.counter_mask = codec.counter.mask if codec.counter is not None else 0
 
@@ -178,7 +195,7 @@ class CanNode:
                 dlc, counter, checksum, seed = r.codec.c_layout()
                 try:
                     r.state = speedups.RxFrame(
-                        dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs
+                        dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs, r.codec.c_secoc()
                     )
                 except (ValueError, TypeError, BufferError, IndexError):
                     fast_rx = None  # a frame the C receiver cannot take: this node receives in Python
@@ -291,8 +308,12 @@ class CanNode:
             net.error(self, r.codec.name, "checksum", {"data": data.hex()})
         elif code == 2:
             net.error(self, r.codec.name, "repeated", {"counter": r.state.last_counter})
+        elif code == MAC:
+            net.error(self, r.codec.name, "mac", {"data": data.hex()})
+        elif code == FRESHNESS:
+            net.error(self, r.codec.name, "freshness", {"data": data.hex(), "last": r.state.fv_last})
         else:
-            net.error(self, r.codec.name, "range", {"values": list(r.decode(data)[0])})
+            net.error(self, r.codec.name, "range", {"values": list(r.decode(data[: r.codec.dlc])[0])})
 
     def _check_watchdog(self, k: int) -> None:
         limit = self._limit
@@ -370,6 +391,9 @@ class CanNode:
             if flags:
                 net.error(self, f.codec.name, "saturated", {"values": [vals[i] for i in f.src]})
             f.counter = (f.counter + 1) & f.counter_mask
+            if f.secured is not None:
+                data = f.secured.protect(data, f.fv)
+                f.fv += 1
             msg = message(
                 timestamp=stamp,
                 arbitration_id=f.frame_id,
