@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import shutil
 import tempfile
 import xml.etree.ElementTree as ET
 import zipfile
@@ -86,33 +85,11 @@ def _ns_ok(tag: str) -> bool:
 
 
 def _parse_xml(data: bytes, where: str) -> ET.Element:
-    if len(data) > MAX_XML_BYTES:
-        raise BadInput(f"{where}: {len(data):,} bytes: larger than an SSP file this bench reads ({MAX_XML_BYTES:,})")
-    head = data[:4096].decode("utf-8", errors="replace")
-    if "<!DOCTYPE" in head or "<!ENTITY" in data.decode("utf-8", errors="replace"):
-        raise BadInput(f"{where}: a DOCTYPE or entity declaration: not in an SSP file (refused: entity expansion)")
-    import xml.parsers.expat
+    """An SSD or SSV file's root (testbench.untrusted_xml: no DTD or entity anywhere), each
+    element's line kept for at_line."""
+    from .untrusted_xml import parse
 
-    # expat itself, so that each element keeps its line (ElementTree's parser drops them): an error
-    # cites the element's own line, not the root's
-    builder = ET.TreeBuilder()
-    parser = xml.parsers.expat.ParserCreate(namespace_separator="}")
-
-    def name(n: str) -> str:  # expat's "uri}local" is ElementTree's "{uri}local"
-        return "{" + n if "}" in n else n
-
-    def start(tag: str, attrs: dict[str, str]) -> None:
-        el = builder.start(name(tag), {name(k): v for k, v in attrs.items()})
-        _LINES[id(el)] = parser.CurrentLineNumber
-
-    parser.StartElementHandler = start
-    parser.EndElementHandler = lambda tag: builder.end(name(tag))
-    parser.CharacterDataHandler = builder.data
-    try:
-        parser.Parse(data, True)
-        return builder.close()
-    except (xml.parsers.expat.ExpatError, ET.ParseError) as e:
-        raise BadInput(f"{where}: not well-formed XML: {e}") from None
+    return parse(data, where, _LINES, MAX_XML_BYTES)
 
 
 # id(element) -> its line, for every element _parse_xml made (an element alive has its own entry)
@@ -184,23 +161,21 @@ class _Source:
         self.base = path.parent
         self.digest: str | None = None  # the archive's sha256 (its FMUs' extraction folder), once read
         if path.suffix.lower() == ".ssp":
+            from .components.fmu.archive import check_entries, open_archive
+
             if not zipfile.is_zipfile(path):
                 raise BadInput(f"{path}: not an SSP archive (not a zip file)")
-            self.zip = zipfile.ZipFile(path)
-            from .components.fmu.archive import check_entries
-
-            check_entries(path, self.zip)
+            self.zip = open_archive(path, "SSP")
+            check_entries(path, self.zip, "SSP")
 
     def read(self, rel: str, where: str) -> bytes:
         rel = rel.removeprefix("./")
         if self.zip is not None:
-            try:
-                info = self.zip.getinfo(rel)
-            except KeyError:
-                raise BadInput(f"{where}: {rel} is not in {self.path}") from None
-            if info.file_size > MAX_XML_BYTES:
-                raise BadInput(f"{where}: {rel} is {info.file_size:,} bytes: larger than an SSP file this bench reads")
-            return self.zip.read(info)
+            from .components.fmu.archive import read_entry
+
+            if rel not in self.zip.NameToInfo:
+                raise BadInput(f"{where}: {rel} is not in {self.path}")
+            return read_entry(self.path, self.zip, rel, "SSP", MAX_XML_BYTES)
         p = self.base / rel
         if not p.is_file():
             raise BadInput(f"{where}: {rel} not found beside {self.path}")
@@ -210,7 +185,10 @@ class _Source:
 
     def fmu(self, rel: str, where: str) -> Path:
         """The FMU a component names, as a file: beside a bare .ssd, or extracted from the archive
-        (once per archive content: a folder named by its sha256, under the build folder)."""
+        (once per archive content: a folder named by its sha256, under the build folder), its
+        entries and model description checked as an FMU archive named ``x.ssp!rel``."""
+        from .components.fmu.archive import check_fmu_archive, copy_entry
+
         rel = rel.removeprefix("./")
         if self.zip is None:
             p = self.base / rel
@@ -231,12 +209,13 @@ class _Source:
             target.parent.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=".part-")
             try:
-                with os.fdopen(fd, "wb") as out, self.zip.open(info) as src:
-                    shutil.copyfileobj(src, out)
+                with os.fdopen(fd, "wb") as out:
+                    copy_entry(self.path, self.zip, info, out.write, "SSP")
                 os.replace(tmp, target)
             finally:
                 if os.path.exists(tmp):
                     os.unlink(tmp)
+        check_fmu_archive(target, f"{self.path}!{rel}")
         return target
 
 
@@ -360,9 +339,8 @@ def _component(el: ET.Element, name: str, src: _Source, at: str, file: str) -> S
         prefix = binding.get("prefix", "")
         if binding.get("source"):
             source_file = binding.get("source", "")
-            bwhere = f"{at}: {source_file}"
             ssv = f"{src.path}!{source_file}" if src.zip is not None else str(src.path.parent / source_file)
-            params = _parameter_set(_parse_xml(src.read(source_file, at), bwhere), f"element {name!r}", prefix, ssv)
+            params = _parameter_set(_parse_xml(src.read(source_file, at), ssv), f"element {name!r}", prefix, ssv)
             comp.params.update(params)
         else:
             values = _child(binding, "ParameterValues")

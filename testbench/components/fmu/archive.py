@@ -29,7 +29,9 @@ import zlib
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from ...errors import BadInput, RunFailed
+from ...errors import MAX_VALUE_CHARS, BadInput, RunFailed, shown_value
+from ...untrusted_xml import MAX_BYTES as MAX_XML_BYTES
+from ...untrusted_xml import parse as parse_xml
 
 MAX_ENTRIES = 10_000
 MAX_BYTES = 1 << 30  # 1 GiB uncompressed in all; $TESTBENCH_FMU_MAX_BYTES raises it
@@ -74,18 +76,26 @@ def _is_symlink(info: zipfile.ZipInfo) -> bool:
     return stat.S_ISLNK(info.external_attr >> 16)
 
 
-def open_archive(path: Path) -> zipfile.ZipFile:
+def open_archive(path: Path, kind: str = "FMU") -> zipfile.ZipFile:
+    """The zip archive at path; kind: what it is to the user (FMU, SSP), as messages name it."""
     try:
         return zipfile.ZipFile(path)
     except (zipfile.BadZipFile, OSError, ValueError) as e:  # ValueError: a negative offset, a bad header
-        raise BadInput(f"{path}: not an FMU: not a readable zip archive ({e})") from None
+        what = "an FMU" if kind == "FMU" else f"an {kind} archive"
+        raise BadInput(f"{path}: not {what}: not a readable zip archive ({_said(e)})") from None
 
 
-def check_entries(path: Path, z: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
-    """Every entry of the archive, or BadInput for the first one that is unsafe."""
+def _said(e: BaseException) -> str:
+    """An exception's text in a message (zipfile's quote an entry name, up to 64 KiB)."""
+    return shown_value(str(e))[1:-1] if len(str(e)) > MAX_VALUE_CHARS else str(e)
+
+
+def check_entries(path: Path | str, z: zipfile.ZipFile, kind: str = "FMU") -> list[zipfile.ZipInfo]:
+    """Every entry of the archive, or BadInput for the first one that is unsafe.  path: the
+    archive as messages name it; kind: what it is (FMU, SSP)."""
     infos = z.infolist()
     if len(infos) > MAX_ENTRIES:
-        raise BadInput(f"{path}: the FMU archive has {len(infos)} entries, more than the {MAX_ENTRIES} allowed")
+        raise BadInput(f"{path}: the {kind} archive has {len(infos)} entries, more than the {MAX_ENTRIES} allowed")
     limit = max_bytes()
     total = 0
     for info in infos:
@@ -94,21 +104,24 @@ def check_entries(path: Path, z: zipfile.ZipFile) -> list[zipfile.ZipInfo]:
         why = _unsafe_name(info.orig_filename)
         if why is not None:
             raise BadInput(
-                f"{path}: the FMU archive's entry {info.orig_filename!r} has {why}; refused before extraction"
+                f"{path}: the {kind} archive's entry {shown_value(info.orig_filename)} has {why}; "
+                "refused before extraction"
             )
         if _is_symlink(info):
             raise BadInput(
-                f"{path}: the FMU archive's entry {info.filename!r} is a symbolic link; refused before extraction"
+                f"{path}: the {kind} archive's entry {shown_value(info.filename)} is a symbolic link; "
+                "refused before extraction"
             )
         total += info.file_size
         if total > limit:
             raise BadInput(
-                f"{path}: the FMU archive expands to more than {limit} bytes (at entry {info.filename!r}); "
+                f"{path}: the {kind} archive expands to more than {limit} bytes (at entry "
+                f"{shown_value(info.filename)}); "
                 "refused as a zip bomb ($TESTBENCH_FMU_MAX_BYTES raises the limit)"
             )
         if info.file_size > RATIO_FLOOR and info.file_size > MAX_RATIO * max(1, info.compress_size):
             raise BadInput(
-                f"{path}: the FMU archive's entry {info.filename!r} expands {info.file_size} bytes from "
+                f"{path}: the {kind} archive's entry {shown_value(info.filename)} expands {info.file_size} bytes from "
                 f"{info.compress_size} (over {MAX_RATIO}x); refused as a zip bomb"
             )
     return infos
@@ -173,7 +186,6 @@ def extract(path: Path) -> str:
         infos = check_entries(path, z)
         folder = tempfile.mkdtemp(prefix=f"{PREFIX}{os.getpid()}-")
         try:
-            limit, total = max_bytes(), 0
             root = Path(folder)
             for info in infos:
                 target = root / info.filename.replace("\\", "/")
@@ -181,26 +193,12 @@ def extract(path: Path) -> str:
                     target.mkdir(parents=True, exist_ok=True)
                     continue
                 target.parent.mkdir(parents=True, exist_ok=True)
-                written = 0
-                with z.open(info) as src, open(target, "wb") as dst:
-                    while True:
-                        block = src.read(_BLOCK)
-                        if not block:
-                            break
-                        written += len(block)
-                        total += len(block)
-                        if written > info.file_size or total > limit:
-                            raise BadInput(
-                                f"{path}: the FMU archive's entry {info.filename!r} expands beyond its "
-                                "recorded size; refused as a zip bomb"
-                            )
-                        dst.write(block)
+                with open(target, "wb") as dst:
+                    # (each entry at most its recorded size, their sum checked by check_entries)
+                    copy_entry(path, z, info, dst.write)
         except BadInput:
             shutil.rmtree(folder, ignore_errors=True)
             raise
-        except (zipfile.BadZipFile, zlib.error, EOFError, ValueError, NotImplementedError, RuntimeError) as e:
-            shutil.rmtree(folder, ignore_errors=True)
-            raise BadInput(f"{path}: damaged FMU archive: {e}") from None
         except OSError as e:
             shutil.rmtree(folder, ignore_errors=True)
             # not the archive's fault (a full disk, a read-only /tmp): a failed run, exit 1
@@ -209,6 +207,73 @@ def extract(path: Path) -> str:
             shutil.rmtree(folder, ignore_errors=True)
             raise
     return folder
+
+
+# what zipfile raises for an entry whose bytes are not what the central directory says: a CRC
+# mismatch, a local header naming another file, a deflate stream that is corrupt or ends early,
+# an unknown compression method, an encrypted entry
+_DAMAGED = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, NotImplementedError, RuntimeError)
+
+
+def copy_entry(path: Path | str, z: zipfile.ZipFile, info: zipfile.ZipInfo, write, kind: str = "FMU") -> int:
+    """Stream one entry's bytes to write(block), counted against the size the central directory
+    records (zipfile checks the CRC); BadInput naming the archive and the entry if they are more
+    (a zip bomb), fewer, or damaged.  An OSError of write (a full disk) is the caller's."""
+    name = shown_value(info.filename)
+    written = 0
+    try:
+        with z.open(info) as src:
+            while block := src.read(_BLOCK):
+                written += len(block)
+                if written > info.file_size:
+                    raise BadInput(
+                        f"{path}: the {kind} archive's entry {name} expands beyond its recorded size; "
+                        "refused as a zip bomb"
+                    )
+                write(block)
+    except _DAMAGED as e:
+        raise BadInput(f"{path}: damaged {kind} archive: entry {name}: {_said(e)}") from None
+    if written != info.file_size:
+        raise BadInput(
+            f"{path}: damaged {kind} archive: entry {name} holds {written:,} bytes, its central directory "
+            f"says {info.file_size:,}"
+        )
+    return written
+
+
+def read_entry(
+    path: Path | str, z: zipfile.ZipFile, entry: str, kind: str = "FMU", limit: int = MAX_XML_BYTES
+) -> bytes:
+    """An entry's bytes (at most limit), through copy_entry's checks; BadInput naming the archive
+    and the entry if it is missing, larger, or damaged."""
+    try:
+        info = z.getinfo(entry)
+    except KeyError:
+        raise BadInput(f"{path}: the {kind} archive has no entry {shown_value(entry)}") from None
+    if info.file_size > limit:
+        raise BadInput(
+            f"{path}: the {kind} archive's entry {shown_value(entry)} is {info.file_size:,} bytes: larger than "
+            f"the {limit:,} this bench reads"
+        )
+    blocks: list[bytes] = []
+    copy_entry(path, z, info, blocks.append, kind)
+    return b"".join(blocks)
+
+
+def model_description_xml(path: Path | str, z: zipfile.ZipFile, entry: str = "modelDescription.xml"):
+    """An FMU's modelDescription.xml (or another XML entry) as an ElementTree root, read as
+    untrusted XML (testbench.untrusted_xml: no DTD or entity); BadInput naming path!entry."""
+    return parse_xml(read_entry(path, z, entry), f"{path}!{entry}")
+
+
+def check_fmu_archive(path: Path, shown_as: str | None = None) -> None:
+    """What read_model_description checks before FMPy reads a member: the entries, and the model
+    description as untrusted XML; shown_as: the archive as messages name it (an FMU extracted
+    from an SSP archive: ``x.ssp!resources/pd.fmu``)."""
+    label = shown_as or path
+    with open_archive(path) as z:
+        check_entries(label, z)
+        model_description_xml(label, z)
 
 
 def sha256_of(path: Path) -> str:
@@ -229,6 +294,7 @@ def read_model_description(path: Path):
         raise BadInput(f"{path}: not an FMU: not a zip archive")
     with open_archive(path) as z:  # before FMPy reads a member: it reads it whole
         names = {i.filename for i in check_entries(path, z)}
+        model_description_xml(path, z)  # (FMPy's lxml would expand an entity: refused here first)
     try:
         md = fmpy_read(str(path), validate=False)
     except Exception as e:  # FMPy raises plain exceptions for every kind of broken archive  # noqa: BLE001

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import json
 import math
-import xml.etree.ElementTree as ET
 from ctypes import byref, c_bool, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p, string_at
 from dataclasses import dataclass, field
 from functools import partial
@@ -34,7 +33,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
 from ...errors import BadInput, RunFailed
-from .archive import open_archive
+from .archive import model_description_xml, open_archive
 
 if TYPE_CHECKING:
     from .component import FMUComponent
@@ -71,7 +70,7 @@ def _raw_variables(path: Path) -> dict[int, dict[str, str]]:
     """Every variable's XML attributes by value reference (FMPy keeps neither the mimeType nor a
     clock's intervalDecimal and shiftDecimal)."""
     with open_archive(path) as z:
-        root = ET.fromstring(z.read("modelDescription.xml"))
+        root = model_description_xml(path, z)
     variables = root.find("ModelVariables")
     out: dict[int, dict[str, str]] = {}
     for v in variables if variables is not None else ():
@@ -365,10 +364,7 @@ def read_bus_terminals(path: Path, md) -> dict[str, BusTerminal]:
     with open_archive(path) as z:
         if "terminalsAndIcons/terminalsAndIcons.xml" not in z.namelist():
             return {}
-        try:
-            root = ET.fromstring(z.read("terminalsAndIcons/terminalsAndIcons.xml"))
-        except ET.ParseError as e:
-            raise BadInput(f"{path}: terminalsAndIcons/terminalsAndIcons.xml: {e}") from None
+        root = model_description_xml(path, z, "terminalsAndIcons/terminalsAndIcons.xml")
     by_name = {v.name: v for v in md.modelVariables}
     mimes = mime_types(path)
     out = {}

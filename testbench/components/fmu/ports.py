@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ...errors import BadInput
-from .archive import open_archive
+from .archive import model_description_xml, open_archive
 
 ELEMENT = re.compile(r"^(?P<base>.+)\[(?P<index>\d+)\]$")
 
@@ -103,10 +103,8 @@ def structural_max(md, path: Path) -> dict[int, float]:
     maxima: dict[int, float] = {}
     if not any(v.causality == "structuralParameter" for v in md.modelVariables):
         return maxima
-    import xml.etree.ElementTree as ET
-
     with open_archive(path) as z:
-        root = ET.fromstring(z.read("modelDescription.xml"))
+        root = model_description_xml(path, z)
     for el in root.iter():
         if el.get("causality") == "structuralParameter" and el.get("max") is not None:
             try:
