@@ -8,7 +8,7 @@ from __future__ import annotations
 import difflib
 import math
 
-from .errors import BadInput
+from .errors import BadInput, shown_value
 from .metrics import TRACKING_METRICS
 
 # safety reactions: a run with one of these fails its verdict unless expect: events names the kind
@@ -64,10 +64,10 @@ METRICS = {
 
 def bounds(where: str, spec) -> tuple[float | None, float | None]:
     if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
-        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{min: 0, max: 1}}, got {spec!r}")
+        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{min: 0, max: 1}}, got {shown_value(spec)}")
     for k, v in spec.items():
         if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
-            raise BadInput(f"{where}.{k}: expected a finite number, got {v!r}")
+            raise BadInput(f"{where}.{k}: expected a finite number, got {shown_value(v)}")
     return spec.get("min"), spec.get("max")
 
 
@@ -95,7 +95,9 @@ def validate_expectations(expect: dict, source: str) -> dict:
     for name, spec in expect.items():
         if name not in METRICS:
             raise ExpectationError(
-                f"{source}: unknown metric {name!r} ({did_you_mean(name, METRICS)}known: {', '.join(METRICS)})", (name,)
+                f"{source}: unknown metric {shown_value(name)} "
+                f"({did_you_mean(name, METRICS)}known: {', '.join(METRICS)})",
+                (name,),
             )
         if name == "events":
             if not isinstance(spec, dict):
@@ -119,13 +121,13 @@ def validate_expectations(expect: dict, source: str) -> dict:
                 for k, v in (("min", lo), ("max", hi)):
                     if v is not None and not (v >= 0 and float(v).is_integer()):
                         raise ExpectationError(
-                            f"{source}: events.{kind}.{k}: a count: expected a whole number >= 0, got {v!r}",
+                            f"{source}: events.{kind}.{k}: a count: expected a whole number >= 0, got {shown_value(v)}",
                             (name, kind),
                         )
         elif name == "status":
             if spec not in STATUSES:
                 raise ExpectationError(
-                    f"{source}: status: expected one of {', '.join(STATUSES)}, got {spec!r}", (name,)
+                    f"{source}: status: expected one of {', '.join(STATUSES)}, got {shown_value(spec)}", (name,)
                 )
         else:
             try:
@@ -150,17 +152,21 @@ def _frame_periods(source: str, spec) -> None:
             or set(b) != {"period", "tol"}
             or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 for v in b.values())
         ):
-            raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {b!r}")
+            raise BadInput(f"{source}: can_frame_period.{frame}: expected {{period: s, tol: s}}, got {shown_value(b)}")
 
 
 def joint_bounds(where: str, spec) -> tuple:
     """Bounds whose min and max are each a number (every joint) or a list (one per joint, null: none)."""
     if not isinstance(spec, dict) or not spec or set(spec) - {"max", "min"}:
-        raise BadInput(f"{where}: expected bounds like {{max: 0.01}} or {{max: [0.01, 0.02, 0.01]}}, got {spec!r}")
+        raise BadInput(
+            f"{where}: expected bounds like {{max: 0.01}} or {{max: [0.01, 0.02, 0.01]}}, got {shown_value(spec)}"
+        )
     for k, v in spec.items():
         for x in v if isinstance(v, list) else [v]:
             if x is not None and (not isinstance(x, (int, float)) or isinstance(x, bool) or not math.isfinite(x)):
-                raise BadInput(f"{where}.{k}: expected a finite number or a list of them (one per joint), got {v!r}")
+                raise BadInput(
+                    f"{where}.{k}: expected a finite number or a list of them (one per joint), got {shown_value(v)}"
+                )
     return spec.get("min"), spec.get("max")
 
 
@@ -169,4 +175,6 @@ def frame_id(where: str, frame) -> int:
     try:
         return frame if isinstance(frame, int) and not isinstance(frame, bool) else int(str(frame), 0)
     except ValueError:
-        raise BadInput(f'{where}: {frame!r} is not a frame ID (an integer or a string like "0x101")') from None
+        raise BadInput(
+            f'{where}: {shown_value(frame)} is not a frame ID (an integer or a string like "0x101")'
+        ) from None

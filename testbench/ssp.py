@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import BadInput
+from .errors import BadInput, shown_value
 
 MAX_XML_BYTES = 16 * 1024 * 1024
 SSD_NAME = "SystemStructure.ssd"
@@ -469,7 +469,11 @@ def _wiring(routes: dict[str, _Route], components: list[SspComponent], units: di
 def read(path: str | Path) -> System:
     """The system an .ssp or .ssd describes; BadInput naming the file and element otherwise."""
     path = Path(path)
-    if not path.is_file():
+    try:
+        found = path.is_file()
+    except OSError as e:  # a name over 255 bytes: ENAMETOOLONG
+        raise BadInput(f"{shown_value(str(path))}: cannot read the SSP file: {e.strerror}") from None
+    if not found:
         raise BadInput(f"{path}: SSP file not found")
     src = _Source(path)
     where = f"{path}" if src.zip is None else f"{path}!{SSD_NAME}"

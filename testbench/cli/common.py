@@ -8,7 +8,7 @@ import contextlib
 import sys
 from pathlib import Path
 
-from ..errors import BadInput
+from ..errors import BadInput, bounded
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -23,7 +23,7 @@ def interruptible():
 class Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse's own usage errors are bad input too: exit 2
         self.print_usage(sys.stderr)
-        self.exit(EXIT_BAD_INPUT, f"testbench: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, bounded(f"testbench: error: {message}") + "\n")
 
 
 def progress_printer():
@@ -51,7 +51,7 @@ def load_scenario(path, overrides):
 
     loaded = scenario.load(path, overrides or [])
     for w in loaded.warnings:
-        print(f"testbench: warning: {w}", file=sys.stderr)
+        print(bounded(f"testbench: warning: {w}"), file=sys.stderr)
     return loaded
 
 

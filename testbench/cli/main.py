@@ -7,7 +7,7 @@ import json
 import signal
 import sys
 
-from ..errors import BadInput, Interrupted, RunFailed
+from ..errors import BadInput, Interrupted, RunFailed, bounded
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED
 from .parser import make_parser
 
@@ -50,9 +50,10 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_INTERRUPTED
 
     def said(kind: str, e, code: int) -> int:
-        print(f"testbench: {kind}: {e}", file=sys.stderr)
+        # (each line at most 2,000 characters, whatever a message quoted)
+        print(bounded(f"testbench: {kind}: {e}"), file=sys.stderr)
         if getattr(args, "json", False):  # a --json caller reads stdout: the error as JSON there too
-            print(json.dumps({"error": kind, "message": str(e), "exit_code": code}))
+            print(json.dumps({"error": kind, "message": bounded(e), "exit_code": code}))
         return code
 
     try:

@@ -15,7 +15,7 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from ..errors import BadInput
+from ..errors import BadInput, shown_value
 from ..expectations import ExpectationError, validate_expectations
 from .overrides import apply_override, shown
 from .schema import UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns
@@ -370,7 +370,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             if loc in seen:  # a union (float or int) fails once per member: say it once
                 continue
             seen.add(loc)
-            msg = err["msg"]
+            msg = err["msg"].removeprefix("Value error, ")  # (a validator's own message says it all)
             if err["type"] == "extra_forbidden":
                 close = difflib.get_close_matches(str(loc[-1]), fields_at(loc), n=1)
                 msg = "unknown key" + (
@@ -383,7 +383,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             elif err["type"] == "missing":
                 msg = "required key is missing"
             elif "input" in err:
-                msg += f", got {echo(err['input'])}"
+                msg += f", got {shown_value(err['input'])}"
             problems.append(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}")
         if isinstance(data, dict) and not any(k in data for k in ("controller", "components", "system")):
             # (optional in the schema, since a components: list may stand for it: said as before)
@@ -425,14 +425,3 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
 
 MAX_PROBLEMS = 10  # of a scenario that does not validate, shown at once
 _VALIDATOR_TAG = re.compile(r"^[a-z][a-z_-]*\[.*\]$", re.S)  # a union member as pydantic names it: function-after[...]
-MAX_ECHO = 200  # characters of an offending value an error line shows
-
-
-def echo(value: Any) -> str:
-    """A value as an error line shows it: its repr, cut to about MAX_ECHO characters with its size
-    said (a 200,000-element list printed 600 kB of stderr)."""
-    text = repr(value)
-    if len(text) <= MAX_ECHO:
-        return text
-    size = f"{len(value):,} elements" if isinstance(value, (list, dict, tuple)) else f"{len(text):,} characters"
-    return f"{text[:MAX_ECHO]}... ({size})"

@@ -12,7 +12,7 @@ import types
 import typing
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field
 
 MAX_TIME_S = 9.2e9  # s: int64 nanoseconds (2**63 ns is 292 years)
 MAX_STEPS = 100_000_000  # a longer run is refused unless max_steps says so (1e8 steps: hours of wall time)
@@ -21,19 +21,40 @@ Number = float | int
 Vector = Number | list[Number]
 
 
+# characters of a string in a scenario (a name, a path: Linux's PATH_MAX, a signal); a longer one
+# is refused by the schema, said with its length, before it reaches a file system call or a message
+MAX_TEXT = 4096
+
+
+def _openable(path: str) -> str:
+    """A path the system can look up: a name in it over 255 bytes, or 4,096 bytes in all, makes
+    os.stat raise ENAMETOOLONG (a traceback where the scenario was wrong)."""
+    size = len(path.encode("utf-8", "surrogatepass"))
+    longest = max(len(part.encode("utf-8", "surrogatepass")) for part in path.split("/"))
+    if longest > 255 or size >= 4096:
+        raise ValueError(
+            f"not a path a file can have: {f'a name of {longest:,} bytes in it (at most 255)' if longest > 255 else ''}"
+            f"{f'{size:,} bytes (at most 4,095)' if longest <= 255 else ''}"
+        )
+    return path
+
+
+PathText = Annotated[str, AfterValidator(_openable)]  # a file or folder the scenario names
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, str_max_length=MAX_TEXT)
 
 
 class PlantSpec(_Strict):
-    model: str = "arm1dof"  # a Pinocchio plant: arm1dof, puma560_planar3, puma560, or a .urdf path
+    model: PathText = "arm1dof"  # a Pinocchio plant: arm1dof, puma560_planar3, puma560, or a .urdf path
     params: dict[str, Number] = Field(default_factory=dict)  # the model's parameters (e.g. the arm's mass, kg)
     q0: Vector | None = None  # rad; default zeros
     v0: Vector | None = None  # rad/s; default zeros
 
 
 class ControllerSpec(_Strict):
-    fmu: str  # a built-in controller name (see `testbench fmus list`) or a path to a .fmu file
+    fmu: PathText  # a built-in controller name (see `testbench fmus list`) or a path to a .fmu file
     fmi: Literal[2, 3] = 3  # FMI version of a built-in controller
     params: dict[str, Vector] = Field(default_factory=dict)  # the FMU's parameters, by name (a list: one per element)
     logging: bool = False  # the FMU's debug logging
@@ -57,8 +78,8 @@ class ComponentSpec(_Strict):
     stepped every ``period`` s from ``offset`` s on (multiples of dt; default: every step from 0)."""
 
     name: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$")]  # a topic, node and wiring name
-    model: str | None = None  # a Pinocchio plant: arm1dof, puma560_planar3, puma560, or a .urdf path
-    fmu: str | None = None  # an FMU: a built-in name (testbench fmus list) or a .fmu path
+    model: PathText | None = None  # a Pinocchio plant: arm1dof, puma560_planar3, puma560, or a .urdf path
+    fmu: PathText | None = None  # an FMU: a built-in name (testbench fmus list) or a .fmu path
     fmi: Literal[2, 3] = 3  # FMI version of a built-in FMU
     joints: Annotated[int, Field(ge=1, le=64)] | None = None  # a built-in FMU's joint count (default: the arm's)
     params: dict[str, Any] = Field(default_factory=dict)  # the plant's model parameters or the FMU's parameters
@@ -132,7 +153,7 @@ class CanFaultSpec(_Strict):
 class CanSpec(_Strict):
     """The CAN network (testbench/can); used unless ``bus: none``."""
 
-    dbc: str | None = None  # default: the bench DBC, testbench/can/bench.dbc; a path is relative to the scenario
+    dbc: PathText | None = None  # default: the bench DBC, testbench/can/bench.dbc; a path is relative to the scenario
     signals: dict[str, str] = Field(default_factory=dict)  # "component.port[k]": "FRAME.SIGNAL" (or "SIGNAL")
     buses: dict[str, list[str]] = Field(default_factory=lambda: {"can0": ["*"]})  # bus name: frame-name globs
     bitrate: Annotated[int, Field(gt=0)] = 1_000_000  # bit/s (CAN FD: the arbitration phase's)
@@ -182,14 +203,14 @@ class FoxgloveSpec(_Strict):
 
 class Scenario(_Strict):
     name: str = ""  # in the log and the reports
-    description: str = ""
+    description: Annotated[str, Field(max_length=65536)] = ""
     dt: Annotated[Number, Field(gt=0)] = 0.002  # s: the master step (every time of the scenario lies on its grid)
     duration: Annotated[Number, Field(gt=0)]  # s
     plant: PlantSpec = Field(default_factory=PlantSpec)  # with controller: the two-component shorthand's arm
     controller: ControllerSpec | None = None  # with plant: the two-component shorthand
     components: Annotated[list[ComponentSpec], Field(min_length=1, max_length=256)] | None = None  # or a system
     arm: str | None = None  # components: the plant that targets, trajectory, gravity and monitors address
-    system: str | None = None  # an SSP file (.ssp or .ssd, relative to the scenario): its components and wiring
+    system: PathText | None = None  # an SSP file (.ssp or .ssd, relative to the scenario): its components and wiring
     targets: list[TargetSpec] = Field(default_factory=list)  # target states (seed 000's Table I), by time
     impulses: list[ImpulseSpec] = Field(default_factory=list)  # one-step torque pushes on the arm
     trajectory: TrajectorySpec | None = None  # instead of targets: q_target and v_target every step
@@ -297,4 +318,14 @@ def model_in(annotation: Any) -> type[BaseModel] | None:
 
 
 # pydantic puts the name of the union member tried into error locations; drop those.
-UNION_TAGS = {"float", "int", "list[union[float,int]]", "list[float]", "list[int]", "str", "none", "bool"}
+UNION_TAGS = {
+    "constrained-str",
+    "float",
+    "int",
+    "list[union[float,int]]",
+    "list[float]",
+    "list[int]",
+    "str",
+    "none",
+    "bool",
+}

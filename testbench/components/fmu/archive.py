@@ -87,7 +87,8 @@ def open_archive(path: Path, kind: str = "FMU") -> zipfile.ZipFile:
 
 def _said(e: BaseException) -> str:
     """An exception's text in a message (zipfile's quote an entry name, up to 64 KiB)."""
-    return shown_value(str(e))[1:-1] if len(str(e)) > MAX_VALUE_CHARS else str(e)
+    text = str(e)
+    return shown_value(text) if len(text) > MAX_VALUE_CHARS else text
 
 
 def check_entries(path: Path | str, z: zipfile.ZipFile, kind: str = "FMU") -> list[zipfile.ZipInfo]:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ...errors import BadInput
+from ...errors import BadInput, shown_value
 from .ports import INT_RANGES, VariableGroup
 
 
@@ -35,7 +35,7 @@ def param_value(path: Path, g: VariableGroup, key: str, value) -> list:
             if isinstance(x, str):
                 if x not in g.items:
                     raise BadInput(
-                        f"{where} is an Enumeration: {x!r} is not one of {', '.join(g.items) or 'its items'}"
+                        f"{where} is an Enumeration: {shown_value(x)} is not one of {', '.join(g.items) or 'its items'}"
                     )
                 x = g.items[x]
             if isinstance(x, bool) or not isinstance(x, int):
@@ -45,15 +45,15 @@ def param_value(path: Path, g: VariableGroup, key: str, value) -> list:
     try:
         arr = np.asarray(flat, dtype=float)
     except (TypeError, ValueError):
-        raise BadInput(f"{where} takes numbers, got {value!r}") from None
+        raise BadInput(f"{where} takes numbers, got {shown_value(value)}") from None
     if arr.ndim != 1:  # (a list of lists: [[]] made a (1, 0) array, and float() of its row a TypeError)
-        raise BadInput(f"{where} takes a number or a list of numbers, got {value!r}")
+        raise BadInput(f"{where} takes a number or a list of numbers, got {shown_value(value)}")
     if g.type in INT_RANGES:
         lo, hi = INT_RANGES[g.type]
         if not (np.isfinite(arr).all() and (arr == np.round(arr)).all() and (arr >= lo).all() and (arr <= hi).all()):
-            raise BadInput(f"{where} is an {g.type}: give integers from {lo} to {hi}, got {value!r}")
+            raise BadInput(f"{where} is an {g.type}: give integers from {lo} to {hi}, got {shown_value(value)}")
         if g.structural and g.max is not None and (arr > g.max).any():
-            raise BadInput(f"{where} is a structural parameter of at most {g.max:g}, got {value!r}")
+            raise BadInput(f"{where} is a structural parameter of at most {g.max:g}, got {shown_value(value)}")
         return [int(x) for x in arr]
     return [float(x) for x in arr]
 
