@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 from conftest import TABLE1, run_cli, run_cli_here
+from test_ssp_hostile import USES, info_of, patched, with_dtd
 
 from testbench import fmubuild
 from testbench.components.fmu import archive as fmuarchive
@@ -37,6 +38,11 @@ def rebuild(fmu: Path, out: Path, extra=(), replace=None, drop=()) -> Path:
         for info, data in extra:
             z.writestr(info, data)
     return out
+
+
+def members_text(fmu: Path) -> str:
+    with zipfile.ZipFile(fmu) as z:
+        return z.read("modelDescription.xml").decode()
 
 
 def symlink_entry(name: str, target: str) -> tuple[zipfile.ZipInfo, bytes]:
@@ -86,6 +92,27 @@ CASES = {
         "cannot load the FMU's binary",
     ),
     "bad CRC": (corrupt_member, "damaged FMU archive"),
+    # a DTD in the model description (tests/test_ssp_hostile.py has the SSP's): refused before FMPy's
+    # lxml reads it, naming the archive and the entry
+    **{
+        f"model description: {case}": (
+            lambda f, o, case=case: rebuild(
+                f, o, replace={"modelDescription.xml": with_dtd(members_text(f), case, "description").encode()}
+            ),
+            f"hostile.fmu!modelDescription.xml:{3 if case == 'late DOCTYPE' else 2}: a DOCTYPE declaration: refused",
+        )
+        for case in USES
+    },
+    "a lying recorded size": (
+        lambda f, o: patched(
+            rebuild(f, o), binary_name(f), file_size=info_of(rebuild(f, o), binary_name(f)).file_size + 1
+        ),
+        "damaged FMU archive: entry 'binaries/",
+    ),
+    "a lying model description": (
+        lambda f, o: patched(rebuild(f, o), "modelDescription.xml", crc=0),
+        "damaged FMU archive: entry 'modelDescription.xml': Bad CRC-32",
+    ),
     "truncated": (lambda f, o: (o.write_bytes(f.read_bytes()[: f.stat().st_size // 2]), o)[1], "not a zip archive"),
 }
 

@@ -175,3 +175,62 @@ def test_a_large_alias_list_is_refused_before_it_is_composed():
     with pytest.raises(BadInput, match=r"x:2: the document expands to more than 1,000,000 YAML nodes"):
         parse_yaml(big, "x")
     print(f"refused in {time.perf_counter() - t0:.2f} s")
+
+
+def _numbers(n: int) -> str:
+    return "[" + ", ".join(["0.5"] * n) + "]"
+
+
+HUGE = {
+    "huge strings and lists in several fields": (
+        f"base: {TABLE1}\nname: {'a' * 3_000_000}\ncontroller: {{fmu: {'b' * 1_000_000}}}\n"
+        f"plant: {{params: {{mass: {_numbers(300_000)}}}}}\nwiring: {{'controller.q[1]': {'c' * 1_000_000}}}\n",
+        [
+            (2, "name: String should have at most 4096 characters, got 'aaa", "(3,000,000 characters)"),
+            (3, "controller.fmu: String should have at most 4096 characters", "(1,000,000 characters)"),
+            (4, "plant.params.mass: Input should be a valid number, got [0.5, 0.5", "(300,000 elements)"),
+            (5, "wiring.controller.q[1]: String should have at most 4096 characters", "(1,000,000 characters)"),
+        ],
+    ),
+    "a 1,000,000-element targets list": (
+        f"base: {TABLE1}\ntargets: {_numbers(1_000_000)}\n",
+        [(2, "the document expands to more than 1,000,000 YAML nodes", "")],
+    ),
+    "a 200,000-element targets list": (
+        f"base: {TABLE1}\ntargets: {_numbers(200_000)}\n",
+        [(2, "targets[9]: Input should be a valid dictionary", "got 0.5"), (-1, "... and 199,990 more", "")],
+    ),
+    "a 100,000-element bound of an expectation": (
+        f"base: {TABLE1}\nexpect: {{mean_q_error: {{max: {_numbers(100_000)}}}}}\n",
+        [(2, "expect: mean_q_error.max: expected a finite number, got [0.5, 0.5", "(100,000 elements)]")],
+    ),
+    "a path with a 300-byte name": (
+        f"base: {TABLE1}\ncan: {{dbc: {'d' * 300}.dbc}}\n",
+        [(2, "can.dbc: not a path a file can have: a name of 304 bytes in it (at most 255)", "(304 characters)")],
+    ),
+}
+
+
+@pytest.mark.parametrize("name", list(HUGE))
+def test_a_huge_value_is_cut_in_its_message_which_still_names_the_line_and_the_field(tmp_path, name):
+    """Issue 41: a message echoed a huge list whole (3.8 MB of stderr for one scenario), and a
+    300-byte file name was an ENAMETOOLONG traceback; each line is now one problem under 2 kB
+    that names file:line and the key, its value cut with its size said."""
+    text, expected = HUGE[name]
+    path = tmp_path / "big.yaml"
+    path.write_text(text)
+    r = run_cli_here("run", path, "-o", tmp_path / "x.mcap")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[:2000]
+    lines = r.stderr.strip().splitlines()
+    assert all(len(line) < 2000 for line in lines) and len(lines) <= scenario.MAX_PROBLEMS + 1, [len(x) for x in lines]
+    for line_no, field, size in expected:
+        at = f"big.yaml{f':{line_no}' if line_no > 0 else ''}: {field}"
+        assert any(at in line and size in line for line in lines), (field, lines)
+    assert not (tmp_path / "x.mcap").exists()
+
+
+def test_a_huge_set_value_is_cut_in_its_message(tmp_path):
+    r = run_cli_here("run", TABLE1, "--set", "name=" + "a" * 1_000_000, "-o", tmp_path / "x.mcap")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr[:2000]
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("testbench: error: --set name=aaa") and "(1,000,000 characters)" in line and len(line) < 2000

@@ -360,8 +360,8 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         spec = Scenario.model_validate(data)
     except ValidationError as e:
         s = LoadedScenario(path, text, None, lines, list(overrides))  # type: ignore[arg-type]
-        problems, seen = [], set()
-        for err in e.errors():
+        problems, seen, unsaid = [], set(), 0
+        for err in e.errors(include_url=False):
             # (a union's member tags, "float" or "function-after[...]", are the validator's, not keys)
             loc = tuple(
                 p for p in err["loc"] if not (isinstance(p, str) and (p in UNION_TAGS or _VALIDATOR_TAG.match(p)))
@@ -370,6 +370,9 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             if loc in seen:  # a union (float or int) fails once per member: say it once
                 continue
             seen.add(loc)
+            if err["type"] != "extra_forbidden" and len(problems) >= MAX_PROBLEMS:
+                unsaid += 1  # (counted, not formed: a 1,000,000-element list fails a million times)
+                continue
             msg = err["msg"].removeprefix("Value error, ")  # (a validator's own message says it all)
             if err["type"] == "extra_forbidden":
                 close = difflib.get_close_matches(str(loc[-1]), fields_at(loc), n=1)
@@ -394,8 +397,8 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         # an unknown key first: it is most often the cause of a "missing" one (a typo)
         problems.sort(key=lambda x: "unknown key" not in x)
         shown = problems[:MAX_PROBLEMS]
-        if len(problems) > MAX_PROBLEMS:
-            shown.append(f"{path}: ... and {len(problems) - MAX_PROBLEMS} more problem(s)")
+        if len(problems) + unsaid > MAX_PROBLEMS:
+            shown.append(f"{path}: ... and {len(problems) + unsaid - MAX_PROBLEMS:,} more problem(s)")
         raise BadInput("\n".join(shown)) from None
     loaded = LoadedScenario(path, text, spec, lines, list(overrides))
     if spec.bus == "none" and "can" in data:
