@@ -14,9 +14,12 @@ units), and an ``ssc:LinearTransformation`` is applied: the wiring entry is then
 ``{source, factor, offset}`` (the input reads factor * source + offset).  What a system of this
 bench cannot be is refused by name, with the file and element's line: components that are not
 FMUs, connections to the system's own connectors, map transformations, parameter mappings, signal
-dictionaries, units that do not convert (different base units).  The XML is untrusted input:
-no DOCTYPE or entities, at most MAX_XML_BYTES a file; FMUs inside an archive are extracted
-through testbench.components.fmu.archive's checks into a folder named by the archive's sha256.
+dictionaries, units that do not convert (different base units).  The XML is untrusted input,
+read by testbench.untrusted_xml (no DOCTYPE or entity declaration anywhere, at most
+MAX_XML_BYTES a file); the archive's entries go through testbench.components.fmu.archive's
+checks (said as the SSP archive's: zip slip, bombs, an entry whose size or CRC lies), and an FMU
+inside it is extracted into a folder named by the archive's sha256 and checked as an FMU archive
+named ``x.ssp!resources/pd.fmu``.
 """
 
 from __future__ import annotations

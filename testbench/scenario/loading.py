@@ -360,7 +360,9 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         spec = Scenario.model_validate(data)
     except ValidationError as e:
         s = LoadedScenario(path, text, None, lines, list(overrides))  # type: ignore[arg-type]
-        problems, seen, unsaid = [], set(), 0
+        problems: list[str] = []
+        seen: set[tuple[str | int, ...]] = set()
+        unsaid = 0
         for err in e.errors(include_url=False):
             # (a union's member tags, "float" or "function-after[...]", are the validator's, not keys)
             loc = tuple(

@@ -10,8 +10,11 @@ central directory only and refuses (``BadInput`` naming the archive and the entr
 - an archive without the co-simulation binary for this platform (caught here, before any log).
 
 ``extract(path)`` then writes the members into a fresh folder named ``testbench-fmu-<pid>-*`` in
-the temporary directory, streaming each with its size counted (the central directory may lie)
-and its CRC checked by ``zipfile``; on any failure the folder is removed.  ``remove_stale()``
+the temporary directory, each through ``copy_entry``: its size counted against the central
+directory's (which may lie, either way) and its CRC checked by ``zipfile``; on any failure the
+folder is removed.  ``read_entry`` reads one entry so, and ``model_description_xml`` parses
+modelDescription.xml (before FMPy does) with testbench.untrusted_xml.  An SSP archive goes
+through the same checks (``kind="SSP"``: the messages say which archive it is).  ``remove_stale()``
 deletes the folders of processes that no longer exist (a crashed or killed run cannot remove its
 own), and ``extract`` calls it first.
 """
