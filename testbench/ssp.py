@@ -118,7 +118,9 @@ def _value(p: ET.Element, where: str):
     """An ssv:Parameter's value: its one typed child's value attribute, as the type says."""
     typed = [c for c in p if _local(c.tag) in _SSV_TYPES]
     if len(typed) != 1 or "value" not in typed[0].attrib:
-        raise BadInput(f"{where}: parameter {p.get('name')!r}: expected one typed value (ssv:Real value=...)")
+        raise BadInput(
+            f"{where}: parameter {shown_value(p.get('name'))}: expected one typed value (ssv:Real value=...)"
+        )
     kind, text = _local(typed[0].tag), typed[0].attrib["value"]
     try:
         if kind in ("Real", "Float64", "Float32"):
@@ -133,7 +135,9 @@ def _value(p: ET.Element, where: str):
             return text  # an item name, resolved by the FMU component
         return int(text)
     except ValueError:
-        raise BadInput(f"{where}: parameter {p.get('name')!r}: {text!r} is not a {kind}") from None
+        raise BadInput(
+            f"{where}: parameter {shown_value(p.get('name'))}: {shown_value(text)} is not a {kind}"
+        ) from None
 
 
 def _parameter_set(root: ET.Element, where: str, prefix: str = "", file: str | None = None) -> dict[str, object]:
@@ -255,14 +259,16 @@ def _units(root: ET.Element, where: str) -> dict[str, Unit]:
             exponents = tuple(int(base.get(b, "0")) for b in _BASE_UNITS)
         except ValueError:
             raise BadInput(
-                f"{at}: unit {name!r}: base unit exponents are integers ({', '.join(_BASE_UNITS)})"
+                f"{at}: unit {shown_value(name)}: base unit exponents are integers ({', '.join(_BASE_UNITS)})"
             ) from None
         try:
             factor, offset = float(base.get("factor", "1")), float(base.get("offset", "0"))
         except ValueError:
-            raise BadInput(f"{at}: unit {name!r}: factor and offset are numbers") from None
+            raise BadInput(f"{at}: unit {shown_value(name)}: factor and offset are numbers") from None
         if not (math.isfinite(factor) and math.isfinite(offset)) or factor == 0:
-            raise BadInput(f"{at}: unit {name!r}: factor {factor} and offset {offset} must be finite, factor nonzero")
+            raise BadInput(
+                f"{at}: unit {shown_value(name)}: factor {factor} and offset {offset} must be finite, factor nonzero"
+            )
         found[name] = Unit(name, exponents, factor, offset)
     return found
 
@@ -272,11 +278,12 @@ def _conversion(a: str, b: str, units: dict[str, Unit], at: str) -> tuple[float,
     for name in (a, b):
         if name not in units:
             known = ", ".join(sorted(units)) or "none"
-            raise BadInput(f"{at}: unit {name!r} is not defined in the file's ssd:Units (units: {known})")
+            raise BadInput(f"{at}: unit {shown_value(name)} is not defined in the file's ssd:Units (units: {known})")
     ua, ub = units[a], units[b]
     if ua.exponents != ub.exponents:
         raise BadInput(
-            f"{at}: units {a!r} ({ua.dimension()}) and {b!r} ({ub.dimension()}) do not convert: different base units"
+            f"{at}: units {shown_value(a)} ({ua.dimension()}) and {shown_value(b)} ({ub.dimension()}) do not "
+            "convert: different base units"
         )
     return ua.factor / ub.factor, (ua.offset - ub.offset) / ub.factor
 
@@ -325,12 +332,14 @@ def _component(el: ET.Element, name: str, src: _Source, at: str, file: str) -> S
     implementation = el.get("implementation", "any")
     if implementation not in ("any", "CoSimulation"):
         raise BadInput(
-            f"{at}: implementation {implementation!r}: the bench steps FMUs as co-simulation "
+            f"{at}: implementation {shown_value(implementation)}: the bench steps FMUs as co-simulation "
             f"(implementation CoSimulation or any)"
         )
     ctype = el.get("type", "application/x-fmu-sharedlibrary")
     if ctype != "application/x-fmu-sharedlibrary":
-        raise BadInput(f"{at}: component type {ctype!r}: only FMUs (application/x-fmu-sharedlibrary) are supported")
+        raise BadInput(
+            f"{at}: component type {shown_value(ctype)}: only FMUs (application/x-fmu-sharedlibrary) are supported"
+        )
     source = el.get("source")
     if not source:
         raise BadInput(f"{at}: no source (the FMU's path)")
@@ -343,13 +352,15 @@ def _component(el: ET.Element, name: str, src: _Source, at: str, file: str) -> S
         if binding.get("source"):
             source_file = binding.get("source", "")
             ssv = f"{src.path}!{source_file}" if src.zip is not None else str(src.path.parent / source_file)
-            params = _parameter_set(_parse_xml(src.read(source_file, at), ssv), f"element {name!r}", prefix, ssv)
+            params = _parameter_set(
+                _parse_xml(src.read(source_file, at), ssv), f"element {shown_value(name)}", prefix, ssv
+            )
             comp.params.update(params)
         else:
             values = _child(binding, "ParameterValues")
             sets = _children(values, "ParameterSet") if values is not None else []
             for ps in sets:
-                comp.params.update(_parameter_set(ps, f"element {name!r}", prefix, file))
+                comp.params.update(_parameter_set(ps, f"element {shown_value(name)}", prefix, file))
     return comp
 
 
@@ -369,7 +380,7 @@ def _flatten(
     elements = _child(system, "Elements")
     for el in list(elements) if elements is not None else []:
         kind, name = _local(el.tag), el.get("name", "")
-        at = f"{at_line(where, el)}: element {name!r}"
+        at = f"{at_line(where, el)}: element {shown_value(name)}"
         if kind == "System":
             inner, inner_wiring, inner_in, inner_out = _flatten(el, f"{prefix}{name}_", src, where, name)
             components += inner
@@ -388,7 +399,7 @@ def _flatten(
     twice = sorted(n for n, k in counts.items() if k > 1)
     if twice:
         raise BadInput(
-            f"{at_line(where, system)}: system {sname}: flattened, two components are named {twice[0]!r} "
+            f"{at_line(where, system)}: system {sname}: flattened, two components are named {shown_value(twice[0])} "
             f"(a nested system's components are named <subsystem>_<name>)"
         )
     inbound: dict[str, list[tuple[str, Linear]]] = {}
@@ -403,7 +414,7 @@ def _flatten(
         for which in (a, end):
             if which is not None and which not in local and which not in nested:
                 known = sorted(local | set(nested))
-                raise BadInput(f"{at}: no component {which!r} (components: {', '.join(known)})")
+                raise BadInput(f"{at}: no component {shown_value(which)} (components: {', '.join(known)})")
         if _child(conn, "MapTransformation") is not None:
             raise BadInput(f"{at}: map transformations are not supported (a LinearTransformation is)")
         linear = _linear(conn, at)
@@ -416,7 +427,7 @@ def _flatten(
         elif a in nested:
             found = nested[a][1].get(ac)
             if found is None:
-                raise BadInput(f"{at}: subsystem {a} has no output connector {ac!r} fed inside it")
+                raise BadInput(f"{at}: subsystem {a} has no output connector {shown_value(ac)} fed inside it")
             source, before = found
         else:
             source = f"{prefix}{a}.{ac}"
@@ -480,12 +491,14 @@ def read(path: str | Path) -> System:
         raise BadInput(f"{path}: SSP file not found")
     src = _Source(path)
     where = f"{path}" if src.zip is None else f"{path}!{SSD_NAME}"
+    if src.zip is None and path.stat().st_size > MAX_XML_BYTES:  # (before it is read whole)
+        raise BadInput(f"{path}: {path.stat().st_size:,} bytes: larger than an SSP file this bench reads")
     root = _parse_xml(src.read(SSD_NAME, str(path)) if src.zip is not None else path.read_bytes(), where)
     if _local(root.tag) != "SystemStructureDescription" or not _ns_ok(root.tag):
         raise BadInput(f"{where}: not a System Structure Description (root {_local(root.tag)})")
     version = root.get("version", "")
     if not (version.startswith(("1.", "2."))):
-        raise BadInput(f"{where}: SSP version {version!r}: this bench reads SSP 1.0 and 2.0")
+        raise BadInput(f"{where}: SSP version {shown_value(version)}: this bench reads SSP 1.0 and 2.0")
     system = _child(root, "System")
     if system is None:
         raise BadInput(f"{where}: no ssd:System element")
@@ -540,9 +553,9 @@ def seconds_json(el: ET.Element, attr: str, where: str) -> float | None:
     try:
         x = float(text)
     except ValueError:
-        raise BadInput(f"{where}: {_local(el.tag)} {attr}={text!r}: not a number of seconds") from None
+        raise BadInput(f"{where}: {_local(el.tag)} {attr}={shown_value(text)}: not a number of seconds") from None
     if not math.isfinite(x):
-        raise BadInput(f"{where}: {_local(el.tag)} {attr}={text!r}: not a finite time")
+        raise BadInput(f"{where}: {_local(el.tag)} {attr}={shown_value(text)}: not a finite time")
     return x
 
 

@@ -218,3 +218,26 @@ def test_an_unsafe_fmu_inside_an_ssp_is_called_an_fmu_archive_by_its_place_in_th
     refused_in_one_line(
         ssp, tmp_path, f"{ssp}!resources/pd_1.fmu: the FMU archive's entry 'resources/../../evil.txt' has a '..'"
     )
+
+
+def test_a_scenario_naming_a_hostile_ssp_says_both(tmp_path, built_fmus):
+    ssp = make_ssp(tmp_path / "x.ssp", ssv=with_dtd(SSV, "XXE", "name"))
+    scenario = tmp_path / "s.yaml"
+    scenario.write_text("name: s\nsystem: x.ssp\nduration: 0.01\ndt: 0.001\nbus: none\n")
+    refused_in_one_line(scenario, tmp_path, "s.yaml:2: system: ", f"{ssp}!resources/arm.ssv:2: a DOCTYPE declaration")
+
+
+def test_a_huge_attribute_is_cut_in_its_message(tmp_path, built_fmus):
+    ssp = make_ssp(tmp_path / "x.ssp", ssd=SSD.replace('version="1.0" name="loop"', f'version="{"9" * 3_000_000}"'))
+    refused_in_one_line(ssp, tmp_path, f"{ssp}!SystemStructure.ssd: SSP version '999", "(3,000,000 characters)")
+
+
+def test_a_bare_ssd_over_16_mib_is_refused_before_it_is_read(tmp_path):
+    from testbench import ssp
+    from testbench.errors import BadInput
+
+    big = tmp_path / "big.ssd"
+    with open(big, "wb") as f:
+        f.truncate(ssp.MAX_XML_BYTES + 1)
+    with pytest.raises(BadInput, match=r"big.ssd: 16,777,217 bytes: larger than an SSP file this bench reads"):
+        ssp.read(big)

@@ -123,6 +123,9 @@ class _Checker:
     def __init__(self, path: Path, unzip: Path):
         from fmpy import extract, read_model_description
 
+        from ..components.fmu.archive import check_fmu_archive
+
+        check_fmu_archive(path)  # (the bench's checks of an FMU from anywhere before FMPy reads it)
         self.path = path
         self.name = path.name
         self.md = read_model_description(str(path), validate=False)

@@ -10,9 +10,10 @@ from .yamlio import KeyPath, parse_yaml
 
 def shown(option: str) -> str:
     """An option as a message shows it: as typed, or quoted with escapes if it holds a line break
-    or another control character (a message stays one line a problem); cut at 200 characters."""
+    or another control character (a message stays one line a problem); cut at 200 characters,
+    its length said."""
     text = option if option.isprintable() else repr(option)
-    return text if len(text) <= 200 else text[:197] + "..."
+    return text if len(text) <= 200 else f"{text[:197]}... ({len(option):,} characters)"
 
 
 def apply_override(data: dict[Any, Any], assignment: str) -> KeyPath:
