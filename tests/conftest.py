@@ -15,6 +15,26 @@ from testbench import fmubuild
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = Path(__file__).resolve().parent / "data"
+
+# the 1-DOF arm as a URDF (a uniform 1 m, 10 kg rod about its end: I = m L^2 / 3), for benches of a user's own
+ROD_URDF = """<?xml version="1.0"?>
+<robot name="rod">
+  <link name="base"/>
+  <link name="rod">
+    <inertial>
+      <origin xyz="0.5 0 0"/>
+      <mass value="10.0"/>
+      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.8333333333" iyz="0" izz="0.8333333333"/>
+    </inertial>
+  </link>
+  <joint name="joint1" type="revolute">
+    <parent link="base"/>
+    <child link="rod"/>
+    <axis xyz="0 0 1"/>
+    <limit lower="-10" upper="10" effort="1000" velocity="100"/>
+  </joint>
+</robot>
+"""
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
 
@@ -383,3 +403,27 @@ def pytest_collection_modifyitems(config, items):
         if left:
             config.hook.pytest_deselected(items=left)
             items[:] = [i for i in items if not i.get_closest_marker(marker)]
+
+
+def libcosim_final_q(ssp_path: Path, steps: int = 500, step_ns: int = 1_000_000) -> float:
+    """The arm's q[1] after ``steps`` of libcosim (CosimExecution.from_ssp_file) over an SSP, in a
+    process of its own (libcosim's logging and its library stay out of the test's)."""
+    import json
+
+    code = f"""
+import json
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+log_output_level(CosimLogLevel.ERROR)
+ex = CosimExecution.from_ssp_file(ssp_path={str(ssp_path)!r}, step_size={step_ns})
+arm = ex.slave_index_from_instance_name("arm")
+vr = next(v.reference for v in ex.slave_variables(arm) if v.name.decode() == "q[1]")
+obs = CosimObserver.create_last_value()
+ex.add_observer(obs)
+ex.step({steps})
+print(json.dumps(obs.last_real_values(arm, [vr])[0]))
+"""
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr[-2000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])

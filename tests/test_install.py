@@ -23,7 +23,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, TABLE1
+from conftest import ROD_URDF, ROOT, TABLE1
 
 DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
 
@@ -154,26 +154,6 @@ def test_table1_a_system_and_a_layout_run_from_the_wheel_outside_the_checkout(wh
     assert layout["version"] == 1 and "joint1" in json.dumps(layout["content"]), layout
     r = _testbench(env_dir, "verify", tmp_path / "t.mcap", cwd=tmp_path, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
-
-
-ROD_URDF = """<?xml version="1.0"?>
-<robot name="rod">
-  <link name="base"/>
-  <link name="rod">
-    <inertial>
-      <origin xyz="0.5 0 0"/>
-      <mass value="10.0"/>
-      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.8333333333" iyz="0" izz="0.8333333333"/>
-    </inertial>
-  </link>
-  <joint name="joint1" type="revolute">
-    <parent link="base"/>
-    <child link="rod"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-10" upper="10" effort="1000" velocity="100"/>
-  </joint>
-</robot>
-"""
 
 
 def test_a_users_own_bench_outside_the_checkout_runs_from_the_wheel(wheel_venv, tmp_path):

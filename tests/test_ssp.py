@@ -11,6 +11,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
+from conftest import libcosim_final_q
 
 from testbench import fmubuild, scenario, ssp
 from testbench.errors import BadInput
@@ -127,23 +128,7 @@ wiring: {{"pd.q[1]": "arm.q[1]", "pd.v[1]": "arm.v[1]", "arm.tau[1]": "pd.tau[1]
 
 def test_libcosim_reads_the_same_file_to_the_same_motion(loop_ssp):
     pytest.importorskip("libcosimpy", reason="libcosimpy is in the test extra; installed with pip install -e '.[test]'")
-    code = f"""
-import json
-from libcosimpy.CosimExecution import CosimExecution
-from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-from libcosimpy.CosimObserver import CosimObserver
-log_output_level(CosimLogLevel.ERROR)
-ex = CosimExecution.from_ssp_file(ssp_path={str(loop_ssp)!r}, step_size=1_000_000)
-arm = ex.slave_index_from_instance_name("arm")
-vr = next(v.reference for v in ex.slave_variables(arm) if v.name.decode() == "q[1]")
-obs = CosimObserver.create_last_value()
-ex.add_observer(obs)
-ex.step(500)
-print(json.dumps(obs.last_real_values(arm, [vr])[0]))
-"""
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr[-2000:]
-    q_libcosim = json.loads(p.stdout.strip().splitlines()[-1])
+    q_libcosim = libcosim_final_q(loop_ssp)
     loaded = scenario.load(loop_ssp, ["duration=0.5"])
     assert run(loaded, None).status.ok
     # the same parameters and connections: the arm is where libcosim has it, within the step of

@@ -4,12 +4,10 @@ runs where its FMUs are FMI 2."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import libcosim_final_q
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 from testbench import scenario, ssp
@@ -91,23 +89,7 @@ def test_libcosim_runs_the_export_of_fmi2_fmus(tmp_path, built_fmus):
     pytest.importorskip("libcosimpy", reason="libcosimpy is in the test extra; installed with pip install -e '.[test]'")
     src = _scenario(tmp_path, LOOP, "loop.yaml")
     assert run_cli("ssp", src, "-o", tmp_path / "loop.ssp").returncode == 0
-    code = f"""
-import json
-from libcosimpy.CosimExecution import CosimExecution
-from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
-from libcosimpy.CosimObserver import CosimObserver
-log_output_level(CosimLogLevel.ERROR)
-ex = CosimExecution.from_ssp_file(ssp_path={str(tmp_path / "loop.ssp")!r}, step_size=1_000_000)
-arm = ex.slave_index_from_instance_name("arm")
-vr = next(v.reference for v in ex.slave_variables(arm) if v.name.decode() == "q[1]")
-obs = CosimObserver.create_last_value()
-ex.add_observer(obs)
-ex.step(500)
-print(json.dumps(obs.last_real_values(arm, [vr])[0]))
-"""
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr[-2000:]
-    q_libcosim = json.loads(p.stdout.strip().splitlines()[-1])
+    q_libcosim = libcosim_final_q(tmp_path / "loop.ssp")
     from testbench.build import build_master
 
     loaded = scenario.load(src, ["duration=0.5"])

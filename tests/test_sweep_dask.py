@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, TABLE1, run_cli, run_cli_here
+from conftest import ROD_URDF, ROOT, TABLE1, run_cli, run_cli_here
 
 distributed = pytest.importorskip("distributed", reason="pip install '.[dask]'")
 
@@ -72,6 +72,17 @@ def cluster(built_fmus, tmp_path_factory):
         _stop(procs[::-1])
 
 
+def _until_both_workers_run(address: str, sweep: subprocess.Popen) -> None:
+    """Returns once each of the two workers has a run of the sweep (the scheduler says so)."""
+    from distributed import Client
+
+    with Client(address, timeout="30s") as client:
+        deadline = time.monotonic() + 120
+        while sum(1 for keys in client.processing().values() if keys) < 2:
+            assert time.monotonic() < deadline and sweep.poll() is None, "the two workers never ran at once"
+            time.sleep(0.02)
+
+
 def test_runs_on_a_dask_cluster_give_the_local_pools_metrics(cluster, tmp_path):
     address, _ = cluster
     sweep = tmp_path / "s.yaml"
@@ -104,8 +115,6 @@ def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(
     not run; exit 130."""
     import signal
 
-    from distributed import Client
-
     from testbench.log.recorded import RecordedRun
 
     address, _ = cluster
@@ -120,11 +129,7 @@ def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(
         stderr=subprocess.PIPE,
         text=True,
     )
-    with Client(address, timeout="30s") as client:
-        deadline = time.monotonic() + 120
-        while sum(1 for keys in client.processing().values() if keys) < 2:
-            assert time.monotonic() < deadline and p.poll() is None, "the two workers never ran at once"
-            time.sleep(0.05)
+    _until_both_workers_run(address, p)
     time.sleep(1.0)  # (both stepping)
     p.send_signal(signal.SIGTERM)
     time.sleep(0.5)
@@ -141,7 +146,6 @@ def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(
 
 
 def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
-    from distributed import Client
 
     address, procs = cluster
     sweep = tmp_path / "k.yaml"  # 4 runs of a second or two each
@@ -166,12 +170,8 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
         text=True,
     )
     # the kill lands while both workers run a run, whatever the machine's load: the scheduler says when
-    with Client(address, timeout="30s") as client:
-        deadline = time.monotonic() + 120
-        while sum(1 for keys in client.processing().values() if keys) < 2:
-            assert time.monotonic() < deadline and p.poll() is None, "the two workers never ran at once"
-            time.sleep(0.02)
-        procs[1].kill()  # one of the two workers, while both run
+    _until_both_workers_run(address, p)
+    procs[1].kill()  # one of the two workers, while both run
     out, err = p.communicate(timeout=300)
     assert p.returncode == 0, out[-1500:] + err[-1500:]
     rows = json.loads(out)["rows"]
@@ -186,26 +186,6 @@ def test_an_unreachable_scheduler_is_bad_input(tmp_path, monkeypatch):
     assert r.returncode == 2 and "cannot reach the scheduler" in r.stderr and "Traceback" not in r.stderr, r.stderr
     r = run_cli_here("sweep", TABLE1, "-o", tmp_path, "--dask", "nonsense")
     assert r.returncode == 2 and "expected a scheduler address" in r.stderr
-
-
-ROD_URDF = """<?xml version="1.0"?>
-<robot name="rod">
-  <link name="base"/>
-  <link name="rod">
-    <inertial>
-      <origin xyz="0.5 0 0"/>
-      <mass value="10.0"/>
-      <inertia ixx="0.001" ixy="0" ixz="0" iyy="0.8333333333" iyz="0" izz="0.8333333333"/>
-    </inertial>
-  </link>
-  <joint name="joint1" type="revolute">
-    <parent link="base"/>
-    <child link="rod"/>
-    <axis xyz="0 0 1"/>
-    <limit lower="-10" upper="10" effort="1000" velocity="100"/>
-  </joint>
-</robot>
-"""
 
 
 def _own_bench(folder: Path) -> Path:
