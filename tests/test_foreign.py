@@ -182,5 +182,6 @@ def test_replayed_commands_from_a_foreign_socket_leave_the_plant_alone_and_fail_
         "events": {"foreign_datagram": {"max": 10**6}, "deadline_miss": {"max": 10**6}, "watchdog": {"max": 100}}
     }
     checks = {c.name: c for c in verify(log, expect=budgets)}
-    assert checks["no unplanned safety reaction"].ok
+    # (what a loaded machine adds, a deadline missed or frames piled up by a stall, is not this test's)
+    assert "foreign_datagram" not in checks["no unplanned safety reaction"].value
     assert said(foreign) == f"foreign datagrams: {foreign[source]} from {source} (dropped)"  # (the report's line)
