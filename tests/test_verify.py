@@ -145,6 +145,22 @@ def test_truncated_logs_are_bad_input_unless_partial(tmp_path, built_fmus):
     assert checks["mean_q_error"]["value"] != "n/a (nothing in the log to measure it)"  # the early targets are there
 
 
+def test_a_log_cut_off_before_its_first_step_passes_no_check(table1_log, tmp_path):
+    """Nothing measured is no PASS: a log cut off in its first records once passed
+    max_commanded_torque as 0 N m, and the event counts and safety reactions as none."""
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(table1_log.read_bytes()[:20_000])
+    expect = tmp_path / "expect.yaml"
+    expect.write_text("max_torque: {max: 6000}\nmax_commanded_torque: {max: 900}\nevents: {impulse: {max: 3}}\n")
+    r = verify(cut, "--partial", "--expect", expect, "--json")
+    assert r.returncode == 1, r.stderr
+    checks = {c["name"]: c for c in json.loads(r.stdout)["checks"]}
+    assert set(checks) >= {"max_torque", "max_commanded_torque", "events: impulse", "no unplanned safety reaction"}
+    assert not any(c["ok"] for c in checks.values()), checks
+    for name in ("max_torque", "max_commanded_torque", "events: impulse", "no unplanned safety reaction"):
+        assert checks[name]["value"].startswith("n/a"), checks[name]
+
+
 def test_corrupted_chunks_fail_their_crc(table1_log, tmp_path):
     data = bytearray(table1_log.read_bytes())
     data[len(data) // 2] ^= 0xFF  # inside the (single, compressed) chunk

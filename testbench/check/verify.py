@@ -83,6 +83,9 @@ def _frame_periods(frames: list[tuple[int, bytes]], frame_id: int) -> np.ndarray
     return np.array(intervals)
 
 
+NOTHING = "n/a (nothing in the log to measure it)"  # a check's value when nothing was measured
+
+
 def _fmt(x) -> str:
     return f"{x:.6g}" if isinstance(x, float) else str(x)
 
@@ -93,7 +96,7 @@ def _compare(name: str, value: float, bounds: tuple, unit: str) -> Check:
     expected = " and ".join(
         s for s in ((f">= {lo}" if lo is not None else ""), (f"<= {hi}" if hi is not None else "")) if s
     )
-    shown = f"{_fmt(value)} {unit}".strip() if math.isfinite(value) else "n/a (nothing in the log to measure it)"
+    shown = f"{_fmt(value)} {unit}".strip() if math.isfinite(value) else NOTHING
     return Check(name, ok, shown, expected)
 
 
@@ -266,17 +269,21 @@ def _max_abs_torques(
     impulses: list[tuple[int, int, float]],
     rows: list[dict] | None = None,
     tau: np.ndarray | None = None,
-) -> tuple[float, float]:
+) -> tuple[float | None, float | None]:
     """(largest |tau| applied, largest |tau| commanded) over the joint states, N m, any joint.  The
     commanded torque is the applied one less the impulses (t ns, 0-based joint, N m) acting over
     the step each state ends: what the controller asked for.  Our writer puts tau last
     ('...,"tau":[a,b]}'), so the arrays are cut out of the bytes and parsed at once; any other
-    layout, or a null, is parsed as JSON.  tau: the caller's array of them (inf for a null), if it has one."""
+    layout, or a null, is parsed as JSON.  tau: the caller's array of them (inf for a null), if it has one.
+    (None, None) without a joint state's torque: nothing measured (a log cut off before its first
+    step), which a bound on them fails, never passes as 0 N m."""
     if not states:
-        return 0.0, 0.0
+        return None, None
     tau = tau if tau is not None else _tau_matrix(states, rows)
-    applied = float(np.max(np.abs(tau))) if tau.size else 0.0
-    if not impulses or not tau.size:
+    if not tau.size:
+        return None, None
+    applied = float(np.max(np.abs(tau)))
+    if not impulses:
         return applied, applied
     times = np.array([t for t, _ in states], dtype=np.int64)
     commanded = tau.copy()
@@ -461,15 +468,17 @@ def judge(
 
         ok, found = check_signature(Path(path), key)
         checks.append(Check("signature", ok, found, f"a valid signature by key {fingerprint(key)}"))
+    meta = log["meta"]
+    # a log cut off before its first joint state measured nothing: no check passes on it
+    measured = meta is not None or log["first_state"] is not None
     checks.append(
         Check(
             "targets agree with the joint states",
-            log["disagreement"] is None,
-            log["disagreement"] or f"{len(log['targets'])} targets",
+            log["disagreement"] is None and measured,
+            log["disagreement"] or (f"{len(log['targets'])} targets" if measured else NOTHING),
             "each /targets state the joint state logged at its time",
         )
     )
-    meta = log["meta"]
     if meta is None:
         checks.append(Check("complete", False, "no final record (the writer was stopped)", "true"))
     else:
@@ -550,6 +559,7 @@ def judge(
         "events": log["events"],
         "tracking": metrics.get("tracking"),
         "frames": log.get("frames", []) if need_frames else None,
+        "measured": measured,
     }
     return checks + evaluate(expect, facts), facts
 
@@ -559,8 +569,10 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
     unplanned safety reactions, then every expectation.  facts: ``status``, ``reason`` (None: not
     known, e.g. a log cut off), ``errors`` (TargetErrors), ``max_torque`` (N m, or None: not
     measured), ``events`` (counts by kind), ``tracking`` (TrackingMonitor.as_dict() or None) and
-    ``frames`` (/can/frames as (t ns, JSON) pairs, or None: not at hand)."""
+    ``frames`` (/can/frames as (t ns, JSON) pairs, or None: not at hand), ``measured`` (False: a
+    log cut off before its first step, whose counts are no measurement: their checks fail)."""
     checks = []
+    measured = facts.get("measured", True)
     status = facts.get("status")
     if status is not None:
         want = expect.get("status", "ok")
@@ -572,8 +584,8 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
     checks.append(
         Check(
             "no unplanned safety reaction",
-            not unplanned,
-            ", ".join(f"{k} x{n}" for k, n in unplanned.items()) or "none",
+            not unplanned and measured,
+            ", ".join(f"{k} x{n}" for k, n in unplanned.items()) or ("none" if measured else NOTHING),
             "none (a planned one is named under expect: events)",
         )
     )
@@ -594,7 +606,8 @@ def evaluate(expect: dict, facts: dict) -> list[Check]:
             continue
         if name == "events":
             for kind, b in spec.items():
-                checks.append(_compare(f"events: {kind}", float(counts.get(kind, 0)), bounds(kind, b), ""))
+                count = float(counts.get(kind, 0)) if measured else math.nan
+                checks.append(_compare(f"events: {kind}", count, bounds(kind, b), ""))
         elif name in TRACKING_METRICS:
             checks.append(
                 _compare_joints(name, (facts.get("tracking") or {}).get(name), joint_bounds(name, spec), METRICS[name])
