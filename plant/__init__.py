@@ -26,16 +26,35 @@ def names() -> list[str]:
     return sorted(PLANTS)
 
 
+def parameters(name: str) -> list[str]:
+    """The parameters the named plant (or a .urdf file) takes, in the builder's order."""
+    import inspect
+
+    builder = load_urdf if name.endswith(".urdf") else PLANTS[name]
+    return [p for p in inspect.signature(builder).parameters if p != "path"]
+
+
+class UnknownParameter(ValueError):
+    """A parameter the plant does not take: its name, and the ones it takes."""
+
+    def __init__(self, plant: str, param: str, known: list[str]) -> None:
+        self.param, self.known = param, known
+        shown = "a URDF file" if plant.endswith(".urdf") else plant
+        super().__init__(f"{shown} takes no parameter {param!r} (its parameters: {', '.join(known) or 'none'})")
+
+
 def load(name: str, **params) -> pin.Model:
     """Build the named plant, or load a URDF file (a name ending in .urdf; params: gravity, m/s^2
-    along -z).  Unknown names or parameters raise ValueError/TypeError naming them."""
+    along -z).  Unknown names or parameters raise ValueError (UnknownParameter) naming them."""
+    if not name.endswith(".urdf") and name not in PLANTS:
+        raise ValueError(f"unknown plant {name!r} (known: {', '.join(names())}, or a .urdf file)")
+    known = parameters(name)
+    for param in params:
+        if param not in known:
+            raise UnknownParameter(name, param, known)
     if name.endswith(".urdf"):
         return load_urdf(name, **params)
-    try:
-        builder = PLANTS[name]
-    except KeyError:
-        raise ValueError(f"unknown plant {name!r} (known: {', '.join(names())}, or a .urdf file)") from None
-    return builder(**params)
+    return PLANTS[name](**params)
 
 
 def load_urdf(path: str, gravity: float = 9.81) -> pin.Model:
@@ -51,4 +70,4 @@ def load_urdf(path: str, gravity: float = 9.81) -> pin.Model:
     return model
 
 
-__all__ = ["PLANTS", "load", "names", "step_semi_implicit_euler"]
+__all__ = ["PLANTS", "UnknownParameter", "load", "names", "parameters", "step_semi_implicit_euler"]

@@ -34,7 +34,7 @@ from .components.isolated import IsolatedFMU
 from .components.plant import PlantComponent
 from .components.targets import TargetSource
 from .components.trajectory import ExpSquareTrajectory
-from .errors import BadInput
+from .errors import BadInput, shown_value
 from .manipulators import Impulse, Impulses
 from .master import Master
 from .metrics import TargetMonitor
@@ -198,12 +198,58 @@ def load_model(loaded: LoadedScenario, loc: tuple, name: str, params: dict):
     urdf = urdf_file(loaded, name)
     if urdf is not None:
         name = str(urdf)
+    for key, value in params.items():  # (a components: entry's params are any YAML)
+        if not isinstance(value, bool | int | float):
+            raise loaded.error((*loc, "params", key), f"takes a number (or true/false), got {shown_value(value)}")
     try:
         return plants.load(name, **params)
+    except plants.UnknownParameter as e:
+        raise loaded.error((*loc, "params", e.param), did_you_mean_in(str(e), e.param, e.known)) from None
     except ValueError as e:
         raise loaded.error(loc + (("model",) if "unknown plant" in str(e) else ("params",)), str(e)) from None
-    except TypeError as e:
-        raise loaded.error((*loc, "params"), f"{name}: {e}") from None
+
+
+def did_you_mean_in(message: str, word: str, known) -> str:
+    """message with a did-you-mean for word among known put before its last parenthesis."""
+    from .expectations import did_you_mean
+
+    hint = did_you_mean(word, known)
+    head, paren, tail = message.rpartition(" (")
+    return f"{head} ({hint}{tail}" if paren and hint else message
+
+
+def fmu_said(loaded: LoadedScenario, path: Path, text: str) -> str:
+    """An FMU's message as the user reads it: a built FMU (a built-in or a model folder, in the
+    build cache) by its file name, not the cache's path; an FMU file as the scenario names it."""
+    try:
+        built = Path(path).resolve().is_relative_to(fmubuild.build_dir().resolve())
+    except OSError:
+        built = False
+    return text.replace(str(path), Path(path).name) if built else text
+
+
+def check_params(loaded: LoadedScenario, i: int, comp, path: Path) -> None:
+    """Entry i's parameters on its FMU: an unknown name is said at its key (the file's line or the
+    --set), with a did-you-mean; a value the FMU cannot take, at the key too."""
+    from .expectations import did_you_mean
+
+    c = loaded.components[i]
+    loc = loaded.component_loc(i)
+    known = comp.parameter_names()
+    for name in c.params:
+        if name not in known:
+            raise loaded.error(
+                (*loc, "params", name),
+                f"{path.name} has no parameter {name!r} "
+                f"({did_you_mean(name, known)}parameters: {', '.join(known) or 'none'})",
+            )
+    try:
+        comp.set_params(c.params)
+    except BadInput as e:
+        text = fmu_said(loaded, path, str(e))
+        named = re.search(r"parameter '([^']+)'", text)
+        key = (*loc, "params", named.group(1)) if named and named.group(1) in c.params else (*loc, "params")
+        raise loaded.error(key, text) from None
 
 
 def vector(loaded: LoadedScenario, loc: tuple, value, n: int) -> np.ndarray:
@@ -255,10 +301,13 @@ def setup(loaded: LoadedScenario, master: Master, network) -> None:
         # the key the network names (can.signals['x']: ...) says where: its line, or the --set that set it
         named = re.match(r"(can)\.(\w+)", str(e))
         if named is not None:
-            raise BadInput(f"{loaded.where(*named.groups())}: {e}") from None
+            where = loaded.where(*named.groups())
+            raise BadInput(
+                f"{where}: {e}" + ("" if where.startswith("--set") else loaded.with_sets(named.groups()))
+            ) from None
         if ("can",) in loaded.lines:
             raise loaded.error(("can",), str(e)) from None
-        raise BadInput(f"{loaded.path}: bus {loaded.spec.bus}: {e}") from None
+        raise BadInput(f"{loaded.path}: bus {loaded.spec.bus}: {e}{loaded.with_sets(('can',))}") from None
 
 
 @dataclass
@@ -328,7 +377,7 @@ def build_system(
             else:  # (a remote FMU is only described: its ports, from its model description)
                 comp = FMUComponent(c.name, path, None, logging_on=c.logging)
         except BadInput as e:
-            raise loaded.error(loc, str(e)) from None
+            raise loaded.error((*loc, "fmu"), fmu_said(loaded, path, str(e))) from None
         listed.append(comp)
         fmus_.append(comp)
     # then their parameters, once every port is known: a joint-count mismatch is said as such
@@ -341,9 +390,9 @@ def build_system(
         try:
             if arm_model is not None and arm is not None:
                 _check_joint_count(comp, paths[c.name], spec.wiring, listed, arm, entries, arm_model)
-            comp.set_params(c.params)
         except BadInput as e:
             raise loaded.error(where(i), str(e)) from None
+        check_params(loaded, i, comp, paths[c.name])
         terminals = getattr(c, "can", None)
         if (
             terminals

@@ -39,7 +39,7 @@ def test_every_python_block_of_the_api_page_runs(tmp_path, built_fmus):
 
 
 def test_the_api_says_bad_input_as_the_commands_do(tmp_path, built_fmus):
-    with pytest.raises(testbench.BadInput, match="no parameter named 'nope'"):
+    with pytest.raises(testbench.BadInput, match="has no parameter 'nope'"):
         testbench.run(TABLE1, set=["controller.params.nope=1"])
     with pytest.raises(testbench.BadInput, match="a list of 'key=value' strings"):
         testbench.run(TABLE1, set="dt=0.001")

@@ -81,7 +81,10 @@ def _assert_bad_input(r, *fragments):
         (BASE.replace("dt: 0.002", "dt: -0.001"), ["dt: Input should be greater than 0"]),
         (BASE.replace("t: 1.0", "t: 0.4"), ["s.yaml:8", "target times must increase"]),
         (BASE.replace("q: [1.0]", "q: [1.0, 2.0]"), ["s.yaml:8", "targets[1].q", "expected 1 value(s)"]),
-        (BASE.replace("kp: 400.0", "kq: 400.0"), ["controller", "no parameter named 'kq'"]),
+        (
+            BASE.replace("kp: 400.0", "kq: 400.0"),
+            ["s.yaml:5", "controller.params.kq", "pd_1.fmu has no parameter 'kq'"],
+        ),
         (BASE.replace("fmu: pd", "fmu: pid2000"), ["controller.fmu", "unknown built-in controller 'pid2000'"]),
         (BASE + "plant: {model: arm1dof, params: {mass: -1}}\n", ["plant.params", "mass must be"]),
     ],

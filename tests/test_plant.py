@@ -60,7 +60,9 @@ def test_bad_parameters_and_names_are_rejected():
         plant.load("arm1dof", mass=0.0)
     with pytest.raises(ValueError, match="length must be"):
         plant.load("arm1dof", length=float("nan"))
-    with pytest.raises(TypeError):
+    with pytest.raises(
+        plant.UnknownParameter, match=r"arm1dof takes no parameter .colour. \(its parameters: mass, length"
+    ):
         plant.load("arm1dof", colour=1.0)
     with pytest.raises(ValueError, match="unknown plant 'puma9000'"):
         plant.load("puma9000")

@@ -15,11 +15,10 @@ import json
 from pathlib import Path
 
 from .. import scenario
-from ..build import build_master, component_fmu, load_model
+from ..build import build_master, check_params, component_fmu, fmu_said, load_model
 from ..components.fmu import FMUComponent
 from ..errors import BadInput
 from ..execution import file_digest, input_digests
-from ..expectations import did_you_mean
 from .expand import SweepRun
 from .resume import RunKey, resolved_json
 
@@ -77,22 +76,10 @@ class RunChecker:
 
     def _check_params(self, loaded, i: int, path: Path) -> None:
         c = loaded.components[i]
-        loc = loaded.component_loc(i)
         part = self._parts.get(path)
         if part is None:
             try:
                 part = self._parts[path] = FMUComponent(c.name, path, None)
             except BadInput as e:
-                raise loaded.error((*loc, "fmu"), str(e)) from None
-        known = part.parameter_names()
-        for name in c.params:
-            if name not in known:
-                raise loaded.error(
-                    (*loc, "params", name),
-                    f"{path.name} has no parameter {name!r} "
-                    f"({did_you_mean(name, known)}parameters: {', '.join(known) or 'none'})",
-                )
-        try:
-            part.set_params(c.params)
-        except BadInput as e:
-            raise loaded.error((*loc, "params"), str(e)) from None
+                raise loaded.error((*loaded.component_loc(i), "fmu"), fmu_said(loaded, path, str(e))) from None
+        check_params(loaded, i, part, path)

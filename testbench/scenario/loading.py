@@ -17,8 +17,8 @@ from pydantic import ValidationError
 
 from ..errors import BadInput, shown_value
 from ..expectations import ExpectationError, validate_expectations
-from .overrides import apply_override, shown
-from .schema import UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns
+from .overrides import apply_override, key_path, shown
+from .schema import MODEL_NAMES, UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns
 from .yamlio import KeyPath, Lines, json_quote, parse_yaml, read_text
 
 
@@ -50,9 +50,15 @@ class LoadedScenario:
         """'file:line' for the deepest known part of a key path (the file that set it: the
         scenario, or a base it extends), or '--set KEY=VALUE' where an override set it."""
         for a in reversed(self.overrides):
-            key = tuple(int(p) if p.isdigit() else p for p in a.partition("=")[0].strip().split("."))
+            key = _key_of(a)
             if tuple(loc[: len(key)]) == key or (key[: len(loc)] == tuple(loc) and tuple(loc) not in self.lines):
                 return f"--set {shown(a)}"
+        for n in range(1, len(loc)):  # a mapping no file wrote, made by a --set of a key in it
+            if tuple(loc[:n]) not in self.lines:
+                made = [a for a in self.overrides if _key_of(a)[:n] == tuple(loc[:n])]
+                if made:
+                    return f"--set {shown(made[-1])}"
+                break
         for n in range(len(loc), -1, -1):
             found = self.lines.get(tuple(loc[:n]))
             if found is not None:
@@ -60,7 +66,23 @@ class LoadedScenario:
         return str(self.path)
 
     def error(self, loc: KeyPath, message: str) -> BadInput:
-        return BadInput(f"{self.where(*loc)}: {_loc_str(loc)}: {message}")
+        """The problem at loc, said where it was written; a key of the file that fails because a
+        --set changed a key beside it (--set plant.model=puma560 under the file's plant.params)
+        names that --set too."""
+        return BadInput(self.said(loc, message))
+
+    def said(self, loc: KeyPath, message: str) -> str:
+        """'where: key: message', and where the file's key fails after a --set changed another
+        (the wiring after --set components.0.name=x), which --set: the one beside it, or all."""
+        where = self.where(*loc)
+        return f"{where}: {_loc_str(loc)}: {message}" + ("" if where.startswith("--set ") else self.with_sets(loc))
+
+    def with_sets(self, loc: KeyPath = ()) -> str:
+        """' (with --set A)': the --set options a problem said at the file's line may come from."""
+        n = 2 if loc[:1] == ("components",) else 1
+        beside = [a for a in self.overrides if loc and _key_of(a)[:n] == tuple(loc[:n])]
+        sets = beside[-1:] or self.overrides[-2:]
+        return f" (with {', '.join(f'--set {shown(a)}' for a in sets)})" if sets else ""
 
     @property
     def dt_ns(self) -> int:
@@ -85,6 +107,11 @@ class LoadedScenario:
         if ns > end:
             raise self.error(loc, f"{seconds} s is after the end of the run (duration {self.spec.duration} s)")
         return ns
+
+
+def _key_of(assignment: str) -> KeyPath:
+    """The key path of a --set KEY=VALUE."""
+    return key_path(assignment.partition("=")[0])
 
 
 def _loc_str(loc: KeyPath) -> str:
@@ -290,11 +317,20 @@ def _ssp_scenario_text(path: Path) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _with_system(data: dict[str, Any], path: Path, lines: Lines) -> dict[str, Any]:
+def _with_system(
+    data: dict[str, Any], path: Path, lines: Lines, overrides: list[str] | tuple[str, ...] = ()
+) -> dict[str, Any]:
     """The scenario with its SSP system's components and wiring under its own (testbench/ssp.py)."""
     from .. import ssp
 
-    where = "{}:{}".format(*lines[("system",)]) if ("system",) in lines else str(path)
+    set_by = [a for a in overrides if a.partition("=")[0].strip() == "system"]
+    where = (
+        f"--set {shown(set_by[-1])}"
+        if set_by
+        else "{}:{}".format(*lines[("system",)])
+        if ("system",) in lines
+        else str(path)
+    )
     p = Path(data["system"]).expanduser()
     p = p if p.is_absolute() else (path.parent / p if path.suffix.lower() not in (".ssp", ".ssd") else path)
     try:
@@ -354,7 +390,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
     for a in overrides:
         apply_override(data, a)
     if isinstance(data.get("system"), str):
-        data = _with_system(data, path, lines)
+        data = _with_system(data, path, lines, overrides)
     drop_unset(data, Scenario)
     try:
         spec = Scenario.model_validate(data)
@@ -366,7 +402,9 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         for err in e.errors(include_url=False):
             # (a union's member tags, "float" or "function-after[...]", are the validator's, not keys)
             loc = tuple(
-                p for p in err["loc"] if not (isinstance(p, str) and (p in UNION_TAGS or _VALIDATOR_TAG.match(p)))
+                p
+                for p in err["loc"]
+                if not (isinstance(p, str) and (p in UNION_TAGS or p in MODEL_NAMES or _VALIDATOR_TAG.match(p)))
             )
             loc = loc or tuple(err["loc"])
             if loc in seen:  # a union (float or int) fails once per member: say it once
@@ -387,14 +425,18 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
                 )
             elif err["type"] == "missing":
                 msg = "required key is missing"
+            elif err["type"] == "model_type":  # ("a valid dictionary or instance of PlantSpec": the class is ours)
+                msg = f"expected a mapping (keys: {', '.join(fields_at((*loc, '')))}), got {shown_value(err.get('input'))}"
             elif "input" in err:
                 msg += f", got {shown_value(err['input'])}"
-            problems.append(f"{s.where(*loc)}: {_loc_str(loc)}: {msg}")
+            problems.append(s.said(loc, msg))
         if isinstance(data, dict) and not any(k in data for k in ("controller", "components", "system")):
             # (optional in the schema, since a components: list may stand for it: said as before)
             problems.append(
-                f"{s.where('controller')}: controller: required key is missing (a controller, or a "
-                f"components: list that names every component)"
+                s.said(
+                    ("controller",),
+                    "required key is missing (a controller, or a components: list that names every component)",
+                )
             )
         # an unknown key first: it is most often the cause of a "missing" one (a typo)
         problems.sort(key=lambda x: "unknown key" not in x)

@@ -16,6 +16,18 @@ def shown(option: str) -> str:
     return text if len(text) <= 200 else f"{text[:197]}... ({len(option):,} characters)"
 
 
+def key_path(key: str) -> KeyPath:
+    """The key path a --set KEY names: its parts between dots, a number an element of a list;
+    the keys of wiring and can.signals hold dots themselves ("controller.m", "controller.tau[1]"):
+    what follows them is one key, e.g. --set wiring.controller.m=plant.m."""
+    parts: list[str | int] = [int(p) if p.isdigit() else p for p in key.strip().split(".")]
+    for prefix in (("wiring",), ("can", "signals")):
+        n = len(prefix)
+        if tuple(parts[:n]) == prefix and len(parts) > n + 1:
+            parts = [*list(prefix), ".".join(map(str, parts[n:]))]
+    return tuple(parts)
+
+
 def apply_override(data: dict[Any, Any], assignment: str) -> KeyPath:
     """Apply one "a.b.c=value" (value parsed as YAML) to data; returns the key path."""
     key, eq, raw = assignment.partition("=")
@@ -27,13 +39,7 @@ def apply_override(data: dict[Any, Any], assignment: str) -> KeyPath:
             f"--set {shown(assignment)}: a key has no spaces or line breaks in it "
             f"({key!r}); e.g. --set controller.params.kp=400"
         )
-    parts = [int(p) if p.isdigit() else p for p in key.split(".")]
-    # the keys of wiring and can.signals hold dots themselves ("controller.m", "controller.tau[1]"):
-    # what follows them is one key, e.g. --set wiring.controller.m=plant.m
-    for prefix in (("wiring",), ("can", "signals")):
-        n = len(prefix)
-        if tuple(parts[:n]) == prefix and len(parts) > n + 1:
-            parts = [*list(prefix), ".".join(map(str, parts[n:]))]
+    parts = list(key_path(key))
     node: Any = data
     for i, p in enumerate(parts):
         if isinstance(p, int) and not (isinstance(node, list) and p < len(node)):

@@ -333,6 +333,29 @@ def model_in(annotation: Any) -> type[BaseModel] | None:
     return None
 
 
+# the schema's classes, whose names pydantic puts into the locations of a union's errors (a wire's
+# TransformedWire member): no key of the user's
+MODEL_NAMES = {
+    m.__name__
+    for m in (
+        PlantSpec,
+        ControllerSpec,
+        TransformedWire,
+        ComponentSpec,
+        TargetSpec,
+        ImpulseSpec,
+        TrajectorySpec,
+        MonitorSpec,
+        WatchdogSpec,
+        CanFaultSpec,
+        CanSpec,
+        DistSpec,
+        RandomSpec,
+        SweepSpec,
+        FoxgloveSpec,
+        Scenario,
+    )
+}
 # pydantic puts the name of the union member tried into error locations; drop those.
 UNION_TAGS = {
     "constrained-str",
