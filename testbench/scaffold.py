@@ -121,9 +121,9 @@ SCENARIO = """\
 # {name} on the 1-DOF 10 kg arm (the seed 000 arm: a uniform rod, 1 m, no gravity), over the
 # bench's CAN bus, from rest to three targets.
 #
-#   testbench run scenario.yaml            # builds ./{name} on first use, again when it changes
-#   testbench run scenario.yaml --set controller.params.kp=900
-name: {name}-step
+#   testbench run {name}.yaml            # builds ./{name} on first use, again when it changes; runs/{name}.mcap
+#   testbench run {name}.yaml --set controller.params.kp=900
+name: {name}       # the log's name: runs/{name}.mcap
 description: {name} moving the 1-DOF arm through three targets
 dt: 0.002          # s
 duration: 6.0      # s
@@ -149,8 +149,9 @@ _IDENTIFIER = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 
 
 def new_controller(folder: Path) -> list[Path]:
-    """Write DIR/<name>/ (model.toml, model.c) and DIR/scenario.yaml, name being DIR's own name;
-    the files written.  BadInput for a name that is no identifier or a folder already used."""
+    """Write DIR/<name>/ (model.toml, model.c) and DIR/<name>.yaml, name being DIR's own name (the
+    scenario named after its controller, so that two new controllers' logs are runs/<name>.mcap
+    each); the files written.  BadInput for a name that is no identifier or a folder already used."""
     folder = Path(folder)
     name = folder.resolve().name
     if not _IDENTIFIER.match(name):
@@ -159,7 +160,7 @@ def new_controller(folder: Path) -> list[Path]:
             f"letters, digits and _, not starting with a digit"
         )
     model = folder / name
-    files = {model / "model.toml": MODEL_TOML, model / "model.c": MODEL_C, folder / "scenario.yaml": SCENARIO}
+    files = {model / "model.toml": MODEL_TOML, model / "model.c": MODEL_C, folder / f"{name}.yaml": SCENARIO}
     there = [p for p in files if p.exists()]
     if there:
         raise BadInput(f"{there[0]}: already there; testbench new controller writes into a new or empty folder")

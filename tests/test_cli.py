@@ -62,6 +62,28 @@ def test_default_log_goes_to_runs(tmp_path, built_fmus):
     assert (tmp_path / "runs" / "mine.mcap").is_file()
 
 
+def test_the_default_log_is_named_after_the_scenario_and_never_replaces_another_files(tmp_path, built_fmus):
+    """runs/<name:>.mcap; a rerun of the same file replaces its own log, and a second file of the
+    same name (a copied scenario) is refused in one line saying how, its log left as it was."""
+    a = scenario_file(tmp_path, "name: my run\n" + BASE, "a.yaml")
+    b = scenario_file(tmp_path, "name: my run\n" + BASE.replace("kp: 400.0", "kp: 300.0"), "b.yaml")
+    r = run_cli("run", str(a), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    log = tmp_path / "runs" / "my_run.mcap"
+    first = log.read_bytes()
+    r = run_cli("run", str(b), cwd=tmp_path)
+    _assert_bad_input(r, "runs/my_run.mcap: holds a run of", "a.yaml, also named 'my_run'", "-o runs/my_run.mcap")
+    assert log.read_bytes() == first
+    assert run_cli("run", str(b), "-o", "runs/my_run.mcap", cwd=tmp_path).returncode == 0  # asked: replaced
+    assert log.read_bytes() != first
+    assert run_cli("run", str(b), cwd=tmp_path).returncode == 0  # now b's own log: a rerun replaces it
+    (tmp_path / "runs" / "other.mcap").write_text("not a log")
+    _assert_bad_input(
+        run_cli("run", str(scenario_file(tmp_path, "name: other\n" + BASE, "c.yaml")), cwd=tmp_path),
+        "runs/other.mcap: holds no log of this scenario",
+    )
+
+
 def _assert_bad_input(r, *fragments):
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr

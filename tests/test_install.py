@@ -165,14 +165,14 @@ def test_a_users_own_bench_outside_the_checkout_runs_from_the_wheel(wheel_venv, 
     assert r.returncode == 0, r.stderr
     (bench / "rod.urdf").write_text(ROD_URDF)  # the 1-DOF arm as a URDF: I = m L^2 / 3 about the joint
     (bench / "my.dbc").write_bytes((ROOT / "testbench" / "can" / "bench.dbc").read_bytes())
-    scenario = bench / "scenario.yaml"
+    scenario = bench / "my_bench.yaml"
     text = scenario.read_text()
     text = text.replace(
         "  model: arm1dof\n  params: {mass: 10.0, length: 1.0, gravity: 0.0}\n",
         "  model: rod.urdf\n  params: {gravity: 0.0}\n",
     )
     scenario.write_text(text + "can:\n  dbc: my.dbc\n")
-    r = _testbench(env_dir, "run", "scenario.yaml", "-o", "run.mcap", "--json", cwd=bench, env=env)
+    r = _testbench(env_dir, "run", "my_bench.yaml", "-o", "run.mcap", "--json", cwd=bench, env=env)
     assert r.returncode == 0, r.stdout + r.stderr
     out = json.loads(r.stdout)
     assert out["verdict"] == "pass" and out["mean_q_error"] < 0.005

@@ -29,7 +29,7 @@ def test_a_new_controller_runs_is_rebuilt_when_edited_and_builds_alone(tmp_path,
     assert code == 0
     model = folder / "my_pd"
     assert {p.name for p in model.iterdir()} == {"model.toml", "model.c"}
-    code, out, err = _run(capsys, "run", folder / "scenario.yaml", "-o", tmp_path / "a.mcap", "--json")
+    code, out, err = _run(capsys, "run", folder / "my_pd.yaml", "-o", tmp_path / "a.mcap", "--json")
     assert code == 0, err
     first = json.loads(out)
     assert first["verdict"] == "pass" and first["mean_q_error"] < 0.005
@@ -41,7 +41,7 @@ def test_a_new_controller_runs_is_rebuilt_when_edited_and_builds_alone(tmp_path,
     c.write_text(
         c.read_text().replace("m->r[VR_tau + i] = m->r[VR_kp + i]", "m->r[VR_tau + i] = 0.0 * m->r[VR_kp + i]")
     )
-    code, out, err = _run(capsys, "run", folder / "scenario.yaml", "-o", tmp_path / "b.mcap", "--json")
+    code, out, err = _run(capsys, "run", folder / "my_pd.yaml", "-o", tmp_path / "b.mcap", "--json")
     assert code == 1, err
     assert json.loads(out)["mean_q_error"] > 0.1
 

@@ -55,6 +55,40 @@ def load_scenario(path, overrides):
     return loaded
 
 
+def default_log(loaded, suffix: str = "") -> Path:
+    """runs/<the scenario's name><suffix>.mcap (its name:, else its file's stem; a character that is
+    no letter, digit, '.', '_' or '-' as '_').  A log there written from another scenario file (two
+    files of one name: a copied scenario, two new controllers) is not replaced in silence: bad
+    input saying how to keep both or replace it.  A rerun of the same file replaces its own log."""
+    import re
+
+    name = re.sub(r"[^A-Za-z0-9._-]", "_", loaded.spec.name).strip("._") or loaded.path.stem
+    log = Path("runs") / f"{name}{suffix}.mcap"
+    if not log.exists():
+        return log
+    other = _scenario_file_of(log)
+    if other is not None and Path(other).resolve() == Path(loaded.path).resolve():
+        return log
+    what = f"a run of {other}, also named {name!r}" if other is not None else "no log of this scenario"
+    raise BadInput(
+        f"{log}: holds {what}; -o {log} replaces it, another -o (or another name: in {loaded.path}) keeps both"
+    )
+
+
+def _scenario_file_of(log: Path) -> str | None:
+    """The scenario file a testbench log was written from (its metadata), or None (not a log)."""
+    from mcap.reader import make_reader
+
+    try:
+        with open(log, "rb") as f:
+            for m in make_reader(f).iter_metadata():
+                if m.name in ("testbench", "testbench.start") and "scenario_file" in m.metadata:
+                    return m.metadata["scenario_file"]
+    except Exception:  # noqa: BLE001 (any damage or other file: not a log this run may replace unasked)
+        return None
+    return None
+
+
 def isolation_options(p) -> None:
     p.add_argument(
         "--isolate",

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from ..errors import BadInput
-from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, live_server, load_scenario
+from .common import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK, default_log, live_server, load_scenario
 from .output import print_rehearsal, print_verdict
 
 
@@ -104,7 +104,7 @@ def cmd_hil(args) -> int:
 
     loaded = load_scenario(args.scenario, args.set)
     remote = tuple(n for g in remote_groups(loaded, args.remote) for n in g)
-    log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-hil.mcap"
+    log = Path(args.output) if args.output else default_log(loaded, "-hil")
     with live_server(args) as live:
         result = run_hil(
             loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime, live=live, remote=remote
@@ -116,7 +116,7 @@ def cmd_rehearse(args) -> int:
     from ..hil.rehearse import rehearse
 
     loaded = load_scenario(args.scenario, args.set)
-    log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}-rehearsal.mcap"
+    log = Path(args.output) if args.output else default_log(loaded, "-rehearsal")
     with live_server(args) as live:
         result = rehearse(
             loaded,

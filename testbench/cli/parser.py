@@ -38,7 +38,13 @@ def make_parser() -> argparse.ArgumentParser:
         "passed, 1 it failed (the log is written and marked), 2 bad input, 130 interrupted.",
     )
     r.add_argument("scenario", help="scenario YAML file, or an SSP file (.ssp, .ssd)")
-    r.add_argument("-o", "--output", metavar="LOG.mcap", help="MCAP log to write (default: runs/<scenario name>.mcap)")
+    r.add_argument(
+        "-o",
+        "--output",
+        metavar="LOG.mcap",
+        help="MCAP log to write (default: runs/<scenario name>.mcap, its name: or else its file's stem; "
+        "a log there of another scenario file is not replaced: exit 2; a rerun replaces its own)",
+    )
     r.add_argument(
         "--set",
         action="append",
@@ -309,7 +315,8 @@ def make_parser() -> argparse.ArgumentParser:
             "-o",
             "--output",
             metavar="LOG.mcap",
-            help=f"default: runs/<scenario>-{'hil' if name == 'hil' else 'rehearsal'}.mcap",
+            help=f"default: runs/<scenario name>-{'hil' if name == 'hil' else 'rehearsal'}.mcap "
+            "(not over a log of another scenario file, as run's)",
         )
         h.add_argument("--set", action="append", default=[], metavar="key=value", help="override a scenario value")
         live_option(h)
@@ -407,8 +414,9 @@ def make_parser() -> argparse.ArgumentParser:
         "new",
         help="write a controller to edit and a scenario that runs it",
         description="testbench new controller DIR: a minimal PD model folder (DIR/<name>/model.toml, "
-        "model.c; <name> is DIR's name) and DIR/scenario.yaml, which runs it on the "
-        "1-DOF arm over CAN (testbench run DIR/scenario.yaml builds it on first use).  "
+        "model.c; <name> is DIR's name) and DIR/<name>.yaml, a scenario named <name> that runs it on the "
+        "1-DOF arm over CAN (testbench run DIR/<name>.yaml builds it on first use and writes "
+        "runs/<name>.mcap).  "
         "Exit 0 written, 2 bad input (a file already there).",
     )
     nw.add_argument("what", choices=["controller"])

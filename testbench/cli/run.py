@@ -11,6 +11,7 @@ from .common import (
     EXIT_FAILED,
     EXIT_INTERRUPTED,
     EXIT_OK,
+    default_log,
     interruptible,
     isolation_overrides,
     live_server,
@@ -25,7 +26,7 @@ def cmd_run(args) -> int:
     from ..execution import run
 
     loaded = load_scenario(args.scenario, (args.set or []) + isolation_overrides(args, args.scenario))
-    log = Path(args.output) if args.output else Path("runs") / f"{Path(args.scenario).stem}.mcap"
+    log = Path(args.output) if args.output else default_log(loaded)
     if args.realtime_factor is not None and not args.realtime_factor > 0:
         raise BadInput(f"--realtime-factor: expected a number > 0, got {args.realtime_factor}")
     key = None
