@@ -488,6 +488,8 @@ def build_system(
         if loaded.shorthand and "controller" in paths:  # which FMU's ports these are
             text += f" [controller {paths['controller'].name}]"
         raise loaded.error(("wiring",), text) from None
+    if spec.gravity_compensation is not False:
+        _check_gravity_read(loaded, master, fmus_)
     if any(not is_local(c.name) for c in components):
         master = _local_master(loaded, master, network, is_local)
     setup(loaded, master, network)
@@ -536,6 +538,25 @@ def _local_master(loaded: LoadedScenario, whole: Master, network, is_local) -> M
     if network is not None:
         network.remote = RemoteSide({c.name: c for c in whole.components if not is_local(c.name)}, feeds, sends)
     return master
+
+
+def _check_gravity_read(loaded: LoadedScenario, master: Master, fmus) -> None:
+    """gravity_compensation adds g(q) as the gravity component's tau_ff output: a bench in which no
+    input reads it (a controller without a tau_ff input, and no wiring: naming gravity.tau_ff)
+    would run as without it, in silence: bad input naming the key and the inputs there are."""
+
+    def reads_gravity(src) -> bool:
+        refs = src if isinstance(src, list) else [src]
+        return any(isinstance(r, str) and r.split(".", 1)[0] == "gravity" for r in refs)
+
+    if any(reads_gravity(src) for src in master.connections.values()):
+        return
+    inputs = "; ".join(f"{f.name} ({f.path.name}): {', '.join(p.name for p in f.inputs) or 'none'}" for f in fmus)
+    raise loaded.error(
+        ("gravity_compensation",),
+        f"g(q) would reach no input: no FMU has a tau_ff input, and no wiring: entry reads gravity.tau_ff "
+        f"(the inputs: {inputs or 'no FMU'}); drop gravity_compensation, or wire gravity.tau_ff to an input",
+    )
 
 
 def _model_of(entries, name: str) -> str:

@@ -84,6 +84,32 @@ def test_the_default_log_is_named_after_the_scenario_and_never_replaces_another_
     )
 
 
+def test_a_key_that_cannot_take_effect_is_an_error_or_a_warning(tmp_path, built_fmus):
+    """gravity_compensation with a controller that has no tau_ff input once ran as without it, the
+    same figures as false; now it is bad input naming the key and the controller's inputs.  Keys
+    that only some other key makes act (monitor: without a trajectory, step_timeout without
+    isolate, sweep: in run) are warnings naming them."""
+    s = scenario_file(tmp_path, BASE + "plant: {params: {gravity: 9.81}}\ngravity_compensation: true\n")
+    r = run_cli("run", str(s), "-o", str(tmp_path / "g.mcap"))
+    _assert_bad_input(r, "s.yaml:10: gravity_compensation:", "no FMU has a tau_ff input", "q, v, q_target, v_target")
+    assert not (tmp_path / "g.mcap").exists()
+    r = run_cli("run", str(s), "-o", str(tmp_path / "p.mcap"), "--set", "controller={fmu: pid}", "--set", "expect={}")
+    assert r.returncode == 0, r.stderr  # the PID reads g(q) as its tau_ff
+    r = run_cli(
+        "run",
+        str(scenario_file(tmp_path, BASE + "monitor: {peaks: 4}\nsweep: {grid: {dt: [0.002]}}\n", "w.yaml")),
+        "-o",
+        str(tmp_path / "w.mcap"),
+        "--set",
+        "controller.step_timeout=3",
+    )
+    assert r.returncode == 0, r.stderr
+    warned = [line for line in r.stderr.splitlines() if line.startswith("testbench: warning:")]
+    assert len(warned) == 3, r.stderr
+    assert "w.yaml:9: monitor: ignored" in warned[0] and "--set controller.step_timeout=3" in warned[1]
+    assert "w.yaml:10: sweep: ignored by run" in warned[2]
+
+
 def _assert_bad_input(r, *fragments):
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr

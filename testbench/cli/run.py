@@ -26,6 +26,12 @@ def cmd_run(args) -> int:
     from ..execution import run
 
     loaded = load_scenario(args.scenario, (args.set or []) + isolation_overrides(args, args.scenario))
+    if loaded.spec.sweep is not None:  # (a key run cannot act on: said, as the scenario's others are)
+        print(
+            f"testbench: warning: {loaded.where('sweep')}: sweep: ignored by run, which runs the scenario once "
+            f"(testbench sweep {args.scenario} runs its runs)",
+            file=sys.stderr,
+        )
     log = Path(args.output) if args.output else default_log(loaded)
     if args.realtime_factor is not None and not args.realtime_factor > 0:
         raise BadInput(f"--realtime-factor: expected a number > 0, got {args.realtime_factor}")

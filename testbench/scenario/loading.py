@@ -247,6 +247,30 @@ def _check_system(s: LoadedScenario, data: dict[str, Any]) -> None:
             )
 
 
+def _say_no_effect(s: LoadedScenario, data: dict[str, Any]) -> None:
+    """A warning naming a key the user wrote that cannot take effect in this scenario (the others:
+    can: with bus: none, controller.fmi of an .fmu file, above; gravity_compensation without an
+    input to read it: bad input when the bench is built, testbench/build.py)."""
+    spec = s.spec
+    if spec.trajectory is None and isinstance(data.get("monitor"), dict) and data["monitor"]:
+        s.warnings.append(
+            f"{s.where('monitor')}: monitor: ignored: it watches the tracking of a trajectory, and the "
+            f"scenario has none"
+        )
+    entries = [("controller", spec.controller)] if spec.controller is not None else []
+    entries += [(f"components[{i}]", c) for i, c in enumerate(spec.components or [])]
+    for i, (key, entry) in enumerate(entries):
+        if entry is not None and "step_timeout" in entry.model_fields_set and not entry.isolate:
+            loc = ("controller",) if key == "controller" else ("components", i - (spec.controller is not None))
+            s.warnings.append(
+                f"{s.where(*loc, 'step_timeout')}: {key}.step_timeout: ignored without isolate: true "
+                f"(a doStep in this process cannot be stopped)"
+            )
+    fox = data.get("foxglove")
+    if isinstance(fox, dict) and "rate" in fox and not spec.foxglove.topics:
+        s.warnings.append(f"{s.where('foxglove', 'rate')}: foxglove.rate: ignored: foxglove.topics is false")
+
+
 def shorthand_components(spec: Scenario) -> list[ComponentSpec]:
     """The plant: + controller: shorthand as the components: system it stands for: an FMU named
     controller, then a Pinocchio plant named plant (so its topics, /controller/io and
@@ -460,6 +484,7 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
         )
     _check_times(loaded)
     _check_system(loaded, data)
+    _say_no_effect(loaded, data)
     loaded.shorthand = spec.components is None
     loaded.components = shorthand_components(spec) if spec.components is None else list(spec.components)
     if spec.expect:

@@ -230,7 +230,8 @@ class Scenario(_Strict):
     targets: list[TargetSpec] = Field(default_factory=list)  # target states (seed 000's Table I), by time
     impulses: list[ImpulseSpec] = Field(default_factory=list)  # one-step torque pushes on the arm
     trajectory: TrajectorySpec | None = None  # instead of targets: q_target and v_target every step
-    gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False  # true, or a scale of g(q)
+    # true, or a scale of g(q), into an FMU's tau_ff input (none reads it: bad input)
+    gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False
     monitor: MonitorSpec = Field(default_factory=MonitorSpec)
     # "component.input": "component.output" where wiring by port name does not say it; null: unwired;
     # {source: "component.output", factor: f, offset: o}: the input reads f * source + o
