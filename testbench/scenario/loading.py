@@ -18,7 +18,16 @@ from pydantic import ValidationError
 from ..errors import BadInput, shown_value
 from ..expectations import ExpectationError, validate_expectations
 from .overrides import apply_override, key_path, shown
-from .schema import MODEL_NAMES, UNION_TAGS, ComponentSpec, Scenario, drop_unset, fields_at, seconds_to_ns
+from .schema import (
+    MODEL_NAMES,
+    UNION_TAGS,
+    ComponentSpec,
+    ControllerSpec,
+    Scenario,
+    drop_unset,
+    fields_at,
+    seconds_to_ns,
+)
 from .yamlio import KeyPath, Lines, json_quote, parse_yaml, read_text
 
 
@@ -257,11 +266,13 @@ def _say_no_effect(s: LoadedScenario, data: dict[str, Any]) -> None:
             f"{s.where('monitor')}: monitor: ignored: it watches the tracking of a trajectory, and the "
             f"scenario has none"
         )
-    entries = [("controller", spec.controller)] if spec.controller is not None else []
-    entries += [(f"components[{i}]", c) for i, c in enumerate(spec.components or [])]
-    for i, (key, entry) in enumerate(entries):
-        if entry is not None and "step_timeout" in entry.model_fields_set and not entry.isolate:
-            loc = ("controller",) if key == "controller" else ("components", i - (spec.controller is not None))
+    entries: list[tuple[KeyPath, ControllerSpec | ComponentSpec]] = (
+        [(("controller",), spec.controller)] if spec.controller is not None else []
+    )
+    entries += [(("components", i), c) for i, c in enumerate(spec.components or [])]
+    for loc, entry in entries:
+        if "step_timeout" in entry.model_fields_set and not entry.isolate:
+            key = _loc_str(loc)
             s.warnings.append(
                 f"{s.where(*loc, 'step_timeout')}: {key}.step_timeout: ignored without isolate: true "
                 f"(a doStep in this process cannot be stopped)"
