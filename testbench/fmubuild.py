@@ -23,6 +23,7 @@ import sys
 import tempfile
 import tomllib
 import uuid
+import warnings
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -99,6 +100,24 @@ CLOCK_INTERVALS = ("triggered", "constant", "countdown")
 
 class BuildError(RuntimeError):
     """A controller FMU could not be built (compiler missing or failing)."""
+
+
+class CompilerWarnings(UserWarning):
+    """What the compiler warned building an FMU, said by the build that ran it (Python's warnings:
+    the command line prints them as its own warnings; a program of its own sees them too).  The
+    same text is kept beside the FMU (warnings_of), for a cached build."""
+
+
+warnings.filterwarnings("always", category=CompilerWarnings)  # every build's, not the first one's
+
+
+def is_users(spec: ModelSpec) -> bool:
+    """A model folder of the user's (testbench new controller, or any folder a scenario names), not
+    one of the built-in models: what its compiler says about model.c is about the user's input."""
+    try:
+        return not spec.folder.resolve().is_relative_to(SOURCE_DIR.resolve())
+    except OSError:
+        return True
 
 
 @dataclass(frozen=True)
@@ -857,6 +876,11 @@ def build_spec(
             "-lm",
         ]
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)  # its stderr is the error shown
+        if proc.returncode != 0 and is_users(spec):  # the user's C: bad input, in the compiler's words
+            raise BadInput(
+                f"{spec.folder / 'model.c'}: does not compile ({mid}, FMI {fmi_version}); "
+                f"{Path(cc).name} says:\n{proc.stderr.strip()}"
+            )
         if proc.returncode != 0:
             raise BuildError(f"compiling {mid} (FMI {fmi_version}) failed:\n{' '.join(cmd)}\n{proc.stderr}")
         md = model_description_fmi2(layout, token) if fmi_version == 2 else model_description_fmi3(layout, token)
@@ -884,7 +908,14 @@ def build_spec(
     else:
         said.unlink(missing_ok=True)
     stamp.write_text(digest + "\n")
+    if proc.stderr.strip():
+        warnings.warn(CompilerWarnings(compiler_said(target, proc.stderr)), stacklevel=2)
     return target
+
+
+def compiler_said(fmu: Path, text: str) -> str:
+    """What the compiler warned building fmu, as a warning says it (the FMU by its file name)."""
+    return f"{Path(fmu).name}: the compiler warned:\n{text.rstrip()}"
 
 
 # config.h of a model folder that has none: no private state

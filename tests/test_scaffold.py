@@ -85,3 +85,29 @@ def test_a_copied_model_folder_whose_name_was_not_changed_is_bad_input(tmp_path,
     assert code == 0, err
     report = sequences.check(build_folder(folder, 1, 2))
     assert not report.findings and "lifecycle" in report.passed, report
+
+
+def test_a_users_model_is_built_by_run_with_its_warnings_said_and_a_compile_error_is_bad_input(tmp_path, capsys):
+    """testbench run rebuilds a changed model and says what the compiler warned, as fmus build
+    does; a model.c that does not compile is bad input (exit 2) in the compiler's words."""
+    folder = tmp_path / "warn_pd"
+    assert _run(capsys, "new", "controller", folder)[0] == 0
+    c = folder / "warn_pd" / "model.c"
+    c.write_text(
+        c.read_text().replace(
+            "void model_reset(ModelInstance *m) {", "void model_reset(ModelInstance *m) { int spare = 1;"
+        )
+    )
+    code, out, err = _run(capsys, "run", folder / "warn_pd.yaml", "-o", tmp_path / "a.mcap")
+    assert code == 0, err
+    assert "testbench: warning: warn_pd_1.fmu: the compiler warned:" in err and "unused variable" in err, err
+    assert "spare" in err and str(folder_build_dir(folder / "warn_pd")) not in err
+    c.write_text(c.read_text().replace("int spare = 1;", "int spare = 1 not C;"))
+    code, out, err = _run(capsys, "run", folder / "warn_pd.yaml", "-o", tmp_path / "b.mcap")
+    assert code == 2 and "Traceback" not in err, err
+    first = err.splitlines()[0]
+    assert "warn_pd.yaml:16: controller.fmu:" in first and f"{c}: does not compile" in first, err
+    assert "error: expected" in err and "model.c:7:" in err, err  # gcc's own message, its line and column
+    assert not (tmp_path / "b.mcap").exists()
+    code, _, err = _run(capsys, "fmus", "build", folder / "warn_pd")
+    assert code == 2 and "does not compile" in err, err

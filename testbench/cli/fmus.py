@@ -20,6 +20,16 @@ def _built(fmu: Path) -> None:
 
 
 def cmd_fmus(args) -> int:
+    import warnings
+
+    from .. import fmubuild
+
+    with warnings.catch_warnings():  # (every FMU's warnings are said by _built, a cached one's too)
+        warnings.simplefilter("ignore", fmubuild.CompilerWarnings)
+        return _fmus(args)
+
+
+def _fmus(args) -> int:
     from .. import fmubuild
 
     if args.action == "list":

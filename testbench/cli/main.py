@@ -3,9 +3,11 @@ interrupted) with one line on stderr, never a traceback."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import sys
+import warnings
 
 from ..errors import BadInput, Interrupted, RunFailed, bounded
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED
@@ -40,6 +42,25 @@ def main(argv: list[str] | None = None) -> int:
             processes.end_leftovers()
 
 
+@contextlib.contextmanager
+def compiler_warnings_said():
+    """What the compiler warns building a model (fmubuild.CompilerWarnings) on stderr as the
+    command's own warnings, whatever command built it; other warnings as Python shows them."""
+    from ..fmubuild import CompilerWarnings
+
+    with warnings.catch_warnings():
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, CompilerWarnings):
+                print(f"testbench: warning: {message}", file=sys.stderr, flush=True)
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        yield
+
+
 def _main(argv: list[str] | None) -> int:
     try:
         from ..fmubuild import BuildError
@@ -57,7 +78,8 @@ def _main(argv: list[str] | None) -> int:
         return code
 
     try:
-        return args.func(args)
+        with compiler_warnings_said():
+            return args.func(args)
     except BadInput as e:
         return said("error", e, EXIT_BAD_INPUT)
     except (RunFailed, BuildError) as e:
