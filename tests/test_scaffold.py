@@ -98,12 +98,12 @@ def test_a_users_model_is_built_by_run_with_its_warnings_said_and_a_compile_erro
             "void model_reset(ModelInstance *m) {", "void model_reset(ModelInstance *m) { int spare = 1;"
         )
     )
-    code, out, err = _run(capsys, "run", folder / "warn_pd.yaml", "-o", tmp_path / "a.mcap")
+    code, _, err = _run(capsys, "run", folder / "warn_pd.yaml", "-o", tmp_path / "a.mcap")
     assert code == 0, err
     assert "testbench: warning: warn_pd_1.fmu: the compiler warned:" in err and "unused variable" in err, err
     assert "spare" in err and str(folder_build_dir(folder / "warn_pd")) not in err
     c.write_text(c.read_text().replace("int spare = 1;", "int spare = 1 not C;"))
-    code, out, err = _run(capsys, "run", folder / "warn_pd.yaml", "-o", tmp_path / "b.mcap")
+    code, _, err = _run(capsys, "run", folder / "warn_pd.yaml", "-o", tmp_path / "b.mcap")
     assert code == 2 and "Traceback" not in err, err
     first = err.splitlines()[0]
     assert "warn_pd.yaml:16: controller.fmu:" in first and f"{c}: does not compile" in first, err

@@ -78,7 +78,8 @@ def cmd_node(args) -> int:
             signals,
             Path(args.log) if args.log else None,
         )
-    return _node_said(node.run(args.duration, ready=ready, priority=args.realtime))
+    said = lambda text: print(f"testbench node: {text}", file=sys.stderr, flush=True)  # noqa: E731
+    return _node_said(node.run(args.duration, ready=ready, priority=args.realtime, say=said))
 
 
 def _node_said(result) -> int:
@@ -87,6 +88,7 @@ def _node_said(result) -> int:
     said = {
         "status": result.status,
         "reason": result.reason,
+        "runs": result.runs,
         "steps": result.steps,
         "received": result.received,
         "sent": result.sent,

@@ -217,7 +217,8 @@ def make_parser() -> argparse.ArgumentParser:
         "frames with end-to-end protection.  A system's components (SCENARIO --component "
         "NAME[+NAME...]) run as their scenario routes them (its wiring, DBC and can.signals; "
         "physical links as the rig's I/O frames), from the scenario's start to its end.  "
-        "SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
+        "A controller node serves run after run: a run ends when the bus is silent for 1 s (said on "
+        "stderr), the FMU starts afresh on the next run's SYNC.  SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
         "summary; exit 0 ok, 1 the FMU failed, 2 bad input (e.g. a bus that cannot be opened).",
     )
     nd.add_argument(
@@ -250,7 +251,11 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="PORT[k]=FRAME.SIGNAL",
         help="map an input element (k from 1), e.g. --signal q[1]=SENSOR_1.q_1",
     )
-    nd.add_argument("--log", metavar="LOG.mcap", help="write what the node saw and sent")
+    nd.add_argument(
+        "--log",
+        metavar="LOG.mcap",
+        help="write what the node saw and sent (a log a run: LOG.mcap, then LOG-2.mcap, ...)",
+    )
     nd.add_argument(
         "--duration", type=float, metavar="S", help="stop after S wall-clock seconds (default: until stopped)"
     )

@@ -53,6 +53,7 @@ class NodeResult:
     errors: dict = field(default_factory=dict)
     lost: int = 0
     foreign: dict = field(default_factory=dict)  # source -> datagrams the bus dropped (hil/foreign.py)
+    runs: int = 0  # the plant sides' runs it served (each started on its SYNC, ended by their silence)
 
 
 class NodeLog:
@@ -142,23 +143,22 @@ class ControllerNode:
         self.inputs = np.zeros(total_size(self.fmu.inputs))
         self.outputs = np.zeros(total_size(self.fmu.outputs))
         self.fmu.bind(self.inputs, self.outputs)
-        self._map(signals or {})
-        if log is not None:
-            check_output(Path(log), {"the FMU": Path(fmu_path), "the DBC": Path(dbc)}, "--log")
-        self.log = (
-            NodeLog(
-                log,
-                {
-                    "node": str(fmu_path),
-                    "bus": bus_spec,
-                    "dbc": str(dbc),
-                    "period": repr(period_s),
-                    "components": [self.fmu.info()],
-                },
-            )
-            if log is not None
-            else None
-        )
+        self.signals = dict(signals or {})
+        self._map(self.signals)
+        self.log_path = Path(log) if log is not None else None
+        self._reads = {"the FMU": Path(fmu_path), "the DBC": Path(dbc)}
+        self._log_info = {
+            "node": str(fmu_path),
+            "bus": bus_spec,
+            "dbc": str(dbc),
+            "period": repr(period_s),
+            "components": [self.fmu.info()],
+        }
+        if self.log_path is not None:
+            check_output(self.log_path, self._reads, "--log")
+        self.log = NodeLog(self.log_path, self._log_info) if self.log_path is not None else None
+        self._ended = ""  # how the last run ended, for its log (finished when the next one starts)
+        self._steps_before = 0  # the steps of the runs before this one
         self.result = NodeResult()
         self.events: list[tuple[int, str, dict]] = []
         self.fmu.on_message = lambda status, cat, msg: self._event(
@@ -257,7 +257,48 @@ class ControllerNode:
         if n <= 20:
             self._event("can_error", {"error": error, "frame": frame, **detail})
 
-    def run(self, duration_s: float | None = None, ready=None, priority: bool = False) -> NodeResult:
+    # A run has ended when its plant side has sent nothing for this long (a stall of a loaded
+    # machine is tens of ms; a hil process starting the next run takes seconds)
+    RUN_GAP_S = 1.0
+
+    def run_log(self, n: int) -> Path | None:
+        """The log of run n: --log LOG for the first, LOG-<n>.mcap beside it for the next ones."""
+        p = self.log_path
+        return p if p is None or n == 1 else p.with_name(f"{p.stem}-{n}{p.suffix}")
+
+    def _log_next_run(self) -> Path | None:
+        """The last run's log finished (how it ended, its steps), the next one's opened."""
+        if self.log is None:
+            return None
+        from dataclasses import replace
+
+        self.log.finish(replace(self.result, reason=self._ended, steps=self.result.steps - self._steps_before))
+        self._steps_before = self.result.steps
+        path = self.run_log(self.result.runs)
+        assert path is not None  # (a node with a log)
+        check_output(path, self._reads, "--log")
+        self.log = NodeLog(path, self._log_info)
+        return path
+
+    def _end_run(self, why: str, say) -> None:
+        """The plant side's run is over: said, logged, and the node made ready for the next."""
+        self._ended = f"run {self.result.runs} ended at t={self.t_ns * 1e-9:.3f} s ({why})"
+        self._event("run_ended", {"run": self.result.runs, "steps": self.result.steps - self._steps_before})
+        say(f"{self._ended}; serving the next run on {self.bus_spec}")
+        self._next_run()
+
+    def _next_run(self) -> None:
+        """Ready for the next plant side's run: the FMU terminated (initialized again on that run's
+        first SYNC), the inputs at their start values, the receivers' and senders' counters new."""
+        self.fmu.terminate()
+        self.inputs[:] = 0.0
+        self.fmu.bind(self.inputs, self.outputs)
+        self._map(self.signals)
+
+    def run(self, duration_s: float | None = None, ready=None, priority: bool = False, say=None) -> NodeResult:
+        """Serve the plant side on the bus until stopped (SIGINT, SIGTERM, duration_s): run after run,
+        each ended by RUN_GAP_S of silence (said through say), the FMU started afresh for the next;
+        with a log, a log a run (run_log)."""
         import can
 
         self.t_ns = 0
@@ -274,8 +315,9 @@ class ControllerNode:
         bus = None
         started = False
         fmu_t = 0  # (the FMU's time: set when it starts)
-        last_sync_wall = time.monotonic()
+        last_sync_wall = last_frame_wall = time.monotonic()
         timeout_logged = False
+        say = say or (lambda text: None)
         try:
             bus = open_bus(self.bus_spec)
             if ready is not None:
@@ -294,7 +336,11 @@ class ControllerNode:
                     if started and not timeout_logged and time.monotonic() - last_sync_wall > 5 * self.period_ns * 1e-9:
                         self._event("sync_timeout", {"periods": 5})
                         timeout_logged = True
+                    if started and time.monotonic() - last_frame_wall > self.RUN_GAP_S:
+                        self._end_run(f"nothing on the bus for {self.RUN_GAP_S:g} s", say)
+                        started, valid, need, fmu_t = False, set(), self.required, 0
                     continue
+                last_frame_wall = time.monotonic()
                 ident = msg.arbitration_id
                 self.result.received += 1
                 if self.log is not None:
@@ -305,8 +351,12 @@ class ControllerNode:
                         self._error(SYNC, "checksum")
                         continue
                     last_sync_wall = time.monotonic()
-                    timeout_logged = False
+                    paused, timeout_logged = timeout_logged, False
                     t_ns = round(t_sync * 1e9)
+                    if started and paused and t_ns < fmu_t:  # a plant side starting again, sooner than RUN_GAP_S
+                        self._end_run(f"the SYNCs stopped, then began again at t={t_sync:.3f} s", say)
+                        started, valid, need, fmu_t = False, set(), self.required, 0
+                        continue  # (its frames again, to the new receivers, and its next SYNC starts the run)
                     self.t_ns = t_ns
                     if not started:
                         if not need <= valid:
@@ -314,7 +364,14 @@ class ControllerNode:
                         self.fmu.initialize(t_ns)
                         fmu_t = t_ns
                         started = True
-                        self._event("started", {"t": t_sync, "unfed_inputs": self.unfed})
+                        self.result.runs += 1
+                        if self.result.runs > 1:  # (a log a run: the last one's is finished now)
+                            path = self._log_next_run()
+                            say(
+                                f"run {self.result.runs} started at t={t_sync:.3f} s"
+                                + (f"; its log {path}" if path else "")
+                            )
+                        self._event("started", {"t": t_sync, "unfed_inputs": self.unfed, "run": self.result.runs})
                     if t_ns < fmu_t:
                         continue  # a SYNC from the past (a restarted plant side): ignore
                     if t_ns > fmu_t:  # a gap: catch up with the inputs held
@@ -386,7 +443,9 @@ class ControllerNode:
                 if self.result.status == "ok":
                     self.result.reason = stop["why"] or ""
                 if self.log is not None:
-                    self.log.finish(self.result)
+                    from dataclasses import replace
+
+                    self.log.finish(replace(self.result, steps=self.result.steps - self._steps_before))
         return self.result
 
 
