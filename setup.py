@@ -7,7 +7,12 @@ from setuptools import Extension, find_packages, setup
 # Every package under testbench/ and plant/ is found (a hand-kept list once left testbench.viz out
 # of the wheel); fmus/, the controllers' C sources, is not a Python package of the checkout and is
 # mapped into the wheel as testbench.fmu_sources (package data: pyproject.toml).
-PACKAGES = [*find_packages(include=["testbench", "testbench.*", "plant", "plant.*"]), "testbench.fmu_sources"]
+# scenarios/ likewise, as testbench.shipped_scenarios: what `testbench examples DIR` writes out.
+PACKAGES = [
+    *find_packages(include=["testbench", "testbench.*", "plant", "plant.*"]),
+    "testbench.fmu_sources",
+    "testbench.shipped_scenarios",
+]
 
 # -ffp-contract=off: no fused multiply-add the source does not ask for (gcc fuses a * b + c by
 # default where the machine has FMA, e.g. on aarch64), so that the C hot paths round as their
@@ -21,7 +26,7 @@ CFLAGS = ["-O2", "-Wall", "-Wextra", "-ffp-contract=off", "-fvisibility=hidden"]
 
 setup(
     packages=PACKAGES,
-    package_dir={"testbench.fmu_sources": "fmus"},
+    package_dir={"testbench.fmu_sources": "fmus", "testbench.shipped_scenarios": "scenarios"},
     ext_modules=[
         Extension(
             "testbench._speedups",

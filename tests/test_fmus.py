@@ -229,3 +229,20 @@ def test_every_model_has_a_readme_and_a_reference_result():
         readme = (spec.folder / "readme.md").read_text()
         assert readme.startswith(f"# {spec.name}") and "reference.csv" in readme, spec.folder
         assert (spec.folder / "reference.csv").stat().st_size > 1000
+
+
+def test_fmus_path_prints_where_a_built_fmu_is(built_fmus, tmp_path):
+    """The docs name a built FMU by this command, never by a path they assume (build/fmus/ is a
+    checkout's; an installed package builds into the user's cache)."""
+    from conftest import run_cli_here
+
+    r = run_cli_here("fmus", "path", "analytic_pd", "pd", "--joints", "3", "--fmi", "2")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == [
+        str(fmubuild.fmu_path("analytic_pd", 3, 2)),
+        str(fmubuild.fmu_path("pd", 3, 2)),
+    ]
+    r = run_cli_here("fmus", "path", "pd", "--joints", "4")
+    assert r.returncode == 2 and "joints, not 4" in r.stderr, r.stderr
+    r = run_cli_here("fmus", "path")
+    assert r.returncode == 2 and "name a built-in" in r.stderr, r.stderr

@@ -41,6 +41,12 @@ def _fmus(args) -> int:
             )
         return EXIT_OK
     out = Path(args.output) if args.output else None
+    if args.action == "path":
+        if not args.models:
+            raise BadInput("fmus path: name a built-in (testbench fmus list) or a model folder")
+        for model in args.models:
+            print(_path_of(model, args.joints, args.fmi, out))
+        return EXIT_OK
     if not args.models:
         fmubuild.build_all(out, force=args.force, progress=_built)
         return EXIT_OK
@@ -58,3 +64,17 @@ def _fmus(args) -> int:
             known = ", ".join(m.name for m in fmubuild.models())
             raise BadInput(f"{model}: neither a built-in model ({known}) nor a model folder (model.toml + model.c)")
     return EXIT_OK
+
+
+def _path_of(model: str, joints: int, fmi: int, out: Path | None) -> Path:
+    """The FMU of a built-in or a model folder at joints and fmi, built if need be."""
+    from .. import fmubuild
+
+    if (fmubuild.SOURCE_DIR / model / "model.toml").is_file() and not Path(model).is_dir():
+        return fmubuild.build(model, joints, fmi, out)
+    if Path(model).is_dir():
+        if out is not None:
+            raise BadInput(f"-o: a model folder ({model}) is built into its own corner of the build cache")
+        return fmubuild.build_folder(Path(model), joints, fmi)
+    known = ", ".join(m.name for m in fmubuild.models())
+    raise BadInput(f"{model}: neither a built-in model ({known}) nor a model folder (model.toml + model.c)")

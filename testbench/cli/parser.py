@@ -6,6 +6,7 @@ import argparse
 
 from .common import Parser, isolation_options, live_option
 from .compare import cmd_compare
+from .examples import cmd_examples
 from .export import cmd_export, cmd_ssp
 from .fmus import cmd_fmus
 from .foxglove import cmd_foxglove_layout
@@ -64,7 +65,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--sign",
         metavar="KEY",
         help="sign the log with this Ed25519 private key (testbench keygen; testbench verify --key "
-        "KEY.pub checks it; pip install '.[sign]')",
+        "KEY.pub checks it; pip install 'robot-arm-testbench[sign]')",
     )
     r.add_argument(
         "--json",
@@ -404,11 +405,15 @@ def make_parser() -> argparse.ArgumentParser:
         description="The built-in controllers are built from fmus/ on first use, and a model folder "
         "(model.toml + model.c, as fmus/pd) that a scenario names the same way; "
         "build builds what it is given now (every built-in without arguments), at "
-        "every joint count and FMI version the model lists.  Exit 0 built, 1 a build "
+        "every joint count and FMI version the model lists; path prints where the FMU of each "
+        "built-in or model folder given is, at --joints and --fmi, built if need be (e.g. for "
+        "testbench node or another tool).  Exit 0 built, 1 a build "
         "failed, 2 bad input.",
     )
-    f.add_argument("action", choices=["list", "build"])
-    f.add_argument("models", nargs="*", metavar="NAME|DIR", help="build: built-in names or model folders")
+    f.add_argument("action", choices=["list", "build", "path"])
+    f.add_argument("models", nargs="*", metavar="NAME|DIR", help="build, path: built-in names or model folders")
+    f.add_argument("--joints", type=int, default=1, help="path: the FMU's joint count (default 1)")
+    f.add_argument("--fmi", type=int, choices=[2, 3], default=3, help="path: its FMI version (default 3)")
     f.add_argument(
         "-o", "--output", metavar="DIR", help="build into DIR (default: build/fmus, or $TESTBENCH_BUILD_DIR)"
     )
@@ -427,6 +432,19 @@ def make_parser() -> argparse.ArgumentParser:
     nw.add_argument("what", choices=["controller"])
     nw.add_argument("folder", metavar="DIR")
     nw.set_defaults(func=cmd_new)
+
+    ex = sub.add_parser(
+        "examples",
+        help="write the shipped scenarios (and their DBCs) into DIR/scenarios/",
+        description="Write the scenarios the package ships (the seeds' experiments and the examples, "
+        "with the DBCs they name) into DIR/scenarios/, as a checkout has them, so that the docs' "
+        "commands (testbench run scenarios/allen2011/table1.yaml, ...) run from DIR with the "
+        "package installed from a wheel.  A file there that differs from the shipped one is kept "
+        "(exit 2) unless --force.  Exit 0 written, 2 bad input.",
+    )
+    ex.add_argument("folder", nargs="?", default=".", metavar="DIR", help="default: the working directory")
+    ex.add_argument("--force", action="store_true", help="replace files there that differ from the shipped ones")
+    ex.set_defaults(func=cmd_examples)
 
     kg = sub.add_parser(
         "keygen",

@@ -1,4 +1,4 @@
-"""Signed logs: who wrote a log, and that it has not changed since (``pip install '.[sign]'``).
+"""Signed logs: who wrote a log, and that it has not changed since (``pip install 'robot-arm-testbench[sign]'``).
 
 A CRC shows a log was not damaged by accident; it proves nothing about who wrote it.  A signed
 log's data section ends with the metadata record ``testbench.signature``: an Ed25519 signature
@@ -48,7 +48,7 @@ def _crypto():
         from cryptography.hazmat.primitives.asymmetric import ed25519
     except ImportError:
         raise BadInput(
-            "signing logs needs the cryptography library: pip install '.[sign]' (or 'cryptography')"
+            "signing logs needs the cryptography library: pip install 'robot-arm-testbench[sign]' (or 'cryptography')"
         ) from None
     return serialization, ed25519
 

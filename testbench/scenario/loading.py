@@ -332,7 +332,26 @@ def load(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Loade
                 f"annotation); the default {loaded.spec.dt} s is used: --set dt=... to choose"
             )
         return loaded
-    return loads(read_text(path), path, overrides)
+    try:
+        text = read_text(path)
+    except BadInput as e:
+        raise BadInput(str(e) + _shipped_hint(path)) from None
+    return loads(text, path, overrides)
+
+
+def _shipped_hint(path: Path) -> str:
+    """For a missing scenarios/... file the package ships (the docs' commands, run from a folder
+    without them): how to write them out."""
+    parts = Path(path).parts
+    if path.exists() or "scenarios" not in parts:
+        return ""
+    from ..examples import SOURCE
+
+    rel = Path(*parts[parts.index("scenarios") + 1 :])
+    if not (SOURCE / rel).is_file():
+        return ""
+    folder = Path(*parts[: parts.index("scenarios")]) if parts.index("scenarios") else Path(".")
+    return f"; it is a shipped scenario: testbench examples {folder} writes them into {folder / 'scenarios'}/"
 
 
 def _ssp_scenario_text(path: Path) -> str:
