@@ -23,9 +23,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from conftest import ROD_URDF, ROOT, TABLE1
-
-DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
+from conftest import ROD_URDF, ROOT
 
 
 @pytest.fixture(scope="module")
@@ -98,6 +96,11 @@ def test_the_wheel_carries_every_package_the_fmu_sources_and_the_dbc(wheel_venv)
     for model in ("analytic_pd", "hermite_pd", "pd", "pid", "drive", "arm1dof_plant"):
         assert {f"testbench/fmu_sources/{model}/model.c", f"testbench/fmu_sources/{model}/model.toml"} <= names
     assert "testbench/fmu_sources/common/fmi3_glue.c" in names and "testbench/can/bench.dbc" in names
+    # every shipped scenario and DBC (testbench examples writes them out)
+    shipped = {
+        f"testbench/shipped_scenarios/{p.relative_to(ROOT / 'scenarios')}" for p in (ROOT / "scenarios").rglob("*.*")
+    }
+    assert shipped <= names and "testbench/shipped_scenarios/systems/puma560_drives.dbc" in shipped
     # every package of the checkout is in the wheel
     packages = {str(p.parent.relative_to(ROOT)) for p in ROOT.glob("testbench/**/__init__.py")} | {"plant"}
     in_wheel = {n.rsplit("/", 1)[0] for n in names if n.endswith("/__init__.py")}
@@ -123,37 +126,72 @@ def test_the_installed_package_is_the_wheel_not_the_checkout(wheel_venv, tmp_pat
     assert build == str(tmp_path / "cache" / "testbench" / "fmus")
 
 
-def test_table1_a_system_and_a_layout_run_from_the_wheel_outside_the_checkout(wheel_venv, tmp_path):
+def test_the_docs_commands_run_from_an_empty_folder_after_testbench_examples(wheel_venv, tmp_path):
+    """The wheel is whole: from an empty folder, `testbench examples .` writes the shipped scenarios
+    and their DBCs, every scenarios/ path the docs' commands and API.md's blocks name is then
+    there, and a sample of them runs as the pages write them: Table I and verify of its log, a
+    system on its own DBC (shortened), a layout, API.md's testbench.run, the path of a built FMU."""
+    import re
+
+    from test_docs import PAGES, blocks, commands
+
     _, env_dir = wheel_venv
     env = _fresh_env(tmp_path)
-    r = _testbench(env_dir, "run", TABLE1, "-o", tmp_path / "t.mcap", cwd=tmp_path, env=env)
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "verdict: PASS" in r.stdout
+    here = tmp_path / "empty"
+    here.mkdir()
+    r = _testbench(env_dir, "examples", ".", cwd=here, env=env)
+    assert r.returncode == 0, r.stderr
+    shipped = sorted(p.relative_to(ROOT) for p in (ROOT / "scenarios").rglob("*") if p.is_file())
+    assert sorted(p.relative_to(here) for p in (here / "scenarios").rglob("*") if p.is_file()) == shipped
+    named = set()
+    for page in [*PAGES, "docs/API.md"]:
+        for lang, body in blocks((ROOT / page).read_text()):
+            text = " ".join(c for c, _ in commands(body)) if lang == "sh" else body if lang == "python" else ""
+            named |= set(re.findall(r"scenarios/[\w/.-]+\.(?:yaml|dbc)", text))
+    assert len(named) >= 8 and all((here / n).is_file() for n in named), sorted(
+        n for n in named if not (here / n).is_file()
+    )
+
+    r = _testbench(env_dir, "run", "scenarios/allen2011/table1.yaml", cwd=here, env=env)  # the README's first command
+    assert r.returncode == 0 and "verdict: PASS" in r.stdout, r.stdout + r.stderr
     assert (tmp_path / "cache" / "testbench" / "fmus" / "fmi3" / "analytic_pd_1.fmu").is_file()
-    # a system: six drive FMUs and a PID on a CAN FD bus, shortened (the full run is tested elsewhere)
+    r = _testbench(env_dir, "verify", "runs/allen2011-table1.mcap", cwd=here, env=env)
+    assert r.returncode == 0, r.stdout + r.stderr
+    # a system: six drive FMUs and a PID on a CAN FD bus of its own DBC, shortened (the full run is tested elsewhere)
     r = _testbench(
         env_dir,
         "run",
-        DRIVES,
+        "scenarios/systems/puma560_drives.yaml",
         "-o",
-        tmp_path / "drives.mcap",
+        "drives.mcap",
         "--set",
         "duration=0.5",
         "--set",
         "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
         "--set",
         "expect={}",
-        cwd=tmp_path,
+        cwd=here,
         env=env,
     )
-    assert r.returncode == 0, r.stdout + r.stderr
-    assert "verdict: PASS" in r.stdout
-    r = _testbench(env_dir, "foxglove-layout", TABLE1, "-o", tmp_path / "layout.json", cwd=tmp_path, env=env)
+    assert r.returncode == 0 and "verdict: PASS" in r.stdout, r.stdout + r.stderr
+    r = _testbench(
+        env_dir,
+        "foxglove-layout",
+        "scenarios/allen2011/table1.yaml",
+        "-o",
+        "runs/table1-layout.json",
+        cwd=here,
+        env=env,
+    )
     assert r.returncode == 0, r.stderr
-    layout = json.loads((tmp_path / "layout.json").read_text())
+    layout = json.loads((here / "runs" / "table1-layout.json").read_text())
     assert layout["version"] == 1 and "joint1" in json.dumps(layout["content"]), layout
-    r = _testbench(env_dir, "verify", tmp_path / "t.mcap", cwd=tmp_path, env=env)
-    assert r.returncode == 0, r.stdout + r.stderr
+    api = next(body for lang, body in blocks((ROOT / "docs" / "API.md").read_text()) if lang == "python")
+    r = subprocess.run([str(env_dir / "bin" / "python"), "-c", api], capture_output=True, text=True, cwd=here, env=env)
+    assert r.returncode == 0, r.stderr
+    r = _testbench(env_dir, "fmus", "path", "analytic_pd", cwd=here, env=env)
+    assert r.returncode == 0 and Path(r.stdout.strip()).is_file(), r.stdout + r.stderr
+    assert r.stdout.strip().startswith(str(tmp_path / "cache")), r.stdout
 
 
 def test_a_users_own_bench_outside_the_checkout_runs_from_the_wheel(wheel_venv, tmp_path):
