@@ -5,7 +5,7 @@
         assert testbench_log.target_errors.mean_q < 0.0015
         assert not testbench_log.events("instability")
 
-    pytest --testbench-log runs/table1.mcap --testbench-log 'runs/sweep/*.mcap'
+    pytest --testbench-log runs/allen2011-table1.mcap --testbench-log 'runs/sweep/*.mcap'
 
 Every test that takes ``testbench_log`` runs once per log (a ``RecordedRun``, see
 testbench/log/recorded.py).  Logs come from ``--testbench-log`` (files, directories, globs;

@@ -1,4 +1,4 @@
-"""The Dask executor of a sweep: runs go to a Dask distributed cluster (``pip install '.[dask]'``).
+"""The Dask executor of a sweep: runs go to a Dask distributed cluster (the package's ``dask`` extra).
 
 ``address`` is a scheduler (``tcp://HOST:PORT``) or ``local``: a LocalCluster on 127.0.0.1, one
 single-threaded worker process per core (the runs hold the GIL; threads would not help).

@@ -7,12 +7,15 @@ the simulated time of the sensor frames sent before it (like CANopen's SYNC).  O
 node steps the FMU from that time (``doStep(t, period)``; after a gap it first catches up), and
 sends its command frames at once, with the same end-to-end protection as in simulation.  It
 starts controlling only once it holds a valid frame of every input it reads (a node started
-mid-run waits for the next target frames), and logs a ``sync_timeout`` when the SYNCs stop.
+mid-run waits for the next target frames), and logs a ``sync_timeout`` when the SYNCs stop.  A
+node left running serves run after run: a run has ended when the bus is silent for RUN_GAP_S (or
+stopped SYNCs begin again from an earlier time); it says so, and the FMU starts afresh on the next
+run's first SYNC.
 
-``--log`` writes the node's own MCAP: every frame it received and sent (``/can/frames``), its
-FMU inputs and outputs each step (``/controller/io``) and its events, with the ``testbench``
-metadata record and ``complete`` flag written last.  SIGINT and SIGTERM stop it cleanly: the FMU
-is terminated, the bus shut down and the log finished.
+``--log`` writes the node's own MCAP, a file a run (LOG, then LOG-2.mcap, ...): every frame it
+received and sent (``/can/frames``), its FMU inputs and outputs each step (``/controller/io``)
+and its events, with the ``testbench`` metadata record and ``complete`` flag written last.
+SIGINT and SIGTERM stop it cleanly: the FMU is terminated, the bus shut down and the log finished.
 """
 
 from __future__ import annotations
@@ -640,6 +643,7 @@ def run_system_node(
     result.status = "ok" if status.status == "ok" or stopped else status.status
     result.reason = status.reason or "the scenario's end"
     result.steps = status.steps
+    result.runs = 1 if status.steps else 0  # (a system's node serves its scenario's one run)
     shared = network.shared
     result.received, result.sent = (shared.received, shared.sent) if shared is not None else (0, 0)
     summary = network.summary()
