@@ -310,7 +310,7 @@ def test_a_resumed_sweep_runs_again_the_runs_whose_fmu_changed(tmp_path):
     folder = tmp_path / "bench" / "my_pd"
     assert run_cli_here("new", "controller", folder).returncode == 0
     path = folder / "grid.yaml"  # (beside it: the bare name my_pd is a folder beside the scenario)
-    path.write_text("base: scenario.yaml\nsweep:\n  grid: {impulses: [[], [{t: 0.5, torque: 1.0}]]}\n")
+    path.write_text("base: my_pd.yaml\nsweep:\n  grid: {impulses: [[], [{t: 0.5, torque: 1.0}]]}\n")
     out = tmp_path / "out"
     first = run_sweep(expand(path), out, workers=1)
     assert first.passed and first.resumed == 0
