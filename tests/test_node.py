@@ -22,19 +22,9 @@ def test_a_node_left_running_serves_a_second_hil_run(built_fmus, tmp_path):
         "can: {watchdog: {periods: 25}}\nexpect: {events: {deadline_miss: {max: 500}}}\n"
     )
     a, b = free_port(2), free_port(2)  # (SOCK_DGRAM)
-    node = NodeProcess(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "node",
-            "analytic_pd",
-            "--bus",
-            f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}",
-            "--log",
-            str(tmp_path / "node.mcap"),
-        ]
-    ).start()
+    node_bus, plant_bus = f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}", f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}"
+    argv = ["node", "analytic_pd", "--bus", node_bus, "--log", str(tmp_path / "node.mcap")]
+    node = NodeProcess([sys.executable, "-m", "testbench", *argv]).start()
     try:
         reports = []
         for k in (1, 2):
@@ -42,7 +32,7 @@ def test_a_node_left_running_serves_a_second_hil_run(built_fmus, tmp_path):
                 "hil",
                 short,
                 "--bus",
-                f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}",
+                plant_bus,
                 "-o",
                 tmp_path / f"hil{k}.mcap",
                 "--json",
