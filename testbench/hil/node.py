@@ -12,22 +12,20 @@ node left running serves run after run: a run has ended when the bus is silent f
 stopped SYNCs begin again from an earlier time); it says so, and the FMU starts afresh on the next
 run's first SYNC.
 
-``--log`` writes the node's own MCAP, a file a run (LOG, then LOG-2.mcap, ...): every frame it
-received and sent (``/can/frames``), its FMU inputs and outputs each step (``/controller/io``)
-and its events, with the ``testbench`` metadata record and ``complete`` flag written last.
+``--log`` writes the node's own MCAP (hil/nodelog.py), a file a run (LOG, then LOG-2.mcap, ...):
+every frame it received and sent (``/can/frames``), its FMU inputs and outputs each step
+(``/controller/io``) and its events, with the ``testbench`` metadata record and ``complete`` flag written last.
 SIGINT and SIGTERM stop it cleanly: the FMU is terminated, the bus shut down and the log finished.
 """
 
 from __future__ import annotations
 
-import json
 import signal
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import orjson
 
 from ..build import OPTIONAL_INPUTS, can_config, component_fmu, load_model, refuse_secoc
 from ..can.codec import FrameCodec, ReceiverState
@@ -35,13 +33,11 @@ from ..can.network import load_dbc
 from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, Interrupted, RunFailed
-from ..log import CONTRACT_VERSION, SCHEMAS
-from ..log.rows import frame_flags, frame_kind_json, seconds_json
 from ..log.target import check_output
-from ..log.worker import McapWriterProcess
 from ..scenario import arm_name
 from .busspec import open_bus
 from .foreign import ForeignDatagrams
+from .nodelog import NodeLog
 
 SYNC = "SYNC"
 
@@ -57,67 +53,6 @@ class NodeResult:
     lost: int = 0
     foreign: dict = field(default_factory=dict)  # source -> datagrams the bus dropped (hil/foreign.py)
     runs: int = 0  # the plant sides' runs it served (each started on its SYNC, ended by their silence)
-
-
-class NodeLog:
-    """The node's MCAP: /can/frames, /controller/io, /events; metadata last with ``complete``."""
-
-    def __init__(self, path: Path, info: dict) -> None:
-        from ..version import __version__
-
-        path.parent.mkdir(parents=True, exist_ok=True)
-        self.file = open(path, "wb")
-        self.w = McapWriterProcess(self.file)  # the node's loop keeps the GIL to itself
-        self.w.start(library=f"testbench {__version__} node")
-        self.channels = {}
-        for topic in ("/can/frames", "/controller/io", "/events"):
-            name, schema = SCHEMAS[topic]
-            sid = self.w.register_schema(name=name, encoding="jsonschema", data=json.dumps(schema).encode())
-            self.channels[topic] = self.w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
-        self.info = {k: v if isinstance(v, str) else json.dumps(v) for k, v in info.items()}
-        self.w.add_metadata("testbench.start", {"contract_version": CONTRACT_VERSION, **self.info})
-        self.counts = dict.fromkeys(self.channels, 0)
-
-    def frame(self, t_ns: int, msg, sender: str) -> None:
-        kind = frame_kind_json(frame_flags(msg))
-        data = (
-            '{"t":%s,"bus":"can0","id":%d,"dlc":%d,"data":"%s","sender":"%s"%s}'  # noqa: UP031 (JSON braces)
-            % (seconds_json(t_ns), msg.arbitration_id, msg.dlc, bytes(msg.data).hex(), sender, kind)
-        ).encode()
-        self.w.add_message(self.channels["/can/frames"], t_ns, data, t_ns)
-        self.counts["/can/frames"] += 1
-
-    def io(self, t_ns: int, u: np.ndarray, y: np.ndarray) -> None:
-        self.w.add_message(
-            self.channels["/controller/io"],
-            t_ns,
-            orjson.dumps({"t": t_ns * 1e-9, "u": u, "y": y}, option=orjson.OPT_SERIALIZE_NUMPY),
-            t_ns,
-        )
-        self.counts["/controller/io"] += 1
-
-    def event(self, t_ns: int, kind: str, detail: dict) -> None:
-        self.w.add_message(
-            self.channels["/events"], t_ns, orjson.dumps({"t": t_ns * 1e-9, "kind": kind, "detail": detail}), t_ns
-        )
-        self.counts["/events"] += 1
-
-    def finish(self, result: NodeResult) -> None:
-        self.w.flush()
-        self.w.add_metadata(
-            "testbench",
-            {
-                "contract_version": CONTRACT_VERSION,
-                **self.info,
-                "status": result.status,
-                "reason": result.reason,
-                "steps": str(result.steps),
-                "message_counts": json.dumps(self.counts),
-                "complete": "true",
-            },
-        )
-        self.w.finish()
-        self.file.close()
 
 
 class _Stop(Exception):
