@@ -542,8 +542,9 @@ def _local_master(loaded: LoadedScenario, whole: Master, network, is_local) -> M
 
 def _check_gravity_read(loaded: LoadedScenario, master: Master, fmus) -> None:
     """gravity_compensation adds g(q) as the gravity component's tau_ff output: a bench in which no
-    input reads it (a controller without a tau_ff input, and no wiring: naming gravity.tau_ff)
-    would run as without it, in silence: bad input naming the key and the inputs there are."""
+    input reads it (a controller without a tau_ff input, and no wiring: naming gravity.tau_ff; no
+    FMI-LS-BUS ECU on the bus, which may read its frames) would run as without it, in silence: bad
+    input naming the key and the inputs there are."""
 
     def reads_gravity(src) -> bool:
         refs = src if isinstance(src, list) else [src]
@@ -551,6 +552,8 @@ def _check_gravity_read(loaded: LoadedScenario, master: Master, fmus) -> None:
 
     if any(reads_gravity(src) for src in master.connections.values()):
         return
+    if any(getattr(f, "bus_terminals", None) for f in fmus):
+        return  # (an FMI-LS-BUS ECU reads its frames itself, g(q)'s among them: its ports do not say)
     inputs = "; ".join(f"{f.name} ({f.path.name}): {', '.join(p.name for p in f.inputs) or 'none'}" for f in fmus)
     raise loaded.error(
         ("gravity_compensation",),
