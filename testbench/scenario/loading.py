@@ -480,7 +480,8 @@ def loads(text: str, path: str | Path = "<scenario>", overrides: list[str] | tup
             elif err["type"] == "missing":
                 msg = "required key is missing"
             elif err["type"] == "model_type":  # ("a valid dictionary or instance of PlantSpec": the class is ours)
-                msg = f"expected a mapping (keys: {', '.join(fields_at((*loc, '')))}), got {shown_value(err.get('input'))}"
+                keys = ", ".join(fields_at((*loc, "")))
+                msg = f"expected a mapping (keys: {keys}), got {shown_value(err.get('input'))}"
             elif "input" in err:
                 msg += f", got {shown_value(err['input'])}"
             problems.append(s.said(loc, msg))
