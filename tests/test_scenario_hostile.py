@@ -198,7 +198,7 @@ HUGE = {
     ),
     "a 200,000-element targets list": (
         f"base: {TABLE1}\ntargets: {_numbers(200_000)}\n",
-        [(2, "targets[9]: Input should be a valid dictionary", "got 0.5"), (-1, "... and 199,990 more", "")],
+        [(2, "targets[9]: expected a mapping (keys: t, q, v)", "got 0.5"), (-1, "... and 199,990 more", "")],
     ),
     "a 100,000-element bound of an expectation": (
         f"base: {TABLE1}\nexpect: {{mean_q_error: {{max: {_numbers(100_000)}}}}}\n",
