@@ -62,6 +62,54 @@ def test_default_log_goes_to_runs(tmp_path, built_fmus):
     assert (tmp_path / "runs" / "mine.mcap").is_file()
 
 
+def test_the_default_log_is_named_after_the_scenario_and_never_replaces_another_files(tmp_path, built_fmus):
+    """runs/<name:>.mcap; a rerun of the same file replaces its own log, and a second file of the
+    same name (a copied scenario) is refused in one line saying how, its log left as it was."""
+    a = scenario_file(tmp_path, "name: my run\n" + BASE, "a.yaml")
+    b = scenario_file(tmp_path, "name: my run\n" + BASE.replace("kp: 400.0", "kp: 300.0"), "b.yaml")
+    r = run_cli("run", str(a), cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    log = tmp_path / "runs" / "my_run.mcap"
+    first = log.read_bytes()
+    r = run_cli("run", str(b), cwd=tmp_path)
+    _assert_bad_input(r, "runs/my_run.mcap: holds a run of", "a.yaml, also named 'my_run'", "-o runs/my_run.mcap")
+    assert log.read_bytes() == first
+    assert run_cli("run", str(b), "-o", "runs/my_run.mcap", cwd=tmp_path).returncode == 0  # asked: replaced
+    assert log.read_bytes() != first
+    assert run_cli("run", str(b), cwd=tmp_path).returncode == 0  # now b's own log: a rerun replaces it
+    (tmp_path / "runs" / "other.mcap").write_text("not a log")
+    _assert_bad_input(
+        run_cli("run", str(scenario_file(tmp_path, "name: other\n" + BASE, "c.yaml")), cwd=tmp_path),
+        "runs/other.mcap: holds no log of this scenario",
+    )
+
+
+def test_a_key_that_cannot_take_effect_is_an_error_or_a_warning(tmp_path, built_fmus):
+    """gravity_compensation with a controller that has no tau_ff input once ran as without it, the
+    same figures as false; now it is bad input naming the key and the controller's inputs.  Keys
+    that only some other key makes act (monitor: without a trajectory, step_timeout without
+    isolate, sweep: in run) are warnings naming them."""
+    s = scenario_file(tmp_path, BASE + "plant: {params: {gravity: 9.81}}\ngravity_compensation: true\n")
+    r = run_cli("run", str(s), "-o", str(tmp_path / "g.mcap"))
+    _assert_bad_input(r, "s.yaml:10: gravity_compensation:", "no FMU has a tau_ff input", "q, v, q_target, v_target")
+    assert not (tmp_path / "g.mcap").exists()
+    r = run_cli("run", str(s), "-o", str(tmp_path / "p.mcap"), "--set", "controller={fmu: pid}", "--set", "expect={}")
+    assert r.returncode == 0, r.stderr  # the PID reads g(q) as its tau_ff
+    r = run_cli(
+        "run",
+        str(scenario_file(tmp_path, BASE + "monitor: {peaks: 4}\nsweep: {grid: {dt: [0.002]}}\n", "w.yaml")),
+        "-o",
+        str(tmp_path / "w.mcap"),
+        "--set",
+        "controller.step_timeout=3",
+    )
+    assert r.returncode == 0, r.stderr
+    warned = [line for line in r.stderr.splitlines() if line.startswith("testbench: warning:")]
+    assert len(warned) == 3, r.stderr
+    assert "w.yaml:9: monitor: ignored" in warned[0] and "--set controller.step_timeout=3" in warned[1]
+    assert "w.yaml:10: sweep: ignored by run" in warned[2]
+
+
 def _assert_bad_input(r, *fragments):
     assert r.returncode == 2, (r.stdout, r.stderr)
     assert "Traceback" not in r.stderr
@@ -81,7 +129,10 @@ def _assert_bad_input(r, *fragments):
         (BASE.replace("dt: 0.002", "dt: -0.001"), ["dt: Input should be greater than 0"]),
         (BASE.replace("t: 1.0", "t: 0.4"), ["s.yaml:8", "target times must increase"]),
         (BASE.replace("q: [1.0]", "q: [1.0, 2.0]"), ["s.yaml:8", "targets[1].q", "expected 1 value(s)"]),
-        (BASE.replace("kp: 400.0", "kq: 400.0"), ["controller", "no parameter named 'kq'"]),
+        (
+            BASE.replace("kp: 400.0", "kq: 400.0"),
+            ["s.yaml:5", "controller.params.kq", "pd_1.fmu has no parameter 'kq'"],
+        ),
         (BASE.replace("fmu: pd", "fmu: pid2000"), ["controller.fmu", "unknown built-in controller 'pid2000'"]),
         (BASE + "plant: {model: arm1dof, params: {mass: -1}}\n", ["plant.params", "mass must be"]),
     ],

@@ -6,6 +6,7 @@ import argparse
 
 from .common import Parser, isolation_options, live_option
 from .compare import cmd_compare
+from .examples import cmd_examples
 from .export import cmd_export, cmd_ssp
 from .fmus import cmd_fmus
 from .foxglove import cmd_foxglove_layout
@@ -38,7 +39,13 @@ def make_parser() -> argparse.ArgumentParser:
         "passed, 1 it failed (the log is written and marked), 2 bad input, 130 interrupted.",
     )
     r.add_argument("scenario", help="scenario YAML file, or an SSP file (.ssp, .ssd)")
-    r.add_argument("-o", "--output", metavar="LOG.mcap", help="MCAP log to write (default: runs/<scenario name>.mcap)")
+    r.add_argument(
+        "-o",
+        "--output",
+        metavar="LOG.mcap",
+        help="MCAP log to write (default: runs/<scenario name>.mcap, its name: or else its file's stem; "
+        "a log there of another scenario file is not replaced: exit 2; a rerun replaces its own)",
+    )
     r.add_argument(
         "--set",
         action="append",
@@ -58,7 +65,7 @@ def make_parser() -> argparse.ArgumentParser:
         "--sign",
         metavar="KEY",
         help="sign the log with this Ed25519 private key (testbench keygen; testbench verify --key "
-        "KEY.pub checks it; pip install '.[sign]')",
+        "KEY.pub checks it; pip install 'robot-arm-testbench[sign]')",
     )
     r.add_argument(
         "--json",
@@ -211,7 +218,8 @@ def make_parser() -> argparse.ArgumentParser:
         "frames with end-to-end protection.  A system's components (SCENARIO --component "
         "NAME[+NAME...]) run as their scenario routes them (its wiring, DBC and can.signals; "
         "physical links as the rig's I/O frames), from the scenario's start to its end.  "
-        "SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
+        "A controller node serves run after run: a run ends when the bus is silent for 1 s (said on "
+        "stderr), the FMU starts afresh on the next run's SYNC.  SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
         "summary; exit 0 ok, 1 the FMU failed, 2 bad input (e.g. a bus that cannot be opened).",
     )
     nd.add_argument(
@@ -244,7 +252,11 @@ def make_parser() -> argparse.ArgumentParser:
         metavar="PORT[k]=FRAME.SIGNAL",
         help="map an input element (k from 1), e.g. --signal q[1]=SENSOR_1.q_1",
     )
-    nd.add_argument("--log", metavar="LOG.mcap", help="write what the node saw and sent")
+    nd.add_argument(
+        "--log",
+        metavar="LOG.mcap",
+        help="write what the node saw and sent (a log a run: LOG.mcap, then LOG-2.mcap, ...)",
+    )
     nd.add_argument(
         "--duration", type=float, metavar="S", help="stop after S wall-clock seconds (default: until stopped)"
     )
@@ -309,7 +321,8 @@ def make_parser() -> argparse.ArgumentParser:
             "-o",
             "--output",
             metavar="LOG.mcap",
-            help=f"default: runs/<scenario>-{'hil' if name == 'hil' else 'rehearsal'}.mcap",
+            help=f"default: runs/<scenario name>-{'hil' if name == 'hil' else 'rehearsal'}.mcap "
+            "(not over a log of another scenario file, as run's)",
         )
         h.add_argument("--set", action="append", default=[], metavar="key=value", help="override a scenario value")
         live_option(h)
@@ -392,11 +405,15 @@ def make_parser() -> argparse.ArgumentParser:
         description="The built-in controllers are built from fmus/ on first use, and a model folder "
         "(model.toml + model.c, as fmus/pd) that a scenario names the same way; "
         "build builds what it is given now (every built-in without arguments), at "
-        "every joint count and FMI version the model lists.  Exit 0 built, 1 a build "
+        "every joint count and FMI version the model lists; path prints where the FMU of each "
+        "built-in or model folder given is, at --joints and --fmi, built if need be (e.g. for "
+        "testbench node or another tool).  Exit 0 built, 1 a build "
         "failed, 2 bad input.",
     )
-    f.add_argument("action", choices=["list", "build"])
-    f.add_argument("models", nargs="*", metavar="NAME|DIR", help="build: built-in names or model folders")
+    f.add_argument("action", choices=["list", "build", "path"])
+    f.add_argument("models", nargs="*", metavar="NAME|DIR", help="build, path: built-in names or model folders")
+    f.add_argument("--joints", type=int, default=1, help="path: the FMU's joint count (default 1)")
+    f.add_argument("--fmi", type=int, choices=[2, 3], default=3, help="path: its FMI version (default 3)")
     f.add_argument(
         "-o", "--output", metavar="DIR", help="build into DIR (default: build/fmus, or $TESTBENCH_BUILD_DIR)"
     )
@@ -407,13 +424,27 @@ def make_parser() -> argparse.ArgumentParser:
         "new",
         help="write a controller to edit and a scenario that runs it",
         description="testbench new controller DIR: a minimal PD model folder (DIR/<name>/model.toml, "
-        "model.c; <name> is DIR's name) and DIR/scenario.yaml, which runs it on the "
-        "1-DOF arm over CAN (testbench run DIR/scenario.yaml builds it on first use).  "
+        "model.c; <name> is DIR's name) and DIR/<name>.yaml, a scenario named <name> that runs it on the "
+        "1-DOF arm over CAN (testbench run DIR/<name>.yaml builds it on first use and writes "
+        "runs/<name>.mcap).  "
         "Exit 0 written, 2 bad input (a file already there).",
     )
     nw.add_argument("what", choices=["controller"])
     nw.add_argument("folder", metavar="DIR")
     nw.set_defaults(func=cmd_new)
+
+    ex = sub.add_parser(
+        "examples",
+        help="write the shipped scenarios (and their DBCs) into DIR/scenarios/",
+        description="Write the scenarios the package ships (the seeds' experiments and the examples, "
+        "with the DBCs they name) into DIR/scenarios/, as a checkout has them, so that the docs' "
+        "commands (testbench run scenarios/allen2011/table1.yaml, ...) run from DIR with the "
+        "package installed from a wheel.  A file there that differs from the shipped one is kept "
+        "(exit 2) unless --force.  Exit 0 written, 2 bad input.",
+    )
+    ex.add_argument("folder", nargs="?", default=".", metavar="DIR", help="default: the working directory")
+    ex.add_argument("--force", action="store_true", help="replace files there that differ from the shipped ones")
+    ex.set_defaults(func=cmd_examples)
 
     kg = sub.add_parser(
         "keygen",

@@ -230,7 +230,8 @@ class Scenario(_Strict):
     targets: list[TargetSpec] = Field(default_factory=list)  # target states (seed 000's Table I), by time
     impulses: list[ImpulseSpec] = Field(default_factory=list)  # one-step torque pushes on the arm
     trajectory: TrajectorySpec | None = None  # instead of targets: q_target and v_target every step
-    gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False  # true, or a scale of g(q)
+    # true, or a scale of g(q), into an FMU's tau_ff input (none reads it: bad input)
+    gravity_compensation: bool | Annotated[Number, Field(ge=0)] = False
     monitor: MonitorSpec = Field(default_factory=MonitorSpec)
     # "component.input": "component.output" where wiring by port name does not say it; null: unwired;
     # {source: "component.output", factor: f, offset: o}: the input reads f * source + o
@@ -333,6 +334,29 @@ def model_in(annotation: Any) -> type[BaseModel] | None:
     return None
 
 
+# the schema's classes, whose names pydantic puts into the locations of a union's errors (a wire's
+# TransformedWire member): no key of the user's
+MODEL_NAMES = {
+    m.__name__
+    for m in (
+        PlantSpec,
+        ControllerSpec,
+        TransformedWire,
+        ComponentSpec,
+        TargetSpec,
+        ImpulseSpec,
+        TrajectorySpec,
+        MonitorSpec,
+        WatchdogSpec,
+        CanFaultSpec,
+        CanSpec,
+        DistSpec,
+        RandomSpec,
+        SweepSpec,
+        FoxgloveSpec,
+        Scenario,
+    )
+}
 # pydantic puts the name of the union member tried into error locations; drop those.
 UNION_TAGS = {
     "constrained-str",
