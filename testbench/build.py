@@ -518,11 +518,7 @@ def _attach_terminals(loaded: LoadedScenario, loc: tuple, comp, wanted: dict[str
     """An FMI-LS-BUS FMU's terminals on the bench's buses (``can: {terminal: bus}``): each a CAN
     terminal of the FMU, each bus one of can.buses (testbench/can/lsbus_node.py)."""
     spec = loaded.spec
-    if isinstance(comp, IsolatedFMU):
-        raise loaded.error(
-            loc, "an FMI-LS-BUS FMU runs in the bench's process (its clocks are stepped here): drop isolate"
-        )
-    if not isinstance(comp, FMUComponent) or comp.events is None:
+    if not isinstance(comp, FMUComponent | IsolatedFMU) or comp.events is None:
         raise loaded.error(loc, "terminals on a bus are an FMI-LS-BUS FMU's (FMI 3, event mode, CAN terminals)")
     if spec.bus == "none":
         raise loaded.error(loc, "the scenario has no bus (bus: none): an FMI-LS-BUS FMU needs one")

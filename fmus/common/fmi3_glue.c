@@ -236,7 +236,12 @@ fmi3Status fmi3GetBinary(fmi3Instance instance, const fmi3ValueReference valueRe
     size_t i;
     if (!allowed(M, "fmi3GetBinary", GET_STATES)) return fmi3Error;
     if (!check_bytes(M, "fmi3GetBinary", valueReferences, nValueReferences, TYPE_BINARY, nValues)) return fmi3Error;
-    for (i = 0; i < nValueReferences; i++) values[i] = model_bytes(M, valueReferences[i], &valueSizes[i]);
+    for (i = 0; i < nValueReferences; i++) {
+        values[i] = model_bytes(M, valueReferences[i], &valueSizes[i]);
+#if defined(MODEL_EVENT_MODE) && defined(MODEL_FMI_HOOKS)
+        model_hook_binary(M, valueReferences[i], &values[i], &valueSizes[i]);
+#endif
+    }
     return fmi3OK;
 }
 fmi3Status fmi3SetBinary(fmi3Instance instance, const fmi3ValueReference valueReferences[], size_t nValueReferences,
@@ -421,6 +426,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
                                     fmi3Boolean *nextEventTimeDefined, fmi3Float64 *nextEventTime) {
     ModelStatus s;
     unsigned int k;
+    int defined;
     double next;
     if (!allowed(M, "fmi3UpdateDiscreteStates", STATE_EVENT)) return fmi3Error;
     s = model_update_discrete(M);
@@ -431,12 +437,17 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance instance, fmi3Boolean *discrete
     for (k = 0; k < N_REALS; k++)
         if (VAR_TYPE[k] == TYPE_CLOCK) M->r[k] = 0.0;
     next = model_next_event(M);
+    defined = isfinite(next);
+    if (!defined) next = 0.0;
+#ifdef MODEL_FMI_HOOKS
+    model_hook_next_event(M, &defined, &next);
+#endif
     if (discreteStatesNeedUpdate) *discreteStatesNeedUpdate = fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (nominalsOfContinuousStatesChanged) *nominalsOfContinuousStatesChanged = fmi3False;
     if (valuesOfContinuousStatesChanged) *valuesOfContinuousStatesChanged = fmi3False;
-    if (nextEventTimeDefined) *nextEventTimeDefined = isfinite(next) ? fmi3True : fmi3False;
-    if (nextEventTime) *nextEventTime = isfinite(next) ? next : 0.0;
+    if (nextEventTimeDefined) *nextEventTimeDefined = defined ? fmi3True : fmi3False;
+    if (nextEventTime) *nextEventTime = next;
     return (fmi3Status)s;
 }
 #else
@@ -499,6 +510,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
                       fmi3Boolean *terminateSimulation, fmi3Boolean *earlyReturn, fmi3Float64 *lastSuccessfulTime) {
     fmi3Status s;
     int event = 0, early = 0;
+    double last;
     (void)noSetFMUStatePriorToCurrentPoint;
     if (!allowed(M, "fmi3DoStep", STATE_STEP)) return fmi3Error;
 #ifdef MODEL_EVENT_MODE
@@ -517,10 +529,14 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     }
 #endif
     s = (fmi3Status)do_step(M, currentCommunicationPoint, communicationStepSize);
+    last = M->time;
+#if defined(MODEL_EVENT_MODE) && defined(MODEL_FMI_HOOKS)
+    model_hook_step(M, &early, &last);
+#endif
     if (eventHandlingNeeded) *eventHandlingNeeded = event ? fmi3True : fmi3False;
     if (terminateSimulation) *terminateSimulation = fmi3False;
     if (earlyReturn) *earlyReturn = early ? fmi3True : fmi3False;
-    if (lastSuccessfulTime) *lastSuccessfulTime = M->time;
+    if (lastSuccessfulTime) *lastSuccessfulTime = last;
     return s;
 }
 

@@ -84,6 +84,14 @@ ModelStatus model_update_discrete(ModelInstance *m);/* fmi3UpdateDiscreteStates:
 double model_countdown(ModelInstance *m, unsigned int vr);  /* a countdown clock: s to its next tick, < 0 not known */
 /* A clocked Binary output's bytes, set by the model at a tick (n at most its max). */
 ModelStatus model_set_bytes(ModelInstance *m, unsigned int vr, const void *data, size_t n);
+#ifdef MODEL_FMI_HOOKS
+/* A test model (its config.h defines MODEL_FMI_HOOKS) rewrites what the glue tells the importer,
+ * to be wrong on purpose (tests/data/fmus/ls_bus_node's hostile modes): fmi3UpdateDiscreteStates'
+ * next event time, each value fmi3GetBinary gives, fmi3DoStep's early return. */
+void model_hook_next_event(ModelInstance *m, int *defined, double *next);
+void model_hook_binary(ModelInstance *m, unsigned int vr, const unsigned char **value, size_t *size);
+void model_hook_step(ModelInstance *m, int *early, double *last_time);
+#endif
 #endif
 
 /* Provided by the glue. */

@@ -95,15 +95,20 @@ def isolation_overrides(args, path) -> list[str]:
     return extra
 
 
-def say_crash(log: Path) -> None:
-    """A fatal signal (an FMU's segfault in this process) is said in one line, not in silence."""
+def say_crash(log: Path, loaded) -> None:
+    """A fatal signal (an FMU's segfault in this process) is said in one line, not in silence, with
+    what would have helped: --isolate while an FMU of the run is in this process (every FMU can be
+    isolated, an FMI-LS-BUS one too), else nothing but the log (the crash was not an FMU's)."""
     from ..log.target import partial_path
     from ..speedups import speedups
 
-    text = (
-        f" (an FMU crashed in this process?); {partial_path(Path(log))} holds what was written before: "
-        f"testbench verify --partial {log}; --isolate makes a crashing FMU a failed run\n"
-    )
+    here = [c.name for c in loaded.components if c.fmu is not None and not c.isolate]
+    saved = f"{partial_path(Path(log))} holds what was written before: testbench verify --partial {log}"
+    if here:
+        isolate = "--isolate makes a crashing FMU a failed run"
+        text = f" (an FMU crashed in this process? {', '.join(here)} ran here); {saved}; {isolate}\n"
+    else:
+        text = f" (every FMU of this run had a process of its own: the crash is the bench's); {saved}\n"
     if speedups is not None:
         speedups.install_crash_message(text)
     else:

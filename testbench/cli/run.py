@@ -33,7 +33,7 @@ def cmd_run(args) -> int:
         from ..log.signing import load_private
 
         key = load_private(Path(args.sign))
-    say_crash(log)
+    say_crash(log, loaded)
     with interruptible(), live_server(args) as live:
         result = run(
             loaded,

@@ -1,24 +1,38 @@
 """An FMU stepped in a child process, so that its crash or hang is a failed run, not ours.
 
-``IsolatedFMU`` is a component with the ports of the FMU it wraps.  The FMU runs in a child
-process (``python -m testbench.components.isolated``) as an ordinary ``FMUComponent``; the two
-processes share one memory block (a memfd: inputs, then outputs, float64) and talk over a
-``SOCK_SEQPACKET`` socket pair, one small message per call:
+``IsolatedFMU`` is a component with the ports of the FMU it wraps: any co-simulation FMU, an FMI 3
+one with event mode and clocks, an FMI-LS-BUS one on the bench's buses.  The FMU runs in a child
+process (``python -m testbench.components.isolated``) as an ordinary ``FMUComponent`` (its event
+mode too: events.py); the two processes share one memory block (a memfd: the call board, then the
+inputs and outputs as float64) and talk over a ``SOCK_SEQPACKET`` socket pair, one small message
+per call:
 
-  parent -> child   ``S`` t_ns h_ns (step), ``I`` t0_ns (initialize), ``T`` (terminate)
-  child -> parent   ``L`` status category message (an FMU log line), then ``D`` (done) or
-                    ``E`` text (the call failed: an FMUError's message)
+  parent -> child   ``S`` t_ns h_ns [clocks due] (step), ``I`` t0_ns host [clocks due]
+                    (initialize), ``T`` (terminate); ``r`` [answer] and ``x`` (the bench failed:
+                    stop) answer the child's questions
+  child -> parent   ``L`` status category message (an FMU log line), ``Q`` t_ns (which input
+                    clocks are due?) and ``K`` t_ns clock values (an output clock ticked), then
+                    ``D`` [at T: the event counts] (done) or ``E`` text (the call failed)
 
-A step copies the inputs into the block, sends ``S`` and waits for ``D`` at most
-``step_timeout_s``.  If the socket reaches its end (the child died: segfault, abort, ``exit``)
-or the time runs out (a ``doStep`` that never returns; the child is then killed), the step
-raises ``FMUCrashed`` naming the signal or exit code, the call, the step and the FMU's last log
-lines: the master records it as a failed run and the log is finished as usual.
+The clock host of an event-mode FMU (an FMI-LS-BUS node: the bus, lsbus_node.py) stays in the
+parent; the child's event mode asks it every question it would ask in process, in the same order
+(``Q``, ``K``: the Rx and Tx binaries, LS-BUS operations, cross per call), and the first, the clocks
+due at the call's start, travels with the call.  So an isolated run is the in-process run, frame
+for frame.  A message over 32 KiB goes as ``+`` parts and ``=`` (at most 64 MiB).
+
+Before each FMI call of its event mode the child writes which call and its time on the board
+(``_BOARD`` at the block's start).  If the socket reaches its end (the child died: segfault, abort,
+``exit``) or the time runs out (a call that never returns; the child is then killed; the parent's
+own time answering questions does not count), the call raises ``FMUCrashed`` naming the signal or
+exit code, the FMI call the board names (``fmi3UpdateDiscreteStates at t=0.55 s``), the step and
+the FMU's last log lines: the master records it as a failed run and the log is finished as usual.
+A message the parent cannot read is such a failure too: the child is the FMU's, not ours.
 
 The parent extracts the archive (and removes the folder, whatever the child did); the child
 loads the binary from it.  The child ignores SIGINT (the parent decides when it ends) and is
-killed by the kernel if the parent dies (PR_SET_PDEATHSIG).  Cost: two context switches a step
-(benchmarks/bench_robustness.py); worth it for an FMU one does not trust, not for the built-in ones.
+killed by the kernel if the parent dies (PR_SET_PDEATHSIG).  Cost: two context switches a step,
+two more a question (benchmarks/bench_robustness.py); worth it for an FMU one does not trust, not
+for the built-in ones.
 """
 
 from __future__ import annotations
@@ -37,7 +51,7 @@ import sys
 import tempfile
 import time
 from collections import deque
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 
@@ -46,18 +60,46 @@ from . import Component
 from .fmu import FMUComponent, FMUError
 from .fmu import archive as fmuarchive
 
-_CALL = struct.Struct("<cqq")  # opcode, t_ns, h_ns
+_CALL = struct.Struct("<cqq")  # opcode, t_ns, h_ns (I: 1 when a clock host answers, else 0)
 _LOG = struct.Struct("<ci")  # 'L', status; then category NUL message (UTF-8)
+_BOARD = struct.Struct("<iq")  # the call the child is in (an index of CALLS), its time (ns)
+_TIME = struct.Struct("<q")
+_TICK = struct.Struct("<qI")  # K: t_ns, the output clock's value reference; then its values
+_COUNT = struct.Struct("<I")
+_VALUE = struct.Struct("<II")  # value reference, size; then the bytes
+# What the board can say: the call asked (0-2), else the FMI call of the event mode it is in
+CALLS = (
+    "step",
+    "initialization",
+    "terminate",
+    "fmi3DoStep",
+    "fmi3EnterEventMode",
+    "fmi3EnterStepMode",
+    "fmi3UpdateDiscreteStates",
+    "fmi3GetClock",
+    "fmi3SetClock",
+    "fmi3GetBinary",
+    "fmi3SetBinary",
+    "fmi3GetIntervalDecimal",
+    "fmi3GetShiftDecimal",
+)
+_FIRST_FMI = CALLS.index("fmi3DoStep")
 DEFAULT_STEP_TIMEOUT_S = 10.0
 # Both sides poll this long for the other's message before blocking: waking a process on an idle
 # vCPU costs 50-100 us here, polling costs one core while a run goes (measured: bench_robustness).
 SPIN_S = 200e-6
 READY_TIMEOUT_S = 60.0
 _MAX_MESSAGE = 1 << 16
+_CHUNK = 1 << 15  # bytes of a message's part (a packet must fit the socket's buffer, ~200 KiB)
+MAX_TRANSFER = 64 << 20  # bytes of one message in parts: beyond, the sender misbehaves
 
 
 class FMUCrashed(RunFailed):
     """The FMU's process died or hung (exit 1: a failed run, with the reason)."""
+
+
+class _Malformed(ValueError):
+    """A message that does not read as the protocol says (what the FMU's process sent)."""
 
 
 def _signal_name(returncode: int) -> str:
@@ -67,6 +109,81 @@ def _signal_name(returncode: int) -> str:
         except ValueError:
             return f"killed by signal {-returncode}"
     return f"exited with code {returncode}"
+
+
+# -- the wire: messages of any size, clocked values -------------------------------------------
+class _Link:
+    """One end of the socket pair: a message is one packet, or beyond _CHUNK ``+`` parts and ``=``."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self._parts: list[bytes] = []
+        self._size = 0
+
+    def send(self, data: bytes) -> None:
+        if len(data) <= _CHUNK:
+            self.sock.send(data)
+            return
+        for i in range(0, len(data), _CHUNK):
+            self.sock.send(b"+" + data[i : i + _CHUNK])
+        self.sock.send(b"=")
+
+    def assemble(self, packet: bytes) -> bytes | None:
+        """The message a packet completes, or None while parts come."""
+        op = packet[:1]
+        if op == b"+":
+            self._size += len(packet) - 1
+            if self._size > MAX_TRANSFER:
+                raise _Malformed(f"a message over {MAX_TRANSFER >> 20} MiB")
+            self._parts.append(packet[1:])
+            return None
+        if op == b"=":
+            whole = b"".join(self._parts)
+            self._parts, self._size = [], 0
+            return whole
+        return packet
+
+
+def _pack_values(values: dict[int, bytes]) -> bytes:
+    out = [_COUNT.pack(len(values))]
+    for vr, data in values.items():
+        out += [_VALUE.pack(vr, len(data)), data]
+    return b"".join(out)
+
+
+def _unpack_values(buf: bytes, at: int) -> tuple[dict[int, bytes], int]:
+    try:
+        (n,) = _COUNT.unpack_from(buf, at)
+        at += _COUNT.size
+        values = {}
+        for _ in range(n):
+            vr, size = _VALUE.unpack_from(buf, at)
+            at += _VALUE.size
+            if at + size > len(buf):
+                raise _Malformed(f"a value of {size} bytes in a message of {len(buf)}")
+            values[vr] = bytes(buf[at : at + size])
+            at += size
+    except struct.error:
+        raise _Malformed("a message cut short") from None
+    return values, at
+
+
+def _pack_due(due: list[tuple[int, dict[int, bytes]]]) -> bytes:
+    return _COUNT.pack(len(due)) + b"".join(_COUNT.pack(vr) + _pack_values(values) for vr, values in due)
+
+
+def _unpack_due(buf: bytes, at: int) -> list[tuple[int, dict[int, bytes]]]:
+    try:
+        (n,) = _COUNT.unpack_from(buf, at)
+        at += _COUNT.size
+        due = []
+        for _ in range(n):
+            (vr,) = _COUNT.unpack_from(buf, at)
+            values, at = _unpack_values(buf, at + _COUNT.size)
+            due.append((vr, values))
+    except struct.error:
+        raise _Malformed("a message cut short") from None
+    return due
 
 
 class IsolatedFMU(Component):
@@ -81,19 +198,27 @@ class IsolatedFMU(Component):
         step_timeout_s: float = DEFAULT_STEP_TIMEOUT_S,
     ) -> None:
         super().__init__(name)
-        # the model description is read here (no binary loaded): ports, parameters, checks
+        # the model description is read here (no binary loaded): ports, parameters, clocks, checks
         self.inner = FMUComponent(name, path, params, logging_on)
         self.path, self.md, self.sha256 = self.inner.path, self.inner.md, self.inner.sha256
         self.fmi_version = self.inner.fmi_version
         self.inputs, self.outputs = self.inner.inputs, self.inner.outputs
+        # event mode: the clocks' description, and their host (an LS-BUS node sets itself), here
+        self.events = self.inner.events
+        self._clocks = {c.vr: c for c in self.events.clocks} if self.events is not None else {}
+        self.bus_terminals: dict[str, tuple[Any, str]] = {}  # (set by the builder, as an FMUComponent's)
+        self.bus_reads = self.inner.bus_reads
         self.logging_on = logging_on
         self.step_timeout_s = float(step_timeout_s)
         self.messages: deque[str] = deque(maxlen=50)
         self.on_message = None
         self._proc: subprocess.Popen | None = None
         self._sock: socket.socket | None = None
+        self._link: _Link | None = None
+        self._mm: mmap.mmap | None = None
         self._unzip: str | None = None
         self._stderr: IO[bytes] | None = None
+        self._host_error: Exception | None = None  # what the clock host raised answering the child
         self._t0_ns = 0
         self._h_ns = 1
 
@@ -127,11 +252,12 @@ class IsolatedFMU(Component):
             raise
 
     def _start(self, n_in: int, n_out: int) -> None:
-        size = 8 * max(1, n_in + n_out)
+        size = _BOARD.size + 8 * max(1, n_in + n_out)
         fd = os.memfd_create(f"testbench-{self.name}", 0)
         try:
             os.ftruncate(fd, size)
             self._mm = mmap.mmap(fd, size)
+            _BOARD.pack_into(self._mm, 0, -1, 0)
             parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
             config = {
                 "name": self.name,
@@ -157,12 +283,12 @@ class IsolatedFMU(Component):
         finally:
             os.close(fd)
         child.close()
-        self._sock = parent
-        self._shm_in = np.frombuffer(self._mm, dtype=np.float64, count=n_in, offset=0)
-        self._shm_out = np.frombuffer(self._mm, dtype=np.float64, count=n_out, offset=8 * n_in)
-        reply = self._wait("load", max(READY_TIMEOUT_S, self.step_timeout_s))
-        if reply is not None:  # the child could not load the binary: bad input
-            raise BadInput(reply)
+        self._sock, self._link = parent, _Link(parent)
+        self._shm_in = np.frombuffer(self._mm, dtype=np.float64, count=n_in, offset=_BOARD.size)
+        self._shm_out = np.frombuffer(self._mm, dtype=np.float64, count=n_out, offset=_BOARD.size + 8 * n_in)
+        ok, reply = self._wait("load", max(READY_TIMEOUT_S, self.step_timeout_s))
+        if not ok:  # the child could not load the binary: bad input
+            raise BadInput(reply.decode(errors="replace"))
 
     def _stderr_tail(self, lines: int = 5) -> list[str]:
         if self._stderr is None:
@@ -175,19 +301,19 @@ class IsolatedFMU(Component):
         except (OSError, ValueError):
             return []
 
-    def _wait(self, call: str, timeout: float, t_ns: int | None = None) -> str | None:
-        """Wait for the child's answer to one call: None when done, the error text of ``E``;
-        FMUCrashed if the child dies or does not answer within ``timeout`` s.  Polls for SPIN_S
-        first (an idle vCPU takes ~50-100 us to wake; a step's answer comes in a few), then
-        blocks in select."""
-        sock = self._sock
-        if sock is None:
+    def _wait(self, call: str, timeout: float, t_ns: int | None = None) -> tuple[bool, bytes]:
+        """Wait for the child's answer to one call, answering its questions meanwhile: (True, what
+        ``D`` carries) or (False, the text of ``E``); FMUCrashed if the child dies, misbehaves or
+        does not answer within ``timeout`` s of its own.  Polls for SPIN_S first (an idle vCPU
+        takes ~50-100 us to wake; a step's answer comes in a few), then blocks in select."""
+        sock, link = self._sock, self._link
+        if sock is None or link is None:
             raise FMUCrashed(f"FMU {self.name}: {call}: its process is not running")
         spin_until = time.perf_counter() + SPIN_S
         deadline = time.monotonic() + timeout
         while True:
             try:
-                msg = sock.recv(_MAX_MESSAGE, socket.MSG_DONTWAIT)
+                packet = sock.recv(_MAX_MESSAGE, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 if time.perf_counter() < spin_until:
                     continue
@@ -196,26 +322,82 @@ class IsolatedFMU(Component):
                     self._crashed(call, t_ns, timeout)
                 continue
             except ConnectionResetError:
-                msg = b""
-            if not msg:
+                packet = b""
+            if not packet:
                 self._crashed(call, t_ns, None)
-            op = msg[:1]
-            if op == b"D":
-                return None
-            if op == b"E":
-                return msg[1:].decode(errors="replace")
-            if op == b"L":
-                (_, status) = _LOG.unpack_from(msg)
-                category, _, text = msg[_LOG.size :].decode(errors="replace").partition("\x00")
-                self.messages.append(text)
-                if self.on_message is not None:
-                    self.on_message(status, category, text)
+            try:
+                msg = link.assemble(packet)
+                if msg is None:
+                    continue
+                op = msg[:1]
+                if op == b"D":
+                    return True, msg[1:]
+                if op == b"E":
+                    return False, msg[1:]
+                if op == b"L":
+                    (_, status) = _LOG.unpack_from(msg)
+                    category, _, text = msg[_LOG.size :].decode(errors="replace").partition("\x00")
+                    self.messages.append(text)
+                    if self.on_message is not None:
+                        self.on_message(status, category, text)
+                elif op in (b"Q", b"K"):
+                    asked = time.monotonic()
+                    self._answer(op, msg)
+                    deadline += time.monotonic() - asked  # (the bench's time, not the FMU's)
+                    spin_until = time.perf_counter() + SPIN_S
+                else:
+                    raise _Malformed(f"a message of kind {op!r}")
+            except (_Malformed, struct.error) as e:
+                self._crashed(call, t_ns, None, misbehaved=str(e) if isinstance(e, _Malformed) else "a short message")
 
-    def _crashed(self, call: str, t_ns: int | None, hung_s: float | None):
-        """Raise FMUCrashed: the child died (hung_s None) or did not answer within hung_s s (then
-        it is killed).  The reason names the call, the step, how it ended and its last words."""
+    def _answer(self, op: bytes, msg: bytes) -> None:
+        """The clock host's answer to the child's question (Q: the clocks due; K: a tick).  What
+        the host raises (a malformed LS-BUS operation) is kept, and the child told to stop."""
+        host = self.events.host if self.events is not None else None
+        answer = b"r"
+        if op == b"Q":
+            (t_ns,) = _TIME.unpack_from(msg, 1)
+            due = []
+            if host is not None and self._host_error is None:
+                try:
+                    due = host.clocks_due(t_ns)
+                except Exception as e:  # noqa: BLE001 (raised again when the call ends: _call)
+                    self._host_error, answer = e, b"x"
+            answer += _pack_due(due) if answer == b"r" else b""
+        else:
+            t_ns, vr = _TICK.unpack_from(msg, 1)
+            values, _ = _unpack_values(msg, 1 + _TICK.size)
+            clock = self._clocks.get(vr)
+            if clock is None or clock.causality != "output":
+                raise _Malformed(f"a tick of {vr}, not an output clock of the FMU")
+            if host is not None and self._host_error is None:
+                try:
+                    host.clock_ticked(t_ns, clock, values)
+                except Exception as e:  # noqa: BLE001 (raised again when the call ends: _call)
+                    self._host_error, answer = e, b"x"
+        self._send(answer)
+
+    def _send(self, data: bytes) -> None:
+        try:
+            assert self._link is not None  # (_wait and _call check it first)
+            self._link.send(data)
+        except (BrokenPipeError, ConnectionResetError):
+            pass  # the child died: the next receive says how
+
+    def _where(self, call: str, t_ns: int | None) -> str:
+        """The call the board names (an FMI call of the event mode, at its time), else the one asked."""
+        step = f" (step {(t_ns - self._t0_ns) // self._h_ns})" if t_ns is not None else ""
+        index, at = _BOARD.unpack_from(self._mm, 0) if self._mm is not None else (-1, 0)
+        if _FIRST_FMI <= index < len(CALLS):
+            return f"{CALLS[index]} at t={at * 1e-9:.9g} s{step or f' ({call})'}"
+        return f"{call} at t={t_ns * 1e-9:.9g} s{step}" if t_ns is not None else call
+
+    def _crashed(self, call: str, t_ns: int | None, hung_s: float | None, misbehaved: str | None = None):
+        """Raise FMUCrashed: the child died (hung_s None), did not answer within hung_s s or sent
+        what cannot be read (then it is killed).  The reason names the call, the step, how it
+        ended and its last words; what the clock host raised before, if it did, goes first."""
         proc = self._proc
-        if hung_s is not None and proc is not None:
+        if (hung_s is not None or misbehaved is not None) and proc is not None:
             proc.kill()
         rc = None
         if proc is not None:
@@ -224,53 +406,83 @@ class IsolatedFMU(Component):
             except subprocess.TimeoutExpired:
                 proc.kill()
                 rc = proc.wait()
-        where = call
-        if t_ns is not None:
-            where = f"{call} at t={t_ns * 1e-9:.9g} s (step {(t_ns - self._t0_ns) // self._h_ns})"
+        where = self._where(call, t_ns)
         if hung_s is not None:
             text = f"FMU {self.name}: {where} did not return within {hung_s:g} s (step_timeout); its process was killed"
+        elif misbehaved is not None:
+            text = f"FMU {self.name}'s process sent {misbehaved} in {where}; its process was killed"
         else:
             text = f"FMU {self.name}'s process {_signal_name(rc) if rc is not None else 'ended'} in {where}"
         last = list(self.messages)[-3:] + self._stderr_tail(3)  # its log, then what it printed
         if last:
             text += "; last lines: " + " | ".join(s.strip()[:200] for s in last)
         self._stop(kill=True)
+        error, self._host_error = self._host_error, None
+        if error is not None:
+            raise error
         raise FMUCrashed(text)
 
-    def _call(self, op: bytes, call: str, t_ns: int = 0, h_ns: int = 0, timeout: float | None = None) -> None:
-        if self._sock is None:
+    def _call(
+        self, op: bytes, call: str, t_ns: int = 0, h_ns: int = 0, payload: bytes = b"", timeout: float | None = None
+    ) -> bytes:
+        """One call; what its ``D`` carries."""
+        if self._link is None:
             raise FMUCrashed(f"FMU {self.name}'s process is not running")
+        stepping = t_ns if op == b"S" else None
         try:
-            self._sock.send(_CALL.pack(op, t_ns, h_ns))
+            self._link.send(_CALL.pack(op, t_ns, h_ns) + payload)
         except (BrokenPipeError, ConnectionResetError):
-            self._crashed(call, t_ns if op == b"S" else None, None)
-        error = self._wait(call, self.step_timeout_s if timeout is None else timeout, t_ns if op == b"S" else None)
-        if error is not None:  # an FMI status worse than warning: the child's FMUError, as it said it
-            raise RunFailed(error)
+            self._crashed(call, stepping, None)
+        ok, reply = self._wait(call, self.step_timeout_s if timeout is None else timeout, stepping)
+        error, self._host_error = self._host_error, None
+        if error is not None:  # the clock host failed (the child stopped when told): the run's reason
+            raise error
+        if not ok:  # an FMI status worse than warning: the child's FMUError, as it said it
+            raise RunFailed(reply.decode(errors="replace"))
+        return reply
+
+    def _due(self, t_ns: int) -> bytes:
+        """The clocks due at a call's start, asked of the host here and sent with the call."""
+        host = self.events.host if self.events is not None else None
+        return _pack_due(host.clocks_due(t_ns)) if host is not None else b""
 
     # -- the component lifecycle -----------------------------------------------------------
     def initialize(self, t0_ns: int) -> None:
         self.load()
         self._t0_ns = t0_ns
         self._shm_in[:] = self.input_buffer
-        self._call(b"I", "initialization", t0_ns, timeout=max(READY_TIMEOUT_S, self.step_timeout_s))
+        host = int(self.events is not None and self.events.host is not None)
+        timeout = max(READY_TIMEOUT_S, self.step_timeout_s)
+        self._call(b"I", "initialization", t0_ns, host, self._due(t0_ns), timeout=timeout)
         self.output_buffer[:] = self._shm_out
 
     def step(self, t_ns: int, h_ns: int) -> None:
         self._h_ns = h_ns
         self._shm_in[:] = self.input_buffer
-        self._call(b"S", f"fmi{self.fmi_version}DoStep", t_ns, h_ns)
+        self._call(b"S", f"fmi{self.fmi_version}DoStep", t_ns, h_ns, self._due(t_ns))
         self.output_buffer[:] = self._shm_out
 
     def terminate(self) -> None:
         try:
             if self._sock is not None and self._proc is not None and self._proc.poll() is None:
                 try:
-                    self._call(b"T", "terminate", timeout=5.0)
+                    counts = self._call(b"T", "terminate", timeout=5.0)
                 except RunFailed:
-                    pass  # terminating after a failure may fail too; the process is stopped below
+                    counts = b""  # terminating after a failure may fail too; the process is stopped below
+                self._take_counts(counts)
         finally:
             self._stop(kill=False)
+
+    def _take_counts(self, counts: bytes) -> None:
+        """The event mode's counts, as the child's FMU kept them (events.py: events, ticks)."""
+        if self.events is None or not counts:
+            return
+        try:
+            data = json.loads(counts)
+            events, ticks = int(data["events"]), {str(k): int(v) for k, v in data["ticks"].items()}
+        except (ValueError, TypeError, KeyError, AttributeError):
+            return  # (not what the child sends: the counts stay unknown)
+        self.events.events, self.events.ticks = events, ticks
 
     def _stop(self, kill: bool) -> None:
         proc, self._proc = self._proc, None
@@ -285,7 +497,7 @@ class IsolatedFMU(Component):
                     proc.wait()
         if self._sock is not None:
             self._sock.close()
-            self._sock = None
+            self._sock = self._link = None
         if self._stderr is not None:
             self._stderr.close()
             self._stderr = None
@@ -295,6 +507,10 @@ class IsolatedFMU(Component):
 
 
 # -- the child ---------------------------------------------------------------------------------
+class _ParentGone(Exception):
+    """The parent closed its end: the child ends."""
+
+
 def _die_with_parent() -> None:
     try:
         libc = ctypes.CDLL(None, use_errno=True)
@@ -304,15 +520,67 @@ def _die_with_parent() -> None:
         pass
 
 
+def _receiver(sock: socket.socket, link: _Link):
+    """The child's receive: a whole message, polled for SPIN_S, then blocking."""
+    clock = time.perf_counter
+
+    def receive() -> bytes:
+        while True:
+            spin_until = clock() + SPIN_S
+            while True:
+                try:
+                    packet = sock.recv(_MAX_MESSAGE, socket.MSG_DONTWAIT)
+                    break
+                except BlockingIOError:
+                    if clock() >= spin_until:
+                        packet = sock.recv(_MAX_MESSAGE)
+                        break
+            if not packet:
+                raise _ParentGone
+            msg = link.assemble(packet)
+            if msg is not None:
+                return msg
+
+    return receive
+
+
+class _HostProxy:
+    """The clock host of the child's event mode: each question asked of the parent, where the bus
+    is (events.py ClockHost); ``due`` the answer to the first, sent with the call."""
+
+    def __init__(self, link: _Link, receive) -> None:
+        self.link, self.receive = link, receive
+        self.due: list[tuple[int, dict[int, bytes]]] | None = None
+
+    def clocks_due(self, t_ns: int) -> list[tuple[int, dict[int, bytes]]]:
+        if self.due is not None:
+            due, self.due = self.due, None
+            return due
+        return _unpack_due(self._ask(b"Q" + _TIME.pack(t_ns)), 1)
+
+    def clock_ticked(self, t_ns: int, clock, values: dict[int, bytes]) -> None:
+        self._ask(b"K" + _TICK.pack(t_ns, clock.vr) + _pack_values(values))
+
+    def _ask(self, question: bytes) -> bytes:
+        self.link.send(question)
+        answer = self.receive()
+        if answer[:1] != b"r":
+            raise RunFailed("the bench stopped the call")  # (the parent raises its own reason)
+        return answer
+
+
 def _child(config: dict) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
     sock = socket.socket(fileno=config["sock"])
+    link = _Link(sock)
+    receive = _receiver(sock, link)
     mm = mmap.mmap(config["mem"], config["size"])
     os.close(config["mem"])
     n_in, n_out = config["n_in"], config["n_out"]
-    inputs = np.frombuffer(mm, dtype=np.float64, count=n_in, offset=0)
-    outputs = np.frombuffer(mm, dtype=np.float64, count=n_out, offset=8 * n_in)
+    inputs = np.frombuffer(mm, dtype=np.float64, count=n_in, offset=_BOARD.size)
+    outputs = np.frombuffer(mm, dtype=np.float64, count=n_out, offset=_BOARD.size + 8 * n_in)
+    board = _BOARD.pack_into
 
     def on_message(status: int, category: str, message: str) -> None:
         data = _LOG.pack(b"L", status) + f"{category}\x00{message}".encode(errors="replace")
@@ -326,35 +594,52 @@ def _child(config: dict) -> int:
     except (BadInput, RunFailed) as e:
         sock.send(b"E" + str(e).encode()[: _MAX_MESSAGE - 1])
         return 0
+    events = fmu.events
+    if events is not None:  # each FMI call of its event mode says itself on the board first
+
+        def trace(name: str, function):
+            index = CALLS.index(name)
+
+            def traced(*args):
+                board(mm, 0, index, events._now)
+                return function(*args)
+
+            return traced
+
+        events.trace = trace
+    proxy: _HostProxy | None = None
     sock.send(b"D")
-    unpack = _CALL.unpack
-    clock = time.perf_counter
-    while True:
-        spin_until = clock() + SPIN_S
+    try:
         while True:
+            msg = receive()
+            op, t_ns, h_ns = _CALL.unpack_from(msg)
             try:
-                msg = sock.recv(_CALL.size, socket.MSG_DONTWAIT)
-                break
-            except BlockingIOError:
-                if clock() >= spin_until:
-                    msg = sock.recv(_CALL.size)
-                    break
-        if not msg:
-            return 0  # the parent went away
-        op, t_ns, h_ns = unpack(msg)
-        try:
-            if op == b"S":
-                fmu.step(t_ns, h_ns)
-            elif op == b"I":
-                fmu.initialize(t_ns)
-            elif op == b"T":
-                fmu.terminate()
-                sock.send(b"D")
-                return 0
-        except (FMUError, RunFailed, BadInput) as e:
-            sock.send(b"E" + str(e).encode()[: _MAX_MESSAGE - 1])
-            continue
-        sock.send(b"D")
+                if op == b"S":
+                    board(mm, 0, 0, t_ns)
+                    if proxy is not None:
+                        proxy.due = _unpack_due(msg, _CALL.size)
+                    fmu.step(t_ns, h_ns)
+                elif op == b"I":
+                    board(mm, 0, 1, t_ns)
+                    if h_ns and events is not None:
+                        events.host = proxy = _HostProxy(link, receive)
+                        proxy.due = _unpack_due(msg, _CALL.size)
+                    fmu.initialize(t_ns)
+                elif op == b"T":
+                    board(mm, 0, 2, 0)
+                    fmu.terminate()
+                    counts = {"events": events.events, "ticks": events.ticks} if events is not None else None
+                    link.send(b"D" + (json.dumps(counts).encode() if counts is not None else b""))
+                    return 0
+            except (FMUError, RunFailed, BadInput) as e:
+                link.send(b"E" + str(e).encode()[: _MAX_MESSAGE - 1])
+                continue
+            finally:
+                if proxy is not None:
+                    proxy.due = None
+            link.send(b"D")
+    except _ParentGone:
+        return 0  # the parent went away
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from ctypes import byref, c_bool, c_char_p, c_double, c_int, c_size_t, c_uint, c_void_p, string_at
 from dataclasses import dataclass, field
 from functools import partial
@@ -41,6 +42,7 @@ if TYPE_CHECKING:
 # intervalVariability values whose ticks the bench schedules itself (the FMU says the interval)
 SCHEDULED = ("constant", "fixed", "tunable", "changing", "countdown")
 MAX_ITERATIONS = 100  # fmi3UpdateDiscreteStates calls at one event before it is an FMU fault
+MAX_BINARY = 16 << 20  # bytes of a clocked Binary value without a maxSize (LS-BUS frames are <= 2 KiB)
 _EPS_NS = 1  # two times within a nanosecond are the same event
 
 
@@ -50,6 +52,7 @@ class ClockedVariable:
     vr: int
     type: str  # FMI 3 type name (Binary here)
     causality: str
+    max_size: int = MAX_BINARY  # bytes: its maxSize (at most MAX_BINARY, also when it declares none)
 
 
 @dataclass(frozen=True)
@@ -91,8 +94,15 @@ def read_clocks(path: Path, md) -> list[Clock]:
                     f"{path}: {v.name} is a clocked {v.type} {v.causality}: the bench exchanges clocked Binary "
                     "inputs and outputs (FMI-LS-BUS's Rx_Data and Tx_Data), not other clocked variables yet"
                 )
+            declared = raw.get(v.valueReference, {}).get("maxSize")
+            try:
+                max_size = MAX_BINARY if declared is None else min(int(declared), MAX_BINARY)
+            except ValueError:
+                max_size = -1
+            if max_size < 0:
+                raise BadInput(f"{path}: {v.name} has maxSize={declared!r}: expected a number of bytes")
             by_clock.setdefault(c.valueReference, []).append(
-                ClockedVariable(v.name, v.valueReference, v.type, v.causality)
+                ClockedVariable(v.name, v.valueReference, v.type, v.causality, max_size)
             )
     clocks = []
     for v in md.modelVariables:
@@ -144,8 +154,12 @@ class EventMode:
     host: ClockHost | None = None
     events: int = 0  # event-mode entries after initialization
     ticks: dict[str, int] = field(default_factory=dict)  # clock name -> ticks seen (output) or given (input)
+    # (FMI function name, the function) -> what to call instead: an isolated FMU's process wraps
+    # each call to say which call it is in and at what time (_now), should the FMU never return
+    trace: Callable[[str, Callable[..., int]], Callable[..., int]] | None = None
     _due: dict[int, int] = field(default_factory=dict)  # scheduled input clock vr -> its next tick (ns)
     _t0_ns: int = 0
+    _now: int = 0  # ns: the time of the event or step being handled
 
     def __post_init__(self) -> None:
         self.outputs = [c for c in self.clocks if c.causality == "output"]
@@ -161,8 +175,9 @@ class EventMode:
         def fn(name: str):
             f = dll[name]  # (fresh pointers: FMPy's have argument types that would convert)
             f.restype, f.argtypes = c_int, None
-            return f
+            return f if self.trace is None else self.trace(name, f)
 
+        self._do_step = comp._do_step if self.trace is None else self.trace("fmi3DoStep", comp._do_step)
         self._enter_event = partial(fn("fmi3EnterEventMode"), inst)
         self._enter_step = partial(fn("fmi3EnterStepMode"), inst)
         self._flags = [c_bool() for _ in range(5)]
@@ -183,7 +198,7 @@ class EventMode:
                 sizes, values = (c_size_t * k)(), (c_void_p * k)()
                 vrs = (c_uint * k)(*(v.vr for v in c.clocked))
                 call = partial(get_binary, inst, vrs, c_size_t(k), sizes, values, c_size_t(k))
-                self._got[c.vr] = (call, sizes, values, [v.vr for v in c.clocked])
+                self._got[c.vr] = (call, sizes, values, c.clocked)
         self._set_binary = set_binary
         set_clock = fn("fmi3SetClock")
         true = (c_bool * 1)(True)
@@ -199,7 +214,7 @@ class EventMode:
     def start(self, t0_ns: int) -> None:
         """After fmi3ExitInitializationMode (which ends in event mode): the first ticks of the
         scheduled clocks, the event at t0, then step mode."""
-        self._t0_ns = t0_ns
+        self._t0_ns = self._now = t0_ns
         self._bind()
         for c in self.inputs.values():
             if c.interval == "constant" and c.period_s:
@@ -236,15 +251,33 @@ class EventMode:
             if stop <= t:
                 stop = end
             comp._t.value, comp._h.value = t * 1e-9, (stop - t) * 1e-9
-            comp._check(f"fmi3DoStep at t={t * 1e-9:.9g} s", comp._do_step())
+            self._now = t
+            comp._check(f"fmi3DoStep at t={t * 1e-9:.9g} s", self._do_step())
             flags = comp._flags
             event, terminate, early = flags[0].value, flags[1].value, flags[2].value
+            if early and not math.isfinite(comp._last_time.value):
+                raise RunFailed(
+                    f"FMU {comp.name}: fmi3DoStep at t={t * 1e-9:.9g} s returned early with "
+                    f"lastSuccessfulTime={comp._last_time.value!r}: not a time"
+                )
             reached = round(comp._last_time.value * 1e9) if early else stop
             t = max(t + 1, min(reached, stop)) if early else stop
             if terminate:
                 raise RunFailed(f"FMU {comp.name} asked to terminate the simulation at t={t * 1e-9:.9g} s")
             if event or self._due_now(t):
                 self._event(t)
+
+    def _check_next_event(self, t_ns: int, next_s: float) -> None:
+        """A next event time the FMU says is defined must be a time after the event's (within the
+        bench's nanosecond: two times closer are one event)."""
+        if math.isfinite(next_s) and next_s * 1e9 > t_ns + _EPS_NS:
+            return
+        now = f"t={t_ns * 1e-9:.9g} s"
+        what = "not a number" if math.isnan(next_s) else "infinite" if math.isinf(next_s) else f"not after {now}"
+        raise RunFailed(
+            f"FMU {self.component.name}: fmi3UpdateDiscreteStates at {now} gave nextEventTime={next_s!r} "
+            f"with nextEventTimeDefined: {what}"
+        )
 
     def _due_now(self, t_ns: int) -> bool:
         return any(d <= t_ns + _EPS_NS for d in self._due.values())
@@ -259,6 +292,7 @@ class EventMode:
         """In event mode at t: output clocks read, input clocks due set (pending: the host's, if
         already asked), discrete states updated until settled."""
         comp = self.component
+        self._now = t_ns
         if pending is None:
             pending = self.host.clocks_due(t_ns) if self.host is not None else []
         for i in range(MAX_ITERATIONS):
@@ -279,6 +313,8 @@ class EventMode:
                         self._due[c.vr] = t_ns + max(1, round(interval * 1e9))
             if terminate:
                 raise RunFailed(f"FMU {comp.name} asked to terminate the simulation at t={t_ns * 1e-9:.9g} s")
+            if self._flags[4].value:  # nextEventTimeDefined
+                self._check_next_event(t_ns, self._next_time.value)
             if not need:
                 break
         else:
@@ -325,6 +361,7 @@ class EventMode:
     def _read_outputs(self, t_ns: int) -> None:
         if not self._out_vrs:
             return
+        comp = self.component
         self._check("fmi3GetClock(output clocks)", self._get_clock())
         for c, on in zip(self.outputs, self._active, strict=False):
             if not on:
@@ -333,9 +370,17 @@ class EventMode:
             values: dict[int, bytes] = {}
             got = self._got.get(c.vr)
             if got is not None:
-                call, sizes, pointers, vrs = got
+                call, sizes, pointers, clocked = got
                 self._check(f"fmi3GetBinary({c.name}'s variables)", call())
-                values = {vr: string_at(p, n) if p else b"" for vr, p, n in zip(vrs, pointers, sizes, strict=True)}
+                for v, p, n in zip(clocked, pointers, sizes, strict=True):
+                    if n and (not p or n > v.max_size):  # (read, the first would crash the bench, the second may)
+                        what = (
+                            f"NULL with a size of {n} bytes"
+                            if not p
+                            else f"{n} bytes, over its maxSize of {v.max_size}"
+                        )
+                        raise RunFailed(f"FMU {comp.name}: fmi3GetBinary at t={t_ns * 1e-9:.9g} s: {v.name} is {what}")
+                values = {v.vr: string_at(p, n) if n else b"" for v, p, n in zip(clocked, pointers, sizes, strict=True)}
             if self.host is not None:
                 self.host.clock_ticked(t_ns, c, values)
 

@@ -2,6 +2,7 @@
  * whether the countdown clock's next interval is yet to be said. */
 #ifndef LS_BUS_NODE_CONFIG_H
 #define LS_BUS_NODE_CONFIG_H
+#define MODEL_FMI_HOOKS  /* its hostile modes rewrite what the glue says (fmus/common/model.h) */
 typedef struct {
     double next_tx;    /* s */
     int configured;

@@ -1,7 +1,9 @@
 /* ls_bus_node: an FMI-LS-BUS CAN node (see model.toml).  Bus operations are 8-byte headers (OP
  * code, total length: uint32, little endian) and their arguments (FMI-LS-BUS 1.0, CAN). */
+#define _POSIX_C_SOURCE 199309L
 #include <math.h>
 #include <string.h>
+#include <time.h>
 #include "model.h"
 
 enum { OP_FORMAT_ERROR = 0x01, OP_CAN_TRANSMIT = 0x10, OP_CANFD_TRANSMIT = 0x11, OP_CONFIRM = 0x20,
@@ -101,7 +103,37 @@ ModelStatus model_enter_event(ModelInstance *m) {
     return MODEL_OK;
 }
 
+/* Its hostile mode, from hostile_at on (0: none). */
+static unsigned int hostile(const ModelInstance *m) {
+    return m->time + 1e-12 >= m->r[VR_hostile_at] ? (unsigned int)m->r[VR_hostile] : 0u;
+}
+
+void model_hook_next_event(ModelInstance *m, int *defined, double *next) {
+    unsigned int mode = hostile(m);
+    if (mode < 3 || mode > 6) return;
+    *defined = 1;
+    *next = mode == 3 ? NAN : mode == 4 ? INFINITY : mode == 5 ? -1.0 : m->time;
+}
+
+void model_hook_binary(ModelInstance *m, unsigned int vr, const unsigned char **value, size_t *size) {
+    unsigned int mode = hostile(m);
+    if (vr != VR_CanChannel_Tx_Data || (mode != 7 && mode != 8)) return;
+    if (mode == 7) *value = NULL;
+    *size = mode == 7 ? 32 : 2049;  /* (the slot holds 2049 bytes: read, it would not overrun) */
+}
+
+void model_hook_step(ModelInstance *m, int *early, double *last_time) {
+    if (hostile(m) != 9) return;
+    *early = 1;
+    *last_time = NAN;
+}
+
 ModelStatus model_update_discrete(ModelInstance *m) {
+    switch (hostile(m)) {
+    case 1: { volatile int *p = NULL; *p = 1; break; }
+    case 2: for (;;) { struct timespec ts = {1, 0}; nanosleep(&ts, NULL); }
+    default: break;
+    }
     if (m->r[VR_burst] != 0.0) {
         m->r[VR_bursts] += 1;
         m->r[VR_last_burst_s] = m->time;
