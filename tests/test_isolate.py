@@ -312,3 +312,121 @@ def test_an_fmus_forked_child_ends_with_the_run_and_never_holds_its_pipes(hostil
     while _sleepers(t0) and time.monotonic() < deadline:
         time.sleep(0.05)
     assert _sleepers(t0) == []
+
+
+# -- FMI 3 event mode and FMI-LS-BUS FMUs (tests/data/fmus/ls_bus_node, its hostile modes) ------
+LS_BUS_NODE = Path(__file__).parent / "data" / "fmus" / "ls_bus_node"
+LS_BUS_ECUS = Path(__file__).parent.parent / "scenarios" / "systems" / "ls_bus_ecus.yaml"
+
+
+def ls_bus_scenario(tmp_path: Path, params: str = "{}", extra: str = "") -> Path:
+    """Two LS-BUS nodes on can0: a sends id 0x1 every 300 ms (params: its own), b listens."""
+    path = tmp_path / "nodes.yaml"
+    path.write_text(f"""dt: 0.002
+duration: 1.0
+components:
+  - name: a
+    fmu: {LS_BUS_NODE}
+    params: {params}
+    can: {{CanChannel: can0}}
+  - name: b
+    fmu: {LS_BUS_NODE}
+    params: {{tx_period: 0.0}}
+    can: {{CanChannel: can0}}
+{extra}""")
+    return path
+
+
+def test_an_isolated_ls_bus_ecu_gives_the_run_in_process_frame_for_frame(tmp_path):
+    """The shipped ECU scenario (the analytic PD as an FMI-LS-BUS ECU, its frames its own Transmit
+    operations): isolated, every frame, joint state, output and figure is the in-process one."""
+    plain = run(scenario.load(LS_BUS_ECUS), tmp_path / "plain.mcap")
+    isolated = run(scenario.load(LS_BUS_ECUS, ["components.1.isolate=true"]), tmp_path / "isolated.mcap")
+    assert plain.passed and isolated.passed, isolated.status
+    assert isolated.errors == plain.errors and isolated.tracking == plain.tracking
+    a, _ = read_log(tmp_path / "plain.mcap")
+    b, meta = read_log(tmp_path / "isolated.mcap")
+    assert len(a["/can/frames"]) > 8000  # (COMMAND_1 and the arm's frames: 8.5 s of them)
+    for topic in ("/can/frames", "/arm/joint_state", "/ctrl/io", "/events"):
+        assert a[topic] == b[topic], topic
+    summary = next(m for _, m in b["/events"] if m["kind"] == "can_summary")["detail"]["ls_bus"]["ctrl"]
+    assert summary["CanChannel"]["sent"] > 4000 and summary["CanChannel"]["received"] > 4000
+    assert [c.get("isolated") for c in json.loads(meta["components"]) if c["name"] == "ctrl"] == [True]
+
+
+def test_isolated_event_mode_fmus_on_a_bus_and_off_it_give_the_run_in_process(tmp_path):
+    """Two LS-BUS nodes (sends, receipts, confirmations, their scheduled and countdown clocks) and
+    one event-mode FMU on no bus: the same logs isolated."""
+    nodes = ls_bus_scenario(tmp_path)
+    alone = tmp_path / "alone.yaml"
+    alone.write_text(f"dt: 0.002\nduration: 1.0\nbus: none\ncomponents:\n  - name: a\n    fmu: {LS_BUS_NODE}\n")
+    for path, topics in ((nodes, ("/can/frames", "/a/io", "/b/io", "/events")), (alone, ("/a/io",))):
+        plain = run(scenario.load(path), tmp_path / "plain.mcap")
+        isolated = run(scenario.load(path, ["components.0.isolate=true"]), tmp_path / "isolated.mcap")
+        assert plain.passed and isolated.passed, isolated.status
+        a, _ = read_log(tmp_path / "plain.mcap")
+        b, _ = read_log(tmp_path / "isolated.mcap")
+        for topic in topics:
+            assert a[topic] == b[topic], (path.name, topic)
+    last = b["/a/io"][-1][1]["y"]  # (the lone FMU's: rx_frames, confirms, sent, samples, bursts)
+    assert [last[i] for i in (0, 3, 6, 7, 9)] == [0, 0, 3, 10, 4]
+
+
+@pytest.mark.parametrize(
+    "kind, reason",
+    [
+        (1, "FMU a's process killed by SIGSEGV in fmi3UpdateDiscreteStates at t=0.5 s (step 249)"),
+        (2, "FMU a: fmi3UpdateDiscreteStates at t=0.5 s (step 249) did not return within 1 s (step_timeout)"),
+        # the FMU writes to its process's line to the bench itself
+        (10, "FMU a's process sent a message of an unknown kind ('Z') in fmi3UpdateDiscreteStates at t=0.5 s"),
+        (11, "FMU a's process sent a message over 64 MiB in fmi3UpdateDiscreteStates at t=0.5 s (step 249)"),
+    ],
+    ids=["segfault", "hang", "garbage", "endless message"],
+)
+def test_an_isolated_ls_bus_fmu_dying_hanging_or_lying_in_an_event_is_a_failed_run_naming_the_call(
+    tmp_path, kind, reason, monkeypatch
+):
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp))
+    monkeypatch.setenv("TMPDIR", str(tmp))
+    log = tmp_path / "run.mcap"
+    # (its countdown clock ticks at 0.5 s: the first event from hostile_at on)
+    path = ls_bus_scenario(tmp_path, f"{{hostile: {kind}, hostile_at: 0.5}}")
+    r = run_cli_here("run", path, "--isolate", "--step-timeout", "1", "-o", log)
+    assert r.returncode == 1, r.stderr
+    assert reason in r.stderr and "Traceback" not in r.stderr, r.stderr
+    msgs, meta = read_log(log)  # complete, every CRC checked, and marked failed
+    assert meta["status"] == "failed" and reason in meta["reason"] and meta["complete"] == "true"
+    assert [(f["t"], f["sender"]) for _, f in msgs["/can/frames"]] == [(pytest.approx(0.3, abs=1e-9), "a")]
+    assert msgs["/a/io"][-1][0] == 496_000_000  # (every row up to the step that never ended, as in process)
+    assert leftover_extractions(tmp) == []
+
+
+def test_a_crash_in_process_recommends_isolate_only_while_an_fmu_ran_here_and_then_it_works(tmp_path):
+    """The LS-BUS FMU's segfault in fmi3UpdateDiscreteStates kills the bench; the last word names
+    --isolate, and --isolate does make it a failed run.  A bench whose every FMU is isolated and
+    that dies all the same (SIGSEGV sent to it) recommends nothing it already does."""
+    path = ls_bus_scenario(tmp_path, "{hostile: 1, hostile_at: 0.5}")
+    r = run_cli("run", path, "-o", tmp_path / "crash.mcap", timeout=120)
+    assert r.returncode == -signal.SIGSEGV
+    assert "testbench: killed by SIGSEGV (an FMU crashed in this process? a, b ran here)" in r.stderr, r.stderr
+    assert "--isolate makes a crashing FMU a failed run" in r.stderr
+    r = run_cli("run", path, "--isolate", "-o", tmp_path / "isolated.mcap", timeout=120)
+    assert r.returncode == 1 and "killed by SIGSEGV in fmi3UpdateDiscreteStates" in r.stderr, r.stderr
+
+    log = tmp_path / "long.mcap"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "testbench", "run", str(LS_BUS_ECUS), "--isolate", "-o", str(log)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not (log_file(log).exists() and log_file(log).stat().st_size > 50_000):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGSEGV)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == -signal.SIGSEGV
+    assert "(every FMU of this run had a process of its own: the crash is the bench's)" in err, err
+    assert "--isolate" not in err and "verify --partial" in err

@@ -280,3 +280,34 @@ def test_a_terminal_or_bus_that_is_not_there_is_bad_input_naming_the_key(tmp_pat
         _scenario(tmp_path, TWO_NODES.replace("PARAMS", "{}").replace("can0}\n  - name: b", "can9}\n  - name: b")),
     )
     assert r.returncode == 2 and "no bus 'can9' (can.buses: can0)" in r.stderr
+
+
+@pytest.mark.parametrize("isolate", [False, True], ids=["in process", "isolated"])
+@pytest.mark.parametrize(
+    ("mode", "says"),
+    [
+        (3, "fmi3UpdateDiscreteStates at t=0.5 s gave nextEventTime=nan with nextEventTimeDefined: not a number"),
+        (4, "fmi3UpdateDiscreteStates at t=0.5 s gave nextEventTime=inf with nextEventTimeDefined: infinite"),
+        (5, "fmi3UpdateDiscreteStates at t=0.5 s gave nextEventTime=-1.0 with nextEventTimeDefined: not after t=0.5 s"),
+        (6, "fmi3UpdateDiscreteStates at t=0.5 s gave nextEventTime=0.5 with nextEventTimeDefined: not after t=0.5 s"),
+        (7, "fmi3GetBinary at t=0.6 s: CanChannel.Tx_Data is NULL with a size of 32 bytes"),
+        (8, "fmi3GetBinary at t=0.6 s: CanChannel.Tx_Data is 2049 bytes, over its maxSize of 2048"),
+        (9, "fmi3DoStep at t=0.498 s returned early with lastSuccessfulTime=nan: not a time"),
+    ],
+    ids=["nan", "inf", "past", "now", "null", "oversized", "early-nan"],
+)
+def test_an_event_mode_value_that_is_no_time_or_no_value_fails_the_run_naming_the_call_and_the_value(
+    tmp_path, mode, says, isolate
+):
+    """What an event-mode FMU's calls give back is checked before it is used: a defined next event
+    time (the node's own: its next send) that is NaN, infinite or not after the event; a Binary
+    value NULL with a size, or over its maxSize (read, either could crash the bench); an early
+    return at no time.  In process and isolated alike (the checks run where the FMU's calls are)."""
+    log = tmp_path / "bad.mcap"
+    scenario = _scenario(tmp_path, TWO_NODES.replace("PARAMS", f"{{hostile: {mode}, hostile_at: 0.5}}"))
+    r = run_cli_here("run", scenario, "-o", log, *(["--isolate"] if isolate else []))
+    assert r.returncode == 1, r.stdout + r.stderr
+    assert f"testbench: run failed: FMU a: {says}" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr
+    verdict = run_cli_here("verify", log)
+    assert verdict.returncode == 1 and "run status" in verdict.stdout  # the log is whole and says the run failed

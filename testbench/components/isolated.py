@@ -18,10 +18,10 @@ The clock host of an event-mode FMU (an FMI-LS-BUS node: the bus, lsbus_node.py)
 parent; the child's event mode asks it every question it would ask in process, in the same order
 (``Q``, ``K``: the Rx and Tx binaries, LS-BUS operations, cross per call), and the first, the clocks
 due at the call's start, travels with the call.  So an isolated run is the in-process run, frame
-for frame.  A message over 32 KiB goes as ``+`` parts and ``=`` (at most 64 MiB).
+for frame.  A message over 32 KiB goes as ``+`` parts and ``=`` (at most 64 MiB; isolated_wire.py).
 
 Before each FMI call of its event mode the child writes which call and its time on the board
-(``_BOARD`` at the block's start).  If the socket reaches its end (the child died: segfault, abort,
+(``BOARD`` at the block's start).  If the socket reaches its end (the child died: segfault, abort,
 ``exit``) or the time runs out (a call that never returns; the child is then killed; the parent's
 own time answering questions does not count), the call raises ``FMUCrashed`` naming the signal or
 exit code, the FMI call the board names (``fmi3UpdateDiscreteStates at t=0.55 s``), the step and
@@ -59,47 +59,30 @@ from ..errors import BadInput, RunFailed
 from . import Component
 from .fmu import FMUComponent, FMUError
 from .fmu import archive as fmuarchive
-
-_CALL = struct.Struct("<cqq")  # opcode, t_ns, h_ns (I: 1 when a clock host answers, else 0)
-_LOG = struct.Struct("<ci")  # 'L', status; then category NUL message (UTF-8)
-_BOARD = struct.Struct("<iq")  # the call the child is in (an index of CALLS), its time (ns)
-_TIME = struct.Struct("<q")
-_TICK = struct.Struct("<qI")  # K: t_ns, the output clock's value reference; then its values
-_COUNT = struct.Struct("<I")
-_VALUE = struct.Struct("<II")  # value reference, size; then the bytes
-# What the board can say: the call asked (0-2), else the FMI call of the event mode it is in
-CALLS = (
-    "step",
-    "initialization",
-    "terminate",
-    "fmi3DoStep",
-    "fmi3EnterEventMode",
-    "fmi3EnterStepMode",
-    "fmi3UpdateDiscreteStates",
-    "fmi3GetClock",
-    "fmi3SetClock",
-    "fmi3GetBinary",
-    "fmi3SetBinary",
-    "fmi3GetIntervalDecimal",
-    "fmi3GetShiftDecimal",
+from .isolated_wire import (
+    BOARD,
+    CALL,
+    CALLS,
+    FIRST_FMI,
+    LOG,
+    MAX_MESSAGE,
+    SPIN_S,
+    TICK,
+    TIME,
+    Link,
+    Malformed,
+    pack_due,
+    pack_values,
+    unpack_due,
+    unpack_values,
 )
-_FIRST_FMI = CALLS.index("fmi3DoStep")
+
 DEFAULT_STEP_TIMEOUT_S = 10.0
-# Both sides poll this long for the other's message before blocking: waking a process on an idle
-# vCPU costs 50-100 us here, polling costs one core while a run goes (measured: bench_robustness).
-SPIN_S = 200e-6
 READY_TIMEOUT_S = 60.0
-_MAX_MESSAGE = 1 << 16
-_CHUNK = 1 << 15  # bytes of a message's part (a packet must fit the socket's buffer, ~200 KiB)
-MAX_TRANSFER = 64 << 20  # bytes of one message in parts: beyond, the sender misbehaves
 
 
 class FMUCrashed(RunFailed):
     """The FMU's process died or hung (exit 1: a failed run, with the reason)."""
-
-
-class _Malformed(ValueError):
-    """A message that does not read as the protocol says (what the FMU's process sent)."""
 
 
 def _signal_name(returncode: int) -> str:
@@ -109,81 +92,6 @@ def _signal_name(returncode: int) -> str:
         except ValueError:
             return f"killed by signal {-returncode}"
     return f"exited with code {returncode}"
-
-
-# -- the wire: messages of any size, clocked values -------------------------------------------
-class _Link:
-    """One end of the socket pair: a message is one packet, or beyond _CHUNK ``+`` parts and ``=``."""
-
-    def __init__(self, sock: socket.socket) -> None:
-        self.sock = sock
-        self._parts: list[bytes] = []
-        self._size = 0
-
-    def send(self, data: bytes) -> None:
-        if len(data) <= _CHUNK:
-            self.sock.send(data)
-            return
-        for i in range(0, len(data), _CHUNK):
-            self.sock.send(b"+" + data[i : i + _CHUNK])
-        self.sock.send(b"=")
-
-    def assemble(self, packet: bytes) -> bytes | None:
-        """The message a packet completes, or None while parts come."""
-        op = packet[:1]
-        if op == b"+":
-            self._size += len(packet) - 1
-            if self._size > MAX_TRANSFER:
-                raise _Malformed(f"a message over {MAX_TRANSFER >> 20} MiB")
-            self._parts.append(packet[1:])
-            return None
-        if op == b"=":
-            whole = b"".join(self._parts)
-            self._parts, self._size = [], 0
-            return whole
-        return packet
-
-
-def _pack_values(values: dict[int, bytes]) -> bytes:
-    out = [_COUNT.pack(len(values))]
-    for vr, data in values.items():
-        out += [_VALUE.pack(vr, len(data)), data]
-    return b"".join(out)
-
-
-def _unpack_values(buf: bytes, at: int) -> tuple[dict[int, bytes], int]:
-    try:
-        (n,) = _COUNT.unpack_from(buf, at)
-        at += _COUNT.size
-        values = {}
-        for _ in range(n):
-            vr, size = _VALUE.unpack_from(buf, at)
-            at += _VALUE.size
-            if at + size > len(buf):
-                raise _Malformed(f"a value of {size} bytes in a message of {len(buf)}")
-            values[vr] = bytes(buf[at : at + size])
-            at += size
-    except struct.error:
-        raise _Malformed("a message cut short") from None
-    return values, at
-
-
-def _pack_due(due: list[tuple[int, dict[int, bytes]]]) -> bytes:
-    return _COUNT.pack(len(due)) + b"".join(_COUNT.pack(vr) + _pack_values(values) for vr, values in due)
-
-
-def _unpack_due(buf: bytes, at: int) -> list[tuple[int, dict[int, bytes]]]:
-    try:
-        (n,) = _COUNT.unpack_from(buf, at)
-        at += _COUNT.size
-        due = []
-        for _ in range(n):
-            (vr,) = _COUNT.unpack_from(buf, at)
-            values, at = _unpack_values(buf, at + _COUNT.size)
-            due.append((vr, values))
-    except struct.error:
-        raise _Malformed("a message cut short") from None
-    return due
 
 
 class IsolatedFMU(Component):
@@ -214,7 +122,7 @@ class IsolatedFMU(Component):
         self.on_message = None
         self._proc: subprocess.Popen | None = None
         self._sock: socket.socket | None = None
-        self._link: _Link | None = None
+        self._link: Link | None = None
         self._mm: mmap.mmap | None = None
         self._unzip: str | None = None
         self._stderr: IO[bytes] | None = None
@@ -252,12 +160,12 @@ class IsolatedFMU(Component):
             raise
 
     def _start(self, n_in: int, n_out: int) -> None:
-        size = _BOARD.size + 8 * max(1, n_in + n_out)
+        size = BOARD.size + 8 * max(1, n_in + n_out)
         fd = os.memfd_create(f"testbench-{self.name}", 0)
         try:
             os.ftruncate(fd, size)
             self._mm = mmap.mmap(fd, size)
-            _BOARD.pack_into(self._mm, 0, -1, 0)
+            BOARD.pack_into(self._mm, 0, -1, 0)
             parent, child = socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
             config = {
                 "name": self.name,
@@ -283,9 +191,9 @@ class IsolatedFMU(Component):
         finally:
             os.close(fd)
         child.close()
-        self._sock, self._link = parent, _Link(parent)
-        self._shm_in = np.frombuffer(self._mm, dtype=np.float64, count=n_in, offset=_BOARD.size)
-        self._shm_out = np.frombuffer(self._mm, dtype=np.float64, count=n_out, offset=_BOARD.size + 8 * n_in)
+        self._sock, self._link = parent, Link(parent)
+        self._shm_in = np.frombuffer(self._mm, dtype=np.float64, count=n_in, offset=BOARD.size)
+        self._shm_out = np.frombuffer(self._mm, dtype=np.float64, count=n_out, offset=BOARD.size + 8 * n_in)
         ok, reply = self._wait("load", max(READY_TIMEOUT_S, self.step_timeout_s))
         if not ok:  # the child could not load the binary: bad input
             raise BadInput(reply.decode(errors="replace"))
@@ -313,7 +221,7 @@ class IsolatedFMU(Component):
         deadline = time.monotonic() + timeout
         while True:
             try:
-                packet = sock.recv(_MAX_MESSAGE, socket.MSG_DONTWAIT)
+                packet = sock.recv(MAX_MESSAGE, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 if time.perf_counter() < spin_until:
                     continue
@@ -335,8 +243,8 @@ class IsolatedFMU(Component):
                 if op == b"E":
                     return False, msg[1:]
                 if op == b"L":
-                    (_, status) = _LOG.unpack_from(msg)
-                    category, _, text = msg[_LOG.size :].decode(errors="replace").partition("\x00")
+                    (_, status) = LOG.unpack_from(msg)
+                    category, _, text = msg[LOG.size :].decode(errors="replace").partition("\x00")
                     self.messages.append(text)
                     if self.on_message is not None:
                         self.on_message(status, category, text)
@@ -346,9 +254,9 @@ class IsolatedFMU(Component):
                     deadline += time.monotonic() - asked  # (the bench's time, not the FMU's)
                     spin_until = time.perf_counter() + SPIN_S
                 else:
-                    raise _Malformed(f"a message of kind {op!r}")
-            except (_Malformed, struct.error) as e:
-                self._crashed(call, t_ns, None, misbehaved=str(e) if isinstance(e, _Malformed) else "a short message")
+                    raise Malformed(f"a message of an unknown kind ({op.decode(errors='replace')!r})")
+            except (Malformed, struct.error) as e:
+                self._crashed(call, t_ns, None, misbehaved=str(e) if isinstance(e, Malformed) else "a short message")
 
     def _answer(self, op: bytes, msg: bytes) -> None:
         """The clock host's answer to the child's question (Q: the clocks due; K: a tick).  What
@@ -356,20 +264,20 @@ class IsolatedFMU(Component):
         host = self.events.host if self.events is not None else None
         answer = b"r"
         if op == b"Q":
-            (t_ns,) = _TIME.unpack_from(msg, 1)
+            (t_ns,) = TIME.unpack_from(msg, 1)
             due = []
             if host is not None and self._host_error is None:
                 try:
                     due = host.clocks_due(t_ns)
                 except Exception as e:  # noqa: BLE001 (raised again when the call ends: _call)
                     self._host_error, answer = e, b"x"
-            answer += _pack_due(due) if answer == b"r" else b""
+            answer += pack_due(due) if answer == b"r" else b""
         else:
-            t_ns, vr = _TICK.unpack_from(msg, 1)
-            values, _ = _unpack_values(msg, 1 + _TICK.size)
+            t_ns, vr = TICK.unpack_from(msg, 1)
+            values, _ = unpack_values(msg, 1 + TICK.size)
             clock = self._clocks.get(vr)
             if clock is None or clock.causality != "output":
-                raise _Malformed(f"a tick of {vr}, not an output clock of the FMU")
+                raise Malformed(f"a tick of {vr}, not an output clock of the FMU")
             if host is not None and self._host_error is None:
                 try:
                     host.clock_ticked(t_ns, clock, values)
@@ -387,8 +295,8 @@ class IsolatedFMU(Component):
     def _where(self, call: str, t_ns: int | None) -> str:
         """The call the board names (an FMI call of the event mode, at its time), else the one asked."""
         step = f" (step {(t_ns - self._t0_ns) // self._h_ns})" if t_ns is not None else ""
-        index, at = _BOARD.unpack_from(self._mm, 0) if self._mm is not None else (-1, 0)
-        if _FIRST_FMI <= index < len(CALLS):
+        index, at = BOARD.unpack_from(self._mm, 0) if self._mm is not None else (-1, 0)
+        if FIRST_FMI <= index < len(CALLS):
             return f"{CALLS[index]} at t={at * 1e-9:.9g} s{step or f' ({call})'}"
         return f"{call} at t={t_ns * 1e-9:.9g} s{step}" if t_ns is not None else call
 
@@ -430,7 +338,7 @@ class IsolatedFMU(Component):
             raise FMUCrashed(f"FMU {self.name}'s process is not running")
         stepping = t_ns if op == b"S" else None
         try:
-            self._link.send(_CALL.pack(op, t_ns, h_ns) + payload)
+            self._link.send(CALL.pack(op, t_ns, h_ns) + payload)
         except (BrokenPipeError, ConnectionResetError):
             self._crashed(call, stepping, None)
         ok, reply = self._wait(call, self.step_timeout_s if timeout is None else timeout, stepping)
@@ -444,7 +352,7 @@ class IsolatedFMU(Component):
     def _due(self, t_ns: int) -> bytes:
         """The clocks due at a call's start, asked of the host here and sent with the call."""
         host = self.events.host if self.events is not None else None
-        return _pack_due(host.clocks_due(t_ns)) if host is not None else b""
+        return pack_due(host.clocks_due(t_ns)) if host is not None else b""
 
     # -- the component lifecycle -----------------------------------------------------------
     def initialize(self, t0_ns: int) -> None:
@@ -520,7 +428,7 @@ def _die_with_parent() -> None:
         pass
 
 
-def _receiver(sock: socket.socket, link: _Link):
+def _receiver(sock: socket.socket, link: Link):
     """The child's receive: a whole message, polled for SPIN_S, then blocking."""
     clock = time.perf_counter
 
@@ -529,11 +437,11 @@ def _receiver(sock: socket.socket, link: _Link):
             spin_until = clock() + SPIN_S
             while True:
                 try:
-                    packet = sock.recv(_MAX_MESSAGE, socket.MSG_DONTWAIT)
+                    packet = sock.recv(MAX_MESSAGE, socket.MSG_DONTWAIT)
                     break
                 except BlockingIOError:
                     if clock() >= spin_until:
-                        packet = sock.recv(_MAX_MESSAGE)
+                        packet = sock.recv(MAX_MESSAGE)
                         break
             if not packet:
                 raise _ParentGone
@@ -548,7 +456,7 @@ class _HostProxy:
     """The clock host of the child's event mode: each question asked of the parent, where the bus
     is (events.py ClockHost); ``due`` the answer to the first, sent with the call."""
 
-    def __init__(self, link: _Link, receive) -> None:
+    def __init__(self, link: Link, receive) -> None:
         self.link, self.receive = link, receive
         self.due: list[tuple[int, dict[int, bytes]]] | None = None
 
@@ -556,10 +464,10 @@ class _HostProxy:
         if self.due is not None:
             due, self.due = self.due, None
             return due
-        return _unpack_due(self._ask(b"Q" + _TIME.pack(t_ns)), 1)
+        return unpack_due(self._ask(b"Q" + TIME.pack(t_ns)), 1)
 
     def clock_ticked(self, t_ns: int, clock, values: dict[int, bytes]) -> None:
-        self._ask(b"K" + _TICK.pack(t_ns, clock.vr) + _pack_values(values))
+        self._ask(b"K" + TICK.pack(t_ns, clock.vr) + pack_values(values))
 
     def _ask(self, question: bytes) -> bytes:
         self.link.send(question)
@@ -573,18 +481,18 @@ def _child(config: dict) -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
     sock = socket.socket(fileno=config["sock"])
-    link = _Link(sock)
+    link = Link(sock)
     receive = _receiver(sock, link)
     mm = mmap.mmap(config["mem"], config["size"])
     os.close(config["mem"])
     n_in, n_out = config["n_in"], config["n_out"]
-    inputs = np.frombuffer(mm, dtype=np.float64, count=n_in, offset=_BOARD.size)
-    outputs = np.frombuffer(mm, dtype=np.float64, count=n_out, offset=_BOARD.size + 8 * n_in)
-    board = _BOARD.pack_into
+    inputs = np.frombuffer(mm, dtype=np.float64, count=n_in, offset=BOARD.size)
+    outputs = np.frombuffer(mm, dtype=np.float64, count=n_out, offset=BOARD.size + 8 * n_in)
+    board = BOARD.pack_into
 
     def on_message(status: int, category: str, message: str) -> None:
-        data = _LOG.pack(b"L", status) + f"{category}\x00{message}".encode(errors="replace")
-        sock.send(data[:_MAX_MESSAGE])
+        data = LOG.pack(b"L", status) + f"{category}\x00{message}".encode(errors="replace")
+        sock.send(data[:MAX_MESSAGE])
 
     try:
         fmu = FMUComponent(config["name"], config["path"], config["params"], config["logging_on"])
@@ -592,7 +500,7 @@ def _child(config: dict) -> int:
         fmu.on_message = on_message
         fmu.load(unzip_dir=config["unzip"])
     except (BadInput, RunFailed) as e:
-        sock.send(b"E" + str(e).encode()[: _MAX_MESSAGE - 1])
+        sock.send(b"E" + str(e).encode()[: MAX_MESSAGE - 1])
         return 0
     events = fmu.events
     if events is not None:  # each FMI call of its event mode says itself on the board first
@@ -612,18 +520,18 @@ def _child(config: dict) -> int:
     try:
         while True:
             msg = receive()
-            op, t_ns, h_ns = _CALL.unpack_from(msg)
+            op, t_ns, h_ns = CALL.unpack_from(msg)
             try:
                 if op == b"S":
                     board(mm, 0, 0, t_ns)
                     if proxy is not None:
-                        proxy.due = _unpack_due(msg, _CALL.size)
+                        proxy.due = unpack_due(msg, CALL.size)
                     fmu.step(t_ns, h_ns)
                 elif op == b"I":
                     board(mm, 0, 1, t_ns)
                     if h_ns and events is not None:
                         events.host = proxy = _HostProxy(link, receive)
-                        proxy.due = _unpack_due(msg, _CALL.size)
+                        proxy.due = unpack_due(msg, CALL.size)
                     fmu.initialize(t_ns)
                 elif op == b"T":
                     board(mm, 0, 2, 0)
@@ -632,7 +540,7 @@ def _child(config: dict) -> int:
                     link.send(b"D" + (json.dumps(counts).encode() if counts is not None else b""))
                     return 0
             except (FMUError, RunFailed, BadInput) as e:
-                link.send(b"E" + str(e).encode()[: _MAX_MESSAGE - 1])
+                link.send(b"E" + str(e).encode()[: MAX_MESSAGE - 1])
                 continue
             finally:
                 if proxy is not None:

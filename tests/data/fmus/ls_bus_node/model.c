@@ -1,8 +1,9 @@
 /* ls_bus_node: an FMI-LS-BUS CAN node (see model.toml).  Bus operations are 8-byte headers (OP
  * code, total length: uint32, little endian) and their arguments (FMI-LS-BUS 1.0, CAN). */
-#define _POSIX_C_SOURCE 199309L
+#define _POSIX_C_SOURCE 200112L
 #include <math.h>
 #include <string.h>
+#include <sys/socket.h>
 #include <time.h>
 #include "model.h"
 
@@ -128,10 +129,25 @@ void model_hook_step(ModelInstance *m, int *early, double *last_time) {
     *last_time = NAN;
 }
 
+/* Every SOCK_SEQPACKET socket of its process (an isolated FMU's line to the bench) gets what the
+ * bench does not expect: a message of an unknown kind, or message parts without end. */
+static void write_to_sockets(int flood) {
+    static unsigned char part[32769] = {'+'};
+    int fd, type, i;
+    for (fd = 3; fd < 1024; fd++) {
+        socklen_t len = sizeof type;
+        if (getsockopt(fd, SOL_SOCKET, SO_TYPE, &type, &len) != 0 || type != SOCK_SEQPACKET) continue;
+        if (!flood) send(fd, "Zjunk", 5, 0);
+        for (i = 0; flood && i < 2100; i++) send(fd, part, sizeof part, 0);  /* 69 MB */
+    }
+}
+
 ModelStatus model_update_discrete(ModelInstance *m) {
     switch (hostile(m)) {
     case 1: { volatile int *p = NULL; *p = 1; break; }
     case 2: for (;;) { struct timespec ts = {1, 0}; nanosleep(&ts, NULL); }
+    case 10: write_to_sockets(0); break;
+    case 11: write_to_sockets(1); break;
     default: break;
     }
     if (m->r[VR_burst] != 0.0) {
