@@ -2,7 +2,9 @@
 
 (1) Isolation: table1 with the PD FMU (bus none, no log) stepped in this process, then in a child
     process over shared memory (``--isolate``); median us per step of the stepping alone, and the
-    FMU call alone (component.step) for both.
+    FMU call alone (component.step) for both.  The same for scenarios/systems/ls_bus_ecus.yaml's
+    ECU (FMI 3 event mode, FMI-LS-BUS: its frames' questions cross to the parent), 2 s of it, per
+    call of the ECU (every 4 steps).
 (2) Chunks cut at 1 s of log time (what SIGKILL can lose) against 1 MiB chunks only: wall time of
     a logged table1 run over the CAN bus and the log's size.
 
@@ -34,19 +36,22 @@ from bench_master import _Clock  # (times the stepping alone)
 
 SCENARIO = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 PD = ["controller.fmu=pd", "controller.params={kp: 500.0, kd: 81.65}", "bus=none"]
+ECUS = ROOT / "scenarios" / "systems" / "ls_bus_ecus.yaml"
+ECU = ["duration=2.0", "targets=[{t: 0.5, q: [0.0]}, {t: 1.25, q: [1.37], v: [0.35]}, {t: 2.0, q: [0.0]}]"]
 
 
 class _TimedStep:
     """Wraps a component's step to time the FMU call alone."""
 
     def __init__(self, component):
-        self.inner, self.total = component.step, 0.0
+        self.inner, self.total, self.calls = component.step, 0.0, 0
         component.step = self
 
     def __call__(self, t, h):
         t0 = time.perf_counter()
         self.inner(t, h)
         self.total += time.perf_counter() - t0
+        self.calls += 1
 
 
 def stepping(isolate: bool) -> tuple[float, float]:
@@ -60,6 +65,18 @@ def stepping(isolate: bool) -> tuple[float, float]:
     status = master.run(loaded.n_steps)
     assert status.ok, status.reason
     return clock.seconds / clock.steps * 1e6, timed.total / clock.steps * 1e6
+
+
+def ecu_call(isolate: bool) -> float:
+    """us a call of the LS-BUS ECU (its step with its events and frames)."""
+    loaded = scenario.load(ECUS, [*ECU, f"components.1.isolate={'true' if isolate else 'false'}"])
+    master, _, _ = build_master(loaded)
+    ecu = master.by_name["ctrl"]
+    ecu.load()
+    timed = _TimedStep(ecu)
+    status = master.run(loaded.n_steps)
+    assert status.ok, status.reason
+    return timed.total / timed.calls * 1e6
 
 
 def logged_run(chunk_ns: int, out: str) -> tuple[float, int]:
@@ -83,6 +100,7 @@ def main() -> int:
     args = ap.parse_args()
     cases = {"in_process": [], "isolated": []}
     calls = {"in_process": [], "isolated": []}
+    ecu = {"in_process": [], "isolated": []}
     logs = {"1s_chunks": [], "1MiB_chunks": []}
     size = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -91,12 +109,14 @@ def main() -> int:
                 loop, call = stepping(iso)
                 cases[name].append(loop)
                 calls[name].append(call)
+                ecu[name].append(ecu_call(iso))
             for name, ns in (("1s_chunks", 1_000_000_000), ("1MiB_chunks", 1 << 62)):
                 wall, nbytes = logged_run(ns, tmp)
                 logs[name].append(wall)
                 size[name] = nbytes
     med = {k: statistics.median(v) for k, v in cases.items()}
     med_call = {k: statistics.median(v) for k, v in calls.items()}
+    med_ecu = {k: statistics.median(v) for k, v in ecu.items()}
     med_log = {k: statistics.median(v) for k, v in logs.items()}
     result = {
         "machine": f"{os.cpu_count()} cores",
@@ -105,6 +125,7 @@ def main() -> int:
         "fmu_call_us_per_step": {k: round(v, 2) for k, v in med_call.items()},
         "isolation_overhead_us_per_step": round(med["isolated"] - med["in_process"], 2),
         "isolated/in_process": round(med["isolated"] / med["in_process"], 2),
+        "ls_bus_ecu_call_us": {k: round(v, 2) for k, v in med_ecu.items()},
         "log_run_wall_s": {k: round(v, 3) for k, v in med_log.items()},
         "log_bytes": size,
         "1s/1MiB wall": round(med_log["1s_chunks"] / med_log["1MiB_chunks"], 3),
@@ -120,6 +141,7 @@ def main() -> int:
             f"  isolation costs {result['isolation_overhead_us_per_step']} us a step "
             f"({result['isolated/in_process']}x the in-process loop)"
         )
+        print("  the LS-BUS ECU (ls_bus_ecus.yaml): " + ", ".join(f"{k} {v:.1f} us a call" for k, v in med_ecu.items()))
         for k in logs:
             print(f"  logged run, {k:<12} {med_log[k]:.3f} s wall, {size[k]} bytes")
     return 0
