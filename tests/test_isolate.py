@@ -377,9 +377,10 @@ def test_isolated_event_mode_fmus_on_a_bus_and_off_it_give_the_run_in_process(tm
     [
         (1, "FMU a's process killed by SIGSEGV in fmi3UpdateDiscreteStates at t=0.5 s (step 249)"),
         (2, "FMU a: fmi3UpdateDiscreteStates at t=0.5 s (step 249) did not return within 1 s (step_timeout)"),
-        # the FMU writes to its process's line to the bench itself
-        (10, "FMU a's process sent a message of an unknown kind ('Z') in fmi3UpdateDiscreteStates at t=0.5 s"),
-        (11, "FMU a's process sent a message over 64 MiB in fmi3UpdateDiscreteStates at t=0.5 s (step 249)"),
+        # the FMU writes to its process's line to the bench itself (in fmi3UpdateDiscreteStates; the
+        # call named is the one its process is in when the bench reads it: it may have gone on)
+        (10, "FMU a's process sent a message of an unknown kind ('Z') in fmi3"),
+        (11, "FMU a's process sent a message over 64 MiB in fmi3"),
     ],
     ids=["segfault", "hang", "garbage", "endless message"],
 )
@@ -395,7 +396,7 @@ def test_an_isolated_ls_bus_fmu_dying_hanging_or_lying_in_an_event_is_a_failed_r
     path = ls_bus_scenario(tmp_path, f"{{hostile: {kind}, hostile_at: 0.5}}")
     r = run_cli_here("run", path, "--isolate", "--step-timeout", "1", "-o", log)
     assert r.returncode == 1, r.stderr
-    assert reason in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert reason in r.stderr and "at t=0.5 s (step 249)" in r.stderr and "Traceback" not in r.stderr, r.stderr
     msgs, meta = read_log(log)  # complete, every CRC checked, and marked failed
     assert meta["status"] == "failed" and reason in meta["reason"] and meta["complete"] == "true"
     assert [(f["t"], f["sender"]) for _, f in msgs["/can/frames"]] == [(pytest.approx(0.3, abs=1e-9), "a")]
