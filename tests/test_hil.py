@@ -562,12 +562,15 @@ def test_a_system_rehearses_with_its_controller_and_its_drives_as_node_processes
     assert "node_died" not in kinds(msgs) and {"ctrl", "drive1"} & senders
 
 
-def test_a_controller_rehearses_as_an_fmi_ls_bus_ecu_in_its_node_process(built_fmus, tmp_path):
+@pytest.mark.parametrize("isolate", [False, True], ids=["in the node", "isolated in the node"])
+def test_a_controller_rehearses_as_an_fmi_ls_bus_ecu_in_its_node_process(built_fmus, tmp_path, isolate):
     """scenarios/systems/ls_bus_ecus.yaml (the analytic PD's ECU variant on can0) rehearsed with the
     ECU as a node process over udp: it reads the plant's frames off the shared bus through its
     terminal and sends COMMAND_1 itself.  What the code guarantees under load is asserted: the run
     ends ok, the node exits 0, the ECU's commands reach the plant from the node, the targets agree
-    with the joint states; the tracking figures belong to a run that missed no deadline."""
+    with the joint states; the tracking figures belong to a run that missed no deadline.  Isolated
+    in its node, the ECU's process is up before the node joins the bus (it used to start at the
+    first step, and the frames heard meanwhile overflowed the ECU's Rx_Data)."""
     text = (ROOT / "scenarios" / "systems" / "ls_bus_ecus.yaml").read_text()
     lines = [
         line.replace("duration: 8.5 ", "duration: 1.5 ")
@@ -579,12 +582,17 @@ def test_a_controller_rehearses_as_an_fmi_ls_bus_ecu_in_its_node_process(built_f
     log = tmp_path / "ecus.mcap"
     budgets = "expect.events={deadline_miss: {max: 20000}, bus_overload: {max: 20000}, watchdog: {max: 1000}}"
     loose = ["--set", "expect.mean_q_error=null", "--set", "expect.mean_v_error=null"]
-    r = run_cli("rehearse", path, "--remote", "ctrl", "--set", budgets, *loose, "-o", log, "--json", timeout=300)
+    isolated = ["--set", "components.1.isolate=true"] if isolate else []
+    r = run_cli(
+        "rehearse", path, "--remote", "ctrl", "--set", budgets, *loose, *isolated, "-o", log, "--json", timeout=300
+    )
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr
     d = json.loads(r.stdout)
     assert d["status"] == "ok" and d["nodes"] == {"ctrl": 0} and d["steps"] == 3000
     _, _meta, msgs, _ = read_log(log)
     commands = [m for _, m in msgs["/can/frames"] if m["id"] == 0x100]
-    assert len(commands) >= 700  # COMMAND_1 every 2 ms from the ECU (751 sent), heard on the plant side
+    # COMMAND_1 every 2 ms from the ECU (751 sent), heard on the plant side; isolated, a call is
+    # three round trips, ~1 ms each on a loaded machine (docs/ROBUSTNESS.md): fewer come in time
+    assert len(commands) >= (1 if isolate else 700)
     if d["events"].get("deadline_miss", 0) == 0:
         assert d["mean_q_error"] <= 1e-3 and d["mean_v_error"] <= 2e-3

@@ -518,7 +518,7 @@ def run_system_node(
     as the run routes them (the wiring, the DBC, can.signals; physical links as I/O frames), until
     the scenario's last step, SIGINT/SIGTERM or duration_s of wall-clock time.  Returns what
     ``testbench node`` prints."""
-    from ..build import build_master
+    from ..build import build_master, fmu_components
     from ..can.network import CanNetwork
     from ..execution import EventList, FrameSink, run_info, run_inputs
     from ..log.logger import McapLogger
@@ -546,6 +546,8 @@ def run_system_node(
         config.drop = config.corrupt = 0.0
         network = CanNetwork(config, db)
         master, _, _ = build_master(loaded, network=network, only=tuple(names))
+        for f in fmu_components(master):  # (as a run does: a binary that does not load is bad input,
+            f.load()  # and an isolated FMU's process is up before the node says it is ready)
         master.manipulators.append(StepOnSync(network, sync, duration_s))
         events = EventList()
         master.observers += [ForeignDatagrams(handle), events]
