@@ -67,7 +67,8 @@ def isolation_options(p) -> None:
         "--step-timeout",
         type=float,
         metavar="S",
-        help="with --isolate: a doStep longer than S wall-clock seconds is a hang (default 10; "
+        help="with --isolate: a step of an FMU (its doStep, its events' calls) longer than S wall-clock "
+        "seconds is a hang (default 10; "
         "= --set controller.step_timeout=S)",
     )
 

@@ -59,7 +59,7 @@ class ControllerSpec(_Strict):
     params: dict[str, Vector] = Field(default_factory=dict)  # the FMU's parameters, by name (a list: one per element)
     logging: bool = False  # the FMU's debug logging
     isolate: bool = False  # step the FMU in a child process: its crash or hang is a failed run
-    step_timeout: Annotated[float, Field(gt=0, le=86400)] = 10.0  # s; with isolate: a longer doStep is a hang
+    step_timeout: Annotated[float, Field(gt=0, le=86400)] = 10.0  # s; with isolate: a longer step is a hang
     # its CAN terminals on the bench's buses, terminal: bus (a built-in: its ECU variant; docs/LS-BUS.md)
     can: dict[str, str] | None = None
 
