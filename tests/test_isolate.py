@@ -12,11 +12,17 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import log_file, run_cli, run_cli_here
 from test_log import read_log as _read_log
 
-from testbench import scenario
+from testbench import fmubuild, scenario
+from testbench.can import lsbus
+from testbench.components.fmu import FMUComponent
+from testbench.components.fmu.events import read_bus_terminals
+from testbench.components.isolated import IsolatedFMU
+from testbench.errors import RunFailed
 from testbench.execution import run
 
 
@@ -431,3 +437,71 @@ def test_a_crash_in_process_recommends_isolate_only_while_an_fmu_ran_here_and_th
     assert proc.returncode == -signal.SIGSEGV
     assert "(every FMU of this run had a process of its own: the crash is the bench's)" in err, err
     assert "--isolate" not in err and "verify --partial" in err
+
+
+class AskedHost:
+    """A clock host that promises nothing (no due_once_a_step): every question the FMU's events ask
+    is asked of it, across the process boundary when isolated.  It records the questions, queues
+    Rx operations, and refuses the tick at refuse_at (as a node refuses a malformed Tx_Data)."""
+
+    def __init__(self, refuse_at: int | None = None) -> None:
+        self.asked: list[int] = []
+        self.sent: list[tuple[int, str, list]] = []
+        self.queue: list[tuple[int, dict[int, bytes]]] = []
+        self.refuse_at = refuse_at
+
+    def clocks_due(self, t_ns):
+        self.asked.append(t_ns)
+        due, self.queue = self.queue, []
+        return due
+
+    def clock_ticked(self, t_ns, clock, values):
+        if t_ns == self.refuse_at:
+            raise RunFailed(f"host: the tick of {clock.name} at {t_ns} ns refused")
+        self.sent.append((t_ns, clock.name, [op for v in values.values() for op in lsbus.decode(v)]))
+
+
+@pytest.fixture(scope="module")
+def node_fmu(tmp_path_factory) -> Path:
+    return fmubuild.build("ls_bus_node", 1, 3, out_dir=tmp_path_factory.mktemp("node"), models_dir=LS_BUS_NODE.parent)
+
+
+def _stepped_with(component, host: AskedHost, steps: int = 143, h_ns: int = 7_000_000):
+    """The node stepped with 7 ms steps (its sends and clock ticks inside the steps), a frame for
+    its Rx_Data at step 50: (its last outputs, the event counts; or the error that stopped it)."""
+    terminal = read_bus_terminals(component.path, component.md)["CanChannel"]
+    component.events.host = host
+    outputs = np.zeros(sum(p.size for p in component.outputs))
+    component.bind(np.zeros(0), outputs)
+    error = None
+    try:
+        component.initialize(0)
+        for k in range(steps):
+            if k == 50:
+                host.queue.append(
+                    (terminal.rx_clock, {terminal.rx_data: lsbus.encode([lsbus.CanTransmit(0x123, b"\5")])})
+                )
+            component.step(k * h_ns, h_ns)
+    except RunFailed as e:
+        error = str(e)
+    finally:
+        component.terminate()
+    return outputs.tolist(), dict(component.events.ticks), error
+
+
+@pytest.mark.parametrize("refuse_at", [None, 600_000_000], ids=["every question", "a tick refused"])
+def test_a_host_that_promises_nothing_is_asked_every_question_across_the_boundary_as_in_process(node_fmu, refuse_at):
+    here, there = AskedHost(refuse_at), AskedHost(refuse_at)
+    plain = _stepped_with(FMUComponent("ecu", node_fmu), here)
+    isolated = _stepped_with(IsolatedFMU("ecu", node_fmu), there)
+    assert isolated == plain  # outputs, clock ticks, the error
+    assert there.asked == here.asked and there.sent == here.sent
+    outputs, ticks, error = plain
+    sends = [t for t, _, ops in here.sent if any(isinstance(o, lsbus.CanTransmit) for o in ops)]
+    if refuse_at is None:
+        assert error is None and ticks["CanChannel.Tx_Clock"] == 4 and outputs[0] == 1  # (rx_frames)
+        assert len(here.asked) > 143  # (each step's start, and each event inside one)
+        assert sends == [300_000_000, 600_000_000, 900_000_000]
+    else:  # refused at its second send: the run's reason the host's, the FMU stopped there
+        assert error == "host: the tick of CanChannel.Tx_Clock at 600000000 ns refused"
+        assert sends == [300_000_000] and here.asked[-1] == 600_000_000  # (the event asks first)

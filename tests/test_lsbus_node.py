@@ -254,10 +254,12 @@ def test_a_configuration_is_honoured_or_refused_by_name(tmp_path):
         ),
     ],
 )
-def test_a_malformed_operation_fails_the_run_naming_the_fmu_and_the_operation(tmp_path, mode, says):
+@pytest.mark.parametrize("isolate", [False, True], ids=["in process", "isolated"])
+def test_a_malformed_operation_fails_the_run_naming_the_fmu_and_the_operation(tmp_path, mode, says, isolate):
     params = f"{{malformed: {mode}" + (", tx_length: 9}" if mode == 3 else "}")
     log = tmp_path / "bad.mcap"
-    r = run_cli_here("run", _scenario(tmp_path, TWO_NODES.replace("PARAMS", params)), "-o", log)
+    scenario = _scenario(tmp_path, TWO_NODES.replace("PARAMS", params))
+    r = run_cli_here("run", scenario, "-o", log, *(["--isolate"] if isolate else []))
     assert r.returncode == 1, r.stdout + r.stderr
     assert "FMU a: terminal CanChannel at t=0.3 s" in r.stderr
     import re

@@ -82,6 +82,9 @@ class LsBusNode:
 
     watchdog = False
     tripped = False
+    # (ClockHost: what its FMU is due, the operations for Rx_Data, comes only from outside the
+    # FMU's step: the frames received before it, what the bus said of its frames after it)
+    due_once_a_step = True
 
     def __init__(self, host, component, attachments: list[Attachment]) -> None:
         self.host = host  # the network (NodeHost, with put, link, the buses' bit rates)

@@ -8,8 +8,8 @@ inputs and outputs as float64) and talk over a ``SOCK_SEQPACKET`` socket pair, o
 per call:
 
   parent -> child   ``S`` t_ns h_ns [clocks due] (step), ``I`` t0_ns host [clocks due]
-                    (initialize), ``T`` (terminate); ``r`` [answer] and ``x`` (the bench failed:
-                    stop) answer the child's questions
+                    (initialize; host 0 none, 1 asked, 2 asked once a step), ``T`` (terminate);
+                    ``r`` [answer] and ``x`` (the bench failed: stop) answer the child's questions
   child -> parent   ``L`` status category message (an FMU log line), ``Q`` t_ns (which input
                     clocks are due?) and ``K`` t_ns clock values (an output clock ticked), then
                     ``D`` [at T: the event counts] (done) or ``E`` text (the call failed)
@@ -18,7 +18,10 @@ The clock host of an event-mode FMU (an FMI-LS-BUS node: the bus, lsbus_node.py)
 parent; the child's event mode asks it every question it would ask in process, in the same order
 (``Q``, ``K``: the Rx and Tx binaries, LS-BUS operations, cross per call), and the first, the clocks
 due at the call's start, travels with the call.  So an isolated run is the in-process run, frame
-for frame.  A message over 32 KiB goes as ``+`` parts and ``=`` (at most 64 MiB; isolated_wire.py).
+for frame.  A host that is due nothing more within a step (``due_once_a_step``: an LS-BUS node,
+whose Rx operations come from outside the FMU's step) is not asked again in it, and its ticks are
+told without waiting for an answer: one round trip a step, as for any FMU.  Should a tick fail
+there (a malformed Tx_Data), the FMU's process finishes the step before the run fails with it.  A message over 32 KiB goes as ``+`` parts and ``=`` (at most 64 MiB; isolated_wire.py).
 
 Before each FMI call of its event mode the child writes which call and its time on the board
 (``BOARD`` at the block's start).  If the socket reaches its end (the child died: segfault, abort,
@@ -127,6 +130,7 @@ class IsolatedFMU(Component):
         self._unzip: str | None = None
         self._stderr: IO[bytes] | None = None
         self._host_error: Exception | None = None  # what the clock host raised answering the child
+        self._told = False  # the host is asked once a step, its ticks told without an answer
         self._t0_ns = 0
         self._h_ns = 1
 
@@ -259,31 +263,31 @@ class IsolatedFMU(Component):
                 self._crashed(call, t_ns, None, misbehaved=str(e) if isinstance(e, Malformed) else "a short message")
 
     def _answer(self, op: bytes, msg: bytes) -> None:
-        """The clock host's answer to the child's question (Q: the clocks due; K: a tick).  What
-        the host raises (a malformed LS-BUS operation) is kept, and the child told to stop."""
-        host = self.events.host if self.events is not None else None
-        answer = b"r"
+        """The clock host's answer to the child's question (Q: the clocks due; K: a tick, answered
+        unless told).  What the host raises (a malformed LS-BUS operation) is kept, raised when the
+        call ends, and the child told to stop (when it waits for an answer)."""
+        host = self.events.host if self.events is not None and self._host_error is None else None
         if op == b"Q":
             (t_ns,) = TIME.unpack_from(msg, 1)
-            due = []
-            if host is not None and self._host_error is None:
-                try:
-                    due = host.clocks_due(t_ns)
-                except Exception as e:  # noqa: BLE001 (raised again when the call ends: _call)
-                    self._host_error, answer = e, b"x"
-            answer += pack_due(due) if answer == b"r" else b""
-        else:
-            t_ns, vr = TICK.unpack_from(msg, 1)
-            values, _ = unpack_values(msg, 1 + TICK.size)
-            clock = self._clocks.get(vr)
-            if clock is None or clock.causality != "output":
-                raise Malformed(f"a tick of {vr}, not an output clock of the FMU")
-            if host is not None and self._host_error is None:
-                try:
-                    host.clock_ticked(t_ns, clock, values)
-                except Exception as e:  # noqa: BLE001 (raised again when the call ends: _call)
-                    self._host_error, answer = e, b"x"
-        self._send(answer)
+            try:
+                self._send(b"r" + pack_due(host.clocks_due(t_ns) if host is not None else []))
+            except Exception as e:  # noqa: BLE001 (raised again when the call ends: _call)
+                self._host_error = e
+                self._send(b"x")
+            return
+        t_ns, vr = TICK.unpack_from(msg, 1)
+        values, _ = unpack_values(msg, 1 + TICK.size)
+        clock = self._clocks.get(vr)
+        if clock is None or clock.causality != "output":
+            raise Malformed(f"a tick of {vr}, not an output clock of the FMU")
+        answer = b"r"
+        if host is not None:
+            try:
+                host.clock_ticked(t_ns, clock, values)
+            except Exception as e:  # noqa: BLE001 (raised again when the call ends: _call)
+                self._host_error, answer = e, b"x"
+        if not self._told:
+            self._send(answer)
 
     def _send(self, data: bytes) -> None:
         try:
@@ -359,9 +363,11 @@ class IsolatedFMU(Component):
         self.load()
         self._t0_ns = t0_ns
         self._shm_in[:] = self.input_buffer
-        host = int(self.events is not None and self.events.host is not None)
+        host = self.events.host if self.events is not None else None
+        self._told = bool(getattr(host, "due_once_a_step", False))
+        asks = 0 if host is None else 2 if self._told else 1
         timeout = max(READY_TIMEOUT_S, self.step_timeout_s)
-        self._call(b"I", "initialization", t0_ns, host, self._due(t0_ns), timeout=timeout)
+        self._call(b"I", "initialization", t0_ns, asks, self._due(t0_ns), timeout=timeout)
         self.output_buffer[:] = self._shm_out
 
     def step(self, t_ns: int, h_ns: int) -> None:
@@ -454,20 +460,27 @@ def _receiver(sock: socket.socket, link: Link):
 
 class _HostProxy:
     """The clock host of the child's event mode: each question asked of the parent, where the bus
-    is (events.py ClockHost); ``due`` the answer to the first, sent with the call."""
+    is (events.py ClockHost); ``due`` the answer to the first, sent with the call.  once: the
+    host's due_once_a_step (nothing more is due within the call; a tick is told, not asked)."""
 
-    def __init__(self, link: Link, receive) -> None:
-        self.link, self.receive = link, receive
+    def __init__(self, link: Link, receive, once: bool) -> None:
+        self.link, self.receive, self.once = link, receive, once
         self.due: list[tuple[int, dict[int, bytes]]] | None = None
 
     def clocks_due(self, t_ns: int) -> list[tuple[int, dict[int, bytes]]]:
         if self.due is not None:
             due, self.due = self.due, None
             return due
+        if self.once:
+            return []
         return unpack_due(self._ask(b"Q" + TIME.pack(t_ns)), 1)
 
     def clock_ticked(self, t_ns: int, clock, values: dict[int, bytes]) -> None:
-        self._ask(b"K" + TICK.pack(t_ns, clock.vr) + pack_values(values))
+        tick = b"K" + TICK.pack(t_ns, clock.vr) + pack_values(values)
+        if self.once:
+            self.link.send(tick)
+        else:
+            self._ask(tick)
 
     def _ask(self, question: bytes) -> bytes:
         self.link.send(question)
@@ -530,7 +543,7 @@ def _child(config: dict) -> int:
                 elif op == b"I":
                     board(mm, 0, 1, t_ns)
                     if h_ns and events is not None:
-                        events.host = proxy = _HostProxy(link, receive)
+                        events.host = proxy = _HostProxy(link, receive, once=h_ns == 2)
                         proxy.due = unpack_due(msg, CALL.size)
                     fmu.initialize(t_ns)
                 elif op == b"T":

@@ -136,7 +136,12 @@ def mime_types(path: Path) -> dict[int, str]:
 
 class ClockHost(Protocol):
     """What drives an FMU's clocks from outside (an FMI-LS-BUS node: testbench/can/lsbus_node.py).
-    Times are integer nanoseconds."""
+    Times are integer nanoseconds.
+
+    A host whose ``due_once_a_step`` is true promises that within one of the FMU's steps nothing
+    is due after the step's first ``clocks_due`` and that ``clock_ticked`` changes nothing it
+    answers: an isolated FMU's process then asks it once a step and tells it the ticks without
+    waiting (components/isolated.py)."""
 
     def clocks_due(self, t_ns: int) -> list[tuple[int, dict[int, bytes]]]:
         """The triggered input clocks to tick now: (clock vr, {clocked input vr: its bytes})."""
