@@ -591,8 +591,9 @@ def test_a_controller_rehearses_as_an_fmi_ls_bus_ecu_in_its_node_process(built_f
     assert d["status"] == "ok" and d["nodes"] == {"ctrl": 0} and d["steps"] == 3000
     _, _meta, msgs, _ = read_log(log)
     commands = [m for _, m in msgs["/can/frames"] if m["id"] == 0x100]
-    # COMMAND_1 every 2 ms from the ECU (751 sent), heard on the plant side; isolated, a call is
-    # three round trips, ~1 ms each on a loaded machine (docs/ROBUSTNESS.md): fewer come in time
+    # COMMAND_1 every 2 ms from the ECU (751 sent), heard on the plant side; isolated, each call a
+    # round trip that a loaded machine makes in ~1 ms (docs/ROBUSTNESS.md): 749 here, but a node
+    # that falls behind may send fewer in time, so only that they come from the node
     assert len(commands) >= (1 if isolate else 700)
     if d["events"].get("deadline_miss", 0) == 0:
         assert d["mean_q_error"] <= 1e-3 and d["mean_v_error"] <= 2e-3
