@@ -21,7 +21,8 @@ due at the call's start, travels with the call.  So an isolated run is the in-pr
 for frame.  A host that is due nothing more within a step (``due_once_a_step``: an LS-BUS node,
 whose Rx operations come from outside the FMU's step) is not asked again in it, and its ticks are
 told without waiting for an answer: one round trip a step, as for any FMU.  Should a tick fail
-there (a malformed Tx_Data), the FMU's process finishes the step before the run fails with it.  A message over 32 KiB goes as ``+`` parts and ``=`` (at most 64 MiB; isolated_wire.py).
+there (a malformed Tx_Data), the FMU's process finishes the step before the run fails with it.
+A message over 32 KiB goes as ``+`` parts and ``=`` (at most 64 MiB; isolated_wire.py).
 
 Before each FMI call of its event mode the child writes which call and its time on the board
 (``BOARD`` at the block's start).  If the socket reaches its end (the child died: segfault, abort,
