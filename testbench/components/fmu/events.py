@@ -15,6 +15,10 @@ An FMU with Clock variables (``hasEventMode``) is instantiated with event mode a
    ``fmi3UpdateDiscreteStates`` is called until no further update is pending; then step mode, and
    the step goes on from where it ended.  The master's grid stays: the step ends at t + h.
 
+What the FMU's calls give back is checked before it is used, each failure a RunFailed naming the
+FMU, the call and the value: a defined next event time that is NaN, infinite or not after the
+event; a clocked Binary value NULL with a size, or over its maxSize; an early return at no time.
+
 Times are float seconds at the FMI calls and integer nanoseconds towards the bench.  Clocked
 variables other than Binary ones (a clocked Float64 output, say) are refused at load, by name: the
 bench carries them nowhere yet.  Scheduled execution (model partitions activated by the importer,
