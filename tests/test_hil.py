@@ -1,7 +1,16 @@
 """Hardware-in-the-loop rehearsal (testbench/hil): a ``node`` process and a ``hil`` process against
 each other on 127.0.0.1 (``rehearse`` over the ``udp`` bus by default, python-can-remote with
 ``--transport remote`` and in the tests that start its server), bounded in time; faults; bad bus
-SPECs."""
+SPECs.
+
+Real time on a machine others load: no test here asserts the machine's scheduling.  Waiting is
+keyed on what the processes say (``controller ready``, a safety reaction as it happens); what a
+stall can change (deadline misses, a watchdog tripped by a stall past its periods, frames a stall
+piled up) is asserted only as the verdict's consistency with what the run counted
+(``assert_judged_by_its_counts``), and the accuracy of a run only where it missed no deadline.  The
+pacer's arithmetic and the causes it says are tested exactly on a scripted clock
+(tests/test_pacing.py); the watchdog's trip and clearing in simulated time by tests/test_can.py;
+how well this machine holds deadlines is benchmarks/bench_hil.py's."""
 
 from __future__ import annotations
 
@@ -10,6 +19,7 @@ import math
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -19,18 +29,44 @@ from conftest import ROOT, TABLE1, run_cli, run_cli_here
 from test_log import read_log
 
 from testbench import scenario
+from testbench.check.verify import SAFETY_EVENTS
 from testbench.execution import run
-from testbench.hil.pacing import Pacer
-from testbench.hil.rehearse import NodeProcess, RemoteServer, node_command
+from testbench.hil.rehearse import NodeProcess, RemoteServer, free_port, node_command
 
 # 50 ms: this shared 2-core machine stalls processes for up to ~12 ms now and then (seen in a HIL
-# log: deadline misses of 10-12 ms, a 5-period watchdog tripped); a test of the rehearsal must not
-# fail on that, and a dead node still trips it (the real-time issue is where stalls are fixed)
+# log: deadline misses of 10-12 ms, a 5-period watchdog tripped), longer beside other work; a
+# dead node still trips it
 WATCHDOG_PERIODS = 25
-# the same stalls miss deadlines (a step more than 1 ms late): the tests of other things allow them;
-# test_a_miss_beyond_its_budget_fails_the_verdict checks the budget itself
+# the misses the rehearsals of other things allow; how many a loaded machine makes is its own (717
+# in a 3 s rehearsal beside the suite and two busy processes): the verdict is held to its counts
 MISS_BUDGET = 500
 PERIOD = 0.002
+# what a machine's load can make a rehearsal count, each a safety event of its verdict
+LOAD_EVENTS = ("deadline_miss", "watchdog", "bus_overload")
+
+
+def assert_judged_by_its_counts(d: dict, returncode: int, budgets: dict[str, int]) -> None:
+    """A rehearsal's verdict (its --json report d) is what it counted, whatever the machine's load:
+    exit 0 exactly when it passed; each failed check one that load can fail, failed exactly when
+    its count is over its budget (budgets: the scenario's expect: events maxima) or, unplanned, when
+    it happened at all; every deadline miss counted is an event."""
+    failed = {c["name"]: c for c in d["checks"] if not c["ok"]}
+    counts = d["events"]
+    assert returncode == (0 if not failed and d["status"] == "ok" else 1), (returncode, failed)
+    assert d["verdict"] == ("fail" if failed else "pass") and d["status"] == "ok", d
+    assert d["deadline_misses"] == counts.get("deadline_miss", 0) == sum(d["miss_causes"].values())
+    unplanned = {k for k in SAFETY_EVENTS if counts.get(k) and k not in budgets}
+    assert unplanned <= set(LOAD_EVENTS), counts  # (an instability, a tracking limit: not the load's)
+    assert ("no unplanned safety reaction" in failed) == bool(unplanned), (failed, counts)
+    for kind, most in budgets.items():
+        assert (f"events: {kind}" in failed) == (counts.get(kind, 0) > most), (kind, failed, counts)
+    assert set(failed) <= {"no unplanned safety reaction"} | {f"events: {k}" for k in budgets}, failed
+
+
+def calm(d: dict) -> bool:
+    """Whether a rehearsal ran as on a quiet machine: no deadline missed, no watchdog tripped (its
+    accuracy is then the lockstep run's; a loaded machine's arm meets its targets late)."""
+    return d["deadline_misses"] == 0 and d["frames"]["watchdog_trips"] == 0
 
 
 @pytest.fixture(scope="module")
@@ -56,22 +92,6 @@ def kinds(msgs):
     return [m["kind"] for _, m in msgs["/events"]]
 
 
-def test_the_pacer_keeps_absolute_deadlines():
-    p = Pacer(period_ns=2_000_000)
-    p.start()
-    late = []
-    for k in range(50):
-        late.append(p.wait(k))
-        if k == 20:
-            time.sleep(0.005)  # an overrun: the next deadlines stay where they were
-    r = p.report()
-    assert r["steps"] == 50 and r["deadline_misses"] >= 1
-    # absolute deadlines: step 49's deadline is 98 ms after step 0, not 98 ms plus the overrun; it
-    # starts at that deadline plus however late the machine made it (a loaded machine: a ms or two)
-    assert p.starts[-1] - late[-1] == 49 * 2_000_000
-    assert late[21] >= 1_000_000  # (the step after the overrun was late, by the overrun's share)
-
-
 def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmus, short, server, tmp_path):
     loaded = scenario.load(short)
     node = NodeProcess(node_command(loaded, server.spec, tmp_path / "node.mcap")).start()
@@ -84,14 +104,15 @@ def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmu
     assert report["status"] == "ok" and report["steps"] == 1500
     assert report["frames"]["lost"] == 0
     assert {"p50", "p99", "max"} <= set(report["jitter_us"])
-    if r.returncode == 1:
-        # a loaded machine stalled a process past the watchdog's 50 ms (seen beside the suite's
-        # other work): the trip is said as it happens, and it is what failed the verdict
-        assert report["frames"]["watchdog_trips"] > 0 and "watchdog plant; safe torque off" in r.stderr, r.stderr
-        failed = {c["name"] for c in report["checks"] if not c["ok"]}
-        assert failed <= {"no unplanned safety reaction", "events: deadline_miss"}, failed
-    else:  # no stall that long: every command arrived and the arm tracked as in lockstep
-        assert report["frames"]["watchdog_trips"] == 0 and report["frames"]["commands_received"] >= 1490
+    # a loaded machine may stall a process past the watchdog's 50 ms or miss more deadlines than
+    # the budget (717 of 500 seen beside the suite and two busy processes): then the verdict says
+    # so, and nothing else
+    assert_judged_by_its_counts(report, r.returncode, {"deadline_miss": MISS_BUDGET})
+    if report["frames"]["watchdog_trips"]:  # said as it happened
+        assert "watchdog plant; safe torque off" in r.stderr, r.stderr
+    else:  # every command arrived
+        assert report["frames"]["commands_received"] >= 1490
+    if calm(report):  # and the arm tracked as in lockstep
         lockstep = run(scenario.load(short), None)
         assert report["mean_q_error"] <= 2 * lockstep.errors.mean_q + 1e-4
     _, meta, msgs, _ = read_log(tmp_path / "hil.mcap")
@@ -108,27 +129,38 @@ def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmu
 
 def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, tmp_path):
     r = run_cli("rehearse", short, "--duration", "1.5", "-o", tmp_path / "r.mcap", "--json", timeout=120)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode in (0, 1), r.stderr
     d = json.loads(r.stdout)
     for key in ("jitter_us", "late_us", "deadline_misses", "frames", "mean_q_error", "mean_v_error"):
         assert key in d
     assert d["steps"] == 750 and d["frames"]["lost"] == 0 and d["bus"].startswith("udp:127.0.0.1:")
+    assert d["note"].startswith("expectations not checked: --duration 1.5 s")  # (but the safety budgets)
+    assert_judged_by_its_counts(d, r.returncode, {"deadline_miss": MISS_BUDGET})
     # python-can-remote stays a transport
     text = run_cli(
         "rehearse", short, "--duration", "0.5", "-o", tmp_path / "t.mcap", "--transport", "remote", timeout=120
     )
-    assert text.returncode == 0 and "period jitter p50" in text.stdout and "deadline misses" in text.stdout
+    assert text.returncode in (0, 1) and "period jitter p50" in text.stdout and "deadline misses" in text.stdout
     assert "; bus remote:127.0.0.1:" in text.stdout
+    if text.returncode == 1:  # (the load's: a watchdog tripped by a stall, or misses over the budget)
+        assert "verdict FAIL (" in text.stderr and text.stderr.strip().endswith(")"), text.stderr
+        said = text.stderr.strip().rsplit("verdict FAIL (", 1)[1][:-1].split(", ")
+        assert set(said) <= {"no unplanned safety reaction", "events: deadline_miss"}, text.stderr
 
 
 def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(built_fmus, short, server, tmp_path):
     # Keyed on what the processes say, never on how fast the machine is: the node is killed once hil
     # says the run is paced; hil says the watchdog's trip, and its clearing once the restarted node's
     # commands arrive; then the run is stopped (SIGINT: exit 130, the log finished).  The run may
-    # last 60 s: on a loaded machine a node's start-up has taken longer than the whole 3 s and 10 s
-    # runs this test once used.
+    # last 120 s, with a target every second to its end (the test stops it long before): on a
+    # loaded machine a node's start-up has taken 10 s, and a node restarted after the last target
+    # rightly fails (its FMU: "the first target at t=3 s is before the current time 9.8 s"), which
+    # the 3 s of targets this test once used made it do.  A stall of the loaded machine may trip
+    # the watchdog too (the steps that catch up on it outrun the node's answers): the kill's trip
+    # and its clearing are the ones hil said, found in the log at the times it said.
     longer = tmp_path / "longer.yaml"
-    longer.write_text(f"base: {short}\nduration: 60.0\n")
+    later = "".join(f"  - {{t: {t}.0, q: [{0.5 if t % 2 else -0.5}], v: [0.0]}}\n" for t in range(4, 121))
+    longer.write_text(f"base: {short}\nduration: 120.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n{later}")
     loaded = scenario.load(longer)
     cmd = node_command(loaded, server.spec)
     node = NodeProcess(cmd).start()
@@ -152,19 +184,30 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
     )
     said = []
 
-    def until(text: str) -> None:
+    def until(text: str) -> int:
+        """Reads hil's stderr until a line says text; the simulated time that line gives (ns)."""
         for line in hil.stderr:
             said.append(line)
             if text in line:
+                return round(float(line.split("t=", 1)[1].split(" s", 1)[0]) * 1e9) if "t=" in line else 0
+        last = f"\nthe restarted node: {node.died()}: {' | '.join(node.last_lines)}" if node.died() else ""
+        raise AssertionError(f"hil never said {text!r}:\n{''.join(said)}{last}")
+
+    def stop_hil_if_it_dies(restarted: NodeProcess) -> None:
+        """A restarted node that ends ends the run (hil alone does not watch its node): said above."""
+        while hil.poll() is None:
+            if restarted.died():
+                hil.send_signal(signal.SIGINT)
                 return
-        raise AssertionError(f"hil never said {text!r}:\n{''.join(said)}")
+            time.sleep(0.2)
 
     try:
         until("controller ready")
         node.kill()
-        until(": watchdog plant; safe torque off")  # (the plant's node: no valid command)
+        tripped = until(": watchdog plant; safe torque off")  # (the plant's node: no valid command)
         node = NodeProcess(cmd).start(timeout=120)
-        until(": watchdog_cleared plant")
+        threading.Thread(target=stop_hil_if_it_dies, args=(node,), daemon=True).start()
+        cleared = until(": watchdog_cleared plant")
         hil.send_signal(signal.SIGINT)
         out, rest = hil.communicate(timeout=120)
         err = "".join(said) + rest
@@ -173,20 +216,23 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
         if hil.poll() is None:
             hil.kill()
     assert hil.returncode == 130, err  # stopped by the test, the log finished and marked
-    (safety,) = [c for c in json.loads(out)["checks"] if c["name"] == "no unplanned safety reaction"]
-    assert not safety["ok"] and "watchdog x1" in safety["value"]
+    report = json.loads(out)
     _, _meta, msgs, _ = read_log(tmp_path / "k.mcap")
     events = [(t, m) for t, m in msgs["/events"]]
-    (trip,) = [(t, m) for t, m in events if m["kind"] == "watchdog"]
-    (cleared,) = [(t, m) for t, m in events if m["kind"] == "watchdog_cleared"]
+    trips = [t for t, m in events if m["kind"] == "watchdog"]
+    (safety,) = [c for c in report["checks"] if c["name"] == "no unplanned safety reaction"]
+    assert not safety["ok"] and f"watchdog x{len(trips)}" in safety["value"]
+    assert report["frames"]["watchdog_trips"] == len(trips) >= 1
+    # hil said them as they happened, to the ms the log has them at
+    (trip,) = [t for t in trips if abs(t - tripped) <= 1_000_000]
+    assert [t for t, m in events if m["kind"] == "watchdog_cleared" and abs(t - cleared) <= 1_000_000]
     commands = [t for t, m in msgs["/can/frames"] if m["id"] == 0x100]
-    last_before = max(t for t in commands if t <= trip[0])
-    assert trip[0] - last_before <= (WATCHDOG_PERIODS + 1) * PERIOD * 1e9 + 1
+    last_before = max(t for t in commands if t <= trip)
+    assert trip - last_before <= (WATCHDOG_PERIODS + 1) * PERIOD * 1e9 + 1
     states = dict(msgs["/plant/joint_state"])
-    assert states[trip[0] + 2_000_000]["tau"] == [0.0]  # safe torque off
+    assert states[trip + 2_000_000]["tau"] == [0.0]  # safe torque off
     # control resumed: the cleared watchdog, and commands after the trip (only the restarted node's)
-    assert cleared[0] > trip[0] and any(t > trip[0] for t in commands)
-    assert json.loads(out)["frames"]["watchdog_trips"] == 1
+    assert cleared > trip and any(t > trip for t in commands)
 
 
 def test_sigterm_ends_the_hil_run_with_a_complete_log(built_fmus, short, server, tmp_path):
@@ -217,22 +263,32 @@ def test_sigterm_ends_the_hil_run_with_a_complete_log(built_fmus, short, server,
     assert 0 < int(tb["steps"]) < 1500
 
 
+# A node that floods the bus: it opens the bench's udp bus to the plant side's port, says so, and
+# once told (a line on stdin) sends bursts of 500 frames of an ID no DBC has, 50 ms apart, until
+# told again; it prints how many it sent.  A burst comes faster than the plant side reads its
+# socket, whatever the load: what one step then reads is over what a bus carries in ten.
 FLOOD = """
-import can, sys, time
-bus = can.Bus(sys.argv[1], interface="remote")
-end = time.monotonic() + float(sys.argv[2])
+import can, select, sys
+bus = can.Bus(interface="udp", channel="127.0.0.1:0", peers=sys.argv[1])
 msg = can.Message(arbitration_id=0x7F0, data=bytes(8), is_extended_id=False)
+print("ready", flush=True)
+sys.stdin.readline()
 n = 0
-while time.monotonic() < end:
-    bus.send(msg)
-    n += 1
+while not select.select([sys.stdin], [], [], 0.05)[0]:
+    for _ in range(500):
+        bus.send(msg)
+    n += 500
 bus.shutdown()
-print(n)
+print(n, flush=True)
 """
 
 
-def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logged(built_fmus, short, server, tmp_path):
-    node = NodeProcess(node_command(scenario.load(short), server.spec)).start()
+def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logged(built_fmus, short, tmp_path):
+    a, b = free_port(2), free_port(2)  # (SOCK_DGRAM) the node's and the plant side's ports
+    node = NodeProcess(node_command(scenario.load(short), f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}")).start()
+    flood = subprocess.Popen(
+        [sys.executable, "-c", FLOOD, f"127.0.0.1:{b}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
     hil = subprocess.Popen(
         [
             sys.executable,
@@ -241,7 +297,7 @@ def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logge
             "hil",
             str(short),
             "--bus",
-            server.spec,
+            f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}",
             "--duration",
             "2.5",
             "-o",
@@ -253,22 +309,31 @@ def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logge
         text=True,
         cwd=ROOT,
     )
+    said = []
     try:
-        time.sleep(1.0)
-        flood = subprocess.run(
-            [sys.executable, "-c", FLOOD, server.spec.partition(":")[2], "1.0"],
-            capture_output=True,
-            text=True,
-            timeout=60,
-        )
+        assert flood.stdout.readline().strip() == "ready"
+        for line in hil.stderr:  # (the flood begins once the run is paced, and lasts as long as it)
+            said.append(line)
+            if "controller ready" in line:
+                break
+        flood.stdin.write("go\n")
+        flood.stdin.flush()
         out, err = hil.communicate(timeout=120)
+        err = "".join(said) + err
+        sent, _ = flood.communicate("stop\n", timeout=60)
     finally:
         node.stop()
-    assert flood.returncode == 0 and int(flood.stdout) > 1000, flood.stderr
+        for proc in (flood, hil):
+            if proc.poll() is None:
+                proc.kill()
+    assert flood.returncode == 0 and int(sent) >= 500
     assert hil.returncode == 1, err  # an unplanned overload fails the verdict (cut short: no expectations)
     d = json.loads(out)
     assert d["verdict"] == "fail" and d["note"].startswith("expectations not checked: --duration 2.5 s")
     assert d["frames"]["overloaded_steps"] > 0
+    (safety,) = [c for c in d["checks"] if c["name"] == "no unplanned safety reaction"]
+    assert not safety["ok"] and "bus_overload x" in safety["value"]
+    assert_judged_by_its_counts(d, hil.returncode, {"deadline_miss": MISS_BUDGET})
     _, _meta, msgs, _ = read_log(tmp_path / "f.mcap")
     k = kinds(msgs)
     assert "bus_overload" in k and "can_error" in k  # 0x7F0 is no frame of the DBC
@@ -326,71 +391,27 @@ def test_socketcan_without_vcan_is_exit_2(built_fmus, short):
 
 def test_a_node_log_is_named_as_such_by_replay_and_report(built_fmus, short, tmp_path):
     node_log = tmp_path / "node.mcap"
-    r = run_cli("rehearse", short, "--duration", "0.3", "-o", tmp_path / "r.mcap", "--node-log", node_log, timeout=120)
-    assert r.returncode == 0, r.stderr
+    r = run_cli(
+        "rehearse", short, "--duration", "0.3", "-o", tmp_path / "r.mcap", "--node-log", node_log, "--json", timeout=120
+    )
+    assert r.returncode in (0, 1), r.stderr
+    assert_judged_by_its_counts(json.loads(r.stdout), r.returncode, {"deadline_miss": MISS_BUDGET})
+    assert read_log(node_log)[1]["testbench"]["complete"] == "true"
     for cmd in (("replay", node_log), ("report", node_log, "-o", tmp_path)):
         r = run_cli_here(*cmd)
         assert r.returncode == 2 and "a testbench node log" in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
-def test_the_pacer_measures_why_a_step_was_late_and_keeps_constant_memory():
-    from testbench.hil.pacing import cause_of
-
-    def paced(steps: int):
-        """A pacer over `steps` periods of 2 ms whose step 100 works 5 ms; the account of step 101."""
-        p = Pacer(period_ns=2_000_000)
-        p.start()
-        account = None
-        for k in range(steps):
-            p.wait(k)
-            if k == 100:  # the step's own work runs 5 ms: the next start is an overrun
-                t = time.perf_counter()
-                while time.perf_counter() - t < 0.005:
-                    pass
-            if k == 101:
-                account = dict(p.last_account)
-        return p, account
-
-    # A shared VM may deschedule the 5 ms of work itself (then it is rightly not an overrun, but
-    # the time it waited for a CPU): measure until the work ran on a CPU for most of its time, at
-    # most five times; either way the cause said is the one the account measured.
-    for _ in range(5):
-        _, account = paced(110)
-        if account["cpu_us"] > 2500 and account["cpu_us"] >= 0.5 * account["compute_us"]:
-            assert cause_of(0, 2000, account).startswith("overrun") and account["compute_us"] > 4000
-            break
-    else:  # (a loaded machine: the work itself waited for a CPU more than it ran)
-        assert account["compute_us"] > 4000 and account["run_delay_us"] + account["blocked_us"] > 0, account
-        assert not cause_of(0, 2000, account).startswith("overrun"), account
-    p, _ = paced(1200)
-    r = p.report()
-    assert r["steps"] == 1200 and r["deadline_misses"] >= 1
-    assert len(p.starts) == 1000  # only the first starts are kept; statistics are histograms
-    assert r["late_us"]["max"] > 3000 and r["jitter_us"]["p50"] < 1000
-
-
-def test_histogram_percentiles_match_numpys_to_a_microsecond():
-    import numpy as np
-
-    from testbench.hil.pacing import _Histogram
-
-    rng = np.random.default_rng(1)
-    values = np.concatenate([rng.exponential(30.0, 20_000), [25_000.0, 1_500.5]])
-    h = _Histogram()
-    for v in values:
-        h.add(float(v))
-    for q in (50, 99):
-        assert abs(h.percentile(q) - np.percentile(values, q)) <= 1.0
-    assert h.max == 25_000.0 and h.percentile(100) == 25_000.0
-
-
 def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmus, tmp_path):
     """SIGSTOP the plant's process three times for 40 ms mid-rehearsal: its steps start late; with a
-    budget of no miss the verdict fails, and each miss says it was blocked (not running, not
-    waiting for a CPU), measured from the thread's own accounting."""
+    budget of no miss the verdict fails, and the stopped step's miss was blocked through the stop
+    (not running, not waiting for a CPU), measured from the thread's own accounting, and says the
+    cause its account makes (which cause each account makes: tests/test_pacing.py, exactly)."""
+    from testbench.hil.pacing import cause_of
+
     path = tmp_path / "strict.yaml"
     path.write_text(
-        f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n  - {{t: 3.0, q: [0.5]}}\n"
+        f"base: {TABLE1}\nduration: 4.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n  - {{t: 4.0, q: [0.5]}}\n"
         "can: {watchdog: {periods: 1000}}\nexpect: {events: {deadline_miss: {max: 0}}}\n"
     )
     proc = subprocess.Popen(
@@ -401,7 +422,7 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
             "rehearse",
             str(path),
             "--duration",
-            "2.5",
+            "3.5",
             "-o",
             str(tmp_path / "r.mcap"),
             "--json",
@@ -416,12 +437,12 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
         said.append(line)
         if "controller ready" in line:
             break
-    time.sleep(0.2)  # into the paced steps
+    time.sleep(0.2)  # into the paced steps (of 3.5 s: the stops land in them however slow this test's turns)
     for _ in range(3):
         proc.send_signal(signal.SIGSTOP)
         time.sleep(0.04)
         proc.send_signal(signal.SIGCONT)
-        time.sleep(0.3)
+        time.sleep(0.1)
     out, rest = proc.communicate(timeout=120)
     err = "".join(said) + rest
     assert proc.returncode == 1, err
@@ -436,9 +457,10 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
     # runnable); a load stall may make another miss later still, so the stopped one is looked for
     worst = max(misses, key=lambda m: m["blocked_us"])
     assert worst["late_us"] > 20_000 and worst["blocked_us"] > 20_000, misses
-    # (a stop that catches the log writer holding the GIL makes that span as long as the stop: then
-    # the GIL is what the loop waited for, and the cause says so)
-    assert worst["cause"].startswith(("blocked", "hypervisor steal", "GIL held by the log writer"))
+    # (blocked, or on a loaded machine the wait for a CPU after it if that was longer still: the
+    # largest share of what was measured)
+    assert worst["cause"] == cause_of(worst["late_us"], 2000, worst), worst
+    assert worst["cause"].startswith(("blocked", "hypervisor steal", "GIL held by the log writer", "run delay"))
     assert {"cpu_us", "run_delay_us", "compute_us", "gil_held_us", "minor_faults", "major_faults"} <= set(worst)
 
 
@@ -489,20 +511,13 @@ def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tm
 def test_the_first_step_is_the_warm_up_off_the_clock(built_fmus, short, tmp_path):
     """Step 0 (every first call, frame and page touch) runs before the clock starts, so the clock's
     first deadline is step 1's and step 1 does not pay for step 0's first-time work.  What the
-    code guarantees, whatever the machine's load: the pacer started at step 1 counts step 0 as done
-    and keeps its deadlines from there, and no deadline_miss event is about step 0.  (How often
-    step 1 missed before and after: the closing note of the issue, measured side by side.)"""
-    p = Pacer(period_ns=2_000_000)
-    time.sleep(0.01)  # (a slow step 0, before the clock)
-    p.start(first_step=1)
-    late = [p.wait(k) for k in range(1, 20)]
-    assert p.report()["steps"] == 20
-    # step k's deadline is k periods after the clock's start (the slow step 0 before it, off the
-    # clock): each start is its deadline plus how late it was, exactly, however late (the load's)
-    assert [s - lt for s, lt in zip(p.starts, late, strict=True)] == [k * 2_000_000 for k in range(1, 20)]
+    code guarantees, whatever the machine's load: no deadline_miss event is about step 0 (the
+    pacer's start at step 1, exactly: tests/test_pacing.py; how often step 1 missed before and
+    after: docs/HIL.md, measured side by side)."""
     log = tmp_path / "rehearsal.mcap"
     r = run_cli("rehearse", short, "--duration", "1", "-o", log, "--json", timeout=120)
-    assert r.returncode in (0, 1), r.stderr  # (a loaded machine may miss deadlines: judged elsewhere)
+    assert r.returncode in (0, 1), r.stderr
+    assert_judged_by_its_counts(json.loads(r.stdout), r.returncode, {"deadline_miss": MISS_BUDGET})
     _, _meta, msgs, _ = read_log(log)
     misses = [m for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
     assert not any(m["detail"]["step"] == 0 for m in misses), misses
@@ -535,9 +550,11 @@ def test_a_system_rehearses_with_its_controller_and_its_drives_as_node_processes
     unjudged = ["expect.max_tracking_error=null", "expect.target_q_error=null", "expect.target_v_error=null"]
     sets = [a for u in unjudged for a in ("--set", u)]
     r = run_cli("rehearse", DRIVES, "--set", budgets, *sets, "-o", log, "--json", timeout=300)
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    assert r.returncode in (0, 1), r.stdout[-3000:] + r.stderr
     d = json.loads(r.stdout)
-    assert d["verdict"] == "pass" and d["status"] == "ok" and d["steps"] == 10000
+    assert d["status"] == "ok" and d["steps"] == 10000
+    # (a stall past the watchdog's 2.5 ms fails it, as it should: the load's, said and counted)
+    assert_judged_by_its_counts(d, r.returncode, {"deadline_miss": 20000, "bus_overload": 20000})
     assert d["nodes"] == {"ctrl": 0, "drive1+drive2+drive3+drive4+drive5+drive6": 0}
     assert [t["scored"] for t in d["targets"]] == [True]  # the target at 5 s, reached and scored
     tracked = json.loads(open_log(log).meta["metrics"])["tracking"]["max_tracking_error"]
@@ -552,8 +569,9 @@ def test_a_system_rehearses_with_its_controller_and_its_drives_as_node_processes
     assert lockstep.passed
     rehearsed, reference = open_log(log).joint_states(), open_log(tmp_path / "lockstep.mcap").joint_states()
     assert len(rehearsed.t) == len(reference.t) == 10001
-    assert np.abs(rehearsed.q[-1] - reference.q[-1]).max() <= 1e-3  # rad, at the target (t = 5 s)
-    assert abs(d["mean_q_error"] - lockstep.errors.mean_q) <= 1e-3
+    if d["frames"]["watchdog_trips"] == 0:  # (safe torque off, for a stall: the arm falls short)
+        assert np.abs(rehearsed.q[-1] - reference.q[-1]).max() <= 1e-3  # rad, at the target (t = 5 s)
+        assert abs(d["mean_q_error"] - lockstep.errors.mean_q) <= 1e-3
     _, _meta, msgs, _ = read_log(log)
     senders = {m["sender"] for _, m in msgs["/can/frames"]}
     ids = {m["id"] for _, m in msgs["/can/frames"]}
@@ -583,6 +601,7 @@ def test_a_controller_rehearses_as_an_fmi_ls_bus_ecu_in_its_node_process(built_f
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr
     d = json.loads(r.stdout)
     assert d["status"] == "ok" and d["nodes"] == {"ctrl": 0} and d["steps"] == 3000
+    assert_judged_by_its_counts(d, r.returncode, {"deadline_miss": 20000, "bus_overload": 20000, "watchdog": 1000})
     _, _meta, msgs, _ = read_log(log)
     commands = [m for _, m in msgs["/can/frames"] if m["id"] == 0x100]
     assert len(commands) >= 700  # COMMAND_1 every 2 ms from the ECU (751 sent), heard on the plant side

@@ -92,7 +92,6 @@ class PaceToWallClock:
         self.startup_s = startup_s
         self.remote_ids = remote_ids or {}  # remote component -> the IDs it sends
         self.misses = 0
-        self.causes: dict[str, int] = {}  # deadline misses by measured cause
 
     def attach(self, master) -> None:
         self.master = master
@@ -147,14 +146,12 @@ class PaceToWallClock:
         if late > self.pacer.miss_ns:
             self.misses += 1
             account = self.pacer.last_account
-            cause = pacing.cause_of(late / 1e3, h_ns / 1e3, account)
-            self.causes[cause] = self.causes.get(cause, 0) + 1
             self.master.emit(
                 "deadline_miss",
                 {
                     "step": k,
                     "late_us": late / 1e3,
-                    "cause": cause,
+                    "cause": self.pacer.last_cause,
                     **{key: round(v, 1) if isinstance(v, float) else v for key, v in account.items()},
                 },
             )
@@ -350,7 +347,7 @@ def run_hil(
         handle.shutdown()
     timing = pacer.report()
     timing["deadline_misses"] = pace.misses
-    timing["miss_causes"] = dict(pace.causes)
+    timing["miss_causes"] = dict(pacer.causes)
     timing["period_us"] = loaded.dt_ns / 1e3
     rows = monitor.rows if monitor is not None else []
     arm = master.by_name[arm_name(loaded.spec)]

@@ -10,7 +10,10 @@ from 5 ms to 0.2 ms (the log's chunk writer thread must not hold the GIL across 
 measured, 2.4 ms stalls before), and applies CPU affinity, a real-time priority and
 ``mlockall`` where the system permits, saying what it got.  ``Pacer`` keeps its statistics in
 histograms (constant memory however long the run) and measures each step (``StepAccount``) so
-that a late one says why (``cause_of``).
+that a late one says why (``cause_of``).  What it reads of the machine (the clock, the sleep, the
+thread's accounting, the steal ticks) is a ``Machine``: the real one by default; the tests give it
+one whose clock they advance and whose stalls they inject, so that its arithmetic is tested
+exactly, whatever the load of the machine running them.
 """
 
 from __future__ import annotations
@@ -136,6 +139,26 @@ def spin_for(period_ns: int) -> int:
     return min(SPIN_NS, period_ns * 15 // 100)
 
 
+class Machine:
+    """What a pacer reads of the machine and does to it: the clock (``time.perf_counter_ns``), a
+    sleep, the loop thread's accounting (``StepAccount``) and the hypervisor's steal ticks."""
+
+    def now_ns(self) -> int:
+        return time.perf_counter_ns()
+
+    def sleep(self, seconds: float) -> None:
+        time.sleep(seconds)
+
+    def accounting(self) -> StepAccount:
+        return StepAccount()
+
+    def steal_ticks(self) -> int:
+        return steal_ticks()
+
+    def tick_ms(self) -> float:
+        return 1000 / os.sysconf("SC_CLK_TCK")
+
+
 @dataclass
 class Pacer:
     """Absolute deadlines; statistics in constant memory (histograms), and per step what the
@@ -149,6 +172,9 @@ class Pacer:
     steps: int = 0
     last_account: dict = field(default_factory=dict)
     first_starts: list = field(default_factory=list)  # the first 1000 starts (ns after t0), for tests and checks
+    machine: Machine = field(default_factory=Machine)
+    causes: dict = field(default_factory=dict)  # the deadline misses by measured cause (cause_of)
+    last_cause: str = ""  # the last miss's
 
     def __post_init__(self) -> None:
         if self.miss_ns <= 0:
@@ -162,25 +188,30 @@ class Pacer:
         self._jitter = _Histogram()
         self._late = _Histogram()
         self._misses = 0
+        self.causes = {}
         self._last_start: int | None = None
-        self._account = StepAccount()
-        self._steal = (steal_ticks(), 0)  # (ticks, step) read every STEAL_EVERY steps
-        self._tick_ms = 1000 / os.sysconf("SC_CLK_TCK")
-        self.t0_ns = time.perf_counter_ns() - first_step * self.period_ns  # last: the set-up is off the clock
+        machine = self.machine
+        self._account = machine.accounting()
+        self._steal = (machine.steal_ticks(), 0)  # (ticks, step) read every STEAL_EVERY steps
+        self._tick_ms = machine.tick_ms()
+        self.t0_ns = machine.now_ns() - first_step * self.period_ns  # last: the set-up is off the clock
 
     @property
     def starts(self) -> list:
         return self.first_starts
 
     def wait(self, k: int) -> int:
-        """Block until deadline k; returns how late the caller now is (ns, >= 0)."""
+        """Block until deadline k; returns how late the caller now is (ns, >= 0).  A start later
+        than ``miss_ns`` is a deadline miss: ``last_account`` says what the thread did since the
+        previous start, ``last_cause`` (and ``causes``, by cause) why it was late."""
         deadline = self.t0_ns + k * self.period_ns
-        clock = time.perf_counter_ns
+        machine = self.machine
+        clock = machine.now_ns
         entered = now = clock()
         self.overran = now > deadline  # the last step's work ran past this deadline (else: slept too long)
         ahead = deadline - now - self.spin_ns
         if ahead > 0:
-            time.sleep(ahead * 1e-9)
+            machine.sleep(ahead * 1e-9)
         now = clock()
         while now < deadline:
             now = clock()
@@ -191,10 +222,10 @@ class Pacer:
             self._jitter.add(abs(now - last - self.period_ns) / 1e3)
         self._late.add(late / 1e3)
         if k % STEAL_EVERY == 0:
-            self._steal = (steal_ticks(), k)
+            self._steal = (machine.steal_ticks(), k)
         if late > self.miss_ns:
             self._misses += 1
-            stolen = steal_ticks() - self._steal[0]  # over the last STEAL_EVERY steps at most
+            stolen = machine.steal_ticks() - self._steal[0]  # over the last STEAL_EVERY steps at most
             interval = now - (last if last is not None else deadline)
             compute = entered - last if last is not None else 0
             blocked = max(0, interval - cpu - delay)
@@ -209,6 +240,8 @@ class Pacer:
                 "steal_ms": stolen * self._tick_ms,
                 "steal_window_steps": k - self._steal[1],
             }
+            self.last_cause = cause_of(late / 1e3, self.period_ns / 1e3, self.last_account)
+            self.causes[self.last_cause] = self.causes.get(self.last_cause, 0) + 1
         if len(self.first_starts) < 1000:
             self.first_starts.append(now - self.t0_ns)
         self._last_start = now
@@ -234,8 +267,14 @@ class Pacer:
 
 
 def cause_of(late_us: float, period_us: float, account: dict) -> str:
-    """The measured cause of a late step, from its StepAccount (the largest share wins)."""
+    """The measured cause of a late step, from its StepAccount (the largest share wins).  A step
+    whose interval since the previous start was no longer than a period added nothing to its
+    lateness: it is an earlier step's, whose steps run back to back until they are on their
+    deadlines again (after a 40 ms stall, 19 of them at 2 ms), and it says so."""
     compute, cpu = account.get("compute_us", 0), account.get("cpu_us", 0)
+    interval = cpu + account.get("run_delay_us", 0) + account.get("blocked_us", 0)  # (>= the interval itself)
+    if account and interval <= period_us:
+        return "catching up (an earlier step's lateness)"
     if compute > period_us and cpu >= 0.5 * compute:
         return "overrun: the step's own work took longer than a period"
     if account.get("major_faults", 0):
