@@ -380,6 +380,40 @@ def planner_lib(tmp_path_factory):
     return lib
 
 
+def checkout_changes() -> set[str] | None:
+    """`git status --porcelain` of the checkout, a line a path (the ignored ones, runs/ and build/
+    among them, are not listed): None where this is no git checkout."""
+    try:
+        r = subprocess.run(["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return set(r.stdout.splitlines()) if r.returncode == 0 else None
+
+
+def pytest_sessionstart(session):
+    if not hasattr(session.config, "workerinput"):  # (the session's controller, not an xdist worker)
+        session.config._checkout_before = checkout_changes()
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """The suite leaves the checkout as it found it: whatever the tests and the guides' commands
+    write goes under runs/ (ignored) or a temporary folder, never beside the sources.  A path that
+    `git status` lists now and did not at the start fails the session, named."""
+    before = getattr(session.config, "_checkout_before", None)
+    if before is None:
+        return
+    after = checkout_changes() or set()
+    made = sorted(after - before)
+    if made:
+        session.config.get_terminal_writer().line(
+            "the test session changed the checkout (a test or a guide's command wrote beside the sources, "
+            "or someone edited meanwhile): " + "; ".join(made),
+            red=True,
+        )
+        if session.exitstatus == 0:
+            session.exitstatus = pytest.ExitCode.TESTS_FAILED
+
+
 # Tests that run only when asked for by their marker (pyproject.toml's markers say what each is):
 # pytest -m slow, pytest -m fuzz.  .ci/run runs the slow ones after the suite.
 ON_REQUEST = ("slow", "fuzz")

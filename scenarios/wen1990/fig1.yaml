@@ -1,7 +1,7 @@
 # Seed 001, Fig. 1: the effect of the proportional gain on joint 1's tracking.  Kp from the nominal
 # value to x2, x5 and x10 (motor side), Kv and Ki nominal: one sweep, four runs.
 #
-#   testbench sweep scenarios/wen1990/fig1.yaml -o runs/fig1 && testbench report runs/fig1 -o figures/fig1
+#   testbench sweep scenarios/wen1990/fig1.yaml -o runs/fig1 && testbench report runs/fig1 -o runs/figures/fig1
 #
 # The transient error falls as Kp grows: each run states the range of its own largest tracking
 # error (+-20 % of what this bench computes), and the four ranges do not overlap, so the sweep

@@ -1,7 +1,7 @@
 # Seed 001, Fig. 2: the effect of the integral gain.  Kp x10 (motor side), Ki from 0 (PD) to the
 # nominal value, x5 and x10: one sweep, four runs.
 #
-#   testbench sweep scenarios/wen1990/fig2.yaml -o runs/fig2 && testbench report runs/fig2 -o figures/fig2
+#   testbench sweep scenarios/wen1990/fig2.yaml -o runs/fig2 && testbench report runs/fig2 -o runs/figures/fig2
 #
 # - PD leaves the steady error of the gravity load over the joint-side Kp (Wen & Bayard [6]):
 #   e = q - q_d = -g(theta_f) / (Kp G^2), with g(theta_f) = (-14.062, -14.062, -2.719) N m on this
