@@ -128,6 +128,11 @@ SHORTENED = {
 SHARED = {WEN1990_SWEEP: "wen1990_sweep"}
 
 
+# What a page's commands make beside the sources on purpose: `testbench new controller my_pd` is the
+# user's new controller, their source to keep (as the README's my_first.yaml is theirs)
+MADE_ON_PURPOSE = {"docs/CONTROLLERS.md": ("my_pd",)}
+
+
 def _shortened(cmd: str, argv: list[str]) -> list[str]:
     for prefix, extra in SHORTENED.items():
         if cmd.startswith(prefix):
@@ -223,6 +228,11 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
                     failures.append(f"{cmd}\n  a traceback\n{r.stderr}")
     assert not failures, "\n\n".join(failures)
     assert all("vcan0" in c for c in skipped)
+    # What the commands left where they ran (a user's checkout): their outputs under runs/ only, no
+    # figures, keys or exports beside the sources.  (This test's own files: the blocks it saved.)
+    ours = {"scenarios", "build", "runs", "test_my_runs.py", "__pycache__", *MADE_ON_PURPOSE.get(page, ())}
+    left = sorted(p.name for p in scratch.iterdir() if p.name not in ours and not p.name.startswith("readme_"))
+    assert not left, f"{page}'s commands left {left} beside the checkout's sources (expected: under runs/)"
 
 
 @pytest.mark.parametrize("cmd", [pytest.param(c, marks=getattr(pytest.mark, f)) for c, f in SHARED.items()])
@@ -265,3 +275,56 @@ def test_every_decision_has_a_status_and_is_in_the_index():
         assert f"({f.name})" in index, f"{f.name} is not in docs/decisions/README.md"
         for other in re.findall(r"\((\d{4}-[a-z0-9-]+\.md)\)", text):
             assert (folder / other).is_file(), f"{f.name} links to {other}, which is not there"
+
+
+# The README's Table I: each row's label and the compare row it is (scenario name, controller)
+TABLE_I_ROWS = {
+    "analytic PD, unperturbed": ("allen2011-table1", "analytic_pd"),
+    "analytic PD, five 5000 N m impulses": ("allen2011-impulses", "analytic_pd"),
+    "Hermite-spline PD": ("allen2011-table1", "hermite_pd"),
+    "analytic PD about a moving setpoint (ours), unperturbed": ("allen2011-table1", "analytic_pd_ramp"),
+    "analytic PD about a moving setpoint (ours), five impulses": ("allen2011-impulses", "analytic_pd_ramp"),
+}
+
+
+def same_as_printed(quoted: str, printed: str) -> bool:
+    """A figure the README quotes is the one the command printed, to the digits printed; the last of
+    them may differ by one: the figures are means of floats that another machine's compiler or
+    libm may round a last bit differently, which moves a printed digit only across a rounding
+    boundary (never more than one unit of the last place)."""
+    from decimal import Decimal
+
+    places = len(printed.partition(".")[2])
+    if len(quoted.partition(".")[2]) != places:
+        return False
+    return abs(Decimal(quoted) - Decimal(printed)) <= Decimal(1).scaleb(-places)
+
+
+def test_the_readmes_table_i_is_what_its_quoted_command_prints(tmp_path_factory, built_fmus):
+    """The README's Table I rows (the seed's analytic PD with and without its impulses, the Hermite
+    PD, ours about a moving setpoint) are the output of the compare command it quotes beside them,
+    run here as quoted: every figure as printed (see same_as_printed), the seed's columns exactly,
+    and the exit code the README gives."""
+    text = README.read_text()
+    m = re.search(r"\(`(testbench compare [^`]+)` prints these rows, and exits (\d)", text)
+    assert m, "the README quotes the command its Table I comes from"
+    cmd, want = " ".join(m.group(1).split()), int(m.group(2))
+    table = text[text.index("| seed 000, Table I") : m.start()]
+    quoted = {}
+    for line in table.splitlines()[2:]:
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 4:
+            quoted[cells[0]] = cells[1:]
+    assert set(quoted) == set(TABLE_I_ROWS), sorted(quoted)
+    r = _run(shlex.split(cmd), scratch_folder(tmp_path_factory, "readme_table1"))
+    assert r.returncode == want, r.stdout + r.stderr
+    printed = {}
+    for line in r.stdout.splitlines()[1:]:
+        fields = line.split()
+        if len(fields) >= 4 and fields[0].startswith("allen2011-"):
+            printed[(fields[0], fields[1])] = fields[2:6] if fields[4][0].isdigit() else fields[2:4]
+    for label, key in TABLE_I_ROWS.items():
+        dq, dv, seed = quoted[label]
+        got = printed[key]
+        assert same_as_printed(dq, got[0]) and same_as_printed(dv, got[1]), (label, quoted[label], got)
+        assert seed == (", ".join(got[2:]) if len(got) == 4 else ""), (label, seed, got)
