@@ -405,7 +405,9 @@ def pytest_sessionfinish(session, exitstatus):
     after = checkout_changes() or set()
     made = sorted(after - before)
     if made:
-        session.config.get_terminal_writer().line(
+        writer = session.config.get_terminal_writer()
+        writer.line()
+        writer.line(
             "the test session changed the checkout (a test or a guide's command wrote beside the sources, "
             "or someone edited meanwhile): " + "; ".join(made),
             red=True,
