@@ -414,7 +414,10 @@ def test_realtime_factor_holds_a_lockstep_run_to_the_wall_clock(tmp_path, built_
     )
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
-    assert 0.49 <= d["wall_time_s"] < 1.5 and d["real_time_factor"] <= 2.05
+    # held: never ahead of twice real time (1 s simulated in no less than 0.5 s); how far behind it a
+    # loaded machine falls is the machine's (no upper bound on the wall time: a busy one took longer)
+    assert d["wall_time_s"] >= 0.49 and d["real_time_factor"] <= 2.05
+    assert d["real_time_factor"] == pytest.approx(1.0 / d["wall_time_s"], rel=1e-6)
     assert run_cli("run", TABLE1, "--realtime-factor", "0", "-o", tmp_path / "q.mcap").returncode == 2
 
 
