@@ -224,6 +224,12 @@ def me_only_fmu(tmp_path_factory) -> Path:
     return path
 
 
+# What a machine's load can make a real-time run count, each a safety event of its verdict: deadline
+# misses, a watchdog tripped by a stall past its periods, frames a stall piled up (bus_overload).
+# The rehearsals' tests hold a verdict to these counts, not the counts to a machine's speed.
+LOAD_EVENTS = ("deadline_miss", "watchdog", "bus_overload")
+
+
 def log_file(path) -> Path:
     """The file a run's log is in: its path once the run finished it, else the file the run is
     writing, or a killed run left, beside it (``<name>.<pid>.partial``, the newest)."""

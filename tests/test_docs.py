@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, WEN1990_SWEEP, run_cli_here
+from conftest import LOAD_EVENTS, ROOT, WEN1990_SWEEP, run_cli_here
 
 README = ROOT / "README.md"
 # the pages whose commands users copy: the README and the guides (docs/API.md's Python blocks are
@@ -157,6 +157,26 @@ def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
+def failed_on_the_machines_load(argv: list[str], r: subprocess.CompletedProcess) -> bool:
+    """A real-time command (rehearse, hil) whose verdict failed only on what a loaded machine makes
+    it count: deadline misses over their budget, and as unplanned safety reactions only deadline
+    misses, watchdog trips (a stall past the watchdog's periods) and bus overloads (frames a stall
+    piled up).  Any other failed check, or a run that did not end ok, is not the load's."""
+    if argv[1] not in ("rehearse", "hil") or r.returncode != 1 or "\nstatus ok;" not in "\n" + r.stdout:
+        return False
+    failed = [line[len("FAIL  ") :] for line in r.stdout.splitlines() if line.startswith("FAIL  ")]
+    for check in failed:
+        if check.startswith("events: deadline_miss"):
+            continue
+        unplanned = "no unplanned safety reaction"
+        if not check.startswith(unplanned):
+            return False
+        counted = check[len(unplanned) :].split("(expected", 1)[0].strip()
+        if not {part.rsplit(" x", 1)[0] for part in counted.split(", ")} <= set(LOAD_EVENTS):
+            return False
+    return bool(failed)
+
+
 def _expected_exit(note: str) -> int:
     return int(m.group(1)) if (m := re.search(r"\bexit (\d+)\b", note)) else 0
 
@@ -210,15 +230,10 @@ def test_every_command_and_block_of_a_page_runs_as_it_says(page, tmp_path_factor
                     continue  # (run and checked by test_the_shared_commands_run_as_their_pages_say)
                 r = _run(_shortened(cmd, argv), scratch)
                 ran += 1
-                if (
-                    r.returncode == 1
-                    and want == 0
-                    and "--realtime" in argv
-                    and r.stderr.strip().endswith("verdict FAIL (events: deadline_miss)")
-                ):
-                    # Wall-clock deadlines are this machine's load, not the code: as the README says,
-                    # the verdict then fails on them and on nothing else.
-                    print(f"{cmd}: missed more deadlines than its budget on this machine")
+                if want == 0 and failed_on_the_machines_load(argv, r):
+                    # Wall-clock deadlines are this machine's load, not the code: as docs/HIL.md says,
+                    # the verdict then fails on what the load made it count, and on nothing else.
+                    print(f"{cmd}: failed on what this machine's load made it count")
                     continue
                 if r.returncode != want:
                     failures.append(

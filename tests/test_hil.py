@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1, run_cli, run_cli_here
+from conftest import LOAD_EVENTS, ROOT, TABLE1, run_cli, run_cli_here
 from test_log import read_log
 
 from testbench import scenario
@@ -41,8 +41,6 @@ WATCHDOG_PERIODS = 25
 # in a 3 s rehearsal beside the suite and two busy processes): the verdict is held to its counts
 MISS_BUDGET = 500
 PERIOD = 0.002
-# what a machine's load can make a rehearsal count, each a safety event of its verdict
-LOAD_EVENTS = ("deadline_miss", "watchdog", "bus_overload")
 
 
 def assert_judged_by_its_counts(d: dict, returncode: int, budgets: dict[str, int]) -> None:
