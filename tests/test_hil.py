@@ -261,13 +261,14 @@ def test_sigterm_ends_the_hil_run_with_a_complete_log(built_fmus, short, server,
     assert 0 < int(tb["steps"]) < 1500
 
 
-# A node that floods the bus: it opens the bench's udp bus to the plant side's port, says so, and
+# A node that floods the bus: it opens the bench's udp bus on its port (a peer of the plant side's:
+# the udp bus drops a stranger's datagrams) to the plant side's, says so, and
 # once told (a line on stdin) sends bursts of 500 frames of an ID no DBC has, 50 ms apart, until
 # told again; it prints how many it sent.  A burst comes faster than the plant side reads its
 # socket, whatever the load: what one step then reads is over what a bus carries in ten.
 FLOOD = """
 import can, select, sys
-bus = can.Bus(interface="udp", channel="127.0.0.1:0", peers=sys.argv[1])
+bus = can.Bus(interface="udp", channel=sys.argv[1], peers=sys.argv[2])
 msg = can.Message(arbitration_id=0x7F0, data=bytes(8), is_extended_id=False)
 print("ready", flush=True)
 sys.stdin.readline()
@@ -282,10 +283,13 @@ print(n, flush=True)
 
 
 def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logged(built_fmus, short, tmp_path):
-    a, b = free_port(2), free_port(2)  # (SOCK_DGRAM) the node's and the plant side's ports
+    a, b, c = free_port(2), free_port(2), free_port(2)  # (SOCK_DGRAM) the node's, the plant side's, the flood's
     node = NodeProcess(node_command(scenario.load(short), f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}")).start()
     flood = subprocess.Popen(
-        [sys.executable, "-c", FLOOD, f"127.0.0.1:{b}"], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        [sys.executable, "-c", FLOOD, f"127.0.0.1:{c}", f"127.0.0.1:{b}"],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
     )
     hil = subprocess.Popen(
         [
@@ -295,7 +299,7 @@ def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logge
             "hil",
             str(short),
             "--bus",
-            f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}",
+            f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}+127.0.0.1:{c}",
             "--duration",
             "2.5",
             "-o",
