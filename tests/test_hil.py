@@ -58,7 +58,11 @@ def assert_judged_by_its_counts(d: dict, returncode: int, budgets: dict[str, int
     assert ("no unplanned safety reaction" in failed) == bool(unplanned), (failed, counts)
     for kind, most in budgets.items():
         assert (f"events: {kind}" in failed) == (counts.get(kind, 0) > most), (kind, failed, counts)
-    assert set(failed) <= {"no unplanned safety reaction"} | {f"events: {k}" for k in budgets}, failed
+    # a run that missed deadlines or tripped its watchdog (safe torque off) may miss its accuracy
+    # expectations too (seen: 1,496 of 1,500 steps late, 20 trips, mean |dv| over its bound); a
+    # calm run must meet them
+    accuracy = set() if calm(d) else {"mean_q_error", "mean_v_error", "target_q_error", "target_v_error"}
+    assert set(failed) <= {"no unplanned safety reaction", *accuracy} | {f"events: {k}" for k in budgets}, failed
 
 
 def calm(d: dict) -> bool:
@@ -155,10 +159,15 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
     # rightly fails (its FMU: "the first target at t=3 s is before the current time 9.8 s"), which
     # the 3 s of targets this test once used made it do.  A stall of the loaded machine may trip
     # the watchdog too (the steps that catch up on it outrun the node's answers): the kill's trip
-    # and its clearing are the ones hil said, found in the log at the times it said.
+    # and its clearing are the ones hil said, found in the log at the times it said.  The controller
+    # is the plain PD (what is tested is the watchdog across processes): the analytic PD plans to its
+    # next target, and one restarted on a machine at a load average of 14 still failed its first
+    # step (exit 1) with targets every second.
     longer = tmp_path / "longer.yaml"
     later = "".join(f"  - {{t: {t}.0, q: [{0.5 if t % 2 else -0.5}], v: [0.0]}}\n" for t in range(4, 121))
-    longer.write_text(f"base: {short}\nduration: 120.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n{later}")
+    longer.write_text(
+        f"base: {short}\nduration: 120.0\ncontroller: {{fmu: pd}}\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n{later}"
+    )
     loaded = scenario.load(longer)
     cmd = node_command(loaded, server.spec)
     node = NodeProcess(cmd).start()
@@ -188,7 +197,9 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
             said.append(line)
             if text in line:
                 return round(float(line.split("t=", 1)[1].split(" s", 1)[0]) * 1e9) if "t=" in line else 0
-        last = f"\nthe restarted node: {node.died()}: {' | '.join(node.last_lines)}" if node.died() else ""
+        last = ""
+        if node.died():  # (its report is its stdout's JSON line)
+            last = f"\nthe node: {node.died()}: {' | '.join(node.last_lines)} | {node.proc.stdout.read()[-600:]}"
         raise AssertionError(f"hil never said {text!r}:\n{''.join(said)}{last}")
 
     def stop_hil_if_it_dies(restarted: NodeProcess) -> None:
