@@ -775,17 +775,6 @@ def secoc_config(loaded: LoadedScenario) -> SecocConfig | None:
     return SecocConfig(key, path, tuple(sec.messages), sec.mac_bits, sec.freshness_bits, sec.trip_bits, sec.trip)
 
 
-def refuse_secoc(loaded: LoadedScenario) -> None:
-    """A rehearsal's or hardware-in-the-loop run's processes do not agree a trip counter yet, and
-    its nodes send through codecs of their own: secured frames there are refused, not faked."""
-    if loaded.spec.can.secoc is not None:
-        raise loaded.error(
-            ("can", "secoc"),
-            "secured frames run in testbench run and sweep; a rehearsal or hardware-in-the-loop run does not "
-            "secure its nodes' frames yet",
-        )
-
-
 def can_network(loaded: LoadedScenario) -> CanNetwork:
     config = can_config(loaded)
     try:

@@ -412,3 +412,14 @@ class FrameCodec:
         fn = namespace[name]
         fn.source = source
         return fn
+
+
+def frame_codec(message, secoc: SecocConfig | None = None, can_fd: bool = False) -> FrameCodec:
+    """The codec of a DBC message, secured (SecOC) if can.secoc names it (``can_fd``: the bus runs
+    CAN FD); BadInput naming the frame when its trailer does not fit."""
+    from .secoc import secures
+
+    codec = FrameCodec(message)
+    if secoc is not None and secures(secoc, message.name):
+        codec.secure(secoc, can_fd)
+    return codec

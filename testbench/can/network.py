@@ -38,7 +38,7 @@ import can
 
 from ..errors import BadInput
 from .budget import BitBudget, budget_fits, close_budgets
-from .codec import FrameCodec
+from .codec import FrameCodec, frame_codec
 
 # (the network's settings, imported from here as before)
 from .config import CanConfig, Fault, load_dbc
@@ -48,7 +48,7 @@ from .lockstep import LockstepBus
 from .lsbus_node import Attachment, LsBusNode
 from .node import CanNode, ReceivedFrame, SentFrame
 from .schedule import FD_LENGTHS, BusSchedule, Stream, analyse, frame_bits
-from .secoc import next_trip
+from .secoc import next_trip, secures
 from .shared import SharedBus, drainer
 
 __all__ = ["CanConfig", "CanNetwork", "Fault", "frame_bits", "load_dbc"]
@@ -220,11 +220,9 @@ class CanNetwork:
     def codec_of(self, message) -> FrameCodec:
         """The codec of a DBC message as this network sends it: secured (SecOC) if can.secoc
         names it.  BadInput naming the frame when its trailer does not fit."""
-        codec = FrameCodec(message)
-        sec = self.config.secoc
-        if sec is not None and any(fnmatch.fnmatchcase(message.name, p) for p in sec.messages):
-            codec.secure(self.secoc_session(), self.config.data_bitrate is not None)
-        return codec
+        if not secures(self.config.secoc, message.name):
+            return FrameCodec(message)
+        return frame_codec(message, self.secoc_session(), self.config.data_bitrate is not None)
 
     def secoc_session(self):
         """can.secoc with this run's trip counter: the scenario's, else the key's state file's

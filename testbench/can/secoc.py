@@ -29,6 +29,7 @@ the frame can have (a CAN FD length above 8 bytes).
 from __future__ import annotations
 
 import fcntl
+import fnmatch
 import hashlib
 import hmac
 import os
@@ -73,6 +74,14 @@ def load_key(path: Path) -> bytes:
 def next_trip(state: Path) -> int:
     """The trip counter of a new run: the state file's value plus one, written back (under a lock:
     two runs started together get two trips).  BadInput naming the file when it cannot be kept."""
+    return claim_trip(state, None)
+
+
+def claim_trip(state: Path, trip: int | None, who: str = "") -> int:
+    """The state file's next trip (``trip`` None), or ``trip`` itself if it is above every trip the
+    file has recorded; either way written back under a lock, so that no trip is taken twice from
+    one state file, whoever chose it.  BadInput naming the file for a trip not above its record
+    (``who``: what asked, for the message), or a file that cannot be kept."""
     state = Path(state)
     try:
         fd = os.open(state, os.O_RDWR | os.O_CREAT, 0o600)
@@ -85,7 +94,13 @@ def next_trip(state: Path) -> int:
         text = os.read(fd, 64).decode("ascii", "replace").strip()
         if text and not text.isdigit():
             raise BadInput(f"{state}: SecOC trip counter: expected a decimal integer, got {text[:20]!r}")
-        trip = int(text or 0) + 1
+        last = int(text or 0)
+        if trip is not None and trip <= last:
+            raise BadInput(
+                f"{state}: can.secoc.trip={trip}{who}: trip {last} or an earlier one was already run with this key, "
+                f"and that run's recorded frames would verify again; give a trip above {last}, e.g. {last + 1}"
+            )
+        trip = last + 1 if trip is None else trip
         if trip >= 1 << 32:
             raise BadInput(f"{state}: SecOC trip counter: exhausted (2**32 trips): a new key is due")
         os.lseek(fd, 0, os.SEEK_SET)
@@ -95,6 +110,11 @@ def next_trip(state: Path) -> int:
         return trip
     finally:
         os.close(fd)
+
+
+def secures(cfg: SecocConfig | None, name: str) -> bool:
+    """Whether can.secoc secures the frame ``name`` (its messages: names or globs)."""
+    return cfg is not None and any(fnmatch.fnmatchcase(name, p) for p in cfg.messages)
 
 
 @dataclass(frozen=True)
@@ -113,7 +133,15 @@ class SecocConfig:
 
     @property
     def state_path(self) -> Path:
+        """The key holder's record of its trips (the simulation's and the plant side's)."""
         return self.key_path.with_name(self.key_path.name + ".trip")
+
+    def node_state_path(self, node: str) -> Path:
+        """A node process's record of the trips it ran (``testbench node``: its components'
+        names), beside the key: a node's trip comes from its command line and must be new to it
+        too, so that a node restarted with a spent trip does not take that run's frames again."""
+        safe = re.sub(r"[^A-Za-z0-9_.-]", "-", node)[:100]
+        return self.key_path.with_name(f"{self.key_path.name}.trip.{safe}")
 
 
 def wire_length(authentic: int, trailer: int, fd: bool) -> int:

@@ -60,6 +60,8 @@ def cmd_node(args) -> int:
             {**c.signals, **signals},
             Path(args.log) if args.log else None,
             name=c.name,
+            secoc=c.secoc,
+            can_fd=c.can_fd,
         )
     else:
         if args.set:

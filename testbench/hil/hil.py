@@ -22,13 +22,12 @@ from __future__ import annotations
 
 import sys
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import can
 
-from ..build import build_master, can_config, refuse_secoc
-from ..can.codec import FrameCodec
+from ..build import build_master, can_config
 from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..execution import EventList, run_info, run_inputs, run_logger
@@ -39,6 +38,7 @@ from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus
 from .foreign import ForeignDatagrams
+from .trip import plant_trip
 
 
 @dataclass
@@ -115,6 +115,7 @@ class PaceToWallClock:
                 what = ", ".join(silent[:6]) if silent else f"frame of {', '.join(unheard)}"
                 raise RunFailed(
                     f"no controller node answered on the bus within {self.startup_s:.0f} s (no valid {what})"
+                    + self._secoc_hint()
                 )
             for o in self.master.observers:  # (a node process that died while starting says so now)
                 check = getattr(o, "startup_check", None)
@@ -131,6 +132,22 @@ class PaceToWallClock:
         self.master.emit("controller_ready", {"waited_s": round(waited, 3)}, t0_ns)
         # progress for the one watching (and the signal a script can wait on): the run is now paced
         print(f"testbench: controller ready after {waited:.2f} s; running in real time", file=sys.stderr, flush=True)
+
+    def _secoc_hint(self) -> str:
+        """Why a secured bus stayed silent, for the startup failure: the frames rejected as mac
+        (another key) or freshness (another trip, a replay), else what a node with another key
+        does (it rejects this side's frames and never answers)."""
+        if self.network.config.secoc is None:
+            return ""
+        rejected = {k: n for k, n in self.network.summary()["errors"].items() if k.endswith(("/mac", "/freshness"))}
+        if rejected:
+            said = ", ".join(f"{k} x{n}" for k, n in sorted(rejected.items())[:6])
+            return f"; secured frames rejected: {said} (mac: another key; freshness: another trip or a replay)"
+        trip = self.network.config.secoc.trip
+        return (
+            f"; secured frames (can.secoc, trip {trip}): a node with another key or another trip rejects this "
+            f"side's frames and never answers (see its errors)"
+        )
 
     def before_step(self, t_ns: int, h_ns: int) -> None:
         k = (t_ns - self.master.t0_ns) // h_ns
@@ -169,9 +186,10 @@ class SyncSender:
     def __init__(self, network: CanNetwork, handle, bitrate: int) -> None:
         self.network = network
         self.handle = handle
-        self.codec = FrameCodec(network.db.get_message_by_name("SYNC"))
+        self.codec = network.codec_of(network.db.get_message_by_name("SYNC"))  # (secured if can.secoc names it)
         self.encode = self.codec.compile_encoder({"t_sync": 0})
         self.counter = 0
+        self.fv = 0  # SecOC's message counter of a secured SYNC
         self.late = 0
         self.bitrate = bitrate
         self.overloads = 0
@@ -219,13 +237,19 @@ class SyncSender:
     def send(self, t_ns: int) -> None:
         data, _ = self.encode([t_ns * 1e-9], self.counter)
         self.counter = (self.counter + 1) & 15
+        codec = self.codec
+        if codec.secured is not None:
+            data = codec.secured.protect(data, self.fv)
+            self.fv += 1
         msg = can.Message(
-            arbitration_id=self.codec.frame_id,
+            arbitration_id=codec.frame_id,
             data=data,
-            is_extended_id=False,
-            dlc=8,
+            is_extended_id=codec.is_extended_id,
+            dlc=codec.wire_dlc,
             timestamp=t_ns * 1e-9,
             is_rx=False,
+            is_fd=codec.is_fd,
+            bitrate_switch=codec.is_fd,
         )
         self.handle.send(msg)
         self.network.frames.append((msg, "can0", "plant"))
@@ -279,11 +303,13 @@ def run_hil(
     observers=(),
     live=None,
     remote: tuple[str, ...] | None = None,
+    secoc_trip: int | None = None,
 ) -> HilResult:
     """remote: the components the nodes on the bus run (default: remote_groups' default: the
     shorthand's controller, a system's ecu: components); observers: more master observers (the
     rehearsal's watch on its nodes); live: a testbench.viz.live.LiveServer serving the log's
-    records while the run goes."""
+    records while the run goes; secoc_trip: the run's SecOC trip, already taken (rehearse hands
+    it to its nodes), else taken here (trip.plant_trip)."""
     from .groups import remote_groups
 
     if remote is None:
@@ -291,8 +317,15 @@ def run_hil(
     spec = loaded.spec
     if spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: hardware in the loop needs the CAN bus (remove bus: none)")
-    refuse_secoc(loaded)
     config = can_config(loaded)
+    if config.secoc is not None:  # (before the bus opens: a spent trip is bad input)
+        if secoc_trip is not None:
+            config.secoc = replace(config.secoc, trip=secoc_trip)
+        else:
+            try:
+                config.secoc = plant_trip(config.secoc)
+            except BadInput as e:
+                raise loaded.error(("can", "secoc", "trip"), str(e)) from None
     try:
         db = load_dbc(config.dbc)
     except BadInput as e:

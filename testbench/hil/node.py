@@ -27,9 +27,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..build import OPTIONAL_INPUTS, can_config, component_fmu, load_model, refuse_secoc
-from ..can.codec import FrameCodec, ReceiverState
+from ..build import OPTIONAL_INPUTS, can_config, component_fmu, load_model
+from ..can.codec import FrameCodec, ReceiverState, frame_codec
 from ..can.network import load_dbc
+from ..can.secoc import MAC, SecocConfig
 from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, Interrupted, RunFailed
@@ -38,8 +39,35 @@ from ..scenario import arm_name
 from .busspec import open_bus
 from .foreign import ForeignDatagrams
 from .nodelog import NodeLog
+from .trip import node_trip
 
 SYNC = "SYNC"
+REJECTED = {1: "checksum", 2: "repeated", 3: "range", 4: "mac", 5: "freshness"}  # a receiver's codes
+
+
+class SyncReader:
+    """The plant side's SYNC frames read: their length, checksum and, secured (can.secoc names
+    SYNC), their freshness and MAC checked before the time is believed."""
+
+    def __init__(self, codec: FrameCodec) -> None:
+        self.codec = codec
+        self.decode = codec.compile_decoder(["t_sync"])
+        self.fv_last = -1  # SecOC: the last accepted message counter
+
+    def read(self, data) -> tuple[str, float]:
+        """("", the SYNC's time in s), or (the error, 0.0): checksum (a wrong length too), mac or
+        freshness."""
+        codec = self.codec
+        if len(data) != codec.wire_dlc:
+            return "checksum", 0.0
+        if codec.secured is not None:
+            code, fv = codec.secured.verify(data, self.fv_last)
+            if code:
+                return ("mac" if code == MAC else "freshness"), 0.0
+            self.fv_last = fv
+            data = data[: codec.dlc]
+        (t_sync,), _, ok, _ = self.decode(data)
+        return ("", t_sync) if ok else ("checksum", 0.0)
 
 
 @dataclass
@@ -59,6 +87,11 @@ class _Stop(Exception):
     pass
 
 
+class _SecuredRunOver(Exception):
+    """A node of secured frames served its run: its trip was that run's (trip.py), and the next
+    run's receivers, their message counters new, would take that run's frames again."""
+
+
 class ControllerNode:
     def __init__(
         self,
@@ -70,7 +103,11 @@ class ControllerNode:
         signals: dict[str, str] | None = None,
         log: Path | None = None,
         name: str = "controller",
+        secoc: SecocConfig | None = None,
+        can_fd: bool = False,
     ) -> None:
+        """secoc: can.secoc with the run's trip (its frames secured as the plant side's are);
+        can_fd: the bus runs CAN FD (a secured frame past 8 bytes goes as CAN FD)."""
         if not period_s > 0:
             raise BadInput(f"--period must be > 0 s, got {period_s}")
         self.period_ns = round(period_s * 1e9)
@@ -82,6 +119,7 @@ class ControllerNode:
         self.outputs = np.zeros(total_size(self.fmu.outputs))
         self.fmu.bind(self.inputs, self.outputs)
         self.signals = dict(signals or {})
+        self.secoc, self.can_fd = secoc, can_fd
         self._map(self.signals)
         self.log_path = Path(log) if log is not None else None
         self._reads = {"the FMU": Path(fmu_path), "the DBC": Path(dbc)}
@@ -142,7 +180,7 @@ class ControllerNode:
         optional = {k for k, name in enumerate(self._element_names()) if name.split("[")[0] in OPTIONAL_INPUTS}
         self.required: set[int] = set()  # the frames the node must have heard before it controls
         for frame, pairs in routes.items():
-            codec = FrameCodec(self.db.get_message_by_name(frame))
+            codec = self._codec(frame)
             state = ReceiverState()
             accept = codec.compile_receiver([s for s, _ in pairs], [i for _, i in pairs], self.inputs, state)
             self.rx[codec.frame_id] = (codec, accept, state)
@@ -163,8 +201,8 @@ class ControllerNode:
             by_frame.setdefault(frame, {})[sig] = idx
         self.tx_frames = []
         for frame, sources in by_frame.items():
-            codec = FrameCodec(self.db.get_message_by_name(frame))
-            self.tx_frames.append([codec, codec.compile_encoder(sources), 0])
+            codec = self._codec(frame)
+            self.tx_frames.append([codec, codec.compile_encoder(sources), 0, 0])  # (E2E counter, SecOC's)
         if not self.tx_frames:
             raise BadInput(
                 f"{self.fmu.path.name}: none of its outputs is a signal of the DBC (looked for "
@@ -174,9 +212,12 @@ class ControllerNode:
             sync = self.db.get_message_by_name(SYNC)
         except KeyError:
             raise BadInput(f"the DBC has no {SYNC} frame: the node steps on it") from None
-        self.sync_codec = FrameCodec(sync)
-        self.sync_decode = self.sync_codec.compile_decoder(["t_sync"])
-        self.sync_state = -1
+        self.sync_codec = self._codec(sync.name)
+        self.sync = SyncReader(self.sync_codec)
+
+    def _codec(self, frame: str) -> FrameCodec:
+        """A frame's codec, secured if can.secoc names it (as the plant side's network has it)."""
+        return frame_codec(self.db.get_message_by_name(frame), self.secoc, self.can_fd)
 
     def _element_names(self) -> list[str]:
         return [f"{p.name}[{j + 1}]" for p in self.fmu.inputs for j in range(p.size)]
@@ -222,6 +263,12 @@ class ControllerNode:
         """The plant side's run is over: said, logged, and the node made ready for the next."""
         self._ended = f"run {self.result.runs} ended at t={self.t_ns * 1e-9:.3f} s ({why})"
         self._event("run_ended", {"run": self.result.runs, "steps": self.result.steps - self._steps_before})
+        if self.secoc is not None:
+            say(
+                f"{self._ended}; its SecOC trip {self.secoc.trip} is spent: a node of secured frames serves "
+                f"one run (start it again with the next run's trip)"
+            )
+            raise _SecuredRunOver(f"{self._ended}; a node of secured frames serves one run")
         say(f"{self._ended}; serving the next run on {self.bus_spec}")
         self._next_run()
 
@@ -284,9 +331,9 @@ class ControllerNode:
                 if self.log is not None:
                     self.log.frame(self.t_ns, msg, "bus")
                 if ident == self.sync_codec.frame_id:
-                    (t_sync,), _cnt, ok, _ = self.sync_decode(msg.data)
-                    if not ok or len(msg.data) != self.sync_codec.dlc:
-                        self._error(SYNC, "checksum")
+                    error, t_sync = self.sync.read(msg.data)
+                    if error:
+                        self._error(SYNC, error)
                         continue
                     last_sync_wall = time.monotonic()
                     paused, timeout_logged = timeout_logged, False
@@ -319,19 +366,24 @@ class ControllerNode:
                     self.result.steps += 1
                     vals = self.outputs.tolist()
                     for sent in self.tx_frames:
-                        codec, encode, counter = sent
+                        codec, encode, counter, fv = sent
                         try:
                             data, _ = encode(vals, counter)
                         except (ValueError, OverflowError):
                             self._error(codec.name, "nonfinite")
                             continue
                         sent[2] = (counter + 1) & (codec.counter.mask if codec.counter else 0)
+                        if codec.secured is not None:
+                            data = codec.secured.protect(data, fv)
+                            sent[3] = fv + 1
                         out = message(
                             arbitration_id=codec.frame_id,
                             data=data,
                             is_extended_id=codec.is_extended_id,
-                            dlc=codec.dlc,
+                            dlc=codec.wire_dlc,
                             timestamp=t_ns * 1e-9,
+                            is_fd=codec.is_fd,
+                            bitrate_switch=codec.is_fd,
                         )
                         bus.send(out)
                         self.result.sent += 1
@@ -344,7 +396,7 @@ class ControllerNode:
                 if entry is None:
                     continue
                 codec, accept, state = entry
-                if len(msg.data) != codec.dlc:
+                if len(msg.data) != codec.wire_dlc:
                     self._error(codec.name, "dlc", dlc=len(msg.data))
                     continue
                 lost = state.lost
@@ -353,11 +405,13 @@ class ControllerNode:
                     self.result.lost += state.lost - lost
                     self._error(codec.name, "counter", lost=state.lost - lost)
                 if code:
-                    self._error(codec.name, {1: "checksum", 2: "repeated", 3: "range"}[code])
+                    self._error(codec.name, REJECTED[code])
                     continue
                 valid.add(ident)
         except _Stop:
             pass
+        except _SecuredRunOver as e:
+            stop["why"] = str(e)
         except RunFailed as e:
             self.result.status, self.result.reason = "failed", str(e)
             self._event("failure", {"reason": str(e)})
@@ -399,6 +453,8 @@ class ComponentNode:
     period_s: float
     dbc: Path
     signals: dict[str, str]
+    secoc: SecocConfig | None = None  # can.secoc with the run's trip (the plant side's: trip.py)
+    can_fd: bool = False  # the bus runs CAN FD (can.data_bitrate)
 
 
 def component_node(loaded, name: str) -> ComponentNode:
@@ -419,8 +475,20 @@ def component_node(loaded, name: str) -> ComponentNode:
     prefix = f"{name}."
     signals = {k[len(prefix) :]: v for k, v in loaded.spec.can.signals.items() if k.startswith(prefix)}
     period = float(c.period) if c.period is not None else float(loaded.spec.dt)
-    refuse_secoc(loaded)
-    return ComponentNode(name, path, dict(c.params), period, can_config(loaded).dbc, signals)
+    config = can_config(loaded)
+    secoc = _node_secoc(loaded, config.secoc, name)
+    can_fd = config.data_bitrate is not None
+    return ComponentNode(name, path, dict(c.params), period, config.dbc, signals, secoc, can_fd)
+
+
+def _node_secoc(loaded, secoc: SecocConfig | None, node: str) -> SecocConfig | None:
+    """can.secoc with the node's trip (trip.node_trip), the error at can.secoc.trip."""
+    if secoc is None:
+        return None
+    try:
+        return node_trip(secoc, node)
+    except BadInput as e:
+        raise loaded.error(("can", "secoc", "trip"), str(e)) from None
 
 
 class StepOnSync:
@@ -438,7 +506,7 @@ class StepOnSync:
         self.network = network
         self.codec = codec
         self.end = None if duration_s is None else time.monotonic() + duration_s  # wall clock
-        self.decode = codec.compile_decoder(["t_sync"])
+        self.reader = SyncReader(codec)
         self.latest = -1  # ns: the latest SYNC's time
         self.bad = 0
 
@@ -455,10 +523,10 @@ class StepOnSync:
         q = self.queue
         while q:
             msg = q.popleft()
-            (t_sync,), _, ok, _ = self.decode(msg.data)
-            if not ok or len(msg.data) != self.codec.dlc:
+            error, t_sync = self.reader.read(msg.data)
+            if error:
                 self.bad += 1
-                self.network.error_key(("node", SYNC, "checksum"), "can_error", {"error": "checksum", "frame": SYNC})
+                self.network.error_key(("node", SYNC, error), "can_error", {"error": error, "frame": SYNC})
                 continue
             self.latest = max(self.latest, round(t_sync * 1e6) * 1000)  # (the SYNC carries microseconds)
 
@@ -521,14 +589,14 @@ def run_system_node(
     from ..log.logger import McapLogger
     from .pacing import end_realtime, realtime
 
-    refuse_secoc(loaded)
     config = can_config(loaded)
+    config.secoc = _node_secoc(loaded, config.secoc, "+".join(names))
     try:
         db = load_dbc(config.dbc)
     except BadInput as e:
         raise loaded.error(("can", "dbc"), str(e)) from None
     try:
-        sync = FrameCodec(db.get_message_by_name(SYNC))
+        sync_message = db.get_message_by_name(SYNC)
     except KeyError:
         raise loaded.error(
             ("can", "dbc"),
@@ -545,6 +613,7 @@ def run_system_node(
         master, _, _ = build_master(loaded, network=network, only=tuple(names))
         for f in fmu_components(master):  # (as a run does: a binary that does not load is bad input,
             f.load()  # and an isolated FMU's process is up before the node says it is ready)
+        sync = network.codec_of(sync_message)  # (secured if can.secoc names it)
         master.manipulators.append(StepOnSync(network, sync, duration_s))
         events = EventList()
         master.observers += [ForeignDatagrams(handle), events]

@@ -128,10 +128,12 @@ def node_command(
     log: Path | None = None,
     realtime: bool = False,
     components: tuple[str, ...] = ("controller",),
+    secoc_trip: int | None = None,
 ) -> list[str]:
     """The ``testbench node`` command line for components of the scenario (the shorthand's
     controller by default): the scenario itself and its overrides, so the node takes the FMUs,
-    parameters and periods the scenario gives them."""
+    parameters and periods the scenario gives them, and the run's SecOC trip (the plant side's:
+    trip.py)."""
     cmd = [
         sys.executable,
         "-m",
@@ -147,6 +149,8 @@ def node_command(
         cmd += ["--period", repr(loaded.spec.dt)]
     for override in loaded.overrides:
         cmd += ["--set", override]
+    if secoc_trip is not None:  # (after the overrides: the run's trip is the one taken)
+        cmd += ["--set", f"can.secoc.trip={secoc_trip}"]
     if log is not None:
         cmd += ["--log", str(log)]
     if realtime:
@@ -345,12 +349,10 @@ def rehearse(
 
     if loaded.spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: a rehearsal needs the CAN bus (remove bus: none)")
-    from ..build import refuse_secoc
-
-    refuse_secoc(loaded)  # (before any node process starts)
     if transport not in TRANSPORTS:
         raise BadInput(f"--transport {transport}: expected one of {', '.join(TRANSPORTS)}")
     groups = remote_groups(loaded, remote)
+    trip = _secoc_trip(loaded)  # (taken once, before any node process starts, and handed to them)
     names = ["controller" if g == ("controller",) else "+".join(g) for g in groups]
     with UdpMesh(len(groups)) if transport == "udp" else RemoteServer() as server:
         nodes = []
@@ -363,7 +365,8 @@ def rehearse(
                     if len(groups) == 1
                     else node_log.with_name(f"{node_log.stem}-{names[i].replace('+', '-')}{node_log.suffix}")
                 )
-                nodes.append(NodeProcess(node_command(loaded, server.node_spec(i), own_log, realtime, g)).launch())
+                cmd = node_command(loaded, server.node_spec(i), own_log, realtime, g, trip)
+                nodes.append(NodeProcess(cmd).launch())
             for node in nodes:
                 node.wait_ready()
             server_pids = [server.proc.pid] if server.proc is not None else []
@@ -378,6 +381,7 @@ def rehearse(
                 observers=[NodeWatch(nodes, names, None if loaded.shorthand else loaded.n_steps * loaded.dt_ns)],
                 live=live,
                 remote=tuple(n for g in groups for n in g),
+                secoc_trip=trip,
             )
             if not loaded.shorthand and result.status.status == "ok" and result.status.steps == loaded.n_steps:
                 for node in nodes:  # a system's nodes end with the scenario's last step: let them
@@ -390,3 +394,17 @@ def rehearse(
     result.node_exit = next((c for c in codes if c), codes[0] if codes else None)
     result.nodes = dict(zip(names, codes, strict=True))
     return result
+
+
+def _secoc_trip(loaded: LoadedScenario) -> int | None:
+    """The rehearsal's SecOC trip, the plant side's (trip.plant_trip), None without can.secoc."""
+    from ..build import secoc_config
+    from .trip import plant_trip
+
+    secoc = secoc_config(loaded)
+    if secoc is None:
+        return None
+    try:
+        return plant_trip(secoc).trip
+    except BadInput as e:
+        raise loaded.error(("can", "secoc", "trip"), str(e)) from None
