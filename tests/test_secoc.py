@@ -437,10 +437,3 @@ def test_an_ecu_variant_secures_its_frames_and_rejects_sensor_frames_replayed_fr
     # every one rejected but the last, stamped at the run's end, which no later step of the ECU reads
     assert attacked["ecu_rx_freshness"] == len(sensors) - 1 and attacked["ecu_rx_mac"] == 0
     assert attacked["ecu_rx_frames"] == counts["ecu_rx_frames"]
-
-
-@pytest.mark.parametrize("command", [["rehearse"], ["hil", "--bus", "udp:127.0.0.1:9,peers=127.0.0.1:9"]])
-def test_a_rehearsal_or_hil_run_with_secured_frames_is_refused_before_it_starts(secured, command):
-    r = run_cli(command[0], secured / "secured.yaml", *command[1:])
-    assert r.returncode == 2, r.stderr
-    assert "can.secoc" in r.stderr and "does not secure its nodes' frames yet" in r.stderr

@@ -24,8 +24,11 @@ from testbench.hil.busspec import LOOPBACK
 from testbench.hil.rehearse import NodeProcess, free_port, node_command
 
 KEY = ROOT / "tests" / "data" / "secoc" / "bench.key"
-WATCHDOG_PERIODS = 25  # (as tests/test_hil.py: stalls of this shared machine must not trip it)
-MISS_BUDGET = 500
+# what these tests are about is not the machine's timing: a stall of this shared machine must
+# neither trip the watchdog nor spend the deadline misses' budget (tests/test_hil.py tests those)
+WATCHDOG_PERIODS = 500
+MISS_BUDGET = 1_000_000
+REPLAY_GAP_S = 0.005  # between two replayed frames: well within the bus's capacity (no overload)
 
 
 @pytest.fixture(scope="module")
@@ -82,7 +85,8 @@ def test_a_secured_rehearsal_runs_its_trip_taken_once_and_handed_to_its_node(ear
 
 class Replayer:
     """A third node on the bus (a listed peer of both, as any device on a CAN bus may send): it
-    sends the recorded frames, in a loop, to the plant side and the node until stopped."""
+    sends the recorded frames, in a loop, to the plant side and the node until stopped, one each
+    REPLAY_GAP_S (a flood would be a bus overload, another safety reaction)."""
 
     def __init__(self, port: int, peers: list[int], frames: list[tuple[int, bytes]]) -> None:
         self.bus = can.Bus(
@@ -96,7 +100,7 @@ class Replayer:
     def _run(self) -> None:
         while not self.done.is_set():
             for ident, data in self.frames:
-                if self.done.wait(0.0005):
+                if self.done.wait(REPLAY_GAP_S):
                     break
                 msg = can.Message(arbitration_id=ident, data=data, is_extended_id=False, is_fd=len(data) > 8)
                 self.bus.send(msg)
@@ -163,7 +167,7 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
     trip = _new_trip(secured)
     assert trip > old_trip
     r, node = _pair(secured, tmp_path, trip, replay=recorded)
-    assert r.returncode == 0, r.stderr
+    assert r.returncode == 0, r.stdout + r.stderr
     report = json.loads(r.stdout)
     assert report["verdict"] == "pass" and report["status"] == "ok"
     errors = report["frames"]["errors"]
@@ -182,8 +186,11 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
 def test_a_node_with_another_key_is_rejected_as_mac_and_the_run_fails_saying_why(built_fmus, secured, tmp_path):
     trip = _new_trip(secured, "other.key")
     r, node = _pair(secured, tmp_path, trip, node_sets=["can.secoc.key=other.key"])
-    assert r.returncode == 1, r.stderr
-    assert "no controller node answered" in r.stderr and "secured frames" in r.stderr
+    assert r.returncode == 1, r.stdout + r.stderr
+    report = json.loads(r.stdout)
+    assert report["status"] == "failed" and report["verdict"] == "fail"
+    assert "no controller node answered" in report["reason"]
+    assert "a node with another key or another trip rejects this side's frames" in report["reason"]
     # the node heard the plant side's frames and took none: each failed its MAC
     assert node["steps"] == 0 and node["errors"].get("SENSOR_1/mac", 0) > 0, node
     assert not [k for k in node["errors"] if k.endswith("/freshness")], node

@@ -129,6 +129,7 @@ class PaceToWallClock:
             for n in nodes:
                 n.receive(t0_ns)
         waited = time.monotonic() - start
+        self.sync.off_the_clock()
         self.master.emit("controller_ready", {"waited_s": round(waited, 3)}, t0_ns)
         # progress for the one watching (and the signal a script can wait on): the run is now paced
         print(f"testbench: controller ready after {waited:.2f} s; running in real time", file=sys.stderr, flush=True)
@@ -203,6 +204,14 @@ class SyncSender:
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
         self.seen = dict(shared.bits)
         self.windows: dict[str, tuple[deque[float], list[float]]] = {b: (deque(), [0.0]) for b in shared.bits}
+
+    def off_the_clock(self) -> None:
+        """What the buses carried until now is no step's load: the frames heard while waiting for
+        the controller (seconds of them when a node is slow to start, or a third node sends all
+        along) would otherwise all count against step 0's one period."""
+        shared = self.network.shared
+        assert shared is not None  # (a real-time run: the network sits on its shared bus)
+        self.seen = dict(shared.bits)
 
     def sample(self, t_ns: int) -> None:
         # what each bus carried (every frame's bits, CAN FD's data phase at its rate) over the
