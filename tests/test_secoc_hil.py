@@ -2,7 +2,8 @@
 ``udp`` bus, its trip taken once by the plant side and handed to the node; frames recorded in an
 earlier rehearsal replayed by a third node on the bus into a new run, rejected as ``freshness`` on
 both sides with the run passing; a node with another key rejected as ``mac`` and the run failing
-saying why; spent or missing trips refused.  Real processes, short runs, nothing timed."""
+saying why; spent or missing trips refused; a system's node processes (masters over the same
+network) secured on the plant side's trip.  Real processes, short runs, nothing timed."""
 
 from __future__ import annotations
 
@@ -209,3 +210,39 @@ def test_a_spent_trip_or_none_on_a_node_is_refused_before_anything_runs(earlier,
     node_spent = _record(secured / "bench.key.trip.controller")
     r = run_cli_here("node", path, "--component", "controller", "--bus", bus, "--set", f"can.secoc.trip={node_spent}")
     assert r.returncode == 2 and "(node controller)" in r.stderr and f"give a trip above {node_spent}" in r.stderr
+
+
+DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
+
+
+def test_a_system_rehearses_secured_its_node_processes_on_the_plant_sides_trip(built_fmus, tmp_path):
+    """puma560_drives.yaml's controller and drive unit as two node processes (run_system_node, a
+    master over the same network and codecs), its frames secured but the 64-byte trajectory
+    (which has no room for a trailer), for 1 s: the run passes, each node takes the plant side's
+    trip, and the frames on the wire are the secured lengths."""
+    shutil.copy(KEY, tmp_path / "bench.key")
+    secured = "[SYNC, DRIVE_COMMAND, 'ENCODER_*', ARM_VELOCITY, FEEDFORWARD]"
+    sets = [
+        "can.data_bitrate=4000000",
+        f"can.secoc={{key: {tmp_path / 'bench.key'}, messages: {secured}}}",
+        # (the machine's timing is not under test: tests/test_hil.py's drives rehearsal says why)
+        "expect.events={deadline_miss: {max: 20000}, bus_overload: {max: 20000}}",
+    ]
+    log = tmp_path / "drives.mcap"
+    args = [a for s in sets for a in ("--set", s)]
+    r = run_cli("rehearse", DRIVES, *args, "--duration", "1", "-o", log, "--json", timeout=300)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr
+    d = json.loads(r.stdout)
+    assert d["verdict"] == "pass" and d["status"] == "ok"
+    assert d["nodes"] == {"ctrl": 0, "drive1+drive2+drive3+drive4+drive5+drive6": 0}
+    assert d["frames"]["commands_received"] > 0
+    assert not [k for k in d["frames"]["errors"] if k.endswith(("/mac", "/freshness"))], d["frames"]["errors"]
+    trip = _record(tmp_path / "bench.key.trip")
+    assert trip == 1
+    assert _record(tmp_path / "bench.key.trip.ctrl") == trip
+    assert _record(tmp_path / "bench.key.trip.drive1-drive2-drive3-drive4-drive5-drive6") == trip
+    lengths = {(m["id"], m["dlc"]) for _, m in read_log(log)[2]["/can/frames"] if m["id"] < 0x200}
+    # SYNC and the encoders 8 + 7 bytes as 16, the command and the feed-forward 32 + 7 as 48; the
+    # trajectory as the DBC has it
+    assert {(0x80, 16), (0x100, 48), (0x110, 16), (0x130, 48), (0x140, 64)} <= lengths
+    assert {dlc for i, dlc in lengths if i == 0x100} == {48}

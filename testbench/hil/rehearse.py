@@ -223,10 +223,12 @@ class NodeProcess:
             if "ready" in line:
                 threading.Thread(target=self._drain, name="node-stderr", daemon=True).start()
                 return self
+            if line.strip():  # (its error line is read here: kept for the message)
+                self.last_lines.append(line.rstrip())
             if not line and self.running.poll() is not None:
                 raise RunFailed(
                     f"testbench node exited with {self.running.returncode} before it was ready: "
-                    f"{self._stderr.read().strip()[-400:]}"
+                    f"{' | '.join(self.last_lines)[-400:]}"
                 )
         self.stop()
         raise RunFailed(f"testbench node was not ready within {timeout:.0f} s")
