@@ -161,7 +161,8 @@ class SecocSpec(_Strict):
     freshness_bits: Annotated[int, Field(ge=4, le=64)] = 24
     # of those, the trip counter's (the run's): 0 to 32, leaving the message counter 2 to 32
     trip_bits: Annotated[int, Field(ge=0, le=32)] = 8
-    # the run's trip counter; default: the key's state file KEY.trip, incremented each run
+    # the run's trip counter; default: the key's state file KEY.trip, incremented each run; hil and node
+    # take a given one only above every trip they ran (testbench/hil/trip.py), and a node needs one
     trip: Annotated[int, Field(ge=1, lt=2**32)] | None = None
 
 
