@@ -26,9 +26,10 @@ from testbench.hil.rehearse import NodeProcess, free_port, node_command
 
 KEY = ROOT / "tests" / "data" / "secoc" / "bench.key"
 # what these tests are about is not the machine's timing: a stall of this shared machine must
-# neither trip the watchdog nor spend the deadline misses' budget (tests/test_hil.py tests those)
+# neither trip the watchdog nor spend the budgets of deadline misses and of the bus loads stalls
+# pile up (seen: 745 of 750 steps late, 3 windows over the bit rate; tests/test_hil.py tests those)
 WATCHDOG_PERIODS = 500
-MISS_BUDGET = 1_000_000
+BUDGET = 1_000_000
 REPLAY_GAP_S = 0.005  # between two replayed frames: well within the bus's capacity (no overload)
 
 
@@ -44,7 +45,7 @@ def secured(tmp_path_factory):
         "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
         f"can:\n  data_bitrate: 4000000\n  watchdog: {{periods: {WATCHDOG_PERIODS}}}\n"
         "  secoc: {key: bench.key, messages: ['*']}\n"
-        f"expect: {{events: {{deadline_miss: {{max: {MISS_BUDGET}}}}}}}\n"
+        f"expect: {{events: {{deadline_miss: {{max: {BUDGET}}}, bus_overload: {{max: {BUDGET}}}}}}}\n"
     )
     return folder
 
@@ -177,6 +178,8 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
     assert not [k for k in errors if k.endswith("/mac")], errors
     assert report["events"]["can_error"] > 0
     # the node: the replayed sensor frames and SYNCs rejected as not fresh, and it controlled
+    # not one replayed command taken: the plant side accepted at most what the node sent
+    assert 0 < report["frames"]["commands_received"] <= node["sent"]
     assert node["status"] == "ok" and node["steps"] > 0
     assert node["errors"].get("SENSOR_1/freshness", 0) > 0 and node["errors"].get("SYNC/freshness", 0) > 0, node
     assert not [k for k in node["errors"] if k.endswith("/mac")], node
