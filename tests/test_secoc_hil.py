@@ -3,7 +3,8 @@
 earlier rehearsal replayed by a third node on the bus into a new run, rejected as ``freshness`` on
 both sides with the run passing; a node with another key rejected as ``mac`` and the run failing
 saying why; spent or missing trips refused; a system's node processes (masters over the same
-network) secured on the plant side's trip.  Real processes, short runs, nothing timed."""
+network) secured on the plant side's trip, and one with another key, whose commands the plant side
+rejects as ``mac``.  Real processes, short runs, nothing timed."""
 
 from __future__ import annotations
 
@@ -118,39 +119,36 @@ class Replayer:
         self.bus.shutdown()
 
 
-def _pair(secured: Path, tmp_path: Path, trip: int, node_sets=(), replay=None, hil_timeout: float = 180):
+def _pair(
+    path: Path,
+    tmp_path: Path,
+    trip: int,
+    sets=(),
+    node_sets=(),
+    replay=None,
+    components=("controller",),
+    hil_args=(),
+):
     """A node and a hil process started by hand over a udp bus of three ports (the plant side, the
-    node, a third node that replays ``replay`` when given), both given ``trip``.  (hil's
-    CompletedProcess, the node's JSON line)."""
+    node, a third node that replays ``replay`` when given), both given ``trip`` and the scenario's
+    ``sets``, the node ``node_sets`` too.  (hil's CompletedProcess, the node's JSON line)."""
     plant, node_port, third = (free_port(socket.SOCK_DGRAM) for _ in range(3))
 
     def spec(own: int, *peers: int) -> str:
         return f"udp:{LOOPBACK}:{own},peers=" + "+".join(f"{LOOPBACK}:{p}" for p in peers)
 
-    loaded = scenario.load(secured / "secured.yaml", list(node_sets))
-    node = NodeProcess(node_command(loaded, spec(node_port, plant, third), secoc_trip=trip)).start(timeout=120)
-    hil_cmd = [
-        sys.executable,
-        "-m",
-        "testbench",
-        "hil",
-        str(secured / "secured.yaml"),
-        "--bus",
-        spec(plant, node_port, third),
-        "--duration",
-        "1.5",
-        "--set",
-        f"can.secoc.trip={trip}",
-        "-o",
-        str(tmp_path / "hil.mcap"),
-        "--json",
-    ]
+    loaded = scenario.load(path, [*sets, *node_sets])
+    cmd = node_command(loaded, spec(node_port, plant, third), components=tuple(components), secoc_trip=trip)
+    node = NodeProcess(cmd).start(timeout=120)
+    hil_cmd = [sys.executable, "-m", "testbench", "hil", str(path), "--bus", spec(plant, node_port, third)]
+    hil_cmd += [a for s in [*sets, f"can.secoc.trip={trip}"] for a in ("--set", s)]
+    hil_cmd += ["--duration", "1.5", "-o", str(tmp_path / "hil.mcap"), "--json", *hil_args]
     try:
         if replay is not None:
             with Replayer(third, [plant, node_port], replay):
-                r = subprocess.run(hil_cmd, capture_output=True, text=True, cwd=ROOT, timeout=hil_timeout)
+                r = subprocess.run(hil_cmd, capture_output=True, text=True, cwd=ROOT, timeout=180)
         else:
-            r = subprocess.run(hil_cmd, capture_output=True, text=True, cwd=ROOT, timeout=hil_timeout)
+            r = subprocess.run(hil_cmd, capture_output=True, text=True, cwd=ROOT, timeout=180)
     finally:
         node.stop()
     out = node.running.stdout.read() if node.running.stdout is not None else ""
@@ -168,7 +166,7 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
     assert {i for i, _ in recorded} >= {0x100, 0x110}
     trip = _new_trip(secured)
     assert trip > old_trip
-    r, node = _pair(secured, tmp_path, trip, replay=recorded)
+    r, node = _pair(secured / "secured.yaml", tmp_path, trip, replay=recorded)
     assert r.returncode == 0, r.stdout + r.stderr
     report = json.loads(r.stdout)
     assert report["verdict"] == "pass" and report["status"] == "ok"
@@ -189,7 +187,7 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
 
 def test_a_node_with_another_key_is_rejected_as_mac_and_the_run_fails_saying_why(built_fmus, secured, tmp_path):
     trip = _new_trip(secured, "other.key")
-    r, node = _pair(secured, tmp_path, trip, node_sets=["can.secoc.key=other.key"])
+    r, node = _pair(secured / "secured.yaml", tmp_path, trip, node_sets=["can.secoc.key=other.key"])
     assert r.returncode == 1, r.stdout + r.stderr
     report = json.loads(r.stdout)
     assert report["status"] == "failed" and report["verdict"] == "fail"
@@ -218,21 +216,25 @@ def test_a_spent_trip_or_none_on_a_node_is_refused_before_anything_runs(earlier,
 DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
 
 
+def _drives_secured(folder: Path) -> list[str]:
+    """The --set items securing puma560_drives.yaml's frames but the 64-byte trajectory (no room
+    for a trailer) with a key copied into folder; the machine's timing budgeted as
+    tests/test_hil.py's drives rehearsal does."""
+    shutil.copy(KEY, folder / "bench.key")
+    secured = "[SYNC, DRIVE_COMMAND, 'ENCODER_*', ARM_VELOCITY, FEEDFORWARD]"
+    return [
+        "can.data_bitrate=4000000",
+        f"can.secoc={{key: {folder / 'bench.key'}, messages: {secured}}}",
+        f"expect.events={{deadline_miss: {{max: {BUDGET}}}, bus_overload: {{max: {BUDGET}}}}}",
+    ]
+
+
 def test_a_system_rehearses_secured_its_node_processes_on_the_plant_sides_trip(built_fmus, tmp_path):
     """puma560_drives.yaml's controller and drive unit as two node processes (run_system_node, a
-    master over the same network and codecs), its frames secured but the 64-byte trajectory
-    (which has no room for a trailer), for 1 s: the run passes, each node takes the plant side's
-    trip, and the frames on the wire are the secured lengths."""
-    shutil.copy(KEY, tmp_path / "bench.key")
-    secured = "[SYNC, DRIVE_COMMAND, 'ENCODER_*', ARM_VELOCITY, FEEDFORWARD]"
-    sets = [
-        "can.data_bitrate=4000000",
-        f"can.secoc={{key: {tmp_path / 'bench.key'}, messages: {secured}}}",
-        # (the machine's timing is not under test: tests/test_hil.py's drives rehearsal says why)
-        "expect.events={deadline_miss: {max: 20000}, bus_overload: {max: 20000}}",
-    ]
+    master over the same network and codecs), its frames secured, for 1 s: the run passes, each
+    node takes the plant side's trip, and the frames on the wire are the secured lengths."""
     log = tmp_path / "drives.mcap"
-    args = [a for s in sets for a in ("--set", s)]
+    args = [a for s in _drives_secured(tmp_path) for a in ("--set", s)]
     r = run_cli("rehearse", DRIVES, *args, "--duration", "1", "-o", log, "--json", timeout=300)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr
     d = json.loads(r.stdout)
@@ -249,3 +251,18 @@ def test_a_system_rehearses_secured_its_node_processes_on_the_plant_sides_trip(b
     # trajectory as the DBC has it
     assert {(0x80, 16), (0x100, 48), (0x110, 16), (0x130, 48), (0x140, 64)} <= lengths
     assert {dlc for i, dlc in lengths if i == 0x100} == {48}
+
+
+def test_a_system_node_with_another_key_has_its_frames_rejected_as_mac_by_the_plant_side(built_fmus, tmp_path):
+    """The drives' controller as a node with another key: it sends its commands while it joins,
+    and the plant side's drives reject every one as ``mac``; the run fails naming them."""
+    sets = _drives_secured(tmp_path)
+    (tmp_path / "other.key").write_text("cd" * 32 + "\n")
+    other = [f"can.secoc.key={tmp_path / 'other.key'}"]
+    r, node = _pair(DRIVES, tmp_path, 1, sets, other, components=("ctrl",), hil_args=("--remote", "ctrl"))
+    assert r.returncode == 1, r.stdout[-3000:] + r.stderr
+    report = json.loads(r.stdout)
+    assert report["status"] == "failed" and "no controller node answered" in report["reason"]
+    assert "secured frames rejected: drive1/DRIVE_COMMAND/mac x" in report["reason"]
+    assert report["frames"]["errors"].get("drive1/DRIVE_COMMAND/mac", 0) > 0
+    assert node["steps"] == 0 and node["errors"].get("node/SYNC/mac", 0) > 0, node

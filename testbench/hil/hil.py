@@ -112,7 +112,7 @@ class PaceToWallClock:
             if not silent and not unheard:
                 break
             if time.monotonic() - start > self.startup_s:
-                what = ", ".join(silent[:6]) if silent else f"frame of {', '.join(unheard)}"
+                what = ", ".join(list(dict.fromkeys(silent))[:6]) if silent else f"frame of {', '.join(unheard)}"
                 raise RunFailed(
                     f"no controller node answered on the bus within {self.startup_s:.0f} s (no valid {what})"
                     + self._secoc_hint()
