@@ -128,10 +128,12 @@ def _pair(
     replay=None,
     components=("controller",),
     hil_args=(),
+    node_ends=False,
 ):
     """A node and a hil process started by hand over a udp bus of three ports (the plant side, the
     node, a third node that replays ``replay`` when given), both given ``trip`` and the scenario's
-    ``sets``, the node ``node_sets`` too.  (hil's CompletedProcess, the node's JSON line)."""
+    ``sets``, the node ``node_sets`` too; node_ends: the node left to end by itself once hil has
+    (else stopped).  (hil's CompletedProcess, the node's JSON line)."""
     plant, node_port, third = (free_port(socket.SOCK_DGRAM) for _ in range(3))
 
     def spec(own: int, *peers: int) -> str:
@@ -150,6 +152,11 @@ def _pair(
         else:
             r = subprocess.run(hil_cmd, capture_output=True, text=True, cwd=ROOT, timeout=180)
     finally:
+        if node_ends and node.running.poll() is None:
+            try:
+                node.running.wait(120)
+            except subprocess.TimeoutExpired:
+                pass
         node.stop()
     out = node.running.stdout.read() if node.running.stdout is not None else ""
     return r, json.loads(out.strip().splitlines()[-1])
@@ -166,7 +173,7 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
     assert {i for i, _ in recorded} >= {0x100, 0x110}
     trip = _new_trip(secured)
     assert trip > old_trip
-    r, node = _pair(secured / "secured.yaml", tmp_path, trip, replay=recorded)
+    r, node = _pair(secured / "secured.yaml", tmp_path, trip, replay=recorded, node_ends=True)
     assert r.returncode == 0, r.stdout + r.stderr
     report = json.loads(r.stdout)
     assert report["verdict"] == "pass" and report["status"] == "ok"
@@ -181,6 +188,8 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
     assert node["status"] == "ok" and node["steps"] > 0
     assert node["errors"].get("SENSOR_1/freshness", 0) > 0 and node["errors"].get("SYNC/freshness", 0) > 0, node
     assert not [k for k in node["errors"] if k.endswith("/mac")], node
+    # and its trip spent with the run, it served no other: it ended by itself, saying why
+    assert node["runs"] == 1 and "a node of secured frames serves one run" in node["reason"], node
     hil_events = [m for _, m in read_log(tmp_path / "hil.mcap")[2]["/events"] if m["kind"] == "can_error"]
     assert any(e["detail"]["error"] == "freshness" and e["detail"]["frame"] == "COMMAND_1" for e in hil_events)
 
