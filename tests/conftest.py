@@ -205,6 +205,66 @@ def damper_fmu(tmp_path_factory) -> Path:
     return build_damper(tmp_path_factory.mktemp("damper"))
 
 
+REFERENCE_FMUS = DATA / "reference_fmus"  # the Modelica Reference-FMUs' sources (BSD-2-Clause, its LICENSE.txt)
+_INTERFACE_ELEMENTS = {"me": "ModelExchange", "cs": "CoSimulation", "se": "ScheduledExecution"}
+
+
+def build_reference_fmu(out: Path, model: str, fmi: int, keep: tuple[str, ...] = ("me", "cs", "se")) -> Path:
+    """A Reference-FMUs model built as its CMake build builds it (its model.c with the shared
+    src/ glue, -DFMI_VERSION, its config.h), its model description keeping only the interfaces
+    in keep (``me``, ``cs``, ``se``): a Model-Exchange-only variant is the same binary under a
+    description that offers Model Exchange only."""
+    import re
+
+    folder, suffix = fmubuild._platform_folder(fmi)
+    src = REFERENCE_FMUS
+    lib = out / f"fmi{fmi}" / f"{model}{suffix}"
+    lib.parent.mkdir(exist_ok=True)
+    subprocess.run(
+        [
+            fmubuild.compiler(),
+            "-shared",
+            "-fPIC",
+            "-O2",
+            f"-DFMI_VERSION={fmi}",
+            "-DDISABLE_PREFIX",
+            f"-I{src / 'include'}",
+            f"-I{src / model}",
+            str(src / model / "model.c"),
+            str(src / "src" / f"fmi{fmi}Functions.c"),
+            str(src / "src" / "cosimulation.c"),
+            "-o",
+            str(lib),
+            "-lm",
+        ],
+        check=True,
+    ) if not lib.exists() else None
+    md = (src / model / f"FMI{fmi}.xml").read_text()
+    for kind, element in _INTERFACE_ELEMENTS.items():
+        if kind not in keep:  # (an element with or without children)
+            md = re.sub(rf"<{element}\b[^>]*?(/>|>.*?</{element}>)", "", md, flags=re.S)
+    path = out / f"{model}_fmi{fmi}_{''.join(keep)}.fmu"
+    with zipfile.ZipFile(path, "w") as z:
+        z.writestr("modelDescription.xml", md)
+        z.write(lib, f"binaries/{folder}/{model}{suffix}")
+    return path
+
+
+@pytest.fixture(scope="session")
+def reference_fmus(tmp_path_factory) -> dict[tuple[str, int, str], Path]:
+    """The Reference-FMUs the tests run, by (model, FMI version, interfaces kept): BouncingBall,
+    VanDerPol and Dahlquist as they are ("mecs") and Model Exchange only ("me"), FMI 2 and 3;
+    Clocks (FMI 3, scheduled execution: "se")."""
+    out = tmp_path_factory.mktemp("reference_fmus")
+    fmus = {}
+    for model in ("BouncingBall", "VanDerPol", "Dahlquist"):
+        for fmi in (2, 3):
+            for keep in (("me", "cs"), ("me",)):
+                fmus[model, fmi, "".join(keep)] = build_reference_fmu(out, model, fmi, keep)
+    fmus["Clocks", 3, "se"] = build_reference_fmu(out, "Clocks", 3, ("se",))
+    return fmus
+
+
 @pytest.fixture(scope="session")
 def me_only_fmu(tmp_path_factory) -> Path:
     """An FMU archive that offers model exchange only."""

@@ -7,7 +7,8 @@ central directory only and refuses (``BadInput`` naming the archive and the entr
 - symbolic links (a link to ``/etc`` followed by a file under it writes outside the folder);
 - more than ``MAX_ENTRIES`` entries, more than ``max_bytes()`` uncompressed in all (a zip bomb),
   or a member that expands more than ``MAX_RATIO`` times while over ``RATIO_FLOOR`` bytes;
-- an archive without the co-simulation binary for this platform (caught here, before any log).
+- an archive without the binary of the interface the bench runs it with, for this platform
+  (caught here, before any log).
 
 ``extract(path)`` then writes the members into a fresh folder named ``testbench-fmu-<pid>-*`` in
 the temporary directory, each through ``copy_entry``: its size counted against the central
@@ -56,7 +57,7 @@ def max_bytes() -> int:
 
 
 def binary_entry(fmi_version: int, model_identifier: str) -> str:
-    """The archive path of the co-simulation binary FMPy loads on this platform."""
+    """The archive path of the binary FMPy loads on this platform."""
     from fmpy import platform, platform_tuple, sharedLibraryExtension
 
     folder = platform if fmi_version == 2 else platform_tuple
@@ -139,7 +140,7 @@ def check(path: Path, fmi_version: int, model_identifier: str) -> None:
 
 
 def check_binary(path: Path, names: set[str], fmi_version: int, model_identifier: str) -> None:
-    """BadInput unless the entry names hold this platform's co-simulation binary."""
+    """BadInput unless the entry names hold this platform's binary of the model identifier."""
     entry = binary_entry(fmi_version, model_identifier)
     if entry not in names:
         folders = sorted({n.split("/")[1] for n in names if n.startswith("binaries/") and n.count("/") >= 2})
@@ -288,8 +289,27 @@ def sha256_of(path: Path) -> str:
     return h.hexdigest()
 
 
-def read_model_description(path: Path):
-    """The FMU's model description, or BadInput naming the file and what is wrong."""
+# The three FMI interfaces, as the bench names them (a component: key `interface`) and as the model
+# description's attribute names them
+INTERFACES = {"co-simulation": "coSimulation", "model-exchange": "modelExchange", "scheduled-execution": "scheduledExecution"}
+
+
+def interface_of(md) -> str:
+    """The interface the bench runs an FMU with: co-simulation where it offers it, else model
+    exchange, else scheduled execution (an FMU offers at least one: FMPy says so when reading)."""
+    for name, attr in INTERFACES.items():
+        if getattr(md, attr, None) is not None:
+            return name
+    return "co-simulation"
+
+
+def model_identifier(md, interface: str = "co-simulation") -> str:
+    return getattr(md, INTERFACES[interface]).modelIdentifier
+
+
+def read_model_description(path: Path, interface: str = "co-simulation"):
+    """The FMU's model description, or BadInput naming the file and what is wrong (among it: no
+    such interface, or no binary of it for this platform)."""
     from fmpy import read_model_description as fmpy_read
 
     if not path.is_file():
@@ -305,15 +325,17 @@ def read_model_description(path: Path):
         raise BadInput(f"{path}: cannot read modelDescription.xml: {e}") from None
     if md.fmiVersion not in ("2.0", "3.0"):
         raise BadInput(f"{path}: FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)")
-    if md.coSimulation is None:
-        if getattr(md, "scheduledExecution", None) is not None:
+    if getattr(md, INTERFACES[interface], None) is None:
+        offers = [name for name, attr in INTERFACES.items() if getattr(md, attr, None) is not None]
+        if interface == "co-simulation" and offers == ["model-exchange"]:
             raise BadInput(
-                f"{path}: a scheduled-execution FMU (FMI 3 model partitions the importer activates) without "
-                "co-simulation; the testbench is a co-simulation master: it steps co-simulation FMUs, with "
-                "event mode and clocks where they have them, and runs no partition scheduler (docs/LS-BUS.md)"
+                f"{path}: model-exchange-only FMU; here the bench steps co-simulation FMUs (a system's "
+                "components: runs it with the bench's solver: docs/SYSTEMS.md)"
             )
-        raise BadInput(f"{path}: model-exchange-only FMU; the testbench steps co-simulation FMUs")
-    check_binary(path, names, 2 if md.fmiVersion == "2.0" else 3, md.coSimulation.modelIdentifier)
+        raise BadInput(f"{path}: the FMU has no {interface} interface (it offers {', '.join(offers) or 'none'})")
+    if interface == "scheduled-execution" and md.fmiVersion != "3.0":
+        raise BadInput(f"{path}: scheduled execution is FMI 3 only")
+    check_binary(path, names, 2 if md.fmiVersion == "2.0" else 3, model_identifier(md, interface))
     check_value_references(path, md)
     return md
 
@@ -322,23 +344,25 @@ _SETTABLE = ("input", "parameter", "structuralParameter")
 
 
 def check_value_references(path: Path, md) -> None:
-    """One value reference, one variable: FMI 3 requires it of every variable; FMI 2 of every
-    variable of one base type (its get and set functions are per type; an Enumeration's are the
-    Integer ones), except aliases, which share one.  An alias is refused where the bench would
-    set both (inputs, parameters) or one is an input and the other an output: one variable's
-    value would be another's.  BadInput naming both variables."""
+    """One value reference, one variable, and its aliases: other names of it.  FMI 3 names an
+    alias as an ``<Alias>`` element of its variable (FMPy lists it as a variable of its own with
+    ``alias`` set), and requires every other variable to have a value reference of its own; FMI 2
+    shares a value reference between the variables of one base type that are aliases (its get and
+    set functions are per type; an Enumeration's are the Integer ones).  An FMI 2 alias is refused
+    where the bench would set both (inputs, parameters) or one is an input and the other an output:
+    one variable's value would be another's.  BadInput naming both variables."""
     seen: dict[tuple[str, int], Any] = {}
     fmi2 = md.fmiVersion == "2.0"
     for v in md.modelVariables:
-        if v.type == "Clock":
-            continue
+        if v.type == "Clock" or getattr(v, "alias", None) is not None:
+            continue  # (an FMI 3 <Alias>: its variable's other name)
         key = (("Integer" if v.type == "Enumeration" else v.type) if fmi2 else "", v.valueReference)
         other = seen.get(key)
         if other is None:
             seen[key] = v
             continue
         if not fmi2:
-            why = "FMI 3 gives every variable a value reference of its own"
+            why = "FMI 3 gives every variable a value reference of its own (another name of it is an <Alias>)"
         elif v.causality in _SETTABLE and other.causality in _SETTABLE:
             why = f"two variables the bench sets ({other.causality}, {v.causality}) cannot be aliases"
         elif {v.causality, other.causality} == {"input", "output"}:

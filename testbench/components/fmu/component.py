@@ -34,7 +34,7 @@ import numpy as np
 
 from ...errors import BadInput, RunFailed
 from .. import Component, Port
-from .archive import extract, read_model_description, sha256_of
+from .archive import extract, model_identifier, read_model_description, sha256_of
 from .events import EventMode, declared_reads, read_clocks
 from .params import resolve_params
 from .ports import ELEMENT, VariableGroup, group_variables, port_layout, start_value, structural_max, type_of
@@ -84,12 +84,16 @@ class FMUError(RunFailed):
 
 
 class FMUComponent(FmiHotPath, Component):
-    """A co-simulation FMU as a component; ``params`` maps parameter names to values."""
+    """A co-simulation FMU as a component; ``params`` maps parameter names to values.  The other
+    interfaces are subclasses (exchange.py, scheduled.py) that share its ports, parameters and
+    lifecycle and step otherwise."""
+
+    INTERFACE = "co-simulation"  # archive.INTERFACES
 
     def __init__(self, name: str, path: str | Path, params: dict | None = None, logging_on: bool = False) -> None:
         super().__init__(name)
         self.path = Path(path)
-        self.md = read_model_description(self.path)
+        self.md = read_model_description(self.path, self.INTERFACE)
         self.fmi_version = 2 if self.md.fmiVersion == "2.0" else 3
         self.sha256 = sha256_of(self.path)
         self.logging_on = logging_on
@@ -100,7 +104,7 @@ class FMUComponent(FmiHotPath, Component):
         # an FMI-LS-BUS FMU's terminals on the bench's buses, terminal name -> (BusTerminal, bus
         # name): set by the builder from the scenario's can: (testbench/can/lsbus_node.py)
         self.bus_terminals: dict[str, tuple[Any, str]] = {}
-        if clocks:
+        if clocks and self.INTERFACE == "co-simulation":  # (scheduled.py handles its own)
             if self.fmi_version != 3 or not self.md.coSimulation.hasEventMode:
                 raise BadInput(
                     f"{self.path}: Clock variables ({', '.join(clocks[:3])}) in a co-simulation FMU without "
@@ -179,18 +183,15 @@ class FMUComponent(FmiHotPath, Component):
         parent of an isolated FMU's process)."""
         if self._fmu is not None:
             return
-        from fmpy.fmi2 import FMU2Slave
-        from fmpy.fmi3 import FMU3Slave
-
         self._owns_unzip = unzip_dir is None
         self._unzip = extract(self.path) if unzip_dir is None else unzip_dir
-        cls = FMU2Slave if self.fmi_version == 2 else FMU3Slave
+        cls = self._fmpy_class()
         token = self.md.guid
         try:
             self._fmu = cls(
                 guid=token,
                 unzipDirectory=self._unzip,
-                modelIdentifier=self.md.coSimulation.modelIdentifier,
+                modelIdentifier=model_identifier(self.md, self.INTERFACE),
                 instanceName=self.name,
             )
         except Exception as e:  # not a shared library, missing symbols, another architecture, ...  # noqa: BLE001
@@ -198,6 +199,18 @@ class FMUComponent(FmiHotPath, Component):
                 shutil.rmtree(self._unzip, ignore_errors=True)
             self._unzip = None
             raise BadInput(f"{self.path}: cannot load the FMU's binary: {e}") from None
+
+    def _fmpy_class(self):
+        """FMPy's class of this interface and FMI version."""
+        from fmpy.fmi2 import FMU2Slave
+        from fmpy.fmi3 import FMU3Slave
+
+        return FMU2Slave if self.fmi_version == 2 else FMU3Slave
+
+    def _fmi3_instantiate_args(self) -> dict:
+        """FMPy's instantiate arguments of this interface beyond logging (FMI 3)."""
+        events = self.events is not None  # event mode and early return: the FMU's events at their times
+        return {"eventModeUsed": events, "earlyReturnAllowed": events}
 
     def _instantiate(self) -> None:
         fmu = self._fmu
@@ -235,16 +248,11 @@ class FMUComponent(FmiHotPath, Component):
             def log_message(env, status, category, message):
                 self._log(status, (category or b"").decode(errors="replace"), (message or b"").decode(errors="replace"))
 
-            events = self.events is not None  # event mode and early return: the FMU's events at their times
+            call = "fmi3Instantiate" + self.INTERFACE.title().replace("-", "")
             try:
-                fmu.instantiate(
-                    loggingOn=self.logging_on,
-                    logMessage=log_message,
-                    eventModeUsed=events,
-                    earlyReturnAllowed=events,
-                )
+                fmu.instantiate(loggingOn=self.logging_on, logMessage=log_message, **self._fmi3_instantiate_args())
             except Exception as e:  # noqa: BLE001 (FMPy raises its own and ctypes errors; the FMU messages say why)
-                raise FMUError(self.name, "fmi3InstantiateCoSimulation", 3, list(self.messages) or [str(e)]) from None
+                raise FMUError(self.name, call, 3, list(self.messages) or [str(e)]) from None
         self._instantiated = True
 
     def bind(self, inputs: np.ndarray, outputs: np.ndarray) -> None:
@@ -278,14 +286,14 @@ class FMUComponent(FmiHotPath, Component):
                 self._lifecycle(f"set structural parameter {key}", self._setter(g), vrs, values)
             self._lifecycle("fmi3ExitConfigurationMode", fmu.exitConfigurationMode)
         if self.fmi_version == 2:
-            self._lifecycle("fmi2SetupExperiment", fmu.setupExperiment, None, t0)
+            self._lifecycle("fmi2SetupExperiment", fmu.setupExperiment, self._tolerance(), t0)
         for vrs, values, key, g in self._param_values:
             if not g.structural:
                 self._lifecycle(f"set parameter {key}", self._setter(g), vrs, values)
         if self.fmi_version == 2:
             self._lifecycle("fmi2EnterInitializationMode", fmu.enterInitializationMode)
         else:
-            self._lifecycle("fmi3EnterInitializationMode", fmu.enterInitializationMode, None, t0)
+            self._lifecycle("fmi3EnterInitializationMode", fmu.enterInitializationMode, self._tolerance(), t0)
         if self._has_inputs:
             self._check(self._set_name, self._set_inputs())
         if self._typed_in:
@@ -297,10 +305,19 @@ class FMUComponent(FmiHotPath, Component):
         if self.events is not None:  # (initialization ended in event mode)
             self._stepper = None  # the steps split at events: through the Python calls
             self.events.start(t0_ns)
+        self._initialized(t0_ns)
         if self._has_outputs:
             self._check(self._get_name, self._get_outputs())
         if self._typed_out:
             self._get_typed()
+
+    def _tolerance(self) -> float | None:
+        """The tolerance given to fmi2SetupExperiment and fmi3EnterInitializationMode (None: none)."""
+        return None
+
+    def _initialized(self, t0_ns: int) -> None:
+        """After fmi*ExitInitializationMode, before the first outputs are read (the other
+        interfaces' event iteration and solver)."""
 
     def _setter(self, g: VariableGroup):
         """FMPy's setter of a parameter's type (fmu.setReal, fmu.setInt32, fmu.setString, ...)."""
@@ -368,7 +385,8 @@ class FMUComponent(FmiHotPath, Component):
             "sha256": self.sha256,
             "fmiVersion": md.fmiVersion,
             "modelName": md.modelName,
-            "modelIdentifier": md.coSimulation.modelIdentifier,
+            "modelIdentifier": model_identifier(md, self.INTERFACE),
+            "interface": self.INTERFACE,
             "token": md.guid,
             "generationTool": md.generationTool,
             "version": getattr(md, "version", None),

@@ -64,11 +64,15 @@ def resolve_params(
     """(value references, values, name, group) of each parameter given, checked against the
     FMU's parameters (BadInput naming the FMU, the parameter and what it takes)."""
     out = []
+    given: dict[int, str] = {}
     for key, value in params.items():
         g = groups.get(key)
         if g is None:
             known = ", ".join(sorted(groups)) or "none"
             raise BadInput(f"{path}: no parameter named {key!r} (parameters: {known})")
+        if id(g) in given:
+            raise BadInput(f"{path}: parameters {given[id(g)]!r} and {key!r} are one variable (aliases): give one")
+        given[id(g)] = key
         values = param_value(path, g, key, value)
         if len(values) == 1 and g.size > 1:
             values = values * g.size

@@ -82,13 +82,10 @@ def port_layout(
     """(inputs, outputs, parameters) of the groups: Float64 ports first (the C hot path sets and
     gets that leading slice of the buffers), then by type in PORT_TYPES order."""
     order = {t: i for i, t in enumerate(PORT_TYPES)}
-    inputs = sorted(
-        (g for g in groups.values() if g.causality == "input" and g.type in order), key=lambda g: order[g.type]
-    )
-    outputs = sorted(
-        (g for g in groups.values() if g.causality == "output" and g.type in order), key=lambda g: order[g.type]
-    )
-    params = {g.name: g for g in groups.values() if g.causality in ("parameter", "structuralParameter")}
+    own = [g for name, g in groups.items() if name == g.name]  # (an alias's name is its variable's group)
+    inputs = sorted((g for g in own if g.causality == "input" and g.type in order), key=lambda g: order[g.type])
+    outputs = sorted((g for g in own if g.causality == "output" and g.type in order), key=lambda g: order[g.type])
+    params = {name: g for name, g in groups.items() if g.causality in ("parameter", "structuralParameter")}
     return inputs, outputs, params
 
 
@@ -120,12 +117,18 @@ def group_variables(
     """The model description's inputs, outputs and parameters grouped by name: ``q[1] .. q[n]``
     one group of size n, an FMI 3 array one group of the product of its dimensions (sized by the
     structural parameters given, vr -> value, else their starts).  maxima: the structural
-    parameters' max attributes (``structural_max``)."""
+    parameters' max attributes (``structural_max``).  An FMI 3 ``<Alias>`` of an output is an
+    output port of its own name (the same value reference read); of an input or a parameter, a
+    second key of its variable's group (one value reference set, under either name)."""
     structural = structural or {}
-    by_vr = {v.valueReference: v for v in md.modelVariables}
+    by_vr = {v.valueReference: v for v in md.modelVariables if getattr(v, "alias", None) is None}
     groups: dict[str, VariableGroup] = {}
+    aliases: dict[str, str] = {}
     for v in md.modelVariables:
         if v.causality not in ("input", "output", "parameter", "structuralParameter"):
+            continue
+        if getattr(v, "alias", None) is not None and v.causality != "output":
+            aliases[v.name] = v.alias.name
             continue
         vtype = type_of(v, fmi_version)
         if vtype not in PORT_TYPES and not (
@@ -202,4 +205,7 @@ def group_variables(
                 raise BadInput(f"{path}: elements of {g.name!r} must be numbered 1..n, found {idx}")
             g.vrs = [g.indexed[i] for i in idx]
             g.size = len(idx)
+    for alias, name in aliases.items():
+        if name in groups and alias not in groups:  # (an alias of one element of an array: no name of its own)
+            groups[alias] = groups[name]
     return groups

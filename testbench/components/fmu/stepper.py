@@ -102,6 +102,7 @@ class FmiHotPath:
 
     # what FMUComponent (component.py) gives the mixin
     name: str
+    INTERFACE: str
     fmi_version: int
     input_buffer: np.ndarray
     output_buffer: np.ndarray
@@ -119,8 +120,10 @@ class FmiHotPath:
             if v == 2
             else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
         )
-        self._fn_set, self._fn_step, self._fn_get = (dll[n] for n in names)  # dll[...] gives fresh pointers
-        for f in (self._fn_set, self._fn_step, self._fn_get):
+        steps = self.INTERFACE == "co-simulation"  # (the other interfaces have no fmi*DoStep)
+        self._fn_set, self._fn_get = dll[names[0]], dll[names[2]]  # dll[...] gives fresh pointers
+        self._fn_step = dll[names[1]] if steps else None
+        for f in (self._fn_set, self._fn_step, self._fn_get) if steps else (self._fn_set, self._fn_get):
             f.restype = c_int
             f.argtypes = None
         self._c_instance = c_void_p(self._fmu.component)
@@ -156,7 +159,9 @@ class FmiHotPath:
             self._set_inputs = partial(self._fn_set, c, self._in_vr, self._n_in_vr, self._in_ptr, self._n_in_val)
             self._get_outputs = partial(self._fn_get, c, self._out_vr, self._n_out_vr, self._out_ptr, self._n_out_val)
         # _t and _h are passed by object: the call reads their current .value.
-        if v == 2:
+        if not steps:
+            self._do_step = None
+        elif v == 2:
             self._do_step = partial(self._fn_step, c, self._t, self._h, self._true)
         else:
             self._do_step = partial(self._fn_step, c, self._t, self._h, self._true, *self._flag_refs)
@@ -166,7 +171,7 @@ class FmiHotPath:
         self._get_name = "fmi2GetReal" if v == 2 else "fmi3GetFloat64"
         # The same three calls in one call from C (testbench/_speedups/fmi.c FmiStepper).
         self._stepper = None
-        if speedups is not None:
+        if speedups is not None and steps:
 
             def addr(obj) -> int:
                 return ctypes.cast(obj, c_void_p).value or 0
