@@ -27,7 +27,8 @@ from .can import schedule
 from .can.network import CanConfig, CanNetwork, Fault, load_dbc
 from .can.secoc import SecocConfig, load_key
 from .components import Component
-from .components.fmu import FMUComponent
+from .components.fmu import FMUComponent, SolverSettings, open_fmu, read_model_description
+from .components.fmu.archive import interface_of
 from .components.fmu.events import read_bus_terminals
 from .components.gravity import GravityCompensation
 from .components.isolated import IsolatedFMU
@@ -373,9 +374,12 @@ def build_system(
         comp: FMUComponent | IsolatedFMU
         try:
             if c.isolate and is_local(c.name):
+                interface = interface_of(read_model_description(path, None))
+                if interface != "co-simulation":
+                    raise BadInput(f"isolate: {path} runs as {interface}; an isolated FMU is a co-simulation one")
                 comp = IsolatedFMU(c.name, path, None, logging_on=c.logging, step_timeout_s=c.step_timeout)
             else:  # (a remote FMU is only described: its ports, from its model description)
-                comp = FMUComponent(c.name, path, None, logging_on=c.logging)
+                comp = _fmu_of_entry(c, path)
         except BadInput as e:
             raise loaded.error((*loc, "fmu"), fmu_said(loaded, path, str(e))) from None
         listed.append(comp)
@@ -506,6 +510,14 @@ def build_system(
         plants_,
         monitor if arm_c is not None and arm_c.name in master.by_name else None,
     )
+
+
+def _fmu_of_entry(c, path: Path) -> FMUComponent:
+    """An FMU entry's component by the interface its FMU offers, with the entry's solver or
+    clocks (BadInput where they do not apply)."""
+    solver = SolverSettings(float(c.solver.rtol), float(c.solver.atol)) if c.solver is not None else None
+    clocks = {k: [float(t) for t in v] for k, v in c.clocks.items()} if c.clocks is not None else None
+    return open_fmu(c.name, path, logging_on=c.logging, solver=solver, clocks=clocks)
 
 
 def _local_master(loaded: LoadedScenario, whole: Master, network, is_local) -> Master:

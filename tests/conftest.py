@@ -209,44 +209,49 @@ REFERENCE_FMUS = DATA / "reference_fmus"  # the Modelica Reference-FMUs' sources
 _INTERFACE_ELEMENTS = {"me": "ModelExchange", "cs": "CoSimulation", "se": "ScheduledExecution"}
 
 
-def build_reference_fmu(out: Path, model: str, fmi: int, keep: tuple[str, ...] = ("me", "cs", "se")) -> Path:
+def build_reference_fmu(
+    out: Path, model: str, fmi: int, keep: tuple[str, ...] = ("me", "cs", "se"), folder: Path | None = None
+) -> Path:
     """A Reference-FMUs model built as its CMake build builds it (its model.c with the shared
     src/ glue, -DFMI_VERSION, its config.h), its model description keeping only the interfaces
     in keep (``me``, ``cs``, ``se``): a Model-Exchange-only variant is the same binary under a
-    description that offers Model Exchange only."""
+    description that offers Model Exchange only.  folder: a model written against the same glue
+    elsewhere (tests/data/me_arm1dof), else the Reference-FMUs' model of that name."""
     import re
 
-    folder, suffix = fmubuild._platform_folder(fmi)
+    platform_folder, suffix = fmubuild._platform_folder(fmi)
     src = REFERENCE_FMUS
-    lib = out / f"fmi{fmi}" / f"{model}{suffix}"
+    where = folder or src / model
+    lib = out / f"fmi{fmi}" / f"{model}{suffix}"  # (one build a model and version: the variants share it)
     lib.parent.mkdir(exist_ok=True)
-    subprocess.run(
-        [
-            fmubuild.compiler(),
-            "-shared",
-            "-fPIC",
-            "-O2",
-            f"-DFMI_VERSION={fmi}",
-            "-DDISABLE_PREFIX",
-            f"-I{src / 'include'}",
-            f"-I{src / model}",
-            str(src / model / "model.c"),
-            str(src / "src" / f"fmi{fmi}Functions.c"),
-            str(src / "src" / "cosimulation.c"),
-            "-o",
-            str(lib),
-            "-lm",
-        ],
-        check=True,
-    ) if not lib.exists() else None
-    md = (src / model / f"FMI{fmi}.xml").read_text()
+    if not lib.exists():
+        subprocess.run(
+            [
+                fmubuild.compiler(),
+                "-shared",
+                "-fPIC",
+                "-O2",
+                f"-DFMI_VERSION={fmi}",
+                "-DDISABLE_PREFIX",
+                f"-I{src / 'include'}",
+                f"-I{where}",
+                str(where / "model.c"),
+                str(src / "src" / f"fmi{fmi}Functions.c"),
+                str(src / "src" / "cosimulation.c"),
+                "-o",
+                str(lib),
+                "-lm",
+            ],
+            check=True,
+        )
+    md = (where / f"FMI{fmi}.xml").read_text()
     for kind, element in _INTERFACE_ELEMENTS.items():
         if kind not in keep:  # (an element with or without children)
             md = re.sub(rf"<{element}\b[^>]*?(/>|>.*?</{element}>)", "", md, flags=re.S)
     path = out / f"{model}_fmi{fmi}_{''.join(keep)}.fmu"
     with zipfile.ZipFile(path, "w") as z:
         z.writestr("modelDescription.xml", md)
-        z.write(lib, f"binaries/{folder}/{model}{suffix}")
+        z.write(lib, f"binaries/{platform_folder}/{model}{suffix}")
     return path
 
 
@@ -262,6 +267,8 @@ def reference_fmus(tmp_path_factory) -> dict[tuple[str, int, str], Path]:
             for keep in (("me", "cs"), ("me",)):
                 fmus[model, fmi, "".join(keep)] = build_reference_fmu(out, model, fmi, keep)
     fmus["Clocks", 3, "se"] = build_reference_fmu(out, "Clocks", 3, ("se",))
+    for fmi in (2, 3):  # the 1-DOF arm as a Model Exchange plant (written here, on the same glue)
+        fmus["me_arm1dof", fmi, "me"] = build_reference_fmu(out, "me_arm1dof", fmi, ("me",), DATA / "me_arm1dof")
     return fmus
 
 

@@ -73,6 +73,13 @@ class TransformedWire(_Strict):
     offset: Number = 0.0  # in the input's units, added after the factor
 
 
+class SolverSpec(_Strict):
+    """The integrator of a Model Exchange FMU (CVode, BDF): its scalar tolerances."""
+
+    rtol: Annotated[Number, Field(gt=0, lt=1)] = 1e-6  # relative tolerance
+    atol: Annotated[Number, Field(gt=0)] = 1e-8  # absolute tolerance, in the states' units
+
+
 class ComponentSpec(_Strict):
     """One component of a ``components:`` system: a Pinocchio plant (``model``) or an FMU (``fmu``),
     stepped every ``period`` s from ``offset`` s on (multiples of dt; default: every step from 0)."""
@@ -95,6 +102,10 @@ class ComponentSpec(_Strict):
     ecu: Annotated[str, Field(pattern=r"^[A-Za-z_][A-Za-z0-9_-]*$")] | None = None
     # an FMI-LS-BUS FMU: its CAN terminals on the bench's buses, terminal name: bus name (can.buses)
     can: dict[str, str] | None = None
+    # a Model Exchange FMU: the solver that integrates it between its steps (default rtol 1e-6, atol 1e-8)
+    solver: SolverSpec | None = None
+    # a scheduled-execution FMU: its triggered input clocks' tick times, clock name: [s, ...] from the start
+    clocks: dict[str, list[Number]] | None = None
 
 
 class TargetSpec(_Strict):

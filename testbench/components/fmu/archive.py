@@ -307,9 +307,10 @@ def model_identifier(md, interface: str = "co-simulation") -> str:
     return getattr(md, INTERFACES[interface]).modelIdentifier
 
 
-def read_model_description(path: Path, interface: str = "co-simulation"):
+def read_model_description(path: Path, interface: str | None = "co-simulation"):
     """The FMU's model description, or BadInput naming the file and what is wrong (among it: no
-    such interface, or no binary of it for this platform)."""
+    such interface, or no binary of it for this platform).  interface None: the one the bench
+    runs it with (``interface_of``)."""
     from fmpy import read_model_description as fmpy_read
 
     if not path.is_file():
@@ -325,6 +326,8 @@ def read_model_description(path: Path, interface: str = "co-simulation"):
         raise BadInput(f"{path}: cannot read modelDescription.xml: {e}") from None
     if md.fmiVersion not in ("2.0", "3.0"):
         raise BadInput(f"{path}: FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)")
+    if interface is None:
+        interface = interface_of(md)
     if getattr(md, INTERFACES[interface], None) is None:
         offers = [name for name, attr in INTERFACES.items() if getattr(md, attr, None) is not None]
         if interface == "co-simulation" and offers == ["model-exchange"]:
