@@ -210,19 +210,26 @@ _INTERFACE_ELEMENTS = {"me": "ModelExchange", "cs": "CoSimulation", "se": "Sched
 
 
 def build_reference_fmu(
-    out: Path, model: str, fmi: int, keep: tuple[str, ...] = ("me", "cs", "se"), folder: Path | None = None
+    out: Path,
+    model: str,
+    fmi: int,
+    keep: tuple[str, ...] = ("me", "cs", "se"),
+    folder: Path | None = None,
+    glue: Path | None = None,
 ) -> Path:
     """A Reference-FMUs model built as its CMake build builds it (its model.c with the shared
     src/ glue, -DFMI_VERSION, its config.h), its model description keeping only the interfaces
     in keep (``me``, ``cs``, ``se``): a Model-Exchange-only variant is the same binary under a
     description that offers Model Exchange only.  folder: a model written against the same glue
-    elsewhere (tests/data/me_arm1dof), else the Reference-FMUs' model of that name."""
+    elsewhere (tests/data/me_arm1dof), else the Reference-FMUs' model of that name; glue: a C file
+    compiled instead of src/fmiXFunctions.c (tests/data/step_events, which includes it)."""
     import re
 
     platform_folder, suffix = fmubuild._platform_folder(fmi)
     src = REFERENCE_FMUS
     where = folder or src / model
-    lib = out / f"fmi{fmi}" / f"{model}{suffix}"  # (one build a model and version: the variants share it)
+    variant = f"{model}_fmi{fmi}" + (f"_{glue.stem}" if glue else "")
+    lib = out / variant / f"{model}{suffix}"  # (one build a model, version and glue: the variants share it)
     lib.parent.mkdir(exist_ok=True)
     if not lib.exists():
         subprocess.run(
@@ -234,9 +241,10 @@ def build_reference_fmu(
                 f"-DFMI_VERSION={fmi}",
                 "-DDISABLE_PREFIX",
                 f"-I{src / 'include'}",
+                f"-I{src / 'src'}",
                 f"-I{where}",
                 str(where / "model.c"),
-                str(src / "src" / f"fmi{fmi}Functions.c"),
+                str(glue or src / "src" / f"fmi{fmi}Functions.c"),
                 str(src / "src" / "cosimulation.c"),
                 "-o",
                 str(lib),
@@ -248,7 +256,7 @@ def build_reference_fmu(
     for kind, element in _INTERFACE_ELEMENTS.items():
         if kind not in keep:  # (an element with or without children)
             md = re.sub(rf"<{element}\b[^>]*?(/>|>.*?</{element}>)", "", md, flags=re.S)
-    path = out / f"{model}_fmi{fmi}_{''.join(keep)}.fmu"
+    path = out / f"{variant}_{''.join(keep)}.fmu"
     with zipfile.ZipFile(path, "w") as z:
         z.writestr("modelDescription.xml", md)
         z.write(lib, f"binaries/{platform_folder}/{model}{suffix}")
@@ -258,17 +266,21 @@ def build_reference_fmu(
 @pytest.fixture(scope="session")
 def reference_fmus(tmp_path_factory) -> dict[tuple[str, int, str], Path]:
     """The Reference-FMUs the tests run, by (model, FMI version, interfaces kept): BouncingBall,
-    VanDerPol and Dahlquist as they are ("mecs") and Model Exchange only ("me"), FMI 2 and 3;
-    Clocks (FMI 3, scheduled execution: "se")."""
+    VanDerPol, Dahlquist and Stair as they are ("mecs") and Model Exchange only ("me"), FMI 2 and
+    3; Clocks (FMI 3, scheduled execution: "se"); and the tests' own Model Exchange arm
+    (tests/data/me_arm1dof), "me" and with step events ("me_steps")."""
     out = tmp_path_factory.mktemp("reference_fmus")
     fmus = {}
-    for model in ("BouncingBall", "VanDerPol", "Dahlquist"):
+    for model in ("BouncingBall", "VanDerPol", "Dahlquist", "Stair"):
         for fmi in (2, 3):
             for keep in (("me", "cs"), ("me",)):
                 fmus[model, fmi, "".join(keep)] = build_reference_fmu(out, model, fmi, keep)
     fmus["Clocks", 3, "se"] = build_reference_fmu(out, "Clocks", 3, ("se",))
     for fmi in (2, 3):  # the 1-DOF arm as a Model Exchange plant (written here, on the same glue)
-        fmus["me_arm1dof", fmi, "me"] = build_reference_fmu(out, "me_arm1dof", fmi, ("me",), DATA / "me_arm1dof")
+        arm = DATA / "me_arm1dof"
+        fmus["me_arm1dof", fmi, "me"] = build_reference_fmu(out, "me_arm1dof", fmi, ("me",), arm)
+        steps = DATA / "step_events" / "step_events.c"
+        fmus["me_arm1dof", fmi, "me_steps"] = build_reference_fmu(out, "me_arm1dof", fmi, ("me",), arm, steps)
     return fmus
 
 

@@ -189,10 +189,10 @@ class ModelExchangeFMU(FMUComponent):
             solver.restart(t)
         fmu = self._fmu
         while t < end - _EPS:
-            stop = end
-            timed = self._next_event is not None and self._next_event < end - _EPS
-            if timed:
-                stop = max(t, self._next_event)  # type: ignore[type-var]  # (timed: not None)
+            stop, due = end, self._next_event
+            timed = due is not None and due <= end + _EPS  # (one at the step's end too: its outputs are after it)
+            if due is not None and timed:
+                stop = max(t, min(due, end))
             if stop > t:
                 self._failed = None
                 try:
