@@ -10,6 +10,7 @@ import tempfile
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 from conftest import TABLE1, run_cli, run_cli_here
 from test_ssp_hostile import USES, info_of, patched, with_dtd
@@ -202,3 +203,64 @@ def test_an_fmi2_model_description_with_conflicting_aliases_is_refused(built_fmu
     fmu = _with_model_description(fmubuild.fmu_path("pd", 1, 2), tmp_path / "alias.fmu", edit)
     r = run_cli_here("run", TABLE1, "--set", f"controller.fmu={fmu}", "-o", tmp_path / "run.mcap")
     assert r.returncode == 2 and said in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_aliases_are_other_names_of_one_variable(reference_fmus, tmp_path):
+    """The Reference BouncingBall (FMI 3), whose h has the <Alias> h_ft, as FMPy validates it: an
+    output alias is an output port reading the same value reference; a parameter's alias names
+    the same parameter (give one of the two).  An FMI 2 alias (the tests' Model Exchange arm's
+    position, q's value reference) is read so too.  Two variables of their own sharing a value
+    reference stay refused in FMI 3."""
+    from fmpy.validation import validate_fmu
+
+    from testbench.components import total_size
+    from testbench.components.fmu import FMUComponent, ModelExchangeFMU
+    from testbench.errors import BadInput
+
+    ball = reference_fmus["BouncingBall", 3, "mecs"]
+    assert validate_fmu(str(ball)) == []
+    c = FMUComponent("ball", ball)
+    assert [p.name for p in c.outputs] == ["h", "v", "h_ft"]
+    c.bind(np.zeros(total_size(c.inputs)), np.zeros(total_size(c.outputs)))
+    c.initialize(0)
+    try:
+        for k in range(100):
+            c.step(k * 10_000_000, 10_000_000)
+            h, _, h_ft = c.output_buffer
+            assert h_ft == h
+        assert h < 0.9  # it fell
+    finally:
+        c.terminate()
+
+    def named_restitution(md: str) -> str:
+        return md.replace(
+            'max="1" description="Coefficient of restitution"/>', 'max="1"><Alias name="restitution"/></Float64>'
+        )
+
+    renamed = _with_model_description(ball, tmp_path / "renamed.fmu", named_restitution)
+    c = FMUComponent("ball", renamed, {"restitution": 0.5})
+    assert [(vrs, values) for vrs, values, _, _ in c._param_values] == [([6], [0.5])]
+    assert "restitution" in c.parameter_names() and "e" in c.parameter_names()
+    with pytest.raises(BadInput, match="parameters 'e' and 'restitution' are one variable"):
+        FMUComponent("ball", renamed, {"e": 0.6, "restitution": 0.5})
+    shared = _with_model_description(
+        ball,
+        tmp_path / "shared.fmu",
+        lambda md: md.replace('name="e" valueReference="6"', 'name="e" valueReference="5"'),
+    )
+    with pytest.raises(BadInput, match="'g' and 'e' share value reference 5: FMI 3 gives every variable"):
+        FMUComponent("ball", shared)
+
+    for fmi in (2, 3):
+        arm = ModelExchangeFMU("arm", reference_fmus["me_arm1dof", fmi, "me"])
+        names = [p.name for p in arm.outputs]
+        assert names == ["q", "v", "m", "tau_applied", "position"]
+        arm.bind(np.zeros(total_size(arm.inputs)), np.zeros(total_size(arm.outputs)))
+        arm.input_buffer[:] = 1.0
+        arm.initialize(0)
+        try:
+            arm.step(0, 100_000_000)
+        finally:
+            arm.terminate()
+        q, position = arm.output_buffer[0], arm.output_buffer[4]
+        assert q > 0 and position == q

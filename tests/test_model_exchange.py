@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import run_cli_here
 from fmpy import simulate_fmu
 
 from testbench import scenario
@@ -17,8 +18,6 @@ from testbench.components.fmu import ModelExchangeFMU, SolverSettings
 from testbench.errors import BadInput, RunFailed
 from testbench.execution import run
 from testbench.log.recorded import RecordedRun
-
-from conftest import run_cli_here
 
 # (stop time, the component's period): the models' default experiments (Stair's cut before it
 # asks to stop at 9 s)
@@ -115,7 +114,10 @@ def test_time_state_and_step_events(reference_fmus, fmi):
     assert arm.event_counts == {"time": 0, "state": 0, "step": 12}
     t = np.arange(1, 301) * 0.01
     inertia = 10.0 / 3.0
-    for got, want in ((rows[:, 0], t**2 / inertia), (rows[:, 1], 2 * t / inertia)):  # (within rtol 1e-6, restarted 12 times)
+    for got, want in (
+        (rows[:, 0], t**2 / inertia),
+        (rows[:, 1], 2 * t / inertia),
+    ):  # (within rtol 1e-6, restarted 12 times)
         assert (np.abs(got - want) <= 1e-5 * np.maximum(1.0, np.abs(want))).all()
     # an FMU that asks to terminate (Stair, at its counter's 10th value): the run fails, saying so
     with pytest.raises(RunFailed, match=r"asked to terminate the simulation at t=9 s"):

@@ -291,7 +291,11 @@ def sha256_of(path: Path) -> str:
 
 # The three FMI interfaces, as the bench names them (a component: key `interface`) and as the model
 # description's attribute names them
-INTERFACES = {"co-simulation": "coSimulation", "model-exchange": "modelExchange", "scheduled-execution": "scheduledExecution"}
+INTERFACES = {
+    "co-simulation": "coSimulation",
+    "model-exchange": "modelExchange",
+    "scheduled-execution": "scheduledExecution",
+}
 
 
 def interface_of(md) -> str:

@@ -210,7 +210,9 @@ class ModelExchangeFMU(FMUComponent):
             )
             if terminate:
                 raise RunFailed(f"FMU {self.name} asked to terminate the simulation at t={t:.9g} s")
-            kinds = [k for k, on in (("time", timed and t >= stop - _EPS), ("state", roots), ("step", step_event)) if on]
+            kinds = [
+                k for k, on in (("time", timed and t >= stop - _EPS), ("state", roots), ("step", step_event)) if on
+            ]
             if kinds:
                 self._event(t, kinds)
         if self._has_outputs:

@@ -58,14 +58,18 @@ class ScheduledFMU(FMUComponent):
                 self.output_clocks[v.name] = v.valueReference
                 continue
             if v.causality != "input":
-                raise BadInput(f"{self.path}: Clock {v.name} has causality {v.causality}: a clock is an input or an output")
+                raise BadInput(
+                    f"{self.path}: Clock {v.name} has causality {v.causality}: a clock is an input or an output"
+                )
             kind = attrs.get("intervalVariability", "triggered")
             try:
                 period = float(attrs.get("intervalDecimal", "nan"))
                 shift = float(attrs.get("shiftDecimal", "0"))
                 priority = int(attrs.get("priority", "0"))
             except ValueError:
-                raise BadInput(f"{self.path}: Clock {v.name}: intervalDecimal, shiftDecimal or priority is not a number") from None
+                raise BadInput(
+                    f"{self.path}: Clock {v.name}: intervalDecimal, shiftDecimal or priority is not a number"
+                ) from None
             if kind == "constant" and not (math.isfinite(period) and period > 0):
                 raise BadInput(f"{self.path}: constant Clock {v.name} needs an intervalDecimal > 0 s")
             self.clocks[v.name] = {
@@ -126,7 +130,9 @@ class ScheduledFMU(FMUComponent):
     def _interval(self, name: str) -> float | None:
         """A clock's interval as the FMU says it now (s), or None when it says none is known or new."""
         vr, interval, qualifier = (c_uint * 1)(self.clocks[name]["vr"]), (c_double * 1)(), (c_int * 1)()
-        self._check(f"fmi3GetIntervalDecimal({name})", self._get_interval(self._inst, vr, c_size_t(1), interval, qualifier))
+        self._check(
+            f"fmi3GetIntervalDecimal({name})", self._get_interval(self._inst, vr, c_size_t(1), interval, qualifier)
+        )
         if qualifier[0] == 0:  # fmi3IntervalNotYetKnown
             return None
         if self.clocks[name]["kind"] == "countdown" and qualifier[0] != 2:  # (only a changed one is a new tick)
@@ -198,6 +204,8 @@ class ScheduledFMU(FMUComponent):
                     self._due[name] = t_ns + round(interval * 1e9)
         for name, vr in self.output_clocks.items():
             active = c_bool()
-            self._check(f"fmi3GetClock({name})", self._get_clock(self._inst, byref(c_uint(vr)), c_size_t(1), byref(active)))
+            self._check(
+                f"fmi3GetClock({name})", self._get_clock(self._inst, byref(c_uint(vr)), c_size_t(1), byref(active))
+            )
             if active.value:
                 self.ticks[name] = self.ticks.get(name, 0) + 1

@@ -121,9 +121,10 @@ class FmiHotPath:
             else ("fmi3SetFloat64", "fmi3DoStep", "fmi3GetFloat64")
         )
         steps = self.INTERFACE == "co-simulation"  # (the other interfaces have no fmi*DoStep)
-        self._fn_set, self._fn_get = dll[names[0]], dll[names[2]]  # dll[...] gives fresh pointers
-        self._fn_step = dll[names[1]] if steps else None
-        for f in (self._fn_set, self._fn_step, self._fn_get) if steps else (self._fn_set, self._fn_get):
+        if not steps:  # (their own step is their own: exchange.py, scheduled.py)
+            names = (names[0], names[2], names[2])
+        self._fn_set, self._fn_step, self._fn_get = (dll[n] for n in names)  # dll[...] gives fresh pointers
+        for f in (self._fn_set, self._fn_step, self._fn_get):
             f.restype = c_int
             f.argtypes = None
         self._c_instance = c_void_p(self._fmu.component)
@@ -160,7 +161,7 @@ class FmiHotPath:
             self._get_outputs = partial(self._fn_get, c, self._out_vr, self._n_out_vr, self._out_ptr, self._n_out_val)
         # _t and _h are passed by object: the call reads their current .value.
         if not steps:
-            self._do_step = None
+            self._do_step = self._no_do_step
         elif v == 2:
             self._do_step = partial(self._fn_step, c, self._t, self._h, self._true)
         else:
@@ -201,6 +202,9 @@ class FmiHotPath:
                 [self._c_typed(e) for e in self._typed_out],
                 (self._typed_in, self._typed_out),
             )
+
+    def _no_do_step(self) -> int:
+        raise RuntimeError(f"FMU {self.name}: a {self.INTERFACE} FMU has no fmi{self.fmi_version}DoStep")
 
     def _typed_calls(self, groups: list[VariableGroup], kind: str, buffer: np.ndarray) -> list[list[Any]]:
         """Per port type other than Float64: (the bound FMI call, its value array, the buffer's
