@@ -221,7 +221,8 @@ def test_the_log_records_the_fmus_absolute_path_so_replay_works_from_anywhere(bu
     assert r.returncode == 0, r.stderr
 
 
-def test_a_scheduled_execution_fmu_is_refused_for_what_it_is(tmp_path):
+def test_a_scheduled_execution_fmu_is_not_a_co_simulation_one(tmp_path):
+    """(tests/test_scheduled.py runs one, as its scheduler.)"""
     import zipfile
 
     from testbench.errors import BadInput
@@ -238,5 +239,9 @@ def test_a_scheduled_execution_fmu_is_refused_for_what_it_is(tmp_path):
     path = tmp_path / "clocks.fmu"
     with zipfile.ZipFile(path, "w") as z:
         z.writestr("modelDescription.xml", md)
-    with pytest.raises(BadInput, match="scheduled-execution FMU"):
+    with pytest.raises(BadInput, match=r"has no co-simulation interface \(it offers scheduled-execution\)"):
         FMUComponent("c", path)
+    from testbench.components.fmu import open_fmu
+
+    with pytest.raises(BadInput, match="no binary for this platform"):
+        open_fmu("c", path)
