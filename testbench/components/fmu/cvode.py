@@ -7,7 +7,7 @@ root finding on the event indicators.
 call, -1, which stops the solver).  ``advance(t_stop)`` integrates to at most t_stop (a stop time:
 the solver never evaluates the model beyond it, so an input or a time event there is met) and says
 where it stopped and whether on a root; ``restart(t)`` starts afresh from the state in ``x``
-after an event or an input that jumped.  decision: docs/decisions/0043-model-exchange-with-cvode.md.
+after an event or an input that jumped.  decision: docs/decisions/0047-model-exchange-integrated-by-cvode.md.
 """
 
 from __future__ import annotations

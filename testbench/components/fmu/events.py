@@ -22,8 +22,7 @@ event; a clocked Binary value NULL with a size, or over its maxSize; an early re
 Times are float seconds at the FMI calls and integer nanoseconds towards the bench.  Clocked
 variables other than Binary ones (a clocked Float64 output, say) are refused at load, by name: the
 bench carries them nowhere yet.  Scheduled execution (model partitions activated by the importer,
-the Reference-FMUs' Clocks) stays refused: the master is a fixed-step co-simulation master, and a
-scheduler with preemption is another product (docs/LS-BUS.md).
+the Reference-FMUs' Clocks) is not this module's: scheduled.py runs it, the bench its scheduler.
 """
 
 from __future__ import annotations
@@ -84,6 +83,12 @@ def _raw_variables(path: Path) -> dict[int, dict[str, str]]:
         if "valueReference" in v.attrib:
             out[int(v.attrib["valueReference"])] = {"element": v.tag, **v.attrib}
     return out
+
+
+def variable_attributes(path: Path) -> dict[int, dict[str, str]]:
+    """Every variable's XML attributes by value reference (for scheduled.py's clocks: their
+    priority, interval and shift)."""
+    return _raw_variables(path)
 
 
 def read_clocks(path: Path, md) -> list[Clock]:

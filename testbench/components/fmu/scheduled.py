@@ -27,7 +27,7 @@ from pathlib import Path
 
 from ...errors import BadInput
 from .component import FMUComponent
-from .events import _raw_variables
+from .events import variable_attributes
 
 SCHEDULED = ("constant", "fixed", "tunable", "changing")
 
@@ -47,7 +47,7 @@ class ScheduledFMU(FMUComponent):
         triggered: dict[str, list[float]] | None = None,
     ) -> None:
         super().__init__(name, path, params, logging_on)
-        raw = _raw_variables(self.path)
+        raw = variable_attributes(self.path)
         self.clocks: dict[str, dict] = {}  # input clocks by name: vr, interval kind, period and shift (ns), priority
         self.output_clocks: dict[str, int] = {}
         for v in self.md.modelVariables:
