@@ -37,6 +37,22 @@ ROD_URDF = """<?xml version="1.0"?>
 """
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
 
+# Table I as a system whose arm is ARM (an entry's rest: "fmu: arm1dof_plant", "model: arm1dof")
+FMU_ARM = """
+dt: 0.0005
+duration: 3.0
+arm: arm
+bus: none
+components:
+  - {name: arm, ARM}
+  - {name: ctrl, fmu: analytic_pd, period: 0.002}
+wiring: {arm.tau: ctrl.tau, ctrl.q: arm.q, ctrl.v: arm.v, ctrl.m: arm.m}
+targets:
+  - {t: 1.25, q: [1.37],  v: [0.35]}
+  - {t: 3.0,  q: [-1.18], v: [-0.48]}
+impulses: [{t: 2.0, torque: 50.0}]
+"""
+
 
 @pytest.fixture(scope="session")
 def built_fmus() -> list[Path]:

@@ -425,7 +425,7 @@ def test_a_layout_for_a_system_whose_arm_is_an_fmu(tmp_path, built_fmus):
     """The arm as a plant FMU (arm1dof_plant): the layout plots its /arm/joint_state, from the
     scenario and from its log alike, and only topics the log has (such a run logs the contract's
     topics: no /robot, /log or /<controller>/signals)."""
-    from test_system import FMU_ARM
+    from conftest import FMU_ARM
 
     path = tmp_path / "fmu_arm.yaml"
     path.write_text(FMU_ARM.replace("ARM", "fmu: arm1dof_plant").replace("impulses: [{t: 2.0, torque: 50.0}]\n", ""))

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import run_cli_here
+from conftest import FMU_ARM, run_cli_here
 from fmpy import simulate_fmu
 
 from testbench import scenario
@@ -136,21 +136,6 @@ def test_the_scenarios_tolerances_are_the_solvers(reference_fmus):
     assert errors[1] < 1e-5 < errors[0] and errors[0] < 0.5, errors
 
 
-FMU_ARM = """
-dt: 0.0005
-duration: 3.0
-arm: arm
-bus: none
-components:
-  - {name: arm, ARM}
-  - {name: ctrl, fmu: analytic_pd, period: 0.002}
-wiring: {arm.tau: ctrl.tau, ctrl.q: arm.q, ctrl.v: arm.v, ctrl.m: arm.m}
-targets:
-  - {t: 1.25, q: [1.37],  v: [0.35]}
-  - {t: 3.0,  q: [-1.18], v: [-0.48]}
-"""
-
-
 def test_a_model_exchange_plant_drives_the_arms_bench(tmp_path, reference_fmus):
     """tests/data/me_arm1dof (the 1-DOF rod as continuous states) is the arm, as a plant FMU is:
     targets scored on it, its joint state logged; it follows the Pinocchio plant's motion to
@@ -162,7 +147,7 @@ def test_a_model_exchange_plant_drives_the_arms_bench(tmp_path, reference_fmus):
         ("pin", "model: arm1dof"),
     ):
         path = tmp_path / f"{kind}.yaml"
-        path.write_text(FMU_ARM.replace("ARM", entry))
+        path.write_text(FMU_ARM.replace("ARM", entry).replace("impulses: [{t: 2.0, torque: 50.0}]\n", ""))
         logs[kind] = tmp_path / f"{kind}.mcap"
         result = run(scenario.load(path), logs[kind])
         assert result.status.ok and len(result.errors.rows) == 2

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import FMU_ARM
 
 from testbench import scenario
 from testbench.components import Component, Port
@@ -265,22 +266,6 @@ def test_cli_says_a_bad_system_in_one_line_and_rehearse_asks_which_components_ar
         )
         assert p.returncode == 2 and said in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert not (tmp_path / "r.mcap").exists()
-
-
-FMU_ARM = """
-dt: 0.0005
-duration: 3.0
-arm: arm
-bus: none
-components:
-  - {name: arm, ARM}
-  - {name: ctrl, fmu: analytic_pd, period: 0.002}
-wiring: {arm.tau: ctrl.tau, ctrl.q: arm.q, ctrl.v: arm.v, ctrl.m: arm.m}
-targets:
-  - {t: 1.25, q: [1.37],  v: [0.35]}
-  - {t: 3.0,  q: [-1.18], v: [-0.48]}
-impulses: [{t: 2.0, torque: 50.0}]
-"""
 
 
 def test_a_plant_fmu_is_the_arm_and_agrees_with_the_pinocchio_plant(tmp_path):
