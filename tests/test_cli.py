@@ -159,7 +159,9 @@ def test_bad_fmu_files_exit_2(tmp_path, me_only_fmu, damper_fmu):
     _assert_bad_input(run_cli("run", str(not_zip)), "text.fmu: not an FMU: not a zip archive")
     shutil.copy(me_only_fmu, tmp_path / "me.fmu")
     me = scenario_file(tmp_path, BASE.replace("fmu: pd", "fmu: me.fmu"), "c.yaml")
-    _assert_bad_input(run_cli("run", str(me)), "model-exchange-only FMU")
+    # (a Model Exchange FMU runs, integrated by the bench: tests/test_model_exchange.py; this one
+    # has no binary)
+    _assert_bad_input(run_cli("run", str(me)), "me.fmu: the FMU has no binary for this platform")
     # The damper's variables (u, y, c) do not match the default wiring.
     shutil.copy(damper_fmu, tmp_path / "damper.fmu")
     text = BASE.replace("fmu: pd", "fmu: damper.fmu").replace("params: {kp: 400.0, kd: 60.0}", "params: {c: 2.0}")
