@@ -30,7 +30,8 @@ from ...errors import BadInput, RunFailed
 from .component import FMUComponent
 from .cvode import Cvode, SolverError
 
-MAX_ITERATIONS = 100  # discrete-state updates at one event before it is an FMU fault
+MAX_ITERATIONS = 100  # discrete-state updates at one event, or events at one time, before it is an FMU fault
+MAX_STATES = 5000  # continuous states: the dense Newton solver holds their square (200 MB here)
 _EPS = 1e-12  # s: a time event this close to where the solver stands is due now
 
 
@@ -65,6 +66,11 @@ class ModelExchangeFMU(FMUComponent):
         self.solver = solver or SolverSettings()
         self.nx = int(self.md.numberOfContinuousStates or 0)
         self.nz = int(self.md.numberOfEventIndicators or 0)
+        if self.nx > MAX_STATES or self.nz > 100 * MAX_STATES:
+            raise BadInput(
+                f"{self.path}: {self.nx} continuous states and {self.nz} event indicators: the bench's dense "
+                f"solver takes at most {MAX_STATES} states and {100 * MAX_STATES} indicators"
+            )
         self.event_counts = {"time": 0, "state": 0, "step": 0}
         self._cvode: Cvode | None = None
         self._next_event: float | None = None
@@ -188,6 +194,7 @@ class ModelExchangeFMU(FMUComponent):
             self._last_inputs[:] = self.input_buffer
             solver.restart(t)
         fmu = self._fmu
+        at, events_at = t, 0  # (events at one time: an FMU whose events never let time advance is stopped)
         while t < end - _EPS:
             stop, due = end, self._next_event
             timed = due is not None and due <= end + _EPS  # (one at the step's end too: its outputs are after it)
@@ -214,6 +221,12 @@ class ModelExchangeFMU(FMUComponent):
                 k for k, on in (("time", timed and t >= stop - _EPS), ("state", roots), ("step", step_event)) if on
             ]
             if kinds:
+                at, events_at = t, events_at + 1 if t == at else 1
+                if events_at > MAX_ITERATIONS:
+                    raise RunFailed(
+                        f"FMU {self.name}: {MAX_ITERATIONS} events at t={t:.9g} s and time does not advance "
+                        f"(its last: {', '.join(kinds)})"
+                    )
                 self._event(t, kinds)
         if self._has_outputs:
             self._check(self._get_name, self._get_outputs())

@@ -25,11 +25,12 @@ import math
 from ctypes import byref, c_bool, c_double, c_int, c_size_t, c_uint, c_void_p
 from pathlib import Path
 
-from ...errors import BadInput
+from ...errors import BadInput, RunFailed
 from .component import FMUComponent
 from .events import variable_attributes
 
 SCHEDULED = ("constant", "fixed", "tunable", "changing")
+MAX_ACTIVATIONS = 10_000  # activations at one time before it is an FMU fault (a countdown of 0 that sets itself)
 
 
 class ScheduledFMU(FMUComponent):
@@ -70,8 +71,10 @@ class ScheduledFMU(FMUComponent):
                 raise BadInput(
                     f"{self.path}: Clock {v.name}: intervalDecimal, shiftDecimal or priority is not a number"
                 ) from None
-            if kind == "constant" and not (math.isfinite(period) and period > 0):
-                raise BadInput(f"{self.path}: constant Clock {v.name} needs an intervalDecimal > 0 s")
+            if kind == "constant" and not (math.isfinite(period) and period >= 1e-9):
+                raise BadInput(f"{self.path}: constant Clock {v.name} needs an intervalDecimal of at least 1 ns")
+            if not (math.isfinite(shift) and 0 <= shift < 9.2e9):
+                raise BadInput(f"{self.path}: Clock {v.name}: shiftDecimal {shift} s is not a time")
             self.clocks[v.name] = {
                 "vr": v.valueReference,
                 "kind": kind,
@@ -154,8 +157,15 @@ class ScheduledFMU(FMUComponent):
 
     def step(self, t_ns: int, h_ns: int) -> None:
         end = t_ns + h_ns
+        last, count = -1, 0
         while (tick := self._next(end)) is not None:
             when, name = tick
+            last, count = when, count + 1 if when == last else 1
+            if count > MAX_ACTIVATIONS:
+                raise RunFailed(
+                    f"FMU {self.name}: {MAX_ACTIVATIONS} partitions activated at t={when * 1e-9:.9g} s "
+                    f"and its clocks do not let time advance (the last: {name})"
+                )
             self._set_inputs_now(when)
             c = self.clocks[name]
             self._check(
@@ -189,7 +199,7 @@ class ScheduledFMU(FMUComponent):
         elif c["kind"] in SCHEDULED:
             interval = self._interval(name)
             if interval is not None and math.isfinite(interval) and interval > 0:
-                self._due[name] = t_ns + round(interval * 1e9)
+                self._due[name] = t_ns + max(1, round(interval * 1e9))
             else:
                 self._due.pop(name, None)
         else:
@@ -200,7 +210,7 @@ class ScheduledFMU(FMUComponent):
         for name, c in self.clocks.items():
             if c["kind"] == "countdown":
                 interval = self._interval(name)
-                if interval is not None and math.isfinite(interval) and interval >= 0:
+                if interval is not None and math.isfinite(interval) and 0 <= interval < 9.2e9:
                     self._due[name] = t_ns + round(interval * 1e9)
         for name, vr in self.output_clocks.items():
             active = c_bool()
