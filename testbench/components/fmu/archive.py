@@ -289,8 +289,8 @@ def sha256_of(path: Path) -> str:
     return h.hexdigest()
 
 
-# The three FMI interfaces, as the bench names them (a component: key `interface`) and as the model
-# description's attribute names them
+# The three FMI interfaces, as the bench names them (a component's INTERFACE, its info's interface)
+# and as FMPy's model description names them
 INTERFACES = {
     "co-simulation": "coSimulation",
     "model-exchange": "modelExchange",
@@ -336,8 +336,8 @@ def read_model_description(path: Path, interface: str | None = "co-simulation"):
         offers = [name for name, attr in INTERFACES.items() if getattr(md, attr, None) is not None]
         if interface == "co-simulation" and offers == ["model-exchange"]:
             raise BadInput(
-                f"{path}: model-exchange-only FMU; here the bench steps co-simulation FMUs (a system's "
-                "components: runs it with the bench's solver: docs/SYSTEMS.md)"
+                f"{path}: model-exchange-only FMU; this steps co-simulation FMUs (a run integrates one with "
+                "its solver: docs/SYSTEMS.md)"
             )
         raise BadInput(f"{path}: the FMU has no {interface} interface (it offers {', '.join(offers) or 'none'})")
     if interface == "scheduled-execution" and md.fmiVersion != "3.0":
