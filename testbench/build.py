@@ -373,10 +373,12 @@ def build_system(
         path = paths[c.name] = component_fmu(loaded, i, arm_model.nv if arm_model is not None else 1)
         comp: FMUComponent | IsolatedFMU
         try:
+            interface = interface_of(read_model_description(path, None))
+        except BadInput as e:
+            raise loaded.error((*loc, "fmu"), fmu_said(loaded, path, str(e))) from None
+        _check_interface_keys(loaded, loc, c, path, interface, is_local(c.name))
+        try:
             if c.isolate and is_local(c.name):
-                interface = interface_of(read_model_description(path, None))
-                if interface != "co-simulation":
-                    raise BadInput(f"isolate: {path} runs as {interface}; an isolated FMU is a co-simulation one")
                 comp = IsolatedFMU(c.name, path, None, logging_on=c.logging, step_timeout_s=c.step_timeout)
             else:  # (a remote FMU is only described: its ports, from its model description)
                 comp = _fmu_of_entry(c, path)
@@ -510,6 +512,23 @@ def build_system(
         plants_,
         monitor if arm_c is not None and arm_c.name in master.by_name else None,
     )
+
+
+def _check_interface_keys(loaded: LoadedScenario, loc: tuple, c, path: Path, interface: str, local: bool) -> None:
+    """An FMU entry's keys that apply to one interface only, against the one its FMU runs with
+    (BadInput at the key)."""
+    for key, given, wants, what in (
+        ("solver", c.solver is not None, "model-exchange", "a solver integrates a Model Exchange FMU"),
+        (
+            "clocks",
+            c.clocks is not None,
+            "scheduled-execution",
+            "clocks: ticks a scheduled-execution FMU's input clocks",
+        ),
+        ("isolate", c.isolate and local, "co-simulation", "an isolated FMU is a co-simulation one"),
+    ):
+        if given and interface != wants:
+            raise loaded.error((*loc, key), f"{path.name} runs as {interface}; {what}")
 
 
 def _fmu_of_entry(c, path: Path) -> FMUComponent:

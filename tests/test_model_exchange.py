@@ -165,16 +165,16 @@ def test_what_a_model_exchange_entry_is_refused_with(tmp_path, reference_fmus, b
         # a solver for a co-simulation FMU
         (
             BESIDE_THE_ARM.format(duration=1.5, fmu="pd", period=0.01, extra=", solver: {rtol: 1.0e-6}"),
-            "components[2]: solver: ",
+            "components[2].solver: pd_1.fmu runs as co-simulation; a solver integrates a Model Exchange FMU",
         ),
         (BESIDE_THE_ARM.format(duration=1.5, fmu=fmu, period=0.01, extra=", solver: {rtol: 0}"), "rtol"),
         (
             BESIDE_THE_ARM.format(duration=1.5, fmu=fmu, period=0.01, extra=", isolate: true"),
-            "an isolated FMU is a co-simulation one",
+            "components[2].isolate: BouncingBall_fmi3_me.fmu runs as model-exchange; an isolated FMU is a co-sim",
         ),
         (
             BESIDE_THE_ARM.format(duration=1.5, fmu=fmu, period=0.01, extra=", clocks: {c: [0]}"),
-            "clocks: ticks a scheduled-execution FMU's input clocks",
+            "components[2].clocks: BouncingBall_fmi3_me.fmu runs as model-exchange; clocks: ticks",
         ),
     ]
     for i, (text, said) in enumerate(cases):
