@@ -342,7 +342,7 @@ def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, t
         )
         assert r.returncode == 0, r.stderr
         bad = subprocess.run(
-            [sys.executable, "-m", "testbench", "run", str(bad_path)],
+            [sys.executable, "-m", "testbench", "run", str(bad_path), "-o", str(tmp_path / f"bad-{mode}.mcap")],
             cwd=ROOT,
             env=env,
             capture_output=True,
