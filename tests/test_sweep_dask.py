@@ -72,6 +72,17 @@ def cluster(built_fmus, tmp_path_factory):
         _stop(procs[::-1])
 
 
+def _idle(address: str) -> None:
+    """Returns once no worker has a task (what an earlier test left is done)."""
+    from distributed import Client
+
+    with Client(address, timeout="30s") as client:
+        deadline = time.monotonic() + 120
+        while any(client.processing().values()):
+            assert time.monotonic() < deadline, f"the cluster is still busy: {client.processing()}"
+            time.sleep(0.1)
+
+
 def _until_both_workers_run(address: str, sweep: subprocess.Popen) -> None:
     """Returns once each of the two workers has a run of the sweep (the scheduler says so)."""
     from distributed import Client
@@ -123,6 +134,7 @@ def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(
         f"base: {TABLE1}\nduration: 300.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11, 12, 13]}}}}\n"
     )
     out = tmp_path / "out"
+    _idle(address)  # (what an earlier test left running is done)
     p = subprocess.Popen(
         [sys.executable, "-m", "testbench", "sweep", str(sweep), "-o", str(out), "--dask", address, "--json"],
         stdout=subprocess.PIPE,
@@ -152,6 +164,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
     sweep.write_text(
         f"base: {WEN / 'base.yaml'}\nduration: 2.0\nsweep: {{grid: {{controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}}}\n"
     )
+    _idle(address)  # (what an earlier test left running is done)
     p = subprocess.Popen(
         [
             sys.executable,

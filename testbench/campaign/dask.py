@@ -37,6 +37,7 @@ from .runner import error_row, run_one
 # How long a scheduler that does not answer is waited for before the sweep is bad input (exit 2).
 CONNECT_TIMEOUT_S = 20
 PIECE = 4 << 20  # bytes of a log fetched from a worker at a time
+CUT_WAIT_S = 60.0  # how long a second signal keeps asking a run that has not started stepping to stop
 
 
 def _client(address: str | None):
@@ -91,12 +92,29 @@ def executing(dask_worker) -> list[str]:
     return [str(ts.key) for ts in dask_worker.state.executing]
 
 
-def cut_short() -> bool:
+def cut_short(dask_worker) -> bool:
     """(run on each worker by the client, beside the task) ask the run in flight to stop after its
-    step, its log finished as interrupted, as the local pool's SIGTERM asks; False when none runs."""
+    step, its log finished as interrupted, as the local pool's SIGTERM asks.  A task that has not
+    started stepping yet (loading its scenario, its FMUs) is asked again until it steps or ends, by
+    a thread of this call (for at most CUT_WAIT_S): it would otherwise run to its end."""
+    import threading
+
     from ..master import interrupt
 
-    return interrupt("the campaign was cut short (a second signal)")
+    why = "the campaign was cut short (a second signal)"
+    if interrupt(why):
+        return True
+
+    def again() -> None:
+        deadline = time.monotonic() + CUT_WAIT_S
+        while dask_worker.state.executing and time.monotonic() < deadline:
+            if interrupt(why):
+                return
+            time.sleep(0.05)
+
+    if dask_worker.state.executing:
+        threading.Thread(target=again, daemon=True, name="testbench-cut").start()
+    return False
 
 
 def run_remote(task: dict, loaded: bytes, table: dict[str, list[str]], blobs: dict[str, bytes], logs_url):

@@ -59,7 +59,8 @@ def default_log(loaded, suffix: str = "") -> Path:
     """runs/<the scenario's name><suffix>.mcap (its name:, else its file's stem; a character that is
     no letter, digit, '.', '_' or '-' as '_').  A log there written from another scenario file (two
     files of one name: a copied scenario, two new controllers) is not replaced in silence: bad
-    input saying how to keep both or replace it.  A rerun of the same file replaces its own log."""
+    input saying how to keep both or replace it, once the scenario's own errors are said (its bench
+    is built first).  A rerun of the same file replaces its own log."""
     import re
 
     name = re.sub(r"[^A-Za-z0-9._-]", "_", loaded.spec.name).strip("._") or loaded.path.stem
@@ -70,6 +71,9 @@ def default_log(loaded, suffix: str = "") -> Path:
     if other is not None and Path(other).resolve() == Path(loaded.path).resolve():
         return log
     what = f"a run of {other}, also named {name!r}" if other is not None else "no log of this scenario"
+    from ..build import build_master
+
+    build_master(loaded)  # (the scenario's own bad input first: that is what its user must fix)
     raise BadInput(
         f"{log}: holds {what}; -o {log} replaces it, another -o (or another name: in {loaded.path}) keeps both"
     )

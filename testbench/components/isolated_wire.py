@@ -13,7 +13,9 @@ import struct
 
 CALL = struct.Struct("<cqq")  # opcode, t_ns, h_ns (I: 1 when a clock host answers, else 0)
 LOG = struct.Struct("<ci")  # 'L', status; then category NUL message (UTF-8)
-BOARD = struct.Struct("<i4xq")  # the call the child is in (an index of CALLS), its time (ns); 16 bytes: the arrays after it 8-aligned
+# the call the child is in (an index of CALLS), its time (ns): 16 bytes, so the float64 arrays after it
+# are 8-aligned (an FMU's C reads them in place)
+BOARD = struct.Struct("<i4xq")
 TIME = struct.Struct("<q")
 TICK = struct.Struct("<qI")  # K: t_ns, the output clock's value reference; then its values
 COUNT = struct.Struct("<I")
