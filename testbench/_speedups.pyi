@@ -156,6 +156,41 @@ class TrackingErrors:
     def __call__(self, t_ns: int, /) -> Any: ...
 
 def hmac_sha256(key: bytes, data: bytes, /) -> bytes: ...
+
+# -- udp.c: a shared bus's port on the udp transport; clock.c -------------------------------------
+class UdpPort:
+    received: int
+    sent: int
+    malformed: int
+    foreign_total: int
+    datagrams_in: int
+    datagrams_out: int
+    def __init__(
+        self,
+        fd: int,
+        peers: Sequence[tuple[str, int]],
+        channel: str,
+        table: dict[int, tuple[Any, ...]],
+        every: list[list[Any]],
+        frames: list[Any],
+        bits: _F64,
+        heard: set[int],
+        foreign: dict[str, int],
+        accept: frozenset[int] | None,
+        on_unknown: Callable[[can.Message], Any],
+        /,
+    ) -> None: ...
+    def pump(self, stamp: float, timeout: float = ..., /) -> int: ...
+    def pump_once(self, stamp: float, /) -> None: ...
+    def send(self, msg: can.Message, own: list[Any] | None = ..., account: bool = ..., /) -> None: ...
+    def flush(self) -> None: ...
+    def sender(self, own: list[Any] | None, /) -> PortSender: ...
+    def accept_only(self, ids: frozenset[int] | None, /) -> None: ...
+
+class PortSender:
+    def __call__(self, msg: can.Message, /) -> None: ...
+
+def sleep_until(deadline_ns: int, /) -> None: ...
 def exp_square(out: Any, final: Any, span: Any, alpha: float, t: float, /) -> None: ...
 
 class RateWatch:

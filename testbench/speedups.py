@@ -112,6 +112,21 @@ REGISTRY: tuple[CPath, ...] = (
         ),
     ),
     CPath(
+        "UdpPort",
+        "testbench.can.port:PyUdpPort",
+        ("tests/test_port.py::test_the_c_port_and_its_python_twin_make_the_same_of_the_same_datagrams",),
+    ),
+    CPath(
+        "PortSender",
+        "testbench.can.port:PyUdpPort.sender",
+        ("tests/test_port.py::test_a_local_send_loops_back_to_every_queue_but_its_own_and_counts_its_bits",),
+    ),
+    CPath(
+        "sleep_until",
+        "testbench.hil.pacing:Machine.sleep_until",
+        ("tests/test_pacing.py::test_sleep_until_wakes_at_its_absolute_deadline_in_c_and_in_python",),
+    ),
+    CPath(
         "hmac_sha256",
         "hmac:new",
         (

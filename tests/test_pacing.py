@@ -36,6 +36,11 @@ class ScriptedMachine(pacing.Machine):
         self.sleeps += 1
         self.t += round(seconds * 1e9)
 
+    def sleep_until(self, deadline_ns: int) -> None:  # (the twin's way: what is left, slept)
+        left = deadline_ns - self.now_ns()
+        if left > 0:
+            self.sleep(left * 1e-9)
+
     def accounting(self) -> ScriptedAccount:
         return ScriptedAccount(self)
 
@@ -242,3 +247,23 @@ def test_the_real_machine_reads_the_threads_own_accounting():
     cpu, delay, minflt, majflt = account.step()
     assert (cpu > 0 or account._fd is None) and delay >= 0 and minflt >= 0 and majflt >= 0
     account.close()
+
+
+@pytest.mark.parametrize("c", [True, False], ids=["c", "python"])
+def test_sleep_until_wakes_at_its_absolute_deadline_in_c_and_in_python(c, monkeypatch):
+    """An absolute deadline (clock_nanosleep TIMER_ABSTIME in C, what is left slept in Python):
+    never before it; one already past returns at once.  (How late after it is the machine's.)"""
+    from testbench import speedups as sp
+
+    if c and sp.speedups is None:
+        pytest.skip("the extension is not built (or TESTBENCH_PURE_PYTHON is set)")
+    if not c:
+        monkeypatch.setattr(pacing, "speedups", None)
+    machine = pacing.Machine()
+    for ahead_ns in (2_000_000, 0, -5_000_000):
+        deadline = time.perf_counter_ns() + ahead_ns
+        machine.sleep_until(deadline)
+        assert time.perf_counter_ns() >= deadline
+    if c:
+        with pytest.raises(ValueError):
+            sp.speedups.sleep_until(-1)

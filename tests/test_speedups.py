@@ -25,6 +25,7 @@ from test_can import MOTOROLA_DBC
 from testbench import speedups as sp
 from testbench.can import dbcgen
 from testbench.can.codec import FrameCodec, ReceiverState
+from testbench.can.iolink import io_messages
 from testbench.can.node import c_tx_frame
 from testbench.log.rows import py_format_frames, seconds_json
 from testbench.log.writer import McapWriter
@@ -65,6 +66,8 @@ FRAMES = [
     "DRIVE_COMMAND",
     "TRAJECTORY",
     "ENCODER_3",
+    "IO_arm_q_1",  # the rig's I/O frames: 64-bit signals, raw values beyond 2^53 (iolink.py)
+    "IO_drive1_tau_1",
 ]
 
 
@@ -80,6 +83,8 @@ def dbs():
         cantools.database.load_string(MOTOROLA_DBC),
         cantools.database.load_string(FD_DBC),
         cantools.database.load_file(str(DRIVES_DBC)),
+        cantools.database.can.Database(messages=io_messages({("arm", "q"): 6}, fd=True)[0]),
+        cantools.database.can.Database(messages=io_messages({("drive1", "tau"): 1}, fd=False)[0]),
     ]
 
 
@@ -582,7 +587,7 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
     folder = ROOT / "testbench" / "_speedups"
     files = sorted(folder.glob("*.c"))
     assert {f.name for f in files} == {
-        *("module.c", "can.c", "rows.c", "reading.c", "fmi.c", "step.c", "monitors.c", "unity.c")
+        *("module.c", "can.c", "rows.c", "reading.c", "fmi.c", "step.c", "monitors.c", "udp.c", "clock.c", "unity.c")
     }
     for f in files:
         r = subprocess.run(

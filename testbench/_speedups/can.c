@@ -64,7 +64,7 @@ static inline void set_slot(PyObject *obj, int k, PyObject *value) {
 
 /* A can.Message as Message(timestamp=, arbitration_id=, is_extended_id=, data=, dlc=, channel=,
    is_rx=False, is_fd=fd, bitrate_switch=fd) makes it (steals data). */
-static PyObject *new_message(PyObject *stamp, PyObject *ident, int extended, PyObject *data, PyObject *dlc,
+PyObject *new_message(PyObject *stamp, PyObject *ident, int extended, PyObject *data, PyObject *dlc,
                              PyObject *channel, int fd) {
     PyObject *m = message_type->tp_alloc(message_type, 0);
     if (!m) { Py_DECREF(data); return NULL; }
@@ -98,8 +98,10 @@ PyObject *make_message(PyObject *self, PyObject *args) {
 /* ---------------------------------------------------------------------------------------------
    Layouts.  codec.py reads the payload (classic CAN's 8 bytes or CAN FD's 64) as one integer,
    little-endian for Intel signals and big-endian for Motorola ones, a signal at its shift in it.
-   Here each signal (of at most 53 bits) is read and written through a window of at most 8 bytes
-   of the payload that holds it, as one 64-bit word in the signal's byte order: the same bits.
+   Here each signal is read and written through a window of at most 8 bytes of the payload that
+   holds it, as one 64-bit word in the signal's byte order: the same bits.  A signal of up to 53
+   bits fits any window at any bit position; one of 54 to 64 bits only where its window holds it
+   (byte-aligned 64-bit integers, as the rig's I/O frames are: iolink.py), and if it is signed.
    A frame of at most 8 bytes is one window, the whole payload. */
 #define MAX_DLC 64
 
@@ -352,13 +354,15 @@ static int parse_signals(PyObject *signals, Signal **out, int *n, int rx, int dl
             ok = PyArg_ParseTuple(t, "iiipddLLp", &g->src, &g->shift, &g->length, &g->is_signed, &g->scale,
                                   &g->offset, &g->raw_min, &g->raw_max, &g->big_endian);
         if (!ok) { PyMem_Free(s); Py_DECREF(seq); return -1; }
-        if (g->length < 1 || g->length > 53 || place(&g->at, dlc, g->shift, g->length, g->big_endian) < 0) {
+        /* (an unsigned signal over 63 bits has raw values no long long holds: Python takes it) */
+        if (g->length < 1 || g->length > 64 || (g->length > 63 && !g->is_signed) ||
+            place(&g->at, dlc, g->shift, g->length, g->big_endian) < 0) {
             PyMem_Free(s);
             Py_DECREF(seq);
-            PyErr_SetString(PyExc_ValueError, "only signals of 1 to 53 bits within the payload");
+            PyErr_SetString(PyExc_ValueError, "only signals of 1 to 64 bits (signed over 63) within one 8-byte window");
             return -1;
         }
-        g->mask = (1ull << g->length) - 1;
+        g->mask = g->length == 64 ? ~0ull : (1ull << g->length) - 1;
         if (!rx && g->src < 0) {
             long long c = 0;
             if (c < g->raw_min) c = g->raw_min;
@@ -477,10 +481,16 @@ static int encode_core(TxFrame *f, const double *vals, Py_ssize_t nvals, uint64_
                 double lo = d > 0.0 ? r : r - 1.0;
                 r = fmod(lo, 2.0) == 0.0 ? lo : lo + 1.0;
             }
+            /* the clamp compares integers, as codec.py's does: a 64-bit signal's raw_max (2^63 - 1)
+               is no double, and r = 2^63 must clamp, not overflow */
             long long ri;
-            if (r < (double)s->raw_min) { ri = s->raw_min; flags = 1; }
-            else if (r > (double)s->raw_max) { ri = s->raw_max; flags = 1; }
-            else ri = (long long)r;
+            if (r < -0x1p63) { ri = s->raw_min; flags = 1; }
+            else if (r >= 0x1p63) { ri = s->raw_max; flags = 1; }
+            else {
+                ri = (long long)r;
+                if (ri < s->raw_min) { ri = s->raw_min; flags = 1; }
+                else if (ri > s->raw_max) { ri = s->raw_max; flags = 1; }
+            }
             bits = ((uint64_t)ri & s->mask) << s->at.shift;
         }
         if (bits) window_or(out, &s->at, bits);
@@ -592,6 +602,7 @@ PyTypeObject TxFrameType = {
    its ID names (the handle computes a missing route). */
 static int deliver(TxFrame *f, PyObject *msg) {
     if (f->routes == NULL) {
+        if (Py_IS_TYPE(f->send, &PortSenderType)) return portsender_send(f->send, msg); /* (udp.c: no Python call) */
         PyObject *r = PyObject_CallOneArg(f->send, msg);
         if (!r) return -1;
         Py_DECREF(r);
@@ -851,12 +862,30 @@ static inline const uint8_t *payload_of(PyObject *data, Py_ssize_t *len) {
 }
 
 /* a received signal's physical value, as compile_decoder computes it */
+static double exact_quotient(long long v, double divisor);
+
 static inline double signal_value(const Signal *s, const uint8_t *d) {
     uint64_t raw = (window_get(d, &s->at) >> s->at.shift) & s->mask;
-    long long v = (long long)raw;
-    if (s->is_signed && (raw >> (s->length - 1)) & 1) v -= (long long)(1ull << s->length);
-    double y = s->mode == 0 ? (double)v : s->mode == 1 ? (double)v / s->divisor : (double)v * s->scale;
+    long long v = (long long)raw;  /* (a 64-bit signal: its two's complement, as the word holds it) */
+    if (s->is_signed && s->length < 64 && (raw >> (s->length - 1)) & 1) v -= (long long)(1ull << s->length);
+    double y;
+    if (s->mode == 0) y = (double)v;
+    else if (s->mode == 1) y = (v > (1ll << 53) || v < -(1ll << 53)) ? exact_quotient(v, s->divisor) : (double)v / s->divisor;
+    else y = (double)v * s->scale;
     if (s->offset != 0.0) y = y + s->offset;
+    return y;
+}
+
+/* v / divisor correctly rounded, as Python's int / int is (codec.py divides the raw integer by the
+   step's integer reciprocal): a raw value over 2^53 is no double, so (double)v / divisor rounds
+   twice; Python's own division does it (a rare value: 9e6 units at 1e-9) */
+static double exact_quotient(long long v, double divisor) {
+    PyObject *a = PyLong_FromLongLong(v), *b = PyLong_FromDouble(divisor), *q = NULL;
+    double y = NAN;
+    if (a && b) q = PyNumber_TrueDivide(a, b);
+    if (q) y = PyFloat_AsDouble(q);
+    Py_XDECREF(a); Py_XDECREF(b); Py_XDECREF(q);
+    if (PyErr_Occurred()) PyErr_Clear();  /* (no error can arise from two finite ints; NaN if one did) */
     return y;
 }
 
@@ -1080,6 +1109,10 @@ PyObject *rxnode_receive(RxNode *self, long long t) {
     long long k = floor_div(t - self->t0, self->h);
     for (Py_ssize_t s = 0; s < PyTuple_GET_SIZE(self->sources); s++) {
         PyObject *src = PyTuple_GET_ITEM(self->sources, s), *msgs;
+        if (Py_IS_TYPE(src, &UdpPortType)) { /* (a shared bus's port: what arrived into the queues that follow) */
+            if (udpport_pump(src, t) < 0) return NULL;
+            continue;
+        }
         if (PyList_CheckExact(src)) {
             if (PyList_GET_SIZE(src) == 0) continue;
             msgs = PyList_GetSlice(src, 0, PyList_GET_SIZE(src));

@@ -18,6 +18,10 @@ in testbench/speedups.py's registry, fails it), and TESTBENCH_PURE_PYTHON=1 runs
                 (RowTemplate, RowCells), written straight into the chunk by pack_messages
   FmiStepper    set inputs, do step, get outputs of an FMU in one call (FMI 2 and 3), the other
                 port types' calls too
+  UdpPort,      a shared bus on testbench's udp transport (udp.c): every datagram waiting taken
+  PortSender    in one call (recvmmsg) and routed to the local queues, a step's frames sent as
+                one datagram to each peer (sendmmsg)
+  sleep_until   the wait for an absolute deadline (clock.c: clock_nanosleep, TIMER_ABSTIME)
   StepPlan      one master step: each due component's receive, input copies, step, transmit
   RateWatch     the joints whose tracking-error rate v - v_target changed sign (the oscillation
                 monitor's per-sample test, testbench/monitors.py)
@@ -118,6 +122,7 @@ static PyMethodDef module_methods[] = {
     {"parse_rows", parse_rows, METH_VARARGS, "parse_rows(messages, layout, out) -> bool: a topic's JSON rows into out"},
     {"hmac_sha256", hmac_sha256, METH_VARARGS, "hmac_sha256(key, data) -> bytes: the C HMAC-SHA256 (for the tests)"},
     {"exp_square", exp_square, METH_VARARGS, "exp_square(out, final, span, alpha, t): the trajectory's outputs"},
+    {"sleep_until", sleep_until, METH_O, "sleep_until(deadline_ns): clock_nanosleep to an absolute CLOCK_MONOTONIC time"},
     {NULL}};
 
 static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, .m_name = "testbench._speedups",
@@ -127,7 +132,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, .m_name = "testbench.
 PyMODINIT_FUNC PyInit__speedups(void) {
     PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType,
                              &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType, &RowCellsType,
-                             &RowBatchType};
+                             &RowBatchType, &UdpPortType, &PortSenderType};
     for (size_t i = 0; i < sizeof types / sizeof *types; i++)
         if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");

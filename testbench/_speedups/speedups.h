@@ -162,10 +162,14 @@ extern PyTypeObject FmiStepperType;
 extern PyTypeObject StepPlanType;
 extern PyTypeObject TrackingErrorsType;
 extern PyTypeObject RateWatchType;
+extern PyTypeObject UdpPortType;
+extern PyTypeObject PortSenderType;
 extern Py_ssize_t slot_offset[M_N];
 
 PyObject *configure(PyObject *self, PyObject *args);
 PyObject *make_message(PyObject *self, PyObject *args);
+PyObject *new_message(PyObject *stamp, PyObject *ident, int extended, PyObject *data, PyObject *dlc, PyObject *channel,
+                      int fd);
 PyObject *close_budgets(PyObject *self, PyObject *buses);
 PyObject *txnode_emit(TxNode *self, long long e);
 long long decode_row_core(RxFrame *self, PyObject *msg, double *out, Py_ssize_t width);
@@ -179,5 +183,8 @@ PyObject *parse_rows(PyObject *self, PyObject *args);
 int fmistepper_step(FmiStepper *self, double t, double h);
 PyObject *exp_square(PyObject *self, PyObject *args);
 PyObject *hmac_sha256(PyObject *self, PyObject *args);
+int portsender_send(PyObject *sender, PyObject *msg);
+int udpport_pump(PyObject *port, long long t_ns);
+PyObject *sleep_until(PyObject *self, PyObject *arg);
 
 #endif

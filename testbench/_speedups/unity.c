@@ -9,4 +9,6 @@
 #include "fmi.c"
 #include "step.c"
 #include "monitors.c"
+#include "udp.c"
+#include "clock.c"
 #include "module.c"

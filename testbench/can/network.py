@@ -481,8 +481,11 @@ class CanNetwork:
                 node.watchdog = True
                 node._limit = cfg.watchdog_periods
             self.nodes[c.name] = node
-            # (a node that only sends still drains its handle on interfaces that queue everything)
+            # (a node that only sends still drains its handle on interfaces that queue everything;
+            # on a shared bus the nodes that receive drain the one handle for all)
             hooks.append((node.receive if rx or cfg.interface != "lockstep" else None, node))
+        if cfg.shared_handle is not None and any(n.rx_list for n in self.nodes.values() if isinstance(n, CanNode)):
+            hooks = [(None, n) if isinstance(n, CanNode) and not n.rx_list else (r, n) for r, n in hooks]
         self.schedules = self._schedules(master)
         return hooks
 
@@ -672,6 +675,8 @@ class CanNetwork:
     def begin_step(self, t_ns: int, h_ns: int) -> None:
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
         self.now_ns = t_ns
+        if self.shared is not None:
+            self.shared.flush()  # (what the last step sent leaves now, one datagram a peer, if not yet)
         close_budgets(self._bus_tuple)
         for f in self.config.faults:
             active = f.t0_ns <= t_ns < f.t1_ns

@@ -19,6 +19,12 @@ if TYPE_CHECKING:
     from .. import _speedups
 
 
+class SharedSources(Protocol):
+    """What a node asks of a shared bus (shared.py): the sources its C receiver drains."""
+
+    def sources(self, node: CanNode) -> tuple | None: ...
+
+
 class NodeHost(Protocol):
     """What a node is given of the network it sits on (CanNetwork is one): the clock, where its
     frames go, and where it says what went wrong.  Nothing else: a node does not reach the
@@ -30,7 +36,7 @@ class NodeHost(Protocol):
     link_active: bool  # a link model (drop, corruption, latency) is on: frames pass through link()
 
     @property
-    def shared(self) -> object | None:
+    def shared(self) -> SharedSources | None:
         """A real-time run's shared bus (None in lockstep: queues may be read directly)."""
 
     @property
@@ -94,7 +100,7 @@ class SentFrame:
         emissions), or None where it cannot take it (a signal wider than 53 bits)."""
         try:
             return c_tx_frame(self.codec, self.sources, self.bus, self.bus_name, self.bits, period, self.on_change)
-        except ValueError:
+        except (ValueError, OverflowError):  # (an unsigned 64-bit signal: its raw range is no long long)
             return None
 
 
@@ -230,7 +236,8 @@ class CanNode:
         directly.  (After open: the drains are known then.)  Without it, nothing to do."""
         net = self.host
         if self._fast_rx is not None:
-            sources = tuple(
+            shared = net.shared.sources(self) if net.shared is not None else None
+            sources = shared or tuple(
                 h._queue if isinstance(h, LockstepBus) and h._hardware_filtered and net.shared is None else d
                 for h, d in zip(self.rx_handles, self._drains, strict=True)
             )

@@ -11,10 +11,12 @@ caller; here a frame is one ``sendto`` and one ``recv`` of a 16-byte header and 
 the caller's thread (no thread of its own: nothing else in the process takes the GIL).  Unicast
 on 127.0.0.1, so nothing leaves the machine (python-can's ``udp_multicast`` needs multicast).
 
-A datagram: ``<dIBB`` timestamp (s, the sender's), arbitration ID, flags (1 extended, 2 remote,
-4 error, 8 FD, 16 bit-rate switch, 32 error state), length, then the data bytes.  Datagrams on
-loopback are not lost unless a receive buffer overflows (the socket asks for 4 MiB); a frame
-that is malformed is dropped and counted (``malformed``).
+A datagram is one or more frames, each ``<dIBB`` timestamp (s, the sender's), arbitration ID,
+flags (1 extended, 2 remote, 4 error, 8 FD, 16 bit-rate switch, 32 error state), length, then the
+data bytes; ``send`` sends one frame a datagram, a rehearsal's shared bus every frame of a step in
+one (testbench/can/port.py), as cannelloni packs a bus's frames into UDP.  Datagrams on loopback
+are not lost unless a receive buffer overflows (the socket asks for 4 MiB); a malformed frame
+drops the rest of its datagram, counted once (``malformed``).
 
 Only the peers may send: a datagram from any other address (any local process can send to a
 loopback port; one replaying recorded commands drove a rehearsal's plant) is dropped before it is
@@ -36,6 +38,41 @@ from can import BusABC, CanProtocol, Message
 
 _HEAD = struct.Struct("<dIBB")
 _EXT, _RTR, _ERR, _FD, _BRS, _ESI = 1, 2, 4, 8, 16, 32
+DATAGRAM = 4096  # bytes a datagram carries at most (port.py fills one up to this)
+
+
+def record(msg: Message) -> bytes:
+    """One frame of a datagram."""
+    flags = (
+        (_EXT if msg.is_extended_id else 0)
+        | (_RTR if msg.is_remote_frame else 0)
+        | (_ERR if msg.is_error_frame else 0)
+        | (_FD if msg.is_fd else 0)
+        | (_BRS if msg.bitrate_switch else 0)
+        | (_ESI if msg.error_state_indicator else 0)
+    )
+    data = bytes(msg.data)
+    if len(data) > 64:
+        raise ValueError(f"a frame of {len(data)} data bytes (at most 64)")
+    return _HEAD.pack(msg.timestamp, msg.arbitration_id, flags, len(data)) + data
+
+
+def records(packet: bytes) -> tuple[list[tuple[float, int, int, bytes]], bool]:
+    """The frames of a datagram, (timestamp, id, flags, data) each, and whether it was whole (a
+    malformed frame ends it: what came before it is kept)."""
+    out: list[tuple[float, int, int, bytes]] = []
+    off, n = 0, len(packet)
+    if n < _HEAD.size:
+        return out, False
+    while off < n:
+        if n - off < _HEAD.size:
+            return out, False
+        stamp, ident, flags, length = _HEAD.unpack_from(packet, off)
+        if length > 64 or n - off - _HEAD.size < length:
+            return out, False
+        out.append((stamp, ident, flags, packet[off + _HEAD.size : off + _HEAD.size + length]))
+        off += _HEAD.size + length
+    return out, True
 
 
 def _address(text: str, what: str) -> tuple[str, int]:
@@ -84,23 +121,13 @@ class UdpBus(BusABC):
         self.receive_own_messages = receive_own_messages
         self.malformed = 0
         self.foreign: dict[str, int] = {}  # "HOST:PORT" -> datagrams dropped from that source
-        self.foreign_total = 0
-        self._own: list[Message] = []
+        self._pending: list[Message] = []  # frames received (or our own, looped back) not yet returned
         self._accept: frozenset | None = None
         self._can_protocol = CanProtocol.CAN_FD if fd else CanProtocol.CAN_20
         super().__init__(channel=self.channel, can_filters=can_filters, **kwargs)
 
     def send(self, msg: Message, timeout: float | None = None) -> None:
-        flags = (
-            (_EXT if msg.is_extended_id else 0)
-            | (_RTR if msg.is_remote_frame else 0)
-            | (_ERR if msg.is_error_frame else 0)
-            | (_FD if msg.is_fd else 0)
-            | (_BRS if msg.bitrate_switch else 0)
-            | (_ESI if msg.error_state_indicator else 0)
-        )
-        data = bytes(msg.data)
-        packet = _HEAD.pack(msg.timestamp, msg.arbitration_id, flags, len(data)) + data
+        packet = record(msg)
         for peer in self.peers:
             try:
                 self._sock.sendto(packet, peer)
@@ -109,14 +136,14 @@ class UdpBus(BusABC):
                 # bus with no node acknowledging it; the receivers' counters show the gap
                 pass
         if self.receive_own_messages:
-            self._own.append(msg)
+            self._pending.append(msg)
 
     def _recv_internal(self, timeout: float | None):
-        if self._own:
-            return self._own.pop(0), False
+        if self._pending:
+            return self._pending.pop(0), False
         while True:
             try:
-                packet, source = self._sock.recvfrom(_HEAD.size + 64)
+                packet, source = self._sock.recvfrom(DATAGRAM)
             except BlockingIOError:
                 if timeout == 0:
                     return None, False
@@ -130,9 +157,10 @@ class UdpBus(BusABC):
             if source not in self._peers:
                 self._drop_foreign(source)
                 continue
-            msg = self._decode(packet)
-            if msg is not None:
-                return msg, False
+            msgs = self._decode(packet)
+            if msgs:
+                self._pending.extend(msgs[1:])  # (the rest of a datagram of several frames: the next recv's)
+                return msgs[0], False
 
     def accept_only(self, ids) -> None:
         """Keep only frames of these IDs (None: every frame): tested on the datagram's header, before
@@ -143,12 +171,12 @@ class UdpBus(BusABC):
         """Every frame waiting (waiting up to timeout s for the first), past the acceptance filter:
         one call for what recv(0) would take one call each for (the shared pump's fast path)."""
         out = []
-        sock, head, accept, peers = self._sock, _HEAD, self._accept, self._peers
-        if self._own:
-            out, self._own = self._own, []
+        sock, accept, peers = self._sock, self._accept, self._peers
+        if self._pending:
+            out, self._pending = self._pending, []
         while True:
             try:
-                packet, source = sock.recvfrom(head.size + 64)
+                packet, source = sock.recvfrom(DATAGRAM)
             except BlockingIOError:
                 if out or not timeout:
                     return out
@@ -161,11 +189,7 @@ class UdpBus(BusABC):
             if source not in peers:
                 self._drop_foreign(source)
                 continue
-            if accept is not None and len(packet) >= head.size and head.unpack_from(packet)[1] not in accept:
-                continue
-            msg = self._decode(packet)
-            if msg is not None:
-                out.append(msg)
+            out += self._decode(packet, accept)
 
     FOREIGN_SOURCES = 32  # sources counted apart; more (a flood from many ports) are counted as "other"
 
@@ -174,31 +198,17 @@ class UdpBus(BusABC):
         if key not in self.foreign and len(self.foreign) >= self.FOREIGN_SOURCES:
             key = "other"
         self.foreign[key] = self.foreign.get(key, 0) + 1
-        self.foreign_total += 1
 
-    def _decode(self, packet: bytes) -> Message | None:
-        if len(packet) < _HEAD.size:
+    def _decode(self, packet: bytes, accept: frozenset | None = None) -> list[Message]:
+        frames, whole = records(packet)
+        if not whole:
             self.malformed += 1
-            return None
-        stamp, ident, flags, length = _HEAD.unpack_from(packet)
-        data = packet[_HEAD.size :]
-        if len(data) != length or length > 64:
-            self.malformed += 1
-            return None
-        return Message(
-            timestamp=stamp,
-            arbitration_id=ident,
-            is_extended_id=bool(flags & _EXT),
-            is_remote_frame=bool(flags & _RTR),
-            is_error_frame=bool(flags & _ERR),
-            is_fd=bool(flags & _FD),
-            bitrate_switch=bool(flags & _BRS),
-            error_state_indicator=bool(flags & _ESI),
-            dlc=length,
-            data=data,
-            is_rx=True,
-            channel=self.channel,
-        )
+        return [message_of(f, self.channel) for f in frames if accept is None or f[1] in accept]
+
+    @property
+    def foreign_total(self) -> int:
+        """Datagrams dropped as foreign (the C port counts into ``foreign`` too)."""
+        return sum(self.foreign.values())
 
     def fileno(self) -> int:
         return self._sock.fileno()
@@ -206,3 +216,22 @@ class UdpBus(BusABC):
     def shutdown(self) -> None:
         super().shutdown()
         self._sock.close()
+
+
+def message_of(frame: tuple[float, int, int, bytes], channel: str) -> Message:
+    """A received frame (records()) as the python-can Message it is."""
+    stamp, ident, flags, data = frame
+    return Message(
+        timestamp=stamp,
+        arbitration_id=ident,
+        is_extended_id=bool(flags & _EXT),
+        is_remote_frame=bool(flags & _RTR),
+        is_error_frame=bool(flags & _ERR),
+        is_fd=bool(flags & _FD),
+        bitrate_switch=bool(flags & _BRS),
+        error_state_indicator=bool(flags & _ESI),
+        dlc=len(data),
+        data=data,
+        is_rx=True,
+        channel=channel,
+    )

@@ -199,7 +199,7 @@ class SyncSender:
         self.commanded = False
         shared = self.network.shared
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
-        self.seen = dict(shared.bits)
+        self.seen = shared.bits
         self.windows: dict[str, tuple[deque[float], list[float]]] = {b: (deque(), [0.0]) for b in shared.bits}
 
     def off_the_clock(self) -> None:
@@ -208,7 +208,7 @@ class SyncSender:
         along) would otherwise all count against step 0's one period."""
         shared = self.network.shared
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
-        self.seen = dict(shared.bits)
+        self.seen = shared.bits
 
     def sample(self, t_ns: int) -> None:
         # what each bus carried (every frame's bits, CAN FD's data phase at its rate) over the
@@ -217,8 +217,9 @@ class SyncSender:
         # them over the steps they waited)
         shared = self.network.shared
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
+        carried = shared.bits
         for bus, (window, total) in self.windows.items():
-            now = shared.bits[bus]
+            now = carried[bus]
             bits = now - self.seen[bus]
             self.seen[bus] = now
             window.append(bits)
@@ -257,7 +258,10 @@ class SyncSender:
             is_fd=codec.is_fd,
             bitrate_switch=codec.is_fd,
         )
-        self.handle.send(msg)
+        shared = self.network.shared
+        assert shared is not None  # (a real-time run: the network sits on its shared bus)
+        shared.send_unaccounted(msg)
+        shared.flush()  # the step's frames and its SYNC, last, in one datagram a peer
         self.network.frames.append((msg, "can0", "plant"))
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:

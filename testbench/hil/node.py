@@ -511,18 +511,17 @@ class StepOnSync:
         self.bad = 0
 
     def attach(self, master) -> None:
-        from collections import deque
-
         self.master = master
         self.shared = self.network.shared
-        self.queue = self.shared.extra.setdefault(self.codec.frame_id, deque())
+        self.queue = self.shared.wait_for(self.codec.frame_id)
         self.shared.accept_only_routed()
         self.timeout_s = 5 * master.h_ns * 1e-9
 
     def _read(self) -> None:
         q = self.queue
-        while q:
-            msg = q.popleft()
+        msgs = q[:]
+        q.clear()
+        for msg in msgs:
             error, t_sync = self.reader.read(msg.data)
             if error:
                 self.bad += 1

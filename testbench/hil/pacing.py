@@ -11,7 +11,8 @@ measured, 2.4 ms stalls before), and applies CPU affinity, a real-time priority 
 ``mlockall`` where the system permits, saying what it got.  ``Pacer`` keeps its statistics in
 histograms (constant memory however long the run) and measures each step (``StepAccount``) so
 that a late one says why (``cause_of``).  What it reads of the machine (the clock, the sleep, the
-thread's accounting, the steal ticks) is a ``Machine``: the real one by default; the tests give it
+thread's accounting, the steal ticks) is a ``Machine`` (its sleep to a deadline an absolute
+``clock_nanosleep`` in C, _speedups/clock.c): the real one by default; the tests give it
 one whose clock they advance and whose stalls they inject, so that its arithmetic is tested
 exactly, whatever the load of the machine running them.
 """
@@ -26,6 +27,8 @@ from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from ..speedups import speedups
 
 SWITCH_INTERVAL = 0.0002  # s
 _switch: float | None = None
@@ -98,13 +101,17 @@ class StepAccount:
             self._fd = None
 
 
+_proc_stat: list[int] = []  # /proc/stat, opened once: a late step reads it, and an open costs 6 syscalls
+
+
 def steal_ticks() -> int:
     """The machine's hypervisor steal time so far, in USER_HZ ticks (/proc/stat; 0 if unknown):
     time a vCPU was runnable but the host ran something else, invisible to the thread's own
     accounting (it reads as ``blocked``)."""
     try:
-        with open("/proc/stat", "rb") as f:
-            fields = f.readline().split()
+        if not _proc_stat:
+            _proc_stat.append(os.open("/proc/stat", os.O_RDONLY))
+        fields = os.pread(_proc_stat[0], 256, 0).split(b"\n", 1)[0].split()
         return int(fields[8])
     except (OSError, ValueError, IndexError):
         return 0
@@ -131,12 +138,16 @@ STEAL_EVERY = 50  # steps between two readings of /proc/stat's steal time (it co
 SPIN_NS = 300_000  # what testbench hil spins before each deadline (bench_hil.py --spin-us varies it)
 
 
+SPIN_BELOW_NS = 1_000_000  # periods shorter than this are slept to their deadline, not spun
+
+
 def spin_for(period_ns: int) -> int:
-    """The spin before each deadline: SPIN_NS, but at most 15 % of the period.  At the 2 ms of
-    the seed's dt that is all of SPIN_NS; at a drive system's 0.5 ms a 300 us spin would burn 60 %
-    of a CPU the node processes need (measured: the three processes of the PUMA drives rehearsal
-    then saturate this 2-CPU machine)."""
-    return min(SPIN_NS, period_ns * 15 // 100)
+    """The spin before each deadline: SPIN_NS, but at most 15 % of the period, and none below
+    1 ms.  At the 2 ms of the seed's dt that is all of SPIN_NS; at a drive system's 0.5 ms even
+    15 % (75 us a step) is CPU the node processes need on this 2-CPU machine, and the deadline is
+    the kernel's to keep: an absolute clock_nanosleep, as the machine's floor (benchmarks/floor/
+    cyclic.c) does."""
+    return 0 if period_ns < SPIN_BELOW_NS else min(SPIN_NS, period_ns * 15 // 100)
 
 
 class Machine:
@@ -148,6 +159,16 @@ class Machine:
 
     def sleep(self, seconds: float) -> None:
         time.sleep(seconds)
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        """Sleep to an absolute time of now_ns's clock: clock_nanosleep(TIMER_ABSTIME) in C
+        (_speedups.sleep_until), its twin a sleep of what is left."""
+        if speedups is not None:
+            speedups.sleep_until(deadline_ns)
+        else:
+            left = deadline_ns - self.now_ns()
+            if left > 0:
+                self.sleep(left * 1e-9)
 
     def accounting(self) -> StepAccount:
         return StepAccount()
@@ -209,9 +230,8 @@ class Pacer:
         clock = machine.now_ns
         entered = now = clock()
         self.overran = now > deadline  # the last step's work ran past this deadline (else: slept too long)
-        ahead = deadline - now - self.spin_ns
-        if ahead > 0:
-            machine.sleep(ahead * 1e-9)
+        if deadline - now > self.spin_ns:
+            machine.sleep_until(deadline - self.spin_ns)
         now = clock()
         while now < deadline:
             now = clock()
