@@ -13,9 +13,12 @@ and min / median / max of each figure is reported: deadline misses, misses later
 jitter, commands late (a share of those received); --dt 0.001 runs it at 1 kHz.  With --floor,
 each run comes after the machine's floor, side by side: benchmarks/floor/cyclic.c, a C loop in
 the manner of rt-tests' cyclictest that only sleeps to each deadline (what it misses, no loop on
-this machine can hold).  Run:
+this machine can hold).  With --scenario YAML (a system's), that scenario instead: each of --runs
+runs after as many concurrent floor loops as the rehearsal has processes, then offline, with the
+CPU a step of all the rehearsal's processes (benchmarks/hil_floor.py).  Run:
     python benchmarks/bench_hil.py [--repeats-of-table 7] [--dt 0.002] [--runs 1] [--spin-us 300]
                                    [--transport udp|remote] [--floor] [--realtime] [--live] [--json]
+    python benchmarks/bench_hil.py --scenario scenarios/systems/puma560_drives.yaml --runs 5 [--realtime]
 """
 
 from __future__ import annotations
@@ -303,11 +306,23 @@ def main() -> int:
         help="with --runs: before each rehearsal, the machine's floor (benchmarks/floor/cyclic.c: a C loop "
         "that only sleeps to each deadline, SCHED_FIFO) for as long, at the same period",
     )
+    ap.add_argument(
+        "--scenario",
+        type=Path,
+        metavar="YAML",
+        help="rehearse this scenario (a system's, e.g. scenarios/systems/puma560_drives.yaml) --runs times, each "
+        "after as many concurrent floor loops as it has processes, and offline: benchmarks/hil_floor.py",
+    )
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--viewer", metavar="URL", help=argparse.SUPPRESS)  # the live viewer's own process
     args = ap.parse_args()
     if args.viewer:
         return view(args.viewer)
+    if args.scenario is not None:
+        from hil_floor import system_protocol
+
+        with tempfile.TemporaryDirectory() as tmp:
+            return system_protocol(args.scenario, args.runs, args.realtime, build_floor(Path(tmp)), args.json)
     if args.spin_us is not None:
         from testbench.hil import pacing
 

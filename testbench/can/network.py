@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 import can
+import cantools
 
 from ..errors import BadInput
 from .budget import BitBudget, budget_fits, close_budgets
@@ -183,8 +184,16 @@ class CanNetwork:
                     f"the DBC {self.config.dbc} uses ID 0x{m.frame_id:X}, which the I/O frame of a physical "
                     f"link across processes ({m.name}) needs"
                 )
-            self.db.messages.append(m)
-        self.db.refresh()
+        # (a database of this network's own: the one load_dbc gives is shared by every run of
+        # the process, and a second rehearsal found the first one's I/O frames in it)
+        db = self.db
+        self.db = cantools.database.can.Database(
+            messages=[*db.messages, *messages],
+            nodes=db.nodes,
+            buses=db.buses,
+            version=db.version,
+            dbc_specifics=db.dbc,
+        )
         self._known_ids |= {m.frame_id for m in messages}
         self.io_frames = {m.frame_id for m in messages}
         return where

@@ -3,17 +3,31 @@ node of this process, frames sent by one node looped back to the others (SharedB
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 
 from ..speedups import speedups
+from .node import CanNode
 from .port import PyUdpPort
 from .udp import UdpBus
 
-if TYPE_CHECKING:
-    from .network import CanNetwork
-    from .node import CanNode
+
+class BusHost(Protocol):
+    """What a shared bus is given of the network it serves (CanNetwork is one): its DBC and
+    configuration, the log's list of frames, the step's time, where unknown frames are flagged."""
+
+    db: Any
+    config: Any
+    frames: list
+    now_ns: int
+    frames_unchecked: bool
+
+    @property
+    def data_ratio(self) -> float:
+        """CAN FD's data bit rate over its arbitration bit rate (1 without FD)."""
+
+    def frame_bits_by_id(self) -> dict[int, tuple[str, float] | None]: ...
 
 
 class SharedBus:
@@ -25,7 +39,7 @@ class SharedBus:
     (port.py: the C UdpPort, else its Python twin), two calls a step; any other python-can bus
     is sent to and read a frame at a time."""
 
-    def __init__(self, handle, network: CanNetwork) -> None:
+    def __init__(self, handle, network: BusHost) -> None:
         self.handle = handle
         self.network = network
         self.routes: dict[int, list[list]] = {}  # id -> the local receivers' queues
