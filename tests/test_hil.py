@@ -629,3 +629,24 @@ def test_a_controller_rehearses_as_an_fmi_ls_bus_ecu_in_its_node_process(built_f
     assert len(commands) >= (1 if isolate else 700)
     if d["events"].get("deadline_miss", 0) == 0:
         assert d["mean_q_error"] <= 1e-3 and d["mean_v_error"] <= 2e-3
+
+
+@pytest.mark.parametrize("twins", [False, True], ids=["c", "python twins"])
+def test_a_system_rehearses_through_the_c_cycle_and_through_its_python_twins(built_fmus, tmp_path, twins):
+    """The drives system rehearsed for 1 s of wall clock, once with the C cycle (the shared bus's
+    UdpPort: a step's frames one datagram a peer, every datagram waiting in one recvmmsg; the
+    64-bit I/O frames through the C codecs) and once with TESTBENCH_PURE_PYTHON=1 (the plant side
+    and its node processes all on the twins: port.py, the Python codecs): either way the three
+    processes exchange every kind of frame, no command is lost and the run ends as a cut run
+    does.  (The figures, not the verdict: a 1 s cut judges nothing of the machine's timing.)"""
+    log = tmp_path / "cut.mcap"
+    budgets = "expect.events={deadline_miss: {max: 20000}, bus_overload: {max: 20000}}"
+    env = {"TESTBENCH_PURE_PYTHON": "1"} if twins else None
+    r = run_cli("rehearse", DRIVES, "--duration", "1", "--set", budgets, "-o", log, "--json", timeout=300, env=env)
+    assert r.returncode in (0, 1), r.stdout[-3000:] + r.stderr
+    d = json.loads(r.stdout)
+    assert d["nodes"] == {"ctrl": 0, "drive1+drive2+drive3+drive4+drive5+drive6": 0}
+    assert d["frames"]["lost"] == 0 and d["frames"]["commands_received"] > 0
+    _, _meta, msgs, _ = read_log(log)
+    ids = {m["id"] for _, m in msgs["/can/frames"]}
+    assert {0x100, 0x110, 0x115} <= ids and any(i >= 0x1E000000 for i in ids)  # commands, encoders, I/O

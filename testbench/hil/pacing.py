@@ -1,9 +1,10 @@
-"""Wall-clock pacing for real-time loops: absolute deadlines, sleep then a short spin.
+"""Wall-clock pacing for real-time loops: absolute deadlines, an absolute sleep, a short spin.
 
 Deadline k is ``t0 + k * period`` (integer ns of ``time.perf_counter_ns``), never "last wake-up
-plus period", so lateness does not accumulate into drift.  ``wait(k)`` sleeps until ``spin_ns``
-before the deadline (the kernel's sleep overshoots by tens of microseconds on a loaded machine),
-then spins on the clock to the deadline itself.  ``realtime()`` keeps the garbage collector off
+plus period", so lateness does not accumulate into drift.  ``wait(k)`` sleeps (an absolute
+``clock_nanosleep``) until ``spin_ns`` before the deadline (the kernel's sleep overshoots by tens
+of microseconds on a loaded machine), then spins on the clock to the deadline itself; below a
+1 ms period it spins not at all (``spin_for``).  ``realtime()`` keeps the garbage collector off
 the hot loop (objects allocated before it are frozen out of its generations; a loop that only
 makes acyclic garbage needs no collection), shortens the interpreter's thread switch interval
 from 5 ms to 0.2 ms (the log's chunk writer thread must not hold the GIL across a deadline:

@@ -4,8 +4,8 @@ Starts the scenario's controller as a ``testbench node`` process and the ``hil``
 it, over a transport on 127.0.0.1 (nothing listens beyond loopback); then stops the node (and the
 transport's server) and returns the rehearsal report.  Transports:
 
-- ``udp`` (the default): testbench's python-can interface ``udp`` (testbench/can/udp.py), each
-  frame one datagram straight to the other process, received in the loop's own thread.
+- ``udp`` (the default): testbench's python-can interface ``udp`` (testbench/can/udp.py), a
+  step's frames one datagram straight to each other process, received in the loop's own thread.
 - ``remote``: python-can-remote, a python-can interface plugin installed with pip; a WebSocket
   server process (started here, a free port) relays every frame, two hops a frame.  Measured here
   10,000 frames at 500 Hz each way with none lost or reordered, 0.34 ms round trip p50.
@@ -344,7 +344,7 @@ def rehearse(
 ):
     """remote: the --remote items (remote_groups: node processes and their components; default the
     scenario's); realtime: SCHED_FIFO for the hil loop and the nodes, where permitted; cpu: pin the
-    hil loop; transport: ``udp`` (a datagram per frame, straight to every other process) or
+    hil loop; transport: ``udp`` (a step's frames a datagram, straight to every other process) or
     ``remote`` (python-can-remote: a WebSocket server process relaying every frame)."""
     from .groups import remote_groups
     from .hil import run_hil
