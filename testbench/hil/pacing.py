@@ -246,7 +246,6 @@ class Pacer:
             self._steal = (machine.steal_ticks(), k)
         if late > self.miss_ns:
             self._misses += 1
-            stolen = machine.steal_ticks() - self._steal[0]  # over the last STEAL_EVERY steps at most
             interval = now - (last if last is not None else deadline)
             compute = entered - last if last is not None else 0
             blocked = max(0, interval - cpu - delay)
@@ -258,10 +257,16 @@ class Pacer:
                 "gil_held_us": gil_held_ns(deadline - self.period_ns, now) / 1e3,
                 "minor_faults": minflt,
                 "major_faults": majflt,
-                "steal_ms": stolen * self._tick_ms,
+                "steal_ms": 0.0,
                 "steal_window_steps": k - self._steal[1],
             }
             self.last_cause = cause_of(late / 1e3, self.period_ns / 1e3, self.last_account)
+            if self.last_cause.startswith("blocked"):
+                # the steal ticks decide only between blocked and steal: read (/proc/stat, ~20 us)
+                # for such a step alone, not for each of a stall's catching-up steps
+                stolen = machine.steal_ticks() - self._steal[0]  # over the last STEAL_EVERY steps at most
+                self.last_account["steal_ms"] = stolen * self._tick_ms
+                self.last_cause = cause_of(late / 1e3, self.period_ns / 1e3, self.last_account)
             self.causes[self.last_cause] = self.causes.get(self.last_cause, 0) + 1
         if len(self.first_starts) < 1000:
             self.first_starts.append(now - self.t0_ns)
