@@ -587,7 +587,20 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
     folder = ROOT / "testbench" / "_speedups"
     files = sorted(folder.glob("*.c"))
     assert {f.name for f in files} == {
-        *("module.c", "can.c", "rows.c", "reading.c", "fmi.c", "step.c", "monitors.c", "udp.c", "clock.c", "unity.c")
+        *(
+            "module.c",
+            "can.c",
+            "tx.c",
+            "rx.c",
+            "rows.c",
+            "reading.c",
+            "fmi.c",
+            "step.c",
+            "monitors.c",
+            "udp.c",
+            "clock.c",
+        ),
+        "unity.c",
     }
     for f in files:
         r = subprocess.run(

@@ -34,7 +34,11 @@ checksum or counter) is handed back to the Python code, which does what it alway
 integer nanoseconds except python-can timestamps (seconds, as python-can has them).
 
 The source is split by domain, each file's header naming its Python twin:
-  can.c       CAN messages, layouts, bit budgets, TxFrame/TxNode, RxFrame/RxNode
+  can.c       CAN messages, layouts, SecOC, the E2E CRC, bit budgets, signals (what tx.c and rx.c share)
+  tx.c        TxFrame/TxNode
+  rx.c        RxFrame/RxNode
+  udp.c       UdpPort/PortSender: a shared bus on the udp transport
+  clock.c     sleep_until
   rows.c      the log: /can/frames JSON, the per-step JSON topics, MCAP Message records
   reading.c   the log read back: parse_rows
   fmi.c       FmiStepper

@@ -64,6 +64,56 @@ typedef struct {
     int crc_seed;
 } Layout;
 
+/* ---- shared by can.c, tx.c and rx.c: the layouts' windows, the E2E CRC, the bit budget -------- */
+#define MAX_DLC 64
+extern uint8_t crc_table[256];
+extern int configured;
+
+typedef struct {
+    PyObject_HEAD
+    double bits_per_step, bits_left, bits_total, bits_max;
+    long long steps, frames;
+} BusBudget;
+
+static inline uint64_t window_get(const uint8_t *d, const Place *p) {
+    uint64_t w = 0;
+    if (p->big_endian)
+        for (int i = 0; i < p->width; i++) w = (w << 8) | d[p->byte + i];
+    else
+        for (int i = p->width - 1; i >= 0; i--) w = (w << 8) | d[p->byte + i];
+    return w;
+}
+
+static inline void window_or(uint8_t *d, const Place *p, uint64_t bits) {
+    if (p->big_endian)
+        for (int i = p->width - 1; i >= 0; i--, bits >>= 8) d[p->byte + i] |= (uint8_t)bits;
+    else
+        for (int i = 0; i < p->width; i++, bits >>= 8) d[p->byte + i] |= (uint8_t)bits;
+}
+
+static inline int wire_of(const Layout *L) { return L->sec.on ? L->sec.wire : L->dlc; }
+
+static inline uint8_t crc_of(const Layout *L, const uint8_t *d) {
+    uint8_t c = (uint8_t)L->crc_seed;
+    for (int i = 0; i < L->dlc; i++)
+        if (i != L->checksum_byte) c = crc_table[c ^ d[i]];
+    return c ^ 0xFF;
+}
+
+/* A frame fits this step's bits, or is longer than a step and the bus is idle at the step's
+   start (nothing carried in, nothing sent yet): it then goes on into the next steps, as a real bus
+   sends it.  (budget.py's budget_fits is its twin.) */
+static inline int budget_fits(const BusBudget *bus, double bits) {
+    return bus->bits_left >= bits || (bits > bus->bits_per_step && bus->bits_left >= bus->bits_per_step);
+}
+
+int place(Place *p, int dlc, int shift, int length, int big_endian);
+int parse_layout(Layout *L, int dlc, PyObject *counter, int checksum_byte, int crc_seed);
+int parse_secoc(Layout *L, PyObject *sec);
+void secoc_protect(const Layout *L, uint8_t *d, uint64_t counter);
+int secoc_verify(const Layout *L, const uint8_t *d, long long last, long long *counter);
+int parse_signals(PyObject *signals, Signal **out, int *n, int rx, int dlc);
+
 typedef struct {
     PyObject_HEAD
     Layout L;

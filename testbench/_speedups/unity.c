@@ -4,6 +4,8 @@
    FMU stepper stay inlinable, so the split costs the hot path nothing.  Each file also compiles
    alone (tests/test_speedups.py), so none leans on another's static names. */
 #include "can.c"
+#include "tx.c"
+#include "rx.c"
 #include "rows.c"
 #include "reading.c"
 #include "fmi.c"
