@@ -593,6 +593,7 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
             "tx.c",
             "rx.c",
             "rows.c",
+            "frames.c",
             "reading.c",
             "fmi.c",
             "step.c",

@@ -39,7 +39,8 @@ The source is split by domain, each file's header naming its Python twin:
   rx.c        RxFrame/RxNode
   udp.c       UdpPort/PortSender: a shared bus on the udp transport
   clock.c     sleep_until
-  rows.c      the log: /can/frames JSON, the per-step JSON topics, MCAP Message records
+  rows.c      the log: the per-step JSON topics, MCAP Message records
+  frames.c    the log: /can/frames JSON, /can/signals rows
   reading.c   the log read back: parse_rows
   fmi.c       FmiStepper
   step.c      StepPlan

@@ -7,6 +7,7 @@
 #include "tx.c"
 #include "rx.c"
 #include "rows.c"
+#include "frames.c"
 #include "reading.c"
 #include "fmi.c"
 #include "step.c"

@@ -238,7 +238,7 @@ def py_format_frames(frames: list, cache: dict, quote) -> list[tuple[int, bytes]
     """The /can/frames messages of a batch of frames (msg, bus, sender): (log time ns, JSON).
     cache keeps a template per (bus, id, dlc, sender, the frame's four flags) across batches
     (everything but the time and the payload is fixed per those); quote is the C twin's (unused
-    here).  Its C twin is _speedups' format_frames (testbench/_speedups/rows.c)."""
+    here).  Its C twin is _speedups' format_frames (testbench/_speedups/frames.c)."""
     batch = []
     last_stamp, t_ns, t_text = None, 0, b""
     for msg, bus, sender in frames:
