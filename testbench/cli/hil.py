@@ -33,7 +33,7 @@ def cmd_node(args) -> int:
         loaded = load_scenario(args.fmu, args.set)
         if not loaded.shorthand:  # a system's components: a master of theirs, stepped on SYNC
             from ..hil.groups import remote_groups
-            from ..hil.node import run_system_node
+            from ..hil.system_node import run_system_node
 
             for option in ("param", "signal", "dbc", "period"):
                 if getattr(args, option):
