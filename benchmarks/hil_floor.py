@@ -5,9 +5,11 @@ processes (the plant side and one a node), at the scenario's step, as long as th
 started together; then the rehearsal (``testbench rehearse``'s function, in this process, its node
 processes its children); then the same scenario offline (``testbench run`` with the full log).
 Reported per run and as min / median / max: deadline misses and p99 lateness of the rehearsal and
-of the floor (its loops' median), overloaded steps, commands late, and the CPU a step of all the
+of the floor (its loops' median), overloaded steps, commands late, and the CPU of all the
 rehearsal's processes together (this process's and its children's, from getrusage) beside the
-offline run's; then the issue's ratios: misses / the floor's, p99 / the floor's, CPU / offline.
+offline ``testbench run``'s (a process of its own, with the full log), both from start to end
+(each process's start-up included, as the commands cost), over the steps; then the issue's
+ratios: misses / the floor's, p99 / the floor's, CPU / offline.
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ import time
 from pathlib import Path
 
 from testbench import scenario
-from testbench.execution import run
 from testbench.hil.groups import remote_groups
 from testbench.hil.rehearse import rehearse
 
@@ -70,7 +71,12 @@ def system_protocol(path: Path, runs: int, realtime: bool, floor_exe: Path, as_j
             result = rehearse(loaded, None, Path(tmp) / f"rehearsal-{i}.mcap", realtime=realtime)
             cpu_rehearsal, wall = _cpu_s() - cpu0, time.perf_counter() - wall0
             cpu0 = _cpu_s()
-            offline = run(loaded, Path(tmp) / f"offline-{i}.mcap")
+            offline = subprocess.run(
+                [sys.executable, "-m", "testbench", "run", str(path), "-o", str(Path(tmp) / f"offline-{i}.mcap")],
+                capture_output=True,
+                text=True,
+                check=False,  # (its verdict is reported, not raised)
+            )
             cpu_offline = _cpu_s() - cpu0
             d = result.as_dict()
             row = {
@@ -88,7 +94,7 @@ def system_protocol(path: Path, runs: int, realtime: bool, floor_exe: Path, as_j
                 "cpu_us_a_step": cpu_rehearsal / steps * 1e6,
                 "wall_s": wall,
                 "offline_cpu_us_a_step": cpu_offline / steps * 1e6,
-                "offline_passed": offline.passed,
+                "offline_passed": offline.returncode == 0,
             }
             rows.append(row)
             if not as_json:
