@@ -304,6 +304,8 @@ class ControllerNode:
         say = say or (lambda text: None)
         try:
             bus = open_bus(self.bus_spec)
+            batch = getattr(bus, "recv_batch", None)
+            pending: list = []  # frames taken and not yet looked at, the next last
             if ready is not None:
                 ready()
             end = None if duration_s is None else time.monotonic() + duration_s
@@ -315,7 +317,13 @@ class ControllerNode:
                 if end is not None and now >= end:
                     stop["why"] = "duration reached"
                     break
-                msg = bus.recv(timeout=0.1 if end is None else max(0.0, min(0.1, end - now)))
+                wait = 0.1 if end is None else max(0.0, min(0.1, end - now))
+                if batch is not None:  # (the udp bus: a datagram's frames at once, not a recv a frame)
+                    if not pending:
+                        pending.extend(reversed(batch(wait)))
+                    msg = pending.pop() if pending else None
+                else:
+                    msg = bus.recv(timeout=wait)
                 if msg is None:
                     if started and not timeout_logged and time.monotonic() - last_sync_wall > 5 * self.period_ns * 1e-9:
                         self._event("sync_timeout", {"periods": 5})
