@@ -12,6 +12,8 @@ from .node import CanNode
 from .port import PyUdpPort
 from .udp import UdpBus
 
+PORT_PEERS = 16  # peers a port sends to (udp.c UDP_MAX_PEERS); a bus of more is read a frame at a time
+
 
 class BusHost(Protocol):
     """What a shared bus is given of the network it serves (CanNetwork is one): its DBC and
@@ -58,7 +60,7 @@ class SharedBus:
         self.every: list[list] = []  # the queues of nodes that take every frame (an FMI-LS-BUS FMU)
         self.port = None
         self.table: dict[int, tuple] = {}
-        if isinstance(handle, UdpBus):
+        if isinstance(handle, UdpBus) and len(handle.peers) <= PORT_PEERS:
             make = speedups.UdpPort if speedups is not None else PyUdpPort
             self.port = make(
                 handle.fileno(),
