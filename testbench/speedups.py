@@ -76,38 +76,38 @@ REGISTRY: tuple[CPath, ...] = (
     CPath(
         "format_frames",
         "testbench.log.rows:py_format_frames",
-        (_SPEEDUPS + "test_the_c_frame_formatter_writes_the_python_formatters_json",),
+        ("tests/test_rows.py::test_the_c_frame_formatter_writes_the_python_formatters_json",),
     ),
     CPath(
         "pack_messages",
         "testbench.log.writer:McapWriter.add_messages",
-        (_SPEEDUPS + "test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries",),
+        ("tests/test_rows.py::test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries",),
     ),
     CPath(
         "snapshot",
         "testbench.log.logger:McapLogger._dump_per_step",
-        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time", *_RUN),
+        ("tests/test_rows.py::test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time", *_RUN),
     ),
     CPath(
         "RowTemplate",
         "testbench.log.logger:McapLogger._dump_per_step",
-        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
+        ("tests/test_rows.py::test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
     ),
     CPath(
         "RowCells",
         "testbench.log.logger:McapLogger._dump_per_step",
-        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
+        ("tests/test_rows.py::test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
     ),
     CPath(
         "RowBatch",
         "testbench.log.logger:McapLogger._dump_per_step",
-        (_SPEEDUPS + "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
+        ("tests/test_rows.py::test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",),
     ),
     CPath(
         "parse_rows",
         "testbench.log.columns:py_read_rows",
         (
-            _SPEEDUPS + "test_the_c_row_reader_reads_what_orjson_reads",
+            "tests/test_rows.py::test_the_c_row_reader_reads_what_orjson_reads",
             _SPEEDUPS + "test_the_c_row_reader_reads_the_runs_logs_as_orjson_does",
         ),
     ),
