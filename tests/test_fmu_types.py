@@ -35,7 +35,7 @@ def test_every_type_is_a_port_with_its_type_and_float64_first(typed_fmu):
     assert types["mode"] == "Enumeration"
     assert [types[n] for n in INTS] == ["Int8", "UInt8", "Int16", "UInt16", "Int32", "UInt32", "Int64", "UInt64"]
     assert c.inputs[0].name == "x64" and c.outputs[0].name == "x64_out"  # the C hot path's leading slice
-    assert sorted(c.parameter_names()) == ["enabled", "offset"]
+    assert sorted(c.parameter_names()) == sorted(["enabled", "offset", *types])  # (an input: its start value)
 
 
 def test_typed_ports_are_converted_both_ways_through_a_chain(typed_fmu):
@@ -61,6 +61,19 @@ def test_boolean_parameter_and_integer_parameter_checks(typed_fmu):
         FMUComponent("a", typed_fmu, {"offset": 1.5})
     with pytest.raises(BadInput, match="parameter 'enabled' is a Boolean"):
         FMUComponent("a", typed_fmu, {"enabled": "yes"})
+
+
+def test_params_give_an_inputs_start_value_in_its_type(typed_fmu):
+    """What an unwired input holds: the FMU's start value, or the one params: gives (an SSP
+    binding's, a system connector's), checked as a parameter of its type is."""
+    a = FMUComponent("a", typed_fmu, {"offset": 0, "x64": 10.5, "i8": -3, "flag": True})
+    m = Master([a], h_ns=1_000_000, wiring={f"a.{p.name}": None for p in a.inputs})
+    assert m.run(2).ok
+    va = _values(a)
+    assert va["x64_out"] == 10.5 and va["i8_out"] == -3.0 and va["flag_out"] == 0.0  # (not true)
+    assert va["u8_out"] == 0.0  # (the others keep the FMU's start values)
+    with pytest.raises(BadInput, match="parameter 'i8' is an Int8: give integers from -128 to 127"):
+        FMUComponent("a", typed_fmu, {"i8": 1.5})
 
 
 def test_an_integer_input_that_does_not_fit_fails_the_run_naming_the_port(typed_fmu):

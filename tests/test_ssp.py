@@ -419,9 +419,10 @@ def test_a_subsystem_output_fed_by_nothing_is_said_at_its_connection(tmp_path, b
         ssp.read(_ssp(tmp_path, ssd))
 
 
-def test_a_model_exchange_implementation_is_refused_by_name(tmp_path, built_fmus):
+def test_a_model_exchange_implementation_of_an_fmu_that_offers_co_simulation_is_refused(tmp_path, built_fmus):
+    """(one that offers Model Exchange only runs: tests/test_ssp_params.py)"""
     ssd = SSD.replace('<ssd:Component name="pd"', '<ssd:Component name="pd" implementation="ModelExchange"', 1)
-    with pytest.raises(BadInput, match=r"element 'pd': implementation 'ModelExchange': the bench steps FMUs as co"):
+    with pytest.raises(BadInput, match=r"element 'pd': implementation 'ModelExchange': its FMU offers co-simulation"):
         ssp.read(_ssp(tmp_path, ssd))
     ok = SSD.replace('<ssd:Component name="pd"', '<ssd:Component name="pd" implementation="CoSimulation"', 1)
     assert len(ssp.read(_ssp(tmp_path, ok, "ok.ssp")).components) == 2

@@ -149,11 +149,19 @@ class FMUComponent(FmiHotPath, Component):
         structural = {vr: v for vrs, values, _, g in first for vr, v in zip(vrs, values, strict=True)}
         if structural:
             self._layout(structural)  # the array ports and parameters sized by them
-        self._param_values = resolve_params(self.path, self._params, params)
+        inputs = {g.name: g for g in self._inputs}
+        starts = {k: v for k, v in params.items() if k in inputs and k not in self._params}
+        self._param_values = resolve_params(
+            self.path, self._params, {k: v for k, v in params.items() if k not in starts}
+        )
+        # an input's start value: what the master's buffer holds until the input is wired (an SSP
+        # binding's or a system connector's value, SSP's "start values of other variables")
+        self._input_starts = {key: values for _, values, key, _ in resolve_params(self.path, inputs, starts)}
         self.params = dict(params)
 
     def parameter_names(self) -> list[str]:
-        return sorted(self._params)
+        """The names params: takes: the FMU's parameters, and its inputs (their start values)."""
+        return sorted({*self._params, *(g.name for g in self._inputs)})
 
     def parameter_unit(self, name: str) -> str:
         """A parameter's unit as its model description gives it ("" if none; KeyError if no such one)."""
@@ -271,6 +279,8 @@ class FMUComponent(FmiHotPath, Component):
                     values += str(starts[vr]).split() if g.type != "String" else [starts[vr]]
             if values is not None and len(values) == g.size:
                 inputs[offset : offset + g.size] = [start_value(x, g) for x in values]
+            if g.name in self._input_starts:  # (params: given, checked against its type)
+                inputs[offset : offset + g.size] = [float(x) for x in self._input_starts[g.name]]
             offset += g.size
 
     def initialize(self, t0_ns: int) -> None:
