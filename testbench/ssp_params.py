@@ -21,26 +21,13 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 
+from .components.fmu.ports import PORT_TYPES
 from .errors import BadInput, shown_value
 from .ssp_files import SspSource, at_line, child, children, local, parse_xml
 
-_SSV_TYPES = (
-    "Real",
-    "Float64",
-    "Float32",
-    "Integer",
-    "Int8",
-    "UInt8",
-    "Int16",
-    "UInt16",
-    "Int32",
-    "UInt32",
-    "Int64",
-    "UInt64",
-    "Boolean",
-    "String",
-    "Enumeration",
-)
+# the typed values of an ssv:Parameter: SSP 1.0's Real, Integer, String (and Boolean, Enumeration),
+# SSP 2.0's the FMI 3 types
+_SSV_TYPES = ("Real", "Integer", "String", *PORT_TYPES)
 _PARAMETER_SET = "application/x-ssp-parameter-set"
 
 
@@ -155,12 +142,14 @@ def resolve(
     whose name and a dot begin it (the longest such); BadInput for a name that selects neither."""
     own: dict[str, Bound] = {}
     inside: dict[str, dict[str, Bound]] = {}
-    by_length = sorted(elements, key=len, reverse=True)
+    known, names = set(connectors), set(elements)
     for name, b in bound.items():
-        if name in connectors:
+        if name in known:
             own[name] = b
             continue
-        element = next((e for e in by_length if name.startswith(e + ".") and len(name) > len(e) + 1), None)
+        # (the prefixes before each dot, longest first: a name's length of work, not the elements')
+        dots = [i for i, ch in enumerate(name) if ch == "." and 0 < i < len(name) - 1]
+        element = next((name[:i] for i in reversed(dots) if name[:i] in names), None)
         if element is None:
             raise BadInput(
                 f"{b.at}: parameter {shown_value(name)} names no connector of system {shown_value(sname)} "

@@ -56,7 +56,8 @@ class PlantSpec(_Strict):
 class ControllerSpec(_Strict):
     fmu: PathText  # a built-in controller name (see `testbench fmus list`) or a path to a .fmu file
     fmi: Literal[2, 3] = 3  # FMI version of a built-in controller
-    params: dict[str, Vector] = Field(default_factory=dict)  # the FMU's parameters, by name (a list: one per element)
+    # the FMU's parameters and its inputs' start values, by name (a list: one per element)
+    params: dict[str, Vector] = Field(default_factory=dict)
     logging: bool = False  # the FMU's debug logging
     isolate: bool = False  # step the FMU in a child process: its crash or hang is a failed run
     step_timeout: Annotated[float, Field(gt=0, le=86400)] = 10.0  # s; with isolate: a longer step is a hang
@@ -89,7 +90,8 @@ class ComponentSpec(_Strict):
     fmu: PathText | None = None  # an FMU: a built-in name (testbench fmus list) or a .fmu path
     fmi: Literal[2, 3] = 3  # FMI version of a built-in FMU
     joints: Annotated[int, Field(ge=1, le=64)] | None = None  # a built-in FMU's joint count (default: the arm's)
-    params: dict[str, Any] = Field(default_factory=dict)  # the plant's model parameters or the FMU's parameters
+    # the plant's model parameters, or the FMU's parameters and its inputs' start values (what they hold unwired)
+    params: dict[str, Any] = Field(default_factory=dict)
     q0: Vector | None = None  # rad (a plant); default zeros
     v0: Vector | None = None  # rad/s (a plant); default zeros
     logging: bool = False  # the FMU's debug logging
