@@ -299,27 +299,36 @@ def _flatten(
             f"{at_line(where, system)}: system {sname}: flattened, two components are named {shown_value(twice[0])} "
             f"(a nested system's components are named <subsystem>_<name>)"
         )
-    fed_from_here: set[tuple[str, str]] = set()  # (subsystem, connector) a connection here feeds
+    level = _Level(prefix, where, sname, own_connectors, local_names, nested, flat)
     for conn in children(child(system, "Connections"), "Connection"):
-        _connection(conn, prefix, where, sname, own_connectors, local_names, nested, flat, fed_from_here)
-    for name, inner in nested.items():  # a subsystem's connector nothing here feeds: its own value
-        _feed(inner, [c for c in inner.inbound if (name, c) not in fed_from_here], flat, units)
+        _connection(conn, level)
+    # a subsystem's connector no output here feeds: its own value, which a value of this system's
+    # connector that reaches it overrides later (_feed of the system around: the higher level wins)
+    for name, inner in nested.items():
+        _feed(inner, [c for c in inner.inbound if (name, c) not in level.fed_by_output], flat, units)
     return flat
 
 
-def _connection(
-    conn: ET.Element,
-    prefix: str,
-    where: str,
-    sname: str,
-    own_connectors: list[str],
-    local_names: set[str],
-    nested: dict[str, _Flat],
-    flat: _Flat,
-    fed_from_here: set[tuple[str, str]],
-) -> None:
+@dataclass
+class _Level:
+    """One system's connections as they are read: the names in it, and what they have fed."""
+
+    prefix: str
+    where: str
+    sname: str
+    own_connectors: list[str]
+    local_names: set[str]
+    nested: dict[str, _Flat]
+    flat: _Flat
+    fed_by_output: set[tuple[str, str]] = field(default_factory=set)  # (subsystem, its connector)
+    claimed: dict[str, str] = field(default_factory=dict)  # "comp.var" -> what a connection here feeds it
+
+
+def _connection(conn: ET.Element, level: _Level) -> None:
     """One ssd:Connection of a system into its flattening: a wiring route, or a use of the
     system's own connector (inbound or outbound)."""
+    prefix, where, sname, flat, nested = level.prefix, level.where, level.sname, level.flat, level.nested
+    own_connectors, local_names = level.own_connectors, level.local_names
     # (startElement="" is the system itself, as OMSimulator writes it; absent, as others do)
     a, ac = conn.get("startElement") or None, conn.get("startConnector")
     end, bc = conn.get("endElement") or None, conn.get("endConnector")
@@ -359,23 +368,25 @@ def _connection(
         flat.outbound[bc] = (source, linear)
         return
     if end in nested:
-        fed_from_here.add((end, bc))
+        if source is not None:
+            level.fed_by_output.add((end, bc))
         sinks = [_Sink(s.key, _then(linear, s.linear), s.at) for s in nested[end].inbound.get(bc, [])]
     else:
         sinks = [_Sink(f"{prefix}{end}.{bc}", linear, at)]
     for sink in sinks:
+        if sink.key in level.claimed:
+            raise BadInput(
+                f"{at}: {sink.key} already has a source ({level.claimed[sink.key]}): an input takes one connection"
+            )
+        level.claimed[sink.key] = source or f"{sname}.{ac}"
         if source is None:
             flat.inbound.setdefault(ac, []).append(sink)
-        elif sink.key in flat.wiring:
-            raise BadInput(
-                f"{at}: {sink.key} already has a source ({flat.wiring[sink.key].source}): an input takes one connection"
-            )
         else:
             flat.wiring[sink.key] = _Route(source, sink.linear, at)
 
 
 def _feed(inner: _Flat, connectors: list[str], flat: _Flat, units: dict[str, Unit]) -> None:
-    """The bound values of a system's connectors (those nothing around it feeds) into the component
+    """The bound values of a system's connectors (those no output around it feeds) into the component
     variables they reach, through the maps on the way (a LinearTransformation; else the units of
     the connector and the component's connector, converted): flat.fixed.  A connector without a
     value feeds nothing: what it reaches keeps its own value (a parameter's, an input's start)."""
@@ -398,10 +409,7 @@ def _feed(inner: _Flat, connectors: list[str], flat: _Flat, units: dict[str, Uni
                         "a LinearTransformation or unit conversion maps numbers"
                     )
                 value = linear[0] * value + linear[1]
-            if sink.key in flat.fixed or sink.key in flat.wiring:
-                other = flat.wiring[sink.key].source if sink.key in flat.wiring else "a system connector's value"
-                raise BadInput(f"{sink.at}: {sink.key} already has a source ({other}): an input takes one connection")
-            flat.fixed[sink.key] = Bound(value, bound.at)
+            flat.fixed[sink.key] = Bound(value, bound.at)  # (over an inner connector's: the higher level wins)
 
 
 def _wiring(routes: dict[str, _Route], components: list[SspComponent], units: dict[str, Unit]) -> dict:

@@ -242,6 +242,29 @@ def test_a_system_input_value_is_the_start_value_of_the_inputs_it_feeds(tmp_path
     assert ssp.read(_ssp(tmp_path, ANGLE, "none.ssp")).components[0].params == {"kp[1]": 250.0}
 
 
+def test_a_subsystem_connectors_value_feeds_unless_a_value_from_around_it_does(tmp_path, built_fmus):
+    """The subsystem ctrl's connector angle feeds pd.q[1] inside it; the top system's connector
+    theta feeds angle: theta's value wins over angle's (the higher level), angle's stands where
+    theta has none, and a top-level binding of ctrl.angle is angle's value."""
+    from test_ssp import NESTED
+
+    ssd = NESTED.replace(
+        '  <ssd:System name="loop">\n',
+        '  <ssd:System name="loop">\n    <ssd:Connectors><ssd:Connector name="theta" kind="input"><ssc:Real/>'
+        "</ssd:Connector></ssd:Connectors>\n",
+        1,
+    ).replace('startElement="arm" startConnector="q[1]" endElement="ctrl"', 'startConnector="theta" endElement="ctrl"')
+    inner = ssd.replace("        <ssd:Elements>\n", _system_binding({"angle": "0.25"}) + "        <ssd:Elements>\n", 1)
+
+    def q1(text: str, name: str) -> object:
+        return ssp.read(_ssp(tmp_path, text, name)).components[0].params.get("q[1]")
+
+    assert q1(ssd, "none.ssp") is None  # (no value anywhere: pd's own start value)
+    assert q1(inner, "inner.ssp") == 0.25
+    assert q1(_bound({"theta": "0.75"}, ssd=inner), "theta.ssp") == 0.75
+    assert q1(_bound({"ctrl.angle": "0.5"}, ssd=inner), "above.ssp") == 0.5
+
+
 def _refused(tmp_path, ssd: str, pattern: str) -> None:
     with pytest.raises(BadInput, match=pattern):
         ssp.read(_ssp(tmp_path, ssd, "refused.ssp"))
