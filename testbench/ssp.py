@@ -506,6 +506,8 @@ def scenario_data(system: System, data: dict, where: str) -> dict:
     """The scenario's data with the system's components and wiring under its own: a scenario
     component of the same name refines the SSP's (its period, isolate, params), others are added;
     the scenario's wiring overrides the SSP's per input."""
+    if not system.components:
+        raise BadInput(f"system {shown_value(system.name)} has no component (no FMU): nothing for the bench to run")
     out = dict(data)
     own = {c.get("name"): c for c in (data.get("components") or []) if isinstance(c, dict)}
     comps = []

@@ -89,7 +89,9 @@ def _bindings(el: ET.Element, src: SspSource, file: str, owner: str, name_of) ->
     """The values of an element's ssd:ParameterBindings in order, a later binding's over an
     earlier's; name_of(binding) gives the function from a name in it to its key (None: skipped)."""
     values: dict[str, Bound] = {}
-    for binding in children(child(el, "ParameterBindings"), "ParameterBinding"):
+    # (every ssd:ParameterBindings block, in order: the schema allows one, OMSimulator writes two)
+    bindings = [b for block in children(el, "ParameterBindings") for b in children(block, "ParameterBinding")]
+    for binding in bindings:
         at = f"{at_line(file, binding)}: {owner}"
         if child(binding, "ParameterMapping") is not None:
             raise BadInput(f"{at}: parameter mappings are not supported (bind the names themselves)")

@@ -175,6 +175,26 @@ def test_a_system_binding_wins_over_the_components_own_and_a_later_one_over_an_e
     assert ssp.read(_ssp(tmp_path, later, "later.ssp")).components[0].params == {"kp[1]": 400.0}
 
 
+def test_two_binding_blocks_as_omsimulator_writes_them_are_read_in_order(tmp_path, built_fmus):
+    """(OMSimulator's importStartValues1 has two ssd:ParameterBindings in one system: the schema
+    allows one, OMSimulator reads both; so does this, the second after the first)"""
+    ssd = _bound({"pd.kp[1]": "300", "arm.mass": "7"}, ssd=_bound({"pd.kp[1]": "350"}))  # (350's block first)
+    assert ssd.count("<ssd:ParameterBindings>") == 4  # (two of the system, pd's, arm's)
+    params = {c.name: c.params for c in ssp.read(_ssp(tmp_path, ssd)).components}
+    assert params["pd"] == {"kp[1]": 300.0} and params["arm"]["mass"] == 7.0
+
+
+def test_a_system_without_components_is_said_so(tmp_path, built_fmus):
+    empty = (
+        SSD[: SSD.index("    <ssd:Elements>")]
+        + "    <ssd:Elements/>\n  </ssd:System>\n</ssd:SystemStructureDescription>\n"
+    )
+    path = _ssp(tmp_path, empty)
+    assert ssp.read(path).components == []
+    with pytest.raises(BadInput, match=r"system: system 'loop' has no component \(no FMU\): nothing for the bench"):
+        scenario.load(path, ["duration=1"])
+
+
 def test_a_prefix_at_the_system_is_put_before_each_name(tmp_path, built_fmus):
     system = ssp.read(_ssp(tmp_path, _bound({"kp[1]": "275", "kd[1]": "12"}, prefix="pd.")))
     assert system.components[0].params == {"kp[1]": 275.0, "kd[1]": 12.0}
