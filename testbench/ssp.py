@@ -254,7 +254,13 @@ class _Flat:
 
 
 def _flatten(
-    system: ET.Element, prefix: str, src: SspSource, where: str, sname: str, units: dict[str, Unit], above: dict
+    system: ET.Element,
+    prefix: str,
+    src: SspSource,
+    where: str,
+    sname: str,
+    units: dict[str, Unit],
+    above: dict[str, Bound],
 ) -> _Flat:
     """A system's components (a nested system's flattened into them, named ``<subsystem>_<name>``),
     its wiring, and its own connectors as its connections use them, for the system around it to
@@ -468,6 +474,8 @@ def read(path: str | Path) -> System:
     _feed(flat, list(flat.inbound), flat, units)  # (nothing is around the top system: its values feed)
     by_name = {c.name: c for c in flat.components}
     for key, bound in flat.fixed.items():
+        if key in flat.wiring:
+            continue  # (an output further out reaches it through the connectors: that feeds it)
         comp, var = key.split(".", 1)
         by_name[comp].params[var] = bound.value  # (a connected variable takes what its connection brings)
     wiring = _wiring(flat.wiring, flat.components, units)
