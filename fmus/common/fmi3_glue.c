@@ -127,18 +127,6 @@ fmi3Status fmi3EnterEventMode(fmi3Instance instance) {
     return (fmi3Status)s;
 }
 
-ModelStatus model_set_bytes(ModelInstance *m, unsigned int vr, const void *data, size_t n) {
-    int slot = vr < N_REALS ? VAR_BYTES[vr] : -1;
-    if (slot < 0 || n > BYTES_MAX[slot]) {
-        model_error(m, "model_set_bytes: value reference %u is not a Binary of at least %zu bytes", vr, n);
-        return MODEL_ERROR;
-    }
-    if (n) memcpy(m->bytes[slot], data, n);
-    m->bytes[slot][n] = 0;
-    m->r[vr] = (double)n;
-    return MODEL_OK;
-}
-
 /* Whether vr is a Clock (of the causality given, if one is: CAUSALITY_INPUT, CAUSALITY_OUTPUT). */
 static int is_clock(ModelInstance *m, const char *call, fmi3ValueReference vr, int causality) {
     if (vr >= N_REALS || VAR_TYPE[vr] != TYPE_CLOCK || (causality >= 0 && VAR_CAUSALITY[vr] != causality)) {

@@ -94,7 +94,7 @@ void model_hook_step(ModelInstance *m, int *early, double *last_time);
 #endif
 #endif
 
-/* Provided by the glue. */
+/* Provided by the glue (model_services.c, which calls no model function: no circle). */
 /* A String or Binary parameter's bytes (NUL-terminated) and their number; NULL if vr is not one. */
 const unsigned char *model_bytes(const ModelInstance *m, unsigned int vr, size_t *len);
 void model_log(ModelInstance *m, int status, const char *category, const char *fmt, ...);

@@ -1,22 +1,13 @@
-/* Glue shared by both FMI versions: instance lifecycle checks, variable access
- * by value reference, logging.  Included by fmi2_glue.c and fmi3_glue.c (one
+/* Glue shared by both FMI versions: instance lifecycle checks and variable access by value
+ * reference, the part of the glue that calls the model (model_reset, model_do_step, ...).  What
+ * the model calls back is model_services.c's.  Included by fmi2_glue.c and fmi3_glue.c (one
  * translation unit per FMU binary, so nothing here is exported). */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include "model.h"
-
-void model_log(ModelInstance *m, int status, const char *category, const char *fmt, ...) {
-    char message[1024];
-    va_list ap;
-    if (!m->logger) return;
-    if (status == MODEL_OK && !m->logging_on) return;
-    va_start(ap, fmt);
-    vsnprintf(message, sizeof message, fmt, ap);
-    va_end(ap);
-    m->logger(m, status, category, message);
-}
+#include "model_services.c"
 
 /* String and Binary parameters: their start bytes, their length in r[]. */
 static void bytes_reset(ModelInstance *m) {
@@ -28,12 +19,6 @@ static void bytes_reset(ModelInstance *m) {
         m->bytes[slot][BYTES_START_LEN[slot]] = 0;
         m->r[k] = (double)BYTES_START_LEN[slot];
     }
-}
-
-const unsigned char *model_bytes(const ModelInstance *m, unsigned int vr, size_t *len) {
-    if (vr >= N_REALS || VAR_BYTES[vr] < 0) return NULL;
-    if (len) *len = (size_t)m->r[vr];
-    return m->bytes[VAR_BYTES[vr]];
 }
 
 static ModelInstance *instance_new(const char *name, const char *token, ModelLogger logger, void *env, int logging_on) {
@@ -323,18 +308,4 @@ static ModelStatus state_deserialize(ModelInstance *m, const unsigned char *in, 
     if (!*state) return MODEL_ERROR;
     memcpy(*state, in, size);
     return MODEL_OK;
-}
-
-int model_parameters_finite(ModelInstance *m, int per_joint, int n, const unsigned int vrs[], const char *const names[]) {
-    int i, j, count = per_joint ? NJ : 1;
-    for (i = 0; i < n; i++)
-        for (j = 0; j < count; j++) {
-            double x = m->r[vrs[i] + j];
-            if (!isfinite(x)) {
-                if (per_joint) model_error(m, "parameter %s[%d] is %g: it must be finite", names[i], j + 1, x);
-                else model_error(m, "parameter %s is %g: it must be finite", names[i], x);
-                return 0;
-            }
-        }
-    return 1;
 }

@@ -34,13 +34,10 @@ from ctypes import byref, c_bool, c_char_p, c_double, c_int, c_size_t, c_uint, c
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import Any, Protocol
 
 from ...errors import BadInput, RunFailed
 from .archive import model_description_xml, open_archive
-
-if TYPE_CHECKING:
-    from .component import FMUComponent
 
 # intervalVariability values whose ticks the bench schedules itself (the FMU says the interval)
 SCHEDULED = ("constant", "fixed", "tunable", "changing", "countdown")
@@ -159,11 +156,36 @@ class ClockHost(Protocol):
         """An output clock ticked at t_ns; values: its clocked outputs' bytes by vr."""
 
 
+class SteppedFMU(Protocol):
+    """What event mode drives of its FMU (component.py's FMUComponent gives it): the instance and
+    fmi3DoStep's call with its arrays, made once by the hot path (stepper.py), and the one place an
+    FMI status becomes an FMUError.  Named here, not imported, so that component.py, which makes an
+    EventMode, is not imported back (tests/test_imports.py)."""
+
+    @property
+    def name(self) -> str: ...
+    @property
+    def _fmu(self) -> Any: ...  # FMPy's FMU3Slave: its dll
+    @property
+    def _c_instance(self) -> c_void_p: ...
+    @property
+    def _do_step(self) -> Callable[[], int]: ...  # fmi3DoStep on _t, _h, _flags and _last_time
+    @property
+    def _t(self) -> c_double: ...
+    @property
+    def _h(self) -> c_double: ...
+    @property
+    def _flags(self) -> list[c_bool]: ...  # eventHandlingNeeded, terminateSimulation, earlyReturn
+    @property
+    def _last_time(self) -> c_double: ...
+    def _check(self, call: str, status: int) -> None: ...
+
+
 @dataclass
 class EventMode:
     """The event handling of one FMU component (see the module's docstring)."""
 
-    component: FMUComponent
+    component: SteppedFMU
     clocks: list[Clock]
     host: ClockHost | None = None
     events: int = 0  # event-mode entries after initialization
