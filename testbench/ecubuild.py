@@ -36,17 +36,9 @@ from .can.codec import FrameCodec
 from .can.config import load_dbc
 from .can.secoc import SecocConfig
 from .errors import BadInput
-from .fmubuild import (
-    SOURCE_DIR,
-    Layout,
-    ModelSpec,
-    TerminalSpec,
-    VariableSpec,
-    build_dir,
-    build_spec,
-    c_double_literal,
-    model_identifier,
-)
+from .fmubuild import SOURCE_DIR, build_dir, build_spec
+from .fmudescription import c_double_literal
+from .fmuspec import Layout, ModelSpec, TerminalSpec, VariableSpec, model_identifier
 
 TERMINAL = "CanChannel"
 FRAMES_FILE = "org.testbench/ecu-frames.json"  # under the archive's extra/: the DBC frames it reads and sends

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from testbench import fmubuild, scenario
+from testbench import fmubuild, fmuspec, scenario
 from testbench.components.fmu import FMUComponent
 from testbench.errors import BadInput
 from testbench.execution import run
@@ -292,7 +292,7 @@ def test_a_binary_parameter_is_given_as_hex_and_reaches_the_fmu(text_fmus):
     assert _outputs_after_a_step(FMUComponent("b", fmu, {"blob": "0a0b0c0d"})) == {"blob_len": 4.0, "blob_sum": 46.0}
     with pytest.raises(BadInput, match="is Binary: give its bytes as hex text"):
         FMUComponent("b", fmu, {"blob": "xyz"})
-    assert fmubuild.ModelSpec.load(DATA / "blobs").fmi_versions == (3,)  # FMI 2 has no Binary
+    assert fmuspec.ModelSpec.load(DATA / "blobs").fmi_versions == (3,)  # FMI 2 has no Binary
 
 
 def test_a_string_or_binary_that_is_not_a_scalar_parameter_is_refused_by_the_builder(tmp_path):
@@ -301,8 +301,8 @@ def test_a_string_or_binary_that_is_not_a_scalar_parameter_is_refused_by_the_bui
     (model / "model.toml").write_text(
         'name = "bad"\njoints = [1]\n[[variables]]\nname = "s"\ncausality = "input"\ntype = "String"\nstart = ""\n'
     )
-    with pytest.raises(fmubuild.BuildError, match="a String variable is a scalar parameter here"):
-        fmubuild.ModelSpec.load(model)
+    with pytest.raises(fmuspec.BuildError, match="a String variable is a scalar parameter here"):
+        fmuspec.ModelSpec.load(model)
 
 
 def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, tmp_path):

@@ -63,7 +63,7 @@ def compiler_warnings_said():
 
 def _main(argv: list[str] | None) -> int:
     try:
-        from ..fmubuild import BuildError
+        from ..fmuspec import BuildError
 
         args = make_parser().parse_args(argv)
     except KeyboardInterrupt as e:
