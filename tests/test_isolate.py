@@ -148,7 +148,7 @@ def test_a_crash_in_this_process_says_so_in_one_line_and_leaves_a_readable_log(h
     assert v.returncode == 1  # readable (not 2), and failed: incomplete
     checks = {c["name"]: c for c in json.loads(v.stdout)["checks"]}
     assert checks["complete"]["ok"] is False
-    from testbench.check.verify import _read_partial
+    from testbench.check.facts import _read_partial
 
     assert not log.exists() and log_file(log).name.endswith(".partial")  # never a half file under its name
     part = _read_partial(log_file(log), "test")
@@ -195,7 +195,7 @@ def test_a_crash_before_the_first_chunk_leaves_header_and_scenario(hostile_fmus,
     log = tmp_path / "early.mcap"
     r = run_cli("run", path, "-o", log, timeout=120)
     assert r.returncode == -signal.SIGSEGV
-    from testbench.check.verify import _read_partial
+    from testbench.check.facts import _read_partial
 
     part = _read_partial(log_file(log), "test")
     assert part["started"]["scenario_text"] == path.read_text()

@@ -52,7 +52,7 @@ def test_a_failed_expectation_exits_1_and_says_which(table1_log, tmp_path):
 
 
 def test_max_torque_reads_the_bytes_as_json_would():
-    from testbench.check.verify import _max_abs_torques
+    from testbench.check.facts import _max_abs_torques
 
     states = [
         (0, b'{"t":0.0,"q":[1.0,2.0],"v":[0.0,0.0],"tau":[-3.5,2.0]}'),
