@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .build import build_master, fmu_components, input_files
+from .build import build_master, fmu_components
 from .components.fmu import sha256_of
 from .components.plant import PlantComponent
 from .log.logger import McapLogger
 from .log.target import check_output
 from .master import Master, RunStatus
 from .metrics import TargetErrors, TrackingMonitor, target_errors
+from .resolve import input_files
 from .scenario import LoadedScenario, arm_name
 from .version import __version__
 

@@ -15,10 +15,11 @@ import json
 from pathlib import Path
 
 from .. import scenario
-from ..build import build_master, check_params, component_fmu, fmu_said, load_model
+from ..build import build_master, check_params
 from ..components.fmu import FMUComponent
 from ..errors import BadInput
 from ..execution import file_digest, input_digests
+from ..resolve import component_fmu, fmu_said, load_model
 from .expand import SweepRun
 from .resume import RunKey, resolved_json
 

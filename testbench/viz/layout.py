@@ -30,8 +30,8 @@ def shape_of(loaded) -> RunShape:
     components = None
     entry, _, arm = _system(resolved)
     if entry.get("fmu"):
-        from ..build import component_fmu
         from ..components.fmu import FMUComponent
+        from ..resolve import component_fmu
 
         i = next(k for k, c in enumerate(loaded.components) if c.name == arm)
         fmu = FMUComponent(arm, component_fmu(loaded, i, 1), None)
