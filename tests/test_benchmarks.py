@@ -12,28 +12,30 @@ import pytest
 from conftest import ROOT
 
 
-@pytest.mark.slow
-def test_bench_master_runs_and_reports_the_four_cases(built_fmus):
+def bench(script: str, *args: str, timeout: float | None = None, check: bool = True) -> tuple[dict, str, int]:
+    """benchmarks/<script>.py run with args: (the JSON it prints, its stderr, its exit code);
+    check: the exit code must be 0."""
     r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_master.py"), "--repeats", "1", "--json"],
+        [sys.executable, str(ROOT / "benchmarks" / f"{script}.py"), *args],
         capture_output=True,
         text=True,
+        timeout=timeout,
     )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    if check:
+        assert r.returncode == 0, r.stdout + r.stderr
+    return json.loads(r.stdout), r.stderr, r.returncode
+
+
+@pytest.mark.slow
+def test_bench_master_runs_and_reports_the_four_cases(built_fmus):
+    out = bench("bench_master", "--repeats", "1", "--json")[0]
     assert set(out["median_us_per_step"]) == {"a_bare_python", "b_master_no_log", "c_master_mcap", "d_fmpy_high_level"}
     assert all(v > 0 for v in out["median_us_per_step"].values())
 
 
 @pytest.mark.slow
 def test_bench_replan_runs(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_replan.py"), "--problems", "500"],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_replan", "--problems", "500")[0]
     for model in ("analytic_pd", "analytic_pd_ramp"):
         assert out[model]["planner"]["problems"] == 500 and out[model]["planner"]["median_us"] > 0
     assert out["analytic_pd_ramp"]["planner"]["reachable"] == 500  # (every plan reaches its target)
@@ -42,37 +44,19 @@ def test_bench_replan_runs(built_fmus):
 
 @pytest.mark.slow
 def test_bench_puma_runs(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_puma.py"), "--repeats", "1", "--json"],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_puma", "--repeats", "1", "--json")[0]
     assert out["plant_step_median_us"] > 0 and out["scenario_real_time_factor_no_log"] > 0
 
 
 @pytest.mark.slow
 def test_bench_verify_runs(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_verify.py"), "--minutes", "0.125", "--json"],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_verify", "--minutes", "0.125", "--json")[0]
     assert out["verify_s"] > 0 and out["verify_with_max_torque_s"] > 0
 
 
 @pytest.mark.slow
 def test_bench_can_runs_and_reports_bus_against_no_bus(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_can.py"), "--repeats", "1", "--json"],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_can", "--repeats", "1", "--json")[0]
     assert set(out["median_us_per_step"]) == {"none", "lockstep", "virtual", "none_log", "lockstep_log", "virtual_log"}
     assert out["frames_per_step"] > 2 and all(v > 0 for v in out["per_frame"].values())
     secoc = out["secoc_per_frame"]  # (secured against unsecured, side by side)
@@ -95,64 +79,29 @@ def test_the_machines_floor_loop_builds_and_counts_its_steps(tmp_path):
 
 @pytest.mark.slow
 def test_bench_sweep_runs_the_three_cases(built_fmus):
-    r = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "bench_sweep.py"),
-            "--repeats",
-            "1",
-            "--runs",
-            "4",
-            "--memory-runs",
-            "25",
-            "--json",
-        ],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_sweep", "--repeats", "1", "--runs", "4", "--memory-runs", "25", "--json")[0]
     assert out["runs"] == 4 and all(out[k] > 0 for k in ("baseline_s", "pool_1_worker_s", "pool_2_workers_s"))
     assert 0 < out["beyond_stepping"] < 1 and out["rss_mib_after_25"] > 50 and out["memory_runs"] == 25
 
 
 @pytest.mark.slow
 def test_bench_dask_runs_a_cluster_that_shares_nothing_beside_the_pool(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_dask.py"), "--runs", "4", "--submit", "500", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    out = json.loads(r.stdout)
-    assert out["runs"] == 4 and out["dask_s"] > 0 and out["local_pool_s"] > 0, r.stderr
+    out, stderr, code = bench("bench_dask", "--runs", "4", "--submit", "500", "--json", timeout=600, check=False)
+    assert out["runs"] == 4 and out["dask_s"] > 0 and out["local_pool_s"] > 0, stderr
     assert out["files_bytes"] > 0 and out["log_bytes_per_run"] > 100_000 and 0 < out["task_bytes_per_run"] < 20_000
-    assert r.returncode == (0 if out["target_rss_growth_le_1_2"] and out["target_submit_lt_1pct"] else 1)
+    assert code == (0 if out["target_rss_growth_le_1_2"] and out["target_submit_lt_1pct"] else 1)
 
 
 @pytest.mark.slow
 def test_bench_robustness_runs(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_robustness.py"), "--repeats", "1", "--json"],
-        capture_output=True,
-        text=True,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_robustness", "--repeats", "1", "--json")[0]
     assert set(out["loop_us_per_step"]) == {"in_process", "isolated"}
     assert all(v > 0 for v in out["fmu_call_us_per_step"].values()) and out["log_bytes"]["1s_chunks"] > 0
 
 
 @pytest.mark.slow
 def test_bench_peers_runs_every_peer_side_by_side(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_peers.py"), "--steps", "2000", "--repeats", "1", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_peers", "--steps", "2000", "--repeats", "1", "--json", timeout=300)[0]
     assert not out["errors"], out["errors"]
     ran = set(out["median_us_per_step"]) | set(out["not_installed"])
     assert ran == {"master", "libcosim", "libcosim_pinned", "fmpy", "ctypes", "c_floor"}
@@ -163,14 +112,7 @@ def test_bench_peers_runs_every_peer_side_by_side(built_fmus):
 
 @pytest.mark.slow
 def test_bench_system_runs_and_reports_each_figure(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_system.py"), "--repeats", "1", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert r.returncode == 0, r.stderr
-    med = json.loads(r.stdout)["median"]
+    med = bench("bench_system", "--repeats", "1", "--json", timeout=600)[0]["median"]
     assert med["plant_ratio_puma560"] > 0 and med["puma560_drives_real_time_factor_no_bus"] > 0
     assert {"master_overhead_us_per_component_step_k3", "oscillation_monitor_us_per_step_dt_1ms"} <= set(med)
     assert med["ecu_ratio"] > 0
@@ -178,14 +120,7 @@ def test_bench_system_runs_and_reports_each_figure(built_fmus):
 
 @pytest.mark.slow
 def test_bench_hil_runs_the_repeated_protocol_and_reports_spreads(built_fmus):
-    r = subprocess.run(
-        [sys.executable, str(ROOT / "benchmarks" / "bench_hil.py"), "--duration", "2", "--runs", "2", "--json"],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert r.returncode == 0, r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_hil", "--duration", "2", "--runs", "2", "--json", timeout=300)[0]
     assert len(out["runs"]) == 2 and out["rate_hz"] == 500
     for run in out["runs"]:  # each a rehearsal of Table I's first 2 s
         # (a p99 of 0: below the histogram's resolution, which a quiet machine reaches; not negative)
@@ -202,18 +137,7 @@ def test_bench_memory_finds_the_rss_flat_over_runs_in_one_process(built_fmus):
     # the RSS moves in 1 MiB arena steps whatever is alive, so here the RSS is held to a third of
     # the old leak and the exact signal is the count of objects the collector tracks, which the
     # old leak raised by hundreds a run.
-    r = subprocess.run(
-        [
-            sys.executable,
-            str(ROOT / "benchmarks" / "bench_memory.py"),
-            *("--runs", "30", "--warmup", "10", "--target-mib", "6", "--json"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert r.returncode == 0, r.stdout + r.stderr
-    out = json.loads(r.stdout)
+    out = bench("bench_memory", "--runs", "30", "--warmup", "10", "--target-mib", "6", "--json", timeout=600)[0]
     assert out["runs"] == 30 and out["rss_last_mib"] > 0 and out["target_mib"] == 6
     assert out["growth_mib"] <= out["target_mib"], out
     assert out["gc_objects_last"] - out["gc_objects_after_warmup"] <= 20, out
