@@ -50,20 +50,17 @@ static void publish(ModelInstance *m, int j, double inertia) {
     m->r[VR_branch + j] = p->branch;
 }
 
+#define PLAN_TYPE Plan
+#define PLAN_STATE tb_plan_state
+#include "target_plans.c" /* update_plans: when to plan, replan or hold */
+
 /* Plan or replan joint j from its measured state at time t. */
 static ModelStatus plan_joint(ModelInstance *m, int j, double t, int divergence) {
     PlanLimits lim = limits(m);
     Plan *p = &m->state.plan[j];
-    double td = m->r[VR_t_target];
-    if (tb_plan(p, t, m->r[VR_q + j], m->r[VR_v + j], td, m->r[VR_q_target + j], m->r[VR_v_target + j], &lim) != 0) {
-        model_error(m, "joint %d: cannot plan to the target at t=%.9g s from t=%.9g s (target time must be later; inputs finite)",
-                    j + 1, td, t);
-        return MODEL_ERROR;
-    }
-    m->state.has_plan[j] = 1;
-    m->state.holding[j] = 0;
-    m->r[VR_plans + j] += 1.0;
-    if (divergence) m->r[VR_replans + j] += 1.0;
+    const double td = m->r[VR_t_target];
+    const int failed = tb_plan(p, t, m->r[VR_q + j], m->r[VR_v + j], td, m->r[VR_q_target + j], m->r[VR_v_target + j], &lim) != 0;
+    if (planned(m, j, t, failed, divergence) != MODEL_OK) return MODEL_ERROR;
     if (!p->reachable) {
         m->r[VR_unreachable + j] += 1.0;
         /* debug level: the unreachable counter already becomes an event in the importer's log */
@@ -75,69 +72,12 @@ static ModelStatus plan_joint(ModelInstance *m, int j, double t, int divergence)
     return MODEL_OK;
 }
 
-/* Decide per joint whether to plan; called at the start of each step with inputs at m->time. */
-static ModelStatus update_plans(ModelInstance *m, double t, double h) {
-    int j;
-    const double td = m->r[VR_t_target];
-    for (j = 0; j < NJ; j++) {
-        Plan *p = &m->state.plan[j];
-        const double q = m->r[VR_q + j], v = m->r[VR_v + j], inertia = m->r[VR_m + j];
-        const double qd = m->r[VR_q_target + j], vd = m->r[VR_v_target + j];
-        int is_new;
-        ModelStatus s;
-        if (!isfinite(q) || !isfinite(v) || !isfinite(qd) || !isfinite(vd) || !isfinite(td)) {
-            model_error(m, "joint %d: non-finite input at t=%.9g s", j + 1, t);
-            return MODEL_ERROR;
-        }
-        if (!(inertia > 0.0) || !isfinite(inertia)) {
-            model_error(m, "joint %d: moment of inertia m must be > 0, got %g", j + 1, inertia);
-            return MODEL_ERROR;
-        }
-        is_new = !m->state.has_plan[j] || p->td != td || p->theta_d != qd || p->omega_d != vd;
-        if (is_new) {
-            if (!(td > t + 0.5 * h)) {
-                if (m->state.has_plan[j]) {
-                    /* Over a bus a target's parts arrive in separate frames, and a frame can be
-                     * late or lost: a target state whose time is not ahead is not yet a complete
-                     * new target.  Keep the current plan (or hold) until it is; warn once. */
-                    if (m->state.stale_td[j] != td) {
-                        m->state.stale_td[j] = td;
-                        model_log(m, MODEL_WARNING, "logStatusWarning",
-                                  "joint %d: target at t=%.9g s is not after the current time %.9g s: "
-                                  "kept the current plan until a complete new target arrives", j + 1, td, t);
-                    }
-                    if (!m->state.holding[j] && t >= p->td - 0.5 * h) {
-                        m->state.holding[j] = 1;
-                        p->lambda = m->r[VR_lambda_rest];
-                        p->kappa = 0.0;
-                    }
-                    continue;
-                }
-                if (td < t - 0.5 * h) {
-                    model_error(m, "joint %d: the first target at t=%.9g s is before the current time %.9g s", j + 1, td, t);
-                    return MODEL_ERROR;
-                }
-            }
-            if ((s = plan_joint(m, j, t, 0)) != MODEL_OK) return s;
-            continue;
-        }
-        if (t >= td - 0.5 * h) {
-            /* The target's time has come: hold its position until a new target arrives. */
-            if (!m->state.holding[j]) {
-                m->state.holding[j] = 1;
-                p->lambda = m->r[VR_lambda_rest];
-                p->kappa = 0.0;
-            }
-            continue;
-        }
-        if (td - t > m->r[VR_lock_steps] * h + 0.5 * h) {
-            double qp, vp;
-            tb_plan_state(p, t, &qp, &vp);
-            if (fabs(q - qp) > m->r[VR_replan_q_tol] || fabs(v - vp) > m->r[VR_replan_v_tol])
-                if ((s = plan_joint(m, j, t, 1)) != MODEL_OK) return s;
-        }
-    }
-    return MODEL_OK;
+/* Hold joint j at its plan's target position, with lambda_rest from now on. */
+static void hold(ModelInstance *m, int j) {
+    Plan *p = &m->state.plan[j];
+    m->state.holding[j] = 1;
+    p->lambda = m->r[VR_lambda_rest];
+    p->kappa = 0.0;
 }
 
 /* The PD law's acceleration at (q, v) about position error e = q - theta_d plus offset kappa/lambda^2. */

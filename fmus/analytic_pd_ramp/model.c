@@ -37,82 +37,21 @@ ModelStatus model_initialize(ModelInstance *m) {
     return MODEL_OK;
 }
 
+#define PLAN_TYPE RampPlan
+#define PLAN_STATE rp_state
+#include "target_plans.c" /* update_plans: when to plan, replan or hold */
+
 /* Plan or replan joint j from its measured state at time t. */
 static ModelStatus plan_joint(ModelInstance *m, int j, double t, int divergence) {
     RampPlan *p = &m->state.plan[j];
     const double td = m->r[VR_t_target];
-    if (rp_plan(p, t, m->r[VR_q + j], m->r[VR_v + j], td, m->r[VR_q_target + j], m->r[VR_v_target + j],
-                m->r[VR_lambda_c]) != 0) {
-        model_error(m, "joint %d: cannot plan to the target at t=%.9g s from t=%.9g s (target time must be later; inputs finite)",
-                    j + 1, td, t);
-        return MODEL_ERROR;
-    }
-    m->state.has_plan[j] = 1;
-    m->state.holding[j] = 0;
-    m->r[VR_plans + j] += 1.0;
-    if (divergence) m->r[VR_replans + j] += 1.0;
-    return MODEL_OK;
+    const int failed = rp_plan(p, t, m->r[VR_q + j], m->r[VR_v + j], td, m->r[VR_q_target + j], m->r[VR_v_target + j],
+                               m->r[VR_lambda_c]) != 0;
+    return planned(m, j, t, failed, divergence);
 }
 
 /* Hold joint j at its plan's target position, at rest, with lambda_rest from now on. */
 static void hold(ModelInstance *m, int j) { m->state.holding[j] = 1; }
-
-/* Decide per joint whether to plan; called at the start of each step with inputs at m->time. */
-static ModelStatus update_plans(ModelInstance *m, double t, double h) {
-    int j;
-    const double td = m->r[VR_t_target];
-    for (j = 0; j < NJ; j++) {
-        RampPlan *p = &m->state.plan[j];
-        const double q = m->r[VR_q + j], v = m->r[VR_v + j], inertia = m->r[VR_m + j];
-        const double qd = m->r[VR_q_target + j], vd = m->r[VR_v_target + j];
-        int is_new;
-        ModelStatus s;
-        if (!isfinite(q) || !isfinite(v) || !isfinite(qd) || !isfinite(vd) || !isfinite(td)) {
-            model_error(m, "joint %d: non-finite input at t=%.9g s", j + 1, t);
-            return MODEL_ERROR;
-        }
-        if (!(inertia > 0.0) || !isfinite(inertia)) {
-            model_error(m, "joint %d: moment of inertia m must be > 0, got %g", j + 1, inertia);
-            return MODEL_ERROR;
-        }
-        is_new = !m->state.has_plan[j] || p->td != td || p->theta_d != qd || p->omega_d != vd;
-        if (is_new) {
-            if (!(td > t + 0.5 * h)) {
-                if (m->state.has_plan[j]) {
-                    /* Over a bus a target's parts arrive in separate frames, and a frame can be
-                     * late or lost: a target state whose time is not ahead is not yet a complete
-                     * new target.  Keep the current plan (or hold) until it is; warn once. */
-                    if (m->state.stale_td[j] != td) {
-                        m->state.stale_td[j] = td;
-                        model_log(m, MODEL_WARNING, "logStatusWarning",
-                                  "joint %d: target at t=%.9g s is not after the current time %.9g s: "
-                                  "kept the current plan until a complete new target arrives", j + 1, td, t);
-                    }
-                    if (!m->state.holding[j] && t >= p->td - 0.5 * h) hold(m, j);
-                    continue;
-                }
-                if (td < t - 0.5 * h) {
-                    model_error(m, "joint %d: the first target at t=%.9g s is before the current time %.9g s", j + 1, td, t);
-                    return MODEL_ERROR;
-                }
-            }
-            if ((s = plan_joint(m, j, t, 0)) != MODEL_OK) return s;
-            continue;
-        }
-        if (t >= td - 0.5 * h) {
-            /* The target's time has come: hold its position until a new target arrives. */
-            if (!m->state.holding[j]) hold(m, j);
-            continue;
-        }
-        if (td - t > m->r[VR_lock_steps] * h + 0.5 * h) {
-            double qp, vp;
-            rp_state(p, t, &qp, &vp);
-            if (fabs(q - qp) > m->r[VR_replan_q_tol] || fabs(v - vp) > m->r[VR_replan_v_tol])
-                if ((s = plan_joint(m, j, t, 1)) != MODEL_OK) return s;
-        }
-    }
-    return MODEL_OK;
-}
 
 /* Sample-and-hold gains of the critically damped law of bandwidth lam over a step h: k'/lam^2
  * is e^{-lam h}; c = (1 - (1 - lam h) e^{-lam h}) / h, by series where it cancels. */

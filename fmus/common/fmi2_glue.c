@@ -163,26 +163,11 @@ fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
     return fmi2OK;
 }
 
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    if (!c || !FMUstate) return fmi2Error;
-    *FMUstate = state_get(M, *FMUstate);
-    return *FMUstate ? fmi2OK : fmi2Error;
-}
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    if (!c || !FMUstate) return fmi2Error;
-    state_set(M, FMUstate);
-    return fmi2OK;
-}
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    (void)c;
-    state_free(FMUstate);
-    return fmi2OK;
-}
+fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) { return (fmi2Status)state_get(M, FMUstate); }
+fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) { return (fmi2Status)state_set(M, FMUstate); }
+fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) { (void)c; state_free(FMUstate); return fmi2OK; }
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    (void)c; (void)FMUstate;
-    if (!size) return fmi2Error;
-    *size = state_size();
-    return fmi2OK;
+    (void)c; (void)FMUstate; return (fmi2Status)state_size(size);
 }
 fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte serializedState[], size_t size) {
     return state_serialize(c ? M : NULL, FMUstate, (unsigned char *)serializedState, size, "fmi2SerializeFMUstate")

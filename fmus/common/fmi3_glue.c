@@ -284,26 +284,11 @@ fmi3Status fmi3GetVariableDependencies(fmi3Instance instance, fmi3ValueReference
     (void)dependencyKinds; (void)nDependencies; UNSUPPORTED("fmi3GetVariableDependencies");
 }
 
-fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    if (!instance || !FMUState) return fmi3Error;
-    *FMUState = state_get(M, *FMUState);
-    return *FMUState ? fmi3OK : fmi3Error;
-}
-fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
-    if (!instance || !FMUState) return fmi3Error;
-    state_set(M, FMUState);
-    return fmi3OK;
-}
-fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
-    (void)instance;
-    state_free(FMUState);
-    return fmi3OK;
-}
+fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) { return (fmi3Status)state_get(M, FMUState); }
+fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) { return (fmi3Status)state_set(M, FMUState); }
+fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) { (void)instance; state_free(FMUState); return fmi3OK; }
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
-    (void)instance; (void)FMUState;
-    if (!size) return fmi3Error;
-    *size = state_size();
-    return fmi3OK;
+    (void)instance; (void)FMUState; return (fmi3Status)state_size(size);
 }
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[], size_t size) {
     return state_serialize(instance ? M : NULL, FMUState, (unsigned char *)serializedState, size,

@@ -262,30 +262,40 @@ typedef struct {
     int lifecycle;
 } FmuStateBlob;
 
-/* A copy of the instance's state: into previous if given (an earlier copy to overwrite), else new. */
-static void *state_get(ModelInstance *m, void *previous) {
-    FmuStateBlob *s = previous ? (FmuStateBlob *)previous : (FmuStateBlob *)malloc(sizeof *s);
-    if (!s) return NULL;
+/* fmiNGetFMUstate: a copy of the instance's state, into *state if it holds one (an earlier copy to
+ * overwrite), else new.  The Get, Set and Size calls of both versions are these, status and all. */
+static ModelStatus state_get(ModelInstance *m, void **state) {
+    FmuStateBlob *s;
+    if (!m || !state) return MODEL_ERROR;
+    s = *state ? (FmuStateBlob *)*state : (FmuStateBlob *)malloc(sizeof *s);
+    *state = s;
+    if (!s) return MODEL_ERROR;
     memcpy(s->r, m->r, sizeof s->r);
     s->time = m->time;
     s->state = m->state;
     s->lifecycle = m->lifecycle;
-    return s;
+    return MODEL_OK;
 }
 
-static void state_set(ModelInstance *m, const void *blob) {
+static ModelStatus state_set(ModelInstance *m, const void *blob) {
     const FmuStateBlob *s = (const FmuStateBlob *)blob;
+    if (!m || !s) return MODEL_ERROR;
     memcpy(m->r, s->r, sizeof m->r);
     m->time = s->time;
     m->state = s->state;
     m->lifecycle = s->lifecycle;
+    return MODEL_OK;
 }
 
 static void state_free(void **state) {
     if (state) { free(*state); *state = NULL; }
 }
 
-static size_t state_size(void) { return sizeof(FmuStateBlob); }
+static ModelStatus state_size(size_t *size) {
+    if (!size) return MODEL_ERROR;
+    *size = sizeof(FmuStateBlob);
+    return MODEL_OK;
+}
 
 /* The state's bytes into out (size must be state_size()); fn names the FMI call for the message. */
 static ModelStatus state_serialize(ModelInstance *m, const void *state, unsigned char *out, size_t size, const char *fn) {
