@@ -380,6 +380,15 @@ def run_cli_here(*args, cwd: Path | None = None, timeout: float | None = None) -
     return subprocess.CompletedProcess(["testbench", *argv], code, out.getvalue(), err.getvalue())
 
 
+def run_pd(log: Path, *sets: str, params: str = "{kp: 500.0, kd: 81.65}") -> subprocess.CompletedProcess:
+    """``testbench run`` of Table I with the plain PD controller (its params) into log, in this
+    process (run_cli_here); sets: more --set KEY=VALUE, in order."""
+    more = [arg for s in sets for arg in ("--set", s)]
+    return run_cli_here(
+        "run", TABLE1, "-o", log, "--set", "controller.fmu=pd", "--set", f"controller.params={params}", *more
+    )
+
+
 @pytest.fixture(scope="session")
 def hostile_fmus(tmp_path_factory) -> dict[int, Path]:
     """tests/data/fmus/hostile (a PD that crashes, hangs or floods its log as its mode parameter

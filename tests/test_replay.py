@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import ROOT, TABLE1
+from conftest import ROOT, run_pd
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
@@ -45,21 +45,7 @@ def test_a_different_controller_diverges_and_the_first_divergence_is_reported(im
 
 def test_a_tolerance_admits_small_differences(tmp_path, built_fmus):
     log = tmp_path / "pd.mcap"
-    assert (
-        run_cli(
-            "run",
-            str(TABLE1),
-            "-o",
-            str(log),
-            "--set",
-            "controller.fmu=pd",
-            "--set",
-            "controller.params={kp: 500.0, kd: 81.65}",
-            "--set",
-            "expect={}",
-        ).returncode
-        == 0
-    )
+    assert run_pd(log, "expect={}").returncode == 0
     assert run_cli("replay", str(log), "--param", "kp=500.001").returncode == 1
     assert run_cli("replay", str(log), "--param", "kp=500.001", "--tol", "0.01").returncode == 0
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from conftest import ROOT, TABLE1, run_cli_here
+from conftest import ROOT, TABLE1, run_cli_here, run_pd
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 from mcap.writer import Writer
 
@@ -67,23 +67,7 @@ def test_max_torque_reads_the_bytes_as_json_would():
 
 def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
     log = tmp_path / "kick.mcap"
-    assert (
-        run_cli(
-            "run",
-            str(TABLE1),
-            "-o",
-            str(log),
-            "--set",
-            "controller.fmu=pd",
-            "--set",
-            "controller.params={kp: 500.0, kd: 81.65}",
-            "--set",
-            "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]",
-            "--set",
-            "expect={}",
-        ).returncode
-        == 0
-    )
+    assert run_pd(log, "impulses=[{t: 1.0, torque: 4321.0}, {t: 2.0, torque: -50.0}]", "expect={}").returncode == 0
     expect = tmp_path / "e.yaml"
     expect.write_text(
         "max_torque: {min: 4000.0, max: 5000.0}\nmax_commanded_torque: {max: 2000.0}\n"
@@ -100,21 +84,7 @@ def test_max_torque_and_event_counts_are_measured(tmp_path, built_fmus):
 
 def test_a_failed_run_fails_verification(tmp_path, built_fmus):
     log = tmp_path / "nan.mcap"
-    assert (
-        run_cli(
-            "run",
-            str(TABLE1),
-            "-o",
-            str(log),
-            "--set",
-            "controller.fmu=pd",
-            "--set",
-            "controller.params={kp: 1e308, kd: 0.0}",
-            "--set",
-            "bus=none",
-        ).returncode
-        == 1
-    )
+    assert run_pd(log, "bus=none", params="{kp: 1e308, kd: 0.0}").returncode == 1
     r = verify(log)
     assert r.returncode == 1
     assert any(line.startswith("FAIL  run status") and "failed (non-finite" in line for line in r.stdout.splitlines())
