@@ -18,6 +18,153 @@ from .run import cmd_run
 from .sweep import cmd_sweep
 from .verify import cmd_keygen, cmd_verify
 
+# Each command's one-line help (testbench --help) and its description (testbench COMMAND --help),
+# by name (hil and rehearse, which share most of theirs, are made together in make_parser).
+ABOUT: dict[str, tuple[str, str]] = {
+    "run": (
+        "run a scenario, print its errors and its verdict",
+        "Run a scenario: plant and controller FMU (or a components: system of any "
+        "number of plants and FMUs, each at its own rate), targets, trajectory, impulses and "
+        "faults from the YAML file, or an SSP system (.ssp or .ssd) as it stands; write the "
+        "MCAP log; print each target's position and velocity "
+        "error and their means, the tracking errors per joint, the events, the CAN buses' "
+        "load and losses, and the verdict: the checks of the scenario's expect: block and "
+        "of unplanned safety reactions (testbench verify's, on the log).  Exit 0 the verdict "
+        "passed, 1 it failed (the log is written and marked), 2 bad input, 130 interrupted.",
+    ),
+    "compare": (
+        "run scenarios with several controllers and print their errors side by side",
+        "Run every scenario with each controller and print the mean target errors beside "
+        "seed 000's, the tracking errors and each run's verdict with its reason (the first "
+        "failed check).  Every pairing is judged as testbench run of that scenario with "
+        "that FMU judges it: by the scenario's expectations, all of them (accuracy bounds "
+        "and planned events).  The scenario's own controller keeps its parameters; "
+        "another one runs with its defaults.  A pairing that cannot run is reported in "
+        "its row.  Exit 0 every verdict passed, 1 otherwise, 2 bad input in a scenario "
+        "or a --swap.",
+    ),
+    "sweep": (
+        "run scenarios and their sweep: blocks on a pool of workers; CSV, JSON, JUnit",
+        "Run every run of every scenario (a folder: every *.yaml below it): the grid x zip x "
+        "random runs of its sweep: block, or the scenario once.  Writes DIR/runs/<id>.mcap, "
+        "DIR/summary.csv (one row a run: id, the varied values, verdict, metrics), "
+        "DIR/summary.json and with --junit a JUnit XML report (one testcase a run).  A run "
+        "whose complete log of the same resolved scenario and the same FMUs (sha256) is in "
+        "DIR/runs is not run again.  "
+        "A failing, crashing or timed-out run is recorded and the sweep goes on.  Exit 0 "
+        "every run passed its verdict, 1 some did not, 2 bad input (a bad sweep block).",
+    ),
+    "verify": (
+        "check a recorded log and the run's expectations",
+        "Check a log (testbench log of this contract version, CRCs, the judged figures "
+        "against the joint states, complete flag, the run "
+        "ended as expected, no unplanned safety reaction; with --key its signature) and "
+        "the expectations of the "
+        "scenario's expect: block or of --expect FILE. "
+        "Exit 0 all pass, 1 a check failed, 2 unreadable or not a testbench log.",
+    ),
+    "replay": (
+        "feed a log's recorded controller inputs to an FMU and compare its commands",
+        "Open loop, step by step: the recorded inputs of an FMU component (/controller/io, "
+        "or /NAME/io with --component NAME) into the "
+        "recorded FMU or --fmu OTHER.fmu; its commands against the recorded ones, within "
+        "tol + rtol * (the signal's largest recorded magnitude). "
+        "Exit 0 within it, 1 diverged (first divergence reported), 2 bad input.",
+    ),
+    "node": (
+        "run a controller FMU (or a system's FMU components) as a CAN node on the wall clock",
+        "Open the bus, map the FMU's inputs and outputs onto the DBC by signal name, and step "
+        "the FMU on every SYNC frame (the end of the plant side's cycle), sending its command "
+        "frames with end-to-end protection.  A system's components (SCENARIO --component "
+        "NAME[+NAME...]) run as their scenario routes them (its wiring, DBC and can.signals; "
+        "physical links as the rig's I/O frames), from the scenario's start to its end.  "
+        "A controller node serves run after run: a run ends when the bus is silent for 1 s (said on "
+        "stderr), the FMU starts afresh on the next run's SYNC.  SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
+        "summary; exit 0 ok, 1 the FMU failed, 2 bad input (e.g. a bus that cannot be opened).",
+    ),
+    "foxglove-layout": (
+        "write a Foxglove layout for a scenario's runs",
+        "Write a Foxglove layout (JSON; Foxglove: Layouts > Import from file): per joint q "
+        "and v against the controller's reference, torque commanded and applied, CAN load per "
+        "bus, the 3D arm (/robot on /tf) and the Log panel (/log).  SOURCE: a scenario, a run "
+        "log (.mcap), or nothing (a one-joint arm).  Exit 0 written, 2 bad input.",
+    ),
+    "export": (
+        "write a log's CAN frames as ASC, BLF, candump or CSV",
+        "Write the frames of a run log's /can/frames topic with python-can's writers: asc and "
+        "blf (Vector CANoe/CANalyzer), candump (can-utils candump -l format), csv (SavvyCAN, "
+        "spreadsheets).  Each frame keeps its kind: extended id, CAN FD, bit-rate switch and error "
+        "state indicator (ASC CANFD lines, BLF CAN FD objects, candump ID##<flags><data>; CSV has no "
+        "form for CAN FD and refuses a log with FD frames).  Timestamps: the run's wall-clock start "
+        "plus the simulated time (--relative: the simulated time from 0).  Exit 0 written, 2 bad "
+        "input (nothing written).",
+    ),
+    "ssp": (
+        "write a scenario's system as an SSP archive (libcosim, OMSimulator)",
+        "Write the scenario's system of FMUs as an SSP 1.0 archive: each FMU component with its FMU, "
+        "connectors (type, unit) and parameter values (.ssv), every wired element as a connection (a linear "
+        "transformation where the input reads factor * source + offset), the FMUs' units, the step (OSP's "
+        "FixedStepAlgorithm) and the duration; and beside it FILE.yaml, the scenario that runs the export "
+        "as the original runs (its targets, impulses, bus, expectations, component periods).  A Pinocchio "
+        "plant is no FMU and is refused (the 1-DOF arm as an FMU: fmu: arm1dof_plant).  Exit 0 written, "
+        "2 bad input.",
+    ),
+    "report": (
+        "plot run logs or a sweep's folder (PNG, SVG, PDF)",
+        "Write one figure per log like seed 000's Figs. 7-8 and more: position with the "
+        "targets as circles in their joint's colour (the desired trajectory dashed), velocity, "
+        "applied torque, the error at each target or the tracking error; impulses with their "
+        "size, watchdog windows, faults and safety stops marked; a title naming scenario, "
+        "controller and bus.  Several logs: an overlay of one joint and each run's error.  "
+        "--family: the trajectory family of Fig. 1.  A folder written by testbench sweep is drawn as a "
+        "sweep: an overlay of the varied runs, every metric against each numeric varied "
+        "value, and for a Monte-Carlo sweep the distribution of the errors (CDF, per target) and, "
+        "where the runs report a stiffness, the controllers' stiffness against their errors.",
+    ),
+    "fmus": (
+        "list the built-in FMUs, or build them or model folders of your own",
+        "The built-in controllers are built from fmus/ on first use, and a model folder "
+        "(model.toml + model.c, as fmus/pd) that a scenario names the same way; "
+        "build builds what it is given now (every built-in without arguments), at "
+        "every joint count and FMI version the model lists; path prints where the FMU of each "
+        "built-in or model folder given is, at --joints and --fmi, built if need be (e.g. for "
+        "testbench node or another tool).  Exit 0 built, 1 a build "
+        "failed, 2 bad input.",
+    ),
+    "new": (
+        "write a controller to edit and a scenario that runs it",
+        "testbench new controller DIR: a minimal PD model folder (DIR/<name>/model.toml, "
+        "model.c; <name> is DIR's name) and DIR/<name>.yaml, a scenario named <name> that runs it on the "
+        "1-DOF arm over CAN (testbench run DIR/<name>.yaml builds it on first use and writes "
+        "runs/<name>.mcap).  "
+        "Exit 0 written, 2 bad input (a file already there).",
+    ),
+    "examples": (
+        "write the shipped scenarios (and their DBCs) into DIR/scenarios/",
+        "Write the scenarios the package ships (the seeds' experiments and the examples, "
+        "with the DBCs they name) into DIR/scenarios/, as a checkout has them, so that the docs' "
+        "commands (testbench run scenarios/allen2011/table1.yaml, ...) run from DIR with the "
+        "package installed from a wheel.  A file there that differs from the shipped one is kept "
+        "(exit 2) unless --force.  Exit 0 written, 2 bad input.",
+    ),
+    "keygen": (
+        "make an Ed25519 key pair to sign logs with",
+        "testbench keygen KEY: KEY (the private key, PEM, readable by you only) and "
+        "KEY.pub (the public key, to give to who checks your logs: testbench verify "
+        "--key KEY.pub).  A signature proves who wrote a log and that it has not "
+        "changed since; not that the run was run right (docs/VERIFICATION.md).  Exit 0 "
+        "written, 2 bad input (a key already there, no cryptography library).",
+    ),
+}
+
+
+def command(sub, name: str, func) -> argparse.ArgumentParser:
+    """The subcommand name (its texts: ABOUT) that runs func(args)."""
+    help_text, description = ABOUT[name]
+    c = sub.add_parser(name, help=help_text, description=description)
+    c.set_defaults(func=func)
+    return c
+
 
 def make_parser() -> argparse.ArgumentParser:
     from ..version import __version__
@@ -26,18 +173,7 @@ def make_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"testbench {__version__}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
 
-    r = sub.add_parser(
-        "run",
-        help="run a scenario, print its errors and its verdict",
-        description="Run a scenario: plant and controller FMU (or a components: system of any "
-        "number of plants and FMUs, each at its own rate), targets, trajectory, impulses and "
-        "faults from the YAML file, or an SSP system (.ssp or .ssd) as it stands; write the "
-        "MCAP log; print each target's position and velocity "
-        "error and their means, the tracking errors per joint, the events, the CAN buses' "
-        "load and losses, and the verdict: the checks of the scenario's expect: block and "
-        "of unplanned safety reactions (testbench verify's, on the log).  Exit 0 the verdict "
-        "passed, 1 it failed (the log is written and marked), 2 bad input, 130 interrupted.",
-    )
+    r = command(sub, "run", cmd_run)
     r.add_argument("scenario", help="scenario YAML file, or an SSP file (.ssp, .ssd)")
     r.add_argument(
         "-o",
@@ -73,20 +209,8 @@ def make_parser() -> argparse.ArgumentParser:
         help="print one JSON object: verdict and checks, per-target errors, means, tracking, event counts, "
         "CAN summary and schedule, steps, wall time, real-time factor (errors too are JSON)",
     )
-    r.set_defaults(func=cmd_run)
 
-    c = sub.add_parser(
-        "compare",
-        help="run scenarios with several controllers and print their errors side by side",
-        description="Run every scenario with each controller and print the mean target errors beside "
-        "seed 000's, the tracking errors and each run's verdict with its reason (the first "
-        "failed check).  Every pairing is judged as testbench run of that scenario with "
-        "that FMU judges it: by the scenario's expectations, all of them (accuracy bounds "
-        "and planned events).  The scenario's own controller keeps its parameters; "
-        "another one runs with its defaults.  A pairing that cannot run is reported in "
-        "its row.  Exit 0 every verdict passed, 1 otherwise, 2 bad input in a scenario "
-        "or a --swap.",
-    )
+    c = command(sub, "compare", cmd_compare)
     c.add_argument("scenarios", nargs="+", help="scenario YAML files")
     c.add_argument(
         "--controllers",
@@ -111,20 +235,8 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a value in every run (repeatable)")
     c.add_argument("-o", "--output", default="runs", metavar="DIR", help="where the logs go (default: runs)")
     c.add_argument("--json", action="store_true", help="print the rows as one JSON array")
-    c.set_defaults(func=cmd_compare)
 
-    sw = sub.add_parser(
-        "sweep",
-        help="run scenarios and their sweep: blocks on a pool of workers; CSV, JSON, JUnit",
-        description="Run every run of every scenario (a folder: every *.yaml below it): the grid x zip x "
-        "random runs of its sweep: block, or the scenario once.  Writes DIR/runs/<id>.mcap, "
-        "DIR/summary.csv (one row a run: id, the varied values, verdict, metrics), "
-        "DIR/summary.json and with --junit a JUnit XML report (one testcase a run).  A run "
-        "whose complete log of the same resolved scenario and the same FMUs (sha256) is in "
-        "DIR/runs is not run again.  "
-        "A failing, crashing or timed-out run is recorded and the sweep goes on.  Exit 0 "
-        "every run passed its verdict, 1 some did not, 2 bad input (a bad sweep block).",
-    )
+    sw = command(sub, "sweep", cmd_sweep)
     sw.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario YAML files or folders")
     sw.add_argument("-o", "--output", default="runs/sweep", metavar="DIR", help="output folder (default: runs/sweep)")
     sw.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: the CPU count)")
@@ -151,18 +263,8 @@ def make_parser() -> argparse.ArgumentParser:
     )
     isolation_options(sw)
     sw.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    sw.set_defaults(func=cmd_sweep)
 
-    v = sub.add_parser(
-        "verify",
-        help="check a recorded log and the run's expectations",
-        description="Check a log (testbench log of this contract version, CRCs, the judged figures "
-        "against the joint states, complete flag, the run "
-        "ended as expected, no unplanned safety reaction; with --key its signature) and "
-        "the expectations of the "
-        "scenario's expect: block or of --expect FILE. "
-        "Exit 0 all pass, 1 a check failed, 2 unreadable or not a testbench log.",
-    )
+    v = command(sub, "verify", cmd_verify)
     v.add_argument("log", metavar="LOG.mcap")
     v.add_argument("--expect", metavar="FILE", help="YAML file of expectations (instead of the scenario's expect:)")
     v.add_argument(
@@ -176,17 +278,8 @@ def make_parser() -> argparse.ArgumentParser:
         help="the log must carry a valid signature by this Ed25519 public key (testbench run --sign)",
     )
     v.add_argument("--json", action="store_true", help="print the checks as one JSON object")
-    v.set_defaults(func=cmd_verify)
 
-    rr = sub.add_parser(
-        "replay",
-        help="feed a log's recorded controller inputs to an FMU and compare its commands",
-        description="Open loop, step by step: the recorded inputs of an FMU component (/controller/io, "
-        "or /NAME/io with --component NAME) into the "
-        "recorded FMU or --fmu OTHER.fmu; its commands against the recorded ones, within "
-        "tol + rtol * (the signal's largest recorded magnitude). "
-        "Exit 0 within it, 1 diverged (first divergence reported), 2 bad input.",
-    )
+    rr = command(sub, "replay", cmd_replay)
     rr.add_argument("log", metavar="LOG.mcap")
     rr.add_argument(
         "--component",
@@ -208,20 +301,8 @@ def make_parser() -> argparse.ArgumentParser:
     rr.add_argument("--exact", action="store_true", help="require the recorded bits (rtol and tol 0)")
     rr.add_argument("--param", action="append", metavar="NAME=VALUE", help="override an FMU parameter of the run")
     rr.add_argument("--json", action="store_true")
-    rr.set_defaults(func=cmd_replay)
 
-    nd = sub.add_parser(
-        "node",
-        help="run a controller FMU (or a system's FMU components) as a CAN node on the wall clock",
-        description="Open the bus, map the FMU's inputs and outputs onto the DBC by signal name, and step "
-        "the FMU on every SYNC frame (the end of the plant side's cycle), sending its command "
-        "frames with end-to-end protection.  A system's components (SCENARIO --component "
-        "NAME[+NAME...]) run as their scenario routes them (its wiring, DBC and can.signals; "
-        "physical links as the rig's I/O frames), from the scenario's start to its end.  "
-        "A controller node serves run after run: a run ends when the bus is silent for 1 s (said on "
-        "stderr), the FMU starts afresh on the next run's SYNC.  SIGINT/SIGTERM stop it cleanly.  Prints a JSON "
-        "summary; exit 0 ok, 1 the FMU failed, 2 bad input (e.g. a bus that cannot be opened).",
-    )
+    nd = command(sub, "node", cmd_node)
     nd.add_argument(
         "fmu",
         metavar="FMU|SCENARIO",
@@ -263,7 +344,6 @@ def make_parser() -> argparse.ArgumentParser:
     nd.add_argument("--joints", type=int, default=1, help="joints of a built-in controller (default 1)")
     nd.add_argument("--fmi", type=int, choices=[2, 3], default=3, help="FMI version of a built-in controller")
     nd.add_argument("--realtime", action="store_true", help="ask for SCHED_FIFO where permitted")
-    nd.set_defaults(func=cmd_node)
 
     for name, func, text in (
         ("hil", cmd_hil, "run a scenario's plant, events and log paced to the wall clock against the nodes on a bus"),
@@ -329,67 +409,25 @@ def make_parser() -> argparse.ArgumentParser:
         h.add_argument("--json", action="store_true")
         h.set_defaults(func=func)
 
-    fl = sub.add_parser(
-        "foxglove-layout",
-        help="write a Foxglove layout for a scenario's runs",
-        description="Write a Foxglove layout (JSON; Foxglove: Layouts > Import from file): per joint q "
-        "and v against the controller's reference, torque commanded and applied, CAN load per "
-        "bus, the 3D arm (/robot on /tf) and the Log panel (/log).  SOURCE: a scenario, a run "
-        "log (.mcap), or nothing (a one-joint arm).  Exit 0 written, 2 bad input.",
-    )
+    fl = command(sub, "foxglove-layout", cmd_foxglove_layout)
     fl.add_argument("source", nargs="?", metavar="SCENARIO|LOG.mcap")
     fl.add_argument("-o", "--output", required=True, metavar="layout.json")
     fl.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario value")
-    fl.set_defaults(func=cmd_foxglove_layout)
 
-    ex = sub.add_parser(
-        "export",
-        help="write a log's CAN frames as ASC, BLF, candump or CSV",
-        description="Write the frames of a run log's /can/frames topic with python-can's writers: asc and "
-        "blf (Vector CANoe/CANalyzer), candump (can-utils candump -l format), csv (SavvyCAN, "
-        "spreadsheets).  Each frame keeps its kind: extended id, CAN FD, bit-rate switch and error "
-        "state indicator (ASC CANFD lines, BLF CAN FD objects, candump ID##<flags><data>; CSV has no "
-        "form for CAN FD and refuses a log with FD frames).  Timestamps: the run's wall-clock start "
-        "plus the simulated time (--relative: the simulated time from 0).  Exit 0 written, 2 bad "
-        "input (nothing written).",
-    )
+    ex = command(sub, "export", cmd_export)
     ex.add_argument("log", metavar="LOG.mcap")
     ex.add_argument("--format", required=True, choices=["asc", "blf", "candump", "csv"])
     ex.add_argument("-o", "--output", required=True, metavar="FILE")
     ex.add_argument(
         "--relative", action="store_true", help="times from the run's start (0), not from its wall-clock start"
     )
-    ex.set_defaults(func=cmd_export)
 
-    sp = sub.add_parser(
-        "ssp",
-        help="write a scenario's system as an SSP archive (libcosim, OMSimulator)",
-        description="Write the scenario's system of FMUs as an SSP 1.0 archive: each FMU component with its FMU, "
-        "connectors (type, unit) and parameter values (.ssv), every wired element as a connection (a linear "
-        "transformation where the input reads factor * source + offset), the FMUs' units, the step (OSP's "
-        "FixedStepAlgorithm) and the duration; and beside it FILE.yaml, the scenario that runs the export "
-        "as the original runs (its targets, impulses, bus, expectations, component periods).  A Pinocchio "
-        "plant is no FMU and is refused (the 1-DOF arm as an FMU: fmu: arm1dof_plant).  Exit 0 written, "
-        "2 bad input.",
-    )
+    sp = command(sub, "ssp", cmd_ssp)
     sp.add_argument("scenario", metavar="SCENARIO")
     sp.add_argument("-o", "--output", metavar="FILE.ssp", help="the archive (default: runs/<scenario file stem>.ssp)")
     sp.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scenario value (repeatable)")
-    sp.set_defaults(func=cmd_ssp)
 
-    rp = sub.add_parser(
-        "report",
-        help="plot run logs or a sweep's folder (PNG, SVG, PDF)",
-        description="Write one figure per log like seed 000's Figs. 7-8 and more: position with the "
-        "targets as circles in their joint's colour (the desired trajectory dashed), velocity, "
-        "applied torque, the error at each target or the tracking error; impulses with their "
-        "size, watchdog windows, faults and safety stops marked; a title naming scenario, "
-        "controller and bus.  Several logs: an overlay of one joint and each run's error.  "
-        "--family: the trajectory family of Fig. 1.  A folder written by testbench sweep is drawn as a "
-        "sweep: an overlay of the varied runs, every metric against each numeric varied "
-        "value, and for a Monte-Carlo sweep the distribution of the errors (CDF, per target) and, "
-        "where the runs report a stiffness, the controllers' stiffness against their errors.",
-    )
+    rp = command(sub, "report", cmd_report)
     rp.add_argument("logs", nargs="+", metavar="LOG.mcap|SWEEP_DIR")
     rp.add_argument("-o", "--output", required=True, metavar="DIR", help="directory for the figures")
     rp.add_argument(
@@ -397,19 +435,8 @@ def make_parser() -> argparse.ArgumentParser:
     )
     rp.add_argument("--format", default="png", metavar="FMT[,FMT...]", help="png, svg, pdf (default png)")
     rp.add_argument("--family", action="store_true", help="also seed 000's Fig. 1, the trajectory family")
-    rp.set_defaults(func=cmd_report)
 
-    f = sub.add_parser(
-        "fmus",
-        help="list the built-in FMUs, or build them or model folders of your own",
-        description="The built-in controllers are built from fmus/ on first use, and a model folder "
-        "(model.toml + model.c, as fmus/pd) that a scenario names the same way; "
-        "build builds what it is given now (every built-in without arguments), at "
-        "every joint count and FMI version the model lists; path prints where the FMU of each "
-        "built-in or model folder given is, at --joints and --fmi, built if need be (e.g. for "
-        "testbench node or another tool).  Exit 0 built, 1 a build "
-        "failed, 2 bad input.",
-    )
+    f = command(sub, "fmus", cmd_fmus)
     f.add_argument("action", choices=["list", "build", "path"])
     f.add_argument("models", nargs="*", metavar="NAME|DIR", help="build, path: built-in names or model folders")
     f.add_argument("--joints", type=int, default=1, help="path: the FMU's joint count (default 1)")
@@ -418,43 +445,15 @@ def make_parser() -> argparse.ArgumentParser:
         "-o", "--output", metavar="DIR", help="build into DIR (default: build/fmus, or $TESTBENCH_BUILD_DIR)"
     )
     f.add_argument("--force", action="store_true", help="rebuild even if the sources did not change")
-    f.set_defaults(func=cmd_fmus)
 
-    nw = sub.add_parser(
-        "new",
-        help="write a controller to edit and a scenario that runs it",
-        description="testbench new controller DIR: a minimal PD model folder (DIR/<name>/model.toml, "
-        "model.c; <name> is DIR's name) and DIR/<name>.yaml, a scenario named <name> that runs it on the "
-        "1-DOF arm over CAN (testbench run DIR/<name>.yaml builds it on first use and writes "
-        "runs/<name>.mcap).  "
-        "Exit 0 written, 2 bad input (a file already there).",
-    )
+    nw = command(sub, "new", cmd_new)
     nw.add_argument("what", choices=["controller"])
     nw.add_argument("folder", metavar="DIR")
-    nw.set_defaults(func=cmd_new)
 
-    ex = sub.add_parser(
-        "examples",
-        help="write the shipped scenarios (and their DBCs) into DIR/scenarios/",
-        description="Write the scenarios the package ships (the seeds' experiments and the examples, "
-        "with the DBCs they name) into DIR/scenarios/, as a checkout has them, so that the docs' "
-        "commands (testbench run scenarios/allen2011/table1.yaml, ...) run from DIR with the "
-        "package installed from a wheel.  A file there that differs from the shipped one is kept "
-        "(exit 2) unless --force.  Exit 0 written, 2 bad input.",
-    )
+    ex = command(sub, "examples", cmd_examples)
     ex.add_argument("folder", nargs="?", default=".", metavar="DIR", help="default: the working directory")
     ex.add_argument("--force", action="store_true", help="replace files there that differ from the shipped ones")
-    ex.set_defaults(func=cmd_examples)
 
-    kg = sub.add_parser(
-        "keygen",
-        help="make an Ed25519 key pair to sign logs with",
-        description="testbench keygen KEY: KEY (the private key, PEM, readable by you only) and "
-        "KEY.pub (the public key, to give to who checks your logs: testbench verify "
-        "--key KEY.pub).  A signature proves who wrote a log and that it has not "
-        "changed since; not that the run was run right (docs/VERIFICATION.md).  Exit 0 "
-        "written, 2 bad input (a key already there, no cryptography library).",
-    )
+    kg = command(sub, "keygen", cmd_keygen)
     kg.add_argument("key", metavar="KEY")
-    kg.set_defaults(func=cmd_keygen)
     return p
