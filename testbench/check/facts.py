@@ -74,26 +74,40 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
     columns = joint_states(states)
     rows = None if columns is not None else [_loads(data) for _, data in states]
     tau = None if columns is None else np.where(np.isnan(columns[3]), math.inf, columns[3])  # (a null: inf)
-    tau_max = _max_abs_torques(states, impulses, rows, tau)
     stiffness = stiffness_output(info)
     targets = [(t, json.loads(data)) for t, data in msgs["/targets"]]
-    disagreement = targets_disagree(targets, states)
+    return _facts(
+        meta,
+        started,
+        _max_abs_torques(states, impulses, rows, tau),
+        targets,
+        events,
+        states,
+        first_state,
+        None,
+        mean_stiffness=_mean_stiffness(msgs.get(stiffness[0], []), stiffness) if stiffness else None,
+        frames=msgs.get("/can/frames", []),
+        states=states,
+        state_rows=rows,
+        state_q=None if columns is None else columns[1],
+        counts={t: len(m) for t, m in msgs.items()},
+    )
+
+
+def _facts(meta, started, tau_max, targets, events, joint_states, first_state, truncated: str | None, **more) -> dict:
+    """What both readers give judge(): the metadata, the torques' maxima, the targets and the
+    events, the targets checked against the joint states; more: what the indexed reader has too."""
     return {
         "meta": meta,
         "started": started,
         "max_torque": tau_max[0],
         "max_commanded_torque": tau_max[1],
-        "mean_stiffness": _mean_stiffness(msgs.get(stiffness[0], []), stiffness) if stiffness else None,
         "targets": targets,
         "events": events,
         "first_state": first_state,
-        "truncated": None,
-        "frames": msgs.get("/can/frames", []),
-        "disagreement": disagreement,
-        "states": states,
-        "state_rows": rows,
-        "state_q": None if columns is None else columns[1],
-        "counts": {t: len(m) for t, m in msgs.items()},
+        "truncated": truncated,
+        "disagreement": targets_disagree(targets, joint_states),
+        **more,
     }
 
 
@@ -311,15 +325,4 @@ def _read_partial(path: Path, error) -> dict:
         pass
     if meta is None and started is None:
         raise BadInput(f"{path}: not a readable testbench log ({error})")
-    tau_max = _max_abs_torques(states, impulses)
-    return {
-        "meta": meta,
-        "started": started,
-        "max_torque": tau_max[0],
-        "max_commanded_torque": tau_max[1],
-        "targets": targets,
-        "events": events,
-        "disagreement": targets_disagree(targets, states),
-        "first_state": first_state,
-        "truncated": str(error),
-    }
+    return _facts(meta, started, _max_abs_torques(states, impulses), targets, events, states, first_state, str(error))
