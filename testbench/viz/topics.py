@@ -185,40 +185,39 @@ class FoxgloveTopics:
         self.network = network
         self.decoders: dict = {}
         if network is not None:
-            schema = {
-                "type": "object",
-                "title": "testbench.CanSignals",
-                "description": "A frame put on a CAN bus, decoded to its DBC signals (physical units)",
-                "properties": {
-                    "t": {"type": "number", "description": "simulated time, s"},
-                    "bus": {"type": "string"},
-                    "id": {"type": "integer"},
-                    "frame": {"type": "string", "description": "DBC message name"},
-                    "sender": {"type": "string"},
-                    "signals": {"type": "object", "description": "signal name -> physical value"},
-                },
-                "required": ["t", "bus", "id", "frame", "sender", "signals"],
-            }
-            sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
-            self.channels["/can/signals"] = writer.register_channel(
-                topic="/can/signals", message_encoding="json", schema_id=sid
-            )
-            schema = {
-                "type": "object",
-                "title": "testbench.CanLoad",
-                "description": "Share of a bus's bit rate used since the previous message",
-                "properties": {
-                    "t": {"type": "number", "description": "simulated time, s"},
-                    "bus": {"type": "string"},
-                    "load": {"type": "number", "description": "0..1"},
-                    "frames": {"type": "integer", "description": "frames carried since the previous message"},
-                },
-                "required": ["t", "bus", "load", "frames"],
-            }
-            sid = writer.register_schema(name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode())
-            self.channels["/can/load"] = writer.register_channel(
-                topic="/can/load", message_encoding="json", schema_id=sid
-            )
+            for topic, title, description, properties in (
+                (
+                    "/can/signals",
+                    "testbench.CanSignals",
+                    "A frame put on a CAN bus, decoded to its DBC signals (physical units)",
+                    {
+                        "id": {"type": "integer"},
+                        "frame": {"type": "string", "description": "DBC message name"},
+                        "sender": {"type": "string"},
+                        "signals": {"type": "object", "description": "signal name -> physical value"},
+                    },
+                ),
+                (
+                    "/can/load",
+                    "testbench.CanLoad",
+                    "Share of a bus's bit rate used since the previous message",
+                    {
+                        "load": {"type": "number", "description": "0..1"},
+                        "frames": {"type": "integer", "description": "frames carried since the previous message"},
+                    },
+                ),
+            ):
+                fields = {"t": {"type": "number", "description": "simulated time, s"}, "bus": {"type": "string"}}
+                fields.update(properties)
+                schema = {
+                    "type": "object",
+                    "title": title,
+                    "description": description,
+                    "properties": fields,
+                    "required": list(fields),
+                }
+                sid = writer.register_schema(name=title, encoding="jsonschema", data=json.dumps(schema).encode())
+                self.channels[topic] = writer.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         self.buses = [(name, b, [b.bits_total, b.steps, b.frames]) for name, b in getattr(network, "buses", {}).items()]
         self.names = [self.model.names[j] for j in range(1, self.model.njoints)]
         self.parents = [
