@@ -354,6 +354,12 @@ def run_cli(
     )
 
 
+def testbench_process(*args, **popen) -> subprocess.Popen:
+    """The real command line started, not waited for (arguments may be paths; popen: Popen's
+    keywords): for a test that signals it, reads it as it runs, or runs beside it."""
+    return subprocess.Popen([sys.executable, "-m", "testbench", *map(str, args)], **popen)
+
+
 def run_cli_here(*args, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:
     """The same command line in this process, through testbench.cli.main (its stdout, stderr and
     exit code as run_cli gives them; argparse's exit too): for commands where no process boundary

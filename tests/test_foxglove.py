@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1
+from conftest import ROOT, TABLE1, testbench_process
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from mcap.reader import make_reader
 
@@ -225,20 +225,15 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
     from websockets.sync.client import connect
 
     log = tmp_path / "live.mcap"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "run",
-            str(TABLE1),
-            "--live",
-            "127.0.0.1:0",
-            "--realtime-factor",
-            "4",
-            "-o",
-            str(log),
-        ],
+    proc = testbench_process(
+        "run",
+        str(TABLE1),
+        "--live",
+        "127.0.0.1:0",
+        "--realtime-factor",
+        "4",
+        "-o",
+        str(log),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,

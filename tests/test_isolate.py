@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import log_file, run_cli, run_cli_here
+from conftest import log_file, run_cli, run_cli_here, testbench_process
 from test_log import read_log as _read_log
 
 from testbench import fmubuild, scenario
@@ -206,22 +206,17 @@ def test_sigkill_leaves_a_log_verify_partial_reads(tmp_path):
     from conftest import TABLE1
 
     log = tmp_path / "killed.mcap"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "run",
-            str(TABLE1),
-            "--set",
-            "duration=600",
-            "--set",
-            "controller.fmu=pd",
-            "--set",
-            "targets=[{t: 600, q: [0.5]}]",
-            "-o",
-            str(log),
-        ],
+    proc = testbench_process(
+        "run",
+        str(TABLE1),
+        "--set",
+        "duration=600",
+        "--set",
+        "controller.fmu=pd",
+        "--set",
+        "targets=[{t: 600, q: [0.5]}]",
+        "-o",
+        str(log),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
     )

@@ -9,7 +9,14 @@ from pathlib import Path
 from xml.etree import ElementTree as ET
 
 import pytest
-from conftest import ROOT, TABLE1, build_damper, run_cli, run_cli_here  # (here: no process boundary under test)
+from conftest import (  # (here: no process boundary under test)
+    ROOT,
+    TABLE1,
+    build_damper,
+    run_cli,
+    run_cli_here,
+    testbench_process,
+)
 
 from testbench.campaign import expand, run_sweep
 from testbench.errors import BadInput
@@ -371,25 +378,19 @@ def test_a_misspelled_fmu_parameter_is_exit_2_before_any_run(tmp_path, built_fmu
 
 def _sweep_process(tmp_path, text: str, *args):
     import subprocess
-    import sys
 
     p = write(tmp_path, text, "signals.yaml")
     out = tmp_path / "out"
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "sweep",
-            str(p),
-            "-o",
-            str(out),
-            "--workers",
-            "1",
-            "--junit",
-            str(out / "junit.xml"),
-            *args,
-        ],
+    proc = testbench_process(
+        "sweep",
+        str(p),
+        "-o",
+        str(out),
+        "--workers",
+        "1",
+        "--junit",
+        str(out / "junit.xml"),
+        *args,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROD_URDF, ROOT, TABLE1, run_cli, run_cli_here
+from conftest import ROD_URDF, ROOT, TABLE1, run_cli, run_cli_here, testbench_process
 
 distributed = pytest.importorskip("distributed", reason="pip install '.[dask]'")
 
@@ -165,19 +165,14 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
         f"base: {WEN / 'base.yaml'}\nduration: 2.0\nsweep: {{grid: {{controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}}}\n"
     )
     _idle(address)  # (what an earlier test left running is done)
-    p = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "sweep",
-            str(sweep),
-            "-o",
-            str(tmp_path / "out"),
-            "--dask",
-            address,
-            "--json",
-        ],
+    p = testbench_process(
+        "sweep",
+        str(sweep),
+        "-o",
+        str(tmp_path / "out"),
+        "--dask",
+        address,
+        "--json",
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

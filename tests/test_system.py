@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import FMU_ARM
+from conftest import FMU_ARM, run_cli
 
 from testbench import scenario
 from testbench.components import Component, Port
@@ -222,21 +222,7 @@ def test_bad_system_errors_found_while_building():
 
 
 def test_cli_says_a_bad_system_in_one_line_and_rehearse_asks_which_components_are_nodes(tmp_path):
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "run",
-            str(MULTIRATE),
-            "--set",
-            "components.1.offset=0.01",
-            "-o",
-            str(tmp_path / "x.mcap"),
-        ],
-        capture_output=True,
-        text=True,
-    )
+    p = run_cli("run", str(MULTIRATE), "--set", "components.1.offset=0.01", "-o", str(tmp_path / "x.mcap"))
     assert p.returncode == 2 and "Traceback" not in p.stderr
     assert "components[1].offset" in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
     assert not (tmp_path / "x.mcap").exists()
@@ -248,22 +234,7 @@ def test_cli_says_a_bad_system_in_one_line_and_rehearse_asks_which_components_ar
         (["--remote", "ctrl,nope*"], "has no FMU component 'nope*'"),
         (["--remote", "ctrl,ctrl"], "ctrl is named twice"),
     ):
-        p = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "testbench",
-                "rehearse",
-                str(MULTIRATE),
-                "--duration",
-                "0.1",
-                "-o",
-                str(tmp_path / "r.mcap"),
-                *extra,
-            ],
-            capture_output=True,
-            text=True,
-        )
+        p = run_cli("rehearse", str(MULTIRATE), "--duration", "0.1", "-o", str(tmp_path / "r.mcap"), *extra)
         assert p.returncode == 2 and said in p.stderr and len(p.stderr.strip().splitlines()) == 1, p.stderr
         assert not (tmp_path / "r.mcap").exists()
 
@@ -352,25 +323,18 @@ def test_element_wiring_joins_scalar_ports_into_a_vector_and_back():
 
 def test_isolate_from_the_command_line_isolates_every_fmu_of_a_system(tmp_path):
     log = tmp_path / "iso.mcap"
-    p = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "run",
-            str(MULTIRATE),
-            "--isolate",
-            "--set",
-            "duration=0.5",
-            "--set",
-            "targets=[{t: 0.5, q: [0.1]}]",
-            "--set",
-            "expect={}",
-            "-o",
-            str(log),
-        ],
-        capture_output=True,
-        text=True,
+    p = run_cli(
+        "run",
+        str(MULTIRATE),
+        "--isolate",
+        "--set",
+        "duration=0.5",
+        "--set",
+        "targets=[{t: 0.5, q: [0.1]}]",
+        "--set",
+        "expect={}",
+        "-o",
+        str(log),
     )
     assert p.returncode == 0, p.stderr
     comps = json.loads(RecordedRun(log).meta["components"])
