@@ -6,6 +6,7 @@ import ctypes
 import os
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -358,6 +359,19 @@ def testbench_process(*args, **popen) -> subprocess.Popen:
     """The real command line started, not waited for (arguments may be paths; popen: Popen's
     keywords): for a test that signals it, reads it as it runs, or runs beside it."""
     return subprocess.Popen([sys.executable, "-m", "testbench", *map(str, args)], **popen)
+
+
+def signalled_twice(proc: subprocess.Popen, pause: float, timeout: float) -> tuple[str, str]:
+    """SIGTERM, pause s, SIGTERM again (the second signal cuts what the first let finish); its
+    stdout and stderr once it ended, which must be with 130 (interrupted)."""
+    import signal
+
+    proc.send_signal(signal.SIGTERM)
+    time.sleep(pause)
+    proc.send_signal(signal.SIGTERM)
+    stdout, stderr = proc.communicate(timeout=timeout)
+    assert proc.returncode == 130, stdout + stderr
+    return stdout, stderr
 
 
 def run_cli_here(*args, cwd: Path | None = None, timeout: float | None = None) -> subprocess.CompletedProcess:

@@ -15,6 +15,7 @@ from conftest import (  # (here: no process boundary under test)
     build_damper,
     run_cli,
     run_cli_here,
+    signalled_twice,
     testbench_process,
 )
 
@@ -435,16 +436,10 @@ def test_a_first_signal_lets_the_running_run_finish_and_writes_the_summaries(tmp
 
 
 def test_a_second_signal_cuts_the_running_run_with_its_log_finished(tmp_path, built_fmus):
-    import signal
-    import time
 
     text = f"base: {TABLE1}\nduration: 300.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11]}}}}\n"
     proc, out = _sweep_process(tmp_path, text)
-    proc.send_signal(signal.SIGTERM)
-    time.sleep(0.3)
-    proc.send_signal(signal.SIGTERM)
-    stdout, stderr = proc.communicate(timeout=120)
-    assert proc.returncode == 130, stdout + stderr
+    signalled_twice(proc, 0.3, 120)
     rows = json.loads((out / "summary.json").read_text())["rows"]
     assert [x["verdict"] for x in rows] == ["interrupted", "not run"]
     rec = RecordedRun(rows[0]["log"])

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROD_URDF, ROOT, TABLE1, run_cli, run_cli_here, testbench_process
+from conftest import ROD_URDF, ROOT, TABLE1, run_cli, run_cli_here, signalled_twice, testbench_process
 
 distributed = pytest.importorskip("distributed", reason="pip install '.[dask]'")
 
@@ -83,6 +83,22 @@ def _idle(address: str) -> None:
             time.sleep(0.1)
 
 
+def _dask_sweep(sweep: Path, out: Path, address: str) -> subprocess.Popen:
+    """testbench sweep of the file sweep into out on the cluster at address, started (--json)."""
+    return testbench_process(
+        "sweep",
+        sweep,
+        "-o",
+        out,
+        "--dask",
+        address,
+        "--json",
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
 def _until_both_workers_run(address: str, sweep: subprocess.Popen) -> None:
     """Returns once each of the two workers has a run of the sweep (the scheduler says so)."""
     from distributed import Client
@@ -124,7 +140,6 @@ def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(
     """As with the local pool: the first signal dispatches nothing more, the second asks the runs in
     flight to stop after their step; their logs, finished as interrupted, come back; the others are
     not run; exit 130."""
-    import signal
 
     from testbench.log.recorded import RecordedRun
 
@@ -135,19 +150,10 @@ def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(
     )
     out = tmp_path / "out"
     _idle(address)  # (what an earlier test left running is done)
-    p = subprocess.Popen(
-        [sys.executable, "-m", "testbench", "sweep", str(sweep), "-o", str(out), "--dask", address, "--json"],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    p = _dask_sweep(sweep, out, address)
     _until_both_workers_run(address, p)
     time.sleep(1.0)  # (both stepping)
-    p.send_signal(signal.SIGTERM)
-    time.sleep(0.5)
-    p.send_signal(signal.SIGTERM)
-    stdout, stderr = p.communicate(timeout=180)
-    assert p.returncode == 130, stdout + stderr
+    signalled_twice(p, 0.5, 180)
     rows = json.loads((out / "summary.json").read_text())["rows"]
     verdicts = sorted(r["verdict"] for r in rows)
     assert verdicts == ["interrupted", "interrupted", "not run", "not run"], [(r["verdict"], r["reason"]) for r in rows]
@@ -165,18 +171,7 @@ def test_a_worker_killed_mid_sweep_loses_no_run(cluster, tmp_path):
         f"base: {WEN / 'base.yaml'}\nduration: 2.0\nsweep: {{grid: {{controller.params.kv: [0.5, 0.6, 0.7, 0.8]}}}}\n"
     )
     _idle(address)  # (what an earlier test left running is done)
-    p = testbench_process(
-        "sweep",
-        str(sweep),
-        "-o",
-        str(tmp_path / "out"),
-        "--dask",
-        address,
-        "--json",
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    p = _dask_sweep(sweep, tmp_path / "out", address)
     # the kill lands while both workers run a run, whatever the machine's load: the scheduler says when
     _until_both_workers_run(address, p)
     procs[1].kill()  # one of the two workers, while both run
