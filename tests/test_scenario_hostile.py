@@ -11,13 +11,20 @@ from conftest import TABLE1, run_cli, run_cli_here
 from testbench import scenario
 from testbench.errors import BadInput
 
-BOMB = (
-    "a: &a [1,1,1,1,1,1,1,1,1,1]\n"
-    + "".join(f"{x}: &{x} [{', '.join([f'*{p}'] * 10)}]\n" for p, x in zip("abcde", "bcdef", strict=True))
-    + "g: ["
-    + ", ".join(["*f"] * 10)
-    + "]\n"
-)
+
+def alias_bomb(flow: bool) -> str:
+    """Six levels of ten aliases each (10**6 nodes from a few hundred bytes): as a block mapping,
+    or as one flow sequence (what a --set value is)."""
+    lists = ["&a [1,1,1,1,1,1,1,1,1,1]"] + [
+        f"&{x} [{', '.join([f'*{p}'] * 10)}]" for p, x in zip("abcde", "bcdef", strict=True)
+    ]
+    last = "[" + ", ".join(["*f"] * 10) + "]"
+    if flow:
+        return "[" + ", ".join([*lists, last]) + "]"
+    return "".join(f"{v[1]}: {v}\n" for v in lists) + f"g: {last}\n"
+
+
+BOMB = alias_bomb(flow=False)
 
 CASES = {
     "nested 600 deep": (
@@ -108,13 +115,7 @@ def test_special_and_undecodable_files_are_refused_without_blocking(tmp_path):
         scenario.load(big)
 
 
-FLOW_BOMB = (
-    "[&a [1,1,1,1,1,1,1,1,1,1], "
-    + ", ".join(f"&{x} [{', '.join([f'*{p}'] * 10)}]" for p, x in zip("abcde", "bcdef", strict=True))
-    + ", ["
-    + ", ".join(["*f"] * 10)
-    + "]]"
-)
+FLOW_BOMB = alias_bomb(flow=True)
 
 
 def test_set_values_have_the_documents_limits():
