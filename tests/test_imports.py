@@ -24,12 +24,10 @@ PACKAGE = ROOT / "testbench"
 C_FOLDERS = (ROOT / "fmus", ROOT / "testbench" / "_speedups")
 C_INCLUDE_DIR = ROOT / "fmus" / "common"  # (every FMU is compiled with -I fmus/common: testbench/fmubuild.py)
 
-# Circles known and owned elsewhere, each a pair its owner removes from here with the circle (a
-# pair that is no longer a circle fails the test, so that it is removed).
-KNOWN_CIRCLES = {
-    # issue 45: the lead's (SharedBus, attach_ls_bus, drainer one way; CanNetwork, frame_bits_by_id the other)
-    frozenset({"testbench.can.network", "testbench.can.shared"}),
-}
+# Circles known and owned elsewhere, each a pair with the issue that removes it, e.g.
+#     frozenset({"testbench.can.network", "testbench.can.shared"}),  # issue 45 (gone: BusHost)
+# (a pair that no longer closes a circle fails the test, so that it is taken out of here).
+KNOWN_CIRCLES: set[frozenset[str]] = set()
 
 
 def modules() -> dict[str, Path]:
