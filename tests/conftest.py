@@ -355,7 +355,7 @@ def run_cli(
     )
 
 
-def testbench_process(*args, **popen) -> subprocess.Popen:
+def start_cli(*args, **popen) -> subprocess.Popen:
     """The real command line started, not waited for (arguments may be paths; popen: Popen's
     keywords): for a test that signals it, reads it as it runs, or runs beside it."""
     return subprocess.Popen([sys.executable, "-m", "testbench", *map(str, args)], **popen)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1, testbench_process
+from conftest import ROOT, TABLE1, start_cli
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from mcap.reader import make_reader
 
@@ -225,7 +225,7 @@ def test_live_serves_the_runs_messages_to_a_websocket_client(tmp_path, built_fmu
     from websockets.sync.client import connect
 
     log = tmp_path / "live.mcap"
-    proc = testbench_process(
+    proc = start_cli(
         "run",
         str(TABLE1),
         "--live",

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import log_file, run_cli, run_cli_here, testbench_process
+from conftest import log_file, run_cli, run_cli_here, start_cli
 from test_log import read_log as _read_log
 
 from testbench import fmubuild, scenario
@@ -206,7 +206,7 @@ def test_sigkill_leaves_a_log_verify_partial_reads(tmp_path):
     from conftest import TABLE1
 
     log = tmp_path / "killed.mcap"
-    proc = testbench_process(
+    proc = start_cli(
         "run",
         str(TABLE1),
         "--set",

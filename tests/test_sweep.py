@@ -16,7 +16,7 @@ from conftest import (  # (here: no process boundary under test)
     run_cli,
     run_cli_here,
     signalled_twice,
-    testbench_process,
+    start_cli,
 )
 
 from testbench.campaign import expand, run_sweep
@@ -382,7 +382,7 @@ def _sweep_process(tmp_path, text: str, *args):
 
     p = write(tmp_path, text, "signals.yaml")
     out = tmp_path / "out"
-    proc = testbench_process(
+    proc = start_cli(
         "sweep",
         str(p),
         "-o",

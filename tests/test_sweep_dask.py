@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import ROD_URDF, ROOT, TABLE1, run_cli, run_cli_here, signalled_twice, testbench_process
+from conftest import ROD_URDF, ROOT, TABLE1, run_cli, run_cli_here, signalled_twice, start_cli
 
 distributed = pytest.importorskip("distributed", reason="pip install '.[dask]'")
 
@@ -85,7 +85,7 @@ def _idle(address: str) -> None:
 
 def _dask_sweep(sweep: Path, out: Path, address: str) -> subprocess.Popen:
     """testbench sweep of the file sweep into out on the cluster at address, started (--json)."""
-    return testbench_process(
+    return start_cli(
         "sweep",
         sweep,
         "-o",
