@@ -38,7 +38,6 @@ from .master import Master
 from .metrics import TargetMonitor
 from .monitors import OscillationMonitor
 from .resolve import can_config, component_fmu, fmu_said, load_model
-from .resolve import secoc_config as secoc_config  # (hil/ imports it and can_config from here: issue 45 moves them)
 from .scenario import LoadedScenario, arm_name
 from .scenario.schema import TransformedWire
 

@@ -27,13 +27,14 @@ from pathlib import Path
 
 import can
 
-from ..build import build_master, can_config
+from ..build import build_master
 from ..can.network import CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..execution import EventList, run_info, run_inputs, run_logger
 from ..log.target import check_output
 from ..master import RunStatus, stopped_by_signals
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
+from ..resolve import can_config
 from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus

@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import signal
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..build import OPTIONAL_INPUTS, can_config, component_fmu, load_model
+from ..build import OPTIONAL_INPUTS
 from ..can.codec import FrameCodec, ReceiverState, frame_codec
 from ..can.network import load_dbc
 from ..can.secoc import MAC, SecocConfig
@@ -35,9 +35,10 @@ from ..components import total_size
 from ..components.fmu import FMUComponent
 from ..errors import BadInput, RunFailed
 from ..log.target import check_output
+from ..resolve import can_config, component_fmu, load_model
 from ..scenario import arm_name
 from .busspec import open_bus
-from .nodelog import NodeLog
+from .nodelog import NodeLog, NodeResult
 from .trip import node_trip
 
 SYNC = "SYNC"
@@ -67,19 +68,6 @@ class SyncReader:
             data = data[: codec.dlc]
         (t_sync,), _, ok, _ = self.decode(data)
         return ("", t_sync) if ok else ("checksum", 0.0)
-
-
-@dataclass
-class NodeResult:
-    status: str = "ok"
-    reason: str = ""
-    steps: int = 0
-    received: int = 0
-    sent: int = 0
-    errors: dict = field(default_factory=dict)
-    lost: int = 0
-    foreign: dict = field(default_factory=dict)  # source -> datagrams the bus dropped (hil/foreign.py)
-    runs: int = 0  # the plant sides' runs it served (each started on its SYNC, ended by their silence)
 
 
 class _Stop(Exception):

@@ -5,8 +5,8 @@ the ``testbench`` metadata record with ``complete`` written last; one log a run 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 import orjson
@@ -15,8 +15,20 @@ from ..log import CONTRACT_VERSION, SCHEMAS
 from ..log.rows import frame_flags, frame_kind_json, seconds_json
 from ..log.worker import McapWriterProcess
 
-if TYPE_CHECKING:
-    from .node import NodeResult
+
+@dataclass
+class NodeResult:
+    """What a node process did: the line ``testbench node`` prints at the end, its log's summary."""
+
+    status: str = "ok"
+    reason: str = ""
+    steps: int = 0
+    received: int = 0
+    sent: int = 0
+    errors: dict = field(default_factory=dict)
+    lost: int = 0
+    foreign: dict = field(default_factory=dict)  # source -> datagrams the bus dropped (hil/foreign.py)
+    runs: int = 0  # the plant sides' runs it served (each started on its SYNC, ended by their silence)
 
 
 class NodeLog:

@@ -400,7 +400,7 @@ def rehearse(
 
 def _secoc_trip(loaded: LoadedScenario) -> int | None:
     """The rehearsal's SecOC trip, the plant side's (trip.plant_trip), None without can.secoc."""
-    from ..build import secoc_config
+    from ..resolve import secoc_config
     from .trip import plant_trip
 
     secoc = secoc_config(loaded)

@@ -14,14 +14,15 @@ import signal
 import time
 from pathlib import Path
 
-from ..build import can_config
 from ..can.codec import FrameCodec
 from ..can.network import load_dbc
 from ..errors import BadInput, Interrupted
 from ..log.target import check_output
+from ..resolve import can_config
 from .busspec import open_bus
 from .foreign import ForeignDatagrams
-from .node import SYNC, NodeResult, SyncReader, node_secoc
+from .node import SYNC, SyncReader, node_secoc
+from .nodelog import NodeResult
 
 
 class StepOnSync:
