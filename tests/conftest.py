@@ -222,7 +222,7 @@ def damper_fmu(tmp_path_factory) -> Path:
     return build_damper(tmp_path_factory.mktemp("damper"))
 
 
-REFERENCE_FMUS = DATA / "reference_fmus"  # the Modelica Reference-FMUs' sources (BSD-2-Clause, its LICENSE.txt)
+REFERENCE_FMUS = DATA / "third_party" / "reference_fmus"  # the Modelica Reference-FMUs' sources (BSD-2-Clause, its LICENSE.txt), vendored
 _INTERFACE_ELEMENTS = {"me": "ModelExchange", "cs": "CoSimulation", "se": "ScheduledExecution"}
 
 
