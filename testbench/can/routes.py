@@ -347,14 +347,7 @@ class NetworkRoutes:
             frame_name, signal = self.signal_for(sc_name, sp, j, explicit, by_name)
             self.check_signal_type(f"{src}[{j + 1}]", sp, frame_name, signal)
             self.check_signal_type(f"{dst}[{k + 1}]", dp, frame_name, signal)
-            if frame_name not in bus_of:
-                raise BadInput(f"frame {frame_name} (carrying {src}[{j + 1}]) is on no bus: add it to can.buses")
-            sender = frame_sender.setdefault(frame_name, sc_name)
-            if sender != sc_name:
-                raise BadInput(
-                    f"frame {frame_name} would be sent by both {sender} and {sc_name}; "
-                    f"map their signals to different frames under can.signals"
-                )
+            _one_sender(frame_name, f"{src}[{j + 1}]", sc_name, bus_of, frame_sender)
             if sc_name not in on_terminals:  # (an LS-BUS FMU's frames are its own Transmit operations)
                 tx_sources.setdefault(sc_name, {}).setdefault(frame_name, {})[signal] = (
                     out_offsets[sc_name][sp_name] + j
@@ -401,14 +394,7 @@ class NetworkRoutes:
             # an output the other side reads: sent whether or not a local component reads it
             port = master.by_name[sc].port(sp, "output")
             frame_name, signal = io[(sc, sp, j)] if direct else self.signal_for(sc, port, j, explicit, by_name)
-            if frame_name not in bus_of:
-                raise BadInput(f"frame {frame_name} (carrying {sc}.{sp}[{j + 1}]) is on no bus: add it to can.buses")
-            sender = frame_sender.setdefault(frame_name, sc)
-            if sender != sc:
-                raise BadInput(
-                    f"frame {frame_name} would be sent by both {sender} and {sc}; "
-                    f"map their signals to different frames under can.signals"
-                )
+            _one_sender(frame_name, f"{sc}.{sp}[{j + 1}]", sc, bus_of, frame_sender)
             tx_sources.setdefault(sc, {}).setdefault(frame_name, {})[signal] = out_offsets[sc][sp] + j
         if cfg.shared_handle is not None:  # a real bus arbitrates itself: no bit budget per step
             for b in self.buses.values():
@@ -529,3 +515,16 @@ def _offsets(ports) -> dict[str, int]:
         out[p.name] = k
         k += p.size
     return out
+
+
+def _one_sender(frame_name: str, carrying: str, sender: str, bus_of: dict, frame_sender: dict[str, str]) -> None:
+    """A frame that carries an element is on a bus and has one sender (the first to claim it), or
+    BadInput naming the frame, the element and the two senders."""
+    if frame_name not in bus_of:
+        raise BadInput(f"frame {frame_name} (carrying {carrying}) is on no bus: add it to can.buses")
+    first = frame_sender.setdefault(frame_name, sender)
+    if first != sender:
+        raise BadInput(
+            f"frame {frame_name} would be sent by both {first} and {sender}; "
+            f"map their signals to different frames under can.signals"
+        )
