@@ -241,6 +241,9 @@ class SyncSender:
             self.commanded = True
         self.last_received = received
         self.send(t_ns)
+        # the step's frames logged in its step: the logger's batch of 50 steps' frames (600 of the
+        # PUMA drives system's, with their /can/signals rows) took 1.8 ms at once, 3.6 periods
+        self.network.frames_unchecked = True
 
     def send(self, t_ns: int) -> None:
         data, _ = self.encode([t_ns * 1e-9], self.counter)
