@@ -4,7 +4,11 @@ The loop: the 1-DOF arm as a plant FMU (fmus/arm1dof_plant, C) and the PD contro
 (fmus/pd), pd.q <- arm.q, pd.v <- arm.v, arm.tau <- pd.tau, h = 1 ms, the arm released from
 q0 = 1 rad toward the PD's target 0.  Stepped by:
 
-  master        testbench's Master (two FMUComponents, direct wiring, no log, no bus)
+  master        testbench's Master (two FMUComponents, direct wiring, no log, no bus); its clock
+                (an observer) asks for the last step only (next_step), so the steps between run
+                in one C call (StepPlan.run: docs/decisions/0050)
+  master_sampled  the same with the clock sampled after every step, as an observer without
+                next_step is (a Python call a step: one C call a step then)
   libcosim      libcosim through libcosimpy (PyPI), its fixed-step algorithm; integer ns steps;
                 once as the OS schedules it (default) and once pinned with ``taskset -c 0``
   fmpy          FMPy's high-level FMU2Slave.setReal / doStep / getReal, as a user writes it by hand
@@ -38,7 +42,7 @@ sys.path.insert(0, str(ROOT))
 
 H_NS = 1_000_000
 Q0 = 1.0
-CASES = ("master", "libcosim", "libcosim_pinned", "fmpy", "ctypes", "c_floor")
+CASES = ("master", "master_sampled", "libcosim", "libcosim_pinned", "fmpy", "ctypes", "c_floor")
 
 
 def _fmus() -> tuple[Path, Path]:
@@ -53,7 +57,7 @@ def _vr(path: Path) -> dict[str, int]:
     return {v.name: v.valueReference for v in read_model_description(str(path)).modelVariables}
 
 
-def case_master(steps: int) -> tuple[float, float]:
+def case_master(steps: int, every_step: bool = False) -> tuple[float, float]:
     from testbench.components.fmu import FMUComponent
     from testbench.master import Master
 
@@ -82,10 +86,18 @@ def case_master(steps: int) -> tuple[float, float]:
         def finish(self, status):
             pass
 
-    m.observers.append(Clock())
+    class LastStep(Clock):  # sampled at t0 (as every observer) and after the last step only
+        def next_step(self, k):
+            return steps - 1 if k < steps else 1 << 62
+
+    m.observers.append(Clock() if every_step else LastStep())
     status = m.run(steps)
     assert status.ok, status.reason
     return (timing["t1"] - timing["t0"]) / steps, float(arm.view("q")[0])
+
+
+def case_master_sampled(steps: int) -> tuple[float, float]:
+    return case_master(steps, every_step=True)
 
 
 def case_libcosim(steps: int) -> tuple[float, float]:
@@ -364,6 +376,8 @@ def main() -> int:
     }
     if "master" in med:
         out["ratios"] = {f"{c}/master": med[c] / med["master"] for c in med if c != "master"}
+    if "master" in med and "c_floor" in med:
+        out["master_per_c_floor"] = med["master"] / med["c_floor"]  # (target, issue 40: <= 3)
     if args.json:
         print(json.dumps(out, indent=2))
         return 0
@@ -376,6 +390,8 @@ def main() -> int:
             print(f"  {c:<16} failed: {errors[c]}")
         else:
             print(f"  {c:<16} not installed (pip install libcosimpy)")
+    if "master_per_c_floor" in out:
+        print(f"  the master per the C floor: {out['master_per_c_floor']:.2f}x  [<= 3x]")
     return 0
 
 

@@ -25,6 +25,7 @@ from .master import Master, RunStatus
 from .metrics import TargetErrors, TrackingMonitor, target_errors
 from .resolve import input_files
 from .scenario import LoadedScenario, arm_name
+from .speedups import speedups
 from .version import __version__
 
 
@@ -125,6 +126,17 @@ class CounterEvents:
         self.last = {port: v.tolist() for port, v in self.views.items()}
         # Counters change rarely: compare Python lists (one tolist a port), not numpy arrays.
         self._watch = [(port, view, self.last[port]) for port, view in self.views.items()]
+
+    def c_tap(self):
+        """In a run of stretches (testbench/loops.py): a C test that the counters changed, which
+        hands that step to sample (its twin); none where the counters are not float64 arrays."""
+        views = tuple(self.views.values())
+        if speedups is None or not all(v.dtype == float and v.flags.c_contiguous for v in views):
+            return None
+        return speedups.StepTap("change", views)
+
+    def use_tap(self, tap) -> None:
+        pass  # (sampled where the tap fires: sample compares as always)
 
     def sample(self, t_ns: int) -> None:
         for port, view, last in self._watch:

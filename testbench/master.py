@@ -23,17 +23,19 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from functools import partial
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from .components import Component, total_size
 from .errors import BadInput, Interrupted, RunFailed
+from .loops import loop_c, loop_python
 from .speedups import speedups
 
 
 class Observer(Protocol):
-    # (an observer with a class attribute ``samples = False`` is not sampled each step)
+    # (an observer with a class attribute ``samples = False`` is not sampled each step; one with a
+    # method ``next_step(k)`` is sampled after the master steps it names only: testbench/loops.py)
     def start(self, master: Master) -> None: ...
     def sample(self, t_ns: int) -> None: ...
     def event(self, t_ns: int, kind: str, detail: dict) -> None: ...
@@ -41,6 +43,7 @@ class Observer(Protocol):
 
 
 class Manipulator(Protocol):
+    # (one with a method ``next_step(k)`` acts before the master steps it names only: loops.py)
     def attach(self, master: Master) -> None: ...
     def before_step(self, t_ns: int, h_ns: int) -> None: ...
 
@@ -67,6 +70,8 @@ def interrupt(reason: str) -> bool:
     if not _RUNNING or _RUNNING[-1]._interrupt is not None:
         return False
     _RUNNING[-1]._interrupt = reason
+    if _RUNNING[-1]._halt is not None:
+        _RUNNING[-1]._halt()  # (a stretch of steps in C: it ends after the step it is in)
     return True
 
 
@@ -121,23 +126,6 @@ class _Plan:
     # factor and offset), then the component's step; step: what the loops call instead of its own
     adjust: Callable[[], Any] | None = None
     step: Callable[[int, int], Any] | None = None
-
-
-class PlanEntry(NamedTuple):
-    """One component's part of a master step, as the C StepPlan takes it (testbench/_speedups/step.c;
-    its Python twins: _loop and _loop_multirate).  Run in this order when the component is due
-    (every ``every`` steps from step ``phase``)."""
-
-    receive: object  # the transport's receive(t_ns) (an RxNode, called directly), or None
-    inputs: np.ndarray | None  # the component's input buffer, when values are copied into it
-    pos: tuple  # input positions ...
-    idx: tuple  # ... and the value indices copied there: inputs[pos] = values[idx]
-    stepper: object  # the FmiStepper called directly, or None: then step(t_ns, span_ns)
-    step: object
-    on_stopped: object  # on_stopped(code, t_ns, span_ns): what the stepper handed back
-    every: int
-    phase: int
-    transmit: object  # the transport's transmit(t_ns) (a TxNode, called directly), or None
 
 
 def _affine(inputs: np.ndarray, pos: np.ndarray, factors: np.ndarray, offsets: np.ndarray) -> None:
@@ -227,6 +215,17 @@ class Master:
         self._ready = False
         self._stop_reason: str | None = None
         self._interrupt: str | None = None  # interrupt(): stop after this step, as interrupted
+        self._halt: Callable[[], Any] | None = None  # while the C loop runs a stretch: what ends it
+        self._clock: Any = None  # while the C loop runs stretches: its plan, whose time is the master's
+
+    @property
+    def t_ns(self) -> int:
+        """The master's time: in a step, the step's start; between steps, the last one's end."""
+        return self._t_ns if self._clock is None else self._clock.now
+
+    @t_ns.setter
+    def t_ns(self, t: int) -> None:
+        self._t_ns = t
 
     # -- wiring ----------------------------------------------------------------------------
     def _split(self, ref: str, kind: str, where: str):
@@ -477,6 +476,8 @@ class Master:
         """Stop after the current step; the run ends as failed with this reason (an observer that
         detects a fault calls it, after emitting the event that says what happened)."""
         self._stop_reason = reason
+        if self._halt is not None:
+            self._halt()  # (a stretch of steps in C: it ends after the step it is in)
 
     # -- running ---------------------------------------------------------------------------
     def run(self, n_steps: int, progress=None) -> RunStatus:
@@ -522,10 +523,7 @@ class Master:
             _RUNNING.append(self)
             try:
                 with np.errstate(over="ignore", invalid="ignore"):
-                    loop = (
-                        self._loop_c if speedups is not None else self._loop_multirate if self.multirate else self._loop
-                    )
-                    loop(n_steps, status, progress)
+                    (loop_c if speedups is not None else loop_python)(self, n_steps, status, progress)
             finally:
                 _RUNNING.remove(self)
         except RunFailed as e:
@@ -552,162 +550,6 @@ class Master:
             for o in started:
                 o.finish(status)
         return status
-
-    def _hooks(self) -> tuple[list, list]:
-        """(what runs before each step: the transport's begin_step, then the manipulators; the
-        observers sampled after each step), as the loops call them."""
-        manipulators = [m.before_step for m in self.manipulators]
-        if self.transport is not None:
-            manipulators.insert(0, self.transport.begin_step)
-        return manipulators, [o.sample for o in self.observers if getattr(o, "samples", True)]
-
-    def _ended(self, k: int, t: int, status: RunStatus, finite: bool) -> bool:
-        """After step k (ending at t): whether the run stops, status set (a non-finite signal, a
-        stop request)."""
-        self.t_ns = t
-        self.steps_done = k + 1
-        if self._interrupt is not None:
-            raise Interrupted(self._interrupt)
-        if not finite:
-            bad = self._nonfinite()
-            self.emit("nonfinite", {"signals": bad}, t)
-            status.status, status.reason = "failed", f"non-finite signal at t={t * 1e-9:.6g} s: {', '.join(bad)}"
-            return True
-        if self._stop_reason is not None:
-            status.status, status.reason = "failed", self._stop_reason
-            return True
-        return False
-
-    def _loop_c(self, n_steps: int, status: RunStatus, progress) -> None:
-        """The loop with the C hot path: each master step's components (receive, input copies,
-        step, transmit) in one call of a _speedups.StepPlan; its twins are _loop and
-        _loop_multirate.  The end-of-step bookkeeping is inline where nothing happened (a call
-        a step for it costs more than the master's whole share of a step)."""
-        values, h, finite = self.values, self.h_ns, speedups.all_finite
-        entries = []
-        for p in self._plan:
-            c = p.component
-            # (a component with transformed inputs is stepped through its plan's step: adjust first)
-            fast = c.c_step() if hasattr(c, "c_step") and p.adjust is None else None
-            receive = p.node.receive if p.node is not None and p.receive is not None else p.receive
-            pos, idx = p.copy if p.copy is not None else ((), ())
-            entries.append(
-                PlanEntry(
-                    receive,
-                    p.inputs if p.copy is not None else None,
-                    pos,
-                    idx,
-                    fast[0] if fast else None,
-                    p.step or c.step,
-                    fast[1] if fast else None,
-                    c.every,
-                    c.phase,
-                    p.node.transmit if p.node is not None else None,
-                )
-            )
-        plan = speedups.StepPlan(values, h, tuple(entries))
-        manipulators, samplers = self._hooks()
-        report_every = max(1, n_steps // 100)
-        t = self.t_ns
-        for k in range(n_steps):
-            for m in manipulators:
-                m(t, h)
-            plan(k, t)
-            t += h
-            self.t_ns = t
-            self.steps_done = k + 1
-            for s in samplers:
-                s(t)
-            if not finite(values) or self._stop_reason is not None or self._interrupt is not None:
-                self._ended(k, t, status, finite(values))
-                return
-            if progress is not None and k % report_every == 0:
-                progress(k + 1, n_steps)
-        if progress is not None:
-            progress(n_steps, n_steps)
-
-    def _loop(self, n_steps: int, status: RunStatus, progress) -> None:
-        """The loop without the C hot path (_loop_c's twin): locals only, no allocation beyond
-        what the components do."""
-        self._loop_python(n_steps, status, progress, multirate=False)
-
-    def _loop_multirate(self, n_steps: int, status: RunStatus, progress) -> None:
-        """The loop of a system whose components step at their own periods: at step k a component
-        with (every, phase) steps over every*h when (k - phase) % every == 0 (k >= phase follows,
-        phase < every); in between its inputs are not gathered and its outputs hold."""
-        self._loop_python(n_steps, status, progress, multirate=True)
-
-    def _loop_python(self, n_steps: int, status: RunStatus, progress, multirate: bool) -> None:
-        take, values, zeros, h, copyto = self.values.take, self.values, self._zeros, self.h_ns, np.copyto
-        # Per component: (step, gather indices | None, input buffer, contiguous source | None,
-        # one element's index | -1, transport receive | None, transport transmit | None, its
-        # step's span, direct | None).
-        plan = [
-            (
-                p.step or p.component.step,
-                p.gather,
-                p.inputs,
-                p.source,
-                p.one,
-                p.node.receive if p.node is not None and p.receive is not None else p.receive,
-                p.node.transmit if p.node is not None else None,
-                p.component.every * h,
-                p.direct,
-            )
-            for p in self._plan
-        ]
-        # Who steps at step k depends on k modulo the periods' least common multiple only: the
-        # entries of each residue, listed once (in order), so the loop tests no period per component.
-        rates = [(p.component.every, p.component.phase) for p in self._plan]
-        # (Periods whose common multiple is over 10,000 steps, e.g. 997 and 1009 ms: found each step.)
-        cycle = math.lcm(*(every for every, _ in rates)) if multirate else 1
-        schedule = (
-            [
-                tuple(e for e, (every, phase) in zip(plan, rates, strict=True) if (r - phase) % every == 0)
-                for r in range(cycle)
-            ]
-            if cycle <= 10_000
-            else None
-        )
-        manipulators, samplers = self._hooks()
-        report_every = max(1, n_steps // 100)
-        t = self.t_ns
-        for k in range(n_steps):
-            for m in manipulators:
-                m(t, h)
-            entries = (
-                schedule[k % cycle]
-                if schedule is not None
-                else [e for e, (every, phase) in zip(plan, rates, strict=True) if (k - phase) % every == 0]
-            )
-            for step, gather, inputs, source, one, receive, transmit, span, direct in entries:
-                if receive is not None:
-                    receive(t)
-                    if direct is not None:  # (inputs wired around the bus)
-                        direct()
-                elif direct is not None:
-                    direct()
-                elif one >= 0:
-                    inputs[0] = values[one]  # one element: a scalar copy, a fifth of take's cost
-                elif source is not None:
-                    copyto(inputs, source)  # one contiguous slice: cheaper than take
-                elif gather is not None:
-                    take(gather, out=inputs)
-                step(t, span)
-                if transmit is not None:
-                    transmit(t)
-            t += h
-            self.t_ns = t
-            self.steps_done = k + 1
-            for s in samplers:
-                s(t)
-            # 0*x is 0 for every finite x and NaN for inf or NaN: one dot product checks all signals.
-            if self._ended(k, t, status, math.isfinite(values.dot(zeros))):
-                return
-            if progress is not None and k % report_every == 0:
-                progress(k + 1, n_steps)
-        if progress is not None:
-            progress(n_steps, n_steps)
 
     def stepped(self, component: Component, t_end_ns: int) -> bool:
         """Whether the component took a step in the master step that ended at t_end_ns (what an

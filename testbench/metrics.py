@@ -42,6 +42,14 @@ class TargetMonitor:
         self._q = master.signal(f"{self.plant_name}.q")
         self._v = master.signal(f"{self.plant_name}.v")
         self.initial: tuple[list[float], list[float]] | None = None  # (q, v) at the first sample: the run's start
+        self._t0_ns, self._h_ns = master.t0_ns, master.h_ns
+
+    def next_step(self, k: int) -> int:
+        """The master step after which the next target time is reached (the loops sample it then
+        only: testbench/loops.py)."""
+        if self._next >= len(self.times_ns):
+            return 1 << 62
+        return max(k, -(-(self.times_ns[self._next] - self._t0_ns) // self._h_ns) - 1)
 
     def sample(self, t_ns: int) -> None:
         if self.initial is None:
@@ -170,12 +178,24 @@ class TrackingMonitor:
         self._last_out_ns = np.full(n, -1, dtype=np.int64)  # the last sample outside the band
         self.samples = 0
         self.t_ns = master.t0_ns
+        self._tap = None  # (use_tap: a run of stretches)
         self._c = None  # the same arithmetic in C, over the same arrays
         if speedups is not None:
             self.band_rad = np.ascontiguousarray(self.band_rad, dtype=float)
             self._c = speedups.TrackingErrors(
                 self.q, self.q_ref, self._e, self._max, self._sq, self.band_rad, self._last_out_ns
             )
+
+    def c_tap(self):
+        """In a run of stretches (testbench/loops.py): the C arithmetic called each step by the
+        loop (sample is its twin); None without the extension."""
+        return speedups.StepTap("call", self._c) if self._c is not None else None
+
+    def use_tap(self, tap) -> None:
+        self._tap = tap  # (never sampled: finish counts the tap's samples)
+
+    def next_step(self, k: int) -> int:
+        return 1 << 62  # (a tapped monitor's Python has nothing to do a step)
 
     def sample(self, t_ns: int) -> None:
         if self._c is not None:
@@ -198,7 +218,10 @@ class TrackingMonitor:
         pass
 
     def finish(self, status) -> None:
-        pass
+        if self._tap is not None and self._tap.count:  # (the samples the tap took)
+            self.samples += self._tap.count
+            self.t_ns = self._tap.last_t
+        self._tap = None
 
     def as_dict(self) -> dict:
         """Per-joint lists (joint 1 first); JSON-able, NaN as None."""

@@ -67,12 +67,35 @@ class OscillationMonitor:
         self._extrema: list[list[float]] = [[] for _ in range(n)]
         self.tripped = False
         self._next_ns = 0
+        self._tap = None  # (use_tap: a run of stretches)
+
+    def c_tap(self):
+        """In a run of stretches (testbench/loops.py): the interval and the rate watch in C, the
+        step handed to sample where a rate turned; None with a hard bound (checked each sample
+        in Python) or without the extension."""
+        if speedups is None or self.max_tracking_error is not None or isinstance(self._turns, PyRateWatch):
+            return None
+        return speedups.StepTap("turns", self._turns, self.interval_ns, self._next_ns)
+
+    def use_tap(self, tap) -> None:
+        self._tap = tap
+
+    def next_step(self, k: int) -> int:
+        return 1 << 62  # (sampled where the tap fires only)
 
     def sample(self, t_ns: int) -> None:
+        if self._tap is not None:  # (the tap checked the interval and watched the rates)
+            if not self.tripped:
+                self._next_ns = self._tap.next_ns
+                self._turned(t_ns, self._tap.mask)
+            return
         if t_ns < self._next_ns or self.tripped:
             return
         self._next_ns = t_ns + self.interval_ns
-        turned = self._turns()
+        self._turned(t_ns, self._turns())
+
+    def _turned(self, t_ns: int, turned: int) -> None:
+        """The extrema of the joints whose rate turned (a bitmask), the trips they make."""
         if turned:
             q, q_ref = self.q, self.q_ref
             for j in range(q.size):

@@ -49,6 +49,8 @@ _RUN = (
     _SPEEDUPS + "test_a_system_run_with_the_c_hot_paths_logs_what_the_python_twins_log",
 )
 
+_STRETCHES = "tests/test_loops.py::test_stretches_of_steps_in_c_log_what_the_python_twin_logs"
+
 # Every C path and its twin; tests/test_speedups.py fails for a C name not listed here, a twin
 # that does not exist, or a listed test that is not there.  (Whole-run tests compare the logs of
 # a run with the C paths and with the twins, byte for byte.)
@@ -141,7 +143,10 @@ REGISTRY: tuple[CPath, ...] = (
         "testbench.components.fmu.stepper:FmiHotPath._step_python",
         ("tests/test_fmu_types.py::test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs", *_RUN),
     ),
-    CPath("StepPlan", "testbench.master:Master._loop_python", _RUN),
+    CPath("StepPlan", "testbench.loops:loop_python", (*_RUN, _STRETCHES)),
+    # a hook's per-step part in a stretch; the twins: each hook's own per-step code (the log's
+    # rows, the monitors' tests, the bus budgets), which the whole runs compare against
+    CPath("StepTap", "testbench.log.rows:JsonRows.sample", (*_RUN, _STRETCHES)),
     CPath(
         "TrackingErrors",
         "testbench.metrics:TrackingMonitor.sample",

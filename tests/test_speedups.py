@@ -463,6 +463,7 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
             "reading.c",
             "fmi.c",
             "step.c",
+            "taps.c",
             "monitors.c",
             "udp.c",
             "clock.c",

@@ -22,7 +22,10 @@ in testbench/speedups.py's registry, fails it), and TESTBENCH_PURE_PYTHON=1 runs
   PortSender    in one call (recvmmsg) and routed to the local queues, a step's frames sent as
                 one datagram to each peer (sendmmsg)
   sleep_until   the wait for an absolute deadline (clock.c: clock_nanosleep, TIMER_ABSTIME)
-  StepPlan      one master step: each due component's receive, input copies, step, transmit
+  StepPlan      one master step: each due component's receive, input copies, step, transmit;
+                run(): a stretch of steps in one call, the hooks' taps between them
+  StepTap       a hook's per-step part in a stretch: the log's row, the monitors' tests, the
+                bus budgets (testbench/loops.py)
   RateWatch     the joints whose tracking-error rate v - v_target changed sign (the oscillation
                 monitor's per-sample test, testbench/monitors.py)
   TrackingErrors the tracking monitor's per-sample arithmetic (testbench/metrics.py)
@@ -44,6 +47,7 @@ The source is split by domain, each file's header naming its Python twin:
   reading.c   the log read back: parse_rows
   fmi.c       FmiStepper
   step.c      StepPlan
+  taps.c      StepTap
   monitors.c  TrackingErrors, RateWatch, exp_square
   module.c    the crash message, all_finite, the module's table and init
   unity.c     all of them as the one translation unit setup.py compiles
@@ -137,12 +141,13 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, .m_name = "testbench.
 PyMODINIT_FUNC PyInit__speedups(void) {
     PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType,
                              &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType, &RowCellsType,
-                             &RowBatchType, &UdpPortType, &PortSenderType};
+                             &RowBatchType, &UdpPortType, &PortSenderType, &StepTapType};
     for (size_t i = 0; i < sizeof types / sizeof *types; i++)
         if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");
     str_frames = PyUnicode_InternFromString("frames");
     str_route = PyUnicode_InternFromString("_route");
+    if (steptap_strings() < 0) return NULL;
     PyObject *m = PyModule_Create(&module);
     if (!m) return NULL;
     for (size_t i = 0; i < sizeof types / sizeof *types; i++) {

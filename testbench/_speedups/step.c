@@ -8,7 +8,18 @@
    input copies inputs[pos] = values[idx], the step (an FmiStepper called directly, its nonzero
    code handed to on_stopped(code, t_ns, span_ns); else step(t_ns, span_ns)), the transmit (a
    TxNode called directly).  Entries: (receive | None, inputs | None, pos, idx, stepper | None,
-   step, on_stopped, every, phase, transmit | None), pos and idx sequences of ints. */
+   step, on_stopped, every, phase, transmit | None), pos and idx sequences of ints.
+
+   plan.run(k0, n, t0_ns, first_before=True) takes master steps k0 .. k0 + n - 1 (step k0 + i at
+   t0 + i h) in one call: a stretch of steps whose hooks' Python no step needs (testbench/loops.py,
+   its Python twin loop_python).  Around each step it runs the taps set by plan.taps(before,
+   after) (StepTaps, taps.c: the before taps ahead of the step, from the second step on only when
+   first_before is false, the after taps behind it).  It stops before a step whose before tap
+   fired (plan.fired_before: Python's hook does that step's part), after the first step where an
+   after tap fired (plan.fired: the bitmask of those that did), whose values are not all finite, or in
+   which plan.halt() was called (a stop request, a signal's handler: they run inside the stretch,
+   from the components' Python or PyErr_CheckSignals), and returns the steps taken; plan.done is
+   that count so far, also when a step raised, and plan.now the master's time (Master.t_ns). */
 typedef struct {
     PyObject *receive, *inputs, *stepper, *step, *on_stopped, *transmit;
     Py_buffer in;
@@ -24,6 +35,12 @@ typedef struct {
     long long h;
     Py_ssize_t n;
     PlanEntry *e;
+    long long done;  /* the steps run() has taken so far (read after it raised) */
+    int halt;        /* set by halt(): run() returns after the step it is in */
+    PyObject *before, *after;  /* tuples of StepTaps (taps()) */
+    unsigned long long fired;  /* the after taps that fired in run()'s last step */
+    int fired_before;          /* a before tap fired: run() returned before the step it names */
+    long long now;             /* in run(): the running step's start, after it its end (plan.now) */
 } StepPlan;
 
 static void StepPlan_clear(StepPlan *self) {
@@ -40,10 +57,14 @@ static void StepPlan_clear(StepPlan *self) {
     self->n = 0;
     if (self->have_values) PyBuffer_Release(&self->values);
     self->have_values = 0;
+    Py_CLEAR(self->before);
+    Py_CLEAR(self->after);
 }
 
 static int StepPlan_traverse(StepPlan *self, visitproc visit, void *arg) {
     if (self->have_values) Py_VISIT(self->values.obj);
+    Py_VISIT(self->before);
+    Py_VISIT(self->after);
     for (Py_ssize_t i = 0; i < self->n && self->e; i++) {
         PlanEntry *e = &self->e[i];
         Py_VISIT(e->receive);
@@ -146,10 +167,8 @@ static inline int call_void(PyObject *r) {
     return 0;
 }
 
-static PyObject *StepPlan_call(StepPlan *self, PyObject *args, PyObject *kw) {
-    (void)kw;  /* (the C-API signature's) */
-    long long k, t;
-    if (!PyArg_ParseTuple(args, "LL", &k, &t)) return NULL;
+/* Master step k at t: each due entry in order (see above); -1 with an exception set. */
+static int plan_step(StepPlan *self, long long k, long long t) {
     const double *values = (const double *)self->values.buf;
     PyObject *t_obj = NULL;  /* made when a Python call needs it */
     for (Py_ssize_t i = 0; i < self->n; i++) {
@@ -185,11 +204,124 @@ static PyObject *StepPlan_call(StepPlan *self, PyObject *args, PyObject *kw) {
         }
     }
     Py_XDECREF(t_obj);
-    Py_RETURN_NONE;
+    return 0;
 fail:
     Py_XDECREF(t_obj);
-    return NULL;
+    return -1;
 }
+
+static PyObject *StepPlan_call(StepPlan *self, PyObject *args, PyObject *kw) {
+    (void)kw;  /* (the C-API signature's) */
+    long long k, t;
+    if (!PyArg_ParseTuple(args, "LL", &k, &t)) return NULL;
+    if (plan_step(self, k, t) < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+static int values_finite(const StepPlan *self) {
+    const double *x = (const double *)self->values.buf;
+    Py_ssize_t n = self->values.len / (Py_ssize_t)sizeof(double);
+    for (Py_ssize_t i = 0; i < n; i++)
+        if (!isfinite(x[i])) return 0;
+    return 1;
+}
+
+static PyObject *StepPlan_taps(StepPlan *self, PyObject *args) {
+    PyObject *before, *after;
+    if (!PyArg_ParseTuple(args, "O!O!", &PyTuple_Type, &before, &PyTuple_Type, &after)) return NULL;
+    if (PyTuple_GET_SIZE(after) > 64) return PyErr_Format(PyExc_ValueError, "StepPlan.taps: at most 64 after taps");
+    for (int side = 0; side < 2; side++) {
+        PyObject *taps = side ? after : before;
+        for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(taps); i++)
+            if (!Py_IS_TYPE(PyTuple_GET_ITEM(taps, i), &StepTapType))
+                return PyErr_Format(PyExc_TypeError, "StepPlan.taps: StepTaps");
+    }
+    Py_XSETREF(self->before, Py_NewRef(before));
+    Py_XSETREF(self->after, Py_NewRef(after));
+    Py_RETURN_NONE;
+}
+
+static PyObject *StepPlan_run(StepPlan *self, PyObject *args) {
+    long long k0, n, t0;
+    int first_before = 1;
+    if (!PyArg_ParseTuple(args, "LLL|p", &k0, &n, &t0, &first_before)) return NULL;
+    if (n < 0 || k0 < 0) return PyErr_Format(PyExc_ValueError, "StepPlan.run: k0 and n must be >= 0");
+    if (!self->have_values) return PyErr_Format(PyExc_ValueError, "StepPlan.run: not initialized");
+    if (n > 0 && (n > LLONG_MAX / self->h || t0 > LLONG_MAX - n * self->h))
+        return PyErr_Format(PyExc_OverflowError, "StepPlan.run: the stretch's times overflow 64 bits");
+    self->done = 0;
+    self->fired = 0;
+    self->fired_before = 0;
+    self->now = t0;
+    Py_ssize_t n_before = self->before ? PyTuple_GET_SIZE(self->before) : 0;
+    Py_ssize_t n_after = self->after ? PyTuple_GET_SIZE(self->after) : 0;
+    for (long long i = 0; i < n; i++) {
+        long long k = k0 + i, t = t0 + i * self->h;
+        self->now = t;
+        if (i > 0 || first_before)
+            for (Py_ssize_t j = 0; j < n_before; j++) {
+                int r = steptap_run(PyTuple_GET_ITEM(self->before, j), k, t);
+                if (r < 0) return NULL;
+                if (r) { /* (before it acted: Python's hook does this step's part) */
+                    self->fired_before = 1;
+                    return PyLong_FromLongLong(self->done);
+                }
+            }
+        if (plan_step(self, k, t) < 0) return NULL;
+        self->done = i + 1;
+        self->now = t + self->h;
+        for (Py_ssize_t j = 0; j < n_after; j++) {
+            int r = steptap_run(PyTuple_GET_ITEM(self->after, j), k, t + self->h);
+            if (r < 0) return NULL;
+            if (r) self->fired |= 1ULL << j;
+        }
+        /* (a signal's Python handler runs here, as between two bytecodes: it may call halt()) */
+        if (PyErr_CheckSignals() < 0) return NULL;
+        if (self->fired || self->halt || !values_finite(self)) break;
+    }
+    return PyLong_FromLongLong(self->done);
+}
+
+static PyObject *StepPlan_halt(StepPlan *self, PyObject *Py_UNUSED(ignored)) {
+    self->halt = 1;
+    Py_RETURN_NONE;
+}
+
+static PyObject *StepPlan_get_done(StepPlan *self, void *closure) {
+    (void)closure;  /* (the C-API signature's) */
+    return PyLong_FromLongLong(self->done);
+}
+
+static PyObject *StepPlan_get_fired(StepPlan *self, void *closure) {
+    (void)closure;  /* (the C-API signature's) */
+    return PyLong_FromUnsignedLongLong(self->fired);
+}
+
+static PyObject *StepPlan_get_now(StepPlan *self, void *closure) {
+    (void)closure;  /* (the C-API signature's) */
+    return PyLong_FromLongLong(self->now);
+}
+
+static PyObject *StepPlan_get_fired_before(StepPlan *self, void *closure) {
+    (void)closure;  /* (the C-API signature's) */
+    return PyBool_FromLong(self->fired_before);
+}
+
+static PyMethodDef StepPlan_methods[] = {
+    {"run", (PyCFunction)StepPlan_run, METH_VARARGS,
+     "run(k0, n, t0_ns, first_before=True) -> steps taken: steps k0.. in one call, their taps between them"},
+    {"taps", (PyCFunction)StepPlan_taps, METH_VARARGS, "taps(before, after): the StepTaps run() runs around each step"},
+    {"halt", (PyCFunction)StepPlan_halt, METH_NOARGS, "halt(): the running run() returns after the step it is in"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyGetSetDef StepPlan_getset[] = {
+    {"done", (getter)StepPlan_get_done, NULL, "the steps the last run() took (so far, when it raised)", NULL},
+    {"fired", (getter)StepPlan_get_fired, NULL, "the bitmask of the after taps that fired in run()'s last step", NULL},
+    {"now", (getter)StepPlan_get_now, NULL, "in run(): the running step's start t_ns, after it its end", NULL},
+    {"fired_before", (getter)StepPlan_get_fired_before, NULL, "whether run() stopped before a step a before tap named", NULL},
+    {NULL, NULL, NULL, NULL, NULL},
+};
 
 PyTypeObject StepPlanType = {
     PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.StepPlan",
@@ -197,10 +329,12 @@ PyTypeObject StepPlanType = {
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
     .tp_traverse = (traverseproc)StepPlan_traverse,
     .tp_clear = (inquiry)StepPlan_tp_clear,
-    .tp_doc = "StepPlan(values, h_ns, entries): plan(k, t_ns) runs master step k (see the source).",
+    .tp_doc = "StepPlan(values, h_ns, entries): plan(k, t_ns) runs master step k, plan.run(k0, n, t0_ns) n of them (see the source).",
     .tp_new = PyType_GenericNew,
     .tp_init = (initproc)StepPlan_init,
     .tp_dealloc = (destructor)StepPlan_dealloc,
     .tp_call = (ternaryfunc)StepPlan_call,
+    .tp_methods = StepPlan_methods,
+    .tp_getset = StepPlan_getset,
 };
 

@@ -10,6 +10,7 @@
 #include "frames.c"
 #include "reading.c"
 #include "fmi.c"
+#include "taps.c"
 #include "step.c"
 #include "monitors.c"
 #include "udp.c"

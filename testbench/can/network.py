@@ -35,6 +35,7 @@ from typing import Any
 import can
 
 from ..errors import BadInput
+from ..speedups import speedups
 from .budget import BitBudget, budget_fits, close_budgets
 
 # (the network's settings, imported from here as before)
@@ -206,6 +207,14 @@ class CanNetwork(NetworkRoutes):
         bus.deferred.append((msg, handle, sender))
         bus.deferred_total += 1
         return True
+
+    def c_tap(self):
+        """In a run of stretches (testbench/loops.py): begin_step's part without faults in C (the
+        time, the budgets closed), handing the step to begin_step where frames wait or a bus
+        babbles; None with faults or without the extension."""
+        if speedups is None or self.config.faults:
+            return None
+        return speedups.StepTap("begin", close_budgets, self._bus_tuple, self)
 
     def begin_step(self, t_ns: int, h_ns: int) -> None:
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""

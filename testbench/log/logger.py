@@ -185,6 +185,7 @@ class McapLogger:
                 self._rows.add(msg, "start", rate, False, channel, self._counter(topic))
         self._last_t = master.t0_ns
         self._since_batch = 0
+        self._tapped = False  # (use_tap: a run of stretches)
         from ..viz.topics import FoxgloveTopics, NoTopics
 
         self._viz = (
@@ -234,6 +235,29 @@ class McapLogger:
         self._writer.add_messages(self._frames_channel, format_frames(frames, self._quoted, quoted_json))
         self.counts["/can/frames"] += len(frames)
 
+    def c_tap(self):
+        """The per-step row in C for a run of stretches (testbench/loops.py), or None: the
+        Python twins, or a live viewer (its give-up is checked each step)."""
+        if self._rows is None or self.live is not None or self._file is None:
+            return None
+        return self._rows.c_tap(self._network)
+
+    def use_tap(self, tap) -> None:
+        """From now on sampled at next_step's steps and where the network has frames to check
+        (the tap fires), the rows of the others written by the tap."""
+        assert self._rows is not None  # (c_tap gave the tap)
+        self._rows.use_tap(tap)
+        self._tapped = True
+
+    def next_step(self, k: int) -> int:
+        """The first master step from k on whose sample writes (a run of stretches): the batch's
+        last step, the viewer topics' next, a target row's (TargetMonitor.next_step)."""
+        assert self._rows is not None  # (asked of a tapped logger only)
+        due = min(k + BATCH_STEPS - self._rows.rows - 1, self._viz.next_step(k))
+        if self.monitor is not None:
+            due = min(due, self.monitor.next_step(k) if hasattr(self.monitor, "next_step") else k)
+        return max(k, due)
+
     def sample(self, t_ns: int) -> None:
         if self._file is None:
             return
@@ -249,7 +273,10 @@ class McapLogger:
         if net is not None and net.frames_unchecked:
             self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
         self._last_t = t_ns
-        if self._rows is not None:
+        if self._tapped:  # (the row written by the tap: this step's and those before since the last)
+            assert self._rows is not None
+            self._since_batch = self._rows.rows - 1
+        elif self._rows is not None:
             self._rows.sample(t_ns)  # (the joint states, the I/O and Foxglove's named signals)
         else:
             self._dump_per_step(t_ns)
@@ -334,6 +361,8 @@ class McapLogger:
             self._failed(e)
 
     def _finish(self, status) -> None:
+        if self._tapped:  # (the steps after the last sample are in the rows: the run's end is theirs)
+            self._last_t = status.t_end_ns
         self._write_batches()
         w = self._writer
         w.flush()  # every message is in the file before the record that says the log is complete

@@ -72,6 +72,7 @@ class JsonRows:
         # end of its own period, t + every h, not of the master step), a cell each: every -> index
         self._ends: dict[int, int] = {}
         self._end_times = np.zeros(0)
+        self._tap = None  # in a run of stretches: the StepTap that writes the rows (c_tap)
 
     def add(self, message: dict, time: str, rate: tuple[int, int] | None, at_t0: bool, channel: int, count) -> None:
         """A topic: message as the twin dumps it, its "t" the step's "end" or "start"; rate: the
@@ -183,9 +184,28 @@ class JsonRows:
         speedups.snapshot(self._block, self._rows, t_ns, self.h_ns, k, self._sources_t)
         self._rows += 1
 
+    def c_tap(self, network):
+        """A _speedups.StepTap writing sample's row of each step in a stretch (testbench/loops.py;
+        sample is its twin); network: whose frames_unchecked hands the step back, or None."""
+        if self._block is None:
+            self._layout()
+        ends = tuple(every for every, _ in sorted(self._ends.items(), key=lambda e: e[1]))
+        return speedups.StepTap("rows", self._block, self._sources_t, self._end_times, ends, self.h_ns, network)
+
+    def use_tap(self, tap) -> None:
+        """The rows from now on written by the tap (sample is not called)."""
+        tap.rows, self._tap = self._rows, tap
+
+    @property
+    def rows(self) -> int:
+        """The rows sampled since the last flush."""
+        return self._tap.rows if self._tap is not None else self._rows
+
     def flush(self) -> None:
         """The rows so far, each topic's messages written (in the order the topics were added)."""
-        n, self._rows = self._rows, 0
+        n, self._rows = self.rows, 0
+        if self._tap is not None:
+            self._tap.rows = 0
         if not n or not self._topics:
             return
         assert self._block is not None  # (n rows were sampled into it)

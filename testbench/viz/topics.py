@@ -266,6 +266,12 @@ class FoxgloveTopics:
             self.next_robot += ROBOT_EVERY_NS * (1 + (t_ns - self.next_robot) // ROBOT_EVERY_NS)
             self._robot(t_ns)
 
+    def next_step(self, k: int) -> int:
+        """The first master step from k on after which sample writes topics (the viewer's, on
+        their schedules): the logger's stretches end there (testbench/loops.py)."""
+        due = min(self.next_viz, self.next_robot)
+        return max(k, -(-(due - self.t0_ns) // self.h_ns) - 1)
+
     def flush(self, t_ns: int | None = None) -> None:
         for topic, cid, _msg, batch, _ in self.fmus:
             if batch:
@@ -549,6 +555,9 @@ class NoTopics:
 
     def sample(self, t_ns, step_start_ns) -> None:
         pass
+
+    def next_step(self, k: int) -> int:
+        return 1 << 62  # (never)
 
     def flush(self, t_ns=None) -> None:
         pass

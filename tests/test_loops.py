@@ -1,0 +1,156 @@
+"""The master's loops (testbench/loops.py): stretches of steps in one C call (StepPlan.run)
+against the Python twin, hook for hook: scheduled observers and manipulators (next_step), a
+non-finite value, a stop request and an interrupt inside a stretch, a raising step, progress."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import plant
+from testbench import fmubuild
+from testbench import master as master_module
+from testbench.components import Component, Port
+from testbench.components.fmu import FMUComponent
+from testbench.components.plant import PlantComponent
+from testbench.errors import RunFailed
+from testbench.master import Master, interrupt
+from testbench.speedups import speedups
+
+H = 1_000_000  # ns
+pytestmark = pytest.mark.skipif(speedups is None, reason="the extension is not built (or TESTBENCH_PURE_PYTHON is set)")
+
+
+class Disturbance(Component):
+    """A Python component between the FMUs: y = u + 0.01 each step; at its chosen steps it
+    writes a NaN, asks the master to stop, interrupts it, or raises."""
+
+    def __init__(self, nan_at=-1, stop_at=-1, interrupt_at=-1, raise_at=-1):
+        super().__init__("dist")
+        self.inputs, self.outputs = (Port("tau", 1),), (Port("tau_out", 1),)
+        self.at = {"nan": nan_at, "stop": stop_at, "interrupt": interrupt_at, "raise": raise_at}
+        self.master: Master | None = None
+
+    def step(self, t_ns, h_ns):
+        k = t_ns // H
+        self.output_buffer[0] = self.input_buffer[0] + 0.01
+        if k == self.at["nan"]:
+            self.output_buffer[0] = np.nan
+        if k == self.at["stop"]:
+            assert self.master is not None
+            self.master.request_stop(f"stopped at step {k}")
+        if k == self.at["interrupt"]:
+            interrupt("interrupted in a stretch")
+        if k == self.at["raise"]:
+            raise RunFailed(f"failed at step {k}")
+
+
+class Every:
+    """An observer sampled after the steps it names: every `period` steps from `first`."""
+
+    def __init__(self, period, first):
+        self.period, self.first, self.rows = period, first, []
+
+    def next_step(self, k):
+        return self.first + max(0, -(-(k - self.first) // self.period)) * self.period
+
+    def start(self, master):
+        self.q = master.signal("arm.q")
+
+    def sample(self, t_ns):
+        self.rows.append((t_ns, float(self.q[0])))
+
+    def event(self, t_ns, kind, detail):
+        self.rows.append((t_ns, kind))
+
+    def finish(self, status):
+        self.rows.append(("end", status.status, status.reason, status.steps, status.t_end_ns))
+
+
+class Kicks:
+    """A manipulator acting before steps 5, 300 and 301 only: an impulse on the arm."""
+
+    def __init__(self, arm):
+        self.arm, self.steps, self.seen = arm, (5, 300, 301), []
+
+    def attach(self, master):
+        self.h = master.h_ns
+
+    def next_step(self, k):
+        return next((s for s in self.steps if s >= k), 1 << 62)
+
+    def before_step(self, t_ns, h_ns):
+        self.seen.append(t_ns)
+        self.arm.add_external_torque(0, 3.0)
+
+
+def _run(monkeypatch, c_path: bool, steps=1000, **at):
+    with monkeypatch.context() as m:
+        if not c_path:
+            m.setattr(master_module, "speedups", None)  # (Master.run picks the Python twin)
+        arm = PlantComponent("arm", plant.load("arm1dof"), [1.0], [0.0])
+        pd = FMUComponent("pd", fmubuild.fmu_path("pd", 1, 2), {"kp": 20.0, "kd": 2.0})
+        dist = Disturbance(**at)
+        master = Master(
+            [pd, dist, arm],
+            h_ns=H,
+            wiring={"pd.q_target": None, "pd.v_target": None, "dist.tau": "pd.tau", "arm.tau": "dist.tau_out"},
+        )
+        dist.master = master
+        observers = [Every(97, 3), Every(250, 0)]
+        kicks = Kicks(arm)
+        master.observers += observers
+        master.manipulators.append(kicks)
+        reports = []
+        try:
+            status = master.run(steps, progress=lambda k, n: reports.append((k, n)))
+            outcome = (status.status, status.reason, status.steps, status.t_end_ns)
+        except RunFailed as e:  # (not raised: the run ends as failed)
+            outcome = ("raised", str(e))
+        return outcome, [o.rows for o in observers], kicks.seen, reports, arm.view("q").tolist()
+
+
+@pytest.mark.parametrize(
+    "at",
+    [
+        {},
+        {"nan_at": 123},  # inside a stretch (no hook at 123)
+        {"nan_at": 100},  # on a sampled step
+        {"stop_at": 444},
+        {"interrupt_at": 612},
+        {"raise_at": 777},
+        {"nan_at": 0},
+    ],
+    ids=["plain", "nan-in-stretch", "nan-sampled", "stop", "interrupt", "raise", "nan-first"],
+)
+def test_stretches_of_steps_in_c_log_what_the_python_twin_logs(monkeypatch, built_fmus, at):
+    c = _run(monkeypatch, True, **at)
+    py = _run(monkeypatch, False, **at)
+    assert repr(c) == repr(py)  # (repr: a NaN sampled equals a NaN; every double exact)
+    outcome, (rows97, rows250), seen, reports, _ = c
+    if not at:
+        assert outcome == ("ok", "", 1000, 1000 * H)
+        # sampled at t0, then after steps 3, 100, 197, ...: t = (k + 1) h
+        assert [t for t, _ in rows97[:4]] == [0, 4 * H, 101 * H, 198 * H]
+        assert [t for t, *_ in rows250[:-1]] == [0, H, 251 * H, 501 * H, 751 * H]
+        assert seen == [5 * H, 300 * H, 301 * H]
+        assert reports[0] == (1, 1000) and reports[-1] == (1000, 1000) and len(reports) == 101
+    elif "nan_at" in at:
+        assert outcome[0] == "failed" and "non-finite" in outcome[1] and outcome[2] == at["nan_at"] + 1
+    elif "stop_at" in at:
+        assert outcome == ("failed", "stopped at step 444", 445, 445 * H)
+    elif "interrupt_at" in at:
+        assert outcome == ("interrupted", "interrupted in a stretch", 613, 613 * H)
+    else:
+        assert outcome[:2] == ("failed", "failed at step 777") and outcome[2] == 777
+
+
+def test_a_stretch_is_refused_bad_bounds(built_fmus):
+    plan = speedups.StepPlan(np.zeros(2), H, ())
+    assert plan.run(0, 5, 0) == 5 and plan.done == 5
+    with pytest.raises(ValueError, match=">= 0"):
+        plan.run(0, -1, 0)
+    with pytest.raises(OverflowError, match="overflow"):
+        plan.run(0, 10, (1 << 63) - 5)
+    values = np.array([1.0, np.inf])
+    assert speedups.StepPlan(values, H, ()).run(0, 50, 0) == 1  # (stops after the first step)
