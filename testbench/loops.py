@@ -130,8 +130,8 @@ def _tapped(master: Master) -> _Tapped | None:
         if not getattr(o, "samples", True):
             continue
         tap = o.c_tap() if hasattr(o, "c_tap") else None
-        nxt = getattr(o, "next_step", None)
-        if tap is None and nxt is None:
+        nxt = _schedule(o) if tap is None else getattr(o, "next_step", None)
+        if tap is None and nxt is None:  # (one whose C part is not there this run: every step)
             return None
         if tap is not None:
             taps.append(tap)

@@ -154,3 +154,84 @@ def test_a_stretch_is_refused_bad_bounds(built_fmus):
         plan.run(0, 10, (1 << 63) - 5)
     values = np.array([1.0, np.inf])
     assert speedups.StepPlan(values, H, ()).run(0, 50, 0) == 1  # (stops after the first step)
+
+
+def test_the_row_tap_writes_the_rows_sample_writes_multi_rate_ends_included():
+    """StepTap("rows") against its twin JsonRows.sample: one topic every step, two of components
+    stepping every 3 and 5 steps logged at their own periods' ends, random values with NaN and
+    extremes, flushes at irregular steps; every message byte for byte."""
+    from testbench.log.rows import JsonRows
+
+    rng = np.random.default_rng(5)
+    h, t0 = 500_000, 2_000_000_000
+    buf = np.zeros(6)
+    messages = [
+        ({"t": 0.0, "q": buf[0:2], "v": buf[2:3]}, "end", None, True),
+        ({"t": 0.0, "q": buf[3:5]}, "end", (3, 1), True),
+        ({"t": 0.0, "u": buf[4:6]}, "end", (5, 0), False),
+        ({"t": 0.0, "y": buf[1:4]}, "start", (5, 2), False),
+    ]
+    values = rng.normal(size=(400, 6)) * 10.0 ** rng.integers(-9, 17, size=(400, 6))
+    values[rng.integers(0, 400, size=30), rng.integers(0, 6, size=30)] = np.nan
+    values[rng.integers(0, 400, size=5), rng.integers(0, 6, size=5)] = 1e308
+    logs = {}
+    for mode in ("sample", "tap"):
+        buf[:] = 0.0
+        batches: list[list] = [[] for _ in messages]
+
+        class Writer:  # what JsonRows asks of an MCAP writer: add_messages (the messages kept)
+            def add_messages(self, channel, batch, batches=batches):
+                batches[channel] += list(batch)
+
+        rows = JsonRows(Writer(), h, t0, capacity=30)
+        for i, (msg, time, rate, at_t0) in enumerate(messages):
+            rows.add(msg, time, rate, at_t0, i, lambda n: None)
+        rows.sample(t0)  # (the sample at t0, as the logger takes it before the loop)
+        tap = None
+        if mode == "tap":
+            tap = rows.c_tap(None)
+            rows.use_tap(tap)
+        since = 1
+        for k in range(400):
+            buf[:] = values[k]
+            t = t0 + (k + 1) * h
+            if tap is None:
+                rows.sample(t)
+            else:
+                assert tap(k, t) == 0
+            since += 1
+            if since == 30 or k % 17 == 16:
+                rows.flush()
+                since = 0
+        rows.flush()
+        logs[mode] = batches
+    assert [len(b) for b in logs["tap"]] == [401, 134, 80, 80]
+    assert logs["tap"] == logs["sample"]
+    tap = JsonRows(None, h, t0, 2)
+    tap.add(messages[0][0], "end", None, True, 0, lambda n: None)
+    full = tap.c_tap(None)
+    full(0, t0 + h), full(1, t0 + 2 * h)
+    with pytest.raises(RuntimeError, match="full"):
+        full(2, t0 + 3 * h)
+
+
+class NoCPart(Every):
+    """An observer whose C part is not there this run (a live viewer, a hard bound): its
+    next_step is for a run of stretches only, so it is sampled every step."""
+
+    def c_tap(self):
+        return None
+
+
+def test_an_observer_without_its_c_part_this_run_is_sampled_every_step(monkeypatch, built_fmus):
+    for c_path in (True, False):
+        with monkeypatch.context() as m:
+            if not c_path:
+                m.setattr(master_module, "speedups", None)
+            arm = PlantComponent("arm", plant.load("arm1dof"), [1.0], [0.0])
+            pd = FMUComponent("pd", fmubuild.fmu_path("pd", 1, 2), {"kp": 20.0, "kd": 2.0})
+            master = Master([pd, arm], h_ns=H, wiring={"pd.q_target": None, "pd.v_target": None})
+            every = NoCPart(10**6, 10**6)  # (its next_step names no step of this run)
+            master.observers.append(every)
+            assert master.run(300).ok
+            assert [t for t, *_ in every.rows[:-1]] == [k * H for k in range(301)], c_path

@@ -200,7 +200,7 @@ static int tap_rows(StepTap *self, long long k, long long t) {
     out[1] = (double)(t - self->h) * 1e-9;
     out[2] = (double)k;
     Py_ssize_t at = 3;
-    for (Py_ssize_t i = 1; i < self->n_buf; i++) {
+    for (Py_ssize_t i = 2; i < self->n_buf; i++) { /* (the sources: end_times among them) */
         memcpy(out + at, self->buf[i].buf, self->buf[i].len);
         at += self->buf[i].len / 8;
     }
