@@ -80,6 +80,13 @@ def equality_tests() -> list[tuple[str, Callable[[], None]]]:
         "test_the_c_row_reader_reads_what_orjson_reads",
     ):
         tests.append((name.removeprefix("test_"), getattr(t, name)))
+    loops: Any = importlib.import_module("test_loops")
+    for name in (
+        "test_the_row_tap_writes_the_rows_sample_writes_multi_rate_ends_included",
+        "test_each_tap_does_its_hooks_per_step_part",
+    ):
+        tests.append((name.removeprefix("test_"), getattr(loops, name)))
+    tests.append(("stretch bounds", partial(loops.test_a_stretch_is_refused_bad_bounds, None)))
     return tests
 
 

@@ -235,3 +235,59 @@ def test_an_observer_without_its_c_part_this_run_is_sampled_every_step(monkeypat
             master.observers.append(every)
             assert master.run(300).ok
             assert [t for t, *_ in every.rows[:-1]] == [k * H for k in range(301)], c_path
+
+
+def test_each_tap_does_its_hooks_per_step_part():
+    """StepTap's kinds against what their hooks do in Python each step, on random steps: a
+    change (CounterEvents' comparison), the rate watch on its interval (OscillationMonitor's),
+    a call counted (TrackingMonitor's), the bus budgets closed (CanNetwork.begin_step's)."""
+    from testbench.can.budget import BitBudget, py_close_budgets
+    from testbench.monitors import PyRateWatch
+
+    rng = np.random.default_rng(9)
+    counters = np.zeros(3)
+    change = speedups.StepTap("change", (counters[:2], counters[2:]))
+    last = counters.tolist()
+    v, ref = np.zeros(2), np.zeros(2)
+    watch = speedups.RateWatch(v.ctypes.data, ref.ctypes.data, 2, (v, ref))
+    twin_watch, next_ns = PyRateWatch(v, ref), 0
+    turns = speedups.StepTap("turns", watch, 3 * H, 0)
+    seen: list[int] = []
+    call = speedups.StepTap("call", seen.append)
+
+    class Net:  # (what the begin tap reads and sets of a CanNetwork)
+        now_ns = 0
+
+    buses = tuple(BitBudget(f"b{i}", "x", 1000.0) for i in range(2))
+    twins = tuple(BitBudget(f"b{i}", "x", 1000.0) for i in range(2))
+    net = Net()
+    begin = speedups.StepTap("begin", speedups.close_budgets, buses, net)
+    for k in range(300):
+        t = (k + 1) * H
+        counters[rng.integers(0, 3)] += rng.choice([0.0, 0.0, 1.0, np.nan])
+        now = counters.tolist()
+        assert change(k, t) == (now != last)  # (NaN: a list of fresh floats differs, as in C)
+        last = now
+        v[:], ref[:] = rng.choice([-1.0, 0.0, 2.0], size=2), rng.choice([0.0, 1.0], size=2)
+        fired = turns(k, t)
+        if t >= next_ns:
+            next_ns, mask = t + 3 * H, twin_watch()
+            assert (fired, turns.mask, turns.next_ns) == (int(mask != 0), mask, next_ns)
+        else:
+            assert fired == 0
+        assert call(k, t) == 0 and seen[-1] == t and call.count == k + 1 and call.last_t == t
+        for c, p in zip(buses, twins, strict=True):
+            spent = float(rng.choice([0, 130, 1000, 2500]))
+            c.bits_left -= spent
+            p.bits_left -= spent
+        assert begin(k, t) == 0 and net.now_ns == t
+        py_close_budgets(twins)
+        assert [(b.bits_left, b.bits_total, b.steps) for b in buses] == [
+            (b.bits_left, b.bits_total, b.steps) for b in twins
+        ]
+    buses[1].deferred.append("a frame")  # (waiting frames: begin_step's Python takes the step, before the tap acts)
+    assert begin(300, 301 * H) == 1 and net.now_ns == 300 * H and buses[0].steps == 300
+    with pytest.raises(ValueError, match="no kind"):
+        speedups.StepTap("nope")
+    with pytest.raises(TypeError, match="float64"):
+        speedups.StepTap("change", (np.zeros(2, dtype=np.float32),))
