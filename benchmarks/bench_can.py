@@ -268,7 +268,7 @@ def main() -> int:
         f"{'met' if out['ratio_to_none']['lockstep_log'] <= 2.5 else 'NOT met'}"
     )
     rtf = out["real_time_factor"]["lockstep_log"]
-    print(f"  target >= 50x real time with bus and full logging: {'met' if rtf >= 50 else 'NOT met'} ({rtf:.0f}x)")
+    print(f"  target >= 200x real time with bus and full logging: {'met' if rtf >= 200 else 'NOT met'} ({rtf:.0f}x)")
     return 0
 
 

@@ -176,7 +176,7 @@ def main() -> int:
     )
     for key in ("full_log", "contract_topics", "no_bus"):
         print(
-            f"  puma560_drives ({key}): {med[f'puma560_drives_real_time_factor_{key}']:.1f}x real time  [>= 10x, "
+            f"  puma560_drives ({key}): {med[f'puma560_drives_real_time_factor_{key}']:.1f}x real time  [>= 25x, "
             "full log]"
         )
     print(

@@ -213,10 +213,12 @@ def _each_step(master: Master, plan, before: _Side, after: _Side, n_steps: int, 
     values, h, finite = master.values, master.h_ns, speedups.all_finite
     report_every = max(1, n_steps // 100)
     before_every, after_every = before.every, after.every
+    before_due, after_due = before.due, after.due  # (locals: they change where a scheduled hook ran)
     t = master.t_ns
     for k in range(n_steps):
-        if before.due <= k:
+        if before_due <= k:
             before.run(k, t, h)
+            before_due = before.due
         else:
             for m in before_every:
                 m(t, h)
@@ -224,8 +226,9 @@ def _each_step(master: Master, plan, before: _Side, after: _Side, n_steps: int, 
         t += h
         master._t_ns = t  # (the attribute behind Master.t_ns: no property call a step)
         master.steps_done = k + 1
-        if after.due <= k:
+        if after_due <= k:
             after.run(k, t)
+            after_due = after.due
         else:
             for s in after_every:
                 s(t)
@@ -325,13 +328,16 @@ def loop_python(master: Master, n_steps: int, status: RunStatus, progress) -> No
         else None
     )
     before, after = _hooks(master)
+    before_every, after_every = before.every, after.every
+    before_due, after_due = before.due, after.due  # (locals: they change where a scheduled hook ran)
     report_every = max(1, n_steps // 100)
     t = master.t_ns
     for k in range(n_steps):
-        if before.due <= k:
+        if before_due <= k:
             before.run(k, t, h)
+            before_due = before.due
         else:
-            for m in before.every:
+            for m in before_every:
                 m(t, h)
         entries = (
             schedule[k % cycle]
@@ -357,10 +363,11 @@ def loop_python(master: Master, n_steps: int, status: RunStatus, progress) -> No
         t += h
         master._t_ns = t  # (the attribute behind Master.t_ns: no property call a step)
         master.steps_done = k + 1
-        if after.due <= k:
+        if after_due <= k:
             after.run(k, t)
+            after_due = after.due
         else:
-            for s in after.every:
+            for s in after_every:
                 s(t)
         # 0*x is 0 for every finite x and NaN for inf or NaN: one dot product checks all signals.
         if ended(master, k, t, status, math.isfinite(values.dot(zeros))):

@@ -104,10 +104,12 @@ def test_bench_peers_runs_every_peer_side_by_side(built_fmus):
     out = bench("bench_peers", "--steps", "2000", "--repeats", "1", "--json", timeout=300)[0]
     assert not out["errors"], out["errors"]
     ran = set(out["median_us_per_step"]) | set(out["not_installed"])
-    assert ran == {"master", "libcosim", "libcosim_pinned", "fmpy", "ctypes", "c_floor"}
-    # the same loop, the same FMUs: the Gauss-Seidel cases end on the same state, bit for bit
+    assert ran == {"master", "master_sampled", "libcosim", "libcosim_pinned", "fmpy", "ctypes", "c_floor"}
+    # the same loop, the same FMUs: the Gauss-Seidel cases end on the same state, bit for bit (the
+    # master in stretches of steps and one step a call alike)
     finals = out["q_final"]
-    assert finals["master"] == finals["fmpy"] == finals["ctypes"] == finals["c_floor"]
+    assert finals["master"] == finals["master_sampled"] == finals["fmpy"] == finals["ctypes"] == finals["c_floor"]
+    assert out["master_per_c_floor"] > 0
 
 
 @pytest.mark.slow

@@ -190,8 +190,15 @@ static int plan_step(StepPlan *self, long long k, long long t) {
         if (e->stepper) {
             int s = fmistepper_step((FmiStepper *)e->stepper, (double)t * 1e-9, (double)span * 1e-9);
             if (s && call_void(PyObject_CallFunction(e->on_stopped, "iLL", s, t, span)) < 0) goto fail;
-        } else if (call_void(PyObject_CallFunction(e->step, "LL", t, span)) < 0) {
-            goto fail;
+        } else {
+            /* (a vector call: no format string parsed, no argument tuple built, a step) */
+            if (!t_obj && !(t_obj = PyLong_FromLongLong(t))) goto fail;
+            PyObject *span_obj = PyLong_FromLongLong(span);
+            if (!span_obj) goto fail;
+            PyObject *argv[2] = {t_obj, span_obj};
+            int bad = call_void(PyObject_Vectorcall(e->step, argv, 2, NULL)) < 0;
+            Py_DECREF(span_obj);
+            if (bad) goto fail;
         }
         if (e->transmit) {
             if (Py_IS_TYPE(e->transmit, &TxNodeType)) {
