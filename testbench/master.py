@@ -7,6 +7,9 @@ act on it, and both are attached from outside.  A transport (the CAN network) ma
 passing of signals: then the master gathers no input itself; the transport's per-component
 ``receive`` runs before a component steps and its ``transmit`` after.
 
+The loops that step it (the C cycle, in stretches of steps where the hooks allow, and its
+Python twin) are testbench/loops.py's.
+
 Signals: all component outputs live in one float64 array ``values``; each component's outputs are
 one contiguous slice of it (an FMU writes them there directly).  Each component's inputs are one
 contiguous array, gathered before its step with a single ``numpy.take`` over precomputed indices.
