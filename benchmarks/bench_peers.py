@@ -6,7 +6,7 @@ q0 = 1 rad toward the PD's target 0.  Stepped by:
 
   master        testbench's Master (two FMUComponents, direct wiring, no log, no bus); its clock
                 (an observer) asks for the last step only (next_step), so the steps between run
-                in one C call (StepPlan.run: docs/decisions/0050)
+                in one C call (StepPlan.run: docs/decisions/0054)
   master_sampled  the same with the clock sampled after every step, as an observer without
                 next_step is (a Python call a step: one C call a step then)
   libcosim      libcosim through libcosimpy (PyPI), its fixed-step algorithm; integer ns steps;

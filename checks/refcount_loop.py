@@ -65,21 +65,23 @@ def equality_tests() -> list[tuple[str, Callable[[], None]]]:
     for fd in (False, True):
         tests.append((f"message fd={fd}", partial(t.test_a_c_made_message_is_an_ordinary_python_can_message, fd)))
 
+    rows: Any = importlib.import_module("test_rows")  # (the log's C paths: their tests' own file)
+
     def packer() -> None:
         with pytest.MonkeyPatch.context() as mp:
-            t.test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries(mp)
+            rows.test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries(mp)
 
     tests.append(("packer", packer))
-    for name in (
-        "test_the_c_frame_formatter_writes_the_python_formatters_json",
-        "test_rate_watch_in_c_is_its_python_twin_nan_and_zero_rates_included",
-        "test_the_c_finite_check_is_its_python_twin",
-        "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time",
-        "test_the_c_tracking_errors_and_trajectory_are_their_python_twins",
-        "test_the_c_budget_closing_is_its_python_twin",
-        "test_the_c_row_reader_reads_what_orjson_reads",
+    for module, name in (
+        (rows, "test_the_c_frame_formatter_writes_the_python_formatters_json"),
+        (t, "test_rate_watch_in_c_is_its_python_twin_nan_and_zero_rates_included"),
+        (t, "test_the_c_finite_check_is_its_python_twin"),
+        (rows, "test_json_rows_write_the_bytes_orjson_writes_a_message_at_a_time"),
+        (t, "test_the_c_tracking_errors_and_trajectory_are_their_python_twins"),
+        (t, "test_the_c_budget_closing_is_its_python_twin"),
+        (rows, "test_the_c_row_reader_reads_what_orjson_reads"),
     ):
-        tests.append((name.removeprefix("test_"), getattr(t, name)))
+        tests.append((name.removeprefix("test_"), getattr(module, name)))
     loops: Any = importlib.import_module("test_loops")
     for name in (
         "test_the_row_tap_writes_the_rows_sample_writes_multi_rate_ends_included",

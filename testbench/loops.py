@@ -19,15 +19,16 @@ the taps and the checks in C; a tap that "fires" hands its step back to its hook
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from .errors import Interrupted
 from .speedups import speedups
 
-if TYPE_CHECKING:
-    from .master import Master, RunStatus
+# (master.py imports this module: the master and its RunStatus are typed loosely here, no circle)
+Master = Any
+RunStatus = Any
 
 NEVER = 1 << 62  # a hook's next step when it needs none
 
