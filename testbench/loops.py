@@ -13,7 +13,7 @@ others (``c_tap()``: a _speedups.StepTap, e.g. the log's row of a step, a monito
 with ``use_tap(tap)``), the steps between two hooks' Python run in one call (``StepPlan.run``),
 the taps and the checks in C; a tap that "fires" hands its step back to its hook's Python
 (``sample``, or the transport's ``begin_step`` before the step).  Else one C call a step
-(docs/decisions/0054).
+(docs/decisions/0053).
 """
 
 from __future__ import annotations

@@ -222,7 +222,8 @@ def damper_fmu(tmp_path_factory) -> Path:
     return build_damper(tmp_path_factory.mktemp("damper"))
 
 
-REFERENCE_FMUS = DATA / "third_party" / "reference_fmus"  # the Modelica Reference-FMUs' sources (BSD-2-Clause, its LICENSE.txt), vendored
+# the Modelica Reference-FMUs' sources, vendored (BSD-2-Clause, its LICENSE.txt)
+REFERENCE_FMUS = DATA / "third_party" / "reference_fmus"
 _INTERFACE_ELEMENTS = {"me": "ModelExchange", "cs": "CoSimulation", "se": "ScheduledExecution"}
 
 
