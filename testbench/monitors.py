@@ -113,7 +113,7 @@ class OscillationMonitor:
                             "extrema": peaks,
                             "growth": abs(peaks[-1] / peaks[-2]),
                             "reason": f"oscillation of joint {j + 1} grows: tracking-error extrema "
-                            "{', '.join(f'{p:.3g}' for p in peaks)} rad",
+                            f"{', '.join(f'{p:.3g}' for p in peaks)} rad",
                         },
                     )
                     return
@@ -128,7 +128,7 @@ class OscillationMonitor:
                         "joint": worst + 1,
                         "error": float(e[worst]),
                         "reason": f"tracking error of joint {worst + 1} is {e[worst]:.3g} rad, beyond "
-                        "{self.max_tracking_error} rad",
+                        f"{self.max_tracking_error} rad",
                     },
                 )
 

@@ -144,7 +144,12 @@ def test_nominal_kp_with_large_ki_oscillates_is_detected_and_stopped(tmp_path, b
     r = run_cli("run", str(WEN / "unstable.yaml"), "-o", str(log), "--json")
     assert r.returncode == 0, r.stderr  # the scenario expects the stop: detecting it is its pass
     out = json.loads(r.stdout)
-    assert out["status"] == "failed" and "oscillation of joint" in out["reason"] and out["verdict"] == "pass"
+    assert (
+        out["status"] == "failed"
+        and "oscillation of joint" in out["reason"]
+        and "{" not in out["reason"]
+        and out["verdict"] == "pass"
+    )
     assert out["steps"] < 200_000  # stopped early
     (event,) = [e for e in out["events"] if e["kind"] == "instability"]
     extrema = event["detail"]["extrema"]
