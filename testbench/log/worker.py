@@ -68,6 +68,10 @@ class McapWriterProcess(McapWriter):
         except (ImportError, AttributeError, OSError):
             pass  # the default 64 KiB: a chunk's write may then wait for the child to read
         self._error: OSError | None = None
+        # The child is up before the writer is used: a real-time loop's first chunk, 1 MiB at 80 ms
+        # into a PUMA drives rehearsal, otherwise waited in the pipe for the child's imports (a
+        # step blocked for 116 ms, then 340 steps catching up).
+        self._ask(("flush",))
 
     # -- the pipe ------------------------------------------------------------------------------
     def _send(self, command: tuple, raw=b"", answered: bool = False) -> None:
