@@ -6,8 +6,9 @@ A copy of the checkout is built with ``-fsanitize=address,undefined -fno-omit-fr
 -fno-sanitize-recover=all -Werror``: the accelerator (testbench/_speedups/) and every FMU the
 project builds (fmus/, through ``$TESTBENCH_FMU_CFLAGS``).  Under them it runs:
 
-1. the C-versus-Python equality tests (tests/test_speedups.py: every C path against its twin,
-   whole runs byte for byte);
+1. the C-versus-Python equality tests (tests/test_speedups.py, test_rows.py, test_loops.py,
+   test_port.py, test_pacing.py: every C path against its twin, whole runs byte for byte, the
+   shared bus's port on real sockets);
 2. a Table I run (the analytic PD over CAN) and a CAN FD system run (the PUMA drives);
 3. the FMI calling-sequence checker on every FMU (testbench/check/sequences.py), the project's and
    the tests' model folders' (tests/data/fmus);
@@ -160,7 +161,16 @@ def main(argv: list[str] | None = None) -> int:
     if ok:
         built_fmus = [p for d in ("fmus", "objects") for p in (work / d).rglob("*.fmu")]
         results = [
-            step("the C-versus-Python equality tests", pytest("tests/test_speedups.py")),
+            step(
+                "the C-versus-Python equality tests",
+                pytest(
+                    "tests/test_speedups.py",
+                    "tests/test_rows.py",
+                    "tests/test_loops.py",
+                    "tests/test_port.py",
+                    "tests/test_pacing.py",
+                ),
+            ),
             step(
                 "a Table I run",
                 [py, "-m", "testbench", "run", "scenarios/allen2011/table1.yaml", "-o", str(work / "table1.mcap")],
