@@ -241,9 +241,6 @@ class SyncSender:
             self.commanded = True
         self.last_received = received
         self.send(t_ns)
-        # the step's frames logged in its step: the logger's batch of 50 steps' frames (600 of the
-        # PUMA drives system's, with their /can/signals rows) took 1.8 ms at once, 3.6 periods
-        self.network.frames_unchecked = True
 
     def send(self, t_ns: int) -> None:
         data, _ = self.encode([t_ns * 1e-9], self.counter)
@@ -353,6 +350,9 @@ def run_hil(
         if loaded.shorthand:  # every output a DBC signal carries, for whatever controller is on the bus
             config.publish = ["*"]
         network = CanNetwork(config, db)
+        # a paced step's frames logged in its step: the logger's batch of 50 steps' frames (600 of
+        # the PUMA drives system's, with their /can/signals rows) took 1.8 ms at once, 3.6 periods
+        network.frames_each_step = True
         master, monitor, _ = build_master(loaded, network=network, remote=remote)
         if loaded.shorthand:
             master.by_name["plant"].track_inertia = True  # a controller node may read m

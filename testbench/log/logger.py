@@ -270,7 +270,7 @@ class McapLogger:
 
     def _sample(self, t_ns: int) -> None:
         net = self._network
-        if net is not None and net.frames_unchecked:
+        if net is not None and (net.frames_unchecked or net.frames_each_step):
             self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
         self._last_t = t_ns
         if self._tapped:  # (the row written by the tap: this step's and those before since the last)
