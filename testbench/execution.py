@@ -20,6 +20,7 @@ from .build import build_master, fmu_components
 from .components.fmu import sha256_of
 from .components.plant import PlantComponent
 from .log.logger import McapLogger
+from .log.rows import BATCH_STEPS
 from .log.target import check_output
 from .master import Master, RunStatus
 from .metrics import TargetErrors, TrackingMonitor, target_errors
@@ -297,6 +298,8 @@ def run_logger(
     background: bool | str = False,
     info: dict | None = None,
     sign=None,
+    batch_steps: int = BATCH_STEPS,
+    warm: bool = False,
 ) -> McapLogger:
     """The run's log: the arm's joint state first (an FMU arm's too: its q, v and torque), every
     other plant's, every FMU's I/O, Foxglove's topics for a Pinocchio arm as the scenario asks."""
@@ -320,6 +323,8 @@ def run_logger(
         io=fmu_components(master),
         background=background,
         sign=sign,
+        batch_steps=batch_steps,
+        warm=warm,
     )
 
 

@@ -15,6 +15,7 @@ how well this machine holds deadlines is benchmarks/bench_hil.py's."""
 from __future__ import annotations
 
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -533,3 +534,19 @@ def test_the_first_step_is_the_warm_up_off_the_clock(built_fmus, short, tmp_path
     misses = [m for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
     assert not any(m["detail"]["step"] == 0 for m in misses), misses
     assert json.loads(r.stdout)["steps"] == 500
+
+
+def test_realtime_pins_the_plant_loop_to_the_last_cpu_and_alone_it_pins_nothing():
+    """rehearse --realtime without --cpu: the plant loop on the last CPU this process may use (the
+    nodes kept off it); on one CPU, nowhere.  Run in child processes whose affinity is set."""
+    script = (
+        "import os, sys; os.sched_setaffinity(0, set(map(int, sys.argv[1].split(','))));"
+        "from testbench.hil.rehearse import default_loop_cpu; print(default_loop_cpu())"
+    )
+    cpus = sorted(os.sched_getaffinity(0))
+    cases = {str(cpus[0]): "None"}
+    if len(cpus) > 1:
+        cases[",".join(map(str, cpus))] = str(cpus[-1])
+    for given, expected in cases.items():
+        out = subprocess.run([sys.executable, "-c", script, given], capture_output=True, text=True, check=True)
+        assert out.stdout.strip() == expected, (given, out.stderr)

@@ -108,3 +108,33 @@ def test_a_parent_killed_outright_leaves_what_it_handed_over(tmp_path):
             if isinstance(record, Message):
                 seen.append(record.log_time)
     assert seen == list(range(300))
+
+
+def test_a_chunk_goes_down_a_slice_a_tick_and_the_file_is_the_same(tmp_path):
+    """A finished chunk is queued, not written at once: each tick (a step of the loop) hands down
+    at most a slice of it; flush and finish write the rest; the file is the writer's, byte for
+    byte, with the message indexes handed over raw behind each chunk."""
+    from testbench.log.worker import _SLICE_BYTES
+
+    def fill(w, ticks: list[int] | None) -> None:
+        w.start("", "testbench test")
+        sid = w.register_schema("Thing", "jsonschema", b'{"type":"object"}')
+        chans = [w.register_channel(f"/c{c}", "json", sid) for c in range(3)]
+        payload = b'{"x":"' + b"y" * 200 + b'"}'
+        for i in range(20_000):  # about 5 MiB: five 1 MiB chunks
+            w.add_message(chans[i % 3], 1_000 * i, payload, 1_000 * i)
+            if ticks is not None:
+                before = w._queued
+                w.tick()
+                ticks.append(before - w._queued)
+        w.finish()
+
+    here, there = tmp_path / "here.mcap", tmp_path / "there.mcap"
+    with open(here, "wb") as f:
+        fill(McapWriter(f), None)
+    handed: list[int] = []
+    with open(there, "wb") as f:
+        fill(McapWriterProcess(f), handed)
+    assert max(handed) <= _SLICE_BYTES  # never more than a slice a tick ...
+    assert sum(1 for n in handed if n > 0) >= 4 * (1 << 20) // _SLICE_BYTES  # ... and chunks went that way
+    assert there.read_bytes() == here.read_bytes()

@@ -267,3 +267,17 @@ def test_sleep_until_wakes_at_its_absolute_deadline_in_c_and_in_python(c, monkey
     if c:
         with pytest.raises(ValueError):
             sp.speedups.sleep_until(-1)
+
+
+def test_a_steps_cpu_time_is_the_threads_clock_not_a_stale_schedstat():
+    """A step that runs without sleeping is charged all its CPU time: /proc's schedstat brings the
+    running thread's figure up to date at a tick or a switch only, and such a step (late, on a
+    CPU of its own) read 0 us and was called blocked."""
+    account = pacing.StepAccount()
+    start = time.thread_time_ns()
+    while time.thread_time_ns() - start < 3_000_000:  # 3 ms of this thread's CPU, no sleep
+        pass
+    cpu, _, _, _ = account.step()
+    spent = time.thread_time_ns() - start
+    account.close()
+    assert 3_000_000 <= cpu <= spent + 200_000

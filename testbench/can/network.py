@@ -75,8 +75,6 @@ class CanNetwork(NetworkRoutes):
         self._opened = False
         self._known_ids = {m.frame_id for m in self.db.messages}
         self.frames_unchecked = False  # frames holds one whose ID may be unknown (see take_frames)
-        # the logger takes the frames every step (a paced run: a batch of 50 steps' frames at once is a stall)
-        self.frames_each_step = False
         self.direct: set[str] = set()  # the inputs wired directly (can.direct), known at bind
         self.remote: Any = None  # system.RemoteSide: the components on the other side of a real bus
         self.io_frames: set[int] = set()  # IDs of the rig's I/O frames (iolink.py): not CAN traffic

@@ -387,10 +387,15 @@ def make_parser() -> argparse.ArgumentParser:
                 "--transport",
                 choices=["udp", "remote"],
                 default="udp",
-                help="between the plant and the node on 127.0.0.1: udp (a datagram a frame, no server; "
-                "default) or remote (python-can-remote's WebSocket server)",
+                help="between the plant and the node on 127.0.0.1: udp (a step's frames one datagram a peer, "
+                "no server; default) or remote (python-can-remote's WebSocket server)",
             )
-        h.add_argument("--cpu", type=int, metavar="N", help="pin the loop to CPU N where permitted")
+        h.add_argument(
+            "--cpu",
+            type=int,
+            metavar="N",
+            help="pin the loop to CPU N where permitted (rehearse --realtime: default the last CPU, the nodes off it)",
+        )
         h.add_argument(
             "--realtime", action="store_true", help="ask for SCHED_FIFO where permitted (the node too, with rehearse)"
         )

@@ -176,6 +176,13 @@ class PaceToWallClock:
             )
 
 
+# A paced run's log takes each step's messages and frames in that step: in batches of 50 steps the
+# PUMA drives system's (600 frames with their /can/signals rows, the rows of eight topics) took
+# 1.8 ms at once, and in batches of 5 it missed 127-593 deadlines of 10,000 where a batch a step
+# missed 29-85 (--realtime, 2 vCPUs): a batch a step costs 30 us more a step, but never a period.
+PACED_BATCH_STEPS = 1
+
+
 class SyncSender:
     """Observer: after every step (and after initialization) sends SYNC with the simulated time
     of the sensor frames just sent, and counts the steps no new command arrived in."""
@@ -219,13 +226,21 @@ class SyncSender:
         shared = self.network.shared
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
         carried = shared.bits
+        # the warm-up step (step 0, off the clock) counts no load either: the nodes' joining frames
+        # (sent every 20 ms until each heard what it waits for) that came after the last wait's
+        # pump arrive in it, 14 steps' worth, and were 10 "overloaded" steps in every rehearsal
+        warm_up = t_ns - self.master.t0_ns <= self.master.h_ns
         for bus, (window, total) in self.windows.items():
             now = carried[bus]
             bits = now - self.seen[bus]
             self.seen[bus] = now
+            if warm_up:
+                continue
             window.append(bits)
             total[0] += bits - (window.popleft() if len(window) > self.WINDOW else 0)
-            capacity = self.bitrate * self.master.h_ns * 1e-9 * len(window)
+            # (over the whole window from the start too: a run's first steps judged over one or two
+            # steps' capacity called a burst the window carries an overload)
+            capacity = self.bitrate * self.master.h_ns * 1e-9 * self.WINDOW
             if total[0] > capacity:
                 self.overloads += 1
                 self.network.error_key(
@@ -350,9 +365,6 @@ def run_hil(
         if loaded.shorthand:  # every output a DBC signal carries, for whatever controller is on the bus
             config.publish = ["*"]
         network = CanNetwork(config, db)
-        # a paced step's frames logged in its step: the logger's batch of 50 steps' frames (600 of
-        # the PUMA drives system's, with their /can/signals rows) took 1.8 ms at once, 3.6 periods
-        network.frames_each_step = True
         master, monitor, _ = build_master(loaded, network=network, remote=remote)
         if loaded.shorthand:
             master.by_name["plant"].track_inertia = True  # a controller node may read m
@@ -383,7 +395,16 @@ def run_hil(
 
             master.observers.append(
                 run_logger(
-                    loaded, master, monitor, log_path, live=live, background="process", info=info, metrics=metrics
+                    loaded,
+                    master,
+                    monitor,
+                    log_path,
+                    live=live,
+                    background="process",
+                    info=info,
+                    metrics=metrics,
+                    batch_steps=PACED_BATCH_STEPS,
+                    warm=True,
                 )
             )
 

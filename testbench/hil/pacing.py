@@ -61,8 +61,8 @@ class _Histogram:
 
 class StepAccount:
     """What the loop thread did between two step starts, measured, to say why a step was late:
-    its run delay (runnable but not running: /proc/thread-self/schedstat), its CPU time, its
-    page faults (getrusage RUSAGE_THREAD), and the previous step's own compute time.  The
+    its run delay (runnable but not running: /proc/thread-self/schedstat), its CPU time (the
+    thread's clock), its page faults (getrusage RUSAGE_THREAD), and the previous step's own compute time.  The
     time it was neither running nor waiting for a CPU it was blocked: its sleep overshooting, or
     waiting for the GIL another thread of ours held (``gil_held_us`` counts what the log writer's
     thread says it held: testbench/log/writer.py records its GIL-holding spans)."""
@@ -79,15 +79,18 @@ class StepAccount:
         self.last = self._read()
 
     def _read(self) -> tuple[int, int, int, int]:
-        exec_ns = delay_ns = 0
+        delay_ns = 0
         if self._fd is not None:
             try:
-                fields = os.pread(self._fd, 128, 0).split()
-                exec_ns, delay_ns = int(fields[0]), int(fields[1])
+                delay_ns = int(os.pread(self._fd, 128, 0).split()[1])
             except (OSError, ValueError, IndexError):
                 pass
+        # the CPU time from the thread's clock, not schedstat's first field: that one is brought up
+        # to date when the thread is switched out or at a tick only, so a step that ran late, with
+        # no sleep and no tick in it (under SCHED_FIFO, on a CPU of its own), read 0 us of CPU
+        # and its overrun was called "blocked"
         ru = self._resource.getrusage(self._resource.RUSAGE_THREAD)
-        return exec_ns, delay_ns, ru.ru_minflt, ru.ru_majflt
+        return time.thread_time_ns(), delay_ns, ru.ru_minflt, ru.ru_majflt
 
     def step(self) -> tuple[int, int, int, int]:
         """(cpu ns, run delay ns, minor faults, major faults) since the last call."""

@@ -252,6 +252,19 @@ class NodeProcess:
         return self.proc.returncode
 
 
+def default_loop_cpu() -> int | None:
+    """With --realtime and no --cpu, the CPU the plant loop is pinned to: the last one this process
+    may run on, the nodes kept off it (_keep_off); None on a single CPU.  Under SCHED_FIFO a node
+    at the loop's priority that runs on the loop's CPU when its deadline comes holds that CPU
+    until it blocks: measured on 2 vCPUs, the PUMA drives rehearsal missed 776-1,109 deadlines of
+    10,000 unpinned and 182-413 with the loop on a CPU of its own."""
+    try:
+        cpus = sorted(os.sched_getaffinity(0))
+    except (OSError, AttributeError):
+        return None
+    return cpus[-1] if len(cpus) > 1 else None
+
+
 def _keep_off(cpu: int | None, realtime: bool, nodes: list[int], servers: list[int]) -> None:
     """The nodes and the transport server off the plant loop's CPU (with --cpu), and with
     --realtime the server at a real-time priority below the loop's, where permitted (the nodes
@@ -344,8 +357,9 @@ def rehearse(
 ):
     """remote: the --remote items (remote_groups: node processes and their components; default the
     scenario's); realtime: SCHED_FIFO for the hil loop and the nodes, where permitted; cpu: pin the
-    hil loop; transport: ``udp`` (a step's frames a datagram, straight to every other process) or
-    ``remote`` (python-can-remote: a WebSocket server process relaying every frame)."""
+    hil loop (with realtime, default: default_loop_cpu()), the nodes off it; transport: ``udp``
+    (a step's frames a datagram, straight to every other process) or ``remote``
+    (python-can-remote: a WebSocket server process relaying every frame)."""
     from .groups import remote_groups
     from .hil import run_hil
 
@@ -354,6 +368,8 @@ def rehearse(
     if transport not in TRANSPORTS:
         raise BadInput(f"--transport {transport}: expected one of {', '.join(TRANSPORTS)}")
     groups = remote_groups(loaded, remote)
+    if realtime and cpu is None:
+        cpu = default_loop_cpu()
     trip = _secoc_trip(loaded)  # (taken once, before any node process starts, and handed to them)
     names = ["controller" if g == ("controller",) else "+".join(g) for g in groups]
     with UdpMesh(len(groups)) if transport == "udp" else RemoteServer() as server:

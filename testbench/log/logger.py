@@ -50,8 +50,18 @@ class McapLogger:
         plants: list[str] | None = None,
         io: list | None = None,
         sign=None,
+        batch_steps: int = BATCH_STEPS,
+        warm: bool = False,
     ) -> None:
         self.path = Path(path)
+        # steps whose per-step messages and frames go to the chunk together (a paced run: fewer,
+        # so that no step takes a batch's cost at once)
+        self.batch_steps = batch_steps
+        # warm: the first step's messages are a batch of their own (a paced run's step 0 is its
+        # warm-up, off the clock: a batch's first writing, the decoders' and templates' first
+        # use, took 10 ms, and at step 4 or 49 it was a stall)
+        self.warm = warm
+        self._warmed = False
         self.sign = sign  # an Ed25519 private key: the log ends with its signature (log/signing.py)
         self.writing = partial_path(self.path)  # where the log is until finished
         self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
@@ -177,7 +187,7 @@ class McapLogger:
                 (rate, self._channels[topic], topic, {"t": 0.0, "u": c.input_buffer, "y": c.output_buffer}, [])
             )
         # with the C hot path, the same messages batched as rows (JsonRows); else one dump a message
-        self._rows = JsonRows(w, master.h_ns, master.t0_ns, BATCH_STEPS) if speedups is not None else None
+        self._rows = JsonRows(w, master.h_ns, master.t0_ns, self.batch_steps) if speedups is not None else None
         if self._rows is not None:
             for rate, channel, topic, msg, _ in self._per_step:
                 self._rows.add(msg, "end", rate, True, channel, self._counter(topic))
@@ -253,7 +263,7 @@ class McapLogger:
         """The first master step from k on whose sample writes (a run of stretches): the batch's
         last step, the viewer topics' next, a target row's (TargetMonitor.next_step)."""
         assert self._rows is not None  # (asked of a tapped logger only)
-        due = min(k + BATCH_STEPS - self._rows.rows - 1, self._viz.next_step(k))
+        due = min(k + self.batch_steps - self._rows.rows - 1, self._viz.next_step(k))
         if self.monitor is not None:
             due = min(due, self.monitor.next_step(k) if hasattr(self.monitor, "next_step") else k)
         return max(k, due)
@@ -270,7 +280,7 @@ class McapLogger:
 
     def _sample(self, t_ns: int) -> None:
         net = self._network
-        if net is not None and (net.frames_unchecked or net.frames_each_step):
+        if net is not None and net.frames_unchecked:
             self._write_frames()  # frames from outside the nodes: their IDs are checked in their step
         self._last_t = t_ns
         if self._tapped:  # (the row written by the tap: this step's and those before since the last)
@@ -282,10 +292,12 @@ class McapLogger:
             self._dump_per_step(t_ns)
         self._viz.sample(t_ns, t_ns - self._h_ns if t_ns > self._t0_ns else None)
         self._since_batch += 1
-        if self._since_batch >= BATCH_STEPS:
+        if self._since_batch >= self.batch_steps or (self.warm and not self._warmed):
+            self._warmed = True
             self._write_batches()
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
             self._write_targets()
+        self._writer.tick()
 
     def _dump_per_step(self, t_ns: int) -> None:
         """The per-step messages, one orjson dump each (JsonRows's twin)."""

@@ -8,13 +8,16 @@ finished chunk goes, raw, down a pipe to a child process (``python -m testbench.
 that owns the file: it compresses, writes the chunk and its indexes, and at the end the summary,
 with the same McapWriter code, so the file is the same one byte for byte.
 
-The pipe carries frames ``<Q meta length><Q raw length>`` + a pickled command + the raw chunk
-bytes.  Commands: start, schema, channel, metadata, chunk, flush (answered), finish (answered).
-The child answers on its stdout: ``ok`` or ``error errno strerror`` (a full disk), which the
-parent raises as OSError at its next call.  If the parent dies, the child sees the end of the
-pipe, writes every chunk it was given and exits without the summary: the log reads with
-``verify --partial``, as any log cut short.  The child runs at normal priority, off the CPUs the
-parent is pinned to, whatever the parent's real-time settings.
+The commands are queued and go down the pipe (non-blocking) 64 KiB a step (``tick``), so that
+a finished chunk costs the loop a slice in each of the steps after it, not half a millisecond
+in one; flush and finish write the whole queue first.  The pipe carries frames ``<Q meta
+length><Q raw length>`` + a pickled command + the raw bytes (a chunk's: the chunk, then its
+message indexes).  Commands: start, schema, channel, metadata, chunk, flush (answered), finish
+(answered).  The child answers on its stdout: ``ok`` or ``error errno strerror`` (a full disk),
+which the parent raises as OSError at its next call.  If the parent dies, the child sees the
+end of the pipe, writes every chunk it was given and exits without the summary: the log reads
+with ``verify --partial``, as any log cut short.  The child runs at SCHED_BATCH, nice 19, off the
+CPUs the parent is pinned to, whatever the parent's real-time settings.
 """
 
 from __future__ import annotations
@@ -26,11 +29,14 @@ import signal
 import struct
 import subprocess
 import sys
+from collections import deque
 
 from .writer import McapWriter
 
 _FRAME = struct.Struct("<QQ")
 _PIPE_BYTES = 1 << 20  # a chunk or more in flight without the loop's write blocking
+_SLICE_BYTES = 64 << 10  # of the queue written a call (about 35 us)
+_OUTBOX_BYTES = 16 << 20  # queued beyond this (ticks too few, or a child far behind), the writer waits
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
@@ -68,36 +74,70 @@ class McapWriterProcess(McapWriter):
         except (ImportError, AttributeError, OSError):
             pass  # the default 64 KiB: a chunk's write may then wait for the child to read
         self._error: OSError | None = None
+        # what is queued for the pipe, written in slices (_hand_down) by the calls that follow
+        self._outbox: deque[memoryview] = deque()
+        self._queued = 0
+        os.set_blocking(self._pipe, False)
         # The child is up before the writer is used: a real-time loop's first chunk, 1 MiB at 80 ms
         # into a PUMA drives rehearsal, otherwise waited in the pipe for the child's imports (a
         # step blocked for 116 ms, then 340 steps catching up).
         self._ask(("flush",))
 
     # -- the pipe ------------------------------------------------------------------------------
-    def _send(self, command: tuple, raw=b"", answered: bool = False) -> None:
-        """answered: the child answers this command (the caller reads the answer)."""
+    def _send(self, command: tuple, raw=(), answered: bool = False) -> None:
+        """Queue a command (and its raw bytes: buffers, sent one after the other, uncopied) for
+        the child; answered: the child answers it (the caller reads the answer), so everything
+        queued is written first."""
         self._raise_error()
         meta = pickle.dumps(command, protocol=5)
-        parts = [_FRAME.pack(len(meta), len(raw)), meta, raw]
-        # a signal's handler (Ctrl-C, SIGTERM) must not cut a frame in two: held until it is written
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        try:
-            views = [memoryview(p) for p in parts if len(p)]
-            while views:
-                n = os.writev(self._pipe, views)
-                while views and n >= len(views[0]):
-                    n -= len(views[0])
-                    views.pop(0)
-                if n:
-                    views[0] = views[0][n:]
-        except BrokenPipeError:
-            self._fail(OSError(f"the log's writer process ended (exit {self._proc.poll()})"))
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+        for part in (_FRAME.pack(len(meta), sum(len(r) for r in raw)), meta, *raw):
+            if len(part):
+                self._outbox.append(memoryview(part))
+                self._queued += len(part)
+        if answered or self._queued > _OUTBOX_BYTES:
+            self._drain()
         # an error said since the last command (not for a command the child answers: its answer,
         # which may be there already, is the caller's to read)
         if not answered and select.select([self._answers], [], [], 0)[0]:
             self._read_answer()
+
+    def tick(self) -> None:
+        """A step of the loop went by (the logger calls this once a step): a slice of the queue
+        goes down the pipe, so that a chunk goes in slices over the steps that follow it. (1 MiB
+        written at once into the pipe took 0.56 ms, a whole step of a 0.5 ms rehearsal, 17 times
+        a second.)"""
+        if self._outbox:
+            self._hand_down()
+
+    def _hand_down(self, budget: int = _SLICE_BYTES) -> None:
+        """Write at most ``budget`` bytes of the queue to the pipe, without waiting."""
+        box = self._outbox
+        # a signal's handler (Ctrl-C, SIGTERM) must not run between a write and its bookkeeping:
+        # the bytes the child gets would no longer be the queue's
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        try:
+            while box and budget > 0:
+                view = box[0]
+                n = os.write(self._pipe, view[:budget])
+                budget -= n
+                self._queued -= n
+                if n == len(view):
+                    box.popleft()
+                else:
+                    box[0] = view[n:]
+        except BlockingIOError:
+            pass  # the pipe is full: the child is behind; the rest goes at a later call
+        except BrokenPipeError:
+            self._fail(OSError(f"the log's writer process ended (exit {self._proc.poll()})"))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+    def _drain(self) -> None:
+        """Write the whole queue, waiting for the pipe where it is full."""
+        while self._outbox:
+            self._hand_down(1 << 62)
+            if self._outbox:
+                select.select([], [self._pipe], [])
 
     def _read_answer(self) -> None:
         line = self._stdout.readline().decode()
@@ -148,8 +188,10 @@ class McapWriterProcess(McapWriter):
     def _finish_chunk(self) -> None:
         if not self._buf:
             return
-        index = {cid: bytes(entries) for cid, entries in self._index.items()}
-        self._send(("chunk", index, self._chunk_start or 0, self._chunk_end), self._buf)
+        # the message indexes go raw after the chunk, uncopied (pickled, a chunk's took 0.18 ms)
+        index = list(self._index.items())
+        lengths = [(cid, len(entries)) for cid, entries in index]
+        self._send(("chunk", lengths, self._chunk_start or 0, self._chunk_end), [self._buf, *(e for _, e in index)])
         self._reset_chunk()
 
     def flush(self) -> None:
@@ -178,9 +220,14 @@ def _read_exactly(fd: int, n: int) -> bytes | None:
 
 
 def _leave_the_loop_alone() -> None:
-    """Normal priority, and off the CPUs the parent was pinned to (if it was pinned)."""
+    """Whatever the parent's real-time settings: SCHED_BATCH at nice 19, a priority any process
+    may take (its wake-ups do not preempt a loop's process, and it runs on what the loops leave:
+    at normal priority, a 1 MiB chunk's compression, 2-3 ms, took a CPU from three loops on
+    two), and off the CPUs the parent was pinned to (if it was pinned).  Not SCHED_IDLE: on a
+    busy machine that starves it, and the queue it is handed then fills."""
     try:
-        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        os.sched_setscheduler(0, os.SCHED_BATCH, os.sched_param(0))
+        os.nice(19)
     except (OSError, AttributeError):
         pass
     try:
@@ -230,8 +277,13 @@ def main(argv: list[str]) -> int:
             elif kind == "metadata":
                 w.add_metadata(*command[1:])
             elif kind == "chunk":
-                _, index, start, end = command
-                w._write_chunk(raw, index, start, end)
+                _, lengths, start, end = command
+                at = len(raw) - sum(n for _, n in lengths)
+                chunk, index = raw[:at], {}
+                for cid, n in lengths:
+                    index[cid] = raw[at : at + n]
+                    at += n
+                w._write_chunk(chunk, index, start, end)
             elif kind == "flush":
                 out.flush()
                 answer("ok")

@@ -323,6 +323,9 @@ class McapWriter:
             spans.append((a, clock()))
         self._out.flush()  # to the OS: a writer killed now loses no finished chunk
 
+    def tick(self) -> None:
+        """A step of the loop went by (the writer process hands its queue down a slice a step)."""
+
     def flush(self) -> None:
         """Finish the chunk in progress and push everything to the stream."""
         self._finish_chunk()

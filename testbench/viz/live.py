@@ -90,6 +90,9 @@ class _Tee:
     def add_metadata(self, name: str, data: dict) -> None:
         self.writer.add_metadata(name, data)
 
+    def tick(self) -> None:
+        self.writer.tick()
+
     def flush(self) -> None:
         self.writer.flush()
 
