@@ -158,6 +158,97 @@ def test_puma_tf_composes_to_pinocchios_forward_kinematics(puma_log):
     assert len(robot.entities) == 6
 
 
+SPECIAL = [0.0, -0.0, 1.0, -2.5e-300, 5e-324, 1e308, math.inf, -math.inf, math.nan, 0.1 + 0.2]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_tf_and_joint_states_by_hand_are_the_sdks_bytes(seed):
+    """viz/wire.py's FrameTransforms and JointStates are the bytes the SDK's encoder makes: zeros
+    (both signs) left out, NaN and infinities written, long and empty frame names, a time of
+    whole seconds, of none and of many."""
+    import foxglove.messages as fm
+
+    from testbench.viz import wire
+
+    rng = np.random.default_rng(seed)
+    values = SPECIAL + list(rng.normal(0, 3, 40)) + [float(x) for x in rng.integers(-3, 3, 10)]
+    for t_ns in (0, 999_999_999, 1_000_000_000, 7_250_000_000, 4_000_000_000_123):
+        names = [("world", "shoulder"), ("", "a" * 150), ("link_é", "")]
+        nums = [float(rng.choice(values)) for _ in range(7 * len(names) + 3 * len(names))]
+        s, ns = divmod(t_ns, 1_000_000_000)
+        stamp = fm.Timestamp(sec=s, nsec=ns)
+        sdk_tf = fm.FrameTransforms(
+            transforms=[
+                fm.FrameTransform(
+                    timestamp=stamp,
+                    parent_frame_id=p,
+                    child_frame_id=c,
+                    translation=fm.Vector3(x=nums[7 * i], y=nums[7 * i + 1], z=nums[7 * i + 2]),
+                    rotation=fm.Quaternion(x=nums[7 * i + 3], y=nums[7 * i + 4], z=nums[7 * i + 5], w=nums[7 * i + 6]),
+                )
+                for i, (p, c) in enumerate(names)
+            ]
+        ).encode()
+        head = wire.field(1, wire.timestamp(t_ns))
+        mine_tf = b"".join(
+            wire.frame_transform(head, wire.string(2, p) + wire.string(3, c), *nums[7 * i : 7 * i + 7])
+            for i, (p, c) in enumerate(names)
+        )
+        assert mine_tf == bytes(sdk_tf)
+        js = nums[7 * len(names) :]
+        sdk_js = fm.JointStates(
+            timestamp=stamp,
+            joints=[
+                fm.JointState(name=c, position=js[3 * i], velocity=js[3 * i + 1], effort=js[3 * i + 2])
+                for i, (_, c) in enumerate(names)
+            ],
+        ).encode()
+        mine_js = head + b"".join(
+            wire.joint_state(wire.string(1, c), js[3 * i], js[3 * i + 1], js[3 * i + 2])
+            for i, (_, c) in enumerate(names)
+        )
+        assert mine_js == bytes(sdk_js)
+
+
+@pytest.mark.parametrize("slack", ["ample", "none"])
+def test_a_paced_runs_viewer_topics_drawn_in_its_slack_are_its_steps_own(tmp_path, built_fmus, slack):
+    """A paced run draws /tf, /joint_states and /robot in the slack before its deadlines
+    (McapLogger.defer, idle): the same messages at the same log times as drawn in their steps,
+    whether the slack fits every one (ample) or none (the queue fills to LATER_MAX, the oldest
+    goes whatever the time, the log's end draws the rest)."""
+    import time
+
+    from testbench.build import build_master
+    from testbench.execution import run_logger
+
+    loaded = scenario.load(PUMA, ["duration=1.6", "targets=[]", "expect={}"])
+
+    class Slack:  # (PaceToWallClock's call, without its clock)
+        def __init__(self, logger) -> None:
+            self.logger = logger
+
+        def attach(self, master) -> None:
+            pass
+
+        def before_step(self, t_ns: int, h_ns: int) -> None:
+            until = time.perf_counter_ns() + 10**12 if slack == "ample" else 0
+            self.logger.idle(until, time.perf_counter_ns)
+
+    def log(path, deferred: bool):
+        master, monitor, _ = build_master(loaded)
+        logger = run_logger(loaded, master, monitor, path)
+        if deferred:
+            logger.defer()
+            master.manipulators.append(Slack(logger))
+        master.observers.append(logger)
+        assert master.run(loaded.n_steps).status == "ok"
+        return read(path)[0]
+
+    inline, later = log(tmp_path / "inline.mcap", False), log(tmp_path / "later.mcap", True)
+    for topic, least in (("/tf", 90), ("/joint_states", 90), ("/robot", 2)):
+        assert len(inline[topic]) >= least and later[topic] == inline[topic], topic
+
+
 def test_named_signals_are_the_controller_io_by_port_name(table1_log):
     msgs, _ = read(table1_log)
     io = {t: json.loads(d) for t, d in msgs["/controller/io"]}

@@ -116,7 +116,7 @@ def test_a_chunk_goes_down_a_slice_a_tick_and_the_file_is_the_same(tmp_path):
     byte, with the message indexes handed over raw behind each chunk."""
     from testbench.log.worker import _SLICE_BYTES
 
-    def fill(w, ticks: list[int] | None) -> None:
+    def fill(w, ticks: list[tuple[int, int]] | None) -> None:
         w.start("", "testbench test")
         sid = w.register_schema("Thing", "jsonschema", b'{"type":"object"}')
         chans = [w.register_channel(f"/c{c}", "json", sid) for c in range(3)]
@@ -126,15 +126,15 @@ def test_a_chunk_goes_down_a_slice_a_tick_and_the_file_is_the_same(tmp_path):
             if ticks is not None:
                 before = w._queued
                 w.tick()
-                ticks.append(before - w._queued)
+                ticks.append((before, before - w._queued))
         w.finish()
 
     here, there = tmp_path / "here.mcap", tmp_path / "there.mcap"
     with open(here, "wb") as f:
         fill(McapWriter(f), None)
-    handed: list[int] = []
+    handed: list[tuple[int, int]] = []
     with open(there, "wb") as f:
         fill(McapWriterProcess(f), handed)
-    assert max(handed) <= _SLICE_BYTES  # never more than a slice a tick ...
-    assert sum(1 for n in handed if n > 0) >= 4 * (1 << 20) // _SLICE_BYTES  # ... and chunks went that way
+    assert max(queued for queued, _ in handed) >= 1 << 20  # a whole chunk waited for the ticks ...
+    assert max(n for _, n in handed) <= _SLICE_BYTES  # ... which hand down a slice at most
     assert there.read_bytes() == here.read_bytes()

@@ -72,6 +72,9 @@ class HilResult:
         }
 
 
+IDLE_MARGIN_NS = 50_000  # what the slack's work leaves free before a deadline
+
+
 class PaceToWallClock:
     """Manipulator: each step waits for its absolute deadline; a late start is a deadline_miss event.
 
@@ -93,6 +96,9 @@ class PaceToWallClock:
         self.startup_s = startup_s
         self.remote_ids = remote_ids or {}  # remote component -> the IDs it sends
         self.misses = 0
+        # idle(until_ns, clock) each: work that may wait for the time left before a deadline
+        # (the log's viewer topics and its queue for the writer process: McapLogger.idle)
+        self.idlers: list = []
 
     def attach(self, master) -> None:
         self.master = master
@@ -161,6 +167,11 @@ class PaceToWallClock:
             return
         if k == 1:
             self.pacer.start(first_step=1)
+        elif self.idlers:  # the slack before this step's deadline, less a margin for its wake-up
+            until = self.pacer.t0_ns + k * self.pacer.period_ns - IDLE_MARGIN_NS
+            clock = self.pacer.machine.now_ns
+            for idle in self.idlers:
+                idle(until, clock)
         late = self.pacer.wait(k)
         if late > self.pacer.miss_ns:
             self.misses += 1
@@ -393,20 +404,21 @@ def run_hil(
             def metrics() -> dict:
                 return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts}
 
-            master.observers.append(
-                run_logger(
-                    loaded,
-                    master,
-                    monitor,
-                    log_path,
-                    live=live,
-                    background="process",
-                    info=info,
-                    metrics=metrics,
-                    batch_steps=PACED_BATCH_STEPS,
-                    warm=True,
-                )
+            logger = run_logger(
+                loaded,
+                master,
+                monitor,
+                log_path,
+                live=live,
+                background="process",
+                info=info,
+                metrics=metrics,
+                batch_steps=PACED_BATCH_STEPS,
+                warm=True,
             )
+            logger.defer()  # (its viewer topics and its queue in the slack before each deadline)
+            pace.idlers.append(logger.idle)
+            master.observers.append(logger)
 
         applied = pacing.realtime(cpu, priority)
         try:

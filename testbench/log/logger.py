@@ -17,6 +17,8 @@ from .rows import BATCH_STEPS, CHUNK_DURATION_NS, NUMPY_OPTION, JsonRows, dumps,
 from .target import partial_path, partials_of
 from .writer import McapWriter
 
+TICK_NS = 80_000  # what a slice of the queue for the writer process may take (64 KiB: 35-60 us)
+
 
 def _alive(pid: int) -> bool:
     try:
@@ -62,6 +64,7 @@ class McapLogger:
         # use, took 10 ms, and at step 4 or 49 it was a stall)
         self.warm = warm
         self._warmed = False
+        self._paced = False  # (defer)
         self.sign = sign  # an Ed25519 private key: the log ends with its signature (log/signing.py)
         self.writing = partial_path(self.path)  # where the log is until finished
         self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
@@ -213,6 +216,8 @@ class McapLogger:
                 rows=self._rows,
             )
         )
+        if self._paced and self.live is None:  # (a viewer watching live sees each topic in its step)
+            self._viz.defer()
         # (--live --wait: the viewer subscribes to the channels just advertised, every one of them,
         # the Foxglove topics' too, so that it sees each topic's first message)
         if self.live is not None:
@@ -297,7 +302,8 @@ class McapLogger:
             self._write_batches()
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
             self._write_targets()
-        self._writer.tick()
+        if not self._paced:
+            self._writer.tick()
 
     def _dump_per_step(self, t_ns: int) -> None:
         """The per-step messages, one orjson dump each (JsonRows's twin)."""
@@ -347,6 +353,23 @@ class McapLogger:
                 batch.clear()
         self._viz.flush(self._last_t)
 
+    def defer(self) -> None:
+        """A paced run: the viewer's topics are drawn, and the log's queue handed to the writer
+        process, in the loop's slack (``idle``) instead of in the steps."""
+        self._paced = True
+
+    def idle(self, until_ns: int, clock) -> None:
+        """The paced loop's time before its next deadline (until_ns, of clock's): the viewer's
+        deferred topics that fit, then a slice of the queue if it fits too (TICK_NS)."""
+        if self._file is None or self._viz is None:
+            return
+        try:
+            self._viz.idle(until_ns, clock)
+            if clock() + TICK_NS <= until_ns:
+                self._writer.tick()
+        except OSError as e:
+            self._failed(e)
+
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         if self._file is None:
             return
@@ -373,6 +396,7 @@ class McapLogger:
             self._failed(e)
 
     def _finish(self, status) -> None:
+        self._viz.drain()  # (a paced run's topics the slack left)
         if self._tapped:  # (the steps after the last sample are in the rows: the run's end is theirs)
             self._last_t = status.t_end_ns
         self._write_batches()

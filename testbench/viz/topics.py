@@ -29,10 +29,13 @@ from __future__ import annotations
 
 import json
 import math
+from collections import deque
 from typing import Any, ClassVar
 
 import numpy as np
 import orjson
+
+from . import wire
 
 LEVELS = {  # foxglove.LogLevel: 1 debug, 2 info, 3 warning, 4 error, 5 fatal
     "replan": 1,
@@ -55,6 +58,8 @@ LEVELS = {  # foxglove.LogLevel: 1 debug, 2 info, 3 warning, 4 error, 5 fatal
 }
 FMU_LOG_LEVELS = {0: 2, 1: 3, 2: 3, 3: 4, 4: 5}  # FMI status -> level (ok info, warning/discard, error, fatal)
 DEFAULT_RATE_HZ = 60.0  # what a viewer needs of /tf and /joint_states
+LATER_MAX = 64  # deferred topics waiting for a paced loop's slack, at most (FoxgloveTopics.idle)
+FIRST_JOB_NS = 250_000  # what a deferred topic is taken to need before it was timed once
 ROBOT_EVERY_NS = 1_000_000_000
 
 
@@ -128,6 +133,8 @@ class FoxgloveTopics:
         self.every_ns = max(1, round(1e9 / rate))
         self.next_viz = 0
         self.next_robot = 0
+        self.later: deque | None = None  # a paced run's topics drawn in its slack (defer)
+        self._cost: dict = {}  # (idle) each deferred job's longest time, ns
         self.channels = {}
         for topic, cls in (
             ("/log", fm.Log),
@@ -224,6 +231,12 @@ class FoxgloveTopics:
             "world" if self.model.parents[j] == 0 else self.model.names[self.model.parents[j]]
             for j in range(1, self.model.njoints)
         ]
+        # /tf's and /joint_states' fixed parts, encoded once (viz/wire.py)
+        self._tf_frames = [
+            (j, wire.string(2, self.parents[j - 1]) + wire.string(3, self.names[j - 1]))
+            for j in range(1, self.model.njoints)
+        ]
+        self._joint_names = [wire.string(1, name) for name in self.names]
 
     def _count(self, topic: str, n: int = 1) -> None:
         self.counts[topic] = self.counts.get(topic, 0) + n
@@ -261,10 +274,45 @@ class FoxgloveTopics:
                 batch.append((step_start_ns, orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY)))
         if t_ns >= self.next_viz:  # on an absolute schedule: 60 Hz on average, whatever the step
             self.next_viz += self.every_ns * (1 + (t_ns - self.next_viz) // self.every_ns)
-            self._kinematics(t_ns)
+            q, v, tau = self.plant.view("q"), self.plant.view("v"), self.plant.view("tau_applied")
+            if self.later is None:
+                self._kinematics(t_ns, q, v, tau)
+            else:  # (the state of now, drawn later)
+                self.later.append((self._kinematics, t_ns, q.copy(), v.copy(), tau.copy()))
         if t_ns >= self.next_robot:
             self.next_robot += ROBOT_EVERY_NS * (1 + (t_ns - self.next_robot) // ROBOT_EVERY_NS)
-            self._robot(t_ns)
+            if self.later is None:
+                self._robot(t_ns)
+            else:
+                self.later.append((self._robot, t_ns))
+
+    def defer(self) -> None:
+        """From now on the viewer's topics are drawn in the loop's slack (``idle``), not in the
+        step they are of: a paced run.  Their numbers are the step's, copied then; their
+        messages and log times are what they would be; they reach the file later."""
+        self.later = deque()
+
+    def idle(self, until_ns: int, clock) -> None:
+        """A paced loop's time before its next deadline: the deferred topics, oldest first, each
+        only if it fits before ``until_ns`` by the longest it took so far (once LATER_MAX wait,
+        the oldest goes whatever the time: the queue stays bounded)."""
+        later, cost = self.later, self._cost
+        while later:
+            job = later[0]
+            start = clock()
+            if start + cost.get(job[0], FIRST_JOB_NS) > until_ns and len(later) < LATER_MAX:
+                return
+            later.popleft()
+            job[0](*job[1:])
+            took = clock() - start
+            # (the longest, forgotten by a quarter a call: a first call's cold start is not every call's)
+            cost[job[0]] = max(took, cost.get(job[0], 0) * 3 // 4)
+
+    def drain(self) -> None:
+        """What the slack did not draw yet (the log's end)."""
+        while self.later:
+            job = self.later.popleft()
+            job[0](*job[1:])
 
     def next_step(self, k: int) -> int:
         """The first master step from k on after which sample writes topics (the viewer's, on
@@ -289,38 +337,22 @@ class FoxgloveTopics:
                 self._count("/can/load")
                 last[:] = [b.bits_total, b.steps, b.frames]
 
-    def _kinematics(self, t_ns: int) -> None:
-        fm, pin = self.fm, self.pin
-        q = np.asarray(self.plant.view("q"), dtype=float)
-        if not np.isfinite(q).all():
+    def _kinematics(self, t_ns: int, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> None:
+        qs = q.tolist()
+        if not all(map(math.isfinite, qs)):  # (np.isfinite took 50 us here, on this 60 Hz path)
             return  # a diverged run: no transform to draw
-        pin.forwardKinematics(self.model, self.data, q)
-        stamp = self._timestamp(t_ns)
-        transforms = []
-        liMi = self.data.liMi
-        for j in range(1, self.model.njoints):
-            # (translation, then the quaternion as Pinocchio's coeffs, (x, y, z, w)), in one call
-            tx, ty, tz, x, y, z, w = pin.SE3ToXYZQUAT(liMi[j]).tolist()
-            transforms.append(
-                fm.FrameTransform(
-                    timestamp=stamp,
-                    parent_frame_id=self.parents[j - 1],
-                    child_frame_id=self.names[j - 1],
-                    translation=fm.Vector3(x=tx, y=ty, z=tz),
-                    rotation=fm.Quaternion(x=x, y=y, z=z, w=w),
-                )
-            )
-        self.writer.add_message(self.channels["/tf"], t_ns, fm.FrameTransforms(transforms=transforms).encode(), t_ns)
+        self.pin.forwardKinematics(self.model, self.data, q)
+        stamp = wire.field(1, wire.timestamp(t_ns))
+        liMi, xyzquat, transform = self.data.liMi, self.pin.SE3ToXYZQUAT, wire.frame_transform
+        # (translation, then the quaternion as Pinocchio's coeffs, (x, y, z, w)), in one call a joint
+        tf = b"".join(transform(stamp, frames, *xyzquat(liMi[j]).tolist()) for j, frames in self._tf_frames)
+        self.writer.add_message(self.channels["/tf"], t_ns, tf, t_ns)
         self._count("/tf")
-        v = self.plant.view("v")
-        tau = self.plant.view("tau_applied")
-        joints = [
-            fm.JointState(name=self.names[j], position=float(q[j]), velocity=float(v[j]), effort=float(tau[j]))
-            for j in range(len(self.names))
-        ]
-        self.writer.add_message(
-            self.channels["/joint_states"], t_ns, fm.JointStates(timestamp=stamp, joints=joints).encode(), t_ns
+        state = wire.joint_state
+        joints = b"".join(
+            state(name, a, b, c) for name, a, b, c in zip(self._joint_names, qs, v.tolist(), tau.tolist(), strict=True)
         )
+        self.writer.add_message(self.channels["/joint_states"], t_ns, stamp + joints, t_ns)
         self._count("/joint_states")
 
     def _robot(self, t_ns: int) -> None:
@@ -549,6 +581,15 @@ class NoTopics:
     """What the logger calls when the Foxglove topics are off (scenario ``foxglove: {topics: false}``)."""
 
     counts: ClassVar[dict] = {}  # always empty: nothing is counted
+
+    def defer(self) -> None:
+        pass
+
+    def idle(self, until_ns: int, clock) -> None:
+        pass
+
+    def drain(self) -> None:
+        pass
 
     def event(self, t_ns, kind, detail) -> None:
         pass
