@@ -8,6 +8,7 @@ same queues, records and counts on the same datagrams."""
 from __future__ import annotations
 
 import os
+import re
 import socket
 import struct
 import time
@@ -225,3 +226,60 @@ def test_the_c_port_and_its_python_twin_make_the_same_of_the_same_datagrams():
             a.close()
             b.close()
     assert views[0] == views[1]
+
+
+@pytest.fixture(params=TWINS)
+def mesh(request):
+    """Three sides: a sends to b and c, each of which sends to a."""
+    pa, pb, pc = (free_port(socket.SOCK_DGRAM) for _ in range(3))
+    sides = Side(request.param, pa, [pb, pc]), Side(request.param, pb, [pa]), Side(request.param, pc, [pa])
+    yield sides
+    for s in sides:
+        s.close()
+
+
+def test_a_peer_that_reads_every_second_step_gets_the_step_between_with_its_own(mesh):
+    a, b, c = mesh
+    a.port.schedule([2, 1])  # b reads at even steps, c at every one
+    a.port.send(_msg(0x10, b"\x01"))
+    a.port.flush(1)
+    assert a.port.datagrams_out == 1  # to c only
+    assert _pump_until(c, 1) == 1
+    assert b.port.pump(1.0, 0.05) == 0  # (nothing came in 50 ms: held)
+    a.port.send(_msg(0x10, b"\x02"))
+    a.port.flush(2)
+    assert a.port.datagrams_out == 3  # b: the two steps' frames in one datagram; c: step 2's
+    assert _pump_until(b, 2) == 2 and b.port.datagrams_in == 1
+    assert [bytes(m.data) for m in b.q_a] == [b"\x01", b"\x02"]
+    assert _pump_until(c, 1) == 1 and c.port.datagrams_in == 2
+    a.port.send(_msg(0x10, b"\x03"))
+    a.port.flush(3)  # held for b ...
+    a.port.flush()  # ... until a flush for every peer (the run's end)
+    assert _pump_until(b, 1) == 1 and bytes(b.q_a[-1].data) == b"\x03"
+
+
+def test_what_is_held_for_a_peer_goes_in_order_when_it_would_overflow(mesh):
+    a, b, _ = mesh
+    a.port.schedule([3, 1])  # b at steps 3 and 6; 30 frames of 78 bytes a step: 2,340 bytes
+    sent = []
+    for k in range(1, 8):
+        for j in range(30):
+            a.port.send(_msg(0x20, bytes([k, j]) + bytes(62), is_fd=True))
+            sent.append((k, j))
+        a.port.flush(k)
+    a.port.flush()
+    assert _pump_until(b, len(sent)) == len(sent)
+    assert [(m.data[0], m.data[1]) for m in b.q_b] == sent  # none lost, none out of order
+    assert b.port.datagrams_in == 7  # (no datagram over 4 KiB: held ones went before they overflowed)
+
+
+def test_a_schedule_must_name_every_peer_a_whole_number_of_steps(sides):
+    a, _, _ = sides
+    for bad in ([2], [2, 0], [1, 2, 3], [1, 10**7]):
+        with pytest.raises(ValueError, match=r"UdpPort\.schedule"):
+            a.port.schedule(bad)
+    peers = "127.0.0.1:1+127.0.0.1:2"
+    for every in ("2", "2+x", "0+1", "2+1+1"):
+        with pytest.raises(ValueError, match=f"every={re.escape(every)}: expected one whole number"):
+            UdpBus(channel="127.0.0.1:0", peers=peers, every=every)
+    assert UdpBus(channel="127.0.0.1:0", peers=peers, every="2+1").every == [2, 1]

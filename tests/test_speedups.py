@@ -466,6 +466,7 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
             "taps.c",
             "monitors.c",
             "udp.c",
+            "outbox.c",
             "clock.c",
         ),
         "unity.c",

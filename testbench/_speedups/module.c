@@ -41,6 +41,7 @@ The source is split by domain, each file's header naming its Python twin:
   tx.c        TxFrame/TxNode
   rx.c        RxFrame/RxNode
   udp.c       UdpPort/PortSender: a shared bus on the udp transport
+  outbox.c    a udp port's outgoing side: a datagram a peer, held for a peer not due
   clock.c     sleep_until
   rows.c      the log: the per-step JSON topics, MCAP Message records
   frames.c    the log: /can/frames JSON, /can/signals rows

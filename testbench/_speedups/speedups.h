@@ -18,7 +18,26 @@ configure() (can.c).
 #include <string.h>
 #include <signal.h>
 #include <unistd.h>
+#include <netinet/in.h>
 #include "../../fmus/common/hmac_sha256.h"  /* (shared with the ECU variant's C: one SHA-256) */
+
+#define UDP_MAX_PEERS 16
+#define UDP_DATAGRAM 4096  /* what one datagram carries at most (about 50 CAN FD frames) */
+
+/* a udp port's outgoing side (outbox.c): the frames queued since the last flush, the peers, and
+   per peer the steps it reads at (every) and the datagrams held for it until then */
+typedef struct {
+    struct sockaddr_in peers[UDP_MAX_PEERS];
+    int npeers;
+    uint8_t *out;  /* the frames' records queued since the last flush */
+    size_t out_len;
+    long long step;  /* the step flushes are for (-1: every peer is due) */
+    int every[UDP_MAX_PEERS];
+    uint8_t *held[UDP_MAX_PEERS];  /* UDP_DATAGRAM bytes each, for a peer with every > 1 */
+    size_t held_len[UDP_MAX_PEERS];
+    int held_peers;  /* how many peers have held_len > 0 */
+    long long datagrams_out;
+} Outbox;
 
 enum { M_TIMESTAMP, M_ID, M_EXT, M_REMOTE, M_ERROR, M_CHANNEL, M_DLC, M_DATA, M_FD, M_RX, M_BRS, M_ESI, M_N };
 
@@ -238,6 +257,10 @@ PyObject *exp_square(PyObject *self, PyObject *args);
 PyObject *hmac_sha256(PyObject *self, PyObject *args);
 int portsender_send(PyObject *sender, PyObject *msg);
 int udpport_pump(PyObject *port, long long t_ns);
+int outbox_init(Outbox *o);
+void outbox_free(Outbox *o);
+int outbox_schedule(Outbox *o, int i, long every);
+int outbox_flush(Outbox *o, int fd);
 PyObject *sleep_until(PyObject *self, PyObject *arg);
 
 #endif

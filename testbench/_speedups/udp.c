@@ -7,7 +7,8 @@
    by source in the foreign dict), and hands each frame to the local queues its ID is routed to,
    with the bus bits it took and the log's record; send(msg, own) queues a frame for the peers and
    loops it back to the local queues but its sender's own; flush() sends what was queued as one
-   datagram to each peer, all peers in one sendmmsg.  A PortSender(port, own) is the send callable
+   datagram to each peer, all peers in one sendmmsg (outbox.c: held for a peer that reads only at
+   every n-th step, flush(step)).  A PortSender(port, own) is the send callable
    a C TxFrame delivers to directly (can.c deliver). */
 #include "speedups.h"
 #include <errno.h>
@@ -18,8 +19,6 @@
 #include <time.h>
 
 #define UDP_HEAD 14        /* <dIBB: timestamp, arbitration id, flags, length */
-#define UDP_MAX_PEERS 16
-#define UDP_DATAGRAM 4096  /* what one datagram carries at most (about 50 CAN FD frames) */
 #define UDP_SLOTS 32       /* datagrams one recvmmsg takes */
 enum { F_EXT = 1, F_RTR = 2, F_ERR = 4, F_FD = 8, F_BRS = 16, F_ESI = 32 };
 #define FOREIGN_SOURCES 32 /* sources counted apart (udp.py's UdpBus.FOREIGN_SOURCES) */
@@ -27,8 +26,7 @@ enum { F_EXT = 1, F_RTR = 2, F_ERR = 4, F_FD = 8, F_BRS = 16, F_ESI = 32 };
 typedef struct {
     PyObject_HEAD
     int fd;
-    struct sockaddr_in peers[UDP_MAX_PEERS];
-    int npeers;
+    Outbox outbox;      /* the peers and what goes to them (outbox.c) */
     PyObject *table;    /* dict: id -> (queues received, queues looped back to, bus index, bits, sender) */
     PyObject *every;    /* list of the lists that take every frame */
     PyObject *frames;   /* list: the log's (msg, channel, sender) records */
@@ -39,10 +37,8 @@ typedef struct {
     PyObject *on_unknown; /* on_unknown(msg): a frame of an ID the table lacks (Python finishes it) */
     Py_buffer bits;     /* float64 per bus: the bits each carried */
     int have_bits;
-    long long received, sent, malformed, foreign_total, datagrams_in, datagrams_out;
+    long long received, sent, malformed, foreign_total, datagrams_in;
     double pumped_at;   /* the stamp of the last pump: a step's nodes after the first take their queues only */
-    uint8_t *out;       /* the outbox: records of the frames queued since the last flush */
-    size_t out_len;
     uint8_t *in;        /* UDP_SLOTS datagrams of UDP_DATAGRAM bytes */
 } UdpPort;
 
@@ -85,7 +81,7 @@ static int UdpPort_clear(UdpPort *self) {
 static void UdpPort_dealloc(UdpPort *self) {
     PyObject_GC_UnTrack(self);
     UdpPort_clear(self);
-    PyMem_Free(self->out);
+    outbox_free(&self->outbox);
     PyMem_Free(self->in);
     Py_TYPE(self)->tp_free((PyObject *)self);
 }
@@ -114,7 +110,7 @@ static int UdpPort_init(UdpPort *self, PyObject *args, PyObject *kw) {
         const char *host;
         int port;
         if (!PyArg_ParseTuple(PySequence_Fast_GET_ITEM(seq, i), "si", &host, &port)) { Py_DECREF(seq); return -1; }
-        struct sockaddr_in *a = &self->peers[i];
+        struct sockaddr_in *a = &self->outbox.peers[i];
         memset(a, 0, sizeof *a);
         a->sin_family = AF_INET;
         a->sin_port = htons((uint16_t)port);
@@ -125,7 +121,7 @@ static int UdpPort_init(UdpPort *self, PyObject *args, PyObject *kw) {
         }
     }
     Py_DECREF(seq);
-    self->npeers = (int)n;
+    self->outbox.npeers = (int)n;
     if (PyObject_GetBuffer(bits, &self->bits, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
     self->have_bits = 1;
     if (self->bits.itemsize != 8 || !self->bits.format || strcmp(self->bits.format, "d") != 0) {
@@ -142,9 +138,8 @@ static int UdpPort_init(UdpPort *self, PyObject *args, PyObject *kw) {
     self->accept = accept == Py_None ? NULL : Py_NewRef(accept);
     self->channel = Py_NewRef(channel);
     self->on_unknown = Py_NewRef(on_unknown);
-    if (!self->out && !(self->out = PyMem_Malloc(UDP_DATAGRAM))) { PyErr_NoMemory(); return -1; }
+    if (outbox_init(&self->outbox) < 0) return -1;
     if (!self->in && !(self->in = PyMem_Malloc((size_t)UDP_SLOTS * UDP_DATAGRAM))) { PyErr_NoMemory(); return -1; }
-    self->out_len = 0;
     self->pumped_at = -1.0;
     return 0;
 }
@@ -193,38 +188,6 @@ static int loop_back(UdpPort *self, PyObject *queues, PyObject *msg, PyObject *o
     return 0;
 }
 
-static int flush_core(UdpPort *self) {
-    if (self->out_len == 0) return 0;
-    struct mmsghdr msgs[UDP_MAX_PEERS];
-    struct iovec iov[UDP_MAX_PEERS];
-    memset(msgs, 0, sizeof msgs);
-    for (int i = 0; i < self->npeers; i++) {
-        iov[i].iov_base = self->out;
-        iov[i].iov_len = self->out_len;
-        msgs[i].msg_hdr.msg_name = &self->peers[i];
-        msgs[i].msg_hdr.msg_namelen = sizeof self->peers[i];
-        msgs[i].msg_hdr.msg_iov = &iov[i];
-        msgs[i].msg_hdr.msg_iovlen = 1;
-    }
-    int done = 0;
-    while (done < self->npeers) {
-        int r = sendmmsg(self->fd, msgs + done, (unsigned)(self->npeers - done), MSG_DONTWAIT);
-        if (r < 0) {
-            if (errno == EINTR) continue;
-            /* a peer not (yet) listening (its ICMP refusal), or a full send buffer: that datagram
-               is lost, as a frame no node acknowledges; the receivers' counters show the gap */
-            if (errno == ECONNREFUSED || errno == EAGAIN || errno == EWOULDBLOCK || errno == ENOBUFS) { done++; continue; }
-            PyErr_SetFromErrno(PyExc_OSError);
-            self->out_len = 0;
-            return -1;
-        }
-        done += r;
-    }
-    self->datagrams_out += self->npeers;
-    self->out_len = 0;
-    return 0;
-}
-
 static double stamp_of(PyObject *msg) {
     PyObject *t = SLOT(msg, M_TIMESTAMP);
     return t ? PyFloat_AsDouble(t) : 0.0;
@@ -258,15 +221,16 @@ static int port_send(UdpPort *self, PyObject *msg, PyObject *own, int account) {
                 (truthy(msg, M_ERROR) ? F_ERR : 0) | (truthy(msg, M_FD) ? F_FD : 0) |
                 (truthy(msg, M_BRS) ? F_BRS : 0) | (truthy(msg, M_ESI) ? F_ESI : 0);
     if (PyErr_Occurred()) { PyBuffer_Release(&b); return -1; }
-    if (self->out_len + UDP_HEAD + (size_t)b.len > UDP_DATAGRAM && flush_core(self) < 0) { PyBuffer_Release(&b); return -1; }
-    uint8_t *p = self->out + self->out_len;
+    Outbox *o = &self->outbox;
+    if (o->out_len + UDP_HEAD + (size_t)b.len > UDP_DATAGRAM && outbox_flush(o, self->fd) < 0) { PyBuffer_Release(&b); return -1; }
+    uint8_t *p = o->out + o->out_len;
     uint32_t id32 = (uint32_t)id;
     memcpy(p, &t, 8); /* (little-endian host: the format's byte order; setup.py builds for x86-64 and arm64) */
     memcpy(p + 8, &id32, 4);
     p[12] = (uint8_t)flags;
     p[13] = (uint8_t)b.len;
     memcpy(p + UDP_HEAD, b.buf, (size_t)b.len);
-    self->out_len += UDP_HEAD + (size_t)b.len;
+    o->out_len += UDP_HEAD + (size_t)b.len;
     PyBuffer_Release(&b);
     if (!account) return 0;
     self->sent += 1;
@@ -320,8 +284,9 @@ static int count_foreign(UdpPort *self, const struct sockaddr_in *a) {
 }
 
 static int is_peer(UdpPort *self, const struct sockaddr_in *a) {
-    for (int i = 0; i < self->npeers; i++)
-        if (self->peers[i].sin_addr.s_addr == a->sin_addr.s_addr && self->peers[i].sin_port == a->sin_port) return 1;
+    const Outbox *o = &self->outbox;
+    for (int i = 0; i < o->npeers; i++)
+        if (o->peers[i].sin_addr.s_addr == a->sin_addr.s_addr && o->peers[i].sin_port == a->sin_port) return 1;
     return 0;
 }
 
@@ -392,7 +357,7 @@ static int wait_readable(int fd, long long timeout_ns) {
 static long pump_core(UdpPort *self, PyObject *stamp, long long timeout_ns) {
     if (!self->table) { PyErr_SetString(PyExc_RuntimeError, "UdpPort: not initialised or cleared"); return -1; }
     self->pumped_at = PyFloat_AS_DOUBLE(stamp);
-    if (flush_core(self) < 0) return -1;  /* what this process sent leaves before it waits */
+    if (outbox_flush(&self->outbox, self->fd) < 0) return -1;  /* what this process sent leaves before it waits */
     struct mmsghdr msgs[UDP_SLOTS];
     struct iovec iov[UDP_SLOTS];
     struct sockaddr_in from[UDP_SLOTS];
@@ -481,9 +446,27 @@ static PyObject *UdpPort_send(UdpPort *self, PyObject *args) {
     Py_RETURN_NONE;
 }
 
-static PyObject *UdpPort_flush(UdpPort *self, PyObject *noargs) {
-    (void)noargs;
-    if (flush_core(self) < 0) return NULL;
+static PyObject *UdpPort_flush(UdpPort *self, PyObject *args) {
+    long long step = -1;
+    if (!PyArg_ParseTuple(args, "|L", &step)) return NULL;
+    self->outbox.step = step < 0 ? -1 : step;
+    if (outbox_flush(&self->outbox, self->fd) < 0) return NULL;
+    Py_RETURN_NONE;
+}
+
+static PyObject *UdpPort_schedule(UdpPort *self, PyObject *everies) {
+    PyObject *seq = PySequence_Fast(everies, "UdpPort.schedule: a sequence of steps, one a peer");
+    if (!seq) return NULL;
+    Py_ssize_t n = PySequence_Fast_GET_SIZE(seq);
+    if (n != self->outbox.npeers) {
+        Py_DECREF(seq);
+        return PyErr_Format(PyExc_ValueError, "UdpPort.schedule: %zd steps for %d peers", n, self->outbox.npeers);
+    }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        long every = PyLong_AsLong(PySequence_Fast_GET_ITEM(seq, i));
+        if ((every == -1 && PyErr_Occurred()) || outbox_schedule(&self->outbox, (int)i, every) < 0) { Py_DECREF(seq); return NULL; }
+    }
+    Py_DECREF(seq);
     Py_RETURN_NONE;
 }
 
@@ -509,7 +492,9 @@ static PyMethodDef UdpPort_methods[] = {
      "pump(stamp, timeout=0.0) -> frames taken: every datagram waiting (up to timeout s for the first)"},
     {"pump_once", (PyCFunction)UdpPort_pump_once, METH_O, "pump_once(stamp): pump, unless this stamp's step was pumped"},
     {"send", (PyCFunction)UdpPort_send, METH_VARARGS, "send(msg, own=None, account=True): queue a frame for the peers; accounted: counted, its bits, looped back but to own"},
-    {"flush", (PyCFunction)UdpPort_flush, METH_NOARGS, "flush(): the queued frames, one datagram to each peer"},
+    {"flush", (PyCFunction)UdpPort_flush, METH_VARARGS,
+     "flush(step=-1): the queued frames, one datagram to each peer due at step (-1: every one), held for the others"},
+    {"schedule", (PyCFunction)UdpPort_schedule, METH_O, "schedule(everies): peer i reads at the steps k % everies[i] == 0 only"},
     {"sender", (PyCFunction)UdpPort_sender, METH_O, "sender(own) -> PortSender: send(msg) from the node of queue own"},
     {NULL}};
 
@@ -519,7 +504,7 @@ static PyMemberDef UdpPort_members[] = {
     {"malformed", T_LONGLONG, offsetof(UdpPort, malformed), READONLY, "datagrams dropped as malformed"},
     {"foreign_total", T_LONGLONG, offsetof(UdpPort, foreign_total), READONLY, "datagrams dropped: of no peer"},
     {"datagrams_in", T_LONGLONG, offsetof(UdpPort, datagrams_in), READONLY, "datagrams received"},
-    {"datagrams_out", T_LONGLONG, offsetof(UdpPort, datagrams_out), READONLY, "datagrams sent"},
+    {"datagrams_out", T_LONGLONG, offsetof(UdpPort, outbox.datagrams_out), READONLY, "datagrams sent"},
     {NULL}};
 
 PyTypeObject UdpPortType = {

@@ -13,6 +13,7 @@
 #include "taps.c"
 #include "step.c"
 #include "monitors.c"
+#include "outbox.c"
 #include "udp.c"
 #include "clock.c"
 #include "module.c"

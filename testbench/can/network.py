@@ -220,7 +220,9 @@ class CanNetwork(NetworkRoutes):
         """Close the last step's budget, then: babbling frames, held-back frames (lowest ID first)."""
         self.now_ns = t_ns
         if self.shared is not None:
-            self.shared.flush()  # (what the last step sent leaves now, one datagram a peer, if not yet)
+            # (what the last step sent leaves now, one datagram a peer due at this step, if not yet)
+            master = self.master
+            self.shared.flush((t_ns - master.t0_ns) // h_ns if master is not None and t_ns >= master.t0_ns else -1)
         close_budgets(self._bus_tuple)
         for f in self.config.faults:
             active = f.t0_ns <= t_ns < f.t1_ns

@@ -58,6 +58,9 @@ class PyUdpPort:
         self.received = self.sent = self.malformed = self.datagrams_in = self.datagrams_out = 0
         self._out: list[bytes] = []
         self._out_len = 0
+        self._step = -1  # the step flushes are for (flush(step))
+        self._every = [1] * len(self.peers)  # (schedule)
+        self._held = [b""] * len(self.peers)  # per peer: what waits for its step
         self.pumped_at = -1.0  # the stamp of the last pump (a step's nodes after the first only drain)
 
     def pump_once(self, stamp: float) -> None:
@@ -79,7 +82,7 @@ class PyUdpPort:
     def send(self, msg, own: list | None = None, account: bool = True) -> None:
         rec = record(msg)
         if self._out_len + len(rec) > DATAGRAM:
-            self.flush()
+            self.flush(self._step)
         self._out.append(rec)
         self._out_len += len(rec)
         if not account:
@@ -97,17 +100,41 @@ class PyUdpPort:
             if q is not own:
                 q.append(msg)
 
-    def flush(self) -> None:
-        if not self._out_len:
+    def schedule(self, everies) -> None:
+        """Peer i reads the bus at the steps k with k % everies[i] == 0 only (outbox.c)."""
+        everies = list(everies)
+        if len(everies) != len(self.peers):
+            raise ValueError(f"UdpPort.schedule: {len(everies)} steps for {len(self.peers)} peers")
+        for i, every in enumerate(everies):
+            if not 1 <= int(every) <= 1_000_000:
+                raise ValueError(
+                    f"UdpPort.schedule: peer {i} of {len(self.peers)}, every {every} steps: expected 1 to 1000000"
+                )
+        self._every = [int(e) for e in everies]
+
+    def flush(self, step: int = -1) -> None:
+        """The queue to each peer due at step (-1: every peer); held for the others, and sent
+        before the next datagram to them (in it, where both fit)."""
+        self._step = step if step >= 0 else -1
+        out = b"".join(self._out)
+        if not out and not any(self._held):
             return
-        packet = b"".join(self._out)
         self._out, self._out_len = [], 0
-        for peer in self.peers:
-            try:
-                self._sock.sendto(packet, peer)
-            except (BlockingIOError, ConnectionRefusedError):
-                pass  # (lost, as a frame no node acknowledges: udp.py's send)
-        self.datagrams_out += len(self.peers)
+        for i, peer in enumerate(self.peers):
+            held, every = self._held[i], self._every[i]
+            due = self._step < 0 or every <= 1 or self._step % every == 0
+            fits = len(held) + len(out) <= DATAGRAM
+            if not due and (not out or fits):
+                self._held[i] = held + out
+                continue
+            packets = [held + out] if held and out and fits else [p for p in (held, out) if p]
+            self._held[i] = b""
+            for packet in packets:
+                try:
+                    self._sock.sendto(packet, peer)
+                except (BlockingIOError, ConnectionRefusedError):
+                    pass  # (lost, as a frame no node acknowledges: udp.py's send)
+                self.datagrams_out += 1
 
     def sender(self, own: list | None) -> Callable:
         def send(msg) -> None:
@@ -119,7 +146,7 @@ class PyUdpPort:
     def pump(self, stamp: float, timeout: float = 0.0) -> int:
         if not 0.0 <= timeout <= 3600.0:
             raise ValueError("UdpPort.pump: timeout 0 to 3600 s")
-        self.flush()
+        self.flush(self._step)
         self.pumped_at = stamp
         taken, waited = 0, False
         sock = self._sock

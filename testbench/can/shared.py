@@ -75,6 +75,8 @@ class SharedBus:
                 None,
                 self._unknown,
             )
+            if any(e > 1 for e in handle.every):
+                self.port.schedule(handle.every)
             self._route_all()
 
     @property
@@ -183,10 +185,12 @@ class SharedBus:
         else:
             self.handle.send(msg)
 
-    def flush(self) -> None:
-        """What was sent this step leaves now (a port batches a step's frames into one datagram)."""
+    def flush(self, step: int = -1) -> None:
+        """What was sent this step leaves now (a port batches a step's frames into one datagram);
+        step: the master step the frames are for (a peer that reads at other steps only gets
+        them with its next one's: the udp bus's every=), -1 every peer now."""
         if self.port is not None:
-            self.port.flush()
+            self.port.flush(step)
 
     # -- receiving -----------------------------------------------------------------------------
     def pump(self, timeout: float = 0.0) -> bool:

@@ -3,7 +3,10 @@
 Registered as python-can interface ``udp`` (entry point ``can.interface`` in pyproject.toml):
 ``can.Bus(interface="udp", channel="127.0.0.1:54701", peers="127.0.0.1:54702")`` binds its own
 address (the channel) and sends every frame to each peer (several joined by ``+``); what any peer
-sends, it receives.  As a bus SPEC: ``udp:127.0.0.1:54701,peers=127.0.0.1:54702``.
+sends, it receives.  As a bus SPEC: ``udp:127.0.0.1:54701,peers=127.0.0.1:54702``.  ``every=2+1``
+(a whole number of steps a peer, rehearse sets it): the peer reads the bus at every second step
+only, so a rehearsal's shared bus (testbench/can/port.py) holds a step's datagram to it until
+its step and sends it with that one's; python-can's own ``send`` sends every frame at once.
 
 Why: python-can-remote relays every frame through a Python WebSocket server process, two hops
 and two Python parsers between a command and the plant, and its client parses the framing in the
@@ -90,11 +93,23 @@ def _resolved(address: tuple[str, int], what: str) -> tuple[str, int]:
         raise ValueError(f"{what} {address[0]}:{address[1]}: cannot resolve {address[0]!r} ({e})") from None
 
 
+def _everies(text, peers: int) -> list[int]:
+    if text in ("", None):
+        return [1] * peers
+    parts = str(text).split("+")
+    if len(parts) != peers or not all(p.isdigit() and 1 <= int(p) <= 1_000_000 for p in parts):
+        raise ValueError(
+            f"every={text}: expected one whole number of steps (1 to 1000000) a peer, joined by +, for {peers} peers"
+        )
+    return [int(p) for p in parts]
+
+
 class UdpBus(BusABC):
     def __init__(
         self,
         channel: str = "127.0.0.1:0",
         peers: str = "",
+        every: str = "",
         fd: bool = True,
         can_filters=None,
         receive_own_messages: bool = False,
@@ -112,6 +127,9 @@ class UdpBus(BusABC):
             if not self.peers:
                 raise ValueError("peers: expected at least one HOST:PORT to send to (peers=127.0.0.1:54702)")
             self._peers = frozenset(self.peers)  # who may send: every other source is foreign
+            # the steps each peer reads the bus at (a rehearsal's port holds a step's datagram for
+            # a peer until its step): "2+1" for two peers, each a whole number of steps, >= 1
+            self.every = _everies(every, len(self.peers))
         except BaseException:
             self._sock.close()
             raise

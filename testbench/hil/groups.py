@@ -74,3 +74,19 @@ def remote_groups(
                 taken[n] = len(groups)
             groups.append(tuple(n for n in fmus if n in names))
     return groups
+
+
+def reads_every(loaded: LoadedScenario, group: tuple[str, ...]) -> int:
+    """The master steps a node process reads the bus at: every n-th from step 0, n its components'
+    period in steps where they share one and start at 0, else 1 (every step).  The udp bus holds
+    a step's datagram to it until then (its every=)."""
+    spec = {c.name: c for c in loaded.components}
+    dt = loaded.dt_ns
+    periods = set()
+    for name in group:
+        c = spec[name]
+        if c.offset:
+            return 1
+        periods.add(dt if c.period is None else round(c.period * 1e9))
+    period = periods.pop() if len(periods) == 1 else dt
+    return period // dt if period % dt == 0 else 1

@@ -266,9 +266,11 @@ class SyncSender:
         else:
             self.commanded = True
         self.last_received = received
-        self.send(t_ns)
+        self.send(t_ns, (t_ns - self.master.t0_ns) // self.master.h_ns)
 
-    def send(self, t_ns: int) -> None:
+    def send(self, t_ns: int, step: int = -1) -> None:
+        """SYNC(t_ns) and the step's frames; step: the master step starting at t_ns (a node that
+        reads at other steps only gets them with its next one's), -1: to every node now."""
         data, _ = self.encode([t_ns * 1e-9], self.counter)
         self.counter = (self.counter + 1) & 15
         codec = self.codec
@@ -288,14 +290,17 @@ class SyncSender:
         shared = self.network.shared
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
         shared.send_unaccounted(msg)
-        shared.flush()  # the step's frames and its SYNC, last, in one datagram a peer
+        shared.flush(step)  # the step's frames and its SYNC, last, in one datagram a peer
         self.network.frames.append((msg, "can0", "plant"))
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         pass
 
     def finish(self, status) -> None:
-        pass
+        # what a node reading at other steps only still waits for (its last SYNC) goes now
+        shared = self.network.shared
+        if shared is not None:
+            shared.flush()
 
 
 class SafetyAnnouncer:

@@ -47,13 +47,18 @@ class UdpMesh:
     to all the others (testbench/can/udp.py), as every node of a CAN bus hears every frame; no
     server process."""
 
-    def __init__(self, nodes: int = 1) -> None:
+    def __init__(self, nodes: int = 1, reads_every: list[int] | None = None) -> None:
+        """reads_every: each node's steps (groups.reads_every): what goes to it waits for them."""
         self.ports = [free_port(socket.SOCK_DGRAM) for _ in range(nodes + 1)]
+        self.every = [1] + (list(reads_every) if reads_every is not None else [1] * nodes)
         self.proc = None  # no process of its own
 
     def _spec(self, i: int) -> str:
-        peers = "+".join(f"{LOOPBACK}:{p}" for k, p in enumerate(self.ports) if k != i)
-        return f"udp:{LOOPBACK}:{self.ports[i]},peers={peers}"
+        others = [k for k in range(len(self.ports)) if k != i]
+        peers = "+".join(f"{LOOPBACK}:{self.ports[k]}" for k in others)
+        every = "+".join(str(self.every[k]) for k in others)
+        held = any(self.every[k] > 1 for k in others)
+        return f"udp:{LOOPBACK}:{self.ports[i]},peers={peers}" + (f",every={every}" if held else "")
 
     @property
     def spec(self) -> str:  # the plant's side
@@ -360,7 +365,7 @@ def rehearse(
     hil loop (with realtime, default: default_loop_cpu()), the nodes off it; transport: ``udp``
     (a step's frames a datagram, straight to every other process) or ``remote``
     (python-can-remote: a WebSocket server process relaying every frame)."""
-    from .groups import remote_groups
+    from .groups import reads_every, remote_groups
     from .hil import run_hil
 
     if loaded.spec.bus == "none":
@@ -372,7 +377,8 @@ def rehearse(
         cpu = default_loop_cpu()
     trip = _secoc_trip(loaded)  # (taken once, before any node process starts, and handed to them)
     names = ["controller" if g == ("controller",) else "+".join(g) for g in groups]
-    with UdpMesh(len(groups)) if transport == "udp" else RemoteServer() as server:
+    mesh = UdpMesh(len(groups), [reads_every(loaded, g) for g in groups]) if transport == "udp" else None
+    with mesh or RemoteServer() as server:
         nodes = []
         try:
             for i, g in enumerate(groups):
