@@ -17,7 +17,7 @@ from .rows import BATCH_STEPS, CHUNK_DURATION_NS, NUMPY_OPTION, JsonRows, dumps,
 from .target import partial_path, partials_of
 from .writer import McapWriter
 
-TICK_NS = 80_000  # what a slice of the queue for the writer process may take (64 KiB: 35-60 us)
+TICK_NS = 50_000  # what a slice of the queue for the writer process may take (32 KiB: 20-30 us)
 
 
 def _alive(pid: int) -> bool:
@@ -302,8 +302,7 @@ class McapLogger:
             self._write_batches()
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
             self._write_targets()
-        if not self._paced:
-            self._writer.tick()
+        self._writer.tick(behind_only=self._paced)  # (paced: in the slack, idle, unless it falls behind)
 
     def _dump_per_step(self, t_ns: int) -> None:
         """The per-step messages, one orjson dump each (JsonRows's twin)."""

@@ -8,7 +8,7 @@ finished chunk goes, raw, down a pipe to a child process (``python -m testbench.
 that owns the file: it compresses, writes the chunk and its indexes, and at the end the summary,
 with the same McapWriter code, so the file is the same one byte for byte.
 
-The commands are queued and go down the pipe (non-blocking) 64 KiB a step (``tick``), so that
+The commands are queued and go down the pipe (non-blocking) 32 KiB a step (``tick``), so that
 a finished chunk costs the loop a slice in each of the steps after it, not half a millisecond
 in one; flush and finish write the whole queue first.  The pipe carries frames ``<Q meta
 length><Q raw length>`` + a pickled command + the raw bytes (a chunk's: the chunk, then its
@@ -35,7 +35,8 @@ from .writer import McapWriter
 
 _FRAME = struct.Struct("<QQ")
 _PIPE_BYTES = 1 << 20  # a chunk or more in flight without the loop's write blocking
-_SLICE_BYTES = 64 << 10  # of the queue written a call (about 35 us)
+_SLICE_BYTES = 32 << 10  # of the queue written a call (20-30 us)
+_BEHIND_BYTES = 2 << 20  # queued beyond this, a paced loop's steps hand it down too (tick(behind_only))
 _OUTBOX_BYTES = 16 << 20  # queued beyond this (ticks too few, or a child far behind), the writer waits
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
@@ -101,12 +102,13 @@ class McapWriterProcess(McapWriter):
         if not answered and select.select([self._answers], [], [], 0)[0]:
             self._read_answer()
 
-    def tick(self) -> None:
+    def tick(self, behind_only: bool = False) -> None:
         """A step of the loop went by (the logger calls this once a step): a slice of the queue
-        goes down the pipe, so that a chunk goes in slices over the steps that follow it. (1 MiB
+        goes down the pipe, so that a chunk goes in slices over the steps that follow it (1 MiB
         written at once into the pipe took 0.56 ms, a whole step of a 0.5 ms rehearsal, 17 times
-        a second.)"""
-        if self._outbox:
+        a second).  behind_only: only if more than BEHIND_BYTES wait (a paced loop hands the queue
+        down in its slack; where the slack is too short for a slice, its steps do)."""
+        if self._outbox and (not behind_only or self._queued > _BEHIND_BYTES):
             self._hand_down()
 
     def _hand_down(self, budget: int = _SLICE_BYTES) -> None:

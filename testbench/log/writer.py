@@ -323,7 +323,7 @@ class McapWriter:
             spans.append((a, clock()))
         self._out.flush()  # to the OS: a writer killed now loses no finished chunk
 
-    def tick(self) -> None:
+    def tick(self, behind_only: bool = False) -> None:
         """A step of the loop went by (the writer process hands its queue down a slice a step)."""
 
     def flush(self) -> None:

@@ -90,8 +90,8 @@ class _Tee:
     def add_metadata(self, name: str, data: dict) -> None:
         self.writer.add_metadata(name, data)
 
-    def tick(self) -> None:
-        self.writer.tick()
+    def tick(self, behind_only: bool = False) -> None:
+        self.writer.tick(behind_only)
 
     def flush(self) -> None:
         self.writer.flush()
