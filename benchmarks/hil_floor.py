@@ -14,6 +14,7 @@ ratios: misses / the floor's, p99 / the floor's, CPU / offline.
 
 from __future__ import annotations
 
+import compileall
 import json
 import resource
 import statistics
@@ -23,6 +24,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import testbench
 from testbench import scenario
 from testbench.hil.groups import remote_groups
 from testbench.hil.rehearse import rehearse
@@ -60,6 +62,11 @@ FIGURES = (
 
 
 def system_protocol(path: Path, runs: int, realtime: bool, floor_exe: Path, as_json: bool) -> int:
+    # the package's bytecode written first, as pip writes an installed wheel's: where
+    # PYTHONDONTWRITEBYTECODE is set (this machine's shell), each node process and the offline run
+    # compiled the hundred-odd modules again, 0.4 s of CPU each, counted against the rehearsal
+    # three times and against the offline run once
+    compileall.compile_dir(Path(testbench.__file__).parent, quiet=1)
     loaded = scenario.load(path)
     steps = loaded.n_steps
     processes = 1 + len(remote_groups(loaded, None))

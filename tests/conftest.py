@@ -12,9 +12,18 @@ from pathlib import Path
 
 import pytest
 
-from testbench import fmubuild
-
 ROOT = Path(__file__).resolve().parent.parent
+if sys.flags.dont_write_bytecode:
+    # The CLI processes the suite starts import the package anew, and where PYTHONDONTWRITEBYTECODE
+    # is set no import writes its bytecode: each compiled the package's hundred-odd modules again,
+    # 0.4 s of CPU a process.  Written once here, as pip does for an installed wheel (a stale one
+    # is redone, an up-to-date one left).
+    import compileall
+
+    compileall.compile_dir(ROOT / "testbench", quiet=1)
+
+from testbench import fmubuild  # noqa: E402 (after the bytecode above)
+
 DATA = Path(__file__).resolve().parent / "data"
 
 # the 1-DOF arm as a URDF (a uniform 1 m, 10 kg rod about its end: I = m L^2 / 3), for benches of a user's own
