@@ -36,6 +36,7 @@ import numpy as np
 import orjson
 
 from . import wire
+from .scene import robot_scene
 
 LEVELS = {  # foxglove.LogLevel: 1 debug, 2 info, 3 warning, 4 error, 5 fatal
     "replan": 1,
@@ -80,21 +81,6 @@ def _summary(kind: str, detail: dict) -> str:
         parts.append(f"{k}={v}")
     text = f"{kind}: {' '.join(parts)}" if parts else kind
     return text if len(text) <= 2000 else text[:1997] + "..."
-
-
-def _quaternion_z_to(d: np.ndarray):
-    """The rotation (x, y, z, w) taking the z axis to the direction of d."""
-    n = float(np.linalg.norm(d))
-    z = np.array([0.0, 0.0, 1.0])
-    u = d / n
-    c = float(np.dot(z, u))
-    if c > 1 - 1e-12:
-        return (0.0, 0.0, 0.0, 1.0)
-    if c < -1 + 1e-12:
-        return (1.0, 0.0, 0.0, 0.0)
-    axis = np.cross(z, u)
-    s = math.sqrt((1 + c) * 2)
-    return (axis[0] / s, axis[1] / s, axis[2] / s, s / 2)
 
 
 class FoxgloveTopics:
@@ -356,65 +342,8 @@ class FoxgloveTopics:
         self._count("/joint_states")
 
     def _robot(self, t_ns: int) -> None:
-        fm = self.fm
-        model = self.model
-        children: dict[int, list[int]] = {}
-        for j in range(1, model.njoints):
-            children.setdefault(model.parents[j], []).append(j)
-        reach = max(
-            [float(np.linalg.norm(model.jointPlacements[j].translation)) for j in range(1, model.njoints)]
-            + [2 * float(np.linalg.norm(model.inertias[j].lever)) for j in range(1, model.njoints)]
-            + [0.1]
-        )
-        radius = 0.04 * reach
-        link = fm.Color(r=0.55, g=0.62, b=0.72, a=1.0)
-        joint = fm.Color(r=0.95, g=0.55, b=0.15, a=1.0)
-        stamp = self._timestamp(t_ns)
-        entities = []
-        for j in range(1, model.njoints):
-            ends = [np.array(model.jointPlacements[c].translation) for c in children.get(j, [])]
-            if not ends:
-                lever = np.array(model.inertias[j].lever)
-                if np.linalg.norm(lever) > 1e-9:
-                    ends = [2 * lever]  # a uniform link: its far end
-            cylinders = []
-            for d in ends:
-                n = float(np.linalg.norm(d))
-                if n < 1e-9:
-                    continue
-                qx, qy, qz, qw = _quaternion_z_to(d)
-                cylinders.append(
-                    fm.CylinderPrimitive(
-                        pose=fm.Pose(
-                            position=fm.Vector3(x=float(d[0]) / 2, y=float(d[1]) / 2, z=float(d[2]) / 2),
-                            orientation=fm.Quaternion(x=float(qx), y=float(qy), z=float(qz), w=float(qw)),
-                        ),
-                        size=fm.Vector3(x=2 * radius, y=2 * radius, z=n),
-                        bottom_scale=1.0,
-                        top_scale=1.0,
-                        color=link,
-                    )
-                )
-            spheres = [
-                fm.SpherePrimitive(
-                    pose=fm.Pose(
-                        position=fm.Vector3(x=0.0, y=0.0, z=0.0), orientation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0)
-                    ),
-                    size=fm.Vector3(x=3 * radius, y=3 * radius, z=3 * radius),
-                    color=joint,
-                )
-            ]
-            entities.append(
-                fm.SceneEntity(
-                    timestamp=stamp,
-                    frame_id=self.names[j - 1],
-                    id=f"link:{self.names[j - 1]}",
-                    frame_locked=True,
-                    cylinders=cylinders,
-                    spheres=spheres,
-                )
-            )
-        self.writer.add_message(self.channels["/robot"], t_ns, fm.SceneUpdate(entities=entities).encode(), t_ns)
+        data = robot_scene(self.fm, self.model, self.names, self._timestamp(t_ns))
+        self.writer.add_message(self.channels["/robot"], t_ns, data, t_ns)
         self._count("/robot")
 
     # -- /can/signals --------------------------------------------------------------------------
