@@ -17,7 +17,7 @@ PACKAGES = [
 # -ffp-contract=off: no fused multiply-add the source does not ask for (gcc fuses a * b + c by
 # default where the machine has FMA, e.g. on aarch64), so that the C hot paths round as their
 # Python twins do on every machine (as the FMUs are built: testbench/fmubuild.py CFLAGS).
-# One extension module from the files of testbench/_speedups/ (one a domain, speedups.h shared),
+# One extension module from the files of testbench/_speedups/ (one a domain, speedups.h and pytype.h shared),
 # compiled as one translation unit (unity.c includes them: the calls across files inline as they
 # did in one file); -fvisibility=hidden: only PyInit__speedups leaves the library; -Wall -Wextra:
 # clean (tests/test_speedups.py compiles each file alone with -Werror too).

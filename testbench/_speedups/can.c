@@ -272,10 +272,8 @@ static PyMemberDef BusBudget_members[] = {
     {NULL}};
 
 PyTypeObject BusBudgetType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.BusBudget",
-    .tp_basicsize = sizeof(BusBudget),
+    TB_TYPE_HEAD(BusBudget, "A bus's bit budget and counts (the base of testbench.can.network._Bus)."),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_BASETYPE,
-    .tp_doc = "A bus's bit budget and counts (the base of testbench.can.network._Bus).",
     .tp_new = PyType_GenericNew,
     .tp_members = BusBudget_members,
 };

@@ -27,17 +27,10 @@ static void typed_free(Typed *t, int n) {
     PyMem_Free(t);
 }
 
-static int FmiStepper_traverse(FmiStepper *self, visitproc visit, void *arg) {
-    Py_VISIT(self->keep);
-    return 0;
-}
+/* every pointer points into what keep owns: cleared, no step from now on (instance NULL) */
+TB_GC_HOLDS_GUARDED(FmiStepper, instance, keep)
 
-static int FmiStepper_clear(FmiStepper *self) {
-    self->instance = NULL; /* every pointer points into what keep owns: no step from now on */
-    Py_CLEAR(self->keep);
-    return 0;
-}
-
+/* (its own memory is the typed calls' arrays, each with its inputs' last values) */
 static void FmiStepper_dealloc(FmiStepper *self) {
     PyObject_GC_UnTrack(self);
     FmiStepper_clear(self);
@@ -243,15 +236,7 @@ static PyMethodDef FmiStepper_methods[] = {
     {NULL}};
 
 PyTypeObject FmiStepperType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.FmiStepper",
-    .tp_basicsize = sizeof(FmiStepper),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)FmiStepper_traverse,
-    .tp_clear = (inquiry)FmiStepper_clear,
-    .tp_doc = "stepper(t, h) -> 0 | stage * 16 + status: set inputs, do step, get outputs.",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)FmiStepper_init,
-    .tp_dealloc = (destructor)FmiStepper_dealloc,
+    TB_GC_TYPE(FmiStepper, "stepper(t, h) -> 0 | stage * 16 + status: set inputs, do step, get outputs."),
     .tp_call = (ternaryfunc)FmiStepper_call,
     .tp_methods = FmiStepper_methods,
 };

@@ -51,6 +51,8 @@ The source is split by domain, each file's header naming its Python twin:
   taps.c      StepTap
   monitors.c  TrackingErrors, RateWatch, exp_square
   module.c    the crash message, all_finite, the module's table and init
+  speedups.h  what two files share; pytype.h, what every type shares (traverse, clear, dealloc,
+              the type object's fixed fields)
   unity.c     all of them as the one translation unit setup.py compiles
 */
 #include "speedups.h"

@@ -26,11 +26,7 @@ static int TrackingErrors_clear(TrackingErrors *self) {
     return 0;
 }
 
-static void TrackingErrors_dealloc(TrackingErrors *self) {
-    PyObject_GC_UnTrack(self);
-    TrackingErrors_clear(self);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+TB_GC_DEALLOC(TrackingErrors)
 
 static int TrackingErrors_init(TrackingErrors *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -74,15 +70,7 @@ static PyObject *TrackingErrors_call(TrackingErrors *self, PyObject *args, PyObj
 }
 
 PyTypeObject TrackingErrorsType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TrackingErrors",
-    .tp_basicsize = sizeof(TrackingErrors),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)TrackingErrors_traverse,
-    .tp_clear = (inquiry)TrackingErrors_clear,
-    .tp_doc = "TrackingErrors(q, q_ref, e, max, sq, band, last_out): errors(t_ns) (see the source).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)TrackingErrors_init,
-    .tp_dealloc = (destructor)TrackingErrors_dealloc,
+    TB_GC_TYPE(TrackingErrors, "TrackingErrors(q, q_ref, e, max, sq, band, last_out): errors(t_ns) (see the source)."),
     .tp_call = (ternaryfunc)TrackingErrors_call,
 };
 
@@ -138,23 +126,9 @@ typedef struct {
     PyObject *keep;
 } RateWatch;
 
-static int RateWatch_traverse(RateWatch *self, visitproc visit, void *arg) {
-    Py_VISIT(self->keep);
-    return 0;
-}
-
-static int RateWatch_clear(RateWatch *self) {
-    self->n = 0; /* v and ref point into what keep owns: no joint is read from now on */
-    Py_CLEAR(self->keep);
-    return 0;
-}
-
-static void RateWatch_dealloc(RateWatch *self) {
-    PyObject_GC_UnTrack(self);
-    RateWatch_clear(self);
-    PyMem_Free(self->last);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+/* v and ref point into what keep owns: cleared, no joint is read from now on (n 0) */
+TB_GC_HOLDS_GUARDED(RateWatch, n, keep)
+TB_GC_DEALLOC_OWNING(RateWatch, last)
 
 static int RateWatch_init(RateWatch *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -190,15 +164,7 @@ static PyObject *RateWatch_call(RateWatch *self, PyObject *args, PyObject *kw) {
 }
 
 PyTypeObject RateWatchType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RateWatch",
-    .tp_basicsize = sizeof(RateWatch),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)RateWatch_traverse,
-    .tp_clear = (inquiry)RateWatch_clear,
-    .tp_doc = "watch() -> bitmask of the joints whose sign(v - v_ref) changed since its last non-zero value.",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)RateWatch_init,
-    .tp_dealloc = (destructor)RateWatch_dealloc,
+    TB_GC_TYPE(RateWatch, "watch() -> bitmask of the joints whose sign(v - v_ref) changed since its last non-zero value."),
     .tp_call = (ternaryfunc)RateWatch_call,
 };
 

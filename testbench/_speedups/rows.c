@@ -63,23 +63,9 @@ typedef struct {
     Py_ssize_t n, width; /* width: the cells it needs a row to have */
 } RowTemplate;
 
-static int RowTemplate_traverse(RowTemplate *self, visitproc visit, void *arg) {
-    Py_VISIT(self->pieces);
-    return 0;
-}
-
-static int RowTemplate_clear(RowTemplate *self) {
-    self->n = 0; /* the pieces point into the tuple's bytes: none are left to write */
-    Py_CLEAR(self->pieces);
-    return 0;
-}
-
-static void RowTemplate_dealloc(RowTemplate *self) {
-    PyObject_GC_UnTrack(self);
-    RowTemplate_clear(self);
-    PyMem_Free(self->piece);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+/* the pieces point into the tuple's bytes: cleared, none are left to write (n 0) */
+TB_GC_HOLDS_GUARDED(RowTemplate, n, pieces)
+TB_GC_DEALLOC_OWNING(RowTemplate, piece)
 
 static int RowTemplate_init(RowTemplate *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -113,15 +99,7 @@ static int RowTemplate_init(RowTemplate *self, PyObject *args, PyObject *kw) {
 }
 
 PyTypeObject RowTemplateType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowTemplate",
-    .tp_basicsize = sizeof(RowTemplate),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)RowTemplate_traverse,
-    .tp_clear = (inquiry)RowTemplate_clear,
-    .tp_doc = "RowTemplate(pieces): a message template for RowBatch (see the source).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)RowTemplate_init,
-    .tp_dealloc = (destructor)RowTemplate_dealloc,
+    TB_GC_TYPE(RowTemplate, "RowTemplate(pieces): a message template for RowBatch (see the source)."),
 };
 
 /* The cells of orjson's text of a (rows x width) array: *cell gets each cell's start and end
@@ -210,23 +188,9 @@ typedef struct {
     Py_ssize_t *cell, nrows, width;
 } RowCells;
 
-static int RowCells_traverse(RowCells *self, visitproc visit, void *arg) {
-    Py_VISIT(self->text);
-    return 0;
-}
-
-static int RowCells_clear(RowCells *self) {
-    self->nrows = 0; /* the cells are offsets into the text */
-    Py_CLEAR(self->text);
-    return 0;
-}
-
-static void RowCells_dealloc(RowCells *self) {
-    PyObject_GC_UnTrack(self);
-    RowCells_clear(self);
-    PyMem_Free(self->cell);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+/* the cells are offsets into the text: cleared, no row is left (nrows 0) */
+TB_GC_HOLDS_GUARDED(RowCells, nrows, text)
+TB_GC_DEALLOC_OWNING(RowCells, cell)
 
 static int RowCells_init(RowCells *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -244,15 +208,7 @@ static int RowCells_init(RowCells *self, PyObject *args, PyObject *kw) {
 }
 
 PyTypeObject RowCellsType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowCells",
-    .tp_basicsize = sizeof(RowCells),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)RowCells_traverse,
-    .tp_clear = (inquiry)RowCells_clear,
-    .tp_doc = "RowCells(text, width): orjson's text of a 2-D array, cut into its cells.",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)RowCells_init,
-    .tp_dealloc = (destructor)RowCells_dealloc,
+    TB_GC_TYPE(RowCells, "RowCells(text, width): orjson's text of a 2-D array, cut into its cells."),
 };
 
 /* RowBatch(cells, template, rows, log_times): a sequence of messages (log_time, json bytes), message
@@ -268,27 +224,9 @@ typedef struct {
     Py_ssize_t n;
 } RowBatch;
 
-static int RowBatch_traverse(RowBatch *self, visitproc visit, void *arg) {
-    Py_VISIT(self->cells);
-    Py_VISIT(self->tmpl);
-    Py_VISIT(self->times);
-    return 0;
-}
-
-static int RowBatch_clear(RowBatch *self) {
-    self->n = 0; /* an empty sequence from now on */
-    Py_CLEAR(self->cells);
-    Py_CLEAR(self->tmpl);
-    Py_CLEAR(self->times);
-    return 0;
-}
-
-static void RowBatch_dealloc(RowBatch *self) {
-    PyObject_GC_UnTrack(self);
-    RowBatch_clear(self);
-    PyMem_Free(self->rows);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+/* cleared, an empty sequence from now on (n 0) */
+TB_GC_HOLDS_GUARDED(RowBatch, n, cells, tmpl, times)
+TB_GC_DEALLOC_OWNING(RowBatch, rows)
 
 static int RowBatch_init(RowBatch *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -374,15 +312,7 @@ static PyObject *RowBatch_item(RowBatch *self, Py_ssize_t i) {
 static PySequenceMethods RowBatch_as_sequence = {.sq_length = (lenfunc)RowBatch_len, .sq_item = (ssizeargfunc)RowBatch_item};
 
 PyTypeObject RowBatchType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RowBatch",
-    .tp_basicsize = sizeof(RowBatch),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)RowBatch_traverse,
-    .tp_clear = (inquiry)RowBatch_clear,
-    .tp_doc = "RowBatch(cells, template, rows, log_times): messages (log_time, json) made from rows on demand.",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)RowBatch_init,
-    .tp_dealloc = (destructor)RowBatch_dealloc,
+    TB_GC_TYPE(RowBatch, "RowBatch(cells, template, rows, log_times): messages (log_time, json) made from rows on demand."),
     .tp_as_sequence = &RowBatch_as_sequence,
 };
 

@@ -12,6 +12,7 @@ configure() (can.c).
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
 #include <structmember.h>
+#include "pytype.h"  /* (the types' traverse, clear, dealloc and fixed fields) */
 #include <math.h>
 #include <stdbool.h>
 #include <stdint.h>

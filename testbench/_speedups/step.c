@@ -39,55 +39,40 @@ typedef struct {
     int halt;        /* set by halt(): run() returns after the step it is in */
     PyObject *before, *after;  /* tuples of StepTaps (taps()) */
     unsigned long long fired;  /* the after taps that fired in run()'s last step */
-    int fired_before;          /* a before tap fired: run() returned before the step it names */
+    char fired_before;         /* a before tap fired: run() returned before the step it names (T_BOOL's char) */
     long long now;             /* in run(): the running step's start, after it its end (plan.now) */
 } StepPlan;
 
-static void StepPlan_clear(StepPlan *self) {
+/* The entries (with the memory they own), the values and the taps all dropped: no entries left,
+   a call steps nothing (init starts from here too). */
+static int StepPlan_clear(StepPlan *self) {
     for (Py_ssize_t i = 0; i < self->n && self->e; i++) {
         PlanEntry *e = &self->e[i];
-        Py_XDECREF(e->receive); Py_XDECREF(e->inputs); Py_XDECREF(e->stepper);
-        Py_XDECREF(e->step); Py_XDECREF(e->on_stopped); Py_XDECREF(e->transmit);
-        if (e->have_in) PyBuffer_Release(&e->in);
+        TB_CLEAR(e->receive, e->inputs, e->stepper, e->step, e->on_stopped, e->transmit);
+        tb_release_buffer(&e->in, &e->have_in);
         PyMem_Free(e->pos);
         PyMem_Free(e->idx);
     }
     PyMem_Free(self->e);
     self->e = NULL;
     self->n = 0;
-    if (self->have_values) PyBuffer_Release(&self->values);
-    self->have_values = 0;
-    Py_CLEAR(self->before);
-    Py_CLEAR(self->after);
+    tb_release_buffer(&self->values, &self->have_values);
+    TB_CLEAR(self->before, self->after);
+    return 0;
 }
 
 static int StepPlan_traverse(StepPlan *self, visitproc visit, void *arg) {
-    if (self->have_values) Py_VISIT(self->values.obj);
-    Py_VISIT(self->before);
-    Py_VISIT(self->after);
+    TB_VISIT_BUFFER(self->values, self->have_values);
+    TB_VISIT(self->before, self->after);
     for (Py_ssize_t i = 0; i < self->n && self->e; i++) {
         PlanEntry *e = &self->e[i];
-        Py_VISIT(e->receive);
-        Py_VISIT(e->inputs);
-        Py_VISIT(e->stepper);
-        Py_VISIT(e->step);
-        Py_VISIT(e->on_stopped);
-        Py_VISIT(e->transmit);
-        if (e->have_in) Py_VISIT(e->in.obj);
+        TB_VISIT(e->receive, e->inputs, e->stepper, e->step, e->on_stopped, e->transmit);
+        TB_VISIT_BUFFER(e->in, e->have_in);
     }
     return 0;
 }
 
-static int StepPlan_tp_clear(StepPlan *self) {
-    StepPlan_clear(self); /* no entries left: a call steps nothing */
-    return 0;
-}
-
-static void StepPlan_dealloc(StepPlan *self) {
-    PyObject_GC_UnTrack(self);
-    StepPlan_clear(self);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+TB_GC_DEALLOC(StepPlan)
 
 static int float64_buffer(PyObject *o, Py_buffer *b, const char *what) {
     if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
@@ -294,26 +279,6 @@ static PyObject *StepPlan_halt(StepPlan *self, PyObject *Py_UNUSED(ignored)) {
     Py_RETURN_NONE;
 }
 
-static PyObject *StepPlan_get_done(StepPlan *self, void *closure) {
-    (void)closure;  /* (the C-API signature's) */
-    return PyLong_FromLongLong(self->done);
-}
-
-static PyObject *StepPlan_get_fired(StepPlan *self, void *closure) {
-    (void)closure;  /* (the C-API signature's) */
-    return PyLong_FromUnsignedLongLong(self->fired);
-}
-
-static PyObject *StepPlan_get_now(StepPlan *self, void *closure) {
-    (void)closure;  /* (the C-API signature's) */
-    return PyLong_FromLongLong(self->now);
-}
-
-static PyObject *StepPlan_get_fired_before(StepPlan *self, void *closure) {
-    (void)closure;  /* (the C-API signature's) */
-    return PyBool_FromLong(self->fired_before);
-}
-
 static PyMethodDef StepPlan_methods[] = {
     {"run", (PyCFunction)StepPlan_run, METH_VARARGS,
      "run(k0, n, t0_ns, first_before=True) -> steps taken: steps k0.. in one call, their taps between them"},
@@ -322,26 +287,18 @@ static PyMethodDef StepPlan_methods[] = {
     {NULL, NULL, 0, NULL},
 };
 
-static PyGetSetDef StepPlan_getset[] = {
-    {"done", (getter)StepPlan_get_done, NULL, "the steps the last run() took (so far, when it raised)", NULL},
-    {"fired", (getter)StepPlan_get_fired, NULL, "the bitmask of the after taps that fired in run()'s last step", NULL},
-    {"now", (getter)StepPlan_get_now, NULL, "in run(): the running step's start t_ns, after it its end", NULL},
-    {"fired_before", (getter)StepPlan_get_fired_before, NULL, "whether run() stopped before a step a before tap named", NULL},
-    {NULL, NULL, NULL, NULL, NULL},
+static PyMemberDef StepPlan_members[] = {
+    {"done", T_LONGLONG, offsetof(StepPlan, done), READONLY, "the steps the last run() took (so far, when it raised)"},
+    {"fired", T_ULONGLONG, offsetof(StepPlan, fired), READONLY, "the bitmask of the after taps that fired in run()'s last step"},
+    {"now", T_LONGLONG, offsetof(StepPlan, now), READONLY, "in run(): the running step's start t_ns, after it its end"},
+    {"fired_before", T_BOOL, offsetof(StepPlan, fired_before), READONLY, "whether run() stopped before a step a before tap named"},
+    {NULL, 0, 0, 0, NULL},
 };
 
 PyTypeObject StepPlanType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.StepPlan",
-    .tp_basicsize = sizeof(StepPlan),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)StepPlan_traverse,
-    .tp_clear = (inquiry)StepPlan_tp_clear,
-    .tp_doc = "StepPlan(values, h_ns, entries): plan(k, t_ns) runs master step k, plan.run(k0, n, t0_ns) n of them (see the source).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)StepPlan_init,
-    .tp_dealloc = (destructor)StepPlan_dealloc,
+    TB_GC_TYPE(StepPlan, "StepPlan(values, h_ns, entries): plan(k, t_ns) runs master step k, plan.run(k0, n, t0_ns) n of them (see the source)."),
     .tp_call = (ternaryfunc)StepPlan_call,
     .tp_methods = StepPlan_methods,
-    .tp_getset = StepPlan_getset,
+    .tp_members = StepPlan_members,
 };
 

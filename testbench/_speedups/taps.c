@@ -47,31 +47,19 @@ static void StepTap_release(StepTap *self) {
 }
 
 static int StepTap_traverse(StepTap *self, visitproc visit, void *arg) {
-    Py_VISIT(self->fn);
-    Py_VISIT(self->arg);
-    Py_VISIT(self->network);
-    Py_VISIT(self->keep);
+    TB_VISIT(self->fn, self->arg, self->network, self->keep);
     for (Py_ssize_t i = 0; i < self->n_buf && self->buf; i++) Py_VISIT(self->buf[i].obj);
     return 0;
 }
 
 static int StepTap_clear(StepTap *self) {
     StepTap_release(self); /* (no buffers left: a rows or change tap is an error when run) */
-    Py_CLEAR(self->fn);
-    Py_CLEAR(self->arg);
-    Py_CLEAR(self->network);
-    Py_CLEAR(self->keep);
+    TB_CLEAR(self->fn, self->arg, self->network, self->keep);
     self->kind = 0;
     return 0;
 }
 
-static void StepTap_dealloc(StepTap *self) {
-    PyObject_GC_UnTrack(self);
-    StepTap_clear(self);
-    PyMem_Free(self->last);
-    PyMem_Free(self->ends);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+TB_GC_DEALLOC_OWNING(StepTap, last, ends)
 
 /* the buffers of a tuple of contiguous float64 arrays into self->buf from `at` on */
 static int tap_buffers(StepTap *self, PyObject *arrays, Py_ssize_t at, int writable) {
@@ -300,15 +288,7 @@ static PyMemberDef StepTap_members[] = {
 };
 
 PyTypeObject StepTapType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.StepTap",
-    .tp_basicsize = sizeof(StepTap),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)StepTap_traverse,
-    .tp_clear = (inquiry)StepTap_clear,
-    .tp_doc = "StepTap(kind, ...): a hook's per-step part in a stretch; tap(k, t_ns) -> fired (see the source).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)StepTap_init,
-    .tp_dealloc = (destructor)StepTap_dealloc,
+    TB_GC_TYPE(StepTap, "StepTap(kind, ...): a hook's per-step part in a stretch; tap(k, t_ns) -> fired (see the source)."),
     .tp_call = (ternaryfunc)StepTap_call,
     .tp_members = StepTap_members,
 };

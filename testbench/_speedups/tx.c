@@ -4,42 +4,20 @@
    buffer) and TxNode (a node's transmit hook). */
 #include "speedups.h"
 
-/* The cycle collector's view (every GC type below does the same): traverse visits each object
-   held, a bound buffer's exporter included; clear drops them, leaving the object inert (its calls
-   raise or do nothing), as the collector may clear one member of a cycle before the others. */
+/* (the cycle collector's view of each type: pytype.h) */
 static int TxFrame_traverse(TxFrame *self, visitproc visit, void *arg) {
-    Py_VISIT(self->frame_id);
-    Py_VISIT(self->dlc_obj);
-    Py_VISIT(self->bus);
-    Py_VISIT(self->bus_name);
-    Py_VISIT(self->routes);
-    Py_VISIT(self->handle);
-    Py_VISIT(self->send);
-    if (self->have_values) Py_VISIT(self->values.obj);
+    TB_VISIT(self->frame_id, self->dlc_obj, self->bus, self->bus_name, self->routes, self->handle, self->send);
+    TB_VISIT_BUFFER(self->values, self->have_values);
     return 0;
 }
 
 static int TxFrame_clear(TxFrame *self) {
-    Py_CLEAR(self->frame_id);
-    Py_CLEAR(self->dlc_obj);
-    Py_CLEAR(self->bus);
-    Py_CLEAR(self->bus_name);
-    Py_CLEAR(self->routes);
-    Py_CLEAR(self->handle);
-    Py_CLEAR(self->send);
-    if (self->have_values) PyBuffer_Release(&self->values);
-    self->have_values = 0;
+    TB_CLEAR(self->frame_id, self->dlc_obj, self->bus, self->bus_name, self->routes, self->handle, self->send);
+    tb_release_buffer(&self->values, &self->have_values);
     return 0;
 }
 
-static void TxFrame_dealloc(TxFrame *self) {
-    PyObject_GC_UnTrack(self);
-    TxFrame_clear(self);
-    PyMem_Free(self->sig);
-    PyMem_Free(self->src);
-    PyMem_Free(self->last);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+TB_GC_DEALLOC_OWNING(TxFrame, sig, src, last)
 
 static int TxFrame_init(TxFrame *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -213,15 +191,7 @@ static PyMethodDef TxFrame_methods[] = {
     {NULL}};
 
 PyTypeObject TxFrameType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TxFrame",
-    .tp_basicsize = sizeof(TxFrame),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)TxFrame_traverse,
-    .tp_clear = (inquiry)TxFrame_clear,
-    .tp_doc = "A frame a CAN node sends (see the module docstring).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)TxFrame_init,
-    .tp_dealloc = (destructor)TxFrame_dealloc,
+    TB_GC_TYPE(TxFrame, "A frame a CAN node sends (see the module docstring)."),
     .tp_members = TxFrame_members,
     .tp_methods = TxFrame_methods,
 };
@@ -324,27 +294,9 @@ static int transmit_core(PyObject *frames, Py_ssize_t start, long long e, PyObje
    counts its frames' periods in its own steps, as CanNode._send_due: emission e is its own
    emission (e - 1 - phase) / every + 1 (0 at e = 0). */
 
-static int TxNode_traverse(TxNode *self, visitproc visit, void *arg) {
-    Py_VISIT(self->frames);
-    Py_VISIT(self->sent);
-    Py_VISIT(self->sender);
-    Py_VISIT(self->on_anomaly);
-    return 0;
-}
-
-static int TxNode_clear(TxNode *self) {
-    Py_CLEAR(self->frames);
-    Py_CLEAR(self->sent);
-    Py_CLEAR(self->sender);
-    Py_CLEAR(self->on_anomaly);
-    return 0;
-}
-
-static void TxNode_dealloc(TxNode *self) {
-    PyObject_GC_UnTrack(self);
-    TxNode_clear(self);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+/* (cleared: no frames, emit raises) */
+TB_GC_HOLDS(TxNode, frames, sent, sender, on_anomaly)
+TB_GC_DEALLOC(TxNode)
 
 static int TxNode_init(TxNode *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -413,15 +365,7 @@ static PyMethodDef TxNode_methods[] = {
     {NULL}};
 
 PyTypeObject TxNodeType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.TxNode",
-    .tp_basicsize = sizeof(TxNode),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)TxNode_traverse,
-    .tp_clear = (inquiry)TxNode_clear,
-    .tp_doc = "TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly[, every, phase]): node(t_ns) sends what is due.",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)TxNode_init,
-    .tp_dealloc = (destructor)TxNode_dealloc,
+    TB_GC_TYPE(TxNode, "TxNode(frames, sent, sender, t0_ns, h_ns, on_anomaly[, every, phase]): node(t_ns) sends what is due."),
     .tp_call = (ternaryfunc)TxNode_call,
     .tp_members = TxNode_members,
     .tp_methods = TxNode_methods,
