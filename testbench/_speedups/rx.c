@@ -8,22 +8,16 @@
    RxFrame */
 
 static int RxFrame_traverse(RxFrame *self, visitproc visit, void *arg) {
-    if (self->have_inputs) Py_VISIT(self->inputs.obj);
+    TB_VISIT_BUFFER(self->inputs, self->have_inputs);
     return 0;
 }
 
 static int RxFrame_clear(RxFrame *self) {
-    if (self->have_inputs) PyBuffer_Release(&self->inputs);
-    self->have_inputs = 0;
+    tb_release_buffer(&self->inputs, &self->have_inputs);
     return 0;
 }
 
-static void RxFrame_dealloc(RxFrame *self) {
-    PyObject_GC_UnTrack(self);
-    RxFrame_clear(self);
-    PyMem_Free(self->sig);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+TB_GC_DEALLOC_OWNING(RxFrame, sig)
 
 static int RxFrame_init(RxFrame *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -211,15 +205,7 @@ static PyMethodDef RxFrame_methods[] = {
     {NULL}};
 
 PyTypeObject RxFrameType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RxFrame",
-    .tp_basicsize = sizeof(RxFrame),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)RxFrame_traverse,
-    .tp_clear = (inquiry)RxFrame_clear,
-    .tp_doc = "A frame a CAN node receives (see the module docstring).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)RxFrame_init,
-    .tp_dealloc = (destructor)RxFrame_dealloc,
+    TB_GC_TYPE(RxFrame, "A frame a CAN node receives (see the module docstring)."),
     .tp_members = RxFrame_members,
     .tp_methods = RxFrame_methods,
 };
@@ -265,27 +251,8 @@ static int receive_core(PyObject *seq, Py_ssize_t start, PyObject *rx, long long
    goes to on_anomaly(msg, code, lost_before, k).  Then, for the watchdog node, on_watchdog(k)
    when k is past deadline or the watchdog is tripped (Python keeps both up to date). */
 
-static int RxNode_traverse(RxNode *self, visitproc visit, void *arg) {
-    Py_VISIT(self->sources);
-    Py_VISIT(self->rx);
-    Py_VISIT(self->on_anomaly);
-    Py_VISIT(self->on_watchdog);
-    return 0;
-}
-
-static int RxNode_clear(RxNode *self) {
-    Py_CLEAR(self->sources);
-    Py_CLEAR(self->rx);
-    Py_CLEAR(self->on_anomaly);
-    Py_CLEAR(self->on_watchdog);
-    return 0;
-}
-
-static void RxNode_dealloc(RxNode *self) {
-    PyObject_GC_UnTrack(self);
-    RxNode_clear(self);
-    Py_TYPE(self)->tp_free((PyObject *)self);
-}
+TB_GC_HOLDS(RxNode, sources, rx, on_anomaly, on_watchdog)
+TB_GC_DEALLOC(RxNode)
 
 static int RxNode_init(RxNode *self, PyObject *args, PyObject *kw) {
     (void)kw;  /* (the C-API signature's) */
@@ -358,15 +325,7 @@ static PyMemberDef RxNode_members[] = {
     {NULL}};
 
 PyTypeObject RxNodeType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.RxNode",
-    .tp_basicsize = sizeof(RxNode),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)RxNode_traverse,
-    .tp_clear = (inquiry)RxNode_clear,
-    .tp_doc = "RxNode(sources, rx, t0_ns, h_ns, on_anomaly, watchdog, on_watchdog): node(t_ns) receives.",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)RxNode_init,
-    .tp_dealloc = (destructor)RxNode_dealloc,
+    TB_GC_TYPE(RxNode, "RxNode(sources, rx, t0_ns, h_ns, on_anomaly, watchdog, on_watchdog): node(t_ns) receives."),
     .tp_call = (ternaryfunc)RxNode_call,
     .tp_members = RxNode_members,
 };
