@@ -52,32 +52,20 @@ PyTypeObject UdpPortType;
 PyTypeObject PortSenderType;
 
 static int UdpPort_traverse(UdpPort *self, visitproc visit, void *arg) {
-    Py_VISIT(self->table);
-    Py_VISIT(self->every);
-    Py_VISIT(self->frames);
-    Py_VISIT(self->heard);
-    Py_VISIT(self->foreign);
-    Py_VISIT(self->accept);
-    Py_VISIT(self->channel);
-    Py_VISIT(self->on_unknown);
-    if (self->have_bits) Py_VISIT(self->bits.obj);
+    TB_VISIT(self->table, self->every, self->frames, self->heard, self->foreign, self->accept, self->channel,
+             self->on_unknown);
+    TB_VISIT_BUFFER(self->bits, self->have_bits);
     return 0;
 }
 
 static int UdpPort_clear(UdpPort *self) {
-    Py_CLEAR(self->table);
-    Py_CLEAR(self->every);
-    Py_CLEAR(self->frames);
-    Py_CLEAR(self->heard);
-    Py_CLEAR(self->foreign);
-    Py_CLEAR(self->accept);
-    Py_CLEAR(self->channel);
-    Py_CLEAR(self->on_unknown);
-    if (self->have_bits) PyBuffer_Release(&self->bits);
-    self->have_bits = 0;
+    TB_CLEAR(self->table, self->every, self->frames, self->heard, self->foreign, self->accept, self->channel,
+             self->on_unknown);
+    tb_release_buffer(&self->bits, &self->have_bits);
     return 0;
 }
 
+/* (its own memory: the outbox's, outbox.c, and the datagrams' slots) */
 static void UdpPort_dealloc(UdpPort *self) {
     PyObject_GC_UnTrack(self);
     UdpPort_clear(self);
@@ -508,36 +496,14 @@ static PyMemberDef UdpPort_members[] = {
     {NULL}};
 
 PyTypeObject UdpPortType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.UdpPort",
-    .tp_basicsize = sizeof(UdpPort),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)UdpPort_traverse,
-    .tp_clear = (inquiry)UdpPort_clear,
-    .tp_doc = "UdpPort(fd, peers, channel, table, every, frames, bits, heard, foreign, accept, on_unknown) (see the source).",
-    .tp_new = PyType_GenericNew,
-    .tp_init = (initproc)UdpPort_init,
-    .tp_dealloc = (destructor)UdpPort_dealloc,
+    TB_GC_TYPE(UdpPort, "UdpPort(fd, peers, channel, table, every, frames, bits, heard, foreign, accept, on_unknown) (see the source)."),
     .tp_methods = UdpPort_methods,
     .tp_members = UdpPort_members,
 };
 
-static int PortSender_traverse(PortSender *self, visitproc visit, void *arg) {
-    Py_VISIT(self->port);
-    Py_VISIT(self->own);
-    return 0;
-}
-
-static int PortSender_clear(PortSender *self) {
-    Py_CLEAR(self->port);
-    Py_CLEAR(self->own);
-    return 0;
-}
-
-static void PortSender_dealloc(PortSender *self) {
-    PyObject_GC_UnTrack(self);
-    PortSender_clear(self);
-    PyObject_GC_Del(self);
-}
+/* (cleared: no port, a send raises) */
+TB_GC_HOLDS(PortSender, port, own)
+TB_GC_DEALLOC(PortSender)
 
 int portsender_send(PyObject *sender, PyObject *msg) {
     PortSender *s = (PortSender *)sender;
@@ -554,12 +520,6 @@ static PyObject *PortSender_call(PortSender *self, PyObject *args, PyObject *kw)
 }
 
 PyTypeObject PortSenderType = {
-    PyVarObject_HEAD_INIT(NULL, 0).tp_name = "testbench._speedups.PortSender",
-    .tp_basicsize = sizeof(PortSender),
-    .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC,
-    .tp_traverse = (traverseproc)PortSender_traverse,
-    .tp_clear = (inquiry)PortSender_clear,
-    .tp_doc = "A node's send(msg) onto its UdpPort (UdpPort.sender(own)).",
-    .tp_dealloc = (destructor)PortSender_dealloc,
+    TB_GC_TYPE_NO_NEW(PortSender, "A node's send(msg) onto its UdpPort (UdpPort.sender(own))."),
     .tp_call = (ternaryfunc)PortSender_call,
 };
