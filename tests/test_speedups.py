@@ -443,6 +443,50 @@ def test_every_c_path_is_registered_with_its_twin_and_an_equality_test():
             assert name in tests_of[file], f"{p.name}: {t} does not exist"
 
 
+def test_the_collector_sees_what_each_type_holds_and_frees_a_cycle_through_it():
+    """pytype.h's traverse, clear and dealloc, type by type: gc.get_referents is what a type's
+    traverse visits (a bound buffer's exporter too), and a cycle through each is freed by one
+    collection, with the array it holds; the step plan's and its tap's cycle runs through them and
+    a tuple alone (no clear of its own): only theirs break it."""
+    import gc
+    import weakref
+
+    def ids(objs) -> list[int]:
+        return [id(o) for o in objs]
+
+    def tx_node(held):
+        frames, sent = (), []
+        node = C.TxNode(frames, sent, held, 0, 1, print)
+        assert ids(gc.get_referents(node)) == ids([frames, sent, held, print])
+        sent.append(node)
+
+    def rx_node(held):
+        sources, rx = ([held],), {}
+        node = C.RxNode(sources, rx, 0, 1, print, False, len)
+        assert ids(gc.get_referents(node)) == ids([sources, rx, print, len])
+        sources[0].append(node)
+
+    def step_plan(held):
+        plan = C.StepPlan(held, 1, ())
+        tap = C.StepTap("call", plan)
+        plan.taps((tap,), ())
+        assert held in gc.get_referents(plan) and ids(gc.get_referents(tap)) == ids([plan])
+
+    def rate_watch(held):
+        keep = [held]
+        watch = C.RateWatch(held.ctypes.data, held.ctypes.data, 2, keep)
+        assert ids(gc.get_referents(watch)) == ids([keep])
+        keep.append(watch)
+
+    for make in (tx_node, rx_node, step_plan, rate_watch):
+        held = np.zeros(2)  # (weakref-able; the cycle holds it, nothing else does)
+        gone = weakref.ref(held)
+        make(held)
+        del held
+        gc.collect()
+        assert gone() is None, make.__name__
+
+
 def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
     """-Wall -Wextra -Werror, each file of testbench/_speedups/ alone (setup.py builds them with
     -Wall -Wextra; a warning there would scroll past in pip's output)."""
