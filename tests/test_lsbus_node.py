@@ -178,6 +178,21 @@ def test_a_node_sending_id_1_every_300_ms_shows_exactly_that_and_another_node_re
     assert summary["ls_bus"]["a"]["CanChannel"]["confirmed"] == 3 and summary["buses"]["can0"]["frames"] == 3
 
 
+def test_a_frame_the_links_latency_holds_goes_on_the_bus_that_many_steps_later(tmp_path):
+    """can.latency_steps: an LS-BUS node's frame is held by the link, put on the bus 5 steps
+    (10 ms) after it was sent, stamped with that step's time, and received there."""
+    log = tmp_path / "late.mcap"
+    r = run_cli_here(
+        "run", _scenario(tmp_path, TWO_NODES.replace("PARAMS", "{}") + "can: {latency_steps: 5}\n"), "-o", log
+    )
+    assert r.returncode == 0, r.stdout + r.stderr
+    frames, _events, last = _log(log)
+    assert [(f["t"], f["id"], f["sender"]) for f in frames] == [
+        (pytest.approx(0.3 * k + 0.01, abs=1e-9), 1, "a") for k in (1, 2, 3)
+    ]
+    assert last["b"]["rx_frames"] == 3 and last["b"]["rx_bytes"] == 10 + 14 + 18
+
+
 def test_the_frames_of_the_benchs_nodes_reach_the_fmu_and_its_frames_count_in_the_load(tmp_path):
     text = (Path(__file__).parent.parent / "scenarios" / "systems" / "table1_multirate.yaml").read_text()
     text = text.replace("duration: 8.5 ", "duration: 1.3 ").replace(

@@ -39,6 +39,7 @@ import can
 from ..errors import RunFailed
 from . import lsbus
 from .budget import BitBudget, budget_fits
+from .node import release_due
 from .schedule import frame_bits
 
 if TYPE_CHECKING:
@@ -283,22 +284,13 @@ class LsBusNode:
             )
 
     def _release(self, e: int) -> None:
-        keep = []
         net = self.host
-        for due, bus, msg in self.delayed:
-            if due <= e:
-                msg.timestamp = (net.t0_ns + due * net.h_ns) * 1e-9
-                a = self._delayed_from.pop(id(msg), self.attachments[0])
-                net.put(
-                    bus,
-                    msg,
-                    a.confirming,
-                    self.name,
-                    frame_bits(len(msg.data), msg.is_extended_id, msg.is_fd, net.data_ratio),
-                )
-            else:
-                keep.append((due, bus, msg))
-        self.delayed = keep
+        due, held = release_due(self.delayed, e, net)
+        for bus, msg in due:
+            a = self._delayed_from.pop(id(msg), self.attachments[0])
+            bits = frame_bits(len(msg.data), msg.is_extended_id, msg.is_fd, net.data_ratio)
+            net.put(bus, msg, a.confirming, self.name, bits)
+        self.delayed = held
 
     def summary(self) -> dict:
         return {

@@ -65,6 +65,19 @@ class NodeHost(Protocol):
 _TX_NONFINITE, _TX_SATURATED, _TX_DEFER, _TX_DEFER_SATURATED = 1, 2, 3, 4  # what the C transmit hands back
 
 
+def release_due(delayed: list, e: int, host: NodeHost) -> tuple[list, list]:
+    """A node's frames held by the link's latency, (due emission, bus, msg), at emission e: those
+    due, (bus, msg) each stamped with its due emission's time, and those still held."""
+    due, held = [], []
+    for at, bus, msg in delayed:
+        if at <= e:
+            msg.timestamp = (host.t0_ns + at * host.h_ns) * 1e-9
+            due.append((bus, msg))
+        else:
+            held.append((at, bus, msg))
+    return due, held
+
+
 def _not_open(msg: can.Message) -> None:
     raise RuntimeError("a frame sent before its network was opened")
 
@@ -458,12 +471,8 @@ class CanNode:
         return due
 
     def _release(self, e: int) -> None:
-        keep = []
         net = self.host
-        for due, bus, msg in self.delayed:
-            if due <= e:
-                msg.timestamp = (net.t0_ns + due * net.h_ns) * 1e-9
-                net.put(bus, msg, self.handles[bus.name], self.name, frame_bits(msg.dlc, msg.is_extended_id))
-            else:
-                keep.append((due, bus, msg))
-        self.delayed = keep
+        due, held = release_due(self.delayed, e, net)
+        for bus, msg in due:
+            net.put(bus, msg, self.handles[bus.name], self.name, frame_bits(msg.dlc, msg.is_extended_id))
+        self.delayed = held
