@@ -7,6 +7,7 @@ monitor, or read back from a log's ``/targets`` topic).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,12 @@ class TargetRow:
     v_target: list[float]
     q: list[float]
     v: list[float]
+
+    @classmethod
+    def logged(cls, t_ns: int, m: dict) -> TargetRow:
+        """The row of a log's ``/targets`` message ``m`` at ``t_ns``: a state logged as null is NaN."""
+        q, v = ([math.nan if x is None else x for x in m[key]] for key in ("q", "v"))
+        return cls(m["index"], t_ns, m["q_target"], m["v_target"], q, v)
 
 
 class TargetMonitor:

@@ -75,7 +75,7 @@ def test_one_target_message_per_target(table1_log):
     assert [m["index"] for _, m in targets] == list(range(11))
     assert [t for t, _ in targets] == [scenario.seconds_to_ns(t.t) for t in loaded.spec.targets]
     # the same figures the run printed, recomputed from the log alone
-    rows = [TargetRow(m["index"], t, m["q_target"], m["v_target"], m["q"], m["v"]) for t, m in targets]
+    rows = [TargetRow.logged(t, m) for t, m in targets]
     first = msgs["/plant/joint_state"][0][1]
     from_log = target_errors(rows, initial_state=(first["q"], first["v"]))
     assert from_log.mean_q == result.errors.mean_q and from_log.mean_v == result.errors.mean_v

@@ -194,17 +194,7 @@ def judge(
         resolved = meta_json(info, "scenario_resolved", path)
         expect, source = resolved.get("expect") or {}, f"{path} (scenario expect:)"
     validate_expectations(expect, source)
-    rows = [
-        TargetRow(
-            m["index"],
-            t,
-            m["q_target"],
-            m["v_target"],
-            [math.nan if x is None else x for x in m["q"]],
-            [math.nan if x is None else x for x in m["v"]],
-        )
-        for t, m in log["targets"]
-    ]
+    rows = [TargetRow.logged(t, m) for t, m in log["targets"]]
     first = log["first_state"]
     metrics = meta_json(meta, "metrics", path) if meta is not None else {}
     if meta is not None and log.get("counts") is not None:

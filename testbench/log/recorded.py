@@ -145,17 +145,7 @@ class RecordedRun:
 
     @cached_property
     def targets(self) -> list[TargetRow]:
-        return [
-            TargetRow(
-                m["index"],
-                t,
-                m["q_target"],
-                m["v_target"],
-                [np.nan if x is None else x for x in m["q"]],
-                [np.nan if x is None else x for x in m["v"]],
-            )
-            for t, m in self._messages("/targets")
-        ]
+        return [TargetRow.logged(t, m) for t, m in self._messages("/targets")]
 
     @cached_property
     def target_errors(self) -> TargetErrors:
