@@ -90,30 +90,18 @@ def validate_expectations(expect: dict, source: str) -> dict:
     file extending a base, or --set expect.max_torque=null, takes an inherited bound away."""
     if not isinstance(expect, dict):
         raise ExpectationError(f"{source}: expectations are a mapping of metric names to bounds")
-    for name in [k for k, v in expect.items() if v is None]:
-        del expect[name]
+    _drop_nulls(expect)
     for name, spec in expect.items():
-        if name not in METRICS:
-            raise ExpectationError(
-                f"{source}: unknown metric {shown_value(name)} "
-                f"({did_you_mean(name, METRICS)}known: {', '.join(METRICS)})",
-                (name,),
-            )
+        _known(name, METRICS, f"{source}: unknown metric {shown_value(name)}", "known", (name,))
         if name == "events":
             if not isinstance(spec, dict):
                 raise ExpectationError(
                     f"{source}: events: expected event kinds mapped to bounds, e.g. {{instability: {{max: 0}}}}",
                     (name,),
                 )
-            for kind in [k for k, v in spec.items() if v is None]:
-                del spec[kind]
+            _drop_nulls(spec)
             for kind, b in spec.items():
-                if kind not in EVENT_KINDS:
-                    raise ExpectationError(
-                        f"{source}: events.{kind}: unknown event kind ({did_you_mean(kind, EVENT_KINDS)}"
-                        f"kinds: {', '.join(EVENT_KINDS)})",
-                        (name, kind),
-                    )
+                _known(kind, EVENT_KINDS, f"{source}: events.{kind}: unknown event kind", "kinds", (name, kind))
                 try:
                     lo, hi = bounds(f"{source}: events.{kind}", b)
                 except BadInput as e:
@@ -140,6 +128,17 @@ def validate_expectations(expect: dict, source: str) -> dict:
             except BadInput as e:
                 raise ExpectationError(str(e), (name,)) from None
     return expect
+
+
+def _drop_nulls(spec: dict) -> None:
+    for key in [k for k, v in spec.items() if v is None]:
+        del spec[key]
+
+
+def _known(key, known, unknown: str, listed: str, path: tuple) -> None:
+    """ExpectationError unless key is one of known: `unknown` and the known names (as `listed`)."""
+    if key not in known:
+        raise ExpectationError(f"{unknown} ({did_you_mean(key, known)}{listed}: {', '.join(known)})", path)
 
 
 def _frame_periods(source: str, spec) -> None:
