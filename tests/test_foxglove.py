@@ -59,14 +59,12 @@ def puma_log(tmp_path_factory, built_fmus):
 def test_the_well_known_topics_carry_the_sdks_schemas_and_decode(table1_log):
     import foxglove.messages as fm
 
+    from testbench.viz.topics import WELL_KNOWN
+
     msgs, schemas = read(table1_log)
-    for topic, cls in (
-        ("/log", fm.Log),
-        ("/tf", fm.FrameTransforms),
-        ("/robot", fm.SceneUpdate),
-        ("/joint_states", fm.JointStates),
-    ):
-        sdk = cls.get_schema()
+    assert set(WELL_KNOWN) == {"/log", "/tf", "/robot", "/joint_states"}
+    for topic, message in WELL_KNOWN.items():
+        sdk = getattr(fm, message).get_schema()
         name, encoding, data = schemas[topic]
         assert (name, encoding, data) == (sdk.name, "protobuf", bytes(sdk.data)), topic
         decode = protobuf_decoder(name, data)

@@ -62,6 +62,8 @@ DEFAULT_RATE_HZ = 60.0  # what a viewer needs of /tf and /joint_states
 LATER_MAX = 64  # deferred topics waiting for a paced loop's slack, at most (FoxgloveTopics.idle)
 FIRST_JOB_NS = 250_000  # what a deferred topic is taken to need before it was timed once
 ROBOT_EVERY_NS = 1_000_000_000
+# the well-known topics: each carries the Foxglove SDK's message of this name, its schema the SDK's
+WELL_KNOWN = {"/log": "Log", "/tf": "FrameTransforms", "/robot": "SceneUpdate", "/joint_states": "JointStates"}
 
 
 def message_types():
@@ -122,13 +124,8 @@ class FoxgloveTopics:
         self.later: deque | None = None  # a paced run's topics drawn in its slack (defer)
         self._cost: dict = {}  # (idle) each deferred job's longest time, ns
         self.channels = {}
-        for topic, cls in (
-            ("/log", fm.Log),
-            ("/tf", fm.FrameTransforms),
-            ("/robot", fm.SceneUpdate),
-            ("/joint_states", fm.JointStates),
-        ):
-            schema = cls.get_schema()
+        for topic, message in WELL_KNOWN.items():
+            schema = getattr(fm, message).get_schema()
             sid = writer.register_schema(name=schema.name, encoding=schema.encoding, data=bytes(schema.data))
             self.channels[topic] = writer.register_channel(topic=topic, message_encoding="protobuf", schema_id=sid)
         self.fmus: list[tuple[Any, ...]] = []
