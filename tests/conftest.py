@@ -46,6 +46,22 @@ ROD_URDF = """<?xml version="1.0"?>
 </robot>
 """
 TABLE1 = ROOT / "scenarios" / "allen2011" / "table1.yaml"
+# Table I's first three targets, 3 s (a scenario's text): for the runs that need the arm on its bus
+# but not the whole table
+SHORT_TABLE1 = (
+    f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
+    "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
+)
+# The PUMA drives system (six drive FMUs, a PID, a CAN FD bus of its own DBC) for 0.5 s, the arm
+# held at rest, nothing expected: the --set arguments of a run that needs the system, not its targets
+SHORT_DRIVES = (
+    "--set",
+    "duration=0.5",
+    "--set",
+    "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
+    "--set",
+    "expect={}",
+)
 
 # Table I as a system whose arm is ARM (an entry's rest: "fmu: arm1dof_plant", "model: arm1dof")
 FMU_ARM = """
@@ -362,6 +378,15 @@ def run_cli(
         timeout=timeout,
         env={**os.environ, **env} if env else None,
         preexec_fn=preexec_fn,
+    )
+
+
+def run_twin(mode: str, *argv, cwd: Path = ROOT, timeout: float) -> subprocess.CompletedProcess:
+    """``python *argv`` in a subprocess with the C hot paths (mode "c") or their Python twins
+    alone ("python": TESTBENCH_PURE_PYTHON=1, read once at import: a process each)."""
+    env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
+    return subprocess.run(
+        [sys.executable, *map(str, argv)], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout
     )
 
 

@@ -9,7 +9,7 @@ import random
 import can
 import cantools
 import pytest
-from conftest import ROOT, TABLE1
+from conftest import ROOT, SHORT_TABLE1, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
 from test_log import read_log
 
@@ -27,10 +27,7 @@ IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
 def short(tmp_path_factory):
     """table1's first three targets, 3 s: for the runs that need a bus but not the whole table."""
     path = tmp_path_factory.mktemp("short") / "short.yaml"
-    path.write_text(
-        f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
-        "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
-    )
+    path.write_text(SHORT_TABLE1)
     return path
 
 

@@ -7,12 +7,9 @@ flat over thousands of runs (benchmarks/bench_memory.py measures the RSS)."""
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
-from conftest import ROOT, TABLE1
+from conftest import ROOT, TABLE1, run_twin
 
 DRIVES = ROOT / "scenarios" / "systems" / "puma560_drives.yaml"
 
@@ -63,15 +60,7 @@ def test_a_finished_run_is_collected_whole(mode, tmp_path, built_fmus):
             str(tmp_path / "drives.mcap"),
         ),
     ]
-    env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
-    r = subprocess.run(
-        [sys.executable, "-c", PROBE, json.dumps(cases)],
-        capture_output=True,
-        text=True,
-        env=env,
-        cwd=tmp_path,
-        timeout=300,
-    )
+    r = run_twin(mode, "-c", PROBE, json.dumps(cases), cwd=tmp_path, timeout=300)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["verdicts"][0] and out["verdicts"][2], out

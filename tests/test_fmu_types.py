@@ -309,11 +309,7 @@ def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, t
     """The typed calls inside the C stepper (_speedups FmiStepper.typed) against the Python
     conversions (FMUComponent._set_typed/_get_typed), over CAN and wired directly, run for run;
     and an input that does not fit fails both alike."""
-    import os
-    import subprocess
-    import sys
-
-    from conftest import ROOT
+    from conftest import run_twin
     from test_speedups import _messages
 
     a = FMUComponent("a", typed_fmu)
@@ -343,25 +339,10 @@ def test_typed_ports_in_the_c_stepper_log_what_the_python_twin_logs(typed_fmu, t
     )
     out = {}
     for mode in ("c", "python"):
-        env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
         log = tmp_path / f"{mode}.mcap"
-        r = subprocess.run(
-            [sys.executable, "-m", "testbench", "run", str(path), "-o", str(log)],
-            cwd=ROOT,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        r = run_twin(mode, "-m", "testbench", "run", path, "-o", log, timeout=120)
         assert r.returncode == 0, r.stderr
-        bad = subprocess.run(
-            [sys.executable, "-m", "testbench", "run", str(bad_path), "-o", str(tmp_path / f"bad-{mode}.mcap")],
-            cwd=ROOT,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=120,
-        )
+        bad = run_twin(mode, "-m", "testbench", "run", bad_path, "-o", tmp_path / f"bad-{mode}.mcap", timeout=120)
         out[mode] = (_messages(log), bad.returncode, [line for line in bad.stdout.splitlines() if "failure" in line])
     assert out["c"][0][0] and out["c"] == out["python"]
     assert out["c"][1] == 1 and any(

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import LOAD_EVENTS, ROOT, TABLE1, run_cli, run_cli_here
+from conftest import LOAD_EVENTS, ROOT, SHORT_TABLE1, TABLE1, run_cli, run_cli_here, start_cli
 from test_log import read_log
 
 from testbench import scenario
@@ -64,6 +64,22 @@ def assert_judged_by_its_counts(d: dict, returncode: int, budgets: dict[str, int
     assert set(failed) <= {"no unplanned safety reaction", *accuracy} | {f"events: {k}" for k in budgets}, failed
 
 
+def start_piped(*args) -> subprocess.Popen:
+    """The command line started with its output piped as text, from the checkout."""
+    return start_cli(*args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+
+
+def said_until_ready(proc: subprocess.Popen) -> list[str]:
+    """The lines of proc's stderr up to its "controller ready" (keyed on what hil says, not on
+    sleeps: a loaded machine starts late)."""
+    said = []
+    for line in proc.stderr:
+        said.append(line)
+        if "controller ready" in line:
+            break
+    return said
+
+
 def calm(d: dict) -> bool:
     """Whether a rehearsal ran as on a quiet machine: no deadline missed, no watchdog tripped (its
     accuracy is then the lockstep run's; a loaded machine's arm meets its targets late)."""
@@ -75,9 +91,7 @@ def short(tmp_path_factory):
     """table1's first three targets (3 s)."""
     path = tmp_path_factory.mktemp("hil") / "short.yaml"
     path.write_text(
-        f"base: {TABLE1}\nduration: 3.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n"
-        "  - {t: 1.25, q: [1.37], v: [0.35]}\n  - {t: 3.0, q: [-1.18], v: [-0.48]}\n"
-        f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n"
+        SHORT_TABLE1 + f"can: {{watchdog: {{periods: {WATCHDOG_PERIODS}}}}}\n"
         f"expect: {{events: {{deadline_miss: {{max: {MISS_BUDGET}}}}}}}\n"
     )
     return path
@@ -170,24 +184,7 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
     loaded = scenario.load(longer)
     cmd = node_command(loaded, server.spec)
     node = NodeProcess(cmd).start()
-    hil = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "hil",
-            str(longer),
-            "--bus",
-            server.spec,
-            "-o",
-            str(tmp_path / "k.mcap"),
-            "--json",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
+    hil = start_piped("hil", longer, "--bus", server.spec, "-o", tmp_path / "k.mcap", "--json")
     said = []
 
     def until(text: str) -> int:
@@ -245,19 +242,9 @@ def test_a_killed_node_trips_the_watchdog_and_a_restarted_one_resumes_control(bu
 
 def test_sigterm_ends_the_hil_run_with_a_complete_log(built_fmus, short, server, tmp_path):
     node = NodeProcess(node_command(scenario.load(short), server.spec)).start()
-    hil = subprocess.Popen(
-        [sys.executable, "-m", "testbench", "hil", str(short), "--bus", server.spec, "-o", str(tmp_path / "s.mcap")],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
-    said = []
+    hil = start_piped("hil", short, "--bus", server.spec, "-o", tmp_path / "s.mcap")
     try:
-        for line in hil.stderr:  # (into the paced run: a signal before the handlers is issue material)
-            said.append(line)
-            if "controller ready" in line:
-                break
+        said = said_until_ready(hil)  # (into the paced run: a signal before the handlers is issue material)
         time.sleep(0.5)  # (some steps into it)
         hil.send_signal(signal.SIGTERM)
         _out, err = hil.communicate(timeout=60)
@@ -301,33 +288,11 @@ def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logge
         stdout=subprocess.PIPE,
         text=True,
     )
-    hil = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "hil",
-            str(short),
-            "--bus",
-            f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}+127.0.0.1:{c}",
-            "--duration",
-            "2.5",
-            "-o",
-            str(tmp_path / "f.mcap"),
-            "--json",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
-    said = []
+    bus = f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}+127.0.0.1:{c}"
+    hil = start_piped("hil", short, "--bus", bus, "--duration", "2.5", "-o", tmp_path / "f.mcap", "--json")
     try:
         assert flood.stdout.readline().strip() == "ready"
-        for line in hil.stderr:  # (the flood begins once the run is paced, and lasts as long as it)
-            said.append(line)
-            if "controller ready" in line:
-                break
+        said = said_until_ready(hil)  # (the flood begins once the run is paced, and lasts as long as it)
         flood.stdin.write("go\n")
         flood.stdin.flush()
         out, err = hil.communicate(timeout=120)
@@ -426,29 +391,8 @@ def test_a_miss_beyond_its_budget_fails_the_verdict_and_says_its_cause(built_fmu
         f"base: {TABLE1}\nduration: 4.0\ntargets:\n  - {{t: 0.5, q: [0.0]}}\n  - {{t: 4.0, q: [0.5]}}\n"
         "can: {watchdog: {periods: 1000}}\nexpect: {events: {deadline_miss: {max: 0}}}\n"
     )
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "testbench",
-            "rehearse",
-            str(path),
-            "--duration",
-            "3.5",
-            "-o",
-            str(tmp_path / "r.mcap"),
-            "--json",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
-    said = []
-    for line in proc.stderr:  # (keyed on what hil says, not on sleeps: a loaded machine starts late)
-        said.append(line)
-        if "controller ready" in line:
-            break
+    proc = start_piped("rehearse", path, "--duration", "3.5", "-o", tmp_path / "r.mcap", "--json")
+    said = said_until_ready(proc)
     time.sleep(0.2)  # into the paced steps (of 3.5 s: the stops land in them however slow this test's turns)
     for _ in range(3):
         proc.send_signal(signal.SIGSTOP)

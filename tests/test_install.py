@@ -23,7 +23,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from conftest import ROD_URDF, ROOT
+from conftest import ROD_URDF, ROOT, SHORT_DRIVES
 
 
 @pytest.fixture(scope="module")
@@ -164,12 +164,7 @@ def test_the_docs_commands_run_from_an_empty_folder_after_testbench_examples(whe
         "scenarios/systems/puma560_drives.yaml",
         "-o",
         "drives.mcap",
-        "--set",
-        "duration=0.5",
-        "--set",
-        "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
-        "--set",
-        "expect={}",
+        *SHORT_DRIVES,
         cwd=here,
         env=env,
     )

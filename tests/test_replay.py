@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from conftest import ROOT, run_pd
+from conftest import ROOT, SHORT_DRIVES, run_pd
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 
 IMPULSES = ROOT / "scenarios" / "allen2011" / "impulses.yaml"
@@ -71,12 +71,7 @@ def test_any_fmu_component_of_a_system_log_replays(tmp_path, built_fmus):
         ROOT / "scenarios" / "systems" / "puma560_drives.yaml",
         "-o",
         log,
-        "--set",
-        "duration=0.5",
-        "--set",
-        "targets=[{t: 0.5, q: [0, 0, 0, 0, 0, 0], v: [0, 0, 0, 0, 0, 0]}]",
-        "--set",
-        "expect={}",
+        *SHORT_DRIVES,
     )
     assert r.returncode == 0, r.stderr
     for name, steps, compared in (("ctrl", 500, ["tau"]), ("drive3", 1000, ["q_enc", "tau"])):

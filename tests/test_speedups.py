@@ -9,13 +9,12 @@ import math
 import os
 import random
 import subprocess
-import sys
 
 import can
 import cantools
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1
+from conftest import ROOT, TABLE1, run_twin
 from mcap.reader import make_reader
 from test_can import MOTOROLA_DBC
 
@@ -279,15 +278,7 @@ def twin_logs(built_fmus, tmp_path_factory):
             ]
             for name, argv in TWIN_RUNS.items()
         }
-        env = {**os.environ, "TESTBENCH_PURE_PYTHON": "1" if mode == "python" else ""}
-        r = subprocess.run(
-            [sys.executable, "-c", _RUN_ALL, json.dumps(runs)],
-            cwd=ROOT,
-            env=env,
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
+        r = run_twin(mode, "-c", _RUN_ALL, json.dumps(runs), timeout=600)
         assert r.returncode == 0, r.stderr
         out[mode] = (folder / mode, json.loads(r.stdout.strip().splitlines()[-1]))
     return out
