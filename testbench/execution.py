@@ -227,7 +227,10 @@ def versions() -> dict:
     }
 
 
-def run_info(loaded: LoadedScenario, master: Master) -> dict:
+def run_info(loaded: LoadedScenario, master: Master, files: dict[str, Path] | None = None) -> dict:
+    """The log's ``testbench`` record: the scenario as written and as resolved, the versions, the
+    components and the digests of the files the run reads (files: resolve.input_files', already
+    found by the caller, else found here)."""
     resolved = loaded.spec.model_dump(mode="json")
     resolved["resolved"] = {
         "arm": arm_name(loaded.spec),  # whose /<arm>/joint_state verify and report read
@@ -243,29 +246,31 @@ def run_info(loaded: LoadedScenario, master: Master) -> dict:
         "scenario_resolved": resolved,
         "versions": versions(),
         "components": [c.info() for c in master.components],
-        "inputs": input_digests(loaded),
+        "inputs": input_digests(loaded, files=files),
     }
 
 
-def run_inputs(loaded: LoadedScenario, fmus=()) -> dict[str, Path]:
+def run_inputs(loaded: LoadedScenario, fmus=(), files: dict[str, Path] | None = None) -> dict[str, Path]:
     """Every file a run reads, by what a user calls it: the scenario, the files it extends, its
-    FMUs, the DBC and URDF models (what its log must not overwrite)."""
+    FMUs, the DBC and URDF models (what its log must not overwrite; files: resolve.input_files',
+    already found by the caller, else found here)."""
     out = {"the scenario": loaded.path}
     for source in sorted({str(where[0]) for where in loaded.lines.values()} - {str(loaded.path)}):
         if Path(source).is_file():
             out[f"{Path(source).name}, a scenario it extends"] = Path(source)
     for f in fmus:
         out[f"the FMU of {f.name}"] = Path(f.path)
-    for key, path in input_files(loaded).items():
+    for key, path in (files if files is not None else input_files(loaded)).items():
         out["the DBC" if key == "can.dbc" else f"the model of {key.removesuffix('.model')}"] = path
     return out
 
 
-def input_digests(loaded: LoadedScenario, cache: dict | None = None) -> dict:
+def input_digests(loaded: LoadedScenario, cache: dict | None = None, files: dict[str, Path] | None = None) -> dict:
     """Key -> {path, sha256} of the files the run reads besides its scenario and FMUs
-    (build.input_files).  cache: sha256 by (path, mtime, size), shared by the runs of a campaign."""
+    (resolve.input_files, unless the caller found them: files).  cache: sha256 by (path, mtime,
+    size), shared by the runs of a campaign."""
     out = {}
-    for key, path in input_files(loaded).items():
+    for key, path in (files if files is not None else input_files(loaded)).items():
         out[key] = {"path": str(path), "sha256": file_digest(path, cache)}
     return out
 
@@ -365,7 +370,8 @@ def run(
     master.observers.append(events)
     network = master.transport
     if log_path is not None:
-        check_output(Path(log_path), run_inputs(loaded, fmus))
+        files = input_files(loaded, network.config.dbc if network is not None else None)
+        check_output(Path(log_path), run_inputs(loaded, fmus, files))
 
         def metrics() -> dict:
             dropped = sum(getattr(f.on_message, "dropped", 0) for f in fmus)
@@ -375,7 +381,8 @@ def run(
                 "fmu_log_dropped": dropped,
             }
 
-        logger = run_logger(loaded, master, monitor, log_path, live=live, metrics=metrics, sign=sign)
+        info = run_info(loaded, master, files)
+        logger = run_logger(loaded, master, monitor, log_path, live=live, metrics=metrics, info=info, sign=sign)
         master.observers.append(logger)
     elif network is not None:
         master.observers.append(FrameSink(network))

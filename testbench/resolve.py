@@ -147,12 +147,12 @@ def urdf_file(loaded: LoadedScenario, name: str) -> Path | None:
     return shipped.resolved(shipped.key("URDF", name, loaded.path.parent), find)
 
 
-def input_files(loaded: LoadedScenario) -> dict[str, Path]:
+def input_files(loaded: LoadedScenario, dbc: Path | None = None) -> dict[str, Path]:
     """The files a run reads besides its scenario and its FMUs (which the log's components name
     with their sha256): the DBC and every URDF plant model, by the key that names them.  A
     campaign's resume compares their digests (the built-in models and DBC are the testbench's
-    version)."""
-    out = {"can.dbc": can_config(loaded).dbc}
+    version).  dbc: the run's, already resolved (its CAN settings'), else found here."""
+    out = {"can.dbc": dbc if dbc is not None else dbc_path(loaded)}
     for c in loaded.components:
         urdf = urdf_file(loaded, c.model) if c.model is not None else None
         if urdf is not None:

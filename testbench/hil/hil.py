@@ -22,19 +22,19 @@ from __future__ import annotations
 
 import sys
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
 
 from ..build import build_master
-from ..can.network import CanNetwork, load_dbc
+from ..can.network import CanConfig, CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..execution import EventList, run_info, run_inputs, run_logger
 from ..log.target import check_output
 from ..master import RunStatus, stopped_by_signals
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
-from ..resolve import can_config
+from ..resolve import can_config, input_files
 from ..scenario import LoadedScenario, arm_name
 from . import pacing
 from .busspec import open_bus
@@ -335,6 +335,19 @@ class SafetyAnnouncer:
         pass
 
 
+def plant_can_config(loaded: LoadedScenario) -> CanConfig:
+    """The scenario's CAN settings on the plant side of a real bus (resolve.can_config), its
+    SecOC trip for this run taken (plant_trip; BadInput at can.secoc.trip): made once, before the
+    bus opens and any node starts, and handed to the nodes (the trip) and the hil run."""
+    config = can_config(loaded)
+    if config.secoc is not None:
+        try:
+            config.secoc = plant_trip(config.secoc)
+        except BadInput as e:
+            raise loaded.error(("can", "secoc", "trip"), str(e)) from None
+    return config
+
+
 def run_hil(
     loaded: LoadedScenario,
     bus_spec: str,
@@ -345,13 +358,14 @@ def run_hil(
     observers=(),
     live=None,
     remote: tuple[str, ...] | None = None,
-    secoc_trip: int | None = None,
+    can: CanConfig | None = None,
 ) -> HilResult:
     """remote: the components the nodes on the bus run (default: remote_groups' default: the
     shorthand's controller, a system's ecu: components); observers: more master observers (the
     rehearsal's watch on its nodes); live: a testbench.viz.live.LiveServer serving the log's
-    records while the run goes; secoc_trip: the run's SecOC trip, already taken (rehearse hands
-    it to its nodes), else taken here (trip.plant_trip)."""
+    records while the run goes; can: the scenario's CAN settings with the run's SecOC trip taken
+    (plant_can_config: rehearse makes them once and hands the trip to its nodes), else made
+    here.  The run owns them: the bus's handle and the real bus's settings are set in them."""
     from .groups import remote_groups
 
     if remote is None:
@@ -359,15 +373,7 @@ def run_hil(
     spec = loaded.spec
     if spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: hardware in the loop needs the CAN bus (remove bus: none)")
-    config = can_config(loaded)
-    if config.secoc is not None:  # (before the bus opens: a spent trip is bad input)
-        if secoc_trip is not None:
-            config.secoc = replace(config.secoc, trip=secoc_trip)
-        else:
-            try:
-                config.secoc = plant_trip(config.secoc)
-            except BadInput as e:
-                raise loaded.error(("can", "secoc", "trip"), str(e)) from None
+    config = can if can is not None else plant_can_config(loaded)  # (before the bus opens)
     try:
         db = load_dbc(config.dbc)
     except BadInput as e:
@@ -402,8 +408,10 @@ def run_hil(
             + list(observers)
         )
         if log_path is not None:
-            check_output(Path(log_path), run_inputs(loaded, [c for c in master.components if hasattr(c, "sha256")]))
-            info = run_info(loaded, master)
+            files = input_files(loaded, config.dbc)
+            fmus = [c for c in master.components if hasattr(c, "sha256")]
+            check_output(Path(log_path), run_inputs(loaded, fmus, files))
+            info = run_info(loaded, master, files)
             info["hil"] = {"bus": bus_spec, "duration": duration_s}
 
             def metrics() -> dict:

@@ -366,7 +366,7 @@ def rehearse(
     (a step's frames a datagram, straight to every other process) or ``remote``
     (python-can-remote: a WebSocket server process relaying every frame)."""
     from .groups import reads_every, remote_groups
-    from .hil import run_hil
+    from .hil import plant_can_config, run_hil
 
     if loaded.spec.bus == "none":
         raise BadInput(f"{loaded.path}: bus: none: a rehearsal needs the CAN bus (remove bus: none)")
@@ -375,7 +375,10 @@ def rehearse(
     groups = remote_groups(loaded, remote)
     if realtime and cpu is None:
         cpu = default_loop_cpu()
-    trip = _secoc_trip(loaded)  # (taken once, before any node process starts, and handed to them)
+    # the plant side's CAN settings, made once before any node process starts: its SecOC trip
+    # handed to the nodes, the settings to the hil run
+    can = plant_can_config(loaded)
+    trip = can.secoc.trip if can.secoc is not None else None
     names = ["controller" if g == ("controller",) else "+".join(g) for g in groups]
     mesh = UdpMesh(len(groups), [reads_every(loaded, g) for g in groups]) if transport == "udp" else None
     with mesh or RemoteServer() as server:
@@ -405,7 +408,7 @@ def rehearse(
                 observers=[NodeWatch(nodes, names, None if loaded.shorthand else loaded.n_steps * loaded.dt_ns)],
                 live=live,
                 remote=tuple(n for g in groups for n in g),
-                secoc_trip=trip,
+                can=can,
             )
             if not loaded.shorthand and result.status.status == "ok" and result.status.steps == loaded.n_steps:
                 for node in nodes:  # a system's nodes end with the scenario's last step: let them
@@ -418,17 +421,3 @@ def rehearse(
     result.node_exit = next((c for c in codes if c), codes[0] if codes else None)
     result.nodes = dict(zip(names, codes, strict=True))
     return result
-
-
-def _secoc_trip(loaded: LoadedScenario) -> int | None:
-    """The rehearsal's SecOC trip, the plant side's (trip.plant_trip), None without can.secoc."""
-    from ..resolve import secoc_config
-    from .trip import plant_trip
-
-    secoc = secoc_config(loaded)
-    if secoc is None:
-        return None
-    try:
-        return plant_trip(secoc).trip
-    except BadInput as e:
-        raise loaded.error(("can", "secoc", "trip"), str(e)) from None
