@@ -18,6 +18,7 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -183,6 +184,10 @@ def build_system(
     fmus_: list[FMUComponent | IsolatedFMU] = []
     plants_: list[PlantComponent] = []
     paths: dict[str, Path] = {}
+    # each FMU found, and its model description read, once a build: the entries of one model
+    # (the six drives) are handed the same file and description
+    fmu_files: dict[str, Path] = {}
+    descriptions: dict[Path, Any] = {}
     for i, c in enumerate(entries):
         loc = where(i)
         if c.model is not None:
@@ -194,10 +199,13 @@ def build_system(
             if is_local(c.name):
                 plants_.append(p)
             continue
-        path = paths[c.name] = component_fmu(loaded, i, arm_model.nv if arm_model is not None else 1)
+        path = paths[c.name] = component_fmu(loaded, i, arm_model.nv if arm_model is not None else 1, fmu_files)
         comp: FMUComponent | IsolatedFMU
         try:
-            interface = interface_of(read_model_description(path, None))
+            md = descriptions.get(path)
+            if md is None:
+                md = descriptions[path] = read_model_description(path, None)
+            interface = interface_of(md)
         except BadInput as e:
             raise loaded.error((*loc, "fmu"), fmu_said(loaded, path, str(e))) from None
         _check_interface_keys(loaded, loc, c, path, interface, is_local(c.name))
@@ -205,7 +213,7 @@ def build_system(
             if c.isolate and is_local(c.name):
                 comp = IsolatedFMU(c.name, path, None, logging_on=c.logging, step_timeout_s=c.step_timeout)
             else:  # (a remote FMU is only described: its ports, from its model description)
-                comp = _fmu_of_entry(c, path)
+                comp = _fmu_of_entry(c, path, md)
         except BadInput as e:
             raise loaded.error((*loc, "fmu"), fmu_said(loaded, path, str(e))) from None
         listed.append(comp)
@@ -355,12 +363,12 @@ def _check_interface_keys(loaded: LoadedScenario, loc: tuple, c, path: Path, int
             raise loaded.error((*loc, key), f"{path.name} runs as {interface}; {what}")
 
 
-def _fmu_of_entry(c, path: Path) -> FMUComponent:
-    """An FMU entry's component by the interface its FMU offers, with the entry's solver or
-    clocks (BadInput where they do not apply)."""
+def _fmu_of_entry(c, path: Path, md) -> FMUComponent:
+    """An FMU entry's component by the interface its FMU offers (md: its model description, read),
+    with the entry's solver or clocks (BadInput where they do not apply)."""
     solver = SolverSettings(float(c.solver.rtol), float(c.solver.atol)) if c.solver is not None else None
     clocks = {k: [float(t) for t in v] for k, v in c.clocks.items()} if c.clocks is not None else None
-    return open_fmu(c.name, path, logging_on=c.logging, solver=solver, clocks=clocks)
+    return open_fmu(c.name, path, logging_on=c.logging, solver=solver, clocks=clocks, md=md)
 
 
 def _local_master(loaded: LoadedScenario, whole: Master, network, is_local) -> Master:

@@ -83,10 +83,11 @@ def default_joints(loaded: LoadedScenario, fmu: str, arm_joints: int) -> int:
     return counts[0] if len(counts) == 1 else arm_joints
 
 
-def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int) -> Path:
+def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int, found: dict[str, Path] | None = None) -> Path:
     """The FMU of entry i of the bench (``loaded.components[i]``): its joints: or the built-in's
     default for an arm of arm_joints, built if it is a built-in or a model folder; BadInput at the
-    key the user wrote."""
+    key the user wrote.  found: the FMUs a build has found so far, by what finds them (below):
+    an entry found like an earlier one is handed its file, not found (and its build checked) again."""
     c = loaded.components[i]
     assert c.fmu is not None  # (an FMU entry: the schema makes an entry a model or an FMU)
 
@@ -103,10 +104,12 @@ def component_fmu(loaded: LoadedScenario, i: int, arm_joints: int) -> Path:
     # an ECU variant the DBC and buses; not its parameters, which a campaign's runs vary)
     can = loaded.spec.can
     ecu = getattr(c, "can", None)
-    return shipped.resolved(
-        shipped.key("FMU", c.fmu, c.joints, c.fmi, repr(ecu), arm_joints, loaded.path.parent, can.dbc, can.buses),
-        find,
-    )
+    key = shipped.key("FMU", c.fmu, c.joints, c.fmi, repr(ecu), arm_joints, loaded.path.parent, can.dbc, can.buses)
+    if found is None:
+        return shipped.resolved(key, find)
+    if key not in found:
+        found[key] = shipped.resolved(key, find)
+    return found[key]
 
 
 def ecu_fmu(loaded: LoadedScenario, i: int, joints: int) -> Path | None:

@@ -38,17 +38,21 @@ def open_fmu(
     logging_on: bool = False,
     solver: SolverSettings | None = None,
     clocks: dict[str, list[float]] | None = None,
+    md=None,
 ) -> FMUComponent:
     """The component of an FMU by the interface it offers (``archive.interface_of``); BadInput
-    for a solver given to one that is not Model Exchange, or clocks to one that is not scheduled."""
+    for a solver given to one that is not Model Exchange, or clocks to one that is not scheduled.
+    md: its model description (``read_model_description(path, None)``), when the caller has read
+    it, else read here: read once, the component is handed it."""
     path = Path(path)
-    interface = interface_of(read_model_description(path, None))
+    md = md if md is not None else read_model_description(path, None)
+    interface = interface_of(md)
     if solver is not None and interface != "model-exchange":
         raise BadInput(f"solver: {path} runs as {interface}; a solver integrates a Model Exchange FMU")
     if clocks is not None and interface != "scheduled-execution":
         raise BadInput(f"clocks: {path} runs as {interface}; clocks: ticks a scheduled-execution FMU's input clocks")
     if interface == "model-exchange":
-        return ModelExchangeFMU(name, path, None, logging_on, solver)
+        return ModelExchangeFMU(name, path, None, logging_on, solver, md)
     if interface == "scheduled-execution":
-        return ScheduledFMU(name, path, None, logging_on, clocks)
-    return FMUComponent(name, path, None, logging_on=logging_on)
+        return ScheduledFMU(name, path, None, logging_on, clocks, md)
+    return FMUComponent(name, path, None, logging_on, md)

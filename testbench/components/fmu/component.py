@@ -90,10 +90,14 @@ class FMUComponent(FmiHotPath, Component):
 
     INTERFACE = "co-simulation"  # archive.INTERFACES
 
-    def __init__(self, name: str, path: str | Path, params: dict | None = None, logging_on: bool = False) -> None:
+    def __init__(
+        self, name: str, path: str | Path, params: dict | None = None, logging_on: bool = False, md=None
+    ) -> None:
+        """md: the FMU's model description as read for this interface, when the caller has it
+        (the builder reads each FMU file's once: open_fmu), else read here."""
         super().__init__(name)
         self.path = Path(path)
-        self.md = read_model_description(self.path, self.INTERFACE)
+        self.md = md if md is not None else read_model_description(self.path, self.INTERFACE)
         self.fmi_version = 2 if self.md.fmiVersion == "2.0" else 3
         self.sha256 = sha256_of(self.path)
         self.logging_on = logging_on

@@ -55,8 +55,9 @@ class ModelExchangeFMU(FMUComponent):
         params: dict | None = None,
         logging_on: bool = False,
         solver: SolverSettings | None = None,
+        md=None,
     ) -> None:
-        super().__init__(name, path, params, logging_on)
+        super().__init__(name, path, params, logging_on, md)
         clocks = [v.name for v in self.md.modelVariables if v.type == "Clock"]
         if clocks:
             raise BadInput(

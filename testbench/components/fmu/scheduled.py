@@ -46,8 +46,9 @@ class ScheduledFMU(FMUComponent):
         params: dict | None = None,
         logging_on: bool = False,
         triggered: dict[str, list[float]] | None = None,
+        md=None,
     ) -> None:
-        super().__init__(name, path, params, logging_on)
+        super().__init__(name, path, params, logging_on, md)
         raw = variable_attributes(self.path)
         self.clocks: dict[str, dict] = {}  # input clocks by name: vr, interval kind, period and shift (ns), priority
         self.output_clocks: dict[str, int] = {}
