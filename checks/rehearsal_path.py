@@ -10,10 +10,13 @@ testbench``).  The master's steps are not traced (``Master.run``, ``ControllerNo
 profiler is off while they run), so the per-step loop keeps its pace; everything before and after
 is.  For each process it reports:
 
-- ``calls``: the calls of each function of the scenario loader, testbench/resolve.py,
-  testbench/build.py and testbench/hil/groups.py, and of the readers those call (the DBC, the
-  SecOC key, an FMU's build check and model description, a Pinocchio model): how many times the
-  scenario is loaded, resolved and built;
+- ``calls``: the calls of each function (and method) of the scenario loader,
+  testbench/resolve.py, testbench/build.py and testbench/hil/groups.py, and of the readers those
+  call (the DBC, the SecOC key, an FMU's build check and model description, a Pinocchio model):
+  how many times the scenario is loaded, resolved and built;
+- ``repeats``: of those calls, the ones with arguments the function had already been called with
+  in the process (a value by its value, an object by its identity): the same thing found again
+  (``repeated``: their sum, the scenario's own accessors aside);
 - ``loaded``: how many LoadedScenario objects the process made (one: loaded once);
 - ``modules``: the modules whose functions are handed the LoadedScenario (as an argument; the
   scenario's own methods, called on it, aside);
@@ -38,6 +41,7 @@ import runpy
 import sys
 import tempfile
 from collections import Counter
+from collections.abc import Iterator
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,6 +62,8 @@ COUNTED_FUNCTIONS = (
     "testbench.execution:run_inputs",
     "plant:load",
 )
+# the scenario's own accessors: its methods, and its arm's name
+ACCESSORS = ("testbench.scenario.loading:LoadedScenario.", "testbench.scenario.loading:arm_name")
 # the calls during which nothing is traced: the master's steps (and a shorthand controller node's)
 QUIET = (("testbench.master", "Master", "run"), ("testbench.hil.node", "ControllerNode", "run"))
 _VARARGS, _VARKEYWORDS = 0x04, 0x08  # (CPython's code flags)
@@ -68,10 +74,13 @@ class Tracer:
 
     def __init__(self) -> None:
         self.calls: Counter[str] = Counter()
+        self.seen: set[tuple] = set()  # (function, its arguments' keys) of the counted calls
+        self.repeats: Counter[str] = Counter()  # function -> calls with arguments it had before
         self.entries: Counter[str] = Counter()  # module -> calls handing the scenario in from another
         self.handed: Counter[str] = Counter()  # "caller -> callee" module pairs, calls
         self.loaded: set[int] = set()  # ids of the LoadedScenario objects seen
         self.counted = set(COUNTED_FUNCTIONS)
+        self.kept: list[list] = []
 
     def __call__(self, frame, event, arg) -> None:
         if event != "call":
@@ -80,22 +89,27 @@ class Tracer:
         if not module.startswith(("testbench", "plant")):
             return
         code = frame.f_code
+        if "<" in code.co_qualname:  # (a comprehension, a lambda, a function's own helper)
+            return
+        n = code.co_argcount + code.co_kwonlyargcount
+        n += bool(code.co_flags & _VARARGS) + bool(code.co_flags & _VARKEYWORDS)
+        local = frame.f_locals if n else {}
+        args = [local.get(var) for var in code.co_varnames[:n]]
         name = f"{module}:{code.co_qualname}"
         if module in COUNTED_MODULES or name in self.counted:
             self.calls[name] += 1
-        n = code.co_argcount + code.co_kwonlyargcount
-        n += bool(code.co_flags & _VARARGS) + bool(code.co_flags & _VARKEYWORDS)
-        if not n:
-            return
-        local = frame.f_locals
-        for var in code.co_varnames[:n]:
-            value = local.get(var)
+            key = (name, *map(_key, args))
+            self.kept.append(args)  # (alive until the record: an identity is not taken again)
+            if key in self.seen:
+                self.repeats[name] += 1
+            self.seen.add(key)
+        for var, value in zip(code.co_varnames[:n], args, strict=True):
             if type(value).__name__ != "LoadedScenario":
                 continue
             self.loaded.add(id(value))
             if var == "self":  # (the scenario's own methods: where it is, not where it goes)
                 continue
-            caller = frame.f_back.f_globals.get("__name__", "") if frame.f_back is not None else ""
+            caller = _caller(frame)
             if caller != module:
                 self.entries[module] += 1
                 self.handed[f"{caller} -> {module}"] += 1
@@ -109,6 +123,7 @@ class Tracer:
             "argv": argv,
             "loaded": len(self.loaded),
             "calls": dict(sorted(self.calls.items())),
+            "repeats": dict(sorted(self.repeats.items())),
             "modules": sorted(entries),
             "entries": entries,
             "re-entries": sum(max(0, e - 1) for e in entries.values()),
@@ -116,10 +131,31 @@ class Tracer:
         }
 
 
-def quiet_while_stepping(tracer: Tracer) -> None:
-    """The profiler off while QUIET's methods run, on again after."""
+def _caller(frame) -> str:
+    """The module that called frame's function, this file's stand-ins aside (traced_node)."""
+    back = frame.f_back
+    while back is not None and back.f_globals.get("__name__") == __name__:
+        back = back.f_back
+    return back.f_globals.get("__name__", "") if back is not None else ""
+
+
+def _key(value) -> object:
+    """An argument as a repeat is told by: a value by its value, any other object by its identity
+    (the same LoadedScenario, the same component)."""
+    if value is None or isinstance(value, str | int | float | Path):
+        return value
+    if isinstance(value, tuple):
+        return tuple(map(_key, value))
+    return (type(value).__name__, id(value))
+
+
+@contextlib.contextmanager
+def quiet_while_stepping(tracer: Tracer) -> Iterator[None]:
+    """Inside the block, the profiler is off while QUIET's methods run and on again after; the
+    methods are given back after it."""
     import importlib
 
+    given_back = []
     for module, cls, method in QUIET:
         owner = getattr(importlib.import_module(module), cls)
         original = getattr(owner, method)
@@ -133,17 +169,23 @@ def quiet_while_stepping(tracer: Tracer) -> None:
                 sys.setprofile(tracer)
 
         setattr(owner, method, quiet)
+        given_back.append((owner, method, original))
+    try:
+        yield
+    finally:
+        for owner, method, original in given_back:
+            setattr(owner, method, original)
 
 
 def child(out: Path, argv: list[str]) -> None:
     """A node process of the rehearsal, traced: ``python -m testbench ARGV``, its record written
     to out when it exits."""
     tracer = Tracer()
-    quiet_while_stepping(tracer)
     atexit.register(lambda: out.write_text(json.dumps(tracer.record(argv))))
     sys.argv = ["testbench", *argv]
-    sys.setprofile(tracer)
-    runpy.run_module("testbench", run_name="__main__", alter_sys=True)
+    with quiet_while_stepping(tracer):
+        sys.setprofile(tracer)
+        runpy.run_module("testbench", run_name="__main__", alter_sys=True)
 
 
 def measure(scenario: Path = DRIVES, duration_s: float = 0.05, more: tuple[str, ...] = ()) -> dict:
@@ -169,9 +211,8 @@ def measure(scenario: Path = DRIVES, duration_s: float = 0.05, more: tuple[str, 
         rehearse.node_command = traced_node
         stdout = io.StringIO()
         try:
-            quiet_while_stepping(tracer)
-            sys.setprofile(tracer)
-            with contextlib.redirect_stdout(stdout):
+            with quiet_while_stepping(tracer), contextlib.redirect_stdout(stdout):
+                sys.setprofile(tracer)
                 code = cli.main(argv)
         finally:
             sys.setprofile(None)
@@ -196,11 +237,21 @@ def said(result: dict) -> str:
             continue
         lines.append(
             f"\n{name}: {rec['loaded']} LoadedScenario, through {len(rec['modules'])} modules, "
-            f"{sum(rec['entries'].values())} entries, {rec['re-entries']} re-entries"
+            f"{sum(rec['entries'].values())} entries, {rec['re-entries']} re-entries; "
+            f"{repeated(rec)} calls repeated"
         )
-        lines += [f"  {calls:4d}  {fn}" for fn, calls in rec["calls"].items()]
-        lines.append("  entries: " + ", ".join(f"{m.removeprefix('testbench.')} {e}" for m, e in rec["entries"].items()))
+        lines.append("  calls (repeated)  function")
+        lines += [f"  {calls:5d} ({rec['repeats'].get(fn, 0):3d})    {fn}" for fn, calls in rec["calls"].items()]
+        entries = ", ".join(f"{m.removeprefix('testbench.')} {e}" for m, e in rec["entries"].items())
+        lines.append(f"  entries: {entries}")
     return "\n".join(lines)
+
+
+def repeated(rec: dict) -> int:
+    """A record's repeated calls, the scenario's own accessors aside (``loaded.dt_ns``,
+    ``arm_name(spec)`` are asked for again and again: they are the scenario, not something found
+    from it)."""
+    return sum(n for fn, n in rec["repeats"].items() if not fn.startswith(ACCESSORS))
 
 
 def _node_name(rec: dict) -> str:

@@ -1,7 +1,8 @@
 """The habit checks of checks/: the refcount loop finds a reference or an object that leaks each
 round (through the C API, as a missing Py_DECREF would), and is quiet on a loop that leaks
-nothing.  (checks/sanitize.py runs in .ci/run: it builds everything twice over, too long for the
-suite.)"""
+nothing; the rehearsal's path holds each process of the drives rehearsal to one load of its
+scenario, one resolution and one build.  (checks/sanitize.py runs in .ci/run: it builds
+everything twice over, too long for the suite.)"""
 
 import ctypes
 import importlib.util
@@ -13,13 +14,18 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 
 
-@pytest.fixture(scope="module")
-def refcount_loop():
-    spec = importlib.util.spec_from_file_location("refcount_loop", ROOT / "checks" / "refcount_loop.py")
+def _check(name: str):
+    """checks/NAME.py as a module (checks/ is no package)."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "checks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
-    sys.modules["refcount_loop"] = module
+    sys.modules[name] = module
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="module")
+def refcount_loop():
+    return _check("refcount_loop")
 
 
 def test_a_reference_taken_and_never_given_back_is_a_leak(refcount_loop):
@@ -62,3 +68,55 @@ def test_the_c_message_maker_leaks_nothing(refcount_loop):
     tests = dict(refcount_loop.equality_tests())
     assert len(tests) >= 20
     assert refcount_loop.watch("message", tests["message fd=True"], 2000, 5.0, refcount_loop.watched()) is None
+
+
+@pytest.fixture(scope="module")
+def rehearsal_path():
+    return _check("rehearsal_path")
+
+
+@pytest.fixture(scope="module")
+def drives_rehearsal_path(built_fmus, rehearsal_path):
+    """The PUMA drives system rehearsed for 0.05 s, every process traced (checks/rehearsal_path.py)."""
+    return rehearsal_path.measure(duration_s=0.05)
+
+
+# what each process of a rehearsal does once (module:function): load the scenario, work out who
+# runs where, resolve its CAN settings (the SecOC key read with them) and read its DBC, build its bench
+ONCE = (
+    "testbench.scenario.loading:load",
+    "testbench.hil.groups:remote_groups",
+    "testbench.resolve:can_config",
+    "testbench.resolve:dbc_path",
+    "testbench.resolve:secoc_config",
+    "testbench.can.config:load_dbc",
+    "testbench.can.network:CanNetwork.__init__",
+    "testbench.build:build_master",
+    "testbench.build:build_system",
+    "plant:load",  # (the arm's Pinocchio model: described on every side)
+)
+# the calls repeated with the arguments they had (the scenario's accessors aside): each FMU
+# file's folder looked up twice (for its joint count, for its path: model_folder and _is_path, 8)
+# and the plant side's URDF lookup (the arm's model, the log's inputs); 75 on the plant side and
+# 65 in each node before the scenario's parts were handed down (issue 45)
+REPEATED = 9
+
+
+def test_each_process_of_a_rehearsal_loads_resolves_and_builds_its_scenario_once(rehearsal_path, drives_rehearsal_path):
+    """The plant side and each node process (the controller; the drive unit's six drives) make one
+    LoadedScenario and hand it down: the scenario loaded once, its CAN settings, DBC and bench
+    made once, each FMU entry resolved once (its FMU's build checked once a file), whatever layer
+    needs them given them rather than finding them again."""
+    result = drives_rehearsal_path
+    assert result["report"].get("steps") == 100, result["report"]
+    nodes = {n["argv"][n["argv"].index("--component") + 1]: n for n in result["nodes"] if n["argv"]}
+    processes = {"plant side": result["plant"], **nodes}
+    assert len(processes) == 3, result["nodes"]  # (each node process left its record)
+    for name, rec in processes.items():
+        assert rec["loaded"] == 1, (name, rec)
+        calls = rec["calls"]
+        assert {fn: calls.get(fn, 0) for fn in ONCE} == dict.fromkeys(ONCE, 1), name
+        assert calls["testbench.resolve:component_fmu"] == 7, name  # (the controller and six drives)
+        for reader in ("testbench.fmubuild:build", "testbench.components.fmu.archive:read_model_description"):
+            assert calls[reader] == 2, (name, reader)  # (once a file: pid and drive)
+        assert rehearsal_path.repeated(rec) <= REPEATED, (name, rec["repeats"])
