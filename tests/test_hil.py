@@ -97,6 +97,17 @@ def short(tmp_path_factory):
     return path
 
 
+@pytest.fixture(scope="module")
+def rehearsed(built_fmus, short, tmp_path_factory):
+    """One rehearsal of short cut at 1.5 s, its node's log kept (--node-log): (its result, its log,
+    the node's log), for the tests that only read a rehearsal (its report, its step 0, its node's
+    log), as table1_log is for the lockstep runs."""
+    folder = tmp_path_factory.mktemp("rehearsed")
+    log, node_log = folder / "r.mcap", folder / "node.mcap"
+    r = run_cli("rehearse", short, "--duration", "1.5", "-o", log, "--node-log", node_log, "--json", timeout=120)
+    return r, log, node_log
+
+
 @pytest.fixture()
 def server():
     with RemoteServer() as s:
@@ -142,8 +153,8 @@ def test_node_and_hil_processes_rehearse_table1_over_python_can_remote(built_fmu
     assert len(nmsgs["/controller/io"]) >= 1490 and "started" in kinds(nmsgs)
 
 
-def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, tmp_path):
-    r = run_cli("rehearse", short, "--duration", "1.5", "-o", tmp_path / "r.mcap", "--json", timeout=120)
+def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, rehearsed, tmp_path):
+    r, _, _ = rehearsed
     assert r.returncode in (0, 1), r.stderr
     d = json.loads(r.stdout)
     for key in ("jitter_us", "late_us", "deadline_misses", "frames", "mean_q_error", "mean_v_error"):
@@ -366,11 +377,8 @@ def test_socketcan_without_vcan_is_exit_2(built_fmus, short):
     assert r.returncode == 2 and "socketcan" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_a_node_log_is_named_as_such_by_replay_and_report(built_fmus, short, tmp_path):
-    node_log = tmp_path / "node.mcap"
-    r = run_cli(
-        "rehearse", short, "--duration", "0.3", "-o", tmp_path / "r.mcap", "--node-log", node_log, "--json", timeout=120
-    )
+def test_a_node_log_is_named_as_such_by_replay_and_report(rehearsed, tmp_path):
+    r, _, node_log = rehearsed
     assert r.returncode in (0, 1), r.stderr
     assert_judged_by_its_counts(json.loads(r.stdout), r.returncode, {"deadline_miss": MISS_BUDGET})
     assert read_log(node_log)[1]["testbench"]["complete"] == "true"
@@ -464,20 +472,19 @@ def test_a_node_runs_any_fmu_component_of_a_scenario_as_the_scenario_gives_it(tm
         assert r.returncode == 2 and said in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
-def test_the_first_step_is_the_warm_up_off_the_clock(built_fmus, short, tmp_path):
+def test_the_first_step_is_the_warm_up_off_the_clock(rehearsed):
     """Step 0 (every first call, frame and page touch) runs before the clock starts, so the clock's
     first deadline is step 1's and step 1 does not pay for step 0's first-time work.  What the
     code guarantees, whatever the machine's load: no deadline_miss event is about step 0 (the
     pacer's start at step 1, exactly: tests/test_pacing.py; how often step 1 missed before and
     after: docs/HIL.md, measured side by side)."""
-    log = tmp_path / "rehearsal.mcap"
-    r = run_cli("rehearse", short, "--duration", "1", "-o", log, "--json", timeout=120)
+    r, log, _ = rehearsed
     assert r.returncode in (0, 1), r.stderr
     assert_judged_by_its_counts(json.loads(r.stdout), r.returncode, {"deadline_miss": MISS_BUDGET})
     _, _meta, msgs, _ = read_log(log)
     misses = [m for _, m in msgs["/events"] if m["kind"] == "deadline_miss"]
     assert not any(m["detail"]["step"] == 0 for m in misses), misses
-    assert json.loads(r.stdout)["steps"] == 500
+    assert json.loads(r.stdout)["steps"] == 750
 
 
 def test_realtime_pins_the_plant_loop_to_the_last_cpu_and_alone_it_pins_nothing():
