@@ -10,8 +10,9 @@ import math
 import mpmath
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1, CPlan, OneStep
+from conftest import ROOT, TABLE1
 from conftest import run_cli_here as run_cli  # (no process boundary under test in these calls)
+from planners import CPlan, OneStep
 from scipy.special import lambertw
 
 from testbench import analytic_pd as ref

@@ -9,7 +9,8 @@ import math
 
 import numpy as np
 import pytest
-from conftest import ROOT, TABLE1, CRampPlan, OneStep
+from conftest import ROOT, TABLE1
+from planners import CRampPlan, OneStep
 from scipy.integrate import solve_ivp
 
 from testbench import ramp_pd as ref
