@@ -281,3 +281,22 @@ def test_a_steps_cpu_time_is_the_threads_clock_not_a_stale_schedstat():
     spent = time.thread_time_ns() - start
     account.close()
     assert 3_000_000 <= cpu <= spent + 200_000
+
+
+def test_end_realtime_gives_the_thread_back_its_cpus_and_its_scheduling():
+    """realtime(cpu, priority) pins the thread and asks for SCHED_FIFO; end_realtime() puts back
+    what it had (a second rehearsal in one process otherwise ran on the first one's CPU alone,
+    its nodes too).  In a child process: this one's scheduling stays as it is."""
+    import subprocess
+    import sys
+
+    script = (
+        "import os; from testbench.hil import pacing;"
+        "cpus, policy = os.sched_getaffinity(0), os.sched_getscheduler(0);"
+        "applied = pacing.realtime(cpu=min(cpus), priority=True);"
+        "pinned = os.sched_getaffinity(0);"
+        "pacing.end_realtime();"
+        "print(pinned == {min(cpus)}, os.sched_getaffinity(0) == cpus, os.sched_getscheduler(0) == policy)"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=60)
+    assert out.stdout.split() == ["True", "True", "True"], out.stderr

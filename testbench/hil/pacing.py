@@ -326,6 +326,11 @@ def realtime(cpu: int | None = None, priority: bool = False) -> dict:
     global _switch  # noqa: PLW0603 (the process's setting before the loop, put back after it)
     applied = {"gc": "frozen and disabled", "switch_interval_s": SWITCH_INTERVAL}
     _switch = sys.getswitchinterval()
+    _before.clear()  # (what end_realtime puts back: the CPUs and the scheduling this thread had)
+    try:
+        _before.update(cpus=os.sched_getaffinity(0), policy=os.sched_getscheduler(0), param=os.sched_getparam(0))
+    except (OSError, AttributeError):
+        pass
     sys.setswitchinterval(SWITCH_INTERVAL)
     gc.collect()
     gc.freeze()
@@ -347,6 +352,7 @@ def realtime(cpu: int | None = None, priority: bool = False) -> dict:
 
 
 _locked = False
+_before: dict = {}  # realtime(): the thread's CPUs and scheduling before it
 
 
 def _lock_memory() -> str:
@@ -366,7 +372,21 @@ def _lock_memory() -> str:
 
 
 def end_realtime() -> None:
+    """Undo realtime(): the memory lock, the garbage collector's state, the switch interval, and
+    the CPUs and scheduling the thread had (a second rehearsal in the same process, or a process
+    it starts after, found itself on the first one's single CPU under SCHED_FIFO: the plant
+    and both nodes then shared that CPU and missed 15 % of their deadlines)."""
     global _locked  # noqa: PLW0603 (whether this process holds mlockall, undone once)
+    if _before:
+        try:
+            os.sched_setscheduler(0, _before["policy"], _before["param"])
+        except (OSError, AttributeError, KeyError):
+            pass
+        try:
+            os.sched_setaffinity(0, _before["cpus"])
+        except (OSError, AttributeError, KeyError):
+            pass
+        _before.clear()
     if _locked:
         import ctypes
 
