@@ -247,6 +247,25 @@ def test_a_paced_runs_viewer_topics_drawn_in_its_slack_are_its_steps_own(tmp_pat
         assert len(inline[topic]) >= least and later[topic] == inline[topic], topic
 
 
+@pytest.mark.parametrize("model", ["arm1dof", "puma560"])
+def test_robot_encoded_once_is_the_sdks_scene_at_every_time(model):
+    """viz/scene.py's /robot: the entities encoded once without their time, the time put in front
+    of each at each call, is the SceneUpdate the SDK encodes with the time in every entity."""
+    import foxglove.messages as fm
+
+    import plant
+    from testbench.viz.scene import robot_entities, robot_scene, scene_entities
+
+    pin_model = getattr(plant, model).build()
+    names = [pin_model.names[j] for j in range(1, pin_model.njoints)]
+    entities = robot_entities(fm, pin_model, names)
+    assert len(entities) == len(names)
+    for t_ns in (0, 1_000_000_000, 3_000_000_007):
+        s, ns = divmod(t_ns, 1_000_000_000)
+        sdk = fm.SceneUpdate(entities=scene_entities(fm, pin_model, names, fm.Timestamp(sec=s, nsec=ns))).encode()
+        assert robot_scene(entities, t_ns) == bytes(sdk)
+
+
 def test_named_signals_are_the_controller_io_by_port_name(table1_log):
     msgs, _ = read(table1_log)
     io = {t: json.loads(d) for t, d in msgs["/controller/io"]}

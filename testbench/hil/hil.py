@@ -165,7 +165,9 @@ class PaceToWallClock:
             # started before it made step 1 late in every rehearsal.  The clock starts at step 1.
             self._wait_for_controller(t_ns)
             return
-        if k == 1:
+        if k == 1:  # (the warm-up's deferred work, off the clock: each job's first, cold call)
+            for idle in self.idlers:
+                idle(1 << 62, self.pacer.machine.now_ns)
             self.pacer.start(first_step=1)
         elif self.idlers:  # the slack before this step's deadline, less a margin for its wake-up
             until = self.pacer.t0_ns + k * self.pacer.period_ns - IDLE_MARGIN_NS

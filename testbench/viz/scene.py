@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 
+from . import wire
+
 
 def quaternion_z_to(d: np.ndarray):
     """The rotation (x, y, z, w) taking the z axis to the direction of d."""
@@ -22,10 +24,25 @@ def quaternion_z_to(d: np.ndarray):
     return (axis[0] / s, axis[1] / s, axis[2] / s, s / 2)
 
 
-def robot_scene(fm, model, names: list[str], stamp) -> bytes:
-    """The /robot SceneUpdate (fm: foxglove.messages), encoded: a cylinder from each joint to its
-    children's (a link with none: to twice its centre of mass) and a sphere at each joint, each
-    entity locked to its joint's frame, so that the scene moves with /tf."""
+def robot_scene(entities: list[bytes], t_ns: int) -> bytes:
+    """The /robot SceneUpdate at t_ns, encoded: robot_entities' entities, each with its time (a
+    SceneEntity's field 1, which the SDK writes first), as SceneUpdate's field 2 each.  The scene
+    is the same at every time but its stamps: encoded once, it took 700 us a call through the
+    SDK's objects, a miss once a second in a 0.5 ms rehearsal."""
+    stamp = wire.field(1, wire.timestamp(t_ns))
+    return b"".join(wire.field(2, stamp + entity) for entity in entities)
+
+
+def robot_entities(fm, model, names: list[str]) -> list[bytes]:
+    """The /robot scene's entities, each encoded without its time (scene_entities)."""
+    return [bytes(e.encode()) for e in scene_entities(fm, model, names)]
+
+
+def scene_entities(fm, model, names: list[str], stamp=None) -> list:
+    """The /robot scene's entities as the SDK's objects (fm: foxglove.messages), with the time
+    stamp where one is given: a cylinder from each joint to its children's (a link with none: to
+    twice its centre of mass) and a sphere at each joint, each entity locked to its joint's
+    frame, so that the scene moves with /tf."""
     children: dict[int, list[int]] = {}
     for j in range(1, model.njoints):
         children.setdefault(model.parents[j], []).append(j)
@@ -73,7 +90,7 @@ def robot_scene(fm, model, names: list[str], stamp) -> bytes:
         ]
         entities.append(
             fm.SceneEntity(
-                timestamp=stamp,
+                **({"timestamp": stamp} if stamp is not None else {}),
                 frame_id=names[j - 1],
                 id=f"link:{names[j - 1]}",
                 frame_locked=True,
@@ -81,4 +98,4 @@ def robot_scene(fm, model, names: list[str], stamp) -> bytes:
                 spheres=spheres,
             )
         )
-    return bytes(fm.SceneUpdate(entities=entities).encode())
+    return entities

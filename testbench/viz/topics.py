@@ -36,7 +36,7 @@ import numpy as np
 import orjson
 
 from . import wire
-from .scene import robot_scene
+from .scene import robot_entities, robot_scene
 
 LEVELS = {  # foxglove.LogLevel: 1 debug, 2 info, 3 warning, 4 error, 5 fatal
     "replan": 1,
@@ -123,6 +123,7 @@ class FoxgloveTopics:
         self.next_robot = 0
         self.later: deque | None = None  # a paced run's topics drawn in its slack (defer)
         self._cost: dict = {}  # (idle) each deferred job's longest time, ns
+        self._entities: list[bytes] | None = None  # /robot's, encoded once (viz/scene.py)
         self.channels = {}
         for topic, message in WELL_KNOWN.items():
             schema = getattr(fm, message).get_schema()
@@ -339,7 +340,9 @@ class FoxgloveTopics:
         self._count("/joint_states")
 
     def _robot(self, t_ns: int) -> None:
-        data = robot_scene(self.fm, self.model, self.names, self._timestamp(t_ns))
+        if self._entities is None:  # (the scene is the same at every time but its stamps)
+            self._entities = robot_entities(self.fm, self.model, self.names)
+        data = robot_scene(self._entities, t_ns)
         self.writer.add_message(self.channels["/robot"], t_ns, data, t_ns)
         self._count("/robot")
 
