@@ -189,11 +189,15 @@ class PaceToWallClock:
             )
 
 
-# A paced run's log takes each step's messages and frames in that step: in batches of 50 steps the
-# PUMA drives system's (600 frames with their /can/signals rows, the rows of eight topics) took
-# 1.8 ms at once, and in batches of 5 it missed 127-593 deadlines of 10,000 where a batch a step
-# missed 29-85 (--realtime, 2 vCPUs): a batch a step costs 30 us more a step, but never a period.
-PACED_BATCH_STEPS = 1
+def paced_batch_steps(dt_ns: int) -> int:
+    """The steps a paced run's log takes its messages and frames in together: each step's in that
+    step from a 0.5 ms period up (in batches of 50 steps the PUMA drives system's, 600 frames with
+    their /can/signals rows and the rows of eight topics, took 1.8 ms at once; in batches of 2 it
+    missed 133-335 deadlines of 10,000, of 5 127-593, where a batch a step missed 30-69: a batch
+    a step costs 30 us more a step, but never a period); below, a millisecond's steps (table1 at
+    5 kHz: each step's own batch was a fifth of its period; in batches of 5 it missed 3,771-4,151
+    of 42,500 where a batch a step missed 5,200-7,520)."""
+    return 1 if dt_ns >= 500_000 else max(1, round(1_000_000 / dt_ns))
 
 
 class SyncSender:
@@ -428,7 +432,7 @@ def run_hil(
                 background="process",
                 info=info,
                 metrics=metrics,
-                batch_steps=PACED_BATCH_STEPS,
+                batch_steps=paced_batch_steps(loaded.dt_ns),
                 warm=True,
             )
             logger.defer()  # (its viewer topics and its queue in the slack before each deadline)
