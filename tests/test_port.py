@@ -77,11 +77,26 @@ def _pump_until(side: Side, frames: int, stamp: float = 1.25) -> int:
     return got
 
 
+def _bound(make, layout: list[list[int]]) -> tuple[list[Side], list[int]]:
+    """Sides on free ports, side i sending to the ports layout[i] names (indices, the last ones
+    maybe no side's); picked again where another test took a port between its pick and its bind."""
+    for _ in range(10):
+        ports = [free_port(socket.SOCK_DGRAM) for _ in range(1 + max(max(p) for p in layout))]
+        made: list[Side] = []
+        try:
+            for i, to in enumerate(layout):
+                made.append(Side(make, ports[i], [ports[k] for k in to]))
+            return made, ports
+        except OSError:
+            for side in made:
+                side.close()
+    raise OSError("no free ports for the sides after 10 tries")
+
+
 @pytest.fixture(params=TWINS)
 def sides(request):
-    pa, pb, pc = (free_port(socket.SOCK_DGRAM) for _ in range(3))
-    a, b = Side(request.param, pa, [pb, pc]), Side(request.param, pb, [pa])
-    yield a, b, pc
+    (a, b), ports = _bound(request.param, [[1, 2], [0]])
+    yield a, b, ports[2]
     a.close()
     b.close()
 
@@ -231,8 +246,7 @@ def test_the_c_port_and_its_python_twin_make_the_same_of_the_same_datagrams():
 @pytest.fixture(params=TWINS)
 def mesh(request):
     """Three sides: a sends to b and c, each of which sends to a."""
-    pa, pb, pc = (free_port(socket.SOCK_DGRAM) for _ in range(3))
-    sides = Side(request.param, pa, [pb, pc]), Side(request.param, pb, [pa]), Side(request.param, pc, [pa])
+    sides, _ = _bound(request.param, [[1, 2], [0], [0]])
     yield sides
     for s in sides:
         s.close()
