@@ -304,7 +304,6 @@ def run_logger(
     info: dict | None = None,
     sign=None,
     batch_steps: int = BATCH_STEPS,
-    warm: bool = False,
 ) -> McapLogger:
     """The run's log: the arm's joint state first (an FMU arm's too: its q, v and torque), every
     other plant's, every FMU's I/O, Foxglove's topics for a Pinocchio arm as the scenario asks."""
@@ -329,7 +328,6 @@ def run_logger(
         background=background,
         sign=sign,
         batch_steps=batch_steps,
-        warm=warm,
     )
 
 

@@ -433,7 +433,6 @@ def run_hil(
                 info=info,
                 metrics=metrics,
                 batch_steps=paced_batch_steps(loaded.dt_ns),
-                warm=True,
             )
             logger.defer()  # (its viewer topics and its queue in the slack before each deadline)
             pace.idlers.append(logger.idle)

@@ -53,18 +53,13 @@ class McapLogger:
         io: list | None = None,
         sign=None,
         batch_steps: int = BATCH_STEPS,
-        warm: bool = False,
     ) -> None:
         self.path = Path(path)
         # steps whose per-step messages and frames go to the chunk together (a paced run: fewer,
         # so that no step takes a batch's cost at once)
         self.batch_steps = batch_steps
-        # warm: the first step's messages are a batch of their own (a paced run's step 0 is its
-        # warm-up, off the clock: a batch's first writing, the decoders' and templates' first
-        # use, took 10 ms, and at step 4 or 49 it was a stall)
-        self.warm = warm
-        self._warmed = False
         self._paced = False  # (defer)
+        self._warmed = False  # (a paced run's first batch: its step 0's)
         self.sign = sign  # an Ed25519 private key: the log ends with its signature (log/signing.py)
         self.writing = partial_path(self.path)  # where the log is until finished
         self.metrics = metrics  # () -> dict: the run's measured metrics, written in the final metadata
@@ -297,7 +292,10 @@ class McapLogger:
             self._dump_per_step(t_ns)
         self._viz.sample(t_ns, t_ns - self._h_ns if t_ns > self._t0_ns else None)
         self._since_batch += 1
-        if self._since_batch >= self.batch_steps or (self.warm and not self._warmed):
+        # (a paced run's first step's messages are a batch of their own: its step 0 is its warm-up,
+        # off the clock, and a batch's first writing, the decoders' and templates' first use,
+        # took 10 ms, a stall at step 4 or 49)
+        if self._since_batch >= self.batch_steps or (self._paced and not self._warmed):
             self._warmed = True
             self._write_batches()
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
@@ -354,7 +352,8 @@ class McapLogger:
 
     def defer(self) -> None:
         """A paced run: the viewer's topics are drawn, and the log's queue handed to the writer
-        process, in the loop's slack (``idle``) instead of in the steps."""
+        process, in the loop's slack (``idle``) instead of in the steps; the first step's
+        messages are written in it, the warm-up."""
         self._paced = True
 
     def idle(self, until_ns: int, clock) -> None:
