@@ -464,3 +464,32 @@ def test_a_log_path_that_would_do_harm_is_exit_2_before_anything_runs(tmp_path, 
     ):
         r = run_cli(*args)
         assert r.returncode == 2 and "a FIFO" in r.stderr, (args, r.stderr)
+
+
+SECONDS_OPTIONS = [
+    ("hil", "--duration"),
+    ("hil", "--startup-timeout"),
+    ("rehearse", "--duration"),
+    ("rehearse", "--startup-timeout"),
+    ("node", "--duration"),
+    ("node", "--period"),
+    ("sweep", "--run-timeout"),
+    ("run", "--step-timeout"),
+]
+
+
+@pytest.mark.parametrize("command,option", SECONDS_OPTIONS)
+def test_an_option_in_seconds_takes_a_finite_number_above_0_or_is_bad_input(command, option, capsys):
+    """nan once ran a rehearsal into a traceback and a node forever; -1 ended a node at once "ok"."""
+    from testbench.cli.parser import make_parser
+
+    parser = make_parser()
+    given = [command, "s.yaml", *(["--bus", "udp:127.0.0.1:9"] if command in ("hil", "node") else [])]
+    for bad in ("nan", "inf", "-1", "0", "soon"):
+        with pytest.raises(SystemExit) as e:
+            parser.parse_args([*given, option, bad])
+        assert e.value.code == 2
+        said = capsys.readouterr().err
+        assert f"argument {option}: expected seconds > 0, got '{bad}'" in said, said
+    args = parser.parse_args([*given, option, "2.5"])
+    assert getattr(args, option[2:].replace("-", "_")) == 2.5

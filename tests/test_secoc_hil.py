@@ -196,11 +196,18 @@ def test_frames_replayed_from_an_earlier_rehearsal_are_rejected_as_not_fresh_and
 
 def test_a_node_with_another_key_is_rejected_as_mac_and_the_run_fails_saying_why(built_fmus, secured, tmp_path):
     trip = _new_trip(secured, "other.key")
-    r, node = _pair(secured / "secured.yaml", tmp_path, trip, node_sets=["can.secoc.key=other.key"])
+    # (the node is ready before hil starts: 4 s is ample for its answer, which never comes)
+    r, node = _pair(
+        secured / "secured.yaml",
+        tmp_path,
+        trip,
+        node_sets=["can.secoc.key=other.key"],
+        hil_args=("--startup-timeout", "4"),
+    )
     assert r.returncode == 1, r.stdout + r.stderr
     report = json.loads(r.stdout)
     assert report["status"] == "failed" and report["verdict"] == "fail"
-    assert "no controller node answered" in report["reason"]
+    assert "no controller node answered on the bus within 4 s" in report["reason"]
     assert "a node with another key or another trip rejects this side's frames" in report["reason"]
     # the node heard the plant side's frames and took none: each failed its MAC
     assert node["steps"] == 0 and node["errors"].get("SENSOR_1/mac", 0) > 0, node
@@ -268,7 +275,7 @@ def test_a_system_node_with_another_key_has_its_frames_rejected_as_mac_by_the_pl
     sets = _drives_secured(tmp_path)
     (tmp_path / "other.key").write_text("cd" * 32 + "\n")
     other = [f"can.secoc.key={tmp_path / 'other.key'}"]
-    r, node = _pair(DRIVES, tmp_path, 1, sets, other, components=("ctrl",), hil_args=("--remote", "ctrl"))
+    r, node = _pair(DRIVES, tmp_path, 1, sets, other, components=("ctrl",), hil_args=("--remote", "ctrl", "--startup-timeout", "4"))
     assert r.returncode == 1, r.stdout[-3000:] + r.stderr
     report = json.loads(r.stdout)
     assert report["status"] == "failed" and "no controller node answered" in report["reason"]

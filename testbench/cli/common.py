@@ -13,6 +13,20 @@ from ..errors import BadInput, bounded
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 
+def seconds(text: str) -> float:
+    """argparse type of an option in seconds: a finite number above 0 (nan, inf and 0 would give a
+    run that never ends or ends before it starts)."""
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"expected seconds > 0, got {text!r}")
+    return value
+
+
 def interruptible():
     """SIGTERM and SIGHUP end a command's run as Ctrl-C does (master.stopped_by_signals)."""
     from ..master import stopped_by_signals
@@ -103,7 +117,7 @@ def isolation_options(p) -> None:
     )
     p.add_argument(
         "--step-timeout",
-        type=float,
+        type=seconds,
         metavar="S",
         help="with --isolate: a step of an FMU (its doStep, its events' calls) longer than S wall-clock "
         "seconds is a hang (default 10; "

@@ -111,7 +111,15 @@ def cmd_hil(args) -> int:
     log = Path(args.output) if args.output else default_log(loaded, "-hil")
     with live_server(args) as live:
         result = run_hil(
-            loaded, args.bus, args.duration, log, cpu=args.cpu, priority=args.realtime, live=live, remote=remote
+            loaded,
+            args.bus,
+            args.duration,
+            log,
+            cpu=args.cpu,
+            priority=args.realtime,
+            live=live,
+            remote=remote,
+            startup_s=args.startup_timeout,
         )
     return hil_verdict(result, loaded, args)
 
@@ -132,6 +140,7 @@ def cmd_rehearse(args) -> int:
             live=live,
             transport=args.transport,
             remote=args.remote,
+            startup_s=args.startup_timeout,
         )
     return hil_verdict(result, loaded, args)
 

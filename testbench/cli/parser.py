@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import Parser, isolation_options, live_option
+from .common import Parser, isolation_options, live_option, seconds
 from .compare import cmd_compare
 from .examples import cmd_examples
 from .export import cmd_export, cmd_ssp
@@ -255,7 +255,7 @@ def make_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument("--junit", metavar="FILE", help="write a JUnit XML report")
     sw.add_argument(
-        "--run-timeout", type=float, metavar="S", help="a run past S wall-clock seconds is stopped and failed"
+        "--run-timeout", type=seconds, metavar="S", help="a run past S wall-clock seconds is stopped and failed"
     )
     sw.add_argument("--no-resume", action="store_true", help="run every run, even those whose logs are complete")
     sw.add_argument(
@@ -322,7 +322,7 @@ def make_parser() -> argparse.ArgumentParser:
     nd.add_argument("--dbc", metavar="FILE", help="default: the bench DBC")
     nd.add_argument(
         "--period",
-        type=float,
+        type=seconds,
         metavar="S",
         help="the FMU's step, s (default 0.002, or the component's period in its scenario)",
     )
@@ -339,7 +339,7 @@ def make_parser() -> argparse.ArgumentParser:
         help="write what the node saw and sent (a log a run: LOG.mcap, then LOG-2.mcap, ...)",
     )
     nd.add_argument(
-        "--duration", type=float, metavar="S", help="stop after S wall-clock seconds (default: until stopped)"
+        "--duration", type=seconds, metavar="S", help="stop after S wall-clock seconds (default: until stopped)"
     )
     nd.add_argument("--joints", type=int, default=1, help="joints of a built-in controller (default 1)")
     nd.add_argument("--fmi", type=int, choices=[2, 3], default=3, help="FMI version of a built-in controller")
@@ -400,7 +400,15 @@ def make_parser() -> argparse.ArgumentParser:
             "--realtime", action="store_true", help="ask for SCHED_FIFO where permitted (the node too, with rehearse)"
         )
         h.add_argument(
-            "--duration", type=float, metavar="S", help="wall-clock seconds to run (default: the scenario's duration)"
+            "--duration", type=seconds, metavar="S", help="wall-clock seconds to run (default: the scenario's duration)"
+        )
+        h.add_argument(
+            "--startup-timeout",
+            type=seconds,
+            default=15.0,
+            metavar="S",
+            help="wait up to S wall-clock seconds for the nodes' first valid frames before the first step "
+            "(default 15; a run whose nodes do not answer in time fails saying which frames it did not hear)",
         )
         h.add_argument(
             "-o",

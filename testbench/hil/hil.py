@@ -120,7 +120,7 @@ class PaceToWallClock:
             if time.monotonic() - start > self.startup_s:
                 what = ", ".join(list(dict.fromkeys(silent))[:6]) if silent else f"frame of {', '.join(unheard)}"
                 raise RunFailed(
-                    f"no controller node answered on the bus within {self.startup_s:.0f} s (no valid {what})"
+                    f"no controller node answered on the bus within {self.startup_s:g} s (no valid {what})"
                     + self._secoc_hint()
                 )
             for o in self.master.observers:  # (a node process that died while starting says so now)
@@ -365,13 +365,15 @@ def run_hil(
     live=None,
     remote: tuple[str, ...] | None = None,
     can: CanConfig | None = None,
+    startup_s: float = 15.0,
 ) -> HilResult:
     """remote: the components the nodes on the bus run (default: remote_groups' default: the
     shorthand's controller, a system's ecu: components); observers: more master observers (the
     rehearsal's watch on its nodes); live: a testbench.viz.live.LiveServer serving the log's
     records while the run goes; can: the scenario's CAN settings with the run's SecOC trip taken
     (plant_can_config: rehearse makes them once and hands the trip to its nodes), else made
-    here.  The run owns them: the bus's handle and the real bus's settings are set in them."""
+    here.  The run owns them: the bus's handle and the real bus's settings are set in them;
+    startup_s: how long the first step waits for the nodes' first valid frames (PaceToWallClock)."""
     from .groups import remote_groups
 
     if remote is None:
@@ -399,7 +401,7 @@ def run_hil(
         n_steps = loaded.n_steps if duration_s is None else min(loaded.n_steps, round(duration_s * 1e9) // loaded.dt_ns)
         pacer = pacing.Pacer(loaded.dt_ns, spin_ns=pacing.spin_for(loaded.dt_ns))
         sync = SyncSender(network, handle, config.bitrate)
-        pace = PaceToWallClock(pacer, network, sync, remote_ids=_ids_sent_by(network, remote))
+        pace = PaceToWallClock(pacer, network, sync, startup_s, remote_ids=_ids_sent_by(network, remote))
         master.manipulators.append(pace)
         events = EventList()
         tracker = None

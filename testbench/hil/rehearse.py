@@ -359,12 +359,14 @@ def rehearse(
     live=None,
     transport: str = "udp",
     remote: list[str] | None = None,
+    startup_s: float = 15.0,
 ):
     """remote: the --remote items (remote_groups: node processes and their components; default the
     scenario's); realtime: SCHED_FIFO for the hil loop and the nodes, where permitted; cpu: pin the
     hil loop (with realtime, default: default_loop_cpu()), the nodes off it; transport: ``udp``
     (a step's frames a datagram, straight to every other process) or ``remote``
-    (python-can-remote: a WebSocket server process relaying every frame)."""
+    (python-can-remote: a WebSocket server process relaying every frame); startup_s: run_hil's
+    wait for the nodes' first valid frames once their processes are ready."""
     from .groups import reads_every, remote_groups
     from .hil import plant_can_config, run_hil
 
@@ -409,6 +411,7 @@ def rehearse(
                 live=live,
                 remote=tuple(n for g in groups for n in g),
                 can=can,
+                startup_s=startup_s,
             )
             if not loaded.shorthand and result.status.status == "ok" and result.status.steps == loaded.n_steps:
                 for node in nodes:  # a system's nodes end with the scenario's last step: let them
