@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 import zipfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -82,16 +83,22 @@ impulses: [{t: 2.0, torque: 50.0}]
 
 
 @pytest.fixture(scope="session")
-def built_fmus() -> list[Path]:
+def built_fmus() -> Iterator[list[Path]]:
     """Every built-in controller at every joint count, FMI 2.0 and 3.0 (cached builds).  One
-    pytest-xdist worker builds them; the others wait on the lock and find them built."""
+    pytest-xdist worker builds them; the others wait on the lock and find them built.  At the
+    session's end each is the file it was: a test that rewrites a shared FMU in place, however
+    briefly, changes the FMU of the other workers' runs (a replay then finds another sha256)."""
     import fcntl
 
     folder = fmubuild.build_dir()
     folder.mkdir(parents=True, exist_ok=True)
     with open(folder / ".build.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        return fmubuild.build_all()
+        paths = fmubuild.build_all()
+    written = {p: p.stat().st_mtime_ns for p in paths}
+    yield paths
+    changed = [p.name for p, mtime in written.items() if p.stat().st_mtime_ns != mtime]
+    assert not changed, f"a test rewrote the session's built FMUs in place: {changed} (change a copy in tmp_path)"
 
 
 @pytest.fixture(scope="session")

@@ -275,7 +275,9 @@ def test_a_system_node_with_another_key_has_its_frames_rejected_as_mac_by_the_pl
     sets = _drives_secured(tmp_path)
     (tmp_path / "other.key").write_text("cd" * 32 + "\n")
     other = [f"can.secoc.key={tmp_path / 'other.key'}"]
-    r, node = _pair(DRIVES, tmp_path, 1, sets, other, components=("ctrl",), hil_args=("--remote", "ctrl", "--startup-timeout", "4"))
+    r, node = _pair(
+        DRIVES, tmp_path, 1, sets, other, components=("ctrl",), hil_args=("--remote", "ctrl", "--startup-timeout", "4")
+    )
     assert r.returncode == 1, r.stdout[-3000:] + r.stderr
     report = json.loads(r.stdout)
     assert report["status"] == "failed" and "no controller node answered" in report["reason"]

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from conftest import ROOT, TABLE1, run_cli_here, run_pd
+from conftest import ROOT, SHORT_TABLE1, TABLE1, run_cli_here, run_pd
 from conftest import run_cli_here as run_cli  # (no process boundary under test here)
 from mcap.writer import Writer
 
@@ -181,21 +181,19 @@ def test_malformed_metadata_is_bad_input(table1_log, tmp_path):
     _bad(run_cli("replay", path), "malformed.mcap")  # (it has no /controller/io either: said first)
 
 
-def test_replay_runs_only_the_fmu_the_log_recorded(table1_log, tmp_path, built_fmus):
-    import shutil
-
-    from testbench.log.recorded import RecordedRun
-
-    fmu = next(c for c in json.loads(RecordedRun(table1_log).meta["components"]) if c["name"] == "controller")
-    swapped = tmp_path / "swapped.mcap"
-    shutil.copy(table1_log, swapped)
-    original = Path(fmu["path"]).read_bytes()
-    try:
-        Path(fmu["path"]).write_bytes(original + b"\0")  # another file at the recorded path
-        _bad(run_cli("replay", swapped), "is not the one the log recorded (sha256 differs)")
-    finally:
-        Path(fmu["path"]).write_bytes(original)
-    assert run_cli("replay", swapped).returncode == 0
+def test_replay_runs_only_the_fmu_the_log_recorded(tmp_path, built_fmus):
+    """Another file at the recorded path is refused.  The FMU is this test's own copy: the shared
+    build's, rewritten in place, would be another FMU under the other workers' runs."""
+    fmu = tmp_path / "controller.fmu"
+    fmu.write_bytes((ROOT / "build" / "fmus" / "fmi3" / "analytic_pd_1.fmu").read_bytes())
+    (tmp_path / "short.yaml").write_text(SHORT_TABLE1)
+    log = tmp_path / "short.mcap"
+    assert run_cli("run", tmp_path / "short.yaml", "--set", f"controller.fmu={fmu}", "-o", log).returncode == 0
+    original = fmu.read_bytes()
+    fmu.write_bytes(original + b"\0")  # another file at the recorded path
+    _bad(run_cli("replay", log), "is not the one the log recorded (sha256 differs)")
+    fmu.write_bytes(original)
+    assert run_cli("replay", log).returncode == 0
 
 
 def test_other_files_and_contract_versions_are_bad_input(tmp_path):
