@@ -12,8 +12,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import plant as plants
-
 from . import ecubuild, fmubuild, shipped
 from .can.network import CanConfig, Fault
 from .can.secoc import SecocConfig, load_key
@@ -165,6 +163,8 @@ def input_files(loaded: LoadedScenario, dbc: Path | None = None) -> dict[str, Pa
 
 def load_model(loaded: LoadedScenario, loc: tuple, name: str, params: dict):
     """A Pinocchio model by name or URDF path (relative to the scenario), or BadInput at loc."""
+    import plant as plants  # (here: a node process of FMUs never loads Pinocchio, 0.1 CPU-s)
+
     urdf = urdf_file(loaded, name)
     if urdf is not None:
         name = str(urdf)
