@@ -437,7 +437,7 @@ def test_a_first_signal_lets_the_running_run_finish_and_writes_the_summaries(tmp
 
 def test_a_second_signal_cuts_the_running_run_with_its_log_finished(tmp_path, built_fmus):
 
-    text = f"base: {TABLE1}\nduration: 300.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11]}}}}\n"
+    text = f"base: {TABLE1}\nduration: 3000.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11]}}}}\n"
     proc, out = _sweep_process(tmp_path, text)
     signalled_twice(proc, 0.3, 120)
     rows = json.loads((out / "summary.json").read_text())["rows"]
@@ -453,7 +453,7 @@ def test_a_killed_sweep_leaves_no_worker_behind(tmp_path, built_fmus):
     import subprocess
     import time
 
-    text = f"base: {TABLE1}\nduration: 300.0\n"
+    text = f"base: {TABLE1}\nduration: 3000.0\n"
     proc, out = _sweep_process(tmp_path, text)
     children = subprocess.run(
         ["ps", "-o", "pid=", "--ppid", str(proc.pid)], capture_output=True, text=True

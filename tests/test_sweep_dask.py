@@ -144,9 +144,9 @@ def test_two_signals_cut_the_runs_on_the_cluster_short_with_their_logs_finished(
     from testbench.log.recorded import RecordedRun
 
     address, _ = cluster
-    sweep = tmp_path / "long.yaml"
+    sweep = tmp_path / "long.yaml"  # (3000 s simulated: no run ends before the signals, at any speed)
     sweep.write_text(
-        f"base: {TABLE1}\nduration: 300.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11, 12, 13]}}}}\n"
+        f"base: {TABLE1}\nduration: 3000.0\nsweep: {{grid: {{controller.params.lock_steps: [10, 11, 12, 13]}}}}\n"
     )
     out = tmp_path / "out"
     _idle(address)  # (what an earlier test left running is done)
