@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -319,20 +320,38 @@ def reference_fmus(tmp_path_factory) -> dict[tuple[str, int, str], Path]:
     """The Reference-FMUs the tests run, by (model, FMI version, interfaces kept): BouncingBall,
     VanDerPol, Dahlquist and Stair as they are ("mecs") and Model Exchange only ("me"), FMI 2 and
     3; Clocks (FMI 3, scheduled execution: "se"); and the tests' own Model Exchange arm
-    (tests/data/me_arm1dof), "me" and with step events ("me_steps")."""
-    out = tmp_path_factory.mktemp("reference_fmus")
-    fmus = {}
+    (tests/data/me_arm1dof), "me" and with step events ("me_steps").  Built once a session in a
+    folder every pytest-xdist worker sees (the first under the lock builds, two compilers at once;
+    the others find them built), never rebuilt under a worker reading them."""
+    import fcntl
+    from concurrent.futures import ThreadPoolExecutor
+
+    out = session_folder(tmp_path_factory, "reference_fmus")
+    wanted: dict[tuple[str, int, str], tuple] = {}
     for model in ("BouncingBall", "VanDerPol", "Dahlquist", "Stair"):
         for fmi in (2, 3):
             for keep in (("me", "cs"), ("me",)):
-                fmus[model, fmi, "".join(keep)] = build_reference_fmu(out, model, fmi, keep)
-    fmus["Clocks", 3, "se"] = build_reference_fmu(out, "Clocks", 3, ("se",))
+                wanted[model, fmi, "".join(keep)] = (model, fmi, keep)
+    wanted["Clocks", 3, "se"] = ("Clocks", 3, ("se",))
     for fmi in (2, 3):  # the 1-DOF arm as a Model Exchange plant (written here, on the same glue)
         arm = DATA / "me_arm1dof"
-        fmus["me_arm1dof", fmi, "me"] = build_reference_fmu(out, "me_arm1dof", fmi, ("me",), arm)
+        wanted["me_arm1dof", fmi, "me"] = ("me_arm1dof", fmi, ("me",), arm)
         steps = DATA / "step_events" / "step_events.c"
-        fmus["me_arm1dof", fmi, "me_steps"] = build_reference_fmu(out, "me_arm1dof", fmi, ("me",), arm, steps)
-    return fmus
+        wanted["me_arm1dof", fmi, "me_steps"] = ("me_arm1dof", fmi, ("me",), arm, steps)
+    with open(out / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        built = out / "built.json"
+        if built.is_file():
+            return {k: out / name for k, name in zip(wanted, json.loads(built.read_text()), strict=True)}
+        # one of each binary first, two at once (the variants of a binary share it), then the rest
+        firsts: dict[tuple, tuple] = {}
+        for args in wanted.values():
+            firsts.setdefault((args[0], args[1], *args[3:]), args)
+        with ThreadPoolExecutor(max_workers=2) as pool:
+            list(pool.map(lambda a: build_reference_fmu(out, *a), firsts.values()))
+        fmus = {k: build_reference_fmu(out, *args) for k, args in wanted.items()}
+        built.write_text(json.dumps([p.name for p in fmus.values()]))
+        return fmus
 
 
 @pytest.fixture(scope="session")
