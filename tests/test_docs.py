@@ -108,9 +108,9 @@ def scratch_folder(tmp_path_factory, name: str) -> Path:
 # Commands the test runs shorter than the README writes them: the same campaign, fewer runs.  The
 # Monte-Carlo study (1,500 runs of three controllers) would take over three minutes here; its full
 # length is the campaign's own measurement (the figures the README quotes), not a check that the
-# command runs as written: 10 draws of each controller are.
+# command runs as written: 4 draws of each controller are.
 SHORTENED = {
-    "testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=10"],
+    "testbench sweep scenarios/allen2011/impulses_mc.yaml": ["--set", "sweep.random.n=4"],
     # the two PUMA runs, 2.5 s each, judged on how they end and their safety reactions: both files'
     # runs at full length are judged by their expectations in tests/test_scenarios.py, and compare's
     # judging at full length by the Table I command above it

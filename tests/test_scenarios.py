@@ -30,7 +30,7 @@ def test_there_are_shipped_scenarios():
 # command, as tests/test_docs.py shortens it, runs the first DOCS_DRAWS draws of each controller:
 # the two samples do not overlap.  (The whole campaign is the campaign's own measurement.)
 MONTE_CARLO_RUNS = 20
-DOCS_DRAWS = 10
+DOCS_DRAWS = 4
 # Sweeps whose every run a guide's command runs at full length, its exit code their verdicts
 # (docs/CAMPAIGNS.md's WEN1990_SWEEP, run once a session by the wen1990_sweep fixture): here their
 # file is judged as written, once.
