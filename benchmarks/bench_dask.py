@@ -205,7 +205,8 @@ def main() -> int:
             f"({100 * out['overhead_share_of_a_run']:+.1f} % of a run)"
         )
         print(
-            f"  bytes moved: files {out['files_bytes']:,} (once), {out['task_bytes_per_run']:,} a task, "
+            f"  bytes moved: files {out['files_bytes']:,} (once, to each worker), "
+            f"{out['task_bytes_per_run']:,} a task, "
             f"{out['log_bytes_per_run']:,} of log a run back"
         )
         print(

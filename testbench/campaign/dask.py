@@ -8,9 +8,11 @@ Nothing is shared with the workers but the package (installed on each, the clien
 - **What a run needs travels by content.**  The client checked every run (campaign/check.py)
   while recording every file the runs resolve (testbench/shipped.py: each FMU, built-ins and
   model folders built here first, URDF plant models, a DBC).  Each file is scattered once, by its
-  sha256; each task carries its loaded scenario (pickled, compressed: bases, SSP import and
-  overrides already applied) and the table of keys -> sha256, and depends on the files' futures,
-  so Dask moves a file to a worker once, whatever the number of runs it takes there.  The worker
+  sha256, to every worker (one held by a single worker was lost with it, and every task needing
+  it cancelled however often it was sent again: a campaign that lost a worker lost its runs);
+  a file lost all the same is sent again with the run that needs it.  Each task carries its
+  loaded scenario (pickled, compressed: bases, SSP import and overrides already applied) and the
+  table of keys -> sha256, and depends on the files' futures.  The worker
   checks each file's sha256, keeps it in its own cache folder (``<tmp>/testbench-shipped-UID``),
   and runs with those copies and only those (a file not sent is an error naming it).
 - **Each log comes back as it finishes**, in 4 MiB pieces fetched from the worker that wrote it
@@ -18,8 +20,9 @@ Nothing is shared with the workers but the package (installed on each, the clien
   ``logs_url`` (an fsspec URL: ``s3://bucket/path``, ``gs://``, ``file://``), the worker puts it
   there and the summary and a resume read it from there.
 - A worker lost mid-run has its tasks rescheduled by the scheduler (``retries``); one lost after
-  its run but before its log was fetched leaves the row failed, saying so (never a pass without
-  its log).
+  its run but before its log was fetched has the run run again elsewhere (twice at most), else
+  leaves the row failed, saying so (never a pass without its log).  A fetch asks each second
+  whether its worker is still there (one that died after it was asked held the campaign 60 s).
 """
 
 from __future__ import annotations
@@ -175,9 +178,23 @@ class Shipping:
     """The bytes a campaign sent and fetched (benchmarks/bench_dask.py reports them per run)."""
 
     def __init__(self) -> None:
-        self.files = 0  # bytes of the files scattered (once each)
+        self.files = 0  # bytes of the files scattered (once each, to every worker)
         self.tasks = 0  # bytes of the loaded scenarios the tasks carried
         self.logs = 0  # bytes of logs fetched back
+
+
+def _from(client, worker: str, fut, timeout_s: float = 60.0):
+    """The result of a task pinned to worker, asked each second whether the worker is still there:
+    one that died after it was given the task would have held the campaign the whole timeout."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return fut.result(timeout=1.0)
+        except TimeoutError:
+            if worker not in client.scheduler_info()["workers"]:
+                raise LookupError(f"worker {worker} left the cluster") from None
+            if time.monotonic() > deadline:
+                raise
 
 
 def _fetch(client, row: dict, stats: Shipping) -> str:
@@ -193,15 +210,19 @@ def _fetch(client, row: dict, stats: Shipping) -> str:
             for offset in range(0, where["size"], PIECE):
                 if where["worker"] not in client.scheduler_info()["workers"]:
                     raise LookupError(f"worker {where['worker']} left the cluster")
-                piece = client.submit(
-                    read_piece,
-                    where["path"],
-                    offset,
-                    PIECE,
-                    workers=[where["worker"]],
-                    allow_other_workers=False,
-                    pure=False,
-                ).result(timeout=60)
+                piece = _from(
+                    client,
+                    where["worker"],
+                    client.submit(
+                        read_piece,
+                        where["path"],
+                        offset,
+                        PIECE,
+                        workers=[where["worker"]],
+                        allow_other_workers=False,
+                        pure=False,
+                    ),
+                )
                 out.write(piece)
                 stats.logs += len(piece)
         os.replace(part, target)
@@ -238,10 +259,12 @@ def run_dask(
     try:
         key = [f"testbench-run-{t['id']}-{os.getpid()}" for t in tasks]
         args: tuple = ()
+        blobs: dict = {}
+        paths: dict = {}
         if loaded is None:  # (the workers read the files where the client does: one machine, or a shared folder)
             futures = client.map(run_one, tasks, key=key, pure=False, retries=2)
         else:
-            table, blobs = _scatter(client, files or {}, stats)
+            table, blobs, paths = _scatter(client, files or {}, stats)
             stats.tasks += sum(len(b) for b in loaded)
             args = (table, blobs, logs_url)
             futures = client.map(
@@ -252,6 +275,8 @@ def run_dask(
 
         def run_again(i: int) -> None:
             again[i] = again.get(i, 0) + 1
+            if loaded is not None:  # (a file every worker that held it lost is sent again)
+                _scatter_lost(client, paths, blobs, stats)
             fn, extra = (run_one, ()) if loaded is None else (run_remote, (loaded[i], *args))
             fut = client.submit(fn, tasks[i], *extra, key=f"{key[i]}-again-{again[i]}", pure=False, retries=2)
             where[fut.key], pending[fut.key] = i, fut
@@ -317,8 +342,9 @@ def _on_workers(client, fn, default) -> set:
     return out
 
 
-def _scatter(client, files: dict, stats: Shipping) -> tuple[dict[str, list[str]], dict]:
-    """(key -> [sha256, file name], sha256 -> the file's future): each file read and scattered once."""
+def _scatter(client, files: dict, stats: Shipping) -> tuple[dict[str, list[str]], dict, dict]:
+    """(key -> [sha256, file name], sha256 -> the file's future, sha256 -> its path): each file
+    read and scattered once."""
     from ..execution import sha256_of
 
     table, paths = {}, {}
@@ -327,9 +353,18 @@ def _scatter(client, files: dict, stats: Shipping) -> tuple[dict[str, list[str]]
         sha = sha256_of(path)
         table[key] = [sha, path.name]
         paths[sha] = path
-    blobs = {}
+    blobs: dict = {}
+    _scatter_lost(client, paths, blobs, stats)
+    return table, blobs, paths
+
+
+def _scatter_lost(client, paths: dict, blobs: dict, stats: Shipping) -> None:
+    """Each file (sha256 -> path) not in blobs or lost there, scattered to every worker: a file
+    held by one worker is lost with it, and every task that needs it is cancelled, each time it
+    is submitted again (a campaign that lost a worker had its runs "not run")."""
     for sha, path in paths.items():
+        if sha in blobs and blobs[sha].status == "finished":
+            continue
         data = path.read_bytes()
         stats.files += len(data)
-        blobs[sha] = client.scatter(data, hash=False)
-    return table, blobs
+        blobs[sha] = client.scatter(data, hash=False, broadcast=True)
