@@ -160,6 +160,7 @@ def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, rehear
     for key in ("jitter_us", "late_us", "deadline_misses", "frames", "mean_q_error", "mean_v_error"):
         assert key in d
     assert d["steps"] == 750 and d["frames"]["lost"] == 0 and d["bus"].startswith("udp:127.0.0.1:")
+    assert d["nodes_started"] == "forked"  # (rehearse is one thread when it starts its node: forked.py)
     assert d["note"].startswith("expectations not checked: --duration 1.5 s")  # (but the safety budgets)
     assert_judged_by_its_counts(d, r.returncode, {"deadline_miss": MISS_BUDGET})
     # python-can-remote stays a transport
@@ -167,7 +168,7 @@ def test_rehearse_runs_both_and_prints_one_json_report(built_fmus, short, rehear
         "rehearse", short, "--duration", "0.5", "-o", tmp_path / "t.mcap", "--transport", "remote", timeout=120
     )
     assert text.returncode in (0, 1) and "period jitter p50" in text.stdout and "deadline misses" in text.stdout
-    assert "; bus remote:127.0.0.1:" in text.stdout
+    assert "; bus remote:127.0.0.1:" in text.stdout and "; forked from this process" in text.stdout
     if text.returncode == 1:  # (the load's: a watchdog tripped by a stall, or misses over the budget)
         assert "verdict FAIL (" in text.stderr and text.stderr.strip().endswith(")"), text.stderr
         said = text.stderr.strip().rsplit("verdict FAIL (", 1)[1][:-1].split(", ")

@@ -179,5 +179,8 @@ def print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
     else:
         print(f"targets: mean |dq| {d['mean_q_error']:.5f} rad, mean |dv| {d['mean_v_error']:.5f} rad/s")
     if d.get("nodes"):
-        print("nodes: " + ", ".join(f"{name} (exit {code})" for name, code in d["nodes"].items()))
+        started = {"forked": "; forked from this process", "spawned": "; each started afresh"}.get(
+            d.get("nodes_started", ""), ""
+        )
+        print("nodes: " + ", ".join(f"{name} (exit {code})" for name, code in d["nodes"].items()) + started)
     print(f"status {d['status']}{': ' + d['reason'] if d['reason'] else ''}; bus {d['bus']}; log {d['log']}")

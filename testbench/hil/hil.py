@@ -53,6 +53,7 @@ class HilResult:
     events: list = field(default_factory=list)  # the first 20 of each kind
     node_exit: int | None = None  # rehearse: the first nonzero exit code of its node processes (else 0)
     nodes: dict = field(default_factory=dict)  # rehearse: node process ("ctrl", "drive1+drive2") -> exit code
+    nodes_started: str = ""  # rehearse: "forked" from its process (forked.py), or "spawned" afresh
     event_counts: dict = field(default_factory=dict)
     bus: str = ""  # the bus SPEC the plant's side opened
 
@@ -68,7 +69,7 @@ class HilResult:
             "bus": self.bus,
             "log": str(self.log_path) if self.log_path else None,
             "events": dict(sorted(self.event_counts.items())),
-            **({"nodes": self.nodes} if self.nodes else {}),
+            **({"nodes": self.nodes, "nodes_started": self.nodes_started} if self.nodes else {}),
         }
 
 

@@ -31,6 +31,7 @@ from typing import IO
 from ..errors import BadInput, RunFailed
 from ..scenario import LoadedScenario
 from .busspec import LOOPBACK
+from .forked import ForkedProcess, can_fork
 
 
 def free_port(kind: int = socket.SOCK_STREAM) -> int:
@@ -165,16 +166,24 @@ def node_command(
 
 class NodeProcess:
     """A ``testbench node`` child process; started, it has opened the bus ("ready" on stderr).
-    Its stderr is drained by a thread into ``last_lines`` (a full pipe would block the node)."""
+    Its stderr is drained by a thread into ``last_lines`` (a full pipe would block the node).
+    A command of this interpreter's testbench is forked from this process where that is safe
+    (forked.py: the imports are not done again, 0.7 CPU-s a node), else started afresh; fork:
+    False starts it afresh always."""
 
-    def __init__(self, cmd: list[str]) -> None:
+    def __init__(self, cmd: list[str], fork: bool = True) -> None:
         self.cmd = cmd
-        self.proc: subprocess.Popen[str] | None = None
+        self.fork = fork
+        self.proc: subprocess.Popen[str] | ForkedProcess | None = None
         self.last_lines: deque[str] = deque(maxlen=20)
         self.stopping = False
 
     @property
-    def running(self) -> subprocess.Popen[str]:
+    def forked(self) -> bool:
+        return isinstance(self.proc, ForkedProcess)
+
+    @property
+    def running(self) -> subprocess.Popen[str] | ForkedProcess:
         """The process, launched (a RuntimeError before launch())."""
         if self.proc is None:
             raise RuntimeError(f"{self.cmd[:3]}: not launched")
@@ -212,6 +221,9 @@ class NodeProcess:
 
     def launch(self) -> NodeProcess:
         """Start the process (wait_ready waits for it: several nodes start side by side)."""
+        if self.fork and self.cmd[:3] == [sys.executable, "-m", "testbench"] and can_fork():
+            self.proc = ForkedProcess(self.cmd[3:])
+            return self
         self.proc = subprocess.Popen(
             self.cmd,
             stdout=subprocess.PIPE,
@@ -423,4 +435,5 @@ def rehearse(
             codes = [node.stop() for node in nodes]
     result.node_exit = next((c for c in codes if c), codes[0] if codes else None)
     result.nodes = dict(zip(names, codes, strict=True))
+    result.nodes_started = "forked" if nodes and all(n.forked for n in nodes) else "spawned"
     return result
