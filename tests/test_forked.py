@@ -34,7 +34,7 @@ def test_a_forked_command_says_and_exits_as_the_command_line_does(built_fmus):
         sys.stdout.write("the parent's unflushed text")  # (not the child's to write)
         out = []
         for argv in (["fmus", "path", "analytic_pd"], ["run", "nothere.yaml"]):
-            p = ForkedProcess(argv)
+            p = ForkedProcess("testbench", argv)
             out.append([p.stdout.read(), p.stderr.read(), p.wait(), p.pid])
         print()
         print(json.dumps(out))
@@ -51,7 +51,7 @@ def test_a_forked_node_ends_on_sigterm_as_a_node_does_and_wait_times_out_as_pope
         f"""
         import json, subprocess
         from testbench.hil.forked import ForkedProcess
-        p = ForkedProcess(["node", "{TABLE1}", "--component", "controller",
+        p = ForkedProcess("testbench", ["node", "{TABLE1}", "--component", "controller",
                            "--bus", "udp:127.0.0.1:0,peers=127.0.0.1:9"])
         ready = p.stderr.readline()
         try:

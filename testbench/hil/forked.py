@@ -1,10 +1,11 @@
-"""A ``testbench`` command forked from this process instead of started afresh: the rehearsal's nodes.
+"""A ``python -m MODULE`` command forked from this process instead of started afresh: the rehearsal's nodes.
 
 A rehearsal's plant side has imported what a node imports (NumPy, python-can, cantools, the
 scenario schema, FMPy, the bench): 0.7 CPU-s a fresh interpreter spends again before its first
 step, per node, which was a third of the PUMA drives rehearsal's CPU beyond its offline run's.  A
-forked child starts with those modules and runs the command's ``cli.main`` as ``python -m
-testbench`` would: its own stdout and stderr on pipes, line-buffered (PYTHONUNBUFFERED), the
+forked child starts with those modules and runs the module as ``python -m testbench`` would
+(``runpy``, by the name the command gives: this module knows no command of its own), with its
+own stdout and stderr on pipes, line-buffered (PYTHONUNBUFFERED), the
 signals a fresh interpreter has, its own atexit handlers and none of this process's, its exit code
 the command's.  ``ForkedProcess`` has the part of ``subprocess.Popen``'s interface a rehearsal uses.
 
@@ -33,10 +34,10 @@ def can_fork() -> bool:
 
 
 class ForkedProcess:
-    """``testbench ARGV`` in a child forked from this process; stdout and stderr text pipes."""
+    """``python -m MODULE ARGV`` in a child forked from this process; stdout and stderr text pipes."""
 
-    def __init__(self, argv: list[str]) -> None:
-        self.args = ["testbench", *argv]
+    def __init__(self, module: str, argv: list[str]) -> None:
+        self.args = [sys.executable, "-m", module, *argv]
         self.returncode: int | None = None
         out_r, out_w = os.pipe()
         err_r, err_w = os.pipe()
@@ -44,7 +45,7 @@ class ForkedProcess:
             stream.flush()
         pid = os.fork()
         if pid == 0:  # the child: never returns
-            _child(argv, out_w, err_w, (out_r, err_r))
+            _child(module, argv, out_w, err_w, (out_r, err_r))
         # (the write ends closed here before any other child is forked: no sibling holds them, and
         # the pipes end when the child does)
         os.close(out_w)
@@ -84,9 +85,9 @@ class ForkedProcess:
         self.send_signal(signal.SIGKILL)
 
 
-def _child(argv: list[str], out_w: int, err_w: int, read_ends: tuple[int, int]) -> None:
+def _child(module: str, argv: list[str], out_w: int, err_w: int, read_ends: tuple[int, int]) -> None:
     """The forked child: fds 1 and 2 on the pipes, a fresh interpreter's signals and exit
-    handlers, ``cli.main(argv)``, its exit code."""
+    handlers, the module run as ``__main__`` with argv, its exit code."""
     code = 1
     try:
         os.dup2(out_w, 1)
@@ -104,10 +105,12 @@ def _child(argv: list[str], out_w: int, err_w: int, read_ends: tuple[int, int]) 
         import gc
 
         gc.freeze()  # (the parent's objects stay where they are: no copy-on-write for a collection's visit)
-        from ..cli.main import main
+        import runpy
 
+        sys.argv = [module, *argv]
         try:
-            code = main(argv)
+            runpy.run_module(module, run_name="__main__", alter_sys=True)
+            code = 0
         except SystemExit as e:
             code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
             if isinstance(e.code, str):

@@ -221,8 +221,8 @@ class NodeProcess:
 
     def launch(self) -> NodeProcess:
         """Start the process (wait_ready waits for it: several nodes start side by side)."""
-        if self.fork and self.cmd[:3] == [sys.executable, "-m", "testbench"] and can_fork():
-            self.proc = ForkedProcess(self.cmd[3:])
+        if self.fork and self.cmd[:2] == [sys.executable, "-m"] and len(self.cmd) > 2 and can_fork():
+            self.proc = ForkedProcess(self.cmd[2], self.cmd[3:])
             return self
         self.proc = subprocess.Popen(
             self.cmd,
