@@ -26,6 +26,7 @@ class ScriptedMachine(pacing.Machine):
         self.t = 7_000_000_000
         self.cpu = self.delay = self.minflt = self.majflt = self.steal = 0
         self.sleeps = 0
+        self.oversleep = 0  # what each sleep takes beyond what was asked (the kernel's wake-up)
 
     def now_ns(self) -> int:
         self.t += READ_NS
@@ -34,7 +35,7 @@ class ScriptedMachine(pacing.Machine):
 
     def sleep(self, seconds: float) -> None:
         self.sleeps += 1
-        self.t += round(seconds * 1e9)
+        self.t += round(seconds * 1e9) + self.oversleep
 
     def sleep_until(self, deadline_ns: int) -> None:  # (the twin's way: what is left, slept)
         left = deadline_ns - self.now_ns()
@@ -283,6 +284,35 @@ def test_a_steps_cpu_time_is_the_threads_clock_not_a_stale_schedstat():
     assert 3_000_000 <= cpu <= spent + 200_000
 
 
+@pytest.mark.parametrize("oversleep", [0, 80_000, 250_000])
+def test_the_spin_is_what_the_sleeps_overshoot_and_a_margin(oversleep):
+    """Each sleep wakes oversleep late: within a few hundred steps the spin settles to that and the
+    margin (a fixed spin of 300 us burnt the rest each step), and still no start is late; a sleep
+    that overshoots more than spin_ns (a preemption) raises the spin to spin_ns at most, and no
+    step after it is late while the spin decays again."""
+    m = ScriptedMachine()
+    m.oversleep = oversleep
+    p = Pacer(period_ns=PERIOD, spin_ns=300_000, machine=m)
+    p.start()
+    assert p.spin_now_ns == 300_000  # (the full spin until the sleeps have been measured)
+    late = [p.wait(k) for k in range(600)]
+    assert oversleep + pacing.SPIN_MARGIN_NS <= p.spin_now_ns <= min(300_000, oversleep + pacing.SPIN_MARGIN_NS + 5_000)
+    assert max(late) < 1_000
+    m.oversleep = 1_500_000  # one preempted sleep
+    late.append(p.wait(600))
+    m.oversleep = oversleep
+    assert p.spin_now_ns == 300_000 and late[-1] > 1_000_000
+    late += [p.wait(k) for k in range(601, 700)]
+    assert max(late[601:]) < 1_000
+    # spin_ns 0 (below 1 ms: spin_for): nothing spun, the oversleep is the lateness
+    m2 = ScriptedMachine()
+    m2.oversleep = oversleep
+    q = Pacer(period_ns=PERIOD, spin_ns=0, machine=m2)
+    q.start()
+    late0 = [q.wait(k) for k in range(50)]
+    assert q.spin_now_ns == 0 and min(late0[1:]) >= oversleep
+
+
 def test_end_realtime_gives_the_thread_back_its_cpus_and_its_scheduling():
     """realtime(cpu, priority) pins the thread and asks for SCHED_FIFO; end_realtime() puts back
     what it had (a second rehearsal in one process otherwise ran on the first one's CPU alone,
@@ -295,8 +325,14 @@ def test_end_realtime_gives_the_thread_back_its_cpus_and_its_scheduling():
         "cpus, policy = os.sched_getaffinity(0), os.sched_getscheduler(0);"
         "applied = pacing.realtime(cpu=min(cpus), priority=True);"
         "pinned = os.sched_getaffinity(0);"
+        "import ctypes; libc = ctypes.CDLL(None); slack = libc.prctl(30, 0, 0, 0, 0);"
         "pacing.end_realtime();"
-        "print(pinned == {min(cpus)}, os.sched_getaffinity(0) == cpus, os.sched_getscheduler(0) == policy)"
+        "print(pinned == {min(cpus)}, os.sched_getaffinity(0) == cpus, os.sched_getscheduler(0) == policy,"
+        " slack, libc.prctl(30, 0, 0, 0, 0), applied['timer_slack'])"
     )
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=60)
-    assert out.stdout.split() == ["True", "True", "True"], out.stderr
+    words = out.stdout.split()
+    assert words[:3] == ["True", "True", "True"], out.stderr
+    # the loop thread's timer slack 1 ns (0 under SCHED_FIFO: the kernel gives a real-time thread
+    # none), the thread's own put back after (Linux's default 50 us)
+    assert words[3] in ("0", "1") and int(words[4]) > 1 and out.stdout.rstrip().endswith(f"(was {words[4]} ns)")

@@ -4,12 +4,16 @@ Deadline k is ``t0 + k * period`` (integer ns of ``time.perf_counter_ns``), neve
 plus period", so lateness does not accumulate into drift.  ``wait(k)`` sleeps (an absolute
 ``clock_nanosleep``) until ``spin_ns`` before the deadline (the kernel's sleep overshoots by tens
 of microseconds on a loaded machine), then spins on the clock to the deadline itself; below a
-1 ms period it spins not at all (``spin_for``).  ``realtime()`` keeps the garbage collector off
+1 ms period it spins not at all (``spin_for``).  The spin is what the sleeps lately overshot (a
+peak that decays by 1/64 a step) and a margin, at most ``spin_ns``: on a quiet machine a fifth of
+the 300 us a fixed spin burnt each step.  ``realtime()`` keeps the garbage collector off
 the hot loop (objects allocated before it are frozen out of its generations; a loop that only
 makes acyclic garbage needs no collection), shortens the interpreter's thread switch interval
 from 5 ms to 0.2 ms (the log's chunk writer thread must not hold the GIL across a deadline:
 measured, 2.4 ms stalls before), and applies CPU affinity, a real-time priority and
-``mlockall`` where the system permits, saying what it got.  ``Pacer`` keeps its statistics in
+``mlockall`` where the system permits, saying what it got; it sets the loop thread's timer
+slack to 1 ns (Linux adds 50 us of slack to each sleep of a normal thread, so that the kernel may
+batch wake-ups: lateness every step).  ``Pacer`` keeps its statistics in
 histograms (constant memory however long the run) and measures each step (``StepAccount``) so
 that a late one says why (``cause_of``).  What it reads of the machine (the clock, the sleep, the
 thread's accounting, the steal ticks) is a ``Machine`` (its sleep to a deadline an absolute
@@ -145,6 +149,9 @@ SPIN_NS = 300_000  # what testbench hil spins before each deadline (bench_hil.py
 SPIN_BELOW_NS = 1_000_000  # periods shorter than this are slept to their deadline, not spun
 
 
+SPIN_MARGIN_NS = 25_000  # spun beyond the sleeps' recent overshoot (Pacer.spin_now_ns)
+
+
 def spin_for(period_ns: int) -> int:
     """The spin before each deadline: SPIN_NS, but at most 15 % of the period, and none below
     1 ms.  At the 2 ms of the seed's dt that is all of SPIN_NS; at a drive system's 0.5 ms even
@@ -215,6 +222,7 @@ class Pacer:
         self._misses = 0
         self.causes = {}
         self._last_start: int | None = None
+        self._overshoot = self.spin_ns  # the sleeps' recent overshoot, a decaying peak: the full spin at first
         machine = self.machine
         self._account = machine.accounting()
         self._steal = (machine.steal_ticks(), 0)  # (ticks, step) read every STEAL_EVERY steps
@@ -225,6 +233,12 @@ class Pacer:
     def starts(self) -> list:
         return self.first_starts
 
+    @property
+    def spin_now_ns(self) -> int:
+        """What the next wait spins before its deadline: the sleeps' recent overshoot and a margin,
+        at most spin_ns (none where spin_ns is 0)."""
+        return min(self.spin_ns, self._overshoot + SPIN_MARGIN_NS)
+
     def wait(self, k: int) -> int:
         """Block until deadline k; returns how late the caller now is (ns, >= 0).  A start later
         than ``miss_ns`` is a deadline miss: ``last_account`` says what the thread did since the
@@ -234,9 +248,16 @@ class Pacer:
         clock = machine.now_ns
         entered = now = clock()
         self.overran = now > deadline  # the last step's work ran past this deadline (else: slept too long)
-        if deadline - now > self.spin_ns:
-            machine.sleep_until(deadline - self.spin_ns)
-        now = clock()
+        spin = min(self.spin_ns, self._overshoot + SPIN_MARGIN_NS)
+        if deadline - now > spin:
+            machine.sleep_until(deadline - spin)
+            now = clock()
+            if spin:  # (the overshoot a spin covers: capped, so that one preemption is not remembered long)
+                over = min(now - deadline + spin, self.spin_ns)
+                decayed = self._overshoot - (self._overshoot >> 6)
+                self._overshoot = over if over > decayed else decayed
+        else:
+            now = clock()
         while now < deadline:
             now = clock()
         late = now - deadline
@@ -332,6 +353,7 @@ def realtime(cpu: int | None = None, priority: bool = False) -> dict:
     except (OSError, AttributeError):
         pass
     sys.setswitchinterval(SWITCH_INTERVAL)
+    applied["timer_slack"] = _set_timer_slack(1)
     gc.collect()
     gc.freeze()
     gc.disable()
@@ -353,6 +375,23 @@ def realtime(cpu: int | None = None, priority: bool = False) -> dict:
 
 _locked = False
 _before: dict = {}  # realtime(): the thread's CPUs and scheduling before it
+_PR_SET_TIMERSLACK, _PR_GET_TIMERSLACK = 29, 30  # (linux/prctl.h)
+
+
+def _set_timer_slack(ns: int) -> str:
+    """prctl(PR_SET_TIMERSLACK): the calling thread's sleeps end within ns of their time (the
+    default slack, 50 us, is kept in _before to be put back); where the system has it."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        before = libc.prctl(_PR_GET_TIMERSLACK, 0, 0, 0, 0)
+        if before < 0 or libc.prctl(_PR_SET_TIMERSLACK, ns, 0, 0, 0) != 0:
+            return f"not set: {os.strerror(ctypes.get_errno())}"
+    except (OSError, AttributeError) as e:
+        return f"not set: {e}"
+    _before["timer_slack"] = before
+    return f"{ns} ns (was {before} ns)"
 
 
 def _lock_memory() -> str:
@@ -377,6 +416,10 @@ def end_realtime() -> None:
     it starts after, found itself on the first one's single CPU under SCHED_FIFO: the plant
     and both nodes then shared that CPU and missed 15 % of their deadlines)."""
     global _locked  # noqa: PLW0603 (whether this process holds mlockall, undone once)
+    if "timer_slack" in _before:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(_PR_SET_TIMERSLACK, _before.pop("timer_slack"), 0, 0, 0)
     if _before:
         try:
             os.sched_setscheduler(0, _before["policy"], _before["param"])
