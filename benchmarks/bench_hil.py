@@ -292,7 +292,8 @@ def main() -> int:
         "--spin-us",
         type=float,
         default=None,
-        help="spin this long before each deadline instead of sleeping (default 300; a period: never sleep)",
+        help="spin at most this long before each deadline (the pacer spins what its sleeps overshoot and "
+        "25 us, up to this; default 300; a period: never sleep)",
     )
     ap.add_argument(
         "--transport",

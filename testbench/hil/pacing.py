@@ -5,8 +5,8 @@ plus period", so lateness does not accumulate into drift.  ``wait(k)`` sleeps (a
 ``clock_nanosleep``) until ``spin_ns`` before the deadline (the kernel's sleep overshoots by tens
 of microseconds on a loaded machine), then spins on the clock to the deadline itself; below a
 1 ms period it spins not at all (``spin_for``).  The spin is what the sleeps lately overshot (a
-peak that decays by 1/64 a step) and a margin, at most ``spin_ns``: on a quiet machine a fifth of
-the 300 us a fixed spin burnt each step.  ``realtime()`` keeps the garbage collector off
+peak that decays by 1/64 a step) and a margin, at most ``spin_ns``: on this 2-vCPU host mostly
+100-150 us of the 300 us a fixed spin burnt each step.  ``realtime()`` keeps the garbage collector off
 the hot loop (objects allocated before it are frozen out of its generations; a loop that only
 makes acyclic garbage needs no collection), shortens the interpreter's thread switch interval
 from 5 ms to 0.2 ms (the log's chunk writer thread must not hold the GIL across a deadline:
