@@ -21,7 +21,8 @@ if sys.flags.dont_write_bytecode:
     # is redone, an up-to-date one left).
     import compileall
 
-    compileall.compile_dir(ROOT / "testbench", quiet=1)
+    for package in ("testbench", "plant"):
+        compileall.compile_dir(ROOT / package, quiet=1)
 
 from planners import planner_lib, ramp_lib  # noqa: E402, F401 (session fixtures: the planners' C as libraries)
 
