@@ -159,8 +159,8 @@ def print_rehearsal(result, as_json: bool, extra: dict | None = None) -> None:
     )
     rt = d.get("realtime") or {}
     if "priority" in rt or "memory" in rt or "cpu" in rt:  # what --realtime (and --cpu) obtained
-        said = ("priority", "memory", "cpu", "gc", "timer_slack")
-        print("realtime: " + "; ".join(f"{k} {rt[k]}" for k in said if k in rt))
+        obtained = ("priority", "memory", "cpu", "gc", "timer_slack")
+        print("realtime: " + "; ".join(f"{k} {rt[k]}" for k in obtained if k in rt))
     if d.get("miss_causes"):
         print(
             "deadline misses by measured cause: "

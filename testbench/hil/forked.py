@@ -43,7 +43,12 @@ class ForkedProcess:
         err_r, err_w = os.pipe()
         for stream in (sys.stdout, sys.stderr):  # (what this process had not written yet is not the child's)
             stream.flush()
-        pid = os.fork()
+        try:
+            pid = os.fork()
+        except OSError:  # (EAGAIN, ENOMEM: the caller starts the command afresh instead)
+            for fd in (out_r, out_w, err_r, err_w):
+                os.close(fd)
+            raise
         if pid == 0:  # the child: never returns
             _child(module, argv, out_w, err_w, (out_r, err_r))
         # (the write ends closed here before any other child is forked: no sibling holds them, and

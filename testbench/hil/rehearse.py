@@ -222,8 +222,11 @@ class NodeProcess:
     def launch(self) -> NodeProcess:
         """Start the process (wait_ready waits for it: several nodes start side by side)."""
         if self.fork and self.cmd[:2] == [sys.executable, "-m"] and len(self.cmd) > 2 and can_fork():
-            self.proc = ForkedProcess(self.cmd[2], self.cmd[3:])
-            return self
+            try:
+                self.proc = ForkedProcess(self.cmd[2], self.cmd[3:])
+                return self
+            except OSError:  # (no fork to be had now: the process started afresh, as where fork is unsafe)
+                pass
         self.proc = subprocess.Popen(
             self.cmd,
             stdout=subprocess.PIPE,
