@@ -188,7 +188,8 @@ def test_the_compilers_warnings_are_kept_beside_the_fmu(tmp_path):
     model = folder / "model.c"
     clean = model.read_text()
     model.write_text(clean + "\nstatic int tb_unused_helper(int shadowed) { int x = shadowed; return 0; }\n")
-    fmu = fmubuild.build_spec(fmubuild.folder_spec(folder), 1, 3, tmp_path / "out" / "pd_1.fmu")
+    with pytest.warns(fmubuild.CompilerWarnings, match="tb_unused_helper"):  # (said as it builds, too)
+        fmu = fmubuild.build_spec(fmubuild.folder_spec(folder), 1, 3, tmp_path / "out" / "pd_1.fmu")
     said = fmubuild.warnings_of(fmu)
     assert "tb_unused_helper" in said and "warning" in said, said
     model.write_text(clean)
