@@ -129,11 +129,11 @@ def setup(loaded: LoadedScenario, master: Master, network) -> None:
         if named is not None:
             where = loaded.where(*named.groups())
             raise BadInput(
-                f"{where}: {e}" + ("" if where.startswith("--set") else loaded.with_sets(named.groups()))
+                ("" if where.startswith("--set") else loaded.sets_lead(named.groups())) + f"{where}: {e}"
             ) from None
         if ("can",) in loaded.lines:
             raise loaded.error(("can",), str(e)) from None
-        raise BadInput(f"{loaded.path}: bus {loaded.spec.bus}: {e}{loaded.with_sets(('can',))}") from None
+        raise BadInput(f"{loaded.sets_lead(('can',))}{loaded.path}: bus {loaded.spec.bus}: {e}") from None
 
 
 @dataclass

@@ -57,7 +57,13 @@ def fmu_path(loaded: LoadedScenario, loc: tuple, fmu: str, joints: int, fmi: int
         if folder is not None:
             return fmubuild.build_folder(folder, joints, fmi)
         if _is_path(fmu):
-            return _beside(loaded, fmu)
+            path = _beside(loaded, fmu)
+            if not path.exists() and not Path(fmu).expanduser().is_absolute():  # (both places it may be, said)
+                raise BadInput(
+                    f"{fmu}: FMU file not found (neither beside the scenario, {loaded.path.parent / fmu}, "
+                    f"nor in the working folder, {Path.cwd() / fmu})"
+                )
+            return path
         return fmubuild.build(fmu, joints, fmi)
     except BadInput as e:
         raise loaded.error(loc, str(e)) from None

@@ -66,6 +66,8 @@ def test_unknown_builtin_and_unbuilt_joint_count_are_bad_input():
 
     with pytest.raises(BadInput, match="unknown built-in controller 'nope'"):
         fmubuild.build("nope", 1, 3)
+    with pytest.raises(BadInput, match=r"unknown built-in controller 'analytic_pdd' \(did you mean 'analytic_pd'\?"):
+        fmubuild.build("analytic_pdd", 1, 3)
     with pytest.raises(BadInput, match="not 2"):
         fmubuild.build("pd", 2, 3)
 

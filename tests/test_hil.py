@@ -329,6 +329,22 @@ def test_a_flooding_node_is_reported_as_overload_and_deadlines_are_kept_or_logge
     assert d["deadline_misses"] == k.count("deadline_miss")  # every miss is in the log
 
 
+def test_a_node_takes_a_model_folder_and_says_a_missing_path_is_one(tmp_path, built_fmus):
+    """testbench node FOLDER builds a model folder as a run does; a path that is not there is
+    said as a missing file, not as an unknown built-in name."""
+    from testbench.hil.rehearse import free_port
+
+    assert run_cli_here("new", "controller", tmp_path / "mine").returncode == 0
+    folder = tmp_path / "mine" / "mine"
+    bus = f"udp:127.0.0.1:{free_port()},peers=127.0.0.1:{free_port()}"
+    r = run_cli_here("node", folder, "--bus", bus, "--duration", "0.2")
+    assert r.returncode == 0 and '"reason": "duration reached"' in r.stdout, r.stderr
+    for path, said in ((tmp_path / "nothere.fmu", "FMU file not found"), (tmp_path, "a folder with no model.toml")):
+        r = run_cli_here("node", path, "--bus", bus, "--duration", "0.2")
+        assert r.returncode == 2 and said in r.stderr and "built-in" in r.stderr, r.stderr
+        assert "unknown built-in" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
 def test_a_bus_spec_that_cannot_be_opened_is_exit_2_naming_interface_and_reason(built_fmus, short):
     from testbench.hil.rehearse import free_port
 
@@ -378,12 +394,12 @@ def test_socketcan_without_vcan_is_exit_2(built_fmus, short):
     assert r.returncode == 2 and "socketcan" in r.stderr and "Traceback" not in r.stderr
 
 
-def test_a_node_log_is_named_as_such_by_replay_and_report(rehearsed, tmp_path):
+def test_a_node_log_is_named_as_such_by_replay_report_and_verify(rehearsed, tmp_path):
     r, _, node_log = rehearsed
     assert r.returncode in (0, 1), r.stderr
     assert_judged_by_its_counts(json.loads(r.stdout), r.returncode, {"deadline_miss": MISS_BUDGET})
     assert read_log(node_log)[1]["testbench"]["complete"] == "true"
-    for cmd in (("replay", node_log), ("report", node_log, "-o", tmp_path)):
+    for cmd in (("replay", node_log), ("report", node_log, "-o", tmp_path), ("verify", node_log)):
         r = run_cli_here(*cmd)
         assert r.returncode == 2 and "a testbench node log" in r.stderr and "Traceback" not in r.stderr, r.stderr
 

@@ -102,7 +102,7 @@ def test_every_key_with_wrong_values_is_said_in_the_users_words(base, tmp_path, 
             first = text.splitlines()[0]
             if INTERNALS.search(text) or str(fmubuild.build_dir()) in text:
                 bad.append(f"--set {assignment}: {text}")
-            elif not first.startswith("--set ") and "(with --set " not in first:
+            elif not first.startswith("--set "):
                 bad.append(f"--set {assignment}: does not blame the --set: {text}")
         except Exception as e:  # noqa: BLE001 (what this test looks for: anything but BadInput)
             bad.append(f"--set {assignment}: {type(e).__name__}: {e}")
@@ -114,7 +114,9 @@ def test_every_key_with_wrong_values_is_said_in_the_users_words(base, tmp_path, 
     "assignment,said",
     [
         ("controller.params.kpp=400", "controller.params.kpp: pd_1.fmu has no parameter 'kpp' (did you mean 'kp'?"),
-        ("controller.fmu=./nothere.fmu", "nothere.fmu: FMU file not found"),
+        ("controller.fmu=./nothere.fmu", "nothere.fmu: FMU file not found (neither beside the scenario, "),
+        ("controller.fmu=pdd", "unknown built-in controller 'pdd' (did you mean 'pd'?"),
+        ("plant.model=arm1dfo", "unknown plant 'arm1dfo' (did you mean 'arm1dof'?"),
         ("plant.params.mas=3", "plant.params.mas: arm1dof takes no parameter 'mas' (did you mean 'mass'?"),
     ],
 )
@@ -131,10 +133,11 @@ def test_run_and_sweep_say_a_bad_set_alike(assignment, said, tmp_path, built_fmu
 
 
 def test_a_set_that_breaks_a_key_of_the_file_names_both(tmp_path, built_fmus):
-    """--set plant.model=puma560 on a file whose plant has a mass: the file's line, and the --set."""
+    """--set plant.model=puma560 on a file whose plant has a mass: the --set first, then the file's line."""
     path = tmp_path / "s.yaml"
     path.write_text("duration: 0.02\nplant: {model: arm1dof, params: {mass: 10.0}}\ncontroller: {fmu: pd}\n")
     r = run_cli_here("run", path, "-o", tmp_path / "x.mcap", "--set", "plant.model=puma560")
     assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("testbench: error: --set plant.model=puma560: "), r.stderr
     assert "s.yaml:2: plant.params.mass: puma560 takes no parameter 'mass'" in r.stderr, r.stderr
-    assert "(with --set plant.model=puma560)" in r.stderr and "keyword" not in r.stderr
+    assert "keyword" not in r.stderr

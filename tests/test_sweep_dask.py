@@ -288,3 +288,18 @@ def test_a_worker_resolves_only_what_it_was_sent():
         assert shipped.resolved(key, lambda: Path("/never")) == Path("/worker/copy.urdf")
         with pytest.raises(BadInput, match=r"the DBC file 'my\.dbc' was not sent to this worker"):
             shipped.resolved(shipped.key("DBC", "my.dbc", "/client/bench"), lambda: Path("/client/bench/my.dbc"))
+
+
+def test_dask_not_installed_is_bad_input_before_anything_is_written(tmp_path):
+    """An installed wheel without the [dask] extra: --dask says which extra to install, exit 2,
+    no traceback, no folder made (the import of dask made to fail as it fails where it is absent)."""
+    out = tmp_path / "sw"
+    code = (
+        "import sys; sys.modules['dask'] = sys.modules['dask.distributed'] = None\n"
+        "from testbench import cli\n"
+        f"sys.exit(cli.main(['sweep', {str(TABLE1)!r}, '--dask', 'local', '-o', {str(out)!r}]))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    assert "pip install 'robot-arm-testbench[dask]'" in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert not out.exists()

@@ -233,3 +233,19 @@ def test_compare_judges_a_planned_watchdog_as_planned_for_every_controller(tmp_p
     assert [x["reason"] for x in json.loads(r.stdout)] == [
         "no unplanned safety reaction: watchdog x1 (expected none (a planned one is named under expect: events))"
     ] * 2
+
+
+def test_compare_refuses_two_scenarios_that_would_write_one_log(tmp_path, capsys, built_fmus):
+    """Two scenario files of one name (copies in two folders): their runs would write one log,
+    the second replacing the first's in silence; bad input before any run."""
+    from testbench import cli
+
+    text = TABLE1.read_text()
+    for folder in ("a", "b"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "x.yaml").write_text(text)
+    out = tmp_path / "cmp"
+    code = cli.main(["compare", str(tmp_path / "a" / "x.yaml"), str(tmp_path / "b" / "x.yaml"), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert code == 2 and "would both write" in err and "x-analytic_pd.mcap" in err, err
+    assert len(err.strip().splitlines()) == 1 and not out.exists()

@@ -43,11 +43,18 @@ PIECE = 4 << 20  # bytes of a log fetched from a worker at a time
 CUT_WAIT_S = 60.0  # how long a second signal keeps asking a run that has not started stepping to stop
 
 
-def _client(address: str | None):
+def require_dask() -> None:
+    """Bad input where Dask distributed is not installed (it is an extra of the package)."""
     try:
-        from dask.distributed import Client, LocalCluster
+        import dask.distributed  # noqa: F401
     except ImportError:
         raise BadInput("--dask needs Dask distributed: pip install 'robot-arm-testbench[dask]'") from None
+
+
+def _client(address: str | None):
+    require_dask()
+    from dask.distributed import Client, LocalCluster
+
     if address in (None, "local"):
         cluster = LocalCluster(
             n_workers=os.cpu_count() or 1,
@@ -252,6 +259,7 @@ def run_dask(
     runs no worker has started; asked twice, every run not finished."""
     if not tasks:
         return []
+    require_dask()
     from dask.distributed import as_completed
 
     stats = stats if stats is not None else Shipping()

@@ -133,6 +133,11 @@ def judge(
         need_frames = _scenario_mentions(path, "can_frame_period")
     log = read_log(path, partial, need_frames)
     info = log["meta"] or log["started"]
+    if info and "node" in info:  # (no plant states, no targets: nothing of a run's checks to measure)
+        raise BadInput(
+            f"{path}: a testbench node log (what a node saw and sent, no plant states); verify judges the log "
+            f"of a run (testbench run, hil or rehearse)"
+        )
     version = (info or {}).get("contract_version")
     readable = "yes" if version == CONTRACT_VERSION else f"yes (contract version {version}: {CLASSIC_FRAMES})"
     checks = [
@@ -208,7 +213,8 @@ def judge(
                 )
             )
         else:
-            wrong = {t: (n, recorded.get(t)) for t, n in read.items() if recorded.get(t) != n}
+            # (a topic the log never had, a node's /targets, is read 0 and recorded by no count: agreed)
+            wrong = {t: (n, recorded.get(t, 0)) for t, n in read.items() if recorded.get(t, 0) != n}
             checks.append(
                 Check(
                     "messages as recorded",

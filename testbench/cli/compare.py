@@ -70,6 +70,12 @@ def check_swap(path, own, name: str, fmu: str, swap: str, sets: list) -> None:
         raise BadInput(f"--swap {swap}: {e}") from None
 
 
+def compare_log(out_dir: Path, path, component: str, fmu: str) -> Path:
+    """The log of one pairing: <scenario file's stem>-[<component>-]<FMU's stem>.mcap."""
+    stem = Path(fmu).stem if component == "controller" else f"{component}-{Path(fmu).stem}"
+    return out_dir / f"{Path(path).stem}-{stem}.mcap"
+
+
 def cmd_compare(args) -> int:
     """Every scenario with every controller; a pairing that cannot run is a row of its own."""
     from .. import scenario
@@ -81,6 +87,16 @@ def cmd_compare(args) -> int:
         raise BadInput("--swap and --controllers: give one (--controllers A is --swap controller=A)")
     owns = {path: load_scenario(path, args.set) for path in args.scenarios}  # bad input in a scenario: exit 2 at once
     plans = {path: compare_plan(path, own, args) for path, own in owns.items()}  # and in a --swap, before any run
+    written: dict[Path, str] = {}  # a log path: the scenario file whose run writes it
+    for path, plan in plans.items():
+        for _, component, fmu in plan:
+            log = compare_log(out_dir, path, component, fmu)
+            first = written.setdefault(log, str(path))
+            if Path(first).resolve() != Path(path).resolve():  # (one would replace the other's in silence)
+                raise BadInput(
+                    f"{first} and {path} would both write {log}: their files share a name; "
+                    f"compare them into separate -o folders, or rename one"
+                )
     for path, own in owns.items():
         for label, component, fmu in plans[path]:
             name = own.spec.name or Path(path).stem
@@ -106,8 +122,7 @@ def cmd_compare(args) -> int:
             overrides = [f"{key}.fmu={fmu}"] + ([f"{key}.params={{}}"] if foreign else [])
             if args.only_status_and_safety:
                 overrides.append("expect={}")
-            stem = Path(fmu).stem if component == "controller" else f"{component}-{Path(fmu).stem}"
-            log = out_dir / f"{Path(path).stem}-{stem}.mcap"
+            log = compare_log(out_dir, path, component, fmu)
             try:
                 result = run(scenario.load(path, overrides + (args.set or [])), log)
             except (BadInput, RunFailed) as e:

@@ -66,11 +66,20 @@ def cmd_node(args) -> int:
     else:
         if args.set:
             raise BadInput("--set: with a scenario (testbench node SCENARIO --component NAME --set KEY=VALUE)")
-        fmu = Path(args.fmu)
+        fmu = Path(args.fmu).expanduser()
         if not fmu.is_file():
             from .. import fmubuild
 
-            fmu = fmubuild.build(args.fmu, args.joints, args.fmi)
+            if (fmu / "model.toml").is_file():  # a model folder (testbench new controller's), built as a run builds it
+                fmu = fmubuild.build_folder(fmu, args.joints, args.fmi)
+            elif args.fmu.endswith(".fmu") or "/" in args.fmu or fmu.exists():  # (a path, not a built-in's name)
+                what = "a folder with no model.toml" if fmu.is_dir() else "FMU file not found"
+                raise BadInput(
+                    f"{args.fmu}: {what} (expected a .fmu file, a model folder with a model.toml, "
+                    f"a built-in controller's name or a scenario)"
+                )
+            else:
+                fmu = fmubuild.build(args.fmu, args.joints, args.fmi)
         node = ControllerNode(
             fmu,
             args.bus,

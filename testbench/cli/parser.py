@@ -306,7 +306,8 @@ def make_parser() -> argparse.ArgumentParser:
     nd.add_argument(
         "fmu",
         metavar="FMU|SCENARIO",
-        help="an .fmu file, or a built-in controller name (then --joints); or a scenario with --component NAME",
+        help="an .fmu file, a model folder (model.toml + model.c) or a built-in controller name (then --joints); "
+        "or a scenario with --component NAME",
     )
     nd.add_argument(
         "--component",

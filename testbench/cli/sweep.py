@@ -14,6 +14,11 @@ def cmd_sweep(args) -> int:
     """Every run of every scenario (its sweep: block, or the scenario once) on a pool of workers."""
     import os
 
+    if args.dask:
+        from ..campaign.dask import require_dask
+
+        require_dask()  # (before a run is expanded or a folder made)
+
     from ..campaign import Stop, expand, run_sweep, scenario_files
     from ..campaign.summary import verdict_counts
 

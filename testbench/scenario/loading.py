@@ -77,21 +77,22 @@ class LoadedScenario:
     def error(self, loc: KeyPath, message: str) -> BadInput:
         """The problem at loc, said where it was written; a key of the file that fails because a
         --set changed a key beside it (--set plant.model=puma560 under the file's plant.params)
-        names that --set too."""
+        names that --set first."""
         return BadInput(self.said(loc, message))
 
     def said(self, loc: KeyPath, message: str) -> str:
-        """'where: key: message', and where the file's key fails after a --set changed another
-        (the wiring after --set components.0.name=x), which --set: the one beside it, or all."""
+        """'where: key: message'; where the file's key fails after a --set changed another (the
+        wiring after --set components.0.name=x), led by that --set: the one beside it, or the last."""
         where = self.where(*loc)
-        return f"{where}: {_loc_str(loc)}: {message}" + ("" if where.startswith("--set ") else self.with_sets(loc))
+        return ("" if where.startswith("--set ") else self.sets_lead(loc)) + f"{where}: {_loc_str(loc)}: {message}"
 
-    def with_sets(self, loc: KeyPath = ()) -> str:
-        """' (with --set A)': the --set options a problem said at the file's line may come from."""
+    def sets_lead(self, loc: KeyPath = ()) -> str:
+        """'--set A: ': the --set options a problem said at the file's line may come from, first
+        (what the user typed is what the message starts with)."""
         n = 2 if loc[:1] == ("components",) else 1
         beside = [a for a in self.overrides if loc and _key_of(a)[:n] == tuple(loc[:n])]
         sets = beside[-1:] or self.overrides[-2:]
-        return f" (with {', '.join(f'--set {shown(a)}' for a in sets)})" if sets else ""
+        return f"{', '.join(f'--set {shown(a)}' for a in sets)}: " if sets else ""
 
     @property
     def dt_ns(self) -> int:
