@@ -47,6 +47,21 @@ def model_folder(loaded: LoadedScenario, fmu: str) -> Path | None:
     return p if (p / "model.toml").is_file() else None
 
 
+def check_fmu_named(loaded: LoadedScenario, fmu: str) -> None:
+    """BadInput where fmu: names nothing: no built-in, no model folder, no file where a path is
+    looked for (fmu_path's places), without building anything."""
+    if model_folder(loaded, fmu) is not None:
+        return
+    if _is_path(fmu):
+        if not _beside(loaded, fmu).exists():
+            raise BadInput(
+                f"{fmu}: FMU file not found (neither beside the scenario, {loaded.path.parent / fmu}, "
+                f"nor in the working folder, {Path.cwd() / fmu})"
+            )
+        return
+    fmubuild.model_spec(fmu)
+
+
 def fmu_path(loaded: LoadedScenario, loc: tuple, fmu: str, joints: int, fmi: int) -> Path:
     """An FMU of the scenario: a built-in one, or a model folder anywhere (each built into the
     build cache on first use, and again when its sources change), or a .fmu path as it is;
@@ -57,13 +72,9 @@ def fmu_path(loaded: LoadedScenario, loc: tuple, fmu: str, joints: int, fmi: int
         if folder is not None:
             return fmubuild.build_folder(folder, joints, fmi)
         if _is_path(fmu):
-            path = _beside(loaded, fmu)
-            if not path.exists() and not Path(fmu).expanduser().is_absolute():  # (both places it may be, said)
-                raise BadInput(
-                    f"{fmu}: FMU file not found (neither beside the scenario, {loaded.path.parent / fmu}, "
-                    f"nor in the working folder, {Path.cwd() / fmu})"
-                )
-            return path
+            if not Path(fmu).expanduser().is_absolute():  # (both places it may be, said)
+                check_fmu_named(loaded, fmu)
+            return _beside(loaded, fmu)
         return fmubuild.build(fmu, joints, fmi)
     except BadInput as e:
         raise loaded.error(loc, str(e)) from None

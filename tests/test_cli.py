@@ -259,6 +259,8 @@ def test_report_writes_figures_and_refuses_what_is_not_a_log(tmp_path, built_fmu
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
     _assert_bad_input(run_cli("report", str(tmp_path / "junk.mcap"), "-o", str(out)), "junk.mcap", "not an MCAP file")
     _assert_bad_input(run_cli("report", str(tmp_path / "none.mcap"), "-o", str(out)), "log file not found")
+    _assert_bad_input(run_cli("report", str(tmp_path / "none.mcap"), "-o", str(tmp_path / "new")), "not found")
+    assert not (tmp_path / "new").exists()  # (no empty folder left for a log that was not there)
 
 
 def test_interrupting_a_run_exits_130_with_its_log_finished_and_marked(tmp_path, built_fmus):
@@ -493,3 +495,18 @@ def test_an_option_in_seconds_takes_a_finite_number_above_0_or_is_bad_input(comm
         assert f"argument {option}: expected seconds > 0, got '{bad}'" in said, said
     args = parser.parse_args([*given, option, "2.5"])
     assert getattr(args, option[2:].replace("-", "_")) == 2.5
+
+
+def test_a_reader_that_ends_the_pipe_ends_the_command_without_a_traceback(table1_log):
+    """testbench verify LOG | head: stdout closed before the command writes ends it as SIGPIPE
+    would (exit 141), without a Python traceback on stderr."""
+    p = subprocess.Popen(
+        [sys.executable, "-m", "testbench", "verify", str(table1_log)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert p.stdout is not None and p.stderr is not None
+    p.stdout.close()  # (before the interpreter has even started: the first write meets a closed pipe)
+    err = p.stderr.read().decode()
+    assert p.wait(120) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

@@ -235,7 +235,7 @@ def test_compare_judges_a_planned_watchdog_as_planned_for_every_controller(tmp_p
     ] * 2
 
 
-def test_compare_refuses_two_scenarios_that_would_write_one_log(tmp_path, capsys, built_fmus):
+def test_compare_refuses_a_log_written_twice_and_a_controller_that_names_nothing(tmp_path, capsys, built_fmus):
     """Two scenario files of one name (copies in two folders): their runs would write one log,
     the second replacing the first's in silence; bad input before any run."""
     from testbench import cli
@@ -249,3 +249,10 @@ def test_compare_refuses_two_scenarios_that_would_write_one_log(tmp_path, capsys
     err = capsys.readouterr().err
     assert code == 2 and "would both write" in err and "x-analytic_pd.mcap" in err, err
     assert len(err.strip().splitlines()) == 1 and not out.exists()
+    # a controller that names nothing: a typo, said as --controllers before any run (with the
+    # did-you-mean), not a row blaming a --set the user never typed
+    for name, said in (("analytic_pdd", "did you mean 'analytic_pd'?"), ("./nothere.fmu", "FMU file not found")):
+        code = cli.main(["compare", str(TABLE1), "--controllers", "analytic_pd", name, "-o", str(out)])
+        err = capsys.readouterr().err
+        assert code == 2 and f"--controllers {name}: " in err and said in err and "--set" not in err, err
+        assert not out.exists()

@@ -46,7 +46,9 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
                 f"{path}: {what} MCAP ({type(e).__name__}: {e})"
                 + ("" if isinstance(e, CorruptChunk) else "; use --partial to verify what it holds")
             ) from None
-        return _read_partial(path, e)
+        # (what the reader raised where the file is cut off is its own wording, an offset that did
+        # not fit an integer: said as what it means)
+        return _read_partial(path, "cut off: no footer, summary or index the reader could use")
     meta, started = records.get("testbench"), records.get("testbench.start")
     info = meta or started
     if info is None:

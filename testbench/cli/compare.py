@@ -38,6 +38,13 @@ def compare_plan(path, own, args) -> list[tuple[str, str, str]]:
                 f"{path}: --controllers swaps the controller of a plant: + controller: scenario; this one is "
                 f"a components: system: --swap NAME=FMU swaps one of its FMUs ({', '.join(fmu_names)})"
             )
+        from ..resolve import check_fmu_named
+
+        for c in args.controllers or []:  # (a name that names nothing is a typo: said before any run; a
+            try:  # controller that exists but does not fit the arm is a row of its own)
+                check_fmu_named(own, c)
+            except BadInput as e:
+                raise BadInput(f"--controllers {c}: {e}") from None
         return [(c, "controller", c) for c in (args.controllers or [own.spec.controller.fmu])]
     plan = [("own", fmu_names[0] if fmu_names else "", next((c.fmu for c in own.components if c.fmu), ""))]
     if not fmu_names:

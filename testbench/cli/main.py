@@ -13,6 +13,8 @@ from ..errors import BadInput, Interrupted, RunFailed, bounded
 from .common import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_INTERRUPTED
 from .parser import make_parser
 
+EXIT_BROKEN_PIPE = 128 + signal.SIGPIPE  # (what a shell says of a process SIGPIPE ended)
+
 
 def _stop(signum, frame):
     raise Interrupted(f"stopped by {signal.Signals(signum).name}")
@@ -86,3 +88,13 @@ def _main(argv: list[str] | None) -> int:
         return said("failed", e, EXIT_FAILED)
     except KeyboardInterrupt as e:
         return said("interrupted", str(e) or "interrupted by the user", EXIT_INTERRUPTED)
+    except BrokenPipeError:
+        # stdout's reader ended (testbench verify LOG | head): the rest of the output has nowhere
+        # to go; ended as a process the pipe's SIGPIPE ended, no traceback (and none at exit,
+        # when the interpreter flushes stdout: it is pointed at /dev/null)
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+        return EXIT_BROKEN_PIPE

@@ -179,16 +179,14 @@ def report(logs: list[Path], out_dir: Path, joints=None, formats=("png",), famil
     bad = [f for f in formats if f not in FORMATS]
     if bad or not formats:
         raise BadInput(f"--format {','.join(formats)}: expected some of {', '.join(FORMATS)}")
-    out_dir.mkdir(parents=True, exist_ok=True)
     written, runs = [], []
-    folders = [p for p in logs if p.is_dir()]
-    for folder in folders:
-        written += report_sweep(folder, out_dir)
-    logs = [p for p in logs if not p.is_dir()]
-    for path in logs:
+    for path in [p for p in logs if not p.is_dir()]:
         run = read_run(path)
         _select(run, joints)  # a joint the run lacks is bad input before anything is drawn
         runs.append((path, run))
+    out_dir.mkdir(parents=True, exist_ok=True)  # (once every log has been read: no empty folder for a bad one)
+    for folder in [p for p in logs if p.is_dir()]:
+        written += report_sweep(folder, out_dir)
     for path, run in runs:
         written += plot_run(run, out_dir / f"{path.stem}.png", title(run, path), joints, formats)
     if len(runs) > 1:
