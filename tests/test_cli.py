@@ -84,6 +84,12 @@ def test_the_default_log_is_named_after_the_scenario_and_never_replaces_another_
         run_cli("run", str(scenario_file(tmp_path, "name: other\n" + BASE, "c.yaml")), cwd=tmp_path),
         "runs/other.mcap: holds no log of this scenario",
     )
+    # two files of one stem and no name: key: the name is the file's, and the refusal says so
+    for folder in ("p", "q"):
+        (tmp_path / folder).mkdir()
+        scenario_file(tmp_path / folder, BASE, "x.yaml")
+    assert run_cli("run", str(tmp_path / "p" / "x.yaml"), cwd=tmp_path).returncode == 0
+    _assert_bad_input(run_cli("run", str(tmp_path / "q" / "x.yaml"), cwd=tmp_path), "named after its file")
 
 
 def test_a_key_that_cannot_take_effect_is_an_error_or_a_warning(tmp_path, built_fmus):

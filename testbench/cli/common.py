@@ -84,7 +84,8 @@ def default_log(loaded, suffix: str = "") -> Path:
     other = _scenario_file_of(log)
     if other is not None and Path(other).resolve() == Path(loaded.path).resolve():
         return log
-    what = f"a run of {other}, also named {name!r}" if other is not None else "no log of this scenario"
+    named = "" if loaded.spec.name else " (a scenario without a name: key is named after its file)"
+    what = f"a run of {other}, also named {name!r}{named}" if other is not None else "no log of this scenario"
     from ..build import build_master
 
     build_master(loaded)  # (the scenario's own bad input first: that is what its user must fix)
