@@ -6,7 +6,6 @@
 
 from __future__ import annotations
 
-import difflib
 from collections.abc import Callable
 
 import numpy as np
@@ -48,9 +47,7 @@ def load(name: str, **params) -> pin.Model:
     """Build the named plant, or load a URDF file (a name ending in .urdf; params: gravity, m/s^2
     along -z).  Unknown names or parameters raise ValueError (UnknownParameter) naming them."""
     if not name.endswith(".urdf") and name not in PLANTS:
-        close = difflib.get_close_matches(name, names(), n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
-        raise ValueError(f"unknown plant {name!r} ({hint}known: {', '.join(names())}, or a .urdf file)")
+        raise ValueError(f"unknown plant {name!r} (known: {', '.join(names())}, or a .urdf file)")
     known = parameters(name)
     for param in params:
         if param not in known:

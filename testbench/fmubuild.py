@@ -14,7 +14,6 @@ that needs an FMU builds it, and ``testbench fmus build`` builds all of them.
 
 from __future__ import annotations
 
-import difflib
 import hashlib
 import os
 import platform
@@ -124,11 +123,12 @@ def model_spec(name: str, models_dir: Path | None = None) -> ModelSpec:
     if models_dir is not None and not (folder / "model.toml").is_file():
         raise BadInput(f"{folder}: no model.toml")
     if not (folder / "model.toml").is_file():
+        from .expectations import did_you_mean
+
         names = [m.name for m in models()]
-        close = difflib.get_close_matches(name, names, n=1)
-        hint = f"did you mean {close[0]!r}? " if close else ""
         raise BadInput(
-            f"unknown built-in controller {name!r} ({hint}built-in: {', '.join(names)}; or give a path to a .fmu)"
+            f"unknown built-in controller {name!r} "
+            f"({did_you_mean(name, names)}built-in: {', '.join(names)}; or give a path to a .fmu)"
         )
     return ModelSpec.load(folder)
 

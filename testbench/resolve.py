@@ -19,7 +19,8 @@ from .errors import BadInput, shown_value
 from .scenario import LoadedScenario, arm_name, seconds_to_ns
 
 
-def _is_path(fmu: str) -> bool:
+def is_path(fmu: str) -> bool:
+    """Whether an fmu: value is a path (a .fmu, a folder), not a built-in's name."""
     return fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu or fmu.startswith(".")
 
 
@@ -38,7 +39,7 @@ def model_folder(loaded: LoadedScenario, fmu: str) -> Path | None:
     to a folder, or a name that is no built-in but a folder beside the scenario."""
     if fmu.endswith(".fmu"):
         return None
-    if _is_path(fmu):
+    if is_path(fmu):
         p = _beside(loaded, fmu)
         return p if p.is_dir() else None
     if (fmubuild.SOURCE_DIR / fmu / "model.toml").is_file():
@@ -52,14 +53,19 @@ def check_fmu_named(loaded: LoadedScenario, fmu: str) -> None:
     looked for (fmu_path's places), without building anything."""
     if model_folder(loaded, fmu) is not None:
         return
-    if _is_path(fmu):
+    if is_path(fmu):
         if not _beside(loaded, fmu).exists():
-            raise BadInput(
-                f"{fmu}: FMU file not found (neither beside the scenario, {loaded.path.parent / fmu}, "
-                f"nor in the working folder, {Path.cwd() / fmu})"
-            )
+            raise BadInput(_not_found(loaded, fmu))
         return
     fmubuild.model_spec(fmu)
+
+
+def _not_found(loaded: LoadedScenario, fmu: str) -> str:
+    """A relative FMU path that is in neither place _beside looks, said with both."""
+    return (
+        f"{fmu}: FMU file not found (neither beside the scenario, {loaded.path.parent / fmu}, "
+        f"nor in the working folder, {Path.cwd() / fmu})"
+    )
 
 
 def fmu_path(loaded: LoadedScenario, loc: tuple, fmu: str, joints: int, fmi: int) -> Path:
@@ -71,10 +77,11 @@ def fmu_path(loaded: LoadedScenario, loc: tuple, fmu: str, joints: int, fmi: int
         folder = model_folder(loaded, fmu)
         if folder is not None:
             return fmubuild.build_folder(folder, joints, fmi)
-        if _is_path(fmu):
-            if not Path(fmu).expanduser().is_absolute():  # (both places it may be, said)
-                check_fmu_named(loaded, fmu)
-            return _beside(loaded, fmu)
+        if is_path(fmu):
+            path = _beside(loaded, fmu)
+            if not path.exists() and not Path(fmu).expanduser().is_absolute():  # (absolute: said where read)
+                raise BadInput(_not_found(loaded, fmu))
+            return path
         return fmubuild.build(fmu, joints, fmi)
     except BadInput as e:
         raise loaded.error(loc, str(e)) from None
@@ -89,7 +96,7 @@ def default_joints(loaded: LoadedScenario, fmu: str, arm_joints: int) -> int:
         folder = model_folder(loaded, fmu)
         if folder is not None:
             counts = fmubuild.folder_spec(folder).joints
-        elif _is_path(fmu):
+        elif is_path(fmu):
             return arm_joints
         else:
             counts = fmubuild.model_spec(fmu).joints
@@ -136,7 +143,7 @@ def ecu_fmu(loaded: LoadedScenario, i: int, joints: int) -> Path | None:
     assert c.fmu is not None  # (an FMU entry)
     try:
         folder = model_folder(loaded, c.fmu)
-        if folder is None and _is_path(c.fmu):
+        if folder is None and is_path(c.fmu):
             return None  # a .fmu file: its terminals are its own
         spec = fmubuild.folder_spec(folder) if folder is not None else fmubuild.model_spec(c.fmu)
         if spec.terminals:
@@ -193,7 +200,9 @@ def load_model(loaded: LoadedScenario, loc: tuple, name: str, params: dict):
     except plants.UnknownParameter as e:
         raise loaded.error((*loc, "params", e.param), did_you_mean_in(str(e), e.param, e.known)) from None
     except ValueError as e:
-        raise loaded.error(loc + (("model",) if "unknown plant" in str(e) else ("params",)), str(e)) from None
+        if "unknown plant" in str(e):
+            raise loaded.error((*loc, "model"), did_you_mean_in(str(e), name, plants.names())) from None
+        raise loaded.error((*loc, "params"), str(e)) from None
 
 
 def did_you_mean_in(message: str, word: str, known) -> str:

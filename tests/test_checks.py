@@ -96,7 +96,7 @@ ONCE = (
     "plant:load",  # (the arm's Pinocchio model: described on every side)
 )
 # the calls repeated with the arguments they had (the scenario's accessors aside): each FMU
-# file's folder looked up twice (for its joint count, for its path: model_folder and _is_path, 8)
+# file's folder looked up twice (for its joint count, for its path: model_folder and is_path, 8)
 # and the plant side's URDF lookup (the arm's model, the log's inputs); 75 on the plant side and
 # 65 in each node before the scenario's parts were handed down (issue 45)
 REPEATED = 9

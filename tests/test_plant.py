@@ -66,8 +66,6 @@ def test_bad_parameters_and_names_are_rejected():
         plant.load("arm1dof", colour=1.0)
     with pytest.raises(ValueError, match="unknown plant 'puma9000'"):
         plant.load("puma9000")
-    with pytest.raises(ValueError, match=r"unknown plant 'arm1dfo' \(did you mean 'arm1dof'\?"):
-        plant.load("arm1dfo")
 
 
 def test_plant_component_matches_the_free_function_step():

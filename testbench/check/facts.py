@@ -48,7 +48,7 @@ def read_log(path: Path, partial: bool, need_frames: bool = False):
             ) from None
         # (what the reader raised where the file is cut off is its own wording, an offset that did
         # not fit an integer: said as what it means)
-        return _read_partial(path, "cut off: no footer, summary or index the reader could use")
+        return _read_partial(path, "cut off or damaged: no footer, summary or index the reader could use")
     meta, started = records.get("testbench"), records.get("testbench.start")
     info = meta or started
     if info is None:

@@ -69,10 +69,11 @@ def cmd_node(args) -> int:
         fmu = Path(args.fmu).expanduser()
         if not fmu.is_file():
             from .. import fmubuild
+            from ..resolve import is_path
 
             if (fmu / "model.toml").is_file():  # a model folder (testbench new controller's), built as a run builds it
                 fmu = fmubuild.build_folder(fmu, args.joints, args.fmi)
-            elif args.fmu.endswith(".fmu") or "/" in args.fmu or fmu.exists():  # (a path, not a built-in's name)
+            elif is_path(args.fmu) or fmu.exists():
                 what = "a folder with no model.toml" if fmu.is_dir() else "FMU file not found"
                 raise BadInput(
                     f"{args.fmu}: {what} (expected a .fmu file, a model folder with a model.toml, "
