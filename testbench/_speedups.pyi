@@ -157,7 +157,7 @@ class StepPlan:
     @property
     def fired(self) -> int: ...
     @property
-    def fired_before(self) -> bool: ...
+    def fired_before(self) -> int: ...
     @property
     def now(self) -> int: ...
 
@@ -213,6 +213,61 @@ class PortSender:
     def __call__(self, msg: can.Message, /) -> None: ...
 
 def sleep_until(deadline_ns: int, /) -> None: ...
+
+# -- pace.c: a paced loop's deadlines; sync.c: the plant side's end of a rehearsal's step ----------
+class PaceClock:
+    t0_ns: int
+    period_ns: int
+    miss_ns: int
+    steps: int
+    overshoot_ns: int
+    waited: int
+    late: int
+    overran: int
+    prev_start: int
+    entered: int
+    now: int
+    deadline: int
+    cpu_ns: int
+    delay_ns: int
+    minflt: int
+    majflt: int
+    steal_ticks: int
+    steal_step: int
+    jitter_n: int
+    late_n: int
+    jitter_max: float
+    late_max: float
+    n_starts: int
+    def __init__(
+        self, period_ns: int, spin_ns: int, miss_ns: int, jitter_bins: Any, late_bins: Any, starts: Any, /
+    ) -> None: ...
+    def start(self, first_step: int, /) -> None: ...
+    def wait(self, k: int, /) -> int: ...
+    def steal(self) -> int: ...
+
+class SyncFrame:
+    late: int
+    overloads: int
+    def __init__(
+        self,
+        port: Any,
+        frame: Any,
+        frames: list,
+        sender: str,
+        bits: _F64,
+        receivers: tuple,
+        bitrate: float,
+        t0_ns: int,
+        h_ns: int,
+        loads: _F64,
+        /,
+    ) -> None: ...
+    def step(self, k: int, t_ns: int, /) -> int: ...
+    def send(self, t_ns: int, step: int = ..., /) -> None: ...
+    def rebase(self) -> None: ...
+    def windows(self) -> tuple[int, ...]: ...
+
 def exp_square(out: Any, final: Any, span: Any, alpha: float, t: float, /) -> None: ...
 
 class RateWatch:

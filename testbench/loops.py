@@ -59,9 +59,12 @@ class _Side:
     each (None: every step); ``due`` is the first step at which a scheduled one runs, ``every``
     the calls of those that run every step (what a step calls when no scheduled one is due)."""
 
-    def __init__(self, hooks: list[tuple[Any, Any]]) -> None:
-        # hooks: (call, the object's next_step | None)
-        self.entries = [[nxt(0) if nxt is not None else 0, call, nxt] for call, nxt in hooks]
+    def __init__(self, hooks: list[tuple[Any, Any]], always: frozenset[int] = frozenset()) -> None:
+        # hooks: (call, the object's next_step | None); always: the indices of those with a C part
+        # that also name steps (a run of stretches): they run whenever the side runs, and at theirs
+        self.entries = [
+            [nxt(0) if nxt is not None else 0, call, nxt, i in always] for i, (call, nxt) in enumerate(hooks)
+        ]
         self.every = [call for call, nxt in hooks if nxt is None]
         self.due = self._due()
 
@@ -81,6 +84,8 @@ class _Side:
             elif e[0] <= k:
                 e[1](*args)
                 e[0] = max(e[2](k + 1), k + 1)  # (a hook cannot ask for a step gone by)
+            elif e[3]:
+                e[1](*args)
         self.due = self._due()
 
 
@@ -102,13 +107,17 @@ def _schedule(hook) -> Any:
 
 class _Tapped(NamedTuple):
     """A run in stretches: the hooks' sides (every hook scheduled), the transport's before tap
-    (or None), the after taps and the index in ``after`` of each tap's observer."""
+    (or None), the after taps and the index in ``after`` of each tap's observer, the
+    manipulators' before taps and each one's before_step (after the transport's tap, in the
+    manipulators' order)."""
 
     before: _Side
     after: _Side
     begin: Any
     taps: tuple
     owners: tuple[int, ...]
+    pre_taps: tuple = ()
+    pre_hooks: tuple = ()
 
 
 def _tapped(master: Master) -> _Tapped | None:
@@ -121,7 +130,16 @@ def _tapped(master: Master) -> _Tapped | None:
         if begin is None:
             return None
     before = []
-    for m in master.manipulators:
+    pre_taps, pre_hooks, always, manipulator_takers = [], [], set(), []
+    for i, m in enumerate(master.manipulators):
+        tap = m.c_tap() if hasattr(m, "c_tap") else None
+        if tap is not None:  # (its Python part, before_step, whenever Python does the step's before side)
+            pre_taps.append(tap)
+            pre_hooks.append(m.before_step)
+            always.add(i)
+            manipulator_takers.append((m, tap))
+            before.append((m.before_step, getattr(m, "next_step", _never)))
+            continue
         if not hasattr(m, "next_step"):
             return None
         before.append((m.before_step, m.next_step))
@@ -141,9 +159,10 @@ def _tapped(master: Master) -> _Tapped | None:
         after.append((o.sample, nxt or _never))
     if len(taps) > 64:
         return None
-    for o, tap in takers:
+    for o, tap in takers + manipulator_takers:
         o.use_tap(tap)
-    return _Tapped(_Side(before), _Side(after), begin, tuple(taps), tuple(owners))
+    sides = _Side(before, frozenset(always)), _Side(after)
+    return _Tapped(*sides, begin, tuple(taps), tuple(owners), tuple(pre_taps), tuple(pre_hooks))
 
 
 def ended(master: Master, k: int, t: int, status: RunStatus, finite: bool) -> bool:
@@ -198,10 +217,12 @@ def loop_c(master: Master, n_steps: int, status: RunStatus, progress) -> None:
     plan = _step_plan(master)
     tapped = _tapped(master)
     if tapped is None:
+        master.loop_kind = "a C call a step"
         before, after = _hooks(master)
         _each_step(master, plan, before, after, n_steps, status, progress)
         return
-    plan.taps((tapped.begin,) if tapped.begin is not None else (), tapped.taps)
+    master.loop_kind = "stretches"
+    plan.taps(((tapped.begin,) if tapped.begin is not None else ()) + tapped.pre_taps, tapped.taps)
     master._halt = plan.halt  # (a stop request or an interrupt ends the stretch after its step)
     master._clock = plan  # (the time of the step running in C: what an event emitted in it says)
     try:
@@ -270,9 +291,16 @@ def _stretches(master: Master, plan, tapped: _Tapped, n_steps: int, status: RunS
             master.t_ns = t0 + k * h
             master.steps_done = k
         first_before = True
-        if plan.fired_before:  # (its Python does step k's part; the stretch goes on from there)
-            assert master.transport is not None  # (a before tap is the transport's)
-            master.transport.begin_step(master.t_ns, h)
+        if plan.fired_before:  # (Python does step k's before side from that tap's hook on, the stretch goes on)
+            at = plan.fired_before - 1
+            if begin is not None:
+                if at == 0:
+                    assert master.transport is not None  # (the first before tap is the transport's)
+                    master.transport.begin_step(master.t_ns, h)
+                else:
+                    at -= 1
+            for hook in tapped.pre_hooks[at:]:
+                hook(master.t_ns, h)
             first_before = False
             continue
         last, t = k - 1, master.t_ns
@@ -297,6 +325,7 @@ def loop_python(master: Master, n_steps: int, status: RunStatus, progress) -> No
     the components do.  A multi-rate system's component with (every, phase) steps at step k over
     every*h when (k - phase) % every == 0 (k >= phase follows, phase < every); in between its
     inputs are not gathered and its outputs hold."""
+    master.loop_kind = "python"
     take, values, zeros, h, copyto = master.values.take, master.values, master._zeros, master.h_ns, np.copyto
     # Per component: (step, gather indices | None, input buffer, contiguous source | None,
     # one element's index | -1, transport receive | None, transport transmit | None, its

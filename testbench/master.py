@@ -219,6 +219,7 @@ class Master:
         self._stop_reason: str | None = None
         self._interrupt: str | None = None  # interrupt(): stop after this step, as interrupted
         self._halt: Callable[[], Any] | None = None  # while the C loop runs a stretch: what ends it
+        self.loop_kind = ""  # how the last run stepped (loops.py): "stretches", "a C call a step" or "python"
         self._clock: Any = None  # while the C loop runs stretches: its plan, whose time is the master's
 
     @property

@@ -129,6 +129,19 @@ REGISTRY: tuple[CPath, ...] = (
         ("tests/test_pacing.py::test_sleep_until_wakes_at_its_absolute_deadline_in_c_and_in_python",),
     ),
     CPath(
+        "PaceClock",
+        "testbench.hil.pacing:Pacer.wait",
+        ("tests/test_pacing.py::test_the_c_clock_waits_and_measures_as_its_python_twin",),
+    ),
+    CPath(
+        "SyncFrame",
+        "testbench.hil.hil:SyncSender.sample",
+        (
+            "tests/test_hil.py::test_the_plant_side_steps_in_stretches_and_its_sync_is_what_the_codec_reads",
+            "tests/test_system_node.py::test_a_system_rehearses_through_the_c_cycle_and_through_its_python_twins",
+        ),
+    ),
+    CPath(
         "hmac_sha256",
         "hmac:new",
         (

@@ -14,6 +14,7 @@ how well this machine holds deadlines is benchmarks/bench_hil.py's."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -518,3 +519,30 @@ def test_realtime_pins_the_plant_loop_to_the_last_cpu_and_alone_it_pins_nothing(
     for given, expected in cases.items():
         out = subprocess.run([sys.executable, "-c", script, given], capture_output=True, text=True, check=True)
         assert out.stdout.strip() == expected, (given, out.stderr)
+
+
+def test_the_plant_side_steps_in_stretches_and_its_sync_is_what_the_codec_reads(rehearsed):
+    """With the extension the plant side's steps run in stretches (testbench/loops.py: the wait
+    for each deadline and SYNC with the step's frames are C taps, _speedups/pace.c and sync.c);
+    every SYNC it logged is one the Python codec accepts (its CRC and counter), the counter one
+    on from the last, and after the warm-up one a step with the time of the step it ends."""
+    from testbench.can.codec import FrameCodec
+    from testbench.can.dbcgen import BENCH_DBC
+    from testbench.can.network import load_dbc
+    from testbench.speedups import speedups
+
+    r, log, _ = rehearsed
+    d = json.loads(r.stdout)
+    assert d["plant_loop"] == ("stretches" if speedups is not None else "python")
+    codec = FrameCodec(load_dbc(BENCH_DBC).get_message_by_name("SYNC"))
+    decode = codec.compile_decoder(["t_sync"])
+    _, _meta, msgs, _ = read_log(log)
+    syncs = [m for _, m in msgs["/can/frames"] if m["id"] == codec.frame_id]
+    decoded = [decode(bytes.fromhex(m["data"])) for m in syncs]
+    assert all(ok and in_range for _, _, ok, in_range in decoded)
+    counters = [cnt for _, cnt, _, _ in decoded]
+    assert all(b == (a + 1) % 16 for a, b in itertools.pairwise(counters)), counters[:40]
+    paced = [(m["t"], values[0]) for m, (values, _, _, _) in zip(syncs, decoded, strict=True) if m["t"] > 0]
+    assert len(paced) == d["steps"]
+    assert all(abs(t - ts) < 1e-6 for t, ts in paced)
+    assert [round(t / 0.002) for t, _ in paced] == list(range(1, d["steps"] + 1))

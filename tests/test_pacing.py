@@ -11,6 +11,7 @@ import pytest
 
 from testbench.hil import pacing
 from testbench.hil.pacing import Pacer, _Histogram
+from testbench.speedups import speedups
 
 PERIOD = 2_000_000  # ns
 READ_NS = 100  # what reading the scripted clock costs: the CPU time of a spin's step
@@ -336,3 +337,40 @@ def test_end_realtime_gives_the_thread_back_its_cpus_and_its_scheduling():
     # the loop thread's timer slack 1 ns (0 under SCHED_FIFO: the kernel gives a real-time thread
     # none), the thread's own put back after (Linux's default 50 us)
     assert words[3] in ("0", "1") and int(words[4]) > 1 and out.stdout.rstrip().endswith(f"(was {words[4]} ns)")
+
+
+class _PythonMachine(pacing.Machine):
+    """The real clock, sleep and readings, but not the Machine itself: the pacer's Python twin."""
+
+
+@pytest.mark.skipif(speedups is None, reason="the C clock needs the extension (TESTBENCH_PURE_PYTHON unset)")
+def test_the_c_clock_waits_and_measures_as_its_python_twin():
+    """The PaceClock (the real machine's wait in C) and Pacer.wait's Python twin, on the same real
+    clock: every start on or after its deadline, one count a step in the histograms, the starts
+    kept; a step whose work takes three periods is a miss in both, its account saying the compute
+    it measured; a second wait for the same step in C waits no more and counts nothing."""
+    got = {}
+    for name, machine in (("c", pacing.Machine()), ("python", _PythonMachine())):
+        p = Pacer(PERIOD, spin_ns=0, machine=machine)
+        p.start(first_step=1)
+        assert (p.clock is not None) == (name == "c")
+        late, accounts = [], {}
+        for k in range(1, 31):
+            if k == 11:  # the work of step 10 takes three periods
+                until = time.perf_counter_ns() + 3 * PERIOD
+                while time.perf_counter_ns() < until:
+                    pass
+            late.append(p.wait(k))
+            if late[-1] > p.miss_ns:
+                accounts[k] = dict(p.last_account)
+        if name == "c":
+            assert p.wait(30) == late[-1] and p.steps == 31  # (again: no wait, no count)
+        got[name] = (p.report(), p.starts, late, accounts)
+    for name, (report, starts, late, accounts) in got.items():
+        assert min(late) >= 0, name
+        assert report["steps"] == 31 and len(starts) == 30, name
+        assert [s - lt for s, lt in zip(starts, late, strict=True)] == [k * PERIOD for k in range(1, 31)], name
+        assert 11 in accounts and accounts[11]["compute_us"] >= 3 * PERIOD / 1e3, (name, accounts)
+        assert report["deadline_misses"] == len(accounts) and report["late_us"]["max"] >= 4000, name
+    c, py = got["c"][0], got["python"][0]
+    assert c.keys() == py.keys()

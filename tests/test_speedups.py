@@ -503,6 +503,8 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
             "udp.c",
             "outbox.c",
             "clock.c",
+            "pace.c",
+            "sync.c",
         ),
         "unity.c",
     }

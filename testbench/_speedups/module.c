@@ -22,6 +22,10 @@ in testbench/speedups.py's registry, fails it), and TESTBENCH_PURE_PYTHON=1 runs
   PortSender    in one call (recvmmsg) and routed to the local queues, a step's frames sent as
                 one datagram to each peer (sendmmsg)
   sleep_until   the wait for an absolute deadline (clock.c: clock_nanosleep, TIMER_ABSTIME)
+  PaceClock     a paced loop's deadlines: the wait, its spin, the jitter and lateness histograms
+                and what the thread did between two starts (pace.c)
+  SyncFrame     the plant side's end of a rehearsal's step: the bus-load window, the late
+                commands, SYNC with the step's frames (sync.c)
   StepPlan      one master step: each due component's receive, input copies, step, transmit;
                 run(): a stretch of steps in one call, the hooks' taps between them
   StepTap       a hook's per-step part in a stretch: the log's row, the monitors' tests, the
@@ -43,6 +47,8 @@ The source is split by domain, each file's header naming its Python twin:
   udp.c       UdpPort/PortSender: a shared bus on the udp transport
   outbox.c    a udp port's outgoing side: a datagram a peer, held for a peer not due
   clock.c     sleep_until
+  pace.c      PaceClock
+  sync.c      SyncFrame
   rows.c      the log: the per-step JSON topics, MCAP Message records
   frames.c    the log: /can/frames JSON, /can/signals rows
   reading.c   the log read back: parse_rows
@@ -144,7 +150,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, .m_name = "testbench.
 PyMODINIT_FUNC PyInit__speedups(void) {
     PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType,
                              &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType, &RowCellsType,
-                             &RowBatchType, &UdpPortType, &PortSenderType, &StepTapType};
+                             &RowBatchType, &UdpPortType, &PortSenderType, &StepTapType, &PaceClockType, &SyncFrameType};
     for (size_t i = 0; i < sizeof types / sizeof *types; i++)
         if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");

@@ -235,6 +235,8 @@ extern PyTypeObject TrackingErrorsType;
 extern PyTypeObject RateWatchType;
 extern PyTypeObject UdpPortType;
 extern PyTypeObject PortSenderType;
+extern PyTypeObject PaceClockType;
+extern PyTypeObject SyncFrameType;
 extern Py_ssize_t slot_offset[M_N];
 
 PyObject *configure(PyObject *self, PyObject *args);
@@ -263,5 +265,11 @@ void outbox_free(Outbox *o);
 int outbox_schedule(Outbox *o, int i, long every);
 int outbox_flush(Outbox *o, int fd);
 PyObject *sleep_until(PyObject *self, PyObject *arg);
+PyObject *txframe_message(PyObject *frame, const double *vals, Py_ssize_t n, PyObject *stamp, PyObject *channel);
+int udpport_send(PyObject *port, PyObject *msg, int account);
+int udpport_flush(PyObject *port, long long step);
+long long paceclock_wait(PyObject *clock, long long k);
+long long paceclock_miss(PyObject *clock);
+int syncframe_step(PyObject *sync, long long k, long long t);
 
 #endif

@@ -15,7 +15,8 @@
    its Python twin loop_python).  Around each step it runs the taps set by plan.taps(before,
    after) (StepTaps, taps.c: the before taps ahead of the step, from the second step on only when
    first_before is false, the after taps behind it).  It stops before a step whose before tap
-   fired (plan.fired_before: Python's hook does that step's part), after the first step where an
+   fired (plan.fired_before, 1 + its index: Python's hooks do that step's part from that tap's
+   on; the taps before it did theirs), after the first step where an
    after tap fired (plan.fired: the bitmask of those that did), whose values are not all finite, or in
    which plan.halt() was called (a stop request, a signal's handler: they run inside the stretch,
    from the components' Python or PyErr_CheckSignals), and returns the steps taken; plan.done is
@@ -39,7 +40,7 @@ typedef struct {
     int halt;        /* set by halt(): run() returns after the step it is in */
     PyObject *before, *after;  /* tuples of StepTaps (taps()) */
     unsigned long long fired;  /* the after taps that fired in run()'s last step */
-    char fired_before;         /* a before tap fired: run() returned before the step it names (T_BOOL's char) */
+    int fired_before;          /* 1 + the index of the before tap that fired: run() returned before its step (0: none) */
     long long now;             /* in run(): the running step's start, after it its end (plan.now) */
 } StepPlan;
 
@@ -254,8 +255,8 @@ static PyObject *StepPlan_run(StepPlan *self, PyObject *args) {
             for (Py_ssize_t j = 0; j < n_before; j++) {
                 int r = steptap_run(PyTuple_GET_ITEM(self->before, j), k, t);
                 if (r < 0) return NULL;
-                if (r) { /* (before it acted: Python's hook does this step's part) */
-                    self->fired_before = 1;
+                if (r) { /* (Python's hook does this step's part, from this tap's hook on) */
+                    self->fired_before = (int)j + 1;
                     return PyLong_FromLongLong(self->done);
                 }
             }
@@ -291,7 +292,7 @@ static PyMemberDef StepPlan_members[] = {
     {"done", T_LONGLONG, offsetof(StepPlan, done), READONLY, "the steps the last run() took (so far, when it raised)"},
     {"fired", T_ULONGLONG, offsetof(StepPlan, fired), READONLY, "the bitmask of the after taps that fired in run()'s last step"},
     {"now", T_LONGLONG, offsetof(StepPlan, now), READONLY, "in run(): the running step's start t_ns, after it its end"},
-    {"fired_before", T_BOOL, offsetof(StepPlan, fired_before), READONLY, "whether run() stopped before a step a before tap named"},
+    {"fired_before", T_INT, offsetof(StepPlan, fired_before), READONLY, "1 + the index of the before tap run() stopped before a step for (0: none)"},
     {NULL, 0, 0, 0, NULL},
 };
 

@@ -20,9 +20,17 @@
        = rate_watch(); fires where mask is non-zero (OscillationMonitor.sample).
    "begin", close, buses, network: before the step, network.now_ns = t and close(buses)
        (CanNetwork.begin_step without faults); fires, before it acts, where a bus has frames
-       waiting (bus.deferred: arbitration, Python's) or a babbler. */
+       waiting (bus.deferred: arbitration, Python's) or a babbler.
+   "pace", clock, want: before the step, the wait for its deadline (a PaceClock, pace.c); fires
+       before it acts where want[0] (a float64 buffer) is not 0 (the paced loop has work for its
+       slack: Python's hook does the step), and after it waited where the step starts late
+       (later than the clock's miss_ns: Python's hook says the miss; the clock waits no more).
+   "sync", sync: after the step, the plant side's end of a rehearsal's step (a SyncFrame,
+       sync.c); fires where a bus's window went over its capacity.
+   "watch", obj, name: fires where obj's attribute name is not what it was at the last step
+       (a C member read, no Python run: ForeignDatagrams watches its port's foreign_total). */
 
-enum { TAP_ROWS = 1, TAP_CALL, TAP_CHANGE, TAP_TURNS, TAP_BEGIN };
+enum { TAP_ROWS = 1, TAP_CALL, TAP_CHANGE, TAP_TURNS, TAP_BEGIN, TAP_PACE, TAP_SYNC, TAP_WATCH };
 
 typedef struct {
     PyObject_HEAD
@@ -166,8 +174,33 @@ static int StepTap_init(StepTap *self, PyObject *args, PyObject *kw) {
         self->arg = Py_NewRef(b);
         self->network = Py_NewRef(d);
         self->kind = TAP_BEGIN;
+    } else if (strcmp(kind, "pace") == 0) {
+        if (!PyArg_ParseTuple(args, "sO!O", &kind, &PaceClockType, &a, &b)) return -1;
+        self->buf = PyMem_Calloc(1, sizeof(Py_buffer));
+        if (!self->buf) { PyErr_NoMemory(); return -1; }
+        PyObject *one = PyTuple_Pack(1, b);
+        if (!one) return -1;
+        int bad = tap_buffers(self, one, 0, 0) < 0;
+        Py_DECREF(one);
+        if (bad) return -1;
+        if (self->buf[0].len < 8) { PyErr_SetString(PyExc_ValueError, "StepTap: want has no element"); return -1; }
+        self->fn = Py_NewRef(a);
+        self->keep = Py_NewRef(b);
+        self->kind = TAP_PACE;
+    } else if (strcmp(kind, "sync") == 0) {
+        if (!PyArg_ParseTuple(args, "sO!", &kind, &SyncFrameType, &a)) return -1;
+        self->fn = Py_NewRef(a);
+        self->kind = TAP_SYNC;
+    } else if (strcmp(kind, "watch") == 0) {
+        if (!PyArg_ParseTuple(args, "sOU", &kind, &a, &b)) return -1;
+        PyObject *now = PyObject_GetAttr(a, b);
+        if (!now) return -1;
+        self->fn = Py_NewRef(a);
+        self->arg = Py_NewRef(b);
+        self->keep = now; /* (the value at the last step) */
+        self->kind = TAP_WATCH;
     } else {
-        PyErr_Format(PyExc_ValueError, "StepTap: no kind %s (rows, call, change, turns, begin)", kind);
+        PyErr_Format(PyExc_ValueError, "StepTap: no kind %s (rows, call, change, turns, begin, pace, sync, watch)", kind);
         return -1;
     }
     return 0;
@@ -243,6 +276,20 @@ int steptap_run(PyObject *tap, long long k, long long t) {
         if (mask == -1 && PyErr_Occurred()) return -1;
         self->mask = mask;
         return mask != 0;
+    }
+    case TAP_PACE: {
+        if (((const double *)self->buf[0].buf)[0] != 0.0) return 1;
+        long long late = paceclock_wait(self->fn, k);
+        return late > paceclock_miss(self->fn);
+    }
+    case TAP_SYNC:
+        return syncframe_step(self->fn, k, t);
+    case TAP_WATCH: {
+        PyObject *now = PyObject_GetAttr(self->fn, self->arg);
+        if (!now) return -1;
+        int same = PyObject_RichCompareBool(now, self->keep, Py_EQ);
+        Py_SETREF(self->keep, now);
+        return same < 0 ? -1 : !same;
     }
     case TAP_BEGIN:
         for (Py_ssize_t i = 0; i < PyTuple_GET_SIZE(self->arg); i++) {

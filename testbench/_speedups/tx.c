@@ -222,6 +222,22 @@ static int deliver(TxFrame *f, PyObject *msg) {
     return 0;
 }
 
+/* A frame's next message from vals, its counter and SecOC's freshness advanced, not delivered
+   and not counted: the plant side's SYNC (sync.c).  NULL with an exception set. */
+PyObject *txframe_message(PyObject *frame, const double *vals, Py_ssize_t n, PyObject *stamp, PyObject *channel) {
+    if (!Py_IS_TYPE(frame, &TxFrameType)) { PyErr_SetString(PyExc_TypeError, "a TxFrame"); return NULL; }
+    TxFrame *f = (TxFrame *)frame;
+    uint8_t payload[MAX_DLC];
+    int flags = encode_core(f, vals, n, (uint64_t)f->counter, payload);
+    if (flags == -2) { PyErr_SetString(PyExc_IndexError, "values too short"); return NULL; }
+    if (flags < 0) { PyErr_SetString(PyExc_ValueError, "cannot encode a NaN or infinite value"); return NULL; }
+    f->counter = (f->counter + 1) & (long long)f->L.counter_mask;
+    if (f->L.sec.on) secoc_protect(&f->L, payload, (uint64_t)f->fv++);
+    PyObject *data = PyByteArray_FromStringAndSize((const char *)payload, wire_of(&f->L));
+    if (!data) return NULL;
+    return new_message(stamp, f->frame_id, f->extended, data, f->dlc_obj, channel, f->fd);
+}
+
 enum { TX_NONFINITE = 1, TX_SATURATED = 2, TX_DEFER = 3, TX_DEFER_SATURATED = 4 };
 
 /* The frames of one node from index start, in the node's order, for emission e (frames after

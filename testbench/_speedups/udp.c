@@ -425,6 +425,21 @@ static PyObject *UdpPort_pump_once(UdpPort *self, PyObject *stamp) {
     Py_RETURN_NONE;
 }
 
+/* (sync.c: the plant side's SYNC, unaccounted, and the step's flush) */
+int udpport_send(PyObject *port, PyObject *msg, int account) {
+    if (!Py_IS_TYPE(port, &UdpPortType) || !((UdpPort *)port)->table) {
+        PyErr_SetString(PyExc_TypeError, "an initialised UdpPort");
+        return -1;
+    }
+    return port_send((UdpPort *)port, msg, Py_None, account);
+}
+
+int udpport_flush(PyObject *port, long long step) {
+    UdpPort *self = (UdpPort *)port;
+    self->outbox.step = step < 0 ? -1 : step;
+    return outbox_flush(&self->outbox, self->fd);
+}
+
 static PyObject *UdpPort_send(UdpPort *self, PyObject *args) {
     PyObject *msg, *own = Py_None;
     int account = 1;

@@ -16,4 +16,6 @@
 #include "outbox.c"
 #include "udp.c"
 #include "clock.c"
+#include "pace.c"
+#include "sync.c"
 #include "module.c"

@@ -14,9 +14,23 @@ from __future__ import annotations
 class ForeignDatagrams:
     samples = True
 
-    def __init__(self, handle) -> None:
+    def __init__(self, handle, network=None) -> None:
         self.handle = handle
+        self.network = network  # (its shared bus's port, once open, counts what it drops into handle.foreign too)
         self._seen: dict[str, int] = {}
+
+    def c_tap(self):
+        """In a run of stretches: the port's count of dropped datagrams watched in C, handing the
+        step to sample where it changed; None without a C port."""
+        from ..speedups import speedups
+
+        port = getattr(getattr(self.network, "shared", None), "port", None)
+        if speedups is None or not isinstance(port, speedups.UdpPort):
+            return None
+        return speedups.StepTap("watch", port, "foreign_total")
+
+    def use_tap(self, tap) -> None:
+        pass
 
     def start(self, master) -> None:
         self.master = master

@@ -112,6 +112,10 @@ def _child(module: str, argv: list[str], out_w: int, err_w: int, read_ends: tupl
         gc.freeze()  # (the parent's objects stay where they are: no copy-on-write for a collection's visit)
         import runpy
 
+        # the child is a command of its own, not its parent's test session: a finder the parent's
+        # test runner put first (pytest's assertion rewriter, which this package's pytest plugin
+        # makes claim the package's modules) gives runpy no module code, and the node died at once
+        sys.meta_path[:] = [f for f in sys.meta_path if type(f).__name__ != "AssertionRewritingHook"]
         sys.argv = [module, *argv]
         try:
             runpy.run_module(module, run_name="__main__", alter_sys=True)

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import can
+import numpy as np
 
 from ..build import build_master
 from ..can.network import CanConfig, CanNetwork, load_dbc
@@ -36,6 +37,7 @@ from ..master import RunStatus, stopped_by_signals
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
 from ..resolve import can_config, input_files
 from ..scenario import LoadedScenario, arm_name
+from ..speedups import speedups
 from . import pacing
 from .busspec import open_bus
 from .foreign import ForeignDatagrams
@@ -74,6 +76,7 @@ class HilResult:
 
 
 IDLE_MARGIN_NS = 50_000  # what the slack's work leaves free before a deadline
+NEVER = 1 << 62  # (loops.NEVER: a hook's next step when it needs none)
 
 
 class PaceToWallClock:
@@ -97,9 +100,34 @@ class PaceToWallClock:
         self.startup_s = startup_s
         self.remote_ids = remote_ids or {}  # remote component -> the IDs it sends
         self.misses = 0
-        # idle(until_ns, clock) each: work that may wait for the time left before a deadline
-        # (the log's viewer topics and its queue for the writer process: McapLogger.idle)
+        # idle(until_ns, clock) -> whether work is left, each: work that may wait for the time
+        # left before a deadline (the log's viewer topics and its queue for the writer process:
+        # McapLogger.idle); an idler's owner calls wake() when it has some
         self.idlers: list = []
+        self._want: np.ndarray | None = None  # a run of stretches: the tap hands a step to before_step where [0] != 0
+
+    def c_tap(self):
+        """In a run of stretches (testbench/loops.py): the wait for each deadline in C (the pacer's
+        PaceClock), handing the step to before_step where the slack has work (wake) or the step
+        starts late (its miss said); None without the extension or on a machine the tests made."""
+        clock = self.pacer.make_clock()
+        if clock is None:
+            return None
+        self._want = np.ones(1)  # (until the first steps have run: before_step clears it)
+        return speedups.StepTap("pace", clock, self._want)
+
+    def use_tap(self, tap) -> None:
+        pass
+
+    def next_step(self, k: int) -> int:
+        """The steps whose before side needs Python whatever the tap says: the warm-up (0) and
+        the clock's start (1)."""
+        return k if k <= 1 else NEVER
+
+    def wake(self) -> None:
+        """The slack before the next deadline has work (an idler's owner queued some)."""
+        if self._want is not None:
+            self._want[0] = 1.0
 
     def attach(self, master) -> None:
         self.master = master
@@ -166,15 +194,20 @@ class PaceToWallClock:
             # started before it made step 1 late in every rehearsal.  The clock starts at step 1.
             self._wait_for_controller(t_ns)
             return
+        pending = False
         if k == 1:  # (the warm-up's deferred work, off the clock: each job's first, cold call)
             for idle in self.idlers:
-                idle(1 << 62, self.pacer.machine.now_ns)
+                pending |= bool(idle(1 << 62, self.pacer.machine.now_ns))
             self.pacer.start(first_step=1)
-        elif self.idlers:  # the slack before this step's deadline, less a margin for its wake-up
+            if self._want is not None:
+                self._want[0] = 1.0 if pending else 0.0
+        elif self.idlers and not self.pacer.waited(k):  # the slack before this deadline, less a margin for its wake-up
             until = self.pacer.t0_ns + k * self.pacer.period_ns - IDLE_MARGIN_NS
             clock = self.pacer.machine.now_ns
             for idle in self.idlers:
-                idle(until, clock)
+                pending |= bool(idle(until, clock))
+            if self._want is not None:
+                self._want[0] = 1.0 if pending else 0.0
         late = self.pacer.wait(k)
         if late > self.pacer.miss_ns:
             self.misses += 1
@@ -214,9 +247,18 @@ class SyncSender:
         self.encode = self.codec.compile_encoder({"t_sync": 0})
         self.counter = 0
         self.fv = 0  # SecOC's message counter of a secured SYNC
-        self.late = 0
+        self._late = 0
         self.bitrate = bitrate
-        self.overloads = 0
+        self._overloads = 0
+        self.frame = None  # the C SyncFrame (start()), where the port and the receivers are C's
+
+    @property
+    def late(self) -> int:
+        return self._late + (self.frame.late if self.frame is not None else 0)
+
+    @property
+    def overloads(self) -> int:
+        return self._overloads + (self.frame.overloads if self.frame is not None else 0)
 
     def start(self, master) -> None:
         self.master = master
@@ -227,6 +269,39 @@ class SyncSender:
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
         self.seen = shared.bits
         self.windows: dict[str, tuple[deque[float], list[float]]] = {b: (deque(), [0.0]) for b in shared.bits}
+        self.frame = self._c_frame(shared)
+
+    def _c_frame(self, shared):
+        """The step's end in C (a _speedups.SyncFrame: the same windows, late count and SYNC, its
+        counters the TxFrame's), or None: the Python twins, a port of Python's, a receiver or the
+        SYNC's layout that C does not take."""
+        from ..can.node import c_tx_frame
+
+        port = shared.port
+        receivers = tuple(r.state for r in self.commands)
+        if speedups is None or not isinstance(port, speedups.UdpPort) or not shared.bus_names:
+            return None
+        if not all(isinstance(s, speedups.RxFrame) for s in receivers):
+            return None
+        try:
+            frame = c_tx_frame(self.codec, {"t_sync": 0}, next(iter(self.network.buses.values())), "can0", 0.0)
+        except ValueError:
+            return None
+        frame.counter, frame.fv = self.counter, self.fv
+        self._bits = shared._bits[: len(shared.bus_names)]
+        self._loads = np.zeros(len(self._bits))
+        master = self.master
+        frames, rate = self.network.frames, float(self.bitrate)
+        return speedups.SyncFrame(
+            port, frame, frames, "plant", self._bits, receivers, rate, master.t0_ns, master.h_ns, self._loads
+        )
+
+    def c_tap(self):
+        """In a run of stretches: the step's end in C, handing the step to sample where a bus overloaded."""
+        return speedups.StepTap("sync", self.frame) if self.frame is not None else None
+
+    def use_tap(self, tap) -> None:
+        self._tapped = True
 
     def off_the_clock(self) -> None:
         """What the buses carried until now is no step's load: the frames heard while waiting for
@@ -235,8 +310,19 @@ class SyncSender:
         shared = self.network.shared
         assert shared is not None  # (a real-time run: the network sits on its shared bus)
         self.seen = shared.bits
+        if self.frame is not None:
+            self.frame.rebase()
+
+    _tapped = False
 
     def sample(self, t_ns: int) -> None:
+        if self.frame is not None:  # (the tap did the step's end where it fired: the overloads said here)
+            if self._tapped or self.frame.step(0, t_ns):
+                for i, (bus, steps) in enumerate(zip(self.windows, self.frame.windows(), strict=False)):
+                    if self._loads[i] > 0:
+                        detail = {"bus": bus, "load": float(self._loads[i]), "steps": steps}
+                        self.network.error_key(("bus", bus, "overload"), "bus_overload", detail)
+            return
         # what each bus carried (every frame's bits, CAN FD's data phase at its rate) over the
         # last WINDOW steps: a flooding node shows here; frames that a stall of this process (or
         # a node's) let pile up and then arrive in one step do not (a real bus would have carried
@@ -260,7 +346,7 @@ class SyncSender:
             # steps' capacity called a burst the window carries an overload)
             capacity = self.bitrate * self.master.h_ns * 1e-9 * self.WINDOW
             if total[0] > capacity:
-                self.overloads += 1
+                self._overloads += 1
                 self.network.error_key(
                     ("bus", bus, "overload"),
                     "bus_overload",
@@ -269,7 +355,7 @@ class SyncSender:
         received = sum(r.state.received for r in self.commands)
         if received == self.last_received:
             if self.commanded and t_ns > self.master.t0_ns:
-                self.late += 1
+                self._late += 1
         else:
             self.commanded = True
         self.last_received = received
@@ -278,6 +364,9 @@ class SyncSender:
     def send(self, t_ns: int, step: int = -1) -> None:
         """SYNC(t_ns) and the step's frames; step: the master step starting at t_ns (a node that
         reads at other steps only gets them with its next one's), -1: to every node now."""
+        if self.frame is not None:
+            self.frame.send(t_ns, step)
+            return
         data, _ = self.encode([t_ns * 1e-9], self.counter)
         self.counter = (self.counter + 1) & 15
         codec = self.codec
@@ -410,7 +499,7 @@ def run_hil(
             arm = arm_name(loaded.spec)
             assert arm is not None  # (loading.py: a trajectory names its arm, or the system has one plant)
             tracker = TrackingMonitor(plant=arm, band=loaded.spec.monitor.settle_band)
-        foreign = ForeignDatagrams(handle)
+        foreign = ForeignDatagrams(handle, network)
         master.observers += (
             [o for o in (monitor, tracker) if o is not None]
             + [sync, foreign, events, SafetyAnnouncer()]
@@ -437,7 +526,7 @@ def run_hil(
                 metrics=metrics,
                 batch_steps=paced_batch_steps(loaded.dt_ns),
             )
-            logger.defer()  # (its viewer topics and its queue in the slack before each deadline)
+            logger.defer(wake=pace.wake)  # (its viewer topics and its queue in the slack before each deadline)
             pace.idlers.append(logger.idle)
             master.observers.append(logger)
 
@@ -453,6 +542,7 @@ def run_hil(
     timing["deadline_misses"] = pace.misses
     timing["miss_causes"] = dict(pacer.causes)
     timing["period_us"] = loaded.dt_ns / 1e3
+    timing["plant_loop"] = master.loop_kind  # (stretches: most steps one C call, the hooks' taps in it)
     rows = monitor.rows if monitor is not None else []
     arm = master.by_name[arm_name(loaded.spec)]
     summary = network.summary()

@@ -30,6 +30,7 @@ import sys
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -207,6 +208,7 @@ class Pacer:
     machine: Machine = field(default_factory=Machine)
     causes: dict = field(default_factory=dict)  # the deadline misses by measured cause (cause_of)
     last_cause: str = ""  # the last miss's
+    clock: Any = None  # the real machine's wait in C (make_clock: a _speedups.PaceClock), else None
 
     def __post_init__(self) -> None:
         if self.miss_ns <= 0:
@@ -217,32 +219,59 @@ class Pacer:
         (a warm-up) and count as done, unpaced."""
         self.steps = first_step
         self.first_starts = []
-        self._jitter = _Histogram()
-        self._late = _Histogram()
+        if self.clock is None:  # (a clock's bins are its histograms': it zeroes them)
+            self._jitter = _Histogram()
+            self._late = _Histogram()
         self._misses = 0
         self.causes = {}
         self._last_start: int | None = None
         self._overshoot = self.spin_ns  # the sleeps' recent overshoot, a decaying peak: the full spin at first
         machine = self.machine
+        self._tick_ms = machine.tick_ms()
+        clock = self.make_clock()
+        if clock is not None:
+            clock.start(first_step)  # (its bins, the histograms', zeroed)
+            self.t0_ns = clock.t0_ns
+            return
         self._account = machine.accounting()
         self._steal = (machine.steal_ticks(), 0)  # (ticks, step) read every STEAL_EVERY steps
-        self._tick_ms = machine.tick_ms()
         self.t0_ns = machine.now_ns() - first_step * self.period_ns  # last: the set-up is off the clock
+
+    def make_clock(self):
+        """The real machine's wait in C (a _speedups.PaceClock: the same sleep, spin, histograms
+        and readings as wait's twin, no Python a step), made once; None on a machine the tests
+        made or with the Python twins (wait is Python's then)."""
+        if self.clock is None and speedups is not None and type(self.machine) is Machine:
+            self._jitter, self._late = _Histogram(), _Histogram()
+            self._starts = np.zeros(1000, dtype=np.int64)
+            self.clock = speedups.PaceClock(
+                self.period_ns, self.spin_ns, self.miss_ns, self._jitter.bins, self._late.bins, self._starts
+            )
+        return self.clock
 
     @property
     def starts(self) -> list:
+        if self.clock is not None:
+            return self._starts[: self.clock.n_starts].tolist()
         return self.first_starts
 
     @property
     def spin_now_ns(self) -> int:
         """What the next wait spins before its deadline: the sleeps' recent overshoot and a margin,
         at most spin_ns (none where spin_ns is 0)."""
-        return min(self.spin_ns, self._overshoot + SPIN_MARGIN_NS)
+        overshoot = self.clock.overshoot_ns if self.clock is not None else self._overshoot
+        return min(self.spin_ns, overshoot + SPIN_MARGIN_NS)
+
+    def waited(self, k: int) -> bool:
+        """Whether deadline k was waited for already (a stretch's tap did: testbench/loops.py)."""
+        return self.clock is not None and self.clock.waited == k
 
     def wait(self, k: int) -> int:
         """Block until deadline k; returns how late the caller now is (ns, >= 0).  A start later
         than ``miss_ns`` is a deadline miss: ``last_account`` says what the thread did since the
         previous start, ``last_cause`` (and ``causes``, by cause) why it was late."""
+        if self.clock is not None:
+            return self._waited_in_c(k)
         deadline = self.t0_ns + k * self.period_ns
         machine = self.machine
         clock = machine.now_ns
@@ -269,34 +298,55 @@ class Pacer:
         if k % STEAL_EVERY == 0:
             self._steal = (machine.steal_ticks(), k)
         if late > self.miss_ns:
-            self._misses += 1
-            interval = now - (last if last is not None else deadline)
-            compute = entered - last if last is not None else 0
-            blocked = max(0, interval - cpu - delay)
-            self.last_account = {
-                "compute_us": compute / 1e3,
-                "cpu_us": cpu / 1e3,
-                "run_delay_us": delay / 1e3,
-                "blocked_us": blocked / 1e3,
-                "gil_held_us": gil_held_ns(deadline - self.period_ns, now) / 1e3,
-                "minor_faults": minflt,
-                "major_faults": majflt,
-                "steal_ms": 0.0,
-                "steal_window_steps": k - self._steal[1],
-            }
-            self.last_cause = cause_of(late / 1e3, self.period_ns / 1e3, self.last_account)
-            if self.last_cause.startswith("blocked"):
-                # the steal ticks decide only between blocked and steal: read (/proc/stat, ~20 us)
-                # for such a step alone, not for each of a stall's catching-up steps
-                stolen = machine.steal_ticks() - self._steal[0]  # over the last STEAL_EVERY steps at most
-                self.last_account["steal_ms"] = stolen * self._tick_ms
-                self.last_cause = cause_of(late / 1e3, self.period_ns / 1e3, self.last_account)
-            self.causes[self.last_cause] = self.causes.get(self.last_cause, 0) + 1
+            account = (cpu, delay, minflt, majflt)
+            self._missed(k, late, now, last, entered, deadline, account, self._steal, machine.steal_ticks)
         if len(self.first_starts) < 1000:
             self.first_starts.append(now - self.t0_ns)
         self._last_start = now
         self.steps += 1
         return late
+
+    def _waited_in_c(self, k: int) -> int:
+        """wait(k) by the PaceClock (the real machine's; a second call for the same k waits no more)."""
+        c = self.clock
+        assert c is not None
+        again = c.waited == k
+        late = c.wait(k)
+        self.overran = bool(c.overran)
+        self.steps = c.steps
+        if late > self.miss_ns and not again:
+            last = c.prev_start if c.prev_start >= 0 else None
+            account = (c.cpu_ns, c.delay_ns, c.minflt, c.majflt)
+            self._missed(k, late, c.now, last, c.entered, c.deadline, account, (c.steal_ticks, c.steal_step), c.steal)
+        return late
+
+    def _missed(self, k, late, now, last, entered, deadline, account, steal, steal_now) -> None:
+        """A start later than miss_ns: what the thread did since the previous start (last_account)
+        and why it was late (last_cause)."""
+        cpu, delay, minflt, majflt = account
+        self._misses += 1
+        interval = now - (last if last is not None else deadline)
+        compute = entered - last if last is not None else 0
+        blocked = max(0, interval - cpu - delay)
+        self.last_account = {
+            "compute_us": compute / 1e3,
+            "cpu_us": cpu / 1e3,
+            "run_delay_us": delay / 1e3,
+            "blocked_us": blocked / 1e3,
+            "gil_held_us": gil_held_ns(deadline - self.period_ns, now) / 1e3,
+            "minor_faults": minflt,
+            "major_faults": majflt,
+            "steal_ms": 0.0,
+            "steal_window_steps": k - steal[1],
+        }
+        self.last_cause = cause_of(late / 1e3, self.period_ns / 1e3, self.last_account)
+        if self.last_cause.startswith("blocked"):
+            # the steal ticks decide only between blocked and steal: read (/proc/stat, ~20 us)
+            # for such a step alone, not for each of a stall's catching-up steps
+            stolen = steal_now() - steal[0]  # over the last STEAL_EVERY steps at most
+            self.last_account["steal_ms"] = stolen * self._tick_ms
+            self.last_cause = cause_of(late / 1e3, self.period_ns / 1e3, self.last_account)
+        self.causes[self.last_cause] = self.causes.get(self.last_cause, 0) + 1
 
     def report(self) -> dict:
         """Period jitter (|interval - period|) and lateness against the deadlines, in us."""
@@ -308,6 +358,10 @@ class Pacer:
                 "deadline_misses": 0,
             }
         j, lt = self._jitter, self._late
+        if self.clock is not None:  # (the bins are the clock's; its counts and maxima)
+            c = self.clock
+            self.steps = c.steps
+            j.n, j.max, lt.n, lt.max = c.jitter_n, c.jitter_max, c.late_n, c.late_max
         return {
             "steps": int(self.steps),
             "jitter_us": {"p50": j.percentile(50), "p99": j.percentile(99), "max": j.max},

@@ -323,11 +323,13 @@ class NodeWatch:
     def start(self, master) -> None:
         self.master = master
         self.every = max(1, round(self.WATCH_S * 1e9 / master.h_ns))
-        self.k = 0
+
+    def next_step(self, k: int) -> int:
+        """The first master step from k on after which it looks (every ``every``-th)."""
+        return k + (-(k + 1)) % self.every
 
     def sample(self, t_ns: int) -> None:
-        self.k += 1
-        if self.k % self.every:
+        if ((t_ns - self.master.t0_ns) // self.master.h_ns) % self.every:
             return
         for node, name in zip(self.nodes, self.names, strict=True):
             how = node.died()

@@ -301,6 +301,8 @@ class McapLogger:
         if self.monitor is not None and len(self.monitor.rows) > self._targets_written:
             self._write_targets()
         self._writer.tick(behind_only=self._paced)  # (paced: in the slack, idle, unless it falls behind)
+        if self._wake is not None:
+            self._wake()
 
     def _dump_per_step(self, t_ns: int) -> None:
         """The per-step messages, one orjson dump each (JsonRows's twin)."""
@@ -350,23 +352,30 @@ class McapLogger:
                 batch.clear()
         self._viz.flush(self._last_t)
 
-    def defer(self) -> None:
+    def defer(self, wake=None) -> None:
         """A paced run: the viewer's topics are drawn, and the log's queue handed to the writer
         process, in the loop's slack (``idle``) instead of in the steps; the first step's
-        messages are written in it, the warm-up."""
+        messages are written in it, the warm-up.  wake(): what the logger calls when it queued
+        such work (the loop's slack then has some: PaceToWallClock.wake)."""
         self._paced = True
+        self._wake = wake
 
-    def idle(self, until_ns: int, clock) -> None:
+    _wake = None
+
+    def idle(self, until_ns: int, clock) -> bool:
         """The paced loop's time before its next deadline (until_ns, of clock's): the viewer's
-        deferred topics that fit, then a slice of the queue if it fits too (TICK_NS)."""
+        deferred topics that fit, then a slice of the queue if it fits too (TICK_NS); whether
+        work is left."""
         if self._file is None or self._viz is None:
-            return
+            return False
         try:
             self._viz.idle(until_ns, clock)
             if clock() + TICK_NS <= until_ns:
                 self._writer.tick()
         except OSError as e:
             self._failed(e)
+            return False
+        return self._viz.pending or bool(getattr(self._writer, "pending", False))
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         if self._file is None:
@@ -384,6 +393,8 @@ class McapLogger:
             self._failed(e)
             return
         self.counts["/events"] += 1
+        if self._wake is not None:
+            self._wake()
 
     def finish(self, status) -> None:
         if self._file is None:

@@ -102,6 +102,11 @@ class McapWriterProcess(McapWriter):
         if not answered and select.select([self._answers], [], [], 0)[0]:
             self._read_answer()
 
+    @property
+    def pending(self) -> bool:
+        """Whether bytes wait in the queue for the pipe (tick hands them down)."""
+        return bool(self._outbox)
+
     def tick(self, behind_only: bool = False) -> None:
         """A step of the loop went by (the logger calls this once a step): a slice of the queue
         goes down the pipe, so that a chunk goes in slices over the steps that follow it (1 MiB

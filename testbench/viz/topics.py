@@ -292,6 +292,11 @@ class FoxgloveTopics:
             # (the longest, forgotten by a quarter a call: a first call's cold start is not every call's)
             cost[job[0]] = max(took, cost.get(job[0], 0) * 3 // 4)
 
+    @property
+    def pending(self) -> bool:
+        """Whether deferred topics wait for the slack (idle)."""
+        return bool(self.later)
+
     def drain(self) -> None:
         """What the slack did not draw yet (the log's end)."""
         while self.later:
@@ -516,6 +521,8 @@ class NoTopics:
 
     def idle(self, until_ns: int, clock) -> None:
         pass
+
+    pending = False
 
     def drain(self) -> None:
         pass
