@@ -534,6 +534,7 @@ def test_the_plant_side_steps_in_stretches_and_its_sync_is_what_the_codec_reads(
     r, log, _ = rehearsed
     d = json.loads(r.stdout)
     assert d["plant_loop"] == ("stretches" if speedups is not None else "python")
+    assert sum(d["miss_causes"].values()) == d["deadline_misses"]  # (each miss's cause said once)
     codec = FrameCodec(load_dbc(BENCH_DBC).get_message_by_name("SYNC"))
     decode = codec.compile_decoder(["t_sync"])
     _, _meta, msgs, _ = read_log(log)

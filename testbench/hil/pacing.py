@@ -230,6 +230,7 @@ class Pacer:
         self._tick_ms = machine.tick_ms()
         clock = self.make_clock()
         if clock is not None:
+            self._accounted = -1  # (the last step whose miss was accounted)
             clock.start(first_step)  # (its bins, the histograms', zeroed)
             self.t0_ns = clock.t0_ns
             return
@@ -310,11 +311,11 @@ class Pacer:
         """wait(k) by the PaceClock (the real machine's; a second call for the same k waits no more)."""
         c = self.clock
         assert c is not None
-        again = c.waited == k
         late = c.wait(k)
         self.overran = bool(c.overran)
         self.steps = c.steps
-        if late > self.miss_ns and not again:
+        if late > self.miss_ns and self._accounted != k:  # (once a step: a tap's wait, then its hook's)
+            self._accounted = k
             last = c.prev_start if c.prev_start >= 0 else None
             account = (c.cpu_ns, c.delay_ns, c.minflt, c.majflt)
             self._missed(k, late, c.now, last, c.entered, c.deadline, account, (c.steal_ticks, c.steal_step), c.steal)

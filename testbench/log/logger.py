@@ -365,17 +365,20 @@ class McapLogger:
     def idle(self, until_ns: int, clock) -> bool:
         """The paced loop's time before its next deadline (until_ns, of clock's): the viewer's
         deferred topics that fit, then a slice of the queue if it fits too (TICK_NS); whether
-        work is left."""
+        it did some and more is left (where none fitted, the next slack to try is the one after
+        the logger's next batch or event: its wake; a run of stretches hands the loop's steps
+        to Python for its slack no more often)."""
         if self._file is None or self._viz is None:
             return False
         try:
-            self._viz.idle(until_ns, clock)
-            if clock() + TICK_NS <= until_ns:
+            did = self._viz.idle(until_ns, clock) > 0
+            if clock() + TICK_NS <= until_ns and getattr(self._writer, "pending", False):
                 self._writer.tick()
+                did = True
         except OSError as e:
             self._failed(e)
             return False
-        return self._viz.pending or bool(getattr(self._writer, "pending", False))
+        return did and (self._viz.pending or bool(getattr(self._writer, "pending", False)))
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         if self._file is None:

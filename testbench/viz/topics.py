@@ -276,21 +276,24 @@ class FoxgloveTopics:
         messages and log times are what they would be; they reach the file later."""
         self.later = deque()
 
-    def idle(self, until_ns: int, clock) -> None:
+    def idle(self, until_ns: int, clock) -> int:
         """A paced loop's time before its next deadline: the deferred topics, oldest first, each
         only if it fits before ``until_ns`` by the longest it took so far (once LATER_MAX wait,
-        the oldest goes whatever the time: the queue stays bounded)."""
+        the oldest goes whatever the time: the queue stays bounded); the topics drawn."""
         later, cost = self.later, self._cost
+        drawn = 0
         while later:
             job = later[0]
             start = clock()
             if start + cost.get(job[0], FIRST_JOB_NS) > until_ns and len(later) < LATER_MAX:
-                return
+                return drawn
             later.popleft()
             job[0](*job[1:])
+            drawn += 1
             took = clock() - start
             # (the longest, forgotten by a quarter a call: a first call's cold start is not every call's)
             cost[job[0]] = max(took, cost.get(job[0], 0) * 3 // 4)
+        return drawn
 
     @property
     def pending(self) -> bool:
@@ -519,8 +522,8 @@ class NoTopics:
     def defer(self) -> None:
         pass
 
-    def idle(self, until_ns: int, clock) -> None:
-        pass
+    def idle(self, until_ns: int, clock) -> int:
+        return 0
 
     pending = False
 
