@@ -193,15 +193,31 @@ class FrameSink:
     """Observer for a run without a log: takes the network's frames every 50 steps (their IDs are
     checked there), so that memory does not grow with the run."""
 
+    EVERY = 50
+
     def __init__(self, network) -> None:
         self.network = network
 
     def start(self, master) -> None:
-        self.k = 0
+        self.master = master
+
+    def c_tap(self):
+        """In a run of stretches: the network's frames_unchecked watched in C, the step handed
+        to sample where it turned; None without the extension."""
+        from .speedups import speedups
+
+        return speedups.StepTap("watch", self.network, "frames_unchecked") if speedups is not None else None
+
+    def use_tap(self, tap) -> None:
+        pass
+
+    def next_step(self, k: int) -> int:
+        """The first master step from k on after which it takes the frames (every EVERY-th)."""
+        return k + (-(k + 1)) % self.EVERY
 
     def sample(self, t_ns: int) -> None:
-        self.k += 1
-        if self.k % 50 == 0 or self.network.frames_unchecked:
+        k = (t_ns - self.master.t0_ns) // self.master.h_ns  # (steps done)
+        if k % self.EVERY == 0 or self.network.frames_unchecked:
             self.network.take_frames()
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:

@@ -142,6 +142,11 @@ REGISTRY: tuple[CPath, ...] = (
         ),
     ),
     CPath(
+        "SyncWait",
+        "testbench.hil.system_node:StepOnSync.before_step",
+        ("tests/test_system_node.py::test_a_system_rehearses_through_the_c_cycle_and_through_its_python_twins",),
+    ),
+    CPath(
         "hmac_sha256",
         "hmac:new",
         (

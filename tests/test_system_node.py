@@ -130,3 +130,24 @@ def test_a_system_rehearses_through_the_c_cycle_and_through_its_python_twins(bui
     _, _meta, msgs, _ = read_log(log)
     ids = {m["id"] for _, m in msgs["/can/frames"]}
     assert {0x100, 0x110, 0x115} <= ids and any(i >= 0x1E000000 for i in ids)  # commands, encoders, I/O
+
+
+@pytest.mark.parametrize("twins", [False, True], ids=["c", "python twins"])
+def test_a_system_node_steps_in_stretches_its_wait_for_sync_in_c(built_fmus, twins):
+    """A system's node runs its master in stretches (decision 0056: the wait for each step's SYNC
+    is a C tap, _speedups.SyncWait, with the GIL released while the port waits; the foreign
+    datagrams and, without a log, the frames taken are watched in C): its last line says how it
+    stepped, and with the Python twins that it was Python's loop.  (Alone on its bus it never
+    hears SYNC(t0): it sends its joining frames until its duration ends.)"""
+    import socket
+
+    from testbench.hil.rehearse import free_port
+
+    me, peer = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
+    env = {"TESTBENCH_PURE_PYTHON": "1"} if twins else None
+    bus = f"udp:127.0.0.1:{me},peers=127.0.0.1:{peer}"
+    r = run_cli("node", DRIVES, "--component", "ctrl", "--bus", bus, "--duration", "0.3", timeout=120, env=env)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr
+    said = json.loads(r.stdout.strip().splitlines()[-1])
+    assert said["status"] == "ok" and said["steps"] == 0 and said["sent"] > 0
+    assert said["loop"] == ("python" if twins else "stretches")

@@ -26,6 +26,7 @@ in testbench/speedups.py's registry, fails it), and TESTBENCH_PURE_PYTHON=1 runs
                 and what the thread did between two starts (pace.c)
   SyncFrame     the plant side's end of a rehearsal's step: the bus-load window, the late
                 commands, SYNC with the step's frames (sync.c)
+  SyncWait      a node's wait for the plant side's SYNC before its step (sync.c)
   StepPlan      one master step: each due component's receive, input copies, step, transmit;
                 run(): a stretch of steps in one call, the hooks' taps between them
   StepTap       a hook's per-step part in a stretch: the log's row, the monitors' tests, the
@@ -48,7 +49,7 @@ The source is split by domain, each file's header naming its Python twin:
   outbox.c    a udp port's outgoing side: a datagram a peer, held for a peer not due
   clock.c     sleep_until
   pace.c      PaceClock
-  sync.c      SyncFrame
+  sync.c      SyncFrame, SyncWait
   rows.c      the log: the per-step JSON topics, MCAP Message records
   frames.c    the log: /can/frames JSON, /can/signals rows
   reading.c   the log read back: parse_rows
@@ -150,7 +151,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, .m_name = "testbench.
 PyMODINIT_FUNC PyInit__speedups(void) {
     PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType,
                              &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType, &RowCellsType,
-                             &RowBatchType, &UdpPortType, &PortSenderType, &StepTapType, &PaceClockType, &SyncFrameType};
+                             &RowBatchType, &UdpPortType, &PortSenderType, &StepTapType, &PaceClockType, &SyncFrameType, &SyncWaitType};
     for (size_t i = 0; i < sizeof types / sizeof *types; i++)
         if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");

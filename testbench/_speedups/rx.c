@@ -127,6 +127,18 @@ static int accept_core(RxFrame *r, const uint8_t *d) { /* d: the frame's wire by
     return 0;
 }
 
+/* accept(data) for C callers (sync.c's SyncWait): the code, -2 for data of another length than
+   the frame's wire length (nothing looked at), -1 with an exception set */
+int rxframe_accept_wire(PyObject *rx, PyObject *data) {
+    if (!Py_IS_TYPE(rx, &RxFrameType)) { PyErr_SetString(PyExc_TypeError, "an RxFrame"); return -1; }
+    RxFrame *self = (RxFrame *)rx;
+    Py_buffer b;
+    if (PyObject_GetBuffer(data, &b, PyBUF_SIMPLE) < 0) return -1;
+    int code = b.len != wire_of(&self->L) ? -2 : accept_core(self, (const uint8_t *)b.buf);
+    PyBuffer_Release(&b);
+    return code;
+}
+
 static PyObject *RxFrame_accept(RxFrame *self, PyObject *arg) {
     Py_buffer b;
     if (PyObject_GetBuffer(arg, &b, PyBUF_SIMPLE) < 0) return NULL;

@@ -237,6 +237,7 @@ extern PyTypeObject UdpPortType;
 extern PyTypeObject PortSenderType;
 extern PyTypeObject PaceClockType;
 extern PyTypeObject SyncFrameType;
+extern PyTypeObject SyncWaitType;
 extern Py_ssize_t slot_offset[M_N];
 
 PyObject *configure(PyObject *self, PyObject *args);
@@ -271,5 +272,8 @@ int udpport_flush(PyObject *port, long long step);
 long long paceclock_wait(PyObject *clock, long long k);
 long long paceclock_miss(PyObject *clock);
 int syncframe_step(PyObject *sync, long long k, long long t);
+int syncwait_step(PyObject *wait, long long k, long long t);
+int rxframe_accept_wire(PyObject *rx, PyObject *data);
+long udpport_pump_wait(PyObject *port, double stamp, long long timeout_ns);
 
 #endif

@@ -11,6 +11,8 @@
    then, else 0: Python says the overload), else 0; send(t_ns, step) sends SYNC alone (step -1:
    to every peer now).  The step ending at t0 + h (the warm-up's) counts no load. */
 #include "speedups.h"
+#include <math.h>
+#include <time.h>
 
 #define SYNC_WINDOW 10 /* SyncSender.WINDOW */
 #define SYNC_BUSES 16
@@ -203,4 +205,122 @@ PyTypeObject SyncFrameType = {
     TB_GC_TYPE(SyncFrame, "SyncFrame(port, frame, frames, sender, bits, receivers, bitrate, t0_ns, h_ns, loads): the plant side's SYNC (see the source)."),
     .tp_methods = SyncFrame_methods,
     .tp_members = SyncFrame_members,
+};
+
+/* ---------------------------------------------------------------------------------------------
+   SyncWait(port, queue, rx, value, timeout_ns, end_ns): a node's wait for the plant side's SYNC
+   before its step (twin: testbench/hil/system_node.py, StepOnSync.before_step).  step(k, t_ns)
+   takes the SYNCs the port queued into `queue`, each accepted by RxFrame `rx` (its length, its
+   CRC, SecOC's MAC and freshness; the time into value[0], a float64 buffer), the latest one's
+   time kept (the SYNC carries microseconds); until it says t, the port is pumped (what this
+   node sent leaves first; the wait a ppoll with the GIL released) for up to timeout_ns.  It
+   returns 0 once SYNC has said t, and 1 to hand the step to Python (`reason`): 1 a SYNC C did not
+   take (it stays in the queue, the ones before it taken), 2 nothing came for timeout_ns (the
+   sync_timeout event is Python's), 3 the wall clock (CLOCK_MONOTONIC) reached end_ns (-1:
+   none). */
+typedef struct {
+    PyObject_HEAD
+    PyObject *port, *queue, *rx;
+    Py_buffer value;
+    int have_value, reason;
+    long long latest, timeout, end;
+} SyncWait;
+
+static int SyncWait_traverse(SyncWait *self, visitproc visit, void *arg) {
+    TB_VISIT(self->port, self->queue, self->rx);
+    TB_VISIT_BUFFER(self->value, self->have_value);
+    return 0;
+}
+
+static int SyncWait_clear(SyncWait *self) {
+    TB_CLEAR(self->port, self->queue, self->rx);
+    tb_release_buffer(&self->value, &self->have_value);
+    return 0;
+}
+
+TB_GC_DEALLOC(SyncWait)
+
+static int SyncWait_init(SyncWait *self, PyObject *args, PyObject *kw) {
+    (void)kw; /* (the C-API signature's) */
+    PyObject *port, *queue, *rx, *value;
+    long long timeout, end;
+    if (!PyArg_ParseTuple(args, "O!O!O!OLL", &UdpPortType, &port, &PyList_Type, &queue, &RxFrameType, &rx, &value,
+                          &timeout, &end))
+        return -1;
+    SyncWait_clear(self);
+    if (timeout <= 0) {
+        PyErr_SetString(PyExc_ValueError, "SyncWait: a timeout > 0 ns");
+        return -1;
+    }
+    if (f64(value, &self->value, &self->have_value, "value") < 0) return -1;
+    if (self->value.len < 8) {
+        PyErr_SetString(PyExc_ValueError, "SyncWait: value has no element");
+        return -1;
+    }
+    self->port = Py_NewRef(port), self->queue = Py_NewRef(queue), self->rx = Py_NewRef(rx);
+    self->timeout = timeout, self->end = end, self->latest = -1, self->reason = 0;
+    return 0;
+}
+
+/* the queued SYNCs taken; 1 where one is not C's to take (it and those after it stay queued) */
+static int take_syncs(SyncWait *self) {
+    PyObject *q = self->queue;
+    Py_ssize_t n = PyList_GET_SIZE(q), i = 0;
+    int stop = 0;
+    for (; i < n; i++) {
+        PyObject *msg = PyList_GET_ITEM(q, i);
+        if (!message_type || !PyObject_TypeCheck(msg, message_type) || !SLOT(msg, M_DATA)) { stop = 1; break; }
+        int code = rxframe_accept_wire(self->rx, SLOT(msg, M_DATA));
+        if (code < -1 || code > 0) { stop = 1; break; }
+        if (code < 0) return -1;
+        double t = ((const double *)self->value.buf)[0];
+        long long ns = llround(t * 1e6) * 1000;
+        if (ns > self->latest) self->latest = ns;
+    }
+    if (i && PyList_SetSlice(q, 0, i, NULL) < 0) return -1;
+    return stop;
+}
+
+int syncwait_step(PyObject *obj, long long k, long long t) {
+    SyncWait *self = (SyncWait *)obj;
+    (void)k; /* (the step is t's) */
+    for (;;) {
+        int r = take_syncs(self);
+        if (r < 0) return -1;
+        if (r) { self->reason = 1; return 1; }
+        if (self->latest >= t) return 0;
+        if (self->end >= 0) {
+            struct timespec ts;
+            clock_gettime(CLOCK_MONOTONIC, &ts);
+            if ((long long)ts.tv_sec * 1000000000LL + ts.tv_nsec >= self->end) { self->reason = 3; return 1; }
+        }
+        long got = udpport_pump_wait(self->port, (double)t * 1e-9, self->timeout);
+        if (got < 0) return -1;
+        if (!got) { self->reason = 2; return 1; }
+    }
+}
+
+static PyObject *SyncWait_step(SyncWait *self, PyObject *args) {
+    long long k, t;
+    if (!PyArg_ParseTuple(args, "LL", &k, &t)) return NULL;
+    if (!self->port) return PyErr_Format(PyExc_RuntimeError, "SyncWait: not initialised");
+    int r = syncwait_step((PyObject *)self, k, t);
+    return r < 0 ? NULL : PyLong_FromLong(r);
+}
+
+static PyMethodDef SyncWait_methods[] = {
+    {"step", (PyCFunction)SyncWait_step, METH_VARARGS, "step(k, t_ns) -> 1 where Python takes the step (reason): the wait for SYNC(t)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static PyMemberDef SyncWait_members[] = {
+    {"latest", T_LONGLONG, offsetof(SyncWait, latest), 0, "the latest SYNC's time, ns (-1: none yet)"},
+    {"reason", T_INT, offsetof(SyncWait, reason), READONLY, "why step last handed the step to Python (see the source)"},
+    {NULL, 0, 0, 0, NULL},
+};
+
+PyTypeObject SyncWaitType = {
+    TB_GC_TYPE(SyncWait, "SyncWait(port, queue, rx, value, timeout_ns, end_ns): a node's wait for SYNC (see the source)."),
+    .tp_methods = SyncWait_methods,
+    .tp_members = SyncWait_members,
 };

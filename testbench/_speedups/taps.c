@@ -27,10 +27,12 @@
        (later than the clock's miss_ns: Python's hook says the miss; the clock waits no more).
    "sync", sync: after the step, the plant side's end of a rehearsal's step (a SyncFrame,
        sync.c); fires where a bus's window went over its capacity.
+   "await", wait: before the step, a node's wait for the plant side's SYNC of its time (a
+       SyncWait, sync.c); fires where Python must take the step (wait.reason says why).
    "watch", obj, name: fires where obj's attribute name is not what it was at the last step
        (a C member read, no Python run: ForeignDatagrams watches its port's foreign_total). */
 
-enum { TAP_ROWS = 1, TAP_CALL, TAP_CHANGE, TAP_TURNS, TAP_BEGIN, TAP_PACE, TAP_SYNC, TAP_WATCH };
+enum { TAP_ROWS = 1, TAP_CALL, TAP_CHANGE, TAP_TURNS, TAP_BEGIN, TAP_PACE, TAP_SYNC, TAP_WATCH, TAP_AWAIT };
 
 typedef struct {
     PyObject_HEAD
@@ -191,6 +193,10 @@ static int StepTap_init(StepTap *self, PyObject *args, PyObject *kw) {
         if (!PyArg_ParseTuple(args, "sO!", &kind, &SyncFrameType, &a)) return -1;
         self->fn = Py_NewRef(a);
         self->kind = TAP_SYNC;
+    } else if (strcmp(kind, "await") == 0) {
+        if (!PyArg_ParseTuple(args, "sO!", &kind, &SyncWaitType, &a)) return -1;
+        self->fn = Py_NewRef(a);
+        self->kind = TAP_AWAIT;
     } else if (strcmp(kind, "watch") == 0) {
         if (!PyArg_ParseTuple(args, "sOU", &kind, &a, &b)) return -1;
         PyObject *now = PyObject_GetAttr(a, b);
@@ -200,7 +206,7 @@ static int StepTap_init(StepTap *self, PyObject *args, PyObject *kw) {
         self->keep = now; /* (the value at the last step) */
         self->kind = TAP_WATCH;
     } else {
-        PyErr_Format(PyExc_ValueError, "StepTap: no kind %s (rows, call, change, turns, begin, pace, sync, watch)", kind);
+        PyErr_Format(PyExc_ValueError, "StepTap: no kind %s (rows, call, change, turns, begin, pace, sync, watch, await)", kind);
         return -1;
     }
     return 0;
@@ -284,6 +290,8 @@ int steptap_run(PyObject *tap, long long k, long long t) {
     }
     case TAP_SYNC:
         return syncframe_step(self->fn, k, t);
+    case TAP_AWAIT:
+        return syncwait_step(self->fn, k, t);
     case TAP_WATCH: {
         PyObject *now = PyObject_GetAttr(self->fn, self->arg);
         if (!now) return -1;

@@ -401,6 +401,15 @@ int udpport_pump(PyObject *port, long long t_ns) {
     return n < 0 ? -1 : 0;
 }
 
+/* pump(stamp, timeout) for C callers (sync.c's SyncWait): the frames taken, -1 with an exception set */
+long udpport_pump_wait(PyObject *port, double stamp, long long timeout_ns) {
+    PyObject *f = PyFloat_FromDouble(stamp);
+    if (!f) return -1;
+    long n = pump_core((UdpPort *)port, f, timeout_ns);
+    Py_DECREF(f);
+    return n;
+}
+
 static PyObject *UdpPort_pump(UdpPort *self, PyObject *args) {
     PyObject *stamp;
     double timeout = 0.0;

@@ -107,6 +107,7 @@ def _node_said(result) -> int:
         "lost": result.lost,
         "errors": result.errors,
         "foreign_datagrams": result.foreign,
+        "loop": result.loop,  # (how it stepped: a system's node in stretches, the shorthand's a Python loop a frame)
     }
     print(json.dumps(said))
     return EXIT_OK if result.status == "ok" else EXIT_FAILED

@@ -13,6 +13,9 @@ from __future__ import annotations
 import signal
 import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
 
 from ..can.codec import FrameCodec
 from ..can.network import load_dbc
@@ -41,8 +44,51 @@ class StepOnSync:
         self.codec = codec
         self.end = None if duration_s is None else time.monotonic() + duration_s  # wall clock
         self.reader = SyncReader(codec)
-        self.latest = -1  # ns: the latest SYNC's time
+        self._latest = -1  # ns: the latest SYNC's time (the C wait's, where it has one)
         self.bad = 0
+        self._wait: Any = None  # a run of stretches: the C wait for SYNC (c_tap)
+
+    @property
+    def latest(self) -> int:
+        return self._wait.latest if self._wait is not None else self._latest
+
+    @latest.setter
+    def latest(self, ns: int) -> None:
+        self._latest = ns
+        if self._wait is not None:
+            self._wait.latest = ns
+
+    def c_tap(self):
+        """In a run of stretches (testbench/loops.py): the wait for each step's SYNC in C (a
+        _speedups.SyncWait on the shared bus's port: its SYNCs accepted by a C receiver, the
+        port pumped with the GIL released), handing the step to before_step where a SYNC is not
+        C's to take, the SYNCs stop (sync_timeout) or the wall clock ends; None without the
+        extension, a C port or a SYNC the C receiver takes."""
+        from ..speedups import speedups
+
+        port = self.shared.port
+        if speedups is None or not isinstance(port, speedups.UdpPort):
+            return None
+        self._value = np.zeros(1)
+        c = self.codec
+        dlc, counter, checksum, seed = c.c_layout()
+        try:
+            signals = c.c_rx_signals(["t_sync"], [0])
+            rx = speedups.RxFrame(dlc, signals, counter, checksum, seed, self._value, c.c_secoc())
+        except (ValueError, TypeError, BufferError, IndexError):
+            return None
+        self._rx = rx
+        end = -1 if self.end is None else round(self.end * 1e9)  # (time.monotonic's clock: CLOCK_MONOTONIC)
+        self._wait = speedups.SyncWait(port, self.queue, rx, self._value, round(self.timeout_s * 1e9), end)
+        self._wait.latest = self._latest
+        return speedups.StepTap("await", self._wait)
+
+    def use_tap(self, tap) -> None:
+        pass
+
+    def next_step(self, k: int) -> int:
+        """The step whose before side needs Python whatever the tap says: the join (step 0)."""
+        return k if k == 0 else 1 << 62
 
     def attach(self, master) -> None:
         self.master = master
@@ -55,6 +101,9 @@ class StepOnSync:
         q = self.queue
         msgs = q[:]
         q.clear()
+        rx = getattr(self, "_rx", None)
+        if rx is not None:  # (one freshness for the C receiver and this reader: no replay slips between them)
+            self.reader.fv_last = max(self.reader.fv_last, rx.fv_last)
         for msg in msgs:
             error, t_sync = self.reader.read(msg.data)
             if error:
@@ -62,6 +111,8 @@ class StepOnSync:
                 self.network.error_key(("node", SYNC, error), "can_error", {"error": error, "frame": SYNC})
                 continue
             self.latest = max(self.latest, round(t_sync * 1e6) * 1000)  # (the SYNC carries microseconds)
+        if rx is not None:
+            rx.fv_last = max(rx.fv_last, self.reader.fv_last)
 
     def _join(self, t0_ns: int) -> None:
         nodes = list(self.network.nodes.values())
@@ -149,7 +200,7 @@ def run_system_node(
         sync = network.codec_of(sync_message)  # (secured if can.secoc names it)
         master.manipulators.append(StepOnSync(network, sync, duration_s))
         events = EventList()
-        master.observers += [ForeignDatagrams(handle), events]
+        master.observers += [ForeignDatagrams(handle, network), events]
         if log is not None:
             fmus = [c for c in master.components if c.name in names]
             check_output(Path(log), run_inputs(loaded, [c for c in fmus if hasattr(c, "sha256")]), "--log")
@@ -182,6 +233,7 @@ def run_system_node(
     result.status = "ok" if status.status == "ok" or stopped else status.status
     result.reason = status.reason or "the scenario's end"
     result.steps = status.steps
+    result.loop = master.loop_kind
     result.runs = 1 if status.steps else 0  # (a system's node serves its scenario's one run)
     shared = network.shared
     result.received, result.sent = (shared.received, shared.sent) if shared is not None else (0, 0)
