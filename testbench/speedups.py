@@ -135,8 +135,9 @@ REGISTRY: tuple[CPath, ...] = (
     ),
     CPath(
         "SyncFrame",
-        "testbench.hil.hil:SyncSender.sample",
+        "testbench.hil.sync:SyncSender.sample",
         (
+            "tests/test_sync.py::test_sync_in_c_is_its_python_twin",
             "tests/test_hil.py::test_the_plant_side_steps_in_stretches_and_its_sync_is_what_the_codec_reads",
             "tests/test_system_node.py::test_a_system_rehearses_through_the_c_cycle_and_through_its_python_twins",
         ),
