@@ -252,6 +252,33 @@ class SyncWait:
     def __init__(self, port: Any, queue: list, rx: Any, value: _F64, timeout_ns: int, end_ns: int, /) -> None: ...
     def step(self, k: int, t_ns: int, /) -> int: ...
 
+class NodeCycle:
+    fmu_t: int
+    t_ns: int
+    steps: int
+    received: int
+    sent: int
+    reason: int
+    status: int
+    gap_id: int
+    gap_lost: int
+    def __init__(
+        self,
+        port: Any,
+        inbox: list,
+        records: list,
+        sync_id: int,
+        sync_rx: Any,
+        value: _F64,
+        rx: dict,
+        stepper: Any,
+        tx: tuple,
+        outputs: _F64,
+        period_ns: int,
+        /,
+    ) -> None: ...
+    def run(self, timeout_ns: int, /) -> int: ...
+
 class SyncFrame:
     late: int
     overloads: int

@@ -148,6 +148,11 @@ REGISTRY: tuple[CPath, ...] = (
         ("tests/test_system_node.py::test_a_system_rehearses_through_the_c_cycle_and_through_its_python_twins",),
     ),
     CPath(
+        "NodeCycle",
+        "testbench.hil.node:ControllerNode.run",
+        ("tests/test_node.py::test_the_c_cycle_of_the_controller_node_sends_what_its_python_twin_sends",),
+    ),
+    CPath(
         "hmac_sha256",
         "hmac:new",
         (

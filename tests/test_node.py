@@ -9,9 +9,11 @@ import json
 import sys
 import time
 
+import can
 from conftest import TABLE1, run_cli
 from test_log import read_log
 
+from testbench.can.dbcgen import BENCH_DBC
 from testbench.hil.rehearse import NodeProcess, free_port
 
 
@@ -60,3 +62,90 @@ def test_a_node_left_running_serves_a_second_hil_run(built_fmus, tmp_path):
         assert 490 <= len(msgs["/controller/io"]) <= 510
         times = [t for t, _ in msgs["/controller/io"]]
         assert times == sorted(times) and times[0] < 10_000_000  # each from its own run's start
+
+
+def _scripted_plant_side(node_bus: str, plant_bus: str, env: dict[str, str], steps: int):
+    """A controller node driven by a plant side of the test's own, step by step: each step the
+    frames it reads (every signal a value of the step) and SYNC, then its commands awaited before
+    the next step, so that the run is the same whatever the machine's speed.  Step 40's first frame
+    has a bad CRC, step 70's counters skip one, and step 100's SYNC skips a period (the node
+    catches up).  Returns the node's commands (ID, data) in order, and its last line (once the
+    run ended, the bus silent for ControllerNode.RUN_GAP_S)."""
+    import os
+
+    from testbench import fmubuild
+    from testbench.can.udp import UdpBus
+    from testbench.hil.node import ControllerNode
+
+    fmu = fmubuild.build("analytic_pd", 1, 2)  # (the session's build: built_fmus)
+    shape = ControllerNode(fmu, node_bus, BENCH_DBC, 0.002, {})  # (its frames, as the node maps them)
+    frames = [
+        (codec, codec.compile_encoder({s.name: i for i, s in enumerate(codec.signals)}))
+        for codec, _, _ in shape.rx.values()
+    ]
+    sync = shape.sync_codec
+    encode_sync = sync.compile_encoder({"t_sync": 0})
+    commands = {codec.frame_id for codec, *_ in shape.tx_frames}
+    old = dict(os.environ)
+    os.environ.update(env)
+    try:
+        node = NodeProcess([sys.executable, "-m", "testbench", "node", str(fmu), "--bus", node_bus], fork=False).start()
+    finally:
+        os.environ.clear()
+        os.environ.update(old)
+    plant = UdpBus(channel=plant_bus.partition(":")[2].split(",")[0], peers=plant_bus.split("peers=")[1])
+    got: list[tuple[int, bytes]] = []
+    try:
+        counter, t = 0, 0
+        for k in range(steps):
+            for j, (codec, encode) in enumerate(frames):
+                # (the arm's mass 10 kg, the target's time ahead, the states a slow sweep)
+                fixed = {"m_1": 10.0, "t_target": 1.0 + 0.5 * (k // 50)}
+                values = [fixed.get(s.name, 0.01 * ((k + 3 * i) % 50)) for i, s in enumerate(codec.signals)]
+                data, _ = encode(values, counter + (1 if k >= 70 else 0))
+                if k == 40 and j == 0:
+                    data[-1] ^= 0xFF  # (a bad CRC: rejected, said)
+                plant.send(can.Message(arbitration_id=codec.frame_id, data=data, is_extended_id=codec.is_extended_id))
+            data, _ = encode_sync([t * 1e-9], counter)
+            plant.send(can.Message(arbitration_id=sync.frame_id, data=data))
+            counter = (counter + 1) & 15
+            want = len(commands)
+            deadline = time.monotonic() + 10
+            while want and time.monotonic() < deadline:
+                m = plant.recv(0.5)
+                if m is not None and m.arbitration_id in commands:
+                    got.append((m.arbitration_id, bytes(m.data)))
+                    want -= 1
+            assert not want, (k, got[-4:], list(node.last_lines))
+            t += 2_000_000 * (2 if k == 100 else 1)
+        # the run over once the bus is silent (said): its counts are final then, whatever a stop
+        # would have cut short
+        deadline = time.monotonic() + 30
+        while not any("run 1 ended" in line for line in node.last_lines):
+            assert time.monotonic() < deadline, list(node.last_lines)
+            time.sleep(0.05)
+    finally:
+        code = node.stop()
+        plant.shutdown()
+    out = node.running.stdout.read().strip()
+    assert code == 0 and out, (env, code, out, "\n".join(node.last_lines))
+    return got, json.loads(out.splitlines()[-1])
+
+
+def test_the_c_cycle_of_the_controller_node_sends_what_its_python_twin_sends(built_fmus):
+    """The controller node's loop in C (_speedups.NodeCycle: its frames taken from the port, its
+    FMU stepped on SYNC, its commands sent at once) and its Python twin (TESTBENCH_PURE_PYTHON=1)
+    send the same commands, byte for byte, for the same steps, a bad CRC, a counter gap and a
+    SYNC gap among them; each says how it stepped and counts the same frames lost."""
+    runs = {}
+    for mode, env in (("c", {}), ("python", {"TESTBENCH_PURE_PYTHON": "1"})):
+        a, b = free_port(2), free_port(2)  # (SOCK_DGRAM)
+        runs[mode] = _scripted_plant_side(
+            f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}", f"udp:127.0.0.1:{b},peers=127.0.0.1:{a}", env, 150
+        )
+    (c, c_said), (py, py_said) = runs["c"], runs["python"]
+    assert len(c) == len(py) >= 150 and c == py
+    assert c_said["loop"] == "a C call a step" and py_said["loop"] == "a Python loop a frame"
+    for key in ("steps", "lost", "errors", "sent"):
+        assert c_said[key] == py_said[key], (key, c_said, py_said)
+    assert c_said["lost"] >= 1 and any(k.endswith("/checksum") for k in c_said["errors"]), c_said

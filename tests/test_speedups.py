@@ -505,6 +505,7 @@ def test_every_c_file_of_the_accelerator_compiles_without_a_warning():
             "clock.c",
             "pace.c",
             "sync.c",
+            "nodecycle.c",
         ),
         "unity.c",
     }

@@ -27,6 +27,8 @@ in testbench/speedups.py's registry, fails it), and TESTBENCH_PURE_PYTHON=1 runs
   SyncFrame     the plant side's end of a rehearsal's step: the bus-load window, the late
                 commands, SYNC with the step's frames (sync.c)
   SyncWait      a node's wait for the plant side's SYNC before its step (sync.c)
+  NodeCycle     the controller node's loop: its frames taken, its FMU stepped on SYNC, its
+                commands sent at once (nodecycle.c)
   StepPlan      one master step: each due component's receive, input copies, step, transmit;
                 run(): a stretch of steps in one call, the hooks' taps between them
   StepTap       a hook's per-step part in a stretch: the log's row, the monitors' tests, the
@@ -50,6 +52,7 @@ The source is split by domain, each file's header naming its Python twin:
   clock.c     sleep_until
   pace.c      PaceClock
   sync.c      SyncFrame, SyncWait
+  nodecycle.c NodeCycle
   rows.c      the log: the per-step JSON topics, MCAP Message records
   frames.c    the log: /can/frames JSON, /can/signals rows
   reading.c   the log read back: parse_rows
@@ -151,7 +154,7 @@ static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, .m_name = "testbench.
 PyMODINIT_FUNC PyInit__speedups(void) {
     PyTypeObject *types[] = {&BusBudgetType, &TxFrameType, &TxNodeType, &RxFrameType, &RxNodeType, &FmiStepperType,
                              &RateWatchType, &RowTemplateType, &StepPlanType, &TrackingErrorsType, &RowCellsType,
-                             &RowBatchType, &UdpPortType, &PortSenderType, &StepTapType, &PaceClockType, &SyncFrameType, &SyncWaitType};
+                             &RowBatchType, &UdpPortType, &PortSenderType, &StepTapType, &PaceClockType, &SyncFrameType, &SyncWaitType, &NodeCycleType};
     for (size_t i = 0; i < sizeof types / sizeof *types; i++)
         if (PyType_Ready(types[i]) < 0) return NULL;
     str_bits_left = PyUnicode_InternFromString("bits_left");

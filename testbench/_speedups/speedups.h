@@ -238,6 +238,7 @@ extern PyTypeObject PortSenderType;
 extern PyTypeObject PaceClockType;
 extern PyTypeObject SyncFrameType;
 extern PyTypeObject SyncWaitType;
+extern PyTypeObject NodeCycleType;
 extern Py_ssize_t slot_offset[M_N];
 
 PyObject *configure(PyObject *self, PyObject *args);

@@ -18,4 +18,5 @@
 #include "clock.c"
 #include "pace.c"
 #include "sync.c"
+#include "nodecycle.c"
 #include "module.c"

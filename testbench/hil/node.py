@@ -28,8 +28,10 @@ from pathlib import Path
 import numpy as np
 
 from ..build import OPTIONAL_INPUTS
+from ..can.budget import BitBudget
 from ..can.codec import FrameCodec, ReceiverState, frame_codec
 from ..can.network import load_dbc
+from ..can.node import c_tx_frame
 from ..can.secoc import MAC, SecocConfig
 from ..components import total_size
 from ..components.fmu import FMUComponent
@@ -37,6 +39,7 @@ from ..errors import BadInput, RunFailed
 from ..log.target import check_output
 from ..resolve import can_config, component_fmu, load_model
 from ..scenario import arm_name
+from ..speedups import speedups
 from .busspec import open_bus
 from .nodelog import NodeLog, NodeResult
 from .trip import node_trip
@@ -68,10 +71,6 @@ class SyncReader:
             data = data[: codec.dlc]
         (t_sync,), _, ok, _ = self.decode(data)
         return ("", t_sync) if ok else ("checksum", 0.0)
-
-
-class _Stop(Exception):
-    pass
 
 
 class _SecuredRunOver(Exception):
@@ -168,8 +167,11 @@ class ControllerNode:
         self.required: set[int] = set()  # the frames the node must have heard before it controls
         for frame, pairs in routes.items():
             codec = self._codec(frame)
-            state = ReceiverState()
-            accept = codec.compile_receiver([s for s, _ in pairs], [i for _, i in pairs], self.inputs, state)
+            names, dst = [s for s, _ in pairs], [i for _, i in pairs]
+            state, accept = self._c_receiver(codec, names, dst, self.inputs)
+            if state is None:
+                state = ReceiverState()
+                accept = codec.compile_receiver(names, dst, self.inputs, state)
             self.rx[codec.frame_id] = (codec, accept, state)
             if any(i not in optional for _, i in pairs):
                 self.required.add(codec.frame_id)
@@ -187,9 +189,15 @@ class ControllerNode:
         for frame, sig, idx in self.tx:
             by_frame.setdefault(frame, {})[sig] = idx
         self.tx_frames = []
+        self.c_tx: list | None = [] if speedups is not None else None  # (the C cycle's TxFrames, one a frame)
         for frame, sources in by_frame.items():
             codec = self._codec(frame)
             self.tx_frames.append([codec, codec.compile_encoder(sources), 0, 0])  # (E2E counter, SecOC's)
+            if self.c_tx is not None:
+                try:
+                    self.c_tx.append(c_tx_frame(codec, sources, BitBudget("can0", "node", float("inf")), "can0", 0.0))
+                except ValueError:  # (a frame C does not take: this node sends in Python)
+                    self.c_tx = None
         if not self.tx_frames:
             raise BadInput(
                 f"{self.fmu.path.name}: none of its outputs is a signal of the DBC (looked for "
@@ -201,6 +209,21 @@ class ControllerNode:
             raise BadInput(f"the DBC has no {SYNC} frame: the node steps on it") from None
         self.sync_codec = self._codec(sync.name)
         self.sync = SyncReader(self.sync_codec)
+        self.sync_value = np.zeros(1)
+        self.sync_rx, _ = self._c_receiver(self.sync_codec, ["t_sync"], [0], self.sync_value)
+
+    @staticmethod
+    def _c_receiver(codec: FrameCodec, names: list[str], dst: list[int], into: np.ndarray):
+        """(a C RxFrame of the frame writing into `into`, its accept), or (None, None): the
+        Python twins, or a frame C does not take."""
+        if speedups is None:
+            return None, None
+        dlc, counter, checksum, seed = codec.c_layout()
+        try:
+            rx = speedups.RxFrame(dlc, codec.c_rx_signals(names, dst), counter, checksum, seed, into, codec.c_secoc())
+        except (ValueError, TypeError, BufferError, IndexError):
+            return None, None
+        return rx, rx.accept
 
     def _codec(self, frame: str) -> FrameCodec:
         """A frame's codec, secured if can.secoc names it (as the plant side's network has it)."""
@@ -267,6 +290,100 @@ class ControllerNode:
         self.fmu.bind(self.inputs, self.outputs)
         self._map(self.signals)
 
+    # -- the loop's parts ----------------------------------------------------------------------
+    def _port(self, bus):
+        """(a C UdpPort over the udp bus taking every frame into one list in arrival order, that
+        list), or (None, None): another bus, or the Python twins (the bus's own recv_batch)."""
+        from ..can.udp import UdpBus
+
+        if speedups is None or not isinstance(bus, UdpBus):
+            return None, None
+        inbox: list = []
+        self._records: list = []  # (the port's log records: this node logs what it takes itself)
+        table = {m.frame_id: ((), (), -1, 0.0, "remote") for m in self.db.messages}
+        port = speedups.UdpPort(
+            bus.fileno(), bus.peers, bus.channel, table, [inbox], self._records, np.zeros(1), set(),
+            bus.foreign, None, inbox.append,
+        )  # fmt: skip
+        return port, inbox
+
+    def _make_cycle(self, port, inbox):
+        """The loop in C for a started run (a NodeCycle), or None: with a log (it logs each frame
+        in Python), another bus, the Python twins, or a frame, receiver or FMU C does not take."""
+        fast = self.fmu.c_step()
+        if port is None or self.log is not None or fast is None or self.c_tx is None or self.sync_rx is None:
+            return None
+        if not all(isinstance(state, speedups.RxFrame) for _, _, state in self.rx.values()):
+            return None
+        rx = {ident: state for ident, (_, _, state) in self.rx.items()}
+        return speedups.NodeCycle(
+            port, inbox, self._records, self.sync_codec.frame_id, self.sync_rx, self.sync_value, rx, fast[0],
+            tuple(self.c_tx), self.outputs, self.period_ns,
+        )  # fmt: skip
+
+    def _cycle(self, cycle, fmu_t: int, timeout_ns: int) -> int:
+        """One call of the loop in C: until a step is done or Python must take over (its reason);
+        the counters and the SYNC freshness handed over both ways."""
+        for sent, frame in zip(self.tx_frames, self.c_tx or (), strict=False):
+            frame.counter, frame.fv = sent[2], sent[3]
+        self.sync_rx.fv_last = max(self.sync_rx.fv_last, self.sync.fv_last)
+        cycle.fmu_t = fmu_t
+        steps, received, sent_before = cycle.steps, cycle.received, cycle.sent
+        code = cycle.run(timeout_ns)
+        self.result.steps += cycle.steps - steps
+        self.result.received += cycle.received - received
+        self.result.sent += cycle.sent - sent_before
+        if cycle.steps != steps or code == 4:
+            self.t_ns = cycle.t_ns
+        for sent, frame in zip(self.tx_frames, self.c_tx or (), strict=False):
+            sent[2], sent[3] = frame.counter, frame.fv
+        self.sync.fv_last = max(self.sync.fv_last, self.sync_rx.fv_last)
+        return code
+
+    def _read_sync(self, data) -> tuple[str, float]:
+        """SyncReader.read, the freshness one with the C cycle's receiver."""
+        if self.sync_rx is not None:
+            self.sync.fv_last = max(self.sync.fv_last, self.sync_rx.fv_last)
+        said = self.sync.read(data)
+        if self.sync_rx is not None:
+            self.sync_rx.fv_last = max(self.sync_rx.fv_last, self.sync.fv_last)
+        return said
+
+    def _send(self, port, bus, message, t_ns: int) -> None:
+        """The step's command frames from the FMU's outputs, at once (on a port: one datagram)."""
+        vals = self.outputs.tolist()
+        for sent in self.tx_frames:
+            codec, encode, counter, fv = sent
+            try:
+                data, _ = encode(vals, counter)
+            except (ValueError, OverflowError):
+                self._error(codec.name, "nonfinite")
+                continue
+            sent[2] = (counter + 1) & (codec.counter.mask if codec.counter else 0)
+            if codec.secured is not None:
+                data = codec.secured.protect(data, fv)
+                sent[3] = fv + 1
+            out = message(
+                arbitration_id=codec.frame_id,
+                data=data,
+                is_extended_id=codec.is_extended_id,
+                dlc=codec.wire_dlc,
+                timestamp=t_ns * 1e-9,
+                is_fd=codec.is_fd,
+                bitrate_switch=codec.is_fd,
+            )
+            if port is not None:
+                port.send(out, None, False)
+            else:
+                bus.send(out)
+            self.result.sent += 1
+            if self.log is not None:
+                self.log.frame(t_ns, out, "controller")
+        if port is not None:
+            port.flush()
+        if self.log is not None:
+            self.log.io(t_ns, self.inputs, self.outputs)
+
     def run(self, duration_s: float | None = None, ready=None, priority: bool = False, say=None) -> NodeResult:
         """Serve the plant side on the bus until stopped (SIGINT, SIGTERM, duration_s): run after run,
         each ended by RUN_GAP_S of silence (said through say), the FMU started afresh for the next;
@@ -277,8 +394,9 @@ class ControllerNode:
         stop: dict[str, str | None] = {"why": None}
 
         def on_signal(signum, frame):
+            # (said, not raised: an exception raised wherever the signal lands was swallowed by
+            # the code it landed in, an FMU's terminate among them, and the node served on)
             stop["why"] = f"stopped by {signal.Signals(signum).name}"
-            raise _Stop()
 
         old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
         from .pacing import end_realtime, realtime
@@ -292,6 +410,7 @@ class ControllerNode:
         say = say or (lambda text: None)
         try:
             bus = open_bus(self.bus_spec)
+            port, inbox = self._port(bus)  # (the udp bus with the extension: a datagram's frames in one call)
             batch = getattr(bus, "recv_batch", None)
             pending: list = []  # frames taken and not yet looked at, the next last
             if ready is not None:
@@ -300,42 +419,86 @@ class ControllerNode:
             valid: set[int] = set()
             need = self.required  # (tau_ff may have no sender: it then stays at its start value)
             message = can.Message
+            cycle = None  # the loop in C (NodeCycle), once started without a log
             while True:
+                if stop["why"] is not None:  # (SIGINT, SIGTERM: every wait below ends within 0.1 s)
+                    break
                 now = time.monotonic()
                 if end is not None and now >= end:
                     stop["why"] = "duration reached"
                     break
                 wait = 0.1 if end is None else max(0.0, min(0.1, end - now))
-                if batch is not None:  # (the udp bus: a datagram's frames at once, not a recv a frame)
-                    if not pending:
-                        pending.extend(reversed(batch(wait)))
-                    msg = pending.pop() if pending else None
-                else:
-                    msg = bus.recv(timeout=wait)
-                if msg is None:
-                    if started and not timeout_logged and time.monotonic() - last_sync_wall > 5 * self.period_ns * 1e-9:
-                        self._event("sync_timeout", {"periods": 5})
-                        timeout_logged = True
-                    if started and time.monotonic() - last_frame_wall > self.RUN_GAP_S:
-                        self._end_run(f"nothing on the bus for {self.RUN_GAP_S:g} s", say)
-                        started, valid, need, fmu_t = False, set(), self.required, 0
-                    continue
-                last_frame_wall = time.monotonic()
-                ident = msg.arbitration_id
-                self.result.received += 1
-                if self.log is not None:
-                    self.log.frame(self.t_ns, msg, "bus")
-                if ident == self.sync_codec.frame_id:
-                    error, t_sync = self.sync.read(msg.data)
-                    if error:
-                        self._error(SYNC, error)
+                verified: float | None = None  # a SYNC's time the C cycle took (reason 4)
+                msg, code = None, -1
+                if cycle is not None and not pending:
+                    code = self._cycle(cycle, fmu_t, round(wait * 1e9))
+                    fmu_t = cycle.fmu_t
+                    if code in (0, 3, 4, 5, 6):  # (a SYNC taken, or a frame: the bus is alive)
+                        last_frame_wall = time.monotonic()
+                    if code == 0:  # a step done: the FMU stepped on its SYNC, the commands sent
+                        last_sync_wall, timeout_logged = last_frame_wall, False
                         continue
+                    if code == 3:  # a counter gap, the frame taken
+                        codec = self.rx[cycle.gap_id][0]
+                        self.result.lost += cycle.gap_lost
+                        self._error(codec.name, "counter", lost=cycle.gap_lost)
+                        continue
+                    if code == 5:  # the FMU stepped, its outputs not all finite: sent as Python sends
+                        last_sync_wall, timeout_logged = last_frame_wall, False
+                        self._send(port, bus, message, cycle.t_ns)
+                        continue
+                    if code == 6:  # the FMU's step said a status: what its component makes of it
+                        self.fmu.c_step()[1](cycle.status, cycle.t_ns, self.period_ns)
+                        continue
+                    if code == 4:
+                        verified = cycle.t_ns * 1e-9
+                    # (1: nothing came, said below; 2: the inbox's first frame is Python's)
+                if verified is None:
+                    if code == 1:  # (the cycle waited the whole wait: nothing came)
+                        pass
+                    elif port is not None:
+                        if not pending:
+                            if not inbox:
+                                port.pump(0.0, wait)
+                            pending.extend(reversed(inbox))
+                            inbox.clear()
+                            self._records.clear()
+                        msg = pending.pop() if pending else None
+                    elif batch is not None:  # (the udp bus: a datagram's frames at once, not a recv a frame)
+                        if not pending:
+                            pending.extend(reversed(batch(wait)))
+                        msg = pending.pop() if pending else None
+                    else:
+                        msg = bus.recv(timeout=wait)
+                    if msg is None:
+                        silent_s = time.monotonic() - last_sync_wall
+                        if started and not timeout_logged and silent_s > 5 * self.period_ns * 1e-9:
+                            self._event("sync_timeout", {"periods": 5})
+                            timeout_logged = True
+                        if started and time.monotonic() - last_frame_wall > self.RUN_GAP_S:
+                            self._end_run(f"nothing on the bus for {self.RUN_GAP_S:g} s", say)
+                            started, valid, need, fmu_t, cycle = False, set(), self.required, 0, None
+                        continue
+                    last_frame_wall = time.monotonic()
+                    ident = msg.arbitration_id
+                    self.result.received += 1
+                    if self.log is not None:
+                        self.log.frame(self.t_ns, msg, "bus")
+                if verified is not None or ident == self.sync_codec.frame_id:
+                    if verified is None:
+                        assert msg is not None  # (a frame taken above)
+                        error, t_sync = self._read_sync(msg.data)
+                        if error:
+                            self._error(SYNC, error)
+                            continue
+                    else:
+                        t_sync = verified
                     last_sync_wall = time.monotonic()
                     paused, timeout_logged = timeout_logged, False
                     t_ns = round(t_sync * 1e9)
                     if started and paused and t_ns < fmu_t:  # a plant side starting again, sooner than RUN_GAP_S
                         self._end_run(f"the SYNCs stopped, then began again at t={t_sync:.3f} s", say)
-                        started, valid, need, fmu_t = False, set(), self.required, 0
+                        started, valid, need, fmu_t, cycle = False, set(), self.required, 0, None
                         continue  # (its frames again, to the new receivers, and its next SYNC starts the run)
                     self.t_ns = t_ns
                     if not started:
@@ -352,6 +515,9 @@ class ControllerNode:
                                 + (f"; its log {path}" if path else "")
                             )
                         self._event("started", {"t": t_sync, "unfed_inputs": self.unfed, "run": self.result.runs})
+                        cycle = self._make_cycle(port, inbox)
+                        if cycle is not None:
+                            self.result.loop = "a C call a step"
                     if t_ns < fmu_t:
                         continue  # a SYNC from the past (a restarted plant side): ignore
                     if t_ns > fmu_t:  # a gap: catch up with the inputs held
@@ -359,34 +525,9 @@ class ControllerNode:
                     self.fmu.step(t_ns, self.period_ns)
                     fmu_t = t_ns + self.period_ns
                     self.result.steps += 1
-                    vals = self.outputs.tolist()
-                    for sent in self.tx_frames:
-                        codec, encode, counter, fv = sent
-                        try:
-                            data, _ = encode(vals, counter)
-                        except (ValueError, OverflowError):
-                            self._error(codec.name, "nonfinite")
-                            continue
-                        sent[2] = (counter + 1) & (codec.counter.mask if codec.counter else 0)
-                        if codec.secured is not None:
-                            data = codec.secured.protect(data, fv)
-                            sent[3] = fv + 1
-                        out = message(
-                            arbitration_id=codec.frame_id,
-                            data=data,
-                            is_extended_id=codec.is_extended_id,
-                            dlc=codec.wire_dlc,
-                            timestamp=t_ns * 1e-9,
-                            is_fd=codec.is_fd,
-                            bitrate_switch=codec.is_fd,
-                        )
-                        bus.send(out)
-                        self.result.sent += 1
-                        if self.log is not None:
-                            self.log.frame(t_ns, out, "controller")
-                    if self.log is not None:
-                        self.log.io(t_ns, self.inputs, self.outputs)
+                    self._send(port, bus, message, t_ns)
                     continue
+                assert msg is not None  # (not the cycle's SYNC: a frame taken above)
                 entry = self.rx.get(ident)
                 if entry is None:
                     continue
@@ -403,8 +544,6 @@ class ControllerNode:
                     self._error(codec.name, REJECTED[code])
                     continue
                 valid.add(ident)
-        except _Stop:
-            pass
         except _SecuredRunOver as e:
             stop["why"] = str(e)
         except RunFailed as e:

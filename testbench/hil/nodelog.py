@@ -29,7 +29,9 @@ class NodeResult:
     lost: int = 0
     foreign: dict = field(default_factory=dict)  # source -> datagrams the bus dropped (hil/foreign.py)
     runs: int = 0  # the plant sides' runs it served (each started on its SYNC, ended by their silence)
-    loop: str = "a Python loop a frame"  # how it stepped: a system's node, as its master did (loops.py)
+    # how it stepped: the controller node "a C call a step" (NodeCycle) or "a Python loop a frame";
+    # a system's node as its master did (loops.py)
+    loop: str = "a Python loop a frame"
 
 
 class NodeLog:
