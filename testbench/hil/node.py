@@ -15,7 +15,13 @@ run's first SYNC.
 ``--log`` writes the node's own MCAP (hil/nodelog.py), a file a run (LOG, then LOG-2.mcap, ...):
 every frame it received and sent (``/can/frames``), its FMU inputs and outputs each step
 (``/controller/io``) and its events, with the ``testbench`` metadata record and ``complete`` flag written last.
-SIGINT and SIGTERM stop it cleanly: the FMU is terminated, the bus shut down and the log finished.
+SIGINT and SIGTERM stop it cleanly at the loop's next turn: the FMU is terminated, the bus shut
+down and the log finished.
+
+On testbench's udp bus with the C extension and without ``--log``, a started run's loop is C's
+(``_speedups.NodeCycle``, nodecycle.c: the frames from a C port in arrival order, C receivers, the
+FMU stepped through its FmiStepper, the commands sent at once); it hands Python whatever is not
+the steady state, and Python's loop below is its twin (TESTBENCH_PURE_PYTHON=1, another bus, a log).
 """
 
 from __future__ import annotations
