@@ -7,8 +7,9 @@ A copy of the checkout is built with ``-fsanitize=address,undefined -fno-omit-fr
 project builds (fmus/, through ``$TESTBENCH_FMU_CFLAGS``).  Under them it runs:
 
 1. the C-versus-Python equality tests (tests/test_speedups.py, test_rows.py, test_loops.py,
-   test_port.py, test_pacing.py: every C path against its twin, whole runs byte for byte, the
-   shared bus's port on real sockets);
+   test_port.py, test_pacing.py, test_sync.py and test_node.py's: every C path against its twin,
+   whole runs byte for byte, the shared bus's port on real sockets, the plant side's SYNC, the
+   controller node's loop in its own process);
 2. a Table I run (the analytic PD over CAN) and a CAN FD system run (the PUMA drives);
 3. the FMI calling-sequence checker on every FMU (testbench/check/sequences.py), the project's and
    the tests' model folders' (tests/data/fmus);
@@ -169,6 +170,8 @@ def main(argv: list[str] | None = None) -> int:
                     "tests/test_loops.py",
                     "tests/test_port.py",
                     "tests/test_pacing.py",
+                    "tests/test_sync.py",
+                    "tests/test_node.py::test_the_c_cycle_of_the_controller_node_sends_what_its_python_twin_sends",
                 ),
             ),
             step(
