@@ -149,3 +149,50 @@ def test_the_c_cycle_of_the_controller_node_sends_what_its_python_twin_sends(bui
     for key in ("steps", "lost", "errors", "sent"):
         assert c_said[key] == py_said[key], (key, c_said, py_said)
     assert c_said["lost"] >= 1 and any(k.endswith("/checksum") for k in c_said["errors"]), c_said
+
+
+def test_a_controller_node_flooded_with_frames_stops_on_sigterm(built_fmus):
+    """A started controller node (its loop in C) that a peer floods with frames, none of them SYNC,
+    still ends on SIGTERM, cleanly: its loop hands Python a turn when its wait's time is up, even
+    while frames keep coming."""
+    import threading
+
+    from testbench import fmubuild
+    from testbench.can.udp import UdpBus
+    from testbench.hil.node import ControllerNode
+
+    a, b = free_port(2), free_port(2)  # (SOCK_DGRAM)
+    fmu = fmubuild.build("analytic_pd", 1, 2)
+    node_bus = f"udp:127.0.0.1:{a},peers=127.0.0.1:{b}"
+    shape = ControllerNode(fmu, node_bus, BENCH_DBC, 0.002, {})
+    encoders = [(c, c.compile_encoder({s.name: i for i, s in enumerate(c.signals)})) for c, _, _ in shape.rx.values()]
+    node = NodeProcess([sys.executable, "-m", "testbench", "node", str(fmu), "--bus", node_bus], fork=False).start()
+    plant = UdpBus(channel=f"127.0.0.1:{b}", peers=f"127.0.0.1:{a}")
+    flooding = threading.Event()
+    try:
+        for codec, encode in encoders:  # (every input heard, then SYNC(0): the node starts)
+            data, _ = encode([10.0 if s.name == "m_1" else 1.0 for s in codec.signals], 0)
+            plant.send(can.Message(arbitration_id=codec.frame_id, data=data, is_extended_id=codec.is_extended_id))
+        data, _ = shape.sync_codec.compile_encoder({"t_sync": 0})([0.0], 0)
+        plant.send(can.Message(arbitration_id=shape.sync_codec.frame_id, data=data))
+        assert plant.recv(10) is not None  # its first command: started
+
+        def flood() -> None:
+            codec, encode = encoders[0]
+            k = 1
+            while not flooding.is_set():
+                data, _ = encode([10.0 if s.name == "m_1" else 1.0 for s in codec.signals], k & 15)
+                plant.send(can.Message(arbitration_id=codec.frame_id, data=data))
+                k += 1
+
+        sender = threading.Thread(target=flood, daemon=True)
+        sender.start()
+        time.sleep(0.5)
+        node.proc.terminate()
+        node.proc.wait(10)  # (a node that never took a turn would be killed by stop() below: -9)
+    finally:
+        flooding.set()
+        code = node.stop()
+        plant.shutdown()
+    said = json.loads(node.running.stdout.read().strip().splitlines()[-1])
+    assert code == 0 and said["reason"] == "stopped by SIGTERM" and said["loop"] == "a C call a step", said

@@ -19,9 +19,12 @@
         starting again)
      5  the step's outputs are not all finite: the FMU stepped at t_ns, Python sends its frames
      6  the FMU's step returned `status` at t_ns (Python's on_stopped says what it means)
+     7  frames came for timeout_ns but no SYNC to step on (Python's loop turns: a stop, the
+        duration; frames that keep coming never end run otherwise)
    Counts: received (every frame taken), sent (frames sent), steps. */
 #include "speedups.h"
 #include <math.h>
+#include <time.h>
 
 typedef struct {
     PyObject_HEAD
@@ -175,13 +178,20 @@ static PyObject *NodeCycle_run(NodeCycle *self, PyObject *arg) {
     if (!self->port) return PyErr_Format(PyExc_RuntimeError, "NodeCycle: not initialised");
     if (timeout < 0) return PyErr_Format(PyExc_ValueError, "NodeCycle.run: a timeout >= 0 ns");
     int r = 0, stepped = 0;
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    long long until = (long long)ts.tv_sec * 1000000000LL + ts.tv_nsec + timeout;
     for (;;) {
+        if (PyErr_CheckSignals() < 0) return NULL;
         r = take_inbox(self, &stepped);
         if (r < 0) return NULL;
         Py_ssize_t kept = PyList_GET_SIZE(self->records);
         if (kept && PyList_SetSlice(self->records, 0, kept, NULL) < 0) return NULL;
         if (r || stepped) break;
-        long got = udpport_pump_wait(self->port, 0.0, timeout);
+        clock_gettime(CLOCK_MONOTONIC, &ts);
+        long long now = (long long)ts.tv_sec * 1000000000LL + ts.tv_nsec;
+        if (now >= until) { r = 7; break; }
+        long got = udpport_pump_wait(self->port, 0.0, until - now);
         if (got < 0) return NULL;
         if (!got && PyList_GET_SIZE(self->inbox) == 0) { r = 1; break; }
     }

@@ -285,6 +285,9 @@ int syncwait_step(PyObject *obj, long long k, long long t) {
     SyncWait *self = (SyncWait *)obj;
     (void)k; /* (the step is t's) */
     for (;;) {
+        /* (a signal's Python handler runs here, as between two bytecodes: frames that keep
+           coming, none of them SYNC, never end this loop otherwise) */
+        if (PyErr_CheckSignals() < 0) return -1;
         int r = take_syncs(self);
         if (r < 0) return -1;
         if (r) { self->reason = 1; return 1; }

@@ -439,8 +439,10 @@ class ControllerNode:
                 if cycle is not None and not pending:
                     code = self._cycle(cycle, fmu_t, round(wait * 1e9))
                     fmu_t = cycle.fmu_t
-                    if code in (0, 3, 4, 5, 6):  # (a SYNC taken, or a frame: the bus is alive)
+                    if code in (0, 3, 4, 5, 6, 7):  # (a SYNC taken, or a frame: the bus is alive)
                         last_frame_wall = time.monotonic()
+                    if code == 7:  # frames, no SYNC, for the whole wait: the loop's turn (a stop, the duration)
+                        continue
                     if code == 0:  # a step done: the FMU stepped on its SYNC, the commands sent
                         last_sync_wall, timeout_logged = last_frame_wall, False
                         continue
