@@ -6,6 +6,7 @@ udp bus on 127.0.0.1, keyed on what the processes say, never on how fast the mac
 from __future__ import annotations
 
 import json
+import struct
 import sys
 import time
 
@@ -15,6 +16,14 @@ from test_log import read_log
 
 from testbench.can.dbcgen import BENCH_DBC
 from testbench.hil.rehearse import NodeProcess, free_port
+
+
+def _said(node: NodeProcess, text: str, within_s: float = 30) -> None:
+    """Until a line of the node's stderr says text (the node says what it does; no timing assumed)."""
+    deadline = time.monotonic() + within_s
+    while not any(text in line for line in node.last_lines):
+        assert time.monotonic() < deadline, list(node.last_lines)
+        time.sleep(0.05)
 
 
 def test_a_node_left_running_serves_a_second_hil_run(built_fmus, tmp_path):
@@ -43,10 +52,7 @@ def test_a_node_left_running_serves_a_second_hil_run(built_fmus, tmp_path):
             assert r.returncode in (0, 1) and "controller ready" in r.stderr, r.stderr  # (1: a stall's watchdog)
             reports.append(json.loads(r.stdout))
             if k == 1:  # the node says the run ended once the bus is silent
-                deadline = time.monotonic() + 30
-                while not any("run 1 ended" in line for line in node.last_lines):
-                    assert time.monotonic() < deadline, list(node.last_lines)
-                    time.sleep(0.05)
+                _said(node, "run 1 ended")
     finally:
         code = node.stop()
     assert all(d["status"] == "ok" and d["steps"] == 500 for d in reports), reports
@@ -68,9 +74,11 @@ def _scripted_plant_side(node_bus: str, plant_bus: str, env: dict[str, str], ste
     """A controller node driven by a plant side of the test's own, step by step: each step the
     frames it reads (every signal a value of the step) and SYNC, then its commands awaited before
     the next step, so that the run is the same whatever the machine's speed.  Step 40's first frame
-    has a bad CRC, step 70's counters skip one, and step 100's SYNC skips a period (the node
-    catches up).  Returns the node's commands (ID, data) in order, and its last line (once the
-    run ended, the bus silent for ControllerNode.RUN_GAP_S)."""
+    has a bad CRC, step 55 brings a remote frame with data in its record (a request: no data, so the
+    wrong length), step 60 a SYNC with a bad CRC before its good one, step 70's counters skip one,
+    and step 100's SYNC skips a period (the node catches up).  Returns the node's commands (ID,
+    data) in order, and its last line (once the run ended, the bus silent for
+    ControllerNode.RUN_GAP_S)."""
     import os
 
     from testbench import fmubuild
@@ -106,7 +114,14 @@ def _scripted_plant_side(node_bus: str, plant_bus: str, env: dict[str, str], ste
                 if k == 40 and j == 0:
                     data[-1] ^= 0xFF  # (a bad CRC: rejected, said)
                 plant.send(can.Message(arbitration_id=codec.frame_id, data=data, is_extended_id=codec.is_extended_id))
+                if k == 55 and j == 0:  # (the record's RTR flag, 2, with eight bytes after it)
+                    raw = struct.pack("<dIBB", 0.0, codec.frame_id, 2, len(data)) + bytes(data)
+                    plant._sock.sendto(raw, ("127.0.0.1", int(node_bus.split(",")[0].rsplit(":", 1)[1])))
             data, _ = encode_sync([t * 1e-9], counter)
+            if k == 60:
+                bad = bytearray(data)
+                bad[-1] ^= 0xFF
+                plant.send(can.Message(arbitration_id=sync.frame_id, data=bad))
             plant.send(can.Message(arbitration_id=sync.frame_id, data=data))
             counter = (counter + 1) & 15
             want = len(commands)
@@ -120,10 +135,7 @@ def _scripted_plant_side(node_bus: str, plant_bus: str, env: dict[str, str], ste
             t += 2_000_000 * (2 if k == 100 else 1)
         # the run over once the bus is silent (said): its counts are final then, whatever a stop
         # would have cut short
-        deadline = time.monotonic() + 30
-        while not any("run 1 ended" in line for line in node.last_lines):
-            assert time.monotonic() < deadline, list(node.last_lines)
-            time.sleep(0.05)
+        _said(node, "run 1 ended")
     finally:
         code = node.stop()
         plant.shutdown()
@@ -148,7 +160,9 @@ def test_the_c_cycle_of_the_controller_node_sends_what_its_python_twin_sends(bui
     assert c_said["loop"] == "a C call a step" and py_said["loop"] == "a Python loop a frame"
     for key in ("steps", "lost", "errors", "sent"):
         assert c_said[key] == py_said[key], (key, c_said, py_said)
-    assert c_said["lost"] >= 1 and any(k.endswith("/checksum") for k in c_said["errors"]), c_said
+    assert c_said["lost"] >= 1 and {"SENSOR_1/checksum", "SENSOR_1/dlc", "SYNC/checksum"} <= set(c_said["errors"]), (
+        c_said
+    )
 
 
 def test_a_controller_node_flooded_with_frames_stops_on_sigterm(built_fmus):

@@ -105,7 +105,9 @@ def _view(side: Side):
     """What a pump made, as plain values: the queues, records, bits, heard, unknown."""
 
     def m(x):
-        return (x.arbitration_id, bytes(x.data), x.timestamp, x.is_extended_id, x.is_fd, x.is_rx, x.channel == here)
+        # (its ID, data, stamp, flags, whether received, on this channel; then its DLC and RTR flag)
+        head = (x.arbitration_id, bytes(x.data), x.timestamp, x.is_extended_id, x.is_fd, x.is_rx, x.channel == here)
+        return (*head, x.dlc, x.is_remote_frame)
 
     here = side.bus.channel
 
@@ -231,10 +233,12 @@ def test_the_c_port_and_its_python_twin_make_the_same_of_the_same_datagrams():
                 s.sendto(record(_msg(0x1E000000, bytes(64), 1.0, is_fd=True, bitrate_switch=True)), b_addr)
                 s.sendto(record(_msg(0x55, b"x")) + b"\x01\x02\x03", b_addr)
                 s.sendto(record(_msg(0x30, b"\x05", 2.0)), b_addr)
+                # (a remote frame whose record carries data: a request has none, in either twin)
+                s.sendto(struct.pack("<dIBB", 3.0, 0x10, 2, 2) + b"\x07\x08", b_addr)
             with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as stranger:
                 stranger.sendto(record(_msg(0x10, b"\x66")), b_addr)
             got, deadline = 0, time.monotonic() + 5
-            while (got < 5 or b.port.malformed < 1) and time.monotonic() < deadline:
+            while (got < 6 or b.port.malformed < 1) and time.monotonic() < deadline:
                 got += b.port.pump(3.5, 0.2)
             views.append((_view(b), b.bus.foreign_total))
         finally:

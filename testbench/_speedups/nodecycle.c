@@ -12,8 +12,8 @@
    inbox, then pumps the port (a ppoll with the GIL released), until a step is done (0) or
    Python must take over (`reason`):
      1  nothing came for timeout_ns
-     2  a frame C did not take (a receiver's code, a SYNC C does not accept): it and those after
-        it stay in the inbox
+     2  a frame C did not look at (not a python-can Message, another length than its frame's):
+        it and those after it stay in the inbox
      3  a counter gap: the frame of ID gap_id was taken, gap_lost frames were lost before it
      4  a SYNC at another time than fmu_t (t_ns): taken, Python decides (a gap, the past, a run
         starting again)
@@ -21,6 +21,9 @@
      6  the FMU's step returned `status` at t_ns (Python's on_stopped says what it means)
      7  frames came for timeout_ns but no SYNC to step on (Python's loop turns: a stop, the
         duration; frames that keep coming never end run otherwise)
+     8  a frame its receiver rejected (rejected_id, rejected_code: the receiver's code, 1-5),
+        taken (its receiver's counters and freshness moved, as Python's accept moves them), and
+        gap_lost frames lost before it (0: none)
    Counts: received (every frame taken), sent (frames sent), steps. */
 #include "speedups.h"
 #include <math.h>
@@ -31,7 +34,8 @@ typedef struct {
     PyObject *port, *inbox, *records, *sync_rx, *rx, *stepper, *tx;
     Py_buffer value, outputs;
     int have_value, have_outputs, reason, status;
-    long long sync_id, period, fmu_t, t_ns, steps, received, sent, gap_id, gap_lost;
+    long long sync_id, period, fmu_t, t_ns, steps, received, sent, gap_id, gap_lost, rejected_id;
+    int rejected_code;
 } NodeCycle;
 
 static int NodeCycle_traverse(NodeCycle *self, visitproc visit, void *arg) {
@@ -49,16 +53,6 @@ static int NodeCycle_clear(NodeCycle *self) {
 }
 
 TB_GC_DEALLOC(NodeCycle)
-
-static int f64_of(PyObject *o, Py_buffer *b, int *have, const char *what) {
-    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
-    *have = 1;
-    if (b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0 || b->len < 8) {
-        PyErr_Format(PyExc_TypeError, "NodeCycle: %s must be a float64 array of one element or more", what);
-        return -1;
-    }
-    return 0;
-}
 
 static int NodeCycle_init(NodeCycle *self, PyObject *args, PyObject *kw) {
     (void)kw; /* (the C-API signature's) */
@@ -85,8 +79,8 @@ static int NodeCycle_init(NodeCycle *self, PyObject *args, PyObject *kw) {
             PyErr_SetString(PyExc_TypeError, "NodeCycle: tx must be TxFrames");
             return -1;
         }
-    if (f64_of(value, &self->value, &self->have_value, "value") < 0 ||
-        f64_of(outputs, &self->outputs, &self->have_outputs, "outputs") < 0)
+    if (tb_view8(value, &self->value, &self->have_value, "d", 1, "NodeCycle", "value") < 0 ||
+        tb_view8(outputs, &self->outputs, &self->have_outputs, "d", 1, "NodeCycle", "outputs") < 0)
         return -1;
     self->port = Py_NewRef(port), self->inbox = Py_NewRef(inbox), self->records = Py_NewRef(records);
     self->sync_rx = Py_NewRef(sync_rx), self->rx = Py_NewRef(rx), self->stepper = Py_NewRef(stepper);
@@ -135,8 +129,13 @@ static int take_inbox(NodeCycle *self, int *stepped) {
         if (id == self->sync_id) {
             int code = rxframe_accept_wire(self->sync_rx, SLOT(msg, M_DATA));
             if (code == -1) return -1;
-            if (code) { r = 2; break; }
+            if (code == -2) { r = 2; break; } /* (another length: nothing looked at, Python's) */
             self->received += 1;
+            if (code) {
+                self->rejected_id = id, self->rejected_code = code, self->gap_lost = 0;
+                r = 8;
+                continue; /* (taken: i moves past it) */
+            }
             long long t = llround(((const double *)self->value.buf)[0] * 1e9);
             self->t_ns = t;
             if (t != self->fmu_t) { r = 4; continue; } /* (taken: i moves past it) */
@@ -160,11 +159,14 @@ static int take_inbox(NodeCycle *self, int *stepped) {
         long long lost = ((RxFrame *)receiver)->lost;
         int code = rxframe_accept_wire(receiver, SLOT(msg, M_DATA));
         if (code == -1) return -1;
-        if (code) { r = 2; break; }
+        if (code == -2) { r = 2; break; } /* (another length: nothing looked at, Python's) */
         self->received += 1;
-        if (((RxFrame *)receiver)->lost != lost) {
-            self->gap_id = id;
-            self->gap_lost = ((RxFrame *)receiver)->lost - lost;
+        self->gap_id = id;
+        self->gap_lost = ((RxFrame *)receiver)->lost - lost;
+        if (code) {
+            self->rejected_id = id, self->rejected_code = code;
+            r = 8;
+        } else if (self->gap_lost) {
             r = 3;
         }
     }
@@ -213,7 +215,9 @@ static PyMemberDef NodeCycle_members[] = {
     {"reason", T_INT, offsetof(NodeCycle, reason), READONLY, "the last run's return"},
     {"status", T_INT, offsetof(NodeCycle, status), READONLY, "the FMU step's status (reason 6)"},
     {"gap_id", T_LONGLONG, offsetof(NodeCycle, gap_id), READONLY, "the frame whose counter gapped (reason 3)"},
-    {"gap_lost", T_LONGLONG, offsetof(NodeCycle, gap_lost), READONLY, "the frames lost before it (reason 3)"},
+    {"gap_lost", T_LONGLONG, offsetof(NodeCycle, gap_lost), READONLY, "the frames lost before it (reasons 3, 8)"},
+    {"rejected_id", T_LONGLONG, offsetof(NodeCycle, rejected_id), READONLY, "the frame its receiver rejected (reason 8)"},
+    {"rejected_code", T_INT, offsetof(NodeCycle, rejected_code), READONLY, "the receiver's code (reason 8)"},
     {NULL, 0, 0, 0, NULL},
 };
 

@@ -171,17 +171,6 @@ static int PaceClock_clear(PaceClock *self) {
 
 TB_GC_DEALLOC(PaceClock)
 
-static int int64_buffer(PyObject *o, Py_buffer *b, int *have, Py_ssize_t min_len, const char *what) {
-    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
-    *have = 1;
-    if (b->itemsize != 8 || !b->format || (strcmp(b->format, "l") != 0 && strcmp(b->format, "q") != 0) ||
-        b->len / 8 < min_len) {
-        PyErr_Format(PyExc_TypeError, "PaceClock: %s must be an int64 array of %zd or more", what, min_len);
-        return -1;
-    }
-    return 0;
-}
-
 static PyObject *PaceClock_new(PyTypeObject *type, PyObject *args, PyObject *kw) {
     (void)args, (void)kw; /* (init parses them) */
     PaceClock *self = (PaceClock *)type->tp_alloc(type, 0);
@@ -200,9 +189,9 @@ static int PaceClock_init(PaceClock *self, PyObject *args, PyObject *kw) {
         return -1;
     }
     self->period = period, self->spin = spin, self->miss = miss;
-    if (int64_buffer(jitter, &self->jitter, &self->have_jitter, 1, "jitter_bins") < 0 ||
-        int64_buffer(late, &self->late_bins, &self->have_late, 1, "late_bins") < 0 ||
-        int64_buffer(starts, &self->starts, &self->have_starts, 0, "starts") < 0)
+    if (tb_view8(jitter, &self->jitter, &self->have_jitter, "q", 1, "PaceClock", "jitter_bins") < 0 ||
+        tb_view8(late, &self->late_bins, &self->have_late, "q", 1, "PaceClock", "late_bins") < 0 ||
+        tb_view8(starts, &self->starts, &self->have_starts, "q", 0, "PaceClock", "starts") < 0)
         return -1;
     self->schedstat = open("/proc/thread-self/schedstat", O_RDONLY | O_CLOEXEC);
     self->stat = open("/proc/stat", O_RDONLY | O_CLOEXEC);

@@ -28,6 +28,7 @@ static inline functions: the compiler sees what was written out before. */
 #define TESTBENCH_PYTYPE_H
 
 #include <Python.h>
+#include <string.h>
 
 /* M(x) for each of up to 10 arguments */
 #define TB_EACH(M, ...)                                                                                         \
@@ -58,6 +59,20 @@ static inline functions: the compiler sees what was written out before. */
 static inline void tb_release_buffer(Py_buffer *b, int *have) {
     if (*have) PyBuffer_Release(b);
     *have = 0;
+}
+
+/* A writable contiguous buffer of 8-byte items of struct format `format` ("d": float64) and at
+   least min_len of them, held (*have set) until tb_release_buffer; -1 with a TypeError naming
+   `who` and `what` (the buffer is held then too: the type's clear releases it). */
+static inline int tb_view8(PyObject *o, Py_buffer *b, int *have, const char *format, Py_ssize_t min_len,
+                           const char *who, const char *what) {
+    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
+    *have = 1;
+    int ok = b->itemsize == 8 && b->format && b->len / 8 >= min_len &&
+             (strcmp(b->format, format) == 0 || (format[0] == 'q' && strcmp(b->format, "l") == 0));
+    if (!ok) PyErr_Format(PyExc_TypeError, "%s: %s must be a %s array of %zd or more", who, what,
+                          format[0] == 'd' ? "float64" : "int64", min_len);
+    return ok ? 0 : -1;
 }
 
 #define TB_VISIT_FIELD_(f) Py_VISIT(self->f);

@@ -45,16 +45,6 @@ static int SyncFrame_clear(SyncFrame *self) {
 
 TB_GC_DEALLOC(SyncFrame)
 
-static int f64(PyObject *o, Py_buffer *b, int *have, const char *what) {
-    if (PyObject_GetBuffer(o, b, PyBUF_C_CONTIGUOUS | PyBUF_FORMAT | PyBUF_WRITABLE) < 0) return -1;
-    *have = 1;
-    if (b->itemsize != 8 || !b->format || strcmp(b->format, "d") != 0) {
-        PyErr_Format(PyExc_TypeError, "SyncFrame: %s must be a float64 array", what);
-        return -1;
-    }
-    return 0;
-}
-
 static int SyncFrame_init(SyncFrame *self, PyObject *args, PyObject *kw) {
     (void)kw; /* (the C-API signature's) */
     PyObject *port, *frame, *frames, *sender, *bits, *receivers, *loads;
@@ -73,7 +63,8 @@ static int SyncFrame_init(SyncFrame *self, PyObject *args, PyObject *kw) {
         PyErr_SetString(PyExc_ValueError, "SyncFrame: h > 0 and a bit rate > 0");
         return -1;
     }
-    if (f64(bits, &self->bits, &self->have_bits, "bits") < 0 || f64(loads, &self->loads, &self->have_loads, "loads") < 0)
+    if (tb_view8(bits, &self->bits, &self->have_bits, "d", 0, "SyncFrame", "bits") < 0 ||
+        tb_view8(loads, &self->loads, &self->have_loads, "d", 0, "SyncFrame", "loads") < 0)
         return -1;
     self->nbus = (int)(self->bits.len / 8);
     if (self->nbus > SYNC_BUSES || self->loads.len != self->bits.len) {
@@ -215,14 +206,15 @@ PyTypeObject SyncFrameType = {
    time kept (the SYNC carries microseconds); until it says t, the port is pumped (what this
    node sent leaves first; the wait a ppoll with the GIL released) for up to timeout_ns.  It
    returns 0 once SYNC has said t, and 1 to hand the step to Python (`reason`): 1 a SYNC C did not
-   take (it stays in the queue, the ones before it taken), 2 nothing came for timeout_ns (the
-   sync_timeout event is Python's), 3 the wall clock (CLOCK_MONOTONIC) reached end_ns (-1:
-   none). */
+   look at (not a python-can Message, another length: it stays in the queue, the ones before it
+   taken), 2 nothing came for timeout_ns (the sync_timeout event is Python's), 3 the wall clock
+   (CLOCK_MONOTONIC) reached end_ns (-1: none), 4 a SYNC its receiver rejected, taken
+   (`rejected`: the receiver's code; its freshness moved, as Python's reader moves it). */
 typedef struct {
     PyObject_HEAD
     PyObject *port, *queue, *rx;
     Py_buffer value;
-    int have_value, reason;
+    int have_value, reason, rejected;
     long long latest, timeout, end;
 } SyncWait;
 
@@ -252,17 +244,14 @@ static int SyncWait_init(SyncWait *self, PyObject *args, PyObject *kw) {
         PyErr_SetString(PyExc_ValueError, "SyncWait: a timeout > 0 ns");
         return -1;
     }
-    if (f64(value, &self->value, &self->have_value, "value") < 0) return -1;
-    if (self->value.len < 8) {
-        PyErr_SetString(PyExc_ValueError, "SyncWait: value has no element");
-        return -1;
-    }
+    if (tb_view8(value, &self->value, &self->have_value, "d", 1, "SyncWait", "value") < 0) return -1;
     self->port = Py_NewRef(port), self->queue = Py_NewRef(queue), self->rx = Py_NewRef(rx);
     self->timeout = timeout, self->end = end, self->latest = -1, self->reason = 0;
     return 0;
 }
 
-/* the queued SYNCs taken; 1 where one is not C's to take (it and those after it stay queued) */
+/* the queued SYNCs taken; 1 where one is not C's to look at (it and those after it stay queued),
+   4 where its receiver rejected one (taken, `rejected` its code) */
 static int take_syncs(SyncWait *self) {
     PyObject *q = self->queue;
     Py_ssize_t n = PyList_GET_SIZE(q), i = 0;
@@ -271,8 +260,9 @@ static int take_syncs(SyncWait *self) {
         PyObject *msg = PyList_GET_ITEM(q, i);
         if (!message_type || !PyObject_TypeCheck(msg, message_type) || !SLOT(msg, M_DATA)) { stop = 1; break; }
         int code = rxframe_accept_wire(self->rx, SLOT(msg, M_DATA));
-        if (code < -1 || code > 0) { stop = 1; break; }
+        if (code == -2) { stop = 1; break; }
         if (code < 0) return -1;
+        if (code > 0) { self->rejected = code, stop = 4, i++; break; }
         double t = ((const double *)self->value.buf)[0];
         long long ns = llround(t * 1e6) * 1000;
         if (ns > self->latest) self->latest = ns;
@@ -290,7 +280,7 @@ int syncwait_step(PyObject *obj, long long k, long long t) {
         if (PyErr_CheckSignals() < 0) return -1;
         int r = take_syncs(self);
         if (r < 0) return -1;
-        if (r) { self->reason = 1; return 1; }
+        if (r) { self->reason = r; return 1; }
         if (self->latest >= t) return 0;
         if (self->end >= 0) {
             struct timespec ts;
@@ -319,6 +309,7 @@ static PyMethodDef SyncWait_methods[] = {
 static PyMemberDef SyncWait_members[] = {
     {"latest", T_LONGLONG, offsetof(SyncWait, latest), 0, "the latest SYNC's time, ns (-1: none yet)"},
     {"reason", T_INT, offsetof(SyncWait, reason), READONLY, "why step last handed the step to Python (see the source)"},
+    {"rejected", T_INT, offsetof(SyncWait, rejected), 0, "the last SYNC its receiver rejected: the code (reason 4; Python sets 0 once said)"},
     {NULL, 0, 0, 0, NULL},
 };
 

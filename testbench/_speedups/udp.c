@@ -235,7 +235,9 @@ static int port_send(UdpPort *self, PyObject *msg, PyObject *own, int account) {
    the flags), stamped with the simulated time of the step it arrived before */
 static PyObject *received_message(UdpPort *self, PyObject *stamp, uint32_t id, int flags, const uint8_t *d, int n) {
     PyObject *ident = PyLong_FromUnsignedLong(id), *dlc = PyLong_FromLong(n);
-    PyObject *data = PyByteArray_FromStringAndSize((const char *)d, n);
+    /* (a remote frame carries no data, whatever its record holds: python-can's Message empties
+       it, and a receiver must not read a request as the frame it asks for) */
+    PyObject *data = PyByteArray_FromStringAndSize((const char *)d, (flags & F_RTR) ? 0 : n);
     if (!ident || !dlc || !data) { Py_XDECREF(ident); Py_XDECREF(dlc); Py_XDECREF(data); return NULL; }
     PyObject *m = new_message(stamp, ident, flags & F_EXT, data, dlc, self->channel, flags & F_FD); /* (steals data) */
     Py_DECREF(ident);

@@ -161,7 +161,7 @@ class UdpBus(BusABC):
             return self._pending.pop(0), False
         while True:
             try:
-                packet, source = self._sock.recvfrom(DATAGRAM)
+                packet, source = self._sock.recvfrom(DATAGRAM + 1)
             except BlockingIOError:
                 if timeout == 0:
                     return None, False
@@ -174,6 +174,9 @@ class UdpBus(BusABC):
                 continue
             if source not in self._peers:
                 self._drop_foreign(source)
+                continue
+            if len(packet) > DATAGRAM:  # (longer than any sender makes: cut off, dropped, as the C port does)
+                self.malformed += 1
                 continue
             msgs = self._decode(packet)
             if msgs:
@@ -194,7 +197,7 @@ class UdpBus(BusABC):
             out, self._pending = self._pending, []
         while True:
             try:
-                packet, source = sock.recvfrom(DATAGRAM)
+                packet, source = sock.recvfrom(DATAGRAM + 1)
             except BlockingIOError:
                 if out or not timeout:
                     return out
@@ -206,6 +209,9 @@ class UdpBus(BusABC):
                 continue
             if source not in peers:
                 self._drop_foreign(source)
+                continue
+            if len(packet) > DATAGRAM:
+                self.malformed += 1
                 continue
             out += self._decode(packet, accept)
 

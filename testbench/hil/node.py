@@ -79,6 +79,23 @@ class SyncReader:
         return ("", t_sync) if ok else ("checksum", 0.0)
 
 
+SYNC_REJECTED = {1: "checksum", 4: "mac", 5: "freshness"}  # a SYNC receiver's codes, as SyncReader says them
+
+
+def sync_receiver(codec: FrameCodec, into: np.ndarray):
+    """SyncReader's C twin: an RxFrame of SYNC writing its time into into[0] that checks what
+    SyncReader checks (the length, SecOC's MAC and freshness, the CRC), not the counter nor the
+    range; None with the Python twins or a SYNC the C receiver does not take."""
+    if speedups is None:
+        return None
+    dlc, _counter, checksum, seed = codec.c_layout()
+    signals = [s._replace(ranged=False) for s in codec.c_rx_signals(["t_sync"], [0])]
+    try:
+        return speedups.RxFrame(dlc, signals, None, checksum, seed, into, codec.c_secoc())
+    except (ValueError, TypeError, BufferError, IndexError):
+        return None
+
+
 class _SecuredRunOver(Exception):
     """A node of secured frames served its run: its trip was that run's (trip.py), and the next
     run's receivers, their message counters new, would take that run's frames again."""
@@ -216,7 +233,7 @@ class ControllerNode:
         self.sync_codec = self._codec(sync.name)
         self.sync = SyncReader(self.sync_codec)
         self.sync_value = np.zeros(1)
-        self.sync_rx, _ = self._c_receiver(self.sync_codec, ["t_sync"], [0], self.sync_value)
+        self.sync_rx = sync_receiver(self.sync_codec, self.sync_value)
 
     @staticmethod
     def _c_receiver(codec: FrameCodec, names: list[str], dst: list[int], into: np.ndarray):
@@ -339,7 +356,7 @@ class ControllerNode:
         self.result.steps += cycle.steps - steps
         self.result.received += cycle.received - received
         self.result.sent += cycle.sent - sent_before
-        if cycle.steps != steps or code == 4:
+        if cycle.steps != steps:  # (a SYNC of another time, reason 4, is the Python loop's to believe)
             self.t_ns = cycle.t_ns
         for sent, frame in zip(self.tx_frames, self.c_tx or (), strict=False):
             sent[2], sent[3] = frame.counter, frame.fv
@@ -446,10 +463,16 @@ class ControllerNode:
                     if code == 0:  # a step done: the FMU stepped on its SYNC, the commands sent
                         last_sync_wall, timeout_logged = last_frame_wall, False
                         continue
-                    if code == 3:  # a counter gap, the frame taken
-                        codec = self.rx[cycle.gap_id][0]
-                        self.result.lost += cycle.gap_lost
-                        self._error(codec.name, "counter", lost=cycle.gap_lost)
+                    if code in (3, 8):  # a counter gap, a frame its receiver rejected: taken, said here
+                        if code == 8 and cycle.rejected_id == self.sync_codec.frame_id:
+                            self._error(SYNC, SYNC_REJECTED.get(cycle.rejected_code, "checksum"))
+                            continue
+                        name = self.rx[cycle.gap_id][0].name
+                        if cycle.gap_lost:
+                            self.result.lost += cycle.gap_lost
+                            self._error(name, "counter", lost=cycle.gap_lost)
+                        if code == 8:
+                            self._error(self.rx[cycle.rejected_id][0].name, REJECTED[cycle.rejected_code])
                         continue
                     if code == 5:  # the FMU stepped, its outputs not all finite: sent as Python sends
                         last_sync_wall, timeout_logged = last_frame_wall, False

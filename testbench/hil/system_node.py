@@ -24,7 +24,7 @@ from ..log.target import check_output
 from ..resolve import can_config
 from .busspec import open_bus
 from .foreign import ForeignDatagrams
-from .node import SYNC, SyncReader, node_secoc
+from .node import SYNC, SYNC_REJECTED, SyncReader, node_secoc, sync_receiver
 from .nodelog import NodeResult
 
 
@@ -70,12 +70,8 @@ class StepOnSync:
         if speedups is None or not isinstance(port, speedups.UdpPort):
             return None
         self._value = np.zeros(1)
-        c = self.codec
-        dlc, counter, checksum, seed = c.c_layout()
-        try:
-            signals = c.c_rx_signals(["t_sync"], [0])
-            rx = speedups.RxFrame(dlc, signals, counter, checksum, seed, self._value, c.c_secoc())
-        except (ValueError, TypeError, BufferError, IndexError):
+        rx = sync_receiver(self.codec, self._value)
+        if rx is None:
             return None
         self._rx = rx
         end = -1 if self.end is None else round(self.end * 1e9)  # (time.monotonic's clock: CLOCK_MONOTONIC)
@@ -138,6 +134,11 @@ class StepOnSync:
     def before_step(self, t_ns: int, h_ns: int) -> None:
         if t_ns == self.master.t0_ns:
             self._join(t_ns)
+        if self._wait is not None and self._wait.rejected:  # (a SYNC the C wait's receiver rejected, taken)
+            error = SYNC_REJECTED.get(self._wait.rejected, "checksum")
+            self._wait.rejected = 0
+            self.bad += 1
+            self.network.error_key(("node", SYNC, error), "can_error", {"error": error, "frame": SYNC})
         self._read()
         timed_out = False
         while self.latest < t_ns:
