@@ -183,6 +183,7 @@ def test_a_controller_node_flooded_with_frames_stops_on_sigterm(built_fmus):
     node = NodeProcess([sys.executable, "-m", "testbench", "node", str(fmu), "--bus", node_bus], fork=False).start()
     plant = UdpBus(channel=f"127.0.0.1:{b}", peers=f"127.0.0.1:{a}")
     flooding = threading.Event()
+    sender = None
     try:
         for codec, encode in encoders:  # (every input heard, then SYNC(0): the node starts)
             data, _ = encode([10.0 if s.name == "m_1" else 1.0 for s in codec.signals], 0)
@@ -206,6 +207,8 @@ def test_a_controller_node_flooded_with_frames_stops_on_sigterm(built_fmus):
         node.proc.wait(10)  # (a node that never took a turn would be killed by stop() below: -9)
     finally:
         flooding.set()
+        if sender is not None:  # (done sending before its socket closes)
+            sender.join(10)
         code = node.stop()
         plant.shutdown()
     said = json.loads(node.running.stdout.read().strip().splitlines()[-1])
