@@ -157,16 +157,24 @@ def _run(argv: list[str], cwd: Path) -> subprocess.CompletedProcess:
     return subprocess.run(tool[argv[0]] + argv[1:], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
+ACCURACY = ("mean_q_error", "mean_v_error", "max_tracking_error", "target_q_error", "target_v_error")
+
+
 def failed_on_the_machines_load(argv: list[str], r: subprocess.CompletedProcess) -> bool:
     """A real-time command (rehearse, hil) whose verdict failed only on what a loaded machine makes
     it count: deadline misses over their budget, and as unplanned safety reactions only deadline
     misses, watchdog trips (a stall past the watchdog's periods) and bus overloads (frames a stall
-    piled up).  Any other failed check, or a run that did not end ok, is not the load's."""
+    piled up), and the scenario's accuracy bounds where deadlines were missed (a stall of tens of ms,
+    the host's steal, perturbs the loop: tests/test_hil.py judges accuracy only where none was
+    missed).  Any other failed check, or a run that did not end ok, is not the load's."""
     if argv[1] not in ("rehearse", "hil") or r.returncode != 1 or "\nstatus ok;" not in "\n" + r.stdout:
         return False
     failed = [line[len("FAIL  ") :] for line in r.stdout.splitlines() if line.startswith("FAIL  ")]
+    missed = any("deadline_miss" in check for check in failed)
     for check in failed:
         if check.startswith("events: deadline_miss"):
+            continue
+        if missed and check.split(" ", 1)[0] in ACCURACY:
             continue
         unplanned = "no unplanned safety reaction"
         if not check.startswith(unplanned):
