@@ -19,7 +19,7 @@
 
 typedef struct {
     PyObject_HEAD
-    PyObject *port, *frame, *frames, *sender, *receivers, *channel;
+    PyObject *port, *frame, *frames, *sender, *receivers, *channel, *bus;
     Py_buffer bits, loads;
     int have_bits, have_loads, nbus;
     double bitrate;
@@ -30,14 +30,14 @@ typedef struct {
 } SyncFrame;
 
 static int SyncFrame_traverse(SyncFrame *self, visitproc visit, void *arg) {
-    TB_VISIT(self->port, self->frame, self->frames, self->sender, self->receivers, self->channel);
+    TB_VISIT(self->port, self->frame, self->frames, self->sender, self->receivers, self->channel, self->bus);
     TB_VISIT_BUFFER(self->bits, self->have_bits);
     TB_VISIT_BUFFER(self->loads, self->have_loads);
     return 0;
 }
 
 static int SyncFrame_clear(SyncFrame *self) {
-    TB_CLEAR(self->port, self->frame, self->frames, self->sender, self->receivers, self->channel);
+    TB_CLEAR(self->port, self->frame, self->frames, self->sender, self->receivers, self->channel, self->bus);
     tb_release_buffer(&self->bits, &self->have_bits);
     tb_release_buffer(&self->loads, &self->have_loads);
     return 0;
@@ -73,6 +73,7 @@ static int SyncFrame_init(SyncFrame *self, PyObject *args, PyObject *kw) {
     }
     self->port = Py_NewRef(port), self->frame = Py_NewRef(frame), self->frames = Py_NewRef(frames);
     self->sender = Py_NewRef(sender), self->receivers = Py_NewRef(receivers), self->channel = Py_NewRef(Py_None);
+    if (!(self->bus = PyUnicode_InternFromString("can0"))) return -1;
     self->bitrate = bitrate, self->t0 = t0, self->h = h;
     self->late = self->overloads = self->last_received = 0;
     self->commanded = 0;
@@ -95,9 +96,7 @@ static int sync_send(SyncFrame *self, long long t, long long step) {
         Py_DECREF(msg);
         return -1;
     }
-    PyObject *bus = PyUnicode_FromString("can0");
-    PyObject *entry = bus ? PyTuple_Pack(3, msg, bus, self->sender) : NULL;
-    Py_XDECREF(bus);
+    PyObject *entry = PyTuple_Pack(3, msg, self->bus, self->sender);
     Py_DECREF(msg);
     if (!entry) return -1;
     int rc = PyList_Append(self->frames, entry);

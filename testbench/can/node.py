@@ -147,6 +147,32 @@ def c_tx_frame(
     )
 
 
+def c_rx_frame(
+    codec: FrameCodec,
+    names: list[str],
+    dst: list[int],
+    into: Any,
+    checks_counter: bool = True,
+    checks_range: bool = True,
+) -> Any:
+    """The C RxFrame of a codec's frame writing the named signals into ``into`` at ``dst``, or
+    None where C cannot take it (the Python receiver then): without the extension, or a layout or
+    buffer it refuses.  checks_counter, checks_range: whether its accept checks them (SYNC's
+    reader checks neither: node.sync_receiver)."""
+    if speedups is None:
+        return None
+    dlc, counter, checksum, seed = codec.c_layout()
+    signals = codec.c_rx_signals(names, dst)
+    if not checks_range:
+        signals = [s._replace(ranged=False) for s in signals]
+    try:
+        return speedups.RxFrame(
+            dlc, signals, counter if checks_counter else None, checksum, seed, into, codec.c_secoc()
+        )
+    except (ValueError, TypeError, BufferError, IndexError):
+        return None
+
+
 def _not_compiled(data: Any) -> int:
     raise RuntimeError("a frame received before its node was compiled")
 
@@ -211,14 +237,12 @@ class CanNode:
         fast_rx: dict[int, Any] | None = {} if speedups is not None else None
         for r in self.rx_list:
             if fast_rx is not None:
-                dlc, counter, checksum, seed = r.codec.c_layout()
-                try:
-                    r.state = speedups.RxFrame(
-                        dlc, r.codec.c_rx_signals(r.names, r.dst), counter, checksum, seed, inputs, r.codec.c_secoc()
-                    )
-                except (ValueError, TypeError, BufferError, IndexError):
+                fast = c_rx_frame(r.codec, r.names, r.dst, inputs)
+                if fast is None:
                     fast_rx = None  # a frame the C receiver cannot take: this node receives in Python
                     r.state = ReceiverState()
+                else:
+                    r.state = fast
             if isinstance(r.state, ReceiverState):
                 r.accept = r.codec.compile_receiver(r.names, r.dst, inputs, r.state, r.decode)
             else:

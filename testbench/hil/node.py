@@ -37,7 +37,7 @@ from ..build import OPTIONAL_INPUTS
 from ..can.budget import BitBudget
 from ..can.codec import FrameCodec, ReceiverState, frame_codec
 from ..can.network import load_dbc
-from ..can.node import c_tx_frame
+from ..can.node import c_rx_frame, c_tx_frame
 from ..can.secoc import MAC, SecocConfig
 from ..components import total_size
 from ..components.fmu import FMUComponent
@@ -86,14 +86,7 @@ def sync_receiver(codec: FrameCodec, into: np.ndarray):
     """SyncReader's C twin: an RxFrame of SYNC writing its time into into[0] that checks what
     SyncReader checks (the length, SecOC's MAC and freshness, the CRC), not the counter nor the
     range; None with the Python twins or a SYNC the C receiver does not take."""
-    if speedups is None:
-        return None
-    dlc, _counter, checksum, seed = codec.c_layout()
-    signals = [s._replace(ranged=False) for s in codec.c_rx_signals(["t_sync"], [0])]
-    try:
-        return speedups.RxFrame(dlc, signals, None, checksum, seed, into, codec.c_secoc())
-    except (ValueError, TypeError, BufferError, IndexError):
-        return None
+    return c_rx_frame(codec, ["t_sync"], [0], into, checks_counter=False, checks_range=False)
 
 
 class _SecuredRunOver(Exception):
@@ -191,8 +184,10 @@ class ControllerNode:
         for frame, pairs in routes.items():
             codec = self._codec(frame)
             names, dst = [s for s, _ in pairs], [i for _, i in pairs]
-            state, accept = self._c_receiver(codec, names, dst, self.inputs)
-            if state is None:
+            state = c_rx_frame(codec, names, dst, self.inputs)  # (the C cycle's and the Python loop's)
+            if state is not None:
+                accept = state.accept
+            else:
                 state = ReceiverState()
                 accept = codec.compile_receiver(names, dst, self.inputs, state)
             self.rx[codec.frame_id] = (codec, accept, state)
@@ -234,19 +229,6 @@ class ControllerNode:
         self.sync = SyncReader(self.sync_codec)
         self.sync_value = np.zeros(1)
         self.sync_rx = sync_receiver(self.sync_codec, self.sync_value)
-
-    @staticmethod
-    def _c_receiver(codec: FrameCodec, names: list[str], dst: list[int], into: np.ndarray):
-        """(a C RxFrame of the frame writing into `into`, its accept), or (None, None): the
-        Python twins, or a frame C does not take."""
-        if speedups is None:
-            return None, None
-        dlc, counter, checksum, seed = codec.c_layout()
-        try:
-            rx = speedups.RxFrame(dlc, codec.c_rx_signals(names, dst), counter, checksum, seed, into, codec.c_secoc())
-        except (ValueError, TypeError, BufferError, IndexError):
-            return None, None
-        return rx, rx.accept
 
     def _codec(self, frame: str) -> FrameCodec:
         """A frame's codec, secured if can.secoc names it (as the plant side's network has it)."""
