@@ -30,6 +30,7 @@ from ..build import build_master
 from ..can.network import CanConfig, CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..execution import EventList, run_info, run_inputs, run_logger
+from ..log.rows import BATCH_STEPS
 from ..log.target import check_output
 from ..master import RunStatus, stopped_by_signals
 from ..metrics import TargetErrors, TrackingMonitor, target_errors
@@ -223,14 +224,13 @@ class PaceToWallClock:
 
 
 def paced_batch_steps(dt_ns: int) -> int:
-    """The steps a paced run's log takes its messages and frames in together: each step's in that
-    step from a 0.5 ms period up (in batches of 50 steps the PUMA drives system's, 600 frames with
-    their /can/signals rows and the rows of eight topics, took 1.8 ms at once; in batches of 2 it
-    missed 133-335 deadlines of 10,000, of 5 127-593, where a batch a step missed 30-69: a batch
-    a step costs 30 us more a step, but never a period); below, a millisecond's steps (table1 at
-    5 kHz: each step's own batch was a fifth of its period; in batches of 5 it missed 3,771-4,151
-    of 42,500 where a batch a step missed 5,200-7,520)."""
-    return 1 if dt_ns >= 500_000 else max(1, round(1_000_000 / dt_ns))
+    """The steps a paced run's log takes its messages and frames in together: 10 ms of steps (at
+    most BATCH_STEPS). Their messages are made in the slack before the deadlines that follow, a
+    few rows or frames at a time (log/slack.py), so a batch's size is no step's cost. A batch a
+    step had cost the PUMA drives system 90-100 us of each 500 us step. In batches of 50, made in
+    their last step, 600 frames with their /can/signals rows and the rows of eight topics took
+    1.8 ms at once."""
+    return max(1, min(BATCH_STEPS, round(10_000_000 / dt_ns)))
 
 
 class SafetyAnnouncer:

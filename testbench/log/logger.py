@@ -14,6 +14,7 @@ from ..errors import Interrupted
 from ..speedups import speedups
 from .contract import CONTRACT_VERSION, PROFILE, SCHEMAS
 from .rows import BATCH_STEPS, CHUNK_DURATION_NS, NUMPY_OPTION, JsonRows, dumps, format_frames, quoted_json
+from .slack import SlackQueue
 from .target import partial_path, partials_of
 from .writer import McapWriter
 
@@ -92,6 +93,7 @@ class McapLogger:
         self._file: BinaryIO | None = None
         self.write_error: str | None = None  # why the log could not be written (a full disk), if so
         self._master = None
+        self._slack: SlackQueue | None = None  # a paced run's batches, written in its slack (defer)
 
     # -- lifecycle -------------------------------------------------------------------------
     def _failed(self, e: OSError) -> None:
@@ -213,6 +215,11 @@ class McapLogger:
         )
         if self._paced and self.live is None:  # (a viewer watching live sees each topic in its step)
             self._viz.defer()
+        if self._paced and self.live is None and self._batches_in_slack:
+            write: dict = {"frames": self._frames_now}
+            if self._rows is not None:
+                write["rows"] = self._rows.write
+            self._slack = SlackQueue(write)
         # (--live --wait: the viewer subscribes to the channels just advertised, every one of them,
         # the Foxglove topics' too, so that it sees each topic's first message)
         if self.live is not None:
@@ -241,6 +248,13 @@ class McapLogger:
         frames = self._network.take_frames()
         if not frames:
             return
+        if self._slack is not None:  # (a paced run: their messages made in the slack)
+            self._slack.add("frames", frames)
+        else:
+            self._frames_now(frames)
+
+    def _frames_now(self, frames: list) -> None:
+        """The /can/frames and /can/signals messages of frames the network took."""
         self._viz.frames(frames)
         self._writer.add_messages(self._frames_channel, format_frames(frames, self._quoted, quoted_json))
         self.counts["/can/frames"] += len(frames)
@@ -341,8 +355,13 @@ class McapLogger:
         """The per-step messages held since the last batch (frames, joint states, controller I/O)."""
         if self._network is not None:
             self._write_frames()
-        if self._rows is not None:
-            self._rows.flush()  # (the joint states, the I/O and Foxglove's named signals)
+        if self._rows is not None:  # (the joint states, the I/O and Foxglove's named signals)
+            if self._slack is not None:
+                rows = self._rows.take()
+                if rows is not None:
+                    self._slack.add("rows", rows)
+            else:
+                self._rows.flush()
         w = self._writer
         self._since_batch = 0
         for _, channel, topic, _, batch in self._per_step + self._io_steps:
@@ -352,19 +371,25 @@ class McapLogger:
                 batch.clear()
         self._viz.flush(self._last_t)
 
-    def defer(self, wake=None) -> None:
-        """A paced run: the viewer's topics are drawn, and the log's queue handed to the writer
-        process, in the loop's slack (``idle``) instead of in the steps; the first step's
-        messages are written in it, the warm-up.  wake(): what the logger calls when it queued
-        such work (the loop's slack then has some: PaceToWallClock.wake)."""
+    def defer(self, wake=None, batches_in_slack: bool = True) -> None:
+        """A paced run: the viewer's topics are drawn, the batches' messages made (log/slack.py)
+        and the log's queue handed to the writer process, in the loop's slack (``idle``) instead
+        of in the steps; the first step's messages are written in it, the warm-up.  wake(): what
+        the logger calls when it queued such work (the loop's slack then has some:
+        PaceToWallClock.wake); batches_in_slack False: each batch written in its last step (the
+        viewer's topics still in the slack)."""
         self._paced = True
         self._wake = wake
+        self._batches_in_slack = batches_in_slack
+
+    _batches_in_slack = False
 
     _wake = None
 
     def idle(self, until_ns: int, clock) -> bool:
         """The paced loop's time before its next deadline (until_ns, of clock's): the viewer's
-        deferred topics that fit, then a slice of the queue if it fits too (TICK_NS); whether
+        deferred topics that fit, the batches' rows and frames that fit, then a slice of the
+        queue if it fits too (TICK_NS); whether
         it did some and more is left (where none fitted, the next slack to try is the one after
         the logger's next batch or event: its wake; a run of stretches hands the loop's steps
         to Python for its slack no more often)."""
@@ -372,13 +397,16 @@ class McapLogger:
             return False
         try:
             did = self._viz.idle(until_ns, clock) > 0
+            if self._slack is not None:
+                did = self._slack.idle(until_ns, clock) > 0 or did
             if clock() + TICK_NS <= until_ns and getattr(self._writer, "pending", False):
                 self._writer.tick()
                 did = True
         except OSError as e:
             self._failed(e)
             return False
-        return did and (self._viz.pending or bool(getattr(self._writer, "pending", False)))
+        pending = self._viz.pending or (self._slack is not None and self._slack.pending)
+        return did and (pending or bool(getattr(self._writer, "pending", False)))
 
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
         if self._file is None:
@@ -408,7 +436,10 @@ class McapLogger:
             self._failed(e)
 
     def _finish(self, status) -> None:
-        self._viz.drain()  # (a paced run's topics the slack left)
+        self._viz.drain()  # (a paced run's topics and batches the slack left)
+        if self._slack is not None:
+            self._slack.drain()
+            self._slack = None  # (the last batch is written at once)
         if self._tapped:  # (the steps after the last sample are in the rows: the run's end is theirs)
             self._last_t = status.t_end_ns
         self._write_batches()

@@ -203,13 +203,25 @@ class JsonRows:
 
     def flush(self) -> None:
         """The rows so far, each topic's messages written (in the order the topics were added)."""
+        block = self.take(copy=False)
+        if block is not None:
+            self.write(block)
+
+    def take(self, copy: bool = True):
+        """The rows so far (a copy: the block is written on; or a view, written at once), the
+        block emptied; None where no topic has a row."""
         n, self._rows = self.rows, 0
         if self._tap is not None:
             self._tap.rows = 0
         if not n or not self._topics:
-            return
+            return None
         assert self._block is not None  # (n rows were sampled into it)
-        block = self._block[:n]
+        return self._block[:n].copy() if copy else self._block[:n]
+
+    def write(self, block) -> None:
+        """Each topic's messages of these rows (consecutive rows that take gave, or a stretch
+        of them: a paced run writes a batch in the slack, a few rows at a time)."""
+        n = len(block)
         k0 = int(block[0, 2])  # (the rows' k are consecutive: a row a master step, -1 the sample at t0)
         cells = speedups.RowCells(orjson.dumps(block, option=NUMPY_OPTION), self._width)
         chosen = {}  # (time, rate, at t0) -> (rows, log times): topics share them
