@@ -85,7 +85,7 @@ def test_the_queue_writes_stretches_that_fit_and_stays_bounded_where_none_fits()
     ticks = iter(range(0, 10**9, 1000))  # (a clock: each read 1 us later)
     assert queue.idle(0, lambda: next(ticks)) == 0 and not written  # no time: nothing
     assert queue.idle(10**12, lambda: next(ticks)) == 10 and written == [("rows", list(range(10)))]
-    assert not queue.pending
+    assert not queue.pending and "rows" not in queue.cost  # (the first stretch, cold, is not timed)
     # rows that take 1 us each: a slack of 3.5 us takes three; the half left waits
     now = [0]
 
@@ -103,7 +103,10 @@ def test_the_queue_writes_stretches_that_fit_and_stays_bounded_where_none_fits()
     assert written[-1] == ("rows", [3, 4]) and not timed.pending
     # nothing fits ever: beyond MAX_WAITING jobs the oldest is written whole, at once
     written.clear()
+    queue.cost["rows"] = 10**12
     for i in range(MAX_WAITING + 3):
         queue.add("rows", [i])
     assert queue.forced == 3 and [w[1] for w in written] == [[0], [1], [2]]
+    # (a write at once is timed: its average a unit is the cost from then on, however high it was)
+    assert queue.cost["rows"] < 10**9
     assert len(queue.jobs) == MAX_WAITING

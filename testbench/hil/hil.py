@@ -223,14 +223,24 @@ class PaceToWallClock:
             )
 
 
-def paced_batch_steps(dt_ns: int) -> int:
-    """The steps a paced run's log takes its messages and frames in together: 10 ms of steps (at
-    most BATCH_STEPS). Their messages are made in the slack before the deadlines that follow, a
-    few rows or frames at a time (log/slack.py), so a batch's size is no step's cost. A batch a
-    step had cost the PUMA drives system 90-100 us of each 500 us step. In batches of 50, made in
-    their last step, 600 frames with their /can/signals rows and the rows of eight topics took
-    1.8 ms at once."""
-    return max(1, min(BATCH_STEPS, round(10_000_000 / dt_ns)))
+SLACK_BATCHES_FROM_NS = 500_000  # from this period up, a paced run's batches are written in its slack
+
+
+def paced_batches(dt_ns: int) -> tuple[int, bool]:
+    """(the steps a paced run's log takes its messages and frames in together, whether their
+    messages are made in the slack before the deadlines that follow, a few rows or frames at a
+    time: log/slack.py).  From a 0.5 ms period up: 10 ms of steps, in the slack.  There a batch
+    a step, written in that step, had cost the PUMA drives system 90-100 us of each 500 us step
+    (in batches of 50, made in their last step, 600 frames with their /can/signals rows and the
+    rows of eight topics took 1.8 ms at once).  Below, a millisecond's steps, in their last step:
+    table1 at 5 kHz leaves its loop 40 us before the slack's margin, mostly none once its step
+    is Python's, and there the slack wrote almost nothing and the queue's bound wrote 50 steps'
+    batches at once (40 % of deadlines missed where a millisecond's batch in its step missed
+    8 %; in batches of 5, made in their step, 3,771-4,151 of 42,500 where a batch a step missed
+    5,200-7,520)."""
+    if dt_ns >= SLACK_BATCHES_FROM_NS:
+        return max(1, min(BATCH_STEPS, round(10_000_000 / dt_ns))), True
+    return max(1, round(1_000_000 / dt_ns)), False
 
 
 class SafetyAnnouncer:
@@ -349,6 +359,7 @@ def run_hil(
             def metrics() -> dict:
                 return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts}
 
+            batch_steps, in_slack = paced_batches(loaded.dt_ns)
             logger = run_logger(
                 loaded,
                 master,
@@ -358,9 +369,10 @@ def run_hil(
                 background="process",
                 info=info,
                 metrics=metrics,
-                batch_steps=paced_batch_steps(loaded.dt_ns),
+                batch_steps=batch_steps,
             )
-            logger.defer(wake=pace.wake)  # (its viewer topics and its queue in the slack before each deadline)
+            # (its viewer topics, its batches from 0.5 ms up and its queue in the slack before each deadline)
+            logger.defer(wake=pace.wake, batches_in_slack=in_slack)
             pace.idlers.append(logger.idle)
             master.observers.append(logger)
 

@@ -4,7 +4,8 @@ A paced run's logger takes a batch's inputs at the batch's last step: the rows c
 their block (``JsonRows.take``), the frames taken from the network (their IDs checked then, so
 that an unknown one is that step's event). Their messages are made in the slack before the
 deadlines that follow (``McapLogger.idle``). Each slack takes as many rows or frames as fit by
-the longest a row or frame has taken so far, so no step carries a whole batch's formatting.
+the longest a row or frame has taken so far (a kind's first stretch, cold, is not timed), so no
+step carries a whole batch's formatting.
 Before this, the PUMA drives rehearsal's batch a step cost 90-100 us of its 500 us period, and
 table1 at 5 kHz had 87 us every fifth step, in a 200 us period whose step took 107 us.
 
@@ -17,6 +18,7 @@ end writes the rest (``drain``).
 
 from __future__ import annotations
 
+import time
 from collections import deque
 from collections.abc import Callable
 
@@ -34,6 +36,7 @@ class SlackQueue:
         self.write = write
         self.jobs: deque[list] = deque()  # [kind, items, the first not yet written]
         self.cost: dict[str, int] = {}  # kind -> the longest a unit took, ns (forgotten by a quarter a slice)
+        self._cold: set[str] = set(write)  # the kinds not yet written once: their first, cold, is not timed
         self.forced = 0  # jobs written whole because MAX_WAITING were waiting
 
     @property
@@ -48,8 +51,16 @@ class SlackQueue:
             self._whole(self.jobs.popleft())
 
     def _whole(self, job: list) -> None:
+        """A job's items left, at once; their time a unit is the kind's cost from now on (an
+        average over a batch: where a stretch's outlier, a preemption or a frame's first
+        decoder, had set it above every slack, the queue would otherwise write nothing more)."""
         kind, items, at = job
+        start = time.perf_counter_ns()
         self.write[kind](items[at:])
+        if kind in self._cold:
+            self._cold.discard(kind)
+        elif len(items) > at:
+            self.cost[kind] = (time.perf_counter_ns() - start) // (len(items) - at)
 
     def idle(self, until_ns: int, clock) -> int:
         """The time before until_ns (clock's): stretches of the oldest jobs, each as long as fits by
@@ -66,7 +77,10 @@ class SlackQueue:
                 return done
             self.write[kind](items[at : at + n])
             took = clock() - start
-            cost[kind] = max(took // n, cost.get(kind, 0) * 3 // 4)
+            if kind in self._cold:  # (the first stretch: the templates' and decoders' first use, 10 ms)
+                self._cold.discard(kind)
+            else:
+                cost[kind] = max(took // n, cost.get(kind, 0) * 3 // 4)
             done += n
             job[2] = at = at + n
             if at >= len(items):
