@@ -210,7 +210,7 @@ def test_tf_and_joint_states_by_hand_are_the_sdks_bytes(seed):
 
 @pytest.mark.parametrize("slack", ["ample", "none"])
 def test_a_paced_runs_viewer_topics_drawn_in_its_slack_are_its_steps_own(tmp_path, built_fmus, slack):
-    """A paced run draws /tf, /joint_states and /robot in the slack before its deadlines
+    """A paced run draws /tf, /joint_states, /robot and /log in the slack before its deadlines
     (McapLogger.defer, idle): the same messages at the same log times as drawn in their steps,
     whether the slack fits every one (ample) or none (the queue fills to LATER_MAX, the oldest
     goes whatever the time, the log's end draws the rest)."""
@@ -243,7 +243,7 @@ def test_a_paced_runs_viewer_topics_drawn_in_its_slack_are_its_steps_own(tmp_pat
         return read(path)[0]
 
     inline, later = log(tmp_path / "inline.mcap", False), log(tmp_path / "later.mcap", True)
-    for topic, least in (("/tf", 90), ("/joint_states", 90), ("/robot", 2)):
+    for topic, least in (("/tf", 90), ("/joint_states", 90), ("/robot", 2), ("/log", 1)):
         assert len(inline[topic]) >= least and later[topic] == inline[topic], topic
 
 

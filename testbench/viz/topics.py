@@ -231,6 +231,12 @@ class FoxgloveTopics:
 
     # -- /log --------------------------------------------------------------------------------
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
+        if self.later is not None:  # (a paced run: a late step's deadline_miss is drawn in the slack, not in the step)
+            self.later.append((self._log, t_ns, kind, dict(detail)))
+        else:
+            self._log(t_ns, kind, detail)
+
+    def _log(self, t_ns: int, kind: str, detail: dict) -> None:
         level = LEVELS.get(kind, 2)
         if kind == "fmu_log":
             level = FMU_LOG_LEVELS.get(int(detail.get("status", 0)), 3)
@@ -271,9 +277,10 @@ class FoxgloveTopics:
                 self.later.append((self._robot, t_ns))
 
     def defer(self) -> None:
-        """From now on the viewer's topics are drawn in the loop's slack (``idle``), not in the
-        step they are of: a paced run.  Their numbers are the step's, copied then; their
-        messages and log times are what they would be; they reach the file later."""
+        """From now on the viewer's topics, and /log's message of each event, are drawn in the
+        loop's slack (``idle``), not in the step they are of: a paced run.  Their numbers are
+        the step's, copied then; their messages and log times are what they would be; they
+        reach the file later."""
         self.later = deque()
 
     def idle(self, until_ns: int, clock) -> int:
