@@ -389,10 +389,9 @@ class McapLogger:
     def idle(self, until_ns: int, clock) -> bool:
         """The paced loop's time before its next deadline (until_ns, of clock's): the viewer's
         deferred topics that fit, the batches' rows and frames that fit, then a slice of the
-        queue if it fits too (TICK_NS); whether
-        it did some and more is left (where none fitted, the next slack to try is the one after
-        the logger's next batch or event: its wake; a run of stretches hands the loop's steps
-        to Python for its slack no more often)."""
+        queue if it fits too (TICK_NS); whether it did some and more is left (where none
+        fitted, the next slack to try is the one after the logger's next batch or event: its
+        wake; a run of stretches hands the loop's steps to Python for its slack no more often)."""
         if self._file is None or self._viz is None:
             return False
         try:
