@@ -81,6 +81,7 @@ def test_a_paced_runs_batches_written_in_its_slack_are_the_messages_written_at_o
 def test_the_queue_writes_stretches_that_fit_and_stays_bounded_where_none_fits():
     written: list[tuple[str, list]] = []
     queue = SlackQueue({"rows": lambda items: written.append(("rows", list(items)))})
+    queue.add("rows", [])  # (an empty job is taken off, not waited on)
     queue.add("rows", list(range(10)))
     ticks = iter(range(0, 10**9, 1000))  # (a clock: each read 1 us later)
     assert queue.idle(0, lambda: next(ticks)) == 0 and not written  # no time: nothing

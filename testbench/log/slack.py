@@ -70,6 +70,9 @@ class SlackQueue:
         while jobs:
             job = jobs[0]
             kind, items, at = job
+            if at >= len(items):  # (nothing left of it: an empty job waits for nothing)
+                jobs.popleft()
+                continue
             start = clock()
             unit = cost.get(kind, FIRST_UNIT_NS)
             n = min(len(items) - at, (until_ns - start) // max(unit, 1))
@@ -82,9 +85,7 @@ class SlackQueue:
             else:
                 cost[kind] = max(took // n, cost.get(kind, 0) * 3 // 4)
             done += n
-            job[2] = at = at + n
-            if at >= len(items):
-                jobs.popleft()
+            job[2] = at + n
         return done
 
     def drain(self) -> None:
