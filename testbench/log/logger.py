@@ -214,7 +214,7 @@ class McapLogger:
             )
         )
         if self._paced and self.live is None:  # (a viewer watching live sees each topic in its step)
-            self._viz.defer()
+            self._viz.defer(events=self._batches_in_slack)
         if self._paced and self.live is None and self._batches_in_slack:
             write: dict = {"frames": self._frames_now}
             if self._rows is not None:

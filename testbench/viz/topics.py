@@ -231,7 +231,7 @@ class FoxgloveTopics:
 
     # -- /log --------------------------------------------------------------------------------
     def event(self, t_ns: int, kind: str, detail: dict) -> None:
-        if self.later is not None:  # (a paced run: a late step's deadline_miss is drawn in the slack, not in the step)
+        if self.later is not None and self._later_events:  # (a late step's deadline_miss: in the slack)
             self.later.append((self._log, t_ns, kind, dict(detail)))
         else:
             self._log(t_ns, kind, detail)
@@ -276,12 +276,16 @@ class FoxgloveTopics:
             else:
                 self.later.append((self._robot, t_ns))
 
-    def defer(self) -> None:
-        """From now on the viewer's topics, and /log's message of each event, are drawn in the
-        loop's slack (``idle``), not in the step they are of: a paced run.  Their numbers are
-        the step's, copied then; their messages and log times are what they would be; they
-        reach the file later."""
+    def defer(self, events: bool = True) -> None:
+        """From now on the viewer's topics, and /log's message of each event (events), are drawn
+        in the loop's slack (``idle``), not in the step they are of: a paced run.  Their numbers
+        are the step's, copied then; their messages and log times are what they would be; they
+        reach the file later.  (events False: where the slack is too short for the log's
+        batches, a /log job waiting would hand every late step's successor to Python for it.)"""
         self.later = deque()
+        self._later_events = events
+
+    _later_events = False
 
     def idle(self, until_ns: int, clock) -> int:
         """A paced loop's time before its next deadline: the deferred topics, oldest first, each
@@ -526,7 +530,7 @@ class NoTopics:
 
     counts: ClassVar[dict] = {}  # always empty: nothing is counted
 
-    def defer(self) -> None:
+    def defer(self, events: bool = True) -> None:
         pass
 
     def idle(self, until_ns: int, clock) -> int:
