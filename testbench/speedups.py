@@ -81,6 +81,16 @@ REGISTRY: tuple[CPath, ...] = (
         ("tests/test_rows.py::test_the_c_frame_formatter_writes_the_python_formatters_json",),
     ),
     CPath(
+        "pack_frames",
+        "testbench.log.child:py_pack_frames",
+        ("tests/test_child.py::test_frames_go_down_as_records_and_come_back_as_they_were",),
+    ),
+    CPath(
+        "unpack_frames",
+        "testbench.log.child:py_unpack_frames",
+        ("tests/test_child.py::test_frames_go_down_as_records_and_come_back_as_they_were",),
+    ),
+    CPath(
         "pack_messages",
         "testbench.log.writer:McapWriter.add_messages",
         ("tests/test_rows.py::test_the_c_packer_writes_the_python_writers_file_across_chunk_boundaries",),

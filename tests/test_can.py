@@ -307,6 +307,7 @@ def test_bus_errors_are_counted_and_logged_never_a_crash(built_fmus, short):
         # a frame ID the DBC does not know, on the bus
         intruder.send(can.Message(arbitration_id=0x7AB, data=b"\x00", is_extended_id=False))
         net.frames.append((can.Message(arbitration_id=0x7AB, data=b"\x00"), "can0", "intruder"))
+        net.frames_unchecked = True  # (as whatever puts a frame of any ID there says)
         net.take_frames()
         assert [d["error"] for k, d in seen if k == "can_error"][-1] == "unknown_id"
         intruder.shutdown()

@@ -202,3 +202,192 @@ fail:
     Py_XDECREF(left);
     return NULL;
 }
+
+/* ---------------------------------------------------------------------------------------------
+   The frames of a batch as bytes, for the log's child process (testbench/log/forked.py: the
+   child makes their messages).  Python twins: testbench/log/forked.py (py_pack_frames,
+   py_unpack_frames).  A frame is a record
+     <d timestamp><I arbitration id><i dlc><B flags><H bus><H sender><H data length> data
+   little-endian, flags bit 0 extended id, 1 CAN FD, 2 bit-rate switch, 3 error state indicator,
+   4 remote, 5 error frame, 6 rx; bus and sender index the names (each name once, in the order
+   first met). */
+#define FRAME_HEAD 23
+static const char *const pack_flag_names[7] = {"is_extended_id", "is_fd", "bitrate_switch", "error_state_indicator",
+                                               "is_remote_frame", "is_error_frame", "is_rx"};
+static const int pack_flag_slots[7] = {M_EXT, M_FD, M_BRS, M_ESI, M_REMOTE, M_ERROR, M_RX};
+
+static PyObject *frame_field(PyObject *msg, int fast, int slot, const char *name) {
+    /* a new reference to one of can.Message's fields, or NULL with an error */
+    if (fast) {
+        PyObject *o = SLOT(msg, slot);
+        if (!o) PyErr_Format(PyExc_AttributeError, "incomplete can.Message: no %s", name);
+        Py_XINCREF(o);
+        return o;
+    }
+    return PyObject_GetAttrString(msg, name);
+}
+
+static long name_index(PyObject *names, PyObject *index, PyObject *s) {
+    if (!PyUnicode_Check(s)) { PyErr_SetString(PyExc_TypeError, "pack_frames: a bus or sender name is a str"); return -1; }
+    PyObject *at = PyDict_GetItemWithError(index, s);
+    if (at) return PyLong_AsLong(at);
+    if (PyErr_Occurred()) return -1;
+    Py_ssize_t n = PyList_GET_SIZE(names);
+    if (n > 0xffff) { PyErr_SetString(PyExc_ValueError, "pack_frames: more than 65536 names"); return -1; }
+    PyObject *k = PyLong_FromSsize_t(n);
+    if (!k) return -1;
+    int rc = PyDict_SetItem(index, s, k);
+    Py_DECREF(k);
+    if (rc < 0 || PyList_Append(names, s) < 0) return -1;
+    return (long)n;
+}
+
+PyObject *pack_frames(PyObject *self, PyObject *frames) {
+    (void)self;  /* (the C-API signature's) */
+    /* pack_frames(frames) -> (bytes, names): frames the (msg, bus, sender) the network took */
+    if (!PyList_Check(frames)) { PyErr_SetString(PyExc_TypeError, "pack_frames: a list of frames"); return NULL; }
+    Py_ssize_t n = PyList_GET_SIZE(frames);
+    PyObject *names = PyList_New(0), *index = PyDict_New(), *out = NULL;
+    char *buf = NULL;
+    Py_ssize_t cap = n * (FRAME_HEAD + 8) + 64, len = 0;
+    if (!names || !index) goto fail;
+    buf = PyMem_Malloc(cap);
+    if (!buf) { PyErr_NoMemory(); goto fail; }
+    for (Py_ssize_t i = 0; i < n; i++) {
+        PyObject *entry = PyList_GET_ITEM(frames, i);
+        if (!PyTuple_Check(entry) || PyTuple_GET_SIZE(entry) != 3) {
+            PyErr_Format(PyExc_TypeError, "pack_frames: frame %zd is not (msg, bus, sender)", i);
+            goto fail;
+        }
+        PyObject *msg = PyTuple_GET_ITEM(entry, 0);
+        int fast = message_type && Py_IS_TYPE(msg, message_type);
+        long bus = name_index(names, index, PyTuple_GET_ITEM(entry, 1));
+        if (bus < 0) goto fail;
+        long sender = name_index(names, index, PyTuple_GET_ITEM(entry, 2));
+        if (sender < 0) goto fail;
+        unsigned flags = 0;
+        for (int k = 0; k < 7; k++) {
+            PyObject *o = frame_field(msg, fast, pack_flag_slots[k], pack_flag_names[k]);
+            int on = o ? PyObject_IsTrue(o) : -1;
+            Py_XDECREF(o);
+            if (on < 0) goto fail;
+            flags |= (unsigned)on << k;
+        }
+        PyObject *ts = frame_field(msg, fast, M_TIMESTAMP, "timestamp");
+        if (!ts) goto fail;
+        double stamp = PyFloat_AsDouble(ts);
+        Py_DECREF(ts);
+        PyObject *ido = frame_field(msg, fast, M_ID, "arbitration_id");
+        if (!ido) goto fail;
+        long long ident = PyLong_AsLongLong(ido);
+        Py_DECREF(ido);
+        PyObject *dlco = frame_field(msg, fast, M_DLC, "dlc");
+        if (!dlco) goto fail;
+        long long dlc = PyLong_AsLongLong(dlco);
+        Py_DECREF(dlco);
+        if (PyErr_Occurred()) goto fail;
+        if (ident < 0 || ident > 0xffffffffLL || dlc < INT32_MIN || dlc > INT32_MAX) {
+            PyErr_Format(PyExc_ValueError, "pack_frames: frame %zd: id %lld or dlc %lld out of range", i, ident, dlc);
+            goto fail;
+        }
+        PyObject *data = frame_field(msg, fast, M_DATA, "data");
+        if (!data) goto fail;
+        Py_buffer b;
+        int got = PyObject_GetBuffer(data, &b, PyBUF_SIMPLE);
+        Py_DECREF(data);
+        if (got < 0) goto fail;
+        if (b.len > 0xffff) {
+            PyBuffer_Release(&b);
+            PyErr_Format(PyExc_ValueError, "pack_frames: frame %zd: %zd bytes of data", i, b.len);
+            goto fail;
+        }
+        if (len + FRAME_HEAD + b.len > cap) {
+            Py_ssize_t grown = 2 * (len + FRAME_HEAD + b.len);
+            char *p = PyMem_Realloc(buf, grown);
+            if (!p) { PyBuffer_Release(&b); PyErr_NoMemory(); goto fail; }
+            buf = p, cap = grown;
+        }
+        char *w = buf + len;
+        uint32_t id32 = (uint32_t)ident;
+        int32_t dlc32 = (int32_t)dlc;
+        uint16_t bus16 = (uint16_t)bus, sender16 = (uint16_t)sender, n16 = (uint16_t)b.len;
+        uint8_t f8 = (uint8_t)flags;
+        /* (x86 and ARM Linux are little-endian: the records are the host's bytes) */
+        memcpy(w, &stamp, 8); memcpy(w + 8, &id32, 4); memcpy(w + 12, &dlc32, 4); w[16] = (char)f8;
+        memcpy(w + 17, &bus16, 2); memcpy(w + 19, &sender16, 2); memcpy(w + 21, &n16, 2);
+        memcpy(w + FRAME_HEAD, b.buf, b.len);
+        len += FRAME_HEAD + b.len;
+        PyBuffer_Release(&b);
+    }
+    {
+        PyObject *bytes = PyBytes_FromStringAndSize(buf, len);
+        PyObject *tuple = bytes ? PyList_AsTuple(names) : NULL;
+        if (tuple) out = PyTuple_Pack(2, bytes, tuple);
+        Py_XDECREF(bytes);
+        Py_XDECREF(tuple);
+    }
+fail:
+    PyMem_Free(buf);
+    Py_XDECREF(names);
+    Py_XDECREF(index);
+    return out;
+}
+
+PyObject *unpack_frames(PyObject *self, PyObject *args) {
+    (void)self;  /* (the C-API signature's) */
+    /* unpack_frames(data, names) -> [(can.Message, bus, sender)]: pack_frames' inverse */
+    Py_buffer b;
+    PyObject *names;
+    if (!configured) { PyErr_SetString(PyExc_RuntimeError, "_speedups.configure() first"); return NULL; }
+    if (!PyArg_ParseTuple(args, "y*O!", &b, &PyTuple_Type, &names)) return NULL;
+    PyObject *out = PyList_New(0);
+    const char *r = b.buf, *end = (const char *)b.buf + b.len;
+    Py_ssize_t nnames = PyTuple_GET_SIZE(names);
+    if (!out) goto fail;
+    while (r < end) {
+        double stamp;
+        uint32_t id32;
+        int32_t dlc32;
+        uint16_t bus16, sender16, n16;
+        if (end - r < FRAME_HEAD) goto bad;
+        memcpy(&stamp, r, 8); memcpy(&id32, r + 8, 4); memcpy(&dlc32, r + 12, 4);
+        uint8_t flags = (uint8_t)r[16];
+        memcpy(&bus16, r + 17, 2); memcpy(&sender16, r + 19, 2); memcpy(&n16, r + 21, 2);
+        if (end - r - FRAME_HEAD < n16 || bus16 >= nnames || sender16 >= nnames) goto bad;
+        PyObject *bus = PyTuple_GET_ITEM(names, bus16), *sender = PyTuple_GET_ITEM(names, sender16);
+        PyObject *data = PyByteArray_FromStringAndSize(r + FRAME_HEAD, n16);
+        PyObject *ts = data ? PyFloat_FromDouble(stamp) : NULL;
+        PyObject *ident = ts ? PyLong_FromUnsignedLong(id32) : NULL;
+        PyObject *dlc = ident ? PyLong_FromLong(dlc32) : NULL;
+        PyObject *msg = NULL;
+        if (dlc) {
+            msg = new_message(ts, ident, flags & 1, data, dlc, Py_None, (flags >> 1) & 1); /* (steals data) */
+            data = NULL;
+        }
+        Py_XDECREF(data); Py_XDECREF(ts); Py_XDECREF(ident); Py_XDECREF(dlc);
+        if (!msg) goto fail;
+        /* new_message's defaults (bit-rate switch as is_fd, the rest false) set from the flags */
+        for (int k = 0; k < 7; k++) {
+            PyObject **p = (PyObject **)((char *)msg + slot_offset[pack_flag_slots[k]]);
+            PyObject *v = (flags >> k) & 1 ? Py_True : Py_False, *old = *p;
+            Py_INCREF(v);
+            *p = v;
+            Py_XDECREF(old);
+        }
+        PyObject *item = PyTuple_Pack(3, msg, bus, sender);
+        Py_DECREF(msg);
+        if (!item) goto fail;
+        int rc = PyList_Append(out, item);
+        Py_DECREF(item);
+        if (rc < 0) goto fail;
+        r += FRAME_HEAD + n16;
+    }
+    PyBuffer_Release(&b);
+    return out;
+bad:
+    PyErr_Format(PyExc_ValueError, "unpack_frames: a damaged record at byte %zd", (Py_ssize_t)(r - (const char *)b.buf));
+fail:
+    PyBuffer_Release(&b);
+    Py_XDECREF(out);
+    return NULL;
+}

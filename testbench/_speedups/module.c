@@ -12,6 +12,8 @@ in testbench/speedups.py's registry, fails it), and TESTBENCH_PURE_PYTHON=1 runs
   RxFrame       a frame a node receives: decode, end-to-end checks, write into the input buffer
   RxNode        a node's receive hook: drains its handles through its RxFrames, then the watchdog
   format_frames the /can/frames JSON of a batch of frames
+  pack_frames,  a batch of frames as bytes for the log's child process, and back
+  unpack_frames
   pack_messages MCAP Message records appended to a chunk buffer, with the message index
   snapshot,     the per-step JSON topics (joint states, FMU I/O, named signals) batched: a step's
   RowBatch      values copied into a row, orjson's text of the rows cut into messages by templates
@@ -138,6 +140,8 @@ static PyMethodDef module_methods[] = {
     {"make_message", make_message, METH_VARARGS, "make_message(timestamp, id, extended, data, dlc, channel)"},
     {"close_budgets", close_budgets, METH_O, "close_budgets(buses): close the step's bit budgets"},
     {"format_frames", format_frames, METH_VARARGS, "format_frames(frames, cache, quote)"},
+    {"pack_frames", pack_frames, METH_O, "pack_frames(frames) -> (bytes, names): frames for the log's child"},
+    {"unpack_frames", unpack_frames, METH_VARARGS, "unpack_frames(data, names) -> frames: pack_frames' inverse"},
     {"pack_messages", pack_messages, METH_VARARGS, "pack_messages(buf, index, channel_id, messages, start, limit)"},
     {"snapshot", snapshot, METH_VARARGS, "snapshot(block, row, t_ns, h_ns, k, sources): one step's row of JSON topics"},
     {"decode_frames", decode_frames, METH_VARARGS, "decode_frames(frames, decoders, templates, block): /can/signals rows"},

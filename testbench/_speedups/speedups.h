@@ -251,6 +251,8 @@ long long decode_row_core(RxFrame *self, PyObject *msg, double *out, Py_ssize_t 
 int block_rows(PyObject *block, Py_buffer *b, const char *who);
 PyObject *rxnode_receive(RxNode *self, long long t);
 PyObject *format_frames(PyObject *self, PyObject *args);
+PyObject *pack_frames(PyObject *self, PyObject *frames);
+PyObject *unpack_frames(PyObject *self, PyObject *args);
 PyObject *snapshot(PyObject *self, PyObject *args);
 PyObject *pack_messages(PyObject *self, PyObject *args);
 PyObject *decode_frames(PyObject *self, PyObject *args);

@@ -281,9 +281,13 @@ class CanNetwork(NetworkRoutes):
         """The frames put on the buses since the last call; an ID the DBC does not know is an
         event.  (Only frames that came another way than a node's encoder can have one, and then
         ``frames_unchecked`` is set: the logger, which otherwise takes frames in batches, takes
-        them in that step, so that the event has the step's time.)"""
+        them in that step, so that the event has the step's time.  Whatever appends to
+        ``frames`` a frame that is not a node's own encoding sets it, and where it is not set
+        the IDs are not looked at: a batch of a rehearsal's 240 frames took 9-35 us to check.)"""
         frames = self.frames[:]  # (the list itself stays: the C nodes append to it)
         self.frames.clear()
+        if not self.frames_unchecked:  # (every frame came from a node's encoder: a DBC's ID)
+            return frames
         self.frames_unchecked = False
         known = self._known_ids
         for msg, _, _ in frames:

@@ -30,6 +30,7 @@ from ..build import build_master
 from ..can.network import CanConfig, CanNetwork, load_dbc
 from ..errors import BadInput, RunFailed
 from ..execution import EventList, run_info, run_inputs, run_logger
+from ..log.child import can_fork_log
 from ..log.rows import BATCH_STEPS
 from ..log.target import check_output
 from ..master import RunStatus, stopped_by_signals
@@ -226,10 +227,14 @@ class PaceToWallClock:
 SLACK_BATCHES_FROM_NS = 500_000  # from this period up, a paced run's batches are written in its slack
 
 
-def paced_batches(dt_ns: int) -> tuple[int, bool]:
+def paced_batches(dt_ns: int, forked: bool = False) -> tuple[int, bool]:
     """(the steps a paced run's log takes its messages and frames in together, whether their
     messages are made in the slack before the deadlines that follow, a few rows or frames at a
-    time: log/slack.py).  From a 0.5 ms period up: 10 ms of steps, in the slack.  There a batch
+    time: log/slack.py).  forked: the messages are made by the log's forked child (log/child.py),
+    and a batch's last step only copies its rows and takes its frames, the rest in the slack: 10
+    ms of steps from a 0.5 ms period up (the drives' 20: 67 us in that step), 2 ms below (at 5
+    kHz 10 steps cost their last one 31-32 us, 50 steps 82-100 us of a 200 us period).  Else,
+    from a 0.5 ms period up: 10 ms of steps, in the slack.  There a batch
     a step, written in that step, had cost the PUMA drives system 90-100 us of each 500 us step
     (in batches of 50, made in their last step, 600 frames with their /can/signals rows and the
     rows of eight topics took 1.8 ms at once).  Below, a millisecond's steps, in their last step:
@@ -239,7 +244,9 @@ def paced_batches(dt_ns: int) -> tuple[int, bool]:
     8 %; in batches of 5, made in their step, 3,771-4,151 of 42,500 where a batch a step missed
     5,200-7,520)."""
     if dt_ns >= SLACK_BATCHES_FROM_NS:
-        return max(1, min(BATCH_STEPS, round(10_000_000 / dt_ns))), True
+        return max(1, min(BATCH_STEPS, round(10_000_000 / dt_ns))), not forked
+    if forked:
+        return max(1, round(2_000_000 / dt_ns)), False
     return max(1, round(1_000_000 / dt_ns)), False
 
 
@@ -359,14 +366,16 @@ def run_hil(
             def metrics() -> dict:
                 return {"tracking": tracker.as_dict() if tracker is not None else None, "event_counts": events.counts}
 
-            batch_steps, in_slack = paced_batches(loaded.dt_ns)
+            # (the messages made by a child forked at the log's start where that is safe: log/child.py)
+            background = "fork" if live is None and can_fork_log() else "process"
+            batch_steps, in_slack = paced_batches(loaded.dt_ns, forked=background == "fork")
             logger = run_logger(
                 loaded,
                 master,
                 monitor,
                 log_path,
                 live=live,
-                background="process",
+                background=background,
                 info=info,
                 metrics=metrics,
                 batch_steps=batch_steps,

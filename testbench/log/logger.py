@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, BinaryIO
 
@@ -72,7 +73,9 @@ class McapLogger:
         self.plants = [plant_name] if plants is None else list(plants)
         self.io = ([controller] if controller is not None else []) if io is None else list(io)
         # chunks compressed and written on a worker thread (True), or by a child process
-        # ("process": real-time runs, whose process no other thread of ours may hold the GIL in)
+        # ("process": real-time runs, whose process no other thread of ours may hold the GIL in),
+        # or the messages made too by a child forked at the start ("fork": a paced run, log/child.py;
+        # "process" where forking is not safe)
         self.background = background
         self.topics = {f"/{p}/joint_state": "/plant/joint_state" for p in self.plants}
         self.topics |= {f"/{c.name}/io": "/controller/io" for c in self.io}
@@ -94,6 +97,7 @@ class McapLogger:
         self.write_error: str | None = None  # why the log could not be written (a full disk), if so
         self._master = None
         self._slack: SlackQueue | None = None  # a paced run's batches, written in its slack (defer)
+        self._forked: Any = None  # the ForkedLog the messages go to ("fork"), once started
 
     # -- lifecycle -------------------------------------------------------------------------
     def _failed(self, e: OSError) -> None:
@@ -109,6 +113,8 @@ class McapLogger:
                 f.close()
             except OSError:
                 pass  # the buffered rest cannot be written either
+        if self._forked is not None:  # (the child ends with what it was given)
+            self._forked.abandon()
         if self._master is not None:
             self._master.request_stop(self.write_error)
 
@@ -136,14 +142,21 @@ class McapLogger:
         self._file = file = open(self.writing, "wb")
         # our own writer (testbench/log/writer.py): zstd chunks, chunk, data-section and summary CRCs
         w: Any  # a McapWriter, or its process
-        if self.background == "process":
+        from .child import can_fork_log
+
+        fork = self.background == "fork" and self.live is None and can_fork_log()
+        if fork and self.sign is not None:
+            raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
+        if self.background in ("process", "fork") and not fork:
             from .worker import McapWriterProcess
 
             if self.sign is not None:
                 raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
             self._writer = w = McapWriterProcess(file, chunk_duration_ns=CHUNK_DURATION_NS)
         else:
-            self._writer = w = McapWriter(file, background=bool(self.background), chunk_duration_ns=CHUNK_DURATION_NS)
+            self._writer = w = McapWriter(
+                file, background=bool(self.background) and not fork, chunk_duration_ns=CHUNK_DURATION_NS
+            )
             if self.sign is not None:
                 w.keep_digest()
         self._base_writer: Any = w
@@ -214,8 +227,8 @@ class McapLogger:
             )
         )
         if self._paced and self.live is None:  # (a viewer watching live sees each topic in its step)
-            self._viz.defer(events=self._batches_in_slack)
-        if self._paced and self.live is None and self._batches_in_slack:
+            self._viz.defer(events=self._batches_in_slack and not fork)
+        if self._paced and self.live is None and self._batches_in_slack and not fork:
             write: dict = {"frames": self._frames_now}
             if self._rows is not None:
                 write["rows"] = self._rows.write
@@ -228,6 +241,56 @@ class McapLogger:
         # 19 digits, so that two runs of one scenario differ in these bytes only)
         self.run_info = {**self.run_info, "wall_start_ns": str(time.time_ns())}
         w.add_metadata("testbench.start", self._metadata())
+        if fork:
+            self._fork()
+
+    def _fork(self) -> None:
+        """The messages made by a child from now on (log/child.py): forked once the rows'
+        templates are made, this process's writers the ForkedLog."""
+        from .child import ForkedLog
+
+        if self._rows is not None:
+            self._rows.lay_out()
+        jobs: dict[str, Callable[[Any, bytes], None]] = {
+            "rows": self._rows_job,
+            "frames": self._frames_job,
+            "event": self._event_job,
+        }
+        self._forked = log = ForkedLog(self._writer, self._file, jobs, self._child_counts)
+        self._writer = log
+        if self._rows is not None:
+            self._rows.writer = log
+        self._viz.writer = log
+
+    # -- what the child does (log/child.py) ----------------------------------------------------
+    def _rows_job(self, meta, raw: bytes) -> None:
+        import numpy as np
+
+        assert self._rows is not None  # (rows are handed down with the C hot path only)
+        self._rows.write(np.frombuffer(raw, dtype=np.float64).reshape(-1, self._rows.width))
+
+    def _frames_job(self, names, raw: bytes) -> None:
+        from .child import unpack_frames
+
+        self._frames_now(unpack_frames(raw, names))
+
+    def _event_job(self, event, raw: bytes) -> None:
+        t_ns, data, kind, detail = event
+        self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
+        self._viz.event(t_ns, kind, detail)  # (the child's viewer topics are not deferred: /log now)
+
+    def _child_counts(self) -> dict:
+        return {"logger": dict(self.counts), "viz": dict(self._viz.counts)}
+
+    def _add_child_counts(self) -> None:
+        """What the child's messages counted, in this process's counts (the final metadata's)."""
+        assert self._forked is not None
+        counted = self._forked.counts()
+        for k, n in counted["logger"].items():
+            self.counts[k] = self.counts.get(k, 0) + n
+        for k, n in counted["viz"].items():
+            if n:
+                self._viz.counts[k] = self._viz.counts.get(k, 0) + n
 
     def _counter(self, topic: str):
         def count(n: int) -> None:
@@ -248,7 +311,15 @@ class McapLogger:
         frames = self._network.take_frames()
         if not frames:
             return
-        if self._slack is not None:  # (a paced run: their messages made in the slack)
+        if self._forked is not None:  # (their messages made by the child; packed in the slack)
+            from .child import pack_frames
+
+            def make(frames=frames) -> tuple[tuple, list]:
+                data, names = pack_frames(frames)
+                return ("job", "frames", names), [data]
+
+            self._forked.later(make)
+        elif self._slack is not None:  # (a paced run: their messages made in the slack)
             self._slack.add("frames", frames)
         else:
             self._frames_now(frames)
@@ -353,10 +424,22 @@ class McapLogger:
 
     def _write_batches(self) -> None:
         """The per-step messages held since the last batch (frames, joint states, controller I/O)."""
+        if self._forked is not None:  # (the batch's commands made in the slack, in their order)
+            with self._forked.holding():
+                self._batches()
+        else:
+            self._batches()
+
+    def _batches(self) -> None:
         if self._network is not None:
             self._write_frames()
         if self._rows is not None:  # (the joint states, the I/O and Foxglove's named signals)
-            if self._slack is not None:
+            if self._forked is not None:  # (copied now: the next step writes the block's first row)
+                rows = self._rows.take(copy=False)
+                if rows is not None:
+                    raw = rows.tobytes()
+                    self._forked.later(lambda: (("job", "rows", None), [raw]))
+            elif self._slack is not None:
                 rows = self._rows.take()
                 if rows is not None:
                     self._slack.add("rows", rows)
@@ -395,7 +478,8 @@ class McapLogger:
         if self._file is None or self._viz is None:
             return False
         try:
-            did = self._viz.idle(until_ns, clock) > 0
+            did = self._forked is not None and self._forked.make_later(until_ns, clock)
+            did = self._viz.idle(until_ns, clock) > 0 or did
             if self._slack is not None:
                 did = self._slack.idle(until_ns, clock) > 0 or did
             if clock() + TICK_NS <= until_ns and getattr(self._writer, "pending", False):
@@ -416,9 +500,12 @@ class McapLogger:
         except TypeError:  # what orjson does not take (e.g. a non-string key): as the metadata
             data = dumps(msg)
         try:
-            self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
-            if self._viz is not None:
-                self._viz.event(t_ns, kind, detail)
+            if self._forked is not None and self._forked.job_or_none("event", (t_ns, data, kind, detail)):
+                pass  # (/events' message written and /log's made by the child, in one command)
+            else:
+                self._writer.add_message(self._channels["/events"], t_ns, data, t_ns)
+                if self._viz is not None:
+                    self._viz.event(t_ns, kind, detail)
         except OSError as e:
             self._failed(e)
             return
@@ -444,6 +531,8 @@ class McapLogger:
         self._write_batches()
         w = self._writer
         w.flush()  # every message is in the file before the record that says the log is complete
+        if self._forked is not None:
+            self._add_child_counts()
         w.add_metadata(
             "testbench",
             self._metadata(

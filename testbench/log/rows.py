@@ -172,6 +172,17 @@ class JsonRows:
         self._block = np.zeros((self.capacity, self._width))
         self._sources_t = tuple(self._sources)
 
+    def lay_out(self) -> None:
+        """The rows' layout and the topics' templates made now, if not yet (before the log's
+        child is forked: log/child.py)."""
+        if self._block is None:
+            self._layout()
+
+    @property
+    def width(self) -> int:
+        """A row's cells (after lay_out)."""
+        return self._width
+
     def sample(self, t_ns: int) -> None:
         """After the master step that ended at t_ns (or at t0)."""
         if self._block is None:

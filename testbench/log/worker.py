@@ -41,7 +41,133 @@ _OUTBOX_BYTES = 16 << 20  # queued beyond this (ticks too few, or a child far be
 _SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
-class McapWriterProcess(McapWriter):
+class ChildPipe:
+    """The parent's end of a pipe to a child that writes the log: commands queued and handed down
+    in slices, errors read back (McapWriterProcess here, ForkedLog in log/child.py).  The child
+    answers on ``answers`` (a binary file): a line ``ok``, or ``error errno strerror``."""
+
+    # an error said since the last command looked for at each command (else at each hand-down)
+    answers_each_send = True
+
+    def _open_pipe(self, pipe: int, answers, child_exit) -> None:
+        """pipe: the command pipe's write end (made non-blocking here); answers: the answer pipe's
+        read end, a binary file; child_exit(wait) -> the child's exit code (None: running)."""
+        self._pipe, self._answers_file, self._child_exit = pipe, answers, child_exit
+        self._answers = answers.fileno()
+        try:
+            import fcntl
+
+            fcntl.fcntl(self._pipe, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
+        except (ImportError, AttributeError, OSError):
+            pass  # the default 64 KiB: a chunk's write may then wait for the child to read
+        self._error: OSError | None = None
+        # what is queued for the pipe, written in slices (_hand_down) by the calls that follow
+        self._outbox: deque[memoryview] = deque()
+        self._queued = 0
+        os.set_blocking(self._pipe, False)
+
+    def _close_pipe(self) -> None:
+        try:
+            os.close(self._pipe)
+        except OSError:
+            pass
+
+    # -- the pipe ------------------------------------------------------------------------------
+    def _send(self, command: tuple, raw=(), answered: bool = False) -> None:
+        """Queue a command (and its raw bytes: buffers, sent one after the other, uncopied) for
+        the child; answered: the child answers it (the caller reads the answer), so everything
+        queued is written first."""
+        self._raise_error()
+        meta = pickle.dumps(command, protocol=5)
+        for part in (_FRAME.pack(len(meta), sum(len(r) for r in raw)), meta, *raw):
+            if len(part):
+                self._outbox.append(memoryview(part))
+                self._queued += len(part)
+        if answered or self._queued > _OUTBOX_BYTES:
+            self._drain()
+        # an error said since the last command (not for a command the child answers: its answer,
+        # which may be there already, is the caller's to read)
+        if not answered and self.answers_each_send:
+            self._look_for_answer()
+
+    def _look_for_answer(self) -> None:
+        if select.select([self._answers], [], [], 0)[0]:
+            self._read_answer()
+
+    @property
+    def pending(self) -> bool:
+        """Whether bytes wait in the queue for the pipe (tick hands them down)."""
+        return bool(self._outbox)
+
+    def tick(self, behind_only: bool = False) -> None:
+        """A step of the loop went by (the logger calls this once a step): a slice of the queue
+        goes down the pipe, so that a chunk goes in slices over the steps that follow it (1 MiB
+        written at once into the pipe took 0.56 ms, a whole step of a 0.5 ms rehearsal, 17 times
+        a second).  behind_only: only if more than BEHIND_BYTES wait (a paced loop hands the queue
+        down in its slack; where the slack is too short for a slice, its steps do)."""
+        if self._outbox and (not behind_only or self._queued > _BEHIND_BYTES):
+            if not self.answers_each_send:
+                self._look_for_answer()
+            self._hand_down()
+
+    def _hand_down(self, budget: int = _SLICE_BYTES) -> None:
+        """Write at most ``budget`` bytes of the queue to the pipe, without waiting."""
+        box = self._outbox
+        # a signal's handler (Ctrl-C, SIGTERM) must not run between a write and its bookkeeping:
+        # the bytes the child gets would no longer be the queue's
+        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
+        try:
+            while box and budget > 0:
+                view = box[0]
+                n = os.write(self._pipe, view[:budget])
+                budget -= n
+                self._queued -= n
+                if n == len(view):
+                    box.popleft()
+                else:
+                    box[0] = view[n:]
+        except BlockingIOError:
+            pass  # the pipe is full: the child is behind; the rest goes at a later call
+        except BrokenPipeError:
+            self._fail(OSError(f"the log's writer process ended (exit {self._child_exit(False)})"))
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
+
+    def _drain(self) -> None:
+        """Write the whole queue, waiting for the pipe where it is full."""
+        while self._outbox:
+            self._hand_down(1 << 62)
+            if self._outbox:
+                select.select([], [self._pipe], [])
+
+    def _read_answer(self) -> str:
+        """The child's answer line ("ok", or what follows "ok " in it); an error is raised."""
+        line = self._answers_file.readline().decode()
+        if not line:
+            self._fail(OSError(f"the log's writer process ended (exit {self._child_exit(True)})"))
+        elif line.startswith("error"):
+            _, errno, strerror = line.rstrip("\n").split(" ", 2)
+            self._fail(OSError(int(errno), strerror))
+        return line.rstrip("\n")[3:]
+
+    def _fail(self, error: OSError) -> None:
+        """The log cannot be written on: the child is let go (what it wrote stays) and the
+        writer's next call raises the same error."""
+        self._error = error
+        self._close_pipe()
+        raise error
+
+    def _raise_error(self) -> None:
+        if self._error is not None:
+            raise self._error
+
+    def _ask(self, command: tuple) -> str:
+        """Send a command the child answers; wait for its answer (what follows "ok ")."""
+        self._send(command, answered=True)
+        return self._read_answer()
+
+
+class McapWriterProcess(ChildPipe, McapWriter):
     """McapWriter's interface; chunks packed in this process, compressed and written by a child.
 
     stream: the open (binary, empty) file the log goes to; the child writes to its descriptor.
@@ -65,113 +191,18 @@ class McapWriterProcess(McapWriter):
         # (both pipes: stdin=PIPE, stdout=PIPE)
         stdin, stdout = self._proc.stdin, self._proc.stdout
         assert stdin is not None and stdout is not None
-        self._stdin, self._stdout = stdin, stdout
-        self._pipe = self._stdin.fileno()
-        self._answers = self._stdout.fileno()
-        try:
-            import fcntl
-
-            fcntl.fcntl(self._pipe, fcntl.F_SETPIPE_SZ, _PIPE_BYTES)
-        except (ImportError, AttributeError, OSError):
-            pass  # the default 64 KiB: a chunk's write may then wait for the child to read
-        self._error: OSError | None = None
-        # what is queued for the pipe, written in slices (_hand_down) by the calls that follow
-        self._outbox: deque[memoryview] = deque()
-        self._queued = 0
-        os.set_blocking(self._pipe, False)
+        self._stdin = stdin
+        self._open_pipe(stdin.fileno(), stdout, lambda wait: self._proc.wait() if wait else self._proc.poll())
         # The child is up before the writer is used: a real-time loop's first chunk, 1 MiB at 80 ms
         # into a PUMA drives rehearsal, otherwise waited in the pipe for the child's imports (a
         # step blocked for 116 ms, then 340 steps catching up).
         self._ask(("flush",))
 
-    # -- the pipe ------------------------------------------------------------------------------
-    def _send(self, command: tuple, raw=(), answered: bool = False) -> None:
-        """Queue a command (and its raw bytes: buffers, sent one after the other, uncopied) for
-        the child; answered: the child answers it (the caller reads the answer), so everything
-        queued is written first."""
-        self._raise_error()
-        meta = pickle.dumps(command, protocol=5)
-        for part in (_FRAME.pack(len(meta), sum(len(r) for r in raw)), meta, *raw):
-            if len(part):
-                self._outbox.append(memoryview(part))
-                self._queued += len(part)
-        if answered or self._queued > _OUTBOX_BYTES:
-            self._drain()
-        # an error said since the last command (not for a command the child answers: its answer,
-        # which may be there already, is the caller's to read)
-        if not answered and select.select([self._answers], [], [], 0)[0]:
-            self._read_answer()
-
-    @property
-    def pending(self) -> bool:
-        """Whether bytes wait in the queue for the pipe (tick hands them down)."""
-        return bool(self._outbox)
-
-    def tick(self, behind_only: bool = False) -> None:
-        """A step of the loop went by (the logger calls this once a step): a slice of the queue
-        goes down the pipe, so that a chunk goes in slices over the steps that follow it (1 MiB
-        written at once into the pipe took 0.56 ms, a whole step of a 0.5 ms rehearsal, 17 times
-        a second).  behind_only: only if more than BEHIND_BYTES wait (a paced loop hands the queue
-        down in its slack; where the slack is too short for a slice, its steps do)."""
-        if self._outbox and (not behind_only or self._queued > _BEHIND_BYTES):
-            self._hand_down()
-
-    def _hand_down(self, budget: int = _SLICE_BYTES) -> None:
-        """Write at most ``budget`` bytes of the queue to the pipe, without waiting."""
-        box = self._outbox
-        # a signal's handler (Ctrl-C, SIGTERM) must not run between a write and its bookkeeping:
-        # the bytes the child gets would no longer be the queue's
-        blocked = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGNALS)
-        try:
-            while box and budget > 0:
-                view = box[0]
-                n = os.write(self._pipe, view[:budget])
-                budget -= n
-                self._queued -= n
-                if n == len(view):
-                    box.popleft()
-                else:
-                    box[0] = view[n:]
-        except BlockingIOError:
-            pass  # the pipe is full: the child is behind; the rest goes at a later call
-        except BrokenPipeError:
-            self._fail(OSError(f"the log's writer process ended (exit {self._proc.poll()})"))
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, blocked)
-
-    def _drain(self) -> None:
-        """Write the whole queue, waiting for the pipe where it is full."""
-        while self._outbox:
-            self._hand_down(1 << 62)
-            if self._outbox:
-                select.select([], [self._pipe], [])
-
-    def _read_answer(self) -> None:
-        line = self._stdout.readline().decode()
-        if not line:
-            self._fail(OSError(f"the log's writer process ended (exit {self._proc.wait()})"))
-        elif line.startswith("error"):
-            _, errno, strerror = line.rstrip("\n").split(" ", 2)
-            self._fail(OSError(int(errno), strerror))
-
-    def _fail(self, error: OSError) -> None:
-        """The log cannot be written on: the child is let go (what it wrote stays) and the
-        writer's next call raises the same error."""
-        self._error = error
+    def _close_pipe(self) -> None:
         try:
             self._stdin.close()
         except OSError:
             pass
-        raise error
-
-    def _raise_error(self) -> None:
-        if self._error is not None:
-            raise self._error
-
-    def _ask(self, command: tuple) -> None:
-        """Send a command the child answers; wait for its answer."""
-        self._send(command, answered=True)
-        self._read_answer()
 
     # -- McapWriter's records, forwarded -------------------------------------------------------
     def start(self, profile: str = "", library: str = "") -> None:
@@ -226,7 +257,7 @@ def _read_exactly(fd: int, n: int) -> bytes | None:
     return b"".join(parts)
 
 
-def _leave_the_loop_alone() -> None:
+def leave_the_loop_alone() -> None:
     """Whatever the parent's real-time settings: SCHED_BATCH at nice 19, a priority any process
     may take (its wake-ups do not preempt a loop's process, and it runs on what the loops leave:
     at normal priority, a 1 MiB chunk's compression, 2-3 ms, took a CPU from three loops on
@@ -248,11 +279,16 @@ def _leave_the_loop_alone() -> None:
 def main(argv: list[str]) -> int:
     fd, level = int(argv[0]), int(argv[1])
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent says when the log ends (Ctrl-C is its)
-    _leave_the_loop_alone()
+    leave_the_loop_alone()
     out = os.fdopen(fd, "wb", buffering=1 << 20)
-    w = McapWriter(out, compression_level=level)
-    answers = sys.stdout.buffer
-    inp = sys.stdin.fileno()
+    return serve(sys.stdin.fileno(), sys.stdout.buffer, McapWriter(out, compression_level=level), out)
+
+
+def serve(inp: int, answers, w: McapWriter, out, commands: dict | None = None) -> int:
+    """The child's loop: the commands read from the pipe inp, done on w (writing to out, the
+    log's binary file), answered on answers (a binary file); commands: more of them, name ->
+    f(command, raw) (log/child.py's), whose result, if not None, is an answer ("ok " + it)."""
+    commands = commands or {}
     failed = False
 
     def answer(text: str) -> None:
@@ -271,7 +307,7 @@ def main(argv: list[str]) -> int:
         command = pickle.loads(meta)
         kind = command[0]
         if failed:  # after an error, read on (the parent must not block) and answer each question
-            if kind in ("flush", "finish"):
+            if kind in ("flush", "finish", "counts"):
                 answer("error 5 the log could not be written")
             continue
         try:
@@ -292,17 +328,26 @@ def main(argv: list[str]) -> int:
                     at += n
                 w._write_chunk(chunk, index, start, end)
             elif kind == "flush":
-                out.flush()
+                w.flush()
                 answer("ok")
             elif kind == "finish":
-                w._channel_counts = dict(command[1])
+                if command[1] is not None:  # (the parent packed the messages: its counts)
+                    w._channel_counts = dict(command[1])
                 w.finish()
                 out.close()
                 answer("ok")
                 return 0
+            else:
+                said = commands[kind](command, raw)
+                if said is not None:
+                    answer("ok " + said)
         except OSError as e:
             failed = True
             answer(f"error {e.errno or 5} {e.strerror or e}")
+        except Exception as e:  # noqa: BLE001 (a job's messages that could not be made: said, the log ends)
+            failed = True
+            said = f"{type(e).__name__}: {e}".replace("\n", " ")
+            answer(f"error 5 the log's messages could not be made: {said}")
     try:
         out.flush()
     except OSError:
