@@ -89,6 +89,8 @@ def equality_tests() -> list[tuple[str, Callable[[], None]]]:
     ):
         tests.append((name.removeprefix("test_"), getattr(loops, name)))
     tests.append(("stretch bounds", partial(loops.test_a_stretch_is_refused_bad_bounds, None)))
+    child: Any = importlib.import_module("test_child")  # (the frames' records for the log's child)
+    tests.append(("frames' records", partial(child.test_frames_go_down_as_records_and_come_back_as_they_were, "c")))
     return tests
 
 

@@ -7,9 +7,10 @@ A copy of the checkout is built with ``-fsanitize=address,undefined -fno-omit-fr
 project builds (fmus/, through ``$TESTBENCH_FMU_CFLAGS``).  Under them it runs:
 
 1. the C-versus-Python equality tests (tests/test_speedups.py, test_rows.py, test_loops.py,
-   test_port.py, test_pacing.py, test_sync.py and test_node.py's: every C path against its twin,
-   whole runs byte for byte, the shared bus's port on real sockets, the plant side's SYNC, the
-   controller node's loop in its own process);
+   test_child.py, test_port.py, test_pacing.py, test_sync.py and test_node.py's: every C path
+   against its twin, whole runs byte for byte, the frames' records and the log made by a forked
+   child, the shared bus's port on real sockets, the plant side's SYNC, the controller node's
+   loop in its own process);
 2. a Table I run (the analytic PD over CAN) and a CAN FD system run (the PUMA drives);
 3. the FMI calling-sequence checker on every FMU (testbench/check/sequences.py), the project's and
    the tests' model folders' (tests/data/fmus);
@@ -168,6 +169,7 @@ def main(argv: list[str] | None = None) -> int:
                     "tests/test_speedups.py",
                     "tests/test_rows.py",
                     "tests/test_loops.py",
+                    "tests/test_child.py",
                     "tests/test_port.py",
                     "tests/test_pacing.py",
                     "tests/test_sync.py",
