@@ -181,3 +181,78 @@ def test_frames_go_down_as_records_and_come_back_as_they_were(packer):
         unpack(data, names[:1])
     with pytest.raises(TypeError, match="frame 0"):
         pack([(FRAMES[0][0], "can0")])
+
+
+def _forked(path, jobs=None):
+    from testbench.log.child import ForkedLog
+    from testbench.log.writer import McapWriter
+
+    f = open(path, "wb")
+    w = McapWriter(f)
+    w.start("", "t")
+    channel = w.register_channel("/a", "json", w.register_schema("Thing", "jsonschema", b"{}"))
+    return ForkedLog(w, f, jobs or {}, dict), f, channel
+
+
+def test_an_error_in_the_child_is_said_by_the_parent_and_stays_said(tmp_path):
+    """A write the child's disk refuses (ENOSPC), or a job's messages it cannot make: the child
+    answers with the error, the parent raises it at its next hand-down or question, and again."""
+
+    def full(meta, raw):
+        raise OSError(28, "No space left on device")
+
+    log, f, channel = _forked(tmp_path / "full.mcap", {"full": full})
+    log.add_message(channel, 1, b'{"i":1}', 1)
+    log.job("full", None)
+    with pytest.raises(OSError) as e:
+        log.flush()
+    assert e.value.errno == 28 and "No space left" in str(e.value)
+    with pytest.raises(OSError):  # and it stays said
+        log.add_message(channel, 2, b'{"i":2}', 2)
+    log.abandon()
+    f.close()
+    assert log.returncode == 0
+
+    def broken(meta, raw):
+        raise ValueError("a frame of no known layout")
+
+    log, f, channel = _forked(tmp_path / "bad.mcap", {"bad": broken})
+    log.job("bad", None)
+    with pytest.raises(OSError, match="could not be made: ValueError: a frame of no known layout"):
+        log.flush()
+    log.abandon()
+    f.close()
+
+
+def test_a_parent_killed_outright_leaves_what_it_handed_down(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "killed.mcap"
+    script = f"""
+import os, signal, sys
+sys.path.insert(0, "tests")
+from test_child import _forked
+log, f, a = _forked({str(path)!r})
+for i in range(300):
+    log.add_message(a, i, b'{{"i":%d}}' % i, i)
+log.flush()  # (the child has written them when flush returns)
+print(log.pid, flush=True)
+os.kill(os.getpid(), signal.SIGKILL)
+"""
+    r = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert r.returncode == -9, r.stderr
+    child = int(r.stdout.split()[0])
+    deadline = time.monotonic() + 30
+    while os.path.exists(f"/proc/{child}") and time.monotonic() < deadline:  # (it sees the pipe end)
+        time.sleep(0.05)
+    assert not os.path.exists(f"/proc/{child}"), "the child outlived its parent"
+    seen = []
+    with open(path, "rb") as f:
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if type(record).__name__ == "Message":
+                    seen.append(record.log_time)
+        except EndOfFile:
+            pass
+    assert seen == list(range(300))
