@@ -14,6 +14,7 @@ import can
 import pytest
 from conftest import ROOT, TABLE1
 from mcap.exceptions import EndOfFile
+from mcap.reader import make_reader
 from mcap.records import DataEnd, Footer, Metadata
 from mcap.stream_reader import StreamReader
 
@@ -237,6 +238,9 @@ log, f, a = _forked({str(path)!r})
 for i in range(300):
     log.add_message(a, i, b'{{"i":%d}}' % i, i)
 log.flush()  # (the child has written them when flush returns)
+for i in range(300, 400):  # (down the pipe, in the child's chunk in progress when this process dies)
+    log.add_message(a, i, b'{{"i":%d}}' % i, i)
+log._drain()
 print(log.pid, flush=True)
 os.kill(os.getpid(), signal.SIGKILL)
 """
@@ -255,4 +259,34 @@ os.kill(os.getpid(), signal.SIGKILL)
                     seen.append(record.log_time)
         except EndOfFile:
             pass
-    assert seen == list(range(300))
+    assert seen == list(range(400))
+
+
+def test_the_child_ignores_the_signals_its_parent_handles_and_what_waits_keeps_its_order(tmp_path):
+    """A hang-up (or Ctrl-C, SIGTERM) is the parent's to handle: the child, forked while the parent
+    had a Python handler for it, lives on and finishes the log.  A command that does not pickle,
+    sent while a batch's wait, raises at once and the waiting ones keep their order."""
+    import signal as sig
+
+    def parents(*_) -> None:  # (as the run's handlers do: raise, to stop the loop)
+        raise RuntimeError("the parent's handler ran in the child")
+
+    old = sig.signal(sig.SIGHUP, parents)
+    try:
+        log, f, channel = _forked(tmp_path / "hup.mcap")
+    finally:
+        sig.signal(sig.SIGHUP, old)
+    log.flush()  # (the child is in its loop: it answered)
+    os.kill(log.pid, sig.SIGHUP)
+    with log.holding():
+        log.add_message(channel, 1, b'{"i":1}', 1)
+        assert not log.job_or_none("nothing", (lambda: 0,))  # (a lambda does not pickle)
+    log.add_message(channel, 2, b'{"i":2}', 2)  # (behind the held one)
+    assert log.pending and log.make_later(time.perf_counter_ns() + 10**12, time.perf_counter_ns)
+    log.add_metadata("end", {})
+    log.finish()
+    f.close()
+    assert log.returncode == 0
+    with open(tmp_path / "hup.mcap", "rb") as f:
+        reader = make_reader(f)
+        assert [m.log_time for _, _, m in reader.iter_messages(log_time_order=False)] == [1, 2]

@@ -204,8 +204,8 @@ fail:
 }
 
 /* ---------------------------------------------------------------------------------------------
-   The frames of a batch as bytes, for the log's child process (testbench/log/forked.py: the
-   child makes their messages).  Python twins: testbench/log/forked.py (py_pack_frames,
+   The frames of a batch as bytes, for the log's child process (testbench/log/child.py: the
+   child makes their messages).  Python twins: testbench/log/child.py (py_pack_frames,
    py_unpack_frames).  A frame is a record
      <d timestamp><I arbitration id><i dlc><B flags><H bus><H sender><H data length> data
    little-endian, flags bit 0 extended id, 1 CAN FD, 2 bit-rate switch, 3 error state indicator,
@@ -277,6 +277,7 @@ PyObject *pack_frames(PyObject *self, PyObject *frames) {
         if (!ts) goto fail;
         double stamp = PyFloat_AsDouble(ts);
         Py_DECREF(ts);
+        if (stamp == -1.0 && PyErr_Occurred()) goto fail;
         PyObject *ido = frame_field(msg, fast, M_ID, "arbitration_id");
         if (!ido) goto fail;
         long long ident = PyLong_AsLongLong(ido);

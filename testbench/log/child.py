@@ -24,6 +24,7 @@ makes the messages in the loop's slack (log/slack.py).
 
 from __future__ import annotations
 
+import gc
 import json
 import os
 import pickle
@@ -34,6 +35,7 @@ import threading
 import time
 import traceback
 import warnings
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -51,11 +53,17 @@ SAFE_THREADS = frozenset({"node-stderr"})
 
 
 def can_fork_log() -> bool:
-    """Whether this process may fork the log's child: fork exists, and every other thread is one
-    of SAFE_THREADS."""
+    """Whether this process may fork the log's child: fork exists, and every other Python thread
+    is one of SAFE_THREADS (a library's native threads are not seen: none of ours starts one that
+    takes a lock the child would)."""
     me = threading.current_thread()
     return hasattr(os, "fork") and all(t is me or t.name in SAFE_THREADS for t in threading.enumerate())
 
+
+# Commands waiting to be made in the slack (a batch's, and those sent after them) at most: beyond
+# these, they are made at once, whatever the time (a drives batch is about ten commands, 20 KB).
+LATER_MAX = 256
+LATER_MAX_BYTES = 4 << 20
 
 # a frame: timestamp, arbitration id, dlc, flags, bus, sender (indexes of the names), data length
 _FRAME_HEAD = struct.Struct("<dIiBHHH")
@@ -145,25 +153,37 @@ class ForkedLog(ChildPipe):
             stream.flush()
         cmd_r, cmd_w = os.pipe()
         ans_r, ans_w = os.pipe()
+        # the signals this process handles in Python, blocked across the fork: the child ignores
+        # them before one can reach it (the parent's handler, run in the child, would raise into
+        # its loop: a hang-up of the terminal would end the child without the log's tail)
+        handled = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP} | {
+            s for s in signal.valid_signals() if callable(_handler(s))
+        }
+        mask = signal.pthread_sigmask(signal.SIG_BLOCK, handled)
         try:
             with warnings.catch_warnings():  # (3.12's warning of threads: can_fork_log allowed these)
                 warnings.simplefilter("ignore", DeprecationWarning)
                 pid = os.fork()
+                if pid == 0:  # the child: never returns (nothing of this process's runs before)
+                    _child(writer, file, jobs, counts, cmd_r, ans_w, (cmd_w, ans_r), handled, mask)
         except OSError:
+            signal.pthread_sigmask(signal.SIG_SETMASK, mask)
             for fd in (cmd_r, cmd_w, ans_r, ans_w):
                 os.close(fd)
             raise
-        if pid == 0:  # the child: never returns
-            _child(writer, file, jobs, counts, cmd_r, ans_w, (cmd_w, ans_r))
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         os.close(cmd_r)
         os.close(ans_w)
         self.pid = pid
         self.returncode: int | None = None
         self._open_pipe(cmd_w, os.fdopen(ans_r, "rb"), self._exit_code)
-        # commands made in the slack, or before the next command, whichever comes first (later)
-        self._later: list[Callable[[], tuple[tuple, list]]] = []
+        # commands made in the slack, or before the next answered command, whichever comes first
+        # (later): a command to make, or one pickled with its raw bytes
+        self._later: deque[Any] = deque()
+        self._later_bytes = 0
         self.later_cost_ns = 0  # the longest making them took, forgotten by a quarter each time
         self.made_in_slack = 0  # the times make_later made them
+        self.forced = 0  # the times LATER_MAX waited and they were made at once
 
     # -- commands made later ---------------------------------------------------------------------
     def holding(self) -> _Holding:
@@ -172,35 +192,56 @@ class ForkedLog(ChildPipe):
 
     def later(self, make: Callable[[], tuple[tuple, list]]) -> None:
         """A command that make() -> (command, raw) makes in the loop's slack (``make_later``), or
-        before the next command is sent: the commands keep their order."""
-        self._later.append(make)
+        before a command that is answered: the commands keep their order (every command sent
+        while one waits waits behind it)."""
+        self._wait(make, 0)
+
+    def _wait(self, item, size: int) -> None:
+        self._later.append(item)
+        self._later_bytes += size
+        if len(self._later) > LATER_MAX or self._later_bytes > LATER_MAX_BYTES:
+            self.forced += 1  # (a slack too short for them, again and again: made now, at once)
+            self._make_later()
 
     def make_later(self, until_ns: int, clock) -> bool:
         """The slack before until_ns (clock's): the commands waiting to be made, if they fit by the
-        longest making them took; whether they were made."""
-        if not self._later or clock() + self.later_cost_ns > until_ns:
+        longest making them took (forgotten by an eighth each time they do not); whether they were made."""
+        if not self._later:
+            return False
+        if clock() + self.later_cost_ns > until_ns:
+            self.later_cost_ns -= self.later_cost_ns >> 3
             return False
         self._make_later(clock)
         self.made_in_slack += 1
         return True
 
     def _make_later(self, clock=time.perf_counter_ns) -> None:
-        later, self._later = self._later, []
+        """Every command waiting, made and queued for the pipe, oldest first (one at a time: one
+        that raises leaves those after it waiting)."""
+        later = self._later
         start = clock()
-        for make in later:
-            command, raw = make()
-            ChildPipe._send(self, command, raw)
+        while later:
+            item = later.popleft()
+            if callable(item):  # (a command to make: a batch's frames, packed now)
+                command, raw = item()
+                meta = pickle.dumps(command, protocol=5)
+            else:  # (a command sent while others waited: pickled then)
+                meta, raw = item
+            self._later_bytes -= sum(len(r) for r in raw)
+            ChildPipe._queue(self, meta, raw)
+        self._later_bytes = 0
         self.later_cost_ns = max(clock() - start, self.later_cost_ns * 3 // 4)
 
     _held = False  # (holding)
 
     def _send(self, command: tuple, raw=(), answered: bool = False) -> None:
-        if self._held and not answered:
-            self._later.append(lambda: (command, raw))
-            return
-        if self._later:
+        if answered:
             self._make_later()
-        ChildPipe._send(self, command, raw, answered)
+            ChildPipe._send(self, command, raw, answered)
+        elif self._held or self._later:  # (pickled now: a command that does not pickle raises here)
+            self._wait((pickle.dumps(command, protocol=5), raw), sum(len(r) for r in raw))
+        else:
+            ChildPipe._send(self, command, raw)
 
     @property
     def pending(self) -> bool:
@@ -259,7 +300,12 @@ class ForkedLog(ChildPipe):
     def abandon(self) -> None:
         """The parent stops writing (a failed log): the pipe closed, the child ends with what it
         has (no summary), and is waited for."""
+        self._later.clear()
         self._close_pipe()
+        try:
+            self._answers_file.close()
+        except OSError:
+            pass
         self._exit_code(True)
 
 
@@ -274,13 +320,27 @@ class _Holding:
         self.log._held = False
 
 
-def _child(writer, file, jobs, counts, cmd_r: int, ans_w: int, parents: tuple[int, ...]) -> None:
+def _handler(sig: int):
+    try:
+        return signal.getsignal(sig)
+    except (OSError, ValueError):
+        return None
+
+
+def _child(writer, file, jobs, counts, cmd_r: int, ans_w: int, parents: tuple[int, ...], handled, mask) -> None:
     code = 1
     try:
+        for sig in handled:  # (the parent says when the log ends; what it handles is not ours)
+            try:
+                signal.signal(sig, signal.SIG_IGN)
+            except (OSError, ValueError):
+                pass
+        signal.pthread_sigmask(signal.SIG_SETMASK, mask)
         for fd in parents:  # (the parent's ends: the pipe ends when the parent's copy closes)
             os.close(fd)
-        for sig in (signal.SIGINT, signal.SIGTERM):  # (the parent says when the log ends)
-            signal.signal(sig, signal.SIG_IGN)
+        # (the parent's objects left alone by the collector, which a paced parent had turned off)
+        gc.freeze()
+        gc.enable()
         leave_the_loop_alone()
         before = counts()
 

@@ -145,6 +145,8 @@ class McapLogger:
         from .child import can_fork_log
 
         fork = self.background == "fork" and self.live is None and can_fork_log()
+        if self.background == "fork" and not fork and self._paced:  # (as where it was not asked for)
+            self._batches_in_slack = True
         if fork and self.sign is not None:
             raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
         if self.background in ("process", "fork") and not fork:
@@ -244,9 +246,12 @@ class McapLogger:
         if fork:
             self._fork()
 
+    fork_error: str | None = None  # why the log's child could not be forked (the log is written here)
+
     def _fork(self) -> None:
         """The messages made by a child from now on (log/child.py): forked once the rows'
-        templates are made, this process's writers the ForkedLog."""
+        templates are made, this process's writers the ForkedLog.  Where the fork fails (EAGAIN,
+        ENOMEM), the log is written by this process, as an offline run's."""
         from .child import ForkedLog
 
         if self._rows is not None:
@@ -256,7 +261,11 @@ class McapLogger:
             "frames": self._frames_job,
             "event": self._event_job,
         }
-        self._forked = log = ForkedLog(self._writer, self._file, jobs, self._child_counts)
+        try:
+            self._forked = log = ForkedLog(self._writer, self._file, jobs, self._child_counts)
+        except OSError as e:
+            self.fork_error = f"the log's child could not be forked ({e.strerror or e}): written in the loop's process"
+            return
         self._writer = log
         if self._rows is not None:
             self._rows.writer = log

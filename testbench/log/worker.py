@@ -67,8 +67,11 @@ class ChildPipe:
         os.set_blocking(self._pipe, False)
 
     def _close_pipe(self) -> None:
+        if self._pipe < 0:
+            return
+        pipe, self._pipe = self._pipe, -1  # (closed once: the number may be another file's after)
         try:
-            os.close(self._pipe)
+            os.close(pipe)
         except OSError:
             pass
 
@@ -78,7 +81,11 @@ class ChildPipe:
         the child; answered: the child answers it (the caller reads the answer), so everything
         queued is written first."""
         self._raise_error()
-        meta = pickle.dumps(command, protocol=5)
+        self._queue(pickle.dumps(command, protocol=5), raw, answered)
+
+    def _queue(self, meta: bytes, raw=(), answered: bool = False) -> None:
+        """_send's part after the pickling: a pickled command (meta) and its raw bytes queued."""
+        self._raise_error()
         for part in (_FRAME.pack(len(meta), sum(len(r) for r in raw)), meta, *raw):
             if len(part):
                 self._outbox.append(memoryview(part))
@@ -112,6 +119,8 @@ class ChildPipe:
 
     def _hand_down(self, budget: int = _SLICE_BYTES) -> None:
         """Write at most ``budget`` bytes of the queue to the pipe, without waiting."""
+        if self._error is not None:  # (the pipe is closed: the error is raised at the next command)
+            return
         box = self._outbox
         # a signal's handler (Ctrl-C, SIGTERM) must not run between a write and its bookkeeping:
         # the bytes the child gets would no longer be the queue's
@@ -136,8 +145,9 @@ class ChildPipe:
     def _drain(self) -> None:
         """Write the whole queue, waiting for the pipe where it is full."""
         while self._outbox:
+            self._raise_error()
             self._hand_down(1 << 62)
-            if self._outbox:
+            if self._outbox and self._error is None:
                 select.select([], [self._pipe], [])
 
     def _read_answer(self) -> str:
@@ -292,8 +302,11 @@ def serve(inp: int, answers, w: McapWriter, out, commands: dict | None = None) -
     failed = False
 
     def answer(text: str) -> None:
-        answers.write(text.encode() + b"\n")
-        answers.flush()
+        try:
+            answers.write(text.encode() + b"\n")
+            answers.flush()
+        except BrokenPipeError:
+            pass  # (the parent no longer listens: it let the log go)
 
     while True:
         head = _read_exactly(inp, _FRAME.size)
@@ -348,8 +361,11 @@ def serve(inp: int, answers, w: McapWriter, out, commands: dict | None = None) -
             failed = True
             said = f"{type(e).__name__}: {e}".replace("\n", " ")
             answer(f"error 5 the log's messages could not be made: {said}")
-    try:
-        out.flush()
+    try:  # (what was given: the chunk in progress too, if the messages are made here)
+        if failed:
+            out.flush()
+        else:
+            w.flush()
     except OSError:
         pass
     return 0
