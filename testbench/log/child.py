@@ -225,8 +225,10 @@ class ForkedLog(ChildPipe):
             if callable(item):  # (a command to make: a batch's frames, packed now)
                 command, raw = item()
                 meta = pickle.dumps(command, protocol=5)
-            else:  # (a command sent while others waited: pickled then)
+            elif isinstance(item[0], bytes):  # (a command sent while others waited: pickled then)
                 meta, raw = item
+            else:  # (a batch's own command: ints, names and bytes, pickled now)
+                meta, raw = pickle.dumps(item[0], protocol=5), item[1]
             self._later_bytes -= sum(len(r) for r in raw)
             ChildPipe._queue(self, meta, raw)
         self._later_bytes = 0
@@ -238,7 +240,9 @@ class ForkedLog(ChildPipe):
         if answered:
             self._make_later()
             ChildPipe._send(self, command, raw, answered)
-        elif self._held or self._later:  # (pickled now: a command that does not pickle raises here)
+        elif self._held:  # (a batch's: pickled in the slack)
+            self._wait((command, raw), sum(len(r) for r in raw))
+        elif self._later:  # (pickled now: a command that does not pickle, an event's, raises here)
             self._wait((pickle.dumps(command, protocol=5), raw), sum(len(r) for r in raw))
         else:
             ChildPipe._send(self, command, raw)
@@ -275,11 +279,16 @@ class ForkedLog(ChildPipe):
         self._send(("job", kind, meta), raw)
 
     def job_or_none(self, kind: str, meta: Any) -> bool:
-        """job(kind, meta), or False where meta does not pickle (the caller then does it here)."""
+        """job(kind, meta), or False where meta does not pickle (the caller then does it here):
+        pickled now, whether it is sent now or waits (an event's detail is anything)."""
         try:
-            self.job(kind, meta)
+            pickled = pickle.dumps(("job", kind, meta), protocol=5)
         except (pickle.PicklingError, TypeError, AttributeError):
             return False
+        if self._held or self._later:
+            self._wait((pickled, ()), 0)
+        else:
+            ChildPipe._queue(self, pickled)
         return True
 
     def counts(self) -> dict:
