@@ -242,10 +242,15 @@ class ForkedLog(ChildPipe):
             ChildPipe._send(self, command, raw, answered)
         elif self._held:  # (a batch's: pickled in the slack)
             self._wait((command, raw), sum(len(r) for r in raw))
-        elif self._later:  # (pickled now: a command that does not pickle, an event's, raises here)
-            self._wait((pickle.dumps(command, protocol=5), raw), sum(len(r) for r in raw))
+        else:  # (pickled now: a command that does not pickle, an event's, raises here)
+            self._send_pickled(pickle.dumps(command, protocol=5), raw)
+
+    def _send_pickled(self, meta: bytes, raw=()) -> None:
+        """A pickled command queued for the pipe, or behind those waiting."""
+        if self._held or self._later:
+            self._wait((meta, raw), sum(len(r) for r in raw))
         else:
-            ChildPipe._send(self, command, raw)
+            ChildPipe._queue(self, meta, raw)
 
     @property
     def pending(self) -> bool:
@@ -285,10 +290,7 @@ class ForkedLog(ChildPipe):
             pickled = pickle.dumps(("job", kind, meta), protocol=5)
         except (pickle.PicklingError, TypeError, AttributeError):
             return False
-        if self._held or self._later:
-            self._wait((pickled, ()), 0)
-        else:
-            ChildPipe._queue(self, pickled)
+        self._send_pickled(pickled)
         return True
 
     def counts(self) -> dict:

@@ -147,13 +147,11 @@ class McapLogger:
         fork = self.background == "fork" and self.live is None and can_fork_log()
         if self.background == "fork" and not fork and self._paced:  # (as where it was not asked for)
             self._batches_in_slack = True
-        if fork and self.sign is not None:
+        if self.background in ("process", "fork") and self.sign is not None:
             raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
         if self.background in ("process", "fork") and not fork:
             from .worker import McapWriterProcess
 
-            if self.sign is not None:
-                raise ValueError("a log written by a writer process is not signed (testbench run --sign signs)")
             self._writer = w = McapWriterProcess(file, chunk_duration_ns=CHUNK_DURATION_NS)
         else:
             self._writer = w = McapWriter(
